@@ -1,0 +1,9 @@
+#!/usr/bin/env bash
+# Every test: firmware host tests (GoogleTest) and simavr end-to-end tests,
+# then the Python suite. Extra arguments go to pytest.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+source "$ROOT/scripts/bootstrap.sh"
+make -C "$ROOT" test-firmware
+export QT_QPA_PLATFORM=offscreen
+exec "$ROOT/.venv/bin/python" -m pytest -q "$@"
