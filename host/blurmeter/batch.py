@@ -1,0 +1,243 @@
+"""Headless batch analysis of an image dataset.
+
+``run_batch`` analyses every image of a :class:`~blurmeter.datasets.Dataset`
+in worker processes and yields one :class:`ImageRecord` per image, in dataset
+order. A file that cannot be read or analysed becomes a record with an
+``error`` instead of stopping the run. ``write_batch`` streams the records to
+``results.csv`` as they arrive (so a crash mid-run keeps every finished row)
+and then writes ``summary.json`` and ``pipeline.json``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Iterator
+
+import numpy as np
+
+RESULTS_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error")
+
+#: Units of every number in ``summary.json`` and ``results.csv``.
+UNITS = {
+    "velocity": "m/s",
+    "maq": "px",
+    "maq_mean": "px",
+    "maq_sd": "px",
+    "valid": "fraction of rows (0-1)",
+    "rmse": "m/s",
+    "mae": "m/s",
+    "cv_mae": "m/s",
+    "max_error": "m/s",
+    "p95_error": "m/s",
+    "max_velocity": "m/s",
+    "coefficients": "velocity [m/s] = sum(c[k] * maq[px]**k)",
+}
+
+
+@dataclass
+class ImageRecord:
+    """The outcome of analysing one image (a row of ``results.csv``)."""
+
+    path: str
+    velocity: float
+    maq: float = math.nan
+    valid_mape: float = math.nan
+    valid_rope: float = math.nan
+    valid_maq: float = math.nan
+    error: str = ""
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.error
+
+    def csv_row(self) -> list[str]:
+        def num(x: float) -> str:
+            return "" if x is None or not math.isfinite(x) else repr(float(x))
+
+        return [self.path, num(self.velocity), num(self.maq), num(self.valid_mape),
+                num(self.valid_rope), num(self.valid_maq), self.error]
+
+
+# The worker's options are set once per process rather than pickled per image.
+_WORKER_OPTIONS = None
+
+
+def _init_worker(options_dict: dict) -> None:
+    global _WORKER_OPTIONS
+    from .pipeline import PipelineOptions
+
+    # One numeric thread per process: the pool already uses every core.
+    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+    try:
+        import cv2
+
+        cv2.setNumThreads(1)
+    except Exception:  # pragma: no cover - cv2 is a hard dependency
+        pass
+    _WORKER_OPTIONS = PipelineOptions.from_dict(options_dict)
+
+
+def analyze_file(path: str, velocity: float, options=None) -> ImageRecord:
+    """Read and analyse one image file; never raises for a bad file."""
+    from .imageio import ImageReadError, read_image
+    from .pipeline import analyze
+
+    options = options if options is not None else _WORKER_OPTIONS
+    record = ImageRecord(path=str(path), velocity=float(velocity))
+    try:
+        image = read_image(path)
+    except ImageReadError as exc:
+        record.error = exc.reason if hasattr(exc, "reason") else str(exc)
+        return record
+    try:
+        result = analyze(image, options=options)
+    except (ValueError, TypeError) as exc:
+        record.error = f"analysis failed: {exc}"
+        return record
+    record.maq = float(result.maq)
+    record.valid_mape = float(result.valid["mape"])
+    record.valid_rope = float(result.valid["rope"])
+    record.valid_maq = float(result.valid["maq"])
+    if result.reason and not math.isfinite(record.maq):
+        # Not an error: the image was analysed but no row survived. Keep the reason visible.
+        record.extra["reason"] = result.reason
+    return record
+
+
+def _analyze_task(task: tuple[str, float]) -> ImageRecord:
+    return analyze_file(task[0], task[1])
+
+
+def run_batch(items: Iterable, options, *, workers: int = 1) -> Iterator[ImageRecord]:
+    """Analyse dataset items, yielding records in input order.
+
+    Parameters
+    ----------
+    items : iterable of DatasetItem
+        Anything with ``.path`` and ``.velocity``.
+    options : PipelineOptions
+        Resolved pipeline options, used for every image.
+    workers : int
+        Worker processes; 1 analyses in this process (no pool start-up cost).
+
+    Yields
+    ------
+    ImageRecord
+    """
+    tasks = [(str(item.path), float(item.velocity)) for item in items]
+    if workers <= 1 or len(tasks) <= 1:
+        for path, velocity in tasks:
+            yield analyze_file(path, velocity, options)
+        return
+    chunk = max(1, min(8, len(tasks) // (workers * 4)))
+    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
+                             initargs=(options.to_dict(),)) as pool:
+        yield from pool.map(_analyze_task, tasks, chunksize=chunk)
+
+
+def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
+              max_velocity: float = 0.7) -> dict:
+    """Build the ``summary.json`` document: per-level statistics and both calibrations.
+
+    A calibration that cannot be fitted (too few levels, every MAQ NaN) is
+    reported as ``null`` with the reason under ``calibration_error``.
+    """
+    from .calibration import CalibrationError, calibrate, level_stats
+
+    ok = [r for r in records if r.ok]
+    velocity = np.array([r.velocity for r in ok], dtype=float)
+    maq = np.array([r.maq for r in ok], dtype=float)
+    valid = np.array([r.valid_maq for r in ok], dtype=float)
+    levels = [_level_dict(s) for s in level_stats(velocity, maq, valid)] if ok else []
+    summary: dict = {
+        "images": len(records),
+        "failed": sum(1 for r in records if not r.ok),
+        "no_maq": sum(1 for r in ok if not math.isfinite(r.maq)),
+        "levels": levels,
+        "calibration": None,
+    }
+    try:
+        report = calibrate(velocity, maq, degree=degree, max_velocity=max_velocity)
+        summary["calibration"] = report.to_dict()
+    except CalibrationError as exc:
+        summary["calibration_error"] = str(exc)
+    if options is not None:
+        summary["pipeline"] = {"preset": options.preset, "options": options.to_dict()}
+    summary["units"] = UNITS
+    return summary
+
+
+def _level_dict(stat) -> dict:
+    return {"velocity": stat.velocity, "n": stat.n, "maq_mean": stat.maq_mean,
+            "maq_sd": stat.maq_sd, "valid": stat.valid}
+
+
+def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degree: int = 2,
+                max_velocity: float = 0.7,
+                on_record: Callable[[ImageRecord], None] | None = None) -> dict:
+    """Stream records into ``out_dir/results.csv``, then write the summary files.
+
+    Returns the summary dict (also written to ``summary.json``).
+    """
+    from .cli._output import _clean
+
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "pipeline.json").write_text(
+        json.dumps({"preset": options.preset, "options": options.to_dict()}, indent=2) + "\n")
+    collected: list[ImageRecord] = []
+    with open(out_dir / "results.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(RESULTS_COLUMNS)
+        for record in records:
+            writer.writerow(record.csv_row())
+            fh.flush()
+            collected.append(record)
+            if on_record is not None:
+                on_record(record)
+    summary = summarize(collected, options=options, degree=degree, max_velocity=max_velocity)
+    (out_dir / "summary.json").write_text(
+        json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n")
+    return summary
+
+
+def read_results(path: Path) -> list[ImageRecord]:
+    """Read a ``results.csv`` written by :func:`write_batch`.
+
+    Raises
+    ------
+    ValueError
+        If a required column is missing or a number cannot be parsed (with the row number).
+    """
+    def num(text: str, row: int, col: str) -> float:
+        if text is None or text.strip() == "":
+            return math.nan
+        try:
+            return float(text)
+        except ValueError:
+            raise ValueError(f"{path}: row {row}: column {col!r} is not a number: {text!r}") from None
+
+    records = []
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        missing = [c for c in ("path", "velocity", "maq") if c not in (reader.fieldnames or [])]
+        if missing:
+            raise ValueError(f"{path}: missing column(s) {', '.join(missing)}; "
+                             f"expected {','.join(RESULTS_COLUMNS)}")
+        for i, row in enumerate(reader, start=2):
+            records.append(ImageRecord(
+                path=row["path"], velocity=num(row["velocity"], i, "velocity"),
+                maq=num(row["maq"], i, "maq"),
+                valid_mape=num(row.get("valid_mape"), i, "valid_mape"),
+                valid_rope=num(row.get("valid_rope"), i, "valid_rope"),
+                valid_maq=num(row.get("valid_maq"), i, "valid_maq"),
+                error=(row.get("error") or "").strip()))
+    return records

@@ -1,0 +1,135 @@
+"""``blurmeter batch DATASET``: analyse a dataset and print the calibration table."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+from . import CliError
+from ._output import to_json
+from ._pipeline_args import add_pipeline_arguments, options_from_args
+from ._progress import Progress
+
+DESCRIPTION = """\
+Analyse every image of a dataset with the MAPE-ROPE-MAQ pipeline, then fit the
+MAQ -> velocity calibration on the level means.
+
+DATASET is a speed-folder tree (<root>/<v>/*.jpg), a folder of velocity-named
+files (<set>/<v>.jpg) or a manifest.csv (columns path,velocity).
+
+Writes DIR/results.csv (one row per image: path,velocity,maq,valid_mape,
+valid_rope,valid_maq,error), DIR/summary.json (levels and calibration) and
+DIR/pipeline.json (the preset and options used, read by 'blurmeter calibrate').
+Unreadable images are reported in the error column; the batch goes on.
+Units: velocity m/s, maq px, valid ratios 0-1.
+"""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("batch", help="analyse a dataset and fit the calibration",
+                              description=DESCRIPTION,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("dataset", type=Path, metavar="DATASET")
+    p.add_argument("--workers", "-j", type=int, default=None,
+                   help="worker processes (default: number of CPU cores)")
+    p.add_argument("--out", type=Path, default=None, metavar="DIR",
+                   help="output folder (default: ./runs/batch/<dataset name>)")
+    p.add_argument("--degree", type=int, default=2, help="calibration polynomial degree (default 2)")
+    p.add_argument("--max-velocity", type=float, default=0.7, metavar="V",
+                   help="upper velocity of the restricted calibration range in m/s (default 0.7)")
+    p.add_argument("--json", action="store_true", help="print summary.json on stdout")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    add_pipeline_arguments(p)
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..batch import run_batch, write_batch
+    from ..datasets import DatasetError, load_dataset
+
+    options = options_from_args(args)
+    try:
+        dataset = load_dataset(args.dataset)
+    except (DatasetError, FileNotFoundError, ValueError) as exc:
+        raise CliError(str(exc)) from None
+    for path, reason in dataset.problems:
+        print(f"blurmeter: warning: {path}: {reason}", file=sys.stderr)
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise CliError("--workers must be at least 1")
+    out = args.out if args.out is not None else Path("runs") / "batch" / _name(args.dataset)
+
+    failed = []
+    start = time.monotonic()
+    with Progress(len(dataset.items), "batch", enabled=not args.quiet) as bar:
+        def on_record(record):
+            bar.advance(failed=not record.ok)
+            if not record.ok:
+                failed.append(record)
+
+        summary = write_batch(
+            run_batch(dataset.items, options, workers=workers), out, options=options,
+            degree=args.degree, max_velocity=args.max_velocity, on_record=on_record)
+    elapsed = time.monotonic() - start
+    summary_for_print = dict(summary)
+    summary_for_print["elapsed_s"] = round(elapsed, 3)
+    summary_for_print["out"] = str(out)
+
+    if args.json:
+        print(to_json(summary_for_print, kind="batch-summary"))
+    else:
+        _print_table(summary, dataset, out, elapsed)
+    _print_failures(failed)
+    return 0 if summary["failed"] == 0 else 1
+
+
+def _name(path: Path) -> str:
+    path = Path(path)
+    return (path.parent.name if path.suffix.lower() == ".csv" else path.name) or "dataset"
+
+
+def _f(value, fmt: str, width: int) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-".rjust(width)
+    return format(value, fmt).rjust(width)
+
+
+def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
+    n = summary["images"]
+    rate = n / elapsed if elapsed > 0 else float("nan")
+    print(f"Dataset  {dataset.root} ({dataset.layout}, {n} images)")
+    print(f"Analysed {n} images, {summary['failed']} failed, {summary['no_maq']} without MAQ, "
+          f"in {elapsed:.1f} s ({rate:.1f} images/s) -> {out}")
+    print()
+    print(" v [m/s]    n   MAQ mean [px]   MAQ sd [px]   valid MAQ")
+    for lv in summary["levels"]:
+        print(f"{_f(lv['velocity'], '.3f', 8)} {lv['n']:4d} {_f(lv['maq_mean'], '.2f', 15)}"
+              f" {_f(lv['maq_sd'], '.2f', 13)} {_f(lv['valid'], '.3f', 11)}")
+    print()
+    cal = summary.get("calibration")
+    if not cal:
+        print(f"Calibration: not fitted ({summary.get('calibration_error', 'no data')})")
+        return
+    print("Calibration  v [m/s] = c0 + c1*MAQ + c2*MAQ^2 ...  (fit on level means; errors in m/s)")
+    print(" range          deg  coefficients (ascending)              R2     RMSE      MAE   CV-MAE"
+          "  max err  p95 err")
+    for key, label in (("restricted", "v <= {:.2f}"), ("full", "full range")):
+        fit = cal.get(key)
+        if not fit:
+            continue
+        name = label.format(fit["max_velocity"]) if "{" in label else label
+        coefs = ", ".join(f"{c:.6g}" for c in fit["coefficients"])
+        print(f" {name:<14}{fit['degree']:>3}  {coefs:<36}{_f(fit['r2'], '.4f', 7)}"
+              f"{_f(fit['rmse'], '.4f', 9)}{_f(fit['mae'], '.4f', 9)}{_f(fit['cv_mae'], '.4f', 9)}"
+              f"{_f(fit['max_error'], '.4f', 9)}{_f(fit['p95_error'], '.4f', 9)}")
+
+
+def _print_failures(failed: list) -> None:
+    for r in failed[:20]:
+        print(f"blurmeter: warning: {r.path}: {r.error}", file=sys.stderr)
+    if len(failed) > 20:
+        print(f"blurmeter: warning: ... and {len(failed) - 20} more (see results.csv)", file=sys.stderr)
