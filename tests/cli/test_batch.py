@@ -1,0 +1,52 @@
+"""`blurmeter batch` end to end."""
+
+import json
+from pathlib import Path
+
+import cv2
+import pytest
+
+from blurmeter.cli import main
+from tests.test_batch import blurred_disc_frame
+
+
+@pytest.fixture(scope="module")
+def velocity_files(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("vf")
+    for v, blur in ((0.0, 1), (0.1, 10), (0.2, 20), (0.3, 30)):
+        cv2.imwrite(str(root / f"{v:.1f}.jpg"), blurred_disc_frame(blur, seed=3)[:, :, ::-1])
+    return root
+
+
+def test_batch_json_and_files(velocity_files, tmp_path, capsys):
+    out = tmp_path / "out"
+    code = main(["batch", str(velocity_files), "--out", str(out), "--workers", "1", "--json",
+                 "--degree", "1", "--max-velocity", "0.2"])
+    assert code == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["kind"] == "batch-summary" and doc["images"] == 4 and doc["failed"] == 0
+    assert doc["calibration"]["restricted"]["degree"] == 1
+    assert (out / "results.csv").exists() and (out / "summary.json").exists()
+
+
+def test_batch_table_and_failure_exit_code(velocity_files, tmp_path, capsys):
+    (velocity_files / "0.4.jpg").write_bytes(b"")
+    try:
+        code = main(["batch", str(velocity_files), "--out", str(tmp_path), "--workers", "2",
+                     "--degree", "1"])
+    finally:
+        (velocity_files / "0.4.jpg").unlink()
+    captured = capsys.readouterr()
+    assert code == 1
+    assert "v [m/s]" in captured.out and "Calibration" in captured.out
+    assert "0.4.jpg" in captured.err
+
+
+def test_batch_missing_dataset_is_a_clear_error(tmp_path, capsys):
+    assert main(["batch", str(tmp_path / "nope"), "--out", str(tmp_path / "o")]) == 2
+    assert "nope" in capsys.readouterr().err
+
+
+def test_batch_unknown_option_is_a_clear_error(velocity_files, tmp_path, capsys):
+    assert main(["batch", str(velocity_files), "--out", str(tmp_path), "-o", "no_such_option=1"]) == 2
+    assert "no_such_option" in capsys.readouterr().err

@@ -1,0 +1,122 @@
+"""Batch runner: records, streaming results.csv, summary.json, failures kept apart."""
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from blurmeter.batch import RESULTS_COLUMNS, ImageRecord, read_results, run_batch, write_batch
+from blurmeter.datasets import load_dataset
+from blurmeter.pipeline import resolve_options
+
+
+def blurred_disc_frame(blur_px: int, seed: int, width=900, height=1600) -> np.ndarray:
+    """A dark disc at (W/2, 720) on white paper, box-blurred horizontally, with sensor noise."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:height, 0:width]
+    img = np.where((xx - width / 2) ** 2 + (yy - 720) ** 2 <= 64 ** 2, 30.0, 230.0)
+    if blur_px > 1:
+        img = cv2.blur(img, (blur_px, 1), borderType=cv2.BORDER_REFLECT)
+    img = img + rng.normal(0, 2.0, img.shape)
+    grey = np.clip(np.round(img), 0, 255).astype(np.uint8)
+    return np.dstack([grey] * 3)
+
+
+@pytest.fixture(scope="module")
+def dataset_root(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("ds")
+    for level, blur in ((0.0, 1), (0.2, 15), (0.4, 30), (0.6, 45)):
+        folder = root / f"{level:.1f}"
+        folder.mkdir()
+        for n in range(2):
+            cv2.imwrite(str(folder / f"{n + 1}.jpg"), blurred_disc_frame(blur, seed=n)[:, :, ::-1])
+    (root / "0.6" / "3.jpg").write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
+    return root
+
+
+@pytest.fixture(scope="module")
+def options():
+    return resolve_options("reference")
+
+
+def test_records_keep_dataset_order_and_report_corrupt_file(dataset_root, options):
+    ds = load_dataset(dataset_root)
+    records = list(run_batch(ds.items, options, workers=1))
+    assert [r.path for r in records] == [str(i.path) for i in ds.items]
+    bad = [r for r in records if not r.ok]
+    assert len(bad) == 1 and bad[0].path.endswith("3.jpg") and bad[0].error
+    assert math.isnan(bad[0].maq)
+    good = [r for r in records if r.ok]
+    assert len(good) == 8
+    assert all(0.0 <= r.valid_mape <= 1.0 and 0.0 <= r.valid_maq <= 1.0 for r in good)
+    # More blur gives a larger mean MAQ at the top level than at the still level.
+    by_v = {}
+    for r in good:
+        by_v.setdefault(r.velocity, []).append(r.maq)
+    assert np.nanmean(by_v[0.6]) > np.nanmean(by_v[0.0])
+
+
+def test_two_workers_give_identical_records(dataset_root, options):
+    ds = load_dataset(dataset_root)
+    one = list(run_batch(ds.items, options, workers=1))
+    two = list(run_batch(ds.items, options, workers=2))
+    assert [r.csv_row() for r in one] == [r.csv_row() for r in two]
+
+
+def test_write_batch_files_and_summary(dataset_root, options, tmp_path):
+    ds = load_dataset(dataset_root)
+    summary = write_batch(run_batch(ds.items, options), tmp_path, options=options,
+                          degree=2, max_velocity=0.4)
+    with open(tmp_path / "results.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == RESULTS_COLUMNS
+    assert len(rows) == 1 + len(ds.items)
+    on_disk = json.loads((tmp_path / "summary.json").read_text())
+    assert on_disk["images"] == 9 and on_disk["failed"] == 1
+    assert [lv["velocity"] for lv in on_disk["levels"]] == [0.0, 0.2, 0.4, 0.6]
+    assert {lv["n"] for lv in on_disk["levels"]} <= {0, 1, 2}
+    cal = on_disk["calibration"]
+    assert cal["restricted"]["max_velocity"] == 0.4 and cal["restricted"]["degree"] == 2
+    assert len(cal["restricted"]["coefficients"]) == 3
+    for key in ("r2", "rmse", "mae", "cv_mae", "max_error", "p95_error"):
+        assert key in cal["full"]
+    assert on_disk["units"]["velocity"] == "m/s"
+    pipeline = json.loads((tmp_path / "pipeline.json").read_text())
+    assert pipeline["preset"] == "reference" and pipeline["options"] == options.to_dict()
+    assert summary["failed"] == 1
+
+
+def test_results_csv_survives_a_crash_mid_run(tmp_path, options):
+    def records():
+        yield ImageRecord(path="a.jpg", velocity=0.1, maq=3.0, valid_mape=0.8, valid_rope=0.9,
+                          valid_maq=0.1)
+        yield ImageRecord(path="b.jpg", velocity=0.2, error="corrupt")
+        raise RuntimeError("power cut")
+
+    with pytest.raises(RuntimeError):
+        write_batch(records(), tmp_path, options=options)
+    back = read_results(tmp_path / "results.csv")
+    assert [r.path for r in back] == ["a.jpg", "b.jpg"]
+    assert back[0].maq == 3.0 and back[1].error == "corrupt" and math.isnan(back[1].maq)
+
+
+def test_summary_without_enough_levels_reports_calibration_error(tmp_path, options):
+    recs = [ImageRecord(path=f"{i}.jpg", velocity=0.1, maq=2.0 + i, valid_mape=1, valid_rope=1,
+                        valid_maq=0.1) for i in range(3)]
+    summary = write_batch(iter(recs), tmp_path, options=options)
+    assert summary["calibration"] is None
+    assert summary["calibration_error"]
+
+
+def test_read_results_rejects_bad_files(tmp_path):
+    p = tmp_path / "r.csv"
+    p.write_text("path,maq\nx.jpg,1\n")
+    with pytest.raises(ValueError, match="velocity"):
+        read_results(p)
+    p.write_text("path,velocity,maq\nx.jpg,fast,1\n")
+    with pytest.raises(ValueError, match="row 2"):
+        read_results(p)
