@@ -1,0 +1,169 @@
+import math
+from pathlib import Path
+
+import pytest
+
+from blurmeter.datasets import DatasetError, load_dataset, velocity_from_name
+
+# Loading never decodes pixels, so a few bytes stand in for an image file.
+FAKE_JPEG = b"\xff\xd8\xff\xe0fake\xff\xd9"
+
+
+def touch(path: Path, data: bytes = FAKE_JPEG) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(data)
+    return path
+
+
+@pytest.mark.parametrize("stem, expected", [
+    ("0.2", 0.2), ("1.0_a", 1.0), ("10", 10.0), ("0.35mps", 0.35), ("1.", 1.0),
+])
+def test_velocity_from_name_parses_leading_number(stem, expected):
+    assert velocity_from_name(stem) == expected
+
+
+@pytest.mark.parametrize("stem", ["x", "", ".", "0.2.3", "v0.2", "_0.1"])
+def test_velocity_from_name_unparsable_is_nan(stem):
+    assert math.isnan(velocity_from_name(stem))
+
+
+def test_speed_folder_layout(tmp_path):
+    for v in ("1.0", "0.0", "0.5", "0.10"):
+        for name in ("10.jpg", "2.jpg", "1.JPG"):
+            touch(tmp_path / v / name)
+    touch(tmp_path / "0.5" / "notes.txt", b"not an image")
+    ds = load_dataset(tmp_path)
+    assert ds.layout == "speed-folders" and ds.root == tmp_path
+    assert len(ds) == 12
+    assert [it.velocity for it in ds][::3] == [0.0, 0.1, 0.5, 1.0]
+    # Natural order inside a level: 1, 2, 10 (not 1, 10, 2).
+    assert [it.path.name for it in ds.items[:3]] == ["1.JPG", "2.jpg", "10.jpg"]
+    assert ds.problems == []
+    assert ds.velocities == [0.0, 0.1, 0.5, 1.0]
+
+
+def test_speed_folders_report_stray_images_and_non_velocity_folders(tmp_path):
+    touch(tmp_path / "0.2" / "a.jpg")
+    touch(tmp_path / "0.4mps" / "a.jpg")
+    touch(tmp_path / "stray.jpg")
+    touch(tmp_path / "calib" / "b.png")
+    ds = load_dataset(tmp_path)
+    assert ds.layout == "speed-folders"
+    assert [it.velocity for it in ds] == [0.2, 0.4]
+    reasons = {p.name: r for p, r in ds.problems}
+    assert "outside any velocity folder" in reasons["stray.jpg"]
+    assert "not a velocity" in reasons["calib"]
+
+
+def test_velocity_file_layout_with_unparsable_name(tmp_path):
+    for name in ("0.2.jpg", "1.0_a.jpg", "0.0.png", "x.jpg", "0.10.JPEG"):
+        touch(tmp_path / name)
+    touch(tmp_path / "readme.md", b"text")
+    ds = load_dataset(tmp_path)
+    assert ds.layout == "velocity-files"
+    assert [it.path.name for it in ds] == ["0.0.png", "0.10.JPEG", "0.2.jpg", "1.0_a.jpg", "x.jpg"]
+    assert [it.velocity for it in ds][:4] == [0.0, 0.1, 0.2, 1.0]
+    assert math.isnan(ds.items[-1].velocity)
+    assert len(ds.problems) == 1
+    path, reason = ds.problems[0]
+    assert path.name == "x.jpg" and "cannot parse a velocity" in reason
+
+
+def test_manifest_layout_resolves_relative_paths_and_keeps_extra(tmp_path):
+    touch(tmp_path / "imgs" / "a.jpg")
+    touch(tmp_path / "imgs" / "b.jpg")
+    absolute = touch(tmp_path / "elsewhere" / "c.png")
+    (tmp_path / "manifest.csv").write_text(
+        "path,velocity,angle,note\n"
+        "imgs/b.jpg,0.5,0,second\n"
+        f"{absolute},0.25,90,\n"
+        "imgs/a.jpg,0.5,0,first\n")
+    ds = load_dataset(tmp_path)
+    assert ds.layout == "manifest" and ds.manifest == tmp_path / "manifest.csv"
+    assert [(it.path.name, it.velocity) for it in ds] == [("c.png", 0.25), ("a.jpg", 0.5), ("b.jpg", 0.5)]
+    assert ds.items[0].path == absolute
+    assert ds.items[1].path == tmp_path / "imgs" / "a.jpg"
+    assert ds.items[1].extra == {"angle": "0", "note": "first"}
+
+
+def test_manifest_takes_precedence_over_folders(tmp_path):
+    touch(tmp_path / "0.1" / "a.jpg")
+    touch(tmp_path / "0.2" / "b.jpg")
+    (tmp_path / "manifest.csv").write_text("path,velocity\n0.1/a.jpg,0.7\n")
+    ds = load_dataset(tmp_path)
+    assert ds.layout == "manifest"
+    assert [(it.path.name, it.velocity) for it in ds] == [("a.jpg", 0.7)]
+
+
+def test_csv_path_given_directly_is_a_manifest(tmp_path):
+    touch(tmp_path / "a.jpg")
+    csv_path = tmp_path / "runs.csv"
+    csv_path.write_text("Velocity,Path\n0.3,a.jpg\n")
+    ds = load_dataset(csv_path)
+    assert ds.layout == "manifest" and [it.velocity for it in ds] == [0.3]
+
+
+def test_manifest_missing_files_are_problems_not_items(tmp_path):
+    touch(tmp_path / "a.jpg")
+    (tmp_path / "manifest.csv").write_text(
+        "path,velocity\na.jpg,0.1\ngone.jpg,0.2\nnotes.txt,0.3\na.jpg,0.1\n")
+    ds = load_dataset(tmp_path)
+    assert [it.path.name for it in ds] == ["a.jpg"]
+    reasons = [(p.name, r) for p, r in ds.problems]
+    assert reasons[0][0] == "gone.jpg" and "line 3" in reasons[0][1] and "does not exist" in reasons[0][1]
+    assert reasons[1][0] == "notes.txt" and "not an image" in reasons[1][1]
+    assert "duplicate" in reasons[2][1]
+
+
+def test_manifest_missing_columns_are_named(tmp_path):
+    (tmp_path / "manifest.csv").write_text("file,speed\na.jpg,0.1\n")
+    with pytest.raises(DatasetError, match=r"path, velocity"):
+        load_dataset(tmp_path)
+    (tmp_path / "manifest.csv").write_text("path,speed\na.jpg,0.1\n")
+    with pytest.raises(DatasetError, match=r"lacks required column\(s\) velocity \(found: path, speed\)"):
+        load_dataset(tmp_path)
+
+
+def test_manifest_non_numeric_velocity_gives_line(tmp_path):
+    touch(tmp_path / "a.jpg")
+    touch(tmp_path / "b.jpg")
+    (tmp_path / "manifest.csv").write_text("path,velocity\na.jpg,0.1\nb.jpg,fast\n")
+    with pytest.raises(DatasetError, match=r"line 3: velocity 'fast' is not a number"):
+        load_dataset(tmp_path)
+
+
+def test_manifest_nan_velocity_is_allowed(tmp_path):
+    touch(tmp_path / "a.jpg")
+    (tmp_path / "manifest.csv").write_text("path,velocity\na.jpg,nan\n")
+    assert math.isnan(load_dataset(tmp_path).items[0].velocity)
+
+
+def test_missing_path(tmp_path):
+    with pytest.raises(DatasetError, match="does not exist"):
+        load_dataset(tmp_path / "nowhere")
+
+
+def test_no_images(tmp_path):
+    (tmp_path / "notes.txt").write_text("x")
+    with pytest.raises(DatasetError, match="no images found"):
+        load_dataset(tmp_path)
+
+
+def test_non_velocity_subfolders_hint_to_pass_one(tmp_path):
+    # The authors' script layout: direction folders holding velocity-named files.
+    touch(tmp_path / "circle_128px_0_180" / "0.1.jpg")
+    with pytest.raises(DatasetError, match="circle_128px_0_180"):
+        load_dataset(tmp_path)
+    ds = load_dataset(tmp_path / "circle_128px_0_180")
+    assert ds.layout == "velocity-files" and ds.items[0].velocity == 0.1
+
+
+def test_image_file_is_not_a_dataset(tmp_path):
+    with pytest.raises(DatasetError, match="manifest"):
+        load_dataset(touch(tmp_path / "a.jpg"))
+
+
+def test_manifest_with_no_usable_rows(tmp_path):
+    (tmp_path / "manifest.csv").write_text("path,velocity\ngone.jpg,0.1\n")
+    with pytest.raises(DatasetError, match="no images found in manifest.*gone.jpg"):
+        load_dataset(tmp_path)
