@@ -1,0 +1,45 @@
+// Compile-time geometry and limits of the rig (grbl-style: edit here, rebuild).
+// Run-time settings that the host may change over the serial link live in defaults.h.
+// Hardware-free: included by bm_core and by the Arduino glue alike.
+#ifndef BM_CONFIG_H
+#define BM_CONFIG_H
+
+#define BM_FW_VERSION "0.1.0"
+// Bumped whenever a command, reply, telemetry or event format changes incompatibly.
+#define BM_PROTO_VERSION 1
+
+// ---- Geometry --------------------------------------------------------------------------------
+// Slots (holes) in the tachometer disk that interrupt the laser/LDR beam.
+#define SLOTS_PER_REV 20
+// Radius at which the printed marker travels (m). The paper's Appendix I.2 says "shaft diameter
+// 0.5 m"; the blurmeter rig uses a 0.5 m rod *radius* (0.5 m from the axis to the marker). The
+// integer MARKER_RADIUS_MM is what the code uses; MARKER_RADIUS_M is kept for documentation.
+#define MARKER_RADIUS_MM 500
+#define MARKER_RADIUS_M 0.5
+// Revolutions of the slotted disk per revolution of the marker rod (1 = disk on the rod shaft).
+#define GEAR_RATIO 1
+
+// ---- Limits ----------------------------------------------------------------------------------
+// Largest PWM duty the glue accepts (8-bit analogWrite-style).
+#define PWM_MAX 255
+// Hard ceiling for any speed setpoint (mm/s). The run-time max_speed setting can only lower it.
+#define MAX_SPEED_MMPS 5000
+#define MAX_SPEED_MPS 5.0
+// Fixed control-loop period (ms): the PI controller runs once per period.
+#define CONTROL_PERIOD_MS 20
+// Longest accepted request line, in characters, excluding the line terminator.
+#define LINE_MAX 64
+// Longest reply/telemetry/event line the firmware produces (excluding "\r\n").
+#define REPLY_MAX 96
+// Largest tachometer averaging window (slots). 20 = one revolution cancels slot-spacing errors.
+#define TACH_MAX_WINDOW 20
+// Edges closer than this (us) are always glitches: 1 ms is a slot period at 157 m/s.
+#define TACH_MIN_INTERVAL_US 1000UL
+// Button debounce time (ms) and the hold time that makes a press "long" (ms).
+#define BUTTON_DEBOUNCE_MS 30
+#define BUTTON_LONG_MS 1500
+// If the glue has not confirmed a scheduled shutter this long (ms) after its planned end,
+// the trigger aborts with a fault instead of waiting for ever.
+#define SHUTTER_CONFIRM_MARGIN_MS 100
+
+#endif  // BM_CONFIG_H

@@ -1,0 +1,33 @@
+// Abstract outputs of the rig. Implemented by the Arduino glue (firmware/src/main.cpp) on the
+// board and by fakes in the host tests. bm_core never touches hardware except through this.
+#ifndef BM_HAL_H
+#define BM_HAL_H
+
+#include <stdint.h>
+
+namespace bm {
+
+class Hal {
+ public:
+  // 8-bit PWM duty (0 = off, up to PWM_MAX) and direction (false = CW, true = CCW). The glue must
+  // apply the direction before the duty; Rig only reverses at duty 0.
+  virtual void setMotor(uint8_t duty, bool ccw) = 0;
+  virtual void setFocus(bool on) = 0;
+  virtual void setLaser(bool on) = 0;
+  // Fire the shutter line for width_us starting exactly at at_us (micros() time base). The glue
+  // uses a hardware timer compare so the edge lands within <= 0.1 ms of at_us (as soon as possible
+  // if at_us is already past), and then calls Rig::onShutterFired(actual_start_us). At most one
+  // shot is pending at a time; a new call replaces a pending one.
+  virtual void scheduleShutter(uint32_t at_us, uint32_t width_us) = 0;
+  // Cancel a pending shot and drop the shutter line if it is high.
+  virtual void cancelShutter() = 0;
+  // One complete protocol line without terminator; the glue appends "\r\n" and writes it.
+  virtual void sendLine(const char* line) = 0;
+
+ protected:
+  ~Hal() {}
+};
+
+}  // namespace bm
+
+#endif  // BM_HAL_H

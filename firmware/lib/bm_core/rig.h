@@ -1,0 +1,116 @@
+// The rig application: owns the tachometer, speed controller, stability gate and trigger,
+// parses and answers serial commands, emits telemetry and events, and runs the safety logic
+// (host-silence watchdog, stall and overspeed detection, button). Hardware-free: all outputs go
+// through Hal, all inputs come in with explicit micros() timestamps. Times are only compared by
+// unsigned differences, so the 71.6-minute micros() wrap is harmless.
+#ifndef BM_RIG_H
+#define BM_RIG_H
+
+#include <stdint.h>
+
+#include "config.h"
+#include "hal.h"
+#include "protocol.h"
+#include "settings.h"
+#include "speed_controller.h"
+#include "stability_gate.h"
+#include "tachometer.h"
+#include "trigger.h"
+
+namespace bm {
+
+enum Fault {
+  FAULT_NONE = 0,
+  FAULT_WATCHDOG,        // host silent while the motor ran: ramped down
+  FAULT_STALL,           // duty high, no beam breaks: motor off, latched
+  FAULT_OVERSPEED,       // measured above the overspeed limit: motor off, latched
+  FAULT_STABLE_TIMEOUT,  // trigger aborted: never stable
+  FAULT_EDGE_TIMEOUT,    // trigger aborted: no beam break
+  FAULT_NO_SHUTTER,      // trigger aborted: shutter never confirmed by the glue
+  FAULT_COUNT
+};
+const char* faultName(Fault f);  // "WATCHDOG", ...; flash string on AVR
+
+// Snapshot for the LCD and for tests. Speeds are magnitudes in mm/s; direction is separate.
+struct RigStatus {
+  int32_t target_mmps;      // requested speed
+  int32_t setpoint_mmps;    // ramped setpoint the loop tracks
+  int32_t measured_mmps;    // tachometer
+  uint32_t delay_us;        // trigger delay setting
+  uint32_t shot_count;      // shutter pulses confirmed since boot
+  uint32_t uptime_ms;       // since begin(), wraps after 49.7 days
+  uint16_t shots_remaining; // in the current ARM
+  uint8_t duty;             // PWM duty being applied
+  TriggerState trigger;
+  Fault last_fault;         // most recent fault (FAULT_NONE until one happens)
+  bool ccw;                 // direction being driven
+  bool target_ccw;          // requested direction
+  bool stable;              // stability gate
+  bool fault_latched;       // STALL/OVERSPEED: motor commands refused until CLEAR
+  bool focus;               // focus line
+  bool laser;               // laser line
+};
+
+class Rig : private TriggerListener {
+ public:
+  explicit Rig(Hal& hal);
+  void begin(uint32_t now_us);                   // applies defaults, sends the banner
+  void onByte(char c, uint32_t now_us);          // serial input byte
+  void onBeamBreak(uint32_t edge_us);            // edge timestamp from the INT1 ISR (queued)
+  void onButton(bool pressed, uint32_t now_us);  // raw or debounced level; Rig debounces
+  void onShutterFired(uint32_t start_us);        // actual shutter edge reported by the glue
+  void poll(uint32_t now_us);                    // every loop iteration
+  const RigStatus& status() const { return status_; }
+
+ private:
+  // TriggerListener
+  void onTriggerState(TriggerState s);
+  void onTriggerFault(TriggerFault f);
+  void onShot(const ShotRecord& shot);
+
+  void advanceClock(uint32_t now_us);
+  void handleLine(char* line);
+  ErrorCode dispatch(Request& req, LineWriter& out);
+  ErrorCode doSetKey(SettingKey k, const char* text, LineWriter& out);
+  ErrorCode applySpeed(int32_t mmps);
+  void applySettings();
+  void controlStep(uint32_t now_us, uint32_t dt_us);
+  void checkSafety(uint32_t now_us);
+  void sendError(ErrorCode code, bool with_checksum);
+  void sendTelemetry();
+  void beginEvent(LineWriter& w, const char* flash_name);
+  void raiseFault(Fault f);
+  void stopMotor(bool immediate);
+  void buttonStep(uint32_t now_us);
+  void refreshStatus();
+  void outputs();
+
+  Hal& hal_;
+  Tachometer tach_;
+  SpeedController ctrl_;
+  StabilityGate gate_;
+  Trigger trig_;
+  Settings settings_;
+  LineAssembler rx_;
+  RigStatus status_;
+  uint32_t last_now_us_;
+  uint32_t ms_accum_us_;      // sub-millisecond remainder of the uptime clock
+  uint32_t last_ctrl_us_;
+  uint32_t last_tel_ms_;
+  uint32_t last_rx_ms_;       // uptime of the last received line
+  uint32_t stall_since_us_;
+  uint32_t button_change_us_;
+  uint32_t button_down_us_;
+  uint32_t last_edge_seen_us_;
+  bool stall_timing_;
+  bool watchdog_tripped_;
+  bool button_raw_;
+  bool button_state_;
+  bool button_long_done_;
+  bool have_edge_;
+  bool started_;
+};
+
+}  // namespace bm
+
+#endif  // BM_RIG_H

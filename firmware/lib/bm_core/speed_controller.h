@@ -1,0 +1,56 @@
+// Closed-loop PI speed controller with feed-forward, anti-windup, setpoint ramp, speed and duty
+// clamps, and direction changes through zero. Runs once per control period.
+#ifndef BM_SPEED_CONTROLLER_H
+#define BM_SPEED_CONTROLLER_H
+
+#include <stdint.h>
+
+namespace bm {
+
+struct ControllerGains {
+  int32_t kp_milli;         // duty per m/s of error, x1000
+  int32_t ki_milli;         // duty per (m/s * s) of integrated error, x1000
+  int32_t ff_gain_milli;    // duty per m/s of setpoint, x1000
+  int32_t ff_offset_milli;  // duty added whenever the setpoint is above zero, x1000
+  int32_t ramp_mmps_per_s;  // setpoint slew limit (mm/s per s); 0 = no ramp (step)
+  int32_t max_speed_mmps;   // targets are clamped to this
+  uint8_t max_duty;         // output clamp
+};
+
+class SpeedController {
+ public:
+  SpeedController();
+  void setGains(const ControllerGains& g);
+  const ControllerGains& gains() const { return gains_; }
+  // Requested final speed (mm/s, >= 0, clamped to max_speed) and direction. A direction change
+  // while moving ramps the setpoint to zero first, then reverses.
+  void setTarget(int32_t mmps, bool ccw);
+  // One control step: dt_us since the previous step, measured speed (mm/s). Returns the duty.
+  uint8_t update(int32_t measured_mmps, uint32_t dt_us);
+  // Immediate motor off: setpoint, target, integrator and duty to zero (direction kept).
+  void stopNow();
+
+  int32_t targetMmps() const { return target_mmps_; }
+  bool targetCcw() const { return target_ccw_; }
+  // Ramped setpoint the loop is currently tracking (mm/s) and the direction being driven.
+  int32_t setpointMmps() const { return (int32_t)(setpoint_mmps_ + 0.5f); }
+  bool ccw() const { return ccw_; }
+  uint8_t duty() const { return duty_; }
+  // True when the setpoint has reached the target in the target's direction.
+  bool onTarget() const;
+  float integratorDuty() const { return integ_; }
+
+ private:
+  ControllerGains gains_;
+  float setpoint_mmps_;
+  float integ_;     // integrator contribution, in duty counts
+  float dither_;    // fractional duty carried to the next period (error diffusion)
+  int32_t target_mmps_;
+  bool target_ccw_;
+  bool ccw_;
+  uint8_t duty_;
+};
+
+}  // namespace bm
+
+#endif  // BM_SPEED_CONTROLLER_H

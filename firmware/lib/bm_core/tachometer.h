@@ -1,0 +1,63 @@
+// Beam-break tachometer: edge timestamps -> slot period -> marker speed.
+// v = 2*pi*R / (SLOTS_PER_REV * GEAR_RATIO) / period, averaged over a window of slots.
+#ifndef BM_TACHOMETER_H
+#define BM_TACHOMETER_H
+
+#include <stdint.h>
+
+#include "config.h"
+
+namespace bm {
+
+// Arc length travelled by the marker between two slots, in nanometres (exact integer rounding of
+// 2*pi*R/(slots*gear) evaluated at compile time).
+static const uint32_t kSlotArcNm =
+    (uint32_t)((6283185307ULL * (uint64_t)MARKER_RADIUS_MM +
+                500ULL * SLOTS_PER_REV * GEAR_RATIO) /
+               (1000ULL * SLOTS_PER_REV * GEAR_RATIO));
+
+class Tachometer {
+ public:
+  Tachometer();
+  // window: slots averaged (1..TACH_MAX_WINDOW); timeout_ms: no edge this long -> speed 0;
+  // glitch_percent: an edge sooner than this share of the last accepted period is rejected.
+  void configure(uint8_t window, uint32_t timeout_ms, uint8_t glitch_percent);
+  void reset();
+  // Feed one beam-break edge. Returns true if accepted (false = glitch).
+  bool onEdge(uint32_t edge_us);
+  // Applies the timeout and the decay bound; call regularly. Returns true if the speed dropped to
+  // zero because of the timeout during this call.
+  bool poll(uint32_t now_us);
+  // Marker speed (mm/s). Between edges it is bounded by arc/time-since-last-edge, so a stopping
+  // rod decays towards 0 instead of holding its last value until the timeout.
+  int32_t speedMmps() const { return speed_mmps_; }
+  // Averaged speed from the last window of slot periods only (mm/s), without the decay bound.
+  int32_t windowSpeedMmps() const { return window_mmps_; }
+  bool hasReference() const { return have_ref_; }
+  uint32_t lastEdgeUs() const { return last_edge_us_; }
+  uint32_t acceptedEdges() const { return accepted_; }
+  uint32_t rejectedEdges() const { return rejected_; }
+  uint8_t samples() const { return count_; }
+
+ private:
+  void recompute();
+
+  uint32_t periods_[TACH_MAX_WINDOW];
+  uint32_t sum_us_;
+  uint32_t last_edge_us_;
+  uint32_t last_period_us_;
+  uint32_t timeout_us_;
+  uint32_t accepted_;
+  uint32_t rejected_;
+  int32_t window_mmps_;
+  int32_t speed_mmps_;
+  uint8_t window_;
+  uint8_t head_;
+  uint8_t count_;
+  uint8_t glitch_percent_;
+  bool have_ref_;
+};
+
+}  // namespace bm
+
+#endif  // BM_TACHOMETER_H
