@@ -1,0 +1,335 @@
+import json
+import math
+
+import numpy as np
+import pytest
+
+from blurmeter.calibration import (
+    MODEL_VERSION,
+    CalibrationError,
+    CalibrationModel,
+    ModelError,
+    ModelMismatchError,
+    calibrate,
+    crop_spec,
+    fit_forward,
+    fit_inverse,
+    fit_polynomial,
+    level_stats,
+)
+
+REQUIRED_FIT_KEYS = {"max_velocity", "degree", "coefficients", "r2", "rmse", "mae", "cv_mae",
+                     "max_error", "p95_error"}
+
+PIPELINE = {"preset": "reference",
+            "options": {"preset": "reference", "theta": 60, "rope_rule": "script",
+                        "crop_center": None, "crop_size": 401, "windows_pct": [100, 25]}}
+
+
+def images_around(level_maq, velocities, offsets=(-1.0, 0.0, 1.0)):
+    """Per-image arrays whose level means are exactly ``level_maq``."""
+    v = np.repeat(velocities, len(offsets))
+    q = np.repeat(level_maq, len(offsets)) + np.tile(offsets, len(level_maq))
+    return v, q
+
+
+# --------------------------------------------------------------------------- level statistics
+
+def test_level_stats_groups_and_ignores_nan():
+    v = [0.1, 0.1, 0.1, 0.2, 0.2, math.nan, 0.30000000000000004, 0.3]
+    q = [1.0, 3.0, math.nan, 5.0, math.nan, 99.0, math.nan, math.nan]
+    stats = level_stats(v, q)
+    assert [s.velocity for s in stats] == [0.1, 0.2, 0.3]
+    a, b, c = stats
+    assert (a.n, a.n_total, a.maq_mean) == (2, 3, 2.0)
+    assert a.maq_sd == pytest.approx(math.sqrt(2.0))  # sample std of {1, 3}
+    assert a.valid == pytest.approx(2 / 3)
+    assert (b.n, b.n_total, b.maq_mean) == (1, 2, 5.0) and math.isnan(b.maq_sd)
+    assert (c.n, c.n_total) == (0, 2) and math.isnan(c.maq_mean) and c.valid == 0.0
+
+
+def test_level_stats_valid_ratio_is_mean_of_given_ratios():
+    stats = level_stats([0.0, 0.0, 0.5], [1.0, math.nan, 2.0], valid=[0.2, 0.0, math.nan])
+    assert stats[0].valid == pytest.approx(0.1)
+    assert math.isnan(stats[1].valid)
+
+
+# --------------------------------------------------------------------------- polynomial fits
+
+def test_fit_polynomial_ascending_and_errors():
+    x = np.array([0.0, 1.0, 2.0, 3.0])
+    np.testing.assert_allclose(fit_polynomial(x, 2 - 3 * x + 0.5 * x ** 2, 2), [2, -3, 0.5], atol=1e-12)
+    with pytest.raises(CalibrationError, match="at least 3 distinct points, got 2"):
+        fit_polynomial([1, 1, 2], [0, 1, 2], 2)
+    with pytest.raises(CalibrationError, match="finite"):
+        fit_polynomial([1, math.nan, 2], [0, 1, 2], 1)
+    with pytest.raises(CalibrationError, match="non-negative integer"):
+        fit_polynomial([1, 2, 3], [0, 1, 2], 1.5)
+
+
+def test_inverse_recovers_known_quadratic_exactly():
+    a, b, c = -0.073966, 0.016817, -0.000025
+    level_q = np.array([3.2, 8.0, 13.5, 19.0, 24.1, 29.7, 33.3, 36.9, 40.2, 42.5, 44.1])
+    level_v = a + b * level_q + c * level_q ** 2
+    v, q = images_around(level_q, level_v)
+    fit = fit_inverse(v, q, degree=2)
+    np.testing.assert_allclose(fit.coefficients, [a, b, c], rtol=1e-9, atol=1e-12)
+    assert fit.r2 == pytest.approx(1.0, abs=1e-12)
+    assert fit.rmse < 1e-12 and fit.mae < 1e-12
+    assert fit.n_levels == 11 and fit.n_images == 33
+    assert fit.maq_range == (pytest.approx(3.2), pytest.approx(44.1))
+    assert fit.monotonic
+    # Images scatter +-1 px about their level mean, so CV errors are not zero.
+    assert fit.cv_mae > 0 and fit.max_error >= fit.p95_error >= 0
+    assert REQUIRED_FIT_KEYS <= set(fit.to_dict())
+
+
+def test_inverse_metrics_hand_computed_linear():
+    # Level means (q, v): (0, 0), (2, 1), (4, 1.5). Least squares by hand:
+    # slope 3/8, intercept 1/12; residuals -1/12, 1/6, -1/12;
+    # SS_res = 1/24, SS_tot = 7/6 -> R² = 27/28, RMSE = sqrt(1/72), MAE = 1/9.
+    fit = fit_inverse([0.0, 1.0, 1.5], [0.0, 2.0, 4.0], degree=1)
+    np.testing.assert_allclose(fit.coefficients, [1 / 12, 3 / 8], atol=1e-12)
+    assert fit.r2 == pytest.approx(27 / 28)
+    assert fit.rmse == pytest.approx(math.sqrt(1 / 72))
+    assert fit.mae == pytest.approx(1 / 9)
+    assert fit.residual_sd == pytest.approx(math.sqrt(1 / 24))  # one degree of freedom
+
+
+def test_leave_one_image_out_hand_computed_linear():
+    # Levels: v=0 {q=0}, v=1 {q=1, q=3} (mean 2), v=2 {q=4}; full fit v = q/2.
+    # Leaving out q=0 or q=4 empties its level; the two remaining points still
+    # give v = q/2, so those predictions are exact. Leaving out q=1 gives points
+    # (0,0),(3,1),(4,2): v = 6q/13 - 1/13, prediction 5/13 (error -8/13).
+    # Leaving out q=3 gives (0,0),(1,1),(4,2): v = 6q/13 + 3/13, prediction
+    # 21/13 (error +8/13).
+    fit = fit_inverse([0, 1, 1, 2], [0, 1, 3, 4], degree=1)
+    np.testing.assert_allclose(fit.coefficients, [0, 0.5], atol=1e-12)
+    np.testing.assert_allclose(fit.cv_predicted, [0, 5 / 13, 21 / 13, 2], atol=1e-12)
+    assert fit.cv_mae == pytest.approx(4 / 13)
+    assert fit.max_error == pytest.approx(8 / 13)
+    assert fit.p95_error == pytest.approx(8 / 13)
+    assert fit.cv_rmse == pytest.approx(math.sqrt(32) / 13)
+    assert fit.cv_bias == pytest.approx(0, abs=1e-12)
+    assert fit.n_cv == 4
+
+
+def test_p95_uses_linear_interpolation_of_abs_errors():
+    # Degree 0 makes each CV prediction the mean of the remaining level
+    # velocities: 4/3 while all three levels remain, 0.5 when the single v=3
+    # image is left out. |errors| sorted: 1/3, 1/3, 4/3, 4/3, 5/2; the 95th
+    # percentile sits at rank 0.95*4 = 3.8: 4/3 + 0.8*(5/2 - 4/3) = 34/15.
+    fit = fit_inverse([0, 0, 1, 1, 3], [1, 2, 3, 4, 5], degree=0)
+    assert fit.max_error == pytest.approx(2.5)
+    assert fit.p95_error == pytest.approx(34 / 15)
+    assert fit.cv_mae == pytest.approx(7 / 6)
+
+
+def test_restricted_subset_uses_levels_up_to_max_velocity():
+    velocities = np.arange(11) * 0.1  # 0.7 is 0.7000000000000001 here
+    level_q = 3 + 50 * velocities
+    v, q = images_around(level_q, velocities)
+    rest = fit_inverse(v, q, degree=2, max_velocity=0.7)
+    full = fit_inverse(v, q, degree=2)
+    assert rest.n_levels == 8 and full.n_levels == 11
+    assert rest.velocity_range == (0.0, pytest.approx(0.7))
+    assert rest.maq_range == (3.0, pytest.approx(38.0))
+    assert rest.max_velocity == 0.7 and full.max_velocity is None
+    report = calibrate(v, q, degree=2, max_velocity=0.7)
+    d = report.to_dict()
+    assert d["restricted"]["n_levels"] == 8 and d["full"]["n_levels"] == 11
+    assert d["forward"]["restricted"]["n_levels"] == 8
+    assert REQUIRED_FIT_KEYS <= set(d["restricted"]) and REQUIRED_FIT_KEYS <= set(d["full"])
+    assert len(d["levels"]) == 11
+
+
+def test_restricted_and_full_differ_when_the_curve_saturates():
+    velocities = np.arange(11) * 0.1
+    level_q = np.minimum(60 * velocities, 40) + 2  # saturates above 0.67 m/s
+    v, q = images_around(level_q, velocities)
+    report = calibrate(v, q, degree=2)
+    assert report.restricted.r2 > report.full.r2
+    assert report.restricted.cv_mae < report.full.cv_mae
+
+
+def test_nan_maq_images_and_levels_are_ignored():
+    v = [0.0, 0.0, 0.1, 0.1, 0.2, 0.2, 0.3, 0.3]
+    q = [1.0, math.nan, 3.0, 5.0, math.nan, math.nan, 7.0, 9.0]
+    fit = fit_inverse(v, q, degree=1)
+    assert fit.n_levels == 3 and fit.n_images == 5
+    assert [lv.velocity for lv in fit.levels] == [0.0, 0.1, 0.2, 0.3]
+    # Level means 1, 4, 8 for v = 0, 0.1, 0.3.
+    expected = np.polynomial.polynomial.polyfit([1, 4, 8], [0, 0.1, 0.3], 1)
+    np.testing.assert_allclose(fit.coefficients, expected)
+
+
+def test_nan_velocities_are_ignored():
+    fit = fit_inverse([0, 1, 2, math.nan], [0, 2, 4, 100], degree=1)
+    assert fit.n_images == 3
+    np.testing.assert_allclose(fit.coefficients, [0, 0.5], atol=1e-12)
+
+
+@pytest.mark.parametrize("v, q, degree, message", [
+    ([0, 1, 2], [math.nan] * 3, 2, "every image MAQ is NaN"),
+    ([0.5, 0.5, 0.5], [1, 2, 3], 1, "1 velocity level"),
+    ([0, 1, 2], [1, 2, 3], 3, "needs at least 4"),
+    ([0.8, 0.9], [1, 2], 1, "no images with velocity <= 0.7"),
+])
+def test_degenerate_inputs_raise(v, q, degree, message):
+    with pytest.raises(CalibrationError, match=message):
+        fit_inverse(v, q, degree=degree, max_velocity=0.7 if "0.7" in message else None)
+
+
+def test_mismatched_lengths_raise():
+    with pytest.raises(CalibrationError, match="same length"):
+        fit_inverse([0, 1], [1, 2, 3], degree=1)
+
+
+def test_calibrate_names_the_failing_subset():
+    with pytest.raises(CalibrationError, match=r"v <= 0.7 m/s has 2 velocity level"):
+        calibrate([0.0, 0.5, 0.9, 1.0], [1, 2, 3, 4], degree=2)
+
+
+def test_forward_fit_recovers_known_polynomial():
+    velocities = np.arange(11) * 0.1
+    level_q = 5 + 40 * velocities + 10 * velocities ** 2
+    v, q = images_around(level_q, velocities)
+    fwd = fit_forward(v, q, degree=2)
+    np.testing.assert_allclose(fwd.coefficients, [5, 40, 10], atol=1e-9)
+    assert fwd.r2 == pytest.approx(1.0) and fwd.rmse < 1e-9
+    assert fit_forward(v, q, degree=2, max_velocity=0.5).n_levels == 6
+
+
+# --------------------------------------------------------------------------- model file
+
+@pytest.fixture
+def model():
+    velocities = np.arange(8) * 0.1
+    level_q = 3 + 75 * velocities
+    v, q = images_around(level_q, velocities, offsets=(-2.0, 0.0, 2.0))
+    fit = fit_inverse(v, q, degree=2, max_velocity=0.7)
+    return CalibrationModel.from_fit(fit, PIPELINE, source="results.csv")
+
+
+def test_model_document_layout(model):
+    doc = model.to_dict()
+    assert doc["format"] == "blurmeter-calibration" and doc["version"] == MODEL_VERSION
+    assert doc["pipeline"]["preset"] == "reference"
+    assert doc["pipeline"]["crop"] == {"crop_center": None, "crop_size": 401}
+    m = doc["model"]
+    assert m["kind"] == "inverse-polynomial" and m["degree"] == 2 and len(m["coefficients"]) == 3
+    assert m["maq_range_px"] == [pytest.approx(3.0), pytest.approx(55.5)]
+    assert m["velocity_range_mps"] == [0.0, pytest.approx(0.7)]
+    assert m["cv_mae_mps"] > 0 and m["cv_rmse_mps"] >= m["cv_mae_mps"]
+    assert len(doc["training"]["levels"]) == 8 and doc["training"]["source"] == "results.csv"
+
+
+def test_model_save_load_round_trip(model, tmp_path):
+    path = model.save(tmp_path / "model.json")
+    loaded = CalibrationModel.load(path)
+    np.testing.assert_array_equal(loaded.coefficients, model.coefficients)
+    assert loaded.to_dict() == json.loads(path.read_text())
+    assert loaded.pipeline == model.pipeline
+    q = [5.0, 20.0, 54.0]
+    np.testing.assert_array_equal(loaded.estimate_many(q).velocity_mps, model.estimate_many(q).velocity_mps)
+
+
+def test_model_load_refuses_other_formats_and_newer_versions(model, tmp_path):
+    path = tmp_path / "m.json"
+    path.write_text("{not json")
+    with pytest.raises(ModelError, match="not JSON"):
+        CalibrationModel.load(path)
+    doc = model.to_dict()
+    path.write_text(json.dumps(dict(doc, format="something-else")))
+    with pytest.raises(ModelError, match="not a blurmeter calibration model"):
+        CalibrationModel.load(path)
+    path.write_text(json.dumps(dict(doc, version=MODEL_VERSION + 1)))
+    with pytest.raises(ModelError, match="newer blurmeter"):
+        CalibrationModel.load(path)
+    with pytest.raises(ModelError, match="does not exist"):
+        CalibrationModel.load(tmp_path / "absent.json")
+
+
+def test_model_load_names_missing_keys(model, tmp_path):
+    doc = model.to_dict()
+    del doc["model"]["coefficients"]
+    del doc["model"]["maq_range_px"]
+    del doc["pipeline"]
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(ModelError) as info:
+        CalibrationModel.load(path)
+    msg = str(info.value)
+    assert "pipeline" in msg and "model.coefficients" in msg and "model.maq_range_px" in msg
+
+
+def test_model_load_rejects_inconsistent_degree(model, tmp_path):
+    doc = model.to_dict()
+    doc["model"]["coefficients"] = [0.1, 0.2]
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(ModelError, match="needs 3 finite coefficients"):
+        CalibrationModel.load(path)
+
+
+def test_check_compatible_accepts_equal_settings(model):
+    same = json.loads(json.dumps(PIPELINE))  # lists instead of tuples, as on disk
+    model.check_compatible(same)
+    opts = dict(PIPELINE["options"], windows_pct=(100, 25), theta=60.0)
+    model.check_compatible({"preset": "reference", "options": opts})
+
+
+def test_check_compatible_names_every_differing_key(model):
+    other = {"preset": "paper-text",
+             "options": dict(PIPELINE["options"], preset="paper-text", theta=30, crop_size=400,
+                             new_flag=True)}
+    with pytest.raises(ModelMismatchError) as info:
+        model.check_compatible(other)
+    keys = [k for k, _, _ in info.value.differences]
+    assert keys == ["preset", "options.new_flag", "options.theta", "crop.crop_size"]
+    msg = str(info.value)
+    assert 'preset: model "reference", given "paper-text"' in msg
+    assert "options.theta: model 60, given 30" in msg
+    assert "crop.crop_size: model 401, given 400" in msg
+    assert "options.new_flag: model (not set), given true" in msg
+
+
+def test_crop_spec_takes_crop_options_only():
+    assert crop_spec({"crop_center": [450, 720], "crop_size": 401, "theta": 60}) == \
+        {"crop_center": [450, 720], "crop_size": 401}
+    assert crop_spec({"crop": {"mode": "auto", "size": 401}}) == {"mode": "auto", "size": 401}
+
+
+def test_estimate_in_range_and_uncertainty(model):
+    est = model.estimate(30.0)
+    expected = np.polynomial.polynomial.polyval(30.0, model.coefficients)
+    assert est.velocity_mps == pytest.approx(expected)
+    assert est.in_range and est.reason is None
+    assert math.isfinite(est.uncertainty_mps) and est.uncertainty_mps > 0
+    assert est.uncertainty_mps == pytest.approx(model.cv_rmse_mps)
+
+
+def test_estimate_propagates_image_maq_scatter(model):
+    base = model.estimate(30.0)
+    noisy = model.estimate(30.0, maq_se_px=3.0)
+    slope = np.polynomial.polynomial.polyval(30.0, np.polynomial.polynomial.polyder(model.coefficients))
+    assert noisy.uncertainty_mps == pytest.approx(math.hypot(base.uncertainty_mps, slope * 3.0))
+    assert noisy.velocity_mps == base.velocity_mps
+
+
+def test_estimate_out_of_range_and_nan(model):
+    lo, hi = model.maq_range_px
+    many = model.estimate_many([lo - 0.5, lo, hi, hi + 10, math.nan])
+    assert list(many.in_range) == [False, True, True, False, False]
+    assert "outside the calibrated span" in many[0].reason
+    assert math.isfinite(many[3].velocity_mps)  # extrapolated, but flagged
+    nan_est = many[4]
+    assert math.isnan(nan_est.velocity_mps) and math.isnan(nan_est.uncertainty_mps)
+    assert "no valid MAQ" in nan_est.reason
+    assert len(many) == 5 and [e.maq_px for e in many][1] == lo
+
+
+def test_uncertainty_falls_back_without_cv(model):
+    m = CalibrationModel(model.coefficients, model.maq_range_px, model.velocity_range_mps, PIPELINE,
+                         residual_sd_mps=0.02)
+    assert m.estimate(20.0).uncertainty_mps == pytest.approx(0.02)
