@@ -1,0 +1,208 @@
+"""``blurmeter calibrate RESULTS.csv --out model.json``: fit and save the MAQ -> velocity model."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from . import CliError
+from ._output import to_json
+from ._pipeline_args import add_pipeline_arguments, overrides_from_args
+
+DESCRIPTION = """\
+Fit the MAQ -> velocity calibration v = c0 + c1*MAQ + c2*MAQ^2 ... on the
+per-level mean MAQs of a 'blurmeter batch' results.csv and save it as a model
+file for 'blurmeter estimate'.
+
+RESULTS.csv has the columns path,velocity,maq,valid_mape,valid_rope,valid_maq,
+error. Rows with an error are skipped; rows without a valid MAQ are counted per
+level but do not enter the fit. The pipeline settings are read from the
+pipeline.json that 'blurmeter batch' writes beside results.csv; without it,
+give --preset (and any --option) the batch was run with.
+
+The model is fitted on levels v <= --max-velocity (default 0.7 m/s, the
+paper's restricted range) unless --full-range is given. Both fits are printed.
+Units: velocity m/s, MAQ px. See docs/calibration.md.
+"""
+
+MAX_DEGREE = 5
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("calibrate", help="fit the MAQ -> velocity calibration model",
+                              description=DESCRIPTION,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("results", type=Path, metavar="RESULTS.csv", help="results.csv from 'blurmeter batch'")
+    p.add_argument("--out", type=Path, required=True, metavar="MODEL.json",
+                   help="where to write the calibration model")
+    p.add_argument("--degree", type=int, default=2, help=f"polynomial degree, 1..{MAX_DEGREE} (default 2)")
+    p.add_argument("--max-velocity", type=float, default=0.7, metavar="V",
+                   help="upper velocity of the restricted range in m/s (default 0.7)")
+    p.add_argument("--full-range", action="store_true",
+                   help="fit the model on all levels instead of v <= --max-velocity")
+    p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
+    add_pipeline_arguments(p)
+    p.set_defaults(func=run)
+
+
+def _pipeline_from(args, results: Path) -> tuple[dict, str]:
+    """The pipeline the MAQs came from: pipeline.json, else --preset/--option."""
+    pj = results.parent / "pipeline.json"
+    given = args.preset is not None or bool(overrides_from_args(args))
+    recorded = None
+    if pj.is_file():
+        try:
+            recorded = json.loads(pj.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise CliError(f"cannot read {pj}: {exc}") from None
+        if not isinstance(recorded, dict) or not isinstance(recorded.get("options"), dict):
+            raise CliError(f"{pj} is not a blurmeter pipeline.json (expected {{\"preset\": ..., "
+                           "\"options\": {...}})")
+        recorded.setdefault("preset", recorded["options"].get("preset"))
+    if recorded is None and not given:
+        raise CliError(f"no pipeline.json beside {results}: give --preset (and any --option) the "
+                       "batch was run with, so the model records its pipeline settings")
+    if not given:
+        return recorded, str(pj)
+    from ._pipeline_args import options_from_args
+
+    options = options_from_args(args)
+    stated = {"preset": options.preset, "options": options.to_dict()}
+    if recorded is not None:
+        from ..calibration import CalibrationModel
+
+        probe = CalibrationModel([0.0, 1.0], (0, 1), (0, 1), recorded)
+        diffs = probe.differences(stated)
+        if diffs:
+            parts = "; ".join(f"{k}: pipeline.json {json.dumps(a) if a is not None else 'null'}, "
+                              f"given {json.dumps(b) if b is not None else 'null'}"
+                              for k, a, b in _printable(diffs))
+            raise CliError(f"the pipeline settings given differ from {pj} ({parts}); "
+                           "drop --preset/--option to use the recorded ones")
+        return recorded, str(pj)
+    return stated, "command line"
+
+
+def _printable(diffs):
+    from ..calibration import _MISSING
+
+    for key, a, b in diffs:
+        yield key, (None if a is _MISSING else a), (None if b is _MISSING else b)
+
+
+def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from ..batch import read_results
+    from ..calibration import CalibrationError, CalibrationModel, CalibrationReport, calibrate, \
+        fit_forward, fit_inverse, level_stats
+
+    if not 1 <= args.degree <= MAX_DEGREE:
+        raise CliError(f"--degree must be between 1 and {MAX_DEGREE}, got {args.degree}")
+    if not (math.isfinite(args.max_velocity) and args.max_velocity > 0):
+        raise CliError(f"--max-velocity must be a positive number of m/s, got {args.max_velocity}")
+    if not args.results.is_file():
+        raise CliError(f"results file not found: {args.results}")
+    try:
+        records = read_results(args.results)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"cannot read {args.results}: {exc.strerror or exc}") from None
+    pipeline, pipeline_source = _pipeline_from(args, args.results)
+
+    ok = [r for r in records if not r.error and math.isfinite(r.velocity)]
+    skipped = {
+        "error": sum(1 for r in records if r.error),
+        "no_velocity": sum(1 for r in records if not r.error and not math.isfinite(r.velocity)),
+        "no_maq": sum(1 for r in ok if not math.isfinite(r.maq)),
+    }
+    if not ok:
+        raise CliError(f"{args.results}: no usable rows ({len(records)} rows, {skipped['error']} with "
+                       f"errors, {skipped['no_velocity']} without a velocity)")
+    v = np.array([r.velocity for r in ok])
+    q = np.array([r.maq for r in ok])
+    w = np.array([r.valid_maq for r in ok])
+
+    try:
+        report = calibrate(v, q, degree=args.degree, max_velocity=args.max_velocity, valid=w)
+    except CalibrationError as exc:
+        if not args.full_range:
+            raise CliError(f"cannot calibrate: {exc} (try --full-range or a lower --degree)") from None
+        try:
+            full = fit_inverse(v, q, args.degree)
+        except CalibrationError as exc2:
+            raise CliError(f"cannot calibrate: {exc2}") from None
+        try:
+            fwd = fit_forward(v, q, args.degree)
+        except CalibrationError:
+            fwd = None
+        report = CalibrationReport(None, full, {"restricted": None, "full": fwd}, level_stats(v, q, w))
+    fit = report.full if args.full_range else report.restricted
+    model = CalibrationModel.from_fit(fit, pipeline, source=str(args.results))
+    try:
+        model.save(args.out)
+    except OSError as exc:
+        raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
+
+    if args.json:
+        payload = {
+            "results": str(args.results),
+            "pipeline_source": pipeline_source,
+            "model_path": str(args.out),
+            "fit_subset": "full" if args.full_range else "restricted",
+            "rows": len(records),
+            "skipped": skipped,
+            "calibration": report.to_dict(),
+            "model": model.to_dict(),
+            "units": {"velocity": "m/s", "maq": "px", "valid": "fraction of rows (0-1)",
+                      "errors": "m/s", "coefficients": "v [m/s] = sum(c[k] * maq[px]**k)"},
+        }
+        print(to_json(payload, kind="calibration"))
+    else:
+        _print_report(args, records, skipped, report, model, pipeline_source)
+    if not model.metrics.get("monotonic", True):
+        print("blurmeter: warning: the fitted polynomial is not monotonic over the calibrated MAQ "
+              "span; some velocities are ambiguous (try --degree 1 or the restricted range)",
+              file=sys.stderr)
+    return 0
+
+
+def _f(value, fmt: str, width: int) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-".rjust(width)
+    return format(value, fmt).rjust(width)
+
+
+def _print_report(args, records, skipped, report, model, pipeline_source) -> None:
+    used = len(records) - skipped["error"] - skipped["no_velocity"]
+    print(f"Results  {args.results}: {len(records)} rows, {used} used "
+          f"({skipped['error']} with errors skipped, {skipped['no_velocity']} without velocity, "
+          f"{skipped['no_maq']} without a valid MAQ)")
+    print(f"Pipeline preset {model.pipeline['preset']!r} (from {pipeline_source})")
+    print()
+    print(" v [m/s]    n  total   MAQ mean [px]   MAQ sd [px]   valid MAQ")
+    for lv in report.levels:
+        print(f"{_f(lv.velocity, '.3f', 8)} {lv.n:4d} {lv.n_total:6d} {_f(lv.maq_mean, '.2f', 15)}"
+              f" {_f(lv.maq_sd, '.2f', 13)} {_f(lv.valid, '.3f', 11)}")
+    print()
+    print("Inverse fit  v [m/s] = c0 + c1*MAQ + c2*MAQ^2 ...  (on level means; errors in m/s,")
+    print("             CV = leave-one-image-out on image-level predictions)")
+    print(" range          deg  coefficients (ascending)                 R2     RMSE      MAE"
+          "   CV-MAE  max err  p95 err")
+    for key, fit in (("restricted", report.restricted), ("full", report.full)):
+        if fit is None:
+            continue
+        name = f"v <= {fit.max_velocity:.2f}" if fit.max_velocity is not None else "full range"
+        coefs = ", ".join(f"{c:.6g}" for c in fit.coefficients)
+        print(f" {name:<14}{fit.degree:>3}  {coefs:<39}{_f(fit.r2, '.4f', 7)}"
+              f"{_f(fit.rmse, '.4f', 9)}{_f(fit.mae, '.4f', 9)}{_f(fit.cv_mae, '.4f', 9)}"
+              f"{_f(fit.max_error, '.4f', 9)}{_f(fit.p95_error, '.4f', 9)}")
+    lo, hi = model.maq_range_px
+    subset = "full range" if args.full_range else f"v <= {args.max_velocity:g} m/s"
+    print()
+    print(f"Model ({subset}) -> {args.out}: calibrated MAQ span {lo:.2f}-{hi:.2f} px, "
+          f"1-sigma {model.calibration_sd_mps:.4f} m/s")

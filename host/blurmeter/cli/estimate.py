@@ -1,0 +1,151 @@
+"""``blurmeter estimate IMAGE... --model model.json``: velocity from motion blur."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from . import CliError
+from ._output import to_json
+from ._pipeline_args import add_pipeline_arguments, overrides_from_args
+from ._progress import Progress
+
+DESCRIPTION = """\
+Estimate the marker velocity of each image with a calibration model from
+'blurmeter calibrate'. Every image is analysed with the pipeline settings
+stored in the model; --preset/--option/--crop-* may only restate them (a
+different setting is refused, because the calibration would not apply).
+
+Prints, per image: velocity (m/s), 1-sigma uncertainty (m/s), whether the MAQ
+lies inside the calibrated span, and the MAQ (px). An unreadable image is
+reported and the others go on; the exit code is then 1.
+
+--json prints {"schema", "kind": "velocity-estimates", "model", "estimates":
+[{path, maq_px, velocity_mps, uncertainty_mps, in_range, error, reason}]}.
+See docs/calibration.md.
+"""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("estimate", help="estimate velocity from images with a calibration model",
+                              description=DESCRIPTION,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("images", type=Path, nargs="+", metavar="IMAGE")
+    p.add_argument("--model", type=Path, required=True, metavar="MODEL.json",
+                   help="calibration model written by 'blurmeter calibrate'")
+    p.add_argument("--json", action="store_true", help="print the estimates as JSON on stdout")
+    p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
+    add_pipeline_arguments(p)
+    p.set_defaults(func=run)
+
+
+def _options_for(model, args):
+    """The model's pipeline options, after checking any user overrides against them."""
+    from ..calibration import ModelMismatchError
+    from ..pipeline import PipelineOptions, resolve_options
+
+    try:
+        options = PipelineOptions.from_dict(model.pipeline["options"])
+    except (ValueError, TypeError) as exc:
+        raise CliError(f"{args.model}: the model's pipeline options are not understood by this "
+                       f"blurmeter: {exc}") from None
+    overrides = overrides_from_args(args)
+    if args.preset is None and not overrides:
+        return options
+    try:
+        if args.preset is not None:
+            wanted = resolve_options(args.preset, **overrides)
+        else:
+            wanted = options.replace(**overrides)
+    except (ValueError, TypeError) as exc:
+        raise CliError(str(exc)) from None
+    try:
+        model.check_compatible(wanted)
+    except ModelMismatchError as exc:
+        raise CliError(str(exc)) from None
+    return wanted
+
+
+def _maq_se(result):
+    """Standard error (px) of the image MAQ, when the result carries the row spread.
+
+    ``maq_sd`` / ``maq_std`` is the spread of the row |q| values; the number of
+    valid rows is the MAQ valid ratio times the row count of the crop.
+    """
+    sd = getattr(result, "maq_sd", getattr(result, "maq_std", None))
+    rows = getattr(result, "n_rows", None)
+    if rows is None:
+        crop = getattr(result, "crop", None)
+        rows = getattr(crop, "height", None)
+    try:
+        n = float(result.valid["maq"]) * float(rows)
+        sd = float(sd)
+    except (TypeError, ValueError, KeyError, AttributeError):
+        return None
+    if not (math.isfinite(sd) and n >= 2):
+        return None
+    return sd / math.sqrt(n)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..calibration import CalibrationModel, ModelError
+    from ..imageio import ImageReadError, read_image
+    from ..pipeline import analyze
+
+    try:
+        model = CalibrationModel.load(args.model)
+    except ModelError as exc:
+        raise CliError(str(exc)) from None
+    options = _options_for(model, args)
+
+    rows = []
+    with Progress(len(args.images), "estimate", enabled=not args.quiet and len(args.images) > 1) as bar:
+        for path in args.images:
+            row = {"path": str(path), "maq_px": math.nan, "velocity_mps": math.nan,
+                   "uncertainty_mps": math.nan, "in_range": False, "error": None, "reason": None}
+            try:
+                image = read_image(path)
+                result = analyze(image, options=options)
+            except ImageReadError as exc:
+                row["error"] = exc.reason
+            except (ValueError, TypeError) as exc:
+                row["error"] = f"analysis failed: {exc}"
+            else:
+                est = model.estimate(float(result.maq), _maq_se(result))
+                row.update(maq_px=est.maq_px, velocity_mps=est.velocity_mps,
+                           uncertainty_mps=est.uncertainty_mps, in_range=est.in_range,
+                           reason=est.reason)
+                if est.reason and not math.isfinite(est.maq_px) and getattr(result, "reason", None):
+                    row["reason"] = f"no valid MAQ: {result.reason}"
+            rows.append(row)
+            bar.advance(failed=row["error"] is not None)
+
+    failed = [r for r in rows if r["error"]]
+    if args.json:
+        print(to_json({"model": str(args.model),
+                       "units": {"maq_px": "px", "velocity_mps": "m/s", "uncertainty_mps": "m/s (1 sigma)"},
+                       "estimates": rows}, kind="velocity-estimates"))
+    else:
+        _print_table(rows, model)
+    for r in failed:
+        print(f"blurmeter: warning: {r['path']}: {r['error']}", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def _print_table(rows, model) -> None:
+    lo, hi = model.maq_range_px
+    width = max([len(r["path"]) for r in rows] + [5])
+    print(f"{'image':<{width}}  v [m/s]   +-1s [m/s]  in range  MAQ [px]   (calibrated MAQ span "
+          f"{lo:.2f}-{hi:.2f} px)")
+    for r in rows:
+        if r["error"]:
+            print(f"{r['path']:<{width}}  error: {r['error']}")
+            continue
+        if not math.isfinite(r["velocity_mps"]):
+            print(f"{r['path']:<{width}}        -            -        no         -   {r['reason']}")
+            continue
+        flag = "yes" if r["in_range"] else "NO"
+        print(f"{r['path']:<{width}}  {r['velocity_mps']:7.4f}   {r['uncertainty_mps']:10.4f}  "
+              f"{flag:>8}  {r['maq_px']:8.2f}")
