@@ -92,13 +92,13 @@ def _maq_se(result):
 def run(args: argparse.Namespace) -> int:
     from ..calibration import CalibrationModel, ModelError
     from ..imageio import ImageReadError, read_image
-    from ..pipeline import analyze
 
     try:
         model = CalibrationModel.load(args.model)
     except ModelError as exc:
         raise CliError(str(exc)) from None
     options = _options_for(model, args)
+    from ..pipeline import analyze
 
     rows = []
     with Progress(len(args.images), "estimate", enabled=not args.quiet and len(args.images) > 1) as bar:
