@@ -1,0 +1,138 @@
+"""`blurmeter estimate` end to end: model from a tiny results.csv, a rendered blurred disc."""
+
+import json
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+import blurmeter.cli as cli
+from blurmeter.calibration import CalibrationModel
+
+HEADER = "path,velocity,maq,valid_mape,valid_rope,valid_maq,error"
+
+
+@pytest.fixture
+def main(monkeypatch):
+    # Only the calibration commands, so this test does not depend on the
+    # other sub-commands being importable.
+    monkeypatch.setattr(cli, "_COMMANDS", ("calibrate", "estimate"))
+    return cli.main
+
+
+def pipeline():
+    try:
+        from blurmeter.pipeline import analyze, resolve_options
+    except ImportError:  # the pipeline package is written concurrently
+        pytest.skip("blurmeter.pipeline (analyze, resolve_options) is not available")
+    return analyze, resolve_options
+
+
+def blurred_disc(blur_px: int, seed: int = 0, width: int = 600, height: int = 1000) -> np.ndarray:
+    """Dark disc (d = 128 px, grey 30) on white (230) at the rig crop centre (W/2, 720),
+    box-blurred horizontally, with sensor noise of sd 2 (spec §7); RGB uint8."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:height, 0:width]
+    img = np.where((xx - width / 2) ** 2 + (yy - 719) ** 2 <= 64 ** 2, 30.0, 230.0)
+    if blur_px > 1:
+        img = cv2.blur(img, (blur_px, 1), borderType=cv2.BORDER_REFLECT)
+    img = np.clip(np.round(img + rng.normal(0, 2.0, img.shape)), 0, 255).astype(np.uint8)
+    return np.dstack([img] * 3)
+
+
+@pytest.fixture
+def model_path(tmp_path):
+    _, resolve_options = pipeline()
+    options = resolve_options("reference")
+    rows = [HEADER]
+    for k in range(7):
+        v = k / 10
+        for off in (-1.0, 0.0, 1.0):
+            rows.append(f"{v:.1f}_{off}.jpg,{v},{2.0 + 50.0 * v + off},0.8,0.97,0.3,")
+    (tmp_path / "results.csv").write_text("\n".join(rows) + "\n")
+    (tmp_path / "pipeline.json").write_text(json.dumps({"preset": options.preset,
+                                                        "options": options.to_dict()}))
+    out = tmp_path / "model.json"
+    return tmp_path, out
+
+
+def _calibrated(main, model_path):
+    folder, out = model_path
+    assert main(["calibrate", str(folder / "results.csv"), "--out", str(out), "--degree", "1",
+                 "--max-velocity", "0.6"]) == 0
+    return out
+
+
+def test_estimate_blurred_disc_json(main, model_path, tmp_path, capsys):
+    analyze, resolve_options = pipeline()
+    out = _calibrated(main, model_path)
+    capsys.readouterr()
+    image = tmp_path / "disc.png"
+    cv2.imwrite(str(image), blurred_disc(40)[:, :, ::-1])
+    broken = tmp_path / "broken.jpg"
+    broken.write_bytes(b"\xff\xd8\xff\xe0 cut off")
+
+    code = main(["estimate", str(image), str(broken), "--model", str(out), "--json", "-q"])
+    captured = capsys.readouterr()
+    assert code == 1  # one image failed, the other was still estimated
+    doc = json.loads(captured.out)
+    assert doc["kind"] == "velocity-estimates"
+    good, bad = doc["estimates"]
+    assert set(good) >= {"path", "maq_px", "velocity_mps", "uncertainty_mps", "in_range", "error"}
+
+    # The CLI must analyse with the model's settings: same MAQ as a direct call.
+    direct = analyze(blurred_disc(40), options=resolve_options("reference"))
+    assert math.isfinite(direct.maq) and direct.maq > 0
+    assert good["maq_px"] == pytest.approx(direct.maq)
+    model = CalibrationModel.load(out)
+    assert good["velocity_mps"] == pytest.approx(float(model.predict(direct.maq)))
+    lo, hi = model.maq_range_px
+    assert good["in_range"] == (lo <= direct.maq <= hi)
+    assert good["uncertainty_mps"] > 0 and good["error"] is None
+
+    assert bad["error"] and "truncated" in bad["error"] and bad["velocity_mps"] is None
+    assert "broken.jpg" in captured.err
+
+
+def test_estimate_table(main, model_path, tmp_path, capsys):
+    pipeline()
+    out = _calibrated(main, model_path)
+    image = tmp_path / "still.png"
+    cv2.imwrite(str(image), blurred_disc(1, seed=2)[:, :, ::-1])
+    capsys.readouterr()
+    assert main(["estimate", str(image), "--model", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "v [m/s]" in text and "still.png" in text
+
+
+def test_override_that_differs_from_model_is_refused(main, model_path, tmp_path, capsys):
+    pipeline()
+    out = _calibrated(main, model_path)
+    image = tmp_path / "disc.png"
+    cv2.imwrite(str(image), blurred_disc(20)[:, :, ::-1])
+    capsys.readouterr()
+    code = main(["estimate", str(image), "--model", str(out), "-o", "theta=30", "--preset", "paper-text"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert "preset" in err and "options.theta: model 60" in err
+
+
+def test_override_equal_to_model_is_accepted(main, model_path, tmp_path, capsys):
+    pipeline()
+    out = _calibrated(main, model_path)
+    image = tmp_path / "disc.png"
+    cv2.imwrite(str(image), blurred_disc(20)[:, :, ::-1])
+    assert main(["estimate", str(image), "--model", str(out), "-o", "theta=60", "--json"]) == 0
+
+
+def test_missing_model(main, tmp_path, capsys):
+    assert main(["estimate", str(tmp_path / "a.png"), "--model", str(tmp_path / "none.json")]) == 2
+    assert "none.json" in capsys.readouterr().err
+
+
+def test_not_a_model(main, tmp_path, capsys):
+    bogus = tmp_path / "results.json"
+    bogus.write_text(json.dumps({"format": "something", "version": 1}))
+    assert main(["estimate", str(tmp_path / "a.png"), "--model", str(bogus)]) == 2
+    assert "not a blurmeter calibration model" in capsys.readouterr().err
