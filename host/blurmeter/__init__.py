@@ -6,3 +6,21 @@ The public API is re-exported here; see ``docs/method.md`` for the method.
 """
 
 __version__ = "0.1.0"
+
+# Calibration, datasets and image I/O (calibration.py, datasets.py, imageio.py).
+from .calibration import (  # noqa: E402
+    CalibrationError,
+    CalibrationModel,
+    CalibrationReport,
+    Estimate,
+    FitReport,
+    ModelError,
+    ModelMismatchError,
+    calibrate,
+    fit_forward,
+    fit_inverse,
+    fit_polynomial,
+    level_stats,
+)
+from .datasets import Dataset, DatasetError, DatasetItem, load_dataset  # noqa: E402
+from .imageio import IMAGE_EXTENSIONS, ImageReadError, read_image  # noqa: E402
