@@ -1,0 +1,75 @@
+"""Vectorised MATLAB ``findpeaks`` semantics on every row of a 2-D array at once."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.signal import peak_prominences
+
+
+def peak_mask(v: np.ndarray) -> np.ndarray:
+    """Boolean mask of MATLAB ``findpeaks`` peaks along axis 1.
+
+    A peak is the first sample of a run of equal values whose previous
+    distinct value is finite and strictly lower and whose next distinct value
+    is finite and strictly lower. So flat tops report their first sample, the
+    first and last samples (and runs touching them) are never peaks, and NaN
+    neighbours break the search.
+    """
+    v = np.asarray(v, dtype=np.float64)
+    m, n = v.shape
+    mask = np.zeros((m, n), dtype=bool)
+    if n < 3:
+        return mask
+    cols = np.arange(n - 1)
+    # For each position 0..n-2, the last index of its run of equal values.
+    change = v[:, 1:] != v[:, :-1]  # NaN != NaN is True: a NaN never joins a run
+    run_end = np.where(change, cols, n - 1)
+    run_end = np.minimum.accumulate(run_end[:, ::-1], axis=1)[:, ::-1]
+    nxt = run_end + 1  # start of the next run; n means "none"
+    has_next = nxt < n
+    next_val = np.take_along_axis(v, np.minimum(nxt, n - 1), axis=1)
+    with np.errstate(invalid="ignore"):
+        # Candidates i = 1..n-2: strict rise from v[i-1], strict drop after the run.
+        rises = v[:, :-2] < v[:, 1:-1]
+        falls = has_next[:, 1:] & (next_val[:, 1:] < v[:, 1:-1])
+    mask[:, 1:-1] = rises & falls
+    return mask
+
+
+def prominence_matlab(v: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """MATLAB/scipy prominence of every masked peak (NaN elsewhere).
+
+    From each peak a horizontal line extends left and right until the signal
+    rises strictly above the peak, a NaN is met, or the row ends; the
+    prominence is the peak height minus the higher of the two interval minima.
+    All rows are processed in one call by joining them with ``+inf``
+    separators (which stop every search exactly like a row end).
+    """
+    m, n = v.shape
+    out = np.full((m, n), np.nan)
+    rows, cols = np.nonzero(mask)
+    if rows.size == 0:
+        return out
+    joined = np.full((m, n + 1), np.inf)
+    joined[:, :n] = np.where(np.isnan(v), np.inf, v)
+    prom, _, _ = peak_prominences(joined.ravel(), rows * (n + 1) + cols)
+    out[rows, cols] = prom
+    return out
+
+
+def prominence_paper(v: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """The paper's prominence: peak minus the higher of min(entire left side), min(entire right side).
+
+    NaN samples are ignored by the minima (MATLAB ``min`` omits NaN).
+    """
+    m, n = v.shape
+    out = np.full((m, n), np.nan)
+    if n < 3:
+        return out
+    left_min = np.fmin.accumulate(v, axis=1)                     # min of v[:i+1]
+    right_min = np.fmin.accumulate(v[:, ::-1], axis=1)[:, ::-1]  # min of v[i:]
+    base = np.fmax(left_min[:, :-2], right_min[:, 2:])           # i = 1..n-2: v[:i] and v[i+1:]
+    with np.errstate(invalid="ignore"):
+        prom = v[:, 1:-1] - base
+    out[:, 1:-1] = np.where(mask[:, 1:-1], prom, np.nan)
+    return out

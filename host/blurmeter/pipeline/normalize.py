@@ -1,0 +1,49 @@
+"""Inversion and row normalisation (spec §1.3, §1.4, D12)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["invert", "zscore_rows", "flat_rows"]
+
+
+def invert(grey: np.ndarray) -> np.ndarray:
+    """Photometric inversion ``255 - x`` (uint8 stays uint8, float stays float).
+
+    After the row z-score this is only a sign flip of every row.
+    """
+    if grey.dtype == np.uint8:
+        return np.uint8(255) - grey
+    return 255.0 - np.asarray(grey, dtype=np.float64)
+
+
+def flat_rows(x: np.ndarray) -> np.ndarray:
+    """Boolean mask of constant rows (exact: max == min), which cannot be z-scored."""
+    x = np.asarray(x)
+    return x.max(axis=1) == x.min(axis=1)
+
+
+def zscore_rows(x: np.ndarray, ddof: int = 1, flat: str = "nan") -> np.ndarray:
+    """Normalise every row to zero mean and unit standard deviation.
+
+    Parameters
+    ----------
+    x : ndarray, shape (M, N)
+        Rows to normalise (any real dtype).
+    ddof : int
+        1: sample std (script, reference); 0: population std (paper text).
+    flat : {"nan", "zero"}
+        What a constant row becomes: all NaN (script's 0/0) or all zero (paper).
+
+    Returns
+    -------
+    ndarray of float64, shape (M, N)
+    """
+    x = np.asarray(x, dtype=np.float64)
+    deg = flat_rows(x)
+    mean = x.mean(axis=1, keepdims=True)
+    std = x.std(axis=1, ddof=ddof, keepdims=True)
+    std[deg] = 1.0
+    z = (x - mean) / std
+    z[deg] = np.nan if flat == "nan" else 0.0
+    return z
