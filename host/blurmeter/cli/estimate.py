@@ -69,24 +69,18 @@ def _options_for(model, args):
 
 
 def _maq_se(result):
-    """Standard error (px) of the image MAQ, when the result carries the row spread.
+    """Standard error (px) of the image MAQ: the spread of the row values averaged
+    into it (``maq_std``) over the square root of their number (finite row q)."""
+    import numpy as np
 
-    ``maq_sd`` / ``maq_std`` is the spread of the row |q| values; the number of
-    valid rows is the MAQ valid ratio times the row count of the crop.
-    """
-    sd = getattr(result, "maq_sd", getattr(result, "maq_std", None))
-    rows = getattr(result, "n_rows", None)
-    if rows is None:
-        crop = getattr(result, "crop", None)
-        rows = getattr(crop, "height", None)
-    try:
-        n = float(result.valid["maq"]) * float(rows)
-        sd = float(sd)
-    except (TypeError, ValueError, KeyError, AttributeError):
+    sd = getattr(result, "maq_std", None)
+    q = getattr(getattr(result, "rows", None), "q", None)
+    if sd is None or q is None:
         return None
-    if not (math.isfinite(sd) and n >= 2):
+    n = int(np.sum(np.isfinite(np.asarray(q, dtype=float))))
+    if n < 2 or not math.isfinite(float(sd)):
         return None
-    return sd / math.sqrt(n)
+    return float(sd) / math.sqrt(n)
 
 
 def run(args: argparse.Namespace) -> int:
