@@ -167,3 +167,11 @@ def test_manifest_with_no_usable_rows(tmp_path):
     (tmp_path / "manifest.csv").write_text("path,velocity\ngone.jpg,0.1\n")
     with pytest.raises(DatasetError, match="no images found in manifest.*gone.jpg"):
         load_dataset(tmp_path)
+
+
+def test_hidden_files_are_skipped(tmp_path):
+    touch(tmp_path / "0.1" / "a.jpg")
+    touch(tmp_path / "0.1" / "._a.jpg", b"\x00\x05\x16\x07 resource fork")
+    touch(tmp_path / ".thumbs" / "b.jpg")
+    ds = load_dataset(tmp_path)
+    assert [it.path.name for it in ds] == ["a.jpg"] and ds.problems == []

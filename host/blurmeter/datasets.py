@@ -19,7 +19,8 @@ Three layouts are recognised (method spec §2):
     number keeps the item with velocity NaN and records a problem.
 
 Only files with an extension in :data:`blurmeter.imageio.IMAGE_EXTENSIONS`
-count. Items are sorted by velocity (NaN last), then in natural file order
+count; hidden files and folders (name starting with ``.``, e.g. macOS
+``._0.1.jpg`` resource forks) are skipped in the folder layouts. Items are sorted by velocity (NaN last), then in natural file order
 (``2.jpg`` before ``10.jpg``), so every run sees the same order.
 """
 
@@ -164,8 +165,13 @@ def _sort_items(items: list) -> list:
                                          _natural_key(it.path)))
 
 
+def _hidden(path: Path) -> bool:
+    # macOS "._x.jpg" resource forks and other dot-files are not images.
+    return path.name.startswith(".")
+
+
 def _images_in(folder: Path) -> list[Path]:
-    return [p for p in folder.iterdir() if p.is_file() and is_image_path(p)]
+    return [p for p in folder.iterdir() if p.is_file() and is_image_path(p) and not _hidden(p)]
 
 
 def load_dataset(path) -> Dataset:
@@ -205,6 +211,7 @@ def load_dataset(path) -> Dataset:
         entries = sorted(root.iterdir(), key=_natural_key)
     except PermissionError:
         raise DatasetError(f"cannot list {root}: permission denied") from None
+    entries = [p for p in entries if not _hidden(p)]
     subdirs = [p for p in entries if p.is_dir()]
     speed_dirs = [(d, _folder_velocity(d.name)) for d in subdirs]
     speed_dirs = [(d, v) for d, v in speed_dirs if v is not None and _images_in(d)]
