@@ -1,0 +1,156 @@
+# Local firmware build, tests and virtual rig, with Debian's avr-gcc and Arduino core (no PlatformIO,
+# no network). platformio.ini builds the same sources for users with PlatformIO.
+#
+#   make firmware       build/firmware/blurmeter.elf + .hex, prints flash/RAM use, fails if < 20 % free
+#   make test-firmware  GoogleTest host tests of bm_core, then the simavr end-to-end tests
+#   make virtual-rig    the real firmware in simavr, real time, serial port on a pty (Ctrl-C stops)
+#   make sim            just the simavr harness (build/sim/bmsim)
+#   make clean
+#
+# Flash budget: 32256 bytes = 32 KiB minus the 512-byte Optiboot bootloader of the Uno (and of a Nano
+# with the "new bootloader"); a Nano with the old 2 KiB bootloader has 30720. RAM: 2048 bytes.
+
+AVR_CORE   ?= /usr/share/arduino/hardware/arduino/avr
+MCU        ?= atmega328p
+F_CPU      ?= 16000000L
+FLASH_MAX  ?= 32256
+RAM_MAX    ?= 2048
+# Minimum free share (percent) of flash and of static RAM; the build fails below it.
+MIN_FREE_PCT ?= 20
+
+CC_AVR   := avr-gcc
+CXX_AVR  := avr-g++
+AR_AVR   := avr-gcc-ar
+OBJCOPY  := avr-objcopy
+SIZE     := avr-size
+
+BUILD    := build
+FW_OUT   := $(BUILD)/firmware
+SIM_OUT  := $(BUILD)/sim
+HOST_OUT := $(BUILD)/firmware-host
+
+# V=1 shows the full compiler command lines.
+ifeq ($(V),1)
+Q :=
+else
+Q := @
+endif
+
+PYTHON ?= $(firstword $(wildcard $(CURDIR)/.venv/bin/python) python3)
+
+CORE_DIR    := $(AVR_CORE)/cores/arduino
+VARIANT_DIR := $(AVR_CORE)/variants/standard
+WIRE_DIR    := $(AVR_CORE)/libraries/Wire/src
+
+CORE_C   := $(wildcard $(CORE_DIR)/*.c)
+CORE_CPP := $(wildcard $(CORE_DIR)/*.cpp)
+CORE_S   := $(wildcard $(CORE_DIR)/*.S)
+WIRE_C   := $(wildcard $(WIRE_DIR)/utility/*.c)
+WIRE_CPP := $(wildcard $(WIRE_DIR)/*.cpp)
+
+APP_SRC  := $(wildcard firmware/src/*.cpp) $(wildcard firmware/lib/bm_core/*.cpp)
+
+# The Arduino IDE's flags (platform.txt / boards.txt, "uno"); ARDUINO=10813 = IDE 1.8.13.
+DEFS     := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10813 -DARDUINO_AVR_UNO -DARDUINO_ARCH_AVR \
+            -DSERIAL_TX_BUFFER_SIZE=128
+INCLUDES := -I$(CORE_DIR) -I$(VARIANT_DIR) -I$(WIRE_DIR) -I$(WIRE_DIR)/utility \
+            -Ifirmware/include -Ifirmware/lib/bm_core -Ifirmware/src
+COMMON   := -g -Os -Wall -ffunction-sections -fdata-sections -flto -MMD -MP $(DEFS) $(INCLUDES)
+CFLAGS_AVR   := $(COMMON) -std=gnu11 -fno-fat-lto-objects
+# gcc-avr 5.4 lacks DECIMAL_DIG in <float.h> as WString.cpp expects it.
+CXXFLAGS_AVR := $(COMMON) -std=gnu++11 -fpermissive -fno-exceptions -fno-threadsafe-statics \
+                -Wno-error=narrowing -DDECIMAL_DIG=__DECIMAL_DIG__
+ASFLAGS_AVR  := -g -x assembler-with-cpp -flto -MMD -MP $(DEFS) $(INCLUDES)
+LDFLAGS_AVR  := -Os -g -flto -fuse-linker-plugin -Wl,--gc-sections -mmcu=$(MCU)
+
+CORE_OBJ := $(patsubst $(AVR_CORE)/%,$(FW_OUT)/arduino/%.o,$(CORE_C) $(CORE_CPP) $(CORE_S) \
+              $(WIRE_C) $(WIRE_CPP))
+APP_OBJ  := $(patsubst %,$(FW_OUT)/app/%.o,$(APP_SRC))
+
+ELF := $(FW_OUT)/blurmeter.elf
+HEX := $(FW_OUT)/blurmeter.hex
+CORE_LIB := $(FW_OUT)/libarduino.a
+
+SIM_SRC  := $(wildcard firmware/sim/*.c)
+SIM_HDR  := $(wildcard firmware/sim/*.h)
+BMSIM    := $(SIM_OUT)/bmsim
+SIM_CFLAGS := -O2 -g -Wall -Wextra -Wno-unused-parameter -I/usr/include/simavr \
+              -I/usr/include/simavr/parts -Ifirmware/include
+SIM_LIBS := -lsimavr -lsimavrparts -lelf -lm -lpthread -lutil
+
+.PHONY: all firmware size sim test-firmware test-host test-e2e virtual-rig clean
+
+all: firmware
+
+firmware: $(HEX) size
+
+size: $(ELF)
+	@$(SIZE) -A $(ELF) | awk -v fmax=$(FLASH_MAX) -v rmax=$(RAM_MAX) -v pct=$(MIN_FREE_PCT) ' \
+	  $$1 == ".text" { text = $$2 } $$1 == ".data" { data = $$2 } \
+	  $$1 == ".bss" { bss = $$2 } $$1 == ".noinit" { noinit = $$2 } \
+	  END { flash = text + data; ram = data + bss + noinit; \
+	    printf "firmware: flash %d / %d bytes (%.1f%% free, Optiboot), static RAM %d / %d bytes (%.1f%% free; the rest is stack)\n", \
+	      flash, fmax, 100 * (fmax - flash) / fmax, ram, rmax, 100 * (rmax - ram) / rmax; \
+	    if ((fmax - flash) * 100 < pct * fmax || (rmax - ram) * 100 < pct * rmax) { \
+	      printf "firmware: FAIL: less than %d%% of flash or RAM would be free\n", pct; exit 1 } }'
+
+$(HEX): $(ELF)
+	$(Q)$(OBJCOPY) -O ihex -R .eeprom $< $@
+
+$(ELF): $(APP_OBJ) $(CORE_LIB)
+	@echo "  LD      $@"
+	$(Q)$(CC_AVR) $(LDFLAGS_AVR) -o $@ $(APP_OBJ) $(CORE_LIB) -lm
+
+# The core goes into a static library through avr-gcc-ar (LTO plugin): plain avr-ar drops the LTO
+# symbol table and the link then fails with "undefined reference to main".
+$(CORE_LIB): $(CORE_OBJ)
+	@rm -f $@
+	@echo "  AR      $@"
+	$(Q)$(AR_AVR) rcs $@ $^
+
+$(FW_OUT)/arduino/%.c.o: $(AVR_CORE)/%.c
+	@mkdir -p $(@D)
+	@echo "  CC      $<"
+	$(Q)$(CC_AVR) -c $(CFLAGS_AVR) -w $< -o $@
+
+$(FW_OUT)/arduino/%.cpp.o: $(AVR_CORE)/%.cpp
+	@mkdir -p $(@D)
+	@echo "  CXX     $<"
+	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) -w $< -o $@
+
+$(FW_OUT)/arduino/%.S.o: $(AVR_CORE)/%.S
+	@mkdir -p $(@D)
+	@echo "  AS      $<"
+	$(Q)$(CC_AVR) -c $(ASFLAGS_AVR) $< -o $@
+
+$(FW_OUT)/app/%.cpp.o: %.cpp
+	@mkdir -p $(@D)
+	@echo "  CXX     $<"
+	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) -Wextra $< -o $@
+
+-include $(CORE_OBJ:.o=.d) $(APP_OBJ:.o=.d)
+
+sim: $(BMSIM)
+
+$(BMSIM): $(SIM_SRC) $(SIM_HDR) firmware/include/pins.h
+	@mkdir -p $(@D)
+	@echo "  HOSTCC  $@"
+	$(Q)gcc $(SIM_CFLAGS) -o $@ $(SIM_SRC) $(SIM_LIBS)
+
+# The size gate runs last so a too-large build still gets its tests run (and then fails).
+test-firmware: test-host test-e2e size
+
+test-host:
+	cmake -S firmware/test/host -B $(HOST_OUT) -DCMAKE_BUILD_TYPE=Debug > /dev/null
+	cmake --build $(HOST_OUT) -j2
+	ctest --test-dir $(HOST_OUT) --output-on-failure
+
+# simavr's exit code is always 0; the tests judge the firmware by what it printed and did.
+test-e2e: $(HEX) sim
+	$(PYTHON) -m pytest firmware/sim -q -p no:cacheprovider
+
+virtual-rig: $(HEX) sim
+	$(BMSIM) --elf $(ELF) --pty --realtime
+
+clean:
+	rm -rf $(FW_OUT) $(SIM_OUT) $(HOST_OUT)

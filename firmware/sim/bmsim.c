@@ -1,0 +1,716 @@
+/*
+ * bmsim: the real blurmeter AVR firmware (build/firmware/blurmeter.elf) in simavr, wired to a model
+ * of the rig.
+ *
+ *   plant   DC motor with inertia driven by the PWM pin (D5) through an H-bridge (IN1 D4, IN2 D12):
+ *           v' = (vmax * u - v) / tau, u = signed PWM duty above a static-friction dead band,
+ *           integrated every 100 us from the measured high time of the pin; the marker position
+ *           advances with v, and every slot of the 20-slot disk produces a beam-break pulse on D3
+ *           at the exact cycle the position crosses it (optional jitter and glitch pulses).
+ *   lcd     PCF8574 I2C backpack at 0x3F driving a modelled HD44780 (4-bit protocol, DDRAM), so
+ *           tests can read what the 16x4 panel shows; can be absent (no ACK).
+ *   uart    firmware serial <-> this program (lockstep mode) or a pty (virtual-rig mode).
+ *
+ * Lockstep mode (default) reads commands on stdin and prints events on stdout; time is simulated
+ * and only advances on "run", so tests are deterministic and as fast as the CPU allows:
+ *   run MS                 simulate MS milliseconds, then print ". T"
+ *   send TEXT              queue TEXT + "\n" for the firmware's serial input
+ *   sendraw HEX            queue raw bytes (hex pairs), no terminator
+ *   set KEY=VAL ...        plant/rig parameters (vmax tau dead jitter_us glitch_hz glitch_us
+ *                          load pulse_frac lcd seed jam i2clog)
+ *   button 0|1             1 = pressed (D2 pulled low)
+ *   state                  print "S T v=... x=... duty=... dir=... edges=..."
+ *   lcd                    print "LCD T |row0|row1|row2|row3|" (16x4 DDRAM offsets)
+ *   reset                  reset the AVR (and stop the plant), like pressing the reset button
+ *   quit
+ * Events (T = simulated time in microseconds since start, 3 decimals):
+ *   U T LINE               a line the firmware sent (without "\r\n"; bytes < 0x20 or > 0x7e as \xNN)
+ *   P T NAME 0|1           output pin change: LASER FOCUS SHUTTER IN1 IN2 LED
+ *   B T                    beam-break edge the plant generated on D3 (rising)
+ *   G T                    glitch pulse the plant injected on D3
+ *   I T                    I2C start addressed to the LCD (only with set i2clog=1)
+ *   X T crashed            the AVR core stopped
+ *
+ * Virtual-rig mode (--pty --realtime): the UART is bridged to a pseudo-terminal whose path is
+ * printed as "PTY /dev/pts/N" (and linked from --link PATH if given); time is throttled to the wall
+ * clock. It runs until SIGINT/SIGTERM.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <math.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "avr_ioport.h"
+#include "avr_twi.h"
+#include "avr_uart.h"
+#include "sim_avr.h"
+#include "sim_cycle_timers.h"
+#include "sim_elf.h"
+#include "sim_time.h"
+
+/* Geometry comes from the firmware's own config.h so the model and the firmware agree. */
+#include "config.h"
+#include "pins.h"
+
+#define F_CPU_HZ 16000000ULL
+#define STEP_US 100
+#define LCD_ADDR LCD_I2C_ADDR
+
+static avr_t *avr;
+static int pty_mode, realtime;
+static int pty_master = -1, pty_slave = -1;
+static volatile sig_atomic_t stop_requested;
+
+/* ---------------------------------------------------------------- time ---------------------- */
+static double t_us(void) { return (double)avr->cycle * 1e6 / (double)F_CPU_HZ; }
+
+/* ---------------------------------------------------------------- random -------------------- */
+static uint64_t rng_state = 0x9E3779B97F4A7C15ULL;
+static double urand(void) {
+  /* xorshift64*: reproducible with "set seed=N" */
+  rng_state ^= rng_state >> 12;
+  rng_state ^= rng_state << 25;
+  rng_state ^= rng_state >> 27;
+  return (double)((rng_state * 2685821657736338717ULL) >> 11) / 9007199254740992.0;
+}
+static double nrand(void) {
+  double u1 = urand(), u2 = urand();
+  if (u1 < 1e-12) u1 = 1e-12;
+  return sqrt(-2.0 * log(u1)) * cos(2.0 * M_PI * u2);
+}
+
+/* ---------------------------------------------------------------- parameters ---------------- */
+static struct {
+  double vmax;       /* m/s of marker speed at 100 % duty, no load */
+  double tau;        /* s, mechanical time constant */
+  double dead;       /* duty fraction lost to static friction */
+  double load;       /* m/s subtracted from the no-load speed (a constant drag) */
+  double jitter_us;  /* gaussian sigma of the beam-break edge times */
+  double glitch_hz;  /* mean rate of spurious pulses on D3 */
+  double glitch_us;  /* width of a spurious pulse */
+  double pulse_frac; /* share of a slot period the beam stays interrupted */
+  int lcd;           /* 1 = an LCD answers at 0x3F */
+  int jam;           /* 1 = rotor blocked (stall) */
+  int i2clog;        /* 1 = print I events */
+} par = {5.0, 0.3, 0.03, 0.0, 0.0, 0.0, 20.0, 0.3, 1, 0, 0};
+
+/* ---------------------------------------------------------------- output -------------------- */
+static void out(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+static void out(const char *fmt, ...) {
+  if (pty_mode) return;
+  va_list ap;
+  va_start(ap, fmt);
+  vfprintf(stdout, fmt, ap);
+  va_end(ap);
+}
+
+/* ---------------------------------------------------------------- pins ---------------------- */
+static avr_irq_t *irq_ldr, *irq_button;
+
+typedef struct {
+  const char *name;
+  char port;
+  int bit;
+  int level;
+} watched_pin_t;
+
+static watched_pin_t watched[] = {
+    {"LASER", 'D', 7, 0}, {"FOCUS", 'B', 0, 0}, {"SHUTTER", 'B', 1, 0},
+    {"IN1", 'D', 4, 0},   {"IN2", 'B', 4, 0},   {"LED", 'B', 5, 0},
+};
+#define N_WATCHED (sizeof(watched) / sizeof(watched[0]))
+
+static void pin_changed(struct avr_irq_t *irq, uint32_t value, void *param) {
+  watched_pin_t *w = (watched_pin_t *)param;
+  int level = value ? 1 : 0;
+  if (level == w->level) return;
+  w->level = level;
+  out("P %.3f %s %d\n", t_us(), w->name, level);
+}
+
+/* PWM: accumulate the high time of D5 so each plant step knows its exact duty. */
+static int pwm_level;
+static avr_cycle_count_t pwm_since, pwm_high_acc;
+
+static void pwm_changed(struct avr_irq_t *irq, uint32_t value, void *param) {
+  int level = value ? 1 : 0;
+  if (level == pwm_level) return;
+  if (pwm_level) pwm_high_acc += avr->cycle - pwm_since;
+  pwm_since = avr->cycle;
+  pwm_level = level;
+}
+
+static double pwm_take_duty(avr_cycle_count_t step_start) {
+  avr_cycle_count_t now = avr->cycle;
+  avr_cycle_count_t high = pwm_high_acc;
+  if (pwm_level) high += now - pwm_since;
+  pwm_high_acc = 0;
+  pwm_since = now;
+  avr_cycle_count_t span = now - step_start;
+  if (span == 0) return pwm_level ? 1.0 : 0.0;
+  double d = (double)high / (double)span;
+  return d > 1.0 ? 1.0 : d;
+}
+
+/* ---------------------------------------------------------------- plant --------------------- */
+static const double slot_arc_m =
+    2.0 * M_PI * (MARKER_RADIUS_MM / 1000.0) / (double)(SLOTS_PER_REV * GEAR_RATIO);
+
+static struct {
+  double v;          /* marker speed, m/s, signed (+ = clockwise) */
+  double x;          /* marker path position, m */
+  double duty;       /* duty of the last step (0..1) */
+  int dir;           /* -1, 0, +1 from IN1/IN2 */
+  uint64_t edges;    /* beam-break edges generated */
+  uint64_t glitches;
+  avr_cycle_count_t step_start;
+} plant;
+
+static int ldr_level;
+
+/* Pending D3 transitions live in a small pool of timer slots: simavr keys cycle timers by
+ * (callback, param), so every pending transition needs its own param. */
+typedef struct {
+  int used;
+  int level;
+  int kind; /* 0 = real edge, 1 = glitch */
+} ldr_event_t;
+static ldr_event_t ldr_pool[16];
+
+static avr_cycle_count_t ldr_fire(struct avr_t *a, avr_cycle_count_t when, void *param) {
+  ldr_event_t *e = (ldr_event_t *)param;
+  e->used = 0;
+  if (e->level && !ldr_level) {
+    if (e->kind == 0) {
+      plant.edges++;
+      out("B %.3f\n", t_us());
+    } else {
+      plant.glitches++;
+      out("G %.3f\n", t_us());
+    }
+  }
+  ldr_level = e->level;
+  avr_raise_irq(irq_ldr, (uint32_t)e->level);
+  return 0;
+}
+
+static void ldr_schedule(double delay_us, int level, int kind) {
+  for (unsigned i = 0; i < sizeof(ldr_pool) / sizeof(ldr_pool[0]); ++i) {
+    if (!ldr_pool[i].used) {
+      ldr_pool[i].used = 1;
+      ldr_pool[i].level = level;
+      ldr_pool[i].kind = kind;
+      avr_cycle_count_t c = (avr_cycle_count_t)(delay_us * (F_CPU_HZ / 1e6) + 0.5);
+      if (c < 1) c = 1;
+      avr_cycle_timer_register(avr, c, ldr_fire, &ldr_pool[i]);
+      return;
+    }
+  }
+}
+
+static int motor_dir(void) {
+  int in1 = watched[3].level, in2 = watched[4].level;
+  if (in1 && !in2) return 1;
+  if (in2 && !in1) return -1;
+  return 0;
+}
+
+static void plant_reset(void) {
+  memset(&plant, 0, sizeof(plant));
+  plant.step_start = avr->cycle;
+}
+
+/* One model step of STEP_US: the duty measured over the step just ended drives the speed for the
+ * next one; the beam-break times within the next step are exact for the (constant) speed. */
+static avr_cycle_count_t plant_step(struct avr_t *a, avr_cycle_count_t when, void *param) {
+  const double dt = STEP_US * 1e-6;
+  double duty = pwm_take_duty(plant.step_start);
+  plant.step_start = avr->cycle;
+  plant.duty = duty;
+  plant.dir = motor_dir();
+
+  double drive = duty > par.dead ? (duty - par.dead) / (1.0 - par.dead) : 0.0;
+  double target = plant.dir * drive * par.vmax;
+  if (target > 0) target = target > par.load ? target - par.load : 0.0;
+  if (target < 0) target = -target > par.load ? target + par.load : 0.0;
+  if (par.jam) {
+    plant.v = 0;
+  } else {
+    plant.v += (target - plant.v) * (1.0 - exp(-dt / par.tau));
+    if (fabs(plant.v) < 1e-6 && target == 0) plant.v = 0;
+  }
+
+  /* Slot crossings during the coming step. */
+  double v = plant.v;
+  if (v != 0) {
+    double k = floor(plant.x / slot_arc_m);
+    double b = v > 0 ? (k + 1) * slot_arc_m : k * slot_arc_m;
+    if (v < 0 && fabs(plant.x - b) < 1e-12) b -= slot_arc_m;
+    double t_cross = (b - plant.x) / v;
+    if (t_cross >= 0 && t_cross < dt) {
+      double at = t_cross * 1e6;
+      if (par.jitter_us > 0) at += par.jitter_us * nrand();
+      if (at < 0.1) at = 0.1;
+      double width = par.pulse_frac * slot_arc_m / fabs(v) * 1e6;
+      if (width < 50) width = 50;
+      ldr_schedule(at, 1, 0);
+      ldr_schedule(at + width, 0, 0);
+    }
+    plant.x += v * dt;
+  }
+  if (par.glitch_hz > 0 && urand() < par.glitch_hz * dt) {
+    double at = urand() * STEP_US;
+    ldr_schedule(at, 1, 1);
+    ldr_schedule(at + par.glitch_us, 0, 1);
+  }
+  return when + avr_usec_to_cycles(avr, STEP_US);
+}
+
+/* ---------------------------------------------------------------- LCD model ----------------- */
+static struct {
+  int selected;
+  uint8_t prev;
+  int mode8;     /* HD44780 powers up in 8-bit mode */
+  int have_high; /* 4-bit mode: high nibble received, waiting for the low one */
+  uint8_t high;
+  uint8_t addr;
+  int cgram;
+  char ddram[128];
+} lcd;
+
+static avr_irq_t *twi_in;
+
+static void lcd_reset(void) {
+  memset(&lcd, 0, sizeof(lcd));
+  lcd.mode8 = 1;
+  memset(lcd.ddram, ' ', sizeof(lcd.ddram));
+}
+
+static void hd_advance(void) {
+  lcd.addr = (uint8_t)((lcd.addr + 1) & 0x7F);
+  /* 2-line DDRAM: 0x00-0x27 and 0x40-0x67 */
+  if (lcd.addr == 0x28) lcd.addr = 0x40;
+  if (lcd.addr == 0x68) lcd.addr = 0x00;
+}
+
+static void hd_byte(uint8_t v, int rs) {
+  if (rs) {
+    if (!lcd.cgram) {
+      lcd.ddram[lcd.addr & 0x7F] = (char)v;
+      hd_advance();
+    }
+    return;
+  }
+  if (v & 0x80) {
+    lcd.addr = v & 0x7F;
+    lcd.cgram = 0;
+  } else if (v & 0x40) {
+    lcd.cgram = 1;
+  } else if (v & 0x20) {
+    lcd.mode8 = (v & 0x10) != 0;
+    lcd.have_high = 0;
+  } else if (v == 0x01) {
+    memset(lcd.ddram, ' ', sizeof(lcd.ddram));
+    lcd.addr = 0;
+    lcd.cgram = 0;
+  } else if ((v & 0xFE) == 0x02) {
+    lcd.addr = 0;
+  }
+}
+
+/* PCF8574 bits: P0 RS, P1 RW, P2 EN, P3 backlight, P4-P7 D4-D7. The controller latches on the
+ * falling edge of EN. */
+static void pcf_write(uint8_t b) {
+  if ((lcd.prev & 0x04) && !(b & 0x04) && !(b & 0x02)) {
+    uint8_t nib = (uint8_t)(lcd.prev >> 4);
+    int rs = lcd.prev & 0x01;
+    if (lcd.mode8) {
+      hd_byte((uint8_t)(nib << 4), rs);
+    } else if (!lcd.have_high) {
+      lcd.high = nib;
+      lcd.have_high = 1;
+    } else {
+      lcd.have_high = 0;
+      hd_byte((uint8_t)((lcd.high << 4) | nib), rs);
+    }
+  }
+  lcd.prev = b;
+}
+
+static void twi_out(struct avr_irq_t *irq, uint32_t value, void *param) {
+  avr_twi_msg_irq_t m;
+  m.u.v = value;
+  if (m.u.twi.msg & TWI_COND_STOP) lcd.selected = 0;
+  if (m.u.twi.msg & TWI_COND_START) {
+    lcd.selected = par.lcd && ((m.u.twi.addr >> 1) == LCD_ADDR) && !(m.u.twi.addr & 1);
+    if (lcd.selected) {
+      if (par.i2clog) out("I %.3f\n", t_us());
+      avr_raise_irq(twi_in, avr_twi_irq_msg(TWI_COND_ACK, m.u.twi.addr, 1));
+    }
+  }
+  if (lcd.selected && (m.u.twi.msg & TWI_COND_WRITE)) {
+    pcf_write(m.u.twi.data);
+    avr_raise_irq(twi_in, avr_twi_irq_msg(TWI_COND_ACK, m.u.twi.addr, 1));
+  }
+}
+
+static void lcd_print(void) {
+  static const uint8_t off[4] = {0x00, 0x40, 0x10, 0x50};
+  out("LCD %.3f |", t_us());
+  for (int r = 0; r < LCD_ROWS; ++r) {
+    for (int c = 0; c < LCD_COLS; ++c) {
+      char ch = lcd.ddram[off[r] + c];
+      out("%c", (ch >= 0x20 && ch < 0x7f && ch != '|') ? ch : '?');
+    }
+    out("|");
+  }
+  out("\n");
+}
+
+/* ---------------------------------------------------------------- UART ---------------------- */
+static avr_irq_t *uart_in;
+static uint8_t *inq;
+static size_t inq_head, inq_tail, inq_cap = 1 << 16;
+static int uart_xoff;
+static char line[1024];
+static size_t line_len;
+
+static void inq_push(uint8_t b) {
+  size_t next = (inq_head + 1) % inq_cap;
+  if (next == inq_tail) return; /* full: drop, like a real overrun */
+  inq[inq_head] = b;
+  inq_head = next;
+}
+
+static void uart_pump(void) {
+  while (!uart_xoff && inq_tail != inq_head) {
+    uint8_t b = inq[inq_tail];
+    inq_tail = (inq_tail + 1) % inq_cap;
+    avr_raise_irq(uart_in, b);
+  }
+}
+
+static void uart_xon_cb(struct avr_irq_t *irq, uint32_t value, void *param) {
+  uart_xoff = 0;
+  uart_pump();
+}
+static void uart_xoff_cb(struct avr_irq_t *irq, uint32_t value, void *param) { uart_xoff = 1; }
+
+static void flush_line(void) {
+  line[line_len] = 0;
+  out("U %.3f ", t_us());
+  for (size_t i = 0; i < line_len; ++i) {
+    unsigned char c = (unsigned char)line[i];
+    if (c < 0x20 || c > 0x7e || c == '\\')
+      out("\\x%02x", c);
+    else
+      out("%c", c);
+  }
+  out("\n");
+  line_len = 0;
+}
+
+static void uart_out_cb(struct avr_irq_t *irq, uint32_t value, void *param) {
+  uint8_t b = (uint8_t)value;
+  if (pty_mode) {
+    if (pty_master >= 0) {
+      ssize_t n = write(pty_master, &b, 1);
+      (void)n; /* nobody reading and the buffer full: drop, as a board with no host would */
+    }
+    return;
+  }
+  if (b == '\n') {
+    if (line_len && line[line_len - 1] == '\r') line_len--;
+    flush_line();
+  } else if (line_len < sizeof(line) - 1) {
+    line[line_len++] = (char)b;
+  } else {
+    flush_line();
+    line[line_len++] = (char)b;
+  }
+}
+
+/* Feeds queued input; runs also when no XON arrives (e.g. right after boot). */
+static avr_cycle_count_t uart_timer(struct avr_t *a, avr_cycle_count_t when, void *param) {
+  if (pty_mode && pty_master >= 0) {
+    uint8_t buf[256];
+    ssize_t n = read(pty_master, buf, sizeof(buf));
+    for (ssize_t i = 0; i < n; ++i) inq_push(buf[i]);
+  }
+  uart_xoff = 0;
+  uart_pump();
+  return when + avr_usec_to_cycles(avr, 200);
+}
+
+/* ---------------------------------------------------------------- real time ----------------- */
+static struct timespec wall0;
+static avr_cycle_count_t cycle0;
+
+static double wall_s(void) {
+  struct timespec t;
+  clock_gettime(CLOCK_MONOTONIC, &t);
+  return (double)(t.tv_sec - wall0.tv_sec) + (double)(t.tv_nsec - wall0.tv_nsec) * 1e-9;
+}
+
+static avr_cycle_count_t throttle(struct avr_t *a, avr_cycle_count_t when, void *param) {
+  double sim = (double)(avr->cycle - cycle0) / (double)F_CPU_HZ;
+  double ahead = sim - wall_s();
+  if (ahead > 0.0005) {
+    struct timespec ts = {0, (long)(ahead * 1e9)};
+    nanosleep(&ts, NULL);
+  }
+  return when + avr_usec_to_cycles(avr, 1000);
+}
+
+/* ---------------------------------------------------------------- setup --------------------- */
+static void drive_inputs(int button_pressed) {
+  avr_raise_irq(irq_button, button_pressed ? 0 : 1); /* pull-up: released = HIGH */
+  avr_raise_irq(irq_ldr, (uint32_t)ldr_level);
+}
+
+static void start_timers(void) {
+  plant.step_start = avr->cycle;
+  avr_cycle_timer_register_usec(avr, STEP_US, plant_step, NULL);
+  avr_cycle_timer_register_usec(avr, 200, uart_timer, NULL);
+  if (realtime) {
+    clock_gettime(CLOCK_MONOTONIC, &wall0);
+    cycle0 = avr->cycle;
+    avr_cycle_timer_register_usec(avr, 1000, throttle, NULL);
+  }
+}
+
+static void do_reset(void) {
+  avr_reset(avr);
+  memset(ldr_pool, 0, sizeof(ldr_pool));
+  ldr_level = 0;
+  lcd_reset();
+  plant_reset();
+  pwm_level = 0;
+  pwm_high_acc = 0;
+  pwm_since = avr->cycle;
+  for (unsigned i = 0; i < N_WATCHED; ++i) watched[i].level = 0;
+  line_len = 0;
+  inq_head = inq_tail = 0;
+  drive_inputs(0);
+}
+
+static int set_param(const char *kv) {
+  char key[32];
+  double val;
+  if (sscanf(kv, "%31[^=]=%lf", key, &val) != 2) return -1;
+  if (!strcmp(key, "vmax")) par.vmax = val;
+  else if (!strcmp(key, "tau")) par.tau = val > 1e-3 ? val : 1e-3;
+  else if (!strcmp(key, "dead")) par.dead = val;
+  else if (!strcmp(key, "load")) par.load = val;
+  else if (!strcmp(key, "jitter_us")) par.jitter_us = val;
+  else if (!strcmp(key, "glitch_hz")) par.glitch_hz = val;
+  else if (!strcmp(key, "glitch_us")) par.glitch_us = val;
+  else if (!strcmp(key, "pulse_frac")) par.pulse_frac = val;
+  else if (!strcmp(key, "lcd")) par.lcd = val != 0;
+  else if (!strcmp(key, "jam")) par.jam = val != 0;
+  else if (!strcmp(key, "i2clog")) par.i2clog = val != 0;
+  else if (!strcmp(key, "seed")) rng_state = (uint64_t)val * 2654435761ULL + 1;
+  else return -1;
+  return 0;
+}
+
+static int hexval(int c) {
+  if (c >= '0' && c <= '9') return c - '0';
+  if (c >= 'a' && c <= 'f') return c - 'a' + 10;
+  if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+  return -1;
+}
+
+static int run_for_us(double us) {
+  avr_cycle_count_t target = avr->cycle + (avr_cycle_count_t)(us * (F_CPU_HZ / 1e6));
+  while (avr->cycle < target) {
+    int st = avr_run(avr);
+    if (st == cpu_Done || st == cpu_Crashed) {
+      out("X %.3f crashed\n", t_us());
+      return -1;
+    }
+  }
+  return 0;
+}
+
+static void lockstep(void) {
+  char cmd[8192];
+  while (fgets(cmd, sizeof(cmd), stdin)) {
+    size_t n = strlen(cmd);
+    while (n && (cmd[n - 1] == '\n' || cmd[n - 1] == '\r')) cmd[--n] = 0;
+    if (!strncmp(cmd, "run ", 4)) {
+      if (run_for_us(atof(cmd + 4) * 1000.0) < 0) {
+        fflush(stdout);
+        return;
+      }
+      out(". %.3f\n", t_us());
+    } else if (!strncmp(cmd, "send ", 5)) {
+      for (const char *p = cmd + 5; *p; ++p) inq_push((uint8_t)*p);
+      inq_push('\n');
+    } else if (!strncmp(cmd, "sendraw ", 8)) {
+      const char *p = cmd + 8;
+      while (p[0] && p[1]) {
+        int hi = hexval(p[0]), lo = hexval(p[1]);
+        if (hi < 0 || lo < 0) break;
+        inq_push((uint8_t)(hi * 16 + lo));
+        p += 2;
+      }
+    } else if (!strncmp(cmd, "set ", 4)) {
+      char *save = NULL;
+      for (char *tok = strtok_r(cmd + 4, " ", &save); tok; tok = strtok_r(NULL, " ", &save))
+        if (set_param(tok) < 0) out("E bad parameter %s\n", tok);
+    } else if (!strncmp(cmd, "button ", 7)) {
+      avr_raise_irq(irq_button, atoi(cmd + 7) ? 0 : 1);
+    } else if (!strcmp(cmd, "state")) {
+      out("S %.3f v=%.6f x=%.6f duty=%.4f dir=%d edges=%llu glitches=%llu\n", t_us(), plant.v,
+          plant.x, plant.duty, plant.dir, (unsigned long long)plant.edges,
+          (unsigned long long)plant.glitches);
+    } else if (!strcmp(cmd, "lcd")) {
+      lcd_print();
+    } else if (!strcmp(cmd, "reset")) {
+      do_reset();
+      out(". %.3f\n", t_us());
+    } else if (!strcmp(cmd, "quit")) {
+      break;
+    } else if (n) {
+      out("E unknown command %s\n", cmd);
+    }
+    fflush(stdout);
+  }
+  fflush(stdout);
+}
+
+static void on_signal(int sig) { stop_requested = 1; }
+
+static int open_pty(const char *link_path) {
+  pty_master = posix_openpt(O_RDWR | O_NOCTTY);
+  if (pty_master < 0 || grantpt(pty_master) < 0 || unlockpt(pty_master) < 0) {
+    perror("bmsim: posix_openpt");
+    return -1;
+  }
+  const char *slave = ptsname(pty_master);
+  /* Keep a slave descriptor open ourselves, in raw mode: a client closing the port then does not
+   * hang up the master, and no line discipline (echo!) sends the firmware's output back to it. */
+  pty_slave = open(slave, O_RDWR | O_NOCTTY);
+  if (pty_slave < 0) {
+    perror("bmsim: open pty slave");
+    return -1;
+  }
+  struct termios tio;
+  tcgetattr(pty_slave, &tio);
+  cfmakeraw(&tio);
+  cfsetispeed(&tio, B115200);
+  cfsetospeed(&tio, B115200);
+  tcsetattr(pty_slave, TCSANOW, &tio);
+  fcntl(pty_master, F_SETFL, fcntl(pty_master, F_GETFL) | O_NONBLOCK);
+  if (link_path) {
+    unlink(link_path);
+    if (symlink(slave, link_path) < 0) perror("bmsim: symlink");
+  }
+  printf("PTY %s\n", slave);
+  fflush(stdout);
+  return 0;
+}
+
+static void usage(void) {
+  fprintf(stderr,
+          "usage: bmsim [--elf FILE] [--pty [--link PATH]] [--realtime] [--set KEY=VAL]...\n"
+          "  default: lockstep mode, commands on stdin (see the comment at the top of bmsim.c)\n");
+}
+
+int main(int argc, char **argv) {
+  const char *elf = "build/firmware/blurmeter.elf";
+  const char *link_path = NULL;
+  for (int i = 1; i < argc; ++i) {
+    if (!strcmp(argv[i], "--elf") && i + 1 < argc) elf = argv[++i];
+    else if (!strcmp(argv[i], "--pty")) pty_mode = 1;
+    else if (!strcmp(argv[i], "--realtime")) realtime = 1;
+    else if (!strcmp(argv[i], "--link") && i + 1 < argc) link_path = argv[++i];
+    else if (!strcmp(argv[i], "--set") && i + 1 < argc) {
+      if (set_param(argv[++i]) < 0) {
+        fprintf(stderr, "bmsim: bad parameter %s\n", argv[i]);
+        return 2;
+      }
+    } else {
+      usage();
+      return 2;
+    }
+  }
+  setvbuf(stdout, NULL, _IOFBF, 1 << 16);
+
+  elf_firmware_t fw;
+  memset(&fw, 0, sizeof(fw));
+  if (elf_read_firmware(elf, &fw) != 0) {
+    fprintf(stderr, "bmsim: cannot read %s (run 'make firmware')\n", elf);
+    return 2;
+  }
+  avr = avr_make_mcu_by_name("atmega328p");
+  if (!avr) {
+    fprintf(stderr, "bmsim: simavr has no atmega328p\n");
+    return 2;
+  }
+  avr_init(avr);
+  avr->frequency = (uint32_t)F_CPU_HZ;
+  avr->log = 0;
+  avr_load_firmware(avr, &fw);
+  inq = malloc(inq_cap);
+
+  /* UART: no polling sleep (simavr would sleep on every status read) and no echo to stdout. */
+  uint32_t flags = 0;
+  avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+  flags &= ~(AVR_UART_FLAG_POLL_SLEEP | AVR_UART_FLAG_STDIO);
+  avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+  uart_in = avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_INPUT);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT),
+                          uart_out_cb, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XON),
+                          uart_xon_cb, NULL);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUT_XOFF),
+                          uart_xoff_cb, NULL);
+
+  irq_ldr = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), PIN_LDR);
+  irq_button = avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), PIN_BUTTON);
+  for (unsigned i = 0; i < N_WATCHED; ++i)
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(watched[i].port),
+                                          watched[i].bit),
+                            pin_changed, &watched[i]);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), PIN_MOTOR_PWM),
+                          pwm_changed, NULL);
+
+  twi_in = avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT);
+  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), twi_out,
+                          NULL);
+
+  lcd_reset();
+  plant_reset();
+  drive_inputs(0);
+  start_timers();
+
+  if (pty_mode) {
+    if (open_pty(link_path) < 0) return 2;
+    signal(SIGINT, on_signal);
+    signal(SIGTERM, on_signal);
+    signal(SIGPIPE, SIG_IGN);
+    while (!stop_requested) {
+      int st = avr_run(avr);
+      if (st == cpu_Done || st == cpu_Crashed) {
+        fprintf(stderr, "bmsim: AVR core stopped (state %d)\n", st);
+        break;
+      }
+    }
+    if (link_path) unlink(link_path);
+    /* Exit without uart_pty-style teardown: simavr 1.6's uart_pty_stop() hangs. */
+    _exit(0);
+  }
+  lockstep();
+  _exit(0);
+}

@@ -1,0 +1,274 @@
+// Arduino glue of the blurmeter rig: pins, interrupts, timers, serial, LCD and the watchdog.
+// All behaviour lives in bm::Rig (firmware/lib/bm_core); this file only moves events in and
+// outputs out, and keeps the main loop free of delay() so nothing here can hold up a shot.
+//
+// Timing paths:
+//   beam break  INT1 ISR timestamps micros() into a ring buffer -> loop -> Rig::onBeamBreak(t)
+//   shutter     Rig -> Hal::scheduleShutter(edge + delay) -> Timer1 compare ISR raises D9
+//               -> loop -> Rig::onShutterFired(actual start)
+//   button      INT0 ISR queues (time, level) -> loop -> Rig::onButton (Rig debounces)
+#include <Arduino.h>
+#include <Wire.h>
+#include <avr/interrupt.h>
+#include <avr/io.h>
+#include <avr/wdt.h>
+#include <util/atomic.h>
+
+#include "config.h"
+#include "display.h"
+#include "hal.h"
+#include "pins.h"
+#include "rig.h"
+#include "screen.h"
+#include "shutter_timer.h"
+#ifdef BM_USE_LIQUIDCRYSTAL_I2C
+#include "lcd_liquidcrystal.h"
+#else
+#include "lcd_i2c.h"
+#endif
+
+namespace {
+
+// ---- reset cause --------------------------------------------------------------------------------
+// MCUSR must be read and cleared before anything else: after a watchdog reset the watchdog stays
+// enabled (with its shortest timeout) until WDRF is cleared, and would reset the board again
+// during start-up. Optiboot 6+ clears MCUSR itself but passes the old value in r2.
+uint8_t g_reset_flags __attribute__((section(".noinit")));
+
+extern "C" void bm_early_init(void) __attribute__((naked, used, section(".init3")));
+extern "C" void bm_early_init(void) {
+  uint8_t flags = MCUSR;
+  if (flags == 0) {
+    uint8_t r2;
+    __asm__ __volatile__("mov %0, r2" : "=r"(r2));
+    if ((r2 & 0xF0) == 0) flags = r2;
+  }
+  g_reset_flags = flags;
+  MCUSR = 0;
+  wdt_disable();
+}
+
+const char* resetCause(uint8_t f) {
+  if (f & _BV(WDRF)) return "WATCHDOG";
+  if (f & _BV(BORF)) return "BROWNOUT";
+  if (f & _BV(EXTRF)) return "EXTERNAL";
+  if (f & _BV(PORF)) return "POWERON";
+  return "UNKNOWN";
+}
+
+// ---- interrupt queues ----------------------------------------------------------------------------
+// Power-of-two rings, written only by the ISR (head) and read only by the loop (tail); the loop
+// copies the 32-bit entries with interrupts disabled.
+const uint8_t kBeamQueue = 16;  // 16 edges = 2.5 revolutions: the loop never lags that far
+volatile uint32_t g_beam[kBeamQueue];
+volatile uint8_t g_beam_head, g_beam_tail;
+volatile uint16_t g_beam_dropped;
+
+const uint8_t kButtonQueue = 8;
+volatile uint32_t g_btn_time[kButtonQueue];
+volatile uint8_t g_btn_level[kButtonQueue];
+volatile uint8_t g_btn_head, g_btn_tail;
+
+}  // namespace
+
+// Beam break: only timestamp and queue. micros() works in an ISR (it accounts for a pending
+// Timer0 overflow), with 4 us resolution.
+ISR(INT1_vect) {
+  uint32_t t = micros();
+  uint8_t next = (uint8_t)((g_beam_head + 1) & (kBeamQueue - 1));
+  if (next == g_beam_tail) {
+    ++g_beam_dropped;
+    return;
+  }
+  g_beam[g_beam_head] = t;
+  g_beam_head = next;
+}
+
+// Button (any change): queue the time and the level; Rig debounces the raw edges.
+ISR(INT0_vect) {
+  uint8_t next = (uint8_t)((g_btn_head + 1) & (kButtonQueue - 1));
+  if (next == g_btn_tail) return;  // bouncing faster than the loop: later edges carry the level
+  g_btn_time[g_btn_head] = micros();
+  g_btn_level[g_btn_head] = (uint8_t)((PIND >> PIN_BUTTON) & 1);
+  g_btn_head = next;
+}
+
+namespace {
+
+// ---- the board's Hal --------------------------------------------------------------------------
+class BoardHal : public bm::Hal {
+ public:
+  void setMotor(uint8_t duty, bool ccw) {
+#if PWM_MAX < 255
+    if (duty > PWM_MAX) duty = PWM_MAX;
+#endif
+    // Direction first (hal.h contract); both inputs low = coast when off.
+    digitalWrite(PIN_MOTOR_IN1, duty && !ccw ? HIGH : LOW);
+    digitalWrite(PIN_MOTOR_IN2, duty && ccw ? HIGH : LOW);
+    analogWrite(PIN_MOTOR_PWM, duty);  // Timer0 fast PWM on D5 (0 and 255 = plain LOW/HIGH)
+  }
+  void setFocus(bool on) { digitalWrite(PIN_FOCUS, on ? HIGH : LOW); }
+  void setLaser(bool on) { digitalWrite(PIN_LASER, on ? HIGH : LOW); }
+  void scheduleShutter(uint32_t at_us, uint32_t width_us) {
+    bm::shutter::schedule(at_us, width_us);
+    digitalWrite(PIN_STATUS_LED, HIGH);
+  }
+  void cancelShutter() { bm::shutter::cancel(); }
+  // Serial.write blocks only when the 128-byte TX buffer (SERIAL_TX_BUFFER_SIZE) is full; timing
+  // does not suffer from it because the shutter and the beam timestamps run in interrupts.
+  void sendLine(const char* line) {
+    Serial.write(line);
+    Serial.write("\r\n", 2);
+  }
+};
+
+BoardHal g_hal;
+bm::Rig g_rig(g_hal);
+#ifdef BM_USE_LIQUIDCRYSTAL_I2C
+bm::LcdLiquidCrystal g_lcd(LCD_I2C_ADDR);
+#else
+bm::LcdI2c g_lcd(LCD_I2C_ADDR);
+#endif
+
+const uint32_t kStartupScreenUs = 10000000UL;  // paper: parameters shown for 10 s ...
+const uint32_t kScreenRefreshUs = 250000UL;    // re-render the framebuffer 4x a second
+const uint8_t kSerialBurst = 32;               // bytes handled per loop pass
+
+uint32_t g_boot_us;
+uint32_t g_last_render_us;
+bool g_startup_screen = true;  // ... or until the button is pressed
+bool g_lcd_was_present;
+
+void sendInfo(const char* key, const char* value) {
+  Serial.write('#');
+  Serial.write(key);
+  Serial.write(',');
+  Serial.write(value);
+  Serial.write("\r\n", 2);
+}
+
+void drainBeam() {
+  for (;;) {
+    uint32_t t;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+      if (g_beam_tail == g_beam_head) return;
+      t = g_beam[g_beam_tail];
+      g_beam_tail = (uint8_t)((g_beam_tail + 1) & (kBeamQueue - 1));
+    }
+    g_rig.onBeamBreak(t);
+  }
+}
+
+void drainButton() {
+  for (;;) {
+    uint32_t t;
+    uint8_t level;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+      if (g_btn_tail == g_btn_head) return;
+      t = g_btn_time[g_btn_tail];
+      level = g_btn_level[g_btn_tail];
+      g_btn_tail = (uint8_t)((g_btn_tail + 1) & (kButtonQueue - 1));
+    }
+    bool pressed = level == 0;  // pull-up: pressed = LOW
+    if (pressed) g_startup_screen = false;
+    g_rig.onButton(pressed, t);
+  }
+}
+
+// LCD traffic is paused from the moment the rig waits for the beam edge until the shutter pulse
+// is over: one I2C transfer is ~0.5 ms of loop time, which would delay processing the edge.
+bool shotPending() {
+  if (bm::shutter::busy()) return true;
+  bm::TriggerState s = g_rig.status().trigger;
+  return s == bm::TRIG_WAIT_EDGE || s == bm::TRIG_DELAY || s == bm::TRIG_SHUTTER;
+}
+
+void serviceDisplay(uint32_t now) {
+  if (!g_lcd.present()) {
+    if (g_lcd_was_present) {
+      g_lcd_was_present = false;
+      sendInfo("LCD", "LOST");
+    }
+    return;
+  }
+  if (g_startup_screen && (uint32_t)(now - g_boot_us) >= kStartupScreenUs) g_startup_screen = false;
+  if ((uint32_t)(now - g_last_render_us) >= kScreenRefreshUs) {
+    g_last_render_us = now;
+    if (g_startup_screen)
+      bm::screen::renderStartup(g_lcd, g_rig.status());
+    else
+      bm::screen::renderRunning(g_lcd, g_rig.status());
+  }
+  if (!shotPending()) g_lcd.service(now);
+}
+
+void setupPins() {
+  pinMode(PIN_LDR, INPUT);  // driven by the comparator (push-pull or with its pull-up)
+  pinMode(PIN_BUTTON, INPUT_PULLUP);
+  pinMode(PIN_LASER, OUTPUT);
+  pinMode(PIN_FOCUS, OUTPUT);
+  pinMode(PIN_SHUTTER, OUTPUT);
+  pinMode(PIN_MOTOR_PWM, OUTPUT);
+  pinMode(PIN_MOTOR_IN1, OUTPUT);
+  pinMode(PIN_MOTOR_IN2, OUTPUT);
+  pinMode(PIN_STATUS_LED, OUTPUT);
+  digitalWrite(PIN_FOCUS, LOW);
+  digitalWrite(PIN_SHUTTER, LOW);
+  digitalWrite(PIN_MOTOR_IN1, LOW);
+  digitalWrite(PIN_MOTOR_IN2, LOW);
+  analogWrite(PIN_MOTOR_PWM, 0);
+}
+
+void setupInterrupts() {
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+#if BM_BEAM_EDGE_RISING
+    const uint8_t beam = _BV(ISC11) | _BV(ISC10);
+#else
+    const uint8_t beam = _BV(ISC11);
+#endif
+    EICRA = (uint8_t)(beam | _BV(ISC00));  // INT0: any change
+    EIFR = _BV(INTF1) | _BV(INTF0);
+    EIMSK = _BV(INT1) | _BV(INT0);
+  }
+}
+
+}  // namespace
+
+void setup() {
+  setupPins();
+  Serial.begin(115200);
+
+  Wire.begin();
+  Wire.setClock(100000);
+  // Without a timeout a missing or wedged LCD would hang the loop inside Wire for ever.
+  Wire.setWireTimeout(25000, true);
+
+  bm::shutter::begin();
+  setupInterrupts();
+
+  g_boot_us = micros();
+  g_rig.begin(g_boot_us);  // banner; the protocol is live from here on
+  sendInfo("RESET", resetCause(g_reset_flags));
+
+  g_lcd_was_present = g_lcd.begin(micros());
+  sendInfo("LCD", g_lcd_was_present ? "OK" : "ABSENT");
+  g_last_render_us = micros() - kScreenRefreshUs;
+
+  wdt_enable(WDTO_500MS);
+}
+
+void loop() {
+  wdt_reset();
+
+  drainBeam();
+  drainButton();
+  uint32_t fired_us;
+  if (bm::shutter::takeFired(&fired_us)) g_rig.onShutterFired(fired_us);
+  if (!bm::shutter::busy()) digitalWrite(PIN_STATUS_LED, LOW);
+
+  for (uint8_t i = 0; i < kSerialBurst && Serial.available() > 0; ++i)
+    g_rig.onByte((char)Serial.read(), micros());
+
+  g_rig.poll(micros());
+  serviceDisplay(micros());
+}
