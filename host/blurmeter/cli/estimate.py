@@ -141,5 +141,6 @@ def _print_table(rows, model) -> None:
             print(f"{r['path']:<{width}}        -            -        no         -   {r['reason']}")
             continue
         flag = "yes" if r["in_range"] else "NO"
+        note = "" if r["in_range"] else "   extrapolated: MAQ outside the calibrated span"
         print(f"{r['path']:<{width}}  {r['velocity_mps']:7.4f}   {r['uncertainty_mps']:10.4f}  "
-              f"{flag:>8}  {r['maq_px']:8.2f}")
+              f"{flag:>8}  {r['maq_px']:8.2f}{note}")
