@@ -20,6 +20,18 @@ def peak_mask(v: np.ndarray) -> np.ndarray:
     mask = np.zeros((m, n), dtype=bool)
     if n < 3:
         return mask
+    with np.errstate(invalid="ignore"):
+        mask[:, 1:-1] = (v[:, :-2] < v[:, 1:-1]) & (v[:, 2:] < v[:, 1:-1])
+        plateau_rows = np.flatnonzero((v[:, 1:] == v[:, :-1]).any(axis=1))
+    # Strict comparisons miss flat tops only; redo just the rows that have equal neighbours.
+    if plateau_rows.size:
+        mask[plateau_rows] = _plateau_peak_mask(v[plateau_rows])
+    return mask
+
+
+def _plateau_peak_mask(v: np.ndarray) -> np.ndarray:
+    m, n = v.shape
+    mask = np.zeros((m, n), dtype=bool)
     cols = np.arange(n - 1)
     # For each position 0..n-2, the last index of its run of equal values.
     change = v[:, 1:] != v[:, :-1]  # NaN != NaN is True: a NaN never joins a run
@@ -36,6 +48,20 @@ def peak_mask(v: np.ndarray) -> np.ndarray:
     return mask
 
 
+def joined_rows(v: np.ndarray) -> np.ndarray:
+    """All rows in one 1-D array, each followed by a ``+inf`` separator (NaN -> ``+inf``)."""
+    m, n = v.shape
+    joined = np.full((m, n + 1), np.inf)
+    joined[:, :n] = np.where(np.isnan(v), np.inf, v)
+    return joined.ravel()
+
+
+def prominence_at(joined: np.ndarray, rows: np.ndarray, cols: np.ndarray, n: int) -> np.ndarray:
+    """MATLAB prominence of the peaks at (``rows[i]``, ``cols[i]``) of :func:`joined_rows` output."""
+    prom, _, _ = peak_prominences(joined, rows * (n + 1) + cols)
+    return prom
+
+
 def prominence_matlab(v: np.ndarray, mask: np.ndarray) -> np.ndarray:
     """MATLAB/scipy prominence of every masked peak (NaN elsewhere).
 
@@ -50,9 +76,7 @@ def prominence_matlab(v: np.ndarray, mask: np.ndarray) -> np.ndarray:
     rows, cols = np.nonzero(mask)
     if rows.size == 0:
         return out
-    joined = np.full((m, n + 1), np.inf)
-    joined[:, :n] = np.where(np.isnan(v), np.inf, v)
-    prom, _, _ = peak_prominences(joined.ravel(), rows * (n + 1) + cols)
+    prom, _, _ = peak_prominences(joined_rows(v), rows * (n + 1) + cols)
     out[rows, cols] = prom
     return out
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 
 from ._image import as_image
-from ._numeric import matlab_round
 
 __all__ = ["RGB2GRAY_WEIGHTS", "to_grey"]
 
@@ -38,9 +37,16 @@ def to_grey(image) -> np.ndarray:
     img = as_image(image)
     if img.ndim == 2:
         return img
-    wr, wg, wb = RGB2GRAY_WEIGHTS
-    rgb = img.astype(np.float64, copy=False)
-    grey = wr * rgb[:, :, 0] + wg * rgb[:, :, 1] + wb * rgb[:, :, 2]
     if img.dtype == np.uint8:
-        return np.clip(matlab_round(grey), 0, 255).astype(np.uint8)
-    return grey
+        # Table look-ups give the same float64 products w*R as the arithmetic below
+        # (and are summed in the same order), at a fraction of the cost.
+        g = np.take(_LUT[0], img[:, :, 0])
+        g += np.take(_LUT[1], img[:, :, 1])
+        g += np.take(_LUT[2], img[:, :, 2])
+        g += 0.5
+        return g.astype(np.uint8)  # truncation of g + 0.5 >= 0 is MATLAB rounding
+    wr, wg, wb = RGB2GRAY_WEIGHTS
+    return wr * img[:, :, 0] + wg * img[:, :, 1] + wb * img[:, :, 2]
+
+
+_LUT = tuple(w * np.arange(256, dtype=np.float64) for w in RGB2GRAY_WEIGHTS)

@@ -22,7 +22,7 @@ import numpy as np
 import scipy.fft
 
 from ._numeric import quantize
-from ._peaks import peak_mask, prominence_matlab, prominence_paper
+from ._peaks import joined_rows, peak_mask, prominence_at, prominence_matlab, prominence_paper
 
 __all__ = ["autocorrelation_half", "full_from_half", "prominence_threshold", "second_peak",
            "apply_tie_rule", "tie_signs", "complement", "MapeOutput", "mape"]
@@ -109,6 +109,47 @@ def _select_full(r: np.ndarray, kept: np.ndarray) -> np.ndarray:
     return np.where(ok, second - (n - 1), np.nan).astype(float)
 
 
+def _second_peak_half(hh: np.ndarray, rho: np.ndarray, rounds: int = 4) -> np.ndarray:
+    """``-d`` for rows whose lag 0 is the unique kept maximum (MATLAB prominence).
+
+    The stable sort puts lag 0 first and then the lowest index among the
+    top-valued kept peaks, i.e. ``-d`` with the largest such ``d``. Peaks are
+    tried in order of (value, lag) descending and only the tried peak's
+    prominence is computed; rows still open after ``rounds`` tries get all
+    their prominences at once. Either way the answer equals the full search.
+    """
+    m, n = hh.shape
+    mask = peak_mask(hh)
+    out = np.full(m, np.nan)
+    vals = np.where(mask, hh, -np.inf)
+    joined = joined_rows(hh)
+    open_rows = np.flatnonzero(np.isfinite(vals.max(axis=1)))
+    for _ in range(rounds):
+        if open_rows.size == 0:
+            return out
+        sub = vals[open_rows]
+        vmax = sub.max(axis=1)
+        best = n - 1 - np.argmax((sub == vmax[:, None])[:, ::-1], axis=1)
+        prom = prominence_at(joined, open_rows, best, n)
+        with np.errstate(invalid="ignore"):
+            ok = prom >= rho[open_rows]
+        out[open_rows[ok]] = -best[ok]
+        vals[open_rows[~ok], best[~ok]] = -np.inf
+        open_rows = open_rows[~ok]
+        open_rows = open_rows[np.isfinite(vals[open_rows].max(axis=1))] if open_rows.size else open_rows
+    if open_rows.size:
+        sub = hh[open_rows]
+        sub_mask = np.isfinite(vals[open_rows])
+        prom = prominence_matlab(sub, sub_mask)
+        with np.errstate(invalid="ignore"):
+            kept = sub_mask & (prom >= rho[open_rows, None])
+        kv = np.where(kept, sub, -np.inf)
+        vmax = kv.max(axis=1)
+        d = n - 1 - np.argmax((kept & (sub == vmax[:, None]))[:, ::-1], axis=1)
+        out[open_rows] = np.where(np.isfinite(vmax), -d, np.nan)
+    return out
+
+
 def second_peak(h: np.ndarray, rho: np.ndarray, definition: str = "matlab") -> np.ndarray:
     """The literal second peak ``p`` of every row: lag of sorted position 2, ties to the lower index.
 
@@ -139,18 +180,7 @@ def second_peak(h: np.ndarray, rho: np.ndarray, definition: str = "matlab") -> n
             h[:, 0] - np.min(h[:, 1:], axis=1) >= rho)
     half_rows = unique_top if definition == "matlab" else np.zeros(m, dtype=bool)
     if half_rows.any():
-        hh = h[half_rows]
-        mask = peak_mask(hh)
-        prom = prominence_matlab(hh, mask)
-        with np.errstate(invalid="ignore"):
-            kept = mask & (prom >= rho[half_rows, None])
-        vals = np.where(kept, hh, -np.inf)
-        vmax = vals.max(axis=1)
-        best = kept & (hh == vmax[:, None])
-        # Stable sort: lag 0 first, then the lowest index of the top value, i.e. -d with the
-        # largest d among equal-valued kept peaks.
-        d = n - 1 - np.argmax(best[:, ::-1], axis=1)
-        p[half_rows] = np.where(np.isfinite(vmax), -d, np.nan)
+        p[half_rows] = _second_peak_half(h[half_rows], rho[half_rows])
     rest = ~half_rows & ~np.all(np.isnan(h), axis=1)
     if rest.any():
         r = full_from_half(h[rest])

@@ -22,6 +22,8 @@ __all__ = ["slope_sigma", "lower_peaks", "fill_sigma", "trend_windows", "FilterO
 
 def slope_sigma(s: np.ndarray, decimals: int = 10) -> np.ndarray:
     """Sample std (ddof 1, NaN ignored) of every slope row; NaN when < 2 finite samples."""
+    if s.shape[1] >= 2 and not np.isnan(s).any():
+        return quantize(s.std(axis=1, ddof=1), decimals)
     finite = np.isfinite(s)
     count = finite.sum(axis=1)
     safe = np.where(finite, s, 0.0)

@@ -41,9 +41,9 @@ def zscore_rows(x: np.ndarray, ddof: int = 1, flat: str = "nan") -> np.ndarray:
     """
     x = np.asarray(x, dtype=np.float64)
     deg = flat_rows(x)
-    mean = x.mean(axis=1, keepdims=True)
-    std = x.std(axis=1, ddof=ddof, keepdims=True)
+    z = x - x.mean(axis=1, keepdims=True)
+    std = np.sqrt(np.einsum("ij,ij->i", z, z) / (x.shape[1] - ddof))[:, None]
     std[deg] = 1.0
-    z = (x - mean) / std
+    z /= std
     z[deg] = np.nan if flat == "nan" else 0.0
     return z
