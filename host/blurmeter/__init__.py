@@ -24,3 +24,14 @@ from .calibration import (  # noqa: E402
 )
 from .datasets import Dataset, DatasetError, DatasetItem, load_dataset  # noqa: E402
 from .imageio import IMAGE_EXTENSIONS, ImageReadError, read_image  # noqa: E402
+
+# The MAPE-ROPE-MAQ pipeline (pipeline/) and its overlay (overlay.py).
+from .pipeline import (  # noqa: E402
+    PRESETS,
+    AnalysisResult,
+    CropBox,
+    PipelineOptions,
+    RowOutputs,
+    analyze,
+    resolve_options,
+)
