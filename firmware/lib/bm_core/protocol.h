@@ -77,6 +77,7 @@ class LineAssembler {
   uint8_t len_;
   bool overflow_;
   bool bad_char_;
+  bool done_;  // a line was completed; the next byte starts a new one
 };
 
 static const uint8_t kMaxFields = 8;
@@ -123,6 +124,7 @@ class LineWriter {
  private:
   char buf_[REPLY_MAX + 4];
   uint8_t len_;
+  bool sealed_;  // finish() appended a checksum: nothing more may be added
 };
 
 }  // namespace bm

@@ -68,16 +68,23 @@ class Rig : private TriggerListener {
   void onTriggerFault(TriggerFault f);
   void onShot(const ShotRecord& shot);
 
+  // Work that emits events runs after the reply to the command that asked for it.
+  enum Action { ACT_NONE, ACT_ARM, ACT_FIRE, ACT_ABORT, ACT_STOP, ACT_HALT };
+
   void advanceClock(uint32_t now_us);
+  void runAction();
+  void noteStable();
   void handleLine(char* line);
   ErrorCode dispatch(Request& req, LineWriter& out);
   ErrorCode doSetKey(SettingKey k, const char* text, LineWriter& out);
   ErrorCode applySpeed(int32_t mmps);
+  ErrorCode doLegacy(Request& req, LineWriter& out);
   void applySettings();
   void controlStep(uint32_t now_us, uint32_t dt_us);
   void checkSafety(uint32_t now_us);
   void sendError(ErrorCode code, bool with_checksum);
   void sendTelemetry();
+  void sendBanner();
   void beginEvent(LineWriter& w, const char* flash_name);
   void raiseFault(Fault f);
   void stopMotor(bool immediate);
@@ -101,13 +108,14 @@ class Rig : private TriggerListener {
   uint32_t stall_since_us_;
   uint32_t button_change_us_;
   uint32_t button_down_us_;
-  uint32_t last_edge_seen_us_;
+  uint16_t action_shots_;
+  Action action_;
   bool stall_timing_;
   bool watchdog_tripped_;
   bool button_raw_;
   bool button_state_;
   bool button_long_done_;
-  bool have_edge_;
+  bool fault_latched_;
   bool started_;
 };
 

@@ -33,6 +33,10 @@ class Tachometer {
   int32_t speedMmps() const { return speed_mmps_; }
   // Averaged speed from the last window of slot periods only (mm/s), without the decay bound.
   int32_t windowSpeedMmps() const { return window_mmps_; }
+  // Speed from the latest slot period alone (mm/s), with the same decay bound. The speed loop
+  // uses this: a one-revolution average lags by half a revolution (1.6 s at 1 m/s), which makes
+  // a PI loop oscillate; the rod's inertia filters the slot-spacing noise instead.
+  int32_t fastSpeedMmps() const { return fast_mmps_; }
   bool hasReference() const { return have_ref_; }
   uint32_t lastEdgeUs() const { return last_edge_us_; }
   uint32_t acceptedEdges() const { return accepted_; }
@@ -51,6 +55,7 @@ class Tachometer {
   uint32_t rejected_;
   int32_t window_mmps_;
   int32_t speed_mmps_;
+  int32_t fast_mmps_;
   uint8_t window_;
   uint8_t head_;
   uint8_t count_;

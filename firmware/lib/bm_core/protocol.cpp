@@ -1,0 +1,302 @@
+#include "protocol.h"
+
+#include <string.h>
+
+#include "pgm.h"
+
+namespace bm {
+
+namespace {
+
+// Fixed-width name tables keep every string in flash on AVR without one symbol per string.
+const char kErrorTexts[ERR_CODE_COUNT][20] BM_PROGMEM = {
+    "ok",
+    "unknown command",
+    "bad argument count",
+    "bad number",
+    "out of range",
+    "line too long",
+    "bad checksum",
+    "busy",
+    "invalid state",
+    "unknown key",
+    "fault latched",
+    "bad argument",
+    "bad character",
+};
+
+const char kCommandNames[CMD_COUNT][7] BM_PROGMEM = {
+    "", "PING", "VER", "SPEED", "DIR", "DELAY", "FOCUS", "PULSE", "ARM",
+    "FIRE", "ABORT", "STOP", "HALT", "CLEAR", "STATUS", "GET", "SET", "CSV",
+};
+
+char upper(char c) { return (c >= 'a' && c <= 'z') ? (char)(c - 'a' + 'A') : c; }
+
+bool isSpace(char c) { return c == ' ' || c == '\t'; }
+
+int hexValue(char c) {
+  if (c >= '0' && c <= '9') return c - '0';
+  c = upper(c);
+  if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+  return -1;
+}
+
+char* trim(char* s) {
+  while (isSpace(*s)) ++s;
+  size_t n = strlen(s);
+  while (n > 0 && isSpace(s[n - 1])) s[--n] = '\0';
+  return s;
+}
+
+const char kHex[] = "0123456789ABCDEF";
+
+}  // namespace
+
+const char* errorText(ErrorCode code) {
+  if ((unsigned)code >= (unsigned)ERR_CODE_COUNT) code = ERR_NONE;
+  return kErrorTexts[code];
+}
+
+const char* commandName(Command c) {
+  if ((unsigned)c >= (unsigned)CMD_COUNT) c = CMD_NONE;
+  return kCommandNames[c];
+}
+
+bool equalsIgnoreCase(const char* a, const char* b) {
+  while (*a && *b) {
+    if (upper(*a) != upper(*b)) return false;
+    ++a;
+    ++b;
+  }
+  return *a == *b;
+}
+
+Command lookupCommand(const char* name) {
+  char canon[sizeof(kCommandNames[0])];
+  size_t n = strlen(name);
+  if (n == 0 || n >= sizeof(canon)) return CMD_NONE;
+  for (size_t i = 0; i <= n; ++i) canon[i] = upper(name[i]);
+  // CMD_LEGACY is recognised by shape (a number first), not by the name "CSV".
+  for (uint8_t c = CMD_PING; c < CMD_LEGACY; ++c) {
+    if (pgmStrcmp(canon, kCommandNames[c]) == 0) return (Command)c;
+  }
+  return CMD_NONE;
+}
+
+uint8_t checksum(const char* s, size_t len) {
+  uint8_t x = 0;
+  for (size_t i = 0; i < len; ++i) x ^= (uint8_t)s[i];
+  return x;
+}
+
+// ---- LineAssembler ------------------------------------------------------------------------
+
+LineAssembler::LineAssembler() { clear(); }
+
+void LineAssembler::clear() {
+  len_ = 0;
+  buf_[0] = '\0';
+  overflow_ = false;
+  bad_char_ = false;
+  done_ = false;
+}
+
+LineAssembler::Result LineAssembler::push(char c) {
+  // The previous line stays readable until the first byte of the next one arrives.
+  if (done_) clear();
+  if (c == '\r') return NONE;
+  if (c == '\n') {
+    Result r = LINE;
+    if (overflow_) {
+      r = TOO_LONG;
+    } else if (bad_char_) {
+      r = BAD_CHAR;
+    } else {
+      const char* p = buf_;
+      while (isSpace(*p)) ++p;
+      if (*p == '\0') r = EMPTY;
+    }
+    done_ = true;
+    return r;
+  }
+  if (overflow_) return NONE;
+  if (len_ >= LINE_MAX) {
+    overflow_ = true;
+    len_ = 0;
+    buf_[0] = '\0';
+    return NONE;
+  }
+  uint8_t u = (uint8_t)c;
+  if (!((u >= 0x20 && u <= 0x7E) || c == '\t')) {
+    bad_char_ = true;
+    c = '?';  // keep the buffer printable and NUL-free
+  }
+  buf_[len_++] = c;
+  buf_[len_] = '\0';
+  return NONE;
+}
+
+// ---- Request parsing ------------------------------------------------------------------------
+
+ErrorCode parseRequest(char* line, Request* out) {
+  out->count = 0;
+  out->checksummed = false;
+  char* star = strchr(line, '*');
+  if (star) {
+    out->checksummed = true;
+    size_t body = (size_t)(star - line);
+    char* hex = trim(star + 1);
+    if (strlen(hex) != 2) return ERR_BAD_CHECKSUM;
+    int hi = hexValue(hex[0]);
+    int lo = hexValue(hex[1]);
+    if (hi < 0 || lo < 0) return ERR_BAD_CHECKSUM;
+    if ((uint8_t)(hi * 16 + lo) != checksum(line, body)) return ERR_BAD_CHECKSUM;
+    *star = '\0';
+  }
+  char* p = line;
+  for (;;) {
+    char* comma = strchr(p, ',');
+    if (comma) *comma = '\0';
+    if (out->count >= kMaxFields) return ERR_ARG_COUNT;
+    out->field[out->count++] = trim(p);
+    if (!comma) break;
+    p = comma + 1;
+  }
+  return ERR_NONE;
+}
+
+// ---- Numbers --------------------------------------------------------------------------------
+
+ErrorCode parseFixed(const char* s, uint8_t decimals, int32_t* out) {
+  bool neg = false;
+  if (*s == '+' || *s == '-') {
+    neg = (*s == '-');
+    ++s;
+  }
+  // Accumulate magnitude in uint32 with an explicit overflow limit (no 64-bit math on AVR).
+  const uint32_t kLimit = 2147483647UL;
+  uint32_t mag = 0;
+  bool any_digit = false;
+  bool overflow = false;
+  while (*s >= '0' && *s <= '9') {
+    uint32_t d = (uint32_t)(*s - '0');
+    if (mag > (kLimit - d) / 10) overflow = true;
+    if (!overflow) mag = mag * 10 + d;
+    any_digit = true;
+    ++s;
+  }
+  uint8_t frac = 0;
+  bool round_up = false;
+  if (*s == '.') {
+    ++s;
+    bool first_extra = true;
+    while (*s >= '0' && *s <= '9') {
+      uint32_t d = (uint32_t)(*s - '0');
+      any_digit = true;
+      if (frac < decimals) {
+        if (mag > (kLimit - d) / 10) overflow = true;
+        if (!overflow) mag = mag * 10 + d;
+        ++frac;
+      } else if (first_extra) {
+        round_up = d >= 5;
+        first_extra = false;
+      }
+      ++s;
+    }
+  }
+  if (!any_digit || *s != '\0') return ERR_BAD_NUMBER;
+  while (frac < decimals) {
+    if (mag > kLimit / 10) overflow = true;
+    if (!overflow) mag *= 10;
+    ++frac;
+  }
+  if (round_up) {
+    if (mag >= kLimit) overflow = true;
+    if (!overflow) ++mag;
+  }
+  if (overflow) return ERR_OUT_OF_RANGE;
+  *out = neg ? -(int32_t)mag : (int32_t)mag;
+  return ERR_NONE;
+}
+
+uint8_t formatFixed(char* buf, int32_t value, uint8_t decimals) {
+  char tmp[12];
+  uint8_t n = 0;
+  bool neg = value < 0;
+  uint32_t mag = neg ? (uint32_t)(-(value + 1)) + 1u : (uint32_t)value;
+  do {
+    tmp[n++] = (char)('0' + mag % 10);
+    mag /= 10;
+  } while (mag != 0 || n <= decimals);
+  uint8_t len = 0;
+  if (neg) buf[len++] = '-';
+  while (n > 0) {
+    buf[len++] = tmp[--n];
+    if (n == decimals && decimals > 0) buf[len++] = '.';
+  }
+  buf[len] = '\0';
+  return len;
+}
+
+// ---- LineWriter -----------------------------------------------------------------------------
+
+void LineWriter::clear() {
+  len_ = 0;
+  sealed_ = false;
+  buf_[0] = '\0';
+}
+
+LineWriter& LineWriter::putChar(char c) {
+  if (!sealed_ && len_ < REPLY_MAX) {
+    buf_[len_++] = c;
+    buf_[len_] = '\0';
+  }
+  return *this;
+}
+
+LineWriter& LineWriter::put(const char* s) {
+  while (*s) putChar(*s++);
+  return *this;
+}
+
+LineWriter& LineWriter::putP(const char* flash) {
+  for (;;) {
+    char c = pgmChar(flash++);
+    if (c == '\0') break;
+    putChar(c);
+  }
+  return *this;
+}
+
+LineWriter& LineWriter::fieldUint(uint32_t v) {
+  char tmp[11];
+  uint8_t n = 0;
+  do {
+    tmp[n++] = (char)('0' + v % 10);
+    v /= 10;
+  } while (v != 0);
+  putChar(',');
+  while (n > 0) putChar(tmp[--n]);
+  return *this;
+}
+
+LineWriter& LineWriter::fieldFixed(int32_t v, uint8_t decimals) {
+  char tmp[14];
+  formatFixed(tmp, v, decimals);
+  return field(tmp);
+}
+
+const char* LineWriter::finish(bool with_checksum) {
+  if (with_checksum && !sealed_) {
+    sealed_ = true;
+    // The checksum suffix may use the 3 bytes reserved beyond REPLY_MAX.
+    uint8_t x = checksum(buf_, len_);
+    buf_[len_++] = '*';
+    buf_[len_++] = kHex[x >> 4];
+    buf_[len_++] = kHex[x & 0x0F];
+    buf_[len_] = '\0';
+  }
+  return buf_;
+}
+
+}  // namespace bm

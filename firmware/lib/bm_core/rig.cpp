@@ -1,0 +1,604 @@
+#include "rig.h"
+
+#include "defaults.h"
+#include "pgm.h"
+
+namespace bm {
+
+namespace {
+
+const char kFaultNames[FAULT_COUNT][15] BM_PROGMEM = {
+    "NONE", "WATCHDOG", "STALL", "OVERSPEED", "STABLE_TIMEOUT", "EDGE_TIMEOUT", "NO_SHUTTER",
+};
+
+bool looksNumeric(const char* s) {
+  char c = s[0];
+  return (c >= '0' && c <= '9') || c == '-' || c == '+' || c == '.';
+}
+
+const char* dirName(bool ccw) { return ccw ? BM_PSTR("CCW") : BM_PSTR("CW"); }
+
+}  // namespace
+
+const char* faultName(Fault f) {
+  if ((unsigned)f >= (unsigned)FAULT_COUNT) f = FAULT_NONE;
+  return kFaultNames[f];
+}
+
+Rig::Rig(Hal& hal) : hal_(hal), trig_(hal) {
+  trig_.setListener(this);
+  memset(&status_, 0, sizeof(status_));
+  last_now_us_ = 0;
+  ms_accum_us_ = 0;
+  last_ctrl_us_ = 0;
+  last_tel_ms_ = 0;
+  last_rx_ms_ = 0;
+  stall_since_us_ = 0;
+  button_change_us_ = 0;
+  button_down_us_ = 0;
+  action_shots_ = 0;
+  action_ = ACT_NONE;
+  stall_timing_ = false;
+  watchdog_tripped_ = false;
+  button_raw_ = false;
+  button_state_ = false;
+  button_long_done_ = false;
+  fault_latched_ = false;
+  started_ = false;
+}
+
+// ---- Lifecycle and clock ----------------------------------------------------------------------
+
+void Rig::begin(uint32_t now_us) {
+  settings_.loadDefaults();
+  tach_.reset();
+  ctrl_.stopNow();
+  gate_.reset();
+  rx_.clear();
+  applySettings();
+  memset(&status_, 0, sizeof(status_));
+  last_now_us_ = now_us;
+  ms_accum_us_ = 0;
+  last_ctrl_us_ = now_us;
+  last_tel_ms_ = 0;
+  last_rx_ms_ = 0;
+  stall_timing_ = false;
+  watchdog_tripped_ = false;
+  fault_latched_ = false;
+  action_ = ACT_NONE;
+  started_ = true;
+  hal_.cancelShutter();
+  hal_.setFocus(false);
+  hal_.setMotor(0, false);
+  sendBanner();
+  refreshStatus();
+}
+
+void Rig::advanceClock(uint32_t now_us) {
+  uint32_t d = now_us - last_now_us_;
+  // Callers may pass a timestamp slightly older than the last one (queued input): not time travel.
+  if ((int32_t)d <= 0) return;
+  last_now_us_ = now_us;
+  ms_accum_us_ += d;
+  status_.uptime_ms += ms_accum_us_ / 1000u;
+  ms_accum_us_ %= 1000u;
+}
+
+// ---- Outputs ----------------------------------------------------------------------------------
+
+void Rig::sendBanner() {
+  LineWriter w;
+  w.putP(BM_PSTR("#BLURMETER,")).putP(BM_PSTR(BM_FW_VERSION));
+  w.fieldP(BM_PSTR("PROTO")).fieldUint(BM_PROTO_VERSION);
+  w.fieldP(BM_PSTR("SLOTS")).fieldUint(SLOTS_PER_REV);
+  w.fieldP(BM_PSTR("RADIUS_MM")).fieldUint(MARKER_RADIUS_MM);
+  hal_.sendLine(w.finish(false));
+}
+
+void Rig::sendError(ErrorCode code, bool with_checksum) {
+  LineWriter w;
+  w.putP(BM_PSTR("ERR")).fieldUint((uint32_t)code).fieldP(errorText(code));
+  hal_.sendLine(w.finish(with_checksum));
+}
+
+void Rig::beginEvent(LineWriter& w, const char* flash_name) {
+  w.putP(BM_PSTR("EVT")).fieldUint(status_.uptime_ms).fieldP(flash_name);
+}
+
+void Rig::sendTelemetry() {
+  LineWriter w;
+  w.putP(BM_PSTR("TEL")).fieldUint(status_.uptime_ms);
+  w.fieldFixed(ctrl_.targetMmps(), 3).fieldFixed(ctrl_.setpointMmps(), 3);
+  w.fieldFixed(tach_.speedMmps(), 3).fieldUint(ctrl_.duty());
+  w.fieldP(dirName(ctrl_.ccw())).fieldUint(gate_.stable() ? 1 : 0);
+  w.fieldP(triggerStateName(trig_.state()));
+  hal_.sendLine(w.finish(false));
+}
+
+void Rig::raiseFault(Fault f) {
+  status_.last_fault = f;
+  LineWriter w;
+  beginEvent(w, BM_PSTR("FAULT"));
+  w.fieldP(faultName(f));
+  hal_.sendLine(w.finish(false));
+}
+
+void Rig::noteStable() {
+  bool s = gate_.stable();
+  if (s == status_.stable) return;
+  status_.stable = s;
+  LineWriter w;
+  beginEvent(w, BM_PSTR("STABLE"));
+  w.fieldUint(s ? 1 : 0);
+  hal_.sendLine(w.finish(false));
+}
+
+void Rig::onTriggerState(TriggerState s) {
+  status_.trigger = s;
+  LineWriter w;
+  beginEvent(w, BM_PSTR("TRIG"));
+  w.fieldP(triggerStateName(s));
+  hal_.sendLine(w.finish(false));
+}
+
+void Rig::onTriggerFault(TriggerFault f) {
+  Fault mapped = FAULT_NONE;
+  switch (f) {
+    case TRIG_FAULT_STABLE_TIMEOUT: mapped = FAULT_STABLE_TIMEOUT; break;
+    case TRIG_FAULT_EDGE_TIMEOUT: mapped = FAULT_EDGE_TIMEOUT; break;
+    case TRIG_FAULT_NO_SHUTTER: mapped = FAULT_NO_SHUTTER; break;
+    default: return;
+  }
+  raiseFault(mapped);
+}
+
+void Rig::onShot(const ShotRecord& shot) {
+  LineWriter w;
+  beginEvent(w, BM_PSTR("SHOT"));
+  w.fieldUint(shot.seq).fieldFixed(tach_.speedMmps(), 3).fieldFixed(ctrl_.targetMmps(), 3);
+  w.fieldFixed((int32_t)shot.delay_us, 3);
+  w.fieldFixed((int32_t)(shot.start_us - shot.edge_us), 3);
+  w.fieldP(shot.manual ? BM_PSTR("MANUAL") : BM_PSTR("AUTO"));
+  hal_.sendLine(w.finish(false));
+  status_.shot_count = shot.seq;
+}
+
+void Rig::refreshStatus() {
+  status_.target_mmps = ctrl_.targetMmps();
+  status_.setpoint_mmps = ctrl_.setpointMmps();
+  status_.measured_mmps = tach_.speedMmps();
+  status_.delay_us = (uint32_t)settings_.get(KEY_DELAY);
+  status_.shot_count = trig_.shotCount();
+  status_.shots_remaining = trig_.shotsRemaining();
+  status_.duty = ctrl_.duty();
+  status_.trigger = trig_.state();
+  status_.ccw = ctrl_.ccw();
+  status_.target_ccw = ctrl_.targetCcw();
+  status_.stable = gate_.stable();
+  status_.fault_latched = fault_latched_;
+  status_.laser = settings_.get(KEY_LASER) != 0;
+  status_.focus = !(trig_.state() == TRIG_IDLE || trig_.state() == TRIG_ARMED);
+}
+
+// ---- Settings ---------------------------------------------------------------------------------
+
+void Rig::applySettings() {
+  ControllerGains g;
+  g.kp_milli = settings_.get(KEY_KP);
+  g.ki_milli = settings_.get(KEY_KI);
+  g.ff_gain_milli = settings_.get(KEY_FF_GAIN);
+  g.ff_offset_milli = settings_.get(KEY_FF_OFFSET);
+  g.ramp_mmps_per_s = settings_.get(KEY_RAMP);
+  g.max_speed_mmps = settings_.get(KEY_MAX_SPEED);
+  g.max_duty = (uint8_t)settings_.get(KEY_MAX_DUTY);
+  ctrl_.setGains(g);
+  // Lowering max_speed may have clamped the target; keep GET,speed truthful.
+  settings_.set(KEY_SPEED, ctrl_.targetMmps());
+
+  tach_.configure((uint8_t)settings_.get(KEY_TACH_N), (uint32_t)settings_.get(KEY_TACH_TO),
+                  (uint8_t)settings_.get(KEY_GLITCH));
+  gate_.configure(settings_.get(KEY_TOL), (uint16_t)settings_.get(KEY_HOLD_N),
+                  (uint32_t)settings_.get(KEY_HOLD_MS));
+
+  TriggerTiming t;
+  t.delay_us = (uint32_t)settings_.get(KEY_DELAY);
+  t.focus_lead_us = (uint32_t)settings_.get(KEY_FOCUS) * 1000UL;
+  t.pulse_us = (uint32_t)settings_.get(KEY_PULSE);
+  t.release_us = (uint32_t)settings_.get(KEY_RELEASE) * 1000UL;
+  t.stable_timeout_us = (uint32_t)settings_.get(KEY_STABLE_TO) * 1000UL;
+  t.edge_timeout_us = (uint32_t)settings_.get(KEY_EDGE_TO) * 1000UL;
+  trig_.setTiming(t);
+
+  hal_.setLaser(settings_.get(KEY_LASER) != 0);
+}
+
+ErrorCode Rig::applySpeed(int32_t mmps) {
+  if (mmps > settings_.get(KEY_MAX_SPEED)) return ERR_OUT_OF_RANGE;
+  if (mmps > 0 && fault_latched_) return ERR_FAULT;
+  settings_.set(KEY_SPEED, mmps);
+  ctrl_.setTarget(mmps, ctrl_.targetCcw());
+  return ERR_NONE;
+}
+
+ErrorCode Rig::doSetKey(SettingKey k, const char* text, LineWriter& out) {
+  int32_t v = 0;
+  ErrorCode e = Settings::parse(k, text, &v);
+  if (e != ERR_NONE) return e;
+  if (k == KEY_SPEED) {
+    e = applySpeed(v);
+    if (e != ERR_NONE) return e;
+  } else {
+    settings_.set(k, v);
+    applySettings();
+  }
+  out.fieldFixed(settings_.get(k), Settings::decimals(k));
+  return ERR_NONE;
+}
+
+ErrorCode Rig::doLegacy(Request& req, LineWriter& out) {
+  if (req.count != 4) return ERR_ARG_COUNT;
+  int32_t delay = 0, vref = 0, rate = 0, speed = 0;
+  ErrorCode e;
+  // Validate every field before changing anything: a bad line must not half-apply.
+  if ((e = Settings::parse(KEY_DELAY, req.field[0], &delay)) != ERR_NONE) return e;
+  if ((e = Settings::parse(KEY_VREF, req.field[1], &vref)) != ERR_NONE) return e;
+  if ((e = Settings::parse(KEY_PULSE_RATE, req.field[2], &rate)) != ERR_NONE) return e;
+  if ((e = Settings::parse(KEY_SPEED, req.field[3], &speed)) != ERR_NONE) return e;
+  if (speed == 0 && rate > 0) {
+    // pulses/s * slot arc (nm) = nm/s; / 1e6 = mm/s. Float keeps this free of 64-bit division.
+    float mmps = (float)rate * 1e-3f * (float)kSlotArcNm * 1e-6f;
+    if (mmps > (float)settings_.get(KEY_MAX_SPEED) + 0.5f) return ERR_OUT_OF_RANGE;
+    speed = (int32_t)(mmps + 0.5f);
+  }
+  if (speed > settings_.get(KEY_MAX_SPEED)) return ERR_OUT_OF_RANGE;
+  if (speed > 0 && fault_latched_) return ERR_FAULT;
+  settings_.set(KEY_DELAY, delay);
+  settings_.set(KEY_VREF, vref);
+  settings_.set(KEY_PULSE_RATE, rate);
+  applySettings();
+  applySpeed(speed);
+  out.fieldFixed(delay, 3).fieldFixed(vref, 3).fieldFixed(rate, 3).fieldFixed(speed, 3);
+  return ERR_NONE;
+}
+
+// ---- Commands ---------------------------------------------------------------------------------
+
+void Rig::handleLine(char* line) {
+  Request req;
+  ErrorCode e = parseRequest(line, &req);
+  if (e != ERR_NONE) {
+    sendError(e, req.checksummed);
+    return;
+  }
+  LineWriter out;
+  action_ = ACT_NONE;
+  e = dispatch(req, out);
+  if (e != ERR_NONE) {
+    action_ = ACT_NONE;
+    sendError(e, req.checksummed);
+    return;
+  }
+  hal_.sendLine(out.finish(req.checksummed));
+  runAction();
+  refreshStatus();
+}
+
+ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
+  const uint8_t nargs = (uint8_t)(req.count - 1);
+  const char* arg1 = req.count > 1 ? req.field[1] : "";
+  Command cmd = looksNumeric(req.field[0]) ? CMD_LEGACY : lookupCommand(req.field[0]);
+  if (cmd == CMD_NONE) return ERR_UNKNOWN_COMMAND;
+  out.putP(BM_PSTR("OK")).fieldP(commandName(cmd));
+
+  switch (cmd) {
+    case CMD_PING:
+      return nargs == 0 ? ERR_NONE : ERR_ARG_COUNT;
+    case CMD_VER:
+      if (nargs != 0) return ERR_ARG_COUNT;
+      out.fieldP(BM_PSTR(BM_FW_VERSION)).fieldUint(BM_PROTO_VERSION);
+      return ERR_NONE;
+    case CMD_SPEED:
+      return nargs == 1 ? doSetKey(KEY_SPEED, arg1, out) : ERR_ARG_COUNT;
+    case CMD_DELAY:
+      return nargs == 1 ? doSetKey(KEY_DELAY, arg1, out) : ERR_ARG_COUNT;
+    case CMD_FOCUS:
+      return nargs == 1 ? doSetKey(KEY_FOCUS, arg1, out) : ERR_ARG_COUNT;
+    case CMD_PULSE:
+      return nargs == 1 ? doSetKey(KEY_PULSE, arg1, out) : ERR_ARG_COUNT;
+    case CMD_DIR: {
+      if (nargs != 1) return ERR_ARG_COUNT;
+      bool ccw;
+      if (equalsIgnoreCase(arg1, "CW")) {
+        ccw = false;
+      } else if (equalsIgnoreCase(arg1, "CCW")) {
+        ccw = true;
+      } else {
+        return ERR_BAD_ARGUMENT;
+      }
+      if (fault_latched_) return ERR_FAULT;
+      ctrl_.setTarget(ctrl_.targetMmps(), ccw);
+      out.fieldP(dirName(ccw));
+      return ERR_NONE;
+    }
+    case CMD_ARM: {
+      if (nargs > 1) return ERR_ARG_COUNT;
+      int32_t shots = settings_.get(KEY_SHOTS);
+      if (nargs == 1) {
+        ErrorCode e = Settings::parse(KEY_SHOTS, arg1, &shots);
+        if (e != ERR_NONE) return e;
+      }
+      if (fault_latched_) return ERR_FAULT;
+      if (!trig_.idle()) return ERR_BUSY;
+      if (ctrl_.targetMmps() <= 0) return ERR_BAD_STATE;
+      action_ = ACT_ARM;
+      action_shots_ = (uint16_t)shots;
+      out.fieldUint((uint32_t)shots);
+      return ERR_NONE;
+    }
+    case CMD_FIRE: {
+      if (nargs != 0) return ERR_ARG_COUNT;
+      TriggerState s = trig_.state();
+      if (s == TRIG_DELAY || s == TRIG_SHUTTER || s == TRIG_RELEASE) return ERR_BUSY;
+      action_ = ACT_FIRE;
+      return ERR_NONE;
+    }
+    case CMD_ABORT:
+      if (nargs != 0) return ERR_ARG_COUNT;
+      action_ = ACT_ABORT;
+      return ERR_NONE;
+    case CMD_STOP:
+      if (nargs != 0) return ERR_ARG_COUNT;
+      action_ = ACT_STOP;
+      return ERR_NONE;
+    case CMD_HALT:
+      if (nargs != 0) return ERR_ARG_COUNT;
+      action_ = ACT_HALT;
+      return ERR_NONE;
+    case CMD_CLEAR:
+      if (nargs != 0) return ERR_ARG_COUNT;
+      fault_latched_ = false;
+      status_.last_fault = FAULT_NONE;
+      return ERR_NONE;
+    case CMD_STATUS:
+      if (nargs != 0) return ERR_ARG_COUNT;
+      out.fieldFixed(ctrl_.targetMmps(), 3).fieldFixed(tach_.speedMmps(), 3);
+      out.fieldUint(ctrl_.duty()).fieldP(dirName(ctrl_.targetCcw()));
+      out.fieldUint(gate_.stable() ? 1 : 0).fieldP(triggerStateName(trig_.state()));
+      out.fieldUint(trig_.shotCount()).fieldUint(trig_.shotsRemaining());
+      out.fieldP(faultName(status_.last_fault));
+      return ERR_NONE;
+    case CMD_GET: {
+      if (nargs != 1) return ERR_ARG_COUNT;
+      SettingKey k = Settings::lookup(arg1);
+      if (k == KEY_COUNT) return ERR_UNKNOWN_KEY;
+      SettingInfo info;
+      Settings::info(k, &info);
+      out.field(info.name).fieldFixed(settings_.get(k), info.decimals);
+      return ERR_NONE;
+    }
+    case CMD_SET: {
+      if (nargs != 2) return ERR_ARG_COUNT;
+      SettingKey k = Settings::lookup(arg1);
+      if (k == KEY_COUNT) return ERR_UNKNOWN_KEY;
+      SettingInfo info;
+      Settings::info(k, &info);
+      out.field(info.name);
+      return doSetKey(k, req.field[2], out);
+    }
+    case CMD_LEGACY:
+      return doLegacy(req, out);
+    default:
+      return ERR_UNKNOWN_COMMAND;
+  }
+}
+
+void Rig::runAction() {
+  Action a = action_;
+  action_ = ACT_NONE;
+  switch (a) {
+    case ACT_ARM:
+      trig_.arm(action_shots_, last_now_us_);
+      break;
+    case ACT_FIRE:
+      trig_.fire(last_now_us_);
+      break;
+    case ACT_ABORT:
+      trig_.abort();
+      break;
+    case ACT_STOP:
+      stopMotor(false);
+      break;
+    case ACT_HALT:
+      stopMotor(true);
+      break;
+    default:
+      break;
+  }
+}
+
+void Rig::stopMotor(bool immediate) {
+  trig_.abort();
+  if (immediate) {
+    ctrl_.stopNow();
+    hal_.setMotor(0, ctrl_.ccw());
+  } else {
+    ctrl_.setTarget(0, ctrl_.targetCcw());
+  }
+  settings_.set(KEY_SPEED, 0);
+  stall_timing_ = false;
+}
+
+// ---- Inputs -----------------------------------------------------------------------------------
+
+void Rig::onByte(char c, uint32_t now_us) {
+  if (!started_) return;
+  advanceClock(now_us);
+  LineAssembler::Result r = rx_.push(c);
+  if (r == LineAssembler::NONE) return;
+  // Any complete line, even a bad one, proves the host is alive.
+  last_rx_ms_ = status_.uptime_ms;
+  watchdog_tripped_ = false;
+  switch (r) {
+    case LineAssembler::LINE:
+      handleLine(rx_.line());
+      break;
+    case LineAssembler::TOO_LONG:
+      sendError(ERR_LINE_TOO_LONG, false);
+      break;
+    case LineAssembler::BAD_CHAR:
+      sendError(ERR_BAD_CHARACTER, false);
+      break;
+    default:
+      break;
+  }
+}
+
+void Rig::onBeamBreak(uint32_t edge_us) {
+  if (!started_) return;
+  if (!tach_.onEdge(edge_us)) return;
+  // Restart the stall clock at the edge: the rod moves.
+  stall_since_us_ = edge_us;
+  if (ctrl_.onTarget()) {
+    gate_.update(ctrl_.targetMmps(), tach_.speedMmps(), edge_us);
+  } else {
+    gate_.reset();
+  }
+  noteStable();
+  if (settings_.get(KEY_BEAM_EVT)) {
+    LineWriter w;
+    beginEvent(w, BM_PSTR("BEAM"));
+    w.fieldUint(edge_us);
+    hal_.sendLine(w.finish(false));
+  }
+  if (gate_.stable()) trig_.onEdge(edge_us);
+  refreshStatus();
+}
+
+void Rig::onShutterFired(uint32_t start_us) {
+  if (!started_) return;
+  trig_.onShutterFired(start_us);
+  refreshStatus();
+}
+
+void Rig::onButton(bool pressed, uint32_t now_us) {
+  if (!started_) return;
+  advanceClock(now_us);
+  if (pressed != button_raw_) {
+    button_raw_ = pressed;
+    button_change_us_ = now_us;
+  }
+}
+
+void Rig::buttonStep(uint32_t now_us) {
+  if (button_raw_ != button_state_ &&
+      (int32_t)(now_us - button_change_us_) >= (int32_t)BUTTON_DEBOUNCE_MS * 1000L) {
+    button_state_ = button_raw_;
+    if (button_state_) {
+      button_down_us_ = button_change_us_;
+      button_long_done_ = false;
+    } else if (!button_long_done_) {
+      LineWriter w;
+      beginEvent(w, BM_PSTR("BUTTON"));
+      w.fieldP(BM_PSTR("SHORT"));
+      hal_.sendLine(w.finish(false));
+      TriggerState s = trig_.state();
+      if (s == TRIG_IDLE) {
+        if (!fault_latched_ && ctrl_.targetMmps() > 0) {
+          trig_.arm((uint16_t)settings_.get(KEY_SHOTS), now_us);
+        }
+      } else if (s == TRIG_ARMED || s == TRIG_FOCUS || s == TRIG_WAIT_STABLE ||
+                 s == TRIG_WAIT_EDGE) {
+        trig_.fire(now_us);
+      }
+    }
+  }
+  if (button_state_ && !button_long_done_ &&
+      (uint32_t)(now_us - button_down_us_) >= (uint32_t)BUTTON_LONG_MS * 1000UL) {
+    button_long_done_ = true;
+    LineWriter w;
+    beginEvent(w, BM_PSTR("BUTTON"));
+    w.fieldP(BM_PSTR("LONG"));
+    hal_.sendLine(w.finish(false));
+    stopMotor(false);
+  }
+}
+
+// ---- Periodic work ----------------------------------------------------------------------------
+
+void Rig::controlStep(uint32_t now_us, uint32_t dt_us) {
+  (void)now_us;
+  uint8_t duty = ctrl_.update(tach_.fastSpeedMmps(), dt_us);
+  hal_.setMotor(duty, ctrl_.ccw());
+}
+
+void Rig::checkSafety(uint32_t now_us) {
+  const bool running = ctrl_.targetMmps() > 0 || ctrl_.setpointMmps() > 0 || ctrl_.duty() > 0;
+
+  const uint32_t wdog = (uint32_t)settings_.get(KEY_WDOG);
+  if (wdog != 0 && running && !watchdog_tripped_ &&
+      (uint32_t)(status_.uptime_ms - last_rx_ms_) > wdog) {
+    watchdog_tripped_ = true;
+    raiseFault(FAULT_WATCHDOG);
+    stopMotor(false);
+  }
+
+  const uint32_t stall_ms = (uint32_t)settings_.get(KEY_STALL_MS);
+  if (stall_ms != 0 && ctrl_.duty() >= settings_.get(KEY_STALL_DUTY)) {
+    if (!stall_timing_) {
+      stall_timing_ = true;
+      stall_since_us_ = now_us;
+    } else if ((int32_t)(now_us - stall_since_us_) > (int32_t)(stall_ms * 1000UL)) {
+      fault_latched_ = true;
+      raiseFault(FAULT_STALL);
+      stopMotor(true);
+    }
+  } else {
+    stall_timing_ = false;
+  }
+
+  const int32_t over = settings_.get(KEY_OVERSPEED);
+  if (over > 0 && tach_.speedMmps() > over && !fault_latched_) {
+    fault_latched_ = true;
+    raiseFault(FAULT_OVERSPEED);
+    stopMotor(true);
+  }
+}
+
+void Rig::poll(uint32_t now_us) {
+  if (!started_) return;
+  advanceClock(now_us);
+
+  if (tach_.poll(now_us)) {
+    // The timeout is a reading too: "no rotation" must break a stable streak.
+    if (ctrl_.onTarget()) {
+      gate_.update(ctrl_.targetMmps(), 0, now_us);
+    } else {
+      gate_.reset();
+    }
+  }
+  if (!ctrl_.onTarget()) gate_.reset();
+  gate_.poll(now_us);
+  noteStable();
+
+  const uint32_t period_us = (uint32_t)CONTROL_PERIOD_MS * 1000UL;
+  uint32_t since = now_us - last_ctrl_us_;
+  if ((int32_t)since >= (int32_t)period_us) {
+    // After a long gap (e.g. the glue blocked on I2C) one normal step is safer than a huge dt.
+    uint32_t dt = since > 4 * period_us ? period_us : since;
+    last_ctrl_us_ = now_us;
+    controlStep(now_us, dt);
+  }
+
+  checkSafety(now_us);
+  trig_.update(now_us, ctrl_.onTarget() && ctrl_.targetMmps() > 0, gate_.stable());
+  buttonStep(now_us);
+
+  const uint32_t tel = (uint32_t)settings_.get(KEY_TEL);
+  if (tel != 0 && (uint32_t)(status_.uptime_ms - last_tel_ms_) >= tel) {
+    last_tel_ms_ = status_.uptime_ms;
+    sendTelemetry();
+  }
+  refreshStatus();
+}
+
+}  // namespace bm

@@ -1,0 +1,74 @@
+// Recording Hal for the host tests: every output call is kept so tests can assert on it.
+#ifndef BM_TEST_FAKE_HAL_H
+#define BM_TEST_FAKE_HAL_H
+
+#include <stdint.h>
+
+#include <string>
+#include <vector>
+
+#include "hal.h"
+
+struct FakeHal : bm::Hal {
+  struct Shot {
+    uint32_t at_us;
+    uint32_t width_us;
+  };
+  uint8_t duty = 0;
+  bool ccw = false;
+  bool focus = false;
+  bool laser = false;
+  bool shutter_pending = false;
+  int motor_calls = 0;
+  int cancels = 0;
+  std::vector<Shot> shots;
+  std::vector<std::string> lines;
+  std::vector<bool> focus_log;
+
+  void setMotor(uint8_t d, bool c) override {
+    duty = d;
+    ccw = c;
+    ++motor_calls;
+  }
+  void setFocus(bool on) override {
+    focus = on;
+    focus_log.push_back(on);
+  }
+  void setLaser(bool on) override { laser = on; }
+  void scheduleShutter(uint32_t at_us, uint32_t width_us) override {
+    shots.push_back(Shot{at_us, width_us});
+    shutter_pending = true;
+  }
+  void cancelShutter() override {
+    shutter_pending = false;
+    ++cancels;
+  }
+  void sendLine(const char* line) override { lines.push_back(line); }
+
+  // Lines that are replies (not telemetry, events or the banner).
+  std::vector<std::string> replies() const {
+    std::vector<std::string> out;
+    for (const std::string& l : lines) {
+      if (l.compare(0, 4, "TEL,") == 0 || l.compare(0, 4, "EVT,") == 0 || l.compare(0, 1, "#") == 0)
+        continue;
+      out.push_back(l);
+    }
+    return out;
+  }
+  // Event lines whose name (third field) is `name`.
+  std::vector<std::string> events(const std::string& name) const {
+    std::vector<std::string> out;
+    for (const std::string& l : lines) {
+      if (l.compare(0, 4, "EVT,") != 0) continue;
+      size_t c2 = l.find(',', 4);
+      if (c2 == std::string::npos) continue;
+      size_t c3 = l.find(',', c2 + 1);
+      std::string n = l.substr(c2 + 1, c3 == std::string::npos ? std::string::npos : c3 - c2 - 1);
+      if (n == name) out.push_back(l);
+    }
+    return out;
+  }
+  void clear() { lines.clear(); }
+};
+
+#endif  // BM_TEST_FAKE_HAL_H

@@ -1,0 +1,29 @@
+// First-order model of the motor + rod used by the controller and rig tests: the steady-state
+// speed is gain * (duty - deadband) and the rod follows it with time constant tau. Its gain and
+// deadband deliberately differ from the controller's feed-forward, so the PI part has work to do.
+#ifndef BM_TEST_PLANT_H
+#define BM_TEST_PLANT_H
+
+#include <math.h>
+#include <stdint.h>
+
+struct Plant {
+  double gain_mmps_per_duty = 15.0;
+  double deadband_duty = 12.0;
+  double tau_s = 0.8;
+  double v_mmps = 0.0;
+  bool blocked = false;  // a hand on the rod
+
+  void step(uint8_t duty, double dt_s) {
+    if (blocked) {
+      v_mmps = 0.0;
+      return;
+    }
+    double drive = duty > deadband_duty ? gain_mmps_per_duty * (duty - deadband_duty) : 0.0;
+    v_mmps += (drive - v_mmps) * (dt_s / tau_s);
+    if (v_mmps < 0) v_mmps = 0;
+  }
+  int32_t measured() const { return (int32_t)lround(v_mmps); }
+};
+
+#endif  // BM_TEST_PLANT_H
