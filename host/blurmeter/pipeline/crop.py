@@ -128,14 +128,18 @@ def apply_crop(image: np.ndarray, box: CropBox) -> np.ndarray:
     return image[box.top:box.bottom, box.left:box.right]
 
 
-def find_marker(image: np.ndarray, *, min_contrast: float = 30.0,
+def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: float = 40.0,
                 step: int | None = None) -> tuple[float, float] | None:
     """Locate the dark marker (possibly motion-blurred) in a frame.
 
-    The frame is subsampled, converted to grey and smoothed; pixels darker
+    The frame is subsampled, converted to grey and smoothed. Pixels darker
     than halfway between the background (median) and the darkest smoothed
-    value form candidate blobs, and the blob that contains the darkest point
-    is the marker. Its darkness-weighted centroid is returned.
+    value form candidate blobs (in RGB frames only neutral-coloured pixels:
+    ink is black, a blue LCD is not); thin or hollow shapes (an LCD frame, the rod,
+    text) are discarded by requiring the blob to fill at least half of its
+    bounding box with an aspect ratio of at most 5. Of the remaining blobs the
+    one with the largest darkness mass is the marker, and its
+    darkness-weighted centroid is returned.
 
     Parameters
     ----------
@@ -144,6 +148,9 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0,
     min_contrast : float
         Minimum grey-level difference between background and marker; below
         it there is no marker.
+    max_chroma : float
+        RGB frames only: pixels whose channel spread (max - min, 0..255) is at
+        least this are not ink (black ink is neutral grey).
     step : int, optional
         Subsampling step (default: 1 for frames under 600 px, else 2–4).
 
@@ -168,15 +175,27 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0,
     darkest = float(smooth.min())
     if background - darkest < min_contrast:
         return None
-    mask = (smooth < (background + darkest) / 2.0).astype(np.uint8)
-    _, labels = cv2.connectedComponents(mask, connectivity=8)
-    iy, ix = np.unravel_index(int(np.argmin(smooth)), smooth.shape)
-    blob = labels == labels[iy, ix]
-    weight = np.where(blob, background - smooth, 0.0).astype(np.float64)
-    total = weight.sum()
-    if not total > 0:
+    dark = smooth < (background + darkest) / 2.0
+    if image.ndim == 3:
+        # Ink is neutral: strongly coloured dark areas (a blue LCD, a green board) are not the marker.
+        sub = np.asarray(image[::step, ::step, :3], dtype=np.float32)
+        scale = 255.0 if sub.max() <= 1.0 else 1.0
+        chroma = (sub.max(axis=2) - sub.min(axis=2)) * scale
+        dark &= cv2.GaussianBlur(chroma, (5, 5), 0) < max_chroma
+    mask = dark.astype(np.uint8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    darkness = np.clip(background - smooth, 0.0, None).astype(np.float64)
+    mass = np.bincount(labels.ravel(), weights=darkness.ravel(), minlength=count)
+    best, best_mass = 0, 0.0
+    for label in range(1, count):
+        bw, bh, area = stats[label, cv2.CC_STAT_WIDTH], stats[label, cv2.CC_STAT_HEIGHT], stats[label, cv2.CC_STAT_AREA]
+        compact = area >= 0.5 * bw * bh and max(bw, bh) <= 5 * min(bw, bh) and area >= 4
+        if compact and mass[label] > best_mass:
+            best, best_mass = label, mass[label]
+    if best == 0:
         return None
+    weight = np.where(labels == best, darkness, 0.0)
     rows, cols = np.indices(weight.shape)
-    cy0 = float((weight * rows).sum() / total) * step
-    cx0 = float((weight * cols).sum() / total) * step
+    cy0 = float((weight * rows).sum() / best_mass) * step
+    cx0 = float((weight * cols).sum() / best_mass) * step
     return (cx0 + 1.0, cy0 + 1.0)

@@ -1,0 +1,150 @@
+"""``blurmeter analyze IMAGE...``: run the MAPE-ROPE-MAQ pipeline on image files."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+from . import CliError
+from ._output import to_json
+from ._pipeline_args import add_pipeline_arguments, options_from_args
+from ._progress import Progress
+
+#: Units of the numbers in ``--json`` output (documented in docs/method.md).
+UNITS = {
+    "maq_px": "px (image MAQ: mean |q| over kept rows, reference preset)",
+    "maq_std_px": "px (sample std of the values averaged into maq_px)",
+    "valid": "fraction of crop rows (0-1) with a finite MAPE p / ROPE j / MAQ q",
+    "stats.*.bias_px": "px (plain mean of the stage's raw row outputs, no ground truth)",
+    "stats.*.variance_px2": "px^2 (sample variance of the same outputs)",
+    "stats.*.n": "rows",
+    "crop": "px (left/top: 0-based offsets in the frame; width/height: size)",
+    "rows.*": "px per crop row, top to bottom (p, p_bar: lags; j_hat: 1-based column; q: MAQ)",
+}
+
+HELP = "measure the motion blur (MAQ, px) of one or more images"
+
+DESCRIPTION = """\
+Analyse images with the MAPE-ROPE-MAQ scanline pipeline and print the image
+MAQ (px) and the per-stage validities (fractions of crop rows).
+
+A file that cannot be read is reported and the other images are still
+analysed; the exit code is then 1. An image that is read but yields no MAQ
+(e.g. too small for the crop, no row survives) is not an error: its MAQ is
+NaN (null in JSON) and the reason is printed.
+
+--json prints {"schema", "kind": "analyze", "units", "images": [...]}; every
+image entry is {"path", "maq_px", "maq_std_px", "valid", "stats", "crop",
+"reason", "preset", "options"} (plus "rows" with --rows), or {"path",
+"error"} for an unreadable file. Units: see "units" and docs/method.md.
+
+--overlay OUT: with one image, OUT ending in .png is the file to write;
+otherwise OUT is a directory (created if needed) that receives
+<image stem>_overlay.png per image (a repeated stem gets -2, -3, ...).
+"""
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("analyze", help=HELP, description=DESCRIPTION,
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (JPEG, PNG, ...)")
+    add_pipeline_arguments(p)
+    p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
+    p.add_argument("--rows", action="store_true", help="with --json: include the per-row arrays")
+    p.add_argument("--overlay", metavar="OUT", default=None,
+                   help="write diagnostic overlays: a .png file (one image) or a directory")
+    p.set_defaults(func=run)
+
+
+def _read(path: str):
+    """Read an image as RGB uint8; raises ``ImageReadError`` with a specific reason."""
+    from ..imageio import read_image
+
+    return read_image(path)
+
+
+def _overlay_targets(images: list[str], out: str | None) -> list[Path | None]:
+    if out is None:
+        return [None] * len(images)
+    target = Path(out)
+    if target.suffix.lower() == ".png":
+        if len(images) != 1:
+            raise CliError(f"--overlay {out} names one PNG file but {len(images)} images were given; "
+                           "pass a directory instead")
+        if not target.parent.exists():
+            raise CliError(f"--overlay: folder {target.parent} does not exist")
+        return [target]
+    if target.exists() and not target.is_dir():
+        raise CliError(f"--overlay {out} exists and is not a directory")
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise CliError(f"--overlay: cannot create {out}: {exc.strerror or exc}") from None
+    seen: dict[str, int] = {}
+    paths = []
+    for image in images:
+        stem = Path(image).stem
+        seen[stem] = seen.get(stem, 0) + 1
+        suffix = "" if seen[stem] == 1 else f"-{seen[stem]}"
+        paths.append(target / f"{stem}{suffix}_overlay.png")
+    return paths
+
+
+def _fmt(x: float, spec: str = ".2f") -> str:
+    return format(x, spec) if isinstance(x, float) and math.isfinite(x) else "nan"
+
+
+def _table(entries: list[dict]) -> str:
+    width = max([5] + [len(e["path"]) for e in entries])
+    lines = [f"{'IMAGE':<{width}}  {'MAQ px':>8}  {'std px':>8}  {'MAPE':>5}  {'ROPE':>5}  {'MAQ':>5}  note"]
+    for e in entries:
+        if "error" in e:
+            lines.append(f"{e['path']:<{width}}  {'-':>8}  {'-':>8}  {'-':>5}  {'-':>5}  {'-':>5}  "
+                         f"error: {e['error']}")
+            continue
+        v = e["valid"]
+        lines.append(f"{e['path']:<{width}}  {_fmt(e['maq_px']):>8}  {_fmt(e['maq_std_px']):>8}  "
+                     f"{_fmt(v['mape']):>5}  {_fmt(v['rope']):>5}  {_fmt(v['maq']):>5}  {e['reason'] or ''}")
+    lines.append("MAQ in px; MAPE/ROPE/MAQ columns: fraction of crop rows with a valid output.")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..imageio import ImageReadError
+    from ..overlay import render_overlay, save_png
+    from ..pipeline import analyze
+
+    options = options_from_args(args)
+    targets = _overlay_targets(args.images, args.overlay)
+    entries: list[dict] = []
+    failed = 0
+    with Progress(len(args.images), "analyze", enabled=len(args.images) > 1) as bar:
+        for path, target in zip(args.images, targets):
+            entry: dict = {"path": path}
+            try:
+                image = _read(path)
+                result = analyze(image, options=options)
+            except ImageReadError as exc:
+                entry["error"] = getattr(exc, "reason", None) or str(exc)
+            except (ValueError, TypeError) as exc:
+                entry["error"] = f"analysis failed: {exc}"
+            else:
+                entry.update(result.to_dict(rows=args.rows))
+                if target is not None:
+                    try:
+                        save_png(target, render_overlay(result))
+                        entry["overlay"] = str(target)
+                    except OSError as exc:
+                        entry["error"] = f"overlay not written: {exc}"
+            if "error" in entry:
+                failed += 1
+                print(f"blurmeter: {path}: {entry['error']}", file=sys.stderr)
+            entries.append(entry)
+            bar.advance(failed="error" in entry)
+    if args.json:
+        print(to_json({"units": UNITS, "images": entries}, kind="analyze"))
+    else:
+        print(_table(entries))
+    return 1 if failed else 0
