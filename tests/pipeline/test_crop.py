@@ -1,0 +1,69 @@
+import numpy as np
+import pytest
+
+from blurmeter.pipeline import CropBox, apply_crop, crop_box, find_marker, resolve_options
+
+from ._frames import disc_image, rig_frame
+
+
+def test_reference_crop_of_a_900_wide_frame_is_columns_250_to_650_rows_520_to_920():
+    box = crop_box(900, 1600)
+    # 1-based inclusive 250..650 and 520..920 -> 0-based offsets 249 and 519.
+    assert box == CropBox(left=249, top=519, width=401, height=401)
+    assert box.describe() == "columns 250…650, rows 520…920 (1-based)"
+
+
+def test_half_centre_rounds_away_from_zero():
+    # W = 901: c = 450.5, round(250.5) = 251 (MATLAB), numpy's round would give 250.
+    assert crop_box(901, 1600).left == 250
+    assert crop_box(901, 1600).width == 401
+
+
+def test_exact_400_half_open_and_top_anchor():
+    opts = resolve_options(crop_size=400, crop_ends="half-open")
+    box = crop_box(900, 1600, opts)
+    assert (box.left, box.width, box.top, box.height) == (249, 400, 519, 400)
+    paper = resolve_options("paper-text")
+    box = crop_box(900, 1600, paper)
+    assert (box.top, box.height) == (720, 400)  # "offset of 720 px from the top edge"
+
+
+def test_explicit_centre_and_rectangular_size():
+    opts = resolve_options(crop_center=(31, 21), crop_size=(21, 11))
+    box = crop_box(100, 100, opts)
+    assert box == CropBox(left=20, top=15, width=21, height=11)
+
+
+def test_apply_crop_returns_the_box_and_refuses_to_clamp():
+    img = np.arange(20 * 30).reshape(20, 30)
+    box = CropBox(left=5, top=2, width=4, height=3)
+    assert np.array_equal(apply_crop(img, box), img[2:5, 5:9])
+    with pytest.raises(ValueError, match="runs outside"):
+        apply_crop(img, CropBox(left=28, top=0, width=4, height=3))
+    assert not CropBox(-1, 0, 3, 3).fits(30, 20)
+
+
+def test_auto_centre_finds_a_dark_disc():
+    img = disc_image(blur=20, seed=1, shape=(300, 400), center=(250.0, 120.0), diameter=60)
+    x, y = find_marker(img)
+    assert x == pytest.approx(251.0, abs=1.5) and y == pytest.approx(121.0, abs=1.5)
+
+
+def test_auto_centre_ignores_a_coloured_dark_panel_and_a_hollow_frame():
+    frame = rig_frame(blur=10, seed=2)
+    frame[1100:1250, 200:700] = (40, 60, 200)          # a big dark blue panel, darker in sum
+    frame[1300:1304, 100:800] = 0                     # thin black lines: a hollow frame
+    frame[1450:1454, 100:800] = 0
+    frame[1300:1454, 100:104] = 0
+    frame[1300:1454, 796:800] = 0
+    x, y = find_marker(frame)
+    assert x == pytest.approx(450, abs=3) and y == pytest.approx(720, abs=3)
+
+
+def test_no_marker_on_a_blank_frame():
+    assert find_marker(np.full((200, 200), 200, dtype=np.uint8)) is None
+
+
+def test_auto_needs_a_centre_when_called_directly():
+    with pytest.raises(ValueError, match="auto"):
+        crop_box(900, 1600, resolve_options(crop_center="auto"))
