@@ -94,3 +94,9 @@ def test_one_larger_crop():
     img = disc_image(30, 11, size=161, diameter=64)
     rows = assert_same_rows(img)
     assert 0.15 < np.isfinite(rows.q).mean() < 0.45
+
+
+def test_full_reference_crop_401():
+    # The paper's crop size, once (the oracle needs a few seconds here).
+    rows = assert_same_rows(disc_image(20, 12))
+    assert np.isfinite(rows.q).sum() > 50

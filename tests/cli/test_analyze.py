@@ -1,0 +1,83 @@
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+import blurmeter.cli as cli
+from blurmeter.cli import main
+from tests.pipeline._frames import rig_frame
+
+
+@pytest.fixture(autouse=True)
+def only_analyze(monkeypatch):
+    # Other sub-commands belong to other modules; a missing one must not break these tests.
+    monkeypatch.setattr(cli, "_COMMANDS", ("analyze",))
+
+
+@pytest.fixture
+def frames(tmp_path):
+    paths = []
+    for blur in (5, 30):
+        p = tmp_path / f"blur{blur}.png"
+        cv2.imwrite(str(p), cv2.cvtColor(rig_frame(blur, blur), cv2.COLOR_RGB2BGR))
+        paths.append(p)
+    return paths
+
+
+def test_json_output_lists_every_image_with_units(frames, capsys):
+    assert main(["analyze", *map(str, frames), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["kind"] == "analyze" and "maq_px" in doc["units"]
+    images = doc["images"]
+    assert [e["path"] for e in images] == [str(p) for p in frames]
+    assert images[0]["maq_px"] < images[1]["maq_px"]    # more blur, larger MAQ
+    assert images[0]["crop"] == {"left": 249, "top": 519, "width": 401, "height": 401}
+    assert images[0]["preset"] == "reference" and "rows" not in images[0]
+
+
+def test_table_output_and_corrupt_file_does_not_stop_the_others(frames, tmp_path, capsys):
+    bad = tmp_path / "broken.jpg"
+    bad.write_bytes(b"\xff\xd8\xff\xe0 truncated")
+    code = main(["analyze", str(frames[0]), str(bad), str(frames[1])])
+    out, err = capsys.readouterr()
+    assert code == 1
+    lines = out.splitlines()
+    assert lines[0].startswith("IMAGE") and len(lines) == 5
+    assert "error:" in lines[2] and "broken.jpg" in err
+    assert "nan" not in lines[1] and "nan" not in lines[3]
+    assert "analyze: 3/3" in err     # progress summary for several images
+
+
+def test_options_and_crop_flags_reach_the_pipeline(frames, capsys):
+    assert main(["analyze", str(frames[1]), "--json", "--rows", "--crop-size", "201",
+                 "--crop-center", "auto", "--option", "theta=30", "--preset", "reference"]) == 0
+    entry = json.loads(capsys.readouterr().out)["images"][0]
+    assert entry["crop"]["width"] == 201 and entry["options"]["theta"] == 30.0
+    assert abs(entry["crop"]["left"] + 100 - 450) <= 3
+    q = [v for v in entry["rows"]["q"] if v is not None]
+    assert q and max(abs(v) for v in q) <= 30
+
+
+def test_unknown_option_is_a_user_error(frames, capsys):
+    assert main(["analyze", str(frames[0]), "-o", "nope=1"]) == 2
+    assert "unknown pipeline option" in capsys.readouterr().err
+
+
+def test_small_image_reports_the_reason_without_failing(tmp_path, capsys):
+    p = tmp_path / "small.png"
+    cv2.imwrite(str(p), np.full((100, 100, 3), 128, dtype=np.uint8))
+    assert main(["analyze", str(p), "--json"]) == 0
+    entry = json.loads(capsys.readouterr().out)["images"][0]
+    assert entry["maq_px"] is None and "smaller than the 401×401 crop" in entry["reason"]
+
+
+def test_overlay_file_and_directory(frames, tmp_path, capsys):
+    one = tmp_path / "one.png"
+    assert main(["analyze", str(frames[0]), "--overlay", str(one)]) == 0
+    assert cv2.imread(str(one)).shape[1] == 802
+    outdir = tmp_path / "ov"
+    assert main(["analyze", *map(str, frames), "--overlay", str(outdir)]) == 0
+    assert sorted(p.name for p in outdir.iterdir()) == ["blur30_overlay.png", "blur5_overlay.png"]
+    assert main(["analyze", *map(str, frames), "--overlay", str(one)]) == 2
+    assert "pass a directory" in capsys.readouterr().err
