@@ -1,0 +1,87 @@
+// Closed-loop harness for Rig tests: a Plant spun by the fake Hal's duty, beam-break edges at
+// the exact (interpolated) slot crossings, a glue that fires scheduled shutters on time, and a
+// settable micros() start so tests can run across the 32-bit wrap.
+#ifndef BM_TEST_RIG_SIM_H
+#define BM_TEST_RIG_SIM_H
+
+#include <math.h>
+#include <stdint.h>
+
+#include <string>
+#include <vector>
+
+#include "fake_hal.h"
+#include "plant.h"
+#include "rig.h"
+#include "tachometer.h"
+
+struct RigSim {
+  FakeHal hal;
+  bm::Rig rig{hal};
+  Plant plant;
+  uint32_t now_us;
+  double pos_mm = 0.0;
+  bool glue_fires_shutter = true;
+  std::vector<uint32_t> edges;
+  std::vector<uint32_t> fired;
+
+  explicit RigSim(uint32_t start_us = 1000000u) : now_us(start_us) {
+    rig.begin(now_us);
+    hal.clear();
+  }
+
+  void send(const std::string& text) {
+    for (char c : text) rig.onByte(c, now_us);
+  }
+  // Sends one line and returns the reply to it (the first non-TEL/EVT line it produced).
+  std::string command(const std::string& line) {
+    size_t before = hal.lines.size();
+    send(line + "\n");
+    for (size_t i = before; i < hal.lines.size(); ++i) {
+      const std::string& l = hal.lines[i];
+      if (l.compare(0, 4, "TEL,") != 0 && l.compare(0, 4, "EVT,") != 0) return l;
+    }
+    return "";
+  }
+
+  // Advances the simulated time in 1 ms steps.
+  void run(double seconds, double ping_every_s = 0.0) {
+    const double arc_mm = bm::kSlotArcNm * 1e-6;
+    const int steps = (int)lround(seconds * 1000.0);
+    int ping_steps = ping_every_s > 0 ? (int)lround(ping_every_s * 1000.0) : 0;
+    for (int i = 0; i < steps; ++i) {
+      plant.step(hal.duty, 1e-3);
+      double before = pos_mm;
+      pos_mm += plant.v_mmps * 1e-3;
+      double next_slot = (floor(before / arc_mm) + 1.0) * arc_mm;
+      if (pos_mm >= next_slot && plant.v_mmps > 0) {
+        double frac = (next_slot - before) / (pos_mm - before);
+        uint32_t edge = now_us + (uint32_t)lround(frac * 1000.0);
+        edges.push_back(edge);
+        rig.onBeamBreak(edge);
+      }
+      now_us += 1000;
+      if (glue_fires_shutter && hal.shutter_pending && !hal.shots.empty() &&
+          (int32_t)(now_us - hal.shots.back().at_us) >= 0) {
+        // The glue fires on a timer compare: the edge lands exactly at at_us.
+        hal.shutter_pending = false;
+        fired.push_back(hal.shots.back().at_us);
+        rig.onShutterFired(hal.shots.back().at_us);
+      }
+      if (ping_steps && i % ping_steps == 0) send("PING\n");
+      rig.poll(now_us);
+    }
+  }
+
+  // Runs until pred() or the timeout; returns whether pred() became true.
+  template <class Pred>
+  bool runUntil(Pred pred, double timeout_s, double ping_every_s = 0.5) {
+    for (int i = 0; i < (int)(timeout_s * 100); ++i) {
+      if (pred()) return true;
+      run(0.01, i % (int)(ping_every_s * 100) == 0 ? 0.01 : 0.0);
+    }
+    return pred();
+  }
+};
+
+#endif  // BM_TEST_RIG_SIM_H

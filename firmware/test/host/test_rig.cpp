@@ -1,0 +1,399 @@
+#include "rig.h"
+
+#include <gtest/gtest.h>
+#include <stdio.h>
+#include <stdlib.h>
+
+#include <algorithm>
+
+#include <string>
+#include <vector>
+
+#include "rig_sim.h"
+
+using namespace bm;
+
+namespace {
+
+std::vector<std::string> split(const std::string& s) {
+  std::vector<std::string> out;
+  size_t start = 0;
+  for (;;) {
+    size_t c = s.find(',', start);
+    out.push_back(s.substr(start, c == std::string::npos ? std::string::npos : c - start));
+    if (c == std::string::npos) break;
+    start = c + 1;
+  }
+  return out;
+}
+
+double field(const std::string& line, size_t i) { return atof(split(line)[i].c_str()); }
+
+bool hasEvent(const RigSim& s, const std::string& name, const std::string& arg = "") {
+  for (const std::string& e : s.hal.events(name))
+    if (arg.empty() || (split(e).size() > 3 && split(e)[3] == arg)) return true;
+  return false;
+}
+
+}  // namespace
+
+TEST(Rig, BannerAtBoot) {
+  FakeHal hal;
+  Rig rig(hal);
+  rig.begin(123);
+  ASSERT_EQ(hal.lines.size(), 1u);
+  EXPECT_EQ(hal.lines[0], "#BLURMETER," BM_FW_VERSION ",PROTO,1,SLOTS,20,RADIUS_MM,500");
+  EXPECT_TRUE(hal.laser) << "the tachometer needs the laser";
+  EXPECT_EQ(hal.duty, 0);
+  EXPECT_FALSE(hal.focus);
+}
+
+TEST(Rig, IgnoresInputBeforeBegin) {
+  FakeHal hal;
+  Rig rig(hal);
+  for (char c : std::string("PING\n")) rig.onByte(c, 0);
+  rig.poll(0);
+  EXPECT_TRUE(hal.lines.empty());
+}
+
+TEST(Rig, ReachesSpeedWithinToleranceAndReportsStable) {
+  RigSim s;
+  ASSERT_EQ(s.command("SPEED,1.2"), "OK,SPEED,1.200");
+  ASSERT_TRUE(s.runUntil([&] { return s.rig.status().stable; }, 30.0));
+  EXPECT_TRUE(hasEvent(s, "STABLE", "1"));
+  // Once stable, the marker speed stays inside the paper's tolerance.
+  double lo = 1e9, hi = 0;
+  for (int i = 0; i < 300; ++i) {
+    s.run(0.01, i % 50 == 0 ? 0.01 : 0.0);
+    lo = fmin(lo, s.plant.v_mmps);
+    hi = fmax(hi, s.plant.v_mmps);
+  }
+  EXPECT_GE(lo, 1190.0);
+  EXPECT_LE(hi, 1210.0);
+  std::string st = s.command("STATUS");
+  EXPECT_NEAR(field(st, 3), 1.2, 0.010) << st;
+  EXPECT_EQ(split(st)[6], "1") << st;
+}
+
+TEST(Rig, AutomaticShotTimedFromTheEdge) {
+  RigSim s;
+  s.command("SPEED,1");
+  s.command("DELAY,12.5");
+  s.command("FOCUS,100");
+  size_t before = s.hal.lines.size();
+  ASSERT_EQ(s.command("ARM"), "OK,ARM,1");
+  ASSERT_GT(s.hal.lines.size(), before + 1);
+  EXPECT_EQ(s.hal.lines[before], "OK,ARM,1") << "the reply precedes the events it causes";
+  EXPECT_EQ(split(s.hal.lines[before + 1])[2], "TRIG");
+  ASSERT_TRUE(s.runUntil([&] { return s.rig.status().shot_count == 1; }, 40.0));
+  ASSERT_EQ(s.hal.shots.size(), 1u);
+  // The shutter was scheduled exactly delay after one of the beam-break edges.
+  uint32_t at = s.hal.shots[0].at_us;
+  bool from_edge = false;
+  for (uint32_t e : s.edges) from_edge |= (at - e) == 12500u;
+  EXPECT_TRUE(from_edge);
+  EXPECT_EQ(s.hal.shots[0].width_us, 100000u);
+  std::vector<std::string> shot = s.hal.events("SHOT");
+  ASSERT_EQ(shot.size(), 1u);
+  std::vector<std::string> f = split(shot[0]);
+  ASSERT_EQ(f.size(), 9u) << shot[0];
+  EXPECT_EQ(f[3], "1");
+  EXPECT_NEAR(atof(f[4].c_str()), 1.0, 0.010) << "measured speed at the shot";
+  EXPECT_EQ(f[5], "1.000");
+  EXPECT_EQ(f[6], "12.500");
+  EXPECT_EQ(f[7], "12.500") << "actual delay = confirmed start - edge";
+  EXPECT_EQ(f[8], "AUTO");
+  s.run(0.5);
+  EXPECT_EQ(s.rig.status().trigger, TRIG_IDLE);
+  EXPECT_FALSE(s.hal.focus);
+}
+
+namespace {
+
+// Three automatic shots from boot; returns every line the rig sent.
+std::vector<std::string> threeShots(uint32_t start_us, uint32_t* first_shot_us,
+                                    uint32_t* last_shot_us) {
+  RigSim s(start_us);
+  s.command("SPEED,1.5");
+  s.command("SET,shots,3");
+  s.command("DELAY,5");
+  s.command("ARM");
+  s.runUntil([&] { return s.rig.status().shot_count == 3; }, 60.0);
+  if (s.fired.size() == 3) {
+    *first_shot_us = s.fired.front() - start_us;
+    *last_shot_us = s.fired.back() - start_us;
+  }
+  return s.hal.lines;
+}
+
+}  // namespace
+
+TEST(Rig, ShotSequenceIsInvariantUnderMicrosWrap) {
+  uint32_t first = 0, last = 0;
+  std::vector<std::string> plain = threeShots(1000000u, &first, &last);
+  ASSERT_GT(last, first);
+  ASSERT_EQ(std::count_if(plain.begin(), plain.end(),
+                          [](const std::string& l) { return l.find(",SHOT,") != std::string::npos; }),
+            3);
+  // Same run with micros() wrapping between the first and the last shot.
+  uint32_t start = 0u - (first + (last - first) / 2u);
+  uint32_t f2 = 0, l2 = 0;
+  std::vector<std::string> wrapped = threeShots(start, &f2, &l2);
+  EXPECT_EQ(wrapped, plain);
+  EXPECT_EQ(f2, first);
+  EXPECT_EQ(l2, last);
+}
+
+TEST(Rig, WatchdogRampsDownWhenTheHostFallsSilent) {
+  RigSim s;
+  s.command("SPEED,1");
+  s.run(1.9);
+  EXPECT_FALSE(hasEvent(s, "FAULT", "WATCHDOG"));
+  EXPECT_EQ(s.rig.status().target_mmps, 1000);
+  s.run(0.2);
+  EXPECT_TRUE(hasEvent(s, "FAULT", "WATCHDOG"));
+  EXPECT_EQ(s.rig.status().target_mmps, 0);
+  EXPECT_GT(s.hal.duty + s.rig.status().setpoint_mmps, 0) << "ramps down, not an emergency stop";
+  s.run(5.0);
+  EXPECT_EQ(s.hal.events("FAULT").size(), 1u) << "reported once";
+  EXPECT_EQ(s.hal.duty, 0);
+  EXPECT_FALSE(s.rig.status().fault_latched) << "not latched: a new SPEED restarts";
+  EXPECT_EQ(s.command("SPEED,1"), "OK,SPEED,1.000");
+}
+
+TEST(Rig, AnyLineFeedsTheWatchdog) {
+  RigSim s;
+  s.command("SPEED,1");
+  for (int i = 0; i < 10; ++i) {
+    s.run(1.5);
+    s.send(i % 2 ? "PING\n" : "GARBAGE\n");
+  }
+  EXPECT_FALSE(hasEvent(s, "FAULT"));
+  EXPECT_EQ(s.rig.status().target_mmps, 1000);
+}
+
+TEST(Rig, WatchdogIdleWhileStopped) {
+  RigSim s;
+  s.run(10.0);
+  EXPECT_TRUE(s.hal.events("FAULT").empty());
+}
+
+TEST(Rig, StallCutsTheMotorAndLatches) {
+  RigSim s;
+  s.plant.blocked = true;
+  s.command("SPEED,1");
+  ASSERT_TRUE(s.runUntil([&] { return hasEvent(s, "FAULT", "STALL"); }, 10.0));
+  EXPECT_EQ(s.hal.duty, 0) << "motor off at once";
+  EXPECT_TRUE(s.rig.status().fault_latched);
+  EXPECT_EQ(s.rig.status().last_fault, FAULT_STALL);
+  EXPECT_EQ(s.command("SPEED,1"), "ERR,10,fault latched");
+  EXPECT_EQ(s.command("DIR,CCW"), "ERR,10,fault latched");
+  EXPECT_EQ(s.command("ARM"), "ERR,10,fault latched");
+  EXPECT_EQ(s.command("1,5,0,1"), "ERR,10,fault latched");
+  EXPECT_EQ(s.command("SPEED,0"), "OK,SPEED,0.000") << "stopping is always allowed";
+  EXPECT_EQ(split(s.command("STATUS"))[10], "STALL");
+  EXPECT_EQ(s.command("CLEAR"), "OK,CLEAR");
+  EXPECT_EQ(split(s.command("STATUS"))[10], "NONE");
+  s.plant.blocked = false;
+  EXPECT_EQ(s.command("SPEED,1"), "OK,SPEED,1.000");
+  s.run(8.0, 0.5);
+  EXPECT_EQ(s.hal.events("FAULT").size(), 1u) << "a turning rod does not stall";
+}
+
+TEST(Rig, StallNeedsTheConfiguredTime) {
+  RigSim s;
+  s.plant.blocked = true;
+  s.command("SET,stall_ms,5000");
+  s.command("SPEED,1");
+  s.run(4.0, 0.5);
+  EXPECT_FALSE(hasEvent(s, "FAULT", "STALL"));
+  s.run(3.0, 0.5);
+  EXPECT_TRUE(hasEvent(s, "FAULT", "STALL"));
+}
+
+TEST(Rig, OverspeedCutsTheMotorAndLatches) {
+  RigSim s;
+  s.command("SET,overspeed,1");
+  s.command("SET,ramp,0");
+  s.command("SPEED,1.5");
+  ASSERT_TRUE(s.runUntil([&] { return hasEvent(s, "FAULT", "OVERSPEED"); }, 10.0));
+  EXPECT_EQ(s.hal.duty, 0);
+  EXPECT_TRUE(s.rig.status().fault_latched);
+  EXPECT_EQ(s.rig.status().target_mmps, 0);
+}
+
+TEST(Rig, ButtonShortPressArmsAndLongPressStops) {
+  RigSim s;
+  s.command("SPEED,1");
+  s.run(0.1);
+  // A bouncing press: the level settles only after the bounces.
+  for (int i = 0; i < 5; ++i) {
+    s.rig.onButton(i % 2 == 0, s.now_us);
+    s.run(0.003);
+  }
+  s.rig.onButton(true, s.now_us);
+  s.run(0.2);
+  EXPECT_EQ(s.rig.status().trigger, TRIG_IDLE) << "acts on release";
+  s.rig.onButton(false, s.now_us);
+  s.run(0.05);
+  EXPECT_TRUE(hasEvent(s, "BUTTON", "SHORT"));
+  EXPECT_EQ(s.hal.events("BUTTON").size(), 1u) << "bounces are not presses";
+  EXPECT_NE(s.rig.status().trigger, TRIG_IDLE) << "short press in IDLE = ARM";
+
+  s.rig.onButton(true, s.now_us);
+  s.run(1.4);
+  EXPECT_FALSE(hasEvent(s, "BUTTON", "LONG"));
+  s.run(0.2);
+  EXPECT_TRUE(hasEvent(s, "BUTTON", "LONG")) << "acts at 1.5 s without waiting for release";
+  EXPECT_EQ(s.rig.status().target_mmps, 0);
+  EXPECT_EQ(s.rig.status().trigger, TRIG_IDLE);
+  s.rig.onButton(false, s.now_us);
+  s.run(0.1);
+  EXPECT_EQ(s.hal.events("BUTTON").size(), 2u) << "the release of a long press is not a short one";
+}
+
+TEST(Rig, ButtonWhileArmedFiresManually) {
+  RigSim s;
+  s.command("SPEED,1");
+  s.command("SET,stable_to_ms,0");
+  s.command("ARM");
+  s.run(0.5);
+  ASSERT_NE(s.rig.status().trigger, TRIG_IDLE);
+  s.rig.onButton(true, s.now_us);
+  s.run(0.1);
+  s.rig.onButton(false, s.now_us);
+  ASSERT_TRUE(s.runUntil([&] { return s.rig.status().shot_count == 1; }, 5.0));
+  std::vector<std::string> shot = s.hal.events("SHOT");
+  ASSERT_EQ(shot.size(), 1u);
+  EXPECT_EQ(split(shot[0]).back(), "MANUAL");
+}
+
+TEST(Rig, ButtonIgnoredWithoutSpeed) {
+  RigSim s;
+  s.rig.onButton(true, s.now_us);
+  s.run(0.1);
+  s.rig.onButton(false, s.now_us);
+  s.run(0.1);
+  EXPECT_TRUE(hasEvent(s, "BUTTON", "SHORT"));
+  EXPECT_EQ(s.rig.status().trigger, TRIG_IDLE);
+}
+
+TEST(Rig, ManualFireWithoutMotor) {
+  RigSim s;
+  s.command("FOCUS,50");
+  ASSERT_EQ(s.command("FIRE"), "OK,FIRE");
+  s.run(0.049);
+  EXPECT_TRUE(s.hal.shots.empty());
+  s.run(0.01);
+  ASSERT_EQ(s.hal.shots.size(), 1u);
+  s.run(0.5);
+  EXPECT_EQ(s.rig.status().shot_count, 1u);
+  EXPECT_EQ(s.rig.status().trigger, TRIG_IDLE);
+}
+
+TEST(Rig, MissingGlueConfirmationFaults) {
+  RigSim s;
+  s.glue_fires_shutter = false;
+  s.command("FOCUS,0");
+  s.command("FIRE");
+  s.run(0.3);
+  EXPECT_TRUE(hasEvent(s, "FAULT", "NO_SHUTTER"));
+  EXPECT_EQ(s.rig.status().trigger, TRIG_IDLE);
+  EXPECT_FALSE(s.hal.shutter_pending);
+}
+
+TEST(Rig, StableTimeoutFaultsAndAborts) {
+  RigSim s;
+  s.plant.gain_mmps_per_duty = 3.0;  // too weak to reach the target
+  s.command("SPEED,2");
+  s.command("SET,stable_to_ms,3000");
+  s.command("SET,stall_ms,0");
+  s.command("ARM");
+  s.run(3.5, 0.5);
+  EXPECT_TRUE(hasEvent(s, "FAULT", "STABLE_TIMEOUT"));
+  EXPECT_EQ(s.rig.status().trigger, TRIG_IDLE);
+}
+
+TEST(Rig, TelemetryAtTheConfiguredRate) {
+  RigSim s;
+  s.command("SPEED,1");
+  s.command("SET,tel_ms,100");
+  s.hal.clear();
+  s.run(1.0);
+  int tel = 0;
+  for (const std::string& l : s.hal.lines) {
+    if (l.compare(0, 4, "TEL,") != 0) continue;
+    ++tel;
+    std::vector<std::string> f = split(l);
+    ASSERT_EQ(f.size(), 9u) << l;
+    EXPECT_EQ(f[2], "1.000");
+    EXPECT_TRUE(f[6] == "CW" || f[6] == "CCW");
+  }
+  EXPECT_NEAR(tel, 10, 1);
+  s.command("SET,tel_ms,0");
+  s.hal.clear();
+  s.run(1.0);
+  for (const std::string& l : s.hal.lines) EXPECT_NE(l.compare(0, 4, "TEL,"), 0);
+}
+
+TEST(Rig, BeamEventsOnRequest) {
+  RigSim s;
+  s.command("SPEED,1");
+  s.run(3.0, 0.5);
+  EXPECT_TRUE(s.hal.events("BEAM").empty());
+  s.command("SET,beam_evt,1");
+  size_t edges = s.edges.size();
+  s.run(1.0, 0.5);
+  EXPECT_EQ(s.hal.events("BEAM").size(), s.edges.size() - edges);
+}
+
+TEST(Rig, DirectionChangeStopsBeforeReversing) {
+  RigSim s;
+  s.command("SPEED,1");
+  s.run(8.0, 0.5);
+  ASSERT_FALSE(s.hal.ccw);
+  s.command("DIR,CCW");
+  bool flipped_while_driving = false;
+  bool prev = s.hal.ccw;
+  for (int i = 0; i < 2000; ++i) {
+    s.run(0.01, i % 50 == 0 ? 0.01 : 0.0);
+    if (s.hal.ccw != prev && s.hal.duty != 0 && s.plant.v_mmps > 100) flipped_while_driving = true;
+    prev = s.hal.ccw;
+  }
+  EXPECT_FALSE(flipped_while_driving);
+  EXPECT_TRUE(s.hal.ccw);
+  EXPECT_NEAR(s.plant.v_mmps, 1000, 10);
+}
+
+TEST(Rig, LegacyPulseRateDrivesTheRig) {
+  RigSim s;
+  ASSERT_EQ(s.command("0,5,10,0"), "OK,CSV,0.000,5.000,10.000,1.571");
+  s.run(15.0, 0.5);
+  EXPECT_NEAR(s.plant.v_mmps, 1571, 10);
+}
+
+TEST(Rig, HaltIsImmediateStopRamps) {
+  RigSim s;
+  s.command("SPEED,1");
+  s.run(5.0, 0.5);
+  s.command("STOP");
+  s.run(0.1);
+  EXPECT_GT(s.hal.duty + s.rig.status().setpoint_mmps, 0);
+  s.command("SPEED,1");
+  s.run(3.0, 0.5);
+  s.command("HALT");
+  EXPECT_EQ(s.hal.duty, 0);
+  EXPECT_EQ(s.rig.status().setpoint_mmps, 0);
+}
+
+TEST(Rig, UptimeInEventsSurvivesMicrosWrap) {
+  RigSim s(0xFFFFFFFFu - 500000u);
+  s.run(1.0);
+  s.command("SET,tel_ms,1000");
+  s.run(1.1);
+  std::vector<std::string> tel;
+  for (const std::string& l : s.hal.lines)
+    if (l.compare(0, 4, "TEL,") == 0) tel.push_back(l);
+  ASSERT_FALSE(tel.empty());
+  EXPECT_NEAR(field(tel.back(), 1), 2001, 1) << "milliseconds since boot, not micros()/1000";
+}
