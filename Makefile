@@ -147,7 +147,7 @@ test-host:
 
 # simavr's exit code is always 0; the tests judge the firmware by what it printed and did.
 test-e2e: $(HEX) sim
-	$(PYTHON) -m pytest firmware/sim -q -p no:cacheprovider
+	BM_REQUIRE_SIM=1 $(PYTHON) -m pytest firmware/sim -q -p no:cacheprovider
 
 virtual-rig: $(HEX) sim
 	$(BMSIM) --elf $(ELF) --pty --realtime

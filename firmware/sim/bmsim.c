@@ -168,7 +168,7 @@ static const double slot_arc_m =
 static struct {
   double v;          /* marker speed, m/s, signed (+ = clockwise) */
   double x;          /* marker path position, m */
-  double duty;       /* duty of the last step (0..1) */
+  double duty;       /* PWM duty (0..1), averaged over ~20 ms (several PWM periods) */
   int dir;           /* -1, 0, +1 from IN1/IN2 */
   uint64_t edges;    /* beam-break edges generated */
   uint64_t glitches;
@@ -176,6 +176,7 @@ static struct {
 } plant;
 
 static int ldr_level;
+static void set_external_levels(void);
 
 /* Pending D3 transitions live in a small pool of timer slots: simavr keys cycle timers by
  * (callback, param), so every pending transition needs its own param. */
@@ -199,6 +200,7 @@ static avr_cycle_count_t ldr_fire(struct avr_t *a, avr_cycle_count_t when, void 
     }
   }
   ldr_level = e->level;
+  set_external_levels();
   avr_raise_irq(irq_ldr, (uint32_t)e->level);
   return 0;
 }
@@ -235,7 +237,7 @@ static avr_cycle_count_t plant_step(struct avr_t *a, avr_cycle_count_t when, voi
   const double dt = STEP_US * 1e-6;
   double duty = pwm_take_duty(plant.step_start);
   plant.step_start = avr->cycle;
-  plant.duty = duty;
+  plant.duty += (duty - plant.duty) * (dt / 0.02);
   plant.dir = motor_dir();
 
   double drive = duty > par.dead ? (duty - par.dead) / (1.0 - par.dead) : 0.0;
@@ -391,18 +393,17 @@ static void inq_push(uint8_t b) {
   inq_head = next;
 }
 
+/* One byte per call: uart_timer() calls this every 100 us, a little slower than simavr delivers
+ * bytes at 115200 baud (~93 us), so simavr's 64-byte input FIFO never fills and nothing is lost
+ * however much is queued here. */
 static void uart_pump(void) {
-  while (!uart_xoff && inq_tail != inq_head) {
-    uint8_t b = inq[inq_tail];
-    inq_tail = (inq_tail + 1) % inq_cap;
-    avr_raise_irq(uart_in, b);
-  }
+  if (uart_xoff || inq_tail == inq_head) return;
+  uint8_t b = inq[inq_tail];
+  inq_tail = (inq_tail + 1) % inq_cap;
+  avr_raise_irq(uart_in, b);
 }
 
-static void uart_xon_cb(struct avr_irq_t *irq, uint32_t value, void *param) {
-  uart_xoff = 0;
-  uart_pump();
-}
+static void uart_xon_cb(struct avr_irq_t *irq, uint32_t value, void *param) { uart_xoff = 0; }
 static void uart_xoff_cb(struct avr_irq_t *irq, uint32_t value, void *param) { uart_xoff = 1; }
 
 static void flush_line(void) {
@@ -439,16 +440,14 @@ static void uart_out_cb(struct avr_irq_t *irq, uint32_t value, void *param) {
   }
 }
 
-/* Feeds queued input; runs also when no XON arrives (e.g. right after boot). */
 static avr_cycle_count_t uart_timer(struct avr_t *a, avr_cycle_count_t when, void *param) {
-  if (pty_mode && pty_master >= 0) {
+  if (pty_mode && pty_master >= 0 && inq_head == inq_tail) {
     uint8_t buf[256];
     ssize_t n = read(pty_master, buf, sizeof(buf));
     for (ssize_t i = 0; i < n; ++i) inq_push(buf[i]);
   }
-  uart_xoff = 0;
   uart_pump();
-  return when + avr_usec_to_cycles(avr, 200);
+  return when + avr_usec_to_cycles(avr, 100);
 }
 
 /* ---------------------------------------------------------------- real time ----------------- */
@@ -472,15 +471,34 @@ static avr_cycle_count_t throttle(struct avr_t *a, avr_cycle_count_t when, void 
 }
 
 /* ---------------------------------------------------------------- setup --------------------- */
+static int button_level = 1; /* pull-up: released = HIGH */
+
+/* Declares what drives D2/D3 from outside. Without this simavr re-asserts the internal pull-up
+ * (PORT bit = 1) as the pin level on every write to PORTD, which would "release" a held button
+ * whenever the firmware touches another port-D pin. */
+static void set_external_levels(void) {
+  avr_ioport_external_t ext;
+  ext.name = 'D';
+  ext.mask = (1 << PIN_BUTTON) | (1 << PIN_LDR);
+  ext.value = (uint8_t)((button_level << PIN_BUTTON) | (ldr_level << PIN_LDR));
+  avr_ioctl(avr, AVR_IOCTL_IOPORT_SET_EXTERNAL('D'), &ext);
+}
+
+static void set_button(int pressed) {
+  button_level = pressed ? 0 : 1;
+  set_external_levels();
+  avr_raise_irq(irq_button, (uint32_t)button_level);
+}
+
 static void drive_inputs(int button_pressed) {
-  avr_raise_irq(irq_button, button_pressed ? 0 : 1); /* pull-up: released = HIGH */
+  set_button(button_pressed);
   avr_raise_irq(irq_ldr, (uint32_t)ldr_level);
 }
 
 static void start_timers(void) {
   plant.step_start = avr->cycle;
   avr_cycle_timer_register_usec(avr, STEP_US, plant_step, NULL);
-  avr_cycle_timer_register_usec(avr, 200, uart_timer, NULL);
+  avr_cycle_timer_register_usec(avr, 100, uart_timer, NULL);
   if (realtime) {
     clock_gettime(CLOCK_MONOTONIC, &wall0);
     cycle0 = avr->cycle;
@@ -501,6 +519,7 @@ static void do_reset(void) {
   line_len = 0;
   inq_head = inq_tail = 0;
   drive_inputs(0);
+  start_timers(); /* avr_reset() cancels every cycle timer */
 }
 
 static int set_param(const char *kv) {
@@ -569,7 +588,7 @@ static void lockstep(void) {
       for (char *tok = strtok_r(cmd + 4, " ", &save); tok; tok = strtok_r(NULL, " ", &save))
         if (set_param(tok) < 0) out("E bad parameter %s\n", tok);
     } else if (!strncmp(cmd, "button ", 7)) {
-      avr_raise_irq(irq_button, atoi(cmd + 7) ? 0 : 1);
+      set_button(atoi(cmd + 7) != 0);
     } else if (!strcmp(cmd, "state")) {
       out("S %.3f v=%.6f x=%.6f duty=%.4f dir=%d edges=%llu glitches=%llu\n", t_us(), plant.v,
           plant.x, plant.duty, plant.dir, (unsigned long long)plant.edges,

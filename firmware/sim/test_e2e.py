@@ -1,0 +1,387 @@
+"""End-to-end tests of the real AVR build (build/firmware/blurmeter.elf) running in simavr.
+
+Everything is judged from outside the chip, as a bench instrument would: the serial lines the
+firmware sends, the pin edges it produces (timestamped to the CPU cycle by the harness) and the
+state of the modelled motor, disk and LCD. Run by ``make test-firmware`` (simavr's exit code is
+always 0, so these checks are the verdict).
+
+Control-loop note: with the default one-revolution tachometer window (tach_n = 20) the modelled
+rig takes ~35 s of simulated time to settle at 1 m/s, so tests that need a stable speed set
+tach_n = 5 first (a documented run-time setting); ``test_default_settings_converge`` is the one
+test that runs the firmware's defaults untouched.
+"""
+
+from __future__ import annotations
+
+import random
+import re
+from pathlib import Path
+
+import pytest
+
+import simrig
+from simrig import ROOT, SimRig
+
+pytestmark = pytest.mark.skipif(
+    simrig.available() is not None and not simrig.require_built(),
+    reason=str(simrig.available()),
+)
+
+VECTORS = ROOT / "tests" / "vectors" / "protocol.txt"
+CONFIG_H = ROOT / "firmware" / "include" / "config.h"
+
+SLOT_ARC_M = 2 * 3.141592653589793 * 0.5 / 20
+TOLERANCE_MPS = 0.010  # the paper's stability band; the firmware default (defaults.h)
+SHUTTER_BUDGET_US = 100.0  # the shutter edge must land within 0.1 ms of edge + delay
+
+
+@pytest.fixture
+def rig():
+    r = SimRig()
+    r.boot()
+    yield r
+    r.close()
+
+
+def config_define(name: str) -> str:
+    m = re.search(rf"#define\s+{name}\s+(\S+)", CONFIG_H.read_text())
+    assert m, name
+    return m.group(1).strip('"')
+
+
+def settle(r: SimRig, speed: str, timeout_s: float = 40.0) -> float:
+    """Commands a speed and runs (feeding the watchdog) until the firmware reports STABLE,1."""
+    since = r.t_us
+    assert r.request(f"SPEED,{speed}") == f"OK,SPEED,{float(speed):.3f}"
+    for _ in range(int(timeout_s)):
+        r.hold(1000)
+        hit = r.find_line(r"^EVT,\d+,STABLE,1$", since)
+        if hit:
+            return hit.t_us
+    raise AssertionError(f"not stable at {speed} m/s within {timeout_s} s: {r.status()}")
+
+
+# ---- boot ---------------------------------------------------------------------------------------
+def test_banner_reset_cause_and_lcd_detected():
+    with SimRig() as r:
+        lines = r.boot()
+        assert lines[0] == (
+            f"#BLURMETER,{config_define('BM_FW_VERSION')},PROTO,{config_define('BM_PROTO_VERSION')}"
+            f",SLOTS,{config_define('SLOTS_PER_REV')},RADIUS_MM,{config_define('MARKER_RADIUS_MM')}"
+        )
+        assert lines[1].startswith("#RESET,")
+        assert lines[1].split(",")[1] in {"POWERON", "EXTERNAL", "BROWNOUT", "WATCHDOG", "UNKNOWN"}
+        assert "#LCD,OK" in lines
+        # The banner goes out within the first 20 ms: setup() never waits for the LCD.
+        assert r.lines()[0].t_us < 20_000
+        assert r.request("PING") == "OK,PING"
+
+
+def test_missing_lcd_is_detected_and_firmware_runs_on():
+    with SimRig(params={"lcd": 0}) as r:
+        lines = r.boot()
+        assert "#LCD,ABSENT" in lines
+        for _ in range(20):
+            assert r.request("PING") == "OK,PING"
+        r.run(2000)
+        assert r.request("VER").startswith("OK,VER,")
+        assert r.lcd() == [" " * 16] * 4
+
+
+def test_reset_button_reboots_with_banner(rig):
+    lines = rig.reset()
+    assert lines[0].startswith("#BLURMETER,")
+    assert rig.request("PING") == "OK,PING"
+
+
+# ---- LCD ----------------------------------------------------------------------------------------
+def test_startup_parameters_shown_for_10_s_while_protocol_is_live(rig):
+    rig.run(1000)
+    rows = rig.lcd()
+    assert rows[0].startswith("blurmeter ")
+    assert rows[1] == "r 0.50m cam 1.0m"
+    assert rows[2].startswith("tol 0.010 m/s")
+    assert rows[3].startswith("delay")
+    # The serial protocol answers during the start-up display.
+    assert rig.request("DELAY,12.5") == "OK,DELAY,12.500"
+    rig.run(8000)
+    assert rig.lcd()[1] == "r 0.50m cam 1.0m"
+    rig.run(1500)  # past 10 s: the running screen, rows at the 16x4 DDRAM offsets
+    rows = rig.lcd()
+    assert rows[0] == "set 0.000m/s CW "
+    assert rows[1] == "got 0.000m/s -- "
+    assert rows[2].startswith("pwm   0 shot")
+    assert rows[3].startswith("IDLE")
+
+
+def test_button_ends_startup_display_early(rig):
+    rig.run(500)
+    rig.button(True)
+    rig.run(100)
+    rig.button(False)
+    rig.run(700)
+    assert rig.lcd()[0].startswith("set ")
+    assert rig.find_line(r"^EVT,\d+,BUTTON,SHORT$") is not None
+
+
+# ---- speed control ------------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "speed, params",
+    [("1.0", {}), ("0.5", {}), ("1.0", {"jitter_us": 30, "glitch_hz": 0.3, "seed": 7})],
+    ids=["1.0", "0.5", "1.0-jitter-glitches"],
+)
+def test_speed_converges_and_reported_speed_matches_the_plant(speed, params):
+    with SimRig(params=params) as r:
+        r.boot()
+        assert r.request("SET,tach_n,5") == "OK,SET,tach_n,5"
+        settle(r, speed)
+        target = float(speed)
+        for _ in range(5):
+            r.hold(400)
+            status, true = r.status(), r.state()
+            assert status["stable"], status
+            assert abs(true["v"] - target) <= TOLERANCE_MPS, true
+            assert abs(status["measured"] - target) <= TOLERANCE_MPS, status
+            # The firmware's figure is the plant's real speed, not just close to the target.
+            assert abs(status["measured"] - true["v"]) <= TOLERANCE_MPS, (status, true)
+            assert status["dir"] == "CW" and true["dir"] == 1
+        if params.get("glitch_hz"):
+            assert r.state()["glitches"] > 0
+
+
+def test_default_settings_converge():
+    with SimRig() as r:
+        r.boot()
+        settle(r, "1.0", timeout_s=60)
+        assert abs(r.state()["v"] - 1.0) <= TOLERANCE_MPS
+
+
+def test_direction_ccw_drives_the_second_bridge_input(rig):
+    assert rig.request("DIR,CCW") == "OK,DIR,CCW"
+    assert rig.request("SPEED,0.3") == "OK,SPEED,0.300"
+    rig.hold(2000)
+    assert rig.state()["v"] < -0.1
+    assert rig.pin_edges("IN2", 1) and not rig.pin_edges("IN1", 1)
+    assert rig.status()["dir"] == "CCW"
+
+
+# ---- trigger ------------------------------------------------------------------------------------
+def shot_edges(r: SimRig, since: float) -> tuple[float, float, float]:
+    """(shutter rise, shutter fall, focus rise) of the first shot after ``since``."""
+    rise = r.pin_edges("SHUTTER", 1, since)[0]
+    fall = [t for t in r.pin_edges("SHUTTER", 0, since) if t > rise][0]
+    focus = [t for t in r.pin_edges("FOCUS", 1, since) if t < rise][-1]
+    return rise, fall, focus
+
+
+@pytest.mark.parametrize("delay_ms", [123.457, 2.5])
+def test_shot_fires_when_stable_delay_from_the_beam_edge(delay_ms):
+    with SimRig(params={"i2clog": 1}) as r:
+        r.boot()
+        r.request("SET,tach_n,5")
+        assert r.request(f"DELAY,{delay_ms}") == f"OK,DELAY,{delay_ms:.3f}"
+        armed_at = r.t_us
+        # Armed before the speed is stable: the shot must wait for the stability gate.
+        assert r.request("SPEED,1.0") == "OK,SPEED,1.000"
+        assert r.request("ARM") == "OK,ARM,1"
+        for _ in range(40):
+            r.hold(1000)
+            if r.find_line(r"^EVT,\d+,SHOT,", armed_at):
+                break
+        shot = r.find_line(r"^EVT,\d+,SHOT,", armed_at)
+        assert shot, r.status()
+        r.hold(600)  # pulse and focus release are over
+
+        stable = r.find_line(r"^EVT,\d+,STABLE,1$", armed_at)
+        wait_edge = r.find_line(r"^EVT,\d+,TRIG,WAIT_EDGE$", armed_at)
+        rise, fall, focus = shot_edges(r, armed_at)
+        assert len(r.pin_edges("SHUTTER", 1, armed_at)) == 1  # exactly one shot per ARM
+        assert stable.t_us < rise
+        assert focus < rise - 500_000 + 1_000  # focus lead (focus_ms default 500)
+        assert r.pin_edges("FOCUS", 0, rise)[0] > fall  # focus held through the pulse
+
+        # The shot is timed from a beam-break edge the harness generated, to within 0.1 ms, and
+        # that edge is one of the first two after the rig began waiting for an edge (the rig
+        # enters WAIT_EDGE while processing an edge, a few ms before its EVT line is out).
+        edge = min(r.beams(armed_at), key=lambda b: abs(rise - (b + delay_ms * 1000.0)))
+        assert abs(rise - (edge + delay_ms * 1000.0)) <= SHUTTER_BUDGET_US, (rise, edge)
+        assert edge in r.beams(wait_edge.t_us - 5_000)[:2]
+        assert abs((fall - rise) - 100_000) <= SHUTTER_BUDGET_US  # pulse_ms default 100
+
+        f = shot.text.split(",")
+        assert f[2] == "SHOT" and f[3] == "1" and f[-1] == "AUTO"
+        assert abs(float(f[7]) - delay_ms) <= 0.1  # actual delay reported by the firmware
+        assert abs(float(f[4]) - 1.0) <= TOLERANCE_MPS
+
+        # No LCD traffic between the beam edge and the end of the pulse.
+        i2c = [e.t_us for e in r.events if e.kind == "I"]
+        assert i2c, "the LCD was never updated"
+        assert not [t for t in i2c if edge <= t <= fall]
+
+
+def test_fire_is_manual_and_immediate_after_focus(rig):
+    since = rig.t_us
+    assert rig.request("FIRE") == "OK,FIRE"
+    rig.run(900)
+    rise, fall, focus = shot_edges(rig, since)
+    assert 499_000 <= rise - focus <= 520_000
+    assert rig.find_line(r"^EVT,\d+,SHOT,1,.*,MANUAL$", since)
+
+
+# ---- safety -------------------------------------------------------------------------------------
+def test_host_silence_stops_the_motor_with_a_fault_event(rig):
+    rig.request("SET,tach_n,5")
+    rig.request("SPEED,1.0")
+    rig.hold(3000)
+    assert rig.state()["duty"] > 0.1
+    last_line = rig.t_us
+    rig.send("PING")
+    fault = rig.wait_line(r"^EVT,\d+,FAULT,WATCHDOG$", 3000, step_ms=10)
+    assert 2_000_000 <= fault.t_us - last_line <= 2_100_000
+    duty_at_fault = rig.state()["duty"]
+    rig.run(300)
+    assert rig.state()["duty"] < duty_at_fault  # ramping down straight away
+    rig.run(3000)  # ramp 0.5 m/s per s from < 1 m/s
+    state = rig.state()
+    assert state["duty"] < 0.005 and abs(state["v"]) < 0.2
+    assert rig.pin_edges("IN1", 0, fault.t_us)  # bridge released
+    assert len([e for e in rig.lines(last_line) if "FAULT,WATCHDOG" in e.text]) == 1
+
+
+def test_stalled_rotor_switches_the_motor_off_and_latches(rig):
+    rig.set(jam=1)
+    rig.request("SPEED,1.0")
+    fault = None
+    for _ in range(10):
+        rig.hold(500)
+        fault = rig.find_line(r"^EVT,\d+,FAULT,STALL$")
+        if fault:
+            break
+    assert fault
+    rig.run(50)
+    assert rig.state()["duty"] < 0.05
+    assert rig.status()["fault"] == "STALL"
+    assert rig.request("SPEED,0.5") == "ERR,10,fault latched"
+    assert rig.request("CLEAR") == "OK,CLEAR"
+
+
+# ---- serial robustness --------------------------------------------------------------------------
+def test_garbage_never_stops_it_answering(rig):
+    rng = random.Random(20260813)
+    since = rig.t_us
+    sent_lines = 0
+    for _ in range(8):
+        chunk = bytes(rng.randrange(256) for _ in range(rng.randrange(20, 200)))
+        sent_lines += chunk.count(b"\n")
+        rig.send_bytes(chunk)
+        rig.run(30)
+    rig.send_bytes(b"A" * 300 + b"\n")
+    rig.run(40)
+    rig.send_bytes(b"\n")
+    assert rig.request("PING") == "OK,PING"
+    replies = rig.replies(since)
+    assert replies[-1] == "OK,PING"
+    assert "ERR,5,line too long" in replies
+    assert all(re.fullmatch(r"(OK|ERR),[ -~]*", x) for x in replies), replies
+    assert len(replies) <= sent_lines + 3  # at most one reply per line
+    # No reboot happened.
+    assert not [e for e in rig.lines(since) if e.text.startswith("#BLURMETER")]
+
+
+def test_legacy_csv_line(rig):
+    assert rig.request("12.5,3.3,0,1.2") == "OK,CSV,12.500,3.300,0.000,1.200"
+    status = rig.status()
+    assert status["target"] == 1.2
+    assert rig.request("GET,delay_ms") == "OK,GET,delay_ms,12.500"
+    assert rig.request("1,2,3") == "ERR,2,bad argument count"
+
+
+def test_long_serial_session_does_not_stall(rig):
+    # A host that waits for each reply, as blurmeter.rig does: hundreds of exchanges in a row
+    # (a simulated link was reported upstream to stall after a few hundred lines).
+    for i in range(300):
+        if i % 3 == 2:
+            assert rig.request("VER").startswith("OK,VER,")
+        else:
+            assert rig.request(f"DELAY,{i}") == f"OK,DELAY,{i}.000"
+    assert rig.request("GET,delay_ms") == "OK,GET,delay_ms,298.000"
+
+
+# ---- shared protocol vectors --------------------------------------------------------------------
+def decode_escapes(text: str) -> bytes:
+    out = bytearray()
+    i = 0
+    while i < len(text):
+        c = text[i]
+        if c == "\\" and i + 1 < len(text):
+            n = text[i + 1]
+            if n == "x":
+                out.append(int(text[i + 2:i + 4], 16))
+                i += 4
+                continue
+            out += {"\\": b"\\", "r": b"\r", "n": b"\n", "t": b"\t"}[n]
+            i += 2
+            continue
+        out += c.encode("latin-1")
+        i += 1
+    return bytes(out)
+
+
+def parse_vectors(path: Path) -> list[list[tuple[bytes, list[tuple[str, str]]]]]:
+    """Blocks of (bytes to send, [(kind, expected)]) following docs/protocol.md section 13."""
+    blocks, block = [], []
+    for raw in path.read_text(encoding="utf-8").split("\n"):
+        line = raw.rstrip("\r")
+        if not line.strip():
+            if block:
+                blocks.append(block)
+                block = []
+            continue
+        if line.startswith("#"):
+            continue
+        if line.startswith(">e "):
+            block.append((decode_escapes(line[3:]), []))
+        elif line.startswith("> "):
+            block.append((line[2:].encode("latin-1") + b"\n", []))
+        elif line.startswith("<~ "):
+            block[-1][1].append(("re", line[3:]))
+        elif line.startswith("< "):
+            block[-1][1].append(("eq", line[2:]))
+        else:
+            raise ValueError(f"unparseable vector line {line!r}")
+    if block:
+        blocks.append(block)
+    return blocks
+
+
+def test_protocol_vectors_replayed_against_the_firmware():
+    if not VECTORS.exists():
+        pytest.skip(f"{VECTORS.relative_to(ROOT)} not written yet")
+    blocks = parse_vectors(VECTORS)
+    assert blocks
+    failures = []
+    with SimRig() as r:
+        r.boot()
+        for n, block in enumerate(blocks):
+            if n:
+                r.reset()
+            for data, expected in block:
+                since = r.t_us
+                r.send_bytes(data)
+                # Enough time for the bytes and any reply; then a quiet spell proves no extra reply.
+                r.run(2 + len(data) * 0.1)
+                for _ in range(20):
+                    if len(r.replies(since)) >= len(expected):
+                        break
+                    r.run(2)
+                r.run(5)
+                got = r.replies(since)
+                ok = len(got) == len(expected) and all(
+                    (g == e) if kind == "eq" else re.fullmatch(e, g) is not None
+                    for g, (kind, e) in zip(got, expected)
+                )
+                if not ok:
+                    failures.append((n, data, expected, got))
+    assert not failures, "\n".join(
+        f"block {n}: sent {d!r} expected {e} got {g}" for n, d, e, g in failures[:20]
+    )
