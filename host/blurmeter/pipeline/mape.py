@@ -56,10 +56,12 @@ def autocorrelation_half(x: np.ndarray, normalization: str = "global",
     h = np.empty((m, n))
     h[:, 0] = a[:, 0]
     # Circular index size-l holds lag -l: averaging makes the mirror lags bit-equal.
-    h[:, 1:] = 0.5 * (a[:, 1:n] + a[:, size - 1:size - n:-1])
+    np.add(a[:, 1:n], a[:, size - 1:size - n:-1], out=h[:, 1:])
+    h[:, 1:] *= 0.5
     with np.errstate(invalid="ignore", divide="ignore"):
         if normalization == "global":
-            r = h / h[:, :1]
+            r = h
+            r /= h[:, :1].copy()
         elif normalization == "per-lag":
             sq = np.cumsum(x * x, axis=1)
             total = sq[:, -1:]

@@ -1,0 +1,131 @@
+"""Speed of the MAPE-ROPE-MAQ pipeline against its targets.
+
+Targets (checked here, never in unit tests):
+
+* one 401×401 ROI analysed in <= 3 ms (median, one core);
+* >= 20× faster than the direct O(M·N²) oracle (``blurmeter.pipeline.direct``),
+  both measured in this run on the same images.
+
+Run ``python bench/pipeline.py`` (``--quick`` for fewer repeats). Numeric
+libraries are limited to one thread before numpy is imported. The script
+prints the figures, a per-stage breakdown and one PASS/FAIL line per target;
+its exit code is 0 either way (it reports, it does not gate).
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+from blurmeter.pipeline import analyze, analyze_rows, direct, resolve_options, to_grey  # noqa: E402
+from blurmeter.pipeline import maq, mape, normalize, rope  # noqa: E402
+
+TARGET_MS = 3.0
+TARGET_RATIO = 20.0
+
+
+def disc_roi(blur: int, seed: int, size: int = 401) -> np.ndarray:
+    """The spec §7 test image: dark disc (128 px, grey 30) on 230, box blur, noise sd 2."""
+    yy, xx = np.mgrid[:size, :size]
+    c = (size - 1) / 2
+    img = np.where((yy - c) ** 2 + (xx - c) ** 2 <= 64 ** 2, 30.0, 230.0)
+    if blur > 1:
+        img = cv2.filter2D(img, -1, np.ones((1, blur)) / blur, borderType=cv2.BORDER_REPLICATE)
+    img = img + np.random.default_rng(seed).normal(0, 2, img.shape)
+    return np.clip(np.floor(img + 0.5), 0, 255).astype(np.uint8)
+
+
+def rig_frame(blur: int, seed: int) -> np.ndarray:
+    """A 1600×900 RGB frame with the ROI at the default crop position."""
+    try:
+        from blurmeter.sim import render_frame
+
+        return render_frame(blur / 70.0, seed=seed).image
+    except Exception:
+        frame = np.full((1600, 900), 230, dtype=np.uint8)
+        frame[519:920, 249:650] = disc_roi(blur, seed)
+        return np.repeat(frame[:, :, None], 3, axis=2)
+
+
+def median_ms(fn, repeat: int) -> float:
+    fn()  # warm-up: imports, FFT plans, caches
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e3
+
+
+def stage_breakdown(roi: np.ndarray, repeat: int) -> list[tuple[str, float]]:
+    opts = resolve_options()
+    x = normalize.invert(roi)
+    z = normalize.zscore_rows(x)
+    h = mape.autocorrelation_half(z)
+    rho = mape.prominence_threshold(h)
+    rp = rope.rope(z, opts)
+    return [
+        ("z-score", median_ms(lambda: normalize.zscore_rows(normalize.invert(roi)), repeat)),
+        ("ACF (FFT)", median_ms(lambda: mape.autocorrelation_half(z), repeat)),
+        ("second peak", median_ms(lambda: mape.second_peak(h, rho), repeat)),
+        ("ROPE", median_ms(lambda: rope.rope(z, opts), repeat)),
+        ("filter", median_ms(lambda: maq.adaptive_filter(maq.slope_sigma(rp.slope), 401, opts), repeat)),
+        ("sigma", median_ms(lambda: maq.slope_sigma(rp.slope), repeat)),
+    ]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=60, help="timed runs per figure")
+    ap.add_argument("--oracle-images", type=int, default=2, help="images timed with the oracle")
+    ap.add_argument("--quick", action="store_true", help="fewer repeats, one oracle image")
+    args = ap.parse_args()
+    repeat = 15 if args.quick else args.repeat
+    n_oracle = 1 if args.quick else args.oracle_images
+
+    rois = [disc_roi(blur, seed) for blur, seed in ((20, 0), (40, 1), (5, 2))]
+    centre = dict(crop_center=(201, 201))
+    opts = resolve_options(**centre)
+    roi_ms = [median_ms(lambda r=r: analyze(r, options=opts), repeat) for r in rois]
+    fast_ms = statistics.median(roi_ms)
+    frames = [rig_frame(blur, seed) for blur, seed in ((20, 0), (45, 1))]
+    frame_ms = statistics.median([median_ms(lambda f=f: analyze(f), repeat) for f in frames])
+    grey_ms = median_ms(lambda: to_grey(frames[0][519:920, 249:650]), repeat)
+
+    oracle_s = []
+    rows_ms = []
+    for r in rois[:n_oracle]:
+        t0 = time.perf_counter()
+        direct.analyze_rows(r, opts)
+        oracle_s.append(time.perf_counter() - t0)
+        rows_ms.append(median_ms(lambda r=r: analyze_rows(r, opts), max(5, repeat // 3)))
+    ratio = statistics.median(oracle_s) * 1e3 / statistics.median(rows_ms)
+
+    print("blurmeter pipeline benchmark (1 thread)")
+    print(f"  analyze(401×401 grey ROI)        median {fast_ms:8.2f} ms  "
+          f"(per image: {', '.join(f'{m:.2f}' for m in roi_ms)})")
+    print(f"  analyze(1600×900 RGB frame)      median {frame_ms:8.2f} ms  (crop + grey + pipeline)")
+    print(f"  grey conversion of the RGB ROI   median {grey_ms:8.2f} ms")
+    for name, ms in stage_breakdown(rois[0], repeat):
+        print(f"    stage {name:<12}                 {ms:8.2f} ms")
+    print(f"  direct oracle, {len(oracle_s)} image(s)          median {statistics.median(oracle_s) * 1e3:8.1f} ms")
+    print(f"  fast row stages, same images     median {statistics.median(rows_ms):8.2f} ms")
+    print(f"  speed-up over the oracle         {ratio:8.1f}×")
+    print(f"{'PASS' if fast_ms <= TARGET_MS else 'FAIL'}: 401×401 ROI median {fast_ms:.2f} ms "
+          f"(target <= {TARGET_MS:g} ms)")
+    print(f"{'PASS' if ratio >= TARGET_RATIO else 'FAIL'}: {ratio:.1f}× faster than the direct oracle "
+          f"(target >= {TARGET_RATIO:g}×)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
