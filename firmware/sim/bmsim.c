@@ -33,7 +33,9 @@
  *
  * Virtual-rig mode (--pty --realtime): the UART is bridged to a pseudo-terminal whose path is
  * printed as "PTY /dev/pts/N" (and linked from --link PATH if given); time is throttled to the wall
- * clock. It runs until SIGINT/SIGTERM.
+ * clock. Like an Uno, whose DTR line reboots it when a host opens the port, the AVR only starts
+ * when the first client opens the pty (or sends a byte), so that client reads the banner;
+ * --no-wait starts it at once. It runs until SIGINT/SIGTERM.
  */
 #define _GNU_SOURCE
 #include <errno.h>
@@ -66,7 +68,7 @@
 #define LCD_ADDR LCD_I2C_ADDR
 
 static avr_t *avr;
-static int pty_mode, realtime;
+static int pty_mode, realtime, wait_client = 1;
 static int pty_master = -1, pty_slave = -1;
 static volatile sig_atomic_t stop_requested;
 
@@ -627,8 +629,10 @@ static int open_pty(const char *link_path) {
   struct termios tio;
   tcgetattr(pty_slave, &tio);
   cfmakeraw(&tio);
-  cfsetispeed(&tio, B115200);
-  cfsetospeed(&tio, B115200);
+  /* A sentinel speed: a client opening the port at 115200 changes it, which wait_for_client()
+   * notices (a pty transfers at full speed whatever the setting). */
+  cfsetispeed(&tio, B1200);
+  cfsetospeed(&tio, B1200);
   tcsetattr(pty_slave, TCSANOW, &tio);
   fcntl(pty_master, F_SETFL, fcntl(pty_master, F_GETFL) | O_NONBLOCK);
   if (link_path) {
@@ -640,9 +644,34 @@ static int open_pty(const char *link_path) {
   return 0;
 }
 
+/* Holds the AVR in reset until a client opens the port (its termios change) or sends a byte,
+ * the way an Uno reboots when a host opens its port: the client then reads the banner, which
+ * pyserial's open() would otherwise have flushed away. */
+static void wait_for_client(double max_s) {
+  struct timespec t0, now, nap = {0, 5000000};
+  clock_gettime(CLOCK_MONOTONIC, &t0);
+  for (;;) {
+    struct termios tio;
+    if (tcgetattr(pty_slave, &tio) == 0 && cfgetospeed(&tio) != B1200) break;
+    uint8_t b;
+    ssize_t n = read(pty_master, &b, 1);
+    if (n == 1) {
+      inq_push(b);
+      break;
+    }
+    if (stop_requested) break;
+    clock_gettime(CLOCK_MONOTONIC, &now);
+    if (max_s > 0 && (now.tv_sec - t0.tv_sec) + (now.tv_nsec - t0.tv_nsec) * 1e-9 > max_s) break;
+    nanosleep(&nap, NULL);
+  }
+  /* Give the client a moment to finish configuring and flushing before the banner goes out. */
+  struct timespec settle = {0, 20000000};
+  nanosleep(&settle, NULL);
+}
+
 static void usage(void) {
   fprintf(stderr,
-          "usage: bmsim [--elf FILE] [--pty [--link PATH]] [--realtime] [--set KEY=VAL]...\n"
+          "usage: bmsim [--elf FILE] [--pty [--link PATH] [--no-wait]] [--realtime] [--set KEY=VAL]...\n"
           "  default: lockstep mode, commands on stdin (see the comment at the top of bmsim.c)\n");
 }
 
@@ -653,6 +682,7 @@ int main(int argc, char **argv) {
     if (!strcmp(argv[i], "--elf") && i + 1 < argc) elf = argv[++i];
     else if (!strcmp(argv[i], "--pty")) pty_mode = 1;
     else if (!strcmp(argv[i], "--realtime")) realtime = 1;
+    else if (!strcmp(argv[i], "--no-wait")) wait_client = 0;
     else if (!strcmp(argv[i], "--link") && i + 1 < argc) link_path = argv[++i];
     else if (!strcmp(argv[i], "--set") && i + 1 < argc) {
       if (set_param(argv[++i]) < 0) {
@@ -719,6 +749,11 @@ int main(int argc, char **argv) {
     signal(SIGINT, on_signal);
     signal(SIGTERM, on_signal);
     signal(SIGPIPE, SIG_IGN);
+    if (wait_client) wait_for_client(0);
+    if (realtime) { /* the wall clock starts with the AVR */
+      clock_gettime(CLOCK_MONOTONIC, &wall0);
+      cycle0 = avr->cycle;
+    }
     while (!stop_requested) {
       int st = avr_run(avr);
       if (st == cpu_Done || st == cpu_Crashed) {

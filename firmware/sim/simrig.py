@@ -20,6 +20,7 @@ ELF = ROOT / "build" / "firmware" / "blurmeter.elf"
 
 # Lines the firmware sends on its own; everything else is a reply to a request.
 UNSOLICITED = ("TEL,", "EVT,", "#")
+EVENT_KINDS = {"U", "P", "B", "G", "I", "X"}
 
 
 @dataclass
@@ -80,6 +81,8 @@ class SimRig:
             if raw.startswith("E "):
                 raise RuntimeError(f"bmsim: {raw[2:]}")
             kind, _, rest = raw.partition(" ")
+            if kind not in EVENT_KINDS:
+                continue  # simavr's own chatter ("Loaded 27992 .text ...")
             t, _, text = rest.partition(" ")
             self.events.append(Event(kind, float(t), text))
 

@@ -1,0 +1,129 @@
+"""The virtual rig: the real AVR firmware in simavr, real time, its serial port on a pty.
+
+This is what ``make virtual-rig`` runs for people without a board; here pyserial talks to it
+exactly as the host application would talk to an Arduino on /dev/ttyACM0.
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+serial = pytest.importorskip("serial")
+
+ROOT = Path(__file__).resolve().parents[2]
+BMSIM = ROOT / "build" / "sim" / "bmsim"
+HEX = ROOT / "build" / "firmware" / "blurmeter.hex"
+
+
+def _toolchain_missing() -> str | None:
+    for tool in ("make", "avr-gcc", "gcc"):
+        if shutil.which(tool) is None:
+            return f"{tool} not installed"
+    if not Path("/usr/include/simavr/sim_avr.h").exists():
+        return "simavr headers (libsimavr-dev) not installed"
+    if not Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino").is_dir():
+        return "Arduino AVR core (arduino-core-avr) not installed"
+    return None
+
+
+pytestmark = pytest.mark.skipif(_toolchain_missing() is not None,
+                                reason=str(_toolchain_missing()))
+
+
+@pytest.fixture(scope="module")
+def port(tmp_path_factory):
+    # Builds only what is missing or stale (the Makefile tracks dependencies).
+    build = subprocess.run(
+        ["make", "-s", "-C", str(ROOT), "sim", str(HEX.relative_to(ROOT))],
+        capture_output=True, text=True, timeout=600,
+    )
+    assert build.returncode == 0, build.stdout + build.stderr
+    link = tmp_path_factory.mktemp("vrig") / "rig"
+    proc = subprocess.Popen(
+        [str(BMSIM), "--elf", str(ROOT / "build/firmware/blurmeter.elf"), "--pty", "--realtime",
+         "--link", str(link)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    try:
+        pty = None
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            line = proc.stdout.readline()
+            if not line:
+                break
+            if line.startswith("PTY "):
+                pty = line.split()[1]
+                break
+        assert pty, "bmsim did not report its pty"
+        assert link.resolve() == Path(pty)
+        with serial.Serial(str(link), 115200, timeout=3) as s:
+            yield s
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def read_line(s) -> str:
+    raw = s.readline()
+    assert raw.endswith(b"\r\n"), f"timed out or truncated: {raw!r}"
+    return raw[:-2].decode("ascii")
+
+
+def ask(s, request: str) -> str:
+    """Sends a request and returns its reply, skipping telemetry, events and info lines."""
+    s.write(request.encode("ascii") + b"\n")
+    while True:
+        line = read_line(s)
+        if not line.startswith(("TEL,", "EVT,", "#")):
+            return line
+
+
+def test_banner_then_commands(port):
+    banner = read_line(port)
+    assert banner.startswith("#BLURMETER,") and ",PROTO,1," in banner
+    assert read_line(port).startswith("#RESET,")
+    assert read_line(port) == "#LCD,OK"
+    assert ask(port, "PING") == "OK,PING"
+    assert ask(port, "SPEED,0.5") == "OK,SPEED,0.500"
+    status = ask(port, "STATUS").split(",")
+    assert status[:3] == ["OK", "STATUS", "0.500"]
+
+
+def test_motor_turns_and_time_is_throttled_to_the_wall_clock(port):
+    start = time.monotonic()
+    measured = 0.0
+    while time.monotonic() - start < 6 and measured < 0.2:
+        time.sleep(0.25)
+        measured = float(ask(port, "STATUS").split(",")[3])
+    assert measured >= 0.2
+    # Telemetry carries the rig's uptime; it must not run ahead of real time (free-running,
+    # simavr would be ~5x faster).
+    assert ask(port, "SET,tel_ms,100") == "OK,SET,tel_ms,100"
+    stamps = []
+    while len(stamps) < 8:
+        line = read_line(port)
+        if line.startswith("TEL,"):
+            stamps.append((int(line.split(",")[1]), time.monotonic()))
+    assert ask(port, "SET,tel_ms,0") == "OK,SET,tel_ms,0"
+    sim_s = (stamps[-1][0] - stamps[0][0]) / 1000.0
+    wall_s = stamps[-1][1] - stamps[0][1]
+    assert sim_s >= 0.6  # 7 periods of 100 ms
+    assert sim_s <= wall_s + 0.05
+
+
+def test_long_session_of_hundreds_of_lines(port):
+    for i in range(300):
+        if i % 2:
+            assert ask(port, "PING") == "OK,PING"
+        else:
+            assert ask(port, f"DELAY,{i % 50}") == f"OK,DELAY,{i % 50}.000"
+    assert ask(port, "SPEED,0") == "OK,SPEED,0.000"
