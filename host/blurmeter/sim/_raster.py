@@ -215,13 +215,18 @@ def _buffers(shape2d: tuple[int, int]) -> dict:
     Fresh multi-megabyte arrays cost page faults on every frame (about as much
     as the arithmetic itself); reusing them keeps a frame at a few tens of ms.
     """
-    cache = getattr(_workspace, "cache", None)
-    if cache is None or cache["shape"] != shape2d:
+    caches = getattr(_workspace, "caches", None)
+    if caches is None:
+        caches = _workspace.caches = {}
+    cache = caches.get(shape2d)
+    if cache is None:
+        if len(caches) > 8:
+            caches.clear()
         cache = {"shape": shape2d}
         for name in ("a", "b", "z", "tmp", "noisy", "x", "p"):
             cache[name] = np.empty(shape2d, dtype=np.float32)
         cache["dark"] = np.empty(shape2d, dtype=np.uint8)
-        _workspace.cache = cache
+        caches[shape2d] = cache
     return cache
 
 
@@ -297,6 +302,9 @@ def apply_tone(linear: np.ndarray, scene: SceneConfig) -> np.ndarray:
     return _tone_into(flat, scene, buf, out).reshape(shape)
 
 
+_BAND_ROWS = 64
+
+
 def sensor_frame(scene: SceneConfig, rng: np.random.Generator, patches) -> np.ndarray:
     """Expose the bare-paper frame with ``patches`` pasted in, add sensor noise, tone-map.
 
@@ -304,7 +312,8 @@ def sensor_frame(scene: SceneConfig, rng: np.random.Generator, patches) -> np.nd
     ----------
     scene : SceneConfig
     rng : numpy.random.Generator
-        Source of the noise (4.3 M draws for a 900 x 1600 RGB frame).
+        Source of the noise (two random bytes per sample, drawn band by band
+        from the top of the frame).
     patches : list of ((y0, y1, x0, x1), ndarray)
         Noise-free linear (h, w, 3) float32 signal replacing the background
         in each box, in order (later patches cover earlier ones).
@@ -316,25 +325,45 @@ def sensor_frame(scene: SceneConfig, rng: np.random.Generator, patches) -> np.nd
     """
     H, W = scene.frame_height_px, scene.frame_width_px
     bg = background(scene)
-    buf = _buffers((H, W * 3))
-    z = _normal_into(rng, buf)
-    noisy = cv2.multiply(bg["sigma"].reshape(H, -1), z, dst=buf["tmp"])
-    cv2.add(bg["linear"].reshape(H, -1), noisy, dst=buf["noisy"])
-    noisy3 = buf["noisy"].reshape(H, W, 3)
-    z3 = z.reshape(H, W, 3)
-    for (y0, y1, x0, x1), lin in patches:
-        noisy3[y0:y1, x0:x1] = lin + noise_sigma(lin, scene) * z3[y0:y1, x0:x1]
+    lin_all = bg["linear"].reshape(H, -1)
+    sig_all = bg["sigma"].reshape(H, -1)
     out = np.empty((H, W * 3), dtype=np.uint8)
-    return _tone_into(buf["noisy"], scene, buf, out).reshape(H, W, 3)
+    # Row bands keep every intermediate in the CPU cache: the dozen passes over
+    # a 17 MB float frame would otherwise be bound by memory bandwidth.
+    for r0 in range(0, H, _BAND_ROWS):
+        r1 = min(r0 + _BAND_ROWS, H)
+        buf = _buffers((r1 - r0, W * 3))
+        if scene.sensor_noise:
+            z = _normal_into(rng, buf)
+            noisy = cv2.multiply(sig_all[r0:r1], z, dst=buf["tmp"])
+            cv2.add(lin_all[r0:r1], noisy, dst=buf["noisy"])
+        else:
+            z = buf["z"]
+            z.fill(0.0)
+            buf["noisy"][...] = lin_all[r0:r1]
+        noisy3 = buf["noisy"].reshape(r1 - r0, W, 3)
+        z3 = z.reshape(r1 - r0, W, 3)
+        for (y0, y1, x0, x1), lin in patches:
+            a, b = max(y0, r0), min(y1, r1)
+            if a < b:
+                part = lin[a - y0:b - y0]
+                noisy3[a - r0:b - r0, x0:x1] = part + noise_sigma(part, scene) * z3[a - r0:b - r0, x0:x1]
+        _tone_into(buf["noisy"], scene, buf, out[r0:r1])
+    return out.reshape(H, W, 3)
 
 
 def noise_sigma(linear: np.ndarray, scene: SceneConfig) -> np.ndarray:
-    """Per-pixel noise standard deviation in linear units: shot noise plus read noise."""
+    """Per-pixel noise standard deviation in linear units: shot noise plus read noise.
+
+    The photo-electron count ``N = linear * electrons_at_full_scale`` is
+    Poisson; at these counts (hundreds to thousands) it is Gaussian with
+    variance ``N``, to which the read noise adds ``read_noise_electrons ** 2``.
+    Zero everywhere when ``scene.sensor_noise`` is off.
+    """
+    if not scene.sensor_noise:
+        return np.zeros_like(linear)
     fs = scene.electrons_at_full_scale
     read = scene.read_noise_electrons
-    if fs <= 0:
-        # No photon statistics: read noise is then taken relative to a nominal 1000 e- full scale.
-        return np.full_like(linear, read / 1000.0)
     electrons = np.maximum(linear, 0.0) * fs
     return (np.sqrt(electrons + read * read) / fs).astype(linear.dtype)
 

@@ -169,7 +169,21 @@ def _previous_paths(out: Path) -> list[str] | None:
     return None
 
 
-def _prepare_out(out: Path) -> list[str]:
+def check_output_dir(out_dir) -> list[str]:
+    """Check that a dataset may be written to ``out_dir``, changing nothing.
+
+    Returns
+    -------
+    list of str
+        Image paths of the earlier blurmeter dataset found there (empty for a
+        new or empty folder).
+
+    Raises
+    ------
+    DatasetError
+        If ``out_dir`` is a file, or a non-empty folder that is not a blurmeter dataset.
+    """
+    out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise DatasetError(f"output {out} exists and is not a directory")
     if out.is_dir() and any(out.iterdir()):
@@ -179,8 +193,13 @@ def _prepare_out(out: Path) -> list[str]:
                                f"blurmeter dataset (no {MANIFEST_NAME} with columns "
                                f"{','.join(MANIFEST_COLUMNS)}); choose an empty or new directory")
         return previous
-    out.mkdir(parents=True, exist_ok=True)
     return []
+
+
+def _prepare_out(out: Path) -> list[str]:
+    previous = check_output_dir(out)
+    out.mkdir(parents=True, exist_ok=True)
+    return previous
 
 
 def _atomic_write(path: Path, data: bytes) -> None:
@@ -195,6 +214,13 @@ def _atomic_write(path: Path, data: bytes) -> None:
 
 
 # -- writing ------------------------------------------------------------------------------------------
+
+def _worker_init() -> None:
+    # The processes already share the cores; OpenCV's own threads would only contend.
+    import cv2
+
+    cv2.setNumThreads(1)
+
 
 def _render_one(job: tuple) -> dict:
     out, rel, level, seed, scene, quality = job
@@ -277,7 +303,7 @@ def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneCon
             if progress is not None:
                 progress()
     else:
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_worker_init) as pool:
             futures = [pool.submit(_render_one, job) for job in jobs]
             for fut in as_completed(futures):
                 row = fut.result()

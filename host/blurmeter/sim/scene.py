@@ -98,9 +98,12 @@ class SceneConfig:
     vignetting : float
         Relative light fall-off at the frame corners (gain 1 - k r^2, r = 1 at
         a corner); 0 disables it.
+    sensor_noise : bool
+        Add photon shot noise and read noise (on by default: the analysis
+        needs noisy background rows, see docs/simulation.md).
     electrons_at_full_scale : float
         Photo-electrons collected at a linear value of 1.0 (sets the shot-noise
-        level; lower means higher ISO). 0 disables shot noise.
+        level; lower means higher ISO).
     read_noise_electrons : float
         Gaussian read noise in electrons (standard deviation).
     tone_curve : {"srgb", "gamma", "linear"}
@@ -154,6 +157,7 @@ class SceneConfig:
     illumination_hotspot_px: tuple = (380.0, 600.0)
     illumination_hotspot_radius_px: float = 700.0
     vignetting: float = 0.12
+    sensor_noise: bool = True
     electrons_at_full_scale: float = 2500.0
     read_noise_electrons: float = 3.0
     tone_curve: str = "srgb"
@@ -184,14 +188,15 @@ class SceneConfig:
             object.__setattr__(self, name, pair)
         positive = ("rod_radius_m", "dot_diameter_m", "camera_distance_m", "focal_length_m",
                     "pixel_pitch_m", "exposure_s", "white_level", "illumination_hotspot_radius_px",
-                    "gamma", "rod_width_m", "arc_tolerance_px")
+                    "gamma", "rod_width_m", "arc_tolerance_px",
+                    "electrons_at_full_scale")
         for name in positive:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise ValueError(f"SceneConfig.{name} must be a positive number, got {value!r}")
         non_negative = ("shutter_ramp_s", "speed_tolerance_mps", "trigger_jitter_px", "psf_sigma_px",
                         "psf_disc_radius_px", "illumination_hotspot", "vignetting",
-                        "electrons_at_full_scale", "read_noise_electrons", "rod_gap_m")
+                        "read_noise_electrons", "rod_gap_m")
         for name in non_negative:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
