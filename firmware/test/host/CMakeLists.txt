@@ -10,7 +10,7 @@ set(CMAKE_CXX_STANDARD 11)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
 set(CMAKE_CXX_EXTENSIONS OFF)
 if(NOT CMAKE_BUILD_TYPE)
-  set(CMAKE_BUILD_TYPE RelWithDebInfo)
+  set(CMAKE_BUILD_TYPE Release)
 endif()
 
 option(BM_SANITIZERS "Also build and run the tests with -fsanitize=address,undefined" ON)
@@ -48,5 +48,7 @@ enable_testing()
 bm_add_tests(bm_host_tests)
 if(BM_SANITIZERS)
   bm_add_tests(bm_host_tests_asan -fsanitize=address,undefined -fno-sanitize-recover=all
-               -fno-omit-frame-pointer)
+               -fno-omit-frame-pointer -O1 -g)
+  # GCC 12 reports a false maybe-uninitialized inside libstdc++'s <regex> under the sanitizers.
+  target_compile_options(bm_host_tests_asan PRIVATE -Wno-maybe-uninitialized)
 endif()

@@ -3,6 +3,7 @@
 #define BM_TEST_FAKE_HAL_H
 
 #include <stdint.h>
+#include <string.h>
 
 #include <string>
 #include <vector>
@@ -43,7 +44,12 @@ struct FakeHal : bm::Hal {
     shutter_pending = false;
     ++cancels;
   }
-  void sendLine(const char* line) override { lines.push_back(line); }
+  int reply_count = 0;  // replies sent since construction (not reset by clear())
+  void sendLine(const char* line) override {
+    lines.push_back(line);
+    if (line[0] != '#' && strncmp(line, "TEL,", 4) != 0 && strncmp(line, "EVT,", 4) != 0)
+      ++reply_count;
+  }
 
   // Lines that are replies (not telemetry, events or the banner).
   std::vector<std::string> replies() const {
