@@ -1,0 +1,46 @@
+"""The `blurmeter` entry point itself."""
+
+import subprocess
+import sys
+
+from blurmeter.cli import build_parser, main
+
+
+def test_every_command_is_registered_with_help():
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert set(sub.choices) == {"analyze", "batch", "calibrate", "estimate", "simulate"}
+    for name, p in sub.choices.items():
+        assert p.format_help().strip(), name
+
+
+def test_closed_stdout_exits_quietly():
+    proc = subprocess.Popen([sys.executable, "-m", "blurmeter.cli", "--help"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    proc.wait(timeout=60)
+    # argparse prints help then exits 0 itself, so only the absence of a traceback is guaranteed there.
+    assert "Traceback" not in err
+
+
+def test_closed_stdout_on_json_output(tmp_path):
+    from blurmeter.calibration import CalibrationModel  # noqa: F401  (import check: package is complete)
+
+    proc = subprocess.Popen([sys.executable, "-m", "blurmeter.cli", "simulate", "trajectory",
+                             "--out", str(tmp_path / "t.png"), "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    code = proc.wait(timeout=120)
+    assert "Traceback" not in err
+    assert code == 141
+
+
+def test_version(capsys):
+    import pytest
+
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert "blurmeter" in capsys.readouterr().out
