@@ -245,10 +245,11 @@ ErrorCode Rig::doLegacy(Request& req, LineWriter& out) {
   if ((e = Settings::parse(KEY_PULSE_RATE, req.field[2], &rate)) != ERR_NONE) return e;
   if ((e = Settings::parse(KEY_SPEED, req.field[3], &speed)) != ERR_NONE) return e;
   if (speed == 0 && rate > 0) {
-    // pulses/s * slot arc (nm) = nm/s; / 1e6 = mm/s. Float keeps this free of 64-bit division.
-    float mmps = (float)rate * 1e-3f * (float)kSlotArcNm * 1e-6f;
-    if (mmps > (float)settings_.get(KEY_MAX_SPEED) + 0.5f) return ERR_OUT_OF_RANGE;
-    speed = (int32_t)(mmps + 0.5f);
+    // pulses/s x slot arc = marker speed. rate is pulses per 1000 s (<= 1e6), split so the
+    // 32-bit products stay in range: um/s = (rate/1000)*arc_um + (rate%1000)*arc_um/1000.
+    const uint32_t r = (uint32_t)rate;
+    const uint32_t umps = (r / 1000u) * kSlotArcUm + (r % 1000u) * kSlotArcUm / 1000u;
+    speed = (int32_t)((umps + 500u) / 1000u);
   }
   if (speed > settings_.get(KEY_MAX_SPEED)) return ERR_OUT_OF_RANGE;
   if (speed > 0 && fault_latched_) return ERR_FAULT;

@@ -4,6 +4,7 @@
 
 #include "defaults.h"
 #include "pgm.h"
+#include "speed_controller.h"
 #include "tachometer.h"
 
 namespace bm {
@@ -26,9 +27,9 @@ const SettingInfo kTable[KEY_COUNT] BM_PROGMEM = {
     {"hold_ms", 0, 0, 0, 600000L, DEFAULT_HOLD_MS},
     {"tel_ms", 0, 0, 20, 60000L, DEFAULT_TELEMETRY_MS},
     {"wdog_ms", 0, 0, 100, 600000L, DEFAULT_WATCHDOG_MS},
-    {"kp", 3, 0, 0, 10000000L, DEFAULT_KP_MILLI},
-    {"ki", 3, 0, 0, 10000000L, DEFAULT_KI_MILLI},
-    {"ff_gain", 3, 0, 0, 10000000L, DEFAULT_FF_GAIN_MILLI},
+    {"kp", 3, 0, 0, kMaxGainMilli, DEFAULT_KP_MILLI},
+    {"ki", 3, 0, 0, kMaxGainMilli, DEFAULT_KI_MILLI},
+    {"ff_gain", 3, 0, 0, kMaxGainMilli, DEFAULT_FF_GAIN_MILLI},
     {"ff_offset", 3, 0, 0, (int32_t)PWM_MAX * 1000L, DEFAULT_FF_OFFSET_MILLI},
     {"ramp", 3, 0, 0, 100000L, DEFAULT_RAMP_MMPS_PER_S},
     {"max_speed", 3, 0, 0, MAX_SPEED_MMPS, DEFAULT_MAX_SPEED_MMPS},
@@ -42,7 +43,7 @@ const SettingInfo kTable[KEY_COUNT] BM_PROGMEM = {
     {"laser", 0, 0, 0, 1, DEFAULT_LASER_ON},
     {"beam_evt", 0, 0, 0, 1, DEFAULT_BEAM_EVENTS},
     {"vref", 3, 0, 0, 50000L, DEFAULT_VREF_MV},
-    {"pulse_rate", 3, 0, 0, 100000000L, DEFAULT_PULSE_RATE_MILLI},
+    {"pulse_rate", 3, 0, 0, 1000000L, DEFAULT_PULSE_RATE_MILLI},
 };
 
 }  // namespace

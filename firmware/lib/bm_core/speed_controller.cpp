@@ -6,9 +6,16 @@
 namespace bm {
 
 namespace {
+
 // The motor is only reversed once the rod has (almost) stopped: driving against a spinning rod
 // would brake it through the H-bridge and the supply.
 const int32_t kReverseBelowMmps = 100;
+
+// a * b / 1000 without overflow for |a| <= kMaxGainMilli and |b| <= 2e6.
+int32_t mulMilli(int32_t a, int32_t b) { return (a / 1000) * b + (a % 1000) * b / 1000; }
+
+int32_t clampI(int32_t v, int32_t lo, int32_t hi) { return v < lo ? lo : (v > hi ? hi : v); }
+
 }  // namespace
 
 SpeedController::SpeedController() {
@@ -27,89 +34,93 @@ SpeedController::SpeedController() {
 
 void SpeedController::setGains(const ControllerGains& g) {
   gains_ = g;
-  if (gains_.max_speed_mmps > MAX_SPEED_MMPS) gains_.max_speed_mmps = MAX_SPEED_MMPS;
-  if (gains_.max_speed_mmps < 0) gains_.max_speed_mmps = 0;
+  gains_.kp_milli = clampI(gains_.kp_milli, 0, kMaxGainMilli);
+  gains_.ki_milli = clampI(gains_.ki_milli, 0, kMaxGainMilli);
+  gains_.ff_gain_milli = clampI(gains_.ff_gain_milli, 0, kMaxGainMilli);
+  gains_.ff_offset_milli = clampI(gains_.ff_offset_milli, 0, (int32_t)PWM_MAX * 1000L);
+  gains_.ramp_mmps_per_s = clampI(gains_.ramp_mmps_per_s, 0, 100000L);
+  gains_.max_speed_mmps = clampI(gains_.max_speed_mmps, 0, MAX_SPEED_MMPS);
   if (target_mmps_ > gains_.max_speed_mmps) target_mmps_ = gains_.max_speed_mmps;
 }
 
 void SpeedController::setTarget(int32_t mmps, bool ccw) {
-  if (mmps < 0) mmps = 0;
-  if (mmps > gains_.max_speed_mmps) mmps = gains_.max_speed_mmps;
-  target_mmps_ = mmps;
+  target_mmps_ = clampI(mmps, 0, gains_.max_speed_mmps);
   target_ccw_ = ccw;
 }
 
 void SpeedController::stopNow() {
   target_mmps_ = 0;
-  setpoint_mmps_ = 0.0f;
-  integ_ = 0.0f;
-  dither_ = 0.0f;
+  setpoint_umps_ = 0;
+  integ_udty_ = 0;
+  dither_mdty_ = 0;
   duty_ = 0;
 }
 
 bool SpeedController::onTarget() const {
-  return ccw_ == target_ccw_ && setpoint_mmps_ == (float)target_mmps_;
+  return ccw_ == target_ccw_ && setpoint_umps_ == target_mmps_ * 1000L;
 }
 
 uint8_t SpeedController::update(int32_t measured_mmps, uint32_t dt_us) {
-  const float dt_s = (float)dt_us * 1e-6f;
+  // Longer gaps are the caller's business; capping keeps every product below in range.
+  if (dt_us > 80000UL) dt_us = 80000UL;
+  const int32_t dt_10us = (int32_t)(dt_us / 10u);
 
   // 1. Setpoint ramp. A direction change first ramps to zero, reverses once stopped, then ramps up.
-  bool reversing = ccw_ != target_ccw_;
-  float goal = reversing ? 0.0f : (float)target_mmps_;
+  const bool reversing = ccw_ != target_ccw_;
+  const int32_t goal = reversing ? 0 : target_mmps_ * 1000L;
   if (gains_.ramp_mmps_per_s <= 0) {
-    setpoint_mmps_ = goal;
+    setpoint_umps_ = goal;
   } else {
-    float step = (float)gains_.ramp_mmps_per_s * dt_s;
-    if (setpoint_mmps_ < goal) {
-      setpoint_mmps_ = (goal - setpoint_mmps_ <= step) ? goal : setpoint_mmps_ + step;
-    } else if (setpoint_mmps_ > goal) {
-      setpoint_mmps_ = (setpoint_mmps_ - goal <= step) ? goal : setpoint_mmps_ - step;
+    // mm/s per s * s -> um/s: ramp * dt_us / 1000, done in 10 us units to stay in 32 bits.
+    const int32_t step = gains_.ramp_mmps_per_s * dt_10us / 100;
+    if (setpoint_umps_ < goal) {
+      setpoint_umps_ = (goal - setpoint_umps_ <= step) ? goal : setpoint_umps_ + step;
+    } else if (setpoint_umps_ > goal) {
+      setpoint_umps_ = (setpoint_umps_ - goal <= step) ? goal : setpoint_umps_ - step;
     }
   }
-  if (reversing && setpoint_mmps_ <= 0.0f && measured_mmps < kReverseBelowMmps) {
-    ccw_ = target_ccw_;
-  }
+  if (reversing && setpoint_umps_ <= 0 && measured_mmps < kReverseBelowMmps) ccw_ = target_ccw_;
 
   // 2. Zero setpoint: motor off at once, nothing left in the integrator for the next start.
-  if (setpoint_mmps_ <= 0.0f) {
-    setpoint_mmps_ = 0.0f;
-    integ_ = 0.0f;
-    dither_ = 0.0f;
+  if (setpoint_umps_ <= 0) {
+    setpoint_umps_ = 0;
+    integ_udty_ = 0;
+    dither_mdty_ = 0;
     duty_ = 0;
     return 0;
   }
 
-  // 3. Feed-forward + PI with conditional integration (anti-windup).
-  const float max_duty = (float)gains_.max_duty;
-  const float err_mps = (setpoint_mmps_ - (float)measured_mmps) * 1e-3f;
-  const float ff = (float)gains_.ff_gain_milli * 1e-3f * setpoint_mmps_ * 1e-3f +
-                   (float)gains_.ff_offset_milli * 1e-3f;
-  const float p = (float)gains_.kp_milli * 1e-3f * err_mps;
-  const float di = (float)gains_.ki_milli * 1e-3f * err_mps * dt_s;
-  const float unsat = ff + p + integ_;
+  // 3. Feed-forward + PI with conditional integration (anti-windup), in milli-duty.
+  const int32_t max_mdty = (int32_t)gains_.max_duty * 1000L;
+  const int32_t sp_mmps = setpoint_umps_ / 1000;
+  const int32_t err = clampI(sp_mmps - measured_mmps, -100000L, 100000L);
+  const int32_t ff = mulMilli(gains_.ff_gain_milli, sp_mmps) + gains_.ff_offset_milli;
+  const int32_t p = mulMilli(gains_.kp_milli, err);
+  // ki * err in milli-duty per s, times dt: micro-duty = rate * dt_us / 1000.
+  const int32_t rate = mulMilli(gains_.ki_milli,
+                                clampI(err, -kIntegralErrorClipMmps, kIntegralErrorClipMmps));
+  const int32_t di = rate / 100 * dt_10us + (rate % 100) * dt_10us / 100;
+  const int32_t unsat = ff + p + integ_udty_ / 1000;
   // Integrate only when that does not push an output that is already saturated further out.
-  if (!((unsat >= max_duty && di > 0.0f) || (unsat <= 0.0f && di < 0.0f))) integ_ += di;
+  if (!((unsat >= max_mdty && di > 0) || (unsat <= 0 && di < 0))) integ_udty_ += di;
   // The feed-forward carries the bulk of the duty; the integrator only trims it.
-  const float integ_max = max_duty * 0.5f;
-  if (integ_ > integ_max) integ_ = integ_max;
-  if (integ_ < -integ_max) integ_ = -integ_max;
+  const int32_t integ_max = max_mdty / 2 * 1000L;
+  integ_udty_ = clampI(integ_udty_, -integ_max, integ_max);
 
-  float u = ff + p + integ_;
-  if (u >= max_duty) {
+  const int32_t u = ff + p + integ_udty_ / 1000;
+  if (u >= max_mdty) {
     duty_ = gains_.max_duty;
-    dither_ = 0.0f;
-  } else if (u <= 0.0f) {
+    dither_mdty_ = 0;
+  } else if (u <= 0) {
     duty_ = 0;
-    dither_ = 0.0f;
+    dither_mdty_ = 0;
   } else {
     // 8-bit PWM is coarse (one count ~ 0.02 m/s on a typical rig): carry the fraction to the next
     // period so the average duty, which the rod's inertia integrates, is exact.
-    float v = u + dither_;
-    uint16_t d = (uint16_t)v;
+    const int32_t v = u + dither_mdty_;
+    int32_t d = v / 1000;
     if (d > gains_.max_duty) d = gains_.max_duty;
-    dither_ = v - (float)d;
-    if (dither_ > 1.0f) dither_ = 1.0f;
+    dither_mdty_ = clampI(v - d * 1000L, 0, 1000);
     duty_ = (uint8_t)d;
   }
   return duty_;

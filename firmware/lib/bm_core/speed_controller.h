@@ -1,11 +1,18 @@
 // Closed-loop PI speed controller with feed-forward, anti-windup, setpoint ramp, speed and duty
-// clamps, and direction changes through zero. Runs once per control period.
+// clamps, and direction changes through zero. Runs once per control period. Integer arithmetic
+// only (no float library on the AVR): duty is carried in thousandths (milli-duty) and the
+// integrator in millionths of a duty count.
 #ifndef BM_SPEED_CONTROLLER_H
 #define BM_SPEED_CONTROLLER_H
 
 #include <stdint.h>
 
 namespace bm {
+
+// Gains are limited to 0 .. kMaxGainMilli so the 32-bit products cannot overflow.
+static const int32_t kMaxGainMilli = 1000000L;  // 1000 duty per m/s
+// The integrator sees the error clipped to this (mm/s); beyond it the loop is saturated anyway.
+static const int32_t kIntegralErrorClipMmps = 2000;
 
 struct ControllerGains {
   int32_t kp_milli;         // duty per m/s of error, x1000
@@ -33,18 +40,19 @@ class SpeedController {
   int32_t targetMmps() const { return target_mmps_; }
   bool targetCcw() const { return target_ccw_; }
   // Ramped setpoint the loop is currently tracking (mm/s) and the direction being driven.
-  int32_t setpointMmps() const { return (int32_t)(setpoint_mmps_ + 0.5f); }
+  int32_t setpointMmps() const { return (setpoint_umps_ + 500) / 1000; }
   bool ccw() const { return ccw_; }
   uint8_t duty() const { return duty_; }
   // True when the setpoint has reached the target in the target's direction.
   bool onTarget() const;
-  float integratorDuty() const { return integ_; }
+  // Integrator contribution in duty counts (for tests and diagnostics).
+  float integratorDuty() const { return (float)integ_udty_ * 1e-6f; }
 
  private:
   ControllerGains gains_;
-  float setpoint_mmps_;
-  float integ_;     // integrator contribution, in duty counts
-  float dither_;    // fractional duty carried to the next period (error diffusion)
+  int32_t setpoint_umps_;  // ramped setpoint, um/s
+  int32_t integ_udty_;     // integrator contribution, millionths of a duty count
+  int32_t dither_mdty_;    // fractional duty carried to the next period (error diffusion)
   int32_t target_mmps_;
   bool target_ccw_;
   bool ccw_;

@@ -16,6 +16,9 @@ static const uint32_t kSlotArcNm =
                 500ULL * SLOTS_PER_REV * GEAR_RATIO) /
                (1000ULL * SLOTS_PER_REV * GEAR_RATIO));
 
+// The same arc in micrometres (for pulse-rate conversions; 0.4 ppm rounding is irrelevant there).
+static const uint32_t kSlotArcUm = (kSlotArcNm + 500u) / 1000u;
+
 class Tachometer {
  public:
   Tachometer();
