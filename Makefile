@@ -40,21 +40,17 @@ PYTHON ?= $(firstword $(wildcard $(CURDIR)/.venv/bin/python) python3)
 
 CORE_DIR    := $(AVR_CORE)/cores/arduino
 VARIANT_DIR := $(AVR_CORE)/variants/standard
-WIRE_DIR    := $(AVR_CORE)/libraries/Wire/src
 
 CORE_C   := $(wildcard $(CORE_DIR)/*.c)
 CORE_CPP := $(wildcard $(CORE_DIR)/*.cpp)
 CORE_S   := $(wildcard $(CORE_DIR)/*.S)
-WIRE_C   := $(wildcard $(WIRE_DIR)/utility/*.c)
-WIRE_CPP := $(wildcard $(WIRE_DIR)/*.cpp)
 
 APP_SRC  := $(wildcard firmware/src/*.cpp) $(wildcard firmware/lib/bm_core/*.cpp)
 
 # The Arduino IDE's flags (platform.txt / boards.txt, "uno"); ARDUINO=10813 = IDE 1.8.13.
 DEFS     := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10813 -DARDUINO_AVR_UNO -DARDUINO_ARCH_AVR \
             -DSERIAL_TX_BUFFER_SIZE=128
-INCLUDES := -I$(CORE_DIR) -I$(VARIANT_DIR) -I$(WIRE_DIR) -I$(WIRE_DIR)/utility \
-            -Ifirmware/include -Ifirmware/lib/bm_core -Ifirmware/src
+INCLUDES := -I$(CORE_DIR) -I$(VARIANT_DIR) -Ifirmware/include -Ifirmware/lib/bm_core -Ifirmware/src
 COMMON   := -g -Os -Wall -ffunction-sections -fdata-sections -flto -MMD -MP $(DEFS) $(INCLUDES)
 CFLAGS_AVR   := $(COMMON) -std=gnu11 -fno-fat-lto-objects
 # gcc-avr 5.4 lacks DECIMAL_DIG in <float.h> as WString.cpp expects it.
@@ -63,8 +59,8 @@ CXXFLAGS_AVR := $(COMMON) -std=gnu++11 -fpermissive -fno-exceptions -fno-threads
 ASFLAGS_AVR  := -g -x assembler-with-cpp -flto -MMD -MP $(DEFS) $(INCLUDES)
 LDFLAGS_AVR  := -Os -g -flto -fuse-linker-plugin -Wl,--gc-sections -mmcu=$(MCU)
 
-CORE_OBJ := $(patsubst $(AVR_CORE)/%,$(FW_OUT)/arduino/%.o,$(CORE_C) $(CORE_CPP) $(CORE_S) \
-              $(WIRE_C) $(WIRE_CPP))
+# No Wire: the LCD runs on firmware/src/i2c_master.cpp (Wire only in PlatformIO builds).
+CORE_OBJ := $(patsubst $(AVR_CORE)/%,$(FW_OUT)/arduino/%.o,$(CORE_C) $(CORE_CPP) $(CORE_S))
 APP_OBJ  := $(patsubst %,$(FW_OUT)/app/%.o,$(APP_SRC))
 
 ELF := $(FW_OUT)/blurmeter.elf
@@ -141,7 +137,7 @@ $(BMSIM): $(SIM_SRC) $(SIM_HDR) firmware/include/pins.h
 test-firmware: test-host test-e2e size
 
 test-host:
-	cmake -S firmware/test/host -B $(HOST_OUT) -DCMAKE_BUILD_TYPE=Debug > /dev/null
+	cmake -S firmware/test/host -B $(HOST_OUT) > /dev/null
 	cmake --build $(HOST_OUT) -j2
 	ctest --test-dir $(HOST_OUT) --output-on-failure
 

@@ -1,6 +1,6 @@
 #include "lcd_i2c.h"
 
-#include <Wire.h>
+#include "i2c_master.h"
 
 namespace bm {
 
@@ -11,30 +11,23 @@ const uint8_t kBacklight = 0x08;
 }  // namespace
 
 bool LcdI2c::probe() {
-  Wire.beginTransmission(address_);
-  Wire.write(kBacklight);  // all control lines low, backlight on
-  return Wire.endTransmission() == 0;
+  uint8_t v = kBacklight;  // all control lines low, backlight on
+  return i2c::write(address_, &v, 1);
 }
 
 // The data lines are latched on the falling edge of EN; one I2C byte (~90 us at 100 kHz) is a
 // far longer EN pulse than the 450 ns the controller needs.
 bool LcdI2c::sendNibble(uint8_t nibble_high, uint8_t rs) {
   uint8_t v = (uint8_t)((nibble_high & 0xF0) | kBacklight | rs);
-  Wire.beginTransmission(address_);
-  Wire.write((uint8_t)(v | kEn));
-  Wire.write(v);
-  return Wire.endTransmission() == 0;
+  uint8_t b[2] = {(uint8_t)(v | kEn), v};
+  return i2c::write(address_, b, 2);
 }
 
 bool LcdI2c::sendByte(uint8_t value, uint8_t rs) {
   uint8_t hi = (uint8_t)((value & 0xF0) | kBacklight | rs);
   uint8_t lo = (uint8_t)(((value << 4) & 0xF0) | kBacklight | rs);
-  Wire.beginTransmission(address_);
-  Wire.write((uint8_t)(hi | kEn));
-  Wire.write(hi);
-  Wire.write((uint8_t)(lo | kEn));
-  Wire.write(lo);
-  return Wire.endTransmission() == 0;
+  uint8_t b[4] = {(uint8_t)(hi | kEn), hi, (uint8_t)(lo | kEn), lo};
+  return i2c::write(address_, b, 4);
 }
 
 // HD44780 "initialisation by instruction" for 4-bit mode (datasheet figure 24), one step per call.

@@ -1,4 +1,6 @@
-// Our own non-blocking HD44780 driver for the common PCF8574 I2C backpack (4-bit mode).
+// Our own non-blocking HD44780 driver for the common PCF8574 I2C backpack (4-bit mode), on the
+// polled I2C master in i2c_master.h (used by the Makefile build; PlatformIO builds use
+// lcd_liquidcrystal.h on Wire instead).
 // Expander bits: P0 = RS, P1 = RW, P2 = EN, P3 = backlight, P4..P7 = D4..D7.
 #ifndef BM_LCD_I2C_H
 #define BM_LCD_I2C_H

@@ -8,7 +8,6 @@
 //               -> loop -> Rig::onShutterFired(actual start)
 //   button      INT0 ISR queues (time, level) -> loop -> Rig::onButton (Rig debounces)
 #include <Arduino.h>
-#include <Wire.h>
 #include <avr/interrupt.h>
 #include <avr/io.h>
 #include <avr/wdt.h>
@@ -22,8 +21,11 @@
 #include "screen.h"
 #include "shutter_timer.h"
 #ifdef BM_USE_LIQUIDCRYSTAL_I2C
+#include <Wire.h>
+
 #include "lcd_liquidcrystal.h"
 #else
+#include "i2c_master.h"
 #include "lcd_i2c.h"
 #endif
 
@@ -238,10 +240,14 @@ void setup() {
   setupPins();
   Serial.begin(115200);
 
+#ifdef BM_USE_LIQUIDCRYSTAL_I2C
   Wire.begin();
   Wire.setClock(100000);
   // Without a timeout a missing or wedged LCD would hang the loop inside Wire for ever.
   Wire.setWireTimeout(25000, true);
+#else
+  bm::i2c::begin(100000);  // every wait in there is bounded the same way
+#endif
 
   bm::shutter::begin();
   setupInterrupts();

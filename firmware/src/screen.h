@@ -25,10 +25,6 @@ namespace screen {
 void renderStartup(Display& d, const RigStatus& s);
 void renderRunning(Display& d, const RigStatus& s);
 
-// Formats |milli| / 1000 with `decimals` (1..3) decimals, right-aligned in `width` characters
-// (width 0 = no padding). Returns the number of characters written; out must hold width+12.
-uint8_t formatMilli(char* out, int32_t milli, uint8_t decimals, uint8_t width);
-
 }  // namespace screen
 }  // namespace bm
 
