@@ -175,12 +175,14 @@ ErrorCode parseFixed(const char* s, uint8_t decimals, int32_t* out) {
   }
   // Accumulate magnitude in uint32 with an explicit overflow limit (no 64-bit math on AVR).
   const uint32_t kLimit = 2147483647UL;
+  // mag * 10 + d <= kLimit, without a division per digit (AVR has no hardware divider).
+  #define BM_FITS(m, d) ((m) < 214748364UL || ((m) == 214748364UL && (d) <= 7u))
   uint32_t mag = 0;
   bool any_digit = false;
   bool overflow = false;
   while (*s >= '0' && *s <= '9') {
     uint32_t d = (uint32_t)(*s - '0');
-    if (mag > (kLimit - d) / 10) overflow = true;
+    if (!BM_FITS(mag, d)) overflow = true;
     if (!overflow) mag = mag * 10 + d;
     any_digit = true;
     ++s;
@@ -194,7 +196,7 @@ ErrorCode parseFixed(const char* s, uint8_t decimals, int32_t* out) {
       uint32_t d = (uint32_t)(*s - '0');
       any_digit = true;
       if (frac < decimals) {
-        if (mag > (kLimit - d) / 10) overflow = true;
+        if (!BM_FITS(mag, d)) overflow = true;
         if (!overflow) mag = mag * 10 + d;
         ++frac;
       } else if (first_extra) {
@@ -206,7 +208,7 @@ ErrorCode parseFixed(const char* s, uint8_t decimals, int32_t* out) {
   }
   if (!any_digit || *s != '\0') return ERR_BAD_NUMBER;
   while (frac < decimals) {
-    if (mag > kLimit / 10) overflow = true;
+    if (!BM_FITS(mag, 0u)) overflow = true;
     if (!overflow) mag *= 10;
     ++frac;
   }
@@ -214,6 +216,7 @@ ErrorCode parseFixed(const char* s, uint8_t decimals, int32_t* out) {
     if (mag >= kLimit) overflow = true;
     if (!overflow) ++mag;
   }
+  #undef BM_FITS
   if (overflow) return ERR_OUT_OF_RANGE;
   *out = neg ? -(int32_t)mag : (int32_t)mag;
   return ERR_NONE;

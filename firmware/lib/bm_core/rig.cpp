@@ -115,30 +115,28 @@ void Rig::sendTelemetry() {
   hal_.sendLine(w.finish(false));
 }
 
+void Rig::sendEvent(const char* flash_name, const char* flash_arg) {
+  LineWriter w;
+  beginEvent(w, flash_name);
+  w.fieldP(flash_arg);
+  hal_.sendLine(w.finish(false));
+}
+
 void Rig::raiseFault(Fault f) {
   status_.last_fault = f;
-  LineWriter w;
-  beginEvent(w, BM_PSTR("FAULT"));
-  w.fieldP(faultName(f));
-  hal_.sendLine(w.finish(false));
+  sendEvent(BM_PSTR("FAULT"), faultName(f));
 }
 
 void Rig::noteStable() {
   bool s = gate_.stable();
   if (s == status_.stable) return;
   status_.stable = s;
-  LineWriter w;
-  beginEvent(w, BM_PSTR("STABLE"));
-  w.fieldUint(s ? 1 : 0);
-  hal_.sendLine(w.finish(false));
+  sendEvent(BM_PSTR("STABLE"), s ? BM_PSTR("1") : BM_PSTR("0"));
 }
 
 void Rig::onTriggerState(TriggerState s) {
   status_.trigger = s;
-  LineWriter w;
-  beginEvent(w, BM_PSTR("TRIG"));
-  w.fieldP(triggerStateName(s));
-  hal_.sendLine(w.finish(false));
+  sendEvent(BM_PSTR("TRIG"), triggerStateName(s));
 }
 
 void Rig::onTriggerFault(TriggerFault f) {
@@ -498,10 +496,7 @@ void Rig::buttonStep(uint32_t now_us) {
       button_down_us_ = button_change_us_;
       button_long_done_ = false;
     } else if (!button_long_done_) {
-      LineWriter w;
-      beginEvent(w, BM_PSTR("BUTTON"));
-      w.fieldP(BM_PSTR("SHORT"));
-      hal_.sendLine(w.finish(false));
+      sendEvent(BM_PSTR("BUTTON"), BM_PSTR("SHORT"));
       TriggerState s = trig_.state();
       if (s == TRIG_IDLE) {
         if (!fault_latched_ && ctrl_.targetMmps() > 0) {
@@ -516,10 +511,7 @@ void Rig::buttonStep(uint32_t now_us) {
   if (button_state_ && !button_long_done_ &&
       (uint32_t)(now_us - button_down_us_) >= (uint32_t)BUTTON_LONG_MS * 1000UL) {
     button_long_done_ = true;
-    LineWriter w;
-    beginEvent(w, BM_PSTR("BUTTON"));
-    w.fieldP(BM_PSTR("LONG"));
-    hal_.sendLine(w.finish(false));
+    sendEvent(BM_PSTR("BUTTON"), BM_PSTR("LONG"));
     stopMotor(false);
   }
 }

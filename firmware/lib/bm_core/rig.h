@@ -86,6 +86,7 @@ class Rig : private TriggerListener {
   void sendTelemetry();
   void sendBanner();
   void beginEvent(LineWriter& w, const char* flash_name);
+  void sendEvent(const char* flash_name, const char* flash_arg);
   void raiseFault(Fault f);
   void stopMotor(bool immediate);
   void buttonStep(uint32_t now_us);

@@ -48,7 +48,7 @@ struct SettingInfo {
   char name[13];
   uint8_t decimals;
   int32_t min;     // smallest value ...
-  int32_t nz_min;  // ... except that 0 is allowed while other values must be >= nz_min
+  uint8_t nz_min;  // ... except that 0 is allowed while other values must be >= nz_min
   int32_t max;
   int32_t def;
 };
