@@ -1,5 +1,5 @@
 // Replays every block of tests/vectors/protocol.txt through a freshly booted Rig with a fake
-// Hal and compares the replies (docs/protocol.md section 13 defines the format).
+// Hal and compares the replies (docs/protocol.md section 14 defines the format).
 #include <gtest/gtest.h>
 #include <stdlib.h>
 
