@@ -5,6 +5,7 @@
 #   make test-firmware  GoogleTest host tests of bm_core, then the simavr end-to-end tests
 #   make virtual-rig    the real firmware in simavr, real time, serial port on a pty (Ctrl-C stops)
 #   make sim            just the simavr harness (build/sim/bmsim)
+#   make flash          write the hex to a board with avrdude (PORT=/dev/ttyACM0, BAUD=115200)
 #   make clean
 #
 # Flash budget: 32256 bytes = 32 KiB minus the 512-byte Optiboot bootloader of the Uno (and of a Nano
@@ -74,7 +75,11 @@ SIM_CFLAGS := -O2 -g -Wall -Wextra -Wno-unused-parameter -I/usr/include/simavr \
               -I/usr/include/simavr/parts -Ifirmware/include
 SIM_LIBS := -lsimavr -lsimavrparts -lelf -lm -lpthread -lutil
 
-.PHONY: all firmware size sim test-firmware test-host test-e2e virtual-rig clean
+PORT ?= /dev/ttyACM0
+# Optiboot on an Uno and a "new bootloader" Nano listens at 115200; an old-bootloader Nano at 57600.
+BAUD ?= 115200
+
+.PHONY: all firmware size sim test-firmware test-host test-e2e virtual-rig flash clean
 
 all: firmware
 
@@ -147,6 +152,9 @@ test-e2e: $(HEX) sim
 
 virtual-rig: $(HEX) sim
 	$(BMSIM) --elf $(ELF) --pty --realtime
+
+flash: firmware
+	avrdude -p m328p -c arduino -P $(PORT) -b $(BAUD) -D -U flash:w:$(HEX):i
 
 clean:
 	rm -rf $(FW_OUT) $(SIM_OUT) $(HOST_OUT)
