@@ -22,6 +22,7 @@
  *   state                  print "S T v=... x=... duty=... dir=... edges=..."
  *   lcd                    print "LCD T |row0|row1|row2|row3|" (16x4 DDRAM offsets)
  *   reset                  reset the AVR (and stop the plant), like pressing the reset button
+ *   hang                   send the CPU into an endless loop (a firmware bug; the watchdog test)
  *   quit
  * Events (T = simulated time in microseconds since start, 3 decimals):
  *   U T LINE               a line the firmware sent (without "\r\n"; bytes < 0x20 or > 0x7e as \xNN)
@@ -29,6 +30,7 @@
  *   B T                    beam-break edge the plant generated on D3 (rising)
  *   G T                    glitch pulse the plant injected on D3
  *   I T                    I2C start addressed to the LCD (only with set i2clog=1)
+ *   R T                    the AVR reset itself (watchdog)
  *   X T crashed            the AVR core stopped
  *
  * Virtual-rig mode (--pty --realtime): the UART is bridged to a pseudo-terminal whose path is
@@ -235,8 +237,11 @@ static void plant_reset(void) {
 
 /* One model step of STEP_US: the duty measured over the step just ended drives the speed for the
  * next one; the beam-break times within the next step are exact for the (constant) speed. */
+static avr_cycle_count_t last_step_cycle;
+
 static avr_cycle_count_t plant_step(struct avr_t *a, avr_cycle_count_t when, void *param) {
   const double dt = STEP_US * 1e-6;
+  last_step_cycle = avr->cycle;
   double duty = pwm_take_duty(plant.step_start);
   plant.step_start = avr->cycle;
   plant.duty += (duty - plant.duty) * (dt / 0.02);
@@ -499,6 +504,7 @@ static void drive_inputs(int button_pressed) {
 
 static void start_timers(void) {
   plant.step_start = avr->cycle;
+  last_step_cycle = avr->cycle;
   avr_cycle_timer_register_usec(avr, STEP_US, plant_step, NULL);
   avr_cycle_timer_register_usec(avr, 100, uart_timer, NULL);
   if (realtime) {
@@ -522,6 +528,29 @@ static void do_reset(void) {
   inq_head = inq_tail = 0;
   drive_inputs(0);
   start_timers(); /* avr_reset() cancels every cycle timer */
+}
+
+/* A reset from inside the chip (the watchdog) also cancels every cycle timer; it shows as the
+ * plant step no longer running. Re-arm the model as after a reset from outside. */
+static void check_internal_reset(void) {
+  if (avr->cycle - last_step_cycle > 4 * avr_usec_to_cycles(avr, STEP_US)) {
+    out("R %.3f\n", t_us());
+    memset(ldr_pool, 0, sizeof(ldr_pool));
+    lcd_reset();
+    line_len = 0;
+    drive_inputs(button_level == 0);
+    start_timers();
+  }
+}
+
+/* Test hook: sends the CPU into an endless loop (interrupts still enabled), as a firmware bug
+ * would; only the watchdog gets it out. The loop instruction goes into the last flash word,
+ * which the firmware does not use. */
+static void hang(void) {
+  uint32_t at = avr->flashend - 1;
+  avr->flash[at] = 0xFF; /* rjmp .-2 (0xCFFF, little-endian): jump to itself */
+  avr->flash[at + 1] = 0xCF;
+  avr->pc = at;
 }
 
 static int set_param(const char *kv) {
@@ -559,6 +588,7 @@ static int run_for_us(double us) {
       out("X %.3f crashed\n", t_us());
       return -1;
     }
+    check_internal_reset();
   }
   return 0;
 }
@@ -597,6 +627,8 @@ static void lockstep(void) {
           (unsigned long long)plant.glitches);
     } else if (!strcmp(cmd, "lcd")) {
       lcd_print();
+    } else if (!strcmp(cmd, "hang")) {
+      hang();
     } else if (!strcmp(cmd, "reset")) {
       do_reset();
       out(". %.3f\n", t_us());
@@ -760,6 +792,7 @@ int main(int argc, char **argv) {
         fprintf(stderr, "bmsim: AVR core stopped (state %d)\n", st);
         break;
       }
+      check_internal_reset();
     }
     if (link_path) unlink(link_path);
     /* Exit without uart_pty-style teardown: simavr 1.6's uart_pty_stop() hangs. */

@@ -20,13 +20,13 @@ ELF = ROOT / "build" / "firmware" / "blurmeter.elf"
 
 # Lines the firmware sends on its own; everything else is a reply to a request.
 UNSOLICITED = ("TEL,", "EVT,", "#")
-EVENT_KINDS = {"U", "P", "B", "G", "I", "X"}
+EVENT_KINDS = {"U", "P", "B", "G", "I", "R", "X"}
 
 
 @dataclass
 class Event:
     """One harness event: ``kind`` is U (serial line), P (pin), B (beam edge), G (glitch),
-    I (I2C start to the LCD) or X (core stopped); ``t_us`` is simulated time in microseconds."""
+    I (I2C start to the LCD), R (the AVR reset itself) or X (core stopped); ``t_us`` is simulated time in microseconds."""
 
     kind: str
     t_us: float
@@ -111,6 +111,10 @@ class SimRig:
 
     def button(self, pressed: bool) -> None:
         self._write(f"button {1 if pressed else 0}")
+
+    def hang(self) -> None:
+        """Sends the CPU into an endless loop, as a firmware bug would."""
+        self._write("hang")
 
     def state(self) -> dict:
         """The plant's true state: v (m/s, signed), x (m), duty (0..1), dir, edges, glitches."""

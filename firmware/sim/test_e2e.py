@@ -265,6 +265,23 @@ def test_stalled_rotor_switches_the_motor_off_and_latches(rig):
     assert rig.request("CLEAR") == "OK,CLEAR"
 
 
+def test_watchdog_resets_a_hung_firmware_and_reports_it(rig):
+    rig.request("SPEED,0.5")
+    rig.hold(1500)
+    assert rig.state()["duty"] > 0.05
+    hung_at = rig.t_us
+    rig.hang()
+    rig.run(700)
+    resets = [e.t_us for e in rig.events if e.kind == "R"]
+    assert len(resets) == 1 and 400_000 <= resets[0] - hung_at <= 600_000  # WDTO_500MS
+    lines = [e.text for e in rig.lines(hung_at)]
+    assert lines[0].startswith("#BLURMETER,")
+    assert lines[1] == "#RESET,WATCHDOG"
+    rig.run(100)
+    assert rig.state()["duty"] < 0.005  # the reboot left the motor off
+    assert rig.request("PING") == "OK,PING"
+
+
 # ---- serial robustness --------------------------------------------------------------------------
 def test_garbage_never_stops_it_answering(rig):
     rng = random.Random(20260813)
