@@ -170,6 +170,27 @@ def test_name_tables_match_firmware():
     assert tuple(n for n in re.findall(r'"([A-Z]*)"', names) if n) == COMMANDS
 
 
+def test_settings_table_in_docs_matches_firmware_defaults():
+    # The vectors' defaults block is checked against the firmware by the GoogleTest replay.
+    section = DOC.read_text(encoding="utf-8").split("## 12.")[1].split("\n## ")[0]
+    documented = {
+        key: (int(decimals), default)
+        for key, decimals, default in re.findall(
+            r"^\| `([a-z_]+)` \| [^|]+ \| (\d) \| [^|]+ \| ([-\d.]+) \|", section, re.M
+        )
+    }
+    # The block that GETs every key right after boot.
+    block = next(b for b in BLOCKS if all((s.text or "").startswith("GET,") for s in b))
+    firmware = {}
+    for step in block:
+        key, value = parse_line(step.expects[0][1]).fields
+        firmware[key] = value
+    assert set(documented) == set(firmware)
+    for key, (decimals, default) in documented.items():
+        assert firmware[key] == default, key
+        assert (len(default.split(".")[1]) if "." in default else 0) == decimals, key
+
+
 def _host_args(fields: list[str]) -> list[object] | None:
     """The Python values format_command would turn into exactly these fields, if any."""
     out: list[object] = []

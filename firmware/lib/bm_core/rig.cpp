@@ -269,15 +269,18 @@ void Rig::handleLine(char* line) {
     sendError(e, req.checksummed);
     return;
   }
-  LineWriter out;
   action_ = ACT_NONE;
-  e = dispatch(req, out);
-  if (e != ERR_NONE) {
-    action_ = ACT_NONE;
-    sendError(e, req.checksummed);
-    return;
+  {
+    // Scoped so the reply buffer is off the stack before the action writes its events.
+    LineWriter out;
+    e = dispatch(req, out);
+    if (e != ERR_NONE) {
+      action_ = ACT_NONE;
+      sendError(e, req.checksummed);
+      return;
+    }
+    hal_.sendLine(out.finish(req.checksummed));
   }
-  hal_.sendLine(out.finish(req.checksummed));
   runAction();
   refreshStatus();
 }
