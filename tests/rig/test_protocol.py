@@ -25,6 +25,7 @@ from blurmeter.rig import (
     ErrorCode,
     Event,
     FaultEvent,
+    Info,
     ProtocolError,
     Reply,
     ShotEvent,
@@ -330,6 +331,13 @@ def test_parse_banner():
     assert is_unsolicited("#BLURMETER,0.1.0,PROTO,1,SLOTS,20,RADIUS_MM,500")
 
 
+def test_parse_information_lines():
+    # The glue reports the reset cause and the LCD after the banner (docs/firmware.md).
+    assert parse_line("#RESET,WATCHDOG") == Info("RESET", ("WATCHDOG",))
+    assert parse_line("#LCD,ABSENT\r\n") == Info("LCD", ("ABSENT",))
+    assert is_unsolicited("#LCD,LOST")
+
+
 def test_parse_status():
     status = parse_status(parse_line("OK,STATUS,1.500,1.498,87,CCW,1,WAIT_EDGE,3,2,STALL"))
     assert status.target_mps == 1.5
@@ -400,7 +408,8 @@ def test_parse_events():
         "EVT,1,FAULT,GREMLINS",
         "EVT,1,BEAM,-",
         "EVT,1,bad name",
-        "#HELLO",
+        "#",
+        "#bad name,1",
         "#BLURMETER,0.1.0",
         "#BLURMETER,0.1.0,PROTO,x,SLOTS,20,RADIUS_MM,500",
     ],

@@ -32,6 +32,7 @@ __all__ = [
     "FAULTS",
     "ProtocolError",
     "Banner",
+    "Info",
     "Reply",
     "Status",
     "Telemetry",
@@ -119,6 +120,14 @@ class Banner:
     protocol_version: int
     slots_per_rev: int
     radius_mm: int
+
+
+@dataclass(frozen=True)
+class Info:
+    """Other ``#`` information lines, e.g. ``#RESET,WATCHDOG`` or ``#LCD,ABSENT``."""
+
+    kind: str  # "RESET", "LCD", ...
+    args: tuple[str, ...]
 
 
 @dataclass(frozen=True)
@@ -216,7 +225,7 @@ class BeamEvent(Event):
     edge_us: int  # micros() timestamp of the accepted edge
 
 
-Line = Union[Banner, Reply, Telemetry, Event]
+Line = Union[Banner, Info, Reply, Telemetry, Event]
 
 # ---- checksum and numbers ------------------------------------------------------------------
 
@@ -407,8 +416,9 @@ def parse_line(line: str) -> Line:
 
     Returns
     -------
-    Banner | Reply | Telemetry | Event
-        Events with a known name come back as their subclass (:class:`ShotEvent`, ...).
+    Banner | Info | Reply | Telemetry | Event
+        Events with a known name come back as their subclass (:class:`ShotEvent`, ...);
+        ``#`` lines other than the banner are :class:`Info`.
 
     Raises
     ------
@@ -424,7 +434,11 @@ def parse_line(line: str) -> Line:
 
     if text.startswith("#"):
         fields = text.split(",")
-        if fields[0] != "#BLURMETER" or len(fields) < 8 or fields[2::2][:3] != [
+        if fields[0] != "#BLURMETER":
+            if not _WORD.fullmatch(fields[0][1:]):
+                raise ProtocolError(f"bad information line: {line!r}")
+            return Info(fields[0][1:], tuple(fields[1:]))
+        if len(fields) < 8 or fields[2::2][:3] != [
             "PROTO", "SLOTS", "RADIUS_MM"
         ]:
             raise ProtocolError(f"not a blurmeter banner: {line!r}")
