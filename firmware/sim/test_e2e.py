@@ -219,6 +219,22 @@ def test_shot_fires_when_stable_delay_from_the_beam_edge(delay_ms):
         assert not [t for t in i2c if edge <= t <= fall]
 
 
+def test_zero_delay_fires_as_soon_as_the_edge_is_processed_and_reports_it(rig):
+    # Delay 0 cannot be met to 0.1 ms: the edge must first be processed by the main loop. The
+    # shutter follows at once and the SHOT event reports the true delay.
+    rig.request("SET,tach_n,5")
+    settle(rig, "1.0")
+    since = rig.t_us
+    assert rig.request("ARM") == "OK,ARM,1"
+    rig.hold(3000)
+    rise = rig.pin_edges("SHUTTER", 1, since)[0]
+    edge = max(b for b in rig.beams(since) if b <= rise)
+    assert 0 < rise - edge < 2_000
+    shot = rig.find_line(r"^EVT,\d+,SHOT,", since).text.split(",")
+    assert shot[6] == "0.000"
+    assert abs(float(shot[7]) * 1000.0 - (rise - edge)) <= 20.0
+
+
 def test_fire_is_manual_and_immediate_after_focus(rig):
     since = rig.t_us
     assert rig.request("FIRE") == "OK,FIRE"

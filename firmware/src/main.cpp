@@ -114,6 +114,7 @@ class BoardHal : public bm::Hal {
   void scheduleShutter(uint32_t at_us, uint32_t width_us) {
     bm::shutter::schedule(at_us, width_us);
     digitalWrite(PIN_STATUS_LED, HIGH);
+    led_on = true;
   }
   void cancelShutter() { bm::shutter::cancel(); }
   // Serial.write blocks only when the 128-byte TX buffer (SERIAL_TX_BUFFER_SIZE) is full; timing
@@ -122,6 +123,8 @@ class BoardHal : public bm::Hal {
     Serial.write(line);
     Serial.write("\r\n", 2);
   }
+
+  bool led_on = false;  // the status LED mirrors "shot scheduled or pulse on"
 };
 
 BoardHal g_hal;
@@ -270,7 +273,10 @@ void loop() {
   drainButton();
   uint32_t fired_us;
   if (bm::shutter::takeFired(&fired_us)) g_rig.onShutterFired(fired_us);
-  if (!bm::shutter::busy()) digitalWrite(PIN_STATUS_LED, LOW);
+  if (g_hal.led_on && !bm::shutter::busy()) {
+    digitalWrite(PIN_STATUS_LED, LOW);
+    g_hal.led_on = false;
+  }
 
   for (uint8_t i = 0; i < kSerialBurst && Serial.available() > 0; ++i)
     g_rig.onByte((char)Serial.read(), micros());
