@@ -236,7 +236,18 @@ _WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
 def checksum(text: str) -> int:
-    """XOR of the bytes of ``text`` (the part of a line before ``*``), 0..255."""
+    """NMEA-style checksum of a line body.
+
+    Parameters
+    ----------
+    text : str
+        The part of a line before ``*`` (ASCII).
+
+    Returns
+    -------
+    int
+        XOR of all its bytes, 0..255; sent as two upper-case hex digits after ``*``.
+    """
     value = 0
     for byte in text.encode("ascii"):
         value ^= byte
@@ -325,7 +336,26 @@ def format_command(name: str, *args: object, checksum: bool = False) -> str:
 def format_legacy(
     delay_ms: float, vref_v: float, pulse_rate_hz: float, target_mps: float, *, checksum: bool = False
 ) -> str:
-    """The paper's CSV line ``delay_ms,vref,pulse_rate,target_speed`` (docs/protocol.md §6)."""
+    """Build the paper's CSV line ``delay_ms,vref,pulse_rate,target_speed`` (docs/protocol.md §6).
+
+    Parameters
+    ----------
+    delay_ms : float
+        Capture delay after the beam break (ms).
+    vref_v : float
+        The original rig's voltage reference (V); stored and reported only.
+    pulse_rate_hz : float
+        Tachometer pulses per second; the speed setpoint when ``target_mps`` is 0.
+    target_mps : float
+        Target marker speed (m/s).
+    checksum : bool
+        Append the ``*XX`` suffix.
+
+    Returns
+    -------
+    str
+        The line, every value with 3 decimals.
+    """
     values = (delay_ms, vref_v, pulse_rate_hz, target_mps)
     body = ",".join(_format_arg(float(v) if isinstance(v, int) else v) for v in values)
     return _finish(body, checksum)
@@ -483,7 +513,22 @@ def parse_line(line: str) -> Line:
 
 
 def parse_status(reply: Reply) -> Status:
-    """Typed fields of an ``OK,STATUS,...`` reply."""
+    """Typed fields of an ``OK,STATUS,...`` reply.
+
+    Parameters
+    ----------
+    reply : Reply
+        A parsed ``OK,STATUS`` reply.
+
+    Returns
+    -------
+    Status
+
+    Raises
+    ------
+    ProtocolError
+        If it is another reply or a field is malformed.
+    """
     if not reply.ok or reply.command != "STATUS":
         raise ProtocolError("not a STATUS reply")
     f = reply.fields
