@@ -261,7 +261,8 @@ def test_checksums_agree_with_firmware_vectors():
         if line and "*" in line:
             body, _, suffix = line.partition("*")
             rejected = step.expects and step.expects[0][1].startswith("ERR,6,")
-            valid = bool(re.fullmatch(r"[0-9A-Fa-f]{2}", suffix)) and int(suffix, 16) == checksum(body)
+            well_formed = bool(re.fullmatch(r"[0-9A-Fa-f]{2}", suffix))
+            valid = well_formed and int(suffix, 16) == checksum(body)
             assert valid != bool(rejected), line
             checked += 1
     assert checked >= 20
@@ -294,7 +295,8 @@ def test_format_command(args, line):
 
 def test_format_legacy():
     assert format_legacy(12.5, 3.3, 0, 1.2) == "12.500,3.300,0.000,1.200"
-    assert format_legacy(0, 5, 20, 0, checksum=True).endswith("*" + "%02X" % checksum("0.000,5.000,20.000,0.000"))
+    expected = "0.000,5.000,20.000,0.000"
+    assert format_legacy(0, 5, 20, 0, checksum=True) == f"{expected}*{checksum(expected):02X}"
 
 
 @pytest.mark.parametrize(
@@ -366,7 +368,8 @@ def test_parse_events():
     assert (shot.t_ms, shot.seq, shot.manual) == (9000, 2, True)
     assert shot.measured_mps == pytest.approx(1.003)
     assert shot.delay_ms == 12.5 and shot.actual_delay_ms == pytest.approx(12.54)
-    assert parse_line("EVT,1,TRIG,WAIT_STABLE") == TriggerEvent(1, "TRIG", ("WAIT_STABLE",), "WAIT_STABLE")
+    trig = parse_line("EVT,1,TRIG,WAIT_STABLE")
+    assert trig == TriggerEvent(1, "TRIG", ("WAIT_STABLE",), "WAIT_STABLE")
     assert parse_line("EVT,1,STABLE,0").stable is False
     assert isinstance(parse_line("EVT,1,STABLE,1"), StableEvent)
     assert parse_line("EVT,2,FAULT,WATCHDOG") == FaultEvent(2, "FAULT", ("WATCHDOG",), "WATCHDOG")

@@ -132,9 +132,8 @@ TEST(Rig, ShotSequenceIsInvariantUnderMicrosWrap) {
   uint32_t first = 0, last = 0;
   std::vector<std::string> plain = threeShots(1000000u, &first, &last);
   ASSERT_GT(last, first);
-  ASSERT_EQ(std::count_if(plain.begin(), plain.end(),
-                          [](const std::string& l) { return l.find(",SHOT,") != std::string::npos; }),
-            3);
+  auto is_shot = [](const std::string& l) { return l.find(",SHOT,") != std::string::npos; };
+  ASSERT_EQ(std::count_if(plain.begin(), plain.end(), is_shot), 3);
   // Same run with micros() wrapping between the first and the last shot.
   uint32_t start = 0u - (first + (last - first) / 2u);
   uint32_t f2 = 0, l2 = 0;

@@ -334,7 +334,12 @@ def format_command(name: str, *args: object, checksum: bool = False) -> str:
 
 
 def format_legacy(
-    delay_ms: float, vref_v: float, pulse_rate_hz: float, target_mps: float, *, checksum: bool = False
+    delay_ms: float,
+    vref_v: float,
+    pulse_rate_hz: float,
+    target_mps: float,
+    *,
+    checksum: bool = False,
 ) -> str:
     """Build the paper's CSV line ``delay_ms,vref,pulse_rate,target_speed`` (docs/protocol.md §6).
 
