@@ -86,6 +86,7 @@ all: firmware
 firmware: $(HEX) size
 
 size: $(ELF)
+	@$(SIZE) $(ELF)
 	@$(SIZE) -A $(ELF) | awk -v fmax=$(FLASH_MAX) -v rmax=$(RAM_MAX) -v pct=$(MIN_FREE_PCT) ' \
 	  $$1 == ".text" { text = $$2 } $$1 == ".data" { data = $$2 } \
 	  $$1 == ".bss" { bss = $$2 } $$1 == ".noinit" { noinit = $$2 } \

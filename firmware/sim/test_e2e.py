@@ -5,10 +5,8 @@ firmware sends, the pin edges it produces (timestamped to the CPU cycle by the h
 state of the modelled motor, disk and LCD. Run by ``make test-firmware`` (simavr's exit code is
 always 0, so these checks are the verdict).
 
-Control-loop note: with the default one-revolution tachometer window (tach_n = 20) the modelled
-rig takes ~35 s of simulated time to settle at 1 m/s, so tests that need a stable speed set
-tach_n = 5 first (a documented run-time setting); ``test_default_settings_converge`` is the one
-test that runs the firmware's defaults untouched.
+All tests run the firmware with its default settings (defaults.h) against the default plant
+(bmsim.c: 5 m/s at full duty, 0.3 s time constant, 3 % static-friction dead band).
 """
 
 from __future__ import annotations
@@ -133,7 +131,6 @@ def test_button_ends_startup_display_early(rig):
 def test_speed_converges_and_reported_speed_matches_the_plant(speed, params):
     with SimRig(params=params) as r:
         r.boot()
-        assert r.request("SET,tach_n,5") == "OK,SET,tach_n,5"
         settle(r, speed)
         target = float(speed)
         for _ in range(5):
@@ -147,13 +144,6 @@ def test_speed_converges_and_reported_speed_matches_the_plant(speed, params):
             assert status["dir"] == "CW" and true["dir"] == 1
         if params.get("glitch_hz"):
             assert r.state()["glitches"] > 0
-
-
-def test_default_settings_converge():
-    with SimRig() as r:
-        r.boot()
-        settle(r, "1.0", timeout_s=60)
-        assert abs(r.state()["v"] - 1.0) <= TOLERANCE_MPS
 
 
 def test_direction_ccw_drives_the_second_bridge_input(rig):
@@ -178,7 +168,6 @@ def shot_edges(r: SimRig, since: float) -> tuple[float, float, float]:
 def test_shot_fires_when_stable_delay_from_the_beam_edge(delay_ms):
     with SimRig(params={"i2clog": 1}) as r:
         r.boot()
-        r.request("SET,tach_n,5")
         assert r.request(f"DELAY,{delay_ms}") == f"OK,DELAY,{delay_ms:.3f}"
         armed_at = r.t_us
         # Armed before the speed is stable: the shot must wait for the stability gate.
@@ -222,7 +211,6 @@ def test_shot_fires_when_stable_delay_from_the_beam_edge(delay_ms):
 def test_zero_delay_fires_as_soon_as_the_edge_is_processed_and_reports_it(rig):
     # Delay 0 cannot be met to 0.1 ms: the edge must first be processed by the main loop. The
     # shutter follows at once and the SHOT event reports the true delay.
-    rig.request("SET,tach_n,5")
     settle(rig, "1.0")
     since = rig.t_us
     assert rig.request("ARM") == "OK,ARM,1"
@@ -246,7 +234,6 @@ def test_fire_is_manual_and_immediate_after_focus(rig):
 
 # ---- safety -------------------------------------------------------------------------------------
 def test_host_silence_stops_the_motor_with_a_fault_event(rig):
-    rig.request("SET,tach_n,5")
     rig.request("SPEED,1.0")
     rig.hold(3000)
     assert rig.state()["duty"] > 0.1
