@@ -3,7 +3,8 @@
 #
 #   make firmware       build/firmware/blurmeter.elf + .hex, prints flash/RAM use, fails if < 20 % free
 #   make test-firmware  GoogleTest host tests of bm_core, then the simavr end-to-end tests
-#   make virtual-rig    the real firmware in simavr, real time, serial port on a pty (Ctrl-C stops)
+#   make virtual-rig    the real firmware in simavr, real time, serial port on a pty (Ctrl-C stops;
+#                       LINK=/tmp/blurmeter-rig adds a fixed symlink to the pty)
 #   make sim            just the simavr harness (build/sim/bmsim)
 #   make flash          write the hex to a board with avrdude (PORT=/dev/ttyACM0, BAUD=115200)
 #   make clean
@@ -151,8 +152,10 @@ test-host:
 test-e2e: $(HEX) sim
 	BM_REQUIRE_SIM=1 $(PYTHON) -m pytest firmware/sim -q -p no:cacheprovider
 
+# LINK=/tmp/blurmeter-rig also makes a stable symlink to the pty; VRIG_ARGS passes harness
+# options (e.g. VRIG_ARGS="--set lcd=0 --set jitter_us=20"; see docs/firmware.md).
 virtual-rig: $(HEX) sim
-	$(BMSIM) --elf $(ELF) --pty --realtime
+	$(BMSIM) --elf $(ELF) --pty --realtime $(if $(LINK),--link $(LINK)) $(VRIG_ARGS)
 
 flash: firmware
 	avrdude -p m328p -c arduino -P $(PORT) -b $(BAUD) -D -U flash:w:$(HEX):i

@@ -29,13 +29,13 @@
 #include "lcd_i2c.h"
 #endif
 
-namespace {
-
 // ---- reset cause --------------------------------------------------------------------------------
 // MCUSR must be read and cleared before anything else: after a watchdog reset the watchdog stays
 // enabled (with its shortest timeout) until WDRF is cleared, and would reset the board again
-// during start-up. Optiboot 6+ clears MCUSR itself but passes the old value in r2.
-uint8_t g_reset_flags __attribute__((section(".noinit")));
+// during start-up. Optiboot 6+ clears MCUSR itself but passes the old value in r2; with no
+// bootloader, or an older one, r2 holds nothing meaningful and is used only if it looks like
+// reset flags (upper four bits clear).
+static uint8_t g_reset_flags __attribute__((section(".noinit")));
 
 extern "C" void bm_early_init(void) __attribute__((naked, used, section(".init3")));
 extern "C" void bm_early_init(void) {
@@ -50,6 +50,8 @@ extern "C" void bm_early_init(void) {
   wdt_disable();
 }
 
+namespace {
+
 const char* resetCause(uint8_t f) {
   if (f & _BV(WDRF)) return "WATCHDOG";
   if (f & _BV(BORF)) return "BROWNOUT";
@@ -61,10 +63,12 @@ const char* resetCause(uint8_t f) {
 // ---- interrupt queues ----------------------------------------------------------------------------
 // Power-of-two rings, written only by the ISR (head) and read only by the loop (tail); the loop
 // copies the 32-bit entries with interrupts disabled.
-const uint8_t kBeamQueue = 16;  // 16 edges = 2.5 revolutions: the loop never lags that far
+// 16 edges = 0.8 revolution (2.5 s at 1 m/s): the loop never lags that far. Only a burst of
+// glitches can fill it; later edges of the burst are then dropped, which the rig would reject
+// as glitches anyway.
+const uint8_t kBeamQueue = 16;
 volatile uint32_t g_beam[kBeamQueue];
 volatile uint8_t g_beam_head, g_beam_tail;
-volatile uint16_t g_beam_dropped;
 
 const uint8_t kButtonQueue = 8;
 volatile uint32_t g_btn_time[kButtonQueue];
@@ -78,10 +82,7 @@ volatile uint8_t g_btn_head, g_btn_tail;
 ISR(INT1_vect) {
   uint32_t t = micros();
   uint8_t next = (uint8_t)((g_beam_head + 1) & (kBeamQueue - 1));
-  if (next == g_beam_tail) {
-    ++g_beam_dropped;
-    return;
-  }
+  if (next == g_beam_tail) return;
   g_beam[g_beam_head] = t;
   g_beam_head = next;
 }
