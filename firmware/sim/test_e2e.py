@@ -96,13 +96,15 @@ def test_reset_button_reboots_with_banner(rig):
 def test_startup_parameters_shown_for_10_s_while_protocol_is_live(rig):
     rig.run(1000)
     rows = rig.lcd()
-    assert rows[0].startswith("blurmeter ")
+    assert rows[0] == f"blurmeter {config_define('BM_FW_VERSION')}".ljust(16)
     assert rows[1] == "r 0.50m cam 1.0m"
-    assert rows[2].startswith("tol 0.010 m/s")
-    assert rows[3].startswith("delay")
-    # The serial protocol answers during the start-up display.
+    assert rows[2] == "tol 0.010 m/s   "
+    assert rows[3] == "delay    0.000ms"
+    # The serial protocol answers during the start-up display, which follows the settings.
     assert rig.request("DELAY,12.5") == "OK,DELAY,12.500"
-    rig.run(8000)
+    rig.run(1000)
+    assert rig.lcd()[3] == "delay   12.500ms"
+    rig.run(7000)
     assert rig.lcd()[1] == "r 0.50m cam 1.0m"
     rig.run(1500)  # past 10 s: the running screen, rows at the 16x4 DDRAM offsets
     rows = rig.lcd()
