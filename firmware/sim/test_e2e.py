@@ -114,6 +114,21 @@ def test_startup_parameters_shown_for_10_s_while_protocol_is_live(rig):
     assert rows[3].startswith("IDLE")
 
 
+def test_lcd_unplugged_while_running_is_dropped_and_firmware_runs_on(rig):
+    rig.button(True)  # leave the (static) start-up screen for the changing running screen
+    rig.run(100)
+    rig.button(False)
+    rig.request("SPEED,0.5")
+    rig.hold(1500)
+    since = rig.t_us
+    rig.set(lcd=0)
+    lost = rig.wait_line(r"^#LCD,LOST$", 2000, step_ms=20)
+    assert lost.t_us > since
+    rig.hold(1000)
+    assert rig.request("PING") == "OK,PING"
+    assert rig.status()["target"] == 0.5
+
+
 def test_button_ends_startup_display_early(rig):
     rig.run(500)
     rig.button(True)
