@@ -1,5 +1,7 @@
 #include "lcd_i2c.h"
 
+#include <avr/pgmspace.h>
+
 #include "i2c_master.h"
 
 namespace bm {
@@ -30,42 +32,39 @@ bool LcdI2c::sendByte(uint8_t value, uint8_t rs) {
   return i2c::write(address_, b, 4);
 }
 
-// HD44780 "initialisation by instruction" for 4-bit mode (datasheet figure 24), one step per call.
+// HD44780 "initialisation by instruction" for 4-bit mode (datasheet figure 24), one step per
+// call. Table in flash: what to send and how long the controller needs afterwards.
+namespace {
+enum InitKind : uint8_t { PROBE, NIBBLE, COMMAND };
+struct InitStep {
+  uint8_t kind;
+  uint8_t value;
+  uint16_t wait_us;
+};
+const InitStep kInit[] PROGMEM = {
+    {PROBE, 0, 50000},     // the controller needs > 40 ms after VCC rises before it listens
+    {NIBBLE, 0x30, 4500},  // 8-bit mode, three times ...
+    {NIBBLE, 0x30, 4500},
+    {NIBBLE, 0x30, 200},
+    {NIBBLE, 0x20, 200},   // ... then switch to 4-bit transfers
+    {COMMAND, 0x28, 100},  // function set: 4-bit, "2 lines" (a 4-row panel is 2 folded lines), 5x8
+    {COMMAND, 0x08, 100},  // display off
+    {COMMAND, 0x01, 2000}, // clear display (1.52 ms)
+    {COMMAND, 0x06, 100},  // entry mode: increment, no shift
+    {COMMAND, 0x0C, 100},  // display on, cursor and blink off
+};
+const uint8_t kInitSteps = sizeof(kInit) / sizeof(kInit[0]);
+}  // namespace
+
 bool LcdI2c::initStep(uint8_t step, uint32_t* wait_us, bool* done) {
-  *done = false;
-  switch (step) {
-    case 0:  // the controller needs > 40 ms after VCC rises before it listens
-      *wait_us = 50000;
-      return probe();
-    case 1:
-      *wait_us = 4500;
-      return sendNibble(0x30, 0);
-    case 2:
-      *wait_us = 4500;
-      return sendNibble(0x30, 0);
-    case 3:
-      *wait_us = 200;
-      return sendNibble(0x30, 0);
-    case 4:  // switch to 4-bit transfers
-      *wait_us = 200;
-      return sendNibble(0x20, 0);
-    case 5:  // function set: 4-bit, "2 lines" (4-row panels are two folded lines), 5x8 font
-      *wait_us = 100;
-      return sendByte(0x28, 0);
-    case 6:  // display off
-      *wait_us = 100;
-      return sendByte(0x08, 0);
-    case 7:  // clear display (1.52 ms)
-      *wait_us = 2000;
-      return sendByte(0x01, 0);
-    case 8:  // entry mode: increment, no shift
-      *wait_us = 100;
-      return sendByte(0x06, 0);
-    default:  // display on, cursor and blink off
-      *wait_us = 100;
-      *done = true;
-      return sendByte(0x0C, 0);
-  }
+  if (step >= kInitSteps) step = kInitSteps - 1;
+  InitStep st;
+  memcpy_P(&st, &kInit[step], sizeof(st));
+  *wait_us = st.wait_us;
+  *done = step == kInitSteps - 1;
+  if (st.kind == PROBE) return probe();
+  if (st.kind == NIBBLE) return sendNibble(st.value, 0);
+  return sendByte(st.value, 0);
 }
 
 bool LcdI2c::setAddress(uint8_t ddram) { return sendByte((uint8_t)(0x80 | (ddram & 0x7F)), 0); }

@@ -96,6 +96,10 @@ ISR(INT0_vect) {
   g_btn_head = next;
 }
 
+#if PIN_MOTOR_PWM != 5
+#error "BoardHal::motorPwm drives OC0B, which is D5: adapt it together with PIN_MOTOR_PWM"
+#endif
+
 namespace {
 
 // ---- the board's Hal --------------------------------------------------------------------------
@@ -108,7 +112,19 @@ class BoardHal : public bm::Hal {
     // Direction first (hal.h contract); both inputs low = coast when off.
     digitalWrite(PIN_MOTOR_IN1, duty && !ccw ? HIGH : LOW);
     digitalWrite(PIN_MOTOR_IN2, duty && ccw ? HIGH : LOW);
-    analogWrite(PIN_MOTOR_PWM, duty);  // Timer0 fast PWM on D5 (0 and 255 = plain LOW/HIGH)
+    motorPwm(duty);
+  }
+  // analogWrite(5, duty) without its all-pins dispatch: Timer0 is already in fast PWM (Arduino's
+  // init()), OC0B drives D5 for duties 1..254; 0 and 255 are a plain LOW/HIGH pin (a fast-PWM
+  // compare output always leaves a 1/256 spike at either end).
+  static void motorPwm(uint8_t duty) {
+    if (duty == 0 || duty == 255) {
+      TCCR0A &= (uint8_t)~_BV(COM0B1);
+      digitalWrite(PIN_MOTOR_PWM, duty ? HIGH : LOW);
+    } else {
+      OCR0B = duty;
+      TCCR0A |= _BV(COM0B1);
+    }
   }
   void setFocus(bool on) { digitalWrite(PIN_FOCUS, on ? HIGH : LOW); }
   void setLaser(bool on) { digitalWrite(PIN_LASER, on ? HIGH : LOW); }
@@ -222,7 +238,7 @@ void setupPins() {
   digitalWrite(PIN_SHUTTER, LOW);
   digitalWrite(PIN_MOTOR_IN1, LOW);
   digitalWrite(PIN_MOTOR_IN2, LOW);
-  analogWrite(PIN_MOTOR_PWM, 0);
+  BoardHal::motorPwm(0);
 }
 
 void setupInterrupts() {
