@@ -19,13 +19,16 @@
  *   set KEY=VAL ...        plant/rig parameters (vmax tau dead jitter_us glitch_hz glitch_us
  *                          load pulse_frac lcd seed jam i2clog)
  *   button 0|1             1 = pressed (D2 pulled low)
- *   state                  print "S T v=... x=... duty=... dir=... edges=..."
+ *   state                  print "S T v=... x=... duty=... dir=... edges=... glitches=...": true
+ *                          marker speed (m/s, + = clockwise), path position (m), PWM duty on D5
+ *                          (0..1, averaged over ~20 ms), bridge direction (-1/0/+1), counters
  *   lcd                    print "LCD T |row0|row1|row2|row3|" (16x4 DDRAM offsets)
  *   reset                  reset the AVR (and stop the plant), like pressing the reset button
  *   hang                   send the CPU into an endless loop (a firmware bug; the watchdog test)
  *   quit
  * Events (T = simulated time in microseconds since start, 3 decimals):
- *   U T LINE               a line the firmware sent (without "\r\n"; bytes < 0x20 or > 0x7e as \xNN)
+ *   U T LINE               a line the firmware sent (without "\r\n"; bytes < 0x20 or > 0x7e,
+ *                          and the backslash, as \xNN)
  *   P T NAME 0|1           output pin change: LASER FOCUS SHUTTER IN1 IN2 LED
  *   B T                    beam-break edge the plant generated on D3 (rising)
  *   G T                    glitch pulse the plant injected on D3
