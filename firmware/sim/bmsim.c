@@ -25,6 +25,8 @@
  *   lcd                    print "LCD T |row0|row1|row2|row3|" (16x4 DDRAM offsets)
  *   reset                  reset the AVR (and stop the plant), like pressing the reset button
  *   hang                   send the CPU into an endless loop (a firmware bug; the watchdog test)
+ *   stackfree ADDR         print "K T free=N": SRAM bytes above ADDR (the end of the static data,
+ *                          symbol _end) the stack has never touched since boot
  *   quit
  * Events (T = simulated time in microseconds since start, 3 decimals):
  *   U T LINE               a line the firmware sent (without "\r\n"; bytes < 0x20 or > 0x7e,
@@ -517,8 +519,24 @@ static void start_timers(void) {
   }
 }
 
+/* Fills the SRAM with a pattern before the firmware starts; the stack's high-water mark is then
+ * where the pattern ends above the static data ("stackfree"). */
+#define PAINT 0xA5
+#define SRAM_START 0x100
+
+static void paint_sram(void) {
+  for (uint32_t a = SRAM_START; a <= avr->ramend; ++a) avr->data[a] = PAINT;
+}
+
+static uint32_t stack_free(uint32_t static_end) {
+  uint32_t n = 0;
+  for (uint32_t a = static_end; a <= avr->ramend && avr->data[a] == PAINT; ++a) ++n;
+  return n;
+}
+
 static void do_reset(void) {
   avr_reset(avr);
+  paint_sram();
   memset(ldr_pool, 0, sizeof(ldr_pool));
   ldr_level = 0;
   lcd_reset();
@@ -630,6 +648,9 @@ static void lockstep(void) {
           (unsigned long long)plant.glitches);
     } else if (!strcmp(cmd, "lcd")) {
       lcd_print();
+    } else if (!strncmp(cmd, "stackfree ", 10)) {
+      uint32_t end = (uint32_t)strtoul(cmd + 10, NULL, 0) & 0xFFFF;
+      out("K %.3f free=%u\n", t_us(), (unsigned)stack_free(end));
     } else if (!strcmp(cmd, "hang")) {
       hang();
     } else if (!strcmp(cmd, "reset")) {
@@ -746,6 +767,7 @@ int main(int argc, char **argv) {
   avr->frequency = (uint32_t)F_CPU_HZ;
   avr->log = 0;
   avr_load_firmware(avr, &fw);
+  paint_sram();
   inq = malloc(inq_cap);
 
   /* UART: no polling sleep (simavr would sleep on every status read) and no echo to stdout. */

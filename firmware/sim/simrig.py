@@ -116,6 +116,11 @@ class SimRig:
         """Sends the CPU into an endless loop, as a firmware bug would."""
         self._write("hang")
 
+    def stack_free(self) -> int:
+        """Bytes between the end of the static data and the deepest the stack has been."""
+        self._write(f"stackfree {static_end(self.elf):#x}")
+        return int(self._read_until("K ").split("free=")[1])
+
     def state(self) -> dict:
         """The plant's true state: v (m/s, signed), x (m), duty (0..1), dir, edges, glitches."""
         self._write("state")
@@ -229,6 +234,16 @@ class SimRig:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def static_end(elf: Path) -> int:
+    """SRAM address just past .data/.bss/.noinit (the linker's ``_end``)."""
+    out = subprocess.run(["avr-nm", str(elf)], capture_output=True, text=True, check=True).stdout
+    for line in out.splitlines():
+        fields = line.split()
+        if len(fields) == 3 and fields[2] == "_end":
+            return int(fields[0], 16) & 0xFFFF
+    raise RuntimeError(f"no _end symbol in {elf}")
 
 
 def available() -> str | None:

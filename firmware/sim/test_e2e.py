@@ -31,6 +31,9 @@ CONFIG_H = ROOT / "firmware" / "include" / "config.h"
 SLOT_ARC_M = 2 * 3.141592653589793 * 0.5 / 20
 TOLERANCE_MPS = 0.010  # the paper's stability band; the firmware default (defaults.h)
 SHUTTER_BUDGET_US = 100.0  # the shutter edge must land within 0.1 ms of edge + delay
+# SRAM the stack must never have touched (the harness paints the RAM at boot): the deepest call
+# chain seen, with whatever interrupts nested on it, leaves at least this much of the 2 KB.
+MIN_STACK_FREE = 128
 
 
 @pytest.fixture
@@ -223,6 +226,7 @@ def test_shot_fires_when_stable_delay_from_the_beam_edge(delay_ms):
         i2c = [e.t_us for e in r.events if e.kind == "I"]
         assert i2c, "the LCD was never updated"
         assert not [t for t in i2c if edge <= t <= fall]
+        assert r.stack_free() >= MIN_STACK_FREE
 
 
 def test_zero_delay_fires_as_soon_as_the_edge_is_processed_and_reports_it(rig):
@@ -321,8 +325,9 @@ def test_garbage_never_stops_it_answering(rig):
     assert "ERR,5,line too long" in replies
     assert all(re.fullmatch(r"(OK|ERR),[ -~]*", x) for x in replies), replies
     assert len(replies) <= sent_lines + 3  # at most one reply per line
-    # No reboot happened.
+    # No reboot happened, and the stack stayed clear of the static data.
     assert not [e for e in rig.lines(since) if e.text.startswith("#BLURMETER")]
+    assert rig.stack_free() >= MIN_STACK_FREE
 
 
 def test_legacy_csv_line(rig):
@@ -419,6 +424,8 @@ def test_protocol_vectors_replayed_against_the_firmware():
                 )
                 if not ok:
                     failures.append((n, data, expected, got))
+            # Each block reboots (which repaints the RAM): check the stack before the next one.
+            assert r.stack_free() >= MIN_STACK_FREE, f"block {n}"
     assert not failures, "\n".join(
         f"block {n}: sent {d!r} expected {e} got {g}" for n, d, e, g in failures[:20]
     )
