@@ -330,12 +330,20 @@ def test_garbage_never_stops_it_answering(rig):
     assert rig.stack_free() >= MIN_STACK_FREE
 
 
-def test_legacy_csv_line(rig):
+def test_legacy_csv_line_then_button_starts_the_shot_sequence(rig):
+    # The paper's workflow: parameters over the CSV line, then the push button.
     assert rig.request("12.5,3.3,0,1.2") == "OK,CSV,12.500,3.300,0.000,1.200"
     status = rig.status()
     assert status["target"] == 1.2
     assert rig.request("GET,delay_ms") == "OK,GET,delay_ms,12.500"
     assert rig.request("1,2,3") == "ERR,2,bad argument count"
+    since = rig.t_us
+    rig.button(True)
+    rig.run(150)
+    rig.button(False)
+    rig.hold(300)
+    assert rig.find_line(r"^EVT,\d+,BUTTON,SHORT$", since)
+    assert rig.status()["trigger"] != "IDLE"
 
 
 def test_long_serial_session_does_not_stall(rig):
