@@ -35,3 +35,14 @@ from .pipeline import (  # noqa: E402
     analyze,
     resolve_options,
 )
+
+# Simulated rig frames, datasets and the illustrative trajectory model (sim/).
+from .sim import (  # noqa: E402
+    SceneConfig,
+    SimFrame,
+    SimulationError,
+    encode_jpeg,
+    parse_levels,
+    render_frame,
+    write_dataset,
+)

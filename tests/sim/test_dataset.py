@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pytest
 
-from blurmeter.sim import (MANIFEST_COLUMNS, DatasetError, SceneConfig, check_output_dir, image_seed,
+from blurmeter.sim import (MANIFEST_COLUMNS, SimulationError, SceneConfig, check_output_dir, image_seed,
                            level_folder_names, parse_levels, read_manifest, write_dataset)
 
 # Rendering cost is per frame, so the dataset tests keep frames few.
@@ -40,7 +40,7 @@ def test_parse_lists_and_single_values():
     ("nan", "finite"),
 ])
 def test_parse_rejects_bad_specs(spec, fragment):
-    with pytest.raises(DatasetError, match=fragment):
+    with pytest.raises(SimulationError, match=fragment):
         parse_levels(spec)
 
 
@@ -106,17 +106,17 @@ def test_output_does_not_depend_on_workers(tmp_path):
 
 def test_refuses_a_foreign_directory_and_changes_nothing(tmp_path):
     (tmp_path / "notes.txt").write_text("precious")
-    with pytest.raises(DatasetError, match="not a blurmeter dataset"):
+    with pytest.raises(SimulationError, match="not a blurmeter dataset"):
         write_dataset(tmp_path, [0.1], 1, seed=0, scene=FAST)
     assert _files(tmp_path) == ["notes.txt"]
     assert (tmp_path / "notes.txt").read_text() == "precious"
     # A CSV that merely has the name is not enough.
     (tmp_path / "manifest.csv").write_text("a,b\n1,2\n")
-    with pytest.raises(DatasetError, match="not a blurmeter dataset"):
+    with pytest.raises(SimulationError, match="not a blurmeter dataset"):
         check_output_dir(tmp_path)
     afile = tmp_path / "file"
     afile.write_text("x")
-    with pytest.raises(DatasetError, match="not a directory"):
+    with pytest.raises(SimulationError, match="not a directory"):
         write_dataset(afile, [0.1], 1, seed=0)
 
 
@@ -151,6 +151,6 @@ def test_interrupted_dataset_is_still_recognised(tmp_path):
 def test_bad_arguments_are_rejected_before_writing(tmp_path, kwargs, fragment):
     kwargs.setdefault("seed", 0)
     out = tmp_path / "ds"
-    with pytest.raises(DatasetError, match=fragment):
+    with pytest.raises(SimulationError, match=fragment):
         write_dataset(out, **kwargs)
     assert not out.exists()

@@ -122,12 +122,12 @@ def register(subparsers) -> None:
 # -- dataset -------------------------------------------------------------------------------------------
 
 def run_dataset(args) -> int:
-    from ..sim import DatasetError, check_output_dir, parse_levels, write_dataset
+    from ..sim import SimulationError, check_output_dir, parse_levels, write_dataset
 
     try:
         levels = parse_levels(args.levels)
         check_output_dir(args.out)
-    except DatasetError as exc:
+    except SimulationError as exc:
         raise CliError(str(exc)) from None
     for name, value, low in (("--per-level", args.per_level, 1), ("--workers", args.workers, 1),
                              ("--seed", args.seed, 0)):
@@ -142,7 +142,7 @@ def run_dataset(args) -> int:
         with Progress(total, "simulate", enabled=not args.quiet) as bar:
             manifest = write_dataset(args.out, levels, args.per_level, seed=args.seed, scene=scene,
                                      quality=args.quality, workers=args.workers, progress=bar.advance)
-    except DatasetError as exc:
+    except SimulationError as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:
         raise CliError(f"cannot write the dataset to {args.out}: {exc.strerror or exc}") from None

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import multiprocessing
 import os
 import re
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -33,7 +34,7 @@ _MAX_LEVELS = 10_000
 _MAX_DECIMALS = 6
 
 
-class DatasetError(ValueError):
+class SimulationError(ValueError):
     """Bad dataset request (levels, counts, or an output folder that must not be touched)."""
 
 
@@ -43,9 +44,9 @@ def _decimal(token: str, spec: str) -> Decimal:
     try:
         value = Decimal(token.strip())
     except InvalidOperation:
-        raise DatasetError(f"bad level {token.strip()!r} in {spec!r}: not a number") from None
+        raise SimulationError(f"bad level {token.strip()!r} in {spec!r}: not a number") from None
     if not value.is_finite():
-        raise DatasetError(f"bad level {token.strip()!r} in {spec!r}: must be finite")
+        raise SimulationError(f"bad level {token.strip()!r} in {spec!r}: must be finite")
     return value
 
 
@@ -66,25 +67,25 @@ def parse_levels(spec: str) -> list[float]:
 
     Raises
     ------
-    DatasetError
+    SimulationError
         On malformed specs, negative or duplicate levels, a step <= 0, a stop
         below the start, or more than 10 000 levels.
     """
     if not isinstance(spec, str) or not spec.strip():
-        raise DatasetError("empty level specification; use e.g. 0:1:0.1 or 0,0.5,1")
+        raise SimulationError("empty level specification; use e.g. 0:1:0.1 or 0,0.5,1")
     text = spec.strip()
     if ":" in text:
         parts = text.split(":")
         if len(parts) != 3:
-            raise DatasetError(f"bad level range {spec!r}: use start:stop:step, e.g. 0:1:0.1")
+            raise SimulationError(f"bad level range {spec!r}: use start:stop:step, e.g. 0:1:0.1")
         start, stop, step = (_decimal(p, spec) for p in parts)
         if step <= 0:
-            raise DatasetError(f"bad level range {spec!r}: step must be > 0")
+            raise SimulationError(f"bad level range {spec!r}: step must be > 0")
         if stop < start:
-            raise DatasetError(f"bad level range {spec!r}: stop is below start")
+            raise SimulationError(f"bad level range {spec!r}: stop is below start")
         count = int((stop - start) / step) + 1
         if count > _MAX_LEVELS:
-            raise DatasetError(f"level range {spec!r} gives {count} levels (at most {_MAX_LEVELS})")
+            raise SimulationError(f"level range {spec!r} gives {count} levels (at most {_MAX_LEVELS})")
         values = [start + i * step for i in range(count)]
     else:
         values = [_decimal(p, spec) for p in text.split(",")]
@@ -95,17 +96,17 @@ def parse_levels(spec: str) -> list[float]:
 
 def _check_levels(levels: list[float], what) -> None:
     if not levels:
-        raise DatasetError(f"no speed levels in {what!r}")
+        raise SimulationError(f"no speed levels in {what!r}")
     if len(levels) > _MAX_LEVELS:
-        raise DatasetError(f"{len(levels)} levels given (at most {_MAX_LEVELS})")
+        raise SimulationError(f"{len(levels)} levels given (at most {_MAX_LEVELS})")
     for v in levels:
         if not math.isfinite(v) or v < 0:
-            raise DatasetError(f"speed level {v!r} in {what!r} must be a finite speed >= 0 m/s")
+            raise SimulationError(f"speed level {v!r} in {what!r} must be a finite speed >= 0 m/s")
     names = level_folder_names(levels)
     seen = {}
     for v, name in zip(levels, names):
         if name in seen:
-            raise DatasetError(f"duplicate speed level {v!r} in {what!r}")
+            raise SimulationError(f"duplicate speed level {v!r} in {what!r}")
         seen[name] = v
 
 
@@ -141,17 +142,17 @@ def read_manifest(path) -> list[dict]:
 
     Raises
     ------
-    DatasetError
+    SimulationError
         If the file is missing or its header is not ``path,velocity,blur_px,velocity_actual,seed``.
     """
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise DatasetError(f"cannot read manifest {path}: {exc.strerror or exc}") from None
+        raise SimulationError(f"cannot read manifest {path}: {exc.strerror or exc}") from None
     reader = csv.DictReader(io.StringIO(text))
     if tuple(reader.fieldnames or ()) != MANIFEST_COLUMNS:
-        raise DatasetError(f"{path} is not a blurmeter manifest: header must be "
+        raise SimulationError(f"{path} is not a blurmeter manifest: header must be "
                            f"{','.join(MANIFEST_COLUMNS)}")
     return list(reader)
 
@@ -162,7 +163,7 @@ def _previous_paths(out: Path) -> list[str] | None:
     if manifest.is_file():
         try:
             return [row["path"] for row in read_manifest(manifest)]
-        except DatasetError:
+        except SimulationError:
             return None
     if (out / MARKER_NAME).is_file():
         return []
@@ -180,16 +181,16 @@ def check_output_dir(out_dir) -> list[str]:
 
     Raises
     ------
-    DatasetError
+    SimulationError
         If ``out_dir`` is a file, or a non-empty folder that is not a blurmeter dataset.
     """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
-        raise DatasetError(f"output {out} exists and is not a directory")
+        raise SimulationError(f"output {out} exists and is not a directory")
     if out.is_dir() and any(out.iterdir()):
         previous = _previous_paths(out)
         if previous is None:
-            raise DatasetError(f"refusing to write into {out}: the directory is not empty and is not a "
+            raise SimulationError(f"refusing to write into {out}: the directory is not empty and is not a "
                                f"blurmeter dataset (no {MANIFEST_NAME} with columns "
                                f"{','.join(MANIFEST_COLUMNS)}); choose an empty or new directory")
         return previous
@@ -214,6 +215,14 @@ def _atomic_write(path: Path, data: bytes) -> None:
 
 
 # -- writing ------------------------------------------------------------------------------------------
+
+def _pool_context():
+    # Not "fork": a child forked from a process whose OpenCV thread pool has run
+    # can inherit a held lock and hang in its first cv2 call. "forkserver"
+    # forks from a clean server process (cheap); "spawn" where it is missing.
+    methods = multiprocessing.get_all_start_methods()
+    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+
 
 def _worker_init() -> None:
     # The processes already share the cores; OpenCV's own threads would only contend.
@@ -266,21 +275,21 @@ def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneCon
 
     Raises
     ------
-    DatasetError
+    SimulationError
         On bad arguments or an output folder that must not be written into.
     """
     try:
         levels = [float(v) for v in levels]
     except (TypeError, ValueError):
-        raise DatasetError(f"levels must be numbers in m/s, got {levels!r}") from None
+        raise SimulationError(f"levels must be numbers in m/s, got {levels!r}") from None
     _check_levels(levels, levels)
     for name, value, low in (("per_level", per_level, 1), ("workers", workers, 1), ("seed", seed, 0)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-            raise DatasetError(f"{name} must be an integer >= {low}, got {value!r}")
+            raise SimulationError(f"{name} must be an integer >= {low}, got {value!r}")
     if isinstance(quality, bool) or not isinstance(quality, (int, np.integer)) or not 1 <= quality <= 100:
-        raise DatasetError(f"JPEG quality must be an integer 1..100, got {quality!r}")
+        raise SimulationError(f"JPEG quality must be an integer 1..100, got {quality!r}")
     if scene is not None and not isinstance(scene, SceneConfig):
-        raise DatasetError(f"scene must be a SceneConfig, got {type(scene).__name__}")
+        raise SimulationError(f"scene must be a SceneConfig, got {type(scene).__name__}")
 
     out = Path(out_dir)
     previous = _prepare_out(out)
@@ -303,7 +312,8 @@ def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneCon
             if progress is not None:
                 progress()
     else:
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_worker_init) as pool:
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=_pool_context(),
+                                 initializer=_worker_init) as pool:
             futures = [pool.submit(_render_one, job) for job in jobs]
             for fut in as_completed(futures):
                 row = fut.result()
