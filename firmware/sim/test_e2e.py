@@ -244,6 +244,26 @@ def test_zero_delay_fires_as_soon_as_the_edge_is_processed_and_reports_it(rig):
     assert abs(float(shot[7]) * 1000.0 - (rise - edge)) <= 20.0
 
 
+def test_abort_cancels_a_scheduled_shutter(rig):
+    assert rig.request("DELAY,3000") == "OK,DELAY,3000.000"
+    since = rig.t_us
+    rig.request("SPEED,1.0")
+    rig.request("ARM")
+    for _ in range(30):
+        rig.hold(500)
+        if rig.find_line(r"^EVT,\d+,TRIG,DELAY$", since):
+            break
+    assert rig.find_line(r"^EVT,\d+,TRIG,DELAY$", since)
+    assert rig.pin_edges("LED", 1, since)  # the glue has a shot scheduled
+    assert rig.request("ABORT") == "OK,ABORT"
+    aborted = rig.t_us
+    rig.hold(4000)  # well past edge + 3 s
+    assert not rig.pin_edges("SHUTTER", 1, since)
+    assert rig.pin_edges("FOCUS", 0, aborted - 5_000)  # focus released by the abort
+    assert rig.pin_edges("LED", 0, aborted - 5_000)  # and nothing left scheduled
+    assert rig.status()["trigger"] == "IDLE"
+
+
 def test_fire_is_manual_and_immediate_after_focus(rig):
     since = rig.t_us
     assert rig.request("FIRE") == "OK,FIRE"
