@@ -220,8 +220,12 @@ def _pool_context():
     # Not "fork": a child forked from a process whose OpenCV thread pool has run
     # can inherit a held lock and hang in its first cv2 call. "forkserver"
     # forks from a clean server process (cheap); "spawn" where it is missing.
-    methods = multiprocessing.get_all_start_methods()
-    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        ctx = multiprocessing.get_context("forkserver")
+        # The server imports the renderer once; each worker then forks ready to run.
+        ctx.set_forkserver_preload(["blurmeter.sim.render"])
+        return ctx
+    return multiprocessing.get_context("spawn")
 
 
 def _worker_init() -> None:
@@ -237,6 +241,10 @@ def _render_one(job: tuple) -> dict:
     target = Path(out) / rel
     _atomic_write(target, encode_jpeg(frame.image, quality))
     return {"path": rel, "blur_px": frame.blur_px, "velocity_actual": frame.velocity_mps, "seed": seed}
+
+
+def _render_batch(jobs: list) -> list[dict]:
+    return [_render_one(job) for job in jobs]
 
 
 def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneConfig | None = None,
@@ -314,12 +322,15 @@ def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneCon
     else:
         with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=_pool_context(),
                                  initializer=_worker_init) as pool:
-            futures = [pool.submit(_render_one, job) for job in jobs]
+            # Small batches: fewer round trips than one task per image, still smooth progress.
+            size = max(1, min(8, len(jobs) // (4 * workers)))
+            batches = [jobs[i:i + size] for i in range(0, len(jobs), size)]
+            futures = [pool.submit(_render_batch, batch) for batch in batches]
             for fut in as_completed(futures):
-                row = fut.result()
-                rows[row["path"]] = row
-                if progress is not None:
-                    progress()
+                for row in fut.result():
+                    rows[row["path"]] = row
+                    if progress is not None:
+                        progress()
 
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
