@@ -55,7 +55,7 @@ def main() -> int:
             write_dataset(Path(tmp) / f"w{workers}", levels, 10, seed=1, workers=workers)
             dt = time.perf_counter() - t0
             print(f"write_dataset 110 frames, workers={workers}: {dt:5.2f} s ({110 / dt:5.1f} frames/s, "
-                  "process start-up and file writes included)")
+                  "JPEG and file writes included)")
     ok = total_ms <= TARGET_MS_PER_FRAME
     print(f"{'PASS' if ok else 'FAIL'}: {total_ms:.1f} ms per frame, JPEG included "
           f"(target <= {TARGET_MS_PER_FRAME:.0f} ms on one core)")

@@ -79,7 +79,7 @@ def register(subparsers) -> None:
     d.add_argument("--per-level", type=int, default=10, help="images per level (default 10)")
     d.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
     d.add_argument("--quality", type=int, default=92, help="JPEG quality 1..100 (default 92)")
-    d.add_argument("--workers", type=int, default=1, help="worker processes (default 1)")
+    d.add_argument("--workers", type=int, default=1, help="rendering threads (default 1; 2 is about 1.5x faster on 2 cores)")
     d.add_argument("--json", action="store_true", help="print a machine-readable summary")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_scene_args(d)

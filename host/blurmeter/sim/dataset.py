@@ -13,10 +13,9 @@ from __future__ import annotations
 import csv
 import io
 import math
-import multiprocessing
 import os
 import re
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Callable, Iterable
@@ -216,35 +215,12 @@ def _atomic_write(path: Path, data: bytes) -> None:
 
 # -- writing ------------------------------------------------------------------------------------------
 
-def _pool_context():
-    # Not "fork": a child forked from a process whose OpenCV thread pool has run
-    # can inherit a held lock and hang in its first cv2 call. "forkserver"
-    # forks from a clean server process (cheap); "spawn" where it is missing.
-    if "forkserver" in multiprocessing.get_all_start_methods():
-        ctx = multiprocessing.get_context("forkserver")
-        # The server imports the renderer once; each worker then forks ready to run.
-        ctx.set_forkserver_preload(["blurmeter.sim.render"])
-        return ctx
-    return multiprocessing.get_context("spawn")
-
-
-def _worker_init() -> None:
-    # The processes already share the cores; OpenCV's own threads would only contend.
-    import cv2
-
-    cv2.setNumThreads(1)
-
-
 def _render_one(job: tuple) -> dict:
     out, rel, level, seed, scene, quality = job
     frame = render_frame(level, seed=seed, scene=scene)
     target = Path(out) / rel
     _atomic_write(target, encode_jpeg(frame.image, quality))
     return {"path": rel, "blur_px": frame.blur_px, "velocity_actual": frame.velocity_mps, "seed": seed}
-
-
-def _render_batch(jobs: list) -> list[dict]:
-    return [_render_one(job) for job in jobs]
 
 
 def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneConfig | None = None,
@@ -268,8 +244,8 @@ def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneCon
     quality : int
         JPEG quality 1..100.
     workers : int
-        Worker processes (1 renders in this process). The output does not
-        depend on it.
+        Rendering threads (1 renders in the calling thread). The output does
+        not depend on it.
     progress : callable, optional
         Called with no arguments once per image written.
 
@@ -320,17 +296,15 @@ def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneCon
             if progress is not None:
                 progress()
     else:
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=_pool_context(),
-                                 initializer=_worker_init) as pool:
-            # Small batches: fewer round trips than one task per image, still smooth progress.
-            size = max(1, min(8, len(jobs) // (4 * workers)))
-            batches = [jobs[i:i + size] for i in range(0, len(jobs), size)]
-            futures = [pool.submit(_render_batch, batch) for batch in batches]
+        # Threads, not processes: the heavy work (NumPy on arrays, OpenCV, JPEG)
+        # releases the GIL, and threads start instantly and never inherit locks.
+        with ThreadPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+            futures = [pool.submit(_render_one, job) for job in jobs]
             for fut in as_completed(futures):
-                for row in fut.result():
-                    rows[row["path"]] = row
-                    if progress is not None:
-                        progress()
+                row = fut.result()
+                rows[row["path"]] = row
+                if progress is not None:
+                    progress()
 
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
