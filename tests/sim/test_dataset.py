@@ -154,3 +154,26 @@ def test_bad_arguments_are_rejected_before_writing(tmp_path, kwargs, fragment):
     with pytest.raises(SimulationError, match=fragment):
         write_dataset(out, **kwargs)
     assert not out.exists()
+
+
+@pytest.mark.parametrize("workers", [1, 2])
+def test_a_failed_write_leaves_no_partial_files(tmp_path, monkeypatch, workers):
+    import blurmeter.sim.dataset as ds
+
+    real_replace = ds.os.replace
+
+    def flaky_replace(src, dst):
+        if str(dst).endswith("0.2/2.jpg"):
+            raise OSError(28, "No space left on device")
+        return real_replace(src, dst)
+
+    monkeypatch.setattr(ds.os, "replace", flaky_replace)
+    out = tmp_path / "ds"
+    with pytest.raises(OSError, match="No space"):
+        write_dataset(out, [0.1, 0.2], 3, seed=1, scene=FAST, workers=workers)
+    files = _files(out)
+    assert not [f for f in files if ".tmp" in f]   # the temp file of the failed image is gone
+    assert "manifest.csv" not in files             # no manifest claims images that are missing
+    monkeypatch.setattr(ds.os, "replace", real_replace)
+    write_dataset(out, [0.1, 0.2], 3, seed=1, scene=FAST, workers=workers)
+    assert len(read_manifest(out / "manifest.csv")) == 6

@@ -298,13 +298,19 @@ def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneCon
     else:
         # Threads, not processes: the heavy work (NumPy on arrays, OpenCV, JPEG)
         # releases the GIL, and threads start instantly and never inherit locks.
-        with ThreadPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+        pool = ThreadPoolExecutor(max_workers=min(workers, len(jobs)))
+        try:
             futures = [pool.submit(_render_one, job) for job in jobs]
             for fut in as_completed(futures):
                 row = fut.result()
                 rows[row["path"]] = row
                 if progress is not None:
                     progress()
+        except BaseException:
+            # Ctrl-C or a failed image: drop the queued images instead of rendering them all.
+            pool.shutdown(wait=True, cancel_futures=True)
+            raise
+        pool.shutdown(wait=True)
 
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
