@@ -285,3 +285,43 @@ def test_encode_jpeg_rejects_bad_quality(quality):
 def test_render_rejects_bad_velocity(velocity):
     with pytest.raises(ValueError, match="velocity"):
         render_frame(velocity)
+
+
+def _linear_frame(scene, velocity=0.0, seed=0):
+    img = render_frame(velocity, seed=seed, scene=scene).image
+    return _srgb_decode(img)
+
+
+def test_vignetting_and_tint_follow_their_parameters():
+    flat = CLEAN.replace(marker_center_px=(449.0, 200.0))
+    lin = _linear_frame(flat.replace(vignetting=0.2))
+    # Gain 1 - k r^2 with r = 1 at the corners: the corner is 20 % darker than the centre.
+    corner = lin[1590:1600, 890:900, 1].mean()
+    centre = lin[795:805, 445:455, 1].mean()
+    assert corner / centre == pytest.approx(0.8, abs=0.01)
+    # White level: the paper at the centre reads white_level in linear green.
+    assert centre == pytest.approx(flat.white_level, abs=0.004)
+    tinted = _linear_frame(flat.replace(channel_gains_rgb=(1.0, 1.0, 0.8)))
+    paper = np.array(flat.paper_reflectance_rgb)
+    ratio = tinted[700:900, 300:600, 2].mean() / tinted[700:900, 300:600, 1].mean()
+    assert ratio == pytest.approx(0.8 * paper[2] / paper[1], abs=0.005)
+
+
+def test_rod_blur_grows_with_the_distance_from_the_axle():
+    scene = CLEAN.replace(rod=True)
+    f = render_frame(1.0, scene=scene)
+    lin = _srgb_decode(f.image[..., 1])
+    paper = lin[1000, 100]
+    R = scene.rod_radius_px
+    axle_y = MY + R
+    ramps = {}
+    # Rows where the sweep is shorter than ~1.3 rod widths, so the profile still reaches 75 %.
+    for y in (1200, 1550):
+        # Rod darkening across the row, normalised to 0 (paper) .. 1 (rod at rest).
+        depth = (paper - lin[y]) / (paper * (1 - scene.rod_reflectance_rgb[1] / scene.paper_reflectance_rgb[1]))
+        ramps[y] = _width(depth, 0.25) - _width(depth, 0.75)
+        # The swept rod keeps its width at half depth ...
+        assert _width(depth, 0.5) == pytest.approx(scene.rod_width_m * scene.px_per_m, abs=1.0)
+    # ... and its edges smear by L * (distance to the axle) / R.
+    for y, ramp in ramps.items():
+        assert ramp == pytest.approx(f.blur_px * (axle_y - y) / R, abs=1.0)
