@@ -157,3 +157,10 @@ def test_options_object_with_overrides_and_top_level_export():
     opts = resolve_options(crop_center=CENTRE)
     res = top_level_analyze(disc_image(20, 0), options=opts, theta=5)
     assert res.options.theta == 5.0 and np.nanmax(np.abs(res.rows.q)) <= 5
+
+
+def test_reason_names_the_filter_when_it_removes_the_last_rows():
+    res = analyze(disc_image(20, noise=0.0), crop_center=CENTRE, rope_rule="paper")
+    assert math.isnan(res.maq) and res.reason == "no row survived the adaptive filter"
+    codes = set(res.rows.rejected_by)
+    assert "filter-sigma" in codes and "" not in codes

@@ -84,3 +84,13 @@ def test_quantify_with_negative_lags_is_almost_always_beyond_theta():
     # p = -d: candidates {-d, -(N-d)} -> q = j + d > θ (spec §1.8)
     q, over = quantify(np.array([200.0]), np.array([-200.0]), np.array([-201.0]), 60.0)
     assert np.isnan(q[0]) and over[0]
+
+
+def test_nan_sigma_row_is_never_rejected_even_when_the_filter_runs():
+    opts = resolve_options(trend_window_unit="pixels", slow_window=3, fast_window=1)
+    sigma = np.array([5.0, 1.0, np.nan, 9.0, 2.0, 9.0])
+    out = adaptive_filter(sigma, 6, opts)
+    # NaN row 2 is skipped by the lower-peak search (peaks: rows 1 and 4) and keeps its place
+    assert out.lower_peaks.tolist() == [1, 4]
+    assert not out.reject_sigma[2] and np.isfinite(out.sigma_filled[2])
+    assert out.reject_sigma[3] or out.reject_fast[3]
