@@ -94,3 +94,14 @@ def test_nan_sigma_row_is_never_rejected_even_when_the_filter_runs():
     assert out.lower_peaks.tolist() == [1, 4]
     assert not out.reject_sigma[2] and np.isfinite(out.sigma_filled[2])
     assert out.reject_sigma[3] or out.reject_fast[3]
+
+
+def test_huge_integer_sums_switch_to_exact_python_integers():
+    # 15 decimals on 300 rows overflows int64 in the cross-multiplication: the filter must
+    # still decide like the int64 path does at 10 decimals (no tie closer than 1e-10 here).
+    sigma = np.abs(np.random.default_rng(0).normal(size=300)) + 1
+    a = adaptive_filter(sigma, 300, resolve_options())
+    b = adaptive_filter(sigma, 300, resolve_options(compare_decimals=15))
+    assert np.array_equal(a.reject_fast, b.reject_fast)
+    assert np.array_equal(a.reject_sigma, b.reject_sigma)
+    assert np.allclose(a.trend_slow, b.trend_slow, rtol=1e-9)

@@ -15,9 +15,9 @@ def window_bounds(length: int, k: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def movsum_int(values: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
-    """Windowed sums of an int64 vector and the window counts (exact)."""
+    """Windowed sums of an integer vector (int64, or object for Python ints) and the counts (exact)."""
     lo, hi = window_bounds(values.shape[0], k)
-    cs = np.concatenate([[0], np.cumsum(values, dtype=np.int64)])
+    cs = np.concatenate([np.zeros(1, dtype=values.dtype), np.cumsum(values, dtype=values.dtype)])
     return cs[hi + 1] - cs[lo], (hi - lo + 1).astype(np.int64)
 
 

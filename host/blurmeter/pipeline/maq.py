@@ -126,14 +126,19 @@ def adaptive_filter(sigma: np.ndarray, n_cols: int, options) -> FilterOutput:
                             peaks, windows)
     filled = fill_sigma(sigma, peaks, options.sigma_fill)
     scale = 10.0 ** options.compare_decimals
-    filled_int = np.rint(filled * scale).astype(np.int64)
+    finite = np.isfinite(sigma)
+    # Cross-multiplied sums reach max(σ)·10^d·M²; beyond int64 use Python integers.
+    big = float(np.nanmax(np.abs(sigma))) * scale * m * m >= 2.0 ** 62
+    dtype = object if big else np.int64
+    filled_int = np.rint(filled * scale).astype(np.int64).astype(dtype)
     slow_sum, slow_n = movsum_int(filled_int, windows[0])
     fast_sum, fast_n = movsum_int(filled_int, windows[1])
-    reject_fast = fast_sum * slow_n > slow_sum * fast_n
-    finite = np.isfinite(sigma)
-    sigma_int = np.rint(np.where(finite, sigma, 0.0) * scale).astype(np.int64)
-    reject_sigma = ~reject_fast & finite & (sigma_int * slow_n > slow_sum)
-    return FilterOutput(sigma, filled, slow_sum / slow_n / scale, fast_sum / fast_n / scale,
+    reject_fast = np.asarray(fast_sum * slow_n > slow_sum * fast_n, dtype=bool)
+    sigma_int = np.rint(np.where(finite, sigma, 0.0) * scale).astype(np.int64).astype(dtype)
+    reject_sigma = ~reject_fast & finite & np.asarray(sigma_int * slow_n > slow_sum, dtype=bool)
+    slow = np.array([float(a) / float(b) for a, b in zip(slow_sum, slow_n)]) if big else slow_sum / slow_n
+    fast = np.array([float(a) / float(b) for a, b in zip(fast_sum, fast_n)]) if big else fast_sum / fast_n
+    return FilterOutput(sigma, filled, slow / scale, fast / scale,
                         reject_fast, reject_sigma, False, peaks, windows)
 
 

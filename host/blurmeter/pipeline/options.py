@@ -118,7 +118,9 @@ class PipelineOptions:
         D11. Image MAQ = mean |q| (script) or the signed mean (paper text).
     compare_decimals : int
         Values are quantised to this many decimals before comparisons so the
-        FFT path and the direct oracle agree exactly (see ``_numeric.quantize``).
+        FFT path and the direct oracle agree exactly (see ``_numeric.quantize``);
+        above about 12 the grid is finer than the round-off and agreement is no
+        longer guaranteed.
     """
 
     preset: str = "reference"
