@@ -181,7 +181,9 @@ def second_peak(h: np.ndarray, rho: np.ndarray, definition: str = "matlab") -> n
         unique_top = (h[:, 0] > np.max(h[:, 1:], axis=1)) & (
             h[:, 0] - np.min(h[:, 1:], axis=1) >= rho)
     half_rows = unique_top if definition == "matlab" else np.zeros(m, dtype=bool)
-    if half_rows.any():
+    if half_rows.all():
+        p[:] = _second_peak_half(h, rho)   # the usual case: no row copy
+    elif half_rows.any():
         p[half_rows] = _second_peak_half(h[half_rows], rho[half_rows])
     rest = ~half_rows & ~np.all(np.isnan(h), axis=1)
     if rest.any():

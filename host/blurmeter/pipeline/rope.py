@@ -39,8 +39,10 @@ def steepest_step(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """
     m = s.shape[0]
     bad = np.isnan(s).any(axis=1)
-    safe = np.where(np.isnan(s), 0.0, s)
-    idx = np.where(safe[:, 0] > 0, np.argmax(safe, axis=1), np.argmin(safe, axis=1))
+    safe = np.where(np.isnan(s), 0.0, s) if bad.any() else s
+    # argmax of -s is the first index of min(s): one pass serves both branches of the rule.
+    flip = np.where(safe[:, 0] > 0, 1.0, -1.0)
+    idx = np.argmax(safe * flip[:, None], axis=1)
     v_hat = safe[np.arange(m), idx]
     j_hat = (idx + 1).astype(float)
     j_hat[bad] = np.nan
