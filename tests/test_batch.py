@@ -120,3 +120,25 @@ def test_read_results_rejects_bad_files(tmp_path):
     p.write_text("path,velocity,maq\nx.jpg,fast,1\n")
     with pytest.raises(ValueError, match="row 2"):
         read_results(p)
+
+
+def test_pool_does_not_hang_after_parent_used_opencv_threads(dataset_root):
+    """A forked worker can inherit a held OpenCV/OpenMP lock; the pool must not use plain fork."""
+    import subprocess
+    import sys
+
+    script = f"""
+import cv2, numpy as np
+cv2.setNumThreads(2)
+big = np.random.default_rng(0).integers(0, 255, (2000, 2000), dtype=np.uint8)
+for _ in range(5):
+    cv2.GaussianBlur(cv2.resize(big, (3000, 3000)), (31, 31), 0)
+from blurmeter.batch import run_batch
+from blurmeter.datasets import load_dataset
+from blurmeter.pipeline import resolve_options
+recs = list(run_batch(load_dataset({str(dataset_root)!r}).items, resolve_options(), workers=2))
+print(len(recs))
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=180)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "9"

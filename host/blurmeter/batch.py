@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import multiprocessing
 import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -116,6 +117,16 @@ def _analyze_task(task: tuple[str, float]) -> ImageRecord:
     return analyze_file(task[0], task[1])
 
 
+def _worker_context():
+    # Not plain fork: a child forked after the parent has used OpenCV's (or
+    # OpenMP's) thread pool can inherit a held lock and hang forever. A fork
+    # server is a fresh process that has imported the pipeline but run nothing,
+    # so its children start clean and still skip the import cost of spawn.
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["blurmeter.batch", "blurmeter.pipeline", "blurmeter.imageio"])
+    return ctx
+
+
 def run_batch(items: Iterable, options, *, workers: int = 1) -> Iterator[ImageRecord]:
     """Analyse dataset items, yielding records in input order.
 
@@ -138,8 +149,8 @@ def run_batch(items: Iterable, options, *, workers: int = 1) -> Iterator[ImageRe
             yield analyze_file(path, velocity, options)
         return
     chunk = max(1, min(8, len(tasks) // (workers * 4)))
-    with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker,
-                             initargs=(options.to_dict(),)) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context(),
+                             initializer=_init_worker, initargs=(options.to_dict(),)) as pool:
         yield from pool.map(_analyze_task, tasks, chunksize=chunk)
 
 
