@@ -2,7 +2,10 @@
 # no network). platformio.ini builds the same sources for users with PlatformIO.
 #
 #   make firmware       build/firmware/blurmeter.elf + .hex, prints flash/RAM use, fails if < 20 % free
-#   make test-firmware  GoogleTest host tests of bm_core, then the simavr end-to-end tests
+#   make test-firmware  GoogleTest host tests of bm_core, the PlatformIO native-env check, then the
+#                       simavr end-to-end tests and the size gate
+#   make check-pio-native  compiles and runs what `pio test -e native` would build (offline;
+#                       PIO=/path/to/pio also runs `pio project config`)
 #   make virtual-rig    the real firmware in simavr, real time, serial port on a pty (Ctrl-C stops;
 #                       LINK=/tmp/blurmeter-rig adds a fixed symlink to the pty)
 #   make sim            just the simavr harness (build/sim/bmsim)
@@ -80,7 +83,7 @@ PORT ?= /dev/ttyACM0
 # Optiboot on an Uno and a "new bootloader" Nano listens at 115200; an old-bootloader Nano at 57600.
 BAUD ?= 115200
 
-.PHONY: all firmware size sim test-firmware test-host test-e2e virtual-rig flash clean
+.PHONY: all firmware size sim test-firmware test-host check-pio-native test-e2e virtual-rig flash clean
 
 all: firmware
 
@@ -141,12 +144,17 @@ $(BMSIM): $(SIM_SRC) $(SIM_HDR) firmware/include/pins.h
 	$(Q)gcc $(SIM_CFLAGS) -o $@ $(SIM_SRC) $(SIM_LIBS)
 
 # The size gate runs last so a too-large build still gets its tests run (and then fails).
-test-firmware: test-host test-e2e size
+test-firmware: test-host check-pio-native test-e2e size
 
 test-host:
 	cmake -S firmware/test/host -B $(HOST_OUT) > /dev/null
 	cmake --build $(HOST_OUT) -j2
 	ctest --test-dir $(HOST_OUT) --output-on-failure
+
+# PlatformIO cannot build offline; this compiles the native env's test application from
+# platformio.ini's own settings with g++ and GoogleTest (no gtest_main) and runs it.
+check-pio-native:
+	$(PYTHON) firmware/test/check_pio_native.py $(if $(PIO),--pio $(PIO))
 
 # simavr's exit code is always 0; the tests judge the firmware by what it printed and did.
 test-e2e: $(HEX) sim
@@ -161,4 +169,4 @@ flash: firmware
 	avrdude -p m328p -c arduino -P $(PORT) -b $(BAUD) -D -U flash:w:$(HEX):i
 
 clean:
-	rm -rf $(FW_OUT) $(SIM_OUT) $(HOST_OUT)
+	rm -rf $(FW_OUT) $(SIM_OUT) $(HOST_OUT) $(BUILD)/pio-native
