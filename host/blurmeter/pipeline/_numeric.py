@@ -22,3 +22,34 @@ def quantize(x, decimals: int):
     """
     with np.errstate(invalid="ignore"):
         return np.round(np.asarray(x, dtype=float), decimals)
+
+
+def quantize_inplace(x: np.ndarray, decimals: int) -> np.ndarray:
+    """:func:`quantize` written into ``x`` itself (a float64 array), without temporaries.
+
+    Parameters
+    ----------
+    x : ndarray of float64
+        Values to snap; overwritten.
+    decimals : int
+        Grid ``10**-decimals``; must be >= 0.
+
+    Returns
+    -------
+    ndarray
+        ``x``, now bit-identical to ``quantize(x, decimals)``.
+
+    Notes
+    -----
+    ``numpy.round`` scales by ``10**decimals``, rounds half to even and
+    divides by the same factor; repeating exactly those three operations in
+    place gives the same bits while sparing two array-sized allocations,
+    which cost more than the arithmetic at the pipeline's sizes.
+    """
+    if decimals < 0:
+        raise ValueError("quantize_inplace needs decimals >= 0")
+    factor = float(10 ** decimals)
+    np.multiply(x, factor, out=x)
+    np.rint(x, out=x)
+    np.divide(x, factor, out=x)
+    return x

@@ -6,6 +6,39 @@ import numpy as np
 from scipy.signal import peak_prominences
 
 
+def step_signs(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rising and falling steps ``v[:, i] -> v[:, i+1]`` of every row, as flat boolean arrays.
+
+    Parameters
+    ----------
+    v : ndarray of float64, shape (M, N), C-contiguous
+
+    Returns
+    -------
+    up, down : ndarray of bool, shape (M * N,)
+        Element ``r * N + i`` is ``v[r, i+1] > v[r, i]`` (``<`` for ``down``);
+        column ``N - 1`` of every row is False (there is no step after it).
+        Comparisons with NaN are False in both.
+
+    Notes
+    -----
+    One comparison over the whole flat buffer is several times faster than
+    the same comparison of two offset 2-D views, which numpy walks row by
+    row; the steps that would join one row's end to the next row's start
+    are simply cleared afterwards.
+    """
+    m, n = v.shape
+    flat = v.ravel()
+    up = np.empty(m * n, dtype=bool)
+    down = np.empty(m * n, dtype=bool)
+    with np.errstate(invalid="ignore"):
+        np.greater(flat[1:], flat[:-1], out=up[:-1])
+        np.less(flat[1:], flat[:-1], out=down[:-1])
+    up.reshape(m, n)[:, -1] = False
+    down.reshape(m, n)[:, -1] = False
+    return up, down
+
+
 def peak_mask(v: np.ndarray) -> np.ndarray:
     """Boolean mask of MATLAB ``findpeaks`` peaks along axis 1.
 
@@ -15,15 +48,19 @@ def peak_mask(v: np.ndarray) -> np.ndarray:
     first and last samples (and runs touching them) are never peaks, and NaN
     neighbours break the search.
     """
-    v = np.asarray(v, dtype=np.float64)
+    v = np.ascontiguousarray(v, dtype=np.float64)
     m, n = v.shape
     mask = np.zeros((m, n), dtype=bool)
-    if n < 3:
+    if n < 3 or m == 0:
         return mask
-    with np.errstate(invalid="ignore"):
-        mask[:, 1:-1] = (v[:, :-2] < v[:, 1:-1]) & (v[:, 2:] < v[:, 1:-1])
-        plateau_rows = np.flatnonzero((v[:, 1:] == v[:, :-1]).any(axis=1))
-    # Strict comparisons miss flat tops only; redo just the rows that have equal neighbours.
+    up, down = step_signs(v)
+    # Column 0 pairs with the previous row's cleared last step and column N-1 with its
+    # own, so neither end can become a peak.
+    np.logical_and(up[:-1], down[1:], out=mask.reshape(-1)[1:])
+    # Strict comparisons miss flat tops only; redo just the rows with a step that neither
+    # rises nor falls (equal neighbours, or a NaN, which the general rule also handles).
+    up |= down
+    plateau_rows = np.flatnonzero(~up.reshape(m, n)[:, :-1].all(axis=1))
     if plateau_rows.size:
         mask[plateau_rows] = _plateau_peak_mask(v[plateau_rows])
     return mask

@@ -4,11 +4,13 @@ Per normalised row: autocorrelation ``r`` (2N-1 lags), prominence threshold
 ``rho``, MATLAB ``findpeaks`` with prominence ``>= rho``, the second peak of
 the stable descending sort (a signed lag ``p``) and its complement ``p̄``.
 
-Speed: the autocorrelation comes from one real FFT of all rows. Because
-``r`` is symmetric, only lags ``0..N-1`` are kept (the half ACF ``h``); the
-FFT result is symmetrised explicitly (``h[l] = (a[l] + a[-l]) / 2``) and then
-quantised (``_numeric.quantize``) so that the mirror peaks ``±d`` tie exactly,
-as they do in the direct O(N²) sums of the oracle. When ``r[0] = 1`` is the
+Speed: the autocorrelation comes from real FFTs of blocks of rows
+(:func:`acf_length` picks the circular length; the power spectrum goes back
+through a DCT-I, which yields the non-negative lags only). Because ``r`` is
+symmetric, only lags ``0..N-1`` are kept (the half ACF ``h``), so the mirror
+lags ``±d`` are equal by construction; ``h`` is then quantised
+(``_numeric.quantize``) so that it agrees with the direct O(N²) sums of the
+oracle despite FFT round-off. When ``r[0] = 1`` is the
 unique maximum of a row, a positive-lag peak's MATLAB prominence depends on
 lags ``0..N-1`` only, so peaks and prominences are searched on ``h``; any
 other row (and the paper's prominence definition) uses the full ``r``.
@@ -20,12 +22,54 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.fft
+from scipy.signal import peak_prominences
 
-from ._numeric import quantize
-from ._peaks import joined_rows, peak_mask, prominence_at, prominence_matlab, prominence_paper
+from ._numeric import quantize_inplace
+from ._peaks import peak_mask, prominence_matlab, prominence_paper
 
-__all__ = ["autocorrelation_half", "full_from_half", "prominence_threshold", "second_peak",
+__all__ = ["acf_length", "autocorrelation_half", "full_from_half", "prominence_threshold", "second_peak",
            "apply_tie_rule", "tie_signs", "complement", "MapeOutput", "mape"]
+
+
+#: Rows per FFT block: a block's spectra stay in cache, and the temporaries stay small
+#: enough to be reused by the allocator instead of being paged in afresh on every call.
+_ACF_BLOCK_ROWS = 64
+
+
+def acf_length(n: int) -> int:
+    """Even circular FFT length ``L`` used for the lags ``0..n-1`` of rows of length ``n``.
+
+    Parameters
+    ----------
+    n : int
+        Row length (>= 1).
+
+    Returns
+    -------
+    int
+        The smallest even 5-smooth length >= ``2n - 2``. With ``L >= 2n - 1``
+        no lag aliases; ``L = 2n - 2`` (401 columns: 800, much cheaper than
+        810) folds lag ``-(n-1)`` onto lag ``n-1`` only, which
+        :func:`autocorrelation_half` recomputes directly. Even, because the
+        inverse transform is a DCT-I of length ``L/2 + 1``.
+    """
+    length = scipy.fft.next_fast_len(max(2 * n - 2, 2), real=True)
+    while length % 2:
+        length = scipy.fft.next_fast_len(length + 1, real=True)
+    return length
+
+
+def _raw_acf_block(x: np.ndarray, length: int, n: int) -> np.ndarray:
+    """``length`` times the circular autocorrelation of each row, at lags ``0..n-1``."""
+    spec = scipy.fft.rfft(x, n=length, axis=1)
+    re, im = spec.real, spec.imag
+    power = np.multiply(re, re)
+    np.multiply(im, im, out=re)
+    power += re
+    # The power spectrum is real and even, so its inverse transform is a DCT-I: real in,
+    # real out, only the non-negative lags, and bit-symmetric by construction (an irfft
+    # would need a complex copy of the input and an explicit symmetrisation).
+    return scipy.fft.dct(power, type=1, axis=1, overwrite_x=True)[:, :n]
 
 
 def autocorrelation_half(x: np.ndarray, normalization: str = "global",
@@ -48,29 +92,33 @@ def autocorrelation_half(x: np.ndarray, normalization: str = "global",
     ndarray, shape (M, N)
         ``h[:, l] = r[l] = r[-l]``. 0/0 gives NaN.
     """
+    if normalization not in ("global", "per-lag"):
+        raise ValueError(f"unknown ACF normalisation {normalization!r}")
     x = np.asarray(x, dtype=np.float64)
     m, n = x.shape
-    size = scipy.fft.next_fast_len(2 * n - 1, real=True)
-    spec = scipy.fft.rfft(x, n=size, axis=1)
-    a = scipy.fft.irfft(spec.real ** 2 + spec.imag ** 2, n=size, axis=1)
+    length = acf_length(n)
+    aliased = length == 2 * n - 2
     h = np.empty((m, n))
-    h[:, 0] = a[:, 0]
-    # Circular index size-l holds lag -l: averaging makes the mirror lags bit-equal.
-    np.add(a[:, 1:n], a[:, size - 1:size - n:-1], out=h[:, 1:])
-    h[:, 1:] *= 0.5
     with np.errstate(invalid="ignore", divide="ignore"):
-        if normalization == "global":
-            r = h
-            r /= h[:, :1].copy()
-        elif normalization == "per-lag":
+        for start in range(0, m, _ACF_BLOCK_ROWS):
+            stop = min(start + _ACF_BLOCK_ROWS, m)
+            xb = x[start:stop]
+            a = _raw_acf_block(xb, length, n)
+            if aliased:
+                # Circular lag n-1 holds a[n-1] + a[-(n-1)]; the true a[n-1] is one product.
+                np.multiply(xb[:, n - 1], xb[:, 0], out=a[:, n - 1])
+                a[:, n - 1] *= length
+            if normalization == "global":
+                np.divide(a, a[:, :1], out=h[start:stop])
+            else:
+                np.divide(a, length, out=h[start:stop])
+        if normalization == "per-lag":
             sq = np.cumsum(x * x, axis=1)
             total = sq[:, -1:]
             head = sq[:, ::-1]                                   # sum of x[0..N-1-l]^2
             tail = np.concatenate([total, total - sq[:, :-1]], axis=1)  # sum of x[l..N-1]^2
-            r = h / np.sqrt(head * tail)
-        else:
-            raise ValueError(f"unknown ACF normalisation {normalization!r}")
-    return quantize(r, decimals)
+            h /= np.sqrt(head * tail)
+    return quantize_inplace(h, decimals)
 
 
 def full_from_half(h: np.ndarray) -> np.ndarray:
@@ -90,10 +138,14 @@ def prominence_threshold(h: np.ndarray, mode: str = "dynamic", alpha: float = 0.
     if mode == "fixed":
         return np.full(m, float(fixed))
     count = 2 * n - 1
+    tail = h[:, 1:]
     with np.errstate(invalid="ignore"):
-        mean = (h[:, 0] + 2.0 * h[:, 1:].sum(axis=1)) / count
-        dev = h - mean[:, None]
-        ss = dev[:, 0] ** 2 + 2.0 * (dev[:, 1:] ** 2).sum(axis=1)
+        mean = (h[:, 0] + 2.0 * tail.sum(axis=1)) / count
+        # sum((r - mean)^2) = sum(r^2) - count * mean^2 over the full ACF: two reductions
+        # and no deviation array. A z-scored row's full ACF sums to (sum x)^2 = 0, so the
+        # mean is ~0 and the subtraction loses nothing; the clip only guards round-off.
+        ss = h[:, 0] * h[:, 0] + 2.0 * np.einsum("ij,ij->i", tail, tail) - count * mean * mean
+        np.maximum(ss, 0.0, out=ss)
         return alpha * np.sqrt(ss / (count - ddof))
 
 
@@ -111,6 +163,28 @@ def _select_full(r: np.ndarray, kept: np.ndarray) -> np.ndarray:
     return np.where(ok, second - (n - 1), np.nan).astype(float)
 
 
+def _top_peak(hh: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per row: the largest masked value and the highest column holding it (-inf/any if none)."""
+    n = hh.shape[1]
+    vals = np.where(mask, hh, -np.inf)
+    vmax = vals.max(axis=1)
+    return vmax, n - 1 - np.argmax((vals == vmax[:, None])[:, ::-1], axis=1)
+
+
+def _last_argmax(vals: np.ndarray, vmax: np.ndarray) -> np.ndarray:
+    """Per row, the highest column where ``vals`` equals the row maximum ``vmax``."""
+    rows = np.arange(vals.shape[0])
+    best = np.argmax(vals, axis=1)           # the first maximum; a tie is rare
+    held = vals[rows, best].copy()
+    vals[rows, best] = -np.inf
+    tied = np.flatnonzero(vals.max(axis=1) == vmax)
+    vals[rows, best] = held
+    if tied.size:
+        n = vals.shape[1]
+        best[tied] = n - 1 - np.argmax((vals[tied] == vmax[tied, None])[:, ::-1], axis=1)
+    return best
+
+
 def _second_peak_half(hh: np.ndarray, rho: np.ndarray, rounds: int = 4) -> np.ndarray:
     """``-d`` for rows whose lag 0 is the unique kept maximum (MATLAB prominence).
 
@@ -119,36 +193,63 @@ def _second_peak_half(hh: np.ndarray, rho: np.ndarray, rounds: int = 4) -> np.nd
     tried in order of (value, lag) descending and only the tried peak's
     prominence is computed; rows still open after ``rounds`` tries get all
     their prominences at once. Either way the answer equals the full search.
+    The rows must hold no NaN (``second_peak`` sends only rows whose lag 0
+    beats every other lag).
     """
+    hh = np.ascontiguousarray(hh)
     m, n = hh.shape
-    mask = peak_mask(hh)
     out = np.full(m, np.nan)
-    vals = np.where(mask, hh, -np.inf)
-    joined = joined_rows(hh)
-    open_rows = np.flatnonzero(np.isfinite(vals.max(axis=1)))
+    if m == 0:
+        return out
+    mask = peak_mask(hh)
+    lag0 = hh[:, 0]
+    lo = float(hh.min())
+    # Non-peaks are pushed below every sample by a penalty, not by np.where (whose
+    # data-dependent branches cost more than the arithmetic here): peaks keep their exact
+    # value (x + 0.0) and every non-peak lands at or below lo - 1.
+    penalty = 1.0 + float(lag0.max()) - lo
+    vals = mask.astype(np.float64)
+    vals -= 1.0
+    vals *= penalty
+    vals += hh
+    floor = lo - 0.5
+    if float(np.max(hh[:, 1:])) < float(lag0.min()):
+        # Every row starts above every other lag of every row, so a prominence walk stops
+        # at the next row's lag 0 exactly as at a row end: no separator copy is needed.
+        joined, stride = hh.ravel(), n
+    else:
+        sep = np.empty((m, n + 1))
+        sep[:, :n] = hh
+        sep[:, n] = np.inf      # separators stop every walk like a row end
+        joined, stride = sep.ravel(), n + 1
+    rows = np.arange(m)
+    sub_vals, sub_rho = vals, rho
     for _ in range(rounds):
-        if open_rows.size == 0:
+        vmax = sub_vals.max(axis=1)
+        live = vmax > floor
+        if not live.all():
+            rows, sub_vals, sub_rho, vmax = rows[live], sub_vals[live], sub_rho[live], vmax[live]
+        if rows.size == 0:
             return out
-        sub = vals[open_rows]
-        vmax = sub.max(axis=1)
-        best = n - 1 - np.argmax((sub == vmax[:, None])[:, ::-1], axis=1)
-        prom = prominence_at(joined, open_rows, best, n)
+        best = _last_argmax(sub_vals, vmax)
+        prom, _, _ = peak_prominences(joined, rows * stride + best)
         with np.errstate(invalid="ignore"):
-            ok = prom >= rho[open_rows]
-        out[open_rows[ok]] = -best[ok]
-        vals[open_rows[~ok], best[~ok]] = -np.inf
-        open_rows = open_rows[~ok]
-        open_rows = open_rows[np.isfinite(vals[open_rows].max(axis=1))] if open_rows.size else open_rows
-    if open_rows.size:
-        sub = hh[open_rows]
-        sub_mask = np.isfinite(vals[open_rows])
-        prom = prominence_matlab(sub, sub_mask)
+            ok = prom >= sub_rho
+        out[rows[ok]] = -best[ok]
+        if ok.all():
+            return out
+        miss = ~ok
+        rows, best, sub_rho = rows[miss], best[miss], sub_rho[miss]
+        sub_vals = sub_vals[miss]   # a copy: the tried peak can be struck off in place
+        sub_vals[np.arange(rows.size), best] = -np.inf
+    if rows.size:
+        sub_h = hh[rows]
+        sub_mask = sub_vals > floor
+        prom = prominence_matlab(sub_h, sub_mask)
         with np.errstate(invalid="ignore"):
-            kept = sub_mask & (prom >= rho[open_rows, None])
-        kv = np.where(kept, sub, -np.inf)
-        vmax = kv.max(axis=1)
-        d = n - 1 - np.argmax((kept & (sub == vmax[:, None]))[:, ::-1], axis=1)
-        out[open_rows] = np.where(np.isfinite(vmax), -d, np.nan)
+            kept = sub_mask & (prom >= sub_rho[:, None])
+        vmax, d = _top_peak(sub_h, kept)
+        out[rows] = np.where(np.isfinite(vmax), -d, np.nan)
     return out
 
 
@@ -175,15 +276,17 @@ def second_peak(h: np.ndarray, rho: np.ndarray, definition: str = "matlab") -> n
     p = np.full(m, np.nan)
     if n < 3:
         return p
+    tail = h[:, 1:]
     with np.errstate(invalid="ignore"):
         # The half search is exact when lag 0 is the unique maximum and is itself kept
-        # (its prominence is h[0] - min(h[1:])); comparisons with NaN are False.
-        unique_top = (h[:, 0] > np.max(h[:, 1:], axis=1)) & (
-            h[:, 0] - np.min(h[:, 1:], axis=1) >= rho)
+        # (its prominence is h[0] - min(h[1:])); comparisons with NaN are False, and
+        # np.max/np.min propagate NaN, so a row with any NaN never qualifies.
+        unique_top = (h[:, 0] > np.max(tail, axis=1)) & (h[:, 0] - np.min(tail, axis=1) >= rho)
     half_rows = unique_top if definition == "matlab" else np.zeros(m, dtype=bool)
     if half_rows.all():
         p[:] = _second_peak_half(h, rho)   # the usual case: no row copy
-    elif half_rows.any():
+        return p
+    if half_rows.any():
         p[half_rows] = _second_peak_half(h[half_rows], rho[half_rows])
     rest = ~half_rows & ~np.all(np.isnan(h), axis=1)
     if rest.any():

@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from ._numeric import quantize
+from ._numeric import quantize, quantize_inplace
 
-__all__ = ["ema", "slope", "steepest_step", "rope_threshold", "RopeOutput", "rope"]
+__all__ = ["ema", "slope", "ema_slope", "steepest_step", "rope_threshold", "RopeOutput", "rope"]
 
 
 def ema(x: np.ndarray, alpha: float = 0.15) -> np.ndarray:
@@ -38,16 +38,46 @@ def steepest_step(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         The slope value there.
     """
     m = s.shape[0]
-    bad = np.isnan(s).any(axis=1)
-    safe = np.where(np.isnan(s), 0.0, s) if bad.any() else s
-    # argmax of -s is the first index of min(s): one pass serves both branches of the rule.
-    flip = np.where(safe[:, 0] > 0, 1.0, -1.0)
-    idx = np.argmax(safe * flip[:, None], axis=1)
-    v_hat = safe[np.arange(m), idx]
+    # argmax/argmin return the first occurrence, and the first NaN of a row that has
+    # one, so a NaN v_hat marks exactly the rows holding a NaN: no separate NaN pass.
+    idx = np.where(s[:, 0] > 0, np.argmax(s, axis=1), np.argmin(s, axis=1))
+    v_hat = s[np.arange(m), idx]
     j_hat = (idx + 1).astype(float)
-    j_hat[bad] = np.nan
-    v_hat[bad] = np.nan
+    j_hat[np.isnan(v_hat)] = np.nan
     return j_hat, v_hat
+
+
+def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10) -> np.ndarray:
+    """``slope(ema(x, alpha), decimals)`` computed by one recursive filter, without ``E``.
+
+    Parameters
+    ----------
+    x : ndarray, shape (M, N)
+        Rows to filter.
+    alpha : float
+        EMA factor.
+    decimals : int
+        Quantisation grid of the result.
+
+    Returns
+    -------
+    ndarray, shape (M, N-1)
+        ``s_j = E(j+1) - E(j)``, quantised.
+
+    Notes
+    -----
+    The differences obey their own recursion
+    ``D_j = alpha (x_j - x_(j-1)) + (1-alpha) D_(j-1)`` with ``D_2 = alpha (x_2 - x_1)``
+    (``E1 = x1``), so one ``lfilter`` pass replaces the filter, the difference
+    and its temporaries. It agrees with the two-step form to round-off
+    (about 1e-16), far below the quantisation grid.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if x.shape[1] < 2:
+        return np.zeros((x.shape[0], 0))
+    zi = -alpha * x[:, :1]
+    out, _ = lfilter([alpha, -alpha], [1.0, -(1.0 - alpha)], x[:, 1:], axis=1, zi=zi)
+    return quantize_inplace(out, decimals)
 
 
 def rope_threshold(j_hat: np.ndarray, v_hat: np.ndarray, tau: float = 0.8,
@@ -89,7 +119,7 @@ class RopeOutput:
 
 def rope(x: np.ndarray, options) -> RopeOutput:
     """Run ROPE on normalised rows with the given :class:`PipelineOptions`."""
-    s = slope(ema(x, options.ema_alpha), options.compare_decimals)
+    s = ema_slope(x, options.ema_alpha, options.compare_decimals)
     j_raw, v_hat = steepest_step(s)
     j_hat, t = rope_threshold(j_raw, v_hat, options.rope_tau, options.rope_rule)
     return RopeOutput(j_hat_raw=j_raw, j_hat=j_hat, v_hat=v_hat, slope=s, threshold=t)
