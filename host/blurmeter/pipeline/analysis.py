@@ -10,14 +10,17 @@ from ._image import as_image
 from .crop import CropBox, apply_crop, crop_box, find_marker
 from .grey import to_grey
 from .maq import adaptive_filter, quantify, slope_sigma
-from .mape import mape
+from .mape import apply_tie_rule, autocorrelation_half, complement, prominence_threshold, second_peak
 from .normalize import flat_rows, invert, zscore_rows
 from .options import PipelineOptions, resolve_options
 from .result import AnalysisResult, RowOutputs
-from .rope import rope
+from .rope import ema_slope, rope_threshold, steepest_step
 from .summary import image_maq, stage_stats, valid_ratios
 
 __all__ = ["analyze", "analyze_rows", "rejection_codes", "explain_nan"]
+
+#: Rows per block of the row stages (a block's ACF and slope arrays stay in cache).
+ROW_BLOCK = 134
 
 
 def rejection_codes(degenerate, p, j_hat, reject_all, reject_fast, reject_sigma, over_theta,
@@ -52,24 +55,38 @@ def analyze_rows(grey: np.ndarray, options: PipelineOptions) -> RowOutputs:
     RowOutputs
     """
     x = invert(grey) if options.invert else np.asarray(grey)
+    m, n_cols = x.shape
     degenerate = flat_rows(x)
-    z = zscore_rows(x, options.zscore_ddof, options.flat_rows)
     if options.flat_rows == "zero":
         degenerate = np.zeros_like(degenerate)  # zero rows run through every stage
-    n_cols = z.shape[1]
-    mp = mape(z, options)
-    rp = rope(z, options)
-    sigma = slope_sigma(rp.slope, options.compare_decimals)
+    p_first, rho = np.empty(m), np.empty(m)
+    j_raw, v_hat, sigma = np.empty(m), np.empty(m), np.empty(m)
+    # Every stage up to σ works row by row, so blocks of rows run through all of them while
+    # their arrays are still in cache; only the ROPE threshold and the filter see all rows.
+    for start in range(0, m, ROW_BLOCK):
+        stop = min(start + ROW_BLOCK, m)
+        z = zscore_rows(x[start:stop], options.zscore_ddof, options.flat_rows)
+        h = autocorrelation_half(z, options.acf_normalization, options.compare_decimals)
+        rho_b = prominence_threshold(h, options.prominence_mode, options.prominence_alpha,
+                                     options.prominence_ddof, options.prominence_fixed)
+        rho[start:stop] = rho_b
+        p_first[start:stop] = second_peak(h, rho_b, options.prominence_definition)
+        s = ema_slope(z, options.ema_alpha, options.compare_decimals)
+        j_raw[start:stop], v_hat[start:stop] = steepest_step(s)
+        sigma[start:stop] = slope_sigma(s, options.compare_decimals)
+    p = apply_tie_rule(p_first, options.tie_rule, options.tie_seed)
+    p_bar = complement(p, n_cols, options.complement_rule)
+    j_hat, _ = rope_threshold(j_raw, v_hat, options.rope_tau, options.rope_rule)
     flt = adaptive_filter(sigma, n_cols, options)
     rejected = flt.reject_fast | flt.reject_sigma | flt.reject_all
-    j_f = np.where(rejected, np.nan, rp.j_hat)
-    p_f = np.where(rejected, np.nan, mp.p)
-    pb_f = np.where(rejected, np.nan, mp.p_bar)
+    j_f = np.where(rejected, np.nan, j_hat)
+    p_f = np.where(rejected, np.nan, p)
+    pb_f = np.where(rejected, np.nan, p_bar)
     q, over = quantify(j_f, p_f, pb_f, options.theta)
-    codes = rejection_codes(degenerate, mp.p, rp.j_hat, flt.reject_all, flt.reject_fast,
+    codes = rejection_codes(degenerate, p, j_hat, flt.reject_all, flt.reject_fast,
                             flt.reject_sigma, over, q)
-    return RowOutputs(p=mp.p, p_bar=mp.p_bar, rho=mp.rho, j_hat=rp.j_hat, j_hat_raw=rp.j_hat_raw,
-                      v_hat=rp.v_hat, q=q, sigma=sigma, sigma_filled=flt.sigma_filled,
+    return RowOutputs(p=p, p_bar=p_bar, rho=rho, j_hat=j_hat, j_hat_raw=j_raw,
+                      v_hat=v_hat, q=q, sigma=sigma, sigma_filled=flt.sigma_filled,
                       trend_slow=flt.trend_slow, trend_fast=flt.trend_fast, rejected_by=codes)
 
 

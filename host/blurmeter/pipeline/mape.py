@@ -33,7 +33,7 @@ __all__ = ["acf_length", "autocorrelation_half", "full_from_half", "prominence_t
 
 #: Rows per FFT block: a block's spectra stay in cache, and the temporaries stay small
 #: enough to be reused by the allocator instead of being paged in afresh on every call.
-_ACF_BLOCK_ROWS = 64
+_ACF_BLOCK_ROWS = 134
 
 
 def acf_length(n: int) -> int:
@@ -109,7 +109,8 @@ def autocorrelation_half(x: np.ndarray, normalization: str = "global",
                 np.multiply(xb[:, n - 1], xb[:, 0], out=a[:, n - 1])
                 a[:, n - 1] *= length
             if normalization == "global":
-                np.divide(a, a[:, :1], out=h[start:stop])
+                # Quantised block by block while it is still in cache.
+                quantize_inplace(np.divide(a, a[:, :1], out=h[start:stop]), decimals)
             else:
                 np.divide(a, length, out=h[start:stop])
         if normalization == "per-lag":
@@ -118,7 +119,8 @@ def autocorrelation_half(x: np.ndarray, normalization: str = "global",
             head = sq[:, ::-1]                                   # sum of x[0..N-1-l]^2
             tail = np.concatenate([total, total - sq[:, :-1]], axis=1)  # sum of x[l..N-1]^2
             h /= np.sqrt(head * tail)
-    return quantize_inplace(h, decimals)
+            quantize_inplace(h, decimals)
+    return h
 
 
 def full_from_half(h: np.ndarray) -> np.ndarray:

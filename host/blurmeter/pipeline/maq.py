@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._movmean import movsum_int
-from ._numeric import matlab_round, quantize
+from ._numeric import matlab_round, quantize, quantize_inplace
 from ._peaks import peak_mask
 
 __all__ = ["slope_sigma", "lower_peaks", "fill_sigma", "trend_windows", "FilterOutput",
@@ -22,8 +22,16 @@ __all__ = ["slope_sigma", "lower_peaks", "fill_sigma", "trend_windows", "FilterO
 
 def slope_sigma(s: np.ndarray, decimals: int = 10) -> np.ndarray:
     """Sample std (ddof 1, NaN ignored) of every slope row; NaN when < 2 finite samples."""
-    if s.shape[1] >= 2 and not np.isnan(s).any():
-        return quantize(s.std(axis=1, ddof=1), decimals)
+    n = s.shape[1]
+    if n >= 2:
+        total = s.sum(axis=1)
+        if not np.isnan(total).any():   # a NaN slope makes its row sum NaN: no NaN scan
+            # sum(s^2) - (sum s)^2 / n: two reductions, no deviation array. The slope mean is
+            # (E_N - E_1) / (N - 1), small against the spread, so nothing cancels.
+            ss = np.einsum("ij,ij->i", s, s)
+            ss -= total * total / n
+            np.maximum(ss, 0.0, out=ss)
+            return quantize_inplace(np.sqrt(ss / (n - 1)), decimals)
     finite = np.isfinite(s)
     count = finite.sum(axis=1)
     safe = np.where(finite, s, 0.0)

@@ -39,9 +39,11 @@ def zscore_rows(x: np.ndarray, ddof: int = 1, flat: str = "nan") -> np.ndarray:
     -------
     ndarray of float64, shape (M, N)
     """
-    x = np.asarray(x, dtype=np.float64)
-    deg = flat_rows(x)
-    z = x - x.mean(axis=1, keepdims=True)
+    x = np.asarray(x)
+    deg = flat_rows(x)   # on the input dtype: uint8 rows are 8x cheaper to scan than float
+    # The float64 mean of integer rows is exact, so subtracting it straight from the input
+    # dtype gives the bits of converting first, without the converted copy.
+    z = np.subtract(x, x.mean(axis=1, dtype=np.float64, keepdims=True), dtype=np.float64)
     std = np.sqrt(np.einsum("ij,ij->i", z, z) / (x.shape[1] - ddof))[:, None]
     std[deg] = 1.0
     z /= std
