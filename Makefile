@@ -62,7 +62,7 @@ CFLAGS_AVR   := $(COMMON) -std=gnu11 -fno-fat-lto-objects
 CXXFLAGS_AVR := $(COMMON) -std=gnu++11 -fpermissive -fno-exceptions -fno-threadsafe-statics \
                 -Wno-error=narrowing -DDECIMAL_DIG=__DECIMAL_DIG__
 ASFLAGS_AVR  := -g -x assembler-with-cpp -flto -MMD -MP $(DEFS) $(INCLUDES)
-LDFLAGS_AVR  := -Os -g -flto -fuse-linker-plugin -Wl,--gc-sections -mmcu=$(MCU)
+LDFLAGS_AVR  := -Os -g -flto -fuse-linker-plugin -Wl,--gc-sections -mmcu=$(MCU) -mrelax
 
 # No Wire: the LCD runs on firmware/src/i2c_master.cpp (Wire only in PlatformIO builds).
 CORE_OBJ := $(patsubst $(AVR_CORE)/%,$(FW_OUT)/arduino/%.o,$(CORE_C) $(CORE_CPP) $(CORE_S))

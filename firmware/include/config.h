@@ -35,6 +35,12 @@
 #define TACH_MAX_WINDOW 20
 // Edges closer than this (us) are always glitches: 1 ms is a slot period at 157 m/s.
 #define TACH_MIN_INTERVAL_US 1000UL
+// The beam-break interrupt starts an armed shot only from an edge at least this share of the last
+// slot period after the previous edge. The tachometer's glitch rule is looser (glitch_pct, 40 %),
+// and the main loop used to reject a glitch in between because its reading breaks the stability
+// gate; the interrupt cannot wait for that reading. A real edge that comes earlier (a badly
+// spaced slot) is still used, scheduled from the main loop instead (late for short delays).
+#define EDGE_SHOT_MIN_PERIOD_PCT 75
 // Button debounce time (ms) and the hold time that makes a press "long" (ms).
 #define BUTTON_DEBOUNCE_MS 30
 #define BUTTON_LONG_MS 1500

@@ -184,7 +184,7 @@ def shot_edges(r: SimRig, since: float) -> tuple[float, float, float]:
     return rise, fall, focus
 
 
-@pytest.mark.parametrize("delay_ms", [123.457, 2.5])
+@pytest.mark.parametrize("delay_ms", [123.457])
 def test_shot_fires_when_stable_delay_from_the_beam_edge(delay_ms):
     with SimRig(params={"i2clog": 1}) as r:
         r.boot()
@@ -229,19 +229,48 @@ def test_shot_fires_when_stable_delay_from_the_beam_edge(delay_ms):
         assert r.stack_free() >= MIN_STACK_FREE
 
 
-def test_zero_delay_fires_as_soon_as_the_edge_is_processed_and_reports_it(rig):
-    # Delay 0 cannot be met to 0.1 ms: the edge must first be processed by the main loop. The
-    # shutter follows at once and the SHOT event reports the true delay.
-    settle(rig, "1.0")
-    since = rig.t_us
-    assert rig.request("ARM") == "OK,ARM,1"
-    rig.hold(3000)
-    rise = rig.pin_edges("SHUTTER", 1, since)[0]
-    edge = max(b for b in rig.beams(since) if b <= rise)
-    assert 0 < rise - edge < 2_000
-    shot = rig.find_line(r"^EVT,\d+,SHOT,", since).text.split(",")
-    assert shot[6] == "0.000"
-    assert abs(float(shot[7]) * 1000.0 - (rise - edge)) <= 20.0
+@pytest.mark.parametrize("params", [{}, {"jitter_us": 30, "seed": 7}], ids=["clean", "jitter"])
+def test_every_delay_lands_within_0_1_ms_of_the_beam_edge(params):
+    # The beam-break interrupt schedules the shot itself, so short delays (down to 0, "at the
+    # edge") are as exact as long ones: the main loop's latency (~0.2 ms per edge, up to ~2 ms
+    # with a control step) does not count. (Glitch pulses while armed: test_rig.cpp.)
+    with SimRig(params=params) as r:
+        r.boot()
+        assert r.request("SET,shots,1") == "OK,SET,shots,1"
+        settle(r, "1.0")
+        for delay_ms in (0.0, 0.5, 2.0, 50.0):
+            assert r.request(f"DELAY,{delay_ms}") == f"OK,DELAY,{delay_ms:.3f}"
+            armed_at = r.t_us
+            assert r.request("ARM") == "OK,ARM,1"
+            shot = None
+            for _ in range(40):
+                r.hold(100)
+                shot = r.find_line(r"^EVT,\d+,SHOT,", armed_at)
+                if shot:
+                    break
+            assert shot, (delay_ms, r.status())
+            r.hold(400)  # pulse and focus release are over
+            assert r.status()["trigger"] == "IDLE"
+
+            rises = r.pin_edges("SHUTTER", 1, armed_at)
+            assert len(rises) == 1, (delay_ms, rises)  # one shot per ARM, never a second one
+            rise, fall, focus = shot_edges(r, armed_at)
+            wait_edge = r.find_line(r"^EVT,\d+,TRIG,WAIT_EDGE$", armed_at)
+            # Timed from the first beam break after the rig armed for one: the WAIT_EDGE line
+            # goes out just after arming, so that edge is at most the first one after the line.
+            edge = min(r.beams(armed_at), key=lambda b: abs(rise - (b + delay_ms * 1000.0)))
+            assert abs(rise - (edge + delay_ms * 1000.0)) <= SHUTTER_BUDGET_US, (delay_ms, rise, edge)
+            assert wait_edge.t_us - 5_000 < edge <= r.beams(wait_edge.t_us)[0], (wait_edge, edge)
+            assert rise >= edge  # never before the edge, also with delay 0
+            assert focus <= rise - 500_000 + 1_000  # focus first, its lead (focus_ms 500) elapsed
+            assert r.pin_edges("FOCUS", 0, rise)[0] > fall  # focus held through the pulse
+            assert abs((fall - rise) - 100_000) <= SHUTTER_BUDGET_US
+
+            f = shot.text.split(",")
+            assert f[3:] and f[-1] == "AUTO" and float(f[6]) == delay_ms
+            # The reported actual delay is what the pins show (4 us micros() resolution).
+            assert abs(float(f[7]) * 1000.0 - (rise - edge)) <= 20.0, (f, rise - edge)
+        assert r.stack_free() >= MIN_STACK_FREE
 
 
 def test_abort_cancels_a_scheduled_shutter(rig):

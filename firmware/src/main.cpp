@@ -4,8 +4,10 @@
 //
 // Timing paths:
 //   beam break  INT1 ISR timestamps micros() into a ring buffer -> loop -> Rig::onBeamBreak(t)
-//   shutter     Rig -> Hal::scheduleShutter(edge + delay) -> Timer1 compare ISR raises D9
-//               -> loop -> Rig::onShutterFired(actual start)
+//   shutter     trigger waiting for the edge: Rig -> Hal::armEdgeShutter(delay) -> the INT1 ISR
+//               itself schedules Timer1 at edge + delay (delay 0: raises D9 at once);
+//               otherwise Rig -> Hal::scheduleShutter(at) -> Timer1 compare ISR raises D9;
+//               either way -> loop -> Rig::onShutterFired(actual start)
 //   button      INT0 ISR queues (time, level) -> loop -> Rig::onButton (Rig debounces)
 #include <Arduino.h>
 #include <avr/interrupt.h>
@@ -77,10 +79,12 @@ volatile uint8_t g_btn_head, g_btn_tail;
 
 }  // namespace
 
-// Beam break: only timestamp and queue. micros() works in an ISR (it accounts for a pending
-// Timer0 overflow), with 4 us resolution.
+// Beam break: timestamp and queue, and start the shot if one is armed for this edge (the loop
+// would process the edge too late for a short delay). micros() works in an ISR (it accounts for
+// a pending Timer0 overflow), with 4 us resolution.
 ISR(INT1_vect) {
   uint32_t t = micros();
+  bm::shutter::onBeamEdge(t);
   uint8_t next = (uint8_t)((g_beam_head + 1) & (kBeamQueue - 1));
   if (next == g_beam_tail) return;
   g_beam[g_beam_head] = t;
@@ -128,12 +132,14 @@ class BoardHal : public bm::Hal {
   }
   void setFocus(bool on) { digitalWrite(PIN_FOCUS, on ? HIGH : LOW); }
   void setLaser(bool on) { digitalWrite(PIN_LASER, on ? HIGH : LOW); }
-  void scheduleShutter(uint32_t at_us, uint32_t width_us) {
-    bm::shutter::schedule(at_us, width_us);
-    digitalWrite(PIN_STATUS_LED, HIGH);
-    led_on = true;
-  }
+  void scheduleShutter(uint32_t at_us, uint32_t width_us) { bm::shutter::schedule(at_us, width_us); }
   void cancelShutter() { bm::shutter::cancel(); }
+  void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us) {
+    bm::shutter::armEdge(not_before_us, delay_us, width_us);
+  }
+  bool disarmEdgeShutter(uint32_t* edge_us, uint32_t* at_us) {
+    return bm::shutter::disarmEdge(edge_us, at_us);
+  }
   // Serial.write blocks only when the 128-byte TX buffer (SERIAL_TX_BUFFER_SIZE) is full; timing
   // does not suffer from it because the shutter and the beam timestamps run in interrupts.
   void sendLine(const char* line) {
@@ -141,7 +147,7 @@ class BoardHal : public bm::Hal {
     Serial.write("\r\n", 2);
   }
 
-  bool led_on = false;  // the status LED mirrors "shot scheduled or pulse on"
+  bool led_on = false;  // the status LED mirrors shutter::busy(): shot scheduled or pulse on
 };
 
 BoardHal g_hal;
@@ -290,9 +296,10 @@ void loop() {
   drainButton();
   uint32_t fired_us;
   if (bm::shutter::takeFired(&fired_us)) g_rig.onShutterFired(fired_us);
-  if (g_hal.led_on && !bm::shutter::busy()) {
-    digitalWrite(PIN_STATUS_LED, LOW);
-    g_hal.led_on = false;
+  bool busy = bm::shutter::busy();
+  if (busy != g_hal.led_on) {
+    digitalWrite(PIN_STATUS_LED, busy ? HIGH : LOW);
+    g_hal.led_on = busy;
   }
 
   for (uint8_t i = 0; i < kSerialBurst && Serial.available() > 0; ++i)

@@ -29,6 +29,14 @@ volatile uint32_t g_start_tick;     // tick of the planned start
 volatile uint32_t g_fired_us;
 volatile bool g_fired;
 
+// Beam-edge shot, set up by the main loop so the ISR only adds and compares.
+volatile bool g_edge_armed;
+volatile bool g_edge_taken;
+volatile uint32_t g_edge_not_before;
+volatile uint32_t g_edge_delay_us;
+volatile uint32_t g_edge_width_ticks;
+volatile uint32_t g_edge_us;     // edge of the taken shot
+
 inline void pinHigh() { SHUTTER_PORT |= _BV(SHUTTER_BIT); }
 inline void pinLow() { SHUTTER_PORT &= (uint8_t)~_BV(SHUTTER_BIT); }
 
@@ -65,14 +73,48 @@ inline void startPulse(uint32_t now_ticks) {
   int32_t late_ticks = (int32_t)(now_ticks - g_start_tick);
   g_fired_us = g_at_us + (uint32_t)(late_ticks / (int32_t)kTicksPerUs);
   g_fired = true;
-  uint32_t end = now_ticks + g_width_ticks;
-  if (g_width_ticks < kSpinUs * kTicksPerUs) {
+  uint32_t width = g_width_ticks;
+  uint32_t end = now_ticks + width;
+  if (width < kSpinUs * kTicksPerUs) {
     spinUntil(end);
     finish();
     return;
   }
   g_state = HIGH_PULSE;
   armCompare(end);
+}
+
+uint32_t widthTicks(uint32_t width_us) {
+  return (width_us > kMaxDelayUs ? kMaxDelayUs : width_us) * kTicksPerUs;
+}
+
+// Interrupts off. micros() and TCNT1 are read together to map at_us onto the tick counter.
+void scheduleLocked(uint32_t at_us, uint32_t width_ticks) {
+  if (g_state == HIGH_PULSE) pinLow();
+  TIMSK1 &= (uint8_t)~_BV(OCIE1A);
+  g_state = IDLE;
+
+  uint32_t now_us = micros();
+  uint32_t now_ticks = ticksNow();
+  int32_t lead_us = (int32_t)(at_us - now_us);
+  g_width_ticks = width_ticks;
+  if (lead_us <= 0) {
+    // Already past: fire now. The reported start is the real one.
+    at_us = now_us;
+    lead_us = 0;
+  } else if ((uint32_t)lead_us > kMaxDelayUs) {
+    lead_us = (int32_t)kMaxDelayUs;
+  }
+  uint32_t start = now_ticks + (uint32_t)lead_us * kTicksPerUs;
+  g_at_us = at_us;
+  g_start_tick = start;
+  if (lead_us < (int32_t)kSpinUs) {
+    spinUntil(start);
+    startPulse(ticksNow());
+  } else {
+    g_state = WAIT_START;
+    armCompare(start);
+  }
 }
 
 }  // namespace
@@ -93,41 +135,49 @@ void begin() {
 }
 
 void schedule(uint32_t at_us, uint32_t width_us) {
-  if (width_us > kMaxDelayUs) width_us = kMaxDelayUs;
-  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
-    if (g_state == HIGH_PULSE) pinLow();
-    TIMSK1 &= (uint8_t)~_BV(OCIE1A);
-    g_state = IDLE;
-
-    uint32_t now_us = micros();
-    uint32_t now_ticks = ticksNow();
-    int32_t lead_us = (int32_t)(at_us - now_us);
-    g_width_ticks = width_us * kTicksPerUs;
-    if (lead_us <= 0) {
-      // Already past: fire now. The reported start is the real one.
-      g_at_us = now_us;
-      g_start_tick = now_ticks;
-      startPulse(now_ticks);
-    } else if (lead_us < (int32_t)kSpinUs) {
-      g_at_us = at_us;
-      g_start_tick = now_ticks + (uint32_t)lead_us * kTicksPerUs;
-      spinUntil(g_start_tick);
-      startPulse(ticksNow());
-    } else {
-      if ((uint32_t)lead_us > kMaxDelayUs) lead_us = (int32_t)kMaxDelayUs;
-      g_at_us = at_us;
-      g_start_tick = now_ticks + (uint32_t)lead_us * kTicksPerUs;
-      g_state = WAIT_START;
-      armCompare(g_start_tick);
-    }
-  }
+  uint32_t width_ticks = widthTicks(width_us);
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { scheduleLocked(at_us, width_ticks); }
 }
 
 void cancel() {
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
     finish();
     g_fired = false;
+    g_edge_armed = false;
+    g_edge_taken = false;
   }
+}
+
+void armEdge(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us) {
+  uint32_t width_ticks = widthTicks(width_us);
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+    if (g_edge_taken) return;
+    g_edge_not_before = not_before_us;
+    g_edge_delay_us = delay_us;
+    g_edge_width_ticks = width_ticks;
+    g_edge_armed = true;
+  }
+}
+
+bool disarmEdge(uint32_t* edge_us, uint32_t* at_us) {
+  bool taken;
+  ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
+    g_edge_armed = false;
+    taken = g_edge_taken;
+    g_edge_taken = false;
+    *edge_us = g_edge_us;
+    // Not re-armed while taken, so the delay is still the one the shot was scheduled with.
+    *at_us = g_edge_us + g_edge_delay_us;
+  }
+  return taken;
+}
+
+void onBeamEdge(uint32_t edge_us) {
+  if (!g_edge_armed || (int32_t)(edge_us - g_edge_not_before) < 0) return;
+  g_edge_armed = false;
+  g_edge_taken = true;
+  g_edge_us = edge_us;
+  scheduleLocked(edge_us + g_edge_delay_us, g_edge_width_ticks);
 }
 
 bool busy() { return g_state != IDLE; }

@@ -19,8 +19,20 @@ class Hal {
   // if at_us is already past), and then calls Rig::onShutterFired(actual_start_us). At most one
   // shot is pending at a time; a new call replaces a pending one.
   virtual void scheduleShutter(uint32_t at_us, uint32_t width_us) = 0;
-  // Cancel a pending shot and drop the shutter line if it is high.
+  // Cancel a pending shot (also one armed for or taken by the beam edge, see below) and drop the
+  // shutter line if it is high.
   virtual void cancelShutter() = 0;
+  // Beam-edge shot. The main loop needs ~0.2 ms to process a beam edge, up to ~2 ms when a control
+  // step or a reply is under way, so a shot scheduled from there would be late for short delays.
+  // Armed, the glue's beam-break interrupt starts the shot itself: the first edge timestamped at
+  // or after not_before_us schedules the shutter at edge + delay_us for width_us, as
+  // scheduleShutter(edge + delay_us, width_us) would, and disarms. Arming again replaces the
+  // parameters unless the shot has already been taken.
+  virtual void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us) = 0;
+  // Disarms. Returns true (once per taken shot) if the interrupt had already taken the shot, with
+  // the edge it was timed from and its planned start; that shot stays scheduled and is confirmed
+  // through Rig::onShutterFired like any other.
+  virtual bool disarmEdgeShutter(uint32_t* edge_us, uint32_t* at_us) = 0;
   // One complete protocol line without terminator; the glue appends "\r\n" and writes it.
   virtual void sendLine(const char* line) = 0;
 

@@ -586,7 +586,8 @@ void Rig::poll(uint32_t now_us) {
   }
 
   checkSafety(now_us);
-  trig_.update(now_us, ctrl_.onTarget() && ctrl_.targetMmps() > 0, gate_.stable());
+  trig_.update(now_us, ctrl_.onTarget() && ctrl_.targetMmps() > 0, gate_.stable(),
+               tach_.plausibleEdgeUs(now_us));
   buttonStep(now_us);
 
   const uint32_t tel = (uint32_t)settings_.get(KEY_TEL);

@@ -40,6 +40,18 @@ void Tachometer::reset() {
   rejected_ = 0;
 }
 
+uint32_t Tachometer::minIntervalUs() const {
+  uint32_t m = (last_period_us_ / 100u) * glitch_percent_;
+  return m > TACH_MIN_INTERVAL_US ? m : TACH_MIN_INTERVAL_US;
+}
+
+uint32_t Tachometer::plausibleEdgeUs(uint32_t now_us) const {
+  if (!have_ref_) return now_us;
+  uint32_t m = minIntervalUs();
+  uint32_t p = (last_period_us_ / 100u) * EDGE_SHOT_MIN_PERIOD_PCT;
+  return last_edge_us_ + (p > m ? p : m);
+}
+
 bool Tachometer::onEdge(uint32_t edge_us) {
   if (!have_ref_) {
     have_ref_ = true;
@@ -50,8 +62,7 @@ bool Tachometer::onEdge(uint32_t edge_us) {
   uint32_t interval = edge_us - last_edge_us_;
   // An edge older than the reference (a late queue entry after a timeout restart) wraps to a huge
   // interval; like any interval beyond the timeout it only restarts the reference below.
-  if (interval < TACH_MIN_INTERVAL_US ||
-      (last_period_us_ != 0 && interval < (last_period_us_ / 100u) * glitch_percent_)) {
+  if (interval < minIntervalUs()) {
     ++rejected_;
     return false;
   }

@@ -40,6 +40,10 @@ class Tachometer {
   // uses this: a one-revolution average lags by half a revolution (1.6 s at 1 m/s), which makes
   // a PI loop oscillate; the rod's inertia filters the slot-spacing noise instead.
   int32_t fastSpeedMmps() const { return fast_mmps_; }
+  // Earliest time the next edge is plausible at the current speed, for the beam-edge shot:
+  // EDGE_SHOT_MIN_PERIOD_PCT of the last period after the last edge, and never so early that
+  // onEdge() would reject it as a glitch; now_us without a reference.
+  uint32_t plausibleEdgeUs(uint32_t now_us) const;
   bool hasReference() const { return have_ref_; }
   uint32_t lastEdgeUs() const { return last_edge_us_; }
   uint32_t acceptedEdges() const { return accepted_; }
@@ -48,6 +52,8 @@ class Tachometer {
 
  private:
   void recompute();
+  // Shortest interval after the last accepted edge that is not a glitch.
+  uint32_t minIntervalUs() const;
 
   uint32_t periods_[TACH_MAX_WINDOW];
   uint32_t sum_us_;

@@ -18,6 +18,8 @@ const char kFaultNames[4][15] BM_PROGMEM = {
 // "a is at or after b" on the wrapping micros() clock (valid for differences below 35 minutes).
 bool reached(uint32_t now_us, uint32_t deadline_us) { return (int32_t)(now_us - deadline_us) >= 0; }
 
+uint32_t later(uint32_t a_us, uint32_t b_us) { return reached(a_us, b_us) ? a_us : b_us; }
+
 }  // namespace
 
 const char* triggerStateName(TriggerState s) {
@@ -46,10 +48,21 @@ Trigger::Trigger(Hal& hal) : hal_(hal), listener_(0) {
   armed_us_ = 0;
   edge_us_ = 0;
   scheduled_us_ = 0;
+  shot_delay_us_ = 0;
+  edge_not_before_us_ = 0;
   seq_ = 0;
   remaining_ = 0;
   state_ = TRIG_IDLE;
   manual_ = false;
+}
+
+void Trigger::setTiming(const TriggerTiming& t) {
+  timing_ = t;
+  if (state_ == TRIG_WAIT_EDGE) armEdge();
+}
+
+void Trigger::armEdge() {
+  hal_.armEdgeShutter(edge_not_before_us_, timing_.delay_us, timing_.pulse_us);
 }
 
 void Trigger::enter(TriggerState s, uint32_t now_us) {
@@ -86,8 +99,10 @@ bool Trigger::fire(uint32_t now_us) {
       remaining_ = 0;
       return true;
     default:  // WAIT_STABLE, WAIT_EDGE: the focus lead has already elapsed
-      manual_ = true;
       remaining_ = 0;
+      // A beam edge that beat the command has already started the shot: that one it is.
+      if (takeEdgeShot()) return true;
+      manual_ = true;
       schedule(now_us, now_us);
       return true;
   }
@@ -110,33 +125,51 @@ void Trigger::fail(TriggerFault f) {
 }
 
 void Trigger::schedule(uint32_t at_us, uint32_t edge_us) {
+  hal_.scheduleShutter(at_us, timing_.pulse_us);
+  adopt(edge_us, at_us);
+}
+
+void Trigger::adopt(uint32_t edge_us, uint32_t at_us) {
   edge_us_ = edge_us;
   scheduled_us_ = at_us;
-  hal_.scheduleShutter(at_us, timing_.pulse_us);
+  shot_delay_us_ = at_us - edge_us;
   enter(TRIG_DELAY, edge_us);
+}
+
+// Disarming first means the interrupt cannot take a shot after this point, so a shot scheduled
+// by the caller afterwards is the only one.
+bool Trigger::takeEdgeShot() {
+  uint32_t edge_us, at_us;
+  if (!hal_.disarmEdgeShutter(&edge_us, &at_us)) return false;
+  adopt(edge_us, at_us);
+  return true;
 }
 
 void Trigger::onEdge(uint32_t edge_us) {
   // Only an edge captured after WAIT_EDGE began counts: one that was still queued from before
   // would time the shot from a position the marker passed before the rig was ready.
   if (state_ != TRIG_WAIT_EDGE || !reached(edge_us, entered_us_)) return;
-  schedule(edge_us + timing_.delay_us, edge_us);
+  // Normally the interrupt has taken this very edge; if the edge came before the glue was armed,
+  // the shot is scheduled from here (late for delays shorter than the loop's latency).
+  if (!takeEdgeShot()) schedule(edge_us + timing_.delay_us, edge_us);
 }
 
 void Trigger::onShutterFired(uint32_t start_us) {
+  // With a short delay the pulse can start before the loop has processed its edge.
+  if (state_ == TRIG_WAIT_EDGE) takeEdgeShot();
   if (state_ != TRIG_DELAY) return;
   ++seq_;
   last_.seq = seq_;
   last_.edge_us = edge_us_;
   last_.start_us = start_us;
-  last_.delay_us = manual_ ? 0 : timing_.delay_us;
+  last_.delay_us = shot_delay_us_;
   last_.manual = manual_;
   if (!manual_ && remaining_ > 0) --remaining_;
   if (listener_) listener_->onShot(last_);
   enter(TRIG_SHUTTER, start_us);
 }
 
-void Trigger::update(uint32_t now_us, bool ready, bool stable) {
+void Trigger::update(uint32_t now_us, bool ready, bool stable, uint32_t edge_not_before_us) {
   // Several transitions may be due at once (zero lead time, zero release time).
   for (uint8_t guard = 0; guard < TRIG_STATE_COUNT; ++guard) {
     TriggerState before = state_;
@@ -168,15 +201,20 @@ void Trigger::update(uint32_t now_us, bool ready, bool stable) {
         if (auto_timed_out) {
           fail(TRIG_FAULT_STABLE_TIMEOUT);
         } else if (stable) {
+          // Armed before the state event is written, so an edge meanwhile still takes the fast path.
+          edge_not_before_us_ = later(now_us, edge_not_before_us);
+          armEdge();
           enter(TRIG_WAIT_EDGE, now_us);
         }
         break;
       case TRIG_WAIT_EDGE:
+        // Leaving WAIT_EDGE otherwise than by a shot: a shot the interrupt has taken meanwhile
+        // goes ahead rather than being cut short.
         if (!stable) {
-          enter(TRIG_WAIT_STABLE, now_us);
+          if (!takeEdgeShot()) enter(TRIG_WAIT_STABLE, now_us);
         } else if (timing_.edge_timeout_us != 0 &&
                    (uint32_t)(now_us - entered_us_) > timing_.edge_timeout_us) {
-          fail(TRIG_FAULT_EDGE_TIMEOUT);
+          if (!takeEdgeShot()) fail(TRIG_FAULT_EDGE_TIMEOUT);
         }
         break;
       case TRIG_DELAY:

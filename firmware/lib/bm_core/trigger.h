@@ -3,6 +3,11 @@
 //   wait the focus lead time) -> WAIT_STABLE -> WAIT_EDGE (next beam break) -> DELAY (shutter
 //   scheduled at edge + delay) -> SHUTTER (pulse) -> RELEASE (focus off after the release time)
 //   -> IDLE, or ARMED again while shots remain.
+// In WAIT_EDGE the glue is armed (Hal::armEdgeShutter) so that its beam-break interrupt schedules
+// the shutter without waiting for the main loop; the trigger adopts that shot when it learns of
+// it (the edge, the shutter confirmation, or leaving WAIT_EDGE) and only schedules one itself if
+// the interrupt did not, so there is never a second one. The shot is thus committed to the first
+// beam edge after the gate was stable, whatever that edge's own speed reading says.
 // A manual shot (fire) goes IDLE -> FOCUS -> DELAY (shutter scheduled immediately after the lead)
 // -> SHUTTER -> RELEASE -> IDLE, without the speed or the beam.
 #ifndef BM_TRIGGER_H
@@ -65,7 +70,8 @@ class Trigger {
  public:
   explicit Trigger(Hal& hal);
   void setListener(TriggerListener* l) { listener_ = l; }
-  void setTiming(const TriggerTiming& t) { timing_ = t; }
+  // Also re-arms the beam-edge shot with the new delay and pulse while in WAIT_EDGE.
+  void setTiming(const TriggerTiming& t);
   const TriggerTiming& timing() const { return timing_; }
 
   // Arm for `shots` shots (>= 1). False if not idle.
@@ -79,8 +85,11 @@ class Trigger {
 
   void onEdge(uint32_t edge_us);
   void onShutterFired(uint32_t start_us);
-  // ready: the speed setpoint has reached a non-zero target; stable: the stability gate.
-  void update(uint32_t now_us, bool ready, bool stable);
+  // ready: the speed setpoint has reached a non-zero target; stable: the stability gate;
+  // edge_not_before_us: the earliest time a beam edge is plausible (Tachometer::plausibleEdgeUs;
+  // the beam-edge shot ignores edges before it and before entering WAIT_EDGE).
+  void update(uint32_t now_us, bool ready, bool stable, uint32_t edge_not_before_us);
+  void update(uint32_t now_us, bool ready, bool stable) { update(now_us, ready, stable, now_us); }
 
   TriggerState state() const { return state_; }
   bool idle() const { return state_ == TRIG_IDLE; }
@@ -93,6 +102,9 @@ class Trigger {
   void enter(TriggerState s, uint32_t now_us);
   void fail(TriggerFault f);
   void schedule(uint32_t at_us, uint32_t edge_us);
+  void adopt(uint32_t edge_us, uint32_t at_us);
+  void armEdge();
+  bool takeEdgeShot();
 
   Hal& hal_;
   TriggerListener* listener_;
@@ -102,6 +114,8 @@ class Trigger {
   uint32_t armed_us_;      // when the current shot was armed (stable timeout base)
   uint32_t edge_us_;       // edge the pending shot is timed from
   uint32_t scheduled_us_;  // planned shutter start
+  uint32_t shot_delay_us_; // delay the pending shot was scheduled with (0 for a manual one)
+  uint32_t edge_not_before_us_;  // what the beam-edge shot was armed with
   uint32_t seq_;
   uint16_t remaining_;
   TriggerState state_;

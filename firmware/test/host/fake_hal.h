@@ -22,6 +22,15 @@ struct FakeHal : bm::Hal {
   bool shutter_pending = false;
   int motor_calls = 0;
   int cancels = 0;
+  // Beam-edge shot as the glue's INT1 ISR would take it (see isrEdge()).
+  bool edge_armed = false;
+  bool edge_taken = false;
+  uint32_t edge_not_before = 0;
+  uint32_t edge_delay = 0;
+  uint32_t edge_width = 0;
+  uint32_t taken_edge = 0;
+  int arms = 0;
+  int disarms = 0;
   std::vector<Shot> shots;
   std::vector<std::string> lines;
   std::vector<bool> focus_log;
@@ -42,7 +51,37 @@ struct FakeHal : bm::Hal {
   }
   void cancelShutter() override {
     shutter_pending = false;
+    edge_armed = false;
+    edge_taken = false;
     ++cancels;
+  }
+  void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us) override {
+    ++arms;
+    if (edge_taken) return;
+    edge_armed = true;
+    edge_not_before = not_before_us;
+    edge_delay = delay_us;
+    edge_width = width_us;
+  }
+  bool disarmEdgeShutter(uint32_t* edge_us, uint32_t* at_us) override {
+    ++disarms;
+    edge_armed = false;
+    bool taken = edge_taken;
+    edge_taken = false;
+    *edge_us = taken_edge;
+    *at_us = taken_edge + edge_delay;
+    return taken;
+  }
+  // What the glue's beam-break ISR does with an edge: take the armed shot if the edge is not
+  // before not_before (scheduling it like scheduleShutter). Returns whether it took it.
+  bool isrEdge(uint32_t edge_us) {
+    if (!edge_armed || (int32_t)(edge_us - edge_not_before) < 0) return false;
+    edge_armed = false;
+    edge_taken = true;
+    taken_edge = edge_us;
+    shots.push_back(Shot{edge_us + edge_delay, edge_width});
+    shutter_pending = true;
+    return true;
   }
   int reply_count = 0;  // replies sent since construction (not reset by clear())
   void sendLine(const char* line) override {

@@ -1,6 +1,7 @@
 // Closed-loop harness for Rig tests: a Plant spun by the fake Hal's duty, beam-break edges at
-// the exact (interpolated) slot crossings, a glue that fires scheduled shutters on time, and a
-// settable micros() start so tests can run across the 32-bit wrap.
+// the exact (interpolated) slot crossings that pass through the fake INT1 ISR (which takes an
+// armed beam-edge shot) before the rig sees them, a glue that fires scheduled shutters on time,
+// and a settable micros() start so tests can run across the 32-bit wrap.
 #ifndef BM_TEST_RIG_SIM_H
 #define BM_TEST_RIG_SIM_H
 
@@ -22,7 +23,9 @@ struct RigSim {
   uint32_t now_us;
   double pos_mm = 0.0;
   bool glue_fires_shutter = true;
+  bool glue_isr = true;             // the INT1 ISR takes armed beam-edge shots
   std::vector<uint32_t> edges;
+  std::vector<uint32_t> isr_shots;  // edges the ISR started a shot from
   std::vector<uint32_t> fired;
 
   explicit RigSim(uint32_t start_us = 1000000u) : now_us(start_us) {
@@ -58,6 +61,7 @@ struct RigSim {
         double frac = (next_slot - before) / (pos_mm - before);
         uint32_t edge = now_us + (uint32_t)lround(frac * 1000.0);
         edges.push_back(edge);
+        if (glue_isr && hal.isrEdge(edge)) isr_shots.push_back(edge);
         rig.onBeamBreak(edge);
       }
       now_us += 1000;

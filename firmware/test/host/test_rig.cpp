@@ -108,6 +108,59 @@ TEST(Rig, AutomaticShotTimedFromTheEdge) {
   EXPECT_FALSE(s.hal.focus);
 }
 
+TEST(Rig, ShotsAreTakenByTheBeamInterrupt) {
+  RigSim s;
+  s.command("SPEED,1");
+  s.command("DELAY,0");
+  s.command("FOCUS,100");
+  s.command("SET,shots,2");
+  s.command("ARM");
+  ASSERT_TRUE(s.runUntil([&] { return s.rig.status().shot_count == 2; }, 40.0));
+  ASSERT_EQ(s.isr_shots.size(), 2u) << "both shots scheduled by the INT1 path";
+  ASSERT_EQ(s.hal.shots.size(), 2u) << "and by nothing else";
+  for (size_t i = 0; i < 2; ++i) EXPECT_EQ(s.hal.shots[i].at_us, s.isr_shots[i]) << "delay 0";
+  std::vector<std::string> shot = s.hal.events("SHOT");
+  ASSERT_EQ(shot.size(), 2u);
+  EXPECT_EQ(split(shot[0])[6], "0.000");
+  EXPECT_EQ(split(shot[0])[7], "0.000") << "fired at the edge itself";
+}
+
+TEST(Rig, ShotFallsBackToTheLoopWithoutTheInterrupt) {
+  RigSim s;
+  s.glue_isr = false;  // e.g. the edge came before the glue was armed
+  s.command("SPEED,1");
+  s.command("DELAY,12.5");
+  s.command("ARM");
+  ASSERT_TRUE(s.runUntil([&] { return s.rig.status().shot_count == 1; }, 40.0));
+  ASSERT_EQ(s.hal.shots.size(), 1u);
+  bool from_edge = false;
+  for (uint32_t e : s.edges) from_edge |= (s.hal.shots[0].at_us - e) == 12500u;
+  EXPECT_TRUE(from_edge);
+}
+
+TEST(Rig, GlitchWhileWaitingForTheEdgeTakesNoShot) {
+  RigSim s;
+  s.command("SPEED,1");
+  s.command("DELAY,5");
+  s.command("FOCUS,0");
+  s.command("ARM");
+  ASSERT_TRUE(s.runUntil([&] { return s.rig.status().trigger == TRIG_WAIT_EDGE; }, 40.0));
+  ASSERT_TRUE(s.hal.edge_armed);
+  ASSERT_FALSE(s.edges.empty());
+  // A spurious pulse 10 % of a slot period after the last edge: the tachometer rejects it, and
+  // the armed ISR must not time a shot from it either.
+  const uint32_t glitch = s.edges.back() + 15700;
+  ASSERT_GT((int32_t)(glitch - s.now_us), 0) << "in the future of the simulation";
+  while ((int32_t)(s.now_us - glitch) < 0) s.run(0.001);
+  EXPECT_FALSE(s.hal.isrEdge(glitch));
+  s.rig.onBeamBreak(glitch);
+  EXPECT_TRUE(s.hal.shots.empty());
+  ASSERT_TRUE(s.runUntil([&] { return s.rig.status().shot_count == 1; }, 5.0));
+  ASSERT_EQ(s.isr_shots.size(), 1u);
+  EXPECT_NE(s.isr_shots[0], glitch);
+  EXPECT_TRUE(std::find(s.edges.begin(), s.edges.end(), s.isr_shots[0]) != s.edges.end());
+}
+
 namespace {
 
 // Three automatic shots from boot; returns every line the rig sent.

@@ -149,3 +149,33 @@ TEST(Tachometer, FastSpeedFollowsTheLatestPeriod) {
   t.poll(last + p2 + 4 * p2);
   EXPECT_NEAR(t.fastSpeedMmps(), 500, 1) << "decays like the averaged speed";
 }
+
+// The beam-edge shot in the INT1 ISR skips edges before plausibleEdgeUs(). That bound must never
+// admit an edge the tachometer rejects as a glitch (the ISR would time a shot from it), and it
+// is 3/4 of a period where the glitch rule is looser.
+TEST(Tachometer, PlausibleEdgeIsNeverBeforeTheGlitchBoundary) {
+  for (uint32_t start : {5000u, 0xFFFFFFFFu - 400000u}) {
+    for (int glitch : {0, 40, 75, 90}) {
+      Tachometer a;
+      a.configure(TACH_MAX_WINDOW, 3000, (uint8_t)glitch);
+      EXPECT_EQ(a.plausibleEdgeUs(start), start) << "no reference: any edge counts";
+      uint32_t last = spin(a, 1.0, 5, start);
+      uint32_t bound = a.plausibleEdgeUs(last);
+      Tachometer at = a;
+      EXPECT_TRUE(at.onEdge(bound)) << glitch;
+      const double period = periodUs(1.0);
+      if (glitch < EDGE_SHOT_MIN_PERIOD_PCT) {
+        EXPECT_NEAR(bound - last, EDGE_SHOT_MIN_PERIOD_PCT / 100.0 * period, 200) << glitch;
+        Tachometer early = a;
+        EXPECT_TRUE(early.onEdge(bound - 5000)) << "the tachometer would take this one";
+      } else {
+        Tachometer before = a;
+        EXPECT_FALSE(before.onEdge(bound - 1)) << "bound = the glitch rule itself";
+      }
+    }
+  }
+  Tachometer fast;
+  fast.configure(TACH_MAX_WINDOW, 3000, 0);
+  spin(fast, 140.0, 4, 1000);  // 1.12 ms slots: 3/4 of one is below the absolute minimum
+  EXPECT_EQ(fast.plausibleEdgeUs(0) - fast.lastEdgeUs(), TACH_MIN_INTERVAL_US);
+}

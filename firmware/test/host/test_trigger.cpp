@@ -312,3 +312,204 @@ TEST(TriggerNames, WireNames) {
   EXPECT_STREQ(triggerStateName(TRIG_RELEASE), "RELEASE");
   EXPECT_STREQ(triggerFaultName(TRIG_FAULT_EDGE_TIMEOUT), "EDGE_TIMEOUT");
 }
+
+// ---- beam-edge shot: the glue's INT1 ISR schedules the shutter, the trigger adopts it ----------
+
+TEST_F(TriggerTest, EnteringWaitEdgeArmsTheInterruptWithDelayAndPulse) {
+  arriveAtWaitEdge(1000000);
+  EXPECT_TRUE(hal.edge_armed);
+  EXPECT_EQ(hal.edge_delay, 12500u);
+  EXPECT_EQ(hal.edge_width, 100000u);
+  EXPECT_EQ(hal.edge_not_before, 1500000u) << "no edge from before WAIT_EDGE";
+  EXPECT_TRUE(hal.shots.empty()) << "nothing scheduled before an edge";
+}
+
+TEST_F(TriggerTest, GlitchBoundIsPassedToTheInterrupt) {
+  ASSERT_TRUE(trig.arm(1, 0));
+  trig.update(0, true, false, 0);
+  trig.update(500000, true, true, 520000);
+  ASSERT_EQ(trig.state(), TRIG_WAIT_EDGE);
+  EXPECT_EQ(hal.edge_not_before, 520000u) << "the tachometer's bound is later than the entry";
+  EXPECT_FALSE(hal.isrEdge(519999)) << "a glitch does not take the shot";
+  EXPECT_TRUE(hal.isrEdge(520000));
+}
+
+TEST_F(TriggerTest, GlitchBoundBeforeEntryUsesTheEntryTime) {
+  ASSERT_TRUE(trig.arm(1, 0));
+  trig.update(0, true, false, 0);
+  trig.update(500000, true, true, 400000);
+  EXPECT_EQ(hal.edge_not_before, 500000u);
+}
+
+TEST_F(TriggerTest, ShotTakenByTheInterruptIsAdoptedNotScheduledAgain) {
+  arriveAtWaitEdge(1000000);
+  const uint32_t edge = 1600000;
+  ASSERT_TRUE(hal.isrEdge(edge));
+  ASSERT_EQ(hal.shots.size(), 1u);
+  trig.onEdge(edge);
+  EXPECT_EQ(trig.state(), TRIG_DELAY);
+  EXPECT_EQ(hal.shots.size(), 1u) << "scheduled once, by the interrupt";
+  EXPECT_FALSE(hal.edge_armed);
+  trig.onShutterFired(edge + 12500);
+  ASSERT_EQ(rec.shots.size(), 1u);
+  EXPECT_EQ(rec.shots[0].edge_us, edge);
+  EXPECT_EQ(rec.shots[0].delay_us, 12500u);
+  EXPECT_EQ(rec.shots[0].start_us - rec.shots[0].edge_us, 12500u);
+  EXPECT_FALSE(rec.shots[0].manual);
+}
+
+TEST_F(TriggerTest, EdgeTheInterruptMissedIsScheduledFromTheLoopOnce) {
+  arriveAtWaitEdge(1000000);
+  // An edge captured after WAIT_EDGE began but before the glue was armed.
+  hal.edge_armed = false;
+  trig.onEdge(1600000);
+  EXPECT_EQ(trig.state(), TRIG_DELAY);
+  ASSERT_EQ(hal.shots.size(), 1u);
+  EXPECT_EQ(hal.shots[0].at_us, 1600000u + 12500u);
+  EXPECT_GE(hal.disarms, 1) << "disarmed before scheduling, so the ISR cannot add a second shot";
+  EXPECT_FALSE(hal.isrEdge(1700000));
+  EXPECT_EQ(hal.shots.size(), 1u);
+}
+
+TEST_F(TriggerTest, ZeroDelayPulseConfirmedBeforeTheEdgeIsProcessed) {
+  TriggerTiming t = timing();
+  t.delay_us = 0;
+  trig.setTiming(t);
+  arriveAtWaitEdge(1000000);
+  const uint32_t edge = 1600000;
+  ASSERT_TRUE(hal.isrEdge(edge));
+  EXPECT_EQ(hal.shots[0].at_us, edge) << "the edge starts the pulse at once";
+  trig.onShutterFired(edge + 8);  // the glue reports the pulse before the loop saw the edge
+  EXPECT_EQ(trig.state(), TRIG_SHUTTER);
+  ASSERT_EQ(rec.shots.size(), 1u);
+  EXPECT_EQ(rec.shots[0].edge_us, edge);
+  EXPECT_EQ(rec.shots[0].start_us, edge + 8);
+  trig.onEdge(edge);  // processed afterwards: no effect
+  EXPECT_EQ(hal.shots.size(), 1u);
+  EXPECT_EQ(trig.state(), TRIG_SHUTTER);
+}
+
+TEST_F(TriggerTest, LosingStabilityAfterTheInterruptTookTheShotKeepsIt) {
+  arriveAtWaitEdge(1000000);
+  ASSERT_TRUE(hal.isrEdge(1600000));
+  trig.update(1600100, true, false);  // that edge's own reading left the tolerance
+  EXPECT_EQ(trig.state(), TRIG_DELAY) << "a shot under way is not cut short";
+  EXPECT_EQ(hal.cancels, 0);
+  EXPECT_EQ(hal.shots.size(), 1u);
+}
+
+TEST_F(TriggerTest, LosingStabilityDisarmsTheInterrupt) {
+  arriveAtWaitEdge(1000000);
+  trig.update(1600000, true, false);
+  EXPECT_EQ(trig.state(), TRIG_WAIT_STABLE);
+  EXPECT_FALSE(hal.edge_armed);
+  EXPECT_FALSE(hal.isrEdge(1700000));
+  trig.update(1800000, true, true);
+  EXPECT_EQ(trig.state(), TRIG_WAIT_EDGE);
+  EXPECT_TRUE(hal.edge_armed) << "armed again on re-entering WAIT_EDGE";
+  EXPECT_EQ(hal.edge_not_before, 1800000u);
+}
+
+TEST_F(TriggerTest, EdgeTimeoutWithATakenShotKeepsTheShot) {
+  arriveAtWaitEdge(1000000);
+  ASSERT_TRUE(hal.isrEdge(1500000 + 5000000));
+  trig.update(1500000 + 5000001, true, true);
+  EXPECT_EQ(trig.state(), TRIG_DELAY);
+  EXPECT_TRUE(rec.faults.empty());
+}
+
+TEST_F(TriggerTest, AbortCancelsAnArmedAndATakenShot) {
+  arriveAtWaitEdge(1000000);
+  trig.abort();
+  EXPECT_FALSE(hal.edge_armed);
+  EXPECT_FALSE(hal.isrEdge(1600000));
+
+  arriveAtWaitEdge(2000000);
+  ASSERT_TRUE(hal.isrEdge(2600000));
+  trig.abort();
+  EXPECT_FALSE(hal.shutter_pending);
+  EXPECT_EQ(trig.state(), TRIG_IDLE);
+  uint32_t e, at;
+  EXPECT_FALSE(hal.disarmEdgeShutter(&e, &at)) << "nothing left for a later adoption";
+}
+
+TEST_F(TriggerTest, DelayChangedWhileWaitingRearmsTheInterrupt) {
+  arriveAtWaitEdge(1000000);
+  TriggerTiming t = timing();
+  t.delay_us = 500;
+  t.pulse_us = 2000;
+  trig.setTiming(t);
+  EXPECT_TRUE(hal.edge_armed);
+  EXPECT_EQ(hal.edge_delay, 500u);
+  EXPECT_EQ(hal.edge_width, 2000u);
+  EXPECT_EQ(hal.edge_not_before, 1500000u);
+  ASSERT_TRUE(hal.isrEdge(1600000));
+  trig.onEdge(1600000);
+  trig.onShutterFired(1600500);
+  ASSERT_EQ(rec.shots.size(), 1u);
+  EXPECT_EQ(rec.shots[0].delay_us, 500u);
+}
+
+TEST_F(TriggerTest, DelayChangedAfterTheInterruptTookTheShotReportsTheDelayUsed) {
+  arriveAtWaitEdge(1000000);
+  ASSERT_TRUE(hal.isrEdge(1600000));
+  TriggerTiming t = timing();
+  t.delay_us = 700;
+  trig.setTiming(t);  // too late for this shot
+  trig.onEdge(1600000);
+  EXPECT_EQ(hal.shots.size(), 1u);
+  trig.onShutterFired(1600000 + 12500);
+  ASSERT_EQ(rec.shots.size(), 1u);
+  EXPECT_EQ(rec.shots[0].delay_us, 12500u);
+}
+
+TEST_F(TriggerTest, ManualFireAfterTheInterruptTookTheShotDoesNotAddOne) {
+  ASSERT_TRUE(trig.arm(3, 0));
+  trig.update(0, true, false);
+  trig.update(500000, true, true);
+  ASSERT_TRUE(hal.isrEdge(600000));
+  ASSERT_TRUE(trig.fire(600010));
+  EXPECT_EQ(trig.state(), TRIG_DELAY);
+  EXPECT_EQ(hal.shots.size(), 1u);
+  EXPECT_EQ(trig.shotsRemaining(), 0) << "fire still drops the remaining automatic shots";
+}
+
+TEST_F(TriggerTest, ManualFireWhileWaitingDisarmsTheInterrupt) {
+  ASSERT_TRUE(trig.arm(1, 0));
+  trig.update(0, true, false);
+  trig.update(500000, true, true);
+  ASSERT_TRUE(trig.fire(600000));
+  EXPECT_FALSE(hal.isrEdge(600100));
+  EXPECT_EQ(hal.shots.size(), 1u);
+  EXPECT_EQ(hal.shots[0].at_us, 600000u);
+}
+
+TEST_F(TriggerTest, EdgeShotAcrossMicrosWrap) {
+  const uint32_t t0 = 0xFFFFFFFFu - 600000u;
+  arriveAtWaitEdge(t0);
+  const uint32_t edge = 0xFFFFFFFFu - 5000u;
+  EXPECT_FALSE(hal.isrEdge(t0 + 400000u)) << "before the entry, although numerically larger";
+  ASSERT_TRUE(hal.isrEdge(edge));
+  EXPECT_EQ(hal.shots[0].at_us, (uint32_t)(edge + 12500u));
+  trig.onEdge(edge);
+  trig.onShutterFired(edge + 12500u);
+  ASSERT_EQ(rec.shots.size(), 1u);
+  EXPECT_EQ(rec.shots[0].start_us - rec.shots[0].edge_us, 12500u);
+}
+
+TEST_F(TriggerTest, EveryShotOfASeriesIsArmedAgain) {
+  ASSERT_TRUE(trig.arm(2, 0));
+  uint32_t now = 0;
+  for (int shot = 0; shot < 2; ++shot) {
+    trig.update(now += 1000, true, false);
+    trig.update(now += 500000, true, true);
+    ASSERT_EQ(trig.state(), TRIG_WAIT_EDGE);
+    ASSERT_TRUE(hal.isrEdge(now += 1000)) << shot;
+    trig.onEdge(now);
+    trig.onShutterFired(now += 12500);
+    trig.update(now += 100000, true, true);
+    trig.update(now += 200000, true, true);
+  }
+  EXPECT_EQ(rec.shots.size(), 2u);
+  EXPECT_EQ(hal.shots.size(), 2u);
+}
