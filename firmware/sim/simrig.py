@@ -170,6 +170,9 @@ class SimRig:
     def beams(self, since_us: float = -1.0) -> list[float]:
         return [e.t_us for e in self.events if e.kind == "B" and e.t_us > since_us]
 
+    def glitches(self, since_us: float = -1.0) -> list[float]:
+        return [e.t_us for e in self.events if e.kind == "G" and e.t_us > since_us]
+
     def find_line(self, pattern: str, since_us: float = -1.0) -> Event | None:
         rx = re.compile(pattern)
         for e in self.lines(since_us):

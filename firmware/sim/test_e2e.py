@@ -87,6 +87,11 @@ def test_missing_lcd_is_detected_and_firmware_runs_on():
         r.run(2000)
         assert r.request("VER").startswith("OK,VER,")
         assert r.lcd() == [" " * 16] * 4
+        # Not just the serial side: speed control and the tachometer work without the panel.
+        assert r.request("SPEED,0.5") == "OK,SPEED,0.500"
+        r.hold(4000)
+        assert r.state()["v"] > 0.3
+        assert r.status()["measured"] > 0.3
 
 
 def test_reset_button_reboots_with_banner(rig):
@@ -155,6 +160,7 @@ def test_speed_converges_and_reported_speed_matches_the_plant(speed, params):
         target = float(speed)
         for _ in range(5):
             r.hold(400)
+            asked = r.t_us
             status, true = r.status(), r.state()
             assert status["stable"], status
             assert abs(true["v"] - target) <= TOLERANCE_MPS, true
@@ -162,6 +168,18 @@ def test_speed_converges_and_reported_speed_matches_the_plant(speed, params):
             # The firmware's figure is the plant's real speed, not just close to the target.
             assert abs(status["measured"] - true["v"]) <= TOLERANCE_MPS, (status, true)
             assert status["dir"] == "CW" and true["dir"] == 1
+            # More precisely, it is the plant's mean speed over the last revolution (tach_n = 20
+            # slots): 20 slot arcs over the time between the beam edges the plant generated.
+            # An edge may arrive while STATUS is handled, so either window is right.
+            beams = r.beams()
+            means = []
+            for cut in (asked, asked + 3_000):
+                e = [b for b in beams if b <= cut]
+                means.append(20 * SLOT_ARC_M / ((e[-1] - e[-21]) * 1e-6))
+            window_start = [b for b in beams if b <= asked][-21]
+            glitched = [g for g in r.glitches(window_start) if g <= asked + 3_000]
+            if not glitched:  # an accepted glitch pulse is (correctly) part of the firmware's mean
+                assert min(abs(status["measured"] - m) for m in means) <= 0.002, (status, means)
         if params.get("glitch_hz"):
             assert r.state()["glitches"] > 0
 
@@ -323,16 +341,21 @@ def test_host_silence_stops_the_motor_with_a_fault_event(rig):
 
 def test_stalled_rotor_switches_the_motor_off_and_latches(rig):
     rig.set(jam=1)
+    commanded = rig.t_us
     rig.request("SPEED,1.0")
     fault = None
-    for _ in range(10):
+    for _ in range(12):
         rig.hold(500)
         fault = rig.find_line(r"^EVT,\d+,FAULT,STALL$")
         if fault:
             break
     assert fault
-    rig.run(50)
-    assert rig.state()["duty"] < 0.05
+    # stall_ms (2000) of drive at or above stall_duty without a beam break, not sooner.
+    assert 2_000_000 <= fault.t_us - commanded <= 5_000_000
+    rig.run(100)
+    assert rig.state()["duty"] < 0.005  # off at once, not ramped
+    assert rig.pin_edges("IN1", 0, fault.t_us - 5_000)  # bridge released
+    assert not rig.pin_edges("IN1", 1, fault.t_us)
     assert rig.status()["fault"] == "STALL"
     assert rig.request("SPEED,0.5") == "ERR,10,fault latched"
     assert rig.request("CLEAR") == "OK,CLEAR"
@@ -384,6 +407,8 @@ def test_legacy_csv_line_then_button_starts_the_shot_sequence(rig):
     assert rig.request("12.5,3.3,0,1.2") == "OK,CSV,12.500,3.300,0.000,1.200"
     status = rig.status()
     assert status["target"] == 1.2
+    rig.hold(2500)
+    assert rig.state()["v"] > 0.5  # the line drives the motor, not just the settings
     assert rig.request("GET,delay_ms") == "OK,GET,delay_ms,12.500"
     assert rig.request("1,2,3") == "ERR,2,bad argument count"
     since = rig.t_us
@@ -393,6 +418,41 @@ def test_legacy_csv_line_then_button_starts_the_shot_sequence(rig):
     rig.hold(300)
     assert rig.find_line(r"^EVT,\d+,BUTTON,SHORT$", since)
     assert rig.status()["trigger"] != "IDLE"
+
+
+def test_button_fires_while_armed_and_a_long_press_stops_the_motor(rig):
+    assert rig.request("SPEED,1.0") == "OK,SPEED,1.000"
+    assert rig.request("ARM") == "OK,ARM,1"
+    rig.hold(3000)  # ramped up, focused, but not yet stable: the automatic shot is not due
+    status = rig.status()
+    assert status["trigger"] in ("FOCUS", "WAIT_STABLE") and not status["stable"], status
+    pressed = rig.t_us
+    rig.button(True)
+    rig.run(100)
+    rig.button(False)
+    rig.hold(400)
+    assert rig.find_line(r"^EVT,\d+,BUTTON,SHORT$", pressed)
+    shot = rig.find_line(r"^EVT,\d+,SHOT,1,.*,MANUAL$", pressed)
+    assert shot  # short press while armed = FIRE, without waiting for stability
+    rises = rig.pin_edges("SHUTTER", 1, pressed)
+    assert len(rises) == 1 and rig.pin_edges("FOCUS", 1)[-1] < rises[0]
+    rig.hold(500)
+    assert rig.status()["trigger"] == "IDLE"
+
+    assert rig.state()["v"] > 0.5
+    held = rig.t_us
+    rig.button(True)
+    rig.hold(1400)
+    assert not rig.find_line(r"^EVT,\d+,BUTTON,LONG$", held)
+    rig.hold(200)
+    long_press = rig.find_line(r"^EVT,\d+,BUTTON,LONG$", held)
+    assert long_press and 1_500_000 <= long_press.t_us - held <= 1_600_000  # before the release
+    assert rig.status()["target"] == 0.0
+    rig.button(False)
+    rig.hold(3000)  # ramps down (0.5 m/s per s)
+    state = rig.state()
+    assert state["duty"] < 0.005 and abs(state["v"]) < 0.2
+    assert not rig.find_line(r"^EVT,\d+,BUTTON,SHORT$", held)  # that release was no short press
 
 
 def test_long_serial_session_does_not_stall(rig):

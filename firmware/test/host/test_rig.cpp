@@ -449,3 +449,31 @@ TEST(Rig, UptimeInEventsSurvivesMicrosWrap) {
   ASSERT_FALSE(tel.empty());
   EXPECT_NEAR(field(tel.back(), 1), 2001, 1) << "milliseconds since boot, not micros()/1000";
 }
+
+// The rig's millisecond clock (uptime, the millis() of the protocol) wraps after 49.7 days; the
+// host-silence watchdog and the telemetry period compare it by unsigned differences only.
+TEST(Rig, WatchdogAndTelemetryAcrossTheMillisecondWrap) {
+  RigSim s;
+  // Idle polls in 33-minute steps until the uptime is 1.5 s short of the wrap (micros() wraps
+  // ~1000 times on the way, too).
+  const uint64_t target_ms = (1ull << 32) - 1500u;
+  for (int guard = 0; guard < 3000 && s.rig.status().uptime_ms != target_ms; ++guard) {
+    uint64_t left_us = (target_ms - s.rig.status().uptime_ms) * 1000u;
+    s.now_us += (uint32_t)(left_us > 2000000000u ? 2000000000u : left_us);
+    s.rig.poll(s.now_us);
+  }
+  ASSERT_EQ(s.rig.status().uptime_ms, target_ms);
+  EXPECT_TRUE(s.hal.events("FAULT").empty()) << "idle: no watchdog";
+  s.command("SET,tel_ms,500");
+  s.command("SPEED,1");
+  s.hal.clear();
+  s.run(1.9);  // the uptime wraps 1.5 s in
+  EXPECT_LT(s.rig.status().uptime_ms, 1000u) << "wrapped";
+  EXPECT_TRUE(s.hal.events("FAULT").empty()) << "1.9 s of silence is within the 2 s timeout";
+  int tel = 0;
+  for (const std::string& l : s.hal.lines) tel += l.compare(0, 4, "TEL,") == 0;
+  EXPECT_NEAR(tel, 4, 1) << "telemetry keeps its period through the wrap";
+  s.run(0.2);
+  EXPECT_TRUE(hasEvent(s, "FAULT", "WATCHDOG")) << "and 2.1 s is beyond it";
+  EXPECT_EQ(s.rig.status().target_mmps, 0);
+}
