@@ -5,7 +5,7 @@
 #   make test-firmware  GoogleTest host tests of bm_core, the PlatformIO native-env check, then the
 #                       simavr end-to-end tests and the size gate
 #   make check-pio-native  compiles and runs what `pio test -e native` would build (offline;
-#                       PIO=/path/to/pio also runs `pio project config`)
+#                       with pio on the PATH or PIO=/path/to/pio also `pio project config`)
 #   make virtual-rig    the real firmware in simavr, real time, serial port on a pty (Ctrl-C stops;
 #                       LINK=/tmp/blurmeter-rig adds a fixed symlink to the pty)
 #   make sim            just the simavr harness (build/sim/bmsim)
@@ -152,7 +152,9 @@ test-host:
 	ctest --test-dir $(HOST_OUT) --output-on-failure
 
 # PlatformIO cannot build offline; this compiles the native env's test application from
-# platformio.ini's own settings with g++ and GoogleTest (no gtest_main) and runs it.
+# platformio.ini's own settings with g++ and GoogleTest (no gtest_main) and runs it. A pio on the
+# PATH (or PIO=...) also gets `pio project config` run on the file, which works offline.
+PIO ?= $(shell command -v pio 2>/dev/null)
 check-pio-native:
 	$(PYTHON) firmware/test/check_pio_native.py $(if $(PIO),--pio $(PIO))
 
