@@ -53,3 +53,35 @@ def quantize_inplace(x: np.ndarray, decimals: int) -> np.ndarray:
     np.rint(x, out=x)
     np.divide(x, factor, out=x)
     return x
+
+
+def quantize_scaled(x: np.ndarray, scale, decimals: int, out: np.ndarray | None = None) -> np.ndarray:
+    """``quantize(x * scale, decimals)`` with the scaling folded into the grid multiplication.
+
+    Parameters
+    ----------
+    x : ndarray of float64
+        Values to scale and snap.
+    scale : float or ndarray
+        Factor broadcast against ``x`` (e.g. one per row, shape (M, 1)).
+    decimals : int
+        Grid ``10**-decimals``; must be >= 0.
+    out : ndarray, optional
+        Destination (may be ``x``); a new array when omitted.
+
+    Returns
+    -------
+    ndarray
+        Values on the same grid points ``k / 10**decimals`` that :func:`quantize`
+        produces; ``k`` comes from one rounded product ``x * (scale * 10**decimals)``
+        instead of two, so it can differ from ``quantize(x * scale)`` only when
+        ``x * scale`` lies within round-off of a half-way point, like any other
+        reordering of the arithmetic.
+    """
+    if decimals < 0:
+        raise ValueError("quantize_scaled needs decimals >= 0")
+    factor = float(10 ** decimals)
+    out = np.multiply(x, np.multiply(scale, factor), out=out)
+    np.rint(out, out=out)
+    np.divide(out, factor, out=out)
+    return out

@@ -11,7 +11,7 @@ from .crop import CropBox, apply_crop, crop_box, find_marker
 from .grey import to_grey
 from .maq import adaptive_filter, quantify, slope_sigma
 from .mape import apply_tie_rule, autocorrelation_half, complement, prominence_threshold, second_peak
-from .normalize import flat_rows, invert, zscore_rows
+from .normalize import center_rows, flat_rows, invert
 from .options import PipelineOptions, resolve_options
 from .result import AnalysisResult, RowOutputs
 from .rope import ema_slope, rope_threshold, steepest_step
@@ -63,15 +63,18 @@ def analyze_rows(grey: np.ndarray, options: PipelineOptions) -> RowOutputs:
     j_raw, v_hat, sigma = np.empty(m), np.empty(m), np.empty(m)
     # Every stage up to σ works row by row, so blocks of rows run through all of them while
     # their arrays are still in cache; only the ROPE threshold and the filter see all rows.
+    # The z-score is never formed: the normalised ACF ignores the row scale, and the EMA
+    # slopes take it as a factor (normalize.center_rows).
     for start in range(0, m, ROW_BLOCK):
         stop = min(start + ROW_BLOCK, m)
-        z = zscore_rows(x[start:stop], options.zscore_ddof, options.flat_rows)
-        h = autocorrelation_half(z, options.acf_normalization, options.compare_decimals)
+        xb = x[start:stop]
+        centred, inv_std = center_rows(xb, options.zscore_ddof, options.flat_rows)
+        h = autocorrelation_half(centred, options.acf_normalization, options.compare_decimals)
         rho_b = prominence_threshold(h, options.prominence_mode, options.prominence_alpha,
                                      options.prominence_ddof, options.prominence_fixed)
         rho[start:stop] = rho_b
         p_first[start:stop] = second_peak(h, rho_b, options.prominence_definition)
-        s = ema_slope(z, options.ema_alpha, options.compare_decimals)
+        s = ema_slope(xb, options.ema_alpha, options.compare_decimals, scale=inv_std)
         j_raw[start:stop], v_hat[start:stop] = steepest_step(s)
         sigma[start:stop] = slope_sigma(s, options.compare_decimals)
     p = apply_tie_rule(p_first, options.tie_rule, options.tie_seed)

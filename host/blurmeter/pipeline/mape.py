@@ -24,7 +24,7 @@ import numpy as np
 import scipy.fft
 from scipy.signal import peak_prominences
 
-from ._numeric import quantize_inplace
+from ._numeric import quantize_inplace, quantize_scaled
 from ._peaks import peak_mask, prominence_matlab, prominence_paper
 
 __all__ = ["acf_length", "autocorrelation_half", "full_from_half", "prominence_threshold", "second_peak",
@@ -109,8 +109,9 @@ def autocorrelation_half(x: np.ndarray, normalization: str = "global",
                 np.multiply(xb[:, n - 1], xb[:, 0], out=a[:, n - 1])
                 a[:, n - 1] *= length
             if normalization == "global":
-                # Quantised block by block while it is still in cache.
-                quantize_inplace(np.divide(a, a[:, :1], out=h[start:stop]), decimals)
+                # r = a / a[0], quantised block by block while it is still in cache; the
+                # division by a[0] rides on the grid multiplication.
+                quantize_scaled(a, 1.0 / a[:, :1], decimals, out=h[start:stop])
             else:
                 np.divide(a, length, out=h[start:stop])
         if normalization == "per-lag":

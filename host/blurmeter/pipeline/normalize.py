@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["invert", "zscore_rows", "flat_rows"]
+__all__ = ["invert", "zscore_rows", "center_rows", "flat_rows"]
 
 
 def invert(grey: np.ndarray) -> np.ndarray:
@@ -49,3 +49,38 @@ def zscore_rows(x: np.ndarray, ddof: int = 1, flat: str = "nan") -> np.ndarray:
     z /= std
     z[deg] = np.nan if flat == "nan" else 0.0
     return z
+
+
+def center_rows(x: np.ndarray, ddof: int = 1, flat: str = "nan") -> tuple[np.ndarray, np.ndarray]:
+    """The two factors of :func:`zscore_rows`: centred rows and the per-row ``1 / std``.
+
+    Parameters
+    ----------
+    x : ndarray, shape (M, N)
+        Rows to normalise (any real dtype).
+    ddof : int
+        As in :func:`zscore_rows`.
+    flat : {"nan", "zero"}
+        As in :func:`zscore_rows`: a constant row gets factor NaN or 0.
+
+    Returns
+    -------
+    centred : ndarray of float64, shape (M, N)
+        ``x - mean`` per row (exactly the numerator of :func:`zscore_rows`).
+    inv_std : ndarray of float64, shape (M,)
+        ``1 / std`` per row, so that ``centred * inv_std[:, None]`` is the z-score
+        up to round-off.
+
+    Notes
+    -----
+    The normalised ACF is invariant to the row scale and the EMA slope is
+    linear in it, so the pipeline feeds ``centred`` to MAPE and applies
+    ``inv_std`` to the slopes only: the z-scored matrix itself is never needed.
+    """
+    x = np.asarray(x)
+    deg = flat_rows(x)
+    centred = np.subtract(x, x.mean(axis=1, dtype=np.float64, keepdims=True), dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        inv_std = 1.0 / np.sqrt(np.einsum("ij,ij->i", centred, centred) / (x.shape[1] - ddof))
+    inv_std[deg] = np.nan if flat == "nan" else 0.0
+    return centred, inv_std

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from ._numeric import quantize, quantize_inplace
+from ._numeric import quantize, quantize_inplace, quantize_scaled
 
 __all__ = ["ema", "slope", "ema_slope", "steepest_step", "rope_threshold", "RopeOutput", "rope"]
 
@@ -47,7 +47,8 @@ def steepest_step(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return j_hat, v_hat
 
 
-def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10) -> np.ndarray:
+def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10,
+              scale: np.ndarray | None = None) -> np.ndarray:
     """``slope(ema(x, alpha), decimals)`` computed by one recursive filter, without ``E``.
 
     Parameters
@@ -58,6 +59,9 @@ def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10) -> np.ndar
         EMA factor.
     decimals : int
         Quantisation grid of the result.
+    scale : ndarray, shape (M,), optional
+        Per-row factor: the slopes of ``x * scale[:, None]`` (the EMA is
+        linear), applied in the quantisation step. NaN gives NaN slopes.
 
     Returns
     -------
@@ -77,7 +81,10 @@ def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10) -> np.ndar
         return np.zeros((x.shape[0], 0))
     zi = -alpha * x[:, :1]
     out, _ = lfilter([alpha, -alpha], [1.0, -(1.0 - alpha)], x[:, 1:], axis=1, zi=zi)
-    return quantize_inplace(out, decimals)
+    if scale is None:
+        return quantize_inplace(out, decimals)
+    with np.errstate(invalid="ignore"):
+        return quantize_scaled(out, np.asarray(scale, dtype=np.float64)[:, None], decimals, out=out)
 
 
 def rope_threshold(j_hat: np.ndarray, v_hat: np.ndarray, tau: float = 0.8,
