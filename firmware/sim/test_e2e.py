@@ -421,11 +421,13 @@ def test_legacy_csv_line_then_button_starts_the_shot_sequence(rig):
 
 
 def test_button_fires_while_armed_and_a_long_press_stops_the_motor(rig):
+    # Stability is kept out of reach (10 minutes of hold time), so only the button can fire.
+    assert rig.request("SET,hold_ms,600000") == "OK,SET,hold_ms,600000"
     assert rig.request("SPEED,1.0") == "OK,SPEED,1.000"
     assert rig.request("ARM") == "OK,ARM,1"
-    rig.hold(3000)  # ramped up, focused, but not yet stable: the automatic shot is not due
+    rig.hold(3000)  # ramped up and focused, waiting for a stability that does not come
     status = rig.status()
-    assert status["trigger"] in ("FOCUS", "WAIT_STABLE") and not status["stable"], status
+    assert status["trigger"] == "WAIT_STABLE" and not status["stable"], status
     pressed = rig.t_us
     rig.button(True)
     rig.run(100)
