@@ -19,6 +19,7 @@
  *   set KEY=VAL ...        plant/rig parameters (vmax tau dead jitter_us glitch_hz glitch_us
  *                          load pulse_frac lcd seed jam i2clog)
  *   button 0|1             1 = pressed (D2 pulled low)
+ *   glitch US              one spurious pulse on D3 (glitch_us wide) US microseconds from now
  *   state                  print "S T v=... x=... duty=... dir=... edges=... glitches=...": true
  *                          marker speed (m/s, + = clockwise), path position (m), PWM duty on D5
  *                          (0..1, averaged over ~20 ms), bridge direction (-1/0/+1), counters
@@ -642,6 +643,10 @@ static void lockstep(void) {
         if (set_param(tok) < 0) out("E bad parameter %s\n", tok);
     } else if (!strncmp(cmd, "button ", 7)) {
       set_button(atoi(cmd + 7) != 0);
+    } else if (!strncmp(cmd, "glitch ", 7)) {
+      double at = atof(cmd + 7);
+      ldr_schedule(at, 1, 1);
+      ldr_schedule(at + par.glitch_us, 0, 1);
     } else if (!strcmp(cmd, "state")) {
       out("S %.3f v=%.6f x=%.6f duty=%.4f dir=%d edges=%llu glitches=%llu\n", t_us(), plant.v,
           plant.x, plant.duty, plant.dir, (unsigned long long)plant.edges,

@@ -112,6 +112,10 @@ class SimRig:
     def button(self, pressed: bool) -> None:
         self._write(f"button {1 if pressed else 0}")
 
+    def glitch(self, in_us: float) -> None:
+        """One spurious pulse on D3 ``in_us`` microseconds from now (``G`` event if it rises)."""
+        self._write(f"glitch {in_us:.3f}")
+
     def hang(self) -> None:
         """Sends the CPU into an endless loop, as a firmware bug would."""
         self._write("hang")

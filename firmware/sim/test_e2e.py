@@ -291,6 +291,40 @@ def test_every_delay_lands_within_0_1_ms_of_the_beam_edge(params):
         assert r.stack_free() >= MIN_STACK_FREE
 
 
+@pytest.mark.parametrize("frac", [0.35, 0.6])
+def test_glitch_while_waiting_for_the_edge_does_not_time_the_shot(frac):
+    # A spurious D3 pulse after the rig armed the beam-break interrupt: at 35 % of a slot period
+    # the tachometer rejects it as well; at 60 % it accepts it (and stability breaks), but the
+    # interrupt only takes edges from 3/4 of a period on. Either way the shot, with delay 0, is
+    # timed from a real beam edge.
+    with SimRig() as r:
+        r.boot()
+        settle(r, "1.0")
+        since = r.t_us
+        assert r.request("ARM") == "OK,ARM,1"
+        wait_edge = r.wait_line(r"^EVT,\d+,TRIG,WAIT_EDGE$", 2000, step_ms=1, since_us=since)
+        beams = r.beams()
+        period = beams[-1] - beams[-2]
+        glitch_at = beams[-1] + frac * period
+        assert glitch_at > r.t_us + 1_000, "armed too late in the slot for this test"
+        assert not r.beams(wait_edge.t_us)
+        r.glitch(glitch_at - r.t_us)
+        for _ in range(60):
+            r.hold(250)
+            if r.find_line(r"^EVT,\d+,SHOT,", since):
+                break
+        r.hold(400)
+        glitches = r.glitches(since)
+        assert glitches and abs(glitches[0] - glitch_at) < 5, glitches
+        rises = r.pin_edges("SHUTTER", 1, since)
+        assert len(rises) == 1, rises
+        edge = max(b for b in r.beams(since) if b <= rises[0])
+        assert 0 <= rises[0] - edge <= SHUTTER_BUDGET_US, (rises[0], edge)
+        assert rises[0] - glitches[0] > 1_000  # not timed from the glitch
+        if frac < 0.4:
+            assert edge == r.beams(glitches[0])[0]  # simply the next real edge
+
+
 def test_abort_cancels_a_scheduled_shutter(rig):
     assert rig.request("DELAY,3000") == "OK,DELAY,3000.000"
     since = rig.t_us
