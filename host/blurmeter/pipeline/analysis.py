@@ -20,7 +20,7 @@ from .summary import image_maq, stage_stats, valid_ratios
 __all__ = ["analyze", "analyze_rows", "rejection_codes", "explain_nan"]
 
 #: Rows per block of the row stages (a block's ACF and slope arrays stay in cache).
-ROW_BLOCK = 134
+ROW_BLOCK = 201
 
 
 def rejection_codes(degenerate, p, j_hat, reject_all, reject_fast, reject_sigma, over_theta,

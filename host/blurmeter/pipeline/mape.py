@@ -33,7 +33,7 @@ __all__ = ["acf_length", "autocorrelation_half", "full_from_half", "prominence_t
 
 #: Rows per FFT block: a block's spectra stay in cache, and the temporaries stay small
 #: enough to be reused by the allocator instead of being paged in afresh on every call.
-_ACF_BLOCK_ROWS = 134
+_ACF_BLOCK_ROWS = 67
 
 
 def acf_length(n: int) -> int:
@@ -188,7 +188,9 @@ def _last_argmax(vals: np.ndarray, vmax: np.ndarray) -> np.ndarray:
     return best
 
 
-def _second_peak_half(hh: np.ndarray, rho: np.ndarray, rounds: int = 4) -> np.ndarray:
+def _second_peak_half(hh: np.ndarray, rho: np.ndarray, rounds: int = 4,
+                      tail_max: np.ndarray | None = None,
+                      tail_min: np.ndarray | None = None) -> np.ndarray:
     """``-d`` for rows whose lag 0 is the unique kept maximum (MATLAB prominence).
 
     The stable sort puts lag 0 first and then the lowest index among the
@@ -206,7 +208,9 @@ def _second_peak_half(hh: np.ndarray, rho: np.ndarray, rounds: int = 4) -> np.nd
         return out
     mask = peak_mask(hh)
     lag0 = hh[:, 0]
-    lo = float(hh.min())
+    if tail_max is None:      # per-row max/min of lags 1.., when the caller has none
+        tail_max, tail_min = np.max(hh[:, 1:], axis=1), np.min(hh[:, 1:], axis=1)
+    lo = min(float(tail_min.min()), float(lag0.min()))
     # Non-peaks are pushed below every sample by a penalty, not by np.where (whose
     # data-dependent branches cost more than the arithmetic here): peaks keep their exact
     # value (x + 0.0) and every non-peak lands at or below lo - 1.
@@ -216,7 +220,7 @@ def _second_peak_half(hh: np.ndarray, rho: np.ndarray, rounds: int = 4) -> np.nd
     vals *= penalty
     vals += hh
     floor = lo - 0.5
-    if float(np.max(hh[:, 1:])) < float(lag0.min()):
+    if float(tail_max.max()) < float(lag0.min()):
         # Every row starts above every other lag of every row, so a prominence walk stops
         # at the next row's lag 0 exactly as at a row end: no separator copy is needed.
         joined, stride = hh.ravel(), n
@@ -279,18 +283,19 @@ def second_peak(h: np.ndarray, rho: np.ndarray, definition: str = "matlab") -> n
     p = np.full(m, np.nan)
     if n < 3:
         return p
-    tail = h[:, 1:]
+    tail_max, tail_min = np.max(h[:, 1:], axis=1), np.min(h[:, 1:], axis=1)
     with np.errstate(invalid="ignore"):
         # The half search is exact when lag 0 is the unique maximum and is itself kept
         # (its prominence is h[0] - min(h[1:])); comparisons with NaN are False, and
         # np.max/np.min propagate NaN, so a row with any NaN never qualifies.
-        unique_top = (h[:, 0] > np.max(tail, axis=1)) & (h[:, 0] - np.min(tail, axis=1) >= rho)
+        unique_top = (h[:, 0] > tail_max) & (h[:, 0] - tail_min >= rho)
     half_rows = unique_top if definition == "matlab" else np.zeros(m, dtype=bool)
     if half_rows.all():
-        p[:] = _second_peak_half(h, rho)   # the usual case: no row copy
+        p[:] = _second_peak_half(h, rho, tail_max=tail_max, tail_min=tail_min)   # no row copy
         return p
     if half_rows.any():
-        p[half_rows] = _second_peak_half(h[half_rows], rho[half_rows])
+        p[half_rows] = _second_peak_half(h[half_rows], rho[half_rows],
+                                         tail_max=tail_max[half_rows], tail_min=tail_min[half_rows])
     rest = ~half_rows & ~np.all(np.isnan(h), axis=1)
     if rest.any():
         r = full_from_half(h[rest])

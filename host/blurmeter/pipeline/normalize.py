@@ -79,7 +79,12 @@ def center_rows(x: np.ndarray, ddof: int = 1, flat: str = "nan") -> tuple[np.nda
     """
     x = np.asarray(x)
     deg = flat_rows(x)
-    centred = np.subtract(x, x.mean(axis=1, dtype=np.float64, keepdims=True), dtype=np.float64)
+    if x.dtype == np.uint8:
+        # An exact integer sum divided once is the float64 mean bit for bit, and cheaper.
+        mean = (x.sum(axis=1, dtype=np.int64) / x.shape[1])[:, None]
+    else:
+        mean = x.mean(axis=1, dtype=np.float64, keepdims=True)
+    centred = np.subtract(x, mean, dtype=np.float64)
     with np.errstate(divide="ignore"):
         inv_std = 1.0 / np.sqrt(np.einsum("ij,ij->i", centred, centred) / (x.shape[1] - ddof))
     inv_std[deg] = np.nan if flat == "nan" else 0.0
