@@ -67,19 +67,28 @@ def median_ms(fn, repeat: int) -> float:
 
 
 def stage_breakdown(roi: np.ndarray, repeat: int) -> list[tuple[str, float]]:
+    """Each row stage as ``analyze_rows`` calls it, timed alone on the whole ROI.
+
+    ``analyze_rows`` runs the stages up to σ block by block (``analysis.ROW_BLOCK``
+    rows); here each stage sees all rows at once, so the figures add up to
+    roughly, not exactly, the row-stage total.
+    """
     opts = resolve_options()
     x = normalize.invert(roi)
-    z = normalize.zscore_rows(x)
-    h = mape.autocorrelation_half(z)
+    centred, inv_std = normalize.center_rows(x)
+    h = mape.autocorrelation_half(centred)
     rho = mape.prominence_threshold(h)
-    rp = rope.rope(z, opts)
+    s = rope.ema_slope(x, scale=inv_std)
+    sigma = maq.slope_sigma(s)
     return [
-        ("z-score", median_ms(lambda: normalize.zscore_rows(normalize.invert(roi)), repeat)),
-        ("ACF (FFT)", median_ms(lambda: mape.autocorrelation_half(z), repeat)),
+        ("centre rows", median_ms(lambda: normalize.center_rows(normalize.invert(roi)), repeat)),
+        ("ACF (FFT)", median_ms(lambda: mape.autocorrelation_half(centred), repeat)),
+        ("prominence rho", median_ms(lambda: mape.prominence_threshold(h), repeat)),
         ("second peak", median_ms(lambda: mape.second_peak(h, rho), repeat)),
-        ("ROPE", median_ms(lambda: rope.rope(z, opts), repeat)),
-        ("filter", median_ms(lambda: maq.adaptive_filter(maq.slope_sigma(rp.slope), 401, opts), repeat)),
-        ("sigma", median_ms(lambda: maq.slope_sigma(rp.slope), repeat)),
+        ("EMA slopes", median_ms(lambda: rope.ema_slope(x, scale=inv_std), repeat)),
+        ("steepest step", median_ms(lambda: rope.steepest_step(s), repeat)),
+        ("sigma", median_ms(lambda: maq.slope_sigma(s), repeat)),
+        ("filter", median_ms(lambda: maq.adaptive_filter(sigma, roi.shape[1], opts), repeat)),
     ]
 
 
@@ -116,7 +125,12 @@ def main() -> int:
     print(f"  analyze(1600×900 RGB frame)      median {frame_ms:8.2f} ms  (crop + grey + pipeline)")
     print(f"  grey conversion of the RGB ROI   median {grey_ms:8.2f} ms")
     for name, ms in stage_breakdown(rois[0], repeat):
-        print(f"    stage {name:<12}                 {ms:8.2f} ms")
+        print(f"    stage {name:<15}              {ms:8.2f} ms")
+    # Both sides timed back to back, so that machine load drifts less between them.
+    whole_ms = median_ms(lambda: analyze(rois[0], options=opts), repeat)
+    rows0_ms = median_ms(lambda: analyze_rows(rois[0], opts), repeat)
+    print(f"    analyze() outside the row stages       {whole_ms - rows0_ms:8.2f} ms  "
+          f"(crop, checks, summary, result)")
     print(f"  direct oracle, {len(oracle_s)} image(s)          median {statistics.median(oracle_s) * 1e3:8.1f} ms")
     print(f"  fast row stages, same images     median {statistics.median(rows_ms):8.2f} ms")
     print(f"  speed-up over the oracle         {ratio:8.1f}×")
