@@ -62,10 +62,10 @@ def acf_length(n: int) -> int:
 def _raw_acf_block(x: np.ndarray, length: int, n: int) -> np.ndarray:
     """``length`` times the circular autocorrelation of each row, at lags ``0..n-1``."""
     spec = scipy.fft.rfft(x, n=length, axis=1)
-    re, im = spec.real, spec.imag
-    power = np.multiply(re, re)
-    np.multiply(im, im, out=re)
-    power += re
+    # np.square on the strided real/imaginary views runs about twice as fast as
+    # np.multiply(v, v) on them here, with the same bits.
+    power = np.square(spec.real)
+    power += np.square(spec.imag)
     # The power spectrum is real and even, so its inverse transform is a DCT-I: real in,
     # real out, only the non-negative lags, and bit-symmetric by construction (an irfft
     # would need a complex copy of the input and an explicit symmetrisation).
