@@ -71,7 +71,10 @@ inline void finish() {
 inline void startPulse(uint32_t now_ticks) {
   pinHigh();
   int32_t late_ticks = (int32_t)(now_ticks - g_start_tick);
-  g_fired_us = g_at_us + (uint32_t)(late_ticks / (int32_t)kTicksPerUs);
+  // A shift, not "/ kTicksPerUs": avr-gcc turns a signed 32-bit division into a ~40 us library
+  // call, too long for an ISR (gcc shifts signed values arithmetically, so early is negative).
+  static_assert(kTicksPerUs == 2, "the shift below divides by 2");
+  g_fired_us = g_at_us + (uint32_t)(late_ticks >> 1);
   g_fired = true;
   uint32_t width = g_width_ticks;
   uint32_t end = now_ticks + width;
