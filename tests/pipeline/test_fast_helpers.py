@@ -128,3 +128,22 @@ def test_centred_rows_and_inverse_std_factor_the_zscore():
         assert np.array_equal(centred, x - x.mean(axis=1, keepdims=True))
         assert np.isnan(inv[2]) and np.all(centred[2] == 0.0)
     assert center_rows(x, 1, "zero")[1][2] == 0.0
+
+
+@pytest.mark.parametrize("blur, seed, diameter, offset, noise", [(44, 473513, 15.0, -16.0, 2.0),
+                                                                  (36, 456110, 37.0, -8.0, 1.0)])
+def test_per_lag_acf_at_the_extreme_lags_agrees_with_the_oracle(blur, seed, diameter, offset, noise):
+    # The per-lag normalisation divides the last lags by tiny overlap energies, which
+    # magnifies FFT round-off to the size of the quantisation grid. These two images
+    # (paper-text preset) gave a different p than the direct sums on one row each with the
+    # former irfft of length 216; the DCT-I inverse at length 200 with the exact last lag
+    # agrees with them.
+    from blurmeter.pipeline import analyze_rows, direct, resolve_options
+
+    from ._frames import disc_image
+
+    img = disc_image(blur, seed, size=101, diameter=diameter, offset=offset, noise=noise)
+    opts = resolve_options("paper-text")
+    fast, slow = analyze_rows(img, opts), direct.analyze_rows(img, opts)
+    assert np.array_equal(fast.p, slow.p, equal_nan=True)
+    assert np.array_equal(fast.rejected_by, slow.rejected_by)
