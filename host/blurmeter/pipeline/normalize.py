@@ -78,14 +78,20 @@ def center_rows(x: np.ndarray, ddof: int = 1, flat: str = "nan") -> tuple[np.nda
     ``inv_std`` to the slopes only: the z-scored matrix itself is never needed.
     """
     x = np.asarray(x)
-    deg = flat_rows(x)
     if x.dtype == np.uint8:
         # An exact integer sum divided once is the float64 mean bit for bit, and cheaper.
         mean = (x.sum(axis=1, dtype=np.int64) / x.shape[1])[:, None]
+        centred = x.astype(np.float64)
+        centred -= mean
+        ss = np.einsum("ij,ij->i", centred, centred)
+        # Integer rows: the mean of a constant row is exact, so its deviations are exactly
+        # zero, and any other row has a deviation of at least 1/N.
+        deg = ss == 0.0
     else:
-        mean = x.mean(axis=1, dtype=np.float64, keepdims=True)
-    centred = np.subtract(x, mean, dtype=np.float64)
+        deg = flat_rows(x)
+        centred = np.subtract(x, x.mean(axis=1, dtype=np.float64, keepdims=True), dtype=np.float64)
+        ss = np.einsum("ij,ij->i", centred, centred)
     with np.errstate(divide="ignore"):
-        inv_std = 1.0 / np.sqrt(np.einsum("ij,ij->i", centred, centred) / (x.shape[1] - ddof))
+        inv_std = 1.0 / np.sqrt(ss / (x.shape[1] - ddof))
     inv_std[deg] = np.nan if flat == "nan" else 0.0
     return centred, inv_std
