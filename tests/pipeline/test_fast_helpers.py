@@ -147,3 +147,11 @@ def test_per_lag_acf_at_the_extreme_lags_agrees_with_the_oracle(blur, seed, diam
     fast, slow = analyze_rows(img, opts), direct.analyze_rows(img, opts)
     assert np.array_equal(fast.p, slow.p, equal_nan=True)
     assert np.array_equal(fast.rejected_by, slow.rejected_by)
+
+
+def test_steepest_step_marks_a_row_with_one_nan_slope():
+    from blurmeter.pipeline.rope import steepest_step
+
+    j, v = steepest_step(np.array([[1.0, np.nan, 3.0], [-1.0, 2.0, -4.0], [0.5, 0.5, np.nan]]))
+    assert np.isnan(j[0]) and np.isnan(v[0]) and np.isnan(j[2]) and np.isnan(v[2])
+    assert j[1] == 3.0 and v[1] == -4.0
