@@ -59,24 +59,23 @@ def analyze_rows(grey: np.ndarray, options: PipelineOptions) -> RowOutputs:
     degenerate = flat_rows(x)
     if options.flat_rows == "zero":
         degenerate = np.zeros_like(degenerate)  # zero rows run through every stage
-    p_first, rho = np.empty(m), np.empty(m)
-    j_raw, v_hat, sigma = np.empty(m), np.empty(m), np.empty(m)
-    # Every stage up to σ works row by row, so blocks of rows run through all of them while
-    # their arrays are still in cache; only the ROPE threshold and the filter see all rows.
-    # The z-score is never formed: the normalised ACF ignores the row scale, and the EMA
-    # slopes take it as a factor (normalize.center_rows).
+    p_first, rho, inv_std = np.empty(m), np.empty(m), np.empty(m)
+    # MAPE works row by row, so blocks of rows run through all of its stages while their
+    # arrays are still in cache. The z-score is never formed: the normalised ACF ignores
+    # the row scale, and the EMA slopes take it as a factor (normalize.center_rows).
     for start in range(0, m, ROW_BLOCK):
         stop = min(start + ROW_BLOCK, m)
         xb = x[start:stop]
-        centred, inv_std = center_rows(xb, options.zscore_ddof, options.flat_rows)
+        centred, inv_std[start:stop] = center_rows(xb, options.zscore_ddof, options.flat_rows)
         h = autocorrelation_half(centred, options.acf_normalization, options.compare_decimals)
         rho_b = prominence_threshold(h, options.prominence_mode, options.prominence_alpha,
                                      options.prominence_ddof, options.prominence_fixed)
         rho[start:stop] = rho_b
         p_first[start:stop] = second_peak(h, rho_b, options.prominence_definition)
-        s = ema_slope(xb, options.ema_alpha, options.compare_decimals, scale=inv_std)
-        j_raw[start:stop], v_hat[start:stop] = steepest_step(s)
-        sigma[start:stop] = slope_sigma(s, options.compare_decimals)
+    # The slope recursion steps over columns with all rows at once, so it takes the image whole.
+    s = ema_slope(x, options.ema_alpha, options.compare_decimals, scale=inv_std)
+    j_raw, v_hat = steepest_step(s)
+    sigma = slope_sigma(s, options.compare_decimals)
     p = apply_tie_rule(p_first, options.tie_rule, options.tie_seed)
     p_bar = complement(p, n_cols, options.complement_rule)
     j_hat, _ = rope_threshold(j_raw, v_hat, options.rope_tau, options.rope_rule)

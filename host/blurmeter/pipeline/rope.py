@@ -5,9 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.blas import daxpy as _axpy
 from scipy.signal import lfilter
 
-from ._numeric import quantize, quantize_inplace, quantize_scaled
+from ._numeric import quantize
 
 __all__ = ["ema", "slope", "ema_slope", "steepest_step", "rope_threshold", "RopeOutput", "rope"]
 
@@ -49,7 +50,7 @@ def steepest_step(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10,
               scale: np.ndarray | None = None) -> np.ndarray:
-    """``slope(ema(x, alpha), decimals)`` computed by one recursive filter, without ``E``.
+    """``slope(ema(x, alpha), decimals)`` computed by one recursion, without ``E``.
 
     Parameters
     ----------
@@ -58,10 +59,10 @@ def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10,
     alpha : float
         EMA factor.
     decimals : int
-        Quantisation grid of the result.
+        Quantisation grid of the result (>= 0).
     scale : ndarray, shape (M,), optional
         Per-row factor: the slopes of ``x * scale[:, None]`` (the EMA is
-        linear), applied in the quantisation step. NaN gives NaN slopes.
+        linear). NaN gives NaN slopes.
 
     Returns
     -------
@@ -72,19 +73,31 @@ def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10,
     -----
     The differences obey their own recursion
     ``D_j = alpha (x_j - x_(j-1)) + (1-alpha) D_(j-1)`` with ``D_2 = alpha (x_2 - x_1)``
-    (``E1 = x1``), so one ``lfilter`` pass replaces the filter, the difference
-    and its temporaries. It agrees with the two-step form to round-off
-    (about 1e-16), far below the quantisation grid.
+    (``E1 = x1``). It runs over the columns with all rows side by side
+    (transposed), one BLAS ``axpy`` per column, which beats ``lfilter``'s
+    per-sample loop; the row scale and the quantisation grid factor are
+    applied to the increments first, so the result only needs rounding. It
+    agrees with the two-step form to round-off (about 1e-16 of the slope
+    scale), far below the quantisation grid.
     """
-    x = np.asarray(x, dtype=np.float64)
-    if x.shape[1] < 2:
-        return np.zeros((x.shape[0], 0))
-    zi = -alpha * x[:, :1]
-    out, _ = lfilter([alpha, -alpha], [1.0, -(1.0 - alpha)], x[:, 1:], axis=1, zi=zi)
-    if scale is None:
-        return quantize_inplace(out, decimals)
+    x = np.asarray(x)
+    m, n = x.shape
+    if n < 2:
+        return np.zeros((m, 0))
+    if decimals < 0:
+        raise ValueError("ema_slope needs decimals >= 0")
+    factor = float(10 ** decimals)
+    xt = np.ascontiguousarray(x.T, dtype=np.float64)
+    d = np.subtract(xt[1:], xt[:-1])
+    gain = np.full(m, alpha * factor) if scale is None else alpha * factor * np.asarray(scale, dtype=np.float64)
     with np.errstate(invalid="ignore"):
-        return quantize_scaled(out, np.asarray(scale, dtype=np.float64)[:, None], decimals, out=out)
+        d *= gain                                  # row scale: one factor per column here
+    keep = 1.0 - alpha
+    for j in range(1, n - 1):
+        _axpy(d[j - 1], d[j], a=keep)              # d[j] += keep * d[j-1], in place
+    np.rint(d, out=d)
+    np.divide(d, factor, out=d)
+    return np.ascontiguousarray(d.T)
 
 
 def rope_threshold(j_hat: np.ndarray, v_hat: np.ndarray, tau: float = 0.8,
