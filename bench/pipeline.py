@@ -69,9 +69,10 @@ def median_ms(fn, repeat: int) -> float:
 def stage_breakdown(roi: np.ndarray, repeat: int) -> list[tuple[str, float]]:
     """Each row stage as ``analyze_rows`` calls it, timed alone on the whole ROI.
 
-    ``analyze_rows`` runs the stages up to σ block by block (``analysis.ROW_BLOCK``
-    rows); here each stage sees all rows at once, so the figures add up to
-    roughly, not exactly, the row-stage total.
+    ``analyze_rows`` runs the MAPE stages block by block (``analysis.ROW_BLOCK``
+    rows) and the slope stages on the whole image; here each stage sees all
+    rows at once, so the figures add up to roughly, not exactly, the row-stage
+    total.
     """
     opts = resolve_options()
     x = normalize.invert(roi)

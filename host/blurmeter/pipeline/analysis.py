@@ -19,7 +19,7 @@ from .summary import image_maq, stage_stats, valid_ratios
 
 __all__ = ["analyze", "analyze_rows", "rejection_codes", "explain_nan"]
 
-#: Rows per block of the row stages (a block's ACF and slope arrays stay in cache).
+#: Rows per block of the MAPE stages (a block's ACF arrays stay in cache).
 ROW_BLOCK = 201
 
 
