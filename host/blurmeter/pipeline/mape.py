@@ -4,9 +4,9 @@ Per normalised row: autocorrelation ``r`` (2N-1 lags), prominence threshold
 ``rho``, MATLAB ``findpeaks`` with prominence ``>= rho``, the second peak of
 the stable descending sort (a signed lag ``p``) and its complement ``p̄``.
 
-Speed: the autocorrelation comes from real FFTs of blocks of rows
-(:func:`acf_length` picks the circular length; the power spectrum goes back
-through a DCT-I, which yields the non-negative lags only). Because ``r`` is
+Speed: the autocorrelation comes from OpenCV row DFTs of blocks of rows
+(:func:`acf_length` picks the circular length; forward DFT, power spectrum,
+inverse DFT to real values). Because ``r`` is
 symmetric, only lags ``0..N-1`` are kept (the half ACF ``h``), so the mirror
 lags ``±d`` are equal by construction; ``h`` is then quantised
 (``_numeric.quantize``) so that it agrees with the direct O(N²) sums of the
@@ -50,8 +50,8 @@ def acf_length(n: int) -> int:
         The smallest even 5-smooth length >= ``2n - 2``. With ``L >= 2n - 1``
         no lag aliases; ``L = 2n - 2`` (401 columns: 800, much cheaper than
         810) folds lag ``-(n-1)`` onto lag ``n-1`` only, which
-        :func:`autocorrelation_half` recomputes directly. Even, because the
-        inverse transform is a DCT-I of length ``L/2 + 1``.
+        :func:`autocorrelation_half` recomputes directly. Kept even (OpenCV's
+        packed real spectra are simplest there and 5-smooth even lengths are fast).
     """
     length = scipy.fft.next_fast_len(max(2 * n - 2, 2), real=True)
     while length % 2:
@@ -59,17 +59,44 @@ def acf_length(n: int) -> int:
     return length
 
 
-def _raw_acf_block(x: np.ndarray, length: int, n: int) -> np.ndarray:
-    """``length`` times the circular autocorrelation of each row, at lags ``0..n-1``."""
+def _raw_acf_block_scipy(x: np.ndarray, length: int, n: int) -> np.ndarray:
+    """``length`` times the circular autocorrelation of each row, at lags ``0..n-1`` (pocketfft)."""
     spec = scipy.fft.rfft(x, n=length, axis=1)
-    # np.square on the strided real/imaginary views runs about twice as fast as
-    # np.multiply(v, v) on them here, with the same bits.
     power = np.square(spec.real)
     power += np.square(spec.imag)
     # The power spectrum is real and even, so its inverse transform is a DCT-I: real in,
-    # real out, only the non-negative lags, and bit-symmetric by construction (an irfft
-    # would need a complex copy of the input and an explicit symmetrisation).
+    # real out, only the non-negative lags.
     return scipy.fft.dct(power, type=1, axis=1, overwrite_x=True)[:, :n]
+
+
+class _AcfBlocks:
+    """``length`` times the circular autocorrelation of row blocks, at lags ``0..n-1``.
+
+    OpenCV's row DFT (forward, ``mulSpectrums`` with the conjugate, inverse to
+    real) runs about twice as fast here as scipy's real FFT plus a DCT-I on the
+    same float64 data, and the results agree to ~1e-13, far below the
+    comparison grid. The buffers are allocated once per image and reused for
+    every block: fresh multi-megabyte temporaries cost page faults that
+    outweigh the arithmetic at these sizes.
+    """
+
+    def __init__(self, rows: int, length: int, n: int):
+        import cv2
+
+        self.n = n
+        self.padded = np.zeros((rows, length))   # columns n.. stay zero: the linear padding
+        self.spec = np.empty((rows, length))
+        self.power = np.empty((rows, length))
+        self.acf = np.empty((rows, length))
+        self._cv2 = cv2
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        cv2, b, n = self._cv2, x.shape[0], self.n
+        self.padded[:b, :n] = x
+        cv2.dft(self.padded[:b], self.spec[:b], flags=cv2.DFT_ROWS)
+        cv2.mulSpectrums(self.spec[:b], self.spec[:b], cv2.DFT_ROWS, self.power[:b], conjB=True)
+        cv2.idft(self.power[:b], self.acf[:b], flags=cv2.DFT_ROWS | cv2.DFT_REAL_OUTPUT)
+        return self.acf[:b, :n]
 
 
 def autocorrelation_half(x: np.ndarray, normalization: str = "global",
@@ -99,11 +126,18 @@ def autocorrelation_half(x: np.ndarray, normalization: str = "global",
     length = acf_length(n)
     aliased = length == 2 * n - 2
     h = np.empty((m, n))
+    if normalization == "global":
+        raw_acf = _AcfBlocks(min(m, _ACF_BLOCK_ROWS), length, n) if m else None
+    else:
+        # Per-lag normalisation divides the extreme lags by tiny overlap norms, which
+        # magnifies round-off; pocketfft's smaller error keeps those lags on the oracle's grid.
+        def raw_acf(xb):
+            return _raw_acf_block_scipy(xb, length, n)
     with np.errstate(invalid="ignore", divide="ignore"):
         for start in range(0, m, _ACF_BLOCK_ROWS):
             stop = min(start + _ACF_BLOCK_ROWS, m)
             xb = x[start:stop]
-            a = _raw_acf_block(xb, length, n)
+            a = raw_acf(xb)
             if aliased:
                 # Circular lag n-1 holds a[n-1] + a[-(n-1)]; the true a[n-1] is one product.
                 np.multiply(xb[:, n - 1], xb[:, 0], out=a[:, n - 1])
