@@ -77,12 +77,6 @@ def _init_worker(options_dict: dict) -> None:
     # One numeric thread per process: the pool already uses every core.
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    try:
-        import cv2
-
-        cv2.setNumThreads(1)
-    except Exception:  # pragma: no cover - cv2 is a hard dependency
-        pass
     _WORKER_OPTIONS = PipelineOptions.from_dict(options_dict)
 
 
@@ -118,13 +112,16 @@ def _analyze_task(task: tuple[str, float]) -> ImageRecord:
 
 
 def _worker_context():
-    # Not plain fork: a child forked after the parent has used OpenCV's (or
-    # OpenMP's) thread pool can inherit a held lock and hang forever. A fork
-    # server is a fresh process that has imported the pipeline but run nothing,
-    # so its children start clean and still skip the import cost of spawn.
-    ctx = multiprocessing.get_context("forkserver")
-    ctx.set_forkserver_preload(["blurmeter.batch", "blurmeter.pipeline", "blurmeter.imageio"])
-    return ctx
+    # Fork is the cheapest start (the children inherit the imported pipeline), but a
+    # child forked while OpenCV's thread pool exists inherits the pool's state without
+    # its threads and deadlocks on its first parallel call. Shrinking the parent's pool
+    # to one thread first joins those threads, so the fork is clean; the children then
+    # run single-threaded, which is what a process pool wants anyway.
+    import cv2
+
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    return multiprocessing.get_context("fork"), previous
 
 
 def run_batch(items: Iterable, options, *, workers: int = 1) -> Iterator[ImageRecord]:
@@ -149,9 +146,15 @@ def run_batch(items: Iterable, options, *, workers: int = 1) -> Iterator[ImageRe
             yield analyze_file(path, velocity, options)
         return
     chunk = max(1, min(8, len(tasks) // (workers * 4)))
-    with ProcessPoolExecutor(max_workers=workers, mp_context=_worker_context(),
-                             initializer=_init_worker, initargs=(options.to_dict(),)) as pool:
-        yield from pool.map(_analyze_task, tasks, chunksize=chunk)
+    context, cv_threads = _worker_context()
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context,
+                                 initializer=_init_worker, initargs=(options.to_dict(),)) as pool:
+            yield from pool.map(_analyze_task, tasks, chunksize=chunk)
+    finally:
+        import cv2
+
+        cv2.setNumThreads(cv_threads)
 
 
 def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
