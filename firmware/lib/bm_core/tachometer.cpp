@@ -27,17 +27,21 @@ void Tachometer::configure(uint8_t window, uint32_t timeout_ms, uint8_t glitch_p
 }
 
 void Tachometer::reset() {
-  sum_us_ = 0;
+  clearWindow();
   last_edge_us_ = 0;
+  have_ref_ = false;
+  accepted_ = 0;
+  rejected_ = 0;
+}
+
+void Tachometer::clearWindow() {
+  head_ = 0;
+  count_ = 0;
+  sum_us_ = 0;
   last_period_us_ = 0;
   window_mmps_ = 0;
   speed_mmps_ = 0;
   fast_mmps_ = 0;
-  head_ = 0;
-  count_ = 0;
-  have_ref_ = false;
-  accepted_ = 0;
-  rejected_ = 0;
 }
 
 uint32_t Tachometer::minIntervalUs() const {
@@ -70,13 +74,7 @@ bool Tachometer::onEdge(uint32_t edge_us) {
   last_edge_us_ = edge_us;
   if (interval > timeout_us_) {
     // The rod was (nearly) stopped: this edge starts a new measurement, it is not a period.
-    head_ = 0;
-    count_ = 0;
-    sum_us_ = 0;
-    last_period_us_ = 0;
-    window_mmps_ = 0;
-    speed_mmps_ = 0;
-    fast_mmps_ = 0;
+    clearWindow();
     return true;
   }
   if (count_ == window_) {
@@ -111,13 +109,7 @@ bool Tachometer::poll(uint32_t now_us) {
   if (elapsed > timeout_us_) {
     bool was_moving = count_ > 0;
     have_ref_ = false;
-    head_ = 0;
-    count_ = 0;
-    sum_us_ = 0;
-    last_period_us_ = 0;
-    window_mmps_ = 0;
-    speed_mmps_ = 0;
-    fast_mmps_ = 0;
+    clearWindow();
     return was_moving;
   }
   if (count_ > 0 && elapsed > last_period_us_) {

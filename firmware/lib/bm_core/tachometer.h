@@ -52,6 +52,8 @@ class Tachometer {
 
  private:
   void recompute();
+  // Forget the period window and the speeds derived from it (not the edge reference).
+  void clearWindow();
   // Shortest interval after the last accepted edge that is not a glitch.
   uint32_t minIntervalUs() const;
 
