@@ -4,15 +4,8 @@ import cv2
 import numpy as np
 import pytest
 
-import blurmeter.cli as cli
 from blurmeter.cli import main
 from tests.pipeline._frames import rig_frame
-
-
-@pytest.fixture(autouse=True)
-def only_analyze(monkeypatch):
-    # Other sub-commands belong to other modules; a missing one must not break these tests.
-    monkeypatch.setattr(cli, "_COMMANDS", ("analyze",))
 
 
 @pytest.fixture

@@ -15,18 +15,13 @@ OPTIONS = {"preset": "reference", "crop_center": "rig", "crop_size": 401, "theta
 
 
 @pytest.fixture
-def main(monkeypatch):
-    # Only this module's commands: the test must not depend on the other
-    # sub-commands being importable.
-    monkeypatch.setattr(cli, "_COMMANDS", ("calibrate", "estimate"))
+def main():
     return cli.main
 
 
 def resolve_options():
-    try:
-        from blurmeter.pipeline import resolve_options
-    except ImportError:  # the pipeline package is written concurrently
-        pytest.skip("blurmeter.pipeline.resolve_options is not available")
+    from blurmeter.pipeline import resolve_options
+
     return resolve_options
 
 

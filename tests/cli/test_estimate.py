@@ -14,18 +14,13 @@ HEADER = "path,velocity,maq,valid_mape,valid_rope,valid_maq,error"
 
 
 @pytest.fixture
-def main(monkeypatch):
-    # Only the calibration commands, so this test does not depend on the
-    # other sub-commands being importable.
-    monkeypatch.setattr(cli, "_COMMANDS", ("calibrate", "estimate"))
+def main():
     return cli.main
 
 
 def pipeline():
-    try:
-        from blurmeter.pipeline import analyze, resolve_options
-    except ImportError:  # the pipeline package is written concurrently
-        pytest.skip("blurmeter.pipeline (analyze, resolve_options) is not available")
+    from blurmeter.pipeline import analyze, resolve_options
+
     return analyze, resolve_options
 
 

@@ -25,8 +25,6 @@ def test_closed_stdout_exits_quietly():
 
 
 def test_closed_stdout_on_json_output(tmp_path):
-    from blurmeter.calibration import CalibrationModel  # noqa: F401  (import check: package is complete)
-
     proc = subprocess.Popen([sys.executable, "-m", "blurmeter.cli", "simulate", "trajectory",
                              "--out", str(tmp_path / "t.png"), "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)

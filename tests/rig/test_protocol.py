@@ -20,7 +20,6 @@ from blurmeter.rig import (
     LINE_MAX,
     TRIGGER_STATES,
     Banner,
-    BeamEvent,
     ButtonEvent,
     ErrorCode,
     Event,
