@@ -18,6 +18,7 @@ other row (and the paper's prominence definition) uses the full ``r``.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -69,15 +70,18 @@ def _raw_acf_block_scipy(x: np.ndarray, length: int, n: int) -> np.ndarray:
     return scipy.fft.dct(power, type=1, axis=1, overwrite_x=True)[:, :n]
 
 
+_acf_workspace = threading.local()
+
+
 class _AcfBlocks:
     """``length`` times the circular autocorrelation of row blocks, at lags ``0..n-1``.
 
     OpenCV's row DFT (forward, ``mulSpectrums`` with the conjugate, inverse to
     real) runs about twice as fast here as scipy's real FFT plus a DCT-I on the
     same float64 data, and the results agree to ~1e-13, far below the
-    comparison grid. The buffers are allocated once per image and reused for
-    every block: fresh multi-megabyte temporaries cost page faults that
-    outweigh the arithmetic at these sizes.
+    comparison grid. The buffers are kept per thread and shape (:meth:`get`)
+    and reused for every block of every image: fresh multi-megabyte
+    temporaries cost page faults that outweigh the arithmetic at these sizes.
     """
 
     def __init__(self, rows: int, length: int, n: int):
@@ -89,6 +93,25 @@ class _AcfBlocks:
         self.power = np.empty((rows, length))
         self.acf = np.empty((rows, length))
         self._cv2 = cv2
+
+    @classmethod
+    def get(cls, rows: int, length: int, n: int) -> "_AcfBlocks":
+        """The calling thread's buffers for this shape, made on first use.
+
+        Per thread because ``sim.dataset`` analyses frames from a thread pool; a
+        handful of shapes is kept, so a caller cycling through crop sizes cannot
+        grow the cache without bound.
+        """
+        cache = getattr(_acf_workspace, "blocks", None)
+        if cache is None:
+            cache = _acf_workspace.blocks = {}
+        key = (rows, length, n)
+        blocks = cache.get(key)
+        if blocks is None:
+            if len(cache) >= 8:
+                cache.clear()
+            blocks = cache[key] = cls(rows, length, n)
+        return blocks
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         cv2, b, n = self._cv2, x.shape[0], self.n
@@ -127,7 +150,7 @@ def autocorrelation_half(x: np.ndarray, normalization: str = "global",
     aliased = length == 2 * n - 2
     h = np.empty((m, n))
     if normalization == "global":
-        raw_acf = _AcfBlocks(min(m, _ACF_BLOCK_ROWS), length, n) if m else None
+        raw_acf = _AcfBlocks.get(min(m, _ACF_BLOCK_ROWS), length, n) if m else None
     else:
         # Per-lag normalisation divides the extreme lags by tiny overlap norms, which
         # magnifies round-off; pocketfft's smaller error keeps those lags on the oracle's grid.

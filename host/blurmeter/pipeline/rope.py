@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -11,6 +12,27 @@ from scipy.signal import lfilter
 from ._numeric import quantize
 
 __all__ = ["ema", "slope", "ema_slope", "steepest_step", "rope_threshold", "RopeOutput", "rope"]
+
+_workspace = threading.local()
+
+
+def _scratch(shape: tuple[int, int]) -> np.ndarray:
+    """The calling thread's float64 work array of this shape (contents undefined).
+
+    A fresh multi-megabyte array per image costs page faults comparable to the
+    recursion itself. Per thread because ``sim.dataset`` analyses frames from a
+    thread pool; only a few shapes are kept, so varying crop sizes cannot grow it
+    without bound.
+    """
+    cache = getattr(_workspace, "arrays", None)
+    if cache is None:
+        cache = _workspace.arrays = {}
+    buf = cache.get(shape)
+    if buf is None:
+        if len(cache) >= 8:
+            cache.clear()
+        buf = cache[shape] = np.empty(shape)
+    return buf
 
 
 def ema(x: np.ndarray, alpha: float = 0.15) -> np.ndarray:
@@ -78,7 +100,10 @@ def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10,
     per-sample loop; the row scale and the quantisation grid factor are
     applied to the increments first, so the result only needs rounding. It
     agrees with the two-step form to round-off (about 1e-16 of the slope
-    scale), far below the quantisation grid.
+    scale), far below the quantisation grid. Blocked forms of the recursion
+    (small lower-triangular matrix products per block of columns plus a carry)
+    were measured slower than this loop at 401 columns: BLAS runs far from
+    peak on such thin products, and the carry costs extra passes over the array.
     """
     x = np.asarray(x)
     m, n = x.shape
@@ -87,14 +112,21 @@ def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10,
     if decimals < 0:
         raise ValueError("ema_slope needs decimals >= 0")
     factor = float(10 ** decimals)
-    xt = np.ascontiguousarray(x.T, dtype=np.float64)
-    d = np.subtract(xt[1:], xt[:-1])
+    # uint8 steps are exact in int16 at an eighth of the float64 traffic; the cast then
+    # rides on the transposing gain multiplication, which gives the same bits as
+    # transposing, differencing and scaling in float64 one after the other.
+    step = np.int16 if x.dtype == np.uint8 else np.float64
+    u = np.subtract(x[:, 1:], x[:, :-1], dtype=step)
     gain = np.full(m, alpha * factor) if scale is None else alpha * factor * np.asarray(scale, dtype=np.float64)
+    d = _scratch((n - 1, m))
     with np.errstate(invalid="ignore"):
-        d *= gain                                  # row scale: one factor per column here
+        np.multiply(u.T, gain, out=d)              # row scale: one factor per column here
     keep = 1.0 - alpha
-    for j in range(1, n - 1):
-        _axpy(d[j - 1], d[j], a=keep)              # d[j] += keep * d[j-1], in place
+    # The column views are made once up front: indexing d[j] inside the loop costs
+    # about as much as the axpy itself.
+    cols = list(d)
+    for prev, cur in zip(cols[:-1], cols[1:]):
+        _axpy(prev, cur, a=keep)                   # axpy overwrites cur: no copy per step
     np.rint(d, out=d)
     np.divide(d, factor, out=d)
     return np.ascontiguousarray(d.T)
