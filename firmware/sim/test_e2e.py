@@ -20,6 +20,8 @@ import pytest
 import simrig
 from simrig import ROOT, SimRig
 
+from blurmeter.rig.vectors import load_vectors
+
 pytestmark = pytest.mark.skipif(
     simrig.available() is not None and not simrig.require_built(),
     reason=str(simrig.available()),
@@ -503,56 +505,8 @@ def test_long_serial_session_does_not_stall(rig):
 
 
 # ---- shared protocol vectors --------------------------------------------------------------------
-def decode_escapes(text: str) -> bytes:
-    out = bytearray()
-    i = 0
-    while i < len(text):
-        c = text[i]
-        if c == "\\" and i + 1 < len(text):
-            n = text[i + 1]
-            if n == "x":
-                out.append(int(text[i + 2:i + 4], 16))
-                i += 4
-                continue
-            out += {"\\": b"\\", "r": b"\r", "n": b"\n", "t": b"\t"}[n]
-            i += 2
-            continue
-        out += c.encode("latin-1")
-        i += 1
-    return bytes(out)
-
-
-def parse_vectors(path: Path) -> list[list[tuple[bytes, list[tuple[str, str]]]]]:
-    """Blocks of (bytes to send, [(kind, expected)]) following docs/protocol.md section 13."""
-    blocks, block = [], []
-    for raw in path.read_text(encoding="utf-8").split("\n"):
-        line = raw.rstrip("\r")
-        if not line.strip():
-            if block:
-                blocks.append(block)
-                block = []
-            continue
-        if line.startswith("#"):
-            continue
-        if line.startswith(">e "):
-            block.append((decode_escapes(line[3:]), []))
-        elif line.startswith("> "):
-            block.append((line[2:].encode("latin-1") + b"\n", []))
-        elif line.startswith("<~ "):
-            block[-1][1].append(("re", line[3:]))
-        elif line.startswith("< "):
-            block[-1][1].append(("eq", line[2:]))
-        else:
-            raise ValueError(f"unparseable vector line {line!r}")
-    if block:
-        blocks.append(block)
-    return blocks
-
-
 def test_protocol_vectors_replayed_against_the_firmware():
-    if not VECTORS.exists():
-        pytest.skip(f"{VECTORS.relative_to(ROOT)} not written yet")
-    blocks = parse_vectors(VECTORS)
+    blocks = [[(step.request, step.expects) for step in block] for block in load_vectors(VECTORS)]
     assert blocks
     failures = []
     with SimRig() as r:
@@ -572,7 +526,7 @@ def test_protocol_vectors_replayed_against_the_firmware():
                 r.run(5)
                 got = r.replies(since)
                 ok = len(got) == len(expected) and all(
-                    (g == e) if kind == "eq" else re.fullmatch(e, g) is not None
+                    (g == e) if kind == "exact" else re.fullmatch(e, g) is not None
                     for g, (kind, e) in zip(got, expected)
                 )
                 if not ok:

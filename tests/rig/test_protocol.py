@@ -8,11 +8,11 @@ from __future__ import annotations
 
 import math
 import re
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
 
+from blurmeter.rig.vectors import load_vectors
 from blurmeter.rig import (
     COMMANDS,
     ERROR_TEXTS,
@@ -45,69 +45,7 @@ DOC = ROOT / "docs" / "protocol.md"
 BM_CORE = ROOT / "firmware" / "lib" / "bm_core"
 
 
-@dataclass
-class Step:
-    request: bytes
-    line_no: int
-    expects: list[tuple[str, str]] = field(default_factory=list)  # ("exact"|"regex", text)
-
-    @property
-    def text(self) -> str | None:
-        """The request as one line, when it is exactly one printable line plus its newline."""
-        if not self.request.endswith(b"\n") or self.request.count(b"\n") != 1:
-            return None
-        body = self.request[:-1]
-        if any(not 0x20 <= b <= 0x7E for b in body):
-            return None
-        return body.decode("ascii")
-
-
-def _unescape(text: str) -> bytes:
-    out = bytearray()
-    i = 0
-    while i < len(text):
-        c = text[i]
-        if c != "\\":
-            out += c.encode("ascii")
-            i += 1
-            continue
-        nxt = text[i + 1]
-        if nxt == "x":
-            out.append(int(text[i + 2 : i + 4], 16))
-            i += 4
-            continue
-        out += {"\\": b"\\", "n": b"\n", "r": b"\r", "t": b"\t"}[nxt]
-        i += 2
-    return bytes(out)
-
-
-def load_vectors(path: Path = VECTORS) -> list[list[Step]]:
-    """Blocks of steps, following docs/protocol.md section 14."""
-    blocks: list[list[Step]] = []
-    current: list[Step] | None = None
-    for n, raw in enumerate(path.read_text(encoding="ascii").split("\n"), start=1):
-        if not raw:
-            current = None
-            continue
-        if raw.startswith("#"):
-            continue
-        if current is None:
-            current = []
-            blocks.append(current)
-        if raw.startswith(">e "):
-            current.append(Step(_unescape(raw[3:]), n))
-        elif raw.startswith("> "):
-            current.append(Step(raw[2:].encode("ascii") + b"\n", n))
-        elif raw.startswith("<~ "):
-            current[-1].expects.append(("regex", raw[3:]))
-        elif raw.startswith("< "):
-            current[-1].expects.append(("exact", raw[2:]))
-        else:
-            raise AssertionError(f"unrecognised vector line {n}: {raw!r}")
-    return blocks
-
-
-BLOCKS = load_vectors()
+BLOCKS = load_vectors(VECTORS)
 STEPS = [s for b in BLOCKS for s in b]
 EXACT = [(s, t) for s in STEPS for kind, t in s.expects if kind == "exact"]
 
