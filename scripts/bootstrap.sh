@@ -6,9 +6,10 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
 
-# Host app (venv) + firmware toolchain (avr-gcc, Arduino core, simavr, GoogleTest).
+# Host app (venv; a C compiler and Python headers for the pipeline's compiled
+# kernels) + firmware toolchain (avr-gcc, Arduino core, simavr, GoogleTest).
 APT_PACKAGES=(
-  python3 python3-venv python3-pip
+  python3 python3-venv python3-pip python3-dev gcc
   make g++ cmake libgtest-dev
   gcc-avr avr-libc binutils-avr arduino-core-avr
   simavr libsimavr-dev libsimavrparts1 libelf-dev
@@ -33,9 +34,10 @@ PY=${PYTHON:-python3}
 if [[ ! -x .venv/bin/python ]]; then
   "$PY" -m venv .venv
 fi
-# Reinstall only when the dependency list changed since the last bootstrap.
+# Reinstall only when the dependency list or the compiled kernels changed since the
+# last bootstrap (the editable install builds host/blurmeter/pipeline/_ckernels.c).
 stamp=.venv/.blurmeter-deps
-want="$(sha256sum pyproject.toml | cut -d' ' -f1)"
+want="$(cat pyproject.toml setup.py host/blurmeter/pipeline/_ckernels.c | sha256sum | cut -d' ' -f1)"
 if [[ ! -f $stamp || "$(cat "$stamp")" != "$want" ]]; then
   .venv/bin/python -m pip install -q --upgrade pip
   .venv/bin/python -m pip install -q -e ".[test]"

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from . import _compiled
 from ._image import as_image
 from .crop import CropBox, apply_crop, crop_box, find_marker
 from .grey import to_grey
@@ -41,6 +42,24 @@ def rejection_codes(degenerate, p, j_hat, reject_all, reject_fast, reject_sigma,
     return codes
 
 
+def _mape_numpy(x: np.ndarray, options: PipelineOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(p_first, rho, inv_std)`` by the numpy stages (``_compiled.mape_rows`` is the other way)."""
+    m = x.shape[0]
+    p_first, rho, inv_std = np.empty(m), np.empty(m), np.empty(m)
+    # MAPE works row by row, so blocks of rows run through all of its stages while their
+    # arrays are still in cache. The z-score is never formed: the normalised ACF ignores
+    # the row scale, and the EMA slopes take it as a factor (normalize.center_rows).
+    for start in range(0, m, ROW_BLOCK):
+        stop = min(start + ROW_BLOCK, m)
+        centred, inv_std[start:stop] = center_rows(x[start:stop], options.zscore_ddof, options.flat_rows)
+        h = autocorrelation_half(centred, options.acf_normalization, options.compare_decimals)
+        rho_b = prominence_threshold(h, options.prominence_mode, options.prominence_alpha,
+                                     options.prominence_ddof, options.prominence_fixed)
+        rho[start:stop] = rho_b
+        p_first[start:stop] = second_peak(h, rho_b, options.prominence_definition)
+    return p_first, rho, inv_std
+
+
 def analyze_rows(grey: np.ndarray, options: PipelineOptions) -> RowOutputs:
     """Run the row stages on an already cropped grey image.
 
@@ -59,23 +78,18 @@ def analyze_rows(grey: np.ndarray, options: PipelineOptions) -> RowOutputs:
     degenerate = flat_rows(x)
     if options.flat_rows == "zero":
         degenerate = np.zeros_like(degenerate)  # zero rows run through every stage
-    p_first, rho, inv_std = np.empty(m), np.empty(m), np.empty(m)
-    # MAPE works row by row, so blocks of rows run through all of its stages while their
-    # arrays are still in cache. The z-score is never formed: the normalised ACF ignores
-    # the row scale, and the EMA slopes take it as a factor (normalize.center_rows).
-    for start in range(0, m, ROW_BLOCK):
-        stop = min(start + ROW_BLOCK, m)
-        xb = x[start:stop]
-        centred, inv_std[start:stop] = center_rows(xb, options.zscore_ddof, options.flat_rows)
-        h = autocorrelation_half(centred, options.acf_normalization, options.compare_decimals)
-        rho_b = prominence_threshold(h, options.prominence_mode, options.prominence_alpha,
-                                     options.prominence_ddof, options.prominence_fixed)
-        rho[start:stop] = rho_b
-        p_first[start:stop] = second_peak(h, rho_b, options.prominence_definition)
-    # The slope recursion steps over columns with all rows at once, so it takes the image whole.
-    s = ema_slope(x, options.ema_alpha, options.compare_decimals, scale=inv_std)
-    j_raw, v_hat = steepest_step(s)
-    sigma = slope_sigma(s, options.compare_decimals)
+    fast = _compiled.mape_rows(x, options)
+    if fast is not None:
+        p_first, rho, inv_std = fast
+    else:
+        p_first, rho, inv_std = _mape_numpy(x, options)
+    rope_out = _compiled.rope_rows(x, options, inv_std)
+    if rope_out is not None:
+        j_raw, v_hat, sigma = rope_out
+    else:
+        s = ema_slope(x, options.ema_alpha, options.compare_decimals, scale=inv_std)
+        j_raw, v_hat = steepest_step(s)
+        sigma = slope_sigma(s, options.compare_decimals)
     p = apply_tie_rule(p_first, options.tie_rule, options.tie_seed)
     p_bar = complement(p, n_cols, options.complement_rule)
     j_hat, _ = rope_threshold(j_raw, v_hat, options.rope_tau, options.rope_rule)

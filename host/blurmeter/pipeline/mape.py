@@ -29,6 +29,7 @@ from ._numeric import quantize_inplace, quantize_scaled
 from ._peaks import peak_mask, prominence_matlab, prominence_paper
 
 __all__ = ["acf_length", "autocorrelation_half", "full_from_half", "prominence_threshold", "second_peak",
+           "second_peak_full",
            "apply_tie_rule", "tie_signs", "complement", "MapeOutput", "mape"]
 
 
@@ -114,12 +115,17 @@ class _AcfBlocks:
         return blocks
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        cv2, b, n = self._cv2, x.shape[0], self.n
-        self.padded[:b, :n] = x
+        b = x.shape[0]
+        self.padded[:b, :self.n] = x
+        return self.transform(b)[:, :self.n]
+
+    def transform(self, b: int) -> np.ndarray:
+        """Raw ACF (all ``length`` lags) of the first ``b`` rows already in ``padded``."""
+        cv2 = self._cv2
         cv2.dft(self.padded[:b], self.spec[:b], flags=cv2.DFT_ROWS)
         cv2.mulSpectrums(self.spec[:b], self.spec[:b], cv2.DFT_ROWS, self.power[:b], conjB=True)
         cv2.idft(self.power[:b], self.acf[:b], flags=cv2.DFT_ROWS | cv2.DFT_REAL_OUTPUT)
-        return self.acf[:b, :n]
+        return self.acf[:b]
 
 
 def autocorrelation_half(x: np.ndarray, normalization: str = "global",
@@ -353,14 +359,28 @@ def second_peak(h: np.ndarray, rho: np.ndarray, definition: str = "matlab") -> n
     if half_rows.any():
         p[half_rows] = _second_peak_half(h[half_rows], rho[half_rows],
                                          tail_max=tail_max[half_rows], tail_min=tail_min[half_rows])
-    rest = ~half_rows & ~np.all(np.isnan(h), axis=1)
+    rest = ~half_rows
     if rest.any():
-        r = full_from_half(h[rest])
-        mask = peak_mask(r)
-        prom = (prominence_matlab if definition == "matlab" else prominence_paper)(r, mask)
-        with np.errstate(invalid="ignore"):
-            kept = mask & (prom >= rho[rest, None])
-        p[rest] = _select_full(r, kept)
+        p[rest] = second_peak_full(h[rest], rho[rest], definition)
+    return p
+
+
+def second_peak_full(h: np.ndarray, rho: np.ndarray, definition: str = "matlab") -> np.ndarray:
+    """:func:`second_peak` by the search over all ``2N-1`` lags, for any row.
+
+    The general case behind the half-ACF shortcut: rows with NaN, rows whose lag 0
+    ties another lag, and the paper's prominence definition. All-NaN rows give NaN.
+    """
+    p = np.full(h.shape[0], np.nan)
+    live = ~np.all(np.isnan(h), axis=1)
+    if h.shape[1] < 3 or not live.any():
+        return p
+    r = full_from_half(h[live])
+    mask = peak_mask(r)
+    prom = (prominence_matlab if definition == "matlab" else prominence_paper)(r, mask)
+    with np.errstate(invalid="ignore"):
+        kept = mask & (prom >= rho[live, None])
+    p[live] = _select_full(r, kept)
     return p
 
 
