@@ -6,7 +6,8 @@ Targets (checked here, never in unit tests):
 * >= 20× faster than the direct O(M·N²) oracle (``blurmeter.pipeline.direct``),
   both measured in this run on the same images.
 
-Run ``python bench/pipeline.py`` (``--quick`` for fewer repeats). Numeric
+Run ``python bench/pipeline.py`` (``--quick`` for fewer repeats;
+``BLURMETER_BACKEND=numpy`` to time the numpy path and its stages). Numeric
 libraries are limited to one thread before numpy is imported. The script
 prints the figures, a per-stage breakdown and one PASS/FAIL line per target;
 its exit code is 0 either way (it reports, it does not gate).
@@ -93,6 +94,31 @@ def stage_breakdown(roi: np.ndarray, repeat: int) -> list[tuple[str, float]]:
     ]
 
 
+def compiled_breakdown(roi: np.ndarray, repeat: int) -> list[tuple[str, float]]:
+    """The row stages as the compiled kernels run them (``_compiled``), each timed alone."""
+    from blurmeter.pipeline import _compiled
+    from blurmeter.pipeline.mape import _ACF_BLOCK_ROWS, _AcfBlocks, acf_length
+
+    opts = resolve_options()
+    x = normalize.invert(roi)
+    m, n = x.shape
+    _, _, inv_std = _compiled.mape_rows(x, opts)
+    sigma = _compiled.rope_rows(x, opts, inv_std)[2]
+    block = min(m, _ACF_BLOCK_ROWS)
+    bufs = _AcfBlocks.get(block, acf_length(n), n)
+
+    def dfts():
+        for start in range(0, m, block):
+            bufs.transform(min(block, m - start))
+
+    return [
+        ("MAPE: centre, DFTs, kernel", median_ms(lambda: _compiled.mape_rows(x, opts), repeat)),
+        ("  of which DFTs", median_ms(dfts, repeat)),
+        ("ROPE + sigma kernel", median_ms(lambda: _compiled.rope_rows(x, opts, inv_std), repeat)),
+        ("filter", median_ms(lambda: maq.adaptive_filter(sigma, n, opts), repeat)),
+    ]
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=60, help="timed runs per figure")
@@ -120,13 +146,26 @@ def main() -> int:
         rows_ms.append(median_ms(lambda r=r: analyze_rows(r, opts), max(5, repeat // 3)))
     ratio = statistics.median(oracle_s) * 1e3 / statistics.median(rows_ms)
 
-    print("blurmeter pipeline benchmark (1 thread)")
+    from blurmeter.pipeline import _compiled
+
+    compiled = _compiled.backend() == "compiled"
+    if compiled:
+        # The numpy path on the same images, measured in this run, for the ratio below.
+        previous = _compiled.set_backend("numpy")
+        numpy_ms = statistics.median([median_ms(lambda r=r: analyze(r, options=opts), repeat)
+                                      for r in rois])
+        _compiled.set_backend(previous)
+
+    print(f"blurmeter pipeline benchmark (1 thread; {_compiled.describe()})")
     print(f"  analyze(401×401 grey ROI)        median {fast_ms:8.2f} ms  "
           f"(per image: {', '.join(f'{m:.2f}' for m in roi_ms)})")
     print(f"  analyze(1600×900 RGB frame)      median {frame_ms:8.2f} ms  (crop + grey + pipeline)")
     print(f"  grey conversion of the RGB ROI   median {grey_ms:8.2f} ms")
-    for name, ms in stage_breakdown(rois[0], repeat):
-        print(f"    stage {name:<15}              {ms:8.2f} ms")
+    if compiled:
+        print(f"  same ROIs on the numpy path      median {numpy_ms:8.2f} ms  "
+              f"(compiled kernels {numpy_ms / fast_ms:.1f}× faster)")
+    for name, ms in (compiled_breakdown if compiled else stage_breakdown)(rois[0], repeat):
+        print(f"    stage {name:<27}  {ms:8.2f} ms")
     # Both sides timed back to back, so that machine load drifts less between them.
     whole_ms = median_ms(lambda: analyze(rois[0], options=opts), repeat)
     rows0_ms = median_ms(lambda: analyze_rows(rois[0], opts), repeat)

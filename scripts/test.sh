@@ -6,4 +6,6 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 source "$ROOT/scripts/bootstrap.sh"
 make -C "$ROOT" test-firmware
 export QT_QPA_PLATFORM=offscreen
+# bootstrap.sh installed a compiler, so the pipeline's compiled kernels must have built.
+export BLURMETER_REQUIRE_KERNELS=1
 exec "$ROOT/.venv/bin/python" -m pytest -q "$@"

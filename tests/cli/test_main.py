@@ -41,4 +41,9 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--version"])
     assert exc.value.code == 0
-    assert "blurmeter" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert out.startswith("blurmeter ")
+    from blurmeter.pipeline import backend
+
+    # Says which implementation runs the row stages (bug reports need it).
+    assert f"row stages: {'compiled kernels' if backend() == 'compiled' else 'numpy'}" in out

@@ -1,4 +1,4 @@
-"""The fast vectorised pipeline equals the direct O(M·N²) oracle on every row."""
+"""Both fast paths (compiled kernels, numpy) equal the direct O(M·N²) oracle on every row."""
 
 import numpy as np
 import pytest
@@ -6,6 +6,9 @@ import pytest
 from blurmeter.pipeline import analyze_rows, apply_crop, crop_box, direct, resolve_options, to_grey
 
 from ._frames import disc_image, rig_frame
+
+# Every test here runs once per row-stage implementation (conftest.row_backend).
+pytestmark = pytest.mark.usefixtures("row_backend")
 
 EXACT = ("p", "p_bar", "j_hat", "j_hat_raw", "v_hat", "q", "sigma", "sigma_filled", "trend_slow",
          "trend_fast")

@@ -30,7 +30,9 @@ def build_parser() -> argparse.ArgumentParser:
             "calibrate blur against velocity, and simulate the rig."
         ),
     )
-    parser.add_argument("--version", action="version", version=f"blurmeter {__version__}")
+    from ..pipeline._compiled import describe
+
+    parser.add_argument("--version", action="version", version=f"blurmeter {__version__} ({describe()})")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
     for name in _COMMANDS:

@@ -8,8 +8,11 @@ Stages are pure functions, one module per concept: :mod:`.grey`,
 :mod:`.crop`, :mod:`.normalize`, :mod:`.mape`, :mod:`.rope`, :mod:`.maq`,
 :mod:`.summary`; :mod:`.options` holds the options and presets and
 :mod:`.direct` a deliberately direct O(M·N²) oracle used by the tests.
+The row stages run as compiled kernels when they are built (``_ckernels.c``)
+and as numpy otherwise, with the same results; :func:`backend` tells which.
 """
 
+from ._compiled import backend, kernels_error, set_backend
 from .analysis import analyze, analyze_rows
 from .crop import CropBox, apply_crop, crop_box, find_marker
 from .grey import RGB2GRAY_WEIGHTS, to_grey
@@ -20,4 +23,5 @@ __all__ = [
     "analyze", "analyze_rows", "AnalysisResult", "RowOutputs", "REJECTION_CODES",
     "PipelineOptions", "PRESETS", "OPTION_CHOICES", "option_names", "resolve_options",
     "CropBox", "crop_box", "apply_crop", "find_marker", "to_grey", "RGB2GRAY_WEIGHTS",
+    "backend", "set_backend", "kernels_error",
 ]

@@ -16,10 +16,11 @@ from __future__ import annotations
 
 import os
 import threading
+import warnings
 
 import numpy as np
 
-__all__ = ["backend", "set_backend", "kernels_error", "mape_rows", "rope_rows"]
+__all__ = ["backend", "set_backend", "kernels_error", "describe", "mape_rows", "rope_rows"]
 
 #: The kernel interface this wrapper speaks (``BM_KERNELS_VERSION`` in the C file).
 KERNELS_VERSION = 3
@@ -40,7 +41,10 @@ else:
 _BACKENDS = ("auto", "compiled", "numpy")
 _choice = os.environ.get("BLURMETER_BACKEND", "auto").strip().lower() or "auto"
 if _choice not in _BACKENDS:
-    raise ImportError(f"BLURMETER_BACKEND={_choice!r}: use one of {', '.join(_BACKENDS)}")
+    # A typo in the environment must not stop a lab session: say so and go on.
+    warnings.warn(f"BLURMETER_BACKEND={_choice!r} is not one of {', '.join(_BACKENDS)}; using 'auto'",
+                  RuntimeWarning, stacklevel=2)
+    _choice = "auto"
 
 
 def kernels_error() -> str | None:
@@ -71,6 +75,15 @@ def set_backend(name: str) -> str:
         raise RuntimeError(_error)
     previous, _choice = _choice, name
     return previous
+
+
+def describe() -> str:
+    """One line for humans: which implementation runs the row stages, and why."""
+    if _k is not None and _choice != "numpy":
+        return "row stages: compiled kernels"
+    if _k is not None:
+        return "row stages: numpy, chosen over the available compiled kernels"
+    return f"row stages: numpy ({_error})"
 
 
 def backend() -> str:

@@ -3,7 +3,17 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.signal import peak_prominences
+
+
+def peak_prominences(x: np.ndarray, peaks: np.ndarray):
+    """``scipy.signal.peak_prominences``, imported on first use.
+
+    Importing ``scipy.signal`` takes about 0.7 s, most of a batch worker's start-up,
+    and the compiled kernels never need it.
+    """
+    from scipy.signal import peak_prominences as impl
+
+    return impl(x, peaks)
 
 
 def step_signs(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -22,11 +22,9 @@ import threading
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.fft
-from scipy.signal import peak_prominences
 
 from ._numeric import quantize_inplace, quantize_scaled
-from ._peaks import peak_mask, prominence_matlab, prominence_paper
+from ._peaks import peak_mask, peak_prominences, prominence_matlab, prominence_paper
 
 __all__ = ["acf_length", "autocorrelation_half", "full_from_half", "prominence_threshold", "second_peak",
            "second_peak_full",
@@ -55,14 +53,24 @@ def acf_length(n: int) -> int:
         :func:`autocorrelation_half` recomputes directly. Kept even (OpenCV's
         packed real spectra are simplest there and 5-smooth even lengths are fast).
     """
-    length = scipy.fft.next_fast_len(max(2 * n - 2, 2), real=True)
-    while length % 2:
-        length = scipy.fft.next_fast_len(length + 1, real=True)
+    length = max(2 * n - 2, 2)
+    while not (length % 2 == 0 and _is_5_smooth(length)):
+        length += 1
     return length
+
+
+def _is_5_smooth(k: int) -> bool:
+    """No prime factor above 5 (the lengths both FFT libraries handle fastest)."""
+    for p in (2, 3, 5):
+        while k % p == 0:
+            k //= p
+    return k == 1
 
 
 def _raw_acf_block_scipy(x: np.ndarray, length: int, n: int) -> np.ndarray:
     """``length`` times the circular autocorrelation of each row, at lags ``0..n-1`` (pocketfft)."""
+    import scipy.fft   # on first use: only the per-lag normalisation needs it
+
     spec = scipy.fft.rfft(x, n=length, axis=1)
     power = np.square(spec.real)
     power += np.square(spec.imag)

@@ -6,8 +6,6 @@ import threading
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg.blas import daxpy as _axpy
-from scipy.signal import lfilter
 
 from ._numeric import quantize
 
@@ -37,6 +35,8 @@ def _scratch(shape: tuple[int, int]) -> np.ndarray:
 
 def ema(x: np.ndarray, alpha: float = 0.15) -> np.ndarray:
     """Exponential moving average along each row: ``E1 = x1``, ``Ej = a xj + (1-a) E(j-1)``."""
+    from scipy.signal import lfilter   # on first use: scipy.signal is slow to import
+
     x = np.asarray(x, dtype=np.float64)
     # lfilter's state before the first sample is (1-a) * E0 with E0 = x1, so E1 = x1.
     zi = (1.0 - alpha) * x[:, :1]
@@ -121,6 +121,8 @@ def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10,
     d = _scratch((n - 1, m))
     with np.errstate(invalid="ignore"):
         np.multiply(u.T, gain, out=d)              # row scale: one factor per column here
+    from scipy.linalg.blas import daxpy as _axpy
+
     keep = 1.0 - alpha
     # The column views are made once up front: indexing d[j] inside the loop costs
     # about as much as the axpy itself.

@@ -18,7 +18,6 @@ import threading
 
 import cv2
 import numpy as np
-from scipy.special import ndtri
 
 from .scene import SceneConfig
 
@@ -191,20 +190,23 @@ def rod_occupancy(rows: np.ndarray, cols: np.ndarray, axle_xy: tuple[float, floa
 
 # -- photometry ---------------------------------------------------------------------------------------
 
-def _build_normal_table() -> np.ndarray:
-    # 256 equiprobable quantiles of N(0, 1), rescaled to unit variance.
-    q = ndtri((np.arange(256) + 0.5) / 256.0)
-    q = q / q.std()
-    return q.astype(np.float32)
-
-
-NORMAL_TABLE = _build_normal_table()
-
-
 _INV_SQRT2 = float(1.0 / np.sqrt(2.0))
 _SRGB_KNEE = 0.0031308
-# Halved-variance table: the sum of two independent draws has unit variance.
-_HALF_TABLE = (NORMAL_TABLE * _INV_SQRT2).astype(np.float32)
+
+
+@functools.cache
+def _half_table() -> np.ndarray:
+    """256 equiprobable quantiles of N(0, 1) at unit variance, times 1/sqrt(2).
+
+    Halved variance: the sum of two independent draws has unit variance. Built on
+    first use because scipy.special costs ~0.2 s to import, at the start-up of
+    every command, most of which never simulate.
+    """
+    from scipy.special import ndtri
+
+    q = ndtri((np.arange(256) + 0.5) / 256.0)
+    q = q / q.std()
+    return (q.astype(np.float32) * _INV_SQRT2).astype(np.float32)
 
 _workspace = threading.local()
 
@@ -234,8 +236,9 @@ def _normal_into(rng: np.random.Generator, buf: dict) -> np.ndarray:
     shape2d = buf["shape"]
     n = shape2d[0] * shape2d[1]
     raw = np.frombuffer(rng.bytes(2 * n), dtype=np.uint8).reshape(2, *shape2d)
-    cv2.LUT(raw[0], _HALF_TABLE, dst=buf["a"])
-    cv2.LUT(raw[1], _HALF_TABLE, dst=buf["b"])
+    table = _half_table()
+    cv2.LUT(raw[0], table, dst=buf["a"])
+    cv2.LUT(raw[1], table, dst=buf["b"])
     return cv2.add(buf["a"], buf["b"], dst=buf["z"])
 
 
@@ -250,7 +253,8 @@ def standard_normal_field(rng: np.random.Generator, shape: tuple[int, ...]) -> n
     """
     n = int(np.prod(shape))
     raw = np.frombuffer(rng.bytes(2 * n), dtype=np.uint8).reshape(2, 1, n)
-    return (cv2.LUT(raw[0], _HALF_TABLE) + cv2.LUT(raw[1], _HALF_TABLE)).reshape(shape)
+    table = _half_table()
+    return (cv2.LUT(raw[0], table) + cv2.LUT(raw[1], table)).reshape(shape)
 
 
 def encode_tone(linear: np.ndarray, scene: SceneConfig) -> np.ndarray:
