@@ -117,7 +117,9 @@ def test_compiled_equals_numpy_under_options(overrides):
 
 
 @needs_kernels
-def test_options_outside_the_kernel_fall_back_for_mape_only():
+def test_options_outside_the_kernel_fall_back_for_mape_only(row_backend):
+    if row_backend != "compiled":
+        pytest.skip("about the compiled path")
     x = disc_image(8, 1, size=41, diameter=20)
     for overrides in ({"acf_normalization": "per-lag"}, {"prominence_definition": "paper"}):
         opts = resolve_options(**overrides)
@@ -130,7 +132,16 @@ def test_options_outside_the_kernel_fall_back_for_mape_only():
 def test_kernels_refuse_buffers_that_are_too_small():
     x = np.zeros((4, 10), dtype=np.uint8)
     with pytest.raises(ValueError, match="center_rows out"):
-        _compiled._k.center_rows(x, 4, 10, True, 1, False, np.empty((3, 10)), 10, np.empty(4))
+        _compiled._k.center_rows(x, 4, 10, 1, False, np.empty((3, 10)), 10, np.empty(4))
+    with pytest.raises(ValueError, match="center_rows x"):
+        _compiled._k.center_rows(x, 5, 10, 1, False, np.empty((5, 10)), 10, np.empty(5))
+    # Sizes whose products overflow must raise, not wrap round to something small.
+    with pytest.raises(ValueError, match="too large"):
+        _compiled._k.rope_rows(np.zeros(8, np.uint8), 2 ** 61, 4, True, 0.15, 1e10, np.ones(1),
+                               np.empty(1), np.empty(1), np.empty(1))
+    with pytest.raises(ValueError, match="too large"):
+        _compiled._k.center_rows(np.zeros(8, np.uint8), 2 ** 40, 2 ** 23, 1, False, np.empty(8),
+                                 2 ** 23, np.empty(1))
     with pytest.raises(ValueError, match="rope_rows x"):
         _compiled._k.rope_rows(x, 5, 10, True, 0.15, 1e10, np.ones(5), np.empty(5), np.empty(5),
                                np.empty(5))
@@ -144,6 +155,56 @@ def test_kernels_refuse_buffers_that_are_too_small():
         out = np.empty(4)
         out.flags.writeable = False
         _compiled._k.rope_rows(x, 4, 10, True, 0.15, 1e10, np.ones(4), out, np.empty(4), np.empty(4))
+
+
+# Rows where the two paths once rounded differently (found in review): a fused
+# multiply-add in BLAS axpy, summation order in the row std and in sigma, and a
+# one-pass variance that cancels on constant slopes. The last flag: whether the
+# oracle agrees too. In the first row one EMA slope lies within round-off of a
+# half-way point of the 1e-10 grid, where the oracle's different (z-score-first)
+# arithmetic may fall on the other side: no implementation can promise more there.
+REVIEW_CASES = [
+    ("axpy FMA", np.array([[255, 255, 0, 255, 255, 255, 0, 255, 255, 255, 255, 0, 255, 255, 255, 0,
+                            255, 0, 255, 0, 255, 0, 0, 0, 0]], np.uint8), {}, False),
+    ("row std order", np.array([[1, 1, 1, 0, 1, 0, 1, 0, 1]], np.uint8), {}, True),
+    ("sigma halfway", np.array([[0, 0, 2, 3]], np.uint8), {"ema_alpha": 1.0}, True),
+    ("sigma coarse grid", np.array([[2, 117, 132, 198, 142]], np.uint8), {"compare_decimals": 1}, True),
+    ("constant slopes", np.array([[3, 2, 1, 0], [9, 6, 3, 0]], np.uint8), {"ema_alpha": 1.0}, True),
+]
+
+
+@needs_kernels
+@pytest.mark.parametrize("name, grey, overrides, oracle_too", REVIEW_CASES,
+                         ids=[c[0] for c in REVIEW_CASES])
+def test_rounding_corner_cases_agree(name, grey, overrides, oracle_too):
+    from blurmeter.pipeline import direct
+
+    opts = resolve_options(**overrides)
+    fast = rows_on("compiled", grey, opts)
+    assert_same(fast, rows_on("numpy", grey, opts), name)
+    if oracle_too:
+        oracle = direct.analyze_rows(grey, opts)
+        assert np.array_equal(fast.sigma, oracle.sigma, equal_nan=True)
+        assert np.array_equal(fast.v_hat, oracle.v_hat, equal_nan=True)
+
+
+def test_constant_slopes_have_zero_sigma():
+    # A one-pass variance left ~1e-8 here, a hundred grid steps.
+    opts = resolve_options(ema_alpha=1.0)
+    assert np.array_equal(analyze_rows(np.array([[3, 2, 1, 0], [9, 6, 3, 0]], np.uint8), opts).sigma,
+                          [0.0, 0.0])
+
+
+@needs_kernels
+def test_random_small_rows_agree_bit_for_bit():
+    rng = np.random.default_rng(7)
+    opts = [resolve_options(), resolve_options(ema_alpha=1.0), resolve_options(compare_decimals=2)]
+    for i in range(300):
+        m, n = int(rng.integers(1, 12)), int(rng.integers(3, 30))
+        hi = int(rng.choice([2, 3, 16, 256]))
+        grey = rng.integers(0, hi, (m, n)).astype(np.uint8)
+        o = opts[i % 3]
+        assert_same(rows_on("compiled", grey, o), rows_on("numpy", grey, o), f"case {i}")
 
 
 @needs_kernels
@@ -161,7 +222,9 @@ def _build_scalar(tmp_path):
     """The kernels compiled with -DBM_NO_SIMD (the plain C every non-x86 target gets)."""
     from setuptools import Distribution, Extension
 
-    ext = Extension("_ckernels", [str(SOURCE)], define_macros=[("BM_NO_SIMD", "1")])
+    args = ["-ffp-contract=off"] if os.name == "posix" else []
+    ext = Extension("_ckernels", [str(SOURCE)], define_macros=[("BM_NO_SIMD", "1")],
+                    extra_compile_args=args)
     dist = Distribution({"name": "scalar-kernels", "ext_modules": [ext]})
     cmd = dist.get_command_obj("build_ext")
     cmd.build_lib = str(tmp_path / "lib")

@@ -37,7 +37,7 @@
 
 /* Bumped whenever a kernel's signature or meaning changes; _compiled.py refuses
  * a stale build (an old .so left in an editable checkout) and falls back to numpy. */
-#define BM_KERNELS_VERSION 3
+#define BM_KERNELS_VERSION 4
 
 #define BM_BIG 4503599627370496.0 /* 2^52: from here up every double is an integer */
 
@@ -143,74 +143,72 @@ static bm_moments moments(const double *v, Py_ssize_t k)
     return m;
 }
 
-static int need(Py_buffer *b, Py_ssize_t bytes, const char *name)
+/* Checks that buffer b holds `rows` rows of `cols` elements of `esize` bytes, row
+ * starts `stride` elements apart: ((rows - 1) * stride + cols) * esize bytes, computed
+ * without overflow (a huge shape must raise, not wrap round to a small size). */
+static int need(Py_buffer *b, Py_ssize_t rows, Py_ssize_t stride, Py_ssize_t cols, Py_ssize_t esize,
+                const char *name)
 {
-    if (b->len < bytes) {
-        PyErr_Format(PyExc_ValueError, "%s: buffer of %zd bytes, need %zd", name, b->len, bytes);
+    Py_ssize_t elems = 0;
+    if (rows > 0) {
+        if (rows - 1 > (PY_SSIZE_T_MAX - cols) / (stride ? stride : 1))
+            goto too_big;
+        elems = (rows - 1) * stride + cols;
+    }
+    if (elems > PY_SSIZE_T_MAX / esize)
+        goto too_big;
+    if (b->len < elems * esize) {
+        PyErr_Format(PyExc_ValueError, "%s: buffer of %zd bytes, need %zd", name, b->len, elems * esize);
         return 0;
     }
     return 1;
+too_big:
+    PyErr_Format(PyExc_ValueError, "%s: shape too large", name);
+    return 0;
 }
 
 /* ---------------------------------------------------------------- centre rows */
 
-/* center_rows(x, m, n, is_u8, ddof, flat_zero, out, out_stride, inv_std)
- * out[r, :n] = x[r] - mean(x[r]); inv_std[r] = 1 / sqrt(ss / (n - ddof)), or NaN
- * (flat_zero = 0) / 0 (flat_zero = 1) for a constant row. uint8 means are exact
- * (integer sum divided once), as in normalize.center_rows. */
+/* center_rows(x, m, n, ddof, flat_zero, out, out_stride, inv_std), uint8 rows only
+ * (float rows are centred by numpy on both paths: no summation order to match).
+ * out[r, :n] = x[r] - mean(x[r]) with the mean an exact integer sum divided once;
+ * inv_std[r] = 1 / sqrt(v) with v = (n * sum(x^2) - sum(x)^2) / (n * (n - ddof)), the
+ * exact integer numerator divided once, as normalize.center_rows does; NaN
+ * (flat_zero = 0) or 0 (flat_zero = 1) for a constant row. */
 static PyObject *center_rows(PyObject *self, PyObject *args)
 {
     Py_buffer xb, ob, sb;
     Py_ssize_t m, n, stride;
-    int is_u8, ddof, flat_zero;
-    if (!PyArg_ParseTuple(args, "y*nnpiiw*nw*", &xb, &m, &n, &is_u8, &ddof, &flat_zero, &ob, &stride, &sb))
+    int ddof, flat_zero;
+    if (!PyArg_ParseTuple(args, "y*nniiw*nw*", &xb, &m, &n, &ddof, &flat_zero, &ob, &stride, &sb))
         return NULL;
     PyObject *ret = NULL;
-    Py_ssize_t esize = is_u8 ? 1 : (Py_ssize_t)sizeof(double);
-    if (m < 0 || n < 1 || stride < n) {
+    const Py_ssize_t D = (Py_ssize_t)sizeof(double);
+    /* n * sum(x^2) <= n^2 * 255^2 must stay within int64 */
+    if (m < 0 || n < 1 || n > 10000000 || stride < n || ddof < 0 || ddof >= n) {
         PyErr_SetString(PyExc_ValueError, "center_rows: bad shape");
         goto done;
     }
-    if (!need(&xb, m * n * esize, "center_rows x") ||
-        !need(&ob, (m ? (m - 1) * stride + n : 0) * (Py_ssize_t)sizeof(double), "center_rows out") ||
-        !need(&sb, m * (Py_ssize_t)sizeof(double), "center_rows inv_std"))
+    if (!need(&xb, m, n, n, 1, "center_rows x") || !need(&ob, m, stride, n, D, "center_rows out") ||
+        !need(&sb, m, 1, 1, D, "center_rows inv_std"))
         goto done;
     double *out = (double *)ob.buf, *inv = (double *)sb.buf;
     const double flat_value = flat_zero ? 0.0 : NAN;
+    const double denom = (double)n * (double)(n - ddof);
     Py_BEGIN_ALLOW_THREADS
     for (Py_ssize_t r = 0; r < m; r++) {
+        const uint8_t *x = (const uint8_t *)xb.buf + r * n;
         double *o = out + r * stride;
-        double mean, ss = 0.0;
-        int flat;
-        if (is_u8) {
-            const uint8_t *x = (const uint8_t *)xb.buf + r * n;
-            int64_t sum = 0;
-            for (Py_ssize_t j = 0; j < n; j++)
-                sum += x[j];
-            mean = (double)sum / (double)n;
-            for (Py_ssize_t j = 0; j < n; j++) {
-                double c = (double)x[j] - mean;
-                o[j] = c;
-                ss += c * c;
-            }
-            flat = ss == 0.0; /* integer rows: any non-constant row has ss >= 1/N */
-        } else {
-            const double *x = (const double *)xb.buf + r * n;
-            double sum = 0.0, lo = x[0], hi = x[0];
-            for (Py_ssize_t j = 0; j < n; j++) {
-                sum += x[j];
-                if (x[j] < lo) lo = x[j];
-                if (x[j] > hi) hi = x[j];
-            }
-            mean = sum / (double)n;
-            for (Py_ssize_t j = 0; j < n; j++) {
-                double c = x[j] - mean;
-                o[j] = c;
-                ss += c * c;
-            }
-            flat = hi == lo;
+        int64_t sum = 0, squares = 0;
+        for (Py_ssize_t j = 0; j < n; j++) {
+            sum += x[j];
+            squares += (int64_t)x[j] * x[j];
         }
-        inv[r] = flat ? flat_value : 1.0 / sqrt(ss / (double)(n - ddof));
+        const double mean = (double)sum / (double)n;
+        for (Py_ssize_t j = 0; j < n; j++)
+            o[j] = (double)x[j] - mean;
+        const int64_t num = (int64_t)n * squares - sum * sum;
+        inv[r] = num == 0 ? flat_value : 1.0 / sqrt((double)num / denom);
     }
     Py_END_ALLOW_THREADS
     ret = Py_None;
@@ -449,11 +447,10 @@ static PyObject *mape_rows(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "mape_rows: bad shape");
         goto done;
     }
-    if (!need(&ab, (b ? (b - 1) * astride + n : 0) * D, "mape_rows acf") ||
-        !need(&cb, (b ? (b - 1) * cstride + n : 0) * D, "mape_rows centred") ||
-        !need(&hb, b * n * D, "mape_rows h") || !need(&rb, b * D, "mape_rows rho") ||
-        !need(&pb, b * D, "mape_rows p") || !need(&db, b, "mape_rows done") ||
-        !need(&kb, n * (Py_ssize_t)sizeof(Py_ssize_t), "mape_rows scratch"))
+    if (!need(&ab, b, astride, n, D, "mape_rows acf") || !need(&cb, b, cstride, n, D, "mape_rows centred") ||
+        !need(&hb, b, n, n, D, "mape_rows h") || !need(&rb, b, 1, 1, D, "mape_rows rho") ||
+        !need(&pb, b, 1, 1, D, "mape_rows p") || !need(&db, b, 1, 1, 1, "mape_rows done") ||
+        !need(&kb, 1, 1, n, (Py_ssize_t)sizeof(Py_ssize_t), "mape_rows scratch"))
         goto done;
     double *acf = (double *)ab.buf, *hh = (double *)hb.buf;
     double *rho_out = (double *)rb.buf, *p_out = (double *)pb.buf;
@@ -484,42 +481,43 @@ done:
 #define ROPE_LANES 8 /* rows recursed side by side: hides the recursion's latency */
 
 /* Per-lane results of the slope recursion over one block of rows, on the grid
- * integers k = rint(D): first slope, max and min with their first index, sum and
- * sum of squares. */
+ * integers k = rint(D): first slope, max and min with their first index, and the
+ * sum of k (NaN or inf when a slope is not finite). */
 typedef struct {
     double first[ROPE_LANES], hi[ROPE_LANES], lo[ROPE_LANES], at_hi[ROPE_LANES], at_lo[ROPE_LANES];
-    double sum[ROPE_LANES], sq[ROPE_LANES];
+    double sum[ROPE_LANES], sigma[ROPE_LANES];
 } rope_lanes;
 
-/* w holds the increments transposed, w[j * ROPE_LANES + q] for slope j of lane q. */
-static void rope_recurse(const double *restrict w, Py_ssize_t ns, double keep, rope_lanes *o)
+/* w holds the increments transposed, w[j * ROPE_LANES + q] for slope j of lane q;
+ * each is replaced by its slope s = k / factor on the way, for rope_sigma. */
+static void rope_recurse(double *restrict w, Py_ssize_t ns, double keep, double factor, rope_lanes *o)
 {
 #if BM_SSE2
     enum { V = ROPE_LANES / 2 };
-    __m128d d[V], hi[V], lo[V], ahi[V], alo[V], sum[V], sq[V];
-    const __m128d vk = _mm_set1_pd(keep);
+    __m128d d[V], hi[V], lo[V], ahi[V], alo[V], sum[V];
+    const __m128d vk = _mm_set1_pd(keep), vf = _mm_set1_pd(factor);
     for (int q = 0; q < V; q++) {
         d[q] = _mm_loadu_pd(w + 2 * q);
         const __m128d k = rint_pd(d[q]);
         _mm_storeu_pd(o->first + 2 * q, k);
+        _mm_storeu_pd(w + 2 * q, _mm_div_pd(k, vf));
         hi[q] = lo[q] = sum[q] = k;
-        sq[q] = _mm_mul_pd(k, k);
         ahi[q] = alo[q] = _mm_setzero_pd();
     }
     __m128d jv = _mm_setzero_pd();
     const __m128d one = _mm_set1_pd(1.0);
     for (Py_ssize_t j = 1; j < ns; j++) {
-        const double *restrict wj = w + j * ROPE_LANES;
+        double *restrict wj = w + j * ROPE_LANES;
         jv = _mm_add_pd(jv, one);
         for (int q = 0; q < V; q++) {
             d[q] = _mm_add_pd(_mm_loadu_pd(wj + 2 * q), _mm_mul_pd(vk, d[q]));
             const __m128d k = rint_pd(d[q]);
+            _mm_storeu_pd(wj + 2 * q, _mm_div_pd(k, vf));
             ahi[q] = select_pd(_mm_cmpgt_pd(k, hi[q]), jv, ahi[q]);
             alo[q] = select_pd(_mm_cmplt_pd(k, lo[q]), jv, alo[q]);
             hi[q] = _mm_max_pd(k, hi[q]); /* k > hi ? k : hi, exactly */
             lo[q] = _mm_min_pd(k, lo[q]);
             sum[q] = _mm_add_pd(sum[q], k);
-            sq[q] = _mm_add_pd(sq[q], _mm_mul_pd(k, k));
         }
     }
     for (int q = 0; q < V; q++) {
@@ -528,22 +526,22 @@ static void rope_recurse(const double *restrict w, Py_ssize_t ns, double keep, r
         _mm_storeu_pd(o->at_hi + 2 * q, ahi[q]);
         _mm_storeu_pd(o->at_lo + 2 * q, alo[q]);
         _mm_storeu_pd(o->sum + 2 * q, sum[q]);
-        _mm_storeu_pd(o->sq + 2 * q, sq[q]);
     }
 #else
     double d[ROPE_LANES];
     for (int q = 0; q < ROPE_LANES; q++) {
         d[q] = w[q];
         const double k = bm_rint(d[q]);
+        w[q] = k / factor;
         o->first[q] = o->hi[q] = o->lo[q] = o->sum[q] = k;
-        o->sq[q] = k * k;
         o->at_hi[q] = o->at_lo[q] = 0.0;
     }
     for (Py_ssize_t j = 1; j < ns; j++) {
-        const double *restrict wj = w + j * ROPE_LANES;
+        double *restrict wj = w + j * ROPE_LANES;
         for (int q = 0; q < ROPE_LANES; q++) {
             d[q] = wj[q] + keep * d[q];
             const double k = bm_rint(d[q]);
+            wj[q] = k / factor;
             if (k > o->hi[q]) {
                 o->hi[q] = k;
                 o->at_hi[q] = (double)j;
@@ -553,25 +551,80 @@ static void rope_recurse(const double *restrict w, Py_ssize_t ns, double keep, r
                 o->at_lo[q] = (double)j;
             }
             o->sum[q] += k;
-            o->sq[q] += k * k;
         }
     }
 #endif
 }
 
-/* One row the slow, general way (NaN slopes anywhere); results as rope_rows. */
-static void rope_row_scalar(const void *xrow, int is_u8, Py_ssize_t n, double g, double keep,
-                            double factor, double *j_out, double *v_out, double *g_out)
+/* Slope std per lane (ddof 1), quantised, from the slopes rope_recurse left in w:
+ * the mean, then the squared deviations, each summed left to right from the first
+ * slope on, which is what maq.slope_sigma's cumsum does, so both give the same bits. */
+static void rope_sigma(const double *restrict w, Py_ssize_t ns, double factor, rope_lanes *o)
 {
-    double d = 0.0, best = 0.0, sum = 0.0, sq = 0.0;
-    Py_ssize_t at = 0, finite = 0;
+    double sum[ROPE_LANES], ss[ROPE_LANES];
+#if BM_SSE2
+    enum { V = ROPE_LANES / 2 };
+    __m128d vs[V], vq[V], mean[V];
+    for (int q = 0; q < V; q++)
+        vs[q] = _mm_loadu_pd(w + 2 * q);
+    for (Py_ssize_t j = 1; j < ns; j++)
+        for (int q = 0; q < V; q++)
+            vs[q] = _mm_add_pd(vs[q], _mm_loadu_pd(w + j * ROPE_LANES + 2 * q));
+    const __m128d vn = _mm_set1_pd((double)ns);
+    for (int q = 0; q < V; q++) {
+        mean[q] = _mm_div_pd(vs[q], vn);
+        const __m128d dev = _mm_sub_pd(_mm_loadu_pd(w + 2 * q), mean[q]);
+        vq[q] = _mm_mul_pd(dev, dev);
+    }
+    for (Py_ssize_t j = 1; j < ns; j++)
+        for (int q = 0; q < V; q++) {
+            const __m128d dev = _mm_sub_pd(_mm_loadu_pd(w + j * ROPE_LANES + 2 * q), mean[q]);
+            vq[q] = _mm_add_pd(vq[q], _mm_mul_pd(dev, dev));
+        }
+    for (int q = 0; q < V; q++) {
+        _mm_storeu_pd(sum + 2 * q, vs[q]);
+        _mm_storeu_pd(ss + 2 * q, vq[q]);
+    }
+#else
+    for (int q = 0; q < ROPE_LANES; q++)
+        sum[q] = w[q];
+    for (Py_ssize_t j = 1; j < ns; j++)
+        for (int q = 0; q < ROPE_LANES; q++)
+            sum[q] += w[j * ROPE_LANES + q];
+    double mean[ROPE_LANES];
+    for (int q = 0; q < ROPE_LANES; q++) {
+        mean[q] = sum[q] / (double)ns;
+        const double dev = w[q] - mean[q];
+        ss[q] = dev * dev;
+    }
+    for (Py_ssize_t j = 1; j < ns; j++)
+        for (int q = 0; q < ROPE_LANES; q++) {
+            const double dev = w[j * ROPE_LANES + q] - mean[q];
+            ss[q] += dev * dev;
+        }
+#endif
+    for (int q = 0; q < ROPE_LANES; q++)
+        o->sigma[q] = ns >= 2 ? bm_rint(sqrt(ss[q] / ((double)ns - 1.0)) * factor) / factor : NAN;
+}
+
+/* One row the general way (slopes that are not all finite), results as rope_rows;
+ * s is scratch for the row's ns slopes. A NaN slope makes j_hat and v_hat NaN (numpy's
+ * argmax stops at it); sigma is taken over the finite slopes. */
+static void rope_row_scalar(const void *xrow, int is_u8, Py_ssize_t n, double g, double keep,
+                            double factor, double *restrict s, double *j_out, double *v_out,
+                            double *g_out)
+{
+    const Py_ssize_t ns = n - 1;
+    double d = 0.0, best = 0.0;
+    Py_ssize_t at = 0;
     int want_max = 0, nan_seen = 0;
-    for (Py_ssize_t j = 0; j + 1 < n; j++) {
+    for (Py_ssize_t j = 0; j < ns; j++) {
         const double u = is_u8 ? (double)((int)((const uint8_t *)xrow)[j + 1] - (int)((const uint8_t *)xrow)[j])
                                : ((const double *)xrow)[j + 1] - ((const double *)xrow)[j];
         const double inc = u * g;
         d = j ? inc + keep * d : inc;
         const double k = bm_rint(d);
+        s[j] = k / factor;
         if (k != k) {
             nan_seen = 1;
             continue;
@@ -583,33 +636,34 @@ static void rope_row_scalar(const void *xrow, int is_u8, Py_ssize_t n, double g,
             best = k;
             at = j;
         }
-        sum += k;
-        sq += k * k;
-        finite++;
     }
     *j_out = nan_seen ? NAN : (double)(at + 1);
     *v_out = nan_seen ? NAN : best / factor;
-    double sigma = NAN;
-    if (finite >= 2) {
-        double ss = sq - sum * sum / (double)finite;
-        if (ss < 0.0) ss = 0.0;
-        sigma = sqrt(ss / (double)(finite - 1));
-    }
-    *g_out = bm_rint(sigma) / factor;
+    double sum = 0.0, ss = 0.0;
+    Py_ssize_t finite = 0;
+    for (Py_ssize_t j = 0; j < ns; j++)
+        if (isfinite(s[j])) {
+            sum += s[j];
+            finite++;
+        }
+    const double mean = sum / (double)finite;
+    for (Py_ssize_t j = 0; j < ns; j++)
+        if (isfinite(s[j])) {
+            const double dev = s[j] - mean;
+            ss += dev * dev;
+        }
+    *g_out = finite >= 2 ? bm_rint(sqrt(ss / ((double)finite - 1.0)) * factor) / factor : NAN;
 }
 
 /* rope_rows(x, m, n, is_u8, alpha, factor, scale, j_hat, v_hat, sigma)
  *
  * Per row: the EMA slopes s_j = E(j+1) - E(j) of x * scale[r] by the difference
  * recursion of rope.ema_slope (D_j = g u_j + (1 - alpha) D_(j-1), g = alpha *
- * factor * scale, s = rint(D) / factor); the steepest step (max if s_1 > 0,
- * else min, first occurrence, 1-based); and the slope std (ddof 1) quantised
- * like maq.slope_sigma. A row with any NaN slope gets NaN j_hat and v_hat; its
- * sigma is the std of its finite slopes (NaN when fewer than two).
- *
- * Everything is decided on the grid integers k = rint(D): k / factor is
- * monotone and exact to the grid, so comparisons on k and on s agree, and only
- * the winner is divided. The std is taken in k units and rounded there. */
+ * factor * scale, s = rint(D) / factor, the multiply and the add rounded apart);
+ * the steepest step (max if s_1 > 0, else min, first occurrence, 1-based); and the
+ * slope std (ddof 1) as maq.slope_sigma takes it. Comparisons are made on the grid
+ * integers k = rint(D): k / factor is monotone and exact to the grid, so they agree
+ * with comparisons on s. */
 static PyObject *rope_rows(PyObject *self, PyObject *args)
 {
     Py_buffer xb, sb, jb, vb, gb;
@@ -626,16 +680,23 @@ static PyObject *rope_rows(PyObject *self, PyObject *args)
         PyErr_SetString(PyExc_ValueError, "rope_rows: bad shape");
         goto done;
     }
-    if (!need(&xb, m * n * (is_u8 ? 1 : D), "rope_rows x") || !need(&sb, m * D, "rope_rows scale") ||
-        !need(&jb, m * D, "rope_rows j_hat") || !need(&vb, m * D, "rope_rows v_hat") ||
-        !need(&gb, m * D, "rope_rows sigma"))
+    if (!need(&xb, m, n, n, is_u8 ? 1 : D, "rope_rows x") || !need(&sb, m, 1, 1, D, "rope_rows scale") ||
+        !need(&jb, m, 1, 1, D, "rope_rows j_hat") || !need(&vb, m, 1, 1, D, "rope_rows v_hat") ||
+        !need(&gb, m, 1, 1, D, "rope_rows sigma"))
         goto done;
+    if (m == 0) { /* nothing to do, and n is not bounded by any buffer */
+        ret = Py_None;
+        Py_INCREF(ret);
+        goto done;
+    }
     const Py_ssize_t ns = n - 1; /* slopes per row */
-    w = (double *)PyMem_RawMalloc((size_t)ns * ROPE_LANES * sizeof(double));
+    /* The lanes' slopes, then one row's worth of scratch for rope_row_scalar. */
+    w = (double *)PyMem_RawMalloc((size_t)ns * (ROPE_LANES + 1) * sizeof(double));
     if (!w) {
         PyErr_NoMemory();
         goto done;
     }
+    double *row_scratch = w + ns * ROPE_LANES;
     const double *scale = (const double *)sb.buf;
     double *j_out = (double *)jb.buf, *v_out = (double *)vb.buf, *g_out = (double *)gb.buf;
     const double keep = 1.0 - alpha;
@@ -662,22 +723,20 @@ static PyObject *rope_rows(PyObject *self, PyObject *args)
             }
         }
         rope_lanes o;
-        rope_recurse(w, ns, keep, &o);
+        rope_recurse(w, ns, keep, factor, &o);
+        rope_sigma(w, ns, factor, &o);
         for (int q = 0; q < lanes; q++) {
             const Py_ssize_t r = r0 + q;
-            if (o.sum[q] != o.sum[q] || o.sq[q] != o.sq[q]) { /* a NaN somewhere (or an overflow) */
+            if (!isfinite(o.sum[q])) { /* a slope that is NaN or infinite */
                 const void *xrow = is_u8 ? (const void *)(xu + r * n) : (const void *)(xd + r * n);
-                rope_row_scalar(xrow, is_u8, n, g[q], keep, factor, j_out + r, v_out + r, g_out + r);
+                rope_row_scalar(xrow, is_u8, n, g[q], keep, factor, row_scratch, j_out + r, v_out + r,
+                                g_out + r);
                 continue;
             }
             const int want_max = o.first[q] > 0.0;
             j_out[r] = (want_max ? o.at_hi[q] : o.at_lo[q]) + 1.0;
             v_out[r] = (want_max ? o.hi[q] : o.lo[q]) / factor;
-            /* sum(k^2) - (sum k)^2 / ns, as maq.slope_sigma: the slope mean is small
-             * against the spread, so nothing cancels. */
-            double ss = o.sq[q] - o.sum[q] * o.sum[q] / (double)ns;
-            if (ss < 0.0) ss = 0.0;
-            g_out[r] = ns >= 2 ? bm_rint(sqrt(ss / (double)(ns - 1))) / factor : NAN;
+            g_out[r] = o.sigma[q];
         }
     }
     Py_END_ALLOW_THREADS

@@ -23,7 +23,7 @@ import numpy as np
 __all__ = ["backend", "set_backend", "kernels_error", "describe", "mape_rows", "rope_rows"]
 
 #: The kernel interface this wrapper speaks (``BM_KERNELS_VERSION`` in the C file).
-KERNELS_VERSION = 3
+KERNELS_VERSION = 4
 
 try:
     from . import _ckernels as _k
@@ -134,6 +134,7 @@ def mape_rows(x: np.ndarray, options) -> tuple[np.ndarray, np.ndarray, np.ndarra
             or options.prominence_definition != "matlab"):
         return None
     from .mape import _ACF_BLOCK_ROWS, _AcfBlocks, acf_length, prominence_threshold, second_peak_full
+    from .normalize import center_rows
 
     x, is_u8 = _rows(x)
     length = acf_length(n)
@@ -151,8 +152,14 @@ def mape_rows(x: np.ndarray, options) -> tuple[np.ndarray, np.ndarray, np.ndarra
     for start in range(0, m, block):
         stop = min(start + block, m)
         b = stop - start
-        _k.center_rows(x[start:stop], b, n, is_u8, options.zscore_ddof,
-                       options.flat_rows == "zero", bufs.padded, length, inv_std[start:stop])
+        if is_u8:
+            _k.center_rows(x[start:stop], b, n, options.zscore_ddof, options.flat_rows == "zero",
+                           bufs.padded, length, inv_std[start:stop])
+        else:
+            # Float rows have no exact moments: numpy centres them on both paths.
+            centred, inv_std[start:stop] = center_rows(x[start:stop], options.zscore_ddof,
+                                                       options.flat_rows)
+            bufs.padded[:b, :n] = centred
         acf = bufs.transform(b)
         _k.mape_rows(acf, length, bufs.padded, length, b, n, aliased, length, factor, fixed_mode,
                      float(options.prominence_alpha), options.prominence_ddof,

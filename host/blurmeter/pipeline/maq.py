@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._movmean import movsum_int
-from ._numeric import matlab_round, quantize, quantize_inplace
+from ._numeric import matlab_round, quantize_inplace
 from ._peaks import peak_mask
 
 __all__ = ["slope_sigma", "lower_peaks", "fill_sigma", "trend_windows", "FilterOutput",
@@ -21,26 +21,33 @@ __all__ = ["slope_sigma", "lower_peaks", "fill_sigma", "trend_windows", "FilterO
 
 
 def slope_sigma(s: np.ndarray, decimals: int = 10) -> np.ndarray:
-    """Sample std (ddof 1, NaN ignored) of every slope row; NaN when < 2 finite samples."""
-    n = s.shape[1]
-    if n >= 2:
-        total = s.sum(axis=1)
-        if not np.isnan(total).any():   # a NaN slope makes its row sum NaN: no NaN scan
-            # sum(s^2) - (sum s)^2 / n: two reductions, no deviation array. The slope mean is
-            # (E_N - E_1) / (N - 1), small against the spread, so nothing cancels.
-            ss = np.einsum("ij,ij->i", s, s)
-            ss -= total * total / n
-            np.maximum(ss, 0.0, out=ss)
-            return quantize_inplace(np.sqrt(ss / (n - 1)), decimals)
+    """Sample std (ddof 1, NaN ignored) of every slope row; NaN when < 2 finite samples.
+
+    Two passes (mean, then squared deviations), each summed left to right
+    (``cumsum``): a one-pass ``sum(s^2) - (sum s)^2 / n`` cancels on rows whose
+    slopes are nearly constant (a ramp) and leaves errors far above the
+    quantisation grid, and a pairwise sum rounds differently from the compiled
+    kernel, which sums left to right too. NaN slopes count as absent.
+    """
+    m, n = s.shape
+    if n == 0:
+        return np.full(m, np.nan)
     finite = np.isfinite(s)
-    count = finite.sum(axis=1)
-    safe = np.where(finite, s, 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = safe.sum(axis=1) / count
+    if finite.all():
+        count = np.full(m, float(n))
+        dev = s - (np.cumsum(s, axis=1)[:, -1] / n)[:, None]
+    else:
+        count = finite.sum(axis=1).astype(np.float64)
+        safe = np.where(finite, s, 0.0)          # adding 0.0 leaves a sum's bits alone
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = np.cumsum(safe, axis=1)[:, -1] / count
         dev = np.where(finite, s - mean[:, None], 0.0)
-        var = (dev * dev).sum(axis=1) / (count - 1)
-    var[count < 2] = np.nan
-    return quantize(np.sqrt(var), decimals)
+    np.multiply(dev, dev, out=dev)
+    ss = np.cumsum(dev, axis=1)[:, -1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sigma = np.sqrt(ss / (count - 1.0))
+    sigma[count < 2] = np.nan
+    return quantize_inplace(sigma, decimals)
 
 
 def lower_peaks(sigma: np.ndarray) -> np.ndarray:

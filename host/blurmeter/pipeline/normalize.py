@@ -78,20 +78,34 @@ def center_rows(x: np.ndarray, ddof: int = 1, flat: str = "nan") -> tuple[np.nda
     ``inv_std`` to the slopes only: the z-scored matrix itself is never needed.
     """
     x = np.asarray(x)
+    n = x.shape[1]
     if x.dtype == np.uint8:
         # An exact integer sum divided once is the float64 mean bit for bit, and cheaper.
-        mean = (x.sum(axis=1, dtype=np.int64) / x.shape[1])[:, None]
+        total = x.sum(axis=1, dtype=np.int64)
         centred = x.astype(np.float64)
-        centred -= mean
-        ss = np.einsum("ij,ij->i", centred, centred)
-        # Integer rows: the mean of a constant row is exact, so its deviations are exactly
-        # zero, and any other row has a deviation of at least 1/N.
-        deg = ss == 0.0
+        centred -= (total / n)[:, None]
+        inv_std, deg = _uint8_inv_std(x, total, ddof)
     else:
         deg = flat_rows(x)
         centred = np.subtract(x, x.mean(axis=1, dtype=np.float64, keepdims=True), dtype=np.float64)
         ss = np.einsum("ij,ij->i", centred, centred)
-    with np.errstate(divide="ignore"):
-        inv_std = 1.0 / np.sqrt(ss / (x.shape[1] - ddof))
+        with np.errstate(divide="ignore"):
+            inv_std = 1.0 / np.sqrt(ss / (n - ddof))
     inv_std[deg] = np.nan if flat == "nan" else 0.0
     return centred, inv_std
+
+
+def _uint8_inv_std(x: np.ndarray, total: np.ndarray, ddof: int) -> tuple[np.ndarray, np.ndarray]:
+    """``1 / std`` of integer rows from exact integer moments, and the constant-row mask.
+
+    ``n * sum(x^2) - sum(x)^2`` is an exact integer (``n`` times the sum of squared
+    deviations), so the variance is one correctly rounded division instead of a sum
+    whose rounding depends on the summation order. Any implementation that follows
+    this formula (the compiled ``center_rows`` does) gets the same bits on every machine.
+    """
+    n = x.shape[1]
+    squares = np.einsum("ij,ij->i", x, x, dtype=np.int64)   # integer: exact in any order
+    num = n * squares - total * total                       # < 2^53 for rows below ~10^4 px
+    with np.errstate(divide="ignore"):
+        inv_std = 1.0 / np.sqrt(num / float(n * (n - ddof)))
+    return inv_std, num == 0

@@ -96,8 +96,8 @@ def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10,
     The differences obey their own recursion
     ``D_j = alpha (x_j - x_(j-1)) + (1-alpha) D_(j-1)`` with ``D_2 = alpha (x_2 - x_1)``
     (``E1 = x1``). It runs over the columns with all rows side by side
-    (transposed), one BLAS ``axpy`` per column, which beats ``lfilter``'s
-    per-sample loop; the row scale and the quantisation grid factor are
+    (transposed), one multiply and one add per column (never fused, see the
+    loop), which beats ``lfilter``'s per-sample loop; the row scale and the quantisation grid factor are
     applied to the increments first, so the result only needs rounding. It
     agrees with the two-step form to round-off (about 1e-16 of the slope
     scale), far below the quantisation grid. Blocked forms of the recursion
@@ -121,14 +121,17 @@ def ema_slope(x: np.ndarray, alpha: float = 0.15, decimals: int = 10,
     d = _scratch((n - 1, m))
     with np.errstate(invalid="ignore"):
         np.multiply(u.T, gain, out=d)              # row scale: one factor per column here
-    from scipy.linalg.blas import daxpy as _axpy
-
     keep = 1.0 - alpha
     # The column views are made once up front: indexing d[j] inside the loop costs
-    # about as much as the axpy itself.
+    # about as much as the arithmetic itself.
     cols = list(d)
+    tmp = np.empty(m)
     for prev, cur in zip(cols[:-1], cols[1:]):
-        _axpy(prev, cur, a=keep)                   # axpy overwrites cur: no copy per step
+        # A multiply and an add, each rounded: BLAS axpy would be one call, but it fuses
+        # them (FMA) on some CPUs and not on others, and the compiled kernel does not
+        # fuse, so this is the form that gives the same bits everywhere.
+        np.multiply(prev, keep, out=tmp)
+        np.add(cur, tmp, out=cur)
     np.rint(d, out=d)
     np.divide(d, factor, out=d)
     return np.ascontiguousarray(d.T)
