@@ -208,6 +208,23 @@ def test_random_small_rows_agree_bit_for_bit():
 
 
 @needs_kernels
+def test_grey_kernel_equals_the_numpy_grey_for_every_colour():
+    from blurmeter.pipeline import to_grey
+
+    r, g, b = np.meshgrid(np.arange(256), np.arange(256), np.arange(0, 256, 3), indexing="ij")
+    colours = np.stack([r, g, b], axis=-1).reshape(256 * 256, -1, 3).astype(np.uint8)
+    frame = colours[::7, ::3]                # also a strided view, as a crop is
+    fast = to_grey(colours), to_grey(frame)
+    previous = _compiled.set_backend("numpy")
+    try:
+        slow = to_grey(colours), to_grey(frame)
+    finally:
+        _compiled.set_backend(previous)
+    for a, c in zip(fast, slow):
+        assert a.dtype == np.uint8 and np.array_equal(a, c)
+
+
+@needs_kernels
 def test_threads_get_the_same_results():
     frames = [disc_image(b, s, size=161, diameter=60, offset=s) for b, s in [(5, 1), (15, 2), (25, 3), (35, 4)]]
     opts = resolve_options(crop_size=161, crop_center=(80, 80))

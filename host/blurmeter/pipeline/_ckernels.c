@@ -37,7 +37,7 @@
 
 /* Bumped whenever a kernel's signature or meaning changes; _compiled.py refuses
  * a stale build (an old .so left in an editable checkout) and falls back to numpy. */
-#define BM_KERNELS_VERSION 4
+#define BM_KERNELS_VERSION 5
 
 #define BM_BIG 4503599627370496.0 /* 2^52: from here up every double is an integer */
 
@@ -752,6 +752,48 @@ done:
     return ret;
 }
 
+/* ---------------------------------------------------------------------- grey */
+
+/* grey_rgb_u8(rgb, npix, lut_r, lut_g, lut_b, out): out[i] = trunc(lut_r[R] + lut_g[G]
+ * + lut_b[B] + 0.5), summed in that order, for packed 8-bit RGB pixels. The tables
+ * are grey.py's (w * 0..255), so the bits are those of grey.to_grey's numpy path;
+ * truncating a sum >= 0.5 is MATLAB's round half away from zero. */
+static PyObject *grey_rgb_u8(PyObject *self, PyObject *args)
+{
+    Py_buffer xb, rb, gb, bb, ob;
+    Py_ssize_t npix;
+    if (!PyArg_ParseTuple(args, "y*ny*y*y*w*", &xb, &npix, &rb, &gb, &bb, &ob))
+        return NULL;
+    PyObject *ret = NULL;
+    const Py_ssize_t D = (Py_ssize_t)sizeof(double);
+    if (npix < 0) {
+        PyErr_SetString(PyExc_ValueError, "grey_rgb_u8: bad shape");
+        goto done;
+    }
+    if (!need(&xb, npix, 3, 3, 1, "grey_rgb_u8 rgb") || !need(&rb, 1, 1, 256, D, "grey_rgb_u8 lut_r") ||
+        !need(&gb, 1, 1, 256, D, "grey_rgb_u8 lut_g") || !need(&bb, 1, 1, 256, D, "grey_rgb_u8 lut_b") ||
+        !need(&ob, npix, 1, 1, 1, "grey_rgb_u8 out"))
+        goto done;
+    const uint8_t *x = (const uint8_t *)xb.buf;
+    const double *lr = (const double *)rb.buf, *lg = (const double *)gb.buf, *lb = (const double *)bb.buf;
+    uint8_t *out = (uint8_t *)ob.buf;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t i = 0; i < npix; i++) {
+        const double v = ((lr[x[3 * i]] + lg[x[3 * i + 1]]) + lb[x[3 * i + 2]]) + 0.5;
+        out[i] = (uint8_t)(int)v; /* v in [0.5, 255.5]: the cast truncates toward zero */
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    PyBuffer_Release(&xb);
+    PyBuffer_Release(&rb);
+    PyBuffer_Release(&gb);
+    PyBuffer_Release(&bb);
+    PyBuffer_Release(&ob);
+    return ret;
+}
+
 static PyObject *rint_array(PyObject *self, PyObject *args)
 {
     /* bm_rint over a float64 buffer in place: lets the tests hold it to numpy.rint. */
@@ -770,6 +812,7 @@ static PyMethodDef methods[] = {
     {"center_rows", center_rows, METH_VARARGS, "Centre rows into a strided float64 buffer; 1/std per row."},
     {"mape_rows", mape_rows, METH_VARARGS, "Quantised half ACF, rho and the second peak per row."},
     {"rope_rows", rope_rows, METH_VARARGS, "EMA-slope steepest step and slope std per row."},
+    {"grey_rgb_u8", grey_rgb_u8, METH_VARARGS, "MATLAB rgb2gray of packed uint8 RGB pixels."},
     {"rint_array", rint_array, METH_VARARGS, "Round half to even in place (test hook)."},
     {NULL, NULL, 0, NULL},
 };

@@ -20,10 +20,10 @@ import warnings
 
 import numpy as np
 
-__all__ = ["backend", "set_backend", "kernels_error", "describe", "mape_rows", "rope_rows"]
+__all__ = ["backend", "set_backend", "kernels_error", "describe", "grey_rgb", "mape_rows", "rope_rows"]
 
 #: The kernel interface this wrapper speaks (``BM_KERNELS_VERSION`` in the C file).
-KERNELS_VERSION = 4
+KERNELS_VERSION = 5
 
 try:
     from . import _ckernels as _k
@@ -108,6 +108,21 @@ def _peak_scratch(n: int) -> np.ndarray:
     if buf is None or buf.shape[0] < n:
         buf = _scratch.peaks = np.empty(n, dtype=np.intp)
     return buf
+
+
+def grey_rgb(rgb: np.ndarray, tables: tuple[np.ndarray, np.ndarray, np.ndarray]) -> np.ndarray | None:
+    """``grey.to_grey`` of an H×W×3 uint8 image by the kernel (``None``: use numpy).
+
+    ``tables`` are grey.py's per-channel products ``w * 0..255``; the kernel sums
+    them in the same order as the numpy path, so the grey levels are identical.
+    """
+    if _k is None or backend() != "compiled":
+        return None
+    h, w = rgb.shape[:2]
+    rgb = np.ascontiguousarray(rgb)   # a crop of a frame is a strided view
+    out = np.empty((h, w), dtype=np.uint8)
+    _k.grey_rgb_u8(rgb, h * w, *tables, out)
+    return out
 
 
 def mape_rows(x: np.ndarray, options) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:

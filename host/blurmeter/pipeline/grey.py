@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ._compiled import grey_rgb
 from ._image import as_image
 
 __all__ = ["RGB2GRAY_WEIGHTS", "to_grey"]
@@ -38,6 +39,9 @@ def to_grey(image) -> np.ndarray:
     if img.ndim == 2:
         return img
     if img.dtype == np.uint8:
+        fast = grey_rgb(img, _LUT)
+        if fast is not None:
+            return fast
         # Table look-ups give the same float64 products w*R as the arithmetic below
         # (and are summed in the same order), at a fraction of the cost.
         g = np.take(_LUT[0], img[:, :, 0])
