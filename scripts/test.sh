@@ -8,4 +8,6 @@ make -C "$ROOT" test-firmware
 export QT_QPA_PLATFORM=offscreen
 # bootstrap.sh installed a compiler, so the pipeline's compiled kernels must have built.
 export BLURMETER_REQUIRE_KERNELS=1
+# ... and the AVR toolchain and simavr, so the virtual-rig tests must not skip.
+export BM_REQUIRE_SIM=1
 exec "$ROOT/.venv/bin/python" -m pytest -q "$@"

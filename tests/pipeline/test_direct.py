@@ -81,13 +81,11 @@ def test_rig_like_frame_crop():
     assert_same_rows(grey, crop_size=121)
 
 
-def test_simulated_rig_frames_if_available():
-    sim = pytest.importorskip("blurmeter.sim")
-    for velocity, seed in ((0.3, 1), (0.8, 2)):
-        try:
-            frame = sim.render_frame(velocity, seed=seed).image
-        except Exception as exc:  # the simulator belongs to another module; never fail here for it
-            pytest.skip(f"blurmeter.sim.render_frame unavailable: {exc}")
+def test_simulated_rig_frames():
+    from blurmeter.sim import render_frame
+
+    for velocity, seed in ((0.0, 3), (0.3, 1), (0.8, 2)):
+        frame = render_frame(velocity, seed=seed).image
         opts = resolve_options(crop_size=101)
         grey = to_grey(apply_crop(frame, crop_box(frame.shape[1], frame.shape[0], opts)))
         assert_same_rows(grey, crop_size=101)

@@ -11,9 +11,10 @@ import subprocess
 import time
 from pathlib import Path
 
-import pytest
+import os
 
-serial = pytest.importorskip("serial")
+import pytest
+import serial
 
 ROOT = Path(__file__).resolve().parents[2]
 BMSIM = ROOT / "build" / "sim" / "bmsim"
@@ -30,6 +31,10 @@ def _toolchain_missing() -> str | None:
         return "Arduino AVR core (arduino-core-avr) not installed"
     return None
 
+
+if _toolchain_missing() is not None and os.environ.get("BM_REQUIRE_SIM"):
+    # scripts/test.sh installs the toolchain, so there a missing tool is a failure.
+    raise RuntimeError(f"BM_REQUIRE_SIM is set but {_toolchain_missing()}")
 
 pytestmark = pytest.mark.skipif(_toolchain_missing() is not None,
                                 reason=str(_toolchain_missing()))
