@@ -214,33 +214,13 @@ def prominence_threshold(h: np.ndarray, mode: str = "dynamic", alpha: float = 0.
     count = 2 * n - 1
     tail = h[:, 1:]
     with np.errstate(invalid="ignore"):
-        total, squares = _four_chain_sums(tail)
-        mean = (h[:, 0] + 2.0 * total) / count
+        mean = (h[:, 0] + 2.0 * tail.sum(axis=1)) / count
         # sum((r - mean)^2) = sum(r^2) - count * mean^2 over the full ACF: two reductions
         # and no deviation array. A z-scored row's full ACF sums to (sum x)^2 = 0, so the
         # mean is ~0 and the subtraction loses nothing; the clip only guards round-off.
-        ss = h[:, 0] * h[:, 0] + 2.0 * squares - count * mean * mean
+        ss = h[:, 0] * h[:, 0] + 2.0 * np.einsum("ij,ij->i", tail, tail) - count * mean * mean
         np.maximum(ss, 0.0, out=ss)
         return alpha * np.sqrt(ss / (count - ddof))
-
-
-def _four_chain_sums(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-row sum and sum of squares, rounded exactly as the compiled kernel rounds them.
-
-    Four running sums take every fourth element (``cumsum`` is strictly left to
-    right), the remainder goes to the first, and they are combined as
-    ``(s0 + s1) + (s2 + s3)``: the order of ``moments`` in ``_ckernels.c``. With a
-    pairwise sum instead, ``rho`` would differ between the two paths in the last bit.
-    """
-    m, k = v.shape
-    body = 4 * (k // 4)
-    chains = v[:, :body].reshape(m, k // 4, 4)
-    s = np.cumsum(chains, axis=1)[:, -1, :] if body else np.zeros((m, 4))
-    q = np.cumsum(chains * chains, axis=1)[:, -1, :] if body else np.zeros((m, 4))
-    for j in range(body, k):
-        s[:, 0] += v[:, j]
-        q[:, 0] += v[:, j] * v[:, j]
-    return (s[:, 0] + s[:, 1]) + (s[:, 2] + s[:, 3]), (q[:, 0] + q[:, 1]) + (q[:, 2] + q[:, 3])
 
 
 def _select_full(r: np.ndarray, kept: np.ndarray) -> np.ndarray:
