@@ -208,6 +208,20 @@ def test_random_small_rows_agree_bit_for_bit():
 
 
 @needs_kernels
+def test_power_kernel_equals_opencv_mulspectrums():
+    import cv2
+
+    for rows, length in [(1, 2), (3, 4), (67, 800), (5, 802)]:
+        spec = cv2.dft(np.random.default_rng(length).normal(size=(rows, length)), flags=cv2.DFT_ROWS)
+        expect = cv2.mulSpectrums(spec, spec, cv2.DFT_ROWS, conjB=True)
+        got = np.empty_like(spec)
+        _compiled._k.power_ccs(spec, rows, length, got)
+        assert np.array_equal(got, expect)
+    with pytest.raises(ValueError, match="bad shape"):
+        _compiled._k.power_ccs(spec, 5, 801, np.empty_like(spec))
+
+
+@needs_kernels
 def test_grey_kernel_equals_the_numpy_grey_for_every_colour():
     from blurmeter.pipeline import to_grey
 

@@ -37,7 +37,7 @@
 
 /* Bumped whenever a kernel's signature or meaning changes; _compiled.py refuses
  * a stale build (an old .so left in an editable checkout) and falls back to numpy. */
-#define BM_KERNELS_VERSION 5
+#define BM_KERNELS_VERSION 6
 
 #define BM_BIG 4503599627370496.0 /* 2^52: from here up every double is an integer */
 
@@ -752,6 +752,49 @@ done:
     return ret;
 }
 
+/* ---------------------------------------------------------------- power spectra */
+
+/* power_ccs(spec, b, length, out): power spectra of b rows in OpenCV's packed real
+ * DFT layout [Re0, Re1, Im1, ..., Re(L/2)] (even length): Re^2 + Im^2 with zero
+ * imaginary parts, the multiply and add rounded apart: the values of
+ * cv2.mulSpectrums(spec, spec, conjB=True), which the numpy path uses, at half the cost. */
+static PyObject *power_ccs(PyObject *self, PyObject *args)
+{
+    Py_buffer sb, ob;
+    Py_ssize_t b, length;
+    if (!PyArg_ParseTuple(args, "y*nnw*", &sb, &b, &length, &ob))
+        return NULL;
+    PyObject *ret = NULL;
+    const Py_ssize_t D = (Py_ssize_t)sizeof(double);
+    if (b < 0 || length < 2 || length % 2) {
+        PyErr_SetString(PyExc_ValueError, "power_ccs: bad shape");
+        goto done;
+    }
+    if (!need(&sb, b, length, length, D, "power_ccs spec") || !need(&ob, b, length, length, D, "power_ccs out"))
+        goto done;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t r = 0; r < b; r++) {
+        const double *restrict s = (const double *)sb.buf + r * length;
+        double *restrict o = (double *)ob.buf + r * length;
+        o[0] = s[0] * s[0];
+        o[length - 1] = s[length - 1] * s[length - 1];
+        for (Py_ssize_t k = 1; k + 1 < length; k += 2) {
+            const double re = s[k], im = s[k + 1];
+            const double p = re * re;
+            const double q = im * im;
+            o[k] = p + q;
+            o[k + 1] = 0.0;
+        }
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    PyBuffer_Release(&sb);
+    PyBuffer_Release(&ob);
+    return ret;
+}
+
 /* ---------------------------------------------------------------------- grey */
 
 /* grey_rgb_u8(rgb, npix, lut_r, lut_g, lut_b, out): out[i] = trunc(lut_r[R] + lut_g[G]
@@ -812,6 +855,7 @@ static PyMethodDef methods[] = {
     {"center_rows", center_rows, METH_VARARGS, "Centre rows into a strided float64 buffer; 1/std per row."},
     {"mape_rows", mape_rows, METH_VARARGS, "Quantised half ACF, rho and the second peak per row."},
     {"rope_rows", rope_rows, METH_VARARGS, "EMA-slope steepest step and slope std per row."},
+    {"power_ccs", power_ccs, METH_VARARGS, "Power spectra of packed real DFT rows."},
     {"grey_rgb_u8", grey_rgb_u8, METH_VARARGS, "MATLAB rgb2gray of packed uint8 RGB pixels."},
     {"rint_array", rint_array, METH_VARARGS, "Round half to even in place (test hook)."},
     {NULL, NULL, 0, NULL},

@@ -23,7 +23,7 @@ import numpy as np
 __all__ = ["backend", "set_backend", "kernels_error", "describe", "grey_rgb", "mape_rows", "rope_rows"]
 
 #: The kernel interface this wrapper speaks (``BM_KERNELS_VERSION`` in the C file).
-KERNELS_VERSION = 5
+KERNELS_VERSION = 6
 
 try:
     from . import _ckernels as _k
@@ -164,6 +164,10 @@ def mape_rows(x: np.ndarray, options) -> tuple[np.ndarray, np.ndarray, np.ndarra
     peaks = _peak_scratch(n)
     factor = float(10 ** options.compare_decimals)
     fixed_mode = options.prominence_mode == "fixed"
+
+    def power(spec, out):
+        _k.power_ccs(spec, spec.shape[0], length, out)
+
     for start in range(0, m, block):
         stop = min(start + block, m)
         b = stop - start
@@ -175,7 +179,7 @@ def mape_rows(x: np.ndarray, options) -> tuple[np.ndarray, np.ndarray, np.ndarra
             centred, inv_std[start:stop] = center_rows(x[start:stop], options.zscore_ddof,
                                                        options.flat_rows)
             bufs.padded[:b, :n] = centred
-        acf = bufs.transform(b)
+        acf = bufs.transform(b, power)
         _k.mape_rows(acf, length, bufs.padded, length, b, n, aliased, length, factor, fixed_mode,
                      float(options.prominence_alpha), options.prominence_ddof,
                      float(options.prominence_fixed), h, rho[start:stop], p[start:stop], done, peaks)

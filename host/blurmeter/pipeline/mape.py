@@ -127,11 +127,19 @@ class _AcfBlocks:
         self.padded[:b, :self.n] = x
         return self.transform(b)[:, :self.n]
 
-    def transform(self, b: int) -> np.ndarray:
-        """Raw ACF (all ``length`` lags) of the first ``b`` rows already in ``padded``."""
+    def transform(self, b: int, power=None) -> np.ndarray:
+        """Raw ACF (all ``length`` lags) of the first ``b`` rows already in ``padded``.
+
+        ``power(spec, out)`` replaces ``cv2.mulSpectrums`` (spectrum times its
+        conjugate) for the power spectra; the compiled path passes its own
+        ``power_ccs``, which rounds the same way and is about twice as fast.
+        """
         cv2 = self._cv2
         cv2.dft(self.padded[:b], self.spec[:b], flags=cv2.DFT_ROWS)
-        cv2.mulSpectrums(self.spec[:b], self.spec[:b], cv2.DFT_ROWS, self.power[:b], conjB=True)
+        if power is None:
+            cv2.mulSpectrums(self.spec[:b], self.spec[:b], cv2.DFT_ROWS, self.power[:b], conjB=True)
+        else:
+            power(self.spec[:b], self.power[:b])
         cv2.idft(self.power[:b], self.acf[:b], flags=cv2.DFT_ROWS | cv2.DFT_REAL_OUTPUT)
         return self.acf[:b]
 
