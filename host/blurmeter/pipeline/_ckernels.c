@@ -5,10 +5,11 @@
  * full-array passes (quantisation, peak masks, prominence walks, the EMA
  * recursion one column at a time). Here each row is read once and every
  * per-row result is produced in the same pass. The arithmetic follows the
- * numpy path operation for operation where that fixes the bits (the
- * quantisation grid, the EMA increments); sums are taken in another order than
- * numpy's pairwise sums, which changes only the last bits, far below the 1e-10
- * comparison grid.
+ * numpy path operation for operation (the quantisation grid, the EMA recursion
+ * with its multiply and add rounded apart, exact integer row moments, sigma's
+ * left-to-right two-pass sums), so every per-row output has the same bits on
+ * both paths. Only rho's sums run in another order than numpy's pairwise sums,
+ * which moves rho by an ulp or two; it is only compared with prominences.
  *
  * Inner loops have an SSE2 version (every x86-64 CPU has SSE2) written with
  * intrinsics, because compilers leave these loops scalar (argmax-style
