@@ -14,6 +14,7 @@ and for debugging); :func:`backend` tells which one is active.
 
 from __future__ import annotations
 
+import importlib
 import os
 import threading
 import warnings
@@ -26,10 +27,14 @@ __all__ = ["backend", "set_backend", "kernels_error", "describe", "grey_rgb", "m
 KERNELS_VERSION = 6
 
 try:
-    from . import _ckernels as _k
-except ImportError as exc:  # not built: no compiler, or a platform without a wheel
+    _k = importlib.import_module(f"{__package__}._ckernels")
+except ModuleNotFoundError:  # not built: there was no C compiler when the package was installed
     _k = None
-    _error = f"the compiled kernels are not built ({exc})"
+    _error = ("the compiled kernels are not built: install a C compiler and the Python headers "
+              "(Debian: apt install gcc python3-dev), then reinstall the package")
+except ImportError as exc:  # built, but cannot load (another Python, a missing symbol)
+    _k = None
+    _error = f"the compiled kernels do not load: {exc}"
 else:
     if getattr(_k, "VERSION", None) != KERNELS_VERSION:
         _error = (f"the compiled kernels are stale (version {getattr(_k, 'VERSION', '?')}, "
@@ -83,7 +88,7 @@ def describe() -> str:
         return "row stages: compiled kernels"
     if _k is not None:
         return "row stages: numpy, chosen over the available compiled kernels"
-    return f"row stages: numpy ({_error})"
+    return f"row stages: numpy; {_error}"
 
 
 def backend() -> str:
