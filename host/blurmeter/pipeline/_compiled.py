@@ -21,6 +21,9 @@ import warnings
 
 import numpy as np
 
+from . import mape
+from .normalize import center_rows
+
 __all__ = ["backend", "set_backend", "kernels_error", "describe", "grey_rgb", "mape_rows", "rope_rows"]
 
 #: The kernel interface this wrapper speaks (``BM_KERNELS_VERSION`` in the C file).
@@ -153,17 +156,14 @@ def mape_rows(x: np.ndarray, options) -> tuple[np.ndarray, np.ndarray, np.ndarra
     if (_k is None or backend() != "compiled" or n < 3 or options.acf_normalization != "global"
             or options.prominence_definition != "matlab"):
         return None
-    from .mape import _ACF_BLOCK_ROWS, _AcfBlocks, acf_length, prominence_threshold, second_peak_full
-    from .normalize import center_rows
-
     x, is_u8 = _rows(x)
-    length = acf_length(n)
+    length = mape.acf_length(n)
     aliased = length == 2 * n - 2
-    block = min(m, _ACF_BLOCK_ROWS)
+    block = min(m, mape._ACF_BLOCK_ROWS)
     p, rho, inv_std = np.empty(m), np.empty(m), np.empty(m)
     if m == 0:
         return p, rho, inv_std
-    bufs = _AcfBlocks.get(block, length, n)
+    bufs = mape._AcfBlocks.get(block, length, n)
     h = np.empty((block, n))
     done = np.empty(block, dtype=np.uint8)
     peaks = _peak_scratch(n)
@@ -191,10 +191,10 @@ def mape_rows(x: np.ndarray, options) -> tuple[np.ndarray, np.ndarray, np.ndarra
         left = np.flatnonzero(done[:b] == 0)
         if left.size:
             rows = start + left
-            rho[rows] = prominence_threshold(h[left], options.prominence_mode,
-                                             options.prominence_alpha, options.prominence_ddof,
-                                             options.prominence_fixed)
-            p[rows] = second_peak_full(h[left], rho[rows], "matlab")
+            rho[rows] = mape.prominence_threshold(h[left], options.prominence_mode,
+                                                  options.prominence_alpha, options.prominence_ddof,
+                                                  options.prominence_fixed)
+            p[rows] = mape.second_peak_full(h[left], rho[rows], "matlab")
     return p, rho, inv_std
 
 
