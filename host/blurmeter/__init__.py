@@ -7,7 +7,7 @@ The public API is re-exported here; see ``docs/method.md`` for the method.
 
 __version__ = "0.1.0"
 
-# Calibration, datasets and image I/O (calibration.py, datasets.py, imageio.py).
+# Calibration (calibration/), datasets and image I/O (datasets.py, imageio.py).
 from .calibration import (  # noqa: E402
     CalibrationError,
     CalibrationModel,

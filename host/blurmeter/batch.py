@@ -22,6 +22,8 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
+from ._jsonsafe import clean
+
 RESULTS_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error")
 
 #: Units of every number in ``summary.json`` and ``results.csv``.
@@ -201,8 +203,6 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
 
     Returns the summary dict (also written to ``summary.json``).
     """
-    from .cli._output import _clean
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "pipeline.json").write_text(
@@ -219,7 +219,7 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
                 on_record(record)
     summary = summarize(collected, options=options, degree=degree, max_velocity=max_velocity)
     (out_dir / "summary.json").write_text(
-        json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n")
+        json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
     return summary
 
 

@@ -1,0 +1,45 @@
+"""MAQ -> velocity calibration (method spec §4.2) and the saved calibration model.
+
+Units everywhere: velocity in m/s, MAQ in px (the image MAQ of the
+pipeline, mean |q| over the valid rows). One module per concept:
+
+* :mod:`.fitting`: :func:`level_stats` (image MAQs grouped by velocity level),
+  :func:`fit_inverse` (the primary ``v = sum_j a_j * qbar**j`` on level means,
+  with leave-one-image-out CV), :func:`fit_forward` (``qbar = poly(v)``, for
+  plots) and :func:`fit_polynomial`.
+* :mod:`.report`: :func:`calibrate` runs both fits on the restricted subset
+  (v <= 0.7 m/s by default, the paper's "07max") and on all levels
+  ("fullrange"); :func:`plot_calibration` draws the report.
+* :mod:`.model`: :class:`CalibrationModel`, the versioned JSON model file used
+  by ``blurmeter estimate``, and its :class:`Estimate`.
+
+Exact definitions are in ``docs/calibration.md``.
+"""
+
+from ._pipeline import _MISSING, crop_spec
+from .fitting import (LEVEL_DECIMALS, SUBSET_TOLERANCE, CalibrationError, FitReport, ForwardFit,
+                      LevelStat, fit_forward, fit_inverse, fit_polynomial, level_stats)
+from .model import (MODEL_FORMAT, MODEL_VERSION, CalibrationModel, Estimate, Estimates, ModelError,
+                    ModelMismatchError)
+from .report import CalibrationReport, calibrate
+
+__all__ = [
+    "CalibrationError",
+    "CalibrationModel",
+    "CalibrationReport",
+    "Estimate",
+    "Estimates",
+    "FitReport",
+    "ForwardFit",
+    "LevelStat",
+    "ModelError",
+    "ModelMismatchError",
+    "calibrate",
+    "crop_spec",
+    "fit_forward",
+    "fit_inverse",
+    "fit_polynomial",
+    "level_stats",
+    "MODEL_FORMAT",
+    "MODEL_VERSION",
+]

@@ -1,0 +1,393 @@
+"""The saved calibration model: a versioned JSON file, used by ``blurmeter estimate``.
+
+The file format is documented in ``docs/calibration.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.polynomial import polynomial as _P
+
+from .._jsonsafe import clean
+from ._pipeline import _MISSING, _pipeline_dict, _same, _show
+from ._poly import polyval as _polyval
+from .fitting import FitReport
+
+MODEL_FORMAT = "blurmeter-calibration"
+MODEL_VERSION = 1
+
+
+class ModelError(ValueError):
+    """A calibration model file cannot be used (not JSON, wrong format, ...)."""
+
+
+class ModelMismatchError(ValueError):
+    """The pipeline settings differ from those the model was calibrated with.
+
+    Attributes
+    ----------
+    differences : list of tuple
+        ``(key, model_value, given_value)`` for every differing key, with
+        keys ``"preset"``, ``"options.<name>"`` and ``"crop.<name>"``.
+    """
+
+    def __init__(self, differences: list[tuple[str, Any, Any]]):
+        self.differences = differences
+        parts = [f"{key}: model {_show(a)}, given {_show(b)}" for key, a, b in differences]
+        super().__init__(
+            "the pipeline settings differ from the ones the model was calibrated with ("
+            + "; ".join(parts) + "). Use the model's settings (drop the overrides) or "
+            "re-run 'blurmeter batch' and 'blurmeter calibrate' with the new settings")
+
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One velocity estimate.
+
+    Attributes
+    ----------
+    maq_px : float
+        The image MAQ used (px).
+    velocity_mps : float
+        Estimated velocity (m/s); NaN when the MAQ is NaN.
+    uncertainty_mps : float
+        1-sigma uncertainty (m/s); see ``docs/calibration.md``.
+    in_range : bool
+        True when ``maq_px`` lies inside the calibrated span ``maq_range_px``.
+    reason : str or None
+        Why the estimate is NaN or out of range; None when in range.
+    """
+
+    maq_px: float
+    velocity_mps: float
+    uncertainty_mps: float
+    in_range: bool
+    reason: str | None = None
+
+    def to_dict(self) -> dict:
+        return {"maq_px": self.maq_px, "velocity_mps": self.velocity_mps,
+                "uncertainty_mps": self.uncertainty_mps, "in_range": self.in_range,
+                "reason": self.reason}
+
+
+@dataclass(frozen=True)
+class Estimates:
+    """Vectorised estimates (arrays of equal length); ``est[i]`` is an :class:`Estimate`."""
+
+    maq_px: np.ndarray
+    velocity_mps: np.ndarray
+    uncertainty_mps: np.ndarray
+    in_range: np.ndarray
+    reasons: tuple
+
+    def __len__(self) -> int:
+        return int(self.maq_px.size)
+
+    def __getitem__(self, i: int) -> Estimate:
+        return Estimate(float(self.maq_px[i]), float(self.velocity_mps[i]),
+                        float(self.uncertainty_mps[i]), bool(self.in_range[i]), self.reasons[i])
+
+    def __iter__(self):
+        return (self[i] for i in range(len(self)))
+
+
+_REQUIRED_TOP = ("format", "version", "pipeline", "model")
+_REQUIRED_MODEL = ("kind", "degree", "coefficients", "maq_range_px", "velocity_range_mps",
+                   "residual_sd_mps", "cv_mae_mps")
+
+
+def _num(x) -> float:
+    return math.nan if x is None else float(x)
+
+
+class CalibrationModel:
+    """A fitted inverse-polynomial calibration with the pipeline settings it belongs to.
+
+    Build one with :meth:`from_fit`, persist with :meth:`save` / :meth:`load`.
+    The file format is documented in ``docs/calibration.md``.
+
+    Parameters
+    ----------
+    coefficients : sequence of float
+        Ascending powers: ``v [m/s] = sum(c[j] * maq[px]**j)``.
+    maq_range_px, velocity_range_mps : (float, float)
+        Calibrated span of level-mean MAQ and of level velocities.
+    pipeline : dict or PipelineOptions
+        ``{"preset", "options", "crop"}``; ``crop`` defaults to :func:`crop_spec`.
+    residual_sd_mps, cv_mae_mps, cv_rmse_mps : float
+        Error figures of the fit (see :class:`FitReport`).
+    metrics : dict, optional
+        Other fit figures stored in the ``model`` section.
+    training : dict, optional
+        ``{"levels": [...], "source": ...}``.
+    """
+
+    def __init__(self, coefficients, maq_range_px, velocity_range_mps, pipeline, *,
+                 residual_sd_mps=math.nan, cv_mae_mps=math.nan, cv_rmse_mps=math.nan,
+                 metrics: dict | None = None, training: dict | None = None,
+                 created: str | None = None, blurmeter_version: str | None = None):
+        from .. import __version__
+
+        self.coefficients = np.asarray(coefficients, dtype=float)
+        self.degree = int(self.coefficients.size - 1)
+        self.maq_range_px = (float(maq_range_px[0]), float(maq_range_px[1]))
+        self.velocity_range_mps = (float(velocity_range_mps[0]), float(velocity_range_mps[1]))
+        self.pipeline = _pipeline_dict(pipeline)
+        self.residual_sd_mps = _num(residual_sd_mps)
+        self.cv_mae_mps = _num(cv_mae_mps)
+        self.cv_rmse_mps = _num(cv_rmse_mps)
+        self.metrics = dict(metrics or {})
+        self.training = dict(training or {"levels": [], "source": None})
+        self.created = created or datetime.now(timezone.utc).isoformat(timespec="seconds")
+        self.blurmeter_version = blurmeter_version or __version__
+
+    # -- construction ---------------------------------------------------------------------
+
+    @classmethod
+    def from_fit(cls, fit: FitReport, pipeline, *, source: str | None = None) -> "CalibrationModel":
+        """Make a model from an inverse :class:`FitReport` and the pipeline that produced the MAQs."""
+        metrics = {
+            "subset": "full" if fit.max_velocity is None else "restricted",
+            "max_velocity_mps": fit.max_velocity,
+            "r2": fit.r2, "rmse_mps": fit.rmse, "mae_mps": fit.mae,
+            "max_error_mps": fit.max_error, "p95_error_mps": fit.p95_error,
+            "cv_bias_mps": fit.cv_bias,
+            "n_levels": fit.n_levels, "n_images": fit.n_images, "n_cv": fit.n_cv,
+            "monotonic": fit.monotonic,
+        }
+        levels = [{"velocity_mps": lv.velocity, "n": lv.n, "n_total": lv.n_total,
+                   "maq_mean_px": lv.maq_mean, "maq_sd_px": lv.maq_sd, "valid": lv.valid}
+                  for lv in fit.levels]
+        return cls(fit.coefficients, fit.maq_range, fit.velocity_range, pipeline,
+                   residual_sd_mps=fit.residual_sd, cv_mae_mps=fit.cv_mae, cv_rmse_mps=fit.cv_rmse,
+                   metrics=metrics, training={"levels": levels, "source": source})
+
+    # -- persistence ----------------------------------------------------------------------
+
+    def to_dict(self) -> dict:
+        """The JSON document (NaN is written as null by :meth:`save`)."""
+        model = {
+            "kind": "inverse-polynomial",
+            "degree": self.degree,
+            "coefficients": [float(c) for c in self.coefficients],
+            "maq_range_px": list(self.maq_range_px),
+            "velocity_range_mps": list(self.velocity_range_mps),
+            "residual_sd_mps": self.residual_sd_mps,
+            "cv_mae_mps": self.cv_mae_mps,
+            "cv_rmse_mps": self.cv_rmse_mps,
+        }
+        for key, value in self.metrics.items():
+            model.setdefault(key, value)
+        return {
+            "format": MODEL_FORMAT,
+            "version": MODEL_VERSION,
+            "created": self.created,
+            "blurmeter_version": self.blurmeter_version,
+            "pipeline": self.pipeline,
+            "model": model,
+            "training": self.training,
+        }
+
+    def save(self, path) -> Path:
+        """Write the model as JSON (written to a temporary file, then renamed)."""
+        path = Path(path)
+        text = json.dumps(clean(self.to_dict()), indent=2, allow_nan=False) + "\n"
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+        return path
+
+    @classmethod
+    def from_dict(cls, doc: dict, *, source: str = "model") -> "CalibrationModel":
+        """Validate and build a model from its JSON document.
+
+        Raises
+        ------
+        ModelError
+            Wrong ``format``, a newer or invalid ``version``, missing keys
+            (all named), an unknown model kind or inconsistent coefficients.
+        """
+        if not isinstance(doc, dict):
+            raise ModelError(f"{source}: not a calibration model (top level is not a JSON object)")
+        fmt = doc.get("format")
+        if fmt != MODEL_FORMAT:
+            raise ModelError(f"{source}: not a blurmeter calibration model "
+                             f"(format {fmt!r}, expected {MODEL_FORMAT!r})")
+        version = doc.get("version")
+        if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+            raise ModelError(f"{source}: invalid model version {version!r}")
+        if version > MODEL_VERSION:
+            raise ModelError(f"{source}: model file version {version} was written by a newer "
+                             f"blurmeter ({doc.get('blurmeter_version', '?')}); this blurmeter reads "
+                             f"version {MODEL_VERSION} and older: upgrade blurmeter")
+        missing = [k for k in _REQUIRED_TOP if k not in doc]
+        model = doc.get("model") if isinstance(doc.get("model"), dict) else {}
+        if "model" in doc:
+            missing += [f"model.{k}" for k in _REQUIRED_MODEL if k not in model]
+        if not isinstance(doc.get("pipeline", {}), dict):
+            missing.append("pipeline (must be an object)")
+        elif "pipeline" in doc and "options" not in doc["pipeline"]:
+            missing.append("pipeline.options")
+        if missing:
+            raise ModelError(f"{source}: model file lacks required key(s): {', '.join(missing)}")
+        if model["kind"] != "inverse-polynomial":
+            raise ModelError(f"{source}: unknown model kind {model['kind']!r} "
+                             "(this blurmeter knows 'inverse-polynomial')")
+        try:
+            degree = int(model["degree"])
+            coef = [float(c) for c in model["coefficients"]]
+            lo, hi = (float(x) for x in model["maq_range_px"])
+            vlo, vhi = (float(x) for x in model["velocity_range_mps"])
+        except (TypeError, ValueError):
+            raise ModelError(f"{source}: degree, coefficients, maq_range_px and velocity_range_mps "
+                             "must be numbers") from None
+        if len(coef) != degree + 1 or not all(math.isfinite(c) for c in coef):
+            raise ModelError(f"{source}: degree {degree} needs {degree + 1} "
+                             f"finite coefficients, found {model['coefficients']!r}")
+        known = set(_REQUIRED_MODEL) | {"cv_rmse_mps"}
+        metrics = {k: v for k, v in model.items() if k not in known}
+        return cls(coef, (lo, hi), (vlo, vhi), doc["pipeline"],
+                   residual_sd_mps=model.get("residual_sd_mps"), cv_mae_mps=model.get("cv_mae_mps"),
+                   cv_rmse_mps=model.get("cv_rmse_mps"), metrics=metrics,
+                   training=doc.get("training") or {"levels": [], "source": None},
+                   created=doc.get("created"), blurmeter_version=doc.get("blurmeter_version"))
+
+    @classmethod
+    def load(cls, path) -> "CalibrationModel":
+        """Read a model file written by :meth:`save`.
+
+        Raises
+        ------
+        ModelError
+            Missing/unreadable file, not JSON (with line and column), or any
+            :meth:`from_dict` error.
+        """
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ModelError(f"model file {path} does not exist") from None
+        except IsADirectoryError:
+            raise ModelError(f"model file {path} is a directory") from None
+        except PermissionError:
+            raise ModelError(f"cannot read model file {path}: permission denied") from None
+        except UnicodeDecodeError:
+            raise ModelError(f"{path}: not a calibration model (not UTF-8 JSON text)") from None
+        try:
+            doc = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ModelError(f"{path}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+        return cls.from_dict(doc, source=str(path))
+
+    # -- compatibility --------------------------------------------------------------------
+
+    def differences(self, pipeline) -> list[tuple[str, Any, Any]]:
+        """Every ``(key, model_value, given_value)`` that differs from ``pipeline``."""
+        given = _pipeline_dict(pipeline)
+        mine = self.pipeline
+        diffs = []
+        if not _same(mine["preset"], given["preset"]):
+            diffs.append(("preset", mine["preset"], given["preset"]))
+        crop_keys = set(mine["crop"]) | set(given["crop"])
+        names = (set(mine["options"]) | set(given["options"])) - crop_keys - {"preset", "crop"}
+        for key in sorted(names):
+            a = mine["options"].get(key, _MISSING)
+            b = given["options"].get(key, _MISSING)
+            if a is _MISSING or b is _MISSING or not _same(a, b):
+                diffs.append((f"options.{key}", a, b))
+        for key in sorted(crop_keys):
+            a = mine["crop"].get(key, _MISSING)
+            b = given["crop"].get(key, _MISSING)
+            if a is _MISSING or b is _MISSING or not _same(a, b):
+                diffs.append((f"crop.{key}", a, b))
+        return diffs
+
+    def check_compatible(self, pipeline) -> None:
+        """Raise :class:`ModelMismatchError` naming every differing setting.
+
+        Parameters
+        ----------
+        pipeline : dict or PipelineOptions
+            ``{"preset", "options"[, "crop"]}`` as written by ``blurmeter batch``
+            in ``pipeline.json``, or a ``PipelineOptions``.
+        """
+        diffs = self.differences(pipeline)
+        if diffs:
+            raise ModelMismatchError(diffs)
+
+    # -- estimation -----------------------------------------------------------------------
+
+    @property
+    def calibration_sd_mps(self) -> float:
+        """The model's own 1-sigma error for one image (m/s).
+
+        The leave-one-image-out CV RMSE; if it is not available, the residual
+        SD of the level-mean fit; failing that, the stored in-sample RMSE.
+        """
+        for value in (self.cv_rmse_mps, self.residual_sd_mps, _num(self.metrics.get("rmse_mps"))):
+            if math.isfinite(value):
+                return value
+        return math.nan
+
+    def predict(self, maq_px) -> np.ndarray:
+        """Velocity (m/s) from MAQ (px), no range check."""
+        return _polyval(self.coefficients, maq_px)
+
+    def estimate_many(self, maq_px, maq_se_px=None) -> Estimates:
+        """Estimate velocities for many image MAQs.
+
+        Parameters
+        ----------
+        maq_px : array_like
+            Image MAQs (px); NaN gives a NaN estimate.
+        maq_se_px : array_like or float, optional
+            Standard error (px) of each image's MAQ, e.g. the std of the
+            row |q| values divided by sqrt(number of valid rows). Adds the
+            propagated term ``|dv/dq| * se`` in quadrature.
+
+        Returns
+        -------
+        Estimates
+        """
+        q = np.atleast_1d(np.asarray(maq_px, dtype=float)).ravel()
+        v = self.predict(q)
+        var = np.full(q.shape, self.calibration_sd_mps ** 2)
+        if maq_se_px is not None:
+            se = np.broadcast_to(np.asarray(maq_se_px, dtype=float), q.shape)
+            slope = _polyval(_P.polyder(self.coefficients), q) if self.degree > 0 else np.zeros_like(q)
+            extra = (slope * se) ** 2
+            var = var + np.where(np.isfinite(extra), extra, 0.0)
+        sd = np.sqrt(var)
+        lo, hi = self.maq_range_px
+        finite = np.isfinite(q)
+        inside = finite & (q >= lo) & (q <= hi)
+        v = np.where(finite, v, math.nan)
+        sd = np.where(finite, sd, math.nan)
+        reasons = []
+        for qq, ok in zip(q, inside):
+            if not math.isfinite(qq):
+                reasons.append("no valid MAQ (NaN): no row passed the pipeline's filters")
+            elif not ok:
+                reasons.append(f"MAQ {qq:.2f} px is outside the calibrated span "
+                               f"{lo:.2f}-{hi:.2f} px: the velocity is extrapolated")
+            else:
+                reasons.append(None)
+        return Estimates(q, v, sd, inside, tuple(reasons))
+
+    def estimate(self, maq_px: float, maq_se_px: float | None = None) -> Estimate:
+        """Estimate one velocity; see :meth:`estimate_many`."""
+        return self.estimate_many([maq_px], None if maq_se_px is None else [maq_se_px])[0]
+
+    def __repr__(self) -> str:
+        coefs = ", ".join(f"{c:.6g}" for c in self.coefficients)
+        return (f"CalibrationModel(degree={self.degree}, coefficients=[{coefs}], "
+                f"maq_range_px={self.maq_range_px}, preset={self.pipeline['preset']!r})")
