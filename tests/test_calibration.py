@@ -333,3 +333,23 @@ def test_uncertainty_falls_back_without_cv(model):
     m = CalibrationModel(model.coefficients, model.maq_range_px, model.velocity_range_mps, PIPELINE,
                          residual_sd_mps=0.02)
     assert m.estimate(20.0).uncertainty_mps == pytest.approx(0.02)
+
+
+def test_truncated_model_file_says_it_ends_early(model, tmp_path):
+    path = model.save(tmp_path / "m.json")
+    text = path.read_text()
+    for cut in (len(text) // 3, len(text) - 3):
+        path.write_text(text[:cut])
+        with pytest.raises(ModelError, match=r"the file ends early .*truncated at line \d+"):
+            CalibrationModel.load(path)
+
+
+def test_reversed_or_non_finite_ranges_are_refused(model, tmp_path):
+    path = tmp_path / "m.json"
+    for key, value in (("maq_range_px", [55.5, 3.0]), ("velocity_range_mps", [0.7, 0.0]),
+                       ("maq_range_px", [3.0, float("inf")])):
+        doc = model.to_dict()
+        doc["model"][key] = value
+        path.write_text(json.dumps(doc))
+        with pytest.raises(ModelError, match=f"model.{key} must be \\[low, high\\]"):
+            CalibrationModel.load(path)

@@ -50,3 +50,28 @@ def test_batch_missing_dataset_is_a_clear_error(tmp_path, capsys):
 def test_batch_unknown_option_is_a_clear_error(velocity_files, tmp_path, capsys):
     assert main(["batch", str(velocity_files), "--out", str(tmp_path), "-o", "no_such_option=1"]) == 2
     assert "no_such_option" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("make_out", [
+    lambda tmp: (tmp / "afile").write_text("x") and tmp / "afile",
+    lambda tmp: (tmp / "afile").write_text("x") and tmp / "afile" / "sub",
+])
+def test_batch_out_that_cannot_be_a_folder_is_a_usage_error(velocity_files, tmp_path, capsys, make_out):
+    out = make_out(tmp_path)
+    assert main(["batch", str(velocity_files), "--out", str(out), "-q", "--workers", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and "is a file" in err and str(tmp_path / "afile") in err
+
+
+def test_batch_refuses_a_foreign_non_empty_folder_without_force(velocity_files, tmp_path, capsys):
+    out = tmp_path / "notes"
+    out.mkdir()
+    (out / "thesis.txt").write_text("keep me")
+    assert main(["batch", str(velocity_files), "--out", str(out), "-q", "--workers", "1"]) == 2
+    assert "--force" in capsys.readouterr().err and not (out / "results.csv").exists()
+    assert main(["batch", str(velocity_files), "--out", str(out), "-q", "--workers", "1",
+                 "--force", "--degree", "1"]) == 0
+    assert (out / "thesis.txt").read_text() == "keep me" and (out / "results.csv").is_file()
+    # An earlier batch output is rewritten without --force.
+    assert main(["batch", str(velocity_files), "--out", str(out), "-q", "--workers", "1",
+                 "--degree", "1"]) == 0

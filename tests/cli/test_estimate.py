@@ -131,3 +131,16 @@ def test_not_a_model(main, tmp_path, capsys):
     bogus.write_text(json.dumps({"format": "something", "version": 1}))
     assert main(["estimate", str(tmp_path / "a.png"), "--model", str(bogus)]) == 2
     assert "not a blurmeter calibration model" in capsys.readouterr().err
+
+
+def test_model_missing_a_pipeline_option_is_refused_not_defaulted(main, model_path, tmp_path, capsys):
+    out = _calibrated(main, model_path)
+    doc = json.loads(out.read_text())
+    del doc["pipeline"]["options"]["theta"]
+    out.write_text(json.dumps(doc))
+    img = tmp_path / "f.png"
+    cv2.imwrite(str(img), blurred_disc(20))
+    capsys.readouterr()
+    assert main(["estimate", str(img), "--model", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "missing pipeline option(s): theta" in err and "Traceback" not in err

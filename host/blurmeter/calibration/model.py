@@ -250,6 +250,11 @@ class CalibrationModel:
         except (TypeError, ValueError):
             raise ModelError(f"{source}: degree, coefficients, maq_range_px and velocity_range_mps "
                              "must be numbers") from None
+        for name, (a, b), unit in (("maq_range_px", (lo, hi), "px"),
+                                   ("velocity_range_mps", (vlo, vhi), "m/s")):
+            if not (math.isfinite(a) and math.isfinite(b)) or a > b:
+                raise ModelError(f"{source}: model.{name} must be [low, high] with low <= high, "
+                                 f"found [{a:g}, {b:g}] {unit}; the file is damaged or was edited")
         if len(coef) != degree + 1 or not all(math.isfinite(c) for c in coef):
             raise ModelError(f"{source}: degree {degree} needs {degree + 1} "
                              f"finite coefficients, found {model['coefficients']!r}")
@@ -285,7 +290,12 @@ class CalibrationModel:
         try:
             doc = json.loads(text)
         except json.JSONDecodeError as exc:
-            raise ModelError(f"{path}: not JSON (line {exc.lineno}, column {exc.colno}: {exc.msg})") from None
+            # A file cut short fails at (or just before) its last character: say so.
+            cut = exc.pos >= len(text.rstrip()) - 1 or "Unterminated" in exc.msg
+            where = (f"the file ends early ({len(text.encode('utf-8'))} bytes): truncated at line "
+                     f"{exc.lineno}, column {exc.colno}" if cut
+                     else f"line {exc.lineno}, column {exc.colno}")
+            raise ModelError(f"{path}: not JSON ({where}: {exc.msg})") from None
         return cls.from_dict(doc, source=str(path))
 
     # -- compatibility --------------------------------------------------------------------

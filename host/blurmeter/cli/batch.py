@@ -41,6 +41,8 @@ def register(subparsers) -> None:
     p.add_argument("--degree", type=int, default=2, help="calibration polynomial degree (default 2)")
     p.add_argument("--max-velocity", type=float, default=0.7, metavar="V",
                    help="upper velocity of the restricted calibration range in m/s (default 0.7)")
+    p.add_argument("--force", action="store_true",
+                   help="write into a non-empty --out folder that is not an earlier batch output")
     p.add_argument("--json", action="store_true", help="print summary.json on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     add_pipeline_arguments(p)
@@ -62,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
     if workers < 1:
         raise CliError("--workers must be at least 1")
     out = args.out if args.out is not None else Path("runs") / "batch" / _name(args.dataset)
+    _check_out(out, args.force)
 
     failed = []
     start = time.monotonic()
@@ -71,9 +74,14 @@ def run(args: argparse.Namespace) -> int:
             if not record.ok:
                 failed.append(record)
 
-        summary = write_batch(
-            run_batch(dataset.items, options, workers=workers), out, options=options,
-            degree=args.degree, max_velocity=args.max_velocity, on_record=on_record)
+        try:
+            summary = write_batch(
+                run_batch(dataset.items, options, workers=workers), out, options=options,
+                degree=args.degree, max_velocity=args.max_velocity, on_record=on_record)
+        except OSError as exc:
+            raise CliError(f"cannot write the batch output in {out}: {exc.strerror or exc}"
+                           f"{' (' + exc.filename + ')' if getattr(exc, 'filename', None) else ''}; "
+                           "the rows written so far are in results.csv") from None
     elapsed = time.monotonic() - start
     summary_for_print = dict(summary)
     summary_for_print["elapsed_s"] = round(elapsed, 3)
@@ -85,6 +93,27 @@ def run(args: argparse.Namespace) -> int:
         _print_table(summary, dataset, out, elapsed)
     _print_failures(failed)
     return 0 if summary["failed"] == 0 else 1
+
+
+#: Files that mark a folder as an earlier ``blurmeter batch`` output (safe to overwrite).
+BATCH_FILES = ("results.csv", "summary.json", "pipeline.json")
+
+
+def _check_out(out: Path, force: bool) -> None:
+    """Refuse an output path that cannot be a folder, or a foreign non-empty folder."""
+    for parent in [out, *out.parents]:
+        if parent.exists() and not parent.is_dir():
+            what = "is a file" if parent == out else f"lies under {parent}, which is a file"
+            raise CliError(f"--out {out} {what}; give a folder (new, empty or an earlier batch output)")
+    if out.is_dir() and not force:
+        try:
+            entries = [p.name for p in out.iterdir()]
+        except OSError as exc:
+            raise CliError(f"--out {out}: cannot list the folder: {exc.strerror or exc}") from None
+        if entries and not any(name in entries for name in BATCH_FILES):
+            raise CliError(f"refusing to write into {out}: the folder is not empty and is not an "
+                           f"earlier batch output (no {', '.join(BATCH_FILES)}); choose another "
+                           "--out or add --force")
 
 
 def _name(path: Path) -> str:

@@ -47,10 +47,10 @@ def _options_for(model, args):
     from ..pipeline import PipelineOptions, resolve_options
 
     try:
-        options = PipelineOptions.from_dict(model.pipeline["options"])
+        options = PipelineOptions.from_dict(model.pipeline["options"], strict=True)
     except (ValueError, TypeError) as exc:
-        raise CliError(f"{args.model}: the model's pipeline options are not understood by this "
-                       f"blurmeter: {exc}") from None
+        raise CliError(f"{args.model}: the model's pipeline options cannot be used: {exc}; "
+                       "re-run 'blurmeter calibrate' to write a complete model") from None
     overrides = overrides_from_args(args)
     if args.preset is None and not overrides:
         return options

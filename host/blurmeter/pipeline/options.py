@@ -183,11 +183,14 @@ class PipelineOptions:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> "PipelineOptions":
+    def from_dict(cls, data: Mapping[str, Any], *, strict: bool = False) -> "PipelineOptions":
         """Rebuild options from :meth:`to_dict` output (e.g. a model file).
 
         Missing keys take the value of the preset named by ``data["preset"]``
-        (``reference`` if absent). Unknown keys raise ``ValueError`` naming them.
+        (``reference`` if absent), unless ``strict``: then every option must be
+        present, because a record of settings (a model file) that lacks one
+        does not say which value produced its numbers. Unknown keys raise
+        ``ValueError`` naming them.
         """
         if not isinstance(data, Mapping):
             raise TypeError(f"options must be a mapping, got {type(data).__name__}")
@@ -195,6 +198,10 @@ class PipelineOptions:
         if unknown:
             raise ValueError(f"unknown pipeline option(s): {', '.join(unknown)}; "
                              f"valid names: {', '.join(option_names())}")
+        missing = [name for name in option_names() if name not in data]
+        if strict and missing:
+            raise ValueError(f"missing pipeline option(s): {', '.join(missing)} (a recorded pipeline "
+                             "must name every option; defaults may have changed since it was written)")
         preset = data.get("preset", "reference")
         base = PRESETS.get(preset, PRESETS["reference"])
         values = {k: _from_json(v) for k, v in data.items()}
