@@ -74,3 +74,17 @@ def test_overlay_file_and_directory(frames, tmp_path, capsys):
     assert sorted(p.name for p in outdir.iterdir()) == ["blur30_overlay.png", "blur5_overlay.png"]
     assert main(["analyze", *map(str, frames), "--overlay", str(one)]) == 2
     assert "pass a directory" in capsys.readouterr().err
+
+
+def test_rows_without_json_is_an_error(frames, capsys):
+    assert main(["analyze", str(frames[0]), "--rows"]) == 2
+    assert "use it with --json" in capsys.readouterr().err
+
+
+def test_overlay_with_an_image_suffix_is_a_file_never_a_folder(frames, tmp_path, capsys):
+    assert main(["analyze", str(frames[0]), "--overlay", str(tmp_path / "ov.jpg")]) == 2
+    assert "written as PNG" in capsys.readouterr().err and not (tmp_path / "ov.jpg").exists()
+    target = tmp_path / "ov.PNG"
+    assert main(["analyze", str(frames[0]), "--overlay", str(target)]) == 0
+    assert target.is_file()
+    assert f"-> {target}" in capsys.readouterr().out

@@ -75,3 +75,51 @@ def test_batch_refuses_a_foreign_non_empty_folder_without_force(velocity_files, 
     # An earlier batch output is rewritten without --force.
     assert main(["batch", str(velocity_files), "--out", str(out), "-q", "--workers", "1",
                  "--degree", "1"]) == 0
+
+
+def test_batch_degree_range_matches_calibrate(velocity_files, tmp_path, capsys):
+    for command in (["batch", str(velocity_files), "--out", str(tmp_path / "o")],
+                    ["calibrate", str(tmp_path / "r.csv"), "--out", str(tmp_path / "m.json")]):
+        assert main([*command, "--degree", "7"]) == 2
+        assert "--degree must be between 1 and 5, got 7" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
+
+
+def test_workers_means_the_same_in_batch_and_simulate():
+    from blurmeter.cli import build_parser
+
+    parser = build_parser()
+    batch = parser.parse_args(["batch", "x"])
+    sim = parser.parse_args(["simulate", "dataset", "x"])
+    assert batch.workers is None and sim.workers is None  # both: default every core
+    helps = {}
+    for name, sub in parser._subparsers._group_actions[0].choices.items():
+        target = sub._subparsers._group_actions[0].choices["dataset"] if name == "simulate" else sub
+        for action in target._actions:
+            if "--workers" in action.option_strings:
+                helps[name] = action.help
+    assert set(helps) == {"batch", "simulate"} and helps["batch"] == helps["simulate"]
+
+
+def test_degree_3_table_lines_up_and_says_where_it_wrote(velocity_files, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["batch", str(velocity_files), "--out", str(out), "--workers", "1", "-q",
+                 "--degree", "3", "--max-velocity", "0.3"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    head = next(i for i, line in enumerate(lines) if line.startswith(" range"))
+    header, rows = lines[head], lines[head + 1:head + 3]
+    for row in rows:
+        assert len(row) == len(header)
+        for column in ("R2", "RMSE", "p95 err"):  # every number ends under its header
+            end = header.index(column) + len(column)
+            assert row[end - 1] != " " and (end == len(row) or row[end] == " ")
+    assert "Wrote results.csv, summary.json, pipeline.json" in lines[-1] and str(out) in lines[-1]
+
+
+def test_one_image_is_singular(tmp_path, capsys):
+    root = tmp_path / "one"
+    root.mkdir()
+    cv2.imwrite(str(root / "0.2.jpg"), blurred_disc_frame(20, seed=3)[:, :, ::-1])
+    main(["batch", str(root), "--out", str(tmp_path / "o"), "--workers", "1", "-q"])
+    out = capsys.readouterr().out
+    assert "(velocity-files, 1 image)" in out and "Analysed 1 image," in out

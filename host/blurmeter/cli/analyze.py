@@ -66,10 +66,16 @@ def _read(path: str):
 
 
 def _overlay_targets(images: list[str], out: str | None) -> list[Path | None]:
+    from ..imageio import is_image_path
+
     if out is None:
         return [None] * len(images)
     target = Path(out)
-    if target.suffix.lower() == ".png":
+    if is_image_path(target):
+        # A name with an image suffix is a file, never a folder to create.
+        if target.suffix.lower() != ".png":
+            raise CliError(f"--overlay {out}: overlays are written as PNG (lossless); "
+                           f"name the file {target.with_suffix('.png').name}")
         if len(images) != 1:
             raise CliError(f"--overlay {out} names one PNG file but {len(images)} images were given; "
                            "pass a directory instead")
@@ -116,6 +122,8 @@ def run(args: argparse.Namespace) -> int:
     from ..overlay import render_overlay, save_png
     from ..pipeline import analyze
 
+    if args.rows and not args.json:
+        raise CliError("--rows adds the per-row arrays to the JSON output: use it with --json")
     options = options_from_args(args)
     targets = _overlay_targets(args.images, args.overlay)
     entries: list[dict] = []
@@ -147,4 +155,7 @@ def run(args: argparse.Namespace) -> int:
         print(to_json({"units": UNITS, "images": entries}, kind="analyze"))
     else:
         print(_table(entries))
+        for entry in entries:
+            if "overlay" in entry:
+                print(f"overlay of {entry['path']} -> {entry['overlay']}")
     return 1 if failed else 0

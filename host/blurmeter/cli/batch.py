@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import math
-import os
 import sys
 import time
 from pathlib import Path
 
 from . import CliError
+from ._common import (add_fit_arguments, add_workers_argument, check_fit_arguments, fit_table, fmt,
+                      plural, range_name, workers_from_args)
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, options_from_args
 from ._progress import Progress
@@ -34,13 +34,10 @@ def register(subparsers) -> None:
                               description=DESCRIPTION,
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("dataset", type=Path, metavar="DATASET")
-    p.add_argument("--workers", "-j", type=int, default=None,
-                   help="worker processes (default: number of CPU cores)")
+    add_workers_argument(p)
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output folder (default: ./runs/batch/<dataset name>)")
-    p.add_argument("--degree", type=int, default=2, help="calibration polynomial degree (default 2)")
-    p.add_argument("--max-velocity", type=float, default=0.7, metavar="V",
-                   help="upper velocity of the restricted calibration range in m/s (default 0.7)")
+    add_fit_arguments(p)
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty --out folder that is not an earlier batch output")
     p.add_argument("--json", action="store_true", help="print summary.json on stdout")
@@ -54,15 +51,14 @@ def run(args: argparse.Namespace) -> int:
     from ..datasets import DatasetError, load_dataset
 
     options = options_from_args(args)
+    check_fit_arguments(args)
+    workers = workers_from_args(args)
     try:
         dataset = load_dataset(args.dataset)
     except (DatasetError, FileNotFoundError, ValueError) as exc:
         raise CliError(str(exc)) from None
     for path, reason in dataset.problems:
         print(f"blurmeter: warning: {path}: {reason}", file=sys.stderr)
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    if workers < 1:
-        raise CliError("--workers must be at least 1")
     out = args.out if args.out is not None else Path("runs") / "batch" / _name(args.dataset)
     _check_out(out, args.force)
 
@@ -86,17 +82,25 @@ def run(args: argparse.Namespace) -> int:
     summary_for_print = dict(summary)
     summary_for_print["elapsed_s"] = round(elapsed, 3)
     summary_for_print["out"] = str(out)
+    summary_for_print["files"] = [str(out / name) for name in written_files(out)]
 
     if args.json:
         print(to_json(summary_for_print, kind="batch-summary"))
     else:
         _print_table(summary, dataset, out, elapsed)
+        print()
+        print(f"Wrote {', '.join(written_files(out))} in {out}")
     _print_failures(failed)
     return 0 if summary["failed"] == 0 else 1
 
 
 #: Files that mark a folder as an earlier ``blurmeter batch`` output (safe to overwrite).
 BATCH_FILES = ("results.csv", "summary.json", "pipeline.json")
+
+
+def written_files(out: Path) -> list[str]:
+    """The batch output files present in ``out``, in a fixed order."""
+    return [name for name in BATCH_FILES + ("calibration.png",) if (out / name).is_file()]
 
 
 def _check_out(out: Path, force: bool) -> None:
@@ -121,40 +125,26 @@ def _name(path: Path) -> str:
     return (path.parent.name if path.suffix.lower() == ".csv" else path.name) or "dataset"
 
 
-def _f(value, fmt: str, width: int) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-".rjust(width)
-    return format(value, fmt).rjust(width)
-
-
 def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
     n = summary["images"]
     rate = n / elapsed if elapsed > 0 else float("nan")
-    print(f"Dataset  {dataset.root} ({dataset.layout}, {n} images)")
-    print(f"Analysed {n} images, {summary['failed']} failed, {summary['no_maq']} without MAQ, "
+    print(f"Dataset  {dataset.root} ({dataset.layout}, {plural(n, 'image')})")
+    print(f"Analysed {plural(n, 'image')}, {summary['failed']} failed, {summary['no_maq']} without MAQ, "
           f"in {elapsed:.1f} s ({rate:.1f} images/s) -> {out}")
     print()
     print(" v [m/s]    n   MAQ mean [px]   MAQ sd [px]   valid MAQ")
     for lv in summary["levels"]:
-        print(f"{_f(lv['velocity'], '.3f', 8)} {lv['n']:4d} {_f(lv['maq_mean'], '.2f', 15)}"
-              f" {_f(lv['maq_sd'], '.2f', 13)} {_f(lv['valid'], '.3f', 11)}")
+        print(f"{fmt(lv['velocity'], '.3f', 8)} {lv['n']:4d} {fmt(lv['maq_mean'], '.2f', 15)}"
+              f" {fmt(lv['maq_sd'], '.2f', 13)} {fmt(lv['valid'], '.3f', 11)}")
     print()
     cal = summary.get("calibration")
     if not cal:
         print(f"Calibration: not fitted ({summary.get('calibration_error', 'no data')})")
         return
     print("Calibration  v [m/s] = c0 + c1*MAQ + c2*MAQ^2 ...  (fit on level means; errors in m/s)")
-    print(" range          deg  coefficients (ascending)              R2     RMSE      MAE   CV-MAE"
-          "  max err  p95 err")
-    for key, label in (("restricted", "v <= {:.2f}"), ("full", "full range")):
-        fit = cal.get(key)
-        if not fit:
-            continue
-        name = label.format(fit["max_velocity"]) if "{" in label else label
-        coefs = ", ".join(f"{c:.6g}" for c in fit["coefficients"])
-        print(f" {name:<14}{fit['degree']:>3}  {coefs:<36}{_f(fit['r2'], '.4f', 7)}"
-              f"{_f(fit['rmse'], '.4f', 9)}{_f(fit['mae'], '.4f', 9)}{_f(fit['cv_mae'], '.4f', 9)}"
-              f"{_f(fit['max_error'], '.4f', 9)}{_f(fit['p95_error'], '.4f', 9)}")
+    fits = [(range_name(cal[key]), cal[key]) for key in ("restricted", "full") if cal.get(key)]
+    for line in fit_table(fits):
+        print(line)
 
 
 def _print_failures(failed: list) -> None:

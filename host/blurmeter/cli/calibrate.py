@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from . import CliError
+from ._common import add_fit_arguments, check_fit_arguments, fit_table, fmt, plural, range_name
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, overrides_from_args
 
@@ -28,8 +29,6 @@ paper's restricted range) unless --full-range is given. Both fits are printed.
 Units: velocity m/s, MAQ px. See docs/calibration.md.
 """
 
-MAX_DEGREE = 5
-
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("calibrate", help="fit the MAQ -> velocity calibration model",
@@ -38,9 +37,7 @@ def register(subparsers) -> None:
     p.add_argument("results", type=Path, metavar="RESULTS.csv", help="results.csv from 'blurmeter batch'")
     p.add_argument("--out", type=Path, required=True, metavar="MODEL.json",
                    help="where to write the calibration model")
-    p.add_argument("--degree", type=int, default=2, help=f"polynomial degree, 1..{MAX_DEGREE} (default 2)")
-    p.add_argument("--max-velocity", type=float, default=0.7, metavar="V",
-                   help="upper velocity of the restricted range in m/s (default 0.7)")
+    add_fit_arguments(p)
     p.add_argument("--full-range", action="store_true",
                    help="fit the model on all levels instead of v <= --max-velocity")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
@@ -100,10 +97,7 @@ def run(args: argparse.Namespace) -> int:
     from ..calibration import CalibrationError, CalibrationModel, CalibrationReport, calibrate, \
         fit_forward, fit_inverse, level_stats
 
-    if not 1 <= args.degree <= MAX_DEGREE:
-        raise CliError(f"--degree must be between 1 and {MAX_DEGREE}, got {args.degree}")
-    if not (math.isfinite(args.max_velocity) and args.max_velocity > 0):
-        raise CliError(f"--max-velocity must be a positive number of m/s, got {args.max_velocity}")
+    check_fit_arguments(args)
     if not args.results.is_file():
         raise CliError(f"results file not found: {args.results}")
     try:
@@ -171,36 +165,23 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _f(value, fmt: str, width: int) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-".rjust(width)
-    return format(value, fmt).rjust(width)
-
-
 def _print_report(args, records, skipped, report, model, pipeline_source) -> None:
     used = len(records) - skipped["error"] - skipped["no_velocity"]
-    print(f"Results  {args.results}: {len(records)} rows, {used} used "
+    print(f"Results  {args.results}: {plural(len(records), 'row')}, {used} used "
           f"({skipped['error']} with errors skipped, {skipped['no_velocity']} without velocity, "
           f"{skipped['no_maq']} without a valid MAQ)")
     print(f"Pipeline preset {model.pipeline['preset']!r} (from {pipeline_source})")
     print()
     print(" v [m/s]    n  total   MAQ mean [px]   MAQ sd [px]   valid MAQ")
     for lv in report.levels:
-        print(f"{_f(lv.velocity, '.3f', 8)} {lv.n:4d} {lv.n_total:6d} {_f(lv.maq_mean, '.2f', 15)}"
-              f" {_f(lv.maq_sd, '.2f', 13)} {_f(lv.valid, '.3f', 11)}")
+        print(f"{fmt(lv.velocity, '.3f', 8)} {lv.n:4d} {lv.n_total:6d} {fmt(lv.maq_mean, '.2f', 15)}"
+              f" {fmt(lv.maq_sd, '.2f', 13)} {fmt(lv.valid, '.3f', 11)}")
     print()
     print("Inverse fit  v [m/s] = c0 + c1*MAQ + c2*MAQ^2 ...  (on level means; errors in m/s,")
     print("             CV = leave-one-image-out on image-level predictions)")
-    print(" range          deg  coefficients (ascending)                 R2     RMSE      MAE"
-          "   CV-MAE  max err  p95 err")
-    for key, fit in (("restricted", report.restricted), ("full", report.full)):
-        if fit is None:
-            continue
-        name = f"v <= {fit.max_velocity:.2f}" if fit.max_velocity is not None else "full range"
-        coefs = ", ".join(f"{c:.6g}" for c in fit.coefficients)
-        print(f" {name:<14}{fit.degree:>3}  {coefs:<39}{_f(fit.r2, '.4f', 7)}"
-              f"{_f(fit.rmse, '.4f', 9)}{_f(fit.mae, '.4f', 9)}{_f(fit.cv_mae, '.4f', 9)}"
-              f"{_f(fit.max_error, '.4f', 9)}{_f(fit.p95_error, '.4f', 9)}")
+    for line in fit_table([(range_name(f.to_dict()), f.to_dict())
+                           for f in (report.restricted, report.full) if f is not None]):
+        print(line)
     lo, hi = model.maq_range_px
     subset = "full range" if args.full_range else f"v <= {args.max_velocity:g} m/s"
     print()

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from . import CliError
+from ._common import add_workers_argument, workers_from_args
 from ._output import to_json
 from ._progress import Progress
 
@@ -79,7 +80,7 @@ def register(subparsers) -> None:
     d.add_argument("--per-level", type=int, default=10, help="images per level (default 10)")
     d.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
     d.add_argument("--quality", type=int, default=92, help="JPEG quality 1..100 (default 92)")
-    d.add_argument("--workers", type=int, default=1, help="rendering threads (default 1; 2 is about 1.5x faster on 2 cores)")
+    add_workers_argument(d)
     d.add_argument("--json", action="store_true", help="print a machine-readable summary")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_scene_args(d)
@@ -129,8 +130,8 @@ def run_dataset(args) -> int:
         check_output_dir(args.out)
     except SimulationError as exc:
         raise CliError(str(exc)) from None
-    for name, value, low in (("--per-level", args.per_level, 1), ("--workers", args.workers, 1),
-                             ("--seed", args.seed, 0)):
+    args.workers = workers_from_args(args)
+    for name, value, low in (("--per-level", args.per_level, 1), ("--seed", args.seed, 0)):
         if value < low:
             raise CliError(f"{name} must be >= {low}, got {value}")
     if not 1 <= args.quality <= 100:

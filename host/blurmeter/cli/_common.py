@@ -1,0 +1,78 @@
+"""Arguments that mean the same in every command: ``--workers`` and the fit flags."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+
+from . import CliError
+
+#: Highest calibration polynomial degree ``batch`` and ``calibrate`` accept: above 5 the
+#: 11 levels of a sweep leave too few residual degrees of freedom for any uncertainty.
+MAX_DEGREE = 5
+
+WORKERS_HELP = "parallel workers, one per CPU core used (default: every core, {cores} here)"
+
+
+def add_workers_argument(parser: argparse.ArgumentParser) -> None:
+    """``--workers/-j N``: how many CPU cores the command keeps busy (default: all)."""
+    parser.add_argument("--workers", "-j", type=int, default=None, metavar="N",
+                        help=WORKERS_HELP.format(cores=os.cpu_count() or 1))
+
+
+def workers_from_args(args: argparse.Namespace) -> int:
+    """The ``--workers`` value, defaulted to the CPU count; refused below 1."""
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise CliError(f"--workers must be at least 1, got {workers}")
+    return workers
+
+
+def add_fit_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--degree`` and ``--max-velocity``, shared by ``batch`` and ``calibrate``."""
+    parser.add_argument("--degree", type=int, default=2,
+                        help=f"calibration polynomial degree, 1..{MAX_DEGREE} (default 2)")
+    parser.add_argument("--max-velocity", type=float, default=0.7, metavar="V",
+                        help="upper velocity of the restricted calibration range in m/s "
+                             "(default 0.7, the paper's '07max')")
+
+
+def check_fit_arguments(args: argparse.Namespace) -> None:
+    if not 1 <= args.degree <= MAX_DEGREE:
+        raise CliError(f"--degree must be between 1 and {MAX_DEGREE}, got {args.degree}")
+    if not (math.isfinite(args.max_velocity) and args.max_velocity > 0):
+        raise CliError(f"--max-velocity must be a positive number of m/s, got {args.max_velocity}")
+
+
+def plural(n: int, word: str) -> str:
+    """``1 image``, ``2 images``."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def fmt(value, spec: str, width: int) -> str:
+    """A number right-aligned in ``width``; ``-`` for a missing or non-finite one."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-".rjust(width)
+    return format(value, spec).rjust(width)
+
+
+def fit_table(fits: list[tuple[str, dict]]) -> list[str]:
+    """The inverse-fit table of ``batch`` and ``calibrate``: one line per ``(range name, fit dict)``.
+
+    The coefficient column is as wide as its longest entry, so every degree lines up.
+    """
+    coefs = [", ".join(f"{c:.6g}" for c in fit["coefficients"]) for _, fit in fits]
+    width = max([len("coefficients (ascending)")] + [len(c) for c in coefs]) + 2
+    lines = [f" {'range':<14}{'deg':>3}  {'coefficients (ascending)':<{width}}"
+             f"{'R2':>7}{'RMSE':>9}{'MAE':>9}{'CV-MAE':>9}{'max err':>9}{'p95 err':>9}"]
+    for (name, fit), c in zip(fits, coefs):
+        lines.append(f" {name:<14}{fit['degree']:>3}  {c:<{width}}{fmt(fit['r2'], '.4f', 7)}"
+                     f"{fmt(fit['rmse'], '.4f', 9)}{fmt(fit['mae'], '.4f', 9)}"
+                     f"{fmt(fit['cv_mae'], '.4f', 9)}{fmt(fit['max_error'], '.4f', 9)}"
+                     f"{fmt(fit['p95_error'], '.4f', 9)}")
+    return lines
+
+
+def range_name(fit: dict) -> str:
+    return f"v <= {fit['max_velocity']:.2f}" if fit.get("max_velocity") is not None else "full range"
