@@ -164,3 +164,34 @@ def test_reason_names_the_filter_when_it_removes_the_last_rows():
     assert math.isnan(res.maq) and res.reason == "no row survived the adaptive filter"
     codes = set(res.rows.rejected_by)
     assert "filter-sigma" in codes and "" not in codes
+
+
+def test_repr_is_a_short_summary():
+    import numpy as np
+
+    from blurmeter.pipeline import analyze
+
+    rng = np.random.default_rng(0)
+    img = np.full((1000, 900), 220, dtype=np.uint8)
+    img[650:790, 380:540] = 40
+    img = np.clip(img + rng.normal(0, 3, img.shape), 0, 255).astype(np.uint8)
+    result = analyze(img)
+    text = repr(result)
+    assert len(text) < 300
+    assert text.startswith(f"AnalysisResult(maq={result.maq:.2f} px") and "rows=401" in text
+    assert "reason" not in text
+    small = repr(analyze(np.zeros((50, 50), dtype=np.uint8)))
+    assert "maq=nan" in small and "smaller than the 401×401 crop" in small
+
+
+def test_a_path_is_refused_with_the_reader_to_use(tmp_path):
+    from pathlib import Path
+
+    import pytest
+
+    from blurmeter.pipeline import analyze
+
+    for given in ("frame.jpg", Path("frame.jpg")):
+        with pytest.raises(TypeError, match=r"blurmeter\.read_image\(path\)") as info:
+            analyze(given)
+        assert "'frame.jpg'" in str(info.value)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 
@@ -22,6 +24,9 @@ def as_image(image) -> np.ndarray:
         Wrong number of dimensions or channels, empty, non-finite or
         out-of-range values.
     """
+    if isinstance(image, (str, bytes, os.PathLike)):
+        raise TypeError(f"expected an image array, got the path {os.fsdecode(image)!r}: read the file "
+                        "first with blurmeter.read_image(path) (it says why a file cannot be read)")
     if not isinstance(image, np.ndarray):
         try:
             image = np.asarray(image)

@@ -116,6 +116,16 @@ class AnalysisResult:
     options: PipelineOptions
     reason: str | None = None
 
+    def __repr__(self) -> str:
+        # The dataclass repr would print every row array (~54 000 characters for 401 rows).
+        v = self.valid
+        maq = f"{self.maq:.2f} px" if math.isfinite(self.maq) else "nan"
+        why = f", reason={self.reason!r}" if self.reason else ""
+        return (f"AnalysisResult(maq={maq}, maq_std={self.maq_std:.2f} px, valid(mape={v['mape']:.3f}, "
+                f"rope={v['rope']:.3f}, maq={v['maq']:.3f}), rows={len(self.rows)}, "
+                f"crop={self.crop.width}x{self.crop.height}@({self.crop.left},{self.crop.top}), "
+                f"preset={self.options.preset!r}{why})")
+
     @property
     def ok(self) -> bool:
         """True when the image MAQ is finite."""
