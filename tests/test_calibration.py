@@ -48,10 +48,12 @@ def test_level_stats_groups_and_ignores_nan():
     assert (c.n, c.n_total) == (0, 2) and math.isnan(c.maq_mean) and c.valid == 0.0
 
 
-def test_level_stats_valid_ratio_is_mean_of_given_ratios():
-    stats = level_stats([0.0, 0.0, 0.5], [1.0, math.nan, 2.0], valid=[0.2, 0.0, math.nan])
-    assert stats[0].valid == pytest.approx(0.1)
+def test_level_stats_valid_ratio_is_mean_over_images_with_a_maq():
+    stats = level_stats([0.0, 0.0, 0.0, 0.5, 0.7], [1.0, math.nan, 3.0, 2.0, math.nan],
+                        valid=[0.2, 0.0, 0.4, math.nan, 0.1])
+    assert stats[0].valid == pytest.approx(0.3)  # the NaN-MAQ image's 0.0 is not averaged in
     assert math.isnan(stats[1].valid)
+    assert math.isnan(stats[2].valid)  # no image with a MAQ: no validity of measured rows
 
 
 # --------------------------------------------------------------------------- polynomial fits

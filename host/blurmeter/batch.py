@@ -24,7 +24,10 @@ import numpy as np
 
 from ._jsonsafe import clean
 
-RESULTS_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error")
+#: Columns of ``results.csv``. New columns are only ever appended (sessions export in this
+#: schema and scripts index by name); ``reason`` says why a row has no MAQ.
+RESULTS_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error",
+                   "reason")
 
 #: Units of every number in ``summary.json`` and ``results.csv``.
 UNITS = {
@@ -54,6 +57,7 @@ class ImageRecord:
     valid_rope: float = math.nan
     valid_maq: float = math.nan
     error: str = ""
+    reason: str = ""
     extra: dict = field(default_factory=dict)
 
     @property
@@ -65,7 +69,7 @@ class ImageRecord:
             return "" if x is None or not math.isfinite(x) else repr(float(x))
 
         return [self.path, num(self.velocity), num(self.maq), num(self.valid_mape),
-                num(self.valid_rope), num(self.valid_maq), self.error]
+                num(self.valid_rope), num(self.valid_maq), self.error, self.reason]
 
 
 # The worker's options are set once per process rather than pickled per image.
@@ -105,7 +109,7 @@ def analyze_file(path: str, velocity: float, options=None) -> ImageRecord:
     record.valid_maq = float(result.valid["maq"])
     if result.reason and not math.isfinite(record.maq):
         # Not an error: the image was analysed but no row survived. Keep the reason visible.
-        record.extra["reason"] = result.reason
+        record.reason = result.reason
     return record
 
 
@@ -253,5 +257,5 @@ def read_results(path: Path) -> list[ImageRecord]:
                 valid_mape=num(row.get("valid_mape"), i, "valid_mape"),
                 valid_rope=num(row.get("valid_rope"), i, "valid_rope"),
                 valid_maq=num(row.get("valid_maq"), i, "valid_maq"),
-                error=(row.get("error") or "").strip()))
+                error=(row.get("error") or "").strip(), reason=(row.get("reason") or "").strip()))
     return records

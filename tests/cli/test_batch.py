@@ -123,3 +123,29 @@ def test_one_image_is_singular(tmp_path, capsys):
     main(["batch", str(root), "--out", str(tmp_path / "o"), "--workers", "1", "-q"])
     out = capsys.readouterr().out
     assert "(velocity-files, 1 image)" in out and "Analysed 1 image," in out
+
+
+def test_rows_without_maq_carry_their_reason_and_are_listed(tmp_path, capsys):
+    import csv
+
+    root = tmp_path / "vf"
+    root.mkdir()
+    for v, blur in ((0.0, 1), (0.1, 10), (0.2, 20)):
+        cv2.imwrite(str(root / f"{v:.1f}.jpg"), blurred_disc_frame(blur, seed=3)[:, :, ::-1])
+    small = root / "small"
+    for k in range(22):  # 22 frames too small for the crop, as 0.3 m/s
+        (root / f"0.3_{k:02d}.png").write_bytes(cv2.imencode(".png", blurred_disc_frame(1, 3)[:200, :300])[1])
+    out = tmp_path / "o"
+    assert main(["batch", str(root), "--out", str(out), "--workers", "1", "-q", "--degree", "1"]) == 0
+    err = capsys.readouterr().err
+    with open(out / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == ["path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq",
+                             "error", "reason"]
+    no_maq = [r for r in rows if r["maq"] == ""]
+    assert len(no_maq) == 22
+    assert {r["reason"] for r in no_maq} == {"image 300×200 is smaller than the 401×401 crop"}
+    assert all(r["reason"] == "" for r in rows if r["maq"] != "")
+    listed = [line for line in err.splitlines() if ": no MAQ: image 300×200" in line]
+    assert len(listed) == 20 and "... and 2 more with no MAQ" in err
+    assert not small.exists()

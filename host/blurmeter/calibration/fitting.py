@@ -53,8 +53,9 @@ class LevelStat:
     maq_sd : float
         Sample standard deviation (ddof 1) of the image MAQs in px (NaN if ``n < 2``).
     valid : float
-        Mean MAQ valid ratio (fraction of rows, 0-1) of the level's images when
-        valid ratios were given (NaN ratios ignored); otherwise ``n / n_total``.
+        Mean MAQ valid ratio (fraction of rows, 0-1) of the level's images that
+        have a finite MAQ, when valid ratios were given (NaN ratios ignored; NaN
+        when no image has a MAQ); otherwise ``n / n_total``.
     """
 
     velocity: float
@@ -114,7 +115,9 @@ def level_stats(velocity, maq, valid=None) -> list[LevelStat]:
         mean = float(np.mean(finite)) if n else math.nan
         sd = float(np.std(finite, ddof=1)) if n >= 2 else math.nan
         if w is not None:
-            ws = w[at]
+            # The validity of the images that have a MAQ: a failed image's ratio (often 0)
+            # would drag the level down and say nothing about the rows that were measured.
+            ws = w[at][np.isfinite(qs)]
             ws = ws[np.isfinite(ws)]
             ratio = float(np.mean(ws)) if ws.size else math.nan
         else:

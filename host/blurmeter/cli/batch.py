@@ -62,13 +62,15 @@ def run(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else Path("runs") / "batch" / _name(args.dataset)
     _check_out(out, args.force)
 
-    failed = []
+    failed, no_maq = [], []
     start = time.monotonic()
     with Progress(len(dataset.items), "batch", enabled=not args.quiet) as bar:
         def on_record(record):
             bar.advance(failed=not record.ok)
             if not record.ok:
                 failed.append(record)
+            elif record.reason:
+                no_maq.append(record)
 
         try:
             summary = write_batch(
@@ -90,7 +92,8 @@ def run(args: argparse.Namespace) -> int:
         _print_table(summary, dataset, out, elapsed)
         print()
         print(f"Wrote {', '.join(written_files(out))} in {out}")
-    _print_failures(failed)
+    _print_listed(no_maq, "no MAQ")
+    _print_listed(failed, "error")
     return 0 if summary["failed"] == 0 else 1
 
 
@@ -147,8 +150,14 @@ def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
         print(line)
 
 
-def _print_failures(failed: list) -> None:
-    for r in failed[:20]:
-        print(f"blurmeter: warning: {r.path}: {r.error}", file=sys.stderr)
-    if len(failed) > 20:
-        print(f"blurmeter: warning: ... and {len(failed) - 20} more (see results.csv)", file=sys.stderr)
+#: Rows listed one by one on stderr before the rest are counted.
+LISTED = 20
+
+
+def _print_listed(records: list, what: str) -> None:
+    """The first LISTED records with their reason ("error" or "no MAQ"), then how many more."""
+    for r in records[:LISTED]:
+        print(f"blurmeter: warning: {r.path}: {what}: {r.error or r.reason}", file=sys.stderr)
+    if len(records) > LISTED:
+        print(f"blurmeter: warning: ... and {len(records) - LISTED} more with {what} (see the "
+              "error and reason columns of results.csv)", file=sys.stderr)
