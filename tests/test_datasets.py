@@ -38,7 +38,7 @@ def test_speed_folder_layout(tmp_path):
     assert [it.velocity for it in ds][::3] == [0.0, 0.1, 0.5, 1.0]
     # Natural order inside a level: 1, 2, 10 (not 1, 10, 2).
     assert [it.path.name for it in ds.items[:3]] == ["1.JPG", "2.jpg", "10.jpg"]
-    assert ds.problems == []
+    assert [(p.name, "not a supported image file (.txt" in r) for p, r in ds.problems] == [("notes.txt", True)]
     assert ds.velocities == [0.0, 0.1, 0.5, 1.0]
 
 
@@ -64,9 +64,10 @@ def test_velocity_file_layout_with_unparsable_name(tmp_path):
     assert [it.path.name for it in ds] == ["0.0.png", "0.10.JPEG", "0.2.jpg", "1.0_a.jpg", "x.jpg"]
     assert [it.velocity for it in ds][:4] == [0.0, 0.1, 0.2, 1.0]
     assert math.isnan(ds.items[-1].velocity)
-    assert len(ds.problems) == 1
+    assert [p.name for p, _ in ds.problems] == ["x.jpg", "readme.md"]
     path, reason = ds.problems[0]
     assert path.name == "x.jpg" and "cannot parse a velocity" in reason
+    assert "not a supported image file (.md" in ds.problems[1].reason
 
 
 def test_manifest_layout_resolves_relative_paths_and_keeps_extra(tmp_path):
@@ -103,16 +104,15 @@ def test_csv_path_given_directly_is_a_manifest(tmp_path):
     assert ds.layout == "manifest" and [it.velocity for it in ds] == [0.3]
 
 
-def test_manifest_missing_files_are_problems_not_items(tmp_path):
+def test_manifest_missing_files_are_items_that_fail_later(tmp_path):
     touch(tmp_path / "a.jpg")
     (tmp_path / "manifest.csv").write_text(
         "path,velocity\na.jpg,0.1\ngone.jpg,0.2\nnotes.txt,0.3\na.jpg,0.1\n")
     ds = load_dataset(tmp_path)
-    assert [it.path.name for it in ds] == ["a.jpg"]
-    reasons = [(p.name, r) for p, r in ds.problems]
-    assert reasons[0][0] == "gone.jpg" and "line 3" in reasons[0][1] and "does not exist" in reasons[0][1]
-    assert reasons[1][0] == "notes.txt" and "not an image" in reasons[1][1]
-    assert "duplicate" in reasons[2][1]
+    # Missing and non-image rows stay items, so the batch reports them as error rows.
+    assert [(it.path.name, it.velocity) for it in ds] == [("a.jpg", 0.1), ("gone.jpg", 0.2),
+                                                          ("notes.txt", 0.3)]
+    assert [(p.name, "line 5" in r and "duplicate" in r) for p, r in ds.problems] == [("a.jpg", True)]
 
 
 def test_manifest_missing_columns_are_named(tmp_path):
@@ -175,3 +175,61 @@ def test_hidden_files_are_skipped(tmp_path):
     touch(tmp_path / ".thumbs" / "b.jpg")
     ds = load_dataset(tmp_path)
     assert [it.path.name for it in ds] == ["a.jpg"] and ds.problems == []
+
+
+@pytest.mark.parametrize("stem, velocity, ambiguous", [
+    ("0.2", 0.2, None), ("1.0_a", 1.0, None), ("1.0_2", 1.0, None), ("10", 10.0, None),
+    ("0.35mps", 0.35, None), ("0.35 m_s_3", 0.35, None), ("1_a", 1.0, None),
+    ("0,3", math.nan, "decimal comma: write 0.3"),
+    ("0_6", math.nan, "0_6 could be 0.6 m/s or image 6 of 0 m/s: write 0.6 or 0.0_6"),
+    ("1-5", math.nan, "1-5 could be 1.5 m/s or image 5 of 1 m/s: write 1.5 or 1.0-5"),
+    ("1.0a", math.nan, None), ("0.2.3", math.nan, None),
+])
+def test_parse_velocity_name_is_strict(stem, velocity, ambiguous):
+    from blurmeter.datasets import parse_velocity_name
+
+    got = parse_velocity_name(stem)
+    assert (got.velocity == velocity or (math.isnan(got.velocity) and math.isnan(velocity)))
+    assert got.ambiguous == ambiguous
+
+
+def test_ambiguous_file_names_refuse_the_dataset(tmp_path):
+    for name in ("0.0.jpg", "0.3.jpg", "0,3.jpg", "0_6.jpg"):
+        touch(tmp_path / name)
+    with pytest.raises(DatasetError) as info:
+        load_dataset(tmp_path)
+    msg = str(info.value)
+    assert "0,3.jpg (decimal comma: write 0.3)" in msg and "0_6.jpg (0_6 could be 0.6 m/s" in msg
+    assert "manifest.csv" in msg
+
+
+def test_ambiguous_folder_names_are_refused_like_files(tmp_path):
+    touch(tmp_path / "0.0" / "1.jpg")
+    touch(tmp_path / "0,5" / "1.jpg")
+    with pytest.raises(DatasetError, match=r"0,5 \(decimal comma: write 0\.5\)"):
+        load_dataset(tmp_path)
+
+
+def test_speed_named_folder_of_integer_images_is_refused(tmp_path):
+    level = tmp_path / "DATASET" / "0.3"
+    for k in range(1, 11):
+        touch(level / f"{k}.jpg")
+    with pytest.raises(DatasetError) as info:
+        load_dataset(level)
+    msg = str(info.value)
+    assert "named like a speed folder (0.3 m/s)" in msg and "1.jpg, 2.jpg, 3.jpg, ..." in msg
+    assert str(tmp_path / "DATASET") in msg and "manifest.csv" in msg
+    # The parent is the speed-folder sweep it belongs to.
+    assert [it.velocity for it in load_dataset(tmp_path / "DATASET")] == [0.3] * 10
+
+
+def test_unsupported_files_and_nested_folders_are_listed_as_skipped(tmp_path):
+    touch(tmp_path / "0.1" / "1.jpg")
+    touch(tmp_path / "0.1" / "2.webp", b"RIFF\x00\x00\x00\x00WEBPVP8 ")
+    touch(tmp_path / "0.1" / "retakes" / "3.jpg")
+    ds = load_dataset(tmp_path)
+    assert [it.path.name for it in ds] == ["1.jpg"]
+    reasons = {p.name: r for p, r in ds.problems}
+    assert set(reasons) == {"2.webp", "retakes"}
+    assert "not a supported image file (.webp" in reasons["2.webp"]
+    assert "folder inside a speed folder" in reasons["retakes"]

@@ -164,7 +164,7 @@ def run_batch(items: Iterable, options, *, workers: int = 1) -> Iterator[ImageRe
 
 
 def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
-              max_velocity: float = 0.7) -> dict:
+              max_velocity: float = 0.7, skipped=()) -> dict:
     """Build the ``summary.json`` document: per-level statistics and both calibrations.
 
     A calibration that cannot be fitted (too few levels, every MAQ NaN) is
@@ -183,6 +183,8 @@ def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
         "no_maq": sum(1 for r in ok if not math.isfinite(r.maq)),
         "levels": levels,
         "calibration": None,
+        # Dataset entries left out before analysis (unsupported files, nested folders, ...).
+        "skipped": [{"path": str(path), "reason": reason} for path, reason in skipped],
     }
     try:
         report = calibrate(velocity, maq, degree=degree, max_velocity=max_velocity)
@@ -202,7 +204,7 @@ def _level_dict(stat) -> dict:
 
 def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degree: int = 2,
                 max_velocity: float = 0.7,
-                on_record: Callable[[ImageRecord], None] | None = None) -> dict:
+                on_record: Callable[[ImageRecord], None] | None = None, skipped=()) -> dict:
     """Stream records into ``out_dir/results.csv``, then write the summary files.
 
     Returns the summary dict (also written to ``summary.json``).
@@ -221,7 +223,8 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
             collected.append(record)
             if on_record is not None:
                 on_record(record)
-    summary = summarize(collected, options=options, degree=degree, max_velocity=max_velocity)
+    summary = summarize(collected, options=options, degree=degree, max_velocity=max_velocity,
+                        skipped=skipped)
     (out_dir / "summary.json").write_text(
         json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
     return summary

@@ -10,18 +10,27 @@ Three layouts are recognised (method spec §2):
     given folder takes precedence over the other layouts.
 ``speed-folders``
     ``<root>/<v>/*.jpg``: the paper's velocity dataset, 11 folders named by
-    velocity in m/s (``0.0`` ... ``1.0``; a unit suffix ``mps``/``m_s``/``ms``
-    is accepted). Velocity comes from the folder name.
+    velocity in m/s (``0.0`` ... ``1.0``). Velocity comes from the folder name.
 ``velocity-files``
     ``<set>/<v>.jpg``: the authors' script layout, one image per velocity,
-    velocity = the leading run of digits and dots of the file stem
-    (``0.2.jpg`` -> 0.2, ``1.0_a.jpg`` -> 1.0). A name without a parsable
-    number keeps the item with velocity NaN and records a problem.
+    velocity from the file stem (``0.2.jpg`` -> 0.2, ``1.0_a.jpg`` -> 1.0). A
+    name without a number keeps the item with velocity NaN and records a problem.
+
+Folder and file names are read by one rule, :func:`parse_velocity_name`: a
+number with a decimal point (``0.2``, ``1.``) or an integer, an optional unit
+(``mps``, ``m_s``, ``m-s``, ``ms``), then nothing or a separator (``_``, ``-``,
+space) and a tag. A name that could mean two velocities is refused, never
+guessed: a decimal comma (``0,3``) or an integer followed by a separator and
+digits (``0_6``: 0.6 m/s, or image 6 of 0 m/s?). So is a folder named like a
+speed (``0.3``) given as the dataset while its images are named by integers
+(``1.jpg`` ... ``10.jpg``), which would read as 1 ... 10 m/s.
 
 Only files with an extension in :data:`blurmeter.imageio.IMAGE_EXTENSIONS`
 count; hidden files and folders (name starting with ``.``, e.g. macOS
-``._0.1.jpg`` resource forks) are skipped in the folder layouts. Items are sorted by velocity (NaN last), then in natural file order
-(``2.jpg`` before ``10.jpg``), so every run sees the same order.
+``._0.1.jpg`` resource forks) are skipped silently. Every other entry left
+out (a ``.webp`` or text file, a folder inside a speed folder) is listed in
+:attr:`Dataset.problems`. Items are sorted by velocity (NaN last), then in
+natural file order (``2.jpg`` before ``10.jpg``), so every run sees the same order.
 """
 
 from __future__ import annotations
@@ -41,6 +50,7 @@ __all__ = [
     "DatasetItem",
     "DatasetProblem",
     "load_dataset",
+    "parse_velocity_name",
     "velocity_from_name",
     "MANIFEST_NAME",
 ]
@@ -48,8 +58,9 @@ __all__ = [
 #: File name looked for in a dataset root.
 MANIFEST_NAME = "manifest.csv"
 
-_FOLDER_VELOCITY = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)\s*(?:mps|m_s|m-s|ms)?\s*$", re.IGNORECASE)
-_LEADING_NUMBER = re.compile(r"^[0-9.]+")
+_NUMBER = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)")
+_UNIT = re.compile(r"^\s*(?:mps|m_s|m-s|ms)(?=$|[\s_\-])", re.IGNORECASE)
+_SEPARATORS = "_- "
 
 
 class DatasetError(ValueError):
@@ -97,11 +108,12 @@ class Dataset:
     manifest : pathlib.Path or None
         The manifest file for the ``manifest`` layout, else None.
     problems : list of DatasetProblem
-        Entries that could not be taken as given: files listed in a manifest
-        that do not exist (dropped), duplicate manifest rows (dropped),
-        non-image files listed in a manifest (dropped), image names whose
-        velocity cannot be parsed (kept with NaN velocity), images in a
-        speed-folder tree outside any velocity folder (dropped).
+        Entries that could not be taken as given: duplicate manifest rows
+        (dropped), image names whose velocity cannot be parsed (kept with NaN
+        velocity), images in a speed-folder tree outside any velocity folder,
+        folders not named by velocity, unsupported files (``.webp``, text) and
+        nested folders (all skipped). A manifest row naming a missing file, a
+        folder or a non-image is kept as an item; reading it fails with the reason.
     """
 
     root: Path
@@ -125,33 +137,72 @@ class Dataset:
         return sorted({round(i.velocity, 9) for i in self.items if math.isfinite(i.velocity)})
 
 
-def velocity_from_name(name: str) -> float:
-    """Velocity (m/s) from a file stem: the leading run of digits and dots.
+class NameVelocity(NamedTuple):
+    """What a file stem or folder name says about the velocity.
+
+    ``velocity`` is NaN when the name holds none; ``ambiguous`` is None, or why
+    the name could mean two velocities (then ``velocity`` is NaN too).
+    """
+
+    velocity: float
+    ambiguous: str | None = None
+
+
+def parse_velocity_name(name: str) -> NameVelocity:
+    """Velocity (m/s) of a file stem or folder name, parsed strictly.
 
     Parameters
     ----------
     name : str
-        File name *without* extension (``"0.2"``, ``"1.0_a"``).
+        Folder name, or file name *without* extension (``"0.2"``, ``"1.0_a"``,
+        ``"0.35mps"``).
 
     Returns
     -------
-    float
-        The parsed number, or NaN when the stem does not start with a
-        number or the run is not one number (``"x"``, ``"0.2.3"``, ``"."``),
-        as MATLAB's ``str2double`` in the authors' script.
+    NameVelocity
+        ``(velocity, ambiguous)``; see the module docstring for the rule.
+
+    Examples
+    --------
+    >>> parse_velocity_name("1.0_a")
+    NameVelocity(velocity=1.0, ambiguous=None)
+    >>> parse_velocity_name("0,3").ambiguous
+    'decimal comma: write 0.3'
     """
-    match = _LEADING_NUMBER.match(name)
+    match = _NUMBER.match(name)
     if not match:
-        return math.nan
-    try:
-        return float(match.group(0))
-    except ValueError:
-        return math.nan
+        return NameVelocity(math.nan)
+    number, rest = match.group(1), name[match.end():]
+    unit = _UNIT.match(rest)
+    if unit:
+        rest = rest[unit.end():]
+    if rest.strip() == "":
+        return NameVelocity(float(number))
+    head, after = rest[0], rest[1:2]
+    if head == "," and after.isdigit():
+        digits = re.match(r"\d+", rest[1:]).group(0)
+        return NameVelocity(math.nan, f"decimal comma: write {number}.{digits}")
+    if head in _SEPARATORS and after.isdigit() and "." not in number:
+        digits = re.match(r"\d+", rest[1:]).group(0)
+        return NameVelocity(math.nan, f"{number}{head}{digits} could be {number}.{digits} m/s or image "
+                                      f"{digits} of {number} m/s: write {number}.{digits} or "
+                                      f"{number}.0{head}{digits}")
+    if head in _SEPARATORS:
+        return NameVelocity(float(number))
+    return NameVelocity(math.nan)  # "0.2.3", "1.0a": not one number followed by a tag
+
+
+def velocity_from_name(name: str) -> float:
+    """Velocity (m/s) from a file stem, NaN when it holds none or is ambiguous.
+
+    See :func:`parse_velocity_name`, which also says why a name is ambiguous.
+    """
+    return parse_velocity_name(name).velocity
 
 
 def _folder_velocity(name: str) -> float | None:
-    match = _FOLDER_VELOCITY.match(name)
-    return float(match.group(1)) if match else None
+    parsed = parse_velocity_name(name)
+    return parsed.velocity if math.isfinite(parsed.velocity) else None
 
 
 def _natural_key(path: Path) -> tuple:
@@ -213,14 +264,16 @@ def load_dataset(path) -> Dataset:
         raise DatasetError(f"cannot list {root}: permission denied") from None
     entries = [p for p in entries if not _hidden(p)]
     subdirs = [p for p in entries if p.is_dir()]
+    images = [p for p in entries if p.is_file() and is_image_path(p)]
+    _refuse_ambiguous_names(root, [d for d in subdirs if _images_in(d)] + images)
     speed_dirs = [(d, _folder_velocity(d.name)) for d in subdirs]
     speed_dirs = [(d, v) for d, v in speed_dirs if v is not None and _images_in(d)]
     if speed_dirs:
         return _load_speed_folders(root, entries, speed_dirs)
 
-    images = [p for p in entries if p.is_file() and is_image_path(p)]
     if images:
-        return _load_velocity_files(root, images)
+        _refuse_level_folder(root, images)
+        return _load_velocity_files(root, entries, images)
 
     with_images = [d.name for d in subdirs if _images_in(d)]
     hint = ""
@@ -239,10 +292,54 @@ def _exts():
     return IMAGE_EXTENSIONS
 
 
+def _refuse_ambiguous_names(root: Path, named: list[Path]) -> None:
+    """A name that could mean two velocities stops the load: guessing would merge levels."""
+    bad = []
+    for p in named:
+        parsed = parse_velocity_name(p.name if p.is_dir() else p.stem)
+        if parsed.ambiguous:
+            bad.append(f"{p.name} ({parsed.ambiguous})")
+    if bad:
+        shown = "; ".join(bad[:5]) + (f"; and {len(bad) - 5} more" if len(bad) > 5 else "")
+        raise DatasetError(f"ambiguous velocity name(s) in {root}: {shown}. Rename them, or list "
+                           f"path,velocity in a {MANIFEST_NAME}")
+
+
+def _refuse_level_folder(root: Path, images: list[Path]) -> None:
+    """A speed-named folder of integer-named images is one level, not a velocity-files set."""
+    level = _folder_velocity(root.resolve().name)
+    integers = [p for p in images if re.fullmatch(r"\d+", p.stem)]
+    if level is None or not integers:
+        return
+    shown = ", ".join(p.name for p in integers[:3]) + (", ..." if len(integers) > 3 else "")
+    raise DatasetError(
+        f"{root} is named like a speed folder ({level:g} m/s) but its images are named by integers "
+        f"({shown}), which would be read as velocities of {integers[0].stem} m/s and up. To analyse "
+        f"the sweep, pass the folder that holds the speed folders ({root.resolve().parent}); to "
+        f"analyse this level alone, write a {MANIFEST_NAME} with path,velocity")
+
+
+def _skipped(folder: Path, entries, *, nested: str) -> list[DatasetProblem]:
+    """Entries of ``folder`` that are neither taken images nor hidden: listed, not silent."""
+    problems = []
+    for p in entries:
+        if _hidden(p):
+            continue
+        if p.is_dir():
+            problems.append(DatasetProblem(p, nested))
+        elif p.is_file() and not is_image_path(p):
+            problems.append(DatasetProblem(
+                p, f"not a supported image file ({p.suffix or 'no extension'}; supported: "
+                   f"{', '.join(sorted(_exts()))}); skipped"))
+    return problems
+
+
 def _load_speed_folders(root: Path, entries, speed_dirs) -> Dataset:
     items, problems = [], []
     for folder, velocity in speed_dirs:
         items.extend(DatasetItem(p, velocity) for p in _images_in(folder))
+        problems += _skipped(folder, sorted(folder.iterdir(), key=_natural_key),
+                             nested="folder inside a speed folder; its contents are not read")
     for p in entries:
         if p.is_file() and is_image_path(p):
             problems.append(DatasetProblem(p, "image outside any velocity folder; ignored"))
@@ -253,15 +350,17 @@ def _load_speed_folders(root: Path, entries, speed_dirs) -> Dataset:
     return Dataset(root, "speed-folders", _sort_items(items), problems)
 
 
-def _load_velocity_files(root: Path, images) -> Dataset:
+def _load_velocity_files(root: Path, entries, images) -> Dataset:
     items, problems = [], []
     for p in images:
         v = velocity_from_name(p.stem)
         if not math.isfinite(v):
             problems.append(DatasetProblem(
                 p, f"cannot parse a velocity from the name {p.stem!r} "
-                   "(expected a leading number such as 0.2); kept with velocity NaN"))
+                   "(expected a number such as 0.2, optionally followed by _tag); kept with velocity NaN"))
         items.append(DatasetItem(p, v))
+    problems += _skipped(root, [p for p in entries if p not in set(images)],
+                         nested="folder in a set of velocity-named files; its contents are not read")
     return Dataset(root, "velocity-files", _sort_items(items), problems)
 
 
@@ -311,13 +410,8 @@ def _load_manifest(manifest: Path) -> Dataset:
         p = Path(rel)
         if not p.is_absolute():
             p = base / p
-        if not is_image_path(p):
-            problems.append(DatasetProblem(p, f"line {line}: not an image file extension; skipped"))
-            continue
-        if not p.is_file():
-            problems.append(DatasetProblem(p, f"line {line}: listed in the manifest but "
-                                              f"{'is a folder' if p.is_dir() else 'does not exist'}; skipped"))
-            continue
+        # A listed file that is missing, a folder or not an image stays an item: the batch
+        # reports it as an error row (exit 1) rather than quietly analysing fewer images.
         key = p.resolve()
         if key in seen:
             problems.append(DatasetProblem(p, f"line {line}: duplicate manifest entry; skipped"))
@@ -325,8 +419,9 @@ def _load_manifest(manifest: Path) -> Dataset:
         seen.add(key)
         extra = {names[i]: cells[i] for i in range(len(names)) if i not in (i_path, i_vel)}
         items.append(DatasetItem(p, velocity, extra))
-    if not items:
-        detail = f" ({len(problems)} entries skipped, e.g. {problems[0].path}: {problems[0].reason})" \
-            if problems else ""
+    if not any(it.path.is_file() for it in items):
+        detail = f": none of the {len(items)} listed file(s) exists (e.g. {items[0].path})" if items \
+            else (f" ({len(problems)} entries skipped, e.g. {problems[0].path}: {problems[0].reason})"
+                  if problems else "")
         raise DatasetError(f"no images found in manifest {manifest}{detail}")
     return Dataset(base, "manifest", _sort_items(items), problems, manifest)

@@ -149,3 +149,37 @@ def test_rows_without_maq_carry_their_reason_and_are_listed(tmp_path, capsys):
     listed = [line for line in err.splitlines() if ": no MAQ: image 300×200" in line]
     assert len(listed) == 20 and "... and 2 more with no MAQ" in err
     assert not small.exists()
+
+
+def test_manifest_row_with_a_missing_file_is_an_error_row(velocity_files, tmp_path, capsys):
+    import csv
+
+    (tmp_path / "manifest.csv").write_text(
+        "path,velocity\n" + "".join(f"{velocity_files / f'{v}.jpg'},{v}\n" for v in ("0.0", "0.1", "0.2"))
+        + "gone.jpg,0.3\n")
+    out = tmp_path / "o"
+    assert main(["batch", str(tmp_path / "manifest.csv"), "--out", str(out), "-q", "--workers", "1",
+                 "--degree", "1"]) == 1
+    with open(out / "results.csv", newline="") as fh:
+        rows = {Path(r["path"]).name: r for r in csv.DictReader(fh)}
+    assert rows["gone.jpg"]["error"] == "no such file" and rows["gone.jpg"]["velocity"] == "0.3"
+    assert json.loads((out / "summary.json").read_text())["failed"] == 1
+    assert "gone.jpg: error: no such file" in capsys.readouterr().err
+
+
+def test_speed_folder_given_alone_is_refused_with_the_fix(tmp_path, capsys):
+    level = tmp_path / "DATASET" / "0.3"
+    level.mkdir(parents=True)
+    for k in range(1, 11):
+        cv2.imwrite(str(level / f"{k}.jpg"), blurred_disc_frame(5, seed=k)[:, :, ::-1])
+    (level / "11.webp").write_bytes(b"RIFF\x00\x00\x00\x00WEBPVP8 ")
+    assert main(["batch", str(level), "--out", str(tmp_path / "o"), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "named like a speed folder (0.3 m/s)" in err and str(tmp_path / "DATASET") in err
+    out = tmp_path / "o2"
+    assert main(["batch", str(tmp_path / "DATASET"), "--out", str(out), "-q", "--workers", "1",
+                 "--json"]) == 0  # one level: no calibration, but every file is written
+    captured = capsys.readouterr()
+    assert "11.webp: not a supported image file (.webp" in captured.err
+    summary = json.loads((out / "summary.json").read_text())
+    assert [Path(s["path"]).name for s in summary["skipped"]] == ["11.webp"]

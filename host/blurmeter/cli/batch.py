@@ -57,8 +57,11 @@ def run(args: argparse.Namespace) -> int:
         dataset = load_dataset(args.dataset)
     except (DatasetError, FileNotFoundError, ValueError) as exc:
         raise CliError(str(exc)) from None
-    for path, reason in dataset.problems:
+    for path, reason in dataset.problems[:LISTED]:
         print(f"blurmeter: warning: {path}: {reason}", file=sys.stderr)
+    if len(dataset.problems) > LISTED:
+        print(f"blurmeter: warning: ... and {len(dataset.problems) - LISTED} more dataset entries "
+              "skipped (listed under 'skipped' in summary.json)", file=sys.stderr)
     out = args.out if args.out is not None else Path("runs") / "batch" / _name(args.dataset)
     _check_out(out, args.force)
 
@@ -75,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             summary = write_batch(
                 run_batch(dataset.items, options, workers=workers), out, options=options,
-                degree=args.degree, max_velocity=args.max_velocity, on_record=on_record)
+                degree=args.degree, max_velocity=args.max_velocity, on_record=on_record,
+                skipped=dataset.problems)
         except OSError as exc:
             raise CliError(f"cannot write the batch output in {out}: {exc.strerror or exc}"
                            f"{' (' + exc.filename + ')' if getattr(exc, 'filename', None) else ''}; "
