@@ -57,11 +57,27 @@ def test_greyscale_file_is_2d(tmp_path):
     np.testing.assert_array_equal(out, grey)
 
 
-def test_sixteen_bit_is_scaled_to_eight(tmp_path):
-    img16 = np.array([[0, 257, 65535, 32896]], np.uint16)
+def test_sixteen_bit_is_kept_at_its_own_precision(tmp_path):
+    img16 = np.array([[0, 257, 65535, 32896, 4095, 1]], np.uint16)
     out = read_image(_write(tmp_path / "d.png", img16))
-    assert out.dtype == np.uint8
-    np.testing.assert_array_equal(out, [[0, 1, 255, 128]])
+    assert out.dtype == np.uint16
+    np.testing.assert_array_equal(out, img16)
+
+
+def test_twelve_bit_data_in_a_sixteen_bit_file_measures_like_the_full_scale_frame(tmp_path):
+    from blurmeter.pipeline import analyze
+    from blurmeter.sim import render_frame
+
+    rgb = render_frame(0.6, seed=3).image
+    twelve = np.round(rgb.astype(float) * 4095 / 255).astype(np.uint16)  # 0..4095, LSB-aligned
+    full = analyze(twelve * 16)                                # the same data, MSB-aligned
+    out = read_image(_write_rgb(tmp_path / "f12.png", twelve))
+    np.testing.assert_array_equal(out, twelve)
+    assert out.dtype == np.uint16 and int(out.max()) <= 4095
+    got = analyze(out)
+    # Through 8 bits (x / 257) this frame kept 16 grey levels and measured ~13 px.
+    assert abs(got.maq - full.maq) < 0.2 and got.maq > 25
+    assert got.valid["maq"] == pytest.approx(full.valid["maq"], abs=0.01)
 
 
 def test_alpha_channel_is_dropped(tmp_path):

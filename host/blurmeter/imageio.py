@@ -114,12 +114,10 @@ def _jpeg_is_truncated(data: bytes) -> bool:
     return data.find(b"\xff\xd9", last_sos + 2) < 0
 
 
-def _to_uint8(img: np.ndarray, path: Path) -> np.ndarray:
-    if img.dtype == np.uint8:
+def _check_depth(img: np.ndarray, path: Path) -> np.ndarray:
+    # uint16 stays uint16: 8 bits would keep 16 grey levels of 12-bit camera data.
+    if img.dtype in (np.uint8, np.uint16):
         return img
-    if img.dtype == np.uint16:
-        # 65535 -> 255 exactly; 257 = 65535 / 255, rounding half up.
-        return ((img.astype(np.uint32) + 128) // 257).astype(np.uint8)
     if img.dtype == np.int8 or img.dtype == np.int16 or img.dtype == np.int32:
         raise ImageReadError(path, f"unsupported format: signed {img.dtype} samples", "unsupported")
     raise ImageReadError(path, f"unsupported format: {img.dtype} (floating-point) samples; "
@@ -127,7 +125,7 @@ def _to_uint8(img: np.ndarray, path: Path) -> np.ndarray:
 
 
 def read_image(path) -> np.ndarray:
-    """Read an image file as 8-bit RGB (or 8-bit greyscale).
+    """Read an image file as RGB (or greyscale), 8 or 16 bits per sample.
 
     Parameters
     ----------
@@ -138,10 +136,11 @@ def read_image(path) -> np.ndarray:
     Returns
     -------
     numpy.ndarray
-        ``H x W x 3`` uint8 in **RGB** channel order for colour files, or
-        ``H x W`` uint8 for greyscale files. 16-bit files are scaled to 8 bit
-        (``round(x / 257)``); an alpha channel is dropped; for multi-frame
-        GIF/TIFF files the first frame is returned.
+        ``H x W x 3`` in **RGB** channel order for colour files, or ``H x W``
+        for greyscale files: uint8 for 8-bit files, **uint16 for 16-bit files**
+        (as stored, including 10/12/14-bit camera data kept in 16-bit files;
+        the pipeline converts them at their own precision). An alpha channel
+        is dropped; for multi-frame GIF/TIFF files the first frame is returned.
 
     Raises
     ------
@@ -195,7 +194,7 @@ def read_image(path) -> np.ndarray:
         why = f" ({detail})" if detail else ""
         raise ImageReadError(p, f"corrupt {fmt} data: the decoder could not read it{why}", "corrupt")
 
-    img = _to_uint8(img, p)
+    img = _check_depth(img, p)
     if img.ndim == 2:
         return np.ascontiguousarray(img)
     if img.ndim != 3:

@@ -62,3 +62,16 @@ def test_rgba_drops_alpha_and_grey_passes_through():
 def test_bad_input_is_rejected_with_a_clear_error(bad, exc):
     with pytest.raises(exc):
         to_grey(bad)
+
+
+def test_uint16_rgb_is_rounded_at_16_bits_then_put_on_the_0_255_scale():
+    import numpy as np
+
+    from blurmeter.pipeline import RGB2GRAY_WEIGHTS, to_grey
+
+    rgb = np.array([[[65535, 65535, 65535], [1000, 2000, 3000], [0, 1, 0]]], dtype=np.uint16)
+    w = RGB2GRAY_WEIGHTS
+    g16 = np.floor(np.array([65535.0, w[0] * 1000 + w[1] * 2000 + w[2] * 3000, w[1]]) + 0.5)
+    np.testing.assert_array_equal(to_grey(rgb), (g16 / 257.0)[None, :])
+    assert to_grey(rgb).dtype == np.float64 and to_grey(rgb)[0, 0] == 255.0
+    np.testing.assert_array_equal(to_grey(rgb[:, :, 0]), rgb[:, :, 0] / 257.0)

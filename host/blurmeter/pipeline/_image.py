@@ -10,8 +10,10 @@ import numpy as np
 def as_image(image) -> np.ndarray:
     """Check an image array and bring it to a 2-D grey or H×W×3 RGB array.
 
-    uint8 (and other integer arrays with values 0..255) are returned as uint8.
-    Float arrays are returned as float64 on the 0..255 scale: a float image
+    uint8 (and other integer arrays with values 0..255) are returned as uint8;
+    uint16 arrays (16-bit files, and 10/12/14-bit camera data stored in them)
+    are returned unchanged, so that grey conversion keeps their precision
+    (:func:`blurmeter.pipeline.to_grey` brings them to the 0..255 scale). Float arrays are returned as float64 on the 0..255 scale: a float image
     whose maximum is <= 1 is taken to be on the [0, 1] scale and multiplied
     by 255, otherwise it is taken to be on [0, 255] already. An RGBA image
     loses its alpha channel.
@@ -56,6 +58,8 @@ def as_image(image) -> np.ndarray:
         if lo < 0 or hi > 255:
             raise ValueError(f"float image values must lie in [0, 1] or [0, 255], got {lo:g}..{hi:g}")
         return image * 255.0 if hi <= 1.0 else image
+    if image.dtype == np.uint16:
+        return image
     if image.dtype != np.uint8:
         lo, hi = int(image.min()), int(image.max())
         if lo < 0 or hi > 255:
