@@ -142,3 +142,17 @@ print(len(recs))
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=180)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "9"
+
+
+def test_summary_keeps_the_full_range_when_only_the_restricted_fit_fails():
+    from blurmeter.batch import ImageRecord, summarize
+
+    records = [ImageRecord(f"{v}_{k}.jpg", v, maq=2.0 + 45 * v + k) for v in (0.0, 0.5, 1.0)
+               for k in (-1.0, 0.0, 1.0)]
+    summary = summarize(records, degree=2, max_velocity=0.7)
+    cal = summary["calibration"]
+    assert cal is not None and "calibration_error" not in summary
+    assert cal["restricted"] is None and cal["full"]["n_levels"] == 3
+    assert "v <= 0.7 m/s has 2 velocity level(s)" in cal["errors"]["restricted"]
+    np.testing.assert_allclose(np.polynomial.polynomial.polyval([2.0, 24.5, 47.0], cal["full"]["coefficients"]),
+                               [0.0, 0.5, 1.0], atol=1e-9)

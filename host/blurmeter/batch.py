@@ -167,8 +167,10 @@ def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
               max_velocity: float = 0.7, skipped=()) -> dict:
     """Build the ``summary.json`` document: per-level statistics and both calibrations.
 
-    A calibration that cannot be fitted (too few levels, every MAQ NaN) is
-    reported as ``null`` with the reason under ``calibration_error``.
+    A calibration that cannot be fitted at all (too few levels, every MAQ NaN)
+    is reported as ``null`` with the reason under ``calibration_error``; when
+    only the restricted range cannot, ``calibration.restricted`` is ``null``
+    with the reason in ``calibration.errors.restricted``.
     """
     from .calibration import CalibrationError, calibrate, level_stats
 
@@ -187,7 +189,7 @@ def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
         "skipped": [{"path": str(path), "reason": reason} for path, reason in skipped],
     }
     try:
-        report = calibrate(velocity, maq, degree=degree, max_velocity=max_velocity)
+        report = calibrate(velocity, maq, degree=degree, max_velocity=max_velocity, partial=True)
         summary["calibration"] = report.to_dict()
     except CalibrationError as exc:
         summary["calibration_error"] = str(exc)

@@ -143,3 +143,24 @@ def test_bad_degree(main, batch_dir, capsys):
     assert main(["calibrate", str(batch_dir / "results.csv"), "--out", str(batch_dir / "m.json"),
                  "--degree", "0"]) == 2
     assert "--degree" in capsys.readouterr().err
+
+
+def test_full_range_failure_does_not_suggest_full_range(main, batch_dir, capsys):
+    rows = [HEADER] + [f"{v}_{k}.jpg,{v},{level_maq(v) + k},,,0.3," for v in (0.1, 0.2) for k in (0, 1)]
+    (batch_dir / "results.csv").write_text("\n".join(rows) + "\n")
+    assert main(["calibrate", str(batch_dir / "results.csv"), "--out", str(batch_dir / "m.json")]) == 2
+    err = capsys.readouterr().err
+    assert "the full range has 2 velocity level(s)" in err and "--full-range" not in err
+    assert "lower --degree" in err
+
+
+def test_restricted_failure_names_the_range_and_the_fix(main, batch_dir, capsys):
+    rows = [HEADER] + [f"{v}_{k}.jpg,{v},{level_maq(v) + k},,,0.3," for v in (0.0, 0.5, 1.0) for k in (0, 1)]
+    (batch_dir / "results.csv").write_text("\n".join(rows) + "\n")
+    path = str(batch_dir / "results.csv")
+    assert main(["calibrate", path, "--out", str(batch_dir / "m.json")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot calibrate the restricted range: v <= 0.7 m/s has 2 velocity level(s)" in err
+    assert "add --full-range" in err
+    assert main(["calibrate", path, "--out", str(batch_dir / "m.json"), "--full-range"]) == 0
+    assert "restricted range not fitted: v <= 0.7 m/s has 2" in capsys.readouterr().out

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from .fitting import CalibrationError, FitReport, fit_forward, fit_inverse, level_stats
 
@@ -21,24 +21,31 @@ class CalibrationReport:
         ``{"restricted": ForwardFit | None, "full": ForwardFit}``.
     levels : list of LevelStat
         All levels.
+    errors : dict
+        ``{"restricted": why}`` when ``calibrate(..., partial=True)`` could fit the
+        full range but not the restricted subset; empty otherwise.
     """
 
     restricted: FitReport | None
     full: FitReport
     forward: dict
     levels: list
+    errors: dict = field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        return {
+        out = {
             "restricted": self.restricted.to_dict() if self.restricted is not None else None,
             "full": self.full.to_dict(),
             "forward": {k: (f.to_dict() if f is not None else None) for k, f in self.forward.items()},
             "levels": [lv.to_dict() for lv in self.levels],
         }
+        if self.errors:
+            out["errors"] = dict(self.errors)
+        return out
 
 
 def calibrate(velocity, maq, *, degree: int = 2, max_velocity: float | None = 0.7,
-              valid=None) -> CalibrationReport:
+              valid=None, partial: bool = False) -> CalibrationReport:
     """Fit the calibration on the restricted subset and on the full range.
 
     Parameters
@@ -50,6 +57,10 @@ def calibrate(velocity, maq, *, degree: int = 2, max_velocity: float | None = 0.
         Restricted subset bound in m/s (the paper's "07max"); None skips it.
     valid : array_like, optional
         Per-image MAQ valid ratios, only used for the level table.
+    partial : bool, default False
+        When the full range can be fitted but the restricted subset cannot,
+        return the report with ``restricted=None`` and the reason in
+        ``errors["restricted"]`` instead of raising.
 
     Returns
     -------
@@ -58,10 +69,19 @@ def calibrate(velocity, maq, *, degree: int = 2, max_velocity: float | None = 0.
     Raises
     ------
     CalibrationError
-        If either inverse fit is impossible (the message names the subset).
+        If the full-range fit is impossible, or (unless ``partial``) the
+        restricted one; the message names the subset.
     """
     full = fit_inverse(velocity, maq, degree, None)
-    restricted = fit_inverse(velocity, maq, degree, max_velocity) if max_velocity is not None else None
+    errors = {}
+    restricted = None
+    if max_velocity is not None:
+        try:
+            restricted = fit_inverse(velocity, maq, degree, max_velocity)
+        except CalibrationError as exc:
+            if not partial:
+                raise
+            errors["restricted"] = str(exc)
     forward = {"restricted": None, "full": None}
     for key, mv in (("full", None), ("restricted", max_velocity)):
         if key == "restricted" and max_velocity is None:
@@ -70,5 +90,5 @@ def calibrate(velocity, maq, *, degree: int = 2, max_velocity: float | None = 0.
             forward[key] = fit_forward(velocity, maq, degree, mv)
         except CalibrationError:
             forward[key] = None  # the inverse fit succeeded; only the plot curve is missing
-    return CalibrationReport(restricted, full, forward, level_stats(velocity, maq, valid))
+    return CalibrationReport(restricted, full, forward, level_stats(velocity, maq, valid), errors)
 

@@ -152,6 +152,8 @@ def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
     fits = [(range_name(cal[key]), cal[key]) for key in ("restricted", "full") if cal.get(key)]
     for line in fit_table(fits):
         print(line)
+    for key, why in (cal.get("errors") or {}).items():
+        print(f" {key} range not fitted: {why}")
 
 
 #: Rows listed one by one on stderr before the rest are counted.

@@ -94,8 +94,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from ..batch import read_results
-    from ..calibration import CalibrationError, CalibrationModel, CalibrationReport, calibrate, \
-        fit_forward, fit_inverse, level_stats
+    from ..calibration import CalibrationError, CalibrationModel, calibrate
 
     check_fit_arguments(args)
     if not args.results.is_file():
@@ -122,19 +121,15 @@ def run(args: argparse.Namespace) -> int:
     w = np.array([r.valid_maq for r in ok])
 
     try:
-        report = calibrate(v, q, degree=args.degree, max_velocity=args.max_velocity, valid=w)
+        report = calibrate(v, q, degree=args.degree, max_velocity=args.max_velocity, valid=w,
+                           partial=True)
     except CalibrationError as exc:
-        if not args.full_range:
-            raise CliError(f"cannot calibrate: {exc} (try --full-range or a lower --degree)") from None
-        try:
-            full = fit_inverse(v, q, args.degree)
-        except CalibrationError as exc2:
-            raise CliError(f"cannot calibrate: {exc2}") from None
-        try:
-            fwd = fit_forward(v, q, args.degree)
-        except CalibrationError:
-            fwd = None
-        report = CalibrationReport(None, full, {"restricted": None, "full": fwd}, level_stats(v, q, w))
+        # The full range failed: --full-range cannot help, a lower degree may.
+        hint = " (try a lower --degree)" if args.degree > 1 else ""
+        raise CliError(f"cannot calibrate: {exc}{hint}") from None
+    if report.restricted is None and not args.full_range:
+        raise CliError(f"cannot calibrate the restricted range: {report.errors['restricted']}; "
+                       "the full range can be fitted: add --full-range (or raise --max-velocity)")
     fit = report.full if args.full_range else report.restricted
     model = CalibrationModel.from_fit(fit, pipeline, source=str(args.results))
     try:
@@ -182,6 +177,8 @@ def _print_report(args, records, skipped, report, model, pipeline_source) -> Non
     for line in fit_table([(range_name(f.to_dict()), f.to_dict())
                            for f in (report.restricted, report.full) if f is not None]):
         print(line)
+    for key, why in report.errors.items():
+        print(f" {key} range not fitted: {why}")
     lo, hi = model.maq_range_px
     subset = "full range" if args.full_range else f"v <= {args.max_velocity:g} m/s"
     print()
