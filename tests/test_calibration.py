@@ -355,3 +355,49 @@ def test_reversed_or_non_finite_ranges_are_refused(model, tmp_path):
         path.write_text(json.dumps(doc))
         with pytest.raises(ModelError, match=f"model.{key} must be \\[low, high\\]"):
             CalibrationModel.load(path)
+
+
+def _saturating_sweep():
+    """A sweep whose MAQ flattens above 0.7 m/s, as on the rig: level means of the demo."""
+    velocities = np.round(np.arange(11) * 0.1, 1)
+    level_q = np.array([2.68, 3.74, 6.21, 11.58, 16.20, 21.52, 26.71, 31.64, 35.67, 40.06, 44.75])
+    return images_around(level_q, velocities, offsets=(-1.5, -0.5, 0.5, 1.5))
+
+
+def test_uncertainty_widens_outside_the_calibrated_span():
+    v, q = _saturating_sweep()
+    model = CalibrationModel.from_fit(fit_inverse(v, q, degree=2, max_velocity=0.7), PIPELINE)
+    inside = model.estimate(16.2)
+    outside = model.estimate(44.75)  # the 1.0 m/s level, extrapolated from a 0-0.7 m/s fit
+    assert inside.in_range and not outside.in_range
+    # Prediction interval: sqrt(cv_rmse^2 + residual_sd^2 * h(q)), h the leverage of the design.
+    for est, q0 in ((inside, 16.2), (outside, 44.75)):
+        h = float(model.leverage(q0)[0])
+        assert est.uncertainty_mps == pytest.approx(math.hypot(model.cv_rmse_mps, model.residual_sd_mps
+                                                               * math.sqrt(h)))
+    assert float(model.leverage(44.75)[0]) > 5 * float(model.leverage(16.2)[0])
+    assert outside.uncertainty_mps > 1.5 * inside.uncertainty_mps
+    # The error made there (true 1.0 m/s) is within ~2 sigma instead of ~5 with a flat ±.
+    assert abs(outside.velocity_mps - 1.0) < 2.5 * outside.uncertainty_mps
+
+
+def test_leverage_matches_the_textbook_formula():
+    v, q = _saturating_sweep()
+    fit = fit_inverse(v, q, degree=2, max_velocity=0.7)
+    model = CalibrationModel.from_fit(fit, PIPELINE)
+    x = np.array([lv.maq_mean for lv in fit.levels])
+    X = np.vander(x, 3, increasing=True)
+    for q0 in (2.0, 20.0, 60.0):
+        x0 = np.array([1.0, q0, q0 * q0])
+        assert float(model.leverage(q0)[0]) == pytest.approx(x0 @ np.linalg.inv(X.T @ X) @ x0, rel=1e-6)
+
+
+def test_exactly_determined_fit_gives_no_uncertainty():
+    velocities = np.array([0.0, 0.3, 0.6])
+    v, q = images_around(3 + 60 * velocities, velocities, offsets=(0.0,))  # one image per level
+    fit = fit_inverse(v, q, degree=2)
+    model = CalibrationModel.from_fit(fit, PIPELINE)
+    assert model.residual_dof == 0 and math.isnan(model.calibration_sd_mps)
+    est = model.estimate(20.0, maq_se_px=0.5)
+    assert math.isfinite(est.velocity_mps) and math.isnan(est.uncertainty_mps)
+    assert "exactly determined (3 levels for degree 2" in est.reason

@@ -164,3 +164,13 @@ def test_restricted_failure_names_the_range_and_the_fix(main, batch_dir, capsys)
     assert "add --full-range" in err
     assert main(["calibrate", path, "--out", str(batch_dir / "m.json"), "--full-range"]) == 0
     assert "restricted range not fitted: v <= 0.7 m/s has 2" in capsys.readouterr().out
+
+
+def test_exactly_determined_fit_warns_and_prints_no_sigma(main, batch_dir, capsys):
+    rows = [HEADER] + [f"{v}.jpg,{v},{level_maq(v)},,,0.3," for v in (0.0, 0.3, 0.6)]
+    (batch_dir / "results.csv").write_text("\n".join(rows) + "\n")
+    assert main(["calibrate", str(batch_dir / "results.csv"), "--out", str(batch_dir / "m.json")]) == 0
+    captured = capsys.readouterr()
+    assert "no 1-sigma (no residual degrees of freedom)" in captured.out
+    assert "1-sigma 0.0000" not in captured.out
+    assert "warning: the fit is exactly determined (3 levels for degree 2)" in captured.err

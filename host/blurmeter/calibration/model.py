@@ -163,6 +163,8 @@ class CalibrationModel:
             "cv_bias_mps": fit.cv_bias,
             "n_levels": fit.n_levels, "n_images": fit.n_images, "n_cv": fit.n_cv,
             "monotonic": fit.monotonic,
+            # The level-mean MAQs of the fit: the design behind the prediction interval.
+            "fit_maq_px": [float(lv.maq_mean) for lv in fit.levels if lv.n > 0],
         }
         levels = [{"velocity_mps": lv.velocity, "n": lv.n, "n_total": lv.n_total,
                    "maq_mean_px": lv.maq_mean, "maq_sd_px": lv.maq_sd, "valid": lv.valid}
@@ -337,16 +339,50 @@ class CalibrationModel:
     # -- estimation -----------------------------------------------------------------------
 
     @property
+    def residual_dof(self) -> int | None:
+        """Residual degrees of freedom of the level-mean fit (levels - degree - 1); None if unknown."""
+        n = self.metrics.get("n_levels")
+        return None if n is None else int(n) - (self.degree + 1)
+
+    @property
     def calibration_sd_mps(self) -> float:
-        """The model's own 1-sigma error for one image (m/s).
+        """The model's own 1-sigma error for one image inside the calibrated span (m/s).
 
         The leave-one-image-out CV RMSE; if it is not available, the residual
         SD of the level-mean fit; failing that, the stored in-sample RMSE.
+        NaN when the fit is exactly determined (no residual degrees of freedom):
+        its residuals are zero by construction and say nothing about the error.
         """
+        dof = self.residual_dof
+        if dof is not None and dof <= 0:
+            return math.nan
         for value in (self.cv_rmse_mps, self.residual_sd_mps, _num(self.metrics.get("rmse_mps"))):
             if math.isfinite(value):
                 return value
         return math.nan
+
+    def leverage(self, maq_px) -> np.ndarray:
+        """Leverage ``h(q)`` of the level-mean fit at MAQ ``q`` (px); NaN if the model lacks its design.
+
+        ``h(q) = x(q)^T (X^T X)^-1 x(q)``, with ``X`` the polynomial design matrix of the
+        level-mean MAQs the model was fitted on (``fit_maq_px``) and ``x(q) = (1, q, ..., q^d)``.
+        ``residual_sd_mps**2 * h(q)`` is the variance of the fitted curve at ``q``: about
+        ``1/n_levels`` inside the span, growing as ``q**(2d)`` outside it.
+        """
+        q = np.atleast_1d(np.asarray(maq_px, dtype=float))
+        design = self.metrics.get("fit_maq_px")
+        if not design:
+            return np.full(q.shape, math.nan)
+        x = np.asarray(design, dtype=float)
+        # h is unchanged by an affine change of the regressor; scaling to [-1, 1] keeps
+        # the Vandermonde matrix well conditioned for degrees up to 5.
+        centre, half = (x.max() + x.min()) / 2.0, max((x.max() - x.min()) / 2.0, 1e-12)
+        vx = np.vander((x - centre) / half, self.degree + 1, increasing=True)
+        vq = np.vander((np.where(np.isfinite(q), q, centre) - centre) / half, self.degree + 1,
+                       increasing=True)
+        _, r = np.linalg.qr(vx)
+        z = np.linalg.solve(r.T, vq.T)
+        return np.where(np.isfinite(q), np.sum(z * z, axis=0), math.nan)
 
     def predict(self, maq_px) -> np.ndarray:
         """Velocity (m/s) from MAQ (px), no range check."""
@@ -367,30 +403,51 @@ class CalibrationModel:
         Returns
         -------
         Estimates
+
+        Notes
+        -----
+        The 1-sigma uncertainty is a prediction interval for one image:
+        ``sqrt(calibration_sd**2 + residual_sd**2 * h(q) + (dv/dq * se)**2)``
+        (``h``: :meth:`leverage`), so it widens as the MAQ leaves the calibrated
+        span. It is NaN (no ±, with the reason) when the fit has no residual
+        degrees of freedom, and outside the span for a model that does not
+        record its design points.
         """
         q = np.atleast_1d(np.asarray(maq_px, dtype=float)).ravel()
         v = self.predict(q)
-        var = np.full(q.shape, self.calibration_sd_mps ** 2)
+        lo, hi = self.maq_range_px
+        finite = np.isfinite(q)
+        inside = finite & (q >= lo) & (q <= hi)
+        h = self.leverage(q)
+        curve = self.residual_sd_mps ** 2 * h if math.isfinite(self.residual_sd_mps) else np.zeros_like(q)
+        # Without the design the curve's error outside the span is unknown: no ± there.
+        curve = np.where(np.isfinite(curve), curve, np.where(inside, 0.0, math.nan))
+        var = self.calibration_sd_mps ** 2 + curve
         if maq_se_px is not None:
             se = np.broadcast_to(np.asarray(maq_se_px, dtype=float), q.shape)
             slope = _polyval(_P.polyder(self.coefficients), q) if self.degree > 0 else np.zeros_like(q)
             extra = (slope * se) ** 2
             var = var + np.where(np.isfinite(extra), extra, 0.0)
         sd = np.sqrt(var)
-        lo, hi = self.maq_range_px
-        finite = np.isfinite(q)
-        inside = finite & (q >= lo) & (q <= hi)
         v = np.where(finite, v, math.nan)
         sd = np.where(finite, sd, math.nan)
+        dof = self.residual_dof
         reasons = []
-        for qq, ok in zip(q, inside):
+        for qq, ok, s in zip(q, inside, sd):
+            parts = []
             if not math.isfinite(qq):
-                reasons.append("no valid MAQ (NaN): no row passed the pipeline's filters")
+                parts.append("no valid MAQ (NaN): no row passed the pipeline's filters")
             elif not ok:
-                reasons.append(f"MAQ {qq:.2f} px is outside the calibrated span "
-                               f"{lo:.2f}-{hi:.2f} px: the velocity is extrapolated")
-            else:
-                reasons.append(None)
+                parts.append(f"MAQ {qq:.2f} px is outside the calibrated span "
+                             f"{lo:.2f}-{hi:.2f} px: the velocity is extrapolated")
+            if math.isfinite(qq) and not math.isfinite(s):
+                if dof is not None and dof <= 0:
+                    parts.append(f"no uncertainty: the fit is exactly determined ({dof + self.degree + 1} "
+                                 f"levels for degree {self.degree}, no residual degrees of freedom)")
+                else:
+                    parts.append("no uncertainty outside the span: the model does not record the "
+                                 "MAQs it was fitted on (re-run 'blurmeter calibrate')")
+            reasons.append("; ".join(parts) or None)
         return Estimates(q, v, sd, inside, tuple(reasons))
 
     def estimate(self, maq_px: float, maq_se_px: float | None = None) -> Estimate:

@@ -153,6 +153,12 @@ def run(args: argparse.Namespace) -> int:
         print(to_json(payload, kind="calibration"))
     else:
         _print_report(args, records, skipped, report, model, pipeline_source)
+    dof = model.residual_dof
+    if dof is not None and dof <= 0:
+        print(f"blurmeter: warning: the fit is exactly determined ({fit.n_levels} levels for degree "
+              f"{fit.degree}): it passes through every level mean, so its residuals say nothing "
+              "about the error and the model gives no uncertainty (±); add velocity levels or "
+              "lower --degree", file=sys.stderr)
     if not model.metrics.get("monotonic", True):
         print("blurmeter: warning: the fitted polynomial is not monotonic over the calibrated MAQ "
               "span; some velocities are ambiguous (try --degree 1 or the restricted range)",
@@ -182,5 +188,7 @@ def _print_report(args, records, skipped, report, model, pipeline_source) -> Non
     lo, hi = model.maq_range_px
     subset = "full range" if args.full_range else f"v <= {args.max_velocity:g} m/s"
     print()
-    print(f"Model ({subset}) -> {args.out}: calibrated MAQ span {lo:.2f}-{hi:.2f} px, "
-          f"1-sigma {model.calibration_sd_mps:.4f} m/s")
+    sd = model.calibration_sd_mps
+    sigma = f"1-sigma {sd:.4f} m/s inside the span, wider outside" if math.isfinite(sd) else \
+        "no 1-sigma (no residual degrees of freedom)"
+    print(f"Model ({subset}) -> {args.out}: calibrated MAQ span {lo:.2f}-{hi:.2f} px, {sigma}")

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from . import CliError
+from ._common import fmt
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, overrides_from_args
 from ._progress import Progress
@@ -142,5 +143,7 @@ def _print_table(rows, model) -> None:
             continue
         flag = "yes" if r["in_range"] else "NO"
         note = "" if r["in_range"] else "   extrapolated: MAQ outside the calibrated span"
-        print(f"{r['path']:<{width}}  {r['velocity_mps']:7.4f}   {r['uncertainty_mps']:10.4f}  "
+        if not math.isfinite(r["uncertainty_mps"]):
+            note += f"   {r['reason']}"
+        print(f"{r['path']:<{width}}  {r['velocity_mps']:7.4f}   {fmt(r['uncertainty_mps'], '.4f', 10)}  "
               f"{flag:>8}  {r['maq_px']:8.2f}{note}")
