@@ -27,7 +27,7 @@ from ._jsonsafe import clean
 #: Columns of ``results.csv``. New columns are only ever appended (sessions export in this
 #: schema and scripts index by name); ``reason`` says why a row has no MAQ.
 RESULTS_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error",
-                   "reason")
+                   "reason", "marker_contrast", "measurable")
 
 #: Units of every number in ``summary.json`` and ``results.csv``.
 UNITS = {
@@ -36,6 +36,7 @@ UNITS = {
     "maq_mean": "px",
     "maq_sd": "px",
     "valid": "fraction of rows (0-1)",
+    "marker_contrast": "(background - darkest) / noise of the crop (ratio)",
     "rmse": "m/s",
     "mae": "m/s",
     "cv_mae": "m/s",
@@ -58,18 +59,29 @@ class ImageRecord:
     valid_maq: float = math.nan
     error: str = ""
     reason: str = ""
+    marker_contrast: float = math.nan
+    #: The measurability verdict (see :mod:`blurmeter.pipeline.measurability`); None
+    #: until judged (an error row is never measurable).
+    measurable: bool | None = None
     extra: dict = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
         return not self.error
 
+    @property
+    def usable(self) -> bool:
+        """Read, analysed, with a MAQ, and not judged unmeasurable: enters level means and fits."""
+        return self.ok and math.isfinite(self.maq) and self.measurable is not False
+
     def csv_row(self) -> list[str]:
         def num(x: float) -> str:
             return "" if x is None or not math.isfinite(x) else repr(float(x))
 
+        flag = "" if self.measurable is None else ("yes" if self.measurable else "no")
         return [self.path, num(self.velocity), num(self.maq), num(self.valid_mape),
-                num(self.valid_rope), num(self.valid_maq), self.error, self.reason]
+                num(self.valid_rope), num(self.valid_maq), self.error, self.reason,
+                num(self.marker_contrast), flag]
 
 
 # The worker's options are set once per process rather than pickled per image.
@@ -107,10 +119,40 @@ def analyze_file(path: str, velocity: float, options=None) -> ImageRecord:
     record.valid_mape = float(result.valid["mape"])
     record.valid_rope = float(result.valid["rope"])
     record.valid_maq = float(result.valid["maq"])
+    if result.marker is not None:
+        record.marker_contrast = float(result.marker.ratio)
     if result.reason and not math.isfinite(record.maq):
         # Not an error: the image was analysed but no row survived. Keep the reason visible.
         record.reason = result.reason
     return record
+
+
+def judge_records(records: list[ImageRecord], options=None) -> None:
+    """Set every record's measurability verdict (and its reason) in place.
+
+    The contrast check is per image; the validity check compares each image with
+    the median MAQ validity of the images that pass the contrast check (the batch
+    is its own calibration set). See :mod:`blurmeter.pipeline.measurability`.
+    """
+    from .pipeline.measurability import MarkerContrast, judge, reference_span
+
+    def contrast(r):
+        return None if not math.isfinite(r.marker_contrast) else \
+            MarkerContrast(math.nan, math.nan, math.nan, r.marker_contrast)
+
+    first = {id(r): judge(r.maq, r.valid_maq, contrast(r), options=options)
+             for r in records if r.ok}
+    span = reference_span([r.valid_maq for r in records if r.ok and first[id(r)].measurable])
+    for r in records:
+        if not r.ok:
+            r.measurable = False
+            continue
+        verdict = first[id(r)]
+        if verdict.measurable:
+            verdict = judge(r.maq, r.valid_maq, None, span=span, options=options)
+        r.measurable = verdict.measurable
+        if not verdict.measurable and math.isfinite(r.maq):
+            r.reason = f"not measurable: {verdict.reason}"
 
 
 def _analyze_task(task: tuple[str, float]) -> ImageRecord:
@@ -164,29 +206,41 @@ def run_batch(items: Iterable, options, *, workers: int = 1) -> Iterator[ImageRe
 
 
 def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
-              max_velocity: float = 0.7, skipped=()) -> dict:
+              max_velocity: float = 0.7, skipped=(), measurability=None) -> dict:
     """Build the ``summary.json`` document: per-level statistics and both calibrations.
 
-    A calibration that cannot be fitted at all (too few levels, every MAQ NaN)
-    is reported as ``null`` with the reason under ``calibration_error``; when
-    only the restricted range cannot, ``calibration.restricted`` is ``null``
-    with the reason in ``calibration.errors.restricted``.
+    Only usable images (:attr:`ImageRecord.usable`: a MAQ, judged measurable)
+    enter the level means and the fits; the others are listed under
+    ``excluded`` with their reason. A calibration that cannot be fitted at all
+    (too few levels, every MAQ NaN) is reported as ``null`` with the reason
+    under ``calibration_error``; when only the restricted range cannot,
+    ``calibration.restricted`` is ``null`` with the reason in
+    ``calibration.errors.restricted``.
     """
     from .calibration import CalibrationError, calibrate, level_stats
+    from .pipeline.measurability import MeasurabilityOptions
 
+    if any(r.ok and r.measurable is None for r in records):
+        judge_records(records, measurability)
     ok = [r for r in records if r.ok]
     velocity = np.array([r.velocity for r in ok], dtype=float)
-    maq = np.array([r.maq for r in ok], dtype=float)
+    # A not-measurable image counts in its level (n_total) but not in its mean.
+    maq = np.array([r.maq if r.usable else math.nan for r in ok], dtype=float)
     valid = np.array([r.valid_maq for r in ok], dtype=float)
     levels = [_level_dict(s) for s in level_stats(velocity, maq, valid)] if ok else []
     summary: dict = {
         "images": len(records),
         "failed": sum(1 for r in records if not r.ok),
         "no_maq": sum(1 for r in ok if not math.isfinite(r.maq)),
+        "not_measurable": sum(1 for r in ok if math.isfinite(r.maq) and r.measurable is False),
         "levels": levels,
         "calibration": None,
         # Dataset entries left out before analysis (unsupported files, nested folders, ...).
         "skipped": [{"path": str(path), "reason": reason} for path, reason in skipped],
+        # Analysed images left out of the level means and fits, with why.
+        "excluded": [{"path": r.path, "reason": r.error or r.reason or "no MAQ"}
+                     for r in records if not r.usable],
+        "measurability": (measurability or MeasurabilityOptions()).to_dict(),
     }
     try:
         report = calibrate(velocity, maq, degree=degree, max_velocity=max_velocity, partial=True)
@@ -200,14 +254,19 @@ def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
 
 
 def _level_dict(stat) -> dict:
-    return {"velocity": stat.velocity, "n": stat.n, "maq_mean": stat.maq_mean,
+    return {"velocity": stat.velocity, "n": stat.n, "n_total": stat.n_total, "maq_mean": stat.maq_mean,
             "maq_sd": stat.maq_sd, "valid": stat.valid}
 
 
 def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degree: int = 2,
                 max_velocity: float = 0.7,
-                on_record: Callable[[ImageRecord], None] | None = None, skipped=()) -> dict:
+                on_record: Callable[[ImageRecord], None] | None = None, skipped=(),
+                measurability=None) -> dict:
     """Stream records into ``out_dir/results.csv``, then write the summary files.
+
+    Rows are written as images finish (a crash keeps them, without a verdict);
+    once all are in, the measurability verdicts are made and ``results.csv`` is
+    rewritten with them (to a temporary file, then renamed).
 
     Returns the summary dict (also written to ``summary.json``).
     """
@@ -225,11 +284,22 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
             collected.append(record)
             if on_record is not None:
                 on_record(record)
+    judge_records(collected, measurability)
+    _write_results(out_dir / "results.csv", collected)
     summary = summarize(collected, options=options, degree=degree, max_velocity=max_velocity,
-                        skipped=skipped)
+                        skipped=skipped, measurability=measurability)
     (out_dir / "summary.json").write_text(
         json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
     return summary
+
+
+def _write_results(path: Path, records: list[ImageRecord]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(RESULTS_COLUMNS)
+        writer.writerows(r.csv_row() for r in records)
+    os.replace(tmp, path)
 
 
 def read_results(path: Path) -> list[ImageRecord]:
@@ -262,5 +332,19 @@ def read_results(path: Path) -> list[ImageRecord]:
                 valid_mape=num(row.get("valid_mape"), i, "valid_mape"),
                 valid_rope=num(row.get("valid_rope"), i, "valid_rope"),
                 valid_maq=num(row.get("valid_maq"), i, "valid_maq"),
-                error=(row.get("error") or "").strip(), reason=(row.get("reason") or "").strip()))
+                error=(row.get("error") or "").strip(), reason=(row.get("reason") or "").strip(),
+                marker_contrast=num(row.get("marker_contrast"), i, "marker_contrast"),
+                measurable=_flag(row.get("measurable"), i, path)))
     return records
+
+
+def _flag(text: str | None, row: int, path) -> bool | None:
+    """The ``measurable`` column: yes/no, empty (not judged, e.g. an older results.csv)."""
+    value = (text or "").strip().lower()
+    if value == "":
+        return None
+    if value in ("yes", "true", "1"):
+        return True
+    if value in ("no", "false", "0"):
+        return False
+    raise ValueError(f"{path}: row {row}: column 'measurable' must be yes or no, got {text!r}")

@@ -22,7 +22,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["IMAGE_EXTENSIONS", "ImageReadError", "read_image", "is_image_path"]
+__all__ = ["IMAGE_EXTENSIONS", "ImageReadError", "read_image", "is_image_path", "image_format",
+           "training_format"]
 
 #: File extensions (lower case, with the dot) that count as images when a
 #: folder is scanned. Matching is case-insensitive; see :func:`is_image_path`.
@@ -81,6 +82,27 @@ class ImageReadError(Exception):
 def is_image_path(path) -> bool:
     """Return True if ``path`` has one of :data:`IMAGE_EXTENSIONS` (any case)."""
     return Path(path).suffix.lower() in IMAGE_EXTENSIONS
+
+
+_FORMAT_BY_EXTENSION = {".png": "PNG", ".jpg": "JPEG", ".jpeg": "JPEG", ".bmp": "BMP",
+                        ".gif": "GIF", ".tif": "TIFF", ".tiff": "TIFF"}
+
+
+def image_format(path) -> str | None:
+    """The image format a file name stands for (``"JPEG"``, ``"PNG"``, ...), None if unknown.
+
+    Compression matters to the measurement: the same frames gave ~1.45 px more MAQ
+    as PNG than as JPEG (≈ 0.045 m/s), so a model records the format it was trained on.
+    """
+    return _FORMAT_BY_EXTENSION.get(Path(path).suffix.lower())
+
+
+def training_format(paths) -> str | None:
+    """The one format of a set of images, ``"mixed"`` if several, None if none is known."""
+    formats = {f for f in (image_format(p) for p in paths) if f is not None}
+    if not formats:
+        return None
+    return formats.pop() if len(formats) == 1 else "mixed"
 
 
 def _sniff(data: bytes) -> tuple[str | None, bool]:

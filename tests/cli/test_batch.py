@@ -140,8 +140,8 @@ def test_rows_without_maq_carry_their_reason_and_are_listed(tmp_path, capsys):
     err = capsys.readouterr().err
     with open(out / "results.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
-    assert list(rows[0]) == ["path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq",
-                             "error", "reason"]
+    assert list(rows[0])[:8] == ["path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq",
+                                 "error", "reason"]
     no_maq = [r for r in rows if r["maq"] == ""]
     assert len(no_maq) == 22
     assert {r["reason"] for r in no_maq} == {"image 300×200 is smaller than the 401×401 crop"}
@@ -183,3 +183,38 @@ def test_speed_folder_given_alone_is_refused_with_the_fix(tmp_path, capsys):
     assert "11.webp: not a supported image file (.webp" in captured.err
     summary = json.loads((out / "summary.json").read_text())
     assert [Path(s["path"]).name for s in summary["skipped"]] == ["11.webp"]
+
+
+def test_a_frame_without_marker_stays_out_of_its_level_mean(velocity_files, tmp_path, capsys):
+    import csv
+    import shutil
+
+    import numpy as np
+
+    root = tmp_path / "set"
+    shutil.copytree(velocity_files, root)
+    cv2.imwrite(str(root / "0.2_noise.png"),
+                np.random.default_rng(0).integers(0, 256, (1600, 900, 3), dtype=np.uint8))
+    out = tmp_path / "o"
+    assert main(["batch", str(root), "--out", str(out), "--workers", "1", "-q", "--degree", "1",
+                 "--json"]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    with open(out / "results.csv", newline="") as fh:
+        rows = {Path(r["path"]).name: r for r in csv.DictReader(fh)}
+    noise = rows["0.2_noise.png"]
+    assert noise["maq"] != "" and noise["measurable"] == "no"
+    assert noise["reason"].startswith("not measurable: no marker in the crop")
+    assert float(noise["marker_contrast"]) < 2 and float(rows["0.2.jpg"]["marker_contrast"]) > 20
+    level = next(lv for lv in summary["levels"] if lv["velocity"] == 0.2)
+    assert (level["n"], level["n_total"]) == (1, 2)
+    assert level["maq_mean"] == pytest.approx(float(rows["0.2.jpg"]["maq"]))
+    assert summary["not_measurable"] == 1
+    assert [Path(e["path"]).name for e in summary["excluded"]] == ["0.2_noise.png"]
+    assert "0.2_noise.png: not measurable: no marker in the crop" in captured.err
+    # calibrate honours the verdict: the noise frame is not in the fit.
+    assert main(["calibrate", str(out / "results.csv"), "--out", str(tmp_path / "m.json"),
+                 "--degree", "1", "--max-velocity", "0.3", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["skipped"]["not_measurable"] == 1
+    assert doc["calibration"]["restricted"]["n_images"] == 4

@@ -71,7 +71,7 @@ def test_full_range_and_json(main, batch_dir, capsys):
     assert code == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["kind"] == "calibration" and doc["fit_subset"] == "full"
-    assert doc["skipped"] == {"error": 1, "no_velocity": 0, "no_maq": 1}
+    assert doc["skipped"] == {"error": 1, "no_velocity": 0, "no_maq": 1, "not_measurable": 0}
     full = doc["calibration"]["full"]
     assert {"max_velocity", "degree", "coefficients", "r2", "rmse", "mae", "cv_mae", "max_error",
             "p95_error"} <= set(full)

@@ -144,3 +144,59 @@ def test_model_missing_a_pipeline_option_is_refused_not_defaulted(main, model_pa
     assert main(["estimate", str(img), "--model", str(out), "-q"]) == 2
     err = capsys.readouterr().err
     assert "missing pipeline option(s): theta" in err and "Traceback" not in err
+
+
+def _rig_model(tmp_path):
+    """A model as 'blurmeter calibrate' writes it for the simulated rig (reference pipeline)."""
+    from blurmeter.calibration import fit_inverse
+    from blurmeter.pipeline import resolve_options
+
+    velocities = np.round(np.arange(8) * 0.1, 1)
+    level_q = np.array([2.68, 3.74, 6.21, 11.58, 16.20, 21.52, 26.71, 31.64])
+    v = np.repeat(velocities, 3)
+    q = np.repeat(level_q, 3) + np.tile([-1.0, 0.0, 1.0], 8)
+    options = resolve_options("reference")
+    model = CalibrationModel.from_fit(fit_inverse(v, q, 2), {"preset": "reference", "options": options.to_dict()},
+                                      valid_span=(0.289, 0.317), image_format="PNG")
+    return model.save(tmp_path / "rig-model.json")
+
+
+def test_noise_and_a_missed_marker_are_not_measurable_not_a_speed(main, tmp_path, capsys):
+    from blurmeter.sim import render_frame
+
+    model = _rig_model(tmp_path)
+    noise = tmp_path / "noise.png"
+    cv2.imwrite(str(noise), np.random.default_rng(0).integers(0, 256, (1600, 900, 3), dtype=np.uint8))
+    frame = render_frame(0.5, seed=2).image
+    missed = tmp_path / "missed.png"
+    cv2.imwrite(str(missed), np.roll(frame, -450, axis=0)[:, :, ::-1])  # the marker left the crop
+    good = tmp_path / "good.png"
+    cv2.imwrite(str(good), frame[:, :, ::-1])
+    assert main(["estimate", str(noise), str(missed), str(good), "--model", str(model), "--json", "-q"]) == 0
+    e_noise, e_missed, e_good = json.loads(capsys.readouterr().out)["estimates"]
+    for e in (e_noise, e_missed):
+        assert e["maq_px"] is not None and e["maq_px"] > 0      # the pipeline still returns a MAQ
+        assert e["velocity_mps"] is None and e["uncertainty_mps"] is None and e["in_range"] is False
+        assert e["measurable"] is False and e["reason"].startswith("not measurable: ")
+    assert "no marker in the crop" in e_noise["reason"]
+    assert e_good["measurable"] is True and e_good["reason"] is None
+    assert abs(e_good["velocity_mps"] - 0.5) < 0.1
+    # The table says so too.
+    assert main(["estimate", str(noise), "--model", str(model), "-q"]) == 0
+    assert "not measurable: no marker in the crop" in capsys.readouterr().out
+
+
+def test_validity_unlike_the_training_is_not_measurable(main, tmp_path, capsys):
+    from blurmeter.sim import render_frame
+
+    model = _rig_model(tmp_path)
+    doc = json.loads(model.read_text())
+    doc["training"]["valid_maq_span"] = [0.6, 0.7]  # as if trained on frames keeping 60-70 % of rows
+    model.write_text(json.dumps(doc))
+    good = tmp_path / "good.png"
+    cv2.imwrite(str(good), render_frame(0.5, seed=2).image[:, :, ::-1])
+    assert main(["estimate", str(good), "--model", str(model), "--json", "-q"]) == 0
+    e = json.loads(capsys.readouterr().out)["estimates"][0]
+    assert e["velocity_mps"] is None and "is below the reference 0.300-1.050" in e["reason"]
+    assert main(["estimate", str(good), "--model", str(model), "--json", "-q", "--valid-band", "0,inf"]) == 0
+    assert json.loads(capsys.readouterr().out)["estimates"][0]["velocity_mps"] is not None

@@ -261,7 +261,8 @@ def _subset_name(max_velocity) -> str:
     return f"v <= {max_velocity} m/s" if max_velocity is not None else "the full range"
 
 
-def fit_inverse(velocity, maq, degree: int = 2, max_velocity: float | None = None) -> FitReport:
+def fit_inverse(velocity, maq, degree: int = 2, max_velocity: float | None = None, *,
+                valid=None) -> FitReport:
     """Fit the primary calibration ``v = sum_j a_j * qbar**j`` on level means.
 
     Parameters
@@ -273,6 +274,8 @@ def fit_inverse(velocity, maq, degree: int = 2, max_velocity: float | None = Non
     degree : int, default 2
     max_velocity : float, optional
         Use only images with ``v <= max_velocity + 1e-9`` (m/s); None uses all.
+    valid : array_like, optional
+        Per-image MAQ validity (0-1), for the levels' ``valid`` (see :func:`level_stats`).
 
     Returns
     -------
@@ -293,8 +296,8 @@ def fit_inverse(velocity, maq, degree: int = 2, max_velocity: float | None = Non
         If no image of the subset has a finite MAQ, or there are fewer
         distinct level means than ``degree + 1``.
     """
-    v, q, _ = _subset(velocity, maq, max_velocity)
-    levels = level_stats(v, q)
+    v, q, w = _subset(velocity, maq, max_velocity, valid)
+    levels = level_stats(v, q, w)
     used = [lv for lv in levels if lv.n > 0]
     if not used:
         raise CalibrationError(f"every image MAQ is NaN in {_subset_name(max_velocity)}: "

@@ -153,8 +153,15 @@ class CalibrationModel:
     # -- construction ---------------------------------------------------------------------
 
     @classmethod
-    def from_fit(cls, fit: FitReport, pipeline, *, source: str | None = None) -> "CalibrationModel":
-        """Make a model from an inverse :class:`FitReport` and the pipeline that produced the MAQs."""
+    def from_fit(cls, fit: FitReport, pipeline, *, source: str | None = None,
+                 valid_span: tuple[float, float] | None = None,
+                 image_format: str | None = None) -> "CalibrationModel":
+        """Make a model from an inverse :class:`FitReport` and the pipeline that produced the MAQs.
+
+        ``valid_span`` is the [min, max] MAQ validity of the training levels (the
+        measurability reference of ``estimate``); ``image_format`` the file format
+        of the training images (``"JPEG"``, ``"PNG"``, ...; ``"mixed"``).
+        """
         metrics = {
             "subset": "full" if fit.max_velocity is None else "restricted",
             "max_velocity_mps": fit.max_velocity,
@@ -169,9 +176,14 @@ class CalibrationModel:
         levels = [{"velocity_mps": lv.velocity, "n": lv.n, "n_total": lv.n_total,
                    "maq_mean_px": lv.maq_mean, "maq_sd_px": lv.maq_sd, "valid": lv.valid}
                   for lv in fit.levels]
+        training = {"levels": levels, "source": source}
+        if valid_span is not None:
+            training["valid_maq_span"] = [float(valid_span[0]), float(valid_span[1])]
+        if image_format is not None:
+            training["image_format"] = image_format
         return cls(fit.coefficients, fit.maq_range, fit.velocity_range, pipeline,
                    residual_sd_mps=fit.residual_sd, cv_mae_mps=fit.cv_mae, cv_rmse_mps=fit.cv_rmse,
-                   metrics=metrics, training={"levels": levels, "source": source})
+                   metrics=metrics, training=training)
 
     # -- persistence ----------------------------------------------------------------------
 
@@ -383,6 +395,20 @@ class CalibrationModel:
         _, r = np.linalg.qr(vx)
         z = np.linalg.solve(r.T, vq.T)
         return np.where(np.isfinite(q), np.sum(z * z, axis=0), math.nan)
+
+    def valid_span(self) -> tuple[float, float] | None:
+        """[min, max] MAQ validity (0-1) of the training levels; None when the model does not record it.
+
+        Models written before the measurability check stored, per level, the
+        fraction of images with a MAQ under ``valid``: only the dedicated
+        ``training.valid_maq_span`` is trusted.
+        """
+        span = self.training.get("valid_maq_span")
+        try:
+            lo, hi = (float(x) for x in span)
+        except (TypeError, ValueError):
+            return None
+        return (lo, hi) if math.isfinite(lo) and math.isfinite(hi) and lo <= hi else None
 
     def predict(self, maq_px) -> np.ndarray:
         """Velocity (m/s) from MAQ (px), no range check."""

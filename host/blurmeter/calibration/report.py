@@ -72,12 +72,12 @@ def calibrate(velocity, maq, *, degree: int = 2, max_velocity: float | None = 0.
         If the full-range fit is impossible, or (unless ``partial``) the
         restricted one; the message names the subset.
     """
-    full = fit_inverse(velocity, maq, degree, None)
+    full = fit_inverse(velocity, maq, degree, None, valid=valid)
     errors = {}
     restricted = None
     if max_velocity is not None:
         try:
-            restricted = fit_inverse(velocity, maq, degree, max_velocity)
+            restricted = fit_inverse(velocity, maq, degree, max_velocity, valid=valid)
         except CalibrationError as exc:
             if not partial:
                 raise

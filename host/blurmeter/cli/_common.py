@@ -76,3 +76,33 @@ def fit_table(fits: list[tuple[str, dict]]) -> list[str]:
 
 def range_name(fit: dict) -> str:
     return f"v <= {fit['max_velocity']:.2f}" if fit.get("max_velocity") is not None else "full range"
+
+
+def add_measurability_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--min-marker-contrast`` and ``--valid-band``: the thresholds of the measurability check."""
+    from ..pipeline.measurability import MeasurabilityOptions
+
+    d = MeasurabilityOptions()
+    group = parser.add_argument_group(
+        "measurability", "when an image counts as holding a marker to measure (docs/method.md)")
+    group.add_argument("--min-marker-contrast", type=float, default=d.min_marker_contrast,
+                       metavar="R", help="least (background - darkest) / noise of the crop "
+                                         f"(default {d.min_marker_contrast:g}; 0 turns the check off)")
+    group.add_argument("--valid-band", default=f"{d.valid_low:g},{d.valid_high:g}", metavar="LOW,HIGH",
+                       help="the MAQ validity must lie within LOW..HIGH times the reference "
+                            f"(calibration) validity (default {d.valid_low:g},{d.valid_high:g}; "
+                            "0,inf turns the check off)")
+
+
+def measurability_from_args(args: argparse.Namespace):
+    from ..pipeline.measurability import MeasurabilityOptions
+
+    try:
+        low, high = (float(x) for x in str(args.valid_band).split(","))
+    except ValueError:
+        raise CliError(f"--valid-band expects LOW,HIGH (two numbers), got {args.valid_band!r}") from None
+    try:
+        return MeasurabilityOptions(min_marker_contrast=args.min_marker_contrast,
+                                    valid_low=low, valid_high=high)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None

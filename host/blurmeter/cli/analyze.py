@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from . import CliError
+from ._common import add_measurability_arguments, measurability_from_args
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, options_from_args
 from ._progress import Progress
@@ -51,6 +52,7 @@ def register(subparsers) -> None:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (JPEG, PNG, ...)")
     add_pipeline_arguments(p)
+    add_measurability_arguments(p)
     p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p.add_argument("--rows", action="store_true", help="with --json: include the per-row arrays")
     p.add_argument("--overlay", metavar="OUT", default=None,
@@ -111,8 +113,9 @@ def _table(entries: list[dict]) -> str:
                          f"error: {e['error']}")
             continue
         v = e["valid"]
+        note = e["reason"] or (f"not measurable: {e['measurability']}" if e.get("measurability") else "")
         lines.append(f"{e['path']:<{width}}  {_fmt(e['maq_px']):>8}  {_fmt(e['maq_std_px']):>8}  "
-                     f"{_fmt(v['mape']):>5}  {_fmt(v['rope']):>5}  {_fmt(v['maq']):>5}  {e['reason'] or ''}")
+                     f"{_fmt(v['mape']):>5}  {_fmt(v['rope']):>5}  {_fmt(v['maq']):>5}  {note}")
     lines.append("MAQ in px; MAPE/ROPE/MAQ columns: fraction of crop rows with a valid output.")
     return "\n".join(lines)
 
@@ -120,11 +123,12 @@ def _table(entries: list[dict]) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..imageio import ImageReadError
     from ..overlay import render_overlay, save_png
-    from ..pipeline import analyze
+    from ..pipeline import analyze, judge
 
     if args.rows and not args.json:
         raise CliError("--rows adds the per-row arrays to the JSON output: use it with --json")
     options = options_from_args(args)
+    measurability = measurability_from_args(args)
     targets = _overlay_targets(args.images, args.overlay)
     entries: list[dict] = []
     failed = 0
@@ -140,6 +144,10 @@ def run(args: argparse.Namespace) -> int:
                 entry["error"] = f"analysis failed: {exc}"
             else:
                 entry.update(result.to_dict(rows=args.rows))
+                # Without a calibration there is no reference validity: the contrast check only.
+                verdict = judge(result.maq, result.valid["maq"], result.marker, options=measurability)
+                entry["measurable"] = verdict.measurable
+                entry["measurability"] = verdict.reason or None
                 if target is not None:
                     try:
                         save_png(target, render_overlay(result))

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
 
 from . import CliError
-from ._common import (add_fit_arguments, add_workers_argument, check_fit_arguments, fit_table, fmt,
-                      plural, range_name, workers_from_args)
+from ._common import (add_fit_arguments, add_measurability_arguments, add_workers_argument,
+                      check_fit_arguments, fit_table, fmt, measurability_from_args, plural, range_name,
+                      workers_from_args)
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, options_from_args
 from ._progress import Progress
@@ -43,6 +45,7 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print summary.json on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     add_pipeline_arguments(p)
+    add_measurability_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -52,6 +55,7 @@ def run(args: argparse.Namespace) -> int:
 
     options = options_from_args(args)
     check_fit_arguments(args)
+    measurability = measurability_from_args(args)
     workers = workers_from_args(args)
     try:
         dataset = load_dataset(args.dataset)
@@ -65,21 +69,18 @@ def run(args: argparse.Namespace) -> int:
     out = args.out if args.out is not None else Path("runs") / "batch" / _name(args.dataset)
     _check_out(out, args.force)
 
-    failed, no_maq = [], []
+    collected = []
     start = time.monotonic()
     with Progress(len(dataset.items), "batch", enabled=not args.quiet) as bar:
         def on_record(record):
             bar.advance(failed=not record.ok)
-            if not record.ok:
-                failed.append(record)
-            elif record.reason:
-                no_maq.append(record)
+            collected.append(record)
 
         try:
             summary = write_batch(
                 run_batch(dataset.items, options, workers=workers), out, options=options,
                 degree=args.degree, max_velocity=args.max_velocity, on_record=on_record,
-                skipped=dataset.problems)
+                skipped=dataset.problems, measurability=measurability)
         except OSError as exc:
             raise CliError(f"cannot write the batch output in {out}: {exc.strerror or exc}"
                            f"{' (' + exc.filename + ')' if getattr(exc, 'filename', None) else ''}; "
@@ -96,8 +97,10 @@ def run(args: argparse.Namespace) -> int:
         _print_table(summary, dataset, out, elapsed)
         print()
         print(f"Wrote {', '.join(written_files(out))} in {out}")
-    _print_listed(no_maq, "no MAQ")
-    _print_listed(failed, "error")
+    _print_listed([r for r in collected if r.ok and not math.isfinite(r.maq)], "no MAQ")
+    _print_listed([r for r in collected if r.ok and math.isfinite(r.maq) and r.measurable is False],
+                  "not measurable")
+    _print_listed([r for r in collected if not r.ok], "error")
     return 0 if summary["failed"] == 0 else 1
 
 
@@ -137,7 +140,10 @@ def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
     rate = n / elapsed if elapsed > 0 else float("nan")
     print(f"Dataset  {dataset.root} ({dataset.layout}, {plural(n, 'image')})")
     print(f"Analysed {plural(n, 'image')}, {summary['failed']} failed, {summary['no_maq']} without MAQ, "
-          f"in {elapsed:.1f} s ({rate:.1f} images/s) -> {out}")
+          f"{summary['not_measurable']} not measurable, in {elapsed:.1f} s ({rate:.1f} images/s) -> {out}")
+    if summary["failed"] or summary["no_maq"] or summary["not_measurable"]:
+        print("(left out of the level means and the fits; listed on stderr and under 'excluded' "
+              "in summary.json)")
     print()
     print(" v [m/s]    n   MAQ mean [px]   MAQ sd [px]   valid MAQ")
     for lv in summary["levels"]:
@@ -163,7 +169,10 @@ LISTED = 20
 def _print_listed(records: list, what: str) -> None:
     """The first LISTED records with their reason ("error" or "no MAQ"), then how many more."""
     for r in records[:LISTED]:
-        print(f"blurmeter: warning: {r.path}: {what}: {r.error or r.reason}", file=sys.stderr)
+        why = r.error or r.reason
+        if why.startswith(what + ": "):
+            why = why[len(what) + 2:]
+        print(f"blurmeter: warning: {r.path}: {what}: {why}", file=sys.stderr)
     if len(records) > LISTED:
         print(f"blurmeter: warning: ... and {len(records) - LISTED} more with {what} (see the "
               "error and reason columns of results.csv)", file=sys.stderr)

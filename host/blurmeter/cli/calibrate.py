@@ -93,7 +93,8 @@ def _printable(diffs):
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..batch import read_results
+    from ..batch import judge_records, read_results
+    from ..imageio import training_format
     from ..calibration import CalibrationError, CalibrationModel, calibrate
 
     check_fit_arguments(args)
@@ -107,17 +108,23 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"cannot read {args.results}: {exc.strerror or exc}") from None
     pipeline, pipeline_source = _pipeline_from(args, args.results)
 
+    if any(not r.error and r.measurable is None for r in records):
+        # A results.csv without verdicts (older, or from another tool): judge it as batch does.
+        judge_records(records)
     ok = [r for r in records if not r.error and math.isfinite(r.velocity)]
+    excluded = [r for r in ok if math.isfinite(r.maq) and r.measurable is False]
     skipped = {
         "error": sum(1 for r in records if r.error),
         "no_velocity": sum(1 for r in records if not r.error and not math.isfinite(r.velocity)),
         "no_maq": sum(1 for r in ok if not math.isfinite(r.maq)),
+        "not_measurable": len(excluded),
     }
     if not ok:
         raise CliError(f"{args.results}: no usable rows ({len(records)} rows, {skipped['error']} with "
                        f"errors, {skipped['no_velocity']} without a velocity)")
     v = np.array([r.velocity for r in ok])
-    q = np.array([r.maq for r in ok])
+    # Not-measurable images count in their level but stay out of its mean and the fit.
+    q = np.array([r.maq if r.usable else math.nan for r in ok])
     w = np.array([r.valid_maq for r in ok])
 
     try:
@@ -131,7 +138,10 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"cannot calibrate the restricted range: {report.errors['restricted']}; "
                        "the full range can be fitted: add --full-range (or raise --max-velocity)")
     fit = report.full if args.full_range else report.restricted
-    model = CalibrationModel.from_fit(fit, pipeline, source=str(args.results))
+    valids = [lv.valid for lv in fit.levels if lv.n > 0 and math.isfinite(lv.valid)]
+    model = CalibrationModel.from_fit(fit, pipeline, source=str(args.results),
+                                      valid_span=(min(valids), max(valids)) if valids else None,
+                                      image_format=training_format([r.path for r in ok if r.usable]))
     try:
         model.save(args.out)
     except OSError as exc:
@@ -159,6 +169,11 @@ def run(args: argparse.Namespace) -> int:
               f"{fit.degree}): it passes through every level mean, so its residuals say nothing "
               "about the error and the model gives no uncertainty (±); add velocity levels or "
               "lower --degree", file=sys.stderr)
+    for r in excluded[:20]:
+        print(f"blurmeter: warning: {r.path}: left out of the fit: {r.reason}", file=sys.stderr)
+    if len(excluded) > 20:
+        print(f"blurmeter: warning: ... and {len(excluded) - 20} more not measurable (see the "
+              "reason column)", file=sys.stderr)
     if not model.metrics.get("monotonic", True):
         print("blurmeter: warning: the fitted polynomial is not monotonic over the calibrated MAQ "
               "span; some velocities are ambiguous (try --degree 1 or the restricted range)",
@@ -170,7 +185,7 @@ def _print_report(args, records, skipped, report, model, pipeline_source) -> Non
     used = len(records) - skipped["error"] - skipped["no_velocity"]
     print(f"Results  {args.results}: {plural(len(records), 'row')}, {used} used "
           f"({skipped['error']} with errors skipped, {skipped['no_velocity']} without velocity, "
-          f"{skipped['no_maq']} without a valid MAQ)")
+          f"{skipped['no_maq']} without a valid MAQ, {skipped['not_measurable']} not measurable)")
     print(f"Pipeline preset {model.pipeline['preset']!r} (from {pipeline_source})")
     print()
     print(" v [m/s]    n  total   MAQ mean [px]   MAQ sd [px]   valid MAQ")

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from . import CliError
-from ._common import fmt
+from ._common import add_measurability_arguments, fmt, measurability_from_args
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, overrides_from_args
 from ._progress import Progress
@@ -23,8 +23,13 @@ Prints, per image: velocity (m/s), 1-sigma uncertainty (m/s), whether the MAQ
 lies inside the calibrated span, and the MAQ (px). An unreadable image is
 reported and the others go on; the exit code is then 1.
 
+An image without a marker to measure (too little contrast in the crop, or a
+MAQ validity unlike the training images') gets no velocity: "not measurable"
+and the reason.
+
 --json prints {"schema", "kind": "velocity-estimates", "model", "estimates":
-[{path, maq_px, velocity_mps, uncertainty_mps, in_range, error, reason}]}.
+[{path, maq_px, velocity_mps, uncertainty_mps, in_range, error, reason,
+measurable, marker_contrast, valid_maq}]}.
 See docs/calibration.md.
 """
 
@@ -39,6 +44,7 @@ def register(subparsers) -> None:
     p.add_argument("--json", action="store_true", help="print the estimates as JSON on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     add_pipeline_arguments(p)
+    add_measurability_arguments(p)
     p.set_defaults(func=run)
 
 
@@ -93,13 +99,16 @@ def run(args: argparse.Namespace) -> int:
     except ModelError as exc:
         raise CliError(str(exc)) from None
     options = _options_for(model, args)
-    from ..pipeline import analyze
+    measurability = measurability_from_args(args)
+    span = model.valid_span()
+    from ..pipeline import analyze, judge
 
     rows = []
     with Progress(len(args.images), "estimate", enabled=not args.quiet and len(args.images) > 1) as bar:
         for path in args.images:
             row = {"path": str(path), "maq_px": math.nan, "velocity_mps": math.nan,
-                   "uncertainty_mps": math.nan, "in_range": False, "error": None, "reason": None}
+                   "uncertainty_mps": math.nan, "in_range": False, "error": None, "reason": None,
+                   "measurable": False, "marker_contrast": math.nan, "valid_maq": math.nan}
             try:
                 image = read_image(path)
                 result = analyze(image, options=options)
@@ -108,12 +117,20 @@ def run(args: argparse.Namespace) -> int:
             except (ValueError, TypeError) as exc:
                 row["error"] = f"analysis failed: {exc}"
             else:
-                est = model.estimate(float(result.maq), _maq_se(result))
-                row.update(maq_px=est.maq_px, velocity_mps=est.velocity_mps,
-                           uncertainty_mps=est.uncertainty_mps, in_range=est.in_range,
-                           reason=est.reason)
-                if est.reason and not math.isfinite(est.maq_px) and getattr(result, "reason", None):
-                    row["reason"] = f"no valid MAQ: {result.reason}"
+                verdict = judge(result.maq, result.valid["maq"], result.marker, span=span,
+                                options=measurability)
+                row.update(maq_px=float(result.maq), measurable=verdict.measurable,
+                           valid_maq=float(result.valid["maq"]),
+                           marker_contrast=result.marker.ratio if result.marker else math.nan)
+                if not math.isfinite(result.maq):
+                    row["reason"] = f"no valid MAQ: {result.reason or 'no row passed the filters'}"
+                elif not verdict.measurable:
+                    # A MAQ without a marker behind it is not a speed: give none.
+                    row["reason"] = f"not measurable: {verdict.reason}"
+                else:
+                    est = model.estimate(float(result.maq), _maq_se(result))
+                    row.update(velocity_mps=est.velocity_mps, uncertainty_mps=est.uncertainty_mps,
+                               in_range=est.in_range, reason=est.reason)
             rows.append(row)
             bar.advance(failed=row["error"] is not None)
 
@@ -139,7 +156,8 @@ def _print_table(rows, model) -> None:
             print(f"{r['path']:<{width}}  error: {r['error']}")
             continue
         if not math.isfinite(r["velocity_mps"]):
-            print(f"{r['path']:<{width}}        -            -        no         -   {r['reason']}")
+            print(f"{r['path']:<{width}}        -            -        no  {fmt(r['maq_px'], '.2f', 8)}"
+                  f"   {r['reason']}")
             continue
         flag = "yes" if r["in_range"] else "NO"
         note = "" if r["in_range"] else "   extrapolated: MAQ outside the calibrated span"

@@ -6,7 +6,8 @@
 
 Stages are pure functions, one module per concept: :mod:`.grey`,
 :mod:`.crop`, :mod:`.normalize`, :mod:`.mape`, :mod:`.rope`, :mod:`.maq`,
-:mod:`.summary`; :mod:`.options` holds the options and presets and
+:mod:`.summary`; :mod:`.measurability` judges whether the crop holds a marker
+to measure; :mod:`.options` holds the options and presets and
 :mod:`.direct` a deliberately direct O(M·N²) oracle used by the tests.
 The row stages run as compiled kernels when they are built (``_ckernels.c``)
 and as numpy otherwise, with the same results; :func:`backend` tells which.
@@ -16,6 +17,7 @@ from ._compiled import backend, kernels_error, set_backend
 from .analysis import analyze, analyze_rows
 from .crop import CropBox, apply_crop, crop_box, find_marker
 from .grey import RGB2GRAY_WEIGHTS, to_grey
+from .measurability import MarkerContrast, MeasurabilityOptions, Verdict, judge, marker_contrast
 from .options import OPTION_CHOICES, PRESETS, PipelineOptions, option_names, resolve_options
 from .result import REJECTION_CODES, AnalysisResult, RowOutputs
 
@@ -24,4 +26,5 @@ __all__ = [
     "PipelineOptions", "PRESETS", "OPTION_CHOICES", "option_names", "resolve_options",
     "CropBox", "crop_box", "apply_crop", "find_marker", "to_grey", "RGB2GRAY_WEIGHTS",
     "backend", "set_backend", "kernels_error",
+    "MarkerContrast", "MeasurabilityOptions", "Verdict", "judge", "marker_contrast",
 ]

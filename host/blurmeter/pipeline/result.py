@@ -8,6 +8,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from .crop import CropBox
+from .measurability import MarkerContrast
 from .options import PipelineOptions
 
 __all__ = ["RowOutputs", "AnalysisResult", "REJECTION_CODES"]
@@ -104,6 +105,9 @@ class AnalysisResult:
         Resolved options.
     reason : str or None
         Why ``maq`` is NaN (None when it is finite).
+    marker : MarkerContrast or None
+        Contrast of the crop's darkest blob against background and noise
+        (:mod:`.measurability`); None when the image could not be cropped.
     """
 
     maq: float
@@ -115,6 +119,7 @@ class AnalysisResult:
     crop_grey: np.ndarray
     options: PipelineOptions
     reason: str | None = None
+    marker: MarkerContrast | None = None
 
     def __repr__(self) -> str:
         # The dataclass repr would print every row array (~54 000 characters for 401 rows).
@@ -141,6 +146,7 @@ class AnalysisResult:
             "stats": {k: dict(v) for k, v in self.stats.items()},
             "crop": self.crop.to_dict(),
             "reason": self.reason,
+            "marker": self.marker.to_dict() if self.marker is not None else None,
             "preset": self.options.preset,
             "options": self.options.to_dict(),
         }

@@ -1,0 +1,187 @@
+"""Is there a marker to measure? A verdict and its reason for one analysed image.
+
+The pipeline returns a MAQ for almost any input: a pure-noise frame gives
+~22 px, a crop that misses the marker ~35 px, numbers that look like a
+speed. Two checks, both cheap and independent of the MAQ itself, say when
+that number cannot be trusted:
+
+1. **Marker contrast.** The crop must hold something much darker than its
+   background: ``(background - dark) / noise``, with ``background`` the median
+   and ``dark`` the 0.5th percentile of the crop after a 3×3 box smoothing
+   (on every third pixel), and ``noise`` the robust (MAD) standard deviation
+   of the differences between rows three pixels apart (the blur is horizontal,
+   so row differences keep the sensor noise and lose the smear). The ratio has
+   no unit and does not depend on the grey scale (8-bit, 16-bit or float).
+2. **MAQ validity like the reference.** The fraction of crop rows with a MAQ
+   must lie in ``[low, high] × `` the reference span: the training levels'
+   validities for a model (``estimate``), the batch's median validity for a
+   batch (``batch``, ``calibrate``).
+
+Origin of the defaults (:class:`MeasurabilityOptions`): on the simulated rig
+sweep (``scripts/demo.sh``) the contrast ratio is ~166 at every speed, on
+noise frames 0.8-0.9 and on a crop of bare background ~4, hence 10; the
+reference preset keeps 0.28-0.32 of the rows on rig frames, 0.05-0.09 on noise
+and 0.03 on a crop that misses the marker, and 0.49 on a crop of the rod and
+LCD, hence half to one and a half times the reference.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Subsampling step of the contrast statistics (a 401² crop gives 134² samples: ~0.3 ms).
+STEP = 3
+
+__all__ = ["MarkerContrast", "MeasurabilityOptions", "Verdict", "judge", "marker_contrast",
+           "reference_span"]
+
+
+@dataclass(frozen=True)
+class MeasurabilityOptions:
+    """Thresholds of the measurability check (see the module docstring for their origin).
+
+    Attributes
+    ----------
+    min_marker_contrast : float
+        Least ``(background - dark) / noise`` of the crop; 0 turns the check off.
+    valid_low, valid_high : float
+        The MAQ validity must lie in ``[valid_low * lo, valid_high * hi]`` for a
+        reference span ``(lo, hi)``; ``valid_low=0`` and ``valid_high=inf`` turn it off.
+    """
+
+    min_marker_contrast: float = 10.0
+    valid_low: float = 0.5
+    valid_high: float = 1.5
+
+    def __post_init__(self) -> None:
+        for name in ("min_marker_contrast", "valid_low", "valid_high"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or math.isnan(value) or value < 0:
+                raise ValueError(f"measurability option {name} must be a number >= 0, got {value!r}")
+        if self.valid_high < self.valid_low:
+            raise ValueError(f"measurability: valid_high ({self.valid_high}) is below valid_low "
+                             f"({self.valid_low})")
+
+    def to_dict(self) -> dict:
+        return {"min_marker_contrast": self.min_marker_contrast, "valid_low": self.valid_low,
+                "valid_high": self.valid_high}
+
+
+@dataclass(frozen=True)
+class MarkerContrast:
+    """Grey-level statistics of a crop (0..255 scale) and their ratio.
+
+    Attributes
+    ----------
+    background, dark : float
+        Median and 0.5th percentile of the smoothed crop.
+    noise : float
+        Robust standard deviation of the sensor noise.
+    ratio : float
+        ``(background - dark) / noise`` (NaN for an empty crop; inf for a noiseless one).
+    """
+
+    background: float
+    dark: float
+    noise: float
+    ratio: float
+
+    def to_dict(self) -> dict:
+        return {"background": self.background, "dark": self.dark, "noise": self.noise,
+                "ratio": self.ratio}
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """``measurable`` and, when it is not, ``reason`` (empty when measurable)."""
+
+    measurable: bool
+    reason: str = ""
+
+
+def marker_contrast(grey) -> MarkerContrast:
+    """Contrast of the darkest blob of a grey crop against its background and noise.
+
+    Parameters
+    ----------
+    grey : ndarray, shape (M, N)
+        The analysed crop, grey, on the 0..255 scale (uint8 or float), not inverted.
+
+    Returns
+    -------
+    MarkerContrast
+    """
+    import cv2
+
+    g = np.asarray(grey, dtype=np.float32)
+    if g.ndim != 2 or g.shape[0] < 6 or g.shape[1] < 6:
+        return MarkerContrast(math.nan, math.nan, math.nan, math.nan)
+    sub = np.ascontiguousarray(g[::STEP, ::STEP])
+    smooth = cv2.blur(sub, (3, 3))
+    flat = smooth.ravel()
+    k, mid = int(0.005 * (flat.size - 1)), flat.size // 2
+    dark, background = (float(x) for x in np.partition(flat, (k, mid))[[k, mid]])
+    diff = np.abs(sub[1:, :] - sub[:-1, :]).ravel()
+    noise = float(np.partition(diff, diff.size // 2)[diff.size // 2]) / (0.6745 * math.sqrt(2.0))
+    if noise == 0.0:
+        # JPEG can flatten uniform areas to identical values; fall back to the mean difference.
+        noise = float(np.mean(diff)) / math.sqrt(2.0 / math.pi) / math.sqrt(2.0)
+    contrast = background - dark
+    ratio = contrast / noise if noise > 0 else (math.inf if contrast > 0 else 0.0)
+    return MarkerContrast(background, dark, noise, float(ratio))
+
+
+def reference_span(valid_maq) -> tuple[float, float]:
+    """Reference validity span of a batch: its median MAQ validity, twice (NaN-free values only)."""
+    v = np.asarray(valid_maq, dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return (math.nan, math.nan)
+    m = float(np.median(v))
+    return (m, m)
+
+
+def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
+          span: tuple[float, float] | None = None,
+          options: MeasurabilityOptions | None = None) -> Verdict:
+    """The measurability verdict of one analysed image.
+
+    Parameters
+    ----------
+    maq : float
+        Image MAQ in px (NaN: not measurable, the pipeline's reason applies).
+    valid_maq : float
+        Fraction of crop rows with a MAQ (0-1).
+    contrast : MarkerContrast or None
+        From :func:`marker_contrast`; None skips the contrast check (unknown).
+    span : (float, float), optional
+        Reference validity span (training levels, or the batch median); None or
+        NaN skips the validity check.
+    options : MeasurabilityOptions, optional
+
+    Returns
+    -------
+    Verdict
+    """
+    opts = options or MeasurabilityOptions()
+    if not math.isfinite(maq):
+        return Verdict(False, "no MAQ")
+    if contrast is not None and opts.min_marker_contrast > 0:
+        ratio = contrast.ratio
+        if not (ratio >= opts.min_marker_contrast):
+            return Verdict(False, f"no marker in the crop: contrast {ratio:.1f}× the noise "
+                                  f"(background {contrast.background:.0f}, darkest "
+                                  f"{contrast.dark:.0f} grey levels), below "
+                                  f"{opts.min_marker_contrast:g}×")
+    if span is not None and all(math.isfinite(x) for x in span) and math.isfinite(valid_maq):
+        lo, hi = opts.valid_low * span[0], opts.valid_high * span[1]
+        if not lo <= valid_maq <= hi:
+            side = "below" if valid_maq < lo else "above"
+            return Verdict(False, f"MAQ validity {valid_maq:.3f} is {side} the reference "
+                                  f"{lo:.3f}-{hi:.3f} ({opts.valid_low:g}-{opts.valid_high:g}× "
+                                  f"the {span[0]:.3f}-{span[1]:.3f} seen in calibration): the rows "
+                                  "measured are not the marker's")
+    return Verdict(True)

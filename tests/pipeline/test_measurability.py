@@ -1,0 +1,73 @@
+"""The measurability check: a verdict and a reason per image (pipeline/measurability.py)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from blurmeter.pipeline import MeasurabilityOptions, analyze, judge, marker_contrast
+from blurmeter.pipeline.measurability import MarkerContrast, reference_span
+from blurmeter.sim import render_frame
+
+
+@pytest.fixture(scope="module")
+def rig_frame():
+    return render_frame(0.6, seed=5).image
+
+
+def noise_frame(seed=0):
+    return np.random.default_rng(seed).integers(0, 256, (1600, 900, 3), dtype=np.uint8)
+
+
+def test_contrast_of_a_rig_frame_and_of_noise(rig_frame):
+    rig = analyze(rig_frame).marker
+    noise = analyze(noise_frame()).marker
+    assert rig.ratio > 50 and rig.background > 200 and rig.dark < 80
+    assert noise.ratio < 2
+    # The ratio does not depend on the grey scale: the same grey frame at 16 bits gives the same ratio.
+    grey = rig_frame[:, :, 1]
+    assert analyze(grey.astype(np.uint16) * 257).marker.ratio == pytest.approx(analyze(grey).marker.ratio)
+
+
+def test_hand_made_crop_contrast():
+    rng = np.random.default_rng(1)
+    grey = 200 + rng.normal(0, 2.0, (120, 120))
+    grey[40:80, 40:80] = 20 + rng.normal(0, 2.0, (40, 40))
+    c = marker_contrast(grey)
+    assert c.background == pytest.approx(200, abs=1) and c.dark == pytest.approx(20, abs=2)
+    assert c.noise == pytest.approx(2.0, rel=0.2)  # robust: the square's edges do not inflate it
+    assert c.ratio == pytest.approx(180 / 2.0, rel=0.2)
+
+
+def test_noise_frame_is_not_measurable_although_it_has_a_maq():
+    result = analyze(noise_frame())
+    assert math.isfinite(result.maq) and result.maq > 10  # the plausible wrong number
+    verdict = judge(result.maq, result.valid["maq"], result.marker)
+    assert not verdict.measurable and verdict.reason.startswith("no marker in the crop: contrast")
+
+
+def test_crop_that_misses_the_marker_is_not_measurable(rig_frame):
+    result = analyze(rig_frame, crop_center=(450, 300))  # 420 px above the marker
+    assert math.isfinite(result.maq)
+    verdict = judge(result.maq, result.valid["maq"], result.marker, span=(0.28, 0.32))
+    assert not verdict.measurable and "no marker" in verdict.reason
+
+
+def test_validity_outside_the_reference_band(rig_frame):
+    result = analyze(rig_frame)
+    good = judge(result.maq, result.valid["maq"], result.marker, span=(0.28, 0.32))
+    assert good.measurable and good.reason == ""
+    low = judge(20.0, 0.07, MarkerContrast(230, 50, 1, 180), span=(0.28, 0.32))
+    assert not low.measurable and "MAQ validity 0.070 is below the reference 0.140-0.480" in low.reason
+    high = judge(20.0, 0.49, MarkerContrast(230, 50, 1, 180), span=(0.28, 0.32))
+    assert not high.measurable and "above" in high.reason
+    off = MeasurabilityOptions(min_marker_contrast=0, valid_low=0, valid_high=math.inf)
+    assert judge(20.0, 0.07, MarkerContrast(128, 100, 50, 0.5), span=(0.28, 0.32), options=off).measurable
+
+
+def test_nan_maq_is_never_measurable_and_options_are_checked():
+    assert judge(math.nan, 0.0, None) == judge(math.nan, 0.3, None)
+    assert not judge(math.nan, 0.3, None).measurable
+    with pytest.raises(ValueError, match="valid_high"):
+        MeasurabilityOptions(valid_low=2, valid_high=1)
+    assert reference_span([0.3, math.nan, 0.1, 0.5]) == (0.3, 0.3)
