@@ -35,8 +35,8 @@ def test_table_output_and_corrupt_file_does_not_stop_the_others(frames, tmp_path
     code = main(["analyze", str(frames[0]), str(bad), str(frames[1])])
     out, err = capsys.readouterr()
     assert code == 1
-    lines = out.splitlines()
-    assert lines[0].startswith("IMAGE") and len(lines) == 5
+    lines = out.splitlines()[1:]  # under the "valid (fraction of rows)" header line
+    assert lines[0].startswith("IMAGE") and lines[4] == ""
     assert "error:" in lines[2] and "broken.jpg" in err
     assert "nan" not in lines[1] and "nan" not in lines[3]
     assert "analyze: 3/3" in err     # progress summary for several images
@@ -88,3 +88,19 @@ def test_overlay_with_an_image_suffix_is_a_file_never_a_folder(frames, tmp_path,
     assert main(["analyze", str(frames[0]), "--overlay", str(target)]) == 0
     assert target.is_file()
     assert f"-> {target}" in capsys.readouterr().out
+
+
+def test_help_and_table_say_what_the_numbers_are(frames, capsys):
+    with pytest.raises(SystemExit):
+        main(["analyze", "--help"])
+    help_text = capsys.readouterr().out
+    for phrase in ("MAPE: the lag of the second autocorrelation peak", "ROPE: the column of the steepest",
+                   "MAQ is a blur *measure*, not the blur length", "~2.7 px at rest", "~41 px"):
+        assert phrase in help_text
+    assert main(["analyze", str(frames[0])]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert "valid (fraction of rows)" in out[0]
+    # The validity header sits over the MAPE, ROPE and MAQ validity columns.
+    start = out[0].index("valid")
+    assert out[1][start:start + 19].split() == ["MAPE", "ROPE", "MAQ"]
+    assert any(line.startswith("MAQ is a blur *measure*") for line in out)

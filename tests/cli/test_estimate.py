@@ -200,3 +200,25 @@ def test_validity_unlike_the_training_is_not_measurable(main, tmp_path, capsys):
     assert e["velocity_mps"] is None and "is below the reference 0.300-1.050" in e["reason"]
     assert main(["estimate", str(good), "--model", str(model), "--json", "-q", "--valid-band", "0,inf"]) == 0
     assert json.loads(capsys.readouterr().out)["estimates"][0]["velocity_mps"] is not None
+
+
+def test_model_records_its_image_format_and_estimate_warns_on_another(main, tmp_path, capsys):
+    from blurmeter.sim import render_frame
+
+    model = _rig_model(tmp_path)  # trained on PNG
+    assert CalibrationModel.load(model).training["image_format"] == "PNG"
+    frame = render_frame(0.4, seed=1).image[:, :, ::-1]
+    cv2.imwrite(str(tmp_path / "f.png"), frame)
+    cv2.imwrite(str(tmp_path / "f.jpg"), frame)
+    assert main(["estimate", str(tmp_path / "f.png"), str(tmp_path / "f.jpg"), "--model", str(model),
+                 "--json", "-q"]) == 0
+    captured = capsys.readouterr()
+    png, jpg = json.loads(captured.out)["estimates"]
+    assert "warning" not in png
+    assert jpg["warning"].startswith("the model was trained on PNG images, this is JPEG")
+    assert "f.jpg: the model was trained on PNG images" in captured.err and "f.png:" not in captured.err
+
+
+def test_calibrate_records_the_training_format(main, model_path):
+    out = _calibrated(main, model_path)  # results.csv rows name .jpg files
+    assert CalibrationModel.load(out).training["image_format"] == "JPEG"

@@ -27,9 +27,32 @@ UNITS = {
 
 HELP = "measure the motion blur (MAQ, px) of one or more images"
 
+#: What the numbers are, for --help and under the table.
+EXPLAIN = """\
+MAPE: the lag of the second autocorrelation peak of each crop row (how far
+  the row repeats itself, px). ROPE: the column of the steepest intensity step
+  of each row (where the smear starts, px). MAQ: per row, the distance between
+  the two (px); the image MAQ is their mean over the rows that pass the filters.
+MAQ is a blur *measure*, not the blur length: on the simulated rig it is
+  ~2.7 px at rest and ~26 px at 0.6 m/s, where the true smear is ~41 px; a
+  calibration ('blurmeter calibrate') turns it into a velocity.
+valid MAPE / ROPE / MAQ: the fraction of crop rows (0-1) where that stage gave
+  a value; the reference preset keeps ~0.3 of the rows for MAQ on rig frames.
+"""
+
 DESCRIPTION = """\
 Analyse images with the MAPE-ROPE-MAQ scanline pipeline and print the image
 MAQ (px) and the per-stage validities (fractions of crop rows).
+
+MAPE: the lag of the second autocorrelation peak of each crop row (how far
+  the row repeats itself, px). ROPE: the column of the steepest intensity step
+  of each row (where the smear starts, px). MAQ: per row, the distance between
+  the two (px); the image MAQ is their mean over the rows that pass the filters.
+MAQ is a blur *measure*, not the blur length: on the simulated rig it is
+  ~2.7 px at rest and ~26 px at 0.6 m/s, where the true smear is ~41 px; a
+  calibration ('blurmeter calibrate') turns it into a velocity.
+valid MAPE / ROPE / MAQ: the fraction of crop rows (0-1) where that stage gave
+  a value; the reference preset keeps ~0.3 of the rows for MAQ on rig frames.
 
 A file that cannot be read is reported and the other images are still
 analysed; the exit code is then 1. An image that is read but yields no MAQ
@@ -106,7 +129,8 @@ def _fmt(x: float, spec: str = ".2f") -> str:
 
 def _table(entries: list[dict]) -> str:
     width = max([5] + [len(e["path"]) for e in entries])
-    lines = [f"{'IMAGE':<{width}}  {'MAQ px':>8}  {'std px':>8}  {'MAPE':>5}  {'ROPE':>5}  {'MAQ':>5}  note"]
+    lines = [f"{'':<{width}}  {'':>8}  {'':>8}  {'valid (fraction of rows)':^19}",
+             f"{'IMAGE':<{width}}  {'MAQ px':>8}  {'std px':>8}  {'MAPE':>5}  {'ROPE':>5}  {'MAQ':>5}  note"]
     for e in entries:
         if "error" in e:
             lines.append(f"{e['path']:<{width}}  {'-':>8}  {'-':>8}  {'-':>5}  {'-':>5}  {'-':>5}  "
@@ -116,7 +140,8 @@ def _table(entries: list[dict]) -> str:
         note = e["reason"] or (f"not measurable: {e['measurability']}" if e.get("measurability") else "")
         lines.append(f"{e['path']:<{width}}  {_fmt(e['maq_px']):>8}  {_fmt(e['maq_std_px']):>8}  "
                      f"{_fmt(v['mape']):>5}  {_fmt(v['rope']):>5}  {_fmt(v['maq']):>5}  {note}")
-    lines.append("MAQ in px; MAPE/ROPE/MAQ columns: fraction of crop rows with a valid output.")
+    lines.append("")
+    lines.append(EXPLAIN)
     return "\n".join(lines)
 
 

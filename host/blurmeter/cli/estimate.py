@@ -29,7 +29,9 @@ and the reason.
 
 --json prints {"schema", "kind": "velocity-estimates", "model", "estimates":
 [{path, maq_px, velocity_mps, uncertainty_mps, in_range, error, reason,
-measurable, marker_contrast, valid_maq}]}.
+measurable, marker_contrast, valid_maq[, warning]}]}. A "warning" says when
+the image's format (JPEG, PNG, ...) differs from the one the model was trained
+on: compression changes the MAQ.
 See docs/calibration.md.
 """
 
@@ -103,6 +105,9 @@ def run(args: argparse.Namespace) -> int:
     span = model.valid_span()
     from ..pipeline import analyze, judge
 
+    from ..imageio import image_format
+
+    trained_on = model.training.get("image_format")
     rows = []
     with Progress(len(args.images), "estimate", enabled=not args.quiet and len(args.images) > 1) as bar:
         for path in args.images:
@@ -131,6 +136,11 @@ def run(args: argparse.Namespace) -> int:
                     est = model.estimate(float(result.maq), _maq_se(result))
                     row.update(velocity_mps=est.velocity_mps, uncertainty_mps=est.uncertainty_mps,
                                in_range=est.in_range, reason=est.reason)
+            fmt_here = image_format(path)
+            if trained_on not in (None, "mixed") and fmt_here not in (None, trained_on):
+                # Compression changes the MAQ: PNG gave ~1.45 px more than JPEG (~0.045 m/s).
+                row["warning"] = (f"the model was trained on {trained_on} images, this is {fmt_here}: "
+                                  "compression changes the MAQ (PNG vs JPEG ~1.45 px, ~0.045 m/s)")
             rows.append(row)
             bar.advance(failed=row["error"] is not None)
 
@@ -143,6 +153,9 @@ def run(args: argparse.Namespace) -> int:
         _print_table(rows, model)
     for r in failed:
         print(f"blurmeter: warning: {r['path']}: {r['error']}", file=sys.stderr)
+    for r in rows:
+        if r.get("warning"):
+            print(f"blurmeter: warning: {r['path']}: {r['warning']}", file=sys.stderr)
     return 1 if failed else 0
 
 
