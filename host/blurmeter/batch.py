@@ -207,6 +207,13 @@ def run_batch(items: Iterable, options, *, workers: int = 1) -> Iterator[ImageRe
 
 def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
               max_velocity: float = 0.7, skipped=(), measurability=None) -> dict:
+    """Build the ``summary.json`` document (see :func:`_summarize`)."""
+    return _summarize(records, options=options, degree=degree, max_velocity=max_velocity,
+                      skipped=skipped, measurability=measurability)[0]
+
+
+def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
+               max_velocity: float = 0.7, skipped=(), measurability=None):
     """Build the ``summary.json`` document: per-level statistics and both calibrations.
 
     Only usable images (:attr:`ImageRecord.usable`: a MAQ, judged measurable)
@@ -242,6 +249,7 @@ def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
                      for r in records if not r.usable],
         "measurability": (measurability or MeasurabilityOptions()).to_dict(),
     }
+    report = None
     try:
         report = calibrate(velocity, maq, degree=degree, max_velocity=max_velocity, partial=True)
         summary["calibration"] = report.to_dict()
@@ -250,7 +258,7 @@ def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
     if options is not None:
         summary["pipeline"] = {"preset": options.preset, "options": options.to_dict()}
     summary["units"] = UNITS
-    return summary
+    return summary, report
 
 
 def _level_dict(stat) -> dict:
@@ -286,11 +294,26 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
                 on_record(record)
     judge_records(collected, measurability)
     _write_results(out_dir / "results.csv", collected)
-    summary = summarize(collected, options=options, degree=degree, max_velocity=max_velocity,
-                        skipped=skipped, measurability=measurability)
+    summary, report = _summarize(collected, options=options, degree=degree,
+                                 max_velocity=max_velocity, skipped=skipped,
+                                 measurability=measurability)
+    if report is not None:
+        write_figure(report, collected, out_dir / "calibration.png",
+                     title=f"{len(collected)} images, {options.preset} preset")
     (out_dir / "summary.json").write_text(
         json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
     return summary
+
+
+def write_figure(report, records: list[ImageRecord], path: Path, *, title: str | None = None) -> Path:
+    """``calibration.png`` of a report: the usable images, and the not-measurable ones as crosses."""
+    from .calibration import save_calibration_figure
+
+    used = [r for r in records if r.usable]
+    left_out = [r for r in records if r.ok and math.isfinite(r.maq) and r.measurable is False]
+    return save_calibration_figure(
+        report, [r.velocity for r in used], [r.maq for r in used], path, title=title,
+        excluded=([r.velocity for r in left_out], [r.maq for r in left_out]))
 
 
 def _write_results(path: Path, records: list[ImageRecord]) -> None:

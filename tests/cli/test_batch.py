@@ -218,3 +218,17 @@ def test_a_frame_without_marker_stays_out_of_its_level_mean(velocity_files, tmp_
     doc = json.loads(capsys.readouterr().out)
     assert doc["skipped"]["not_measurable"] == 1
     assert doc["calibration"]["restricted"]["n_images"] == 4
+
+
+def test_batch_and_calibrate_write_the_calibration_figure(velocity_files, tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["batch", str(velocity_files), "--out", str(out), "--workers", "1", "-q",
+                 "--degree", "1"]) == 0
+    figure = cv2.imread(str(out / "calibration.png"))
+    assert figure is not None and figure.shape == (700, 800, 3)
+    assert "calibration.png" in capsys.readouterr().out
+    model = tmp_path / "model.json"
+    assert main(["calibrate", str(out / "results.csv"), "--out", str(model), "--degree", "1",
+                 "--max-velocity", "0.3"]) == 0
+    assert f"Figure -> {tmp_path / 'model.png'}" in capsys.readouterr().out
+    assert cv2.imread(str(tmp_path / "model.png")).shape == (700, 800, 3)

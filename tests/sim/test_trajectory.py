@@ -115,3 +115,26 @@ def test_projection_figure_size_and_content():
     assert len(np.unique(top_left, axis=0)) > 50
     with pytest.raises(ValueError, match="shape"):
         tr.projection_figure(pts[:, :2])
+
+
+def test_projection_figure_is_drawn_by_matplotlib_with_time_colours():
+    from matplotlib import colormaps
+
+    pts = tr.helix(tr.sample_times(800, 0.03), 30.0, 1.0, 2.0)
+    fig = tr.projection_figure(pts, title="t", panel_px=(400, 360))
+    panel_b = fig[40:400, 400:800].reshape(-1, 3).astype(int)
+    for end in (0.0, 1.0):  # the x-y curve runs through viridis from start to end of time
+        colour = (np.array(colormaps["viridis"](end)[:3]) * 255).round().astype(int)
+        assert np.abs(panel_b - colour).max(axis=1).min() <= 12
+
+
+def test_projection_figure_is_rendered_by_matplotlib_agg():
+    import subprocess
+    import sys
+
+    code = ("import sys; from blurmeter.sim import trajectory as tr; "
+            "fig = tr.projection_figure(tr.helix(tr.sample_times(200, 0.05), 20.0, 1.0, 1.0)); "
+            "import matplotlib; print(fig.shape, 'matplotlib.backends.backend_agg' in sys.modules, "
+            "'cv2' in sys.modules and hasattr(sys.modules['blurmeter.sim._figure'], 'cv2'))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "(920, 1560, 3) True False"

@@ -9,7 +9,8 @@ pipeline, mean |q| over the valid rows). One module per concept:
   plots) and :func:`fit_polynomial`.
 * :mod:`.report`: :func:`calibrate` runs both fits on the restricted subset
   (v <= 0.7 m/s by default, the paper's "07max") and on all levels
-  ("fullrange"); :func:`plot_calibration` draws the report.
+  ("fullrange").
+* :mod:`.figure`: :func:`plot_calibration` draws a report (``calibration.png``).
 * :mod:`.model`: :class:`CalibrationModel`, the versioned JSON model file used
   by ``blurmeter estimate``, and its :class:`Estimate`.
 
@@ -22,6 +23,8 @@ from .fitting import (LEVEL_DECIMALS, SUBSET_TOLERANCE, CalibrationError, FitRep
 from .model import (MODEL_FORMAT, MODEL_VERSION, CalibrationModel, Estimate, Estimates, ModelError,
                     ModelMismatchError)
 from .report import CalibrationReport, calibrate
+
+from .figure import plot_calibration, save_calibration_figure
 
 __all__ = [
     "CalibrationError",
@@ -40,6 +43,8 @@ __all__ = [
     "fit_inverse",
     "fit_polynomial",
     "level_stats",
+    "plot_calibration",
+    "save_calibration_figure",
     "MODEL_FORMAT",
     "MODEL_VERSION",
 ]

@@ -83,6 +83,13 @@ def _pipeline_from(args, results: Path) -> tuple[dict, str]:
     return stated, "command line"
 
 
+def figure_path(model: Path) -> Path:
+    """``model.json`` -> ``model.png``, never the model file itself."""
+    model = Path(model)
+    png = model.with_suffix(".png")
+    return png if png != model else model.with_name(model.stem + ".calibration.png")
+
+
 def _printable(diffs):
     from ..calibration import _MISSING
 
@@ -93,7 +100,7 @@ def _printable(diffs):
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..batch import judge_records, read_results
+    from ..batch import judge_records, read_results, write_figure
     from ..imageio import training_format
     from ..calibration import CalibrationError, CalibrationModel, calibrate
 
@@ -142,8 +149,11 @@ def run(args: argparse.Namespace) -> int:
     model = CalibrationModel.from_fit(fit, pipeline, source=str(args.results),
                                       valid_span=(min(valids), max(valids)) if valids else None,
                                       image_format=training_format([r.path for r in ok if r.usable]))
+    figure = figure_path(args.out)
     try:
         model.save(args.out)
+        write_figure(report, ok, figure, title=f"model {Path(args.out).name}: "
+                                              f"{'full range' if args.full_range else f'v <= {args.max_velocity:g} m/s'}")
     except OSError as exc:
         raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
 
@@ -152,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
             "results": str(args.results),
             "pipeline_source": pipeline_source,
             "model_path": str(args.out),
+            "figure": str(figure),
             "fit_subset": "full" if args.full_range else "restricted",
             "rows": len(records),
             "skipped": skipped,
@@ -207,3 +218,4 @@ def _print_report(args, records, skipped, report, model, pipeline_source) -> Non
     sigma = f"1-sigma {sd:.4f} m/s inside the span, wider outside" if math.isfinite(sd) else \
         "no 1-sigma (no residual degrees of freedom)"
     print(f"Model ({subset}) -> {args.out}: calibrated MAQ span {lo:.2f}-{hi:.2f} px, {sigma}")
+    print(f"Figure -> {figure_path(args.out)}")
