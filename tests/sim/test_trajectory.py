@@ -137,4 +137,4 @@ def test_projection_figure_is_rendered_by_matplotlib_agg():
             "import matplotlib; print(fig.shape, 'matplotlib.backends.backend_agg' in sys.modules, "
             "'cv2' in sys.modules and hasattr(sys.modules['blurmeter.sim._figure'], 'cv2'))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
-    assert out.strip() == "(920, 1560, 3) True False"
+    assert out.strip() == "(880, 1560, 3) True False"  # no title: no title band
