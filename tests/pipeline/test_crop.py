@@ -67,3 +67,32 @@ def test_no_marker_on_a_blank_frame():
 def test_auto_needs_a_centre_when_called_directly():
     with pytest.raises(ValueError, match="auto"):
         crop_box(900, 1600, resolve_options(crop_center="auto"))
+
+
+@pytest.mark.parametrize("blur", [1, 21, 41, 61])
+def test_trailing_end_is_where_the_marker_was_when_the_shutter_opened(blur):
+    from tests.pipeline._frames import disc_image
+
+    # A box blur of width L centred on x_mid: the marker (moving left) started at x_mid + L/2.
+    img = disc_image(blur=blur, seed=3, shape=(400, 600), center=(300.0, 200.0), diameter=100)
+    x, y = find_marker(img, anchor="trailing-end", motion="left")
+    start = 300.0 + (blur - 1) / 2 + 1.0          # 1-based
+    assert x == pytest.approx(start, abs=3.5) and y == pytest.approx(201.0, abs=1.0)
+    x_right, _ = find_marker(img, anchor="trailing-end", motion="right")
+    assert x_right == pytest.approx(301.0 - (blur - 1) / 2, abs=3.5)
+    cx, _ = find_marker(img)  # the centroid stays on the smear's middle whatever the blur
+    assert cx == pytest.approx(301.0, abs=1.0)
+
+
+def test_auto_crop_options_are_named_and_recorded():
+    opts = resolve_options("reference", crop_center="auto")
+    assert (opts.crop_auto, opts.crop_motion) == ("trailing-end", "left")
+    with pytest.raises(ValueError, match="crop_auto"):
+        resolve_options("reference", crop_auto="middle")
+    # A model written before these options existed was made with the centroid.
+    from blurmeter.pipeline import PipelineOptions
+
+    old = {k: v for k, v in PipelineOptions().to_dict().items() if k not in ("crop_auto", "crop_motion")}
+    assert PipelineOptions.from_dict(old, strict=True).crop_auto == "centroid"
+    with pytest.raises(ValueError, match="missing pipeline option"):
+        PipelineOptions.from_dict({k: v for k, v in old.items() if k != "theta"}, strict=True)

@@ -178,7 +178,7 @@ def analyze(image, preset: str = "reference", *, options: PipelineOptions | None
     h, w = img.shape[:2]
     center = None
     if opts.crop_center == "auto":
-        center = find_marker(img)
+        center = find_marker(img, anchor=opts.crop_auto, motion=opts.crop_motion)
         if center is None:
             size = opts.crop_size
             width, height = (size, size) if isinstance(size, int) else size

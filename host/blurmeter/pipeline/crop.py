@@ -129,7 +129,8 @@ def apply_crop(image: np.ndarray, box: CropBox) -> np.ndarray:
 
 
 def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: float = 40.0,
-                step: int | None = None) -> tuple[float, float] | None:
+                step: int | None = None, anchor: str = "centroid",
+                motion: str = "left") -> tuple[float, float] | None:
     """Locate the dark marker (possibly motion-blurred) in a frame.
 
     The frame is subsampled, converted to grey and smoothed. Pixels darker
@@ -138,13 +139,12 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
     ink is black, a blue LCD is not); thin or hollow shapes (an LCD frame, the rod,
     text) are discarded by requiring the blob to fill at least half of its
     bounding box with an aspect ratio of at most 5. Of the remaining blobs the
-    one with the largest darkness mass is the marker, and its
-    darkness-weighted centroid is returned.
+    one with the largest darkness mass is the marker.
 
     Parameters
     ----------
     image : ndarray
-        2-D grey or H×W×3 RGB frame (uint8 or float on 0..255).
+        2-D grey or H×W×3 RGB frame (uint8, uint16 or float on 0..255).
     min_contrast : float
         Minimum grey-level difference between background and marker; below
         it there is no marker.
@@ -153,6 +153,16 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
         least this are not ink (black ink is neutral grey).
     step : int, optional
         Subsampling step (default: 1 for frames under 600 px, else 2–4).
+    anchor : {"centroid", "trailing-end"}
+        ``"centroid"``: the blob's darkness-weighted centroid. ``"trailing-end"``:
+        the centre a resting marker would have if its trailing edge were where
+        the smear's trailing end is (``x_end -/+ r``): the end is found at full
+        resolution as the half-contrast crossing of the smear's mean row
+        profile, and the radius ``r`` from its vertical profile (horizontal blur
+        leaves the height alone).
+    motion : {"left", "right"}
+        Direction the marker moves in the image; the trailing end is the
+        smear's right end for ``"left"``.
 
     Returns
     -------
@@ -164,26 +174,36 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
 
     from .grey import to_grey
 
+    if anchor not in ("centroid", "trailing-end") or motion not in ("left", "right"):
+        raise ValueError(f"find_marker: anchor must be 'centroid' or 'trailing-end' and motion "
+                         f"'left' or 'right', got {anchor!r}, {motion!r}")
     h, w = image.shape[:2]
     if step is None:
-        step = max(1, min(4, min(h, w) // 300))
-    grey = np.asarray(to_grey(image[::step, ::step]), dtype=np.float32)
+        # Coarse is enough to find the blob: the trailing end is refined at full resolution.
+        step = max(1, min(4, min(h, w) // 200))
+    # A contiguous subsample: strided views make every later reduction several times slower.
+    sub = np.ascontiguousarray(image[::step, ::step])
+    grey = np.asarray(to_grey(sub), dtype=np.float32)
     if grey.shape[0] < 3 or grey.shape[1] < 3:
         return None
     smooth = cv2.GaussianBlur(grey, (5, 5), 0)
-    background = float(np.median(smooth))
+    flat = smooth.ravel()
+    background = float(np.partition(flat, flat.size // 2)[flat.size // 2])
     darkest = float(smooth.min())
     if background - darkest < min_contrast:
         return None
     dark = smooth < (background + darkest) / 2.0
-    if image.ndim == 3:
+    if sub.ndim == 3:
         # Ink is neutral: strongly coloured dark areas (a blue LCD, a green board) are not the marker.
-        sub = np.asarray(image[::step, ::step, :3], dtype=np.float32)
-        scale = 255.0 if sub.max() <= 1.0 else 1.0
-        chroma = (sub.max(axis=2) - sub.min(axis=2)) * scale
+        planes = cv2.split(np.ascontiguousarray(sub[:, :, :3]))
+        chroma = cv2.subtract(cv2.max(cv2.max(planes[0], planes[1]), planes[2]),
+                              cv2.min(cv2.min(planes[0], planes[1]), planes[2])).astype(np.float32)
+        if sub.dtype == np.uint16:
+            chroma /= 257.0
+        elif sub.dtype.kind == "f" and float(sub.max()) <= 1.0:
+            chroma *= 255.0
         dark &= cv2.GaussianBlur(chroma, (5, 5), 0) < max_chroma
-    mask = dark.astype(np.uint8)
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    count, labels, stats, _ = cv2.connectedComponentsWithStats(dark.astype(np.uint8), connectivity=8)
     darkness = np.clip(background - smooth, 0.0, None).astype(np.float64)
     mass = np.bincount(labels.ravel(), weights=darkness.ravel(), minlength=count)
     best, best_mass = 0, 0.0
@@ -194,8 +214,103 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
             best, best_mass = label, mass[label]
     if best == 0:
         return None
+    if anchor == "trailing-end":
+        box = tuple(int(stats[best, k]) for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP,
+                                                  cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
+        found = _trailing_end_centre(image, box, step, motion)
+        if found is not None:
+            return found
     weight = np.where(labels == best, darkness, 0.0)
-    rows, cols = np.indices(weight.shape)
-    cy0 = float((weight * rows).sum() / best_mass) * step
-    cx0 = float((weight * cols).sum() / best_mass) * step
+    cy0 = float(weight.sum(axis=1) @ np.arange(weight.shape[0]) / best_mass) * step
+    cx0 = float(weight.sum(axis=0) @ np.arange(weight.shape[1]) / best_mass) * step
     return (cx0 + 1.0, cy0 + 1.0)
+
+
+def _half_crossings(profile: np.ndarray) -> tuple[float, float] | None:
+    """Sub-pixel positions where a dark dip crosses half way between its floor and the background.
+
+    The background is the lighter-side-agnostic ``min`` of the profile's two ends; returns the
+    (first, last) crossing, or None when the dip does not rise back on both sides.
+    """
+    p = np.asarray(profile, dtype=np.float64)
+    if p.size < 3:
+        return None
+    level = (min(p[0], p[-1]) + p.min()) / 2.0
+    below = np.flatnonzero(p < level)
+    if below.size == 0 or below[0] == 0 or below[-1] == p.size - 1:
+        return None
+    i, j = int(below[0]), int(below[-1])
+    first = i - (level - p[i]) / (p[i - 1] - p[i])          # between i-1 (above) and i (below)
+    last = j + (level - p[j]) / (p[j + 1] - p[j])           # between j (below) and j+1 (above)
+    return float(first), float(last)
+
+
+def _outer_crossing(p: np.ndarray, level: float, side: str) -> float | None:
+    """The outermost sub-pixel position on ``side`` ("left"/"right") where ``p`` crosses ``level``."""
+    below = np.flatnonzero(p < level)
+    if below.size == 0:
+        return None
+    if side == "right":
+        j = int(below[-1])
+        if j + 1 >= p.size:
+            return None
+        return j + (level - p[j]) / (p[j + 1] - p[j])
+    i = int(below[0])
+    if i == 0:
+        return None
+    return i - (level - p[i]) / (p[i - 1] - p[i])
+
+
+def _trailing_end_centre(image: np.ndarray, box, step: int, motion: str):
+    """Centre (1-based) of a resting marker whose trailing edge is the smear's trailing end.
+
+    Along the smear's middle row the darkness ramps linearly over the blur length
+    ``L`` at each end (a disc's chord swept by the motion). The crossings at 20 %,
+    50 % and 80 % of the contrast on the trailing side give ``L`` (their spread is
+    0.6 L, less the softening of an unblurred edge, measured on the vertical
+    profile) and the foot of the ramp, ``x50 + L/2``: the marker's edge when the
+    shutter opened. The radius comes from the vertical profile, which the
+    horizontal motion leaves unblurred.
+    """
+    from .grey import to_grey
+
+    left, top, width, height = box
+    h, w = image.shape[:2]
+    margin = 3 * step + 4
+    # The blob mask ends at half darkness; the ramps reach up to half the smear's width beyond.
+    reach = margin + (width * step) // 2
+    x0, x1 = max(0, left * step - reach), min(w, (left + width) * step + reach)
+    y0, y1 = max(0, top * step - margin), min(h, (top + height) * step + margin)
+    patch = np.asarray(to_grey(np.ascontiguousarray(image[y0:y1, x0:x1])), dtype=np.float64)
+    if patch.shape[0] < 3 or patch.shape[1] < 3:
+        return None
+    # A narrow band of columns in the middle: away from it a resting disc's chords shorten.
+    half_band = max(1, patch.shape[1] // 16)
+    mid = patch.shape[1] // 2
+    vertical = patch[:, max(0, mid - half_band): mid + half_band].mean(axis=1)
+    rows = _half_crossings(vertical)
+    if rows is None:
+        return None
+    radius = (rows[1] - rows[0]) / 2.0
+    cy = (rows[0] + rows[1]) / 2.0
+    if radius <= 0:
+        return None
+    band = max(1, int(radius / 8))
+    profile = patch[max(0, int(round(cy)) - band): int(round(cy)) + band + 1].mean(axis=0)
+    side = "right" if motion == "left" else "left"
+    ends = profile[-4:] if side == "right" else profile[:4]
+    background, floor = float(np.median(ends)), float(profile.min())
+    if background - floor <= 0:
+        return None
+    found = [_outer_crossing(profile, background - f * (background - floor), side) for f in (0.2, 0.5, 0.8)]
+    if any(x is None for x in found):
+        return None
+    x20, x50, x80 = found
+    # The optics soften every edge; the vertical (unblurred) edge says by how much.
+    v_floor, v_back = float(vertical.min()), float(np.median(vertical[-4:]))
+    v20, v80 = (_outer_crossing(vertical, v_back - f * (v_back - v_floor), "right") for f in (0.2, 0.8))
+    soft = abs(v20 - v80) / 0.6 if v20 is not None and v80 is not None else 0.0
+    length = max(0.0, abs(x20 - x80) / 0.6 - soft)
+    foot = x50 + length / 2.0 if side == "right" else x50 - length / 2.0
+    cx = foot - radius if side == "right" else foot + radius
+    return (x0 + cx + 1.0, y0 + cy + 1.0)

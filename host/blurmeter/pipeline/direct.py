@@ -299,6 +299,7 @@ def analyze_image(image, options: PipelineOptions | None = None) -> RowOutputs:
     """Crop and grey-convert like :func:`blurmeter.pipeline.analyze`, then run :func:`analyze_rows`."""
     opts = options if options is not None else PipelineOptions()
     h, w = np.asarray(image).shape[:2]
-    center = find_marker(image) if opts.crop_center == "auto" else None
+    center = find_marker(image, anchor=opts.crop_auto, motion=opts.crop_motion) \
+        if opts.crop_center == "auto" else None
     grey = to_grey(apply_crop(np.asarray(image), crop_box(w, h, opts, center)))
     return analyze_rows(grey, opts)

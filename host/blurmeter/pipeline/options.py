@@ -24,6 +24,8 @@ __all__ = ["PipelineOptions", "PRESETS", "resolve_options", "OPTION_CHOICES"]
 OPTION_CHOICES: dict[str, tuple[str, ...]] = {
     "crop_anchor": ("center", "top"),
     "crop_ends": ("inclusive", "half-open"),
+    "crop_auto": ("trailing-end", "centroid"),
+    "crop_motion": ("left", "right"),
     "flat_rows": ("nan", "zero"),
     "acf_normalization": ("global", "per-lag"),
     "prominence_mode": ("dynamic", "fixed"),
@@ -65,6 +67,18 @@ class PipelineOptions:
         D4. ``"inclusive"``: the script's ``round(c - (S-1)/2) ... round(c + (S-1)/2)``
         with both ends included (S = 401 gives the script's 400 ± both ends);
         ``"half-open"``: exactly S px starting at ``round(c - S/2)``.
+    crop_auto : {"trailing-end", "centroid"}
+        How ``crop_center="auto"`` places the crop (only then used). The MAQ
+        depends on where the smear sits in the crop, so ``"trailing-end"``
+        registers the end of the smear where the marker was when the shutter
+        opened to where a resting marker centred in the crop has its edge: it
+        corrects trigger jitter and keeps the smear's extent, which carries the
+        signal. ``"centroid"`` (blurmeter <= 0.1 behaviour) centres the smear and
+        removes that displacement.
+    crop_motion : {"left", "right"}
+        Direction the marker moves in the image (the rig's rod turns so that it
+        moves left; the simulated rig's default): the trailing end is then the
+        smear's right end.
     invert : bool
         ``x -> 255 - x`` before normalisation (spec §1.3).
     zscore_ddof : int
@@ -129,6 +143,8 @@ class PipelineOptions:
     crop_anchor: str = "center"
     crop_size: Any = 401
     crop_ends: str = "inclusive"
+    crop_auto: str = "trailing-end"
+    crop_motion: str = "left"
     invert: bool = True
     zscore_ddof: int = 1
     flat_rows: str = "nan"
@@ -198,13 +214,16 @@ class PipelineOptions:
         if unknown:
             raise ValueError(f"unknown pipeline option(s): {', '.join(unknown)}; "
                              f"valid names: {', '.join(option_names())}")
-        missing = [name for name in option_names() if name not in data]
+        missing = [name for name in option_names() if name not in data and name not in ADDED_OPTIONS]
         if strict and missing:
             raise ValueError(f"missing pipeline option(s): {', '.join(missing)} (a recorded pipeline "
                              "must name every option; defaults may have changed since it was written)")
         preset = data.get("preset", "reference")
         base = PRESETS.get(preset, PRESETS["reference"])
         values = {k: _from_json(v) for k, v in data.items()}
+        if strict:
+            # A record written before an option existed was made with the option's legacy value.
+            values = {**{k: v for k, v in ADDED_OPTIONS.items() if k not in data}, **values}
         return dataclasses.replace(base, **values)
 
     def replace(self, **changes) -> "PipelineOptions":
@@ -285,6 +304,11 @@ def _check_crop_size(value):
         return (int(value[0]), int(value[1]))
     raise ValueError(f"option 'crop_size' must be an integer >= 3 or a (width, height) pair; got {value!r}")
 
+
+#: Options added after the first model files were written, with the value that reproduces
+#: what blurmeter did before they existed. A recorded pipeline that lacks one of these was
+#: made with that value (not with today's default); any other missing option is an error.
+ADDED_OPTIONS: dict[str, Any] = {"crop_auto": "centroid", "crop_motion": "left"}
 
 #: The two named configurations. ``reference`` is the script's behaviour (spec §6);
 #: ``paper-text`` follows the "Paper text" column of spec §0.
