@@ -269,8 +269,10 @@ def _level_dict(stat) -> dict:
 def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degree: int = 2,
                 max_velocity: float = 0.7,
                 on_record: Callable[[ImageRecord], None] | None = None, skipped=(),
-                measurability=None) -> dict:
+                measurability=None, figure: bool = True) -> dict:
     """Stream records into ``out_dir/results.csv``, then write the summary files.
+
+    With ``figure`` (default) a fitted calibration is also drawn as ``calibration.png``.
 
     Rows are written as images finish (a crash keeps them, without a verdict);
     once all are in, the measurability verdicts are made and ``results.csv`` is
@@ -287,6 +289,8 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
         writer = csv.writer(fh)
         writer.writerow(RESULTS_COLUMNS)
         for record in records:
+            if figure and not collected:
+                _prefetch_matplotlib()
             writer.writerow(record.csv_row())
             fh.flush()
             collected.append(record)
@@ -297,12 +301,37 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
     summary, report = _summarize(collected, options=options, degree=degree,
                                  max_velocity=max_velocity, skipped=skipped,
                                  measurability=measurability)
-    if report is not None:
+    if report is not None and figure:
         write_figure(report, collected, out_dir / "calibration.png",
                      title=f"{len(collected)} images, {options.preset} preset")
     (out_dir / "summary.json").write_text(
         json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
     return summary
+
+
+def _prefetch_matplotlib() -> None:
+    """Import matplotlib in a thread while the workers analyse (it takes ~1 s).
+
+    Started once the first record is back, i.e. after the process pool has forked its
+    workers: forking while another thread holds an import lock could hang a child.
+    """
+    import sys
+    import threading
+
+    if "matplotlib.figure" in sys.modules:
+        return
+
+    def load():
+        try:
+            import matplotlib
+
+            matplotlib.use("Agg", force=False)
+            import matplotlib.backends.backend_agg  # noqa: F401
+            import matplotlib.figure  # noqa: F401
+        except Exception:  # the figure step reports its own errors
+            pass
+
+    threading.Thread(target=load, name="matplotlib-prefetch", daemon=True).start()
 
 
 def write_figure(report, records: list[ImageRecord], path: Path, *, title: str | None = None) -> Path:

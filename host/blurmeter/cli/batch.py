@@ -42,6 +42,7 @@ def register(subparsers) -> None:
     add_fit_arguments(p)
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty --out folder that is not an earlier batch output")
+    p.add_argument("--no-figure", action="store_true", help="do not draw calibration.png")
     p.add_argument("--json", action="store_true", help="print summary.json on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     add_pipeline_arguments(p)
@@ -80,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
             summary = write_batch(
                 run_batch(dataset.items, options, workers=workers), out, options=options,
                 degree=args.degree, max_velocity=args.max_velocity, on_record=on_record,
-                skipped=dataset.problems, measurability=measurability)
+                skipped=dataset.problems, measurability=measurability, figure=not args.no_figure)
         except OSError as exc:
             raise CliError(f"cannot write the batch output in {out}: {exc.strerror or exc}"
                            f"{' (' + exc.filename + ')' if getattr(exc, 'filename', None) else ''}; "
