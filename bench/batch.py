@@ -1,9 +1,11 @@
 #!/usr/bin/env python3
 """Benchmark: `blurmeter batch` over 110 simulated 900x1600 JPEGs.
 
-Target (issue 2): >= 60 images/s with 2 workers, JPEG decode included.
-Prints the throughput with 1 and 2 workers (the ratio is measured in the same
-run, so it is meaningful on a shared machine) and a PASS/FAIL line.
+Target (issue 2): >= 60 images/s with 2 workers, JPEG decode included, for the
+command as users run it (measurability verdicts and calibration.png included).
+Prints the throughput with 1 and 2 workers and with 2 workers and --no-figure
+(the ratios are measured in the same run, so they are meaningful on a shared
+machine) and a PASS/FAIL line.
 
     .venv/bin/python bench/batch.py [--keep DIR] [--repeat 3]
 """
@@ -37,19 +39,23 @@ def main() -> int:
             print(f"simulated 110 frames in {time.perf_counter() - t0:.1f} s -> {root}")
         n = sum(1 for _ in root.rglob("*.jpg"))
         results = {}
-        for workers in (1, 2):
-            times = []
-            for _ in range(args.repeat):
+        # Interleaved rounds: the machine's load drifts, and each round sees all three alike.
+        times = {1: [], 2: [], "2 --no-figure": []}
+        for _ in range(args.repeat):
+            for key in times:
+                workers, *extra = str(key).split()
                 out = Path(tmp) / f"out{workers}"
                 t0 = time.perf_counter()
                 subprocess.run([sys.executable, "-m", "blurmeter.cli", "batch", str(root), "--workers",
-                                str(workers), "--out", str(out), "--quiet", "--json"],
+                                workers, "--out", str(out), "--quiet", "--json", *extra],
                                check=True, stdout=subprocess.DEVNULL)
-                times.append(time.perf_counter() - t0)
-            results[workers] = n / statistics.median(times)
-            print(f"workers={workers}: {results[workers]:6.1f} images/s "
+                times[key].append(time.perf_counter() - t0)
+        for key, ts in times.items():
+            results[key] = n / statistics.median(ts)
+            print(f"workers={key}: {results[key]:6.1f} images/s "
                   f"(median of {args.repeat} runs of {n} images, process start-up included)")
-    print(f"speed-up 2 vs 1 worker: {results[2] / results[1]:.2f}x")
+    print(f"speed-up 2 vs 1 worker: {results[2] / results[1]:.2f}x; the figure costs "
+          f"{statistics.median(times[2]) - statistics.median(times['2 --no-figure']):.2f} s per run")
     ok = results[2] >= TARGET_IMAGES_PER_S
     print(f"{'PASS' if ok else 'FAIL'}: batch with 2 workers {results[2]:.1f} images/s "
           f"(target >= {TARGET_IMAGES_PER_S:.0f})")

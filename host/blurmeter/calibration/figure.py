@@ -90,8 +90,9 @@ def plot_calibration(report: CalibrationReport, velocity, maq, *, excluded=None,
     bottom.set_ylabel("residual [m/s]\n(true - fitted)")
     bottom.grid(True, color="0.9")
     if fits:
-        bottom.legend(loc="best", fontsize=8)
-    fig.tight_layout()
+        bottom.legend(loc="upper right", fontsize=8)
+    # Fixed margins: tight_layout would draw the figure twice (a third of the cost).
+    fig.subplots_adjust(left=0.13, right=0.97, top=0.94, bottom=0.08, hspace=0.08)
     return fig
 
 
@@ -102,6 +103,7 @@ def save_calibration_figure(report: CalibrationReport, velocity, maq, path, **kw
     path = Path(path)
     fig = plot_calibration(report, velocity, maq, **kwargs)
     tmp = path.with_name(path.name + ".tmp.png")
-    fig.savefig(tmp, format="png")
+    # Light compression: the figure is mostly flat colour, and zlib level 1 is several times faster.
+    fig.savefig(tmp, format="png", pil_kwargs={"compress_level": 1})
     os.replace(tmp, path)
     return path
