@@ -44,16 +44,7 @@ DESCRIPTION = """\
 Analyse images with the MAPE-ROPE-MAQ scanline pipeline and print the image
 MAQ (px) and the per-stage validities (fractions of crop rows).
 
-MAPE: the lag of the second autocorrelation peak of each crop row (how far
-  the row repeats itself, px). ROPE: the column of the steepest intensity step
-  of each row (where the smear starts, px). MAQ: per row, the distance between
-  the two (px); the image MAQ is their mean over the rows that pass the filters.
-MAQ is a blur *measure*, not the blur length: on the simulated rig it is
-  ~2.7 px at rest and ~26 px at 0.6 m/s, where the true smear is ~41 px; a
-  calibration ('blurmeter calibrate') turns it into a velocity.
-valid MAPE / ROPE / MAQ: the fraction of crop rows (0-1) where that stage gave
-  a value; the reference preset keeps ~0.3 of the rows for MAQ on rig frames.
-
+""" + EXPLAIN + """
 A file that cannot be read is reported and the other images are still
 analysed; the exit code is then 1. An image that is read but yields no MAQ
 (e.g. too small for the crop, no row survives) is not an error: its MAQ is
@@ -64,9 +55,13 @@ image entry is {"path", "maq_px", "maq_std_px", "valid", "stats", "crop",
 "reason", "preset", "options"} (plus "rows" with --rows), or {"path",
 "error"} for an unreadable file. Units: see "units" and docs/method.md.
 
---overlay OUT: with one image, OUT ending in .png is the file to write;
-otherwise OUT is a directory (created if needed) that receives
+--overlay OUT: a name with an image suffix is a file: with one image, OUT
+ending in .png is the file to write (.jpg and the like are refused: overlays
+are PNG). Any other OUT is a directory (created if needed) that receives
 <image stem>_overlay.png per image (a repeated stem gets -2, -3, ...).
+
+An image whose crop holds no marker with enough contrast is marked "not
+measurable" (see --min-marker-contrast), though the pipeline returns a MAQ.
 """
 
 
