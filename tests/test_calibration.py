@@ -401,3 +401,17 @@ def test_exactly_determined_fit_gives_no_uncertainty():
     est = model.estimate(20.0, maq_se_px=0.5)
     assert math.isfinite(est.velocity_mps) and math.isnan(est.uncertainty_mps)
     assert "exactly determined (3 levels for degree 2" in est.reason
+
+
+def test_every_name_of_the_former_module_is_still_importable():
+    import blurmeter
+    import blurmeter.calibration as calibration
+
+    for name in ("CalibrationError", "CalibrationModel", "CalibrationReport", "Estimate", "Estimates",
+                 "FitReport", "ForwardFit", "LevelStat", "ModelError", "ModelMismatchError", "calibrate",
+                 "crop_spec", "fit_forward", "fit_inverse", "fit_polynomial", "level_stats",
+                 "MODEL_FORMAT", "MODEL_VERSION", "LEVEL_DECIMALS", "SUBSET_TOLERANCE", "_MISSING",
+                 "_polyval", "_pipeline_dict", "_same", "_jsonable"):
+        assert hasattr(calibration, name), name
+    assert blurmeter.calibrate is calibration.calibrate
+    assert calibration._polyval([1.0, 2.0], 3.0) == 7.0

@@ -17,7 +17,13 @@ pipeline, mean |q| over the valid rows). One module per concept:
 Exact definitions are in ``docs/calibration.md``.
 """
 
-from ._pipeline import _MISSING, crop_spec
+# Private helpers stay importable from here as before the split (other branches used them).
+from ._pipeline import _MISSING, _jsonable, _pipeline_dict, _same, _show, crop_spec  # noqa: F401
+from ._poly import is_monotonic as _is_monotonic  # noqa: F401
+from ._poly import metrics as _metrics  # noqa: F401
+from ._poly import polyval as _polyval  # noqa: F401
+from .fitting import _arrays, _subset, _subset_name  # noqa: F401
+from .model import _REQUIRED_MODEL, _REQUIRED_TOP, _num  # noqa: F401
 from .fitting import (LEVEL_DECIMALS, SUBSET_TOLERANCE, CalibrationError, FitReport, ForwardFit,
                       LevelStat, fit_forward, fit_inverse, fit_polynomial, level_stats)
 from .model import (MODEL_FORMAT, MODEL_VERSION, CalibrationModel, Estimate, Estimates, ModelError,
