@@ -71,3 +71,12 @@ def test_nan_maq_is_never_measurable_and_options_are_checked():
     with pytest.raises(ValueError, match="valid_high"):
         MeasurabilityOptions(valid_low=2, valid_high=1)
     assert reference_span([0.3, math.nan, 0.1, 0.5]) == (0.3, 0.3)
+
+
+def test_validity_check_needs_a_well_populated_reference():
+    contrast = MarkerContrast(230, 50, 1, 180)
+    # paper-text keeps ~0.04 of the rows: one image at 0.005 vs a 0.041 median is counting noise.
+    assert judge(8.0, 0.005, contrast, span=(0.041, 0.041)).measurable
+    assert not judge(8.0, 0.005, contrast, span=(0.3, 0.3)).measurable
+    strict = MeasurabilityOptions(min_reference_valid=0.0)
+    assert not judge(8.0, 0.005, contrast, span=(0.041, 0.041), options=strict).measurable

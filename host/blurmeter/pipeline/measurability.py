@@ -15,7 +15,8 @@ that number cannot be trusted:
 2. **MAQ validity like the reference.** The fraction of crop rows with a MAQ
    must lie in ``[low, high] × `` the reference span: the training levels'
    validities for a model (``estimate``), the batch's median validity for a
-   batch (``batch``, ``calibrate``).
+   batch (``batch``, ``calibrate``). It runs only when that reference keeps at
+   least a tenth of the rows: with fewer, counting noise swamps the band.
 
 Origin of the defaults (:class:`MeasurabilityOptions`): on the simulated rig
 sweep (``scripts/demo.sh``) the contrast ratio is ~166 at every speed, on
@@ -50,14 +51,20 @@ class MeasurabilityOptions:
     valid_low, valid_high : float
         The MAQ validity must lie in ``[valid_low * lo, valid_high * hi]`` for a
         reference span ``(lo, hi)``; ``valid_low=0`` and ``valid_high=inf`` turn it off.
+    min_reference_valid : float
+        The validity check runs only when the reference keeps at least this
+        fraction of the rows (0.1: 40 rows of a 401-row crop). Below it the row
+        count's own noise (about ±sqrt(n) rows) is as wide as the band, so the
+        check would reject good images: the ``paper-text`` preset keeps ~0.04.
     """
 
     min_marker_contrast: float = 10.0
     valid_low: float = 0.5
     valid_high: float = 1.5
+    min_reference_valid: float = 0.1
 
     def __post_init__(self) -> None:
-        for name in ("min_marker_contrast", "valid_low", "valid_high"):
+        for name in ("min_marker_contrast", "valid_low", "valid_high", "min_reference_valid"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or math.isnan(value) or value < 0:
                 raise ValueError(f"measurability option {name} must be a number >= 0, got {value!r}")
@@ -67,7 +74,7 @@ class MeasurabilityOptions:
 
     def to_dict(self) -> dict:
         return {"min_marker_contrast": self.min_marker_contrast, "valid_low": self.valid_low,
-                "valid_high": self.valid_high}
+                "valid_high": self.valid_high, "min_reference_valid": self.min_reference_valid}
 
 
 @dataclass(frozen=True)
@@ -176,7 +183,8 @@ def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
                                   f"(background {contrast.background:.0f}, darkest "
                                   f"{contrast.dark:.0f} grey levels), below "
                                   f"{opts.min_marker_contrast:g}×")
-    if span is not None and all(math.isfinite(x) for x in span) and math.isfinite(valid_maq):
+    if (span is not None and all(math.isfinite(x) for x in span) and math.isfinite(valid_maq)
+            and span[0] >= opts.min_reference_valid):
         lo, hi = opts.valid_low * span[0], opts.valid_high * span[1]
         if not lo <= valid_maq <= hi:
             side = "below" if valid_maq < lo else "above"
