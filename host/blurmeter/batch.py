@@ -302,8 +302,12 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
                                  max_velocity=max_velocity, skipped=skipped,
                                  measurability=measurability)
     if report is not None and figure:
-        write_figure(report, collected, out_dir / "calibration.png",
-                     title=f"{len(collected)} images, {options.preset} preset")
+        try:
+            write_figure(report, collected, out_dir / "calibration.png",
+                         title=f"{len(collected)} images, {options.preset} preset")
+        except (ImportError, ValueError, RuntimeError, TypeError) as exc:
+            # The figure is a view of summary.json; failing to draw it loses no result.
+            summary["figure_error"] = f"calibration.png not drawn: {exc}"
     (out_dir / "summary.json").write_text(
         json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
     return summary

@@ -102,6 +102,8 @@ def run(args: argparse.Namespace) -> int:
         _print_table(summary, dataset, out, elapsed)
         print()
         print(f"Wrote {', '.join(written_files(out))} in {out}")
+    if summary.get("figure_error"):
+        print(f"blurmeter: warning: {summary['figure_error']}", file=sys.stderr)
     _print_listed([r for r in collected if r.ok and not math.isfinite(r.maq)], "no MAQ")
     _print_listed([r for r in collected if r.ok and math.isfinite(r.maq) and r.measurable is False],
                   "not measurable")

@@ -150,12 +150,17 @@ def run(args: argparse.Namespace) -> int:
                                       valid_span=(min(valids), max(valids)) if valids else None,
                                       image_format=training_format([r.path for r in ok if r.usable]))
     figure = figure_path(args.out)
+    subset = "full range" if args.full_range else f"v <= {args.max_velocity:g} m/s"
     try:
         model.save(args.out)
-        write_figure(report, ok, figure, title=f"model {Path(args.out).name}: "
-                                              f"{'full range' if args.full_range else f'v <= {args.max_velocity:g} m/s'}")
     except OSError as exc:
         raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
+    try:
+        write_figure(report, ok, figure, title=f"model {Path(args.out).name}: {subset}")
+    except OSError as exc:
+        raise CliError(f"cannot write {figure}: {exc.strerror or exc}") from None
+    except (ImportError, ValueError, RuntimeError, TypeError) as exc:
+        print(f"blurmeter: warning: {figure} not drawn: {exc}", file=sys.stderr)
 
     if args.json:
         payload = {
