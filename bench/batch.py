@@ -3,8 +3,8 @@
 
 Target (issue 2): >= 60 images/s with 2 workers, JPEG decode included, for the
 command as users run it (measurability verdicts and calibration.png included).
-Prints the throughput with 1 and 2 workers and with 2 workers and --no-figure
-(the ratios are measured in the same run, so they are meaningful on a shared
+Prints the throughput with 1 and 2 workers, and with 2 workers and --no-figure
+or --crop-center auto (the ratios are measured in the same run, so they are meaningful on a shared
 machine) and a PASS/FAIL line.
 
     .venv/bin/python bench/batch.py [--keep DIR] [--repeat 3]
@@ -40,7 +40,7 @@ def main() -> int:
         n = sum(1 for _ in root.rglob("*.jpg"))
         results = {}
         # Interleaved rounds: the machine's load drifts, and each round sees all three alike.
-        times = {1: [], 2: [], "2 --no-figure": []}
+        times = {1: [], 2: [], "2 --no-figure": [], "2 --crop-center auto": []}
         for _ in range(args.repeat):
             for key in times:
                 workers, *extra = str(key).split()
@@ -55,7 +55,8 @@ def main() -> int:
             print(f"workers={key}: {results[key]:6.1f} images/s "
                   f"(median of {args.repeat} runs of {n} images, process start-up included)")
     print(f"speed-up 2 vs 1 worker: {results[2] / results[1]:.2f}x; the figure costs "
-          f"{statistics.median(times[2]) - statistics.median(times['2 --no-figure']):.2f} s per run")
+          f"{statistics.median(times[2]) - statistics.median(times['2 --no-figure']):.2f} s per run; "
+          f"--crop-center auto runs at {results['2 --crop-center auto'] / results[2]:.2f}x the fixed crop's rate")
     ok = results[2] >= TARGET_IMAGES_PER_S
     print(f"{'PASS' if ok else 'FAIL'}: batch with 2 workers {results[2]:.1f} images/s "
           f"(target >= {TARGET_IMAGES_PER_S:.0f})")
