@@ -96,3 +96,10 @@ def test_auto_crop_options_are_named_and_recorded():
     assert PipelineOptions.from_dict(old, strict=True).crop_auto == "centroid"
     with pytest.raises(ValueError, match="missing pipeline option"):
         PipelineOptions.from_dict({k: v for k, v in old.items() if k != "theta"}, strict=True)
+
+
+def test_centroid_mode_gives_the_centre_it_always_gave():
+    # Pinned from blurmeter before crop_auto existed: models read with crop_auto="centroid"
+    # must crop exactly where they did.
+    x, y = find_marker(rig_frame(blur=25, seed=4))
+    assert (x, y) == (pytest.approx(449.963199938848, abs=1e-9), pytest.approx(719.932015675462, abs=1e-9))

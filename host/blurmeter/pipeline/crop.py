@@ -159,7 +159,8 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
         the smear's trailing end is (``x_end -/+ r``): the end is found at full
         resolution as the half-contrast crossing of the smear's mean row
         profile, and the radius ``r`` from its vertical profile (horizontal blur
-        leaves the height alone).
+        leaves the height alone). Falls back to the centroid when the trailing
+        side shows no clean ramp.
     motion : {"left", "right"}
         Direction the marker moves in the image; the trailing end is the
         smear's right end for ``"left"``.
@@ -179,16 +180,16 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
                          f"'left' or 'right', got {anchor!r}, {motion!r}")
     h, w = image.shape[:2]
     if step is None:
-        # Coarse is enough to find the blob: the trailing end is refined at full resolution.
-        step = max(1, min(4, min(h, w) // 200))
+        # Coarse is enough to find the blob when the trailing end is refined at full
+        # resolution; the centroid keeps the step it always had, so it gives the same centre.
+        step = max(1, min(4, min(h, w) // (200 if anchor == "trailing-end" else 300)))
     # A contiguous subsample: strided views make every later reduction several times slower.
     sub = np.ascontiguousarray(image[::step, ::step])
     grey = np.asarray(to_grey(sub), dtype=np.float32)
     if grey.shape[0] < 3 or grey.shape[1] < 3:
         return None
     smooth = cv2.GaussianBlur(grey, (5, 5), 0)
-    flat = smooth.ravel()
-    background = float(np.partition(flat, flat.size // 2)[flat.size // 2])
+    background = float(np.median(smooth))
     darkest = float(smooth.min())
     if background - darkest < min_contrast:
         return None
@@ -220,9 +221,12 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
         found = _trailing_end_centre(image, box, step, motion)
         if found is not None:
             return found
+        # No clean ramp on the trailing side (the smear runs off the patch, a ragged blob):
+        # the centroid is the best remaining estimate.
     weight = np.where(labels == best, darkness, 0.0)
-    cy0 = float(weight.sum(axis=1) @ np.arange(weight.shape[0]) / best_mass) * step
-    cx0 = float(weight.sum(axis=0) @ np.arange(weight.shape[1]) / best_mass) * step
+    rows, cols = np.indices(weight.shape)
+    cy0 = float((weight * rows).sum() / best_mass) * step
+    cx0 = float((weight * cols).sum() / best_mass) * step
     return (cx0 + 1.0, cy0 + 1.0)
 
 
