@@ -80,3 +80,12 @@ def test_validity_check_needs_a_well_populated_reference():
     assert not judge(8.0, 0.005, contrast, span=(0.3, 0.3)).measurable
     strict = MeasurabilityOptions(min_reference_valid=0.0)
     assert not judge(8.0, 0.005, contrast, span=(0.041, 0.041), options=strict).measurable
+
+
+def test_reason_from_the_ratio_alone_names_no_nan_levels():
+    # batch and calibrate re-judge rows from results.csv, which stores only the ratio.
+    verdict = judge(27.0, 0.04, MarkerContrast(math.nan, math.nan, math.nan, 0.8))
+    assert not verdict.measurable
+    assert verdict.reason == "no marker in the crop: contrast 0.8× the noise, below 10×"
+    full = judge(27.0, 0.04, MarkerContrast(128.0, 86.0, 51.4, 0.8))
+    assert "(background 128, darkest 86 grey levels)" in full.reason

@@ -179,10 +179,13 @@ def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
     if contrast is not None and opts.min_marker_contrast > 0:
         ratio = contrast.ratio
         if not (ratio >= opts.min_marker_contrast):
-            return Verdict(False, f"no marker in the crop: contrast {ratio:.1f}× the noise "
-                                  f"(background {contrast.background:.0f}, darkest "
-                                  f"{contrast.dark:.0f} grey levels), below "
-                                  f"{opts.min_marker_contrast:g}×")
+            # A verdict re-made from a results file knows only the ratio: no "nan" levels.
+            levels = (f" (background {contrast.background:.0f}, darkest {contrast.dark:.0f} "
+                      "grey levels)"
+                      if math.isfinite(contrast.background) and math.isfinite(contrast.dark)
+                      else "")
+            return Verdict(False, f"no marker in the crop: contrast {ratio:.1f}× the noise"
+                                  f"{levels}, below {opts.min_marker_contrast:g}×")
     if (span is not None and all(math.isfinite(x) for x in span) and math.isfinite(valid_maq)
             and span[0] >= opts.min_reference_valid):
         lo, hi = opts.valid_low * span[0], opts.valid_high * span[1]
