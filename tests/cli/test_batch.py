@@ -232,3 +232,16 @@ def test_batch_and_calibrate_write_the_calibration_figure(velocity_files, tmp_pa
                  "--max-velocity", "0.3"]) == 0
     assert f"Figure -> {tmp_path / 'model.png'}" in capsys.readouterr().out
     assert cv2.imread(str(tmp_path / "model.png")).shape == (700, 800, 3)
+
+
+def test_an_exactly_determined_fit_is_warned_about(velocity_files, tmp_path, capsys):
+    # 3 levels at or below 0.2 m/s for degree 2: R² 1 and RMSE 0 that mean nothing.
+    code = main(["batch", str(velocity_files), "--out", str(tmp_path / "a"), "--workers", "1",
+                 "--degree", "2", "--max-velocity", "0.2"])
+    captured = capsys.readouterr()
+    assert code == 0
+    assert "the v <= 0.20 fit is exactly determined (3 levels for degree 2)" in captured.err
+    assert "full range fit is exactly determined" not in captured.err
+    code = main(["batch", str(velocity_files), "--out", str(tmp_path / "b"), "--workers", "1",
+                 "--degree", "1", "--max-velocity", "0.2"])
+    assert code == 0 and "exactly determined" not in capsys.readouterr().err

@@ -78,6 +78,20 @@ def range_name(fit: dict) -> str:
     return f"v <= {fit['max_velocity']:.2f}" if fit.get("max_velocity") is not None else "full range"
 
 
+def exactly_determined_warning(n_levels: int, degree: int, what: str = "the fit") -> str | None:
+    """The stderr warning for a fit with no residual degrees of freedom, or None.
+
+    Its R² 1 and RMSE 0 say nothing about the error, which a table would otherwise show as
+    a perfect calibration.
+    """
+    if n_levels > degree + 1:
+        return None
+    return (f"blurmeter: warning: {what} is exactly determined ({n_levels} levels for degree "
+            f"{degree}): it passes through every level mean, so its residuals say nothing about "
+            "the error and the model gives no uncertainty (±); add velocity levels or lower "
+            "--degree")
+
+
 def add_measurability_arguments(parser: argparse.ArgumentParser) -> None:
     """``--min-marker-contrast`` and ``--valid-band``: the thresholds of the measurability check."""
     from ..pipeline.measurability import MeasurabilityOptions

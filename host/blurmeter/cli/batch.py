@@ -10,7 +10,7 @@ from pathlib import Path
 
 from . import CliError
 from ._common import (add_fit_arguments, add_measurability_arguments, add_workers_argument,
-                      check_fit_arguments, fit_table, fmt, measurability_from_args, plural, range_name,
+                      check_fit_arguments, exactly_determined_warning, fit_table, fmt, measurability_from_args, plural, range_name,
                       workers_from_args)
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, options_from_args
@@ -104,6 +104,13 @@ def run(args: argparse.Namespace) -> int:
         print(f"Wrote {', '.join(written_files(out))} in {out}")
     if summary.get("figure_error"):
         print(f"blurmeter: warning: {summary['figure_error']}", file=sys.stderr)
+    calibration = summary.get("calibration") or {}
+    for key in ("restricted", "full"):
+        fit = calibration.get(key)
+        warning = fit and exactly_determined_warning(fit["n_levels"], fit["degree"],
+                                                     f"the {range_name(fit)} fit")
+        if warning:
+            print(warning, file=sys.stderr)
     _print_listed([r for r in collected if r.ok and not math.isfinite(r.maq)], "no MAQ")
     _print_listed([r for r in collected if r.ok and math.isfinite(r.maq) and r.measurable is False],
                   "not measurable")

@@ -9,7 +9,8 @@ import sys
 from pathlib import Path
 
 from . import CliError
-from ._common import add_fit_arguments, check_fit_arguments, fit_table, fmt, plural, range_name
+from ._common import (add_fit_arguments, check_fit_arguments, exactly_determined_warning, fit_table,
+                      fmt, plural, range_name)
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, overrides_from_args
 
@@ -181,10 +182,7 @@ def run(args: argparse.Namespace) -> int:
         _print_report(args, records, skipped, report, model, pipeline_source)
     dof = model.residual_dof
     if dof is not None and dof <= 0:
-        print(f"blurmeter: warning: the fit is exactly determined ({fit.n_levels} levels for degree "
-              f"{fit.degree}): it passes through every level mean, so its residuals say nothing "
-              "about the error and the model gives no uncertainty (±); add velocity levels or "
-              "lower --degree", file=sys.stderr)
+        print(exactly_determined_warning(fit.n_levels, fit.degree), file=sys.stderr)
     for r in excluded[:20]:
         print(f"blurmeter: warning: {r.path}: left out of the fit: {r.reason}", file=sys.stderr)
     if len(excluded) > 20:
