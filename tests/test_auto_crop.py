@@ -47,3 +47,43 @@ def test_shifted_sweep_with_auto_calibrates_as_well_as_the_unshifted_fixed_crop(
     assert auto.max_error <= fixed.max_error * 1.1
     # It still measures blur: the MAQ span grows with speed as with the fixed crop.
     assert auto.maq_range[1] - auto.maq_range[0] > 0.8 * (fixed.maq_range[1] - fixed.maq_range[0])
+
+
+# Known shifts, two of them purely along the motion (x), one purely across it (y).
+KNOWN_SHIFTS = ((-20, 0), (20, 0), (-10, 15), (10, -20), (0, 20))
+
+
+@pytest.mark.parametrize("velocity", [0.0, 0.2, 0.4, 0.6])
+def test_auto_follows_known_shifts_exactly_where_the_fixed_crop_does_not(velocity):
+    frame = render_frame(velocity, seed=11).image
+    auto = resolve_options("reference", crop_center="auto")
+    fixed = resolve_options("reference")
+    a0, f0 = analyze(frame, options=auto), analyze(frame, options=fixed)
+    fixed_moves = []
+    for dx, dy in KNOWN_SHIFTS:
+        shifted = np.roll(frame, (dy, dx), axis=(0, 1))
+        a = analyze(shifted, options=auto)
+        # The crop moves with the frame, so the measurement does not move at all.
+        assert (a.crop.left - a0.crop.left, a.crop.top - a0.crop.top) == (dx, dy)
+        assert a.maq == pytest.approx(a0.maq, abs=1e-9)
+        fixed_moves.append(abs(analyze(shifted, options=fixed).maq - f0.maq))
+    # The same shifts move the fixed crop's MAQ by several px (along the motion).
+    assert max(fixed_moves) > 5.0
+
+
+def test_auto_registers_the_trailing_side_not_the_centroid():
+    # The rig moves the marker left, so the trailing end is the smear's right end. Centring
+    # on the smear (the former 'auto') puts the crop at its middle whatever the blur, which
+    # removes the displacement that carries the signal; the trailing-end registration moves
+    # the crop towards the trailing end as the blur grows (on the simulated rig by ~0.25 of
+    # the blur length; a perfect registration would be 0.5, docs/method.md §2.1).
+    auto = resolve_options("reference", crop_center="auto")
+    centroid = resolve_options("reference", crop_center="auto", crop_auto="centroid")
+    offsets = []
+    for v in (0.3, 0.5, 0.7):
+        sim = render_frame(v, seed=11)
+        centre = analyze(sim.image, options=auto).crop.left + 200  # 401-px crop, 0-based
+        mid = analyze(sim.image, options=centroid).crop.left + 200
+        assert abs(mid - sim.marker_xy[0]) <= 1.5
+        offsets.append((centre - sim.marker_xy[0]) / sim.blur_px)
+    assert all(0.15 < k < 0.55 for k in offsets), offsets
