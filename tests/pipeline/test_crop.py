@@ -103,3 +103,23 @@ def test_centroid_mode_gives_the_centre_it_always_gave():
     # must crop exactly where they did.
     x, y = find_marker(rig_frame(blur=25, seed=4))
     assert (x, y) == (pytest.approx(449.963199938848, abs=1e-9), pytest.approx(719.932015675462, abs=1e-9))
+
+
+@pytest.mark.parametrize("anchor", ["centroid", "trailing-end"])
+def test_auto_finds_the_marker_in_12_bit_data_stored_in_16_bits(anchor):
+    from blurmeter.sim import render_frame
+
+    rgb8 = render_frame(0.5, seed=4).image
+    rgb12 = rgb8.astype(np.uint16) * 16  # 0..4080: a 12-bit camera's range in a 16-bit file
+    grey8 = rgb8.mean(axis=2).astype(np.uint8)
+    grey12 = grey8.astype(np.uint16) * 16
+    for frame8, frame12 in ((rgb8, rgb12), (grey8, grey12)):
+        expected = find_marker(frame8, anchor=anchor)
+        assert expected is not None
+        found = find_marker(frame12, anchor=anchor)
+        assert found is not None, "12-bit data: the marker was not found"
+        assert found == pytest.approx(expected, abs=0.5)
+    # A frame that really has no marker stays without one, at any depth.
+    flat = np.full((600, 600), 2000, dtype=np.uint16) + \
+        np.random.default_rng(0).integers(0, 8, (600, 600)).astype(np.uint16)
+    assert find_marker(flat, anchor=anchor) is None

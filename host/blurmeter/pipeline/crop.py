@@ -146,8 +146,9 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
     image : ndarray
         2-D grey or H×W×3 RGB frame (uint8, uint16 or float on 0..255).
     min_contrast : float
-        Minimum grey-level difference between background and marker; below
-        it there is no marker.
+        Minimum grey-level difference between background and marker (0..255);
+        below it there is no marker. For uint16 frames both thresholds are
+        taken on the bits in use (12-bit data: of 0..4095), not of 0..65535.
     max_chroma : float
         RGB frames only: pixels whose channel spread (max - min, 0..255) is at
         least this are not ink (black ink is neutral grey).
@@ -179,6 +180,12 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
         raise ValueError(f"find_marker: anchor must be 'centroid' or 'trailing-end' and motion "
                          f"'left' or 'right', got {anchor!r}, {motion!r}")
     h, w = image.shape[:2]
+    if image.dtype == np.uint16:
+        # Thresholds are on the 0..255 scale of the bits in use: 12-bit camera data in a
+        # 16-bit file spans 0..16 of it after to_grey and would never show 30 levels of contrast.
+        bits = max(8, int(image.max()).bit_length())
+        depth = (2 ** bits - 1) / 65535.0
+        min_contrast, max_chroma = min_contrast * depth, max_chroma * depth
     if step is None:
         # Coarse is enough to find the blob when the trailing end is refined at full
         # resolution; the centroid keeps the step it always had, so it gives the same centre.
