@@ -90,6 +90,14 @@ def test_overlay_with_an_image_suffix_is_a_file_never_a_folder(frames, tmp_path,
     assert f"-> {target}" in capsys.readouterr().out
 
 
+def test_overlay_under_a_file_is_a_usage_error_before_any_analysis(frames, tmp_path, capsys):
+    blocker = tmp_path / "afile"
+    blocker.write_text("not a folder")
+    assert main(["analyze", str(frames[0]), "--overlay", str(blocker / "ov.png")]) == 2
+    captured = capsys.readouterr()
+    assert "which is a file" in captured.err and captured.out == ""
+
+
 def test_help_and_table_say_what_the_numbers_are(frames, capsys):
     with pytest.raises(SystemExit):
         main(["analyze", "--help"])

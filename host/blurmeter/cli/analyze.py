@@ -101,6 +101,9 @@ def _overlay_targets(images: list[str], out: str | None) -> list[Path | None]:
                            "pass a directory instead")
         if not target.parent.exists():
             raise CliError(f"--overlay: folder {target.parent} does not exist")
+        if not target.parent.is_dir():
+            raise CliError(f"--overlay {out} lies under {target.parent}, which is a file; "
+                           "give a path in a folder")
         return [target]
     if target.exists() and not target.is_dir():
         raise CliError(f"--overlay {out} exists and is not a directory")
