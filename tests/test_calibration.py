@@ -1,5 +1,6 @@
 import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -355,6 +356,38 @@ def test_reversed_or_non_finite_ranges_are_refused(model, tmp_path):
         path.write_text(json.dumps(doc))
         with pytest.raises(ModelError, match=f"model.{key} must be \\[low, high\\]"):
             CalibrationModel.load(path)
+
+
+@pytest.mark.parametrize("section, key, value, says", [
+    ("model", "fit_maq_px", "x", "model.fit_maq_px must list at least"),
+    ("model", "fit_maq_px", [3.0, 10.0], "model.fit_maq_px must list at least 3"),
+    ("model", "residual_sd_mps", "0.04", "model.residual_sd_mps must be a number"),
+    ("model", "cv_rmse_mps", [1], "model.cv_rmse_mps must be a number"),
+    ("model", "n_levels", "x", "model.n_levels must be a count"),
+    ("model", "monotonic", "yes", "model.monotonic must be true or false"),
+    (None, "training", "x", "training must be an object"),
+    ("training", "valid_maq_span", [0.3], "training.valid_maq_span must be [low, high]"),
+    ("training", "valid_maq_span", [0.4, 0.2], "training.valid_maq_span must be [low, high]"),
+    ("training", "image_format", 5, "training.image_format must be a format name"),
+])
+def test_damaged_optional_records_are_refused_not_ignored(model, tmp_path, section, key, value, says):
+    # Each feeds the ± or the measurability check: a wrong type ended in a traceback or,
+    # for the validity span, silently turned the check off.
+    doc = json.loads(json.dumps(model.to_dict()))
+    doc.setdefault("training", {})
+    (doc if section is None else doc[section])[key] = value
+    path = tmp_path / "m.json"
+    path.write_text(json.dumps(doc))
+    with pytest.raises(ModelError, match=re.escape(says)):
+        CalibrationModel.load(path)
+    # Absent (older models) or, for a required number, null stays accepted.
+    if section is not None:
+        if key == "residual_sd_mps":
+            doc[section][key] = None
+        else:
+            doc[section].pop(key)
+        path.write_text(json.dumps(doc))
+        CalibrationModel.load(path)
 
 
 def _saturating_sweep():

@@ -109,6 +109,54 @@ def _num(x) -> float:
     return math.nan if x is None else float(x)
 
 
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+#: Recorded numbers a model may carry; null stands for NaN (not computable).
+_OPTIONAL_NUMBERS = ("residual_sd_mps", "cv_mae_mps", "cv_rmse_mps", "max_velocity_mps", "r2",
+                     "rmse_mps", "mae_mps", "max_error_mps", "p95_error_mps", "cv_bias_mps")
+_OPTIONAL_COUNTS = ("n_levels", "n_images", "n_cv")
+
+
+def _damaged_records(model: dict, training, degree: int) -> list[str]:
+    """What is wrong with the optional records of a model document (empty: nothing).
+
+    Each of these feeds the ± or the measurability check; a value of the wrong type
+    would either end in a traceback or silently turn a check off.
+    """
+    bad = []
+    for key in _OPTIONAL_NUMBERS:
+        if model.get(key) is not None and not _is_number(model[key]):
+            bad.append(f"model.{key} must be a number or null, found {model[key]!r}")
+    for key in _OPTIONAL_COUNTS:
+        value = model.get(key)
+        if value is not None and not (isinstance(value, int) and not isinstance(value, bool)
+                                      and value >= 0):
+            bad.append(f"model.{key} must be a count, found {value!r}")
+    if "monotonic" in model and not isinstance(model["monotonic"], bool):
+        bad.append(f"model.monotonic must be true or false, found {model['monotonic']!r}")
+    design = model.get("fit_maq_px")
+    if design is not None and not (isinstance(design, list) and len(design) >= degree + 1
+                                   and all(_is_number(x) and math.isfinite(x) for x in design)):
+        bad.append(f"model.fit_maq_px must list at least {degree + 1} finite MAQs (px), "
+                   f"found {design!r}")
+    if training is None:
+        return bad
+    if not isinstance(training, dict):
+        return bad + [f"training must be an object, found {training!r}"]
+    span = training.get("valid_maq_span")
+    if span is not None and not (isinstance(span, list) and len(span) == 2
+                                 and all(_is_number(x) and 0.0 <= x <= 1.0 for x in span)
+                                 and span[0] <= span[1]):
+        bad.append("training.valid_maq_span must be [low, high] fractions of rows with "
+                   f"0 <= low <= high <= 1, found {span!r}")
+    fmt = training.get("image_format")
+    if fmt is not None and not isinstance(fmt, str):
+        bad.append(f"training.image_format must be a format name, found {fmt!r}")
+    return bad
+
+
 class CalibrationModel:
     """A fitted inverse-polynomial calibration with the pipeline settings it belongs to.
 
@@ -272,6 +320,10 @@ class CalibrationModel:
         if len(coef) != degree + 1 or not all(math.isfinite(c) for c in coef):
             raise ModelError(f"{source}: degree {degree} needs {degree + 1} "
                              f"finite coefficients, found {model['coefficients']!r}")
+        damaged = _damaged_records(model, doc.get("training"), degree)
+        if damaged:
+            raise ModelError(f"{source}: the file is damaged or was edited: {'; '.join(damaged)}; "
+                             "re-run 'blurmeter calibrate' to write it again")
         known = set(_REQUIRED_MODEL) | {"cv_rmse_mps"}
         metrics = {k: v for k, v in model.items() if k not in known}
         return cls(coef, (lo, hi), (vlo, vhi), doc["pipeline"],
