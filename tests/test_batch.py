@@ -122,6 +122,23 @@ def test_read_results_rejects_bad_files(tmp_path):
         read_results(p)
 
 
+def test_results_csv_is_utf8_and_reads_back_after_a_spreadsheet(tmp_path, options):
+    reason = "no row survived the adaptive filter and the θ = 60 px test; 401×401 … crop"
+    recs = [ImageRecord(path="é.jpg", velocity=0.1, maq=math.nan, valid_mape=1, valid_rope=1,
+                        valid_maq=0.0, reason=reason)]
+    write_batch(iter(recs), tmp_path, options=options)
+    raw = (tmp_path / "results.csv").read_bytes()
+    assert reason.encode("utf-8") in raw  # whatever the locale's encoding
+    # Saved again by a spreadsheet as "CSV UTF-8": a byte-order mark before 'path'.
+    (tmp_path / "bom.csv").write_bytes(b"\xef\xbb\xbf" + raw)
+    back = read_results(tmp_path / "bom.csv")
+    assert back[0].path == "é.jpg" and back[0].reason == reason
+    # Not UTF-8 at all: a ValueError naming the file, never a UnicodeDecodeError.
+    (tmp_path / "latin.csv").write_bytes("path,velocity,maq\né.jpg,0.1,2\n".encode("latin-1"))
+    with pytest.raises(ValueError, match=r"latin.csv: not a results.csv \(not UTF-8"):
+        read_results(tmp_path / "latin.csv")
+
+
 def test_pool_does_not_hang_after_parent_used_opencv_threads(dataset_root):
     """A forked worker can inherit a held OpenCV/OpenMP lock; the pool must not use plain fork."""
     import subprocess

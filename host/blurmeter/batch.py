@@ -11,6 +11,7 @@ and then writes ``summary.json`` and ``pipeline.json``.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import multiprocessing
@@ -285,7 +286,8 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
     (out_dir / "pipeline.json").write_text(
         json.dumps({"preset": options.preset, "options": options.to_dict()}, indent=2) + "\n")
     collected: list[ImageRecord] = []
-    with open(out_dir / "results.csv", "w", newline="") as fh:
+    # UTF-8 whatever the locale: reasons carry ×, …, θ, which cp1252 or latin-1 cannot encode.
+    with open(out_dir / "results.csv", "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh)
         writer.writerow(RESULTS_COLUMNS)
         for record in records:
@@ -351,7 +353,7 @@ def write_figure(report, records: list[ImageRecord], path: Path, *, title: str |
 
 def _write_results(path: Path, records: list[ImageRecord]) -> None:
     tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as fh:
+    with open(tmp, "w", newline="", encoding="utf-8") as fh:
         writer = csv.writer(fh)
         writer.writerow(RESULTS_COLUMNS)
         writer.writerows(r.csv_row() for r in records)
@@ -375,7 +377,12 @@ def read_results(path: Path) -> list[ImageRecord]:
             raise ValueError(f"{path}: row {row}: column {col!r} is not a number: {text!r}") from None
 
     records = []
-    with open(path, newline="") as fh:
+    # utf-8-sig: a results.csv saved again by a spreadsheet starts with a byte-order mark.
+    try:
+        text = Path(path).read_bytes().decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a results.csv (not UTF-8 text at byte {exc.start})") from None
+    with io.StringIO(text, newline="") as fh:
         reader = csv.DictReader(fh)
         missing = [c for c in ("path", "velocity", "maq") if c not in (reader.fieldnames or [])]
         if missing:
