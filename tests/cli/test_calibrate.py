@@ -47,7 +47,8 @@ def test_table_and_model_file(main, batch_dir, capsys):
     out = batch_dir / "model.json"
     assert main(["calibrate", str(batch_dir / "results.csv"), "--out", str(out)]) == 0
     text = capsys.readouterr().out
-    assert "35 rows, 34 used (1 with errors skipped" in text and "1 without a valid MAQ" in text
+    assert "35 rows, 34 used, 33 in the fit (1 with errors skipped" in text
+    assert "1 without a valid MAQ, 0 not measurable" in text
     assert "v <= 0.70" in text and "full range" in text
     # The level with the NaN-MAQ row shows 3 valid of 4 images.
     line = next(l for l in text.splitlines() if l.strip().startswith("0.500"))

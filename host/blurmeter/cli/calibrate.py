@@ -197,7 +197,9 @@ def run(args: argparse.Namespace) -> int:
 
 def _print_report(args, records, skipped, report, model, pipeline_source) -> None:
     used = len(records) - skipped["error"] - skipped["no_velocity"]
-    print(f"Results  {args.results}: {plural(len(records), 'row')}, {used} used "
+    # "used" rows count in their level's total; only the fitted ones carry the calibration.
+    fitted = used - skipped["no_maq"] - skipped["not_measurable"]
+    print(f"Results  {args.results}: {plural(len(records), 'row')}, {used} used, {fitted} in the fit "
           f"({skipped['error']} with errors skipped, {skipped['no_velocity']} without velocity, "
           f"{skipped['no_maq']} without a valid MAQ, {skipped['not_measurable']} not measurable)")
     print(f"Pipeline preset {model.pipeline['preset']!r} (from {pipeline_source})")
