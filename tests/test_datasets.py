@@ -184,6 +184,11 @@ def test_hidden_files_are_skipped(tmp_path):
     ("0_6", math.nan, "0_6 could be 0.6 m/s or image 6 of 0 m/s: write 0.6 or 0.0_6"),
     ("1-5", math.nan, "1-5 could be 1.5 m/s or image 5 of 1 m/s: write 1.5 or 1.0-5"),
     ("1.0a", math.nan, None), ("0.2.3", math.nan, None),
+    # A tag that is another unit: the number is not in m/s.
+    ("0.5 mm", math.nan, "unit mm, not m/s: name it by the speed in m/s, e.g. 0.3 or 0.3mps"),
+    ("50_mmps", math.nan, "unit mmps, not m/s: name it by the speed in m/s, e.g. 0.3 or 0.3mps"),
+    ("0.5 RPM_2", math.nan, "unit RPM, not m/s: name it by the speed in m/s, e.g. 0.3 or 0.3mps"),
+    ("0.3_left", 0.3, None), ("0.5-2", 0.5, None),
 ])
 def test_parse_velocity_name_is_strict(stem, velocity, ambiguous):
     from blurmeter.datasets import parse_velocity_name
@@ -201,6 +206,13 @@ def test_ambiguous_file_names_refuse_the_dataset(tmp_path):
     msg = str(info.value)
     assert "0,3.jpg (decimal comma: write 0.3)" in msg and "0_6.jpg (0_6 could be 0.6 m/s" in msg
     assert "manifest.csv" in msg
+
+
+def test_a_speed_in_other_units_refuses_the_dataset(tmp_path):
+    for name in ("0.0 mmps.jpg", "300 mmps.jpg", "600 mmps.jpg"):
+        touch(tmp_path / "set" / name)
+    with pytest.raises(DatasetError, match=r"300 mmps\.jpg \(unit mmps, not m/s"):
+        load_dataset(tmp_path / "set")
 
 
 def test_ambiguous_folder_names_are_refused_like_files(tmp_path):

@@ -21,7 +21,8 @@ number with a decimal point (``0.2``, ``1.``) or an integer, an optional unit
 (``mps``, ``m_s``, ``m-s``, ``ms``), then nothing or a separator (``_``, ``-``,
 space) and a tag. A name that could mean two velocities is refused, never
 guessed: a decimal comma (``0,3``) or an integer followed by a separator and
-digits (``0_6``: 0.6 m/s, or image 6 of 0 m/s?). So is a folder named like a
+digits (``0_6``: 0.6 m/s, or image 6 of 0 m/s?), and a tag that is another unit
+(``0.5 mm``, ``50_mmps``, ``0.5 rpm``: not m/s). So is a folder named like a
 speed (``0.3``) given as the dataset while its images are named by integers
 (``1.jpg`` ... ``10.jpg``), which would read as 1 ... 10 m/s.
 
@@ -61,6 +62,10 @@ MANIFEST_NAME = "manifest.csv"
 _NUMBER = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)")
 _UNIT = re.compile(r"^\s*(?:mps|m_s|m-s|ms)(?=$|[\s_\-])", re.IGNORECASE)
 _SEPARATORS = "_- "
+#: A tag that is a unit other than m/s ("0.5 mm", "50_mmps", "0.5 rpm") says the number
+#: is not in m/s: read as a tag it would give a plausible, wrong speed.
+_FOREIGN_UNITS = frozenset({"mm", "cm", "km", "um", "mmps", "cmps", "kmps", "mms", "cms", "kmh",
+                            "kph", "mph", "rpm", "rps", "hz", "px", "pxps", "fps", "in", "ft"})
 
 
 class DatasetError(ValueError):
@@ -188,6 +193,10 @@ def parse_velocity_name(name: str) -> NameVelocity:
                                       f"{digits} of {number} m/s: write {number}.{digits} or "
                                       f"{number}.0{head}{digits}")
     if head in _SEPARATORS:
+        tag = re.split(r"[_\- ]", rest.lstrip("_- "), maxsplit=1)[0]
+        if tag.lower() in _FOREIGN_UNITS:
+            return NameVelocity(math.nan, f"unit {tag}, not m/s: name it by the speed in m/s, "
+                                          "e.g. 0.3 or 0.3mps")
         return NameVelocity(float(number))
     return NameVelocity(math.nan)  # "0.2.3", "1.0a": not one number followed by a tag
 
