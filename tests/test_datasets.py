@@ -132,6 +132,16 @@ def test_manifest_non_numeric_velocity_gives_line(tmp_path):
         load_dataset(tmp_path)
 
 
+def test_manifest_negative_velocity_is_refused(tmp_path):
+    touch(tmp_path / "a.jpg")
+    touch(tmp_path / "b.jpg")
+    (tmp_path / "manifest.csv").write_text("path,velocity\na.jpg,0.5\nb.jpg,-0.5\n")
+    with pytest.raises(DatasetError, match=r"line 3: velocity '-0.5' is negative; write the marker's speed"):
+        load_dataset(tmp_path)
+    (tmp_path / "manifest.csv").write_text("path,velocity\na.jpg,0.5\nb.jpg,-0.0\n")
+    assert [it.velocity for it in load_dataset(tmp_path)] == [0.0, 0.5]
+
+
 def test_manifest_nan_velocity_is_allowed(tmp_path):
     touch(tmp_path / "a.jpg")
     (tmp_path / "manifest.csv").write_text("path,velocity\na.jpg,nan\n")

@@ -416,6 +416,10 @@ def _load_manifest(manifest: Path) -> Dataset:
         if velocity is None or math.isinf(velocity):
             raise DatasetError(f"manifest {manifest}, line {line}: velocity {text!r} is not a number "
                                "(m/s; write nan for an unknown velocity)")
+        if velocity < 0:
+            # A speed, not a signed velocity: a stray minus would become its own level.
+            raise DatasetError(f"manifest {manifest}, line {line}: velocity {text!r} is negative; "
+                               "write the marker's speed in m/s (>= 0)")
         p = Path(rel)
         if not p.is_absolute():
             p = base / p
