@@ -13,6 +13,8 @@ APT_PACKAGES=(
   make g++ cmake libgtest-dev
   gcc-avr avr-libc binutils-avr arduino-core-avr
   simavr libsimavr-dev libsimavrparts1 libelf-dev
+  # Qt's offscreen platform (headless GUI tests, `blurmeter gui --screenshot`)
+  libegl1 libgl1 libx11-6 libdbus-1-3 libfontconfig1 libfreetype6 libglib2.0-0 libxkbcommon0
 )
 
 missing=()
