@@ -1,8 +1,15 @@
-"""The rig: serial protocol of the blurmeter firmware (docs/protocol.md).
+"""The rig: its serial protocol (docs/protocol.md) and the driver that speaks it (docs/rig.md).
 
->>> from blurmeter.rig import format_command, parse_line
+>>> from blurmeter.rig import open_rig
+>>> with open_rig("sim://?speedup=max") as drv:          # doctest: +SKIP
+...     drv.set_speed(0.5); drv.wait_stable(30).measured_mps
 """
 
+from ._compat import SUPPORTED_PROTOCOLS, ShotEventV2
+from .driver import RigDriver, open_rig
+from .errors import RigDisconnected, RigError, RigErrorReply, RigProtocolError, RigTimeout
+from .link import LINK_KINDS, LinkEvent
+from .ports import PortInfo, is_simulated, list_ports, open_port, register_url_handlers
 from .protocol import (
     COMMANDS,
     ERROR_TEXTS,
@@ -32,12 +39,16 @@ from .protocol import (
     parse_status,
 )
 
+register_url_handlers()
+
 __all__ = [
     "COMMANDS",
     "ERROR_TEXTS",
     "FAULTS",
     "LINE_MAX",
+    "LINK_KINDS",
     "PROTOCOL_VERSION",
+    "SUPPORTED_PROTOCOLS",
     "TRIGGER_STATES",
     "Banner",
     "BeamEvent",
@@ -46,9 +57,18 @@ __all__ = [
     "Event",
     "FaultEvent",
     "Info",
+    "LinkEvent",
+    "PortInfo",
     "ProtocolError",
     "Reply",
+    "RigDisconnected",
+    "RigDriver",
+    "RigError",
+    "RigErrorReply",
+    "RigProtocolError",
+    "RigTimeout",
     "ShotEvent",
+    "ShotEventV2",
     "StableEvent",
     "Status",
     "Telemetry",
@@ -56,7 +76,12 @@ __all__ = [
     "checksum",
     "format_command",
     "format_legacy",
+    "is_simulated",
     "is_unsolicited",
+    "list_ports",
+    "open_port",
+    "open_rig",
     "parse_line",
     "parse_status",
+    "register_url_handlers",
 ]

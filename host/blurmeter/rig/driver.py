@@ -1,0 +1,638 @@
+"""The rig driver: docs/protocol.md over a pyserial port, for sessions, the CLI and the GUI.
+
+Three threads per driver:
+
+* the **reader** frames bytes into lines (``\\n`` or ``\\r`` ends a line; over-long lines are
+  dropped), parses them, hands replies to the waiting request and everything else to the
+  subscribers;
+* the **link** thread connects: it waits for the ``#BLURMETER`` banner (a real board reboots when
+  its port opens), checks the protocol version, pushes :attr:`RigDriver.settings`, and does all of
+  that again after the board reboots on its own (a banner or ``#RESET`` mid-connection) and after
+  the port vanished and came back;
+* the **heartbeat** sends ``PING`` whenever the host has sent nothing for ``heartbeat_s``, so the
+  board's host-silence watchdog never stops the motor while this process is alive.
+
+Requests are one at a time (the board answers every line exactly once, in order); a reply is
+matched to its request by the command it names, so a late reply to a request that timed out is
+never taken for the next one's. Every wait is on the rig's clock (:mod:`blurmeter.rig.clock`).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from typing import Any, Callable
+
+import serial
+
+from ._compat import SUPPORTED_PROTOCOLS, parse_any
+from .clock import WallClock
+from .errors import RigDisconnected, RigError, RigErrorReply, RigProtocolError, RigTimeout
+from .link import LinkEvent
+from .ports import open_port
+from .protocol import (
+    Banner,
+    Info,
+    ProtocolError,
+    Reply,
+    StableEvent,
+    Status,
+    Telemetry,
+    format_command,
+    parse_status,
+)
+
+__all__ = ["RigDriver", "open_rig"]
+
+log = logging.getLogger(__name__)
+
+#: Longest line accepted from the board; the firmware's own are at most 96 characters.
+MAX_RX_LINE = 256
+_NO_BANNER_PROBE_S = 2.5  # then ask VER: a board whose DTR does not reset it sends no banner
+
+
+class _Pending:
+    __slots__ = ("line", "expect", "reply", "raw", "error", "done")
+
+    def __init__(self, line: str, expect: str | None):
+        self.line = line
+        self.expect = expect  # canonical command an OK reply must name; None = any reply
+        self.reply: Reply | None = None
+        self.raw: str | None = None
+        self.error: RigError | None = None
+        self.done = False
+
+
+class RigDriver:
+    """A connection to one rig. Use :func:`open_rig`; thread-safe; ``close()`` when done."""
+
+    def __init__(self, url: str, settings: dict | None = None, *, heartbeat_s: float | None = 0.5,
+                 connect_timeout_s: float = 10.0, retry_s: float = 1.0):
+        self.url = url
+        self.settings: dict[str, Any] = dict(settings or {})
+        self.heartbeat_s = heartbeat_s or None
+        self.connect_timeout_s = connect_timeout_s
+        self.retry_s = retry_s
+        self.banner: Banner | None = None
+        self.connected = False
+        self.garbage_lines = 0
+        self.last_status: Status | None = None
+        self._ser: serial.SerialBase | None = None
+        self._clock = WallClock()
+        self._subs: list[Callable[[Any], None]] = []
+        self._subs_lock = threading.Lock()
+        self._req_lock = threading.RLock()
+        self._pending: _Pending | None = None
+        self._ready = False          # connected and settings pushed: user requests may go
+        self._port_up = False        # the port is open (the reader may read)
+        self._lost: str | None = None  # why the port failed, for the link thread
+        self._reboot: str | None = None  # the board rebooted mid-connection
+        self._need_sync = False
+        self._closing = False
+        self._stable: bool | None = None
+        self._boot_banner_seen = False
+        self._last_tx = 0.0
+        self._threads: list[threading.Thread] = []
+        self.simulator = None
+
+    # ---- lifecycle ----------------------------------------------------------------------------
+    def _open_port(self) -> None:
+        try:
+            ser = open_port(self.url)
+        except (serial.SerialException, OSError) as exc:
+            raise RigDisconnected(f"cannot open {self.url}: {exc}") from None
+        except ValueError as exc:
+            raise RigError(f"bad port {self.url!r}: {exc}") from None
+        self._ser = ser
+        self.simulator = getattr(ser, "simulator", None)
+        self._clock = getattr(ser, "rig_clock", None) or WallClock()
+        self._port_up = True
+
+    def _start(self) -> None:
+        self._open_port()
+        self._spawn(self._reader_loop, "rig-reader")
+        try:
+            self._handshake(initial=True)
+        except BaseException:
+            self.close(halt=False)
+            raise
+        self._spawn(self._link_loop, "rig-link")
+        if self.heartbeat_s:
+            self._spawn(self._heartbeat_loop, "rig-heartbeat")
+        self._emit(LinkEvent("connected", self._describe(), self.clock()))
+
+    def _spawn(self, target, name: str) -> None:
+        t = threading.Thread(target=target, name=name, daemon=True)
+        self._threads.append(t)
+        t.start()
+
+    def close(self, halt: bool = True) -> None:
+        """Stop the motor (``HALT``, best effort), end the threads and close the port. Idempotent."""
+        if self._closing:
+            return
+        if halt and self._ready:
+            try:
+                self._transact(format_command("HALT"), 1.0, "HALT", need_ready=False)
+            except RigError:
+                pass
+        self._closing = True
+        self._notify()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=5)
+        ser, self._ser = self._ser, None
+        self._port_up = False
+        self.connected = self._ready = False
+        if ser is not None:
+            try:
+                ser.close()
+            except Exception:  # a vanished port may fail to close; nothing is left to save
+                pass
+            sim = getattr(ser, "simulator", None)
+            if sim is not None:
+                sim.shutdown()
+
+    def __enter__(self) -> "RigDriver":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ---- timebase -----------------------------------------------------------------------------
+    def clock(self) -> float:
+        """Seconds on the rig's timebase (simulated time for ``sim://``, else monotonic)."""
+        return self._clock.now()
+
+    def sleep(self, seconds: float) -> None:
+        """Let ``seconds`` of rig time pass (returns early only when the driver closes)."""
+        self._clock.wait_until(lambda: self._closing, seconds)
+
+    def wait_until(self, predicate: Callable[[], bool], timeout_s: float | None) -> bool:
+        """Wait on the rig's clock until ``predicate()``; False after ``timeout_s`` rig seconds."""
+        return self._clock.wait_until(lambda: predicate() or self._closing, timeout_s) and not self._closing
+
+    def _notify(self) -> None:
+        self._clock.notify()
+
+    # ---- subscribers --------------------------------------------------------------------------
+    def subscribe(self, callback: Callable[[Any], None]) -> Callable[[], None]:
+        """``callback(msg)`` for every telemetry, event, info line and :class:`LinkEvent`, on the
+        reader thread (must not block). Returns the function that unsubscribes it."""
+        with self._subs_lock:
+            self._subs.append(callback)
+
+        def unsubscribe() -> None:
+            with self._subs_lock:
+                if callback in self._subs:
+                    self._subs.remove(callback)
+
+        return unsubscribe
+
+    def _emit(self, msg: Any) -> None:
+        with self._subs_lock:
+            subs = list(self._subs)
+        for cb in subs:
+            try:
+                cb(msg)
+            except Exception:  # a subscriber's bug must not stop the reader
+                log.exception("rig subscriber %r failed on %r", cb, msg)
+
+    # ---- reader -------------------------------------------------------------------------------
+    def _reader_loop(self) -> None:
+        buf = bytearray()
+        dropping = False
+        while not self._closing:
+            ser = self._ser
+            if not self._port_up or ser is None:
+                self._clock.wait_until(lambda: self._port_up or self._closing, None)
+                buf.clear()
+                dropping = False
+                continue
+            try:
+                data = ser.read(max(1, ser.in_waiting))
+            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+                if self._closing:
+                    return
+                self._port_failed(str(exc) or type(exc).__name__)
+                continue
+            if not data:
+                continue
+            for byte in data:
+                if byte in (0x0A, 0x0D):
+                    if dropping:
+                        dropping = False
+                        self._garbage(f"line longer than {MAX_RX_LINE} characters dropped")
+                    elif buf:
+                        self._handle_line(bytes(buf))
+                    buf.clear()
+                elif not dropping:
+                    buf.append(byte)
+                    if len(buf) > MAX_RX_LINE:
+                        dropping = True
+                        buf.clear()
+
+    def _garbage(self, detail: str) -> None:
+        self.garbage_lines += 1
+        self._emit(LinkEvent("garbage", detail, self.clock()))
+
+    def _handle_line(self, raw: bytes) -> None:
+        try:
+            text = raw.decode("ascii")
+        except UnicodeDecodeError:
+            self._garbage(f"non-ASCII line {raw[:80]!r}")
+            return
+        if not text.strip():
+            return
+        proto = self.banner.protocol_version if self.banner else 1
+        try:
+            msg = parse_any(text, proto)
+        except ProtocolError as exc:
+            pending = self._pending
+            if pending is not None and pending.expect is None and not text.startswith(("TEL,", "EVT,", "#")):
+                self._complete(pending, None, text)  # send_raw: the caller judges the line
+                return
+            self._garbage(f"{exc}")
+            return
+        if isinstance(msg, Reply):
+            pending = self._pending
+            if pending is None or pending.done:
+                log.info("reply with no request waiting (late or stray): %s", text)
+                return
+            if msg.ok and pending.expect is not None and msg.command != pending.expect:
+                log.info("stale reply %s while waiting for %s", text, pending.expect)
+                return
+            if pending.expect == "PING" and pending.line == "PING" and not msg.ok:
+                log.info("stale error reply %s while synchronising", text)
+                return
+            self._complete(pending, msg, text)
+            return
+        if isinstance(msg, Banner):
+            self._on_banner(msg)
+        elif isinstance(msg, Info) and msg.kind == "RESET":
+            if self._boot_banner_seen:
+                self._boot_banner_seen = False  # the #RESET that follows every banner
+            elif self._ready:
+                self._on_reboot(f"#RESET,{','.join(msg.args)} without a banner")
+        elif isinstance(msg, StableEvent):
+            self._stable = msg.stable
+            self._notify()
+        elif isinstance(msg, Telemetry):
+            self._stable = msg.stable
+        self._emit(msg)
+
+    def _complete(self, pending: _Pending, reply: Reply | None, raw: str) -> None:
+        pending.reply = reply
+        pending.raw = raw
+        pending.done = True
+        self._notify()
+
+    def _on_banner(self, banner: Banner) -> None:
+        self._boot_banner_seen = True
+        had = self.banner is not None
+        self.banner = banner
+        if had and self._ready:
+            self._on_reboot("banner mid-connection")
+        self._notify()
+
+    def _on_reboot(self, why: str) -> None:
+        self._ready = False
+        self._reboot = why
+        self._stable = None
+        pending = self._pending
+        if pending is not None and not pending.done:
+            pending.error = RigDisconnected(f"the board rebooted while {pending.line!r} was pending")
+            pending.done = True
+        self._notify()
+
+    def _port_failed(self, why: str) -> None:
+        was_up = self.connected
+        self._port_up = False
+        self._ready = self.connected = False
+        self._lost = why
+        pending = self._pending
+        if pending is not None and not pending.done:
+            pending.error = RigDisconnected(f"the port vanished while {pending.line!r} was pending: {why}")
+            pending.done = True
+        ser = self._ser
+        if ser is not None:
+            try:
+                ser.close()
+            except Exception:
+                pass
+        if was_up:
+            self._emit(LinkEvent("lost", f"{self.url}: {why}", self.clock()))
+        self._notify()
+
+    # ---- link management ----------------------------------------------------------------------
+    def _describe(self) -> str:
+        b = self.banner
+        if b is None:
+            return self.url
+        return (f"{self.url}: firmware {b.firmware_version}, protocol {b.protocol_version}, "
+                f"{len(self.settings)} setting(s) pushed")
+
+    def _handshake(self, initial: bool) -> None:
+        """Wait for the banner (or probe with VER), check the version, push the settings."""
+        got = self.wait_until(lambda: self.banner is not None or not self._port_up,
+                              min(_NO_BANNER_PROBE_S, self.connect_timeout_s))
+        if not self._port_up:
+            raise RigDisconnected(f"{self.url}: the port failed during connection: {self._lost}")
+        if not got:
+            self._probe_version()
+        self._check_version()
+        self._push_settings()
+        self._reboot = None
+        self.connected = True
+        self._ready = True
+        self._notify()
+
+    def _probe_version(self) -> None:
+        left = max(0.5, self.connect_timeout_s - _NO_BANNER_PROBE_S)
+        try:
+            reply = self._transact("VER", min(2.0, left), "VER", need_ready=False).reply
+        except RigError:
+            reply = None
+        if self.banner is not None:
+            return  # the banner came after all
+        if reply is None or not reply.ok or len(reply.fields) != 2:
+            if not self.wait_until(lambda: self.banner is not None, left):
+                raise RigProtocolError(
+                    f"{self.url}: no #BLURMETER banner within {self.connect_timeout_s:g} s and no "
+                    "answer to VER: is this a blurmeter board at 115200 baud?")
+            return
+        try:
+            proto = int(reply.fields[1])
+        except ValueError:
+            raise RigProtocolError(f"{self.url}: VER answered {reply.fields!r}") from None
+        # A board that did not reboot on open: geometry unknown (0) until its next banner.
+        self.banner = Banner(reply.fields[0], proto, 0, 0)
+
+    def _check_version(self) -> None:
+        b = self.banner
+        if b.protocol_version not in SUPPORTED_PROTOCOLS:
+            raise RigProtocolError(
+                f"{self.url}: the firmware ({b.firmware_version}) speaks protocol "
+                f"{b.protocol_version}; this host speaks "
+                f"{' and '.join(map(str, SUPPORTED_PROTOCOLS))}: update the "
+                f"{'host' if b.protocol_version > max(SUPPORTED_PROTOCOLS) else 'firmware'}")
+
+    def _push_settings(self) -> None:
+        for key, value in list(self.settings.items()):
+            line = format_command("SET", key, value)
+            reply = self._transact(line, 2.0, "SET", need_ready=False).reply
+            if not reply.ok:
+                raise RigErrorReply(reply.code, reply.text, line)
+
+    def _link_loop(self) -> None:
+        while not self._closing:
+            self._clock.wait_until(
+                lambda: self._closing or not self._port_up or self._reboot is not None, None)
+            if self._closing:
+                return
+            if self._port_up and self._reboot is not None:
+                why = self._reboot
+                try:
+                    self._handshake(initial=False) if self.banner is None else self._repush()
+                    self._emit(LinkEvent("reset", f"board rebooted ({why}); "
+                                                  f"{len(self.settings)} setting(s) re-pushed",
+                                         self.clock()))
+                except RigError as exc:
+                    log.warning("after a reboot: %s", exc)
+                    self._emit(LinkEvent("garbage", f"re-pushing settings failed: {exc}", self.clock()))
+                    self.sleep(self.retry_s)
+                continue
+            if not self._port_up:
+                self._reconnect()
+
+    def _repush(self) -> None:
+        self._check_version()
+        self._need_sync = True
+        self._push_settings()
+        self._reboot = None
+        self.connected = self._ready = True
+        self._notify()
+
+    def _reconnect(self) -> None:
+        while not self._closing:
+            self.sleep(self.retry_s)
+            if self._closing:
+                return
+            try:
+                self._ser.open()
+            except (serial.SerialException, OSError, ValueError):
+                continue
+            except AttributeError:
+                return
+            self._lost = None
+            self.banner = None
+            self._boot_banner_seen = False
+            self._port_up = True
+            self._notify()
+            try:
+                self._handshake(initial=False)
+            except RigError as exc:
+                log.warning("reconnecting to %s: %s", self.url, exc)
+                if self._port_up:
+                    self._port_failed(str(exc))
+                continue
+            self._emit(LinkEvent("restored", self._describe(), self.clock()))
+            return
+
+    def _heartbeat_loop(self) -> None:
+        period = self.heartbeat_s
+        while not self._closing:
+            due = self._last_tx + period
+            self._clock.wait_until(lambda: self._closing, max(0.0, due - self.clock()))
+            if self._closing:
+                return
+            if not self._ready or self.clock() - self._last_tx < period:
+                if not self._ready:
+                    self.wait_until(lambda: self._ready, None)
+                continue
+            if not self._req_lock.acquire(blocking=False):
+                self._last_tx = self.clock()  # a request is in flight: it feeds the watchdog
+                continue
+            try:
+                self._transact("PING", 2.0, "PING", need_ready=False)
+            except RigError:
+                pass  # the link events tell the story; keep beating
+            finally:
+                self._req_lock.release()
+
+    # ---- requests -----------------------------------------------------------------------------
+    def _transact(self, line: str, timeout: float, expect: str | None, *,
+                  need_ready: bool = True) -> _Pending:
+        end = self.clock() + timeout
+        while True:
+            if self._closing:
+                raise RigDisconnected("the driver is closed")
+            # Wait for the link outside the lock: the link thread needs it to push settings.
+            if need_ready and not self._ready and not self.wait_until(lambda: self._ready, end - self.clock()):
+                raise RigDisconnected(
+                    f"{self.url} is not connected ({self._lost or self._reboot or 'connecting'})")
+            with self._req_lock:
+                if need_ready and not self._ready:
+                    continue
+                return self._transact_locked(line, timeout, expect)
+
+    def _transact_locked(self, line: str, timeout: float, expect: str | None) -> _Pending:
+        if self._need_sync and line != "PING":
+            self._sync(timeout)
+        pending = _Pending(line, expect)
+        self._pending = pending
+        try:
+            self._write(line)
+            if not self._clock.wait_until(lambda: pending.done or self._closing, timeout):
+                self._need_sync = True
+                raise RigTimeout(f"no reply to {line!r} within {timeout:g} s (rig time) from {self.url}")
+        finally:
+            self._pending = None
+        if pending.error is not None:
+            raise pending.error
+        if not pending.done:
+            raise RigDisconnected("the driver is closed")
+        return pending
+
+    def _sync(self, timeout: float) -> None:
+        """After a timeout: a PING whose OK proves every older reply has been seen."""
+        pending = _Pending("PING", "PING")
+        self._pending = pending
+        try:
+            self._write("PING")
+            if not self._clock.wait_until(lambda: pending.done or self._closing, timeout):
+                raise RigTimeout(f"{self.url} does not answer PING within {timeout:g} s (rig time)")
+        finally:
+            self._pending = None
+        if pending.error is not None:
+            raise pending.error
+        self._need_sync = False
+
+    def _write(self, line: str) -> None:
+        ser = self._ser
+        if ser is None or not self._port_up:
+            raise RigDisconnected(f"{self.url} is not connected")
+        try:
+            ser.write(line.encode("ascii") + b"\n")
+        except (serial.SerialException, OSError) as exc:
+            self._port_failed(str(exc))
+            raise RigDisconnected(f"{self.url}: write failed: {exc}") from None
+        self._last_tx = self.clock()
+
+    def request(self, command: str, *args, timeout: float = 2.0) -> Reply:
+        """Send one command (docs/protocol.md §5) and return its ``OK`` reply.
+
+        Raises :class:`RigErrorReply` for ``ERR``, :class:`RigTimeout`, :class:`RigDisconnected`;
+        ``ProtocolError`` (a ``ValueError``) for a command that cannot be expressed.
+        """
+        line = format_command(command, *args)
+        reply = self._transact(line, timeout, command.upper()).reply
+        if not reply.ok:
+            raise RigErrorReply(reply.code, reply.text, line)
+        return reply
+
+    def send_raw(self, line: str, timeout: float = 2.0) -> str:
+        """Send ``line`` as typed (a newline is added) and return the raw reply line.
+
+        Whatever the board answers is returned, ``ERR`` included; an empty line gets no reply
+        (returns ``""`` after ``timeout``)."""
+        if "\n" in line or "\r" in line:
+            raise ValueError("send_raw takes one line without line ends")
+        if not line.strip(" \t"):
+            with self._req_lock:
+                self._write(line)
+            return ""
+        return self._transact(line, timeout, None).raw
+
+    # ---- the commands, typed ------------------------------------------------------------------
+    def status(self) -> Status:
+        self.last_status = st = parse_status(self.request("STATUS"))
+        self._stable = st.stable
+        return st
+
+    def set_speed(self, v_mps: float, direction: str | None = None) -> None:
+        """Target marker speed (m/s) and, if given, direction ``"CW"``/``"CCW"``."""
+        if direction is not None:
+            d = direction.upper()
+            if d not in ("CW", "CCW"):
+                raise ValueError(f"direction must be CW or CCW, not {direction!r}")
+            self.request("DIR", d)
+        self.request("SPEED", float(v_mps))
+
+    def wait_stable(self, timeout_s: float) -> Status:
+        """Block until the board reports a stable speed; returns that STATUS.
+
+        Raises :class:`RigTimeout` (with the last speeds) if it is not stable within ``timeout_s``
+        seconds of rig time, :class:`RigError` if the board faults or the target is 0."""
+        end = self.clock() + timeout_s
+        faults: list[str] = []
+
+        def on_msg(msg):
+            if getattr(msg, "name", None) == "FAULT":
+                faults.append(msg.fault)
+
+        unsubscribe = self.subscribe(on_msg)
+        try:
+            while True:
+                st = self.status()
+                if st.target_mps <= 0:
+                    raise RigError("wait_stable with a target speed of 0: the board is never stable at 0")
+                if st.stable:
+                    return st
+                if faults:
+                    raise RigError(f"the rig faulted while waiting for a stable speed: {faults[-1]}")
+                left = end - self.clock()
+                if left <= 0:
+                    raise RigTimeout(
+                        f"speed not stable within {timeout_s:g} s: target {st.target_mps:.3f} m/s, "
+                        f"measured {st.measured_mps:.3f} m/s, duty {st.duty}")
+                # The STABLE event wakes us at once; the STATUS poll covers a line lost to noise.
+                self.wait_until(lambda: self._stable is True or bool(faults), min(left, 1.0))
+        finally:
+            unsubscribe()
+
+    def stop(self) -> None:
+        self.request("STOP")
+
+    def halt(self) -> None:
+        self.request("HALT")
+
+    def clear(self) -> None:
+        self.request("CLEAR")
+
+    def abort(self) -> None:
+        self.request("ABORT")
+
+    def arm(self, n: int | None = None) -> int:
+        """Arm the trigger for ``n`` shots (default: the ``shots`` setting); returns the count."""
+        reply = self.request("ARM") if n is None else self.request("ARM", int(n))
+        return int(reply.fields[0])
+
+    def fire(self) -> None:
+        self.request("FIRE")
+
+    def set_delay(self, ms: float) -> None:
+        """Beam break → shutter delay (ms); remembered in :attr:`settings` (re-pushed on reset)."""
+        reply = self.request("DELAY", float(ms))
+        self.settings["delay_ms"] = float(reply.fields[0])
+
+    def get(self, key: str) -> str:
+        return self.request("GET", key).fields[1]
+
+    def set(self, key: str, value) -> str:
+        """``SET,key,value``; returns the value as stored and remembers it in :attr:`settings`."""
+        reply = self.request("SET", key, value)
+        self.settings[reply.fields[0]] = value
+        return reply.fields[1]
+
+
+def open_rig(url: str, settings: dict | None = None, heartbeat_s: float | None = 0.5,
+             connect_timeout_s: float = 10.0, **kwargs) -> RigDriver:
+    """Open ``url``, wait for the board, check its protocol, push ``settings``; see RigDriver.
+
+    ``heartbeat_s=None`` turns the heartbeat off (then the board's watchdog stops the motor when
+    the host sends nothing for ``wdog_ms``). Raises :class:`RigError` subclasses.
+    """
+    drv = RigDriver(url, settings, heartbeat_s=heartbeat_s, connect_timeout_s=connect_timeout_s,
+                    **kwargs)
+    drv._start()
+    return drv

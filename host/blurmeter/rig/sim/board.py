@@ -1,0 +1,378 @@
+"""The simulated rig: the firmware's own ``bm::Rig`` (via ``_core``) under the plant model.
+
+The Python side plays the board's glue exactly where ``firmware/test/host/rig_sim.h`` does: it
+steps the plant 1 ms at a time, hands each beam-break edge (exact, interpolated time) first to
+the edge-shot "interrupt" and then to the rig, fires a scheduled shutter at its planned instant
+(a timer compare lands exactly), polls the rig, and sends its lines to the host as ``\\r\\n``
+terminated bytes. Faults from the URL (stall, glitches, unplug, garbage) and from tests
+(:meth:`reset`, :meth:`unplug`, :meth:`jam`, :meth:`press_button`) act on that loop.
+"""
+
+from __future__ import annotations
+
+import collections
+import ctypes
+import random
+import threading
+from dataclasses import dataclass
+
+from ..protocol import ShotEvent, parse_line
+from ._core import load_core
+from .clock import SimClock
+from .options import SimOptions
+from .plant import Plant, slot_arc_m
+
+__all__ = ["SimulatedRig", "ShotTruth", "Unplugged"]
+
+_STEP_US = 1000
+_CHUNK_US = 5000
+_M32 = 0xFFFFFFFF
+# Geometry of firmware/include/config.h (the banner repeats it; checked at boot).
+_SLOTS = 20
+_RADIUS_MM = 500
+
+
+class Unplugged(Exception):
+    """The simulated USB cable is out."""
+
+
+@dataclass(frozen=True)
+class ShotTruth:
+    """What really happened at a shot (the simulator knows; a real rig never does).
+
+    ``t_s``: rig time the shutter opened; ``true_speed_mps``: the rod's speed then;
+    ``marker_arc_mm``: signed arc distance of the marker from the camera's optical axis at that
+    instant, positive = downstream in the direction of motion (0 = centred); ``delay_ms``: the
+    delay the shot was timed with; ``edge_t_s``: the beam break it was timed from (a manual
+    shot: the last beam break before it); ``boot``: which boot of the board (seq restarts at 1
+    after every reset).
+    """
+
+    seq: int
+    t_s: float
+    true_speed_mps: float
+    direction: str
+    marker_arc_mm: float
+    delay_ms: float
+    manual: bool = False
+    edge_t_s: float | None = None
+    boot: int = 0
+
+
+def _unwrap(ref_us: int, t32: int) -> int:
+    """Full-width time of a 32-bit micros() value near ``ref_us``."""
+    d = (t32 - (ref_us & _M32)) & _M32
+    if d >= 1 << 31:
+        d -= 1 << 32
+    return ref_us + d
+
+
+class SimulatedRig:
+    """One simulated board and rod. Thread-safe: every entry point takes ``clock.cond``."""
+
+    def __init__(self, options: SimOptions):
+        self.options = options
+        self.clock = SimClock(options.speedup)
+        self._core = load_core()
+        self._b = self._core.bm_new()
+        self._rng = random.Random(options.seed)
+        self.plant = Plant(options.plant, slot_arc_m(_RADIUS_MM, _SLOTS))
+        self._out = bytearray()
+        self._truth: dict[int, ShotTruth] = {}
+        self._edges: collections.deque[tuple[int, float]] = collections.deque(maxlen=4096)
+        self._linebuf = ctypes.create_string_buffer(256)
+        self._u1, self._u2 = ctypes.c_uint32(), ctypes.c_uint32()
+        self.boots = 0
+        self.powered = True
+        self.port_open = False
+        self._unplug_at: int | None = None
+        self._replug_at: int | None = None
+        self._stall_at: int | None = None
+        self._button_release_at: int | None = None
+        self._runner: threading.Thread | None = None
+        self._stop = False
+        self.lines_sent = 0
+        self.edges = 0
+        self.glitches = 0
+
+    # ---- port side (SimSerial) ----------------------------------------------------------------
+    def open_port(self) -> None:
+        with self.clock.cond:
+            if self._replug_at is not None:
+                raise Unplugged("the simulated rig is unplugged")
+            first = self.boots == 0
+            self.port_open = True
+            self.clock.free_running = False
+            self._out.clear()
+            now = self.clock.t_us
+            if first:
+                o = self.options
+                if o.stall_after_s is not None:
+                    self._stall_at = now + int(o.stall_after_s * 1e6)
+                if o.unplug_after_s is not None:
+                    self._unplug_at = now + int(o.unplug_after_s * 1e6)
+            # Opening the port pulls DTR, which reboots an Uno: the host reads the banner.
+            self._boot("POWERON" if first or not self.powered else "EXTERNAL")
+            self.clock.notify()
+        self._start_runner()
+
+    def close_port(self) -> None:
+        with self.clock.cond:
+            self.port_open = False
+            self.clock.free_running = True
+            keep_running = self._replug_at is not None
+            self.clock.cond.notify_all()
+        if not keep_running:
+            self._stop_runner()
+
+    def shutdown(self) -> None:
+        self.close_port()
+        self._stop_runner()
+
+    def write(self, data: bytes) -> None:
+        with self.clock.cond:
+            self._check_plugged()
+            if self.powered:
+                now = self.clock.t_us & _M32
+                for byte in data:
+                    self._core.bm_byte(self._b, bytes((byte,)), now)
+                self._collect()
+            self.clock.cond.notify_all()
+
+    def read(self, size: int, timeout_s: float | None) -> bytes:
+        clock = self.clock
+        with clock.cond:
+            self._check_plugged()
+            if not self._out and timeout_s != 0:
+                clock.readers += 1
+                clock.cond.notify_all()
+                try:
+                    clock_wait = clock.wait_until
+                    # wait_until re-takes the (re-entrant) condition lock.
+                    clock_wait(lambda: bool(self._out) or self._replug_at is not None
+                               or not self.port_open, timeout_s)
+                finally:
+                    clock.readers -= 1
+                self._check_plugged()
+            n = min(size, len(self._out))
+            data = bytes(self._out[:n])
+            del self._out[:n]
+            return data
+
+    def in_waiting(self) -> int:
+        with self.clock.cond:
+            self._check_plugged()
+            return len(self._out)
+
+    def discard_input(self) -> None:
+        with self.clock.cond:
+            self._out.clear()
+
+    def _check_plugged(self) -> None:
+        if self._replug_at is not None:
+            raise Unplugged("device disconnected (simulated unplug)")
+
+    # ---- test and fault API -------------------------------------------------------------------
+    def shot_truth(self, seq: int) -> ShotTruth | None:
+        """The truth of shot ``seq`` of the current boot (None if there was no such shot)."""
+        with self.clock.cond:
+            return self._truth.get(seq)
+
+    def reset(self, cause: str = "WATCHDOG") -> None:
+        """The board reboots on its own (a brown-out, the AVR watchdog): settings to defaults."""
+        with self.clock.cond:
+            self._boot(cause)
+            self.clock.cond.notify_all()
+
+    def unplug(self, duration_s: float) -> None:
+        """Pull the USB cable now for ``duration_s`` of rig time (the board loses power)."""
+        with self.clock.cond:
+            self._unplug_now(duration_s)
+
+    def jam(self, jammed: bool = True) -> None:
+        """A hand on the rod: it stops dead and produces no beam breaks."""
+        with self.clock.cond:
+            self.plant.jammed = jammed
+
+    def press_button(self, hold_s: float = 0.1) -> None:
+        """Press the rig's button now and release it ``hold_s`` later (rig time)."""
+        with self.clock.cond:
+            self._core.bm_button(self._b, 1, self.clock.t_us & _M32)
+            self._button_release_at = self.clock.t_us + int(hold_s * 1e6)
+
+    def inject(self, data: bytes) -> None:
+        """Bytes that reach the host as if the board had sent them (line noise)."""
+        with self.clock.cond:
+            self._out += data
+            self.clock.cond.notify_all()
+
+    def state(self) -> dict:
+        """The plant's true state: ``v_mps`` (signed), ``x_m``, ``duty`` (0..255), ``t_s``."""
+        with self.clock.cond:
+            return {"t_s": self.clock.now(), "v_mps": self.plant.v, "x_m": self.plant.x,
+                    "duty": self._core.bm_duty(self._b), "ccw": bool(self._core.bm_ccw(self._b)),
+                    "focus": bool(self._core.bm_focus(self._b)), "edges": self.edges,
+                    "glitches": self.glitches, "powered": self.powered, "boots": self.boots}
+
+    def advance(self, seconds: float) -> None:
+        """Run the simulation ``seconds`` of rig time now, in the calling thread (for tests that
+        drive the raw port without a reader; the host then sees everything at once)."""
+        with self.clock.cond:
+            self._advance_to(self.clock.t_us + int(seconds * 1e6))
+            self.clock.cond.notify_all()
+
+    # ---- the loop ----------------------------------------------------------------------------
+    def _start_runner(self) -> None:
+        if self._runner is not None and self._runner.is_alive():
+            return
+        self._stop = False
+        self._runner = threading.Thread(target=self._run, name="sim-rig", daemon=True)
+        self._runner.start()
+
+    def _stop_runner(self) -> None:
+        with self.clock.cond:
+            self._stop = True
+            self.clock.cond.notify_all()
+        r = self._runner
+        if r is not None and r is not threading.current_thread():
+            r.join(timeout=5)
+
+    def _run(self) -> None:
+        clock = self.clock
+        with clock.cond:
+            while not self._stop:
+                target = clock.target_us(_CHUNK_US)
+                if target is None:
+                    clock.cond.wait(0.002 if clock.speedup is not None else 0.05)
+                    continue
+                self._advance_to(target)
+                clock.cond.notify_all()
+                if clock.speedup is not None:
+                    # Let host threads in between chunks (the lock is not fair).
+                    clock.cond.wait(0)
+
+    def _advance_to(self, target_us: int) -> None:
+        while self.clock.t_us < target_us:
+            self._step()
+
+    def _boot(self, cause: str) -> None:
+        self.boots += 1
+        self.powered = True
+        self._truth.clear()
+        self._core.bm_begin(self._b, self.clock.t_us & _M32)
+        self._collect()
+        self._emit(f"#RESET,{cause}")
+        self._emit("#LCD,OK")
+
+    def _unplug_now(self, duration_s: float) -> None:
+        self._unplug_at = None
+        self._replug_at = self.clock.t_us + int(duration_s * 1e6)
+        self.powered = False  # a USB-powered board: motor off, the rod coasts
+        self._out.clear()
+        self.clock.free_running = True
+        self.clock.cond.notify_all()
+
+    def _step(self) -> None:
+        core, b = self._core, self._b
+        t0 = self.clock.t_us
+        t1 = t0 + _STEP_US
+        if self._unplug_at is not None and t0 >= self._unplug_at:
+            self._unplug_now(self.options.replug_after_s)
+        if self._replug_at is not None and t0 >= self._replug_at:
+            self._replug_at = None  # plugged back; the board boots when the host opens the port
+            self.port_open = False
+        if self._stall_at is not None and t0 >= self._stall_at:
+            self.plant.jammed = True
+            self._stall_at = None
+        duty = core.bm_duty(b) if self.powered else 0
+        ccw = bool(core.bm_ccw(b))
+        x0 = self.plant.x
+        crossings = self.plant.step(duty, ccw, _STEP_US * 1e-6, self._rng)
+        v = self.plant.v
+        edges = [(t0 + max(1, round(dt * 1e6)), False) for dt in crossings]
+        if self.options.glitches_hz and self._rng.random() < self.options.glitches_hz * _STEP_US * 1e-6:
+            edges.append((t0 + self._rng.randint(1, _STEP_US), True))
+            edges.sort()
+        if self.powered:
+            for t_edge, glitch in edges:
+                if glitch:
+                    self.glitches += 1
+                else:
+                    self.edges += 1
+                    self._edges.append((t_edge, x0 + v * (t_edge - t0) * 1e-6))
+                core.bm_edge(b, t_edge & _M32)
+            if core.bm_shutter_pending(b, ctypes.byref(self._u1), ctypes.byref(self._u2)):
+                at = _unwrap(t0, self._u1.value)
+                if at <= t1:
+                    # A timer compare fires on time; one scheduled in the past fires at once.
+                    start = max(at, t0)
+                    core.bm_shutter_fired(b, start & _M32)
+                    self._collect(shot_at=(start, x0 + v * (start - t0) * 1e-6, v))
+            if self._button_release_at is not None and t1 >= self._button_release_at:
+                core.bm_button(b, 0, self._button_release_at & _M32)
+                self._button_release_at = None
+        self.clock.t_us = t1
+        if self.powered:
+            core.bm_poll(b, t1 & _M32)
+            self._collect()
+
+    def _collect(self, shot_at=None) -> None:
+        buf = self._linebuf
+        while True:
+            n = self._core.bm_take_line(self._b, buf, 256)
+            if n < 0:
+                return
+            text = buf.raw[:n].decode("ascii", "replace")
+            if shot_at is not None and text.startswith("EVT,") and ",SHOT," in text:
+                self._record_shot(text, *shot_at)
+            self._emit(text)
+
+    def _emit(self, text: str) -> None:
+        if not self.port_open or self._replug_at is not None:
+            return  # nobody listening: a board writes into the void
+        self._out += text.encode("ascii", "replace") + b"\r\n"
+        self.lines_sent += 1
+        p = self.options.garbage
+        if p and self._rng.random() < p:
+            self._out += self._noise(text) + b"\r\n"
+
+    def _noise(self, text: str) -> bytes:
+        kind = self._rng.randrange(3)
+        if kind == 0:  # bytes a bad cable or a reset produces
+            return bytes(self._rng.choice((0x00, 0xFF, 0xFE, 0x1B, 0x80, 0x07)) for _ in range(6))
+        if kind == 1 and text.startswith(("TEL,", "EVT,")) and ",BEAM," not in text:
+            cut = text.rfind(",") + 1
+            return text[: self._rng.randint(cut, len(text) - 1)].encode()  # last field cut short
+        return b"X" * 300  # over-long
+
+    def _record_shot(self, text: str, start_us: int, x_start: float, v: float) -> None:
+        try:
+            ev = parse_line(text)
+        except ValueError:
+            fields = text.split(",")  # a newer SHOT with extra fields: the first nine still hold
+            ev = parse_line(",".join(fields[:9]))
+        if not isinstance(ev, ShotEvent):
+            return
+        if ev.manual:
+            before = [e for e in self._edges if e[0] <= start_us]
+            edge = before[-1] if before else None
+        else:
+            edge_us = start_us - round(ev.actual_delay_ms * 1000)
+            edge = next((e for e in reversed(self._edges) if abs(e[0] - edge_us) <= 1), None)
+        if edge is None:
+            arc_mm = float("nan")
+            edge_t = None
+        else:
+            arc_mm = abs(x_start - edge[1]) * 1000.0 - self.options.camera_mm
+            edge_t = edge[0] / 1e6
+        self._truth[ev.seq] = ShotTruth(
+            seq=ev.seq, t_s=start_us / 1e6, true_speed_mps=abs(v),
+            direction="CCW" if v < 0 else "CW", marker_arc_mm=arc_mm, delay_ms=ev.delay_ms,
+            manual=ev.manual, edge_t_s=edge_t, boot=self.boots,
+        )
+
+    def __del__(self):
+        try:
+            self._core.bm_free(self._b)
+        except Exception:
+            pass

@@ -1,0 +1,99 @@
+"""Lock-step clock of the simulated rig: simulated time never outruns the host.
+
+``speedup=N`` paces simulated time at N× the wall clock; ``speedup=max`` (``speedup=None`` here)
+runs as fast as the CPU allows, but only while the host is reading the port (or the port is
+closed/unplugged and a host thread waits on the clock, so a reconnect can happen). In both modes
+time stops at the earliest deadline of any host thread waiting on the clock (a heartbeat, a
+request timeout, ``wait_stable``) until that thread has woken, and while a waiter's condition is
+already met but it has not yet run. So the board's host-silence watchdog only fires when the
+host really is silent *in simulated time*, however loaded the machine is.
+"""
+
+from __future__ import annotations
+
+import itertools
+import threading
+import time
+from typing import Callable
+
+__all__ = ["SimClock"]
+
+_US = 1_000_000
+
+
+class SimClock:
+    def __init__(self, speedup: float | None, start_us: int = 1_000_000):
+        self.cond = threading.Condition()
+        self.speedup = speedup
+        self.t_us = start_us
+        self._start_us = start_us
+        self._waiters: dict[int, tuple[Callable[[], bool], int | None]] = {}
+        self._ids = itertools.count()
+        self.readers = 0          # port reads in progress
+        self.free_running = False # port closed or unplugged: waiters alone may advance time
+        self._anchor()
+
+    # ---- host side --------------------------------------------------------------------------
+    def now(self) -> float:
+        return self.t_us / _US
+
+    def elapsed(self) -> float:
+        """Simulated seconds since the simulation started."""
+        return (self.t_us - self._start_us) / _US
+
+    def wait_until(self, predicate: Callable[[], bool], timeout_s: float | None) -> bool:
+        with self.cond:
+            deadline = None if timeout_s is None else self.t_us + max(0, int(timeout_s * _US))
+            token = next(self._ids)
+            self._waiters[token] = (predicate, deadline)
+            self.cond.notify_all()
+            try:
+                while True:
+                    if predicate():
+                        return True
+                    if deadline is not None and self.t_us >= deadline:
+                        return False
+                    self.cond.wait(0.05)
+            finally:
+                del self._waiters[token]
+                self.cond.notify_all()
+
+    def sleep(self, seconds: float) -> None:
+        self.wait_until(lambda: False, seconds)
+
+    def notify(self) -> None:
+        with self.cond:
+            self.cond.notify_all()
+
+    # ---- simulation side (called with self.cond held) ----------------------------------------
+    def _anchor(self) -> None:
+        self._anchor_us = self.t_us
+        self._anchor_wall = time.monotonic()
+
+    def blocked(self) -> bool:
+        """A waiter is due to wake (condition met or deadline reached) but has not run yet."""
+        for pred, deadline in self._waiters.values():
+            if (deadline is not None and self.t_us >= deadline) or pred():
+                return True
+        return False
+
+    def target_us(self, chunk_us: int) -> int | None:
+        """How far the simulation may advance now, or None to wait."""
+        if self.blocked():
+            return None
+        limit = self.t_us + chunk_us
+        for _pred, deadline in self._waiters.values():
+            if deadline is not None:
+                limit = min(limit, deadline)
+        if self.speedup is None:
+            if self.readers == 0 and not (self.free_running and self._waiters):
+                return None
+        else:
+            paced = self._anchor_us + int((time.monotonic() - self._anchor_wall) * self.speedup * _US)
+            if paced > self.t_us + max(40 * chunk_us, int(0.02 * self.speedup * _US)):
+                # Fell behind (a loaded machine, a slow host thread): drop the lost time rather
+                # than burst through it.
+                self._anchor()
+                paced = self.t_us
+            limit = min(limit, paced)
+        return limit if limit > self.t_us else None

@@ -1,0 +1,77 @@
+// C entry points around the firmware's own bm::Rig for the simulated rig (sim://), loaded with
+// ctypes by blurmeter/rig/sim/_core.py. Deliberately thin: it touches only Rig's public API and
+// the recording FakeHal of the firmware's host tests (firmware/test/host/fake_hal.h), which the
+// firmware team keeps in step with hal.h. The glue's timing (beam-edge ISR, shutter timer) is
+// modelled in Python, like firmware/test/host/rig_sim.h does in C++.
+#include <stdint.h>
+#include <string.h>
+
+#include "fake_hal.h"
+#include "rig.h"
+
+namespace {
+struct Board {
+  FakeHal hal;
+  bm::Rig rig{hal};
+  size_t taken = 0;  // lines already handed to Python
+};
+}  // namespace
+
+extern "C" {
+
+void* bm_new() { return new Board(); }
+void bm_free(void* b) { delete static_cast<Board*>(b); }
+
+void bm_begin(void* p, uint32_t now_us) {
+  Board* b = static_cast<Board*>(p);
+  b->hal.cancelShutter();
+  b->hal.shots.clear();
+  b->rig.begin(now_us);
+}
+void bm_byte(void* p, char c, uint32_t now_us) { static_cast<Board*>(p)->rig.onByte(c, now_us); }
+void bm_poll(void* p, uint32_t now_us) { static_cast<Board*>(p)->rig.poll(now_us); }
+void bm_button(void* p, int pressed, uint32_t now_us) {
+  static_cast<Board*>(p)->rig.onButton(pressed != 0, now_us);
+}
+// A beam edge as the glue sees it: the INT1 ISR may start an armed shot, then the loop hands the
+// edge to the rig. Returns 1 if the ISR took a shot from this edge.
+int bm_edge(void* p, uint32_t edge_us) {
+  Board* b = static_cast<Board*>(p);
+  int took = b->hal.isrEdge(edge_us) ? 1 : 0;
+  b->rig.onBeamBreak(edge_us);
+  return took;
+}
+void bm_shutter_fired(void* p, uint32_t start_us) {
+  Board* b = static_cast<Board*>(p);
+  b->hal.shutter_pending = false;
+  b->rig.onShutterFired(start_us);
+}
+
+// Outputs. The pending shot is the last one scheduled, while shutter_pending is set.
+int bm_duty(void* p) { return static_cast<Board*>(p)->hal.duty; }
+int bm_ccw(void* p) { return static_cast<Board*>(p)->hal.ccw ? 1 : 0; }
+int bm_focus(void* p) { return static_cast<Board*>(p)->hal.focus ? 1 : 0; }
+int bm_laser(void* p) { return static_cast<Board*>(p)->hal.laser ? 1 : 0; }
+int bm_shutter_pending(void* p, uint32_t* at_us, uint32_t* width_us) {
+  Board* b = static_cast<Board*>(p);
+  if (!b->hal.shutter_pending || b->hal.shots.empty()) return 0;
+  *at_us = b->hal.shots.back().at_us;
+  *width_us = b->hal.shots.back().width_us;
+  return 1;
+}
+// Copies the oldest line not yet taken into buf (NUL-terminated); returns its length, or -1.
+int bm_take_line(void* p, char* buf, int cap) {
+  Board* b = static_cast<Board*>(p);
+  if (b->taken >= b->hal.lines.size()) {
+    b->hal.lines.clear();
+    b->taken = 0;
+    return -1;
+  }
+  const std::string& l = b->hal.lines[b->taken++];
+  int n = (int)l.size() < cap - 1 ? (int)l.size() : cap - 1;
+  memcpy(buf, l.data(), (size_t)n);
+  buf[n] = 0;
+  return n;
+}
+
+}  // extern "C"
