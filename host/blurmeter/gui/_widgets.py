@@ -1,0 +1,62 @@
+"""Small widgets shared by the panels."""
+
+from __future__ import annotations
+
+import math
+
+import pyqtgraph as pg
+from PySide6 import QtCore, QtWidgets
+
+__all__ = ["Indicator", "image_view", "fmt", "fmt_eta", "plain_units"]
+
+_COLOURS = {"ok": "#1b8a3a", "warn": "#c27c00", "bad": "#c00000", "off": "#808080", "info": "#1f5fbf"}
+
+
+class Indicator(QtWidgets.QLabel):
+    """A coloured status pill: ``set("STABLE", "ok")``."""
+
+    def __init__(self, text: str = "-", state: str = "off", parent=None):
+        super().__init__(parent)
+        self.setAlignment(QtCore.Qt.AlignCenter)
+        self.setMinimumWidth(70)
+        self.state = ""
+        self.set(text, state)
+
+    def set(self, text: str, state: str = "off") -> None:
+        if text != self.text():
+            self.setText(text)
+            self.setMinimumWidth(max(70, self.fontMetrics().horizontalAdvance(text) + 18))
+        if state != self.state:
+            # Restyling re-polishes the widget: only when the state really changes.
+            self.state = state
+            self.setStyleSheet(f"QLabel {{ background: {_COLOURS[state]}; color: white; "
+                               "border-radius: 4px; padding: 2px 6px; font-weight: bold; }")
+
+
+def image_view() -> tuple[pg.GraphicsLayoutWidget, pg.ViewBox, pg.ImageItem]:
+    """A pixel-exact image viewer (y down, square pixels)."""
+    widget = pg.GraphicsLayoutWidget()
+    box = widget.addViewBox(lockAspect=True, invertY=True, enableMenu=False)
+    item = pg.ImageItem(axisOrder="row-major")
+    box.addItem(item)
+    return widget, box, item
+
+
+def fmt(value, spec: str = ".3f", unit: str = "") -> str:
+    """A number with its unit, or an em dash when it is missing/NaN."""
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "—"
+    return f"{value:{spec}}{(' ' + unit) if unit else ''}"
+
+
+def fmt_eta(seconds) -> str:
+    if seconds is None or not math.isfinite(seconds):
+        return "ETA —"
+    seconds = int(round(seconds))
+    return f"ETA {seconds // 60:d}:{seconds % 60:02d}"
+
+
+def plain_units(plot) -> None:
+    """Keep axis units as written (m/s, px): no automatic mm/s or mpx rescaling."""
+    for name in ("left", "bottom"):
+        plot.getAxis(name).enableAutoSIPrefix(False)

@@ -1,0 +1,95 @@
+"""Start the application: ``blurmeter gui`` (see :mod:`blurmeter.cli.gui`).
+
+:func:`run` makes the QApplication, opens the window, applies the command line (port,
+camera, plan, model, a folder or image to open) and, for ``--screenshot``, saves a picture
+after the given time and quits with status 0. Without a display (no ``DISPLAY`` /
+``WAYLAND_DISPLAY``) a screenshot run uses Qt's offscreen platform by itself.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+__all__ = ["run", "PANELS", "make_app"]
+
+#: Names accepted by ``--panel``: the dock to bring to the front (and to picture alone).
+PANELS = ("camera", "rig", "session", "pipeline", "calibration", "log")
+
+
+def make_app(offscreen: bool = False):
+    """The QApplication (created once), with pyqtgraph configured for row-major images."""
+    if offscreen and not os.environ.get("QT_QPA_PLATFORM"):
+        os.environ["QT_QPA_PLATFORM"] = "offscreen"
+    from PySide6 import QtWidgets
+    import pyqtgraph as pg
+
+    pg.setConfigOptions(imageAxisOrder="row-major", antialias=True)
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
+    app.setOrganizationName("blurmeter")
+    app.setApplicationName("blurmeter-gui")
+    return app
+
+
+def run(*, rig: str | None = None, camera: str | None = None, session: str | None = None,
+        screenshot: str | None = None, after: float = 5.0, panel: str | None = None,
+        model: str | None = None, open_path: str | None = None, settings: str | None = None) -> int:
+    """Run the window until it is closed (or until the screenshot is taken); returns the exit code."""
+    headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    app = make_app(offscreen=bool(screenshot) and headless)
+    from PySide6 import QtCore
+
+    from .main_window import MainWindow
+
+    qsettings = QtCore.QSettings(settings, QtCore.QSettings.IniFormat) if settings else None
+    win = MainWindow(settings=qsettings)
+    win.show()
+    if camera:
+        win.camera_panel.source.setEditText(camera)
+        if not rig:
+            win.camera.open(camera)
+    if model:
+        win.analysis.load_model(model)
+    if session:
+        if win.session_panel.load_plan(session) and rig:
+            win.start_when_ready()
+    if rig:
+        win.rig_panel.set_port(rig)
+        win.rig.connect_rig(rig)
+    if open_path:
+        win.open_paths([open_path])
+    if panel and panel != "camera":
+        win.docks[panel].raise_()
+
+    if screenshot:
+        out = Path(screenshot)
+
+        def shoot():
+            try:
+                if panel and panel != "camera":
+                    win.refresh()
+                    target = win.docks[panel]
+                elif panel == "camera":
+                    win.refresh()
+                    target = win.camera_panel
+                else:
+                    target = None
+                if target is None:
+                    win.grab_png(out)
+                else:
+                    if not target.grab().save(str(out), "PNG"):
+                        raise OSError(f"cannot write {out}")
+                print(f"blurmeter gui: saved {out}")
+                app.setProperty("bm_exit", 0)
+            except OSError as exc:
+                print(f"blurmeter: error: {exc}", file=sys.stderr)
+                app.setProperty("bm_exit", 2)
+            win.close()
+            app.quit()
+
+        QtCore.QTimer.singleShot(int(max(0.0, after) * 1000), shoot)
+    code = app.exec()
+    win.close()
+    exit_code = app.property("bm_exit")
+    return int(exit_code) if exit_code is not None else int(code)

@@ -1,0 +1,365 @@
+"""Calibration panel: MAQ against velocity, the fitted curves, their metrics, the model file.
+
+The data are per-image (velocity, MAQ, valid ratio) triples from a running or finished
+session. Both degrees (2 and 3) are fitted on the full range and on the restricted range
+(v <= 0.7 m/s by default, the paper's "07max") with :func:`blurmeter.calibration.calibrate`,
+off the GUI thread. The chosen fit is drawn with its 95 % prediction band
+(±1.96 × the model's one-image error, :attr:`CalibrationModel.calibration_sd_mps`) and can
+be saved as a model file; a loaded model estimates the velocity of any image opened or
+dropped on the window.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6 import QtCore, QtWidgets
+
+from ..calibration import CalibrationError, CalibrationModel, calibrate
+from ..imageio import read_image
+from ..pipeline import analyze
+from ._widgets import fmt, plain_units
+from .presenters.analysis import maq_standard_error
+from .workers import JobThread
+
+__all__ = ["CalibrationPanel", "Fits"]
+
+_STYLE = {  # (degree, subset) -> pen
+    (2, "restricted"): pg.mkPen("#1f77b4", width=2),
+    (3, "restricted"): pg.mkPen("#1f77b4", width=2, style=QtCore.Qt.DashLine),
+    (2, "full"): pg.mkPen("#d62728", width=2),
+    (3, "full"): pg.mkPen("#d62728", width=2, style=QtCore.Qt.DashLine),
+}
+_METRICS = ("fit", "levels", "images", "R²", "RMSE m/s", "CV MAE m/s", "CV RMSE m/s", "max |e| m/s",
+            "monotonic")
+
+
+@dataclass
+class Fits:
+    """The four fits of one data set, keyed ``(degree, subset)``; failures keep their reason."""
+
+    reports: dict
+    errors: dict
+    velocity: np.ndarray
+    maq: np.ndarray
+    max_velocity: float | None
+
+    def fit(self, key):
+        report = self.reports.get(key[0])
+        if report is None:
+            return None
+        return report.restricted if key[1] == "restricted" else report.full
+
+
+def _fit_all(velocity, maq, valid, max_velocity) -> Fits:
+    reports, errors = {}, {}
+    for degree in (2, 3):
+        try:
+            reports[degree] = calibrate(velocity, maq, degree=degree, max_velocity=max_velocity,
+                                        valid=valid)
+        except CalibrationError as exc:
+            errors[degree] = str(exc)
+    return Fits(reports, errors, np.asarray(velocity, float), np.asarray(maq, float), max_velocity)
+
+
+def _estimate_files(paths, options, model):
+    rows = []
+    for path in paths:
+        path = Path(path)
+        try:
+            result = analyze(read_image(path), options=options)
+        except Exception as exc:  # one bad file must not lose the others' estimates
+            rows.append((path.name, math.nan, None, f"cannot read: {exc}"))
+            continue
+        est = model.estimate(float(result.maq), maq_standard_error(result))
+        rows.append((path.name, result.maq, est, est.reason or ""))
+    return rows
+
+
+class CalibrationPanel(QtWidgets.QWidget):
+    """Plot, metrics table, model save/load and estimates of opened images."""
+
+    fitted = QtCore.Signal(object)  # Fits
+
+    def __init__(self, analysis, parent=None):
+        super().__init__(parent)
+        self.analysis = analysis
+        self.fits: Fits | None = None
+        self.pipeline = None  # options the MAQs were computed with (a model records them)
+        self.source = None
+        self._dirty = False
+        self.worker = JobThread("calibration", self)
+        self.worker.done.connect(self._done)
+        self.worker.failed.connect(lambda tag, exc: self._message(f"calibration failed: {exc}", True))
+
+        self.plot = pg.PlotWidget(background="w")
+        self.plot.setLabel("bottom", "velocity", units="m/s")
+        self.plot.setLabel("left", "image MAQ", units="px")
+        self.plot.showGrid(x=True, y=True, alpha=0.25)
+        plain_units(self.plot.getPlotItem())
+        self.plot.addLegend(offset=(10, 10))
+        self.images = pg.ScatterPlotItem(size=5, pen=None, brush=pg.mkBrush(120, 120, 120, 110),
+                                         name="images")
+        self.means = pg.ScatterPlotItem(size=9, pen=pg.mkPen("k"), brush=pg.mkBrush("k"),
+                                        name="level mean ± sd")
+        self.errors = pg.ErrorBarItem(pen=pg.mkPen("k", width=1.5), beam=0.01)
+        self.plot.addItem(self.images)
+        self.plot.addItem(self.errors)
+        self.plot.addItem(self.means)
+        self.curves = {}
+        for key, pen in _STYLE.items():
+            self.curves[key] = self.plot.plot([], [], pen=pen, name=f"degree {key[0]}, {key[1]}")
+        self.band_lo = pg.PlotCurveItem(pen=pg.mkPen(None))
+        self.band_hi = pg.PlotCurveItem(pen=pg.mkPen(None))
+        self.band = pg.FillBetweenItem(self.band_lo, self.band_hi, brush=pg.mkBrush(31, 119, 180, 45))
+        self.plot.addItem(self.band)
+        self.estimates_marks = pg.ScatterPlotItem(size=11, symbol="star", pen=pg.mkPen("#8a2be2"),
+                                                  brush=pg.mkBrush("#8a2be2"), name="estimates")
+        self.plot.addItem(self.estimates_marks)
+
+        self.table = QtWidgets.QTableWidget(0, len(_METRICS))
+        self.table.setHorizontalHeaderLabels(_METRICS)
+        self.table.verticalHeader().setVisible(False)
+        self.table.setEditTriggers(QtWidgets.QAbstractItemView.NoEditTriggers)
+        self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectRows)
+        self.table.setSelectionMode(QtWidgets.QAbstractItemView.SingleSelection)
+        self.table.itemSelectionChanged.connect(self._selected)
+
+        self.max_velocity = QtWidgets.QDoubleSpinBox()
+        self.max_velocity.setRange(0.05, 20.0)
+        self.max_velocity.setSingleStep(0.05)
+        self.max_velocity.setValue(0.7)
+        self.max_velocity.setSuffix(" m/s")
+        self.max_velocity.setToolTip("Upper velocity of the restricted fit (the paper's 07max)")
+        self.max_velocity.editingFinished.connect(self.refit)
+        self.save_button = QtWidgets.QPushButton("Save model…")
+        self.save_button.setEnabled(False)
+        self.save_button.clicked.connect(self._save_dialog)
+        self.load_button = QtWidgets.QPushButton("Load model…")
+        self.load_button.clicked.connect(self._load_dialog)
+        self.estimate_button = QtWidgets.QPushButton("Estimate images…")
+        self.estimate_button.clicked.connect(self._estimate_dialog)
+        self.model_label = QtWidgets.QLabel("No model loaded.")
+        self.model_label.setWordWrap(True)
+        self.message = QtWidgets.QLabel()
+        self.message.setWordWrap(True)
+
+        self.estimates = QtWidgets.QTableWidget(0, 5)
+        self.estimates.setHorizontalHeaderLabels(["image", "MAQ px", "v m/s", "± m/s", "note"])
+        self.estimates.verticalHeader().setVisible(False)
+        self.estimates.setEditTriggers(QtWidgets.QAbstractItemView.NoEditTriggers)
+        self.estimates.horizontalHeader().setStretchLastSection(True)
+
+        controls = QtWidgets.QHBoxLayout()
+        controls.addWidget(QtWidgets.QLabel("restricted to"))
+        controls.addWidget(self.max_velocity)
+        controls.addStretch(1)
+        for b in (self.save_button, self.load_button, self.estimate_button):
+            controls.addWidget(b)
+        right = QtWidgets.QWidget()
+        rl = QtWidgets.QVBoxLayout(right)
+        rl.setContentsMargins(0, 0, 0, 0)
+        rl.addWidget(self.table, 2)
+        rl.addLayout(controls)
+        rl.addWidget(self.model_label)
+        rl.addWidget(self.message)
+        rl.addWidget(self.estimates, 1)
+        split = QtWidgets.QSplitter()
+        split.addWidget(self.plot)
+        split.addWidget(right)
+        split.setSizes([520, 480])
+        lay = QtWidgets.QVBoxLayout(self)
+        lay.addWidget(split)
+        analysis.model_changed.connect(self._model_changed)
+
+    # -- data in --------------------------------------------------------------------------
+    def set_data(self, velocity, maq, valid=None, *, pipeline=None, source=None) -> None:
+        """Fit per-image data (m/s, px, 0-1) in the worker; the plot follows on the next tick."""
+        self.pipeline = pipeline if pipeline is not None else self.analysis.options
+        self.source = source
+        self._data = (list(velocity), list(maq), None if valid is None else list(valid))
+        self.refit()
+
+    def refit(self) -> None:
+        if getattr(self, "_data", None) is None:
+            return
+        v, q, w = self._data
+        self.worker.submit("fit", _fit_all, v, q, w, float(self.max_velocity.value()), coalesce=True)
+
+    def _done(self, tag, value) -> None:
+        if tag == "fit":
+            self.fits = value
+            self._dirty = True
+            self.fitted.emit(value)
+        elif tag == "estimate":
+            self._show_estimates(value)
+
+    # -- drawing (display timer) ----------------------------------------------------------
+    def refresh(self) -> None:
+        if not self._dirty:
+            return
+        self._dirty = False
+        fits = self.fits
+        ok = np.isfinite(fits.velocity) & np.isfinite(fits.maq)
+        self.images.setData(fits.velocity[ok], fits.maq[ok])
+        levels = next(iter(fits.reports.values())).levels if fits.reports else []
+        lv = [x for x in levels if x.n > 0]
+        xs = np.array([x.velocity for x in lv])
+        ys = np.array([x.maq_mean for x in lv])
+        sd = np.nan_to_num(np.array([x.maq_sd for x in lv]), nan=0.0)
+        self.means.setData(xs, ys)
+        self.errors.setData(x=xs, y=ys, height=2 * sd)
+        self.table.setRowCount(0)
+        self._keys = []
+        for key in _STYLE:
+            fit = fits.fit(key)
+            curve = self.curves[key]
+            if fit is None:
+                curve.setData([], [])
+                reason = fits.errors.get(key[0], "not fitted")
+                self._add_row(key, None, reason)
+                continue
+            q = np.linspace(fit.maq_range[0], fit.maq_range[1], 120)
+            curve.setData(fit.predict(q), q)
+            self._add_row(key, fit, None)
+        errs = "; ".join(f"degree {d}: {e}" for d, e in fits.errors.items())
+        self._message(errs, bool(errs))
+        if self.table.rowCount():
+            self.table.selectRow(0)
+        self._selected()
+
+    def _add_row(self, key, fit, reason) -> None:
+        r = self.table.rowCount()
+        self.table.insertRow(r)
+        self._keys.append(key)
+        sub = "v ≤ " + fmt(self.fits.max_velocity, ".2f") if key[1] == "restricted" else "full"
+        cells = [f"deg {key[0]}, {sub}"]
+        if fit is None:
+            cells += ["—"] * (len(_METRICS) - 2) + [reason]
+        else:
+            cells += [str(fit.n_levels), str(fit.n_images), fmt(fit.r2, ".4f"), fmt(fit.rmse, ".4f"),
+                      fmt(fit.cv_mae, ".4f"), fmt(fit.cv_rmse, ".4f"), fmt(fit.max_error, ".4f"),
+                      "yes" if fit.monotonic else "NO"]
+        for c, text in enumerate(cells):
+            self.table.setItem(r, c, QtWidgets.QTableWidgetItem(text))
+
+    def selected_key(self):
+        rows = self.table.selectionModel().selectedRows() if self.table.selectionModel() else []
+        if not rows or not getattr(self, "_keys", None):
+            return None
+        return self._keys[rows[0].row()]
+
+    def selected_fit(self):
+        key = self.selected_key()
+        return None if key is None or self.fits is None else self.fits.fit(key)
+
+    def _selected(self) -> None:
+        fit = self.selected_fit()
+        self.save_button.setEnabled(fit is not None)
+        if fit is None:
+            self.band_lo.setData([], [])
+            self.band_hi.setData([], [])
+            return
+        sd = next((s for s in (fit.cv_rmse, fit.residual_sd, fit.rmse) if math.isfinite(s)), 0.0)
+        q = np.linspace(fit.maq_range[0], fit.maq_range[1], 120)
+        v = fit.predict(q)
+        self.band_lo.setData(v - 1.96 * sd, q)
+        self.band_hi.setData(v + 1.96 * sd, q)
+
+    # -- model file -----------------------------------------------------------------------
+    def model_from_selection(self) -> CalibrationModel | None:
+        fit = self.selected_fit()
+        if fit is None:
+            return None
+        return CalibrationModel.from_fit(fit, self.pipeline or self.analysis.options,
+                                         source=str(self.source) if self.source else None)
+
+    def save_model(self, path, *, use: bool = True) -> Path | None:
+        """Save the selected fit as a model file and (by default) load it for estimates."""
+        model = self.model_from_selection()
+        if model is None:
+            self._message("Select a fitted curve in the table first.", True)
+            return None
+        try:
+            path = model.save(path)
+        except OSError as exc:
+            self._message(f"cannot save the model: {exc}", True)
+            return None
+        self._message(f"Saved {path}.", False)
+        if use:
+            self.analysis.set_model(model, path)
+        return path
+
+    def _save_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save calibration model",
+                                                        "calibration.json", "Model (*.json)")
+        if path:
+            self.save_model(path)
+
+    def _load_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Load calibration model", "",
+                                                        "Model (*.json);;All files (*)")
+        if path:
+            self.analysis.load_model(path)
+
+    def _model_changed(self, model) -> None:
+        if model is None:
+            self.model_label.setText("No model loaded.")
+            return
+        where = f" from {self.analysis.model_path.name}" if self.analysis.model_path else ""
+        lo, hi = model.maq_range_px
+        self.model_label.setText(f"Model{where}: degree {model.degree}, MAQ {lo:.2f}–{hi:.2f} px, "
+                                 f"one-image error {fmt(model.calibration_sd_mps, '.4f', 'm/s')}, "
+                                 f"preset {model.pipeline.get('preset')}")
+
+    # -- estimates ------------------------------------------------------------------------
+    def estimate_files(self, paths) -> bool:
+        """Estimate the velocity of image files with the loaded model (in the worker)."""
+        model = self.analysis.model
+        if model is None:
+            self._message("Load or save a calibration model first: there is nothing to estimate with.",
+                          True)
+            return False
+        diffs = model.differences(self.analysis.options)
+        if diffs:
+            self._message("The model was made with other pipeline settings ("
+                          + ", ".join(d[0] for d in diffs[:4]) + "): no estimates.", True)
+            return False
+        self.worker.submit("estimate", _estimate_files, list(paths), self.analysis.options, model)
+        return True
+
+    def _estimate_dialog(self) -> None:
+        paths, _ = QtWidgets.QFileDialog.getOpenFileNames(
+            self, "Estimate velocity of images", "", "Images (*.png *.jpg *.jpeg *.tif *.tiff *.bmp)")
+        if paths:
+            self.estimate_files(paths)
+
+    def _show_estimates(self, rows) -> None:
+        xs, ys = [], []
+        for name, maq, est, note in rows:
+            r = self.estimates.rowCount()
+            self.estimates.insertRow(r)
+            v = est.velocity_mps if est is not None else math.nan
+            u = est.uncertainty_mps if est is not None else math.nan
+            cells = [name, fmt(maq, ".2f"), fmt(v, ".3f"), fmt(u, ".3f"),
+                     note or ("in range" if est is not None else "")]
+            for c, text in enumerate(cells):
+                self.estimates.setItem(r, c, QtWidgets.QTableWidgetItem(text))
+            if est is not None and math.isfinite(v):
+                xs.append(v)
+                ys.append(maq)
+        if xs:
+            old = self.estimates_marks.getData()
+            self.estimates_marks.setData(list(old[0]) + xs, list(old[1]) + ys)
+        self.estimates.scrollToBottom()
+
+    def _message(self, text: str, bad: bool) -> None:
+        self.message.setText(text)
+        self.message.setStyleSheet("color: #c00000" if bad else "")
+
+    def shutdown(self) -> None:
+        self.worker.shutdown()

@@ -1,0 +1,147 @@
+"""Camera panel: the latest frame with its crop, the pipeline overlay and the numbers.
+
+Left: the whole frame with the analysed crop rectangle. Right: the enlarged crop with the
+MAPE candidates, ROPE origins and kept MAQ pairs (:mod:`blurmeter.overlay`). Below: the
+image MAQ, the valid ratios and, with a model loaded, the estimated velocity, its
+uncertainty and whether the MAQ lies inside the calibrated span. A number that cannot be
+trusted is never shown bare: the reason is printed next to it.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pyqtgraph as pg
+from PySide6 import QtCore, QtWidgets
+
+from ._widgets import Indicator, fmt, image_view
+
+__all__ = ["CameraPanel", "CAMERA_SOURCES"]
+
+#: Sources offered in the chooser (the spec is editable: ``folder:PATH``, ``opencv:1`` ...).
+CAMERA_SOURCES = ("sim", "folder:", "opencv:0")
+
+
+class CameraPanel(QtWidgets.QWidget):
+    """Shows :class:`~blurmeter.gui.presenters.analysis.FrameResult` objects.
+
+    Drawing happens in :meth:`refresh`, called by the window's display timer, so frames
+    arriving faster than the screen can use them cost one redraw per tick, not one each.
+    """
+
+    def __init__(self, analysis, camera=None, parent=None):
+        super().__init__(parent)
+        self.analysis = analysis
+        self.camera = camera
+        self._pending = None
+        self.shown = None  # the FrameResult on screen
+        self.latencies: list[float] = []  # frame arrival -> drawn, seconds (bench/gui_latency.py)
+
+        self.source = QtWidgets.QComboBox()
+        self.source.setEditable(True)
+        self.source.addItems(CAMERA_SOURCES)
+        self.source.setToolTip("sim (simulated camera on the rig), folder:PATH (newest image in a "
+                               "folder), opencv:N (video device N)")
+        self.open_button = QtWidgets.QPushButton("Open camera")
+        self.capture_button = QtWidgets.QPushButton("Capture")
+        self.capture_button.setToolTip("Fire the shutter once and analyse the frame")
+        self.image_button = QtWidgets.QPushButton("Open image…")
+        self.camera_state = Indicator("NO CAMERA", "off")
+        top = QtWidgets.QHBoxLayout()
+        top.addWidget(QtWidgets.QLabel("Source"))
+        top.addWidget(self.source, 1)
+        for w in (self.open_button, self.capture_button, self.image_button, self.camera_state):
+            top.addWidget(w)
+
+        self.frame_widget, self.frame_box, self.frame_item = image_view()
+        self.crop_rect = QtWidgets.QGraphicsRectItem()
+        self.crop_rect.setPen(pg.mkPen("#ff3030", width=2, cosmetic=True))
+        self.crop_rect.setVisible(False)
+        self.frame_box.addItem(self.crop_rect)
+        self.overlay_widget, self.overlay_box, self.overlay_item = image_view()
+        views = QtWidgets.QSplitter()
+        views.addWidget(self.frame_widget)
+        views.addWidget(self.overlay_widget)
+        views.setSizes([500, 400])
+
+        self.label = QtWidgets.QLabel("No frame yet: connect a rig and capture, or open an image.")
+        self.maq = QtWidgets.QLabel("MAQ —")
+        self.valid = QtWidgets.QLabel("valid —")
+        self.velocity = QtWidgets.QLabel("velocity —")
+        self.range_flag = Indicator("NO MODEL", "off")
+        self.note = QtWidgets.QLabel()
+        self.note.setWordWrap(True)
+        for w in (self.maq, self.velocity):
+            f = w.font()
+            f.setPointSizeF(f.pointSizeF() * 1.4)
+            f.setBold(True)
+            w.setFont(f)
+        nums = QtWidgets.QGridLayout()
+        nums.addWidget(self.label, 0, 0, 1, 4)
+        nums.addWidget(self.maq, 1, 0)
+        nums.addWidget(self.valid, 1, 1)
+        nums.addWidget(self.velocity, 1, 2)
+        nums.addWidget(self.range_flag, 1, 3)
+        nums.addWidget(self.note, 2, 0, 1, 4)
+
+        lay = QtWidgets.QVBoxLayout(self)
+        lay.addLayout(top)
+        lay.addWidget(views, 1)
+        lay.addLayout(nums)
+
+        self.image_button.clicked.connect(self._open_image)
+        analysis.analysed.connect(self._arrived)
+
+    def _open_image(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getOpenFileName(
+            self, "Open image", "", "Images (*.png *.jpg *.jpeg *.tif *.tiff *.bmp);;All files (*)")
+        if path:
+            self.analysis.open_image(path)
+
+    def _arrived(self, fr) -> None:
+        self._pending = fr
+
+    def refresh(self) -> None:
+        """Draw the newest analysed frame, if any arrived since the last tick."""
+        fr, self._pending = self._pending, None
+        if fr is None:
+            return
+        r = fr.result
+        self.frame_item.setImage(fr.image, autoLevels=False, levels=(0, 255))
+        box = r.crop
+        self.crop_rect.setRect(QtCore.QRectF(box.left, box.top, box.width, box.height))
+        self.crop_rect.setVisible(box.width > 0 and box.height > 0)
+        self.overlay_item.setImage(fr.overlay, autoLevels=False, levels=(0, 255))
+        if self.shown is None or self.shown.image.shape != fr.image.shape:
+            self.frame_box.autoRange(padding=0.01)
+        if self.shown is None or self.shown.overlay.shape != fr.overlay.shape:
+            self.overlay_box.autoRange(padding=0.01)
+        self.shown = fr
+        extra = fr.meta.get("truth")
+        self.label.setText(fr.label + (f" — {extra}" if extra else ""))
+        if r.ok:
+            self.maq.setText(f"MAQ {r.maq:.2f} ± {fmt(r.maq_std, '.2f')} px")
+        else:
+            self.maq.setText("MAQ NaN")
+        self.valid.setText(f"valid MAPE {r.valid['mape']:.2f} · ROPE {r.valid['rope']:.2f} · "
+                           f"MAQ {r.valid['maq']:.2f}")
+        notes = [] if r.ok else [f"No MAQ: {r.reason}"]
+        est = fr.estimate
+        if self.analysis.model is None:
+            self.velocity.setText("velocity — (no calibration loaded)")
+            self.range_flag.set("NO MODEL", "off")
+        elif est is None:
+            self.velocity.setText("velocity —")
+            self.range_flag.set("MISMATCH", "bad")
+        elif est.velocity_mps != est.velocity_mps:  # NaN
+            self.velocity.setText("velocity —")
+            self.range_flag.set("NO ESTIMATE", "bad")
+        else:
+            self.velocity.setText(f"v = {est.velocity_mps:.3f} ± {est.uncertainty_mps:.3f} m/s")
+            self.range_flag.set("IN RANGE" if est.in_range else "EXTRAPOLATED",
+                                "ok" if est.in_range else "warn")
+        if fr.model_note:
+            notes.append(fr.model_note)
+        self.note.setText("\n".join(notes))
+        self.note.setStyleSheet("color: #c00000" if notes else "")
+        self.latencies.append(time.perf_counter() - fr.t_frame)

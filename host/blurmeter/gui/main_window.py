@@ -1,0 +1,383 @@
+"""The main window: docks for every panel, menus, status bar, the STOP control, settings.
+
+Layout, last port, camera, plan, model and recent sessions are kept in ``QSettings``
+between runs. One display timer (30 Hz) redraws every panel that has something new; data
+arrive through signals from the presenters' worker threads and are only stored until then.
+STOP (toolbar button, Escape or Ctrl+. from anywhere in the app) halts the motor at once.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from ..imageio import is_image_path
+from ._widgets import Indicator, fmt
+from .calibration_panel import CalibrationPanel
+from .camera_panel import CameraPanel
+from .log_panel import LogPanel
+from .pipeline_panel import PipelinePanel
+from .presenters.analysis import AnalysisPresenter
+from .presenters.camera import CameraPresenter
+from .presenters.rig import RigPresenter
+from .presenters.session import SessionPresenter
+from .rig_panel import RigPanel
+from .session_panel import SessionPanel
+
+__all__ = ["MainWindow", "DISPLAY_HZ", "STOP_SHORTCUTS"]
+
+#: Redraw rate of plots and images (the brief's ceiling is 30 Hz).
+DISPLAY_HZ = 30
+#: Keys that halt the motor from anywhere in the application.
+STOP_SHORTCUTS = ("Escape", "Ctrl+.")
+_MAX_RECENT = 8
+_LAYOUT_VERSION = 1
+
+
+class MainWindow(QtWidgets.QMainWindow):
+    """The operator's window.
+
+    Parameters
+    ----------
+    settings : QSettings, optional
+        Where layout and last choices live (tests pass a temporary INI file).
+    rig_opener : callable, optional
+        Replaces :func:`blurmeter.rig.open_rig` (tests).
+    """
+
+    def __init__(self, settings: QtCore.QSettings | None = None, rig_opener=None, parent=None):
+        super().__init__(parent)
+        self.setWindowTitle("blurmeter")
+        self.setAcceptDrops(True)
+        self.settings = settings or QtCore.QSettings("blurmeter", "blurmeter-gui")
+        self._closing = False
+
+        self.analysis = AnalysisPresenter(self)
+        self.rig = RigPresenter(rig_opener, self)
+        self.camera = CameraPresenter(self.rig, self)
+        self.session = SessionPresenter(self.rig, self.camera, self.analysis, self)
+
+        self.camera_panel = CameraPanel(self.analysis, self.camera)
+        self.rig_panel = RigPanel(self.rig)
+        self.pipeline_panel = PipelinePanel(self.analysis)
+        self.session_panel = SessionPanel(self.session, self.analysis)
+        self.calibration_panel = CalibrationPanel(self.analysis)
+        self.log_panel = LogPanel()
+        self.setCentralWidget(self.camera_panel)
+        self.docks = {}
+        for name, title, widget, area in (
+                ("rig", "Rig", self.rig_panel, QtCore.Qt.LeftDockWidgetArea),
+                ("session", "Session", self.session_panel, QtCore.Qt.LeftDockWidgetArea),
+                ("pipeline", "Pipeline", self.pipeline_panel, QtCore.Qt.RightDockWidgetArea),
+                ("calibration", "Calibration", self.calibration_panel, QtCore.Qt.BottomDockWidgetArea),
+                ("log", "Log", self.log_panel, QtCore.Qt.BottomDockWidgetArea)):
+            dock = QtWidgets.QDockWidget(title, self)
+            dock.setObjectName(f"dock-{name}")
+            dock.setWidget(widget)
+            self.addDockWidget(area, dock)
+            self.docks[name] = dock
+        self.tabifyDockWidget(self.docks["rig"], self.docks["session"])
+        self.tabifyDockWidget(self.docks["calibration"], self.docks["log"])
+        self.docks["rig"].raise_()
+        self.docks["calibration"].raise_()
+
+        self._build_actions()
+        self._build_menus()
+        self._build_status()
+        self._wire()
+        self._restore()
+
+        self.display_timer = QtCore.QTimer(self)
+        self.display_timer.setInterval(int(1000 / DISPLAY_HZ))
+        self.display_timer.timeout.connect(self.refresh)
+        self.display_timer.start()
+
+    # -- actions, menus, status bar ----------------------------------------------------
+    def _build_actions(self) -> None:
+        A = QtGui.QAction
+        self.stop_action = A("STOP", self)
+        self.stop_action.setShortcuts([QtGui.QKeySequence(k) for k in STOP_SHORTCUTS])
+        self.stop_action.setShortcutContext(QtCore.Qt.ApplicationShortcut)
+        self.stop_action.setToolTip("Halt the motor now (Esc)")
+        self.stop_action.triggered.connect(self.emergency_stop)
+        self.open_image_action = A("Open &image…", self, shortcut=QtGui.QKeySequence.Open)
+        self.open_image_action.triggered.connect(self.camera_panel._open_image)
+        self.open_session_action = A("Open &session…", self, shortcut=QtGui.QKeySequence("Ctrl+Shift+O"))
+        self.open_session_action.triggered.connect(self._open_session_dialog)
+        self.load_model_action = A("&Load calibration model…", self, shortcut=QtGui.QKeySequence("Ctrl+L"))
+        self.load_model_action.triggered.connect(self.calibration_panel._load_dialog)
+        self.save_model_action = A("Save calibration &model…", self, shortcut=QtGui.QKeySequence.Save)
+        self.save_model_action.triggered.connect(self.calibration_panel._save_dialog)
+        self.screenshot_action = A("Save window &picture…", self)
+        self.screenshot_action.triggered.connect(self._screenshot_dialog)
+        self.quit_action = A("&Quit", self, shortcut=QtGui.QKeySequence.Quit)
+        self.quit_action.triggered.connect(self.close)
+        self.connect_action = A("&Connect", self, shortcut=QtGui.QKeySequence("Ctrl+K"))
+        self.connect_action.triggered.connect(self.rig_panel._connect)
+        self.disconnect_action = A("&Disconnect", self)
+        self.disconnect_action.triggered.connect(self.rig.disconnect_rig)
+        self.capture_action = A("Ca&pture", self, shortcut=QtGui.QKeySequence("Ctrl+Space"))
+        self.capture_action.triggered.connect(self.camera.capture)
+        self.reset_layout_action = A("&Reset layout", self)
+        self.reset_layout_action.triggered.connect(self.reset_layout)
+
+    def _build_menus(self) -> None:
+        bar = self.menuBar()
+        file = bar.addMenu("&File")
+        file.addAction(self.open_image_action)
+        file.addAction(self.open_session_action)
+        self.recent_menu = file.addMenu("&Recent sessions")
+        file.addSeparator()
+        file.addAction(self.load_model_action)
+        file.addAction(self.save_model_action)
+        file.addSeparator()
+        file.addAction(self.screenshot_action)
+        file.addSeparator()
+        file.addAction(self.quit_action)
+        rig = bar.addMenu("&Rig")
+        rig.addAction(self.connect_action)
+        rig.addAction(self.disconnect_action)
+        rig.addAction(self.capture_action)
+        rig.addSeparator()
+        rig.addAction(self.stop_action)
+        view = bar.addMenu("&View")
+        for dock in self.docks.values():
+            view.addAction(dock.toggleViewAction())
+        view.addSeparator()
+        view.addAction(self.reset_layout_action)
+        help_ = bar.addMenu("&Help")
+        help_.addAction("&About blurmeter", self._about)
+
+        tools = QtWidgets.QToolBar("STOP", self)
+        tools.setObjectName("toolbar-stop")
+        tools.setMovable(False)
+        tools.setFloatable(False)
+        tools.setToolButtonStyle(QtCore.Qt.ToolButtonTextOnly)
+        tools.addAction(self.stop_action)
+        button = tools.widgetForAction(self.stop_action)
+        button.setStyleSheet("QToolButton { background: #c00000; color: white; font-weight: bold;"
+                             " padding: 6px 22px; border-radius: 4px; }")
+        tools.addSeparator()
+        tools.addAction(self.capture_action)
+        self.stop_toolbar = tools
+        self.addToolBar(QtCore.Qt.TopToolBarArea, tools)
+
+    def _build_status(self) -> None:
+        sb = self.statusBar()
+        self.status_link = Indicator("OFFLINE", "off")
+        self.status_speed = QtWidgets.QLabel("— m/s")
+        self.status_speed.setMinimumWidth(150)
+        self.status_stable = Indicator("UNSTABLE", "off")
+        self.status_armed = Indicator("IDLE", "off")
+        self.status_fault = Indicator("NO FAULT", "off")
+        for w in (self.status_link, self.status_speed, self.status_stable, self.status_armed,
+                  self.status_fault):
+            sb.addPermanentWidget(w)
+
+    def _wire(self) -> None:
+        log = self.log_panel.add
+        self.rig.log.connect(lambda level, text: log("rig", level, text))
+        self.camera.log.connect(lambda level, text: log("camera", level, text))
+        self.session.log.connect(lambda level, text: log("session", level, text))
+        self.analysis.error.connect(lambda text: log("pipeline", "error", text))
+        self.analysis.error.connect(lambda text: self.statusBar().showMessage(text, 8000))
+        self.rig.fault.connect(lambda f: self.statusBar().showMessage(f"FAULT: {f}", 15000))
+        self.rig.command_failed.connect(
+            lambda cmd, msg: self.statusBar().showMessage(f"{cmd}: {msg}", 8000))
+        self.camera.frame.connect(
+            lambda image, label, t, meta: self.analysis.show_frame(image, label, t_frame=t, meta=meta))
+        self.camera_panel.open_button.clicked.connect(
+            lambda: self.camera.open(self.camera_panel.source.currentText().strip()))
+        self.camera_panel.capture_button.clicked.connect(self.camera.capture)
+        self.camera.opened.connect(lambda spec: self.camera_panel.camera_state.set("CAMERA", "ok"))
+        self.camera.closed.connect(lambda: self.camera_panel.camera_state.set("NO CAMERA", "off"))
+        self.rig.connected.connect(self._rig_connected)
+        self.session.calibration_data.connect(self._calibration_data)
+        self.session.opened.connect(self._remember_session)
+        self.camera.opened.connect(lambda spec: self._maybe_autostart())
+        self._autostart = False
+
+    # -- behaviour ----------------------------------------------------------------------
+    def emergency_stop(self) -> None:
+        """Halt the motor now; also pauses a running session so it does not restart it."""
+        if self.session.running:
+            self.session.pause("STOP pressed")
+        if not self.rig.halt():
+            self.statusBar().showMessage("STOP: no rig connected", 5000)
+        else:
+            self.statusBar().showMessage("STOP: motor halted", 8000)
+
+    def _rig_connected(self, url: str) -> None:
+        self.settings.setValue("rig/port", url)
+        spec = self.camera_panel.source.currentText().strip()
+        # The simulated camera renders from the simulated rig: (re)open it against this rig.
+        if spec and (self.camera.camera is None or spec.startswith("sim")):
+            self.camera.open(spec)
+
+    def start_when_ready(self) -> None:
+        """Run the loaded plan as soon as the rig is connected and the camera open."""
+        self._autostart = True
+        self._maybe_autostart()
+
+    def _maybe_autostart(self) -> None:
+        if self._autostart and self.rig.driver is not None and self.camera.camera is not None:
+            self._autostart = False
+            self.session_panel.run()
+
+    def _calibration_data(self, velocity, maq, valid, pipeline, source) -> None:
+        self.calibration_panel.set_data(velocity, maq, valid, pipeline=pipeline, source=source)
+
+    def open_session(self, folder) -> None:
+        self.session.open_finished(folder)
+
+    def _open_session_dialog(self) -> None:
+        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Open session folder",
+                                                            str(self.settings.value("session/dir", "")))
+        if folder:
+            self.open_session(folder)
+
+    def _remember_session(self, folder: str) -> None:
+        recent = [f for f in self.recent_sessions() if f != folder]
+        recent.insert(0, folder)
+        self.settings.setValue("session/recent", recent[:_MAX_RECENT])
+        self.settings.setValue("session/dir", str(Path(folder).parent))
+        self._fill_recent()
+
+    def recent_sessions(self) -> list[str]:
+        value = self.settings.value("session/recent", [])
+        if isinstance(value, str):
+            value = [value]
+        return [str(v) for v in (value or [])]
+
+    def _fill_recent(self) -> None:
+        self.recent_menu.clear()
+        recent = self.recent_sessions()
+        for i, folder in enumerate(recent):
+            action = self.recent_menu.addAction(f"&{i + 1} {folder}")
+            action.triggered.connect(lambda checked=False, f=folder: self.open_session(f))
+        self.recent_menu.setEnabled(bool(recent))
+
+    def refresh(self) -> None:
+        """Display timer: redraw what changed."""
+        self.camera_panel.refresh()
+        self.rig_panel.refresh()
+        self.session_panel.refresh()
+        self.calibration_panel.refresh()
+        self.log_panel.refresh()
+        s = self.rig.state
+        if not s.connected:
+            self.status_link.set("OFFLINE", "off")
+        elif s.link == "lost":
+            self.status_link.set("LINK LOST", "bad")
+        else:
+            self.status_link.set(s.url.split("?")[0] or "ONLINE", "ok")
+        self.status_speed.setText(f"{fmt(s.measured_mps, '.3f')} / {fmt(s.target_mps, '.3f')} m/s"
+                                  if s.connected else "— m/s")
+        self.status_stable.set("STABLE" if s.stable else "UNSTABLE",
+                               "ok" if s.stable else ("warn" if s.connected else "off"))
+        armed = s.trigger not in ("IDLE", "")
+        self.status_armed.set("ARMED" if armed else "IDLE", "info" if armed else "off")
+        faulty = s.fault not in ("NONE", "") or s.link == "lost"
+        self.status_fault.set(("LINK LOST" if s.link == "lost" else s.fault) if faulty else "NO FAULT",
+                              "bad" if faulty else ("ok" if s.connected else "off"))
+
+    def reset_layout(self) -> None:
+        for dock in self.docks.values():
+            dock.setFloating(False)
+            dock.show()
+        self.restoreState(self._default_state, _LAYOUT_VERSION)
+
+    # -- drag and drop ------------------------------------------------------------------
+    def dragEnterEvent(self, event) -> None:
+        if event.mimeData().hasUrls():
+            event.acceptProposedAction()
+
+    def dropEvent(self, event) -> None:
+        self.open_paths([u.toLocalFile() for u in event.mimeData().urls() if u.isLocalFile()])
+
+    def open_paths(self, paths) -> None:
+        """Images: show the last one and estimate all with the model; a folder: open it as a session."""
+        paths = [Path(p) for p in paths]
+        folders = [p for p in paths if p.is_dir()]
+        images = [p for p in paths if p.is_file() and is_image_path(p)]
+        if folders:
+            self.open_session(folders[0])
+        if images:
+            self.analysis.open_image(images[-1])
+            if self.analysis.model is not None:
+                self.calibration_panel.estimate_files(images)
+                self.docks["calibration"].raise_()
+
+    # -- persistence --------------------------------------------------------------------
+    def _restore(self) -> None:
+        self._default_state = self.saveState(_LAYOUT_VERSION)
+        st = self.settings
+        geometry = st.value("window/geometry")
+        if geometry is not None:
+            self.restoreGeometry(geometry)
+        else:
+            self.resize(1500, 950)
+        state = st.value("window/state")
+        if state is not None:
+            self.restoreState(state, _LAYOUT_VERSION)
+        port = st.value("rig/port")
+        if port:
+            self.rig_panel.set_port(str(port))
+        camera = st.value("camera/spec")
+        if camera:
+            self.camera_panel.source.setEditText(str(camera))
+        plan = st.value("session/plan")
+        if plan and Path(str(plan)).is_file():
+            self.session_panel.load_plan(str(plan), quiet=True)
+        model = st.value("calibration/model")
+        if model and Path(str(model)).is_file():
+            self.analysis.load_model(str(model))
+        self._fill_recent()
+
+    def save_settings(self) -> None:
+        st = self.settings
+        st.setValue("window/geometry", self.saveGeometry())
+        st.setValue("window/state", self.saveState(_LAYOUT_VERSION))
+        st.setValue("rig/port", self.rig_panel.port_url())
+        st.setValue("camera/spec", self.camera_panel.source.currentText().strip())
+        if self.session_panel.plan_path:
+            st.setValue("session/plan", str(self.session_panel.plan_path))
+        if self.analysis.model_path:
+            st.setValue("calibration/model", str(self.analysis.model_path))
+        st.sync()
+
+    # -- misc ---------------------------------------------------------------------------
+    def grab_png(self, path) -> Path:
+        """Save a picture of the whole window (works offscreen)."""
+        self.refresh()
+        QtWidgets.QApplication.processEvents()
+        path = Path(path)
+        if not self.grab().save(str(path), "PNG"):
+            raise OSError(f"cannot write {path}")
+        return path
+
+    def _screenshot_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save window picture", "blurmeter.png",
+                                                        "PNG (*.png)")
+        if path:
+            self.grab_png(path)
+
+    def _about(self) -> None:
+        from .. import __version__
+
+        QtWidgets.QMessageBox.about(self, "blurmeter", f"blurmeter {__version__}\n"
+                                    "Motion blur against known velocity (MAPE–ROPE–MAQ).")
+
+    def closeEvent(self, event) -> None:
+        """Stop the motor, end every worker thread, leave a running session resumable."""
+        if not self._closing:
+            self._closing = True
+            self.display_timer.stop()
+            self.save_settings()
+            self.session.shutdown()      # stop the run loop first: it would re-arm the rig
+            self.camera.shutdown()
+            self.rig.shutdown()          # HALT + close the driver
+            self.analysis.shutdown()
+            self.calibration_panel.shutdown()
+        super().closeEvent(event)

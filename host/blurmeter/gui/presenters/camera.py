@@ -1,0 +1,140 @@
+"""The camera as the window sees it: open a source, take a shot, hand the frame to analysis.
+
+Outside a session the operator's shots (``Capture``, or shots the rig fires while armed)
+are fetched here on the ``camera`` worker: ``cam.expect()`` before the shutter, then
+``cam.capture(shot, timeout)`` once the rig reports the shot. During a session the session
+owns the camera and this presenter stays out of the way.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+from PySide6.QtCore import QObject, Signal
+
+from ..workers import JobThread
+
+__all__ = ["CameraPresenter"]
+
+CAPTURE_TIMEOUT_S = 10.0
+
+
+class CameraPresenter(QObject):
+    """Signals: ``opened(str)``, ``closed()``, ``frame(object, str, float, dict)``
+    (image, label, t_frame, meta), ``log(level, text)``."""
+
+    opened = Signal(str)
+    closed = Signal()
+    frame = Signal(object, str, float, dict)
+    log = Signal(str, str)
+
+    def __init__(self, rig, parent=None):
+        super().__init__(parent)
+        self.rig = rig
+        self.camera = None
+        self.spec = ""
+        self.session_active = False  # a running session owns the camera
+        self.worker = JobThread("camera", self)
+        self.worker.done.connect(self._done)
+        self.worker.failed.connect(self._failed)
+        rig.shot.connect(self._rig_shot)
+
+    def open(self, spec: str) -> None:
+        self.worker.submit("open", self._open, spec)
+
+    def _open(self, spec):
+        from ...camera import open_camera
+
+        if self.camera is not None:
+            self.camera.close()
+            self.camera = None
+        cam = open_camera(spec, rig=self.rig.driver)
+        cam.on_log = lambda level, text: self.log.emit(level, text)
+        return cam, spec
+
+    def close(self) -> None:
+        self.worker.submit("close", self._close)
+
+    def _close(self):
+        cam, self.camera = self.camera, None
+        if cam is not None:
+            cam.close()
+
+    def capture(self) -> bool:
+        """Fire the shutter once (manual shot) and fetch its frame."""
+        if self.camera is None:
+            self.log.emit("error", "open a camera first")
+            return False
+        if self.rig.driver is None:
+            self.log.emit("error", "connect a rig first: the camera is triggered by the rig")
+            return False
+        return self.worker.submit("capture", self._manual_shot)
+
+    def _manual_shot(self):
+        drv, cam = self.rig.driver, self.camera
+        got = threading.Event()
+        box = []
+
+        def on_msg(msg):
+            if type(msg).__name__ == "ShotEvent" and not got.is_set():
+                box.append(msg)
+                got.set()
+
+        unsubscribe = drv.subscribe(on_msg)
+        try:
+            cam.expect()
+            drv.fire()
+            deadline = drv.clock() + CAPTURE_TIMEOUT_S
+            while not got.is_set():
+                if drv.clock() > deadline:
+                    raise TimeoutError(f"the rig reported no shot within {CAPTURE_TIMEOUT_S:.0f} s of FIRE")
+                got.wait(0.02)
+        finally:
+            unsubscribe()
+        return self._fetch(box[0])
+
+    def _rig_shot(self, shot) -> None:
+        # Shots the rig fires by itself while armed (ARM, the rig's button) are shown too,
+        # unless a session is taking them or this is the manual shot being fetched already.
+        if self.session_active or self.camera is None or self.worker.pending():
+            return
+        self.worker.submit("shot", self._fetch, shot)
+
+    def _fetch(self, shot):
+        frame = self.camera.capture(shot, CAPTURE_TIMEOUT_S)
+        t_frame = time.perf_counter()
+        meta = dict(frame.meta)
+        sim = getattr(self.rig.driver, "simulator", None)
+        truth = sim.shot_truth(shot.seq) if sim is not None else None
+        text = f"shot {shot.seq} at {shot.measured_mps:.3f} m/s (rig)"
+        if truth is not None:
+            meta["truth"] = (f"simulated truth {truth.true_speed_mps:.3f} m/s, marker "
+                             f"{truth.marker_arc_mm:+.1f} mm from the axis")
+        if frame.path is not None:
+            meta["path"] = str(frame.path)
+        return frame.image, text, t_frame, meta
+
+    def _done(self, tag, value) -> None:
+        if tag == "open":
+            self.camera, self.spec = value
+            self.log.emit("info", f"camera {self.spec} open")
+            self.opened.emit(self.spec)
+        elif tag == "close":
+            self.closed.emit()
+        elif tag in ("capture", "shot"):
+            image, label, t_frame, meta = value
+            self.frame.emit(image, label, t_frame, meta)
+
+    def _failed(self, tag, exc) -> None:
+        what = {"open": "cannot open the camera", "capture": "capture failed",
+                "shot": "capture failed", "close": "camera close failed"}.get(tag, tag)
+        self.log.emit("error", f"{what}: {exc}")
+        if tag == "open":
+            self.closed.emit()
+
+    def shutdown(self) -> None:
+        self.worker.shutdown()
+        cam, self.camera = self.camera, None
+        if cam is not None:
+            cam.close()

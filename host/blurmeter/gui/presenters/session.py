@@ -1,0 +1,285 @@
+"""Sessions as the window sees them: run one in a worker thread, browse finished ones.
+
+:meth:`SessionPresenter.start` runs ``Session.run`` on a :class:`CallbackThread`; the
+session's events arrive on that thread and are re-emitted as Qt signals, which Qt queues to
+the GUI thread. Closing the window sets the run's stop event and joins the thread: the
+session stops between shots and stays resumable (``Session.resume``).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from pathlib import Path
+
+from PySide6.QtCore import QObject, Signal
+
+from ..workers import CallbackThread, JobThread
+
+__all__ = ["SessionPresenter", "CaptureRow", "capture_row"]
+
+#: How long closing the window waits for a running session to reach a safe point.
+STOP_WAIT_MS = 30000
+
+
+class CaptureRow(dict):
+    """One capture as the session table shows it (keys: level, n, velocity, measured, delay,
+    maq, valid, error, path, seq). Built from a CaptureRecord or a stored capture row."""
+
+
+def _get(obj, *names, default=None):
+    for name in names:
+        if isinstance(obj, dict) or hasattr(obj, "keys"):
+            try:
+                value = obj[name]
+            except (KeyError, IndexError):
+                continue
+        else:
+            value = getattr(obj, name, None)
+        if value is not None:
+            return value
+    return default
+
+
+def capture_row(rec, folder: Path | None = None) -> CaptureRow:
+    """Normalise a capture (runner record or database row) to a :class:`CaptureRow`."""
+    path = _get(rec, "path", "file")
+    if path is not None:
+        path = Path(path)
+        if folder is not None and not path.is_absolute():
+            path = folder / path
+    def num(*names):
+        v = _get(rec, *names)
+        return math.nan if v is None else float(v)
+    return CaptureRow(level=int(_get(rec, "level_index", "level", default=-1)),
+                      n=int(_get(rec, "n", default=0)), velocity=num("velocity", "velocity_mps"),
+                      measured=num("measured_mps", "measured"), delay=num("delay_ms"),
+                      maq=num("maq", "maq_px"), valid=num("valid_maq"),
+                      error=str(_get(rec, "error", default="") or ""), path=path,
+                      seq=_get(rec, "seq"))
+
+
+class SessionPresenter(QObject):
+    """Signals
+    -------
+    state(str)          idle | running | paused | finished | failed | stopped | browsing
+    progress(int, int, float)  done, total, eta_s (NaN unknown)
+    capture(object)     CaptureRow, as captures arrive (or all of them when a folder is opened)
+    captures_reset()    the table must be emptied (new run, other folder)
+    opened(str)         a session folder was opened or created
+    calibration_data(velocity, maq, valid, pipeline, source)
+    finished(object)    the session's calibration report
+    log(str, str)       level, text
+    """
+
+    state = Signal(str)
+    progress = Signal(int, int, float)
+    capture = Signal(object)
+    captures_reset = Signal()
+    opened = Signal(str)
+    calibration_data = Signal(object, object, object, object, object)
+    finished = Signal(object)
+    log = Signal(str, str)
+    _event = Signal(object)
+
+    def __init__(self, rig, camera, analysis, parent=None):
+        super().__init__(parent)
+        self.rig, self.camera, self.analysis = rig, camera, analysis
+        self.session = None
+        self.folder: Path | None = None
+        self.view = None
+        self.rows: list[CaptureRow] = []
+        self.current_state = "idle"
+        self.pipeline = None
+        self._stop = threading.Event()
+        self._thread: CallbackThread | None = None
+        self.browser = JobThread("session-browse", self)
+        self.browser.done.connect(self._browsed)
+        self.browser.failed.connect(lambda tag, exc: self._fail_browse(exc))
+        self._event.connect(self._handle)
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None and self._thread.isRunning()
+
+    # -- running ------------------------------------------------------------------------
+    def start(self, plan, *, out=None) -> bool:
+        """Create a session from ``plan`` and run it; False (with a log line) when it cannot start."""
+        return self._launch(lambda S: S.create(plan, rig=self.rig.driver, camera=self.camera.camera,
+                                               out=out), plan)
+
+    def resume(self, folder) -> bool:
+        """Resume an interrupted session folder with the connected rig and open camera."""
+        folder = Path(folder)
+        return self._launch(lambda S: S.resume(folder, rig=self.rig.driver, camera=self.camera.camera),
+                            None)
+
+    def _launch(self, make, plan) -> bool:
+        if self.running:
+            self.log.emit("error", "a session is already running")
+            return False
+        if self.rig.driver is None:
+            self.log.emit("error", "connect a rig before running a session")
+            return False
+        if self.camera.camera is None:
+            self.log.emit("error", "open a camera before running a session")
+            return False
+        from ...session import Session
+
+        self._stop = threading.Event()
+        self.rows = []
+        self.captures_reset.emit()
+        self.pipeline = plan.pipeline_options() if plan is not None else self.analysis.options
+        self.camera.session_active = True
+        stop = self._stop
+
+        def run():
+            session = make(Session)
+            self.session = session
+            self._event.emit(("opened", session))
+            return session.run(on_event=self._on_event, stop=stop)
+
+        self._thread = CallbackThread("session", run, self)
+        self._thread.ended.connect(self._ended)
+        self._thread.crashed.connect(self._crashed)
+        self._set_state("running")
+        self._thread.start()
+        return True
+
+    def pause(self, reason: str = "paused by the operator") -> None:
+        if self.session is not None and self.running:
+            self.session.pause()
+            self.log.emit("warning", f"pausing: {reason}")
+
+    def resume_run(self) -> None:
+        if self.session is not None and self.running:
+            self.session.resume_run()
+
+    def abort(self) -> None:
+        if self.session is not None and self.running:
+            self.session.abort()
+            self._stop.set()
+            self.log.emit("warning", "session aborted by the operator")
+
+    def _on_event(self, ev) -> None:
+        # Session thread: hand over to the GUI thread and return at once.
+        self._event.emit(ev)
+
+    def _handle(self, ev) -> None:
+        if isinstance(ev, tuple) and ev[0] == "opened":
+            self.folder = Path(getattr(ev[1], "folder", "") or "")
+            self.opened.emit(str(self.folder))
+            self.log.emit("info", f"session folder {self.folder}")
+            return
+        kind, data = ev.kind, ev.data
+        if kind == "capture":
+            row = capture_row(data, self.folder)
+            row["t_frame"] = time.perf_counter()
+            self.rows.append(row)
+            self.capture.emit(row)
+            self._emit_calibration(str(self.folder))
+        elif kind == "progress":
+            done, total, eta = (tuple(data) + (math.nan,))[:3] if isinstance(data, (tuple, list)) else (
+                _get(data, "done"), _get(data, "total"), _get(data, "eta_s"))
+            self.progress.emit(int(done), int(total), math.nan if eta is None else float(eta))
+        elif kind == "paused":
+            self._set_state("paused")
+            self.log.emit("warning", f"session paused: {data}")
+        elif kind == "resumed":
+            self._set_state("running")
+            self.log.emit("info", "session resumed")
+        elif kind == "log":
+            level, text = data if isinstance(data, (tuple, list)) else ("info", str(data))
+            self.log.emit(level, text)
+        elif kind == "level_started":
+            self.log.emit("info", f"level started: {_describe(data)}")
+        elif kind == "level_finished":
+            self.log.emit("info", f"level finished: {_describe(data)}")
+        elif kind == "level_failed":
+            self.log.emit("error", f"level failed: {_describe(data)}")
+        elif kind == "finished":
+            self._set_state("finished")
+            self.log.emit("info", "session finished")
+            self.finished.emit(data)
+        elif kind == "failed":
+            self._set_state("failed")
+            self.log.emit("error", f"session failed: {data}")
+
+    def _emit_calibration(self, source) -> None:
+        v = [r["velocity"] for r in self.rows if not r["error"]]
+        q = [r["maq"] for r in self.rows if not r["error"]]
+        w = [r["valid"] for r in self.rows if not r["error"]]
+        if v:
+            self.calibration_data.emit(v, q, w, self.pipeline, source)
+
+    def _ended(self, result) -> None:
+        self.camera.session_active = False
+        if self.current_state in ("running", "paused"):
+            self._set_state("stopped")
+            self.log.emit("warning", "session stopped; it can be resumed from its folder")
+
+    def _crashed(self, exc) -> None:
+        self.camera.session_active = False
+        self._set_state("failed")
+        self.log.emit("error", f"session could not run: {exc}")
+
+    def _set_state(self, state: str) -> None:
+        self.current_state = state
+        self.state.emit(state)
+
+    # -- browsing -----------------------------------------------------------------------
+    def open_finished(self, folder) -> None:
+        """Open a session folder read-only (no rig needed): captures, frames, calibration."""
+        if self.running:
+            self.log.emit("error", "a session is running: stop it before opening another folder")
+            return
+        self.browser.submit("open", _read_session, Path(folder))
+
+    def _browsed(self, tag, value) -> None:
+        folder, view, rows, pipeline = value
+        self.view, self.folder, self.pipeline = view, folder, pipeline
+        self.rows = rows
+        self.captures_reset.emit()
+        for row in rows:
+            self.capture.emit(row)
+        state = str(_get(view, "state", default="") or "")
+        self.log.emit("info", f"opened session {folder} ({len(rows)} captures, state {state or '?'})")
+        self.opened.emit(str(folder))
+        self._set_state("browsing")
+        self._emit_calibration(str(folder))
+        done = sum(1 for r in rows if not r["error"])
+        total = getattr(getattr(view, "plan", None), "total_images", len(rows)) or len(rows)
+        self.progress.emit(done, int(total), math.nan)
+
+    def _fail_browse(self, exc) -> None:
+        self.log.emit("error", f"cannot open the session: {exc}")
+
+    def shutdown(self) -> None:
+        """Stop a running session at its next safe point and join every thread."""
+        if self.running:
+            self._stop.set()
+            self.log.emit("warning", "window closing: stopping the session (resumable)")
+            if not self._thread.wait(STOP_WAIT_MS):
+                # Still blocked in rig I/O: abort makes the driver calls return.
+                if self.session is not None:
+                    self.session.abort()
+                self._thread.wait(STOP_WAIT_MS)
+        self.camera.session_active = False
+        self.browser.shutdown()
+
+
+def _describe(data) -> str:
+    if isinstance(data, dict):
+        return ", ".join(f"{k} {v}" for k, v in data.items())
+    return str(data)
+
+
+def _read_session(folder: Path):
+    from ...session import open_session
+
+    view = open_session(folder)
+    rows = [capture_row(c, folder) for c in view.captures()]
+    plan = getattr(view, "plan", None)
+    pipeline = plan.pipeline_options() if plan is not None else None
+    return folder, view, rows, pipeline

@@ -1,0 +1,224 @@
+"""Rig panel: port, connect, speed/direction/delay, arm/fire/stop, indicators, live speed plot.
+
+The plot shows the rig's own telemetry (``TEL`` lines, time on the rig's clock): target and
+measured speed with the ±tolerance band of the stability gate, and the motor's PWM duty
+below, over a rolling window. It is redrawn by the window's display timer, never per sample.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6 import QtCore, QtWidgets
+
+from ._widgets import Indicator, fmt, plain_units
+
+__all__ = ["RigPanel", "SIMULATED_PORTS"]
+
+#: Always offered, above the serial ports found on the machine.
+SIMULATED_PORTS = ("sim://?speedup=20", "simavr://")
+
+
+def serial_ports() -> list[tuple[str, str]]:
+    """(device, description) of the serial ports on this machine; empty if none or unavailable."""
+    try:
+        from ..rig import list_ports
+    except ImportError:  # pragma: no cover - the driver is part of the package
+        return []
+    out = []
+    for p in list_ports():
+        device = getattr(p, "device", str(p))
+        desc = getattr(p, "description", "") or ""
+        out.append((device, desc))
+    return out
+
+
+class RigPanel(QtWidgets.QWidget):
+    def __init__(self, rig, parent=None):
+        super().__init__(parent)
+        self.rig = rig
+        self._redraws = 0
+
+        self.port = QtWidgets.QComboBox()
+        self.port.setEditable(True)
+        self.port.setMinimumWidth(230)
+        self.refresh_ports = QtWidgets.QPushButton("↻")
+        self.refresh_ports.setToolTip("Look for serial ports again")
+        self.refresh_ports.setFixedWidth(32)
+        self.connect_button = QtWidgets.QPushButton("Connect")
+        self.disconnect_button = QtWidgets.QPushButton("Disconnect")
+        self.link_state = Indicator("OFFLINE", "off")
+
+        self.speed = QtWidgets.QDoubleSpinBox()
+        self.speed.setRange(0.0, 10.0)
+        self.speed.setDecimals(3)
+        self.speed.setSingleStep(0.05)
+        self.speed.setValue(0.5)
+        self.speed.setSuffix(" m/s")
+        self.direction = QtWidgets.QComboBox()
+        self.direction.addItems(["CW", "CCW"])
+        self.speed_button = QtWidgets.QPushButton("Set speed")
+        self.delay = QtWidgets.QDoubleSpinBox()
+        self.delay.setRange(0.0, 60000.0)
+        self.delay.setDecimals(3)
+        self.delay.setSuffix(" ms")
+        self.delay_button = QtWidgets.QPushButton("Set delay")
+        self.shots = QtWidgets.QSpinBox()
+        self.shots.setRange(1, 1000)
+        self.shots.setPrefix("× ")
+        self.arm_button = QtWidgets.QPushButton("Arm")
+        self.fire_button = QtWidgets.QPushButton("Fire")
+        self.stop_button = QtWidgets.QPushButton("Stop motor")
+        self.stop_button.setToolTip("Abort the trigger and ramp the motor down (STOP halts at once)")
+        self.clear_button = QtWidgets.QPushButton("Clear fault")
+
+        self.stable = Indicator("UNSTABLE", "off")
+        self.trigger = Indicator("IDLE", "off")
+        self.fault = Indicator("NO FAULT", "ok")
+        self.readout = QtWidgets.QLabel("—")
+        self.window_s = QtWidgets.QSpinBox()
+        self.window_s.setRange(5, 600)
+        self.window_s.setValue(30)
+        self.window_s.setSuffix(" s")
+        self.window_s.setToolTip("Rolling time window of the plot")
+
+        grid = QtWidgets.QGridLayout()
+        grid.addWidget(QtWidgets.QLabel("Port"), 0, 0)
+        grid.addWidget(self.port, 0, 1, 1, 3)
+        grid.addWidget(self.refresh_ports, 0, 4)
+        grid.addWidget(self.connect_button, 0, 5)
+        grid.addWidget(self.disconnect_button, 0, 6)
+        grid.addWidget(self.link_state, 0, 7)
+        grid.addWidget(QtWidgets.QLabel("Target"), 1, 0)
+        grid.addWidget(self.speed, 1, 1)
+        grid.addWidget(self.direction, 1, 2)
+        grid.addWidget(self.speed_button, 1, 3)
+        grid.addWidget(QtWidgets.QLabel("Delay"), 1, 4)
+        grid.addWidget(self.delay, 1, 5)
+        grid.addWidget(self.delay_button, 1, 6)
+        grid.addWidget(self.shots, 2, 0)
+        grid.addWidget(self.arm_button, 2, 1)
+        grid.addWidget(self.fire_button, 2, 2)
+        grid.addWidget(self.stop_button, 2, 3)
+        grid.addWidget(self.clear_button, 2, 4)
+        grid.addWidget(QtWidgets.QLabel("Window"), 2, 5)
+        grid.addWidget(self.window_s, 2, 6)
+        states = QtWidgets.QHBoxLayout()
+        for w in (self.stable, self.trigger, self.fault):
+            states.addWidget(w)
+        states.addWidget(self.readout, 1)
+
+        self.plots = pg.GraphicsLayoutWidget()
+        self.plots.setBackground("w")
+        self.speed_plot = self.plots.addPlot(row=0, col=0)
+        self.speed_plot.setLabel("left", "speed", units="m/s")
+        self.speed_plot.showGrid(x=True, y=True, alpha=0.25)
+        self.speed_plot.addLegend(offset=(8, 8))
+        self.duty_plot = self.plots.addPlot(row=1, col=0)
+        self.duty_plot.setLabel("left", "PWM duty")
+        self.duty_plot.setLabel("bottom", "rig time", units="s")
+        self.duty_plot.setXLink(self.speed_plot)
+        self.duty_plot.setMaximumHeight(130)
+        self.duty_plot.setYRange(0, 255)
+        plain_units(self.speed_plot)
+        plain_units(self.duty_plot)
+        self.band_lo = pg.PlotCurveItem(pen=pg.mkPen(None))
+        self.band_hi = pg.PlotCurveItem(pen=pg.mkPen(None))
+        self.band = pg.FillBetweenItem(self.band_lo, self.band_hi, brush=pg.mkBrush(27, 138, 58, 50))
+        self.speed_plot.addItem(self.band)
+        self.target_curve = self.speed_plot.plot(pen=pg.mkPen("#1b8a3a", width=2, style=QtCore.Qt.DashLine),
+                                                 name="target")
+        self.measured_curve = self.speed_plot.plot(pen=pg.mkPen("#1f5fbf", width=2), name="measured")
+        self.duty_curve = self.duty_plot.plot(pen=pg.mkPen("#888888", width=1.5), stepMode=None)
+
+        lay = QtWidgets.QVBoxLayout(self)
+        lay.addLayout(grid)
+        lay.addLayout(states)
+        lay.addWidget(self.plots, 1)
+
+        self.refresh_ports.clicked.connect(self.fill_ports)
+        self.connect_button.clicked.connect(self._connect)
+        self.disconnect_button.clicked.connect(rig.disconnect_rig)
+        self.speed_button.clicked.connect(
+            lambda: rig.set_speed(self.speed.value(), self.direction.currentText()))
+        self.delay_button.clicked.connect(lambda: rig.set_delay(self.delay.value()))
+        self.arm_button.clicked.connect(lambda: rig.arm(self.shots.value()))
+        self.fire_button.clicked.connect(rig.fire)
+        self.stop_button.clicked.connect(rig.stop)
+        self.clear_button.clicked.connect(rig.clear)
+        rig.changed.connect(self.show_state)
+        rig.connected.connect(lambda url: self.show_state())
+        rig.disconnected.connect(lambda why: self.show_state())
+        self.fill_ports()
+        self.show_state()
+
+    def fill_ports(self) -> None:
+        current = self.port.currentText()
+        self.port.clear()
+        for url in SIMULATED_PORTS:
+            self.port.addItem(url, url)
+        for device, desc in serial_ports():
+            self.port.addItem(f"{device} — {desc}" if desc else device, device)
+        if current:
+            self.set_port(current)
+
+    def set_port(self, url: str) -> None:
+        i = self.port.findData(url)
+        if i >= 0:
+            self.port.setCurrentIndex(i)
+        else:
+            self.port.setEditText(url)
+
+    def port_url(self) -> str:
+        text = self.port.currentText().strip()
+        i = self.port.findText(text)
+        return self.port.itemData(i) if i >= 0 and self.port.itemData(i) else text.split(" — ")[0]
+
+    def _connect(self) -> None:
+        url = self.port_url()
+        if url:
+            self.rig.connect_rig(url)
+
+    def show_state(self) -> None:
+        s = self.rig.state
+        on = s.connected
+        if not on:
+            self.link_state.set("OFFLINE", "off")
+        elif s.link == "lost":
+            self.link_state.set("LINK LOST", "bad")
+        else:
+            self.link_state.set("ONLINE", "ok")
+        for w in (self.speed_button, self.delay_button, self.arm_button, self.fire_button,
+                  self.stop_button, self.clear_button, self.disconnect_button):
+            w.setEnabled(on)
+        self.connect_button.setEnabled(not on)
+        self.stable.set("STABLE" if s.stable else "UNSTABLE", "ok" if s.stable else "warn" if on else "off")
+        armed = s.trigger not in ("IDLE", "")
+        self.trigger.set(s.trigger, "info" if armed else "off")
+        if s.fault and s.fault != "NONE":
+            self.fault.set(s.fault, "bad")
+        else:
+            self.fault.set("NO FAULT", "ok" if on else "off")
+
+    def refresh(self) -> None:
+        """Redraw the plot from the telemetry buffer (display timer)."""
+        samples = list(self.rig.samples)
+        s = self.rig.state
+        if s.connected:
+            self.readout.setText(f"measured {fmt(s.measured_mps, '.3f', 'm/s')} · target "
+                                 f"{fmt(s.target_mps, '.3f', 'm/s')} · duty {s.duty} · {s.direction}")
+        if not samples:
+            return
+        t = np.fromiter((m.t_ms for m in samples), float, len(samples)) / 1000.0
+        keep = t >= t[-1] - self.window_s.value()
+        t = t[keep]
+        target = np.fromiter((m.target_mps for m in samples), float, len(samples))[keep]
+        measured = np.fromiter((m.measured_mps for m in samples), float, len(samples))[keep]
+        duty = np.fromiter((m.duty for m in samples), float, len(samples))[keep]
+        tol = s.tolerance_mps
+        self.band_lo.setData(t, target - tol)
+        self.band_hi.setData(t, target + tol)
+        self.target_curve.setData(t, target)
+        self.measured_curve.setData(t, measured)
+        self.duty_curve.setData(t, duty)
+        self._redraws += 1

@@ -1,0 +1,70 @@
+"""Fixtures of the GUI tests: Qt's offscreen platform, a window with throw-away settings,
+simulated rig frames on disk."""
+
+from __future__ import annotations
+
+import os
+
+# Before anything imports Qt: with no display Qt would abort the whole test process.
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
+import cv2  # noqa: E402
+import pytest  # noqa: E402
+
+pytest.importorskip("PySide6", reason="the GUI extra is not installed (pip install '.[test]')")
+
+from PySide6 import QtCore  # noqa: E402
+
+from blurmeter.sim import render_frame  # noqa: E402
+
+#: Generous: the machine is shared; tests judge values, not time.
+WAIT_MS = 60000
+
+
+@pytest.fixture
+def settings(tmp_path):
+    return QtCore.QSettings(str(tmp_path / "gui.ini"), QtCore.QSettings.IniFormat)
+
+
+@pytest.fixture
+def make_window(qtbot, settings):
+    """Factory: ``make_window()`` -> a shown MainWindow, closed (threads joined) at teardown."""
+    from blurmeter.gui.main_window import MainWindow
+
+    made = []
+
+    def make(**kw):
+        kw.setdefault("settings", settings)
+        win = MainWindow(**kw)
+        qtbot.addWidget(win)
+        win.show()
+        made.append(win)
+        return win
+
+    yield make
+    for win in made:
+        win.close()
+        for t in _threads(win):
+            assert not t.isRunning(), f"thread {t.objectName()} still running after close"
+
+
+def _threads(win):
+    from PySide6.QtCore import QThread
+
+    return win.findChildren(QThread)
+
+
+@pytest.fixture(scope="session")
+def frames(tmp_path_factory):
+    """Simulated rig frames as PNG: {speed m/s: [path, path]} for 0.2, 0.4, 0.6, 0.8 m/s."""
+    folder = tmp_path_factory.mktemp("frames")
+    out = {}
+    for v in (0.2, 0.4, 0.6, 0.8):
+        paths = []
+        for seed in (1, 2):
+            rgb = render_frame(v, seed=seed).image
+            p = folder / f"v{v:.1f}_{seed}.png"
+            cv2.imwrite(str(p), cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
+            paths.append(p)
+        out[v] = paths
+    return out

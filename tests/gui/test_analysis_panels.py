@@ -1,0 +1,171 @@
+"""Camera, pipeline, calibration and log panels against real analyses of simulated frames."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from PySide6 import QtCore
+
+from blurmeter.calibration import CalibrationModel, calibrate
+from blurmeter.imageio import read_image
+from blurmeter.pipeline import PRESETS, analyze
+
+from .conftest import WAIT_MS
+
+
+def _open(qtbot, win, path):
+    """Open an image and wait until the camera panel has drawn it."""
+    with qtbot.waitSignal(win.analysis.analysed, timeout=WAIT_MS):
+        win.analysis.open_image(path)
+    qtbot.waitUntil(lambda: win.camera_panel.shown is not None
+                    and win.camera_panel.shown.label == path.name, timeout=WAIT_MS)
+    return win.camera_panel.shown
+
+
+def test_frame_shows_crop_overlay_and_maq(make_window, qtbot, frames):
+    win = make_window()
+    path = frames[0.4][0]
+    fr = _open(qtbot, win, path)
+    expected = analyze(read_image(path))
+    assert fr.result.maq == pytest.approx(expected.maq, rel=0, abs=1e-12)
+    panel = win.camera_panel
+    rect = panel.crop_rect.rect()
+    box = expected.crop
+    assert (rect.x(), rect.y(), rect.width(), rect.height()) == (box.left, box.top, box.width, box.height)
+    assert panel.crop_rect.isVisible()
+    # The overlay drawn is the crop (enlarged) plus legend, in colour, not the raw frame.
+    shown = panel.overlay_item.image
+    assert shown.shape[1] >= box.width and shown.ndim == 3
+    assert np.any(shown[..., 1] > shown[..., 0] + 100)  # green MAQ segments are present
+    assert f"MAQ {expected.maq:.2f}" in panel.maq.text()
+    assert f"MAQ {expected.valid['maq']:.2f}" in panel.valid.text()
+    assert "no calibration loaded" in panel.velocity.text()
+
+
+def test_pipeline_option_change_reanalyses_and_reset(make_window, qtbot, frames):
+    win = make_window()
+    path = frames[0.6][0]
+    before = _open(qtbot, win, path).result
+    tree = win.pipeline_panel.params
+    assert {p.name() for p in tree.children()} == set(PRESETS["reference"].to_dict())
+
+    # theta 0.5 px: nearly every |q| is implausible, so fewer rows survive.
+    with qtbot.waitSignal(win.analysis.analysed, timeout=WAIT_MS):
+        tree.child("theta").setValue(0.5)
+    qtbot.waitUntil(lambda: win.camera_panel.shown.result.options.theta == 0.5, timeout=WAIT_MS)
+    after = win.camera_panel.shown.result
+    ref = analyze(read_image(path), options=PRESETS["reference"].replace(theta=0.5))
+    assert after.valid["maq"] == pytest.approx(ref.valid["maq"])
+    assert after.valid["maq"] < before.valid["maq"]
+    assert "theta" in win.pipeline_panel.status.text()
+
+    # An invalid value is refused by name and changes nothing.
+    tree.child("crop_size").setValue("abc")
+    assert "crop_size" in win.pipeline_panel.status.text()
+    assert win.analysis.options.theta == 0.5
+
+    with qtbot.waitSignal(win.analysis.analysed, timeout=WAIT_MS):
+        win.pipeline_panel.reset_button.click()
+    assert win.analysis.options == PRESETS["reference"]
+    assert tree.child("theta").value() == 60.0 and tree.child("crop_size").value() == "401"
+    qtbot.waitUntil(lambda: win.camera_panel.shown.result.options.theta == 60.0, timeout=WAIT_MS)
+    assert win.camera_panel.shown.result.maq == pytest.approx(before.maq, abs=1e-12)
+
+
+def test_choosing_a_preset_applies_it(make_window, qtbot, frames):
+    win = make_window()
+    _open(qtbot, win, frames[0.4][0])
+    with qtbot.waitSignal(win.analysis.analysed, timeout=WAIT_MS):
+        win.pipeline_panel.params.child("preset").setValue("paper-text")
+    assert win.analysis.options == PRESETS["paper-text"]
+    assert win.pipeline_panel.params.child("theta").value() == 30.0
+
+
+def _model_from(frames, options=PRESETS["reference"]):
+    v, q = [], []
+    for speed, paths in frames.items():
+        for p in paths:
+            v.append(speed)
+            q.append(analyze(read_image(p), options=options).maq)
+    fit = calibrate(v, q, degree=2, max_velocity=None).full
+    return CalibrationModel.from_fit(fit, options), v, q
+
+
+def test_model_gives_velocity_estimate_in_camera_panel(make_window, qtbot, frames, tmp_path):
+    win = make_window()
+    model, _, _ = _model_from(frames)
+    path = model.save(tmp_path / "model.json")
+    with qtbot.waitSignal(win.analysis.model_changed, timeout=WAIT_MS):
+        win.analysis.load_model(path)
+    fr = _open(qtbot, win, frames[0.6][1])
+    assert fr.estimate is not None and fr.estimate.in_range
+    assert fr.estimate.velocity_mps == pytest.approx(0.6, abs=0.08)
+    assert f"v = {fr.estimate.velocity_mps:.3f}" in win.camera_panel.velocity.text()
+    assert win.camera_panel.range_flag.text() == "IN RANGE"
+
+    # Other pipeline settings than the model's: no number, the reason instead.
+    with qtbot.waitSignal(win.analysis.analysed, timeout=WAIT_MS):
+        win.pipeline_panel.params.child("theta").setValue(30.0)
+    qtbot.waitUntil(lambda: win.camera_panel.shown.result.options.theta == 30.0, timeout=WAIT_MS)
+    assert win.camera_panel.shown.estimate is None
+    assert win.camera_panel.range_flag.text() == "MISMATCH"
+    assert "theta" in win.camera_panel.note.text()
+
+
+def test_calibration_panel_fits_saves_and_estimates(make_window, qtbot, frames, tmp_path):
+    win = make_window()
+    panel = win.calibration_panel
+    _, v, q = _model_from(frames)
+    with qtbot.waitSignal(panel.fitted, timeout=WAIT_MS):
+        panel.set_data(v, q, None, pipeline=PRESETS["reference"], source="test")
+    qtbot.waitUntil(lambda: panel.table.rowCount() == 4, timeout=WAIT_MS)
+    expected = calibrate(v, q, degree=2, max_velocity=0.7)
+    # Row 0 is degree 2 restricted to 0.7 m/s: 3 levels (0.2, 0.4, 0.6), values as calibrate() gives.
+    assert panel.table.item(0, 1).text() == "3"
+    assert panel.table.item(0, 3).text() == f"{expected.restricted.r2:.4f}"
+    xs, ys = panel.curves[(2, "full")].getData()
+    assert np.allclose(xs, expected.full.predict(ys))
+    mx, my = panel.means.getData()
+    assert sorted(np.round(mx, 6)) == [0.2, 0.4, 0.6, 0.8]
+    # Degree 3 on 3 restricted levels cannot be fitted: the row says why instead of numbers.
+    assert panel.table.item(1, 1).text() == "—"
+
+    panel.table.selectRow(2)  # degree 2, full range
+    out = panel.save_model(tmp_path / "m.json")
+    assert out is not None and win.analysis.model is not None
+    saved = CalibrationModel.load(out)
+    assert np.allclose(saved.coefficients, expected.full.coefficients)
+
+    assert panel.estimate_files([frames[0.4][0], tmp_path / "missing.png"])
+    qtbot.waitUntil(lambda: panel.estimates.rowCount() == 2, timeout=WAIT_MS)
+    assert float(panel.estimates.item(0, 2).text()) == pytest.approx(0.4, abs=0.08)
+    assert "cannot read" in panel.estimates.item(1, 4).text()
+
+
+def test_log_highlights_faults(make_window, qtbot):
+    win = make_window()
+    log = win.log_panel
+    log.add("rig", "info", "connected")
+    log.add("rig", "fault", "rig fault STALL")
+    qtbot.waitUntil(lambda: log.table.topLevelItemCount() == 2, timeout=WAIT_MS)
+    fault = log.table.topLevelItem(1)
+    assert fault.text(2) == "FAULT" and fault.text(3) == "rig fault STALL"
+    assert fault.background(3).color().red() == 255 and fault.background(3).color().green() < 200
+    assert log.table.topLevelItem(0).background(3).style() == QtCore.Qt.NoBrush  # info: plain
+    log.problems_only.setChecked(True)
+    assert log.table.topLevelItem(0).isHidden() and not fault.isHidden()
+
+
+def test_layout_and_choices_persist(make_window, qtbot, settings):
+    win = make_window()
+    win.rig_panel.set_port("sim://?speedup=7")
+    win.camera_panel.source.setEditText("folder:/tmp/x")
+    win.docks["log"].setFloating(True)
+    win.close()
+    win2 = make_window(settings=settings)
+    assert win2.rig_panel.port_url() == "sim://?speedup=7"
+    assert win2.camera_panel.source.currentText() == "folder:/tmp/x"
+    assert win2.docks["log"].isFloating()
+    assert math.isfinite(win2.width())
