@@ -100,11 +100,17 @@ class Camera:
 
 
 _REGISTRY: dict[str, Callable[..., Camera]] = {}
+_OPTION_NAMES: dict[str, frozenset] = {}
 
 
-def register_camera(name: str, factory: Callable[..., Camera]) -> None:
-    """Make ``factory(arg, options, rig=...)`` available as camera spec ``name``."""
+def register_camera(name: str, factory: Callable[..., Camera], options=()) -> None:
+    """Make ``factory(arg, options, rig=...)`` available as camera spec ``name``.
+
+    ``options`` names the settings the plugin understands: those are taken from a plan's
+    ``[camera]`` table, the others there are only recorded with the data.
+    """
     _REGISTRY[name] = factory
+    _OPTION_NAMES[name] = frozenset(options)
 
 
 def camera_names() -> list[str]:
@@ -132,7 +138,7 @@ def parse_camera_spec(spec: str) -> tuple[str, str, dict[str, str]]:
     return name.strip().lower(), arg, options
 
 
-def open_camera(spec: str, rig=None, **overrides) -> Camera:
+def open_camera(spec: str, rig=None, settings: dict | None = None, **overrides) -> Camera:
     """Open the camera described by ``spec``.
 
     Parameters
@@ -142,6 +148,10 @@ def open_camera(spec: str, rig=None, **overrides) -> Camera:
         options (see docs/sessions.md).
     rig : RigDriver, optional
         The open rig; the ``sim`` camera needs it (``rig.simulator`` holds the truth it renders).
+    settings : dict, optional
+        A plan's ``[camera]`` table: the keys the plugin knows are applied unless the spec sets
+        them too (the command line is more specific); the rest (``iso``, ``aperture``...) are
+        only recorded.
     **overrides
         Options that take precedence over the spec's query (e.g. from a plan's ``[camera]``).
 
@@ -155,6 +165,9 @@ def open_camera(spec: str, rig=None, **overrides) -> Camera:
     if name not in _REGISTRY:
         raise CameraError(f"unknown camera {name!r} in {spec!r}; known cameras: "
                           + ", ".join(camera_names()), "config")
+    for key, value in (settings or {}).items():
+        if key in _OPTION_NAMES.get(name, ()) and key not in options:
+            options[key] = value
     options.update({k: v for k, v in overrides.items() if v is not None})
     return _REGISTRY[name](arg, options, rig=rig)
 

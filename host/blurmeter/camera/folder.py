@@ -161,4 +161,4 @@ def _open(arg: str, options: dict, rig=None) -> FolderCamera:
     return FolderCamera(arg, rig=rig, **take_options(options, _OPTIONS, "folder"))
 
 
-register_camera("folder", _open)
+register_camera("folder", _open, _OPTIONS)

@@ -73,4 +73,4 @@ def _open(arg: str, options: dict, rig=None) -> OpenCVCamera:
     return OpenCVCamera(source, rig=rig, **take_options(options, _OPTIONS, "opencv"))
 
 
-register_camera("opencv", _open)
+register_camera("opencv", _open, _OPTIONS)

@@ -90,7 +90,11 @@ class SimCamera(Camera):
         motion = self.cw_motion if direction == "CW" else ("right" if self.cw_motion == "left" else "left")
         scene = self.scene.replace(direction=motion)
         meta = {"truth": source, "true_speed_mps": speed, "direction": direction}
-        if arc_mm is not None:
+        if arc_mm is not None and (speed == 0.0 or not math.isfinite(arc_mm)):
+            # A rod at rest: the operator parks the marker on the optical axis (the paper's
+            # 0 m/s images); the simulator's arc is then just where the last slot left it.
+            meta["marker_parked"] = True
+        elif arc_mm is not None:
             # The truth is the position when the shutter opened; the renderer wants mid-exposure.
             mid_mm = arc_mm + speed * scene.exposure_s * 1000.0 / 2.0
             meta["marker_arc_mm"] = arc_mm
@@ -135,4 +139,4 @@ def _open(arg: str, options: dict, rig=None) -> SimCamera:
     return SimCamera(rig, **take_options(options, _OPTIONS, "sim"))
 
 
-register_camera("sim", _open)
+register_camera("sim", _open, _OPTIONS)
