@@ -5,8 +5,10 @@ A driver never waits on the wall clock directly: it asks the port's clock, so a 
 every timeout, heartbeat and ``wait_stable`` on *its* time. A clock has three methods:
 
 ``now()``                       seconds on the rig's timebase
-``wait_until(predicate, timeout_s)``  block until ``predicate()`` is true (→ True) or ``timeout_s``
-                                of rig time passed (→ False); ``timeout_s=None`` waits for ever
+``wait_until(predicate, timeout_s, drives=True)``  block until ``predicate()`` is true (→ True)
+                                or ``timeout_s`` of rig time passed (→ False); ``timeout_s=None``
+                                waits for ever; ``drives=False`` marks a background wait (a
+                                heartbeat) that does not by itself make simulated time pass
 ``notify()``                    wake waiters so they re-check their predicates (call it after
                                 changing what a predicate looks at)
 
@@ -32,7 +34,8 @@ class WallClock:
     def now(self) -> float:
         return time.monotonic()
 
-    def wait_until(self, predicate: Callable[[], bool], timeout_s: float | None) -> bool:
+    def wait_until(self, predicate: Callable[[], bool], timeout_s: float | None,
+                   drives: bool = True) -> bool:
         end = None if timeout_s is None else time.monotonic() + timeout_s
         with self._cond:
             while True:

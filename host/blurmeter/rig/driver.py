@@ -106,6 +106,8 @@ class RigDriver:
         self._ser = ser
         self.simulator = getattr(ser, "simulator", None)
         self._clock = getattr(ser, "rig_clock", None) or WallClock()
+        if hasattr(ser, "passive_reads"):
+            ser.passive_reads = True  # the reader thread alone must not make sim time run
         self._port_up = True
 
     def _start(self) -> None:
@@ -204,7 +206,7 @@ class RigDriver:
         while not self._closing:
             ser = self._ser
             if not self._port_up or ser is None:
-                self._clock.wait_until(lambda: self._port_up or self._closing, None)
+                self._clock.wait_until(lambda: self._port_up or self._closing, None, drives=False)
                 buf.clear()
                 dropping = False
                 continue
@@ -386,7 +388,8 @@ class RigDriver:
     def _link_loop(self) -> None:
         while not self._closing:
             self._clock.wait_until(
-                lambda: self._closing or not self._port_up or self._reboot is not None, None)
+                lambda: self._closing or not self._port_up or self._reboot is not None, None,
+                drives=False)
             if self._closing:
                 return
             if self._port_up and self._reboot is not None:
@@ -399,7 +402,7 @@ class RigDriver:
                 except RigError as exc:
                     log.warning("after a reboot: %s", exc)
                     self._emit(LinkEvent("garbage", f"re-pushing settings failed: {exc}", self.clock()))
-                    self.sleep(self.retry_s)
+                    self._clock.wait_until(lambda: self._closing, self.retry_s, drives=False)
                 continue
             if not self._port_up:
                 self._reconnect()
@@ -414,7 +417,9 @@ class RigDriver:
 
     def _reconnect(self) -> None:
         while not self._closing:
-            self.sleep(self.retry_s)
+            # Not a wait *for* the rig: at speedup=max only host threads that need it (a request
+            # waiting for the link) make simulated time pass until the port is back.
+            self._clock.wait_until(lambda: self._closing, self.retry_s, drives=False)
             if self._closing:
                 return
             try:
@@ -442,12 +447,12 @@ class RigDriver:
         period = self.heartbeat_s
         while not self._closing:
             due = self._last_tx + period
-            self._clock.wait_until(lambda: self._closing, max(0.0, due - self.clock()))
+            self._clock.wait_until(lambda: self._closing, max(0.0, due - self.clock()), drives=False)
             if self._closing:
                 return
             if not self._ready or self.clock() - self._last_tx < period:
                 if not self._ready:
-                    self.wait_until(lambda: self._ready, None)
+                    self._clock.wait_until(lambda: self._ready or self._closing, None, drives=False)
                 continue
             if not self._req_lock.acquire(blocking=False):
                 self._last_tx = self.clock()  # a request is in flight: it feeds the watchdog

@@ -14,6 +14,7 @@ import collections
 import ctypes
 import random
 import threading
+import time
 from dataclasses import dataclass
 
 from ..protocol import ShotEvent, parse_line
@@ -91,6 +92,7 @@ class SimulatedRig:
         self._button_release_at: int | None = None
         self._runner: threading.Thread | None = None
         self._stop = False
+        self._reader_busy = False
         self.lines_sent = 0
         self.edges = 0
         self.glitches = 0
@@ -102,7 +104,6 @@ class SimulatedRig:
                 raise Unplugged("the simulated rig is unplugged")
             first = self.boots == 0
             self.port_open = True
-            self.clock.free_running = False
             self._out.clear()
             now = self.clock.t_us
             if first:
@@ -119,7 +120,6 @@ class SimulatedRig:
     def close_port(self) -> None:
         with self.clock.cond:
             self.port_open = False
-            self.clock.free_running = True
             keep_running = self._replug_at is not None
             self.clock.cond.notify_all()
         if not keep_running:
@@ -139,24 +139,39 @@ class SimulatedRig:
                 self._collect()
             self.clock.cond.notify_all()
 
-    def read(self, size: int, timeout_s: float | None) -> bytes:
+    def read(self, size: int, timeout_s: float | None, passive: bool = False) -> bytes:
+        """Up to ``size`` bytes; waits up to ``timeout_s`` of rig time for the first one.
+
+        A plain read makes simulated time pass while it waits (the host waits for the rig); a
+        ``passive`` one (the driver's reader thread) does not, and also gives up after
+        ``timeout_s`` of wall time so its thread can look around."""
         clock = self.clock
         with clock.cond:
+            if passive and self._reader_busy:
+                self._reader_busy = False
+                clock.cond.notify_all()
             self._check_plugged()
             if not self._out and timeout_s != 0:
-                clock.readers += 1
-                clock.cond.notify_all()
-                try:
-                    clock_wait = clock.wait_until
-                    # wait_until re-takes the (re-entrant) condition lock.
-                    clock_wait(lambda: bool(self._out) or self._replug_at is not None
-                               or not self.port_open, timeout_s)
-                finally:
-                    clock.readers -= 1
+                def ready() -> bool:
+                    return bool(self._out) or self._replug_at is not None or not self.port_open
+
+                if passive:
+                    end_us = None if timeout_s is None else clock.t_us + int(timeout_s * 1e6)
+                    end_wall = None if timeout_s is None else time.monotonic() + timeout_s
+                    while not ready():
+                        if end_us is not None and (clock.t_us >= end_us or time.monotonic() >= end_wall):
+                            break
+                        clock.cond.wait(0.05 if timeout_s is None else min(0.05, timeout_s))
+                else:
+                    clock.wait_until(ready, timeout_s)
                 self._check_plugged()
             n = min(size, len(self._out))
             data = bytes(self._out[:n])
             del self._out[:n]
+            if passive:
+                self._reader_busy = n > 0  # until it comes back for more, it is handling this
+            if n and not self._out:
+                clock.cond.notify_all()  # the runner may be holding time until this was read
             return data
 
     def in_waiting(self) -> int:
@@ -241,15 +256,18 @@ class SimulatedRig:
         clock = self.clock
         with clock.cond:
             while not self._stop:
+                # Lock-step: at speedup=max the host reads what the board said before time
+                # moves on (a reply, an event), as it would have had the time to in reality.
+                if clock.speedup is None and (self._out or self._reader_busy) and self.port_open:
+                    clock.cond.wait(0.05)
+                    continue
                 target = clock.target_us(_CHUNK_US)
                 if target is None:
                     clock.cond.wait(0.002 if clock.speedup is not None else 0.05)
                     continue
                 self._advance_to(target)
                 clock.cond.notify_all()
-                if clock.speedup is not None:
-                    # Let host threads in between chunks (the lock is not fair).
-                    clock.cond.wait(0)
+                clock.cond.wait(0)  # let host threads in between chunks (the lock is not fair)
 
     def _advance_to(self, target_us: int) -> None:
         while self.clock.t_us < target_us:
@@ -269,7 +287,6 @@ class SimulatedRig:
         self._replug_at = self.clock.t_us + int(duration_s * 1e6)
         self.powered = False  # a USB-powered board: motor off, the rod coasts
         self._out.clear()
-        self.clock.free_running = True
         self.clock.cond.notify_all()
 
     def _step(self) -> None:

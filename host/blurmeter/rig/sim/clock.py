@@ -1,11 +1,13 @@
 """Lock-step clock of the simulated rig: simulated time never outruns the host.
 
 ``speedup=N`` paces simulated time at N× the wall clock; ``speedup=max`` (``speedup=None`` here)
-runs as fast as the CPU allows, but only while the host is reading the port (or the port is
-closed/unplugged and a host thread waits on the clock, so a reconnect can happen). In both modes
-time stops at the earliest deadline of any host thread waiting on the clock (a heartbeat, a
-request timeout, ``wait_stable``) until that thread has woken, and while a waiter's condition is
-already met but it has not yet run. So the board's host-silence watchdog only fires when the
+runs as fast as the CPU allows, but only while a host thread *waits for the rig*: a request
+waiting for its reply, ``wait_stable``, ``sleep``, a plain ``read()`` of the port. While the host
+computes (analyses an image, say), simulated time stands still. Background waiters that only
+keep the link alive (the driver's reader and heartbeat) register with ``drives=False``: they do
+not make time pass on their own. In both modes time stops at the earliest deadline of any waiter
+(the heartbeat's next PING, a request timeout) until that thread has woken, and while a waiter's
+condition is met but it has not run yet. So the board's host-silence watchdog only fires when the
 host really is silent *in simulated time*, however loaded the machine is.
 """
 
@@ -27,10 +29,8 @@ class SimClock:
         self.speedup = speedup
         self.t_us = start_us
         self._start_us = start_us
-        self._waiters: dict[int, tuple[Callable[[], bool], int | None]] = {}
+        self._waiters: dict[int, tuple[Callable[[], bool], int | None, bool]] = {}
         self._ids = itertools.count()
-        self.readers = 0          # port reads in progress
-        self.free_running = False # port closed or unplugged: waiters alone may advance time
         self._anchor()
 
     # ---- host side --------------------------------------------------------------------------
@@ -41,11 +41,12 @@ class SimClock:
         """Simulated seconds since the simulation started."""
         return (self.t_us - self._start_us) / _US
 
-    def wait_until(self, predicate: Callable[[], bool], timeout_s: float | None) -> bool:
+    def wait_until(self, predicate: Callable[[], bool], timeout_s: float | None,
+                   drives: bool = True) -> bool:
         with self.cond:
             deadline = None if timeout_s is None else self.t_us + max(0, int(timeout_s * _US))
             token = next(self._ids)
-            self._waiters[token] = (predicate, deadline)
+            self._waiters[token] = (predicate, deadline, drives)
             self.cond.notify_all()
             try:
                 while True:
@@ -72,7 +73,7 @@ class SimClock:
 
     def blocked(self) -> bool:
         """A waiter is due to wake (condition met or deadline reached) but has not run yet."""
-        for pred, deadline in self._waiters.values():
+        for pred, deadline, _drives in self._waiters.values():
             if (deadline is not None and self.t_us >= deadline) or pred():
                 return True
         return False
@@ -82,11 +83,13 @@ class SimClock:
         if self.blocked():
             return None
         limit = self.t_us + chunk_us
-        for _pred, deadline in self._waiters.values():
+        driven = False
+        for _pred, deadline, drives in self._waiters.values():
+            driven = driven or drives
             if deadline is not None:
                 limit = min(limit, deadline)
         if self.speedup is None:
-            if self.readers == 0 and not (self.free_running and self._waiters):
+            if not driven:
                 return None
         else:
             paced = self._anchor_us + int((time.monotonic() - self._anchor_wall) * self.speedup * _US)

@@ -23,6 +23,9 @@ class SimSerial(SerialBase):
 
     def __init__(self, *args, **kwargs):
         self.simulator: SimulatedRig | None = None
+        #: Set by a driver whose reader thread reads all the time: its reads then do not make
+        #: simulated time pass at speedup=max (see blurmeter.rig.sim.clock).
+        self.passive_reads = False
         super().__init__(*args, **kwargs)
 
     @property
@@ -81,7 +84,7 @@ class SimSerial(SerialBase):
         timeout = self._timeout
         try:
             while len(out) < size:
-                chunk = sim.read(size - len(out), timeout if not out else 0)
+                chunk = sim.read(size - len(out), timeout if not out else 0, self.passive_reads)
                 if not chunk:
                     break
                 out += chunk
