@@ -200,9 +200,10 @@ class MainWindow(QtWidgets.QMainWindow):
 
     # -- behaviour ----------------------------------------------------------------------
     def emergency_stop(self) -> None:
-        """Halt the motor now; also pauses a running session so it does not restart it."""
+        """Halt the motor now. A running session is stopped too (it would spin the motor up
+        again); it stays resumable from its folder."""
         if self.session.running:
-            self.session.pause("STOP pressed")
+            self.session.abort()
         if not self.rig.halt():
             self.statusBar().showMessage("STOP: no rig connected", 5000)
         else:
@@ -330,6 +331,7 @@ class MainWindow(QtWidgets.QMainWindow):
         plan = st.value("session/plan")
         if plan and Path(str(plan)).is_file():
             self.session_panel.load_plan(str(plan), quiet=True)
+        self.session.root = str(st.value("session/root", "runs"))
         model = st.value("calibration/model")
         if model and Path(str(model)).is_file():
             self.analysis.load_model(str(model))

@@ -51,6 +51,8 @@ class CameraPresenter(QObject):
             self.camera = None
         cam = open_camera(spec, rig=self.rig.driver)
         cam.on_log = lambda level, text: self.log.emit(level, text)
+        # Set here, in the worker, so a capture queued right behind this job finds it.
+        self.camera, self.spec = cam, spec
         return cam, spec
 
     def close(self) -> None:
@@ -117,7 +119,6 @@ class CameraPresenter(QObject):
 
     def _done(self, tag, value) -> None:
         if tag == "open":
-            self.camera, self.spec = value
             self.log.emit("info", f"camera {self.spec} open")
             self.opened.emit(self.spec)
         elif tag == "close":

@@ -92,6 +92,7 @@ class SessionPresenter(QObject):
         self.rows: list[CaptureRow] = []
         self.current_state = "idle"
         self.pipeline = None
+        self.root = "runs"  # where new session folders go (runs/<name>-<UTC>/)
         self._stop = threading.Event()
         self._thread: CallbackThread | None = None
         self.browser = JobThread("session-browse", self)
@@ -106,13 +107,15 @@ class SessionPresenter(QObject):
     # -- running ------------------------------------------------------------------------
     def start(self, plan, *, out=None) -> bool:
         """Create a session from ``plan`` and run it; False (with a log line) when it cannot start."""
-        return self._launch(lambda S: S.create(plan, rig=self.rig.driver, camera=self.camera.camera,
-                                               out=out), plan)
+        return self._launch(lambda S: S.create(plan, self.rig.driver, self.camera.camera, out=out,
+                                               root=self.root, rig_url=self.rig.state.url,
+                                               camera_spec=self.camera.spec), plan)
 
     def resume(self, folder) -> bool:
         """Resume an interrupted session folder with the connected rig and open camera."""
         folder = Path(folder)
-        return self._launch(lambda S: S.resume(folder, rig=self.rig.driver, camera=self.camera.camera),
+        return self._launch(lambda S: S.resume(folder, self.rig.driver, self.camera.camera,
+                                               rig_url=self.rig.state.url, camera_spec=self.camera.spec),
                             None)
 
     def _launch(self, make, plan) -> bool:
@@ -130,15 +133,19 @@ class SessionPresenter(QObject):
         self._stop = threading.Event()
         self.rows = []
         self.captures_reset.emit()
-        self.pipeline = plan.pipeline_options() if plan is not None else self.analysis.options
+        self.pipeline = plan.pipeline_options() if plan is not None else None
         self.camera.session_active = True
         stop = self._stop
 
         def run():
             session = make(Session)
             self.session = session
+            self.pipeline = session.options
             self._event.emit(("opened", session))
-            return session.run(on_event=self._on_event, stop=stop)
+            try:
+                return session.run(on_event=self._on_event, stop=stop)
+            finally:
+                session.store.close()
 
         self._thread = CallbackThread("session", run, self)
         self._thread.ended.connect(self._ended)
@@ -157,9 +164,11 @@ class SessionPresenter(QObject):
             self.session.resume_run()
 
     def abort(self) -> None:
-        if self.session is not None and self.running:
-            self.session.abort()
+        """Stop at the next safe point; the folder stays resumable."""
+        if self.running:
             self._stop.set()
+            if self.session is not None:
+                self.session.abort()
             self.log.emit("warning", "session aborted by the operator")
 
     def _on_event(self, ev) -> None:
@@ -205,6 +214,11 @@ class SessionPresenter(QObject):
         elif kind == "failed":
             self._set_state("failed")
             self.log.emit("error", f"session failed: {data}")
+        elif kind == "stopped":
+            self._set_state("stopped")
+            self.log.emit("warning", f"session {data}; resume it from its folder")
+        elif kind == "delay_trial":
+            self.log.emit("debug", f"delay trial: {_describe(data)}")
 
     def _emit_calibration(self, source) -> None:
         v = [r["velocity"] for r in self.rows if not r["error"]]
@@ -221,8 +235,9 @@ class SessionPresenter(QObject):
 
     def _crashed(self, exc) -> None:
         self.camera.session_active = False
-        self._set_state("failed")
-        self.log.emit("error", f"session could not run: {exc}")
+        if self.current_state != "failed":  # a SessionError was already reported as "failed"
+            self._set_state("failed")
+            self.log.emit("error", f"session could not run: {exc}")
 
     def _set_state(self, state: str) -> None:
         self.current_state = state
@@ -236,21 +251,19 @@ class SessionPresenter(QObject):
             return
         self.browser.submit("open", _read_session, Path(folder))
 
-    def _browsed(self, tag, value) -> None:
-        folder, view, rows, pipeline = value
-        self.view, self.folder, self.pipeline = view, folder, pipeline
-        self.rows = rows
+    def _browsed(self, tag, info) -> None:
+        self.view, self.folder, self.pipeline = info, info["folder"], info["pipeline"]
+        self.rows = info["rows"]
         self.captures_reset.emit()
-        for row in rows:
+        for row in self.rows:
             self.capture.emit(row)
-        state = str(_get(view, "state", default="") or "")
-        self.log.emit("info", f"opened session {folder} ({len(rows)} captures, state {state or '?'})")
-        self.opened.emit(str(folder))
+        self.log.emit("info", f"opened session {self.folder} ({len(self.rows)} captures, "
+                              f"state {info['state']})")
+        self.opened.emit(str(self.folder))
         self._set_state("browsing")
-        self._emit_calibration(str(folder))
-        done = sum(1 for r in rows if not r["error"])
-        total = getattr(getattr(view, "plan", None), "total_images", len(rows)) or len(rows)
-        self.progress.emit(done, int(total), math.nan)
+        self._emit_calibration(str(self.folder))
+        done = sum(1 for r in self.rows if not r["error"])
+        self.progress.emit(done, int(info["planned"]), math.nan)
 
     def _fail_browse(self, exc) -> None:
         self.log.emit("error", f"cannot open the session: {exc}")
@@ -275,11 +288,16 @@ def _describe(data) -> str:
     return str(data)
 
 
-def _read_session(folder: Path):
+def _read_session(folder: Path) -> dict:
+    # The view's SQLite connection belongs to this worker thread: read everything here.
     from ...session import open_session
 
     view = open_session(folder)
-    rows = [capture_row(c, folder) for c in view.captures()]
-    plan = getattr(view, "plan", None)
-    pipeline = plan.pipeline_options() if plan is not None else None
-    return folder, view, rows, pipeline
+    try:
+        plan = view.plan
+        return {"folder": folder, "state": view.state, "plan": plan, "planned": plan.total_images,
+                "rows": [capture_row(c, folder) for c in view.captures()],
+                "pipeline": plan.pipeline_options(), "model": view.model(),
+                "levels": view.levels()}
+    finally:
+        view.close()
