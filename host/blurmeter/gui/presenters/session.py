@@ -141,7 +141,7 @@ class SessionPresenter(QObject):
             session = make(Session)
             self.session = session
             self.pipeline = session.options
-            self._event.emit(("opened", session))
+            self._event.emit((("opened", session), time.perf_counter()))
             try:
                 return session.run(on_event=self._on_event, stop=stop)
             finally:
@@ -172,10 +172,11 @@ class SessionPresenter(QObject):
             self.log.emit("warning", "session aborted by the operator")
 
     def _on_event(self, ev) -> None:
-        # Session thread: hand over to the GUI thread and return at once.
-        self._event.emit(ev)
+        # Session thread: stamp (capture -> overlay latency starts here), hand over, return.
+        self._event.emit((ev, time.perf_counter()))
 
-    def _handle(self, ev) -> None:
+    def _handle(self, item) -> None:
+        ev, t_event = item
         if isinstance(ev, tuple) and ev[0] == "opened":
             self.folder = Path(getattr(ev[1], "folder", "") or "")
             self.opened.emit(str(self.folder))
@@ -184,7 +185,7 @@ class SessionPresenter(QObject):
         kind, data = ev.kind, ev.data
         if kind == "capture":
             row = capture_row(data, self.folder)
-            row["t_frame"] = time.perf_counter()
+            row["t_frame"] = t_event
             self.rows.append(row)
             self.capture.emit(row)
             self._emit_calibration(str(self.folder))
