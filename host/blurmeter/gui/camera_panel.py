@@ -42,6 +42,9 @@ class CameraPanel(QtWidgets.QWidget):
         self.source.addItems(CAMERA_SOURCES)
         self.source.setToolTip("sim (simulated camera on the rig), folder:PATH (newest image in a "
                                "folder), opencv:N (video device N)")
+        self.browse_button = QtWidgets.QPushButton("Folder…")
+        self.browse_button.setToolTip("Watch a folder for the camera's new images (tethered capture)")
+        self.browse_button.clicked.connect(self._browse_folder)
         self.open_button = QtWidgets.QPushButton("Open camera")
         self.capture_button = QtWidgets.QPushButton("Capture")
         self.capture_button.setToolTip("Fire the shutter once and analyse the frame")
@@ -50,7 +53,7 @@ class CameraPanel(QtWidgets.QWidget):
         top = QtWidgets.QHBoxLayout()
         top.addWidget(QtWidgets.QLabel("Source"))
         top.addWidget(self.source, 1)
-        for w in (self.open_button, self.capture_button, self.image_button, self.camera_state):
+        for w in (self.browse_button, self.open_button, self.capture_button, self.image_button, self.camera_state):
             top.addWidget(w)
 
         self.frame_widget, self.frame_box, self.frame_item = image_view()
@@ -91,6 +94,11 @@ class CameraPanel(QtWidgets.QWidget):
 
         self.image_button.clicked.connect(self._open_image)
         analysis.analysed.connect(self._arrived)
+
+    def _browse_folder(self) -> None:
+        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Folder the camera writes to")
+        if folder:
+            self.source.setEditText(f"folder:{folder}")
 
     def _open_image(self) -> None:
         path, _ = QtWidgets.QFileDialog.getOpenFileName(

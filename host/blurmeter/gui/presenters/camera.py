@@ -87,11 +87,9 @@ class CameraPresenter(QObject):
         try:
             cam.expect()
             drv.fire()
-            deadline = drv.clock() + CAPTURE_TIMEOUT_S
-            while not got.is_set():
-                if drv.clock() > deadline:
-                    raise TimeoutError(f"the rig reported no shot within {CAPTURE_TIMEOUT_S:.0f} s of FIRE")
-                got.wait(0.02)
+            # Wait on the rig's clock: simulated time only passes while someone waits for the rig.
+            if not drv.wait_until(got.is_set, CAPTURE_TIMEOUT_S):
+                raise TimeoutError(f"the rig reported no shot within {CAPTURE_TIMEOUT_S:.0f} s of FIRE")
         finally:
             unsubscribe()
         return self._fetch(box[0])
