@@ -202,6 +202,9 @@ class RigPanel(QtWidgets.QWidget):
 
     def refresh(self) -> None:
         """Redraw the plot from the telemetry buffer (display timer)."""
+        # Indicators too: the state is written by the reader thread, so the status bar (read on
+        # this same tick) and this panel never disagree while a `changed` signal is queued.
+        self.show_state()
         samples = list(self.rig.samples)
         s = self.rig.state
         if s.connected:

@@ -1,0 +1,128 @@
+"""Sessions from the window against sim://: run to completion, browse, unplug, close mid-run."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from blurmeter.session import open_session
+
+from .conftest import WAIT_MS
+
+PLAN = '''
+name = "gui-test"
+levels = [0.2, 0.4, 0.6, 0.8]
+per_level = 2
+
+[rig]
+focus_ms = 50
+release_ms = 20
+'''
+
+SESSION_WAIT_MS = 300000
+
+
+def _last_log(win, n=8):
+    win.log_panel.refresh()
+    return [f"{e.source} {e.level}: {e.text}" for e in win.log_panel.entries[-n:]]
+
+
+def _ready(qtbot, win, tmp_path, url="sim://?speedup=max&seed=1"):
+    plan = tmp_path / "plan.toml"
+    plan.write_text(PLAN, encoding="utf-8")
+    assert win.session_panel.load_plan(plan)
+    win.session.root = str(tmp_path / "runs")
+    win.camera_panel.source.setEditText("sim")
+    win.rig_panel.set_port(url)
+    with qtbot.waitSignal(win.rig.connected, timeout=WAIT_MS):
+        win.rig_panel.connect_button.click()
+    qtbot.waitUntil(lambda: win.camera.camera is not None, timeout=WAIT_MS)
+
+
+def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot, tmp_path):
+    win = make_window()
+    _ready(qtbot, win, tmp_path)
+    states = []
+    win.session.state.connect(states.append)
+    assert win.session_panel.run()
+    qtbot.waitUntil(lambda: win.session.current_state in ("finished", "failed"), timeout=SESSION_WAIT_MS)
+    assert win.session.current_state == "finished", _last_log(win)
+    assert states[0] == "running" and states[-1] == "finished"
+    folder = win.session.folder
+    view = open_session(folder)
+    caps = view.captures()
+    view.close()
+    assert len(caps) == 8
+    qtbot.waitUntil(lambda: win.session_panel.table.rowCount() == 8, timeout=WAIT_MS)
+    assert win.session_panel.progress_bar.value() == 8 and win.session_panel.progress_bar.maximum() == 8
+    # The table shows the stored captures, in order.
+    assert [float(win.session_panel.table.item(r, 0).text()) for r in range(8)] == \
+        [c.velocity for c in caps]
+    assert win.session_panel.table.item(7, 4).text() == f"{caps[7].maq:.2f}"
+    # Calibration plot and table are filled from the captures.
+    cal = win.calibration_panel
+    qtbot.waitUntil(lambda: cal.fits is not None and len(cal.fits.maq) == 8 and cal.table.rowCount() == 4,
+                    timeout=WAIT_MS)
+    x, y = cal.images.getData()
+    assert sorted(np.round(x, 6)) == sorted(c.velocity for c in caps if math.isfinite(c.maq))
+    assert cal.table.item(2, 1).text() == "4"  # degree 2, full range: 4 levels
+    assert cal.table.item(2, 3).text() not in ("—", "")
+
+    # A finished session is browsable without a rig, in a new window.
+    win2 = make_window()
+    with qtbot.waitSignal(win2.session.opened, timeout=WAIT_MS):
+        win2.open_session(folder)
+    qtbot.waitUntil(lambda: win2.session_panel.table.rowCount() == 8, timeout=WAIT_MS)
+    assert win2.rig.driver is None and win2.session.current_state == "browsing"
+    qtbot.waitUntil(lambda: win2.calibration_panel.table.rowCount() == 4, timeout=WAIT_MS)
+    assert str(folder) in win2.recent_sessions()
+    win2.session_panel.table.selectRow(5)
+    win2.session_panel.show_capture(5)
+    qtbot.waitUntil(lambda: win2.camera_panel.shown is not None, timeout=WAIT_MS)
+    shown = win2.camera_panel.shown
+    assert shown.meta["path"] == str(folder / caps[5].file)
+    assert shown.result.maq == pytest.approx(caps[5].maq, abs=1e-9)
+
+
+def test_pulled_port_pauses_the_session(make_window, qtbot, tmp_path):
+    win = make_window()
+    _ready(qtbot, win, tmp_path, url="sim://?speedup=max&seed=1")
+    paused = []
+    win.session.state.connect(lambda s: paused.append(s) if s == "paused" else None)
+    win.session.capture.connect(
+        lambda row: win.rig.driver.simulator.unplug(3.0) if len(win.session.rows) == 2 else None)
+    assert win.session_panel.run()
+    qtbot.waitUntil(lambda: bool(paused), timeout=SESSION_WAIT_MS)
+    qtbot.waitUntil(lambda: win.status_fault.text() == "LINK LOST", timeout=WAIT_MS)
+    assert win.session_panel.state_pill.text() == "PAUSED"
+    assert win.log_panel.count(level="fault", contains="link lost") >= 1
+    # The cable comes back: the session carries on and finishes with every image.
+    qtbot.waitUntil(lambda: win.session.current_state in ("finished", "failed"), timeout=SESSION_WAIT_MS)
+    assert win.session.current_state == "finished", _last_log(win)
+    view = open_session(win.session.folder)
+    assert len(view.captures()) == 8
+    view.close()
+
+
+def test_closing_mid_session_stops_motor_and_leaves_it_resumable(make_window, qtbot, tmp_path):
+    win = make_window()
+    _ready(qtbot, win, tmp_path)
+    halts = []
+    drv = win.rig.driver
+    real_halt = drv.halt
+    drv.halt = lambda: (halts.append(drv.clock()), real_halt())[1]
+    assert win.session_panel.run()
+    qtbot.waitUntil(lambda: len(win.session.rows) >= 1, timeout=SESSION_WAIT_MS)
+    folder = win.session.folder
+    win.close()
+    # Every thread of the window has ended (the fixture checks again at teardown).
+    from PySide6.QtCore import QThread
+    assert not [t.objectName() for t in win.findChildren(QThread) if t.isRunning()]
+    assert halts, "closing did not halt the motor"
+    assert not drv.connected
+    view = open_session(folder)
+    assert view.state == "interrupted"
+    assert 1 <= len(view.captures()) < 8
+    view.close()
