@@ -72,9 +72,10 @@ class SimCamera(Camera):
         sim = getattr(self.rig, "simulator", None) if self.rig is not None else None
         truth = sim.shot_truth(shot_event.seq) if sim is not None else None
         if truth is not None:
-            return (float(truth.true_speed_mps), truth.direction, float(truth.marker_arc_mm), "simulator")
+            return (float(truth.true_speed_mps), truth.direction, float(truth.marker_arc_mm), "simulator",
+                    round(truth.t_s * 1e6))
         direction = getattr(shot_event, "direction", None) or "CW"
-        return float(shot_event.measured_mps), direction, None, "shot event"
+        return float(shot_event.measured_mps), direction, None, "shot event", 0
 
     def capture(self, shot_event, timeout_s: float) -> Frame:
         from ..sim import encode_jpeg, render_frame
@@ -86,7 +87,7 @@ class SimCamera(Camera):
                 self.rig.sleep(timeout_s)
             raise CameraError(f"no image for shot {shot_event.seq} within {timeout_s:g} s "
                               f"(sim camera drop_every={self.drop_every})", "timeout")
-        speed, direction, arc_mm, source = self._truth(shot_event)
+        speed, direction, arc_mm, source, t_us = self._truth(shot_event)
         motion = self.cw_motion if direction == "CW" else ("right" if self.cw_motion == "left" else "left")
         scene = self.scene.replace(direction=motion)
         meta = {"truth": source, "true_speed_mps": speed, "direction": direction}
@@ -101,7 +102,8 @@ class SimCamera(Camera):
             meta["marker_mid_exposure_arc_mm"] = mid_mm
             scene, visible = _place_marker(scene, mid_mm)
             meta["marker_in_frame"] = visible
-        seed = int(np.random.SeedSequence([self.seed, int(shot_event.seq)]).generate_state(1)[0])
+        # The shot's instant is in the seed: seq restarts at 1 after a board reset.
+        seed = int(np.random.SeedSequence([self.seed, int(shot_event.seq), t_us]).generate_state(1)[0])
         sim_frame = render_frame(speed, seed=seed, scene=scene)
         data = encode_jpeg(sim_frame.image, self.quality)
         # Decode the stored bytes: the session analyses exactly what `blurmeter batch` will read.

@@ -6,9 +6,8 @@ blocks until the session finishes, fails or is stopped, and reports everything t
 :meth:`resume_run` and :meth:`abort` may be called from any other thread.
 
 Every wait uses the rig's timebase (``rig.clock()`` / ``rig.sleep()``), so a simulated rig at
-``speedup=max`` runs a whole sweep in seconds with the same timeouts as a real one. Only the
-wait for a vanished port to come back is on the wall clock: replugging a cable is a physical
-event.
+``speedup=max`` runs a whole sweep in seconds with the same timeouts as a real one (for a real
+port that timebase is the monotonic wall clock).
 """
 
 from __future__ import annotations
@@ -297,7 +296,7 @@ class Session:
         else:
             self._rig(self.rig.set_speed, v, direction)
             try:
-                status = self._rig(self.rig.wait_stable, self.plan.settle_timeout_s)
+                status = self._settle(v)
             except _RigTimeout:
                 st = self._safe_call(self.rig.status)
                 last = f"; last measured {st.measured_mps:.3f} m/s" if st is not None else ""
@@ -317,6 +316,22 @@ class Session:
         self._emit(SessionEvent("level_finished", {
             "level_index": i, "velocity": v, "captured": len(captured), "delay_ms": delay,
             "maq_mean": sum(maqs) / len(maqs) if maqs else math.nan}))
+
+    def _settle(self, v: float):
+        """``wait_stable``, and a STATUS that agrees: the right target, measured within ``tol``.
+
+        A stable flag read just after a new SPEED can still belong to the previous level.
+        """
+        tol = float(self.rig.settings.get("tol", 0.01))
+        end = self.rig.clock() + self.plan.settle_timeout_s
+        while True:
+            left = end - self.rig.clock()
+            if left <= 0:
+                raise _RigTimeout("not stable")
+            status = self._rig(self.rig.wait_stable, left)
+            if abs(status.target_mps - v) < 5e-4 and abs(status.measured_mps - v) <= tol + 5e-4:
+                return status
+            self._wait(0.1)
 
     def _spin_down(self) -> None:
         """Level 0: motor off, wait until the tachometer reads 0 (the shots are manual FIREs)."""
@@ -403,6 +418,7 @@ class Session:
         from ..rig import FaultEvent, ShotEvent
 
         self._drain(discard=True)
+        self._wait_trigger_idle()
         self.camera.expect()
         try:
             self._rig(self.rig.fire if manual else (lambda: self.rig.arm(1)))
@@ -433,6 +449,16 @@ class Session:
         except CameraError as exc:
             raise _ShotFailed("no-image" if exc.kind == "timeout" else exc.kind, str(exc), shot.seq) from None
         return shot, frame
+
+    def _wait_trigger_idle(self) -> None:
+        """The previous shot's pulse and focus release must end before the next ARM (else ERR 7)."""
+        s = self.rig.settings
+        end = self.rig.clock() + (float(s.get("pulse_ms", 100)) + float(s.get("release_ms", 200))) / 1000 + 2.0
+        while True:
+            st = self._rig(self.rig.status)
+            if st.trigger_state == "IDLE" or self.rig.clock() > end:
+                return
+            self._wait(_POLL_S)
 
     def _fault(self, msg) -> None:
         name = msg.fault
@@ -578,14 +604,17 @@ class Session:
         text = f"rig port lost ({detail}); waiting up to {timeout:g} s for it to come back"
         self._log("warning", text)
         self._emit(SessionEvent("paused", text))
-        t_end = time.monotonic() + timeout
+        # Rig time, like every other wait (a simulated unplug lasts simulated seconds); the wall
+        # clock only backs it up in case a simulated clock stands still.
+        t_end = self.rig.clock() + timeout
+        wall_end = time.monotonic() + timeout + 60.0
         while not getattr(self.rig, "connected", False):
             self._check_stop()
-            if time.monotonic() > t_end:
+            if self.rig.clock() > t_end or time.monotonic() > wall_end:
                 raise SessionError(f"the rig port did not come back within {timeout:g} s ({detail}); "
                                    "everything captured is saved: reconnect, then run "
                                    f"'blurmeter session resume {self.folder}'", "rig")
-            time.sleep(0.05)
+            self._wait(0.05)
         self._take()
         self._log("info", "rig port is back; the level spins up again")
         self._emit(SessionEvent("resumed", "rig port is back"))
