@@ -36,7 +36,7 @@ def test_first_level_converges_with_the_right_guess_in_two_probes():
 def test_wrong_direction_guess_is_learnt_by_the_secant_step():
     tuner = DelayTuner(AutoDelay(cw_motion="right", px_per_mm=2.0), start_ms=100.0)
     d, tried = tune(tuner, 0.5)
-    assert abs(rig_offset(d, 0.5)) <= 8
+    assert abs(rig_offset(d, 0.5)) <= 2
     assert len(tried) <= 6  # one overshoot out of the frame, one search step, then the secant
     assert tuner.slope["CW"] == pytest.approx(-4.2, rel=1e-6)  # measured, carried on
 
@@ -48,7 +48,7 @@ def test_later_levels_are_predicted_from_the_travel_model_with_latency():
     tune(tuner, 0.4, **rig)
     # Two tuned levels fit travel = D - L v: the third level's first guess is already centred.
     first = tuner.begin_level(0.8, "CW")
-    assert abs(rig_offset(first, 0.8, **rig)) <= 8
+    assert abs(rig_offset(first, 0.8, **rig)) <= 2
     d, tried = tune(tuner, 0.8, **rig)
     assert tried == [first]
 
@@ -56,7 +56,7 @@ def test_later_levels_are_predicted_from_the_travel_model_with_latency():
 def test_marker_outside_the_frame_starts_a_search_around_the_last_delay():
     tuner = DelayTuner(AutoDelay(search_step_mm=120.0), start_ms=800.0)  # 385 mm downstream at 0.5 m/s
     d, tried = tune(tuner, 0.5)
-    assert abs(rig_offset(d, 0.5)) <= 8
+    assert abs(rig_offset(d, 0.5)) <= 2
     # Steps alternate around the start: +240 ms, -240 ms, +480, -480, ...
     assert tried[1:3] == [pytest.approx(1040.0), pytest.approx(560.0)]
 

@@ -122,7 +122,7 @@ def test_board_reset_mid_level_respins_and_loses_nothing(run_session):
     assert [(c["level_index"], c["n"]) for c in caps] == [(0, 1), (0, 2), (1, 1), (1, 2)]
     # After the reboot (settings back to defaults, then re-sent) the level was spun up and the
     # delay tuned again: the image after it is as good as the one before.
-    assert abs(caps[3]["marker_offset_px"]) < 8.5
+    assert abs(caps[3]["marker_offset_px"]) < 3
     assert abs(caps[3]["measured_mps"] - 0.8) <= 0.01 + 1e-9
 
 

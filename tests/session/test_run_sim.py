@@ -34,9 +34,9 @@ def test_session_captures_every_level_centred_and_calibrates(run_session):
         meta = json.loads(c["meta_json"])
         assert meta["truth"] == "simulator"
         if c["velocity"] > 0:
-            # The automatic delay put the smear's centre on the crop centre: within 2 mm.
-            assert abs(meta["marker_mid_exposure_arc_mm"]) < 2.0
-            assert abs(c["marker_offset_px"]) < 8.5
+            # The automatic delay put the smear's centre on the crop centre: within 0.5 mm.
+            assert abs(meta["marker_mid_exposure_arc_mm"]) < 0.5
+            assert abs(c["marker_offset_px"]) < 3
         assert c["error"] == ""
     maq = [lv["maq_mean"] for lv in levels]
     assert maq == sorted(maq) and maq[-1] > maq[0] + 25

@@ -51,7 +51,7 @@ class AutoDelay:
     """
 
     initial_ms: float | None = None
-    tolerance_px: float = 8.0
+    tolerance_px: float = 2.0
     max_tries: int = 8
     search_step_mm: float = 120.0
     px_per_mm: float = 4.2
@@ -72,7 +72,7 @@ class Plan:
     shot_timeout_s: float = 10.0      # shutter event -> image, per shot
     retries: int = 2                  # extra attempts per image after no image / corrupt / lost shot
     reconnect_timeout_s: float = 60.0  # port lost: wait this long for it to come back, then stop
-    marker_check_px: float = 40.0     # images whose marker is further from the crop centre are flagged; 0 = off
+    marker_check_px: float = 10.0     # images whose marker is further from the crop centre are flagged; 0 = off
     degree: int = 2
     max_velocity: float = 0.7
     auto_delay: AutoDelay = AutoDelay()
