@@ -31,6 +31,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--levels", default="0.2:1.0:0.2", help="plan levels (m/s)")
     ap.add_argument("--per-level", type=int, default=4)
+    ap.add_argument("--baseline", type=float, default=4.0, help="seconds of idle-window timer baseline")
     ap.add_argument("--timeout", type=float, default=900.0, help="give up after this many wall seconds")
     args = ap.parse_args(argv)
 
@@ -71,6 +72,13 @@ def main(argv=None) -> int:
     if not spin(lambda: win.rig.driver is not None and win.camera.camera is not None, 60):
         print("could not connect the simulated rig and camera", file=sys.stderr)
         return 2
+    # Baseline: the same timer with the window idle (rig connected, nothing running), measured
+    # in this run, so the session's figures can be read against the machine's current load.
+    timer.start()
+    spin(lambda: False, args.baseline)
+    timer.stop()
+    idle = _lateness(ticks)
+    ticks.clear()
     before = len(win.camera_panel.latencies)
     t0 = time.perf_counter()
     timer.start()
@@ -84,8 +92,11 @@ def main(argv=None) -> int:
     captures = len(win.session.rows)
     win.close()
 
-    gaps = np.diff(np.array(ticks)) * 1000.0
-    late = np.clip(gaps - 10.0, 0.0, None)
+    late = _lateness(ticks)
+    print(f"machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    if idle.size:
+        print(f"idle window, same timer over {idle.size} ticks: p50 {np.percentile(idle, 50):.1f} ms, "
+              f"p99 {np.percentile(idle, 99):.1f} ms, max {idle.max():.1f} ms")
     print(f"session: {win.session.current_state if done else 'timed out'}, {captures} captures "
           f"in {wall:.1f} s wall ({args.levels} m/s × {args.per_level})")
     if late.size:
@@ -93,6 +104,8 @@ def main(argv=None) -> int:
         print(f"event-loop lateness of a 10 ms timer over {late.size} ticks: p50 {p50:.1f} ms, "
               f"p99 {p99:.1f} ms, max {mx:.1f} ms  (target p99 <= 50 ms: "
               f"{'met' if p99 <= 50 else 'NOT met'})")
+        if idle.size:
+            print(f"  p99 during the session / p99 idle: {p99 / max(np.percentile(idle, 99), 0.1):.1f}")
     else:
         p99 = float("inf")
         print("event loop: no timer ticks recorded")
@@ -106,6 +119,12 @@ def main(argv=None) -> int:
         print("capture -> overlay: no frame was drawn")
     print(f"work folder: {work}")
     return 0 if (done and p99 <= 50 and med <= 150) else 1
+
+
+def _lateness(ticks) -> np.ndarray:
+    """How late each tick of the 10 ms timer came (ms, >= 0)."""
+    gaps = np.diff(np.array(ticks)) * 1000.0
+    return np.clip(gaps - 10.0, 0.0, None)
 
 
 if __name__ == "__main__":

@@ -20,6 +20,7 @@ __all__ = ["CameraPanel", "CAMERA_SOURCES"]
 
 #: Sources offered in the chooser (the spec is editable: ``folder:PATH``, ``opencv:1`` ...).
 CAMERA_SOURCES = ("sim", "folder:", "opencv:0")
+_DISPLAY_PX = 800
 
 
 class CameraPanel(QtWidgets.QWidget):
@@ -115,7 +116,12 @@ class CameraPanel(QtWidgets.QWidget):
         if fr is None:
             return
         r = fr.result
-        self.frame_item.setImage(fr.image, autoLevels=False, levels=(0, 255))
+        # The frame is drawn at most ~800 px on its long side (the view is smaller anyway);
+        # item coordinates stay full-resolution pixels, so the crop rectangle lands exactly.
+        h, w = fr.image.shape[:2]
+        step = max(1, -(-max(h, w) // _DISPLAY_PX))
+        self.frame_item.setImage(fr.image[::step, ::step], autoLevels=False, levels=(0, 255))
+        self.frame_item.setRect(QtCore.QRectF(0, 0, w, h))
         box = r.crop
         self.crop_rect.setRect(QtCore.QRectF(box.left, box.top, box.width, box.height))
         self.crop_rect.setVisible(box.width > 0 and box.height > 0)

@@ -7,7 +7,8 @@ below, over a rolling window. It is redrawn by the window's display timer, never
 
 from __future__ import annotations
 
-import numpy as np
+import time
+
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
@@ -17,6 +18,8 @@ __all__ = ["RigPanel", "SIMULATED_PORTS"]
 
 #: Always offered, above the serial ports found on the machine.
 SIMULATED_PORTS = ("sim://?speedup=20", "simavr://")
+#: Redraw rate of the speed plot (the window's display timer runs at 30 Hz).
+PLOT_HZ = 10
 
 
 def serial_ports() -> list[tuple[str, str]]:
@@ -37,7 +40,8 @@ class RigPanel(QtWidgets.QWidget):
     def __init__(self, rig, parent=None):
         super().__init__(parent)
         self.rig = rig
-        self._redraws = 0
+        self._drawn = None  # (buffer version, window) last drawn
+        self._drawn_at = 0.0
 
         self.port = QtWidgets.QComboBox()
         self.port.setEditable(True)
@@ -205,23 +209,20 @@ class RigPanel(QtWidgets.QWidget):
         # Indicators too: the state is written by the reader thread, so the status bar (read on
         # this same tick) and this panel never disagree while a `changed` signal is queued.
         self.show_state()
-        samples = list(self.rig.samples)
         s = self.rig.state
         if s.connected:
             self.readout.setText(f"measured {fmt(s.measured_mps, '.3f', 'm/s')} · target "
                                  f"{fmt(s.target_mps, '.3f', 'm/s')} · duty {s.duty} · {s.direction}")
-        if not samples:
+        key = (self.rig.samples.version, self.window_s.value())
+        now = time.perf_counter()
+        # A speed trace needs no more than ~10 redraws a second; each costs a full plot repaint.
+        if key == self._drawn or not len(self.rig.samples) or now - self._drawn_at < 1 / PLOT_HZ:
             return
-        t = np.fromiter((m.t_ms for m in samples), float, len(samples)) / 1000.0
-        keep = t >= t[-1] - self.window_s.value()
-        t = t[keep]
-        target = np.fromiter((m.target_mps for m in samples), float, len(samples))[keep]
-        measured = np.fromiter((m.measured_mps for m in samples), float, len(samples))[keep]
-        duty = np.fromiter((m.duty for m in samples), float, len(samples))[keep]
+        self._drawn, self._drawn_at = key, now
+        t, target, measured, duty = self.rig.samples.window(self.window_s.value())
         tol = s.tolerance_mps
         self.band_lo.setData(t, target - tol)
         self.band_hi.setData(t, target + tol)
         self.target_curve.setData(t, target)
         self.measured_curve.setData(t, measured)
         self.duty_curve.setData(t, duty)
-        self._redraws += 1

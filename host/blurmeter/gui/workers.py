@@ -12,6 +12,7 @@ thread, so closing the window never destroys a running QThread.
 
 from __future__ import annotations
 
+import os
 import threading
 import traceback
 from collections import deque
@@ -19,7 +20,20 @@ from typing import Any, Callable
 
 from PySide6.QtCore import QThread, Signal
 
-__all__ = ["JobThread", "CallbackThread"]
+__all__ = ["JobThread", "CallbackThread", "WORKER_NICENESS"]
+
+#: Workers run this much "nicer" than the GUI thread (Linux, per thread), so on a busy
+#: machine the scheduler serves the event loop first and the window stays responsive;
+#: the work itself still gets most of the CPU the GUI does not need.
+WORKER_NICENESS = 5
+
+
+def _be_nice() -> None:
+    try:
+        tid = threading.get_native_id()
+        os.setpriority(os.PRIO_PROCESS, tid, os.getpriority(os.PRIO_PROCESS, tid) + WORKER_NICENESS)
+    except (AttributeError, OSError):  # not Linux, or not permitted: priorities stay equal
+        pass
 
 
 class JobThread(QThread):
@@ -63,6 +77,7 @@ class JobThread(QThread):
             return len(self._jobs) + (1 if self._busy else 0)
 
     def run(self) -> None:  # noqa: D401 - QThread entry point
+        _be_nice()
         while True:
             with self._cv:
                 while not self._jobs and not self._closing:
@@ -113,6 +128,7 @@ class CallbackThread(QThread):
         self._fn = fn
 
     def run(self) -> None:
+        _be_nice()
         try:
             result = self._fn()
         except Exception as exc:

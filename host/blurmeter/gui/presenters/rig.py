@@ -10,11 +10,11 @@ reads on its timer, everything else (shots, faults, link changes) becomes a sign
 from __future__ import annotations
 
 import threading
-from collections import deque
 from dataclasses import dataclass
 
 from PySide6.QtCore import QObject, Signal
 
+from ..telemetry import TelemetryBuffer
 from ..workers import JobThread
 
 __all__ = ["RigPresenter", "RigState", "DEFAULT_SETTINGS"]
@@ -69,7 +69,7 @@ class RigPresenter(QObject):
         self._opener = opener
         self.driver = None
         self.state = RigState()
-        self.samples: deque = deque(maxlen=6000)  # Telemetry, appended by the reader thread
+        self.samples = TelemetryBuffer()  # appended by the reader thread, read by the plot
         self._lock = threading.Lock()
         self._unsubscribe = None
         self.worker = JobThread("rig", self)
@@ -157,7 +157,7 @@ class RigPresenter(QObject):
         kind = type(msg).__name__
         s = self.state
         if kind == "Telemetry":
-            self.samples.append(msg)
+            self.samples.append(msg.t_ms / 1000.0, msg.target_mps, msg.measured_mps, msg.duty)
             s.target_mps, s.measured_mps, s.duty = msg.target_mps, msg.measured_mps, msg.duty
             s.direction, s.trigger = msg.direction, msg.trigger_state
             if msg.stable != s.stable:
