@@ -14,11 +14,34 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import fields
 
 import cv2
 import numpy as np
 
+from ..sim import SceneConfig
 from .base import Camera, CameraError, Frame, register_camera, take_options
+
+class _ShotScene(SceneConfig):
+    """A scene whose equality ignores what changes from shot to shot (marker position, image
+    direction, the invisible-ink trick).
+
+    The renderer caches the bare-paper frame, its noise map, the PSF and the LCD panel per
+    scene; none of those depend on these fields, so every shot reuses them (a fresh cache entry
+    costs ~0.3 s, ten times the render itself).
+    """
+
+    _PER_SHOT = ("marker_center_px", "direction", "ink_reflectance_rgb")
+
+    def _key(self):
+        return tuple(getattr(self, f.name) for f in fields(self) if f.name not in self._PER_SHOT)
+
+    def __eq__(self, other):
+        return isinstance(other, _ShotScene) and self._key() == other._key()
+
+    def __hash__(self):
+        return hash(self._key())
+
 
 _OPTIONS = {"exposure_s": float, "seed": int, "quality": int, "cw_motion": str, "lcd": bool,
             "rod": bool, "drop_every": int}
@@ -51,6 +74,7 @@ class SimCamera(Camera):
                                           rod=bool(rod))
             if exposure_s is not None:
                 scene = scene.replace(exposure_s=float(exposure_s))
+            scene = _ShotScene(**{f.name: getattr(scene, f.name) for f in fields(scene)})
         except ValueError as exc:
             raise CameraError(f"sim camera: {exc}", "config") from None
         self.rig = rig
