@@ -170,7 +170,10 @@ class RigDriver:
         self._clock.wait_until(lambda: self._closing, seconds)
 
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float | None) -> bool:
-        """Wait on the rig's clock until ``predicate()``; False after ``timeout_s`` rig seconds."""
+        """Wait on the rig's clock until ``predicate()``; False after ``timeout_s`` rig seconds.
+
+        ``predicate`` must be quick and must not talk to the rig (it runs under the clock's lock);
+        look at state your subscriber collected instead."""
         return self._clock.wait_until(lambda: predicate() or self._closing, timeout_s) and not self._closing
 
     def _notify(self) -> None:

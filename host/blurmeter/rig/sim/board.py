@@ -134,8 +134,12 @@ class SimulatedRig:
             self._check_plugged()
             if self.powered:
                 now = self.clock.t_us & _M32
+                core, b = self._core, self._b
                 for byte in data:
-                    self._core.bm_byte(self._b, bytes((byte,)), now)
+                    core.bm_byte(b, bytes((byte,)), now)
+                    if byte == 0x0A:
+                        core.bm_poll(b, now)  # the glue's loop polls between serial bursts
+                core.bm_poll(b, now)
                 self._collect()
             self.clock.cond.notify_all()
 
