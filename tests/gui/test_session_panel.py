@@ -80,9 +80,11 @@ def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot
     assert str(folder) in win2.recent_sessions()
     win2.session_panel.table.selectRow(5)
     win2.session_panel.show_capture(5)
-    qtbot.waitUntil(lambda: win2.camera_panel.shown is not None, timeout=WAIT_MS)
+    # Opening shows the last capture; clicking row 5 shows that one.
+    want = str(folder / caps[5].file)
+    qtbot.waitUntil(lambda: win2.camera_panel.shown is not None
+                    and win2.camera_panel.shown.meta.get("path") == want, timeout=WAIT_MS)
     shown = win2.camera_panel.shown
-    assert shown.meta["path"] == str(folder / caps[5].file)
     assert shown.result.maq == pytest.approx(caps[5].maq, abs=1e-9)
 
 

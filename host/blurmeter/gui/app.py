@@ -16,6 +16,9 @@ __all__ = ["run", "PANELS", "make_app"]
 
 #: Names accepted by ``--panel``: the dock to bring to the front (and to picture alone).
 PANELS = ("camera", "rig", "session", "pipeline", "calibration", "log")
+# Picture sizes of single panels (--panel with --screenshot), px.
+_PANEL_SIZE = {"rig": (900, 620), "session": (720, 820), "pipeline": (420, 760),
+               "calibration": (1300, 620), "log": (1000, 420)}
 
 
 def make_app(offscreen: bool = False):
@@ -67,19 +70,21 @@ def run(*, rig: str | None = None, camera: str | None = None, session: str | Non
 
         def shoot():
             try:
-                if panel and panel != "camera":
-                    win.refresh()
-                    target = win.docks[panel]
-                elif panel == "camera":
-                    win.refresh()
-                    target = win.camera_panel
-                else:
-                    target = None
-                if target is None:
-                    win.grab_png(out)
-                else:
+                if panel:
+                    # One panel: float its dock at a readable size, let it lay out, picture it.
+                    dock = win.docks.get(panel)
+                    if dock is not None:
+                        dock.setFloating(True)
+                        dock.resize(*_PANEL_SIZE.get(panel, (1100, 650)))
+                        dock.raise_()
+                    for _ in range(5):
+                        win.refresh()
+                        app.processEvents()
+                    target = dock.widget() if dock is not None else win.camera_panel
                     if not target.grab().save(str(out), "PNG"):
                         raise OSError(f"cannot write {out}")
+                else:
+                    win.grab_png(out)
                 print(f"blurmeter gui: saved {out}")
                 app.setProperty("bm_exit", 0)
             except OSError as exc:

@@ -226,6 +226,7 @@ class CalibrationPanel(QtWidgets.QWidget):
             q = np.linspace(fit.maq_range[0], fit.maq_range[1], 120)
             curve.setData(fit.predict(q), q)
             self._add_row(key, fit, None)
+        self.table.resizeColumnsToContents()
         errs = "; ".join(f"degree {d}: {e}" for d, e in fits.errors.items())
         self._message(errs, bool(errs))
         if self.table.rowCount():

@@ -44,7 +44,7 @@ class LogPanel(QtWidgets.QWidget):
         self.table.setUniformRowHeights(True)
         self.table.setColumnWidth(0, 95)
         self.table.setColumnWidth(1, 70)
-        self.table.setColumnWidth(2, 60)
+        self.table.setColumnWidth(2, 80)
         self.problems_only = QtWidgets.QCheckBox("Warnings and faults only")
         self.problems_only.toggled.connect(self._refilter)
         clear = QtWidgets.QPushButton("Clear")

@@ -15,6 +15,7 @@ from PySide6 import QtCore, QtWidgets
 
 from ..pipeline import PRESETS
 from ._widgets import Indicator, fmt, fmt_eta
+from .presenters.session import folder_label
 
 __all__ = ["SessionPanel", "plan_pipeline_table"]
 
@@ -278,11 +279,12 @@ class SessionPanel(QtWidgets.QWidget):
                 self.table.setItem(r, c, QtWidgets.QTableWidgetItem(text))
         if rows:
             self.table.scrollToBottom()
+            self.table.resizeColumnsToContents()
             last = rows[-1]
             if self.session.running and last.get("path"):
                 # The newest capture goes to the camera panel as it arrives.
                 self.analysis.open_image(last["path"], t_frame=last.get("t_frame"),
-                                         label=_label(last))
+                                         label=folder_label(last))
         if self._progress is not None:
             done, total, eta = self._progress
             self._progress = None
@@ -293,13 +295,8 @@ class SessionPanel(QtWidgets.QWidget):
     def show_capture(self, index: int) -> None:
         rows = self.session.rows
         if 0 <= index < len(rows) and rows[index].get("path"):
-            self.analysis.open_image(rows[index]["path"], label=_label(rows[index]))
+            self.analysis.open_image(rows[index]["path"], label=folder_label(rows[index]))
 
     def _say(self, text: str, bad: bool) -> None:
         self.message.setText(text)
         self.message.setStyleSheet("color: #c00000" if bad else "")
-
-
-def _label(row) -> str:
-    return (f"level {fmt(row['velocity'], '.3f')} m/s, image {row['n']} (measured "
-            f"{fmt(row['measured'], '.3f')} m/s)")

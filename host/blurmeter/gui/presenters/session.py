@@ -202,12 +202,9 @@ class SessionPresenter(QObject):
         elif kind == "log":
             level, text = data if isinstance(data, (tuple, list)) else ("info", str(data))
             self.log.emit(level, text)
-        elif kind == "level_started":
-            self.log.emit("info", f"level started: {_describe(data)}")
-        elif kind == "level_finished":
-            self.log.emit("info", f"level finished: {_describe(data)}")
-        elif kind == "level_failed":
-            self.log.emit("error", f"level failed: {_describe(data)}")
+        elif kind in ("level_started", "level_finished", "level_failed", "delay_trial"):
+            self.log.emit("error" if kind == "level_failed" else "debug" if kind == "delay_trial"
+                          else "info", describe_level_event(kind, data))
         elif kind == "finished":
             self._set_state("finished")
             self.log.emit("info", "session finished")
@@ -218,8 +215,6 @@ class SessionPresenter(QObject):
         elif kind == "stopped":
             self._set_state("stopped")
             self.log.emit("warning", f"session {data}; resume it from its folder")
-        elif kind == "delay_trial":
-            self.log.emit("debug", f"delay trial: {_describe(data)}")
 
     def _emit_calibration(self, source) -> None:
         v = [r["velocity"] for r in self.rows if not r["error"]]
@@ -265,6 +260,9 @@ class SessionPresenter(QObject):
         self._emit_calibration(str(self.folder))
         done = sum(1 for r in self.rows if not r["error"])
         self.progress.emit(done, int(info["planned"]), math.nan)
+        shown = next((r for r in reversed(self.rows) if r["path"] and not r["error"]), None)
+        if shown is not None:  # something to look at straight away: the last good capture
+            self.analysis.open_image(shown["path"], label=folder_label(shown))
 
     def _fail_browse(self, exc) -> None:
         self.log.emit("error", f"cannot open the session: {exc}")
@@ -283,10 +281,35 @@ class SessionPresenter(QObject):
         self.browser.shutdown()
 
 
-def _describe(data) -> str:
-    if isinstance(data, dict):
-        return ", ".join(f"{k} {v}" for k, v in data.items())
-    return str(data)
+def folder_label(row) -> str:
+    """How a stored capture is named on screen."""
+    m = row["measured"]
+    return (f"level {row['velocity']:.3f} m/s, image {row['n']}"
+            + (f" (measured {m:.3f} m/s)" if math.isfinite(m) else ""))
+
+
+def describe_level_event(kind: str, data) -> str:
+    """One readable log line for a level or delay-trial event (units written out)."""
+    if not isinstance(data, dict):
+        return f"{kind.replace('_', ' ')}: {data}"
+    d = dict(data)
+    v = d.get("velocity")
+    level = f"level {v:.3f} m/s" if isinstance(v, (int, float)) else "level"
+    if kind == "level_started":
+        return f"{level} started ({d.get('direction', '?')}, {d.get('planned', '?')} images)"
+    if kind == "level_finished":
+        parts = [f"{d.get('captured', '?')} captured"]
+        if isinstance(d.get("maq_mean"), (int, float)) and math.isfinite(d["maq_mean"]):
+            parts.append(f"mean MAQ {d['maq_mean']:.2f} px")
+        if isinstance(d.get("delay_ms"), (int, float)):
+            parts.append(f"delay {d['delay_ms']:.2f} ms")
+        return f"{level} done: " + ", ".join(parts)
+    if kind == "level_failed":
+        return f"{level} failed: {d.get('reason', '?')}"
+    offset = d.get("marker_offset_px")
+    where = "marker not in frame" if offset is None else f"marker {offset:+.1f} px from the crop centre"
+    return (f"delay trial at {level}: {d.get('delay_ms', math.nan):.2f} ms -> {where}"
+            f" ({d.get('outcome', '?')})")
 
 
 def _read_session(folder: Path) -> dict:

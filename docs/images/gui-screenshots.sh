@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Remake the screenshots of docs/user-guide.md with the app itself (`blurmeter gui --screenshot`),
+# offscreen, against the simulated rig. Run from the repository root:
+#   bash docs/images/gui-screenshots.sh
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
+BM="$ROOT/.venv/bin/blurmeter"
+OUT="$ROOT/docs/images"
+WORK="$(mktemp -d)"
+trap 'rm -rf "$WORK"' EXIT
+cd "$WORK"
+export QT_QPA_PLATFORM=offscreen
+cat > plan.toml <<'PLAN'
+name = "sweep"
+levels = "0.1:1.0:0.1"
+per_level = 5
+direction = "CW"
+delay_ms = "auto"
+
+[rig]
+focus_ms = 50
+release_ms = 20
+PLAN
+# A finished session and its model, for the browsing and estimate pictures.
+"$BM" session run plan.toml --rig "sim://?speedup=max&seed=2" --camera sim --out finished --quiet >/dev/null
+"$ROOT/.venv/bin/python" -c "from blurmeter.session import open_session; open_session('finished').model().save('model.json')"
+live=(--rig "sim://?speedup=max&seed=2" --camera sim --session plan.toml --model model.json --after 9)
+shot() { "$BM" gui --settings "$WORK/gui-$1.ini" --screenshot "$OUT/gui-$1.png" "${@:2}"; }
+shot window "${live[@]}"
+shot rig "${live[@]}" --panel rig
+shot session "${live[@]}" --panel session
+shot log --rig "sim://?speedup=max&seed=2&unplug_after=12&replug_after=2" --camera sim --session plan.toml \
+     --after 8 --panel log
+shot camera --open finished --model model.json --panel camera --after 4
+shot calibration --open finished --model model.json --panel calibration --after 4
+shot pipeline --panel pipeline --after 2
