@@ -52,3 +52,13 @@ def test_bad_options_are_refused_by_name():
         open_camera("sim?cw_motion=up")
     with pytest.raises(CameraError, match="not a float"):
         open_camera("sim?exposure_s=fast")
+
+
+def test_plan_camera_settings_apply_where_the_plugin_knows_them():
+    cam = open_camera("sim", settings={"exposure_s": 0.01, "iso": 560, "aperture": 1.8})
+    assert cam.scene.exposure_s == 0.01          # applied
+    assert "iso" not in cam.describe()           # recorded by the session only
+    # The spec is more specific than the plan.
+    assert open_camera("sim?exposure_s=0.02", settings={"exposure_s": 0.01}).scene.exposure_s == 0.02
+    frame = cam.capture(SimpleNamespace(seq=1, measured_mps=0.6), 1)
+    assert frame.meta["blur_px"] == pytest.approx(0.6 * 0.01 * 4200)

@@ -69,3 +69,14 @@ def test_user_errors_exit_2_with_a_message(finished, capsys, args, words):
     assert main(args) == 2
     err = capsys.readouterr().err
     assert err.startswith("blurmeter: error: ") and words in err
+
+
+def test_run_refuses_a_non_empty_out_folder(finished, capsys):
+    tmp, plan = finished
+    busy = tmp / "busy"
+    busy.mkdir()
+    (busy / "notes.txt").write_text("mine")
+    assert main(["session", "run", str(plan), "--rig", "sim://?speedup=max", "--camera", "sim",
+                 "--out", str(busy), "--quiet"]) == 2
+    assert "exists and is not empty" in capsys.readouterr().err
+    assert sorted(p.name for p in busy.iterdir()) == ["notes.txt"]
