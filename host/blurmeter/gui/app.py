@@ -35,6 +35,23 @@ def make_app(offscreen: bool = False):
     return app
 
 
+def _report_internal_errors(win) -> None:
+    """A bug in a slot must not print a traceback at the operator: it goes to the log panel
+    (traceback in the tooltip) and the status bar, and the window carries on."""
+    import traceback
+
+    def hook(etype, value, tb):
+        if issubclass(etype, KeyboardInterrupt):
+            sys.__excepthook__(etype, value, tb)
+            return
+        detail = "".join(traceback.format_exception(etype, value, tb))
+        win.log_panel.add("gui", "error", f"internal error: {etype.__name__}: {value} "
+                                          "(please report it; details in the tooltip)", detail)
+        win.statusBar().showMessage(f"internal error: {value} (see the log)", 15000)
+
+    sys.excepthook = hook
+
+
 def run(*, rig: str | None = None, camera: str | None = None, session: str | None = None,
         screenshot: str | None = None, after: float = 5.0, panel: str | None = None,
         model: str | None = None, open_path: str | None = None, settings: str | None = None) -> int:
@@ -48,6 +65,7 @@ def run(*, rig: str | None = None, camera: str | None = None, session: str | Non
     qsettings = QtCore.QSettings(settings, QtCore.QSettings.IniFormat) if settings else None
     win = MainWindow(settings=qsettings)
     win.show()
+    _report_internal_errors(win)
     if camera:
         win.camera_panel.source.setEditText(camera)
         if not rig:

@@ -27,6 +27,7 @@ class LogEntry:
     source: str
     level: str
     text: str
+    detail: str = ""  # shown as the tooltip (e.g. an internal error's traceback)
 
 
 class LogPanel(QtWidgets.QWidget):
@@ -64,10 +65,10 @@ class LogPanel(QtWidgets.QWidget):
     def _queue(self, entry: LogEntry) -> None:
         self._pending.append(entry)
 
-    def add(self, source: str, level: str, text: str) -> None:
+    def add(self, source: str, level: str, text: str, detail: str = "") -> None:
         """Record a line; safe to call from any thread."""
         level = level if level in LEVELS else "info"
-        self._incoming.emit(LogEntry(time.time(), source, level, str(text)))
+        self._incoming.emit(LogEntry(time.time(), source, level, str(text), detail))
 
     def count(self, level: str | None = None, contains: str | None = None) -> int:
         """Entries recorded so far (drawn or pending) matching ``level`` and ``contains``."""
@@ -95,7 +96,7 @@ class LogPanel(QtWidgets.QWidget):
     def _item(self, e: LogEntry) -> QtWidgets.QTreeWidgetItem:
         stamp = time.strftime("%H:%M:%S", time.localtime(e.t)) + f".{int(e.t * 1000) % 1000:03d}"
         item = QtWidgets.QTreeWidgetItem([stamp, e.source, e.level.upper(), e.text])
-        item.setToolTip(3, e.text)
+        item.setToolTip(3, e.detail or e.text)
         colour = _BACKGROUND.get(e.level)
         if colour:
             for col in range(4):

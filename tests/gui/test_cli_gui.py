@@ -1,0 +1,54 @@
+"""`blurmeter gui` as a user runs it: a separate process, offscreen, with --screenshot."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import cv2
+
+from blurmeter.session import open_session
+
+PLAN = 'name = "cli"\nlevels = [0.3, 0.6]\nper_level = 20\n\n[rig]\nfocus_ms = 50\nrelease_ms = 20\n'
+
+
+def _gui(args, cwd, timeout=300):
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen")
+    return subprocess.run([sys.executable, "-m", "blurmeter.cli", "gui", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=timeout)
+
+
+def test_screenshot_mid_session_exits_cleanly_and_leaves_it_resumable(tmp_path):
+    (tmp_path / "plan.toml").write_text(PLAN, encoding="utf-8")
+    out = tmp_path / "window.png"
+    r = _gui(["--rig", "sim://?speedup=max&seed=1", "--camera", "sim", "--session", "plan.toml",
+              "--screenshot", str(out), "--after", "6", "--settings", str(tmp_path / "g.ini")], tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "QThread: Destroyed" not in r.stderr and "Traceback" not in r.stderr
+    image = cv2.imread(str(out))
+    assert image is not None and image.shape[0] > 600 and image.shape[1] > 1000
+    # The session was running when the picture was taken and the window closed: resumable.
+    folders = list((tmp_path / "runs").iterdir())
+    assert len(folders) == 1
+    view = open_session(folders[0])
+    assert view.state == "interrupted"
+    assert 0 < len(view.captures()) < 40
+    view.close()
+
+
+def test_missing_plan_is_a_clear_error(tmp_path):
+    r = _gui(["--session", "nope.toml", "--screenshot", "x.png"], tmp_path, timeout=120)
+    assert r.returncode == 2
+    assert "blurmeter: error: --session nope.toml: no such file or folder" in r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "x.png").exists()
+
+
+def test_panel_screenshot(tmp_path):
+    out = tmp_path / "pipeline.png"
+    r = _gui(["--panel", "pipeline", "--screenshot", str(out), "--after", "0.5",
+              "--settings", str(tmp_path / "g.ini")], tmp_path, timeout=120)
+    assert r.returncode == 0, r.stderr
+    image = cv2.imread(str(out))
+    h, w = image.shape[:2]
+    assert (w, h) == (420, 760)  # the floated panel alone, not the window
