@@ -51,6 +51,10 @@ MAX_RX_LINE = 256
 _NO_BANNER_PROBE_S = 2.5  # then ask VER: a board whose DTR does not reset it sends no banner
 
 
+class _NotSent(RigDisconnected):
+    """A write failed: the line never reached the board."""
+
+
 class _Pending:
     __slots__ = ("line", "expect", "reply", "raw", "error", "done")
 
@@ -481,7 +485,12 @@ class RigDriver:
             with self._req_lock:
                 if need_ready and not self._ready:
                     continue
-                return self._transact_locked(line, timeout, expect)
+                try:
+                    return self._transact_locked(line, timeout, expect)
+                except _NotSent:
+                    if not need_ready or self.clock() >= end:
+                        raise RigDisconnected(f"{self.url}: the port vanished; {line!r} was not sent") from None
+                    # Never reached the board, so it is safe to send once the link is back.
 
     def _transact_locked(self, line: str, timeout: float, expect: str | None) -> _Pending:
         if self._need_sync and line != "PING":
@@ -523,7 +532,7 @@ class RigDriver:
             ser.write(line.encode("ascii") + b"\n")
         except (serial.SerialException, OSError) as exc:
             self._port_failed(str(exc))
-            raise RigDisconnected(f"{self.url}: write failed: {exc}") from None
+            raise _NotSent(f"{self.url}: write failed: {exc}") from None
         self._last_tx = self.clock()
 
     def request(self, command: str, *args, timeout: float = 2.0) -> Reply:
@@ -582,12 +591,13 @@ class RigDriver:
         try:
             while True:
                 st = self.status()
-                if st.target_mps <= 0:
-                    raise RigError("wait_stable with a target speed of 0: the board is never stable at 0")
-                if st.stable:
-                    return st
                 if faults:
                     raise RigError(f"the rig faulted while waiting for a stable speed: {faults[-1]}")
+                if st.target_mps <= 0:
+                    raise RigError("wait_stable with a target speed of 0 (never stable at 0)"
+                                   + (f"; last fault {st.last_fault}" if st.last_fault != "NONE" else ""))
+                if st.stable:
+                    return st
                 left = end - self.clock()
                 if left <= 0:
                     raise RigTimeout(
