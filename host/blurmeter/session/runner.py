@@ -12,6 +12,7 @@ port that timebase is the monotonic wall clock).
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import threading
@@ -285,7 +286,7 @@ class Session:
     def _level_body(self, i: int) -> None:
         v = self._v(i)
         direction = self.plan.direction_for(i)
-        self._drain(discard=True)
+        self._drain()
         self._db(self.store.set_level, i, status="running")
         self._emit(SessionEvent("level_started", {"level_index": i, "velocity": v, "direction": direction,
                                                   "planned": self.plan.per_level,
@@ -417,7 +418,7 @@ class Session:
         from ..camera import CameraError
         from ..rig import FaultEvent, ShotEvent
 
-        self._drain(discard=True)
+        self._drain()
         self._wait_trigger_idle()
         self.camera.expect()
         try:
@@ -497,8 +498,6 @@ class Session:
         data = frame.data if frame.data is not None else encode_jpeg(frame.image, 95)
         suffix = frame.suffix if frame.data is not None else ".jpg"
         level = self.store.levels()[i]
-        import json
-
         row = {
             "level_index": i, "n": n, "velocity": self._v(i), "set_mps": float(shot.target_mps),
             "measured_mps": float(shot.measured_mps), "slot_mps": _opt_float(_slot_speed(shot)),
@@ -546,7 +545,7 @@ class Session:
         elif isinstance(msg, Info) and str(getattr(msg, "kind", "")).upper() == "RESET":
             raise _BoardReset(f"the board reported #RESET ({','.join(getattr(msg, 'args', ()) or ())})")
 
-    def _drain(self, discard: bool = False) -> None:
+    def _drain(self) -> None:
         """Act on queued link events (raise for lost/reset); drop the rest."""
         for msg in self._take():
             self._handle_link(msg)
