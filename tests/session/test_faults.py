@@ -92,6 +92,14 @@ def test_level_never_stable_stops_the_session_when_the_plan_says_so(run_session)
     view = run.view()
     assert view.state == "failed"
     assert [lv["status"] for lv in view.levels()] == ["done", "failed", "pending"]
+    # Resuming tries the failed level again (still unreachable here) and keeps what was captured.
+    again = run_session(UNREACHABLE.replace("ON_UNSTABLE", 'on_unstable = "stop"'), rig_settings="")
+    again.folder = run.folder
+    again.start(resume=True)
+    assert again.error is not None and again.error.kind == "unstable"
+    view = again.view()
+    assert any("trying it again" in e["text"] for e in view.log())
+    assert [lv["captured"] for lv in view.levels()] == [1, 0, 0]
 
 
 # ---- what the board sends ---------------------------------------------------------------------

@@ -173,6 +173,12 @@ class Session:
         session = cls(store, plan, rig, camera, rig_url=rig_url, camera_spec=camera_spec)
         try:
             notes = store.reconcile()
+            for level in store.levels():
+                # Resuming is the operator's "the cause is fixed": failed levels get another go.
+                if level["status"] == "failed":
+                    store.set_level(level["level_index"], status="pending", reason="")
+                    notes.append(f"level {level['velocity']:g} m/s failed before ({level['reason']}); "
+                                 "trying it again")
             for note in notes:
                 store.log("warning", note)
             store.set_connection(rig_url, camera_spec, _camera_info(camera, plan), _banner(rig))
@@ -280,8 +286,8 @@ class Session:
         self._progress()
         if self.plan.on_unstable == "stop":
             raise SessionError(f"level {self._v(i):g} m/s failed: {reason} (plan: on_unstable = \"stop\"); "
-                               "fix the cause, then 'blurmeter session resume' retries nothing already "
-                               "done", "unstable")
+                               "fix the cause, then 'blurmeter session resume' tries it again (what is "
+                               "captured is kept)", "unstable")
 
     def _level_body(self, i: int) -> None:
         v = self._v(i)
