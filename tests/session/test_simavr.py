@@ -4,7 +4,9 @@ import os
 
 import pytest
 
+from blurmeter.cli import main
 from blurmeter.rig.simavr import build_virtual_rig, toolchain_missing
+from blurmeter.session import open_session
 
 from .conftest import check_folder
 
@@ -30,10 +32,16 @@ def simavr():
     build_virtual_rig()
 
 
-def test_three_level_session_on_the_real_firmware(simavr, run_session):
-    run = run_session(PLAN, url="simavr://", rig_settings="").start()
-    assert run.error is None, run.error
-    view = run.view()
+def test_three_level_session_on_the_real_firmware_from_the_cli(simavr, tmp_path, capsys):
+    plan = tmp_path / "plan.toml"
+    plan.write_text(PLAN)
+    folder = tmp_path / "session"
+    rc = main(["session", "run", str(plan), "--rig", "simavr://", "--camera", "sim", "--out", str(folder),
+               "--quiet"])
+    assert rc == 0          # every level done; the calibration needs more levels and says so
+    out = capsys.readouterr().out
+    assert "Calibration: not fitted" in out and f"Session folder: {folder}" in out
+    view = open_session(folder)
     assert view.state == "finished"
     caps = check_folder(view)
     assert [c["velocity"] for c in caps] == [0.0, 0.6, 1.0]
