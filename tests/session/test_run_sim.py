@@ -103,3 +103,15 @@ def test_stop_leaves_a_resumable_session(run_session):
     assert view.state == "finished"
     assert len(check_folder(view)) == 8
     assert not math.isnan(view.levels()[0]["maq_mean"])
+
+
+def test_alternate_direction_reverses_the_rod_and_still_centres_the_marker(run_session):
+    run = run_session('name = "alt"\nlevels = [0.4, 0.6, 0.8]\nper_level = 1\ndirection = "alternate"\n').start()
+    assert run.error is None
+    caps = run.view().store.captures()
+    assert [c["direction"] for c in caps] == ["CW", "CCW", "CW"]
+    truth = [json.loads(c["meta_json"])["direction"] for c in caps]
+    assert truth == ["CW", "CCW", "CW"]          # the rod really turned the other way
+    for c in caps:
+        assert abs(json.loads(c["meta_json"])["marker_mid_exposure_arc_mm"]) < 0.5
+        assert c["error"] == ""
