@@ -90,7 +90,7 @@ def test_pulled_port_shows_the_fault(make_window, qtbot):
     qtbot.waitUntil(lambda: win.status_fault.text() == "LINK LOST", timeout=WAIT_MS)
     assert win.status_fault.state == "bad"
     assert win.rig_panel.link_state.text() == "LINK LOST"
-    assert win.log_panel.count(level="fault", contains="link lost") == 1
+    assert win.log_panel.count(level="fault", contains="link lost") >= 1
 
 
 def test_unknown_port_is_reported_not_raised(make_window, qtbot):

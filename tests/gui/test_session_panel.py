@@ -65,6 +65,8 @@ def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot
     cal = win.calibration_panel
     qtbot.waitUntil(lambda: cal.fits is not None and len(cal.fits.maq) == 8 and cal.table.rowCount() == 4,
                     timeout=WAIT_MS)
+    finite = sum(1 for c in caps if math.isfinite(c.maq))
+    qtbot.waitUntil(lambda: len(cal.images.getData()[0]) == finite, timeout=WAIT_MS)  # drawn on a tick
     x, y = cal.images.getData()
     assert sorted(np.round(x, 6)) == sorted(c.velocity for c in caps if math.isfinite(c.maq))
     assert cal.table.item(2, 1).text() == "4"  # degree 2, full range: 4 levels

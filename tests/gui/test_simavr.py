@@ -2,23 +2,15 @@
 
 from __future__ import annotations
 
-import os
-
 import pytest
 
+from ..rig.conftest import simavr_available
 from .conftest import WAIT_MS
 
 
 @pytest.fixture
 def simavr_url():
-    from blurmeter.rig.simavr import build_virtual_rig, toolchain_missing
-
-    missing = toolchain_missing()
-    if missing is not None:
-        if os.environ.get("BM_REQUIRE_SIM") == "1":
-            pytest.fail(f"BM_REQUIRE_SIM=1 but {missing}")
-        pytest.skip(missing)
-    build_virtual_rig()
+    simavr_available()  # the rig tests' check: skip, or fail under BM_REQUIRE_SIM=1
     return "simavr://"
 
 

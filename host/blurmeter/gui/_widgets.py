@@ -7,7 +7,7 @@ import math
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
-__all__ = ["Indicator", "image_view", "fmt", "fmt_eta", "plain_units"]
+__all__ = ["Indicator", "image_view", "fmt", "fmt_eta", "plain_units", "read_only_table", "append_row"]
 
 _COLOURS = {"ok": "#1b8a3a", "warn": "#c27c00", "bad": "#c00000", "off": "#808080", "info": "#1f5fbf"}
 
@@ -60,3 +60,25 @@ def plain_units(plot) -> None:
     """Keep axis units as written (m/s, px): no automatic mm/s or mpx rescaling."""
     for name in ("left", "bottom"):
         plot.getAxis(name).enableAutoSIPrefix(False)
+
+
+def read_only_table(columns, *, rows_selectable: bool = True) -> QtWidgets.QTableWidget:
+    """A table the user reads (and may select whole rows of) but does not edit."""
+    table = QtWidgets.QTableWidget(0, len(columns))
+    table.setHorizontalHeaderLabels(list(columns))
+    table.verticalHeader().setVisible(False)
+    table.setEditTriggers(QtWidgets.QAbstractItemView.NoEditTriggers)
+    if rows_selectable:
+        table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectRows)
+        table.setSelectionMode(QtWidgets.QAbstractItemView.SingleSelection)
+    table.horizontalHeader().setStretchLastSection(True)
+    return table
+
+
+def append_row(table: QtWidgets.QTableWidget, cells) -> int:
+    """Add a row of text cells at the bottom; returns its index."""
+    r = table.rowCount()
+    table.insertRow(r)
+    for c, text in enumerate(cells):
+        table.setItem(r, c, QtWidgets.QTableWidgetItem(text))
+    return r

@@ -22,7 +22,7 @@ from PySide6 import QtCore, QtWidgets
 from ..calibration import CalibrationError, CalibrationModel, calibrate
 from ..imageio import read_image
 from ..pipeline import analyze
-from ._widgets import fmt, plain_units
+from ._widgets import append_row, fmt, plain_units, read_only_table
 from .presenters.analysis import maq_standard_error
 from .workers import JobThread
 
@@ -121,12 +121,8 @@ class CalibrationPanel(QtWidgets.QWidget):
                                                   brush=pg.mkBrush("#8a2be2"), name="estimates")
         self.plot.addItem(self.estimates_marks)
 
-        self.table = QtWidgets.QTableWidget(0, len(_METRICS))
-        self.table.setHorizontalHeaderLabels(_METRICS)
-        self.table.verticalHeader().setVisible(False)
-        self.table.setEditTriggers(QtWidgets.QAbstractItemView.NoEditTriggers)
-        self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectRows)
-        self.table.setSelectionMode(QtWidgets.QAbstractItemView.SingleSelection)
+        self.table = read_only_table(_METRICS)
+        self.table.horizontalHeader().setStretchLastSection(False)
         self.table.itemSelectionChanged.connect(self._selected)
 
         self.max_velocity = QtWidgets.QDoubleSpinBox()
@@ -148,11 +144,8 @@ class CalibrationPanel(QtWidgets.QWidget):
         self.message = QtWidgets.QLabel()
         self.message.setWordWrap(True)
 
-        self.estimates = QtWidgets.QTableWidget(0, 5)
-        self.estimates.setHorizontalHeaderLabels(["image", "MAQ px", "v m/s", "± m/s", "note"])
-        self.estimates.verticalHeader().setVisible(False)
-        self.estimates.setEditTriggers(QtWidgets.QAbstractItemView.NoEditTriggers)
-        self.estimates.horizontalHeader().setStretchLastSection(True)
+        self.estimates = read_only_table(["image", "MAQ px", "v m/s", "± m/s", "note"],
+                                         rows_selectable=False)
 
         controls = QtWidgets.QHBoxLayout()
         controls.addWidget(QtWidgets.QLabel("restricted to"))
@@ -234,8 +227,6 @@ class CalibrationPanel(QtWidgets.QWidget):
         self._selected()
 
     def _add_row(self, key, fit, reason) -> None:
-        r = self.table.rowCount()
-        self.table.insertRow(r)
         self._keys.append(key)
         sub = "v ≤ " + fmt(self.fits.max_velocity, ".2f") if key[1] == "restricted" else "full"
         cells = [f"deg {key[0]}, {sub}"]
@@ -245,8 +236,7 @@ class CalibrationPanel(QtWidgets.QWidget):
             cells += [str(fit.n_levels), str(fit.n_images), fmt(fit.r2, ".4f"), fmt(fit.rmse, ".4f"),
                       fmt(fit.cv_mae, ".4f"), fmt(fit.cv_rmse, ".4f"), fmt(fit.max_error, ".4f"),
                       "yes" if fit.monotonic else "NO"]
-        for c, text in enumerate(cells):
-            self.table.setItem(r, c, QtWidgets.QTableWidgetItem(text))
+        append_row(self.table, cells)
 
     def selected_key(self):
         rows = self.table.selectionModel().selectedRows() if self.table.selectionModel() else []
@@ -342,14 +332,11 @@ class CalibrationPanel(QtWidgets.QWidget):
     def _show_estimates(self, rows) -> None:
         xs, ys = [], []
         for name, maq, est, note in rows:
-            r = self.estimates.rowCount()
-            self.estimates.insertRow(r)
             v = est.velocity_mps if est is not None else math.nan
             u = est.uncertainty_mps if est is not None else math.nan
             cells = [name, fmt(maq, ".2f"), fmt(v, ".3f"), fmt(u, ".3f"),
                      note or ("in range" if est is not None else "")]
-            for c, text in enumerate(cells):
-                self.estimates.setItem(r, c, QtWidgets.QTableWidgetItem(text))
+            append_row(self.estimates, cells)
             if est is not None and math.isfinite(v):
                 xs.append(v)
                 ys.append(maq)

@@ -14,7 +14,7 @@ from pathlib import Path
 from PySide6 import QtCore, QtWidgets
 
 from ..pipeline import PRESETS
-from ._widgets import Indicator, fmt, fmt_eta
+from ._widgets import Indicator, append_row, fmt, fmt_eta, read_only_table
 from .presenters.session import folder_label
 
 __all__ = ["SessionPanel", "plan_pipeline_table"]
@@ -112,13 +112,7 @@ class SessionPanel(QtWidgets.QWidget):
         self.folder_label = QtWidgets.QLabel("")
         self.folder_label.setWordWrap(True)
 
-        self.table = QtWidgets.QTableWidget(0, len(_COLUMNS))
-        self.table.setHorizontalHeaderLabels(_COLUMNS)
-        self.table.verticalHeader().setVisible(False)
-        self.table.setEditTriggers(QtWidgets.QAbstractItemView.NoEditTriggers)
-        self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectRows)
-        self.table.setSelectionMode(QtWidgets.QAbstractItemView.SingleSelection)
-        self.table.horizontalHeader().setStretchLastSection(True)
+        self.table = read_only_table(_COLUMNS)
         self.table.cellClicked.connect(lambda r, c: self.show_capture(r))
 
         lay = QtWidgets.QVBoxLayout(self)
@@ -270,13 +264,9 @@ class SessionPanel(QtWidgets.QWidget):
             self.table.setRowCount(0)
         rows, self._pending_rows[:] = list(self._pending_rows), []
         for row in rows:
-            r = self.table.rowCount()
-            self.table.insertRow(r)
-            cells = [fmt(row["velocity"], ".3f"), str(row["n"]), fmt(row["measured"], ".3f"),
-                     fmt(row["delay"], ".2f"), fmt(row["maq"], ".2f"), fmt(row["valid"], ".2f"),
-                     row["error"]]
-            for c, text in enumerate(cells):
-                self.table.setItem(r, c, QtWidgets.QTableWidgetItem(text))
+            append_row(self.table, [fmt(row["velocity"], ".3f"), str(row["n"]), fmt(row["measured"], ".3f"),
+                                    fmt(row["delay"], ".2f"), fmt(row["maq"], ".2f"),
+                                    fmt(row["valid"], ".2f"), row["error"]])
         if rows:
             self.table.scrollToBottom()
             self.table.resizeColumnsToContents()
