@@ -21,11 +21,11 @@ per_level = 2
 # ---- the port vanishes ------------------------------------------------------------------------
 
 def test_port_vanishing_pauses_and_resumes_when_it_is_back(run_session):
-    def unplug_on_second_capture(run, event):
-        if event.kind == "capture" and event.data.n == 2 and event.data.level_index == 0:
+    def unplug_mid_level(run, event):
+        if event.kind == "capture" and event.data.n == 1 and event.data.level_index == 0:
             run.drv.simulator.unplug(2.0)   # the cable is out for 2 s of rig time
 
-    run = run_session(TWO_LEVELS, on_event=unplug_on_second_capture).start()
+    run = run_session(TWO_LEVELS, on_event=unplug_mid_level).start()
     assert run.error is None
     paused = run.kinds("paused")
     assert len(paused) == 1 and "rig port lost" in paused[0]
@@ -34,8 +34,12 @@ def test_port_vanishing_pauses_and_resumes_when_it_is_back(run_session):
     assert view.state == "finished"
     caps = check_folder(view)
     assert [(c["level_index"], c["n"]) for c in caps] == [(0, 1), (0, 2), (1, 1), (1, 2)]
-    # The board rebooted with the cable: the level after it was spun up and tuned again.
+    # The board rebooted with the cable: the level was spun up and tuned again, then went on
+    # with its second image.
     assert all(abs(c["measured_mps"] - c["velocity"]) <= 0.01 + 1e-9 for c in caps)
+    assert all(abs(c["marker_offset_px"]) < 3 for c in caps)
+    started = [d["level_index"] for d in run.kinds("level_started")]
+    assert started == [0, 0, 1]
 
 
 def test_port_that_stays_away_stops_cleanly_and_resume_finishes(run_session):
