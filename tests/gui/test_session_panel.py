@@ -130,3 +130,20 @@ def test_closing_mid_session_stops_motor_and_leaves_it_resumable(make_window, qt
     assert view.state == "interrupted"
     assert 1 <= len(view.captures()) < 8
     view.close()
+
+
+def test_pause_holds_and_resume_finishes(make_window, qtbot, tmp_path):
+    win = make_window()
+    _ready(qtbot, win, tmp_path)
+    assert win.session_panel.run()
+    qtbot.waitUntil(lambda: len(win.session.rows) >= 1, timeout=SESSION_WAIT_MS)
+    win.session_panel.pause_button.click()
+    qtbot.waitUntil(lambda: win.session.current_state == "paused", timeout=SESSION_WAIT_MS)
+    assert win.session_panel.resume_button.isEnabled() and not win.session_panel.pause_button.isEnabled()
+    held = len(win.session.rows)
+    qtbot.wait(1500)  # paused: no capture may arrive meanwhile, however long this takes
+    assert len(win.session.rows) == held
+    win.session_panel.resume_button.click()
+    qtbot.waitUntil(lambda: win.session.current_state in ("finished", "failed"), timeout=SESSION_WAIT_MS)
+    assert win.session.current_state == "finished", _last_log(win)
+    assert len(win.session.rows) == 8

@@ -377,9 +377,13 @@ class MainWindow(QtWidgets.QMainWindow):
             self._closing = True
             self.display_timer.stop()
             self.save_settings()
-            self.session.shutdown()      # stop the run loop first: it would re-arm the rig
+            running = self.session.running
+            self.session.request_stop()  # the run loop must not re-arm or re-spin the rig ...
+            if running:
+                self.rig.halt()          # ... and the motor goes off now, not after the wait
+            self.session.shutdown()      # joins the session thread (stops at its next check)
             self.camera.shutdown()
-            self.rig.shutdown()          # HALT + close the driver
+            self.rig.shutdown()          # HALT again + close the driver
             self.analysis.shutdown()
             self.calibration_panel.shutdown()
         super().closeEvent(event)

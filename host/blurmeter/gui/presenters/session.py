@@ -267,6 +267,11 @@ class SessionPresenter(QObject):
     def _fail_browse(self, exc) -> None:
         self.log.emit("error", f"cannot open the session: {exc}")
 
+    def request_stop(self) -> None:
+        """Ask a running session to stop at its next check, without waiting (window closing)."""
+        if self.running:
+            self._stop.set()
+
     def shutdown(self) -> None:
         """Stop a running session at its next safe point and join every thread."""
         if self.running:
