@@ -43,7 +43,15 @@ def test_run_show_list_export(finished, capsys):
     assert main(["session", "export", str(out_dir), "--json"]) == 0
     exp = json.loads(capsys.readouterr().out)
     names = sorted(p.rsplit("/", 1)[-1] for p in exp["files"])
-    assert names == ["model.json", "pipeline.json", "results.csv", "summary.json"]
+    assert names == ["levels.jpg", "model.json", "pipeline.json", "results.csv", "summary.json"]
+    from blurmeter.imageio import read_image
+
+    sheet = read_image(out_dir / "export" / "levels.jpg")
+    assert sheet.shape == (220, 3 * 220, 3)          # one crop per level, side by side
+    # The marker (dark) is in the middle of every tile.
+    for k in range(3):
+        tile = sheet[:, 220 * k:220 * (k + 1)].mean(axis=2)
+        assert tile[100:120, 100:120].mean() < 100 < tile[190:, :30].mean()
     with open(out_dir / "export" / "results.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert [float(r["velocity"]) for r in rows] == [0.0, 0.4, 0.8]

@@ -263,7 +263,7 @@ def _show(args) -> int:
 
 def _export(args) -> int:
     from ..session import SessionError, open_session
-    from ..session.results import fit_model, summarize_captures, write_export
+    from ..session.results import contact_sheet, fit_model, summarize_captures, write_export
 
     out = args.out if args.out is not None else args.folder / "export"
     try:
@@ -276,6 +276,13 @@ def _export(args) -> int:
             model, error = fit_model(view.folder, captures, options, degree=plan.degree,
                                      max_velocity=plan.max_velocity)
             written = write_export(out, view.folder, captures, summary, model)
+            sheet = contact_sheet(view.folder, captures, view.store.levels(), options)
+            if sheet is not None:
+                from ..sim import encode_jpeg
+                from ..session.store import write_durably
+
+                write_durably(out / "levels.jpg", encode_jpeg(sheet, 90))
+                written.append(out / "levels.jpg")
     except SessionError as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:

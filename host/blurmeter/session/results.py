@@ -7,7 +7,8 @@ import json
 import math
 from pathlib import Path
 
-__all__ = ["image_records", "summarize_captures", "fit_model", "write_export", "EXPORT_COLUMNS"]
+__all__ = ["image_records", "summarize_captures", "fit_model", "write_export", "contact_sheet",
+           "EXPORT_COLUMNS"]
 
 #: ``results.csv`` of ``session export``: the batch columns plus what the rig measured.
 EXPORT_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error",
@@ -91,3 +92,51 @@ def write_export(out: Path, folder: Path, captures, summary: dict, model) -> lis
         model.save(out / "model.json")
         lines.append(out / "model.json")
     return lines
+
+
+def contact_sheet(folder: Path, captures, levels, options, *, tile_px: int = 220, columns: int = 6):
+    """One analysis crop per level (its first capture), labelled, as an RGB uint8 image.
+
+    What an operator looks at to see at a glance that every level's marker sits in the crop and
+    blurs more as the speed rises. Returns None when there is no capture.
+    """
+    import cv2
+    import numpy as np
+
+    from ..imageio import ImageReadError, read_image
+    from ..pipeline import apply_crop, crop_box
+
+    tiles = []
+    for lv in levels:
+        caps = [c for c in captures if c["level_index"] == lv["level_index"]]
+        if not caps:
+            continue
+        c = caps[0]
+        try:
+            img = read_image(Path(folder) / c["file"])
+            if img.ndim == 2:
+                img = cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
+            h, w = img.shape[:2]
+            box = crop_box(w, h, options, center=None if options.crop_center != "auto" else
+                           (c["marker_x"] or w / 2, c["marker_y"] or h / 2))
+            crop = apply_crop(img, box) if box.fits(w, h) else img
+        except (ImageReadError, ValueError):
+            crop = np.full((tile_px, tile_px, 3), 128, np.uint8)
+        tile = cv2.resize(np.ascontiguousarray(crop), (tile_px, tile_px), interpolation=cv2.INTER_AREA)
+        maq = "-" if c["maq"] is None else f"{c['maq']:.1f} px"
+        for row, text in enumerate((f"{lv['velocity']:g} m/s  n={len(caps)}", f"MAQ {maq}",
+                                    "" if not c["error"] else "flagged")):
+            if text:
+                y = 18 + 18 * row
+                cv2.putText(tile, text, (6, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                            (200, 0, 0) if c["error"] else (0, 0, 0), 1, cv2.LINE_AA)
+        tiles.append(tile)
+    if not tiles:
+        return None
+    rows = (len(tiles) + columns - 1) // columns
+    cols = min(columns, len(tiles))
+    sheet = np.full((rows * tile_px, cols * tile_px, 3), 255, np.uint8)
+    for k, tile in enumerate(tiles):
+        r, q = divmod(k, columns)
+        sheet[r * tile_px:(r + 1) * tile_px, q * tile_px:(q + 1) * tile_px] = tile
+    return sheet
