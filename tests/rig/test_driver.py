@@ -228,14 +228,14 @@ def test_protocol_2_shot_and_cr_only_lines():
 
 def test_no_banner_falls_back_to_ver():
     port = _ScriptedPort(_default_answer, banner=None)  # a board whose DTR does not reset it
-    with _driver_on(port, connect_timeout_s=5) as drv:
+    with _driver_on(port, connect_timeout_s=5, banner_wait_s=0.3) as drv:
         assert drv.banner.protocol_version == 1 and drv.banner.slots_per_rev == 0
         assert "VER" in port.written
 
 
 def test_not_a_blurmeter_is_a_clear_error():
     with pytest.raises(RigProtocolError, match="no #BLURMETER banner"):
-        open_rig("loop://", connect_timeout_s=3)
+        open_rig("loop://", connect_timeout_s=1, banner_wait_s=0.3)
 
 
 def test_bad_port_names_are_clear_errors():
@@ -285,3 +285,14 @@ def test_manual_shot_truth():
         assert truth.edge_t_s is not None and truth.edge_t_s <= truth.t_s
         travelled = (truth.t_s - truth.edge_t_s) * truth.true_speed_mps * 1000.0
         assert truth.marker_arc_mm == pytest.approx(travelled - 15.0, abs=0.5)
+
+
+def test_a_crashed_simulator_fails_requests_instead_of_hanging():
+    with open_rig(SIM) as drv:
+        def boom():
+            raise RuntimeError("simulated simulator bug")
+
+        drv.simulator._step = boom  # the next simulation step raises
+        with pytest.raises((RigDisconnected, RigTimeout)):
+            drv.sleep(1.0)
+            drv.request("PING", timeout=1.0)

@@ -48,3 +48,18 @@ def test_open_boots_the_firmware_and_close_stops_the_process():
     finally:
         port.close()
     assert proc.poll() is not None
+
+
+def test_driver_reconnects_when_the_virtual_rig_dies():
+    simavr_available()
+    from blurmeter.rig import LinkEvent, open_rig
+
+    with open_rig("simavr://?lcd=0", settings={"tol": 0.02}, retry_s=0.3) as drv:
+        seen = []
+        drv.subscribe(seen.append)
+        drv._ser._proc.kill()  # the pty vanishes, as a board's port does when unplugged
+        assert drv.wait_until(lambda: any(isinstance(m, LinkEvent) and m.kind == "restored"
+                                          for m in seen), 20)
+        kinds = [m.kind for m in seen if isinstance(m, LinkEvent)]
+        assert kinds.index("lost") < kinds.index("restored")
+        assert drv.get("tol") == "0.020"  # pushed again to the freshly booted firmware

@@ -71,12 +71,14 @@ class RigDriver:
     """A connection to one rig. Use :func:`open_rig`; thread-safe; ``close()`` when done."""
 
     def __init__(self, url: str, settings: dict | None = None, *, heartbeat_s: float | None = 0.5,
-                 connect_timeout_s: float = 10.0, retry_s: float = 1.0):
+                 connect_timeout_s: float = 10.0, retry_s: float = 1.0,
+                 banner_wait_s: float = _NO_BANNER_PROBE_S):
         self.url = url
         self.settings: dict[str, Any] = dict(settings or {})
         self.heartbeat_s = heartbeat_s or None
         self.connect_timeout_s = connect_timeout_s
         self.retry_s = retry_s
+        self.banner_wait_s = banner_wait_s
         self.banner: Banner | None = None
         self.connected = False
         self.garbage_lines = 0
@@ -343,7 +345,7 @@ class RigDriver:
     def _handshake(self, initial: bool) -> None:
         """Wait for the banner (or probe with VER), check the version, push the settings."""
         got = self.wait_until(lambda: self.banner is not None or not self._port_up,
-                              min(_NO_BANNER_PROBE_S, self.connect_timeout_s))
+                              min(self.banner_wait_s, self.connect_timeout_s))
         if not self._port_up:
             raise RigDisconnected(f"{self.url}: the port failed during connection: {self._lost}")
         if not got:
@@ -356,7 +358,7 @@ class RigDriver:
         self._notify()
 
     def _probe_version(self) -> None:
-        left = max(0.5, self.connect_timeout_s - _NO_BANNER_PROBE_S)
+        left = max(0.5, self.connect_timeout_s - self.banner_wait_s)
         try:
             reply = self._transact("VER", min(2.0, left), "VER", need_ready=False).reply
         except RigError:
@@ -468,6 +470,8 @@ class RigDriver:
                 self._transact("PING", 2.0, "PING", need_ready=False)
             except RigError:
                 pass  # the link events tell the story; keep beating
+            except Exception:  # a broken port object: keep the thread, say why once per beat
+                log.exception("heartbeat to %s failed", self.url)
             finally:
                 self._req_lock.release()
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import collections
 import ctypes
+import logging
 import random
 import threading
 import time
@@ -24,6 +25,8 @@ from .options import SimOptions
 from .plant import Plant, slot_arc_m
 
 __all__ = ["SimulatedRig", "ShotTruth", "Unplugged"]
+
+log = logging.getLogger(__name__)
 
 _STEP_US = 1000
 _CHUNK_US = 5000
@@ -188,6 +191,8 @@ class SimulatedRig:
             self._out.clear()
 
     def _check_plugged(self) -> None:
+        if self.clock.failure is not None:
+            raise Unplugged(self.clock.failure)
         if self._replug_at is not None:
             raise Unplugged("device disconnected (simulated unplug)")
 
@@ -257,6 +262,14 @@ class SimulatedRig:
             r.join(timeout=5)
 
     def _run(self) -> None:
+        try:
+            self._loop()
+        except BaseException as exc:  # a simulator bug must not freeze the host's clock waits
+            log.exception("the simulated rig stopped")
+            with self.clock.cond:
+                self.clock.fail(f"the simulated rig stopped: {exc!r}")
+
+    def _loop(self) -> None:
         clock = self.clock
         with clock.cond:
             while not self._stop:

@@ -31,6 +31,7 @@ class SimClock:
         self._start_us = start_us
         self._waiters: dict[int, tuple[Callable[[], bool], int | None, bool]] = {}
         self._ids = itertools.count()
+        self.failure: str | None = None  # the simulation loop died: waits end at once
         self._anchor()
 
     # ---- host side --------------------------------------------------------------------------
@@ -52,7 +53,7 @@ class SimClock:
                 while True:
                     if predicate():
                         return True
-                    if deadline is not None and self.t_us >= deadline:
+                    if (deadline is not None and self.t_us >= deadline) or self.failure:
                         return False
                     self.cond.wait(0.05)
             finally:
@@ -67,6 +68,10 @@ class SimClock:
             self.cond.notify_all()
 
     # ---- simulation side (called with self.cond held) ----------------------------------------
+    def fail(self, why: str) -> None:
+        self.failure = why
+        self.cond.notify_all()
+
     def _anchor(self) -> None:
         self._anchor_us = self.t_us
         self._anchor_wall = time.monotonic()
