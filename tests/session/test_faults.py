@@ -244,3 +244,43 @@ def test_full_disk_is_a_clear_error_and_resume_works_after(run_session, monkeypa
     view = again.view()
     assert view.state == "finished"
     assert [(c["level_index"], c["n"]) for c in check_folder(view)] == [(0, 1), (0, 2), (1, 1), (1, 2)]
+
+
+class _FullDatabase:
+    """The session's SQLite connection on a disk that fills up at the next capture's INSERT."""
+
+    def __init__(self, conn):
+        self._conn = conn
+
+    def execute(self, sql, *args):
+        import sqlite3
+
+        if sql.startswith("INSERT INTO captures"):
+            raise sqlite3.OperationalError("database or disk is full")
+        return self._conn.execute(sql, *args)
+
+    def __enter__(self):
+        return self._conn.__enter__()
+
+    def __exit__(self, *exc):
+        return self._conn.__exit__(*exc)
+
+    def __getattr__(self, name):
+        return getattr(self._conn, name)
+
+
+def test_database_full_removes_the_uncommitted_image(run_session):
+    def fill_after_first(run, event):
+        if event.kind == "capture" and event.data.n == 1:
+            run.session.store.conn = _FullDatabase(run.session.store.conn)
+
+    plan = TWO_LEVELS + 'delay_ms = {"0.4" = 26.7, "0.8" = 8.4}\n'
+    run = run_session(plan, on_event=fill_after_first).start()
+    assert run.error is not None and run.error.kind == "disk-full"
+    assert "committing images/0.4/2.jpg" in str(run.error)
+    view = run.view()
+    assert len(check_folder(view)) == 1     # the image written before the failed INSERT is gone
+    again = run_session(plan)
+    again.folder = run.folder
+    again.start(resume=True)
+    assert len(check_folder(again.view())) == 4
