@@ -296,3 +296,19 @@ def test_a_crashed_simulator_fails_requests_instead_of_hanging():
         with pytest.raises((RigDisconnected, RigTimeout)):
             drv.sleep(1.0)
             drv.request("PING", timeout=1.0)
+
+
+def test_reset_line_without_a_banner_also_repushes():
+    with open_rig(SIM, settings={"tol": 0.03}) as drv:
+        seen = []
+        drv.subscribe(seen.append)
+        drv.simulator.reset("BROWNOUT")
+        assert drv.wait_until(lambda: len(_links(seen, "reset")) == 1, 5)
+        sim = drv.simulator
+        with sim.clock.cond:  # atomically, before the reader sees anything:
+            sim.reset("BROWNOUT")
+            sim.discard_input()  # its banner lost to noise: only the #RESET line arrives
+            sim.inject(b"#RESET,BROWNOUT\r\n#LCD,OK\r\n")
+        assert drv.wait_until(lambda: len(_links(seen, "reset")) == 2, 5)
+        assert "without a banner" in _links(seen, "reset")[1].detail
+        assert drv.get("tol") == "0.030"
