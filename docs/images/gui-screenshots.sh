@@ -24,7 +24,9 @@ PLAN
 # A finished session and its model, for the browsing and estimate pictures.
 "$BM" session run plan.toml --rig "sim://?speedup=max&seed=2" --camera sim --out finished --quiet >/dev/null
 "$ROOT/.venv/bin/python" -c "from blurmeter.session import open_session; open_session('finished').model().save('model.json')"
-live=(--rig "sim://?speedup=max&seed=2" --camera sim --session plan.toml --model model.json --after 9)
+# --after: how far the live session has got when the picture is taken (machine-dependent; the
+# committed pictures were taken at 9 s on a 2-core machine, mid-sweep).
+live=(--rig "sim://?speedup=max&seed=2" --camera sim --session plan.toml --model model.json --after "${AFTER:-9}")
 shot() { "$BM" gui --settings "$WORK/gui-$1.ini" --screenshot "$OUT/gui-$1.png" "${@:2}"; }
 shot window "${live[@]}"
 shot rig "${live[@]}" --panel rig
