@@ -284,3 +284,20 @@ def test_database_full_removes_the_uncommitted_image(run_session):
     again.folder = run.folder
     again.start(resume=True)
     assert len(check_folder(again.view())) == 4
+
+
+def test_marker_drifting_off_centre_retunes_the_delay_and_retakes(run_session):
+    def bump_camera(run, event):
+        if event.kind == "capture" and event.data.level_index == 0 and event.data.n == 1:
+            run.drv.simulator.options.camera_mm += 8.0   # the camera was knocked 8 mm downstream
+
+    run = run_session(TWO_LEVELS, on_event=bump_camera).start()
+    assert run.error is None
+    view = run.view()
+    caps = check_folder(view)
+    assert len(caps) == 4 and all(c["error"] == "" for c in caps)
+    assert all(abs(c["marker_offset_px"]) < 3 for c in caps)
+    attempts = view.attempts()
+    assert [a["kind"] for a in attempts] == ["off-centre"]
+    # 8 mm at 0.4 m/s is 20 ms more delay; the second tuning found it.
+    assert caps[1]["delay_ms"] - caps[0]["delay_ms"] == pytest.approx(20.0, abs=1.5)

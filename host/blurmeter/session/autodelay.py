@@ -77,12 +77,17 @@ class DelayTuner:
             d = float(np.mean(travel)) / velocity
         return _clamp(d)
 
-    def begin_level(self, velocity: float, direction: str) -> float:
+    def begin_level(self, velocity: float, direction: str, start_ms: float | None = None) -> float:
+        """Start tuning a level; returns the first delay to try (``start_ms`` or the prediction)."""
         self._probes = []
         self._search = 0
         self._direction = direction
-        self._anchor = self.predict(velocity)
+        self._anchor = self.predict(velocity) if start_ms is None else _clamp(start_ms)
         return self._anchor
+
+    def forget(self, velocity: float) -> None:
+        """Drop what was learnt at a level (its delay no longer centres the marker)."""
+        self.tuned = [t for t in self.tuned if abs(t[0] - velocity) > 0.005]
 
     # -- within a level -------------------------------------------------------------------
     def observe(self, delay_ms: float, speed_mps: float, offset_px: float | None) -> tuple[str, float]:

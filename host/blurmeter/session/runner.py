@@ -316,7 +316,7 @@ class Session:
         self._db(self.store.set_level, i, delay_ms=delay)
         while self.store.captured_count(i) < self.plan.per_level:
             self._control()
-            self._capture(i, self.store.next_n(i), delay, manual, direction)
+            delay = self._capture(i, self.store.next_n(i), delay, manual, direction)
         self._db(self.store.set_level, i, status="done", reason="")
         captured = self.store.captures(i)
         maqs = [c["maq"] for c in captured if not c["error"] and c["maq"] is not None and math.isfinite(c["maq"])]
@@ -376,9 +376,9 @@ class Session:
                 tuner.tuned.append((level["stable_mps"] or level["velocity"], level["delay_ms"]))
         return tuner
 
-    def _tune_delay(self, i: int, v: float, direction: str) -> float:
+    def _tune_delay(self, i: int, v: float, direction: str, start_ms: float | None = None) -> float:
         settings = self.plan.auto_delay
-        delay = self._tuner.begin_level(v, direction)
+        delay = self._tuner.begin_level(v, direction, start_ms=start_ms)
         last = "no probe"
         for _ in range(settings.max_tries):
             self._control()
@@ -404,8 +404,11 @@ class Session:
                            f"(last: {last}); set delay_ms by hand or raise [auto_delay] max_tries")
 
     # -- shots ----------------------------------------------------------------------------
-    def _capture(self, i: int, n: int, delay: float, manual: bool, direction: str) -> None:
+    def _capture(self, i: int, n: int, delay: float, manual: bool, direction: str) -> float:
+        """Take image ``n`` of level ``i``; returns the delay in use afterwards."""
         last = ""
+        check = self.plan.marker_check_px
+        retune = not manual and self.plan.delay_ms == "auto" and check > 0
         for attempt in range(self.plan.retries + 1):
             try:
                 shot, frame = self._shot(manual=manual)
@@ -415,8 +418,21 @@ class Session:
                 self._log("warning", f"level {self._v(i):g} m/s image {n}: {last} "
                                      f"(attempt {attempt + 1}/{self.plan.retries + 1})")
                 continue
-            self._commit(i, n, shot, frame, direction)
-            return
+            marker = marker_offset_px(frame.image, self.options)
+            offset = marker[0]
+            if retune and (offset is None or abs(offset) > check):
+                # The marker drifted (the camera was bumped, the latency changed): with the
+                # automatic delay, tune again and retake rather than store an unusable image.
+                last = ("marker not in the frame" if offset is None else
+                        f"marker {offset:+.0f} px from the crop centre")
+                self._db(self.store.add_attempt, i, n, shot.seq, "off-centre", last)
+                self._log("warning", f"level {self._v(i):g} m/s image {n}: {last}; tuning the delay again")
+                self._tuner.forget(self._v(i))
+                delay = self._tune_delay(i, self._v(i), direction, start_ms=delay)
+                self._db(self.store.set_level, i, delay_ms=delay)
+                continue
+            self._commit(i, n, shot, frame, direction, marker)
+            return delay
         raise _LevelFailed(f"image {n}: no usable image after {self.plan.retries + 1} attempts (last: {last})")
 
     def _shot(self, *, manual: bool):
@@ -480,7 +496,7 @@ class Session:
             raise _BoardReset("the board's host-silence watchdog stopped the motor")
         self._log("warning", f"rig fault {name}")
 
-    def _commit(self, i: int, n: int, shot, frame, direction: str) -> None:
+    def _commit(self, i: int, n: int, shot, frame, direction: str, marker) -> None:
         from ..pipeline import analyze
         from ..sim import encode_jpeg
 
@@ -493,7 +509,7 @@ class Session:
             reason = result.reason or ""
         except (ValueError, TypeError) as exc:
             error = f"analysis failed: {exc}"
-        offset, centre = marker_offset_px(frame.image, self.options)
+        offset, centre = marker
         check = self.plan.marker_check_px
         if not error and check > 0:
             if centre is None:
