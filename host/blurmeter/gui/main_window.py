@@ -318,7 +318,9 @@ class MainWindow(QtWidgets.QMainWindow):
         if geometry is not None:
             self.restoreGeometry(geometry)
         else:
-            self.resize(1500, 950)
+            screen = QtGui.QGuiApplication.primaryScreen()
+            avail = screen.availableGeometry() if screen is not None else QtCore.QRect(0, 0, 1500, 950)
+            self.resize(min(1500, avail.width()), min(950, avail.height()))
         state = st.value("window/state")
         if state is not None:
             self.restoreState(state, _LAYOUT_VERSION)

@@ -86,7 +86,7 @@ class PipelinePanel(QtWidgets.QWidget):
         self.tree = pt.ParameterTree(showHeader=False)
         self.tree.setParameters(self.params, showTop=False)
         self.tree.header().setSectionResizeMode(0, QtWidgets.QHeaderView.ResizeToContents)
-        self.setMinimumWidth(340)
+        self.setMinimumWidth(300)
         self.params.sigTreeStateChanged.connect(self._changed)
 
         self.reset_button = QtWidgets.QPushButton("Reset to preset")

@@ -115,13 +115,21 @@ class SessionPanel(QtWidgets.QWidget):
         self.table = read_only_table(_COLUMNS)
         self.table.cellClicked.connect(lambda r, c: self.show_capture(r))
 
+        # The form scrolls when the dock is short (a laptop screen), so the table keeps its room.
+        form_box = QtWidgets.QWidget()
+        form_box.setLayout(form)
+        scroll = QtWidgets.QScrollArea()
+        scroll.setWidget(form_box)
+        scroll.setWidgetResizable(True)
+        scroll.setFrameShape(QtWidgets.QFrame.NoFrame)
+        scroll.setMinimumHeight(120)
         lay = QtWidgets.QVBoxLayout(self)
-        lay.addLayout(form)
+        lay.addWidget(scroll, 2)
         lay.addLayout(buttons)
         lay.addLayout(prog)
         lay.addWidget(self.message)
         lay.addWidget(self.folder_label)
-        lay.addWidget(self.table, 1)
+        lay.addWidget(self.table, 3)
 
         self.load_button.clicked.connect(self._load_dialog)
         self.save_button.clicked.connect(self._save_dialog)
