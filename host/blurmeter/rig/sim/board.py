@@ -275,7 +275,9 @@ class SimulatedRig:
             while not self._stop:
                 # Lock-step: at speedup=max the host reads what the board said before time
                 # moves on (a reply, an event), as it would have had the time to in reality.
-                if clock.speedup is None and (self._out or self._reader_busy) and self.port_open:
+                # Likewise an unplug: time waits until the host has noticed (closed the port).
+                if clock.speedup is None and self.port_open and (
+                        self._out or self._reader_busy or self._replug_at is not None):
                     clock.cond.wait(0.05)
                     continue
                 target = clock.target_us(_CHUNK_US)
