@@ -133,6 +133,7 @@ class Session:
         self._tuner: DelayTuner | None = None
         self._t0 = 0.0
         self._done_this_run = 0
+        self._resume_notes: list[str] = []
 
     # -- construction ---------------------------------------------------------------------
     @classmethod
@@ -169,7 +170,11 @@ class Session:
         if folder_is_locked(folder):
             store.close()
             raise SessionError(f"session {folder} is being run by another process", "busy")
-        plan = load_plan(folder / PLAN_NAME)
+        try:
+            plan = load_plan(folder / PLAN_NAME)
+        except Exception:
+            store.close()
+            raise
         session = cls(store, plan, rig, camera, rig_url=rig_url, camera_spec=camera_spec)
         try:
             notes = store.reconcile()
@@ -229,7 +234,7 @@ class Session:
         self._done_this_run = 0
         try:
             self._set_state("running")
-            for note in getattr(self, "_resume_notes", []):
+            for note in self._resume_notes:
                 self._emit(SessionEvent("log", ("warning", note)))
             self._safe_call(self.rig.clear)  # a latched fault from before: resuming is the operator's call
             self._push_rig_settings()
