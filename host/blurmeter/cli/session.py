@@ -154,7 +154,7 @@ def _drive(session, args) -> int:
 
     quiet = args.quiet
     result: dict = {}
-    bar_state = {"done": None}
+    bar_state = {"done": None, "failed_level": False}
     start = time.monotonic()
     if not quiet:
         print(f"session {session.folder}", file=sys.stderr)
@@ -170,9 +170,14 @@ def _drive(session, args) -> int:
                 delta = data["done"] - bar_state["done"]
                 bar_state["done"] = data["done"]
                 if delta > 0:
-                    bar.advance(delta)
+                    # A failed level's missing images count as done, and as failed.
+                    bar.advance(delta, failed=bar_state["failed_level"])
+                bar_state["failed_level"] = False
+            elif kind == "level_failed":
+                bar_state["failed_level"] = True  # the runner's error log line says why
             elif kind == "log" and not quiet and data[0] in ("warning", "error"):
-                print(f"\nblurmeter: {data[0]}: {data[1]}", file=sys.stderr)
+                # "warning" even for a failed level: "blurmeter: error:" means the command failed.
+                print(f"\nblurmeter: warning: {data[1]}", file=sys.stderr)
             elif kind == "paused" and not quiet:
                 print(f"\nblurmeter: paused: {data}", file=sys.stderr)
             elif kind == "resumed" and not quiet:
