@@ -410,6 +410,7 @@ class RigDriver:
                                          self.clock()))
                 except RigError as exc:
                     log.warning("after a reboot: %s", exc)
+                    self._lost = f"after a reboot: {exc}"  # what a waiting request will report
                     self._emit(LinkEvent("garbage", f"re-pushing settings failed: {exc}", self.clock()))
                     self._clock.wait_until(lambda: self._closing, self.retry_s, drives=False)
                 continue
@@ -420,7 +421,7 @@ class RigDriver:
         self._check_version()
         self._need_sync = True
         self._push_settings()
-        self._reboot = None
+        self._reboot = self._lost = None
         self.connected = self._ready = True
         self._notify()
 
