@@ -264,8 +264,43 @@ def _open(args):
 
 def _wait_stable(drv, timeout_s: float, out: _Out) -> dict:
     start = drv.clock()
-    st = drv.wait_stable(timeout_s)
+    with _LiveSpeed(drv, f"waiting for a stable speed (up to {timeout_s:g} s)"):
+        st = drv.wait_stable(timeout_s)
     return {"status": _status_dict(st), "elapsed_s": round(drv.clock() - start, 3)}
+
+
+class _LiveSpeed:
+    """On a terminal, the measured speed on one live stderr line while a wait lasts (telemetry is
+    asked for during the wait and switched back off afterwards)."""
+
+    def __init__(self, drv, label: str):
+        self.drv, self.label = drv, label
+        self.on = sys.stderr.isatty()
+
+    def __enter__(self):
+        if self.on:
+            from ..rig import Telemetry
+
+            self._previous = self.drv.get("tel_ms")
+
+            def show(msg):
+                if isinstance(msg, Telemetry):
+                    sys.stderr.write(f"\r{self.label}: measured {msg.measured_mps:.3f} m/s, target "
+                                     f"{msg.target_mps:.3f} m/s, {'stable' if msg.stable else 'not stable'}  ")
+                    sys.stderr.flush()
+
+            self._unsubscribe = self.drv.subscribe(show)
+            self.drv.request("SET", "tel_ms", 250)  # not remembered in drv.settings
+        return self
+
+    def __exit__(self, *exc):
+        if self.on:
+            self._unsubscribe()
+            sys.stderr.write("\n")
+            try:
+                self.drv.request("SET", "tel_ms", int(self._previous))
+            except Exception:  # the wait itself failed; its error is what the user must see
+                pass
 
 
 def _capture(drv, n: int, timeout_s: float | None, out: _Out) -> dict:
