@@ -81,6 +81,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.tabifyDockWidget(self.docks["calibration"], self.docks["log"])
         self.docks["rig"].raise_()
         self.docks["calibration"].raise_()
+        # Default split: the live views get most of the height, the calibration a strip below.
+        self.resizeDocks([self.docks["calibration"]], [290], QtCore.Qt.Vertical)
+        self.resizeDocks([self.docks["rig"], self.docks["pipeline"]], [560, 330], QtCore.Qt.Horizontal)
 
         self._build_actions()
         self._build_menus()

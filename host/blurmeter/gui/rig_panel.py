@@ -118,6 +118,7 @@ class RigPanel(QtWidgets.QWidget):
 
         self.plots = pg.GraphicsLayoutWidget()
         self.plots.setBackground("w")
+        self.plots.setMinimumHeight(240)
         self.speed_plot = self.plots.addPlot(row=0, col=0)
         self.speed_plot.setLabel("left", "speed", units="m/s")
         self.speed_plot.showGrid(x=True, y=True, alpha=0.25)
