@@ -312,3 +312,20 @@ def test_reset_line_without_a_banner_also_repushes():
         assert drv.wait_until(lambda: len(_links(seen, "reset")) == 2, 5)
         assert "without a banner" in _links(seen, "reset")[1].detail
         assert drv.get("tol") == "0.030"
+
+
+def test_a_subscriber_that_calls_the_rig_gets_an_error_not_a_deadlock():
+    with open_rig(SIM, settings={"tel_ms": 100}) as drv:
+        errors = []
+
+        def bad(msg):
+            if isinstance(msg, Telemetry) and not errors:
+                try:
+                    drv.status()
+                except Exception as exc:  # noqa: BLE001
+                    errors.append(exc)
+
+        drv.subscribe(bad)
+        drv.sleep(0.3)
+        assert errors and "subscriber callback must not talk to the rig" in str(errors[0])
+        assert drv.get("tel_ms") == "100"

@@ -99,6 +99,7 @@ class RigDriver:
         self._boot_banner_seen = False
         self._last_tx = 0.0
         self._threads: list[threading.Thread] = []
+        self._reader_thread: threading.Thread | None = None
         self.simulator = None
 
     # ---- lifecycle ----------------------------------------------------------------------------
@@ -118,7 +119,7 @@ class RigDriver:
 
     def _start(self) -> None:
         self._open_port()
-        self._spawn(self._reader_loop, "rig-reader")
+        self._reader_thread = self._spawn(self._reader_loop, "rig-reader")
         try:
             self._handshake(initial=True)
         except BaseException:
@@ -129,10 +130,11 @@ class RigDriver:
             self._spawn(self._heartbeat_loop, "rig-heartbeat")
         self._emit(LinkEvent("connected", self._describe(), self.clock()))
 
-    def _spawn(self, target, name: str) -> None:
+    def _spawn(self, target, name: str) -> threading.Thread:
         t = threading.Thread(target=target, name=name, daemon=True)
         self._threads.append(t)
         t.start()
+        return t
 
     def close(self, halt: bool = True) -> None:
         """Stop the motor (``HALT``, best effort), end the threads and close the port. Idempotent."""
@@ -479,6 +481,10 @@ class RigDriver:
     # ---- requests -----------------------------------------------------------------------------
     def _transact(self, line: str, timeout: float, expect: str | None, *,
                   need_ready: bool = True) -> _Pending:
+        if threading.current_thread() is self._reader_thread:
+            # Its reply could only be delivered by this very thread: it would wait for ever.
+            raise RigError("a subscriber callback must not talk to the rig (it runs on the reader "
+                           "thread); hand the work to another thread")
         end = self.clock() + timeout
         while True:
             if self._closing:
