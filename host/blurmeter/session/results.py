@@ -64,8 +64,8 @@ def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: flo
 
 def write_export(out: Path, folder: Path, captures, summary: dict, model) -> list[Path]:
     """``results.csv``, ``summary.json`` and (when fitted) ``model.json`` into ``out``."""
-    from ..cli._output import _clean
-    from ..session.store import write_durably
+    from ._json import to_json_text
+    from .store import write_durably
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -82,7 +82,7 @@ def write_export(out: Path, folder: Path, captures, summary: dict, model) -> lis
     write_durably(out / "results.csv", buf.getvalue().encode("utf-8"))
     lines.append(out / "results.csv")
     write_durably(out / "summary.json",
-                  (json.dumps(_clean(summary), indent=2, allow_nan=False) + "\n").encode("utf-8"))
+                  (to_json_text(summary, indent=2) + "\n").encode("utf-8"))
     lines.append(out / "summary.json")
     pipeline = summary.get("pipeline")
     if pipeline is not None:

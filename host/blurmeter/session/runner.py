@@ -22,6 +22,7 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Callable
 
+from ._json import to_json_text
 from .autodelay import DelayTuner, marker_offset_px
 from .events import CaptureRecord, SessionError, SessionEvent
 from .plan import Plan, load_plan
@@ -731,9 +732,7 @@ def _db_num(x: float):
 
 
 def _jsonable(meta: dict) -> dict:
-    from ..cli._output import _clean
-
-    return _clean({k: (str(v) if isinstance(v, Path) else v) for k, v in (meta or {}).items()})
+    return json.loads(to_json_text(meta or {}))
 
 
 def _banner(rig) -> str:

@@ -26,6 +26,8 @@ import sqlite3
 from datetime import datetime, timezone
 from pathlib import Path
 
+from ._json import to_json_text
+
 __all__ = ["SessionStore", "StoreError", "write_durably", "DB_NAME", "PLAN_NAME", "MANIFEST_COLUMNS",
            "utc_now"]
 
@@ -316,12 +318,10 @@ class SessionStore:
                  (level_index, delay_ms, seq, measured_mps, offset_px, outcome, utc_now()))
 
     def add_calibration(self, n_images: int, summary: dict, model: dict | None, error: str) -> None:
-        from ..cli._output import _clean
-
         self._tx("storing the calibration", "INSERT INTO calibrations (created_utc, n_images, summary_json, "
                  "model_json, error) VALUES (?, ?, ?, ?, ?)",
-                 (utc_now(), n_images, json.dumps(_clean(summary), allow_nan=False),
-                  json.dumps(_clean(model), allow_nan=False) if model is not None else None, error))
+                 (utc_now(), n_images, to_json_text(summary),
+                  to_json_text(model) if model is not None else None, error))
 
     def image_relpath(self, folder: str, n: int, suffix: str) -> str:
         return f"images/{folder}/{n}{suffix}"
