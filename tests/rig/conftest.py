@@ -7,8 +7,11 @@ of a skip, so CI cannot pass without running the real firmware.
 from __future__ import annotations
 
 import os
+import re
 
 import pytest
+
+from blurmeter.rig.sim._core import firmware_root
 
 from blurmeter.rig.simavr import build_virtual_rig, toolchain_missing
 
@@ -39,3 +42,9 @@ def backend_url(backend: str, **options) -> str:
         return "simavr://" + (f"?{query}" if query else "")
     opts = {"speedup": "max", "seed": 1, **options}
     return "sim://?" + "&".join(k if v is True else f"{k}={v}" for k, v in opts.items())
+
+
+def firmware_protocol() -> int:
+    """BM_PROTO_VERSION of the firmware in this checkout (what sim:// and simavr:// announce)."""
+    text = (firmware_root() / "include" / "config.h").read_text()
+    return int(re.search(r"#define\s+BM_PROTO_VERSION\s+(\d+)", text).group(1))

@@ -8,7 +8,7 @@ import pytest
 
 from blurmeter.cli import main
 
-from .conftest import simavr_available
+from .conftest import firmware_protocol, simavr_available
 
 SIM = "sim://?speedup=max&seed=1"
 
@@ -27,7 +27,7 @@ def test_status_text_and_json(capsys):
     doc = json.loads(out)
     assert doc["schema"] == 1 and doc["kind"] == "rig-status"
     assert doc["status"]["target_mps"] == 0.0 and doc["status"]["last_fault"] == "NONE"
-    assert doc["protocol"] == 1 and doc["units"]["measured_mps"] == "m/s"
+    assert doc["protocol"] == firmware_protocol() and doc["units"]["measured_mps"] == "m/s"
 
 
 def test_set_speed_wait_stable_json(capsys):
@@ -144,4 +144,5 @@ def test_status_against_simavr(capsys):
     code, out, _ = _run(capsys, "-p", "simavr://", "status", "--json")
     assert code == 0
     doc = json.loads(out)
-    assert doc["status"]["trigger_state"] == "IDLE" and doc["firmware"] and doc["protocol"] == 1
+    assert doc["status"]["trigger_state"] == "IDLE" and doc["firmware"]
+    assert doc["protocol"] == firmware_protocol()

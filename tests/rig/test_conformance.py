@@ -39,6 +39,14 @@ def _replies(port, n: int, what: str) -> list[str]:
     return got
 
 
+def _check(got, want, step, pending) -> None:
+    for line, (kind, text) in zip(got, want):
+        if kind == "exact":
+            assert line == text, f"vector line {step.line_no} {pending!r}"
+        else:
+            assert re.fullmatch(text, line), f"vector line {step.line_no}: {line!r} !~ {text!r}"
+
+
 def _replay_block(url: str, block) -> None:
     port = open_port(url, timeout=5.0)
     try:
@@ -48,19 +56,19 @@ def _replay_block(url: str, block) -> None:
         for step in block:
             pending += step.request
             port.write(step.request)
-            if not step.request.endswith(b"\n"):
-                assert not step.expects
-                continue  # half a line: the rest follows in the next step
             want = step.expects
             got = _replies(port, len(want), f"line {step.line_no}")
+            if not step.request.endswith(b"\n"):
+                # Half a line (the rest follows in the next step), or one a bare CR ended (a
+                # protocol-2 board): no fence, it would join the line.
+                _check(got, want, step, pending)
+                if want:
+                    pending = b""
+                continue
             # A fence: the next reply must be its own, so the request produced no extra one.
             port.write(b"PING\n")
             assert _replies(port, 1, "fence") == ["OK,PING"], f"vector line {step.line_no}: extra reply"
-            for line, (kind, text) in zip(got, want):
-                if kind == "exact":
-                    assert line == text, f"vector line {step.line_no} {pending!r}"
-                else:
-                    assert re.fullmatch(text, line), f"vector line {step.line_no}: {line!r} !~ {text!r}"
+            _check(got, want, step, pending)
             pending = b""
     finally:
         port.close()

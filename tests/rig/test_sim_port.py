@@ -11,6 +11,8 @@ import blurmeter.rig  # noqa: F401  (registers the URL handlers)
 from blurmeter.rig import open_rig, parse_line
 from blurmeter.rig.sim import SimSerial, parse_sim_url
 
+from .conftest import firmware_protocol
+
 
 def _lines(port, n):
     return [port.readline().decode().rstrip("\r\n") for _ in range(n)]
@@ -22,7 +24,7 @@ def test_serial_for_url_gives_a_booted_board():
         assert isinstance(port, SimSerial)
         banner, reset, lcd = _lines(port, 3)
         b = parse_line(banner)
-        assert (b.protocol_version, b.slots_per_rev, b.radius_mm) == (1, 20, 500)
+        assert (b.protocol_version, b.slots_per_rev, b.radius_mm) == (firmware_protocol(), 20, 500)
         assert (reset, lcd) == ("#RESET,POWERON", "#LCD,OK")
         port.write(b"SPEED,1.2345\r\n")
         assert _lines(port, 1) == ["OK,SPEED,1.235"]

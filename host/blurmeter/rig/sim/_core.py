@@ -98,7 +98,7 @@ def _bind(dll: ctypes.CDLL) -> ctypes.CDLL:
     sig = {
         "bm_new": ([], vp), "bm_free": ([vp], None), "bm_begin": ([vp, u32], None),
         "bm_byte": ([vp, ctypes.c_char, u32], None), "bm_poll": ([vp, u32], None),
-        "bm_button": ([vp, i, u32], None), "bm_edge": ([vp, u32], i),
+        "bm_button": ([vp, i, u32], None), "bm_edge": ([vp, u32], i), "bm_release": ([vp, u32], i),
         "bm_shutter_fired": ([vp, u32], None), "bm_duty": ([vp], i), "bm_ccw": ([vp], i),
         "bm_focus": ([vp], i), "bm_laser": ([vp], i),
         "bm_shutter_pending": ([vp, ctypes.POINTER(u32), ctypes.POINTER(u32)], i),

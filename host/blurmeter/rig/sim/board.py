@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import collections
 import ctypes
+import heapq
 import logging
 import random
 import threading
@@ -93,6 +94,8 @@ class SimulatedRig:
         self._replug_at: int | None = None
         self._stall_at: int | None = None
         self._button_release_at: int | None = None
+        self._beam = False                 # the beam is interrupted now
+        self._fall_at: int | None = None   # when it comes back
         self._runner: threading.Thread | None = None
         self._stop = False
         self._reader_busy = False
@@ -325,18 +328,40 @@ class SimulatedRig:
         x0 = self.plant.x
         crossings = self.plant.step(duty, ccw, _STEP_US * 1e-6, self._rng)
         v = self.plant.v
-        edges = [(t0 + max(1, round(dt * 1e6)), False) for dt in crossings]
+        # Beam transitions in time order: slot crossings interrupt the beam for pulse_frac of a
+        # slot period, a glitch for glitch_us (cutting short a real break it falls into).
+        events = [(t0 + max(1, round(dt * 1e6)), 1) for dt in crossings]
         if self.options.glitches_hz and self._rng.random() < self.options.glitches_hz * _STEP_US * 1e-6:
-            edges.append((t0 + self._rng.randint(1, _STEP_US), True))
-            edges.sort()
+            events.append((t0 + self._rng.randint(1, _STEP_US), 2))
+        if self._fall_at is not None and self._fall_at <= t1:
+            events.append((self._fall_at, 0))
+        heapq.heapify(events)
         if self.powered:
-            for t_edge, glitch in edges:
-                if glitch:
-                    self.glitches += 1
-                else:
+            p = self.options.plant
+            while events:
+                t_edge, kind = heapq.heappop(events)
+                if kind == 0:
+                    if self._fall_at != t_edge:
+                        continue  # superseded by a glitch that ended the break sooner
+                    self._beam = False
+                    self._fall_at = None
+                    core.bm_release(b, t_edge & _M32)
+                    continue
+                if kind == 1:
                     self.edges += 1
                     self._edges.append((t_edge, x0 + v * (t_edge - t0) * 1e-6))
-                core.bm_edge(b, t_edge & _M32)
+                    width = max(50, round(p.pulse_frac * self.plant.arc_m / max(abs(v), 1e-6) * 1e6))
+                else:
+                    self.glitches += 1
+                    width = max(1, round(p.glitch_us))
+                if not self._beam:
+                    self._beam = True
+                    core.bm_edge(b, t_edge & _M32)
+                fall = t_edge + width
+                if self._fall_at is None or fall < self._fall_at or kind == 1:
+                    self._fall_at = fall
+                    if fall <= t1:
+                        heapq.heappush(events, (fall, 0))
             if core.bm_shutter_pending(b, ctypes.byref(self._u1), ctypes.byref(self._u2)):
                 at = _unwrap(t0, self._u1.value)
                 if at <= t1:
@@ -347,6 +372,8 @@ class SimulatedRig:
             if self._button_release_at is not None and t1 >= self._button_release_at:
                 core.bm_button(b, 0, self._button_release_at & _M32)
                 self._button_release_at = None
+        else:
+            self._beam, self._fall_at = False, None  # nobody is looking at the beam
         self.clock.t_us = t1
         if self.powered:
             core.bm_poll(b, t1 & _M32)

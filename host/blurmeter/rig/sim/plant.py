@@ -28,6 +28,8 @@ class PlantParams:
     dead: float = 0.03       # duty fraction lost to static friction
     load: float = 0.0        # m/s of drag subtracted from the no-load speed
     jitter_us: float = 0.0   # gaussian sigma of the beam-break times
+    pulse_frac: float = 0.3  # share of a slot period the beam stays interrupted
+    glitch_us: float = 20.0  # width of a spurious pulse (``glitches=HZ``)
 
 
 class Plant:

@@ -10,6 +10,18 @@
 #include "rig.h"
 
 namespace {
+// The firmware team's next bm_core also wants the end of each beam break (Rig::onBeamRelease,
+// FakeHal::isrFall: pulse-width glitch rejection). Call them when they exist, so this shim builds
+// against either version unchanged.
+template <class H>
+auto isrFall(H& h, uint32_t t, int) -> decltype(h.isrFall(t), bool()) { return h.isrFall(t); }
+template <class H>
+bool isrFall(H&, uint32_t, long) { return false; }
+template <class R>
+auto release(R& r, uint32_t t, int) -> decltype(r.onBeamRelease(t), int()) { r.onBeamRelease(t); return 1; }
+template <class R>
+int release(R&, uint32_t, long) { return 0; }
+
 struct Board {
   FakeHal hal;
   bm::Rig rig{hal};
@@ -40,6 +52,12 @@ int bm_edge(void* p, uint32_t edge_us) {
   int took = b->hal.isrEdge(edge_us) ? 1 : 0;
   b->rig.onBeamBreak(edge_us);
   return took;
+}
+// The beam comes back (falling edge). Returns 0 when this firmware does not use falling edges.
+int bm_release(void* p, uint32_t edge_us) {
+  Board* b = static_cast<Board*>(p);
+  isrFall(b->hal, edge_us, 0);
+  return release(b->rig, edge_us, 0);
 }
 void bm_shutter_fired(void* p, uint32_t start_us) {
   Board* b = static_cast<Board*>(p);
