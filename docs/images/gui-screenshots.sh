@@ -25,14 +25,14 @@ PLAN
 "$BM" session run plan.toml --rig "sim://?speedup=max&seed=2" --camera sim --out finished --quiet >/dev/null
 "$ROOT/.venv/bin/python" -c "from blurmeter.session import open_session; open_session('finished').model().save('model.json')"
 # --after: how far the live session has got when the picture is taken (machine-dependent; the
-# committed pictures were taken at 9 s on a 2-core machine, mid-sweep).
-live=(--rig "sim://?speedup=max&seed=2" --camera sim --session plan.toml --model model.json --after "${AFTER:-9}")
+# committed pictures were taken at 20 s on a busy 2-core machine, late in the sweep).
+live=(--rig "sim://?speedup=max&seed=2" --camera sim --session plan.toml --model model.json --after "${AFTER:-20}")
 shot() { "$BM" gui --settings "$WORK/gui-$1.ini" --screenshot "$OUT/gui-$1.png" "${@:2}"; }
 shot window "${live[@]}"
 shot rig "${live[@]}" --panel rig
 shot session "${live[@]}" --panel session
 shot log --rig "sim://?speedup=max&seed=2&unplug_after=12&replug_after=2" --camera sim --session plan.toml \
-     --after 8 --panel log
+     --after 5 --panel log
 shot camera --open finished --model model.json --panel camera --after 4
 shot calibration --open finished --model model.json --panel calibration --after 4
 shot pipeline --panel pipeline --after 2
