@@ -349,13 +349,15 @@ class SimulatedRig:
                     continue
                 if kind == 1:
                     self.edges += 1
-                    self._edges.append((t_edge, x0 + v * (t_edge - t0) * 1e-6))
                     width = max(50, round(p.pulse_frac * self.plant.arc_m / max(abs(v), 1e-6) * 1e6))
                 else:
                     self.glitches += 1
                     width = max(1, round(p.glitch_us))
                 if not self._beam:
                     self._beam = True
+                    # Every rising edge the board sees, glitches too: a shot timed from a glitch
+                    # is measured from it, and lands off centre as it would on the rig.
+                    self._edges.append((t_edge, x0 + v * (t_edge - t0) * 1e-6))
                     core.bm_edge(b, t_edge & _M32)
                 fall = t_edge + width
                 if self._fall_at is None or fall < self._fall_at or kind == 1:
