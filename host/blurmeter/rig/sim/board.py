@@ -99,6 +99,7 @@ class SimulatedRig:
         self._runner: threading.Thread | None = None
         self._stop = False
         self._reader_busy = False
+        self._urgent = False  # unread output that time must wait for (see _loop)
         self.lines_sent = 0
         self.edges = 0
         self.glitches = 0
@@ -111,6 +112,7 @@ class SimulatedRig:
             first = self.boots == 0
             self.port_open = True
             self._out.clear()
+            self._urgent = False
             now = self.clock.t_us
             if first:
                 o = self.options
@@ -179,9 +181,12 @@ class SimulatedRig:
             data = bytes(self._out[:n])
             del self._out[:n]
             if passive:
-                self._reader_busy = n > 0  # until it comes back for more, it is handling this
-            if n and not self._out:
-                clock.cond.notify_all()  # the runner may be holding time until this was read
+                # Until it comes back for more, the reader is handling what it got.
+                self._reader_busy = n > 0 and self._urgent
+            if not self._out:
+                self._urgent = False
+                if n:
+                    clock.cond.notify_all()  # the runner may be holding time until this was read
             return data
 
     def in_waiting(self) -> int:
@@ -192,6 +197,8 @@ class SimulatedRig:
     def discard_input(self) -> None:
         with self.clock.cond:
             self._out.clear()
+            self._urgent = False
+            self._urgent = False
 
     def _check_plugged(self) -> None:
         if self.clock.failure is not None:
@@ -231,6 +238,7 @@ class SimulatedRig:
         """Bytes that reach the host as if the board had sent them (line noise)."""
         with self.clock.cond:
             self._out += data
+            self._urgent = True
             self.clock.cond.notify_all()
 
     def state(self) -> dict:
@@ -280,7 +288,7 @@ class SimulatedRig:
                 # moves on (a reply, an event), as it would have had the time to in reality.
                 # Likewise an unplug: time waits until the host has noticed (closed the port).
                 if clock.speedup is None and self.port_open and (
-                        self._out or self._reader_busy or self._replug_at is not None):
+                        self._urgent or self._reader_busy or self._replug_at is not None):
                     clock.cond.wait(0.05)
                     continue
                 target = clock.target_us(_CHUNK_US)
@@ -309,6 +317,7 @@ class SimulatedRig:
         self._replug_at = self.clock.t_us + int(duration_s * 1e6)
         self.powered = False  # a USB-powered board: motor off, the rod coasts
         self._out.clear()
+        self._urgent = False
         self.clock.cond.notify_all()
 
     def _step(self) -> None:
@@ -397,6 +406,11 @@ class SimulatedRig:
             return  # nobody listening: a board writes into the void
         self._out += text.encode("ascii", "replace") + b"\r\n"
         self.lines_sent += 1
+        if not text.startswith("TEL,"):
+            # Replies, events and info lines hold the clock at speedup=max until the host has
+            # read them; telemetry only reports, and holding for each line would cost a thread
+            # switch every tel_ms.
+            self._urgent = True
         p = self.options.garbage
         if p and self._rng.random() < p:
             self._out += self._noise(text) + b"\r\n"
