@@ -406,11 +406,10 @@ class SimulatedRig:
             return  # nobody listening: a board writes into the void
         self._out += text.encode("ascii", "replace") + b"\r\n"
         self.lines_sent += 1
-        if not text.startswith("TEL,"):
-            # Replies, events and info lines hold the clock at speedup=max until the host has
-            # read them; telemetry only reports, and holding for each line would cost a thread
-            # switch every tel_ms.
-            self._urgent = True
+        # Every line holds the clock at speedup=max until the host has read it, telemetry too:
+        # what a subscriber sees is then never behind the rig (a plot, a log, the last lines
+        # before close()).
+        self._urgent = True
         p = self.options.garbage
         if p and self._rng.random() < p:
             self._out += self._noise(text) + b"\r\n"
