@@ -62,10 +62,16 @@ def main(argv=None) -> int:
     timer.timeout.connect(lambda: ticks.append(time.perf_counter()))
 
     def spin(cond, limit):
-        t_end = time.monotonic() + limit
-        while not cond() and time.monotonic() < t_end:
-            app.processEvents(QtCore.QEventLoop.AllEvents, 20)
-            time.sleep(0.001)
+        """Run the real event loop (as app.exec() does) until cond() or limit seconds."""
+        loop = QtCore.QEventLoop()
+        check = QtCore.QTimer()
+        check.setInterval(50)
+        check.timeout.connect(lambda: loop.quit() if cond() else None)
+        QtCore.QTimer.singleShot(int(limit * 1000), loop.quit)
+        check.start()
+        if not cond():
+            loop.exec()
+        check.stop()
         return cond()
 
     win.rig.connect_rig("sim://?speedup=max&seed=1")
@@ -83,7 +89,6 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     timer.start()
     win.session_panel.run()
-    # Drive the loop the way app.exec() would, so the timer measures the real event loop.
     done = spin(lambda: win.session.current_state in ("finished", "failed", "stopped"), args.timeout)
     timer.stop()
     wall = time.perf_counter() - t0
