@@ -12,6 +12,7 @@ dropped on the window.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -34,6 +35,8 @@ _STYLE = {  # (degree, subset) -> pen
     (2, "full"): pg.mkPen("#d62728", width=2),
     (3, "full"): pg.mkPen("#d62728", width=2, style=QtCore.Qt.DashLine),
 }
+#: Redraws per second of the plot and table while fits keep arriving.
+REDRAW_HZ = 2
 _METRICS = ("fit", "levels", "images", "R²", "RMSE m/s", "CV MAE m/s", "CV RMSE m/s", "max |e| m/s",
             "monotonic")
 
@@ -92,6 +95,7 @@ class CalibrationPanel(QtWidgets.QWidget):
         self.pipeline = None  # options the MAQs were computed with (a model records them)
         self.source = None
         self._dirty = False
+        self._drawn_at = 0.0
         self.worker = JobThread("calibration", self)
         self.worker.done.connect(self._done)
         self.worker.failed.connect(lambda tag, exc: self._message(f"calibration failed: {exc}", True))
@@ -193,9 +197,12 @@ class CalibrationPanel(QtWidgets.QWidget):
 
     # -- drawing (display timer) ----------------------------------------------------------
     def refresh(self) -> None:
-        if not self._dirty:
+        now = time.perf_counter()
+        # A refit per capture is redrawn at most twice a second: the fit changes slowly and a
+        # redraw (four curves, band, table) is one of the heavier things the GUI thread does.
+        if not self._dirty or now - self._drawn_at < 1 / REDRAW_HZ:
             return
-        self._dirty = False
+        self._dirty, self._drawn_at = False, now
         fits = self.fits
         ok = np.isfinite(fits.velocity) & np.isfinite(fits.maq)
         self.images.setData(fits.velocity[ok], fits.maq[ok])
