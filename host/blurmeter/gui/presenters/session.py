@@ -25,39 +25,19 @@ STOP_WAIT_MS = 30000
 
 class CaptureRow(dict):
     """One capture as the session table shows it (keys: level, n, velocity, measured, delay,
-    maq, valid, error, path, seq). Built from a CaptureRecord or a stored capture row."""
+    maq, valid, error, path, seq; m/s, ms, px, 0-1)."""
 
 
-def _get(obj, *names, default=None):
-    for name in names:
-        if isinstance(obj, dict) or hasattr(obj, "keys"):
-            try:
-                value = obj[name]
-            except (KeyError, IndexError):
-                continue
-        else:
-            value = getattr(obj, name, None)
-        if value is not None:
-            return value
-    return default
+def _num(value) -> float:
+    return math.nan if value is None else float(value)
 
 
-def capture_row(rec, folder: Path | None = None) -> CaptureRow:
-    """Normalise a capture (runner record or database row) to a :class:`CaptureRow`."""
-    path = _get(rec, "path", "file")
-    if path is not None:
-        path = Path(path)
-        if folder is not None and not path.is_absolute():
-            path = folder / path
-    def num(*names):
-        v = _get(rec, *names)
-        return math.nan if v is None else float(v)
-    return CaptureRow(level=int(_get(rec, "level_index", "level", default=-1)),
-                      n=int(_get(rec, "n", default=0)), velocity=num("velocity", "velocity_mps"),
-                      measured=num("measured_mps", "measured"), delay=num("delay_ms"),
-                      maq=num("maq", "maq_px"), valid=num("valid_maq"),
-                      error=str(_get(rec, "error", default="") or ""), path=path,
-                      seq=_get(rec, "seq"))
+def capture_row(rec, folder: Path) -> CaptureRow:
+    """A :class:`~blurmeter.session.CaptureRecord` (live or stored) as a table row."""
+    return CaptureRow(level=rec.level_index, n=rec.n, velocity=_num(rec.velocity),
+                      measured=_num(rec.measured_mps), delay=_num(rec.delay_ms), maq=_num(rec.maq),
+                      valid=_num(rec.valid_maq), error=rec.error or "", path=folder / rec.file,
+                      seq=rec.seq)
 
 
 class SessionPresenter(QObject):
@@ -190,9 +170,8 @@ class SessionPresenter(QObject):
             self.capture.emit(row)
             self._emit_calibration(str(self.folder))
         elif kind == "progress":
-            done, total, eta = (tuple(data) + (math.nan,))[:3] if isinstance(data, (tuple, list)) else (
-                _get(data, "done"), _get(data, "total"), _get(data, "eta_s"))
-            self.progress.emit(int(done), int(total), math.nan if eta is None else float(eta))
+            eta = data.get("eta_s")
+            self.progress.emit(int(data["done"]), int(data["total"]), math.nan if eta is None else float(eta))
         elif kind == "paused":
             self._set_state("paused")
             self.log.emit("warning", f"session paused: {data}")
