@@ -19,6 +19,9 @@ per_level = 2
 [rig]
 focus_ms = 50
 release_ms = 20
+
+[camera]
+exposure_s = 0.0166667
 '''
 
 SESSION_WAIT_MS = 300000
@@ -50,6 +53,7 @@ def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot
     qtbot.waitUntil(lambda: win.session.current_state in ("finished", "failed"), timeout=SESSION_WAIT_MS)
     assert win.session.current_state == "finished", _last_log(win)
     assert states[0] == "running" and states[-1] == "finished"
+    assert win.log_panel.count(contains="reopened with the plan's settings exposure_s=0.0166667") == 1
     folder = win.session.folder
     view = open_session(folder)
     caps = view.captures()

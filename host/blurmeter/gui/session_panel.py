@@ -44,7 +44,7 @@ class SessionPanel(QtWidgets.QWidget):
         self._reset_table = False
         self._progress = None
 
-        from ..session.plan import Plan
+        from ..session import Plan
 
         d = Plan()
         self.name = QtWidgets.QLineEdit(d.name)
@@ -161,7 +161,7 @@ class SessionPanel(QtWidgets.QWidget):
         Raises PlanError (or ValueError for unreadable levels) naming the bad field; the plan
         is checked by writing it as TOML and reading it back, as a saved plan would be.
         """
-        from ..session.plan import Plan, parse_plan
+        from ..session import Plan, parse_plan
         from ..sim import SimulationError, parse_levels
 
         text = self.levels.text().strip()
@@ -200,7 +200,7 @@ class SessionPanel(QtWidgets.QWidget):
             self.analysis.set_options(plan.pipeline_options())
 
     def load_plan(self, path, quiet: bool = False) -> bool:
-        from ..session.plan import PlanError, load_plan
+        from ..session import PlanError, load_plan
 
         try:
             plan = load_plan(path)
@@ -214,7 +214,7 @@ class SessionPanel(QtWidgets.QWidget):
         return True
 
     def save_plan(self, path) -> bool:
-        from ..session.plan import PlanError
+        from ..session import PlanError
 
         try:
             plan = self.plan()
@@ -242,7 +242,7 @@ class SessionPanel(QtWidgets.QWidget):
             self.session.resume(folder)
 
     def run(self) -> bool:
-        from ..session.plan import PlanError
+        from ..session import PlanError
 
         try:
             plan = self.plan()

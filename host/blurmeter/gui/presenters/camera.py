@@ -43,17 +43,25 @@ class CameraPresenter(QObject):
     def open(self, spec: str) -> None:
         self.worker.submit("open", self._open, spec)
 
-    def _open(self, spec):
+    def _open(self, spec, settings=None):
         from ...camera import open_camera
 
         if self.camera is not None:
             self.camera.close()
             self.camera = None
-        cam = open_camera(spec, rig=self.rig.driver)
+        cam = open_camera(spec, rig=self.rig.driver, settings=settings or None)
         cam.on_log = lambda level, text: self.log.emit(level, text)
         # Set here, in the worker, so a capture queued right behind this job finds it.
         self.camera, self.spec = cam, spec
         return cam, spec
+
+    def reopen_for_session(self, settings: dict):
+        """Reopen the current source with a plan's ``[camera]`` settings (called by the session
+        thread while the session owns the camera, so no shot of ours can be using it)."""
+        cam, _ = self._open(self.spec, settings)
+        self.log.emit("info", f"camera {self.spec} reopened with the plan's settings "
+                              + ", ".join(f"{k}={v}" for k, v in settings.items()))
+        return cam
 
     def close(self) -> None:
         self.worker.submit("close", self._close)

@@ -118,6 +118,8 @@ class SessionPresenter(QObject):
         stop = self._stop
 
         def run():
+            if plan is not None and plan.camera:
+                self.camera.reopen_for_session(plan.camera)
             session = make(Session)
             self.session = session
             self.pipeline = session.options
