@@ -146,3 +146,30 @@ def test_status_against_simavr(capsys):
     doc = json.loads(out)
     assert doc["status"]["trigger_state"] == "IDLE" and doc["firmware"]
     assert doc["protocol"] == firmware_protocol()
+
+
+def test_ports_put_likely_boards_first_with_their_usb_description(monkeypatch, capsys):
+    from types import SimpleNamespace
+
+    import serial.tools.list_ports
+
+    fake = [
+        SimpleNamespace(device="/dev/ttyS0", description="n/a", hwid="n/a", vid=None, pid=None,
+                        serial_number=None, manufacturer=None),
+        SimpleNamespace(device="/dev/ttyUSB0", description="USB2.0-Serial",
+                        hwid="USB VID:PID=1A86:7523 LOCATION=1-2", vid=0x1A86, pid=0x7523,
+                        serial_number=None, manufacturer="QinHeng"),
+        SimpleNamespace(device="/dev/ttyACM0", description="Arduino Uno",
+                        hwid="USB VID:PID=2341:0043 SER=7563 LOCATION=1-1:1.0", vid=0x2341,
+                        pid=0x0043, serial_number="7563", manufacturer="Arduino (www.arduino.cc)"),
+    ]
+    monkeypatch.setattr(serial.tools.list_ports, "comports", lambda: fake)
+    code, out, _ = _run(capsys, "ports")
+    lines = out.splitlines()
+    assert code == 0
+    assert lines[0].startswith("/dev/ttyACM0") and "Arduino Uno" in lines[0] and "likely the rig" in lines[0]
+    assert lines[1].startswith("/dev/ttyUSB0") and "likely the rig" in lines[1]
+    assert lines[2].startswith("/dev/ttyS0") and "likely" not in lines[2]
+    doc = json.loads(_run(capsys, "ports", "--json")[1])
+    assert [p["device"] for p in doc["ports"]] == ["/dev/ttyACM0", "/dev/ttyUSB0", "/dev/ttyS0"]
+    assert doc["ports"][0]["vid"] == 0x2341 and doc["ports"][0]["serial_number"] == "7563"
