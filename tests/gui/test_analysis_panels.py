@@ -169,3 +169,39 @@ def test_layout_and_choices_persist(make_window, qtbot, settings):
     assert win2.camera_panel.source.currentText() == "folder:/tmp/x"
     assert win2.docks["log"].isFloating()
     assert math.isfinite(win2.width())
+
+
+def test_every_option_has_its_description_as_tooltip(make_window):
+    from blurmeter.gui.pipeline_panel import option_help
+
+    helps = option_help()
+    assert "plausibility threshold" in helps["theta"] and "D1" in helps["theta"]
+    # slow_window and fast_window share one entry in the docstring.
+    assert helps["slow_window"] == helps["fast_window"] and "Trend-line" in helps["slow_window"]
+    win = make_window()
+    missing = [p.name() for p in win.pipeline_panel.params.children()
+               if p.name() != "preset" and not p.opts.get("tip")]
+    assert missing == []
+
+
+def test_dropped_images_are_estimated_and_model_and_plan_are_remembered(make_window, qtbot, frames,
+                                                                          tmp_path, settings):
+    win = make_window()
+    model, _, _ = _model_from(frames)
+    mpath = model.save(tmp_path / "model.json")
+    win.analysis.load_model(mpath)
+    plan = tmp_path / "plan.toml"
+    plan.write_text('name = "remember"\nlevels = [0.3, 0.5]\nper_level = 3\n', encoding="utf-8")
+    assert win.session_panel.load_plan(plan)
+    win.open_paths([frames[0.2][0], frames[0.8][1], tmp_path / "notes.txt"])
+    panel = win.calibration_panel
+    qtbot.waitUntil(lambda: panel.estimates.rowCount() == 2, timeout=WAIT_MS)
+    assert [panel.estimates.item(r, 0).text() for r in range(2)] == [frames[0.2][0].name, frames[0.8][1].name]
+    assert float(panel.estimates.item(0, 2).text()) == pytest.approx(0.2, abs=0.08)
+    qtbot.waitUntil(lambda: win.camera_panel.shown is not None
+                    and win.camera_panel.shown.label == frames[0.8][1].name, timeout=WAIT_MS)
+    win.close()
+    win2 = make_window(settings=settings)
+    qtbot.waitUntil(lambda: win2.analysis.model is not None, timeout=WAIT_MS)
+    assert win2.analysis.model_path == mpath
+    assert win2.session_panel.name.text() == "remember" and win2.session_panel.per_level.value() == 3
