@@ -151,3 +151,19 @@ def test_speedup_paces_simulated_time():
         assert (clock.now() - t0) <= 20 * wall + 0.3
     finally:
         port.close()
+
+
+def test_the_button_arms_and_a_long_press_stops():
+    with open_rig("sim://?speedup=max", settings={"hold_n": 5, "focus_ms": 0}) as drv:
+        seen = []
+        drv.subscribe(seen.append)
+        drv.set_speed(0.5)
+        drv.wait_stable(30)
+        drv.simulator.press_button(0.1)  # short: ARM with the shots setting
+        assert drv.wait_until(lambda: any(getattr(m, "name", "") == "SHOT" for m in seen), 10)
+        presses = [m.press for m in seen if getattr(m, "name", "") == "BUTTON"]
+        assert presses == ["SHORT"]
+        drv.simulator.press_button(2.0)  # long: STOP after 1.5 s held
+        assert drv.wait_until(lambda: sum(getattr(m, "name", "") == "BUTTON" for m in seen) == 2, 5)
+        assert [m.press for m in seen if getattr(m, "name", "") == "BUTTON"] == ["SHORT", "LONG"]
+        assert drv.status().target_mps == 0.0
