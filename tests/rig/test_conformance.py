@@ -14,13 +14,15 @@ from pathlib import Path
 import pytest
 
 from blurmeter.rig import (ERROR_TEXTS, ErrorCode, FaultEvent, RigErrorReply, ShotEvent,
-                           TriggerEvent, open_port, open_rig)
+                           Telemetry, TriggerEvent, open_port, open_rig)
 from blurmeter.rig.vectors import load_vectors
 
 from .conftest import BACKENDS, backend_url
 
 VECTORS = Path(__file__).resolve().parents[1] / "vectors" / "protocol.txt"
 FAST = {"hold_n": 5, "focus_ms": 0, "release_ms": 50, "pulse_ms": 20}
+# Waits below are generous: on simavr drv.clock() is the wall clock, which a loaded machine
+# stretches; what is asserted is judged on the board's clock.
 
 
 def _read_line(port, what: str) -> str:
@@ -94,18 +96,21 @@ def _events(drv):
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_spin_up_to_stable(backend):
-    with open_rig(backend_url(backend), settings=FAST) as drv:
+    # Timed on the board's own clock (TEL and EVT t_ms): simavr may fall behind the wall clock on
+    # a loaded machine, and drv.clock() is the wall clock there.
+    with open_rig(backend_url(backend), settings={**FAST, "tel_ms": 50}) as drv:
         seen = _events(drv)
-        start = drv.clock()
+        assert drv.wait_until(lambda: any(isinstance(e, Telemetry) for e in seen), 5)
         drv.set_speed(0.5)
-        st = drv.wait_stable(30)
-        took = drv.clock() - start
+        st = drv.wait_stable(60)
         assert st.stable and st.target_mps == 0.5
         assert abs(st.measured_mps - 0.5) <= 0.010
-        # The setpoint ramps at 0.5 m/s per s: not stable before 1 s; the plant settles in a few.
-        assert 1.0 <= took <= 15.0
+        before = [e.t_ms for e in seen if isinstance(e, Telemetry) and e.target_mps == 0.0]
         stable = [e.t_ms for e in seen if getattr(e, "name", None) == "STABLE" and e.stable]
         assert stable, "no EVT,STABLE,1"
+        took = (stable[0] - before[-1]) / 1000.0  # at most 50 ms early
+        # The setpoint ramps at 0.5 m/s per s: not stable before 1 s; the plant settles in a few.
+        assert 1.0 <= took <= 15.0
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -113,7 +118,7 @@ def test_shot_timing(backend):
     with open_rig(backend_url(backend), settings=FAST) as drv:
         seen = _events(drv)
         drv.set_speed(0.5)
-        drv.wait_stable(30)
+        drv.wait_stable(60)
         drv.set_delay(10.0)
         assert drv.arm(2) == 2
         assert drv.wait_until(lambda: sum(isinstance(e, ShotEvent) for e in seen) >= 2, 30)
@@ -137,7 +142,7 @@ def test_watchdog_stops_a_silent_host(backend):
         seen = _events(drv)
         drv.set_speed(0.5)
         drv.arm(1)  # the last line the board hears; its TRIG,ARMED event dates it on the board
-        assert drv.wait_until(lambda: any(isinstance(e, FaultEvent) for e in seen), 6)
+        assert drv.wait_until(lambda: any(isinstance(e, FaultEvent) for e in seen), 20)
         armed = next(e.t_ms for e in seen if isinstance(e, TriggerEvent) and e.state == "ARMED")
         fault = next(e for e in seen if isinstance(e, FaultEvent))
         assert fault.fault == "WATCHDOG"
@@ -164,7 +169,7 @@ def test_stall_latches_and_clear(backend):
     with open_rig(backend_url(backend, stall=True), settings=FAST) as drv:
         seen = _events(drv)
         drv.set_speed(0.5)
-        assert drv.wait_until(lambda: any(isinstance(e, FaultEvent) for e in seen), 15)
+        assert drv.wait_until(lambda: any(isinstance(e, FaultEvent) for e in seen), 30)
         fault = next(e for e in seen if isinstance(e, FaultEvent))
         assert fault.fault == "STALL"
         st = drv.status()
