@@ -10,7 +10,8 @@ import cv2
 
 from blurmeter.session import open_session
 
-PLAN = 'name = "cli"\nlevels = [0.3, 0.6]\nper_level = 20\n\n[rig]\nfocus_ms = 50\nrelease_ms = 20\n'
+# Far more than can be taken before the picture: the window must close mid-session.
+PLAN = 'name = "cli"\nlevels = "0.3:1.0:0.1"\nper_level = 30\n\n[rig]\nfocus_ms = 50\nrelease_ms = 20\n'
 
 
 def _gui(args, cwd, timeout=300):
@@ -33,7 +34,7 @@ def test_screenshot_mid_session_exits_cleanly_and_leaves_it_resumable(tmp_path):
     assert len(folders) == 1
     view = open_session(folders[0])
     assert view.state == "interrupted"
-    assert 0 < len(view.captures()) < 40
+    assert 0 < len(view.captures()) < 240
     view.close()
 
 

@@ -32,9 +32,9 @@ def _last_log(win, n=8):
     return [f"{e.source} {e.level}: {e.text}" for e in win.log_panel.entries[-n:]]
 
 
-def _ready(qtbot, win, tmp_path, url="sim://?speedup=max&seed=1"):
+def _ready(qtbot, win, tmp_path, url="sim://?speedup=max&seed=1", plan_text=PLAN):
     plan = tmp_path / "plan.toml"
-    plan.write_text(PLAN, encoding="utf-8")
+    plan.write_text(plan_text, encoding="utf-8")
     assert win.session_panel.load_plan(plan)
     win.session.root = str(tmp_path / "runs")
     win.camera_panel.source.setEditText("sim")
@@ -116,7 +116,8 @@ def test_pulled_port_pauses_the_session(make_window, qtbot, tmp_path):
 
 def test_closing_mid_session_stops_motor_and_leaves_it_resumable(make_window, qtbot, tmp_path):
     win = make_window()
-    _ready(qtbot, win, tmp_path)
+    # Far more images than can be taken before the close below.
+    _ready(qtbot, win, tmp_path, plan_text=PLAN.replace("per_level = 2", "per_level = 50"))
     halts = []
     drv = win.rig.driver
     real_halt = drv.halt
@@ -132,7 +133,7 @@ def test_closing_mid_session_stops_motor_and_leaves_it_resumable(make_window, qt
     assert not drv.connected
     view = open_session(folder)
     assert view.state == "interrupted"
-    assert 1 <= len(view.captures()) < 8
+    assert 1 <= len(view.captures()) < 200
     view.close()
 
 

@@ -97,8 +97,12 @@ class JobThread(QThread):
                 with self._cv:
                     self._busy = False
 
-    def shutdown(self, timeout_ms: int = 10000) -> bool:
-        """Drop pending jobs, wait for the running one, join the thread. Idempotent."""
+    def shutdown(self, timeout_ms: int = 60000) -> bool:
+        """Drop pending jobs, wait for the running one, join the thread. Idempotent.
+
+        Every blocking call a job makes has its own timeout (rig requests 2 s, a connect 10 s,
+        a capture 10 s), so the generous default only matters for a stuck device; returning
+        while the thread still runs would let Qt destroy a running QThread."""
         with self._cv:
             self._closing = True
             self._jobs.clear()
