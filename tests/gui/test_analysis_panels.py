@@ -124,7 +124,10 @@ def test_calibration_panel_fits_saves_and_estimates(make_window, qtbot, frames, 
     expected = calibrate(v, q, degree=2, max_velocity=0.7)
     # Row 0 is degree 2 restricted to 0.7 m/s: 3 levels (0.2, 0.4, 0.6), values as calibrate() gives.
     assert panel.table.item(0, 1).text() == "3"
-    assert panel.table.item(0, 3).text() == f"{expected.restricted.r2:.4f}"
+    # ... an exact fit (3 coefficients, 3 level means): R² and RMSE would be 1 and 0, not shown.
+    assert panel.table.item(0, 3).text() == "exact" and panel.table.item(0, 4).text() == "—"
+    assert panel.table.item(0, 6).text() == f"{expected.restricted.cv_rmse:.4f}"
+    assert panel.table.item(2, 3).text() == f"{expected.full.r2:.4f}"  # 4 levels: a real fit
     xs, ys = panel.curves[(2, "full")].getData()
     assert np.allclose(xs, expected.full.predict(ys))
     mx, my = panel.means.getData()

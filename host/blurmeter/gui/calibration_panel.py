@@ -240,10 +240,19 @@ class CalibrationPanel(QtWidgets.QWidget):
         if fit is None:
             cells += ["—"] * (len(_METRICS) - 2) + [reason]
         else:
-            cells += [str(fit.n_levels), str(fit.n_images), fmt(fit.r2, ".4f"), fmt(fit.rmse, ".4f"),
+            # As many coefficients as levels: the curve passes through every level mean, so R²
+            # and RMSE on the means say nothing. Only the cross-validated columns mean something.
+            exact = fit.n_levels <= fit.degree + 1
+            cells += [str(fit.n_levels), str(fit.n_images), "exact" if exact else fmt(fit.r2, ".4f"),
+                      "—" if exact else fmt(fit.rmse, ".4f"),
                       fmt(fit.cv_mae, ".4f"), fmt(fit.cv_rmse, ".4f"), fmt(fit.max_error, ".4f"),
                       "yes" if fit.monotonic else "NO"]
-        append_row(self.table, cells)
+        r = append_row(self.table, cells)
+        if fit is not None and fit.n_levels <= fit.degree + 1:
+            for c in (3, 4):
+                self.table.item(r, c).setToolTip(
+                    f"{fit.n_levels} levels, {fit.degree + 1} coefficients: the curve passes through "
+                    "every level mean, so R² and RMSE are meaningless; judge the CV columns")
 
     def selected_key(self):
         rows = self.table.selectionModel().selectedRows() if self.table.selectionModel() else []
