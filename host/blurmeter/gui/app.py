@@ -1,0 +1,120 @@
+"""Start the application: ``blurmeter gui`` (see :mod:`blurmeter.cli.gui`).
+
+:func:`run` makes the QApplication, opens the window, applies the command line (port,
+camera, plan, model, a folder or image to open) and, for ``--screenshot``, saves a picture
+after the given time and quits with status 0. Without a display (no ``DISPLAY`` /
+``WAYLAND_DISPLAY``) a screenshot run uses Qt's offscreen platform by itself.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+__all__ = ["run", "PANELS", "make_app"]
+
+#: Names accepted by ``--panel``: the dock to bring to the front (and to picture alone).
+PANELS = ("camera", "rig", "session", "pipeline", "calibration", "log")
+# Picture sizes of single panels (--panel with --screenshot), px.
+_PANEL_SIZE = {"rig": (900, 620), "session": (720, 820), "pipeline": (420, 760),
+               "calibration": (1300, 620), "log": (1000, 420)}
+
+
+def make_app(offscreen: bool = False):
+    """The QApplication (created once), with pyqtgraph configured for row-major images."""
+    if offscreen and not os.environ.get("QT_QPA_PLATFORM"):
+        os.environ["QT_QPA_PLATFORM"] = "offscreen"
+    from PySide6 import QtWidgets
+    import pyqtgraph as pg
+
+    pg.setConfigOptions(imageAxisOrder="row-major", antialias=True)
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
+    app.setOrganizationName("blurmeter")
+    app.setApplicationName("blurmeter-gui")
+    return app
+
+
+def _report_internal_errors(win) -> None:
+    """A bug in a slot must not print a traceback at the operator: it goes to the log panel
+    (traceback in the tooltip) and the status bar, and the window carries on."""
+    import traceback
+
+    def hook(etype, value, tb):
+        if issubclass(etype, KeyboardInterrupt):
+            sys.__excepthook__(etype, value, tb)
+            return
+        detail = "".join(traceback.format_exception(etype, value, tb))
+        win.log_panel.add("gui", "error", f"internal error: {etype.__name__}: {value} "
+                                          "(please report it; details in the tooltip)", detail)
+        win.statusBar().showMessage(f"internal error: {value} (see the log)", 15000)
+
+    sys.excepthook = hook
+
+
+def run(*, rig: str | None = None, camera: str | None = None, session: str | None = None,
+        screenshot: str | None = None, after: float = 5.0, panel: str | None = None,
+        model: str | None = None, open_path: str | None = None, settings: str | None = None) -> int:
+    """Run the window until it is closed (or until the screenshot is taken); returns the exit code."""
+    headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    app = make_app(offscreen=bool(screenshot) and headless)
+    from PySide6 import QtCore
+
+    from .main_window import MainWindow
+
+    qsettings = QtCore.QSettings(settings, QtCore.QSettings.IniFormat) if settings else None
+    win = MainWindow(settings=qsettings)
+    if screenshot:
+        win.resize(1500, 950)  # pictures at one size, whatever screen (offscreen: 800x600) is there
+    win.show()
+    _report_internal_errors(win)
+    if camera:
+        win.camera_panel.source.setEditText(camera)
+        if not rig:
+            win.camera.open(camera)
+    if model:
+        win.analysis.load_model(model)
+    if session:
+        if win.session_panel.load_plan(session) and rig:
+            win.start_when_ready()
+    if rig:
+        win.rig_panel.set_port(rig)
+        win.rig.connect_rig(rig)
+    if open_path:
+        win.open_paths([open_path])
+    if panel and panel != "camera":
+        win.docks[panel].raise_()
+
+    if screenshot:
+        out = Path(screenshot)
+
+        def shoot():
+            try:
+                if panel:
+                    # One panel: float its dock at a readable size, let it lay out, picture it.
+                    dock = win.docks.get(panel)
+                    if dock is not None:
+                        dock.setFloating(True)
+                        dock.resize(*_PANEL_SIZE.get(panel, (1100, 650)))
+                        dock.raise_()
+                    for _ in range(5):
+                        win.refresh()
+                        app.processEvents()
+                    target = dock.widget() if dock is not None else win.camera_panel
+                    if not target.grab().save(str(out), "PNG"):
+                        raise OSError(f"cannot write {out}")
+                else:
+                    win.grab_png(out)
+                print(f"blurmeter gui: saved {out}")
+                app.setProperty("bm_exit", 0)
+            except OSError as exc:
+                print(f"blurmeter: error: {exc}", file=sys.stderr)
+                app.setProperty("bm_exit", 2)
+            win.close()
+            app.quit()
+
+        QtCore.QTimer.singleShot(int(max(0.0, after) * 1000), shoot)
+    code = app.exec()
+    win.close()
+    exit_code = app.property("bm_exit")
+    return int(exit_code) if exit_code is not None else int(code)

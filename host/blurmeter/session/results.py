@@ -1,0 +1,142 @@
+"""From committed captures to the batch schema: results rows, summary.json and the model."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+__all__ = ["image_records", "summarize_captures", "fit_model", "write_export", "contact_sheet",
+           "EXPORT_COLUMNS"]
+
+#: ``results.csv`` of ``session export``: the batch columns plus what the rig measured.
+EXPORT_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error",
+                  "measured_velocity", "set_velocity", "delay_ms", "seq")
+
+
+def image_records(folder: Path, captures) -> list:
+    """:class:`blurmeter.batch.ImageRecord` of each capture row (velocity = the nominal level)."""
+    from ..batch import ImageRecord
+
+    def num(value):
+        return math.nan if value is None else float(value)
+
+    return [ImageRecord(path=str(Path(folder) / c["file"]), velocity=float(c["velocity"]), maq=num(c["maq"]),
+                        valid_mape=num(c["valid_mape"]), valid_rope=num(c["valid_rope"]),
+                        valid_maq=num(c["valid_maq"]), error=c["error"]) for c in captures]
+
+
+def summarize_captures(folder: Path, captures, options, *, degree: int, max_velocity: float) -> dict:
+    """The ``summary.json`` document of ``blurmeter batch`` for these captures."""
+    from ..batch import summarize
+
+    return summarize(image_records(folder, captures), options=options, degree=degree,
+                     max_velocity=max_velocity)
+
+
+def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: float):
+    """The calibration model (restricted fit, or the full range when that is all there is).
+
+    Returns ``(model or None, error text)``.
+    """
+    import numpy as np
+
+    from ..calibration import CalibrationError, CalibrationModel, calibrate, fit_inverse
+
+    ok = [c for c in captures if not c["error"] and c["maq"] is not None and math.isfinite(c["maq"])]
+    if not ok:
+        return None, "no capture with a MAQ"
+    v = np.array([c["velocity"] for c in ok], dtype=float)
+    q = np.array([c["maq"] for c in ok], dtype=float)
+    note = ""
+    try:
+        report = calibrate(v, q, degree=degree, max_velocity=max_velocity)
+        fit = report.restricted if report.restricted is not None else report.full
+    except CalibrationError as exc:
+        try:
+            fit = fit_inverse(v, q, degree)
+        except CalibrationError:
+            return None, str(exc)
+        note = f"{exc}; the model is the full-range fit instead"
+    return CalibrationModel.from_fit(fit, options, source=str(folder)), note
+
+
+def write_export(out: Path, folder: Path, captures, summary: dict, model) -> list[Path]:
+    """``results.csv``, ``summary.json`` and (when fitted) ``model.json`` into ``out``."""
+    from ._json import to_json_text
+    from .store import write_durably
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    records = image_records(folder, captures)
+    lines = []
+    import io
+
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(EXPORT_COLUMNS)
+    for rec, c in zip(records, captures):
+        writer.writerow(rec.csv_row() + [f"{c['measured_mps']:.3f}", f"{c['set_mps']:.3f}",
+                                         f"{c['delay_ms']:.3f}", c["seq"]])
+    write_durably(out / "results.csv", buf.getvalue().encode("utf-8"))
+    lines.append(out / "results.csv")
+    write_durably(out / "summary.json",
+                  (to_json_text(summary, indent=2) + "\n").encode("utf-8"))
+    lines.append(out / "summary.json")
+    pipeline = summary.get("pipeline")
+    if pipeline is not None:
+        write_durably(out / "pipeline.json", (json.dumps(pipeline, indent=2) + "\n").encode("utf-8"))
+        lines.append(out / "pipeline.json")
+    if model is not None:
+        model.save(out / "model.json")
+        lines.append(out / "model.json")
+    return lines
+
+
+def contact_sheet(folder: Path, captures, levels, options, *, tile_px: int = 220, columns: int = 6):
+    """One analysis crop per level (its first capture), labelled, as an RGB uint8 image.
+
+    What an operator looks at to see at a glance that every level's marker sits in the crop and
+    blurs more as the speed rises. Returns None when there is no capture.
+    """
+    import cv2
+    import numpy as np
+
+    from ..imageio import ImageReadError, read_image
+    from ..pipeline import apply_crop, crop_box
+
+    tiles = []
+    for lv in levels:
+        caps = [c for c in captures if c["level_index"] == lv["level_index"]]
+        if not caps:
+            continue
+        c = caps[0]
+        try:
+            img = read_image(Path(folder) / c["file"])
+            if img.ndim == 2:
+                img = cv2.cvtColor(img, cv2.COLOR_GRAY2RGB)
+            h, w = img.shape[:2]
+            box = crop_box(w, h, options, center=None if options.crop_center != "auto" else
+                           (c["marker_x"] or w / 2, c["marker_y"] or h / 2))
+            crop = apply_crop(img, box) if box.fits(w, h) else img
+        except (ImageReadError, ValueError):
+            crop = np.full((tile_px, tile_px, 3), 128, np.uint8)
+        tile = cv2.resize(np.ascontiguousarray(crop), (tile_px, tile_px), interpolation=cv2.INTER_AREA)
+        maq = "-" if c["maq"] is None else f"{c['maq']:.1f} px"
+        for row, text in enumerate((f"{lv['velocity']:g} m/s  n={len(caps)}", f"MAQ {maq}",
+                                    "" if not c["error"] else "flagged")):
+            if text:
+                y = 18 + 18 * row
+                cv2.putText(tile, text, (6, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                            (200, 0, 0) if c["error"] else (0, 0, 0), 1, cv2.LINE_AA)
+        tiles.append(tile)
+    if not tiles:
+        return None
+    rows = (len(tiles) + columns - 1) // columns
+    cols = min(columns, len(tiles))
+    sheet = np.full((rows * tile_px, cols * tile_px, 3), 255, np.uint8)
+    for k, tile in enumerate(tiles):
+        r, q = divmod(k, columns)
+        sheet[r * tile_px:(r + 1) * tile_px, q * tile_px:(q + 1) * tile_px] = tile
+    return sheet
