@@ -38,9 +38,9 @@ def test_three_level_session_on_the_real_firmware_from_the_cli(simavr, tmp_path,
     folder = tmp_path / "session"
     rc = main(["session", "run", str(plan), "--rig", "simavr://", "--camera", "sim", "--out", str(folder),
                "--quiet"])
-    assert rc == 0          # every level done; the calibration needs more levels and says so
+    assert rc == 0          # every level done; the restricted fit needs more levels and says so
     out = capsys.readouterr().out
-    assert "Calibration: not fitted" in out and f"Session folder: {folder}" in out
+    assert "restricted range not fitted" in out and f"Session folder: {folder}" in out
     view = open_session(folder)
     assert view.state == "finished"
     caps = check_folder(view)

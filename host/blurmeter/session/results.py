@@ -10,21 +10,35 @@ from pathlib import Path
 __all__ = ["image_records", "summarize_captures", "fit_model", "write_export", "contact_sheet",
            "EXPORT_COLUMNS"]
 
+from ..batch import RESULTS_COLUMNS
+
 #: ``results.csv`` of ``session export``: the batch columns plus what the rig measured.
-EXPORT_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error",
-                  "measured_velocity", "set_velocity", "delay_ms", "seq")
+EXPORT_COLUMNS = RESULTS_COLUMNS + ("measured_velocity", "set_velocity", "delay_ms", "seq")
 
 
 def image_records(folder: Path, captures) -> list:
-    """:class:`blurmeter.batch.ImageRecord` of each capture row (velocity = the nominal level)."""
-    from ..batch import ImageRecord
+    """:class:`blurmeter.batch.ImageRecord` of each capture row (velocity = the nominal level).
+
+    Each record carries the measurability verdict of :func:`blurmeter.batch.judge_records`,
+    so a session's level means and fits leave out exactly the images ``batch`` would.
+    """
+    from ..batch import ImageRecord, judge_records
 
     def num(value):
         return math.nan if value is None else float(value)
 
-    return [ImageRecord(path=str(Path(folder) / c["file"]), velocity=float(c["velocity"]), maq=num(c["maq"]),
-                        valid_mape=num(c["valid_mape"]), valid_rope=num(c["valid_rope"]),
-                        valid_maq=num(c["valid_maq"]), error=c["error"]) for c in captures]
+    records = []
+    for c in captures:
+        try:
+            contrast = num(json.loads(c["meta_json"] or "{}").get("marker_contrast"))
+        except (KeyError, IndexError, TypeError, ValueError):
+            contrast = math.nan  # captures from before the contrast was recorded
+        records.append(ImageRecord(path=str(Path(folder) / c["file"]), velocity=float(c["velocity"]),
+                                   maq=num(c["maq"]), valid_mape=num(c["valid_mape"]),
+                                   valid_rope=num(c["valid_rope"]), valid_maq=num(c["valid_maq"]),
+                                   error=c["error"], reason=c["reason"] or "", marker_contrast=contrast))
+    judge_records(records)
+    return records
 
 
 def summarize_captures(folder: Path, captures, options, *, degree: int, max_velocity: float) -> dict:
@@ -38,28 +52,36 @@ def summarize_captures(folder: Path, captures, options, *, degree: int, max_velo
 def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: float):
     """The calibration model (restricted fit, or the full range when that is all there is).
 
+    Only measurable captures with a MAQ enter the fit, as in ``blurmeter calibrate``; the model
+    records their MAQ-validity span and image format for ``estimate``'s checks.
     Returns ``(model or None, error text)``.
     """
     import numpy as np
 
-    from ..calibration import CalibrationError, CalibrationModel, calibrate, fit_inverse
+    from ..calibration import CalibrationError, CalibrationModel, calibrate
+    from ..imageio import training_format
 
-    ok = [c for c in captures if not c["error"] and c["maq"] is not None and math.isfinite(c["maq"])]
-    if not ok:
-        return None, "no capture with a MAQ"
-    v = np.array([c["velocity"] for c in ok], dtype=float)
-    q = np.array([c["maq"] for c in ok], dtype=float)
-    note = ""
+    records = image_records(folder, captures)
+    ok = [r for r in records if r.ok and math.isfinite(r.velocity)]
+    if not any(r.usable for r in ok):
+        return None, "no measurable capture with a MAQ"
+    v = np.array([r.velocity for r in ok], dtype=float)
+    q = np.array([r.maq if r.usable else math.nan for r in ok], dtype=float)
+    w = np.array([r.valid_maq for r in ok], dtype=float)
     try:
-        report = calibrate(v, q, degree=degree, max_velocity=max_velocity)
-        fit = report.restricted if report.restricted is not None else report.full
+        report = calibrate(v, q, degree=degree, max_velocity=max_velocity, valid=w, partial=True)
     except CalibrationError as exc:
-        try:
-            fit = fit_inverse(v, q, degree)
-        except CalibrationError:
-            return None, str(exc)
-        note = f"{exc}; the model is the full-range fit instead"
-    return CalibrationModel.from_fit(fit, options, source=str(folder)), note
+        return None, str(exc)
+    note = ""
+    fit = report.restricted
+    if fit is None:
+        fit = report.full
+        note = f"{report.errors['restricted']}; the model is the full-range fit instead"
+    valids = [lv.valid for lv in fit.levels if lv.n > 0 and math.isfinite(lv.valid)]
+    model = CalibrationModel.from_fit(fit, options, source=str(folder),
+                                      valid_span=(min(valids), max(valids)) if valids else None,
+                                      image_format=training_format([r.path for r in ok if r.usable]))
+    return model, note
 
 
 def write_export(out: Path, folder: Path, captures, summary: dict, model) -> list[Path]:

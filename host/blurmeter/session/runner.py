@@ -507,12 +507,14 @@ class Session:
         from ..sim import encode_jpeg
 
         error, reason = "", ""
-        maq = maq_std = vm = vr = vq = math.nan
+        maq = maq_std = vm = vr = vq = contrast = math.nan
         try:
             result = analyze(frame.image, options=self.options)
             maq, maq_std = float(result.maq), float(getattr(result, "maq_std", math.nan))
             vm, vr, vq = (float(result.valid[k]) for k in ("mape", "rope", "maq"))
             reason = result.reason or ""
+            if result.marker is not None:  # the measurability check's contrast (batch's marker_contrast)
+                contrast = float(result.marker.ratio)
         except (ValueError, TypeError) as exc:
             error = f"analysis failed: {exc}"
         offset, centre = marker
@@ -536,7 +538,7 @@ class Session:
             "valid_rope": _db_num(vr), "valid_maq": _db_num(vq),
             "marker_x": centre[0] if centre else None, "marker_y": centre[1] if centre else None,
             "marker_offset_px": offset, "error": error, "reason": reason,
-            "meta_json": json.dumps(_jsonable(frame.meta)),
+            "meta_json": json.dumps(_jsonable({**frame.meta, "marker_contrast": _db_num(contrast)})),
         }
         try:
             cid = self.store.commit_capture(row, data)
