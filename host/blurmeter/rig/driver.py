@@ -456,18 +456,29 @@ class RigDriver:
             return
 
     def _heartbeat_loop(self) -> None:
+        keep_pace = getattr(self._clock, "keep_pace", None)
+        if keep_pace is not None:
+            keep_pace(True)  # a simulated clock never runs past the next beat without us
+        try:
+            self._beat()
+        finally:
+            if keep_pace is not None:
+                keep_pace(False)
+
+    def _beat(self) -> None:
         period = self.heartbeat_s
         while not self._closing:
-            due = self._last_tx + period
-            self._clock.wait_until(lambda: self._closing, max(0.0, due - self.clock()), drives=False)
-            if self._closing:
-                return
-            if not self._ready or self.clock() - self._last_tx < period:
-                if not self._ready:
-                    self._clock.wait_until(lambda: self._ready or self._closing, None, drives=False)
+            left = self._last_tx + period - self.clock()
+            if left > 1e-6:  # (a float remainder below the clock's 1 us must not spin)
+                self._clock.wait_until(lambda: self._closing, left, drives=False)
+                continue
+            if not self._ready:
+                self._clock.wait_until(lambda: self._ready or self._closing, None, drives=False)
                 continue
             if not self._req_lock.acquire(blocking=False):
-                self._last_tx = self.clock()  # a request is in flight: it feeds the watchdog
+                # A request is in flight (its line fed the watchdog); look again shortly, in case
+                # it is one that waits long for its reply.
+                self._clock.wait_until(lambda: self._closing, period / 10, drives=False)
                 continue
             try:
                 self._transact("PING", 2.0, "PING", need_ready=False)
@@ -521,19 +532,23 @@ class RigDriver:
             raise RigDisconnected("the driver is closed")
         return pending
 
-    def _sync(self, timeout: float) -> None:
-        """After a timeout: a PING whose OK proves every older reply has been seen."""
-        pending = _Pending("PING", "PING")
-        self._pending = pending
-        try:
-            self._write("PING")
-            if not self._clock.wait_until(lambda: pending.done or self._closing, timeout):
-                raise RigTimeout(f"{self.url} does not answer PING within {timeout:g} s (rig time)")
-        finally:
-            self._pending = None
-        if pending.error is not None:
-            raise pending.error
-        self._need_sync = False
+    def _sync(self, timeout: float, attempts: int = 3) -> None:
+        """After a timeout: a PING whose OK proves every older reply has been seen (a few tries:
+        a board that was busy, or a simulator starved of CPU, gets the time to catch up)."""
+        for _ in range(attempts):
+            pending = _Pending("PING", "PING")
+            self._pending = pending
+            try:
+                self._write("PING")
+                answered = self._clock.wait_until(lambda: pending.done or self._closing, timeout)
+            finally:
+                self._pending = None
+            if pending.error is not None:
+                raise pending.error
+            if answered:
+                self._need_sync = False
+                return
+        raise RigTimeout(f"{self.url} does not answer PING ({attempts} tries of {timeout:g} s, rig time)")
 
     def _write(self, line: str) -> None:
         ser = self._ser

@@ -14,6 +14,7 @@ host really is silent *in simulated time*, however loaded the machine is.
 from __future__ import annotations
 
 import itertools
+import math
 import threading
 import time
 from typing import Callable
@@ -32,6 +33,11 @@ class SimClock:
         self._waiters: dict[int, tuple[Callable[[], bool], int | None, bool]] = {}
         self._ids = itertools.count()
         self.failure: str | None = None  # the simulation loop died: waits end at once
+        # Threads that keep pace (the driver's heartbeat): between two of their waits time is
+        # held where their last wait ended, so it can never run past their next beat unseen,
+        # however long the thread waits for the CPU.
+        self._pacers: set[int] = set()
+        self._holds: dict[int, int] = {}
         self._anchor()
 
     # ---- host side --------------------------------------------------------------------------
@@ -44,8 +50,11 @@ class SimClock:
 
     def wait_until(self, predicate: Callable[[], bool], timeout_s: float | None,
                    drives: bool = True) -> bool:
+        me = threading.get_ident()
         with self.cond:
-            deadline = None if timeout_s is None else self.t_us + max(0, int(timeout_s * _US))
+            self._holds.pop(me, None)
+            # Rounded up: a positive timeout always lets at least a microsecond pass.
+            deadline = None if timeout_s is None else self.t_us + max(0, math.ceil(timeout_s * _US))
             token = next(self._ids)
             self._waiters[token] = (predicate, deadline, drives)
             self.cond.notify_all()
@@ -58,6 +67,8 @@ class SimClock:
                     self.cond.wait(0.05)
             finally:
                 del self._waiters[token]
+                if me in self._pacers:
+                    self._holds[me] = self.t_us
                 self.cond.notify_all()
 
     def sleep(self, seconds: float) -> None:
@@ -65,6 +76,17 @@ class SimClock:
 
     def notify(self) -> None:
         with self.cond:
+            self.cond.notify_all()
+
+    def keep_pace(self, on: bool = True) -> None:
+        """The calling thread keeps pace with the rig (see ``_pacers``); ``on=False`` ends it."""
+        me = threading.get_ident()
+        with self.cond:
+            if on:
+                self._pacers.add(me)
+            else:
+                self._pacers.discard(me)
+                self._holds.pop(me, None)
             self.cond.notify_all()
 
     # ---- simulation side (called with self.cond held) ----------------------------------------
@@ -77,7 +99,10 @@ class SimClock:
         self._anchor_wall = time.monotonic()
 
     def blocked(self) -> bool:
-        """A waiter is due to wake (condition met or deadline reached) but has not run yet."""
+        """A waiter is due to wake (condition met or deadline reached) but has not run yet, or a
+        pacing thread is between two waits."""
+        if self._holds:
+            return True
         for pred, deadline, _drives in self._waiters.values():
             if (deadline is not None and self.t_us >= deadline) or pred():
                 return True
