@@ -28,7 +28,7 @@ from ._jsonsafe import clean
 #: Columns of ``results.csv``. New columns are only ever appended (sessions export in this
 #: schema and scripts index by name); ``reason`` says why a row has no MAQ.
 RESULTS_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error",
-                   "reason", "marker_contrast", "measurable")
+                   "reason", "marker_contrast", "measurable", "marker_offset_px")
 
 #: Units of every number in ``summary.json`` and ``results.csv``.
 UNITS = {
@@ -38,6 +38,7 @@ UNITS = {
     "maq_sd": "px",
     "valid": "fraction of rows (0-1)",
     "marker_contrast": "(background - darkest) / noise of the crop (ratio)",
+    "marker_offset_px": "px, marker column minus crop centre (+: right)",
     "rmse": "m/s",
     "mae": "m/s",
     "cv_mae": "m/s",
@@ -64,6 +65,8 @@ class ImageRecord:
     #: The measurability verdict (see :mod:`blurmeter.pipeline.measurability`); None
     #: until judged (an error row is never measurable).
     measurable: bool | None = None
+    #: Where the marker sits in the crop, px from its centre along the motion (NaN: not found).
+    marker_offset_px: float = math.nan
     extra: dict = field(default_factory=dict)
 
     @property
@@ -82,7 +85,7 @@ class ImageRecord:
         flag = "" if self.measurable is None else ("yes" if self.measurable else "no")
         return [self.path, num(self.velocity), num(self.maq), num(self.valid_mape),
                 num(self.valid_rope), num(self.valid_maq), self.error, self.reason,
-                num(self.marker_contrast), flag]
+                num(self.marker_contrast), flag, num(self.marker_offset_px)]
 
 
 # The worker's options are set once per process rather than pickled per image.
@@ -122,6 +125,7 @@ def analyze_file(path: str, velocity: float, options=None) -> ImageRecord:
     record.valid_maq = float(result.valid["maq"])
     if result.marker is not None:
         record.marker_contrast = float(result.marker.ratio)
+    record.marker_offset_px = float(result.marker_offset_px)
     if result.reason and not math.isfinite(record.maq):
         # Not an error: the image was analysed but no row survived. Keep the reason visible.
         record.reason = result.reason
@@ -133,7 +137,11 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
 
     The contrast check is per image; the validity check compares each image with
     the median MAQ validity of the images that pass the contrast check (the batch
-    is its own calibration set). See :mod:`blurmeter.pipeline.measurability`.
+    is its own calibration set), and the offset check its marker offset with the
+    median offset of those images at its velocity level (the trailing end moves
+    with the blur, so levels are not compared with each other; a level of fewer
+    than 3 such images is compared with the whole batch's median).
+    See :mod:`blurmeter.pipeline.measurability`.
     """
     from .pipeline.measurability import MarkerContrast, judge, reference_span
 
@@ -143,14 +151,26 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
 
     first = {id(r): judge(r.maq, r.valid_maq, contrast(r), options=options)
              for r in records if r.ok}
-    span = reference_span([r.valid_maq for r in records if r.ok and first[id(r)].measurable])
+    passed = [r for r in records if r.ok and first[id(r)].measurable]
+    span = reference_span([r.valid_maq for r in passed])
+    overall = reference_span([r.marker_offset_px for r in passed])
+    by_level: dict[float, list[float]] = {}
+    for r in passed:
+        if math.isfinite(r.marker_offset_px):
+            by_level.setdefault(r.velocity, []).append(r.marker_offset_px)
+    level_ref = {v: reference_span(x) for v, x in by_level.items() if len(x) >= 3}
     for r in records:
         if not r.ok:
             r.measurable = False
             continue
         verdict = first[id(r)]
         if verdict.measurable:
-            verdict = judge(r.maq, r.valid_maq, None, span=span, options=options)
+            own = r.velocity in level_ref
+            verdict = judge(r.maq, r.valid_maq, None, span=span, options=options,
+                            offset=r.marker_offset_px,
+                            offset_span=level_ref[r.velocity] if own else overall,
+                            offset_source=(f"the batch's {r.velocity:g} m/s images (median)" if own
+                                           else "the batch's images (median)"))
         r.measurable = verdict.measurable
         if not verdict.measurable and math.isfinite(r.maq):
             r.reason = f"not measurable: {verdict.reason}"
@@ -397,7 +417,8 @@ def read_results(path: Path) -> list[ImageRecord]:
                 valid_maq=num(row.get("valid_maq"), i, "valid_maq"),
                 error=(row.get("error") or "").strip(), reason=(row.get("reason") or "").strip(),
                 marker_contrast=num(row.get("marker_contrast"), i, "marker_contrast"),
-                measurable=_flag(row.get("measurable"), i, path)))
+                measurable=_flag(row.get("measurable"), i, path),
+                marker_offset_px=num(row.get("marker_offset_px"), i, "marker_offset_px")))
     return records
 
 

@@ -146,8 +146,9 @@ def test_model_missing_a_pipeline_option_is_refused_not_defaulted(main, model_pa
     assert "missing pipeline option(s): theta" in err and "Traceback" not in err
 
 
-def _rig_model(tmp_path):
-    """A model as 'blurmeter calibrate' writes it for the simulated rig (reference pipeline)."""
+def _rig_model(tmp_path, marker_offsets=None):
+    """A model as 'blurmeter calibrate' writes it for the simulated rig (reference pipeline);
+    without ``marker_offsets`` it is a model from before the offset check."""
     from blurmeter.calibration import fit_inverse
     from blurmeter.pipeline import resolve_options
 
@@ -157,7 +158,8 @@ def _rig_model(tmp_path):
     q = np.repeat(level_q, 3) + np.tile([-1.0, 0.0, 1.0], 8)
     options = resolve_options("reference")
     model = CalibrationModel.from_fit(fit_inverse(v, q, 2), {"preset": "reference", "options": options.to_dict()},
-                                      valid_span=(0.289, 0.317), image_format="PNG")
+                                      valid_span=(0.289, 0.317), image_format="PNG",
+                                      marker_offsets=marker_offsets)
     return model.save(tmp_path / "rig-model.json")
 
 
@@ -222,3 +224,84 @@ def test_model_records_its_image_format_and_estimate_warns_on_another(main, tmp_
 def test_calibrate_records_the_training_format(main, model_path):
     out = _calibrated(main, model_path)  # results.csv rows name .jpg files
     assert CalibrationModel.load(out).training["image_format"] == "JPEG"
+
+
+def _centred_offsets():
+    """Marker offsets of centred simulated rig frames, 0-0.7 m/s: what a calibration sees."""
+    from blurmeter.pipeline import analyze
+    from blurmeter.sim import render_frame
+
+    return [analyze(render_frame(v, seed=s).image).marker_offset_px
+            for v in np.round(np.arange(8) * 0.1, 1) for s in range(2)]
+
+
+def test_marker_off_its_place_is_not_measurable(main, tmp_path, capsys):
+    from blurmeter.sim import render_frame
+
+    offsets = _centred_offsets()
+    model = _rig_model(tmp_path, offsets)
+    lo, hi = CalibrationModel.load(model).offset_span()
+    assert (lo, hi) == (pytest.approx(min(offsets)), pytest.approx(max(offsets)))
+    frame = render_frame(0.6, seed=4).image[:, :, ::-1]
+    cv2.imwrite(str(tmp_path / "centred.png"), frame)
+    # 40 px along the motion axis, against the motion: contrast and validity pass (0.18 of
+    # the rows, band 0.14-0.48) and the MAQ falls from ~27 to ~19 px.
+    cv2.imwrite(str(tmp_path / "shifted.png"), np.roll(frame, 40, axis=1))
+    args = ["estimate", str(tmp_path / "centred.png"), str(tmp_path / "shifted.png"),
+            "--model", str(model), "--json", "-q"]
+    assert main(args) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    centred, shifted = doc["estimates"]
+    assert doc["marker_offset_reference_px"] == [pytest.approx(lo), pytest.approx(hi)]
+    assert centred["measurable"] is True and abs(centred["velocity_mps"] - 0.6) < 0.06
+    assert lo <= centred["marker_offset_px"] <= hi + 6
+    # The shifted frame still passes contrast and validity, and once read as a wrong speed.
+    assert shifted["marker_offset_px"] == pytest.approx(centred["marker_offset_px"] + 40, abs=0.5)
+    assert shifted["velocity_mps"] is None and shifted["measurable"] is False
+    away = shifted["marker_offset_px"] - hi
+    assert shifted["reason"] == (
+        f"not measurable: marker offset {shifted['marker_offset_px']:.1f} px is {away:.1f} px from "
+        f"where the calibration's images had it ({lo:.1f} to {hi:.1f} px), tolerance 6 px: the MAQ "
+        "depends on where the marker sits in the crop")
+    assert "records no marker offsets" not in captured.err
+    # The tolerance option changes the verdict; the table gives the reason too.
+    assert main(args + ["--max-marker-offset", "50"]) == 0
+    wide = json.loads(capsys.readouterr().out)["estimates"][1]
+    assert wide["measurable"] is True and wide["velocity_mps"] is not None
+    assert abs(wide["velocity_mps"] - 0.6) > 0.06          # the wrong number the check withholds
+    assert main(args[:-2] + ["-q"]) == 0
+    assert "not measurable: marker offset" in capsys.readouterr().out
+    assert main(args + ["--max-marker-offset", "-1"]) == 2
+    assert "max_marker_offset_px must be a number >= 0" in capsys.readouterr().err
+
+
+def test_old_model_without_offsets_loads_and_skips_the_offset_check(main, tmp_path, capsys):
+    from blurmeter.sim import render_frame
+
+    model = _rig_model(tmp_path)  # written before the offset check
+    assert "marker_offset_px" not in json.loads(model.read_text())["training"]
+    assert CalibrationModel.load(model).offset_span() is None
+    frame = render_frame(0.6, seed=4).image[:, :, ::-1]
+    cv2.imwrite(str(tmp_path / "a.png"), np.roll(frame, 40, axis=1))
+    cv2.imwrite(str(tmp_path / "b.png"), frame)
+    assert main(["estimate", str(tmp_path / "a.png"), str(tmp_path / "b.png"), "--model", str(model),
+                 "--json", "-q"]) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)
+    assert doc["marker_offset_reference_px"] is None
+    assert all(e["velocity_mps"] is not None for e in doc["estimates"])
+    assert captured.err.count("records no marker offsets") == 1  # said once, not per image
+
+
+def test_damaged_offset_record_is_refused(main, tmp_path, capsys):
+    model = _rig_model(tmp_path, [1.0, 5.0, 9.0])
+    doc = json.loads(model.read_text())
+    assert doc["training"]["marker_offset_px"] == {"min": 1.0, "median": 5.0, "max": 9.0, "n": 3}
+    doc["training"]["marker_offset_px"] = {"min": 9.0, "median": 5.0, "max": 1.0}
+    model.write_text(json.dumps(doc))
+    img = tmp_path / "f.png"
+    cv2.imwrite(str(img), blurred_disc(20))
+    assert main(["estimate", str(img), "--model", str(model), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "training.marker_offset_px must be" in err and "Traceback" not in err

@@ -89,3 +89,37 @@ def test_reason_from_the_ratio_alone_names_no_nan_levels():
     assert verdict.reason == "no marker in the crop: contrast 0.8× the noise, below 10×"
     full = judge(27.0, 0.04, MarkerContrast(128.0, 86.0, 51.4, 0.8))
     assert "(background 128, darkest 86 grey levels)" in full.reason
+
+
+def test_marker_offset_follows_a_shift_of_the_frame(rig_frame):
+    from blurmeter.pipeline import marker_offset
+
+    centred = analyze(rig_frame).marker_offset_px
+    shifted = analyze(np.roll(rig_frame, -40, axis=1)).marker_offset_px
+    assert abs(centred) < 15                               # the fixed crop holds it near the centre
+    assert shifted - centred == pytest.approx(-40, abs=0.5)
+    # With the auto crop the offset is measured after the crop: the registration leaves ~0.
+    auto = analyze(np.roll(rig_frame, -40, axis=1), crop_center="auto")
+    assert abs(auto.marker_offset_px) < 1.5
+    # A crop of bare background: no marker, so no offset (never a number).
+    assert math.isnan(marker_offset(np.full((50, 50), 200, np.uint8)))
+
+
+def test_offset_outside_the_reference_is_not_measurable():
+    contrast = MarkerContrast(230, 50, 1, 180)
+    args = dict(span=(0.28, 0.32), offset_span=(-1.0, 13.8))
+    assert judge(20.0, 0.3, contrast, offset=13.0, **args).measurable
+    assert judge(20.0, 0.3, contrast, offset=-6.9, **args).measurable      # 5.9 px below: within 6
+    far = judge(20.0, 0.3, contrast, offset=-28.0, **args)
+    assert not far.measurable
+    assert far.reason.startswith("marker offset -28.0 px is 27.0 px from where the calibration's "
+                                 "images had it (-1.0 to 13.8 px), tolerance 6 px")
+    wide = MeasurabilityOptions(max_marker_offset_px=30)
+    assert judge(20.0, 0.3, contrast, offset=-28.0, options=wide, **args).measurable
+    off = MeasurabilityOptions(max_marker_offset_px=math.inf)
+    assert judge(20.0, 0.3, contrast, offset=500.0, options=off, **args).measurable
+    # No reference (an old model) or no offset (marker not found): the check is skipped.
+    assert judge(20.0, 0.3, contrast, offset=-28.0, span=(0.28, 0.32)).measurable
+    assert judge(20.0, 0.3, contrast, offset=math.nan, **args).measurable
+    with pytest.raises(ValueError, match="max_marker_offset_px"):
+        MeasurabilityOptions(max_marker_offset_px=-1)

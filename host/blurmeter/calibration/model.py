@@ -151,6 +151,14 @@ def _damaged_records(model: dict, training, degree: int) -> list[str]:
                                  and span[0] <= span[1]):
         bad.append("training.valid_maq_span must be [low, high] fractions of rows with "
                    f"0 <= low <= high <= 1, found {span!r}")
+    offsets = training.get("marker_offset_px")
+    if offsets is not None and not (
+            isinstance(offsets, dict)
+            and all(_is_number(offsets.get(k)) and math.isfinite(offsets[k])
+                    for k in ("min", "max", "median"))
+            and offsets["min"] <= offsets["median"] <= offsets["max"]):
+        bad.append("training.marker_offset_px must be {\"min\", \"median\", \"max\"} offsets in px "
+                   f"with min <= median <= max, found {offsets!r}")
     fmt = training.get("image_format")
     if fmt is not None and not isinstance(fmt, str):
         bad.append(f"training.image_format must be a format name, found {fmt!r}")
@@ -203,12 +211,14 @@ class CalibrationModel:
     @classmethod
     def from_fit(cls, fit: FitReport, pipeline, *, source: str | None = None,
                  valid_span: tuple[float, float] | None = None,
-                 image_format: str | None = None) -> "CalibrationModel":
+                 image_format: str | None = None, marker_offsets=None) -> "CalibrationModel":
         """Make a model from an inverse :class:`FitReport` and the pipeline that produced the MAQs.
 
         ``valid_span`` is the [min, max] MAQ validity of the training levels (the
         measurability reference of ``estimate``); ``image_format`` the file format
-        of the training images (``"JPEG"``, ``"PNG"``, ...; ``"mixed"``).
+        of the training images (``"JPEG"``, ``"PNG"``, ...; ``"mixed"``);
+        ``marker_offsets`` the training images' marker offsets in px (NaN ignored),
+        stored as their min, median and max (the reference of the offset check).
         """
         metrics = {
             "subset": "full" if fit.max_velocity is None else "restricted",
@@ -229,6 +239,12 @@ class CalibrationModel:
             training["valid_maq_span"] = [float(valid_span[0]), float(valid_span[1])]
         if image_format is not None:
             training["image_format"] = image_format
+        if marker_offsets is not None:
+            x = np.asarray(marker_offsets, dtype=float)
+            x = x[np.isfinite(x)]
+            if x.size:
+                training["marker_offset_px"] = {"min": float(x.min()), "median": float(np.median(x)),
+                                                "max": float(x.max()), "n": int(x.size)}
         return cls(fit.coefficients, fit.maq_range, fit.velocity_range, pipeline,
                    residual_sd_mps=fit.residual_sd, cv_mae_mps=fit.cv_mae, cv_rmse_mps=fit.cv_rmse,
                    metrics=metrics, training=training)
@@ -459,6 +475,18 @@ class CalibrationModel:
         try:
             lo, hi = (float(x) for x in span)
         except (TypeError, ValueError):
+            return None
+        return (lo, hi) if math.isfinite(lo) and math.isfinite(hi) and lo <= hi else None
+
+    def offset_span(self) -> tuple[float, float] | None:
+        """[min, max] marker offset (px) of the training images; None for a model without it
+        (written before the offset check: ``estimate`` then skips that check)."""
+        rec = self.training.get("marker_offset_px")
+        if not isinstance(rec, dict):
+            return None
+        try:
+            lo, hi = float(rec["min"]), float(rec["max"])
+        except (KeyError, TypeError, ValueError):
             return None
         return (lo, hi) if math.isfinite(lo) and math.isfinite(hi) and lo <= hi else None
 

@@ -93,7 +93,8 @@ def exactly_determined_warning(n_levels: int, degree: int, what: str = "the fit"
 
 
 def add_measurability_arguments(parser: argparse.ArgumentParser) -> None:
-    """``--min-marker-contrast`` and ``--valid-band``: the thresholds of the measurability check."""
+    """``--min-marker-contrast``, ``--valid-band`` and ``--max-marker-offset``: the thresholds
+    of the measurability check."""
     from ..pipeline.measurability import MeasurabilityOptions
 
     d = MeasurabilityOptions()
@@ -106,6 +107,11 @@ def add_measurability_arguments(parser: argparse.ArgumentParser) -> None:
                        help="the MAQ validity must lie within LOW..HIGH times the reference "
                             f"(calibration) validity (default {d.valid_low:g},{d.valid_high:g}; "
                             "0,inf turns the check off)")
+    group.add_argument("--max-marker-offset", type=float, default=d.max_marker_offset_px, metavar="PX",
+                       help="how far (px, along the motion) the marker may sit from where the "
+                            "reference images had it: the calibration's range (estimate) or the "
+                            f"median of its velocity level (batch) (default {d.max_marker_offset_px:g}; "
+                            "inf turns the check off)")
 
 
 def measurability_from_args(args: argparse.Namespace):
@@ -117,6 +123,8 @@ def measurability_from_args(args: argparse.Namespace):
         raise CliError(f"--valid-band expects LOW,HIGH (two numbers), got {args.valid_band!r}") from None
     try:
         return MeasurabilityOptions(min_marker_contrast=args.min_marker_contrast,
-                                    valid_low=low, valid_high=high)
+                                    valid_low=low, valid_high=high,
+                                    max_marker_offset_px=getattr(args, "max_marker_offset",
+                                                                 MeasurabilityOptions.max_marker_offset_px))
     except ValueError as exc:
         raise CliError(str(exc)) from None

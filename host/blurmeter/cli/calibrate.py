@@ -20,7 +20,9 @@ per-level mean MAQs of a 'blurmeter batch' results.csv and save it as a model
 file for 'blurmeter estimate'.
 
 RESULTS.csv has the columns path,velocity,maq,valid_mape,valid_rope,valid_maq,
-error. Rows with an error are skipped; rows without a valid MAQ are counted per
+error (and reason,marker_contrast,measurable,marker_offset_px). The model
+records the marker offsets of the fitted images (training.marker_offset_px),
+against which 'estimate' checks where each image's marker sits. Rows with an error are skipped; rows without a valid MAQ are counted per
 level but do not enter the fit. The pipeline settings are read from the
 pipeline.json that 'blurmeter batch' writes beside results.csv; without it,
 give --preset (and any --option) the batch was run with.
@@ -147,9 +149,18 @@ def run(args: argparse.Namespace) -> int:
                        "the full range can be fitted: add --full-range (or raise --max-velocity)")
     fit = report.full if args.full_range else report.restricted
     valids = [lv.valid for lv in fit.levels if lv.n > 0 and math.isfinite(lv.valid)]
+    fitted_levels = {lv.velocity for lv in fit.levels if lv.n > 0}
+    # The offsets the fitted images had: estimate's reference of where the marker sits.
+    offsets = [r.marker_offset_px for r in ok if r.usable and r.velocity in fitted_levels]
     model = CalibrationModel.from_fit(fit, pipeline, source=str(args.results),
                                       valid_span=(min(valids), max(valids)) if valids else None,
-                                      image_format=training_format([r.path for r in ok if r.usable]))
+                                      image_format=training_format([r.path for r in ok if r.usable]),
+                                      marker_offsets=offsets)
+    if model.offset_span() is None:
+        print(f"blurmeter: note: {args.results} has no marker offsets (a results.csv from before "
+              "the marker_offset_px column): the model records none, and 'estimate' will not "
+              "check where the marker sits; re-run 'blurmeter batch' to record them",
+              file=sys.stderr)
     figure = figure_path(args.out)
     subset = "full range" if args.full_range else f"v <= {args.max_velocity:g} m/s"
     try:

@@ -23,13 +23,16 @@ Prints, per image: velocity (m/s), 1-sigma uncertainty (m/s), whether the MAQ
 lies inside the calibrated span, and the MAQ (px). An unreadable image is
 reported and the others go on; the exit code is then 1.
 
-An image without a marker to measure (too little contrast in the crop, or a
-MAQ validity unlike the training images') gets no velocity: "not measurable"
-and the reason.
+An image without a marker to measure (too little contrast in the crop, a
+MAQ validity unlike the training images', or a marker more than
+--max-marker-offset px from where the training images had it in the crop)
+gets no velocity: "not measurable" and the reason. A model written before the
+offset check records no offsets: that check is then skipped, with a note.
 
 --json prints {"schema", "kind": "velocity-estimates", "model", "estimates":
 [{path, maq_px, velocity_mps, uncertainty_mps, in_range, error, reason,
-measurable, marker_contrast, valid_maq[, warning]}]}. A "warning" says when
+measurable, marker_contrast, valid_maq, marker_offset_px[, warning]}],
+"marker_offset_reference_px": [min, max] or null}. A "warning" says when
 the image's format (JPEG, PNG, ...) differs from the one the model was trained
 on: compression changes the MAQ.
 See docs/calibration.md.
@@ -103,6 +106,11 @@ def run(args: argparse.Namespace) -> int:
     options = _options_for(model, args)
     measurability = measurability_from_args(args)
     span = model.valid_span()
+    offsets = model.offset_span()
+    if offsets is None and math.isfinite(measurability.max_marker_offset_px):
+        print(f"blurmeter: note: {args.model} records no marker offsets (written before the "
+              "offset check): where the marker sits in the crop is not checked; re-run "
+              "'blurmeter batch' and 'blurmeter calibrate' to record them", file=sys.stderr)
     from ..pipeline import analyze, judge
 
     from ..imageio import image_format
@@ -113,7 +121,8 @@ def run(args: argparse.Namespace) -> int:
         for path in args.images:
             row = {"path": str(path), "maq_px": math.nan, "velocity_mps": math.nan,
                    "uncertainty_mps": math.nan, "in_range": False, "error": None, "reason": None,
-                   "measurable": False, "marker_contrast": math.nan, "valid_maq": math.nan}
+                   "measurable": False, "marker_contrast": math.nan, "valid_maq": math.nan,
+                   "marker_offset_px": math.nan}
             try:
                 image = read_image(path)
                 result = analyze(image, options=options)
@@ -123,9 +132,11 @@ def run(args: argparse.Namespace) -> int:
                 row["error"] = f"analysis failed: {exc}"
             else:
                 verdict = judge(result.maq, result.valid["maq"], result.marker, span=span,
-                                options=measurability)
+                                options=measurability, offset=result.marker_offset_px,
+                                offset_span=offsets)
                 row.update(maq_px=float(result.maq), measurable=verdict.measurable,
                            valid_maq=float(result.valid["maq"]),
+                           marker_offset_px=float(result.marker_offset_px),
                            marker_contrast=result.marker.ratio if result.marker else math.nan)
                 if not math.isfinite(result.maq):
                     row["reason"] = f"no valid MAQ: {result.reason or 'no row passed the filters'}"
@@ -147,7 +158,9 @@ def run(args: argparse.Namespace) -> int:
     failed = [r for r in rows if r["error"]]
     if args.json:
         print(to_json({"model": str(args.model),
-                       "units": {"maq_px": "px", "velocity_mps": "m/s", "uncertainty_mps": "m/s (1 sigma)"},
+                       "units": {"maq_px": "px", "velocity_mps": "m/s", "uncertainty_mps": "m/s (1 sigma)",
+                                 "marker_offset_px": "px from the crop centre (+: right)"},
+                       "marker_offset_reference_px": list(offsets) if offsets else None,
                        "estimates": rows}, kind="velocity-estimates"))
     else:
         _print_table(rows, model)

@@ -17,7 +17,8 @@ from ._compiled import backend, kernels_error, set_backend
 from .analysis import analyze, analyze_rows
 from .crop import CropBox, apply_crop, crop_box, find_marker
 from .grey import RGB2GRAY_WEIGHTS, to_grey
-from .measurability import MarkerContrast, MeasurabilityOptions, Verdict, judge, marker_contrast
+from .measurability import (MarkerContrast, MeasurabilityOptions, Verdict, judge, marker_contrast,
+                            marker_offset)
 from .options import OPTION_CHOICES, PRESETS, PipelineOptions, option_names, resolve_options
 from .result import REJECTION_CODES, AnalysisResult, RowOutputs
 
@@ -27,4 +28,5 @@ __all__ = [
     "CropBox", "crop_box", "apply_crop", "find_marker", "to_grey", "RGB2GRAY_WEIGHTS",
     "backend", "set_backend", "kernels_error",
     "MarkerContrast", "MeasurabilityOptions", "Verdict", "judge", "marker_contrast",
+    "marker_offset",
 ]

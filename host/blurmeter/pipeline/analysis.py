@@ -10,7 +10,7 @@ from . import _compiled
 from ._image import as_image
 from .crop import CropBox, apply_crop, crop_box, find_marker
 from .grey import to_grey
-from .measurability import marker_contrast
+from .measurability import marker_contrast, marker_offset
 from .maq import adaptive_filter, quantify, slope_sigma
 from .mape import apply_tie_rule, autocorrelation_half, complement, prominence_threshold, second_peak
 from .normalize import center_rows, flat_rows, invert
@@ -201,4 +201,4 @@ def analyze(image, preset: str = "reference", *, options: PipelineOptions | None
                           rows=rows, stats=stage_stats(rows.p, rows.j_hat, rows.q), crop=box,
                           crop_grey=crop_grey, options=opts,
                           reason=None if math.isfinite(maq) else explain_nan(rows, opts),
-                          marker=marker_contrast(grey))
+                          marker=marker_contrast(grey), marker_offset_px=marker_offset(grey, opts))

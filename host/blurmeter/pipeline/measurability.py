@@ -18,12 +18,24 @@ that number cannot be trusted:
    batch (``batch``, ``calibrate``). It runs only when that reference keeps at
    least a tenth of the rows: with fewer, counting noise swamps the band.
 
+3. **Marker where the calibration had it.** The MAQ is measured relative to
+   the crop (docs/method.md §4): a marker 20-80 px off its usual place passes
+   both checks above and reads 0.42-0.46 instead of 0.57 m/s. The marker's
+   column offset from the crop centre (:func:`marker_offset`, the pipeline's
+   own marker finder on the crop) must lie within ``max_marker_offset_px`` of
+   the reference: the span of the training images' offsets for a model
+   (``estimate``), the median of the image's own velocity level for a batch.
+   On the fixed crop the trailing end moves with the blur (~20 px from 0 to
+   1 m/s on the simulated rig), so a batch is compared level by level.
+
 Origin of the defaults (:class:`MeasurabilityOptions`): on the simulated rig
 sweep (``scripts/demo.sh``) the contrast ratio is ~166 at every speed, on
 noise frames 0.8-0.9 and on a crop of bare background ~4, hence 10; the
 reference preset keeps 0.28-0.32 of the rows on rig frames, 0.05-0.09 on noise
 and 0.03 on a crop that misses the marker, and 0.49 on a crop of the rod and
-LCD, hence half to one and a half times the reference.
+LCD, hence half to one and a half times the reference. The simulated rig's
+trigger jitter is 2 px (sd) and shifting a 0.3-0.6 m/s frame by 5 px changes
+its MAQ by up to 2 px (~0.04 m/s), by 10 px up to 8 px: hence 6 px (3 sd).
 """
 
 from __future__ import annotations
@@ -36,8 +48,13 @@ import numpy as np
 #: Subsampling step of the contrast statistics (a 401² crop gives 134² samples: ~0.3 ms).
 STEP = 3
 
+#: Coarsest blob-search step of :func:`marker_offset` (the trailing end is refined at full
+#: resolution anyway): ~0.9 ms on a 401² crop against 2.3 ms at the finder's default, same
+#: offset within 0.2 px on the simulated sweep.
+OFFSET_STEP = 4
+
 __all__ = ["MarkerContrast", "MeasurabilityOptions", "Verdict", "judge", "marker_contrast",
-           "reference_span"]
+           "marker_offset", "reference_span"]
 
 
 @dataclass(frozen=True)
@@ -56,15 +73,20 @@ class MeasurabilityOptions:
         fraction of the rows (0.1: 40 rows of a 401-row crop). Below it the row
         count's own noise (about ±sqrt(n) rows) is as wide as the band, so the
         check would reject good images: the ``paper-text`` preset keeps ~0.04.
+    max_marker_offset_px : float
+        How far (px, along the motion) the marker may sit outside the reference
+        offsets; ``inf`` turns the check off.
     """
 
     min_marker_contrast: float = 10.0
     valid_low: float = 0.5
     valid_high: float = 1.5
     min_reference_valid: float = 0.1
+    max_marker_offset_px: float = 6.0
 
     def __post_init__(self) -> None:
-        for name in ("min_marker_contrast", "valid_low", "valid_high", "min_reference_valid"):
+        for name in ("min_marker_contrast", "valid_low", "valid_high", "min_reference_valid",
+                     "max_marker_offset_px"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or math.isnan(value) or value < 0:
                 raise ValueError(f"measurability option {name} must be a number >= 0, got {value!r}")
@@ -74,7 +96,8 @@ class MeasurabilityOptions:
 
     def to_dict(self) -> dict:
         return {"min_marker_contrast": self.min_marker_contrast, "valid_low": self.valid_low,
-                "valid_high": self.valid_high, "min_reference_valid": self.min_reference_valid}
+                "valid_high": self.valid_high, "min_reference_valid": self.min_reference_valid,
+                "max_marker_offset_px": self.max_marker_offset_px}
 
 
 @dataclass(frozen=True)
@@ -141,9 +164,39 @@ def marker_contrast(grey) -> MarkerContrast:
     return MarkerContrast(background, dark, noise, float(ratio))
 
 
-def reference_span(valid_maq) -> tuple[float, float]:
-    """Reference validity span of a batch: its median MAQ validity, twice (NaN-free values only)."""
-    v = np.asarray(valid_maq, dtype=float)
+def marker_offset(grey, options=None) -> float:
+    """Column offset (px) of the marker from the crop's centre; NaN when none is found.
+
+    The marker is located on the crop by :func:`.crop.find_marker` with the
+    anchor of ``--crop-center auto`` (``options.crop_auto``, ``crop_motion``):
+    by default the resting-marker centre behind the smear's trailing end, so
+    with the auto crop the offset is what the registration left over.
+    Positive: right of the centre (image columns).
+
+    Parameters
+    ----------
+    grey : ndarray, shape (M, N)
+        The analysed crop, grey, on the 0..255 scale, not inverted.
+    options : PipelineOptions, optional
+    """
+    from .crop import find_marker
+    from .options import PipelineOptions
+
+    opts = options if options is not None else PipelineOptions()
+    g = np.asarray(grey)
+    if g.ndim != 2 or min(g.shape) < 6:
+        return math.nan
+    step = max(1, min(OFFSET_STEP, min(g.shape) // 100))
+    found = find_marker(g, anchor=opts.crop_auto, motion=opts.crop_motion, step=step)
+    if found is None:
+        return math.nan
+    return float(found[0] - (g.shape[1] + 1) / 2.0)
+
+
+def reference_span(values) -> tuple[float, float]:
+    """Reference span of a batch: the median of its values (MAQ validities or marker
+    offsets), twice (NaN-free values only)."""
+    v = np.asarray(values, dtype=float)
     v = v[np.isfinite(v)]
     if v.size == 0:
         return (math.nan, math.nan)
@@ -153,7 +206,9 @@ def reference_span(valid_maq) -> tuple[float, float]:
 
 def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
           span: tuple[float, float] | None = None,
-          options: MeasurabilityOptions | None = None) -> Verdict:
+          options: MeasurabilityOptions | None = None, offset: float = math.nan,
+          offset_span: tuple[float, float] | None = None,
+          offset_source: str = "the calibration's images") -> Verdict:
     """The measurability verdict of one analysed image.
 
     Parameters
@@ -168,6 +223,13 @@ def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
         Reference validity span (training levels, or the batch median); None or
         NaN skips the validity check.
     options : MeasurabilityOptions, optional
+    offset : float
+        The image's marker offset, px (:func:`marker_offset`); NaN skips the offset check.
+    offset_span : (float, float), optional
+        Reference offsets ``(lo, hi)`` in px: the training images' range, or a
+        batch level's median twice; None or NaN skips the offset check.
+    offset_source : str
+        Who the reference is, for the reason ("the calibration's images").
 
     Returns
     -------
@@ -186,6 +248,16 @@ def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
                       else "")
             return Verdict(False, f"no marker in the crop: contrast {ratio:.1f}× the noise"
                                   f"{levels}, below {opts.min_marker_contrast:g}×")
+    tol = opts.max_marker_offset_px
+    if (offset_span is not None and all(math.isfinite(x) for x in offset_span)
+            and math.isfinite(offset) and math.isfinite(tol)):
+        lo, hi = offset_span
+        away = lo - offset if offset < lo else offset - hi
+        if away > tol:
+            had = f"{lo:.1f} px" if lo == hi else f"{lo:.1f} to {hi:.1f} px"
+            return Verdict(False, f"marker offset {offset:.1f} px is {away:.1f} px from where "
+                                  f"{offset_source} had it ({had}), tolerance {tol:g} px: "
+                                  "the MAQ depends on where the marker sits in the crop")
     if (span is not None and all(math.isfinite(x) for x in span) and math.isfinite(valid_maq)
             and span[0] >= opts.min_reference_valid):
         lo, hi = opts.valid_low * span[0], opts.valid_high * span[1]

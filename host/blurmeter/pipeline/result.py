@@ -108,6 +108,9 @@ class AnalysisResult:
     marker : MarkerContrast or None
         Contrast of the crop's darkest blob against background and noise
         (:mod:`.measurability`); None when the image could not be cropped.
+    marker_offset_px : float
+        Where the marker sits in the crop along the motion, px from the crop's
+        centre (:func:`.measurability.marker_offset`); NaN when no marker was found.
     """
 
     maq: float
@@ -120,6 +123,7 @@ class AnalysisResult:
     options: PipelineOptions
     reason: str | None = None
     marker: MarkerContrast | None = None
+    marker_offset_px: float = math.nan
 
     def __repr__(self) -> str:
         # The dataclass repr would print every row array (~54 000 characters for 401 rows).
@@ -138,7 +142,7 @@ class AnalysisResult:
 
     def to_dict(self, rows: bool = False) -> dict:
         """JSON-ready dict: ``maq_px``, ``maq_std_px``, ``valid``, ``stats``, ``crop``,
-        ``reason``, ``preset``, ``options`` (and ``rows`` when asked)."""
+        ``reason``, ``marker``, ``marker_offset_px``, ``preset``, ``options`` (and ``rows`` when asked)."""
         out = {
             "maq_px": self.maq,
             "maq_std_px": self.maq_std,
@@ -147,6 +151,7 @@ class AnalysisResult:
             "crop": self.crop.to_dict(),
             "reason": self.reason,
             "marker": self.marker.to_dict() if self.marker is not None else None,
+            "marker_offset_px": self.marker_offset_px,
             "preset": self.options.preset,
             "options": self.options.to_dict(),
         }
