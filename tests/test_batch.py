@@ -173,3 +173,35 @@ def test_summary_keeps_the_full_range_when_only_the_restricted_fit_fails():
     assert "v <= 0.7 m/s has 2 velocity level(s)" in cal["errors"]["restricted"]
     np.testing.assert_allclose(np.polynomial.polynomial.polyval([2.0, 24.5, 47.0], cal["full"]["coefficients"]),
                                [0.0, 0.5, 1.0], atol=1e-9)
+
+
+def test_batch_leaves_out_a_frame_whose_marker_sits_off_its_place(tmp_path, options):
+    """A disc 40 px off the centre of a sweep of centred discs: flagged with the reason,
+    left out of its level's mean; results.csv carries every offset (appended column)."""
+    from blurmeter.datasets import load_dataset as load
+
+    root = tmp_path / "ds"
+    for level, blur in ((0.0, 1), (0.2, 15), (0.4, 30)):
+        (root / f"{level:.1f}").mkdir(parents=True)
+        for n in range(3):
+            frame = blurred_disc_frame(blur, seed=n)
+            if (level, n) == (0.2, 2):
+                frame = np.roll(frame, 40, axis=1)
+            cv2.imwrite(str(root / f"{level:.1f}" / f"{n + 1}.png"), frame[:, :, ::-1])
+    out = tmp_path / "out"
+    summary = write_batch(run_batch(load(root).items, options), out, options=options, degree=1,
+                          max_velocity=0.4)
+    assert RESULTS_COLUMNS[-1] == "marker_offset_px"
+    back = {Path(r.path).relative_to(root).as_posix(): r for r in read_results(out / "results.csv")}
+    shifted = back["0.2/3.png"]
+    centred = [r for k, r in back.items() if k != "0.2/3.png"]
+    assert all(r.measurable for r in centred)
+    assert all(abs(r.marker_offset_px) < 20 for r in centred)  # the trailing end: up to L/2
+    assert shifted.marker_offset_px == pytest.approx(back["0.2/1.png"].marker_offset_px + 40, abs=1.5)
+    assert shifted.measurable is False and math.isfinite(shifted.maq)
+    assert shifted.reason.startswith(f"not measurable: marker offset {shifted.marker_offset_px:.1f} px is")
+    assert "from where the batch's images at 0.2 m/s had it" in shifted.reason
+    assert "tolerance 6 px" in shifted.reason
+    level = next(lv for lv in summary["levels"] if lv["velocity"] == 0.2)
+    assert (level["n"], level["n_total"]) == (2, 3)
+    assert summary["measurability"]["max_marker_offset_px"] == 6.0

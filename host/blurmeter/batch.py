@@ -138,10 +138,11 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
     The contrast check is per image; the validity check compares each image with
     the median MAQ validity of the images that pass the contrast check (the batch
     is its own calibration set), and the offset check its marker offset with the
-    median offset of those images at its velocity level (the trailing end moves
-    with the blur, so levels are not compared with each other; a level of fewer
-    than 3 such images is compared with the whole batch's median).
-    See :mod:`blurmeter.pipeline.measurability`.
+    offset those images have at its velocity: their robust (Theil-Sen, median of
+    pairwise slopes) straight line of offset against velocity, because on the
+    fixed crop the trailing end moves with the blur. With fewer than 3 offsets
+    or a single velocity the line is their median. See
+    :mod:`blurmeter.pipeline.measurability`.
     """
     from .pipeline.measurability import MarkerContrast, judge, reference_span
 
@@ -153,27 +154,36 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
              for r in records if r.ok}
     passed = [r for r in records if r.ok and first[id(r)].measurable]
     span = reference_span([r.valid_maq for r in passed])
-    overall = reference_span([r.marker_offset_px for r in passed])
-    by_level: dict[float, list[float]] = {}
-    for r in passed:
-        if math.isfinite(r.marker_offset_px):
-            by_level.setdefault(r.velocity, []).append(r.marker_offset_px)
-    level_ref = {v: reference_span(x) for v, x in by_level.items() if len(x) >= 3}
+    expected = _offset_trend([(r.velocity, r.marker_offset_px) for r in passed])
     for r in records:
         if not r.ok:
             r.measurable = False
             continue
         verdict = first[id(r)]
         if verdict.measurable:
-            own = r.velocity in level_ref
+            here = expected(r.velocity)
             verdict = judge(r.maq, r.valid_maq, None, span=span, options=options,
-                            offset=r.marker_offset_px,
-                            offset_span=level_ref[r.velocity] if own else overall,
-                            offset_source=(f"the batch's {r.velocity:g} m/s images (median)" if own
-                                           else "the batch's images (median)"))
+                            offset=r.marker_offset_px, offset_span=(here, here),
+                            # "at v" reads off the batch's trend line (see above).
+                            offset_source=f"the batch's images at {r.velocity:g} m/s")
         r.measurable = verdict.measurable
         if not verdict.measurable and math.isfinite(r.maq):
             r.reason = f"not measurable: {verdict.reason}"
+
+
+def _offset_trend(points) -> Callable[[float], float]:
+    """The batch's expected marker offset (px) at a velocity: a Theil-Sen line through
+    ``(velocity, offset)`` points (NaN-free ones), their median when a line cannot be drawn."""
+    from scipy.stats import theilslopes
+
+    pts = np.array([p for p in points if math.isfinite(p[0]) and math.isfinite(p[1])], dtype=float)
+    if pts.size == 0:
+        return lambda v: math.nan
+    if len(pts) < 3 or np.unique(pts[:, 0]).size < 2:
+        median = float(np.median(pts[:, 1]))
+        return lambda v: median
+    slope, intercept = theilslopes(pts[:, 1], pts[:, 0])[:2]
+    return lambda v: float(intercept + slope * v) if math.isfinite(v) else math.nan
 
 
 def _analyze_task(task: tuple[str, float]) -> ImageRecord:

@@ -175,3 +175,48 @@ def test_exactly_determined_fit_warns_and_prints_no_sigma(main, batch_dir, capsy
     assert "no 1-sigma (no residual degrees of freedom)" in captured.out
     assert "1-sigma 0.0000" not in captured.out
     assert "warning: the fit is exactly determined (3 levels for degree 2)" in captured.err
+
+
+def test_marker_offsets_are_judged_and_recorded_in_the_model(main, batch_dir, capsys):
+    """A results.csv with marker_offset_px: an image far off the batch's offset trend is left
+    out, and the model keeps the fitted images' offsets (estimate's reference)."""
+    rows = [HEADER + ",reason,marker_contrast,measurable,marker_offset_px"]
+    for k in range(11):
+        v = k / 10
+        for i, off in enumerate((-1.5, 0.0, 1.5)):
+            # The trailing end moves ~19 px from 0 to 1 m/s on the fixed crop: not an outlier.
+            offset = 19.0 * v + (-1.0, 0.0, 1.0)[i]
+            if (k, i) == (5, 1):
+                offset += 40.0  # this one frame sits 40 px off
+            rows.append(f"imgs/{v:.1f}/{i}.jpg,{v},{level_maq(v) + off!r},0.8,0.97,0.12,,,150,,"
+                        f"{offset!r}")
+    (batch_dir / "results.csv").write_text("\n".join(rows) + "\n")
+    out = batch_dir / "model.json"
+    assert main(["calibrate", str(batch_dir / "results.csv"), "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert "33 rows, 33 used, 32 in the fit" in captured.out and "1 not measurable" in captured.out
+    import re
+
+    found = re.search(r"imgs/0\.5/1\.jpg: left out of the fit: not measurable: marker offset 49\.5 px "
+                      r"is ([\d.]+) px from where the batch's images at 0\.5 m/s had it \(([\d.]+) px\), "
+                      r"tolerance 6 px", captured.err)
+    assert found, captured.err
+    # Their trend says ~9.5 px at 0.5 m/s (a robust line, so the 49.5 does not pull it).
+    assert float(found.group(2)) == pytest.approx(9.5, abs=1.0)
+    assert float(found.group(1)) == pytest.approx(49.5 - float(found.group(2)), abs=0.051)
+    assert captured.err.count("left out of the fit") == 1
+    rec = CalibrationModel.load(out).training["marker_offset_px"]
+    # The fitted levels are 0-0.7 m/s, without the left-out frame.
+    assert rec == {"min": -1.0, "median": pytest.approx(np.median(
+        [19.0 * k / 10 + d for k in range(8) for d in (-1.0, 0.0, 1.0) if (k, d) != (5, 0.0)])),
+        "max": pytest.approx(19.0 * 0.7 + 1.0), "n": 23}
+    assert "records none" not in captured.err
+
+
+def test_results_without_offsets_give_a_model_without_them_and_say_so(main, batch_dir, capsys):
+    out = batch_dir / "model.json"
+    assert main(["calibrate", str(batch_dir / "results.csv"), "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert err.count("has no marker offsets") == 1 and "re-run 'blurmeter batch'" in err
+    model = CalibrationModel.load(out)
+    assert "marker_offset_px" not in model.training and model.offset_span() is None
