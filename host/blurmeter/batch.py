@@ -28,7 +28,7 @@ from ._jsonsafe import clean
 #: Columns of ``results.csv``. New columns are only ever appended (sessions export in this
 #: schema and scripts index by name); ``reason`` says why a row has no MAQ.
 RESULTS_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error",
-                   "reason", "marker_contrast", "measurable")
+                   "reason", "marker_contrast", "measurable", "marker_offset_px")
 
 #: Units of every number in ``summary.json`` and ``results.csv``.
 UNITS = {
@@ -38,6 +38,7 @@ UNITS = {
     "maq_sd": "px",
     "valid": "fraction of rows (0-1)",
     "marker_contrast": "(background - darkest) / noise of the crop (ratio)",
+    "marker_offset_px": "px, marker column minus crop centre (+: right)",
     "rmse": "m/s",
     "mae": "m/s",
     "cv_mae": "m/s",
@@ -64,6 +65,8 @@ class ImageRecord:
     #: The measurability verdict (see :mod:`blurmeter.pipeline.measurability`); None
     #: until judged (an error row is never measurable).
     measurable: bool | None = None
+    #: Where the marker sits in the crop, px from its centre along the motion (NaN: not found).
+    marker_offset_px: float = math.nan
     extra: dict = field(default_factory=dict)
 
     @property
@@ -82,7 +85,7 @@ class ImageRecord:
         flag = "" if self.measurable is None else ("yes" if self.measurable else "no")
         return [self.path, num(self.velocity), num(self.maq), num(self.valid_mape),
                 num(self.valid_rope), num(self.valid_maq), self.error, self.reason,
-                num(self.marker_contrast), flag]
+                num(self.marker_contrast), flag, num(self.marker_offset_px)]
 
 
 # The worker's options are set once per process rather than pickled per image.
@@ -122,6 +125,7 @@ def analyze_file(path: str, velocity: float, options=None) -> ImageRecord:
     record.valid_maq = float(result.valid["maq"])
     if result.marker is not None:
         record.marker_contrast = float(result.marker.ratio)
+    record.marker_offset_px = float(result.marker_offset_px)
     if result.reason and not math.isfinite(record.maq):
         # Not an error: the image was analysed but no row survived. Keep the reason visible.
         record.reason = result.reason
@@ -133,7 +137,12 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
 
     The contrast check is per image; the validity check compares each image with
     the median MAQ validity of the images that pass the contrast check (the batch
-    is its own calibration set). See :mod:`blurmeter.pipeline.measurability`.
+    is its own calibration set), and the offset check its marker offset with the
+    offset those images have at its velocity: their robust (Theil-Sen, median of
+    pairwise slopes) straight line of offset against velocity, because on the
+    fixed crop the trailing end moves with the blur. With fewer than 3 offsets
+    or a single velocity the line is their median. See
+    :mod:`blurmeter.pipeline.measurability`.
     """
     from .pipeline.measurability import MarkerContrast, judge, reference_span
 
@@ -143,17 +152,38 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
 
     first = {id(r): judge(r.maq, r.valid_maq, contrast(r), options=options)
              for r in records if r.ok}
-    span = reference_span([r.valid_maq for r in records if r.ok and first[id(r)].measurable])
+    passed = [r for r in records if r.ok and first[id(r)].measurable]
+    span = reference_span([r.valid_maq for r in passed])
+    expected = _offset_trend([(r.velocity, r.marker_offset_px) for r in passed])
     for r in records:
         if not r.ok:
             r.measurable = False
             continue
         verdict = first[id(r)]
         if verdict.measurable:
-            verdict = judge(r.maq, r.valid_maq, None, span=span, options=options)
+            here = expected(r.velocity)
+            verdict = judge(r.maq, r.valid_maq, None, span=span, options=options,
+                            offset=r.marker_offset_px, offset_span=(here, here),
+                            # "at v" reads off the batch's trend line (see above).
+                            offset_source=f"the batch's images at {r.velocity:g} m/s")
         r.measurable = verdict.measurable
         if not verdict.measurable and math.isfinite(r.maq):
             r.reason = f"not measurable: {verdict.reason}"
+
+
+def _offset_trend(points) -> Callable[[float], float]:
+    """The batch's expected marker offset (px) at a velocity: a Theil-Sen line through
+    ``(velocity, offset)`` points (NaN-free ones), their median when a line cannot be drawn."""
+    from scipy.stats import theilslopes
+
+    pts = np.array([p for p in points if math.isfinite(p[0]) and math.isfinite(p[1])], dtype=float)
+    if pts.size == 0:
+        return lambda v: math.nan
+    if len(pts) < 3 or np.unique(pts[:, 0]).size < 2:
+        median = float(np.median(pts[:, 1]))
+        return lambda v: median
+    slope, intercept = theilslopes(pts[:, 1], pts[:, 0])[:2]
+    return lambda v: float(intercept + slope * v) if math.isfinite(v) else math.nan
 
 
 def _analyze_task(task: tuple[str, float]) -> ImageRecord:
@@ -397,7 +427,8 @@ def read_results(path: Path) -> list[ImageRecord]:
                 valid_maq=num(row.get("valid_maq"), i, "valid_maq"),
                 error=(row.get("error") or "").strip(), reason=(row.get("reason") or "").strip(),
                 marker_contrast=num(row.get("marker_contrast"), i, "marker_contrast"),
-                measurable=_flag(row.get("measurable"), i, path)))
+                measurable=_flag(row.get("measurable"), i, path),
+                marker_offset_px=num(row.get("marker_offset_px"), i, "marker_offset_px")))
     return records
 
 
