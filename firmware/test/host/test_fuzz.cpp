@@ -165,7 +165,12 @@ TEST(Fuzz, RigAnswersEveryLineExactlyOnce) {
                   l.compare(0, 4, "TEL,") == 0 || l.compare(0, 4, "EVT,") == 0)
           << l;
     }
-    ASSERT_LE(hal.duty, PWM_MAX);
+    // The motor gets what the controller decided (a uint8_t is always <= PWM_MAX = 255, so the
+    // old check could not fail), and nothing drives it while a fault is latched.
+    ASSERT_EQ(hal.duty, rig.status().duty) << "chunk " << i;
+    if (rig.status().fault_latched) {
+      ASSERT_EQ(hal.duty, 0) << "chunk " << i;
+    }
     if (hal.lines.size() > 1000) hal.clear();
   }
   EXPECT_GT(lines, 75000);

@@ -183,7 +183,25 @@ TEST(SpeedController, AntiWindupRecoversQuickly) {
     if (fabs(p.v_mmps - 3000) > 10) last_outside = i;
   }
   EXPECT_LT(peak, 3000 * 1.08) << "a wound-up integrator overshoots far more";
-  EXPECT_LT(last_outside * CONTROL_PERIOD_MS, 8000);
+  // Settled (the last step outside +-10 mm/s) no later than a fresh start from rest with a
+  // zero integrator and no ramp settles: held at the clamp, the integrator kept its pre-block
+  // value instead of winding up (within 0.5 s). (Comparing the step index with the 8 s window, as before,
+  // could never fail.)
+  SpeedController fresh;
+  ControllerGains g = fresh.gains();
+  g.ramp_mmps_per_s = 0;
+  fresh.setGains(g);
+  fresh.setTarget(3000, false);
+  Plant q;
+  int fresh_last_outside = 0;
+  for (int i = 0; i < steps; ++i) {
+    uint8_t d = fresh.update(q.measured(), kDt);
+    q.step(d, kDt * 1e-6);
+    if (fabs(q.v_mmps - 3000) > 10) fresh_last_outside = i;
+  }
+  EXPECT_GT(last_outside, 0) << "the release must disturb the speed at all";
+  EXPECT_LT(fresh_last_outside, steps - 1) << "the fresh start must settle inside the window";
+  EXPECT_LE(last_outside, fresh_last_outside + (int)(500 / CONTROL_PERIOD_MS));
 }
 
 TEST(SpeedController, StopNowIsImmediate) {
