@@ -99,13 +99,20 @@ void LineAssembler::clear() {
   overflow_ = false;
   bad_char_ = false;
   done_ = false;
+  after_cr_ = false;
 }
 
 LineAssembler::Result LineAssembler::push(char c) {
+  // "\r\n" is one line end: the '\n' right after a '\r' ends nothing. It does not start the
+  // next line either, so the previous one stays readable.
+  if (after_cr_ && c == '\n') {
+    after_cr_ = false;
+    return NONE;
+  }
   // The previous line stays readable until the first byte of the next one arrives.
   if (done_) clear();
-  if (c == '\r') return NONE;
-  if (c == '\n') {
+  after_cr_ = c == '\r';
+  if (c == '\r' || c == '\n') {
     Result r = LINE;
     if (overflow_) {
       r = TOO_LONG;
@@ -145,8 +152,11 @@ ErrorCode parseRequest(char* line, Request* out) {
   if (star) {
     out->checksummed = true;
     size_t body = (size_t)(star - line);
-    char* hex = trim(star + 1);
-    if (strlen(hex) != 2) return ERR_BAD_CHECKSUM;
+    // Spaces may follow the two digits, not precede them ("PING* 10" is malformed).
+    char* hex = star + 1;
+    size_t n = strlen(hex);
+    while (n > 0 && isSpace(hex[n - 1])) hex[--n] = '\0';
+    if (n != 2) return ERR_BAD_CHECKSUM;
     int hi = hexValue(hex[0]);
     int lo = hexValue(hex[1]);
     if (hi < 0 || lo < 0) return ERR_BAD_CHECKSUM;

@@ -59,7 +59,8 @@ Command lookupCommand(const char* name);
 // XOR of all bytes of s[0..len), NMEA style.
 uint8_t checksum(const char* s, size_t len);
 
-// Collects bytes into lines. '\r' is ignored, '\n' ends a line. A line longer than LINE_MAX is
+// Collects bytes into lines. '\r', '\n' and "\r\n" each end a line (PuTTY and the Arduino
+// monitor's "CR" setting send a bare '\r'). A line longer than LINE_MAX is
 // discarded up to its '\n' and reported once as TOO_LONG; a byte outside printable ASCII
 // (0x20..0x7E, or TAB) makes the line BAD_CHAR. The buffer never overflows.
 class LineAssembler {
@@ -78,6 +79,7 @@ class LineAssembler {
   bool overflow_;
   bool bad_char_;
   bool done_;  // a line was completed; the next byte starts a new one
+  bool after_cr_;  // the last byte was '\r': a '\n' now completes the same line end
 };
 
 static const uint8_t kMaxFields = 8;

@@ -72,19 +72,18 @@ ErrorCode Settings::set(SettingKey k, int32_t value) {
 
 ErrorCode Settings::parse(SettingKey k, const char* text, int32_t* value) {
   uint8_t d = decimals(k);
-  // Parse with 3 decimals even for integer keys so "2.5" is refused instead of rounded.
-  int32_t milli = 0;
-  ErrorCode e = parseFixed(text, 3, &milli);
   if (d == 0) {
-    if (e != ERR_NONE && e != ERR_OUT_OF_RANGE) return e;
-    if (e == ERR_NONE && milli % 1000 != 0) return ERR_BAD_NUMBER;
-    // Integer keys may exceed the milli range (e.g. 3600000): parse again without decimals.
-    e = parseFixed(text, 0, value);
-    if (e != ERR_NONE) return e;
-  } else {
-    e = parseFixed(text, d, value);
-    if (e != ERR_NONE) return e;
+    // An integer key takes "3" or "3.0", never a fraction, however small: rounding "1.9995" to 2
+    // would hide a host bug.
+    const char* dot = strchr(text, '.');
+    if (dot) {
+      for (const char* p = dot + 1; *p; ++p) {
+        if (*p >= '1' && *p <= '9') return ERR_BAD_NUMBER;
+      }
+    }
   }
+  ErrorCode e = parseFixed(text, d, value);
+  if (e != ERR_NONE) return e;
   return check(k, *value);
 }
 

@@ -58,9 +58,15 @@ std::string randomBytes(std::mt19937& rng, size_t n) {
 int expectedReplies(const std::string& stream) {
   int replies = 0;
   std::string line;
+  bool after_cr = false;
   for (char c : stream) {
-    if (c == '\r') continue;
-    if (c != '\n') {
+    // '\r', '\n' and "\r\n" each end one line.
+    if (after_cr && c == '\n') {
+      after_cr = false;
+      continue;
+    }
+    after_cr = c == '\r';
+    if (c != '\n' && c != '\r') {
       line.push_back(c);
       continue;
     }

@@ -117,13 +117,34 @@ TEST(Commands, CaseInsensitiveLookup) {
   EXPECT_STREQ(errorText(ERR_BAD_CHECKSUM), "bad checksum");
 }
 
-TEST(LineAssembler, SplitsLinesAndIgnoresCR) {
+TEST(LineAssembler, CrLfAndCrLfPairEachEndOneLine) {
   LineAssembler a;
   std::vector<std::string> lines;
-  auto r = feed(a, "PING\r\nSTATUS\n", &lines);
-  ASSERT_EQ(r.size(), 2u);
+  // PuTTY and the Arduino monitor's "CR" setting end lines with a bare '\r'.
+  auto r = feed(a, "PING\r\nSTATUS\nVER\rGET,tol\r\r\nX\n\rY\r", &lines);
+  ASSERT_EQ(r.size(), 8u);
+  const LineAssembler::Result want[] = {LineAssembler::LINE, LineAssembler::LINE,
+                                        LineAssembler::LINE, LineAssembler::LINE,
+                                        LineAssembler::EMPTY, LineAssembler::LINE,
+                                        LineAssembler::EMPTY, LineAssembler::LINE};
+  for (size_t i = 0; i < 8; ++i) EXPECT_EQ(r[i], want[i]) << i;
+  ASSERT_EQ(lines.size(), 6u);
   EXPECT_EQ(lines[0], "PING");
   EXPECT_EQ(lines[1], "STATUS");
+  EXPECT_EQ(lines[2], "VER");
+  EXPECT_EQ(lines[3], "GET,tol");
+  EXPECT_EQ(lines[4], "X");
+  EXPECT_EQ(lines[5], "Y");
+}
+
+TEST(LineAssembler, OverlongLineEndsAtABareCr) {
+  LineAssembler a;
+  std::vector<std::string> lines;
+  auto r = feed(a, std::string(LINE_MAX + 5, 'A') + "\rPING\r", &lines);
+  ASSERT_EQ(r.size(), 2u);
+  EXPECT_EQ(r[0], LineAssembler::TOO_LONG);
+  EXPECT_EQ(r[1], LineAssembler::LINE);
+  EXPECT_EQ(lines.back(), "PING");
 }
 
 TEST(LineAssembler, EmptyAndBlankLines) {
@@ -213,7 +234,11 @@ TEST(ParseRequest, VerifiesChecksum) {
   EXPECT_EQ(checksum("SET,tol,0.015", 13), 0x1F);
   EXPECT_EQ(parseRequest(lower, &req), ERR_NONE);
 
-  for (const char* bad : {"PING*11", "PING*", "PING*1", "PING*100", "PING*G0", "PING*10*10"}) {
+  // Spaces may follow the two digits (docs/protocol.md), not precede them.
+  char trailing[] = "PING*10 \t ";
+  EXPECT_EQ(parseRequest(trailing, &req), ERR_NONE);
+  for (const char* bad : {"PING*11", "PING*", "PING*1", "PING*100", "PING*G0", "PING*10*10",
+                          "PING* 10", "PING*\t10", "PING*1 0"}) {
     char buf[32];
     strcpy(buf, bad);
     EXPECT_EQ(parseRequest(buf, &req), ERR_BAD_CHECKSUM) << bad;

@@ -320,6 +320,19 @@ TEST(Rig, ButtonWhileArmedFiresManually) {
   EXPECT_EQ(split(shot[0]).back(), "MANUAL");
 }
 
+TEST(Rig, ManualShotReportsDelayZeroNotTheSetting) {
+  // A manual shot is timed from the end of the focus lead, not from a beam edge: its delay field
+  // is 0.000 (docs/protocol.md section 11), whatever delay_ms says.
+  RigSim s;
+  ASSERT_EQ(s.command("DELAY,12.5"), "OK,DELAY,12.500");
+  ASSERT_EQ(s.command("FIRE"), "OK,FIRE");
+  ASSERT_TRUE(s.runUntil([&] { return s.rig.status().shot_count == 1; }, 2.0));
+  std::vector<std::string> f = split(s.hal.events("SHOT").at(0));
+  EXPECT_EQ(f[6], "0.000");
+  EXPECT_EQ(f[7], "0.000") << "the glue fired it on time";
+  EXPECT_EQ(f[8], "MANUAL");
+}
+
 TEST(Rig, ButtonIgnoredWithoutSpeed) {
   RigSim s;
   s.rig.onButton(true, s.now_us);

@@ -70,3 +70,19 @@ TEST(Settings, ZeroOrAtLeastMinimum) {
   EXPECT_EQ(s.parseAndSet(KEY_TEL, "20"), ERR_NONE);
   EXPECT_EQ(s.get(KEY_TEL), 20);
 }
+
+TEST(Settings, IntegerKeysRefuseEveryFraction) {
+  int32_t v = -1;
+  // Rounded to 3 decimals these were 2.000 and 3000000.500 -> 3000001: both must be refused.
+  EXPECT_EQ(Settings::parse(KEY_HOLD_N, "1.9995", &v), ERR_BAD_NUMBER);
+  EXPECT_EQ(Settings::parse(KEY_HOLD_N, "2.0001", &v), ERR_BAD_NUMBER);
+  EXPECT_EQ(Settings::parse(KEY_STABLE_TO, "3000000.5", &v), ERR_BAD_NUMBER);
+  EXPECT_EQ(Settings::parse(KEY_STABLE_TO, "1.0000000001", &v), ERR_BAD_NUMBER);
+  EXPECT_EQ(v, -1);
+  EXPECT_EQ(Settings::parse(KEY_HOLD_N, "2.000", &v), ERR_NONE);
+  EXPECT_EQ(v, 2);
+  EXPECT_EQ(Settings::parse(KEY_STABLE_TO, "3600000.", &v), ERR_NONE);
+  EXPECT_EQ(v, 3600000);
+  EXPECT_EQ(Settings::parse(KEY_STABLE_TO, "3600001", &v), ERR_OUT_OF_RANGE);
+  EXPECT_EQ(Settings::parse(KEY_HOLD_N, "2.x", &v), ERR_BAD_NUMBER);
+}
