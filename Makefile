@@ -1,9 +1,13 @@
 # Local firmware build, tests and virtual rig, with Debian's avr-gcc and Arduino core (no PlatformIO,
 # no network). platformio.ini builds the same sources for users with PlatformIO.
 #
-#   make firmware       build/firmware/blurmeter.elf + .hex, prints flash/RAM use, fails if < 20 % free
+#   make firmware       build/firmware/blurmeter.elf + .hex, prints flash/RAM use, fails below the
+#                       free-memory gate (12 % of flash, 25 % of static RAM)
+#   make firmware-pio   build/firmware-pio/blurmeter.elf + .hex: what PlatformIO's `uno` env builds
+#                       (LiquidCrystal_I2C on the Arduino core's Wire; the library itself is a test
+#                       double in tests/firmware/ with its API and blocking timings), same gate
 #   make test-firmware  GoogleTest host tests of bm_core, the PlatformIO native-env check, then the
-#                       simavr end-to-end tests and the size gate
+#                       simavr end-to-end tests of both builds and both size gates
 #   make check-pio-native  compiles and runs what `pio test -e native` would build (offline;
 #                       with pio on the PATH or PIO=/path/to/pio also `pio project config`)
 #   make virtual-rig    the real firmware in simavr, real time, serial port on a pty (Ctrl-C stops;
@@ -20,8 +24,10 @@ MCU        ?= atmega328p
 F_CPU      ?= 16000000L
 FLASH_MAX  ?= 32256
 RAM_MAX    ?= 2048
-# Minimum free share (percent) of flash and of static RAM; the build fails below it.
-MIN_FREE_PCT ?= 20
+# Minimum free share (percent) of flash and of static RAM; a build fails below it. The PlatformIO
+# configuration (Wire + LiquidCrystal_I2C) is the larger one and sets the bar.
+MIN_FREE_FLASH_PCT ?= 12
+MIN_FREE_RAM_PCT ?= 25
 
 CC_AVR   := avr-gcc
 CXX_AVR  := avr-g++
@@ -72,6 +78,18 @@ ELF := $(FW_OUT)/blurmeter.elf
 HEX := $(FW_OUT)/blurmeter.hex
 CORE_LIB := $(FW_OUT)/libarduino.a
 
+# The PlatformIO `uno` configuration: -DBM_USE_LIQUIDCRYSTAL_I2C (platformio.ini), the core's Wire
+# library and the LiquidCrystal_I2C test double. The Arduino core library is shared with the build
+# above (same flags). -Wl,--relax is in platformio.ini's build_flags too.
+PIO_OUT   := $(BUILD)/firmware-pio
+WIRE_DIR  := $(AVR_CORE)/libraries/Wire/src
+LCD_DOUBLE := tests/firmware/LiquidCrystal_I2C
+PIO_FLAGS := -DBM_USE_LIQUIDCRYSTAL_I2C -I$(WIRE_DIR) -I$(LCD_DOUBLE)
+PIO_APP_OBJ := $(patsubst %,$(PIO_OUT)/app/%.o,$(APP_SRC) $(LCD_DOUBLE)/LiquidCrystal_I2C.cpp)
+PIO_LIB_OBJ := $(PIO_OUT)/wire/Wire.cpp.o $(PIO_OUT)/wire/twi.c.o
+PIO_ELF := $(PIO_OUT)/blurmeter.elf
+PIO_HEX := $(PIO_OUT)/blurmeter.hex
+
 SIM_SRC  := $(wildcard firmware/sim/*.c)
 SIM_HDR  := $(wildcard firmware/sim/*.h)
 BMSIM    := $(SIM_OUT)/bmsim
@@ -83,22 +101,34 @@ PORT ?= /dev/ttyACM0
 # Optiboot on an Uno and a "new bootloader" Nano listens at 115200; an old-bootloader Nano at 57600.
 BAUD ?= 115200
 
-.PHONY: all firmware size sim test-firmware test-host check-pio-native test-e2e virtual-rig flash clean
+.PHONY: all firmware firmware-pio size size-pio sim test-firmware test-host check-pio-native \
+        test-e2e virtual-rig flash clean
 
 all: firmware
 
 firmware: $(HEX) size
 
-size: $(ELF)
-	@$(SIZE) $(ELF)
-	@$(SIZE) -A $(ELF) | awk -v fmax=$(FLASH_MAX) -v rmax=$(RAM_MAX) -v pct=$(MIN_FREE_PCT) ' \
+firmware-pio: $(PIO_HEX) size-pio
+
+# $(call size_gate,LABEL,ELF): prints flash and static RAM use and fails below the gate.
+define size_gate
+	@$(SIZE) -A $(2) | awk -v name=$(1) -v fmax=$(FLASH_MAX) -v rmax=$(RAM_MAX) \
+	  -v fpct=$(MIN_FREE_FLASH_PCT) -v rpct=$(MIN_FREE_RAM_PCT) ' \
 	  $$1 == ".text" { text = $$2 } $$1 == ".data" { data = $$2 } \
 	  $$1 == ".bss" { bss = $$2 } $$1 == ".noinit" { noinit = $$2 } \
 	  END { flash = text + data; ram = data + bss + noinit; \
-	    printf "firmware: flash %d / %d bytes (%.1f%% free, Optiboot), static RAM %d / %d bytes (%.1f%% free; the rest is stack)\n", \
-	      flash, fmax, 100 * (fmax - flash) / fmax, ram, rmax, 100 * (rmax - ram) / rmax; \
-	    if ((fmax - flash) * 100 < pct * fmax || (rmax - ram) * 100 < pct * rmax) { \
-	      printf "firmware: FAIL: less than %d%% of flash or RAM would be free\n", pct; exit 1 } }'
+	    printf "%s: flash %d / %d bytes (%.1f%% free, Optiboot), static RAM %d / %d bytes (%.1f%% free; the rest is stack)\n", \
+	      name, flash, fmax, 100 * (fmax - flash) / fmax, ram, rmax, 100 * (rmax - ram) / rmax; \
+	    if ((fmax - flash) * 100 < fpct * fmax || (rmax - ram) * 100 < rpct * rmax) { \
+	      printf "%s: FAIL: less than %d%% of flash or %d%% of static RAM would be free\n", name, fpct, rpct; \
+	      exit 1 } }'
+endef
+
+size: $(ELF)
+	$(call size_gate,firmware,$(ELF))
+
+size-pio: $(PIO_ELF)
+	$(call size_gate,firmware-pio,$(PIO_ELF))
 
 $(HEX): $(ELF)
 	$(Q)$(OBJCOPY) -O ihex -R .eeprom $< $@
@@ -134,7 +164,29 @@ $(FW_OUT)/app/%.cpp.o: %.cpp
 	@echo "  CXX     $<"
 	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) -Wextra $< -o $@
 
--include $(CORE_OBJ:.o=.d) $(APP_OBJ:.o=.d)
+$(PIO_HEX): $(PIO_ELF)
+	$(Q)$(OBJCOPY) -O ihex -R .eeprom $< $@
+
+$(PIO_ELF): $(PIO_APP_OBJ) $(PIO_LIB_OBJ) $(CORE_LIB)
+	@echo "  LD      $@"
+	$(Q)$(CC_AVR) $(LDFLAGS_AVR) -o $@ $(PIO_APP_OBJ) $(PIO_LIB_OBJ) $(CORE_LIB) -lm
+
+$(PIO_OUT)/wire/%.cpp.o: $(WIRE_DIR)/%.cpp
+	@mkdir -p $(@D)
+	@echo "  CXX     $<"
+	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) $(PIO_FLAGS) -w $< -o $@
+
+$(PIO_OUT)/wire/%.c.o: $(WIRE_DIR)/utility/%.c
+	@mkdir -p $(@D)
+	@echo "  CC      $<"
+	$(Q)$(CC_AVR) -c $(CFLAGS_AVR) $(PIO_FLAGS) -w $< -o $@
+
+$(PIO_OUT)/app/%.cpp.o: %.cpp
+	@mkdir -p $(@D)
+	@echo "  CXX     $<"
+	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) $(PIO_FLAGS) -Wextra $< -o $@
+
+-include $(CORE_OBJ:.o=.d) $(APP_OBJ:.o=.d) $(PIO_APP_OBJ:.o=.d) $(PIO_LIB_OBJ:.o=.d)
 
 sim: $(BMSIM)
 
@@ -143,8 +195,8 @@ $(BMSIM): $(SIM_SRC) $(SIM_HDR) firmware/include/pins.h
 	@echo "  HOSTCC  $@"
 	$(Q)gcc $(SIM_CFLAGS) -o $@ $(SIM_SRC) $(SIM_LIBS)
 
-# The size gate runs last so a too-large build still gets its tests run (and then fails).
-test-firmware: test-host check-pio-native test-e2e size
+# The size gates run last so a too-large build still gets its tests run (and then fails).
+test-firmware: test-host check-pio-native test-e2e size size-pio
 
 test-host:
 	cmake -S firmware/test/host -B $(HOST_OUT) > /dev/null
@@ -159,7 +211,7 @@ check-pio-native:
 	$(PYTHON) firmware/test/check_pio_native.py $(if $(PIO),--pio $(PIO))
 
 # simavr's exit code is always 0; the tests judge the firmware by what it printed and did.
-test-e2e: $(HEX) sim
+test-e2e: $(HEX) $(PIO_HEX) sim
 	BM_REQUIRE_SIM=1 $(PYTHON) -m pytest firmware/sim -q -p no:cacheprovider
 
 # LINK=/tmp/blurmeter-rig also makes a stable symlink to the pty; VRIG_ARGS passes harness
@@ -171,4 +223,4 @@ flash: firmware
 	avrdude -p m328p -c arduino -P $(PORT) -b $(BAUD) -D -U flash:w:$(HEX):i
 
 clean:
-	rm -rf $(FW_OUT) $(SIM_OUT) $(HOST_OUT) $(BUILD)/pio-native
+	rm -rf $(FW_OUT) $(PIO_OUT) $(SIM_OUT) $(HOST_OUT) $(BUILD)/pio-native

@@ -4,6 +4,7 @@
 * The main loop never blocks in ``delay()``/``delayMicroseconds()``: a blocked loop would still
   answer eventually, so the e2e tests could miss it, but it would stall beam-edge processing, the
   control loop and the watchdog reset.
+* The PlatformIO build's LCD adapter never calls LiquidCrystal_I2C's blocking methods.
 * bm_core is hardware-free: no Arduino header, so it builds and is tested on the host as is.
 """
 
@@ -32,8 +33,6 @@ def sources(folder: Path) -> list[Path]:
 
 
 def test_no_blocking_delay_in_the_firmware():
-    # The one exception: the LiquidCrystal_I2C library's init (PlatformIO builds only) blocks once
-    # at boot, inside the library, before the loop runs.
     calls = re.compile(r"\b(delay|delayMicroseconds|_delay_ms|_delay_us)\s*\(")
     found = [
         f"{p.relative_to(ROOT)}: {m.group(0)}"
@@ -53,3 +52,16 @@ def test_bm_core_includes_no_arduino_header():
     ]
     assert sources(CORE), "bm_core not found"
     assert not bad, bad
+
+
+def test_liquidcrystal_i2c_blocking_calls_are_never_made():
+    # The library's init()/begin() block ~1.06 s (twice the hardware watchdog), clear()/home()
+    # 2 ms each and setCursor() uses 20x4 offsets; the PlatformIO build's adapter goes through
+    # command()/write() only (the e2e test of build/firmware-pio shows the effect on the board).
+    calls = re.compile(r"\blcd_\s*\.\s*(init|begin|clear|home|setCursor)\s*\(")
+    found = [
+        f"{p.relative_to(ROOT)}: {m.group(0)}"
+        for p in sources(SRC)
+        for m in calls.finditer(code_only(p.read_text()))
+    ]
+    assert not found, found

@@ -9,6 +9,9 @@ const uint8_t kRowOffset[4] = {0x00, 0x40, 0x10, 0x50};
 // After any character write the HD44780 needs 37 us (plus margin); the I2C transfer itself is
 // longer, so this only matters for drivers on a faster bus.
 const uint32_t kCharWaitUs = 50;
+// A missing or dropped panel is looked for again this often (one address-only I2C write), so a
+// panel plugged in later, or one whose connector was only loose, comes back.
+const uint32_t kReprobeUs = 2000000UL;
 }  // namespace
 
 Display::Display()
@@ -68,7 +71,19 @@ bool Display::findDirty(uint8_t* row, uint8_t* col) const {
 }
 
 bool Display::service(uint32_t now_us) {
-  if (!present_) return false;
+  if (!present_) {
+    if ((uint32_t)(now_us - last_op_us_) < kReprobeUs) return false;
+    last_op_us_ = now_us;
+    if (probe()) {
+      // Back: initialise it from scratch (it may have lost power) and redraw everything.
+      present_ = true;
+      init_step_ = 0;
+      failures_ = 0;
+      wait_us_ = 0;
+      hw_addr_ = 0xFF;
+    }
+    return true;
+  }
   if ((uint32_t)(now_us - last_op_us_) < wait_us_) return false;
 
   if (init_step_ >= 0) {

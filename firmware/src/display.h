@@ -26,7 +26,8 @@ class Display {
 
   Display();
 
-  // Looks for the panel (an I2C probe); false = absent, and every later call is a cheap no-op.
+  // Looks for the panel (an I2C probe); false = absent. An absent or dropped panel is probed
+  // again every 2 s by service() and, when it answers, initialised and redrawn.
   bool begin(uint32_t now_us);
   bool present() const { return present_; }
   bool ready() const { return present_ && init_step_ < 0; }

@@ -212,11 +212,13 @@ bool shotPending() {
 }
 
 void serviceDisplay(uint32_t now) {
-  if (!g_lcd.present()) {
-    if (g_lcd_was_present) {
-      g_lcd_was_present = false;
-      sendInfo("LCD", "LOST");
-    }
+  const bool present = g_lcd.present();
+  if (present != g_lcd_was_present) {
+    g_lcd_was_present = present;
+    sendInfo("LCD", present ? "OK" : "LOST");
+  }
+  if (!present) {
+    if (!shotPending()) g_lcd.service(now);  // the 2-second probe for a panel coming back
     return;
   }
   if (g_startup_screen && (uint32_t)(now - g_boot_us) >= kStartupScreenUs) g_startup_screen = false;
