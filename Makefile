@@ -62,13 +62,19 @@ APP_SRC  := $(wildcard firmware/src/*.cpp) $(wildcard firmware/lib/bm_core/*.cpp
 DEFS     := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10813 -DARDUINO_AVR_UNO -DARDUINO_ARCH_AVR \
             -DSERIAL_TX_BUFFER_SIZE=128
 INCLUDES := -I$(CORE_DIR) -I$(VARIANT_DIR) -Ifirmware/include -Ifirmware/lib/bm_core -Ifirmware/src
-COMMON   := -g -Os -Wall -ffunction-sections -fdata-sections -flto -MMD -MP $(DEFS) $(INCLUDES)
+# Size (the PlatformIO configuration must keep 12 % of flash free): -mcall-prologues shares the
+# register save/restore code, and LTO may not fold every function used once into its caller;
+# bm_core (no timing-critical code, and library.json says the same for PlatformIO) is also built
+# without inlining of small functions. Together ~1.8 KB. platformio.ini passes the same flags.
+SIZE_FLAGS := -mcall-prologues -fno-inline-functions-called-once -fno-move-loop-invariants
+CORE_FLAGS := -fno-inline-small-functions
+COMMON   := -g -Os $(SIZE_FLAGS) -Wall -ffunction-sections -fdata-sections -flto -MMD -MP $(DEFS) $(INCLUDES)
 CFLAGS_AVR   := $(COMMON) -std=gnu11 -fno-fat-lto-objects
 # gcc-avr 5.4 lacks DECIMAL_DIG in <float.h> as WString.cpp expects it.
 CXXFLAGS_AVR := $(COMMON) -std=gnu++11 -fpermissive -fno-exceptions -fno-threadsafe-statics \
                 -Wno-error=narrowing -DDECIMAL_DIG=__DECIMAL_DIG__
 ASFLAGS_AVR  := -g -x assembler-with-cpp -flto -MMD -MP $(DEFS) $(INCLUDES)
-LDFLAGS_AVR  := -Os -g -flto -fuse-linker-plugin -Wl,--gc-sections -mmcu=$(MCU) -mrelax
+LDFLAGS_AVR  := -Os $(SIZE_FLAGS) -g -flto -fuse-linker-plugin -Wl,--gc-sections -mmcu=$(MCU) -mrelax
 
 # No Wire: the LCD runs on firmware/src/i2c_master.cpp (Wire only in PlatformIO builds).
 CORE_OBJ := $(patsubst $(AVR_CORE)/%,$(FW_OUT)/arduino/%.o,$(CORE_C) $(CORE_CPP) $(CORE_S))
@@ -84,7 +90,7 @@ CORE_LIB := $(FW_OUT)/libarduino.a
 PIO_OUT   := $(BUILD)/firmware-pio
 WIRE_DIR  := $(AVR_CORE)/libraries/Wire/src
 LCD_DOUBLE := tests/firmware/LiquidCrystal_I2C
-PIO_FLAGS := -DBM_USE_LIQUIDCRYSTAL_I2C -I$(WIRE_DIR) -I$(LCD_DOUBLE)
+PIO_FLAGS := -DBM_USE_LIQUIDCRYSTAL_I2C -DTWI_BUFFER_LENGTH=16 -I$(WIRE_DIR) -I$(LCD_DOUBLE)
 PIO_APP_OBJ := $(patsubst %,$(PIO_OUT)/app/%.o,$(APP_SRC) $(LCD_DOUBLE)/LiquidCrystal_I2C.cpp)
 PIO_LIB_OBJ := $(PIO_OUT)/wire/Wire.cpp.o $(PIO_OUT)/wire/twi.c.o
 PIO_ELF := $(PIO_OUT)/blurmeter.elf
@@ -162,7 +168,7 @@ $(FW_OUT)/arduino/%.S.o: $(AVR_CORE)/%.S
 $(FW_OUT)/app/%.cpp.o: %.cpp
 	@mkdir -p $(@D)
 	@echo "  CXX     $<"
-	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) -Wextra $< -o $@
+	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) $(if $(findstring bm_core,$<),$(CORE_FLAGS)) -Wextra $< -o $@
 
 $(PIO_HEX): $(PIO_ELF)
 	$(Q)$(OBJCOPY) -O ihex -R .eeprom $< $@
@@ -184,7 +190,7 @@ $(PIO_OUT)/wire/%.c.o: $(WIRE_DIR)/utility/%.c
 $(PIO_OUT)/app/%.cpp.o: %.cpp
 	@mkdir -p $(@D)
 	@echo "  CXX     $<"
-	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) $(PIO_FLAGS) -Wextra $< -o $@
+	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) $(PIO_FLAGS) $(if $(findstring bm_core,$<),$(CORE_FLAGS)) -Wextra $< -o $@
 
 -include $(CORE_OBJ:.o=.d) $(APP_OBJ:.o=.d) $(PIO_APP_OBJ:.o=.d) $(PIO_LIB_OBJ:.o=.d)
 

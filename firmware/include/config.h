@@ -4,9 +4,10 @@
 #ifndef BM_CONFIG_H
 #define BM_CONFIG_H
 
-#define BM_FW_VERSION "0.1.0"
-// Bumped whenever a command, reply, telemetry or event format changes incompatibly.
-#define BM_PROTO_VERSION 1
+#define BM_FW_VERSION "0.2.0"
+// Bumped whenever a command, reply, telemetry or event format changes. 2: the SHOT event ends with
+// the speed of the last slot interval before the shot; fault GLITCH_SHOT (docs/protocol.md).
+#define BM_PROTO_VERSION 2
 
 // ---- Geometry --------------------------------------------------------------------------------
 // Slots (holes) in the tachometer disk that interrupt the laser/LDR beam.
@@ -41,6 +42,24 @@
 // gate; the interrupt cannot wait for that reading. A real edge that comes earlier (a badly
 // spaced slot) is still used, scheduled from the main loop instead (late for short delays).
 #define EDGE_SHOT_MIN_PERIOD_PCT 75
+// A beam break (the beam interrupted by the disk between two slots) lasts a fixed share of a slot
+// period; a glitch (electrical noise, a flicker of the LDR) is short. A rising edge only counts
+// once its pulse has lasted at least this long (us) and 1/8 of the share measured on the last real
+// pulse: 400 us is 2x the longest glitch the firmware is specified to reject (200 us) and less
+// than a tenth of a real pulse at MAX_SPEED_MMPS with a 30 % beam-break share.
+#define BEAM_MIN_PULSE_US 400UL
+// A rising edge whose falling edge has not come this long (us) after BEAM_MIN_PULSE_US is taken as
+// a real one (a long pulse must not wait for its end: at 0.05 m/s a beam break lasts ~1 s).
+#define BEAM_CONFIRM_MARGIN_US 1000UL
+// Stall: while running on target, a beam transition (either edge) is overdue when it has not come
+// this long (ms) after the longest gap the commanded speed implies (one slot period times the
+// larger of the beam-break share and its complement): a jam is seen within 2.45 s at 0.05 m/s
+// with a 30 % share and within ~0.36 s at 1 m/s, while a load step that slows the rod by a third
+// is not a stall.
+#define STALL_GAP_MARGIN_MS 250
+// Safe stop (host-silence watchdog): the setpoint ramps down at least this fast (mm/s per s), so the
+// motor is off within 0.25 s of the fault from MAX_SPEED_MMPS.
+#define SAFE_STOP_RAMP_MMPS_PER_S 20000
 // Button debounce time (ms) and the hold time that makes a press "long" (ms).
 #define BUTTON_DEBOUNCE_MS 30
 #define BUTTON_LONG_MS 1500

@@ -32,7 +32,8 @@ CONFIG_H = ROOT / "firmware" / "include" / "config.h"
 
 SLOT_ARC_M = 2 * 3.141592653589793 * 0.5 / 20
 TOLERANCE_MPS = 0.010  # the paper's stability band; the firmware default (defaults.h)
-SHUTTER_BUDGET_US = 100.0  # the shutter edge must land within 0.1 ms of edge + delay
+SHUTTER_BUDGET_US = 5.0  # the shutter edge must land within 5 us of edge + delay (issue 10)
+REPORT_BUDGET_US = 4.0  # the SHOT event's actual delay (1 us steps) must be the pin's to this
 # SRAM the stack must never have touched (the harness paints the RAM at boot): the deepest call
 # chain seen, with whatever interrupts nested on it, leaves at least this much of the 2 KB.
 MIN_STACK_FREE = 128
@@ -238,8 +239,12 @@ def test_shot_fires_when_stable_delay_from_the_beam_edge(delay_ms):
         assert abs((fall - rise) - 100_000) <= SHUTTER_BUDGET_US  # pulse_ms default 100
 
         f = shot.text.split(",")
-        assert f[2] == "SHOT" and f[3] == "1" and f[-1] == "AUTO"
-        assert abs(float(f[7]) - delay_ms) <= 0.1  # actual delay reported by the firmware
+        assert f[2] == "SHOT" and f[3] == "1" and f[8] == "AUTO" and len(f) == 10
+        # The actual delay the firmware reports is the pin's.
+        assert abs(float(f[7]) * 1000.0 - (rise - edge)) <= REPORT_BUDGET_US, (f, rise - edge)
+        # Protocol 2: the speed over the slot interval that ended at the shot's edge.
+        prev = max(b for b in r.beams() if b < edge)
+        assert abs(float(f[9]) - SLOT_ARC_M / ((edge - prev) * 1e-6)) <= 0.002, (f, edge - prev)
         assert abs(float(f[4]) - 1.0) <= TOLERANCE_MPS
 
         # No LCD traffic between the beam edge and the end of the pulse.
@@ -250,15 +255,16 @@ def test_shot_fires_when_stable_delay_from_the_beam_edge(delay_ms):
 
 
 @pytest.mark.parametrize("params", [{}, {"jitter_us": 30, "seed": 7}], ids=["clean", "jitter"])
-def test_every_delay_lands_within_0_1_ms_of_the_beam_edge(params):
-    # The beam-break interrupt schedules the shot itself, so short delays (down to 0, "at the
-    # edge") are as exact as long ones: the main loop's latency (~0.2 ms per edge, up to ~2 ms
-    # with a control step) does not count. (Glitch pulses while armed: test_rig.cpp.)
+def test_every_delay_lands_within_5_us_of_the_beam_edge(params):
+    # The shot is timed on Timer1 from the count the beam-break interrupt read a dozen cycles
+    # after the edge; delays up to 50 us are spun out right there, longer ones by the compare
+    # interrupt, which spins the last 10 us. Before, the shutter rose 12-30 us late and the SHOT
+    # event under-reported that by 9-13 us. (Glitch pulses while armed: below and test_rig.cpp.)
     with SimRig(params=params) as r:
         r.boot()
         assert r.request("SET,shots,1") == "OK,SET,shots,1"
         settle(r, "1.0")
-        for delay_ms in (0.0, 0.5, 2.0, 50.0):
+        for delay_ms in (0.0, 0.003, 0.04, 0.5, 2.0, 50.0):
             assert r.request(f"DELAY,{delay_ms}") == f"OK,DELAY,{delay_ms:.3f}"
             armed_at = r.t_us
             assert r.request("ARM") == "OK,ARM,1"
@@ -287,44 +293,76 @@ def test_every_delay_lands_within_0_1_ms_of_the_beam_edge(params):
             assert abs((fall - rise) - 100_000) <= SHUTTER_BUDGET_US
 
             f = shot.text.split(",")
-            assert f[3:] and f[-1] == "AUTO" and float(f[6]) == delay_ms
-            # The reported actual delay is what the pins show (4 us micros() resolution).
-            assert abs(float(f[7]) * 1000.0 - (rise - edge)) <= 20.0, (f, rise - edge)
+            assert len(f) == 10 and f[8] == "AUTO" and float(f[6]) == delay_ms
+            # The reported actual delay is what the pins show.
+            assert abs(float(f[7]) * 1000.0 - (rise - edge)) <= REPORT_BUDGET_US, (f, rise - edge)
         assert r.stack_free() >= MIN_STACK_FREE
 
 
-@pytest.mark.parametrize("frac", [0.35, 0.6])
-def test_glitch_while_waiting_for_the_edge_does_not_time_the_shot(frac):
-    # A spurious D3 pulse after the rig armed the beam-break interrupt: at 35 % of a slot period
-    # the tachometer rejects it as well; at 60 % it accepts it (and stability breaks), but the
-    # interrupt only takes edges from 3/4 of a period on. Either way the shot, with delay 0, is
-    # timed from a real beam edge.
-    with SimRig() as r:
+def test_glitches_at_any_phase_neither_time_the_shot_nor_touch_the_speed():
+    # A 200 us spurious pulse on D3 at 10, 40, 60, 80 and 95 % of a slot period while the rig
+    # waits for the edge (delay 2 ms): the width of the beam break tells it from a real one, so
+    # the shot is timed from the next real edge, the stability gate never breaks and the
+    # tachometer never counts it. Before, a glitch at 80 % timed the shot and one at 40-75 %
+    # broke the gate. (At 10 % it falls inside a real beam break and only shortens it.)
+    with SimRig(params={"glitch_us": 200}) as r:
         r.boot()
+        assert r.request("DELAY,2") == "OK,DELAY,2.000"
+        assert r.request("FOCUS,0") == "OK,FOCUS,0"  # armed at once: the ARM sets the phase
         settle(r, "1.0")
+        stable_since = r.t_us
+        for frac in (0.10, 0.40, 0.60, 0.80, 0.95):
+            n = len(r.beams())
+            while len(r.beams()) == n:  # ARM just after a beam edge
+                r.run(0.5)
+            since = r.t_us
+            assert r.request("ARM") == "OK,ARM,1"
+            r.wait_line(r"^EVT,\d+,TRIG,WAIT_EDGE$", 2000, step_ms=1, since_us=since)
+            beams = r.beams()
+            period = beams[-1] - beams[-2]
+            glitch_at = beams[-1] + frac * period
+            assert glitch_at > r.t_us + 500, (frac, "armed too late in the slot for this test")
+            r.glitch(glitch_at - r.t_us)
+            for _ in range(60):
+                r.hold(100)
+                if r.find_line(r"^EVT,\d+,SHOT,", since):
+                    break
+            r.hold(400)
+            glitches = r.glitches(since)
+            rises = r.pin_edges("SHUTTER", 1, since)
+            assert len(rises) == 1, (frac, rises)
+            edge = max(b for b in r.beams(since) if b <= rises[0])
+            assert abs(rises[0] - (edge + 2000)) <= SHUTTER_BUDGET_US, (frac, rises[0], edge)
+            assert edge > glitch_at, (frac, "timed from the first real edge after the glitch")
+            if frac > 0.3:  # otherwise the glitch falls inside a beam break: no G event
+                assert glitches and abs(glitches[0] - glitch_at) < 5, (frac, glitches)
+            assert r.status()["trigger"] == "IDLE"
+        assert not r.find_line(r"^EVT,\d+,STABLE,0$", stable_since), "the gate never broke"
+        assert not r.find_line(r"^EVT,\d+,FAULT,", stable_since)
+
+        # Speed at the shot (protocol 2): a load step the one-revolution average has not caught up
+        # with (a wide tolerance keeps the gate open). The SHOT's last field is the speed over the
+        # slot interval that ended at the shot's edge, which is what the image was taken at.
+        assert r.request("SET,tol,0.2") == "OK,SET,tol,0.200"
+        r.hold(4000)  # a new tolerance restarts the gate's count (hold_n 20 slots)
+        r.set(load=0.3)
+        r.hold(600)
         since = r.t_us
         assert r.request("ARM") == "OK,ARM,1"
-        wait_edge = r.wait_line(r"^EVT,\d+,TRIG,WAIT_EDGE$", 2000, step_ms=1, since_us=since)
-        beams = r.beams()
-        period = beams[-1] - beams[-2]
-        glitch_at = beams[-1] + frac * period
-        assert glitch_at > r.t_us + 1_000, "armed too late in the slot for this test"
-        assert not r.beams(wait_edge.t_us)
-        r.glitch(glitch_at - r.t_us)
-        for _ in range(60):
-            r.hold(250)
-            if r.find_line(r"^EVT,\d+,SHOT,", since):
+        shot = None
+        for _ in range(20):
+            r.hold(100)
+            shot = r.find_line(r"^EVT,\d+,SHOT,", since)
+            if shot:
                 break
-        r.hold(400)
-        glitches = r.glitches(since)
-        assert glitches and abs(glitches[0] - glitch_at) < 5, glitches
-        rises = r.pin_edges("SHUTTER", 1, since)
-        assert len(rises) == 1, rises
-        edge = max(b for b in r.beams(since) if b <= rises[0])
-        assert 0 <= rises[0] - edge <= SHUTTER_BUDGET_US, (rises[0], edge)
-        assert rises[0] - glitches[0] > 1_000  # not timed from the glitch
-        if frac < 0.4:
-            assert edge == r.beams(glitches[0])[0]  # simply the next real edge
+        assert shot
+        f = shot.text.split(",")
+        rise = r.pin_edges("SHUTTER", 1, since)[0]
+        edge = max(b for b in r.beams(since) if b <= rise)
+        prev = max(b for b in r.beams() if b < edge)
+        true_slot = SLOT_ARC_M / ((edge - prev) * 1e-6)
+        assert abs(float(f[9]) - true_slot) <= 0.002, (f, true_slot)
+        assert float(f[4]) - true_slot > 0.02, (f, true_slot, "the average lags the load step")
 
 
 def test_abort_cancels_a_scheduled_shutter(rig):
@@ -353,7 +391,7 @@ def test_fire_is_manual_and_immediate_after_focus(rig):
     rig.run(900)
     rise, fall, focus = shot_edges(rig, since)
     assert 499_000 <= rise - focus <= 520_000
-    assert rig.find_line(r"^EVT,\d+,SHOT,1,.*,MANUAL$", since)
+    assert rig.find_line(r"^EVT,\d+,SHOT,1,.*,MANUAL,[0-9.]+$", since)
 
 
 # ---- safety -------------------------------------------------------------------------------------
@@ -421,7 +459,9 @@ def test_garbage_never_stops_it_answering(rig):
     sent_lines = 0
     for _ in range(8):
         chunk = bytes(rng.randrange(256) for _ in range(rng.randrange(20, 200)))
-        sent_lines += chunk.count(b"\n")
+        # CR, LF and CR LF each end one line (docs/protocol.md section 1).
+        sent_lines += chunk.replace(b"\r\n", b"\n").count(b"\n") + chunk.count(b"\r") \
+            - chunk.count(b"\r\n")
         rig.send_bytes(chunk)
         rig.run(30)
     rig.send_bytes(b"A" * 300 + b"\n")
@@ -470,7 +510,7 @@ def test_button_fires_while_armed_and_a_long_press_stops_the_motor(rig):
     rig.button(False)
     rig.hold(400)
     assert rig.find_line(r"^EVT,\d+,BUTTON,SHORT$", pressed)
-    shot = rig.find_line(r"^EVT,\d+,SHOT,1,.*,MANUAL$", pressed)
+    shot = rig.find_line(r"^EVT,\d+,SHOT,1,.*,MANUAL,[0-9.]+$", pressed)
     assert shot  # short press while armed = FIRE, without waiting for stability
     rises = rig.pin_edges("SHUTTER", 1, pressed)
     assert len(rises) == 1 and rig.pin_edges("FOCUS", 1)[-1] < rises[0]

@@ -15,7 +15,7 @@ import pytest
 
 import simrig
 from simrig import ROOT, SimRig
-from test_e2e import SHUTTER_BUDGET_US, MIN_STACK_FREE, settle, shot_edges
+from test_e2e import MIN_STACK_FREE, SHUTTER_BUDGET_US, config_define, settle, shot_edges
 
 PIO_ELF = ROOT / "build" / "firmware-pio" / "blurmeter.elf"
 
@@ -31,7 +31,8 @@ def test_platformio_build_with_the_lcd_runs_30_s_without_a_reset():
         assert lines[0].startswith("#BLURMETER,") and lines[1] == "#RESET,POWERON"
         assert "#LCD,OK" in lines
         r.hold(1000)
-        assert r.lcd() == ["blurmeter 0.1.0 ", "r 0.50m cam 1.0m", "tol 0.010 m/s   ",
+        assert r.lcd() == [f"blurmeter {config_define('BM_FW_VERSION')}".ljust(16),
+                           "r 0.50m cam 1.0m", "tol 0.010 m/s   ",
                            "delay    0.000ms"]
 
         settle(r, "1.0")

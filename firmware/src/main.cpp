@@ -65,11 +65,12 @@ const char* resetCause(uint8_t f) {
 // ---- interrupt queues ----------------------------------------------------------------------------
 // Power-of-two rings, written only by the ISR (head) and read only by the loop (tail); the loop
 // copies the 32-bit entries with interrupts disabled.
-// 16 edges = 0.8 revolution (2.5 s at 1 m/s): the loop never lags that far. Only a burst of
-// glitches can fill it; later edges of the burst are then dropped, which the rig would reject
-// as glitches anyway.
+// 16 transitions (both edges) = 0.4 revolution (1.25 s at 1 m/s): the loop never lags that far.
+// Only a burst of glitches can fill it; later edges of the burst are then dropped, which the rig
+// would reject as glitches anyway. g_beam_level: 1 = beam interrupted (the edge shots come from).
 const uint8_t kBeamQueue = 16;
 volatile uint32_t g_beam[kBeamQueue];
+volatile uint8_t g_beam_level[kBeamQueue];
 volatile uint8_t g_beam_head, g_beam_tail;
 
 const uint8_t kButtonQueue = 8;
@@ -79,15 +80,84 @@ volatile uint8_t g_btn_head, g_btn_tail;
 
 }  // namespace
 
-// Beam break: timestamp and queue, and start the shot if one is armed for this edge (the loop
-// would process the edge too late for a short delay). micros() works in an ISR (it accounts for
-// a pending Timer0 overflow), with 4 us resolution.
-ISR(INT1_vect) {
-  uint32_t t = micros();
-  bm::shutter::onBeamEdge(t);
+// Beam edge (both directions). A naked stub reads Timer1 a dozen cycles after the edge (a C
+// ISR's prologue alone is ~75 cycles) and, for an armed delay-0 shot on a rising edge, raises
+// the shutter right there (bm::shutter::zeroArmed()); the C part then times the shot from that
+// count (corrected by kBeamLatencyTicks), takes the micros() timestamp for the rig (4 us steps)
+// and queues the edge.
+extern "C" {
+volatile uint16_t bm_beam_tcnt __attribute__((used, externally_visible));
+void bm_beam_isr(void) __attribute__((signal, used, externally_visible));
+}
+
+#if BM_BEAM_EDGE_RISING
+#define BM_SKIP_IF_RESTORED "sbic"  // skip the next jump when D3 is low: the beam came back
+#else
+#define BM_SKIP_IF_RESTORED "sbis"
+#endif
+
+ISR(INT1_vect, ISR_NAKED) {
+  __asm__ __volatile__(
+      "push r24\n\t"
+      "in r24, __SREG__\n\t"
+      "push r24\n\t"
+      "push r25\n\t"
+      "lds r24, %[tcntl]\n\t"  // reading the low byte latches the high one
+      "lds r25, %[tcnth]\n\t"
+      "sts bm_beam_tcnt, r24\n\t"
+      "sts bm_beam_tcnt+1, r25\n\t"
+      "push r23\n\t"
+      "lds r23, bm_zero_armed\n\t"
+      "tst r23\n\t"
+      "breq 2f\n\t"
+      BM_SKIP_IF_RESTORED " %[pind], %[ldr]\n\t"
+      "rjmp 1f\n\t"
+      "rjmp 2f\n\t"
+      // Short delay: target = count + bm_short_ticks (< 128), spin on TCNT1 until it is reached.
+      "1: lds r23, bm_short_ticks\n\t"
+      "add r24, r23\n\t"
+      "clr r23\n\t"
+      "adc r25, r23\n\t"
+      "3: lds r23, %[tcntl]\n\t"
+      "cp r23, r24\n\t"
+      "lds r23, %[tcnth]\n\t"
+      "cpc r23, r25\n\t"
+      "brmi 3b\n\t"
+      "sbi %[port], %[bit]\n\t"
+      "2: pop r23\n\t"
+      "pop r25\n\t"
+      "pop r24\n\t"
+      "out __SREG__, r24\n\t"
+      "pop r24\n\t"
+      "jmp bm_beam_isr\n\t"
+      :
+      : [tcntl] "n"(_SFR_MEM_ADDR(TCNT1L)), [tcnth] "n"(_SFR_MEM_ADDR(TCNT1H)),
+        [pind] "I"(_SFR_IO_ADDR(PIND)), [ldr] "I"(PIN_LDR), [port] "I"(_SFR_IO_ADDR(SHUTTER_PORT)),
+        [bit] "I"(SHUTTER_BIT));
+}
+
+void bm_beam_isr(void) {
+  const uint16_t tcnt = bm_beam_tcnt;
+  const bool ovf = (TIFR1 & _BV(TOV1)) != 0;
+  const uint8_t pin = (uint8_t)((PIND >> PIN_LDR) & 1);
+#if BM_BEAM_EDGE_RISING
+  const uint8_t interrupted = pin;
+#else
+  const uint8_t interrupted = (uint8_t)(pin ^ 1);
+#endif
+  const uint32_t tick = bm::shutter::extendTicks(tcnt, ovf);
+  bool taken = false;
+  if (interrupted) {
+    taken = bm::shutter::onBeamEdge(tick);
+  } else {
+    bm::shutter::onBeamRelease(tick);
+  }
+  const uint32_t t = micros();
+  if (taken) bm::shutter::takenAt(t);
   uint8_t next = (uint8_t)((g_beam_head + 1) & (kBeamQueue - 1));
   if (next == g_beam_tail) return;
   g_beam[g_beam_head] = t;
+  g_beam_level[g_beam_head] = interrupted;
   g_beam_head = next;
 }
 
@@ -134,8 +204,9 @@ class BoardHal : public bm::Hal {
   void setLaser(bool on) { digitalWrite(PIN_LASER, on ? HIGH : LOW); }
   void scheduleShutter(uint32_t at_us, uint32_t width_us) { bm::shutter::schedule(at_us, width_us); }
   void cancelShutter() { bm::shutter::cancel(); }
-  void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us) {
-    bm::shutter::armEdge(not_before_us, delay_us, width_us);
+  void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us,
+                      uint32_t min_pulse_us) {
+    bm::shutter::armEdge(not_before_us, delay_us, width_us, min_pulse_us);
   }
   bool disarmEdgeShutter(uint32_t* edge_us, uint32_t* at_us) {
     return bm::shutter::disarmEdge(edge_us, at_us);
@@ -178,12 +249,18 @@ void sendInfo(const char* key, const char* value) {
 void drainBeam() {
   for (;;) {
     uint32_t t;
+    uint8_t interrupted;
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
       if (g_beam_tail == g_beam_head) return;
       t = g_beam[g_beam_tail];
+      interrupted = g_beam_level[g_beam_tail];
       g_beam_tail = (uint8_t)((g_beam_tail + 1) & (kBeamQueue - 1));
     }
-    g_rig.onBeamBreak(t);
+    if (interrupted) {
+      g_rig.onBeamBreak(t);
+    } else {
+      g_rig.onBeamRelease(t);
+    }
   }
 }
 
@@ -251,12 +328,8 @@ void setupPins() {
 
 void setupInterrupts() {
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
-#if BM_BEAM_EDGE_RISING
-    const uint8_t beam = _BV(ISC11) | _BV(ISC10);
-#else
-    const uint8_t beam = _BV(ISC11);
-#endif
-    EICRA = (uint8_t)(beam | _BV(ISC00));  // INT0: any change
+    // INT1 and INT0: any change (both beam edges: the width of a beam break tells it from a glitch).
+    EICRA = (uint8_t)(_BV(ISC10) | _BV(ISC00));
     EIFR = _BV(INTF1) | _BV(INTF0);
     EIMSK = _BV(INT1) | _BV(INT0);
   }
@@ -296,6 +369,7 @@ void loop() {
 
   drainBeam();
   drainButton();
+  bm::shutter::poll();
   uint32_t fired_us;
   if (bm::shutter::takeFired(&fired_us)) g_rig.onShutterFired(fired_us);
   bool busy = bm::shutter::busy();
@@ -307,6 +381,9 @@ void loop() {
   for (uint8_t i = 0; i < kSerialBurst && Serial.available() > 0; ++i)
     g_rig.onByte((char)Serial.read(), micros());
 
+  // Drained again just before poll()'s timestamp: a rising edge confirmed by time (no falling edge
+  // seen) must really have had none before that timestamp.
+  drainBeam();
   g_rig.poll(micros());
   serviceDisplay(micros());
 }

@@ -1,16 +1,19 @@
-// Shutter pulse timed by Timer1 output-compare A, in the micros() time base.
+// Shutter pulse on D9 = OC1A, driven by Timer1's output-compare unit, in the micros() time base.
 //
 // Timer1 runs free at F_CPU/8 (0.5 us per tick) in normal mode; its overflow interrupt extends it
-// to 32 bits (wraps after 35.8 minutes; only unsigned differences are used). scheduleShutter()
-// maps the requested micros() time onto that counter once (reading micros() and TCNT1 together
-// with interrupts off, so the mapping error is micros()' own 4 us resolution), then the compare-A
-// interrupt raises D9 at the target tick and drops it width_us later. Compare matches recur every
-// 65536 ticks (32.8 ms), so any delay up to ~17 minutes works: the ISR simply ignores matches
-// until the 32-bit target is due. The edge lands within the compare-ISR latency (a few us, worse
-// case tens of us behind another ISR) of the target, far inside the 0.1 ms budget, whatever the
-// main loop is doing. For a shot timed from a beam edge the beam-break ISR does the scheduling
-// itself (armEdge/onBeamEdge), so the main loop's latency does not count either: only the
-// delay-0 shot waits for nothing but that ISR.
+// to 32 bits (wraps after 35.8 minutes; only unsigned differences are used). The compare unit
+// itself raises and drops the pin on the target tick ("set"/"clear" on compare match), so the edge
+// is exact to the tick whatever interrupt or loop work is under way; the compare interrupt only
+// moves on to the next action and reports the start. Compare matches recur every 65536 ticks
+// (32.8 ms): for longer delays and pulses the unit is left in the mode that does not change the
+// pin ("clear" while waiting, "set" while high) until the last lap. OC1A stays connected all the
+// time, so the pin never falls back to PORTB (kept 0) in the middle of a pulse.
+//
+// A shot timed from a beam edge is scheduled by the beam-break interrupt itself, from the Timer1
+// count it read on entry (corrected for the fixed interrupt latency), not from micros() (4 us
+// steps, read later): the shutter rises delay after the edge to within a few us, and the start it
+// reports is the pin's, relative to that edge. A start that is already due (delay 0) is put on the
+// earliest compare match that can still be set up.
 //
 // Arduino's init() puts Timer1 into 8-bit phase-correct PWM; begin() takes it over, so
 // analogWrite() must not be used on D9/D10 (nothing in this firmware does).
@@ -23,18 +26,29 @@ namespace bm {
 namespace shutter {
 
 void begin();
-// Replaces any pending shot. A start time already past fires at once; one less than 40 us away is
-// timed by spinning.
+// Replaces any pending shot. A start time already past fires as soon as the compare unit can.
 void schedule(uint32_t at_us, uint32_t width_us);
 // Cancels a pending shot (and the beam-edge shot, armed or taken) and drops the line if it is high.
 void cancel();
 // Beam-edge shot (Hal::armEdgeShutter): the next beam edge at or after not_before_us schedules the
-// shutter at edge + delay_us itself. Ignored while a taken shot has not been collected.
-void armEdge(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us);
+// shutter at edge + delay_us itself; if that beam break ends within min_pulse_us (a glitch) before
+// the shutter has opened, the shot is cancelled and the edge shot armed again. Ignored while a
+// taken shot has not been collected.
+void armEdge(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us, uint32_t min_pulse_us);
 // Disarms; true once per taken shot, with its edge and planned start.
 bool disarmEdge(uint32_t* edge_us, uint32_t* at_us);
-// Called by the beam-break ISR (interrupts off) with the edge's micros() timestamp.
-void onBeamEdge(uint32_t edge_us);
+// 32-bit Timer1 count from a TCNT1 value read in an interrupt (interrupts off): an overflow that is
+// pending but not yet serviced counts when the value has already wrapped.
+uint32_t extendTicks(uint16_t tcnt, bool overflow_pending);
+// Called by the beam-break ISR (interrupts off) with the edge's Timer1 tick: the beam interrupted
+// (returns true if the edge shot was taken; then call takenAt() with the edge's micros() time) or
+// restored.
+bool onBeamEdge(uint32_t read_tick);
+void takenAt(uint32_t edge_us);
+void onBeamRelease(uint32_t edge_tick);
+// Every loop pass: lets the beam-break ISR's entry stub raise a delay-0 shot itself once the armed
+// edge is due (a dozen cycles after the edge instead of the C handler's ~100).
+void poll();
 // True from schedule() until the pulse has ended (or cancel()).
 bool busy();
 // If the rising edge happened since the last call: stores its micros() time and returns true.

@@ -18,6 +18,7 @@ from blurmeter.rig import (
     ERROR_TEXTS,
     FAULTS,
     LINE_MAX,
+    PROTOCOL_VERSION,
     TRIGGER_STATES,
     Banner,
     ButtonEvent,
@@ -293,6 +294,12 @@ def test_parse_status():
         parse_status(parse_line("OK,STATUS,1.500"))
 
 
+def test_protocol_version_matches_firmware():
+    config = (ROOT / "firmware" / "include" / "config.h").read_text()
+    assert int(re.search(r"#define BM_PROTO_VERSION (\d+)", config).group(1)) == PROTOCOL_VERSION
+    assert parse_line("#BLURMETER,0.2.0,PROTO,2,SLOTS,20,RADIUS_MM,500").protocol_version == 2
+
+
 def test_parse_telemetry():
     t = parse_line("TEL,15020,1.500,1.450,1.498,87,CW,1,WAIT_EDGE")
     assert t == Telemetry(15020, 1.5, 1.45, 1.498, 87, "CW", True, "WAIT_EDGE")
@@ -305,6 +312,15 @@ def test_parse_events():
     assert (shot.t_ms, shot.seq, shot.manual) == (9000, 2, True)
     assert shot.measured_mps == pytest.approx(1.003)
     assert shot.delay_ms == 12.5 and shot.actual_delay_ms == pytest.approx(12.54)
+    assert shot.slot_mps is None, "a protocol-1 SHOT has no slot speed"
+    v2 = parse_line("EVT,9000,SHOT,3,1.003,1.000,12.500,12.502,AUTO,0.951\r")
+    assert isinstance(v2, ShotEvent) and v2.slot_mps == pytest.approx(0.951)
+    assert (v2.seq, v2.manual, v2.actual_delay_ms) == (3, False, pytest.approx(12.502))
+    with pytest.raises(ProtocolError):
+        parse_line("EVT,9000,SHOT,3,1.003,1.000,12.500,12.502,AUTO,fast")
+    with pytest.raises(ProtocolError):
+        parse_line("EVT,9000,SHOT,3,1.003,1.000,12.500,12.502,AUTO,0.9,1")
+    assert parse_line("EVT,2,FAULT,GLITCH_SHOT").fault == "GLITCH_SHOT"
     trig = parse_line("EVT,1,TRIG,WAIT_STABLE")
     assert trig == TriggerEvent(1, "TRIG", ("WAIT_STABLE",), "WAIT_STABLE")
     assert parse_line("EVT,1,STABLE,0").stable is False

@@ -16,6 +16,8 @@ import os
 import pytest
 import serial
 
+from blurmeter.rig import PROTOCOL_VERSION
+
 ROOT = Path(__file__).resolve().parents[2]
 BMSIM = ROOT / "build" / "sim" / "bmsim"
 HEX = ROOT / "build" / "firmware" / "blurmeter.hex"
@@ -94,7 +96,7 @@ def ask(s, request: str) -> str:
 
 def test_banner_then_commands(port):
     banner = read_line(port)
-    assert banner.startswith("#BLURMETER,") and ",PROTO,1," in banner
+    assert banner.startswith("#BLURMETER,") and f",PROTO,{PROTOCOL_VERSION}," in banner
     assert read_line(port).startswith("#RESET,")
     assert read_line(port) == "#LCD,OK"
     assert ask(port, "PING") == "OK,PING"

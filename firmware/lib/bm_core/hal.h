@@ -26,9 +26,12 @@ class Hal {
   // step or a reply is under way, so a shot scheduled from there would be late for short delays.
   // Armed, the glue's beam-break interrupt starts the shot itself: the first edge timestamped at
   // or after not_before_us schedules the shutter at edge + delay_us for width_us, as
-  // scheduleShutter(edge + delay_us, width_us) would, and disarms. Arming again replaces the
+  // scheduleShutter(edge + delay_us, width_us) would, and disarms. If that beam break ends sooner
+  // than min_pulse_us after its edge (a glitch) while the shutter has not opened yet, the glue
+  // cancels the shot and arms itself again for the next edge. Arming again replaces the
   // parameters unless the shot has already been taken.
-  virtual void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us) = 0;
+  virtual void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us,
+                              uint32_t min_pulse_us) = 0;
   // Disarms. Returns true (once per taken shot) if the interrupt had already taken the shot, with
   // the edge it was timed from and its planned start; that shot stays scheduled and is confirmed
   // through Rig::onShutterFired like any other.

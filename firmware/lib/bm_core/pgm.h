@@ -33,4 +33,13 @@ inline void pgmCopy(void* dst, const void* src, size_t n) { memcpy(dst, src, n);
 }  // namespace bm
 #endif
 
+// Separator of the entries of a packed string table: {"first" BM_NEXT "second" BM_NEXT ...}.
+#define BM_NEXT "\0"
+
+namespace bm {
+// The n-th string of a flash table packed as "first\0second\0...": variable-length entries cost
+// no padding (fixed-width tables wasted ~300 bytes of flash). Callers keep n inside the table.
+const char* pgmNth(const char* packed, uint8_t n);
+}  // namespace bm
+
 #endif  // BM_PGM_H

@@ -9,26 +9,17 @@ namespace bm {
 namespace {
 
 // Fixed-width name tables keep every string in flash on AVR without one symbol per string.
-const char kErrorTexts[ERR_CODE_COUNT][20] BM_PROGMEM = {
-    "ok",
-    "unknown command",
-    "bad argument count",
-    "bad number",
-    "out of range",
-    "line too long",
-    "bad checksum",
-    "busy",
-    "invalid state",
-    "unknown key",
-    "fault latched",
-    "bad argument",
-    "bad character",
-};
+const char kErrorTexts[] BM_PROGMEM = {
+    "ok" BM_NEXT "unknown command" BM_NEXT "bad argument count" BM_NEXT
+    "bad number" BM_NEXT "out of range" BM_NEXT "line too long" BM_NEXT
+    "bad checksum" BM_NEXT "busy" BM_NEXT "invalid state" BM_NEXT
+    "unknown key" BM_NEXT "fault latched" BM_NEXT "bad argument" BM_NEXT
+    "bad character"};
 
-const char kCommandNames[CMD_COUNT][7] BM_PROGMEM = {
-    "", "PING", "VER", "SPEED", "DIR", "DELAY", "FOCUS", "PULSE", "ARM",
-    "FIRE", "ABORT", "STOP", "HALT", "CLEAR", "STATUS", "GET", "SET", "CSV",
-};
+const char kCommandNames[] BM_PROGMEM = {
+    "" BM_NEXT "PING" BM_NEXT "VER" BM_NEXT "SPEED" BM_NEXT "DIR" BM_NEXT "DELAY" BM_NEXT "FOCUS" BM_NEXT "PULSE" BM_NEXT "ARM" BM_NEXT
+    "FIRE" BM_NEXT "ABORT" BM_NEXT "STOP" BM_NEXT "HALT" BM_NEXT "CLEAR" BM_NEXT "STATUS" BM_NEXT "GET" BM_NEXT "SET" BM_NEXT "CSV"};
+const uint8_t kCommandNameMax = 6;
 
 char upper(char c) { return (c >= 'a' && c <= 'z') ? (char)(c - 'a' + 'A') : c; }
 
@@ -52,14 +43,22 @@ const char kHex[] = "0123456789ABCDEF";
 
 }  // namespace
 
+const char* pgmNth(const char* packed, uint8_t n) {
+  for (; n > 0; --n) {
+    while (pgmChar(packed) != '\0') ++packed;
+    ++packed;
+  }
+  return packed;
+}
+
 const char* errorText(ErrorCode code) {
   if ((unsigned)code >= (unsigned)ERR_CODE_COUNT) code = ERR_NONE;
-  return kErrorTexts[code];
+  return pgmNth(kErrorTexts, (uint8_t)code);
 }
 
 const char* commandName(Command c) {
   if ((unsigned)c >= (unsigned)CMD_COUNT) c = CMD_NONE;
-  return kCommandNames[c];
+  return pgmNth(kCommandNames, (uint8_t)c);
 }
 
 bool equalsIgnoreCase(const char* a, const char* b) {
@@ -72,13 +71,13 @@ bool equalsIgnoreCase(const char* a, const char* b) {
 }
 
 Command lookupCommand(const char* name) {
-  char canon[sizeof(kCommandNames[0])];
+  char canon[kCommandNameMax + 1];
   size_t n = strlen(name);
   if (n == 0 || n >= sizeof(canon)) return CMD_NONE;
   for (size_t i = 0; i <= n; ++i) canon[i] = upper(name[i]);
   // CMD_LEGACY is recognised by shape (a number first), not by the name "CSV".
   for (uint8_t c = CMD_PING; c < CMD_LEGACY; ++c) {
-    if (pgmStrcmp(canon, kCommandNames[c]) == 0) return (Command)c;
+    if (pgmStrcmp(canon, commandName((Command)c)) == 0) return (Command)c;
   }
   return CMD_NONE;
 }

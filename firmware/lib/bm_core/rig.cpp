@@ -7,9 +7,9 @@ namespace bm {
 
 namespace {
 
-const char kFaultNames[FAULT_COUNT][15] BM_PROGMEM = {
-    "NONE", "WATCHDOG", "STALL", "OVERSPEED", "STABLE_TIMEOUT", "EDGE_TIMEOUT", "NO_SHUTTER",
-};
+const char kFaultNames[] BM_PROGMEM = {
+    "NONE" BM_NEXT "WATCHDOG" BM_NEXT "STALL" BM_NEXT "OVERSPEED" BM_NEXT
+    "STABLE_TIMEOUT" BM_NEXT "EDGE_TIMEOUT" BM_NEXT "NO_SHUTTER" BM_NEXT "GLITCH_SHOT"};
 
 bool looksNumeric(const char* s) {
   char c = s[0];
@@ -22,29 +22,14 @@ const char* dirName(bool ccw) { return ccw ? BM_PSTR("CCW") : BM_PSTR("CW"); }
 
 const char* faultName(Fault f) {
   if ((unsigned)f >= (unsigned)FAULT_COUNT) f = FAULT_NONE;
-  return kFaultNames[f];
+  return pgmNth(kFaultNames, (uint8_t)f);
 }
 
 Rig::Rig(Hal& hal) : hal_(hal), trig_(hal) {
   trig_.setListener(this);
-  memset(&status_, 0, sizeof(status_));
-  last_now_us_ = 0;
-  ms_accum_us_ = 0;
-  last_ctrl_us_ = 0;
-  last_tel_ms_ = 0;
-  last_rx_ms_ = 0;
-  stall_since_us_ = 0;
-  button_change_us_ = 0;
-  button_down_us_ = 0;
-  action_shots_ = 0;
-  action_ = ACT_NONE;
-  stall_timing_ = false;
-  watchdog_tripped_ = false;
-  button_raw_ = false;
-  button_state_ = false;
-  button_long_done_ = false;
-  fault_latched_ = false;
-  started_ = false;
+  // status_ .. started_ are plain data starting at 0 / false / FAULT_NONE / ACT_NONE: one memset
+  // instead of a store per field (flash is tight on the AVR).
+  memset(&status_, 0, (size_t)((const char*)(&started_ + 1) - (const char*)&status_));
 }
 
 // ---- Lifecycle and clock ----------------------------------------------------------------------
@@ -63,6 +48,7 @@ void Rig::begin(uint32_t now_us) {
   last_tel_ms_ = 0;
   last_rx_ms_ = 0;
   stall_timing_ = false;
+  have_pending_ = false;
   watchdog_tripped_ = false;
   fault_latched_ = false;
   action_ = ACT_NONE;
@@ -157,8 +143,19 @@ void Rig::onShot(const ShotRecord& shot) {
   w.fieldFixed((int32_t)shot.delay_us, 3);
   w.fieldFixed((int32_t)(shot.start_us - shot.edge_us), 3);
   w.fieldP(shot.manual ? BM_PSTR("MANUAL") : BM_PSTR("AUTO"));
+  // Protocol 2: the speed over the last slot interval before the shot (the one its edge ends, if
+  // the rig has not confirmed that edge yet), which the one-revolution average lags behind.
+  int32_t slot = tach_.lastSlotMmps();
+  if (!shot.manual && have_pending_ && pending_rise_us_ == shot.edge_us && tach_.hasReference()) {
+    const uint32_t period = shot.edge_us - tach_.lastEdgeUs();
+    if (period >= TACH_MIN_INTERVAL_US) slot = Tachometer::slotMmps(period);
+  }
+  w.fieldFixed(slot, 3);
   hal_.sendLine(w.finish(false));
   status_.shot_count = shot.seq;
+  if (!shot.manual && shot.edge_us == glitch_rise_us_ && tach_.rejectedEdges() != 0) {
+    raiseFault(FAULT_GLITCH_SHOT);
+  }
 }
 
 void Rig::refreshStatus() {
@@ -215,6 +212,9 @@ ErrorCode Rig::applySpeed(int32_t mmps) {
   if (mmps > 0 && fault_latched_) return ERR_FAULT;
   settings_.set(KEY_SPEED, mmps);
   ctrl_.setTarget(mmps, ctrl_.targetCcw());
+  // A shot waiting for a speed that is no longer coming would keep the focus line on until its
+  // stable timeout (for ever with stable_to_ms 0).
+  if (mmps == 0 && !trig_.idle()) action_ = ACT_ABORT;
   return ERR_NONE;
 }
 
@@ -318,6 +318,8 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
         return ERR_BAD_ARGUMENT;
       }
       if (fault_latched_) return ERR_FAULT;
+      // Reversing passes through zero: an armed shot could only wait for its timeout.
+      if (ccw != ctrl_.targetCcw() && !trig_.idle()) action_ = ACT_ABORT;
       ctrl_.setTarget(ctrl_.targetMmps(), ccw);
       out.fieldP(dirName(ccw));
       return ERR_NONE;
@@ -408,26 +410,31 @@ void Rig::runAction() {
       trig_.abort();
       break;
     case ACT_STOP:
-      stopMotor(false);
+      stopMotor(STOP_RAMP);
       break;
     case ACT_HALT:
-      stopMotor(true);
+      stopMotor(STOP_NOW);
       break;
     default:
       break;
   }
 }
 
-void Rig::stopMotor(bool immediate) {
+void Rig::stopMotor(StopMode mode) {
   trig_.abort();
-  if (immediate) {
+  if (mode == STOP_NOW) {
     ctrl_.stopNow();
     hal_.setMotor(0, ctrl_.ccw());
+  } else if (mode == STOP_SAFE) {
+    ctrl_.safeStop();
   } else {
     ctrl_.setTarget(0, ctrl_.targetCcw());
   }
   settings_.set(KEY_SPEED, 0);
   stall_timing_ = false;
+  // Not stable any more, at once: nothing may be timed from a speed that is being abandoned.
+  gate_.reset();
+  noteStable();
 }
 
 // ---- Inputs -----------------------------------------------------------------------------------
@@ -457,6 +464,44 @@ void Rig::onByte(char c, uint32_t now_us) {
 
 void Rig::onBeamBreak(uint32_t edge_us) {
   if (!started_) return;
+  // A second rising edge without a falling one in between (an edge lost in a full queue): the
+  // first pulse lasted at least until this one.
+  if (have_pending_) confirmRise(pending_rise_us_);
+  pending_rise_us_ = edge_us;
+  have_pending_ = true;
+}
+
+void Rig::onBeamRelease(uint32_t edge_us) {
+  if (!started_) return;
+  if (!have_pending_) {
+    // The end of a long beam break already confirmed by time.
+    if (tach_.hasReference()) {
+      tach_.notePulse(edge_us - tach_.lastEdgeUs());
+      stall_since_us_ = edge_us;
+    }
+    return;
+  }
+  have_pending_ = false;
+  const uint32_t width = edge_us - pending_rise_us_;
+  if (width < tach_.minPulseUs()) {
+    // A glitch: neither a speed reading nor a shot edge. The glue has already cancelled a shot it
+    // had started from it, unless the shutter was open already (a delay shorter than the glitch).
+    tach_.noteGlitch();
+    glitch_rise_us_ = pending_rise_us_;
+    // The shot may be confirmed before or after this (onShot checks the other order).
+    const ShotRecord& last = trig_.lastShot();
+    if (last.seq != 0 && !last.manual && last.edge_us == glitch_rise_us_) {
+      raiseFault(FAULT_GLITCH_SHOT);
+    }
+    return;
+  }
+  confirmRise(pending_rise_us_);
+  tach_.notePulse(width);
+  stall_since_us_ = edge_us;
+}
+
+void Rig::confirmRise(uint32_t edge_us) {
+  have_pending_ = false;
   if (!tach_.onEdge(edge_us)) return;
   // Restart the stall clock at the edge: the rod moves.
   stall_since_us_ = edge_us;
@@ -515,7 +560,7 @@ void Rig::buttonStep(uint32_t now_us) {
       (uint32_t)(now_us - button_down_us_) >= (uint32_t)BUTTON_LONG_MS * 1000UL) {
     button_long_done_ = true;
     sendEvent(BM_PSTR("BUTTON"), BM_PSTR("LONG"));
-    stopMotor(false);
+    stopMotor(STOP_RAMP);
   }
 }
 
@@ -535,36 +580,71 @@ void Rig::checkSafety(uint32_t now_us) {
       (uint32_t)(status_.uptime_ms - last_rx_ms_) > wdog) {
     watchdog_tripped_ = true;
     raiseFault(FAULT_WATCHDOG);
-    stopMotor(false);
+    stopMotor(STOP_SAFE);
   }
 
-  const uint32_t stall_ms = (uint32_t)settings_.get(KEY_STALL_MS);
-  if (stall_ms != 0 && ctrl_.duty() >= settings_.get(KEY_STALL_DUTY)) {
+  const bool driving = ctrl_.duty() > 0 && ctrl_.setpointMmps() > 0;
+  if (settings_.get(KEY_STALL_MS) != 0 && driving) {
     if (!stall_timing_) {
       stall_timing_ = true;
       stall_since_us_ = now_us;
-    } else if ((int32_t)(now_us - stall_since_us_) > (int32_t)(stall_ms * 1000UL)) {
+    } else if (stalled(now_us)) {
       fault_latched_ = true;
       raiseFault(FAULT_STALL);
-      stopMotor(true);
+      stopMotor(STOP_NOW);
     }
   } else {
     stall_timing_ = false;
   }
 
+  // Only while the motor drives the rod: after a fault (and CLEAR) a rod that is still coasting
+  // down from an overspeed is not a new one.
   const int32_t over = settings_.get(KEY_OVERSPEED);
-  if (over > 0 && tach_.speedMmps() > over && !fault_latched_) {
+  if (over > 0 && driving && tach_.speedMmps() > over && !fault_latched_) {
     fault_latched_ = true;
     raiseFault(FAULT_OVERSPEED);
-    stopMotor(true);
+    stopMotor(STOP_NOW);
   }
+}
+
+// Two rules; the first one to fire wins. (1) Running on target with the rod measured turning: a
+// beam transition (either edge) is overdue STALL_GAP_MARGIN_MS after the longest gap the
+// commanded speed implies. (2) Any time the motor drives: no transition for stall_ms
+// with a duty of at least stall_duty, or max_duty if that is lower (a jam the integrator pushes
+// against). stall_since_us_ is the later of the drive start and the last transition.
+bool Rig::stalled(uint32_t now_us) {
+  const uint32_t quiet = now_us - stall_since_us_;
+  if ((int32_t)quiet <= 0) return false;
+  if (ctrl_.onTarget() && tach_.lastPeriodUs() != 0) {
+    int32_t v = ctrl_.setpointMmps();
+    const int32_t slot = tach_.lastSlotMmps();
+    if (slot < v) v = slot;
+    if (v > 0) {
+      uint32_t share = tach_.pulseSharePermille();
+      if (share == 0) share = 1000;  // only rising edges known: one whole slot
+      if (share < 500) share = 1000 - share;
+      // gap = arc / v * share / 1000, in us: arc_nm / v_mmps is us.
+      uint32_t gap = kSlotArcNm / (uint32_t)v / 1000u * share;
+      if (quiet > gap + (uint32_t)STALL_GAP_MARGIN_MS * 1000UL) return true;
+    }
+  }
+  int32_t duty_min = settings_.get(KEY_STALL_DUTY);
+  const int32_t max_duty = settings_.get(KEY_MAX_DUTY);
+  if (max_duty > 0 && max_duty < duty_min) duty_min = max_duty;
+  return ctrl_.duty() >= duty_min && quiet > (uint32_t)settings_.get(KEY_STALL_MS) * 1000UL;
 }
 
 void Rig::poll(uint32_t now_us) {
   if (!started_) return;
   advanceClock(now_us);
 
-  if (tach_.poll(now_us)) {
+  if (have_pending_ &&
+      (uint32_t)(now_us - pending_rise_us_) >= tach_.minPulseUs() + BEAM_CONFIRM_MARGIN_US) {
+    confirmRise(pending_rise_us_);
+  }
+  // A rising edge still proving itself is a slot the rod has (very likely) passed: the decay
+  // bound and the timeout are judged at that edge, not later.
+  if (tach_.poll(have_pending_ ? pending_rise_us_ : now_us)) {
     // The timeout is a reading too: "no rotation" must break a stable streak.
     if (ctrl_.onTarget()) {
       gate_.update(ctrl_.targetMmps(), 0, now_us);
@@ -587,7 +667,7 @@ void Rig::poll(uint32_t now_us) {
 
   checkSafety(now_us);
   trig_.update(now_us, ctrl_.onTarget() && ctrl_.targetMmps() > 0, gate_.stable(),
-               tach_.plausibleEdgeUs(now_us));
+               tach_.plausibleEdgeUs(now_us), tach_.minPulseUs());
   buttonStep(now_us);
 
   const uint32_t tel = (uint32_t)settings_.get(KEY_TEL);

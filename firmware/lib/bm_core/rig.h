@@ -27,6 +27,7 @@ enum Fault {
   FAULT_STABLE_TIMEOUT,  // trigger aborted: never stable
   FAULT_EDGE_TIMEOUT,    // trigger aborted: no beam break
   FAULT_NO_SHUTTER,      // trigger aborted: shutter never confirmed by the glue
+  FAULT_GLITCH_SHOT,     // a shot (delay shorter than a glitch) was timed from a glitch: discard it
   FAULT_COUNT
 };
 const char* faultName(Fault f);  // "WATCHDOG", ...; flash string on AVR
@@ -56,7 +57,12 @@ class Rig : private TriggerListener {
   explicit Rig(Hal& hal);
   void begin(uint32_t now_us);                   // applies defaults, sends the banner
   void onByte(char c, uint32_t now_us);          // serial input byte
-  void onBeamBreak(uint32_t edge_us);            // edge timestamp from the INT1 ISR (queued)
+  // Beam edges from the INT1 ISR (queued): the beam interrupted (rising edge on D3, the edge
+  // shots are timed from) and restored (falling edge). A rising edge counts once its pulse has
+  // proved not to be a glitch (Tachometer::minPulseUs): at its falling edge, or by poll() once it
+  // has lasted BEAM_CONFIRM_MARGIN_US longer than that.
+  void onBeamBreak(uint32_t edge_us);
+  void onBeamRelease(uint32_t edge_us);
   void onButton(bool pressed, uint32_t now_us);  // raw or debounced level; Rig debounces
   void onShutterFired(uint32_t start_us);        // actual shutter edge reported by the glue
   void poll(uint32_t now_us);                    // every loop iteration
@@ -70,6 +76,7 @@ class Rig : private TriggerListener {
 
   // Work that emits events runs after the reply to the command that asked for it.
   enum Action { ACT_NONE, ACT_ARM, ACT_FIRE, ACT_ABORT, ACT_STOP, ACT_HALT };
+  enum StopMode { STOP_RAMP, STOP_SAFE, STOP_NOW };
 
   void advanceClock(uint32_t now_us);
   void runAction();
@@ -88,7 +95,9 @@ class Rig : private TriggerListener {
   void beginEvent(LineWriter& w, const char* flash_name);
   void sendEvent(const char* flash_name, const char* flash_arg);
   void raiseFault(Fault f);
-  void stopMotor(bool immediate);
+  void stopMotor(StopMode mode);
+  void confirmRise(uint32_t edge_us);
+  bool stalled(uint32_t now_us);
   void buttonStep(uint32_t now_us);
   void refreshStatus();
   void outputs();
@@ -106,12 +115,15 @@ class Rig : private TriggerListener {
   uint32_t last_ctrl_us_;
   uint32_t last_tel_ms_;
   uint32_t last_rx_ms_;       // uptime of the last received line
-  uint32_t stall_since_us_;
+  uint32_t stall_since_us_;   // the later of the drive start and the last real beam transition
+  uint32_t pending_rise_us_;  // rising edge waiting to prove it is not a glitch
+  uint32_t glitch_rise_us_;   // rising edge of the last pulse rejected as a glitch
   uint32_t button_change_us_;
   uint32_t button_down_us_;
   uint16_t action_shots_;
   Action action_;
   bool stall_timing_;
+  bool have_pending_;
   bool watchdog_tripped_;
   bool button_raw_;
   bool button_state_;

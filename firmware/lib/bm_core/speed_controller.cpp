@@ -29,6 +29,7 @@ SpeedController::SpeedController() {
   target_mmps_ = 0;
   target_ccw_ = false;
   ccw_ = false;
+  safe_stop_ = false;
   stopNow();
 }
 
@@ -46,6 +47,12 @@ void SpeedController::setGains(const ControllerGains& g) {
 void SpeedController::setTarget(int32_t mmps, bool ccw) {
   target_mmps_ = clampI(mmps, 0, gains_.max_speed_mmps);
   target_ccw_ = ccw;
+  if (target_mmps_ > 0) safe_stop_ = false;
+}
+
+void SpeedController::safeStop() {
+  target_mmps_ = 0;
+  safe_stop_ = true;
 }
 
 void SpeedController::stopNow() {
@@ -54,6 +61,7 @@ void SpeedController::stopNow() {
   integ_udty_ = 0;
   dither_mdty_ = 0;
   duty_ = 0;
+  safe_stop_ = false;
 }
 
 bool SpeedController::onTarget() const {
@@ -68,11 +76,13 @@ uint8_t SpeedController::update(int32_t measured_mmps, uint32_t dt_us) {
   // 1. Setpoint ramp. A direction change first ramps to zero, reverses once stopped, then ramps up.
   const bool reversing = ccw_ != target_ccw_;
   const int32_t goal = reversing ? 0 : target_mmps_ * 1000L;
-  if (gains_.ramp_mmps_per_s <= 0) {
+  int32_t ramp = gains_.ramp_mmps_per_s;
+  if (safe_stop_ && ramp > 0 && ramp < SAFE_STOP_RAMP_MMPS_PER_S) ramp = SAFE_STOP_RAMP_MMPS_PER_S;
+  if (ramp <= 0) {
     setpoint_umps_ = goal;
   } else {
     // mm/s per s * s -> um/s: ramp * dt_us / 1000, done in 10 us units to stay in 32 bits.
-    const int32_t step = gains_.ramp_mmps_per_s * dt_10us / 100;
+    const int32_t step = ramp * dt_10us / 100;
     if (setpoint_umps_ < goal) {
       setpoint_umps_ = (goal - setpoint_umps_ <= step) ? goal : setpoint_umps_ + step;
     } else if (setpoint_umps_ > goal) {
@@ -84,6 +94,7 @@ uint8_t SpeedController::update(int32_t measured_mmps, uint32_t dt_us) {
   // 2. Zero setpoint: motor off at once, nothing left in the integrator for the next start.
   if (setpoint_umps_ <= 0) {
     setpoint_umps_ = 0;
+    if (target_mmps_ == 0) safe_stop_ = false;
     integ_udty_ = 0;
     dither_mdty_ = 0;
     duty_ = 0;

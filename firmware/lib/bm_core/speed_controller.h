@@ -36,6 +36,10 @@ class SpeedController {
   uint8_t update(int32_t measured_mmps, uint32_t dt_us);
   // Immediate motor off: setpoint, target, integrator and duty to zero (direction kept).
   void stopNow();
+  // Target 0, ramped down at least at SAFE_STOP_RAMP_MMPS_PER_S (the host-silence watchdog): fast,
+  // but not the jolt of stopNow(). A later non-zero target ends it.
+  void safeStop();
+  bool safeStopping() const { return safe_stop_; }
 
   int32_t targetMmps() const { return target_mmps_; }
   bool targetCcw() const { return target_ccw_; }
@@ -56,6 +60,7 @@ class SpeedController {
   int32_t target_mmps_;
   bool target_ccw_;
   bool ccw_;
+  bool safe_stop_;
   uint8_t duty_;
 };
 

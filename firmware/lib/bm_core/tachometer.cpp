@@ -28,6 +28,7 @@ void Tachometer::configure(uint8_t window, uint32_t timeout_ms, uint8_t glitch_p
 
 void Tachometer::reset() {
   clearWindow();
+  share_permille_ = 0;
   last_edge_us_ = 0;
   have_ref_ = false;
   accepted_ = 0;
@@ -45,8 +46,32 @@ void Tachometer::clearWindow() {
 }
 
 uint32_t Tachometer::minIntervalUs() const {
+  // Once beam breaks have been measured (falling edges seen) glitches are rejected by their
+  // width, which holds at any acceleration; a period rule would throw away the real edges of a
+  // rod speeding up after a stop (the last period spans the stop), so it only stands in for the
+  // width rule while no width is known.
+  if (share_permille_ != 0) return TACH_MIN_INTERVAL_US;
   uint32_t m = (last_period_us_ / 100u) * glitch_percent_;
   return m > TACH_MIN_INTERVAL_US ? m : TACH_MIN_INTERVAL_US;
+}
+
+void Tachometer::notePulse(uint32_t width_us) {
+  // Only a pulse inside a measured period says something about the disk.
+  if (last_period_us_ == 0 || width_us >= last_period_us_) return;
+  // No 64-bit math on the AVR: periods are >= TACH_MIN_INTERVAL_US = 1000 us.
+  share_permille_ = (uint16_t)(width_us / (last_period_us_ / 1000u));
+}
+
+uint32_t Tachometer::minPulseUs() const {
+  uint32_t m = 0;
+  if (share_permille_ != 0 && last_period_us_ != 0)
+    m = (last_period_us_ / 1000u) * share_permille_ / 8u;
+  return m > BEAM_MIN_PULSE_US ? m : BEAM_MIN_PULSE_US;
+}
+
+int32_t Tachometer::slotMmps(uint32_t period_us) {
+  if (period_us == 0) return 0;
+  return (int32_t)((kSlotArcNm + period_us / 2u) / period_us);
 }
 
 uint32_t Tachometer::plausibleEdgeUs(uint32_t now_us) const {
@@ -88,7 +113,7 @@ bool Tachometer::onEdge(uint32_t edge_us) {
   last_period_us_ = interval;
   recompute();
   speed_mmps_ = window_mmps_;
-  fast_mmps_ = (int32_t)((kSlotArcNm + interval / 2u) / interval);
+  fast_mmps_ = slotMmps(interval);
   return true;
 }
 
@@ -116,7 +141,7 @@ bool Tachometer::poll(uint32_t now_us) {
     // No edge yet although one was due: the marker cannot be faster than one slot per elapsed.
     int32_t bound = (int32_t)(kSlotArcNm / elapsed);
     speed_mmps_ = bound < window_mmps_ ? bound : window_mmps_;
-    int32_t fast = (int32_t)((kSlotArcNm + last_period_us_ / 2u) / last_period_us_);
+    int32_t fast = slotMmps(last_period_us_);
     fast_mmps_ = bound < fast ? bound : fast;
   } else {
     speed_mmps_ = window_mmps_;

@@ -44,6 +44,21 @@ class Tachometer {
   // EDGE_SHOT_MIN_PERIOD_PCT of the last period after the last edge, and never so early that
   // onEdge() would reject it as a glitch; now_us without a reference.
   uint32_t plausibleEdgeUs(uint32_t now_us) const;
+  // Pulse width of the beam break that the last accepted edge started (us), measured at its
+  // falling edge: gives the beam-break share of a slot, which the glitch and stall rules use.
+  void notePulse(uint32_t width_us);
+  // A rising edge the rig rejected by its pulse width (counted with the period glitches).
+  void noteGlitch() { ++rejected_; }
+  // Shortest beam break that is not a glitch: BEAM_MIN_PULSE_US, or 1/8 of the share measured on
+  // the last real pulse times the last period if that is longer.
+  uint32_t minPulseUs() const;
+  // Beam-break share of a slot period (per mille), 0 until a pulse was measured.
+  uint16_t pulseSharePermille() const { return share_permille_; }
+  // Speed from the last slot period alone, not decayed (mm/s); 0 without a period.
+  int32_t lastSlotMmps() const { return slotMmps(last_period_us_); }
+  // Marker speed for one slot period (mm/s, rounded); 0 for a period of 0.
+  static int32_t slotMmps(uint32_t period_us);
+  uint32_t lastPeriodUs() const { return last_period_us_; }
   bool hasReference() const { return have_ref_; }
   uint32_t lastEdgeUs() const { return last_edge_us_; }
   uint32_t acceptedEdges() const { return accepted_; }
@@ -67,6 +82,7 @@ class Tachometer {
   int32_t window_mmps_;
   int32_t speed_mmps_;
   int32_t fast_mmps_;
+  uint16_t share_permille_;
   uint8_t window_;
   uint8_t head_;
   uint8_t count_;

@@ -1,5 +1,7 @@
 #include "trigger.h"
 
+#include <string.h>
+
 #include "config.h"
 #include "pgm.h"
 
@@ -7,13 +9,12 @@ namespace bm {
 
 namespace {
 
-const char kStateNames[TRIG_STATE_COUNT][12] BM_PROGMEM = {
-    "IDLE", "ARMED", "FOCUS", "WAIT_STABLE", "WAIT_EDGE", "DELAY", "SHUTTER", "RELEASE",
-};
+const char kStateNames[] BM_PROGMEM = {
+    "IDLE" BM_NEXT "ARMED" BM_NEXT "FOCUS" BM_NEXT "WAIT_STABLE" BM_NEXT
+    "WAIT_EDGE" BM_NEXT "DELAY" BM_NEXT "SHUTTER" BM_NEXT "RELEASE"};
 
-const char kFaultNames[4][15] BM_PROGMEM = {
-    "NONE", "STABLE_TIMEOUT", "EDGE_TIMEOUT", "NO_SHUTTER",
-};
+const char kFaultNames[] BM_PROGMEM = {
+    "NONE" BM_NEXT "STABLE_TIMEOUT" BM_NEXT "EDGE_TIMEOUT" BM_NEXT "NO_SHUTTER"};
 
 // "a is at or after b" on the wrapping micros() clock (valid for differences below 35 minutes).
 bool reached(uint32_t now_us, uint32_t deadline_us) { return (int32_t)(now_us - deadline_us) >= 0; }
@@ -24,36 +25,19 @@ uint32_t later(uint32_t a_us, uint32_t b_us) { return reached(a_us, b_us) ? a_us
 
 const char* triggerStateName(TriggerState s) {
   if ((unsigned)s >= (unsigned)TRIG_STATE_COUNT) s = TRIG_IDLE;
-  return kStateNames[s];
+  return pgmNth(kStateNames, (uint8_t)s);
 }
 
 const char* triggerFaultName(TriggerFault f) {
   if ((unsigned)f > (unsigned)TRIG_FAULT_NO_SHUTTER) f = TRIG_FAULT_NONE;
-  return kFaultNames[f];
+  return pgmNth(kFaultNames, (uint8_t)f);
 }
 
 Trigger::Trigger(Hal& hal) : hal_(hal), listener_(0) {
-  timing_.delay_us = 0;
-  timing_.focus_lead_us = 0;
+  // Every member from timing_ to manual_ is plain data whose start value is 0 (TRIG_IDLE, false):
+  // one memset instead of a store per field (flash is tight on the AVR).
+  memset(&timing_, 0, (size_t)((const char*)(&manual_ + 1) - (const char*)&timing_));
   timing_.pulse_us = 100000UL;
-  timing_.release_us = 0;
-  timing_.stable_timeout_us = 0;
-  timing_.edge_timeout_us = 0;
-  last_.seq = 0;
-  last_.edge_us = 0;
-  last_.start_us = 0;
-  last_.delay_us = 0;
-  last_.manual = false;
-  entered_us_ = 0;
-  armed_us_ = 0;
-  edge_us_ = 0;
-  scheduled_us_ = 0;
-  shot_delay_us_ = 0;
-  edge_not_before_us_ = 0;
-  seq_ = 0;
-  remaining_ = 0;
-  state_ = TRIG_IDLE;
-  manual_ = false;
 }
 
 void Trigger::setTiming(const TriggerTiming& t) {
@@ -62,7 +46,7 @@ void Trigger::setTiming(const TriggerTiming& t) {
 }
 
 void Trigger::armEdge() {
-  hal_.armEdgeShutter(edge_not_before_us_, timing_.delay_us, timing_.pulse_us);
+  hal_.armEdgeShutter(edge_not_before_us_, timing_.delay_us, timing_.pulse_us, edge_min_pulse_us_);
 }
 
 void Trigger::enter(TriggerState s, uint32_t now_us) {
@@ -169,7 +153,8 @@ void Trigger::onShutterFired(uint32_t start_us) {
   enter(TRIG_SHUTTER, start_us);
 }
 
-void Trigger::update(uint32_t now_us, bool ready, bool stable, uint32_t edge_not_before_us) {
+void Trigger::update(uint32_t now_us, bool ready, bool stable, uint32_t edge_not_before_us,
+                     uint32_t edge_min_pulse_us) {
   // Several transitions may be due at once (zero lead time, zero release time).
   for (uint8_t guard = 0; guard < TRIG_STATE_COUNT; ++guard) {
     TriggerState before = state_;
@@ -203,6 +188,7 @@ void Trigger::update(uint32_t now_us, bool ready, bool stable, uint32_t edge_not
         } else if (stable) {
           // Armed before the state event is written, so an edge meanwhile still takes the fast path.
           edge_not_before_us_ = later(now_us, edge_not_before_us);
+          edge_min_pulse_us_ = edge_min_pulse_us;
           armEdge();
           enter(TRIG_WAIT_EDGE, now_us);
         }

@@ -88,7 +88,12 @@ class Trigger {
   // ready: the speed setpoint has reached a non-zero target; stable: the stability gate;
   // edge_not_before_us: the earliest time a beam edge is plausible (Tachometer::plausibleEdgeUs;
   // the beam-edge shot ignores edges before it and before entering WAIT_EDGE).
-  void update(uint32_t now_us, bool ready, bool stable, uint32_t edge_not_before_us);
+  // edge_min_pulse_us: the shortest beam break that is not a glitch (Tachometer::minPulseUs).
+  void update(uint32_t now_us, bool ready, bool stable, uint32_t edge_not_before_us,
+              uint32_t edge_min_pulse_us);
+  void update(uint32_t now_us, bool ready, bool stable, uint32_t edge_not_before_us) {
+    update(now_us, ready, stable, edge_not_before_us, 0);
+  }
   void update(uint32_t now_us, bool ready, bool stable) { update(now_us, ready, stable, now_us); }
 
   TriggerState state() const { return state_; }
@@ -116,6 +121,7 @@ class Trigger {
   uint32_t scheduled_us_;  // planned shutter start
   uint32_t shot_delay_us_; // delay the pending shot was scheduled with (0 for a manual one)
   uint32_t edge_not_before_us_;  // what the beam-edge shot was armed with
+  uint32_t edge_min_pulse_us_;
   uint32_t seq_;
   uint16_t remaining_;
   TriggerState state_;

@@ -55,13 +55,16 @@ struct FakeHal : bm::Hal {
     edge_taken = false;
     ++cancels;
   }
-  void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us) override {
+  uint32_t edge_min_pulse = 0;
+  void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us,
+                      uint32_t min_pulse_us) override {
     ++arms;
     if (edge_taken) return;
     edge_armed = true;
     edge_not_before = not_before_us;
     edge_delay = delay_us;
     edge_width = width_us;
+    edge_min_pulse = min_pulse_us;
   }
   bool disarmEdgeShutter(uint32_t* edge_us, uint32_t* at_us) override {
     ++disarms;
@@ -81,6 +84,17 @@ struct FakeHal : bm::Hal {
     taken_edge = edge_us;
     shots.push_back(Shot{edge_us + edge_delay, edge_width});
     shutter_pending = true;
+    return true;
+  }
+  // The end of the beam break that started a taken shot, as the glue's ISR handles it: a pulse
+  // shorter than min_pulse whose shutter has not opened yet cancels the shot and re-arms.
+  bool isrFall(uint32_t fall_us) {
+    if (!edge_taken || !shutter_pending || fall_us - taken_edge >= edge_min_pulse) return false;
+    if ((int32_t)(fall_us - (taken_edge + edge_delay)) >= 0) return false;  // already open
+    edge_taken = false;
+    shutter_pending = false;
+    shots.pop_back();
+    edge_armed = true;
     return true;
   }
   int reply_count = 0;  // replies sent since construction (not reset by clear())

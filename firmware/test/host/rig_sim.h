@@ -24,7 +24,10 @@ struct RigSim {
   double pos_mm = 0.0;
   bool glue_fires_shutter = true;
   bool glue_isr = true;             // the INT1 ISR takes armed beam-edge shots
+  double pulse_frac = 0.3;          // share of a slot the beam stays interrupted (0 = no falls)
+  bool beam_high = false;
   std::vector<uint32_t> edges;
+  std::vector<uint32_t> falls;
   std::vector<uint32_t> isr_shots;  // edges the ISR started a shot from
   std::vector<uint32_t> fired;
 
@@ -61,8 +64,19 @@ struct RigSim {
         double frac = (next_slot - before) / (pos_mm - before);
         uint32_t edge = now_us + (uint32_t)lround(frac * 1000.0);
         edges.push_back(edge);
+        beam_high = true;
         if (glue_isr && hal.isrEdge(edge)) isr_shots.push_back(edge);
         rig.onBeamBreak(edge);
+      }
+      // The beam comes back pulse_frac of a slot after it was interrupted.
+      double fall_at = floor(pos_mm / arc_mm) * arc_mm + pulse_frac * arc_mm;
+      if (beam_high && pulse_frac > 0 && before < fall_at && pos_mm >= fall_at) {
+        double frac = (fall_at - before) / (pos_mm - before);
+        uint32_t fall = now_us + (uint32_t)lround(frac * 1000.0);
+        falls.push_back(fall);
+        beam_high = false;
+        hal.isrFall(fall);
+        rig.onBeamRelease(fall);
       }
       now_us += 1000;
       if (glue_fires_shutter && hal.shutter_pending && !hal.shots.empty() &&
@@ -75,6 +89,21 @@ struct RigSim {
       if (ping_steps && i % ping_steps == 0) send("PING\n");
       rig.poll(now_us);
     }
+  }
+
+  // A spurious pulse of width_us on the beam input at `at_us` (within the next run() step), as
+  // the glue would pass it on: a rising edge only if the beam is not already interrupted, and a
+  // falling edge at its end (which truncates a real beam break it falls into).
+  void glitch(uint32_t at_us, uint32_t width_us) {
+    if (!beam_high) {
+      if (glue_isr && hal.isrEdge(at_us)) isr_shots.push_back(at_us);
+      rig.onBeamBreak(at_us);
+    }
+    beam_high = false;
+    if (hal.isrFall(at_us + width_us) && !isr_shots.empty() && isr_shots.back() == at_us) {
+      isr_shots.pop_back();  // the ISR cancelled the shot it had started from the glitch
+    }
+    rig.onBeamRelease(at_us + width_us);
   }
 
   // Runs until pred() or the timeout; returns whether pred() became true.

@@ -42,7 +42,7 @@ TEST(Rig, BannerAtBoot) {
   Rig rig(hal);
   rig.begin(123);
   ASSERT_EQ(hal.lines.size(), 1u);
-  EXPECT_EQ(hal.lines[0], "#BLURMETER," BM_FW_VERSION ",PROTO,1,SLOTS,20,RADIUS_MM,500");
+  EXPECT_EQ(hal.lines[0], "#BLURMETER," BM_FW_VERSION ",PROTO,2,SLOTS,20,RADIUS_MM,500");
   EXPECT_TRUE(hal.laser) << "the tachometer needs the laser";
   EXPECT_EQ(hal.duty, 0);
   EXPECT_FALSE(hal.focus);
@@ -96,13 +96,19 @@ TEST(Rig, AutomaticShotTimedFromTheEdge) {
   std::vector<std::string> shot = s.hal.events("SHOT");
   ASSERT_EQ(shot.size(), 1u);
   std::vector<std::string> f = split(shot[0]);
-  ASSERT_EQ(f.size(), 9u) << shot[0];
+  ASSERT_EQ(f.size(), 10u) << shot[0];
   EXPECT_EQ(f[3], "1");
   EXPECT_NEAR(atof(f[4].c_str()), 1.0, 0.010) << "measured speed at the shot";
   EXPECT_EQ(f[5], "1.000");
   EXPECT_EQ(f[6], "12.500");
   EXPECT_EQ(f[7], "12.500") << "actual delay = confirmed start - edge";
   EXPECT_EQ(f[8], "AUTO");
+  // Protocol 2: the speed over the slot interval that ended at the shot's edge.
+  const uint32_t edge = at - 12500u;
+  const size_t k = (size_t)(std::find(s.edges.begin(), s.edges.end(), edge) - s.edges.begin());
+  ASSERT_GT(k, 0u);
+  const double slot = bm::kSlotArcNm * 1e-6 / ((edge - s.edges[k - 1]) * 1e-6) / 1000.0;
+  EXPECT_NEAR(atof(f[9].c_str()), slot, 0.0015) << shot[0];
   s.run(0.5);
   EXPECT_EQ(s.rig.status().trigger, TRIG_IDLE);
   EXPECT_FALSE(s.hal.focus);
@@ -138,27 +144,68 @@ TEST(Rig, ShotFallsBackToTheLoopWithoutTheInterrupt) {
   EXPECT_TRUE(from_edge);
 }
 
-TEST(Rig, GlitchWhileWaitingForTheEdgeTakesNoShot) {
+// Glitch pulses of 200 us at every phase of a slot period, while the rig waits for the edge: the
+// width rule rejects them (at 10 % the glitch falls into a real beam break and only shortens it),
+// so they never time the shot, never change the measured speed and never break the stability.
+TEST(Rig, GlitchesAtAnyPhaseNeitherTimeTheShotNorChangeTheSpeed) {
+  for (double phase : {0.10, 0.40, 0.60, 0.80, 0.95}) {
+    RigSim s, twin;  // the twin sees no glitch
+    for (RigSim* r : {&s, &twin}) {
+      r->command("SPEED,1");
+      r->command("DELAY,5");
+      r->command("FOCUS,0");
+      r->command("SET,hold_n,5");
+      r->command("SET,wdog_ms,0");  // the twin is not fed
+      r->command("ARM");
+    }
+    ASSERT_TRUE(s.runUntil([&] { return s.rig.status().trigger == TRIG_WAIT_EDGE; }, 40.0));
+    while (twin.now_us != s.now_us) twin.run(0.001);
+    const uint32_t last = s.edges.back();
+    const uint32_t period = last - s.edges[s.edges.size() - 2];
+    const uint32_t glitch = last + (uint32_t)(phase * period);
+    ASSERT_GT((int32_t)(glitch - s.now_us), 0) << phase;
+    while ((int32_t)(s.now_us + 1000 - glitch) < 0) {
+      s.run(0.001);
+      twin.run(0.001);
+    }
+    s.glitch(glitch, 200);
+    for (int i = 0; i < 2000 && s.rig.status().shot_count == 0; ++i) {
+      s.run(0.001);
+      twin.run(0.001);
+    }
+    ASSERT_EQ(s.rig.status().shot_count, 1u) << phase;
+    for (int i = 0; i < 20; ++i) {  // both have confirmed the edge the shot came from
+      s.run(0.001);
+      twin.run(0.001);
+    }
+    ASSERT_EQ(s.hal.shots.size(), 1u) << phase;
+    ASSERT_EQ(s.isr_shots.size(), 1u) << phase;
+    EXPECT_TRUE(std::find(s.edges.begin(), s.edges.end(), s.isr_shots[0]) != s.edges.end())
+        << phase << ": timed from a real edge";
+    EXPECT_EQ(s.hal.shots[0].at_us, s.isr_shots[0] + 5000u) << phase;
+    EXPECT_EQ(s.rig.status().measured_mmps, twin.rig.status().measured_mmps) << phase;
+    EXPECT_EQ(s.hal.duty, twin.hal.duty) << phase;
+    EXPECT_TRUE(s.hal.events("STABLE").size() == 1u) << phase << ": stability never broke";
+    EXPECT_TRUE(s.hal.events("FAULT").empty()) << phase;
+  }
+}
+
+// With a delay shorter than a glitch the shutter opens before the glitch can be told from an
+// edge: the image is then flagged, not passed off as a good one.
+TEST(Rig, AShotTimedFromAGlitchIsFlagged) {
   RigSim s;
   s.command("SPEED,1");
-  s.command("DELAY,5");
   s.command("FOCUS,0");
+  s.command("SET,hold_n,5");
   s.command("ARM");
   ASSERT_TRUE(s.runUntil([&] { return s.rig.status().trigger == TRIG_WAIT_EDGE; }, 40.0));
-  ASSERT_TRUE(s.hal.edge_armed);
-  ASSERT_FALSE(s.edges.empty());
-  // A spurious pulse 10 % of a slot period after the last edge: the tachometer rejects it, and
-  // the armed ISR must not time a shot from it either.
-  const uint32_t glitch = s.edges.back() + 15700;
-  ASSERT_GT((int32_t)(glitch - s.now_us), 0) << "in the future of the simulation";
-  while ((int32_t)(s.now_us - glitch) < 0) s.run(0.001);
-  EXPECT_FALSE(s.hal.isrEdge(glitch));
-  s.rig.onBeamBreak(glitch);
-  EXPECT_TRUE(s.hal.shots.empty());
-  ASSERT_TRUE(s.runUntil([&] { return s.rig.status().shot_count == 1; }, 5.0));
-  ASSERT_EQ(s.isr_shots.size(), 1u);
-  EXPECT_NE(s.isr_shots[0], glitch);
-  EXPECT_TRUE(std::find(s.edges.begin(), s.edges.end(), s.isr_shots[0]) != s.edges.end());
+  const uint32_t last = s.edges.back();
+  const uint32_t glitch = last + (uint32_t)(0.8 * (last - s.edges[s.edges.size() - 2]));
+  while ((int32_t)(s.now_us + 1000 - glitch) < 0) s.run(0.001);
+  s.glitch(glitch, 200);
+  ASSERT_TRUE(s.runUntil([&] { return s.rig.status().shot_count == 1; }, 1.0));
+  EXPECT_EQ(s.isr_shots.at(0), glitch) << "delay 0: the shutter opened at the glitch";
+  ASSERT_TRUE(hasEvent(s, "FAULT", "GLITCH_SHOT"));
 }
 
 namespace {
@@ -196,21 +243,28 @@ TEST(Rig, ShotSequenceIsInvariantUnderMicrosWrap) {
   EXPECT_EQ(l2, last);
 }
 
-TEST(Rig, WatchdogRampsDownWhenTheHostFallsSilent) {
-  RigSim s;
-  s.command("SPEED,1");
-  s.run(1.9);
-  EXPECT_FALSE(hasEvent(s, "FAULT", "WATCHDOG"));
-  EXPECT_EQ(s.rig.status().target_mmps, 1000);
-  s.run(0.2);
-  EXPECT_TRUE(hasEvent(s, "FAULT", "WATCHDOG"));
-  EXPECT_EQ(s.rig.status().target_mmps, 0);
-  EXPECT_GT(s.hal.duty + s.rig.status().setpoint_mmps, 0) << "ramps down, not an emergency stop";
-  s.run(5.0);
-  EXPECT_EQ(s.hal.events("FAULT").size(), 1u) << "reported once";
-  EXPECT_EQ(s.hal.duty, 0);
-  EXPECT_FALSE(s.rig.status().fault_latched) << "not latched: a new SPEED restarts";
-  EXPECT_EQ(s.command("SPEED,1"), "OK,SPEED,1.000");
+TEST(Rig, WatchdogRampsDownFastWhenTheHostFallsSilent) {
+  for (const char* speed : {"1", "3"}) {
+    RigSim s;
+    s.command(std::string("SPEED,") + speed);
+    s.run(1.9);
+    EXPECT_FALSE(hasEvent(s, "FAULT", "WATCHDOG"));
+    const uint32_t last_line = s.now_us - 1900000u;
+    while (!hasEvent(s, "FAULT", "WATCHDOG")) s.run(0.001);
+    EXPECT_NEAR((double)(s.now_us - last_line), 2.0e6, 2000.0);
+    EXPECT_EQ(s.rig.status().target_mmps, 0);
+    EXPECT_GT(s.hal.duty + s.rig.status().setpoint_mmps, 0) << "ramps down, not an emergency stop";
+    // Off within wdog_ms + 0.5 s from any speed (the normal 0.5 m/s per s ramp took 2-6 s).
+    while (s.hal.duty != 0 && s.now_us - last_line < 3000000u) s.run(0.001);
+    EXPECT_EQ(s.hal.duty, 0) << speed;
+    EXPECT_LE(s.now_us - last_line, 2500000u) << speed;
+    s.run(5.0);
+    EXPECT_EQ(s.hal.events("FAULT").size(), 1u) << "reported once";
+    EXPECT_EQ(s.hal.duty, 0);
+    EXPECT_FALSE(s.rig.status().fault_latched) << "not latched: a new SPEED restarts";
+    EXPECT_EQ(s.command("SPEED,1"), "OK,SPEED,1.000");
+    EXPECT_EQ(s.command("GET,ramp"), "OK,GET,ramp,0.500") << "the normal ramp is back";
+  }
 }
 
 TEST(Rig, AnyLineFeedsTheWatchdog) {
@@ -317,7 +371,7 @@ TEST(Rig, ButtonWhileArmedFiresManually) {
   ASSERT_TRUE(s.runUntil([&] { return s.rig.status().shot_count == 1; }, 5.0));
   std::vector<std::string> shot = s.hal.events("SHOT");
   ASSERT_EQ(shot.size(), 1u);
-  EXPECT_EQ(split(shot[0]).back(), "MANUAL");
+  EXPECT_EQ(split(shot[0])[8], "MANUAL");
 }
 
 TEST(Rig, ManualShotReportsDelayZeroNotTheSetting) {
@@ -489,4 +543,95 @@ TEST(Rig, WatchdogAndTelemetryAcrossTheMillisecondWrap) {
   s.run(0.2);
   EXPECT_TRUE(hasEvent(s, "FAULT", "WATCHDOG")) << "and 2.1 s is beyond it";
   EXPECT_EQ(s.rig.status().target_mmps, 0);
+}
+
+// ---- stops that stop ----------------------------------------------------------------------------
+
+// A jam is seen from the beam transitions the commanded speed implies, not from the duty: within
+// 2.5 s at 0.05 m/s (one slot every 3.1 s; the rule needed duty >= stall_duty and took 17.9 s),
+// and also when max_duty is below stall_duty (never detected before).
+TEST(Rig, StallIsSeenFromMissingBeamTransitionsAtAnySpeed) {
+  struct Case {
+    const char* speed;
+    const char* max_duty;
+  };
+  for (const Case& c : {Case{"0.05", "255"}, Case{"0.5", "50"}, Case{"2", "255"}}) {
+    RigSim s;
+    s.command(std::string("SET,max_duty,") + c.max_duty);
+    s.command(std::string("SPEED,") + c.speed);
+    s.run(40.0, 0.5);
+    ASSERT_TRUE(s.hal.events("FAULT").empty()) << c.speed << ": a turning rod does not stall";
+    ASSERT_GT(s.falls.size(), 5u);
+    s.plant.blocked = true;
+    const uint32_t jammed = s.now_us;
+    ASSERT_TRUE(s.runUntil([&] { return hasEvent(s, "FAULT", "STALL"); }, 5.0)) << c.speed;
+    EXPECT_LE(s.now_us - jammed, 2500000u) << c.speed;
+    EXPECT_EQ(s.hal.duty, 0) << c.speed;
+    EXPECT_TRUE(s.rig.status().fault_latched) << c.speed;
+  }
+}
+
+TEST(Rig, StoppingTheSpeedOrReversingAbortsAnArmedShot) {
+  for (const char* stop : {"SPEED,0", "SET,speed,0", "0,5,0,0", "DIR,CCW"}) {
+    RigSim s;
+    s.command("SPEED,1");
+    s.command("SET,stable_to_ms,0");  // it would otherwise wait for ever
+    s.command("SET,hold_ms,600000");
+    ASSERT_EQ(s.command("ARM"), "OK,ARM,1");
+    s.run(3.0, 0.5);
+    ASSERT_EQ(s.rig.status().trigger, TRIG_WAIT_STABLE) << stop;
+    ASSERT_TRUE(s.hal.focus);
+    const size_t before = s.hal.lines.size();
+    ASSERT_EQ(s.command(stop).compare(0, 3, "OK,"), 0) << stop;
+    EXPECT_EQ(s.rig.status().trigger, TRIG_IDLE) << stop;
+    EXPECT_FALSE(s.hal.focus) << stop;
+    ASSERT_GT(s.hal.lines.size(), before + 1);
+    EXPECT_EQ(s.hal.lines[before].compare(0, 3, "OK,"), 0) << "the reply comes first";
+    EXPECT_EQ(s.hal.lines[before + 1].substr(s.hal.lines[before + 1].find(",TRIG")), ",TRIG,IDLE");
+  }
+  RigSim s;  // the same direction again is no reversal
+  s.command("SPEED,1");
+  s.command("ARM");
+  s.run(1.0, 0.5);
+  s.command("DIR,CW");
+  EXPECT_NE(s.rig.status().trigger, TRIG_IDLE);
+}
+
+TEST(Rig, HaltAndStallDropStableAtOnce) {
+  for (int stall = 0; stall < 2; ++stall) {
+    RigSim s;
+    s.command("SPEED,1");
+    s.command("SET,tel_ms,20");
+    ASSERT_TRUE(s.runUntil([&] { return s.rig.status().stable; }, 40.0));
+    if (stall) {
+      s.plant.blocked = true;
+      ASSERT_TRUE(s.runUntil([&] { return hasEvent(s, "FAULT", "STALL"); }, 3.0));
+      EXPECT_FALSE(s.rig.status().stable);
+    } else {
+      ASSERT_EQ(s.command("HALT"), "OK,HALT");
+      EXPECT_FALSE(s.rig.status().stable);
+      EXPECT_TRUE(hasEvent(s, "STABLE", "0"));
+    }
+    s.hal.clear();
+    s.run(3.0, 0.5);
+    for (const std::string& l : s.hal.lines) {
+      if (l.compare(0, 4, "TEL,") == 0) {
+        EXPECT_EQ(split(l)[7], "0") << l;
+      }
+    }
+  }
+}
+
+TEST(Rig, ClearAfterOverspeedDoesNotRelatchWhileTheRodCoastsDown) {
+  RigSim s;
+  s.command("SET,overspeed,1");
+  s.command("SET,ramp,0");
+  s.command("SPEED,1.5");
+  ASSERT_TRUE(s.runUntil([&] { return hasEvent(s, "FAULT", "OVERSPEED"); }, 10.0));
+  ASSERT_EQ(s.command("CLEAR"), "OK,CLEAR");
+  ASSERT_GT(s.plant.v_mmps, 1000) << "still above the limit";
+  s.run(3.0, 0.5);
+  EXPECT_EQ(s.hal.events("FAULT").size(), 1u);
+  EXPECT_FALSE(s.rig.status().fault_latched);
+  EXPECT_EQ(s.command("SPEED,0.5"), "OK,SPEED,0.500");
 }

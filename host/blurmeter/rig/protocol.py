@@ -24,6 +24,7 @@ from typing import Union
 
 __all__ = [
     "PROTOCOL_VERSION",
+    "MIN_PROTOCOL_VERSION",
     "LINE_MAX",
     "ErrorCode",
     "ERROR_TEXTS",
@@ -51,8 +52,11 @@ __all__ = [
     "is_unsolicited",
 ]
 
-#: Protocol version this module speaks (``PROTO`` field of the banner).
-PROTOCOL_VERSION = 1
+#: Protocol version this module speaks (``PROTO`` field of the banner). Version 2 added the slot
+#: speed at the end of ``SHOT`` and the ``GLITCH_SHOT`` fault; lines of a version-1 board parse too.
+PROTOCOL_VERSION = 2
+#: Oldest protocol version whose lines this module parses.
+MIN_PROTOCOL_VERSION = 1
 #: Longest request line the firmware accepts, excluding the terminator.
 LINE_MAX = 64
 
@@ -102,6 +106,7 @@ TRIGGER_STATES = (
 #: Fault names used in ``EVT,...,FAULT,<name>`` and STATUS (``NONE`` only in STATUS).
 FAULTS = (
     "WATCHDOG", "STALL", "OVERSPEED", "STABLE_TIMEOUT", "EDGE_TIMEOUT", "NO_SHUTTER",
+    "GLITCH_SHOT",
 )
 
 
@@ -205,9 +210,12 @@ class ShotEvent(Event):
     seq: int
     measured_mps: float
     target_mps: float
-    delay_ms: float  # the delay setting
+    delay_ms: float  # the delay the shot was timed with (0 for a manual shot)
     actual_delay_ms: float  # confirmed shutter start minus the beam-break edge
     manual: bool
+    #: Protocol 2: marker speed over the last slot interval before the shot (m/s); None from a
+    #: protocol-1 board, whose SHOT line has no such field.
+    slot_mps: float | None = None
 
 
 @dataclass(frozen=True)
@@ -416,7 +424,8 @@ def _parse_event(fields: list[str], line: str) -> Event:
         _want(fields, 4, line)
         return StableEvent(t_ms, name, args, _flag(args[0], "stable"))
     if name == "SHOT":
-        _want(fields, 9, line)
+        if len(fields) != 10:  # protocol 1 had no slot speed
+            _want(fields, 9, line)
         return ShotEvent(
             t_ms, name, args,
             seq=_int(args[0], "shot sequence"),
@@ -425,6 +434,7 @@ def _parse_event(fields: list[str], line: str) -> Event:
             delay_ms=_num(args[3], "delay"),
             actual_delay_ms=_num(args[4], "actual delay"),
             manual=_choice(args[5], ("AUTO", "MANUAL"), "shot kind") == "MANUAL",
+            slot_mps=_num(args[6], "slot speed") if len(args) > 6 else None,
         )
     if name == "FAULT":
         _want(fields, 4, line)
