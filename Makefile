@@ -11,7 +11,8 @@
 #   make check-pio-native  compiles and runs what `pio test -e native` would build (offline;
 #                       with pio on the PATH or PIO=/path/to/pio also `pio project config`)
 #   make virtual-rig    the real firmware in simavr, real time, serial port on a pty (Ctrl-C stops;
-#                       LINK=/tmp/blurmeter-rig adds a fixed symlink to the pty)
+#                       LINK=/tmp/blurmeter-rig adds a fixed symlink to the pty); like a board it
+#                       resets on every open of the port (VRIG_ARGS=--no-reset-on-open: not)
 #   make sim            just the simavr harness (build/sim/bmsim)
 #   make flash          write the hex to a board with avrdude (PORT=/dev/ttyACM0, BAUD=115200)
 #   make clean
@@ -63,10 +64,13 @@ DEFS     := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10813 -DARDUINO_AVR_UNO -DAR
             -DSERIAL_TX_BUFFER_SIZE=128
 INCLUDES := -I$(CORE_DIR) -I$(VARIANT_DIR) -Ifirmware/include -Ifirmware/lib/bm_core -Ifirmware/src
 # Size (the PlatformIO configuration must keep 12 % of flash free): -mcall-prologues shares the
-# register save/restore code, and LTO may not fold every function used once into its caller;
-# bm_core (no timing-critical code, and library.json says the same for PlatformIO) is also built
-# without inlining of small functions. Together ~1.8 KB. platformio.ini passes the same flags.
-SIZE_FLAGS := -mcall-prologues -fno-inline-functions-called-once -fno-move-loop-invariants
+# register save/restore code, LTO may not fold every function used once into its caller, and
+# -fshort-enums makes the state enums one byte (everything, the Arduino core included, is built
+# with it, so no two objects disagree on a layout); bm_core (no timing-critical code, and
+# library.json says the same for PlatformIO) is also built without inlining of small functions.
+# Together ~2.2 KB. platformio.ini passes the same flags.
+SIZE_FLAGS := -mcall-prologues -fno-inline-functions-called-once -fno-move-loop-invariants \
+              -fshort-enums
 CORE_FLAGS := -fno-inline-small-functions
 COMMON   := -g -Os $(SIZE_FLAGS) -Wall -ffunction-sections -fdata-sections -flto -MMD -MP $(DEFS) $(INCLUDES)
 CFLAGS_AVR   := $(COMMON) -std=gnu11 -fno-fat-lto-objects

@@ -43,12 +43,17 @@
  * printed as "PTY /dev/pts/N" (and linked from --link PATH if given); time is throttled to the wall
  * clock. Like an Uno, whose DTR line reboots it when a host opens the port, the AVR only starts
  * when the first client opens the pty (or sends a byte), so that client reads the banner;
- * --no-wait starts it at once. It runs until SIGINT/SIGTERM.
+ * --no-wait starts it at once. After that, every time a client opens the pty again the AVR is
+ * reset, as a real board is on every open (settings are lost; the client reads a fresh banner);
+ * --no-reset-on-open keeps it running across opens instead. It runs until
+ * SIGINT/SIGTERM.
  */
 #define _GNU_SOURCE
 #include <errno.h>
 #include <fcntl.h>
 #include <math.h>
+#include <poll.h>
+#include <sys/inotify.h>
 #include <signal.h>
 #include <stdarg.h>
 #include <stdint.h>
@@ -77,6 +82,11 @@
 
 static avr_t *avr;
 static int pty_mode, realtime, wait_client = 1;
+/* Reset on every open of the pty (an Uno's DTR auto-reset): an inotify watch on the slave's
+ * device node reports every open, even a close and reopen in quick succession. */
+static int reset_on_open = 1;
+static int open_watch = -1;        /* inotify descriptor, IN_OPEN on the slave */
+static volatile int open_detected; /* a client opened it: reset the AVR from the main loop */
 static int pty_master = -1, pty_slave = -1;
 static volatile sig_atomic_t stop_requested;
 
@@ -253,7 +263,10 @@ static avr_cycle_count_t plant_step(struct avr_t *a, avr_cycle_count_t when, voi
   plant.duty += (duty - plant.duty) * (dt / 0.02);
   plant.dir = motor_dir();
 
-  double drive = duty > par.dead ? (duty - par.dead) / (1.0 - par.dead) : 0.0;
+  /* Static friction acts on the mean torque: the motor current follows the ~1 kHz PWM only as its
+   * average (the 20 ms mean above), so the dead band applies to that, not to each 100 us sample
+   * (which is 0 or 1 and made the dead band vanish at low duty). */
+  double drive = plant.duty > par.dead ? (plant.duty - par.dead) / (1.0 - par.dead) : 0.0;
   double target = plant.dir * drive * par.vmax;
   if (target > 0) target = target > par.load ? target - par.load : 0.0;
   if (target < 0) target = -target > par.load ? target + par.load : 0.0;
@@ -453,7 +466,21 @@ static void uart_out_cb(struct avr_irq_t *irq, uint32_t value, void *param) {
   }
 }
 
+/* Every millisecond of simulated time: did a client open the pty since? */
+static void watch_opens(void) {
+  static unsigned calls;
+  if (open_watch < 0 || ++calls % 10 != 0) return;
+  char buf[4096] __attribute__((aligned(__alignof__(struct inotify_event))));
+  ssize_t n = read(open_watch, buf, sizeof(buf));
+  for (char *p = buf; n > 0 && p < buf + n;) {
+    struct inotify_event *e = (struct inotify_event *)p;
+    if (e->mask & IN_OPEN) open_detected = 1;
+    p += sizeof(*e) + e->len;
+  }
+}
+
 static avr_cycle_count_t uart_timer(struct avr_t *a, avr_cycle_count_t when, void *param) {
+  if (pty_mode && pty_master >= 0) watch_opens();
   if (pty_mode && pty_master >= 0 && inq_head == inq_tail) {
     uint8_t buf[256];
     ssize_t n = read(pty_master, buf, sizeof(buf));
@@ -732,7 +759,8 @@ static void wait_for_client(double max_s) {
 
 static void usage(void) {
   fprintf(stderr,
-          "usage: bmsim [--elf FILE] [--pty [--link PATH] [--no-wait]] [--realtime] [--set KEY=VAL]...\n"
+          "usage: bmsim [--elf FILE] [--pty [--link PATH] [--no-wait] [--no-reset-on-open]] [--realtime]\n"
+          "             [--set KEY=VAL]...\n"
           "  default: lockstep mode, commands on stdin (see the comment at the top of bmsim.c)\n");
 }
 
@@ -744,6 +772,7 @@ int main(int argc, char **argv) {
     else if (!strcmp(argv[i], "--pty")) pty_mode = 1;
     else if (!strcmp(argv[i], "--realtime")) realtime = 1;
     else if (!strcmp(argv[i], "--no-wait")) wait_client = 0;
+    else if (!strcmp(argv[i], "--no-reset-on-open")) reset_on_open = 0;
     else if (!strcmp(argv[i], "--link") && i + 1 < argc) link_path = argv[++i];
     else if (!strcmp(argv[i], "--set") && i + 1 < argc) {
       if (set_param(argv[++i]) < 0) {
@@ -812,6 +841,15 @@ int main(int argc, char **argv) {
     signal(SIGTERM, on_signal);
     signal(SIGPIPE, SIG_IGN);
     if (wait_client) wait_for_client(0);
+    if (reset_on_open) {
+      /* Opens from now on (the first client's happened before the watch exists). */
+      open_watch = inotify_init1(IN_NONBLOCK);
+      if (open_watch >= 0 && inotify_add_watch(open_watch, ptsname(pty_master), IN_OPEN) < 0) {
+        perror("bmsim: inotify_add_watch");
+        close(open_watch);
+        open_watch = -1;
+      }
+    }
     if (realtime) { /* the wall clock starts with the AVR */
       clock_gettime(CLOCK_MONOTONIC, &wall0);
       cycle0 = avr->cycle;
@@ -823,6 +861,14 @@ int main(int argc, char **argv) {
         break;
       }
       check_internal_reset();
+      if (open_detected) {
+        /* As DTR does: reset once the client has configured and flushed the port (pyserial
+         * flushes its input at open), so it reads the banner. */
+        open_detected = 0;
+        struct timespec settle = {0, 20000000};
+        nanosleep(&settle, NULL);
+        do_reset();
+      }
     }
     if (link_path) unlink(link_path);
     /* Exit without uart_pty-style teardown: simavr 1.6's uart_pty_stop() hangs. */

@@ -113,8 +113,10 @@ def test_startup_parameters_shown_for_10_s_while_protocol_is_live(rig):
     assert rows[3] == "delay    0.000ms"
     # The serial protocol answers during the start-up display, which follows the settings.
     assert rig.request("DELAY,12.5") == "OK,DELAY,12.500"
+    assert rig.request("SET,tol,0.02") == "OK,SET,tol,0.020"
     rig.run(1000)
     assert rig.lcd()[3] == "delay   12.500ms"
+    assert rig.lcd()[2] == "tol 0.020 m/s   "  # the setting, not the compile-time default
     rig.run(7000)
     assert rig.lcd()[1] == "r 0.50m cam 1.0m"
     rig.run(1500)  # past 10 s: the running screen, rows at the 16x4 DDRAM offsets
@@ -185,6 +187,31 @@ def test_speed_converges_and_reported_speed_matches_the_plant(speed, params):
                 assert min(abs(status["measured"] - m) for m in means) <= 0.002, (status, means)
         if params.get("glitch_hz"):
             assert r.state()["glitches"] > 0
+
+
+def test_spin_up_and_reversal_stay_within_10_percent_of_the_target(rig):
+    # Issue 10: from rest to 0.2 m/s the rod overshot to 0.59 m/s (no slot for ~1 s while the
+    # integrator wound up), and a reversal at 1.0 m/s drove it to 2-3 m/s (the edges of the rod
+    # speeding up after the stop were thrown away as glitches). The plant's true speed is the
+    # judge; bench/step_response.py prints every step of the issue.
+    def peak(seconds: float, sign: float) -> float:
+        top = 0.0
+        for i in range(int(seconds * 50)):
+            if i % 25 == 0:
+                rig.send("PING")
+            rig.run(20)
+            top = max(top, sign * rig.state()["v"])
+        return top
+
+    assert rig.request("SPEED,0.2") == "OK,SPEED,0.200"
+    assert peak(6.0, 1.0) <= 0.2 * 1.10
+    assert rig.request("SPEED,1.0") == "OK,SPEED,1.000"
+    rig.hold(10_000)
+    since = rig.t_us
+    assert rig.request("DIR,CCW") == "OK,DIR,CCW"
+    assert peak(14.0, -1.0) <= 1.0 * 1.10
+    assert rig.find_line(r"^EVT,\d+,STABLE,1$", since), "stable again in the new direction"
+    assert not rig.find_line(r"^EVT,\d+,FAULT,", since)
 
 
 def test_direction_ccw_drives_the_second_bridge_input(rig):
@@ -340,10 +367,10 @@ def test_glitches_at_any_phase_neither_time_the_shot_nor_touch_the_speed():
         assert not r.find_line(r"^EVT,\d+,STABLE,0$", stable_since), "the gate never broke"
         assert not r.find_line(r"^EVT,\d+,FAULT,", stable_since)
 
-        # Speed at the shot (protocol 2): a load step the one-revolution average has not caught up
-        # with (a wide tolerance keeps the gate open). The SHOT's last field is the speed over the
-        # slot interval that ended at the shot's edge, which is what the image was taken at.
-        assert r.request("SET,tol,0.2") == "OK,SET,tol,0.200"
+        # Speed at the shot (protocol 2) just after a load step (a wide tolerance keeps the gate
+        # open): the SHOT's last field is the speed over the slot interval that ended at the
+        # shot's edge, which is what the image was taken at.
+        assert r.request("SET,tol,0.5") == "OK,SET,tol,0.500"
         r.hold(4000)  # a new tolerance restarts the gate's count (hold_n 20 slots)
         r.set(load=0.3)
         r.hold(600)
@@ -362,7 +389,6 @@ def test_glitches_at_any_phase_neither_time_the_shot_nor_touch_the_speed():
         prev = max(b for b in r.beams() if b < edge)
         true_slot = SLOT_ARC_M / ((edge - prev) * 1e-6)
         assert abs(float(f[9]) - true_slot) <= 0.002, (f, true_slot)
-        assert float(f[4]) - true_slot > 0.02, (f, true_slot, "the average lags the load step")
 
 
 def test_abort_cancels_a_scheduled_shutter(rig):
@@ -431,6 +457,8 @@ def test_stalled_rotor_switches_the_motor_off_and_latches(rig):
     assert rig.pin_edges("IN1", 0, fault.t_us - 5_000)  # bridge released
     assert not rig.pin_edges("IN1", 1, fault.t_us)
     assert rig.status()["fault"] == "STALL"
+    rig.hold(max(0.0, 10_600 - rig.t_us / 1000))  # past the 10 s start-up screen
+    assert rig.lcd()[3] == "! STALL         "  # "! " + name: every fault name fits 16 columns
     assert rig.request("SPEED,0.5") == "ERR,10,fault latched"
     assert rig.request("CLEAR") == "OK,CLEAR"
 

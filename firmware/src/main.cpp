@@ -190,13 +190,15 @@ class BoardHal : public bm::Hal {
   }
   // analogWrite(5, duty) without its all-pins dispatch: Timer0 is already in fast PWM (Arduino's
   // init()), OC0B drives D5 for duties 1..254; 0 and 255 are a plain LOW/HIGH pin (a fast-PWM
-  // compare output always leaves a 1/256 spike at either end).
+  // compare output always leaves a 1/256 spike at either end). Fast PWM is high for OCR0B + 1
+  // counts of 256, so OCR0B = duty - 1 makes the mean exactly duty/256, what the feed-forward
+  // assumes (analogWrite's duty/256 + 1/256 is 1/18 too much at duty 18).
   static void motorPwm(uint8_t duty) {
     if (duty == 0 || duty == 255) {
       TCCR0A &= (uint8_t)~_BV(COM0B1);
       digitalWrite(PIN_MOTOR_PWM, duty ? HIGH : LOW);
     } else {
-      OCR0B = duty;
+      OCR0B = (uint8_t)(duty - 1);
       TCCR0A |= _BV(COM0B1);
     }
   }
@@ -310,15 +312,13 @@ void serviceDisplay(uint32_t now) {
 }
 
 void setupPins() {
-  pinMode(PIN_LDR, INPUT);  // driven by the comparator (push-pull or with its pull-up)
-  pinMode(PIN_BUTTON, INPUT_PULLUP);
-  pinMode(PIN_LASER, OUTPUT);
-  pinMode(PIN_FOCUS, OUTPUT);
-  pinMode(PIN_SHUTTER, OUTPUT);
-  pinMode(PIN_MOTOR_PWM, OUTPUT);
-  pinMode(PIN_MOTOR_IN1, OUTPUT);
-  pinMode(PIN_MOTOR_IN2, OUTPUT);
-  pinMode(PIN_STATUS_LED, OUTPUT);
+  // What pinMode() would do, without linking it (flash): after reset every pin is an input
+  // without pull-up, which is right for the LDR (driven by the comparator); the button gets its
+  // pull-up, the rest become outputs.
+  static const uint8_t kOutputs[] = {PIN_LASER,     PIN_FOCUS,     PIN_SHUTTER,   PIN_MOTOR_PWM,
+                                     PIN_MOTOR_IN1, PIN_MOTOR_IN2, PIN_STATUS_LED};
+  for (uint8_t pin : kOutputs) *portModeRegister(digitalPinToPort(pin)) |= digitalPinToBitMask(pin);
+  *portOutputRegister(digitalPinToPort(PIN_BUTTON)) |= digitalPinToBitMask(PIN_BUTTON);
   digitalWrite(PIN_FOCUS, LOW);
   digitalWrite(PIN_SHUTTER, LOW);
   digitalWrite(PIN_MOTOR_IN1, LOW);
@@ -342,8 +342,7 @@ void setup() {
   Serial.begin(115200);
 
 #ifdef BM_USE_LIQUIDCRYSTAL_I2C
-  Wire.begin();
-  Wire.setClock(100000);
+  Wire.begin();  // 100 kHz (TWI_FREQ), what the PCF8574 backpack wants
   // Without a timeout a missing or wedged LCD would hang the loop inside Wire for ever.
   Wire.setWireTimeout(25000, true);
 #else

@@ -52,7 +52,7 @@ void renderStartup(Display& d, const RigStatus& s) {
   d.print(1, row);
 
   n = appendP(row, 0, BM_PSTR("tol "));
-  n = appendFixed(row, n, DEFAULT_TOLERANCE_MMPS, 3, 0);
+  n = appendFixed(row, n, s.tol_mmps, 3, 0);  // the setting, not the compile-time default
   appendP(row, n, BM_PSTR(" m/s"));
   d.print(2, row);
 
@@ -83,7 +83,8 @@ void renderRunning(Display& d, const RigStatus& s) {
   d.print(2, row);
 
   if (s.fault_latched || (s.last_fault != FAULT_NONE && s.trigger == TRIG_IDLE && s.duty == 0)) {
-    n = appendP(row, 0, BM_PSTR("FAULT "));
+    // "! " + the name: "FAULT " + STABLE_TIMEOUT did not fit the 16 columns.
+    n = appendP(row, 0, BM_PSTR("! "));
     appendP(row, n, faultName(s.last_fault));
   } else {
     n = appendP(row, 0, triggerStateName(s.trigger));

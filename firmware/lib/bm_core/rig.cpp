@@ -11,6 +11,9 @@ const char kFaultNames[] BM_PROGMEM = {
     "NONE" BM_NEXT "WATCHDOG" BM_NEXT "STALL" BM_NEXT "OVERSPEED" BM_NEXT
     "STABLE_TIMEOUT" BM_NEXT "EDGE_TIMEOUT" BM_NEXT "NO_SHUTTER" BM_NEXT "GLITCH_SHOT"};
 
+// Time one slot takes at mm/s (us), for a speed > 0.
+uint32_t slotTimeUs(int32_t mmps) { return kSlotArcNm / (uint32_t)mmps; }
+
 bool looksNumeric(const char* s) {
   char c = s[0];
   return (c >= '0' && c <= '9') || c == '-' || c == '+' || c == '.';
@@ -163,6 +166,7 @@ void Rig::refreshStatus() {
   status_.setpoint_mmps = ctrl_.setpointMmps();
   status_.measured_mmps = tach_.speedMmps();
   status_.delay_us = (uint32_t)settings_.get(KEY_DELAY);
+  status_.tol_mmps = settings_.get(KEY_TOL);
   status_.shot_count = trig_.shotCount();
   status_.shots_remaining = trig_.shotsRemaining();
   status_.duty = ctrl_.duty();
@@ -486,9 +490,9 @@ void Rig::onBeamRelease(uint32_t edge_us) {
   if (width < tach_.minPulseUs()) {
     // A glitch: neither a speed reading nor a shot edge. The glue has already cancelled a shot it
     // had started from it, unless the shutter was open already (a delay shorter than the glitch).
+    // A shot timed from it is flagged here or, if confirmed only later, by onShot().
     tach_.noteGlitch();
     glitch_rise_us_ = pending_rise_us_;
-    // The shot may be confirmed before or after this (onShot checks the other order).
     const ShotRecord& last = trig_.lastShot();
     if (last.seq != 0 && !last.manual && last.edge_us == glitch_rise_us_) {
       raiseFault(FAULT_GLITCH_SHOT);
@@ -567,8 +571,16 @@ void Rig::buttonStep(uint32_t now_us) {
 // ---- Periodic work ----------------------------------------------------------------------------
 
 void Rig::controlStep(uint32_t now_us, uint32_t dt_us) {
-  (void)now_us;
-  uint8_t duty = ctrl_.update(tach_.fastSpeedMmps(), dt_us);
+  // Starting from rest the loop runs on the feed-forward until a slot period is measured, unless
+  // no beam transition came even half a second after one slot's time at the setpoint: then the
+  // rod is stuck (static friction above ff_offset) and its speed 0 is a real reading to push on.
+  bool valid = tach_.samples() > 0;
+  const int32_t sp = ctrl_.setpointMmps();
+  if (!valid && stall_timing_ && sp > 0 &&
+      (uint32_t)(now_us - stall_since_us_) > slotTimeUs(sp) + 500000UL) {
+    valid = true;
+  }
+  uint8_t duty = ctrl_.update(tach_.fastSpeedMmps(), dt_us, valid);
   hal_.setMotor(duty, ctrl_.ccw());
 }
 
@@ -607,7 +619,7 @@ void Rig::checkSafety(uint32_t now_us) {
   }
 }
 
-// Two rules; the first one to fire wins. (1) Running on target with the rod measured turning: a
+// Three rules; the first one to fire wins. (1) Running on target with the rod measured turning: a
 // beam transition (either edge) is overdue STALL_GAP_MARGIN_MS after the longest gap the
 // commanded speed implies. (2) Any time the motor drives: no transition for stall_ms
 // with a duty of at least stall_duty, or max_duty if that is lower (a jam the integrator pushes
@@ -624,14 +636,20 @@ bool Rig::stalled(uint32_t now_us) {
       if (share == 0) share = 1000;  // only rising edges known: one whole slot
       if (share < 500) share = 1000 - share;
       // gap = arc / v * share / 1000, in us: arc_nm / v_mmps is us.
-      uint32_t gap = kSlotArcNm / (uint32_t)v / 1000u * share;
+      uint32_t gap = slotTimeUs(v) / 1000u * share;
       if (quiet > gap + (uint32_t)STALL_GAP_MARGIN_MS * 1000UL) return true;
     }
   }
+  const uint32_t stall_us = (uint32_t)settings_.get(KEY_STALL_MS) * 1000UL;
+  if (quiet <= stall_us) return false;
   int32_t duty_min = settings_.get(KEY_STALL_DUTY);
   const int32_t max_duty = settings_.get(KEY_MAX_DUTY);
   if (max_duty > 0 && max_duty < duty_min) duty_min = max_duty;
-  return ctrl_.duty() >= duty_min && quiet > (uint32_t)settings_.get(KEY_STALL_MS) * 1000UL;
+  if (ctrl_.duty() >= duty_min) return true;
+  // (3) Whatever the duty (starting from rest the loop runs on the feed-forward alone at first): no
+  // transition for stall_ms plus the time two slots take at the setpoint.
+  const int32_t sp = ctrl_.setpointMmps();
+  return sp > 0 && quiet - stall_us > 2u * slotTimeUs(sp);
 }
 
 void Rig::poll(uint32_t now_us) {

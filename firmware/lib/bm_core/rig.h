@@ -38,6 +38,7 @@ struct RigStatus {
   int32_t setpoint_mmps;    // ramped setpoint the loop tracks
   int32_t measured_mmps;    // tachometer
   uint32_t delay_us;        // trigger delay setting
+  int32_t tol_mmps;         // stability tolerance setting
   uint32_t shot_count;      // shutter pulses confirmed since boot
   uint32_t uptime_ms;       // since begin(), wraps after 49.7 days
   uint16_t shots_remaining; // in the current ARM

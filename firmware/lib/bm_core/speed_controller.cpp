@@ -10,6 +10,9 @@ namespace {
 // The motor is only reversed once the rod has (almost) stopped: driving against a spinning rod
 // would brake it through the H-bridge and the supply.
 const int32_t kReverseBelowMmps = 100;
+// Below this speed the PI gains are scaled down in proportion: the loop only learns the speed once
+// per slot (every 0.8 s at 0.2 m/s), and a lag that long with full gains overshoots.
+const int32_t kFullGainMmps = 1500;
 
 // a * b / 1000 without overflow for |a| <= kMaxGainMilli and |b| <= 2e6.
 int32_t mulMilli(int32_t a, int32_t b) { return (a / 1000) * b + (a % 1000) * b / 1000; }
@@ -68,7 +71,7 @@ bool SpeedController::onTarget() const {
   return ccw_ == target_ccw_ && setpoint_umps_ == target_mmps_ * 1000L;
 }
 
-uint8_t SpeedController::update(int32_t measured_mmps, uint32_t dt_us) {
+uint8_t SpeedController::update(int32_t measured_mmps, uint32_t dt_us, bool measured_valid) {
   // Longer gaps are the caller's business; capping keeps every product below in range.
   if (dt_us > 80000UL) dt_us = 80000UL;
   const int32_t dt_10us = (int32_t)(dt_us / 10u);
@@ -104,7 +107,10 @@ uint8_t SpeedController::update(int32_t measured_mmps, uint32_t dt_us) {
   // 3. Feed-forward + PI with conditional integration (anti-windup), in milli-duty.
   const int32_t max_mdty = (int32_t)gains_.max_duty * 1000L;
   const int32_t sp_mmps = setpoint_umps_ / 1000;
-  const int32_t err = clampI(sp_mmps - measured_mmps, -100000L, 100000L);
+  int32_t err = measured_valid ? clampI(sp_mmps - measured_mmps, -100000L, 100000L) : 0;
+  // (Not on a rod measured at rest: there is no lag to fear.) |err| <= 1e5: no overflow.
+  if (sp_mmps < kFullGainMmps && measured_mmps > 0) err = err * sp_mmps / kFullGainMmps;
+  const bool ramping = setpoint_umps_ != target_mmps_ * 1000L || ccw_ != target_ccw_;
   const int32_t ff = mulMilli(gains_.ff_gain_milli, sp_mmps) + gains_.ff_offset_milli;
   const int32_t p = mulMilli(gains_.kp_milli, err);
   // ki * err in milli-duty per s, times dt: micro-duty = rate * dt_us / 1000.
@@ -112,8 +118,10 @@ uint8_t SpeedController::update(int32_t measured_mmps, uint32_t dt_us) {
                                 clampI(err, -kIntegralErrorClipMmps, kIntegralErrorClipMmps));
   const int32_t di = rate / 100 * dt_10us + (rate % 100) * dt_10us / 100;
   const int32_t unsat = ff + p + integ_udty_ / 1000;
-  // Integrate only when that does not push an output that is already saturated further out.
-  if (!((unsat >= max_mdty && di > 0) || (unsat <= 0 && di < 0))) integ_udty_ += di;
+  // Integrate only on target (while the setpoint ramps, the measurement lags it by up to a slot
+  // period and the integral of that lag is pure overshoot; the feed-forward follows the ramp), and
+  // not when that would push an output that is already saturated further out.
+  if (!ramping && !((unsat >= max_mdty && di > 0) || (unsat <= 0 && di < 0))) integ_udty_ += di;
   // The feed-forward carries the bulk of the duty; the integrator only trims it.
   const int32_t integ_max = max_mdty / 2 * 1000L;
   integ_udty_ = clampI(integ_udty_, -integ_max, integ_max);

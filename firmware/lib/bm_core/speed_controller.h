@@ -33,7 +33,10 @@ class SpeedController {
   // while moving ramps the setpoint to zero first, then reverses.
   void setTarget(int32_t mmps, bool ccw);
   // One control step: dt_us since the previous step, measured speed (mm/s). Returns the duty.
-  uint8_t update(int32_t measured_mmps, uint32_t dt_us);
+  // measured_valid false (no slot period measured yet: starting from rest) runs on the
+  // feed-forward alone: a speed of 0 that only means "no slot has passed yet" would wind the
+  // integrator up and kick the proportional term (0 -> 0.2 m/s overshot by 197 %).
+  uint8_t update(int32_t measured_mmps, uint32_t dt_us, bool measured_valid = true);
   // Immediate motor off: setpoint, target, integrator and duty to zero (direction kept).
   void stopNow();
   // Target 0, ramped down at least at SAFE_STOP_RAMP_MMPS_PER_S (the host-silence watchdog): fast,

@@ -179,3 +179,32 @@ TEST(Tachometer, PlausibleEdgeIsNeverBeforeTheGlitchBoundary) {
   spin(fast, 140.0, 4, 1000);  // 1.12 ms slots: 3/4 of one is below the absolute minimum
   EXPECT_EQ(fast.plausibleEdgeUs(0) - fast.lastEdgeUs(), TACH_MIN_INTERVAL_US);
 }
+
+// Issue 10, the reversal overspeed: after a stop the last period is long, and the period glitch
+// rule threw away the real edges of the rod speeding up again (40 % of 1.5 s > 0.3 s). Once beam
+// break widths are known the width rule rejects glitches and every real edge counts.
+TEST(Tachometer, EdgesOfARodSpeedingUpAfterAStopAreAccepted) {
+  Tachometer t;
+  t.configure(20, 3000, 40);
+  uint32_t now = 1000000;
+  ASSERT_TRUE(t.onEdge(now));
+  for (uint32_t period : {157000u, 157000u, 600000u, 1500000u}) {  // slowing to a stop
+    now += period;
+    ASSERT_TRUE(t.onEdge(now)) << period;
+    t.notePulse(period * 3 / 10);
+  }
+  ASSERT_GT(t.pulseSharePermille(), 0);
+  for (uint32_t period : {500000u, 300000u, 200000u, 160000u}) {  // and speeding up again
+    now += period;
+    EXPECT_TRUE(t.onEdge(now)) << period;
+  }
+  EXPECT_EQ(t.rejectedEdges(), 0u);
+  EXPECT_NEAR(t.fastSpeedMmps(), 982, 2);
+  // Without widths the period rule still stands in: the same fast edge after a long period is
+  // taken for a glitch.
+  Tachometer u;
+  u.configure(20, 3000, 40);
+  ASSERT_TRUE(u.onEdge(0));
+  ASSERT_TRUE(u.onEdge(1500000));
+  EXPECT_FALSE(u.onEdge(1500000 + 300000));
+}
