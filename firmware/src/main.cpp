@@ -65,11 +65,12 @@ const char* resetCause(uint8_t f) {
 // ---- interrupt queues ----------------------------------------------------------------------------
 // Power-of-two rings, written only by the ISR (head) and read only by the loop (tail); the loop
 // copies the 32-bit entries with interrupts disabled.
-// 16 edges = 0.8 revolution (2.5 s at 1 m/s): the loop never lags that far. Only a burst of
-// glitches can fill it; later edges of the burst are then dropped, which the rig would reject
-// as glitches anyway.
+// 16 transitions (both edges) = 0.4 revolution (1.25 s at 1 m/s): the loop never lags that far.
+// Only a burst of glitches can fill it; later edges of the burst are then dropped, which the rig
+// would reject as glitches anyway. g_beam_level: 1 = beam interrupted (the edge shots come from).
 const uint8_t kBeamQueue = 16;
 volatile uint32_t g_beam[kBeamQueue];
+volatile uint8_t g_beam_level[kBeamQueue];
 volatile uint8_t g_beam_head, g_beam_tail;
 
 const uint8_t kButtonQueue = 8;
@@ -79,15 +80,84 @@ volatile uint8_t g_btn_head, g_btn_tail;
 
 }  // namespace
 
-// Beam break: timestamp and queue, and start the shot if one is armed for this edge (the loop
-// would process the edge too late for a short delay). micros() works in an ISR (it accounts for
-// a pending Timer0 overflow), with 4 us resolution.
-ISR(INT1_vect) {
-  uint32_t t = micros();
-  bm::shutter::onBeamEdge(t);
+// Beam edge (both directions). A naked stub reads Timer1 a dozen cycles after the edge (a C
+// ISR's prologue alone is ~75 cycles) and, for an armed delay-0 shot on a rising edge, raises
+// the shutter right there (bm::shutter::zeroArmed()); the C part then times the shot from that
+// count (corrected by kBeamLatencyTicks), takes the micros() timestamp for the rig (4 us steps)
+// and queues the edge.
+extern "C" {
+volatile uint16_t bm_beam_tcnt __attribute__((used, externally_visible));
+void bm_beam_isr(void) __attribute__((signal, used, externally_visible));
+}
+
+#if BM_BEAM_EDGE_RISING
+#define BM_SKIP_IF_RESTORED "sbic"  // skip the next jump when D3 is low: the beam came back
+#else
+#define BM_SKIP_IF_RESTORED "sbis"
+#endif
+
+ISR(INT1_vect, ISR_NAKED) {
+  __asm__ __volatile__(
+      "push r24\n\t"
+      "in r24, __SREG__\n\t"
+      "push r24\n\t"
+      "push r25\n\t"
+      "lds r24, %[tcntl]\n\t"  // reading the low byte latches the high one
+      "lds r25, %[tcnth]\n\t"
+      "sts bm_beam_tcnt, r24\n\t"
+      "sts bm_beam_tcnt+1, r25\n\t"
+      "push r23\n\t"
+      "lds r23, bm_zero_armed\n\t"
+      "tst r23\n\t"
+      "breq 2f\n\t"
+      BM_SKIP_IF_RESTORED " %[pind], %[ldr]\n\t"
+      "rjmp 1f\n\t"
+      "rjmp 2f\n\t"
+      // Short delay: target = count + bm_short_ticks (< 128), spin on TCNT1 until it is reached.
+      "1: lds r23, bm_short_ticks\n\t"
+      "add r24, r23\n\t"
+      "clr r23\n\t"
+      "adc r25, r23\n\t"
+      "3: lds r23, %[tcntl]\n\t"
+      "cp r23, r24\n\t"
+      "lds r23, %[tcnth]\n\t"
+      "cpc r23, r25\n\t"
+      "brmi 3b\n\t"
+      "sbi %[port], %[bit]\n\t"
+      "2: pop r23\n\t"
+      "pop r25\n\t"
+      "pop r24\n\t"
+      "out __SREG__, r24\n\t"
+      "pop r24\n\t"
+      "jmp bm_beam_isr\n\t"
+      :
+      : [tcntl] "n"(_SFR_MEM_ADDR(TCNT1L)), [tcnth] "n"(_SFR_MEM_ADDR(TCNT1H)),
+        [pind] "I"(_SFR_IO_ADDR(PIND)), [ldr] "I"(PIN_LDR), [port] "I"(_SFR_IO_ADDR(SHUTTER_PORT)),
+        [bit] "I"(SHUTTER_BIT));
+}
+
+void bm_beam_isr(void) {
+  const uint16_t tcnt = bm_beam_tcnt;
+  const bool ovf = (TIFR1 & _BV(TOV1)) != 0;
+  const uint8_t pin = (uint8_t)((PIND >> PIN_LDR) & 1);
+#if BM_BEAM_EDGE_RISING
+  const uint8_t interrupted = pin;
+#else
+  const uint8_t interrupted = (uint8_t)(pin ^ 1);
+#endif
+  const uint32_t tick = bm::shutter::extendTicks(tcnt, ovf);
+  bool taken = false;
+  if (interrupted) {
+    taken = bm::shutter::onBeamEdge(tick);
+  } else {
+    bm::shutter::onBeamRelease(tick);
+  }
+  const uint32_t t = micros();
+  if (taken) bm::shutter::takenAt(t);
   uint8_t next = (uint8_t)((g_beam_head + 1) & (kBeamQueue - 1));
   if (next == g_beam_tail) return;
   g_beam[g_beam_head] = t;
+  g_beam_level[g_beam_head] = interrupted;
   g_beam_head = next;
 }
 
@@ -120,13 +190,15 @@ class BoardHal : public bm::Hal {
   }
   // analogWrite(5, duty) without its all-pins dispatch: Timer0 is already in fast PWM (Arduino's
   // init()), OC0B drives D5 for duties 1..254; 0 and 255 are a plain LOW/HIGH pin (a fast-PWM
-  // compare output always leaves a 1/256 spike at either end).
+  // compare output always leaves a 1/256 spike at either end). Fast PWM is high for OCR0B + 1
+  // counts of 256, so OCR0B = duty - 1 makes the mean exactly duty/256, what the feed-forward
+  // assumes (analogWrite's duty/256 + 1/256 is 1/18 too much at duty 18).
   static void motorPwm(uint8_t duty) {
     if (duty == 0 || duty == 255) {
       TCCR0A &= (uint8_t)~_BV(COM0B1);
       digitalWrite(PIN_MOTOR_PWM, duty ? HIGH : LOW);
     } else {
-      OCR0B = duty;
+      OCR0B = (uint8_t)(duty - 1);
       TCCR0A |= _BV(COM0B1);
     }
   }
@@ -134,8 +206,9 @@ class BoardHal : public bm::Hal {
   void setLaser(bool on) { digitalWrite(PIN_LASER, on ? HIGH : LOW); }
   void scheduleShutter(uint32_t at_us, uint32_t width_us) { bm::shutter::schedule(at_us, width_us); }
   void cancelShutter() { bm::shutter::cancel(); }
-  void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us) {
-    bm::shutter::armEdge(not_before_us, delay_us, width_us);
+  void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us,
+                      uint32_t min_pulse_us) {
+    bm::shutter::armEdge(not_before_us, delay_us, width_us, min_pulse_us);
   }
   bool disarmEdgeShutter(uint32_t* edge_us, uint32_t* at_us) {
     return bm::shutter::disarmEdge(edge_us, at_us);
@@ -178,12 +251,18 @@ void sendInfo(const char* key, const char* value) {
 void drainBeam() {
   for (;;) {
     uint32_t t;
+    uint8_t interrupted;
     ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
       if (g_beam_tail == g_beam_head) return;
       t = g_beam[g_beam_tail];
+      interrupted = g_beam_level[g_beam_tail];
       g_beam_tail = (uint8_t)((g_beam_tail + 1) & (kBeamQueue - 1));
     }
-    g_rig.onBeamBreak(t);
+    if (interrupted) {
+      g_rig.onBeamBreak(t);
+    } else {
+      g_rig.onBeamRelease(t);
+    }
   }
 }
 
@@ -212,11 +291,13 @@ bool shotPending() {
 }
 
 void serviceDisplay(uint32_t now) {
-  if (!g_lcd.present()) {
-    if (g_lcd_was_present) {
-      g_lcd_was_present = false;
-      sendInfo("LCD", "LOST");
-    }
+  const bool present = g_lcd.present();
+  if (present != g_lcd_was_present) {
+    g_lcd_was_present = present;
+    sendInfo("LCD", present ? "OK" : "LOST");
+  }
+  if (!present) {
+    if (!shotPending()) g_lcd.service(now);  // the 2-second probe for a panel coming back
     return;
   }
   if (g_startup_screen && (uint32_t)(now - g_boot_us) >= kStartupScreenUs) g_startup_screen = false;
@@ -231,15 +312,13 @@ void serviceDisplay(uint32_t now) {
 }
 
 void setupPins() {
-  pinMode(PIN_LDR, INPUT);  // driven by the comparator (push-pull or with its pull-up)
-  pinMode(PIN_BUTTON, INPUT_PULLUP);
-  pinMode(PIN_LASER, OUTPUT);
-  pinMode(PIN_FOCUS, OUTPUT);
-  pinMode(PIN_SHUTTER, OUTPUT);
-  pinMode(PIN_MOTOR_PWM, OUTPUT);
-  pinMode(PIN_MOTOR_IN1, OUTPUT);
-  pinMode(PIN_MOTOR_IN2, OUTPUT);
-  pinMode(PIN_STATUS_LED, OUTPUT);
+  // What pinMode() would do, without linking it (flash): after reset every pin is an input
+  // without pull-up, which is right for the LDR (driven by the comparator); the button gets its
+  // pull-up, the rest become outputs.
+  static const uint8_t kOutputs[] = {PIN_LASER,     PIN_FOCUS,     PIN_SHUTTER,   PIN_MOTOR_PWM,
+                                     PIN_MOTOR_IN1, PIN_MOTOR_IN2, PIN_STATUS_LED};
+  for (uint8_t pin : kOutputs) *portModeRegister(digitalPinToPort(pin)) |= digitalPinToBitMask(pin);
+  *portOutputRegister(digitalPinToPort(PIN_BUTTON)) |= digitalPinToBitMask(PIN_BUTTON);
   digitalWrite(PIN_FOCUS, LOW);
   digitalWrite(PIN_SHUTTER, LOW);
   digitalWrite(PIN_MOTOR_IN1, LOW);
@@ -249,12 +328,8 @@ void setupPins() {
 
 void setupInterrupts() {
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
-#if BM_BEAM_EDGE_RISING
-    const uint8_t beam = _BV(ISC11) | _BV(ISC10);
-#else
-    const uint8_t beam = _BV(ISC11);
-#endif
-    EICRA = (uint8_t)(beam | _BV(ISC00));  // INT0: any change
+    // INT1 and INT0: any change (both beam edges: the width of a beam break tells it from a glitch).
+    EICRA = (uint8_t)(_BV(ISC10) | _BV(ISC00));
     EIFR = _BV(INTF1) | _BV(INTF0);
     EIMSK = _BV(INT1) | _BV(INT0);
   }
@@ -267,8 +342,7 @@ void setup() {
   Serial.begin(115200);
 
 #ifdef BM_USE_LIQUIDCRYSTAL_I2C
-  Wire.begin();
-  Wire.setClock(100000);
+  Wire.begin();  // 100 kHz (TWI_FREQ), what the PCF8574 backpack wants
   // Without a timeout a missing or wedged LCD would hang the loop inside Wire for ever.
   Wire.setWireTimeout(25000, true);
 #else
@@ -294,6 +368,7 @@ void loop() {
 
   drainBeam();
   drainButton();
+  bm::shutter::poll();
   uint32_t fired_us;
   if (bm::shutter::takeFired(&fired_us)) g_rig.onShutterFired(fired_us);
   bool busy = bm::shutter::busy();
@@ -305,6 +380,9 @@ void loop() {
   for (uint8_t i = 0; i < kSerialBurst && Serial.available() > 0; ++i)
     g_rig.onByte((char)Serial.read(), micros());
 
+  // Drained again just before poll()'s timestamp: a rising edge confirmed by time (no falling edge
+  // seen) must really have had none before that timestamp.
+  drainBeam();
   g_rig.poll(micros());
   serviceDisplay(micros());
 }

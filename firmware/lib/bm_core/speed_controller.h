@@ -33,9 +33,16 @@ class SpeedController {
   // while moving ramps the setpoint to zero first, then reverses.
   void setTarget(int32_t mmps, bool ccw);
   // One control step: dt_us since the previous step, measured speed (mm/s). Returns the duty.
-  uint8_t update(int32_t measured_mmps, uint32_t dt_us);
+  // measured_valid false (no slot period measured yet: starting from rest) runs on the
+  // feed-forward alone: a speed of 0 that only means "no slot has passed yet" would wind the
+  // integrator up and kick the proportional term (0 -> 0.2 m/s overshot by 197 %).
+  uint8_t update(int32_t measured_mmps, uint32_t dt_us, bool measured_valid = true);
   // Immediate motor off: setpoint, target, integrator and duty to zero (direction kept).
   void stopNow();
+  // Target 0, ramped down at least at SAFE_STOP_RAMP_MMPS_PER_S (the host-silence watchdog): fast,
+  // but not the jolt of stopNow(). A later non-zero target ends it.
+  void safeStop();
+  bool safeStopping() const { return safe_stop_; }
 
   int32_t targetMmps() const { return target_mmps_; }
   bool targetCcw() const { return target_ccw_; }
@@ -56,6 +63,7 @@ class SpeedController {
   int32_t target_mmps_;
   bool target_ccw_;
   bool ccw_;
+  bool safe_stop_;
   uint8_t duty_;
 };
 
