@@ -14,7 +14,7 @@ import serial
 
 import blurmeter.rig.driver as driver_mod
 from blurmeter.rig import (FaultEvent, LinkEvent, RigDisconnected, RigErrorReply,
-                           RigProtocolError, RigTimeout, ShotEvent, ShotEventV2, Telemetry,
+                           RigProtocolError, RigTimeout, ShotEvent, Telemetry,
                            open_rig)
 
 SIM = "sim://?speedup=max&seed=3"
@@ -222,8 +222,8 @@ def test_protocol_2_shot_and_cr_only_lines():
         port.push("EVT,9000,SHOT,2,1.003,1.000,12.500,12.540,AUTO,1.004")
         drv.request("PING")
         shot = next(m for m in seen if isinstance(m, ShotEvent))
-        assert isinstance(shot, ShotEventV2)
-        assert (shot.seq, shot.measured_mps, shot.last_interval_mps) == (2, 1.003, 1.004)
+        assert isinstance(shot, ShotEvent)
+        assert (shot.seq, shot.measured_mps, shot.slot_mps) == (2, 1.003, 1.004)
 
 
 def test_no_banner_falls_back_to_ver():

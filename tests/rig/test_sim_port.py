@@ -112,8 +112,9 @@ def test_shot_truth_places_the_marker(speed, delay_ms):
         assert truth.seq == 1 and truth.delay_ms == delay_ms and not truth.manual
         assert truth.true_speed_mps == pytest.approx(speed, abs=0.01)
         assert truth.direction == "CW"
-        # The marker travels speed x delay after the beam; the camera axis is 15 mm downstream.
-        assert truth.marker_arc_mm == pytest.approx(speed * delay_ms - 15.0, abs=0.3)
+        # The marker travels (true speed) x delay after the beam; the camera axis is 15 mm
+        # downstream. The true speed, not the set one: it wanders within the tolerance.
+        assert truth.marker_arc_mm == pytest.approx(truth.true_speed_mps * delay_ms - 15.0, abs=0.3)
         assert truth.t_s - truth.edge_t_s == pytest.approx(delay_ms / 1000, abs=1e-6)
         assert drv.simulator.shot_truth(2) is None
 

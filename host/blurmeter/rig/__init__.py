@@ -5,7 +5,6 @@
 ...     drv.set_speed(0.5); drv.wait_stable(30).measured_mps
 """
 
-from ._compat import SUPPORTED_PROTOCOLS, ShotEventV2
 from .driver import RigDriver, open_rig
 from .errors import RigDisconnected, RigError, RigErrorReply, RigProtocolError, RigTimeout
 from .link import LINK_KINDS, LinkEvent
@@ -16,6 +15,7 @@ from .protocol import (
     FAULTS,
     LINE_MAX,
     PROTOCOL_VERSION,
+    SUPPORTED_PROTOCOLS,
     TRIGGER_STATES,
     Banner,
     BeamEvent,
@@ -68,7 +68,6 @@ __all__ = [
     "RigProtocolError",
     "RigTimeout",
     "ShotEvent",
-    "ShotEventV2",
     "StableEvent",
     "Status",
     "Telemetry",

@@ -25,7 +25,6 @@ from typing import Any, Callable
 
 import serial
 
-from ._compat import SUPPORTED_PROTOCOLS, parse_any
 from .clock import WallClock
 from .errors import RigDisconnected, RigError, RigErrorReply, RigProtocolError, RigTimeout
 from .link import LinkEvent
@@ -34,11 +33,13 @@ from .protocol import (
     Banner,
     Info,
     ProtocolError,
+    SUPPORTED_PROTOCOLS,
     Reply,
     StableEvent,
     Status,
     Telemetry,
     format_command,
+    parse_line,
     parse_status,
 )
 
@@ -256,9 +257,8 @@ class RigDriver:
             return
         if not text.strip():
             return
-        proto = self.banner.protocol_version if self.banner else 1
         try:
-            msg = parse_any(text, proto)
+            msg = parse_line(text)
         except ProtocolError as exc:
             pending = self._pending
             if pending is not None and pending.expect is None and not text.startswith(("TEL,", "EVT,", "#")):

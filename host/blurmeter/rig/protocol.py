@@ -25,6 +25,7 @@ from typing import Union
 __all__ = [
     "PROTOCOL_VERSION",
     "MIN_PROTOCOL_VERSION",
+    "SUPPORTED_PROTOCOLS",
     "LINE_MAX",
     "ErrorCode",
     "ERROR_TEXTS",
@@ -57,6 +58,8 @@ __all__ = [
 PROTOCOL_VERSION = 2
 #: Oldest protocol version whose lines this module parses.
 MIN_PROTOCOL_VERSION = 1
+#: Banner ``PROTO`` values this host speaks (v2 appends the last slot speed to ``SHOT``).
+SUPPORTED_PROTOCOLS = tuple(range(MIN_PROTOCOL_VERSION, PROTOCOL_VERSION + 1))
 #: Longest request line the firmware accepts, excluding the terminator.
 LINE_MAX = 64
 

@@ -718,7 +718,7 @@ class _RigRefused(Exception):
 
 def _slot_speed(shot):
     """Protocol 2's extra SHOT field (speed over the last slot interval), when the board sends it."""
-    for name in ("slot_mps", "last_interval_mps"):
+    for name in ("slot_mps",):
         value = getattr(shot, name, None)
         if value is not None:
             return value
