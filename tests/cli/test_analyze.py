@@ -112,3 +112,23 @@ def test_help_and_table_say_what_the_numbers_are(frames, capsys):
     start = out[0].index("valid")
     assert out[1][start:start + 19].split() == ["MAPE", "ROPE", "MAQ"]
     assert any(line.startswith("MAQ is a blur *measure*") for line in out)
+
+
+def test_json_reports_where_the_marker_sits_in_the_crop(tmp_path, capsys):
+    import json
+
+    import cv2
+    import numpy as np
+
+    from blurmeter.cli import main
+    from blurmeter.sim import render_frame
+
+    frame = render_frame(0.3, seed=1).image[:, :, ::-1]
+    cv2.imwrite(str(tmp_path / "c.png"), frame)
+    cv2.imwrite(str(tmp_path / "s.png"), np.roll(frame, 25, axis=1))
+    assert main(["analyze", str(tmp_path / "c.png"), str(tmp_path / "s.png"), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    c, s = doc["images"]
+    assert "marker_offset_px" in doc["units"]
+    assert abs(c["marker_offset_px"]) < 10
+    assert s["marker_offset_px"] == pytest.approx(c["marker_offset_px"] + 25, abs=0.5)

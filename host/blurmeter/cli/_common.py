@@ -110,7 +110,8 @@ def add_measurability_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--max-marker-offset", type=float, default=d.max_marker_offset_px, metavar="PX",
                        help="how far (px, along the motion) the marker may sit from where the "
                             "reference images had it: the calibration's range (estimate) or the "
-                            f"median of its velocity level (batch) (default {d.max_marker_offset_px:g}; "
+                            "batch's robust trend of offset over velocity (batch) "
+                            f"(default {d.max_marker_offset_px:g}; "
                             "inf turns the check off)")
 
 

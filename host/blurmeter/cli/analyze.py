@@ -22,6 +22,7 @@ UNITS = {
     "stats.*.variance_px2": "px^2 (sample variance of the same outputs)",
     "stats.*.n": "rows",
     "crop": "px (left/top: 0-based offsets in the frame; width/height: size)",
+    "marker_offset_px": "px (marker column in the crop minus its centre, + right; null: none found)",
     "rows.*": "px per crop row, top to bottom (p, p_bar: lags; j_hat: 1-based column; q: MAQ)",
 }
 

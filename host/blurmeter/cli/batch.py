@@ -24,13 +24,14 @@ DATASET is a speed-folder tree (<root>/<v>/*.jpg), a folder of velocity-named
 files (<set>/<v>.jpg) or a manifest.csv (columns path,velocity).
 
 Writes DIR/results.csv (one row per image: path,velocity,maq,valid_mape,
-valid_rope,valid_maq,error,reason,marker_contrast,measurable), DIR/summary.json
-(levels and calibration), DIR/pipeline.json (the preset and options used, read
-by 'blurmeter calibrate') and DIR/calibration.png (the calibration figure).
-Unreadable images are reported in the error column; the batch goes on. Images
-without a MAQ or not measurable (no marker in the crop, or a MAQ validity
-unlike the batch's) are left out of the level means and the fits and listed
-with the reason. DIR must be new, empty or an earlier batch output (--force
+valid_rope,valid_maq,error,reason,marker_contrast,measurable,marker_offset_px),
+DIR/summary.json (levels and calibration), DIR/pipeline.json (the preset and
+options used, read by 'blurmeter calibrate') and DIR/calibration.png (the
+calibration figure). Unreadable images are reported in the error column; the
+batch goes on. Images without a MAQ or not measurable (no marker in the crop, a
+MAQ validity unlike the batch's, or a marker more than --max-marker-offset px
+from where the batch's images at its velocity have it in the crop) are left out
+of the level means and the fits and listed with the reason. DIR must be new, empty or an earlier batch output (--force
 writes into another folder). Units: velocity m/s, maq px, valid ratios 0-1.
 """
 

@@ -24,9 +24,9 @@ that number cannot be trusted:
    column offset from the crop centre (:func:`marker_offset`, the pipeline's
    own marker finder on the crop) must lie within ``max_marker_offset_px`` of
    the reference: the span of the training images' offsets for a model
-   (``estimate``), the median of the image's own velocity level for a batch.
-   On the fixed crop the trailing end moves with the blur (~20 px from 0 to
-   1 m/s on the simulated rig), so a batch is compared level by level.
+   (``estimate``), for a batch the offset its images have at the image's
+   velocity (a robust line through them: on the fixed crop the trailing end
+   moves with the blur, ~20 px from 0 to 1 m/s on the simulated rig).
 
 Origin of the defaults (:class:`MeasurabilityOptions`): on the simulated rig
 sweep (``scripts/demo.sh``) the contrast ratio is ~166 at every speed, on
@@ -226,8 +226,9 @@ def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
     offset : float
         The image's marker offset, px (:func:`marker_offset`); NaN skips the offset check.
     offset_span : (float, float), optional
-        Reference offsets ``(lo, hi)`` in px: the training images' range, or a
-        batch level's median twice; None or NaN skips the offset check.
+        Reference offsets ``(lo, hi)`` in px: the training images' range, or the
+        batch's expected offset at the image's velocity, twice; None or NaN skips
+        the offset check.
     offset_source : str
         Who the reference is, for the reason ("the calibration's images").
 
