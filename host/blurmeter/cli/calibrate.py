@@ -157,10 +157,10 @@ def run(args: argparse.Namespace) -> int:
                                       image_format=training_format([r.path for r in ok if r.usable]),
                                       marker_offsets=offsets)
     if model.offset_span() is None:
-        print(f"blurmeter: note: {args.results} has no marker offsets (a results.csv from before "
-              "the marker_offset_px column): the model records none, and 'estimate' will not "
-              "check where the marker sits; re-run 'blurmeter batch' to record them",
-              file=sys.stderr)
+        print(f"blurmeter: note: {args.results} has no marker offsets for the fitted images (a "
+              "results.csv from before the marker_offset_px column, or no marker found): the "
+              "model records none, and 'estimate' will not check where the marker sits; re-run "
+              "'blurmeter batch' to record them", file=sys.stderr)
     figure = figure_path(args.out)
     subset = "full range" if args.full_range else f"v <= {args.max_velocity:g} m/s"
     try:
