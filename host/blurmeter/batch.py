@@ -138,11 +138,12 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
     The contrast check is per image; the validity check compares each image with
     the median MAQ validity of the images that pass the contrast check (the batch
     is its own calibration set), and the offset check its marker offset with the
-    offset those images have at its velocity: their robust (Theil-Sen, median of
+    offsets those images have at its velocity: their robust (Theil-Sen, median of
     pairwise slopes) straight line of offset against velocity, because on the
-    fixed crop the trailing end moves with the blur. With fewer than 3 offsets
-    or a single velocity the line is their median. See
-    :mod:`blurmeter.pipeline.measurability`.
+    fixed crop the trailing end moves with the blur, widened by the 10th-90th
+    percentile of their residuals (the trigger jitter), as a model's range of
+    training offsets is. With fewer than 3 offsets or a single velocity the line
+    is their median. See :mod:`blurmeter.pipeline.measurability`.
     """
     from .pipeline.measurability import MarkerContrast, judge, reference_span
 
@@ -154,16 +155,15 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
              for r in records if r.ok}
     passed = [r for r in records if r.ok and first[id(r)].measurable]
     span = reference_span([r.valid_maq for r in passed])
-    expected = _offset_trend([(r.velocity, r.marker_offset_px) for r in passed])
+    expected = _offset_band([(r.velocity, r.marker_offset_px) for r in passed])
     for r in records:
         if not r.ok:
             r.measurable = False
             continue
         verdict = first[id(r)]
         if verdict.measurable:
-            here = expected(r.velocity)
             verdict = judge(r.maq, r.valid_maq, None, span=span, options=options,
-                            offset=r.marker_offset_px, offset_span=(here, here),
+                            offset=r.marker_offset_px, offset_span=expected(r.velocity),
                             # "at v" reads off the batch's trend line (see above).
                             offset_source=f"the batch's images at {r.velocity:g} m/s")
         r.measurable = verdict.measurable
@@ -171,19 +171,28 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
             r.reason = f"not measurable: {verdict.reason}"
 
 
-def _offset_trend(points) -> Callable[[float], float]:
-    """The batch's expected marker offset (px) at a velocity: a Theil-Sen line through
-    ``(velocity, offset)`` points (NaN-free ones), their median when a line cannot be drawn."""
+def _offset_band(points) -> Callable[[float], tuple[float, float]]:
+    """The batch's marker offsets (px) at a velocity, ``(lo, hi)``: a Theil-Sen line through
+    the NaN-free ``(velocity, offset)`` points (their median when a line cannot be drawn)
+    plus the 10th-90th percentile of the residuals (with 5 points or more)."""
     from scipy.stats import theilslopes
 
     pts = np.array([p for p in points if math.isfinite(p[0]) and math.isfinite(p[1])], dtype=float)
     if pts.size == 0:
-        return lambda v: math.nan
-    if len(pts) < 3 or np.unique(pts[:, 0]).size < 2:
-        median = float(np.median(pts[:, 1]))
-        return lambda v: median
-    slope, intercept = theilslopes(pts[:, 1], pts[:, 0])[:2]
-    return lambda v: float(intercept + slope * v) if math.isfinite(v) else math.nan
+        return lambda v: (math.nan, math.nan)
+    v, offset = pts[:, 0], pts[:, 1]
+    if len(pts) < 3 or np.unique(v).size < 2:
+        slope, intercept = 0.0, float(np.median(offset))
+    else:
+        slope, intercept = (float(x) for x in theilslopes(offset, v)[:2])
+    lo, hi = ((float(x) for x in np.percentile(offset - (intercept + slope * v), [10, 90]))
+              if len(pts) >= 5 else (0.0, 0.0))
+
+    def band(velocity: float) -> tuple[float, float]:
+        centre = intercept + slope * velocity if math.isfinite(velocity) else math.nan
+        return (centre + lo, centre + hi)
+
+    return band
 
 
 def _analyze_task(task: tuple[str, float]) -> ImageRecord:

@@ -198,12 +198,14 @@ def test_marker_offsets_are_judged_and_recorded_in_the_model(main, batch_dir, ca
     import re
 
     found = re.search(r"imgs/0\.5/1\.jpg: left out of the fit: not measurable: marker offset 49\.5 px "
-                      r"is ([\d.]+) px from where the batch's images at 0\.5 m/s had it \(([\d.]+) px\), "
-                      r"tolerance 6 px", captured.err)
+                      r"is ([\d.]+) px from where the batch's images at 0\.5 m/s had it "
+                      r"\(([\d.]+) to ([\d.]+) px\), tolerance 6 px", captured.err)
     assert found, captured.err
-    # Their trend says ~9.5 px at 0.5 m/s (a robust line, so the 49.5 does not pull it).
-    assert float(found.group(2)) == pytest.approx(9.5, abs=1.0)
-    assert float(found.group(1)) == pytest.approx(49.5 - float(found.group(2)), abs=0.051)
+    # Their trend says ~9.5 px at 0.5 m/s (a robust line, so the 49.5 does not pull it), give or
+    # take the ±1 px the images scatter by.
+    lo, hi = float(found.group(2)), float(found.group(3))
+    assert lo == pytest.approx(8.5, abs=1.0) and hi == pytest.approx(10.5, abs=1.0)
+    assert float(found.group(1)) == pytest.approx(49.5 - hi, abs=0.051)
     assert captured.err.count("left out of the fit") == 1
     rec = CalibrationModel.load(out).training["marker_offset_px"]
     # The fitted levels are 0-0.7 m/s, without the left-out frame.

@@ -110,7 +110,7 @@ def add_measurability_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--max-marker-offset", type=float, default=d.max_marker_offset_px, metavar="PX",
                        help="how far (px, along the motion) the marker may sit from where the "
                             "reference images had it: the calibration's range (estimate) or the "
-                            "batch's robust trend of offset over velocity (batch) "
+                            "batch's robust trend of offset over velocity and its scatter (batch) "
                             f"(default {d.max_marker_offset_px:g}; "
                             "inf turns the check off)")
 

@@ -24,9 +24,10 @@ that number cannot be trusted:
    column offset from the crop centre (:func:`marker_offset`, the pipeline's
    own marker finder on the crop) must lie within ``max_marker_offset_px`` of
    the reference: the span of the training images' offsets for a model
-   (``estimate``), for a batch the offset its images have at the image's
-   velocity (a robust line through them: on the fixed crop the trailing end
-   moves with the blur, ~20 px from 0 to 1 m/s on the simulated rig).
+   (``estimate``), for a batch the offsets its images have at the image's
+   velocity (a robust line through them, widened by their scatter: on the
+   fixed crop the trailing end moves with the blur, ~20 px from 0 to 1 m/s on
+   the simulated rig).
 
 Origin of the defaults (:class:`MeasurabilityOptions`): on the simulated rig
 sweep (``scripts/demo.sh``) the contrast ratio is ~166 at every speed, on
@@ -227,8 +228,7 @@ def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
         The image's marker offset, px (:func:`marker_offset`); NaN skips the offset check.
     offset_span : (float, float), optional
         Reference offsets ``(lo, hi)`` in px: the training images' range, or the
-        batch's expected offset at the image's velocity, twice; None or NaN skips
-        the offset check.
+        batch's offsets at the image's velocity; None or NaN skips the offset check.
     offset_source : str
         Who the reference is, for the reason ("the calibration's images").
 
