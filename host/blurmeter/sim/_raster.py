@@ -126,7 +126,8 @@ def exposure_pieces(scene: SceneConfig, n_flat: int | None = None
 
 
 def disc_occupancy(rows: np.ndarray, cols: np.ndarray, x_lo: np.ndarray, x_hi: np.ndarray,
-                   y_c: np.ndarray, weight: np.ndarray, radius_px: float, subrows: int) -> np.ndarray:
+                   y_c: np.ndarray, weight: np.ndarray, radius_px: float, subrows: int,
+                   row_effects=None) -> np.ndarray:
     """Exposure-averaged ink fraction of pixels for a disc sweeping along pieces.
 
     Parameters
@@ -140,6 +141,10 @@ def disc_occupancy(rows: np.ndarray, cols: np.ndarray, x_lo: np.ndarray, x_hi: n
         Disc radius (px).
     subrows : int
         Sub-rows per pixel row (vertical supersampling).
+    row_effects : callable, optional
+        ``row_effects(sub_y) -> (shift, weights)``: per sub-row x shift of the
+        disc (px, rolling shutter) and per (piece, sub-row) exposure weights of
+        shape (K, len(sub_y)) (flicker); None for a global shutter in steady light.
 
     Returns
     -------
@@ -149,17 +154,28 @@ def disc_occupancy(rows: np.ndarray, cols: np.ndarray, x_lo: np.ndarray, x_hi: n
     offsets = (np.arange(subrows) + 0.5) / subrows - 0.5
     sub_y = (rows[:, None] + offsets[None, :]).reshape(-1)              # (R*S,)
     acc = np.zeros((sub_y.size, cols.size), dtype=np.float64)
-    for lo, hi, yc, w in zip(x_lo, x_hi, y_c, weight):
+    shift = row_w = None
+    if row_effects is not None:
+        shift, row_w = row_effects(sub_y)
+    for i, (lo, hi, yc, w) in enumerate(zip(x_lo, x_hi, y_c, weight)):
         dy = sub_y - yc
         h = np.sqrt(np.maximum(radius_px * radius_px - dy * dy, 0.0))
-        # Only the columns this piece can reach, and only the sub-rows it crosses.
-        j0 = int(np.searchsorted(cols, lo - radius_px - 1.0))
-        j1 = int(np.searchsorted(cols, hi + radius_px + 1.0, side="right"))
         k = np.nonzero(h > 0)[0]
-        if j1 <= j0 or k.size == 0:
+        if k.size == 0:
             continue
         k0, k1 = k[0], k[-1] + 1
-        acc[k0:k1, j0:j1] += w * moving_chord_coverage(cols[None, j0:j1], lo, hi, h[k0:k1, None])
+        if shift is None:
+            lo_k, hi_k, s_lo, s_hi, w_k = lo, hi, lo, hi, w
+        else:
+            lo_k, hi_k = lo + shift[k0:k1, None], hi + shift[k0:k1, None]
+            s_lo, s_hi = lo + shift[k0:k1].min(), hi + shift[k0:k1].max()
+            w_k = row_w[i, k0:k1, None]
+        # Only the columns this piece can reach, and only the sub-rows it crosses.
+        j0 = int(np.searchsorted(cols, s_lo - radius_px - 1.0))
+        j1 = int(np.searchsorted(cols, s_hi + radius_px + 1.0, side="right"))
+        if j1 <= j0:
+            continue
+        acc[k0:k1, j0:j1] += w_k * moving_chord_coverage(cols[None, j0:j1], lo_k, hi_k, h[k0:k1, None])
     return acc.reshape(len(rows), subrows, len(cols)).mean(axis=1)
 
 
@@ -309,7 +325,8 @@ def apply_tone(linear: np.ndarray, scene: SceneConfig) -> np.ndarray:
 _BAND_ROWS = 64
 
 
-def sensor_frame(scene: SceneConfig, rng: np.random.Generator, patches) -> np.ndarray:
+def sensor_frame(scene: SceneConfig, rng: np.random.Generator, patches,
+                 row_gain: np.ndarray | None = None) -> np.ndarray:
     """Expose the bare-paper frame with ``patches`` pasted in, add sensor noise, tone-map.
 
     Parameters
@@ -321,6 +338,11 @@ def sensor_frame(scene: SceneConfig, rng: np.random.Generator, patches) -> np.nd
     patches : list of ((y0, y1, x0, x1), ndarray)
         Noise-free linear (h, w, 3) float32 signal replacing the background
         in each box, in order (later patches cover earlier ones).
+    row_gain : ndarray, shape (H,), optional
+        Relative light collected by each frame row (exposure level x flicker
+        banding), applied to the background and the patches before the noise.
+        The background's noise sigma is scaled by sqrt(gain): exact for the
+        shot noise; the read noise is under 1 % of the paper's noise variance.
 
     Returns
     -------
@@ -337,20 +359,28 @@ def sensor_frame(scene: SceneConfig, rng: np.random.Generator, patches) -> np.nd
     for r0 in range(0, H, _BAND_ROWS):
         r1 = min(r0 + _BAND_ROWS, H)
         buf = _buffers((r1 - r0, W * 3))
+        lin_band, sig_band = lin_all[r0:r1], sig_all[r0:r1]
+        gain = None
+        if row_gain is not None:
+            gain = row_gain[r0:r1, None].astype(np.float32)
+            lin_band = lin_band * gain
+            sig_band = sig_band * np.sqrt(gain)
         if scene.sensor_noise:
             z = _normal_into(rng, buf)
-            noisy = cv2.multiply(sig_all[r0:r1], z, dst=buf["tmp"])
-            cv2.add(lin_all[r0:r1], noisy, dst=buf["noisy"])
+            noisy = cv2.multiply(sig_band, z, dst=buf["tmp"])
+            cv2.add(lin_band, noisy, dst=buf["noisy"])
         else:
             z = buf["z"]
             z.fill(0.0)
-            buf["noisy"][...] = lin_all[r0:r1]
+            buf["noisy"][...] = lin_band
         noisy3 = buf["noisy"].reshape(r1 - r0, W, 3)
         z3 = z.reshape(r1 - r0, W, 3)
         for (y0, y1, x0, x1), lin in patches:
             a, b = max(y0, r0), min(y1, r1)
             if a < b:
                 part = lin[a - y0:b - y0]
+                if gain is not None:
+                    part = part * gain[a - r0:b - r0, :, None]
                 noisy3[a - r0:b - r0, x0:x1] = part + noise_sigma(part, scene) * z3[a - r0:b - r0, x0:x1]
         _tone_into(buf["noisy"], scene, buf, out[r0:r1])
     return out.reshape(H, W, 3)
@@ -415,19 +445,29 @@ def background(scene: SceneConfig) -> dict:
     return {"radiance": radiance, "linear": linear, "sigma": sigma}
 
 
-@functools.lru_cache(maxsize=8)
-def psf_kernel(scene: SceneConfig) -> np.ndarray | None:
-    """Normalised 2-D PSF kernel, or None when the PSF is off or negligible."""
+def psf_kernel(scene: SceneConfig, size_px: float | None = None) -> np.ndarray | None:
+    """Normalised 2-D PSF kernel, or None when the PSF is off or negligible.
+
+    ``size_px`` overrides the scene's PSF size (Gaussian sigma or disc radius),
+    as the per-frame focus error does.
+    """
     if scene.psf == "none":
         return None
-    if scene.psf == "gaussian":
-        s = scene.psf_sigma_px
+    if size_px is None:
+        size_px = scene.psf_sigma_px if scene.psf == "gaussian" else scene.psf_disc_radius_px
+    return _psf_kernel(scene.psf, float(size_px))
+
+
+@functools.lru_cache(maxsize=64)
+def _psf_kernel(kind: str, size: float) -> np.ndarray | None:
+    if kind == "gaussian":
+        s = size
         if s < 0.05:
             return None
         r = max(1, int(math.ceil(3.5 * s)))
         k1 = cv2.getGaussianKernel(2 * r + 1, s).astype(np.float32)
         return k1 @ k1.T
-    rad = scene.psf_disc_radius_px
+    rad = size
     if rad < 0.05:
         return None
     # Pillbox with anti-aliased rim: area fraction of each kernel pixel inside the disc (8x8 samples).
@@ -440,15 +480,15 @@ def psf_kernel(scene: SceneConfig) -> np.ndarray | None:
     return k / k.sum()
 
 
-def psf_radius(scene: SceneConfig) -> int:
+def psf_radius(scene: SceneConfig, size_px: float | None = None) -> int:
     """Half-size of the PSF kernel in px (0 without a PSF)."""
-    k = psf_kernel(scene)
+    k = psf_kernel(scene, size_px)
     return 0 if k is None else k.shape[0] // 2
 
 
-def apply_psf(patch: np.ndarray, scene: SceneConfig) -> np.ndarray:
+def apply_psf(patch: np.ndarray, scene: SceneConfig, size_px: float | None = None) -> np.ndarray:
     """Convolve a linear (h, w, 3) float32 patch with the lens PSF (edges replicated)."""
-    k = psf_kernel(scene)
+    k = psf_kernel(scene, size_px)
     if k is None:
         return patch
     return cv2.filter2D(patch, -1, k, borderType=cv2.BORDER_REPLICATE)

@@ -95,13 +95,77 @@ def _clip_box(y0, y1, x0, x1, scene: SceneConfig):
     return y0, max(y1, y0), x0, max(x1, x0)
 
 
-def _marker_patch(scene: SceneConfig, v_actual: float, offset_px: float):
+@dataclass(frozen=True)
+class _Effects:
+    """The frame's draws of the camera and light effects (``SceneConfig.FRAME_EFFECTS``)."""
+
+    flicker_phase_rad: float = 0.0
+    exposure_gain: float = 1.0
+    psf_size_px: float | None = None
+
+    def to_dict(self) -> dict:
+        return {"flicker_phase_rad": self.flicker_phase_rad, "exposure_gain": self.exposure_gain,
+                "psf_size_px": self.psf_size_px}
+
+
+def _effects_rng(seed) -> np.random.Generator:
+    """A random stream of its own, so the effects leave the frame's other draws unchanged."""
+    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
+    return np.random.default_rng(np.random.SeedSequence(ss.entropy,
+                                                        spawn_key=tuple(ss.spawn_key) + (0xEFFEC7,)))
+
+
+def _draw_effects(scene: SceneConfig, seed) -> _Effects:
+    rng = _effects_rng(seed)
+    phase = float(rng.uniform(0.0, 2.0 * math.pi))
+    gain = float(rng.uniform(1.0 - scene.exposure_gain_jitter, 1.0 + scene.exposure_gain_jitter))
+    dpsf = float(rng.uniform(-scene.defocus_jitter_px, scene.defocus_jitter_px))
+    size = None
+    if scene.defocus_jitter_px > 0 and scene.psf != "none":
+        base = scene.psf_sigma_px if scene.psf == "gaussian" else scene.psf_disc_radius_px
+        size = max(base + dpsf, 0.0)
+    return _Effects(flicker_phase_rad=phase if scene.flicker_depth > 0 else 0.0,
+                    exposure_gain=gain if scene.exposure_gain_jitter > 0 else 1.0, psf_size_px=size)
+
+
+def _flicker_factor(scene: SceneConfig, fx: _Effects, t0, t1):
+    """Mean of I(t) = 1 + m sin(2 pi f t + phi) over [t0, t1] (arrays broadcast)."""
+    m = scene.flicker_depth
+    if m <= 0:
+        return np.ones(np.broadcast(t0, t1).shape)
+    w = 2.0 * math.pi * scene.flicker_hz
+    dt = t1 - t0
+    safe = np.where(np.abs(dt) > 1e-12, dt, 1.0)
+    mean_sin = np.where(np.abs(dt) > 1e-12,
+                        (np.cos(w * t0 + fx.flicker_phase_rad) - np.cos(w * t1 + fx.flicker_phase_rad)) / (w * safe),
+                        np.sin(w * t0 + fx.flicker_phase_rad))
+    return 1.0 + m * mean_sin
+
+
+def _row_gain(scene: SceneConfig, fx: _Effects) -> np.ndarray | None:
+    """Light collected by each frame row relative to steady light: exposure level x flicker bands."""
+    if scene.flicker_depth <= 0 and fx.exposure_gain == 1.0:
+        return None
+    t0, t1, weight = _raster.exposure_pieces(scene, _pieces(scene, 1))
+    delay = (np.arange(scene.frame_height_px) - scene.marker_center_px[1]) * scene.rolling_shutter_line_s
+    flick = _flicker_factor(scene, fx, t0[:, None] + delay[None, :], t1[:, None] + delay[None, :])
+    return fx.exposure_gain * (weight[:, None] * flick).sum(axis=0)
+
+
+def _pieces(scene: SceneConfig, arc_pieces: int) -> int:
+    """Exposure pieces: enough for the arc and, in flickering light, 8 per flicker period."""
+    if scene.flicker_depth > 0:
+        return max(arc_pieces, int(math.ceil(8.0 * scene.exposure_s * scene.flicker_hz)))
+    return arc_pieces
+
+
+def _marker_patch(scene: SceneConfig, v_actual: float, offset_px: float, fx: _Effects = _Effects()):
     """Linear radiance of the patch holding the moving dot (and the rod, if drawn)."""
     radius_arc = scene.rod_radius_px
     sign = -1.0 if scene.direction == "left" else 1.0
     mx, my = scene.marker_center_px
     axle = (mx, my + radius_arc)
-    n_pieces = _raster.arc_pieces_needed(scene, scene.blur_px(v_actual))
+    n_pieces = _pieces(scene, _raster.arc_pieces_needed(scene, scene.blur_px(v_actual)))
     t0, t1, weight = _raster.exposure_pieces(scene, n_pieces)
     speed_px_s = v_actual * scene.px_per_m
     ua = offset_px + speed_px_s * t0
@@ -111,10 +175,22 @@ def _marker_patch(scene: SceneConfig, v_actual: float, offset_px: float):
     x_lo, x_hi = np.minimum(xa, xb), np.maximum(xa, xb)
     y_c = _arc_mean_y(ua, ub, axle[1], radius_arc)
     r = 0.5 * scene.dot_diameter_px
-    margin = _raster.psf_radius(scene) + 2
+    margin = _raster.psf_radius(scene, fx.psf_size_px) + 2
+    # Rolling shutter: a row read later sees the dot further along (a shear of
+    # shear_px per row); flicker: each row weights the exposure pieces by its own light.
+    line = scene.rolling_shutter_line_s
+    shear_px = sign * speed_px_s * line
+    reach = abs(shear_px) * (r + margin + 2)
+    row_effects = None
+    if line > 0 or scene.flicker_depth > 0:
+        def row_effects(sub_y):
+            delay = (sub_y - my) * line
+            flick = _flicker_factor(scene, fx, t0[:, None] + delay[None, :], t1[:, None] + delay[None, :])
+            w = weight[:, None] * flick
+            return shear_px * (sub_y - my), w / w.sum(axis=0, keepdims=True)
 
     dot_box = _clip_box(y_c.min() - r - margin, y_c.max() + r + margin,
-                        x_lo.min() - r - margin, x_hi.max() + r + margin, scene)
+                        x_lo.min() - r - margin - reach, x_hi.max() + r + margin + reach, scene)
     box = dot_box
     rod_box = None
     if scene.rod:
@@ -136,7 +212,8 @@ def _marker_patch(scene: SceneConfig, v_actual: float, offset_px: float):
     dy0, dy1, dx0, dx1 = dot_box
     if dy1 > dy0 and dx1 > dx0:
         ink_occ[dy0 - y0:dy1 - y0, dx0 - x0:dx1 - x0] = _raster.disc_occupancy(
-            np.arange(dy0, dy1), np.arange(dx0, dx1), x_lo, x_hi, y_c, weight, r, scene.subrows)
+            np.arange(dy0, dy1), np.arange(dx0, dx1), x_lo, x_hi, y_c, weight, r, scene.subrows,
+            row_effects)
     if rod_box is not None:
         ry0, ry1, rx0, rx1 = rod_box
         if ry1 > ry0 and rx1 > rx0:
@@ -150,7 +227,8 @@ def _marker_patch(scene: SceneConfig, v_actual: float, offset_px: float):
     refl = (paper + (ink - paper) * ink_occ[:, :, None].astype(np.float32)
             + (rod - paper) * rod_occ[:, :, None].astype(np.float32))
     radiance = _raster.background(scene)["radiance"][y0:y1, x0:x1] * refl
-    return (y0, y1, x0, x1), _raster.apply_psf(np.ascontiguousarray(radiance, dtype=np.float32), scene)
+    return (y0, y1, x0, x1), _raster.apply_psf(np.ascontiguousarray(radiance, dtype=np.float32), scene,
+                                               fx.psf_size_px)
 
 
 def _lcd_lines(velocity_mps: float, v_actual: float, scene: SceneConfig) -> list[str]:
@@ -173,7 +251,10 @@ def render_frame(velocity_mps: float, *, seed=0, scene: SceneConfig | None = Non
     seed : int or numpy.random.SeedSequence, optional
         Seed of the frame's random draws, in this order: speed jitter
         (uniform within ``scene.speed_tolerance_mps``), trigger jitter (normal,
-        ``scene.trigger_jitter_px``), sensor noise. Equal seeds give equal frames.
+        ``scene.trigger_jitter_px``), sensor noise. The frame effects
+        (flicker phase, exposure gain, focus error) draw from a stream of their
+        own derived from the same seed, so switching them off leaves the other
+        draws unchanged. Equal seeds give equal frames.
     scene : SceneConfig, optional
         Physical parameters; the paper's rig (:data:`DEFAULT_SCENE`) by default.
 
@@ -195,16 +276,17 @@ def render_frame(velocity_mps: float, *, seed=0, scene: SceneConfig | None = Non
     dv = rng.uniform(-scene.speed_tolerance_mps, scene.speed_tolerance_mps)
     offset_px = float(rng.standard_normal() * scene.trigger_jitter_px)
     v_actual = max(v_req + dv, 0.0) if v_req > 0 else 0.0
+    fx = _draw_effects(scene, seed)
 
     patches = []
-    marker = _marker_patch(scene, v_actual, offset_px)
+    marker = _marker_patch(scene, v_actual, offset_px, fx)
     if marker is not None:
         patches.append(marker)
     if scene.lcd:
         box, lcd = _lcd.render_lcd(scene, _lcd_lines(v_req, v_actual, scene))
         if lcd.size:
-            patches.append((box, _raster.apply_psf(lcd, scene)))
-    image = _raster.sensor_frame(scene, rng, patches)
+            patches.append((box, _raster.apply_psf(lcd, scene, fx.psf_size_px)))
+    image = _raster.sensor_frame(scene, rng, patches, _row_gain(scene, fx))
 
     sign = -1.0 if scene.direction == "left" else 1.0
     mx, my = scene.marker_center_px
@@ -222,6 +304,7 @@ def render_frame(velocity_mps: float, *, seed=0, scene: SceneConfig | None = Non
         "exposure_s": scene.exposure_s,
         "direction": scene.direction,
         "seed": seed if isinstance(seed, numbers.Integral) else None,
+        "effects": fx.to_dict(),
     }
     return SimFrame(image=image, blur_px=blur, velocity_mps=v_actual, marker_xy=marker_xy,
                     metadata=metadata)

@@ -130,6 +130,24 @@ class SceneConfig:
         are used when the arc is short (at 1 m/s the arc's sagitta is 0.29 px).
     subrows : int
         Vertical supersampling of the marker (sub-rows per pixel row).
+    flicker_depth : float
+        Modulation depth m of the room light, I(t) = 1 + m sin(2 pi f t + phi),
+        with a random phase phi per frame (0 disables). Mains-driven lamps
+        flicker at twice the mains frequency; 0.03 is a good LED panel.
+    flicker_hz : float
+        Flicker frequency f (100 Hz on 50 Hz mains, 120 Hz on 60 Hz).
+    rolling_shutter_line_s : float
+        Rolling shutter: row y starts its exposure ``(y - marker row) * line``
+        seconds after the marker's row, so a moving dot is sheared and a
+        flickering light draws bands (0 is a global shutter). 10 us per line is
+        typical of phone CMOS sensors.
+    exposure_gain_jitter : float
+        Frame-to-frame change of the exposure level (auto-exposure / ISO
+        steps): the whole frame is scaled by U(1 - j, 1 + j). The exposure time,
+        and so the blur length, does not change.
+    defocus_jitter_px : float
+        Frame-to-frame focus error: the PSF size (Gaussian sigma or disc radius)
+        is the configured one plus U(-j, +j) px, clipped at 0.
     """
 
     frame_width_px: int = 900
@@ -171,6 +189,11 @@ class SceneConfig:
     arc_segments: int = 4
     arc_tolerance_px: float = 0.02
     subrows: int = 4
+    flicker_depth: float = 0.03
+    flicker_hz: float = 100.0
+    rolling_shutter_line_s: float = 1.0e-5
+    exposure_gain_jitter: float = 0.05
+    defocus_jitter_px: float = 0.3
 
     def __post_init__(self):
         # Normalise sequences to tuples so the config stays hashable (it keys caches).
@@ -196,7 +219,8 @@ class SceneConfig:
                 raise ValueError(f"SceneConfig.{name} must be a positive number, got {value!r}")
         non_negative = ("shutter_ramp_s", "speed_tolerance_mps", "trigger_jitter_px", "psf_sigma_px",
                         "psf_disc_radius_px", "illumination_hotspot", "vignetting",
-                        "read_noise_electrons", "rod_gap_m")
+                        "read_noise_electrons", "rod_gap_m", "flicker_depth", "flicker_hz",
+                        "rolling_shutter_line_s", "exposure_gain_jitter", "defocus_jitter_px")
         for name in non_negative:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
@@ -204,6 +228,10 @@ class SceneConfig:
         if self.shutter_ramp_s > self.exposure_s:
             raise ValueError(f"SceneConfig.shutter_ramp_s ({self.shutter_ramp_s} s) must not exceed "
                              f"exposure_s ({self.exposure_s} s)")
+        if self.flicker_depth >= 1:
+            raise ValueError(f"SceneConfig.flicker_depth must be < 1, got {self.flicker_depth}")
+        if self.exposure_gain_jitter >= 1:
+            raise ValueError(f"SceneConfig.exposure_gain_jitter must be < 1, got {self.exposure_gain_jitter}")
         if self.vignetting >= 1:
             raise ValueError(f"SceneConfig.vignetting must be < 1, got {self.vignetting}")
         if self.direction not in _DIRECTIONS:
@@ -248,6 +276,25 @@ class SceneConfig:
         """Blur length in px at the marker for a tangential speed in m/s: v * exposure * px_per_m."""
         return float(velocity_mps) * self.exposure_s * self.px_per_m
 
+    @property
+    def frame_effects(self) -> dict:
+        """The per-frame camera and light effects and their strengths (0 = off)."""
+        return {name: getattr(self, name) for name in FRAME_EFFECTS}
+
+    def without_effects(self, *names: str) -> "SceneConfig":
+        """A copy with the named frame effects (default: all of :data:`FRAME_EFFECTS`) off.
+
+        ``DEFAULT_SCENE.without_effects()`` renders the frames of blurmeter 0.1
+        byte for byte: the effects draw from their own random stream, so the
+        speed jitter, trigger jitter and sensor noise are unchanged.
+        """
+        names = names or FRAME_EFFECTS
+        unknown = set(names) - set(FRAME_EFFECTS)
+        if unknown:
+            raise ValueError(f"unknown frame effect(s): {', '.join(sorted(unknown))}; "
+                             f"choose from {', '.join(FRAME_EFFECTS)}")
+        return self.replace(**{n: 0.0 for n in names})
+
     def replace(self, **changes) -> "SceneConfig":
         """A copy with some parameters changed (validated again)."""
         unknown = set(changes) - {f.name for f in fields(self)}
@@ -261,8 +308,21 @@ class SceneConfig:
                 for f in fields(self)}
 
 
+#: Frame-to-frame effects of a real camera and room light, each on by default at a realistic
+#: strength; 0 switches one off (``SceneConfig.without_effects``).
+FRAME_EFFECTS = ("flicker_depth", "rolling_shutter_line_s", "exposure_gain_jitter", "defocus_jitter_px")
+
 DEFAULT_SCENE = SceneConfig()
 """The paper's rig with the project's default camera (4200 px/m at the marker)."""
 
-__all__ = ["SceneConfig", "DEFAULT_SCENE"]
+CLASSIC_SCENE = DEFAULT_SCENE.without_effects()
+"""The default rig without the frame effects: the frames of blurmeter 0.1, byte for byte."""
+
+HARSH_SCENE = DEFAULT_SCENE.replace(flicker_depth=0.10, rolling_shutter_line_s=3.0e-5,
+                                    exposure_gain_jitter=0.15, defocus_jitter_px=0.8,
+                                    electrons_at_full_scale=800.0, psf_sigma_px=1.5)
+"""A harsher rig for robustness studies: 10 % flicker, a slow rolling shutter, +-15 % exposure,
+strong focus errors and about 1.8x the sensor noise (higher ISO)."""
+
+__all__ = ["SceneConfig", "DEFAULT_SCENE", "CLASSIC_SCENE", "HARSH_SCENE", "FRAME_EFFECTS"]
 
