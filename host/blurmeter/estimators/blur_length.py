@@ -1,0 +1,281 @@
+"""``blur-length``: the physical smear length along the motion, in px, from the marker's marginals.
+
+Why it works. In linear light, after flat-fielding by the paper, the image of
+the moving dot is ``c = disc ⊗ box_L ⊗ psf`` (ink coverage): the dot's disc,
+smeared by a box of length ``L`` along the motion (x) and blurred by the lens.
+Summing the image over one axis turns a 2-D convolution into a 1-D one:
+
+* the row marginal (sum over rows) is ``H = chord ⊗ box_L ⊗ psf_x``;
+* the column marginal (sum over columns) is ``V = chord ⊗ psf_y``, because a
+  shift along x does not change a row's sum;
+
+where ``chord`` is the disc's marginal, the same function in x and y. For a
+round marker and an isotropic lens, therefore, ``H = V ⊗ box_L`` exactly:
+the marker's own size and the focus cancel, and what remains is the motion
+kernel. In Fourier space ``H(k) = V(k) · sinc(kL) · exp(-2πikd)``, and a
+two-parameter least-squares fit gives ``L`` (and the offset ``d``). Nothing
+depends on where the marker sits in the crop or on the direction of motion,
+the value is linear in the speed over the whole range (no saturation: every
+row of the marker contributes, however long the smear), and it uses every
+marker pixel, so the noise averages out.
+
+Camera effects it undoes:
+
+* the tone curve (sRGB by default, ``tone_curve``) is inverted first;
+* uneven light, vignetting, the exposure level and flicker bands are divided
+  out by a smooth (quadratic) fit of the paper around the marker;
+* a rolling shutter shears the smear (each row read a little later); the shear
+  is measured from the row centroids and removed in the row spectra before
+  summing, so ``H`` is that of an unsheared marker.
+
+Near rest the fit is made in ``u = L²``, allowed to go slightly negative
+(``sinc`` continued as ``sinh``), so that noise at rest scatters the estimate
+symmetrically about 0 instead of biasing it upwards; the value reported is
+``sign(u)·√|u|``. A small negative value therefore means "no smear, within
+noise". See docs/estimators.md.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from .base import Estimator
+
+__all__ = ["BlurLength", "linear_table"]
+
+_TONE_CURVES = ("srgb", "gamma", "linear")
+
+
+def linear_table(tone_curve: str = "srgb", gamma: float = 2.2) -> np.ndarray:
+    """256-entry table from 8-bit code values to linear light (0..1)."""
+    v = np.arange(256) / 255.0
+    if tone_curve == "srgb":
+        lin = np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+    elif tone_curve == "gamma":
+        lin = v ** gamma
+    else:
+        lin = v
+    return lin.astype(np.float64)
+
+
+def _shape_factor(k: np.ndarray, u: float) -> np.ndarray:
+    """sinc(k·√u) for u >= 0, and its continuation sinh(πk√-u)/(πk√-u) for u < 0."""
+    if u >= 0:
+        return np.sinc(k * math.sqrt(u))
+    a = math.pi * k * math.sqrt(-u)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = np.sinh(a) / a
+    return np.where(a > 0, out, 1.0)
+
+
+class BlurLength(Estimator):
+    """Physical smear length of the marker along the motion (px).
+
+    Parameters
+    ----------
+    options : PipelineOptions, optional
+        Only the crop settings are used (same crop as the MAQ pipeline).
+    tone_curve : {"srgb", "gamma", "linear"}
+        The camera's transfer curve, inverted before measuring.
+    gamma : float
+        Exponent of the "gamma" curve.
+    margin_px : int
+        Paper kept around the marker's dark core in the measuring window (it
+        holds the lens blur's and the smear's tails).
+    max_frequency : float
+        Highest spatial frequency used in the fit (cycles/px); above it the
+        marker's spectrum is below the noise.
+    max_residual : float
+        Largest relative fit residual accepted; above it the smear is not a
+        round marker moving along the rows (wrong direction, two markers, a
+        non-round target) and the image is not measurable.
+    max_negative_px : float
+        At rest, noise scatters the value a little below 0; a value below
+        ``-max_negative_px`` means the marker is wider across the rows than
+        along them (motion along the columns, an oval target): not measurable.
+    """
+
+    name = "blur-length"
+    unit = "px"
+    increases_with_blur = True
+    summary = "physical smear length along the motion from the marker's row/column marginals (px)"
+
+    def __init__(self, options=None, *, tone_curve: str = "srgb", gamma: float = 2.2, margin_px: int = 16,
+                 max_frequency: float = 0.3, max_residual: float = 0.08, max_negative_px: float = 4.0):
+        super().__init__(options)
+        if tone_curve not in _TONE_CURVES:
+            raise ValueError(f"tone_curve must be one of {_TONE_CURVES}, got {tone_curve!r}")
+        if not (0 < max_frequency <= 0.5):
+            raise ValueError(f"max_frequency must be in (0, 0.5] cycles/px, got {max_frequency!r}")
+        if int(margin_px) < 2:
+            raise ValueError(f"margin_px must be >= 2, got {margin_px!r}")
+        self.tone_curve, self.gamma = tone_curve, float(gamma)
+        self.margin_px, self.max_frequency, self.max_residual = int(margin_px), float(max_frequency), float(max_residual)
+        self.max_negative_px = float(max_negative_px)
+        self._table = linear_table(tone_curve, self.gamma)
+
+    def params(self) -> dict:
+        return {"tone_curve": self.tone_curve, "gamma": self.gamma, "margin_px": self.margin_px,
+                "max_frequency": self.max_frequency, "max_residual": self.max_residual,
+                "max_negative_px": self.max_negative_px}
+
+    # -- stages ---------------------------------------------------------------------------------------
+    def _linear(self, grey: np.ndarray) -> np.ndarray:
+        if grey.dtype == np.uint8:
+            return self._table[grey]
+        v = np.clip(grey, 0, 255) / 255.0
+        if self.tone_curve == "srgb":
+            return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+        return v ** self.gamma if self.tone_curve == "gamma" else v
+
+    def _window(self, lin: np.ndarray):
+        """Rows/columns of the marker's smear (>= 15 % ink, smoothed) plus the margin, or a reason."""
+        paper = float(np.median(lin[::4, ::4]))
+        if paper <= 0:
+            return None, "the crop is black"
+        # Smoothing first: a 5x5 mean cuts the sensor noise fivefold, so the 15 % level
+        # (far below half of the smear's ramps) is safe even in high-ISO frames.
+        smooth = cv2.blur(lin.astype(np.float32), (5, 5))
+        dark = smooth < 0.85 * paper
+        rows = np.flatnonzero(dark.sum(axis=1) >= 3)
+        cols = np.flatnonzero(dark.sum(axis=0) >= 3)
+        if rows.size < 5 or cols.size < 5 or not (smooth < 0.5 * paper).any():
+            return None, "no dark marker in the crop (nothing below half the paper's level)"
+        m = self.margin_px
+        h, w = lin.shape
+        y0, y1, x0, x1 = rows[0] - m, rows[-1] + m + 1, cols[0] - m, cols[-1] + m + 1
+        if y0 < 0 or x0 < 0 or y1 > h or x1 > w:
+            return None, (f"the marker's smear reaches the edge of the {w}×{h} crop (rows {rows[0]}–{rows[-1]}, "
+                          f"columns {cols[0]}–{cols[-1]}): its length cannot be measured")
+        if (y1 - y0) * (x1 - x0) > 0.7 * h * w:
+            return None, "the dark region fills most of the crop: no paper around the marker to flat-field by"
+        return (y0, y1, x0, x1), None
+
+    @staticmethod
+    def _flat_field(lin: np.ndarray, win) -> np.ndarray | None:
+        """Quadratic fit of the paper around the window (every 3rd pixel), evaluated over the window."""
+        y0, y1, x0, x1 = win
+        h, w = lin.shape
+        ys, xs = np.mgrid[0:h:3, 0:w:3]
+        keep = ~((ys >= y0 - 3) & (ys < y1 + 3) & (xs >= x0 - 3) & (xs < x1 + 3))
+        if keep.sum() < 100:
+            return None
+        a = ys[keep] * (2.0 / h) - 1.0
+        b = xs[keep] * (2.0 / w) - 1.0
+        X = np.stack([np.ones_like(a), a, b, a * a, a * b, b * b])
+        # Normal equations: the six unknowns are well conditioned on [-1, 1] coordinates,
+        # and a 6x6 solve is ~30x faster than lstsq on the 10^4 x 6 design matrix.
+        coef = np.linalg.solve(X @ X.T, X @ lin[ys[keep], xs[keep]])
+        a = (np.arange(y0, y1) * (2.0 / h) - 1.0)[:, None]
+        b = (np.arange(x0, x1) * (2.0 / w) - 1.0)[None, :]
+        return coef[0] + coef[1] * a + coef[2] * b + coef[3] * a * a + coef[4] * a * b + coef[5] * b * b
+
+    def _measure(self, grey: np.ndarray):
+        lin = self._linear(grey)
+        win, reason = self._window(lin)
+        if reason is not None:
+            return self.fail(reason)
+        bg = self._flat_field(lin, win)
+        if bg is None or not np.all(bg > 0):
+            return self.fail("not enough paper around the marker to flat-field by")
+        y0, y1, x0, x1 = win
+        c = 1.0 - lin[y0:y1, x0:x1] / bg
+        contrast = float(np.percentile(c, 99.5))
+        if contrast < 0.2:
+            return self.fail(f"the marker's contrast is too low ({contrast:.0%} of the paper's level)")
+        nr, nc = c.shape
+        mass = c.sum(axis=1)
+        xs = np.arange(nc, dtype=float)
+        yy = np.arange(nr, dtype=float)
+        # Rolling-shutter shear: row centroids drift linearly with the row (rows of strong ink only).
+        strong = mass > 0.6 * mass.max()
+        shear = 0.0
+        if strong.sum() >= 5:
+            cx = (c[strong] * xs).sum(axis=1) / mass[strong]
+            ys_ = yy[strong] - yy[strong].mean()
+            shear = float((ys_ * (cx - cx.mean())).sum() / (ys_ * ys_).sum())
+        n = 1 << int(math.ceil(math.log2(2 * max(nr, nc) + 8)))
+        spec = np.fft.rfft(c, n=n, axis=1)
+        k = np.arange(spec.shape[1]) / n
+        use = (k > 0) & (k <= self.max_frequency)
+        ku = k[use]
+        y_mid = float((mass * yy).sum() / mass.sum())
+        # Shift row y by -shear*(y - y_mid): a phase ramp per row, exact for band-limited rows.
+        Hu = spec[:, use]
+        if shear != 0.0:
+            Hu = Hu * np.exp((2j * math.pi * shear) * np.outer(yy - y_mid, ku))
+        Hu = Hu.sum(axis=0)
+        v_real = c.sum(axis=1)
+        Vu = np.fft.rfft(v_real, n=n)[use]
+        # Start: offset from the centroids, L² from the second moments (var H - var V = L²/12,
+        # the shear's share removed by the conditional variance of x given y).
+        mx, vx = _moments(c.sum(axis=0))
+        my, vy = _moments(v_real)
+        vx -= shear * shear * vy
+        u, d = float(np.clip(12.0 * (vx - vy), -25.0, float(nc * nc))), mx - my
+        u, d, resid = _fit(ku, Hu, Vu, u, d)
+        length = math.copysign(math.sqrt(abs(u)), u)
+        details = {"shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
+                   "window_px": [int(x0), int(y0), int(x1 - x0), int(y1 - y0)], "contrast": contrast}
+        if not math.isfinite(resid) or resid > self.max_residual:
+            return self.fail(f"the smear is not a round marker moving along the rows "
+                             f"(fit residual {resid:.0%} > {self.max_residual:.0%})", **details)
+        if length < -self.max_negative_px:
+            return self.fail(f"the marker is {-length:.1f} px wider across the rows than along them: it is not "
+                             f"moving along the rows, or it is not round", **details)
+        if length > nc:
+            return self.fail(f"fitted smear {length:.1f} px is longer than its window ({nc} px)", **details)
+        return self.result(length, **details)
+
+
+def _moments(profile: np.ndarray) -> tuple[float, float]:
+    x = np.arange(profile.size, dtype=float)
+    w = profile.sum()
+    mean = float((profile * x).sum() / w)
+    return mean, float((profile * (x - mean) ** 2).sum() / w)
+
+
+def _fit(k, H, V, u, d, iterations: int = 30):
+    """Gauss–Newton (Levenberg-damped) for min Σ |H - V·S·e^{-2πikd}|² / (1 + S²) over (u, d).
+
+    H and V carry the same noise per frequency bin (both sum every window pixel once), so
+    the residual's variance is (1 + S²) times it: dividing by that is the maximum-likelihood
+    (total least squares) fit. Without it, a longer smear that damps V's noise looks better,
+    and the estimate is biased upwards in noisy frames.
+    """
+
+    def residual(u_, d_):
+        S = _shape_factor(k, u_)
+        return (H - V * S * np.exp(-2j * math.pi * k * d_)) / np.sqrt(1.0 + S * S)
+
+    r = residual(u, d)
+    sse = float(np.vdot(r, r).real)
+    lam = 1e-3
+    for _ in range(iterations):
+        du = max(0.5, 1e-3 * abs(u))
+        dr_du = (residual(u + du, d) - residual(u - du, d)) / (2 * du)
+        S = _shape_factor(k, u)
+        dr_dd = 2j * math.pi * k * (V * S * np.exp(-2j * math.pi * k * d)) / np.sqrt(1.0 + S * S)
+        J = np.stack([np.concatenate([dr_du.real, dr_du.imag]), np.concatenate([dr_dd.real, dr_dd.imag])], axis=1)
+        rr = np.concatenate([r.real, r.imag])
+        A = J.T @ J
+        g = J.T @ rr
+        improved = False
+        for _ in range(8):
+            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -g)
+            u_new, d_new = u + step[0], d + step[1]
+            r_new = residual(u_new, d_new)
+            sse_new = float(np.vdot(r_new, r_new).real)
+            if sse_new <= sse:
+                u, d, r, lam, improved = u_new, d_new, r_new, max(lam / 3, 1e-7), True
+                done = sse - sse_new <= 1e-10 * sse
+                sse = sse_new
+                break
+            lam *= 10
+        if not improved or done:
+            break
+    scale = float(np.vdot(H, H).real) / 2.0
+    return u, d, math.sqrt(sse / scale) if scale > 0 else math.inf
