@@ -155,8 +155,16 @@ class BlurLength(Estimator):
         return (y0, y1, x0, x1), None
 
     @staticmethod
-    def _flat_field(lin: np.ndarray, win) -> np.ndarray | None:
-        """Quadratic fit of the paper around the window (every 3rd pixel), evaluated over the window."""
+    def _flat_field(lin: np.ndarray, win, band_rows: int = 15) -> np.ndarray | None:
+        """The paper's level over the window: a smooth fit times a per-row gain.
+
+        A quadratic in (x, y) is fitted to every 3rd pixel of paper around the
+        window (uneven light, vignetting, exposure). A rolling shutter in
+        flickering light adds bands along the rows, which a quadratic cannot
+        follow; each window row's gain is therefore the mean ratio of its own
+        paper pixels, left and right of the marker, to the fit, smoothed over
+        ``band_rows`` rows (bands are hundreds of rows apart; the noise is not).
+        """
         y0, y1, x0, x1 = win
         h, w = lin.shape
         ys, xs = np.mgrid[0:h:3, 0:w:3]
@@ -169,9 +177,27 @@ class BlurLength(Estimator):
         # Normal equations: the six unknowns are well conditioned on [-1, 1] coordinates,
         # and a 6x6 solve is ~30x faster than lstsq on the 10^4 x 6 design matrix.
         coef = np.linalg.solve(X @ X.T, X @ lin[ys[keep], xs[keep]])
-        a = (np.arange(y0, y1) * (2.0 / h) - 1.0)[:, None]
-        b = (np.arange(x0, x1) * (2.0 / w) - 1.0)[None, :]
-        return coef[0] + coef[1] * a + coef[2] * b + coef[3] * a * a + coef[4] * a * b + coef[5] * b * b
+
+        def surface(r0, r1, c0, c1):
+            a = (np.arange(r0, r1) * (2.0 / h) - 1.0)[:, None]
+            b = (np.arange(c0, c1) * (2.0 / w) - 1.0)[None, :]
+            return coef[0] + coef[1] * a + coef[2] * b + coef[3] * a * a + coef[4] * a * b + coef[5] * b * b
+
+        bg = surface(y0, y1, x0, x1)
+        sides = [(0, max(x0 - 3, 0)), (min(x1 + 3, w), w)]
+        num = np.zeros(y1 - y0)
+        cnt = 0
+        for c0, c1 in sides:
+            if c1 - c0 >= 4:
+                num += (lin[y0:y1, c0:c1] / surface(y0, y1, c0, c1)).sum(axis=1)
+                cnt += c1 - c0
+        if cnt >= 20:
+            gain = num / cnt
+            k = min(band_rows, gain.size)
+            pad = np.pad(gain, (k // 2, k - 1 - k // 2), mode="edge")
+            gain = np.convolve(pad, np.full(k, 1.0 / k), mode="valid")
+            bg = bg * gain[:, None]
+        return bg
 
     def _measure(self, grey: np.ndarray):
         lin = self._linear(grey)

@@ -319,10 +319,10 @@ CLASSIC_SCENE = DEFAULT_SCENE.without_effects()
 """The default rig without the frame effects: the frames of blurmeter 0.1, byte for byte."""
 
 HARSH_SCENE = DEFAULT_SCENE.replace(flicker_depth=0.10, rolling_shutter_line_s=3.0e-5,
-                                    exposure_gain_jitter=0.15, defocus_jitter_px=0.8,
-                                    electrons_at_full_scale=800.0, psf_sigma_px=1.5)
-"""A harsher rig for robustness studies: 10 % flicker, a slow rolling shutter, +-15 % exposure,
-strong focus errors and about 1.8x the sensor noise (higher ISO)."""
+                                    exposure_gain_jitter=0.15, psf_sigma_px=1.5, defocus_jitter_px=0.6,
+                                    electrons_at_full_scale=1000.0)
+"""A harsher rig for robustness studies, every effect at once: 10 % flicker, a 30 us/line rolling
+shutter, +-15 % exposure, a softer lens (sigma 1.5 +- 0.6 px) and 1.6x the sensor noise (higher ISO)."""
 
 __all__ = ["SceneConfig", "DEFAULT_SCENE", "CLASSIC_SCENE", "HARSH_SCENE", "FRAME_EFFECTS"]
 
