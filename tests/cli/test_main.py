@@ -9,7 +9,8 @@ from blurmeter.cli import build_parser, main
 def test_every_command_is_registered_with_help():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
-    assert set(sub.choices) == {"analyze", "batch", "calibrate", "estimate", "simulate"}
+    assert set(sub.choices) == {"analyze", "batch", "calibrate", "estimate", "simulate", "robustness",
+                                "sensitivity", "report"}
     for name, p in sub.choices.items():
         assert p.format_help().strip(), name
 

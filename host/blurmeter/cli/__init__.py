@@ -15,7 +15,7 @@ import sys
 from .. import __version__
 
 # Order is the order shown by ``blurmeter --help``.
-_COMMANDS = ("analyze", "batch", "calibrate", "estimate", "simulate")
+_COMMANDS = ("analyze", "batch", "calibrate", "estimate", "simulate", "robustness", "sensitivity", "report")
 
 
 class CliError(Exception):

@@ -139,6 +139,13 @@ class BlurLength(Estimator):
         # Smoothing first: a 5x5 mean cuts the sensor noise fivefold, so the 15 % level
         # (far below half of the smear's ramps) is safe even in high-ISO frames.
         smooth = cv2.blur(lin.astype(np.float32), (5, 5))
+        # Each row against its own paper level (every 4th column; the marker covers under half
+        # of any row): flicker bands and uneven light then cannot pass for ink.
+        rows_paper = np.median(smooth[:, ::4], axis=1, keepdims=True)
+        if not np.all(rows_paper > 0):
+            return None, "the crop has black rows"
+        smooth /= rows_paper
+        paper = 1.0
         dark = smooth < 0.85 * paper
         rows = np.flatnonzero(dark.sum(axis=1) >= 3)
         cols = np.flatnonzero(dark.sum(axis=0) >= 3)
