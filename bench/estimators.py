@@ -1,0 +1,74 @@
+"""Speed of every estimator against the maq pipeline, on the same images, in one run.
+
+Target (issue 9): blur-length costs at most 2x the maq pipeline per image.
+
+Run ``python bench/estimators.py`` (``--quick`` for fewer rounds). Each
+estimator reads whole simulated frames (crop and grey conversion included, as
+in a batch) at six speeds. The machine is shared, so the time is measured in
+rounds spread over the run, interleaving the estimators within each round, and
+the ratio is judged on the quietest round (every round's figures are printed).
+Numeric libraries and OpenCV are limited to one thread. Exit code 0 either way.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import statistics  # noqa: E402
+import time  # noqa: E402
+
+import cv2  # noqa: E402
+
+cv2.setNumThreads(1)
+
+from blurmeter.estimators import estimator_names, get_estimator  # noqa: E402
+from blurmeter.pipeline import backend  # noqa: E402
+from blurmeter.sim import render_frame  # noqa: E402
+
+TARGET_RATIO = 2.0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--repeat", type=int, default=5, help="passes over the images per round")
+    ap.add_argument("--quick", action="store_true")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.rounds, args.repeat = 3, 2
+    frames = [render_frame(v, seed=i).image for i, v in enumerate((0.0, 0.2, 0.4, 0.6, 0.8, 1.0))]
+    ests = {n: get_estimator(n) for n in estimator_names()}
+    for e in ests.values():                 # warm-up: imports, caches, compiled kernels
+        for f in frames:
+            e.measure(f)
+    rounds = {n: [] for n in ests}
+    for r in range(args.rounds):
+        for n, e in ests.items():
+            t0 = time.perf_counter()
+            for _ in range(args.repeat):
+                for f in frames:
+                    e.measure(f)
+            rounds[n].append((time.perf_counter() - t0) / (args.repeat * len(frames)) * 1e3)
+        time.sleep(0.2)
+    print(f"pipeline backend: {backend()}; {len(frames)} frames x {args.repeat} per round, {args.rounds} rounds")
+    print(f"{'estimator':12s} {'median ms':>10s} {'best ms':>8s} {'x maq (quietest)':>17s}   rounds (ms)")
+    quiet = min(range(args.rounds), key=lambda i: rounds["maq"][i])
+    for n, times in rounds.items():
+        ratio = times[quiet] / rounds["maq"][quiet]
+        print(f"{n:12s} {statistics.median(times):10.2f} {min(times):8.2f} {ratio:17.2f}   "
+              + " ".join(f"{t:.2f}" for t in times))
+    # The ratio within each round cancels most of the machine's drift; judge on the quietest one.
+    ratios = [rounds["blur-length"][i] / rounds["maq"][i] for i in range(args.rounds)]
+    best = ratios[quiet]
+    verdict = "PASS" if best <= TARGET_RATIO else "FAIL"
+    print(f"\nblur-length / maq per image: {best:.2f} in the quietest round (median over rounds "
+          f"{statistics.median(ratios):.2f}); target <= {TARGET_RATIO}: {verdict}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
