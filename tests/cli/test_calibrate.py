@@ -71,7 +71,7 @@ def test_full_range_and_json(main, batch_dir, capsys):
     assert code == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["kind"] == "calibration" and doc["fit_subset"] == "full"
-    assert doc["skipped"] == {"error": 1, "no_velocity": 0, "no_maq": 1}
+    assert doc["skipped"] == {"error": 1, "no_velocity": 0, "no_maq": 1, "not_measurable": 0}
     full = doc["calibration"]["full"]
     assert {"max_velocity", "degree", "coefficients", "r2", "rmse", "mae", "cv_mae", "max_error",
             "p95_error"} <= set(full)
@@ -143,3 +143,34 @@ def test_bad_degree(main, batch_dir, capsys):
     assert main(["calibrate", str(batch_dir / "results.csv"), "--out", str(batch_dir / "m.json"),
                  "--degree", "0"]) == 2
     assert "--degree" in capsys.readouterr().err
+
+
+def test_full_range_failure_does_not_suggest_full_range(main, batch_dir, capsys):
+    rows = [HEADER] + [f"{v}_{k}.jpg,{v},{level_maq(v) + k},,,0.3," for v in (0.1, 0.2) for k in (0, 1)]
+    (batch_dir / "results.csv").write_text("\n".join(rows) + "\n")
+    assert main(["calibrate", str(batch_dir / "results.csv"), "--out", str(batch_dir / "m.json")]) == 2
+    err = capsys.readouterr().err
+    assert "the full range has 2 velocity level(s)" in err and "--full-range" not in err
+    assert "lower --degree" in err
+
+
+def test_restricted_failure_names_the_range_and_the_fix(main, batch_dir, capsys):
+    rows = [HEADER] + [f"{v}_{k}.jpg,{v},{level_maq(v) + k},,,0.3," for v in (0.0, 0.5, 1.0) for k in (0, 1)]
+    (batch_dir / "results.csv").write_text("\n".join(rows) + "\n")
+    path = str(batch_dir / "results.csv")
+    assert main(["calibrate", path, "--out", str(batch_dir / "m.json")]) == 2
+    err = capsys.readouterr().err
+    assert "cannot calibrate the restricted range: v <= 0.7 m/s has 2 velocity level(s)" in err
+    assert "add --full-range" in err
+    assert main(["calibrate", path, "--out", str(batch_dir / "m.json"), "--full-range"]) == 0
+    assert "restricted range not fitted: v <= 0.7 m/s has 2" in capsys.readouterr().out
+
+
+def test_exactly_determined_fit_warns_and_prints_no_sigma(main, batch_dir, capsys):
+    rows = [HEADER] + [f"{v}.jpg,{v},{level_maq(v)},,,0.3," for v in (0.0, 0.3, 0.6)]
+    (batch_dir / "results.csv").write_text("\n".join(rows) + "\n")
+    assert main(["calibrate", str(batch_dir / "results.csv"), "--out", str(batch_dir / "m.json")]) == 0
+    captured = capsys.readouterr()
+    assert "no 1-sigma (no residual degrees of freedom)" in captured.out
+    assert "1-sigma 0.0000" not in captured.out
+    assert "warning: the fit is exactly determined (3 levels for degree 2)" in captured.err

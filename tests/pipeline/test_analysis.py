@@ -117,8 +117,14 @@ def test_auto_centre_on_an_off_centre_marker():
     frame = rig_frame(20, 2)
     shifted = np.roll(frame, (-150, 60), axis=(0, 1))   # marker now at (510, 570)
     res = analyze(shifted, crop_center="auto")
-    assert abs(res.crop.left + 200 - 510) <= 3 and abs(res.crop.top + 200 - 570) <= 3
+    # The trailing (right) end of the 20 px smear is registered: the crop sits ~10 px right.
+    assert abs(res.crop.left + 200 - (510 + 10)) <= 3 and abs(res.crop.top + 200 - 570) <= 3
     assert res.ok
+    # The fixed crop's geometry is recovered: same MAQ as the unshifted frame, and the
+    # legacy centroid option centres the smear instead.
+    assert res.maq == pytest.approx(analyze(frame, crop_center="auto").maq, abs=0.5)
+    centred = analyze(shifted, crop_center="auto", crop_auto="centroid")
+    assert abs(centred.crop.left + 200 - 510) <= 3
 
 
 @pytest.mark.parametrize("image, kw, reason", [
@@ -164,3 +170,34 @@ def test_reason_names_the_filter_when_it_removes_the_last_rows():
     assert math.isnan(res.maq) and res.reason == "no row survived the adaptive filter"
     codes = set(res.rows.rejected_by)
     assert "filter-sigma" in codes and "" not in codes
+
+
+def test_repr_is_a_short_summary():
+    import numpy as np
+
+    from blurmeter.pipeline import analyze
+
+    rng = np.random.default_rng(0)
+    img = np.full((1000, 900), 220, dtype=np.uint8)
+    img[650:790, 380:540] = 40
+    img = np.clip(img + rng.normal(0, 3, img.shape), 0, 255).astype(np.uint8)
+    result = analyze(img)
+    text = repr(result)
+    assert len(text) < 300
+    assert text.startswith(f"AnalysisResult(maq={result.maq:.2f} px") and "rows=401" in text
+    assert "reason" not in text
+    small = repr(analyze(np.zeros((50, 50), dtype=np.uint8)))
+    assert "maq=nan" in small and "smaller than the 401×401 crop" in small
+
+
+def test_a_path_is_refused_with_the_reader_to_use(tmp_path):
+    from pathlib import Path
+
+    import pytest
+
+    from blurmeter.pipeline import analyze
+
+    for given in ("frame.jpg", Path("frame.jpg")):
+        with pytest.raises(TypeError, match=r"blurmeter\.read_image\(path\)") as info:
+            analyze(given)
+        assert "'frame.jpg'" in str(info.value)

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from . import CliError
+from ._common import add_measurability_arguments, measurability_from_args
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, options_from_args
 from ._progress import Progress
@@ -26,9 +27,32 @@ UNITS = {
 
 HELP = "measure the motion blur (MAQ, px) of one or more images"
 
+#: What the numbers are, for --help and under the table.
+EXPLAIN = """\
+MAPE: the lag of the second autocorrelation peak of each crop row (how far
+  the row repeats itself, px). ROPE: the column of the steepest intensity step
+  of each row (where the smear starts, px). MAQ: per row, the distance between
+  the two (px); the image MAQ is their mean over the rows that pass the filters.
+MAQ is a blur *measure*, not the blur length: on the simulated rig it is
+  ~2.7 px at rest and ~26 px at 0.6 m/s, where the true smear is ~41 px; a
+  calibration ('blurmeter calibrate') turns it into a velocity.
+valid MAPE / ROPE / MAQ: the fraction of crop rows (0-1) where that stage gave
+  a value; the reference preset keeps ~0.3 of the rows for MAQ on rig frames.
+"""
+
 DESCRIPTION = """\
 Analyse images with the MAPE-ROPE-MAQ scanline pipeline and print the image
 MAQ (px) and the per-stage validities (fractions of crop rows).
+
+MAPE: the lag of the second autocorrelation peak of each crop row (how far
+  the row repeats itself, px). ROPE: the column of the steepest intensity step
+  of each row (where the smear starts, px). MAQ: per row, the distance between
+  the two (px); the image MAQ is their mean over the rows that pass the filters.
+MAQ is a blur *measure*, not the blur length: on the simulated rig it is
+  ~2.7 px at rest and ~26 px at 0.6 m/s, where the true smear is ~41 px; a
+  calibration ('blurmeter calibrate') turns it into a velocity.
+valid MAPE / ROPE / MAQ: the fraction of crop rows (0-1) where that stage gave
+  a value; the reference preset keeps ~0.3 of the rows for MAQ on rig frames.
 
 A file that cannot be read is reported and the other images are still
 analysed; the exit code is then 1. An image that is read but yields no MAQ
@@ -51,6 +75,7 @@ def register(subparsers) -> None:
                               formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("images", nargs="+", metavar="IMAGE", help="image files (JPEG, PNG, ...)")
     add_pipeline_arguments(p)
+    add_measurability_arguments(p)
     p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p.add_argument("--rows", action="store_true", help="with --json: include the per-row arrays")
     p.add_argument("--overlay", metavar="OUT", default=None,
@@ -66,10 +91,16 @@ def _read(path: str):
 
 
 def _overlay_targets(images: list[str], out: str | None) -> list[Path | None]:
+    from ..imageio import is_image_path
+
     if out is None:
         return [None] * len(images)
     target = Path(out)
-    if target.suffix.lower() == ".png":
+    if is_image_path(target):
+        # A name with an image suffix is a file, never a folder to create.
+        if target.suffix.lower() != ".png":
+            raise CliError(f"--overlay {out}: overlays are written as PNG (lossless); "
+                           f"name the file {target.with_suffix('.png').name}")
         if len(images) != 1:
             raise CliError(f"--overlay {out} names one PNG file but {len(images)} images were given; "
                            "pass a directory instead")
@@ -98,25 +129,31 @@ def _fmt(x: float, spec: str = ".2f") -> str:
 
 def _table(entries: list[dict]) -> str:
     width = max([5] + [len(e["path"]) for e in entries])
-    lines = [f"{'IMAGE':<{width}}  {'MAQ px':>8}  {'std px':>8}  {'MAPE':>5}  {'ROPE':>5}  {'MAQ':>5}  note"]
+    lines = [f"{'':<{width}}  {'':>8}  {'':>8}  {'valid (fraction of rows)':^19}",
+             f"{'IMAGE':<{width}}  {'MAQ px':>8}  {'std px':>8}  {'MAPE':>5}  {'ROPE':>5}  {'MAQ':>5}  note"]
     for e in entries:
         if "error" in e:
             lines.append(f"{e['path']:<{width}}  {'-':>8}  {'-':>8}  {'-':>5}  {'-':>5}  {'-':>5}  "
                          f"error: {e['error']}")
             continue
         v = e["valid"]
+        note = e["reason"] or (f"not measurable: {e['measurability']}" if e.get("measurability") else "")
         lines.append(f"{e['path']:<{width}}  {_fmt(e['maq_px']):>8}  {_fmt(e['maq_std_px']):>8}  "
-                     f"{_fmt(v['mape']):>5}  {_fmt(v['rope']):>5}  {_fmt(v['maq']):>5}  {e['reason'] or ''}")
-    lines.append("MAQ in px; MAPE/ROPE/MAQ columns: fraction of crop rows with a valid output.")
+                     f"{_fmt(v['mape']):>5}  {_fmt(v['rope']):>5}  {_fmt(v['maq']):>5}  {note}")
+    lines.append("")
+    lines.append(EXPLAIN)
     return "\n".join(lines)
 
 
 def run(args: argparse.Namespace) -> int:
     from ..imageio import ImageReadError
     from ..overlay import render_overlay, save_png
-    from ..pipeline import analyze
+    from ..pipeline import analyze, judge
 
+    if args.rows and not args.json:
+        raise CliError("--rows adds the per-row arrays to the JSON output: use it with --json")
     options = options_from_args(args)
+    measurability = measurability_from_args(args)
     targets = _overlay_targets(args.images, args.overlay)
     entries: list[dict] = []
     failed = 0
@@ -132,6 +169,10 @@ def run(args: argparse.Namespace) -> int:
                 entry["error"] = f"analysis failed: {exc}"
             else:
                 entry.update(result.to_dict(rows=args.rows))
+                # Without a calibration there is no reference validity: the contrast check only.
+                verdict = judge(result.maq, result.valid["maq"], result.marker, options=measurability)
+                entry["measurable"] = verdict.measurable
+                entry["measurability"] = verdict.reason or None
                 if target is not None:
                     try:
                         save_png(target, render_overlay(result))
@@ -147,4 +188,7 @@ def run(args: argparse.Namespace) -> int:
         print(to_json({"units": UNITS, "images": entries}, kind="analyze"))
     else:
         print(_table(entries))
+        for entry in entries:
+            if "overlay" in entry:
+                print(f"overlay of {entry['path']} -> {entry['overlay']}")
     return 1 if failed else 0

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from . import CliError
+from ._common import add_fit_arguments, check_fit_arguments, fit_table, fmt, plural, range_name
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, overrides_from_args
 
@@ -28,8 +29,6 @@ paper's restricted range) unless --full-range is given. Both fits are printed.
 Units: velocity m/s, MAQ px. See docs/calibration.md.
 """
 
-MAX_DEGREE = 5
-
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("calibrate", help="fit the MAQ -> velocity calibration model",
@@ -38,9 +37,7 @@ def register(subparsers) -> None:
     p.add_argument("results", type=Path, metavar="RESULTS.csv", help="results.csv from 'blurmeter batch'")
     p.add_argument("--out", type=Path, required=True, metavar="MODEL.json",
                    help="where to write the calibration model")
-    p.add_argument("--degree", type=int, default=2, help=f"polynomial degree, 1..{MAX_DEGREE} (default 2)")
-    p.add_argument("--max-velocity", type=float, default=0.7, metavar="V",
-                   help="upper velocity of the restricted range in m/s (default 0.7)")
+    add_fit_arguments(p)
     p.add_argument("--full-range", action="store_true",
                    help="fit the model on all levels instead of v <= --max-velocity")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
@@ -86,6 +83,13 @@ def _pipeline_from(args, results: Path) -> tuple[dict, str]:
     return stated, "command line"
 
 
+def figure_path(model: Path) -> Path:
+    """``model.json`` -> ``model.png``, never the model file itself."""
+    model = Path(model)
+    png = model.with_suffix(".png")
+    return png if png != model else model.with_name(model.stem + ".calibration.png")
+
+
 def _printable(diffs):
     from ..calibration import _MISSING
 
@@ -96,14 +100,11 @@ def _printable(diffs):
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..batch import read_results
-    from ..calibration import CalibrationError, CalibrationModel, CalibrationReport, calibrate, \
-        fit_forward, fit_inverse, level_stats
+    from ..batch import judge_records, read_results, write_figure
+    from ..imageio import training_format
+    from ..calibration import CalibrationError, CalibrationModel, calibrate
 
-    if not 1 <= args.degree <= MAX_DEGREE:
-        raise CliError(f"--degree must be between 1 and {MAX_DEGREE}, got {args.degree}")
-    if not (math.isfinite(args.max_velocity) and args.max_velocity > 0):
-        raise CliError(f"--max-velocity must be a positive number of m/s, got {args.max_velocity}")
+    check_fit_arguments(args)
     if not args.results.is_file():
         raise CliError(f"results file not found: {args.results}")
     try:
@@ -114,37 +115,45 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"cannot read {args.results}: {exc.strerror or exc}") from None
     pipeline, pipeline_source = _pipeline_from(args, args.results)
 
+    if any(not r.error and r.measurable is None for r in records):
+        # A results.csv without verdicts (older, or from another tool): judge it as batch does.
+        judge_records(records)
     ok = [r for r in records if not r.error and math.isfinite(r.velocity)]
+    excluded = [r for r in ok if math.isfinite(r.maq) and r.measurable is False]
     skipped = {
         "error": sum(1 for r in records if r.error),
         "no_velocity": sum(1 for r in records if not r.error and not math.isfinite(r.velocity)),
         "no_maq": sum(1 for r in ok if not math.isfinite(r.maq)),
+        "not_measurable": len(excluded),
     }
     if not ok:
         raise CliError(f"{args.results}: no usable rows ({len(records)} rows, {skipped['error']} with "
                        f"errors, {skipped['no_velocity']} without a velocity)")
     v = np.array([r.velocity for r in ok])
-    q = np.array([r.maq for r in ok])
+    # Not-measurable images count in their level but stay out of its mean and the fit.
+    q = np.array([r.maq if r.usable else math.nan for r in ok])
     w = np.array([r.valid_maq for r in ok])
 
     try:
-        report = calibrate(v, q, degree=args.degree, max_velocity=args.max_velocity, valid=w)
+        report = calibrate(v, q, degree=args.degree, max_velocity=args.max_velocity, valid=w,
+                           partial=True)
     except CalibrationError as exc:
-        if not args.full_range:
-            raise CliError(f"cannot calibrate: {exc} (try --full-range or a lower --degree)") from None
-        try:
-            full = fit_inverse(v, q, args.degree)
-        except CalibrationError as exc2:
-            raise CliError(f"cannot calibrate: {exc2}") from None
-        try:
-            fwd = fit_forward(v, q, args.degree)
-        except CalibrationError:
-            fwd = None
-        report = CalibrationReport(None, full, {"restricted": None, "full": fwd}, level_stats(v, q, w))
+        # The full range failed: --full-range cannot help, a lower degree may.
+        hint = " (try a lower --degree)" if args.degree > 1 else ""
+        raise CliError(f"cannot calibrate: {exc}{hint}") from None
+    if report.restricted is None and not args.full_range:
+        raise CliError(f"cannot calibrate the restricted range: {report.errors['restricted']}; "
+                       "the full range can be fitted: add --full-range (or raise --max-velocity)")
     fit = report.full if args.full_range else report.restricted
-    model = CalibrationModel.from_fit(fit, pipeline, source=str(args.results))
+    valids = [lv.valid for lv in fit.levels if lv.n > 0 and math.isfinite(lv.valid)]
+    model = CalibrationModel.from_fit(fit, pipeline, source=str(args.results),
+                                      valid_span=(min(valids), max(valids)) if valids else None,
+                                      image_format=training_format([r.path for r in ok if r.usable]))
+    figure = figure_path(args.out)
     try:
         model.save(args.out)
+        write_figure(report, ok, figure, title=f"model {Path(args.out).name}: "
+                                              f"{'full range' if args.full_range else f'v <= {args.max_velocity:g} m/s'}")
     except OSError as exc:
         raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
 
@@ -153,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
             "results": str(args.results),
             "pipeline_source": pipeline_source,
             "model_path": str(args.out),
+            "figure": str(figure),
             "fit_subset": "full" if args.full_range else "restricted",
             "rows": len(records),
             "skipped": skipped,
@@ -164,6 +174,17 @@ def run(args: argparse.Namespace) -> int:
         print(to_json(payload, kind="calibration"))
     else:
         _print_report(args, records, skipped, report, model, pipeline_source)
+    dof = model.residual_dof
+    if dof is not None and dof <= 0:
+        print(f"blurmeter: warning: the fit is exactly determined ({fit.n_levels} levels for degree "
+              f"{fit.degree}): it passes through every level mean, so its residuals say nothing "
+              "about the error and the model gives no uncertainty (±); add velocity levels or "
+              "lower --degree", file=sys.stderr)
+    for r in excluded[:20]:
+        print(f"blurmeter: warning: {r.path}: left out of the fit: {r.reason}", file=sys.stderr)
+    if len(excluded) > 20:
+        print(f"blurmeter: warning: ... and {len(excluded) - 20} more not measurable (see the "
+              "reason column)", file=sys.stderr)
     if not model.metrics.get("monotonic", True):
         print("blurmeter: warning: the fitted polynomial is not monotonic over the calibrated MAQ "
               "span; some velocities are ambiguous (try --degree 1 or the restricted range)",
@@ -171,38 +192,30 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _f(value, fmt: str, width: int) -> str:
-    if value is None or (isinstance(value, float) and not math.isfinite(value)):
-        return "-".rjust(width)
-    return format(value, fmt).rjust(width)
-
-
 def _print_report(args, records, skipped, report, model, pipeline_source) -> None:
     used = len(records) - skipped["error"] - skipped["no_velocity"]
-    print(f"Results  {args.results}: {len(records)} rows, {used} used "
+    print(f"Results  {args.results}: {plural(len(records), 'row')}, {used} used "
           f"({skipped['error']} with errors skipped, {skipped['no_velocity']} without velocity, "
-          f"{skipped['no_maq']} without a valid MAQ)")
+          f"{skipped['no_maq']} without a valid MAQ, {skipped['not_measurable']} not measurable)")
     print(f"Pipeline preset {model.pipeline['preset']!r} (from {pipeline_source})")
     print()
     print(" v [m/s]    n  total   MAQ mean [px]   MAQ sd [px]   valid MAQ")
     for lv in report.levels:
-        print(f"{_f(lv.velocity, '.3f', 8)} {lv.n:4d} {lv.n_total:6d} {_f(lv.maq_mean, '.2f', 15)}"
-              f" {_f(lv.maq_sd, '.2f', 13)} {_f(lv.valid, '.3f', 11)}")
+        print(f"{fmt(lv.velocity, '.3f', 8)} {lv.n:4d} {lv.n_total:6d} {fmt(lv.maq_mean, '.2f', 15)}"
+              f" {fmt(lv.maq_sd, '.2f', 13)} {fmt(lv.valid, '.3f', 11)}")
     print()
     print("Inverse fit  v [m/s] = c0 + c1*MAQ + c2*MAQ^2 ...  (on level means; errors in m/s,")
     print("             CV = leave-one-image-out on image-level predictions)")
-    print(" range          deg  coefficients (ascending)                 R2     RMSE      MAE"
-          "   CV-MAE  max err  p95 err")
-    for key, fit in (("restricted", report.restricted), ("full", report.full)):
-        if fit is None:
-            continue
-        name = f"v <= {fit.max_velocity:.2f}" if fit.max_velocity is not None else "full range"
-        coefs = ", ".join(f"{c:.6g}" for c in fit.coefficients)
-        print(f" {name:<14}{fit.degree:>3}  {coefs:<39}{_f(fit.r2, '.4f', 7)}"
-              f"{_f(fit.rmse, '.4f', 9)}{_f(fit.mae, '.4f', 9)}{_f(fit.cv_mae, '.4f', 9)}"
-              f"{_f(fit.max_error, '.4f', 9)}{_f(fit.p95_error, '.4f', 9)}")
+    for line in fit_table([(range_name(f.to_dict()), f.to_dict())
+                           for f in (report.restricted, report.full) if f is not None]):
+        print(line)
+    for key, why in report.errors.items():
+        print(f" {key} range not fitted: {why}")
     lo, hi = model.maq_range_px
     subset = "full range" if args.full_range else f"v <= {args.max_velocity:g} m/s"
     print()
-    print(f"Model ({subset}) -> {args.out}: calibrated MAQ span {lo:.2f}-{hi:.2f} px, "
-          f"1-sigma {model.calibration_sd_mps:.4f} m/s")
+    sd = model.calibration_sd_mps
+    sigma = f"1-sigma {sd:.4f} m/s inside the span, wider outside" if math.isfinite(sd) else \
+        "no 1-sigma (no residual degrees of freedom)"
+    print(f"Model ({subset}) -> {args.out}: calibrated MAQ span {lo:.2f}-{hi:.2f} px, {sigma}")
+    print(f"Figure -> {figure_path(args.out)}")

@@ -3,25 +3,14 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 from pathlib import Path
+
+from .._jsonsafe import clean as _clean
 
 __all__ = ["write_study", "read_study", "write_accuracy", "STUDY_FORMAT"]
 
 STUDY_FORMAT = "blurmeter-study"
-
-
-def _clean(value):
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if hasattr(value, "item") and callable(value.item):
-        return _clean(value.item())
-    return value
 
 
 def write_study(path, kind: str, payload: dict) -> Path:
