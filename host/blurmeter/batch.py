@@ -25,9 +25,10 @@ import numpy as np
 from ._jsonsafe import clean
 
 #: Columns of ``results.csv``. New columns are only ever appended (sessions export in this
-#: schema and scripts index by name); ``reason`` says why a row has no MAQ.
+#: schema and scripts index by name); ``reason`` says why a row has no MAQ. ``value`` is the
+#: reading of ``estimator`` (the image MAQ for ``maq``; the MAQ columns stay empty for the others).
 RESULTS_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error",
-                   "reason", "marker_contrast", "measurable")
+                   "reason", "marker_contrast", "measurable", "value", "estimator")
 
 #: Units of every number in ``summary.json`` and ``results.csv``.
 UNITS = {
@@ -64,6 +65,14 @@ class ImageRecord:
     #: until judged (an error row is never measurable).
     measurable: bool | None = None
     extra: dict = field(default_factory=dict)
+    #: The estimator's reading (for ``maq`` the image MAQ, px) and the estimator's name.
+    value: float = math.nan
+    estimator: str = "maq"
+
+    @property
+    def reading(self) -> float:
+        """The value the level means and fits use: the MAQ for ``maq``, else ``value``."""
+        return self.maq if self.estimator == "maq" else self.value
 
     @property
     def ok(self) -> bool:
@@ -71,8 +80,8 @@ class ImageRecord:
 
     @property
     def usable(self) -> bool:
-        """Read, analysed, with a MAQ, and not judged unmeasurable: enters level means and fits."""
-        return self.ok and math.isfinite(self.maq) and self.measurable is not False
+        """Read, analysed, with a value, and not judged unmeasurable: enters level means and fits."""
+        return self.ok and math.isfinite(self.reading) and self.measurable is not False
 
     def csv_row(self) -> list[str]:
         def num(x: float) -> str:
@@ -81,41 +90,68 @@ class ImageRecord:
         flag = "" if self.measurable is None else ("yes" if self.measurable else "no")
         return [self.path, num(self.velocity), num(self.maq), num(self.valid_mape),
                 num(self.valid_rope), num(self.valid_maq), self.error, self.reason,
-                num(self.marker_contrast), flag]
+                num(self.marker_contrast), flag, num(self.reading), self.estimator]
 
 
-# The worker's options are set once per process rather than pickled per image.
+# The worker's options and estimators are set once per process rather than pickled per image.
 _WORKER_OPTIONS = None
+_WORKER_ESTIMATORS = ("maq",)
 
 
-def _init_worker(options_dict: dict) -> None:
-    global _WORKER_OPTIONS
+def _init_worker(options_dict: dict, estimators=("maq",)) -> None:
+    global _WORKER_OPTIONS, _WORKER_ESTIMATORS
     from .pipeline import PipelineOptions
 
     # One numeric thread per process: the pool already uses every core.
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     _WORKER_OPTIONS = PipelineOptions.from_dict(options_dict)
+    _WORKER_ESTIMATORS = tuple(estimators)
 
 
 def analyze_file(path: str, velocity: float, options=None) -> ImageRecord:
-    """Read and analyse one image file; never raises for a bad file."""
+    """Read and analyse one image file with the MAQ pipeline; never raises for a bad file."""
+    return measure_file(path, velocity, options, ("maq",))[0]
+
+
+def measure_file(path: str, velocity: float, options=None, estimators=("maq",)) -> list[ImageRecord]:
+    """Read one image file once and measure it with every estimator: one record each.
+
+    Never raises for a bad file: every record then carries the read error.
+    """
     from .imageio import ImageReadError, read_image
-    from .pipeline import analyze
 
     options = options if options is not None else _WORKER_OPTIONS
-    record = ImageRecord(path=str(path), velocity=float(velocity))
     try:
         image = read_image(path)
     except ImageReadError as exc:
-        record.error = exc.reason if hasattr(exc, "reason") else str(exc)
+        error = exc.reason if hasattr(exc, "reason") else str(exc)
+        return [ImageRecord(path=str(path), velocity=float(velocity), error=error, estimator=name)
+                for name in estimators]
+    return [_measure(image, path, velocity, options, name) for name in estimators]
+
+
+def _measure(image, path, velocity, options, name: str) -> ImageRecord:
+    from .estimators import get_estimator
+    from .pipeline import analyze
+
+    record = ImageRecord(path=str(path), velocity=float(velocity), estimator=name)
+    if name != "maq":
+        try:
+            result = get_estimator(name, options).measure(image)
+        except (ValueError, TypeError) as exc:
+            record.error = f"analysis failed: {exc}"
+            return record
+        record.value = float(result.value)
+        record.measurable = bool(result.measurable)
+        record.reason = "" if result.measurable else f"not measurable: {result.reason}"
         return record
     try:
         result = analyze(image, options=options)
     except (ValueError, TypeError) as exc:
         record.error = f"analysis failed: {exc}"
         return record
-    record.maq = float(result.maq)
+    record.maq = record.value = float(result.maq)
     record.valid_mape = float(result.valid["mape"])
     record.valid_rope = float(result.valid["rope"])
     record.valid_maq = float(result.valid["maq"])
@@ -140,10 +176,15 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
         return None if not math.isfinite(r.marker_contrast) else \
             MarkerContrast(math.nan, math.nan, math.nan, r.marker_contrast)
 
-    first = {id(r): judge(r.maq, r.valid_maq, contrast(r), options=options)
-             for r in records if r.ok}
-    span = reference_span([r.valid_maq for r in records if r.ok and first[id(r)].measurable])
+    # Other estimators give their own verdict; the MAQ checks below are about the pipeline.
     for r in records:
+        if r.estimator != "maq" and r.ok and r.measurable is None:
+            r.measurable = math.isfinite(r.reading)
+    maq_records = [r for r in records if r.estimator == "maq" or not r.ok]
+    first = {id(r): judge(r.maq, r.valid_maq, contrast(r), options=options)
+             for r in maq_records if r.ok}
+    span = reference_span([r.valid_maq for r in maq_records if r.ok and first[id(r)].measurable])
+    for r in maq_records:
         if not r.ok:
             r.measurable = False
             continue
@@ -155,8 +196,8 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
             r.reason = f"not measurable: {verdict.reason}"
 
 
-def _analyze_task(task: tuple[str, float]) -> ImageRecord:
-    return analyze_file(task[0], task[1])
+def _analyze_task(task: tuple[str, float]) -> list[ImageRecord]:
+    return measure_file(task[0], task[1], None, _WORKER_ESTIMATORS)
 
 
 def _worker_context():
@@ -172,8 +213,15 @@ def _worker_context():
     return multiprocessing.get_context("fork"), previous
 
 
-def run_batch(items: Iterable, options, *, workers: int = 1) -> Iterator[ImageRecord]:
-    """Analyse dataset items, yielding records in input order.
+def run_batch(items: Iterable, options, *, workers: int = 1, estimator: str = "maq") -> Iterator[ImageRecord]:
+    """Analyse dataset items with one estimator (default the MAQ pipeline), records in input order."""
+    for records in run_batch_multi(items, options, workers=workers, estimators=(estimator,)):
+        yield records[0]
+
+
+def run_batch_multi(items: Iterable, options, *, workers: int = 1,
+                    estimators=("maq",)) -> Iterator[list[ImageRecord]]:
+    """Analyse dataset items, yielding per item one record per estimator, in input order.
 
     Parameters
     ----------
@@ -183,21 +231,28 @@ def run_batch(items: Iterable, options, *, workers: int = 1) -> Iterator[ImageRe
         Resolved pipeline options, used for every image.
     workers : int
         Worker processes; 1 analyses in this process (no pool start-up cost).
+    estimators : sequence of str
+        Registry names (``blurmeter.estimators``); each image is read once.
 
     Yields
     ------
-    ImageRecord
+    list of ImageRecord
     """
+    from .estimators import get_estimator
+
+    estimators = tuple(estimators)
+    for name in estimators:
+        get_estimator(name, options)        # an unknown name fails here, before any work
     tasks = [(str(item.path), float(item.velocity)) for item in items]
     if workers <= 1 or len(tasks) <= 1:
         for path, velocity in tasks:
-            yield analyze_file(path, velocity, options)
+            yield measure_file(path, velocity, options, estimators)
         return
     chunk = max(1, min(8, len(tasks) // (workers * 4)))
     context, cv_threads = _worker_context()
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=context,
-                                 initializer=_init_worker, initargs=(options.to_dict(),)) as pool:
+                                 initializer=_init_worker, initargs=(options.to_dict(), estimators)) as pool:
             yield from pool.map(_analyze_task, tasks, chunksize=chunk)
     finally:
         import cv2
@@ -232,14 +287,14 @@ def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
     ok = [r for r in records if r.ok]
     velocity = np.array([r.velocity for r in ok], dtype=float)
     # A not-measurable image counts in its level (n_total) but not in its mean.
-    maq = np.array([r.maq if r.usable else math.nan for r in ok], dtype=float)
+    maq = np.array([r.reading if r.usable else math.nan for r in ok], dtype=float)
     valid = np.array([r.valid_maq for r in ok], dtype=float)
     levels = [_level_dict(s) for s in level_stats(velocity, maq, valid)] if ok else []
     summary: dict = {
         "images": len(records),
         "failed": sum(1 for r in records if not r.ok),
-        "no_maq": sum(1 for r in ok if not math.isfinite(r.maq)),
-        "not_measurable": sum(1 for r in ok if math.isfinite(r.maq) and r.measurable is False),
+        "no_maq": sum(1 for r in ok if not math.isfinite(r.reading)),
+        "not_measurable": sum(1 for r in ok if math.isfinite(r.reading) and r.measurable is False),
         "levels": levels,
         "calibration": None,
         # Dataset entries left out before analysis (unsupported files, nested folders, ...).
@@ -257,8 +312,24 @@ def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
         summary["calibration_error"] = str(exc)
     if options is not None:
         summary["pipeline"] = {"preset": options.preset, "options": options.to_dict()}
-    summary["units"] = UNITS
+    summary["estimator"] = estimator_record(_estimator_of(records), options)
+    summary["units"] = dict(UNITS, value=summary["estimator"]["unit"])
     return summary, report
+
+
+def _estimator_of(records) -> str:
+    names = {r.estimator for r in records}
+    if len(names) > 1:
+        raise ValueError(f"records of several estimators ({', '.join(sorted(names))}) in one summary")
+    return names.pop() if names else "maq"
+
+
+def estimator_record(name: str, options=None) -> dict:
+    """``{"name", "unit", "params"}`` of an estimator, as summaries and model files record it."""
+    from .estimators import get_estimator
+
+    est = get_estimator(name, options)
+    return {"name": name, "unit": est.unit, "params": est.params()}
 
 
 def _level_dict(stat) -> dict:
@@ -292,14 +363,51 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
             collected.append(record)
             if on_record is not None:
                 on_record(record)
-    judge_records(collected, measurability)
-    _write_results(out_dir / "results.csv", collected)
-    summary, report = _summarize(collected, options=options, degree=degree,
-                                 max_velocity=max_velocity, skipped=skipped,
-                                 measurability=measurability)
+    summary = _finish(collected, out_dir, "results.csv", "calibration.png", options=options, degree=degree,
+                      max_velocity=max_velocity, skipped=skipped, measurability=measurability)
+    (out_dir / "summary.json").write_text(
+        json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
+    return summary
+
+
+def _finish(collected, out_dir: Path, results_name: str, figure_name: str, **kw) -> dict:
+    judge_records(collected, kw["measurability"])
+    _write_results(out_dir / results_name, collected)
+    summary, report = _summarize(collected, **kw)
     if report is not None:
-        write_figure(report, collected, out_dir / "calibration.png",
-                     title=f"{len(collected)} images, {options.preset} preset")
+        est = summary["estimator"]["name"]
+        label = f"{kw['options'].preset} preset" if est == "maq" else f"estimator {est}"
+        write_figure(report, collected, out_dir / figure_name, title=f"{len(collected)} images, {label}")
+    return summary
+
+
+def write_batch_all(record_lists: Iterable[list[ImageRecord]], out_dir: Path, *, options, degree: int = 2,
+                    max_velocity: float = 0.7, on_item: Callable[[list[ImageRecord]], None] | None = None,
+                    skipped=(), measurability=None) -> dict:
+    """The ``--estimator all`` output: ``results-<name>.csv`` and ``calibration-<name>.png`` per
+    estimator, and one ``summary.json``.
+
+    The summary is that of ``maq`` (the schema of a single-estimator ``summary.json``, so
+    existing readers keep working) plus ``estimators``: ``{name: summary}``, each in the same
+    schema, with a calibration per estimator.
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "pipeline.json").write_text(
+        json.dumps({"preset": options.preset, "options": options.to_dict()}, indent=2) + "\n")
+    by_name: dict[str, list[ImageRecord]] = {}
+    for records in record_lists:
+        for r in records:
+            by_name.setdefault(r.estimator, []).append(r)
+        if on_item is not None:
+            on_item(records)
+    summaries = {name: _finish(recs, out_dir, f"results-{name}.csv", f"calibration-{name}.png",
+                               options=options, degree=degree, max_velocity=max_velocity,
+                               skipped=skipped, measurability=measurability)
+                 for name, recs in by_name.items()}
+    first = "maq" if "maq" in summaries else next(iter(summaries), None)
+    summary = dict(summaries[first]) if first else {}
+    summary["estimators"] = summaries
     (out_dir / "summary.json").write_text(
         json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
     return summary
@@ -310,10 +418,10 @@ def write_figure(report, records: list[ImageRecord], path: Path, *, title: str |
     from .calibration import save_calibration_figure
 
     used = [r for r in records if r.usable]
-    left_out = [r for r in records if r.ok and math.isfinite(r.maq) and r.measurable is False]
+    left_out = [r for r in records if r.ok and math.isfinite(r.reading) and r.measurable is False]
     return save_calibration_figure(
-        report, [r.velocity for r in used], [r.maq for r in used], path, title=title,
-        excluded=([r.velocity for r in left_out], [r.maq for r in left_out]))
+        report, [r.velocity for r in used], [r.reading for r in used], path, title=title,
+        excluded=([r.velocity for r in left_out], [r.reading for r in left_out]))
 
 
 def _write_results(path: Path, records: list[ImageRecord]) -> None:
@@ -349,6 +457,9 @@ def read_results(path: Path) -> list[ImageRecord]:
             raise ValueError(f"{path}: missing column(s) {', '.join(missing)}; "
                              f"expected {','.join(RESULTS_COLUMNS)}")
         for i, row in enumerate(reader, start=2):
+            maq = num(row["maq"], i, "maq")
+            estimator = (row.get("estimator") or "").strip() or "maq"
+            value = num(row.get("value"), i, "value") if "value" in row else maq
             records.append(ImageRecord(
                 path=row["path"], velocity=num(row["velocity"], i, "velocity"),
                 maq=num(row["maq"], i, "maq"),
@@ -357,7 +468,7 @@ def read_results(path: Path) -> list[ImageRecord]:
                 valid_maq=num(row.get("valid_maq"), i, "valid_maq"),
                 error=(row.get("error") or "").strip(), reason=(row.get("reason") or "").strip(),
                 marker_contrast=num(row.get("marker_contrast"), i, "marker_contrast"),
-                measurable=_flag(row.get("measurable"), i, path)))
+                measurable=_flag(row.get("measurable"), i, path), value=value, estimator=estimator))
     return records
 
 

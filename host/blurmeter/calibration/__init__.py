@@ -20,8 +20,8 @@ Exact definitions are in ``docs/calibration.md``.
 from ._pipeline import _MISSING, crop_spec
 from .fitting import (LEVEL_DECIMALS, SUBSET_TOLERANCE, CalibrationError, FitReport, ForwardFit,
                       LevelStat, fit_forward, fit_inverse, fit_polynomial, level_stats)
-from .model import (MODEL_FORMAT, MODEL_VERSION, CalibrationModel, Estimate, Estimates, ModelError,
-                    ModelMismatchError)
+from .model import (LEGACY_ESTIMATOR, MODEL_FORMAT, MODEL_VERSION, CalibrationModel, Estimate, Estimates,
+                    EstimatorMismatchError, ModelError, ModelMismatchError)
 from .report import CalibrationReport, calibrate
 
 from .figure import plot_calibration, save_calibration_figure
@@ -32,6 +32,8 @@ __all__ = [
     "CalibrationReport",
     "Estimate",
     "Estimates",
+    "EstimatorMismatchError",
+    "LEGACY_ESTIMATOR",
     "FitReport",
     "ForwardFit",
     "LevelStat",

@@ -48,6 +48,20 @@ class ModelMismatchError(ValueError):
             "re-run 'blurmeter batch' and 'blurmeter calibrate' with the new settings")
 
 
+class EstimatorMismatchError(ModelMismatchError):
+    """The values were measured by another estimator than the one the model was calibrated on."""
+
+    def __init__(self, model_estimator: str, given: str):
+        self.differences = [("estimator", model_estimator, given)]
+        ValueError.__init__(
+            self, f"the model was calibrated on '{model_estimator}' values, not '{given}' values: a "
+            f"calibration maps one estimator's scale to velocity and means nothing for another's. "
+            f"Use --estimator {model_estimator}, or calibrate a model on {given} values")
+
+
+#: The estimator of a model file without an ``estimator`` section (written before estimators existed).
+LEGACY_ESTIMATOR = {"name": "maq", "unit": "px", "params": {}}
+
 
 @dataclass(frozen=True)
 class Estimate:
@@ -134,9 +148,15 @@ class CalibrationModel:
     def __init__(self, coefficients, maq_range_px, velocity_range_mps, pipeline, *,
                  residual_sd_mps=math.nan, cv_mae_mps=math.nan, cv_rmse_mps=math.nan,
                  metrics: dict | None = None, training: dict | None = None,
-                 created: str | None = None, blurmeter_version: str | None = None):
+                 created: str | None = None, blurmeter_version: str | None = None,
+                 estimator: dict | None = None):
         from .. import __version__
 
+        est = dict(LEGACY_ESTIMATOR if estimator is None else estimator)
+        if not isinstance(est.get("name"), str) or not est["name"]:
+            raise ModelError(f"estimator must name the estimator, got {estimator!r}")
+        self.estimator = {"name": est["name"], "unit": est.get("unit", "px"),
+                          "params": dict(est.get("params") or {})}
         self.coefficients = np.asarray(coefficients, dtype=float)
         self.degree = int(self.coefficients.size - 1)
         self.maq_range_px = (float(maq_range_px[0]), float(maq_range_px[1]))
@@ -155,12 +175,15 @@ class CalibrationModel:
     @classmethod
     def from_fit(cls, fit: FitReport, pipeline, *, source: str | None = None,
                  valid_span: tuple[float, float] | None = None,
-                 image_format: str | None = None) -> "CalibrationModel":
+                 image_format: str | None = None, estimator: dict | None = None) -> "CalibrationModel":
         """Make a model from an inverse :class:`FitReport` and the pipeline that produced the MAQs.
 
         ``valid_span`` is the [min, max] MAQ validity of the training levels (the
         measurability reference of ``estimate``); ``image_format`` the file format
-        of the training images (``"JPEG"``, ``"PNG"``, ...; ``"mixed"``).
+        of the training images (``"JPEG"``, ``"PNG"``, ...; ``"mixed"``);
+        ``estimator`` the ``{"name", "unit", "params"}`` of the estimator whose
+        values were fitted (default: ``maq``). The MAQ-named fields then hold that
+        estimator's values, in its unit.
         """
         metrics = {
             "subset": "full" if fit.max_velocity is None else "restricted",
@@ -183,7 +206,7 @@ class CalibrationModel:
             training["image_format"] = image_format
         return cls(fit.coefficients, fit.maq_range, fit.velocity_range, pipeline,
                    residual_sd_mps=fit.residual_sd, cv_mae_mps=fit.cv_mae, cv_rmse_mps=fit.cv_rmse,
-                   metrics=metrics, training=training)
+                   metrics=metrics, training=training, estimator=estimator)
 
     # -- persistence ----------------------------------------------------------------------
 
@@ -207,6 +230,7 @@ class CalibrationModel:
             "created": self.created,
             "blurmeter_version": self.blurmeter_version,
             "pipeline": self.pipeline,
+            "estimator": self.estimator,
             "model": model,
             "training": self.training,
         }
@@ -272,13 +296,17 @@ class CalibrationModel:
         if len(coef) != degree + 1 or not all(math.isfinite(c) for c in coef):
             raise ModelError(f"{source}: degree {degree} needs {degree + 1} "
                              f"finite coefficients, found {model['coefficients']!r}")
+        est = doc.get("estimator", LEGACY_ESTIMATOR)
+        if not isinstance(est, dict) or not isinstance(est.get("name"), str) or not est.get("name"):
+            raise ModelError(f"{source}: estimator must be an object with a name, found {est!r}")
         known = set(_REQUIRED_MODEL) | {"cv_rmse_mps"}
         metrics = {k: v for k, v in model.items() if k not in known}
         return cls(coef, (lo, hi), (vlo, vhi), doc["pipeline"],
                    residual_sd_mps=model.get("residual_sd_mps"), cv_mae_mps=model.get("cv_mae_mps"),
                    cv_rmse_mps=model.get("cv_rmse_mps"), metrics=metrics,
                    training=doc.get("training") or {"levels": [], "source": None},
-                   created=doc.get("created"), blurmeter_version=doc.get("blurmeter_version"))
+                   created=doc.get("created"), blurmeter_version=doc.get("blurmeter_version"),
+                   estimator=est)
 
     @classmethod
     def load(cls, path) -> "CalibrationModel":
@@ -348,6 +376,11 @@ class CalibrationModel:
         if diffs:
             raise ModelMismatchError(diffs)
 
+    def check_estimator(self, name: str) -> None:
+        """Raise :class:`EstimatorMismatchError` unless ``name`` is the model's estimator."""
+        if name != self.estimator["name"]:
+            raise EstimatorMismatchError(self.estimator["name"], name)
+
     # -- estimation -----------------------------------------------------------------------
 
     @property
@@ -414,7 +447,7 @@ class CalibrationModel:
         """Velocity (m/s) from MAQ (px), no range check."""
         return _polyval(self.coefficients, maq_px)
 
-    def estimate_many(self, maq_px, maq_se_px=None) -> Estimates:
+    def estimate_many(self, maq_px, maq_se_px=None, *, estimator: str | None = None) -> Estimates:
         """Estimate velocities for many image MAQs.
 
         Parameters
@@ -425,6 +458,9 @@ class CalibrationModel:
             Standard error (px) of each image's MAQ, e.g. the std of the
             row |q| values divided by sqrt(number of valid rows). Adds the
             propagated term ``|dv/dq| * se`` in quadrature.
+        estimator : str, optional
+            Name of the estimator that measured the values; refused
+            (:class:`EstimatorMismatchError`) unless it is the model's.
 
         Returns
         -------
@@ -439,6 +475,8 @@ class CalibrationModel:
         degrees of freedom, and outside the span for a model that does not
         record its design points.
         """
+        if estimator is not None:
+            self.check_estimator(estimator)
         q = np.atleast_1d(np.asarray(maq_px, dtype=float)).ravel()
         v = self.predict(q)
         lo, hi = self.maq_range_px
@@ -476,9 +514,11 @@ class CalibrationModel:
             reasons.append("; ".join(parts) or None)
         return Estimates(q, v, sd, inside, tuple(reasons))
 
-    def estimate(self, maq_px: float, maq_se_px: float | None = None) -> Estimate:
+    def estimate(self, maq_px: float, maq_se_px: float | None = None, *,
+                 estimator: str | None = None) -> Estimate:
         """Estimate one velocity; see :meth:`estimate_many`."""
-        return self.estimate_many([maq_px], None if maq_se_px is None else [maq_se_px])[0]
+        return self.estimate_many([maq_px], None if maq_se_px is None else [maq_se_px],
+                                  estimator=estimator)[0]
 
     def __repr__(self) -> str:
         coefs = ", ".join(f"{c:.6g}" for c in self.coefficients)

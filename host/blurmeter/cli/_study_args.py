@@ -56,3 +56,20 @@ def default_out(kind: str, dataset: Path) -> Path:
     dataset = Path(dataset)
     name = (dataset.parent.name if dataset.suffix.lower() == ".csv" else dataset.name) or "dataset"
     return Path("runs") / kind / name
+
+
+def add_estimator_argument(parser, *, allow_all: bool = True) -> None:
+    """``--estimator NAME`` (default maq) or ``all``: which blur estimator measures the images."""
+    parser.add_argument("--estimator", default="maq", metavar="NAME" + ("|all" if allow_all else ""),
+                        help="blur estimator: maq (the pipeline, default), blur-length, cepstrum, laplacian, "
+                             "blur-effect" + (", or all" if allow_all else "") + " (docs/estimators.md)")
+
+
+def estimators_from_args(args, *, allow_all: bool = True) -> list[str]:
+    """The ``--estimator`` value as a list of registered names."""
+    text = args.estimator
+    if text == "all" and not allow_all:
+        raise CliError("--estimator all is not possible here: give one estimator")
+    if "," in text:
+        raise CliError("--estimator takes one name or all")
+    return estimator_list(text)

@@ -12,6 +12,7 @@ from ._common import add_measurability_arguments, measurability_from_args
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, options_from_args
 from ._progress import Progress
+from ._study_args import add_estimator_argument, estimators_from_args
 
 #: Units of the numbers in ``--json`` output (documented in docs/method.md).
 UNITS = {
@@ -64,6 +65,11 @@ image entry is {"path", "maq_px", "maq_std_px", "valid", "stats", "crop",
 "reason", "preset", "options"} (plus "rows" with --rows), or {"path",
 "error"} for an unreadable file. Units: see "units" and docs/method.md.
 
+--estimator NAME|all adds other blur estimators (docs/estimators.md): each
+image entry gains "estimates": {name: {"estimator", "value", "unit",
+"measurable", "reason", "details"}} and the table a second part with their
+values. The MAQ pipeline always runs (its columns above are unchanged).
+
 --overlay OUT: with one image, OUT ending in .png is the file to write;
 otherwise OUT is a directory (created if needed) that receives
 <image stem>_overlay.png per image (a repeated stem gets -2, -3, ...).
@@ -78,6 +84,7 @@ def register(subparsers) -> None:
     add_measurability_arguments(p)
     p.add_argument("--json", action="store_true", help="machine-readable output on stdout")
     p.add_argument("--rows", action="store_true", help="with --json: include the per-row arrays")
+    add_estimator_argument(p)
     p.add_argument("--overlay", metavar="OUT", default=None,
                    help="write diagnostic overlays: a .png file (one image) or a directory")
     p.set_defaults(func=run)
@@ -145,15 +152,31 @@ def _table(entries: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _estimates_table(entries: list[dict], names: list[str]) -> str:
+    width = max([5] + [len(e["path"]) for e in entries])
+    lines = [f"{'IMAGE':<{width}}  {'estimator':<12} {'value':>10}  unit   note"]
+    for e in entries:
+        for name in names:
+            r = (e.get("estimates") or {}).get(name)
+            if r is None:
+                continue
+            note = "" if r["measurable"] else f"not measurable: {r['reason']}"
+            lines.append(f"{e['path']:<{width}}  {name:<12} {_fmt(r['value'], '.4g'):>10}  {r['unit']:<5}  {note}")
+    return "\n".join(lines)
+
+
 def run(args: argparse.Namespace) -> int:
     from ..imageio import ImageReadError
     from ..overlay import render_overlay, save_png
+    from ..estimators import get_estimator
     from ..pipeline import analyze, judge
 
     if args.rows and not args.json:
         raise CliError("--rows adds the per-row arrays to the JSON output: use it with --json")
     options = options_from_args(args)
     measurability = measurability_from_args(args)
+    names = estimators_from_args(args)
+    extra = {} if names == ["maq"] else {n: get_estimator(n, options) for n in names if n != "maq"}
     targets = _overlay_targets(args.images, args.overlay)
     entries: list[dict] = []
     failed = 0
@@ -173,6 +196,16 @@ def run(args: argparse.Namespace) -> int:
                 verdict = judge(result.maq, result.valid["maq"], result.marker, options=measurability)
                 entry["measurable"] = verdict.measurable
                 entry["measurability"] = verdict.reason or None
+                if extra or names != ["maq"]:
+                    entry["estimates"] = {}
+                    for name in names:
+                        if name == "maq":
+                            entry["estimates"]["maq"] = {
+                                "estimator": "maq", "value": result.maq, "unit": "px",
+                                "measurable": bool(result.ok and verdict.measurable),
+                                "reason": result.reason or verdict.reason or None, "details": {}}
+                        else:
+                            entry["estimates"][name] = extra[name].measure(image).to_dict()
                 if target is not None:
                     try:
                         save_png(target, render_overlay(result))
@@ -188,6 +221,9 @@ def run(args: argparse.Namespace) -> int:
         print(to_json({"units": UNITS, "images": entries}, kind="analyze"))
     else:
         print(_table(entries))
+        if names != ["maq"]:
+            print()
+            print(_estimates_table(entries, names))
         for entry in entries:
             if "overlay" in entry:
                 print(f"overlay of {entry['path']} -> {entry['overlay']}")

@@ -15,6 +15,7 @@ from ._common import (add_fit_arguments, add_measurability_arguments, add_worker
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, options_from_args
 from ._progress import Progress
+from ._study_args import add_estimator_argument, estimators_from_args
 
 DESCRIPTION = """\
 Analyse every image of a dataset with the MAPE-ROPE-MAQ pipeline, then fit the
@@ -28,6 +29,13 @@ valid_rope,valid_maq,error), DIR/summary.json (levels and calibration) and
 DIR/pipeline.json (the preset and options used, read by 'blurmeter calibrate').
 Unreadable images are reported in the error column; the batch goes on.
 Units: velocity m/s, maq px, valid ratios 0-1.
+
+--estimator NAME measures with another estimator (docs/estimators.md): the
+reading goes into the value column (for maq it equals maq), its verdict into
+measurable/reason, and the calibration is fitted on it. --estimator all
+measures every image with every estimator (each file read once) and writes
+DIR/results-<name>.csv and calibration-<name>.png per estimator and one
+summary.json: the maq summary plus 'estimators': {name: summary}.
 """
 
 
@@ -42,6 +50,7 @@ def register(subparsers) -> None:
     add_fit_arguments(p)
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty --out folder that is not an earlier batch output")
+    add_estimator_argument(p)
     p.add_argument("--json", action="store_true", help="print summary.json on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     add_pipeline_arguments(p)
@@ -50,10 +59,11 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..batch import run_batch, write_batch
+    from ..batch import run_batch, run_batch_multi, write_batch, write_batch_all
     from ..datasets import DatasetError, load_dataset
 
     options = options_from_args(args)
+    estimators = estimators_from_args(args)
     check_fit_arguments(args)
     measurability = measurability_from_args(args)
     workers = workers_from_args(args)
@@ -76,11 +86,21 @@ def run(args: argparse.Namespace) -> int:
             bar.advance(failed=not record.ok)
             collected.append(record)
 
+        def on_item(records):
+            bar.advance(failed=not records[0].ok)
+            collected.extend(records)
+
         try:
-            summary = write_batch(
-                run_batch(dataset.items, options, workers=workers), out, options=options,
-                degree=args.degree, max_velocity=args.max_velocity, on_record=on_record,
-                skipped=dataset.problems, measurability=measurability)
+            if len(estimators) == 1:
+                summary = write_batch(
+                    run_batch(dataset.items, options, workers=workers, estimator=estimators[0]), out,
+                    options=options, degree=args.degree, max_velocity=args.max_velocity,
+                    on_record=on_record, skipped=dataset.problems, measurability=measurability)
+            else:
+                summary = write_batch_all(
+                    run_batch_multi(dataset.items, options, workers=workers, estimators=estimators), out,
+                    options=options, degree=args.degree, max_velocity=args.max_velocity,
+                    on_item=on_item, skipped=dataset.problems, measurability=measurability)
         except OSError as exc:
             raise CliError(f"cannot write the batch output in {out}: {exc.strerror or exc}"
                            f"{' (' + exc.filename + ')' if getattr(exc, 'filename', None) else ''}; "
@@ -94,13 +114,20 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(to_json(summary_for_print, kind="batch-summary"))
     else:
-        _print_table(summary, dataset, out, elapsed)
-        print()
+        for name, part in (summary.get("estimators") or {summary["estimator"]["name"]: summary}).items():
+            _print_table(part, dataset, out, elapsed)
+            print()
         print(f"Wrote {', '.join(written_files(out))} in {out}")
-    _print_listed([r for r in collected if r.ok and not math.isfinite(r.maq)], "no MAQ")
-    _print_listed([r for r in collected if r.ok and math.isfinite(r.maq) and r.measurable is False],
-                  "not measurable")
-    _print_listed([r for r in collected if not r.ok], "error")
+    for r in collected:
+        r.path = r.path if len(estimators) == 1 else f"{r.path} [{r.estimator}]"
+    # The pipeline gives a NaN MAQ with its reason; another estimator's NaN is its not-measurable verdict.
+    def verdict(r):
+        return r.measurable is False and (math.isfinite(r.reading) or r.estimator != "maq")
+
+    _print_listed([r for r in collected if r.ok and not math.isfinite(r.reading) and not verdict(r)],
+                  "no MAQ" if estimators == ["maq"] else "no value")
+    _print_listed([r for r in collected if r.ok and verdict(r)], "not measurable")
+    _print_listed([r for r in collected if not r.ok and r.estimator == estimators[0]], "error")
     return 0 if summary["failed"] == 0 else 1
 
 
@@ -110,7 +137,8 @@ BATCH_FILES = ("results.csv", "summary.json", "pipeline.json")
 
 def written_files(out: Path) -> list[str]:
     """The batch output files present in ``out``, in a fixed order."""
-    return [name for name in BATCH_FILES + ("calibration.png",) if (out / name).is_file()]
+    extra = sorted(p.name for p in out.glob("results-*.csv")) + sorted(p.name for p in out.glob("calibration-*.png"))
+    return [name for name in BATCH_FILES + ("calibration.png",) if (out / name).is_file()] + extra
 
 
 def _check_out(out: Path, force: bool) -> None:
@@ -138,14 +166,20 @@ def _name(path: Path) -> str:
 def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
     n = summary["images"]
     rate = n / elapsed if elapsed > 0 else float("nan")
+    est = summary.get("estimator") or {"name": "maq", "unit": "px"}
+    label = "MAQ" if est["name"] == "maq" else est["name"]
+    unit = est["unit"]
+    if est["name"] != "maq":
+        print(f"Estimator {est['name']} ({unit})")
     print(f"Dataset  {dataset.root} ({dataset.layout}, {plural(n, 'image')})")
-    print(f"Analysed {plural(n, 'image')}, {summary['failed']} failed, {summary['no_maq']} without MAQ, "
+    print(f"Analysed {plural(n, 'image')}, {summary['failed']} failed, {summary['no_maq']} without {label}, "
           f"{summary['not_measurable']} not measurable, in {elapsed:.1f} s ({rate:.1f} images/s) -> {out}")
     if summary["failed"] or summary["no_maq"] or summary["not_measurable"]:
         print("(left out of the level means and the fits; listed on stderr and under 'excluded' "
               "in summary.json)")
     print()
-    print(" v [m/s]    n   MAQ mean [px]   MAQ sd [px]   valid MAQ")
+    head = f"{label} mean [{unit}]"
+    print(f" v [m/s]    n {head:>15s} {label + ' sd [' + unit + ']':>13s}   valid MAQ")
     for lv in summary["levels"]:
         print(f"{fmt(lv['velocity'], '.3f', 8)} {lv['n']:4d} {fmt(lv['maq_mean'], '.2f', 15)}"
               f" {fmt(lv['maq_sd'], '.2f', 13)} {fmt(lv['valid'], '.3f', 11)}")
@@ -154,7 +188,7 @@ def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
     if not cal:
         print(f"Calibration: not fitted ({summary.get('calibration_error', 'no data')})")
         return
-    print("Calibration  v [m/s] = c0 + c1*MAQ + c2*MAQ^2 ...  (fit on level means; errors in m/s)")
+    print(f"Calibration  v [m/s] = c0 + c1*{label} + c2*{label}^2 ...  (fit on level means; errors in m/s)")
     fits = [(range_name(cal[key]), cal[key]) for key in ("restricted", "full") if cal.get(key)]
     for line in fit_table(fits):
         print(line)

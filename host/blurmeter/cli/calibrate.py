@@ -40,6 +40,9 @@ def register(subparsers) -> None:
     add_fit_arguments(p)
     p.add_argument("--full-range", action="store_true",
                    help="fit the model on all levels instead of v <= --max-velocity")
+    p.add_argument("--estimator", default=None, metavar="NAME",
+                   help="check that RESULTS.csv holds this estimator's values (default: whatever its "
+                        "estimator column says; maq for older files); the model records it")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     add_pipeline_arguments(p)
     p.set_defaults(func=run)
@@ -83,6 +86,28 @@ def _pipeline_from(args, results: Path) -> tuple[dict, str]:
     return stated, "command line"
 
 
+def _estimator_of(args, records, pipeline: dict) -> dict:
+    """The estimator whose values RESULTS.csv holds (its estimator column; maq for older files)."""
+    from ..estimators import ESTIMATORS, EstimatorError, get_estimator
+
+    names = sorted({r.estimator for r in records})
+    if len(names) > 1:
+        raise CliError(f"{args.results} mixes the values of several estimators ({', '.join(names)}); "
+                       "calibrate one estimator's results-<name>.csv at a time")
+    name = names[0] if names else "maq"
+    if args.estimator is not None and args.estimator != name:
+        raise CliError(f"{args.results} holds {name} values, not {args.estimator} values: run "
+                       f"'blurmeter batch --estimator {args.estimator}' first (or drop --estimator)")
+    if name not in ESTIMATORS:
+        raise CliError(f"{args.results}: unknown estimator {name!r} in the estimator column")
+    try:
+        est = get_estimator(name)
+    except EstimatorError as exc:
+        raise CliError(str(exc)) from None
+    params = {"preset": pipeline["preset"]} if name == "maq" else est.params()
+    return {"name": name, "unit": est.unit, "params": params}
+
+
 def figure_path(model: Path) -> Path:
     """``model.json`` -> ``model.png``, never the model file itself."""
     model = Path(model)
@@ -114,16 +139,18 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise CliError(f"cannot read {args.results}: {exc.strerror or exc}") from None
     pipeline, pipeline_source = _pipeline_from(args, args.results)
+    estimator = _estimator_of(args, records, pipeline)
 
     if any(not r.error and r.measurable is None for r in records):
         # A results.csv without verdicts (older, or from another tool): judge it as batch does.
         judge_records(records)
     ok = [r for r in records if not r.error and math.isfinite(r.velocity)]
-    excluded = [r for r in ok if math.isfinite(r.maq) and r.measurable is False]
+    # Another estimator's NaN is its not-measurable verdict; the pipeline's NaN MAQ has its own count.
+    excluded = [r for r in ok if r.measurable is False and (math.isfinite(r.reading) or r.estimator != "maq")]
     skipped = {
         "error": sum(1 for r in records if r.error),
         "no_velocity": sum(1 for r in records if not r.error and not math.isfinite(r.velocity)),
-        "no_maq": sum(1 for r in ok if not math.isfinite(r.maq)),
+        "no_maq": sum(1 for r in ok if not math.isfinite(r.reading) and r not in excluded),
         "not_measurable": len(excluded),
     }
     if not ok:
@@ -131,7 +158,7 @@ def run(args: argparse.Namespace) -> int:
                        f"errors, {skipped['no_velocity']} without a velocity)")
     v = np.array([r.velocity for r in ok])
     # Not-measurable images count in their level but stay out of its mean and the fit.
-    q = np.array([r.maq if r.usable else math.nan for r in ok])
+    q = np.array([r.reading if r.usable else math.nan for r in ok])
     w = np.array([r.valid_maq for r in ok])
 
     try:
@@ -145,10 +172,13 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"cannot calibrate the restricted range: {report.errors['restricted']}; "
                        "the full range can be fitted: add --full-range (or raise --max-velocity)")
     fit = report.full if args.full_range else report.restricted
-    valids = [lv.valid for lv in fit.levels if lv.n > 0 and math.isfinite(lv.valid)]
+    # The validity span is the MAQ pipeline's measurability reference; other estimators judge themselves.
+    valids = [lv.valid for lv in fit.levels if lv.n > 0 and math.isfinite(lv.valid)] \
+        if estimator["name"] == "maq" else []
     model = CalibrationModel.from_fit(fit, pipeline, source=str(args.results),
                                       valid_span=(min(valids), max(valids)) if valids else None,
-                                      image_format=training_format([r.path for r in ok if r.usable]))
+                                      image_format=training_format([r.path for r in ok if r.usable]),
+                                      estimator=estimator)
     figure = figure_path(args.out)
     try:
         model.save(args.out)
@@ -198,6 +228,9 @@ def _print_report(args, records, skipped, report, model, pipeline_source) -> Non
           f"({skipped['error']} with errors skipped, {skipped['no_velocity']} without velocity, "
           f"{skipped['no_maq']} without a valid MAQ, {skipped['not_measurable']} not measurable)")
     print(f"Pipeline preset {model.pipeline['preset']!r} (from {pipeline_source})")
+    if model.estimator["name"] != "maq":
+        print(f"Estimator {model.estimator['name']} ({model.estimator['unit']}): the MAQ columns below "
+              f"hold its values")
     print()
     print(" v [m/s]    n  total   MAQ mean [px]   MAQ sd [px]   valid MAQ")
     for lv in report.levels:

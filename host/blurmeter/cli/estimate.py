@@ -43,6 +43,9 @@ def register(subparsers) -> None:
     p.add_argument("images", type=Path, nargs="+", metavar="IMAGE")
     p.add_argument("--model", type=Path, required=True, metavar="MODEL.json",
                    help="calibration model written by 'blurmeter calibrate'")
+    p.add_argument("--estimator", default=None, metavar="NAME",
+                   help="blur estimator to measure with (default: the model's; another one is refused, "
+                        "since the model maps only its own estimator's values to velocity)")
     p.add_argument("--json", action="store_true", help="print the estimates as JSON on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     add_pipeline_arguments(p)
@@ -101,6 +104,22 @@ def run(args: argparse.Namespace) -> int:
     except ModelError as exc:
         raise CliError(str(exc)) from None
     options = _options_for(model, args)
+    est_name = model.estimator["name"]
+    if args.estimator is not None:
+        from ..calibration import EstimatorMismatchError
+
+        try:
+            model.check_estimator(args.estimator)
+        except EstimatorMismatchError as exc:
+            raise CliError(f"{args.model}: {exc}") from None
+    other = None
+    if est_name != "maq":
+        from ..estimators import EstimatorError, get_estimator
+
+        try:
+            other = get_estimator(est_name, options, **model.estimator["params"])
+        except (EstimatorError, ValueError) as exc:
+            raise CliError(f"{args.model}: the model's estimator cannot be used: {exc}") from None
     measurability = measurability_from_args(args)
     span = model.valid_span()
     from ..pipeline import analyze, judge
@@ -113,29 +132,39 @@ def run(args: argparse.Namespace) -> int:
         for path in args.images:
             row = {"path": str(path), "maq_px": math.nan, "velocity_mps": math.nan,
                    "uncertainty_mps": math.nan, "in_range": False, "error": None, "reason": None,
-                   "measurable": False, "marker_contrast": math.nan, "valid_maq": math.nan}
+                   "measurable": False, "marker_contrast": math.nan, "valid_maq": math.nan,
+                   "estimator": est_name, "value": math.nan, "unit": model.estimator["unit"]}
             try:
                 image = read_image(path)
-                result = analyze(image, options=options)
+                result = analyze(image, options=options) if other is None else other.measure(image)
             except ImageReadError as exc:
                 row["error"] = exc.reason
             except (ValueError, TypeError) as exc:
                 row["error"] = f"analysis failed: {exc}"
             else:
-                verdict = judge(result.maq, result.valid["maq"], result.marker, span=span,
-                                options=measurability)
-                row.update(maq_px=float(result.maq), measurable=verdict.measurable,
-                           valid_maq=float(result.valid["maq"]),
-                           marker_contrast=result.marker.ratio if result.marker else math.nan)
-                if not math.isfinite(result.maq):
-                    row["reason"] = f"no valid MAQ: {result.reason or 'no row passed the filters'}"
-                elif not verdict.measurable:
-                    # A MAQ without a marker behind it is not a speed: give none.
-                    row["reason"] = f"not measurable: {verdict.reason}"
+                if other is not None:
+                    row.update(value=float(result.value), measurable=bool(result.measurable))
+                    if not result.measurable:
+                        row["reason"] = f"not measurable: {result.reason}"
+                    else:
+                        est = model.estimate(float(result.value), estimator=est_name)
+                        row.update(velocity_mps=est.velocity_mps, uncertainty_mps=est.uncertainty_mps,
+                                   in_range=est.in_range, reason=est.reason)
                 else:
-                    est = model.estimate(float(result.maq), _maq_se(result))
-                    row.update(velocity_mps=est.velocity_mps, uncertainty_mps=est.uncertainty_mps,
-                               in_range=est.in_range, reason=est.reason)
+                    verdict = judge(result.maq, result.valid["maq"], result.marker, span=span,
+                                    options=measurability)
+                    row.update(maq_px=float(result.maq), value=float(result.maq), measurable=verdict.measurable,
+                               valid_maq=float(result.valid["maq"]),
+                               marker_contrast=result.marker.ratio if result.marker else math.nan)
+                    if not math.isfinite(result.maq):
+                        row["reason"] = f"no valid MAQ: {result.reason or 'no row passed the filters'}"
+                    elif not verdict.measurable:
+                        # A MAQ without a marker behind it is not a speed: give none.
+                        row["reason"] = f"not measurable: {verdict.reason}"
+                    else:
+                        est = model.estimate(float(result.maq), _maq_se(result), estimator="maq")
+                        row.update(velocity_mps=est.velocity_mps, uncertainty_mps=est.uncertainty_mps,
+                                   in_range=est.in_range, reason=est.reason)
             fmt_here = image_format(path)
             if trained_on not in (None, "mixed") and fmt_here not in (None, trained_on):
                 # Compression changes the MAQ: PNG gave ~1.45 px more than JPEG (~0.045 m/s).
@@ -147,7 +176,9 @@ def run(args: argparse.Namespace) -> int:
     failed = [r for r in rows if r["error"]]
     if args.json:
         print(to_json({"model": str(args.model),
-                       "units": {"maq_px": "px", "velocity_mps": "m/s", "uncertainty_mps": "m/s (1 sigma)"},
+                       "units": {"maq_px": "px", "velocity_mps": "m/s", "uncertainty_mps": "m/s (1 sigma)",
+                                 "value": model.estimator["unit"]},
+                       "estimator": model.estimator,
                        "estimates": rows}, kind="velocity-estimates"))
     else:
         _print_table(rows, model)
@@ -162,19 +193,21 @@ def run(args: argparse.Namespace) -> int:
 def _print_table(rows, model) -> None:
     lo, hi = model.maq_range_px
     width = max([len(r["path"]) for r in rows] + [5])
-    print(f"{'image':<{width}}  v [m/s]   +-1s [m/s]  in range  MAQ [px]   (calibrated MAQ span "
-          f"{lo:.2f}-{hi:.2f} px)")
+    name = "MAQ" if model.estimator["name"] == "maq" else model.estimator["name"]
+    unit = model.estimator["unit"]
+    print(f"{'image':<{width}}  v [m/s]   +-1s [m/s]  in range  {name + ' [' + unit + ']':>8}   "
+          f"(calibrated {name} span {lo:.2f}-{hi:.2f} {unit})")
     for r in rows:
         if r["error"]:
             print(f"{r['path']:<{width}}  error: {r['error']}")
             continue
         if not math.isfinite(r["velocity_mps"]):
-            print(f"{r['path']:<{width}}        -            -        no  {fmt(r['maq_px'], '.2f', 8)}"
+            print(f"{r['path']:<{width}}        -            -        no  {fmt(r['value'], '.2f', 8)}"
                   f"   {r['reason']}")
             continue
         flag = "yes" if r["in_range"] else "NO"
-        note = "" if r["in_range"] else "   extrapolated: MAQ outside the calibrated span"
+        note = "" if r["in_range"] else f"   extrapolated: {name} outside the calibrated span"
         if not math.isfinite(r["uncertainty_mps"]):
             note += f"   {r['reason']}"
         print(f"{r['path']:<{width}}  {r['velocity_mps']:7.4f}   {fmt(r['uncertainty_mps'], '.4f', 10)}  "
-              f"{flag:>8}  {r['maq_px']:8.2f}{note}")
+              f"{flag:>8}  {r['value']:8.2f}{note}")
