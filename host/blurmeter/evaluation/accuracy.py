@@ -51,7 +51,7 @@ SETTINGS = {
         SweepSetting("exposure-15%", DEFAULT_SCENE.replace(exposure_gain_jitter=0.15), 92,
                      "exposure level +-15 % per frame (default 5 %)"),
         SweepSetting("jpeg-75", DEFAULT_SCENE, 75, "JPEG quality 75 (default 92)"),
-        SweepSetting("harsh", HARSH_SCENE, 75, "all of the above at once, harsher still (HARSH_SCENE, JPEG 75)"),
+        SweepSetting("harsh", HARSH_SCENE, 75, "all of the above at once (HARSH_SCENE, JPEG 75)"),
     )
 }
 
