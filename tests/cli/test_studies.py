@@ -82,3 +82,27 @@ def test_report_is_self_contained_with_every_figure(dataset, robustness_dir, tmp
 def test_report_of_an_empty_folder_says_what_it_expects(tmp_path, capsys):
     assert main(["report", str(tmp_path), "--quiet"]) == 2
     assert "nothing to report" in capsys.readouterr().err
+
+
+def test_report_of_an_accuracy_study_and_a_batch_of_every_estimator(dataset, tmp_path, capsys):
+    from blurmeter.evaluation.report_data import write_accuracy
+
+    out = tmp_path / "all"
+    assert main(["batch", str(dataset), "--out", str(out), "--workers", "1", "--estimator", "all",
+                 "--quiet"]) in (0, 1)
+    rows = [{"setting": s, "seed": seed, "estimator": e, "cv_rmse_mps": x}
+            for s, seed, e, x in (("default", 1, "blur-length", 0.0068), ("default", 2, "blur-length", 0.0071),
+                                  ("harsh", 1, "blur-length", 0.0095), ("harsh", 2, "blur-length", 0.0079),
+                                  ("default", 1, "maq", 0.04), ("default", 2, "maq", 0.05),
+                                  ("harsh", 1, "maq", 0.045), ("harsh", 2, "maq", 0.047))]
+    write_accuracy(out / "accuracy.json", rows, target_mps=0.008, per_level=10)
+    capsys.readouterr()
+    assert main(["report", str(out), "--quiet", "--json"]) == 0
+    page = Path(json.loads(capsys.readouterr().out)["report"]).read_text()
+    # The accuracy table: seeds as columns, the worst seed decides the verdict.
+    default_row = re.search(r"<tr><td>default:[^<]*</td><td>0.0068</td><td>0.0071</td><td>meets</td></tr>", page)
+    harsh_row = re.search(r"<tr><td>harsh:[^<]*</td><td>0.0095</td><td>0.0079</td><td><b>misses</b></td></tr>", page)
+    assert default_row and harsh_row
+    assert "Estimator comparison on this batch" in page
+    for name in ("maq", "blur-length", "cepstrum", "laplacian", "blur-effect"):
+        assert f"Batch: {name}" in page

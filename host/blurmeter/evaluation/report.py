@@ -82,7 +82,8 @@ def find_inputs(path) -> dict:
     found = {}
     files = [path] if path.is_file() else sorted(path.iterdir())
     for f in files:
-        if f.name == "summary.json" and (f.parent / "results.csv").is_file():
+        if f.name == "summary.json" and ((f.parent / "results.csv").is_file()
+                                         or any(f.parent.glob("results-*.csv"))):
             found["batch"] = f.parent
         elif f.suffix == ".json" and f.name in ("robustness.json", "sensitivity.json", "accuracy.json"):
             found[f.stem] = f
@@ -93,14 +94,14 @@ def find_inputs(path) -> dict:
 
 
 # -- batch ----------------------------------------------------------------------------------------------
-def _read_results(folder: Path) -> tuple[list[dict], str]:
-    with open(folder / "results.csv", newline="", encoding="utf-8") as fh:
+def _read_results(path: Path) -> tuple[list[dict], str]:
+    with open(path, newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
     if not rows:
-        raise ReportError(f"{folder / 'results.csv'} has no rows")
+        raise ReportError(f"{path} has no rows")
     value_col = "value" if "value" in rows[0] else "maq"
     if value_col not in rows[0] or "velocity" not in rows[0]:
-        raise ReportError(f"{folder / 'results.csv'} has no velocity and maq/value columns")
+        raise ReportError(f"{path} has no velocity and maq/value columns")
     return rows, value_col
 
 
@@ -112,20 +113,44 @@ def _f(text) -> float:
 
 
 def _batch_section(folder: Path, tick) -> str:
-    from ..calibration import CalibrationError, fit_inverse
-
-    plt = _plt()
     try:
         summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
         raise ReportError(f"cannot read {folder / 'summary.json'}: {exc}") from None
-    rows, col = _read_results(folder)
+    per = summary.get("estimators")
+    if not per:
+        return _one_batch(folder, folder / "results.csv", summary, tick, overlays=True)
+    # --estimator all: a comparison table, then one section per estimator.
+    rows = []
+    for name, part in per.items():
+        cal = part.get("calibration") or {}
+        full, restricted = cal.get("full") or {}, cal.get("restricted") or {}
+        rows.append([name, (part.get("estimator") or {}).get("unit", ""), full.get("cv_rmse"), full.get("cv_mae"),
+                     full.get("max_error"), restricted.get("cv_rmse"), part.get("not_measurable")])
+    parts = ["<h2>Estimator comparison on this batch</h2>" + _table(
+        ["estimator", "unit", "LOIO RMSE full [m/s]", "CV-MAE full", "max err full", "LOIO RMSE v ≤ 0.7",
+         "not measurable"], rows)]
+    for name, part in per.items():
+        path = folder / f"results-{name}.csv"
+        if path.is_file():
+            parts.append(_one_batch(folder, path, part, tick, overlays=(name == "maq"), title=name))
+    return "\n".join(parts)
+
+
+def _one_batch(folder: Path, results: Path, summary: dict, tick, *, overlays: bool, title: str = "") -> str:
+    from ..calibration import CalibrationError, fit_inverse
+
+    plt = _plt()
+    rows, col = _read_results(results)
     v = np.array([_f(r["velocity"]) for r in rows])
-    x = np.array([_f(r[col]) for r in rows])
-    unit = "px"
-    parts = [f"<h2>Batch: {html.escape(str(folder))}</h2>",
+    x = np.array([_f(r[col]) if (r.get("measurable") or "yes") != "no" else math.nan for r in rows])
+    est = summary.get("estimator") or {"name": "maq", "unit": "px"}
+    unit = est["unit"]
+    col = est["name"] if est["name"] != "maq" else "MAQ"
+    parts = [f"<h2>Batch{': ' + html.escape(title) if title else ''} — {html.escape(str(results))}</h2>",
              f"<p>{summary.get('images', len(rows))} images, {summary.get('failed', 0)} failed, "
-             f"{summary.get('no_maq', 0)} without a value. Value column: <code>{col}</code>.</p>"]
+             f"{summary.get('no_maq', 0)} without a value, {summary.get('not_measurable', 0)} not measurable "
+             f"(left out of the fits). Estimator <code>{html.escape(est['name'])}</code> ({html.escape(unit)}).</p>"]
     fits = {}
     for key, maxv in (("restricted", 0.7), ("full", None)):
         try:
@@ -153,7 +178,8 @@ def _batch_section(folder: Path, tick) -> str:
     ax.legend(fontsize=7)
     parts.append(_img(_png(fig), "Value against velocity with the calibration curves and prediction bands"))
     tick()
-    valid_cols = [c for c in ("valid_mape", "valid_rope", "valid_maq") if c in rows[0]]
+    valid_cols = [c for c in ("valid_mape", "valid_rope", "valid_maq")
+                  if c in rows[0] and any(math.isfinite(_f(r[c])) for r in rows)]
     if valid_cols:
         fig, ax = plt.subplots(figsize=(7, 3.5))
         for c in valid_cols:
@@ -184,7 +210,8 @@ def _batch_section(folder: Path, tick) -> str:
             ax.set_xlabel("predicted − true [m/s]")
         parts.append(_img(_png(fig), "Distribution of the leave-one-image-out velocity errors"))
     tick()
-    parts.append(_overlays(folder, rows, v, ok))
+    if overlays:
+        parts.append(_overlays(folder, rows, v, ok))
     tick()
     return "\n".join(parts)
 
@@ -388,6 +415,12 @@ h2{border-bottom:2px solid #ddd;padding-bottom:4px;margin-top:2em}code{backgroun
 def report_steps(inputs: dict) -> int:
     """Progress steps of :func:`build_report` for these inputs."""
     steps = sum({"batch": 4, "robustness": 1, "sensitivity": 1, "accuracy": 1}[k] for k in inputs)
+    if "batch" in inputs:
+        try:
+            per = json.loads((Path(inputs["batch"]) / "summary.json").read_text(encoding="utf-8")).get("estimators")
+        except (OSError, json.JSONDecodeError):
+            per = None
+        steps += 4 * (len(per) - 1) if per else 0
     return steps + (len(_ladders(inputs)) if "robustness" in inputs else 0)
 
 
