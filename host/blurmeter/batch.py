@@ -340,8 +340,10 @@ def _level_dict(stat) -> dict:
 def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degree: int = 2,
                 max_velocity: float = 0.7,
                 on_record: Callable[[ImageRecord], None] | None = None, skipped=(),
-                measurability=None) -> dict:
+                measurability=None, figure: bool = True) -> dict:
     """Stream records into ``out_dir/results.csv``, then write the summary files.
+
+    With ``figure`` (default) a fitted calibration is also drawn as ``calibration.png``.
 
     Rows are written as images finish (a crash keeps them, without a verdict);
     once all are in, the measurability verdicts are made and ``results.csv`` is
@@ -358,32 +360,39 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
         writer = csv.writer(fh)
         writer.writerow(RESULTS_COLUMNS)
         for record in records:
+            if figure and not collected:
+                _prefetch_matplotlib()
             writer.writerow(record.csv_row())
             fh.flush()
             collected.append(record)
             if on_record is not None:
                 on_record(record)
-    summary = _finish(collected, out_dir, "results.csv", "calibration.png", options=options, degree=degree,
-                      max_velocity=max_velocity, skipped=skipped, measurability=measurability)
+    summary = _finish(collected, out_dir, "results.csv", "calibration.png", figure=figure, options=options,
+                      degree=degree, max_velocity=max_velocity, skipped=skipped, measurability=measurability)
     (out_dir / "summary.json").write_text(
         json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
     return summary
 
 
-def _finish(collected, out_dir: Path, results_name: str, figure_name: str, **kw) -> dict:
+def _finish(collected, out_dir: Path, results_name: str, figure_name: str, *, figure: bool = True,
+            **kw) -> dict:
     judge_records(collected, kw["measurability"])
     _write_results(out_dir / results_name, collected)
     summary, report = _summarize(collected, **kw)
-    if report is not None:
+    if report is not None and figure:
         est = summary["estimator"]["name"]
         label = f"{kw['options'].preset} preset" if est == "maq" else f"estimator {est}"
-        write_figure(report, collected, out_dir / figure_name, title=f"{len(collected)} images, {label}")
+        try:
+            write_figure(report, collected, out_dir / figure_name, title=f"{len(collected)} images, {label}")
+        except (ImportError, ValueError, RuntimeError, TypeError) as exc:
+            # The figure is a view of summary.json; failing to draw it loses no result.
+            summary["figure_error"] = f"{figure_name} not drawn: {exc}"
     return summary
 
 
 def write_batch_all(record_lists: Iterable[list[ImageRecord]], out_dir: Path, *, options, degree: int = 2,
                     max_velocity: float = 0.7, on_item: Callable[[list[ImageRecord]], None] | None = None,
-                    skipped=(), measurability=None) -> dict:
+                    skipped=(), measurability=None, figure: bool = True) -> dict:
     """The ``--estimator all`` output: ``results-<name>.csv`` and ``calibration-<name>.png`` per
     estimator, and one ``summary.json``.
 
@@ -402,7 +411,7 @@ def write_batch_all(record_lists: Iterable[list[ImageRecord]], out_dir: Path, *,
         if on_item is not None:
             on_item(records)
     summaries = {name: _finish(recs, out_dir, f"results-{name}.csv", f"calibration-{name}.png",
-                               options=options, degree=degree, max_velocity=max_velocity,
+                               figure=figure, options=options, degree=degree, max_velocity=max_velocity,
                                skipped=skipped, measurability=measurability)
                  for name, recs in by_name.items()}
     first = "maq" if "maq" in summaries else next(iter(summaries), None)
@@ -411,6 +420,31 @@ def write_batch_all(record_lists: Iterable[list[ImageRecord]], out_dir: Path, *,
     (out_dir / "summary.json").write_text(
         json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
     return summary
+
+
+def _prefetch_matplotlib() -> None:
+    """Import matplotlib in a thread while the workers analyse (it takes ~1 s).
+
+    Started once the first record is back, i.e. after the process pool has forked its
+    workers: forking while another thread holds an import lock could hang a child.
+    """
+    import sys
+    import threading
+
+    if "matplotlib.figure" in sys.modules:
+        return
+
+    def load():
+        try:
+            import matplotlib
+
+            matplotlib.use("Agg", force=False)
+            import matplotlib.backends.backend_agg  # noqa: F401
+            import matplotlib.figure  # noqa: F401
+        except Exception:  # the figure step reports its own errors
+            pass
+
+    threading.Thread(target=load, name="matplotlib-prefetch", daemon=True).start()
 
 
 def write_figure(report, records: list[ImageRecord], path: Path, *, title: str | None = None) -> Path:

@@ -25,10 +25,15 @@ DATASET is a speed-folder tree (<root>/<v>/*.jpg), a folder of velocity-named
 files (<set>/<v>.jpg) or a manifest.csv (columns path,velocity).
 
 Writes DIR/results.csv (one row per image: path,velocity,maq,valid_mape,
-valid_rope,valid_maq,error), DIR/summary.json (levels and calibration) and
-DIR/pipeline.json (the preset and options used, read by 'blurmeter calibrate').
-Unreadable images are reported in the error column; the batch goes on.
-Units: velocity m/s, maq px, valid ratios 0-1.
+valid_rope,valid_maq,error,reason,marker_contrast,measurable,value,estimator),
+DIR/summary.json (levels and calibration), DIR/pipeline.json (the preset and
+options used, read by 'blurmeter calibrate') and DIR/calibration.png (the
+calibration figure).
+Unreadable images are reported in the error column; the batch goes on. Images
+without a MAQ or not measurable (no marker in the crop, or a MAQ validity
+unlike the batch's) are left out of the level means and the fits and listed
+with the reason. DIR must be new, empty or an earlier batch output (--force
+writes into another folder). Units: velocity m/s, maq px, valid ratios 0-1.
 
 --estimator NAME measures with another estimator (docs/estimators.md): the
 reading goes into the value column (for maq it equals maq), its verdict into
@@ -51,6 +56,7 @@ def register(subparsers) -> None:
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty --out folder that is not an earlier batch output")
     add_estimator_argument(p)
+    p.add_argument("--no-figure", action="store_true", help="do not draw calibration.png")
     p.add_argument("--json", action="store_true", help="print summary.json on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     add_pipeline_arguments(p)
@@ -95,12 +101,14 @@ def run(args: argparse.Namespace) -> int:
                 summary = write_batch(
                     run_batch(dataset.items, options, workers=workers, estimator=estimators[0]), out,
                     options=options, degree=args.degree, max_velocity=args.max_velocity,
-                    on_record=on_record, skipped=dataset.problems, measurability=measurability)
+                    on_record=on_record, skipped=dataset.problems, measurability=measurability,
+                    figure=not args.no_figure)
             else:
                 summary = write_batch_all(
                     run_batch_multi(dataset.items, options, workers=workers, estimators=estimators), out,
                     options=options, degree=args.degree, max_velocity=args.max_velocity,
-                    on_item=on_item, skipped=dataset.problems, measurability=measurability)
+                    on_item=on_item, skipped=dataset.problems, measurability=measurability,
+                    figure=not args.no_figure)
         except OSError as exc:
             raise CliError(f"cannot write the batch output in {out}: {exc.strerror or exc}"
                            f"{' (' + exc.filename + ')' if getattr(exc, 'filename', None) else ''}; "
@@ -118,6 +126,8 @@ def run(args: argparse.Namespace) -> int:
             _print_table(part, dataset, out, elapsed)
             print()
         print(f"Wrote {', '.join(written_files(out))} in {out}")
+    if summary.get("figure_error"):
+        print(f"blurmeter: warning: {summary['figure_error']}", file=sys.stderr)
     for r in collected:
         r.path = r.path if len(estimators) == 1 else f"{r.path} [{r.estimator}]"
     # The pipeline gives a NaN MAQ with its reason; another estimator's NaN is its not-measurable verdict.
