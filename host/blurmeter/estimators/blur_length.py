@@ -132,7 +132,8 @@ class BlurLength(Estimator):
         return v ** self.gamma if self.tone_curve == "gamma" else v
 
     def _window(self, lin: np.ndarray):
-        """Rows/columns of the marker's smear (>= 15 % ink, smoothed) plus the margin, or a reason."""
+        """Rows/columns of the marker's smear (>= 15 % ink, smoothed; more in noisy crops) plus the
+        margin, or a reason."""
         paper = float(np.median(lin[::4, ::4]))
         if paper <= 0:
             return None, "the crop is black"
@@ -145,11 +146,18 @@ class BlurLength(Estimator):
         if not np.all(rows_paper > 0):
             return None, "the crop has black rows"
         smooth /= rows_paper
-        paper = 1.0
-        dark = smooth < 0.85 * paper
+        # Ink is what lies below the paper by 15 %, or by 5 noise sigmas of the smoothed crop
+        # when the noise is stronger (the paper's noise ladder reaches sigma = 0.4 of full scale).
+        sample = smooth[::4, ::4]
+        noise = 1.4826 * float(np.median(np.abs(sample - np.median(sample))))
+        level = max(0.15, 5.0 * noise)
+        if level > 0.6:
+            return None, (f"the crop is too noisy to find the marker (noise {noise:.0%} of the paper's "
+                          f"level after smoothing)")
+        dark = smooth < 1.0 - level
         rows = np.flatnonzero(dark.sum(axis=1) >= 3)
         cols = np.flatnonzero(dark.sum(axis=0) >= 3)
-        if rows.size < 5 or cols.size < 5 or not (smooth < 0.5 * paper).any():
+        if rows.size < 5 or cols.size < 5 or not (smooth < 0.5).any():
             return None, "no dark marker in the crop (nothing below half the paper's level)"
         m = self.margin_px
         h, w = lin.shape

@@ -18,7 +18,8 @@ every estimator:
 
 For each (ladder, step, estimator): the mean value, the mean absolute drift
 |value − clean value| in the estimator's unit and in m/s (through a degree-2
-calibration of that estimator on the clean images), the failure rate (share
+calibration of that estimator on the clean images, values clipped to the clean
+span so it is never extrapolated), the failure rate (share
 of not-measurable realisations) and, for ``maq``, the per-stage valid ratios
 η (spec §4.4).
 """
@@ -104,11 +105,16 @@ def perturb(image: np.ndarray, ladder: str, step, rng: np.random.Generator, opti
 
 
 def _calibrator(velocity, values):
+    """v(value) from the clean images, never extrapolated: values are clipped to the clean span
+    (a polynomial far outside its span gives absurd speeds, e.g. for a noise-inflated sharpness)."""
     try:
         fit = fit_inverse(velocity, values, degree=2, max_velocity=None)
     except CalibrationError:
         return None
-    return fit.predict
+    finite = np.asarray(values, dtype=float)
+    finite = finite[np.isfinite(finite)]
+    lo, hi = float(finite.min()), float(finite.max())
+    return lambda x: fit.predict(np.clip(x, lo, hi))
 
 
 def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise",), *, repeats: int = 10,
