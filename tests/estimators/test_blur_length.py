@@ -87,3 +87,17 @@ def test_linear_table_inverts_the_srgb_curve():
     assert t[0] == 0 and t[255] == pytest.approx(1.0)
     assert t[128] == pytest.approx(((128 / 255 + 0.055) / 1.055) ** 2.4)
     assert linear_table("gamma", 2.0)[51] == pytest.approx(0.04)
+
+
+def test_additive_noise_a_moderate_level_is_read_an_extreme_one_refused():
+    from blurmeter.evaluation import perturb
+    from blurmeter.pipeline import resolve_options
+
+    f = render_frame(0.5, seed=8)
+    rng = np.random.default_rng(0)
+    moderate, _ = perturb(f.image, "noise", 0.05, rng, resolve_options("reference"))
+    r = EST.measure(moderate)
+    assert r.measurable and r.value == pytest.approx(f.blur_px, abs=1.0)
+    extreme, _ = perturb(f.image, "noise", 0.4, rng, resolve_options("reference"))
+    r = EST.measure(extreme)
+    assert not r.measurable and "too noisy to find the marker" in r.reason
