@@ -46,3 +46,12 @@ from .sim import (  # noqa: E402
     render_frame,
     write_dataset,
 )
+
+# Blur estimators as plugins (estimators/); the evaluation lives in blurmeter.evaluation.
+from .estimators import (  # noqa: E402
+    Estimator,
+    EstimatorError,
+    EstimatorResult,
+    estimator_names,
+    get_estimator,
+)
