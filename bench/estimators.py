@@ -5,8 +5,10 @@ Target (issue 9): blur-length costs at most 2x the maq pipeline per image.
 Run ``python bench/estimators.py`` (``--quick`` for fewer rounds). Each
 estimator reads whole simulated frames (crop and grey conversion included, as
 in a batch) at six speeds. The machine is shared, so the time is measured in
-rounds spread over the run, interleaving the estimators within each round, and
-the ratio is judged on the quietest round (every round's figures are printed).
+rounds spread over the run; within a round every frame goes through every
+estimator back to back (a burst of load hits all alike), and the ratio is
+judged on the quietest round, the one with the least total time (every round's
+figures are printed).
 Numeric libraries and OpenCV are limited to one thread. Exit code 0 either way.
 """
 
@@ -47,16 +49,21 @@ def main(argv=None) -> int:
             e.measure(f)
     rounds = {n: [] for n in ests}
     for r in range(args.rounds):
-        for n, e in ests.items():
-            t0 = time.perf_counter()
-            for _ in range(args.repeat):
-                for f in frames:
+        spent = {n: 0.0 for n in ests}
+        # Every frame goes through every estimator back to back, so a burst of load from the
+        # other tenants hits all of them alike and the ratios stay fair.
+        for _ in range(args.repeat):
+            for f in frames:
+                for n, e in ests.items():
+                    t0 = time.perf_counter()
                     e.measure(f)
-            rounds[n].append((time.perf_counter() - t0) / (args.repeat * len(frames)) * 1e3)
+                    spent[n] += time.perf_counter() - t0
+        for n in ests:
+            rounds[n].append(spent[n] / (args.repeat * len(frames)) * 1e3)
         time.sleep(0.2)
     print(f"pipeline backend: {backend()}; {len(frames)} frames x {args.repeat} per round, {args.rounds} rounds")
     print(f"{'estimator':12s} {'median ms':>10s} {'best ms':>8s} {'x maq (quietest)':>17s}   rounds (ms)")
-    quiet = min(range(args.rounds), key=lambda i: rounds["maq"][i])
+    quiet = min(range(args.rounds), key=lambda i: sum(rounds[n][i] for n in rounds))
     for n, times in rounds.items():
         ratio = times[quiet] / rounds["maq"][quiet]
         print(f"{n:12s} {statistics.median(times):10.2f} {min(times):8.2f} {ratio:17.2f}   "
