@@ -66,17 +66,21 @@ def test_report_is_self_contained_with_every_figure(dataset, robustness_dir, tmp
     batch = tmp_path / "batch"
     assert main(["batch", str(dataset), "--out", str(batch), "--workers", "1", "--quiet"]) == 0
     (batch / "robustness.json").write_bytes((robustness_dir / "robustness.json").read_bytes())
+    assert main(["sensitivity", str(dataset), "--out", str(batch), "--factors", "0.5", "--pairs", "none",
+                 "--quiet"]) == 0
     capsys.readouterr()
     assert main(["report", str(batch), "--quiet", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     page = Path(doc["report"]).read_text()
-    assert set(doc["inputs"]) == {"batch", "robustness"}
+    assert set(doc["inputs"]) == {"batch", "robustness", "sensitivity"}
     images = re.findall(r'src="data:image/png;base64,([A-Za-z0-9+/=]+)"', page)
-    # batch: curves, detection rates, LOIO errors, 3 overlays; robustness: 2 ladders + noise validity.
-    assert len(images) >= 9
+    # batch: curves, detection rates, LOIO errors, 3 overlays; robustness: 2 ladders + noise validity;
+    # sensitivity: one figure.
+    assert len(images) >= 10
     assert all(base64.b64decode(b)[:8] == b"\x89PNG\r\n\x1a\n" for b in images)
     assert "<script" not in page and not re.search(r'(src|href)="(http|//)', page)
     assert "Stage statistics" in page and "CNR quality loss" in page
+    assert "<td>tau x0.5</td>" in page and "<td>theta x0.5</td>" in page
 
 
 def test_report_of_an_empty_folder_says_what_it_expects(tmp_path, capsys):

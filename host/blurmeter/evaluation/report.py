@@ -261,7 +261,7 @@ def _robustness_section(path: Path, doc: dict, tick) -> str:
         steps = block["steps"]
         xs = [s["step"] for s in steps]
         order = np.argsort(xs)
-        fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.4))
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.5, 3.4), layout="constrained")
         for n in ests:
             d = [steps[i]["estimators"][n]["drift_mps"] for i in order]
             fr = [steps[i]["estimators"][n]["failure_rate"] for i in order]
@@ -328,7 +328,7 @@ def _sensitivity_section(path: Path, doc: dict, tick) -> str:
     base = next((r for r in variants if r["label"] == "baseline"), None)
     parts = [f"<h2>Sensitivity: {html.escape(str(doc.get('dataset', path)))}</h2>",
              f"<p>{doc.get('n_images')} images; parameters {', '.join(f'{k} = {v}' for k, v in doc.get('parameters', {}).items())}.</p>"]
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.4))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.5, 3.4), layout="constrained")
     for p in doc.get("parameters", {}):
         pts = sorted([(1.0, base)] + [(r["change"][p], r) for r in variants
                                       if list(r.get("change", {})) == [p] and "skipped" not in r],
