@@ -10,7 +10,7 @@ from pathlib import Path
 
 from . import CliError
 from ._common import (add_fit_arguments, add_measurability_arguments, add_workers_argument,
-                      check_fit_arguments, fit_table, fmt, measurability_from_args, plural, range_name,
+                      check_fit_arguments, exactly_determined_warning, fit_table, fmt, measurability_from_args, plural, range_name,
                       workers_from_args)
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, options_from_args
@@ -128,6 +128,14 @@ def run(args: argparse.Namespace) -> int:
         print(f"Wrote {', '.join(written_files(out))} in {out}")
     if summary.get("figure_error"):
         print(f"blurmeter: warning: {summary['figure_error']}", file=sys.stderr)
+    for name, part in (summary.get("estimators") or {"": summary}).items():
+        calibration = part.get("calibration") or {}
+        for key in ("restricted", "full"):
+            fit = calibration.get(key)
+            what = f"the {range_name(fit)} fit" + (f" of {name}" if name else "") if fit else ""
+            warning = fit and exactly_determined_warning(fit["n_levels"], fit["degree"], what)
+            if warning:
+                print(warning, file=sys.stderr)
     for r in collected:
         r.path = r.path if len(estimators) == 1 else f"{r.path} [{r.estimator}]"
     # The pipeline gives a NaN MAQ with its reason; another estimator's NaN is its not-measurable verdict.
