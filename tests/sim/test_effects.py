@@ -94,3 +94,17 @@ def test_focus_error_stays_within_its_range():
     assert np.std(sizes) > 0.1
     harsh = render_frame(0.5, seed=3, scene=HARSH_SCENE)
     assert harsh.metadata["effects"]["psf_size_px"] != DEFAULT_SCENE.psf_sigma_px
+
+
+def test_simulate_cli_switches_the_effects(tmp_path, capsys):
+    import cv2
+
+    from blurmeter.cli import main
+
+    for effects, scene in (("off", CLASSIC_SCENE), ("default", DEFAULT_SCENE), ("harsh", HARSH_SCENE)):
+        out = tmp_path / f"{effects}.png"
+        assert main(["simulate", "frame", str(out), "--velocity", "0.4", "--seed", "5", "--effects", effects,
+                     "--json"]) == 0
+        expected = render_frame(0.4, seed=5, scene=scene).image
+        assert np.array_equal(cv2.imread(str(out))[:, :, ::-1], expected), effects
+    capsys.readouterr()

@@ -51,15 +51,20 @@ TRAJECTORY_UNITS = {
 
 
 def _scene_from_args(args):
-    from ..sim import SceneConfig
+    from ..sim import DEFAULT_SCENE, HARSH_SCENE
 
-    return SceneConfig(rod=bool(getattr(args, "rod", False)), lcd=not getattr(args, "no_lcd", False))
+    base = {"default": DEFAULT_SCENE, "off": DEFAULT_SCENE.without_effects(),
+            "harsh": HARSH_SCENE}[getattr(args, "effects", "default")]
+    return base.replace(rod=bool(getattr(args, "rod", False)), lcd=not getattr(args, "no_lcd", False))
 
 
 def _add_scene_args(p) -> None:
     p.add_argument("--rod", action="store_true",
                    help="draw the rod below the dot (it reaches the lowest rows of the analysis crop)")
     p.add_argument("--no-lcd", action="store_true", help="leave out the speed-readout LCD")
+    p.add_argument("--effects", choices=("default", "off", "harsh"), default="default",
+                   help="camera and light effects (flicker, rolling shutter, exposure and focus jitter): "
+                        "default strengths, off (the frames of blurmeter 0.1) or harsh (docs/simulation.md)")
 
 
 def register(subparsers) -> None:
