@@ -110,3 +110,13 @@ def test_report_of_an_accuracy_study_and_a_batch_of_every_estimator(dataset, tmp
     assert "Estimator comparison on this batch" in page
     for name in ("maq", "blur-length", "cepstrum", "laplacian", "blur-effect"):
         assert f"Batch: {name}" in page
+
+
+def test_robustness_without_ladders_gives_the_stage_statistics_of_every_image(dataset, tmp_path, capsys):
+    assert main(["robustness", str(dataset), "--out", str(tmp_path), "--ladders", "none", "--per-level", "2",
+                 "--json", "--quiet"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["ladders"] == {} and len(doc["images"]) == 8
+    levels = doc["stage_statistics"]["levels"]
+    assert [lv["velocity_mps"] for lv in levels] == [0.0, 0.3, 0.6, 0.9]
+    assert all(st["n_images"] == 2 for lv in levels for st in lv["stages"])

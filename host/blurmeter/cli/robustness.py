@@ -45,7 +45,8 @@ def register(subparsers) -> None:
     p.add_argument("--estimators", default="all", metavar="NAMES",
                    help="comma list of estimators or 'all' (default all)")
     p.add_argument("--ladders", default=",".join(LADDERS), metavar="NAMES",
-                   help=f"comma list of ladders (default {','.join(LADDERS)})")
+                   help=f"comma list of ladders (default {','.join(LADDERS)}), or none for only the "
+                        "stage statistics and CNR of the chosen images")
     p.add_argument("--repeats", type=int, default=10, help="seeded repeats of the random ladders (default 10)")
     p.add_argument("--per-level", type=int, default=1, metavar="N",
                    help="images per velocity level (default 1, the paper's K = 11)")
@@ -65,9 +66,9 @@ def run(args: argparse.Namespace) -> int:
 
     options = options_from_args(args)
     estimators = estimator_list(args.estimators)
-    ladders = [t.strip() for t in args.ladders.split(",") if t.strip()]
+    ladders = [] if args.ladders.strip() == "none" else [t.strip() for t in args.ladders.split(",") if t.strip()]
     bad = [t for t in ladders if t not in LADDERS]
-    if bad or not ladders:
+    if bad or (not ladders and args.ladders.strip() != "none"):
         raise CliError(f"unknown ladder(s) {', '.join(bad) or repr(args.ladders)}; choose from {', '.join(LADDERS)}")
     if args.repeats < 1 or args.per_level < 1:
         raise CliError("--repeats and --per-level must be at least 1")
