@@ -29,7 +29,7 @@ from ._jsonsafe import clean
 #: schema and scripts index by name); ``reason`` says why a row has no MAQ. ``value`` is the
 #: reading of ``estimator`` (the image MAQ for ``maq``; the MAQ columns stay empty for the others).
 RESULTS_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error",
-                   "reason", "marker_contrast", "measurable", "value", "estimator")
+                   "reason", "marker_contrast", "measurable", "marker_offset_px", "value", "estimator")
 
 #: Units of every number in ``summary.json`` and ``results.csv``.
 UNITS = {
@@ -39,6 +39,7 @@ UNITS = {
     "maq_sd": "px",
     "valid": "fraction of rows (0-1)",
     "marker_contrast": "(background - darkest) / noise of the crop (ratio)",
+    "marker_offset_px": "px, marker column minus crop centre (+: right)",
     "rmse": "m/s",
     "mae": "m/s",
     "cv_mae": "m/s",
@@ -65,6 +66,8 @@ class ImageRecord:
     #: The measurability verdict (see :mod:`blurmeter.pipeline.measurability`); None
     #: until judged (an error row is never measurable).
     measurable: bool | None = None
+    #: Where the marker sits in the crop, px from its centre along the motion (NaN: not found).
+    marker_offset_px: float = math.nan
     extra: dict = field(default_factory=dict)
     #: The estimator's reading (for ``maq`` the image MAQ, px) and the estimator's name.
     value: float = math.nan
@@ -91,7 +94,7 @@ class ImageRecord:
         flag = "" if self.measurable is None else ("yes" if self.measurable else "no")
         return [self.path, num(self.velocity), num(self.maq), num(self.valid_mape),
                 num(self.valid_rope), num(self.valid_maq), self.error, self.reason,
-                num(self.marker_contrast), flag, num(self.reading), self.estimator]
+                num(self.marker_contrast), flag, num(self.marker_offset_px), num(self.reading), self.estimator]
 
 
 # The worker's options and estimators are set once per process rather than pickled per image.
@@ -158,6 +161,7 @@ def _measure(image, path, velocity, options, name: str) -> ImageRecord:
     record.valid_maq = float(result.valid["maq"])
     if result.marker is not None:
         record.marker_contrast = float(result.marker.ratio)
+    record.marker_offset_px = float(result.marker_offset_px)
     if result.reason and not math.isfinite(record.maq):
         # Not an error: the image was analysed but no row survived. Keep the reason visible.
         record.reason = result.reason
@@ -169,7 +173,13 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
 
     The contrast check is per image; the validity check compares each image with
     the median MAQ validity of the images that pass the contrast check (the batch
-    is its own calibration set). See :mod:`blurmeter.pipeline.measurability`.
+    is its own calibration set), and the offset check its marker offset with the
+    offsets those images have at its velocity: their robust (Theil-Sen, median of
+    pairwise slopes) straight line of offset against velocity, because on the
+    fixed crop the trailing end moves with the blur, widened by the 10th-90th
+    percentile of their residuals (the trigger jitter), as a model's range of
+    training offsets is. With fewer than 3 offsets or a single velocity the line
+    is their median. See :mod:`blurmeter.pipeline.measurability`.
     """
     from .pipeline.measurability import MarkerContrast, judge, reference_span
 
@@ -184,17 +194,46 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
     maq_records = [r for r in records if r.estimator == "maq" or not r.ok]
     first = {id(r): judge(r.maq, r.valid_maq, contrast(r), options=options)
              for r in maq_records if r.ok}
-    span = reference_span([r.valid_maq for r in maq_records if r.ok and first[id(r)].measurable])
+    passed = [r for r in maq_records if r.ok and first[id(r)].measurable]
+    span = reference_span([r.valid_maq for r in passed])
+    expected = _offset_band([(r.velocity, r.marker_offset_px) for r in passed])
     for r in maq_records:
         if not r.ok:
             r.measurable = False
             continue
         verdict = first[id(r)]
         if verdict.measurable:
-            verdict = judge(r.maq, r.valid_maq, None, span=span, options=options)
+            verdict = judge(r.maq, r.valid_maq, None, span=span, options=options,
+                            offset=r.marker_offset_px, offset_span=expected(r.velocity),
+                            # "at v" reads off the batch's trend line (see above).
+                            offset_source=f"the batch's images at {r.velocity:g} m/s")
         r.measurable = verdict.measurable
         if not verdict.measurable and math.isfinite(r.maq):
             r.reason = f"not measurable: {verdict.reason}"
+
+
+def _offset_band(points) -> Callable[[float], tuple[float, float]]:
+    """The batch's marker offsets (px) at a velocity, ``(lo, hi)``: a Theil-Sen line through
+    the NaN-free ``(velocity, offset)`` points (their median when a line cannot be drawn)
+    plus the 10th-90th percentile of the residuals (with 5 points or more)."""
+    from scipy.stats import theilslopes
+
+    pts = np.array([p for p in points if math.isfinite(p[0]) and math.isfinite(p[1])], dtype=float)
+    if pts.size == 0:
+        return lambda v: (math.nan, math.nan)
+    v, offset = pts[:, 0], pts[:, 1]
+    if len(pts) < 3 or np.unique(v).size < 2:
+        slope, intercept = 0.0, float(np.median(offset))
+    else:
+        slope, intercept = (float(x) for x in theilslopes(offset, v)[:2])
+    lo, hi = ((float(x) for x in np.percentile(offset - (intercept + slope * v), [10, 90]))
+              if len(pts) >= 5 else (0.0, 0.0))
+
+    def band(velocity: float) -> tuple[float, float]:
+        centre = intercept + slope * velocity if math.isfinite(velocity) else math.nan
+        return (centre + lo, centre + hi)
+
+    return band
 
 
 def _analyze_task(task: tuple[str, float]) -> list[ImageRecord]:
@@ -509,7 +548,9 @@ def read_results(path: Path) -> list[ImageRecord]:
                 valid_maq=num(row.get("valid_maq"), i, "valid_maq"),
                 error=(row.get("error") or "").strip(), reason=(row.get("reason") or "").strip(),
                 marker_contrast=num(row.get("marker_contrast"), i, "marker_contrast"),
-                measurable=_flag(row.get("measurable"), i, path), value=value, estimator=estimator))
+                measurable=_flag(row.get("measurable"), i, path),
+                marker_offset_px=num(row.get("marker_offset_px"), i, "marker_offset_px"),
+                value=value, estimator=estimator))
     return records
 
 
