@@ -26,8 +26,8 @@ from .fitting import _arrays, _subset, _subset_name  # noqa: F401
 from .model import _REQUIRED_MODEL, _REQUIRED_TOP, _num  # noqa: F401
 from .fitting import (LEVEL_DECIMALS, SUBSET_TOLERANCE, CalibrationError, FitReport, ForwardFit,
                       LevelStat, fit_forward, fit_inverse, fit_polynomial, level_stats)
-from .model import (MODEL_FORMAT, MODEL_VERSION, CalibrationModel, Estimate, Estimates, ModelError,
-                    ModelMismatchError)
+from .model import (LEGACY_ESTIMATOR, MODEL_FORMAT, MODEL_VERSION, CalibrationModel, Estimate, Estimates,
+                    EstimatorMismatchError, ModelError, ModelMismatchError)
 from .report import CalibrationReport, calibrate
 
 from .figure import plot_calibration, save_calibration_figure
@@ -38,6 +38,8 @@ __all__ = [
     "CalibrationReport",
     "Estimate",
     "Estimates",
+    "EstimatorMismatchError",
+    "LEGACY_ESTIMATOR",
     "FitReport",
     "ForwardFit",
     "LevelStat",

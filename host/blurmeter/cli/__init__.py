@@ -15,7 +15,8 @@ import sys
 from .. import __version__
 
 # Order is the order shown by ``blurmeter --help``.
-_COMMANDS = ("analyze", "batch", "calibrate", "estimate", "gui", "session", "rig", "simulate")
+_COMMANDS = ("analyze", "batch", "calibrate", "estimate", "gui", "session", "rig", "simulate",
+             "robustness", "sensitivity", "report")
 
 
 class CliError(Exception):
