@@ -6,7 +6,6 @@ exactly as the host application would talk to an Arduino on /dev/ttyACM0.
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import time
 from pathlib import Path
@@ -16,6 +15,8 @@ import os
 import pytest
 import serial
 
+from blurmeter.rig.simavr import toolchain_missing
+
 from blurmeter.rig import PROTOCOL_VERSION
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -23,23 +24,12 @@ BMSIM = ROOT / "build" / "sim" / "bmsim"
 HEX = ROOT / "build" / "firmware" / "blurmeter.hex"
 
 
-def _toolchain_missing() -> str | None:
-    for tool in ("make", "avr-gcc", "gcc"):
-        if shutil.which(tool) is None:
-            return f"{tool} not installed"
-    if not Path("/usr/include/simavr/sim_avr.h").exists():
-        return "simavr headers (libsimavr-dev) not installed"
-    if not Path("/usr/share/arduino/hardware/arduino/avr/cores/arduino").is_dir():
-        return "Arduino AVR core (arduino-core-avr) not installed"
-    return None
-
-
-if _toolchain_missing() is not None and os.environ.get("BM_REQUIRE_SIM"):
+if toolchain_missing() is not None and os.environ.get("BM_REQUIRE_SIM"):
     # scripts/test.sh installs the toolchain, so there a missing tool is a failure.
-    raise RuntimeError(f"BM_REQUIRE_SIM is set but {_toolchain_missing()}")
+    raise RuntimeError(f"BM_REQUIRE_SIM is set but {toolchain_missing()}")
 
-pytestmark = pytest.mark.skipif(_toolchain_missing() is not None,
-                                reason=str(_toolchain_missing()))
+pytestmark = pytest.mark.skipif(toolchain_missing() is not None,
+                                reason=str(toolchain_missing()))
 
 
 @pytest.fixture(scope="module")
