@@ -114,6 +114,29 @@ def test_model_gives_velocity_estimate_in_camera_panel(make_window, qtbot, frame
     assert "theta" in win.camera_panel.note.text()
 
 
+def test_a_frame_without_a_marker_gets_no_speed_in_the_window(make_window, qtbot, frames, tmp_path):
+    # The window must refuse what `blurmeter estimate` refuses: pure noise has a MAQ (~20 px) that
+    # the model would turn into a plausible speed.
+    import cv2
+
+    win = make_window()
+    model, _, _ = _model_from(frames)
+    with qtbot.waitSignal(win.analysis.model_changed, timeout=WAIT_MS):
+        win.analysis.load_model(model.save(tmp_path / "model.json"))
+    noise = tmp_path / "noise.png"
+    cv2.imwrite(str(noise), np.random.default_rng(0).integers(0, 256, (1600, 900, 3), dtype=np.uint8))
+    fr = _open(qtbot, win, noise)
+    assert math.isfinite(fr.result.maq) and fr.result.maq > 5       # the pipeline still measures
+    assert fr.estimate is None
+    assert win.camera_panel.range_flag.text() == "NOT MEASURABLE"
+    assert "not measurable: no marker in the crop" in win.camera_panel.note.text()
+    assert "m/s" not in win.camera_panel.velocity.text()
+    # A marked frame right after still gets its speed.
+    fr = _open(qtbot, win, frames[0.4][0])
+    assert fr.estimate is not None and fr.estimate.velocity_mps == pytest.approx(0.4, abs=0.08)
+    assert win.camera_panel.range_flag.text() == "IN RANGE"
+
+
 def test_calibration_panel_fits_saves_and_estimates(make_window, qtbot, frames, tmp_path):
     win = make_window()
     panel = win.calibration_panel

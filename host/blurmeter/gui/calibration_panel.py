@@ -24,7 +24,7 @@ from ..calibration import CalibrationError, CalibrationModel, calibrate
 from ..imageio import read_image
 from ..pipeline import analyze
 from ._widgets import append_row, fmt, plain_units, read_only_table
-from .presenters.analysis import maq_standard_error
+from .presenters.analysis import estimate_for_model
 from .workers import JobThread
 
 __all__ = ["CalibrationPanel", "Fits"]
@@ -78,8 +78,8 @@ def _estimate_files(paths, options, model):
         except Exception as exc:  # one bad file must not lose the others' estimates
             rows.append((path.name, math.nan, None, f"cannot read: {exc}"))
             continue
-        est = model.estimate(float(result.maq), maq_standard_error(result))
-        rows.append((path.name, result.maq, est, est.reason or ""))
+        est, note = estimate_for_model(result, model)
+        rows.append((path.name, result.maq, est, note or ""))
     return rows
 
 

@@ -149,8 +149,11 @@ class CameraPanel(QtWidgets.QWidget):
             self.velocity.setText("velocity — (no calibration loaded)")
             self.range_flag.set("NO MODEL", "off")
         elif est is None:
+            # No speed: the image is not measurable (as `blurmeter estimate` would say) or the
+            # model was made with other pipeline settings; the note says which.
             self.velocity.setText("velocity —")
-            self.range_flag.set("MISMATCH", "bad")
+            refused = (fr.model_note or "").startswith(("not measurable", "no valid MAQ"))
+            self.range_flag.set("NOT MEASURABLE" if refused else "MISMATCH", "bad")
         elif est.velocity_mps != est.velocity_mps:  # NaN
             self.velocity.setText("velocity —")
             self.range_flag.set("NO ESTIMATE", "bad")

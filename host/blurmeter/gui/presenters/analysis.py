@@ -22,7 +22,8 @@ from ...overlay import render_overlay
 from ...pipeline import PRESETS, AnalysisResult, PipelineOptions, analyze
 from ..workers import JobThread
 
-__all__ = ["AnalysisPresenter", "FrameResult", "maq_standard_error"]
+__all__ = ["AnalysisPresenter", "FrameResult", "estimate_for_model", "maq_standard_error",
+           "verdict_for_model"]
 
 
 @dataclass
@@ -66,6 +67,30 @@ def maq_standard_error(result: AnalysisResult) -> float | None:
     return float(result.maq_std) / math.sqrt(n)
 
 
+def verdict_for_model(result: AnalysisResult, model: CalibrationModel):
+    """The measurability verdict ``blurmeter estimate`` gives this image against ``model``.
+
+    The window must never show a speed that ``estimate`` would refuse: a frame with no marker
+    in the crop, a validity unlike the calibration's, or a marker away from where the
+    calibration's images had it gets "not measurable" and no velocity.
+    """
+    from ...pipeline import judge
+
+    return judge(result.maq, result.valid["maq"], result.marker, span=model.valid_span(),
+                 offset=result.marker_offset_px, offset_span=model.offset_span())
+
+
+def estimate_for_model(result: AnalysisResult, model: CalibrationModel):
+    """``(Estimate or None, note)`` for one analysed image, as ``blurmeter estimate`` judges it."""
+    if not math.isfinite(result.maq):
+        return None, f"no valid MAQ: {result.reason or 'no row passed the filters'}"
+    verdict = verdict_for_model(result, model)
+    if not verdict.measurable:
+        return None, f"not measurable: {verdict.reason}"
+    estimate = model.estimate(float(result.maq), maq_standard_error(result))
+    return estimate, estimate.reason
+
+
 def _analyse(image, label, options, model, t_frame, meta) -> FrameResult:
     result = analyze(image, options=options)
     overlay = render_overlay(result, scale=1 if max(result.crop_grey.shape, default=0) > 300 else 2)
@@ -76,8 +101,7 @@ def _analyse(image, label, options, model, t_frame, meta) -> FrameResult:
             names = ", ".join(d[0] for d in diffs[:4]) + (" ..." if len(diffs) > 4 else "")
             note = f"model made with other pipeline settings ({names}): no estimate"
         else:
-            estimate = model.estimate(float(result.maq), maq_standard_error(result))
-            note = estimate.reason
+            estimate, note = estimate_for_model(result, model)
     return FrameResult(image, label, result, overlay, estimate, note, t_frame, dict(meta or {}))
 
 
