@@ -205,3 +205,20 @@ def test_batch_leaves_out_a_frame_whose_marker_sits_off_its_place(tmp_path, opti
     level = next(lv for lv in summary["levels"] if lv["velocity"] == 0.2)
     assert (level["n"], level["n_total"]) == (2, 3)
     assert summary["measurability"]["max_marker_offset_px"] == 6.0
+
+
+def test_a_batch_image_whose_marker_the_finder_misses_is_not_measurable():
+    from blurmeter.batch import judge_records
+
+    def rec(name, v, offset):
+        return ImageRecord(path=name, velocity=v, maq=10.0 + 20 * v, valid_maq=0.3,
+                           marker_contrast=150.0, marker_offset_px=offset)
+
+    records = [rec(f"{i}.png", 0.1 * i, 5.0) for i in range(6)] + [rec("lcd.png", 0.5, math.nan)]
+    judge_records(records)
+    assert [r.measurable for r in records] == [True] * 6 + [False]
+    assert records[-1].reason.startswith("not measurable: the marker finder finds no marker")
+    # A results.csv from before the offset column has no offsets at all: NaN says nothing there.
+    old = [rec(f"{i}.png", 0.1 * i, math.nan) for i in range(7)]
+    judge_records(old)
+    assert all(r.measurable for r in old) and not any(r.reason for r in old)

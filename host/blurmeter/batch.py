@@ -156,6 +156,9 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
     passed = [r for r in records if r.ok and first[id(r)].measurable]
     span = reference_span([r.valid_maq for r in passed])
     expected = _offset_band([(r.velocity, r.marker_offset_px) for r in passed])
+    # A NaN offset means "no marker found" only where offsets were measured at all: a
+    # results.csv from before the marker_offset_px column has none, and says nothing.
+    measured = any(math.isfinite(r.marker_offset_px) for r in records if r.ok)
     for r in records:
         if not r.ok:
             r.measurable = False
@@ -165,7 +168,8 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
             verdict = judge(r.maq, r.valid_maq, None, span=span, options=options,
                             offset=r.marker_offset_px, offset_span=expected(r.velocity),
                             # "at v" reads off the batch's trend line (see above).
-                            offset_source=f"the batch's images at {r.velocity:g} m/s")
+                            offset_source=f"the batch's images at {r.velocity:g} m/s",
+                            marker_found=math.isfinite(r.marker_offset_px) if measured else None)
         r.measurable = verdict.measurable
         if not verdict.measurable and math.isfinite(r.maq):
             r.reason = f"not measurable: {verdict.reason}"

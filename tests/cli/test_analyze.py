@@ -132,3 +132,16 @@ def test_json_reports_where_the_marker_sits_in_the_crop(tmp_path, capsys):
     assert "marker_offset_px" in doc["units"]
     assert abs(c["marker_offset_px"]) < 10
     assert s["marker_offset_px"] == pytest.approx(c["marker_offset_px"] + 25, abs=0.5)
+
+
+def test_a_crop_of_the_lcd_is_reported_not_measurable(tmp_path, capsys):
+    from blurmeter.sim import render_frame
+
+    frame = render_frame(0.5, seed=3).image[:, :, ::-1]
+    cv2.imwrite(str(tmp_path / "lcd.png"), np.roll(frame, -450, axis=0))
+    cv2.imwrite(str(tmp_path / "dot.png"), frame)
+    assert main(["analyze", str(tmp_path / "lcd.png"), str(tmp_path / "dot.png"), "--json"]) == 0
+    lcd, dot = json.loads(capsys.readouterr().out)["images"]
+    assert lcd["maq_px"] > 0 and lcd["measurable"] is False
+    assert lcd["measurability"].startswith("the marker finder finds no marker in the crop")
+    assert dot["measurable"] is True and dot["measurability"] is None

@@ -305,3 +305,34 @@ def test_damaged_offset_record_is_refused(main, tmp_path, capsys):
     assert main(["estimate", str(img), "--model", str(model), "-q"]) == 2
     err = capsys.readouterr().err
     assert "training.marker_offset_px must be" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("with_offsets", [True, False], ids=["model", "old-model"])
+def test_a_crop_of_the_lcd_is_not_measurable_with_any_model(main, tmp_path, capsys, with_offsets):
+    """Rolled 450 rows the crop holds the LCD panel: contrast passes on its dark pixels, the
+    validity often lands in the band, and the ~1 px MAQ read as ~0.004 m/s ("extrapolated").
+    The marker finder finds no dot there; the check needs no recorded offsets."""
+    from blurmeter.sim import render_frame
+
+    model = _rig_model(tmp_path, _centred_offsets() if with_offsets else None)
+    paths = []
+    for seed, gain in ((1, 0.8), (3, 1.0), (4, 1.0), (5, 1.0), (6, 1.2)):
+        frame = np.clip(render_frame(0.5, seed=seed).image * gain, 0, 255).astype(np.uint8)
+        paths.append(tmp_path / f"lcd-{seed}.png")
+        cv2.imwrite(str(paths[-1]), np.roll(frame, -450, axis=0)[:, :, ::-1])
+    good = tmp_path / "good.png"
+    cv2.imwrite(str(good), render_frame(0.5, seed=3).image[:, :, ::-1])
+    assert main(["estimate", *map(str, paths), str(good), "--model", str(model), "--json", "-q"]) == 0
+    captured = capsys.readouterr()
+    *lcd, e_good = json.loads(captured.out)["estimates"]
+    for e in lcd:
+        assert e["maq_px"] is not None and e["marker_offset_px"] is None
+        assert e["velocity_mps"] is None and e["measurable"] is False
+        assert e["reason"].startswith("not measurable: the marker finder finds no marker in the crop")
+    assert e_good["measurable"] is True and abs(e_good["velocity_mps"] - 0.5) < 0.1
+    assert ("records no marker offsets" in captured.err) is not with_offsets
+    # --max-marker-offset inf turns the check off with the offset check: the wrong number is back.
+    assert main(["estimate", str(paths[1]), "--model", str(model), "--json", "-q",
+                 "--max-marker-offset", "inf"]) == 0
+    e = json.loads(capsys.readouterr().out)["estimates"][0]
+    assert e["measurable"] is True and 0 <= e["velocity_mps"] < 0.05

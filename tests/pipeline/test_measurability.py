@@ -123,3 +123,51 @@ def test_offset_outside_the_reference_is_not_measurable():
     assert judge(20.0, 0.3, contrast, offset=math.nan, **args).measurable
     with pytest.raises(ValueError, match="max_marker_offset_px"):
         MeasurabilityOptions(max_marker_offset_px=-1)
+
+
+def _lit(frame, gain):
+    """The frame under a brighter or dimmer light (exposure or flicker), clipped to 8 bits."""
+    return np.clip(frame.astype(np.float32) * gain, 0, 255).astype(np.uint8)
+
+
+def test_a_crop_of_the_lcd_instead_of_the_marker_is_not_measurable():
+    """450 rows off, the crop holds the rig's LCD panel: its dark pixels pass the contrast
+    check and often the validity band, and the MAQ (~1 px) once read as ~0.004 m/s."""
+    span, escaped = (0.289, 0.317), 0
+    for seed in range(1, 7):
+        for gain in (0.8, 1.0, 1.2):
+            result = analyze(np.roll(_lit(render_frame(0.5, seed=seed).image, gain), -450, axis=0))
+            assert math.isfinite(result.maq) and math.isnan(result.marker_offset_px)
+            # Without the marker-found check the verdict is what today's checks give.
+            escaped += judge(result.maq, result.valid["maq"], result.marker, span=span).measurable
+            verdict = judge(result.maq, result.valid["maq"], result.marker, span=span,
+                            marker_found=False)
+            assert not verdict.measurable
+            assert verdict.reason.startswith("the marker finder finds no marker in the crop")
+    assert escaped >= 6  # the hole is real: most rolled frames pass contrast and validity
+
+
+@pytest.mark.parametrize("direction", ["left", "right"])
+def test_the_finder_finds_the_marker_on_every_centred_frame(direction):
+    """The check never costs a good frame: every speed 0-1 m/s, both directions, three lights."""
+    import dataclasses
+
+    from blurmeter.pipeline import resolve_options
+    from blurmeter.sim.scene import DEFAULT_SCENE
+
+    scene = dataclasses.replace(DEFAULT_SCENE, direction=direction)
+    options = dataclasses.replace(resolve_options("reference"), crop_motion=direction)
+    for v in np.round(np.arange(11) * 0.1, 1):
+        for seed, gain in ((0, 0.8), (1, 1.0), (2, 1.2)):
+            result = analyze(_lit(render_frame(v, seed=seed, scene=scene).image, gain), options=options)
+            assert math.isfinite(result.marker_offset_px), (v, seed, gain)
+            assert judge(result.maq, result.valid["maq"], result.marker,
+                         marker_found=True).measurable, (v, seed, gain)
+
+
+def test_marker_found_check_options():
+    contrast = MarkerContrast(230, 50, 1, 180)
+    assert not judge(20.0, 0.3, contrast, marker_found=False).measurable  # needs no reference
+    assert judge(20.0, 0.3, contrast, marker_found=None).measurable        # unknown: skipped
+    off = MeasurabilityOptions(max_marker_offset_px=math.inf)
+    assert judge(20.0, 0.3, contrast, marker_found=False, options=off).measurable

@@ -112,7 +112,8 @@ def add_measurability_arguments(parser: argparse.ArgumentParser) -> None:
                             "reference images had it: the calibration's range (estimate) or the "
                             "batch's robust trend of offset over velocity and its scatter (batch) "
                             f"(default {d.max_marker_offset_px:g}; "
-                            "inf turns the check off)")
+                            "inf turns the check off, and with it the check that the "
+                            "marker finder finds a marker in the crop at all)")
 
 
 def measurability_from_args(args: argparse.Namespace):

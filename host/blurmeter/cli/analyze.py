@@ -169,7 +169,8 @@ def run(args: argparse.Namespace) -> int:
             else:
                 entry.update(result.to_dict(rows=args.rows))
                 # Without a calibration there is no reference validity: the contrast check only.
-                verdict = judge(result.maq, result.valid["maq"], result.marker, options=measurability)
+                verdict = judge(result.maq, result.valid["maq"], result.marker, options=measurability,
+                                marker_found=math.isfinite(result.marker_offset_px))
                 entry["measurable"] = verdict.measurable
                 entry["measurability"] = verdict.reason or None
                 if target is not None:

@@ -109,7 +109,8 @@ def run(args: argparse.Namespace) -> int:
     offsets = model.offset_span()
     if offsets is None and math.isfinite(measurability.max_marker_offset_px):
         print(f"blurmeter: note: {args.model} records no marker offsets (written before the "
-              "offset check): where the marker sits in the crop is not checked; re-run "
+              "offset check): where the marker sits in the crop is not checked, only that the "
+              "marker finder finds one; re-run "
               "'blurmeter batch' and 'blurmeter calibrate' to record them", file=sys.stderr)
     from ..pipeline import analyze, judge
 
@@ -133,7 +134,8 @@ def run(args: argparse.Namespace) -> int:
             else:
                 verdict = judge(result.maq, result.valid["maq"], result.marker, span=span,
                                 options=measurability, offset=result.marker_offset_px,
-                                offset_span=offsets)
+                                offset_span=offsets,
+                                marker_found=math.isfinite(result.marker_offset_px))
                 row.update(maq_px=float(result.maq), measurable=verdict.measurable,
                            valid_maq=float(result.valid["maq"]),
                            marker_offset_px=float(result.marker_offset_px),

@@ -2,7 +2,7 @@
 
 The pipeline returns a MAQ for almost any input: a pure-noise frame gives
 ~22 px, a crop that misses the marker ~35 px, numbers that look like a
-speed. Two checks, both cheap and independent of the MAQ itself, say when
+speed. Four checks, all cheap and independent of the MAQ itself, say when
 that number cannot be trusted:
 
 1. **Marker contrast.** The crop must hold something much darker than its
@@ -28,6 +28,16 @@ that number cannot be trusted:
    velocity (a robust line through them, widened by their scatter: on the
    fixed crop the trailing end moves with the blur, ~20 px from 0 to 1 m/s on
    the simulated rig).
+4. **A marker at all.** The same finder must find the marker: a compact dark
+   blob (it fills half its bounding box, aspect at most 5, 30 grey levels
+   below the background). A crop that holds the rig's LCD panel instead of the
+   dot (the frame 450 rows off) passes the contrast check on the panel's dark
+   pixels, often the validity band too, and reads ~0.004 m/s; the finder finds
+   no blob there (NaN offset), on every seed and brightness tried, while it
+   finds the dot on every centred frame from 0 to 1 m/s. This needs no
+   reference, so it also runs with a model from before the offset record, and
+   it is the offset check's own precondition: ``max_marker_offset_px=inf``
+   turns both off.
 
 Origin of the defaults (:class:`MeasurabilityOptions`): on the simulated rig
 sweep (``scripts/demo.sh``) the contrast ratio is ~166 at every speed, on
@@ -76,7 +86,8 @@ class MeasurabilityOptions:
         check would reject good images: the ``paper-text`` preset keeps ~0.04.
     max_marker_offset_px : float
         How far (px, along the motion) the marker may sit outside the reference
-        offsets; ``inf`` turns the check off.
+        offsets; ``inf`` turns the check off, and with it the check that the
+        marker finder finds a marker at all.
     """
 
     min_marker_contrast: float = 10.0
@@ -209,7 +220,8 @@ def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
           span: tuple[float, float] | None = None,
           options: MeasurabilityOptions | None = None, offset: float = math.nan,
           offset_span: tuple[float, float] | None = None,
-          offset_source: str = "the calibration's images") -> Verdict:
+          offset_source: str = "the calibration's images",
+          marker_found: bool | None = None) -> Verdict:
     """The measurability verdict of one analysed image.
 
     Parameters
@@ -231,6 +243,11 @@ def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
         batch's offsets at the image's velocity; None or NaN skips the offset check.
     offset_source : str
         Who the reference is, for the reason ("the calibration's images").
+    marker_found : bool or None
+        Whether the marker finder found a marker in the crop (a finite
+        :func:`marker_offset`); False is not measurable unless
+        ``max_marker_offset_px`` is inf; None (unknown, e.g. a results file
+        written before the offset column) skips the check.
 
     Returns
     -------
@@ -250,6 +267,9 @@ def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
             return Verdict(False, f"no marker in the crop: contrast {ratio:.1f}× the noise"
                                   f"{levels}, below {opts.min_marker_contrast:g}×")
     tol = opts.max_marker_offset_px
+    if marker_found is False and math.isfinite(tol):
+        return Verdict(False, "the marker finder finds no marker in the crop (no compact dark "
+                              "blob: what is dark there is not the dot)")
     if (offset_span is not None and all(math.isfinite(x) for x in offset_span)
             and math.isfinite(offset) and math.isfinite(tol)):
         lo, hi = offset_span
