@@ -77,7 +77,8 @@ def verdict_for_model(result: AnalysisResult, model: CalibrationModel):
     from ...pipeline import judge
 
     return judge(result.maq, result.valid["maq"], result.marker, span=model.valid_span(),
-                 offset=result.marker_offset_px, offset_span=model.offset_span())
+                 offset=result.marker_offset_px, offset_span=model.offset_span(),
+                 marker_found=math.isfinite(result.marker_offset_px))
 
 
 def estimate_for_model(result: AnalysisResult, model: CalibrationModel):
