@@ -214,6 +214,34 @@ def test_spin_up_and_reversal_stay_within_10_percent_of_the_target(rig):
     assert not rig.find_line(r"^EVT,\d+,FAULT,", since)
 
 
+def test_step_up_from_slow_settles_no_later_than_before_issue_10(rig):
+    # Issue 10: the fix for the spin-up overshoot (gains scaled down below 1.5 m/s) made
+    # 0.2 -> 0.5 m/s settle in 14.5 s against 13.2 s on the firmware before it: the PI loop pushed
+    # on the lag of the ramp and of the 0.8 s-old slot reading, overshot and then corrected slowly.
+    # Measured against a lagged reference it overshoots ~4 % and is stable at ~12.8 s
+    # (simulated time; the harness is deterministic without jitter and glitches).
+    def watch(seconds: float, since: float) -> tuple[float, float | None]:
+        top, stable_at = 0.0, None
+        for i in range(int(seconds * 50)):
+            if i % 25 == 0:
+                rig.send("PING")
+            rig.run(20)
+            top = max(top, rig.state()["v"])
+            hit = stable_at is None and rig.find_line(r"^EVT,\d+,STABLE,1$", since)
+            if hit:
+                stable_at = (hit.t_us - since) / 1e6
+        return top, stable_at
+
+    assert rig.request("SPEED,0.2") == "OK,SPEED,0.200"
+    assert watch(25.0, rig.t_us)[1] is not None
+    since = rig.t_us
+    assert rig.request("SPEED,0.5") == "OK,SPEED,0.500"
+    top, stable_s = watch(16.0, since)
+    assert top <= 0.5 * 1.10
+    assert stable_s is not None and stable_s <= 13.2, stable_s
+    assert not rig.find_line(r"^EVT,\d+,FAULT,", since)
+
+
 def test_direction_ccw_drives_the_second_bridge_input(rig):
     assert rig.request("DIR,CCW") == "OK,DIR,CCW"
     assert rig.request("SPEED,0.3") == "OK,SPEED,0.300"

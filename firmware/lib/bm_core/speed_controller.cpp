@@ -13,6 +13,11 @@ const int32_t kReverseBelowMmps = 100;
 // Below this speed the PI gains are scaled down in proportion: the loop only learns the speed once
 // per slot (every 0.8 s at 0.2 m/s), and a lag that long with full gains overshoots.
 const int32_t kFullGainMmps = 1500;
+// The PI loop compares the measurement with the setpoint passed through this lag (ms), roughly the
+// rod's time constant plus half a slot period: the speed a rod fed the feed-forward would have by
+// now. Against the raw setpoint, the lag of every ramp (and at low speed a slot reading that is
+// up to a period old) looks like an error, and pushing on it overshot 0.2 -> 0.5 m/s.
+const int32_t kReferenceLagMs = 450;
 
 // a * b / 1000 without overflow for |a| <= kMaxGainMilli and |b| <= 2e6.
 int32_t mulMilli(int32_t a, int32_t b) { return (a / 1000) * b + (a % 1000) * b / 1000; }
@@ -61,6 +66,7 @@ void SpeedController::safeStop() {
 void SpeedController::stopNow() {
   target_mmps_ = 0;
   setpoint_umps_ = 0;
+  reference_umps_ = 0;
   integ_udty_ = 0;
   dither_mdty_ = 0;
   duty_ = 0;
@@ -97,6 +103,7 @@ uint8_t SpeedController::update(int32_t measured_mmps, uint32_t dt_us, bool meas
   // 2. Zero setpoint: motor off at once, nothing left in the integrator for the next start.
   if (setpoint_umps_ <= 0) {
     setpoint_umps_ = 0;
+    reference_umps_ = 0;
     if (target_mmps_ == 0) safe_stop_ = false;
     integ_udty_ = 0;
     dither_mdty_ = 0;
@@ -107,7 +114,16 @@ uint8_t SpeedController::update(int32_t measured_mmps, uint32_t dt_us, bool meas
   // 3. Feed-forward + PI with conditional integration (anti-windup), in milli-duty.
   const int32_t max_mdty = (int32_t)gains_.max_duty * 1000L;
   const int32_t sp_mmps = setpoint_umps_ / 1000;
-  int32_t err = measured_valid ? clampI(sp_mmps - measured_mmps, -100000L, 100000L) : 0;
+  // First-order lag; |diff| / 100 <= 5e4 and dt_10us <= 8000 keep the product below 2^31, and the
+  // step is at most dt / lag = 1/5 of diff. Within 1 mm/s the reference joins the setpoint.
+  const int32_t diff = setpoint_umps_ - reference_umps_;
+  if (diff > -1000 && diff < 1000) {
+    reference_umps_ = setpoint_umps_;
+  } else {
+    reference_umps_ += diff / 100 * dt_10us / kReferenceLagMs;
+  }
+  const int32_t ref_mmps = reference_umps_ / 1000;
+  int32_t err = measured_valid ? clampI(ref_mmps - measured_mmps, -100000L, 100000L) : 0;
   // (Not on a rod measured at rest: there is no lag to fear.) |err| <= 1e5: no overflow.
   if (sp_mmps < kFullGainMmps && measured_mmps > 0) err = err * sp_mmps / kFullGainMmps;
   const bool ramping = setpoint_umps_ != target_mmps_ * 1000L || ccw_ != target_ccw_;

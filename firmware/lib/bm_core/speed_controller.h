@@ -58,6 +58,7 @@ class SpeedController {
  private:
   ControllerGains gains_;
   int32_t setpoint_umps_;  // ramped setpoint, um/s
+  int32_t reference_umps_; // setpoint through kReferenceLagMs: what the PI loop compares with
   int32_t integ_udty_;     // integrator contribution, millionths of a duty count
   int32_t dither_mdty_;    // fractional duty carried to the next period (error diffusion)
   int32_t target_mmps_;
