@@ -64,8 +64,14 @@ volatile uint32_t g_edge_us;
 inline void pinHigh() { SHUTTER_PORT |= _BV(SHUTTER_BIT); }
 inline void pinLow() { SHUTTER_PORT &= (uint8_t)~_BV(SHUTTER_BIT); }
 
-// 32-bit tick count; call with interrupts disabled.
-inline uint32_t ticksNow() { return extendTicks(TCNT1, (TIFR1 & _BV(TOV1)) != 0); }
+// 32-bit tick count; call with interrupts disabled. TCNT1 must be read before TOV1: in one
+// expression the compiler read TIFR1 first, and a wrap between the two reads gave a tick one lap
+// (32.768 ms) early, so the compare ISR took its lap for an earlier one and fired a lap late.
+inline uint32_t ticksNow() {
+  const uint16_t tcnt = TCNT1;
+  const bool ovf = (TIFR1 & _BV(TOV1)) != 0;
+  return extendTicks(tcnt, ovf);
+}
 
 // Spins until the target tick (at most kInlineTicks away); returns the tick the pin moves on:
 // the target, or later if it was already past.
