@@ -50,7 +50,29 @@ def main() -> int:
         print(f"STATUS round trip: {(time.perf_counter() - w0) / n * 1e3:.3f} ms wall")
     finally:
         drv.close()
-    return 0
+    return _paced(20.0)
+
+
+def _paced(speedup: float) -> int:
+    """``sim://?speedup=N`` must never run ahead of N x the wall clock (it may lag when loaded)."""
+    import serial
+
+    import blurmeter.rig  # noqa: F401  (registers the sim:// URL handler)
+
+    port = serial.serial_for_url(f"sim://?speedup={speedup:g}", timeout=0.5)
+    try:
+        clock = port.rig_clock
+        t0, w0 = clock.now(), time.monotonic()
+        while clock.now() - t0 < 2.0:
+            port.read(4096)
+        sim_s, wall_s = clock.now() - t0, time.monotonic() - w0
+    finally:
+        port.close()
+    ratio = sim_s / wall_s
+    ok = ratio <= speedup * 1.02
+    print(f"speedup={speedup:g}: {sim_s:.2f} s rig in {wall_s:.2f} s wall = {ratio:.1f}x "
+          f"-> {'PASS' if ok else 'FAIL'} (never ahead of {speedup:g}x)")
+    return 0 if ok else 1
 
 
 if __name__ == "__main__":

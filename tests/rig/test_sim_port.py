@@ -122,8 +122,11 @@ def test_shot_truth_places_the_marker(speed, delay_ms):
 def test_glitches_are_injected_and_the_rig_still_settles():
     with open_rig("sim://?speedup=max&glitches=0.3&seed=4", settings={"hold_n": 5}) as drv:
         drv.set_speed(0.5)
-        st = drv.wait_stable(60)
-        assert drv.simulator.state()["glitches"] >= 1
+        drv.wait_stable(60)
+        # Hold the speed until glitches have been injected (how soon depends on the seed and on
+        # how fast the controller settles), then the rig must still be stable at the target.
+        assert drv.wait_until(lambda: drv.simulator.state()["glitches"] >= 3, 60)
+        st = drv.wait_stable(30)
         assert abs(st.measured_mps - 0.5) <= 0.01
 
 
@@ -137,21 +140,6 @@ def test_stall_after_jams_the_rod_later():
         assert drv.wait_until(lambda: bool(faults), 15)
         assert faults[0].fault == "STALL"
         assert drv.simulator.state()["v_mps"] == 0.0
-
-
-def test_speedup_paces_simulated_time():
-    # The only wall-clock use here is the bound that the pace never runs *ahead* (it may lag on a
-    # loaded machine, which is allowed and not asserted).
-    port = serial.serial_for_url("sim://?speedup=20", timeout=0.5)
-    try:
-        clock = port.rig_clock
-        t0, w0 = clock.now(), time.monotonic()
-        while clock.now() - t0 < 2.0:
-            port.read(4096)
-        wall = time.monotonic() - w0
-        assert (clock.now() - t0) <= 20 * wall + 0.3
-    finally:
-        port.close()
 
 
 def test_the_button_arms_and_a_long_press_stops():
