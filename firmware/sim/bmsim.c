@@ -28,6 +28,8 @@
  *   hang                   send the CPU into an endless loop (a firmware bug; the watchdog test)
  *   stackfree ADDR         print "K T free=N": SRAM bytes above ADDR (the end of the static data,
  *                          symbol _end) the stack has never touched since boot
+ *   timer1                 print "T1 T wrap_in=C": CPU cycles until Timer1 next overflows
+ *                          (from simavr's own timer state, so the AVR's registers are not read)
  *   quit
  * Events (T = simulated time in microseconds since start, 3 decimals):
  *   U T LINE               a line the firmware sent (without "\r\n"; bytes < 0x20 or > 0x7e,
@@ -65,6 +67,7 @@
 #include <unistd.h>
 
 #include "avr_ioport.h"
+#include "avr_timer.h"
 #include "avr_twi.h"
 #include "avr_uart.h"
 #include "sim_avr.h"
@@ -556,6 +559,17 @@ static void paint_sram(void) {
   for (uint32_t a = SRAM_START; a <= avr->ramend; ++a) avr->data[a] = PAINT;
 }
 
+/* Cycles until Timer1 next overflows: lets a test put a beam edge at a chosen Timer1 phase. */
+static long long timer1_wrap_in(void) {
+  for (avr_io_t *io = avr->io_port; io; io = io->next) {
+    if (strcmp(io->kind, "timer") || ((avr_timer_t *)io)->name != '1') continue;
+    avr_timer_t *t = (avr_timer_t *)io;
+    if (!t->tov_cycles) return -1;
+    return (long long)(t->tov_cycles - (avr->cycle - t->tov_base) % t->tov_cycles);
+  }
+  return -1;
+}
+
 static uint32_t stack_free(uint32_t static_end) {
   uint32_t n = 0;
   for (uint32_t a = static_end; a <= avr->ramend && avr->data[a] == PAINT; ++a) ++n;
@@ -683,6 +697,8 @@ static void lockstep(void) {
     } else if (!strncmp(cmd, "stackfree ", 10)) {
       uint32_t end = (uint32_t)strtoul(cmd + 10, NULL, 0) & 0xFFFF;
       out("K %.3f free=%u\n", t_us(), (unsigned)stack_free(end));
+    } else if (!strcmp(cmd, "timer1")) {
+      out("T1 %.3f wrap_in=%lld\n", t_us(), timer1_wrap_in());
     } else if (!strcmp(cmd, "hang")) {
       hang();
     } else if (!strcmp(cmd, "reset")) {

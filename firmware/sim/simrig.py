@@ -125,6 +125,13 @@ class SimRig:
         self._write(f"stackfree {static_end(self.elf):#x}")
         return int(self._read_until("K ").split("free=")[1])
 
+    def timer1_wrap_in_us(self) -> float:
+        """Microseconds until Timer1 next overflows (its 16-bit count wraps), from simavr's state."""
+        self._write("timer1")
+        cycles = int(self._read_until("T1 ").split("wrap_in=")[1])
+        assert cycles >= 0, "Timer1 is not running"
+        return cycles / 16.0
+
     def state(self) -> dict:
         """The plant's true state: v (m/s, signed), x (m), duty (0..1), dir, edges, glitches."""
         self._write("state")

@@ -354,6 +354,58 @@ def test_every_delay_lands_within_5_us_of_the_beam_edge(params):
         assert r.stack_free() >= MIN_STACK_FREE
 
 
+def arm_just_after_an_edge(r: SimRig) -> float:
+    """Waits for a beam edge, ARMs and waits for WAIT_EDGE; returns the time of the ARM (us)."""
+    n = len(r.beams())
+    while len(r.beams()) == n:
+        r.run(0.5)
+    since = r.t_us
+    assert r.request("ARM") == "OK,ARM,1"
+    r.wait_line(r"^EVT,\d+,TRIG,WAIT_EDGE$", 2000, step_ms=1, since_us=since)
+    return since
+
+
+def hold_until_the_shot(r: SimRig, since: float) -> None:
+    """Runs (feeding the watchdog) until a SHOT event after ``since``, then 400 ms more."""
+    for _ in range(60):
+        r.hold(100)
+        if r.find_line(r"^EVT,\d+,SHOT,", since):
+            break
+    r.hold(400)
+
+
+def test_an_edge_shot_whose_isr_straddles_a_timer1_overflow_fires_on_time():
+    # A beam break that starts a few us before Timer1 wraps: the wrap falls while the beam ISR
+    # sets up the compare. The ISR used to drop a stale OCF1A by writing TIFR1, which in simavr
+    # also cleared the pending TOV1; the overflow count then lagged a lap and the shutter fired
+    # one lap (32.768 ms) late. The break is a pulse as wide as a real one (10 ms), half a slot
+    # away from the rod's edges, placed from the harness's view of Timer1.
+    lap_us = 65536 * 0.5
+    with SimRig(params={"glitch_us": 10000}) as r:
+        r.boot()
+        assert r.request("DELAY,2") == "OK,DELAY,2.000"
+        assert r.request("FOCUS,0") == "OK,FOCUS,0"
+        settle(r, "1.0")
+        for lead_us in (1.0, 6.0, 12.0):
+            for _ in range(40):  # the previous break was an extra slot: the gate may have broken
+                if r.status()["stable"]:
+                    break
+                r.hold(500)
+            since = arm_just_after_an_edge(r)
+            beams = r.beams()
+            mid = beams[-1] + 0.5 * (beams[-1] - beams[-2]) - r.t_us  # from now
+            wrap = r.timer1_wrap_in_us()
+            at = wrap + round((mid - wrap) / lap_us) * lap_us - lead_us
+            assert at > 500
+            r.glitch(at)
+            hold_until_the_shot(r, since)
+            starts = r.glitches(since)
+            assert len(starts) == 1, (lead_us, starts)
+            rises = r.pin_edges("SHUTTER", 1, since)
+            assert len(rises) == 1, (lead_us, rises)
+            assert abs(rises[0] - (starts[0] + 2000)) <= SHUTTER_BUDGET_US, (lead_us, rises, starts)
+
+
 def test_glitches_at_any_phase_neither_time_the_shot_nor_touch_the_speed():
     # A 200 us spurious pulse on D3 at 10, 40, 60, 80 and 95 % of a slot period while the rig
     # waits for the edge (delay 2 ms): the width of the beam break tells it from a real one, so
@@ -367,22 +419,13 @@ def test_glitches_at_any_phase_neither_time_the_shot_nor_touch_the_speed():
         settle(r, "1.0")
         stable_since = r.t_us
         for frac in (0.10, 0.40, 0.60, 0.80, 0.95):
-            n = len(r.beams())
-            while len(r.beams()) == n:  # ARM just after a beam edge
-                r.run(0.5)
-            since = r.t_us
-            assert r.request("ARM") == "OK,ARM,1"
-            r.wait_line(r"^EVT,\d+,TRIG,WAIT_EDGE$", 2000, step_ms=1, since_us=since)
+            since = arm_just_after_an_edge(r)
             beams = r.beams()
             period = beams[-1] - beams[-2]
             glitch_at = beams[-1] + frac * period
             assert glitch_at > r.t_us + 500, (frac, "armed too late in the slot for this test")
             r.glitch(glitch_at - r.t_us)
-            for _ in range(60):
-                r.hold(100)
-                if r.find_line(r"^EVT,\d+,SHOT,", since):
-                    break
-            r.hold(400)
+            hold_until_the_shot(r, since)
             glitches = r.glitches(since)
             rises = r.pin_edges("SHUTTER", 1, since)
             assert len(rises) == 1, (frac, rises)

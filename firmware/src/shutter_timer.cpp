@@ -112,7 +112,10 @@ void armLocked(uint32_t target) {
     return;
   }
   OCR1A = (uint16_t)(target - kSpinTicks);
-  TIFR1 = _BV(OCF1A);  // a stale match flag would run the ISR at once
+  // No TIFR1 write to drop a stale match flag: simavr (1.6) clears a pending TOV1 with it, and
+  // the lost overflow put every later tick one lap (32.768 ms) behind, so the compare ISR took
+  // the target's lap for an earlier one and fired a lap late. A stale flag only runs the ISR at
+  // once, which checks the lap and returns (or spins to a target at most 84 ticks away).
   TIMSK1 |= _BV(OCIE1A);
 }
 
