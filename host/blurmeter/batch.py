@@ -216,6 +216,28 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
             r.reason = f"not measurable: {verdict.reason}"
 
 
+def model_from_records(fit, pipeline, records: list[ImageRecord], *, source: str,
+                       estimator: dict | None = None):
+    """The :class:`~blurmeter.calibration.CalibrationModel` of ``fit``, made from ``records``.
+
+    Records with it what ``estimate`` checks later: for the MAQ pipeline, the validity span
+    of the fitted levels and the marker offsets of the fitted images (other estimators judge
+    each image themselves), and the file format of the usable training images.
+    """
+    from .calibration import CalibrationModel
+    from .imageio import training_format
+
+    is_maq = estimator is None or estimator["name"] == "maq"
+    valids = [lv.valid for lv in fit.levels if lv.n > 0 and math.isfinite(lv.valid)] if is_maq else []
+    fitted_levels = {lv.velocity for lv in fit.levels if lv.n > 0}
+    offsets = ([r.marker_offset_px for r in records if r.usable and r.velocity in fitted_levels]
+               if is_maq else None)
+    return CalibrationModel.from_fit(fit, pipeline, source=source,
+                                     valid_span=(min(valids), max(valids)) if valids else None,
+                                     image_format=training_format([r.path for r in records if r.usable]),
+                                     marker_offsets=offsets, estimator=estimator)
+
+
 def _offset_band(points) -> Callable[[float], tuple[float, float]]:
     """The batch's marker offsets (px) at a velocity, ``(lo, hi)``: a Theil-Sen line through
     the NaN-free ``(velocity, offset)`` points (their median when a line cannot be drawn)

@@ -128,9 +128,8 @@ def _printable(diffs):
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..batch import judge_records, read_results, write_figure
-    from ..imageio import training_format
-    from ..calibration import CalibrationError, CalibrationModel, calibrate
+    from ..batch import judge_records, model_from_records, read_results, write_figure
+    from ..calibration import CalibrationError, calibrate
 
     check_fit_arguments(args)
     if not args.results.is_file():
@@ -175,17 +174,8 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(f"cannot calibrate the restricted range: {report.errors['restricted']}; "
                        "the full range can be fitted: add --full-range (or raise --max-velocity)")
     fit = report.full if args.full_range else report.restricted
-    # The validity span and the marker offsets are the MAQ pipeline's measurability references;
-    # other estimators judge each image themselves.
     is_maq = estimator["name"] == "maq"
-    valids = [lv.valid for lv in fit.levels if lv.n > 0 and math.isfinite(lv.valid)] if is_maq else []
-    fitted_levels = {lv.velocity for lv in fit.levels if lv.n > 0}
-    # The offsets the fitted images had: estimate's reference of where the marker sits.
-    offsets = [r.marker_offset_px for r in ok if r.usable and r.velocity in fitted_levels] if is_maq else None
-    model = CalibrationModel.from_fit(fit, pipeline, source=str(args.results),
-                                      valid_span=(min(valids), max(valids)) if valids else None,
-                                      image_format=training_format([r.path for r in ok if r.usable]),
-                                      marker_offsets=offsets, estimator=estimator)
+    model = model_from_records(fit, pipeline, ok, source=str(args.results), estimator=estimator)
     if is_maq and model.offset_span() is None:
         print(f"blurmeter: note: {args.results} has no marker offsets for the fitted images (a "
               "results.csv from before the marker_offset_px column, or no marker found): the "

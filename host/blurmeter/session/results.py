@@ -10,7 +10,7 @@ from pathlib import Path
 __all__ = ["image_records", "summarize_captures", "fit_model", "write_export", "contact_sheet",
            "EXPORT_COLUMNS"]
 
-from ..batch import RESULTS_COLUMNS
+from ..batch import RESULTS_COLUMNS, ImageRecord, judge_records, model_from_records, summarize
 
 #: ``results.csv`` of ``session export``: the batch columns plus what the rig measured.
 EXPORT_COLUMNS = RESULTS_COLUMNS + ("measured_velocity", "set_velocity", "delay_ms", "seq")
@@ -22,8 +22,6 @@ def image_records(folder: Path, captures) -> list:
     Each record carries the measurability verdict of :func:`blurmeter.batch.judge_records`,
     so a session's level means and fits leave out exactly the images ``batch`` would.
     """
-    from ..batch import ImageRecord, judge_records
-
     def num(value):
         return math.nan if value is None else float(value)
 
@@ -43,8 +41,6 @@ def image_records(folder: Path, captures) -> list:
 
 def summarize_captures(folder: Path, captures, options, *, degree: int, max_velocity: float) -> dict:
     """The ``summary.json`` document of ``blurmeter batch`` for these captures."""
-    from ..batch import summarize
-
     return summarize(image_records(folder, captures), options=options, degree=degree,
                      max_velocity=max_velocity)
 
@@ -58,8 +54,7 @@ def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: flo
     """
     import numpy as np
 
-    from ..calibration import CalibrationError, CalibrationModel, calibrate
-    from ..imageio import training_format
+    from ..calibration import CalibrationError, calibrate
 
     records = image_records(folder, captures)
     ok = [r for r in records if r.ok and math.isfinite(r.velocity)]
@@ -77,10 +72,7 @@ def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: flo
     if fit is None:
         fit = report.full
         note = f"{report.errors['restricted']}; the model is the full-range fit instead"
-    valids = [lv.valid for lv in fit.levels if lv.n > 0 and math.isfinite(lv.valid)]
-    model = CalibrationModel.from_fit(fit, options, source=str(folder),
-                                      valid_span=(min(valids), max(valids)) if valids else None,
-                                      image_format=training_format([r.path for r in ok if r.usable]))
+    model = model_from_records(fit, options, ok, source=str(folder))
     return model, note
 
 
