@@ -65,7 +65,23 @@ def test_capture_shows_overlay_and_maq(make_window, qtbot):
     assert math.isfinite(fr.result.maq) and fr.result.maq > 1.0
     assert f"MAQ {fr.result.maq:.2f}" in win.camera_panel.maq.text()
     assert fr.overlay.ndim == 3 and np.array_equal(win.camera_panel.overlay_item.image, fr.overlay)
+    # On a spinning rod the shot is beam-timed (ARM,1), not a manual FIRE that would open the
+    # shutter wherever the marker happens to be.
+    assert win.log_panel.count(contains="MANUAL") == 0
+    assert win.log_panel.count(contains="shot 1:") == 1
+    assert fr.meta["marker_in_frame"] is True
+
+
+def test_capture_at_rest_is_a_manual_shot(make_window, qtbot):
+    win = make_window()
+    _connect(qtbot, win)
+    win.camera_panel.source.setEditText("sim")
+    qtbot.waitUntil(lambda: win.camera.camera is not None, timeout=WAIT_MS)
+    win.camera_panel.capture_button.click()
+    qtbot.waitUntil(lambda: win.camera_panel.shown is not None, timeout=WAIT_MS)
     assert win.log_panel.count(contains="MANUAL") == 1
+    fr = win.camera_panel.shown
+    assert fr.meta["marker_parked"] is True and fr.meta["true_speed_mps"] == 0.0
 
 
 def test_stop_shortcut_halts_the_motor(make_window, qtbot):

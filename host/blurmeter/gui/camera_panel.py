@@ -48,7 +48,8 @@ class CameraPanel(QtWidgets.QWidget):
         self.browse_button.clicked.connect(self._browse_folder)
         self.open_button = QtWidgets.QPushButton("Open camera")
         self.capture_button = QtWidgets.QPushButton("Capture")
-        self.capture_button.setToolTip("Fire the shutter once and analyse the frame")
+        self.capture_button.setToolTip("Take one shot and analyse the frame: timed from the beam break with the trigger "
+                                       "delay while the rod spins (ARM,1), a manual FIRE at rest")
         self.image_button = QtWidgets.QPushButton("Open image…")
         self.camera_state = Indicator("NO CAMERA", "off")
         top = QtWidgets.QGridLayout()

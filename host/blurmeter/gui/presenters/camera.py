@@ -1,6 +1,7 @@
 """The camera as the window sees it: open a source, take a shot, hand the frame to analysis.
 
-Outside a session the operator's shots (``Capture``, or shots the rig fires while armed)
+Outside a session the operator's shots (``Capture``: one beam-timed shot while the rod
+spins, a manual FIRE at rest; or shots the rig fires while armed)
 are fetched here on the ``camera`` worker: ``cam.expect()`` before the shutter, then
 ``cam.capture(shot, timeout)`` once the rig reports the shot. During a session the session
 owns the camera and this presenter stays out of the way.
@@ -18,6 +19,8 @@ from ..workers import JobThread
 __all__ = ["CameraPresenter"]
 
 CAPTURE_TIMEOUT_S = 10.0
+#: How long a capture on a spinning rod waits for the speed to settle (rig time).
+STABLE_TIMEOUT_S = 30.0
 
 
 class CameraPresenter(QObject):
@@ -72,34 +75,51 @@ class CameraPresenter(QObject):
             cam.close()
 
     def capture(self) -> bool:
-        """Fire the shutter once (manual shot) and fetch its frame."""
+        """Take one shot and fetch its frame: beam-timed while the rod spins, manual at rest."""
         if self.camera is None:
             self.log.emit("error", "open a camera first")
             return False
         if self.rig.driver is None:
             self.log.emit("error", "connect a rig first: the camera is triggered by the rig")
             return False
-        return self.worker.submit("capture", self._manual_shot)
+        return self.worker.submit("capture", self._one_shot)
 
-    def _manual_shot(self):
+    def _one_shot(self):
+        # A manual FIRE opens the shutter wherever the marker happens to be: on a spinning rod
+        # the frame would show it anywhere or nowhere. While the rod spins, one armed shot is
+        # timed from the beam break with the trigger delay, as a session's shots are, so the
+        # marker is where the delay puts it; FIRE is kept for a rod at rest.
         drv, cam = self.rig.driver, self.camera
         got = threading.Event()
-        box = []
+        box, faults = [], []
 
         def on_msg(msg):
-            if type(msg).__name__ == "ShotEvent" and not got.is_set():
+            kind = type(msg).__name__
+            if kind == "ShotEvent" and not got.is_set():
                 box.append(msg)
                 got.set()
+            elif kind == "FaultEvent":
+                faults.append(msg.fault)
+                got.set()
 
+        spinning = drv.status().target_mps > 0
+        if spinning:
+            drv.wait_stable(STABLE_TIMEOUT_S)
         unsubscribe = drv.subscribe(on_msg)
         try:
             cam.expect()
-            drv.fire()
+            if spinning:
+                drv.arm(1)
+            else:
+                drv.fire()
             # Wait on the rig's clock: simulated time only passes while someone waits for the rig.
             if not drv.wait_until(got.is_set, CAPTURE_TIMEOUT_S):
-                raise TimeoutError(f"the rig reported no shot within {CAPTURE_TIMEOUT_S:.0f} s of FIRE")
+                raise TimeoutError(f"the rig reported no shot within {CAPTURE_TIMEOUT_S:.0f} s of "
+                                   + ("ARM,1" if spinning else "FIRE"))
         finally:
             unsubscribe()
+        if not box:
+            raise RuntimeError(f"the rig faulted before the shot: {faults[0]}")
         return self._fetch(box[0])
 
     def _rig_shot(self, shot) -> None:
