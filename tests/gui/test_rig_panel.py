@@ -67,8 +67,8 @@ def test_capture_shows_overlay_and_maq(make_window, qtbot):
     assert fr.overlay.ndim == 3 and np.array_equal(win.camera_panel.overlay_item.image, fr.overlay)
     # On a spinning rod the shot is beam-timed (ARM,1), not a manual FIRE that would open the
     # shutter wherever the marker happens to be.
+    qtbot.waitUntil(lambda: win.log_panel.count(contains="shot 1:") == 1, timeout=WAIT_MS)
     assert win.log_panel.count(contains="MANUAL") == 0
-    assert win.log_panel.count(contains="shot 1:") == 1
     assert fr.meta["marker_in_frame"] is True
 
 
@@ -79,7 +79,7 @@ def test_capture_at_rest_is_a_manual_shot(make_window, qtbot):
     qtbot.waitUntil(lambda: win.camera.camera is not None, timeout=WAIT_MS)
     win.camera_panel.capture_button.click()
     qtbot.waitUntil(lambda: win.camera_panel.shown is not None, timeout=WAIT_MS)
-    assert win.log_panel.count(contains="MANUAL") == 1
+    qtbot.waitUntil(lambda: win.log_panel.count(contains="MANUAL") == 1, timeout=WAIT_MS)
     fr = win.camera_panel.shown
     assert fr.meta["marker_parked"] is True and fr.meta["true_speed_mps"] == 0.0
 
@@ -106,7 +106,10 @@ def test_pulled_port_shows_the_fault(make_window, qtbot):
     qtbot.waitUntil(lambda: win.status_fault.text() == "LINK LOST", timeout=WAIT_MS)
     assert win.status_fault.state == "bad"
     assert win.rig_panel.link_state.text() == "LINK LOST"
-    assert win.log_panel.count(level="fault", contains="link lost") >= 1
+    # The log entry is a queued signal from the reader thread: it may land a moment after the
+    # status bar's timer has shown the state.
+    qtbot.waitUntil(lambda: win.log_panel.count(level="fault", contains="link lost") >= 1,
+                    timeout=WAIT_MS)
 
 
 def test_unknown_port_is_reported_not_raised(make_window, qtbot):

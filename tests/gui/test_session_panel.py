@@ -105,7 +105,8 @@ def test_pulled_port_pauses_the_session(make_window, qtbot, tmp_path):
     qtbot.waitUntil(lambda: bool(paused), timeout=SESSION_WAIT_MS)
     qtbot.waitUntil(lambda: win.status_fault.text() == "LINK LOST", timeout=WAIT_MS)
     assert win.session_panel.state_pill.text() == "PAUSED"
-    assert win.log_panel.count(level="fault", contains="link lost") >= 1
+    qtbot.waitUntil(lambda: win.log_panel.count(level="fault", contains="link lost") >= 1,
+                    timeout=WAIT_MS)  # a queued signal from the reader thread
     # The cable comes back: the session carries on and finishes with every image.
     qtbot.waitUntil(lambda: win.session.current_state in ("finished", "failed"), timeout=SESSION_WAIT_MS)
     assert win.session.current_state == "finished", _last_log(win)
