@@ -64,6 +64,11 @@ def test_alternate_direction_starts_clockwise():
     ('[pipeline]\npreset = "fast"', "[pipeline]"),
     ("[auto_delay]\nmax_tries = 0", "max_tries must be >= 1"),
     ("name = ", "not valid TOML"),
+    ('estimator = "sharpness"', "unknown estimator 'sharpness'; choose from maq, blur-length"),
+    ('estimator = 3', "estimator must be an estimator's name"),
+    ('estimator = "blur-length"\n[estimator_params]\nmargin = 3', "unexpected keyword argument 'margin'"),
+    ('estimator = "blur-length"\n[estimator_params]\ntone_curve = "log"', "tone_curve must be one of"),
+    ("[estimator_params]\nksize = 3", "the maq estimator takes no parameters"),
 ])
 def test_bad_plans_name_the_problem(text, words):
     with pytest.raises(PlanError) as err:
@@ -74,3 +79,14 @@ def test_bad_plans_name_the_problem(text, words):
 def test_missing_file(tmp_path):
     with pytest.raises(PlanError, match="plan file not found"):
         load_plan(tmp_path / "none.toml")
+
+
+def test_estimator_and_its_params_round_trip_and_default_to_maq():
+    assert parse_plan("").estimator == "maq"          # old plans: the paper's pipeline
+    assert parse_plan("").estimator_record()["params"] == {"preset": "reference"}
+    plan = parse_plan('estimator = "blur-length"\n[estimator_params]\nmargin_px = 20\n')
+    again = parse_plan(plan.to_toml())
+    assert again == plan
+    rec = again.estimator_record()
+    assert rec["name"] == "blur-length" and rec["unit"] == "px" and rec["params"]["margin_px"] == 20
+    assert "[estimator_params]" not in parse_plan("").to_toml()

@@ -29,7 +29,6 @@ plan.toml, session.sqlite, images/<v>/<n>.jpg and images/manifest.csv, so
   export DIR [--out D]               results.csv, summary.json, model.json
 """
 
-SHOW_UNITS = {"velocity": "m/s", "measured_mean_mps": "m/s", "delay_ms": "ms", "maq_mean": "px"}
 
 
 def register(subparsers) -> None:
@@ -276,10 +275,11 @@ def _export(args) -> int:
             captures = view.store.captures()
             plan = view.plan
             options = plan.pipeline_options()
+            estimator = plan.estimator_record(options)
             summary = summarize_captures(view.folder, captures, options, degree=plan.degree,
-                                         max_velocity=plan.max_velocity)
+                                         max_velocity=plan.max_velocity, estimator=estimator)
             model, error = fit_model(view.folder, captures, options, degree=plan.degree,
-                                     max_velocity=plan.max_velocity)
+                                     max_velocity=plan.max_velocity, estimator=estimator)
             written = write_export(out, view.folder, captures, summary, model)
             sheet = contact_sheet(view.folder, captures, view.store.levels(), options)
             if sheet is not None:
@@ -320,13 +320,19 @@ def _print_session(doc: dict, summary: dict | None, elapsed: float | None) -> No
     print(f"Rig {doc['rig'] or '-'}   camera {doc['camera'] or '-'}   "
           f"{doc['captures']}/{doc['planned']} images, {doc['unusable']} unusable, "
           f"{doc['delay_trials']} delay probes, {doc['failed_attempts']} failed shots")
+    est = doc["estimator"]
+    print(f"Estimator {est['name']} ({est['unit']})"
+          + ("" if est["name"] == "maq" else ": the calibration is fitted on its values"))
     print()
-    print(" level [m/s]  dir  images  measured [m/s]  delay [ms]  MAQ mean [px]  status")
+    # The estimator's mean beside the MAQ's (the MAQ pipeline runs for every estimator).
+    extra = "" if est["name"] == "maq" else f"{est['name'] + ' [' + est['unit'] + ']':>20}"
+    print(f" level [m/s]  dir  images  measured [m/s]  delay [ms]  MAQ mean [px]{extra}  status")
     for lv in doc["levels"]:
         status = lv["status"] + (f": {lv['reason']}" if lv["reason"] else "")
+        value = "" if est["name"] == "maq" else _f(lv["value_mean"], ".2f", 20)
         print(f"{_f(lv['velocity'], '.3f', 12)}  {lv['direction']:<4}{lv['captured']:>4}/{lv['planned']:<4}"
               f"{_f(lv['measured_mean_mps'], '.4f', 14)}{_f(lv['delay_ms'], '.3f', 12)}"
-              f"{_f(lv['maq_mean'], '.2f', 15)}  {status}")
+              f"{_f(lv['maq_mean'], '.2f', 15)}{value}  {status}")
     print()
     if summary is not None:
         # The session folder is a dataset: the same table as 'blurmeter batch' prints.

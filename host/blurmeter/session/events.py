@@ -54,16 +54,38 @@ class CaptureRecord:
     error: str = ""
     reason: str = ""
     extra: dict = field(default_factory=dict)
+    #: The plan's estimator and its reading (``unit``; NaN when not measurable or not recorded,
+    #: e.g. a capture of a session from before estimators were recorded).
+    estimator: str = "maq"
+    value: float = float("nan")
+    unit: str = "px"
+    measurable: bool | None = None
+    estimator_reason: str = ""
+    #: results.csv's ``marker_offset_px``: the pipeline's marker finder on the crop (px, + = right).
+    crop_marker_offset_px: float = float("nan")
 
     @classmethod
     def from_row(cls, row) -> "CaptureRecord":
+        from .store import column
+
         def num(key):
-            value = row[key]
+            value = column(row, key)
             return float("nan") if value is None else float(value)
+
+        estimator = column(row, "estimator", "maq")
+        measurable = column(row, "measurable")
+        if column(row, "estimator") is None:
+            # Before schema 2 the estimator was always maq and its value the MAQ.
+            value, unit = num("maq"), "px"
+        else:
+            value, unit = num("value"), column(row, "unit", "px")
 
         return cls(id=row["id"], level_index=row["level_index"], n=row["n"], velocity=row["velocity"],
                    set_mps=row["set_mps"], measured_mps=row["measured_mps"], slot_mps=row["slot_mps"],
                    delay_ms=row["delay_ms"], actual_delay_ms=row["actual_delay_ms"], manual=bool(row["manual"]),
                    direction=row["direction"], seq=row["seq"], file=row["file"], maq=num("maq"),
                    valid_maq=num("valid_maq"), marker_offset_px=row["marker_offset_px"], error=row["error"],
-                   reason=row["reason"])
+                   reason=row["reason"], estimator=estimator, value=value, unit=unit,
+                   measurable=None if measurable is None else bool(measurable),
+                   estimator_reason=column(row, "estimator_reason", ""),
+                   crop_marker_offset_px=num("crop_marker_offset_px"))

@@ -79,6 +79,8 @@ class Plan:
     rig: dict = field(default_factory=dict)
     camera: dict = field(default_factory=dict)
     pipeline: dict = field(default_factory=dict)
+    estimator: str = "maq"            # blur estimator the calibration is fitted on (docs/estimators.md)
+    estimator_params: dict = field(default_factory=dict)  # its own parameters (``params()``)
 
     # -- derived ----------------------------------------------------------------------------
     def direction_for(self, index: int) -> str:
@@ -109,6 +111,22 @@ class Plan:
         except (ValueError, TypeError) as exc:
             raise PlanError(f"[pipeline]: {exc}") from None
 
+    def make_estimator(self, options=None):
+        """The plan's :class:`~blurmeter.estimators.Estimator` (on ``options``' crop)."""
+        from ..estimators import EstimatorError, get_estimator
+
+        options = options if options is not None else self.pipeline_options()
+        params = {} if self.estimator == "maq" else dict(self.estimator_params)
+        try:
+            return get_estimator(self.estimator, options, **params)
+        except (EstimatorError, ValueError) as exc:
+            raise PlanError(f"estimator {self.estimator!r}: {exc}") from None
+
+    def estimator_record(self, options=None) -> dict:
+        """``{"name", "unit", "params"}`` as summaries and model files record the estimator."""
+        est = self.make_estimator(options)
+        return {"name": est.name, "unit": est.unit, "params": est.params()}
+
     @property
     def total_images(self) -> int:
         return len(self.levels) * self.per_level
@@ -124,7 +142,9 @@ class Plan:
     def to_toml(self) -> str:
         """The plan as TOML that :func:`parse_plan` reads back to an equal plan."""
         doc = self.to_dict()
-        tables = {k: doc.pop(k) for k in ("auto_delay", "rig", "camera", "pipeline")}
+        tables = {k: doc.pop(k) for k in ("auto_delay", "rig", "camera", "pipeline", "estimator_params")}
+        if not tables["estimator_params"]:
+            del tables["estimator_params"]
         delay = doc.pop("delay_ms")
         lines = [f"{k} = {_toml_value(v)}" for k, v in doc.items()]
         if isinstance(delay, dict):
@@ -257,7 +277,11 @@ def _from_dict(doc: dict) -> Plan:
         kw["delay_ms"] = _delay(doc["delay_ms"])
     if "auto_delay" in doc:
         kw["auto_delay"] = _auto_delay(doc["auto_delay"])
-    for key in ("rig", "camera", "pipeline"):
+    if "estimator" in doc:
+        if not isinstance(doc["estimator"], str):
+            raise PlanError(f"estimator must be an estimator's name, got {doc['estimator']!r}")
+        kw["estimator"] = doc["estimator"]
+    for key in ("rig", "camera", "pipeline", "estimator_params"):
         if key in doc:
             if not isinstance(doc[key], dict):
                 raise PlanError(f"[{key}] must be a table")
@@ -273,7 +297,14 @@ def _from_dict(doc: dict) -> Plan:
     if isinstance(plan.delay_ms, dict):
         for v in plan.levels:
             plan.fixed_delay_for(v)  # every level needs an entry
-    plan.pipeline_options()  # validates preset and options now, not mid-session
+    if plan.estimator_params and plan.estimator == "maq":
+        raise PlanError("[estimator_params]: the maq estimator takes no parameters (its settings are "
+                        "[pipeline]); set estimator = \"NAME\" for the estimator they belong to")
+    for key, value in plan.estimator_params.items():
+        if isinstance(value, dict):
+            raise PlanError(f"[estimator_params] {key} must be a value, not a table")
+    # Validates preset, options, the estimator's name and parameters now, not mid-session.
+    plan.make_estimator(plan.pipeline_options())
     return plan
 
 

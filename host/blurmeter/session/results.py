@@ -19,9 +19,14 @@ EXPORT_COLUMNS = RESULTS_COLUMNS + ("measured_velocity", "set_velocity", "delay_
 def image_records(folder: Path, captures) -> list:
     """:class:`blurmeter.batch.ImageRecord` of each capture row (velocity = the nominal level).
 
+    The record's ``estimator`` and ``value`` are the plan's estimator's (captures from before
+    schema 2 are ``maq`` with the MAQ as value); ``marker_offset_px`` is the batch convention
+    (the pipeline's marker finder on the crop, NaN for captures from before it was recorded).
     Each record carries the measurability verdict of :func:`blurmeter.batch.judge_records`,
     so a session's level means and fits leave out exactly the images ``batch`` would.
     """
+    from .store import column
+
     def num(value):
         return math.nan if value is None else float(value)
 
@@ -31,37 +36,66 @@ def image_records(folder: Path, captures) -> list:
             contrast = num(json.loads(c["meta_json"] or "{}").get("marker_contrast"))
         except (KeyError, IndexError, TypeError, ValueError):
             contrast = math.nan  # captures from before the contrast was recorded
-        records.append(ImageRecord(path=str(Path(folder) / c["file"]), velocity=float(c["velocity"]),
-                                   maq=num(c["maq"]), valid_mape=num(c["valid_mape"]),
-                                   valid_rope=num(c["valid_rope"]), valid_maq=num(c["valid_maq"]),
-                                   error=c["error"], reason=c["reason"] or "", marker_contrast=contrast))
+        name = column(c, "estimator", "maq")
+        rec = ImageRecord(path=str(Path(folder) / c["file"]), velocity=float(c["velocity"]),
+                          maq=num(c["maq"]), valid_mape=num(c["valid_mape"]),
+                          valid_rope=num(c["valid_rope"]), valid_maq=num(c["valid_maq"]),
+                          error=c["error"], reason=c["reason"] or "", marker_contrast=contrast,
+                          marker_offset_px=num(column(c, "crop_marker_offset_px")), estimator=name,
+                          value=num(column(c, "value", c["maq"])))
+        if name != "maq" and not rec.error:
+            # Another estimator judges each image itself (as in batch); its verdict was stored.
+            flag = column(c, "measurable")
+            rec.measurable = None if flag is None else bool(flag)
+            rec.reason = ("" if rec.measurable is not False else
+                          f"not measurable: {column(c, 'estimator_reason', '') or 'no value'}")
+        records.append(rec)
     judge_records(records)
     return records
 
 
-def summarize_captures(folder: Path, captures, options, *, degree: int, max_velocity: float) -> dict:
-    """The ``summary.json`` document of ``blurmeter batch`` for these captures."""
-    return summarize(image_records(folder, captures), options=options, degree=degree,
-                     max_velocity=max_velocity)
+def summarize_captures(folder: Path, captures, options, *, degree: int, max_velocity: float,
+                       estimator: dict | None = None) -> dict:
+    """The ``summary.json`` document of ``blurmeter batch`` for these captures.
+
+    ``estimator``: the plan's ``{"name", "unit", "params"}`` (its parameters as run; batch
+    itself records the defaults).
+    """
+    summary = summarize(image_records(folder, captures), options=options, degree=degree,
+                        max_velocity=max_velocity)
+    if estimator is not None and summary["estimator"]["name"] == estimator["name"]:
+        summary["estimator"] = dict(estimator)
+    return summary
 
 
-def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: float):
+def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: float,
+              estimator: dict | None = None):
     """The calibration model (restricted fit, or the full range when that is all there is).
 
-    Only measurable captures with a MAQ enter the fit, as in ``blurmeter calibrate``; the model
-    records their MAQ-validity span and image format for ``estimate``'s checks.
+    Only measurable captures with a value enter the fit, as in ``blurmeter calibrate``; the
+    fit is on the plan's estimator's values and the model records that estimator
+    (``estimator``: ``{"name", "unit", "params"}``, default maq), so ``blurmeter estimate``
+    refuses another estimator's values. For maq the model also records the MAQ-validity span
+    and the marker offsets of the fitted images; for every estimator the image format.
     Returns ``(model or None, error text)``.
     """
     import numpy as np
 
+    from ..batch import estimator_record
     from ..calibration import CalibrationError, calibrate
 
     records = image_records(folder, captures)
     ok = [r for r in records if r.ok and math.isfinite(r.velocity)]
+    names = {r.estimator for r in ok}
+    if estimator is None:
+        estimator = estimator_record(names.pop() if len(names) == 1 else "maq", options)
+    if names - {estimator["name"]}:
+        return None, (f"the captures hold {', '.join(sorted(names))} values, not "
+                      f"{estimator['name']} values")
     if not any(r.usable for r in ok):
-        return None, "no measurable capture with a MAQ"
+        return None, f"no measurable capture with a {'MAQ' if estimator['name'] == 'maq' else 'value'}"
     v = np.array([r.velocity for r in ok], dtype=float)
-    q = np.array([r.maq if r.usable else math.nan for r in ok], dtype=float)
+    q = np.array([r.reading if r.usable else math.nan for r in ok], dtype=float)
     w = np.array([r.valid_maq for r in ok], dtype=float)
     try:
         report = calibrate(v, q, degree=degree, max_velocity=max_velocity, valid=w, partial=True)
@@ -72,7 +106,7 @@ def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: flo
     if fit is None:
         fit = report.full
         note = f"{report.errors['restricted']}; the model is the full-range fit instead"
-    model = model_from_records(fit, options, ok, source=str(folder))
+    model = model_from_records(fit, options, ok, source=str(folder), estimator=estimator)
     return model, note
 
 

@@ -126,6 +126,7 @@ class Session:
         self.rig_url = rig_url
         self.camera_spec = camera_spec
         self.options = plan.pipeline_options()
+        self.estimator = plan.make_estimator(self.options)
         self._pause = threading.Event()
         self._stop = threading.Event()
         self._queue: list = []
@@ -178,7 +179,11 @@ class Session:
             raise
         session = cls(store, plan, rig, camera, rig_url=rig_url, camera_spec=camera_spec)
         try:
-            notes = store.reconcile()
+            from .measure import backfill_captures
+
+            notes = list(store.migrated)
+            notes += backfill_captures(store, session.options, session.estimator)
+            notes += store.reconcile()
             for level in store.levels():
                 # Resuming is the operator's "the cause is fixed": failed levels get another go.
                 if level["status"] == "failed":
@@ -326,9 +331,12 @@ class Session:
         self._db(self.store.set_level, i, status="done", reason="")
         captured = self.store.captures(i)
         maqs = [c["maq"] for c in captured if not c["error"] and c["maq"] is not None and math.isfinite(c["maq"])]
+        values = [c["value"] for c in captured if not c["error"] and c["value"] is not None]
         self._emit(SessionEvent("level_finished", {
             "level_index": i, "velocity": v, "captured": len(captured), "delay_ms": delay,
-            "maq_mean": sum(maqs) / len(maqs) if maqs else math.nan}))
+            "maq_mean": sum(maqs) / len(maqs) if maqs else math.nan,
+            "estimator": self.estimator.name, "unit": self.estimator.unit,
+            "value_mean": sum(values) / len(values) if values else math.nan}))
 
     def _settle(self, v: float):
         """``wait_stable``, and a STATUS that agrees: the right target, measured within ``tol``.
@@ -503,20 +511,11 @@ class Session:
         self._log("warning", f"rig fault {name}")
 
     def _commit(self, i: int, n: int, shot, frame, direction: str, marker) -> None:
-        from ..pipeline import analyze
         from ..sim import encode_jpeg
+        from .measure import measure_capture
 
-        error, reason = "", ""
-        maq = maq_std = vm = vr = vq = contrast = math.nan
-        try:
-            result = analyze(frame.image, options=self.options)
-            maq, maq_std = float(result.maq), float(getattr(result, "maq_std", math.nan))
-            vm, vr, vq = (float(result.valid[k]) for k in ("mape", "rope", "maq"))
-            reason = result.reason or ""
-            if result.marker is not None:  # the measurability check's contrast (batch's marker_contrast)
-                contrast = float(result.marker.ratio)
-        except (ValueError, TypeError) as exc:
-            error = f"analysis failed: {exc}"
+        m = measure_capture(frame.image, self.options, self.estimator)
+        error = m["error"]
         offset, centre = marker
         check = self.plan.marker_check_px
         if not error and check > 0:
@@ -534,11 +533,12 @@ class Session:
             "delay_ms": float(shot.delay_ms), "actual_delay_ms": _opt_float(shot.actual_delay_ms),
             "manual": int(bool(shot.manual)), "direction": direction, "seq": int(shot.seq),
             "t_rig_s": _opt_float(frame.t_s), "file": self.store.image_relpath(level["folder"], n, suffix),
-            "maq": _db_num(maq), "maq_std": _db_num(maq_std), "valid_mape": _db_num(vm),
-            "valid_rope": _db_num(vr), "valid_maq": _db_num(vq),
+            **{k: m[k] for k in ("maq", "maq_std", "valid_mape", "valid_rope", "valid_maq", "reason",
+                                 "crop_marker_offset_px", "estimator", "value", "unit", "measurable",
+                                 "estimator_reason")},
             "marker_x": centre[0] if centre else None, "marker_y": centre[1] if centre else None,
-            "marker_offset_px": offset, "error": error, "reason": reason,
-            "meta_json": json.dumps(_jsonable({**frame.meta, "marker_contrast": _db_num(contrast)})),
+            "marker_offset_px": offset, "error": error,
+            "meta_json": json.dumps(_jsonable({**frame.meta, "marker_contrast": m["marker_contrast"]})),
         }
         try:
             cid = self.store.commit_capture(row, data)
@@ -696,10 +696,11 @@ class Session:
         self._safe_motor_stop()
         captures = self.store.captures()
         p = self.plan
+        estimator = p.estimator_record(self.options)
         summary = summarize_captures(self.folder, captures, self.options, degree=p.degree,
-                                     max_velocity=p.max_velocity)
+                                     max_velocity=p.max_velocity, estimator=estimator)
         model, error = fit_model(self.folder, captures, self.options, degree=p.degree,
-                                 max_velocity=p.max_velocity)
+                                 max_velocity=p.max_velocity, estimator=estimator)
         self._db(self.store.add_calibration, len(captures), summary,
                  model.to_dict() if model is not None else None, error or summary.get("calibration_error", ""))
         failed = [lv for lv in self.store.levels() if lv["status"] == "failed"]
@@ -727,10 +728,6 @@ def _slot_speed(shot):
 
 def _opt_float(value):
     return None if value is None else float(value)
-
-
-def _db_num(x: float):
-    return x if x is not None and math.isfinite(x) else None
 
 
 def _jsonable(meta: dict) -> dict:

@@ -29,11 +29,11 @@ from pathlib import Path
 from ._json import to_json_text
 
 __all__ = ["SessionStore", "StoreError", "write_durably", "DB_NAME", "PLAN_NAME", "MANIFEST_COLUMNS",
-           "utc_now"]
+           "utc_now", "column", "SCHEMA_VERSION", "ADDED_CAPTURE_COLUMNS"]
 
 DB_NAME = "session.sqlite"
 PLAN_NAME = "plan.toml"
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 MANIFEST_COLUMNS = ("path", "velocity", "measured_velocity", "set_velocity", "delay_ms", "seq",
                     "capture_id")
 
@@ -125,12 +125,35 @@ CREATE TABLE IF NOT EXISTS log (
 """
 
 
+#: Columns added to ``captures`` after schema 1, with their SQL types. A new database gets them
+#: at creation; an older one in :meth:`SessionStore.migrate` (one transaction). NULL in a
+#: migrated row means "not recorded" (e.g. the estimator value of a capture from before).
+ADDED_CAPTURE_COLUMNS = (
+    ("estimator", "TEXT"),                # registry name of the plan's estimator (schema 2)
+    ("value", "REAL"),                    # its reading, in `unit`; NULL when not measurable
+    ("unit", "TEXT"),                     # px | score
+    ("measurable", "INTEGER"),            # the estimator's own verdict: 1 | 0
+    ("estimator_reason", "TEXT"),         # why not measurable ('' when it is)
+    ("crop_marker_offset_px", "REAL"),    # results.csv's marker_offset_px: the pipeline's marker
+                                          # finder on the crop (px, + = right; NULL: none found)
+)
+
+
 class StoreError(Exception):
     """Session storage failed; ``kind`` is ``"disk-full"``, ``"io"`` or ``"format"``."""
 
     def __init__(self, message: str, kind: str = "io"):
         super().__init__(message)
         self.kind = kind
+
+
+def column(row, name: str, default=None):
+    """``row[name]``, or ``default`` for a column an older (unmigrated, read-only) database lacks."""
+    try:
+        value = row[name]
+    except (IndexError, KeyError):
+        return default
+    return default if value is None else value
 
 
 def utc_now() -> str:
@@ -206,6 +229,38 @@ class SessionStore:
             self.conn = sqlite3.connect(self.db_path, timeout=10, check_same_thread=False)
             self._setup()
         self.conn.row_factory = sqlite3.Row
+        #: Notes of a schema migration made on opening (read-write only), for the session log.
+        self.migrated: list[str] = [] if readonly else self.migrate()
+
+    def capture_columns(self) -> set[str]:
+        return {r[1] for r in self.conn.execute("PRAGMA table_info(captures)")}
+
+    def migrate(self) -> list[str]:
+        """Bring an older database to :data:`SCHEMA_VERSION`, all in one transaction.
+
+        A read-only view never migrates: readers take a missing column as NULL
+        (:func:`column`). Returns what was done (empty when nothing was needed).
+        """
+        missing = [(n, t) for n, t in ADDED_CAPTURE_COLUMNS if n not in self.capture_columns()]
+        version = self.session_row()["schema_version"]
+        if not missing and version >= SCHEMA_VERSION:
+            return []
+        try:
+            # sqlite3 leaves DDL outside its implicit transactions: BEGIN by hand, so a kill or a
+            # full disk mid-migration leaves the old schema whole, never half the columns.
+            self.conn.execute("BEGIN IMMEDIATE")
+            try:
+                for name, sql_type in missing:
+                    self.conn.execute(f"ALTER TABLE captures ADD COLUMN {name} {sql_type}")
+                self.conn.execute("UPDATE session SET schema_version = ? WHERE id = 1", (SCHEMA_VERSION,))
+            except BaseException:
+                self.conn.execute("ROLLBACK")
+                raise
+            self.conn.execute("COMMIT")
+        except sqlite3.Error as exc:
+            raise _disk_error(exc, "migrating session.sqlite to the current schema") from None
+        return [f"session.sqlite migrated from schema {version} to {SCHEMA_VERSION} "
+                f"(captures gained {', '.join(n for n, _ in missing) or 'no columns'})"]
 
     def _setup(self) -> None:
         self.conn.execute("PRAGMA journal_mode=WAL")
@@ -230,6 +285,8 @@ class SessionStore:
             conn.execute("PRAGMA synchronous=FULL")
             with conn:
                 conn.executescript(_SCHEMA)
+                for name, sql_type in ADDED_CAPTURE_COLUMNS:
+                    conn.execute(f"ALTER TABLE captures ADD COLUMN {name} {sql_type}")
             with conn:
                 conn.execute("INSERT INTO session (id, schema_version, name, created_utc, state, rig_url, "
                              "camera_spec, camera_json, banner, blurmeter_version) "
@@ -257,6 +314,18 @@ class SessionStore:
             return self.conn.execute("SELECT * FROM captures ORDER BY level_index, n").fetchall()
         return self.conn.execute("SELECT * FROM captures WHERE level_index = ? ORDER BY n",
                                  (level_index,)).fetchall()
+
+    def set_capture_fields(self, updates: list[tuple[int, dict]]) -> None:
+        """Fill columns of committed captures (``[(id, {column: value})]``) in one transaction."""
+        allowed = {n for n, _ in ADDED_CAPTURE_COLUMNS}
+        try:
+            with self.conn:
+                for cid, values in updates:
+                    assert set(values) <= allowed, values
+                    cols = ", ".join(f"{k} = ?" for k in values)
+                    self.conn.execute(f"UPDATE captures SET {cols} WHERE id = ?", (*values.values(), cid))
+        except sqlite3.Error as exc:
+            raise _disk_error(exc, "updating captures") from None
 
     def captured_count(self, level_index: int) -> int:
         return self.conn.execute("SELECT COUNT(*) FROM captures WHERE level_index = ?",

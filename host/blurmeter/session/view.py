@@ -44,12 +44,15 @@ class SessionView:
         return [CaptureRecord.from_row(r) for r in self.store.captures()]
 
     def levels(self) -> list[dict]:
-        """``{velocity, direction, planned, captured, failed, status, reason, delay_ms, maq_mean, ...}``."""
+        """``{velocity, direction, planned, captured, failed, status, reason, delay_ms, maq_mean,
+        value_mean, ...}``."""
         out = []
         rows = self.store.captures()
         for lv in self.store.levels():
             caps = [c for c in rows if c["level_index"] == lv["level_index"]]
             maqs = [c["maq"] for c in caps if not c["error"] and c["maq"] is not None]
+            values = [v for v in (CaptureRecord.from_row(c).value for c in caps if not c["error"])
+                      if math.isfinite(v)]
             measured = [c["measured_mps"] for c in caps]
             out.append({
                 "velocity": lv["velocity"], "direction": lv["direction"], "planned": lv["planned"],
@@ -58,6 +61,8 @@ class SessionView:
                 "unusable": sum(1 for c in caps if c["error"]),
                 "measured_mean_mps": sum(measured) / len(measured) if measured else math.nan,
                 "maq_mean": sum(maqs) / len(maqs) if maqs else math.nan,
+                # Mean of the plan's estimator's measurable values (its unit: ``estimator.unit``).
+                "value_mean": sum(values) / len(values) if values else math.nan,
             })
         return out
 
@@ -108,8 +113,15 @@ class SessionView:
             "levels": self.levels(), "calibration": (self.calibration() or {}).get("calibration"),
             "delay_trials": len(self.store.table("delay_trials")),
             "failed_attempts": len(self.store.table("attempts")),
-            "units": {"velocity": "m/s", "measured_mean_mps": "m/s", "delay_ms": "ms", "maq_mean": "px"},
+            "estimator": self.estimator(),
+            "schema_version": info["schema_version"],
+            "units": {"velocity": "m/s", "measured_mean_mps": "m/s", "delay_ms": "ms", "maq_mean": "px",
+                      "value_mean": self.estimator()["unit"]},
         }
+
+    def estimator(self) -> dict:
+        """The plan's estimator: ``{"name", "unit", "params"}``."""
+        return self.plan.estimator_record()
 
     def close(self) -> None:
         self.store.close()
