@@ -1,7 +1,9 @@
-"""Calibration panel: MAQ against velocity, the fitted curves, their metrics, the model file.
+"""Calibration panel: the estimator's value against velocity, the fitted curves, their metrics,
+the model file.
 
-The data are per-image (velocity, MAQ, valid ratio) triples from a running or finished
-session. Both degrees (2 and 3) are fitted on the full range and on the restricted range
+The data are per-image (velocity, value, valid ratio) triples from a running or finished
+session; the value is the session's estimator's (the image MAQ for ``maq``), and the value
+axis, the model file and the estimates carry that estimator and its unit. Both degrees (2 and 3) are fitted on the full range and on the restricted range
 (v <= 0.7 m/s by default, the paper's "07max") with :func:`blurmeter.calibration.calibrate`,
 off the GUI thread. The chosen fit is drawn with its 95 % prediction band
 (±1.96 × the model's one-image error, :attr:`CalibrationModel.calibration_sd_mps`) and can
@@ -22,9 +24,8 @@ from PySide6 import QtCore, QtWidgets
 
 from ..calibration import CalibrationError, CalibrationModel, calibrate
 from ..imageio import read_image
-from ..pipeline import analyze
 from ._widgets import append_row, fmt, plain_units, read_only_table
-from .presenters.analysis import estimate_for_model
+from .presenters.analysis import measure_image
 from .workers import JobThread
 
 __all__ = ["CalibrationPanel", "Fits"]
@@ -69,18 +70,26 @@ def _fit_all(velocity, maq, valid, max_velocity) -> Fits:
     return Fits(reports, errors, np.asarray(velocity, float), np.asarray(maq, float), max_velocity)
 
 
-def _estimate_files(paths, options, model):
+def _estimate_files(paths, options, model, estimator="maq"):
     rows = []
     for path in paths:
         path = Path(path)
         try:
-            result = analyze(read_image(path), options=options)
+            _result, reading, est, note = measure_image(read_image(path), options, estimator, model)
         except Exception as exc:  # one bad file must not lose the others' estimates
             rows.append((path.name, math.nan, None, f"cannot read: {exc}"))
             continue
-        est, note = estimate_for_model(result, model)
-        rows.append((path.name, result.maq, est, note or ""))
+        rows.append((path.name, reading.value, est, note or ""))
     return rows
+
+
+#: The value axis of the maq estimator (the paper's name for it).
+MAQ_ESTIMATOR = {"name": "maq", "unit": "px", "params": {}}
+
+
+def value_label(estimator: dict) -> str:
+    """Axis and column title of an estimator's values (``image MAQ`` for maq)."""
+    return "image MAQ" if estimator["name"] == "maq" else estimator["name"]
 
 
 class CalibrationPanel(QtWidgets.QWidget):
@@ -94,6 +103,7 @@ class CalibrationPanel(QtWidgets.QWidget):
         self.fits: Fits | None = None
         self.pipeline = None  # options the MAQs were computed with (a model records them)
         self.source = None
+        self.estimator = dict(MAQ_ESTIMATOR)  # whose values the data are (a model records it)
         self._dirty = False
         self._drawn_at = 0.0
         self.worker = JobThread("calibration", self)
@@ -102,7 +112,6 @@ class CalibrationPanel(QtWidgets.QWidget):
 
         self.plot = pg.PlotWidget(background="w")
         self.plot.setLabel("bottom", "velocity", units="m/s")
-        self.plot.setLabel("left", "image MAQ", units="px")
         self.plot.showGrid(x=True, y=True, alpha=0.25)
         plain_units(self.plot.getPlotItem())
         self.plot.addLegend(offset=(10, 10))
@@ -150,6 +159,7 @@ class CalibrationPanel(QtWidgets.QWidget):
 
         self.estimates = read_only_table(["image", "MAQ px", "v m/s", "± m/s", "note"],
                                          rows_selectable=False)
+        self._label_axis(self.estimator)
 
         controls = QtWidgets.QHBoxLayout()
         controls.addWidget(QtWidgets.QLabel("restricted to"))
@@ -174,10 +184,13 @@ class CalibrationPanel(QtWidgets.QWidget):
         analysis.model_changed.connect(self._model_changed)
 
     # -- data in --------------------------------------------------------------------------
-    def set_data(self, velocity, maq, valid=None, *, pipeline=None, source=None) -> None:
-        """Fit per-image data (m/s, px, 0-1) in the worker; the plot follows on the next tick."""
+    def set_data(self, velocity, maq, valid=None, *, pipeline=None, source=None, estimator=None) -> None:
+        """Fit per-image data (m/s, the estimator's unit, 0-1) in the worker; the plot follows on
+        the next tick. ``estimator``: ``{"name", "unit", "params"}`` of the values (default maq)."""
         self.pipeline = pipeline if pipeline is not None else self.analysis.options
         self.source = source
+        self.estimator = dict(estimator) if estimator is not None else dict(MAQ_ESTIMATOR)
+        self._label_axis(self.estimator)
         self._data = (list(velocity), list(maq), None if valid is None else list(valid))
         self.refit()
 
@@ -282,8 +295,14 @@ class CalibrationPanel(QtWidgets.QWidget):
         fit = self.selected_fit()
         if fit is None:
             return None
+        from ..batch import estimator_record
+
+        est = self.estimator
+        if not est.get("params") and est["name"] == "maq":
+            est = estimator_record("maq", self.pipeline or self.analysis.options)
         return CalibrationModel.from_fit(fit, self.pipeline or self.analysis.options,
-                                         source=str(self.source) if self.source else None)
+                                         source=str(self.source) if self.source else None,
+                                         estimator=est)
 
     def save_model(self, path, *, use: bool = True) -> Path | None:
         """Save the selected fit as a model file and (by default) load it for estimates."""
@@ -313,13 +332,23 @@ class CalibrationPanel(QtWidgets.QWidget):
         if path:
             self.analysis.load_model(path)
 
+    def _label_axis(self, estimator: dict) -> None:
+        name, unit = value_label(estimator), estimator["unit"]
+        self.plot.setLabel("left", name, units=unit)
+        self.estimates.horizontalHeaderItem(1).setText(f"{name} {unit}")
+
     def _model_changed(self, model) -> None:
         if model is None:
             self.model_label.setText("No model loaded.")
             return
+        if getattr(self, "_data", None) is None:
+            # Nothing plotted yet: the axis is the model's value axis.
+            self._label_axis(model.estimator)
         where = f" from {self.analysis.model_path.name}" if self.analysis.model_path else ""
         lo, hi = model.maq_range_px
-        self.model_label.setText(f"Model{where}: degree {model.degree}, MAQ {lo:.2f}–{hi:.2f} px, "
+        est = model.estimator
+        self.model_label.setText(f"Model{where}: degree {model.degree}, {value_label(est)} "
+                                 f"{lo:.2f}–{hi:.2f} {est['unit']} (estimator {est['name']}), "
                                  f"one-image error {fmt(model.calibration_sd_mps, '.4f', 'm/s')}, "
                                  f"preset {model.pipeline.get('preset')}")
 
@@ -331,12 +360,24 @@ class CalibrationPanel(QtWidgets.QWidget):
             self._message("Load or save a calibration model first: there is nothing to estimate with.",
                           True)
             return False
+        from .presenters.analysis import model_estimator_note
+
+        note = model_estimator_note(model, self.analysis.estimator)
+        if note is not None:
+            self._message(note[0].upper() + note[1:] + ".", True)
+            return False
         diffs = model.differences(self.analysis.options)
         if diffs:
             self._message("The model was made with other pipeline settings ("
                           + ", ".join(d[0] for d in diffs[:4]) + "): no estimates.", True)
             return False
-        self.worker.submit("estimate", _estimate_files, list(paths), self.analysis.options, model)
+        # Estimates are marked on the plot only where its value axis is the model's.
+        self._mark_estimates = (getattr(self, "_data", None) is None
+                                or self.estimator["name"] == model.estimator["name"])
+        if getattr(self, "_data", None) is None:
+            self._label_axis(model.estimator)
+        self.worker.submit("estimate", _estimate_files, list(paths), self.analysis.options, model,
+                           self.analysis.estimator)
         return True
 
     def _estimate_dialog(self) -> None:
@@ -356,7 +397,7 @@ class CalibrationPanel(QtWidgets.QWidget):
             if est is not None and math.isfinite(v):
                 xs.append(v)
                 ys.append(maq)
-        if xs:
+        if xs and getattr(self, "_mark_estimates", True):
             old = self.estimates_marks.getData()
             self.estimates_marks.setData(list(old[0]) + xs, list(old[1]) + ys)
         self.estimates.scrollToBottom()

@@ -2,8 +2,9 @@
 
 Left: the whole frame with the analysed crop rectangle. Right: the enlarged crop with the
 MAPE candidates, ROPE origins and kept MAQ pairs (:mod:`blurmeter.overlay`). Below: the
-image MAQ, the valid ratios and, with a model loaded, the estimated velocity, its
-uncertainty and whether the MAQ lies inside the calibrated span. A number that cannot be
+image MAQ, the valid ratios, the chosen estimator's value with its unit (when it is not the
+MAQ itself) and, with a model loaded, the estimated velocity, its uncertainty and whether
+the value lies inside the calibrated span. A number that cannot be
 trusted is never shown bare: the reason is printed next to it.
 """
 
@@ -76,11 +77,14 @@ class CameraPanel(QtWidgets.QWidget):
         self.label = QtWidgets.QLabel("No frame yet: connect a rig and capture, or open an image.")
         self.maq = QtWidgets.QLabel("MAQ —")
         self.valid = QtWidgets.QLabel("valid —")
+        self.value = QtWidgets.QLabel("")
+        self.value.setToolTip("The chosen estimator's reading (pipeline panel)")
+        self.value.setVisible(False)
         self.velocity = QtWidgets.QLabel("velocity —")
         self.range_flag = Indicator("NO MODEL", "off")
         self.note = QtWidgets.QLabel()
         self.note.setWordWrap(True)
-        for w in (self.maq, self.velocity):
+        for w in (self.maq, self.value, self.velocity):
             f = w.font()
             f.setPointSizeF(f.pointSizeF() * 1.4)
             f.setBold(True)
@@ -91,7 +95,8 @@ class CameraPanel(QtWidgets.QWidget):
         nums.addWidget(self.valid, 1, 1)
         nums.addWidget(self.velocity, 1, 2)
         nums.addWidget(self.range_flag, 1, 3)
-        nums.addWidget(self.note, 2, 0, 1, 4)
+        nums.addWidget(self.value, 2, 0, 1, 2)
+        nums.addWidget(self.note, 3, 0, 1, 4)
 
         lay = QtWidgets.QVBoxLayout(self)
         lay.addLayout(top)
@@ -145,6 +150,20 @@ class CameraPanel(QtWidgets.QWidget):
         self.valid.setText(f"valid MAPE {r.valid['mape']:.2f} · ROPE {r.valid['rope']:.2f} · "
                            f"MAQ {r.valid['maq']:.2f}")
         notes = [] if r.ok else [f"No MAQ: {r.reason}"]
+        reading = fr.reading
+        if reading is None or reading.estimator == "maq":
+            self.value.setVisible(False)  # the MAQ line above is the estimator's value
+        else:
+            self.value.setVisible(True)
+            if reading.measurable:
+                self.value.setText(f"{reading.estimator} {reading.value:.2f} {reading.unit}")
+                self.value.setStyleSheet("")
+            else:
+                # Never a bare number: the estimator's own verdict says why there is none.
+                self.value.setText(f"{reading.estimator} NOT MEASURABLE")
+                self.value.setStyleSheet("color: #c00000")
+                if fr.model_note is None or not fr.model_note.startswith("not measurable"):
+                    notes.append(f"{reading.estimator}: not measurable: {reading.reason}")
         est = fr.estimate
         if self.analysis.model is None:
             self.velocity.setText("velocity — (no calibration loaded)")

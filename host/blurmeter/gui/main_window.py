@@ -1,6 +1,6 @@
 """The main window: docks for every panel, menus, status bar, the STOP control, settings.
 
-Layout, last port, camera, plan, model and recent sessions are kept in ``QSettings``
+Layout, last port, camera, estimator, plan, model and recent sessions are kept in ``QSettings``
 between runs. One display timer (30 Hz) redraws every panel that has something new; data
 arrive through signals from the presenters' worker threads and are only stored until then.
 STOP (toolbar button, Escape or Ctrl+. from anywhere in the app) halts the motor at once.
@@ -185,6 +185,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.session.log.connect(lambda level, text: log("session", level, text))
         self.analysis.error.connect(lambda text: log("pipeline", "error", text))
         self.analysis.error.connect(lambda text: self.statusBar().showMessage(text, 8000))
+        self.analysis.notice.connect(lambda text: log("pipeline", "warning", text))
+        self.analysis.notice.connect(lambda text: self.statusBar().showMessage(text, 8000))
         self.rig.fault.connect(lambda f: self.statusBar().showMessage(f"FAULT: {f}", 15000))
         self.rig.command_failed.connect(
             lambda cmd, msg: self.statusBar().showMessage(f"{cmd}: {msg}", 8000))
@@ -229,8 +231,9 @@ class MainWindow(QtWidgets.QMainWindow):
             self._autostart = False
             self.session_panel.run()
 
-    def _calibration_data(self, velocity, maq, valid, pipeline, source) -> None:
-        self.calibration_panel.set_data(velocity, maq, valid, pipeline=pipeline, source=source)
+    def _calibration_data(self, velocity, values, valid, pipeline, source, estimator) -> None:
+        self.calibration_panel.set_data(velocity, values, valid, pipeline=pipeline, source=source,
+                                        estimator=estimator)
 
     def open_session(self, folder) -> None:
         self.session.open_finished(folder)
@@ -336,6 +339,11 @@ class MainWindow(QtWidgets.QMainWindow):
         plan = st.value("session/plan")
         if plan and Path(str(plan)).is_file():
             self.session_panel.load_plan(str(plan), quiet=True)
+        # The estimator chosen last time, over the remembered plan's; a remembered model then
+        # switches to its own (a model maps only its estimator's values).
+        estimator = st.value("analysis/estimator")
+        if estimator:
+            self.analysis.set_estimator(str(estimator))
         self.session.root = str(st.value("session/root", "runs"))
         model = st.value("calibration/model")
         if model and Path(str(model)).is_file():
@@ -348,6 +356,7 @@ class MainWindow(QtWidgets.QMainWindow):
         st.setValue("window/state", self.saveState(_LAYOUT_VERSION))
         st.setValue("rig/port", self.rig_panel.port_url())
         st.setValue("camera/spec", self.camera_panel.source.currentText().strip())
+        st.setValue("analysis/estimator", self.analysis.estimator)
         if self.session_panel.plan_path:
             st.setValue("session/plan", str(self.session_panel.plan_path))
         if self.analysis.model_path:

@@ -1,4 +1,9 @@
-"""Pipeline panel: the preset and every option of the method in a ParameterTree.
+"""Pipeline panel: the blur estimator, the preset and every option of the method.
+
+The estimator chooser lists the registered estimators (``blurmeter.estimators``): the value
+each frame shows with its unit, and the one a calibration model estimates from. The MAQ
+pipeline below runs on every frame whatever is chosen (its overlay, and the crop every
+estimator reads).
 
 The tree is built from :class:`~blurmeter.pipeline.PipelineOptions` itself (fields,
 allowed values, the numpydoc descriptions as tooltips), so a new option appears here
@@ -12,8 +17,9 @@ import dataclasses
 import re
 
 import pyqtgraph.parametertree as pt
-from PySide6 import QtWidgets
+from PySide6 import QtCore, QtWidgets
 
+from ..estimators import ESTIMATORS
 from ..pipeline import OPTION_CHOICES, PRESETS, PipelineOptions, resolve_options
 
 __all__ = ["PipelinePanel", "option_help"]
@@ -94,7 +100,22 @@ class PipelinePanel(QtWidgets.QWidget):
         self.reset_button.clicked.connect(self.reset_to_preset)
         self.status = QtWidgets.QLabel()
         self.status.setWordWrap(True)
+
+        self.estimator = QtWidgets.QComboBox()
+        for i, (name, cls) in enumerate(ESTIMATORS.items()):
+            self.estimator.addItem(f"{name} ({cls.unit})", name)
+            self.estimator.setItemData(i, cls.summary, QtCore.Qt.ToolTipRole)
+        self.estimator.setToolTip("Blur estimator: the value each frame shows, and the one a "
+                                  "calibration model turns into a speed (docs/estimators.md)")
+        self.show_estimator(analysis.estimator)
+        self.estimator.currentIndexChanged.connect(
+            lambda _i: self.analysis.set_estimator(self.estimator.currentData()))
+        analysis.estimator_changed.connect(self.show_estimator)
+        chooser = QtWidgets.QFormLayout()
+        chooser.addRow("Estimator", self.estimator)
+
         lay = QtWidgets.QVBoxLayout(self)
+        lay.addLayout(chooser)
         lay.addWidget(self.tree, 1)
         row = QtWidgets.QHBoxLayout()
         row.addWidget(self.reset_button)
@@ -103,6 +124,14 @@ class PipelinePanel(QtWidgets.QWidget):
         lay.addWidget(self.status)
         analysis.options_changed.connect(self.show_options)
         self._describe(analysis.options)
+
+    def show_estimator(self, name: str) -> None:
+        """Show ``name`` in the chooser (without choosing it again)."""
+        i = self.estimator.findData(name)
+        if i >= 0 and i != self.estimator.currentIndex():
+            self.estimator.blockSignals(True)
+            self.estimator.setCurrentIndex(i)
+            self.estimator.blockSignals(False)
 
     # -- tree <-> options ---------------------------------------------------------------
     def values(self) -> dict:

@@ -3,7 +3,9 @@
 The form edits the keys an operator changes between sweeps; everything else in a loaded
 plan (``[rig]``, ``[camera]``, ``[auto_delay]``) is kept as it was. The session measures
 with the pipeline panel's options at the moment Run is pressed (they are written into the
-plan, so the session folder records them). Click a capture to show its frame and overlay.
+plan, so the session folder records them). The form's estimator is the pipeline panel's
+chooser (one choice, shown in both places); a loaded plan's estimator becomes the chosen one,
+and the calibration is fitted on its values. Click a capture to show its frame and overlay.
 """
 
 from __future__ import annotations
@@ -19,7 +21,8 @@ from .presenters.session import folder_label
 
 __all__ = ["SessionPanel", "plan_pipeline_table"]
 
-_COLUMNS = ("level m/s", "#", "measured m/s", "delay ms", "MAQ px", "valid", "note")
+_COLUMNS = ("level m/s", "#", "measured m/s", "delay ms", "MAQ px", "valid", "value", "note")
+_VALUE_COLUMN = _COLUMNS.index("value")
 _STATE_STYLE = {"idle": "off", "running": "info", "paused": "warn", "finished": "ok", "failed": "bad",
                 "stopped": "warn", "browsing": "off"}
 
@@ -71,6 +74,17 @@ class SessionPanel(QtWidgets.QWidget):
         self.retries.setValue(d.retries)
         self.on_unstable = QtWidgets.QComboBox()
         self.on_unstable.addItems(["skip", "stop"])
+        from ..estimators import ESTIMATORS
+
+        self.estimator = QtWidgets.QComboBox()
+        for name, cls in ESTIMATORS.items():
+            self.estimator.addItem(f"{name} ({cls.unit})", name)
+        self.estimator.setToolTip("The estimator the calibration is fitted on (the MAQ pipeline runs "
+                                  "on every image too); the same choice as the pipeline panel's")
+        self._show_estimator(analysis.estimator)
+        self.estimator.currentIndexChanged.connect(
+            lambda _i: self.analysis.set_estimator(self.estimator.currentData()))
+        analysis.estimator_changed.connect(self._show_estimator)
         form = QtWidgets.QFormLayout()
         form.addRow("Name", self.name)
         form.addRow("Levels", self.levels)
@@ -85,6 +99,7 @@ class SessionPanel(QtWidgets.QWidget):
         form.addRow("Reconnect timeout", self.reconnect)
         form.addRow("Retries per image", self.retries)
         form.addRow("Level never stable", self.on_unstable)
+        form.addRow("Estimator", self.estimator)
 
         self.load_button = QtWidgets.QPushButton("Load plan…")
         self.save_button = QtWidgets.QPushButton("Save plan…")
@@ -113,6 +128,7 @@ class SessionPanel(QtWidgets.QWidget):
         self.folder_label.setWordWrap(True)
 
         self.table = read_only_table(_COLUMNS)
+        self.table.setColumnHidden(_VALUE_COLUMN, True)  # shown for estimators other than maq
         self.table.cellClicked.connect(lambda r, c: self.show_capture(r))
 
         # The form scrolls when the dock is short (a laptop screen), so the table keeps its room.
@@ -145,6 +161,13 @@ class SessionPanel(QtWidgets.QWidget):
         session.opened.connect(lambda f: self.folder_label.setText(f"Folder: {f}"))
         self._state("idle")
 
+    def _show_estimator(self, name: str) -> None:
+        i = self.estimator.findData(name)
+        if i >= 0 and i != self.estimator.currentIndex():
+            self.estimator.blockSignals(True)
+            self.estimator.setCurrentIndex(i)
+            self.estimator.blockSignals(False)
+
     def _seconds(self, value, tip):
         w = QtWidgets.QDoubleSpinBox()
         w.setRange(0.1, 86400)
@@ -170,8 +193,13 @@ class SessionPanel(QtWidgets.QWidget):
                       [float(x) for x in text.replace(";", ",").split(",") if x.strip()])
         except (SimulationError, ValueError) as exc:
             raise ValueError(f"levels {text!r}: {exc}") from None
+        base = self._base_plan or Plan()
+        estimator = self.analysis.estimator
+        # The loaded plan's estimator parameters belong to its estimator only.
+        params = dict(base.estimator_params) if base.estimator == estimator else {}
         plan = dataclasses.replace(
-            self._base_plan or Plan(), name=self.name.text().strip(), levels=tuple(levels),
+            base, estimator=estimator, estimator_params=params,
+            name=self.name.text().strip(), levels=tuple(levels),
             per_level=self.per_level.value(), direction=self.direction.currentText(),
             delay_ms="auto" if self.auto_delay.isChecked() else float(self.delay.value()),
             settle_timeout_s=self.settle.value(), shot_timeout_s=self.shot_timeout.value(),
@@ -198,6 +226,9 @@ class SessionPanel(QtWidgets.QWidget):
         self.on_unstable.setCurrentText(plan.on_unstable)
         if plan.pipeline:
             self.analysis.set_options(plan.pipeline_options())
+        # The plan says which estimator its calibration is fitted on (maq when it says nothing,
+        # as `blurmeter session run` reads it).
+        self.analysis.set_estimator(plan.estimator)
 
     def load_plan(self, path, quiet: bool = False) -> bool:
         from ..session import PlanError, load_plan
@@ -270,11 +301,19 @@ class SessionPanel(QtWidgets.QWidget):
         if self._reset_table:
             self._reset_table = False
             self.table.setRowCount(0)
+            self.table.setColumnHidden(_VALUE_COLUMN, True)
         rows, self._pending_rows[:] = list(self._pending_rows), []
         for row in rows:
+            est = row.get("estimator", "maq")
+            if est != "maq":
+                self.table.setColumnHidden(_VALUE_COLUMN, False)
+                self.table.horizontalHeaderItem(_VALUE_COLUMN).setText(f"{est} {row['unit']}")
+            note = row["error"]
+            if not note and est != "maq" and row.get("measurable") is False:
+                note = f"{est} not measurable: {row['estimator_reason']}"
             append_row(self.table, [fmt(row["velocity"], ".3f"), str(row["n"]), fmt(row["measured"], ".3f"),
                                     fmt(row["delay"], ".2f"), fmt(row["maq"], ".2f"),
-                                    fmt(row["valid"], ".2f"), row["error"]])
+                                    fmt(row["valid"], ".2f"), fmt(row["value"], ".2f"), note])
         if rows:
             self.table.scrollToBottom()
             self.table.resizeColumnsToContents()

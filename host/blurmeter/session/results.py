@@ -153,6 +153,7 @@ def contact_sheet(folder: Path, captures, levels, options, *, tile_px: int = 220
 
     from ..imageio import ImageReadError, read_image
     from ..pipeline import apply_crop, crop_box
+    from .store import column
 
     tiles = []
     for lv in levels:
@@ -172,7 +173,10 @@ def contact_sheet(folder: Path, captures, levels, options, *, tile_px: int = 220
             crop = np.full((tile_px, tile_px, 3), 128, np.uint8)
         tile = cv2.resize(np.ascontiguousarray(crop), (tile_px, tile_px), interpolation=cv2.INTER_AREA)
         maq = "-" if c["maq"] is None else f"{c['maq']:.1f} px"
-        for row, text in enumerate((f"{lv['velocity']:g} m/s  n={len(caps)}", f"MAQ {maq}",
+        name = column(c, "estimator", "maq")
+        value = "" if name == "maq" else (
+            f"{name} " + ("-" if column(c, "value") is None else f"{c['value']:.1f} {c['unit']}"))
+        for row, text in enumerate((f"{lv['velocity']:g} m/s  n={len(caps)}", f"MAQ {maq}", value,
                                     "" if not c["error"] else "flagged")):
             if text:
                 y = 18 + 18 * row

@@ -1,9 +1,16 @@
-"""The current frame, the pipeline options and the loaded calibration model.
+"""The current frame, the pipeline options, the chosen estimator and the loaded calibration model.
 
 Every panel that shows an analysis reads it from here: the camera panel draws the
-frame and overlay, the pipeline panel edits the options, the calibration panel loads
-the model. Analysis runs on the ``analysis`` :class:`~blurmeter.gui.workers.JobThread`,
-coalesced, so changing options faster than frames can be analysed never builds a queue.
+frame and overlay, the pipeline panel edits the options and chooses the estimator, the
+calibration panel loads the model. Analysis runs on the ``analysis``
+:class:`~blurmeter.gui.workers.JobThread`, coalesced, so changing options faster than frames
+can be analysed never builds a queue.
+
+The MAQ pipeline runs on every frame (the overlay is its rows); the chosen estimator
+(``blurmeter.estimators``, default ``maq``) gives the value shown with its unit and the one a
+loaded model turns into a speed. A model maps only its own estimator's values: loading one
+switches the chooser to its estimator, and choosing another estimator afterwards shows a note,
+never a number.
 """
 
 from __future__ import annotations
@@ -17,13 +24,14 @@ import numpy as np
 from PySide6.QtCore import QObject, Signal
 
 from ...calibration import CalibrationModel, Estimate, ModelError
+from ...estimators import EstimatorError, EstimatorResult, estimator_names, get_estimator
 from ...imageio import read_image
 from ...overlay import render_overlay
 from ...pipeline import PRESETS, AnalysisResult, PipelineOptions, analyze
 from ..workers import JobThread
 
 __all__ = ["AnalysisPresenter", "FrameResult", "estimate_for_model", "maq_standard_error",
-           "verdict_for_model"]
+           "verdict_for_model", "measure_image", "model_estimator_note"]
 
 
 @dataclass
@@ -42,11 +50,14 @@ class FrameResult:
     estimate : Estimate or None
         Velocity estimate when a calibration model is loaded.
     model_note : str or None
-        Why the estimate is missing or must not be trusted (model/pipeline mismatch).
+        Why the estimate is missing or must not be trusted (model/pipeline or model/estimator
+        mismatch, not measurable).
     t_frame : float
         ``time.perf_counter()`` when the frame reached the host (capture -> overlay latency).
     meta : dict
         Whatever the source knows (e.g. the simulated rig's true speed).
+    reading : EstimatorResult or None
+        The chosen estimator's value, unit and verdict (for ``maq`` the image MAQ).
     """
 
     image: np.ndarray
@@ -57,6 +68,7 @@ class FrameResult:
     model_note: str | None
     t_frame: float
     meta: dict = field(default_factory=dict)
+    reading: EstimatorResult | None = None
 
 
 def maq_standard_error(result: AnalysisResult) -> float | None:
@@ -88,22 +100,66 @@ def estimate_for_model(result: AnalysisResult, model: CalibrationModel):
     verdict = verdict_for_model(result, model)
     if not verdict.measurable:
         return None, f"not measurable: {verdict.reason}"
-    estimate = model.estimate(float(result.maq), maq_standard_error(result))
+    estimate = model.estimate(float(result.maq), maq_standard_error(result), estimator="maq")
     return estimate, estimate.reason
 
 
-def _analyse(image, label, options, model, t_frame, meta) -> FrameResult:
+def model_estimator_note(model: CalibrationModel, estimator: str) -> str | None:
+    """Why ``model`` cannot turn ``estimator``'s values into a speed (None when it can)."""
+    own = model.estimator["name"]
+    if own == estimator:
+        return None
+    return (f"the model was calibrated on {own} values, not {estimator} values: no estimate "
+            f"(choose {own} in the pipeline panel, or load a {estimator} model)")
+
+
+def _estimator_for(name: str, options: PipelineOptions, model: CalibrationModel | None):
+    """The estimator instance; with the parameters a loaded model of the same estimator records."""
+    params = {}
+    if model is not None and model.estimator["name"] == name and name != "maq":
+        params = dict(model.estimator.get("params") or {})
+    return get_estimator(name, options, **params)
+
+
+def _maq_reading(result: AnalysisResult) -> EstimatorResult:
+    """The ``maq`` estimator's reading of an analysis already made (no second pipeline run)."""
+    if result.ok:
+        return EstimatorResult("maq", float(result.maq), "px", True, None)
+    return EstimatorResult("maq", math.nan, "px", False, result.reason or "no row survived")
+
+
+def measure_image(image, options: PipelineOptions, estimator: str, model: CalibrationModel | None):
+    """Analyse one image for the window: ``(AnalysisResult, EstimatorResult, Estimate or None, note)``.
+
+    The MAQ pipeline always runs; ``estimator`` gives the reading; with a model the estimate is
+    made as ``blurmeter estimate`` would (same estimator, same pipeline settings, measurable),
+    else there is no estimate and ``note`` says why.
+    """
     result = analyze(image, options=options)
+    reading = _maq_reading(result) if estimator == "maq" else \
+        _estimator_for(estimator, options, model).measure(image)
+    if model is None:
+        return result, reading, None, None
+    note = model_estimator_note(model, estimator)
+    if note is not None:
+        return result, reading, None, note
+    diffs = model.differences(options)
+    if diffs:
+        names = ", ".join(d[0] for d in diffs[:4]) + (" ..." if len(diffs) > 4 else "")
+        return result, reading, None, f"model made with other pipeline settings ({names}): no estimate"
+    if estimator == "maq":
+        estimate, note = estimate_for_model(result, model)
+        return result, reading, estimate, note
+    if not reading.measurable:
+        return result, reading, None, f"not measurable: {reading.reason}"
+    estimate = model.estimate(float(reading.value), estimator=estimator)
+    return result, reading, estimate, estimate.reason
+
+
+def _analyse(image, label, options, model, t_frame, meta, estimator="maq") -> FrameResult:
+    result, reading, estimate, note = measure_image(image, options, estimator, model)
     overlay = render_overlay(result, scale=1 if max(result.crop_grey.shape, default=0) > 300 else 2)
-    estimate, note = None, None
-    if model is not None:
-        diffs = model.differences(options)
-        if diffs:
-            names = ", ".join(d[0] for d in diffs[:4]) + (" ..." if len(diffs) > 4 else "")
-            note = f"model made with other pipeline settings ({names}): no estimate"
-        else:
-            estimate, note = estimate_for_model(result, model)
-    return FrameResult(image, label, result, overlay, estimate, note, t_frame, dict(meta or {}))
+    return FrameResult(image, label, result, overlay, estimate, note, t_frame, dict(meta or {}), reading)
 
 
 class AnalysisPresenter(QObject):
@@ -113,6 +169,10 @@ class AnalysisPresenter(QObject):
     -------
     analysed(FrameResult)
     options_changed(PipelineOptions)
+    estimator_changed(str)
+        The chosen estimator's registry name.
+    notice(str)
+        Something the operator should know that is not an error (the chooser followed a model).
     model_changed(object)
         The new :class:`CalibrationModel`, or None when unloaded.
     error(str)
@@ -120,12 +180,15 @@ class AnalysisPresenter(QObject):
 
     analysed = Signal(object)
     options_changed = Signal(object)
+    estimator_changed = Signal(str)
+    notice = Signal(str)
     model_changed = Signal(object)
     error = Signal(str)
 
     def __init__(self, parent=None):
         super().__init__(parent)
         self.options: PipelineOptions = PRESETS["reference"]
+        self.estimator: str = "maq"
         self.model: CalibrationModel | None = None
         self.model_path: Path | None = None
         self.current: FrameResult | None = None
@@ -147,11 +210,12 @@ class AnalysisPresenter(QObject):
         path = Path(path)
         t0 = time.perf_counter() if t_frame is None else t_frame
 
-        def read_and_analyse(options, model):
+        def read_and_analyse(options, model, estimator):
             return _analyse(read_image(path), label or path.name, options, model, t0,
-                            {"path": str(path)})
+                            {"path": str(path)}, estimator)
 
-        self.worker.submit("open", read_and_analyse, self.options, self.model, coalesce=True)
+        self.worker.submit("open", read_and_analyse, self.options, self.model, self.estimator,
+                           coalesce=True)
 
     def set_options(self, options: PipelineOptions) -> None:
         if options == self.options:
@@ -160,13 +224,45 @@ class AnalysisPresenter(QObject):
         self.options_changed.emit(options)
         self.reanalyse()
 
+    def set_estimator(self, name: str) -> bool:
+        """Choose the estimator shown (and estimated with); False for an unknown name."""
+        if name == self.estimator:
+            return True
+        if not self._choose(name):
+            return False
+        self.reanalyse()
+        return True
+
+    def _choose(self, name: str) -> bool:
+        try:
+            get_estimator(name, self.options)
+        except (EstimatorError, ValueError) as exc:
+            self.error.emit(str(exc))
+            return False
+        self.estimator = name
+        self.estimator_changed.emit(name)
+        return True
+
+    @staticmethod
+    def estimator_names() -> list[str]:
+        return estimator_names()
+
     def reanalyse(self) -> None:
         if self._frame is not None:
             self._submit()
 
     def set_model(self, model: CalibrationModel | None, path=None) -> None:
+        """Use ``model`` for estimates. A model maps only its own estimator's values, so the
+        chooser follows it (said through ``notice``); choosing another estimator later gives a
+        note, never a number."""
         self.model = model
         self.model_path = Path(path) if path else None
+        own = model.estimator["name"] if model is not None else None
+        if own is not None and own != self.estimator:
+            previous = self.estimator
+            if self._choose(own):
+                self.notice.emit(f"estimator switched from {previous} to {own}: the loaded model "
+                                 f"was calibrated on {own} values")
         self.model_changed.emit(model)
         self.reanalyse()
 
@@ -184,7 +280,7 @@ class AnalysisPresenter(QObject):
     def _submit(self) -> None:
         image, label, t_frame, meta = self._frame
         self.worker.submit("frame", _analyse, image, label, self.options, self.model, t_frame, meta,
-                           coalesce=True)
+                           self.estimator, coalesce=True)
 
     def _done(self, tag: str, fr: FrameResult) -> None:
         self.current = fr

@@ -25,7 +25,8 @@ STOP_WAIT_MS = 30000
 
 class CaptureRow(dict):
     """One capture as the session table shows it (keys: level, n, velocity, measured, delay,
-    maq, valid, error, path, seq; m/s, ms, px, 0-1)."""
+    maq, valid, error, path, seq, estimator, value, unit, measurable, estimator_reason;
+    m/s, ms, px, 0-1, the estimator's unit)."""
 
 
 def _num(value) -> float:
@@ -37,7 +38,8 @@ def capture_row(rec, folder: Path) -> CaptureRow:
     return CaptureRow(level=rec.level_index, n=rec.n, velocity=_num(rec.velocity),
                       measured=_num(rec.measured_mps), delay=_num(rec.delay_ms), maq=_num(rec.maq),
                       valid=_num(rec.valid_maq), error=rec.error or "", path=folder / rec.file,
-                      seq=rec.seq)
+                      seq=rec.seq, estimator=rec.estimator, value=_num(rec.value), unit=rec.unit,
+                      measurable=rec.measurable, estimator_reason=rec.estimator_reason or "")
 
 
 class SessionPresenter(QObject):
@@ -48,7 +50,9 @@ class SessionPresenter(QObject):
     capture(object)     CaptureRow, as captures arrive (or all of them when a folder is opened)
     captures_reset()    the table must be emptied (new run, other folder)
     opened(str)         a session folder was opened or created
-    calibration_data(velocity, maq, valid, pipeline, source)
+    calibration_data(velocity, values, valid, pipeline, source, estimator)
+        per-image values of the plan's estimator (the MAQ for maq) and its
+        ``{"name", "unit", "params"}``
     finished(object)    the session's calibration report
     log(str, str)       level, text
     """
@@ -58,7 +62,7 @@ class SessionPresenter(QObject):
     capture = Signal(object)
     captures_reset = Signal()
     opened = Signal(str)
-    calibration_data = Signal(object, object, object, object, object)
+    calibration_data = Signal(object, object, object, object, object, object)
     finished = Signal(object)
     log = Signal(str, str)
     _event = Signal(object)
@@ -72,6 +76,7 @@ class SessionPresenter(QObject):
         self.rows: list[CaptureRow] = []
         self.current_state = "idle"
         self.pipeline = None
+        self.estimator = None  # the session's {"name", "unit", "params"}
         self.root = "runs"  # where new session folders go (runs/<name>-<UTC>/)
         self._stop = threading.Event()
         self._thread: CallbackThread | None = None
@@ -114,6 +119,7 @@ class SessionPresenter(QObject):
         self.rows = []
         self.captures_reset.emit()
         self.pipeline = plan.pipeline_options() if plan is not None else None
+        self.estimator = plan.estimator_record(self.pipeline) if plan is not None else None
         self.camera.session_active = True
         stop = self._stop
 
@@ -123,6 +129,7 @@ class SessionPresenter(QObject):
             session = make(Session)
             self.session = session
             self.pipeline = session.options
+            self.estimator = session.plan.estimator_record(session.options)
             self._event.emit((("opened", session), time.perf_counter()))
             try:
                 return session.run(on_event=self._on_event, stop=stop)
@@ -198,11 +205,15 @@ class SessionPresenter(QObject):
             self.log.emit("warning", f"session {data}; resume it from its folder")
 
     def _emit_calibration(self, source) -> None:
-        v = [r["velocity"] for r in self.rows if not r["error"]]
-        q = [r["maq"] for r in self.rows if not r["error"]]
-        w = [r["valid"] for r in self.rows if not r["error"]]
+        rows = [r for r in self.rows if not r["error"]]
+        est = self.estimator or {"name": "maq", "unit": "px", "params": {}}
+        # The fit is on the plan's estimator's values; one it judged not measurable is NaN.
+        key = "maq" if est["name"] == "maq" else "value"
+        v = [r["velocity"] for r in rows]
+        q = [r[key] for r in rows]
+        w = [r["valid"] for r in rows]
         if v:
-            self.calibration_data.emit(v, q, w, self.pipeline, source)
+            self.calibration_data.emit(v, q, w, self.pipeline, source, est)
 
     def _ended(self, result) -> None:
         self.camera.session_active = False
@@ -230,6 +241,7 @@ class SessionPresenter(QObject):
 
     def _browsed(self, tag, info) -> None:
         self.view, self.folder, self.pipeline = info, info["folder"], info["pipeline"]
+        self.estimator = info["estimator"]
         self.rows = info["rows"]
         self.captures_reset.emit()
         for row in self.rows:
@@ -308,6 +320,7 @@ def _read_session(folder: Path) -> dict:
         return {"folder": folder, "state": view.state, "plan": plan, "planned": plan.total_images,
                 "rows": [capture_row(c, folder) for c in view.captures()],
                 "pipeline": plan.pipeline_options(), "model": view.model(),
+                "estimator": view.estimator(),
                 "levels": view.levels()}
     finally:
         view.close()

@@ -1,0 +1,148 @@
+"""The estimator chooser: values with their unit per frame, models of another estimator, sessions."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from blurmeter.batch import estimator_record
+from blurmeter.calibration import CalibrationModel, calibrate
+from blurmeter.estimators import get_estimator
+from blurmeter.imageio import read_image
+from blurmeter.pipeline import PRESETS
+from blurmeter.session import open_session
+
+from .conftest import WAIT_MS
+from .test_analysis_panels import _model_from, _open
+from .test_session_panel import SESSION_WAIT_MS, _last_log, _ready
+
+
+def _choose(qtbot, win, name):
+    combo = win.pipeline_panel.estimator
+    with qtbot.waitSignal(win.analysis.estimator_changed, timeout=WAIT_MS):
+        combo.setCurrentIndex(combo.findData(name))
+    assert win.analysis.estimator == name
+
+
+def _blur_length_model(frames):
+    est = get_estimator("blur-length")
+    v, q = [], []
+    for speed, paths in frames.items():
+        for p in paths:
+            v.append(speed)
+            q.append(est.measure(read_image(p)).value)
+    fit = calibrate(v, q, degree=2, max_velocity=None).full
+    return CalibrationModel.from_fit(fit, PRESETS["reference"],
+                                     estimator=estimator_record("blur-length")), v, q
+
+
+def test_blur_length_chosen_in_the_pipeline_panel_shows_its_value_in_px_and_persists(
+        make_window, qtbot, frames, settings):
+    win = make_window()
+    path = frames[0.4][0]
+    fr = _open(qtbot, win, path)
+    assert fr.reading.estimator == "maq" and not win.camera_panel.value.isVisible()
+    _choose(qtbot, win, "blur-length")
+    qtbot.waitUntil(lambda: win.camera_panel.shown.reading.estimator == "blur-length", timeout=WAIT_MS)
+    fr = win.camera_panel.shown
+    expected = get_estimator("blur-length").measure(read_image(path))
+    assert fr.reading.unit == "px" and fr.reading.value == pytest.approx(expected.value, abs=1e-9)
+    assert fr.reading.value == pytest.approx(0.4 * 70, abs=2.5)     # 70 px per m/s on the sim rig
+    panel = win.camera_panel
+    assert panel.value.isVisible() and panel.value.text() == f"blur-length {expected.value:.2f} px"
+    assert f"MAQ {fr.result.maq:.2f}" in panel.maq.text()            # the MAQ overlay stays
+    # The session panel's plan editor shows the same choice, and a plan takes it.
+    form = win.session_panel.estimator
+    assert form.currentData() == "blur-length"
+    assert win.session_panel.plan().estimator == "blur-length"
+    win.close()
+    win2 = make_window(settings=settings)
+    assert win2.analysis.estimator == "blur-length"
+    assert win2.pipeline_panel.estimator.currentData() == "blur-length"
+
+
+def test_a_frame_blur_length_cannot_measure_says_so_with_the_reason(make_window, qtbot, frames, tmp_path):
+    win = make_window()
+    _choose(qtbot, win, "blur-length")
+    flat = tmp_path / "flat.png"
+    cv2.imwrite(str(flat), np.full((1000, 1000, 3), 200, np.uint8))
+    fr = _open(qtbot, win, flat)
+    assert not fr.reading.measurable
+    assert win.camera_panel.value.text() == "blur-length NOT MEASURABLE"
+    assert f"blur-length: not measurable: {fr.reading.reason}" in win.camera_panel.note.text()
+
+
+def test_a_model_of_another_estimator_gives_a_note_never_a_number(make_window, qtbot, frames, tmp_path):
+    win = make_window()
+    _choose(qtbot, win, "blur-length")
+    maq_model, _, _ = _model_from(frames)
+    # Loading a maq model switches the chooser to maq (and says so)...
+    with qtbot.waitSignal(win.analysis.model_changed, timeout=WAIT_MS):
+        win.analysis.load_model(maq_model.save(tmp_path / "maq.json"))
+    assert win.analysis.estimator == "maq" and win.pipeline_panel.estimator.currentData() == "maq"
+    win.log_panel.refresh()
+    assert win.log_panel.count(contains="estimator switched from blur-length to maq") == 1
+    fr = _open(qtbot, win, frames[0.6][0])
+    assert fr.estimate is not None and fr.estimate.velocity_mps == pytest.approx(0.6, abs=0.08)
+    # ... and choosing blur-length afterwards gives the reason, not a speed.
+    _choose(qtbot, win, "blur-length")
+    qtbot.waitUntil(lambda: win.camera_panel.shown.reading.estimator == "blur-length", timeout=WAIT_MS)
+    panel = win.camera_panel
+    assert panel.shown.estimate is None
+    assert panel.range_flag.text() == "MISMATCH" and "m/s" not in panel.velocity.text()
+    assert "calibrated on maq values, not blur-length values" in panel.note.text()
+    assert not win.calibration_panel.estimate_files([frames[0.4][0]])
+    assert "calibrated on maq values" in win.calibration_panel.message.text()
+
+    # A blur-length model estimates from blur-length values, with its unit on the plot.
+    bl_model, v, q = _blur_length_model(frames)
+    with qtbot.waitSignal(win.analysis.model_changed, timeout=WAIT_MS):
+        win.analysis.load_model(bl_model.save(tmp_path / "bl.json"))
+    fr = _open(qtbot, win, frames[0.6][1])
+    assert fr.estimate is not None and fr.estimate.velocity_mps == pytest.approx(0.6, abs=0.03)
+    assert panel.range_flag.text() == "IN RANGE"
+    assert "blur-length" in win.calibration_panel.model_label.text()
+    assert win.calibration_panel.plot.getAxis("left").labelText == "blur-length"
+    assert win.calibration_panel.plot.getAxis("left").labelUnits == "px"
+
+
+def test_calibration_panel_fits_and_saves_another_estimators_values(make_window, qtbot, frames, tmp_path):
+    win = make_window()
+    panel = win.calibration_panel
+    _, v, q = _blur_length_model(frames)
+    rec = estimator_record("laplacian")   # a score: the axis says so
+    with qtbot.waitSignal(panel.fitted, timeout=WAIT_MS):
+        panel.set_data(v, q, None, pipeline=PRESETS["reference"], source="test",
+                       estimator=estimator_record("blur-length"))
+    assert panel.plot.getAxis("left").labelText == "blur-length"
+    qtbot.waitUntil(lambda: panel.table.rowCount() == 4, timeout=WAIT_MS)
+    panel.table.selectRow(2)
+    saved = CalibrationModel.load(panel.save_model(tmp_path / "m.json", use=False))
+    assert saved.estimator["name"] == "blur-length" and saved.estimator["unit"] == "px"
+    assert saved.maq_range_px[1] == pytest.approx(max(q), abs=1.0)
+    panel.set_data(v, q, None, estimator=rec)
+    assert panel.plot.getAxis("left").labelUnits == "score"
+
+
+def test_a_blur_length_session_from_the_window_fits_its_values(make_window, qtbot, tmp_path):
+    plan = ('name = "gui-bl"\nlevels = [0.3, 0.6]\nper_level = 1\ndegree = 1\nestimator = "blur-length"\n'
+            "[rig]\nfocus_ms = 50\nrelease_ms = 20\n")
+    win = make_window()
+    _ready(qtbot, win, tmp_path, plan_text=plan)
+    assert win.analysis.estimator == "blur-length"      # the loaded plan chose it
+    assert win.session_panel.run()
+    qtbot.waitUntil(lambda: win.session.current_state in ("finished", "failed"), timeout=SESSION_WAIT_MS)
+    assert win.session.current_state == "finished", _last_log(win)
+    with open_session(win.session.folder) as view:
+        caps = view.captures()
+        assert view.model().estimator["name"] == "blur-length"
+    assert [c.estimator for c in caps] == ["blur-length"] * 2
+    table = win.session_panel.table
+    qtbot.waitUntil(lambda: table.rowCount() == 2, timeout=WAIT_MS)
+    assert not table.isColumnHidden(6) and table.horizontalHeaderItem(6).text() == "blur-length px"
+    assert [table.item(r, 6).text() for r in range(2)] == [f"{c.value:.2f}" for c in caps]
+    cal = win.calibration_panel
+    qtbot.waitUntil(lambda: cal.fits is not None and len(cal.fits.maq) == 2, timeout=WAIT_MS)
+    assert list(cal.fits.maq) == pytest.approx([c.value for c in caps])
+    assert cal.plot.getAxis("left").labelText == "blur-length"
