@@ -7,7 +7,8 @@ import math
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
-__all__ = ["Indicator", "image_view", "fmt", "fmt_eta", "plain_units", "read_only_table", "append_row"]
+__all__ = ["Indicator", "EstimatorChooser", "image_view", "fmt", "fmt_eta", "plain_units", "read_only_table",
+           "append_row"]
 
 _COLOURS = {"ok": "#1b8a3a", "warn": "#c27c00", "bad": "#c00000", "off": "#808080", "info": "#1f5fbf"}
 
@@ -31,6 +32,31 @@ class Indicator(QtWidgets.QLabel):
             self.state = state
             self.setStyleSheet(f"QLabel {{ background: {_COLOURS[state]}; color: white; "
                                "border-radius: 4px; padding: 2px 6px; font-weight: bold; }")
+
+
+class EstimatorChooser(QtWidgets.QComboBox):
+    """The registered estimators, bound to :attr:`AnalysisPresenter.estimator` both ways, so every
+    chooser in the window shows the one choice (``currentData()`` is the registry name)."""
+
+    def __init__(self, analysis, tip: str, parent=None):
+        from ..estimators import ESTIMATORS
+
+        super().__init__(parent)
+        for i, (name, cls) in enumerate(ESTIMATORS.items()):
+            self.addItem(f"{name} ({cls.unit})", name)
+            self.setItemData(i, cls.summary, QtCore.Qt.ToolTipRole)
+        self.setToolTip(tip)
+        self.show_estimator(analysis.estimator)
+        self.currentIndexChanged.connect(lambda _i: analysis.set_estimator(self.currentData()))
+        analysis.estimator_changed.connect(self.show_estimator)
+
+    def show_estimator(self, name: str) -> None:
+        """Show ``name`` without choosing it again."""
+        i = self.findData(name)
+        if i >= 0 and i != self.currentIndex():
+            self.blockSignals(True)
+            self.setCurrentIndex(i)
+            self.blockSignals(False)
 
 
 def image_view() -> tuple[pg.GraphicsLayoutWidget, pg.ViewBox, pg.ImageItem]:

@@ -17,10 +17,10 @@ import dataclasses
 import re
 
 import pyqtgraph.parametertree as pt
-from PySide6 import QtCore, QtWidgets
+from PySide6 import QtWidgets
 
-from ..estimators import ESTIMATORS
 from ..pipeline import OPTION_CHOICES, PRESETS, PipelineOptions, resolve_options
+from ._widgets import EstimatorChooser
 
 __all__ = ["PipelinePanel", "option_help"]
 
@@ -101,16 +101,9 @@ class PipelinePanel(QtWidgets.QWidget):
         self.status = QtWidgets.QLabel()
         self.status.setWordWrap(True)
 
-        self.estimator = QtWidgets.QComboBox()
-        for i, (name, cls) in enumerate(ESTIMATORS.items()):
-            self.estimator.addItem(f"{name} ({cls.unit})", name)
-            self.estimator.setItemData(i, cls.summary, QtCore.Qt.ToolTipRole)
-        self.estimator.setToolTip("Blur estimator: the value each frame shows, and the one a "
-                                  "calibration model turns into a speed (docs/estimators.md)")
-        self.show_estimator(analysis.estimator)
-        self.estimator.currentIndexChanged.connect(
-            lambda _i: self.analysis.set_estimator(self.estimator.currentData()))
-        analysis.estimator_changed.connect(self.show_estimator)
+        self.estimator = EstimatorChooser(
+            analysis, "Blur estimator: the value each frame shows, and the one a calibration model "
+                      "turns into a speed (docs/estimators.md)")
         chooser = QtWidgets.QFormLayout()
         chooser.addRow("Estimator", self.estimator)
 
@@ -124,14 +117,6 @@ class PipelinePanel(QtWidgets.QWidget):
         lay.addWidget(self.status)
         analysis.options_changed.connect(self.show_options)
         self._describe(analysis.options)
-
-    def show_estimator(self, name: str) -> None:
-        """Show ``name`` in the chooser (without choosing it again)."""
-        i = self.estimator.findData(name)
-        if i >= 0 and i != self.estimator.currentIndex():
-            self.estimator.blockSignals(True)
-            self.estimator.setCurrentIndex(i)
-            self.estimator.blockSignals(False)
 
     # -- tree <-> options ---------------------------------------------------------------
     def values(self) -> dict:

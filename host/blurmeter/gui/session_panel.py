@@ -16,7 +16,7 @@ from pathlib import Path
 from PySide6 import QtCore, QtWidgets
 
 from ..pipeline import PRESETS
-from ._widgets import Indicator, append_row, fmt, fmt_eta, read_only_table
+from ._widgets import EstimatorChooser, Indicator, append_row, fmt, fmt_eta, read_only_table
 from .presenters.session import folder_label
 
 __all__ = ["SessionPanel", "plan_pipeline_table"]
@@ -74,17 +74,10 @@ class SessionPanel(QtWidgets.QWidget):
         self.retries.setValue(d.retries)
         self.on_unstable = QtWidgets.QComboBox()
         self.on_unstable.addItems(["skip", "stop"])
-        from ..estimators import ESTIMATORS
+        self.estimator = EstimatorChooser(
+            analysis, "The estimator the calibration is fitted on (the MAQ pipeline runs on every "
+                      "image too); the same choice as the pipeline panel's")
 
-        self.estimator = QtWidgets.QComboBox()
-        for name, cls in ESTIMATORS.items():
-            self.estimator.addItem(f"{name} ({cls.unit})", name)
-        self.estimator.setToolTip("The estimator the calibration is fitted on (the MAQ pipeline runs "
-                                  "on every image too); the same choice as the pipeline panel's")
-        self._show_estimator(analysis.estimator)
-        self.estimator.currentIndexChanged.connect(
-            lambda _i: self.analysis.set_estimator(self.estimator.currentData()))
-        analysis.estimator_changed.connect(self._show_estimator)
         form = QtWidgets.QFormLayout()
         form.addRow("Name", self.name)
         form.addRow("Levels", self.levels)
@@ -160,13 +153,6 @@ class SessionPanel(QtWidgets.QWidget):
         session.captures_reset.connect(self._reset)
         session.opened.connect(lambda f: self.folder_label.setText(f"Folder: {f}"))
         self._state("idle")
-
-    def _show_estimator(self, name: str) -> None:
-        i = self.estimator.findData(name)
-        if i >= 0 and i != self.estimator.currentIndex():
-            self.estimator.blockSignals(True)
-            self.estimator.setCurrentIndex(i)
-            self.estimator.blockSignals(False)
 
     def _seconds(self, value, tip):
         w = QtWidgets.QDoubleSpinBox()

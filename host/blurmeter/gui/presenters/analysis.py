@@ -24,7 +24,7 @@ import numpy as np
 from PySide6.QtCore import QObject, Signal
 
 from ...calibration import CalibrationModel, Estimate, ModelError
-from ...estimators import EstimatorError, EstimatorResult, estimator_names, get_estimator
+from ...estimators import EstimatorError, EstimatorResult, get_estimator
 from ...imageio import read_image
 from ...overlay import render_overlay
 from ...pipeline import PRESETS, AnalysisResult, PipelineOptions, analyze
@@ -242,10 +242,6 @@ class AnalysisPresenter(QObject):
         self.estimator = name
         self.estimator_changed.emit(name)
         return True
-
-    @staticmethod
-    def estimator_names() -> list[str]:
-        return estimator_names()
 
     def reanalyse(self) -> None:
         if self._frame is not None:
