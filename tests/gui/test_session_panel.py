@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 
+from blurmeter.calibration import CalibrationModel
 from blurmeter.session import open_session
 
 from .conftest import WAIT_MS
@@ -75,6 +76,13 @@ def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot
     assert sorted(np.round(x, 6)) == sorted(c.velocity for c in caps if math.isfinite(c.maq))
     assert cal.table.item(2, 1).text() == "4"  # degree 2, full range: 4 levels
     assert cal.table.item(2, 3).text() not in ("—", "")
+    # A model saved from the panel records what `blurmeter estimate` checks, as the session's own.
+    cal.table.selectRow(2)
+    saved = CalibrationModel.load(cal.save_model(tmp_path / "gui-model.json", use=False))
+    offsets = [c.crop_marker_offset_px for c in caps]
+    assert saved.offset_span() == pytest.approx((min(offsets), max(offsets)))
+    assert saved.valid_span() is not None and saved.training["image_format"] == "JPEG"
+    assert saved.estimator["name"] == "maq"
 
     # A finished session is browsable without a rig, in a new window.
     win2 = make_window()

@@ -44,13 +44,19 @@ _METRICS = ("fit", "levels", "images", "R²", "RMSE m/s", "CV MAE m/s", "CV RMSE
 
 @dataclass
 class Fits:
-    """The four fits of one data set, keyed ``(degree, subset)``; failures keep their reason."""
+    """The four fits of one data set, keyed ``(degree, subset)``; failures keep their reason.
+
+    ``maq`` holds the values fitted (the estimator's; NaN for an image left out). ``records``:
+    the session's :class:`~blurmeter.batch.ImageRecord` list when the data came from a session
+    folder (a saved model then records what ``blurmeter estimate`` checks), else None.
+    """
 
     reports: dict
     errors: dict
     velocity: np.ndarray
     maq: np.ndarray
     max_velocity: float | None
+    records: list | None = None
 
     def fit(self, key):
         report = self.reports.get(key[0])
@@ -59,7 +65,22 @@ class Fits:
         return report.restricted if key[1] == "restricted" else report.full
 
 
-def _fit_all(velocity, maq, valid, max_velocity) -> Fits:
+def _session_data(folder):
+    """``(velocity, values, valid, records)`` of a session folder's captures, judged as
+    ``session export`` judges them: an image left out of its fit is NaN here too."""
+    from ..session import open_session
+    from ..session.results import image_records
+
+    with open_session(folder) as view:  # opened and closed in this worker thread
+        records = [r for r in image_records(view.folder, view.store.captures()) if r.ok]
+    return ([r.velocity for r in records], [r.reading if r.usable else math.nan for r in records],
+            [r.valid_maq for r in records], records)
+
+
+def _fit_all(velocity, maq, valid, max_velocity, folder=None) -> Fits:
+    records = None
+    if folder is not None:
+        velocity, maq, valid, records = _session_data(folder)
     reports, errors = {}, {}
     for degree in (2, 3):
         try:
@@ -67,7 +88,8 @@ def _fit_all(velocity, maq, valid, max_velocity) -> Fits:
                                         valid=valid)
         except CalibrationError as exc:
             errors[degree] = str(exc)
-    return Fits(reports, errors, np.asarray(velocity, float), np.asarray(maq, float), max_velocity)
+    return Fits(reports, errors, np.asarray(velocity, float), np.asarray(maq, float), max_velocity,
+                records)
 
 
 def _estimate_files(paths, options, model, estimator="maq"):
@@ -191,14 +213,25 @@ class CalibrationPanel(QtWidgets.QWidget):
         self.source = source
         self.estimator = dict(estimator) if estimator is not None else dict(MAQ_ESTIMATOR)
         self._label_axis(self.estimator)
-        self._data = (list(velocity), list(maq), None if valid is None else list(valid))
+        self._data = (list(velocity), list(maq), None if valid is None else list(valid), None)
+        self.refit()
+
+    def set_session(self, folder, *, pipeline=None, estimator=None) -> None:
+        """Fit a session folder's captures (read in the worker, judged as ``session export``
+        judges them); a saved model then carries the offsets and spans ``estimate`` checks."""
+        self.pipeline = pipeline if pipeline is not None else self.analysis.options
+        self.source = str(folder)
+        self.estimator = dict(estimator) if estimator is not None else dict(MAQ_ESTIMATOR)
+        self._label_axis(self.estimator)
+        self._data = (None, None, None, str(folder))
         self.refit()
 
     def refit(self) -> None:
         if getattr(self, "_data", None) is None:
             return
-        v, q, w = self._data
-        self.worker.submit("fit", _fit_all, v, q, w, float(self.max_velocity.value()), coalesce=True)
+        v, q, w, folder = self._data
+        self.worker.submit("fit", _fit_all, v, q, w, float(self.max_velocity.value()), folder,
+                           coalesce=True)
 
     def _done(self, tag, value) -> None:
         if tag == "fit":
@@ -295,14 +328,19 @@ class CalibrationPanel(QtWidgets.QWidget):
         fit = self.selected_fit()
         if fit is None:
             return None
-        from ..batch import estimator_record
+        from ..batch import estimator_record, model_from_records
 
+        pipeline = self.pipeline or self.analysis.options
         est = self.estimator
         if not est.get("params") and est["name"] == "maq":
-            est = estimator_record("maq", self.pipeline or self.analysis.options)
-        return CalibrationModel.from_fit(fit, self.pipeline or self.analysis.options,
-                                         source=str(self.source) if self.source else None,
-                                         estimator=est)
+            est = estimator_record("maq", pipeline)
+        source = str(self.source) if self.source else None
+        if self.fits.records is not None:
+            # As `session export` and `blurmeter calibrate` make it: with the validity span, the
+            # marker offsets and the image format of the images fitted.
+            return model_from_records(fit, pipeline, self.fits.records, source=source or "session",
+                                      estimator=est)
+        return CalibrationModel.from_fit(fit, pipeline, source=source, estimator=est)
 
     def save_model(self, path, *, use: bool = True) -> Path | None:
         """Save the selected fit as a model file and (by default) load it for estimates."""

@@ -231,9 +231,8 @@ class MainWindow(QtWidgets.QMainWindow):
             self._autostart = False
             self.session_panel.run()
 
-    def _calibration_data(self, velocity, values, valid, pipeline, source, estimator) -> None:
-        self.calibration_panel.set_data(velocity, values, valid, pipeline=pipeline, source=source,
-                                        estimator=estimator)
+    def _calibration_data(self, folder, pipeline, estimator) -> None:
+        self.calibration_panel.set_session(folder, pipeline=pipeline, estimator=estimator)
 
     def open_session(self, folder) -> None:
         self.session.open_finished(folder)

@@ -50,9 +50,9 @@ class SessionPresenter(QObject):
     capture(object)     CaptureRow, as captures arrive (or all of them when a folder is opened)
     captures_reset()    the table must be emptied (new run, other folder)
     opened(str)         a session folder was opened or created
-    calibration_data(velocity, values, valid, pipeline, source, estimator)
-        per-image values of the plan's estimator (the MAQ for maq) and its
-        ``{"name", "unit", "params"}``
+    calibration_data(folder, pipeline, estimator)
+        the session folder has new captures to fit: its pipeline options and its estimator's
+        ``{"name", "unit", "params"}`` (the calibration panel reads the captures itself)
     finished(object)    the session's calibration report
     log(str, str)       level, text
     """
@@ -62,7 +62,7 @@ class SessionPresenter(QObject):
     capture = Signal(object)
     captures_reset = Signal()
     opened = Signal(str)
-    calibration_data = Signal(object, object, object, object, object, object)
+    calibration_data = Signal(str, object, object)
     finished = Signal(object)
     log = Signal(str, str)
     _event = Signal(object)
@@ -204,16 +204,10 @@ class SessionPresenter(QObject):
             self._set_state("stopped")
             self.log.emit("warning", f"session {data}; resume it from its folder")
 
-    def _emit_calibration(self, source) -> None:
-        rows = [r for r in self.rows if not r["error"]]
-        est = self.estimator or {"name": "maq", "unit": "px", "params": {}}
-        # The fit is on the plan's estimator's values; one it judged not measurable is NaN.
-        key = "maq" if est["name"] == "maq" else "value"
-        v = [r["velocity"] for r in rows]
-        q = [r[key] for r in rows]
-        w = [r["valid"] for r in rows]
-        if v:
-            self.calibration_data.emit(v, q, w, self.pipeline, source, est)
+    def _emit_calibration(self, folder) -> None:
+        if any(not r["error"] for r in self.rows):
+            est = self.estimator or {"name": "maq", "unit": "px", "params": {}}
+            self.calibration_data.emit(folder, self.pipeline, est)
 
     def _ended(self, result) -> None:
         self.camera.session_active = False
