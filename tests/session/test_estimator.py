@@ -12,7 +12,7 @@ import pytest
 
 from blurmeter.calibration import CalibrationModel, EstimatorMismatchError
 from blurmeter.cli import main
-from blurmeter.session import open_session
+from blurmeter.session import Session, SessionError, open_session
 from blurmeter.session import store as store_mod
 from blurmeter.session.store import SessionStore, StoreError
 
@@ -179,6 +179,10 @@ def test_an_old_database_opens_and_exports_read_only_without_being_changed(run_s
     assert all(r["measurable"] == "yes" for r in rows)
     assert model.estimator["name"] == "maq" and model.offset_span() is None  # not recorded: not checked
     assert _columns(run.folder) == (cols, 1)                            # a view never writes
+    # Resuming it is refused (it is finished) before anything is migrated.
+    with pytest.raises(SessionError, match="is finished"):
+        Session.resume(run.folder, None, None)
+    assert _columns(run.folder) == (cols, 1)
 
 
 def test_resuming_an_old_database_migrates_it_and_measures_its_old_captures(run_session, capsys):

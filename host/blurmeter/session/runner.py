@@ -160,23 +160,26 @@ class Session:
     def resume(cls, folder, rig, camera, *, rig_url: str = "", camera_spec: str = "") -> "Session":
         """Reopen an interrupted or failed session; it continues after its last committed capture."""
         folder = Path(folder)
+        # Judged read-only first: opening read-write migrates an older database, which must not
+        # happen under another runner nor to a session that is refused anyway.
         try:
-            store = SessionStore(folder)
+            probe = SessionStore(folder, readonly=True)
         except StoreError as exc:
             raise SessionError(str(exc), "state") from None
-        state = store.session_row()["state"]
+        try:
+            state = probe.session_row()["state"]
+        finally:
+            probe.close()
         if state == "finished":
-            store.close()
             raise SessionError(f"session {folder} is finished; nothing to resume "
                                "(start a new one with 'blurmeter session run')", "state")
         if folder_is_locked(folder):
-            store.close()
             raise SessionError(f"session {folder} is being run by another process", "busy")
+        plan = load_plan(folder / PLAN_NAME)
         try:
-            plan = load_plan(folder / PLAN_NAME)
-        except Exception:
-            store.close()
-            raise
+            store = SessionStore(folder)
+        except StoreError as exc:
+            raise SessionError(str(exc), exc.kind) from None
         session = cls(store, plan, rig, camera, rig_url=rig_url, camera_spec=camera_spec)
         try:
             from .measure import backfill_captures
