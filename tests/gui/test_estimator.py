@@ -146,3 +146,22 @@ def test_a_blur_length_session_from_the_window_fits_its_values(make_window, qtbo
     qtbot.waitUntil(lambda: cal.fits is not None and len(cal.fits.maq) == 2, timeout=WAIT_MS)
     assert list(cal.fits.maq) == pytest.approx([c.value for c in caps])
     assert cal.plot.getAxis("left").labelText == "blur-length"
+
+
+def test_a_loaded_plans_estimator_and_its_params_are_the_windows_until_changed(make_window, qtbot, frames,
+                                                                                tmp_path):
+    win = make_window()
+    plan = tmp_path / "plan.toml"
+    plan.write_text('estimator = "blur-length"\n[estimator_params]\nmax_frequency = 0.2\n', encoding="utf-8")
+    assert win.session_panel.load_plan(plan)
+    assert win.analysis.estimator == "blur-length" and win.analysis.estimator_params == {"max_frequency": 0.2}
+    assert win.pipeline_panel.estimator.currentData() == "blur-length"
+    path = frames[0.6][0]
+    fr = _open(qtbot, win, path)
+    own = get_estimator("blur-length", max_frequency=0.2).measure(read_image(path)).value
+    default = get_estimator("blur-length").measure(read_image(path)).value
+    assert own != default and fr.reading.value == pytest.approx(own, abs=1e-9)
+    assert win.session_panel.plan().estimator_params == {"max_frequency": 0.2}
+    # Another estimator chosen: the params belonged to blur-length and go with it.
+    _choose(qtbot, win, "cepstrum")
+    assert win.session_panel.plan().estimator == "cepstrum" and win.session_panel.plan().estimator_params == {}

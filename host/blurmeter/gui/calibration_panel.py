@@ -97,6 +97,7 @@ def _estimate_files(paths, options, model, estimator="maq"):
     for path in paths:
         path = Path(path)
         try:
+            # Only estimates: the model's estimator with the model's parameters.
             _result, reading, est, note = measure_image(read_image(path), options, estimator, model)
         except Exception as exc:  # one bad file must not lose the others' estimates
             rows.append((path.name, math.nan, None, f"cannot read: {exc}"))

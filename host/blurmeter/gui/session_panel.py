@@ -180,11 +180,9 @@ class SessionPanel(QtWidgets.QWidget):
         except (SimulationError, ValueError) as exc:
             raise ValueError(f"levels {text!r}: {exc}") from None
         base = self._base_plan or Plan()
-        estimator = self.analysis.estimator
-        # The loaded plan's estimator parameters belong to its estimator only.
-        params = dict(base.estimator_params) if base.estimator == estimator else {}
         plan = dataclasses.replace(
-            base, estimator=estimator, estimator_params=params,
+            base, estimator=self.analysis.estimator,
+            estimator_params={} if self.analysis.estimator == "maq" else dict(self.analysis.estimator_params),
             name=self.name.text().strip(), levels=tuple(levels),
             per_level=self.per_level.value(), direction=self.direction.currentText(),
             delay_ms="auto" if self.auto_delay.isChecked() else float(self.delay.value()),
@@ -214,7 +212,7 @@ class SessionPanel(QtWidgets.QWidget):
             self.analysis.set_options(plan.pipeline_options())
         # The plan says which estimator its calibration is fitted on (maq when it says nothing,
         # as `blurmeter session run` reads it).
-        self.analysis.set_estimator(plan.estimator)
+        self.analysis.set_estimator(plan.estimator, plan.estimator_params)
 
     def load_plan(self, path, quiet: bool = False) -> bool:
         from ..session import PlanError, load_plan

@@ -113,12 +113,13 @@ def model_estimator_note(model: CalibrationModel, estimator: str) -> str | None:
             f"(choose {own} in the pipeline panel, or load a {estimator} model)")
 
 
-def _estimator_for(name: str, options: PipelineOptions, model: CalibrationModel | None):
-    """The estimator instance; with the parameters a loaded model of the same estimator records."""
-    params = {}
-    if model is not None and model.estimator["name"] == name and name != "maq":
-        params = dict(model.estimator.get("params") or {})
-    return get_estimator(name, options, **params)
+def _estimator_for(name: str, options: PipelineOptions, model: CalibrationModel | None,
+                   params: dict | None = None):
+    """The estimator instance: with the parameters a loaded model of the same estimator records
+    (the values must be measured as its training values were), else with ``params``."""
+    if model is not None and model.estimator["name"] == name:
+        params = model.estimator.get("params")
+    return get_estimator(name, options, **dict(params or {}))
 
 
 def _maq_reading(result: AnalysisResult) -> EstimatorResult:
@@ -128,16 +129,18 @@ def _maq_reading(result: AnalysisResult) -> EstimatorResult:
     return EstimatorResult("maq", math.nan, "px", False, result.reason or "no row survived")
 
 
-def measure_image(image, options: PipelineOptions, estimator: str, model: CalibrationModel | None):
+def measure_image(image, options: PipelineOptions, estimator: str, model: CalibrationModel | None,
+                  params: dict | None = None):
     """Analyse one image for the window: ``(AnalysisResult, EstimatorResult, Estimate or None, note)``.
 
-    The MAQ pipeline always runs; ``estimator`` gives the reading; with a model the estimate is
+    The MAQ pipeline always runs; ``estimator`` (with ``params``, its own parameters, e.g. a
+    plan's ``[estimator_params]``) gives the reading; with a model the estimate is
     made as ``blurmeter estimate`` would (same estimator, same pipeline settings, measurable),
     else there is no estimate and ``note`` says why.
     """
     result = analyze(image, options=options)
     reading = _maq_reading(result) if estimator == "maq" else \
-        _estimator_for(estimator, options, model).measure(image)
+        _estimator_for(estimator, options, model, params).measure(image)
     if model is None:
         return result, reading, None, None
     note = model_estimator_note(model, estimator)
@@ -156,8 +159,8 @@ def measure_image(image, options: PipelineOptions, estimator: str, model: Calibr
     return result, reading, estimate, estimate.reason
 
 
-def _analyse(image, label, options, model, t_frame, meta, estimator="maq") -> FrameResult:
-    result, reading, estimate, note = measure_image(image, options, estimator, model)
+def _analyse(image, label, options, model, t_frame, meta, estimator="maq", params=None) -> FrameResult:
+    result, reading, estimate, note = measure_image(image, options, estimator, model, params)
     overlay = render_overlay(result, scale=1 if max(result.crop_grey.shape, default=0) > 300 else 2)
     return FrameResult(image, label, result, overlay, estimate, note, t_frame, dict(meta or {}), reading)
 
@@ -189,6 +192,7 @@ class AnalysisPresenter(QObject):
         super().__init__(parent)
         self.options: PipelineOptions = PRESETS["reference"]
         self.estimator: str = "maq"
+        self.estimator_params: dict = {}  # its own parameters (a loaded plan's [estimator_params])
         self.model: CalibrationModel | None = None
         self.model_path: Path | None = None
         self.current: FrameResult | None = None
@@ -210,12 +214,12 @@ class AnalysisPresenter(QObject):
         path = Path(path)
         t0 = time.perf_counter() if t_frame is None else t_frame
 
-        def read_and_analyse(options, model, estimator):
+        def read_and_analyse(options, model, estimator, params):
             return _analyse(read_image(path), label or path.name, options, model, t0,
-                            {"path": str(path)}, estimator)
+                            {"path": str(path)}, estimator, params)
 
         self.worker.submit("open", read_and_analyse, self.options, self.model, self.estimator,
-                           coalesce=True)
+                           dict(self.estimator_params), coalesce=True)
 
     def set_options(self, options: PipelineOptions) -> None:
         if options == self.options:
@@ -224,23 +228,28 @@ class AnalysisPresenter(QObject):
         self.options_changed.emit(options)
         self.reanalyse()
 
-    def set_estimator(self, name: str) -> bool:
-        """Choose the estimator shown (and estimated with); False for an unknown name."""
-        if name == self.estimator:
+    def set_estimator(self, name: str, params: dict | None = None) -> bool:
+        """Choose the estimator shown (and estimated with) and its own parameters (None: keep
+        them while the name stays, the defaults for another one); False when refused."""
+        if name == self.estimator and (params is None or dict(params) == self.estimator_params):
             return True
-        if not self._choose(name):
+        if not self._choose(name, params):
             return False
         self.reanalyse()
         return True
 
-    def _choose(self, name: str) -> bool:
+    def _choose(self, name: str, params: dict | None = None) -> bool:
+        if params is None:
+            params = self.estimator_params if name == self.estimator else {}
         try:
-            get_estimator(name, self.options)
+            get_estimator(name, self.options, **dict(params))
         except (EstimatorError, ValueError) as exc:
             self.error.emit(str(exc))
             return False
-        self.estimator = name
-        self.estimator_changed.emit(name)
+        changed = name != self.estimator
+        self.estimator, self.estimator_params = name, dict(params)
+        if changed:
+            self.estimator_changed.emit(name)
         return True
 
     def reanalyse(self) -> None:
@@ -276,7 +285,7 @@ class AnalysisPresenter(QObject):
     def _submit(self) -> None:
         image, label, t_frame, meta = self._frame
         self.worker.submit("frame", _analyse, image, label, self.options, self.model, t_frame, meta,
-                           self.estimator, coalesce=True)
+                           self.estimator, dict(self.estimator_params), coalesce=True)
 
     def _done(self, tag: str, fr: FrameResult) -> None:
         self.current = fr
