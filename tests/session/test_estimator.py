@@ -76,6 +76,11 @@ def test_blur_length_session_stores_values_that_grow_with_speed_and_its_model_re
     # Its span is that of the blur-length values (the MAQ's would be ~6-36 px).
     assert stored.maq_range_px == pytest.approx((means[0], means[2]), abs=0.5)
     view.close()
+    assert main(["session", "show", str(run.folder)]) == 0
+    shown = capsys.readouterr().out
+    assert "Estimator blur-length (px): the calibration is fitted on its values" in shown
+    assert "MAQ mean [px]    blur-length [px]" in shown
+    assert f"{means[1]:20.2f}  done" in shown
 
     doc, rows, model = _export(run.folder, capsys)
     assert [r["estimator"] for r in rows] == ["blur-length"] * 6
