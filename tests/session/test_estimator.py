@@ -83,6 +83,7 @@ def test_blur_length_session_stores_values_that_grow_with_speed_and_its_model_re
     assert f"{means[1]:20.2f}  done" in shown
 
     doc, rows, model = _export(run.folder, capsys)
+    assert doc["estimator"]["name"] == "blur-length" and doc["estimator"]["params"]["margin_px"] == 20
     assert [r["estimator"] for r in rows] == ["blur-length"] * 6
     by_file = {Path(r["path"]).name + r["velocity"]: r for r in rows}
     for c in caps:

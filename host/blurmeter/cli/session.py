@@ -294,7 +294,8 @@ def _export(args) -> int:
         raise CliError(f"cannot write to {out}: {exc.strerror or exc}") from None
     if args.json:
         print(to_json({"folder": str(args.folder), "out": str(out), "files": [str(p) for p in written],
-                       "images": len(captures), "model_error": error}, kind="session-export"))
+                       "images": len(captures), "model_error": error, "estimator": estimator},
+                      kind="session-export"))
     else:
         for p in written:
             print(p)
