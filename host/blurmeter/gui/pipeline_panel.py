@@ -1,4 +1,9 @@
-"""Pipeline panel: the preset and every option of the method in a ParameterTree.
+"""Pipeline panel: the blur estimator, the preset and every option of the method.
+
+The estimator chooser lists the registered estimators (``blurmeter.estimators``): the value
+each frame shows with its unit, and the one a calibration model estimates from. The MAQ
+pipeline below runs on every frame whatever is chosen (its overlay, and the crop every
+estimator reads).
 
 The tree is built from :class:`~blurmeter.pipeline.PipelineOptions` itself (fields,
 allowed values, the numpydoc descriptions as tooltips), so a new option appears here
@@ -15,6 +20,7 @@ import pyqtgraph.parametertree as pt
 from PySide6 import QtWidgets
 
 from ..pipeline import OPTION_CHOICES, PRESETS, PipelineOptions, resolve_options
+from ._widgets import EstimatorChooser
 
 __all__ = ["PipelinePanel", "option_help"]
 
@@ -94,7 +100,15 @@ class PipelinePanel(QtWidgets.QWidget):
         self.reset_button.clicked.connect(self.reset_to_preset)
         self.status = QtWidgets.QLabel()
         self.status.setWordWrap(True)
+
+        self.estimator = EstimatorChooser(
+            analysis, "Blur estimator: the value each frame shows, and the one a calibration model "
+                      "turns into a speed (docs/estimators.md)")
+        chooser = QtWidgets.QFormLayout()
+        chooser.addRow("Estimator", self.estimator)
+
         lay = QtWidgets.QVBoxLayout(self)
+        lay.addLayout(chooser)
         lay.addWidget(self.tree, 1)
         row = QtWidgets.QHBoxLayout()
         row.addWidget(self.reset_button)
