@@ -35,6 +35,11 @@
  *   U T LINE               a line the firmware sent (without "\r\n"; bytes < 0x20 or > 0x7e,
  *                          and the backslash, as \xNN)
  *   P T NAME 0|1           output pin change: LASER FOCUS SHUTTER IN1 IN2 LED
+ *   C T 0|1 CAUSE tcnt=N ocr=M
+ *                          follows every SHUTTER change: what moved D9 (match = Timer1's compare
+ *                          unit on a compare match, port = PORTB1/DDRB1 while OC1A is
+ *                          disconnected, com = a TCCR1A write, reset), TCNT1 and OCR1A then
+ *                          (D9 is modelled from the datasheet: see "D9 = OC1A" below)
  *   B T                    beam-break edge the plant generated on D3 (rising)
  *   G T                    glitch pulse the plant injected on D3
  *   I T                    I2C start addressed to the LCD (only with set i2clog=1)
@@ -73,6 +78,7 @@
 #include "sim_avr.h"
 #include "sim_cycle_timers.h"
 #include "sim_elf.h"
+#include "sim_io.h"
 #include "sim_time.h"
 
 /* Geometry comes from the firmware's own config.h so the model and the firmware agree. */
@@ -146,9 +152,13 @@ typedef struct {
   int level;
 } watched_pin_t;
 
+/* D9 (SHUTTER) is not watched here: simavr's pin does not show what the compare unit drives (see
+ * the OC1A model below). */
+enum { W_LASER, W_FOCUS, W_IN1, W_IN2, W_LED };
 static watched_pin_t watched[] = {
-    {"LASER", 'D', 7, 0}, {"FOCUS", 'B', 0, 0}, {"SHUTTER", 'B', 1, 0},
-    {"IN1", 'D', 4, 0},   {"IN2", 'B', 4, 0},   {"LED", 'B', 5, 0},
+    [W_LASER] = {"LASER", 'D', 7, 0}, [W_FOCUS] = {"FOCUS", 'B', 0, 0},
+    [W_IN1] = {"IN1", 'D', 4, 0},     [W_IN2] = {"IN2", 'B', 4, 0},
+    [W_LED] = {"LED", 'B', 5, 0},
 };
 #define N_WATCHED (sizeof(watched) / sizeof(watched[0]))
 
@@ -158,6 +168,108 @@ static void pin_changed(struct avr_irq_t *irq, uint32_t value, void *param) {
   if (level == w->level) return;
   w->level = level;
   out("P %.3f %s %d\n", t_us(), w->name, level);
+}
+
+/* ---------------------------------------------------------------- D9 = OC1A ----------------- */
+/* The shutter pin as the ATmega328P datasheet defines it, because simavr 1.6 does not: while
+ * COM1A1:0 (TCCR1A bits 7:6) are non-zero the pin shows the compare unit's output register OC1A,
+ * which a compare match sets or clears as COM1A asks; otherwise it shows PORTB1 (DDRB1 = 1).
+ * simavr 1.6 (avr_timer.c, avr_ioport.c) gets three things wrong for normal mode:
+ *   - it drives the compare unit's output onto PB1 as if it were an outside signal, so the next
+ *     write to any PORTB bit (the FOCUS, IN2 and LED pins share the port) puts PORTB1 back on the
+ *     pin in the middle of a pulse;
+ *   - avr_timer_comp_on_tov(), meant for PWM, also runs in normal mode on every overflow and on
+ *     every OCR1A write whose match is still ahead in the lap: it drives the OPPOSITE level
+ *     (set mode: low, clear mode: high);
+ *   - FOC1A (TCCR1C) is not modelled at all (the firmware does not use it).
+ * The real compare matches still come from simavr's timer, on its TIMER_IRQ_OUT_COMP irq with the
+ * level the mode asks for (set: 1, clear: 0), exactly when TCNT1 steps from OCR1A to OCR1A + 1;
+ * the opposite level in the same mode can only be an on-overflow raise, and is ignored. */
+#define REG_DDRB 0x24
+#define REG_PORTB 0x25
+#define REG_TCCR1A 0x80
+#define REG_OCR1AL 0x88
+#define REG_OCR1AH 0x89
+
+static struct {
+  int com;   /* COM1A1:0 */
+  int latch; /* OC1A, the compare unit's output register (0 after reset) */
+  int port;  /* PORTB1 */
+  int ddr;   /* DDRB1 */
+  int level; /* what the pin shows (an input reads as low: the optocoupler LED is off) */
+  unsigned long long ignored; /* simavr's opposite-level on-overflow raises */
+} oc1a;
+
+static avr_timer_t *timer1(void) {
+  for (avr_io_t *io = avr->io_port; io; io = io->next)
+    if (!strcmp(io->kind, "timer") && ((avr_timer_t *)io)->name == '1') return (avr_timer_t *)io;
+  return NULL;
+}
+
+/* TCNT1 now, from simavr's own timer state (reading the register would run the AVR's read hook). */
+static unsigned timer1_count(void) {
+  avr_timer_t *t = timer1();
+  if (!t || !t->tov_cycles) return 0;
+  return (unsigned)(((avr->cycle - t->tov_base) * (t->tov_top + 1ULL)) / t->tov_cycles) & 0xFFFF;
+}
+
+/* Prints "P T SHUTTER L" when the pin changes, followed by "C T L CAUSE tcnt=N ocr=M": what moved
+ * it (match: the compare unit on a compare match; port: PORTB1/DDRB1 with OC1A disconnected; com:
+ * a TCCR1A write switched the pin between PORTB1 and OC1A; reset) and Timer1 at that moment. */
+static void oc1a_update(const char *cause) {
+  int level = oc1a.ddr ? (oc1a.com ? oc1a.latch : oc1a.port) : 0;
+  if (level == oc1a.level) return;
+  oc1a.level = level;
+  out("P %.3f SHUTTER %d\n", t_us(), level);
+  out("C %.3f %d %s tcnt=%u ocr=%u\n", t_us(), level, cause, timer1_count(),
+      (unsigned)(avr->data[REG_OCR1AL] | (avr->data[REG_OCR1AH] << 8)));
+}
+
+static void oc1a_compare(struct avr_irq_t *irq, uint32_t value, void *param) {
+  int v = (value & 0xFF) != 0;
+  if (oc1a.com == 3 && v) oc1a.latch = 1;
+  else if (oc1a.com == 2 && !v) oc1a.latch = 0;
+  else if (oc1a.com == 1 && (value & AVR_IOPORT_OUTPUT)) oc1a.latch ^= 1; /* toggle (unused) */
+  else {
+    oc1a.ignored++;
+    return;
+  }
+  oc1a_update("match");
+}
+
+/* Every write to TCCR1A, PORTB (also a PINB toggle) and DDRB, with the value written. */
+static void oc1a_tccr1a(struct avr_irq_t *irq, uint32_t value, void *param) {
+  oc1a.com = (value >> 6) & 3;
+  oc1a_update("com");
+}
+static void oc1a_portb(struct avr_irq_t *irq, uint32_t value, void *param) {
+  oc1a.port = (value >> SHUTTER_BIT) & 1;
+  oc1a_update("port");
+}
+static void oc1a_ddrb(struct avr_irq_t *irq, uint32_t value, void *param) {
+  oc1a.ddr = (value >> SHUTTER_BIT) & 1;
+  oc1a_update("port");
+}
+
+/* avr_reset() (the reset command, the watchdog) clears the registers without a write. */
+static void oc1a_reset(void) {
+  oc1a.com = oc1a.latch = oc1a.port = oc1a.ddr = 0;
+  oc1a_update("reset");
+}
+
+static void oc1a_on_avr_reset(avr_t *a) { oc1a_reset(); }
+
+static void oc1a_attach(void) {
+  avr->reset = oc1a_on_avr_reset;
+  avr_irq_register_notify(
+      avr_io_getirq(avr, AVR_IOCTL_TIMER_GETIRQ('1'), TIMER_IRQ_OUT_COMP + AVR_TIMER_COMPA),
+      oc1a_compare, NULL);
+  avr_irq_register_notify(avr_iomem_getirq(avr, REG_TCCR1A, NULL, AVR_IOMEM_IRQ_ALL), oc1a_tccr1a,
+                          NULL);
+  avr_irq_register_notify(avr_iomem_getirq(avr, REG_PORTB, NULL, AVR_IOMEM_IRQ_ALL), oc1a_portb,
+                          NULL);
+  avr_irq_register_notify(avr_iomem_getirq(avr, REG_DDRB, NULL, AVR_IOMEM_IRQ_ALL), oc1a_ddrb,
+                          NULL);
 }
 
 /* PWM: accumulate the high time of D5 so each plant step knows its exact duty. */
@@ -243,7 +355,7 @@ static void ldr_schedule(double delay_us, int level, int kind) {
 }
 
 static int motor_dir(void) {
-  int in1 = watched[3].level, in2 = watched[4].level;
+  int in1 = watched[W_IN1].level, in2 = watched[W_IN2].level;
   if (in1 && !in2) return 1;
   if (in2 && !in1) return -1;
   return 0;
@@ -561,13 +673,9 @@ static void paint_sram(void) {
 
 /* Cycles until Timer1 next overflows: lets a test put a beam edge at a chosen Timer1 phase. */
 static long long timer1_wrap_in(void) {
-  for (avr_io_t *io = avr->io_port; io; io = io->next) {
-    if (strcmp(io->kind, "timer") || ((avr_timer_t *)io)->name != '1') continue;
-    avr_timer_t *t = (avr_timer_t *)io;
-    if (!t->tov_cycles) return -1;
-    return (long long)(t->tov_cycles - (avr->cycle - t->tov_base) % t->tov_cycles);
-  }
-  return -1;
+  avr_timer_t *t = timer1();
+  if (!t || !t->tov_cycles) return -1;
+  return (long long)(t->tov_cycles - (avr->cycle - t->tov_base) % t->tov_cycles);
 }
 
 static uint32_t stack_free(uint32_t static_end) {
@@ -841,6 +949,8 @@ int main(int argc, char **argv) {
                             pin_changed, &watched[i]);
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), PIN_MOTOR_PWM),
                           pwm_changed, NULL);
+
+  oc1a_attach();
 
   twi_in = avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT);
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), twi_out,

@@ -20,13 +20,14 @@ ELF = ROOT / "build" / "firmware" / "blurmeter.elf"
 
 # Lines the firmware sends on its own; everything else is a reply to a request.
 UNSOLICITED = ("TEL,", "EVT,", "#")
-EVENT_KINDS = {"U", "P", "B", "G", "I", "R", "X"}
+EVENT_KINDS = {"U", "P", "C", "B", "G", "I", "R", "X"}
 
 
 @dataclass
 class Event:
-    """One harness event: ``kind`` is U (serial line), P (pin), B (beam edge), G (glitch),
-    I (I2C start to the LCD), R (the AVR reset itself) or X (core stopped); ``t_us`` is simulated time in microseconds."""
+    """One harness event: ``kind`` is U (serial line), P (pin), C (what moved the shutter pin),
+    B (beam edge), G (glitch), I (I2C start to the LCD), R (the AVR reset itself) or X (core
+    stopped); ``t_us`` is simulated time in microseconds."""
 
     kind: str
     t_us: float
@@ -36,6 +37,24 @@ class Event:
     def pin(self) -> tuple[str, int]:
         name, level = self.text.split()
         return name, int(level)
+
+
+@dataclass(frozen=True)
+class ShutterDrive:
+    """One change of D9 and what made it: ``cause`` is "match" (Timer1's compare unit, on a
+    compare match), "port" (PORTB1/DDRB1 while OC1A is disconnected), "com" (a TCCR1A write) or
+    "reset"; ``tcnt`` and ``ocr`` are TCNT1 and OCR1A at that moment."""
+
+    t_us: float
+    level: int
+    cause: str
+    tcnt: int
+    ocr: int
+
+    @property
+    def on_the_match_tick(self) -> bool:
+        """The pin moved as TCNT1 stepped from OCR1A to OCR1A + 1, where the compare unit acts."""
+        return self.cause == "match" and self.tcnt == (self.ocr + 1) & 0xFFFF
 
 
 @dataclass
@@ -177,6 +196,16 @@ class SimRig:
             for e in self.events
             if e.kind == "P" and e.t_us > since_us and e.pin == (name, level)
         ]
+
+    def shutter_drives(self, since_us: float = -1.0) -> list["ShutterDrive"]:
+        """What moved D9 at each SHUTTER change after ``since_us`` (the harness's C events)."""
+        out = []
+        for e in self.events:
+            if e.kind == "C" and e.t_us > since_us:
+                level, cause, tcnt, ocr = e.text.split()
+                out.append(ShutterDrive(e.t_us, int(level), cause, int(tcnt.split("=")[1]),
+                                        int(ocr.split("=")[1])))
+        return out
 
     def beams(self, since_us: float = -1.0) -> list[float]:
         return [e.t_us for e in self.events if e.kind == "B" and e.t_us > since_us]
