@@ -5,9 +5,9 @@
 // Timing paths:
 //   beam break  INT1 ISR timestamps micros() into a ring buffer -> loop -> Rig::onBeamBreak(t)
 //   shutter     trigger waiting for the edge: Rig -> Hal::armEdgeShutter(delay) -> the INT1 ISR
-//               itself schedules Timer1 at edge + delay (delay 0: raises D9 at once);
-//               otherwise Rig -> Hal::scheduleShutter(at) -> Timer1 compare ISR raises D9;
-//               either way -> loop -> Rig::onShutterFired(actual start)
+//               itself sets Timer1's compare unit to raise D9 (OC1A) at edge + delay;
+//               otherwise Rig -> Hal::scheduleShutter(at) -> the same compare unit;
+//               the compare ISR -> loop -> Rig::onShutterFired(the match tick's time)
 //   button      INT0 ISR queues (time, level) -> loop -> Rig::onButton (Rig debounces)
 #include <Arduino.h>
 #include <avr/interrupt.h>
@@ -81,10 +81,10 @@ volatile uint8_t g_btn_head, g_btn_tail;
 }  // namespace
 
 // Beam edge (both directions). A naked stub reads Timer1 a dozen cycles after the edge (a C
-// ISR's prologue alone is ~75 cycles) and, for an armed delay-0 shot on a rising edge, raises
-// the shutter right there (bm::shutter::zeroArmed()); the C part then times the shot from that
-// count (corrected by kBeamLatencyTicks), takes the micros() timestamp for the rig (4 us steps)
-// and queues the edge.
+// ISR's prologue alone is ~75 cycles) and, for an armed short-delay shot on a rising edge, sets
+// up the rise itself: OCR1A = count + bm_stub_lead and OC1A connected in set mode, so Timer1's
+// compare unit raises D9 on that tick. The C part then times the shot from that count (corrected
+// by kBeamLatencyTicks), takes the micros() timestamp for the rig (4 us steps) and queues the edge.
 extern "C" {
 volatile uint16_t bm_beam_tcnt __attribute__((used, externally_visible));
 void bm_beam_isr(void) __attribute__((signal, used, externally_visible));
@@ -104,27 +104,28 @@ ISR(INT1_vect, ISR_NAKED) {
       "push r25\n\t"
       "lds r24, %[tcntl]\n\t"  // reading the low byte latches the high one
       "lds r25, %[tcnth]\n\t"
-      "sts bm_beam_tcnt, r24\n\t"
-      "sts bm_beam_tcnt+1, r25\n\t"
       "push r23\n\t"
-      "lds r23, bm_zero_armed\n\t"
+      "lds r23, bm_stub_lead\n\t"
       "tst r23\n\t"
       "breq 2f\n\t"
       BM_SKIP_IF_RESTORED " %[pind], %[ldr]\n\t"
       "rjmp 1f\n\t"
       "rjmp 2f\n\t"
-      // Short delay: target = count + bm_short_ticks (< 128), spin on TCNT1 until it is reached.
-      "1: lds r23, bm_short_ticks\n\t"
-      "add r24, r23\n\t"
-      "clr r23\n\t"
-      "adc r25, r23\n\t"
-      "3: lds r23, %[tcntl]\n\t"
-      "cp r23, r24\n\t"
-      "lds r23, %[tcnth]\n\t"
-      "cpc r23, r25\n\t"
-      "brmi 3b\n\t"
-      "sbi %[port], %[bit]\n\t"
-      "2: pop r23\n\t"
+      // Short delay: OCR1A = count + lead (high byte first), then OC1A "set on compare match".
+      "1: add r24, r23\n\t"
+      "brcc 3f\n\t"
+      "inc r25\n\t"
+      "3: sts %[ocrh], r25\n\t"
+      "sts %[ocrl], r24\n\t"
+      "ldi r23, %[set]\n\t"
+      "sts %[tccr], r23\n\t"
+      "lds r23, bm_stub_lead\n\t"  // back to the count for the C part
+      "sub r24, r23\n\t"
+      "brcc 2f\n\t"
+      "dec r25\n\t"
+      "2: sts bm_beam_tcnt, r24\n\t"
+      "sts bm_beam_tcnt+1, r25\n\t"
+      "pop r23\n\t"
       "pop r25\n\t"
       "pop r24\n\t"
       "out __SREG__, r24\n\t"
@@ -132,8 +133,9 @@ ISR(INT1_vect, ISR_NAKED) {
       "jmp bm_beam_isr\n\t"
       :
       : [tcntl] "n"(_SFR_MEM_ADDR(TCNT1L)), [tcnth] "n"(_SFR_MEM_ADDR(TCNT1H)),
-        [pind] "I"(_SFR_IO_ADDR(PIND)), [ldr] "I"(PIN_LDR), [port] "I"(_SFR_IO_ADDR(SHUTTER_PORT)),
-        [bit] "I"(SHUTTER_BIT));
+        [ocrl] "n"(_SFR_MEM_ADDR(OCR1AL)), [ocrh] "n"(_SFR_MEM_ADDR(OCR1AH)),
+        [tccr] "n"(_SFR_MEM_ADDR(TCCR1A)), [set] "M"(_BV(COM1A1) | _BV(COM1A0)),
+        [pind] "I"(_SFR_IO_ADDR(PIND)), [ldr] "I"(PIN_LDR));
 }
 
 void bm_beam_isr(void) {

@@ -2,18 +2,22 @@
 //
 // Timer1 runs free at F_CPU/8 (0.5 us per tick) in normal mode; its overflow interrupt extends it
 // to 32 bits (wraps after 35.8 minutes; only unsigned differences are used). The compare unit
-// itself raises and drops the pin on the target tick ("set"/"clear" on compare match), so the edge
-// is exact to the tick whatever interrupt or loop work is under way; the compare interrupt only
-// moves on to the next action and reports the start. Compare matches recur every 65536 ticks
-// (32.8 ms): for longer delays and pulses the unit is left in the mode that does not change the
-// pin ("clear" while waiting, "set" while high) until the last lap. OC1A stays connected all the
-// time, so the pin never falls back to PORTB (kept 0) in the middle of a pulse.
+// itself raises the pin ("set on compare match") and drops it ("clear") on the target tick, so
+// the edges are exact to the tick whatever interrupt or loop work is under way, and the start the
+// rig is told is that tick; the compare interrupt only moves on to the next action. A match
+// recurs every lap of 65536 ticks (32.8 ms): OC1A gets the acting mode only once the target's
+// match is the next one (from the compare interrupt of the lap before), and stays in a mode that
+// leaves the pin alone until then (disconnected while waiting, "set" while high). Between shots
+// OC1A is disconnected and the pin shows PORTB1, which stays 0: cancel() empties OC1A's register
+// with a forced "clear" match (~1 us) before giving the pin back to it, and a reset (the watchdog)
+// disconnects it in hardware.
 //
-// A shot timed from a beam edge is scheduled by the beam-break interrupt itself, from the Timer1
+// A shot timed from a beam edge is set up by the beam-break interrupt itself, from the Timer1
 // count it read on entry (corrected for the fixed interrupt latency), not from micros() (4 us
-// steps, read later): the shutter rises delay after the edge to within a few us, and the start it
-// reports is the pin's, relative to that edge. A start that is already due (delay 0) is put on the
-// earliest compare match that can still be set up.
+// steps, read later); delays up to 50 us by its entry stub (main.cpp), which writes OCR1A and
+// connects OC1A a dozen cycles after the edge. A start that is already due (delay 0) is put on
+// the earliest compare match that can still be set up: 5 ticks after the stub's read, ~3 us after
+// the edge.
 //
 // Arduino's init() puts Timer1 into 8-bit phase-correct PWM; begin() takes it over, so
 // analogWrite() must not be used on D9/D10 (nothing in this firmware does).
@@ -46,8 +50,8 @@ uint32_t extendTicks(uint16_t tcnt, bool overflow_pending);
 bool onBeamEdge(uint32_t read_tick);
 void takenAt(uint32_t edge_us);
 void onBeamRelease(uint32_t edge_tick);
-// Every loop pass: lets the beam-break ISR's entry stub raise a delay-0 shot itself once the armed
-// edge is due (a dozen cycles after the edge instead of the C handler's ~100).
+// Every loop pass: lets the beam-break ISR's entry stub set up a short-delay shot itself once the
+// armed edge is due (a dozen cycles after the edge instead of the C handler's ~100).
 void poll();
 // True from schedule() until the pulse has ended (or cancel()).
 bool busy();
