@@ -33,7 +33,9 @@ CONFIG_H = ROOT / "firmware" / "include" / "config.h"
 SLOT_ARC_M = 2 * 3.141592653589793 * 0.5 / 20
 TOLERANCE_MPS = 0.010  # the paper's stability band; the firmware default (defaults.h)
 SHUTTER_BUDGET_US = 5.0  # the shutter edge must land within 5 us of edge + delay (issue 10)
-REPORT_BUDGET_US = 4.0  # the SHOT event's actual delay (1 us steps) must be the pin's to this
+# The SHOT event's actual delay (1 us steps) must be the pin's to this: it is the compare match's
+# tick, less the beam edge's Timer1 count (0.5 us ticks).
+REPORT_BUDGET_US = 1.5
 # SRAM the stack must never have touched (the harness paints the RAM at boot): the deepest call
 # chain seen, with whatever interrupts nested on it, leaves at least this much of the 2 KB.
 MIN_STACK_FREE = 128
@@ -309,17 +311,32 @@ def test_shot_fires_when_stable_delay_from_the_beam_edge(delay_ms):
         assert r.stack_free() >= MIN_STACK_FREE
 
 
+def assert_driven_by_the_compare_unit(r: SimRig, since: float, rise: float, fall: float) -> None:
+    """Both shutter edges after ``since`` were Timer1's compare unit acting on a compare match.
+
+    The harness tells what moved D9 (bmsim.c, "D9 = OC1A"): a pin set from software (PORTB1, as
+    the firmware did before) shows as "port" at whatever TCNT1 the code got there; an edge the
+    compare unit made shows as "match" with TCNT1 just stepped from OCR1A to OCR1A + 1.
+    """
+    drives = r.shutter_drives(since)
+    assert [(d.t_us, d.level) for d in drives] == [(rise, 1), (fall, 0)], drives
+    assert all(d.on_the_match_tick for d in drives), drives
+
+
 @pytest.mark.parametrize("params", [{}, {"jitter_us": 30, "seed": 7}], ids=["clean", "jitter"])
 def test_every_delay_lands_within_5_us_of_the_beam_edge(params):
-    # The shot is timed on Timer1 from the count the beam-break interrupt read a dozen cycles
-    # after the edge; delays up to 50 us are spun out right there, longer ones by the compare
-    # interrupt, which spins the last 10 us. Before, the shutter rose 12-30 us late and the SHOT
-    # event under-reported that by 9-13 us. (Glitch pulses while armed: below and test_rig.cpp.)
+    # Issue 10: the shutter rose 12-30 us after edge + delay and the SHOT event under-reported that
+    # by 9-13 us. The shot is timed on Timer1 from the count the beam-break interrupt read a dozen
+    # cycles after the edge, and the compare unit raises D9 on the target tick (delays up to 50 us
+    # set up by the interrupt's entry stub, longer ones laps ahead by the compare interrupt of the
+    # lap before); the SHOT event reports that tick. 100 ms and 250 ms span 3 and 7 Timer1 laps
+    # (32.768 ms), as does every 100 ms pulse. Delay 0 rises on the earliest match the stub can
+    # set up, ~3 us after the edge. (Glitch pulses while armed: below and test_rig.cpp.)
     with SimRig(params=params) as r:
         r.boot()
         assert r.request("SET,shots,1") == "OK,SET,shots,1"
         settle(r, "1.0")
-        for delay_ms in (0.0, 0.003, 0.04, 0.5, 2.0, 50.0):
+        for delay_ms in (0.0, 0.003, 0.01, 0.05, 0.3, 2.0, 10.0, 40.0, 100.0, 250.0):
             assert r.request(f"DELAY,{delay_ms}") == f"OK,DELAY,{delay_ms:.3f}"
             armed_at = r.t_us
             assert r.request("ARM") == "OK,ARM,1"
@@ -336,6 +353,7 @@ def test_every_delay_lands_within_5_us_of_the_beam_edge(params):
             rises = r.pin_edges("SHUTTER", 1, armed_at)
             assert len(rises) == 1, (delay_ms, rises)  # one shot per ARM, never a second one
             rise, fall, focus = shot_edges(r, armed_at)
+            assert_driven_by_the_compare_unit(r, armed_at, rise, fall)
             wait_edge = r.find_line(r"^EVT,\d+,TRIG,WAIT_EDGE$", armed_at)
             # Timed from the first beam break after the rig armed for one: the WAIT_EDGE line
             # goes out just after arming, so that edge is at most the first one after the line.
@@ -345,7 +363,7 @@ def test_every_delay_lands_within_5_us_of_the_beam_edge(params):
             assert rise >= edge  # never before the edge, also with delay 0
             assert focus <= rise - 500_000 + 1_000  # focus first, its lead (focus_ms 500) elapsed
             assert r.pin_edges("FOCUS", 0, rise)[0] > fall  # focus held through the pulse
-            assert abs((fall - rise) - 100_000) <= SHUTTER_BUDGET_US
+            assert abs((fall - rise) - 100_000) <= 1.0  # match to match: to the 0.5 us tick
 
             f = shot.text.split(",")
             assert len(f) == 10 and f[8] == "AUTO" and float(f[6]) == delay_ms
@@ -480,6 +498,50 @@ def test_abort_cancels_a_scheduled_shutter(rig):
     assert rig.pin_edges("FOCUS", 0, aborted - 5_000)  # focus released by the abort
     assert rig.pin_edges("LED", 0, aborted - 5_000)  # and nothing left scheduled
     assert rig.status()["trigger"] == "IDLE"
+
+
+def test_abort_and_the_watchdog_drop_a_pulse_the_compare_unit_drives(rig):
+    # While OC1A drives D9 no PORTB write reaches the pin, and OC1A's own register would put a
+    # high level back on it as soon as the next shot connects OC1A again. ABORT switches the unit
+    # to "clear", forces a match and only then gives the pin back to PORTB1 (0): the line drops
+    # while the command is handled, and the next shot rises on its own match, not earlier.
+    assert rig.request("PULSE,1000") == "OK,PULSE,1000.000"
+    since = rig.t_us
+    assert rig.request("FIRE") == "OK,FIRE"
+    rig.run(600)
+    (rise,) = rig.shutter_drives(since)
+    assert rise.level == 1 and rise.on_the_match_tick, rise
+    sent = rig.t_us
+    assert rig.request("ABORT") == "OK,ABORT"
+    reply = rig.find_line(r"^OK,ABORT$", sent)
+    rig.run(10)
+    (fall,) = rig.shutter_drives(sent)
+    assert fall.level == 0 and fall.on_the_match_tick, fall
+    assert 0 < reply.t_us - fall.t_us < 1_000  # the 10-byte reply takes ~0.93 ms on the wire
+
+    since = rig.t_us
+    assert rig.request("FIRE") == "OK,FIRE"
+    rig.run(1700)
+    drives = rig.shutter_drives(since)
+    assert [d.level for d in drives] == [1, 0] and all(d.on_the_match_tick for d in drives), drives
+    focus = rig.pin_edges("FOCUS", 1, since)[0]
+    assert 499_000 <= drives[0].t_us - focus <= 520_000
+    assert abs((drives[1].t_us - drives[0].t_us) - 1_000_000) <= 1.0  # 1 s: 30 Timer1 laps
+
+    # A firmware hang while the shutter is open: the watchdog's reset disconnects OC1A and makes
+    # D9 an input again, which leaves the optocoupler off.
+    since = rig.t_us
+    assert rig.request("FIRE") == "OK,FIRE"
+    rig.run(600)
+    assert [d.level for d in rig.shutter_drives(since)] == [1]
+    hung_at = rig.t_us
+    rig.hang()
+    rig.run(700)
+    (dropped,) = rig.shutter_drives(hung_at)
+    resets = [e.t_us for e in rig.events if e.kind == "R" and e.t_us > hung_at]
+    assert dropped.level == 0 and dropped.cause == "reset", dropped
+    assert len(resets) == 1 and 0 <= resets[0] - dropped.t_us <= 1_000  # R: noticed <= 0.4 ms on
+    assert 400_000 <= dropped.t_us - hung_at <= 600_000  # WDTO_500MS
 
 
 def test_fire_is_manual_and_immediate_after_focus(rig):
