@@ -227,8 +227,12 @@ class SimRig:
         return [e.text for e in self.lines()]
 
     def wait_line(self, pattern: str, timeout_ms: float, step_ms: float = 5.0,
-                  since_us: float | None = None) -> Event:
-        """Runs until a serial line matching ``pattern`` (after ``since_us``) appears."""
+                  since_us: float | None = None, feed: bool = False) -> Event:
+        """Runs until a serial line matching ``pattern`` (after ``since_us``) appears.
+
+        ``feed`` sends a PING every step (``step_ms`` > 20), for waits longer than the firmware's
+        host-silence watchdog (2 s), which would otherwise stop the motor meanwhile.
+        """
         since = self.t_us if since_us is None else since_us
         end = self.t_us + timeout_ms * 1000.0
         while True:
@@ -237,7 +241,10 @@ class SimRig:
                 return hit
             if self.t_us >= end:
                 raise AssertionError(f"no line matching {pattern!r} within {timeout_ms} ms")
-            self.run(step_ms)
+            if feed:
+                self.hold(step_ms)
+            else:
+                self.run(step_ms)
 
     def request(self, text: str, timeout_ms: float = 100.0) -> str:
         """Sends one request and returns its reply (unsolicited lines skipped)."""

@@ -137,7 +137,7 @@ def test_lcd_unplugged_while_running_is_dropped_and_firmware_runs_on(rig):
     rig.hold(1500)
     since = rig.t_us
     rig.set(lcd=0)
-    lost = rig.wait_line(r"^#LCD,LOST$", 2000, step_ms=20)
+    lost = rig.wait_line(r"^#LCD,LOST$", 3000, step_ms=50, feed=True)  # found at its next transfer
     assert lost.t_us > since
     rig.hold(1000)
     assert rig.request("PING") == "OK,PING"
@@ -155,6 +155,30 @@ def test_button_ends_startup_display_early(rig):
 
 
 # ---- speed control ------------------------------------------------------------------------------
+def tach_readings(edges: list[float], replied: float) -> list[tuple[float, float]]:
+    """(low, high) ranges the firmware's speed reading may be in, given the beam edges up to a
+    STATUS request and the time of its reply (m/s; Tachometer::onEdge and ::poll).
+
+    The mean over the last 20 slot intervals; while the next edge is overdue (later than the last
+    interval) at most one slot per time since the last edge, a bound falling until the reply; and
+    while the last edge's beam break is not yet confirmed (~6 ms), the window before it, bounded
+    the same way by that interval if it was the longer one.
+    """
+    def mean(k: int) -> float:
+        return 20 * SLOT_ARC_M / ((edges[k] - edges[k - 20]) * 1e-6)
+
+    def slot(interval_us: float) -> float:
+        return SLOT_ARC_M / (interval_us * 1e-6)
+
+    out = [(mean(-1), mean(-1)), (mean(-2), mean(-2))]
+    if replied - edges[-1] > edges[-1] - edges[-2]:
+        out.append((min(mean(-1), slot(replied - edges[-1])), mean(-1)))
+    if edges[-1] - edges[-2] > edges[-2] - edges[-3]:
+        bound = min(mean(-2), slot(edges[-1] - edges[-2]))
+        out.append((bound, bound))
+    return out
+
+
 @pytest.mark.parametrize(
     "speed, params",
     [("1.0", {}), ("0.5", {}), ("1.0", {"jitter_us": 30, "glitch_hz": 0.3, "seed": 7})],
@@ -179,14 +203,14 @@ def test_speed_converges_and_reported_speed_matches_the_plant(speed, params):
             # slots): 20 slot arcs over the time between the beam edges the plant generated.
             # An edge may arrive while STATUS is handled, so either window is right.
             beams = r.beams()
-            means = []
-            for cut in (asked, asked + 3_000):
-                e = [b for b in beams if b <= cut]
-                means.append(20 * SLOT_ARC_M / ((e[-1] - e[-21]) * 1e-6))
+            replied = r.find_line(r"^OK,STATUS,", asked).t_us
+            ranges = [rng for cut in (asked, asked + 3_000)
+                      for rng in tach_readings([b for b in beams if b <= cut], replied)]
             window_start = [b for b in beams if b <= asked][-21]
             glitched = [g for g in r.glitches(window_start) if g <= asked + 3_000]
             if not glitched:  # an accepted glitch pulse is (correctly) part of the firmware's mean
-                assert min(abs(status["measured"] - m) for m in means) <= 0.002, (status, means)
+                assert any(lo - 0.002 <= status["measured"] <= hi + 0.002 for lo, hi in ranges), (
+                    status, ranges)
         if params.get("glitch_hz"):
             assert r.state()["glitches"] > 0
 

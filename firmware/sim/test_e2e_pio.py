@@ -51,11 +51,14 @@ def test_platformio_build_with_the_lcd_runs_30_s_without_a_reset():
 
         unplugged = r.t_us
         r.set(lcd=0)
-        assert r.wait_line(r"^#LCD,LOST$", 2000, step_ms=20, since_us=unplugged)
+        # A panel is found missing at its next transfer: with a steady screen that can take a
+        # while, so PINGs meanwhile keep the host-silence watchdog (2 s) from stopping the motor.
+        assert r.wait_line(r"^#LCD,LOST$", 3000, step_ms=50, since_us=unplugged, feed=True)
         r.hold(1000)
         replugged = r.t_us
         r.set(lcd=1)
-        back = r.wait_line(r"^#LCD,OK$", 3000, step_ms=20, since_us=replugged)
+        # Up to one 2 s probe period, PINGs meanwhile as above.
+        back = r.wait_line(r"^#LCD,OK$", 3000, step_ms=50, since_us=replugged, feed=True)
         assert back.t_us - replugged <= 2_100_000  # probed every 2 s
         r.hold(2000)
         assert r.lcd()[0] == "set 1.000m/s CW ", "re-initialised and redrawn"

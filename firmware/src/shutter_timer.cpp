@@ -65,6 +65,7 @@ volatile bool g_edge_taken;     // taken and not yet collected by disarmEdge()
 volatile bool g_edge_shot;      // the pending shot came from a beam edge
 volatile uint32_t g_edge_not_before;  // tick
 volatile uint32_t g_edge_delay_us;
+volatile uint8_t g_edge_lead;  // what poll() gives the stub (bm_stub_lead) once due; 0: no stub
 volatile uint32_t g_edge_width_ticks;
 volatile uint32_t g_edge_min_ticks;
 volatile uint32_t g_edge_tick;  // edge of the taken shot
@@ -214,6 +215,14 @@ void cancel() {
 void armEdge(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us, uint32_t min_pulse_us) {
   uint32_t width_ticks = widthTicks(width_us);
   delay_us = clampUs(delay_us);
+  // The stub's OCR1A offset from its read: the pin rises at read + lead + 1 = edge + delay, or as
+  // early as the stub can make it. 0: a delay for the C handler.
+  const uint32_t d = delay_us * kTicksPerUs;
+  uint8_t lead = 0;
+  if (d <= kStubMaxTicks) {
+    const int8_t l = (int8_t)d - (int8_t)(kBeamLatencyTicks + 1);
+    lead = l > (int8_t)kStubMinLead ? (uint8_t)l : kStubMinLead;
+  }
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
     if (g_edge_taken) return;
     uint32_t now_us = micros();
@@ -223,9 +232,13 @@ void armEdge(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us, uint3
     g_edge_delay_us = delay_us;
     g_edge_width_ticks = width_ticks;
     g_edge_min_ticks = widthTicks(min_pulse_us);
+    g_edge_lead = lead;
     g_edge_armed = true;
     bm_stub_lead = 0;  // poll() sets it again once the edge is due
   }
+  // Already due (the usual case): the stub at once, not a loop pass later. An edge in between
+  // (it came 0.7 ms after WAIT_EDGE in a trial) went the C handler's way, ~20 us late.
+  poll();
 }
 
 bool disarmEdge(uint32_t* edge_us, uint32_t* at_us) {
@@ -235,9 +248,10 @@ bool disarmEdge(uint32_t* edge_us, uint32_t* at_us) {
     bm_stub_lead = 0;
     taken = g_edge_taken;
     g_edge_taken = false;
-    *edge_us = g_edge_us;
+    const uint32_t edge = g_edge_us;  // one volatile read (flash)
+    *edge_us = edge;
     // Not re-armed while taken, so the delay is still the one the shot was scheduled with.
-    *at_us = g_edge_us + g_edge_delay_us;
+    *at_us = edge + g_edge_delay_us;
   }
   return taken;
 }
@@ -268,15 +282,13 @@ bool onBeamEdge(uint32_t read_tick) {
   return true;
 }
 
-void poll() {
+__attribute__((noinline)) void poll() {
+  // Once armed (or with nothing to arm) without disabling interrupts: a beam edge that comes
+  // while they are off is read, and shot, that much later.
+  if (bm_stub_lead || !g_edge_lead || !g_edge_armed) return;
   ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
-    const uint32_t d = g_edge_delay_us * kTicksPerUs;  // from the edge; the stub counts from its read
-    if (g_edge_armed && d <= kStubMaxTicks && !bm_stub_lead && g_state == IDLE &&
-        (int32_t)(ticksNow() - g_edge_not_before) >= 0) {
-      // The pin rises at read + lead + 1 = edge + d, or as early as the stub can make it.
-      const int16_t lead = (int16_t)d - (int16_t)(kBeamLatencyTicks + 1);
-      bm_stub_lead = lead > kStubMinLead ? (uint8_t)lead : kStubMinLead;
-    }
+    if (g_edge_armed && g_state == IDLE && (int32_t)(ticksNow() - g_edge_not_before) >= 0)
+      bm_stub_lead = g_edge_lead;
   }
 }
 
