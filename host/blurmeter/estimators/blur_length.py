@@ -42,6 +42,7 @@ import math
 import cv2
 import numpy as np
 
+from ._smear_fit import fit_smear
 from .base import Estimator
 
 __all__ = ["BlurLength", "linear_table"]
@@ -59,16 +60,6 @@ def linear_table(tone_curve: str = "srgb", gamma: float = 2.2) -> np.ndarray:
     else:
         lin = v
     return lin.astype(np.float64)
-
-
-def _shape_factor(k: np.ndarray, u: float) -> np.ndarray:
-    """sinc(k·√u) for u >= 0, and its continuation sinh(πk√-u)/(πk√-u) for u < 0."""
-    if u >= 0:
-        return np.sinc(k * math.sqrt(u))
-    a = math.pi * k * math.sqrt(-u)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.sinh(a) / a
-    return np.where(a > 0, out, 1.0)
 
 
 class BlurLength(Estimator):
@@ -104,8 +95,15 @@ class BlurLength(Estimator):
     summary = "physical smear length along the motion from the marker's row/column marginals (px)"
 
     def __init__(self, options=None, *, tone_curve: str = "srgb", gamma: float = 2.2, margin_px: int = 16,
-                 max_frequency: float = 0.3, max_residual: float = 0.08, max_negative_px: float = 4.0):
+                 max_frequency: float = 0.3, max_residual: float = 0.08, max_negative_px: float = 4.0,
+                 flicker_hz: float = 100.0, exposure_s: float = 1.0 / 60.0, flicker_prior: float = 0.1):
         super().__init__(options)
+        for name, value in (("flicker_hz", flicker_hz), ("exposure_s", exposure_s), ("flicker_prior", flicker_prior)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+        if flicker_hz > 0 and not (exposure_s > 0 and flicker_prior > 0):
+            raise ValueError("a flicker model (flicker_hz > 0) needs exposure_s > 0 and flicker_prior > 0; "
+                             "set flicker_hz=0 for steady light")
         if tone_curve not in _TONE_CURVES:
             raise ValueError(f"tone_curve must be one of {_TONE_CURVES}, got {tone_curve!r}")
         if not (0 < max_frequency <= 0.5):
@@ -115,12 +113,19 @@ class BlurLength(Estimator):
         self.tone_curve, self.gamma = tone_curve, float(gamma)
         self.margin_px, self.max_frequency, self.max_residual = int(margin_px), float(max_frequency), float(max_residual)
         self.max_negative_px = float(max_negative_px)
+        self.flicker_hz, self.exposure_s, self.flicker_prior = float(flicker_hz), float(exposure_s), float(flicker_prior)
         self._table = linear_table(tone_curve, self.gamma)
 
     def params(self) -> dict:
         return {"tone_curve": self.tone_curve, "gamma": self.gamma, "margin_px": self.margin_px,
                 "max_frequency": self.max_frequency, "max_residual": self.max_residual,
-                "max_negative_px": self.max_negative_px}
+                "max_negative_px": self.max_negative_px, "flicker_hz": self.flicker_hz,
+                "exposure_s": self.exposure_s, "flicker_prior": self.flicker_prior}
+
+    @property
+    def flicker_cycles(self) -> float:
+        """Periods of the light's flicker in one exposure, n = flicker_hz × exposure_s (0: steady light)."""
+        return self.flicker_hz * self.exposure_s
 
     # -- stages ---------------------------------------------------------------------------------------
     def _linear(self, grey: np.ndarray) -> np.ndarray:
@@ -257,9 +262,18 @@ class BlurLength(Estimator):
         my, vy = _moments(v_real)
         vx -= shear * shear * vy
         u, d = float(np.clip(12.0 * (vx - vy), -25.0, float(nc * nc))), mx - my
-        u, d, resid = _fit(ku, Hu, Vu, u, d)
+        cycles = self.flicker_cycles
+        ridge = 0.0
+        if cycles > 0:
+            # Noise per stacked residual (real or imaginary part of one bin): half the pixel
+            # variance times the window's pixel count, from the paper rows above and below the smear.
+            edge = max(self.margin_px // 2, 2)
+            paper_rows = np.concatenate([c[:edge], c[-edge:]])
+            sigma = float(paper_rows.std())
+            ridge = 0.5 * nr * nc * sigma * sigma / (self.flicker_prior ** 2)
+        u, d, (fa, fb), resid = fit_smear(ku, Hu, Vu, u, d, cycles=cycles, ridge=ridge)
         length = math.copysign(math.sqrt(abs(u)), u)
-        details = {"shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
+        details = {"shear_px_per_row": shear, "flicker_weights": [float(fa), float(fb)], "offset_px": d, "fit_residual": resid,
                    "window_px": [int(x0), int(y0), int(x1 - x0), int(y1 - y0)], "contrast": contrast}
         if not math.isfinite(resid) or resid > self.max_residual:
             return self.fail(f"the smear is not a round marker moving along the rows "
@@ -277,46 +291,3 @@ def _moments(profile: np.ndarray) -> tuple[float, float]:
     w = profile.sum()
     mean = float((profile * x).sum() / w)
     return mean, float((profile * (x - mean) ** 2).sum() / w)
-
-
-def _fit(k, H, V, u, d, iterations: int = 30):
-    """Gauss–Newton (Levenberg-damped) for min Σ |H - V·S·e^{-2πikd}|² / (1 + S²) over (u, d).
-
-    H and V carry the same noise per frequency bin (both sum every window pixel once), so
-    the residual's variance is (1 + S²) times it: dividing by that is the maximum-likelihood
-    (total least squares) fit. Without it, a longer smear that damps V's noise looks better,
-    and the estimate is biased upwards in noisy frames.
-    """
-
-    def residual(u_, d_):
-        S = _shape_factor(k, u_)
-        return (H - V * S * np.exp(-2j * math.pi * k * d_)) / np.sqrt(1.0 + S * S)
-
-    r = residual(u, d)
-    sse = float(np.vdot(r, r).real)
-    lam = 1e-3
-    for _ in range(iterations):
-        du = max(0.5, 1e-3 * abs(u))
-        dr_du = (residual(u + du, d) - residual(u - du, d)) / (2 * du)
-        S = _shape_factor(k, u)
-        dr_dd = 2j * math.pi * k * (V * S * np.exp(-2j * math.pi * k * d)) / np.sqrt(1.0 + S * S)
-        J = np.stack([np.concatenate([dr_du.real, dr_du.imag]), np.concatenate([dr_dd.real, dr_dd.imag])], axis=1)
-        rr = np.concatenate([r.real, r.imag])
-        A = J.T @ J
-        g = J.T @ rr
-        improved = False
-        for _ in range(8):
-            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -g)
-            u_new, d_new = u + step[0], d + step[1]
-            r_new = residual(u_new, d_new)
-            sse_new = float(np.vdot(r_new, r_new).real)
-            if sse_new <= sse:
-                u, d, r, lam, improved = u_new, d_new, r_new, max(lam / 3, 1e-7), True
-                done = sse - sse_new <= 1e-10 * sse
-                sse = sse_new
-                break
-            lam *= 10
-        if not improved or done:
-            break
-    scale = float(np.vdot(H, H).real) / 2.0
-    return u, d, math.sqrt(sse / scale) if scale > 0 else math.inf
