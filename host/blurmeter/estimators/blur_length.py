@@ -265,25 +265,31 @@ class BlurLength(Estimator):
         cycles = self.flicker_cycles
         ridge = 0.0
         if cycles > 0:
-            # Noise per stacked residual (real or imaginary part of one bin): half the pixel
-            # variance times the window's pixel count, from the paper rows above and below the smear.
+            # The prior's weight: the noise per stacked residual (real or imaginary part of one
+            # bin), half the pixel variance of the paper rows above and below the smear times the
+            # window's pixel count, over the prior's variance. JPEG correlates the noise (2-3x more
+            # per bin at quality 75), which loosens the prior as much; refitting with the noise
+            # read from the fit's own residual was tried and changed no sweep's RMSE.
             edge = max(self.margin_px // 2, 2)
-            paper_rows = np.concatenate([c[:edge], c[-edge:]])
-            sigma = float(paper_rows.std())
-            ridge = 0.5 * nr * nc * sigma * sigma / (self.flicker_prior ** 2)
+            sigma = float(np.concatenate([c[:edge], c[-edge:]]).std())
+            ridge = 0.5 * nr * nc * sigma * sigma / self.flicker_prior ** 2
         u, d, (fa, fb), resid = fit_smear(ku, Hu, Vu, u, d, cycles=cycles, ridge=ridge)
-        length = math.copysign(math.sqrt(abs(u)), u)
-        details = {"shear_px_per_row": shear, "flicker_weights": [float(fa), float(fb)], "offset_px": d, "fit_residual": resid,
+        signed = math.copysign(math.sqrt(abs(u)), u)
+        details = {"signed_length_px": signed, "shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
                    "window_px": [int(x0), int(y0), int(x1 - x0), int(y1 - y0)], "contrast": contrast}
+        if cycles > 0:
+            details.update(flicker_weights=[float(fa), float(fb)], flicker_depth=float(math.hypot(fa, fb)))
         if not math.isfinite(resid) or resid > self.max_residual:
             return self.fail(f"the smear is not a round marker moving along the rows "
                              f"(fit residual {resid:.0%} > {self.max_residual:.0%})", **details)
-        if length < -self.max_negative_px:
-            return self.fail(f"the marker is {-length:.1f} px wider across the rows than along them: it is not "
+        if signed < -self.max_negative_px:
+            return self.fail(f"the marker is {-signed:.1f} px wider across the rows than along them: it is not "
                              f"moving along the rows, or it is not round", **details)
-        if length > nc:
-            return self.fail(f"fitted smear {length:.1f} px is longer than its window ({nc} px)", **details)
-        return self.result(length, **details)
+        if signed > nc:
+            return self.fail(f"fitted smear {signed:.1f} px is longer than its window ({nc} px)", **details)
+        # A length is >= 0: the best length under that constraint is 0 where the fit's L² is below 0
+        # (noise at rest), which halves the scatter of a resting marker's value (docs/estimators.md).
+        return self.result(max(signed, 0.0), **details)
 
 
 def _moments(profile: np.ndarray) -> tuple[float, float]:

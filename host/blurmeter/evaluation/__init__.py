@@ -11,7 +11,7 @@ Calibration metrics (LOIO CV-MAE, max and p95 error) come from
 :func:`blurmeter.calibration.fit_inverse`.
 """
 
-from .accuracy import JITTER_FLOOR_MPS, SETTINGS, SweepSetting, accuracy_study, sweep_values
+from .accuracy import JITTER_FLOOR_MPS, SETTINGS, SweepSetting, accuracy_study, estimator_from_spec, sweep_values
 from .cnr import CNR_STAGES, cnr, quality_loss, signal_box, stage_image
 from .report_data import read_study, write_study
 from .robustness import LADDERS, NOISE_LEVELS, perturb, robustness_study, study_size
@@ -19,7 +19,7 @@ from .sensitivity import PARAMETERS, sensitivity_study, variants
 from .stats import STAGES, StageRow, combined_scores, stage_table
 
 __all__ = [
-    "JITTER_FLOOR_MPS", "SETTINGS", "SweepSetting", "accuracy_study", "sweep_values",
+    "JITTER_FLOOR_MPS", "SETTINGS", "SweepSetting", "accuracy_study", "estimator_from_spec", "sweep_values",
     "CNR_STAGES", "cnr", "quality_loss", "signal_box", "stage_image", "read_study", "write_study",
     "LADDERS", "NOISE_LEVELS", "perturb", "robustness_study", "study_size",
     "PARAMETERS", "sensitivity_study", "variants", "STAGES", "StageRow", "combined_scores", "stage_table",

@@ -7,6 +7,10 @@ estimator's values (``blurmeter.calibration.fit_inverse``: level means,
 degree 2, every image held out of its own fit). The images are labelled with
 the nominal level, so the rig's ±0.01 m/s speed jitter is part of the error:
 it alone sets a floor of 0.01/√3 ≈ 0.0058 m/s.
+
+An estimator is named by its registry name or by a spec with constructor
+parameters, ``"blur-length:flicker_hz=0"`` (the pure box kernel), so one sweep
+compares variants of one estimator on the same images.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from ..calibration import CalibrationError, fit_inverse
 from ..estimators import get_estimator
 from ..sim import DEFAULT_SCENE, HARSH_SCENE, SceneConfig, encode_jpeg, image_seed, render_frame
 
-__all__ = ["SweepSetting", "SETTINGS", "sweep_values", "accuracy_study", "JITTER_FLOOR_MPS"]
+__all__ = ["SweepSetting", "SETTINGS", "sweep_values", "accuracy_study", "estimator_from_spec", "JITTER_FLOOR_MPS"]
 
 #: RMSE of uniform ±0.01 m/s speed jitter against the nominal label: 0.01 / sqrt(3).
 JITTER_FLOOR_MPS = 0.01 / math.sqrt(3.0)
@@ -56,6 +60,29 @@ SETTINGS = {
 }
 
 
+def estimator_from_spec(spec: str):
+    """``"name"`` or ``"name:key=value,key=value"`` -> an estimator (numbers parsed as floats).
+
+    Raises
+    ------
+    ValueError
+        A malformed parameter (the message names it); unknown names and
+        parameters raise ``EstimatorError``.
+    """
+    name, _, rest = spec.partition(":")
+    params = {}
+    for item in filter(None, (p.strip() for p in rest.split(","))):
+        key, eq, text = item.partition("=")
+        if not eq or not key.strip():
+            raise ValueError(f"estimator spec {spec!r}: {item!r} is not key=value")
+        try:
+            value = float(text)
+        except ValueError:
+            value = text.strip()
+        params[key.strip()] = value
+    return get_estimator(name.strip(), **params)
+
+
 def _camera_image(frame_rgb: np.ndarray, quality: int) -> np.ndarray:
     data = np.frombuffer(encode_jpeg(frame_rgb, quality), np.uint8)
     return cv2.cvtColor(cv2.imdecode(data, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
@@ -70,11 +97,12 @@ def sweep_values(setting: SweepSetting, seed: int, estimators, *, levels=None, p
     dict
         ``velocity`` (nominal, m/s), ``velocity_actual`` (m/s), ``blur_px``
         (true smear, px) and ``values[name]`` (NaN where not measurable), one
-        entry per image.
+        entry per image; ``params[name]`` is each estimator's ``params()``.
     """
     levels = [round(0.1 * i, 10) for i in range(11)] if levels is None else list(levels)
-    ests = {name: get_estimator(name) for name in estimators}
-    out = {"velocity": [], "velocity_actual": [], "blur_px": [], "values": {n: [] for n in ests}}
+    ests = {spec: estimator_from_spec(spec) for spec in estimators}
+    out = {"velocity": [], "velocity_actual": [], "blur_px": [], "values": {n: [] for n in ests},
+           "params": {n: e.params() for n, e in ests.items()}}
     for li, level in enumerate(levels):
         for n in range(1, per_level + 1):
             frame = render_frame(level, seed=image_seed(seed, li, n), scene=setting.scene)
@@ -100,7 +128,8 @@ def accuracy_study(settings=("default", "harsh"), seeds=(1, 2, 3), estimators=("
         One row per (setting, seed, estimator): ``cv_rmse_mps``, ``cv_mae_mps``,
         ``max_error_mps``, ``p95_error_mps`` (m/s, leave-one-image-out, degree
         ``degree`` on all levels), ``n_images``, ``n_measurable`` and
-        ``value_error_px_rms`` (RMS of value - true smear, px; px estimators only).
+        ``value_error_px_rms`` (RMS of value - true smear, px; px estimators only)
+        and ``params`` (the estimator's settings). ``estimator`` is the spec as given.
     """
     rows = []
     for sname in settings:
@@ -111,7 +140,8 @@ def accuracy_study(settings=("default", "harsh"), seeds=(1, 2, 3), estimators=("
             blur = np.asarray(data["blur_px"])
             for name, values in data["values"].items():
                 x = np.asarray(values, dtype=float)
-                row = {"setting": setting.name, "seed": int(seed), "estimator": name,
+                est = estimator_from_spec(name)
+                row = {"setting": setting.name, "seed": int(seed), "estimator": name, "params": data["params"][name],
                        "n_images": int(x.size), "n_measurable": int(np.isfinite(x).sum())}
                 try:
                     fit = fit_inverse(v, x, degree=degree, max_velocity=None)
@@ -120,7 +150,7 @@ def accuracy_study(settings=("default", "harsh"), seeds=(1, 2, 3), estimators=("
                 except CalibrationError as exc:
                     row.update(cv_rmse_mps=math.nan, cv_mae_mps=math.nan, max_error_mps=math.nan,
                                p95_error_mps=math.nan, monotonic=False, error=str(exc))
-                if get_estimator(name).unit == "px" and name != "maq":
+                if est.unit == "px" and est.name != "maq":
                     ok = np.isfinite(x)
                     row["value_error_px_rms"] = float(np.sqrt(np.mean((x[ok] - blur[ok]) ** 2))) if ok.any() else math.nan
                 rows.append(row)
