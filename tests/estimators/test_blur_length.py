@@ -101,3 +101,69 @@ def test_additive_noise_a_moderate_level_is_read_an_extreme_one_refused():
     extreme, _ = perturb(f.image, "noise", 0.4, rng, resolve_options("reference"))
     r = EST.measure(extreme)
     assert not r.measurable and "too noisy to find the marker" in r.reason
+
+
+# -- flickering light ---------------------------------------------------------------------------------
+STRONG_FLICKER = CLASSIC_SCENE.replace(flicker_depth=0.3)        # 30 % at 100 Hz, 1/60 s: n = 5/3 periods
+BOX = get_estimator("blur-length", flicker_hz=0)
+
+
+def test_strong_flicker_the_flicker_kernel_reads_the_length_the_box_does_not():
+    errs_box, errs = [], []
+    for seed in (11, 12, 13, 14):
+        f = render_frame(1.0, seed=seed, scene=STRONG_FLICKER)
+        r, b = EST.measure(f.image), BOX.measure(f.image)
+        assert r.measurable and b.measurable
+        errs.append(r.value - f.blur_px)
+        errs_box.append(b.value - f.blur_px)
+    # The weighted smear's centroid and spread move with the flicker's phase: the box is off by
+    # up to ~3 px at 70 px; the flicker kernel stays within a few tenths.
+    assert np.abs(errs).max() < 0.4, errs
+    assert np.sqrt(np.mean(np.square(errs_box))) > 1.0, errs_box
+    assert np.sqrt(np.mean(np.square(errs))) < 0.25 * np.sqrt(np.mean(np.square(errs_box)))
+
+
+def test_the_fitted_flicker_weights_are_the_lights_depth_and_phase():
+    # Moving left, x = -v t from the smear's centre, so I(t) = 1 + m sin(2 pi f t + phi) weights the
+    # box by 1 + m sin(phi) cos(2 pi n x / L) - m cos(phi) sin(2 pi n x / L).
+    for seed in (11, 12, 13):
+        f = render_frame(1.0, seed=seed, scene=STRONG_FLICKER)
+        phi = f.metadata["effects"]["flicker_phase_rad"]
+        a, b = EST.measure(f.image).details["flicker_weights"]
+        n = 100.0 / 60.0
+        scale = 1.0 + 0.3 * math.sin(phi) * math.sin(math.pi * n) / (math.pi * n)   # the weight's mean
+        assert a == pytest.approx(0.3 * math.sin(phi) / scale, abs=0.035), (phi, a, b)
+        assert b == pytest.approx(-0.3 * math.cos(phi) / scale, abs=0.035), (phi, a, b)
+
+
+def test_in_steady_light_the_flicker_kernel_costs_under_a_tenth_of_a_pixel():
+    for i, v in enumerate((0.2, 0.6, 1.0)):
+        f = render_frame(v, seed=30 + i, scene=CLASSIC_SCENE)
+        r, b = EST.measure(_jpeg(f.image)), BOX.measure(_jpeg(f.image))
+        assert abs(r.value - b.value) < 0.1
+        assert "flicker_weights" not in b.details
+        if v >= 0.6:                    # long enough to show a pattern: none is read where none is
+            assert r.details["flicker_depth"] < 0.03
+
+
+def test_at_rest_the_value_is_the_length_under_L_at_least_0():
+    values, signed = [], []
+    for seed in range(50, 58):
+        r = EST.measure(render_frame(0.0, seed=seed).image)
+        assert r.measurable
+        values.append(r.value)
+        signed.append(r.details["signed_length_px"])
+    values, signed = np.array(values), np.array(signed)
+    assert (signed < 0).any() and (signed > 0).any()         # noise at rest scatters L² both ways
+    assert np.array_equal(values, np.maximum(signed, 0.0))
+    assert np.sqrt(np.mean(values ** 2)) < 0.8 * np.sqrt(np.mean(signed ** 2))
+
+
+def test_flicker_options_are_checked_and_recorded():
+    est = get_estimator("blur-length", flicker_hz=120.0, exposure_s=0.01)
+    assert est.flicker_cycles == pytest.approx(1.2)
+    assert est.params()["flicker_hz"] == 120.0 and est.params()["exposure_s"] == 0.01
+    with pytest.raises(ValueError, match="flicker_hz must be a number >= 0"):
+        get_estimator("blur-length", flicker_hz=-50.0)
+    with pytest.raises(ValueError, match="needs exposure_s > 0"):
+        get_estimator("blur-length", exposure_s=0.0)

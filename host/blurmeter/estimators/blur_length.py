@@ -26,13 +26,21 @@ Camera effects it undoes:
   out by a smooth (quadratic) fit of the paper around the marker;
 * a rolling shutter shears the smear (each row read a little later); the shear
   is measured from the row centroids and removed in the row spectra before
-  summing, so ``H`` is that of an unsheared marker.
+  summing, so ``H`` is that of an unsheared marker;
+* light that flickers during the exposure (mains lamps: twice the mains
+  frequency) weights the smear unevenly, so the kernel is not a box: it is a
+  box times ``1 + a·cos + b·sin`` of ``n = flicker_hz × exposure_s`` periods
+  over its length, a and b fitted with the length (``_smear_fit``). With the
+  pure box, 10 % flicker at 100 Hz in a 1/60 s exposure costs 0.5 px RMS at
+  70 px; with this kernel 0.08 px. ``flicker_hz=0`` fits the pure box.
 
-Near rest the fit is made in ``u = L²``, allowed to go slightly negative
-(``sinc`` continued as ``sinh``), so that noise at rest scatters the estimate
-symmetrically about 0 instead of biasing it upwards; the value reported is
-``sign(u)·√|u|``. A small negative value therefore means "no smear, within
-noise". See docs/estimators.md.
+The fit is made in ``u = L²``, allowed to go slightly negative (``sinc``
+continued as ``sinh``) so that it is smooth through rest. The value reported
+is the length under the constraint L >= 0: ``√u``, and 0 where the fitted u
+is negative (noise at rest; ``details["signed_length_px"]`` keeps the signed
+``sign(u)·√|u|``). At rest the values are therefore 0 or a little above
+(about +0.4 px on average, which a calibration's rest level absorbs), with
+half the scatter of the signed value. See docs/estimators.md.
 """
 
 from __future__ import annotations
@@ -84,9 +92,25 @@ class BlurLength(Estimator):
         round marker moving along the rows (wrong direction, two markers, a
         non-round target) and the image is not measurable.
     max_negative_px : float
-        At rest, noise scatters the value a little below 0; a value below
-        ``-max_negative_px`` means the marker is wider across the rows than
-        along them (motion along the columns, an oval target): not measurable.
+        At rest, noise scatters the signed length a little below 0 (reported
+        as 0); a signed length below ``-max_negative_px`` means the marker is
+        wider across the rows than along them (motion along the columns, an
+        oval target): not measurable.
+    flicker_hz : float
+        Flicker frequency of the room light (Hz): twice the mains frequency
+        for mains lamps (100 Hz on 50 Hz mains, 120 Hz on 60 Hz); 0 for steady
+        light (the pure box kernel). Default 100 Hz, the paper's rig.
+    exposure_s : float
+        The camera's exposure time (s); default 1/60 s, the paper's. Only the
+        product ``flicker_hz × exposure_s`` (flicker periods per exposure) is
+        used: set both to the lab's, since a wrong product fits the wrong
+        pattern (120 Hz light read with the 100 Hz default errs 0.7 px at
+        70 px, more than the pure box's 0.3 px).
+    flicker_prior : float
+        Prior width of the flicker weights a and b (the light's modulation
+        depth as the exposure saw it); 0.1 = 10 %. It holds them near 0 where
+        the smear is too short to show the pattern; long smears are fitted
+        freely (30 % flicker is read to 29 % at 70 px).
     """
 
     name = "blur-length"
