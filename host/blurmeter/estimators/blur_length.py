@@ -31,16 +31,16 @@ Camera effects it undoes:
   frequency) weights the smear unevenly, so the kernel is not a box: it is a
   box times ``1 + a·cos + b·sin`` of ``n = flicker_hz × exposure_s`` periods
   over its length, a and b fitted with the length (``_smear_fit``). With the
-  pure box, 10 % flicker at 100 Hz in a 1/60 s exposure costs 0.5 px RMS at
-  70 px; with this kernel 0.08 px. ``flicker_hz=0`` fits the pure box.
+  pure box, 10 % flicker at 100 Hz in a 1/60 s exposure costs 0.5-0.6 px RMS
+  at 70 px; with this kernel 0.08 px. ``flicker_hz=0`` fits the pure box.
 
 The fit is made in ``u = L²``, allowed to go slightly negative (``sinc``
 continued as ``sinh``) so that it is smooth through rest. The value reported
 is the length under the constraint L >= 0: ``√u``, and 0 where the fitted u
 is negative (noise at rest; ``details["signed_length_px"]`` keeps the signed
 ``sign(u)·√|u|``). At rest the values are therefore 0 or a little above
-(about +0.4 px on average, which a calibration's rest level absorbs), with
-half the scatter of the signed value. See docs/estimators.md.
+(0.2-0.7 px on average on the simulator, which a calibration's rest level
+absorbs), with about half the scatter of the signed value. See docs/estimators.md.
 """
 
 from __future__ import annotations
@@ -99,7 +99,8 @@ class BlurLength(Estimator):
     flicker_hz : float
         Flicker frequency of the room light (Hz): twice the mains frequency
         for mains lamps (100 Hz on 50 Hz mains, 120 Hz on 60 Hz); 0 for steady
-        light (the pure box kernel). Default 100 Hz, the paper's rig.
+        light (the pure box kernel). Default 100 Hz: lamps on 50 Hz mains, as
+        the simulator's light.
     exposure_s : float
         The camera's exposure time (s); default 1/60 s, the paper's. Only the
         product ``flicker_hz × exposure_s`` (flicker periods per exposure) is
@@ -110,7 +111,7 @@ class BlurLength(Estimator):
         Prior width of the flicker weights a and b (the light's modulation
         depth as the exposure saw it); 0.1 = 10 %. It holds them near 0 where
         the smear is too short to show the pattern; long smears are fitted
-        freely (30 % flicker is read to 29 % at 70 px).
+        freely (30 % flicker is read as 27-30 % at 70 px).
     """
 
     name = "blur-length"
