@@ -106,6 +106,7 @@ def test_additive_noise_a_moderate_level_is_read_an_extreme_one_refused():
 # -- flickering light ---------------------------------------------------------------------------------
 STRONG_FLICKER = CLASSIC_SCENE.replace(flicker_depth=0.3)        # 30 % at 100 Hz, 1/60 s: n = 5/3 periods
 BOX = get_estimator("blur-length", flicker_hz=0)
+ONLY_100HZ = get_estimator("blur-length", flicker_hz=100)
 
 
 def test_strong_flicker_the_flicker_kernel_reads_the_length_the_box_does_not():
@@ -121,6 +122,25 @@ def test_strong_flicker_the_flicker_kernel_reads_the_length_the_box_does_not():
     assert np.abs(errs).max() < 0.4, errs
     assert np.sqrt(np.mean(np.square(errs_box))) > 1.0, errs_box
     assert np.sqrt(np.mean(np.square(errs))) < 0.25 * np.sqrt(np.mean(np.square(errs_box)))
+
+
+def test_the_mains_is_told_from_the_smear_and_a_wrong_single_setting_is_worse_than_the_box():
+    # 60 Hz mains: 120 Hz flicker, n = 2 periods per 1/60 s exposure.
+    scene = CLASSIC_SCENE.replace(flicker_depth=0.3, flicker_hz=120.0)
+    errs, errs_100, errs_box = [], [], []
+    for seed in (11, 12, 13, 14):
+        f = render_frame(1.0, seed=seed, scene=scene)
+        r = EST.measure(f.image)
+        assert r.details["flicker_hz"] == 120.0
+        errs.append(r.value - f.blur_px)
+        errs_100.append(ONLY_100HZ.measure(f.image).value - f.blur_px)
+        errs_box.append(BOX.measure(f.image).value - f.blur_px)
+    rms = [float(np.sqrt(np.mean(np.square(e)))) for e in (errs, errs_100, errs_box)]
+    assert np.abs(errs).max() < 0.4, errs
+    assert rms[1] > rms[2] > 2 * rms[0], rms
+    # And 100 Hz light is read as such.
+    for seed in (11, 12):
+        assert EST.measure(render_frame(1.0, seed=seed, scene=STRONG_FLICKER).image).details["flicker_hz"] == 100.0
 
 
 def test_the_fitted_flicker_weights_are_the_lights_depth_and_phase():
@@ -161,8 +181,12 @@ def test_at_rest_the_value_is_the_length_under_L_at_least_0():
 
 def test_flicker_options_are_checked_and_recorded():
     est = get_estimator("blur-length", flicker_hz=120.0, exposure_s=0.01)
-    assert est.flicker_cycles == pytest.approx(1.2)
+    assert est.flicker_cycles == pytest.approx((1.2,))
     assert est.params()["flicker_hz"] == 120.0 and est.params()["exposure_s"] == 0.01
+    assert EST.params()["flicker_hz"] == [100.0, 120.0]         # either mains, by default
+    assert get_estimator("blur-length", **EST.params()).flicker_hz == (100.0, 120.0)   # a model's params
+    with pytest.raises(ValueError, match="cannot be one of several"):
+        get_estimator("blur-length", flicker_hz=(0, 100))
     with pytest.raises(ValueError, match="flicker_hz must be a number >= 0"):
         get_estimator("blur-length", flicker_hz=-50.0)
     with pytest.raises(ValueError, match="needs exposure_s > 0"):

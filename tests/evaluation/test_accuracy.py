@@ -12,6 +12,7 @@ def test_a_spec_names_an_estimator_and_its_parameters():
     p = est.params()
     assert p["flicker_hz"] == 0.0 and p["margin_px"] == 8 and p["tone_curve"] == "linear"
     assert estimator_from_spec("maq").name == "maq"
+    assert estimator_from_spec("blur-length:flicker_hz=100/120").params()["flicker_hz"] == [100.0, 120.0]
 
 
 def test_a_malformed_or_unknown_spec_is_refused():

@@ -40,6 +40,14 @@ def _sinc(x: np.ndarray) -> np.ndarray:
     return out
 
 
+def _dsinc(x: np.ndarray) -> np.ndarray:
+    """d sinc(x)/dx = (cos(πx) − sinc(x))/x, 0 at 0."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        out = (np.cos(np.pi * x) - _sinc(x)) / x
+    out[x == 0] = 0.0
+    return out
+
+
 def shape_factor(k: np.ndarray, u: float) -> np.ndarray:
     """sinc(k·√u) for u >= 0, and its continuation sinh(πk√-u)/(πk√-u) for u < 0."""
     if u >= 0:
@@ -55,6 +63,10 @@ def _flicker_basis(k: np.ndarray, u: float, cycles: float, s0: np.ndarray):
     kl = k * math.sqrt(u)
     lo, hi = _sinc(kl - cycles), _sinc(kl + cycles)
     return 0.5 * (lo + hi) - math.sin(math.pi * cycles) / (math.pi * cycles) * s0, 0.5 * (lo - hi)
+
+
+#: Below this u (px²) the u-derivative is taken by differences: the analytic one has a 1/√u.
+_ANALYTIC_MIN_U = 4.0
 
 
 class _Model:
@@ -87,12 +99,26 @@ class _Model:
         return np.concatenate(out)
 
     def jacobian(self, p) -> np.ndarray:
-        """∂r/∂p: u by central differences, d, a and b analytically."""
+        """∂r/∂p analytically (u by central differences near rest, where ∂/∂u of sinc(k√u) is singular)."""
         u, d, a, b = p
-        du = max(0.5, 1e-3 * abs(u))
-        dr_du = (self.residual((u + du, d, a, b)) - self.residual((u - du, d, a, b))) / (2 * du)
         g, w, s0, ca, cb = self.parts(u, d)
         h = s0 + a * ca - 1j * b * cb
+        if u > _ANALYTIC_MIN_U:
+            L = math.sqrt(u)
+            kl, dl = self.k * L, self.k / (2.0 * L)                    # d(kL)/du
+            ds0 = _dsinc(kl) * dl
+            dh = ds0
+            if self.flicker:
+                dlo, dhi = _dsinc(kl - self.cycles) * dl, _dsinc(kl + self.cycles) * dl
+                sinc_n = math.sin(math.pi * self.cycles) / (math.pi * self.cycles)
+                dh = ds0 + a * (0.5 * (dlo + dhi) - sinc_n * ds0) - 1j * b * 0.5 * (dlo - dhi)
+            # r = (H − g·h)/w with w = √(1 + s0²): the weight moves with u too.
+            r = (self.H - g * h) / w
+            du_c = (-g * dh - r * (s0 * ds0 / w)) / w
+            dr_du = np.concatenate([du_c.real, du_c.imag] + ([np.zeros(2)] if self.flicker else []))
+        else:
+            du = max(0.5, 1e-3 * abs(u))
+            dr_du = (self.residual((u + du, d, a, b)) - self.residual((u - du, d, a, b))) / (2 * du)
         cols = [2j * math.pi * self.k * g * h / w]
         if self.flicker:
             cols += [-g * ca / w, 1j * g * cb / w]
@@ -120,7 +146,9 @@ def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, iterati
 
     Returns
     -------
-    u, d, (a, b), relative residual
+    u, d, (a, b), relative residual, objective
+        The objective is the minimised sum (residual plus prior), which
+        compares fits of one image with different ``cycles``.
     """
     model = _Model(k, H, V, cycles, ridge)
     p = np.array([u, d, 0.0, 0.0])
@@ -144,7 +172,7 @@ def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, iterati
             r_new = model.residual(p_new)
             sse_new = float(r_new @ r_new)
             if sse_new <= sse:
-                done = sse - sse_new <= 1e-10 * sse
+                done = sse - sse_new <= 1e-8 * sse
                 p, r, sse, lam, improved = p_new, r_new, sse_new, max(lam / 3, 1e-7), True
                 break
             lam *= 10
@@ -153,4 +181,5 @@ def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, iterati
     n = 2 * k.size
     fit_sse = float(r[:n] @ r[:n])
     scale = float(np.vdot(H, H).real) / 2.0
-    return float(p[0]), float(p[1]), (float(p[2]), float(p[3])), (math.sqrt(fit_sse / scale) if scale > 0 else math.inf)
+    return (float(p[0]), float(p[1]), (float(p[2]), float(p[3])),
+            (math.sqrt(fit_sse / scale) if scale > 0 else math.inf), sse)

@@ -33,6 +33,9 @@ Camera effects it undoes:
   over its length, a and b fitted with the length (``_smear_fit``). With the
   pure box, 10 % flicker at 100 Hz in a 1/60 s exposure costs 0.5-0.6 px RMS
   at 70 px; with this kernel 0.08 px. ``flicker_hz=0`` fits the pure box.
+  Several candidate frequencies (default 100 and 120 Hz: lamps on 50 or 60
+  Hz mains) are each fitted to a smear long enough to show the pattern, and
+  the better fit is kept.
 
 The fit is made in ``u = L²``, allowed to go slightly negative (``sinc``
 continued as ``sinh``) so that it is smooth through rest. The value reported
@@ -56,6 +59,9 @@ from .base import Estimator
 __all__ = ["BlurLength", "linear_table"]
 
 _TONE_CURVES = ("srgb", "gamma", "linear")
+#: Shortest smear (px) on which the flicker candidates are told apart: its pattern period is then
+#: at most 6 px, well inside the fitted band; shorter smears take the first candidate.
+_SELECT_MIN_PX = 10.0
 
 
 def linear_table(tone_curve: str = "srgb", gamma: float = 2.2) -> np.ndarray:
@@ -96,17 +102,19 @@ class BlurLength(Estimator):
         as 0); a signed length below ``-max_negative_px`` means the marker is
         wider across the rows than along them (motion along the columns, an
         oval target): not measurable.
-    flicker_hz : float
+    flicker_hz : float or sequence of float
         Flicker frequency of the room light (Hz): twice the mains frequency
         for mains lamps (100 Hz on 50 Hz mains, 120 Hz on 60 Hz); 0 for steady
-        light (the pure box kernel). Default 100 Hz: lamps on 50 Hz mains, as
-        the simulator's light.
+        light (the pure box kernel). Several candidates: smears of at least
+        10 px are fitted with each and the lowest objective wins (shorter
+        ones take the first; they cannot tell, and it matters little there).
+        Default (100, 120): either mains. The lab's one frequency is best.
     exposure_s : float
         The camera's exposure time (s); default 1/60 s, the paper's. Only the
         product ``flicker_hz × exposure_s`` (flicker periods per exposure) is
-        used: set both to the lab's, since a wrong product fits the wrong
-        pattern (120 Hz light read with the 100 Hz default errs 0.7 px at
-        70 px, more than the pure box's 0.3 px).
+        used: a wrong product fits the wrong pattern (120 Hz light read with
+        ``flicker_hz=100`` alone errs 0.7 px at 70 px, more than the pure
+        box's 0.3 px), so set it to the lab's.
     flicker_prior : float
         Prior width of the flicker weights a and b (the light's modulation
         depth as the exposure saw it); 0.1 = 10 %. It holds them near 0 where
@@ -121,12 +129,19 @@ class BlurLength(Estimator):
 
     def __init__(self, options=None, *, tone_curve: str = "srgb", gamma: float = 2.2, margin_px: int = 16,
                  max_frequency: float = 0.3, max_residual: float = 0.08, max_negative_px: float = 4.0,
-                 flicker_hz: float = 100.0, exposure_s: float = 1.0 / 60.0, flicker_prior: float = 0.1):
+                 flicker_hz=(100.0, 120.0), exposure_s: float = 1.0 / 60.0, flicker_prior: float = 0.1):
         super().__init__(options)
-        for name, value in (("flicker_hz", flicker_hz), ("exposure_s", exposure_s), ("flicker_prior", flicker_prior)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        candidates = tuple(flicker_hz) if isinstance(flicker_hz, (list, tuple)) else (flicker_hz,)
+        for name, value in ([("flicker_hz", f) for f in candidates]
+                            + [("exposure_s", exposure_s), ("flicker_prior", flicker_prior)]):
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {value!r}")
-        if flicker_hz > 0 and not (exposure_s > 0 and flicker_prior > 0):
+        if not candidates:
+            raise ValueError("flicker_hz needs at least one frequency (0 for steady light)")
+        if len(candidates) > 1 and 0 in candidates:
+            raise ValueError("flicker_hz: 0 (steady light) cannot be one of several candidates; steady light "
+                             "is any flicker kernel with a = b = 0")
+        if candidates[0] > 0 and not (exposure_s > 0 and flicker_prior > 0):
             raise ValueError("a flicker model (flicker_hz > 0) needs exposure_s > 0 and flicker_prior > 0; "
                              "set flicker_hz=0 for steady light")
         if tone_curve not in _TONE_CURVES:
@@ -138,19 +153,22 @@ class BlurLength(Estimator):
         self.tone_curve, self.gamma = tone_curve, float(gamma)
         self.margin_px, self.max_frequency, self.max_residual = int(margin_px), float(max_frequency), float(max_residual)
         self.max_negative_px = float(max_negative_px)
-        self.flicker_hz, self.exposure_s, self.flicker_prior = float(flicker_hz), float(exposure_s), float(flicker_prior)
+        self.flicker_hz = tuple(float(f) for f in candidates)
+        self.exposure_s, self.flicker_prior = float(exposure_s), float(flicker_prior)
         self._table = linear_table(tone_curve, self.gamma)
 
     def params(self) -> dict:
         return {"tone_curve": self.tone_curve, "gamma": self.gamma, "margin_px": self.margin_px,
                 "max_frequency": self.max_frequency, "max_residual": self.max_residual,
-                "max_negative_px": self.max_negative_px, "flicker_hz": self.flicker_hz,
+                "max_negative_px": self.max_negative_px,
+                "flicker_hz": self.flicker_hz[0] if len(self.flicker_hz) == 1 else list(self.flicker_hz),
                 "exposure_s": self.exposure_s, "flicker_prior": self.flicker_prior}
 
     @property
-    def flicker_cycles(self) -> float:
-        """Periods of the light's flicker in one exposure, n = flicker_hz × exposure_s (0: steady light)."""
-        return self.flicker_hz * self.exposure_s
+    def flicker_cycles(self) -> tuple:
+        """Periods of the light's flicker in one exposure, n = flicker_hz × exposure_s, per candidate
+        (0: steady light)."""
+        return tuple(f * self.exposure_s for f in self.flicker_hz)
 
     # -- stages ---------------------------------------------------------------------------------------
     def _linear(self, grey: np.ndarray) -> np.ndarray:
@@ -287,7 +305,7 @@ class BlurLength(Estimator):
         my, vy = _moments(v_real)
         vx -= shear * shear * vy
         u, d = float(np.clip(12.0 * (vx - vy), -25.0, float(nc * nc))), mx - my
-        cycles = self.flicker_cycles
+        cycles, *others = self.flicker_cycles
         ridge = 0.0
         if cycles > 0:
             # The prior's weight: the noise per stacked residual (real or imaginary part of one
@@ -298,12 +316,20 @@ class BlurLength(Estimator):
             edge = max(self.margin_px // 2, 2)
             sigma = float(np.concatenate([c[:edge], c[-edge:]]).std())
             ridge = 0.5 * nr * nc * sigma * sigma / self.flicker_prior ** 2
-        u, d, (fa, fb), resid = fit_smear(ku, Hu, Vu, u, d, cycles=cycles, ridge=ridge)
+        fit = fit_smear(ku, Hu, Vu, u, d, cycles=cycles, ridge=ridge)
+        hz = self.flicker_hz[0]
+        if others and fit[0] >= _SELECT_MIN_PX ** 2:
+            for f, n_alt in zip(self.flicker_hz[1:], others):
+                alt = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=n_alt, ridge=ridge)
+                if alt[4] < fit[4]:
+                    fit, hz = alt, f
+        u, d, (fa, fb), resid, _ = fit
         signed = math.copysign(math.sqrt(abs(u)), u)
         details = {"signed_length_px": signed, "shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
                    "window_px": [int(x0), int(y0), int(x1 - x0), int(y1 - y0)], "contrast": contrast}
         if cycles > 0:
-            details.update(flicker_weights=[float(fa), float(fb)], flicker_depth=float(math.hypot(fa, fb)))
+            details.update(flicker_hz=hz, flicker_weights=[float(fa), float(fb)],
+                           flicker_depth=float(math.hypot(fa, fb)))
         if not math.isfinite(resid) or resid > self.max_residual:
             return self.fail(f"the smear is not a round marker moving along the rows "
                              f"(fit residual {resid:.0%} > {self.max_residual:.0%})", **details)

@@ -61,7 +61,10 @@ SETTINGS = {
 
 
 def estimator_from_spec(spec: str):
-    """``"name"`` or ``"name:key=value,key=value"`` -> an estimator (numbers parsed as floats).
+    """``"name"`` or ``"name:key=value,key=value"`` -> an estimator.
+
+    Numbers are parsed as floats, ``a/b`` as a tuple of them
+    (``blur-length:flicker_hz=100/120``), anything else is a string.
 
     Raises
     ------
@@ -76,7 +79,8 @@ def estimator_from_spec(spec: str):
         if not eq or not key.strip():
             raise ValueError(f"estimator spec {spec!r}: {item!r} is not key=value")
         try:
-            value = float(text)
+            parts = tuple(float(t) for t in text.split("/"))
+            value = parts[0] if len(parts) == 1 else parts
         except ValueError:
             value = text.strip()
         params[key.strip()] = value
