@@ -26,13 +26,24 @@ Camera effects it undoes:
   out by a smooth (quadratic) fit of the paper around the marker;
 * a rolling shutter shears the smear (each row read a little later); the shear
   is measured from the row centroids and removed in the row spectra before
-  summing, so ``H`` is that of an unsheared marker.
+  summing, so ``H`` is that of an unsheared marker;
+* light that flickers during the exposure (mains lamps: twice the mains
+  frequency) weights the smear unevenly, so the kernel is not a box: it is a
+  box times ``1 + a·cos + b·sin`` of ``n = flicker_hz × exposure_s`` periods
+  over its length, a and b fitted with the length (``_smear_fit``). With the
+  pure box, 10 % flicker at 100 Hz in a 1/60 s exposure costs 0.5-0.6 px RMS
+  at 70 px; with this kernel 0.08 px. ``flicker_hz=0`` fits the pure box.
+  Several candidate frequencies (default 100 and 120 Hz: lamps on 50 or 60
+  Hz mains) are each fitted to a smear long enough to show the pattern, and
+  the better fit is kept.
 
-Near rest the fit is made in ``u = L²``, allowed to go slightly negative
-(``sinc`` continued as ``sinh``), so that noise at rest scatters the estimate
-symmetrically about 0 instead of biasing it upwards; the value reported is
-``sign(u)·√|u|``. A small negative value therefore means "no smear, within
-noise". See docs/estimators.md.
+The fit is made in ``u = L²``, allowed to go slightly negative (``sinc``
+continued as ``sinh``) so that it is smooth through rest. The value reported
+is the length under the constraint L >= 0: ``√u``, and 0 where the fitted u
+is negative (noise at rest; ``details["signed_length_px"]`` keeps the signed
+``sign(u)·√|u|``). At rest the values are therefore 0 or a little above
+(0.2-0.7 px on average on the simulator, which a calibration's rest level
+absorbs), with about half the scatter of the signed value. See docs/estimators.md.
 """
 
 from __future__ import annotations
@@ -42,11 +53,15 @@ import math
 import cv2
 import numpy as np
 
+from ._smear_fit import fit_smear
 from .base import Estimator
 
 __all__ = ["BlurLength", "linear_table"]
 
 _TONE_CURVES = ("srgb", "gamma", "linear")
+#: Shortest smear (px) on which the flicker candidates are told apart: its pattern period is then
+#: at most 6 px, well inside the fitted band; shorter smears take the first candidate.
+_SELECT_MIN_PX = 10.0
 
 
 def linear_table(tone_curve: str = "srgb", gamma: float = 2.2) -> np.ndarray:
@@ -59,16 +74,6 @@ def linear_table(tone_curve: str = "srgb", gamma: float = 2.2) -> np.ndarray:
     else:
         lin = v
     return lin.astype(np.float64)
-
-
-def _shape_factor(k: np.ndarray, u: float) -> np.ndarray:
-    """sinc(k·√u) for u >= 0, and its continuation sinh(πk√-u)/(πk√-u) for u < 0."""
-    if u >= 0:
-        return np.sinc(k * math.sqrt(u))
-    a = math.pi * k * math.sqrt(-u)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.sinh(a) / a
-    return np.where(a > 0, out, 1.0)
 
 
 class BlurLength(Estimator):
@@ -93,9 +98,28 @@ class BlurLength(Estimator):
         round marker moving along the rows (wrong direction, two markers, a
         non-round target) and the image is not measurable.
     max_negative_px : float
-        At rest, noise scatters the value a little below 0; a value below
-        ``-max_negative_px`` means the marker is wider across the rows than
-        along them (motion along the columns, an oval target): not measurable.
+        At rest, noise scatters the signed length a little below 0 (reported
+        as 0); a signed length below ``-max_negative_px`` means the marker is
+        wider across the rows than along them (motion along the columns, an
+        oval target): not measurable.
+    flicker_hz : float or sequence of float
+        Flicker frequency of the room light (Hz): twice the mains frequency
+        for mains lamps (100 Hz on 50 Hz mains, 120 Hz on 60 Hz); 0 for steady
+        light (the pure box kernel). Several candidates: smears of at least
+        10 px are fitted with each and the lowest objective wins (shorter
+        ones take the first; they cannot tell, and it matters little there).
+        Default (100, 120): either mains. The lab's one frequency is best.
+    exposure_s : float
+        The camera's exposure time (s); default 1/60 s, the paper's. Only the
+        product ``flicker_hz × exposure_s`` (flicker periods per exposure) is
+        used: a wrong product fits the wrong pattern (120 Hz light read with
+        ``flicker_hz=100`` alone errs 0.7 px at 70 px, more than the pure
+        box's 0.3 px), so set it to the lab's.
+    flicker_prior : float
+        Prior width of the flicker weights a and b (the light's modulation
+        depth as the exposure saw it); 0.1 = 10 %. It holds them near 0 where
+        the smear is too short to show the pattern; long smears are fitted
+        freely (30 % flicker is read as 27-30 % at 70 px).
     """
 
     name = "blur-length"
@@ -104,8 +128,22 @@ class BlurLength(Estimator):
     summary = "physical smear length along the motion from the marker's row/column marginals (px)"
 
     def __init__(self, options=None, *, tone_curve: str = "srgb", gamma: float = 2.2, margin_px: int = 16,
-                 max_frequency: float = 0.3, max_residual: float = 0.08, max_negative_px: float = 4.0):
+                 max_frequency: float = 0.3, max_residual: float = 0.08, max_negative_px: float = 4.0,
+                 flicker_hz=(100.0, 120.0), exposure_s: float = 1.0 / 60.0, flicker_prior: float = 0.1):
         super().__init__(options)
+        candidates = tuple(flicker_hz) if isinstance(flicker_hz, (list, tuple)) else (flicker_hz,)
+        for name, value in ([("flicker_hz", f) for f in candidates]
+                            + [("exposure_s", exposure_s), ("flicker_prior", flicker_prior)]):
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+        if not candidates:
+            raise ValueError("flicker_hz needs at least one frequency (0 for steady light)")
+        if len(candidates) > 1 and 0 in candidates:
+            raise ValueError("flicker_hz: 0 (steady light) cannot be one of several candidates; steady light "
+                             "is any flicker kernel with a = b = 0")
+        if candidates[0] > 0 and not (exposure_s > 0 and flicker_prior > 0):
+            raise ValueError("a flicker model (flicker_hz > 0) needs exposure_s > 0 and flicker_prior > 0; "
+                             "set flicker_hz=0 for steady light")
         if tone_curve not in _TONE_CURVES:
             raise ValueError(f"tone_curve must be one of {_TONE_CURVES}, got {tone_curve!r}")
         if not (0 < max_frequency <= 0.5):
@@ -115,12 +153,22 @@ class BlurLength(Estimator):
         self.tone_curve, self.gamma = tone_curve, float(gamma)
         self.margin_px, self.max_frequency, self.max_residual = int(margin_px), float(max_frequency), float(max_residual)
         self.max_negative_px = float(max_negative_px)
+        self.flicker_hz = tuple(float(f) for f in candidates)
+        self.exposure_s, self.flicker_prior = float(exposure_s), float(flicker_prior)
         self._table = linear_table(tone_curve, self.gamma)
 
     def params(self) -> dict:
         return {"tone_curve": self.tone_curve, "gamma": self.gamma, "margin_px": self.margin_px,
                 "max_frequency": self.max_frequency, "max_residual": self.max_residual,
-                "max_negative_px": self.max_negative_px}
+                "max_negative_px": self.max_negative_px,
+                "flicker_hz": self.flicker_hz[0] if len(self.flicker_hz) == 1 else list(self.flicker_hz),
+                "exposure_s": self.exposure_s, "flicker_prior": self.flicker_prior}
+
+    @property
+    def flicker_cycles(self) -> tuple:
+        """Periods of the light's flicker in one exposure, n = flicker_hz × exposure_s, per candidate
+        (0: steady light)."""
+        return tuple(f * self.exposure_s for f in self.flicker_hz)
 
     # -- stages ---------------------------------------------------------------------------------------
     def _linear(self, grey: np.ndarray) -> np.ndarray:
@@ -257,19 +305,42 @@ class BlurLength(Estimator):
         my, vy = _moments(v_real)
         vx -= shear * shear * vy
         u, d = float(np.clip(12.0 * (vx - vy), -25.0, float(nc * nc))), mx - my
-        u, d, resid = _fit(ku, Hu, Vu, u, d)
-        length = math.copysign(math.sqrt(abs(u)), u)
-        details = {"shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
+        cycles, *others = self.flicker_cycles
+        ridge = 0.0
+        if cycles > 0:
+            # The prior's weight: the noise per stacked residual (real or imaginary part of one
+            # bin), half the pixel variance of the paper rows above and below the smear times the
+            # window's pixel count, over the prior's variance. JPEG correlates the noise (2-3x more
+            # per bin at quality 75), which loosens the prior as much; refitting with the noise
+            # read from the fit's own residual was tried and changed no sweep's RMSE.
+            edge = max(self.margin_px // 2, 2)
+            sigma = float(np.concatenate([c[:edge], c[-edge:]]).std())
+            ridge = 0.5 * nr * nc * sigma * sigma / self.flicker_prior ** 2
+        fit = fit_smear(ku, Hu, Vu, u, d, cycles=cycles, ridge=ridge)
+        hz = self.flicker_hz[0]
+        if others and fit[0] >= _SELECT_MIN_PX ** 2:
+            for f, n_alt in zip(self.flicker_hz[1:], others):
+                alt = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=n_alt, ridge=ridge)
+                if alt[4] < fit[4]:
+                    fit, hz = alt, f
+        u, d, (fa, fb), resid, _ = fit
+        signed = math.copysign(math.sqrt(abs(u)), u)
+        details = {"signed_length_px": signed, "shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
                    "window_px": [int(x0), int(y0), int(x1 - x0), int(y1 - y0)], "contrast": contrast}
+        if cycles > 0:
+            details.update(flicker_hz=hz, flicker_weights=[float(fa), float(fb)],
+                           flicker_depth=float(math.hypot(fa, fb)))
         if not math.isfinite(resid) or resid > self.max_residual:
             return self.fail(f"the smear is not a round marker moving along the rows "
                              f"(fit residual {resid:.0%} > {self.max_residual:.0%})", **details)
-        if length < -self.max_negative_px:
-            return self.fail(f"the marker is {-length:.1f} px wider across the rows than along them: it is not "
+        if signed < -self.max_negative_px:
+            return self.fail(f"the marker is {-signed:.1f} px wider across the rows than along them: it is not "
                              f"moving along the rows, or it is not round", **details)
-        if length > nc:
-            return self.fail(f"fitted smear {length:.1f} px is longer than its window ({nc} px)", **details)
-        return self.result(length, **details)
+        if signed > nc:
+            return self.fail(f"fitted smear {signed:.1f} px is longer than its window ({nc} px)", **details)
+        # A length is >= 0: the best length under that constraint is 0 where the fit's L² is below 0
+        # (noise at rest), which halves the scatter of a resting marker's value (docs/estimators.md).
+        return self.result(max(signed, 0.0), **details)
 
 
 def _moments(profile: np.ndarray) -> tuple[float, float]:
@@ -277,46 +348,3 @@ def _moments(profile: np.ndarray) -> tuple[float, float]:
     w = profile.sum()
     mean = float((profile * x).sum() / w)
     return mean, float((profile * (x - mean) ** 2).sum() / w)
-
-
-def _fit(k, H, V, u, d, iterations: int = 30):
-    """Gauss–Newton (Levenberg-damped) for min Σ |H - V·S·e^{-2πikd}|² / (1 + S²) over (u, d).
-
-    H and V carry the same noise per frequency bin (both sum every window pixel once), so
-    the residual's variance is (1 + S²) times it: dividing by that is the maximum-likelihood
-    (total least squares) fit. Without it, a longer smear that damps V's noise looks better,
-    and the estimate is biased upwards in noisy frames.
-    """
-
-    def residual(u_, d_):
-        S = _shape_factor(k, u_)
-        return (H - V * S * np.exp(-2j * math.pi * k * d_)) / np.sqrt(1.0 + S * S)
-
-    r = residual(u, d)
-    sse = float(np.vdot(r, r).real)
-    lam = 1e-3
-    for _ in range(iterations):
-        du = max(0.5, 1e-3 * abs(u))
-        dr_du = (residual(u + du, d) - residual(u - du, d)) / (2 * du)
-        S = _shape_factor(k, u)
-        dr_dd = 2j * math.pi * k * (V * S * np.exp(-2j * math.pi * k * d)) / np.sqrt(1.0 + S * S)
-        J = np.stack([np.concatenate([dr_du.real, dr_du.imag]), np.concatenate([dr_dd.real, dr_dd.imag])], axis=1)
-        rr = np.concatenate([r.real, r.imag])
-        A = J.T @ J
-        g = J.T @ rr
-        improved = False
-        for _ in range(8):
-            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -g)
-            u_new, d_new = u + step[0], d + step[1]
-            r_new = residual(u_new, d_new)
-            sse_new = float(np.vdot(r_new, r_new).real)
-            if sse_new <= sse:
-                u, d, r, lam, improved = u_new, d_new, r_new, max(lam / 3, 1e-7), True
-                done = sse - sse_new <= 1e-10 * sse
-                sse = sse_new
-                break
-            lam *= 10
-        if not improved or done:
-            break
-    scale = float(np.vdot(H, H).real) / 2.0
-    return u, d, math.sqrt(sse / scale) if scale > 0 else math.inf
