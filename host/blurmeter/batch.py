@@ -99,7 +99,30 @@ class ImageRecord:
 
 # The worker's options and estimators are set once per process rather than pickled per image.
 _WORKER_OPTIONS = None
-_WORKER_ESTIMATORS = ("maq",)
+_WORKER_ESTIMATORS: tuple = ()
+
+
+def estimator_specs(estimators) -> list[tuple[str, dict]]:
+    """``[(name, params)]`` of estimators given as names, specs (``"NAME:key=value"``) or
+    ``(name, params)`` pairs; the parameters travel with the name to every worker."""
+    from .estimators import parse_estimator_spec
+
+    out = []
+    for e in estimators:
+        if isinstance(e, str):
+            out.append(parse_estimator_spec(e))
+        else:
+            name, params = e
+            out.append((name, dict(params or {})))
+    return out
+
+
+def _instances(estimators, options) -> tuple:
+    from .estimators import Estimator, get_estimator
+
+    if all(isinstance(e, Estimator) for e in estimators):
+        return tuple(estimators)
+    return tuple(get_estimator(name, options, **params) for name, params in estimator_specs(estimators))
 
 
 def _init_worker(options_dict: dict, estimators=("maq",)) -> None:
@@ -110,7 +133,7 @@ def _init_worker(options_dict: dict, estimators=("maq",)) -> None:
     for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     _WORKER_OPTIONS = PipelineOptions.from_dict(options_dict)
-    _WORKER_ESTIMATORS = tuple(estimators)
+    _WORKER_ESTIMATORS = _instances(estimators, _WORKER_OPTIONS)
 
 
 def analyze_file(path: str, velocity: float, options=None) -> ImageRecord:
@@ -121,28 +144,30 @@ def analyze_file(path: str, velocity: float, options=None) -> ImageRecord:
 def measure_file(path: str, velocity: float, options=None, estimators=("maq",)) -> list[ImageRecord]:
     """Read one image file once and measure it with every estimator: one record each.
 
+    ``estimators``: names, specs, ``(name, params)`` pairs or Estimator instances.
     Never raises for a bad file: every record then carries the read error.
     """
     from .imageio import ImageReadError, read_image
 
     options = options if options is not None else _WORKER_OPTIONS
+    estimators = _instances(estimators, options)
     try:
         image = read_image(path)
     except ImageReadError as exc:
         error = exc.reason if hasattr(exc, "reason") else str(exc)
-        return [ImageRecord(path=str(path), velocity=float(velocity), error=error, estimator=name)
-                for name in estimators]
-    return [_measure(image, path, velocity, options, name) for name in estimators]
+        return [ImageRecord(path=str(path), velocity=float(velocity), error=error, estimator=est.name)
+                for est in estimators]
+    return [_measure(image, path, velocity, options, est) for est in estimators]
 
 
-def _measure(image, path, velocity, options, name: str) -> ImageRecord:
-    from .estimators import get_estimator
+def _measure(image, path, velocity, options, est) -> ImageRecord:
     from .pipeline import analyze
 
+    name = est.name
     record = ImageRecord(path=str(path), velocity=float(velocity), estimator=name)
     if name != "maq":
         try:
-            result = get_estimator(name, options).measure(image)
+            result = est.measure(image)
         except (ValueError, TypeError) as exc:
             record.error = f"analysis failed: {exc}"
             return record
@@ -279,8 +304,10 @@ def _worker_context():
     return multiprocessing.get_context("fork"), previous
 
 
-def run_batch(items: Iterable, options, *, workers: int = 1, estimator: str = "maq") -> Iterator[ImageRecord]:
-    """Analyse dataset items with one estimator (default the MAQ pipeline), records in input order."""
+def run_batch(items: Iterable, options, *, workers: int = 1, estimator="maq") -> Iterator[ImageRecord]:
+    """Analyse dataset items with one estimator (default the MAQ pipeline), records in input order.
+
+    ``estimator``: a name, a spec or a ``(name, params)`` pair (see :func:`run_batch_multi`)."""
     for records in run_batch_multi(items, options, workers=workers, estimators=(estimator,)):
         yield records[0]
 
@@ -297,22 +324,21 @@ def run_batch_multi(items: Iterable, options, *, workers: int = 1,
         Resolved pipeline options, used for every image.
     workers : int
         Worker processes; 1 analyses in this process (no pool start-up cost).
-    estimators : sequence of str
-        Registry names (``blurmeter.estimators``); each image is read once.
+    estimators : sequence of str or (str, dict)
+        Registry names, specs (``"blur-length:exposure_s=0.01"``) or ``(name, params)``
+        pairs (``blurmeter.estimators``); each image is read once. The worker
+        processes measure with the same parameters.
 
     Yields
     ------
     list of ImageRecord
     """
-    from .estimators import get_estimator
-
-    estimators = tuple(estimators)
-    for name in estimators:
-        get_estimator(name, options)        # an unknown name fails here, before any work
+    estimators = estimator_specs(estimators)
+    instances = _instances(estimators, options)   # an unknown name or bad parameter fails here
     tasks = [(str(item.path), float(item.velocity)) for item in items]
     if workers <= 1 or len(tasks) <= 1:
         for path, velocity in tasks:
-            yield measure_file(path, velocity, options, estimators)
+            yield measure_file(path, velocity, options, instances)
         return
     chunk = max(1, min(8, len(tasks) // (workers * 4)))
     context, cv_threads = _worker_context()
@@ -327,14 +353,14 @@ def run_batch_multi(items: Iterable, options, *, workers: int = 1,
 
 
 def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
-              max_velocity: float = 0.7, skipped=(), measurability=None) -> dict:
+              max_velocity: float = 0.7, skipped=(), measurability=None, estimator_params=None) -> dict:
     """Build the ``summary.json`` document (see :func:`_summarize`)."""
     return _summarize(records, options=options, degree=degree, max_velocity=max_velocity,
-                      skipped=skipped, measurability=measurability)[0]
+                      skipped=skipped, measurability=measurability, estimator_params=estimator_params)[0]
 
 
 def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
-               max_velocity: float = 0.7, skipped=(), measurability=None):
+               max_velocity: float = 0.7, skipped=(), measurability=None, estimator_params=None):
     """Build the ``summary.json`` document: per-level statistics and both calibrations.
 
     Only usable images (:attr:`ImageRecord.usable`: a MAQ, judged measurable)
@@ -343,7 +369,9 @@ def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
     (too few levels, every MAQ NaN) is reported as ``null`` with the reason
     under ``calibration_error``; when only the restricted range cannot,
     ``calibration.restricted`` is ``null`` with the reason in
-    ``calibration.errors.restricted``.
+    ``calibration.errors.restricted``. ``estimator_params`` (``{name: params}``) are the
+    parameters the records' estimator measured with (default its defaults), recorded
+    under ``estimator``.
     """
     from .calibration import CalibrationError, calibrate, level_stats
     from .pipeline.measurability import MeasurabilityOptions
@@ -378,7 +406,8 @@ def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
         summary["calibration_error"] = str(exc)
     if options is not None:
         summary["pipeline"] = {"preset": options.preset, "options": options.to_dict()}
-    summary["estimator"] = estimator_record(_estimator_of(records), options)
+    name = _estimator_of(records)
+    summary["estimator"] = estimator_record(name, options, (estimator_params or {}).get(name))
     summary["units"] = dict(UNITS, value=summary["estimator"]["unit"])
     return summary, report
 
@@ -390,12 +419,12 @@ def _estimator_of(records) -> str:
     return names.pop() if names else "maq"
 
 
-def estimator_record(name: str, options=None) -> dict:
-    """``{"name", "unit", "params"}`` of an estimator, as summaries and model files record it."""
+def estimator_record(name: str, options=None, params: dict | None = None) -> dict:
+    """``{"name", "unit", "revision", "params"}`` of an estimator with ``params`` (default: its
+    defaults), as summaries and model files record it."""
     from .estimators import get_estimator
 
-    est = get_estimator(name, options)
-    return {"name": name, "unit": est.unit, "params": est.params()}
+    return get_estimator(name, options, **dict(params or {})).record()
 
 
 def _level_dict(stat) -> dict:
@@ -406,10 +435,11 @@ def _level_dict(stat) -> dict:
 def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degree: int = 2,
                 max_velocity: float = 0.7,
                 on_record: Callable[[ImageRecord], None] | None = None, skipped=(),
-                measurability=None, figure: bool = True) -> dict:
+                measurability=None, figure: bool = True, estimator_params=None) -> dict:
     """Stream records into ``out_dir/results.csv``, then write the summary files.
 
     With ``figure`` (default) a fitted calibration is also drawn as ``calibration.png``.
+    ``estimator_params``: ``{name: params}`` the estimator measured with (for the summary).
 
     Rows are written as images finish (a crash keeps them, without a verdict);
     once all are in, the measurability verdicts are made and ``results.csv`` is
@@ -435,7 +465,8 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
             if on_record is not None:
                 on_record(record)
     summary = _finish(collected, out_dir, "results.csv", "calibration.png", figure=figure, options=options,
-                      degree=degree, max_velocity=max_velocity, skipped=skipped, measurability=measurability)
+                      degree=degree, max_velocity=max_velocity, skipped=skipped, measurability=measurability,
+                      estimator_params=estimator_params)
     (out_dir / "summary.json").write_text(
         json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
     return summary
@@ -459,7 +490,7 @@ def _finish(collected, out_dir: Path, results_name: str, figure_name: str, *, fi
 
 def write_batch_all(record_lists: Iterable[list[ImageRecord]], out_dir: Path, *, options, degree: int = 2,
                     max_velocity: float = 0.7, on_item: Callable[[list[ImageRecord]], None] | None = None,
-                    skipped=(), measurability=None, figure: bool = True) -> dict:
+                    skipped=(), measurability=None, figure: bool = True, estimator_params=None) -> dict:
     """The ``--estimator all`` output: ``results-<name>.csv`` and ``calibration-<name>.png`` per
     estimator, and one ``summary.json``.
 
@@ -479,7 +510,8 @@ def write_batch_all(record_lists: Iterable[list[ImageRecord]], out_dir: Path, *,
             on_item(records)
     summaries = {name: _finish(recs, out_dir, f"results-{name}.csv", f"calibration-{name}.png",
                                figure=figure, options=options, degree=degree, max_velocity=max_velocity,
-                               skipped=skipped, measurability=measurability)
+                               skipped=skipped, measurability=measurability,
+                               estimator_params=estimator_params)
                  for name, recs in by_name.items()}
     first = "maq" if "maq" in summaries else next(iter(summaries), None)
     summary = dict(summaries[first]) if first else {}

@@ -38,7 +38,7 @@ def _rows(path):
 def test_model_records_the_estimator_and_refuses_another_ones_values():
     v = np.repeat([0.0, 0.3, 0.6, 0.9], 2)
     x = np.repeat([0.0, 21.0, 42.0, 63.0], 2) + np.tile([-0.3, 0.3], 4)
-    est = {"name": "blur-length", "unit": "px", "params": {"tone_curve": "srgb"}}
+    est = {"name": "blur-length", "unit": "px", "revision": 2, "params": {"tone_curve": "srgb"}}
     model = CalibrationModel.from_fit(fit_inverse(v, x, 1), {"preset": "reference", "options": {}}, estimator=est)
     again = CalibrationModel.from_dict(model.to_dict())
     assert again.estimator == est

@@ -20,5 +20,5 @@ def test_a_malformed_or_unknown_spec_is_refused():
         estimator_from_spec("blur-length:flicker_hz")
     with pytest.raises(EstimatorError, match="unknown estimator 'blur-lenght'"):
         estimator_from_spec("blur-lenght")
-    with pytest.raises(EstimatorError, match="unexpected keyword argument 'flicker'"):
+    with pytest.raises(EstimatorError, match="has no parameter 'flicker'; it takes tone_curve, gamma"):
         estimator_from_spec("blur-length:flicker=0")

@@ -66,7 +66,7 @@ def test_alternate_direction_starts_clockwise():
     ("name = ", "not valid TOML"),
     ('estimator = "sharpness"', "unknown estimator 'sharpness'; choose from maq, blur-length"),
     ('estimator = 3', "estimator must be an estimator's name"),
-    ('estimator = "blur-length"\n[estimator_params]\nmargin = 3', "unexpected keyword argument 'margin'"),
+    ('estimator = "blur-length"\n[estimator_params]\nmargin = 3', "estimator 'blur-length' has no parameter 'margin'; it takes tone_curve"),
     ('estimator = "blur-length"\n[estimator_params]\ntone_curve = "log"', "tone_curve must be one of"),
     ("[estimator_params]\nksize = 3", "the maq estimator takes no parameters"),
 ])

@@ -27,7 +27,8 @@ from .model import _REQUIRED_MODEL, _REQUIRED_TOP, _num  # noqa: F401
 from .fitting import (LEVEL_DECIMALS, SUBSET_TOLERANCE, CalibrationError, FitReport, ForwardFit,
                       LevelStat, fit_forward, fit_inverse, fit_polynomial, level_stats)
 from .model import (LEGACY_ESTIMATOR, MODEL_FORMAT, MODEL_VERSION, CalibrationModel, Estimate, Estimates,
-                    EstimatorMismatchError, ModelError, ModelMismatchError)
+                    EstimatorMismatchError, EstimatorParamsMismatchError, EstimatorRevisionError, ModelError,
+                    ModelMismatchError)
 from .report import CalibrationReport, calibrate
 
 from .figure import plot_calibration, save_calibration_figure
@@ -39,6 +40,8 @@ __all__ = [
     "Estimate",
     "Estimates",
     "EstimatorMismatchError",
+    "EstimatorParamsMismatchError",
+    "EstimatorRevisionError",
     "LEGACY_ESTIMATOR",
     "FitReport",
     "ForwardFit",

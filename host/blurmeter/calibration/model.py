@@ -59,8 +59,36 @@ class EstimatorMismatchError(ModelMismatchError):
             f"Use --estimator {model_estimator}, or calibrate a model on {given} values")
 
 
+class EstimatorParamsMismatchError(EstimatorMismatchError):
+    """The estimator's parameters differ from those the model's values were measured with."""
+
+    def __init__(self, name: str, differences: list[tuple[str, Any, Any]]):
+        self.differences = [(f"params.{key}", a, b) for key, a, b in differences]
+        parts = [f"{key}: model {_show(a)}, given {_show(b)}" for key, a, b in differences]
+        ValueError.__init__(
+            self, f"the {name} parameters differ from the ones the model's values were measured with ("
+            + "; ".join(parts) + "): the calibration maps only values measured as its own were. Drop "
+            "them to measure with the model's, or re-run 'blurmeter batch' and 'blurmeter calibrate' "
+            "with the new parameters")
+
+
+class EstimatorRevisionError(ModelError):
+    """The model's values came from another revision of its estimator than the installed one."""
+
+    def __init__(self, source: str, name: str, model_revision: int, installed: int, note: str = ""):
+        self.model_revision, self.installed_revision = model_revision, installed
+        why = f" ({note})" if note else ""
+        super().__init__(
+            f"{source}: the model was made with {name} revision {model_revision}; this blurmeter's "
+            f"{name} is revision {installed}{why}, so its values are on another scale and the "
+            f"calibration does not apply to them: re-run 'blurmeter batch' and 'blurmeter calibrate' "
+            f"(or a session) to make a revision-{installed} model")
+
+
 #: The estimator of a model file without an ``estimator`` section (written before estimators existed).
 LEGACY_ESTIMATOR = {"name": "maq", "unit": "px", "params": {}}
+#: The revision of an estimator recorded without one (written before revisions existed).
+LEGACY_REVISION = 1
 
 
 @dataclass(frozen=True)
@@ -211,7 +239,10 @@ class CalibrationModel:
         est = dict(LEGACY_ESTIMATOR if estimator is None else estimator)
         if not isinstance(est.get("name"), str) or not est["name"]:
             raise ModelError(f"estimator must name the estimator, got {estimator!r}")
-        self.estimator = {"name": est["name"], "unit": est.get("unit", "px"),
+        revision = est.get("revision", LEGACY_REVISION)
+        if isinstance(revision, bool) or not isinstance(revision, int) or revision < 1:
+            raise ModelError(f"estimator revision must be a whole number >= 1, got {revision!r}")
+        self.estimator = {"name": est["name"], "unit": est.get("unit", "px"), "revision": revision,
                           "params": dict(est.get("params") or {})}
         self.coefficients = np.asarray(coefficients, dtype=float)
         self.degree = int(self.coefficients.size - 1)
@@ -378,14 +409,18 @@ class CalibrationModel:
                    estimator=est)
 
     @classmethod
-    def load(cls, path) -> "CalibrationModel":
+    def load(cls, path, *, check_revision: bool = True) -> "CalibrationModel":
         """Read a model file written by :meth:`save`.
+
+        With ``check_revision`` (default: ``estimate`` and the GUI load models this way) a
+        model made with another revision of its estimator than the installed one is refused
+        (:meth:`check_revision`).
 
         Raises
         ------
         ModelError
-            Missing/unreadable file, not JSON (with line and column), or any
-            :meth:`from_dict` error.
+            Missing/unreadable file, not JSON (with line and column), any
+            :meth:`from_dict` error, or :class:`EstimatorRevisionError`.
         """
         path = Path(path)
         try:
@@ -407,7 +442,10 @@ class CalibrationModel:
                      f"{exc.lineno}, column {exc.colno}" if cut
                      else f"line {exc.lineno}, column {exc.colno}")
             raise ModelError(f"{path}: not JSON ({where}: {exc.msg})") from None
-        return cls.from_dict(doc, source=str(path))
+        model = cls.from_dict(doc, source=str(path))
+        if check_revision:
+            model.check_revision(source=str(path))
+        return model
 
     # -- compatibility --------------------------------------------------------------------
 
@@ -449,6 +487,27 @@ class CalibrationModel:
         """Raise :class:`EstimatorMismatchError` unless ``name`` is the model's estimator."""
         if name != self.estimator["name"]:
             raise EstimatorMismatchError(self.estimator["name"], name)
+
+    def check_estimator_params(self, params: dict) -> None:
+        """Raise :class:`EstimatorParamsMismatchError` naming every parameter in ``params``
+        (e.g. a ``--estimator`` spec's) whose value differs from the model's record."""
+        from ..estimators import param_differences
+
+        diffs = param_differences(self.estimator["params"], params, keys=list(params))
+        if diffs:
+            raise EstimatorParamsMismatchError(self.estimator["name"], diffs)
+
+    def check_revision(self, source: str = "model") -> None:
+        """Raise :class:`EstimatorRevisionError` when the installed estimator of the model's
+        name is another revision than the one its values were measured with (a model without
+        a revision was made with revision 1). An estimator that is not installed is left to
+        whoever tries to measure with it."""
+        from ..estimators import ESTIMATORS
+
+        cls = ESTIMATORS.get(self.estimator["name"])
+        if cls is not None and int(cls.revision) != self.estimator["revision"]:
+            raise EstimatorRevisionError(source, self.estimator["name"], self.estimator["revision"],
+                                         int(cls.revision), cls.revision_note)
 
     # -- estimation -----------------------------------------------------------------------
 

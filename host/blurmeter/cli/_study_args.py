@@ -58,18 +58,43 @@ def default_out(kind: str, dataset: Path) -> Path:
     return Path("runs") / kind / name
 
 
+#: ``--estimator`` help, shared by analyze, batch, calibrate and estimate.
+SPEC_HELP = ("NAME[:key=value,...]: maq (the pipeline), blur-length, cepstrum, laplacian or blur-effect, "
+             "with its own parameters, e.g. blur-length:exposure_s=0.01,flicker_hz=120 "
+             "(a/b is a list: flicker_hz=100/120; docs/estimators.md)")
+
+
 def add_estimator_argument(parser, *, allow_all: bool = True) -> None:
-    """``--estimator NAME`` (default maq) or ``all``: which blur estimator measures the images."""
-    parser.add_argument("--estimator", default="maq", metavar="NAME" + ("|all" if allow_all else ""),
-                        help="blur estimator: maq (the pipeline, default), blur-length, cepstrum, laplacian, "
-                             "blur-effect" + (", or all" if allow_all else "") + " (docs/estimators.md)")
+    """``--estimator NAME[:key=value,...]`` (default maq) or ``all``: which blur estimator
+    measures the images, with which of its own parameters."""
+    parser.add_argument("--estimator", default="maq",
+                        metavar="NAME[:KEY=VALUE,...]" + ("|all" if allow_all else ""),
+                        help="blur estimator " + SPEC_HELP
+                             + ("; all: every estimator, each with its defaults" if allow_all else "")
+                             + " (default maq)")
 
 
-def estimators_from_args(args, *, allow_all: bool = True) -> list[str]:
-    """The ``--estimator`` value as a list of registered names."""
-    text = args.estimator
-    if text == "all" and not allow_all:
-        raise CliError("--estimator all is not possible here: give one estimator")
-    if "," in text:
-        raise CliError("--estimator takes one name or all")
-    return estimator_list(text)
+def estimator_spec(text: str, options=None, flag: str = "--estimator") -> tuple[str, dict]:
+    """``(name, params)`` of one spec, checked by building the estimator (on ``options``'
+    crop); a bad spec is a CliError naming the flag."""
+    from ..estimators import EstimatorError, get_estimator, parse_estimator_spec
+
+    try:
+        name, params = parse_estimator_spec(text)
+        get_estimator(name, options, **params)
+    except EstimatorError as exc:
+        raise CliError(f"{flag} {text}: {exc}") from None
+    return name, params
+
+
+def estimators_from_args(args, *, allow_all: bool = True, options=None) -> list[tuple[str, dict]]:
+    """The ``--estimator`` value as ``[(name, params)]``: one spec, or every registered
+    estimator with its defaults for ``all``."""
+    from ..estimators import estimator_names
+
+    text = args.estimator.strip()
+    if text == "all":
+        if not allow_all:
+            raise CliError("--estimator all is not possible here: give one estimator")
+        return [(name, {}) for name in estimator_names()]
+    return [estimator_spec(text, options)]

@@ -57,10 +57,13 @@ image entry is {"path", "maq_px", "maq_std_px", "valid", "stats", "crop",
 "reason", "preset", "options"} (plus "rows" with --rows), or {"path",
 "error"} for an unreadable file. Units: see "units" and docs/method.md.
 
---estimator NAME|all adds other blur estimators (docs/estimators.md): each
-image entry gains "estimates": {name: {"estimator", "value", "unit",
-"measurable", "reason", "details"}} and the table a second part with their
-values. The MAQ pipeline always runs (its columns above are unchanged).
+--estimator NAME[:key=value,...]|all adds another blur estimator, with its own
+parameters (e.g. blur-length:exposure_s=0.01; all: every estimator with its
+defaults; docs/estimators.md): each image entry gains "estimates": {name:
+{"estimator", "value", "unit", "measurable", "reason", "details"}}, the
+document "estimators": {name: {"name", "unit", "revision", "params"}} (the
+parameters measured with) and the table a second part with their values. The
+MAQ pipeline always runs (its columns above are unchanged).
 
 --overlay OUT: a name with an image suffix is a file: with one image, OUT
 ending in .png is the file to write (.jpg and the like are refused: overlays
@@ -174,8 +177,9 @@ def run(args: argparse.Namespace) -> int:
         raise CliError("--rows adds the per-row arrays to the JSON output: use it with --json")
     options = options_from_args(args)
     measurability = measurability_from_args(args)
-    names = estimators_from_args(args)
-    extra = {} if names == ["maq"] else {n: get_estimator(n, options) for n in names if n != "maq"}
+    specs = estimators_from_args(args, options=options)
+    names = [name for name, _ in specs]
+    extra = {n: get_estimator(n, options, **p) for n, p in specs if n != "maq"}
     targets = _overlay_targets(args.images, args.overlay)
     entries: list[dict] = []
     failed = 0
@@ -218,7 +222,11 @@ def run(args: argparse.Namespace) -> int:
             entries.append(entry)
             bar.advance(failed="error" in entry)
     if args.json:
-        print(to_json({"units": UNITS, "images": entries}, kind="analyze"))
+        doc = {"units": UNITS, "images": entries}
+        if names != ["maq"]:
+            doc["estimators"] = {n: (extra[n] if n in extra else get_estimator(n, options)).record()
+                                 for n in names}
+        print(to_json(doc, kind="analyze"))
     else:
         print(_table(entries))
         if names != ["maq"]:

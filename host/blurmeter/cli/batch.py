@@ -37,12 +37,16 @@ of the level means and the fits and listed with the reason. DIR must be new,
 empty or an earlier batch output (--force
 writes into another folder). Units: velocity m/s, maq px, valid ratios 0-1.
 
---estimator NAME measures with another estimator (docs/estimators.md): the
-reading goes into the value column (for maq it equals maq), its verdict into
-measurable/reason, and the calibration is fitted on it. --estimator all
-measures every image with every estimator (each file read once) and writes
-DIR/results-<name>.csv and calibration-<name>.png per estimator and one
-summary.json: the maq summary plus 'estimators': {name: summary}.
+--estimator NAME[:key=value,...] measures with another estimator and its own
+parameters, e.g. blur-length:exposure_s=0.01,flicker_hz=120 (docs/estimators.md):
+the reading goes into the value column (for maq it equals maq), its verdict
+into measurable/reason, and the calibration is fitted on it. summary.json
+records the estimator as measured: 'estimator': {name, unit, revision, params},
+which 'blurmeter calibrate' puts into the model. --estimator all measures
+every image with every estimator, each with its defaults (each file read
+once), and writes DIR/results-<name>.csv and calibration-<name>.png per
+estimator and one summary.json: the maq summary plus 'estimators': {name:
+summary}.
 """
 
 
@@ -71,7 +75,9 @@ def run(args: argparse.Namespace) -> int:
     from ..datasets import DatasetError, load_dataset
 
     options = options_from_args(args)
-    estimators = estimators_from_args(args)
+    specs = estimators_from_args(args, options=options)
+    estimators = [name for name, _ in specs]
+    params = dict(specs)
     check_fit_arguments(args)
     measurability = measurability_from_args(args)
     workers = workers_from_args(args)
@@ -101,14 +107,14 @@ def run(args: argparse.Namespace) -> int:
         try:
             if len(estimators) == 1:
                 summary = write_batch(
-                    run_batch(dataset.items, options, workers=workers, estimator=estimators[0]), out,
-                    options=options, degree=args.degree, max_velocity=args.max_velocity,
+                    run_batch(dataset.items, options, workers=workers, estimator=specs[0]), out,
+                    options=options, degree=args.degree, max_velocity=args.max_velocity, estimator_params=params,
                     on_record=on_record, skipped=dataset.problems, measurability=measurability,
                     figure=not args.no_figure)
             else:
                 summary = write_batch_all(
-                    run_batch_multi(dataset.items, options, workers=workers, estimators=estimators), out,
-                    options=options, degree=args.degree, max_velocity=args.max_velocity,
+                    run_batch_multi(dataset.items, options, workers=workers, estimators=specs), out,
+                    options=options, degree=args.degree, max_velocity=args.max_velocity, estimator_params=params,
                     on_item=on_item, skipped=dataset.problems, measurability=measurability,
                     figure=not args.no_figure)
         except OSError as exc:

@@ -27,6 +27,15 @@ level but do not enter the fit. The pipeline settings are read from the
 pipeline.json that 'blurmeter batch' writes beside results.csv; without it,
 give --preset (and any --option) the batch was run with.
 
+The estimator is the one of the estimator column; its revision and the
+parameters its values were measured with are read from the summary.json beside
+RESULTS.csv (results-<name>.csv: the entry of <name> under 'estimators'), and
+the model records them. --estimator NAME[:key=value,...] may only restate
+them: a parameter that differs is refused (the values were measured with the
+recorded ones), and so are values of another estimator revision than the
+installed one (re-run batch). Without a summary.json, give the estimator's
+parameters the batch was run with (--estimator NAME for its defaults).
+
 The model is fitted on levels v <= --max-velocity (default 0.7 m/s, the
 paper's restricted range) unless --full-range is given. Both fits are printed.
 Units: velocity m/s, MAQ px. See docs/calibration.md.
@@ -43,9 +52,11 @@ def register(subparsers) -> None:
     add_fit_arguments(p)
     p.add_argument("--full-range", action="store_true",
                    help="fit the model on all levels instead of v <= --max-velocity")
-    p.add_argument("--estimator", default=None, metavar="NAME",
-                   help="check that RESULTS.csv holds this estimator's values (default: whatever its "
-                        "estimator column says; maq for older files); the model records it")
+    p.add_argument("--estimator", default=None, metavar="NAME[:KEY=VALUE,...]",
+                   help="check that RESULTS.csv holds this estimator's values, measured with these "
+                        "parameters (default: whatever its estimator column and summary.json say; "
+                        "maq for older files); the model records the estimator, its revision and "
+                        "the parameters its values were measured with")
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     add_pipeline_arguments(p)
     p.set_defaults(func=run)
@@ -89,26 +100,92 @@ def _pipeline_from(args, results: Path) -> tuple[dict, str]:
     return stated, "command line"
 
 
+def _recorded_estimator(results: Path, name: str) -> tuple[dict | None, str]:
+    """The estimator record (``{"name", "unit", "revision", "params"}``) that 'blurmeter batch'
+    (or 'session export') wrote for ``results`` into the summary.json beside it: that of
+    ``results-<name>.csv`` under ``estimators`` (--estimator all), else the summary's own.
+    ``(None, "")`` when there is none for ``name`` (an older batch, or no summary.json)."""
+    sj = results.parent / "summary.json"
+    if not sj.is_file():
+        return None, ""
+    try:
+        doc = json.loads(sj.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CliError(f"cannot read {sj}: {exc}") from None
+    if not isinstance(doc, dict):
+        raise CliError(f"{sj} is not a blurmeter summary.json (the top level is not an object)")
+    parts = [doc]
+    if isinstance(doc.get("estimators"), dict):
+        parts.insert(0, doc["estimators"].get(name))
+    for part in parts:
+        rec = part.get("estimator") if isinstance(part, dict) else None
+        if isinstance(rec, dict) and rec.get("name") == name and isinstance(rec.get("params"), dict):
+            return rec, str(sj)
+    return None, ""
+
+
 def _estimator_of(args, records, pipeline: dict) -> dict:
-    """The estimator whose values RESULTS.csv holds (its estimator column; maq for older files)."""
-    from ..estimators import ESTIMATORS, EstimatorError, get_estimator
+    """The estimator whose values RESULTS.csv holds (its estimator column; maq for older files),
+    with the revision and parameters the batch recorded for them in summary.json; a
+    ``--estimator`` spec may only restate them."""
+    from ..estimators import (ESTIMATORS, EstimatorError, format_estimator_spec, get_estimator,
+                              param_differences, parse_estimator_spec, stated_params)
 
     names = sorted({r.estimator for r in records})
     if len(names) > 1:
         raise CliError(f"{args.results} mixes the values of several estimators ({', '.join(names)}); "
                        "calibrate one estimator's results-<name>.csv at a time")
     name = names[0] if names else "maq"
-    if args.estimator is not None and args.estimator != name:
-        raise CliError(f"{args.results} holds {name} values, not {args.estimator} values: run "
-                       f"'blurmeter batch --estimator {args.estimator}' first (or drop --estimator)")
+    given = None
+    if args.estimator is not None:
+        try:
+            given_name, given = parse_estimator_spec(args.estimator)
+        except EstimatorError as exc:
+            raise CliError(f"--estimator {args.estimator}: {exc}") from None
+        if given_name != name:
+            raise CliError(f"{args.results} holds {name} values, not {given_name} values: run "
+                           f"'blurmeter batch --estimator {args.estimator}' first (or drop --estimator)")
     if name not in ESTIMATORS:
         raise CliError(f"{args.results}: unknown estimator {name!r} in the estimator column")
+    installed = ESTIMATORS[name]
     try:
-        est = get_estimator(name)
+        given = stated_params(name, given) if given else {}
     except EstimatorError as exc:
-        raise CliError(str(exc)) from None
-    params = {"preset": pipeline["preset"]} if name == "maq" else est.params()
-    return {"name": name, "unit": est.unit, "params": params}
+        raise CliError(f"--estimator {args.estimator}: {exc}") from None
+    recorded, source = _recorded_estimator(args.results, name)
+    if recorded is not None:
+        revision = recorded.get("revision", 1)
+        if revision != installed.revision:
+            note = f" ({installed.revision_note})" if installed.revision_note else ""
+            raise CliError(f"{args.results}: its {name} values were measured with {name} revision "
+                           f"{revision} (recorded in {source}); this blurmeter's {name} is revision "
+                           f"{installed.revision}{note}: re-run 'blurmeter batch' on the images, then "
+                           "calibrate its results")
+        diffs = param_differences(recorded["params"], given, keys=list(given))
+        if diffs:
+            parts = "; ".join(f"{k}: recorded {json.dumps(a)}, given {json.dumps(b)}" for k, a, b in diffs)
+            raise CliError(f"the {name} parameters given differ from those its values were measured "
+                           f"with, recorded in {source} ({parts}); drop them (--estimator {name}) to "
+                           "calibrate on the recorded ones, or re-run 'blurmeter batch --estimator "
+                           f"{args.estimator}' to measure with the new ones")
+        params = dict(recorded["params"])
+    elif name == "maq" or args.estimator is not None:
+        # No record (an older batch, or results.csv alone): maq's only setting is the pipeline;
+        # another estimator's parameters are as the spec states them.
+        params = given
+    else:
+        raise CliError(f"no summary.json beside {args.results} records the parameters its {name} "
+                       f"values were measured with: give them as the batch was run, e.g. --estimator "
+                       f"{name} (its defaults) or --estimator "
+                       f"{format_estimator_spec(name, {'exposure_s': 0.01}) if name == 'blur-length' else name + ':key=value'}")
+    try:
+        est = get_estimator(name, None, **({} if name == "maq" else params))
+    except EstimatorError as exc:
+        raise CliError(f"{args.results}: the recorded {name} parameters cannot be used: {exc}") from None
+    record = est.record()
+    if name == "maq":
+        record["params"] = {"preset": pipeline["preset"]}
+    return record
 
 
 def figure_path(model: Path) -> Path:

@@ -29,10 +29,18 @@ MAQ validity unlike the training images', or a marker more than
 gets no velocity: "not measurable" and the reason. A model written before the
 offset check records no offsets: that check is then skipped, with a note.
 
+The images are measured with the model's estimator and the parameters its
+values were measured with (model "estimator": {name, unit, revision,
+params}); --estimator NAME[:key=value,...] may only restate them (another
+estimator or a differing parameter is refused, naming it). A model made with
+another revision of its estimator than the installed one (a model without a
+revision: revision 1) is refused: re-run batch and calibrate.
+
 --json prints {"schema", "kind": "velocity-estimates", "model", "estimates":
 [{path, maq_px, velocity_mps, uncertainty_mps, in_range, error, reason,
 measurable, marker_contrast, valid_maq, marker_offset_px[, warning]}],
-"marker_offset_reference_px": [min, max] or null}. A "warning" says when
+"marker_offset_reference_px": [min, max] or null, "estimator": the model's
+estimator record, as measured with}. A "warning" says when
 the image's format (JPEG, PNG, ...) differs from the one the model was trained
 on: compression changes the MAQ.
 See docs/calibration.md.
@@ -46,9 +54,11 @@ def register(subparsers) -> None:
     p.add_argument("images", type=Path, nargs="+", metavar="IMAGE")
     p.add_argument("--model", type=Path, required=True, metavar="MODEL.json",
                    help="calibration model written by 'blurmeter calibrate'")
-    p.add_argument("--estimator", default=None, metavar="NAME",
-                   help="blur estimator to measure with (default: the model's; another one is refused, "
-                        "since the model maps only its own estimator's values to velocity)")
+    p.add_argument("--estimator", default=None, metavar="NAME[:KEY=VALUE,...]",
+                   help="blur estimator to measure with (default: the model's, with the parameters "
+                        "it records); another estimator, or a parameter that differs from the "
+                        "model's, is refused, since the model maps only values measured as its "
+                        "own were to velocity")
     p.add_argument("--json", action="store_true", help="print the estimates as JSON on stdout")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress bar")
     add_pipeline_arguments(p)
@@ -83,6 +93,29 @@ def _options_for(model, args):
     return wanted
 
 
+def _check_spec(model, args) -> None:
+    """A ``--estimator`` spec may only restate the model's estimator and its parameters."""
+    from ..calibration import EstimatorMismatchError
+    from ..estimators import EstimatorError, parse_estimator_spec, stated_params
+
+    try:
+        name, params = parse_estimator_spec(args.estimator)
+    except EstimatorError as exc:
+        raise CliError(f"--estimator {args.estimator}: {exc}") from None
+    try:
+        model.check_estimator(name)
+    except EstimatorMismatchError as exc:
+        raise CliError(f"{args.model}: {exc}") from None
+    try:
+        params = stated_params(name, params) if params else {}
+    except EstimatorError as exc:
+        raise CliError(f"--estimator {args.estimator}: {exc}") from None
+    try:
+        model.check_estimator_params(params)
+    except EstimatorMismatchError as exc:
+        raise CliError(f"{args.model}: {exc}") from None
+
+
 def _maq_se(result):
     """Standard error (px) of the image MAQ: the spread of the row values averaged
     into it (``maq_std``) over the square root of their number (finite row q)."""
@@ -109,12 +142,7 @@ def run(args: argparse.Namespace) -> int:
     options = _options_for(model, args)
     est_name = model.estimator["name"]
     if args.estimator is not None:
-        from ..calibration import EstimatorMismatchError
-
-        try:
-            model.check_estimator(args.estimator)
-        except EstimatorMismatchError as exc:
-            raise CliError(f"{args.model}: {exc}") from None
+        _check_spec(model, args)
     other = None
     if est_name != "maq":
         from ..estimators import EstimatorError, get_estimator

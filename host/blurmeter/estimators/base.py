@@ -67,12 +67,20 @@ class Estimator:
         Whether the value grows with the blur (a sharpness score falls).
     summary : str
         One line for ``--help`` and reports.
+    revision : int
+        Raised whenever a change makes the values differ from the previous code's on the same
+        image: a calibration maps one revision's scale, so a model records it and
+        ``blurmeter estimate`` refuses a model of another revision (missing = 1).
+    revision_note : str
+        What the current revision changed (quoted when an older model is refused).
     """
 
     name = ""
     unit = "score"
     increases_with_blur = True
     summary = ""
+    revision = 1
+    revision_note = ""
 
     def __init__(self, options: PipelineOptions | None = None):
         if options is not None and not isinstance(options, PipelineOptions):
@@ -82,6 +90,12 @@ class Estimator:
     def params(self) -> dict:
         """The estimator's own parameters (recorded with its values, e.g. in model files)."""
         return {}
+
+    def record(self) -> dict:
+        """``{"name", "unit", "revision", "params"}``: what summaries, sessions and model files
+        record of the estimator that measured their values."""
+        return {"name": self.name, "unit": self.unit, "revision": int(self.revision),
+                "params": self.params()}
 
     def measure(self, image) -> EstimatorResult:
         """Read one image (2-D grey or H×W×3 RGB, uint8 or float)."""

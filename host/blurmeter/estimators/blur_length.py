@@ -126,6 +126,8 @@ class BlurLength(Estimator):
     unit = "px"
     increases_with_blur = True
     summary = "physical smear length along the motion from the marker's row/column marginals (px)"
+    revision = 2
+    revision_note = "revision 2 fits the flicker kernel and reports L >= 0 at rest"
 
     def __init__(self, options=None, *, tone_curve: str = "srgb", gamma: float = 2.2, margin_px: int = 16,
                  max_frequency: float = 0.3, max_residual: float = 0.08, max_negative_px: float = 4.0,

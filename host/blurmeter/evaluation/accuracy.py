@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from ..calibration import CalibrationError, fit_inverse
-from ..estimators import get_estimator
+from ..estimators import estimator_from_spec  # re-exported: specs name the variants compared
 from ..sim import DEFAULT_SCENE, HARSH_SCENE, SceneConfig, encode_jpeg, image_seed, render_frame
 
 __all__ = ["SweepSetting", "SETTINGS", "sweep_values", "accuracy_study", "estimator_from_spec", "JITTER_FLOOR_MPS"]
@@ -58,33 +58,6 @@ SETTINGS = {
         SweepSetting("harsh", HARSH_SCENE, 75, "all of the above at once (HARSH_SCENE, JPEG 75)"),
     )
 }
-
-
-def estimator_from_spec(spec: str):
-    """``"name"`` or ``"name:key=value,key=value"`` -> an estimator.
-
-    Numbers are parsed as floats, ``a/b`` as a tuple of them
-    (``blur-length:flicker_hz=100/120``), anything else is a string.
-
-    Raises
-    ------
-    ValueError
-        A malformed parameter (the message names it); unknown names and
-        parameters raise ``EstimatorError``.
-    """
-    name, _, rest = spec.partition(":")
-    params = {}
-    for item in filter(None, (p.strip() for p in rest.split(","))):
-        key, eq, text = item.partition("=")
-        if not eq or not key.strip():
-            raise ValueError(f"estimator spec {spec!r}: {item!r} is not key=value")
-        try:
-            parts = tuple(float(t) for t in text.split("/"))
-            value = parts[0] if len(parts) == 1 else parts
-        except ValueError:
-            value = text.strip()
-        params[key.strip()] = value
-    return get_estimator(name.strip(), **params)
 
 
 def _camera_image(frame_rgb: np.ndarray, quality: int) -> np.ndarray:

@@ -120,12 +120,41 @@ class Plan:
         try:
             return get_estimator(self.estimator, options, **params)
         except (EstimatorError, ValueError) as exc:
-            raise PlanError(f"estimator {self.estimator!r}: {exc}") from None
+            raise PlanError(str(exc)) from None     # the registry's message names the estimator
 
     def estimator_record(self, options=None) -> dict:
-        """``{"name", "unit", "params"}`` as summaries and model files record the estimator."""
-        est = self.make_estimator(options)
-        return {"name": est.name, "unit": est.unit, "params": est.params()}
+        """``{"name", "unit", "revision", "params"}`` as summaries and model files record the
+        estimator."""
+        return self.make_estimator(options).record()
+
+    def with_camera_exposure(self, camera_info: dict) -> tuple["Plan", str | None]:
+        """The plan with the camera's exposure time as the estimator's ``exposure_s`` when the
+        estimator takes one and ``[estimator_params]`` does not set it (a plan value wins),
+        and a note saying so; ``(self, note)`` when the estimator takes one that neither
+        sets (it keeps its default: worth a warning); ``(self, None)`` otherwise.
+
+        blur-length's flicker kernel spans ``flicker_hz × exposure_s`` periods: its default
+        1/60 s is wrong for a camera that exposes otherwise, and the camera knows its own.
+        """
+        from dataclasses import replace
+
+        from ..estimators import estimator_param_names
+
+        exposure = (camera_info or {}).get("exposure_s")
+        if self.estimator == "maq" or "exposure_s" in self.estimator_params:
+            return self, None
+        if "exposure_s" not in (estimator_param_names(self.estimator) or ()):
+            return self, None
+        if isinstance(exposure, bool) or not isinstance(exposure, (int, float)) or \
+                not (math.isfinite(exposure) and exposure > 0):
+            default = self.make_estimator().params().get("exposure_s")
+            return self, (f"estimator {self.estimator}: the camera does not report its exposure time, "
+                          f"so exposure_s keeps its default {default:g} s; set [estimator_params] "
+                          "exposure_s to the camera's")
+        params = {**self.estimator_params, "exposure_s": float(exposure)}
+        note = (f"estimator {self.estimator}: exposure_s = {float(exposure):g} s from the camera "
+                "([estimator_params] does not set it); recorded in the plan")
+        return replace(self, estimator_params=params), note
 
     @property
     def total_images(self) -> int:

@@ -145,6 +145,10 @@ class Session:
         from ..sim import level_folder_names
 
         folder = Path(out) if out is not None else default_folder(plan, root)
+        # The plan as run: the estimator's exposure from the camera unless the plan sets it.
+        planned = plan
+        plan, exposure_note = plan.with_camera_exposure(
+            camera.describe() if hasattr(camera, "describe") else {})
         directions = [plan.direction_for(i) for i in range(len(plan.levels))]
         try:
             store = SessionStore.create(
@@ -154,6 +158,11 @@ class Session:
                 camera_info=_camera_info(camera, plan), banner=_banner(rig))
         except StoreError as exc:
             raise SessionError(str(exc), exc.kind) from None
+        if exposure_note:
+            try:
+                store.log("info" if plan is not planned else "warning", exposure_note)
+            except StoreError as exc:
+                raise SessionError(str(exc), exc.kind) from None
         return cls(store, plan, rig, camera, rig_url=rig_url, camera_spec=camera_spec)
 
     @classmethod
