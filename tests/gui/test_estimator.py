@@ -165,3 +165,19 @@ def test_a_loaded_plans_estimator_and_its_params_are_the_windows_until_changed(m
     # Another estimator chosen: the params belonged to blur-length and go with it.
     _choose(qtbot, win, "cepstrum")
     assert win.session_panel.plan().estimator == "cepstrum" and win.session_panel.plan().estimator_params == {}
+
+
+def test_a_model_of_an_older_estimator_revision_is_refused_with_the_message(make_window, qtbot, tmp_path):
+    from blurmeter.calibration import fit_inverse
+
+    v = np.repeat([0.0, 0.3, 0.6, 0.9], 2)
+    x = np.repeat([0.0, 21.0, 42.0, 63.0], 2) + np.tile([-0.3, 0.3], 4)
+    est = {"name": "blur-length", "unit": "px", "params": get_estimator("blur-length").params()}  # no revision: 1
+    path = CalibrationModel.from_fit(fit_inverse(v, x, 1), PRESETS["reference"], estimator=est).save(
+        tmp_path / "old.json")
+    win = make_window()
+    with qtbot.waitSignal(win.analysis.error, timeout=WAIT_MS) as blocker:
+        assert win.analysis.load_model(path) is None
+    assert "made with blur-length revision 1; this blurmeter's blur-length is revision 2" in blocker.args[0]
+    assert win.analysis.model is None
+    assert "revision 1" in win.statusBar().currentMessage()

@@ -241,3 +241,41 @@ def test_a_failed_migration_leaves_the_old_schema_whole(run_session, monkeypatch
         assert store.migrated and "estimator" in store.capture_columns()
     finally:
         store.close()
+
+
+EXPOSURE_PLAN = '''
+name = "exp"
+levels = [0.3, 0.6]
+per_level = 1
+degree = 1
+max_velocity = 1.0
+estimator = "blur-length"
+'''
+
+
+def test_a_session_measures_with_the_cameras_exposure_unless_the_plan_sets_it(run_session, capsys):
+    from blurmeter.estimators import get_estimator
+    from blurmeter.imageio import read_image
+
+    run = run_session(EXPOSURE_PLAN, camera="sim?exposure_s=0.01").start()
+    assert run.error is None
+    view = run.view()
+    assert view.plan.estimator_params == {"exposure_s": 0.01}          # the plan as run
+    assert view.to_dict()["estimator"]["params"]["exposure_s"] == 0.01
+    assert view.model().estimator["params"]["exposure_s"] == 0.01 and view.model().estimator["revision"] == 2
+    assert any("exposure_s = 0.01 s from the camera" in row["text"] for row in view.log())
+    caps = view.store.captures()
+    # The stored values were measured with it (1.0/1.2 flicker periods, not the default 1.67/2.0).
+    image = read_image(run.folder / caps[1]["file"])
+    assert caps[1]["value"] == pytest.approx(get_estimator("blur-length", exposure_s=0.01).measure(image).value,
+                                             abs=1e-6)
+    view.close()
+    doc, _rows, model = _export(run.folder, capsys)
+    assert doc["estimator"]["params"]["exposure_s"] == 0.01 and model.estimator["params"]["exposure_s"] == 0.01
+
+    # A plan value wins over the camera's.
+    run = run_session(EXPOSURE_PLAN + "[estimator_params]\nexposure_s = 0.02\n", camera="sim?exposure_s=0.01").start()
+    assert run.error is None
+    with run.view() as view:
+        assert view.plan.estimator_params == {"exposure_s": 0.02}
+        assert view.model().estimator["params"]["exposure_s"] == 0.02

@@ -58,8 +58,8 @@ def summarize_captures(folder: Path, captures, options, *, degree: int, max_velo
                        estimator: dict | None = None) -> dict:
     """The ``summary.json`` document of ``blurmeter batch`` for these captures.
 
-    ``estimator``: the plan's ``{"name", "unit", "params"}`` (its parameters as run; batch
-    itself records the defaults).
+    ``estimator``: the plan's ``{"name", "unit", "revision", "params"}`` (its parameters as
+    run, with the camera's exposure when the plan does not set it).
     """
     summary = summarize(image_records(folder, captures), options=options, degree=degree,
                         max_velocity=max_velocity)
@@ -74,7 +74,7 @@ def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: flo
 
     Only measurable captures with a value enter the fit, as in ``blurmeter calibrate``; the
     fit is on the plan's estimator's values and the model records that estimator
-    (``estimator``: ``{"name", "unit", "params"}``, default maq), so ``blurmeter estimate``
+    (``estimator``: ``{"name", "unit", "revision", "params"}``, default maq), so ``blurmeter estimate``
     refuses another estimator's values. For maq the model also records the MAQ-validity span
     and the marker offsets of the fitted images; for every estimator the image format.
     Returns ``(model or None, error text)``.

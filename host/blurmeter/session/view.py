@@ -120,7 +120,7 @@ class SessionView:
         }
 
     def estimator(self) -> dict:
-        """The plan's estimator: ``{"name", "unit", "params"}``."""
+        """The plan's estimator as run: ``{"name", "unit", "revision", "params"}``."""
         return self.plan.estimator_record()
 
     def close(self) -> None:
