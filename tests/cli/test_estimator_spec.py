@@ -174,6 +174,8 @@ def test_analyze_measures_with_the_spec_and_bad_specs_are_one_line_errors(datase
     assert doc["estimators"]["blur-length"]["params"]["exposure_s"] == 0.02
     assert doc["images"][0]["estimates"]["blur-length"]["value"] == pytest.approx(
         estimator_from_spec(SPEC).measure(read_image(image)).value, abs=1e-9)
+    assert main(["analyze", str(image), "--estimator", "maq,blur-length"]) == 2
+    assert "give one estimator, NAME[:key=value,...], or all" in capsys.readouterr().err
     for command in (["analyze", str(image)], ["batch", str(dataset), "--out", "/nonexistent/never"]):
         assert main(command + ["--estimator", "blur-length:exposure_s=fast"]) == 2
         err = capsys.readouterr().err

@@ -90,3 +90,19 @@ def test_estimator_and_its_params_round_trip_and_default_to_maq():
     rec = again.estimator_record()
     assert rec["name"] == "blur-length" and rec["unit"] == "px" and rec["params"]["margin_px"] == 20
     assert "[estimator_params]" not in parse_plan("").to_toml()
+
+
+def test_the_estimators_exposure_comes_from_the_camera_unless_the_plan_sets_it():
+    plan = parse_plan('estimator = "blur-length"\n[estimator_params]\nmargin_px = 20\n')
+    run, note = plan.with_camera_exposure({"camera": "sim", "exposure_s": 0.01})
+    assert run.estimator_params == {"margin_px": 20, "exposure_s": 0.01} and "from the camera" in note
+    assert run.estimator_record()["params"]["exposure_s"] == 0.01
+    assert parse_plan(run.to_toml()) == run                      # the plan as run reads back
+    same, note = plan.with_camera_exposure({"camera": "opencv"})  # no exposure reported
+    assert same is plan and "does not report its exposure time" in note and "0.0166667 s" in note
+    fixed = parse_plan('estimator = "blur-length"\n[estimator_params]\nexposure_s = 0.02\n')
+    assert fixed.with_camera_exposure({"exposure_s": 0.01}) == (fixed, None)   # a plan value wins
+    maq = parse_plan("")
+    assert maq.with_camera_exposure({"exposure_s": 0.01}) == (maq, None)
+    lap = parse_plan('estimator = "laplacian"')                  # takes no exposure
+    assert lap.with_camera_exposure({"exposure_s": 0.01}) == (lap, None)

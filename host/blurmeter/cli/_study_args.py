@@ -97,4 +97,6 @@ def estimators_from_args(args, *, allow_all: bool = True, options=None) -> list[
         if not allow_all:
             raise CliError("--estimator all is not possible here: give one estimator")
         return [(name, {}) for name in estimator_names()]
+    if "," in text and ":" not in text:
+        raise CliError(f"--estimator {text}: give one estimator, NAME[:key=value,...], or all")
     return [estimator_spec(text, options)]

@@ -128,8 +128,8 @@ def _estimator_of(args, records, pipeline: dict) -> dict:
     """The estimator whose values RESULTS.csv holds (its estimator column; maq for older files),
     with the revision and parameters the batch recorded for them in summary.json; a
     ``--estimator`` spec may only restate them."""
-    from ..estimators import (ESTIMATORS, EstimatorError, format_estimator_spec, get_estimator,
-                              param_differences, parse_estimator_spec, stated_params)
+    from ..estimators import (ESTIMATORS, EstimatorError, get_estimator, param_differences,
+                              parse_estimator_spec, stated_params)
 
     names = sorted({r.estimator for r in records})
     if len(names) > 1:
@@ -175,9 +175,8 @@ def _estimator_of(args, records, pipeline: dict) -> dict:
         params = given
     else:
         raise CliError(f"no summary.json beside {args.results} records the parameters its {name} "
-                       f"values were measured with: give them as the batch was run, e.g. --estimator "
-                       f"{name} (its defaults) or --estimator "
-                       f"{format_estimator_spec(name, {'exposure_s': 0.01}) if name == 'blur-length' else name + ':key=value'}")
+                       f"values were measured with: give them as the batch was run, --estimator "
+                       f"{name}:key=value,... (or --estimator {name} for its defaults)")
     try:
         est = get_estimator(name, None, **({} if name == "maq" else params))
     except EstimatorError as exc:
