@@ -196,7 +196,7 @@ def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
     label = "MAQ" if est["name"] == "maq" else est["name"]
     unit = est["unit"]
     if est["name"] != "maq":
-        print(f"Estimator {est['name']} ({unit})")
+        print(f"Estimator {est['name']} ({unit}){_non_defaults(est)}")
     print(f"Dataset  {dataset.root} ({dataset.layout}, {plural(n, 'image')})")
     print(f"Analysed {plural(n, 'image')}, {summary['failed']} failed, {summary['no_maq']} without {label}, "
           f"{summary['not_measurable']} not measurable, in {elapsed:.1f} s ({rate:.1f} images/s) -> {out}")
@@ -220,6 +220,21 @@ def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
         print(line)
     for key, why in (cal.get("errors") or {}).items():
         print(f" {key} range not fitted: {why}")
+
+
+def _non_defaults(est: dict) -> str:
+    """``", exposure_s=0.02"``: the parameters the values were measured with that are not the
+    estimator's defaults (what a reader of the table must know about them)."""
+    from ..estimators import EstimatorError, format_estimator_spec, get_estimator, param_differences
+
+    try:
+        defaults = get_estimator(est["name"]).params()
+    except EstimatorError:
+        return ""
+    diffs = param_differences(defaults, est.get("params") or {}, keys=list(est.get("params") or {}))
+    if not diffs:
+        return ", default parameters"
+    return ", measured with " + format_estimator_spec("", {k: b for k, _, b in diffs})[1:].replace(",", ", ")
 
 
 #: Rows listed one by one on stderr before the rest are counted.
