@@ -279,3 +279,37 @@ def test_a_session_measures_with_the_cameras_exposure_unless_the_plan_sets_it(ru
     with run.view() as view:
         assert view.plan.estimator_params == {"exposure_s": 0.02}
         assert view.model().estimator["params"]["exposure_s"] == 0.02
+
+
+def test_a_session_records_its_estimator_revision_and_an_older_one_is_not_continued(run_session, capsys):
+    from blurmeter.camera import open_camera
+    from blurmeter.rig import open_rig
+
+    run = run_session(EXPOSURE_PLAN).start()
+    assert run.error is None
+    plan_toml = (run.folder / "plan.toml").read_text()
+    assert "estimator_revision = 2" in plan_toml
+    with run.view() as view:
+        assert view.to_dict()["estimator"]["revision"] == 2 and view.model().estimator["revision"] == 2
+    # A folder from before revisions were recorded: its blur-length values are revision 1's.
+    (run.folder / "plan.toml").write_text(plan_toml.replace("estimator_revision = 2\n", ""))
+    with run.view() as view:
+        assert view.to_dict()["estimator"]["revision"] == 1
+        image = run.folder / view.store.captures()[0]["file"]
+    assert main(["session", "export", str(run.folder), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["estimator"]["revision"] == 1
+    rc, err = _estimate(capsys, Path(doc["out"]) / "model.json", image)
+    assert rc == 2 and "made with blur-length revision 1" in err
+    con = sqlite3.connect(run.folder / "session.sqlite")
+    with con:
+        con.execute("UPDATE session SET state = 'interrupted'")
+    con.close()
+    drv, cam = open_rig("sim://?speedup=max&seed=1"), open_camera("sim")
+    try:
+        with pytest.raises(SessionError, match="measured with blur-length revision 1; this blurmeter's "
+                                               "blur-length is revision 2"):
+            Session.resume(run.folder, drv, cam)
+    finally:
+        cam.close()
+        drv.close()

@@ -81,6 +81,9 @@ class Plan:
     pipeline: dict = field(default_factory=dict)
     estimator: str = "maq"            # blur estimator the calibration is fitted on (docs/estimators.md)
     estimator_params: dict = field(default_factory=dict)  # its own parameters (``params()``)
+    #: The estimator's revision the captures are measured with: written into the plan as run by
+    #: the session (never set by hand); None for a plan not run yet (the installed revision).
+    estimator_revision: int | None = None
 
     # -- derived ----------------------------------------------------------------------------
     def direction_for(self, index: int) -> str:
@@ -124,8 +127,24 @@ class Plan:
 
     def estimator_record(self, options=None) -> dict:
         """``{"name", "unit", "revision", "params"}`` as summaries and model files record the
-        estimator."""
-        return self.make_estimator(options).record()
+        estimator (the revision the session recorded, else the installed one)."""
+        record = self.make_estimator(options).record()
+        if self.estimator_revision is not None:
+            record["revision"] = self.estimator_revision
+        return record
+
+    def as_run(self) -> "Plan":
+        """The plan as a session runs it now: with the installed estimator's revision."""
+        from dataclasses import replace
+
+        return replace(self, estimator_revision=int(self.make_estimator().revision))
+
+    def as_recorded(self) -> "Plan":
+        """A session folder's plan: one without ``estimator_revision`` was run before revisions
+        were recorded, i.e. with revision 1."""
+        from dataclasses import replace
+
+        return self if self.estimator_revision is not None else replace(self, estimator_revision=1)
 
     def with_camera_exposure(self, camera_info: dict) -> tuple["Plan", str | None]:
         """The plan with the camera's exposure time as the estimator's ``exposure_s`` when the
@@ -171,6 +190,8 @@ class Plan:
     def to_toml(self) -> str:
         """The plan as TOML that :func:`parse_plan` reads back to an equal plan."""
         doc = self.to_dict()
+        if doc["estimator_revision"] is None:
+            del doc["estimator_revision"]
         tables = {k: doc.pop(k) for k in ("auto_delay", "rig", "camera", "pipeline", "estimator_params")}
         if not tables["estimator_params"]:
             del tables["estimator_params"]
@@ -310,6 +331,8 @@ def _from_dict(doc: dict) -> Plan:
         if not isinstance(doc["estimator"], str):
             raise PlanError(f"estimator must be an estimator's name, got {doc['estimator']!r}")
         kw["estimator"] = doc["estimator"]
+    if "estimator_revision" in doc:
+        kw["estimator_revision"] = _number(doc, "estimator_revision", lo=1, integer=True)
     for key in ("rig", "camera", "pipeline", "estimator_params"):
         if key in doc:
             if not isinstance(doc[key], dict):

@@ -147,7 +147,7 @@ class Session:
         folder = Path(out) if out is not None else default_folder(plan, root)
         # The plan as run: the estimator's exposure from the camera unless the plan sets it.
         planned = plan
-        plan, exposure_note = plan.with_camera_exposure(
+        plan, exposure_note = plan.as_run().with_camera_exposure(
             camera.describe() if hasattr(camera, "describe") else {})
         directions = [plan.direction_for(i) for i in range(len(plan.levels))]
         try:
@@ -160,7 +160,8 @@ class Session:
             raise SessionError(str(exc), exc.kind) from None
         if exposure_note:
             try:
-                store.log("info" if plan is not planned else "warning", exposure_note)
+                store.log("info" if plan.estimator_params != planned.estimator_params else "warning",
+                          exposure_note)
             except StoreError as exc:
                 raise SessionError(str(exc), exc.kind) from None
         return cls(store, plan, rig, camera, rig_url=rig_url, camera_spec=camera_spec)
@@ -184,7 +185,14 @@ class Session:
                                "(start a new one with 'blurmeter session run')", "state")
         if folder_is_locked(folder):
             raise SessionError(f"session {folder} is being run by another process", "busy")
-        plan = load_plan(folder / PLAN_NAME)
+        plan = load_plan(folder / PLAN_NAME).as_recorded()
+        installed = plan.as_run().estimator_revision
+        if plan.estimator_revision != installed:
+            # The new captures would be on another scale than the committed ones.
+            raise SessionError(
+                f"session {folder} was measured with {plan.estimator} revision {plan.estimator_revision}; "
+                f"this blurmeter's {plan.estimator} is revision {installed}, whose values are on another "
+                "scale: the session cannot be continued with it; start a new session", "state")
         try:
             store = SessionStore(folder)
         except StoreError as exc:

@@ -23,7 +23,7 @@ class SessionView:
             self.store = SessionStore(self.folder, readonly=True)
         except StoreError as exc:
             raise SessionError(str(exc), "state") from None
-        self.plan = load_plan(self.folder / PLAN_NAME)
+        self.plan = load_plan(self.folder / PLAN_NAME).as_recorded()
 
     @property
     def state(self) -> str:
