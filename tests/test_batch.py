@@ -223,3 +223,23 @@ def test_a_batch_image_whose_marker_the_finder_misses_is_not_measurable():
     old = [rec(f"{i}.png", 0.1 * i, math.nan) for i in range(7)]
     judge_records(old)
     assert all(r.measurable for r in old) and not any(r.reason for r in old)
+
+
+def test_a_spec_reaches_the_workers_and_its_params_the_summary(dataset_root, options, tmp_path):
+    from blurmeter.estimators import estimator_from_spec
+    from blurmeter.imageio import read_image
+
+    items = [i for i in load_dataset(dataset_root).items if i.velocity in (0.0, 0.2)]
+    spec = "blur-length:exposure_s=0.02,flicker_hz=120"
+    summary = write_batch(run_batch(items, options, workers=2, estimator=spec), tmp_path, options=options,
+                          degree=1, figure=False)
+    # No estimator_params given: the records carry what they were measured with.
+    assert summary["estimator"]["params"]["exposure_s"] == 0.02 and summary["estimator"]["params"]["flicker_hz"] == 120.0
+    assert json.loads((tmp_path / "summary.json").read_text())["estimator"] == summary["estimator"]
+    est, default = estimator_from_spec(spec), estimator_from_spec("blur-length")
+    rows = [r for r in read_results(tmp_path / "results.csv") if r.velocity == 0.2]
+    assert len(rows) == 2
+    for r in rows:
+        image = read_image(r.path)
+        assert r.value == pytest.approx(est.measure(image).value, abs=1e-9)
+        assert abs(r.value - default.measure(image).value) > 0.3      # 15.1-15.3 px against 15.9

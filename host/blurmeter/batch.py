@@ -72,6 +72,10 @@ class ImageRecord:
     #: The estimator's reading (for ``maq`` the image MAQ, px) and the estimator's name.
     value: float = math.nan
     estimator: str = "maq"
+    #: The estimator's own parameters as measured (``params()``; None for maq, whose settings
+    #: are the pipeline's, and for rows read back from a file). Not a results.csv column: the
+    #: summary records them.
+    params: dict | None = None
 
     @property
     def reading(self) -> float:
@@ -155,7 +159,8 @@ def measure_file(path: str, velocity: float, options=None, estimators=("maq",)) 
         image = read_image(path)
     except ImageReadError as exc:
         error = exc.reason if hasattr(exc, "reason") else str(exc)
-        return [ImageRecord(path=str(path), velocity=float(velocity), error=error, estimator=est.name)
+        return [ImageRecord(path=str(path), velocity=float(velocity), error=error, estimator=est.name,
+                            params=None if est.name == "maq" else est.params())
                 for est in estimators]
     return [_measure(image, path, velocity, options, est) for est in estimators]
 
@@ -164,7 +169,8 @@ def _measure(image, path, velocity, options, est) -> ImageRecord:
     from .pipeline import analyze
 
     name = est.name
-    record = ImageRecord(path=str(path), velocity=float(velocity), estimator=name)
+    record = ImageRecord(path=str(path), velocity=float(velocity), estimator=name,
+                         params=None if name == "maq" else est.params())
     if name != "maq":
         try:
             result = est.measure(image)
@@ -370,8 +376,8 @@ def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
     under ``calibration_error``; when only the restricted range cannot,
     ``calibration.restricted`` is ``null`` with the reason in
     ``calibration.errors.restricted``. ``estimator_params`` (``{name: params}``) are the
-    parameters the records' estimator measured with (default its defaults), recorded
-    under ``estimator``.
+    parameters the records' estimator measured with (default: those the records carry,
+    else its defaults), recorded under ``estimator``.
     """
     from .calibration import CalibrationError, calibrate, level_stats
     from .pipeline.measurability import MeasurabilityOptions
@@ -407,7 +413,10 @@ def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
     if options is not None:
         summary["pipeline"] = {"preset": options.preset, "options": options.to_dict()}
     name = _estimator_of(records)
-    summary["estimator"] = estimator_record(name, options, (estimator_params or {}).get(name))
+    params = (estimator_params or {}).get(name)
+    if params is None and name != "maq":
+        params = next((r.params for r in records if r.params is not None), None)
+    summary["estimator"] = estimator_record(name, options, params)
     summary["units"] = dict(UNITS, value=summary["estimator"]["unit"])
     return summary, report
 
