@@ -38,7 +38,7 @@ def _rows(path):
 def test_model_records_the_estimator_and_refuses_another_ones_values():
     v = np.repeat([0.0, 0.3, 0.6, 0.9], 2)
     x = np.repeat([0.0, 21.0, 42.0, 63.0], 2) + np.tile([-0.3, 0.3], 4)
-    est = {"name": "blur-length", "unit": "px", "params": {"tone_curve": "srgb"}}
+    est = {"name": "blur-length", "unit": "px", "revision": 2, "params": {"tone_curve": "srgb"}}
     model = CalibrationModel.from_fit(fit_inverse(v, x, 1), {"preset": "reference", "options": {}}, estimator=est)
     again = CalibrationModel.from_dict(model.to_dict())
     assert again.estimator == est
@@ -89,6 +89,9 @@ def test_calibrate_and_estimate_with_a_blur_length_model(dataset, batch_all, tmp
     assert main(["calibrate", str(results), "--out", str(model_path), "--full-range", "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["model"]["estimator"]["name"] == "blur-length"
+    # The revision and params recorded for results-blur-length.csv under summary.json's estimators.
+    recorded = json.loads((batch_all / "summary.json").read_text())["estimators"]["blur-length"]["estimator"]
+    assert doc["model"]["estimator"] == recorded and recorded["revision"] == 2
     assert main(["calibrate", str(results), "--out", str(tmp_path / "x.json"), "--estimator", "maq"]) == 2
     assert "holds blur-length values, not maq values" in capsys.readouterr().err
 

@@ -81,6 +81,9 @@ class Plan:
     pipeline: dict = field(default_factory=dict)
     estimator: str = "maq"            # blur estimator the calibration is fitted on (docs/estimators.md)
     estimator_params: dict = field(default_factory=dict)  # its own parameters (``params()``)
+    #: The estimator's revision the captures are measured with: written into the plan as run by
+    #: the session (never set by hand); None for a plan not run yet (the installed revision).
+    estimator_revision: int | None = None
 
     # -- derived ----------------------------------------------------------------------------
     def direction_for(self, index: int) -> str:
@@ -120,12 +123,57 @@ class Plan:
         try:
             return get_estimator(self.estimator, options, **params)
         except (EstimatorError, ValueError) as exc:
-            raise PlanError(f"estimator {self.estimator!r}: {exc}") from None
+            raise PlanError(str(exc)) from None     # the registry's message names the estimator
 
     def estimator_record(self, options=None) -> dict:
-        """``{"name", "unit", "params"}`` as summaries and model files record the estimator."""
-        est = self.make_estimator(options)
-        return {"name": est.name, "unit": est.unit, "params": est.params()}
+        """``{"name", "unit", "revision", "params"}`` as summaries and model files record the
+        estimator (the revision the session recorded, else the installed one)."""
+        record = self.make_estimator(options).record()
+        if self.estimator_revision is not None:
+            record["revision"] = self.estimator_revision
+        return record
+
+    def as_run(self) -> "Plan":
+        """The plan as a session runs it now: with the installed estimator's revision."""
+        from dataclasses import replace
+
+        return replace(self, estimator_revision=int(self.make_estimator().revision))
+
+    def as_recorded(self) -> "Plan":
+        """A session folder's plan: one without ``estimator_revision`` was run before revisions
+        were recorded, i.e. with revision 1."""
+        from dataclasses import replace
+
+        return self if self.estimator_revision is not None else replace(self, estimator_revision=1)
+
+    def with_camera_exposure(self, camera_info: dict) -> tuple["Plan", str | None]:
+        """The plan with the camera's exposure time as the estimator's ``exposure_s`` when the
+        estimator takes one and ``[estimator_params]`` does not set it (a plan value wins),
+        and a note saying so; ``(self, note)`` when the estimator takes one that neither
+        sets (it keeps its default: worth a warning); ``(self, None)`` otherwise.
+
+        blur-length's flicker kernel spans ``flicker_hz × exposure_s`` periods: its default
+        1/60 s is wrong for a camera that exposes otherwise, and the camera knows its own.
+        """
+        from dataclasses import replace
+
+        from ..estimators import estimator_param_names
+
+        exposure = (camera_info or {}).get("exposure_s")
+        if self.estimator == "maq" or "exposure_s" in self.estimator_params:
+            return self, None
+        if "exposure_s" not in (estimator_param_names(self.estimator) or ()):
+            return self, None
+        if isinstance(exposure, bool) or not isinstance(exposure, (int, float)) or \
+                not (math.isfinite(exposure) and exposure > 0):
+            default = self.make_estimator().params().get("exposure_s")
+            return self, (f"estimator {self.estimator}: the camera does not report its exposure time, "
+                          f"so exposure_s keeps its default {default:g} s; set [estimator_params] "
+                          "exposure_s to the camera's")
+        params = {**self.estimator_params, "exposure_s": float(exposure)}
+        note = (f"estimator {self.estimator}: exposure_s = {float(exposure):g} s from the camera "
+                "([estimator_params] does not set it); recorded in the plan")
+        return replace(self, estimator_params=params), note
 
     @property
     def total_images(self) -> int:
@@ -142,6 +190,8 @@ class Plan:
     def to_toml(self) -> str:
         """The plan as TOML that :func:`parse_plan` reads back to an equal plan."""
         doc = self.to_dict()
+        if doc["estimator_revision"] is None:
+            del doc["estimator_revision"]
         tables = {k: doc.pop(k) for k in ("auto_delay", "rig", "camera", "pipeline", "estimator_params")}
         if not tables["estimator_params"]:
             del tables["estimator_params"]
@@ -281,6 +331,8 @@ def _from_dict(doc: dict) -> Plan:
         if not isinstance(doc["estimator"], str):
             raise PlanError(f"estimator must be an estimator's name, got {doc['estimator']!r}")
         kw["estimator"] = doc["estimator"]
+    if "estimator_revision" in doc:
+        kw["estimator_revision"] = _number(doc, "estimator_revision", lo=1, integer=True)
     for key in ("rig", "camera", "pipeline", "estimator_params"):
         if key in doc:
             if not isinstance(doc[key], dict):
