@@ -113,3 +113,16 @@ def test_analyze_adds_the_chosen_estimators(dataset, capsys):
     direct = get_estimator("blur-length").measure(read_image(image)).value
     assert entry["estimates"]["blur-length"]["value"] == pytest.approx(direct)
     assert main(["analyze", str(image), "--estimator", "sharpness"]) == 2
+
+
+def test_calibrate_tables_name_the_estimator_not_maq(batch_all, tmp_path, capsys):
+    results = batch_all / "results-blur-length.csv"
+    assert main(["calibrate", str(results), "--out", str(tmp_path / "bl.json"), "--full-range"]) == 0
+    out = capsys.readouterr().out
+    assert "blur-length mean [px]" in out and "blur-length sd [px]" in out
+    assert "c1*blur-length" in out and "calibrated blur-length span" in out
+    assert "MAQ span" not in out and "MAQ mean" not in out and "without a valid MAQ" not in out
+    # A maq model keeps the paper's wording.
+    assert main(["calibrate", str(batch_all / "results-maq.csv"), "--out", str(tmp_path / "m.json")]) == 0
+    out = capsys.readouterr().out
+    assert "MAQ mean [px]" in out and "calibrated MAQ span" in out

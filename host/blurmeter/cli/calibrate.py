@@ -296,30 +296,39 @@ def run(args: argparse.Namespace) -> int:
         print(f"blurmeter: warning: ... and {len(excluded) - 20} more not measurable (see the "
               "reason column)", file=sys.stderr)
     if not model.metrics.get("monotonic", True):
-        print("blurmeter: warning: the fitted polynomial is not monotonic over the calibrated MAQ "
-              "span; some velocities are ambiguous (try --degree 1 or the restricted range)",
-              file=sys.stderr)
+        print(f"blurmeter: warning: the fitted polynomial is not monotonic over the calibrated "
+              f"{_value_label(model)[0]} span; some velocities are ambiguous (try --degree 1 or the "
+              "restricted range)", file=sys.stderr)
     return 0
+
+
+def _value_label(model) -> tuple[str, str]:
+    """What the model's values are called in tables: ``("MAQ", "px")`` or the estimator's name and unit."""
+    est = model.estimator
+    return ("MAQ" if est["name"] == "maq" else est["name"]), est["unit"]
 
 
 def _print_report(args, records, skipped, report, model, pipeline_source) -> None:
     used = len(records) - skipped["error"] - skipped["no_velocity"]
     # "used" rows count in their level's total; only the fitted ones carry the calibration.
     fitted = used - skipped["no_maq"] - skipped["not_measurable"]
+    no_value = "a valid MAQ" if model.estimator["name"] == "maq" else f"a {model.estimator['name']} value"
     print(f"Results  {args.results}: {plural(len(records), 'row')}, {used} used, {fitted} in the fit "
           f"({skipped['error']} with errors skipped, {skipped['no_velocity']} without velocity, "
-          f"{skipped['no_maq']} without a valid MAQ, {skipped['not_measurable']} not measurable)")
+          f"{skipped['no_maq']} without {no_value}, {skipped['not_measurable']} not measurable)")
     print(f"Pipeline preset {model.pipeline['preset']!r} (from {pipeline_source})")
+    name, unit = _value_label(model)
     if model.estimator["name"] != "maq":
-        print(f"Estimator {model.estimator['name']} ({model.estimator['unit']}): the MAQ columns below "
-              f"hold its values")
+        print(f"Estimator {name} ({unit})")
     print()
-    print(" v [m/s]    n  total   MAQ mean [px]   MAQ sd [px]   valid MAQ")
+    mean_h, sd_h = f"{name} mean [{unit}]", f"{name} sd [{unit}]"
+    w_mean, w_sd = max(15, len(mean_h)), max(13, len(sd_h))
+    print(f" v [m/s]    n  total {mean_h:>{w_mean}s} {sd_h:>{w_sd}s}   valid MAQ")
     for lv in report.levels:
-        print(f"{fmt(lv.velocity, '.3f', 8)} {lv.n:4d} {lv.n_total:6d} {fmt(lv.maq_mean, '.2f', 15)}"
-              f" {fmt(lv.maq_sd, '.2f', 13)} {fmt(lv.valid, '.3f', 11)}")
+        print(f"{fmt(lv.velocity, '.3f', 8)} {lv.n:4d} {lv.n_total:6d} {fmt(lv.maq_mean, '.2f', w_mean)}"
+              f" {fmt(lv.maq_sd, '.2f', w_sd)} {fmt(lv.valid, '.3f', 11)}")
     print()
-    print("Inverse fit  v [m/s] = c0 + c1*MAQ + c2*MAQ^2 ...  (on level means; errors in m/s,")
+    print(f"Inverse fit  v [m/s] = c0 + c1*{name} + c2*{name}^2 ...  (on level means; errors in m/s,")
     print("             CV = leave-one-image-out on image-level predictions)")
     for line in fit_table([(range_name(f.to_dict()), f.to_dict())
                            for f in (report.restricted, report.full) if f is not None]):
@@ -332,5 +341,5 @@ def _print_report(args, records, skipped, report, model, pipeline_source) -> Non
     sd = model.calibration_sd_mps
     sigma = f"1-sigma {sd:.4f} m/s inside the span, wider outside" if math.isfinite(sd) else \
         "no 1-sigma (no residual degrees of freedom)"
-    print(f"Model ({subset}) -> {args.out}: calibrated MAQ span {lo:.2f}-{hi:.2f} px, {sigma}")
+    print(f"Model ({subset}) -> {args.out}: calibrated {name} span {lo:.2f}-{hi:.2f} {unit}, {sigma}")
     print(f"Figure -> {figure_path(args.out)}")
