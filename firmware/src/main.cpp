@@ -87,7 +87,9 @@ volatile uint8_t g_btn_head, g_btn_tail;
 // by kBeamLatencyTicks), takes the micros() timestamp for the rig (4 us steps) and queues the edge.
 extern "C" {
 volatile uint16_t bm_beam_tcnt __attribute__((used, externally_visible));
-void bm_beam_isr(void) __attribute__((signal, used, externally_visible));
+// A signal handler (full register save, reti) reached by a jump from the naked INT1 stub, not
+// from the vector table; its assembler name starts with __vector, as GCC expects of one.
+void bm_beam_isr(void) __asm__("__vector_bm_beam") __attribute__((signal, used, externally_visible));
 }
 
 #if BM_BEAM_EDGE_RISING
@@ -130,7 +132,7 @@ ISR(INT1_vect, ISR_NAKED) {
       "pop r24\n\t"
       "out __SREG__, r24\n\t"
       "pop r24\n\t"
-      "jmp bm_beam_isr\n\t"
+      "jmp __vector_bm_beam\n\t"
       :
       : [tcntl] "n"(_SFR_MEM_ADDR(TCNT1L)), [tcnth] "n"(_SFR_MEM_ADDR(TCNT1H)),
         [ocrl] "n"(_SFR_MEM_ADDR(OCR1AL)), [ocrh] "n"(_SFR_MEM_ADDR(OCR1AH)),
