@@ -48,6 +48,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def __init__(self, settings: QtCore.QSettings | None = None, rig_opener=None, parent=None):
         super().__init__(parent)
+        _preload_worker_modules()
         self.setWindowTitle("blurmeter")
         self.setAcceptDrops(True)
         self.settings = settings or QtCore.QSettings("blurmeter", "blurmeter-gui")
@@ -400,3 +401,20 @@ class MainWindow(QtWidgets.QMainWindow):
             self.analysis.shutdown()
             self.calibration_panel.shutdown()
         super().closeEvent(event)
+
+
+def _preload_worker_modules() -> None:
+    """Import now what the workers would first import in the middle of a session.
+
+    A first import in a worker thread (scipy.stats for the marker-offset references the
+    calibration panel judges captures with, matplotlib for the session's calibration figure)
+    holds the GIL through its extension modules' set-up: the event loop stood still for up to
+    ~200 ms at the first capture (bench/gui_latency.py). At start-up the same ~1 s is paid once,
+    before anything is live.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.backends.backend_agg  # noqa: F401
+    import matplotlib.figure  # noqa: F401
+    import scipy.stats  # noqa: F401
