@@ -100,20 +100,12 @@ def _check_spec(model, args) -> None:
 
     try:
         name, params = parse_estimator_spec(args.estimator)
-    except EstimatorError as exc:
-        raise CliError(f"--estimator {args.estimator}: {exc}") from None
-    try:
         model.check_estimator(name)
+        model.check_estimator_params(stated_params(name, params) if params else {})
     except EstimatorMismatchError as exc:
         raise CliError(f"{args.model}: {exc}") from None
-    try:
-        params = stated_params(name, params) if params else {}
-    except EstimatorError as exc:
+    except EstimatorError as exc:  # a malformed spec or a parameter the estimator does not take
         raise CliError(f"--estimator {args.estimator}: {exc}") from None
-    try:
-        model.check_estimator_params(params)
-    except EstimatorMismatchError as exc:
-        raise CliError(f"{args.model}: {exc}") from None
 
 
 def _maq_se(result):
