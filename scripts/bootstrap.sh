@@ -15,6 +15,10 @@ APT_PACKAGES=(
   simavr libsimavr-dev libsimavrparts1 libelf-dev
   # Qt's offscreen platform (headless GUI tests, `blurmeter gui --screenshot`)
   libegl1 libgl1 libx11-6 libdbus-1-3 libfontconfig1 libfreetype6 libglib2.0-0 libxkbcommon0
+  # Qt's xcb platform (the window on an X desktop; tests/gui/test_xcb.py under Xvfb, driven by xdotool)
+  xvfb xauth xdotool libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1 libxcb-shape0 libxkbcommon-x11-0
+  libxcb-image0 libxcb-render-util0 libxcb-randr0 libxcb-xinerama0 libxcb-xkb1 libxcb-xfixes0
+  libxcb-shm0 libxcb-sync1 libxcb-render0 libxcb-glx0 libx11-xcb1
 )
 
 missing=()

@@ -10,4 +10,6 @@ export QT_QPA_PLATFORM=offscreen
 export BLURMETER_REQUIRE_KERNELS=1
 # ... and the AVR toolchain and simavr, so the virtual-rig tests must not skip.
 export BM_REQUIRE_SIM=1
+# ... and Xvfb + xdotool, so the real-window test (tests/gui/test_xcb.py) must not skip.
+export BM_REQUIRE_X=1
 exec "$ROOT/.venv/bin/python" -m pytest -q "$@"

@@ -36,6 +36,9 @@ def make_window(qtbot, settings):
     def make(**kw):
         kw.setdefault("settings", settings)
         win = MainWindow(**kw)
+        # Quitting while the rod turns asks; the tests answer yes and keep the questions.
+        win.questions = []
+        win.stop_control.asker = lambda title, text: win.questions.append(text) or True
         qtbot.addWidget(win)
         win.show()
         made.append(win)

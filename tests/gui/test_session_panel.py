@@ -135,6 +135,7 @@ def test_closing_mid_session_stops_motor_and_leaves_it_resumable(make_window, qt
     qtbot.waitUntil(lambda: len(win.session.rows) >= 1, timeout=SESSION_WAIT_MS)
     folder = win.session.folder
     win.close()
+    assert len(win.questions) == 1 and "session is running" in win.questions[0]
     # Every thread of the window has ended (the fixture checks again at teardown).
     from PySide6.QtCore import QThread
     assert not [t.objectName() for t in win.findChildren(QThread) if t.isRunning()]

@@ -24,6 +24,7 @@ from PySide6 import QtCore, QtWidgets
 
 from ..calibration import CalibrationError, CalibrationModel, calibrate
 from ..imageio import read_image
+from . import dialogs
 from ._widgets import append_row, fmt, plain_units, read_only_table
 from .presenters.analysis import measure_image
 from .workers import JobThread
@@ -170,9 +171,9 @@ class CalibrationPanel(QtWidgets.QWidget):
         self.max_velocity.editingFinished.connect(self.refit)
         self.save_button = QtWidgets.QPushButton("Save model…")
         self.save_button.setEnabled(False)
-        self.save_button.clicked.connect(self._save_dialog)
+        self.save_button.clicked.connect(self.save_model_dialog)
         self.load_button = QtWidgets.QPushButton("Load model…")
-        self.load_button.clicked.connect(self._load_dialog)
+        self.load_button.clicked.connect(self.load_model_dialog)
         self.estimate_button = QtWidgets.QPushButton("Estimate images…")
         self.estimate_button.clicked.connect(self._estimate_dialog)
         self.model_label = QtWidgets.QLabel("No model loaded.")
@@ -359,15 +360,17 @@ class CalibrationPanel(QtWidgets.QWidget):
             self.analysis.set_model(model, path)
         return path
 
-    def _save_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save calibration model",
-                                                        "calibration.json", "Model (*.json)")
+    def save_model_dialog(self) -> None:
+        """Ask where to save the selected fit; proposed: the session folder the data came from."""
+        folder = Path(self.source) if self.source and Path(str(self.source)).is_dir() else None
+        path = dialogs.save_file(self, "Save calibration model",
+                                 str(folder / "calibration.json") if folder else "calibration.json",
+                                 "Model (*.json)")
         if path:
             self.save_model(path)
 
-    def _load_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Load calibration model", "",
-                                                        "Model (*.json);;All files (*)")
+    def load_model_dialog(self) -> None:
+        path = dialogs.open_file(self, "Load calibration model", "", "Model (*.json);;All files (*)")
         if path:
             self.analysis.load_model(path)
 
@@ -420,8 +423,8 @@ class CalibrationPanel(QtWidgets.QWidget):
         return True
 
     def _estimate_dialog(self) -> None:
-        paths, _ = QtWidgets.QFileDialog.getOpenFileNames(
-            self, "Estimate velocity of images", "", "Images (*.png *.jpg *.jpeg *.tif *.tiff *.bmp)")
+        paths = dialogs.open_files(self, "Estimate velocity of images", "",
+                                   "Images (*.png *.jpg *.jpeg *.tif *.tiff *.bmp)")
         if paths:
             self.estimate_files(paths)
 

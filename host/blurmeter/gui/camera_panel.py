@@ -15,6 +15,7 @@ import time
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
+from . import dialogs
 from ._widgets import Indicator, fmt, image_view
 
 __all__ = ["CameraPanel", "CAMERA_SOURCES"]
@@ -103,17 +104,17 @@ class CameraPanel(QtWidgets.QWidget):
         lay.addWidget(views, 1)
         lay.addLayout(nums)
 
-        self.image_button.clicked.connect(self._open_image)
+        self.image_button.clicked.connect(self.open_image_dialog)
         analysis.analysed.connect(self._arrived)
 
     def _browse_folder(self) -> None:
-        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Folder the camera writes to")
+        folder = dialogs.existing_folder(self, "Folder the camera writes to")
         if folder:
             self.source.setEditText(f"folder:{folder}")
 
-    def _open_image(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getOpenFileName(
-            self, "Open image", "", "Images (*.png *.jpg *.jpeg *.tif *.tiff *.bmp);;All files (*)")
+    def open_image_dialog(self) -> None:
+        path = dialogs.open_file(self, "Open image", "",
+                                 "Images (*.png *.jpg *.jpeg *.tif *.tiff *.bmp);;All files (*)")
         if path:
             self.analysis.open_image(path)
 

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from . import dialogs
+
 __all__ = ["LogPanel", "LogEntry", "LEVELS"]
 
 #: Levels, least to most severe. "fault" is a rig fault or a lost link.
@@ -113,8 +115,7 @@ class LogPanel(QtWidgets.QWidget):
         self.table.clear()
 
     def _save(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save log", "blurmeter-log.txt",
-                                                        "Text (*.txt)")
+        path = dialogs.save_file(self, "Save log", "blurmeter-log.txt", "Text (*.txt)")
         if path:
             self.save(path)
 

@@ -3,7 +3,8 @@
 Layout, last port, camera, estimator, plan, model and recent sessions are kept in ``QSettings``
 between runs. One display timer (30 Hz) redraws every panel that has something new; data
 arrive through signals from the presenters' worker threads and are only stored until then.
-STOP (toolbar button, Escape or Ctrl+. from anywhere in the app) halts the motor at once.
+STOP (toolbar button, Escape or Ctrl+. from anywhere in the app, any dialog open included)
+halts the motor at once; every stop of the window goes through :class:`~.stop.StopController`.
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from .presenters.rig import RigPresenter
 from .presenters.session import SessionPresenter
 from .rig_panel import RigPanel
 from .session_panel import SessionPanel
+from .stop import StopController
+from . import dialogs
 
 __all__ = ["MainWindow", "DISPLAY_HZ", "STOP_SHORTCUTS"]
 
@@ -53,11 +56,17 @@ class MainWindow(QtWidgets.QMainWindow):
         self.setAcceptDrops(True)
         self.settings = settings or QtCore.QSettings("blurmeter", "blurmeter-gui")
         self._closing = False
+        self._ask_on_close = True
+        self._asking = False
 
         self.analysis = AnalysisPresenter(self)
         self.rig = RigPresenter(rig_opener, self)
         self.camera = CameraPresenter(self.rig, self)
         self.session = SessionPresenter(self.rig, self.camera, self.analysis, self)
+        self.stop_control = StopController(self.rig, self.session,
+                                           asker=lambda title, text: dialogs.ask(self, title, text),
+                                           parent=self)
+        dialogs.set_host(self)
 
         self.camera_panel = CameraPanel(self.analysis, self.camera)
         self.rig_panel = RigPanel(self.rig)
@@ -103,22 +112,23 @@ class MainWindow(QtWidgets.QMainWindow):
         self.stop_action = A("STOP", self)
         self.stop_action.setShortcuts([QtGui.QKeySequence(k) for k in STOP_SHORTCUTS])
         self.stop_action.setShortcutContext(QtCore.Qt.ApplicationShortcut)
-        self.stop_action.setToolTip("Halt the motor now (Esc)")
-        self.stop_action.triggered.connect(self.emergency_stop)
+        self.stop_action.setToolTip("STOP: motor off at once (the protocol's HALT), a running session "
+                                    "stopped (resumable). Esc or Ctrl+. from anywhere, dialogs included")
+        self.stop_action.triggered.connect(lambda: self.stop_control.stop("STOP"))
         self.open_image_action = A("Open &image…", self, shortcut=QtGui.QKeySequence.Open)
-        self.open_image_action.triggered.connect(self.camera_panel._open_image)
+        self.open_image_action.triggered.connect(self.camera_panel.open_image_dialog)
         self.open_session_action = A("Open &session…", self, shortcut=QtGui.QKeySequence("Ctrl+Shift+O"))
         self.open_session_action.triggered.connect(self._open_session_dialog)
         self.load_model_action = A("&Load calibration model…", self, shortcut=QtGui.QKeySequence("Ctrl+L"))
-        self.load_model_action.triggered.connect(self.calibration_panel._load_dialog)
+        self.load_model_action.triggered.connect(self.calibration_panel.load_model_dialog)
         self.save_model_action = A("Save calibration &model…", self, shortcut=QtGui.QKeySequence.Save)
-        self.save_model_action.triggered.connect(self.calibration_panel._save_dialog)
+        self.save_model_action.triggered.connect(self.calibration_panel.save_model_dialog)
         self.screenshot_action = A("Save window &picture…", self)
         self.screenshot_action.triggered.connect(self._screenshot_dialog)
         self.quit_action = A("&Quit", self, shortcut=QtGui.QKeySequence.Quit)
         self.quit_action.triggered.connect(self.close)
         self.connect_action = A("&Connect", self, shortcut=QtGui.QKeySequence("Ctrl+K"))
-        self.connect_action.triggered.connect(self.rig_panel._connect)
+        self.connect_action.triggered.connect(self.rig_panel.connect_to_port)
         self.disconnect_action = A("&Disconnect", self)
         self.disconnect_action.triggered.connect(self.rig.disconnect_rig)
         self.capture_action = A("Ca&pture", self, shortcut=QtGui.QKeySequence("Ctrl+Space"))
@@ -160,8 +170,8 @@ class MainWindow(QtWidgets.QMainWindow):
         tools.setToolButtonStyle(QtCore.Qt.ToolButtonTextOnly)
         tools.addAction(self.stop_action)
         button = tools.widgetForAction(self.stop_action)
-        button.setStyleSheet("QToolButton { background: #c00000; color: white; font-weight: bold;"
-                             " padding: 6px 22px; border-radius: 4px; }")
+        button.setObjectName("toolbar-stop-button")
+        button.setStyleSheet(f"QToolButton {{ {dialogs.STOP_BUTTON_STYLE} }}")
         tools.addSeparator()
         tools.addAction(self.capture_action)
         self.stop_toolbar = tools
@@ -202,18 +212,15 @@ class MainWindow(QtWidgets.QMainWindow):
         self.session.calibration_data.connect(self._calibration_data)
         self.session.opened.connect(self._remember_session)
         self.camera.opened.connect(lambda spec: self._maybe_autostart())
+        self.stop_control.said.connect(lambda text: self.statusBar().showMessage(text, 8000))
+        self.rig_panel.stop_button.clicked.connect(self.stop_control.ramp_down)
+        self.session_panel.stop_button.clicked.connect(self.stop_control.stop_session)
         self._autostart = False
 
     # -- behaviour ----------------------------------------------------------------------
-    def emergency_stop(self) -> None:
-        """Halt the motor now. A running session is stopped too (it would spin the motor up
-        again); it stays resumable from its folder."""
-        if self.session.running:
-            self.session.abort()
-        if not self.rig.halt():
-            self.statusBar().showMessage("STOP: no rig connected", 5000)
-        else:
-            self.statusBar().showMessage("STOP: motor halted", 8000)
+    def dialog_blocked_widgets(self):
+        """What a dialog disables while it is open (:mod:`.dialogs`): all but the STOP toolbar."""
+        return [self.menuBar(), self.centralWidget(), *self.docks.values()]
 
     def _rig_connected(self, url: str) -> None:
         self.settings.setValue("rig/port", url)
@@ -239,8 +246,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.session.open_finished(folder)
 
     def _open_session_dialog(self) -> None:
-        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Open session folder",
-                                                            str(self.settings.value("session/dir", "")))
+        folder = dialogs.existing_folder(self, "Open session folder",
+                                         str(self.settings.value("session/dir", "")))
         if folder:
             self.open_session(folder)
 
@@ -374,27 +381,41 @@ class MainWindow(QtWidgets.QMainWindow):
         return path
 
     def _screenshot_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save window picture", "blurmeter.png",
-                                                        "PNG (*.png)")
+        path = dialogs.save_file(self, "Save window picture", "blurmeter.png", "PNG (*.png)")
         if path:
             self.grab_png(path)
 
     def _about(self) -> None:
         from .. import __version__
 
-        QtWidgets.QMessageBox.about(self, "blurmeter", f"blurmeter {__version__}\n"
-                                    "Motion blur against known velocity (MAPE–ROPE–MAQ).")
+        dialogs.inform(self, "About blurmeter", f"blurmeter {__version__}<br>"
+                       "Motion blur against known velocity (MAPE–ROPE–MAQ).")
+
+    def close_without_asking(self) -> bool:
+        """Close now, stopping what runs (``--screenshot`` runs, signals): no question asked."""
+        self._ask_on_close = False
+        return self.close()
 
     def closeEvent(self, event) -> None:
-        """Stop the motor, end every worker thread, leave a running session resumable."""
+        """Ask first while the rod turns or a session runs; then stop the motor, end every
+        worker thread, leave a running session resumable."""
         if not self._closing:
+            if self._ask_on_close and not self._asking:
+                self._asking = True
+                try:
+                    go = self.stop_control.may_quit()
+                finally:
+                    self._asking = False
+                if not go:
+                    event.ignore()
+                    return
+            elif self._asking:  # a second close while the question is open
+                event.ignore()
+                return
             self._closing = True
             self.display_timer.stop()
             self.save_settings()
-            running = self.session.running
-            self.session.request_stop()  # the run loop must not re-arm or re-spin the rig ...
-            if running:
-                self.rig.halt()          # ... and the motor goes off now, not after the wait
+            self.stop_control.stop_for_quit()  # session told first, then HALT on the stop thread
             self.session.shutdown()      # joins the session thread (stops at its next check)
             self.camera.shutdown()
             self.rig.shutdown()          # HALT again + close the driver

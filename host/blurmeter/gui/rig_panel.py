@@ -72,8 +72,9 @@ class RigPanel(QtWidgets.QWidget):
         self.shots.setPrefix("× ")
         self.arm_button = QtWidgets.QPushButton("Arm")
         self.fire_button = QtWidgets.QPushButton("Fire")
-        self.stop_button = QtWidgets.QPushButton("Stop motor")
-        self.stop_button.setToolTip("Abort the trigger and ramp the motor down (STOP halts at once)")
+        self.stop_button = QtWidgets.QPushButton("Ramp down")
+        self.stop_button.setToolTip("The protocol's STOP: cancel the trigger and ramp the motor down "
+                                    "to 0 (the red STOP switches it off at once)")
         self.clear_button = QtWidgets.QPushButton("Clear fault")
 
         self.stable = Indicator("UNSTABLE", "off")
@@ -147,14 +148,13 @@ class RigPanel(QtWidgets.QWidget):
         lay.addWidget(self.plots, 1)
 
         self.refresh_ports.clicked.connect(self.fill_ports)
-        self.connect_button.clicked.connect(self._connect)
+        self.connect_button.clicked.connect(self.connect_to_port)
         self.disconnect_button.clicked.connect(rig.disconnect_rig)
         self.speed_button.clicked.connect(
             lambda: rig.set_speed(self.speed.value(), self.direction.currentText()))
         self.delay_button.clicked.connect(lambda: rig.set_delay(self.delay.value()))
         self.arm_button.clicked.connect(lambda: rig.arm(self.shots.value()))
         self.fire_button.clicked.connect(rig.fire)
-        self.stop_button.clicked.connect(rig.stop)
         self.clear_button.clicked.connect(rig.clear)
         rig.changed.connect(self.show_state)
         rig.connected.connect(lambda url: self.show_state())
@@ -184,7 +184,7 @@ class RigPanel(QtWidgets.QWidget):
         i = self.port.findText(text)
         return self.port.itemData(i) if i >= 0 and self.port.itemData(i) else text.split(" — ")[0]
 
-    def _connect(self) -> None:
+    def connect_to_port(self) -> None:
         url = self.port_url()
         if url:
             self.rig.connect_rig(url)

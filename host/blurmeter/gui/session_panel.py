@@ -1,4 +1,4 @@
-"""Session panel: the plan editor, run/pause/resume/abort, progress with ETA, the captures.
+"""Session panel: the plan editor, run/pause/resume/stop, progress with ETA, the captures.
 
 The form edits the keys an operator changes between sweeps; everything else in a loaded
 plan (``[rig]``, ``[camera]``, ``[auto_delay]``) is kept as it was. The session measures
@@ -16,6 +16,7 @@ from pathlib import Path
 from PySide6 import QtCore, QtWidgets
 
 from ..pipeline import PRESETS
+from . import dialogs
 from ._widgets import EstimatorChooser, Indicator, append_row, fmt, fmt_eta, read_only_table
 from .presenters.session import folder_label
 
@@ -99,14 +100,16 @@ class SessionPanel(QtWidgets.QWidget):
         self.run_button = QtWidgets.QPushButton("Run")
         self.pause_button = QtWidgets.QPushButton("Pause")
         self.resume_button = QtWidgets.QPushButton("Resume")
-        self.abort_button = QtWidgets.QPushButton("Abort")
+        self.stop_button = QtWidgets.QPushButton("Stop session")
+        self.stop_button.setToolTip("End the session at its next safe point (between shots) and ramp the "
+                                    "motor down; the folder stays resumable. STOP halts the motor at once")
         self.resume_folder_button = QtWidgets.QPushButton("Resume folder…")
         self.resume_folder_button.setToolTip("Continue an interrupted session folder")
         self.state_pill = Indicator("IDLE", "off")
         buttons = QtWidgets.QGridLayout()
         for i, b in enumerate((self.load_button, self.save_button, self.resume_folder_button)):
             buttons.addWidget(b, 0, i)
-        for i, b in enumerate((self.run_button, self.pause_button, self.resume_button, self.abort_button)):
+        for i, b in enumerate((self.run_button, self.pause_button, self.resume_button, self.stop_button)):
             buttons.addWidget(b, 1, i)
         self.progress_bar = QtWidgets.QProgressBar()
         self.progress_bar.setFormat("%v / %m images")
@@ -145,7 +148,6 @@ class SessionPanel(QtWidgets.QWidget):
         self.run_button.clicked.connect(self.run)
         self.pause_button.clicked.connect(lambda: session.pause())
         self.resume_button.clicked.connect(session.resume_run)
-        self.abort_button.clicked.connect(session.abort)
         self.resume_folder_button.clicked.connect(self._resume_dialog)
         session.state.connect(self._state)
         session.progress.connect(lambda d, t, e: setattr(self, "_progress", (d, t, e)))
@@ -242,19 +244,19 @@ class SessionPanel(QtWidgets.QWidget):
         return True
 
     def _load_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Load plan", "", "Plan (*.toml)")
+        path = dialogs.open_file(self, "Load plan", "", "Plan (*.toml)")
         if path:
             self.load_plan(path)
 
     def _save_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save plan", "plan.toml", "Plan (*.toml)")
+        path = dialogs.save_file(self, "Save plan", "plan.toml", "Plan (*.toml)")
         if path:
             self.save_plan(path)
 
     def _resume_dialog(self) -> None:
-        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Resume session folder")
-        if folder:
-            self.session.resume(folder)
+        folder = dialogs.existing_folder(self, "Resume session folder")
+        if folder and not self.session.resume(folder):
+            self._say(f"Cannot resume: {self.session.refusal}.", True)
 
     def run(self) -> bool:
         from ..session import PlanError
@@ -264,18 +266,25 @@ class SessionPanel(QtWidgets.QWidget):
         except (PlanError, ValueError) as exc:
             self._say(f"Cannot run: {exc}", True)
             return False
+        if not self.session.start(plan):
+            self._say(f"Cannot run: {self.session.refusal}.", True)
+            return False
         self._say(f"Running {plan.name}: {len(plan.levels)} levels × {plan.per_level} images.", False)
-        return self.session.start(plan)
+        return True
 
     # -- state and table ----------------------------------------------------------------
     def _state(self, state: str) -> None:
         self.state_pill.set(state.upper(), _STATE_STYLE.get(state, "off"))
+        if state in ("finished", "failed", "stopped"):
+            # "Running …" must not outlive the run: say how it ended, in red when it failed.
+            self._say(self.session.outcome, state == "failed")
+            self.eta.setText("ETA —")
         running = state in ("running", "paused")
         self.run_button.setEnabled(not running)
         self.resume_folder_button.setEnabled(not running)
         self.pause_button.setEnabled(state == "running")
         self.resume_button.setEnabled(state == "paused")
-        self.abort_button.setEnabled(running)
+        self.stop_button.setEnabled(running)
 
     def _reset(self) -> None:
         self._pending_rows.clear()

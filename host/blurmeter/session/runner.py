@@ -310,6 +310,7 @@ class Session:
         return float(self.plan.levels[i])
 
     def _level_failed(self, i: int, reason: str) -> None:
+        self._check_stop()  # a failure caused by the operator's stop is the stop, never recorded
         self._safe_call(self.rig.abort)
         self._db(self.store.set_level, i, status="failed", reason=reason)
         self._log("error", f"level {self._v(i):g} m/s failed: {reason}")
@@ -321,6 +322,7 @@ class Session:
                                "captured is kept)", "unstable")
 
     def _level_body(self, i: int) -> None:
+        self._check_stop()  # no "level started" after a stop
         v = self._v(i)
         direction = self.plan.direction_for(i)
         self._drain()
@@ -607,7 +609,13 @@ class Session:
 
         self._check_stop()
         try:
-            return fn(*args)
+            try:
+                return fn(*args)
+            except RigError:
+                # The operator's STOP (HALT) makes a pending wait fail ("wait_stable with a target
+                # speed of 0", a timeout): that is the stop arriving, not a failure of the level.
+                self._check_stop()
+                raise
         except RigDisconnected as exc:
             raise _LinkLost(str(exc)) from None
         except RigErrorReply as exc:
@@ -700,11 +708,13 @@ class Session:
         self._emit(SessionEvent("log", (level, text)))
 
     def _progress(self) -> None:
-        total = self.plan.total_images
-        done = 0
+        # Images, not attempts: a failed level counts what it captured, and its missing images
+        # leave the total (they will not be taken).
+        total = done = 0
         for level in self.store.levels():
-            done += self.plan.per_level if level["status"] == "failed" else self.store.captured_count(
-                level["level_index"])
+            captured = self.store.captured_count(level["level_index"])
+            done += captured
+            total += captured if level["status"] == "failed" else self.plan.per_level
         elapsed = time.monotonic() - self._t0
         rate = self._done_this_run / elapsed if elapsed > 0 and self._done_this_run else 0.0
         eta = (total - done) / rate if rate > 0 else math.nan

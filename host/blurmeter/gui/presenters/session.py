@@ -78,6 +78,10 @@ class SessionPresenter(QObject):
         self.pipeline = None
         self.estimator = None  # the session's {"name", "unit", "params"}
         self.root = "runs"  # where new session folders go (runs/<name>-<UTC>/)
+        self.refusal: str | None = None  # why the last start/resume did not start
+        self.outcome = ""  # how the last run ended, in words (finished, failed: why, stopped)
+        self._level_times: list[tuple[float, int]] = []  # (wall s, images) of levels run to the end
+        self._level_start = None  # (perf_counter, images already captured) of the current level
         self._stop = threading.Event()
         self._thread: CallbackThread | None = None
         self.browser = JobThread("session-browse", self)
@@ -104,15 +108,15 @@ class SessionPresenter(QObject):
                             None)
 
     def _launch(self, make, plan) -> bool:
-        if self.running:
-            self.log.emit("error", "a session is already running")
+        refusal = ("a session is already running" if self.running else
+                   "connect a rig before running a session" if self.rig.driver is None else
+                   "open a camera before running a session" if self.camera.camera is None else None)
+        self.refusal = refusal
+        if refusal is not None:
+            self.log.emit("error", refusal)
             return False
-        if self.rig.driver is None:
-            self.log.emit("error", "connect a rig before running a session")
-            return False
-        if self.camera.camera is None:
-            self.log.emit("error", "open a camera before running a session")
-            return False
+        self._level_times = []
+        self._level_start = None
         from ...session import Session
 
         self._stop = threading.Event()
@@ -152,13 +156,14 @@ class SessionPresenter(QObject):
         if self.session is not None and self.running:
             self.session.resume_run()
 
-    def abort(self) -> None:
-        """Stop at the next safe point; the folder stays resumable."""
-        if self.running:
+    def stop(self, reason: str = "stopped by the operator") -> None:
+        """Stop at the next safe point (between shots), without waiting; the folder stays
+        resumable. Called by the window's :class:`~blurmeter.gui.stop.StopController` only."""
+        if self.running and not self._stop.is_set():
             self._stop.set()
             if self.session is not None:
-                self.session.abort()
-            self.log.emit("warning", "session aborted by the operator")
+                self.session.abort()  # the runner's name for "stop as soon as possible"
+            self.log.emit("warning", f"session stopping: {reason} (resumable)")
 
     def _on_event(self, ev) -> None:
         # Session thread: stamp (capture -> overlay latency starts here), hand over, return.
@@ -179,8 +184,8 @@ class SessionPresenter(QObject):
             self.capture.emit(row)
             self._emit_calibration(str(self.folder))
         elif kind == "progress":
-            eta = data.get("eta_s")
-            self.progress.emit(int(data["done"]), int(data["total"]), math.nan if eta is None else float(eta))
+            done, total = int(data["done"]), int(data["total"])
+            self.progress.emit(done, total, self.eta_s(total - done))
         elif kind == "paused":
             self._set_state("paused")
             self.log.emit("warning", f"session paused: {data}")
@@ -191,18 +196,45 @@ class SessionPresenter(QObject):
             level, text = data if isinstance(data, (tuple, list)) else ("info", str(data))
             self.log.emit(level, text)
         elif kind in ("level_started", "level_finished", "level_failed", "delay_trial"):
+            self._time_level(kind, data, t_event)
             self.log.emit("error" if kind == "level_failed" else "debug" if kind == "delay_trial"
                           else "info", describe_level_event(kind, data))
         elif kind == "finished":
+            self.outcome = f"Finished: {sum(1 for r in self.rows if not r['error'])} images."
             self._set_state("finished")
             self.log.emit("info", "session finished")
             self.finished.emit(data)
         elif kind == "failed":
+            self.outcome = f"Failed: {data}"
             self._set_state("failed")
             self.log.emit("error", f"session failed: {data}")
         elif kind == "stopped":
+            self.outcome = f"Stopped ({data}); resume it from its folder."
             self._set_state("stopped")
             self.log.emit("warning", f"session {data}; resume it from its folder")
+
+    def _time_level(self, kind, data, t_event) -> None:
+        if not isinstance(data, dict):
+            return
+        if kind == "level_started":
+            self._level_start = (t_event, int(data.get("captured") or 0))
+        elif kind == "level_finished" and self._level_start is not None:
+            t0, before = self._level_start
+            taken = int(data.get("captured") or 0) - before
+            if taken > 0:
+                self._level_times.append((t_event - t0, taken))
+            self._level_start = None
+        elif kind == "level_failed":
+            self._level_start = None
+
+    def eta_s(self, images_left: int) -> float:
+        """Seconds left: the images still to take at the pace of the levels run to their end in
+        this run (spin-up, settling and delay trials included); NaN before the first one ended."""
+        if images_left <= 0:
+            return 0.0
+        seconds = sum(t for t, _ in self._level_times)
+        images = sum(n for _, n in self._level_times)
+        return images_left * seconds / images if images else math.nan
 
     def _emit_calibration(self, folder) -> None:
         if any(not r["error"] for r in self.rows):
@@ -212,12 +244,14 @@ class SessionPresenter(QObject):
     def _ended(self, result) -> None:
         self.camera.session_active = False
         if self.current_state in ("running", "paused"):
+            self.outcome = "Stopped; it can be resumed from its folder."
             self._set_state("stopped")
             self.log.emit("warning", "session stopped; it can be resumed from its folder")
 
     def _crashed(self, exc) -> None:
         self.camera.session_active = False
         if self.current_state != "failed":  # a SessionError was already reported as "failed"
+            self.outcome = f"Could not run: {exc}"
             self._set_state("failed")
             self.log.emit("error", f"session could not run: {exc}")
 
@@ -253,11 +287,6 @@ class SessionPresenter(QObject):
 
     def _fail_browse(self, exc) -> None:
         self.log.emit("error", f"cannot open the session: {exc}")
-
-    def request_stop(self) -> None:
-        """Ask a running session to stop at its next check, without waiting (window closing)."""
-        if self.running:
-            self._stop.set()
 
     def shutdown(self) -> None:
         """Stop a running session at its next safe point and join every thread."""
