@@ -22,18 +22,31 @@ def _connect(qtbot, win, url="sim://?speedup=20&seed=4"):
     return win.rig.driver
 
 
-def _open_dialog(qtbot, win, action):
-    """Trigger ``action`` (it opens a file dialog and waits in it); return the dialog."""
-    QtCore.QTimer.singleShot(0, action.trigger)
-    found = []
+def _with_dialog(action, body):
+    """Trigger ``action`` (it opens a file dialog and waits in it, as a click would); run
+    ``body(dialog)`` from inside the dialog's wait, then cancel the dialog."""
+    failure = []
 
-    def shown():
-        found[:] = [w for w in QtWidgets.QApplication.topLevelWidgets()
-                    if isinstance(w, QtWidgets.QFileDialog) and w.isVisible()]
-        return bool(found)
+    def poll():
+        found = [w for w in QtWidgets.QApplication.topLevelWidgets()
+                 if isinstance(w, QtWidgets.QFileDialog) and w.isVisible()]
+        if not found:
+            return
+        timer.stop()
+        try:
+            body(found[0])
+        except BaseException as exc:  # re-raised below, after the dialog's loop ended
+            failure.append(exc)
+        finally:
+            found[0].reject()
 
-    qtbot.waitUntil(shown, timeout=WAIT_MS)
-    return found[0]
+    timer = QtCore.QTimer()
+    timer.timeout.connect(poll)
+    timer.start(20)
+    action.trigger()  # returns when the dialog is closed
+    timer.stop()
+    if failure:
+        raise failure[0]
 
 
 def _halted(drv):
@@ -45,26 +58,29 @@ def test_esc_in_an_open_file_dialog_halts_the_motor_and_leaves_the_dialog(make_w
     win = make_window()
     drv = _connect(qtbot, win)
     _spin(qtbot, win)
-    dialog = _open_dialog(qtbot, win, win.open_session_action)
-    # The rest of the window is disabled while the dialog is open; the STOP toolbar is not.
-    assert not win.centralWidget().isEnabled() and not win.menuBar().isEnabled()
-    assert win.stop_toolbar.isEnabled() and win.stop_action.isEnabled()
-    target = dialog.focusWidget() or dialog
-    qtbot.keyClick(target, QtCore.Qt.Key_Escape)
-    qtbot.waitUntil(lambda: _halted(drv), timeout=WAIT_MS)
-    assert win.stop_control.history == ["halt"]
-    assert dialog.isVisible(), "Esc is STOP: it must not just close the dialog"
-    # Ctrl+. from the dialog and its own STOP button reach the same controller.
-    _spin(qtbot, win)
-    qtbot.keyClick(target, QtCore.Qt.Key_Period, QtCore.Qt.ControlModifier)
-    qtbot.waitUntil(lambda: _halted(drv), timeout=WAIT_MS)
-    _spin(qtbot, win)
-    dialog.findChild(QtWidgets.QPushButton, "dialog-stop").click()
-    qtbot.waitUntil(lambda: _halted(drv), timeout=WAIT_MS)
-    assert win.stop_control.history == ["halt", "halt", "halt"]
-    dialog.reject()
-    qtbot.waitUntil(lambda: win.centralWidget().isEnabled(), timeout=WAIT_MS)
-    assert win.menuBar().isEnabled()
+    seen = []
+
+    def in_dialog(dialog):
+        # The rest of the window is disabled while the dialog is open; the STOP toolbar is not.
+        assert not win.centralWidget().isEnabled() and not win.menuBar().isEnabled()
+        assert win.stop_toolbar.isEnabled() and win.stop_action.isEnabled()
+        target = dialog.focusWidget() or dialog
+        qtbot.keyClick(target, QtCore.Qt.Key_Escape)
+        qtbot.waitUntil(lambda: _halted(drv), timeout=WAIT_MS)
+        assert win.stop_control.history == ["halt"]
+        assert dialog.isVisible(), "Esc is STOP: it must not just close the dialog"
+        # Ctrl+. from the dialog and its own STOP button reach the same controller.
+        _spin(qtbot, win)
+        qtbot.keyClick(target, QtCore.Qt.Key_Period, QtCore.Qt.ControlModifier)
+        qtbot.waitUntil(lambda: _halted(drv), timeout=WAIT_MS)
+        _spin(qtbot, win)
+        dialog.findChild(QtWidgets.QPushButton, "dialog-stop").click()
+        qtbot.waitUntil(lambda: _halted(drv), timeout=WAIT_MS)
+        seen.append(list(win.stop_control.history))
+
+    _with_dialog(win.open_session_action, in_dialog)
+    assert seen == [["halt", "halt", "halt"]]
+    assert win.centralWidget().isEnabled() and win.menuBar().isEnabled()
 
 
 def test_stop_mid_session_records_no_failure_and_progress_counts_images(make_window, qtbot, tmp_path):
