@@ -45,8 +45,19 @@ def _ready(qtbot, win, tmp_path, url="sim://?speedup=max&seed=1", plan_text=PLAN
     qtbot.waitUntil(lambda: win.camera.camera is not None, timeout=WAIT_MS)
 
 
+def _fits_1280x720(qtbot, win):
+    """The window stays at the laptop size it was given: nothing widened or heightened it."""
+    for _ in range(3):
+        win.refresh()
+        qtbot.wait(40)
+    assert win.size().toTuple() == (1280, 720)
+    hint = win.minimumSizeHint()
+    assert hint.width() <= 1280 and hint.height() <= 720, hint
+
+
 def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot, tmp_path):
     win = make_window()
+    win.resize(1280, 720)
     _ready(qtbot, win, tmp_path)
     states = []
     win.session.state.connect(states.append)
@@ -79,6 +90,12 @@ def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot
     # A model saved from the panel records what `blurmeter estimate` checks, as the session's own.
     cal.table.selectRow(2)
     saved = CalibrationModel.load(cal.save_model(tmp_path / "gui-model.json", use=False))
+    # After a session, its captures on screen (long labels), and a model load: still 1280x720.
+    qtbot.waitUntil(lambda: win.camera_panel.shown is not None, timeout=WAIT_MS)
+    win.camera_panel.label.setText("capture " + "very-long-folder-name/" * 20 + "1.jpg")
+    assert win.analysis.load_model(tmp_path / "gui-model.json") is not None
+    qtbot.waitUntil(lambda: "gui-model.json" in win.calibration_panel.model_label.text(), timeout=WAIT_MS)
+    _fits_1280x720(qtbot, win)
     offsets = [c.crop_marker_offset_px for c in caps]
     assert saved.offset_span() == pytest.approx((min(offsets), max(offsets)))
     assert saved.valid_span() is not None and saved.training["image_format"] == "JPEG"

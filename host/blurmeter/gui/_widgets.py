@@ -7,7 +7,7 @@ import math
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
-__all__ = ["Indicator", "EstimatorChooser", "image_view", "fmt", "fmt_eta", "plain_units", "read_only_table",
+__all__ = ["Indicator", "ElidedLabel", "guard_wheel", "EstimatorChooser", "image_view", "fmt", "fmt_eta", "plain_units", "read_only_table",
            "append_row"]
 
 _COLOURS = {"ok": "#1b8a3a", "warn": "#c27c00", "bad": "#c00000", "off": "#808080", "info": "#1f5fbf"}
@@ -32,6 +32,58 @@ class Indicator(QtWidgets.QLabel):
             self.state = state
             self.setStyleSheet(f"QLabel {{ background: {_COLOURS[state]}; color: white; "
                                "border-radius: 4px; padding: 2px 6px; font-weight: bold; }")
+
+
+class ElidedLabel(QtWidgets.QLabel):
+    """A one-line label that never widens its window: text too long for the room it has is
+    drawn cut with "…" (``text()`` stays whole; the tooltip shows it). A plain QLabel's size hint
+    is its whole text, so one long file name widened the window by 500 px."""
+
+    def __init__(self, text: str = "", parent=None):
+        super().__init__(text, parent)
+        self.setSizePolicy(QtWidgets.QSizePolicy.Ignored, QtWidgets.QSizePolicy.Preferred)
+        self.setToolTip(text)
+
+    def setText(self, text: str) -> None:  # noqa: N802 - Qt's name
+        super().setText(text)
+        self.setToolTip(text)
+
+    def minimumSizeHint(self) -> QtCore.QSize:  # noqa: N802
+        return QtCore.QSize(40, super().minimumSizeHint().height())
+
+    def sizeHint(self) -> QtCore.QSize:  # noqa: N802
+        return QtCore.QSize(min(super().sizeHint().width(), 300), super().sizeHint().height())
+
+    def paintEvent(self, event) -> None:  # noqa: N802
+        from PySide6 import QtGui
+
+        painter = QtGui.QPainter(self)
+        rect = self.contentsRect()
+        shown = self.fontMetrics().elidedText(self.text(), QtCore.Qt.ElideMiddle, rect.width())
+        painter.setPen(self.palette().color(self.foregroundRole()))
+        painter.drawText(rect, int(self.alignment() | QtCore.Qt.AlignVCenter), shown)
+
+
+class _WheelGuard(QtCore.QObject):
+    def eventFilter(self, obj, event) -> bool:  # noqa: N802 - Qt's name
+        if event.type() == QtCore.QEvent.Wheel and not obj.hasFocus():
+            event.ignore()  # the scroll area under it scrolls instead
+            return True
+        return False
+
+
+_WHEEL_GUARD = None
+
+
+def guard_wheel(root: QtWidgets.QWidget) -> None:
+    """Spin boxes and choosers under ``root`` take the mouse wheel only once clicked into:
+    scrolling a form must not change "Images per level" from 10 to 7 on the way."""
+    global _WHEEL_GUARD
+    if _WHEEL_GUARD is None:
+        _WHEEL_GUARD = _WheelGuard()
+    for w in [*root.findChildren(QtWidgets.QAbstractSpinBox), *root.findChildren(QtWidgets.QComboBox)]:
+        w.setFocusPolicy(QtCore.Qt.StrongFocus)
+        w.installEventFilter(_WHEEL_GUARD)
 
 
 class EstimatorChooser(QtWidgets.QComboBox):

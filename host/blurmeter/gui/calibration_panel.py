@@ -433,7 +433,8 @@ class CalibrationPanel(QtWidgets.QWidget):
         for name, maq, est, note in rows:
             v = est.velocity_mps if est is not None else math.nan
             u = est.uncertainty_mps if est is not None else math.nan
-            cells = [name, fmt(maq, ".2f"), fmt(v, ".3f"), fmt(u, ".3f"),
+            exact = est is not None and math.isfinite(v) and not math.isfinite(u)
+            cells = [name, fmt(maq, ".2f"), fmt(v, ".3f"), "no ± (exactly determined)" if exact else fmt(u, ".3f"),
                      note or ("in range" if est is not None else "")]
             append_row(self.estimates, cells)
             if est is not None and math.isfinite(v):

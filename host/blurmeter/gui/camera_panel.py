@@ -16,7 +16,7 @@ import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
 from . import dialogs
-from ._widgets import Indicator, fmt, image_view
+from ._widgets import ElidedLabel, Indicator, fmt, image_view
 
 __all__ = ["CameraPanel", "CAMERA_SOURCES"]
 
@@ -75,16 +75,18 @@ class CameraPanel(QtWidgets.QWidget):
         views.addWidget(self.overlay_widget)
         views.setSizes([500, 400])
 
-        self.label = QtWidgets.QLabel("No frame yet: connect a rig and capture, or open an image.")
-        self.maq = QtWidgets.QLabel("MAQ —")
-        self.valid = QtWidgets.QLabel("valid —")
-        self.value = QtWidgets.QLabel("")
+        # Elided one-liners: a long file name or reason must not widen the window.
+        self.label = ElidedLabel("No frame yet: connect a rig and capture, or open an image.")
+        self.maq = ElidedLabel("MAQ —")
+        self.valid = ElidedLabel("valid —")
+        self.value = ElidedLabel("")
         self.value.setToolTip("The chosen estimator's reading (pipeline panel)")
         self.value.setVisible(False)
-        self.velocity = QtWidgets.QLabel("velocity —")
+        self.velocity = ElidedLabel("velocity —")
         self.range_flag = Indicator("NO MODEL", "off")
         self.note = QtWidgets.QLabel()
         self.note.setWordWrap(True)
+        self.note.setSizePolicy(QtWidgets.QSizePolicy.Ignored, QtWidgets.QSizePolicy.Preferred)
         for w in (self.maq, self.value, self.velocity):
             f = w.font()
             f.setPointSizeF(f.pointSizeF() * 1.4)
@@ -179,7 +181,10 @@ class CameraPanel(QtWidgets.QWidget):
             self.velocity.setText("velocity —")
             self.range_flag.set("NO ESTIMATE", "bad")
         else:
-            self.velocity.setText(f"v = {est.velocity_mps:.3f} ± {est.uncertainty_mps:.3f} m/s")
+            u = est.uncertainty_mps
+            # An exactly determined model has no residual to give a ±: say so, never "± nan".
+            self.velocity.setText(f"v = {est.velocity_mps:.3f} ± {u:.3f} m/s" if u == u else
+                                  f"v = {est.velocity_mps:.3f} m/s, no ± (exactly determined)")
             self.range_flag.set("IN RANGE" if est.in_range else "EXTRAPOLATED",
                                 "ok" if est.in_range else "warn")
         if fr.model_note:

@@ -14,7 +14,7 @@ from pathlib import Path
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from ..imageio import is_image_path
-from ._widgets import Indicator, fmt
+from ._widgets import Indicator, fmt, guard_wheel
 from .calibration_panel import CalibrationPanel
 from .camera_panel import CameraPanel
 from .log_panel import LogPanel
@@ -84,7 +84,14 @@ class MainWindow(QtWidgets.QMainWindow):
                 ("log", "Log", self.log_panel, QtCore.Qt.BottomDockWidgetArea)):
             dock = QtWidgets.QDockWidget(title, self)
             dock.setObjectName(f"dock-{name}")
-            dock.setWidget(widget)
+            # A panel scrolls when its dock is smaller than the panel can be: the window fits a
+            # 1280x720 screen and never grows by itself.
+            scroll = QtWidgets.QScrollArea()
+            scroll.setObjectName(f"scroll-{name}")
+            scroll.setWidget(widget)
+            scroll.setWidgetResizable(True)
+            scroll.setFrameShape(QtWidgets.QFrame.NoFrame)
+            dock.setWidget(scroll)
             self.addDockWidget(area, dock)
             self.docks[name] = dock
         self.tabifyDockWidget(self.docks["rig"], self.docks["session"])
@@ -95,6 +102,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.resizeDocks([self.docks["calibration"]], [290], QtCore.Qt.Vertical)
         self.resizeDocks([self.docks["rig"], self.docks["pipeline"]], [560, 330], QtCore.Qt.Horizontal)
 
+        for panel in (self.camera_panel, self.rig_panel, self.pipeline_panel, self.session_panel,
+                      self.calibration_panel):
+            guard_wheel(panel)
         self._build_actions()
         self._build_menus()
         self._build_status()

@@ -76,6 +76,14 @@ class RigPanel(QtWidgets.QWidget):
         self.stop_button.setToolTip("The protocol's STOP: cancel the trigger and ramp the motor down "
                                     "to 0 (the red STOP switches it off at once)")
         self.clear_button = QtWidgets.QPushButton("Clear fault")
+        for button, tip in ((self.speed_button, "Spin the rod at the target speed and direction (SPEED)"),
+                            (self.delay_button, "Beam break -> shutter delay of the next shots (DELAY)"),
+                            (self.arm_button, "Fire the shutter on the next beam breaks, this many shots (ARM)"),
+                            (self.fire_button, "Open the shutter now, wherever the rod is (FIRE)"),
+                            (self.clear_button, "Clear a latched fault (stall, overspeed) (CLEAR)"),
+                            (self.connect_button, "Open the port and check the firmware's banner"),
+                            (self.disconnect_button, "Halt the motor and close the port")):
+            button.setToolTip(tip)
 
         self.stable = Indicator("UNSTABLE", "off")
         self.trigger = Indicator("IDLE", "off")

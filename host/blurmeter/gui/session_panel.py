@@ -105,6 +105,11 @@ class SessionPanel(QtWidgets.QWidget):
                                     "motor down; the folder stays resumable. STOP halts the motor at once")
         self.resume_folder_button = QtWidgets.QPushButton("Resume folder…")
         self.resume_folder_button.setToolTip("Continue an interrupted session folder")
+        self.load_button.setToolTip("Read a plan file (TOML) into the form")
+        self.save_button.setToolTip("Write the form as a plan file (TOML), with the pipeline options")
+        self.run_button.setToolTip("Create a session folder and run the plan with the connected rig and camera")
+        self.pause_button.setToolTip("Hold before the next shot (the motor keeps its speed)")
+        self.resume_button.setToolTip("Carry on after Pause")
         self.state_pill = Indicator("IDLE", "off")
         buttons = QtWidgets.QGridLayout()
         for i, b in enumerate((self.load_button, self.save_button, self.resume_folder_button)):

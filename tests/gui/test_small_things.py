@@ -1,0 +1,54 @@
+"""Issue 16's small list: the wheel, tooltips, "no ±" instead of nan."""
+
+from __future__ import annotations
+
+from PySide6 import QtCore, QtGui, QtWidgets
+
+
+def _wheel(widget, steps=-3):
+    pos = QtCore.QPointF(widget.rect().center())
+    event = QtGui.QWheelEvent(pos, QtCore.QPointF(widget.mapToGlobal(pos.toPoint())), QtCore.QPoint(),
+                              QtCore.QPoint(0, 120 * steps), QtCore.Qt.NoButton, QtCore.Qt.NoModifier,
+                              QtCore.Qt.NoScrollPhase, False)
+    QtWidgets.QApplication.sendEvent(widget, event)
+
+
+def test_the_wheel_changes_a_spin_box_only_once_it_has_the_focus(make_window, qtbot):
+    win = make_window()
+    box = win.session_panel.per_level
+    win.rig_panel.speed.setFocus()
+    before = box.value()
+    _wheel(box)
+    assert box.value() == before  # scrolling over the form leaves "Images per level" alone
+    box.setFocus()
+    qtbot.waitUntil(box.hasFocus)
+    _wheel(box)
+    assert box.value() == before - 3
+
+
+def test_every_button_of_rig_and_session_panels_says_what_it_does(make_window):
+    win = make_window()
+    for panel in (win.rig_panel, win.session_panel):
+        bare = [b.text() for b in panel.findChildren(QtWidgets.QPushButton) if not b.toolTip()]
+        assert not bare, f"{type(panel).__name__}: no tooltip on {bare}"
+
+
+def test_an_exactly_determined_model_shows_no_plus_minus_not_nan(make_window, qtbot, frames, tmp_path):
+    win = make_window()
+    cal = win.calibration_panel
+    # Three levels, degree 2: three coefficients through three level means, no residual left.
+    paths = [frames[v][0] for v in (0.2, 0.4, 0.6)]
+    from blurmeter.pipeline import analyze
+    from blurmeter.imageio import read_image
+
+    maq = [analyze(read_image(p)).maq for p in paths]
+    cal.set_data([0.2, 0.4, 0.6], maq)
+    qtbot.waitUntil(lambda: cal.fits is not None, timeout=60000)
+    cal._dirty, cal._drawn_at = True, 0.0
+    cal.refresh()
+    cal.table.selectRow(0)
+    assert cal.save_model(tmp_path / "m.json") is not None
+    win.analysis.open_image(paths[1])
+    qtbot.waitUntil(lambda: "v = " in win.camera_panel.velocity.text(), timeout=60000)
+    text = win.camera_panel.velocity.text()
+    assert "nan" not in text and "no ± (exactly determined)" in text
