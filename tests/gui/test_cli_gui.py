@@ -53,3 +53,14 @@ def test_panel_screenshot(tmp_path):
     image = cv2.imread(str(out))
     h, w = image.shape[:2]
     assert (w, h) == (420, 760)  # the floated panel alone, not the window
+    # ... and the saved layout is the one from before the picture: no dock left floating.
+    from PySide6 import QtCore
+
+    st = QtCore.QSettings(str(tmp_path / "g.ini"), QtCore.QSettings.IniFormat)
+    from blurmeter.gui.main_window import MainWindow
+
+    win = MainWindow(settings=st)
+    try:
+        assert not win.docks["pipeline"].isFloating()
+    finally:
+        win.close_without_asking()

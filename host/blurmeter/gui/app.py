@@ -92,6 +92,10 @@ def run(*, rig: str | None = None, camera: str | None = None, session: str | Non
             try:
                 if panel:
                     # One panel: float its dock at a readable size, let it lay out, picture it.
+                    # The layout is saved first and kept: the picture must not leave the dock
+                    # floating the next time the window opens.
+                    win.save_settings()
+                    win.save_on_close = False
                     dock = win.docks.get(panel)
                     if dock is not None:
                         dock.setFloating(True)
@@ -110,7 +114,7 @@ def run(*, rig: str | None = None, camera: str | None = None, session: str | Non
             except OSError as exc:
                 print(f"blurmeter: error: {exc}", file=sys.stderr)
                 app.setProperty("bm_exit", 2)
-            win.close()
+            win.close_without_asking()  # a picture run stops what it started, no question
             app.quit()
 
         QtCore.QTimer.singleShot(int(max(0.0, after) * 1000), shoot)

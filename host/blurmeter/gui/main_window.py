@@ -57,6 +57,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.settings = settings or QtCore.QSettings("blurmeter", "blurmeter-gui")
         self._closing = False
         self._ask_on_close = True
+        self.save_on_close = True  # False: keep the settings saved before (a --panel picture)
         self._asking = False
 
         self.analysis = AnalysisPresenter(self)
@@ -424,7 +425,8 @@ class MainWindow(QtWidgets.QMainWindow):
                 return
             self._closing = True
             self.display_timer.stop()
-            self.save_settings()
+            if self.save_on_close:
+                self.save_settings()
             self.stop_control.stop_for_quit()  # session told first, then HALT on the stop thread
             self.session.shutdown()      # joins the session thread (stops at its next check)
             self.camera.shutdown()
