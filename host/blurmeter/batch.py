@@ -29,7 +29,14 @@ from ._jsonsafe import clean
 #: schema and scripts index by name); ``reason`` says why a row has no MAQ. ``value`` is the
 #: reading of ``estimator`` (the image MAQ for ``maq``; the MAQ columns stay empty for the others).
 RESULTS_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error",
-                   "reason", "marker_contrast", "measurable", "marker_offset_px", "value", "estimator")
+                   "reason", "marker_contrast", "measurable", "marker_offset_px", "value", "estimator",
+                   "reference_velocity", "reference_uncertainty")
+
+#: Manifest columns read as the measured reference speed (m/s) of each image, first found wins
+#: (docs/reference.md): ours, the independent renderer's, ``blurmeter simulate``'s, a session's.
+REFERENCE_COLUMNS = ("reference_velocity", "actual_velocity", "velocity_actual", "measured_velocity")
+#: Manifest column with each reference's standard uncertainty (m/s); without it, 0.
+REFERENCE_U_COLUMN = "reference_uncertainty"
 
 #: Units of every number in ``summary.json`` and ``results.csv``.
 UNITS = {
@@ -47,6 +54,8 @@ UNITS = {
     "p95_error": "m/s",
     "max_velocity": "m/s",
     "coefficients": "velocity [m/s] = sum(c[k] * maq[px]**k)",
+    "reference_velocity": "m/s",
+    "reference_uncertainty": "m/s (1 sigma)",
 }
 
 
@@ -76,6 +85,10 @@ class ImageRecord:
     #: are the pipeline's, and for rows read back from a file). Not a results.csv column: the
     #: summary records them.
     params: dict | None = None
+    #: The measured reference speed of the image (m/s) and its standard uncertainty (m/s);
+    #: NaN when the dataset has none (``velocity`` is then the only velocity).
+    reference_velocity: float = math.nan
+    reference_uncertainty: float = math.nan
 
     @property
     def reading(self) -> float:
@@ -98,7 +111,81 @@ class ImageRecord:
         flag = "" if self.measurable is None else ("yes" if self.measurable else "no")
         return [self.path, num(self.velocity), num(self.maq), num(self.valid_mape),
                 num(self.valid_rope), num(self.valid_maq), self.error, self.reason,
-                num(self.marker_contrast), flag, num(self.marker_offset_px), num(self.reading), self.estimator]
+                num(self.marker_contrast), flag, num(self.marker_offset_px), num(self.reading), self.estimator,
+                num(self.reference_velocity), num(self.reference_uncertainty)]
+
+
+@dataclass
+class FitVelocities:
+    """The velocities a calibration is fitted on (see :func:`fit_velocities`).
+
+    ``velocity`` per record (m/s); ``level`` the nominal level keys and ``u`` the reference
+    uncertainties (m/s) when ``source`` is ``"reference"`` (None for ``"nominal"``); ``note``
+    says why the nominal was used when the reference was only the default.
+    """
+
+    velocity: np.ndarray
+    level: np.ndarray | None
+    u: np.ndarray | None
+    source: str
+    note: str = ""
+
+    def fit_kwargs(self) -> dict:
+        """The ``level``/``velocity_u`` arguments of :func:`blurmeter.calibration.calibrate`."""
+        return {} if self.source == "nominal" else {"level": self.level, "velocity_u": self.u}
+
+
+def fit_velocities(records, velocity: str | None = None, *, what: str = "the dataset") -> FitVelocities:
+    """Which velocity the fit uses: the measured reference (default) or the nominal level.
+
+    ``velocity``: ``"reference"`` (required: a record without one is an error), ``"nominal"``
+    (the paper's: the label) or None (the reference when every record has one, else the
+    nominal with a note naming what is missing). An unknown reference uncertainty counts as 0.
+
+    Raises
+    ------
+    ValueError
+        ``velocity="reference"`` and some record has no reference, or an unknown ``velocity``.
+    """
+    if velocity not in (None, "reference", "nominal"):
+        raise ValueError(f"velocity must be 'reference' or 'nominal', got {velocity!r}")
+    nominal = np.array([r.velocity for r in records], dtype=float)
+    if velocity == "nominal":
+        return FitVelocities(nominal, None, None, "nominal")
+    ref = np.array([r.reference_velocity for r in records], dtype=float)
+    missing = int(np.sum(~np.isfinite(ref)))
+    if missing:
+        why = (f"{what} has no measured reference velocity" if missing == len(records) else
+               f"{missing} of {len(records)} images of {what} have no measured reference velocity")
+        if velocity == "reference":
+            raise ValueError(f"cannot fit on the reference velocity: {why} (use the nominal level: "
+                             "--velocity nominal)")
+        return FitVelocities(nominal, None, None, "nominal",
+                             f"{why} (a manifest.csv column {' or '.join(REFERENCE_COLUMNS[:2])}): "
+                             "fitted on the nominal level velocities")
+    u = np.array([r.reference_uncertainty for r in records], dtype=float)
+    return FitVelocities(ref, nominal, np.where(np.isfinite(u), u, 0.0), "reference")
+
+
+def attach_references(records: list, item) -> list:
+    """Copy a dataset item's measured reference (its manifest columns, :data:`REFERENCE_COLUMNS`)
+    into its records; a blank or non-numeric cell leaves the record without one."""
+    extra = {str(k).strip().lower(): v for k, v in (getattr(item, "extra", None) or {}).items()}
+
+    def number(text):
+        try:
+            x = float(text)
+        except (TypeError, ValueError):
+            return math.nan
+        return x if math.isfinite(x) and x >= 0 else math.nan
+
+    name = next((c for c in REFERENCE_COLUMNS if c in extra), None)
+    if name is None:
+        return records
+    ref, u = number(extra[name]), number(extra.get(REFERENCE_U_COLUMN))
+    for r in records:
+        r.reference_velocity, r.reference_uncertainty = ref, u
+    return records
 
 
 # The worker's options and estimators are set once per process rather than pickled per image.
@@ -248,25 +335,29 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
 
 
 def model_from_records(fit, pipeline, records: list[ImageRecord], *, source: str,
-                       estimator: dict | None = None):
+                       estimator: dict | None = None, velocity_source: str = "nominal",
+                       reference: str | None = None):
     """The :class:`~blurmeter.calibration.CalibrationModel` of ``fit``, made from ``records``.
 
     Records with it what ``estimate`` checks later: for the MAQ pipeline, the validity span
     of the fitted levels and the marker offsets of the fitted images (other estimators judge
-    each image themselves), and the file format of the usable training images.
+    each image themselves), and the file format of the usable training images, and which
+    velocity the fit is on (``velocity_source``; ``reference`` describes the reference).
     """
     from .calibration import CalibrationModel
     from .imageio import training_format
 
     is_maq = estimator is None or estimator["name"] == "maq"
     valids = [lv.valid for lv in fit.levels if lv.n > 0 and math.isfinite(lv.valid)] if is_maq else []
-    fitted_levels = {lv.velocity for lv in fit.levels if lv.n > 0}
-    offsets = ([r.marker_offset_px for r in records if r.usable and r.velocity in fitted_levels]
-               if is_maq else None)
+    # Levels by their key: the nominal level (a reference fit's level velocity is a mean).
+    fitted_levels = {lv.nominal for lv in fit.levels if lv.n > 0}
+    offsets = ([r.marker_offset_px for r in records
+                if r.usable and round(r.velocity, 9) in fitted_levels] if is_maq else None)
     return CalibrationModel.from_fit(fit, pipeline, source=source,
                                      valid_span=(min(valids), max(valids)) if valids else None,
                                      image_format=training_format([r.path for r in records if r.usable]),
-                                     marker_offsets=offsets, estimator=estimator)
+                                     marker_offsets=offsets, estimator=estimator,
+                                     velocity_source=velocity_source, reference=reference)
 
 
 def _offset_band(points) -> Callable[[float], tuple[float, float]]:
@@ -341,17 +432,19 @@ def run_batch_multi(items: Iterable, options, *, workers: int = 1,
     """
     estimators = estimator_specs(estimators)
     instances = _instances(estimators, options)   # an unknown name or bad parameter fails here
+    items = list(items)
     tasks = [(str(item.path), float(item.velocity)) for item in items]
     if workers <= 1 or len(tasks) <= 1:
-        for path, velocity in tasks:
-            yield measure_file(path, velocity, options, instances)
+        for item, (path, velocity) in zip(items, tasks):
+            yield attach_references(measure_file(path, velocity, options, instances), item)
         return
     chunk = max(1, min(8, len(tasks) // (workers * 4)))
     context, cv_threads = _worker_context()
     try:
         with ProcessPoolExecutor(max_workers=workers, mp_context=context,
                                  initializer=_init_worker, initargs=(options.to_dict(), estimators)) as pool:
-            yield from pool.map(_analyze_task, tasks, chunksize=chunk)
+            for item, records in zip(items, pool.map(_analyze_task, tasks, chunksize=chunk)):
+                yield attach_references(records, item)
     finally:
         import cv2
 
@@ -359,14 +452,17 @@ def run_batch_multi(items: Iterable, options, *, workers: int = 1,
 
 
 def summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
-              max_velocity: float = 0.7, skipped=(), measurability=None, estimator_params=None) -> dict:
+              max_velocity: float = 0.7, skipped=(), measurability=None, estimator_params=None,
+              velocity: str | None = None) -> dict:
     """Build the ``summary.json`` document (see :func:`_summarize`)."""
     return _summarize(records, options=options, degree=degree, max_velocity=max_velocity,
-                      skipped=skipped, measurability=measurability, estimator_params=estimator_params)[0]
+                      skipped=skipped, measurability=measurability, estimator_params=estimator_params,
+                      velocity=velocity)[0]
 
 
 def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
-               max_velocity: float = 0.7, skipped=(), measurability=None, estimator_params=None):
+               max_velocity: float = 0.7, skipped=(), measurability=None, estimator_params=None,
+               velocity: str | None = None):
     """Build the ``summary.json`` document: per-level statistics and both calibrations.
 
     Only usable images (:attr:`ImageRecord.usable`: a MAQ, judged measurable)
@@ -377,19 +473,21 @@ def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
     ``calibration.restricted`` is ``null`` with the reason in
     ``calibration.errors.restricted``. ``estimator_params`` (``{name: params}``) are the
     parameters the records' estimator measured with (default: those the records carry,
-    else its defaults), recorded under ``estimator``.
+    else its defaults), recorded under ``estimator``. ``velocity``: what the fits are on
+    (:func:`fit_velocities`), recorded as ``velocity_source`` (with ``velocity_note`` when the
+    nominal stands in for a missing reference).
     """
     from .calibration import CalibrationError, calibrate, level_stats
     from .pipeline.measurability import MeasurabilityOptions
 
     if any(r.ok and r.measurable is None for r in records):
         judge_records(records, measurability)
-    ok = [r for r in records if r.ok]
-    velocity = np.array([r.velocity for r in ok], dtype=float)
+    ok = [r for r in records if r.ok and math.isfinite(r.velocity)]
+    fv = fit_velocities(ok, velocity)
     # A not-measurable image counts in its level (n_total) but not in its mean.
     maq = np.array([r.reading if r.usable else math.nan for r in ok], dtype=float)
     valid = np.array([r.valid_maq for r in ok], dtype=float)
-    levels = [_level_dict(s) for s in level_stats(velocity, maq, valid)] if ok else []
+    levels = [_level_dict(s) for s in level_stats(fv.velocity, maq, valid, **fv.fit_kwargs())] if ok else []
     summary: dict = {
         "images": len(records),
         "failed": sum(1 for r in records if not r.ok),
@@ -403,10 +501,14 @@ def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
         "excluded": [{"path": r.path, "reason": r.error or r.reason or "no MAQ"}
                      for r in records if not r.usable],
         "measurability": (measurability or MeasurabilityOptions()).to_dict(),
+        "velocity_source": fv.source,
     }
+    if fv.note:
+        summary["velocity_note"] = fv.note
     report = None
     try:
-        report = calibrate(velocity, maq, degree=degree, max_velocity=max_velocity, partial=True)
+        report = calibrate(fv.velocity, maq, degree=degree, max_velocity=max_velocity, partial=True,
+                           **fv.fit_kwargs())
         summary["calibration"] = report.to_dict()
     except CalibrationError as exc:
         summary["calibration_error"] = str(exc)
@@ -438,13 +540,15 @@ def estimator_record(name: str, options=None, params: dict | None = None) -> dic
 
 def _level_dict(stat) -> dict:
     return {"velocity": stat.velocity, "n": stat.n, "n_total": stat.n_total, "maq_mean": stat.maq_mean,
-            "maq_sd": stat.maq_sd, "valid": stat.valid}
+            "maq_sd": stat.maq_sd, "valid": stat.valid, "nominal": stat.nominal,
+            "velocity_u": stat.velocity_u}
 
 
 def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degree: int = 2,
                 max_velocity: float = 0.7,
                 on_record: Callable[[ImageRecord], None] | None = None, skipped=(),
-                measurability=None, figure: bool = True, estimator_params=None) -> dict:
+                measurability=None, figure: bool = True, estimator_params=None,
+                velocity: str | None = None) -> dict:
     """Stream records into ``out_dir/results.csv``, then write the summary files.
 
     With ``figure`` (default) a fitted calibration is also drawn as ``calibration.png``.
@@ -475,7 +579,7 @@ def write_batch(records: Iterable[ImageRecord], out_dir: Path, *, options, degre
                 on_record(record)
     summary = _finish(collected, out_dir, "results.csv", "calibration.png", figure=figure, options=options,
                       degree=degree, max_velocity=max_velocity, skipped=skipped, measurability=measurability,
-                      estimator_params=estimator_params)
+                      estimator_params=estimator_params, velocity=velocity)
     (out_dir / "summary.json").write_text(
         json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
     return summary
@@ -490,7 +594,8 @@ def _finish(collected, out_dir: Path, results_name: str, figure_name: str, *, fi
         est = summary["estimator"]["name"]
         label = f"{kw['options'].preset} preset" if est == "maq" else f"estimator {est}"
         try:
-            write_figure(report, collected, out_dir / figure_name, title=f"{len(collected)} images, {label}")
+            write_figure(report, collected, out_dir / figure_name, title=f"{len(collected)} images, {label}",
+                         velocity_source=summary["velocity_source"])
         except (ImportError, ValueError, RuntimeError, TypeError) as exc:
             # The figure is a view of summary.json; failing to draw it loses no result.
             summary["figure_error"] = f"{figure_name} not drawn: {exc}"
@@ -499,7 +604,8 @@ def _finish(collected, out_dir: Path, results_name: str, figure_name: str, *, fi
 
 def write_batch_all(record_lists: Iterable[list[ImageRecord]], out_dir: Path, *, options, degree: int = 2,
                     max_velocity: float = 0.7, on_item: Callable[[list[ImageRecord]], None] | None = None,
-                    skipped=(), measurability=None, figure: bool = True, estimator_params=None) -> dict:
+                    skipped=(), measurability=None, figure: bool = True, estimator_params=None,
+                    velocity: str | None = None) -> dict:
     """The ``--estimator all`` output: ``results-<name>.csv`` and ``calibration-<name>.png`` per
     estimator, and one ``summary.json``.
 
@@ -520,7 +626,7 @@ def write_batch_all(record_lists: Iterable[list[ImageRecord]], out_dir: Path, *,
     summaries = {name: _finish(recs, out_dir, f"results-{name}.csv", f"calibration-{name}.png",
                                figure=figure, options=options, degree=degree, max_velocity=max_velocity,
                                skipped=skipped, measurability=measurability,
-                               estimator_params=estimator_params)
+                               estimator_params=estimator_params, velocity=velocity)
                  for name, recs in by_name.items()}
     first = "maq" if "maq" in summaries else next(iter(summaries), None)
     summary = dict(summaries[first]) if first else {}
@@ -555,15 +661,20 @@ def _prefetch_matplotlib() -> None:
     threading.Thread(target=load, name="matplotlib-prefetch", daemon=True).start()
 
 
-def write_figure(report, records: list[ImageRecord], path: Path, *, title: str | None = None) -> Path:
-    """``calibration.png`` of a report: the usable images, and the not-measurable ones as crosses."""
+def write_figure(report, records: list[ImageRecord], path: Path, *, title: str | None = None,
+                 velocity_source: str = "nominal") -> Path:
+    """``calibration.png`` of a report: the usable images, and the not-measurable ones as crosses
+    (at their reference velocity when the fit is on the reference)."""
     from .calibration import save_calibration_figure
+
+    def v(r):
+        return r.reference_velocity if velocity_source == "reference" else r.velocity
 
     used = [r for r in records if r.usable]
     left_out = [r for r in records if r.ok and math.isfinite(r.reading) and r.measurable is False]
     return save_calibration_figure(
-        report, [r.velocity for r in used], [r.reading for r in used], path, title=title,
-        excluded=([r.velocity for r in left_out], [r.reading for r in left_out]))
+        report, [v(r) for r in used], [r.reading for r in used], path, title=title,
+        excluded=([v(r) for r in left_out], [r.reading for r in left_out]))
 
 
 def _write_results(path: Path, records: list[ImageRecord]) -> None:
@@ -617,7 +728,10 @@ def read_results(path: Path) -> list[ImageRecord]:
                 marker_contrast=num(row.get("marker_contrast"), i, "marker_contrast"),
                 measurable=_flag(row.get("measurable"), i, path),
                 marker_offset_px=num(row.get("marker_offset_px"), i, "marker_offset_px"),
-                value=value, estimator=estimator))
+                value=value, estimator=estimator,
+                # Absent in a results.csv from before the reference was recorded: NaN.
+                reference_velocity=num(row.get("reference_velocity"), i, "reference_velocity"),
+                reference_uncertainty=num(row.get("reference_uncertainty"), i, "reference_uncertainty")))
     return records
 
 

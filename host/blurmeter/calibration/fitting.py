@@ -56,6 +56,12 @@ class LevelStat:
         Mean MAQ valid ratio (fraction of rows, 0-1) of the level's images that
         have a finite MAQ, when valid ratios were given (NaN ratios ignored; NaN
         when no image has a MAQ); otherwise ``n / n_total``.
+    nominal : float
+        The level's key (m/s, rounded to 1e-9): the nominal level when the velocities are
+        measured references grouped by ``level``; else the velocity itself.
+    velocity_u : float
+        Standard uncertainty of the level's reference velocity (m/s): the root mean square
+        of the images' reference uncertainties (those with a finite MAQ; 0 when none given).
     """
 
     velocity: float
@@ -64,10 +70,13 @@ class LevelStat:
     maq_mean: float
     maq_sd: float
     valid: float
+    nominal: float = math.nan
+    velocity_u: float = 0.0
 
     def to_dict(self) -> dict:
         return {"velocity": self.velocity, "n": self.n, "n_total": self.n_total,
-                "maq_mean": self.maq_mean, "maq_sd": self.maq_sd, "valid": self.valid}
+                "maq_mean": self.maq_mean, "maq_sd": self.maq_sd, "valid": self.valid,
+                "nominal": self.nominal, "velocity_u": self.velocity_u}
 
 
 def _arrays(velocity, maq, valid=None):
@@ -83,7 +92,30 @@ def _arrays(velocity, maq, valid=None):
     return v, q, None
 
 
-def level_stats(velocity, maq, valid=None) -> list[LevelStat]:
+def _per_image(name: str, values, like: np.ndarray) -> np.ndarray | None:
+    if values is None:
+        return None
+    x = np.asarray(values, dtype=float).ravel()
+    if x.shape != like.shape:
+        raise CalibrationError(f"{name} must have the same length as velocity ({x.size} vs {like.size})")
+    return x
+
+
+def _level_velocity(v: np.ndarray, q: np.ndarray, key: float, grouped: bool) -> float:
+    """A level's velocity: its key (one velocity per level), or the mean measured reference of
+    the images that enter its mean MAQ (all of the level's when none has a MAQ)."""
+    if not grouped:
+        return float(key)
+    finite = np.isfinite(q)
+    return float(np.mean(v[finite] if np.any(finite) else v))
+
+
+def _rms(u: np.ndarray) -> float:
+    u = np.where(np.isfinite(u), u, 0.0)
+    return float(np.sqrt(np.mean(u ** 2))) if u.size else 0.0
+
+
+def level_stats(velocity, maq, valid=None, *, level=None, velocity_u=None) -> list[LevelStat]:
     """Group image MAQs by velocity level.
 
     Parameters
@@ -95,17 +127,26 @@ def level_stats(velocity, maq, valid=None) -> list[LevelStat]:
     valid : array_like, optional
         Per-image MAQ valid ratio (0-1). When omitted, a level's ``valid`` is the
         fraction of its images with a finite MAQ.
+    level : array_like, optional
+        Per-image level key (m/s, the nominal level) when ``velocity`` holds measured
+        reference speeds: images are grouped by it, and a level's velocity is the mean
+        reference of its images with a finite MAQ. None: grouped by ``velocity`` itself.
+    velocity_u : array_like, optional
+        Per-image standard uncertainty of ``velocity`` (m/s; NaN counts as 0).
 
     Returns
     -------
     list of LevelStat
-        One entry per distinct velocity (rounded to 1e-9), ascending.
+        One entry per distinct level (rounded to 1e-9), ascending.
     """
     v, q, w = _arrays(velocity, maq, valid)
-    keep = np.isfinite(v)
+    key = _per_image("level", level, v)
+    u = _per_image("velocity_u", velocity_u, v)
+    keep = np.isfinite(v) if key is None else np.isfinite(v) & np.isfinite(key)
     v, q = v[keep], q[keep]
     w = w[keep] if w is not None else None
-    keys = np.round(v, LEVEL_DECIMALS)
+    u = u[keep] if u is not None else np.zeros(v.size)
+    keys = np.round(v if key is None else key[keep], LEVEL_DECIMALS)
     out = []
     for level in np.unique(keys):
         at = keys == level
@@ -122,7 +163,10 @@ def level_stats(velocity, maq, valid=None) -> list[LevelStat]:
             ratio = float(np.mean(ws)) if ws.size else math.nan
         else:
             ratio = n / n_total
-        out.append(LevelStat(float(level), n, n_total, mean, sd, ratio))
+        finite_at = np.isfinite(qs)
+        out.append(LevelStat(_level_velocity(v[at], qs, level, key is not None), n, n_total, mean, sd,
+                             ratio, nominal=float(level),
+                             velocity_u=_rms(u[at][finite_at] if n else u[at])))
     return out
 
 
@@ -198,6 +242,9 @@ class FitReport:
         Levels of the subset (including levels without a finite MAQ).
     cv_true, cv_maq, cv_predicted : numpy.ndarray
         Image-level CV data, one entry per image with a finite MAQ.
+    reference_u : float
+        Root mean square of the fitted levels' reference uncertainties (m/s): the part of the
+        response's error that is the reference's own (0 for nominal velocities).
     """
 
     max_velocity: float | None
@@ -222,6 +269,7 @@ class FitReport:
     cv_true: np.ndarray = field(default=None, repr=False)
     cv_maq: np.ndarray = field(default=None, repr=False)
     cv_predicted: np.ndarray = field(default=None, repr=False)
+    reference_u: float = 0.0
 
     def predict(self, maq) -> np.ndarray:
         """Velocity (m/s) predicted from MAQ (px) with the fitted polynomial."""
@@ -241,20 +289,26 @@ class FitReport:
             "maq_range": [float(x) for x in self.maq_range],
             "velocity_range": [float(x) for x in self.velocity_range],
             "monotonic": self.monotonic,
+            "reference_u": self.reference_u,
         }
 
 
-def _subset(velocity, maq, max_velocity, valid=None):
+def _subset(velocity, maq, max_velocity, valid=None, level=None, velocity_u=None):
+    """The images of the subset, as ``(v, q, w, level, u)``; the bound applies to the level
+    key when there is one (a 0.7 m/s level measured at 0.7004 m/s stays in "07max")."""
     v, q, w = _arrays(velocity, maq, valid)
-    keep = np.isfinite(v)
+    key = _per_image("level", level, v)
+    u = _per_image("velocity_u", velocity_u, v)
+    keep = np.isfinite(v) if key is None else np.isfinite(v) & np.isfinite(key)
     if max_velocity is not None:
         if not math.isfinite(float(max_velocity)):
             raise CalibrationError(f"max_velocity must be a finite number in m/s, got {max_velocity!r}")
-        keep &= v <= float(max_velocity) + SUBSET_TOLERANCE
+        keep &= (v if key is None else key) <= float(max_velocity) + SUBSET_TOLERANCE
     if not np.any(keep):
         where = f" with velocity <= {max_velocity} m/s" if max_velocity is not None else ""
         raise CalibrationError(f"no images{where} with a known velocity")
-    return v[keep], q[keep], (w[keep] if w is not None else None)
+    return (v[keep], q[keep], (w[keep] if w is not None else None),
+            (key[keep] if key is not None else None), (u[keep] if u is not None else None))
 
 
 def _subset_name(max_velocity) -> str:
@@ -262,7 +316,7 @@ def _subset_name(max_velocity) -> str:
 
 
 def fit_inverse(velocity, maq, degree: int = 2, max_velocity: float | None = None, *,
-                valid=None) -> FitReport:
+                valid=None, level=None, velocity_u=None) -> FitReport:
     """Fit the primary calibration ``v = sum_j a_j * qbar**j`` on level means.
 
     Parameters
@@ -276,6 +330,11 @@ def fit_inverse(velocity, maq, degree: int = 2, max_velocity: float | None = Non
         Use only images with ``v <= max_velocity + 1e-9`` (m/s); None uses all.
     valid : array_like, optional
         Per-image MAQ validity (0-1), for the levels' ``valid`` (see :func:`level_stats`).
+    level, velocity_u : array_like, optional
+        Per-image nominal level and reference uncertainty when ``velocity`` holds measured
+        reference speeds (see :func:`level_stats`): each level's point is (mean MAQ, mean
+        reference), the subset bound applies to the nominal level, and the CV compares each
+        image's prediction with its own reference.
 
     Returns
     -------
@@ -296,8 +355,8 @@ def fit_inverse(velocity, maq, degree: int = 2, max_velocity: float | None = Non
         If no image of the subset has a finite MAQ, or there are fewer
         distinct level means than ``degree + 1``.
     """
-    v, q, w = _subset(velocity, maq, max_velocity, valid)
-    levels = level_stats(v, q, w)
+    v, q, w, key, u = _subset(velocity, maq, max_velocity, valid, level, velocity_u)
+    levels = level_stats(v, q, w, level=key, velocity_u=u)
     used = [lv for lv in levels if lv.n > 0]
     if not used:
         raise CalibrationError(f"every image MAQ is NaN in {_subset_name(max_velocity)}: "
@@ -320,18 +379,18 @@ def fit_inverse(velocity, maq, degree: int = 2, max_velocity: float | None = Non
     # Leave-one-image-out CV on the images with a finite MAQ.
     finite = np.isfinite(q)
     vi, qi = v[finite], q[finite]
-    keys = np.round(vi, LEVEL_DECIMALS)
+    keys = np.round(vi if key is None else key[finite], LEVEL_DECIMALS)
     uniq = np.unique(keys)
     pred = np.full(vi.size, math.nan)
     for i in range(vi.size):
         mask = np.ones(vi.size, dtype=bool)
         mask[i] = False
         xs, ys = [], []
-        for level in uniq:
-            sel = mask & (keys == level)
+        for lv_key in uniq:
+            sel = mask & (keys == lv_key)
             if np.any(sel):
                 xs.append(float(np.mean(qi[sel])))
-                ys.append(float(level))
+                ys.append(float(lv_key) if key is None else float(np.mean(vi[sel])))
         if np.unique(xs).size < degree + 1:
             continue
         pred[i] = float(_polyval(fit_polynomial(xs, ys, degree), qi[i]))
@@ -355,7 +414,8 @@ def fit_inverse(velocity, maq, degree: int = 2, max_velocity: float | None = Non
         residual_sd=residual_sd, n_levels=len(used), n_images=int(vi.size), n_cv=int(np.sum(ok)),
         maq_range=maq_range, velocity_range=(float(np.min(y)), float(np.max(y))),
         monotonic=_is_monotonic(coef, *maq_range), levels=levels,
-        cv_true=vi, cv_maq=qi, cv_predicted=pred)
+        cv_true=vi, cv_maq=qi, cv_predicted=pred,
+        reference_u=_rms(np.array([lv.velocity_u for lv in used])))
 
 
 @dataclass
@@ -379,7 +439,8 @@ class ForwardFit:
                 "r2": self.r2, "rmse": self.rmse, "n_levels": self.n_levels}
 
 
-def fit_forward(velocity, maq, degree: int = 2, max_velocity: float | None = None) -> ForwardFit:
+def fit_forward(velocity, maq, degree: int = 2, max_velocity: float | None = None, *,
+                level=None) -> ForwardFit:
     """Fit the forward model ``qbar = poly(v)`` on level means (for plots).
 
     Parameters
@@ -389,6 +450,8 @@ def fit_forward(velocity, maq, degree: int = 2, max_velocity: float | None = Non
     degree : int, default 2
     max_velocity : float, optional
         Subset ``v <= max_velocity + 1e-9`` (m/s); None uses all levels.
+    level : array_like, optional
+        Per-image nominal level when ``velocity`` holds measured references (:func:`level_stats`).
 
     Returns
     -------
@@ -400,8 +463,8 @@ def fit_forward(velocity, maq, degree: int = 2, max_velocity: float | None = Non
     CalibrationError
         Fewer levels with a finite mean MAQ than ``degree + 1``.
     """
-    v, q, _ = _subset(velocity, maq, max_velocity)
-    used = [lv for lv in level_stats(v, q) if lv.n > 0]
+    v, q, _, key, _ = _subset(velocity, maq, max_velocity, level=level)
+    used = [lv for lv in level_stats(v, q, level=key) if lv.n > 0]
     if len(used) < int(degree) + 1:
         raise CalibrationError(f"{_subset_name(max_velocity)} has {len(used)} level(s) with a valid "
                                f"MAQ; a degree-{degree} forward fit needs at least {int(degree) + 1}")

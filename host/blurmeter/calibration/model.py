@@ -157,7 +157,10 @@ def _is_number(x) -> bool:
 
 #: Recorded numbers a model may carry; null stands for NaN (not computable).
 _OPTIONAL_NUMBERS = ("residual_sd_mps", "cv_mae_mps", "cv_rmse_mps", "max_velocity_mps", "r2",
-                     "rmse_mps", "mae_mps", "max_error_mps", "p95_error_mps", "cv_bias_mps")
+                     "rmse_mps", "mae_mps", "max_error_mps", "p95_error_mps", "cv_bias_mps",
+                     "reference_u_mps")
+#: What a model without ``model.velocity_source`` was fitted on (written before references existed).
+LEGACY_VELOCITY_SOURCE = "nominal"
 _OPTIONAL_COUNTS = ("n_levels", "n_images", "n_cv")
 
 
@@ -183,6 +186,18 @@ def _damaged_records(model: dict, training, degree: int) -> list[str]:
                                    and all(_is_number(x) and math.isfinite(x) for x in design)):
         bad.append(f"model.fit_maq_px must list at least {degree + 1} finite MAQs (px), "
                    f"found {design!r}")
+    source = model.get("velocity_source")
+    if source is not None and source not in ("reference", "nominal"):
+        bad.append(f"model.velocity_source must be \"reference\" or \"nominal\", found {source!r}")
+    ref_u = model.get("fit_reference_u_mps")
+    if ref_u is not None and isinstance(design, list) and not (
+            isinstance(ref_u, list) and len(ref_u) == len(design)
+            and all(_is_number(x) and math.isfinite(x) and x >= 0 for x in ref_u)):
+        # A damaged list would silently narrow the ± of every estimate.
+        bad.append("model.fit_reference_u_mps must list one uncertainty >= 0 (m/s) per "
+                   f"model.fit_maq_px entry, found {ref_u!r}")
+    if _is_number(model.get("reference_u_mps")) and model["reference_u_mps"] < 0:
+        bad.append(f"model.reference_u_mps must be >= 0, found {model['reference_u_mps']!r}")
     if training is None:
         return bad
     if not isinstance(training, dict):
@@ -263,7 +278,8 @@ class CalibrationModel:
     def from_fit(cls, fit: FitReport, pipeline, *, source: str | None = None,
                  valid_span: tuple[float, float] | None = None,
                  image_format: str | None = None, marker_offsets=None,
-                 estimator: dict | None = None) -> "CalibrationModel":
+                 estimator: dict | None = None, velocity_source: str = LEGACY_VELOCITY_SOURCE,
+                 reference: str | None = None) -> "CalibrationModel":
         """Make a model from an inverse :class:`FitReport` and the pipeline that produced the MAQs.
 
         ``valid_span`` is the [min, max] MAQ validity of the training levels (the
@@ -273,8 +289,14 @@ class CalibrationModel:
         stored as their min, median and max (the reference of the offset check);
         ``estimator`` the ``{"name", "unit", "params"}`` of the estimator whose
         values were fitted (default: ``maq``). The MAQ-named fields then hold that
-        estimator's values, in its unit.
+        estimator's values, in its unit. ``velocity_source`` says what the fit's velocities
+        are (``"reference"``: measured speeds, ``"nominal"``: the level labels) and
+        ``reference`` what the reference was (e.g. ``"slot speed at the shot"``); the levels'
+        reference uncertainties go into the prediction interval (:meth:`reference_u`).
         """
+        if velocity_source not in ("reference", "nominal"):
+            raise ModelError(f"velocity_source must be 'reference' or 'nominal', got {velocity_source!r}")
+        used = [lv for lv in fit.levels if lv.n > 0]
         metrics = {
             "subset": "full" if fit.max_velocity is None else "restricted",
             "max_velocity_mps": fit.max_velocity,
@@ -284,12 +306,19 @@ class CalibrationModel:
             "n_levels": fit.n_levels, "n_images": fit.n_images, "n_cv": fit.n_cv,
             "monotonic": fit.monotonic,
             # The level-mean MAQs of the fit: the design behind the prediction interval.
-            "fit_maq_px": [float(lv.maq_mean) for lv in fit.levels if lv.n > 0],
+            "fit_maq_px": [float(lv.maq_mean) for lv in used],
+            "velocity_source": velocity_source,
+            # The response's own uncertainty, per fitted level and overall (RMS).
+            "reference_u_mps": float(fit.reference_u),
+            "fit_reference_u_mps": [float(lv.velocity_u) for lv in used],
         }
         levels = [{"velocity_mps": lv.velocity, "n": lv.n, "n_total": lv.n_total,
-                   "maq_mean_px": lv.maq_mean, "maq_sd_px": lv.maq_sd, "valid": lv.valid}
+                   "maq_mean_px": lv.maq_mean, "maq_sd_px": lv.maq_sd, "valid": lv.valid,
+                   "nominal_mps": lv.nominal, "reference_u_mps": lv.velocity_u}
                   for lv in fit.levels]
         training = {"levels": levels, "source": source}
+        if reference is not None:
+            training["reference"] = reference
         if valid_span is not None:
             training["valid_maq_span"] = [float(valid_span[0]), float(valid_span[1])]
         if image_format is not None:
@@ -583,6 +612,27 @@ class CalibrationModel:
             return None
         return (lo, hi) if math.isfinite(lo) and math.isfinite(hi) and lo <= hi else None
 
+    @property
+    def velocity_source(self) -> str:
+        """``"reference"`` (fitted on measured speeds) or ``"nominal"`` (on the level labels;
+        every model written before references were recorded)."""
+        return self.metrics.get("velocity_source") or LEGACY_VELOCITY_SOURCE
+
+    def reference_u(self, maq_px) -> np.ndarray:
+        """Standard uncertainty (m/s) of the training reference at MAQ ``q`` (px).
+
+        Interpolated linearly between the fitted levels' reference uncertainties
+        (``fit_reference_u_mps`` at ``fit_maq_px``), held at the end values outside the span;
+        0 for a model without them (nominal velocities, taken as exact, or an older file).
+        """
+        q = np.atleast_1d(np.asarray(maq_px, dtype=float))
+        design, u = self.metrics.get("fit_maq_px"), self.metrics.get("fit_reference_u_mps")
+        if not design or not u or len(u) != len(design):
+            return np.zeros(q.shape)
+        order = np.argsort(np.asarray(design, dtype=float))
+        x, y = np.asarray(design, dtype=float)[order], np.asarray(u, dtype=float)[order]
+        return np.where(np.isfinite(q), np.interp(np.where(np.isfinite(q), q, x[0]), x, y), math.nan)
+
     def predict(self, maq_px) -> np.ndarray:
         """Velocity (m/s) from MAQ (px), no range check."""
         return _polyval(self.coefficients, maq_px)
@@ -609,9 +659,9 @@ class CalibrationModel:
         Notes
         -----
         The 1-sigma uncertainty is a prediction interval for one image:
-        ``sqrt(calibration_sd**2 + residual_sd**2 * h(q) + (dv/dq * se)**2)``
-        (``h``: :meth:`leverage`), so it widens as the MAQ leaves the calibrated
-        span. It is NaN (no ±, with the reason) when the fit has no residual
+        ``sqrt(calibration_sd**2 + residual_sd**2 * h(q) + u_ref(q)**2 + (dv/dq * se)**2)``
+        (``h``: :meth:`leverage`, ``u_ref``: :meth:`reference_u`, the training reference's
+        own uncertainty), so it widens as the MAQ leaves the calibrated span. It is NaN (no ±, with the reason) when the fit has no residual
         degrees of freedom, and outside the span for a model that does not
         record its design points.
         """
@@ -626,7 +676,8 @@ class CalibrationModel:
         curve = self.residual_sd_mps ** 2 * h if math.isfinite(self.residual_sd_mps) else np.zeros_like(q)
         # Without the design the curve's error outside the span is unknown: no ± there.
         curve = np.where(np.isfinite(curve), curve, np.where(inside, 0.0, math.nan))
-        var = self.calibration_sd_mps ** 2 + curve
+        ref = self.reference_u(q)
+        var = self.calibration_sd_mps ** 2 + curve + np.where(np.isfinite(ref), ref, 0.0) ** 2
         if maq_se_px is not None:
             se = np.broadcast_to(np.asarray(maq_se_px, dtype=float), q.shape)
             slope = _polyval(_P.polyder(self.coefficients), q) if self.degree > 0 else np.zeros_like(q)

@@ -45,7 +45,7 @@ class CalibrationReport:
 
 
 def calibrate(velocity, maq, *, degree: int = 2, max_velocity: float | None = 0.7,
-              valid=None, partial: bool = False) -> CalibrationReport:
+              valid=None, partial: bool = False, level=None, velocity_u=None) -> CalibrationReport:
     """Fit the calibration on the restricted subset and on the full range.
 
     Parameters
@@ -61,6 +61,9 @@ def calibrate(velocity, maq, *, degree: int = 2, max_velocity: float | None = 0.
         When the full range can be fitted but the restricted subset cannot,
         return the report with ``restricted=None`` and the reason in
         ``errors["restricted"]`` instead of raising.
+    level, velocity_u : array_like, optional
+        Per-image nominal level and reference uncertainty (m/s) when ``velocity`` holds
+        measured reference speeds (see :func:`~blurmeter.calibration.fit_inverse`).
 
     Returns
     -------
@@ -72,12 +75,13 @@ def calibrate(velocity, maq, *, degree: int = 2, max_velocity: float | None = 0.
         If the full-range fit is impossible, or (unless ``partial``) the
         restricted one; the message names the subset.
     """
-    full = fit_inverse(velocity, maq, degree, None, valid=valid)
+    ref = {"level": level, "velocity_u": velocity_u}
+    full = fit_inverse(velocity, maq, degree, None, valid=valid, **ref)
     errors = {}
     restricted = None
     if max_velocity is not None:
         try:
-            restricted = fit_inverse(velocity, maq, degree, max_velocity, valid=valid)
+            restricted = fit_inverse(velocity, maq, degree, max_velocity, valid=valid, **ref)
         except CalibrationError as exc:
             if not partial:
                 raise
@@ -87,8 +91,8 @@ def calibrate(velocity, maq, *, degree: int = 2, max_velocity: float | None = 0.
         if key == "restricted" and max_velocity is None:
             continue
         try:
-            forward[key] = fit_forward(velocity, maq, degree, mv)
+            forward[key] = fit_forward(velocity, maq, degree, mv, level=level)
         except CalibrationError:
             forward[key] = None  # the inverse fit succeeded; only the plot curve is missing
-    return CalibrationReport(restricted, full, forward, level_stats(velocity, maq, valid), errors)
+    return CalibrationReport(restricted, full, forward, level_stats(velocity, maq, valid, **ref), errors)
 
