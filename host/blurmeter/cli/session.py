@@ -65,6 +65,9 @@ def register(subparsers) -> None:
     exp = sub.add_parser("export", help="write results.csv, summary.json and model.json")
     exp.add_argument("folder", type=Path, metavar="DIR")
     exp.add_argument("--out", type=Path, default=None, metavar="D", help="default: DIR/export")
+    exp.add_argument("--velocity", choices=("reference", "nominal"), default=None,
+                     help="fit on the speed the rig measured at each shot (reference) or on the level "
+                          "(nominal, the paper's); default: the plan's velocity key (reference)")
     exp.add_argument("--json", action="store_true")
     exp.set_defaults(func=_export)
 
@@ -267,7 +270,8 @@ def _show(args) -> int:
 
 def _export(args) -> int:
     from ..session import SessionError, open_session
-    from ..session.results import contact_sheet, fit_model, summarize_captures, write_export
+    from ..session.results import (contact_sheet, fit_model, reference_context, summarize_captures,
+                                   write_export)
 
     out = args.out if args.out is not None else args.folder / "export"
     try:
@@ -276,11 +280,12 @@ def _export(args) -> int:
             plan = view.plan
             options = plan.pipeline_options()
             estimator = plan.estimator_record(options)
-            summary = summarize_captures(view.folder, captures, options, degree=plan.degree,
-                                         max_velocity=plan.max_velocity, estimator=estimator)
-            model, error = fit_model(view.folder, captures, options, degree=plan.degree,
-                                     max_velocity=plan.max_velocity, estimator=estimator)
-            written = write_export(out, view.folder, captures, summary, model)
+            ref = reference_context(view.store)
+            fit = {"degree": plan.degree, "max_velocity": plan.max_velocity, "estimator": estimator,
+                   "velocity": args.velocity or plan.velocity, **ref}
+            summary = summarize_captures(view.folder, captures, options, **fit)
+            model, error = fit_model(view.folder, captures, options, **fit)
+            written = write_export(out, view.folder, captures, summary, model, **ref)
             sheet = contact_sheet(view.folder, captures, view.store.levels(), options)
             if sheet is not None:
                 from ..sim import encode_jpeg
@@ -294,16 +299,28 @@ def _export(args) -> int:
         raise CliError(f"cannot write to {out}: {exc.strerror or exc}") from None
     if args.json:
         print(to_json({"folder": str(args.folder), "out": str(out), "files": [str(p) for p in written],
-                       "images": len(captures), "model_error": error, "estimator": estimator},
+                       "images": len(captures), "model_error": error, "estimator": estimator,
+                       "velocity_source": summary["velocity_source"]},
                       kind="session-export"))
     else:
         for p in written:
             print(p)
+        print(velocity_line(summary, None if model is None else model.metrics.get("reference_u_mps")))
         if model is None:
             print(f"blurmeter: warning: no calibration model: {error}", file=sys.stderr)
         elif error:
             print(f"blurmeter: warning: {error}", file=sys.stderr)
     return 0
+
+
+def velocity_line(summary: dict, reference_u_mps=None) -> str:
+    """One line naming the velocity the calibration is fitted on, and the reference's ±."""
+    if summary.get("velocity_source", "nominal") == "nominal":
+        note = summary.get("velocity_note")
+        return "Velocity: fitted on the nominal level velocities" + (f" ({note})" if note else "")
+    extra = (f"; reference uncertainty {reference_u_mps * 1000:.2f} mm/s RMS (1 sigma, in the model's ±)"
+             if reference_u_mps is not None else "")
+    return f"Velocity: fitted on the reference speed measured at each shot (velocity_source reference){extra}"
 
 
 def _f(value, fmt: str, width: int) -> str:
@@ -324,15 +341,20 @@ def _print_session(doc: dict, summary: dict | None, elapsed: float | None) -> No
     est = doc["estimator"]
     print(f"Estimator {est['name']} ({est['unit']})"
           + ("" if est["name"] == "maq" else ": the calibration is fitted on its values"))
+    if summary is not None and summary.get("velocity_source"):
+        print(velocity_line(summary, doc.get("reference_u_mps")))
     print()
     # The estimator's mean beside the MAQ's (the MAQ pipeline runs for every estimator).
     extra = "" if est["name"] == "maq" else f"{est['name'] + ' [' + est['unit'] + ']':>20}"
-    print(f" level [m/s]  dir  images  measured [m/s]  delay [ms]  MAQ mean [px]{extra}  status")
+    print(f" level [m/s]  dir  images  measured [m/s]  reference [m/s]  stable sd [mm/s]  delay [ms]"
+          f"  MAQ mean [px]{extra}  status")
     for lv in doc["levels"]:
         status = lv["status"] + (f": {lv['reason']}" if lv["reason"] else "")
         value = "" if est["name"] == "maq" else _f(lv["value_mean"], ".2f", 20)
+        sd = lv.get("stable_sd_mps")
         print(f"{_f(lv['velocity'], '.3f', 12)}  {lv['direction']:<4}{lv['captured']:>4}/{lv['planned']:<4}"
-              f"{_f(lv['measured_mean_mps'], '.4f', 14)}{_f(lv['delay_ms'], '.3f', 12)}"
+              f"{_f(lv['measured_mean_mps'], '.4f', 14)}{_f(lv.get('reference_mean_mps'), '.4f', 17)}"
+              f"{_f(None if sd is None else sd * 1000, '.2f', 18)}{_f(lv['delay_ms'], '.3f', 12)}"
               f"{_f(lv['maq_mean'], '.2f', 15)}{value}  {status}")
     print()
     if summary is not None:

@@ -75,6 +75,9 @@ class Plan:
     marker_check_px: float = 10.0     # images whose marker is further from the crop centre are flagged; 0 = off
     degree: int = 2
     max_velocity: float = 0.7
+    #: What the calibration is fitted on: the "reference" speed measured at each shot (default)
+    #: or the "nominal" level (the paper's; docs/reference.md).
+    velocity: str = "reference"
     auto_delay: AutoDelay = AutoDelay()
     rig: dict = field(default_factory=dict)
     camera: dict = field(default_factory=dict)
@@ -319,6 +322,11 @@ def _from_dict(doc: dict) -> Plan:
         if doc["direction"] not in _DIRECTIONS:
             raise PlanError(f"direction must be one of {', '.join(_DIRECTIONS)}, got {doc['direction']!r}")
         kw["direction"] = doc["direction"]
+    if "velocity" in doc:
+        if doc["velocity"] not in ("reference", "nominal"):
+            raise PlanError(f"velocity must be \"reference\" (the speed measured at each shot) or "
+                            f"\"nominal\" (the level), got {doc['velocity']!r}")
+        kw["velocity"] = doc["velocity"]
     if "on_unstable" in doc:
         if doc["on_unstable"] not in _ON_UNSTABLE:
             raise PlanError(f"on_unstable must be skip or stop, got {doc['on_unstable']!r}")

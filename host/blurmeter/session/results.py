@@ -8,16 +8,36 @@ import math
 from pathlib import Path
 
 __all__ = ["image_records", "summarize_captures", "fit_model", "write_export", "contact_sheet",
-           "EXPORT_COLUMNS"]
+           "EXPORT_COLUMNS", "reference_context", "REFERENCE_DESCRIPTION"]
 
 from ..batch import RESULTS_COLUMNS, ImageRecord, judge_records, model_from_records, summarize
 
 #: ``results.csv`` of ``session export``: the batch columns plus what the rig measured.
 EXPORT_COLUMNS = RESULTS_COLUMNS + ("measured_velocity", "set_velocity", "delay_ms", "seq")
 
+#: What a session's reference speed is, as its model records it (``training.reference``).
+REFERENCE_DESCRIPTION = {
+    "slot": "rig tachometer: speed over the slot interval before the shot (protocol 2 SHOT slot m/s)",
+    "revolution": "rig tachometer: one-revolution average at the shot (protocol 1 SHOT measured m/s)",
+}
 
-def image_records(folder: Path, captures) -> list:
+
+def reference_context(store) -> dict:
+    """What :func:`image_records` needs besides the captures to give each its reference
+    uncertainty: the level rows (their stability spread) and the slot arc of the board's banner."""
+    from ..calibration.reference import slot_arc_from_banner
+
+    return {"levels": store.levels(), "slot_arc_m": slot_arc_from_banner(store.session_row()["banner"])}
+
+
+def image_records(folder: Path, captures, *, levels=None, slot_arc_m: float | None = None) -> list:
     """:class:`blurmeter.batch.ImageRecord` of each capture row (velocity = the nominal level).
+
+    ``reference_velocity`` is the capture's reference speed (the slot speed at the shot, else the
+    one-revolution average: :func:`~blurmeter.session.store.capture_reference`) and
+    ``reference_uncertainty`` its standard uncertainty: the tachometer's quantisation and the
+    level's stability spread (``levels``: the level rows; without them the spread is unknown and
+    counts as 0). See docs/reference.md.
 
     The record's ``estimator`` and ``value`` are the plan's estimator's (captures from before
     schema 2 are ``maq`` with the MAQ as value); ``marker_offset_px`` is the batch convention
@@ -25,11 +45,13 @@ def image_records(folder: Path, captures) -> list:
     Each record carries the measurability verdict of :func:`blurmeter.batch.judge_records`,
     so a session's level means and fits leave out exactly the images ``batch`` would.
     """
-    from .store import column
+    from ..calibration.reference import SLOT_ARC_M, reference_u
+    from .store import capture_reference, column
 
     def num(value):
         return math.nan if value is None else float(value)
 
+    spread = {lv["level_index"]: num(column(lv, "stable_sd_mps")) for lv in (levels or [])}
     records = []
     for c in captures:
         try:
@@ -43,6 +65,9 @@ def image_records(folder: Path, captures) -> list:
                           error=c["error"], reason=c["reason"] or "", marker_contrast=contrast,
                           marker_offset_px=num(column(c, "crop_marker_offset_px")), estimator=name,
                           value=num(column(c, "value", c["maq"])))
+        rec.reference_velocity = capture_reference(c)[0]
+        rec.reference_uncertainty = reference_u(rec.reference_velocity, spread.get(c["level_index"], math.nan),
+                                                slot_arc_m=slot_arc_m or SLOT_ARC_M)
         if name != "maq" and not rec.error:
             # Another estimator judges each image itself (as in batch); its verdict was stored.
             flag = column(c, "measurable")
@@ -55,21 +80,25 @@ def image_records(folder: Path, captures) -> list:
 
 
 def summarize_captures(folder: Path, captures, options, *, degree: int, max_velocity: float,
-                       estimator: dict | None = None) -> dict:
+                       estimator: dict | None = None, velocity: str = "reference", levels=None,
+                       slot_arc_m: float | None = None) -> dict:
     """The ``summary.json`` document of ``blurmeter batch`` for these captures.
 
     ``estimator``: the plan's ``{"name", "unit", "revision", "params"}`` (its parameters as
-    run, with the camera's exposure when the plan does not set it).
+    run, with the camera's exposure when the plan does not set it). ``velocity``: fit on the
+    captures' ``"reference"`` speeds or on the ``"nominal"`` levels; ``levels``, ``slot_arc_m``:
+    :func:`reference_context`.
     """
-    summary = summarize(image_records(folder, captures), options=options, degree=degree,
-                        max_velocity=max_velocity)
+    summary = summarize(image_records(folder, captures, levels=levels, slot_arc_m=slot_arc_m),
+                        options=options, degree=degree, max_velocity=max_velocity, velocity=velocity)
     if estimator is not None and summary["estimator"]["name"] == estimator["name"]:
         summary["estimator"] = dict(estimator)
     return summary
 
 
 def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: float,
-              estimator: dict | None = None):
+              estimator: dict | None = None, velocity: str = "reference", levels=None,
+              slot_arc_m: float | None = None):
     """The calibration model (restricted fit, or the full range when that is all there is).
 
     Only measurable captures with a value enter the fit, as in ``blurmeter calibrate``; the
@@ -77,14 +106,17 @@ def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: flo
     (``estimator``: ``{"name", "unit", "revision", "params"}``, default maq), so ``blurmeter estimate``
     refuses another estimator's values. For maq the model also records the MAQ-validity span
     and the marker offsets of the fitted images; for every estimator the image format.
+    ``velocity``: the captures' ``"reference"`` speeds (default; their uncertainty enters the
+    model's ±) or the ``"nominal"`` levels (the paper's fit); the model records which.
     Returns ``(model or None, error text)``.
     """
     import numpy as np
 
-    from ..batch import estimator_record
+    from ..batch import estimator_record, fit_velocities
     from ..calibration import CalibrationError, calibrate
+    from .store import capture_reference
 
-    records = image_records(folder, captures)
+    records = image_records(folder, captures, levels=levels, slot_arc_m=slot_arc_m)
     ok = [r for r in records if r.ok and math.isfinite(r.velocity)]
     names = {r.estimator for r in ok}
     if estimator is None:
@@ -94,11 +126,12 @@ def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: flo
                       f"{estimator['name']} values")
     if not any(r.usable for r in ok):
         return None, f"no measurable capture with a {'MAQ' if estimator['name'] == 'maq' else 'value'}"
-    v = np.array([r.velocity for r in ok], dtype=float)
+    fv = fit_velocities(ok, velocity, what="the session")
     q = np.array([r.reading if r.usable else math.nan for r in ok], dtype=float)
     w = np.array([r.valid_maq for r in ok], dtype=float)
     try:
-        report = calibrate(v, q, degree=degree, max_velocity=max_velocity, valid=w, partial=True)
+        report = calibrate(fv.velocity, q, degree=degree, max_velocity=max_velocity, valid=w,
+                           partial=True, **fv.fit_kwargs())
     except CalibrationError as exc:
         return None, str(exc)
     note = ""
@@ -106,18 +139,23 @@ def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: flo
     if fit is None:
         fit = report.full
         note = f"{report.errors['restricted']}; the model is the full-range fit instead"
-    model = model_from_records(fit, options, ok, source=str(folder), estimator=estimator)
+    kinds = {capture_reference(c)[1] for c in captures if not c["error"]}
+    reference = ("; ".join(REFERENCE_DESCRIPTION[k] for k in sorted(kinds, reverse=True))
+                 if fv.source == "reference" else None)
+    model = model_from_records(fit, options, ok, source=str(folder), estimator=estimator,
+                               velocity_source=fv.source, reference=reference)
     return model, note
 
 
-def write_export(out: Path, folder: Path, captures, summary: dict, model) -> list[Path]:
+def write_export(out: Path, folder: Path, captures, summary: dict, model, *, levels=None,
+                 slot_arc_m: float | None = None) -> list[Path]:
     """``results.csv``, ``summary.json`` and (when fitted) ``model.json`` into ``out``."""
     from ._json import to_json_text
     from .store import write_durably
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    records = image_records(folder, captures)
+    records = image_records(folder, captures, levels=levels, slot_arc_m=slot_arc_m)
     lines = []
     import io
 

@@ -136,6 +136,9 @@ class Session:
         self._t0 = 0.0
         self._done_this_run = 0
         self._resume_notes: list[str] = []
+        #: The level whose stable speed readings are being collected, ``(index, m/s)``, and them.
+        self._reading_level: tuple[int, float] | None = None
+        self._readings: list[list[float]] = []
 
     # -- construction ---------------------------------------------------------------------
     @classmethod
@@ -323,6 +326,7 @@ class Session:
     def _level_body(self, i: int) -> None:
         v = self._v(i)
         direction = self.plan.direction_for(i)
+        self._reading_level, self._readings = None, []
         self._drain()
         self._db(self.store.set_level, i, status="running")
         self._emit(SessionEvent("level_started", {"level_index": i, "velocity": v, "direction": direction,
@@ -343,6 +347,7 @@ class Session:
                                    f"(tolerance {self.rig.settings.get('tol', 0.01)} m/s){last}") from None
             self._drain()
             self._db(self.store.set_level, i, stable_mps=status.measured_mps)
+            self._begin_readings(i, v, status)
         delay = self._delay_for(i, v, direction, manual)
         self._db(self.store.set_level, i, delay_ms=delay)
         while self.store.captured_count(i) < self.plan.per_level:
@@ -513,6 +518,7 @@ class Session:
         end = self.rig.clock() + (float(s.get("pulse_ms", 100)) + float(s.get("release_ms", 200))) / 1000 + 2.0
         while True:
             st = self._rig(self.rig.status)
+            self._note_reading(st)
             if st.trigger_state == "IDLE" or self.rig.clock() > end:
                 return
             self._wait(_POLL_S)
@@ -564,6 +570,7 @@ class Session:
             cid = self.store.commit_capture(row, data)
         except StoreError as exc:
             raise SessionError(str(exc), exc.kind) from None
+        self._store_readings(i)
         record = CaptureRecord.from_row(self.store.conn.execute("SELECT * FROM captures WHERE id = ?",
                                                                 (cid,)).fetchone())
         self._done_this_run += 1
@@ -578,9 +585,54 @@ class Session:
             self._queue.append(msg)
 
     def _take(self) -> list:
+        from ..rig import Telemetry
+
         with self._qlock:
             out, self._queue = self._queue, []
+        for msg in out:
+            if isinstance(msg, Telemetry):
+                self._note_reading(msg)
         return out
+
+    # -- the level's speed readings while stable (docs/reference.md) ------------------------
+    def _begin_readings(self, i: int, v: float, status) -> None:
+        """Start collecting level ``i``'s readings (after a resume or a re-spin, on top of the
+        ones it stored before: the same level, the same set speed)."""
+        try:
+            before = json.loads(self.store.levels()[i]["stable_readings_json"] or "[]")
+        except (KeyError, IndexError, TypeError, ValueError):
+            before = []
+        self._reading_level, self._readings = (i, v), list(before)
+        self._note_reading(status)
+
+    def _note_reading(self, st) -> None:
+        """Keep a STATUS or TEL reading of the current level taken while the board says stable
+        at the level's target; others (spin-up, another level, level 0) say nothing about it.
+
+        At most one per slot period: the board's average only changes at a beam break, so the
+        20 ms polls before a shot would repeat one value and fake a zero spread."""
+        from ..calibration.reference import slot_arc_from_banner
+
+        if self._reading_level is None or not getattr(st, "stable", False):
+            return
+        v = self._reading_level[1]
+        if abs(float(st.target_mps) - v) >= 5e-4:
+            return
+        now = float(self.rig.clock())
+        if self._readings and now - self._readings[-1][0] < slot_arc_from_banner(_banner(self.rig)) / v:
+            return
+        self._readings.append([round(now, 6), float(st.measured_mps)])
+
+    def _store_readings(self, i: int) -> None:
+        from ..calibration.reference import stability_spread
+
+        if self._reading_level is None or self._reading_level[0] != i or not self._readings:
+            return
+        n, mean, sd = stability_spread([r[1] for r in self._readings])
+        times = [r[0] for r in self._readings]
+        self._db(self.store.set_level, i, stable_readings_json=json.dumps(self._readings), stable_n=n,
+                 stable_mean_mps=mean, stable_sd_mps=None if math.isnan(sd) else sd,
+                 stable_window_s=max(times) - min(times))
 
     def _handle_link(self, msg) -> None:
         from ..rig import Info, LinkEvent
@@ -711,16 +763,16 @@ class Session:
         self._emit(SessionEvent("progress", {"done": done, "total": total, "eta_s": eta}))
 
     def _finish(self) -> dict:
-        from .results import fit_model, summarize_captures
+        from .results import fit_model, reference_context, summarize_captures
 
         self._safe_motor_stop()
         captures = self.store.captures()
         p = self.plan
         estimator = p.estimator_record(self.options)
-        summary = summarize_captures(self.folder, captures, self.options, degree=p.degree,
-                                     max_velocity=p.max_velocity, estimator=estimator)
-        model, error = fit_model(self.folder, captures, self.options, degree=p.degree,
-                                 max_velocity=p.max_velocity, estimator=estimator)
+        fit = {"degree": p.degree, "max_velocity": p.max_velocity, "estimator": estimator,
+               "velocity": p.velocity, **reference_context(self.store)}
+        summary = summarize_captures(self.folder, captures, self.options, **fit)
+        model, error = fit_model(self.folder, captures, self.options, **fit)
         self._db(self.store.add_calibration, len(captures), summary,
                  model.to_dict() if model is not None else None, error or summary.get("calibration_error", ""))
         failed = [lv for lv in self.store.levels() if lv["status"] == "failed"]

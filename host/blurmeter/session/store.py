@@ -29,13 +29,15 @@ from pathlib import Path
 from ._json import to_json_text
 
 __all__ = ["SessionStore", "StoreError", "write_durably", "DB_NAME", "PLAN_NAME", "MANIFEST_COLUMNS",
-           "utc_now", "column", "SCHEMA_VERSION", "ADDED_CAPTURE_COLUMNS"]
+           "utc_now", "column", "SCHEMA_VERSION", "ADDED_CAPTURE_COLUMNS", "ADDED_LEVEL_COLUMNS"]
 
 DB_NAME = "session.sqlite"
 PLAN_NAME = "plan.toml"
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
+#: ``reference_velocity`` (appended in schema 3) is the capture's reference speed: what
+#: ``blurmeter batch`` of the images folder fits on (docs/reference.md).
 MANIFEST_COLUMNS = ("path", "velocity", "measured_velocity", "set_velocity", "delay_ms", "seq",
-                    "capture_id")
+                    "capture_id", "reference_velocity")
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS session (
@@ -138,6 +140,16 @@ ADDED_CAPTURE_COLUMNS = (
                                           # finder on the crop (px, + = right; NULL: none found)
 )
 
+#: Columns added to ``levels`` in schema 3: the speed readings of the level while the board said
+#: it was stable (docs/reference.md). NULL: not recorded (a level run before schema 3).
+ADDED_LEVEL_COLUMNS = (
+    ("stable_readings_json", "TEXT"),     # [[t_rig_s, measured m/s], ...] while stable
+    ("stable_n", "INTEGER"),              # how many readings
+    ("stable_mean_mps", "REAL"),          # their mean (m/s)
+    ("stable_sd_mps", "REAL"),            # their sample sd (m/s; NULL below 2 readings)
+    ("stable_window_s", "REAL"),          # rig time from the first to the last reading (s)
+)
+
 
 class StoreError(Exception):
     """Session storage failed; ``kind`` is ``"disk-full"``, ``"io"`` or ``"format"``."""
@@ -154,6 +166,15 @@ def column(row, name: str, default=None):
     except (IndexError, KeyError):
         return default
     return default if value is None else value
+
+
+def capture_reference(row) -> tuple[float, str]:
+    """A capture's reference speed (m/s) and what it is: the slot speed at the shot (protocol 2's
+    ``SHOT`` field), else the board's one-revolution average at the shot (a protocol-1 board)."""
+    slot = column(row, "slot_mps")
+    if slot is not None:
+        return float(slot), "slot"
+    return float(row["measured_mps"]), "revolution"
 
 
 def utc_now() -> str:
@@ -242,8 +263,10 @@ class SessionStore:
         (:func:`column`). Returns what was done (empty when nothing was needed).
         """
         missing = [(n, t) for n, t in ADDED_CAPTURE_COLUMNS if n not in self.capture_columns()]
+        level_cols = {r[1] for r in self.conn.execute("PRAGMA table_info(levels)")}
+        missing_levels = [(n, t) for n, t in ADDED_LEVEL_COLUMNS if n not in level_cols]
         version = self.session_row()["schema_version"]
-        if not missing and version >= SCHEMA_VERSION:
+        if not missing and not missing_levels and version >= SCHEMA_VERSION:
             return []
         try:
             # sqlite3 leaves DDL outside its implicit transactions: BEGIN by hand, so a kill or a
@@ -252,6 +275,8 @@ class SessionStore:
             try:
                 for name, sql_type in missing:
                     self.conn.execute(f"ALTER TABLE captures ADD COLUMN {name} {sql_type}")
+                for name, sql_type in missing_levels:
+                    self.conn.execute(f"ALTER TABLE levels ADD COLUMN {name} {sql_type}")
                 self.conn.execute("UPDATE session SET schema_version = ? WHERE id = 1", (SCHEMA_VERSION,))
             except BaseException:
                 self.conn.execute("ROLLBACK")
@@ -260,7 +285,8 @@ class SessionStore:
         except sqlite3.Error as exc:
             raise _disk_error(exc, "migrating session.sqlite to the current schema") from None
         return [f"session.sqlite migrated from schema {version} to {SCHEMA_VERSION} "
-                f"(captures gained {', '.join(n for n, _ in missing) or 'no columns'})"]
+                f"(captures gained {', '.join(n for n, _ in missing) or 'no columns'}; levels gained "
+                f"{', '.join(n for n, _ in missing_levels) or 'no columns'})"]
 
     def _setup(self) -> None:
         self.conn.execute("PRAGMA journal_mode=WAL")
@@ -287,6 +313,8 @@ class SessionStore:
                 conn.executescript(_SCHEMA)
                 for name, sql_type in ADDED_CAPTURE_COLUMNS:
                     conn.execute(f"ALTER TABLE captures ADD COLUMN {name} {sql_type}")
+                for name, sql_type in ADDED_LEVEL_COLUMNS:
+                    conn.execute(f"ALTER TABLE levels ADD COLUMN {name} {sql_type}")
             with conn:
                 conn.execute("INSERT INTO session (id, schema_version, name, created_utc, state, rig_url, "
                              "camera_spec, camera_json, banner, blurmeter_version) "
@@ -367,7 +395,8 @@ class SessionStore:
                  (rig_url, camera_spec, json.dumps(camera_info), banner))
 
     def set_level(self, level_index: int, **values) -> None:
-        allowed = {"status", "reason", "delay_ms", "stable_mps", "direction"}
+        allowed = {"status", "reason", "delay_ms", "stable_mps", "direction"} | {
+            n for n, _ in ADDED_LEVEL_COLUMNS}
         assert set(values) <= allowed, values
         cols = ", ".join(f"{k} = ?" for k in values)
         self._tx("recording a level", f"UPDATE levels SET {cols} WHERE level_index = ?",
@@ -427,7 +456,8 @@ class SessionStore:
         for c in self.conn.execute("SELECT c.*, l.folder FROM captures c JOIN levels l USING (level_index) "
                                    "ORDER BY c.level_index, c.n"):
             writer.writerow([c["file"].removeprefix("images/"), c["folder"], f"{c['measured_mps']:.3f}",
-                             f"{c['set_mps']:.3f}", f"{c['delay_ms']:.3f}", c["seq"], c["id"]])
+                             f"{c['set_mps']:.3f}", f"{c['delay_ms']:.3f}", c["seq"], c["id"],
+                             f"{capture_reference(c)[0]:.3f}"])
         try:
             write_durably(self.folder / "images" / "manifest.csv", buf.getvalue().encode("utf-8"))
         except OSError as exc:

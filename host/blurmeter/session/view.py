@@ -9,7 +9,7 @@ from pathlib import Path
 from .events import CaptureRecord, SessionError
 from .plan import load_plan
 from .runner import folder_is_locked
-from .store import DB_NAME, PLAN_NAME, SessionStore, StoreError
+from .store import DB_NAME, PLAN_NAME, SessionStore, StoreError, capture_reference, column
 
 __all__ = ["SessionView", "open_session", "list_sessions"]
 
@@ -54,12 +54,19 @@ class SessionView:
             values = [v for v in (CaptureRecord.from_row(c).value for c in caps if not c["error"])
                       if math.isfinite(v)]
             measured = [c["measured_mps"] for c in caps]
+            reference = [capture_reference(c)[0] for c in caps]
             out.append({
                 "velocity": lv["velocity"], "direction": lv["direction"], "planned": lv["planned"],
                 "captured": len(caps), "failed": lv["status"] == "failed", "status": lv["status"],
                 "reason": lv["reason"], "delay_ms": lv["delay_ms"],
                 "unusable": sum(1 for c in caps if c["error"]),
                 "measured_mean_mps": sum(measured) / len(measured) if measured else math.nan,
+                # The speed the calibration is fitted on (the slot speed at each shot) and the
+                # level's readings while stable (docs/reference.md); None: not recorded.
+                "reference_mean_mps": sum(reference) / len(reference) if reference else math.nan,
+                "stable_n": column(lv, "stable_n"), "stable_mean_mps": column(lv, "stable_mean_mps"),
+                "stable_sd_mps": column(lv, "stable_sd_mps"),
+                "stable_window_s": column(lv, "stable_window_s"),
                 "maq_mean": sum(maqs) / len(maqs) if maqs else math.nan,
                 # Mean of the plan's estimator's measurable values (its unit: ``estimator.unit``).
                 "value_mean": sum(values) / len(values) if values else math.nan,
@@ -104,18 +111,28 @@ class SessionView:
         """The ``session show --json`` document (docs/cli.md)."""
         info = self.info
         caps = self.store.captures()
+        summary = self.calibration() or {}
+        try:
+            model = self.model()
+        except ValueError:  # a damaged stored model: show the rest
+            model = None
         return {
             "folder": str(self.folder), "name": info["name"], "state": self.state,
             "reason": info["reason"], "created_utc": info["created_utc"], "finished_utc": info["finished_utc"],
             "rig": info["rig_url"], "camera": info["camera_spec"], "banner": info["banner"],
             "captures": len(caps), "unusable": sum(1 for c in caps if c["error"]),
             "planned": self.plan.total_images,
-            "levels": self.levels(), "calibration": (self.calibration() or {}).get("calibration"),
+            "levels": self.levels(), "calibration": summary.get("calibration"),
+            # What the stored calibration is fitted on, and its reference's RMS uncertainty (m/s).
+            "velocity_source": summary.get("velocity_source") if summary else None,
+            "reference_u_mps": None if model is None else model.metrics.get("reference_u_mps"),
             "delay_trials": len(self.store.table("delay_trials")),
             "failed_attempts": len(self.store.table("attempts")),
             "estimator": self.estimator(),
             "schema_version": info["schema_version"],
-            "units": {"velocity": "m/s", "measured_mean_mps": "m/s", "delay_ms": "ms", "maq_mean": "px",
+            "units": {"velocity": "m/s", "measured_mean_mps": "m/s", "reference_mean_mps": "m/s",
+                      "stable_mean_mps": "m/s", "stable_sd_mps": "m/s", "stable_window_s": "s",
+                      "reference_u_mps": "m/s", "delay_ms": "ms", "maq_mean": "px",
                       "value_mean": self.estimator()["unit"]},
         }
 
