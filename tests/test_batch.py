@@ -243,3 +243,69 @@ def test_a_spec_reaches_the_workers_and_its_params_the_summary(dataset_root, opt
         image = read_image(r.path)
         assert r.value == pytest.approx(est.measure(image).value, abs=1e-9)
         assert abs(r.value - default.measure(image).value) > 0.3      # 15.1-15.3 px against 15.9
+
+
+# ---- the manifest's measured reference velocity (docs/reference.md) ------------------------------
+
+def _manifest(root: Path, folder: Path, columns: dict) -> Path:
+    """A manifest.csv over the dataset's readable images, with extra per-image columns."""
+    images = sorted(p for p in root.rglob("*.jpg") if p.name != "3.jpg")
+    folder.mkdir(parents=True, exist_ok=True)
+    names = list(columns)
+    lines = [",".join(["path", "velocity"] + names)]
+    for k, p in enumerate(images):
+        lines.append(",".join([str(p), p.parent.name] + [columns[n](k, float(p.parent.name)) for n in names]))
+    (folder / "manifest.csv").write_text("\n".join(lines) + "\n")
+    return folder / "manifest.csv"
+
+
+@pytest.mark.parametrize("column", ["actual_velocity", "reference_velocity"])
+def test_batch_fits_on_a_manifests_measured_velocity(dataset_root, options, tmp_path, column):
+    actual = lambda k, v: repr(round(v * 1.05 + 0.001 * (k % 2), 6))   # noqa: E731
+    manifest = _manifest(dataset_root, tmp_path / "m", {column: actual,
+                                                        "reference_uncertainty": lambda k, v: "0.002"})
+    ds = load_dataset(manifest)
+    summary = write_batch(run_batch(ds.items, options), tmp_path / "out", options=options, degree=1,
+                          max_velocity=0.4)
+    rows = list(csv.DictReader(open(tmp_path / "out" / "results.csv", newline="")))
+    expected = [float(actual(k, float(Path(r["path"]).parent.name))) for k, r in enumerate(rows)]
+    assert [float(r["reference_velocity"]) for r in rows] == pytest.approx(expected)
+    assert {r["reference_uncertainty"] for r in rows} == {"0.002"}
+    assert summary["velocity_source"] == "reference" and "velocity_note" not in summary
+    by_level = {}
+    for r, e in zip(rows, expected):
+        by_level.setdefault(float(r["velocity"]), []).append(e)
+    levels = summary["levels"]
+    assert [lv["nominal"] for lv in levels] == [0.0, 0.2, 0.4, 0.6]
+    assert [lv["velocity"] for lv in levels] == pytest.approx([np.mean(by_level[v]) for v in (0, 0.2, 0.4, 0.6)])
+    assert [lv["velocity_u"] for lv in levels] == pytest.approx([0.002] * 4)
+    # v <= 0.4 by the label, although the 0.4 level was measured at 0.42.
+    assert summary["calibration"]["restricted"]["n_levels"] == 3
+    assert summary["calibration"]["restricted"]["reference_u"] == pytest.approx(0.002)
+
+
+def test_batch_without_a_measured_column_fits_on_the_nominal_and_says_so(dataset_root, options, tmp_path):
+    manifest = _manifest(dataset_root, tmp_path / "m", {"direction": lambda k, v: "CW"})
+    summary = write_batch(run_batch(load_dataset(manifest).items, options), tmp_path / "out",
+                          options=options, degree=1, max_velocity=0.4)
+    assert summary["velocity_source"] == "nominal"
+    assert "no measured reference velocity" in summary["velocity_note"]
+    assert [lv["velocity"] for lv in summary["levels"]] == [0.0, 0.2, 0.4, 0.6]
+
+
+def test_an_old_results_csv_without_reference_columns_still_reads_and_calibrates(tmp_path, capsys):
+    from blurmeter.cli import main
+
+    old = ["path,velocity,maq,valid_mape,valid_rope,valid_maq,error"]
+    old += [f"{v}_{k}.jpg,{v},{5 + 40 * v + k * 0.3},0.9,0.9,0.3," for v in (0.0, 0.2, 0.4, 0.6) for k in range(2)]
+    (tmp_path / "results.csv").write_text("\n".join(old) + "\n")
+    recs = read_results(tmp_path / "results.csv")
+    assert len(recs) == 8 and all(math.isnan(r.reference_velocity) for r in recs)
+    args = [str(tmp_path / "results.csv"), "--out", str(tmp_path / "m.json"), "--preset", "reference",
+            "--degree", "1", "--max-velocity", "0.6"]
+    assert main(["calibrate", *args]) == 0
+    out = capsys.readouterr()
+    assert "fitted on the nominal level velocities" in out.out and "no measured reference" in out.out
+    # Asking for the reference where there is none is refused, naming the fix.
+    assert main(["calibrate", *args, "--velocity", "reference"]) == 2
+    assert "--velocity nominal" in capsys.readouterr().err

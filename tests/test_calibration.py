@@ -448,3 +448,86 @@ def test_every_name_of_the_former_module_is_still_importable():
         assert hasattr(calibration, name), name
     assert blurmeter.calibrate is calibration.calibrate
     assert calibration._polyval([1.0, 2.0], 3.0) == 7.0
+
+
+# ---- fitting on a measured reference (docs/reference.md) ---------------------------------------
+
+def test_quantisation_and_reference_uncertainty_by_hand():
+    from blurmeter.calibration.reference import quantisation_u, reference_u, slot_arc_from_banner
+
+    arc = 2 * math.pi * 0.5 / 20                                  # 157.08 mm
+    # 1 mm/s rounding: 0.001/sqrt(12) = 0.2887 mm/s; 4 us timestamps at 1 m/s:
+    # 1**2 / 0.15708 * 4e-6 / sqrt(6) = 10.40 um/s.
+    assert quantisation_u(1.0) == pytest.approx(math.hypot(2.88675e-4, 1.03962e-5), rel=1e-5)
+    assert quantisation_u(5.0) == pytest.approx(math.hypot(2.88675e-4, 25 / arc * 4e-6 / math.sqrt(6)))
+    assert reference_u(0.5, 0.002) == pytest.approx(math.hypot(quantisation_u(0.5), 0.002))
+    assert reference_u(0.5, math.nan) == quantisation_u(0.5)     # an unknown spread counts as 0
+    assert slot_arc_from_banner("#BLURMETER,0.2.0,PROTO,2,SLOTS,10,RADIUS_MM,250") == \
+        pytest.approx(2 * math.pi * 0.25 / 10)
+    assert slot_arc_from_banner("") == pytest.approx(arc)
+
+
+def test_a_reference_fit_groups_by_level_and_fits_the_mean_reference():
+    # Two images per level, measured a little off the label and off each other.
+    nominal = np.repeat([0.0, 0.2, 0.4, 0.6], 2)
+    ref = nominal + np.array([0, 0, 0.004, 0.006, 0.003, 0.005, -0.002, 0.0])
+    q = np.array([1.0, 1.2, 10.0, 10.4, 20.0, 20.2, 30.0, 31.0])
+    u = np.full(8, 0.001)
+    fit = fit_inverse(ref, q, 1, 0.4, level=nominal, velocity_u=u)
+    # v <= 0.4 by the label: the 0.4 level measured at 0.404 stays in; the points are the means.
+    assert [lv.nominal for lv in fit.levels] == [0.0, 0.2, 0.4]
+    x = [1.1, 10.2, 20.1]
+    y = [0.0, 0.205, 0.404]
+    assert [lv.velocity for lv in fit.levels] == pytest.approx(y)
+    assert fit.coefficients == pytest.approx(np.polynomial.polynomial.polyfit(x, y, 1))
+    assert fit.reference_u == pytest.approx(0.001)
+    # Leave-one-image-out: image 2 (q 10.0, ref 0.204) against a refit without it, whose
+    # 0.2 level is then (10.4, 0.206).
+    c = np.polynomial.polynomial.polyfit([1.1, 10.4, 20.1], [0.0, 0.206, 0.404], 1)
+    assert fit.cv_predicted[2] == pytest.approx(c[0] + c[1] * 10.0)
+    assert fit.cv_true[2] == pytest.approx(0.204)
+    # Labels as velocities: grouped by them, the paper's fit, whatever the references were.
+    plain = fit_inverse(nominal, q, 1, 0.4)
+    assert [lv.velocity for lv in plain.levels] == [0.0, 0.2, 0.4] and plain.reference_u == 0.0
+
+
+def test_the_reference_uncertainty_widens_the_estimate_in_quadrature():
+    nominal = np.repeat([0.0, 0.2, 0.4, 0.6, 0.8], 3)
+    q = nominal * 50 + np.tile([-0.5, 0.0, 0.6], 5) + 1.0
+    u = np.repeat([0.001, 0.001, 0.002, 0.003, 0.004], 3)
+    fit = fit_inverse(nominal * 1.01, q, 1, None, level=nominal, velocity_u=u)
+    ref_model = CalibrationModel.from_fit(fit, PIPELINE, velocity_source="reference")
+    plain = CalibrationModel.from_fit(fit, PIPELINE)       # the same fit, without the reference's u
+    plain.metrics["fit_reference_u_mps"] = [0.0] * 5
+    assert ref_model.velocity_source == "reference" and plain.velocity_source == "nominal"
+    assert ref_model.metrics["reference_u_mps"] == pytest.approx(math.sqrt(np.mean(
+        np.array([0.001, 0.001, 0.002, 0.003, 0.004]) ** 2)))
+    # At the 0.4 level's mean MAQ: plain sigma**2 + 0.002**2; half-way to the next level the
+    # reference uncertainty is interpolated (0.0025).
+    at = fit.levels[2].maq_mean
+    assert ref_model.estimate(at).uncertainty_mps == pytest.approx(
+        math.sqrt(plain.estimate(at).uncertainty_mps ** 2 + 0.002 ** 2), rel=1e-12)
+    mid = (fit.levels[2].maq_mean + fit.levels[3].maq_mean) / 2
+    assert ref_model.reference_u(mid)[0] == pytest.approx(0.0025)
+    assert ref_model.estimate(mid).uncertainty_mps == pytest.approx(
+        math.sqrt(plain.estimate(mid).uncertainty_mps ** 2 + 0.0025 ** 2), rel=1e-12)
+
+
+def test_a_model_without_a_velocity_source_is_nominal_and_a_damaged_one_is_refused(tmp_path):
+    nominal = np.repeat([0.0, 0.2, 0.4, 0.6], 2)
+    q = nominal * 50 + np.tile([0.0, 0.5], 4)
+    fit = fit_inverse(nominal, q, 1, None, level=nominal, velocity_u=np.full(8, 0.001))
+    doc = CalibrationModel.from_fit(fit, PIPELINE, velocity_source="reference").to_dict()
+    old = json.loads(json.dumps(doc))
+    for key in ("velocity_source", "reference_u_mps", "fit_reference_u_mps"):
+        del old["model"][key]
+    legacy = CalibrationModel.from_dict(old)
+    assert legacy.velocity_source == "nominal" and legacy.reference_u(10.0)[0] == 0.0
+    bad = json.loads(json.dumps(doc))
+    bad["model"]["fit_reference_u_mps"] = [0.001]                 # one per level, not one
+    with pytest.raises(ModelError, match="fit_reference_u_mps"):
+        CalibrationModel.from_dict(bad)
+    bad = json.loads(json.dumps(doc))
+    bad["model"]["velocity_source"] = "label"
+    with pytest.raises(ModelError, match="velocity_source"):
+        CalibrationModel.from_dict(bad)

@@ -33,8 +33,10 @@ RESULTS_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid
                    "reference_velocity", "reference_uncertainty")
 
 #: Manifest columns read as the measured reference speed (m/s) of each image, first found wins
-#: (docs/reference.md): ours, the independent renderer's, ``blurmeter simulate``'s, a session's.
-REFERENCE_COLUMNS = ("reference_velocity", "actual_velocity", "velocity_actual", "measured_velocity")
+#: (docs/reference.md): ours (a session's images/manifest.csv too), the independent renderer's,
+#: and an older session's one-revolution average. ``blurmeter simulate``'s ``velocity_actual``
+#: is not one: those datasets stand for the paper's labelled sets, fitted on the nominal.
+REFERENCE_COLUMNS = ("reference_velocity", "actual_velocity", "measured_velocity")
 #: Manifest column with each reference's standard uncertainty (m/s); without it, 0.
 REFERENCE_U_COLUMN = "reference_uncertainty"
 
@@ -167,9 +169,10 @@ def fit_velocities(records, velocity: str | None = None, *, what: str = "the dat
     return FitVelocities(ref, nominal, np.where(np.isfinite(u), u, 0.0), "reference")
 
 
-def attach_references(records: list, item) -> list:
-    """Copy a dataset item's measured reference (its manifest columns, :data:`REFERENCE_COLUMNS`)
-    into its records; a blank or non-numeric cell leaves the record without one."""
+def item_reference(item) -> tuple[float, float]:
+    """A dataset item's measured reference speed and its uncertainty (m/s) from its manifest
+    columns (:data:`REFERENCE_COLUMNS`, :data:`REFERENCE_U_COLUMN`); NaN where there is none
+    (a blank, negative or non-numeric cell included)."""
     extra = {str(k).strip().lower(): v for k, v in (getattr(item, "extra", None) or {}).items()}
 
     def number(text):
@@ -180,9 +183,12 @@ def attach_references(records: list, item) -> list:
         return x if math.isfinite(x) and x >= 0 else math.nan
 
     name = next((c for c in REFERENCE_COLUMNS if c in extra), None)
-    if name is None:
-        return records
-    ref, u = number(extra[name]), number(extra.get(REFERENCE_U_COLUMN))
+    return (math.nan, math.nan) if name is None else (number(extra[name]), number(extra.get(REFERENCE_U_COLUMN)))
+
+
+def attach_references(records: list, item) -> list:
+    """Copy a dataset item's measured reference (:func:`item_reference`) into its records."""
+    ref, u = item_reference(item)
     for r in records:
         r.reference_velocity, r.reference_uncertainty = ref, u
     return records

@@ -184,6 +184,12 @@ def test_an_old_database_opens_and_exports_read_only_without_being_changed(run_s
     assert {r["estimator"] for r in rows} == {"maq"} and {r["marker_offset_px"] for r in rows} == {""}
     assert all(r["measurable"] == "yes" for r in rows)
     assert model.estimator["name"] == "maq" and model.offset_span() is None  # not recorded: not checked
+    # Its captures' slot speeds are the reference; its levels recorded no stable readings.
+    assert model.velocity_source == "reference"
+    assert [float(r["reference_velocity"]) for r in rows] == pytest.approx(
+        [c["slot_mps"] for c in run.view().store.captures()])
+    with open_session(run.folder) as view:
+        assert all(lv["stable_n"] is None and lv["stable_sd_mps"] is None for lv in view.levels())
     assert _columns(run.folder) == (cols, 1)                            # a view never writes
     # Resuming it is refused (it is finished) before anything is migrated.
     with pytest.raises(SessionError, match="is finished"):
@@ -216,7 +222,7 @@ def test_resuming_an_old_database_migrates_it_and_measures_its_old_captures(run_
     assert [c["value"] for c in caps] == pytest.approx([c["maq"] for c in caps])
     assert all(math.isfinite(o) for o in _crop_offsets(caps))
     notes = [r["text"] for r in view.log()]
-    assert any("migrated from schema 1 to 2" in t for t in notes)
+    assert any(f"migrated from schema 1 to {store_mod.SCHEMA_VERSION}" in t for t in notes)
     assert any("measured 2 capture(s) from before schema 2" in t for t in notes)
     view.close()
     _, rows, model = _export(run.folder, capsys)

@@ -38,6 +38,23 @@ def add_fit_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default 0.7, the paper's '07max')")
 
 
+def add_velocity_argument(parser: argparse.ArgumentParser) -> None:
+    """``--velocity reference|nominal``: what the calibration is fitted on (docs/reference.md)."""
+    parser.add_argument("--velocity", choices=("reference", "nominal"), default=None,
+                        help="fit on each image's measured reference speed (default when the data has "
+                             "one; its uncertainty goes into the model's ±) or on the nominal level "
+                             "(the paper's fit)")
+
+
+def velocity_line(source: str, note: str = "", reference_u_mps=None) -> str:
+    """One line naming the velocity a calibration is fitted on, and the reference's ±."""
+    if source == "nominal":
+        return "Velocity: fitted on the nominal level velocities" + (f" ({note})" if note else "")
+    extra = (f"; reference uncertainty {reference_u_mps * 1000:.2f} mm/s RMS (1 sigma, in the model's ±)"
+             if reference_u_mps is not None else "")
+    return f"Velocity: fitted on the measured reference speed (velocity_source reference){extra}"
+
+
 def check_fit_arguments(args: argparse.Namespace) -> None:
     if not 1 <= args.degree <= MAX_DEGREE:
         raise CliError(f"--degree must be between 1 and {MAX_DEGREE}, got {args.degree}")

@@ -9,9 +9,9 @@ import time
 from pathlib import Path
 
 from . import CliError
-from ._common import (add_fit_arguments, add_measurability_arguments, add_workers_argument,
-                      check_fit_arguments, exactly_determined_warning, fit_table, fmt, measurability_from_args, plural, range_name,
-                      workers_from_args)
+from ._common import (add_fit_arguments, add_measurability_arguments, add_velocity_argument,
+                      add_workers_argument, check_fit_arguments, exactly_determined_warning, fit_table,
+                      fmt, measurability_from_args, plural, range_name, velocity_line, workers_from_args)
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, options_from_args
 from ._progress import Progress
@@ -47,6 +47,12 @@ every image with every estimator, each with its defaults (each file read
 once), and writes DIR/results-<name>.csv and calibration-<name>.png per
 estimator and one summary.json: the maq summary plus 'estimators': {name:
 summary}.
+
+A manifest.csv column reference_velocity, actual_velocity or measured_velocity
+(the first found; m/s) is each image's measured reference speed, with
+reference_uncertainty (m/s, 1 sigma) if given: the calibration is fitted on it
+(summary.json velocity_source "reference"). Without one, or with --velocity
+nominal, it is fitted on the nominal velocity (docs/reference.md).
 """
 
 
@@ -59,6 +65,7 @@ def register(subparsers) -> None:
     p.add_argument("--out", type=Path, default=None, metavar="DIR",
                    help="output folder (default: ./runs/batch/<dataset name>)")
     add_fit_arguments(p)
+    add_velocity_argument(p)
     p.add_argument("--force", action="store_true",
                    help="write into a non-empty --out folder that is not an earlier batch output")
     add_estimator_argument(p)
@@ -90,6 +97,15 @@ def run(args: argparse.Namespace) -> int:
     if len(dataset.problems) > LISTED:
         print(f"blurmeter: warning: ... and {len(dataset.problems) - LISTED} more dataset entries "
               "skipped (listed under 'skipped' in summary.json)", file=sys.stderr)
+    if args.velocity == "reference":
+        from ..batch import item_reference
+
+        missing = sum(1 for item in dataset.items if not math.isfinite(item_reference(item)[0]))
+        if missing:
+            raise CliError(f"--velocity reference: {missing} of {len(dataset.items)} images of "
+                           f"{args.dataset} have no measured reference velocity (a manifest.csv column "
+                           "reference_velocity, actual_velocity or measured_velocity); drop --velocity "
+                           "or use --velocity nominal")
     out = args.out if args.out is not None else Path("runs") / "batch" / _name(args.dataset)
     _check_out(out, args.force)
 
@@ -110,13 +126,13 @@ def run(args: argparse.Namespace) -> int:
                     run_batch(dataset.items, options, workers=workers, estimator=specs[0]), out,
                     options=options, degree=args.degree, max_velocity=args.max_velocity, estimator_params=params,
                     on_record=on_record, skipped=dataset.problems, measurability=measurability,
-                    figure=not args.no_figure)
+                    figure=not args.no_figure, velocity=args.velocity)
             else:
                 summary = write_batch_all(
                     run_batch_multi(dataset.items, options, workers=workers, estimators=specs), out,
                     options=options, degree=args.degree, max_velocity=args.max_velocity, estimator_params=params,
                     on_item=on_item, skipped=dataset.problems, measurability=measurability,
-                    figure=not args.no_figure)
+                    figure=not args.no_figure, velocity=args.velocity)
         except OSError as exc:
             raise CliError(f"cannot write the batch output in {out}: {exc.strerror or exc}"
                            f"{' (' + exc.filename + ')' if getattr(exc, 'filename', None) else ''}; "
@@ -205,11 +221,18 @@ def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
               "in summary.json)")
     print()
     head = f"{label} mean [{unit}]"
-    print(f" v [m/s]    n {head:>15s} {label + ' sd [' + unit + ']':>13s}   valid MAQ")
+    ref = summary.get("velocity_source") == "reference"
+    # With a reference, v is the level's mean measured speed and "level" its nominal label.
+    level = " level [m/s]" if ref else ""
+    print(f"{level} v [m/s]    n {head:>15s} {label + ' sd [' + unit + ']':>13s}   valid MAQ")
     for lv in summary["levels"]:
-        print(f"{fmt(lv['velocity'], '.3f', 8)} {lv['n']:4d} {fmt(lv['maq_mean'], '.2f', 15)}"
-              f" {fmt(lv['maq_sd'], '.2f', 13)} {fmt(lv['valid'], '.3f', 11)}")
+        nominal = fmt(lv.get("nominal"), ".3f", 12) if ref else ""
+        print(f"{nominal}{fmt(lv['velocity'], '.4f' if ref else '.3f', 8)} {lv['n']:4d} "
+              f"{fmt(lv['maq_mean'], '.2f', 15)} {fmt(lv['maq_sd'], '.2f', 13)} {fmt(lv['valid'], '.3f', 11)}")
     print()
+    if summary.get("velocity_source"):
+        print(velocity_line(summary["velocity_source"], summary.get("velocity_note", "")))
+        print()
     cal = summary.get("calibration")
     if not cal:
         print(f"Calibration: not fitted ({summary.get('calibration_error', 'no data')})")

@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 from . import CliError
-from ._common import (add_fit_arguments, check_fit_arguments, exactly_determined_warning, fit_table,
-                      fmt, plural, range_name)
+from ._common import (add_fit_arguments, add_velocity_argument, check_fit_arguments,
+                      exactly_determined_warning, fit_table, fmt, plural, range_name, velocity_line)
 from ._output import to_json
 from ._pipeline_args import add_pipeline_arguments, overrides_from_args
 
@@ -36,6 +36,12 @@ recorded ones), and so are values of another estimator revision than the
 installed one (re-run batch). Without a summary.json, give the estimator's
 parameters the batch was run with (--estimator NAME for its defaults).
 
+The fit is on the measured reference speed of each image (the
+reference_velocity column, with its reference_uncertainty in the model's ±)
+when every row has one, else on the nominal velocity with a note; --velocity
+nominal fits on the nominal as the paper does (docs/reference.md). The model
+says which (model.velocity_source).
+
 The model is fitted on levels v <= --max-velocity (default 0.7 m/s, the
 paper's restricted range) unless --full-range is given. Both fits are printed.
 Units: velocity m/s, MAQ px. See docs/calibration.md.
@@ -57,6 +63,7 @@ def register(subparsers) -> None:
                         "parameters (default: whatever its estimator column and summary.json say; "
                         "maq for older files); the model records the estimator, its revision and "
                         "the parameters its values were measured with")
+    add_velocity_argument(p)
     p.add_argument("--json", action="store_true", help="print the report as JSON on stdout")
     add_pipeline_arguments(p)
     p.set_defaults(func=run)
@@ -204,7 +211,7 @@ def _printable(diffs):
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from ..batch import judge_records, model_from_records, read_results, write_figure
+    from ..batch import fit_velocities, judge_records, model_from_records, read_results, write_figure
     from ..calibration import CalibrationError, calibrate
 
     check_fit_arguments(args)
@@ -234,14 +241,17 @@ def run(args: argparse.Namespace) -> int:
     if not ok:
         raise CliError(f"{args.results}: no usable rows ({len(records)} rows, {skipped['error']} with "
                        f"errors, {skipped['no_velocity']} without a velocity)")
-    v = np.array([r.velocity for r in ok])
+    try:
+        fv = fit_velocities(ok, args.velocity, what=str(args.results))
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
     # Not-measurable images count in their level but stay out of its mean and the fit.
     q = np.array([r.reading if r.usable else math.nan for r in ok])
     w = np.array([r.valid_maq for r in ok])
 
     try:
-        report = calibrate(v, q, degree=args.degree, max_velocity=args.max_velocity, valid=w,
-                           partial=True)
+        report = calibrate(fv.velocity, q, degree=args.degree, max_velocity=args.max_velocity, valid=w,
+                           partial=True, **fv.fit_kwargs())
     except CalibrationError as exc:
         # The full range failed: --full-range cannot help, a lower degree may.
         hint = " (try a lower --degree)" if args.degree > 1 else ""
@@ -251,7 +261,10 @@ def run(args: argparse.Namespace) -> int:
                        "the full range can be fitted: add --full-range (or raise --max-velocity)")
     fit = report.full if args.full_range else report.restricted
     is_maq = estimator["name"] == "maq"
-    model = model_from_records(fit, pipeline, ok, source=str(args.results), estimator=estimator)
+    model = model_from_records(fit, pipeline, ok, source=str(args.results), estimator=estimator,
+                               velocity_source=fv.source,
+                               reference=(f"results.csv column reference_velocity ({args.results})"
+                                          if fv.source == "reference" else None))
     if is_maq and model.offset_span() is None:
         print(f"blurmeter: note: {args.results} has no marker offsets for the fitted images (a "
               "results.csv from before the marker_offset_px column, or no marker found): the "
@@ -264,7 +277,8 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         raise CliError(f"cannot write {args.out}: {exc.strerror or exc}") from None
     try:
-        write_figure(report, ok, figure, title=f"model {Path(args.out).name}: {subset}")
+        write_figure(report, ok, figure, title=f"model {Path(args.out).name}: {subset}",
+                     velocity_source=fv.source)
     except OSError as exc:
         raise CliError(f"cannot write {figure}: {exc.strerror or exc}") from None
     except (ImportError, ValueError, RuntimeError, TypeError) as exc:
@@ -278,6 +292,8 @@ def run(args: argparse.Namespace) -> int:
             "figure": str(figure),
             "fit_subset": "full" if args.full_range else "restricted",
             "rows": len(records),
+            "velocity_source": fv.source,
+            "velocity_note": fv.note or None,
             "skipped": skipped,
             "calibration": report.to_dict(),
             "model": model.to_dict(),
@@ -287,6 +303,7 @@ def run(args: argparse.Namespace) -> int:
         print(to_json(payload, kind="calibration"))
     else:
         _print_report(args, records, skipped, report, model, pipeline_source)
+        print(velocity_line(fv.source, fv.note, model.metrics.get("reference_u_mps")))
     dof = model.residual_dof
     if dof is not None and dof <= 0:
         print(exactly_determined_warning(fit.n_levels, fit.degree), file=sys.stderr)

@@ -11,6 +11,7 @@ from pathlib import Path
 from types import SimpleNamespace
 
 from . import CliError
+from ._common import velocity_line
 from ._output import to_json
 from ._progress import Progress
 
@@ -305,7 +306,7 @@ def _export(args) -> int:
     else:
         for p in written:
             print(p)
-        print(velocity_line(summary, None if model is None else model.metrics.get("reference_u_mps")))
+        print(_velocity_line(summary, None if model is None else model.metrics.get("reference_u_mps")))
         if model is None:
             print(f"blurmeter: warning: no calibration model: {error}", file=sys.stderr)
         elif error:
@@ -313,14 +314,9 @@ def _export(args) -> int:
     return 0
 
 
-def velocity_line(summary: dict, reference_u_mps=None) -> str:
-    """One line naming the velocity the calibration is fitted on, and the reference's ±."""
-    if summary.get("velocity_source", "nominal") == "nominal":
-        note = summary.get("velocity_note")
-        return "Velocity: fitted on the nominal level velocities" + (f" ({note})" if note else "")
-    extra = (f"; reference uncertainty {reference_u_mps * 1000:.2f} mm/s RMS (1 sigma, in the model's ±)"
-             if reference_u_mps is not None else "")
-    return f"Velocity: fitted on the reference speed measured at each shot (velocity_source reference){extra}"
+def _velocity_line(summary: dict, reference_u_mps=None) -> str:
+    return velocity_line(summary.get("velocity_source", "nominal"), summary.get("velocity_note", ""),
+                         reference_u_mps)
 
 
 def _f(value, fmt: str, width: int) -> str:
@@ -342,7 +338,7 @@ def _print_session(doc: dict, summary: dict | None, elapsed: float | None) -> No
     print(f"Estimator {est['name']} ({est['unit']})"
           + ("" if est["name"] == "maq" else ": the calibration is fitted on its values"))
     if summary is not None and summary.get("velocity_source"):
-        print(velocity_line(summary, doc.get("reference_u_mps")))
+        print(_velocity_line(summary, doc.get("reference_u_mps")))
     print()
     # The estimator's mean beside the MAQ's (the MAQ pipeline runs for every estimator).
     extra = "" if est["name"] == "maq" else f"{est['name'] + ' [' + est['unit'] + ']':>20}"
