@@ -3,7 +3,8 @@
 # firmware's own logic under a motor model) sweeps 0.0 ... 1.0 m/s; at each level it waits for a
 # stable speed, the trigger delay is tuned automatically, the simulated camera renders each shot
 # from the rig's true speed and marker position, every image is analysed as it arrives, and the
-# finished session fits the MAQ -> velocity calibration and prints its table.
+# finished session fits the MAQ -> velocity calibration on the speed the tachometer measured at
+# each shot (the reference, docs/reference.md; not the level label) and prints its table.
 # The same command with a real port and camera runs a real session:
 #   blurmeter session run PLAN --rig /dev/ttyACM0 --camera folder:/path/to/tether
 set -euo pipefail

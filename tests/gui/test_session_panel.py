@@ -73,7 +73,9 @@ def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot
     finite = sum(1 for c in caps if math.isfinite(c.maq))
     qtbot.waitUntil(lambda: len(cal.images.getData()[0]) == finite, timeout=WAIT_MS)  # drawn on a tick
     x, y = cal.images.getData()
-    assert sorted(np.round(x, 6)) == sorted(c.velocity for c in caps if math.isfinite(c.maq))
+    # At the speed measured at each shot (the reference the fit is on), not the level's label.
+    assert sorted(np.round(x, 6)) == sorted(c.slot_mps for c in caps if math.isfinite(c.maq))
+    assert cal.fits.velocity_source == "reference"
     assert cal.table.item(2, 1).text() == "4"  # degree 2, full range: 4 levels
     assert cal.table.item(2, 3).text() not in ("—", "")
     # A model saved from the panel records what `blurmeter estimate` checks, as the session's own.
@@ -82,7 +84,7 @@ def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot
     offsets = [c.crop_marker_offset_px for c in caps]
     assert saved.offset_span() == pytest.approx((min(offsets), max(offsets)))
     assert saved.valid_span() is not None and saved.training["image_format"] == "JPEG"
-    assert saved.estimator["name"] == "maq"
+    assert saved.estimator["name"] == "maq" and saved.velocity_source == "reference"
 
     # A finished session is browsable without a rig, in a new window.
     win2 = make_window()

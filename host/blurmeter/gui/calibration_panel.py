@@ -57,6 +57,8 @@ class Fits:
     maq: np.ndarray
     max_velocity: float | None
     records: list | None = None
+    #: What ``velocity`` is: a session's measured reference speeds, or the nominal levels.
+    velocity_source: str = "nominal"
 
     def fit(self, key):
         report = self.reports.get(key[0])
@@ -66,30 +68,35 @@ class Fits:
 
 
 def _session_data(folder):
-    """``(velocity, values, valid, records)`` of a session folder's captures, judged as
-    ``session export`` judges them: an image left out of its fit is NaN here too."""
+    """``(velocities, values, valid, records)`` of a session folder's captures, judged as
+    ``session export`` judges them (an image left out of its fit is NaN here too), with the
+    velocities the plan fits on (:func:`blurmeter.batch.fit_velocities`)."""
+    from ..batch import fit_velocities
     from ..session import open_session
-    from ..session.results import image_records
+    from ..session.results import image_records, reference_context
 
     with open_session(folder) as view:  # opened and closed in this worker thread
-        records = [r for r in image_records(view.folder, view.store.captures()) if r.ok]
-    return ([r.velocity for r in records], [r.reading if r.usable else math.nan for r in records],
-            [r.valid_maq for r in records], records)
+        records = [r for r in image_records(view.folder, view.store.captures(),
+                                            **reference_context(view.store)) if r.ok]
+        velocity = view.plan.velocity
+    return (fit_velocities(records, velocity, what="the session"),
+            [r.reading if r.usable else math.nan for r in records], [r.valid_maq for r in records], records)
 
 
 def _fit_all(velocity, maq, valid, max_velocity, folder=None) -> Fits:
-    records = None
+    records, kwargs, source = None, {}, "nominal"
     if folder is not None:
-        velocity, maq, valid, records = _session_data(folder)
+        fv, maq, valid, records = _session_data(folder)
+        velocity, kwargs, source = fv.velocity, fv.fit_kwargs(), fv.source
     reports, errors = {}, {}
     for degree in (2, 3):
         try:
             reports[degree] = calibrate(velocity, maq, degree=degree, max_velocity=max_velocity,
-                                        valid=valid)
+                                        valid=valid, **kwargs)
         except CalibrationError as exc:
             errors[degree] = str(exc)
     return Fits(reports, errors, np.asarray(velocity, float), np.asarray(maq, float), max_velocity,
-                records)
+                records, source)
 
 
 def _estimate_files(paths, options, model, estimator="maq"):
@@ -340,7 +347,7 @@ class CalibrationPanel(QtWidgets.QWidget):
             # As `session export` and `blurmeter calibrate` make it: with the validity span, the
             # marker offsets and the image format of the images fitted.
             return model_from_records(fit, pipeline, self.fits.records, source=source or "session",
-                                      estimator=est)
+                                      estimator=est, velocity_source=self.fits.velocity_source)
         return CalibrationModel.from_fit(fit, pipeline, source=source, estimator=est)
 
     def save_model(self, path, *, use: bool = True) -> Path | None:
