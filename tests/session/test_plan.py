@@ -106,3 +106,11 @@ def test_the_estimators_exposure_comes_from_the_camera_unless_the_plan_sets_it()
     assert maq.with_camera_exposure({"exposure_s": 0.01}) == (maq, None)
     lap = parse_plan('estimator = "laplacian"')                  # takes no exposure
     assert lap.with_camera_exposure({"exposure_s": 0.01}) == (lap, None)
+
+
+def test_the_velocity_key_defaults_to_the_reference_and_round_trips():
+    assert parse_plan("").velocity == "reference"
+    plan = parse_plan('velocity = "nominal"')
+    assert plan.velocity == "nominal" and parse_plan(plan.to_toml()) == plan
+    with pytest.raises(PlanError, match='velocity must be "reference"'):
+        parse_plan('velocity = "label"')
