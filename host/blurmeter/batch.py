@@ -152,7 +152,7 @@ def fit_velocities(records, velocity: str | None = None, *, what: str = "the dat
     if velocity not in (None, "reference", "nominal"):
         raise ValueError(f"velocity must be 'reference' or 'nominal', got {velocity!r}")
     nominal = np.array([r.velocity for r in records], dtype=float)
-    if velocity == "nominal":
+    if velocity == "nominal" or (velocity is None and not records):
         return FitVelocities(nominal, None, None, "nominal")
     ref = np.array([r.reference_velocity for r in records], dtype=float)
     missing = int(np.sum(~np.isfinite(ref)))
@@ -488,12 +488,14 @@ def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
 
     if any(r.ok and r.measurable is None for r in records):
         judge_records(records, measurability)
-    ok = [r for r in records if r.ok and math.isfinite(r.velocity)]
-    fv = fit_velocities(ok, velocity)
+    ok = [r for r in records if r.ok]
+    # Images without a velocity take no part in a level; they do not decide the velocity source.
+    fitted = [r for r in ok if math.isfinite(r.velocity)]
+    fv = fit_velocities(fitted, velocity)
     # A not-measurable image counts in its level (n_total) but not in its mean.
-    maq = np.array([r.reading if r.usable else math.nan for r in ok], dtype=float)
-    valid = np.array([r.valid_maq for r in ok], dtype=float)
-    levels = [_level_dict(s) for s in level_stats(fv.velocity, maq, valid, **fv.fit_kwargs())] if ok else []
+    maq = np.array([r.reading if r.usable else math.nan for r in fitted], dtype=float)
+    valid = np.array([r.valid_maq for r in fitted], dtype=float)
+    levels = [_level_dict(s) for s in level_stats(fv.velocity, maq, valid, **fv.fit_kwargs())] if fitted else []
     summary: dict = {
         "images": len(records),
         "failed": sum(1 for r in records if not r.ok),
