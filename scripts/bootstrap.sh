@@ -15,6 +15,8 @@ APT_PACKAGES=(
   simavr libsimavr-dev libsimavrparts1 libelf-dev
   # Qt's offscreen platform (headless GUI tests, `blurmeter gui --screenshot`)
   libegl1 libgl1 libx11-6 libdbus-1-3 libfontconfig1 libfreetype6 libglib2.0-0 libxkbcommon0
+  # headless browser: tests/evaluation/test_report_browser.py lays the HTML report out for real
+  chromium
 )
 
 missing=()

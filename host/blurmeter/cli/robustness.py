@@ -110,12 +110,18 @@ def _f(x, fmt="8.3f"):
 def _print(study: dict, estimators: list[str], path: Path) -> None:
     for ladder, block in study["ladders"].items():
         print(f"\n{ladder} ladder ({block['unit']}; {block['repeats']} repeat(s)): "
-              f"mean drift in m/s / failure rate")
+              f"mean drift in m/s / refused share (>=: saturated, a lower bound)")
         print(f"{'step':>8s} " + " ".join(f"{n:>20s}" for n in estimators))
+        saturated = False
         for row in block["steps"]:
             cells = []
             for n in estimators:
                 e = row["estimators"][n]
-                cells.append(f"{_f(e['drift_mps'], '9.4f')} / {e['failure_rate']:5.0%}".rjust(20))
+                mark = ">=" if e.get("clipped_rate") else "  "
+                saturated |= mark != "  "
+                cells.append(f"{mark}{_f(e['drift_mps'], '9.4f')} / {e['failure_rate']:5.0%}".rjust(20))
             print(f"{row['step']!s:>8s} " + " ".join(cells))
+        if saturated:
+            print("  >= saturated: some values left the clean images' span, their velocity is the "
+                  "calibration's end, so the drift is at least this")
     print(f"\nwrote {path}", file=sys.stderr)

@@ -21,57 +21,25 @@ opens offline in any browser.
 
 from __future__ import annotations
 
-import base64
-import csv
 import html
-import io
 import json
 import math
+import os
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-__all__ = ["build_report", "ReportError", "find_inputs"]
+from ._report_html import Raw, fmt, image, pct, plot, png, plt as _plt, round_text, table as _table
+
+__all__ = ["build_report", "ReportError", "find_inputs", "PAPER_CNR_LOSS_PCT"]
+
+#: The quality loss the paper reports (spec §4.3), the yardstick of the CNR section.
+PAPER_CNR_LOSS_PCT = (0.25, 4.25)
 
 
 class ReportError(ValueError):
     """Nothing to report in the folder, or an input file is malformed."""
-
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg", force=True)
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _png(fig) -> str:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    _plt().close(fig)
-    return base64.b64encode(buf.getvalue()).decode("ascii")
-
-
-def _img(b64: str, alt: str) -> str:
-    return f'<figure><img alt="{html.escape(alt)}" src="data:image/png;base64,{b64}"><figcaption>{html.escape(alt)}</figcaption></figure>'
-
-
-def _num(x, fmt=".4g") -> str:
-    if x is None or (isinstance(x, float) and not math.isfinite(x)):
-        return "–"
-    if isinstance(x, (int, float)):
-        return format(x, fmt)
-    return html.escape(str(x))
-
-
-def _table(header: list[str], rows: list[list], cls: str = "") -> str:
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f"<td>{c if isinstance(c, str) else _num(c)}</td>" for c in r) + "</tr>"
-                   for r in rows)
-    return f'<table class="{cls}"><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>'
 
 
 def find_inputs(path) -> dict:
@@ -95,14 +63,12 @@ def find_inputs(path) -> dict:
 
 # -- batch ----------------------------------------------------------------------------------------------
 def _read_results(path: Path) -> tuple[list[dict], str]:
-    with open(path, newline="", encoding="utf-8") as fh:
-        rows = list(csv.DictReader(fh))
-    if not rows:
-        raise ReportError(f"{path} has no rows")
-    value_col = "value" if "value" in rows[0] else "maq"
-    if value_col not in rows[0] or "velocity" not in rows[0]:
-        raise ReportError(f"{path} has no velocity and maq/value columns")
-    return rows, value_col
+    from .report_data import read_results
+
+    try:
+        return read_results(path)
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise ReportError(str(exc) if isinstance(exc, ValueError) else f"cannot read {path}: {exc}") from None
 
 
 def _f(text) -> float:
@@ -112,7 +78,22 @@ def _f(text) -> float:
         return math.nan
 
 
+def _refused_cell(counts: dict) -> Raw:
+    text = f"{counts['refused']} of {counts['total'] - counts['failed']} ({pct(counts['refused_rate'])})"
+    return Raw(f'<span class=warn>{text}</span>' if counts["refused"] else text)
+
+
+def _kept_note(counts: dict) -> Raw:
+    """Which frames an error figure is over: never an error on the kept frames without saying so."""
+    if counts["refused"] or counts["no_value"]:
+        return Raw(f"<span class=warn>on the {counts['measured']} frames it measured; "
+                   f"{counts['refused'] + counts['no_value']} left out</span>")
+    return Raw(f"all {counts['measured']} frames")
+
+
 def _batch_section(folder: Path, tick) -> str:
+    from .report_data import result_counts
+
     try:
         summary = json.loads((folder / "summary.json").read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
@@ -120,16 +101,24 @@ def _batch_section(folder: Path, tick) -> str:
     per = summary.get("estimators")
     if not per:
         return _one_batch(folder, folder / "results.csv", summary, tick, overlays=True)
-    # --estimator all: a comparison table, then one section per estimator.
+    # --estimator all: a comparison table, then one section per estimator. Refusals are counted
+    # from each results CSV's measurable column (the source of truth), next to every error figure.
     rows = []
     for name, part in per.items():
+        path = folder / f"results-{name}.csv"
+        counts = result_counts(*_read_results(path)) if path.is_file() else None
         cal = part.get("calibration") or {}
         full, restricted = cal.get("full") or {}, cal.get("restricted") or {}
-        rows.append([name, (part.get("estimator") or {}).get("unit", ""), full.get("cv_rmse"), full.get("cv_mae"),
-                     full.get("max_error"), restricted.get("cv_rmse"), part.get("not_measurable")])
-    parts = ["<h2>Estimator comparison on this batch</h2>" + _table(
-        ["estimator", "unit", "LOIO RMSE full [m/s]", "CV-MAE full", "max err full", "LOIO RMSE v ≤ 0.7",
-         "not measurable"], rows)]
+        rows.append([name, (part.get("estimator") or {}).get("unit", ""),
+                     _refused_cell(counts) if counts else "–",
+                     full.get("cv_rmse"), full.get("cv_mae"), full.get("max_error"), restricted.get("cv_rmse"),
+                     _kept_note(counts) if counts else "–"])
+    parts = ["<h2>Estimator comparison on this batch</h2>"
+             "<p class=note>Every error is over the frames the estimator measured. An estimator that refuses "
+             "frames is scored on the ones it kept, which are not the same frames as another's: read the "
+             "refused column before comparing errors.</p>" + _table(
+                 ["estimator", "unit", "refused (measurable = no)", "LOIO RMSE full [m/s]", "CV-MAE full [m/s]",
+                  "max error full [m/s]", "LOIO RMSE v ≤ 0.7 [m/s]", "errors over"], rows)]
     for name, part in per.items():
         path = folder / f"results-{name}.csv"
         if path.is_file():
@@ -137,70 +126,103 @@ def _batch_section(folder: Path, tick) -> str:
     return "\n".join(parts)
 
 
+def _counts_paragraph(counts: dict, summary: dict, est: dict) -> str:
+    reasons = "".join(f"<li>{n} × {html.escape(round_text(r))}</li>" for r, n in counts["reasons"][:3])
+    text = (f"<p>{counts['total']} images: {counts['measured']} measured, "
+            f"{'<b>' if counts['refused'] else ''}{counts['refused']} refused{'</b>' if counts['refused'] else ''} "
+            f"({pct(counts['refused_rate'])} of the analysed; measurable = no), "
+            f"{counts['no_value']} without a value, {counts['failed']} failed to read. Only the measured images "
+            f"enter the level means and the fits. Estimator <code>{html.escape(est['name'])}</code> "
+            f"({html.escape(est['unit'])}).</p>")
+    if reasons:
+        text += f"<p class=note>Most frequent refusals:</p><ul class=note>{reasons}</ul>"
+    said = summary.get("not_measurable")
+    if said is not None and said != counts["refused"] and said + summary.get("no_maq", 0) != counts["refused"]:
+        text += (f"<p class=warn>summary.json says not_measurable = {said}; the results file's measurable column "
+                 f"(counted here) has {counts['refused']}.</p>")
+    return text
+
+
 def _one_batch(folder: Path, results: Path, summary: dict, tick, *, overlays: bool, title: str = "") -> str:
     from ..calibration import CalibrationError, fit_inverse
+    from .report_data import result_counts
+    from .stats import level_means
 
     plt = _plt()
     rows, col = _read_results(results)
+    counts = result_counts(rows, col)
     v = np.array([_f(r["velocity"]) for r in rows])
-    x = np.array([_f(r[col]) if (r.get("measurable") or "yes") != "no" else math.nan for r in rows])
+    measured = [not (r.get("error") or "").strip() and (r.get("measurable") or "yes").strip().lower() != "no"
+                for r in rows]
+    x = np.array([_f(r[col]) if keep else math.nan for r, keep in zip(rows, measured)])
     est = summary.get("estimator") or {"name": "maq", "unit": "px"}
     unit = est["unit"]
-    col = est["name"] if est["name"] != "maq" else "MAQ"
+    label = est["name"] if est["name"] != "maq" else "MAQ"
     parts = [f"<h2>Batch{': ' + html.escape(title) if title else ''} — {html.escape(str(results))}</h2>",
-             f"<p>{summary.get('images', len(rows))} images, {summary.get('failed', 0)} failed, "
-             f"{summary.get('no_maq', 0)} without a value, {summary.get('not_measurable', 0)} not measurable "
-             f"(left out of the fits). Estimator <code>{html.escape(est['name'])}</code> ({html.escape(unit)}).</p>"]
+             _counts_paragraph(counts, summary, est)]
     fits = {}
     for key, maxv in (("restricted", 0.7), ("full", None)):
         try:
             fits[key] = fit_inverse(v, x, degree=2, max_velocity=maxv)
         except CalibrationError as exc:
             parts.append(f"<p class=warn>Calibration {key}: {html.escape(str(exc))}</p>")
-    fig, ax = plt.subplots(figsize=(7, 4.5))
     ok = np.isfinite(v) & np.isfinite(x)
-    ax.plot(x[ok], v[ok], "o", ms=3, alpha=0.5, color="0.4", label="images")
-    lv = sorted(set(np.round(v[ok], 9)))
-    means = [np.mean(x[ok][np.round(v[ok], 9) == L]) for L in lv]
-    ax.plot(means, lv, "s", color="k", label="level means")
+    means = level_means(v, x)
+    lv = [m.velocity for m in means]
+    # The paper's figure: the value against velocity (velocity on x), level means with error bars;
+    # the fits v(value) are drawn in the same axes, their prediction bands along velocity.
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.plot(v[ok], x[ok], "o", ms=3, alpha=0.5, color="0.55", label="images")
+    if means:
+        mv = np.array([m.mean for m in means])
+        ax.errorbar(lv, mv, yerr=[m.sd for m in means], fmt="none", ecolor="k", elinewidth=1, capsize=5,
+                    label="level mean ± 1 sd", zorder=3)
+        ax.errorbar(lv, mv, yerr=[m.ci95 for m in means], fmt="s", ms=4, color="tab:red", ecolor="tab:red",
+                    elinewidth=3, capsize=0, label="level mean ± 95 % CI", zorder=4)
     colours = {"restricted": "tab:blue", "full": "tab:orange"}
     for key, fit in fits.items():
         q = np.linspace(fit.maq_range[0], fit.maq_range[1], 200)
         vh = fit.predict(q)
         band = 1.96 * fit.cv_rmse if math.isfinite(fit.cv_rmse) else 0.0
         name = f"v ≤ {fit.max_velocity:g}" if fit.max_velocity is not None else "full range"
-        ax.plot(q, vh, color=colours[key], label=f"fit {name} (deg 2)")
-        ax.fill_between(q, vh - band, vh + band, color=colours[key], alpha=0.15,
-                        label=f"95 % prediction band (±1.96 LOIO RMSE = ±{band:.3f} m/s)")
-    ax.set_xlabel(f"{col} [{unit}]")
-    ax.set_ylabel("velocity [m/s]")
+        ax.plot(vh, q, color=colours[key], label=f"fit {name} (deg 2)")
+        ax.fill_betweenx(q, vh - band, vh + band, color=colours[key], alpha=0.15,
+                         label=f"95 % prediction band (±{fmt(band)} m/s)")
+    cut = _frame_to_data(ax, v[ok], x[ok], means)
+    ax.set_xlabel("velocity [m/s]")
+    ax.set_ylabel(f"{label} [{unit}]")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    parts.append(_img(_png(fig), "Value against velocity with the calibration curves and prediction bands"))
+    parts.append(plot(fig, ax, "the measured images, level means with ±1 sd (black) and ±95 % CI of the mean "
+                               "(red), the calibration fits with their 95 % prediction bands "
+                               "(±1.96 × LOIO RMSE, along velocity)"
+                      + ("; error bars and curves that leave the data's frame are cut at its edge (the Levels "
+                         "table has every figure)" if cut else "")))
     tick()
     valid_cols = [c for c in ("valid_mape", "valid_rope", "valid_maq")
                   if c in rows[0] and any(math.isfinite(_f(r[c])) for r in rows)]
     if valid_cols:
         fig, ax = plt.subplots(figsize=(7, 3.5))
+        keys = np.round(v[ok], 9)
         for c in valid_cols:
             vals = np.array([_f(r[c]) for r in rows])
-            ax.plot(lv, [np.nanmean(vals[ok][np.round(v[ok], 9) == L]) for L in lv], "o-", label=c[6:].upper())
+            ax.plot(lv, [np.nanmean(vals[ok][keys == L]) for L in lv], "o-", label=c[6:].upper())
         ax.set_xlabel("velocity [m/s]")
         ax.set_ylabel("detection rate (fraction of rows)")
         ax.set_ylim(0, 1.05)
         ax.grid(alpha=0.3)
         ax.legend()
-        parts.append(_img(_png(fig), "Per-stage detection rates (mean valid ratio per level)"))
+        parts.append(plot(fig, ax, "the mean valid ratio of each stage per level"))
     tick()
-    levels = summary.get("levels", [])
-    parts.append("<h3>Levels</h3>" + _table(
-        ["v [m/s]", "n", f"mean [{unit}]", f"sd [{unit}]", "valid"],
-        [[lvl.get("velocity"), lvl.get("n"), lvl.get("maq_mean"), lvl.get("maq_sd"), lvl.get("valid")] for lvl in levels]))
+    parts.append(_levels_table(rows, v, measured, means, unit))
     if fits:
-        parts.append("<h3>Calibration (leave-one-image-out errors, m/s)</h3>" + _table(
-            ["range", "coefficients (ascending)", "R²", "RMSE", "CV-MAE", "CV-RMSE", "max", "p95", "monotonic"],
-            [[k, ", ".join(f"{c:.6g}" for c in f.coefficients), f.r2, f.rmse, f.cv_mae, f.cv_rmse, f.max_error,
-              f.p95_error, "yes" if f.monotonic else "<b>no</b>"] for k, f in fits.items()]))
+        parts.append(f"<h3>Calibration (leave-one-image-out errors, m/s; over the {counts['measured']} measured "
+                     f"images)</h3>" + _table(
+                         ["range", "coefficients (ascending)", "R²", "RMSE", "CV-MAE", "CV-RMSE", "max", "p95",
+                          "monotonic"],
+                         [[k, ", ".join(fmt(c, 4) for c in f.coefficients), f.r2, f.rmse, f.cv_mae, f.cv_rmse,
+                           f.max_error, f.p95_error, "yes" if f.monotonic else Raw("<b>no</b>")]
+                          for k, f in fits.items()]))
         fig, axes = plt.subplots(1, len(fits), figsize=(7, 3), squeeze=False)
         for ax, (k, f) in zip(axes[0], fits.items()):
             e = (f.cv_predicted - f.cv_true)
@@ -208,12 +230,57 @@ def _one_batch(folder: Path, results: Path, summary: dict, tick, *, overlays: bo
             ax.hist(e, bins=25, color=colours[k], alpha=0.8)
             ax.set_title(f"{k}: LOIO error", fontsize=9)
             ax.set_xlabel("predicted − true [m/s]")
-        parts.append(_img(_png(fig), "Distribution of the leave-one-image-out velocity errors"))
+            ax.set_ylabel("images")
+        parts.append(plot(fig, axes[0], "the leave-one-image-out velocity errors of each calibration"))
     tick()
     if overlays:
         parts.append(_overlays(folder, rows, v, ok))
     tick()
     return "\n".join(parts)
+
+
+def _frame_to_data(ax, v, x, means) -> bool:
+    """Axes around the images and the ±1 sd bars, so a fit that runs away outside the data (a
+    non-monotonic score's parabola) cannot squash the data to a line. True when something is cut."""
+    if v.size == 0:
+        return False
+    lo_y = min([float(x.min())] + [m.mean - m.sd for m in means if math.isfinite(m.sd)])
+    hi_y = max([float(x.max())] + [m.mean + m.sd for m in means if math.isfinite(m.sd)])
+    pad_x = 0.06 * max(float(v.max() - v.min()), 0.1)
+    pad_y = 0.08 * max(hi_y - lo_y, abs(hi_y) * 1e-3, 1e-9)
+    xlim, ylim = (float(v.min()) - pad_x, float(v.max()) + pad_x), (lo_y - pad_y, hi_y + pad_y)
+    drawn_x, drawn_y = ax.get_xlim(), ax.get_ylim()
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    return drawn_x[0] < xlim[0] or drawn_x[1] > xlim[1] or drawn_y[0] < ylim[0] or drawn_y[1] > ylim[1]
+
+
+def _levels_table(rows, v, measured, means, unit: str) -> str:
+    keys = np.round(v, 9)
+    by_level = {m.velocity: m for m in means}
+    body = []
+    for level in np.unique(keys[np.isfinite(keys)]):
+        at = np.flatnonzero(keys == level)
+        refused = sum(1 for i in at if not measured[i] and not (rows[i].get("error") or "").strip())
+        m = by_level.get(float(level))
+        valid = [_f(rows[i].get("valid_maq")) for i in at if measured[i]]
+        valid = [w for w in valid if math.isfinite(w)]
+        body.append([float(level), len(at), m.n if m else 0, refused, m.mean if m else None, m.sd if m else None,
+                     m.ci95 if m else None, float(np.mean(valid)) if valid else None])
+    return ("<h3>Levels</h3>" + _table(
+        ["v [m/s]", "images", "measured", "refused", f"mean [{unit}]", f"sd [{unit}]", f"95 % CI ± [{unit}]",
+         "valid MAQ ratio"], body)
+            + "<p class=note>sd: sample standard deviation of the measured images; 95 % CI: half-width of the "
+              "confidence interval of the level mean (Student t, n − 1 degrees of freedom), the error bars of "
+              "the figure above.</p>")
+
+
+def _dataset_root(rows) -> Path | None:
+    paths = [Path(r["path"]) for r in rows if r.get("path")]
+    try:
+        return Path(os.path.commonpath([str(p.parent) for p in paths])) if paths else None
+    except ValueError:                 # relative and absolute paths mixed
+        return None
 
 
 def _overlays(folder: Path, rows, v, ok) -> str:
@@ -224,11 +291,15 @@ def _overlays(folder: Path, rows, v, ok) -> str:
     if not ok.any():
         return ""
     idx = np.flatnonzero(ok)
-    order = idx[np.argsort(v[idx])]
+    order = idx[np.argsort(v[idx], kind="stable")]
     picks = sorted({int(order[0]), int(order[len(order) // 2]), int(order[-1])})
+    root = _dataset_root(rows)
     figs = []
     for i in picks:
         p = Path(rows[i]["path"])
+        name = p.relative_to(root).as_posix() if root is not None and p.is_relative_to(root) else p.name
+        if name == p.name and p.parent.name:
+            name = f"{p.parent.name}/{p.name}"
         if not p.is_absolute() and not p.exists():
             p = folder / p
         try:
@@ -239,19 +310,49 @@ def _overlays(folder: Path, rows, v, ok) -> str:
         if res.crop_grey.size == 0:
             continue
         ov = render_overlay(res, scale=1)
-        buf = io.BytesIO()
         plt = _plt()
         fig, ax = plt.subplots(figsize=(4, 4.6))
         ax.imshow(ov)
         ax.set_axis_off()
-        ax.set_title(f"{p.name}: v = {v[i]:g} m/s, MAQ = {res.maq:.1f} px", fontsize=8)
-        figs.append(_img(_png(fig), f"Pipeline overlay of {p.name}"))
+        ax.set_title(f"v = {fmt(v[i])} m/s, {name}: MAQ = {fmt(res.maq)} px", fontsize=8)
+        figs.append(image(png(fig), f"Pipeline overlay at the v = {fmt(v[i])} m/s level, file {name} "
+                                    f"(MAQ {fmt(res.maq)} px)"))
     if not figs:
         return "<p>Sample overlays: the images listed in results.csv are not readable from here.</p>"
     return "<h3>Sample overlays</h3><div class=row>" + "".join(figs) + "</div>"
 
 
 # -- robustness -------------------------------------------------------------------------------------------
+def _saturated(steps, ests) -> dict:
+    """``{(step index, estimator): share}`` of the m/s drifts clipped at the clean span's end.
+
+    A study file records ``clipped_rate``; an older one does not, and there a non-zero drift
+    repeated exactly at another step can only be the span's end (the calibrator clips), so it
+    is marked saturated with share 1."""
+    out = {}
+    for n in ests:
+        entries = [s["estimators"][n] for s in steps]
+        if all("clipped_rate" in e for e in entries):
+            out.update({(i, n): e["clipped_rate"] for i, e in enumerate(entries) if e["clipped_rate"]})
+            continue
+        drifts = [e.get("drift_mps") for e in entries]
+        for i, d in enumerate(drifts):
+            if d and math.isfinite(d) and sum(1 for o in drifts if o is not None and abs(o - d) <= 1e-12 * d) > 1:
+                out[(i, n)] = 1.0
+    return out
+
+
+def _drift_cell(entry: dict, saturated: float | None) -> Raw:
+    d = entry.get("drift_mps")
+    text = fmt(d)
+    if saturated:
+        text = f'<span class=sat>≥ {text}<br><small>saturated {pct(saturated)}</small></span>'
+    fail = entry.get("failure_rate")
+    if fail:
+        text += f'<br><small class=warn>refused {pct(fail)}</small>'
+    return Raw(text)
+
+
 def _robustness_section(path: Path, doc: dict, tick) -> str:
     plt = _plt()
     ests = doc.get("estimators", [])
@@ -259,44 +360,56 @@ def _robustness_section(path: Path, doc: dict, tick) -> str:
              f"<p>{len(doc.get('images', []))} images, estimators {', '.join(ests)}, seed {doc.get('seed')}.</p>"]
     for ladder, block in doc.get("ladders", {}).items():
         steps = block["steps"]
-        xs = [s["step"] for s in steps]
-        order = np.argsort(xs)
+        xs = np.array([s["step"] for s in steps], dtype=float)
+        order = np.argsort(xs, kind="stable")
+        sat = _saturated(steps, ests)
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.5, 3.4), layout="constrained")
         for n in ests:
-            d = [steps[i]["estimators"][n]["drift_mps"] for i in order]
+            d = np.array([np.nan if steps[i]["estimators"][n]["drift_mps"] is None
+                          else steps[i]["estimators"][n]["drift_mps"] for i in order], dtype=float)
             fr = [steps[i]["estimators"][n]["failure_rate"] for i in order]
-            a1.plot(np.array(xs)[order], [np.nan if x is None else x for x in d], "o-", label=n, ms=3)
-            a2.plot(np.array(xs)[order], fr, "o-", label=n, ms=3)
+            line, = a1.plot(xs[order], d, "o-", label=n, ms=3)
+            hit = np.array([(int(i), n) in sat for i in order])
+            if hit.any():
+                a1.plot(xs[order][hit], d[hit], "x", ms=8, color=line.get_color())
+            a2.plot(xs[order], fr, "o-", label=n, ms=3)
+        if sat:
+            a1.plot([], [], "x", color="k", label="saturated (≥)")
         a1.set_ylabel("mean |drift| [m/s]")
         a1.set_yscale("symlog", linthresh=1e-3)
-        a2.set_ylabel("failure rate")
+        a2.set_ylabel("refused share")
         a2.set_ylim(-0.02, 1.02)
         for a in (a1, a2):
             a.set_xlabel(f"{ladder} ({block['unit']})")
             a.grid(alpha=0.3)
         a1.legend(fontsize=7)
-        parts.append(_img(_png(fig), f"{ladder} ladder: drift (through each estimator's clean calibration) and failure rate"))
-        header = ["step"] + (["σ̂", "MSE", "PSNR dB", "SNR dB"] if ladder == "noise" else []) + \
-            [f"{n} drift [m/s]" for n in ests] + [f"{n} fail" for n in ests]
+        parts.append(plot(fig, (a1, a2), "per estimator, the drift through its clean-image calibration "
+                                         "(× where it saturated) and the share of refused realisations"))
+        header = ["step"] + (["σ̂", "MSE", "PSNR [dB]", "SNR [dB]"] if ladder == "noise" else []) + \
+            [f"{n} drift [m/s]" for n in ests]
         body = []
         for i in order:
             s = steps[i]
             m = s.get("metrics", {})
             body.append([s["step"]] + ([m.get("sigma_measured"), m.get("mse"), m.get("psnr_db"), m.get("snr_db")]
                                        if ladder == "noise" else [])
-                        + [s["estimators"][n]["drift_mps"] for n in ests]
-                        + [f"{s['estimators'][n]['failure_rate']:.0%}" for n in ests])
+                        + [_drift_cell(s["estimators"][n], sat.get((int(i), n))) for n in ests])
         parts.append(_table(header, body))
+        if sat:
+            parts.append("<p class=note>≥ … saturated: in that share of the measured realisations the value left "
+                         "the span of the clean images, so its velocity was clipped to the calibration's end; the "
+                         "drift shown is a lower bound, not the drift (the estimator's reading had left its "
+                         "calibrated range).</p>")
         if ladder == "noise" and "maq" in ests:
             fig, ax = plt.subplots(figsize=(6, 3))
             for st in ("mape", "rope", "maq"):
-                ax.plot(np.array(xs)[order], [steps[i]["estimators"]["maq"].get("valid", {}).get(st, np.nan)
-                                              for i in order], "o-", label=st.upper(), ms=3)
+                ax.plot(xs[order], [steps[i]["estimators"]["maq"].get("valid", {}).get(st, np.nan)
+                                    for i in order], "o-", label=st.upper(), ms=3)
             ax.set_xlabel("noise σ_n")
             ax.set_ylabel("valid ratio η")
             ax.grid(alpha=0.3)
             ax.legend()
-            parts.append(_img(_png(fig), "Per-stage valid ratios along the noise ladder (spec §4.4)"))
+            parts.append(plot(fig, ax, "MAQ's per-stage valid ratios along the noise ladder (spec §4.4)"))
         tick()
     st = doc.get("stage_statistics")
     if st:
@@ -312,22 +425,46 @@ def _robustness_section(path: Path, doc: dict, tick) -> str:
                      + _table(["v [m/s]", "stage", "bias b̄", "variance σ̄²", "valid V̄", "CV", "RMSE", "S"], rows))
     cnr = doc.get("cnr")
     if cnr:
-        loss = [c["loss_pct"] for c in cnr if c.get("loss_pct") is not None]
-        parts.append(f"<h3>CNR quality loss ({html.escape(cnr[0]['before'])} → {html.escape(cnr[0]['after'])})</h3>"
-                     + _table(["v [m/s]", "CNR before", "CNR after", "loss %"],
-                              [[c["velocity"], c["cnr_before"], c["cnr_after"], c["loss_pct"]] for c in cnr])
-                     + (f"<p>Mean loss {np.mean(loss):.2f} % (range {min(loss):.2f} … {max(loss):.2f} %).</p>" if loss else ""))
+        parts.append(_cnr_block(cnr))
     tick()
     return "\n".join(parts)
 
 
+def _cnr_block(cnr: list[dict]) -> str:
+    loss = [c["loss_pct"] for c in cnr if c.get("loss_pct") is not None and math.isfinite(c["loss_pct"])]
+    out = (f"<h3>CNR quality loss ({html.escape(cnr[0]['before'])} → {html.escape(cnr[0]['after'])})</h3>"
+           + _table(["v [m/s]", "CNR before", "CNR after", "loss [%]"],
+                    [[c["velocity"], c["cnr_before"], c["cnr_after"], c["loss_pct"]] for c in cnr]))
+    if loss:
+        lo, hi = PAPER_CNR_LOSS_PCT
+        inside = sum(1 for x in loss if lo <= x <= hi)
+        verdict = ("within" if inside == len(loss) else
+                   "outside" if inside == 0 else f"partly within ({inside} of {len(loss)} images)")
+        out += (f"<p>Mean loss {fmt(float(np.mean(loss)))} % (range {fmt(min(loss))} … {fmt(max(loss))} %): "
+                f"<b>{verdict}</b> the paper's {fmt(lo)}–{fmt(hi)} %. The paper never says which images are "
+                f"“before” and “after” (docs/evaluation.md §3); with rgb → inverted the loss only measures how "
+                f"far the crop's colours are from grey, so a neutral card loses about 0 %.</p>")
+    return out
+
+
 # -- sensitivity ------------------------------------------------------------------------------------------
+def _variant_values(r: dict, doc: dict) -> str:
+    values = r.get("values")
+    if values is None:                  # an older study file: rebuild them from the baseline options
+        base = ((doc.get("pipeline") or {}).get("options") or {})
+        names = doc.get("parameters", {})
+        values = {names[p]: base[names[p]] * f for p, f in r.get("change", {}).items()
+                  if p in names and isinstance(base.get(names[p]), (int, float))}
+    return ", ".join(f"{k} = {fmt(float(x), 6)}" for k, x in values.items())
+
+
 def _sensitivity_section(path: Path, doc: dict, tick) -> str:
     plt = _plt()
     variants = doc.get("variants", [])
     base = next((r for r in variants if r["label"] == "baseline"), None)
     parts = [f"<h2>Sensitivity: {html.escape(str(doc.get('dataset', path)))}</h2>",
-             f"<p>{doc.get('n_images')} images; parameters {', '.join(f'{k} = {v}' for k, v in doc.get('parameters', {}).items())}.</p>"]
+             f"<p>{doc.get('n_images')} images; parameters "
+             f"{', '.join(f'{k} = {v}' for k, v in doc.get('parameters', {}).items())}.</p>"]
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.5, 3.4), layout="constrained")
     for p in doc.get("parameters", {}):
         pts = sorted([(1.0, base)] + [(r["change"][p], r) for r in variants
@@ -345,22 +482,38 @@ def _sensitivity_section(path: Path, doc: dict, tick) -> str:
         a.set_xlabel("scale factor")
         a.grid(alpha=0.3)
     a1.legend(fontsize=7)
-    parts.append(_img(_png(fig), "Validity and restricted-range calibration error against each parameter's scale"))
+    parts.append(plot(fig, (a1, a2), "each parameter scaled alone (1 = the baseline)"))
+    header = ["variant", "values", "valid MAPE", "valid ROPE", "valid MAQ", "MAQ sd [px]", "MAQ CV", "RMSE [m/s]",
+              "CV-MAE [m/s]"]
     rows = []
     for r in variants:
+        label, values = html.escape(r["label"]), html.escape(_variant_values(r, doc))
         if "skipped" in r:
-            rows.append([r["label"], "skipped", html.escape(r["skipped"]), "", "", "", "", ""])
+            # One cell across the measured columns: a skipped variant has no figures, and its
+            # reason must not sit under a number's heading.
+            rows.append(Raw(f"<tr class=skipped><td>{label}</td><td>{values}</td><td colspan={len(header) - 2}>"
+                            f"not run: {html.escape(round_text(r['skipped']))}</td></tr>"))
             continue
         v = r["valid"]
-        rows.append([r["label"], v["mape"], v["rope"], v["maq"], r["maq_sd_px"], r["maq_cv"],
+        rows.append([Raw(label), Raw(values), v["mape"], v["rope"], v["maq"], r["maq_sd_px"], r["maq_cv"],
                      r["calibration_rmse_mps"], r["calibration_cv_mae_mps"]])
-    parts.append(_table(["variant", "valid MAPE", "ROPE", "MAQ", "MAQ sd [px]", "MAQ CV", "RMSE [m/s]",
-                         "CV-MAE [m/s]"], rows))
+    parts.append(_table(header, rows))
     tick()
     return "\n".join(parts)
 
 
 # -- accuracy ---------------------------------------------------------------------------------------------
+def _accuracy_cell(cells: list[dict]) -> Raw:
+    """Mean LOIO RMSE over seeds, with the share of frames the estimator refused beside it."""
+    rmse = [c["cv_rmse_mps"] for c in cells if c.get("cv_rmse_mps") is not None]
+    text = fmt(float(np.mean(rmse))) if rmse else "–"
+    total = sum(c.get("n_images") or 0 for c in cells)
+    kept = sum(c.get("n_measurable") or 0 for c in cells)
+    if total and kept < total:
+        text += f'<br><small class=warn>on {kept} of {total}: {pct(1 - kept / total)} refused</small>'
+    return Raw(text)
+
+
 def _accuracy_section(path: Path, doc: dict, tick) -> str:
     plt = _plt()
     rows = doc.get("rows", [])
@@ -370,17 +523,17 @@ def _accuracy_section(path: Path, doc: dict, tick) -> str:
     ests = list(dict.fromkeys(r["estimator"] for r in rows))
     seeds = sorted({r["seed"] for r in rows})
     cell = {(r["setting"], r["seed"], r["estimator"]): r for r in rows}
-    parts = [f"<h2>Estimator accuracy on simulated sweeps</h2>",
+    parts = ["<h2>Estimator accuracy on simulated sweeps</h2>",
              f"<p>LOIO calibration RMSE, degree {doc.get('degree', 2)}, 0.0–1.0 m/s, {doc.get('per_level')} images "
-             f"per level, labelled with the nominal level (speed jitter ±0.01 m/s: floor {_num(floor)} m/s). "
-             f"Target for blur-length: ≤ {_num(target)} m/s.</p>"]
+             f"per level, labelled with the nominal level (speed jitter ±0.01 m/s: floor {fmt(floor)} m/s). "
+             f"Target for blur-length: ≤ {fmt(target)} m/s.</p>"]
     if "blur-length" in ests:
         body = []
         for s in settings:
             vals = [cell.get((s, sd, "blur-length"), {}).get("cv_rmse_mps") for sd in seeds]
             worst = max((x for x in vals if x is not None), default=None)
-            verdict = "–" if worst is None else ("meets" if worst <= target else "<b>misses</b>")
-            body.append([f"{s}: {html.escape(doc['settings'][s])}"] + vals + [verdict])
+            verdict = "–" if worst is None else ("meets" if worst <= target else Raw("<b>misses</b>"))
+            body.append([f"{s}: {doc['settings'][s]}"] + vals + [verdict])
         parts.append("<h3>blur-length, seeds × settings</h3>"
                      + _table(["setting"] + [f"seed {sd}" for sd in seeds] + ["target"], body))
         fig, ax = plt.subplots(figsize=(8, 3.4))
@@ -392,23 +545,26 @@ def _accuracy_section(path: Path, doc: dict, tick) -> str:
         ax.axhline(target, color="r", lw=1, label="target")
         ax.axhline(floor, color="k", lw=1, ls="--", label="speed-jitter floor")
         ax.set_xticks(np.arange(len(settings)) + 0.4 - width / 2, settings, rotation=20, fontsize=8)
+        ax.set_xlabel("setting (bars: seeds)")
         ax.set_ylabel("LOIO RMSE [m/s]")
         ax.legend(fontsize=7)
-        parts.append(_img(_png(fig), "blur-length LOIO calibration RMSE per setting and seed"))
-    body = []
-    for s in settings:
-        body.append([s] + [np.mean([cell[(s, sd, e)]["cv_rmse_mps"] for sd in seeds
-                                    if (s, sd, e) in cell and cell[(s, sd, e)]["cv_rmse_mps"] is not None] or [np.nan])
-                           for e in ests])
-    parts.append("<h3>Estimator comparison (mean LOIO RMSE over seeds, m/s)</h3>" + _table(["setting"] + ests, body))
+        parts.append(plot(fig, ax, "blur-length's calibration error per setting and seed, with the target "
+                                   "and the speed-jitter floor"))
+    body = [[s] + [_accuracy_cell([cell[(s, sd, e)] for sd in seeds if (s, sd, e) in cell]) for e in ests]
+            for s in settings]
+    parts.append("<h3>Estimator comparison (mean LOIO RMSE over seeds, m/s, over the frames each measured)</h3>"
+                 + _table(["setting"] + ests, body))
     tick()
     return "\n".join(parts)
 
 
-_CSS = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;color:#222;line-height:1.4}
+_CSS = """body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222;line-height:1.4}
 table{border-collapse:collapse;margin:.6em 0;font-size:12px}td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}
-th{background:#f0f0f0}td:first-child{text-align:left}figure{margin:.8em 0}img{max-width:100%}
-figcaption{font-size:12px;color:#555}.row{display:flex;gap:8px;flex-wrap:wrap}.warn{color:#a40}.note{font-size:12px;color:#555}
+th{background:#f0f0f0}td:first-child{text-align:left}tr.skipped td{color:#777;text-align:left}
+figure{margin:.8em 0;max-width:100%}img{max-width:100%;height:auto}
+figcaption{font-size:12px;color:#555}.row{display:flex;gap:8px;flex-wrap:wrap}.row figure{flex:1 1 300px;min-width:0}
+.warn{color:#a40}.sat{color:#70a}.note{font-size:12px;color:#555}
+h1,h2,h3,p,li,figcaption,code{overflow-wrap:anywhere}td,th{overflow-wrap:break-word}
 h2{border-bottom:2px solid #ddd;padding-bottom:4px;margin-top:2em}code{background:#f4f4f4}"""
 
 

@@ -20,7 +20,9 @@ For each (ladder, step, estimator): the mean value, the mean absolute drift
 |value − clean value| in the estimator's unit and in m/s (through a degree-2
 calibration of that estimator on the clean images, values clipped to the clean
 span so it is never extrapolated), the failure rate (share
-of not-measurable realisations) and, for ``maq``, the per-stage valid ratios
+of not-measurable realisations), the clipped rate (share of the measured ones whose
+value left the clean span by more than 5 % of it, so their m/s drift saturated at the
+span's end) and, for ``maq``, the per-stage valid ratios
 η (spec §4.4).
 """
 
@@ -51,6 +53,9 @@ LADDERS = {
     "flicker": ((0.0, 0.02, 0.05, 0.10, 0.20, 0.30), "band depth", True),
 }
 _BAND_PERIOD_PX = 333.0
+#: A perturbed value this far (share of the clean span) beyond the clean images' span counts as
+#: saturated: its velocity was clipped to the calibration's end.
+SATURATION_MARGIN = 0.05
 
 
 def _srgb_to_linear(v):
@@ -104,17 +109,32 @@ def perturb(image: np.ndarray, ladder: str, step, rng: np.random.Generator, opti
     raise ValueError(f"unknown ladder {ladder!r}; choose from {', '.join(LADDERS)}")
 
 
-def _calibrator(velocity, values):
+class _Calibrator:
     """v(value) from the clean images, never extrapolated: values are clipped to the clean span
-    (a polynomial far outside its span gives absurd speeds, e.g. for a noise-inflated sharpness)."""
+    (a polynomial far outside its span gives absurd speeds, e.g. for a noise-inflated sharpness).
+    A clipped value's drift in m/s is only a lower bound, so :meth:`clips` tells which ones were."""
+
+    def __init__(self, fit, lo: float, hi: float):
+        self.fit, self.lo, self.hi = fit, lo, hi
+
+    def __call__(self, x):
+        return self.fit.predict(np.clip(x, self.lo, self.hi))
+
+    def clips(self, x) -> bool:
+        """True when ``x`` lies beyond the clean span by more than :data:`SATURATION_MARGIN` of it:
+        there the m/s drift is the span's end, not the drift (a hair beyond it changes nothing)."""
+        margin = SATURATION_MARGIN * (self.hi - self.lo)
+        return not (self.lo - margin <= x <= self.hi + margin)
+
+
+def _calibrator(velocity, values):
     try:
         fit = fit_inverse(velocity, values, degree=2, max_velocity=None)
     except CalibrationError:
         return None
     finite = np.asarray(values, dtype=float)
     finite = finite[np.isfinite(finite)]
-    lo, hi = float(finite.min()), float(finite.max())
-    return lambda x: fit.predict(np.clip(x, lo, hi))
+    return _Calibrator(fit, float(finite.min()), float(finite.max()))
 
 
 def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise",), *, repeats: int = 10,
@@ -128,7 +148,10 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
         ``clean``: per estimator the clean values per image; ``ladders``: per
         ladder a list of step rows ``{"step", "metrics" (noise only, means),
         "estimators": {name: {"mean_value", "drift", "drift_mps", "failure_rate",
-        "n", "valid" (maq: mean η per stage)}}}``.
+        "n", "clipped_rate", "valid" (maq: mean η per stage)}}}``. ``clipped_rate``: share of
+        the measured realisations whose value left the clean images' span (by more than
+        :data:`SATURATION_MARGIN` of it), so their
+        ``drift_mps`` is clipped to the span's end (saturated: a lower bound, not the drift).
     """
     opts = options if options is not None else resolve_options("reference")
     ests = {n: get_estimator(n, opts) for n in estimators}
@@ -143,7 +166,8 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
         reps = repeats if random else 1
         rows = []
         for si, step in enumerate(ladder_steps):
-            acc = {n: {"values": [], "drift": [], "drift_mps": [], "fail": 0, "valid": []} for n in ests}
+            acc = {n: {"values": [], "drift": [], "drift_mps": [], "fail": 0, "clipped": 0, "valid": []}
+                   for n in ests}
             metrics = []
             for ii, im in enumerate(images):
                 for r in range(reps):
@@ -170,6 +194,7 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
                             a["drift"].append(abs(value - c))
                             if calib[n] is not None:
                                 a["drift_mps"].append(abs(float(calib[n](value)) - float(calib[n](c))))
+                                a["clipped"] += calib[n].clips(value)
                     if progress is not None:
                         progress()
             row = {"step": step, "estimators": {}}
@@ -181,6 +206,8 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
                          "mean_value": float(np.mean(a["values"])) if a["values"] else math.nan,
                          "drift": float(np.mean(a["drift"])) if a["drift"] else math.nan,
                          "drift_mps": float(np.mean(a["drift_mps"])) if a["drift_mps"] else math.nan,
+                         # Share of the m/s drifts taken at the clean span's end: a lower bound there.
+                         "clipped_rate": a["clipped"] / len(a["drift_mps"]) if a["drift_mps"] else 0.0,
                          "unit": ests[n].unit}
                 if a["valid"]:
                     entry["valid"] = dict(zip(("mape", "rope", "maq"), np.mean(a["valid"], axis=0).tolist()))

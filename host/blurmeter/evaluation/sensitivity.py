@@ -24,7 +24,7 @@ from ..calibration import CalibrationError, fit_inverse
 from ..pipeline import analyze_rows, apply_crop, crop_box, resolve_options, to_grey
 from ..pipeline.summary import image_maq, valid_ratios
 
-__all__ = ["PARAMETERS", "DEFAULT_FACTORS", "DEFAULT_PAIRS", "variants", "sensitivity_study"]
+__all__ = ["PARAMETERS", "DEFAULT_FACTORS", "DEFAULT_PAIRS", "variants", "scaled_values", "sensitivity_study"]
 
 PARAMETERS = {"rho": "prominence_alpha", "alpha": "ema_alpha", "tau": "rope_tau", "theta": "theta",
               "w_s": "slow_window", "w_f": "fast_window"}
@@ -39,7 +39,7 @@ def variants(base, factors=DEFAULT_FACTORS, pairs=DEFAULT_PAIRS) -> list[tuple[s
     out = [("baseline", {}, base)]
 
     def make(change: dict):
-        values = {PARAMETERS[p]: getattr(base, PARAMETERS[p]) * f for p, f in change.items()}
+        values = scaled_values(base, change)
         try:
             return base.replace(**values)
         except (ValueError, TypeError) as exc:
@@ -53,6 +53,12 @@ def variants(base, factors=DEFAULT_FACTORS, pairs=DEFAULT_PAIRS) -> list[tuple[s
             for fb in _PAIR_FACTORS:
                 out.append((f"{a} x{fa:g}, {b} x{fb:g}", {a: fa, b: fb}, make({a: fa, b: fb})))
     return out
+
+
+def scaled_values(base, change: dict) -> dict:
+    """``{option: base value × factor}`` rounded to 12 significant digits, so 0.8 × 1.5 is the 1.2
+    a reader expects (not 1.2000000000000002) in the options, the study file and any error message."""
+    return {PARAMETERS[p]: float(f"{getattr(base, PARAMETERS[p]) * f:.12g}") for p, f in change.items()}
 
 
 def _calibration(velocity, maq):
@@ -76,7 +82,8 @@ def sensitivity_study(images, *, options=None, factors=DEFAULT_FACTORS, pairs=DE
     rows = []
     for label, change, opts in variants(base, factors, pairs):
         if isinstance(opts, str):
-            rows.append({"label": label, "change": change, "skipped": opts})
+            rows.append({"label": label, "change": change, "values": scaled_values(base, change),
+                         "skipped": opts})
             if progress is not None:
                 for _ in crops:
                     progress()

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["STAGES", "StageRow", "stage_table", "combined_scores", "LEVEL_DECIMALS"]
+__all__ = ["STAGES", "StageRow", "stage_table", "combined_scores", "LEVEL_DECIMALS", "LevelMean", "level_means"]
 
 STAGES = ("mape", "rope", "maq")
 LEVEL_DECIMALS = 9
@@ -133,3 +133,34 @@ def stage_table(velocity, stats) -> dict:
                                _cv(arr[k]["bias_px"][np.isfinite(v)]),
                                math.sqrt(bb * bb + vv) if math.isfinite(bb + vv) else math.nan))
     return {"levels": levels, "pooled": combined_scores(pooled)}
+
+
+@dataclass(frozen=True)
+class LevelMean:
+    """One level's mean with its error bars: ``sd`` (sample, ddof 1) and ``ci95`` (the half-width
+    of the 95 % confidence interval of the mean, Student t with n − 1 degrees of freedom)."""
+
+    velocity: float
+    n: int
+    mean: float
+    sd: float
+    ci95: float
+
+
+def level_means(velocity, values) -> list[LevelMean]:
+    """Mean, sd and 95 % CI of ``values`` per velocity level (the paper's MAQ-vs-velocity error
+    bars). Non-finite values are left out; a level with one value has sd and CI NaN."""
+    from scipy.special import stdtrit   # Student t quantile; scipy.stats costs seconds to import
+
+    v = np.asarray(velocity, dtype=float)
+    x = np.asarray(values, dtype=float)
+    ok = np.isfinite(v) & np.isfinite(x)
+    keys = np.round(v[ok], LEVEL_DECIMALS)
+    out = []
+    for level in np.unique(keys):
+        q = x[ok][keys == level]
+        n = int(q.size)
+        sd = float(q.std(ddof=1)) if n >= 2 else math.nan
+        half = float(stdtrit(n - 1, 0.975) * sd / math.sqrt(n)) if n >= 2 else math.nan
+        out.append(LevelMean(float(level), n, float(q.mean()), sd, half))
+    return out
