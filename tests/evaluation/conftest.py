@@ -122,7 +122,7 @@ def report_inputs(tmp_path_factory) -> Path:
     data = root / "dataset"
     write_dataset(data, list(MAQ), 1, seed=7)
     images = {v: str(next((data / f"{v:.1f}").iterdir())) for v in MAQ}
-    folder = root / "rig-calibration_2026-12-21_lab-bench-2_camera-A_shutter-1-60s_run-0042_estimator-all"
+    folder = root / "rig_calibration_2026_12_21_lab_bench_2_camera_A_shutter_1_60s_run_0042_estimator_all"
     folder.mkdir()
     _batch(folder, images)
     _robustness(folder)

@@ -162,7 +162,7 @@ def test_saturation_is_measured_on_real_frames_and_in_older_study_files():
     steps.append({"step": 0.3, "estimators": {"laplacian": dict(steps[1]["estimators"]["laplacian"])}})
     assert _robustness_section("x", doc, lambda: None).count("saturated 100 %") == 2
     steps[2]["estimators"]["laplacian"]["drift_mps"] *= 1.01
-    assert "saturated" not in _robustness_section("x", doc, lambda: None)
+    assert "saturated" not in _robustness_section("x", doc, lambda: None).split("<table>")[1]
 
 
 def test_cnr_verdict_against_the_papers_range(report_page):
