@@ -169,3 +169,18 @@ def test_cnr_verdict_against_the_papers_range(report_page):
     _, page = report_page
     block = page[page.index("<h3>CNR quality loss"):]
     assert "range -0.12 … 0.02 %): <b>outside</b> the paper's 0.25–4.25 %" in block
+
+
+def test_rgb_to_inverted_loss_is_only_the_colour():
+    """Why the paper's 0.25–4.25 % is not reproduced (docs/evaluation.md §3): inverting changes no CNR,
+    so a neutral grey crop loses nothing and a tinted one gains or loses with its colour."""
+    from blurmeter.evaluation import quality_loss
+
+    frame = render_frame(0.5, seed=31).image
+    grey = np.repeat(frame.mean(axis=2, keepdims=True), 3, axis=2).round().astype(np.uint8)
+    assert abs(quality_loss(grey, "rgb", "inverted")["loss_pct"]) < 0.01
+    assert quality_loss(grey, "grey", "inverted")["loss_pct"] == pytest.approx(0, abs=1e-9)
+    tinted = frame.astype(float)
+    tinted[..., 2] *= 0.6                                   # a warm lamp: the blue channel loses contrast
+    loss = quality_loss(np.clip(tinted, 0, 255).astype(np.uint8), "rgb", "inverted")["loss_pct"]
+    assert abs(loss) > 0.5

@@ -57,7 +57,7 @@ def test_sensitivity_variants_and_identity(images):
     all_variants = variants(OPTS)
     assert all_variants[0][0] == "baseline" and len(all_variants) == 1 + 6 * 6 + 3 * 4
     invalid = [(label, why) for label, _, why in all_variants if isinstance(why, str)]
-    assert invalid == [("tau x1.5", "option 'rope_tau' must be >= 0.0 and <= 1.0, got 1.2000000000000002")]
+    assert invalid == [("tau x1.5", "option 'rope_tau' must be >= 0.0 and <= 1.0, got 1.2")]
     out = sensitivity_study(images, factors=(1.0,), pairs=())
     base, *same = out["variants"]
     assert len(same) == 6

@@ -16,8 +16,11 @@ stages of the preprocessing:
 * ``zscore`` — the inverted crop with every row z-scored (the pipeline's
   normalisation; flat rows dropped), which changes the CNR a lot.
 
-The default pair is ``rgb`` → ``inverted``, the only one that gives losses of
-the paper's size (0.25–4.25 %).
+The default pair is ``rgb`` → ``inverted``. It does not reproduce the paper's
+0.25–4.25 %: the inversion leaves the CNR unchanged, so the loss only compares
+pooling the colour channels with weighting them into grey (0 for a neutral grey
+crop). Measured on images the project did not make and on its own simulator,
+it spans about −14 … +2 % (docs/evaluation.md §3, ``bench/cnr_loss.py``).
 """
 
 from __future__ import annotations

@@ -442,8 +442,10 @@ def _cnr_block(cnr: list[dict]) -> str:
                    "outside" if inside == 0 else f"partly within ({inside} of {len(loss)} images)")
         out += (f"<p>Mean loss {fmt(float(np.mean(loss)))} % (range {fmt(min(loss))} … {fmt(max(loss))} %): "
                 f"<b>{verdict}</b> the paper's {fmt(lo)}–{fmt(hi)} %. The paper never says which images are "
-                f"“before” and “after” (docs/evaluation.md §3); with rgb → inverted the loss only measures how "
-                f"far the crop's colours are from grey, so a neutral card loses about 0 %.</p>")
+                f"“before” and “after” (docs/evaluation.md §3). Inverting the grey crop leaves its CNR "
+                f"unchanged, so rgb → inverted compares pooling the three colour channels with weighting them "
+                f"into grey: a neutral grey crop loses 0 %, a coloured one anything from a few % gained to a few "
+                f"% lost.</p>")
     return out
 
 
