@@ -3,20 +3,26 @@
 :func:`build_report` looks in a folder (or at one file) for what the project's
 commands write and draws each:
 
-* a batch (``summary.json`` + ``results.csv``): value vs velocity with the
+* a batch (``summary.json`` + ``results.csv``): the value against velocity
+  with the level means and their error bars (±1 sd, ±95 % CI), the
   calibration curves and 95 % prediction bands, per-stage detection rates, the
   level table, the calibration table, the LOIO error distribution and sample
-  overlays of the pipeline (when the images are still where the CSV says);
-* ``robustness.json``: drift and failure rate along every ladder per
-  estimator, the valid ratios along the noise ladder, the paper's stage
-  statistics (spec §4.1) and the CNR quality loss;
+  overlays of the pipeline captioned with level and file (when the images are
+  still where the CSV says). Refusals are counted from the results CSVs'
+  ``measurable`` column and printed next to every error figure;
+* ``robustness.json``: drift and refused share along every ladder per
+  estimator (saturated drifts marked ``≥``), the valid ratios along the noise
+  ladder, the paper's stage statistics (spec §4.1) and the CNR quality loss
+  against the paper's range;
 * ``sensitivity.json``: validity and calibration error against each
   parameter's scale factor, and the table of every variant;
 * ``accuracy.json``: the blur-length accuracy table (seeds × settings) against
   the target and the estimator comparison.
 
 The page has no external reference (no scripts, fonts or links to load), so it
-opens offline in any browser.
+opens offline in any browser. Every caption is built from its figure's axis
+labels (:func:`._report_html.plot`) and every number goes through
+:func:`._report_html.fmt` (3 significant digits, no float noise).
 """
 
 from __future__ import annotations
