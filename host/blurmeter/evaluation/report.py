@@ -350,7 +350,8 @@ def _saturated(steps, ests) -> dict:
 
 def _drift_cell(entry: dict, saturated: float | None) -> Raw:
     d = entry.get("drift_mps")
-    text = fmt(d)
+    # A clean step's drift is float noise of the calibration (1e-17 m/s): it is 0.
+    text = fmt(0.0 if d is not None and abs(d) < 1e-9 else d)
     if saturated:
         text = f'<span class=sat>≥ {text}<br><small>saturated {pct(saturated)}</small></span>'
     fail = entry.get("failure_rate")
