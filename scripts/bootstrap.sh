@@ -19,6 +19,8 @@ APT_PACKAGES=(
   xvfb xauth xdotool libxcb-cursor0 libxcb-icccm4 libxcb-keysyms1 libxcb-shape0 libxkbcommon-x11-0
   libxcb-image0 libxcb-render-util0 libxcb-randr0 libxcb-xinerama0 libxcb-xkb1 libxcb-xfixes0
   libxcb-shm0 libxcb-sync1 libxcb-render0 libxcb-glx0 libx11-xcb1
+  # headless browser: tests/evaluation/test_report_browser.py lays the HTML report out for real
+  chromium
 )
 
 missing=()
