@@ -92,6 +92,18 @@ def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot
     # A model saved from the panel records what `blurmeter estimate` checks, as the session's own.
     cal.table.selectRow(2)
     saved = CalibrationModel.load(cal.save_model(tmp_path / "gui-model.json", use=False))
+    # The panel's fits are the ones `session export` / `calibrate` make of the same captures.
+    from blurmeter.session.results import fit_model, reference_context
+
+    view = open_session(folder)
+    ctx, stored, opts = reference_context(view.store), view.store.captures(), view.plan.pipeline_options()
+    view.close()
+    cli_model, _note = fit_model(folder, stored, opts, degree=2, max_velocity=0.7, **ctx)
+    cal.table.selectRow(0)  # degree 2, v <= 0.70
+    mine = cal.model_from_selection()
+    assert np.allclose(mine.coefficients, cli_model.coefficients, rtol=1e-12, atol=1e-12)
+    assert mine.calibration_sd_mps == pytest.approx(cli_model.calibration_sd_mps, nan_ok=True)
+    cal.table.selectRow(2)
     # After a session, its captures on screen (long labels), and a model load: still 1280x720.
     qtbot.waitUntil(lambda: win.camera_panel.shown is not None, timeout=WAIT_MS)
     win.camera_panel.label.setText("capture " + "very-long-folder-name/" * 20 + "1.jpg")

@@ -52,3 +52,29 @@ def test_an_exactly_determined_model_shows_no_plus_minus_not_nan(make_window, qt
     qtbot.waitUntil(lambda: "v = " in win.camera_panel.velocity.text(), timeout=60000)
     text = win.camera_panel.velocity.text()
     assert "nan" not in text and "no ± (exactly determined)" in text
+
+
+def test_too_few_levels_below_the_bound_still_shows_the_full_range_fit(make_window, qtbot):
+    import numpy as np
+
+    from blurmeter.calibration import calibrate
+
+    win = make_window()
+    cal = win.calibration_panel
+    rng = np.random.default_rng(5)
+    v = np.repeat([0.3, 0.8, 0.9, 1.0, 1.1], 3)
+    q = 8 + 22 * v + rng.normal(0, 0.2, v.size)
+    cal.set_data(v, q)
+    qtbot.waitUntil(lambda: cal.fits is not None, timeout=60000)
+    cal._dirty, cal._drawn_at = True, 0.0
+    cal.refresh()
+    want = calibrate(v, q, degree=2, max_velocity=0.7, partial=True)
+    rows = {cal.table.item(r, 0).text(): r for r in range(cal.table.rowCount())}
+    full = rows["deg 2, full"]
+    cv_col = [cal.table.horizontalHeaderItem(c).text() for c in range(cal.table.columnCount())].index(
+        "CV MAE m/s")
+    assert cal.table.item(full, cv_col).text() == f"{want.full.cv_mae:.4f}"
+    restricted = rows["deg 2, v ≤ 0.70"]
+    assert cal.table.item(restricted, cv_col).text() == "—"
+    assert want.errors["restricted"] in cal.message.text()
+    assert len(cal.curves[(2, "full")].getData()[0]) > 0  # drawn

@@ -78,7 +78,8 @@ def _session_data(folder):
 
     with open_session(folder) as view:  # opened and closed in this worker thread
         records = [r for r in image_records(view.folder, view.store.captures(),
-                                            **reference_context(view.store)) if r.ok]
+                                            **reference_context(view.store))
+                   if r.ok and math.isfinite(r.velocity)]  # as session export / fit_model take them
         velocity = view.plan.velocity
     return (fit_velocities(records, velocity, what="the session"),
             [r.reading if r.usable else math.nan for r in records], [r.valid_maq for r in records], records)
@@ -92,8 +93,10 @@ def _fit_all(velocity, maq, valid, max_velocity, folder=None) -> Fits:
     reports, errors = {}, {}
     for degree in (2, 3):
         try:
+            # partial: too few levels below the bound still gives the full-range fit, as
+            # `session show` / `calibrate` make it; the restricted row then says why it is missing.
             reports[degree] = calibrate(velocity, maq, degree=degree, max_velocity=max_velocity,
-                                        valid=valid, **kwargs)
+                                        valid=valid, partial=True, **kwargs)
         except CalibrationError as exc:
             errors[degree] = str(exc)
     return Fits(reports, errors, np.asarray(velocity, float), np.asarray(maq, float), max_velocity,
@@ -275,14 +278,18 @@ class CalibrationPanel(QtWidgets.QWidget):
             curve = self.curves[key]
             if fit is None:
                 curve.setData([], [])
-                reason = fits.errors.get(key[0], "not fitted")
+                report = fits.reports.get(key[0])
+                reason = fits.errors.get(key[0]) or (report.errors.get(key[1]) if report is not None
+                                                     else None) or "not fitted"
                 self._add_row(key, None, reason)
                 continue
             q = np.linspace(fit.maq_range[0], fit.maq_range[1], 120)
             curve.setData(fit.predict(q), q)
             self._add_row(key, fit, None)
         self.table.resizeColumnsToContents()
-        errs = "; ".join(f"degree {d}: {e}" for d, e in fits.errors.items())
+        errs = "; ".join([f"degree {d}: {e}" for d, e in fits.errors.items()]
+                         + [f"degree {d}, {k}: {e}" for d, r in fits.reports.items()
+                            for k, e in r.errors.items()])
         self._message(errs, bool(errs))
         if self.table.rowCount():
             self.table.selectRow(0)
