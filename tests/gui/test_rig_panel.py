@@ -28,7 +28,7 @@ def test_connect_set_speed_plot_and_stable_follow(make_window, qtbot):
     win = make_window()
     drv = _connect(qtbot, win)
     assert win.rig_panel.link_state.text() == "ONLINE"
-    assert win.rig_panel.stable.text() == "UNSTABLE"
+    assert win.rig_panel.stable.text() == "AT REST" and win.rig_panel.stable.state == "off"  # neutral
     win.rig_panel.speed.setValue(0.6)
     win.rig_panel.speed_button.click()
     qtbot.waitUntil(lambda: win.rig_panel.stable.text() == "STABLE", timeout=WAIT_MS)
@@ -106,6 +106,11 @@ def test_pulled_port_shows_the_fault(make_window, qtbot):
     qtbot.waitUntil(lambda: win.status_fault.text() == "LINK LOST", timeout=WAIT_MS)
     assert win.status_fault.state == "bad"
     assert win.rig_panel.link_state.text() == "LINK LOST"
+    # What is no longer known is shown unknown, not as the last STABLE / ARMED / NO FAULT.
+    win.refresh()
+    assert (win.status_stable.text(), win.status_armed.text(), win.status_speed.text()) == ("—", "—", "— m/s")
+    assert win.status_stable.state == "off" and win.rig_panel.stable.text() == "—"
+    assert win.rig_panel.fault.text() == "LINK LOST" and win.rig_panel.fault.state == "bad"
     # The log entry is a queued signal from the reader thread: it may land a moment after the
     # status bar's timer has shown the state.
     qtbot.waitUntil(lambda: win.log_panel.count(level="fault", contains="link lost") >= 1,

@@ -7,7 +7,7 @@ import math
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
-__all__ = ["Indicator", "ElidedLabel", "guard_wheel", "EstimatorChooser", "image_view", "fmt", "fmt_eta", "plain_units", "read_only_table",
+__all__ = ["Indicator", "ElidedLabel", "guard_wheel", "rig_indicators", "EstimatorChooser", "image_view", "fmt", "fmt_eta", "plain_units", "read_only_table",
            "append_row"]
 
 _COLOURS = {"ok": "#1b8a3a", "warn": "#c27c00", "bad": "#c00000", "off": "#808080", "info": "#1f5fbf"}
@@ -62,6 +62,25 @@ class ElidedLabel(QtWidgets.QLabel):
         shown = self.fontMetrics().elidedText(self.text(), QtCore.Qt.ElideMiddle, rect.width())
         painter.setPen(self.palette().color(self.foregroundRole()))
         painter.drawText(rect, int(self.alignment() | QtCore.Qt.AlignVCenter), shown)
+
+
+def rig_indicators(s) -> dict:
+    """What the stable/trigger/fault indicators say for a :class:`RigState`: ``{name: (text, style)}``.
+
+    Only what is known: offline or after a lost link the rig's state is unknown (grey "—", never
+    the last STABLE or ARMED); a rod at rest is neutral (grey AT REST, not an orange UNSTABLE)."""
+    if not s.connected or s.link == "lost":
+        lost = s.connected
+        return {"stable": ("—", "off"), "trigger": ("—", "off"),
+                "fault": ("LINK LOST", "bad") if lost else ("—", "off")}
+    target = s.target_mps if math.isfinite(s.target_mps) else 0.0
+    measured = s.measured_mps if math.isfinite(s.measured_mps) else 0.0
+    at_rest = target <= 0 and abs(measured) < 0.005
+    stable = (("STABLE", "ok") if s.stable else ("AT REST", "off") if at_rest else ("UNSTABLE", "warn"))
+    armed = s.trigger not in ("IDLE", "")
+    faulty = s.fault not in ("NONE", "")
+    return {"stable": stable, "trigger": (s.trigger or "IDLE", "info" if armed else "off"),
+            "fault": (s.fault, "bad") if faulty else ("NO FAULT", "ok")}
 
 
 class _WheelGuard(QtCore.QObject):

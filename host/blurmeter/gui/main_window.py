@@ -14,7 +14,7 @@ from pathlib import Path
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from ..imageio import is_image_path
-from ._widgets import Indicator, fmt, guard_wheel
+from ._widgets import Indicator, fmt, guard_wheel, rig_indicators
 from .calibration_panel import CalibrationPanel
 from .camera_panel import CameraPanel
 from .log_panel import LogPanel
@@ -297,15 +297,14 @@ class MainWindow(QtWidgets.QMainWindow):
             self.status_link.set("LINK LOST", "bad")
         else:
             self.status_link.set(s.url.split("?")[0] or "ONLINE", "ok")
+        known = s.connected and s.link != "lost"
         self.status_speed.setText(f"{fmt(s.measured_mps, '.3f')} / {fmt(s.target_mps, '.3f')} m/s"
-                                  if s.connected else "— m/s")
-        self.status_stable.set("STABLE" if s.stable else "UNSTABLE",
-                               "ok" if s.stable else ("warn" if s.connected else "off"))
-        armed = s.trigger not in ("IDLE", "")
-        self.status_armed.set("ARMED" if armed else "IDLE", "info" if armed else "off")
-        faulty = s.fault not in ("NONE", "") or s.link == "lost"
-        self.status_fault.set(("LINK LOST" if s.link == "lost" else s.fault) if faulty else "NO FAULT",
-                              "bad" if faulty else ("ok" if s.connected else "off"))
+                                  if known else "— m/s")
+        ind = rig_indicators(s)
+        self.status_stable.set(*ind["stable"])
+        self.status_armed.set(*(("ARMED", "info") if ind["trigger"][1] == "info" else
+                                ("IDLE", "off") if known else ("—", "off")))
+        self.status_fault.set(*ind["fault"])
 
     def reset_layout(self) -> None:
         for dock in self.docks.values():

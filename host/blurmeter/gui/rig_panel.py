@@ -12,7 +12,7 @@ import time
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
-from ._widgets import Indicator, fmt, plain_units
+from ._widgets import Indicator, fmt, plain_units, rig_indicators
 
 __all__ = ["RigPanel", "SIMULATED_PORTS"]
 
@@ -87,7 +87,7 @@ class RigPanel(QtWidgets.QWidget):
 
         self.stable = Indicator("UNSTABLE", "off")
         self.trigger = Indicator("IDLE", "off")
-        self.fault = Indicator("NO FAULT", "ok")
+        self.fault = Indicator("—", "off")
         self.readout = QtWidgets.QLabel("—")
         self.window_s = QtWidgets.QSpinBox()
         self.window_s.setRange(5, 600)
@@ -210,13 +210,10 @@ class RigPanel(QtWidgets.QWidget):
                   self.stop_button, self.clear_button, self.disconnect_button):
             w.setEnabled(on)
         self.connect_button.setEnabled(not on)
-        self.stable.set("STABLE" if s.stable else "UNSTABLE", "ok" if s.stable else "warn" if on else "off")
-        armed = s.trigger not in ("IDLE", "")
-        self.trigger.set(s.trigger, "info" if armed else "off")
-        if s.fault and s.fault != "NONE":
-            self.fault.set(s.fault, "bad")
-        else:
-            self.fault.set("NO FAULT", "ok" if on else "off")
+        ind = rig_indicators(s)
+        self.stable.set(*ind["stable"])
+        self.trigger.set(*ind["trigger"])
+        self.fault.set(*ind["fault"])
 
     def refresh(self) -> None:
         """Redraw the plot from the telemetry buffer (display timer)."""
@@ -224,7 +221,9 @@ class RigPanel(QtWidgets.QWidget):
         # this same tick) and this panel never disagree while a `changed` signal is queued.
         self.show_state()
         s = self.rig.state
-        if s.connected:
+        if s.connected and s.link == "lost":
+            self.readout.setText("link lost: speed unknown")
+        elif s.connected:
             self.readout.setText(f"measured {fmt(s.measured_mps, '.3f', 'm/s')} · target "
                                  f"{fmt(s.target_mps, '.3f', 'm/s')} · duty {s.duty} · {s.direction}")
         key = (self.rig.samples.version, self.window_s.value())
