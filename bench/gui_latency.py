@@ -8,9 +8,13 @@ camera, runs a whole calibration session from the session panel, and measures in
   overlay being drawn by the camera panel, median/p99 (only frames that reached the screen:
   the panel shows the newest capture per display tick).
 
-Targets (issue 8): lateness p99 <= 50 ms, capture → overlay median <= 150 ms.
+Targets (issues 8 and 16): lateness p99 <= 50 ms, capture → overlay median <= 150 ms, also with
+``--hog``: a busy-looping process occupies one core for the whole run (what a 2-core lab PC
+running anything else looks like). The analysis runs in its own process
+(``blurmeter.gui._analysis_process``); ``BM_GUI_ANALYSIS=thread`` runs it in a thread as before,
+for comparison.
 
-    .venv/bin/python bench/gui_latency.py [--levels 0.2:1.0:0.2] [--per-level 4]
+    .venv/bin/python bench/gui_latency.py [--levels 0.2:1.0:0.2] [--per-level 4] [--hog]
 """
 
 from __future__ import annotations
@@ -33,7 +37,22 @@ def main(argv=None) -> int:
     ap.add_argument("--per-level", type=int, default=4)
     ap.add_argument("--baseline", type=float, default=4.0, help="seconds of idle-window timer baseline")
     ap.add_argument("--timeout", type=float, default=900.0, help="give up after this many wall seconds")
+    ap.add_argument("--hog", action="store_true", help="keep one core busy with another process meanwhile")
     args = ap.parse_args(argv)
+    hog = None
+    if args.hog:
+        import subprocess
+
+        hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        return _run(args)
+    finally:
+        if hog is not None:
+            hog.kill()
+            hog.wait()
+
+
+def _run(args) -> int:
 
     from PySide6 import QtCore
 
@@ -98,7 +117,11 @@ def main(argv=None) -> int:
     win.close()
 
     late = _lateness(ticks)
-    print(f"machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    from blurmeter.gui import _analysis_process
+
+    print(f"machine load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores; CPU hog: "
+          f"{'yes' if args.hog else 'no'}; analysis in "
+          f"{'a worker process' if _analysis_process.in_process() else 'a thread'}")
     if idle.size:
         print(f"idle window, same timer over {idle.size} ticks: p50 {np.percentile(idle, 50):.1f} ms, "
               f"p99 {np.percentile(idle, 99):.1f} ms, max {idle.max():.1f} ms")

@@ -28,6 +28,7 @@ from ...estimators import EstimatorError, EstimatorResult, get_estimator
 from ...imageio import read_image
 from ...overlay import render_overlay
 from ...pipeline import PRESETS, AnalysisResult, PipelineOptions, analyze
+from .. import _analysis_process
 from ..workers import JobThread
 
 __all__ = ["AnalysisPresenter", "FrameResult", "estimate_for_model", "maq_standard_error",
@@ -159,7 +160,15 @@ def measure_image(image, options: PipelineOptions, estimator: str, model: Calibr
     return result, reading, estimate, estimate.reason
 
 
-def _analyse(image, label, options, model, t_frame, meta, estimator="maq", params=None) -> FrameResult:
+def analyse_frame(image, label, options, model, t_frame, meta, estimator="maq", params=None,
+                  path=None) -> FrameResult:
+    """Everything the camera panel shows of one frame (runs in the analysis process).
+
+    ``image`` None: read it from ``path`` here (a big or corrupt file must not stall the window).
+    The measurement is the one call to :func:`measure_image`.
+    """
+    if image is None:
+        image = read_image(path)
     result, reading, estimate, note = measure_image(image, options, estimator, model, params)
     overlay = render_overlay(result, scale=1 if max(result.crop_grey.shape, default=0) > 300 else 2)
     return FrameResult(image, label, result, overlay, estimate, note, t_frame, dict(meta or {}), reading)
@@ -198,6 +207,7 @@ class AnalysisPresenter(QObject):
         self.current: FrameResult | None = None
         self._frame = None  # (image, label, t_frame, meta) of the last frame submitted
         self.worker = JobThread("analysis", self)
+        _analysis_process.warm_up()
         self.worker.done.connect(self._done)
         self.worker.failed.connect(self._failed)
 
@@ -214,12 +224,9 @@ class AnalysisPresenter(QObject):
         path = Path(path)
         t0 = time.perf_counter() if t_frame is None else t_frame
 
-        def read_and_analyse(options, model, estimator, params):
-            return _analyse(read_image(path), label or path.name, options, model, t0,
-                            {"path": str(path)}, estimator, params)
-
-        self.worker.submit("open", read_and_analyse, self.options, self.model, self.estimator,
-                           dict(self.estimator_params), coalesce=True)
+        self.worker.submit("open", _analysis_process.run, analyse_frame, None, label or path.name,
+                           self.options, self.model, t0, {"path": str(path)}, self.estimator,
+                           dict(self.estimator_params), str(path), coalesce=True)
 
     def set_options(self, options: PipelineOptions) -> None:
         if options == self.options:
@@ -284,8 +291,9 @@ class AnalysisPresenter(QObject):
     # -- worker plumbing ----------------------------------------------------------------
     def _submit(self) -> None:
         image, label, t_frame, meta = self._frame
-        self.worker.submit("frame", _analyse, image, label, self.options, self.model, t_frame, meta,
-                           self.estimator, dict(self.estimator_params), coalesce=True)
+        self.worker.submit("frame", _analysis_process.run, analyse_frame, image, label, self.options,
+                           self.model, t_frame, meta, self.estimator, dict(self.estimator_params),
+                           coalesce=True)
 
     def _done(self, tag: str, fr: FrameResult) -> None:
         self.current = fr
