@@ -78,3 +78,15 @@ def test_too_few_levels_below_the_bound_still_shows_the_full_range_fit(make_wind
     assert cal.table.item(restricted, cv_col).text() == "—"
     assert want.errors["restricted"] in cal.message.text()
     assert len(cal.curves[(2, "full")].getData()[0]) > 0  # drawn
+
+
+def test_a_refused_connection_is_shown_in_the_rig_panel_and_a_bad_image_in_the_camera_panel(
+        make_window, qtbot, tmp_path):
+    win = make_window()
+    win.rig_panel.set_port("/dev/does-not-exist-bm")
+    win.rig_panel.connect_button.click()
+    qtbot.waitUntil(lambda: "does-not-exist-bm" in win.rig_panel.problem.text(), timeout=60000)
+    bad = tmp_path / "broken.png"
+    bad.write_bytes(b"not an image")
+    win.analysis.open_image(bad)
+    qtbot.waitUntil(lambda: "broken.png" in win.camera_panel.note.text(), timeout=60000)

@@ -120,6 +120,19 @@ class CameraPanel(QtWidgets.QWidget):
         if path:
             self.analysis.open_image(path)
 
+    def show_waiting(self, text: str) -> None:
+        """The camera is waiting for its image (``text``), or no longer (``""``)."""
+        if text:
+            self.camera_state.set("WAITING", "info")
+            self.label.setText(text)
+        elif self.camera is not None and self.camera.camera is not None:
+            self.camera_state.set("CAMERA", "ok")
+
+    def show_problem(self, text: str) -> None:
+        """An error of the camera or the analysis, shown here as well as in the log."""
+        self.note.setText(text)
+        self.note.setStyleSheet("color: #c00000")
+
     def _arrived(self, fr) -> None:
         self._pending = fr
 

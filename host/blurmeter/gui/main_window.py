@@ -218,6 +218,12 @@ class MainWindow(QtWidgets.QMainWindow):
             lambda: self.camera.open(self.camera_panel.source.currentText().strip()))
         self.camera_panel.capture_button.clicked.connect(self.camera.capture)
         self.camera.opened.connect(lambda spec: self.camera_panel.camera_state.set("CAMERA", "ok"))
+        # Each error also in the panel that caused it, not only in the log.
+        self.camera.waiting.connect(self.camera_panel.show_waiting)
+        self.camera.log.connect(lambda level, text: self.camera_panel.show_problem(text)
+                                if level == "error" else None)
+        self.analysis.error.connect(self.camera_panel.show_problem)
+        self.rig.command_failed.connect(lambda cmd, msg: self.rig_panel.show_problem(f"{cmd}: {msg}"))
         self.camera.closed.connect(lambda: self.camera_panel.camera_state.set("NO CAMERA", "off"))
         self.rig.connected.connect(self._rig_connected)
         self.session.calibration_data.connect(self._calibration_data)

@@ -89,6 +89,10 @@ class RigPanel(QtWidgets.QWidget):
         self.trigger = Indicator("IDLE", "off")
         self.fault = Indicator("—", "off")
         self.readout = QtWidgets.QLabel("—")
+        self.problem = QtWidgets.QLabel("")
+        self.problem.setWordWrap(True)
+        self.problem.setStyleSheet("color: #c00000")
+        self.problem.setSizePolicy(QtWidgets.QSizePolicy.Ignored, QtWidgets.QSizePolicy.Preferred)
         self.window_s = QtWidgets.QSpinBox()
         self.window_s.setRange(5, 600)
         self.window_s.setValue(30)
@@ -153,6 +157,7 @@ class RigPanel(QtWidgets.QWidget):
         lay.addLayout(grid)
         lay.addLayout(states)
         lay.addWidget(self.readout)
+        lay.addWidget(self.problem)
         lay.addWidget(self.plots, 1)
 
         self.refresh_ports.clicked.connect(self.fill_ports)
@@ -194,8 +199,13 @@ class RigPanel(QtWidgets.QWidget):
 
     def connect_to_port(self) -> None:
         url = self.port_url()
+        self.problem.setText("")
         if url:
             self.rig.connect_rig(url)
+
+    def show_problem(self, text: str) -> None:
+        """A command the rig refused or could not do, shown here as well as in the log."""
+        self.problem.setText(text)
 
     def show_state(self) -> None:
         s = self.rig.state

@@ -29,6 +29,7 @@ class CameraPresenter(QObject):
 
     opened = Signal(str)
     closed = Signal()
+    waiting = Signal(str)  # the camera is waiting for its image (text), "" when it is no longer
     frame = Signal(object, str, float, dict)
     log = Signal(str, str)
 
@@ -130,7 +131,12 @@ class CameraPresenter(QObject):
         self.worker.submit("shot", self._fetch, shot)
 
     def _fetch(self, shot):
-        frame = self.camera.capture(shot, CAPTURE_TIMEOUT_S)
+        self.waiting.emit(f"waiting for the camera's image of shot {shot.seq} (up to "
+                          f"{CAPTURE_TIMEOUT_S:.0f} s)…")
+        try:
+            frame = self.camera.capture(shot, CAPTURE_TIMEOUT_S)
+        finally:
+            self.waiting.emit("")
         t_frame = time.perf_counter()
         meta = dict(frame.meta)
         sim = getattr(self.rig.driver, "simulator", None)
