@@ -198,7 +198,7 @@ def _default_answer(line: str) -> str:
 def _driver_on(port, **kw):
     drv = driver_mod.RigDriver("fake://", **kw)
     orig = driver_mod.open_port
-    driver_mod.open_port = lambda url: port
+    driver_mod.open_port = lambda url, **kw: port
     try:
         drv._start()
     finally:

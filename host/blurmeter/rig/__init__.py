@@ -6,7 +6,8 @@
 """
 
 from .driver import RigDriver, open_rig
-from .errors import RigDisconnected, RigError, RigErrorReply, RigProtocolError, RigTimeout
+from .errors import (RigDisconnected, RigError, RigErrorReply, RigFault, RigProtocolError,
+                     RigTimeout, error_kind)
 from .link import LINK_KINDS, LinkEvent
 from .ports import PortInfo, is_simulated, list_ports, open_port, register_url_handlers
 from .protocol import (
@@ -65,6 +66,7 @@ __all__ = [
     "RigDriver",
     "RigError",
     "RigErrorReply",
+    "RigFault",
     "RigProtocolError",
     "RigTimeout",
     "ShotEvent",
@@ -73,6 +75,7 @@ __all__ = [
     "Telemetry",
     "TriggerEvent",
     "checksum",
+    "error_kind",
     "format_command",
     "format_legacy",
     "is_simulated",

@@ -26,15 +26,18 @@ from typing import Any, Callable
 import serial
 
 from .clock import WallClock
-from .errors import RigDisconnected, RigError, RigErrorReply, RigProtocolError, RigTimeout
+from .errors import (RigDisconnected, RigError, RigErrorReply, RigFault, RigProtocolError,
+                     RigTimeout)
 from .link import LinkEvent
-from .ports import open_port
+from .ports import DEFAULT_BAUD, open_port
 from .protocol import (
     Banner,
+    FaultEvent,
     Info,
     ProtocolError,
     SUPPORTED_PROTOCOLS,
     Reply,
+    ShotEvent,
     StableEvent,
     Status,
     Telemetry,
@@ -42,6 +45,7 @@ from .protocol import (
     parse_line,
     parse_status,
 )
+from .settings import MOTION_KEYS, SETTINGS, parse_value
 
 __all__ = ["RigDriver", "open_rig"]
 
@@ -73,8 +77,13 @@ class RigDriver:
 
     def __init__(self, url: str, settings: dict | None = None, *, heartbeat_s: float | None = 0.5,
                  connect_timeout_s: float = 10.0, retry_s: float = 1.0,
-                 banner_wait_s: float = _NO_BANNER_PROBE_S):
+                 banner_wait_s: float = _NO_BANNER_PROBE_S, baudrate: int = DEFAULT_BAUD,
+                 trace: Callable[[str, str], None] | None = None):
         self.url = url
+        self.baudrate = baudrate
+        #: ``trace(direction, line)`` for every line sent (``">"``) and received (``"<"``), on the
+        #: thread that sent or read it; must not block (the CLI's ``--trace FILE``).
+        self.trace = trace
         self.settings: dict[str, Any] = dict(settings or {})
         self.heartbeat_s = heartbeat_s or None
         self.connect_timeout_s = connect_timeout_s
@@ -106,7 +115,7 @@ class RigDriver:
     # ---- lifecycle ----------------------------------------------------------------------------
     def _open_port(self) -> None:
         try:
-            ser = open_port(self.url)
+            ser = open_port(self.url, baudrate=self.baudrate)
         except (serial.SerialException, OSError) as exc:
             raise RigDisconnected(f"cannot open {self.url}: {exc}") from None
         except ValueError as exc:
@@ -250,6 +259,8 @@ class RigDriver:
         self._emit(LinkEvent("garbage", detail, self.clock()))
 
     def _handle_line(self, raw: bytes) -> None:
+        if self.trace is not None:
+            self.trace("<", raw.decode("ascii", "backslashreplace"))
         try:
             text = raw.decode("ascii")
         except UnicodeDecodeError:
@@ -353,7 +364,7 @@ class RigDriver:
         if not got:
             self._probe_version()
         self._check_version()
-        self._push_settings()
+        self._push_settings(initial)
         self._reboot = None
         self.connected = True
         self._ready = True
@@ -389,8 +400,10 @@ class RigDriver:
                 f"{' and '.join(map(str, SUPPORTED_PROTOCOLS))}: update the "
                 f"{'host' if b.protocol_version > max(SUPPORTED_PROTOCOLS) else 'firmware'}")
 
-    def _push_settings(self) -> None:
+    def _push_settings(self, initial: bool) -> None:
         for key, value in list(self.settings.items()):
+            if not initial and key in MOTION_KEYS:
+                continue  # a reset or a replug must never start the motor (docs/rig.md §1.3)
             line = format_command("SET", key, value)
             reply = self._transact(line, 2.0, "SET", need_ready=False).reply
             if not reply.ok:
@@ -422,7 +435,7 @@ class RigDriver:
     def _repush(self) -> None:
         self._check_version()
         self._need_sync = True
-        self._push_settings()
+        self._push_settings(initial=False)
         self._reboot = self._lost = None
         self.connected = self._ready = True
         self._notify()
@@ -560,6 +573,8 @@ class RigDriver:
             self._port_failed(str(exc))
             raise _NotSent(f"{self.url}: write failed: {exc}") from None
         self._last_tx = self.clock()
+        if self.trace is not None:
+            self.trace(">", line)
 
     def request(self, command: str, *args, timeout: float = 2.0) -> Reply:
         """Send one command (docs/protocol.md §5) and return its ``OK`` reply.
@@ -618,7 +633,7 @@ class RigDriver:
             while True:
                 st = self.status()
                 if faults:
-                    raise RigError(f"the rig faulted while waiting for a stable speed: {faults[-1]}")
+                    raise RigFault(faults[-1], "while waiting for a stable speed")
                 if st.target_mps <= 0:
                     raise RigError("wait_stable with a target speed of 0 (never stable at 0)"
                                    + (f"; last fault {st.last_fault}" if st.last_fault != "NONE" else ""))
@@ -651,8 +666,39 @@ class RigDriver:
         reply = self.request("ARM") if n is None else self.request("ARM", int(n))
         return int(reply.fields[0])
 
-    def fire(self) -> None:
-        self.request("FIRE")
+    def fire(self, wait_s: float | None = None) -> ShotEvent | None:
+        """A manual shot. The board answers ``OK,FIRE`` at once and takes the shot after its
+        focus lead (``focus_ms``); with ``wait_s``, wait up to that many rig seconds for the
+        ``SHOT`` event and return it. Raises :class:`RigTimeout` (naming the trigger state)
+        when no shot came, :class:`RigFault` on a fault."""
+        if wait_s is None:
+            self.request("FIRE")
+            return None
+        shots: list[ShotEvent] = []
+        faults: list[str] = []
+        trig: list[str] = []
+
+        def on_msg(msg):
+            if isinstance(msg, ShotEvent) and msg.manual:
+                shots.append(msg)
+            elif isinstance(msg, FaultEvent):
+                faults.append(msg.fault)
+            elif getattr(msg, "name", None) == "TRIG":
+                trig.append(msg.state)
+
+        unsubscribe = self.subscribe(on_msg)
+        try:
+            self.request("FIRE")
+            self.wait_until(lambda: bool(shots or faults), wait_s)
+        finally:
+            unsubscribe()
+        if faults:
+            raise RigFault(faults[0], "before the manual shot")
+        if not shots:
+            state = trig[-1] if trig else self.status().trigger_state
+            raise RigTimeout(f"no shot within {wait_s:g} s (rig time) of FIRE; the trigger is in "
+                             f"{state}" + (" (focus_ms lead still running)" if state == "FOCUS" else ""))
+        return shots[0]
 
     def set_delay(self, ms: float) -> None:
         """Beam break → shutter delay (ms); remembered in :attr:`settings` (re-pushed on reset)."""
@@ -661,6 +707,11 @@ class RigDriver:
 
     def get(self, key: str) -> str:
         return self.request("GET", key).fields[1]
+
+    def dump_settings(self) -> dict[str, float | int | str]:
+        """Every setting the host knows (:mod:`blurmeter.rig.settings`) as the board holds it now,
+        as numbers in the key's unit (grbl's ``$$``)."""
+        return {s.key: parse_value(s.key, self.get(s.key)) for s in SETTINGS}
 
     def set(self, key: str, value) -> str:
         """``SET,key,value``; returns the value as stored and remembers it in :attr:`settings`."""
@@ -672,6 +723,9 @@ class RigDriver:
 def open_rig(url: str, settings: dict | None = None, heartbeat_s: float | None = 0.5,
              connect_timeout_s: float = 10.0, **kwargs) -> RigDriver:
     """Open ``url``, wait for the board, check its protocol, push ``settings``; see RigDriver.
+
+    ``settings`` may hold a motion key (``speed``): it is pushed on connect only, never again
+    after a board reset or a reconnect (:data:`blurmeter.rig.settings.MOTION_KEYS`).
 
     ``heartbeat_s=None`` turns the heartbeat off (then the board's watchdog stops the motor when
     the host sends nothing for ``wdog_ms``). Raises :class:`RigError` subclasses.

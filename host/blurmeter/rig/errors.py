@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-__all__ = ["RigError", "RigErrorReply", "RigTimeout", "RigDisconnected", "RigProtocolError"]
+__all__ = ["RigError", "RigErrorReply", "RigTimeout", "RigDisconnected", "RigProtocolError",
+           "RigFault", "ERROR_KINDS", "error_kind"]
 
 
 class RigError(Exception):
@@ -29,3 +30,26 @@ class RigDisconnected(RigError):
 
 class RigProtocolError(RigError):
     """The other end does not speak docs/protocol.md (no banner, wrong version, bad lines)."""
+
+
+class RigFault(RigError):
+    """The board reported ``EVT,...,FAULT,<name>`` (STALL, OVERSPEED, WATCHDOG, ...) while the host
+    waited for something; ``fault`` is the name (docs/protocol.md), so callers match on it, never
+    on the message."""
+
+    def __init__(self, fault: str, context: str = ""):
+        self.fault = fault
+        super().__init__(f"the rig faulted{' ' + context if context else ''}: {fault}")
+
+
+#: The ``error_kind`` of every RigError, most specific first: what --json documents carry.
+ERROR_KINDS = ((RigErrorReply, "refused"), (RigFault, "fault"), (RigTimeout, "timeout"),
+               (RigDisconnected, "disconnected"), (RigProtocolError, "protocol"), (RigError, "rig"))
+
+
+def error_kind(exc: BaseException) -> str:
+    """``refused``, ``fault``, ``timeout``, ``disconnected``, ``protocol`` or ``rig``."""
+    for cls, kind in ERROR_KINDS:
+        if isinstance(exc, cls):
+            return kind
+    return "rig"

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import serial
 import serial.tools.list_ports
 
-__all__ = ["PortInfo", "list_ports", "open_port", "register_url_handlers", "is_simulated"]
+__all__ = ["PortInfo", "PortBusy", "DEFAULT_BAUD", "list_ports", "open_port",
+           "register_url_handlers", "is_simulated"]
 
 _HANDLERS = "blurmeter.rig.urls"
 # USB vendor ids of the boards people build the rig with: Arduino, and the USB-serial chips of
@@ -68,10 +69,32 @@ def is_simulated(url: str) -> bool:
     return url.lower().startswith(("sim://", "simavr://"))
 
 
-def open_port(url: str, *, timeout: float = 0.05) -> serial.SerialBase:
-    """Open ``url`` at 115200 8N1 (the protocol's link settings) with a short read timeout.
+#: The protocol's link speed (docs/protocol.md §1); ``--baud`` changes it for a board built
+#: with another ``SERIAL_BAUD``.
+DEFAULT_BAUD = 115200
+
+
+class PortBusy(serial.SerialException):
+    """Another program holds the port (pyserial's exclusive lock)."""
+
+
+def open_port(url: str, *, timeout: float = 0.05, baudrate: int = DEFAULT_BAUD) -> serial.SerialBase:
+    """Open ``url`` at ``baudrate`` 8N1 with a short read timeout.
+
+    A device path (a board, a pty of ``make virtual-rig``) is opened exclusively (pyserial's
+    ``exclusive=True``: an advisory ``flock`` on POSIX, sole access on Windows), so a second
+    program that opens it gets :class:`PortBusy` instead of half of every line. ``sim://`` and
+    ``simavr://`` give every opener its own rig and need no lock.
 
     Raises ``serial.SerialException`` (no such port, busy, bad URL option) or ``ValueError``.
     """
     register_url_handlers()
-    return serial.serial_for_url(url, baudrate=115200, timeout=timeout, write_timeout=2.0)
+    extra = {} if "://" in url else {"exclusive": True}
+    try:
+        return serial.serial_for_url(url, baudrate=baudrate, timeout=timeout, write_timeout=2.0,
+                                     **extra)
+    except serial.SerialException as exc:
+        if extra and "lock" in str(exc).lower():
+            raise PortBusy(f"{url} is in use by another program (another `blurmeter rig`, the "
+                           "window, a serial terminal); close it first") from None
+        raise

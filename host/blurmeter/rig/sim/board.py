@@ -88,6 +88,7 @@ class SimulatedRig:
         self._linebuf = ctypes.create_string_buffer(256)
         self._u1, self._u2 = ctypes.c_uint32(), ctypes.c_uint32()
         self.boots = 0
+        self._boot_us = 0
         self.powered = True
         self.port_open = False
         self._unplug_at: int | None = None
@@ -141,7 +142,7 @@ class SimulatedRig:
         with self.clock.cond:
             self._check_plugged()
             if self.powered:
-                now = self.clock.t_us & _M32
+                now = self._b32(self.clock.t_us)
                 core, b = self._core, self._b
                 for byte in data:
                     core.bm_byte(b, bytes((byte,)), now)
@@ -231,7 +232,7 @@ class SimulatedRig:
     def press_button(self, hold_s: float = 0.1) -> None:
         """Press the rig's button now and release it ``hold_s`` later (rig time)."""
         with self.clock.cond:
-            self._core.bm_button(self._b, 1, self.clock.t_us & _M32)
+            self._core.bm_button(self._b, 1, self._b32(self.clock.t_us))
             self._button_release_at = self.clock.t_us + int(hold_s * 1e6)
 
     def inject(self, data: bytes) -> None:
@@ -303,11 +304,17 @@ class SimulatedRig:
         while self.clock.t_us < target_us:
             self._step()
 
+    def _b32(self, t_us: int) -> int:
+        """``t_us`` as the board's ``micros()``: counted from its last boot, like an Uno's (so a
+        BEAM ``edge_us`` and an event's ``t_ms`` share one origin), 32 bits wide."""
+        return (t_us - self._boot_us) & _M32
+
     def _boot(self, cause: str) -> None:
         self.boots += 1
         self.powered = True
         self._truth.clear()
-        self._core.bm_begin(self._b, self.clock.t_us & _M32)
+        self._boot_us = self.clock.t_us
+        self._core.bm_begin(self._b, 0)
         self._collect()
         self._emit(f"#RESET,{cause}")
         self._emit("#LCD,OK")
@@ -354,7 +361,7 @@ class SimulatedRig:
                         continue  # superseded by a glitch that ended the break sooner
                     self._beam = False
                     self._fall_at = None
-                    core.bm_release(b, t_edge & _M32)
+                    core.bm_release(b, self._b32(t_edge))
                     continue
                 if kind == 1:
                     self.edges += 1
@@ -367,27 +374,27 @@ class SimulatedRig:
                     # Every rising edge the board sees, glitches too: a shot timed from a glitch
                     # is measured from it, and lands off centre as it would on the rig.
                     self._edges.append((t_edge, x0 + v * (t_edge - t0) * 1e-6))
-                    core.bm_edge(b, t_edge & _M32)
+                    core.bm_edge(b, self._b32(t_edge))
                 fall = t_edge + width
                 if self._fall_at is None or fall < self._fall_at or kind == 1:
                     self._fall_at = fall
                     if fall <= t1:
                         heapq.heappush(events, (fall, 0))
             if core.bm_shutter_pending(b, ctypes.byref(self._u1), ctypes.byref(self._u2)):
-                at = _unwrap(t0, self._u1.value)
+                at = _unwrap(t0 - self._boot_us, self._u1.value) + self._boot_us
                 if at <= t1:
                     # A timer compare fires on time; one scheduled in the past fires at once.
                     start = max(at, t0)
-                    core.bm_shutter_fired(b, start & _M32)
+                    core.bm_shutter_fired(b, self._b32(start))
                     self._collect(shot_at=(start, x0 + v * (start - t0) * 1e-6, v))
             if self._button_release_at is not None and t1 >= self._button_release_at:
-                core.bm_button(b, 0, self._button_release_at & _M32)
+                core.bm_button(b, 0, self._b32(self._button_release_at))
                 self._button_release_at = None
         else:
             self._beam, self._fall_at = False, None  # nobody is looking at the beam
         self.clock.t_us = t1
         if self.powered:
-            core.bm_poll(b, t1 & _M32)
+            core.bm_poll(b, self._b32(t1))
             self._collect()
 
     def _collect(self, shot_at=None) -> None:
