@@ -53,10 +53,13 @@ def test_get_set_send_and_error_replies(capsys):
     assert _run(capsys, "-p", SIM, "send", "GET,tol*0d")[1].strip() == "OK,GET,tol,0.010*26"
     code, out, _ = _run(capsys, "-p", SIM, "send", "SET,nope,1")
     assert code == 1 and out.strip() == "ERR,9,unknown key"
-    code, out, err = _run(capsys, "-p", SIM, "set", "nope", "1", "--json")
+    code, out, err = _run(capsys, "-p", SIM, "set", "tol", "2", "--json")  # range checked here
+    assert code == 2 and out == "" and "tol: 2 is out of range (0.001..1.000 m/s)" in err
+    code, out, err = _run(capsys, "-p", SIM, "send", "SET,nope,1", "--json")
     assert code == 1
     doc = json.loads(out)
     assert doc["kind"] == "rig-error" and doc["code"] == 9 and "unknown key" in doc["error"]
+    assert doc["error_kind"] == "refused" and doc["result"]["reply"] == "ERR,9,unknown key"
     code, _, err = _run(capsys, "-p", SIM, "arm")  # target 0
     assert code == 1 and "ERR 8" in err
 
@@ -109,18 +112,18 @@ def test_script_runs_every_step(tmp_path, capsys):
     shots = steps[4]["result"]["shots"]
     assert [s["seq"] for s in shots] == [1, 2]
     assert all(abs(s["actual_delay_ms"] - 10.0) <= 0.1 for s in shots)
-    assert steps[5]["result"]["value"] == "1"
-    assert steps[6]["t_s"] - steps[5]["t_s"] == pytest.approx(0.5, abs=0.01)
+    assert steps[5]["result"]["value"] == 1 and steps[5]["result"]["unit"] == "count"
+    assert steps[6]["host_s"] - steps[5]["host_s"] == pytest.approx(0.5, abs=0.01)
 
 
 def test_script_stops_at_the_first_failed_step(tmp_path, capsys):
     path = tmp_path / "bad.txt"
-    path.write_text("set tol 0.02\nset nope 1\nspeed 0.5\n")
+    path.write_text("set tol 0.02\nsend SET,nope,1\nspeed 0.5\n")
     code, out, _ = _run(capsys, "-p", SIM, "script", str(path))
     lines = out.splitlines()
     assert code == 1 and len(lines) == 2
-    assert lines[0].endswith("set tol 0.02: tol = 0.020")
-    assert ":2: set nope 1: FAILED" in lines[1] and "unknown key" in lines[1]
+    assert lines[0].endswith("set tol 0.02: tol = 0.020 m/s")
+    assert ":2: send SET,nope,1: FAILED" in lines[1] and "unknown key" in lines[1]
 
 
 def test_script_is_checked_before_the_port_opens(tmp_path, capsys):

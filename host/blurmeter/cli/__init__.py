@@ -23,6 +23,46 @@ class CliError(Exception):
     """A user-facing error: printed as ``blurmeter: error: ...``, exit code 2."""
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP: unwinds like Ctrl-C (every ``finally`` runs, so an open rig gets its
+    HALT and a simavr child is stopped; a session is left interrupted and resumable), then the
+    command exits with 128 + the signal number (143, 129)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _install_signal_handlers() -> dict:
+    """SIGTERM/SIGHUP raise :class:`Terminated` in the main thread (once; a second signal during
+    the clean-up is ignored, so the HALT gets out). Returns the handlers it replaced."""
+    import os
+    import signal
+
+    main_pid = os.getpid()
+    seen: list[int] = []
+
+    def handler(signum, frame):
+        if os.getpid() != main_pid:  # a forked worker: die as the signal says
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+            return
+        if seen:
+            return
+        seen.append(signum)
+        raise Terminated(signum)
+
+    previous = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        sig = getattr(signal, name, None)
+        if sig is not None:
+            try:
+                previous[sig] = signal.signal(sig, handler)
+            except ValueError:  # not the main thread (an embedding program): leave them alone
+                pass
+    return previous
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="blurmeter",
@@ -43,23 +83,43 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    import signal
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    # The window has its own close path (and Qt's loop would hold a Python handler back).
+    previous = _install_signal_handlers() if args.command != "gui" else {}
     try:
         return int(args.func(args) or 0)
     except CliError as exc:
         print(f"blurmeter: error: {exc}", file=sys.stderr)
         return 2
+    except Terminated as exc:
+        _say(f"blurmeter: terminated by {signal.Signals(exc.signum).name}")
+        return 128 + exc.signum
     except KeyboardInterrupt:
-        print("blurmeter: interrupted", file=sys.stderr)
+        _say("blurmeter: interrupted")
         return 130
     except BrokenPipeError:
         # The reader (e.g. `| head`) went away: not an error worth a traceback.
         # Point stdout at devnull so the interpreter's final flush cannot raise again.
         import os
 
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
         return 141
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _say(text: str) -> None:
+    try:
+        print(text, file=sys.stderr)
+    except (OSError, ValueError):  # a closed terminal (SIGHUP) cannot take it
+        pass
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -669,7 +669,7 @@ class RigDriver:
     def fire(self, wait_s: float | None = None) -> ShotEvent | None:
         """A manual shot. The board answers ``OK,FIRE`` at once and takes the shot after its
         focus lead (``focus_ms``); with ``wait_s``, wait up to that many rig seconds for the
-        ``SHOT`` event and return it. Raises :class:`RigTimeout` (naming the trigger state)
+        ``SHOT`` event, then for the trigger to be idle again, and return the shot. Raises :class:`RigTimeout` (naming the trigger state)
         when no shot came, :class:`RigFault` on a fault."""
         if wait_s is None:
             self.request("FIRE")
@@ -690,6 +690,9 @@ class RigDriver:
         try:
             self.request("FIRE")
             self.wait_until(lambda: bool(shots or faults), wait_s)
+            if shots:
+                # ... and the pulse and the focus release: the next FIRE or ARM is then not BUSY
+                self.wait_until(lambda: bool(faults) or (bool(trig) and trig[-1] == "IDLE"), 12.0)
         finally:
             unsubscribe()
         if faults:

@@ -108,7 +108,11 @@ class SimavrSerial(serial.Serial):
         if self._url is None:
             raise SerialException("simavr:// port without a URL")
         if self._proc is None or self._proc.poll() is not None:
-            self._start()
+            try:
+                self._start()
+            except BaseException:  # a signal while it starts: never leave bmsim behind
+                self._stop()
+                raise
         self._port = self.portstr = self.pty_path
         try:
             super().open()
