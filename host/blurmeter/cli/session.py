@@ -195,12 +195,12 @@ def _drive(session, args) -> int:
         try:
             while worker.is_alive():
                 worker.join(0.2)
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:  # Ctrl-C, or SIGTERM/SIGHUP (cli.Terminated)
             session.abort()
             worker.join()
             print("\nblurmeter: stopped; continue with 'blurmeter session resume "
                   f"{session.folder}'", file=sys.stderr)
-            return 130
+            return 128 + getattr(exc, "signum", 2)
     if "crash" in result:
         raise result["crash"]
     if "error" in result:
