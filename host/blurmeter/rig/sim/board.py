@@ -314,6 +314,11 @@ class SimulatedRig:
         self.powered = True
         self._truth.clear()
         self._boot_us = self.clock.t_us
+        if self.boots > 1:
+            # A reboot clears the whole board, its peripherals too (the shutter timer, the edge
+            # capture): a fresh one, not only Rig::begin on the old state.
+            self._core.bm_free(self._b)
+            self._b = self._core.bm_new()
         self._core.bm_begin(self._b, 0)
         self._collect()
         self._emit(f"#RESET,{cause}")
