@@ -1,6 +1,7 @@
 """``simavr://``: the real AVR build of the firmware in the simavr virtual rig, as a serial port.
 
-Opening ``simavr://`` builds ``build/sim/bmsim`` and ``build/firmware/blurmeter.hex`` if they are
+Opening ``simavr://`` builds ``build/sim/bmsim`` and ``build/firmware/blurmeter.hex`` (of the
+checkout, or for an installed wheel of its sources copied to ``~/.cache/blurmeter``) if they are
 missing or stale (``make -s sim build/firmware/blurmeter.hex``), starts ``bmsim --pty --realtime``
 (the same as ``make virtual-rig``) and opens the pseudo-terminal it reports; the AVR boots when the
 port opens, like an Uno on its DTR line, so the driver reads the banner. Closing the port stops
@@ -17,6 +18,7 @@ import shutil
 import subprocess
 import time
 from pathlib import Path
+from typing import NamedTuple
 from urllib.parse import parse_qsl, urlsplit
 
 import serial
@@ -24,10 +26,38 @@ from serial.serialutil import SerialException
 
 __all__ = ["SimavrSerial", "SimavrError", "build_virtual_rig", "toolchain_missing"]
 
-ROOT = Path(__file__).resolve().parents[3]
-BMSIM = ROOT / "build" / "sim" / "bmsim"
-ELF = ROOT / "build" / "firmware" / "blurmeter.elf"
-HEX = ROOT / "build" / "firmware" / "blurmeter.hex"
+
+
+def _root() -> Path:
+    """Where make runs: the checkout, or the wheel's sources copied to the user cache."""
+    from ._sources import MissingFirmware, make_root
+
+    try:
+        return make_root()
+    except MissingFirmware as exc:
+        raise SimavrError(f"simavr:// builds the firmware and its harness, but {exc}") from None
+
+
+class _Paths(NamedTuple):
+    root: Path
+    bmsim: Path
+    elf: Path
+    hex: Path
+
+
+def _paths() -> _Paths:
+    root = _root()
+    fw = root / "build" / "firmware"
+    return _Paths(root, root / "build" / "sim" / "bmsim", fw / "blurmeter.elf", fw / "blurmeter.hex")
+
+
+def __getattr__(name: str) -> Path:
+    # ROOT, BMSIM, ELF, HEX: resolved when asked (a wheel's cache copy is made on first use)
+    if name in ("ROOT", "BMSIM", "ELF", "HEX"):
+        return getattr(_paths(), name.lower())
+    raise AttributeError(name)
+
+
 _PARAMS = {"vmax", "tau", "dead", "load", "jitter_us", "glitch_hz", "glitch_us", "pulse_frac",
            "lcd", "jam", "seed"}
 _APT = "gcc-avr avr-libc arduino-core-avr simavr libsimavr-dev libelf-dev make gcc"
@@ -52,13 +82,14 @@ def toolchain_missing() -> str | None:
 
 def build_virtual_rig() -> None:
     """Build bmsim and the firmware if needed (make only rebuilds what is stale)."""
+    p = _paths()
     missing = toolchain_missing()
     if missing is not None:
-        if BMSIM.exists() and ELF.exists():
+        if p.bmsim.exists() and p.elf.exists():
             return  # built earlier; without the toolchain it cannot be checked for staleness
         raise SimavrError(f"simavr:// needs the AVR toolchain and simavr to build the virtual rig, "
                           f"but {missing}. On Debian: sudo apt-get install {_APT}")
-    done = subprocess.run(["make", "-s", "-C", str(ROOT), "sim", str(HEX.relative_to(ROOT))],
+    done = subprocess.run(["make", "-s", "-C", str(p.root), "sim", str(p.hex.relative_to(p.root))],
                           capture_output=True, text=True, timeout=900)
     if done.returncode != 0:
         raise SimavrError("building the virtual rig (make sim build/firmware/blurmeter.hex) failed:\n"
@@ -70,7 +101,7 @@ def _options(url: str) -> tuple[list[str], Path]:
     if parts.netloc or parts.path not in ("", "/"):
         raise SimavrError(f"simavr:// takes only query options (simavr://?jitter_us=20), got {url!r}")
     args: list[str] = []
-    elf = ELF
+    elf = _paths().elf
     for key, value in parse_qsl(parts.query, keep_blank_values=True):
         k = key.lower()
         if k == "elf":
@@ -122,16 +153,17 @@ class SimavrSerial(serial.Serial):
 
     def _start(self) -> None:
         extra, elf = _options(self._url)
-        if elf == ELF:
+        p = _paths()
+        if elf == p.elf:
             build_virtual_rig()
         elif not elf.exists():
             raise SimavrError(f"simavr://: no firmware image {elf}")
-        cmd = [str(BMSIM), "--elf", str(elf), "--pty", "--realtime", *extra]
+        cmd = [str(p.bmsim), "--elf", str(elf), "--pty", "--realtime", *extra]
         try:
             proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                                     stderr=subprocess.PIPE, start_new_session=True)
         except OSError as exc:
-            raise SimavrError(f"cannot start {BMSIM}: {exc}") from None
+            raise SimavrError(f"cannot start {p.bmsim}: {exc}") from None
         self._proc = proc
         deadline = time.monotonic() + _START_TIMEOUT_S
         line = b""

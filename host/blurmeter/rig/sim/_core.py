@@ -2,8 +2,9 @@
 
 The simulated rig runs ``firmware/lib/bm_core`` itself, so ``sim://`` answers byte for byte like
 the board. The library is compiled with the host's C++ compiler (``g++``, or ``$CXX``) from the
-sources in the checkout plus the thin C shim next to this file, and cached under
-``build/simrig/`` (or ``$BLURMETER_SIMRIG_CACHE``), keyed by a hash of every source and flag, so
+sources (a checkout's, or the copy an installed wheel carries: :mod:`blurmeter.rig._sources`)
+plus the thin C shim next to this file, and cached under ``build/simrig/`` of the checkout (for
+a wheel: ``~/.cache/blurmeter/simrig``; or ``$BLURMETER_SIMRIG_CACHE``), keyed by a hash of every source and flag, so
 a change to the firmware rebuilds it and an unchanged one loads in milliseconds.
 """
 
@@ -34,15 +35,14 @@ class CoreBuildError(RigError):
 
 
 def firmware_root() -> Path:
-    """The checkout's ``firmware/`` folder (``$BLURMETER_FIRMWARE`` overrides it)."""
-    env = os.environ.get("BLURMETER_FIRMWARE")
-    root = Path(env) if env else _HERE.parents[3] / "firmware"
-    if not (root / "lib" / "bm_core" / "rig.cpp").is_file():
-        raise CoreBuildError(
-            f"sim:// runs the firmware's bm_core sources, but {root}/lib/bm_core/rig.cpp is missing; "
-            "run from a blurmeter checkout or set BLURMETER_FIRMWARE to its firmware/ folder"
-        )
-    return root
+    """The ``firmware/`` folder: ``$BLURMETER_FIRMWARE``, the checkout's, or the wheel's copy
+    (:mod:`blurmeter.rig._sources`)."""
+    from .._sources import MissingFirmware, firmware_dir
+
+    try:
+        return firmware_dir()
+    except MissingFirmware as exc:
+        raise CoreBuildError(f"sim:// runs the firmware's bm_core sources, but {exc}") from None
 
 
 def _sources(fw: Path) -> list[Path]:
@@ -58,8 +58,13 @@ def _headers(fw: Path) -> list[Path]:
 
 
 def _cache_dir(fw: Path) -> Path:
+    from .._sources import is_packaged, user_cache
+
     env = os.environ.get("BLURMETER_SIMRIG_CACHE")
-    return Path(env) if env else fw.parent / "build" / "simrig"
+    if env:
+        return Path(env)
+    # An installed package's folder may be read-only: its builds go to the user's cache.
+    return user_cache("simrig") if is_packaged(fw) else fw.parent / "build" / "simrig"
 
 
 def _build(fw: Path) -> Path:
