@@ -7,7 +7,7 @@
 
 from .driver import RigDriver, open_rig
 from .errors import (RigDisconnected, RigError, RigErrorReply, RigFault, RigProtocolError,
-                     RigTimeout, error_kind)
+                     RigReset, RigTimeout, error_kind)
 from .link import LINK_KINDS, LinkEvent
 from .ports import PortInfo, is_simulated, list_ports, open_port, register_url_handlers
 from .protocol import (
@@ -68,6 +68,7 @@ __all__ = [
     "RigErrorReply",
     "RigFault",
     "RigProtocolError",
+    "RigReset",
     "RigTimeout",
     "ShotEvent",
     "StableEvent",

@@ -27,7 +27,7 @@ import serial
 
 from .clock import WallClock
 from .errors import (RigDisconnected, RigError, RigErrorReply, RigFault, RigProtocolError,
-                     RigTimeout)
+                     RigReset, RigTimeout)
 from .link import LinkEvent
 from .ports import DEFAULT_BAUD, open_port
 from .protocol import (
@@ -324,7 +324,7 @@ class RigDriver:
         self._stable = None
         pending = self._pending
         if pending is not None and not pending.done:
-            pending.error = RigDisconnected(f"the board rebooted while {pending.line!r} was pending")
+            pending.error = RigReset(f"the board rebooted while {pending.line!r} was pending")
             pending.done = True
         self._notify()
 

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 __all__ = ["RigError", "RigErrorReply", "RigTimeout", "RigDisconnected", "RigProtocolError",
-           "RigFault", "ERROR_KINDS", "error_kind"]
+           "RigFault", "RigReset", "ERROR_KINDS", "error_kind"]
 
 
 class RigError(Exception):
@@ -28,6 +28,11 @@ class RigDisconnected(RigError):
     """The port is closed, vanished, or could not be opened."""
 
 
+class RigReset(RigDisconnected):
+    """The board rebooted while a request waited for its reply (the reply will never come; the
+    driver re-pushes the settings and the motor is off)."""
+
+
 class RigProtocolError(RigError):
     """The other end does not speak docs/protocol.md (no banner, wrong version, bad lines)."""
 
@@ -44,11 +49,11 @@ class RigFault(RigError):
 
 #: The ``error_kind`` of every RigError, most specific first: what --json documents carry.
 ERROR_KINDS = ((RigErrorReply, "refused"), (RigFault, "fault"), (RigTimeout, "timeout"),
-               (RigDisconnected, "disconnected"), (RigProtocolError, "protocol"), (RigError, "rig"))
+               (RigReset, "reset"), (RigDisconnected, "disconnected"), (RigProtocolError, "protocol"), (RigError, "rig"))
 
 
 def error_kind(exc: BaseException) -> str:
-    """``refused``, ``fault``, ``timeout``, ``disconnected``, ``protocol`` or ``rig``."""
+    """``refused``, ``fault``, ``timeout``, ``reset``, ``disconnected``, ``protocol`` or ``rig``."""
     for cls, kind in ERROR_KINDS:
         if isinstance(exc, cls):
             return kind

@@ -603,11 +603,13 @@ class Session:
             raise _LinkLost("the rig is not connected")
 
     def _rig(self, fn, *args):
-        from ..rig import RigDisconnected, RigError, RigErrorReply, RigTimeout
+        from ..rig import RigDisconnected, RigError, RigErrorReply, RigReset, RigTimeout
 
         self._check_stop()
         try:
             return fn(*args)
+        except RigReset as exc:  # a reboot, not a lost port: spin the level up again
+            raise _BoardReset(str(exc)) from None
         except RigDisconnected as exc:
             raise _LinkLost(str(exc)) from None
         except RigErrorReply as exc:
