@@ -53,7 +53,7 @@ def test_a_wheel_install_runs_sim_sessions_and_the_window(tmp_path):
     assert Path(where.stdout.strip()).is_relative_to(venv)
 
     blurmeter = str(venv / "bin" / "blurmeter")
-    (work / "plan.toml").write_text('name = "wheel"\nlevels = [0.3, 0.6]\nper_level = 1\n')
+    (work / "plan.toml").write_text('name = "wheel"\nlevels = [0.3, 0.6]\nper_level = 1\ndegree = 1\n')
     done = _run([blurmeter, "session", "run", "plan.toml", "--rig", "sim://?speedup=max&seed=1",
                  "--camera", "sim", "--out", "s1", "--json", "--quiet"], cwd=work, env=env)
     doc = json.loads(done.stdout)

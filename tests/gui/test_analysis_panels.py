@@ -217,7 +217,7 @@ def test_dropped_images_are_estimated_and_model_and_plan_are_remembered(make_win
     mpath = model.save(tmp_path / "model.json")
     win.analysis.load_model(mpath)
     plan = tmp_path / "plan.toml"
-    plan.write_text('name = "remember"\nlevels = [0.3, 0.5]\nper_level = 3\n', encoding="utf-8")
+    plan.write_text('name = "remember"\nlevels = [0.3, 0.5]\nper_level = 3\ndegree = 1\n', encoding="utf-8")
     assert win.session_panel.load_plan(plan)
     win.open_paths([frames[0.2][0], frames[0.8][1], tmp_path / "notes.txt"])
     panel = win.calibration_panel

@@ -226,7 +226,7 @@ def test_resuming_an_old_database_migrates_it_and_measures_its_old_captures(run_
 
 
 def test_a_failed_migration_leaves_the_old_schema_whole(run_session, monkeypatch):
-    run = run_session(MAQ.replace("[0.3, 0.6]", "[0.4]")).start()
+    run = run_session(MAQ.replace("[0.3, 0.6]", "[0.4]").replace("degree = 1", "degree = 0")).start()
     _make_v1(run.folder)
     # The last ALTER fails (a duplicate column): the ones before it must be rolled back too.
     monkeypatch.setattr(store_mod, "ADDED_CAPTURE_COLUMNS",

@@ -15,6 +15,7 @@ TWO_LEVELS = '''
 name = "faults"
 levels = [0.4, 0.8]
 per_level = 2
+degree = 1
 '''
 
 
@@ -200,6 +201,7 @@ def test_hot_folder_session_with_corrupt_and_stray_images(run_session, tmp_path)
 name = "tether"
 levels = [0.5]
 per_level = 3
+degree = 0
 delay_ms = 21.6
 marker_check_px = 0
 '''

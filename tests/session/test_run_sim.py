@@ -74,7 +74,7 @@ def test_events_arrive_in_order_and_progress_counts_to_the_total(run_session):
 
 
 def test_fixed_delay_table_is_used_and_a_wrong_one_is_flagged(run_session):
-    plan = PLAN.replace("[0.0, 0.3, 0.6, 0.9]", "[0.5]") + 'delay_ms = {"0.5" = 60.0}\n'
+    plan = PLAN.replace("[0.0, 0.3, 0.6, 0.9]", "[0.5]") + 'delay_ms = {"0.5" = 60.0}\ndegree = 0\n'
     run = run_session(plan).start()
     view = run.view()
     caps = view.store.captures()

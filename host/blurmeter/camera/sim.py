@@ -128,7 +128,14 @@ class SimCamera(Camera):
             meta["marker_in_frame"] = visible
         # The shot's instant is in the seed: seq restarts at 1 after a board reset.
         seed = int(np.random.SeedSequence([self.seed, int(shot_event.seq), t_us]).generate_state(1)[0])
-        sim_frame = render_frame(speed, seed=seed, scene=scene)
+        # The LCD shows what the board's does: the target it was given and its tolerance (the
+        # true speed and the scene's zeroed jitter range are neither).
+        from ..rig.settings import default
+
+        tol = float((getattr(self.rig, "settings", None) or {}).get("tol", default("tol")))
+        sim_frame = render_frame(speed, seed=seed, scene=scene,
+                                 lcd_set_mps=float(getattr(shot_event, "target_mps", speed)),
+                                 lcd_tol_mps=tol)
         data = encode_jpeg(sim_frame.image, self.quality)
         # Decode the stored bytes: the session analyses exactly what `blurmeter batch` will read.
         image = cv2.cvtColor(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR),

@@ -65,6 +65,9 @@ def register(subparsers) -> None:
     exp = sub.add_parser("export", help="write results.csv, summary.json and model.json")
     exp.add_argument("folder", type=Path, metavar="DIR")
     exp.add_argument("--out", type=Path, default=None, metavar="D", help="default: DIR/export")
+    exp.add_argument("--allow-incomplete", action="store_true",
+                     help="export a session that is not finished or misses images (the model and "
+                          "summary then say so and name the missing levels)")
     exp.add_argument("--json", action="store_true")
     exp.set_defaults(func=_export)
 
@@ -233,7 +236,8 @@ def _list(args) -> int:
             rows.append({"folder": str(folder), "name": d["name"], "state": d["state"],
                          "created_utc": d["created_utc"], "captures": d["captures"], "planned": d["planned"]})
         except SessionError as exc:
-            rows.append({"folder": str(folder), "error": str(exc)})
+            rows.append({"folder": str(folder), "error": str(exc),
+                         "half_made": getattr(exc, "kind", "") == "half-made"})
     if args.json:
         print(to_json({"root": str(args.root), "sessions": rows}, kind="session-list"))
         return 0
@@ -243,7 +247,8 @@ def _list(args) -> int:
     print(f"{'state':<12} {'images':>9}  {'created (UTC)':<24} folder")
     for r in rows:
         if "error" in r:
-            print(f"{'unreadable':<12} {'':>9}  {'':<24} {r['folder']}: {r['error']}")
+            label = "half-made" if r.get("half_made") else "unreadable"
+            print(f"{label:<12} {'':>9}  {'':<24} {r['folder']}: {r['error']}")
         else:
             print(f"{r['state']:<12} {r['captures']:>4}/{r['planned']:<4}  {r['created_utc'][:23]:<24} {r['folder']}")
     return 0
@@ -272,6 +277,11 @@ def _export(args) -> int:
     out = args.out if args.out is not None else args.folder / "export"
     try:
         with open_session(args.folder) as view:
+            incomplete = _incomplete(view)
+            if incomplete is not None and not args.allow_incomplete:
+                raise CliError(f"session {args.folder} is incomplete ({_describe_incomplete(incomplete)}): "
+                               "its model would miss levels; resume it, or export with "
+                               "--allow-incomplete (the model and summary are then marked incomplete)")
             captures = view.store.captures()
             plan = view.plan
             options = plan.pipeline_options()
@@ -280,6 +290,10 @@ def _export(args) -> int:
                                          max_velocity=plan.max_velocity, estimator=estimator)
             model, error = fit_model(view.folder, captures, options, degree=plan.degree,
                                      max_velocity=plan.max_velocity, estimator=estimator)
+            if incomplete is not None:
+                summary["incomplete"] = incomplete
+                if model is not None:
+                    model.training["incomplete"] = incomplete
             written = write_export(out, view.folder, captures, summary, model)
             sheet = contact_sheet(view.folder, captures, view.store.levels(), options)
             if sheet is not None:
@@ -294,9 +308,12 @@ def _export(args) -> int:
         raise CliError(f"cannot write to {out}: {exc.strerror or exc}") from None
     if args.json:
         print(to_json({"folder": str(args.folder), "out": str(out), "files": [str(p) for p in written],
-                       "images": len(captures), "model_error": error, "estimator": estimator},
-                      kind="session-export"))
+                       "images": len(captures), "model_error": error, "estimator": estimator,
+                       "incomplete": incomplete}, kind="session-export"))
     else:
+        if incomplete is not None:
+            print(f"blurmeter: warning: exported an incomplete session ({_describe_incomplete(incomplete)}); "
+                  "model.json and summary.json say so", file=sys.stderr)
         for p in written:
             print(p)
         if model is None:
@@ -304,6 +321,23 @@ def _export(args) -> int:
         elif error:
             print(f"blurmeter: warning: {error}", file=sys.stderr)
     return 0
+
+
+def _incomplete(view) -> dict | None:
+    """``{state, missing_levels: [{velocity, captured, planned, status}]}`` when the session is not
+    finished or a level has fewer images than planned; None when it is whole."""
+    state = view.state
+    missing = [{"velocity": lv["velocity"], "captured": lv["captured"], "planned": lv["planned"],
+                "status": lv["status"]}
+               for lv in view.levels() if lv["captured"] < lv["planned"]]
+    if state == "finished" and not missing:
+        return None
+    return {"state": state, "missing_levels": missing}
+
+
+def _describe_incomplete(inc: dict) -> str:
+    levels = ", ".join(f"{m['velocity']:g} m/s {m['captured']}/{m['planned']}" for m in inc["missing_levels"])
+    return f"state {inc['state']}" + (f"; levels short of images: {levels}" if levels else "")
 
 
 def _f(value, fmt: str, width: int) -> str:

@@ -58,6 +58,7 @@ class DelayTuner:
         guess = settings.px_per_mm * (-1.0 if settings.cw_motion == "left" else 1.0)
         self.slope = {"CW": guess, "CCW": -guess}   # px per mm of marker travel, image x
         self.tuned: list[tuple[float, float]] = []  # (v m/s, delay ms) of centred levels
+        self.wanted_ms: float | None = None  # the level's last correction before clamping
         self._probes: list[tuple[float, float, float]] = []
         self._search = 0
         self._direction = "CW"
@@ -81,6 +82,7 @@ class DelayTuner:
         """Start tuning a level; returns the first delay to try (``start_ms`` or the prediction)."""
         self._probes = []
         self._search = 0
+        self.wanted_ms: float | None = None  # the last correction before clamping to 0..max
         self._direction = direction
         self._anchor = self.predict(velocity) if start_ms is None else _clamp(start_ms)
         return self._anchor
@@ -111,7 +113,8 @@ class DelayTuner:
         k = self._measured_k(v)
         if k is None:
             k = self.slope[self._direction] * v
-        return "adjust", _clamp(delay_ms - offset_px / k)
+        self.wanted_ms = delay_ms - offset_px / k
+        return "adjust", _clamp(self.wanted_ms)
 
     def _measured_k(self, v: float) -> float | None:
         """px per ms from the last two probes with different delays; updates the carried slope."""

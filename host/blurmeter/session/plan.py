@@ -295,6 +295,27 @@ def _levels(value) -> tuple:
     raise PlanError(f"levels must be 'start:stop:step' or a non-empty list of m/s, got {value!r}")
 
 
+#: Highest calibration degree a plan may ask for (the CLI's --degree range).
+MAX_DEGREE = 5
+
+
+def _check_rig_setting(key: str, value) -> None:
+    """A firmware setting's range, known before the port opens (blurmeter.rig.settings); a key
+    the host does not know is left to the board (it refuses it before the session folder is made)."""
+    from ..rig.settings import check_value, setting
+
+    try:
+        setting(key)
+    except KeyError:
+        return
+    if key.lower() == "speed":
+        raise PlanError("[rig] speed: the levels set the speed; a [rig] table holds settings only")
+    try:
+        check_value(key, repr(float(value)) if isinstance(value, float) else str(value))
+    except ValueError as exc:
+        raise PlanError(f"[rig] {exc}") from None
+
+
 def _from_dict(doc: dict) -> Plan:
     known = {f.name for f in fields(Plan)}
     unknown = sorted(set(doc) - known)
@@ -308,7 +329,7 @@ def _from_dict(doc: dict) -> Plan:
     if "levels" in doc:
         kw["levels"] = _levels(doc["levels"])
     for key, integer, lo, positive in (("per_level", True, 1, False), ("retries", True, 0, False),
-                                       ("degree", True, 1, False), ("settle_timeout_s", False, None, True),
+                                       ("degree", True, 0, False), ("settle_timeout_s", False, None, True),
                                        ("shot_timeout_s", False, None, True),
                                        ("reconnect_timeout_s", False, 0, False),
                                        ("marker_check_px", False, 0, False),
@@ -345,7 +366,15 @@ def _from_dict(doc: dict) -> Plan:
     for key, value in kw.get("rig", {}).items():
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise PlanError(f"[rig] {key} must be a number (a firmware setting), got {value!r}")
+        _check_rig_setting(key, value)
     plan = Plan(**kw)
+    if plan.degree > MAX_DEGREE:
+        raise PlanError(f"degree must be 1..{MAX_DEGREE} (as blurmeter calibrate --degree; 0 = no "
+                        f"calibration), got {plan.degree}")
+    if plan.degree and len(plan.levels) < plan.degree + 1:
+        raise PlanError(f"{len(plan.levels)} level(s) cannot calibrate a degree-{plan.degree} fit: it "
+                        f"needs at least {plan.degree + 1} levels (add levels, lower degree, or "
+                        "degree = 0 for images without a calibration)")
     if isinstance(plan.delay_ms, dict):
         for v in plan.levels:
             plan.fixed_delay_for(v)  # every level needs an entry

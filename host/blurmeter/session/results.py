@@ -54,6 +54,10 @@ def image_records(folder: Path, captures) -> list:
     return records
 
 
+#: Why a plan with ``degree = 0`` (images only, e.g. one level) has no calibration.
+NO_CALIBRATION = "no calibration asked for (the plan's degree = 0: images only)"
+
+
 def summarize_captures(folder: Path, captures, options, *, degree: int, max_velocity: float,
                        estimator: dict | None = None) -> dict:
     """The ``summary.json`` document of ``blurmeter batch`` for these captures.
@@ -61,8 +65,11 @@ def summarize_captures(folder: Path, captures, options, *, degree: int, max_velo
     ``estimator``: the plan's ``{"name", "unit", "revision", "params"}`` (its parameters as
     run, with the camera's exposure when the plan does not set it).
     """
-    summary = summarize(image_records(folder, captures), options=options, degree=degree,
+    summary = summarize(image_records(folder, captures), options=options, degree=max(degree, 1),
                         max_velocity=max_velocity)
+    if degree == 0:
+        summary["calibration"] = None
+        summary["calibration_error"] = NO_CALIBRATION
     if estimator is not None and summary["estimator"]["name"] == estimator["name"]:
         summary["estimator"] = dict(estimator)
     return summary
@@ -84,6 +91,8 @@ def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: flo
     from ..batch import estimator_record
     from ..calibration import CalibrationError, calibrate
 
+    if degree == 0:
+        return None, NO_CALIBRATION
     records = image_records(folder, captures)
     ok = [r for r in records if r.ok and math.isfinite(r.velocity)]
     names = {r.estimator for r in ok}

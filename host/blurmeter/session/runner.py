@@ -22,7 +22,13 @@ from pathlib import Path
 from types import SimpleNamespace
 from typing import Callable
 
+from . import _rig
 from ._json import to_json_text
+from ._rig import BoardReset as _BoardReset
+from ._rig import LevelFailed as _LevelFailed
+from ._rig import LinkLost as _LinkLost
+from ._rig import RigRefused as _RigRefused
+from ._rig import RigTimedOut as _RigTimeout
 from .autodelay import DelayTuner, marker_offset_px
 from .events import CaptureRecord, SessionError, SessionEvent
 from .plan import Plan, load_plan
@@ -37,18 +43,6 @@ _POLL_S = 0.02
 
 
 class _Stop(Exception):
-    pass
-
-
-class _LinkLost(Exception):
-    pass
-
-
-class _BoardReset(Exception):
-    pass
-
-
-class _LevelFailed(Exception):
     pass
 
 
@@ -136,6 +130,7 @@ class Session:
         self._t0 = 0.0
         self._done_this_run = 0
         self._resume_notes: list[str] = []
+        self._resumed_from = ""
 
     # -- construction ---------------------------------------------------------------------
     @classmethod
@@ -144,6 +139,15 @@ class Session:
         """A new session folder (``out``, or ``runs/<name>-<UTC>/``) with the plan as run."""
         from ..sim import level_folder_names
 
+        # Judged before anything moves or is written: a plan the board cannot run, or a [rig]
+        # setting it refuses, leaves no folder behind.
+        problem = _rig.limits_problem(plan, rig)
+        if problem is not None:
+            raise SessionError(f"plan {plan.name}: {problem}", "plan")
+        try:
+            _rig.push_plan_settings(plan, rig)
+        except (_RigRefused, _LinkLost, _BoardReset, _LevelFailed) as exc:
+            raise SessionError(str(exc), "plan") from None
         folder = Path(out) if out is not None else default_folder(plan, root)
         # The plan as run: the estimator's exposure from the camera unless the plan sets it.
         planned = plan
@@ -156,6 +160,8 @@ class Session:
                 folders=level_folder_names(list(plan.levels)), directions=directions,
                 per_level=plan.per_level, rig_url=rig_url, camera_spec=camera_spec,
                 camera_info=_camera_info(camera, plan), banner=_banner(rig))
+            store.log("info", f"session created: rig {rig_url or '-'}, camera {camera_spec or '-'}, "
+                              f"{len(plan.levels)} level(s) x {plan.per_level}")
         except StoreError as exc:
             raise SessionError(str(exc), exc.kind) from None
         if exposure_note:
@@ -177,7 +183,10 @@ class Session:
         except StoreError as exc:
             raise SessionError(str(exc), "state") from None
         try:
-            state = probe.session_row()["state"]
+            row = probe.session_row()
+            state, old_reason = row["state"], row["reason"]
+            old_rig, old_camera = row["rig_url"], row["camera_spec"]
+            n_kept = len(probe.captures())
         finally:
             probe.close()
         if state == "finished":
@@ -207,12 +216,21 @@ class Session:
             for level in store.levels():
                 # Resuming is the operator's "the cause is fixed": failed levels get another go.
                 if level["status"] == "failed":
-                    store.set_level(level["level_index"], status="pending", reason="")
+                    # Kept in the level's reason until it is done, and in the log for good.
+                    store.set_level(level["level_index"], status="pending",
+                                    reason=f"failed before: {level['reason']}; trying again")
                     notes.append(f"level {level['velocity']:g} m/s failed before ({level['reason']}); "
                                  "trying it again")
             for note in notes:
                 store.log("warning", note)
-            store.set_connection(rig_url, camera_spec, _camera_info(camera, plan), _banner(rig))
+            was = f"{state}" + (f" ({old_reason})" if old_reason else "")
+            changed = "".join(
+                f"; {what} {new} (before: {old})" for what, new, old in
+                (("rig", rig_url, old_rig), ("camera", camera_spec, old_camera)) if new != old)
+            store.log("info", f"resumed: the session was {was}; {n_kept} capture(s) kept{changed}")
+            store.set_connection(rig_url, camera_spec, _camera_info(camera, plan), _banner(rig),
+                                 action="resume")
+            session._resumed_from = was
         except StoreError as exc:
             raise SessionError(str(exc), exc.kind) from None
         session._resume_notes = notes
@@ -259,11 +277,14 @@ class Session:
         self._t0 = time.monotonic()
         self._done_this_run = 0
         try:
-            self._set_state("running")
+            self._set_state("running", f"resumed; before: {self._resumed_from}" if self._resumed_from else "")
             for note in self._resume_notes:
                 self._emit(SessionEvent("log", ("warning", note)))
             self._safe_call(self.rig.clear)  # a latched fault from before: resuming is the operator's call
             self._push_rig_settings()
+            problem = _rig.limits_problem(self.plan, self.rig)
+            if problem is not None:  # checked at creation; a resume may meet another board
+                raise SessionError(f"plan {self.plan.name}: {problem}", "plan")
             self._tuner = self._make_tuner()
             self._progress()
             for level in self.store.levels():
@@ -303,7 +324,7 @@ class Session:
                                      f"({restarts}/{MAX_LEVEL_RESTARTS})")
                 if restarts > MAX_LEVEL_RESTARTS:
                     return self._level_failed(i, f"the board reset {restarts} times during the level")
-            except _LevelFailed as exc:
+            except (_LevelFailed, _RigRefused) as exc:
                 return self._level_failed(i, str(exc))
 
     def _v(self, i: int) -> float:
@@ -340,7 +361,7 @@ class Session:
                 last = f"; last measured {st.measured_mps:.3f} m/s" if st is not None else ""
                 self._drain()
                 raise _LevelFailed(f"not stable within {self.plan.settle_timeout_s:g} s at {v:g} m/s "
-                                   f"(tolerance {self.rig.settings.get('tol', 0.01)} m/s){last}") from None
+                                   f"(tolerance {_rig.setting_value(self.rig, 'tol'):g} m/s){last}") from None
             self._drain()
             self._db(self.store.set_level, i, stable_mps=status.measured_mps)
         delay = self._delay_for(i, v, direction, manual)
@@ -363,13 +384,13 @@ class Session:
 
         A stable flag read just after a new SPEED can still belong to the previous level.
         """
-        tol = float(self.rig.settings.get("tol", 0.01))
+        tol = _rig.setting_value(self.rig, "tol")
         end = self.rig.clock() + self.plan.settle_timeout_s
         while True:
             left = end - self.rig.clock()
             if left <= 0:
                 raise _RigTimeout("not stable")
-            status = self._rig(self.rig.wait_stable, left)
+            status = self._rig(self.rig.wait_stable, left, timeout=_RigTimeout)
             if abs(status.target_mps - v) < 5e-4 and abs(status.measured_mps - v) <= tol + 5e-4:
                 return status
             self._wait(0.1)
@@ -434,6 +455,15 @@ class Session:
                 return delay
             last = "marker not in the frame" if offset is None else f"marker {offset:+.1f} px off centre"
             delay = nxt
+        wanted = self._tuner.wanted_ms
+        if wanted is not None and wanted < 0:
+            # No delay can help: the marker passes the camera before a shot at 0 ms can open.
+            raise _LevelFailed(
+                f"automatic delay did not centre the marker in {settings.max_tries} probe shots "
+                f"(last: {last}): at {v:g} m/s it would need a negative delay ({wanted:.1f} ms): "
+                "the marker passes the camera's axis sooner after the beam break than the shutter "
+                "opens; move the camera further downstream of the beam (sim://: camera_mm), use a "
+                "camera with less shutter latency, or leave this level out")
         raise _LevelFailed(f"automatic delay did not centre the marker in {settings.max_tries} probe shots "
                            f"(last: {last}); set delay_ms by hand or raise [auto_delay] max_tries")
 
@@ -481,10 +511,8 @@ class Session:
             self._rig(self.rig.fire if manual else (lambda: self.rig.arm(1)))
         except _RigRefused as exc:
             raise _ShotFailed("rig-error", str(exc)) from None
-        s = self.rig.settings
-        budget = (self.plan.settle_timeout_s + float(s.get("focus_ms", 500)) / 1000
-                  + float(s.get("delay_ms", 0)) / 1000 + float(s.get("pulse_ms", 100)) / 1000
-                  + float(s.get("edge_to_ms", 5000)) / 1000 + 5.0)
+        budget = self.plan.settle_timeout_s + 5.0 + sum(
+            _rig.setting_s(self.rig, k) for k in ("focus_ms", "delay_ms", "pulse_ms", "edge_to_ms"))
         end = self.rig.clock() + budget
         shot = None
         while shot is None:
@@ -509,8 +537,7 @@ class Session:
 
     def _wait_trigger_idle(self) -> None:
         """The previous shot's pulse and focus release must end before the next ARM (else ERR 7)."""
-        s = self.rig.settings
-        end = self.rig.clock() + (float(s.get("pulse_ms", 100)) + float(s.get("release_ms", 200))) / 1000 + 2.0
+        end = self.rig.clock() + _rig.setting_s(self.rig, "pulse_ms") + _rig.setting_s(self.rig, "release_ms") + 2.0
         while True:
             st = self._rig(self.rig.status)
             if st.trigger_state == "IDLE" or self.rig.clock() > end:
@@ -602,29 +629,20 @@ class Session:
         if not getattr(self.rig, "connected", True):
             raise _LinkLost("the rig is not connected")
 
-    def _rig(self, fn, *args):
-        from ..rig import RigDisconnected, RigError, RigErrorReply, RigReset, RigTimeout
-
+    def _rig(self, fn, *args, timeout=None):
+        """``fn(*args)`` on the rig, its errors as the session's (:func:`_rig.call`): a STALL or
+        OVERSPEED fault ends the session, a wait that may run out raises ``timeout``."""
         self._check_stop()
+
+        def on_fault(name: str) -> None:
+            if name in ("STALL", "OVERSPEED"):
+                self._fault(SimpleNamespace(fault=name))
+
         try:
-            return fn(*args)
-        except RigReset as exc:  # a reboot, not a lost port: spin the level up again
-            raise _BoardReset(str(exc)) from None
-        except RigDisconnected as exc:
-            raise _LinkLost(str(exc)) from None
-        except RigErrorReply as exc:
-            raise _RigRefused(str(exc)) from None
-        except RigTimeout as exc:
-            if getattr(fn, "__name__", "") == "wait_stable":
-                raise _RigTimeout(str(exc)) from None
-            if not getattr(self.rig, "connected", True):
-                raise _LinkLost(str(exc)) from None
-            raise _BoardReset(f"the rig did not answer ({exc})") from None
-        except RigError as exc:  # e.g. a fault while waiting for a stable speed
-            if "STALL" in str(exc) or "OVERSPEED" in str(exc):
-                self._fault(SimpleNamespace(fault="STALL" if "STALL" in str(exc) else "OVERSPEED"))
-            self._drain()
-            raise _LevelFailed(str(exc)) from None
+            return _rig.call(self.rig, fn, *args, timeout=timeout, on_fault=on_fault)
+        except _LevelFailed:
+            self._drain()  # a reset or a lost port behind the failure is the story to tell
+            raise
 
     def _safe_call(self, fn, *args):
         from ..rig import RigError
@@ -638,11 +656,10 @@ class Session:
         self._safe_call(self.rig.stop)
 
     def _push_rig_settings(self) -> None:
-        for key, value in self.plan.rig.items():
-            try:
-                self._rig(self.rig.set, key, value)
-            except _RigRefused as exc:
-                raise SessionError(f"plan [rig] {key} = {value}: {exc}", "plan") from None
+        try:
+            _rig.push_plan_settings(self.plan, self.rig)
+        except _RigRefused as exc:
+            raise SessionError(str(exc), "plan") from None
 
     def _wait(self, seconds: float) -> None:
         try:
@@ -729,14 +746,6 @@ class Session:
         self._set_state("finished", f"{len(failed)} level(s) failed" if failed else "")
         self._emit(SessionEvent("finished", summary))
         return summary
-
-
-class _RigTimeout(Exception):
-    pass
-
-
-class _RigRefused(Exception):
-    pass
 
 
 def _slot_speed(shot):

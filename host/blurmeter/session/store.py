@@ -122,7 +122,17 @@ CREATE TABLE IF NOT EXISTS log (
     level TEXT NOT NULL,
     text TEXT NOT NULL
 );
+""" + """
+CREATE TABLE IF NOT EXISTS connections (  -- every run and resume: which rig and camera (history)
+    id INTEGER PRIMARY KEY,
+    t_utc TEXT NOT NULL,
+    action TEXT NOT NULL,             -- run | resume
+    rig_url TEXT NOT NULL,
+    camera_spec TEXT NOT NULL,
+    banner TEXT NOT NULL DEFAULT ''
+);
 """
+_CONNECTIONS_SQL = _SCHEMA[_SCHEMA.index("CREATE TABLE IF NOT EXISTS connections"):]
 
 
 #: Columns added to ``captures`` after schema 1, with their SQL types. A new database gets them
@@ -140,7 +150,8 @@ ADDED_CAPTURE_COLUMNS = (
 
 
 class StoreError(Exception):
-    """Session storage failed; ``kind`` is ``"disk-full"``, ``"io"`` or ``"format"``."""
+    """Session storage failed; ``kind`` is ``"disk-full"``, ``"io"``, ``"format"`` or
+    ``"half-made"`` (a folder whose creation never finished)."""
 
     def __init__(self, message: str, kind: str = "io"):
         super().__init__(message)
@@ -203,6 +214,21 @@ def write_durably(path: Path, data: bytes) -> None:
     _fsync_dir(path.parent)
 
 
+def _remove_half_made(folder: Path, tmp_db: Path, made_folder: bool) -> None:
+    """Undo a session folder's creation that failed (best effort: the disk may be full)."""
+    for path in (tmp_db, tmp_db.with_name(tmp_db.name + "-journal"), folder / PLAN_NAME,
+                 folder / ("." + PLAN_NAME + ".tmp")):
+        try:
+            path.unlink()
+        except OSError:
+            pass
+    for path in (folder / "images", folder) if made_folder else (folder / "images",):
+        try:
+            path.rmdir()
+        except OSError:
+            pass
+
+
 def _disk_error(exc: BaseException, what: str) -> StoreError:
     full = (isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT)) or (
         isinstance(exc, sqlite3.OperationalError) and "full" in str(exc).lower())
@@ -221,14 +247,29 @@ class SessionStore:
         self.folder = Path(folder)
         self.db_path = self.folder / DB_NAME
         if not self.db_path.is_file():
+            if (self.folder / PLAN_NAME).is_file():
+                raise StoreError(f"{self.folder} is a half-made session folder: it has a plan but no "
+                                 f"{DB_NAME} (its creation was interrupted, e.g. the disk filled up); "
+                                 "nothing was captured in it: delete it", "half-made")
             raise StoreError(f"{self.folder} is not a blurmeter session (no {DB_NAME})", "format")
-        if readonly:
-            uri = f"file:{self.db_path.resolve()}?mode=ro"
-            self.conn = sqlite3.connect(uri, uri=True, timeout=10, check_same_thread=False)
-        else:
-            self.conn = sqlite3.connect(self.db_path, timeout=10, check_same_thread=False)
-            self._setup()
-        self.conn.row_factory = sqlite3.Row
+        try:
+            if readonly:
+                uri = f"file:{self.db_path.resolve()}?mode=ro"
+                self.conn = sqlite3.connect(uri, uri=True, timeout=10, check_same_thread=False)
+            else:
+                self.conn = sqlite3.connect(self.db_path, timeout=10, check_same_thread=False)
+                self._setup()
+            self.conn.row_factory = sqlite3.Row
+            row = self.session_row()
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{self.folder}/{DB_NAME} cannot be read ({exc}): not a session "
+                             "database, or a damaged one", "format") from None
+        if row is None:
+            self.conn.close()
+            # What an older blurmeter left when the disk filled up mid-creation.
+            raise StoreError(f"{self.folder} is a half-made session folder: {DB_NAME} has no session "
+                             "record (its creation was interrupted, e.g. the disk filled up); nothing "
+                             "was captured in it: delete it", "half-made")
         #: Notes of a schema migration made on opening (read-write only), for the session log.
         self.migrated: list[str] = [] if readonly else self.migrate()
 
@@ -243,6 +284,11 @@ class SessionStore:
         """
         missing = [(n, t) for n, t in ADDED_CAPTURE_COLUMNS if n not in self.capture_columns()]
         version = self.session_row()["schema_version"]
+        try:
+            with self.conn:  # a table added later; created empty in an older folder
+                self.conn.executescript(_CONNECTIONS_SQL)
+        except sqlite3.Error as exc:
+            raise _disk_error(exc, "adding the connections table") from None
         if not missing and version >= SCHEMA_VERSION:
             return []
         try:
@@ -277,28 +323,44 @@ class SessionStore:
         if folder.exists() and any(folder.iterdir()):
             raise StoreError(f"session folder {folder} exists and is not empty; choose another --out "
                              "or resume it with 'blurmeter session resume'", "format")
+        made_folder = not folder.exists()
+        # The database is built under a temporary name and renamed into place whole: a full disk
+        # or a kill mid-way leaves no session.sqlite without its session record (then removed).
+        tmp = folder / f".{DB_NAME}.tmp"
         try:
             (folder / "images").mkdir(parents=True, exist_ok=True)
             write_durably(folder / PLAN_NAME, plan_toml.encode("utf-8"))
-            conn = sqlite3.connect(folder / DB_NAME)
-            conn.execute("PRAGMA journal_mode=WAL")
-            conn.execute("PRAGMA synchronous=FULL")
-            with conn:
-                conn.executescript(_SCHEMA)
-                for name, sql_type in ADDED_CAPTURE_COLUMNS:
-                    conn.execute(f"ALTER TABLE captures ADD COLUMN {name} {sql_type}")
-            with conn:
-                conn.execute("INSERT INTO session (id, schema_version, name, created_utc, state, rig_url, "
-                             "camera_spec, camera_json, banner, blurmeter_version) "
-                             "VALUES (1, ?, ?, ?, 'running', ?, ?, ?, ?, ?)",
-                             (SCHEMA_VERSION, name, utc_now(), rig_url, camera_spec,
-                              json.dumps(camera_info or {}), banner, __version__))
-                conn.executemany("INSERT INTO levels (level_index, velocity, folder, direction, planned) "
-                                 "VALUES (?, ?, ?, ?, ?)",
-                                 [(i, float(v), f, d, per_level)
-                                  for i, (v, f, d) in enumerate(zip(levels, folders, directions))])
-            conn.close()
+            conn = sqlite3.connect(tmp)
+            try:
+                conn.execute("PRAGMA synchronous=FULL")
+                with conn:
+                    conn.executescript(_SCHEMA)
+                    for col, sql_type in ADDED_CAPTURE_COLUMNS:
+                        conn.execute(f"ALTER TABLE captures ADD COLUMN {col} {sql_type}")
+                with conn:
+                    now = utc_now()
+                    conn.execute("INSERT INTO session (id, schema_version, name, created_utc, state, "
+                                 "rig_url, camera_spec, camera_json, banner, blurmeter_version) "
+                                 "VALUES (1, ?, ?, ?, 'running', ?, ?, ?, ?, ?)",
+                                 (SCHEMA_VERSION, name, now, rig_url, camera_spec,
+                                  json.dumps(camera_info or {}), banner, __version__))
+                    conn.executemany("INSERT INTO levels (level_index, velocity, folder, direction, "
+                                     "planned) VALUES (?, ?, ?, ?, ?)",
+                                     [(i, float(v), f, d, per_level)
+                                      for i, (v, f, d) in enumerate(zip(levels, folders, directions))])
+                    conn.execute("INSERT INTO connections (t_utc, action, rig_url, camera_spec, banner) "
+                                 "VALUES (?, 'run', ?, ?, ?)", (now, rig_url, camera_spec, banner))
+            finally:
+                conn.close()
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+            os.replace(tmp, folder / DB_NAME)
+            _fsync_dir(folder)
         except (OSError, sqlite3.Error) as exc:
+            _remove_half_made(folder, tmp, made_folder)
             raise _disk_error(exc, f"creating the session in {folder}") from None
         return cls(folder)
 
@@ -361,10 +423,34 @@ class SessionStore:
                  "UPDATE session SET state = ?, reason = ?, finished_utc = ? WHERE id = 1",
                  (state, reason, finished))
 
-    def set_connection(self, rig_url: str, camera_spec: str, camera_info: dict, banner: str) -> None:
-        self._tx("recording the connection", "UPDATE session SET rig_url = ?, camera_spec = ?, "
-                 "camera_json = ?, banner = ? WHERE id = 1",
-                 (rig_url, camera_spec, json.dumps(camera_info), banner))
+    def set_connection(self, rig_url: str, camera_spec: str, camera_info: dict, banner: str,
+                       action: str = "resume") -> None:
+        """The rig and camera now in use (``session.rig_url`` etc. are the latest); every one is
+        kept in :meth:`connections`, the first run's too."""
+        try:
+            with self.conn:
+                self.conn.execute("UPDATE session SET rig_url = ?, camera_spec = ?, camera_json = ?, "
+                                  "banner = ? WHERE id = 1",
+                                  (rig_url, camera_spec, json.dumps(camera_info), banner))
+                self.conn.execute("INSERT INTO connections (t_utc, action, rig_url, camera_spec, "
+                                  "banner) VALUES (?, ?, ?, ?, ?)",
+                                  (utc_now(), action, rig_url, camera_spec, banner))
+        except sqlite3.Error as exc:
+            raise _disk_error(exc, "recording the connection") from None
+
+    def connections(self) -> list[dict]:
+        """``[{t_utc, action, rig_url, camera_spec, banner}]`` oldest first; for a folder made
+        before the table existed, its recorded connection (the latest) alone."""
+        try:
+            rows = [dict(r) for r in self.conn.execute("SELECT t_utc, action, rig_url, camera_spec, "
+                                                        "banner FROM connections ORDER BY id")]
+        except sqlite3.OperationalError:  # an older database opened read-only
+            rows = []
+        if not rows:
+            info = self.session_row()
+            rows = [{"t_utc": info["created_utc"], "action": "run", "rig_url": info["rig_url"],
+                     "camera_spec": info["camera_spec"], "banner": info["banner"]}]
+        return rows
 
     def set_level(self, level_index: int, **values) -> None:
         allowed = {"status", "reason", "delay_ms", "stable_mps", "direction"}

@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 from .events import CaptureRecord, SessionError
-from .plan import load_plan
+from .plan import PlanError, load_plan
 from .runner import folder_is_locked
 from .store import DB_NAME, PLAN_NAME, SessionStore, StoreError
 
@@ -22,8 +22,12 @@ class SessionView:
         try:
             self.store = SessionStore(self.folder, readonly=True)
         except StoreError as exc:
-            raise SessionError(str(exc), "state") from None
-        self.plan = load_plan(self.folder / PLAN_NAME).as_recorded()
+            raise SessionError(str(exc), "half-made" if exc.kind == "half-made" else "state") from None
+        try:
+            self.plan = load_plan(self.folder / PLAN_NAME).as_recorded()
+        except (PlanError, OSError) as exc:
+            self.store.close()
+            raise SessionError(f"{self.folder}: its {PLAN_NAME} cannot be read ({exc})", "state") from None
 
     @property
     def state(self) -> str:
@@ -108,6 +112,7 @@ class SessionView:
             "folder": str(self.folder), "name": info["name"], "state": self.state,
             "reason": info["reason"], "created_utc": info["created_utc"], "finished_utc": info["finished_utc"],
             "rig": info["rig_url"], "camera": info["camera_spec"], "banner": info["banner"],
+            "connections": self.store.connections(),
             "captures": len(caps), "unusable": sum(1 for c in caps if c["error"]),
             "planned": self.plan.total_images,
             "levels": self.levels(), "calibration": (self.calibration() or {}).get("calibration"),
@@ -139,10 +144,17 @@ def open_session(folder) -> SessionView:
 
 
 def list_sessions(root="runs") -> list[Path]:
-    """Session folders directly under ``root`` (or ``root`` itself), oldest first by name."""
+    """Session folders directly under ``root`` (or ``root`` itself), oldest first by name; a
+    half-made one (a plan, no database) too, so that ``session list`` can say what it is."""
     root = Path(root)
-    if (root / DB_NAME).is_file():
+
+    def is_session(p: Path) -> bool:
+        # a half-made one: the plan and images/ written, the database not (a folder of plans
+        # is not one)
+        return (p / DB_NAME).is_file() or ((p / PLAN_NAME).is_file() and (p / "images").is_dir())
+
+    if is_session(root):
         return [root]
     if not root.is_dir():
         return []
-    return sorted(p for p in root.iterdir() if (p / DB_NAME).is_file())
+    return sorted(p for p in root.iterdir() if p.is_dir() and is_session(p))

@@ -231,16 +231,17 @@ def _marker_patch(scene: SceneConfig, v_actual: float, offset_px: float, fx: _Ef
                                                fx.psf_size_px)
 
 
-def _lcd_lines(velocity_mps: float, v_actual: float, scene: SceneConfig) -> list[str]:
+def _lcd_lines(set_mps: float, v_actual: float, tol_mps: float) -> list[str]:
     return [
-        f"SET  {velocity_mps:5.2f} m/s",
+        f"SET  {set_mps:5.2f} m/s",
         f"v    {v_actual:5.3f} m/s",
-        f"TOL  {scene.speed_tolerance_mps:5.2f} m/s",
+        f"TOL  {tol_mps:5.2f} m/s",
         "STABLE  FIRE",
     ]
 
 
-def render_frame(velocity_mps: float, *, seed=0, scene: SceneConfig | None = None) -> SimFrame:
+def render_frame(velocity_mps: float, *, seed=0, scene: SceneConfig | None = None,
+                 lcd_set_mps: float | None = None, lcd_tol_mps: float | None = None) -> SimFrame:
     """Render one RGB camera frame of the dot moving at ``velocity_mps``.
 
     Parameters
@@ -257,6 +258,10 @@ def render_frame(velocity_mps: float, *, seed=0, scene: SceneConfig | None = Non
         draws unchanged. Equal seeds give equal frames.
     scene : SceneConfig, optional
         Physical parameters; the paper's rig (:data:`DEFAULT_SCENE`) by default.
+    lcd_set_mps, lcd_tol_mps : float, optional
+        What the rig's LCD shows as its target and stability tolerance (m/s), when the caller
+        knows them (the simulated camera: the shot's target and the board's ``tol``); default
+        ``velocity_mps`` and ``scene.speed_tolerance_mps``.
 
     Returns
     -------
@@ -283,7 +288,9 @@ def render_frame(velocity_mps: float, *, seed=0, scene: SceneConfig | None = Non
     if marker is not None:
         patches.append(marker)
     if scene.lcd:
-        box, lcd = _lcd.render_lcd(scene, _lcd_lines(v_req, v_actual, scene))
+        lines = _lcd_lines(v_req if lcd_set_mps is None else float(lcd_set_mps), v_actual,
+                           scene.speed_tolerance_mps if lcd_tol_mps is None else float(lcd_tol_mps))
+        box, lcd = _lcd.render_lcd(scene, lines)
         if lcd.size:
             patches.append((box, _raster.apply_psf(lcd, scene, fx.psf_size_px)))
     image = _raster.sensor_frame(scene, rng, patches, _row_gain(scene, fx))
