@@ -167,3 +167,20 @@ def test_the_simulated_cameras_lcd_shows_the_target_and_the_boards_tolerance(mon
 
     assert _lcd_lines(0.10, 0.106, 0.01)[0] == "SET   0.10 m/s"
     assert _lcd_lines(0.10, 0.106, 0.01)[2] == "TOL   0.01 m/s"
+
+
+def test_the_delay_tuner_knows_when_only_a_negative_delay_would_do():
+    """At 3 m/s the marker of a rig whose camera sits 10.8 mm of travel past a 0.5 m/s shot
+    at 21.5 ms is out of the frame at every delay tried: the search runs into 0 ms."""
+    from blurmeter.session.autodelay import DelayTuner
+    from blurmeter.session.plan import AutoDelay
+
+    tuner = DelayTuner(AutoDelay())
+    tuner.tuned.append((0.5, 21.5))
+    delay = tuner.begin_level(3.0, "CW")
+    for _ in range(8):
+        _, delay = tuner.observe(delay, 3.0, None)
+    assert tuner.below_zero and delay >= 0.0
+    tuner.begin_level(0.5, "CW")
+    assert not tuner.below_zero
+    assert tuner.observe(21.5, 0.5, 0.4) == ("centred", 21.5) and not tuner.below_zero

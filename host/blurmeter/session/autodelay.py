@@ -58,7 +58,9 @@ class DelayTuner:
         guess = settings.px_per_mm * (-1.0 if settings.cw_motion == "left" else 1.0)
         self.slope = {"CW": guess, "CCW": -guess}   # px per mm of marker travel, image x
         self.tuned: list[tuple[float, float]] = []  # (v m/s, delay ms) of centred levels
-        self.wanted_ms: float | None = None  # the level's last correction before clamping
+        #: A delay below 0 was asked for in this level (a correction or a search step was cut
+        #: at 0 ms): the marker may pass the camera before any shot can open.
+        self.below_zero = False
         self._probes: list[tuple[float, float, float]] = []
         self._search = 0
         self._direction = "CW"
@@ -82,7 +84,7 @@ class DelayTuner:
         """Start tuning a level; returns the first delay to try (``start_ms`` or the prediction)."""
         self._probes = []
         self._search = 0
-        self.wanted_ms: float | None = None  # the last correction before clamping to 0..max
+        self.below_zero = False
         self._direction = direction
         self._anchor = self.predict(velocity) if start_ms is None else _clamp(start_ms)
         return self._anchor
@@ -103,7 +105,7 @@ class DelayTuner:
             self._search += 1
             k = (self._search + 1) // 2
             sign = 1 if self._search % 2 else -1
-            return "search", _clamp(self._anchor + sign * k * self.settings.search_step_mm / v)
+            return "search", self._propose(self._anchor + sign * k * self.settings.search_step_mm / v)
         self._search = 0
         self._anchor = delay_ms
         self._probes.append((delay_ms, offset_px, v))
@@ -113,8 +115,12 @@ class DelayTuner:
         k = self._measured_k(v)
         if k is None:
             k = self.slope[self._direction] * v
-        self.wanted_ms = delay_ms - offset_px / k
-        return "adjust", _clamp(self.wanted_ms)
+        return "adjust", self._propose(delay_ms - offset_px / k)
+
+    def _propose(self, delay_ms: float) -> float:
+        if delay_ms < 0:
+            self.below_zero = True
+        return _clamp(delay_ms)
 
     def _measured_k(self, v: float) -> float | None:
         """px per ms from the last two probes with different delays; updates the carried slope."""

@@ -455,15 +455,15 @@ class Session:
                 return delay
             last = "marker not in the frame" if offset is None else f"marker {offset:+.1f} px off centre"
             delay = nxt
-        wanted = self._tuner.wanted_ms
-        if wanted is not None and wanted < 0:
-            # No delay can help: the marker passes the camera before a shot at 0 ms can open.
+        if self._tuner.below_zero:
+            # No delay can help then: the marker passes the camera before a shot at 0 ms opens.
             raise _LevelFailed(
                 f"automatic delay did not centre the marker in {settings.max_tries} probe shots "
-                f"(last: {last}): at {v:g} m/s it would need a negative delay ({wanted:.1f} ms): "
-                "the marker passes the camera's axis sooner after the beam break than the shutter "
-                "opens; move the camera further downstream of the beam (sim://: camera_mm), use a "
-                "camera with less shutter latency, or leave this level out")
+                f"(last: {last}); the probes reached 0 ms, so at {v:g} m/s the marker likely needs a "
+                "negative delay: it passes the camera's axis sooner after the beam break than the "
+                "shutter opens, and no delay_ms or max_tries can fix that: move the camera further "
+                "downstream of the beam (sim://: camera_mm), use a camera with less shutter "
+                "latency, or leave this level out")
         raise _LevelFailed(f"automatic delay did not centre the marker in {settings.max_tries} probe shots "
                            f"(last: {last}); set delay_ms by hand or raise [auto_delay] max_tries")
 
