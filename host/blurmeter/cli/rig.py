@@ -12,12 +12,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import os
 import shlex
 import sys
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
@@ -47,12 +46,9 @@ class _StepFailed(Exception):
 
 
 def _number(text: str, what: str, unit: str, *, positive: bool = False) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"{what}: {text!r} is not a number ({unit})") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{what}: {text!r} is not a finite number ({unit})")
+    from ..rig.settings import finite_number
+
+    value = finite_number(text, what, unit)
     if value < 0 or (positive and value == 0):
         raise ValueError(f"{what}: {text} must be {'> 0' if positive else '>= 0'} {unit}")
     return value

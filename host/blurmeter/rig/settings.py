@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 
 __all__ = ["Setting", "SETTINGS", "MOTION_KEYS", "setting", "default", "parse_value",
-           "check_value"]
+           "check_value", "finite_number"]
 
 
 @dataclass(frozen=True)
@@ -112,6 +112,18 @@ def parse_value(key: str, text: str) -> float | int | str:
         return text
 
 
+def finite_number(text: str, what: str, unit: str) -> float:
+    """``float(text)``, or a ``ValueError`` naming ``what`` and its unit for text that is not a
+    number or is NaN/inf (which the protocol cannot carry)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise ValueError(f"{what}: {text!r} is not a number ({unit})") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{what}: {text!r} is not a finite number ({unit})")
+    return value
+
+
 def check_value(key: str, text: str) -> str:
     """``text`` as the value of ``key`` if it is a finite number the firmware could take.
 
@@ -119,12 +131,7 @@ def check_value(key: str, text: str) -> str:
     a whole-number key, outside the range) with a message naming the key's unit and range; the
     board would refuse these too, but a script should learn it before anything moves."""
     s = setting(key)
-    try:
-        value = float(text)
-    except ValueError:
-        raise ValueError(f"{s.key}: {text!r} is not a number ({s.unit})") from None
-    if not math.isfinite(value):
-        raise ValueError(f"{s.key}: {text!r} is not a finite number ({s.unit})")
+    value = finite_number(text, s.key, s.unit)
     if s.decimals == 0 and value != int(value):
         raise ValueError(f"{s.key}: {text!r} must be a whole number ({s.unit})")
     if not (s.low <= value <= s.high or (s.zero_ok and value == 0)):
