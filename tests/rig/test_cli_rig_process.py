@@ -26,15 +26,18 @@ def _env() -> dict:
     return {**os.environ, "PYTHONUNBUFFERED": "1"}
 
 
-@pytest.mark.parametrize("url", ["sim://?speedup=max&seed=1", "sim://?speedup=1&seed=1"],
-                         ids=["speedup-max", "real-time"])
+@pytest.mark.parametrize("url", ["sim://?speedup=max&seed=1", "sim://?speedup=1&seed=1", "simavr"],
+                         ids=["speedup-max", "real-time", "simavr"])
 def test_monitor_into_head_ends_with_141_and_no_traceback(url):
+    if url == "simavr":
+        url = backend_url("simavr")
     cmd = " ".join(BLURMETER) + f" rig --port '{url}' monitor --tel-ms 20 | head -2; " \
           "echo \"rc=${PIPESTATUS[0]}\""
     done = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, timeout=60,
                           env=_env())
     lines = done.stdout.splitlines()
-    assert len(lines) == 3 and all(" TEL target " in line for line in lines[:2])
+    # two monitor lines (TEL, or simavr's #RESET/#LCD that follow its banner), then the status
+    assert len(lines) == 3 and all(" s  board " in line for line in lines[:2])
     assert lines[2] == "rc=141"
     assert "Traceback" not in done.stderr and len(done.stderr) < 200, done.stderr[:500]
 

@@ -209,3 +209,18 @@ def test_a_board_reset_never_restarts_the_motor(backend):
         st = drv.status()
         assert st.target_mps == 0.0 and st.duty == 0
         assert drv.get("tol") == "0.020"
+
+
+def test_set_speed_is_not_pushed_again_when_the_board_comes_back(capsys):
+    """The issue's case: the cable out at 2 s, back at 5 s; the board reboots with the motor off
+    and stays so (before: the rod spun up again by itself)."""
+    code, out, err = _run(capsys, "-p", "sim://?speedup=max&unplug_after=2&replug_after=3",
+                          "--set", "speed=0.5", "--set", "tol=0.02", "monitor", "--duration", "8",
+                          "--json")
+    docs = [json.loads(line) for line in out.splitlines()]
+    back = next(i for i, d in enumerate(docs) if d["kind"] == "rig-link" and d["link"] == "restored")
+    before = [d for d in docs[:back] if d["kind"] == "rig-telemetry"]
+    after = [d for d in docs[back:] if d["kind"] == "rig-telemetry"]
+    assert code == 0 and "port lost at host" in err and "port back at host" in err
+    assert before and all(d["target_mps"] == 0.5 for d in before)
+    assert len(after) >= 10 and all(d["target_mps"] == 0.0 and d["duty"] == 0 for d in after)

@@ -96,8 +96,10 @@ class RigPresenter(QObject):
         self._unsubscribe = drv.subscribe(self._on_message)
         try:
             tol = float(drv.get("tol"))
-        except Exception:  # an older firmware without the key: keep the paper's 0.01 m/s
-            tol = 0.01
+        except Exception:  # an older firmware without the key: the firmware's default
+            from ...rig.settings import default
+
+            tol = float(default("tol"))
         st = drv.status()
         return drv, url, tol, st
 
