@@ -7,6 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
+from blurmeter.session import SessionError
 from blurmeter.session import store as store_module
 
 from .conftest import check_folder
@@ -140,9 +141,14 @@ def test_board_reset_mid_level_respins_and_loses_nothing(run_session):
 
 
 def test_err_reply_to_a_plan_setting_is_a_clear_error(run_session):
-    run = run_session(TWO_LEVELS + "[rig]\nno_such_key = 1\n", rig_settings="").start()
-    assert run.error is not None and run.error.kind == "plan"
-    assert "no_such_key" in str(run.error) and "ERR 9" in str(run.error)
+    run = run_session(TWO_LEVELS + "[rig]\nno_such_key = 1\n", rig_settings="")
+    with pytest.raises(SessionError) as err:  # at creation: before a folder exists
+        run.start()
+    assert err.value.kind == "plan"
+    assert "no_such_key" in str(err.value) and "ERR 9" in str(err.value)
+    assert not run.folder.exists()
+    run.drv.close()
+    run.cam.close()
 
 
 # ---- shots and images -------------------------------------------------------------------------

@@ -63,7 +63,7 @@ def test_session_captures_every_level_centred_and_calibrates(run_session):
 
 
 def test_events_arrive_in_order_and_progress_counts_to_the_total(run_session):
-    run = run_session(PLAN.replace("[0.0, 0.3, 0.6, 0.9]", "[0.0, 0.5]")).start()
+    run = run_session(PLAN.replace("[0.0, 0.3, 0.6, 0.9]", "[0.0, 0.5]") + "degree = 1\n").start()
     kinds = [e.kind for e in run.events if e.kind not in ("log", "progress", "delay_trial")]
     assert kinds == ["level_started", "capture", "capture", "level_finished",
                      "level_started", "capture", "capture", "level_finished", "finished"]

@@ -368,13 +368,6 @@ def _from_dict(doc: dict) -> Plan:
             raise PlanError(f"[rig] {key} must be a number (a firmware setting), got {value!r}")
         _check_rig_setting(key, value)
     plan = Plan(**kw)
-    if plan.degree > MAX_DEGREE:
-        raise PlanError(f"degree must be 1..{MAX_DEGREE} (as blurmeter calibrate --degree; 0 = no "
-                        f"calibration), got {plan.degree}")
-    if plan.degree and len(plan.levels) < plan.degree + 1:
-        raise PlanError(f"{len(plan.levels)} level(s) cannot calibrate a degree-{plan.degree} fit: it "
-                        f"needs at least {plan.degree + 1} levels (add levels, lower degree, or "
-                        "degree = 0 for images without a calibration)")
     if isinstance(plan.delay_ms, dict):
         for v in plan.levels:
             plan.fixed_delay_for(v)  # every level needs an entry
@@ -384,6 +377,14 @@ def _from_dict(doc: dict) -> Plan:
     for key, value in plan.estimator_params.items():
         if isinstance(value, dict):
             raise PlanError(f"[estimator_params] {key} must be a value, not a table")
+    # A plan that can never calibrate is refused now, not after the whole sweep.
+    if plan.degree > MAX_DEGREE:
+        raise PlanError(f"degree must be 1..{MAX_DEGREE} (as blurmeter calibrate --degree; 0 = no "
+                        f"calibration), got {plan.degree}")
+    if plan.degree and len(plan.levels) < plan.degree + 1:
+        raise PlanError(f"{len(plan.levels)} level(s) cannot calibrate a degree-{plan.degree} fit: it "
+                        f"needs at least {plan.degree + 1} levels (add levels, lower degree, or "
+                        "degree = 0 for images without a calibration)")
     # Validates preset, options, the estimator's name and parameters now, not mid-session.
     plan.make_estimator(plan.pipeline_options())
     return plan
