@@ -43,9 +43,9 @@ def _install_signal_handlers() -> dict:
     seen: list[int] = []
 
     def handler(signum, frame):
-        if os.getpid() != main_pid:  # a forked worker: die as the signal says
-            signal.signal(signum, signal.SIG_DFL)
-            os.kill(os.getpid(), signum)
+        if os.getpid() != main_pid:
+            # A forked worker (batch's pool) that got the group's signal: the main process
+            # winds the pool down; a worker that died here would break it mid-shutdown.
             return
         if seen:
             return
