@@ -13,7 +13,8 @@ from .conftest import simavr_available
 
 def test_missing_toolchain_says_what_to_install(monkeypatch, tmp_path):
     monkeypatch.setattr(simavr, "toolchain_missing", lambda: "avr-gcc is not installed")
-    monkeypatch.setattr(simavr, "BMSIM", tmp_path / "bmsim")
+    monkeypatch.setattr(simavr, "_paths", lambda: simavr._Paths(
+        tmp_path, tmp_path / "bmsim", tmp_path / "blurmeter.elf", tmp_path / "blurmeter.hex"))
     with pytest.raises(serial.SerialException, match="avr-gcc is not installed.*apt-get install gcc-avr"):
         serial.serial_for_url("simavr://")
 
