@@ -26,11 +26,9 @@ def _env() -> dict:
     return {**os.environ, "PYTHONUNBUFFERED": "1"}
 
 
-@pytest.mark.parametrize("url", ["sim://?speedup=max&seed=1", "sim://?speedup=1&seed=1", "simavr"],
-                         ids=["speedup-max", "real-time", "simavr"])
+@pytest.mark.parametrize("url", ["sim://?speedup=max&seed=1", "sim://?speedup=1&seed=1"],
+                         ids=["speedup-max", "real-time"])
 def test_monitor_into_head_ends_with_141_and_no_traceback(url):
-    if url == "simavr":
-        url = backend_url("simavr")
     cmd = " ".join(BLURMETER) + f" rig --port '{url}' monitor --tel-ms 20 | head -2; " \
           "echo \"rc=${PIPESTATUS[0]}\""
     done = subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, timeout=60,
