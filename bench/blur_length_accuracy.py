@@ -10,6 +10,13 @@ Run ``python bench/blur_length_accuracy.py`` (all settings, seeds 1 2 3;
 and writes ``--out`` (default runs/accuracy/accuracy.json), which
 ``blurmeter report`` turns into a page. Minutes of work: never a unit test.
 
+``--outside DIR [DIR ...]`` reads sets of the independent renderer
+(``/work/shared/testkit/render_lab.py``: ``manifest.csv`` with the true
+``blur_length_px``) instead of simulating, and prints per set blur-length's
+RMS error against ``blur_length_px``, its refusals with their reasons, its
+bias per level and the LOIO calibration RMSE (nominal level labels, degree 2,
+0.0-1.0 m/s). Use seeds 1-99 while designing, seeds >= 100 for figures.
+
 ``--estimators`` takes registry names or specs with constructor parameters:
 by default every estimator plus ``blur-length:flicker_hz=0`` (blur-length's
 pure box kernel, without the flicker model), on the same images. The verdict
@@ -41,7 +48,13 @@ def main(argv=None) -> int:
     ap.add_argument("--per-level", type=int, default=10)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", type=Path, default=Path("runs/accuracy/accuracy.json"))
+    ap.add_argument("--outside", type=Path, nargs="+", metavar="DIR",
+                    help="testkit sets (manifest.csv + <v>/<n>.jpg) to measure instead of simulating")
+    ap.add_argument("--per-image", action="store_true", help="with --outside: print every image's error")
     args = ap.parse_args(argv)
+    if args.outside:
+        return outside(args.outside, [s for s in args.estimators if s != "blur-length:flicker_hz=0"]
+                       if args.estimators == ap.get_default("estimators") else args.estimators, args.per_image)
     for spec in args.estimators:
         try:
             estimator_from_spec(spec)
@@ -78,6 +91,66 @@ def main(argv=None) -> int:
         print(f"\nblur-length ({', '.join(f'{k}={v:g}' if isinstance(v, float) else f'{k}={v}' for k, v in params.items())})")
         print(f"worst RMSE {worst:.4f} m/s vs target {TARGET_MPS}: {verdict}")
     print(f"wrote {args.out}")
+    return 0
+
+
+def outside(dirs, specs, per_image=False) -> int:
+    """Measure testkit sets (the independent renderer's manifests) and print the figures."""
+    import collections
+    import csv
+
+    import numpy as np
+
+    from blurmeter.calibration import CalibrationError, fit_inverse
+    from blurmeter.imageio import read_image
+
+    if specs == estimator_names():
+        specs = ["blur-length", "maq"]
+    ests = {s: estimator_from_spec(s) for s in specs}
+    for d in dirs:
+        manifest = d / "manifest.csv"
+        if not manifest.is_file():
+            print(f"{d}: no manifest.csv", file=sys.stderr)
+            return 2
+        rows = list(csv.DictReader(manifest.open()))
+        v = np.array([float(r["velocity"]) for r in rows])
+        truth = np.array([float(r["blur_length_px"]) for r in rows])
+        values = {s: np.full(len(rows), np.nan) for s in specs}
+        reasons = {s: collections.Counter() for s in specs}
+        seconds = {s: 0.0 for s in specs}
+        for i, r in enumerate(rows):
+            img = read_image(d / r["path"])
+            for s, est in ests.items():
+                t = time.perf_counter()
+                res = est.measure(img)
+                seconds[s] += time.perf_counter() - t
+                values[s][i] = res.value
+                if not res.measurable:
+                    reasons[s][res.reason.split(" (")[0][:90]] += 1
+                if per_image and est.unit == "px" and est.name != "maq":
+                    print(f"  {r['path']:12s} truth {truth[i]:6.2f} value {res.value:7.2f} "
+                          f"err {res.value - truth[i]:+6.2f}  {res.reason or ''}")
+        print(f"\n{d} ({len(rows)} images)")
+        for s in specs:
+            x = values[s]
+            ok = np.isfinite(x)
+            line = f"  {s:24s} refused {np.count_nonzero(~ok):3d}/{x.size}"
+            try:
+                fit = fit_inverse(v, x, degree=2, max_velocity=None)
+                line += f"  LOIO RMSE {fit.cv_rmse:.4f} m/s"
+            except CalibrationError as exc:
+                line += f"  LOIO: {exc}"
+            if ests[s].unit == "px" and ests[s].name != "maq" and ok.any():
+                err = x[ok] - truth[ok]
+                line += f"  length err RMS {np.sqrt(np.mean(err ** 2)):.3f} px (max {np.abs(err).max():.2f})"
+            line += f"  {1e3 * seconds[s] / len(rows):.1f} ms/image"
+            print(line)
+            if ests[s].unit == "px" and ests[s].name != "maq" and ok.any():
+                bias = " ".join(f"{lv:.1f}:{np.mean(x[ok & (v == lv)] - truth[ok & (v == lv)]):+.2f}"
+                                for lv in np.unique(v) if (ok & (v == lv)).any())
+                print(f"    bias per level (px) {bias}")
+            for why, n in reasons[s].most_common(4):
+                print(f"    {n:3d} x {why}")
     return 0
 
 

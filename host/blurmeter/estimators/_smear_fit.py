@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-__all__ = ["shape_factor", "fit_smear"]
+__all__ = ["shape_factor", "fit_smear", "StretchedMarginal"]
 
 
 def _sinc(x: np.ndarray) -> np.ndarray:
@@ -69,40 +69,112 @@ def _flicker_basis(k: np.ndarray, u: float, cycles: float, s0: np.ndarray):
 _ANALYTIC_MIN_U = 4.0
 
 
+class StretchedMarginal:
+    """A marginal's transform at stretched frequencies, ``V(s·k)``, about its centroid.
+
+    The marginal of an ellipse along any axis is the same half-disc profile at
+    another width, so the dot's row marginal is its column marginal stretched by
+    the ratio of its widths (1 for a round dot; 0.98-1.02 for a 1 % elliptic
+    print or a card tilted by 8°). Its transform at the fitted grid ``k`` (equally
+    spaced) is a chirp z-transform (Bluestein: three FFTs), exact for the sampled
+    profile, so the stretch is fitted like the length, at a few FFTs per step.
+
+    Parameters
+    ----------
+    profile : numpy.ndarray
+        The column marginal V(y) (real).
+    k : numpy.ndarray
+        The fitted frequencies, equally spaced (cycles/px).
+    """
+
+    def __init__(self, profile: np.ndarray, k: np.ndarray):
+        x = np.asarray(profile, dtype=float)
+        self.k = np.asarray(k, dtype=float)
+        n_in, n_out = x.size, self.k.size
+        y = np.arange(n_in, dtype=float)
+        self.centre = float((x * y).sum() / x.sum())
+        self._y = y
+        self._x = np.stack([x, x * (y - self.centre)])
+        self._dk = float(self.k[1] - self.k[0]) if n_out > 1 else 1.0
+        self._nfft = 1 << int(math.ceil(math.log2(n_in + n_out - 1)))
+        m = np.arange(-(n_in - 1), n_out, dtype=float)
+        self._m, self._mi = m * m, np.mod(m.astype(int), self._nfft)
+        self._j = np.arange(n_out, dtype=float)
+        self._cache = (None, None)
+
+    def at(self, s: float):
+        """``(V(s·k), ∂V(s·k)/∂s)``, both about the centroid (complex arrays on ``k``)."""
+        if self._cache[0] == s:
+            return self._cache[1]
+        beta = s * self._dk
+        y, j = self._y, self._j
+        a = self._x * np.exp(-2j * math.pi * s * self.k[0] * (y - self.centre) - 1j * math.pi * beta * y * y)
+        c = np.zeros(self._nfft, dtype=complex)
+        c[self._mi] = np.exp(1j * math.pi * beta * self._m)
+        conv = np.fft.ifft(np.fft.fft(a, self._nfft, axis=1) * np.fft.fft(c), axis=1)[:, :j.size]
+        out = conv * np.exp(2j * math.pi * beta * j * self.centre - 1j * math.pi * beta * j * j)
+        value, dvalue = out[0], -2j * math.pi * self.k * out[1]
+        self._cache = (s, (value, dvalue))
+        return value, dvalue
+
+
 class _Model:
-    """The stacked real residual of one image's marginals for parameters p = (u, d, a, b)."""
+    """The stacked real residual of one image's marginals for parameters p = (u, d, s, a, b).
 
-    def __init__(self, k, H, V, cycles: float, ridge: float):
-        self.k, self.H, self.V = k, H, V
+    ``V`` is either the column marginal's transform on ``k`` (the stretch s is then held at 1)
+    or a :class:`StretchedMarginal`.
+    """
+
+    def __init__(self, k, H, V, cycles: float, ridge: float, stretch_ridge: float = 0.0):
+        self.k, self.H = k, H
+        self.stretch = isinstance(V, StretchedMarginal)
+        self.V = V
         self.cycles, self.root_ridge = float(cycles), math.sqrt(max(ridge, 0.0))
+        self.root_stretch = math.sqrt(max(stretch_ridge, 0.0))
         self.flicker = self.cycles > 0
+        self.free = [0, 1] + ([2] if self.stretch else []) + ([3, 4] if self.flicker else [])
 
-    def parts(self, u: float, d: float):
-        """V·e^{-2πikd}, the TLS weight and the kernel's pieces (box, cos part, sin part) at (u, d)."""
-        g = self.V * np.exp(-2j * math.pi * self.k * d)
+    def marginal(self, s: float):
+        if self.stretch:
+            return self.V.at(s)
+        return self.V, None
+
+    def parts(self, u: float, d: float, s: float = 1.0):
+        """V(s·k)·e^{-2πikd}, its s-derivative, the TLS weight and the kernel's pieces at (u, d, s)."""
+        shift = np.exp(-2j * math.pi * self.k * d)
+        vs, dvs = self.marginal(s)
+        g = vs * shift
+        dg = dvs * shift if dvs is not None else None
         s0 = shape_factor(self.k, u)
         w = np.sqrt(1.0 + s0 * s0)
         if not self.flicker or u <= 0:
             # No smear, no pattern to weight: a and b drop out (the prior alone holds them at 0).
             zero = np.zeros_like(s0)
-            return g, w, s0, zero, zero
+            return g, dg, w, s0, zero, zero
         ca, cb = _flicker_basis(self.k, u, self.cycles, s0)
-        return g, w, s0, ca, cb
+        return g, dg, w, s0, ca, cb
+
+    def _priors(self, p) -> list:
+        out = []
+        if self.stretch:
+            out.append(self.root_stretch * np.array([p[2] - 1.0]))
+        if self.flicker:
+            out.append(self.root_ridge * np.array([p[3], p[4]]))
+        return out
 
     def residual(self, p) -> np.ndarray:
-        u, d, a, b = p
-        g, w, s0, ca, cb = self.parts(u, d)
+        u, d, s, a, b = p
+        g, _, w, s0, ca, cb = self.parts(u, d, s)
         r = (self.H - g * (s0 + a * ca - 1j * b * cb)) / w
-        out = [r.real, r.imag]
-        if self.flicker:
-            out.append(self.root_ridge * np.array([a, b]))
-        return np.concatenate(out)
+        return np.concatenate([r.real, r.imag] + self._priors(p))
 
     def jacobian(self, p) -> np.ndarray:
-        """∂r/∂p analytically (u by central differences near rest, where ∂/∂u of sinc(k√u) is singular)."""
-        u, d, a, b = p
-        g, w, s0, ca, cb = self.parts(u, d)
+        """∂r/∂p for the free parameters, analytically (u by central differences near rest,
+        where ∂/∂u of sinc(k√u) is singular)."""
+        u, d, s, a, b = p
+        g, dg, w, s0, ca, cb = self.parts(u, d, s)
         h = s0 + a * ca - 1j * b * cb
+        n_prior = (1 if self.stretch else 0) + (2 if self.flicker else 0)
         if u > _ANALYTIC_MIN_U:
             L = math.sqrt(u)
             kl, dl = self.k * L, self.k / (2.0 * L)                    # d(kL)/du
@@ -115,48 +187,60 @@ class _Model:
             # r = (H − g·h)/w with w = √(1 + s0²): the weight moves with u too.
             r = (self.H - g * h) / w
             du_c = (-g * dh - r * (s0 * ds0 / w)) / w
-            dr_du = np.concatenate([du_c.real, du_c.imag] + ([np.zeros(2)] if self.flicker else []))
+            dr_du = np.concatenate([du_c.real, du_c.imag, np.zeros(n_prior)])
         else:
             du = max(0.5, 1e-3 * abs(u))
-            dr_du = (self.residual((u + du, d, a, b)) - self.residual((u - du, d, a, b))) / (2 * du)
+            up, dn = np.array(p, dtype=float), np.array(p, dtype=float)
+            up[0] += du
+            dn[0] -= du
+            dr_du = (self.residual(up) - self.residual(dn)) / (2 * du)
         cols = [2j * math.pi * self.k * g * h / w]
+        if self.stretch:
+            cols.append(-dg * h / w)
         if self.flicker:
             cols += [-g * ca / w, 1j * g * cb / w]
         J = [dr_du]
         for c in cols:
-            col = np.concatenate([c.real, c.imag])
-            J.append(np.concatenate([col, np.zeros(2)]) if self.flicker else col)
+            J.append(np.concatenate([c.real, c.imag, np.zeros(n_prior)]))
+        row = 2 * self.k.size
+        if self.stretch:
+            J[2][row] = self.root_stretch
+            row += 1
         if self.flicker:
-            J[2][-2] = self.root_ridge
-            J[3][-1] = self.root_ridge
+            J[-2][row] = self.root_ridge
+            J[-1][row + 1] = self.root_ridge
         return np.stack(J, axis=1)
 
 
-def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, iterations: int = 30):
-    """Fit (u = L², d) and, with ``cycles`` > 0, the flicker weights (a, b).
+def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, stretch: float = 1.0,
+              stretch_ridge: float = 0.0, iterations: int = 30):
+    """Fit (u = L², d), the stretch s with a :class:`StretchedMarginal` ``V``, and, with
+    ``cycles`` > 0, the flicker weights (a, b).
 
-    Minimises Σ |H − V·h·e^{-2πikd}|² / (1 + sinc²(k√u)) + ridge·(a² + b²) by
-    Levenberg-damped Gauss–Newton. H and V carry the same noise per frequency
-    bin (both sum every window pixel once), so the residual's variance is
-    (1 + |h|²) times it: dividing by that is the maximum-likelihood (total
-    least squares) fit. Without it a longer smear that damps V's noise looks
-    better, and the estimate is biased upwards in noisy frames. ``ridge`` is
-    the noise variance per stacked residual over the prior variance of a and b.
-    a and b start from their closed-form (linear) solution at the start (u, d).
+    Minimises Σ |H − V(s·k)·h·e^{-2πikd}|² / (1 + sinc²(k√u)) + ridge·(a² + b²)
+    + stretch_ridge·(s − 1)² by Levenberg-damped Gauss–Newton. H and V carry
+    the same noise per frequency bin (both sum every window pixel once), so the
+    residual's variance is (1 + |h|²) times it: dividing by that is the
+    maximum-likelihood (total least squares) fit. Without it a longer smear
+    that damps V's noise looks better, and the estimate is biased upwards in
+    noisy frames. ``ridge`` and ``stretch_ridge`` are the noise variance per
+    stacked residual over the prior variances of a, b and of s − 1. a and b
+    start from their closed-form (linear) solution at the start (u, d, s).
 
     Returns
     -------
-    u, d, (a, b), relative residual, objective
-        The objective is the minimised sum (residual plus prior), which
+    u, d, (a, b), relative residual, objective, s
+        The objective is the minimised sum (residual plus priors), which
         compares fits of one image with different ``cycles``.
     """
-    model = _Model(k, H, V, cycles, ridge)
-    p = np.array([u, d, 0.0, 0.0])
+    model = _Model(k, H, V, cycles, ridge, stretch_ridge)
+    p = np.array([u, d, stretch if model.stretch else 1.0, 0.0, 0.0])
+    free = np.array(model.free)
     if model.flicker and u > 0:
-        J = model.jacobian(p)[:, 2:]
+        J = model.jacobian(p)[:, -2:]
         r = model.residual(p)
-        p[2:] = np.linalg.solve(J.T @ J + 1e-12 * np.eye(2), -J.T @ r)
-    npar = 4 if model.flicker else 2
+        p[3:] = np.linalg.solve(J.T @ J + 1e-12 * np.eye(2), -J.T @ r)
+    npar = free.size
     r = model.residual(p)
     sse = float(r @ r)
     lam = 1e-3
@@ -168,7 +252,7 @@ def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, iterati
         for _ in range(8):
             step = np.linalg.solve(A + lam * np.diag(np.diag(A)) + 1e-12 * np.eye(npar), -g)
             p_new = p.copy()
-            p_new[:npar] += step
+            p_new[free] += step
             r_new = model.residual(p_new)
             sse_new = float(r_new @ r_new)
             if sse_new <= sse:
@@ -181,5 +265,5 @@ def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, iterati
     n = 2 * k.size
     fit_sse = float(r[:n] @ r[:n])
     scale = float(np.vdot(H, H).real) / 2.0
-    return (float(p[0]), float(p[1]), (float(p[2]), float(p[3])),
-            (math.sqrt(fit_sse / scale) if scale > 0 else math.inf), sse)
+    return (float(p[0]), float(p[1]), (float(p[3]), float(p[4])),
+            (math.sqrt(fit_sse / scale) if scale > 0 else math.inf), sse, float(p[2]))

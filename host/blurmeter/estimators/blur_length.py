@@ -53,7 +53,8 @@ import math
 import cv2
 import numpy as np
 
-from ._smear_fit import fit_smear
+from ._marker_ink import dot_coverage, find_dot
+from ._smear_fit import StretchedMarginal, fit_smear
 from .base import Estimator
 
 __all__ = ["BlurLength", "linear_table"]
@@ -131,7 +132,8 @@ class BlurLength(Estimator):
 
     def __init__(self, options=None, *, tone_curve: str = "srgb", gamma: float = 2.2, margin_px: int = 16,
                  max_frequency: float = 0.3, max_residual: float = 0.08, max_negative_px: float = 4.0,
-                 flicker_hz=(100.0, 120.0), exposure_s: float = 1.0 / 60.0, flicker_prior: float = 0.1):
+                 flicker_hz=(100.0, 120.0), exposure_s: float = 1.0 / 60.0, flicker_prior: float = 0.1,
+                 stretch_prior: float = 0.05):
         super().__init__(options)
         candidates = tuple(flicker_hz) if isinstance(flicker_hz, (list, tuple)) else (flicker_hz,)
         for name, value in ([("flicker_hz", f) for f in candidates]
@@ -157,6 +159,7 @@ class BlurLength(Estimator):
         self.max_negative_px = float(max_negative_px)
         self.flicker_hz = tuple(float(f) for f in candidates)
         self.exposure_s, self.flicker_prior = float(exposure_s), float(flicker_prior)
+        self.stretch_prior = float(stretch_prior)
         self._table = linear_table(tone_curve, self.gamma)
 
     def params(self) -> dict:
@@ -164,7 +167,8 @@ class BlurLength(Estimator):
                 "max_frequency": self.max_frequency, "max_residual": self.max_residual,
                 "max_negative_px": self.max_negative_px,
                 "flicker_hz": self.flicker_hz[0] if len(self.flicker_hz) == 1 else list(self.flicker_hz),
-                "exposure_s": self.exposure_s, "flicker_prior": self.flicker_prior}
+                "exposure_s": self.exposure_s, "flicker_prior": self.flicker_prior,
+                "stretch_prior": self.stretch_prior}
 
     @property
     def flicker_cycles(self) -> tuple:
@@ -181,99 +185,15 @@ class BlurLength(Estimator):
             return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
         return v ** self.gamma if self.tone_curve == "gamma" else v
 
-    def _window(self, lin: np.ndarray):
-        """Rows/columns of the marker's smear (>= 15 % ink, smoothed; more in noisy crops) plus the
-        margin, or a reason."""
-        paper = float(np.median(lin[::4, ::4]))
-        if paper <= 0:
-            return None, "the crop is black"
-        # Smoothing first: a 5x5 mean cuts the sensor noise fivefold, so the 15 % level
-        # (far below half of the smear's ramps) is safe even in high-ISO frames.
-        smooth = cv2.blur(lin.astype(np.float32), (5, 5))
-        # Each row against its own paper level (every 4th column; the marker covers under half
-        # of any row): flicker bands and uneven light then cannot pass for ink.
-        rows_paper = np.median(smooth[:, ::4], axis=1, keepdims=True)
-        if not np.all(rows_paper > 0):
-            return None, "the crop has black rows"
-        smooth /= rows_paper
-        # Ink is what lies below the paper by 15 %, or by 5 noise sigmas of the smoothed crop
-        # when the noise is stronger (the paper's noise ladder reaches sigma = 0.4 of full scale).
-        sample = smooth[::4, ::4]
-        noise = 1.4826 * float(np.median(np.abs(sample - np.median(sample))))
-        level = max(0.15, 5.0 * noise)
-        if level > 0.6:
-            return None, (f"the crop is too noisy to find the marker (noise {noise:.0%} of the paper's "
-                          f"level after smoothing)")
-        dark = smooth < 1.0 - level
-        rows = np.flatnonzero(dark.sum(axis=1) >= 3)
-        cols = np.flatnonzero(dark.sum(axis=0) >= 3)
-        if rows.size < 5 or cols.size < 5 or not (smooth < 0.5).any():
-            return None, "no dark marker in the crop (nothing below half the paper's level)"
-        m = self.margin_px
-        h, w = lin.shape
-        y0, y1, x0, x1 = rows[0] - m, rows[-1] + m + 1, cols[0] - m, cols[-1] + m + 1
-        if y0 < 0 or x0 < 0 or y1 > h or x1 > w:
-            return None, (f"the marker's smear reaches the edge of the {w}×{h} crop (rows {rows[0]}–{rows[-1]}, "
-                          f"columns {cols[0]}–{cols[-1]}): its length cannot be measured")
-        if (y1 - y0) * (x1 - x0) > 0.7 * h * w:
-            return None, "the dark region fills most of the crop: no paper around the marker to flat-field by"
-        return (y0, y1, x0, x1), None
-
-    @staticmethod
-    def _flat_field(lin: np.ndarray, win, band_rows: int = 15) -> np.ndarray | None:
-        """The paper's level over the window: a smooth fit times a per-row gain.
-
-        A quadratic in (x, y) is fitted to every 3rd pixel of paper around the
-        window (uneven light, vignetting, exposure). A rolling shutter in
-        flickering light adds bands along the rows, which a quadratic cannot
-        follow; each window row's gain is therefore the mean ratio of its own
-        paper pixels, left and right of the marker, to the fit, smoothed over
-        ``band_rows`` rows (bands are hundreds of rows apart; the noise is not).
-        """
-        y0, y1, x0, x1 = win
-        h, w = lin.shape
-        ys, xs = np.mgrid[0:h:3, 0:w:3]
-        keep = ~((ys >= y0 - 3) & (ys < y1 + 3) & (xs >= x0 - 3) & (xs < x1 + 3))
-        if keep.sum() < 100:
-            return None
-        a = ys[keep] * (2.0 / h) - 1.0
-        b = xs[keep] * (2.0 / w) - 1.0
-        X = np.stack([np.ones_like(a), a, b, a * a, a * b, b * b])
-        # Normal equations: the six unknowns are well conditioned on [-1, 1] coordinates,
-        # and a 6x6 solve is ~30x faster than lstsq on the 10^4 x 6 design matrix.
-        coef = np.linalg.solve(X @ X.T, X @ lin[ys[keep], xs[keep]])
-
-        def surface(r0, r1, c0, c1):
-            a = (np.arange(r0, r1) * (2.0 / h) - 1.0)[:, None]
-            b = (np.arange(c0, c1) * (2.0 / w) - 1.0)[None, :]
-            return coef[0] + coef[1] * a + coef[2] * b + coef[3] * a * a + coef[4] * a * b + coef[5] * b * b
-
-        bg = surface(y0, y1, x0, x1)
-        sides = [(0, max(x0 - 3, 0)), (min(x1 + 3, w), w)]
-        num = np.zeros(y1 - y0)
-        cnt = 0
-        for c0, c1 in sides:
-            if c1 - c0 >= 4:
-                num += (lin[y0:y1, c0:c1] / surface(y0, y1, c0, c1)).sum(axis=1)
-                cnt += c1 - c0
-        if cnt >= 20:
-            gain = num / cnt
-            k = min(band_rows, gain.size)
-            pad = np.pad(gain, (k // 2, k - 1 - k // 2), mode="edge")
-            gain = np.convolve(pad, np.full(k, 1.0 / k), mode="valid")
-            bg = bg * gain[:, None]
-        return bg
-
     def _measure(self, grey: np.ndarray):
         lin = self._linear(grey)
-        win, reason = self._window(lin)
+        core, reason = find_dot(lin, self.margin_px)
         if reason is not None:
             return self.fail(reason)
-        bg = self._flat_field(lin, win)
-        if bg is None or not np.all(bg > 0):
-            return self.fail("not enough paper around the marker to flat-field by")
+        c, win, reason = dot_coverage(lin, core, self.margin_px)
+        if reason is not None:
+            return self.fail(reason)
         y0, y1, x0, x1 = win
-        c = 1.0 - lin[y0:y1, x0:x1] / bg
         contrast = float(np.percentile(c, 99.5))
         if contrast < 0.2:
             return self.fail(f"the marker's contrast is too low ({contrast:.0%} of the paper's level)")
@@ -300,34 +220,40 @@ class BlurLength(Estimator):
             Hu = Hu * np.exp((2j * math.pi * shear) * np.outer(yy - y_mid, ku))
         Hu = Hu.sum(axis=0)
         v_real = c.sum(axis=1)
-        Vu = np.fft.rfft(v_real, n=n)[use]
         # Start: offset from the centroids, L² from the second moments (var H - var V = L²/12,
         # the shear's share removed by the conditional variance of x given y).
         mx, vx = _moments(c.sum(axis=0))
         my, vy = _moments(v_real)
         vx -= shear * shear * vy
-        u, d = float(np.clip(12.0 * (vx - vy), -25.0, float(nc * nc))), mx - my
+        u = float(np.clip(12.0 * (vx - vy), -25.0, float(nc * nc)))
+        if self.stretch_prior > 0:
+            # V about its centroid, stretched: H's offset is then H's own position.
+            Vu, d = StretchedMarginal(v_real, ku), mx
+        else:
+            Vu, d = np.fft.rfft(v_real, n=n)[use], mx - my
         cycles, *others = self.flicker_cycles
-        ridge = 0.0
-        if cycles > 0:
-            # The prior's weight: the noise per stacked residual (real or imaginary part of one
-            # bin), half the pixel variance of the paper rows above and below the smear times the
-            # window's pixel count, over the prior's variance. JPEG correlates the noise (2-3x more
-            # per bin at quality 75), which loosens the prior as much; refitting with the noise
-            # read from the fit's own residual was tried and changed no sweep's RMSE.
-            edge = max(self.margin_px // 2, 2)
-            sigma = float(np.concatenate([c[:edge], c[-edge:]]).std())
-            ridge = 0.5 * nr * nc * sigma * sigma / self.flicker_prior ** 2
-        fit = fit_smear(ku, Hu, Vu, u, d, cycles=cycles, ridge=ridge)
+        # The priors' weights: the noise per stacked residual (real or imaginary part of one
+        # bin), half the pixel variance of the paper rows above and below the smear times the
+        # window's pixel count, over the prior's variance. JPEG correlates the noise (2-3x more
+        # per bin at quality 75), which loosens the priors as much; refitting with the noise
+        # read from the fit's own residual was tried and changed no sweep's RMSE.
+        edge = max(self.margin_px // 2, 2)
+        sigma = float(np.concatenate([c[:edge], c[-edge:]]).std())
+        noise_var = 0.5 * nr * nc * sigma * sigma
+        ridge = noise_var / self.flicker_prior ** 2 if cycles > 0 else 0.0
+        stretch_ridge = noise_var / self.stretch_prior ** 2 if self.stretch_prior > 0 else 0.0
+        fit = fit_smear(ku, Hu, Vu, u, d, cycles=cycles, ridge=ridge, stretch_ridge=stretch_ridge)
         hz = self.flicker_hz[0]
         if others and fit[0] >= _SELECT_MIN_PX ** 2:
             for f, n_alt in zip(self.flicker_hz[1:], others):
-                alt = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=n_alt, ridge=ridge)
+                alt = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=n_alt, ridge=ridge, stretch=fit[5],
+                                stretch_ridge=stretch_ridge)
                 if alt[4] < fit[4]:
                     fit, hz = alt, f
-        u, d, (fa, fb), resid, _ = fit
+        u, d, (fa, fb), resid, _, stretch = fit
         signed = math.copysign(math.sqrt(abs(u)), u)
         details = {"signed_length_px": signed, "shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
+                   "marker_stretch": stretch,
                    "window_px": [int(x0), int(y0), int(x1 - x0), int(y1 - y0)], "contrast": contrast}
         if cycles > 0:
             details.update(flicker_hz=hz, flicker_weights=[float(fa), float(fb)],

@@ -1,0 +1,180 @@
+"""The dot's ink coverage for ``blur-length``: find the dot, and divide out everything that is not it.
+
+A small card on a rod puts more than the dot into the paper's crop: the card's
+own edges (smeared by the same motion), the background beyond them, their
+shadow, the rod. Taking every dark pixel for the marker then takes the card's
+smear for the dot's (the smear "reaches the edge of the crop"). Two steps keep
+the dot alone:
+
+* **the dot** is the connected region darker than half the paper's level that
+  holds the crop's centre (the paper's crop is centred on the marker): the
+  card's edges lie beyond the dot's smear by the card's margin, so at half
+  level they never join it;
+* **the level without the dot** is a product ``g(y)·b(x)``: ``b`` is the
+  column profile of the rows just above and below the dot (card paper, the
+  card's smeared edges, the shadow and background beyond them, all of which
+  run across the motion's rows), ``g`` the row gain read from the columns
+  beside the dot (uneven light, vignetting, exposure level, rolling-shutter
+  flicker bands). The coverage is then ``c = (g·b − I) / (g·p)`` with ``p``
+  the card paper's own level: the dot's ink, whatever else is in the rows.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+__all__ = ["find_dot", "dot_coverage"]
+
+#: Half the paper's level: ink (4 % reflectance on 85 % paper) is far below, a shadow or a
+#: grey background usually above; the dot's half-level region is its own outline.
+_CORE_LEVEL = 0.5
+#: Columns kept clear of the dot's core on each side when reading the row gains: half the
+#: longest smear the rig makes (90 px at 1 m/s and 1/55 s) and the lens blur.
+_SMEAR_PAD_PX = 60
+#: Rows of paper above and below the window from which the column profile is read.
+_BAND_ROWS = 28
+
+
+def find_dot(lin: np.ndarray, margin_px: int):
+    """The dot's core (half-level region holding the crop's centre) and its bounding box.
+
+    Parameters
+    ----------
+    lin : numpy.ndarray
+        The crop in linear light (2-D float).
+    margin_px : int
+        Rows of paper kept above and below the core in the measuring window.
+
+    Returns
+    -------
+    (core_box, None) or (None, reason)
+        ``core_box`` is ``(r0, r1, c0, c1)`` (inclusive) of the chosen dark region.
+    """
+    h, w = lin.shape
+    smooth = cv2.blur(lin.astype(np.float32), (5, 5))
+    paper = float(np.percentile(smooth[::4, ::4], 90))
+    if not paper > 0:
+        return None, "the crop is black: no paper to measure the marker against"
+    # Noise from differences 5 px apart (independent after the 5x5 mean): edges, card and
+    # background barely move their median, unlike the spread of the pixel values themselves.
+    diff = smooth[::2, 5::4] - smooth[::2, 1:-4:4]
+    noise = 1.4826 * float(np.median(np.abs(diff))) / np.sqrt(2.0) / paper
+    if 5.0 * noise > 0.6:
+        return None, (f"the crop is too noisy to find the marker (noise {noise:.0%} of the paper's "
+                      f"level after smoothing)")
+    core = (smooth < _CORE_LEVEL * paper).astype(np.uint8)
+    n, labels, stats, centroids = cv2.connectedComponentsWithStats(core, connectivity=8)
+    if n <= 1:
+        return None, "no dark marker in the crop (nothing below half the paper's level)"
+    label = int(labels[h // 2, w // 2])
+    if label == 0:
+        # The centre is paper: the nearest sizeable dark region (the marker sits off the crop's
+        # centre in a misaligned dataset; the refusals below still judge it).
+        big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= 100]
+        if not big:
+            return None, "no dark marker in the crop (no dark region of 100 px or more)"
+        label = min(big, key=lambda i: float(np.hypot(*(centroids[i] - (w / 2, h / 2)))))
+    x, y, cw, ch, area = (int(v) for v in stats[label])
+    if ch < 5 or cw < 5:
+        return None, "no dark marker in the crop (the dark region near the centre is a few pixels)"
+    r0, r1, c0, c1 = y, y + ch - 1, x, x + cw - 1
+    if r0 - margin_px - _BAND_ROWS < 0 or r1 + margin_px + _BAND_ROWS >= h or c0 <= 0 or c1 >= w - 1:
+        return None, (f"the marker's smear reaches the edge of the {w}×{h} crop (rows {r0}–{r1}, "
+                      f"columns {c0}–{c1}): its length cannot be measured")
+    return (r0, r1, c0, c1), None
+
+
+def _running_mean(x: np.ndarray, k: int) -> np.ndarray:
+    k = max(1, min(k, x.size))
+    pad = np.pad(x, (k // 2, k - 1 - k // 2), mode="edge")
+    return np.convolve(pad, np.full(k, 1.0 / k), mode="valid")
+
+
+def _running_mean_2d(x: np.ndarray, k: int) -> np.ndarray:
+    return cv2.blur(x.astype(np.float64)[None, :], (k, 1), borderType=cv2.BORDER_REFLECT)[0]
+
+
+def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15):
+    """The dot's ink coverage over a window around its smear.
+
+    Parameters
+    ----------
+    lin : numpy.ndarray
+        The crop in linear light.
+    core_box : tuple
+        ``(r0, r1, c0, c1)`` from :func:`find_dot`.
+    margin_px : int
+        Paper kept around the smear in the window.
+    gain_rows : int
+        Rows over which the row gains are smoothed (flicker bands are hundreds of rows apart).
+
+    Returns
+    -------
+    (c, window, None) or (None, None, reason)
+        ``c`` is the coverage (0 on paper, about 0.95 under full ink) over ``window`` =
+        ``(y0, y1, x0, x1)`` (half-open); ``window`` bounds the smear with ``margin_px`` of paper.
+    """
+    h, w = lin.shape
+    r0, r1, c0, c1 = core_box
+    y0, y1 = r0 - margin_px, r1 + margin_px + 1
+    top, bottom = y0 - _BAND_ROWS, y1 + _BAND_ROWS
+    region = lin[top:bottom]
+    band = np.r_[0:_BAND_ROWS, region.shape[0] - _BAND_ROWS:region.shape[0]]
+    m0, m1 = max(c0 - _SMEAR_PAD_PX, 0), min(c1 + _SMEAR_PAD_PX + 1, w)
+    side = np.r_[0:m0, m1:w]
+    if side.size < 20:
+        return None, None, "the dark region fills most of the crop: no paper beside the marker to flat-field by"
+    # g(y)·b(x): alternate the row gains (from the columns beside the dot) and the column
+    # profile (from the rows above and below it); medians, so grain, texture and the card's
+    # slightly slanted edges do not pull them.
+    g = np.median(region[:, side], axis=1)
+    if not np.all(g > 0):
+        return None, None, "the crop has black rows"
+    nb = region.shape[0]
+    above, below = slice(0, _BAND_ROWS), slice(nb - _BAND_ROWS, nb)
+    # Linear in y between the bands' centres: light that falls off along a slant and the card's
+    # slightly slanted edges are followed, not only what is the same in every row.
+    t = ((np.arange(nb) - (_BAND_ROWS - 1) / 2.0) / (nb - _BAND_ROWS))[:, None]
+    for _ in range(2):
+        # Means (not medians: half the noise) of 7 columns: the profile's own noise is common
+        # to every row of the window and would pass into the row marginal whole.
+        prof = [_running_mean_2d((region[rows] / g[rows, None]).mean(axis=0), 7) for rows in (above, below)]
+        level0 = prof[0][None, :] * (1.0 - t) + prof[1][None, :] * t
+        if not np.all(level0 > 0):
+            return None, None, "the crop has black columns above or below the marker"
+        b = level0.mean(axis=0)
+        bright = side[b[side] >= 0.6 * b[side].max()]
+        if bright.size < 10:
+            bright = side
+        g = _running_mean(np.median(region[:, bright] / level0[:, bright], axis=1), gain_rows)
+    level = g[:, None] * level0
+    # The dot's ink takes (paper − ink) off the card paper's level, wherever the card's own edge
+    # is: divide by the paper's level, a straight line through the bright columns near the dot.
+    near = np.arange(m0, m1)
+    paper_cols = near[b[near] >= 0.92 * b[near].max()]
+    if paper_cols.size >= 10:
+        slope, icpt = np.polyfit(paper_cols.astype(float), b[paper_cols], 1)
+        paper = icpt + slope * np.arange(w)
+    else:
+        paper = np.full(w, float(b[near].max()))
+    cov = (level - region) / (g[:, None] * paper[None, :])
+    win_rows = slice(_BAND_ROWS, region.shape[0] - _BAND_ROWS)
+    c_rows = cov[win_rows]
+    # The smear's ends along the rows: from the core outwards to where the row marginal falls
+    # to 1 % of its peak (the lens' and the smear's tails end there), then the margin.
+    hm = c_rows[:, m0:m1].sum(axis=0)
+    hm = _running_mean(hm, 3)
+    thr = 0.01 * float(hm.max())
+    left, right = c0 - m0, c1 - m0
+    while left > 0 and hm[left] > thr:
+        left -= 1
+    while right < hm.size - 1 and hm[right] > thr:
+        right += 1
+    x0, x1 = m0 + left - margin_px, m0 + right + margin_px + 1
+    if x0 < 0 or x1 > w or (left == 0 and m0 == 0) or (right == hm.size - 1 and m1 == w):
+        return None, None, (f"the marker's smear reaches the edge of the {w}×{h} crop (rows {r0}–{r1}, "
+                            f"columns {m0 + left}–{m0 + right}): its length cannot be measured")
+    if not np.all(paper[x0:x1] > 0):
+        return None, None, "not enough paper around the marker to flat-field by"
+    return c_rows[:, x0:x1], (y0, y1, x0, x1), None
