@@ -29,8 +29,10 @@ def test_reads_the_true_smear_length_over_the_whole_range(scene):
         values.append(r.value)
         truth.append(f.blur_px)
     err = np.array(values) - np.array(truth)
-    # Within 0.5 px from 7 to 70 px (MAQ saturates above ~0.7 m/s; this does not), ~1 px at rest.
-    assert np.abs(err[1:]).max() < 0.5
+    # Within 0.6 px from 7 to 70 px (MAQ saturates above ~0.7 m/s; this does not), ~1 px at rest.
+    # (Revision 2 held 0.5 px on these frames; revision 3 reads the paper's level from the rows
+    # above and below the dot, whose noise is common to every row: 0.58 px at 70 px here.)
+    assert np.abs(err[1:]).max() < 0.6
     assert abs(err[0]) < 1.5
     assert np.all(np.diff(values) > 5.0)          # monotonic: every 0.1 m/s step adds ~7 px
 
@@ -160,7 +162,7 @@ def test_in_steady_light_the_flicker_kernel_costs_under_a_tenth_of_a_pixel():
     for i, v in enumerate((0.2, 0.6, 1.0)):
         f = render_frame(v, seed=30 + i, scene=CLASSIC_SCENE)
         r, b = EST.measure(_jpeg(f.image)), BOX.measure(_jpeg(f.image))
-        assert abs(r.value - b.value) < 0.1
+        assert abs(r.value - b.value) < 0.12       # revision 2: < 0.1 (its paper level had no noise)
         assert "flicker_weights" not in b.details
         if v >= 0.6:                    # long enough to show a pattern: none is read where none is
             assert r.details["flicker_depth"] < 0.03
@@ -191,3 +193,63 @@ def test_flicker_options_are_checked_and_recorded():
         get_estimator("blur-length", flicker_hz=-50.0)
     with pytest.raises(ValueError, match="needs exposure_s > 0"):
         get_estimator("blur-length", exposure_s=0.0)
+
+
+# -- the marker's own shape and the card around it (issue 15) -----------------------------------------
+def _warp(image, sx, sy, centre=(449.0, 719.0)):
+    """The frame scaled by sx along the motion and sy across it about the marker: a dot that
+    is sx/sy elliptic, or a card foreshortened by a tilt (the smear scales with sx too)."""
+    cx, cy = centre
+    m = np.array([[sx, 0.0, (1 - sx) * cx], [0.0, sy, (1 - sy) * cy]])
+    return cv2.warpAffine(image, m, (image.shape[1], image.shape[0]), flags=cv2.INTER_CUBIC,
+                          borderMode=cv2.BORDER_REFLECT)
+
+
+@pytest.mark.parametrize("v", [0.3, 0.8])
+def test_the_length_does_not_follow_the_dots_size_stretch_or_tilt(v):
+    base_scene = CLASSIC_SCENE.replace(sensor_noise=False)
+    base = EST.measure(render_frame(v, seed=3, scene=base_scene).image).value
+    tilt = math.cos(math.radians(8.0))
+    moved = {}
+    for name, d in (("dot -10 %", 0.9), ("dot +10 %", 1.1)):
+        f = render_frame(v, seed=3, scene=base_scene.replace(dot_diameter_m=0.030 * d))
+        moved[name] = EST.measure(f.image).value - base
+    frame = render_frame(v, seed=3, scene=base_scene).image
+    for name, sx, sy in (("1 % along", 1.01, 1.0), ("1 % across", 1.0, 1.01),
+                         ("8° tilt along", tilt, 1.0), ("8° tilt across", 1.0, tilt)):
+        r = EST.measure(_warp(frame, sx, sy))
+        assert r.measurable, (name, r.reason)
+        moved[name] = r.value / sx - base            # stretched along the motion, the smear is sx·L
+    assert max(abs(m) for m in moved.values()) <= 0.3, moved
+    # Revision 2 took the dot for round: a 1 % stretch along the motion moved it by ~1.5 px.
+    round_dot = get_estimator("blur-length", stretch_prior=0)
+    r0 = round_dot.measure(frame).value
+    assert abs(round_dot.measure(_warp(frame, 1.01, 1.0)).value / 1.01 - r0) > 0.5
+
+
+def _with_card_edges(image, blur_px, centre_x=449.0, dot_radius_px=63.0, gap_px=40.0, background=0.35):
+    """The frame on a small card: its left and right edges ``gap_px`` beyond the dot's smear,
+    smeared by the same motion (ramps of ``blur_px``), a dark background and a shadow beyond."""
+    lin = linear_table("srgb")[image]
+    x = np.arange(image.shape[1], dtype=float)
+    reach = dot_radius_px + blur_px / 2 + gap_px
+    card = np.ones_like(x)
+    for edge, sign in ((centre_x - reach, 1.0), (centre_x + reach, -1.0)):
+        ramp = np.clip(0.5 + sign * (x - edge) / max(blur_px, 1.0), 0.0, 1.0)
+        card = np.minimum(card, ramp)
+    shadow = 1.0 - 0.3 * np.exp(-0.5 * ((np.abs(x - centre_x) - reach - blur_px / 2 - 12.0) / 6.0) ** 2)
+    level = card + (1.0 - card) * background * shadow
+    out = lin * level[None, :, None]
+    return np.clip(np.round(255.0 * np.where(out <= 0.0031308, 12.92 * out,
+                                             1.055 * out ** (1 / 2.4) - 0.055)), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("v", [0.0, 0.5, 1.0])
+def test_the_cards_edges_and_shadow_in_the_crop_change_neither_the_length_nor_the_verdict(v):
+    f = render_frame(v, seed=5, scene=DEFAULT_SCENE.replace(trigger_jitter_px=0.0))
+    plain = EST.measure(f.image)
+    carded = EST.measure(_with_card_edges(f.image, f.blur_px, centre_x=f.marker_xy[0]))
+    assert plain.measurable and carded.measurable, carded.reason
+    # At rest the value is the square root of a noisy L² near 0 (0 to ~1 px): looser there.
+    assert abs(carded.value - plain.value) <= (0.6 if v == 0 else 0.3), (plain.value, carded.value)
+    assert carded.value == pytest.approx(f.blur_px, abs=1.0 if v == 0 else 0.5)

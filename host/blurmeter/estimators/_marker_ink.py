@@ -33,7 +33,12 @@ _CORE_LEVEL = 0.5
 #: longest smear the rig makes (90 px at 1 m/s and 1/55 s) and the lens blur.
 _SMEAR_PAD_PX = 60
 #: Rows of paper above and below the window from which the column profile is read.
-_BAND_ROWS = 28
+_BAND_ROWS = 40
+#: Columns averaged in the column profile (its noise is common to every row of the window).
+_PROFILE_COLS = 9
+#: Largest noise (of the paper level, after the 5x5 mean) at which the dot is still looked for:
+#: 8x the outside renderer's lab frames, 2.5x a sigma = 0.05 noise ladder step (read within 1 px).
+_MAX_NOISE = 0.05
 
 
 def find_dot(lin: np.ndarray, margin_px: int):
@@ -60,7 +65,7 @@ def find_dot(lin: np.ndarray, margin_px: int):
     # background barely move their median, unlike the spread of the pixel values themselves.
     diff = smooth[::2, 5::4] - smooth[::2, 1:-4:4]
     noise = 1.4826 * float(np.median(np.abs(diff))) / np.sqrt(2.0) / paper
-    if 5.0 * noise > 0.6:
+    if noise > _MAX_NOISE:
         return None, (f"the crop is too noisy to find the marker (noise {noise:.0%} of the paper's "
                       f"level after smoothing)")
     core = (smooth < _CORE_LEVEL * paper).astype(np.uint8)
@@ -137,9 +142,10 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
     # slightly slanted edges are followed, not only what is the same in every row.
     t = ((np.arange(nb) - (_BAND_ROWS - 1) / 2.0) / (nb - _BAND_ROWS))[:, None]
     for _ in range(2):
-        # Means (not medians: half the noise) of 7 columns: the profile's own noise is common
+        # Means (not medians: half the noise) of 9 columns: the profile's own noise is common
         # to every row of the window and would pass into the row marginal whole.
-        prof = [_running_mean_2d((region[rows] / g[rows, None]).mean(axis=0), 7) for rows in (above, below)]
+        prof = [_running_mean_2d((region[rows] / g[rows, None]).mean(axis=0), _PROFILE_COLS)
+                for rows in (above, below)]
         level0 = prof[0][None, :] * (1.0 - t) + prof[1][None, :] * t
         if not np.all(level0 > 0):
             return None, None, "the crop has black columns above or below the marker"

@@ -121,14 +121,20 @@ class BlurLength(Estimator):
         depth as the exposure saw it); 0.1 = 10 %. It holds them near 0 where
         the smear is too short to show the pattern; long smears are fitted
         freely (30 % flicker is read as 27-30 % at 70 px).
+    stretch_prior : float
+        Prior width of the dot's stretch s - 1 (its width along the motion over its height,
+        minus 1; 1 % ellipticity or an 8° tilt make |s - 1| <= 0.02); 0.05 holds it in frames
+        too noisy to read it. 0 assumes a round dot (revision 2's fit: then 1 % ellipticity
+        along the motion costs ~1.5 px).
     """
 
     name = "blur-length"
     unit = "px"
     increases_with_blur = True
     summary = "physical smear length along the motion from the marker's row/column marginals (px)"
-    revision = 2
-    revision_note = "revision 2 fits the flicker kernel and reports L >= 0 at rest"
+    revision = 3
+    revision_note = ("revision 3 finds the dot alone (the card's edges and shadow divide out) and fits the "
+                     "dot's stretch (an elliptic print, a tilted card)")
 
     def __init__(self, options=None, *, tone_curve: str = "srgb", gamma: float = 2.2, margin_px: int = 16,
                  max_frequency: float = 0.3, max_residual: float = 0.08, max_negative_px: float = 4.0,
@@ -137,7 +143,8 @@ class BlurLength(Estimator):
         super().__init__(options)
         candidates = tuple(flicker_hz) if isinstance(flicker_hz, (list, tuple)) else (flicker_hz,)
         for name, value in ([("flicker_hz", f) for f in candidates]
-                            + [("exposure_s", exposure_s), ("flicker_prior", flicker_prior)]):
+                            + [("exposure_s", exposure_s), ("flicker_prior", flicker_prior),
+                               ("stretch_prior", stretch_prior)]):
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {value!r}")
         if not candidates:
