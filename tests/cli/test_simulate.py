@@ -109,3 +109,23 @@ def test_trajectory_component_spec_and_errors(tmp_path, capsys):
     assert main(["simulate", "trajectory", "--out", str(fig), "--components", "a:b"]) == 2
     assert "bad component" in capsys.readouterr().err
     assert main(["simulate", "trajectory", "--out", str(fig), "--sigma", "0"]) == 2
+
+
+def test_dataset_of_the_varied_rig_draws_a_rig_per_image_and_refuses_fixed_scene_flags(tmp_path, capsys):
+    out = tmp_path / "ds"
+    assert main(["simulate", "dataset", str(out), "--levels", "0.5", "--per-level", "2", "--seed", "4",
+                 "--scene", "varied", "--json", "--quiet"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["scene"] == "varied" and doc["quality"] is None
+    rows = read_manifest(out / "manifest.csv")
+    params = [json.loads(r["params"]) for r in rows]
+    assert params[0]["card_width_m"] != params[1]["card_width_m"]
+    assert all(70 <= int(r["jpeg_quality"]) <= 95 for r in rows)
+    assert main(["simulate", "dataset", str(tmp_path / "q"), "--levels", "0.5", "--per-level", "1",
+                 "--scene", "varied", "--quality", "81", "--quiet"]) == 0
+    assert read_manifest(tmp_path / "q" / "manifest.csv")[0]["jpeg_quality"] == "81"
+    capsys.readouterr()
+    assert main(["simulate", "frame", str(tmp_path / "f.jpg"), "--velocity", "0.3", "--scene", "varied",
+                 "--rod"]) == 2
+    assert "--rod cannot be combined with --scene varied" in capsys.readouterr().err
+    assert not (tmp_path / "f.jpg").exists()

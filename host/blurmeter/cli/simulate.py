@@ -51,14 +51,28 @@ TRAJECTORY_UNITS = {
 
 
 def _scene_from_args(args):
-    from ..sim import DEFAULT_SCENE, HARSH_SCENE
+    from ..sim import DEFAULT_SCENE, HARSH_SCENE, VARIED_SCENE
 
+    if getattr(args, "scene", "paper") == "varied":
+        given = [flag for flag, on in (("--rod", getattr(args, "rod", False)),
+                                       ("--no-lcd", getattr(args, "no_lcd", False)),
+                                       ("--effects", getattr(args, "effects", "default") != "default")) if on]
+        if given:
+            raise CliError(f"{', '.join(given)} cannot be combined with --scene varied: the varied rig draws "
+                           f"its rod, LCD and camera effects per image (docs/simulation.md §9)")
+        if args.quality is not None:
+            return VARIED_SCENE.replace(jpeg_quality=(args.quality, args.quality))
+        return VARIED_SCENE
     base = {"default": DEFAULT_SCENE, "off": DEFAULT_SCENE.without_effects(),
             "harsh": HARSH_SCENE}[getattr(args, "effects", "default")]
     return base.replace(rod=bool(getattr(args, "rod", False)), lcd=not getattr(args, "no_lcd", False))
 
 
 def _add_scene_args(p) -> None:
+    p.add_argument("--scene", choices=("paper", "varied"), default="paper",
+                   help="paper: the paper's rig, the same in every image (default); varied: every image "
+                        "draws its own print, card, rod, LCD, lens, light, sensor and JPEG quality within "
+                        "documented ranges (docs/simulation.md section 9)")
     p.add_argument("--rod", action="store_true",
                    help="draw the rod below the dot (it reaches the lowest rows of the analysis crop)")
     p.add_argument("--no-lcd", action="store_true", help="leave out the speed-readout LCD")
@@ -84,7 +98,8 @@ def register(subparsers) -> None:
                         "(default 0:1:0.1, the paper's 11 levels)")
     d.add_argument("--per-level", type=int, default=10, help="images per level (default 10)")
     d.add_argument("--seed", type=int, default=0, help="dataset seed (default 0)")
-    d.add_argument("--quality", type=int, default=92, help="JPEG quality 1..100 (default 92)")
+    d.add_argument("--quality", type=int, default=None,
+                   help="JPEG quality 1..100 (default 92; --scene varied draws it per image unless given)")
     add_workers_argument(d)
     d.add_argument("--json", action="store_true", help="print a machine-readable summary")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -97,7 +112,8 @@ def register(subparsers) -> None:
     f.add_argument("out", metavar="OUT", help="output image (.jpg or .png)")
     f.add_argument("--velocity", type=float, required=True, help="marker speed in m/s (>= 0)")
     f.add_argument("--seed", type=int, default=0, help="frame seed (default 0)")
-    f.add_argument("--quality", type=int, default=92, help="JPEG quality 1..100 (default 92)")
+    f.add_argument("--quality", type=int, default=None,
+                   help="JPEG quality 1..100 (default 92; --scene varied draws it unless given)")
     f.add_argument("--json", action="store_true", help="print the frame's ground truth as JSON")
     _add_scene_args(f)
     f.set_defaults(func=run_frame)
@@ -139,7 +155,7 @@ def run_dataset(args) -> int:
     for name, value, low in (("--per-level", args.per_level, 1), ("--seed", args.seed, 0)):
         if value < low:
             raise CliError(f"{name} must be >= {low}, got {value}")
-    if not 1 <= args.quality <= 100:
+    if args.quality is not None and not 1 <= args.quality <= 100:
         raise CliError(f"--quality must be 1..100, got {args.quality}")
     scene = _scene_from_args(args)
     total = len(levels) * max(args.per_level, 0)
@@ -163,7 +179,8 @@ def run_dataset(args) -> int:
             "levels_mps": levels,
             "per_level": args.per_level,
             "seed": args.seed,
-            "quality": args.quality,
+            "quality": args.quality if args.quality is not None else (None if args.scene == "varied" else 92),
+            "scene": args.scene,
             "workers": args.workers,
             "px_per_m": scene.px_per_m,
             "exposure_s": scene.exposure_s,
@@ -214,12 +231,13 @@ def run_frame(args) -> int:
     out = Path(args.out)
     if out.suffix.lower() not in (".jpg", ".jpeg", ".png"):
         raise CliError(f"{out}: unsupported image type {out.suffix or '(none)'}; use .jpg or .png")
-    if not 1 <= args.quality <= 100:
+    if args.quality is not None and not 1 <= args.quality <= 100:
         raise CliError(f"--quality must be 1..100, got {args.quality}")
     if not math.isfinite(args.velocity) or args.velocity < 0:
         raise CliError(f"--velocity must be a speed >= 0 m/s, got {args.velocity}")
     frame = render_frame(args.velocity, seed=args.seed, scene=_scene_from_args(args))
-    _write_image(out, frame.image, args.quality)
+    quality = frame.metadata.get("jpeg_quality", 92 if args.quality is None else args.quality)
+    _write_image(out, frame.image, quality)
     if args.json:
         print(to_json({
             "units": FRAME_UNITS,
@@ -229,7 +247,9 @@ def run_frame(args) -> int:
             "blur_px": frame.blur_px,
             "marker_xy_px": list(frame.marker_xy),
             "seed": args.seed,
-            "quality": args.quality if out.suffix.lower() != ".png" else None,
+            "quality": quality if out.suffix.lower() != ".png" else None,
+            "scene": args.scene,
+            "params": frame.metadata.get("params"),
         }, kind="simulate-frame"))
     else:
         print(f"wrote {out}: v = {frame.velocity_mps:.4f} m/s, blur = {frame.blur_px:.2f} px, "

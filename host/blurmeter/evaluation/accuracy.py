@@ -24,7 +24,7 @@ import numpy as np
 
 from ..calibration import CalibrationError, fit_inverse
 from ..estimators import estimator_from_spec  # re-exported: specs name the variants compared
-from ..sim import DEFAULT_SCENE, HARSH_SCENE, SceneConfig, encode_jpeg, image_seed, render_frame
+from ..sim import DEFAULT_SCENE, HARSH_SCENE, VARIED_SCENE, SceneConfig, VariedScene, encode_jpeg, image_seed, render_frame
 
 __all__ = ["SweepSetting", "SETTINGS", "sweep_values", "accuracy_study", "estimator_from_spec", "JITTER_FLOOR_MPS"]
 
@@ -34,10 +34,14 @@ JITTER_FLOOR_MPS = 0.01 / math.sqrt(3.0)
 
 @dataclass(frozen=True)
 class SweepSetting:
-    """A named simulator setting of an accuracy sweep (scene + JPEG quality)."""
+    """A named simulator setting of an accuracy sweep (scene + JPEG quality).
+
+    A :class:`~blurmeter.sim.VariedScene` draws each image's JPEG quality itself;
+    ``jpeg_quality`` is then unused.
+    """
 
     name: str
-    scene: SceneConfig
+    scene: SceneConfig | VariedScene
     jpeg_quality: int = 92
     description: str = ""
 
@@ -56,6 +60,9 @@ SETTINGS = {
                      "exposure level +-15 % per frame (default 5 %)"),
         SweepSetting("jpeg-75", DEFAULT_SCENE, 75, "JPEG quality 75 (default 92)"),
         SweepSetting("harsh", HARSH_SCENE, 75, "all of the above at once (HARSH_SCENE, JPEG 75)"),
+        SweepSetting("varied", VARIED_SCENE, 92,
+                     "a rig drawn per image: print, card edges and shadow, rod, tilt, lens, light, "
+                     "sensor, JPEG 70-95 (VARIED_SCENE, docs/simulation.md section 9)"),
     )
 }
 
@@ -73,22 +80,27 @@ def sweep_values(setting: SweepSetting, seed: int, estimators, *, levels=None, p
     -------
     dict
         ``velocity`` (nominal, m/s), ``velocity_actual`` (m/s), ``blur_px``
-        (true smear, px) and ``values[name]`` (NaN where not measurable), one
-        entry per image; ``params[name]`` is each estimator's ``params()``.
+        (true smear, px), ``marker_xy`` (true centre at mid-exposure, px),
+        ``values[name]`` (NaN where not measurable) and ``reasons[name]``
+        (why not, else ""), one entry per image; ``params[name]`` is each
+        estimator's ``params()``.
     """
     levels = [round(0.1 * i, 10) for i in range(11)] if levels is None else list(levels)
     ests = {spec: estimator_from_spec(spec) for spec in estimators}
-    out = {"velocity": [], "velocity_actual": [], "blur_px": [], "values": {n: [] for n in ests},
-           "params": {n: e.params() for n, e in ests.items()}}
+    out = {"velocity": [], "velocity_actual": [], "blur_px": [], "marker_xy": [], "values": {n: [] for n in ests},
+           "reasons": {n: [] for n in ests}, "params": {n: e.params() for n, e in ests.items()}}
     for li, level in enumerate(levels):
         for n in range(1, per_level + 1):
             frame = render_frame(level, seed=image_seed(seed, li, n), scene=setting.scene)
-            img = _camera_image(frame.image, setting.jpeg_quality)
+            img = _camera_image(frame.image, frame.metadata.get("jpeg_quality", setting.jpeg_quality))
             out["velocity"].append(level)
             out["velocity_actual"].append(frame.velocity_mps)
             out["blur_px"].append(frame.blur_px)
+            out["marker_xy"].append(frame.marker_xy)
             for name, est in ests.items():
-                out["values"][name].append(est.measure(img).value)
+                result = est.measure(img)
+                out["values"][name].append(result.value)
+                out["reasons"][name].append("" if result.measurable else (result.reason or "not measurable"))
             if progress is not None:
                 progress()
     return out

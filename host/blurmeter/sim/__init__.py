@@ -3,10 +3,11 @@
 See ``docs/simulation.md`` for the physical model and its parameters.
 """
 
-from .dataset import (MANIFEST_COLUMNS, SimulationError, check_output_dir, image_seed, level_folder_names,
+from .dataset import (MANIFEST_COLUMNS, VARIED_MANIFEST_COLUMNS, SimulationError, check_output_dir, image_seed, level_folder_names,
                       parse_levels, read_manifest, write_dataset)
 from .render import SimFrame, encode_jpeg, render_frame
 from .scene import CLASSIC_SCENE, DEFAULT_SCENE, FRAME_EFFECTS, HARSH_SCENE, SceneConfig
+from .varied import VARIED_SCENE, VariedScene, draw_rig, render_varied
 from .trajectory import (Component, accumulate_image, default_components, helix, parse_components,
                          projection_figure, sample_times, superpose)
 
@@ -15,4 +16,5 @@ __all__ = [
     "accumulate_image", "check_output_dir", "default_components", "encode_jpeg", "helix", "image_seed",
     "level_folder_names", "parse_components", "parse_levels", "projection_figure", "read_manifest",
     "render_frame", "sample_times", "superpose", "write_dataset",
+    "VARIED_MANIFEST_COLUMNS", "VARIED_SCENE", "VariedScene", "draw_rig", "render_varied",
 ]

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import csv
 import io
+import json
 import math
 import os
 import re
@@ -24,9 +25,12 @@ import numpy as np
 
 from .render import encode_jpeg, render_frame
 from .scene import SceneConfig
+from .varied import VariedScene
 
 MANIFEST_NAME = "manifest.csv"
 MANIFEST_COLUMNS = ("path", "velocity", "blur_px", "velocity_actual", "seed")
+#: A varied-rig dataset adds the marker's true centre, the drawn JPEG quality and every drawn value (JSON).
+VARIED_MANIFEST_COLUMNS = MANIFEST_COLUMNS + ("marker_x", "marker_y", "jpeg_quality", "params")
 #: Written first, so an interrupted run is still recognised as a blurmeter dataset.
 MARKER_NAME = ".blurmeter-dataset"
 _MAX_LEVELS = 10_000
@@ -142,7 +146,8 @@ def read_manifest(path) -> list[dict]:
     Raises
     ------
     SimulationError
-        If the file is missing or its header is not ``path,velocity,blur_px,velocity_actual,seed``.
+        If the file is missing or its header is neither ``path,velocity,blur_px,velocity_actual,seed``
+        nor that plus ``marker_x,marker_y,jpeg_quality,params`` (a varied-rig dataset).
     """
     path = Path(path)
     try:
@@ -150,7 +155,7 @@ def read_manifest(path) -> list[dict]:
     except OSError as exc:
         raise SimulationError(f"cannot read manifest {path}: {exc.strerror or exc}") from None
     reader = csv.DictReader(io.StringIO(text))
-    if tuple(reader.fieldnames or ()) != MANIFEST_COLUMNS:
+    if tuple(reader.fieldnames or ()) not in (MANIFEST_COLUMNS, VARIED_MANIFEST_COLUMNS):
         raise SimulationError(f"{path} is not a blurmeter manifest: header must be "
                            f"{','.join(MANIFEST_COLUMNS)}")
     return list(reader)
@@ -218,13 +223,18 @@ def _atomic_write(path: Path, data: bytes) -> None:
 def _render_one(job: tuple) -> dict:
     out, rel, level, seed, scene, quality = job
     frame = render_frame(level, seed=seed, scene=scene)
+    quality = frame.metadata.get("jpeg_quality", quality)
     target = Path(out) / rel
     _atomic_write(target, encode_jpeg(frame.image, quality))
-    return {"path": rel, "blur_px": frame.blur_px, "velocity_actual": frame.velocity_mps, "seed": seed}
+    row = {"path": rel, "blur_px": frame.blur_px, "velocity_actual": frame.velocity_mps, "seed": seed}
+    if isinstance(scene, VariedScene):
+        row.update(marker_x=frame.marker_xy[0], marker_y=frame.marker_xy[1], jpeg_quality=quality,
+                   params=json.dumps(frame.metadata["params"], sort_keys=True, separators=(",", ":")))
+    return row
 
 
-def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneConfig | None = None,
-                  quality: int = 92, workers: int = 1, progress: Callable[[], object] | None = None) -> Path:
+def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneConfig | VariedScene | None = None,
+                  quality: int | None = None, workers: int = 1, progress: Callable[[], object] | None = None) -> Path:
     """Render a simulated dataset in the paper's folder layout.
 
     Parameters
@@ -239,10 +249,14 @@ def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneCon
         Images per level; files are ``<level>/1.jpg`` … ``<level>/<per_level>.jpg``.
     seed : int
         Dataset seed (>= 0); image seeds come from :func:`image_seed`.
-    scene : SceneConfig, optional
-        Rig and camera parameters (default: the paper's rig).
-    quality : int
-        JPEG quality 1..100.
+    scene : SceneConfig or VariedScene, optional
+        Rig and camera parameters (default: the paper's rig). A
+        :class:`~blurmeter.sim.varied.VariedScene` draws a rig per image and
+        its manifest gains ``marker_x``, ``marker_y`` (px, mid-exposure),
+        ``jpeg_quality`` and ``params`` (every drawn value, JSON).
+    quality : int, optional
+        JPEG quality 1..100: 92 by default; a varied scene draws it per image
+        unless it is given (which fixes it, the other draws unchanged).
     workers : int
         Rendering threads (1 renders in the calling thread). The output does
         not depend on it.
@@ -270,10 +284,15 @@ def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneCon
     for name, value, low in (("per_level", per_level, 1), ("workers", workers, 1), ("seed", seed, 0)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
             raise SimulationError(f"{name} must be an integer >= {low}, got {value!r}")
-    if isinstance(quality, bool) or not isinstance(quality, (int, np.integer)) or not 1 <= quality <= 100:
+    if quality is not None and (isinstance(quality, bool) or not isinstance(quality, (int, np.integer))
+                                or not 1 <= quality <= 100):
         raise SimulationError(f"JPEG quality must be an integer 1..100, got {quality!r}")
-    if scene is not None and not isinstance(scene, SceneConfig):
-        raise SimulationError(f"scene must be a SceneConfig, got {type(scene).__name__}")
+    if scene is not None and not isinstance(scene, (SceneConfig, VariedScene)):
+        raise SimulationError(f"scene must be a SceneConfig or a VariedScene, got {type(scene).__name__}")
+    varied = isinstance(scene, VariedScene)
+    if varied and quality is not None:
+        scene = scene.replace(jpeg_quality=(int(quality), int(quality)))
+    quality = 92 if quality is None else int(quality)
 
     out = Path(out_dir)
     previous = _prepare_out(out)
@@ -286,7 +305,7 @@ def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneCon
         for n in range(1, per_level + 1):
             rel = f"{name}/{n}.jpg"
             nominal[rel] = name
-            jobs.append((str(out), rel, level, image_seed(seed, li, n), scene, int(quality)))
+            jobs.append((str(out), rel, level, image_seed(seed, li, n), scene, quality))
 
     rows = {}
     if workers == 1 or len(jobs) == 1:
@@ -314,11 +333,14 @@ def write_dataset(out_dir, levels, per_level: int, *, seed: int, scene: SceneCon
 
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(MANIFEST_COLUMNS)
+    writer.writerow(VARIED_MANIFEST_COLUMNS if varied else MANIFEST_COLUMNS)
     for job in jobs:
         row = rows[job[1]]
-        writer.writerow([row["path"], nominal[row["path"]], f"{row['blur_px']:.4f}",
-                         f"{row['velocity_actual']:.5f}", row["seed"]])
+        cells = [row["path"], nominal[row["path"]], f"{row['blur_px']:.4f}", f"{row['velocity_actual']:.5f}",
+                 row["seed"]]
+        if varied:
+            cells += [f"{row['marker_x']:.3f}", f"{row['marker_y']:.3f}", row["jpeg_quality"], row["params"]]
+        writer.writerow(cells)
     manifest = out / MANIFEST_NAME
     _atomic_write(manifest, buf.getvalue().encode("utf-8"))
     _remove_stale(out, previous, set(rows))

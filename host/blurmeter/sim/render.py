@@ -255,8 +255,10 @@ def render_frame(velocity_mps: float, *, seed=0, scene: SceneConfig | None = Non
         (flicker phase, exposure gain, focus error) draw from a stream of their
         own derived from the same seed, so switching them off leaves the other
         draws unchanged. Equal seeds give equal frames.
-    scene : SceneConfig, optional
+    scene : SceneConfig or VariedScene, optional
         Physical parameters; the paper's rig (:data:`DEFAULT_SCENE`) by default.
+        A :class:`~blurmeter.sim.varied.VariedScene` draws a rig per image
+        (:func:`~blurmeter.sim.varied.render_varied`).
 
     Returns
     -------
@@ -269,8 +271,12 @@ def render_frame(velocity_mps: float, *, seed=0, scene: SceneConfig | None = Non
         If the velocity is negative, not finite or not a number.
     """
     scene = DEFAULT_SCENE if scene is None else scene
+    from .varied import VariedScene, render_varied
+
+    if isinstance(scene, VariedScene):
+        return render_varied(velocity_mps, seed=seed, scene=scene)
     if not isinstance(scene, SceneConfig):
-        raise ValueError(f"scene must be a SceneConfig, got {type(scene).__name__}")
+        raise ValueError(f"scene must be a SceneConfig or a VariedScene, got {type(scene).__name__}")
     v_req = _check_velocity(velocity_mps)
     rng = np.random.default_rng(seed)
     dv = rng.uniform(-scene.speed_tolerance_mps, scene.speed_tolerance_mps)
