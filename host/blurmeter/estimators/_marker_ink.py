@@ -183,4 +183,25 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
                             f"columns {m0 + left}–{m0 + right}): its length cannot be measured")
     if not np.all(paper[x0:x1] > 0):
         return None, None, "not enough paper around the marker to flat-field by"
-    return c_rows[:, x0:x1], (y0, y1, x0, x1), None
+    return _level_residual(c_rows[:, x0:x1]), (y0, y1, x0, x1), None
+
+
+def _level_residual(c: np.ndarray) -> np.ndarray:
+    """``c`` less a quadratic fitted to its paper (the ring around the smear).
+
+    The product level leaves a smooth residue where the light is not a product of a row and
+    a column function (a slanted gradient, a hot spot): ~0.5 % of the paper's level on the
+    outside renderer's frames, a pedestal under both marginals that the fit reads as a longer
+    smear (about 1 px at 80 px). The ring is what lies 4 px beyond any coverage above 3 %.
+    """
+    ink = cv2.dilate((cv2.blur(c.astype(np.float32), (5, 5)) > 0.03).astype(np.uint8), np.ones((9, 9), np.uint8))
+    ys, xs = np.nonzero(~ink.astype(bool))
+    if ys.size < 200:
+        return c
+    nr, nc = c.shape
+    a, b = ys * (2.0 / nr) - 1.0, xs * (2.0 / nc) - 1.0
+    X = np.stack([np.ones_like(a), a, b, a * a, a * b, b * b])
+    coef = np.linalg.solve(X @ X.T + 1e-9 * np.eye(6), X @ c[ys, xs])
+    ya = (np.arange(nr) * (2.0 / nr) - 1.0)[:, None]
+    xb = (np.arange(nc) * (2.0 / nc) - 1.0)[None, :]
+    return c - (coef[0] + coef[1] * ya + coef[2] * xb + coef[3] * ya * ya + coef[4] * ya * xb + coef[5] * xb * xb)
