@@ -131,6 +131,14 @@ def outside(dirs, specs, per_image=False) -> int:
                     print(f"  {r['path']:12s} truth {truth[i]:6.2f} value {res.value:7.2f} "
                           f"err {res.value - truth[i]:+6.2f}  {res.reason or ''}")
         print(f"\n{d} ({len(rows)} images)")
+        # The renderer draws each image's exposure time (lab 1/62-1/58 s, harsh 1/66-1/55 s): the
+        # true length itself, calibrated on the nominal levels, has this LOIO RMSE, a floor that
+        # no estimator of the length can go below.
+        try:
+            print(f"  {'(true blur_length_px)':24s} LOIO RMSE {fit_inverse(v, truth, degree=2).cv_rmse:.4f} m/s "
+                  f"(the exposure's and the speed's own scatter)")
+        except CalibrationError:
+            pass
         for s in specs:
             x = values[s]
             ok = np.isfinite(x)
@@ -138,11 +146,18 @@ def outside(dirs, specs, per_image=False) -> int:
             try:
                 fit = fit_inverse(v, x, degree=2, max_velocity=None)
                 line += f"  LOIO RMSE {fit.cv_rmse:.4f} m/s"
+                if per_image:
+                    err_v = np.asarray(fit.cv_predicted) - np.asarray(fit.cv_true)
+                    per = " ".join(f"{lv:.1f}:{np.sqrt(np.mean(err_v[np.asarray(fit.cv_true) == lv] ** 2)):.4f}"
+                                   for lv in np.unique(fit.cv_true))
+                    line += f"\n    LOIO RMSE per level (m/s) {per}"
             except CalibrationError as exc:
                 line += f"  LOIO: {exc}"
             if ests[s].unit == "px" and ests[s].name != "maq" and ok.any():
                 err = x[ok] - truth[ok]
-                line += f"  length err RMS {np.sqrt(np.mean(err ** 2)):.3f} px (max {np.abs(err).max():.2f})"
+                moving = truth[ok] > 0
+                line += (f"  length err RMS {np.sqrt(np.mean(err ** 2)):.3f} px (moving {np.sqrt(np.mean(err[moving] ** 2)):.3f}, "
+                         f"max {np.abs(err).max():.2f})")
             line += f"  {1e3 * seconds[s] / len(rows):.1f} ms/image"
             print(line)
             if ests[s].unit == "px" and ests[s].name != "maq" and ok.any():

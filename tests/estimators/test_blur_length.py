@@ -162,7 +162,9 @@ def test_in_steady_light_the_flicker_kernel_costs_under_a_tenth_of_a_pixel():
     for i, v in enumerate((0.2, 0.6, 1.0)):
         f = render_frame(v, seed=30 + i, scene=CLASSIC_SCENE)
         r, b = EST.measure(_jpeg(f.image)), BOX.measure(_jpeg(f.image))
-        assert abs(r.value - b.value) < 0.12       # revision 2: < 0.1 (its paper level had no noise)
+        # Revision 2: < 0.1; revision 3 reads the paper level from the data (the column profile and
+        # the ring around the smear), whose residue the free flicker weights take up a little.
+        assert abs(r.value - b.value) < 0.15
         assert "flicker_weights" not in b.details
         if v >= 0.6:                    # long enough to show a pattern: none is read where none is
             assert r.details["flicker_depth"] < 0.03

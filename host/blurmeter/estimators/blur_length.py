@@ -63,6 +63,10 @@ _TONE_CURVES = ("srgb", "gamma", "linear")
 #: Shortest smear (px) on which the flicker candidates are told apart: its pattern period is then
 #: at most 6 px, well inside the fitted band; shorter smears take the first candidate.
 _SELECT_MIN_PX = 10.0
+#: Weakest flicker (fitted depth) at which the candidates are told apart: below it the patterns
+#: differ by less than the fit's residue from the rest of the frame, and picking by the objective
+#: flips between them (0.5 px at 70 px on a frame with 2 % flicker and the card's edges added).
+_SELECT_MIN_DEPTH = 0.05
 
 
 def linear_table(tone_curve: str = "srgb", gamma: float = 2.2) -> np.ndarray:
@@ -251,7 +255,7 @@ class BlurLength(Estimator):
         stretch_ridge = noise_var / self.stretch_prior ** 2 if self.stretch_prior > 0 else 0.0
         fit = fit_smear(ku, Hu, Vu, u, d, cycles=cycles, ridge=ridge, stretch_ridge=stretch_ridge)
         hz = self.flicker_hz[0]
-        if others and fit[0] >= _SELECT_MIN_PX ** 2:
+        if others and fit[0] >= _SELECT_MIN_PX ** 2 and math.hypot(*fit[2]) >= _SELECT_MIN_DEPTH:
             for f, n_alt in zip(self.flicker_hz[1:], others):
                 alt = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=n_alt, ridge=ridge, stretch=fit[5],
                                 stretch_ridge=stretch_ridge)
