@@ -36,7 +36,7 @@ _SMEAR_PAD_PX = 60
 _BAND_ROWS = 40
 #: Columns averaged in the column profile (its noise is common to every row of the window).
 _PROFILE_COLS = 9
-#: Largest noise (of the paper level, after the 5x5 mean) at which the dot is still looked for:
+#: Largest noise (of the paper level, after a 6x6 mean) at which the dot is still looked for:
 #: 8x the outside renderer's lab frames, 2.5x a sigma = 0.05 noise ladder step (read within 1 px).
 _MAX_NOISE = 0.05
 
@@ -57,13 +57,17 @@ def find_dot(lin: np.ndarray, margin_px: int):
         ``core_box`` is ``(r0, r1, c0, c1)`` (inclusive) of the chosen dark region.
     """
     h, w = lin.shape
-    smooth = cv2.blur(lin.astype(np.float32), (5, 5))
-    paper = float(np.percentile(smooth[::4, ::4], 90))
+    # At half resolution (2x2 means, then 3x3: a 6x6 mean): the dot is 120 px across, and the
+    # connected regions cost a quarter.
+    half = cv2.resize(lin.astype(np.float32), (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    smooth = cv2.blur(half, (3, 3))
+    paper = float(np.percentile(smooth[::2, ::2], 90))
     if not paper > 0:
         return None, "the crop is black: no paper to measure the marker against"
-    # Noise from differences 5 px apart (independent after the 5x5 mean): edges, card and
-    # background barely move their median, unlike the spread of the pixel values themselves.
-    diff = smooth[::2, 5::4] - smooth[::2, 1:-4:4]
+    # Noise from differences 3 px apart down the columns (independent after the 3x3 mean): the
+    # smear's ramps and the card's edges run along the rows, so they barely move the median,
+    # unlike the spread of the pixel values themselves.
+    diff = smooth[3::2, ::2] - smooth[:-3:2, ::2]
     noise = 1.4826 * float(np.median(np.abs(diff))) / np.sqrt(2.0) / paper
     if noise > _MAX_NOISE:
         return None, (f"the crop is too noisy to find the marker (noise {noise:.0%} of the paper's "
@@ -72,19 +76,22 @@ def find_dot(lin: np.ndarray, margin_px: int):
     n, labels, stats, centroids = cv2.connectedComponentsWithStats(core, connectivity=8)
     if n <= 1:
         return None, "no dark marker in the crop (nothing below half the paper's level)"
-    label = int(labels[h // 2, w // 2])
+    hh, hw = smooth.shape
+    label = int(labels[hh // 2, hw // 2])
     if label == 0:
         # The centre is paper: the nearest sizeable dark region (the marker sits off the crop's
         # centre in a misaligned dataset; the refusals below still judge it).
-        big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= 100]
+        big = [i for i in range(1, n) if stats[i, cv2.CC_STAT_AREA] >= 25]
         if not big:
             return None, "no dark marker in the crop (no dark region of 100 px or more)"
-        label = min(big, key=lambda i: float(np.hypot(*(centroids[i] - (w / 2, h / 2)))))
-    x, y, cw, ch, area = (int(v) for v in stats[label])
+        label = min(big, key=lambda i: float(np.hypot(*(centroids[i] - (hw / 2, hh / 2)))))
+    hx, hy, hcw, hch, _ = (int(v) for v in stats[label])
+    touches = hx == 0 or hy == 0 or hx + hcw >= hw or hy + hch >= hh
+    x, y, cw, ch = 2 * hx, 2 * hy, 2 * hcw, 2 * hch
     if ch < 5 or cw < 5:
         return None, "no dark marker in the crop (the dark region near the centre is a few pixels)"
-    r0, r1, c0, c1 = y, y + ch - 1, x, x + cw - 1
-    if r0 - margin_px - _BAND_ROWS < 0 or r1 + margin_px + _BAND_ROWS >= h or c0 <= 0 or c1 >= w - 1:
+    r0, r1, c0, c1 = y, min(y + ch, h) - 1, x, min(x + cw, w) - 1
+    if touches or r0 - margin_px - _BAND_ROWS < 0 or r1 + margin_px + _BAND_ROWS >= h:
         return None, (f"the marker's smear reaches the edge of the {w}×{h} crop (rows {r0}–{r1}, "
                       f"columns {c0}–{c1}): its length cannot be measured")
     return (r0, r1, c0, c1), None
@@ -133,7 +140,7 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
     # g(y)·b(x): alternate the row gains (from the columns beside the dot) and the column
     # profile (from the rows above and below it); medians, so grain, texture and the card's
     # slightly slanted edges do not pull them.
-    g = np.median(region[:, side], axis=1)
+    g = np.median(region[:, side[::2]], axis=1)
     if not np.all(g > 0):
         return None, None, "the crop has black rows"
     nb = region.shape[0]
@@ -150,7 +157,8 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
         if not np.all(level0 > 0):
             return None, None, "the crop has black columns above or below the marker"
         b = level0.mean(axis=0)
-        bright = side[b[side] >= 0.6 * b[side].max()]
+        # Every 2nd column: the median's noise is smoothed over the rows anyway, at half the cost.
+        bright = side[::2][b[side[::2]] >= 0.6 * b[side].max()]
         if bright.size < 10:
             bright = side
         g = _running_mean(np.median(region[:, bright] / level0[:, bright], axis=1), gain_rows)
