@@ -131,10 +131,11 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
     r0, r1, c0, c1 = core_box
     y0, y1 = r0 - margin_px, r1 + margin_px + 1
     top, bottom = y0 - _BAND_ROWS, y1 + _BAND_ROWS
-    region = lin[top:bottom]
+    region = lin[top:bottom].astype(np.float64)
     band = np.r_[0:_BAND_ROWS, region.shape[0] - _BAND_ROWS:region.shape[0]]
     m0, m1 = max(c0 - _SMEAR_PAD_PX, 0), min(c1 + _SMEAR_PAD_PX + 1, w)
-    side = np.r_[0:m0, m1:w]
+    # Up to 100 columns each side: the light nearest the dot, and no more work than that.
+    side = np.r_[max(0, m0 - 100):m0, m1:min(w, m1 + 100)]
     if side.size < 20:
         return None, None, "the dark region fills most of the crop: no paper beside the marker to flat-field by"
     # g(y)·b(x): alternate the row gains (from the columns beside the dot) and the column

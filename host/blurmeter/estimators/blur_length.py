@@ -171,7 +171,8 @@ class BlurLength(Estimator):
         self.flicker_hz = tuple(float(f) for f in candidates)
         self.exposure_s, self.flicker_prior = float(exposure_s), float(flicker_prior)
         self.stretch_prior = float(stretch_prior)
-        self._table = linear_table(tone_curve, self.gamma)
+        # float32: the whole crop is looked up, and half the memory traffic is a tenth of the cost.
+        self._table = linear_table(tone_curve, self.gamma).astype(np.float32)
 
     def params(self) -> dict:
         return {"tone_curve": self.tone_curve, "gamma": self.gamma, "margin_px": self.margin_px,
