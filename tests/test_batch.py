@@ -230,11 +230,14 @@ def test_a_spec_reaches_the_workers_and_its_params_the_summary(dataset_root, opt
     from blurmeter.imageio import read_image
 
     items = [i for i in load_dataset(dataset_root).items if i.velocity in (0.0, 0.2)]
-    spec = "blur-length:exposure_s=0.02,flicker_hz=120"
+    # The tone curve too: these synthetic frames are smeared in code values, not in light, and since
+    # revision 3 the exposure and flicker settings alone move their weakly flickering value 0.04 px.
+    spec = "blur-length:exposure_s=0.02,flicker_hz=120,tone_curve=linear"
     summary = write_batch(run_batch(items, options, workers=2, estimator=spec), tmp_path, options=options,
                           degree=1, figure=False)
     # No estimator_params given: the records carry what they were measured with.
     assert summary["estimator"]["params"]["exposure_s"] == 0.02 and summary["estimator"]["params"]["flicker_hz"] == 120.0
+    assert summary["estimator"]["params"]["tone_curve"] == "linear"
     assert json.loads((tmp_path / "summary.json").read_text())["estimator"] == summary["estimator"]
     est, default = estimator_from_spec(spec), estimator_from_spec("blur-length")
     rows = [r for r in read_results(tmp_path / "results.csv") if r.velocity == 0.2]
@@ -242,7 +245,7 @@ def test_a_spec_reaches_the_workers_and_its_params_the_summary(dataset_root, opt
     for r in rows:
         image = read_image(r.path)
         assert r.value == pytest.approx(est.measure(image).value, abs=1e-9)
-        assert abs(r.value - default.measure(image).value) > 0.3      # 15.1-15.3 px against 15.9
+        assert abs(r.value - default.measure(image).value) > 0.3      # 15.0 px against 12.8
 
 
 # ---- the manifest's measured reference velocity (docs/reference.md) ------------------------------
