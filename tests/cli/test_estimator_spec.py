@@ -67,7 +67,7 @@ def test_batch_workers_measure_with_the_spec_and_summary_records_it(batch):
 
 def test_calibrate_records_the_measured_params_and_refuses_other_ones(batch, model, tmp_path, capsys):
     doc = json.loads(model.read_text())
-    assert doc["estimator"]["revision"] == 2 and doc["estimator"]["params"]["exposure_s"] == 0.02
+    assert doc["estimator"]["revision"] == 3 and doc["estimator"]["params"]["exposure_s"] == 0.02
     # Restating the recorded parameters is fine; the model is the same.
     again = tmp_path / "again.json"
     assert main(["calibrate", str(batch / "results.csv"), "--out", str(again), "--degree", "1",
