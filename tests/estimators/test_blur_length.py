@@ -255,3 +255,35 @@ def test_the_cards_edges_and_shadow_in_the_crop_change_neither_the_length_nor_th
     # At rest the value is the square root of a noisy L² near 0 (0 to ~1 px): looser there.
     assert abs(carded.value - plain.value) <= (0.6 if v == 0 else 0.3), (plain.value, carded.value)
     assert carded.value == pytest.approx(f.blur_px, abs=1.0 if v == 0 else 0.5)
+
+
+def test_on_the_varied_rig_the_dots_own_size_ellipticity_and_tilt_do_not_move_the_length():
+    # The widened simulator draws the print itself: here one rig (no flicker, no rolling shutter,
+    # a large card) with the dot 10 % smaller or larger, 1 % elliptic along or across the motion,
+    # or on a card tilted 8° about either axis (its exact homography).
+    from blurmeter.sim.varied import VARIED_SCENE
+
+    base = VARIED_SCENE.replace(flicker_depth=(0.0, 0.0), rolling_shutter_s=(0.0, 0.0), noise_scale=(0.5, 0.5),
+                                card_width_m=(0.12, 0.12), card_height_m=(0.12, 0.12), card_offset_m=(0.0, 0.0),
+                                ellipticity=(0.0, 0.0), tilt_deg=(0.0, 0.0), dot_diameter_scale=(1.0, 1.0),
+                                defocus_radius_px=(1.2, 1.2), distortion_k1=(0.0, 0.0))
+    variants = {"round": {}, "dot -10 %": dict(dot_diameter_scale=(0.9, 0.9)),
+                "dot +10 %": dict(dot_diameter_scale=(1.1, 1.1)),
+                "1 % along": dict(ellipticity=(0.01, 0.01), ellipse_angle_deg=(0.0, 0.0)),
+                "1 % across": dict(ellipticity=(0.01, 0.01), ellipse_angle_deg=(90.0, 90.0)),
+                "8° about x": dict(tilt_deg=(8.0, 8.0), tilt_axis_deg=(0.0, 0.0)),
+                "8° about y": dict(tilt_deg=(8.0, 8.0), tilt_axis_deg=(90.0, 90.0))}
+    round_dot = get_estimator("blur-length", stretch_prior=0)
+    err, err_round = {}, {}
+    for name, change in variants.items():
+        f = render_frame(0.8, seed=3, scene=base.replace(**change))
+        r = EST.measure(f.image)
+        assert r.measurable, (name, r.reason)
+        err[name] = r.value - f.blur_px
+        err_round[name] = round_dot.measure(f.image).value - f.blur_px
+    moved = {k: e - err["round"] for k, e in err.items()}
+    assert max(abs(m) for m in moved.values()) <= 0.3, moved
+    assert max(abs(e) for e in err.values()) <= 0.5, err
+    # Revision 2's round-dot fit follows the print: more than a pixel either way.
+    assert min(err_round["1 % along"], err_round["8° about x"]) > 0.8, err_round
+    assert max(err_round["1 % across"], err_round["8° about y"]) < -0.8, err_round
