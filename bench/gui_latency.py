@@ -114,7 +114,7 @@ def _run(args) -> int:
     spin(lambda: False, 0.3)  # let the last frame be drawn
     latencies = np.array(win.camera_panel.latencies[before:]) * 1000.0
     captures = len(win.session.rows)
-    win.close()
+    win.close_without_asking()
 
     late = _lateness(ticks)
     from blurmeter.gui import _analysis_process
