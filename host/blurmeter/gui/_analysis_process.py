@@ -30,10 +30,8 @@ _disabled = os.environ.get("BM_GUI_ANALYSIS", "process") == "thread"
 
 
 def _init_child() -> None:
-    try:  # the analysis yields to the window's process on a busy machine
-        os.nice(5)
-    except OSError:
-        pass
+    # Not niced: on a shared machine a niced process waits behind every other load (the
+    # capture -> overlay median went from ~0.2 s to 0.56 s at load 7 on 2 cores).
     from .presenters import analysis  # noqa: F401 - imports paid once, at warm-up
 
 

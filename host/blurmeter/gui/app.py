@@ -65,7 +65,7 @@ def run(*, rig: str | None = None, camera: str | None = None, session: str | Non
     qsettings = QtCore.QSettings(settings, QtCore.QSettings.IniFormat) if settings else None
     win = MainWindow(settings=qsettings)
     if screenshot:
-        win.resize(1500, 950)  # pictures at one size, whatever screen (offscreen: 800x600) is there
+        win.resize(1280, 720)  # pictures at a laptop size, whatever screen (offscreen: 800x600) is there
     win.show()
     _report_internal_errors(win)
     if camera:
