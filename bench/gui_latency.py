@@ -10,9 +10,8 @@ camera, runs a whole calibration session from the session panel, and measures in
 
 Targets (issues 8 and 16): lateness p99 <= 50 ms, capture → overlay median <= 150 ms, also with
 ``--hog``: a busy-looping process occupies one core for the whole run (what a 2-core lab PC
-running anything else looks like). The analysis runs in its own process
-(``blurmeter.gui._analysis_process``); ``BM_GUI_ANALYSIS=thread`` runs it in a thread as before,
-for comparison.
+running anything else looks like). ``BM_GUI_ANALYSIS=process`` runs the frame analysis in a
+worker process (``blurmeter.gui._analysis_process``) instead of a thread, for comparison.
 
     .venv/bin/python bench/gui_latency.py [--levels 0.2:1.0:0.2] [--per-level 4] [--hog]
 """

@@ -1,4 +1,4 @@
-"""The window's analysis runs in a worker *process*, not only a worker thread.
+"""The window's analysis can run in a worker *process*, not only a worker thread (opt-in).
 
 A frame's analysis (MAPE-ROPE-MAQ, the estimator, the overlay) is numpy and Python work that
 holds the interpreter lock for tens of milliseconds at a time; in a thread it shares that lock
@@ -26,7 +26,10 @@ __all__ = ["run", "warm_up", "in_process"]
 
 _lock = threading.Lock()
 _pool: ProcessPoolExecutor | None = None
-_disabled = os.environ.get("BM_GUI_ANALYSIS", "process") == "thread"
+# Opt-in for now (BM_GUI_ANALYSIS=process): at load 7-10 on 2 cores with a CPU hog it did not
+# beat the thread (bench/gui_latency.py --hog: p99 165 vs 122 ms, capture -> overlay median 591
+# vs 534 ms; neither meets the targets), so the default stays the measured thread path.
+_disabled = os.environ.get("BM_GUI_ANALYSIS", "thread") != "process"
 
 
 def _init_child() -> None:
