@@ -1,0 +1,322 @@
+"""An outside yardstick: every estimator's accuracy on an independent renderer's rig photographs.
+
+The project's own simulator (``blurmeter.sim``) shares its authors' idea of the
+rig; ``render_lab.py`` (``../shared/testkit`` by default, ``--testkit``) was
+written from the paper alone. This script renders its profiles (or reuses
+rendered sets, ``--reuse PROFILE=DIR``), measures every image with every
+estimator, calibrates velocity with the project's own functions
+(``calibration.fit_inverse``, ``CalibrationModel``) and prints, per estimator
+and profile, side by side with the project's own simulator (the paper scene
+and the varied rig, rendered in memory at the same seed):
+
+* LOIO RMSE: leave-one-image-out, degree 2, on 0-1.0 and 0-0.7 m/s (nominal labels);
+* LOLO RMSE: leave-one-level-out: each level predicted by a fit on the others
+  (the end levels are extrapolations);
+* blur RMS: value - true blur length (px), for estimators that measure a length;
+* refused: share of images the estimator calls not measurable (their values are
+  left out of every fit);
+* PI coverage: share of held-out images (LOLO) whose true speed lies inside the
+  model's 95 % prediction interval (1.96 sigma of ``CalibrationModel.estimate_many``);
+* bias per level: mean LOIO error (m/s) at each level.
+
+Profiles: ``lab`` (the renderer's lab profile, a 62-85 mm card whose edges fall
+inside the paper's crop), ``labbig`` (lab with a 110-140 mm card), ``harsh``.
+Keep seeds >= 100 for reported figures (docs/evaluation.md §9). Minutes of
+work (110 images a profile): never a unit test.
+
+    nice python bench/outside_accuracy.py --reuse lab=DIR --reuse harsh=DIR --json out.json
+    nice python bench/outside_accuracy.py --out-root /tmp/outside --seed 100   # renders
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import re
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from blurmeter._jsonsafe import clean
+from blurmeter.calibration import CalibrationError, CalibrationModel, fit_inverse
+from blurmeter.estimators import estimator_from_spec, estimator_names
+from blurmeter.evaluation import SETTINGS, sweep_values
+from blurmeter.imageio import read_image
+from blurmeter.pipeline import PipelineOptions
+
+REPO = Path(__file__).resolve().parent.parent
+PROFILES = {
+    "lab": ["--profile", "lab"],
+    "labbig": ["--profile", "lab", "--card-w-mm", "110:140", "--card-h-mm", "110:140"],
+    "harsh": ["--profile", "harsh"],
+}
+SIM_SCENES = {"sim-paper": "default", "sim-varied": "varied"}
+Z95 = 1.959964
+PI_SIGMA_NOTE = "95 % = 1.96 x the model's 1-sigma prediction uncertainty"
+
+
+def log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+# -- data sets --------------------------------------------------------------------------------------
+
+def render_outside(testkit: Path, out: Path, profile: str, seed: int, levels: str, per_level: int,
+                   jobs: int) -> Path:
+    script = testkit / "render_lab.py"
+    if not script.is_file():
+        raise SystemExit(f"error: {script} not found (give the testkit folder with --testkit, or --reuse sets)")
+    if (out / "manifest.csv").is_file():
+        log(f"[{profile}] reusing {out} (manifest present)")
+        return out
+    cmd = [sys.executable, str(script), str(out), "--levels", levels, "--per-level", str(per_level),
+           "--seed", str(seed), "--jobs", str(jobs)] + PROFILES[profile]
+    log(f"[{profile}] rendering: {' '.join(cmd)}")
+    t0 = time.monotonic()
+    subprocess.run(cmd, check=True)
+    log(f"[{profile}] rendered in {time.monotonic() - t0:.0f} s")
+    return out
+
+
+def measure_outside(folder: Path, profile: str, estimators: list[str]) -> dict:
+    manifest = folder / "manifest.csv"
+    try:
+        rows = list(csv.DictReader(manifest.open(encoding="utf-8")))
+    except OSError as exc:
+        raise SystemExit(f"error: cannot read {manifest}: {exc.strerror or exc}") from None
+    missing = {"path", "velocity", "actual_velocity", "blur_length_px"} - set(rows[0] if rows else ())
+    if missing:
+        raise SystemExit(f"error: {manifest} is not a render_lab manifest (missing {', '.join(sorted(missing))})")
+    ests = {spec: estimator_from_spec(spec) for spec in estimators}
+    data = _empty(profile, str(folder), ests)
+    t0 = time.monotonic()
+    for i, row in enumerate(rows, 1):
+        img = read_image(folder / row["path"])
+        data["velocity"].append(float(row["velocity"]))
+        data["velocity_actual"].append(float(row["actual_velocity"]))
+        data["blur_px"].append(float(row["blur_length_px"]))
+        for spec, est in ests.items():
+            r = est.measure(img)
+            data["values"][spec].append(r.value)
+            data["measurable"][spec].append(bool(r.measurable))
+            data["reasons"][spec].append("" if r.measurable else (r.reason or "not measurable"))
+        if i % 22 == 0 or i == len(rows):
+            log(f"[{profile}] measured {i}/{len(rows)} images, {time.monotonic() - t0:.0f} s")
+    return data
+
+
+def measure_sim(name: str, seed: int, levels: list[float], per_level: int, estimators: list[str]) -> dict:
+    setting = SETTINGS[SIM_SCENES[name]]
+    total = len(levels) * per_level
+    done = [0]
+    t0 = time.monotonic()
+
+    def tick():
+        done[0] += 1
+        if done[0] % 22 == 0 or done[0] == total:
+            log(f"[{name}] rendered and measured {done[0]}/{total} frames, {time.monotonic() - t0:.0f} s")
+
+    sweep = sweep_values(setting, seed, estimators, levels=levels, per_level=per_level, progress=tick)
+    data = _empty(name, f"blurmeter.sim {setting.name} scene, seed {seed}", {s: None for s in estimators})
+    for key in ("velocity", "velocity_actual", "blur_px"):
+        data[key] = list(sweep[key])
+    for spec in estimators:
+        data["values"][spec] = list(sweep["values"][spec])
+        data["reasons"][spec] = list(sweep["reasons"][spec])
+        data["measurable"][spec] = [r == "" for r in sweep["reasons"][spec]]
+    return data
+
+
+def _empty(name: str, source: str, ests) -> dict:
+    return {"name": name, "source": source, "velocity": [], "velocity_actual": [], "blur_px": [],
+            "values": {s: [] for s in ests}, "measurable": {s: [] for s in ests}, "reasons": {s: [] for s in ests}}
+
+
+# -- figures ----------------------------------------------------------------------------------------
+
+def _loio(v, x, max_v):
+    try:
+        return fit_inverse(v, x, degree=2, max_velocity=max_v)
+    except CalibrationError:
+        return None
+
+
+def _lolo(v, v_act, x, max_v, pipeline):
+    """Leave-one-level-out: predictions and 95 % intervals of every held-out image."""
+    keys = np.round(v, 9)
+    inside = keys <= (max_v + 1e-9 if max_v is not None else np.inf)
+    err, covered = [], []
+    for level in np.unique(keys[inside]):
+        train = inside & (keys != level)
+        test = inside & (keys == level) & np.isfinite(x)
+        if not test.any():
+            continue
+        try:
+            fit = fit_inverse(v[train], x[train], degree=2)
+        except CalibrationError:
+            continue
+        model = CalibrationModel.from_fit(fit, pipeline)
+        est = model.estimate_many(x[test])
+        err.extend(est.velocity_mps - level)
+        half = Z95 * est.uncertainty_mps
+        covered.extend(np.abs(est.velocity_mps - v_act[test]) <= half)
+    err = np.asarray(err, dtype=float)
+    ok = np.isfinite(err)
+    rmse = float(np.sqrt(np.mean(err[ok] ** 2))) if ok.any() else math.nan
+    cov = float(np.mean(covered)) if covered else math.nan
+    return rmse, cov
+
+
+def figures(data: dict, spec: str) -> dict:
+    pipeline = PipelineOptions()
+    v = np.asarray(data["velocity"], dtype=float)
+    v_act = np.asarray(data["velocity_actual"], dtype=float)
+    blur = np.asarray(data["blur_px"], dtype=float)
+    raw = np.asarray(data["values"][spec], dtype=float)
+    ok = np.asarray(data["measurable"][spec], dtype=bool)
+    x = np.where(ok, raw, math.nan)
+    est = estimator_from_spec(spec)
+    out = {"n_images": int(v.size), "n_refused": int((~ok).sum()), "refused": float(np.mean(~ok))}
+    reasons = {}
+    for r in data["reasons"][spec]:
+        if r:
+            key = re.sub(r"\d+(?:[.,–-]\d+)*", "#", r.split(":")[0])[:100]
+            reasons[key] = reasons.get(key, 0) + 1
+    out["refusal_reasons"] = dict(sorted(reasons.items(), key=lambda kv: -kv[1])[:3])
+    for tag, max_v in (("full", None), ("07", 0.7)):
+        fit = _loio(v, x, max_v)
+        out[f"loio_rmse_{tag}_mps"] = fit.cv_rmse if fit else math.nan
+        if tag == "full":
+            out["r2_full"] = fit.r2 if fit else math.nan
+            bias = {}
+            if fit is not None:
+                keys = np.round(fit.cv_true, 9)
+                for level in np.unique(keys):
+                    e = (fit.cv_predicted - fit.cv_true)[keys == level]
+                    e = e[np.isfinite(e)]
+                    bias[f"{level:.1f}"] = float(e.mean()) if e.size else math.nan
+            out["bias_per_level_mps"] = bias
+        rmse, cov = _lolo(v, v_act, x, max_v, pipeline)
+        out[f"lolo_rmse_{tag}_mps"] = rmse
+        if tag == "full":
+            out["pi95_coverage"] = cov
+    if est.unit == "px" and est.name != "maq":
+        good = np.isfinite(x)
+        out["blur_rms_px"] = float(np.sqrt(np.mean((x[good] - blur[good]) ** 2))) if good.any() else math.nan
+        out["blur_max_px"] = float(np.max(np.abs(x[good] - blur[good]))) if good.any() else math.nan
+    return out
+
+
+# -- printing ---------------------------------------------------------------------------------------
+
+METRICS = [
+    ("refused", "refused (share of images, measurable=no)", "{:7.0%}"),
+    ("loio_rmse_full_mps", "LOIO RMSE 0-1.0 m/s (m/s)", "{:7.4f}"),
+    ("loio_rmse_07_mps", "LOIO RMSE 0-0.7 m/s (m/s)", "{:7.4f}"),
+    ("lolo_rmse_full_mps", "LOLO RMSE 0-1.0 m/s (m/s)", "{:7.4f}"),
+    ("lolo_rmse_07_mps", "LOLO RMSE 0-0.7 m/s (m/s)", "{:7.4f}"),
+    ("blur_rms_px", "blur length - truth, RMS (px)", "{:7.2f}"),
+    ("pi95_coverage", f"LOLO prediction-interval coverage ({PI_SIGMA_NOTE})", "{:7.0%}"),
+]
+
+
+def _cell(value, fmt):
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return f"{'-':>7s}"
+    return fmt.format(value)
+
+
+def print_tables(results: dict, sets: list[str], estimators: list[str], markdown: bool) -> None:
+    width = max(12, *(len(e) for e in estimators))
+    for key, title, fmt in METRICS:
+        print(f"\n{title}")
+        if markdown:
+            print("| estimator | " + " | ".join(sets) + " |")
+            print("|---|" + "---:|" * len(sets))
+        else:
+            print(f"{'estimator':{width}s} " + " ".join(f"{s:>10s}" for s in sets))
+        for e in estimators:
+            cells = [_cell(results[s][e].get(key), fmt).strip() for s in sets]
+            if markdown:
+                print(f"| {e} | " + " | ".join(cells) + " |")
+            else:
+                print(f"{e:{width}s} " + " ".join(f"{c:>10s}" for c in cells))
+    print("\nbias per level (mean LOIO error, mm/s), 0.0 ... 1.0 m/s")
+    for s in sets:
+        for e in estimators:
+            b = results[s][e].get("bias_per_level_mps") or {}
+            cells = [f"{1000 * b[k]:+5.0f}" if math.isfinite(b[k]) else "    -" for k in sorted(b, key=float)]
+            print(f"{s:11s} {e:{width}s} " + (" ".join(cells) or "(no fit)"))
+    print("\nmost common refusal reasons")
+    for s in sets:
+        for e in estimators:
+            for reason, n in results[s][e]["refusal_reasons"].items():
+                print(f"{s:11s} {e:{width}s} {n:4d}  {reason}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--testkit", type=Path, default=REPO.parent / "shared" / "testkit",
+                    help="folder holding render_lab.py (default ../shared/testkit next to the repository)")
+    ap.add_argument("--reuse", action="append", default=[], metavar="PROFILE=DIR",
+                    help="measure an already rendered set instead of rendering PROFILE (repeatable)")
+    ap.add_argument("--profiles", nargs="+", default=list(PROFILES), choices=list(PROFILES))
+    ap.add_argument("--out-root", type=Path, default=REPO / "runs" / "outside",
+                    help="where rendered sets go (as <profile>_s<seed>; default runs/outside)")
+    ap.add_argument("--seed", type=int, default=100, help="render seed of the outside sets and the simulator (>= 100 for reported figures)")
+    ap.add_argument("--levels", default="0.0:1.0:0.1")
+    ap.add_argument("--per-level", type=int, default=10)
+    ap.add_argument("--jobs", type=int, default=1, help="render_lab worker processes")
+    ap.add_argument("--sim", nargs="*", default=list(SIM_SCENES), choices=list(SIM_SCENES),
+                    help="the project's own simulator scenes to add (default both; none: --sim)")
+    ap.add_argument("--estimators", nargs="+", default=estimator_names(), metavar="NAME[:KEY=VALUE,...]")
+    ap.add_argument("--json", type=Path, default=None, help="write every figure to this JSON file")
+    ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
+    args = ap.parse_args(argv)
+    for spec in args.estimators:
+        estimator_from_spec(spec)
+    reuse = {}
+    for item in args.reuse:
+        name, sep, folder = item.partition("=")
+        if not sep or name not in PROFILES:
+            ap.error(f"--reuse {item!r}: use PROFILE=DIR with PROFILE one of {', '.join(PROFILES)}")
+        reuse[name] = Path(folder)
+    if args.seed < 100:
+        log(f"note: seed {args.seed} < 100 is a development seed; report figures from seeds >= 100")
+    from blurmeter.sim import parse_levels
+
+    levels = parse_levels(args.levels)
+    datasets = []
+    for profile in args.profiles:
+        folder = reuse.get(profile)
+        if folder is None:
+            folder = render_outside(args.testkit, args.out_root / f"{profile}_s{args.seed}", profile, args.seed,
+                                    args.levels, args.per_level, args.jobs)
+        datasets.append(measure_outside(folder, profile, args.estimators))
+    for name in args.sim:
+        datasets.append(measure_sim(name, args.seed, levels, args.per_level, args.estimators))
+    log("fitting (LOIO, LOLO, intervals) ...")
+    results = {d["name"]: {e: figures(d, e) for e in args.estimators} for d in datasets}
+    sets = [d["name"] for d in datasets]
+    print(f"outside yardstick, seed {args.seed}, {args.per_level} images/level, degree 2, nominal labels; "
+          f"sets: " + "; ".join(f"{d['name']} = {d['source']}" for d in datasets))
+    print_tables(results, sets, args.estimators, args.markdown)
+    if args.json is not None:
+        doc = {"seed": args.seed, "per_level": args.per_level, "levels_mps": levels,
+               "sources": {d["name"]: d["source"] for d in datasets}, "results": results,
+               "machine": os.uname().nodename, "date": time.strftime("%Y-%m-%d %H:%M %Z")}
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(clean(doc), indent=1) + "\n",
+                             encoding="utf-8")
+        print(f"\nwrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,68 @@
+"""A CI-sized accuracy check on the varied rig (docs/simulation.md §9), so a regression on variety shows.
+
+12 frames (0-1 m/s in 0.2 steps, 2 each, seed 7) of ``evaluation.SETTINGS["varied"]`` and 12 of the
+same rig with a paper-sized card, measured by ``maq`` and ``blur-length`` through
+``evaluation.sweep_values``. The asserts hold what is true of
+today's estimators; issue 15's targets are NOT met on this rig yet (blur-length refuses 7 of the
+first 12 frames, the target is <= 5 %; maq's LOIO RMSE is 0.37 m/s against 0.039 on the paper scene).
+Tighten the bounds when the estimators improve.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from blurmeter.calibration import fit_inverse
+from blurmeter.evaluation import SETTINGS, SweepSetting, sweep_values
+from blurmeter.sim import VARIED_SCENE
+
+LEVELS = [0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
+SEED = 7
+
+
+@pytest.fixture(scope="module")
+def sweep():
+    return sweep_values(SETTINGS["varied"], SEED, ["maq", "blur-length"], levels=LEVELS, per_level=2)
+
+
+@pytest.fixture(scope="module")
+def big_card_sweep():
+    """The varied rig with a paper-sized card (120-140 mm): its edges stay outside the crop."""
+    setting = SweepSetting("varied-big-card", VARIED_SCENE.replace(card_width_m=(0.12, 0.14),
+                                                                   card_height_m=(0.12, 0.14)))
+    return sweep_values(setting, SEED, ["maq", "blur-length"], levels=LEVELS, per_level=2)
+
+
+def test_blur_length_on_the_varied_rig_today(sweep):
+    x = np.array(sweep["values"]["blur-length"], dtype=float)
+    reasons = sweep["reasons"]["blur-length"]
+    refused = np.array([bool(r) for r in reasons])
+    blur = np.array(sweep["blur_px"])
+    # Today: 7 of 12 refused, all small cards whose edges are in the crop (target <= 5 %: not met).
+    assert refused.mean() <= 0.75
+    assert all(len(r) > 20 for r in reasons if r)
+    # What it measures is within 2 px of the truth (1.64 px worst today; target 0.5 px RMS: not met).
+    err = x[~refused] - blur[~refused]
+    assert np.all(np.abs(err) <= 2.0) and math.sqrt(np.mean(err ** 2)) <= 1.2
+
+
+def test_blur_length_on_a_paper_sized_card_measures_every_frame(big_card_sweep):
+    x = np.array(big_card_sweep["values"]["blur-length"], dtype=float)
+    assert not any(big_card_sweep["reasons"]["blur-length"])
+    err = x - np.array(big_card_sweep["blur_px"])
+    # 1.93 px worst and 0.86 px RMS today (target 0.5 px RMS: not met).
+    assert np.all(np.abs(err) <= 2.5) and math.sqrt(np.mean(err ** 2)) <= 1.2
+    fit = fit_inverse(big_card_sweep["velocity"], x, degree=2)
+    assert fit.cv_rmse <= 0.02                  # 0.0127 m/s today (target 0.008: not met)
+
+
+def test_maq_on_the_varied_rig_today(sweep, big_card_sweep):
+    for data, bound in ((sweep, 0.6), (big_card_sweep, 0.2)):
+        v = np.array(data["velocity"])
+        x = np.array(data["values"]["maq"], dtype=float)
+        assert np.isfinite(x).all()
+        fit = fit_inverse(v, x, degree=2)
+        # 0.37 m/s (small and large cards) and 0.12 m/s (large cards) today, 0.039 on the paper scene:
+        # the card's edges and shadow in the crop move the MAQ (target for large cards: within 2x).
+        assert fit.cv_rmse <= bound and fit.r2 >= 0.8
