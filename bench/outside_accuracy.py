@@ -84,31 +84,54 @@ def render_outside(testkit: Path, out: Path, profile: str, seed: int, levels: st
     return out
 
 
-def measure_outside(folder: Path, profile: str, estimators: list[str]) -> dict:
+def measure_folder(folder: Path, name: str, estimators: list[str], columns=("actual_velocity", "blur_length_px"),
+                   source: str | None = None) -> dict:
+    """Measure every image of a set with a manifest (render_lab's, or blurmeter's with ``columns``)."""
     manifest = folder / "manifest.csv"
     try:
         rows = list(csv.DictReader(manifest.open(encoding="utf-8")))
     except OSError as exc:
         raise SystemExit(f"error: cannot read {manifest}: {exc.strerror or exc}") from None
-    missing = {"path", "velocity", "actual_velocity", "blur_length_px"} - set(rows[0] if rows else ())
+    missing = {"path", "velocity", *columns} - set(rows[0] if rows else ())
     if missing:
-        raise SystemExit(f"error: {manifest} is not a render_lab manifest (missing {', '.join(sorted(missing))})")
+        raise SystemExit(f"error: {manifest} lacks the columns {', '.join(sorted(missing))}")
     ests = {spec: estimator_from_spec(spec) for spec in estimators}
-    data = _empty(profile, str(folder), ests)
+    data = _empty(name, source or str(folder), ests)
     t0 = time.monotonic()
     for i, row in enumerate(rows, 1):
         img = read_image(folder / row["path"])
         data["velocity"].append(float(row["velocity"]))
-        data["velocity_actual"].append(float(row["actual_velocity"]))
-        data["blur_px"].append(float(row["blur_length_px"]))
+        data["velocity_actual"].append(float(row[columns[0]]))
+        data["blur_px"].append(float(row[columns[1]]))
         for spec, est in ests.items():
             r = est.measure(img)
             data["values"][spec].append(r.value)
             data["measurable"][spec].append(bool(r.measurable))
             data["reasons"][spec].append("" if r.measurable else (r.reason or "not measurable"))
         if i % 22 == 0 or i == len(rows):
-            log(f"[{profile}] measured {i}/{len(rows)} images, {time.monotonic() - t0:.0f} s")
+            log(f"[{name}] measured {i}/{len(rows)} images, {time.monotonic() - t0:.0f} s")
     return data
+
+
+def sim_folder(root: Path, name: str, seed: int, levels: list[float], per_level: int) -> Path:
+    """Write (once) the project simulator's set as files: the same frames as the in-memory sweep."""
+    from blurmeter.sim import write_dataset
+
+    setting = SETTINGS[SIM_SCENES[name]]
+    folder = root / f"{name}_s{seed}"
+    if not (folder / "manifest.csv").is_file():
+        total = len(levels) * per_level
+        done = [0]
+        t0 = time.monotonic()
+
+        def tick():
+            done[0] += 1
+            if done[0] % 22 == 0 or done[0] == total:
+                log(f"[{name}] rendered {done[0]}/{total} frames, {time.monotonic() - t0:.0f} s")
+
+        quality = None if name == "sim-varied" else setting.jpeg_quality
+        write_dataset(folder, levels, per_level, seed=seed, scene=setting.scene, quality=quality, progress=tick)
+    return folder
 
 
 def measure_sim(name: str, seed: int, levels: list[float], per_level: int, estimators: list[str]) -> dict:
@@ -275,6 +298,9 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="render_lab worker processes")
     ap.add_argument("--sim", nargs="*", default=list(SIM_SCENES), choices=list(SIM_SCENES),
                     help="the project's own simulator scenes to add (default both; none: --sim)")
+    ap.add_argument("--sim-dir", type=Path, default=None,
+                    help="write the simulator's sets here once (as files, <scene>_s<seed>) and measure them from "
+                         "there, so later runs skip the rendering (default: render in memory every run)")
     ap.add_argument("--estimators", nargs="+", default=estimator_names(), metavar="NAME[:KEY=VALUE,...]")
     ap.add_argument("--json", type=Path, default=None, help="write every figure to this JSON file")
     ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
@@ -298,9 +324,15 @@ def main(argv=None) -> int:
         if folder is None:
             folder = render_outside(args.testkit, args.out_root / f"{profile}_s{args.seed}", profile, args.seed,
                                     args.levels, args.per_level, args.jobs)
-        datasets.append(measure_outside(folder, profile, args.estimators))
+        datasets.append(measure_folder(folder, profile, args.estimators))
     for name in args.sim:
-        datasets.append(measure_sim(name, args.seed, levels, args.per_level, args.estimators))
+        if args.sim_dir is None:
+            datasets.append(measure_sim(name, args.seed, levels, args.per_level, args.estimators))
+        else:
+            folder = sim_folder(args.sim_dir, name, args.seed, levels, args.per_level)
+            datasets.append(measure_folder(folder, name, args.estimators, ("velocity_actual", "blur_px"),
+                                           f"blurmeter.sim {SETTINGS[SIM_SCENES[name]].name} scene, seed {args.seed} "
+                                           f"({folder})"))
     log("fitting (LOIO, LOLO, intervals) ...")
     results = {d["name"]: {e: figures(d, e) for e in args.estimators} for d in datasets}
     sets = [d["name"] for d in datasets]
