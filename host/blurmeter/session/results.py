@@ -79,6 +79,10 @@ def image_records(folder: Path, captures, *, levels=None, slot_arc_m: float | No
     return records
 
 
+#: Why a plan with ``degree = 0`` (images only, e.g. one level) has no calibration.
+NO_CALIBRATION = "no calibration asked for (the plan's degree = 0: images only)"
+
+
 def summarize_captures(folder: Path, captures, options, *, degree: int, max_velocity: float,
                        estimator: dict | None = None, velocity: str = "reference", levels=None,
                        slot_arc_m: float | None = None) -> dict:
@@ -90,7 +94,11 @@ def summarize_captures(folder: Path, captures, options, *, degree: int, max_velo
     :func:`reference_context`.
     """
     summary = summarize(image_records(folder, captures, levels=levels, slot_arc_m=slot_arc_m),
-                        options=options, degree=degree, max_velocity=max_velocity, velocity=velocity)
+                        options=options, degree=max(degree, 1), max_velocity=max_velocity,
+                        velocity=velocity)
+    if degree == 0:
+        summary["calibration"] = None
+        summary["calibration_error"] = NO_CALIBRATION
     if estimator is not None and summary["estimator"]["name"] == estimator["name"]:
         summary["estimator"] = dict(estimator)
     return summary
@@ -116,6 +124,8 @@ def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: flo
     from ..calibration import CalibrationError, calibrate
     from .store import capture_reference
 
+    if degree == 0:
+        return None, NO_CALIBRATION
     records = image_records(folder, captures, levels=levels, slot_arc_m=slot_arc_m)
     ok = [r for r in records if r.ok and math.isfinite(r.velocity)]
     names = {r.estimator for r in ok}
