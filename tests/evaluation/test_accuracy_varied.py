@@ -3,8 +3,9 @@
 12 frames (0-1 m/s in 0.2 steps, 2 each, seed 7) of ``evaluation.SETTINGS["varied"]`` and 12 of the
 same rig with a paper-sized card, measured by ``maq`` and ``blur-length`` through
 ``evaluation.sweep_values``. The asserts hold what is true of
-today's estimators; issue 15's targets are NOT met on this rig yet (blur-length refuses 7 of the
-first 12 frames, the target is <= 5 %; maq's LOIO RMSE is 0.37 m/s against 0.039 on the paper scene).
+today's estimators (blur-length revision 3); issue 15's targets are NOT met on this rig yet
+(blur-length: LOIO 0.0118 / 0.0115 m/s against 0.008, 0.79 / 0.76 px RMS against 0.5; maq's LOIO
+RMSE is 0.37 m/s against 0.039 on the paper scene).
 Tighten the bounds when the estimators improve.
 """
 
@@ -39,22 +40,24 @@ def test_blur_length_on_the_varied_rig_today(sweep):
     reasons = sweep["reasons"]["blur-length"]
     refused = np.array([bool(r) for r in reasons])
     blur = np.array(sweep["blur_px"])
-    # Today: 7 of 12 refused, all small cards whose edges are in the crop (target <= 5 %: not met).
-    assert refused.mean() <= 0.75
+    # Revision 3 measures all 12, small cards included (revision 2 refused 7: the card's edges).
+    assert refused.sum() <= 1
     assert all(len(r) > 20 for r in reasons if r)
-    # What it measures is within 2 px of the truth (1.64 px worst today; target 0.5 px RMS: not met).
+    # 2.17 px worst and 0.79 px RMS today (target 0.5 px RMS: not met).
     err = x[~refused] - blur[~refused]
-    assert np.all(np.abs(err) <= 2.0) and math.sqrt(np.mean(err ** 2)) <= 1.2
+    assert np.all(np.abs(err) <= 3.0) and math.sqrt(np.mean(err ** 2)) <= 1.0
+    fit = fit_inverse(sweep["velocity"], np.where(refused, np.nan, x), degree=2)
+    assert fit.cv_rmse <= 0.016                 # 0.0118 m/s today (target 0.008: not met)
 
 
 def test_blur_length_on_a_paper_sized_card_measures_every_frame(big_card_sweep):
     x = np.array(big_card_sweep["values"]["blur-length"], dtype=float)
     assert not any(big_card_sweep["reasons"]["blur-length"])
     err = x - np.array(big_card_sweep["blur_px"])
-    # 1.93 px worst and 0.86 px RMS today (target 0.5 px RMS: not met).
-    assert np.all(np.abs(err) <= 2.5) and math.sqrt(np.mean(err ** 2)) <= 1.2
+    # 2.15 px worst and 0.76 px RMS today (target 0.5 px RMS: not met).
+    assert np.all(np.abs(err) <= 3.0) and math.sqrt(np.mean(err ** 2)) <= 1.0
     fit = fit_inverse(big_card_sweep["velocity"], x, degree=2)
-    assert fit.cv_rmse <= 0.02                  # 0.0127 m/s today (target 0.008: not met)
+    assert fit.cv_rmse <= 0.016                 # 0.0115 m/s today (target 0.008: not met)
 
 
 def test_maq_on_the_varied_rig_today(sweep, big_card_sweep):
