@@ -98,11 +98,17 @@ def test_auto_crop_options_are_named_and_recorded():
         PipelineOptions.from_dict({k: v for k, v in old.items() if k != "theta"}, strict=True)
 
 
-def test_centroid_mode_gives_the_centre_it_always_gave():
-    # Pinned from blurmeter before crop_auto existed: models read with crop_auto="centroid"
-    # must crop exactly where they did.
+def test_centroid_mode_crops_where_it_always_did():
+    # Pinned from blurmeter before crop_auto existed (449.963, 719.932): models read with
+    # crop_auto="centroid" must crop exactly where they did. The finder of issue 15 measures
+    # the centre from the half-contrast crossings, 0.07 px nearer the true (450, 720); the
+    # crop, which is what a model's MAQ depends on, is the same box.
+    from blurmeter.pipeline import crop_box, resolve_options
+
     x, y = find_marker(rig_frame(blur=25, seed=4))
-    assert (x, y) == (pytest.approx(449.963199938848, abs=1e-9), pytest.approx(719.932015675462, abs=1e-9))
+    assert (x, y) == (pytest.approx(450.0, abs=0.1), pytest.approx(720.0, abs=0.1))
+    opts = resolve_options("reference", crop_center="auto", crop_auto="centroid")
+    assert crop_box(900, 1600, opts, (x, y)) == crop_box(900, 1600, opts, (449.963199938848, 719.932015675462))
 
 
 @pytest.mark.parametrize("anchor", ["centroid", "trailing-end"])

@@ -133,21 +133,18 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
                 motion: str = "left") -> tuple[float, float] | None:
     """Locate the dark marker (possibly motion-blurred) in a frame.
 
-    The frame is subsampled, converted to grey and smoothed. Pixels darker
-    than halfway between the background (median) and the darkest smoothed
-    value form candidate blobs (in RGB frames only neutral-coloured pixels:
-    ink is black, a blue LCD is not); thin or hollow shapes (an LCD frame, the rod,
-    text) are discarded by requiring the blob to fill at least half of its
-    bounding box with an aspect ratio of at most 5. Of the remaining blobs the
-    one with the largest darkness mass is the marker.
+    The marker is the round dark blob of :func:`.marker.locate_marker`: darker
+    than its own surround (so a dark wall around the card does not hide it),
+    round at both pairs of ends (so the LCD module, the rod, a card edge or a
+    shadow band is never taken for it), neutral in RGB frames.
 
     Parameters
     ----------
     image : ndarray
         2-D grey or H×W×3 RGB frame (uint8, uint16 or float on 0..255).
     min_contrast : float
-        Minimum grey-level difference between background and marker (0..255);
-        below it there is no marker. For uint16 frames both thresholds are
+        Minimum grey-level difference between the marker's surround and the
+        marker (0..255); below it there is no marker. For uint16 frames both thresholds are
         taken on the bits in use (12-bit data: of 0..4095), not of 0..65535.
     max_chroma : float
         RGB frames only: pixels whose channel spread (max - min, 0..255) is at
@@ -155,7 +152,8 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
     step : int, optional
         Subsampling step (default: 1 for frames under 600 px, else 2–4).
     anchor : {"centroid", "trailing-end"}
-        ``"centroid"``: the blob's darkness-weighted centroid. ``"trailing-end"``:
+        ``"centroid"``: the marker's centre at mid-exposure (the midpoint of the
+        blob's half-contrast crossings across and along the motion). ``"trailing-end"``:
         the centre a resting marker would have if its trailing edge were where
         the smear's trailing end is (``x_end -/+ r``): the end is found at full
         resolution as the half-contrast crossing of the smear's mean row
@@ -172,69 +170,23 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
         1-based (column, row) centre, the convention of ``crop_center``; None
         when no marker stands out from the background.
     """
-    import cv2
-
-    from .grey import to_grey
+    from .marker import locate_marker
 
     if anchor not in ("centroid", "trailing-end") or motion not in ("left", "right"):
         raise ValueError(f"find_marker: anchor must be 'centroid' or 'trailing-end' and motion "
                          f"'left' or 'right', got {anchor!r}, {motion!r}")
-    h, w = image.shape[:2]
-    if image.dtype == np.uint16:
-        # Thresholds are on the 0..255 scale of the bits in use: 12-bit camera data in a
-        # 16-bit file spans 0..16 of it after to_grey and would never show 30 levels of contrast.
-        bits = max(8, int(image.max()).bit_length())
-        depth = (2 ** bits - 1) / 65535.0
-        min_contrast, max_chroma = min_contrast * depth, max_chroma * depth
-    if step is None:
-        # Coarse is enough to find the blob when the trailing end is refined at full
-        # resolution; the centroid keeps the step it always had, so it gives the same centre.
-        step = max(1, min(4, min(h, w) // (200 if anchor == "trailing-end" else 300)))
-    # A contiguous subsample: strided views make every later reduction several times slower.
-    sub = np.ascontiguousarray(image[::step, ::step])
-    grey = np.asarray(to_grey(sub), dtype=np.float32)
-    if grey.shape[0] < 3 or grey.shape[1] < 3:
-        return None
-    smooth = cv2.GaussianBlur(grey, (5, 5), 0)
-    background = float(np.median(smooth))
-    darkest = float(smooth.min())
-    if background - darkest < min_contrast:
-        return None
-    dark = smooth < (background + darkest) / 2.0
-    if sub.ndim == 3:
-        # Ink is neutral: strongly coloured dark areas (a blue LCD, a green board) are not the marker.
-        planes = cv2.split(np.ascontiguousarray(sub[:, :, :3]))
-        chroma = cv2.subtract(cv2.max(cv2.max(planes[0], planes[1]), planes[2]),
-                              cv2.min(cv2.min(planes[0], planes[1]), planes[2])).astype(np.float32)
-        if sub.dtype == np.uint16:
-            chroma /= 257.0
-        elif sub.dtype.kind == "f" and float(sub.max()) <= 1.0:
-            chroma *= 255.0
-        dark &= cv2.GaussianBlur(chroma, (5, 5), 0) < max_chroma
-    count, labels, stats, _ = cv2.connectedComponentsWithStats(dark.astype(np.uint8), connectivity=8)
-    darkness = np.clip(background - smooth, 0.0, None).astype(np.float64)
-    mass = np.bincount(labels.ravel(), weights=darkness.ravel(), minlength=count)
-    best, best_mass = 0, 0.0
-    for label in range(1, count):
-        bw, bh, area = stats[label, cv2.CC_STAT_WIDTH], stats[label, cv2.CC_STAT_HEIGHT], stats[label, cv2.CC_STAT_AREA]
-        compact = area >= 0.5 * bw * bh and max(bw, bh) <= 5 * min(bw, bh) and area >= 4
-        if compact and mass[label] > best_mass:
-            best, best_mass = label, mass[label]
-    if best == 0:
+    found = locate_marker(image, min_contrast=min_contrast, max_chroma=max_chroma, step=step)
+    if found is None:
         return None
     if anchor == "trailing-end":
-        box = tuple(int(stats[best, k]) for k in (cv2.CC_STAT_LEFT, cv2.CC_STAT_TOP,
-                                                  cv2.CC_STAT_WIDTH, cv2.CC_STAT_HEIGHT))
-        found = _trailing_end_centre(image, box, step, motion)
-        if found is not None:
-            return found
+        s = found.step
+        left, top, width, height = found.box
+        end = _trailing_end_centre(image, (left // s, top // s, -(-width // s), -(-height // s)), s, motion)
+        if end is not None:
+            return end
         # No clean ramp on the trailing side (the smear runs off the patch, a ragged blob):
-        # the centroid is the best remaining estimate.
-    weight = np.where(labels == best, darkness, 0.0)
-    rows, cols = np.indices(weight.shape)
-    cy0 = float((weight * rows).sum() / best_mass) * step
-    cx0 = float((weight * cols).sum() / best_mass) * step
-    return (cx0 + 1.0, cy0 + 1.0)
+        # the centre is the best remaining estimate.
+    return (found.x, found.y)
 
 
 def _half_crossings(profile: np.ndarray) -> tuple[float, float] | None:

@@ -1,0 +1,70 @@
+"""The marker finder on the outside renderer's frames: its error per profile, and the crop's clutter.
+
+    nice .venv/bin/python bench/marker_finder.py /work/data/testkit/lab_s1 [more sets...]
+
+Each set is a render_lab.py folder (manifest.csv with marker_x, marker_y, 0-based). Prints per
+set: frames, frames found, the found centre's error against the truth (median, p95, max, px),
+frames off by more than 3 px, and the clutter (fraction of the fixed crop that is not the
+marker's background: item 4's "marker alone") with how many frames it refuses.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def main(argv=None) -> int:
+    from blurmeter.imageio import read_image
+    from blurmeter.pipeline import apply_crop, crop_box, resolve_options, to_grey
+    from blurmeter.pipeline.marker import crop_clutter, locate_marker
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("sets", nargs="+", type=Path)
+    ap.add_argument("--limit", type=int, default=0, help="at most this many frames per set")
+    ap.add_argument("--max-clutter", type=float, default=0.02)
+    args = ap.parse_args(argv)
+    opts = resolve_options("reference")
+    print(f"{'set':<28}{'frames':>7}{'found':>7}{'err med':>9}{'p95':>7}{'max':>7}{'>3px':>6}"
+          f"{'clutter med':>12}{'refused':>9}{'ms/frame':>10}")
+    for folder in args.sets:
+        rows = list(csv.DictReader(open(folder / "manifest.csv")))
+        if args.limit:
+            rows = rows[:: max(1, len(rows) // args.limit)]
+        errs, clutter, missing, t = [], [], 0, 0.0
+        bad = []
+        for r in rows:
+            img = read_image(folder / r["path"])
+            t0 = time.perf_counter()
+            f = locate_marker(img)
+            t += time.perf_counter() - t0
+            if f is None:
+                missing += 1
+                bad.append((r["path"], "none"))
+                continue
+            e = float(np.hypot(f.x - 1 - float(r["marker_x"]), f.y - 1 - float(r["marker_y"])))
+            errs.append(e)
+            if e > 3:
+                bad.append((r["path"], f"{e:.1f}"))
+            box = crop_box(img.shape[1], img.shape[0], opts)
+            grey = to_grey(apply_crop(img, box))
+            cf = locate_marker(grey)
+            clutter.append(crop_clutter(grey, cf) if cf is not None else np.nan)
+        e = np.array(errs) if errs else np.array([np.nan])
+        c = np.array(clutter) if clutter else np.array([np.nan])
+        refused = int(np.sum(~(c <= args.max_clutter)))
+        print(f"{folder.name:<28}{len(rows):>7}{len(errs):>7}{np.median(e):>9.2f}{np.percentile(e, 95):>7.2f}"
+              f"{e.max():>7.2f}{int(np.sum(e > 3)):>6}{np.nanmedian(c):>12.3f}{refused:>9}"
+              f"{1000 * t / max(1, len(rows)):>10.1f}")
+        for p, why in bad[:8]:
+            print(f"    off: {p} {why}", file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
