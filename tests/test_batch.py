@@ -192,7 +192,7 @@ def test_batch_leaves_out_a_frame_whose_marker_sits_off_its_place(tmp_path, opti
     summary = write_batch(run_batch(load(root).items, options), out, options=options, degree=1,
                           max_velocity=0.4)
     # Appended after the earlier columns (the estimator branch appends value, estimator after it).
-    assert RESULTS_COLUMNS[10:] == ("marker_offset_px", "value", "estimator")
+    assert RESULTS_COLUMNS[10:13] == ("marker_offset_px", "value", "estimator")
     back = {Path(r.path).relative_to(root).as_posix(): r for r in read_results(out / "results.csv")}
     shifted = back["0.2/3.png"]
     centred = [r for k, r in back.items() if k != "0.2/3.png"]

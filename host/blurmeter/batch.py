@@ -29,7 +29,8 @@ from ._jsonsafe import clean
 #: schema and scripts index by name); ``reason`` says why a row has no MAQ. ``value`` is the
 #: reading of ``estimator`` (the image MAQ for ``maq``; the MAQ columns stay empty for the others).
 RESULTS_COLUMNS = ("path", "velocity", "maq", "valid_mape", "valid_rope", "valid_maq", "error",
-                   "reason", "marker_contrast", "measurable", "marker_offset_px", "value", "estimator")
+                   "reason", "marker_contrast", "measurable", "marker_offset_px", "value", "estimator",
+                   "marker_clutter")
 
 #: Units of every number in ``summary.json`` and ``results.csv``.
 UNITS = {
@@ -40,6 +41,7 @@ UNITS = {
     "valid": "fraction of rows (0-1)",
     "marker_contrast": "(background - darkest) / noise of the crop (ratio)",
     "marker_offset_px": "px, marker column minus crop centre (+: right)",
+    "marker_clutter": "fraction of the crop outside the marker that is neither card nor dot (0-1)",
     "rmse": "m/s",
     "mae": "m/s",
     "cv_mae": "m/s",
@@ -76,11 +78,31 @@ class ImageRecord:
     #: are the pipeline's, and for rows read back from a file). Not a results.csv column: the
     #: summary records them.
     params: dict | None = None
+    #: Fraction of the crop outside the marker that is neither card nor dot (NaN: unknown).
+    marker_clutter: float = math.nan
 
     @property
     def reading(self) -> float:
         """The value the level means and fits use: the MAQ for ``maq``, else ``value``."""
-        return self.maq if self.estimator == "maq" else self.value
+        from .measurement import estimator_class
+
+        return self.maq if estimator_class(self.estimator).pipeline_value else self.value
+
+    @classmethod
+    def of_measurement(cls, m, path, velocity) -> "ImageRecord":
+        """The record of a :class:`~blurmeter.measurement.Measurement` (verdict left to
+        :func:`judge_records`, which knows the batch: an error row is never measurable)."""
+        facts = m.facts
+        record = cls(path=str(path), velocity=float(velocity), estimator=m.estimator, params=m.params,
+                     maq=m.maq, valid_mape=m.valid["mape"], valid_rope=m.valid["rope"],
+                     valid_maq=m.valid["maq"], value=m.value, error=m.error,
+                     marker_contrast=float(facts.marker.ratio) if facts.marker is not None else math.nan,
+                     marker_offset_px=facts.marker_offset_px, marker_clutter=facts.marker_clutter)
+        if not m.error and not m.has_value:
+            # Not an error: the image was analysed but gave no value. Keep the reason visible.
+            record.reason = (m.reason if estimator_class(m.estimator).pipeline_value
+                             else f"not measurable: {m.reason}")
+        return record
 
     @property
     def ok(self) -> bool:
@@ -98,7 +120,8 @@ class ImageRecord:
         flag = "" if self.measurable is None else ("yes" if self.measurable else "no")
         return [self.path, num(self.velocity), num(self.maq), num(self.valid_mape),
                 num(self.valid_rope), num(self.valid_maq), self.error, self.reason,
-                num(self.marker_contrast), flag, num(self.marker_offset_px), num(self.reading), self.estimator]
+                num(self.marker_contrast), flag, num(self.marker_offset_px), num(self.reading), self.estimator,
+                num(self.marker_clutter)]
 
 
 # The worker's options and estimators are set once per process rather than pickled per image.
@@ -153,6 +176,8 @@ def measure_file(path: str, velocity: float, options=None, estimators=("maq",)) 
     """
     from .imageio import ImageReadError, read_image
 
+    from .measurement import measure
+
     options = options if options is not None else _WORKER_OPTIONS
     estimators = _instances(estimators, options)
     try:
@@ -160,91 +185,73 @@ def measure_file(path: str, velocity: float, options=None, estimators=("maq",)) 
     except ImageReadError as exc:
         error = exc.reason if hasattr(exc, "reason") else str(exc)
         return [ImageRecord(path=str(path), velocity=float(velocity), error=error, estimator=est.name,
-                            params=None if est.name == "maq" else est.params())
+                            params=None if est.pipeline_value else est.params())
                 for est in estimators]
-    return [_measure(image, path, velocity, options, est) for est in estimators]
-
-
-def _measure(image, path, velocity, options, est) -> ImageRecord:
-    from .pipeline import analyze
-
-    name = est.name
-    record = ImageRecord(path=str(path), velocity=float(velocity), estimator=name,
-                         params=None if name == "maq" else est.params())
-    if name != "maq":
-        try:
-            result = est.measure(image)
-        except (ValueError, TypeError) as exc:
-            record.error = f"analysis failed: {exc}"
-            return record
-        record.value = float(result.value)
-        record.measurable = bool(result.measurable)
-        record.reason = "" if result.measurable else f"not measurable: {result.reason}"
-        return record
-    try:
-        result = analyze(image, options=options)
-    except (ValueError, TypeError) as exc:
-        record.error = f"analysis failed: {exc}"
-        return record
-    record.maq = record.value = float(result.maq)
-    record.valid_mape = float(result.valid["mape"])
-    record.valid_rope = float(result.valid["rope"])
-    record.valid_maq = float(result.valid["maq"])
-    if result.marker is not None:
-        record.marker_contrast = float(result.marker.ratio)
-    record.marker_offset_px = float(result.marker_offset_px)
-    if result.reason and not math.isfinite(record.maq):
-        # Not an error: the image was analysed but no row survived. Keep the reason visible.
-        record.reason = result.reason
-    return record
+    records, facts = [], None
+    for est in estimators:
+        # What the crop holds is measured once per image, for every estimator.
+        m = measure(image, options, est, facts=facts)
+        facts = facts if m.facts.marker is None and facts is not None else m.facts
+        records.append(ImageRecord.of_measurement(m, path, velocity))
+    return records
 
 
 def judge_records(records: list[ImageRecord], options=None) -> None:
     """Set every record's measurability verdict (and its reason) in place.
 
-    The contrast check is per image; the validity check compares each image with
-    the median MAQ validity of the images that pass the contrast check (the batch
-    is its own calibration set), and the offset check its marker offset with the
-    offsets those images have at its velocity: their robust (Theil-Sen, median of
-    pairwise slopes) straight line of offset against velocity, because on the
-    fixed crop the trailing end moves with the blur, widened by the 10th-90th
-    percentile of their residuals (the trigger jitter), as a model's range of
-    training offsets is. With fewer than 3 offsets or a single velocity the line
-    is their median. See :mod:`blurmeter.pipeline.measurability`.
+    Every record is judged by :func:`blurmeter.pipeline.judge` from what it holds: its own
+    value (an estimator's NaN is its not-measurable verdict), the crop's contrast, whether
+    a round dark marker is in it and whether it is alone there (for estimators that need
+    it). For position-sensitive estimators (``maq``) the batch is its own calibration set:
+    the validity check compares each image with the median MAQ validity of the images that
+    pass the checks above, and the offset check its marker offset with the offsets those
+    images have at its velocity (:class:`~blurmeter.pipeline.measurability.OffsetTrend`:
+    on the fixed crop the trailing end moves with the blur). See
+    :mod:`blurmeter.pipeline.measurability`.
     """
-    from .pipeline.measurability import MarkerContrast, judge, reference_span
+    from .measurement import estimator_class
+    from .pipeline.measurability import MarkerContrast, OffsetTrend, judge, reference_span
 
     def contrast(r):
         return None if not math.isfinite(r.marker_contrast) else \
             MarkerContrast(math.nan, math.nan, math.nan, r.marker_contrast)
 
-    # Other estimators give their own verdict; the MAQ checks below are about the pipeline.
+    groups: dict[str, list[ImageRecord]] = {}
     for r in records:
-        if r.estimator != "maq" and r.ok and r.measurable is None:
-            r.measurable = math.isfinite(r.reading)
-    maq_records = [r for r in records if r.estimator == "maq" or not r.ok]
-    first = {id(r): judge(r.maq, r.valid_maq, contrast(r), options=options)
-             for r in maq_records if r.ok}
-    passed = [r for r in maq_records if r.ok and first[id(r)].measurable]
-    span = reference_span([r.valid_maq for r in passed])
-    expected = _offset_band([(r.velocity, r.marker_offset_px) for r in passed])
-    # A NaN offset means "no marker found" only where offsets were measured at all: a
-    # results.csv from before the marker_offset_px column has none, and says nothing.
-    measured = any(math.isfinite(r.marker_offset_px) for r in maq_records if r.ok)
-    for r in maq_records:
-        if not r.ok:
-            r.measurable = False
-            continue
-        verdict = first[id(r)]
-        if verdict.measurable:
-            verdict = judge(r.maq, r.valid_maq, None, span=span, options=options,
-                            offset=r.marker_offset_px, offset_span=expected(r.velocity),
-                            # "at v" reads off the batch's trend line (see above).
-                            offset_source=f"the batch's images at {r.velocity:g} m/s",
-                            marker_found=math.isfinite(r.marker_offset_px) if measured else None)
-        r.measurable = verdict.measurable
-        if not verdict.measurable and math.isfinite(r.maq):
-            r.reason = f"not measurable: {verdict.reason}"
+        groups.setdefault(r.estimator, []).append(r)
+    for name, group in groups.items():
+        cls = estimator_class(name)
+        # A NaN offset means "no marker found" only where offsets were measured at all: a
+        # results.csv from before the marker_offset_px column has none, and says nothing.
+        measured = any(math.isfinite(r.marker_offset_px) for r in group if r.ok)
+
+        def first(r):
+            own = r.reason.removeprefix("not measurable: ") or "no MAQ"
+            return judge(r.reading, r.valid_maq, contrast(r), options=options,
+                         marker_found=math.isfinite(r.marker_offset_px) if measured else None,
+                         clutter=r.marker_clutter, needs_marker_alone=cls.needs_marker_alone,
+                         no_value=own)
+
+        verdicts = {id(r): first(r) for r in group if r.ok}
+        if cls.position_sensitive:
+            passed = [r for r in group if r.ok and verdicts[id(r)].measurable]
+            span = reference_span([r.valid_maq for r in passed])
+            trend = OffsetTrend.fit([r.velocity for r in passed], [r.marker_offset_px for r in passed])
+            for r in passed:
+                verdicts[id(r)] = judge(
+                    r.reading, r.valid_maq, None, span=span, options=options,
+                    offset=r.marker_offset_px,
+                    offset_span=trend.band(r.velocity) if trend is not None else None,
+                    # "at v" reads off the batch's trend line (see above).
+                    offset_source=f"the batch's images at {r.velocity:g} m/s")
+        for r in group:
+            if not r.ok:
+                r.measurable = False
+                continue
+            verdict = verdicts[id(r)]
+            r.measurable = verdict.measurable
+            if not verdict.measurable and math.isfinite(r.reading):
+                r.reason = f"not measurable: {verdict.reason}"
 
 
 def model_from_records(fit, pipeline, records: list[ImageRecord], *, source: str,
@@ -257,40 +264,19 @@ def model_from_records(fit, pipeline, records: list[ImageRecord], *, source: str
     """
     from .calibration import CalibrationModel
     from .imageio import training_format
+    from .measurement import estimator_class
+    from .pipeline.measurability import OffsetTrend
 
-    is_maq = estimator is None or estimator["name"] == "maq"
-    valids = [lv.valid for lv in fit.levels if lv.n > 0 and math.isfinite(lv.valid)] if is_maq else []
+    sensitive = estimator_class("maq" if estimator is None else estimator["name"]).position_sensitive
+    valids = [lv.valid for lv in fit.levels if lv.n > 0 and math.isfinite(lv.valid)] if sensitive else []
     fitted_levels = {lv.velocity for lv in fit.levels if lv.n > 0}
-    offsets = ([r.marker_offset_px for r in records if r.usable and r.velocity in fitted_levels]
-               if is_maq else None)
+    fitted = [r for r in records if r.usable and r.velocity in fitted_levels]
+    offsets = [r.marker_offset_px for r in fitted] if sensitive else None
+    trend = (OffsetTrend.fit([r.velocity for r in fitted], offsets) if sensitive else None)
     return CalibrationModel.from_fit(fit, pipeline, source=source,
                                      valid_span=(min(valids), max(valids)) if valids else None,
                                      image_format=training_format([r.path for r in records if r.usable]),
-                                     marker_offsets=offsets, estimator=estimator)
-
-
-def _offset_band(points) -> Callable[[float], tuple[float, float]]:
-    """The batch's marker offsets (px) at a velocity, ``(lo, hi)``: a Theil-Sen line through
-    the NaN-free ``(velocity, offset)`` points (their median when a line cannot be drawn)
-    plus the 10th-90th percentile of the residuals (with 5 points or more)."""
-    from scipy.stats import theilslopes
-
-    pts = np.array([p for p in points if math.isfinite(p[0]) and math.isfinite(p[1])], dtype=float)
-    if pts.size == 0:
-        return lambda v: (math.nan, math.nan)
-    v, offset = pts[:, 0], pts[:, 1]
-    if len(pts) < 3 or np.unique(v).size < 2:
-        slope, intercept = 0.0, float(np.median(offset))
-    else:
-        slope, intercept = (float(x) for x in theilslopes(offset, v)[:2])
-    lo, hi = ((float(x) for x in np.percentile(offset - (intercept + slope * v), [10, 90]))
-              if len(pts) >= 5 else (0.0, 0.0))
-
-    def band(velocity: float) -> tuple[float, float]:
-        centre = intercept + slope * velocity if math.isfinite(velocity) else math.nan
-        return (centre + lo, centre + hi)
-
-    return band
+                                     marker_offsets=offsets, estimator=estimator, offset_trend=trend)
 
 
 def _analyze_task(task: tuple[str, float]) -> list[ImageRecord]:
@@ -380,6 +366,7 @@ def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
     else its defaults), recorded under ``estimator``.
     """
     from .calibration import CalibrationError, calibrate, level_stats
+    from .measurement import estimator_class
     from .pipeline.measurability import MeasurabilityOptions
 
     if any(r.ok and r.measurable is None for r in records):
@@ -390,11 +377,14 @@ def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
     maq = np.array([r.reading if r.usable else math.nan for r in ok], dtype=float)
     valid = np.array([r.valid_maq for r in ok], dtype=float)
     levels = [_level_dict(s) for s in level_stats(velocity, maq, valid)] if ok else []
+    counts = refusal_counts(records)
     summary: dict = {
         "images": len(records),
-        "failed": sum(1 for r in records if not r.ok),
-        "no_maq": sum(1 for r in ok if not math.isfinite(r.reading)),
-        "not_measurable": sum(1 for r in ok if math.isfinite(r.reading) and r.measurable is False),
+        "failed": counts["failed"],
+        "no_maq": counts["no_maq"],
+        "not_measurable": counts["not_measurable"],
+        # Every results.csv row with measurable=no: failed + no_maq + not_measurable.
+        "refused": counts["refused"],
         "levels": levels,
         "calibration": None,
         # Dataset entries left out before analysis (unsupported files, nested folders, ...).
@@ -414,11 +404,37 @@ def _summarize(records: list[ImageRecord], *, options=None, degree: int = 2,
         summary["pipeline"] = {"preset": options.preset, "options": options.to_dict()}
     name = _estimator_of(records)
     params = (estimator_params or {}).get(name)
-    if params is None and name != "maq":
+    if params is None and not estimator_class(name).pipeline_value:
         params = next((r.params for r in records if r.params is not None), None)
     summary["estimator"] = estimator_record(name, options, params)
     summary["units"] = dict(UNITS, value=summary["estimator"]["unit"])
+    summary["refusals"] = {name: counts}
     return summary, report
+
+
+def refusal_counts(records: list[ImageRecord]) -> dict:
+    """How many of one estimator's records were refused, and why, counted as results.csv
+    shows them (``refused`` is its measurable=no rows).
+
+    ``failed``: not read or not analysed; ``no_maq``: the MAQ pipeline gave no MAQ
+    (estimators whose value is the pipeline's only); ``not_measurable``: every other
+    measurable=no row, an estimator's own refusal (its NaN) included. ``measurable`` is
+    what enters the level means and fits.
+    """
+    from .measurement import estimator_class
+
+    failed = no_maq = not_measurable = measurable = 0
+    for r in records:
+        if not r.ok:
+            failed += 1
+        elif not math.isfinite(r.reading) and estimator_class(r.estimator).pipeline_value:
+            no_maq += 1
+        elif r.measurable is False or not math.isfinite(r.reading):
+            not_measurable += 1
+        else:
+            measurable += 1
+    return {"images": len(records), "measurable": measurable, "refused": failed + no_maq + not_measurable,
+            "failed": failed, "no_maq": no_maq, "not_measurable": not_measurable}
 
 
 def _estimator_of(records) -> str:
@@ -488,7 +504,10 @@ def _finish(collected, out_dir: Path, results_name: str, figure_name: str, *, fi
     summary, report = _summarize(collected, **kw)
     if report is not None and figure:
         est = summary["estimator"]["name"]
-        label = f"{kw['options'].preset} preset" if est == "maq" else f"estimator {est}"
+        from .measurement import estimator_class
+
+        label = (f"{kw['options'].preset} preset" if estimator_class(est).pipeline_value
+                 else f"estimator {est}")
         try:
             write_figure(report, collected, out_dir / figure_name, title=f"{len(collected)} images, {label}")
         except (ImportError, ValueError, RuntimeError, TypeError) as exc:
@@ -525,6 +544,8 @@ def write_batch_all(record_lists: Iterable[list[ImageRecord]], out_dir: Path, *,
     first = "maq" if "maq" in summaries else next(iter(summaries), None)
     summary = dict(summaries[first]) if first else {}
     summary["estimators"] = summaries
+    # One table of refusals, per estimator, counted as each results-<name>.csv shows them.
+    summary["refusals"] = {name: s["refusals"][name] for name, s in summaries.items()}
     (out_dir / "summary.json").write_text(
         json.dumps(clean(summary), indent=2, allow_nan=False) + "\n")
     return summary
@@ -617,7 +638,8 @@ def read_results(path: Path) -> list[ImageRecord]:
                 marker_contrast=num(row.get("marker_contrast"), i, "marker_contrast"),
                 measurable=_flag(row.get("measurable"), i, path),
                 marker_offset_px=num(row.get("marker_offset_px"), i, "marker_offset_px"),
-                value=value, estimator=estimator))
+                value=value, estimator=estimator,
+                marker_clutter=num(row.get("marker_clutter"), i, "marker_clutter")))
     return records
 
 

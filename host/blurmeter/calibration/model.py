@@ -201,6 +201,14 @@ def _damaged_records(model: dict, training, degree: int) -> list[str]:
             and offsets["min"] <= offsets["median"] <= offsets["max"]):
         bad.append("training.marker_offset_px must be {\"min\", \"median\", \"max\"} offsets in px "
                    f"with min <= median <= max, found {offsets!r}")
+    trend = training.get("marker_offset_trend")
+    if trend is not None:
+        from ..pipeline.measurability import OffsetTrend
+
+        if OffsetTrend.from_dict(trend) is None:
+            bad.append("training.marker_offset_trend must be {\"intercept_px\", \"slope_px_per_mps\", "
+                       "\"residual_lo_px\", \"residual_hi_px\"} finite numbers with lo <= hi, "
+                       f"found {trend!r}")
     fmt = training.get("image_format")
     if fmt is not None and not isinstance(fmt, str):
         bad.append(f"training.image_format must be a format name, found {fmt!r}")
@@ -263,7 +271,7 @@ class CalibrationModel:
     def from_fit(cls, fit: FitReport, pipeline, *, source: str | None = None,
                  valid_span: tuple[float, float] | None = None,
                  image_format: str | None = None, marker_offsets=None,
-                 estimator: dict | None = None) -> "CalibrationModel":
+                 estimator: dict | None = None, offset_trend=None) -> "CalibrationModel":
         """Make a model from an inverse :class:`FitReport` and the pipeline that produced the MAQs.
 
         ``valid_span`` is the [min, max] MAQ validity of the training levels (the
@@ -273,7 +281,10 @@ class CalibrationModel:
         stored as their min, median and max (the reference of the offset check);
         ``estimator`` the ``{"name", "unit", "params"}`` of the estimator whose
         values were fitted (default: ``maq``). The MAQ-named fields then hold that
-        estimator's values, in its unit.
+        estimator's values, in its unit. ``offset_trend`` (an
+        :class:`~blurmeter.pipeline.measurability.OffsetTrend`) is where the training
+        images had the marker as a function of velocity: the offset check's reference
+        at the estimated speed.
         """
         metrics = {
             "subset": "full" if fit.max_velocity is None else "restricted",
@@ -300,6 +311,8 @@ class CalibrationModel:
             if x.size:
                 training["marker_offset_px"] = {"min": float(x.min()), "median": float(np.median(x)),
                                                 "max": float(x.max()), "n": int(x.size)}
+        if offset_trend is not None:
+            training["marker_offset_trend"] = offset_trend.to_dict()
         return cls(fit.coefficients, fit.maq_range, fit.velocity_range, pipeline,
                    residual_sd_mps=fit.residual_sd, cv_mae_mps=fit.cv_mae, cv_rmse_mps=fit.cv_rmse,
                    metrics=metrics, training=training, estimator=estimator)
@@ -582,6 +595,23 @@ class CalibrationModel:
         except (KeyError, TypeError, ValueError):
             return None
         return (lo, hi) if math.isfinite(lo) and math.isfinite(hi) and lo <= hi else None
+
+    def offset_trend(self):
+        """The training images' marker offset against velocity
+        (:class:`~blurmeter.pipeline.measurability.OffsetTrend`); None for a model without it."""
+        from ..pipeline.measurability import OffsetTrend
+
+        rec = self.training.get("marker_offset_trend")
+        return None if rec is None else OffsetTrend.from_dict(rec)
+
+    def offset_band(self, velocity_mps: float) -> tuple[float, float] | None:
+        """Where the training images had the marker (px, ``(lo, hi)``) at ``velocity_mps``:
+        the per-speed trend when the model records it, else the pooled :meth:`offset_span`
+        (None when it records neither)."""
+        trend = self.offset_trend()
+        if trend is not None:
+            return trend.band(float(velocity_mps))
+        return self.offset_span()
 
     def predict(self, maq_px) -> np.ndarray:
         """Velocity (m/s) from MAQ (px), no range check."""

@@ -73,6 +73,15 @@ class Estimator:
         ``blurmeter estimate`` refuses a model of another revision (missing = 1).
     revision_note : str
         What the current revision changed (quoted when an older model is refused).
+    pipeline_value : bool
+        The value is the MAQ pipeline's image MAQ (``maq``): :func:`blurmeter.measure`
+        reads it off the analysis instead of measuring twice, and the MAQ columns are its own.
+    position_sensitive : bool
+        The value depends on where the marker sits in the crop and on which rows hold it
+        (``maq``): the MAQ validity and marker offset checks apply to it.
+    needs_marker_alone : bool
+        The value is only specified for a crop that holds the marker alone (``maq``): a crop
+        with a card edge, the rod or a shadow in it is not measurable.
     """
 
     name = ""
@@ -81,6 +90,9 @@ class Estimator:
     summary = ""
     revision = 1
     revision_note = ""
+    pipeline_value = False
+    position_sensitive = False
+    needs_marker_alone = False
 
     def __init__(self, options: PipelineOptions | None = None):
         if options is not None and not isinstance(options, PipelineOptions):

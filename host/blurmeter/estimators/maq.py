@@ -20,6 +20,9 @@ class MaqEstimator(Estimator):
     unit = "px"
     increases_with_blur = True
     summary = "the paper's MAPE-ROPE-MAQ scanline pipeline (image MAQ, px; saturates above ~0.7 m/s)"
+    pipeline_value = True
+    position_sensitive = True
+    needs_marker_alone = True
 
     def params(self) -> dict:
         return {"preset": self.options.preset}

@@ -15,7 +15,7 @@ import numpy as np
 from ._numeric import matlab_round
 from .options import PipelineOptions
 
-__all__ = ["CropBox", "crop_box", "apply_crop", "find_marker"]
+__all__ = ["CropBox", "crop_box", "apply_crop", "find_marker", "marker_centre"]
 
 
 @dataclass(frozen=True)
@@ -178,6 +178,13 @@ def find_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: fl
     found = locate_marker(image, min_contrast=min_contrast, max_chroma=max_chroma, step=step)
     if found is None:
         return None
+    return marker_centre(image, found, anchor=anchor, motion=motion)
+
+
+def marker_centre(image: np.ndarray, found, *, anchor: str = "centroid",
+                  motion: str = "left") -> tuple[float, float]:
+    """The 1-based centre :func:`find_marker` gives for a marker already located
+    (:func:`.marker.locate_marker`), with its ``anchor`` and ``motion``."""
     if anchor == "trailing-end":
         s = found.step
         left, top, width, height = found.box

@@ -39,6 +39,24 @@ that number cannot be trusted:
    it is the offset check's own precondition: ``max_marker_offset_px=inf``
    turns both off.
 
+5. **The marker alone.** The paper's MAQ is specified for a crop that holds the
+   marker on its card and nothing else: every row's autocorrelation then sees the
+   dot's smear. Where the crop holds a card edge with the wall beyond it, the rod, a
+   shadow or the LCD, those edges enter the rows and the MAQ reads them (on the
+   outside renderer's 62-85 mm cards: R² 0.28). :func:`.marker.crop_clutter` is the
+   fraction of the crop, outside the marker's neighbourhood, more than 0.3 of the
+   marker's contrast away from the card's grey; above ``max_clutter`` (0.02) the
+   estimator that needs the marker alone (``Estimator.needs_marker_alone``: ``maq``)
+   says not measurable. On the project's simulator and the outside renderer's
+   paper-sized card it is 0.000 on every frame, on its small card 0.05-0.5.
+6. **A speed the calibration can give** (``estimate``, the GUI: a model's judgement,
+   :func:`blurmeter.measurement.estimate_with_model`). For every estimator: a value
+   beyond the calibrated span by more than ``extrapolation_margin`` (0.25) of the
+   span's width, a velocity beyond the calibrated velocities by that fraction of their
+   span, or a velocity below zero by more than its ± is not a measurement but a
+   polynomial read where it was never fitted (a resting dot gave ``laplacian`` 23.8 m/s,
+   ``blur-effect`` -126 m/s): not measurable, with the reason.
+
 Origin of the defaults (:class:`MeasurabilityOptions`): on the simulated rig
 sweep (``scripts/demo.sh``) the contrast ratio is ~166 at every speed, on
 noise frames 0.8-0.9 and on a crop of bare background ~4, hence 10; the
@@ -64,8 +82,8 @@ STEP = 3
 #: offset within 0.2 px on the simulated sweep.
 OFFSET_STEP = 4
 
-__all__ = ["MarkerContrast", "MeasurabilityOptions", "Verdict", "judge", "marker_contrast",
-           "marker_offset", "reference_span"]
+__all__ = ["MarkerContrast", "MeasurabilityOptions", "OffsetTrend", "Verdict", "judge", "locate_marker_in_crop",
+           "marker_contrast", "marker_offset", "reference_span"]
 
 
 @dataclass(frozen=True)
@@ -88,6 +106,12 @@ class MeasurabilityOptions:
         How far (px, along the motion) the marker may sit outside the reference
         offsets; ``inf`` turns the check off, and with it the check that the
         marker finder finds a marker at all.
+    max_clutter : float
+        Largest fraction of the crop outside the marker that may differ from the card
+        (check 5); ``inf`` turns it off.
+    extrapolation_margin : float
+        How far beyond the calibrated span (as a fraction of its width) a value or a
+        velocity may lie and still be given (check 6); ``inf`` turns it off.
     """
 
     min_marker_contrast: float = 10.0
@@ -95,10 +119,12 @@ class MeasurabilityOptions:
     valid_high: float = 1.5
     min_reference_valid: float = 0.1
     max_marker_offset_px: float = 6.0
+    max_clutter: float = 0.02
+    extrapolation_margin: float = 0.25
 
     def __post_init__(self) -> None:
         for name in ("min_marker_contrast", "valid_low", "valid_high", "min_reference_valid",
-                     "max_marker_offset_px"):
+                     "max_marker_offset_px", "max_clutter", "extrapolation_margin"):
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or math.isnan(value) or value < 0:
                 raise ValueError(f"measurability option {name} must be a number >= 0, got {value!r}")
@@ -109,7 +135,8 @@ class MeasurabilityOptions:
     def to_dict(self) -> dict:
         return {"min_marker_contrast": self.min_marker_contrast, "valid_low": self.valid_low,
                 "valid_high": self.valid_high, "min_reference_valid": self.min_reference_valid,
-                "max_marker_offset_px": self.max_marker_offset_px}
+                "max_marker_offset_px": self.max_marker_offset_px, "max_clutter": self.max_clutter,
+                "extrapolation_margin": self.extrapolation_margin}
 
 
 @dataclass(frozen=True)
@@ -176,7 +203,7 @@ def marker_contrast(grey) -> MarkerContrast:
     return MarkerContrast(background, dark, noise, float(ratio))
 
 
-def marker_offset(grey, options=None) -> float:
+def marker_offset(grey, options=None, found=None) -> float:
     """Column offset (px) of the marker from the crop's centre; NaN when none is found.
 
     The marker is located on the crop by :func:`.crop.find_marker` with the
@@ -190,19 +217,32 @@ def marker_offset(grey, options=None) -> float:
     grey : ndarray, shape (M, N)
         The analysed crop, grey, on the 0..255 scale, not inverted.
     options : PipelineOptions, optional
+    found : MarkerFind, optional
+        The marker already located on this crop (:func:`locate_marker_in_crop`).
     """
-    from .crop import find_marker
+    from .crop import marker_centre
     from .options import PipelineOptions
 
     opts = options if options is not None else PipelineOptions()
     g = np.asarray(grey)
     if g.ndim != 2 or min(g.shape) < 6:
         return math.nan
-    step = max(1, min(OFFSET_STEP, min(g.shape) // 100))
-    found = find_marker(g, anchor=opts.crop_auto, motion=opts.crop_motion, step=step)
+    if found is None:
+        found = locate_marker_in_crop(g)
     if found is None:
         return math.nan
-    return float(found[0] - (g.shape[1] + 1) / 2.0)
+    centre = marker_centre(g, found, anchor=opts.crop_auto, motion=opts.crop_motion)
+    return float(centre[0] - (g.shape[1] + 1) / 2.0)
+
+
+def locate_marker_in_crop(grey):
+    """:func:`.marker.locate_marker` on an analysed crop, at the offset check's step."""
+    from .marker import locate_marker
+
+    g = np.asarray(grey)
+    if g.ndim != 2 or min(g.shape) < 6:
+        return None
+    return locate_marker(g, step=max(1, min(OFFSET_STEP, min(g.shape) // 100)))
 
 
 def reference_span(values) -> tuple[float, float]:
@@ -216,12 +256,82 @@ def reference_span(values) -> tuple[float, float]:
     return (m, m)
 
 
+@dataclass(frozen=True)
+class OffsetTrend:
+    """The marker offset (px) a set of images has as a function of velocity.
+
+    On the fixed crop the trailing end moves with the blur (~20 px from 0 to 1 m/s on the
+    simulated rig), so one pooled span of offsets lets a resting dot shifted by 20 px pass
+    as a 0.4 m/s frame. A robust (Theil-Sen) line ``intercept + slope * v`` through the
+    ``(velocity, offset)`` points, widened by the 10th-90th percentile of the residuals
+    (with 5 points or more; the trigger jitter), says where the marker sits *at* a speed.
+
+    Attributes
+    ----------
+    intercept_px, slope_px_per_mps : float
+    residual_lo_px, residual_hi_px : float
+    n : int
+        Points the line was drawn through.
+    """
+
+    intercept_px: float
+    slope_px_per_mps: float
+    residual_lo_px: float
+    residual_hi_px: float
+    n: int
+
+    @classmethod
+    def fit(cls, velocities, offsets) -> "OffsetTrend | None":
+        """The trend of the NaN-free points (their median when a line cannot be drawn:
+        fewer than 3 points or one velocity); None without any."""
+        from scipy.stats import theilslopes
+
+        v = np.asarray(velocities, dtype=float)
+        x = np.asarray(offsets, dtype=float)
+        keep = np.isfinite(v) & np.isfinite(x)
+        v, x = v[keep], x[keep]
+        if v.size == 0:
+            return None
+        if v.size < 3 or np.unique(v).size < 2:
+            slope, intercept = 0.0, float(np.median(x))
+        else:
+            slope, intercept = (float(a) for a in theilslopes(x, v)[:2])
+        lo, hi = ((float(a) for a in np.percentile(x - (intercept + slope * v), [10, 90]))
+                  if v.size >= 5 else (0.0, 0.0))
+        return cls(intercept, slope, lo, hi, int(v.size))
+
+    def band(self, velocity: float) -> tuple[float, float]:
+        """``(lo, hi)`` offsets (px) at ``velocity`` (m/s); NaN for a NaN velocity."""
+        if not math.isfinite(velocity):
+            return (math.nan, math.nan)
+        centre = self.intercept_px + self.slope_px_per_mps * velocity
+        return (centre + self.residual_lo_px, centre + self.residual_hi_px)
+
+    def to_dict(self) -> dict:
+        return {"intercept_px": self.intercept_px, "slope_px_per_mps": self.slope_px_per_mps,
+                "residual_lo_px": self.residual_lo_px, "residual_hi_px": self.residual_hi_px,
+                "n": self.n}
+
+    @classmethod
+    def from_dict(cls, d) -> "OffsetTrend | None":
+        """The trend of a model file's record; None when it is missing or damaged."""
+        try:
+            t = cls(float(d["intercept_px"]), float(d["slope_px_per_mps"]),
+                    float(d["residual_lo_px"]), float(d["residual_hi_px"]), int(d.get("n", 0)))
+        except (KeyError, TypeError, ValueError):
+            return None
+        finite = all(math.isfinite(a) for a in (t.intercept_px, t.slope_px_per_mps,
+                                                t.residual_lo_px, t.residual_hi_px))
+        return t if finite and t.residual_lo_px <= t.residual_hi_px else None
+
+
 def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
           span: tuple[float, float] | None = None,
           options: MeasurabilityOptions | None = None, offset: float = math.nan,
           offset_span: tuple[float, float] | None = None,
           offset_source: str = "the calibration's images",
-          marker_found: bool | None = None) -> Verdict:
+          marker_found: bool | None = None, clutter: float = math.nan,
+          needs_marker_alone: bool = True, no_value: str = "no MAQ") -> Verdict:
     """The measurability verdict of one analysed image.
 
     Parameters
@@ -248,6 +358,12 @@ def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
         :func:`marker_offset`); False is not measurable unless
         ``max_marker_offset_px`` is inf; None (unknown, e.g. a results file
         written before the offset column) skips the check.
+    clutter : float
+        :func:`.marker.crop_clutter` of the crop; NaN (unknown) skips the check.
+    needs_marker_alone : bool
+        Whether the value needs the crop to hold the marker alone (check 5).
+    no_value : str
+        The reason when ``maq`` (the value) is NaN.
 
     Returns
     -------
@@ -255,7 +371,7 @@ def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
     """
     opts = options or MeasurabilityOptions()
     if not math.isfinite(maq):
-        return Verdict(False, "no MAQ")
+        return Verdict(False, no_value)
     if contrast is not None and opts.min_marker_contrast > 0:
         ratio = contrast.ratio
         if not (ratio >= opts.min_marker_contrast):
@@ -268,8 +384,15 @@ def judge(maq: float, valid_maq: float, contrast: MarkerContrast | None, *,
                                   f"{levels}, below {opts.min_marker_contrast:g}×")
     tol = opts.max_marker_offset_px
     if marker_found is False and math.isfinite(tol):
-        return Verdict(False, "the marker finder finds no marker in the crop (no compact dark "
-                              "blob: what is dark there is not the dot)")
+        return Verdict(False, "the marker finder finds no marker in the crop (no round dark blob "
+                              "darker than its surround: what is dark there is not the dot)")
+    if (needs_marker_alone and math.isfinite(clutter) and math.isfinite(opts.max_clutter)
+            and clutter > opts.max_clutter):
+        return Verdict(False, f"the crop holds more than the marker: {100 * clutter:.0f} % of it "
+                              "outside the marker is neither the card nor the dot (a card edge, the "
+                              "rod, a shadow or the LCD), above "
+                              f"{100 * opts.max_clutter:g} %; the paper's MAQ is specified for a "
+                              "crop that holds the marker alone")
     if (offset_span is not None and all(math.isfinite(x) for x in offset_span)
             and math.isfinite(offset) and math.isfinite(tol)):
         lo, hi = offset_span

@@ -111,6 +111,9 @@ class AnalysisResult:
     marker_offset_px : float
         Where the marker sits in the crop along the motion, px from the crop's
         centre (:func:`.measurability.marker_offset`); NaN when no marker was found.
+    marker_clutter : float
+        Fraction of the crop outside the marker that is neither the card nor the dot
+        (:func:`.marker.crop_clutter`); NaN when no marker was found.
     """
 
     maq: float
@@ -124,6 +127,7 @@ class AnalysisResult:
     reason: str | None = None
     marker: MarkerContrast | None = None
     marker_offset_px: float = math.nan
+    marker_clutter: float = math.nan
 
     def __repr__(self) -> str:
         # The dataclass repr would print every row array (~54 000 characters for 401 rows).
@@ -142,7 +146,7 @@ class AnalysisResult:
 
     def to_dict(self, rows: bool = False) -> dict:
         """JSON-ready dict: ``maq_px``, ``maq_std_px``, ``valid``, ``stats``, ``crop``,
-        ``reason``, ``marker``, ``marker_offset_px``, ``preset``, ``options`` (and ``rows`` when asked)."""
+        ``reason``, ``marker``, ``marker_offset_px``, ``marker_clutter``, ``preset``, ``options`` (and ``rows`` when asked)."""
         out = {
             "maq_px": self.maq,
             "maq_std_px": self.maq_std,
@@ -152,6 +156,7 @@ class AnalysisResult:
             "reason": self.reason,
             "marker": self.marker.to_dict() if self.marker is not None else None,
             "marker_offset_px": self.marker_offset_px,
+            "marker_clutter": self.marker_clutter,
             "preset": self.options.preset,
             "options": self.options.to_dict(),
         }
