@@ -55,3 +55,12 @@ from .estimators import (  # noqa: E402
     estimator_names,
     get_estimator,
 )
+
+# Measure an image, then judge it: the one path of every command and the window (measurement.py).
+from .measurement import (  # noqa: E402
+    CropFacts,
+    Measurement,
+    ModelEstimate,
+    estimate_with_model,
+    measure,
+)

@@ -92,6 +92,8 @@ class ImageRecord:
     def of_measurement(cls, m, path, velocity) -> "ImageRecord":
         """The record of a :class:`~blurmeter.measurement.Measurement` (verdict left to
         :func:`judge_records`, which knows the batch: an error row is never measurable)."""
+        from .measurement import estimator_class
+
         facts = m.facts
         record = cls(path=str(path), velocity=float(velocity), estimator=m.estimator, params=m.params,
                      maq=m.maq, valid_mape=m.valid["mape"], valid_rope=m.valid["rope"],

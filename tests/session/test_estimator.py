@@ -129,7 +129,7 @@ def test_captures_record_the_batch_marker_offset_and_the_model_checks_it(run_ses
     same, off = est["estimates"]
     assert same["measurable"] and same["velocity_mps"] == pytest.approx(0.6, abs=0.03)
     assert not off["measurable"] and off["velocity_mps"] is None   # no speed at all (JSON null)
-    assert "from where the calibration's images had it" in off["reason"]
+    assert "from where the calibration's images" in off["reason"]
 
 
 def _make_v1(folder: Path) -> None:

@@ -114,6 +114,17 @@ def add_measurability_arguments(parser: argparse.ArgumentParser) -> None:
                             f"(default {d.max_marker_offset_px:g}; "
                             "inf turns the check off, and with it the check that the "
                             "marker finder finds a marker in the crop at all)")
+    group.add_argument("--max-clutter", type=float, default=d.max_clutter, metavar="F",
+                       help="largest fraction of the crop outside the marker that may be neither the "
+                            "card nor the dot (a card edge, the rod, a shadow) for an estimator that "
+                            f"needs the marker alone in the crop, maq (default {d.max_clutter:g}; "
+                            "inf turns the check off)")
+    group.add_argument("--extrapolation-margin", type=float, default=d.extrapolation_margin,
+                       metavar="F",
+                       help="how far beyond the calibrated span, as a fraction of its width, a value "
+                            "or a velocity may lie and still be given; below zero by more than its "
+                            f"95 %% interval is refused too (default {d.extrapolation_margin:g}; "
+                            "inf turns the check off)")
 
 
 def measurability_from_args(args: argparse.Namespace):
@@ -127,6 +138,9 @@ def measurability_from_args(args: argparse.Namespace):
         return MeasurabilityOptions(min_marker_contrast=args.min_marker_contrast,
                                     valid_low=low, valid_high=high,
                                     max_marker_offset_px=getattr(args, "max_marker_offset",
-                                                                 MeasurabilityOptions.max_marker_offset_px))
+                                                                 MeasurabilityOptions.max_marker_offset_px),
+                                    max_clutter=getattr(args, "max_clutter", MeasurabilityOptions.max_clutter),
+                                    extrapolation_margin=getattr(args, "extrapolation_margin",
+                                                                 MeasurabilityOptions.extrapolation_margin))
     except ValueError as exc:
         raise CliError(str(exc)) from None

@@ -167,11 +167,19 @@ def _estimates_table(entries: list[dict], names: list[str]) -> str:
     return "\n".join(lines)
 
 
+def _estimate_entry(m) -> dict:
+    """One estimator's entry under ``estimates``: its value, unit and the verdict of
+    :func:`blurmeter.measure` (the same checks as ``batch`` and ``estimate``)."""
+    details = dict(m.reading.details) if m.reading is not None else {}
+    return {"estimator": m.estimator, "value": m.value, "unit": m.unit, "measurable": m.measurable,
+            "reason": m.reason or None, "details": details}
+
+
 def run(args: argparse.Namespace) -> int:
     from ..imageio import ImageReadError
     from ..overlay import render_overlay, save_png
     from ..estimators import get_estimator
-    from ..pipeline import analyze, judge
+    from ..measurement import estimator_class, measure
 
     if args.rows and not args.json:
         raise CliError("--rows adds the per-row arrays to the JSON output: use it with --json")
@@ -179,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
     measurability = measurability_from_args(args)
     specs = estimators_from_args(args, options=options)
     names = [name for name, _ in specs]
-    extra = {n: get_estimator(n, options, **p) for n, p in specs if n != "maq"}
+    extra = {n: get_estimator(n, options, **p) for n, p in specs if not estimator_class(n).pipeline_value}
     targets = _overlay_targets(args.images, args.overlay)
     entries: list[dict] = []
     failed = 0
@@ -188,28 +196,24 @@ def run(args: argparse.Namespace) -> int:
             entry: dict = {"path": path}
             try:
                 image = _read(path)
-                result = analyze(image, options=options)
             except ImageReadError as exc:
                 entry["error"] = getattr(exc, "reason", None) or str(exc)
-            except (ValueError, TypeError) as exc:
-                entry["error"] = f"analysis failed: {exc}"
             else:
+                # Without a calibration there is no reference validity: the image's own checks.
+                m = measure(image, options, "maq", measurability=measurability)
+                if m.error:
+                    entry["error"] = m.error
+            if "error" not in entry:
+                result = m.analysis
                 entry.update(result.to_dict(rows=args.rows))
-                # Without a calibration there is no reference validity: the contrast check only.
-                verdict = judge(result.maq, result.valid["maq"], result.marker, options=measurability,
-                                marker_found=math.isfinite(result.marker_offset_px))
-                entry["measurable"] = verdict.measurable
-                entry["measurability"] = verdict.reason or None
+                entry["measurable"] = m.measurable
+                entry["measurability"] = m.reason or None
                 if extra or names != ["maq"]:
                     entry["estimates"] = {}
                     for name in names:
-                        if name == "maq":
-                            entry["estimates"]["maq"] = {
-                                "estimator": "maq", "value": result.maq, "unit": "px",
-                                "measurable": bool(result.ok and verdict.measurable),
-                                "reason": result.reason or verdict.reason or None, "details": {}}
-                        else:
-                            entry["estimates"][name] = extra[name].measure(image).to_dict()
+                        other = m if name not in extra else measure(image, options, extra[name],
+                                                                measurability=measurability, facts=m.facts)
+                        entry["estimates"][name] = _estimate_entry(other)
                 if target is not None:
                     try:
                         save_png(target, render_overlay(result))

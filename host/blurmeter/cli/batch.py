@@ -147,8 +147,11 @@ def run(args: argparse.Namespace) -> int:
     for r in collected:
         r.path = r.path if len(estimators) == 1 else f"{r.path} [{r.estimator}]"
     # The pipeline gives a NaN MAQ with its reason; another estimator's NaN is its not-measurable verdict.
+    from ..measurement import estimator_class
+
     def verdict(r):
-        return r.measurable is False and (math.isfinite(r.reading) or r.estimator != "maq")
+        return r.measurable is False and (math.isfinite(r.reading)
+                                          or not estimator_class(r.estimator).pipeline_value)
 
     _print_listed([r for r in collected if r.ok and not math.isfinite(r.reading) and not verdict(r)],
                   "no MAQ" if estimators == ["maq"] else "no value")
@@ -193,9 +196,12 @@ def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
     n = summary["images"]
     rate = n / elapsed if elapsed > 0 else float("nan")
     est = summary.get("estimator") or {"name": "maq", "unit": "px"}
-    label = "MAQ" if est["name"] == "maq" else est["name"]
+    from ..measurement import estimator_class
+
+    own = estimator_class(est["name"]).pipeline_value
+    label = "MAQ" if own else est["name"]
     unit = est["unit"]
-    if est["name"] != "maq":
+    if not own:
         print(f"Estimator {est['name']} ({unit}){_non_defaults(est)}")
     print(f"Dataset  {dataset.root} ({dataset.layout}, {plural(n, 'image')})")
     print(f"Analysed {plural(n, 'image')}, {summary['failed']} failed, {summary['no_maq']} without {label}, "

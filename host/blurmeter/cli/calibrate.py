@@ -224,7 +224,10 @@ def run(args: argparse.Namespace) -> int:
         judge_records(records)
     ok = [r for r in records if not r.error and math.isfinite(r.velocity)]
     # Another estimator's NaN is its not-measurable verdict; the pipeline's NaN MAQ has its own count.
-    excluded = [r for r in ok if r.measurable is False and (math.isfinite(r.reading) or r.estimator != "maq")]
+    from ..measurement import estimator_class
+
+    excluded = [r for r in ok if r.measurable is False
+                and (math.isfinite(r.reading) or not estimator_class(r.estimator).pipeline_value)]
     skipped = {
         "error": sum(1 for r in records if r.error),
         "no_velocity": sum(1 for r in records if not r.error and not math.isfinite(r.velocity)),

@@ -108,21 +108,6 @@ def _check_spec(model, args) -> None:
         raise CliError(f"--estimator {args.estimator}: {exc}") from None
 
 
-def _maq_se(result):
-    """Standard error (px) of the image MAQ: the spread of the row values averaged
-    into it (``maq_std``) over the square root of their number (finite row q)."""
-    import numpy as np
-
-    sd = getattr(result, "maq_std", None)
-    q = getattr(getattr(result, "rows", None), "q", None)
-    if sd is None or q is None:
-        return None
-    n = int(np.sum(np.isfinite(np.asarray(q, dtype=float))))
-    if n < 2 or not math.isfinite(float(sd)):
-        return None
-    return float(sd) / math.sqrt(n)
-
-
 def run(args: argparse.Namespace) -> int:
     from ..calibration import CalibrationModel, ModelError
     from ..imageio import ImageReadError, read_image
@@ -135,24 +120,25 @@ def run(args: argparse.Namespace) -> int:
     est_name = model.estimator["name"]
     if args.estimator is not None:
         _check_spec(model, args)
-    other = None
-    if est_name != "maq":
-        from ..estimators import EstimatorError, get_estimator
+    from ..estimators import EstimatorError, get_estimator
+    from ..measurement import estimate_with_model, estimator_class, measure
 
-        try:
-            other = get_estimator(est_name, options, **model.estimator["params"])
-        except (EstimatorError, ValueError) as exc:
-            raise CliError(f"{args.model}: the model's estimator cannot be used: {exc}") from None
+    try:
+        estimator = get_estimator(est_name, options, **({} if estimator_class(est_name).pipeline_value
+                                                        else model.estimator["params"]))
+    except (EstimatorError, ValueError) as exc:
+        raise CliError(f"{args.model}: the model's estimator cannot be used: {exc}") from None
     measurability = measurability_from_args(args)
-    span = model.valid_span()
     offsets = model.offset_span()
-    if other is None and offsets is None and math.isfinite(measurability.max_marker_offset_px):
-        print(f"blurmeter: note: {args.model} records no marker offsets (written before the "
-              "offset check): where the marker sits in the crop is not checked, only that the "
-              "marker finder finds one; re-run "
-              "'blurmeter batch' and 'blurmeter calibrate' to record them", file=sys.stderr)
-    from ..pipeline import analyze, judge
-
+    if (estimator.position_sensitive and model.offset_trend() is None
+            and math.isfinite(measurability.max_marker_offset_px)):
+        what = ("records no marker offsets (written before the offset check): where the marker "
+                "sits in the crop is not checked, only that the marker finder finds one"
+                if offsets is None else
+                "records the marker offsets of all speeds pooled, not per speed (written before "
+                "the per-speed check): a marker shifted by the smear's length may pass")
+        print(f"blurmeter: note: {args.model} {what}; re-run 'blurmeter batch' and "
+              "'blurmeter calibrate' to record them", file=sys.stderr)
     from ..imageio import image_format
 
     trained_on = model.training.get("image_format")
@@ -162,42 +148,32 @@ def run(args: argparse.Namespace) -> int:
             row = {"path": str(path), "maq_px": math.nan, "velocity_mps": math.nan,
                    "uncertainty_mps": math.nan, "in_range": False, "error": None, "reason": None,
                    "measurable": False, "marker_contrast": math.nan, "valid_maq": math.nan,
-                   "marker_offset_px": math.nan,
+                   "marker_offset_px": math.nan, "marker_clutter": math.nan,
+                   "marker_offset_reference_px": None,
                    "estimator": est_name, "value": math.nan, "unit": model.estimator["unit"]}
             try:
                 image = read_image(path)
-                result = analyze(image, options=options) if other is None else other.measure(image)
             except ImageReadError as exc:
                 row["error"] = exc.reason
-            except (ValueError, TypeError) as exc:
-                row["error"] = f"analysis failed: {exc}"
             else:
-                if other is not None:
-                    row.update(value=float(result.value), measurable=bool(result.measurable))
-                    if not result.measurable:
-                        row["reason"] = f"not measurable: {result.reason}"
-                    else:
-                        est = model.estimate(float(result.value), estimator=est_name)
-                        row.update(velocity_mps=est.velocity_mps, uncertainty_mps=est.uncertainty_mps,
-                                   in_range=est.in_range, reason=est.reason)
+                m = measure(image, options, estimator, measurability=measurability, model=model)
+                if m.error:
+                    row["error"] = m.error
                 else:
-                    verdict = judge(result.maq, result.valid["maq"], result.marker, span=span,
-                                    options=measurability, offset=result.marker_offset_px,
-                                    offset_span=offsets,
-                                    marker_found=math.isfinite(result.marker_offset_px))
-                    row.update(maq_px=float(result.maq), value=float(result.maq), measurable=verdict.measurable,
-                               valid_maq=float(result.valid["maq"]),
-                               marker_offset_px=float(result.marker_offset_px),
-                               marker_contrast=result.marker.ratio if result.marker else math.nan)
-                    if not math.isfinite(result.maq):
-                        row["reason"] = f"no valid MAQ: {result.reason or 'no row passed the filters'}"
-                    elif not verdict.measurable:
-                        # A MAQ without a marker behind it is not a speed: give none.
-                        row["reason"] = f"not measurable: {verdict.reason}"
-                    else:
-                        est = model.estimate(float(result.maq), _maq_se(result), estimator="maq")
+                    facts = m.facts
+                    row.update(value=m.value, valid_maq=m.valid["maq"],
+                               maq_px=m.maq if estimator.pipeline_value else math.nan,
+                               marker_offset_px=facts.marker_offset_px,
+                               marker_clutter=facts.marker_clutter,
+                               marker_contrast=facts.marker.ratio if facts.marker else math.nan)
+                    judged = estimate_with_model(m, model, measurability)
+                    row.update(measurable=judged.measurable, reason=judged.reason,
+                               marker_offset_reference_px=(list(judged.offset_reference_px)
+                                                           if judged.offset_reference_px else None))
+                    if judged.estimate is not None:
+                        est = judged.estimate
                         row.update(velocity_mps=est.velocity_mps, uncertainty_mps=est.uncertainty_mps,
-                                   in_range=est.in_range, reason=est.reason)
+                                   in_range=est.in_range)
             fmt_here = image_format(path)
             if trained_on not in (None, "mixed") and fmt_here not in (None, trained_on):
                 # Compression changes the MAQ: PNG gave ~1.45 px more than JPEG (~0.045 m/s).
@@ -228,7 +204,9 @@ def run(args: argparse.Namespace) -> int:
 def _print_table(rows, model) -> None:
     lo, hi = model.maq_range_px
     width = max([len(r["path"]) for r in rows] + [5])
-    name = "MAQ" if model.estimator["name"] == "maq" else model.estimator["name"]
+    from ..measurement import estimator_class
+
+    name = "MAQ" if estimator_class(model.estimator["name"]).pipeline_value else model.estimator["name"]
     unit = model.estimator["unit"]
     print(f"{'image':<{width}}  v [m/s]   +-1s [m/s]  in range  {name + ' [' + unit + ']':>8}   "
           f"(calibrated {name} span {lo:.2f}-{hi:.2f} {unit})")

@@ -21,40 +21,34 @@ def measure_capture(image, options, estimator) -> dict:
     """Analyse one frame; returns the capture columns it fills (NULL-able numbers as None).
 
     Keys: ``maq``, ``maq_std``, ``valid_mape``, ``valid_rope``, ``valid_maq``, ``reason``,
-    ``marker_contrast`` (for ``meta_json``), ``crop_marker_offset_px``, ``estimator``, ``value``,
+    ``marker_contrast`` and ``marker_clutter`` (for ``meta_json``), ``crop_marker_offset_px``, ``estimator``, ``value``,
     ``unit``, ``measurable``, ``estimator_reason`` and ``error`` (non-empty when the analysis
     itself failed).
     """
-    from ..pipeline import analyze
+    from ..measurement import measure
 
     out = {"maq": None, "maq_std": None, "valid_mape": None, "valid_rope": None, "valid_maq": None,
-           "reason": "", "marker_contrast": None, "crop_marker_offset_px": None,
+           "reason": "", "marker_contrast": None, "marker_clutter": None, "crop_marker_offset_px": None,
            "estimator": estimator.name, "value": None, "unit": estimator.unit, "measurable": 0,
            "estimator_reason": "", "error": ""}
-    try:
-        result = analyze(image, options=options)
-    except (ValueError, TypeError) as exc:
-        out.update(error=f"analysis failed: {exc}", estimator_reason=f"analysis failed: {exc}")
+    m = measure(image, options, estimator, pipeline=True)
+    if m.error and m.analysis is None:
+        out.update(error=m.error, estimator_reason=m.error)
         return out
-    out.update(maq=_db_num(result.maq), maq_std=_db_num(getattr(result, "maq_std", math.nan)),
-               valid_mape=_db_num(result.valid["mape"]), valid_rope=_db_num(result.valid["rope"]),
-               valid_maq=_db_num(result.valid["maq"]), reason=result.reason or "",
-               crop_marker_offset_px=_db_num(result.marker_offset_px))
-    if result.marker is not None:  # the measurability check's contrast (batch's marker_contrast)
-        out["marker_contrast"] = _db_num(result.marker.ratio)
-    if estimator.name == "maq":
-        ok = math.isfinite(result.maq)
-        out.update(value=_db_num(result.maq), measurable=int(ok),
-                   estimator_reason="" if ok else (result.reason or "no row survived"))
+    result = m.analysis
+    out.update(maq=_db_num(m.maq), maq_std=_db_num(m.maq_std),
+               valid_mape=_db_num(m.valid["mape"]), valid_rope=_db_num(m.valid["rope"]),
+               valid_maq=_db_num(m.valid["maq"]), reason=result.reason or "",
+               crop_marker_offset_px=_db_num(m.facts.marker_offset_px),
+               marker_clutter=_db_num(m.facts.marker_clutter))
+    if m.facts.marker is not None:  # the measurability check's contrast (batch's marker_contrast)
+        out["marker_contrast"] = _db_num(m.facts.marker.ratio)
+    if m.error:
+        out.update(estimator_reason=f"{estimator.name} failed: {m.error.removeprefix('analysis failed: ')}")
         return out
-    try:
-        reading = estimator.measure(image)
-    except (ValueError, TypeError) as exc:
-        out.update(estimator_reason=f"{estimator.name} failed: {exc}")
-        return out
-    out.update(value=_db_num(reading.value) if reading.measurable else None,
-               measurable=int(bool(reading.measurable)),
-               estimator_reason="" if reading.measurable else (reading.reason or "not measurable"))
+    # The verdict of blurmeter.measure: the estimator's own, and what the crop holds.
+    out.update(value=_db_num(m.value) if m.measurable else None, measurable=int(m.measurable),
+               estimator_reason="" if m.measurable else m.reason)
     return out
 
 

@@ -25,6 +25,7 @@ def image_records(folder: Path, captures) -> list:
     Each record carries the measurability verdict of :func:`blurmeter.batch.judge_records`,
     so a session's level means and fits leave out exactly the images ``batch`` would.
     """
+    from ..measurement import estimator_class
     from .store import column
 
     def num(value):
@@ -33,18 +34,19 @@ def image_records(folder: Path, captures) -> list:
     records = []
     for c in captures:
         try:
-            contrast = num(json.loads(c["meta_json"] or "{}").get("marker_contrast"))
-        except (KeyError, IndexError, TypeError, ValueError):
-            contrast = math.nan  # captures from before the contrast was recorded
+            meta = json.loads(c["meta_json"] or "{}")
+            contrast, clutter = num(meta.get("marker_contrast")), num(meta.get("marker_clutter"))
+        except (KeyError, IndexError, TypeError, ValueError, AttributeError):
+            contrast = clutter = math.nan  # captures from before they were recorded
         name = column(c, "estimator", "maq")
         rec = ImageRecord(path=str(Path(folder) / c["file"]), velocity=float(c["velocity"]),
                           maq=num(c["maq"]), valid_mape=num(c["valid_mape"]),
                           valid_rope=num(c["valid_rope"]), valid_maq=num(c["valid_maq"]),
                           error=c["error"], reason=c["reason"] or "", marker_contrast=contrast,
                           marker_offset_px=num(column(c, "crop_marker_offset_px")), estimator=name,
-                          value=num(column(c, "value", c["maq"])))
-        if name != "maq" and not rec.error:
-            # Another estimator judges each image itself (as in batch); its verdict was stored.
+                          value=num(column(c, "value", c["maq"])), marker_clutter=clutter)
+        if not estimator_class(name).pipeline_value and not rec.error:
+            # Another estimator's own verdict was stored with its reason (judge_records keeps it).
             flag = column(c, "measurable")
             rec.measurable = None if flag is None else bool(flag)
             rec.reason = ("" if rec.measurable is not False else

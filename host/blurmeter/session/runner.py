@@ -558,7 +558,8 @@ class Session:
                                  "estimator_reason")},
             "marker_x": centre[0] if centre else None, "marker_y": centre[1] if centre else None,
             "marker_offset_px": offset, "error": error,
-            "meta_json": json.dumps(_jsonable({**frame.meta, "marker_contrast": m["marker_contrast"]})),
+            "meta_json": json.dumps(_jsonable({**frame.meta, "marker_contrast": m["marker_contrast"],
+                                               "marker_clutter": m["marker_clutter"]})),
         }
         try:
             cid = self.store.commit_capture(row, data)

@@ -27,11 +27,11 @@ from ...calibration import CalibrationModel, Estimate, ModelError
 from ...estimators import EstimatorError, EstimatorResult, get_estimator
 from ...imageio import read_image
 from ...overlay import render_overlay
-from ...pipeline import PRESETS, AnalysisResult, PipelineOptions, analyze
+from ...pipeline import PRESETS, AnalysisResult, PipelineOptions
 from ..workers import JobThread
 
-__all__ = ["AnalysisPresenter", "FrameResult", "estimate_for_model", "maq_standard_error",
-           "verdict_for_model", "measure_image", "model_estimator_note"]
+__all__ = ["AnalysisPresenter", "FrameResult", "maq_standard_error", "measure_image",
+           "model_estimator_note"]
 
 
 @dataclass
@@ -73,35 +73,9 @@ class FrameResult:
 
 def maq_standard_error(result: AnalysisResult) -> float | None:
     """Standard error (px) of the image MAQ: row spread / sqrt(kept rows); None if undefined."""
-    n = int(np.isfinite(result.rows.q).sum())
-    if n < 2 or not math.isfinite(result.maq_std):
-        return None
-    return float(result.maq_std) / math.sqrt(n)
+    from ...measurement import Measurement
 
-
-def verdict_for_model(result: AnalysisResult, model: CalibrationModel):
-    """The measurability verdict ``blurmeter estimate`` gives this image against ``model``.
-
-    The window must never show a speed that ``estimate`` would refuse: a frame with no marker
-    in the crop, a validity unlike the calibration's, or a marker away from where the
-    calibration's images had it gets "not measurable" and no velocity.
-    """
-    from ...pipeline import judge
-
-    return judge(result.maq, result.valid["maq"], result.marker, span=model.valid_span(),
-                 offset=result.marker_offset_px, offset_span=model.offset_span(),
-                 marker_found=math.isfinite(result.marker_offset_px))
-
-
-def estimate_for_model(result: AnalysisResult, model: CalibrationModel):
-    """``(Estimate or None, note)`` for one analysed image, as ``blurmeter estimate`` judges it."""
-    if not math.isfinite(result.maq):
-        return None, f"no valid MAQ: {result.reason or 'no row passed the filters'}"
-    verdict = verdict_for_model(result, model)
-    if not verdict.measurable:
-        return None, f"not measurable: {verdict.reason}"
-    estimate = model.estimate(float(result.maq), maq_standard_error(result), estimator="maq")
-    return estimate, estimate.reason
+    return Measurement("maq", "px", maq_std=float(result.maq_std), analysis=result).maq_se()
 
 
 def model_estimator_note(model: CalibrationModel, estimator: str) -> str | None:
@@ -119,44 +93,46 @@ def _estimator_for(name: str, options: PipelineOptions, model: CalibrationModel 
     (the values must be measured as its training values were), else with ``params``."""
     if model is not None and model.estimator["name"] == name:
         params = model.estimator.get("params")
+    if get_estimator(name, options).pipeline_value:
+        params = {}  # the pipeline's settings are the options, not parameters
     return get_estimator(name, options, **dict(params or {}))
 
 
-def _maq_reading(result: AnalysisResult) -> EstimatorResult:
-    """The ``maq`` estimator's reading of an analysis already made (no second pipeline run)."""
-    if result.ok:
-        return EstimatorResult("maq", float(result.maq), "px", True, None)
-    return EstimatorResult("maq", math.nan, "px", False, result.reason or "no row survived")
+def _reading(m) -> EstimatorResult:
+    """The window's reading of a measurement: the estimator's value, unit and verdict."""
+    details = dict(m.reading.details) if m.reading is not None else {}
+    return EstimatorResult(m.estimator, m.value if m.measurable else math.nan, m.unit, m.measurable,
+                           m.reason or None, details)
 
 
 def measure_image(image, options: PipelineOptions, estimator: str, model: CalibrationModel | None,
-                  params: dict | None = None):
+                  params: dict | None = None, measurability=None):
     """Analyse one image for the window: ``(AnalysisResult, EstimatorResult, Estimate or None, note)``.
 
-    The MAQ pipeline always runs; ``estimator`` (with ``params``, its own parameters, e.g. a
-    plan's ``[estimator_params]``) gives the reading; with a model the estimate is
-    made as ``blurmeter estimate`` would (same estimator, same pipeline settings, measurable),
-    else there is no estimate and ``note`` says why.
+    One :func:`blurmeter.measure` call (the MAQ pipeline always runs, for the overlay) and,
+    with a model, :func:`blurmeter.estimate_with_model`: the window judges exactly as
+    ``blurmeter estimate`` does (same checks, same ``measurability`` thresholds), so it never
+    shows a speed that ``estimate`` would refuse.
     """
-    result = analyze(image, options=options)
-    reading = _maq_reading(result) if estimator == "maq" else \
-        _estimator_for(estimator, options, model, params).measure(image)
+    from ...measurement import estimate_with_model, measure
+
+    m = measure(image, options, _estimator_for(estimator, options, model, params), pipeline=True,
+                measurability=measurability,
+                model=model if model is not None and model.estimator["name"] == estimator else None)
+    if m.analysis is None:
+        raise ValueError(m.error)
+    reading = _reading(m)
     if model is None:
-        return result, reading, None, None
+        return m.analysis, reading, None, None
     note = model_estimator_note(model, estimator)
     if note is not None:
-        return result, reading, None, note
+        return m.analysis, reading, None, note
     diffs = model.differences(options)
     if diffs:
         names = ", ".join(d[0] for d in diffs[:4]) + (" ..." if len(diffs) > 4 else "")
-        return result, reading, None, f"model made with other pipeline settings ({names}): no estimate"
-    if estimator == "maq":
-        estimate, note = estimate_for_model(result, model)
-        return result, reading, estimate, note
-    if not reading.measurable:
-        return result, reading, None, f"not measurable: {reading.reason}"
-    estimate = model.estimate(float(reading.value), estimator=estimator)
-    return result, reading, estimate, estimate.reason
+        return m.analysis, reading, None, f"model made with other pipeline settings ({names}): no estimate"
+    judged = estimate_with_model(m, model, measurability)
+    return m.analysis, reading, judged.estimate, judged.reason
 
 
 def _analyse(image, label, options, model, t_frame, meta, estimator="maq", params=None) -> FrameResult:
