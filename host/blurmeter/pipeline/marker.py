@@ -132,7 +132,8 @@ def _ring_level(smooth: np.ndarray, x0: int, y0: int, w: int, h: int) -> float:
     region = smooth[ya:yb, xa:xb]
     inner = np.zeros(region.shape, dtype=bool)
     inner[y0 - ya:y0 - ya + h, x0 - xa:x0 - xa + w] = True
-    ring = region[~inner]
+    # Every other pixel: the smoothed ring's median is the same, at a quarter of the cost.
+    ring = region[::2, ::2][~inner[::2, ::2]]
     return float(np.median(ring)) if ring.size else math.nan
 
 
