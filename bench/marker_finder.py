@@ -6,6 +6,13 @@ Each set is a render_lab.py folder (manifest.csv with marker_x, marker_y, 0-base
 set: frames, frames found, the found centre's error against the truth (median, p95, max, px),
 frames off by more than 3 px, and the clutter (fraction of the fixed crop that is not the
 marker's background: item 4's "marker alone") with how many frames it refuses.
+
+    nice .venv/bin/python bench/marker_finder.py --auto-pair FIXED_SET JITTERED_SET
+
+calibrates ``maq`` on FIXED_SET (unjittered) with the paper's fixed crop and on JITTERED_SET
+(the same scenes shifted by up to ±20 px) with ``--crop-center auto``, as ``batch`` does
+(measurability verdicts and all), and prints both calibrations' LOIO CV RMSE (0-1.0 and
+0-0.7 m/s), refusals and the ratio auto / fixed (issue 15 item 5: within 10 %).
 """
 
 from __future__ import annotations
@@ -25,11 +32,15 @@ def main(argv=None) -> int:
     from blurmeter.pipeline.marker import crop_clutter, locate_marker
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("sets", nargs="+", type=Path)
+    ap.add_argument("sets", nargs="*", type=Path)
+    ap.add_argument("--auto-pair", nargs=2, type=Path, metavar=("FIXED_SET", "JITTERED_SET"))
+    ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--limit", type=int, default=0, help="at most this many frames per set")
     ap.add_argument("--max-clutter", type=float, default=0.02)
     args = ap.parse_args(argv)
     opts = resolve_options("reference")
+    if args.auto_pair:
+        return _auto_pair(*args.auto_pair, workers=args.workers)
     print(f"{'set':<28}{'frames':>7}{'found':>7}{'err med':>9}{'p95':>7}{'max':>7}{'>3px':>6}"
           f"{'clutter med':>12}{'refused':>9}{'ms/frame':>10}")
     for folder in args.sets:
@@ -63,6 +74,39 @@ def main(argv=None) -> int:
               f"{1000 * t / max(1, len(rows)):>10.1f}")
         for p, why in bad[:8]:
             print(f"    off: {p} {why}", file=sys.stderr)
+    return 0
+
+
+def _calibration(folder: Path, options, workers: int):
+    from blurmeter.batch import judge_records, run_batch
+    from blurmeter.calibration import calibrate
+    from blurmeter.datasets import load_dataset
+
+    records = list(run_batch(load_dataset(folder).items, options, workers=workers))
+    judge_records(records)
+    v = [r.velocity for r in records]
+    q = [r.reading if r.usable else float("nan") for r in records]
+    report = calibrate(v, q, degree=2, max_velocity=0.7, valid=[r.valid_maq for r in records])
+    refused = sum(1 for r in records if not r.usable)
+    return report, refused, len(records)
+
+
+def _auto_pair(fixed_set: Path, jittered_set: Path, workers: int) -> int:
+    from blurmeter.pipeline import resolve_options
+
+    rows = []
+    for label, folder, opts in (("fixed crop, unjittered", fixed_set, resolve_options("reference")),
+                                ("fixed crop, jittered", jittered_set, resolve_options("reference")),
+                                ("auto crop, jittered", jittered_set,
+                                 resolve_options("reference", crop_center="auto"))):
+        report, refused, n = _calibration(folder, opts, workers)
+        rows.append((label, report.full.cv_rmse, report.restricted.cv_rmse, refused, n))
+    print(f"{'maq calibration':<26}{'LOIO RMSE 0-1.0':>17}{'0-0.7':>9}{'refused':>10}")
+    for label, full, restricted, refused, n in rows:
+        print(f"{label:<26}{full:>15.4f}  {restricted:>9.4f}{refused:>6}/{n}")
+    base, auto = rows[0], rows[2]
+    print(f"auto (jittered) / fixed (unjittered): {auto[1] / base[1]:.3f} (0-1.0), "
+          f"{auto[2] / base[2]:.3f} (0-0.7); target <= 1.10")
     return 0
 
 
