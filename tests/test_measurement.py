@@ -193,3 +193,21 @@ def test_refusals_are_counted_as_results_csv_shows_them():
     assert summary["not_measurable"] == 5 and summary["refused"] == 5
     assert summary["refusals"]["cepstrum"] == {"images": 15, "measurable": 10, "refused": 5,
                                                "failed": 0, "no_maq": 0, "not_measurable": 5}
+
+
+# -- the project's varied rig (blurmeter.sim.VARIED_SCENE) ----------------------------------
+
+@pytest.mark.parametrize("velocity, seed", [(0.3, 2), (0.8, 7), (1.0, 8)])
+def test_the_finder_finds_the_dot_of_the_varied_rig(velocity, seed):
+    from blurmeter.sim import render_frame
+    from blurmeter.sim.varied import VARIED_SCENE
+
+    frame = render_frame(velocity, seed=seed, scene=VARIED_SCENE)
+    fx, fy = find_marker(frame.image)
+    assert math.hypot(fx - 1 - frame.marker_xy[0], fy - 1 - frame.marker_xy[1]) <= 3.0
+    m = measure(frame.image)
+    if m.facts.marker_clutter > 0.02:
+        # This draw's card is small: its edges are in the crop, and maq says so.
+        assert not m.measurable and "holds more than the marker" in m.reason
+    else:
+        assert "holds more than the marker" not in m.reason

@@ -212,7 +212,8 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
     :mod:`blurmeter.pipeline.measurability`.
     """
     from .measurement import estimator_class
-    from .pipeline.measurability import MarkerContrast, OffsetTrend, judge, reference_span
+    from .pipeline.measurability import (MarkerContrast, MeasurabilityOptions, OffsetTrend, judge,
+                                         reference_span)
 
     def contrast(r):
         return None if not math.isfinite(r.marker_contrast) else \
@@ -239,11 +240,12 @@ def judge_records(records: list[ImageRecord], options=None) -> None:
             passed = [r for r in group if r.ok and verdicts[id(r)].measurable]
             span = reference_span([r.valid_maq for r in passed])
             trend = OffsetTrend.fit([r.velocity for r in passed], [r.marker_offset_px for r in passed])
+            widening = (options or MeasurabilityOptions()).max_marker_offset_px / 2.0
             for r in passed:
                 verdicts[id(r)] = judge(
                     r.reading, r.valid_maq, None, span=span, options=options,
                     offset=r.marker_offset_px,
-                    offset_span=trend.band(r.velocity) if trend is not None else None,
+                    offset_span=trend.band(r.velocity, widening) if trend is not None else None,
                     # "at v" reads off the batch's trend line (see above).
                     offset_source=f"the batch's images at {r.velocity:g} m/s")
         for r in group:

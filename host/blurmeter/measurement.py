@@ -299,7 +299,7 @@ def estimate_with_model(m: Measurement, model, measurability=None) -> ModelEstim
     est = model.estimate(float(m.value), m.value_se(), estimator=m.estimator)
     band = None
     if estimator_class(m.estimator).position_sensitive:
-        band = model.offset_band(est.velocity_mps)
+        band = model.offset_band(est.velocity_mps, opts.max_marker_offset_px / 2.0)
         per_speed = model.offset_trend() is not None
         where = (f"the calibration's images at {est.velocity_mps:.2f} m/s" if per_speed
                  else "the calibration's images")

@@ -604,13 +604,15 @@ class CalibrationModel:
         rec = self.training.get("marker_offset_trend")
         return None if rec is None else OffsetTrend.from_dict(rec)
 
-    def offset_band(self, velocity_mps: float) -> tuple[float, float] | None:
+    def offset_band(self, velocity_mps: float, max_widening_px: float = math.inf
+                    ) -> tuple[float, float] | None:
         """Where the training images had the marker (px, ``(lo, hi)``) at ``velocity_mps``:
-        the per-speed trend when the model records it, else the pooled :meth:`offset_span`
-        (None when it records neither)."""
+        the per-speed trend when the model records it (its residual band capped at
+        ``max_widening_px`` each side, :meth:`OffsetTrend.band`), else the pooled
+        :meth:`offset_span` (None when it records neither)."""
         trend = self.offset_trend()
         if trend is not None:
-            return trend.band(float(velocity_mps))
+            return trend.band(float(velocity_mps), max_widening_px)
         return self.offset_span()
 
     def predict(self, maq_px) -> np.ndarray:

@@ -300,12 +300,21 @@ class OffsetTrend:
                   if v.size >= 5 else (0.0, 0.0))
         return cls(intercept, slope, lo, hi, int(v.size))
 
-    def band(self, velocity: float) -> tuple[float, float]:
-        """``(lo, hi)`` offsets (px) at ``velocity`` (m/s); NaN for a NaN velocity."""
+    def band(self, velocity: float, max_widening_px: float = math.inf) -> tuple[float, float]:
+        """``(lo, hi)`` offsets (px) at ``velocity`` (m/s); NaN for a NaN velocity.
+
+        ``max_widening_px`` caps how far the residual band widens the line on each side: the
+        checks pass half the offset tolerance. The simulated rig's 2 px (sd) trigger jitter
+        widens it by ~2.7 px; a set whose frames scatter by ±20 px (a jittered rig on the
+        fixed crop) would otherwise widen it by ±16 px and let every frame through, though
+        shifting a frame by 10 px moves its MAQ by up to 8 px: such frames need
+        ``--crop-center auto``, and on the fixed crop they are refused.
+        """
         if not math.isfinite(velocity):
             return (math.nan, math.nan)
         centre = self.intercept_px + self.slope_px_per_mps * velocity
-        return (centre + self.residual_lo_px, centre + self.residual_hi_px)
+        cap = max(0.0, max_widening_px)
+        return (centre + max(self.residual_lo_px, -cap), centre + min(self.residual_hi_px, cap))
 
     def to_dict(self) -> dict:
         return {"intercept_px": self.intercept_px, "slope_px_per_mps": self.slope_px_per_mps,
