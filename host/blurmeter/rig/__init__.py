@@ -6,7 +6,8 @@
 """
 
 from .driver import RigDriver, open_rig
-from .errors import RigDisconnected, RigError, RigErrorReply, RigProtocolError, RigTimeout
+from .errors import (RigDisconnected, RigError, RigErrorReply, RigFault, RigProtocolError,
+                     RigReset, RigTimeout, error_kind)
 from .link import LINK_KINDS, LinkEvent
 from .ports import PortInfo, is_simulated, list_ports, open_port, register_url_handlers
 from .protocol import (
@@ -65,7 +66,9 @@ __all__ = [
     "RigDriver",
     "RigError",
     "RigErrorReply",
+    "RigFault",
     "RigProtocolError",
+    "RigReset",
     "RigTimeout",
     "ShotEvent",
     "StableEvent",
@@ -73,6 +76,7 @@ __all__ = [
     "Telemetry",
     "TriggerEvent",
     "checksum",
+    "error_kind",
     "format_command",
     "format_legacy",
     "is_simulated",
