@@ -4,8 +4,7 @@
 #   make firmware       build/firmware/blurmeter.elf + .hex, prints flash/RAM use, fails below the
 #                       free-memory gate (12 % of flash, 25 % of static RAM)
 #   make firmware-pio   build/firmware-pio/blurmeter.elf + .hex: what PlatformIO's `uno` env builds
-#                       (LiquidCrystal_I2C on the Arduino core's Wire; the library itself is a test
-#                       double in tests/firmware/ with its API and blocking timings), same gate
+#                       (the LCD on the Arduino core's Wire, -DBM_USE_WIRE), same gate
 #   make test-firmware  GoogleTest host tests of bm_core, the PlatformIO native-env check, then the
 #                       simavr end-to-end tests of both builds and both size gates
 #   make check-pio-native  compiles and runs what `pio test -e native` would build (offline;
@@ -88,14 +87,13 @@ ELF := $(FW_OUT)/blurmeter.elf
 HEX := $(FW_OUT)/blurmeter.hex
 CORE_LIB := $(FW_OUT)/libarduino.a
 
-# The PlatformIO `uno` configuration: -DBM_USE_LIQUIDCRYSTAL_I2C (platformio.ini), the core's Wire
-# library and the LiquidCrystal_I2C test double. The Arduino core library is shared with the build
-# above (same flags). -Wl,--relax is in platformio.ini's build_flags too.
+# The PlatformIO `uno` configuration: -DBM_USE_WIRE (platformio.ini) and the core's Wire library.
+# The Arduino core library is shared with the build above (same flags). -Wl,--relax is in
+# platformio.ini's build_flags too.
 PIO_OUT   := $(BUILD)/firmware-pio
 WIRE_DIR  := $(AVR_CORE)/libraries/Wire/src
-LCD_DOUBLE := tests/firmware/LiquidCrystal_I2C
-PIO_FLAGS := -DBM_USE_LIQUIDCRYSTAL_I2C -DTWI_BUFFER_LENGTH=16 -I$(WIRE_DIR) -I$(LCD_DOUBLE)
-PIO_APP_OBJ := $(patsubst %,$(PIO_OUT)/app/%.o,$(APP_SRC) $(LCD_DOUBLE)/LiquidCrystal_I2C.cpp)
+PIO_FLAGS := -DBM_USE_WIRE -DTWI_BUFFER_LENGTH=16 -I$(WIRE_DIR)
+PIO_APP_OBJ := $(patsubst %,$(PIO_OUT)/app/%.o,$(APP_SRC))
 PIO_LIB_OBJ := $(PIO_OUT)/wire/Wire.cpp.o $(PIO_OUT)/wire/twi.c.o
 PIO_ELF := $(PIO_OUT)/blurmeter.elf
 PIO_HEX := $(PIO_OUT)/blurmeter.hex

@@ -17,8 +17,12 @@
  *   send TEXT              queue TEXT + "\n" for the firmware's serial input
  *   sendraw HEX            queue raw bytes (hex pairs), no terminator
  *   set KEY=VAL ...        plant/rig parameters (vmax tau dead jitter_us glitch_hz glitch_us
- *                          load pulse_frac lcd seed jam i2clog)
+ *                          load pulse_frac lcd seed jam i2clog i2cstuck)
+ *                          i2cstuck=1: the I2C bus is held (a START never completes);
+ *                          i2cstuck=2: transfers go through but a STOP never completes
  *   button 0|1             1 = pressed (D2 pulled low)
+ *   bounce US N            N changes of the button contact, one every US microseconds from now
+ *                          (a bouncing contact: an odd N ends on the other level)
  *   glitch US              one spurious pulse on D3 (glitch_us wide) US microseconds from now
  *   state                  print "S T v=... x=... duty=... dir=... edges=... glitches=...": true
  *                          marker speed (m/s, + = clockwise), path position (m), PWM duty on D5
@@ -506,6 +510,56 @@ static void twi_out(struct avr_irq_t *irq, uint32_t value, void *param) {
   }
 }
 
+/* A stuck I2C bus. 1: a device holds SDA low, so the TWI never gets the bus: a START never
+ * completes, i.e. TWINT never rises for a polling master and the TWI interrupt never runs for
+ * Wire (simavr's TWI would complete it at once; its interrupt enable is pointed at a bit that is
+ * always 0 and TWCR reads without TWINT). 2: a device holds the bus after the last byte: the STOP
+ * never completes (TWCR reads with TWSTO still set after a write that set it), which is the wait
+ * Wire's twi_stop() does inside the TWI interrupt. Only the firmware's own timeouts get it out. */
+static int i2c_stuck;
+static avr_twi_t *twi_mod;
+static avr_regbit_t twi_enable_real;
+static int twi_stop_requested;
+#define TWI_NEVER_ENABLED 0xC7 /* a reserved ATmega328P register: reads 0, never written */
+
+static uint8_t twcr_read(struct avr_t *a, avr_io_addr_t addr, void *param) {
+  uint8_t v = a->data[addr];
+  if (i2c_stuck == 1) v &= (uint8_t)~0x80;                      /* TWINT */
+  if (i2c_stuck == 2 && twi_stop_requested) v |= (uint8_t)0x10; /* TWSTO */
+  return v;
+}
+
+static void twcr_written(struct avr_irq_t *irq, uint32_t value, void *param) {
+  twi_stop_requested = (value & 0x10) != 0;
+}
+
+static void set_i2c_stuck(int mode) {
+  i2c_stuck = mode;
+  if (!twi_mod) return;
+  if (mode == 1) {
+    twi_mod->twi.enable.reg = TWI_NEVER_ENABLED;
+    twi_mod->twi.enable.bit = 0;
+    twi_mod->twi.enable.mask = 1;
+  } else {
+    twi_mod->twi.enable = twi_enable_real;
+  }
+  if (mode != 2 && twi_stop_requested) avr->data[twi_mod->r_twcr] &= (uint8_t)~0x10;
+}
+
+static void twi_stuck_attach(void) {
+  for (avr_io_t *io = avr->io_port; io; io = io->next)
+    if (io->kind && !strcmp(io->kind, "twi")) twi_mod = (avr_twi_t *)io;
+  if (!twi_mod) {
+    fprintf(stderr, "bmsim: no TWI module\n");
+    exit(2);
+  }
+  twi_enable_real = twi_mod->twi.enable;
+  avr_register_io_read(avr, twi_mod->r_twcr, twcr_read, NULL);
+  avr_irq_register_notify(avr_iomem_getirq(avr, twi_mod->r_twcr, NULL, AVR_IOMEM_IRQ_ALL),
+                          twcr_written, NULL);
+  set_i2c_stuck(i2c_stuck); /* a --set on the command line came before the TWI was found */
+}
+
 static void lcd_print(void) {
   static const uint8_t off[4] = {0x00, 0x40, 0x10, 0x50};
   out("LCD %.3f |", t_us());
@@ -645,6 +699,22 @@ static void set_button(int pressed) {
   avr_raise_irq(irq_button, (uint32_t)button_level);
 }
 
+/* "bounce US N": the contact changes N times, every US microseconds. */
+static int bounce_left;
+static double bounce_us;
+static avr_cycle_count_t bounce_step(struct avr_t *a, avr_cycle_count_t when, void *param) {
+  set_button(button_level != 0); /* level 1 = released: pressing flips it, and back */
+  if (--bounce_left <= 0) return 0;
+  return when + avr_usec_to_cycles(avr, bounce_us);
+}
+
+static void start_bounce(double every_us, int n) {
+  if (n <= 0 || every_us <= 0) return;
+  bounce_left = n;
+  bounce_us = every_us;
+  avr_cycle_timer_register(avr, avr_usec_to_cycles(avr, every_us), bounce_step, NULL);
+}
+
 static void drive_inputs(int button_pressed) {
   set_button(button_pressed);
   avr_raise_irq(irq_ldr, (uint32_t)ldr_level);
@@ -739,6 +809,7 @@ static int set_param(const char *kv) {
   else if (!strcmp(key, "lcd")) par.lcd = val != 0;
   else if (!strcmp(key, "jam")) par.jam = val != 0;
   else if (!strcmp(key, "i2clog")) par.i2clog = val != 0;
+  else if (!strcmp(key, "i2cstuck")) set_i2c_stuck((int)val);
   else if (!strcmp(key, "seed")) rng_state = (uint64_t)val * 2654435761ULL + 1;
   else return -1;
   return 0;
@@ -792,6 +863,11 @@ static void lockstep(void) {
         if (set_param(tok) < 0) out("E bad parameter %s\n", tok);
     } else if (!strncmp(cmd, "button ", 7)) {
       set_button(atoi(cmd + 7) != 0);
+    } else if (!strncmp(cmd, "bounce ", 7)) {
+      double every = 0;
+      int n = 0;
+      if (sscanf(cmd + 7, "%lf %d", &every, &n) != 2) out("E bad bounce %s\n", cmd + 7);
+      else start_bounce(every, n);
     } else if (!strncmp(cmd, "glitch ", 7)) {
       double at = atof(cmd + 7);
       ldr_schedule(at, 1, 1);
@@ -953,6 +1029,7 @@ int main(int argc, char **argv) {
   oc1a_attach();
 
   twi_in = avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_INPUT);
+  twi_stuck_attach();
   avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_TWI_GETIRQ(0), TWI_IRQ_OUTPUT), twi_out,
                           NULL);
 

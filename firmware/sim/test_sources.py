@@ -4,7 +4,7 @@
 * The main loop never blocks in ``delay()``/``delayMicroseconds()``: a blocked loop would still
   answer eventually, so the e2e tests could miss it, but it would stall beam-edge processing, the
   control loop and the watchdog reset.
-* The PlatformIO build's LCD adapter never calls LiquidCrystal_I2C's blocking methods.
+* Every LCD operation is one bus transaction (a stuck bus then costs a loop pass one timeout).
 * bm_core is hardware-free: no Arduino header, so it builds and is tested on the host as is.
 """
 
@@ -54,14 +54,21 @@ def test_bm_core_includes_no_arduino_header():
     assert not bad, bad
 
 
-def test_liquidcrystal_i2c_blocking_calls_are_never_made():
-    # The library's init()/begin() block ~1.06 s (twice the hardware watchdog), clear()/home()
-    # 2 ms each and setCursor() uses 20x4 offsets; the PlatformIO build's adapter goes through
-    # command()/write() only (the e2e test of build/firmware-pio shows the effect on the board).
-    calls = re.compile(r"\blcd_\s*\.\s*(init|begin|clear|home|setCursor)\s*\(")
-    found = [
-        f"{p.relative_to(ROOT)}: {m.group(0)}"
-        for p in sources(SRC)
-        for m in calls.finditer(code_only(p.read_text()))
-    ]
-    assert not found, found
+def test_every_lcd_operation_is_one_bus_transaction():
+    # Display::service() runs one operation per loop pass; each must be a single transfer, so a
+    # stuck bus costs a pass one bounded timeout (issue 14: LiquidCrystal_I2C's six transactions
+    # per character cost 6-7 x 25 ms). The e2e test of a stuck bus shows the effect on the board.
+    code = code_only((SRC / "lcd_pcf8574.cpp").read_text())
+    starts = [(m.start(), m.group(1)) for m in re.finditer(r"\bLcdPcf8574::(\w+)\s*\(", code)]
+    ops = {name: code[at:(starts[i + 1][0] if i + 1 < len(starts) else len(code))]
+           for i, (at, name) in enumerate(starts)}
+    assert {"probe", "sendNibble", "sendByte"} <= set(ops), sorted(ops)
+    for name in ("probe", "sendNibble", "sendByte"):
+        assert len(re.findall(r"\btransfer\s*\(", ops[name])) == 1, name
+    for name in ("initStep", "setAddress", "writeChar"):
+        calls = re.findall(r"\b(transfer|probe|sendNibble|sendByte)\s*\(", ops[name])
+        assert calls and all(c in ("probe", "sendNibble", "sendByte") for c in calls), (name, calls)
+        # initStep picks one of its three by kind (each its own return): one per call.
+        assert len(re.findall(r"\breturn\b", ops[name])) == len(calls), (name, calls)
+    wire = code_only((SRC / "lcd_wire.cpp").read_text())
+    assert len(re.findall(r"\bbeginTransmission\s*\(", wire)) == 1

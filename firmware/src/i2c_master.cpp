@@ -26,15 +26,18 @@ void reset() {
   TWCR = _BV(TWEN);  // ... then take it up again
 }
 
-void stop() {
+// False when the STOP never completed (a device holds the bus): the transfer counts as failed, so
+// the LCD driver gives a wedged panel up instead of paying this wait on every loop pass.
+bool stop() {
   TWCR = _BV(TWINT) | _BV(TWEN) | _BV(TWSTO);
   uint16_t start = (uint16_t)micros();
   while (TWCR & _BV(TWSTO)) {
     if ((uint16_t)((uint16_t)micros() - start) > kStepTimeoutUs) {
       reset();
-      return;
+      return false;
     }
   }
+  return true;
 }
 
 }  // namespace
@@ -76,8 +79,7 @@ bool write(uint8_t address, const uint8_t* data, uint8_t n) {
     }
     ok = TW_STATUS == TW_MT_DATA_ACK;
   }
-  stop();
-  return ok;
+  return stop() && ok;
 }
 
 }  // namespace i2c

@@ -22,10 +22,10 @@
 #include "rig.h"
 #include "screen.h"
 #include "shutter_timer.h"
-#ifdef BM_USE_LIQUIDCRYSTAL_I2C
+#ifdef BM_USE_WIRE
 #include <Wire.h>
 
-#include "lcd_liquidcrystal.h"
+#include "lcd_wire.h"
 #else
 #include "i2c_master.h"
 #include "lcd_i2c.h"
@@ -165,13 +165,24 @@ void bm_beam_isr(void) {
   g_beam_head = next;
 }
 
-// Button (any change): queue the time and the level; Rig debounces the raw edges.
+// Button (any change): queue the time and the level; Rig debounces the raw edges in time.
+// A contact bouncing faster than the loop drains the queue fills it; the newest entry then takes
+// each further edge, so the last level and the time of the last change always reach the rig
+// (dropping them instead once left a released button "held" and read a bouncy tap as LONG, which
+// stops the motor). The edges in between only ever restart the debounce, which the newest time
+// does as well.
 ISR(INT0_vect) {
-  uint8_t next = (uint8_t)((g_btn_head + 1) & (kButtonQueue - 1));
-  if (next == g_btn_tail) return;  // bouncing faster than the loop: later edges carry the level
-  g_btn_time[g_btn_head] = micros();
-  g_btn_level[g_btn_head] = (uint8_t)((PIND >> PIN_BUTTON) & 1);
-  g_btn_head = next;
+  const uint32_t t = micros();
+  const uint8_t level = (uint8_t)((PIND >> PIN_BUTTON) & 1);
+  uint8_t slot = g_btn_head;
+  const uint8_t next = (uint8_t)((slot + 1) & (kButtonQueue - 1));
+  if (next == g_btn_tail) {
+    slot = (uint8_t)((slot - 1) & (kButtonQueue - 1));  // full: overwrite the newest entry
+  } else {
+    g_btn_head = next;
+  }
+  g_btn_time[slot] = t;
+  g_btn_level[slot] = level;
 }
 
 #if PIN_MOTOR_PWM != 5
@@ -229,8 +240,14 @@ class BoardHal : public bm::Hal {
 
 BoardHal g_hal;
 bm::Rig g_rig(g_hal);
-#ifdef BM_USE_LIQUIDCRYSTAL_I2C
-bm::LcdLiquidCrystal g_lcd(LCD_I2C_ADDR);
+#ifdef BM_USE_WIRE
+bm::LcdWire g_lcd(LCD_I2C_ADDR);
+// Wire's bound on each of its busy waits, twi_stop()'s included (that one runs in the TWI
+// interrupt, with interrupts off). The longest legitimate wait is one whole LCD transaction:
+// address + 4 bytes at 100 kHz = 450 us. With 1 ms a stuck bus costs a loop pass at most ~2 ms
+// (a timed-out wait, plus a STOP that never completes); Wire's usual 25 ms made it 7 x 25 ms
+// per pass through LiquidCrystal_I2C, four times the loop's 20 ms reply budget.
+const uint32_t kWireTimeoutUs = 1000;
 #else
 bm::LcdI2c g_lcd(LCD_I2C_ADDR);
 #endif
@@ -315,6 +332,39 @@ void serviceDisplay(uint32_t now) {
   if (!shotPending()) g_lcd.service(now);
 }
 
+// Serial's receive ISR drops bytes silently once its buffer is full (SERIAL_RX_BUFFER_SIZE - 1
+// bytes waiting). Only this loop empties the buffer, so a full buffer means bytes may have been
+// dropped right after the last byte it holds: stream position g_rx_count + available(). Reading
+// on from a full buffer lets later bytes in behind that gap, so the gap's position is noted
+// before every read. Once the stream reaches it, the rig is told, and the line in progress is
+// answered ERR,13 instead of running a torn request. Between the first and the last gap noted
+// (the buffer can fill again while replies wait for the transmit buffer) every line is answered
+// so: one that was whole costs a needless ERR,13, a torn one never runs. A gap at a line end with
+// nothing received after it is the tail of a burst that stopped: ERR,13 goes out at once, and the
+// host's next request, whenever it comes, starts a line of its own.
+uint16_t g_rx_count;           // bytes read from Serial since boot (wraps)
+uint16_t g_gap_first, g_gap_last;
+bool g_gap;
+
+void serviceSerial() {
+  for (uint8_t i = 0; i < kSerialBurst; ++i) {
+    const int waiting = Serial.available();
+    if (waiting <= 0) return;
+    if (waiting >= SERIAL_RX_BUFFER_SIZE - 1) {
+      const uint16_t at = (uint16_t)(g_rx_count + (uint16_t)waiting);
+      if (!g_gap) g_gap_first = at;
+      g_gap_last = at;
+      g_gap = true;
+    }
+    g_rig.onByte((char)Serial.read(), micros());
+    ++g_rx_count;
+    if (g_gap && (int16_t)(g_rx_count - g_gap_first) >= 0) {
+      g_rig.onInputLost(Serial.available() == 0);
+      if ((int16_t)(g_rx_count - g_gap_last) >= 0) g_gap = false;
+    }
+  }
+}
+
 void setupPins() {
   // What pinMode() would do, without linking it (flash): after reset every pin is an input
   // without pull-up, which is right for the LDR (driven by the comparator); the button gets its
@@ -345,10 +395,11 @@ void setup() {
   setupPins();
   Serial.begin(115200);
 
-#ifdef BM_USE_LIQUIDCRYSTAL_I2C
+#ifdef BM_USE_WIRE
   Wire.begin();  // 100 kHz (TWI_FREQ), what the PCF8574 backpack wants
-  // Without a timeout a missing or wedged LCD would hang the loop inside Wire for ever.
-  Wire.setWireTimeout(25000, true);
+  // Without a timeout a missing or wedged LCD would hang the loop inside Wire for ever; with a
+  // reset on timeout the TWI starts afresh for the next transfer.
+  Wire.setWireTimeout(kWireTimeoutUs, true);
 #else
   bm::i2c::begin(100000);  // every wait in there is bounded the same way
 #endif
@@ -381,8 +432,7 @@ void loop() {
     g_hal.led_on = busy;
   }
 
-  for (uint8_t i = 0; i < kSerialBurst && Serial.available() > 0; ++i)
-    g_rig.onByte((char)Serial.read(), micros());
+  serviceSerial();
 
   // Drained again just before poll()'s timestamp: a rising edge confirmed by time (no falling edge
   // seen) must really have had none before that timestamp.

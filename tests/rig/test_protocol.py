@@ -70,8 +70,10 @@ def test_every_expected_reply_parses(text):
 
 def test_vectors_cover_error_codes():
     codes = {parse_line(t).code for _, t in EXACT if t.startswith("ERR,")}
-    # ERR,10 needs a latched stall/overspeed, i.e. time and a plant (docs/protocol.md §14).
-    assert codes == {int(c) for c in ErrorCode} - {ErrorCode.FAULT_LATCHED}
+    # ERR,10 needs a latched stall/overspeed, i.e. time and a plant (docs/protocol.md §14);
+    # ERR,13 bytes a full receive buffer dropped, which no byte stream can express
+    # (firmware/sim/test_e2e_faults.py overflows the real buffer).
+    assert codes == {int(c) for c in ErrorCode} - {ErrorCode.FAULT_LATCHED, ErrorCode.INPUT_LOST}
 
 
 def test_regex_expectations_are_valid_python_regexes():

@@ -14,7 +14,7 @@ const char kErrorTexts[] BM_PROGMEM = {
     "bad number" BM_NEXT "out of range" BM_NEXT "line too long" BM_NEXT
     "bad checksum" BM_NEXT "busy" BM_NEXT "invalid state" BM_NEXT
     "unknown key" BM_NEXT "fault latched" BM_NEXT "bad argument" BM_NEXT
-    "bad character"};
+    "bad character" BM_NEXT "input lost"};
 
 const char kCommandNames[] BM_PROGMEM = {
     "" BM_NEXT "PING" BM_NEXT "VER" BM_NEXT "SPEED" BM_NEXT "DIR" BM_NEXT "DELAY" BM_NEXT "FOCUS" BM_NEXT "PULSE" BM_NEXT "ARM" BM_NEXT
@@ -97,8 +97,18 @@ void LineAssembler::clear() {
   buf_[0] = '\0';
   overflow_ = false;
   bad_char_ = false;
+  lost_ = false;
   done_ = false;
   after_cr_ = false;
+}
+
+void LineAssembler::markLost() {
+  if (done_) {  // the gap comes after a finished line: the next one is the torn one
+    const bool cr = after_cr_;  // (a '\n' completing that line's "\r\n" still ends nothing)
+    clear();
+    after_cr_ = cr;
+  }
+  lost_ = true;
 }
 
 LineAssembler::Result LineAssembler::push(char c) {
@@ -113,7 +123,9 @@ LineAssembler::Result LineAssembler::push(char c) {
   after_cr_ = c == '\r';
   if (c == '\r' || c == '\n') {
     Result r = LINE;
-    if (overflow_) {
+    if (lost_) {
+      r = LOST;
+    } else if (overflow_) {
       r = TOO_LONG;
     } else if (bad_char_) {
       r = BAD_CHAR;

@@ -26,6 +26,7 @@ enum ErrorCode {
   ERR_FAULT = 10,
   ERR_BAD_ARGUMENT = 11,
   ERR_BAD_CHARACTER = 12,
+  ERR_INPUT_LOST = 13,
   ERR_CODE_COUNT
 };
 const char* errorText(ErrorCode code);  // flash string on AVR
@@ -62,22 +63,28 @@ uint8_t checksum(const char* s, size_t len);
 // Collects bytes into lines. '\r', '\n' and "\r\n" each end a line (PuTTY and the Arduino
 // monitor's "CR" setting send a bare '\r'). A line longer than LINE_MAX is
 // discarded up to its '\n' and reported once as TOO_LONG; a byte outside printable ASCII
-// (0x20..0x7E, or TAB) makes the line BAD_CHAR. The buffer never overflows.
+// (0x20..0x7E, or TAB) makes the line BAD_CHAR. The buffer never overflows. markLost() says
+// bytes were dropped before they got here (the glue's receive buffer was full): the line in
+// progress, or the next one if none is, ends as LOST, whatever it holds.
 class LineAssembler {
  public:
-  enum Result { NONE, LINE, EMPTY, TOO_LONG, BAD_CHAR };
+  enum Result { NONE, LINE, EMPTY, TOO_LONG, BAD_CHAR, LOST };
   LineAssembler();
   Result push(char c);
   // The completed line (valid after LINE until the next push), NUL-terminated, writable.
   char* line() { return buf_; }
   uint8_t length() const { return len_; }
   void clear();
+  void markLost();
+  // No line in progress: the last one is complete (or none came yet) and no byte of the next.
+  bool idle() const { return done_ || (len_ == 0 && !overflow_ && !bad_char_ && !lost_); }
 
  private:
   char buf_[LINE_MAX + 1];
   uint8_t len_;
   bool overflow_;
   bool bad_char_;
+  bool lost_;
   bool done_;  // a line was completed; the next byte starts a new one
   bool after_cr_;  // the last byte was '\r': a '\n' now completes the same line end
 };

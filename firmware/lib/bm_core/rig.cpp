@@ -461,9 +461,21 @@ void Rig::onByte(char c, uint32_t now_us) {
     case LineAssembler::BAD_CHAR:
       sendError(ERR_BAD_CHARACTER, false);
       break;
+    case LineAssembler::LOST:
+      sendError(ERR_INPUT_LOST, false);
+      break;
     default:
       break;
   }
+}
+
+void Rig::onInputLost(bool drained) {
+  if (!started_) return;
+  if (drained && rx_.idle()) {
+    sendError(ERR_INPUT_LOST, false);
+    return;
+  }
+  rx_.markLost();
 }
 
 void Rig::onBeamBreak(uint32_t edge_us) {
@@ -534,10 +546,11 @@ void Rig::onShutterFired(uint32_t start_us) {
 void Rig::onButton(bool pressed, uint32_t now_us) {
   if (!started_) return;
   advanceClock(now_us);
-  if (pressed != button_raw_) {
-    button_raw_ = pressed;
-    button_change_us_ = now_us;
-  }
+  // Every report is an edge of the contact (the glue queues each change), so a repeat of the
+  // level already seen still restarts the debounce: the contact opened and closed in between
+  // (edges merged by a full queue, or a bounce shorter than the interrupt's latency).
+  button_raw_ = pressed;
+  button_change_us_ = now_us;
 }
 
 void Rig::buttonStep(uint32_t now_us) {

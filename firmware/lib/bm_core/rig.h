@@ -58,6 +58,11 @@ class Rig : private TriggerListener {
   explicit Rig(Hal& hal);
   void begin(uint32_t now_us);                   // applies defaults, sends the banner
   void onByte(char c, uint32_t now_us);          // serial input byte
+  // The glue's receive buffer overflowed: bytes after the ones already passed to onByte() were
+  // dropped. The torn line is answered with ERR,13 (docs/protocol.md §4) and not run. `drained`:
+  // nothing has arrived after the gap yet; at a line end that means the lost bytes were the end
+  // of the host's burst, so ERR,13 goes out now and the next line is not taken for a torn one.
+  void onInputLost(bool drained);
   // Beam edges from the INT1 ISR (queued): the beam interrupted (rising edge on D3, the edge
   // shots are timed from) and restored (falling edge). A rising edge counts once its pulse has
   // proved not to be a glitch (Tachometer::minPulseUs): at its falling edge, or by poll() once it

@@ -142,6 +142,9 @@ TEST(Vectors, FileParsesAndCoversEveryErrorCode) {
   for (int code = 1; code < bm::ERR_CODE_COUNT; ++code) {
     // ERR,10 needs a latched stall/overspeed, which takes time and a plant: see test_rig.cpp.
     if (code == bm::ERR_FAULT) continue;
+    // ERR,13 answers bytes the board's receive buffer dropped, which no byte stream can express:
+    // see test_input_faults.cpp and the simavr test of a receive-buffer overflow.
+    if (code == bm::ERR_INPUT_LOST) continue;
     EXPECT_TRUE(seen[code]) << "no vector for ERR," << code;
   }
 }

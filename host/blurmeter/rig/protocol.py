@@ -79,6 +79,7 @@ class ErrorCode(enum.IntEnum):
     FAULT_LATCHED = 10
     BAD_ARGUMENT = 11
     BAD_CHARACTER = 12
+    INPUT_LOST = 13
 
 
 #: The fixed text the firmware sends with each error code.
@@ -95,6 +96,7 @@ ERROR_TEXTS: dict[ErrorCode, str] = {
     ErrorCode.FAULT_LATCHED: "fault latched",
     ErrorCode.BAD_ARGUMENT: "bad argument",
     ErrorCode.BAD_CHARACTER: "bad character",
+    ErrorCode.INPUT_LOST: "input lost",
 }
 
 #: Canonical command names as echoed in ``OK`` replies (``CSV`` answers the legacy line).
