@@ -62,6 +62,11 @@
 #define SAFE_STOP_RAMP_MMPS_PER_S 20000
 // Button debounce time (ms) and the hold time that makes a press "long" (ms).
 #define BUTTON_DEBOUNCE_MS 30
+// A line torn by a full receive buffer whose end was dropped as well is given up (ERR,13) after
+// this long without a byte, so it cannot swallow the host's next request. A host sends the bytes
+// of a line back to back (86.8 us each at 115200 baud); the overflow that tears a line needs a
+// host that streams, so no person typing in a terminal is ever cut off by it.
+#define INPUT_LOST_IDLE_MS 100
 #define BUTTON_LONG_MS 1500
 // If the glue has not confirmed a scheduled shutter this long (ms) after its planned end,
 // the trigger aborts with a fault instead of waiting for ever.

@@ -78,6 +78,8 @@ class LineAssembler {
   void markLost();
   // No line in progress: the last one is complete (or none came yet) and no byte of the next.
   bool idle() const { return done_ || (len_ == 0 && !overflow_ && !bad_char_ && !lost_); }
+  // A line known to be torn is still waiting for its end.
+  bool tornPending() const { return lost_ && !done_; }
 
  private:
   char buf_[LINE_MAX + 1];

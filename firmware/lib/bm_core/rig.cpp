@@ -50,6 +50,7 @@ void Rig::begin(uint32_t now_us) {
   last_ctrl_us_ = now_us;
   last_tel_ms_ = 0;
   last_rx_ms_ = 0;
+  last_byte_ms_ = 0;
   stall_timing_ = false;
   have_pending_ = false;
   watchdog_tripped_ = false;
@@ -446,6 +447,7 @@ void Rig::stopMotor(StopMode mode) {
 void Rig::onByte(char c, uint32_t now_us) {
   if (!started_) return;
   advanceClock(now_us);
+  last_byte_ms_ = status_.uptime_ms;
   LineAssembler::Result r = rx_.push(c);
   if (r == LineAssembler::NONE) return;
   // Any complete line, even a bad one, proves the host is alive.
@@ -668,6 +670,12 @@ bool Rig::stalled(uint32_t now_us) {
 void Rig::poll(uint32_t now_us) {
   if (!started_) return;
   advanceClock(now_us);
+  // A torn line whose end was dropped too would join the host's next request: a host's bytes of
+  // one line come back to back, so one silent for INPUT_LOST_IDLE_MS is given up now.
+  if (rx_.tornPending() && status_.uptime_ms - last_byte_ms_ >= INPUT_LOST_IDLE_MS) {
+    rx_.clear();
+    sendError(ERR_INPUT_LOST, false);
+  }
 
   if (have_pending_ &&
       (uint32_t)(now_us - pending_rise_us_) >= tach_.minPulseUs() + BEAM_CONFIRM_MARGIN_US) {

@@ -121,6 +121,7 @@ class Rig : private TriggerListener {
   uint32_t last_ctrl_us_;
   uint32_t last_tel_ms_;
   uint32_t last_rx_ms_;       // uptime of the last received line
+  uint32_t last_byte_ms_;     // uptime of the last received byte
   uint32_t stall_since_us_;   // the later of the drive start and the last real beam transition
   uint32_t pending_rise_us_;  // rising edge waiting to prove it is not a glitch
   uint32_t glitch_rise_us_;   // rising edge of the last pulse rejected as a glitch

@@ -119,3 +119,17 @@ TEST(Rig, ALossAtALineEndWithNothingAfterItIsReportedAtOnce) {
   ASSERT_EQ(s.hal.lines.size(), 1u);
   EXPECT_EQ(s.hal.lines[0], "ERR,13,input lost");
 }
+
+TEST(Rig, ATornLineWhoseEndWasLostIsGivenUpAfterASilence) {
+  // The burst's last '\n' was dropped too: "STAT" waits for an end that never comes.
+  RigSim s;
+  for (char c : std::string("STAT")) s.rig.onByte(c, s.now_us);
+  s.rig.onInputLost(true);
+  s.hal.lines.clear();
+  s.run((INPUT_LOST_IDLE_MS - 10) / 1000.0);
+  EXPECT_TRUE(s.hal.lines.empty()) << "not while the line may still be arriving";
+  s.run(0.020);
+  ASSERT_EQ(s.hal.lines.size(), 1u);
+  EXPECT_EQ(s.hal.lines[0], "ERR,13,input lost");
+  EXPECT_EQ(s.command("PING"), "OK,PING") << "the next request is not joined to the torn one";
+}
