@@ -50,6 +50,7 @@ void Rig::begin(uint32_t now_us) {
   last_ctrl_us_ = now_us;
   last_tel_ms_ = 0;
   last_rx_ms_ = 0;
+  last_byte_ms_ = 0;
   stall_timing_ = false;
   have_pending_ = false;
   watchdog_tripped_ = false;
@@ -446,6 +447,7 @@ void Rig::stopMotor(StopMode mode) {
 void Rig::onByte(char c, uint32_t now_us) {
   if (!started_) return;
   advanceClock(now_us);
+  last_byte_ms_ = status_.uptime_ms;
   LineAssembler::Result r = rx_.push(c);
   if (r == LineAssembler::NONE) return;
   // Any complete line, even a bad one, proves the host is alive.
@@ -461,9 +463,21 @@ void Rig::onByte(char c, uint32_t now_us) {
     case LineAssembler::BAD_CHAR:
       sendError(ERR_BAD_CHARACTER, false);
       break;
+    case LineAssembler::LOST:
+      sendError(ERR_INPUT_LOST, false);
+      break;
     default:
       break;
   }
+}
+
+void Rig::onInputLost(bool drained) {
+  if (!started_) return;
+  if (drained && rx_.idle()) {
+    sendError(ERR_INPUT_LOST, false);
+    return;
+  }
+  rx_.markLost();
 }
 
 void Rig::onBeamBreak(uint32_t edge_us) {
@@ -534,10 +548,11 @@ void Rig::onShutterFired(uint32_t start_us) {
 void Rig::onButton(bool pressed, uint32_t now_us) {
   if (!started_) return;
   advanceClock(now_us);
-  if (pressed != button_raw_) {
-    button_raw_ = pressed;
-    button_change_us_ = now_us;
-  }
+  // Every report is an edge of the contact (the glue queues each change), so a repeat of the
+  // level already seen still restarts the debounce: the contact opened and closed in between
+  // (edges merged by a full queue, or a bounce shorter than the interrupt's latency).
+  button_raw_ = pressed;
+  button_change_us_ = now_us;
 }
 
 void Rig::buttonStep(uint32_t now_us) {
@@ -655,6 +670,12 @@ bool Rig::stalled(uint32_t now_us) {
 void Rig::poll(uint32_t now_us) {
   if (!started_) return;
   advanceClock(now_us);
+  // A torn line whose end was dropped too would join the host's next request: a host's bytes of
+  // one line come back to back, so one silent for INPUT_LOST_IDLE_MS is given up now.
+  if (rx_.tornPending() && status_.uptime_ms - last_byte_ms_ >= INPUT_LOST_IDLE_MS) {
+    rx_.clear();
+    sendError(ERR_INPUT_LOST, false);
+  }
 
   if (have_pending_ &&
       (uint32_t)(now_us - pending_rise_us_) >= tach_.minPulseUs() + BEAM_CONFIRM_MARGIN_US) {
