@@ -7,7 +7,8 @@ rendered sets, ``--reuse PROFILE=DIR``), measures every image with every
 estimator, calibrates velocity with the project's own functions
 (``calibration.fit_inverse``, ``CalibrationModel``) and prints, per estimator
 and profile, side by side with the project's own simulator (the paper scene
-and the varied rig, rendered in memory at the same seed):
+and the varied rig, written once as files at the same seed, ``--sim-dir``). Every image is judged by
+``blurmeter.measurement.measure``, the project's one verdict:
 
 * LOIO RMSE: leave-one-image-out, degree 2, on 0-1.0 and 0-0.7 m/s (nominal labels);
 * LOLO RMSE: leave-one-level-out: each level predicted by a fit on the others
@@ -46,8 +47,9 @@ import numpy as np
 from blurmeter._jsonsafe import clean
 from blurmeter.calibration import CalibrationError, CalibrationModel, fit_inverse
 from blurmeter.estimators import estimator_from_spec, estimator_names
-from blurmeter.evaluation import SETTINGS, sweep_values
+from blurmeter.evaluation import SETTINGS
 from blurmeter.imageio import read_image
+from blurmeter.measurement import measure
 from blurmeter.pipeline import PipelineOptions
 
 REPO = Path(__file__).resolve().parent.parent
@@ -104,7 +106,7 @@ def measure_folder(folder: Path, name: str, estimators: list[str], columns=("act
         data["velocity_actual"].append(float(row[columns[0]]))
         data["blur_px"].append(float(row[columns[1]]))
         for spec, est in ests.items():
-            r = est.measure(img)
+            r = measure(img, estimator=est)      # the value and the project's one verdict (every guard)
             data["values"][spec].append(r.value)
             data["measurable"][spec].append(bool(r.measurable))
             data["reasons"][spec].append("" if r.measurable else (r.reason or "not measurable"))
@@ -132,28 +134,6 @@ def sim_folder(root: Path, name: str, seed: int, levels: list[float], per_level:
         quality = None if name == "sim-varied" else setting.jpeg_quality
         write_dataset(folder, levels, per_level, seed=seed, scene=setting.scene, quality=quality, progress=tick)
     return folder
-
-
-def measure_sim(name: str, seed: int, levels: list[float], per_level: int, estimators: list[str]) -> dict:
-    setting = SETTINGS[SIM_SCENES[name]]
-    total = len(levels) * per_level
-    done = [0]
-    t0 = time.monotonic()
-
-    def tick():
-        done[0] += 1
-        if done[0] % 22 == 0 or done[0] == total:
-            log(f"[{name}] rendered and measured {done[0]}/{total} frames, {time.monotonic() - t0:.0f} s")
-
-    sweep = sweep_values(setting, seed, estimators, levels=levels, per_level=per_level, progress=tick)
-    data = _empty(name, f"blurmeter.sim {setting.name} scene, seed {seed}", {s: None for s in estimators})
-    for key in ("velocity", "velocity_actual", "blur_px"):
-        data[key] = list(sweep[key])
-    for spec in estimators:
-        data["values"][spec] = list(sweep["values"][spec])
-        data["reasons"][spec] = list(sweep["reasons"][spec])
-        data["measurable"][spec] = [r == "" for r in sweep["reasons"][spec]]
-    return data
 
 
 def _empty(name: str, source: str, ests) -> dict:
@@ -300,7 +280,7 @@ def main(argv=None) -> int:
                     help="the project's own simulator scenes to add (default both; none: --sim)")
     ap.add_argument("--sim-dir", type=Path, default=None,
                     help="write the simulator's sets here once (as files, <scene>_s<seed>) and measure them from "
-                         "there, so later runs skip the rendering (default: render in memory every run)")
+                         "there, so later runs skip the rendering (default: --out-root)")
     ap.add_argument("--estimators", nargs="+", default=estimator_names(), metavar="NAME[:KEY=VALUE,...]")
     ap.add_argument("--json", type=Path, default=None, help="write every figure to this JSON file")
     ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
@@ -326,13 +306,11 @@ def main(argv=None) -> int:
                                     args.levels, args.per_level, args.jobs)
         datasets.append(measure_folder(folder, profile, args.estimators))
     for name in args.sim:
-        if args.sim_dir is None:
-            datasets.append(measure_sim(name, args.seed, levels, args.per_level, args.estimators))
-        else:
-            folder = sim_folder(args.sim_dir, name, args.seed, levels, args.per_level)
-            datasets.append(measure_folder(folder, name, args.estimators, ("velocity_actual", "blur_px"),
-                                           f"blurmeter.sim {SETTINGS[SIM_SCENES[name]].name} scene, seed {args.seed} "
-                                           f"({folder})"))
+        # Written as files once and read back like the outside sets: one reading path, one verdict.
+        folder = sim_folder(args.sim_dir or args.out_root, name, args.seed, levels, args.per_level)
+        datasets.append(measure_folder(folder, name, args.estimators, ("velocity_actual", "blur_px"),
+                                       f"blurmeter.sim {SETTINGS[SIM_SCENES[name]].name} scene, seed {args.seed} "
+                                       f"({folder})"))
     log("fitting (LOIO, LOLO, intervals) ...")
     results = {d["name"]: {e: figures(d, e) for e in args.estimators} for d in datasets}
     sets = [d["name"] for d in datasets]
