@@ -24,6 +24,7 @@ from PySide6 import QtCore, QtWidgets
 
 from ..calibration import CalibrationError, CalibrationModel, calibrate
 from ..imageio import read_image
+from . import dialogs
 from ._widgets import append_row, fmt, plain_units, read_only_table
 from .presenters.analysis import measure_image
 from .workers import JobThread
@@ -77,7 +78,8 @@ def _session_data(folder):
 
     with open_session(folder) as view:  # opened and closed in this worker thread
         records = [r for r in image_records(view.folder, view.store.captures(),
-                                            **reference_context(view.store)) if r.ok]
+                                            **reference_context(view.store))
+                   if r.ok and math.isfinite(r.velocity)]  # as session export / fit_model take them
         velocity = view.plan.velocity
     return (fit_velocities(records, velocity, what="the session"),
             [r.reading if r.usable else math.nan for r in records], [r.valid_maq for r in records], records)
@@ -91,8 +93,10 @@ def _fit_all(velocity, maq, valid, max_velocity, folder=None) -> Fits:
     reports, errors = {}, {}
     for degree in (2, 3):
         try:
+            # partial: too few levels below the bound still gives the full-range fit, as
+            # `session show` / `calibrate` make it; the restricted row then says why it is missing.
             reports[degree] = calibrate(velocity, maq, degree=degree, max_velocity=max_velocity,
-                                        valid=valid, **kwargs)
+                                        valid=valid, partial=True, **kwargs)
         except CalibrationError as exc:
             errors[degree] = str(exc)
     return Fits(reports, errors, np.asarray(velocity, float), np.asarray(maq, float), max_velocity,
@@ -177,9 +181,9 @@ class CalibrationPanel(QtWidgets.QWidget):
         self.max_velocity.editingFinished.connect(self.refit)
         self.save_button = QtWidgets.QPushButton("Save model…")
         self.save_button.setEnabled(False)
-        self.save_button.clicked.connect(self._save_dialog)
+        self.save_button.clicked.connect(self.save_model_dialog)
         self.load_button = QtWidgets.QPushButton("Load model…")
-        self.load_button.clicked.connect(self._load_dialog)
+        self.load_button.clicked.connect(self.load_model_dialog)
         self.estimate_button = QtWidgets.QPushButton("Estimate images…")
         self.estimate_button.clicked.connect(self._estimate_dialog)
         self.model_label = QtWidgets.QLabel("No model loaded.")
@@ -274,14 +278,18 @@ class CalibrationPanel(QtWidgets.QWidget):
             curve = self.curves[key]
             if fit is None:
                 curve.setData([], [])
-                reason = fits.errors.get(key[0], "not fitted")
+                report = fits.reports.get(key[0])
+                reason = fits.errors.get(key[0]) or (report.errors.get(key[1]) if report is not None
+                                                     else None) or "not fitted"
                 self._add_row(key, None, reason)
                 continue
             q = np.linspace(fit.maq_range[0], fit.maq_range[1], 120)
             curve.setData(fit.predict(q), q)
             self._add_row(key, fit, None)
         self.table.resizeColumnsToContents()
-        errs = "; ".join(f"degree {d}: {e}" for d, e in fits.errors.items())
+        errs = "; ".join([f"degree {d}: {e}" for d, e in fits.errors.items()]
+                         + [f"degree {d}, {k}: {e}" for d, r in fits.reports.items()
+                            for k, e in r.errors.items()])
         self._message(errs, bool(errs))
         if self.table.rowCount():
             self.table.selectRow(0)
@@ -366,15 +374,17 @@ class CalibrationPanel(QtWidgets.QWidget):
             self.analysis.set_model(model, path)
         return path
 
-    def _save_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Save calibration model",
-                                                        "calibration.json", "Model (*.json)")
+    def save_model_dialog(self) -> None:
+        """Ask where to save the selected fit; proposed: the session folder the data came from."""
+        folder = Path(self.source) if self.source and Path(str(self.source)).is_dir() else None
+        path = dialogs.save_file(self, "Save calibration model",
+                                 str(folder / "calibration.json") if folder else "calibration.json",
+                                 "Model (*.json)")
         if path:
             self.save_model(path)
 
-    def _load_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Load calibration model", "",
-                                                        "Model (*.json);;All files (*)")
+    def load_model_dialog(self) -> None:
+        path = dialogs.open_file(self, "Load calibration model", "", "Model (*.json);;All files (*)")
         if path:
             self.analysis.load_model(path)
 
@@ -427,8 +437,8 @@ class CalibrationPanel(QtWidgets.QWidget):
         return True
 
     def _estimate_dialog(self) -> None:
-        paths, _ = QtWidgets.QFileDialog.getOpenFileNames(
-            self, "Estimate velocity of images", "", "Images (*.png *.jpg *.jpeg *.tif *.tiff *.bmp)")
+        paths = dialogs.open_files(self, "Estimate velocity of images", "",
+                                   "Images (*.png *.jpg *.jpeg *.tif *.tiff *.bmp)")
         if paths:
             self.estimate_files(paths)
 
@@ -437,7 +447,8 @@ class CalibrationPanel(QtWidgets.QWidget):
         for name, maq, est, note in rows:
             v = est.velocity_mps if est is not None else math.nan
             u = est.uncertainty_mps if est is not None else math.nan
-            cells = [name, fmt(maq, ".2f"), fmt(v, ".3f"), fmt(u, ".3f"),
+            exact = est is not None and math.isfinite(v) and not math.isfinite(u)
+            cells = [name, fmt(maq, ".2f"), fmt(v, ".3f"), "no ± (exactly determined)" if exact else fmt(u, ".3f"),
                      note or ("in range" if est is not None else "")]
             append_row(self.estimates, cells)
             if est is not None and math.isfinite(v):

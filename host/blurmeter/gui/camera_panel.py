@@ -15,7 +15,8 @@ import time
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
-from ._widgets import Indicator, fmt, image_view
+from . import dialogs
+from ._widgets import ElidedLabel, Indicator, fmt, image_view
 
 __all__ = ["CameraPanel", "CAMERA_SOURCES"]
 
@@ -74,16 +75,18 @@ class CameraPanel(QtWidgets.QWidget):
         views.addWidget(self.overlay_widget)
         views.setSizes([500, 400])
 
-        self.label = QtWidgets.QLabel("No frame yet: connect a rig and capture, or open an image.")
-        self.maq = QtWidgets.QLabel("MAQ —")
-        self.valid = QtWidgets.QLabel("valid —")
-        self.value = QtWidgets.QLabel("")
+        # Elided one-liners: a long file name or reason must not widen the window.
+        self.label = ElidedLabel("No frame yet: connect a rig and capture, or open an image.")
+        self.maq = ElidedLabel("MAQ —")
+        self.valid = ElidedLabel("valid —")
+        self.value = ElidedLabel("")
         self.value.setToolTip("The chosen estimator's reading (pipeline panel)")
         self.value.setVisible(False)
-        self.velocity = QtWidgets.QLabel("velocity —")
+        self.velocity = ElidedLabel("velocity —")
         self.range_flag = Indicator("NO MODEL", "off")
         self.note = QtWidgets.QLabel()
         self.note.setWordWrap(True)
+        self.note.setSizePolicy(QtWidgets.QSizePolicy.Ignored, QtWidgets.QSizePolicy.Preferred)
         for w in (self.maq, self.value, self.velocity):
             f = w.font()
             f.setPointSizeF(f.pointSizeF() * 1.4)
@@ -103,19 +106,32 @@ class CameraPanel(QtWidgets.QWidget):
         lay.addWidget(views, 1)
         lay.addLayout(nums)
 
-        self.image_button.clicked.connect(self._open_image)
+        self.image_button.clicked.connect(self.open_image_dialog)
         analysis.analysed.connect(self._arrived)
 
     def _browse_folder(self) -> None:
-        folder = QtWidgets.QFileDialog.getExistingDirectory(self, "Folder the camera writes to")
+        folder = dialogs.existing_folder(self, "Folder the camera writes to")
         if folder:
             self.source.setEditText(f"folder:{folder}")
 
-    def _open_image(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getOpenFileName(
-            self, "Open image", "", "Images (*.png *.jpg *.jpeg *.tif *.tiff *.bmp);;All files (*)")
+    def open_image_dialog(self) -> None:
+        path = dialogs.open_file(self, "Open image", "",
+                                 "Images (*.png *.jpg *.jpeg *.tif *.tiff *.bmp);;All files (*)")
         if path:
             self.analysis.open_image(path)
+
+    def show_waiting(self, text: str) -> None:
+        """The camera is waiting for its image (``text``), or no longer (``""``)."""
+        if text:
+            self.camera_state.set("WAITING", "info")
+            self.label.setText(text)
+        elif self.camera is not None and self.camera.camera is not None:
+            self.camera_state.set("CAMERA", "ok")
+
+    def show_problem(self, text: str) -> None:
+        """An error of the camera or the analysis, shown here as well as in the log."""
+        self.note.setText(text)
+        self.note.setStyleSheet("color: #c00000")
 
     def _arrived(self, fr) -> None:
         self._pending = fr
@@ -178,7 +194,10 @@ class CameraPanel(QtWidgets.QWidget):
             self.velocity.setText("velocity —")
             self.range_flag.set("NO ESTIMATE", "bad")
         else:
-            self.velocity.setText(f"v = {est.velocity_mps:.3f} ± {est.uncertainty_mps:.3f} m/s")
+            u = est.uncertainty_mps
+            # An exactly determined model has no residual to give a ±: say so, never "± nan".
+            self.velocity.setText(f"v = {est.velocity_mps:.3f} ± {u:.3f} m/s" if u == u else
+                                  f"v = {est.velocity_mps:.3f} m/s, no ± (exactly determined)")
             self.range_flag.set("IN RANGE" if est.in_range else "EXTRAPOLATED",
                                 "ok" if est.in_range else "warn")
         if fr.model_note:

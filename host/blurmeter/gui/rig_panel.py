@@ -12,7 +12,7 @@ import time
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
-from ._widgets import Indicator, fmt, plain_units
+from ._widgets import Indicator, fmt, plain_units, rig_indicators
 
 __all__ = ["RigPanel", "SIMULATED_PORTS"]
 
@@ -72,14 +72,27 @@ class RigPanel(QtWidgets.QWidget):
         self.shots.setPrefix("× ")
         self.arm_button = QtWidgets.QPushButton("Arm")
         self.fire_button = QtWidgets.QPushButton("Fire")
-        self.stop_button = QtWidgets.QPushButton("Stop motor")
-        self.stop_button.setToolTip("Abort the trigger and ramp the motor down (STOP halts at once)")
+        self.stop_button = QtWidgets.QPushButton("Ramp down")
+        self.stop_button.setToolTip("The protocol's STOP: cancel the trigger and ramp the motor down "
+                                    "to 0 (the red STOP switches it off at once)")
         self.clear_button = QtWidgets.QPushButton("Clear fault")
+        for button, tip in ((self.speed_button, "Spin the rod at the target speed and direction (SPEED)"),
+                            (self.delay_button, "Beam break -> shutter delay of the next shots (DELAY)"),
+                            (self.arm_button, "Fire the shutter on the next beam breaks, this many shots (ARM)"),
+                            (self.fire_button, "Open the shutter now, wherever the rod is (FIRE)"),
+                            (self.clear_button, "Clear a latched fault (stall, overspeed) (CLEAR)"),
+                            (self.connect_button, "Open the port and check the firmware's banner"),
+                            (self.disconnect_button, "Halt the motor and close the port")):
+            button.setToolTip(tip)
 
         self.stable = Indicator("UNSTABLE", "off")
         self.trigger = Indicator("IDLE", "off")
-        self.fault = Indicator("NO FAULT", "ok")
+        self.fault = Indicator("—", "off")
         self.readout = QtWidgets.QLabel("—")
+        self.problem = QtWidgets.QLabel("")
+        self.problem.setWordWrap(True)
+        self.problem.setStyleSheet("color: #c00000")
+        self.problem.setSizePolicy(QtWidgets.QSizePolicy.Ignored, QtWidgets.QSizePolicy.Preferred)
         self.window_s = QtWidgets.QSpinBox()
         self.window_s.setRange(5, 600)
         self.window_s.setValue(30)
@@ -144,17 +157,17 @@ class RigPanel(QtWidgets.QWidget):
         lay.addLayout(grid)
         lay.addLayout(states)
         lay.addWidget(self.readout)
+        lay.addWidget(self.problem)
         lay.addWidget(self.plots, 1)
 
         self.refresh_ports.clicked.connect(self.fill_ports)
-        self.connect_button.clicked.connect(self._connect)
+        self.connect_button.clicked.connect(self.connect_to_port)
         self.disconnect_button.clicked.connect(rig.disconnect_rig)
         self.speed_button.clicked.connect(
             lambda: rig.set_speed(self.speed.value(), self.direction.currentText()))
         self.delay_button.clicked.connect(lambda: rig.set_delay(self.delay.value()))
         self.arm_button.clicked.connect(lambda: rig.arm(self.shots.value()))
         self.fire_button.clicked.connect(rig.fire)
-        self.stop_button.clicked.connect(rig.stop)
         self.clear_button.clicked.connect(rig.clear)
         rig.changed.connect(self.show_state)
         rig.connected.connect(lambda url: self.show_state())
@@ -184,10 +197,15 @@ class RigPanel(QtWidgets.QWidget):
         i = self.port.findText(text)
         return self.port.itemData(i) if i >= 0 and self.port.itemData(i) else text.split(" — ")[0]
 
-    def _connect(self) -> None:
+    def connect_to_port(self) -> None:
         url = self.port_url()
+        self.problem.setText("")
         if url:
             self.rig.connect_rig(url)
+
+    def show_problem(self, text: str) -> None:
+        """A command the rig refused or could not do, shown here as well as in the log."""
+        self.problem.setText(text)
 
     def show_state(self) -> None:
         s = self.rig.state
@@ -202,13 +220,10 @@ class RigPanel(QtWidgets.QWidget):
                   self.stop_button, self.clear_button, self.disconnect_button):
             w.setEnabled(on)
         self.connect_button.setEnabled(not on)
-        self.stable.set("STABLE" if s.stable else "UNSTABLE", "ok" if s.stable else "warn" if on else "off")
-        armed = s.trigger not in ("IDLE", "")
-        self.trigger.set(s.trigger, "info" if armed else "off")
-        if s.fault and s.fault != "NONE":
-            self.fault.set(s.fault, "bad")
-        else:
-            self.fault.set("NO FAULT", "ok" if on else "off")
+        ind = rig_indicators(s)
+        self.stable.set(*ind["stable"])
+        self.trigger.set(*ind["trigger"])
+        self.fault.set(*ind["fault"])
 
     def refresh(self) -> None:
         """Redraw the plot from the telemetry buffer (display timer)."""
@@ -216,7 +231,9 @@ class RigPanel(QtWidgets.QWidget):
         # this same tick) and this panel never disagree while a `changed` signal is queued.
         self.show_state()
         s = self.rig.state
-        if s.connected:
+        if s.connected and s.link == "lost":
+            self.readout.setText("link lost: speed unknown")
+        elif s.connected:
             self.readout.setText(f"measured {fmt(s.measured_mps, '.3f', 'm/s')} · target "
                                  f"{fmt(s.target_mps, '.3f', 'm/s')} · duty {s.duty} · {s.direction}")
         key = (self.rig.samples.version, self.window_s.value())

@@ -334,6 +334,7 @@ class Session:
         return float(self.plan.levels[i])
 
     def _level_failed(self, i: int, reason: str) -> None:
+        self._check_stop()  # a failure caused by the operator's stop is the stop, never recorded
         self._safe_call(self.rig.abort)
         self._db(self.store.set_level, i, status="failed", reason=reason)
         self._log("error", f"level {self._v(i):g} m/s failed: {reason}")
@@ -345,6 +346,7 @@ class Session:
                                "captured is kept)", "unstable")
 
     def _level_body(self, i: int) -> None:
+        self._check_stop()  # no "level started" after a stop
         v = self._v(i)
         direction = self.plan.direction_for(i)
         self._reading_level, self._readings = None, []
@@ -694,7 +696,12 @@ class Session:
         try:
             return _rig.call(self.rig, fn, *args, timeout=timeout, on_fault=on_fault)
         except _LevelFailed:
+            self._check_stop()  # the operator's STOP (HALT) failing a pending wait is the stop
             self._drain()  # a reset or a lost port behind the failure is the story to tell
+            raise
+        except Exception:
+            # e.g. a timeout of a wait the HALT cut short: the stop arriving, not a fault
+            self._check_stop()
             raise
 
     def _safe_call(self, fn, *args):
@@ -772,11 +779,13 @@ class Session:
         self._emit(SessionEvent("log", (level, text)))
 
     def _progress(self) -> None:
-        total = self.plan.total_images
-        done = 0
+        # Images, not attempts: a failed level counts what it captured, and its missing images
+        # leave the total (they will not be taken).
+        total = done = 0
         for level in self.store.levels():
-            done += self.plan.per_level if level["status"] == "failed" else self.store.captured_count(
-                level["level_index"])
+            captured = self.store.captured_count(level["level_index"])
+            done += captured
+            total += captured if level["status"] == "failed" else self.plan.per_level
         elapsed = time.monotonic() - self._t0
         rate = self._done_this_run / elapsed if elapsed > 0 and self._done_this_run else 0.0
         eta = (total - done) / rate if rate > 0 else math.nan
