@@ -34,6 +34,7 @@ SpeedController::SpeedController() {
   gains_.ramp_mmps_per_s = DEFAULT_RAMP_MMPS_PER_S;
   gains_.max_speed_mmps = DEFAULT_MAX_SPEED_MMPS;
   gains_.max_duty = DEFAULT_MAX_DUTY;
+  model_ = kDefaultMotorModel;
   target_mmps_ = 0;
   target_ccw_ = false;
   ccw_ = false;
@@ -50,6 +51,14 @@ void SpeedController::setGains(const ControllerGains& g) {
   gains_.ramp_mmps_per_s = clampI(gains_.ramp_mmps_per_s, 0, 100000L);
   gains_.max_speed_mmps = clampI(gains_.max_speed_mmps, 0, MAX_SPEED_MMPS);
   if (target_mmps_ > gains_.max_speed_mmps) target_mmps_ = gains_.max_speed_mmps;
+}
+
+void SpeedController::setMotorModel(const MotorModel& m) {
+  model_ = m;
+  model_.gain_umps_per_count =
+      clampI(m.gain_umps_per_count, kMotorGainMinUmpsPerCount, kMotorGainMaxUmpsPerCount);
+  if (model_.deadband_counts > kMotorDeadbandMaxCounts) model_.deadband_counts = kMotorDeadbandMaxCounts;
+  model_.tau_ms = (uint16_t)clampI(m.tau_ms, kMotorTauMinMs, kMotorTauMaxMs);
 }
 
 void SpeedController::setTarget(int32_t mmps, bool ccw) {

@@ -7,6 +7,8 @@
 
 #include <stdint.h>
 
+#include "motor_model.h"
+
 namespace bm {
 
 // Gains are limited to 0 .. kMaxGainMilli so the 32-bit products cannot overflow.
@@ -29,6 +31,10 @@ class SpeedController {
   SpeedController();
   void setGains(const ControllerGains& g);
   const ControllerGains& gains() const { return gains_; }
+  // The identified motor (TUNE's record, or kDefaultMotorModel); clamped to motor_model.h's limits.
+  // Takes effect at the next update() without a jolt.
+  void setMotorModel(const MotorModel& m);
+  const MotorModel& motorModel() const { return model_; }
   // Requested final speed (mm/s, >= 0, clamped to max_speed) and direction. A direction change
   // while moving ramps the setpoint to zero first, then reverses.
   void setTarget(int32_t mmps, bool ccw);
@@ -57,6 +63,7 @@ class SpeedController {
 
  private:
   ControllerGains gains_;
+  MotorModel model_;
   int32_t setpoint_umps_;  // ramped setpoint, um/s
   int32_t reference_umps_; // setpoint through kReferenceLagMs: what the PI loop compares with
   int32_t integ_udty_;     // integrator contribution, millionths of a duty count

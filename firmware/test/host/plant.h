@@ -1,4 +1,5 @@
-// First-order model of the motor + rod used by the controller and rig tests: the steady-state
+// First-order model of the motor + rod used by the controller and rig tests (plant.h's own motor
+// by default, or any of motor_family.h's): the steady-state
 // speed is gain * (duty - deadband) and the rod follows it with time constant tau. Its gain and
 // deadband deliberately differ from the controller's feed-forward, so the PI part has work to do.
 #ifndef BM_TEST_PLANT_H
@@ -7,12 +8,19 @@
 #include <math.h>
 #include <stdint.h>
 
+#include "motor_family.h"
+
 struct Plant {
   double gain_mmps_per_duty = 15.0;
   double deadband_duty = 12.0;
   double tau_s = 0.8;
   double v_mmps = 0.0;
   bool blocked = false;  // a hand on the rod
+
+  Plant() {}
+  // Any motor of the family (motor_family.h).
+  explicit Plant(const MotorParams& m)
+      : gain_mmps_per_duty(m.gain_mmps_per_duty), deadband_duty(m.deadband_duty), tau_s(m.tau_s) {}
 
   void step(uint8_t duty, double dt_s) {
     if (blocked) {
