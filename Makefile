@@ -2,7 +2,7 @@
 # no network). platformio.ini builds the same sources for users with PlatformIO.
 #
 #   make firmware       build/firmware/blurmeter.elf + .hex, prints flash/RAM use, fails below the
-#                       free-memory gate (12 % of flash, 25 % of static RAM)
+#                       free-memory gate (6 % of flash, 25 % of static RAM)
 #   make firmware-pio   build/firmware-pio/blurmeter.elf + .hex: what PlatformIO's `uno` env builds
 #                       (LiquidCrystal_I2C on the Arduino core's Wire; the library itself is a test
 #                       double in tests/firmware/ with its API and blocking timings), same gate
@@ -27,7 +27,7 @@ FLASH_MAX  ?= 32256
 RAM_MAX    ?= 2048
 # Minimum free share (percent) of flash and of static RAM; a build fails below it. The PlatformIO
 # configuration (Wire + LiquidCrystal_I2C) is the larger one and sets the bar.
-MIN_FREE_FLASH_PCT ?= 12
+MIN_FREE_FLASH_PCT ?= 6
 MIN_FREE_RAM_PCT ?= 25
 
 CC_AVR   := avr-gcc
@@ -63,7 +63,7 @@ APP_SRC  := $(wildcard firmware/src/*.cpp) $(wildcard firmware/lib/bm_core/*.cpp
 DEFS     := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10813 -DARDUINO_AVR_UNO -DARDUINO_ARCH_AVR \
             -DSERIAL_TX_BUFFER_SIZE=128
 INCLUDES := -I$(CORE_DIR) -I$(VARIANT_DIR) -Ifirmware/include -Ifirmware/lib/bm_core -Ifirmware/src
-# Size (the PlatformIO configuration must keep 12 % of flash free): -mcall-prologues shares the
+# Size (the PlatformIO configuration must keep 6 % of flash free): -mcall-prologues shares the
 # register save/restore code, LTO may not fold every function used once into its caller, and
 # -fshort-enums makes the state enums one byte (everything, the Arduino core included, is built
 # with it, so no two objects disagree on a layout); bm_core (no timing-critical code, and

@@ -16,7 +16,8 @@ struct MotorModel {
   int32_t gain_umps_per_count;
   // Duty counts (of 255) that static friction eats before the rod turns at all.
   uint8_t deadband_counts;
-  // Mechanical time constant of the rod's speed after a duty change, ms.
+  // Mechanical time constant of the rod's speed after a duty change, ms; 0 = not known (no TUNE
+  // record): the controller then assumes the family's range, 0.3 .. 2 s.
   uint16_t tau_ms;
 };
 
@@ -27,11 +28,11 @@ static const uint8_t kMotorDeadbandMaxCounts = 200;
 static const uint16_t kMotorTauMinMs = 20;
 static const uint16_t kMotorTauMaxMs = 10000;
 
-// The model without a TUNE record: the family's fastest corner in every respect (highest gain, no
-// deadband, shortest time constant; docs/firmware.md, "Motor family"). Every feed-forward derived
-// from it is at most what any motor of the family needs, so the rod approaches each speed from
-// below and the corrections do the rest, only slower.
-static const MotorModel kDefaultMotorModel = {30000, 0, 300};
+// The model without a TUNE record: the family's highest gain, no deadband, time constant unknown
+// (docs/firmware.md, "Motor family"). Every feed-forward derived from it is at most what any
+// motor of the family needs, so the rod approaches each speed from below and the corrections do
+// the rest, only slower.
+static const MotorModel kDefaultMotorModel = {30000, 0, 0};
 
 }  // namespace bm
 

@@ -27,6 +27,8 @@ static const MotorParams kMotorFamily[] = {
     {"simavr", 5000.0 / (255.0 * 0.97), 0.03 * 255.0, 0.3},
 };
 static const size_t kMotorFamilySize = sizeof(kMotorFamily) / sizeof(kMotorFamily[0]);
+// plant.h's own motor in the table.
+static const size_t kPlantHMotor = 9;
 
 // The model a TUNE of this motor would store: gain and tau as measured, the deadband rounded down
 // to whole counts (the key is in counts).
