@@ -28,7 +28,7 @@
 #define DEFAULT_WATCHDOG_MS 2000
 
 // Speed controller: the motor model (motor_model.h; TUNE) gives the feed-forward. kp, ki, ff_gain
-// and ff_offset are protocol 1's PI loop and fixed feed-forward, stored for old hosts and unused.
+// and ff_offset are firmware 0.2's PI loop and fixed feed-forward, stored for old hosts and unused.
 #define DEFAULT_KP_MILLI 0
 #define DEFAULT_KI_MILLI 0
 #define DEFAULT_FF_GAIN_MILLI 0
