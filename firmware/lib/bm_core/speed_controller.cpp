@@ -135,8 +135,13 @@ void SpeedController::onSlot(uint32_t period_us, int32_t after_step_us) {
     // Measured minus predicted mean speed over the slot, (arc - predicted travel) / period: nm per
     // ms is um/s. A prediction that ran far ahead (a rod breaking loose after a long search) is
     // not known over the slot any more: its speed now stands in for its mean.
-    const int32_t p_ms = (int32_t)(period_us / 1000u);  // 1 .. 60000: the tachometer's bounds
-    const int32_t e = (int32_t)kSlotArcNm / p_ms - (lost ? learn_umps_ : dist_nm_ / p_ms);
+    // nm * 100 / (10 us) is um/s; in 10 us steps, because with a large correction (a weak motor
+    // without a record) the predicted travel is 4 slots per slot, and 1 ms steps left a 5 mm/s
+    // bias at 1 m/s.
+    const int32_t p10 = (int32_t)(period_us / 10u);  // 100 .. 6e6: the tachometer's bounds
+    const int32_t diff = (int32_t)kSlotArcNm - (lost ? 0 : dist_nm_);
+    const int32_t e = diff / p10 * 100 + diff % p10 * 100 / p10 - (lost ? learn_umps_ : 0);
+    const int32_t p_ms = p10 / 100;
     // A slot much longer than the rod's time constant measures the steady error cleanly and is
     // taken nearly whole; short ones are averaged over about one time constant.
     const int32_t w = p_ms * 1000L / (p_ms + (int32_t)learn_tau_ms_);
