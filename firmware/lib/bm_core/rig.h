@@ -91,7 +91,6 @@ class Rig : private TriggerListener {
   void applySettings();
   void controlStep(uint32_t now_us, uint32_t dt_us);
   void tuneStep(uint32_t now_us);
-  void endTune(const char* flash_reason);
   void applyMotorModel(const MotorModel& m);
   uint8_t motorDuty() const { return tune_.running() ? tune_.duty() : ctrl_.duty(); }
   void checkSafety(uint32_t now_us);
