@@ -66,11 +66,9 @@ void Rig::begin(uint32_t now_us) {
   hal_.setFocus(false);
   hal_.setMotor(0, false);
   sendBanner();
-  {
-    LineWriter w;
-    w.putP(BM_PSTR("#TUNE")).fieldP(recordStatusName(record));
-    hal_.sendLine(w.finish(false));
-  }
+  // #TUNE goes out with the first poll(), after the glue's own boot lines (#RESET, #LCD), which
+  // hosts expect right after the banner.
+  record_info_ = (uint8_t)(record + 1);
   refreshStatus();
 }
 
@@ -731,6 +729,12 @@ bool Rig::stalled(uint32_t now_us) {
 void Rig::poll(uint32_t now_us) {
   if (!started_) return;
   advanceClock(now_us);
+  if (record_info_) {
+    LineWriter w;
+    w.putP(BM_PSTR("#TUNE")).fieldP(recordStatusName((RecordStatus)(record_info_ - 1)));
+    hal_.sendLine(w.finish(false));
+    record_info_ = 0;
+  }
 
   if (have_pending_ &&
       (uint32_t)(now_us - pending_rise_us_) >= tach_.minPulseUs() + BEAM_CONFIRM_MARGIN_US) {
