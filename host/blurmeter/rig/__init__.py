@@ -9,6 +9,7 @@ from .driver import RigDriver, open_rig
 from .errors import RigDisconnected, RigError, RigErrorReply, RigProtocolError, RigTimeout
 from .link import LINK_KINDS, LinkEvent
 from .ports import PortInfo, is_simulated, list_ports, open_port, register_url_handlers
+from .tune import RigTuneAborted, RigTuneFailed, TuneResult
 from .protocol import (
     COMMANDS,
     ERROR_TEXTS,
@@ -31,6 +32,10 @@ from .protocol import (
     Status,
     Telemetry,
     TriggerEvent,
+    TunedEvent,
+    TuneFailEvent,
+    TUNE_FAILURES,
+    TUNE_RECORD_STATES,
     checksum,
     format_command,
     format_legacy,
@@ -67,11 +72,18 @@ __all__ = [
     "RigErrorReply",
     "RigProtocolError",
     "RigTimeout",
+    "RigTuneAborted",
+    "RigTuneFailed",
     "ShotEvent",
     "StableEvent",
     "Status",
     "Telemetry",
     "TriggerEvent",
+    "TUNE_FAILURES",
+    "TUNE_RECORD_STATES",
+    "TuneFailEvent",
+    "TunedEvent",
+    "TuneResult",
     "checksum",
     "format_command",
     "format_legacy",
