@@ -28,6 +28,7 @@ the port, which stops the motor: use `script` or `monitor` to keep it running.
   stop | halt | clear | abort motor ramp-down / off at once / clear a fault / cancel the trigger
   arm [N] | fire              arm for N automatic shots / a manual shot now
   delay MS                    beam break -> shutter delay
+  tune [--timeout S]          identify the motor (TUNE, <= 30 s from rest); the board keeps it
   get KEY | set KEY VALUE     firmware settings (docs/protocol.md section 12)
   monitor [--duration S]      telemetry and events, one line each
   send LINE                   a raw protocol line; prints the reply line
@@ -39,7 +40,9 @@ fault, port lost), 2 usage error or the port cannot be opened.
 
 UNITS = {"target_mps": "m/s", "measured_mps": "m/s", "setpoint_mps": "m/s", "duty": "PWM counts 0-255",
          "t_ms": "ms since the board booted", "t_s": "s on the rig's clock", "delay_ms": "ms",
-         "actual_delay_ms": "ms", "elapsed_s": "s on the rig's clock"}
+         "actual_delay_ms": "ms", "elapsed_s": "s on the rig's clock",
+         "gain_mmps_per_count": "mm/s of marker speed per PWM duty count",
+         "deadband_counts": "PWM duty counts", "tau_ms": "ms", "duration_s": "s on the rig's clock"}
 
 SCRIPT_STEPS = {
     # name: (min args, max args, usage)
@@ -59,6 +62,7 @@ SCRIPT_STEPS = {
     "clear": (0, 0, "clear"),
     "abort": (0, 0, "abort"),
     "send": (1, 1, "send LINE"),
+    "tune": (0, 1, "tune [TIMEOUT_S]"),
 }
 
 
@@ -112,6 +116,10 @@ def register(subparsers) -> None:
     add("fire", "a manual shot now")
     sp = add("delay", "set the beam break -> shutter delay")
     sp.add_argument("ms", type=float, metavar="MS")
+    sp = add("tune", "identify the motor: a bounded test of at most 30 s from rest (docs/firmware.md, "
+                     "Tuning); the board keeps the model in EEPROM")
+    sp.add_argument("--timeout", type=float, default=35.0, metavar="S",
+                    help="seconds (rig time) to wait for the result before sending STOP (default 35)")
     sp = add("get", "read a firmware setting")
     sp.add_argument("key", metavar="KEY")
     sp = add("set", "change a firmware setting")
@@ -332,6 +340,26 @@ def _capture(drv, n: int, timeout_s: float | None, out: _Out) -> dict:
     return {"shots": [_msg_dict(s)[1] for s in shots[:n]], "elapsed_s": round(drv.clock() - start, 3)}
 
 
+def _tune(drv, timeout_s: float) -> tuple[dict, str]:
+    """TUNE with the elapsed time on one live stderr line (a terminal only)."""
+    live = sys.stderr.isatty()
+
+    def progress(elapsed_s: float) -> None:
+        if live:
+            sys.stderr.write(f"\rtuning the motor: {elapsed_s:4.1f} s (at most 30 s; Ctrl-C stops it)  ")
+            sys.stderr.flush()
+
+    try:
+        r = drv.tune(timeout_s=timeout_s, progress=progress)
+    finally:
+        if live:
+            sys.stderr.write("\n")
+    result = dict(r.as_dict(), record=drv.tune_record)
+    return result, (f"motor gain {r.gain_mmps_per_count:.3f} mm/s per count, dead band "
+                    f"{r.deadband_counts} counts, time constant {r.tau_ms} ms "
+                    f"(identified in {r.duration_s:.1f} s; kept in the board's EEPROM)")
+
+
 def _monitor(drv, duration: float | None, tel_ms: int, out: _Out) -> int:
     def show(msg):
         if out.json:
@@ -443,6 +471,8 @@ def _run_step(drv, step: list[str], out: _Out) -> tuple[dict, str]:
     if name == "status":
         st = drv.status()
         return {"status": _status_dict(st)}, _status_text(st)
+    if name == "tune":
+        return _tune(drv, float(a[0]) if a else 35.0)
     if name == "send":
         reply = drv.send_raw(a[0])
         if reply.startswith("ERR"):
@@ -511,6 +541,8 @@ def run(args) -> int:
         elif cmd == "arm":
             n = drv.arm(args.n)
             result, text = {"armed": n}, f"armed for {n} shot(s)"
+        elif cmd == "tune":
+            result, text = _tune(drv, args.timeout)
         elif cmd == "delay":
             drv.set_delay(args.ms)
             result, text = {"delay_ms": args.ms}, f"delay {args.ms:.3f} ms"
@@ -534,7 +566,10 @@ def run(args) -> int:
     except RigError as exc:
         code = exc.code if isinstance(exc, RigErrorReply) else None
         if out.json:
-            out.doc({"port": args.port, "command": cmd, "error": str(exc), "code": code}, "rig-error")
+            doc = {"port": args.port, "command": cmd, "error": str(exc), "code": code}
+            if hasattr(exc, "reason"):  # TUNE_FAIL (RigTuneFailed)
+                doc["reason"] = exc.reason
+            out.doc(doc, "rig-error")
         print(f"blurmeter rig: {exc}", file=sys.stderr)
         return 1
     finally:
