@@ -75,6 +75,10 @@ class RigPanel(QtWidgets.QWidget):
         self.stop_button = QtWidgets.QPushButton("Stop motor")
         self.stop_button.setToolTip("Abort the trigger and ramp the motor down (STOP halts at once)")
         self.clear_button = QtWidgets.QPushButton("Clear fault")
+        self.tune_button = QtWidgets.QPushButton("Tune motor")
+        self.tune_button.setToolTip("Identify the motor from rest (TUNE: at most 30 s, the board "
+                                    "keeps the model); Stop motor ends it")
+        self.motor_model = QtWidgets.QLabel("")
 
         self.stable = Indicator("UNSTABLE", "off")
         self.trigger = Indicator("IDLE", "off")
@@ -109,6 +113,8 @@ class RigPanel(QtWidgets.QWidget):
         grid.addWidget(self.stop_button, 5, 1)
         grid.addWidget(self.clear_button, 5, 2)
         grid.addWidget(self.window_s, 5, 3)
+        grid.addWidget(self.tune_button, 6, 1)
+        grid.addWidget(self.motor_model, 6, 2, 1, 2)
         grid.setColumnStretch(1, 1)
         grid.setColumnStretch(2, 1)
         states = QtWidgets.QHBoxLayout()
@@ -156,6 +162,7 @@ class RigPanel(QtWidgets.QWidget):
         self.fire_button.clicked.connect(rig.fire)
         self.stop_button.clicked.connect(rig.stop)
         self.clear_button.clicked.connect(rig.clear)
+        self.tune_button.clicked.connect(rig.tune)
         rig.changed.connect(self.show_state)
         rig.connected.connect(lambda url: self.show_state())
         rig.disconnected.connect(lambda why: self.show_state())
@@ -202,6 +209,11 @@ class RigPanel(QtWidgets.QWidget):
                   self.stop_button, self.clear_button, self.disconnect_button):
             w.setEnabled(on)
         self.connect_button.setEnabled(not on)
+        # While TUNE runs every motor command but Stop waits for it (the board says busy).
+        for w in (self.speed_button, self.arm_button, self.fire_button, self.tune_button):
+            w.setEnabled(on and not s.tuning)
+        self.tune_button.setText("Tuning…" if s.tuning else "Tune motor")
+        self.motor_model.setText(s.motor_model)
         self.stable.set("STABLE" if s.stable else "UNSTABLE", "ok" if s.stable else "warn" if on else "off")
         armed = s.trigger not in ("IDLE", "")
         self.trigger.set(s.trigger, "info" if armed else "off")
