@@ -35,8 +35,11 @@ def test_threads_and_the_heartbeat_never_have_two_requests_in_flight():
                     flow["bytes"] = 0
             return handle(raw)
 
-        drv._ser.write = counting_write
-        drv._handle_line = counting_handle
+        # Installed under the driver's request lock, which a request holds until its reply is
+        # in: so no reply to a request sent before the counting can be taken for a later one's.
+        with drv._req_lock:
+            drv._ser.write = counting_write
+            drv._handle_line = counting_handle
 
         def hammer(i: int) -> None:
             for n in range(40):
