@@ -16,7 +16,7 @@ import pytest
 
 import simrig
 from simrig import ELF, SimRig
-from test_e2e import SHUTTER_BUDGET_US, settle, shot_edges
+from test_e2e import ISR_COLLISION_US, SHUTTER_BUDGET_US, settle, shot_edges
 from test_e2e_pio import PIO_ELF
 
 pytestmark = pytest.mark.skipif(
@@ -26,7 +26,6 @@ pytestmark = pytest.mark.skipif(
 
 BUILDS = pytest.mark.parametrize("elf", [ELF, PIO_ELF], ids=["make", "pio"])
 PING_BUDGET_US = 20_000  # issue 14: PING answers within 20 ms whatever the bus does
-ISR_COLLISION_US = 12.0  # an edge meeting Timer0's and a UART interrupt (docs/firmware.md)
 
 
 def ping_latency_us(r: SimRig) -> float:
