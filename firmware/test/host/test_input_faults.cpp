@@ -1,72 +1,15 @@
 // Inputs a real board loses or garbles: serial bytes dropped by a full receive buffer, and a
-// bouncing button whose edges the glue had to merge (issue 14, item 6).
+// bouncing button whose edges the glue had to merge (issue 14, item 6). The line assembler's
+// side of a loss is tested with its other cases in test_protocol.cpp.
 #include <gtest/gtest.h>
 
 #include <string>
 #include <vector>
 
-#include "protocol.h"
 #include "rig.h"
 #include "rig_sim.h"
 
 using namespace bm;
-
-namespace {
-
-std::vector<LineAssembler::Result> feed(LineAssembler& a, const std::string& s,
-                                        std::vector<std::string>* lines = nullptr) {
-  std::vector<LineAssembler::Result> out;
-  for (char c : s) {
-    LineAssembler::Result r = a.push(c);
-    if (r != LineAssembler::NONE) {
-      out.push_back(r);
-      if (lines && r == LineAssembler::LINE) lines->push_back(a.line());
-    }
-  }
-  return out;
-}
-
-}  // namespace
-
-TEST(LineAssembler, ALossMarksTheLineInProgressOnly) {
-  LineAssembler a;
-  std::vector<std::string> lines;
-  auto r = feed(a, "PING\nSTA", &lines);
-  a.markLost();  // "TUS\nSPEED,1\n" of two requests went missing here
-  auto r2 = feed(a, "D,0.5\nVER\n", &lines);
-  r.insert(r.end(), r2.begin(), r2.end());
-  ASSERT_EQ(r.size(), 3u);
-  EXPECT_EQ(r[0], LineAssembler::LINE);
-  EXPECT_EQ(r[1], LineAssembler::LOST) << "STA + D,0.5 is no request";
-  EXPECT_EQ(r[2], LineAssembler::LINE);
-  EXPECT_EQ(lines, (std::vector<std::string>{"PING", "VER"}));
-}
-
-TEST(LineAssembler, ALossRightAfterALineEndTearsTheNextLine) {
-  LineAssembler a;
-  std::vector<std::string> lines;
-  auto r = feed(a, "PING\r", &lines);
-  a.markLost();
-  // The '\n' completing "\r\n" still ends nothing; the torn bytes that follow are one line.
-  auto r2 = feed(a, "\nTUS\nPING\n", &lines);
-  r.insert(r.end(), r2.begin(), r2.end());
-  ASSERT_EQ(r.size(), 3u);
-  EXPECT_EQ(r[0], LineAssembler::LINE);
-  EXPECT_EQ(r[1], LineAssembler::LOST);
-  EXPECT_EQ(r[2], LineAssembler::LINE);
-  EXPECT_EQ(lines, (std::vector<std::string>{"PING", "PING"}));
-}
-
-TEST(LineAssembler, ALostLineEndsAsLostEvenWhenBlankOrOverlong) {
-  LineAssembler a;
-  a.markLost();
-  EXPECT_EQ(feed(a, "\n"), (std::vector<LineAssembler::Result>{LineAssembler::LOST}));
-  a.markLost();
-  EXPECT_EQ(feed(a, std::string(LINE_MAX + 3, 'x') + "\n"),
-            (std::vector<LineAssembler::Result>{LineAssembler::LOST}));
-  EXPECT_EQ(feed(a, "\n"), (std::vector<LineAssembler::Result>{LineAssembler::EMPTY}))
-      << "one loss, one error";
-}
 
 TEST(Rig, ATornRequestIsAnsweredWithErr13AndNotRun) {
   RigSim s;

@@ -202,6 +202,47 @@ TEST(LineAssembler, OverlongWinsOverBadChar) {
   EXPECT_EQ(r[0], LineAssembler::TOO_LONG);
 }
 
+// A full receive buffer dropped bytes (issue 14, item 6): markLost() tears one line.
+TEST(LineAssembler, ALossMarksTheLineInProgressOnly) {
+  LineAssembler a;
+  std::vector<std::string> lines;
+  auto r = feed(a, "PING\nSTA", &lines);
+  a.markLost();  // "TUS\nSPEED,1\n" of two requests went missing here
+  auto r2 = feed(a, "D,0.5\nVER\n", &lines);
+  r.insert(r.end(), r2.begin(), r2.end());
+  ASSERT_EQ(r.size(), 3u);
+  EXPECT_EQ(r[0], LineAssembler::LINE);
+  EXPECT_EQ(r[1], LineAssembler::LOST) << "STA + D,0.5 is no request";
+  EXPECT_EQ(r[2], LineAssembler::LINE);
+  EXPECT_EQ(lines, (std::vector<std::string>{"PING", "VER"}));
+}
+
+TEST(LineAssembler, ALossRightAfterALineEndTearsTheNextLine) {
+  LineAssembler a;
+  std::vector<std::string> lines;
+  auto r = feed(a, "PING\r", &lines);
+  a.markLost();
+  // The '\n' completing "\r\n" still ends nothing; the torn bytes that follow are one line.
+  auto r2 = feed(a, "\nTUS\nPING\n", &lines);
+  r.insert(r.end(), r2.begin(), r2.end());
+  ASSERT_EQ(r.size(), 3u);
+  EXPECT_EQ(r[0], LineAssembler::LINE);
+  EXPECT_EQ(r[1], LineAssembler::LOST);
+  EXPECT_EQ(r[2], LineAssembler::LINE);
+  EXPECT_EQ(lines, (std::vector<std::string>{"PING", "PING"}));
+}
+
+TEST(LineAssembler, ALostLineEndsAsLostEvenWhenBlankOrOverlong) {
+  LineAssembler a;
+  a.markLost();
+  EXPECT_EQ(feed(a, "\n"), (std::vector<LineAssembler::Result>{LineAssembler::LOST}));
+  a.markLost();
+  EXPECT_EQ(feed(a, std::string(LINE_MAX + 3, 'x') + "\n"),
+            (std::vector<LineAssembler::Result>{LineAssembler::LOST}));
+  EXPECT_EQ(feed(a, "\n"), (std::vector<LineAssembler::Result>{LineAssembler::EMPTY}))
+      << "one loss, one error";
+}
+
 TEST(ParseRequest, SplitsAndTrimsFields) {
   char line[] = " SET , tol ,0.02 ";
   Request req;
