@@ -65,9 +65,7 @@ class StopController(QObject):
     # -- the stops -----------------------------------------------------------------------
     def stop(self, source: str = "STOP") -> bool:
         """STOP: the session first, then ``HALT`` on the rig's own stop thread. True if sent."""
-        if self.session.running:
-            self.session.stop(f"{source} pressed")
-            self.history.append("session")
+        self.stop_session(f"{source} pressed")
         sent = self.rig.halt()
         self.history.append("halt" if sent else "no-rig")
         self.said.emit("STOP: motor halted" if sent else "STOP: no rig connected")
@@ -75,17 +73,15 @@ class StopController(QObject):
 
     def ramp_down(self) -> bool:
         """Ramp down: the protocol's ``STOP`` (a running session is stopped first, as for STOP)."""
-        if self.session.running:
-            self.session.stop("ramp down pressed")
-            self.history.append("session")
+        self.stop_session("ramp down pressed")
         sent = self.rig.stop()
         self.history.append("ramp" if sent else "no-rig")
         return sent
 
-    def stop_session(self) -> None:
+    def stop_session(self, reason: str = "stopped by the operator") -> None:
         """Stop session: end at the next safe point, motor ramped down by the session, resumable."""
         if self.session.running:
-            self.session.stop("stopped by the operator")
+            self.session.stop(reason)
             self.history.append("session")
 
     # -- quitting ------------------------------------------------------------------------
