@@ -4,7 +4,7 @@
 #   make firmware       build/firmware/blurmeter.elf + .hex, prints flash/RAM use, fails below the
 #                       free-memory gate (6 % of flash, 25 % of static RAM)
 #   make firmware-pio   build/firmware-pio/blurmeter.elf + .hex: what PlatformIO's `uno` env builds
-#                       (the LCD on the Arduino core's Wire, -DBM_USE_WIRE), same gate
+#                       (platformio.ini's [avr] build_flags), same gate
 #   make test-firmware  GoogleTest host tests of bm_core, the PlatformIO native-env check, then the
 #                       simavr end-to-end tests of both builds and both size gates
 #   make check-pio-native  compiles and runs what `pio test -e native` would build (offline;
@@ -24,8 +24,7 @@ MCU        ?= atmega328p
 F_CPU      ?= 16000000L
 FLASH_MAX  ?= 32256
 RAM_MAX    ?= 2048
-# Minimum free share (percent) of flash and of static RAM; a build fails below it. The PlatformIO
-# configuration (Wire + LiquidCrystal_I2C) is the larger one and sets the bar.
+# Minimum free share (percent) of flash and of static RAM; a build fails below it.
 MIN_FREE_FLASH_PCT ?= 6
 MIN_FREE_RAM_PCT ?= 25
 
@@ -79,7 +78,7 @@ CXXFLAGS_AVR := $(COMMON) -std=gnu++11 -fpermissive -fno-exceptions -fno-threads
 ASFLAGS_AVR  := -g -x assembler-with-cpp -flto -MMD -MP $(DEFS) $(INCLUDES)
 LDFLAGS_AVR  := -Os $(SIZE_FLAGS) -g -flto -fuse-linker-plugin -Wl,--gc-sections -mmcu=$(MCU) -mrelax
 
-# No Wire: the LCD runs on firmware/src/i2c_master.cpp (Wire only in PlatformIO builds).
+# No Wire: the LCD runs on firmware/src/i2c_master.cpp (in the PlatformIO builds too).
 CORE_OBJ := $(patsubst $(AVR_CORE)/%,$(FW_OUT)/arduino/%.o,$(CORE_C) $(CORE_CPP) $(CORE_S))
 APP_OBJ  := $(patsubst %,$(FW_OUT)/app/%.o,$(APP_SRC))
 
@@ -87,14 +86,12 @@ ELF := $(FW_OUT)/blurmeter.elf
 HEX := $(FW_OUT)/blurmeter.hex
 CORE_LIB := $(FW_OUT)/libarduino.a
 
-# The PlatformIO `uno` configuration: -DBM_USE_WIRE (platformio.ini) and the core's Wire library.
-# The Arduino core library is shared with the build above (same flags). -Wl,--relax is in
-# platformio.ini's build_flags too.
+# The PlatformIO `uno` configuration: the application compiled with platformio.ini's [avr]
+# build_flags as written there (read from the file, so a flag added there is built and tested
+# here too). The Arduino core library is shared with the build above (same flags).
 PIO_OUT   := $(BUILD)/firmware-pio
-WIRE_DIR  := $(AVR_CORE)/libraries/Wire/src
-PIO_FLAGS := -DBM_USE_WIRE -DTWI_BUFFER_LENGTH=16 -I$(WIRE_DIR)
+PIO_FLAGS := $(shell sed -n '/^\[avr\]/,/^\[/{/^build_flags *=/,/^[^ ]/{/^    /p}}' platformio.ini)
 PIO_APP_OBJ := $(patsubst %,$(PIO_OUT)/app/%.o,$(APP_SRC))
-PIO_LIB_OBJ := $(PIO_OUT)/wire/Wire.cpp.o $(PIO_OUT)/wire/twi.c.o
 PIO_ELF := $(PIO_OUT)/blurmeter.elf
 PIO_HEX := $(PIO_OUT)/blurmeter.hex
 
@@ -175,26 +172,16 @@ $(FW_OUT)/app/%.cpp.o: %.cpp
 $(PIO_HEX): $(PIO_ELF)
 	$(Q)$(OBJCOPY) -O ihex -R .eeprom $< $@
 
-$(PIO_ELF): $(PIO_APP_OBJ) $(PIO_LIB_OBJ) $(CORE_LIB)
+$(PIO_ELF): $(PIO_APP_OBJ) $(CORE_LIB) platformio.ini
 	@echo "  LD      $@"
-	$(Q)$(CC_AVR) $(LDFLAGS_AVR) -o $@ $(PIO_APP_OBJ) $(PIO_LIB_OBJ) $(CORE_LIB) -lm
+	$(Q)$(CC_AVR) $(LDFLAGS_AVR) $(PIO_FLAGS) -o $@ $(PIO_APP_OBJ) $(CORE_LIB) -lm
 
-$(PIO_OUT)/wire/%.cpp.o: $(WIRE_DIR)/%.cpp
-	@mkdir -p $(@D)
-	@echo "  CXX     $<"
-	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) $(PIO_FLAGS) -w $< -o $@
-
-$(PIO_OUT)/wire/%.c.o: $(WIRE_DIR)/utility/%.c
-	@mkdir -p $(@D)
-	@echo "  CC      $<"
-	$(Q)$(CC_AVR) -c $(CFLAGS_AVR) $(PIO_FLAGS) -w $< -o $@
-
-$(PIO_OUT)/app/%.cpp.o: %.cpp
+$(PIO_OUT)/app/%.cpp.o: %.cpp platformio.ini
 	@mkdir -p $(@D)
 	@echo "  CXX     $<"
 	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) $(PIO_FLAGS) $(if $(findstring bm_core,$<),$(CORE_FLAGS)) -Wextra $< -o $@
 
--include $(CORE_OBJ:.o=.d) $(APP_OBJ:.o=.d) $(PIO_APP_OBJ:.o=.d) $(PIO_LIB_OBJ:.o=.d)
+-include $(CORE_OBJ:.o=.d) $(APP_OBJ:.o=.d) $(PIO_APP_OBJ:.o=.d)
 
 sim: $(BMSIM)
 

@@ -1,5 +1,6 @@
 """End-to-end tests of the real-board faults of issue 14, item 6, on both builds in simavr:
-the Makefile's (own polled I2C master) and PlatformIO's (the Arduino core's Wire).
+the Makefile's and PlatformIO's configuration (both on the project's own polled I2C master; the
+PlatformIO one used the Arduino core's Wire until its flash was needed).
 
 * A stuck I2C bus (bmsim ``i2cstuck``: 1 = a START never completes, 2 = a STOP never completes)
   must cost the main loop so little that PING still answers within 20 ms, shots keep their

@@ -1,12 +1,12 @@
-"""End-to-end test of the PlatformIO configuration (``make firmware-pio``): the firmware with
--DBM_USE_LIQUIDCRYSTAL_I2C on the Arduino core's Wire and the LiquidCrystal_I2C test double
-(tests/firmware/), which reproduces the library's bus traffic and its blocking waits.
+"""End-to-end test of the PlatformIO configuration (``make firmware-pio``: the firmware built with
+platformio.ini's build_flags; its LCD on the project's own I2C master, as in the Makefile build).
 
 One long scenario rather than many short ones (each boot costs simulated time): with the LCD
 present the board must run for more than 30 simulated seconds without a single reset, answer,
 control the speed, take a beam-timed shot, and notice a panel that is unplugged and plugged in
 again. Before the fix, the library's ~1.06 s init() inside the 500 ms hardware watchdog reset the
-board every 0.5 s, and its adapter could never report ``#LCD,LOST``.
+board every 0.5 s, and its adapter could never report ``#LCD,LOST``; later builds on Wire waited
+out its timeouts with interrupts off.
 """
 
 from __future__ import annotations

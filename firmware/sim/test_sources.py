@@ -4,7 +4,8 @@
 * The main loop never blocks in ``delay()``/``delayMicroseconds()``: a blocked loop would still
   answer eventually, so the e2e tests could miss it, but it would stall beam-edge processing, the
   control loop and the watchdog reset.
-* Every LCD operation is one bus transaction (a stuck bus then costs a loop pass one timeout).
+* Every LCD operation is one bus transaction (a stuck bus then costs a loop pass one timeout), on
+  the project's own bounded I2C master in every build.
 * bm_core is hardware-free: no Arduino header, so it builds and is tested on the host as is.
 """
 
@@ -70,5 +71,18 @@ def test_every_lcd_operation_is_one_bus_transaction():
         assert calls and all(c in ("probe", "sendNibble", "sendByte") for c in calls), (name, calls)
         # initStep picks one of its three by kind (each its own return): one per call.
         assert len(re.findall(r"\breturn\b", ops[name])) == len(calls), (name, calls)
-    wire = code_only((SRC / "lcd_wire.cpp").read_text())
-    assert len(re.findall(r"\bbeginTransmission\s*\(", wire)) == 1
+    assert "i2c::write(" in ops["transfer"]
+
+
+def test_every_build_drives_the_lcd_through_the_bounded_i2c_master():
+    # Wire's twi_stop() waits out its timeout with interrupts off (issue 14); the PlatformIO
+    # builds share the Makefile's i2c_master.cpp, so neither a source nor platformio.ini may
+    # bring Wire (or an LCD library on top of it) back.
+    includes = re.compile(r'#\s*include\s*[<"]([^>"]+)[>"]')
+    wire = [f"{p.relative_to(ROOT)}" for p in sources(SRC) + sources(CORE)
+            if "Wire.h" in includes.findall(without_comments(p.read_text()))]
+    assert not wire, wire
+    ini = [line for line in (ROOT / "platformio.ini").read_text().splitlines()
+           if not line.lstrip().startswith(";")]
+    assert not [line for line in ini if line.startswith("lib_deps")], "no library dependencies"
+    assert not [line for line in ini if "BM_USE_WIRE" in line]

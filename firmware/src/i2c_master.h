@@ -1,10 +1,11 @@
 // Minimal polled I2C (TWI) master for the LCD: write-only transfers with a timeout.
 //
-// The Makefile build uses this instead of the Arduino Wire library: the LCD only ever writes a
-// few bytes, and Wire's five 32-byte buffers and interrupt-driven state machine cost ~1.5 KB of
-// flash and 160 bytes of RAM that the 20 % free-memory budget does not have. Like
-// Wire.setWireTimeout(), every wait is bounded, so a missing or wedged device can never hang the
-// main loop: the transfer fails, the bus is reset and the caller carries on.
+// Every build (the Makefile's and PlatformIO's) uses this instead of the Arduino Wire library: the
+// LCD only ever writes a few bytes, and Wire's buffers and interrupt-driven state machine cost
+// ~1.5 KB of flash and ~170 bytes of RAM, and its twi_stop() waits out its timeout inside the TWI
+// interrupt, with interrupts off. Every wait here is bounded (1 ms) and polled with interrupts on,
+// so a missing or wedged device can never hang the main loop: the transfer fails, the bus is
+// reset and the caller carries on.
 #ifndef BM_I2C_MASTER_H
 #define BM_I2C_MASTER_H
 

@@ -3,6 +3,8 @@
 #include <avr/pgmspace.h>
 #include <string.h>
 
+#include "i2c_master.h"
+
 namespace bm {
 
 namespace {
@@ -11,22 +13,24 @@ const uint8_t kEn = 0x04;
 const uint8_t kBacklight = 0x08;
 }  // namespace
 
+bool LcdPcf8574::transfer(const uint8_t* data, uint8_t n) { return i2c::write(address_, data, n); }
+
 bool LcdPcf8574::probe() {
   uint8_t v = kBacklight;  // all control lines low, backlight on
-  return transfer(address_, &v, 1);
+  return transfer(&v, 1);
 }
 
 bool LcdPcf8574::sendNibble(uint8_t nibble_high, uint8_t rs) {
   uint8_t v = (uint8_t)((nibble_high & 0xF0) | kBacklight | rs);
   uint8_t b[2] = {(uint8_t)(v | kEn), v};
-  return transfer(address_, b, 2);
+  return transfer(b, 2);
 }
 
 bool LcdPcf8574::sendByte(uint8_t value, uint8_t rs) {
   uint8_t hi = (uint8_t)((value & 0xF0) | kBacklight | rs);
   uint8_t lo = (uint8_t)(((value << 4) & 0xF0) | kBacklight | rs);
   uint8_t b[4] = {(uint8_t)(hi | kEn), hi, (uint8_t)(lo | kEn), lo};
-  return transfer(address_, b, 4);
+  return transfer(b, 4);
 }
 
 // HD44780 "initialisation by instruction" for 4-bit mode (datasheet figure 24), one step per

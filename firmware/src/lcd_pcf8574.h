@@ -1,5 +1,6 @@
-// HD44780 in 4-bit mode behind the common PCF8574 I2C backpack: the framing both LCD drivers share
-// (lcd_i2c.h on the project's polled I2C master, lcd_wire.h on the Arduino core's Wire).
+// HD44780 in 4-bit mode behind the common PCF8574 I2C backpack, on the project's polled I2C master
+// (i2c_master.h; every build, the Makefile's and PlatformIO's, uses it: the Arduino core's Wire
+// cost ~1.5 KB of flash and waited out its timeouts with interrupts off).
 // Expander bits: P0 = RS, P1 = RW, P2 = EN, P3 = backlight, P4..P7 = D4..D7.
 //
 // Every operation Display asks for (an initialisation step, a DDRAM address, a character) is ONE
@@ -27,11 +28,10 @@ class LcdPcf8574 : public Display {
   bool setAddress(uint8_t ddram);
   bool writeChar(char c);
 
-  // START, address+W, `n` data bytes, STOP, each wait bounded. False on NACK, bus error or
-  // timeout (the caller counts failures and gives the panel up after Display::kMaxFailures).
-  virtual bool transfer(uint8_t address, const uint8_t* data, uint8_t n) = 0;
-
  private:
+  // START, address+W, `n` data bytes, STOP, each wait bounded (i2c::write). False on NACK, bus
+  // error or timeout (Display counts failures and gives the panel up after kMaxFailures).
+  bool transfer(const uint8_t* data, uint8_t n);
   bool sendNibble(uint8_t nibble_high, uint8_t rs);
   bool sendByte(uint8_t value, uint8_t rs);
 

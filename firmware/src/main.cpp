@@ -21,15 +21,9 @@
 #include "pins.h"
 #include "rig.h"
 #include "screen.h"
-#include "shutter_timer.h"
-#ifdef BM_USE_WIRE
-#include <Wire.h>
-
-#include "lcd_wire.h"
-#else
 #include "i2c_master.h"
-#include "lcd_i2c.h"
-#endif
+#include "lcd_pcf8574.h"
+#include "shutter_timer.h"
 
 // ---- reset cause --------------------------------------------------------------------------------
 // MCUSR must be read and cleared before anything else: after a watchdog reset the watchdog stays
@@ -240,17 +234,7 @@ class BoardHal : public bm::Hal {
 
 BoardHal g_hal;
 bm::Rig g_rig(g_hal);
-#ifdef BM_USE_WIRE
-bm::LcdWire g_lcd(LCD_I2C_ADDR);
-// Wire's bound on each of its busy waits, twi_stop()'s included (that one runs in the TWI
-// interrupt, with interrupts off). The longest legitimate wait is one whole LCD transaction:
-// address + 4 bytes at 100 kHz = 450 us. With 1 ms a stuck bus costs a loop pass at most ~2 ms
-// (a timed-out wait, plus a STOP that never completes); Wire's usual 25 ms made it 7 x 25 ms
-// per pass through LiquidCrystal_I2C, four times the loop's 20 ms reply budget.
-const uint32_t kWireTimeoutUs = 1000;
-#else
-bm::LcdI2c g_lcd(LCD_I2C_ADDR);
-#endif
+bm::LcdPcf8574 g_lcd(LCD_I2C_ADDR);
 
 const uint32_t kStartupScreenUs = 10000000UL;  // paper: parameters shown for 10 s ...
 const uint32_t kScreenRefreshUs = 250000UL;    // re-render the framebuffer 4x a second
@@ -395,14 +379,9 @@ void setup() {
   setupPins();
   Serial.begin(115200);
 
-#ifdef BM_USE_WIRE
-  Wire.begin();  // 100 kHz (TWI_FREQ), what the PCF8574 backpack wants
-  // Without a timeout a missing or wedged LCD would hang the loop inside Wire for ever; with a
-  // reset on timeout the TWI starts afresh for the next transfer.
-  Wire.setWireTimeout(kWireTimeoutUs, true);
-#else
-  bm::i2c::begin(100000);  // every wait in there is bounded the same way
-#endif
+  // 100 kHz, what the PCF8574 backpack wants. Every wait of a transfer is bounded (1 ms), so a
+  // missing or wedged LCD never holds the loop up.
+  bm::i2c::begin(100000);
 
   bm::shutter::begin();
   setupInterrupts();
