@@ -58,8 +58,7 @@ CORE_S   := $(wildcard $(CORE_DIR)/*.S)
 APP_SRC  := $(wildcard firmware/src/*.cpp) $(wildcard firmware/lib/bm_core/*.cpp)
 
 # The Arduino IDE's flags (platform.txt / boards.txt, "uno"); ARDUINO=10813 = IDE 1.8.13.
-DEFS     := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10813 -DARDUINO_AVR_UNO -DARDUINO_ARCH_AVR \
-            -DSERIAL_TX_BUFFER_SIZE=128
+DEFS     := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DARDUINO=10813 -DARDUINO_AVR_UNO -DARDUINO_ARCH_AVR
 INCLUDES := -I$(CORE_DIR) -I$(VARIANT_DIR) -Ifirmware/include -Ifirmware/lib/bm_core -Ifirmware/src
 # Size (the PlatformIO configuration must keep 6 % of flash free): -mcall-prologues shares the
 # register save/restore code, LTO may not fold every function used once into its caller, and

@@ -18,12 +18,13 @@
 #include "config.h"
 #include "display.h"
 #include "hal.h"
+#include "i2c_master.h"
+#include "lcd_pcf8574.h"
 #include "pins.h"
 #include "rig.h"
 #include "screen.h"
-#include "i2c_master.h"
-#include "lcd_pcf8574.h"
 #include "shutter_timer.h"
+#include "uart.h"
 
 // ---- reset cause --------------------------------------------------------------------------------
 // MCUSR must be read and cleared before anything else: after a watchdog reset the watchdog stays
@@ -222,11 +223,11 @@ class BoardHal : public bm::Hal {
   bool disarmEdgeShutter(uint32_t* edge_us, uint32_t* at_us) {
     return bm::shutter::disarmEdge(edge_us, at_us);
   }
-  // Serial.write blocks only when the 128-byte TX buffer (SERIAL_TX_BUFFER_SIZE) is full; timing
-  // does not suffer from it because the shutter and the beam timestamps run in interrupts.
+  // uart::write blocks only when the 128-byte TX ring is full; timing does not suffer from it
+  // because the shutter and the beam timestamps run in interrupts.
   void sendLine(const char* line) {
-    Serial.write(line);
-    Serial.write("\r\n", 2);
+    bm::uart::write(line);
+    bm::uart::write("\r\n", 2);
   }
 
   bool led_on = false;  // the status LED mirrors shutter::busy(): shot scheduled or pulse on
@@ -246,11 +247,11 @@ bool g_startup_screen = true;  // ... or until the button is pressed
 bool g_lcd_was_present;
 
 void sendInfo(const char* key, const char* value) {
-  Serial.write('#');
-  Serial.write(key);
-  Serial.write(',');
-  Serial.write(value);
-  Serial.write("\r\n", 2);
+  bm::uart::write('#');
+  bm::uart::write(key);
+  bm::uart::write(',');
+  bm::uart::write(value);
+  bm::uart::write("\r\n", 2);
 }
 
 void drainBeam() {
@@ -316,8 +317,8 @@ void serviceDisplay(uint32_t now) {
   if (!shotPending()) g_lcd.service(now);
 }
 
-// Serial's receive ISR drops bytes silently once its buffer is full (SERIAL_RX_BUFFER_SIZE - 1
-// bytes waiting). Only this loop empties the buffer, so a full buffer means bytes may have been
+// The UART's receive ISR drops bytes silently once its ring is full (uart::kRxBuffer - 1 bytes
+// waiting). Only this loop empties the buffer, so a full buffer means bytes may have been
 // dropped right after the last byte it holds: stream position g_rx_count + available(). Reading
 // on from a full buffer lets later bytes in behind that gap, so the gap's position is noted
 // before every read. Once the stream reaches it, the rig is told, and the line in progress is
@@ -326,24 +327,24 @@ void serviceDisplay(uint32_t now) {
 // so: one that was whole costs a needless ERR,13, a torn one never runs. A gap at a line end with
 // nothing received after it is the tail of a burst that stopped: ERR,13 goes out at once, and the
 // host's next request, whenever it comes, starts a line of its own.
-uint16_t g_rx_count;           // bytes read from Serial since boot (wraps)
+uint16_t g_rx_count;           // bytes read from the UART since boot (wraps)
 uint16_t g_gap_first, g_gap_last;
 bool g_gap;
 
 void serviceSerial() {
   for (uint8_t i = 0; i < kSerialBurst; ++i) {
-    const int waiting = Serial.available();
-    if (waiting <= 0) return;
-    if (waiting >= SERIAL_RX_BUFFER_SIZE - 1) {
+    const uint8_t waiting = bm::uart::available();
+    if (waiting == 0) return;
+    if (waiting >= bm::uart::kRxBuffer - 1) {
       const uint16_t at = (uint16_t)(g_rx_count + (uint16_t)waiting);
       if (!g_gap) g_gap_first = at;
       g_gap_last = at;
       g_gap = true;
     }
-    g_rig.onByte((char)Serial.read(), micros());
+    g_rig.onByte((char)bm::uart::read(), micros());
     ++g_rx_count;
     if (g_gap && (int16_t)(g_rx_count - g_gap_first) >= 0) {
-      g_rig.onInputLost(Serial.available() == 0);
+      g_rig.onInputLost(bm::uart::available() == 0);
       if ((int16_t)(g_rx_count - g_gap_last) >= 0) g_gap = false;
     }
   }
@@ -377,7 +378,7 @@ void setupInterrupts() {
 
 void setup() {
   setupPins();
-  Serial.begin(115200);
+  bm::uart::begin(115200);
 
   // 100 kHz, what the PCF8574 backpack wants. Every wait of a transfer is bounded (1 ms), so a
   // missing or wedged LCD never holds the loop up.
