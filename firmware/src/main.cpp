@@ -20,6 +20,7 @@
 #include "hal.h"
 #include "i2c_master.h"
 #include "lcd_pcf8574.h"
+#include "pin_io.h"
 #include "pins.h"
 #include "rig.h"
 #include "screen.h"
@@ -194,8 +195,8 @@ class BoardHal : public bm::Hal {
     if (duty > PWM_MAX) duty = PWM_MAX;
 #endif
     // Direction first (hal.h contract); both inputs low = coast when off.
-    digitalWrite(PIN_MOTOR_IN1, duty && !ccw ? HIGH : LOW);
-    digitalWrite(PIN_MOTOR_IN2, duty && ccw ? HIGH : LOW);
+    bm::pin::write(PIN_MOTOR_IN1, duty && !ccw);
+    bm::pin::write(PIN_MOTOR_IN2, duty && ccw);
     motorPwm(duty);
   }
   // analogWrite(5, duty) without its all-pins dispatch: Timer0 is already in fast PWM (Arduino's
@@ -206,14 +207,14 @@ class BoardHal : public bm::Hal {
   static void motorPwm(uint8_t duty) {
     if (duty == 0 || duty == 255) {
       TCCR0A &= (uint8_t)~_BV(COM0B1);
-      digitalWrite(PIN_MOTOR_PWM, duty ? HIGH : LOW);
+      bm::pin::write(PIN_MOTOR_PWM, duty);
     } else {
       OCR0B = (uint8_t)(duty - 1);
       TCCR0A |= _BV(COM0B1);
     }
   }
-  void setFocus(bool on) { digitalWrite(PIN_FOCUS, on ? HIGH : LOW); }
-  void setLaser(bool on) { digitalWrite(PIN_LASER, on ? HIGH : LOW); }
+  void setFocus(bool on) { bm::pin::write(PIN_FOCUS, on); }
+  void setLaser(bool on) { bm::pin::write(PIN_LASER, on); }
   void scheduleShutter(uint32_t at_us, uint32_t width_us) { bm::shutter::schedule(at_us, width_us); }
   void cancelShutter() { bm::shutter::cancel(); }
   void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us,
@@ -354,14 +355,18 @@ void setupPins() {
   // What pinMode() would do, without linking it (flash): after reset every pin is an input
   // without pull-up, which is right for the LDR (driven by the comparator); the button gets its
   // pull-up, the rest become outputs.
-  static const uint8_t kOutputs[] = {PIN_LASER,     PIN_FOCUS,     PIN_SHUTTER,   PIN_MOTOR_PWM,
-                                     PIN_MOTOR_IN1, PIN_MOTOR_IN2, PIN_STATUS_LED};
-  for (uint8_t pin : kOutputs) *portModeRegister(digitalPinToPort(pin)) |= digitalPinToBitMask(pin);
-  *portOutputRegister(digitalPinToPort(PIN_BUTTON)) |= digitalPinToBitMask(PIN_BUTTON);
-  digitalWrite(PIN_FOCUS, LOW);
-  digitalWrite(PIN_SHUTTER, LOW);
-  digitalWrite(PIN_MOTOR_IN1, LOW);
-  digitalWrite(PIN_MOTOR_IN2, LOW);
+  bm::pin::output(PIN_LASER);
+  bm::pin::output(PIN_FOCUS);
+  bm::pin::output(PIN_SHUTTER);
+  bm::pin::output(PIN_MOTOR_PWM);
+  bm::pin::output(PIN_MOTOR_IN1);
+  bm::pin::output(PIN_MOTOR_IN2);
+  bm::pin::output(PIN_STATUS_LED);
+  bm::pin::write(PIN_BUTTON, true);
+  bm::pin::write(PIN_FOCUS, false);
+  bm::pin::write(PIN_SHUTTER, false);
+  bm::pin::write(PIN_MOTOR_IN1, false);
+  bm::pin::write(PIN_MOTOR_IN2, false);
   BoardHal::motorPwm(0);
 }
 
@@ -408,7 +413,7 @@ void loop() {
   if (bm::shutter::takeFired(&fired_us)) g_rig.onShutterFired(fired_us);
   bool busy = bm::shutter::busy();
   if (busy != g_hal.led_on) {
-    digitalWrite(PIN_STATUS_LED, busy ? HIGH : LOW);
+    bm::pin::write(PIN_STATUS_LED, busy);
     g_hal.led_on = busy;
   }
 
