@@ -14,9 +14,9 @@ const uint32_t kCharWaitUs = 50;
 const uint32_t kReprobeUs = 2000000UL;
 }  // namespace
 
-Display::Display()
-    : last_op_us_(0), wait_us_(0), init_step_(0), hw_addr_(0xFF), scan_(0), failures_(0),
-      present_(false) {
+Display::Display(uint8_t i2c_address)
+    : panel_(i2c_address), last_op_us_(0), wait_us_(0), init_step_(0), hw_addr_(0xFF), scan_(0),
+      failures_(0), present_(false) {
   memset(want_, ' ', sizeof(want_));
   memset(shown_, ' ', sizeof(shown_));
 }
@@ -26,7 +26,7 @@ uint8_t Display::ddramAddress(uint8_t row, uint8_t col) {
 }
 
 bool Display::begin(uint32_t now_us) {
-  present_ = probe();
+  present_ = panel_.probe();
   init_step_ = 0;
   failures_ = 0;
   last_op_us_ = now_us;
@@ -74,7 +74,7 @@ bool Display::service(uint32_t now_us) {
   if (!present_) {
     if ((uint32_t)(now_us - last_op_us_) < kReprobeUs) return false;
     last_op_us_ = now_us;
-    if (probe()) {
+    if (panel_.probe()) {
       // Back: initialise it from scratch (it may have lost power) and redraw everything.
       present_ = true;
       init_step_ = 0;
@@ -89,7 +89,7 @@ bool Display::service(uint32_t now_us) {
   if (init_step_ >= 0) {
     bool done = false;
     uint32_t wait = 0;
-    bool ok = initStep((uint8_t)init_step_, &wait, &done);
+    bool ok = panel_.initStep((uint8_t)init_step_, &wait, &done);
     last_op_us_ = now_us;
     wait_us_ = wait;
     noteResult(ok);
@@ -110,10 +110,10 @@ bool Display::service(uint32_t now_us) {
   uint8_t addr = ddramAddress(row, col);
   bool ok;
   if (addr != hw_addr_) {
-    ok = setAddress(addr);
+    ok = panel_.setAddress(addr);
     if (ok) hw_addr_ = addr;
   } else {
-    ok = writeChar(want_[row][col]);
+    ok = panel_.writeChar(want_[row][col]);
     if (ok) {
       shown_[row][col] = want_[row][col];
       hw_addr_ = (uint8_t)(addr + 1);  // HD44780 auto-increments (entry mode I/D = 1)

@@ -1,7 +1,8 @@
 // Text display behind a tiny interface, updated without ever blocking the main loop.
 //
 // Callers write whole rows into a framebuffer (print()); service() then moves at most ONE bus
-// operation per call to the panel: an initialisation step, a DDRAM address set or one character.
+// operation per call to the panel (lcd_pcf8574.h, the one driver, called directly: no virtual
+// calls): an initialisation step, a DDRAM address set or one character.
 // One operation is ~0.5 ms of I2C at 100 kHz, so the loop stays responsive, and the caller can
 // simply not call service() while a shot is pending so no bus traffic overlaps a shutter edge.
 //
@@ -13,6 +14,7 @@
 
 #include <stdint.h>
 
+#include "lcd_pcf8574.h"
 #include "pins.h"
 
 namespace bm {
@@ -24,7 +26,7 @@ class Display {
   // Consecutive failed bus transfers after which the panel is treated as gone.
   static const uint8_t kMaxFailures = 3;
 
-  Display();
+  explicit Display(uint8_t i2c_address);
 
   // Looks for the panel (an I2C probe); false = absent. An absent or dropped panel is probed
   // again every 2 s by service() and, when it answers, initialised and redrawn.
@@ -43,16 +45,8 @@ class Display {
 
   static uint8_t ddramAddress(uint8_t row, uint8_t col);
 
- protected:
-  // Hardware primitives. Each returns false if the bus transfer failed.
-  virtual bool probe() = 0;
-  // Runs initialisation step `step` (0, 1, ...). Sets *wait_us to the time the panel needs before
-  // the next operation and returns the step's bus result; *done = true after the last step.
-  virtual bool initStep(uint8_t step, uint32_t* wait_us, bool* done) = 0;
-  virtual bool setAddress(uint8_t ddram) = 0;
-  virtual bool writeChar(char c) = 0;
-
  private:
+  LcdPcf8574 panel_;
   void noteResult(bool ok);
   bool findDirty(uint8_t* row, uint8_t* col) const;
 

@@ -14,16 +14,19 @@
 
 #include <stdint.h>
 
-#include "display.h"
 
 namespace bm {
 
-class LcdPcf8574 : public Display {
+// The panel's primitives for Display (display.h), which decides what to send when. Each returns
+// false if the bus transfer failed.
+class LcdPcf8574 {
  public:
   explicit LcdPcf8574(uint8_t address) : address_(address) {}
 
- protected:
+  // One address-only write: is a panel there?
   bool probe();
+  // Runs initialisation step `step` (0, 1, ...). Sets *wait_us to the time the panel needs before
+  // the next operation and returns the step's bus result; *done = true after the last step.
   bool initStep(uint8_t step, uint32_t* wait_us, bool* done);
   bool setAddress(uint8_t ddram);
   bool writeChar(char c);

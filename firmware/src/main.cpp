@@ -19,7 +19,6 @@
 #include "display.h"
 #include "hal.h"
 #include "i2c_master.h"
-#include "lcd_pcf8574.h"
 #include "pin_io.h"
 #include "pins.h"
 #include "rig.h"
@@ -236,7 +235,7 @@ class BoardHal : public bm::Hal {
 
 BoardHal g_hal;
 bm::Rig g_rig(g_hal);
-bm::LcdPcf8574 g_lcd(LCD_I2C_ADDR);
+bm::Display g_lcd(LCD_I2C_ADDR);
 
 const uint32_t kStartupScreenUs = 10000000UL;  // paper: parameters shown for 10 s ...
 const uint32_t kScreenRefreshUs = 250000UL;    // re-render the framebuffer 4x a second
