@@ -65,9 +65,12 @@ INCLUDES := -I$(CORE_DIR) -I$(VARIANT_DIR) -Ifirmware/include -Ifirmware/lib/bm_
 # -fshort-enums makes the state enums one byte (everything, the Arduino core included, is built
 # with it, so no two objects disagree on a layout); bm_core (no timing-critical code, and
 # library.json says the same for PlatformIO) is also built without inlining of small functions.
-# Together ~2.2 KB. platformio.ini passes the same flags.
+# Together ~2.2 KB. Also -mstrict-X (the X register only for what it can address) and no GCSE,
+# value-range propagation or partial redundancy elimination: with gcc-avr 5.4 at -Os these passes
+# grow this firmware (measured: 284 bytes without them; none is needed for correctness).
+# platformio.ini passes the same flags.
 SIZE_FLAGS := -mcall-prologues -fno-inline-functions-called-once -fno-move-loop-invariants \
-              -fshort-enums
+              -fshort-enums -mstrict-X -fno-gcse -fno-tree-vrp -fno-tree-pre
 CORE_FLAGS := -fno-inline-small-functions
 COMMON   := -g -Os $(SIZE_FLAGS) -Wall -ffunction-sections -fdata-sections -flto -MMD -MP $(DEFS) $(INCLUDES)
 CFLAGS_AVR   := $(COMMON) -std=gnu11 -fno-fat-lto-objects
@@ -141,6 +144,7 @@ $(ELF): $(APP_OBJ) $(CORE_LIB)
 	@echo "  LD      $@"
 	$(Q)$(CC_AVR) $(LDFLAGS_AVR) -o $@ $(APP_OBJ) $(CORE_LIB) -lm
 
+# Every object depends on this Makefile too: a changed flag rebuilds everything.
 # The core goes into a static library through avr-gcc-ar (LTO plugin): plain avr-ar drops the LTO
 # symbol table and the link then fails with "undefined reference to main".
 $(CORE_LIB): $(CORE_OBJ)
@@ -148,22 +152,22 @@ $(CORE_LIB): $(CORE_OBJ)
 	@echo "  AR      $@"
 	$(Q)$(AR_AVR) rcs $@ $^
 
-$(FW_OUT)/arduino/%.c.o: $(AVR_CORE)/%.c
+$(FW_OUT)/arduino/%.c.o: $(AVR_CORE)/%.c Makefile
 	@mkdir -p $(@D)
 	@echo "  CC      $<"
 	$(Q)$(CC_AVR) -c $(CFLAGS_AVR) -w $< -o $@
 
-$(FW_OUT)/arduino/%.cpp.o: $(AVR_CORE)/%.cpp
+$(FW_OUT)/arduino/%.cpp.o: $(AVR_CORE)/%.cpp Makefile
 	@mkdir -p $(@D)
 	@echo "  CXX     $<"
 	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) -w $< -o $@
 
-$(FW_OUT)/arduino/%.S.o: $(AVR_CORE)/%.S
+$(FW_OUT)/arduino/%.S.o: $(AVR_CORE)/%.S Makefile
 	@mkdir -p $(@D)
 	@echo "  AS      $<"
 	$(Q)$(CC_AVR) -c $(ASFLAGS_AVR) $< -o $@
 
-$(FW_OUT)/app/%.cpp.o: %.cpp
+$(FW_OUT)/app/%.cpp.o: %.cpp Makefile
 	@mkdir -p $(@D)
 	@echo "  CXX     $<"
 	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) $(if $(findstring bm_core,$<),$(CORE_FLAGS)) -Wextra $< -o $@
@@ -175,7 +179,7 @@ $(PIO_ELF): $(PIO_APP_OBJ) $(CORE_LIB) platformio.ini
 	@echo "  LD      $@"
 	$(Q)$(CC_AVR) $(LDFLAGS_AVR) $(PIO_FLAGS) -o $@ $(PIO_APP_OBJ) $(CORE_LIB) -lm
 
-$(PIO_OUT)/app/%.cpp.o: %.cpp platformio.ini
+$(PIO_OUT)/app/%.cpp.o: %.cpp platformio.ini Makefile
 	@mkdir -p $(@D)
 	@echo "  CXX     $<"
 	$(Q)$(CXX_AVR) -c $(CXXFLAGS_AVR) $(PIO_FLAGS) $(if $(findstring bm_core,$<),$(CORE_FLAGS)) -Wextra $< -o $@
