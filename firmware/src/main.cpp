@@ -15,6 +15,7 @@
 #include <avr/wdt.h>
 #include <util/atomic.h>
 
+#include "clock.h"
 #include "config.h"
 #include "display.h"
 #include "hal.h"
@@ -423,4 +424,13 @@ void loop() {
   drainBeam();
   g_rig.poll(micros());
   serviceDisplay(micros());
+}
+
+// Instead of the Arduino core's main(): the clock instead of init() (clock.h says why), no
+// serialEvent() poll. setup() runs with interrupts on, as there: micros() and the UART need them.
+int main() {
+  bm::clock::begin();
+  sei();
+  setup();
+  for (;;) loop();
 }
