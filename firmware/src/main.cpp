@@ -228,7 +228,7 @@ class BoardHal : public bm::Hal {
   // because the shutter and the beam timestamps run in interrupts.
   void sendLine(const char* line) {
     bm::uart::write(line);
-    bm::uart::write("\r\n", 2);
+    bm::uart::write("\r\n");
   }
 
   bool led_on = false;  // the status LED mirrors shutter::busy(): shot scheduled or pulse on
@@ -252,7 +252,7 @@ void sendInfo(const char* key, const char* value) {
   bm::uart::write(key);
   bm::uart::write(',');
   bm::uart::write(value);
-  bm::uart::write("\r\n", 2);
+  bm::uart::write("\r\n");
 }
 
 void drainBeam() {

@@ -69,10 +69,6 @@ void write(const char* s) {
   while (*s) write((uint8_t)*s++);
 }
 
-void write(const char* s, uint8_t n) {
-  while (n--) write((uint8_t)*s++);
-}
-
 }  // namespace uart
 }  // namespace bm
 

@@ -29,7 +29,6 @@ uint8_t available();
 uint8_t read();
 void write(uint8_t c);
 void write(const char* s);  // a NUL-terminated string
-void write(const char* s, uint8_t n);
 
 }  // namespace uart
 }  // namespace bm
