@@ -15,21 +15,17 @@
 #include <avr/wdt.h>
 #include <util/atomic.h>
 
+#include "clock.h"
 #include "config.h"
 #include "display.h"
 #include "hal.h"
+#include "i2c_master.h"
+#include "pin_io.h"
 #include "pins.h"
 #include "rig.h"
 #include "screen.h"
 #include "shutter_timer.h"
-#ifdef BM_USE_WIRE
-#include <Wire.h>
-
-#include "lcd_wire.h"
-#else
-#include "i2c_master.h"
-#include "lcd_i2c.h"
-#endif
+#include "uart.h"
 
 // ---- reset cause --------------------------------------------------------------------------------
 // MCUSR must be read and cleared before anything else: after a watchdog reset the watchdog stays
@@ -199,8 +195,8 @@ class BoardHal : public bm::Hal {
     if (duty > PWM_MAX) duty = PWM_MAX;
 #endif
     // Direction first (hal.h contract); both inputs low = coast when off.
-    digitalWrite(PIN_MOTOR_IN1, duty && !ccw ? HIGH : LOW);
-    digitalWrite(PIN_MOTOR_IN2, duty && ccw ? HIGH : LOW);
+    bm::pin::write(PIN_MOTOR_IN1, duty && !ccw);
+    bm::pin::write(PIN_MOTOR_IN2, duty && ccw);
     motorPwm(duty);
   }
   // analogWrite(5, duty) without its all-pins dispatch: Timer0 is already in fast PWM (Arduino's
@@ -211,14 +207,14 @@ class BoardHal : public bm::Hal {
   static void motorPwm(uint8_t duty) {
     if (duty == 0 || duty == 255) {
       TCCR0A &= (uint8_t)~_BV(COM0B1);
-      digitalWrite(PIN_MOTOR_PWM, duty ? HIGH : LOW);
+      bm::pin::write(PIN_MOTOR_PWM, duty);
     } else {
       OCR0B = (uint8_t)(duty - 1);
       TCCR0A |= _BV(COM0B1);
     }
   }
-  void setFocus(bool on) { digitalWrite(PIN_FOCUS, on ? HIGH : LOW); }
-  void setLaser(bool on) { digitalWrite(PIN_LASER, on ? HIGH : LOW); }
+  void setFocus(bool on) { bm::pin::write(PIN_FOCUS, on); }
+  void setLaser(bool on) { bm::pin::write(PIN_LASER, on); }
   void scheduleShutter(uint32_t at_us, uint32_t width_us) { bm::shutter::schedule(at_us, width_us); }
   void cancelShutter() { bm::shutter::cancel(); }
   void armEdgeShutter(uint32_t not_before_us, uint32_t delay_us, uint32_t width_us,
@@ -228,11 +224,11 @@ class BoardHal : public bm::Hal {
   bool disarmEdgeShutter(uint32_t* edge_us, uint32_t* at_us) {
     return bm::shutter::disarmEdge(edge_us, at_us);
   }
-  // Serial.write blocks only when the 128-byte TX buffer (SERIAL_TX_BUFFER_SIZE) is full; timing
-  // does not suffer from it because the shutter and the beam timestamps run in interrupts.
+  // uart::write blocks only when the 128-byte TX ring is full; timing does not suffer from it
+  // because the shutter and the beam timestamps run in interrupts.
   void sendLine(const char* line) {
-    Serial.write(line);
-    Serial.write("\r\n", 2);
+    bm::uart::write(line);
+    bm::uart::write("\r\n");
   }
 
   bool led_on = false;  // the status LED mirrors shutter::busy(): shot scheduled or pulse on
@@ -240,17 +236,7 @@ class BoardHal : public bm::Hal {
 
 BoardHal g_hal;
 bm::Rig g_rig(g_hal);
-#ifdef BM_USE_WIRE
-bm::LcdWire g_lcd(LCD_I2C_ADDR);
-// Wire's bound on each of its busy waits, twi_stop()'s included (that one runs in the TWI
-// interrupt, with interrupts off). The longest legitimate wait is one whole LCD transaction:
-// address + 4 bytes at 100 kHz = 450 us. With 1 ms a stuck bus costs a loop pass at most ~2 ms
-// (a timed-out wait, plus a STOP that never completes); Wire's usual 25 ms made it 7 x 25 ms
-// per pass through LiquidCrystal_I2C, four times the loop's 20 ms reply budget.
-const uint32_t kWireTimeoutUs = 1000;
-#else
-bm::LcdI2c g_lcd(LCD_I2C_ADDR);
-#endif
+bm::Display g_lcd(LCD_I2C_ADDR);
 
 const uint32_t kStartupScreenUs = 10000000UL;  // paper: parameters shown for 10 s ...
 const uint32_t kScreenRefreshUs = 250000UL;    // re-render the framebuffer 4x a second
@@ -262,11 +248,11 @@ bool g_startup_screen = true;  // ... or until the button is pressed
 bool g_lcd_was_present;
 
 void sendInfo(const char* key, const char* value) {
-  Serial.write('#');
-  Serial.write(key);
-  Serial.write(',');
-  Serial.write(value);
-  Serial.write("\r\n", 2);
+  bm::uart::write('#');
+  bm::uart::write(key);
+  bm::uart::write(',');
+  bm::uart::write(value);
+  bm::uart::write("\r\n");
 }
 
 void drainBeam() {
@@ -332,8 +318,8 @@ void serviceDisplay(uint32_t now) {
   if (!shotPending()) g_lcd.service(now);
 }
 
-// Serial's receive ISR drops bytes silently once its buffer is full (SERIAL_RX_BUFFER_SIZE - 1
-// bytes waiting). Only this loop empties the buffer, so a full buffer means bytes may have been
+// The UART's receive ISR drops bytes silently once its ring is full (uart::kRxBuffer - 1 bytes
+// waiting). Only this loop empties the buffer, so a full buffer means bytes may have been
 // dropped right after the last byte it holds: stream position g_rx_count + available(). Reading
 // on from a full buffer lets later bytes in behind that gap, so the gap's position is noted
 // before every read. Once the stream reaches it, the rig is told, and the line in progress is
@@ -342,24 +328,24 @@ void serviceDisplay(uint32_t now) {
 // so: one that was whole costs a needless ERR,13, a torn one never runs. A gap at a line end with
 // nothing received after it is the tail of a burst that stopped: ERR,13 goes out at once, and the
 // host's next request, whenever it comes, starts a line of its own.
-uint16_t g_rx_count;           // bytes read from Serial since boot (wraps)
+uint16_t g_rx_count;           // bytes read from the UART since boot (wraps)
 uint16_t g_gap_first, g_gap_last;
 bool g_gap;
 
 void serviceSerial() {
   for (uint8_t i = 0; i < kSerialBurst; ++i) {
-    const int waiting = Serial.available();
-    if (waiting <= 0) return;
-    if (waiting >= SERIAL_RX_BUFFER_SIZE - 1) {
+    const uint8_t waiting = bm::uart::available();
+    if (waiting == 0) return;
+    if (waiting >= bm::uart::kRxBuffer - 1) {
       const uint16_t at = (uint16_t)(g_rx_count + (uint16_t)waiting);
       if (!g_gap) g_gap_first = at;
       g_gap_last = at;
       g_gap = true;
     }
-    g_rig.onByte((char)Serial.read(), micros());
+    g_rig.onByte((char)bm::uart::read(), micros());
     ++g_rx_count;
     if (g_gap && (int16_t)(g_rx_count - g_gap_first) >= 0) {
-      g_rig.onInputLost(Serial.available() == 0);
+      g_rig.onInputLost(bm::uart::available() == 0);
       if ((int16_t)(g_rx_count - g_gap_last) >= 0) g_gap = false;
     }
   }
@@ -369,14 +355,18 @@ void setupPins() {
   // What pinMode() would do, without linking it (flash): after reset every pin is an input
   // without pull-up, which is right for the LDR (driven by the comparator); the button gets its
   // pull-up, the rest become outputs.
-  static const uint8_t kOutputs[] = {PIN_LASER,     PIN_FOCUS,     PIN_SHUTTER,   PIN_MOTOR_PWM,
-                                     PIN_MOTOR_IN1, PIN_MOTOR_IN2, PIN_STATUS_LED};
-  for (uint8_t pin : kOutputs) *portModeRegister(digitalPinToPort(pin)) |= digitalPinToBitMask(pin);
-  *portOutputRegister(digitalPinToPort(PIN_BUTTON)) |= digitalPinToBitMask(PIN_BUTTON);
-  digitalWrite(PIN_FOCUS, LOW);
-  digitalWrite(PIN_SHUTTER, LOW);
-  digitalWrite(PIN_MOTOR_IN1, LOW);
-  digitalWrite(PIN_MOTOR_IN2, LOW);
+  bm::pin::output(PIN_LASER);
+  bm::pin::output(PIN_FOCUS);
+  bm::pin::output(PIN_SHUTTER);
+  bm::pin::output(PIN_MOTOR_PWM);
+  bm::pin::output(PIN_MOTOR_IN1);
+  bm::pin::output(PIN_MOTOR_IN2);
+  bm::pin::output(PIN_STATUS_LED);
+  bm::pin::write(PIN_BUTTON, true);
+  bm::pin::write(PIN_FOCUS, false);
+  bm::pin::write(PIN_SHUTTER, false);
+  bm::pin::write(PIN_MOTOR_IN1, false);
+  bm::pin::write(PIN_MOTOR_IN2, false);
   BoardHal::motorPwm(0);
 }
 
@@ -393,16 +383,11 @@ void setupInterrupts() {
 
 void setup() {
   setupPins();
-  Serial.begin(115200);
+  bm::uart::begin(115200);
 
-#ifdef BM_USE_WIRE
-  Wire.begin();  // 100 kHz (TWI_FREQ), what the PCF8574 backpack wants
-  // Without a timeout a missing or wedged LCD would hang the loop inside Wire for ever; with a
-  // reset on timeout the TWI starts afresh for the next transfer.
-  Wire.setWireTimeout(kWireTimeoutUs, true);
-#else
-  bm::i2c::begin(100000);  // every wait in there is bounded the same way
-#endif
+  // 100 kHz, what the PCF8574 backpack wants. Every wait of a transfer is bounded (1 ms), so a
+  // missing or wedged LCD never holds the loop up.
+  bm::i2c::begin(100000);
 
   bm::shutter::begin();
   setupInterrupts();
@@ -428,7 +413,7 @@ void loop() {
   if (bm::shutter::takeFired(&fired_us)) g_rig.onShutterFired(fired_us);
   bool busy = bm::shutter::busy();
   if (busy != g_hal.led_on) {
-    digitalWrite(PIN_STATUS_LED, busy ? HIGH : LOW);
+    bm::pin::write(PIN_STATUS_LED, busy);
     g_hal.led_on = busy;
   }
 
@@ -439,4 +424,13 @@ void loop() {
   drainBeam();
   g_rig.poll(micros());
   serviceDisplay(micros());
+}
+
+// Instead of the Arduino core's main(): the clock instead of init() (clock.h says why), no
+// serialEvent() poll. setup() runs with interrupts on, as there: micros() and the UART need them.
+int main() {
+  bm::clock::begin();
+  sei();
+  setup();
+  for (;;) loop();
 }
