@@ -92,7 +92,8 @@ CORE_LIB := $(FW_OUT)/libarduino.a
 # build_flags as written there (read from the file, so a flag added there is built and tested
 # here too). The Arduino core library is shared with the build above (same flags).
 PIO_OUT   := $(BUILD)/firmware-pio
-PIO_FLAGS := $(shell sed -n '/^\[avr\]/,/^\[/{/^build_flags *=/,/^[^ ]/{/^    /p}}' platformio.ini)
+# (A wheel's copy of the sources has no platformio.ini and builds only `make firmware`.)
+PIO_FLAGS := $(if $(wildcard platformio.ini),$(shell sed -n '/^\[avr\]/,/^\[/{/^build_flags *=/,/^[^ ]/{/^    /p}}' platformio.ini))
 PIO_APP_OBJ := $(patsubst %,$(PIO_OUT)/app/%.o,$(APP_SRC))
 PIO_ELF := $(PIO_OUT)/blurmeter.elf
 PIO_HEX := $(PIO_OUT)/blurmeter.hex
