@@ -4,7 +4,11 @@ Targets (checked here, never in unit tests):
 
 * one 401×401 ROI analysed in <= 3 ms (median, one core);
 * >= 20× faster than the direct O(M·N²) oracle (``blurmeter.pipeline.direct``),
-  both measured in this run on the same images.
+  both measured in this run on the same images;
+* ``analyze`` <= 1.5× the FFT-only floor: scipy's ``rfft`` of the ROI's inverted rows
+  (float64, at the pipeline's circular length ``mape.acf_length``) and the ``irfft`` of
+  their power spectra, the least any FFT autocorrelation of those rows costs, timed
+  alternately with ``analyze`` on the same ROIs (``floor_ratio``; bench/batch.py prints it too).
 
 Run ``python bench/pipeline.py`` (``--quick`` for fewer repeats;
 ``BLURMETER_BACKEND=numpy`` to time the numpy path and its stages). Numeric
@@ -41,6 +45,7 @@ from blurmeter.pipeline import maq, mape, normalize, rope  # noqa: E402
 
 TARGET_MS = 3.0
 TARGET_RATIO = 20.0
+TARGET_FLOOR_RATIO = 1.5
 
 
 def disc_roi(blur: int, seed: int, size: int = 401) -> np.ndarray:
@@ -128,6 +133,39 @@ def compiled_breakdown(roi: np.ndarray, repeat: int) -> list[tuple[str, float]]:
     ]
 
 
+def fft_floor(roi: np.ndarray) -> None:
+    """The FFT-only floor of one ROI: forward real FFT of its inverted rows, inverse of the power."""
+    import scipy.fft
+
+    from blurmeter.pipeline.mape import acf_length
+
+    x = 255.0 - roi.astype(np.float64)
+    length = acf_length(x.shape[1])
+    spec = scipy.fft.rfft(x, n=length, axis=1)
+    scipy.fft.irfft(spec.real ** 2 + spec.imag ** 2, n=length, axis=1)
+
+
+def floor_ratio(repeat: int = 30) -> tuple[float, float]:
+    """``(analyze ms, floor ms)``: medians over the spec §7 ROIs, each ROI timed ``repeat``
+    times, analyze and the floor alternately (so that a load change hits both alike)."""
+    rois = [disc_roi(blur, seed) for blur, seed in ((20, 0), (40, 1), (5, 2))]
+    opts = resolve_options(crop_center=(201, 201))
+    a, f = [], []
+    for r in rois:
+        analyze(r, options=opts)
+        fft_floor(r)
+    for _ in range(repeat):
+        for r in rois:
+            t0 = time.perf_counter()
+            analyze(r, options=opts)
+            t1 = time.perf_counter()
+            fft_floor(r)
+            t2 = time.perf_counter()
+            a.append(t1 - t0)
+            f.append(t2 - t1)
+    return statistics.median(a) * 1e3, statistics.median(f) * 1e3
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=60, help="timed runs per figure")
@@ -194,6 +232,9 @@ def main() -> int:
     rows0_ms = median_ms(lambda: analyze_rows(rois[0], opts), repeat)
     print(f"    analyze() outside the row stages       {whole_ms - rows0_ms:8.2f} ms  "
           f"(crop, checks, summary, result)")
+    an_ms, floor_ms = floor_ratio(max(10, repeat // 2))
+    print(f"  analyze / FFT-only floor         {an_ms:8.2f} / {floor_ms:.2f} ms = {an_ms / floor_ms:.2f}×  "
+          "(scipy rfft + irfft of the ROI rows, timed alternately)")
     print(f"  direct oracle, {len(oracle_s)} image(s)          median {statistics.median(oracle_s) * 1e3:8.1f} ms")
     print(f"  fast row stages, same images     median {statistics.median(rows_ms):8.2f} ms")
     print(f"  speed-up over the oracle         {ratio:8.1f}×")
@@ -201,6 +242,9 @@ def main() -> int:
           f"quietest round, {all_ms:.2f} ms over all runs (target <= {TARGET_MS:g} ms)")
     print(f"{'PASS' if ratio >= TARGET_RATIO else 'FAIL'}: {ratio:.1f}× faster than the direct oracle "
           f"(target >= {TARGET_RATIO:g}×)")
+    floor_x = an_ms / floor_ms
+    print(f"{'PASS' if floor_x <= TARGET_FLOOR_RATIO else 'FAIL'}: analyze {floor_x:.2f}× the FFT-only floor "
+          f"(target <= {TARGET_FLOOR_RATIO:g}×)")
     return 0
 
 

@@ -381,16 +381,24 @@ def fit_inverse(velocity, maq, degree: int = 2, max_velocity: float | None = Non
     vi, qi = v[finite], q[finite]
     keys = np.round(vi if key is None else key[finite], LEVEL_DECIMALS)
     uniq = np.unique(keys)
+    # Leaving one image out moves the mean of its own level only: the others are computed
+    # once (over the same elements in the same order, so to the same floats).
+    members = [np.flatnonzero(keys == lv_key) for lv_key in uniq]
+    all_x = [float(np.mean(qi[g])) for g in members]
+    all_y = [float(k) if key is None else float(np.mean(vi[g])) for k, g in zip(uniq, members)]
+    level_of = np.empty(vi.size, dtype=int)
+    for j, g in enumerate(members):
+        level_of[g] = j
     pred = np.full(vi.size, math.nan)
     for i in range(vi.size):
-        mask = np.ones(vi.size, dtype=bool)
-        mask[i] = False
-        xs, ys = [], []
-        for lv_key in uniq:
-            sel = mask & (keys == lv_key)
-            if np.any(sel):
-                xs.append(float(np.mean(qi[sel])))
-                ys.append(float(lv_key) if key is None else float(np.mean(vi[sel])))
+        j = int(level_of[i])
+        rest = members[j][members[j] != i]
+        xs, ys = list(all_x), list(all_y)
+        if rest.size:
+            xs[j] = float(np.mean(qi[rest]))
+            ys[j] = float(uniq[j]) if key is None else float(np.mean(vi[rest]))
+        else:
+            del xs[j], ys[j]
         if np.unique(xs).size < degree + 1:
             continue
         pred[i] = float(_polyval(fit_polynomial(xs, ys, degree), qi[i]))

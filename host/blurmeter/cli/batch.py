@@ -78,8 +78,11 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..batch import run_batch, run_batch_multi, write_batch, write_batch_all
+    from ..batch import BatchTiming, process_start, run_batch, run_batch_multi, write_batch, write_batch_all
     from ..datasets import DatasetError, load_dataset
+
+    # From the process's start: the interpreter and the imports are part of what a user waits for.
+    timing = BatchTiming(started=process_start())
 
     options = options_from_args(args)
     specs = estimators_from_args(args, options=options)
@@ -110,7 +113,6 @@ def run(args: argparse.Namespace) -> int:
     _check_out(out, args.force)
 
     collected = []
-    start = time.monotonic()
     with Progress(len(dataset.items), "batch", enabled=not args.quiet) as bar:
         def on_record(record):
             bar.advance(failed=not record.ok)
@@ -123,23 +125,25 @@ def run(args: argparse.Namespace) -> int:
         try:
             if len(estimators) == 1:
                 summary = write_batch(
-                    run_batch(dataset.items, options, workers=workers, estimator=specs[0]), out,
+                    run_batch(dataset.items, options, workers=workers, estimator=specs[0], timing=timing), out,
                     options=options, degree=args.degree, max_velocity=args.max_velocity, estimator_params=params,
                     on_record=on_record, skipped=dataset.problems, measurability=measurability,
-                    figure=not args.no_figure, velocity=args.velocity)
+                    figure=not args.no_figure, velocity=args.velocity, timing=timing)
             else:
                 summary = write_batch_all(
-                    run_batch_multi(dataset.items, options, workers=workers, estimators=specs), out,
-                    options=options, degree=args.degree, max_velocity=args.max_velocity, estimator_params=params,
-                    on_item=on_item, skipped=dataset.problems, measurability=measurability,
-                    figure=not args.no_figure, velocity=args.velocity)
+                    run_batch_multi(dataset.items, options, workers=workers, estimators=specs, timing=timing),
+                    out, options=options, degree=args.degree, max_velocity=args.max_velocity,
+                    estimator_params=params, on_item=on_item, skipped=dataset.problems,
+                    measurability=measurability, figure=not args.no_figure, velocity=args.velocity,
+                    timing=timing)
         except OSError as exc:
             raise CliError(f"cannot write the batch output in {out}: {exc.strerror or exc}"
                            f"{' (' + exc.filename + ')' if getattr(exc, 'filename', None) else ''}; "
                            "the rows written so far are in results.csv") from None
-    elapsed = time.monotonic() - start
+    elapsed = time.monotonic() - timing.started
     summary_for_print = dict(summary)
     summary_for_print["elapsed_s"] = round(elapsed, 3)
+    summary_for_print["timing"] = {k: round(v, 3) for k, v in timing.to_dict().items()}
     summary_for_print["out"] = str(out)
     summary_for_print["files"] = [str(out / name) for name in written_files(out)]
 
@@ -147,7 +151,7 @@ def run(args: argparse.Namespace) -> int:
         print(to_json(summary_for_print, kind="batch-summary"))
     else:
         for name, part in (summary.get("estimators") or {summary["estimator"]["name"]: summary}).items():
-            _print_table(part, dataset, out, elapsed)
+            _print_table(part, dataset, out, _rate_text(elapsed, timing))
             print()
         print(f"Wrote {', '.join(written_files(out))} in {out}")
     if summary.get("figure_error"):
@@ -208,9 +212,22 @@ def _name(path: Path) -> str:
     return (path.parent.name if path.suffix.lower() == ".csv" else path.name) or "dataset"
 
 
-def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
+def _rate_text(elapsed: float, timing) -> str:
+    """``in T s (R images/s of analysis; start-up X s, figure Y s)``: the rate is the analysis's
+    own (reading and measuring), apart from the fixed costs a small batch is dominated by."""
+    t = timing.to_dict()
+
+    def s(x):
+        return f"{x:.1f} s" if math.isfinite(x) else "-"
+
+    figure = f", figure {s(t['figure_s'])}" if math.isfinite(t["figure_s"]) else ""
+    rate = f"{t['images_per_s']:.1f} images/s of analysis" if math.isfinite(t["images_per_s"]) else "no analysis"
+    return f"in {elapsed:.1f} s ({rate}; start-up {s(t['startup_s'])}{figure})"
+
+
+def _print_table(summary: dict, dataset, out: Path, took: str) -> None:
+    """The batch table; ``took`` says how long the analysis took (:func:`_rate_text`)."""
     n = summary["images"]
-    rate = n / elapsed if elapsed > 0 else float("nan")
     est = summary.get("estimator") or {"name": "maq", "unit": "px"}
     from ..measurement import estimator_class
 
@@ -221,7 +238,7 @@ def _print_table(summary: dict, dataset, out: Path, elapsed: float) -> None:
         print(f"Estimator {est['name']} ({unit}){_non_defaults(est)}")
     print(f"Dataset  {dataset.root} ({dataset.layout}, {plural(n, 'image')})")
     print(f"Analysed {plural(n, 'image')}, {summary['failed']} failed, {summary['no_maq']} without {label}, "
-          f"{summary['not_measurable']} not measurable, in {elapsed:.1f} s ({rate:.1f} images/s) -> {out}")
+          f"{summary['not_measurable']} not measurable, {took} -> {out}")
     if summary["failed"] or summary["no_maq"] or summary["not_measurable"]:
         print("(left out of the level means and the fits; listed on stderr and under 'excluded' "
               "in summary.json)")

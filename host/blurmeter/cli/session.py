@@ -390,6 +390,8 @@ def _print_session(doc: dict, summary: dict | None, elapsed: float | None) -> No
     if summary is not None:
         # The session folder is a dataset: the same table as 'blurmeter batch' prints.
         dataset = SimpleNamespace(root=Path(doc["folder"]) / "images", layout="session")
-        _print_table(summary, dataset, Path(doc["folder"]), elapsed if elapsed else float("nan"))
+        # Each image was analysed as it was captured: the session's time is the rig's, not a rate.
+        took = f"as captured (session {elapsed:.1f} s)" if elapsed else "as captured"
+        _print_table(summary, dataset, Path(doc["folder"]), took)
         print()
     print(f"Session folder: {doc['folder']}")

@@ -256,6 +256,19 @@ def reference_span(values) -> tuple[float, float]:
     return (m, m)
 
 
+def _theil_sen(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """``(slope, intercept)`` of the Theil-Sen line of ``y`` on ``x``, as
+    ``scipy.stats.theilslopes(y, x)`` computes them (the same operations, so the same floats):
+    the median of the pairwise slopes, and ``median(y) - slope * median(x)``. Here because
+    importing scipy.stats costs a batch about a second of CPU for these few lines."""
+    dx = x[:, np.newaxis] - x
+    dy = y[:, np.newaxis] - y
+    slopes = dy[dx > 0] / dx[dx > 0]
+    slopes.sort()
+    slope = np.median(slopes)
+    return float(slope), float(np.median(y) - slope * np.median(x))
+
+
 @dataclass(frozen=True)
 class OffsetTrend:
     """The marker offset (px) a set of images has as a function of velocity.
@@ -284,8 +297,6 @@ class OffsetTrend:
     def fit(cls, velocities, offsets) -> "OffsetTrend | None":
         """The trend of the NaN-free points (their median when a line cannot be drawn:
         fewer than 3 points or one velocity); None without any."""
-        from scipy.stats import theilslopes
-
         v = np.asarray(velocities, dtype=float)
         x = np.asarray(offsets, dtype=float)
         keep = np.isfinite(v) & np.isfinite(x)
@@ -295,7 +306,7 @@ class OffsetTrend:
         if v.size < 3 or np.unique(v).size < 2:
             slope, intercept = 0.0, float(np.median(x))
         else:
-            slope, intercept = (float(a) for a in theilslopes(x, v)[:2])
+            slope, intercept = _theil_sen(v, x)
         lo, hi = ((float(a) for a in np.percentile(x - (intercept + slope * v), [10, 90]))
                   if v.size >= 5 else (0.0, 0.0))
         return cls(intercept, slope, lo, hi, int(v.size))

@@ -1,0 +1,66 @@
+"""``calibration.png`` of a batch, with matplotlib's import moved off the critical path.
+
+Importing matplotlib costs about as much CPU as drawing the figure twice (~0.4 s against
+~0.16 s). :func:`prefetch_matplotlib` starts that import in a thread while the workers
+analyse, so what is left after the analysis is the drawing alone.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import threading
+from pathlib import Path
+
+from .records import ImageRecord
+
+__all__ = ["prefetch_matplotlib", "wait_for_prefetch", "write_figure"]
+
+_prefetch: threading.Thread | None = None
+
+
+def prefetch_matplotlib() -> None:
+    """Import matplotlib (Agg) in a thread; returns at once.
+
+    Called once the first record is back, i.e. after the process pool has forked its
+    workers: forking while another thread holds an import lock could hang a child.
+    """
+    global _prefetch
+    if "matplotlib.backends.backend_agg" in sys.modules or (_prefetch is not None and _prefetch.is_alive()):
+        return
+
+    def load():
+        try:
+            import matplotlib
+
+            matplotlib.use("Agg", force=False)
+            import matplotlib.backends.backend_agg  # noqa: F401
+            import matplotlib.figure  # noqa: F401
+        except Exception:  # the figure step reports its own errors
+            pass
+
+    _prefetch = threading.Thread(target=load, name="matplotlib-prefetch", daemon=True)
+    _prefetch.start()
+
+
+def wait_for_prefetch() -> None:
+    """Let a running prefetch finish, so that no import is half done when the caller forks
+    its next pool or draws."""
+    if _prefetch is not None:
+        _prefetch.join()
+
+
+def write_figure(report, records: list[ImageRecord], path: Path, *, title: str | None = None,
+                 velocity_source: str = "nominal") -> Path:
+    """``calibration.png`` of a report: the usable images, and the not-measurable ones as crosses
+    (at their reference velocity when the fit is on the reference)."""
+    from ..calibration import save_calibration_figure
+
+    def v(r):
+        return r.reference_velocity if velocity_source == "reference" else r.velocity
+
+    used = [r for r in records if r.usable]
+    left_out = [r for r in records if r.ok and math.isfinite(r.reading) and r.measurable is False]
+    return save_calibration_figure(
+        report, [v(r) for r in used], [r.reading for r in used], path, title=title,
+        excluded=([v(r) for r in left_out], [r.reading for r in left_out]))
