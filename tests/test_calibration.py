@@ -531,3 +531,26 @@ def test_a_model_without_a_velocity_source_is_nominal_and_a_damaged_one_is_refus
     bad["model"]["velocity_source"] = "label"
     with pytest.raises(ModelError, match="velocity_source"):
         CalibrationModel.from_dict(bad)
+
+
+def test_loio_cv_is_the_refit_without_each_image():
+    # The CV reuses the level means an image does not belong to; every prediction must equal
+    # the plain refit without that image (same floats), with a level of one image dropped.
+    from blurmeter.calibration._poly import polyval
+    from blurmeter.calibration.fitting import fit_inverse, fit_polynomial
+
+    rng = np.random.default_rng(5)
+    v = np.repeat(np.round(np.arange(0.0, 0.71, 0.1), 1), [3, 1, 4, 2, 3, 5, 1, 2])
+    q = 8.0 + 45.0 * v + 6.0 * v ** 2 + rng.normal(0.0, 1.5, v.size)
+    q[4] = np.nan
+    for level in (None, v):
+        vel = v if level is None else v + rng.normal(0.0, 0.004, v.size)
+        fit = fit_inverse(vel, q, 2, level=level)
+        keep = np.isfinite(q)
+        vi, qi, keys = vel[keep], q[keep], v[keep]
+        for i in range(vi.size):
+            others = np.arange(vi.size) != i
+            lv = [k for k in np.unique(keys) if np.any(others & (keys == k))]
+            xs = [float(np.mean(qi[others & (keys == k)])) for k in lv]
+            ys = [float(k) if level is None else float(np.mean(vi[others & (keys == k)])) for k in lv]
+            assert fit.cv_predicted[i] == float(polyval(fit_polynomial(xs, ys, 2), qi[i]))

@@ -245,3 +245,24 @@ def test_an_exactly_determined_fit_is_warned_about(velocity_files, tmp_path, cap
     code = main(["batch", str(velocity_files), "--out", str(tmp_path / "b"), "--workers", "1",
                  "--degree", "1", "--max-velocity", "0.2"])
     assert code == 0 and "exactly determined" not in capsys.readouterr().err
+
+
+def test_the_printed_rate_is_the_analysis_and_the_json_splits_the_time(velocity_files, tmp_path, capsys):
+    import re
+
+    main(["batch", str(velocity_files), "--out", str(tmp_path / "t"), "--workers", "1", "-q"])
+    out = capsys.readouterr().out
+    line = next(x for x in out.splitlines() if x.startswith("Analysed 4 images"))
+    m = re.search(r"in ([\d.]+) s \(([\d.]+) images/s of analysis; start-up ([\d.]+) s, figure ([\d.]+) s\)", line)
+    assert m, line
+    total, startup, figure = float(m[1]), float(m[3]), float(m[4])
+    # The analysis, the start-up and the figure are parts of the whole (rounded to 0.1 s).
+    assert startup + figure + 4 / float(m[2]) <= total + 0.2
+    main(["batch", str(velocity_files), "--out", str(tmp_path / "j"), "--workers", "2", "--json",
+          "--no-figure"])
+    doc = json.loads(capsys.readouterr().out)
+    t = doc["timing"]
+    assert set(t) == {"startup_s", "analysis_s", "figure_s", "images_per_s"}
+    assert t["figure_s"] is None and t["startup_s"] >= 0 and t["analysis_s"] > 0
+    assert t["startup_s"] + t["analysis_s"] <= doc["elapsed_s"]
+    assert t["images_per_s"] == pytest.approx(4 / t["analysis_s"], rel=0.05)

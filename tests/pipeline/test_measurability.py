@@ -171,3 +171,22 @@ def test_marker_found_check_options():
     assert judge(20.0, 0.3, contrast, marker_found=None).measurable        # unknown: skipped
     off = MeasurabilityOptions(max_marker_offset_px=math.inf)
     assert judge(20.0, 0.3, contrast, marker_found=False, options=off).measurable
+
+
+def test_offset_trend_line_is_scipys_theil_sen_to_the_last_bit():
+    # The trend is drawn without importing scipy.stats (a second of a batch's CPU); it must
+    # still be the same line, float for float, so verdicts and model files do not move.
+    from scipy.stats import theilslopes
+
+    from blurmeter.pipeline.measurability import OffsetTrend
+
+    rng = np.random.default_rng(11)
+    for _ in range(40):
+        n = int(rng.integers(3, 120))
+        v = np.round(rng.uniform(0.0, 1.0, n), 1)
+        if np.unique(v).size < 2:
+            continue
+        x = 20.0 * v + rng.normal(0.0, 3.0, n)
+        slope, intercept = theilslopes(x, v)[:2]
+        trend = OffsetTrend.fit(v, x)
+        assert (trend.slope_px_per_mps, trend.intercept_px) == (float(slope), float(intercept))

@@ -56,6 +56,9 @@ def _worker_context():
     # to one thread first joins those threads, so the fork is clean; the children then
     # run single-threaded, which is what a process pool wants anyway.
     import cv2
+    # Imported on first use by the analysis, so before the fork, once, rather than in every
+    # worker (~0.1 s each): np.unique asks numpy.ma whether its array is masked.
+    import numpy.ma  # noqa: F401
 
     previous = cv2.getNumThreads()
     cv2.setNumThreads(1)
@@ -108,11 +111,19 @@ def run_batch_multi(items: Iterable, options, *, workers: int = 1, estimators=("
     tasks = [(str(item.path), float(item.velocity)) for item in items]
     timing = timing if timing is not None else BatchTiming()
     if workers <= 1 or len(tasks) <= 1:
-        for item, (path, velocity) in zip(items, tasks):
-            timing.image_started(time.monotonic())
-            records = measure_file(path, velocity, options, instances)
-            timing.image_done()
-            yield attach_references(records, item)
+        import cv2
+
+        # One worker is one core: OpenCV's own thread pool would take the other ones.
+        cv_threads = cv2.getNumThreads()
+        cv2.setNumThreads(1)
+        try:
+            for item, (path, velocity) in zip(items, tasks):
+                timing.image_started(time.monotonic())
+                records = measure_file(path, velocity, options, instances)
+                timing.image_done()
+                yield attach_references(records, item)
+        finally:
+            cv2.setNumThreads(cv_threads)
         return
     context, cv_threads = _worker_context()
     try:

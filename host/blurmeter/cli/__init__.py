@@ -63,7 +63,9 @@ def _install_signal_handlers() -> dict:
     return previous
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The ``blurmeter`` parser; ``only``: register that one command (what ``main`` runs: the
+    other commands' modules, the rig's and the window's among them, cost a batch ~0.2 s to import)."""
     parser = argparse.ArgumentParser(
         prog="blurmeter",
         description=(
@@ -76,7 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"blurmeter {__version__} ({describe()})")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for name in _COMMANDS:
+    for name in ((only,) if only in _COMMANDS else _COMMANDS):
         module = importlib.import_module(f"{__name__}.{name}")
         module.register(sub)
     return parser
@@ -85,7 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     import signal
 
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)
     # The window has its own close path (and Qt's loop would hold a Python handler back).
     previous = _install_signal_handlers() if args.command != "gui" else {}
