@@ -18,10 +18,13 @@ after: on a shared machine only the ratios of one run mean anything, and when ot
 keep both cores busy the kernel's per-session (autogroup) scheduling gives the command the
 same CPU share whatever its worker count, so the 2-worker ratio needs a quiet machine.
 
-    .venv/bin/python bench/batch.py [--dataset DIR] [--keep DIR] [--repeat 3]
+    .venv/bin/python bench/batch.py [--dataset DIR] [--keep DIR] [--repeat 3] [--before SRC]
 
 ``--dataset`` takes any dataset folder (e.g. one of the independent renderer's sets); by
-default 110 frames are simulated with the project's simulator.
+default 110 frames are simulated with the project's simulator. ``--before SRC`` also runs the
+same commands from another source tree (``SRC/host``, e.g. ``git archive main host | tar -x -C
+SRC``, with the compiled kernels copied in), interleaved in the same rounds: before and after
+measured in one run.
 """
 
 from __future__ import annotations
@@ -66,20 +69,26 @@ def in_process(paths: list[str]) -> float:
     return time.perf_counter() - t0
 
 
-def command(root: Path, out: Path, extra: list[str]) -> dict:
-    """One ``blurmeter batch`` run: wall s, CPU s of it and its workers, and its --json timing."""
+def command(root: Path, out: Path, extra: list[str], source: Path | None = None) -> dict:
+    """One ``blurmeter batch`` run: wall s, CPU s of it and its workers, and its --json timing
+    (None where an older command has none). ``source``: run that tree's code instead."""
+    env = dict(os.environ)
+    if source is not None:
+        env["PYTHONPATH"] = str(Path(source) / "host")
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     done = subprocess.run([sys.executable, "-m", "blurmeter.cli", "batch", str(root), "--out", str(out),
-                           "--quiet", "--json", *extra], check=True, capture_output=True, text=True)
+                           "--quiet", "--json", *extra], check=True, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-    return {"wall": wall, "cpu": cpu, **json.loads(done.stdout)["timing"]}
+    timing = json.loads(done.stdout).get("timing") or dict.fromkeys(
+        ("startup_s", "analysis_s", "figure_s", "images_per_s"))
+    return {"wall": wall, "cpu": cpu, **timing}
 
 
 def med(runs: list[dict], key: str) -> float:
-    values = [r[key] for r in runs if r[key] is not None]
+    values = [r[key] for r in runs if r.get(key) is not None]
     return statistics.median(values) if values else float("nan")
 
 
@@ -88,6 +97,8 @@ def main() -> int:
     ap.add_argument("--dataset", type=Path, default=None, help="an existing dataset folder to time")
     ap.add_argument("--keep", type=Path, default=None, help="simulate the dataset here and keep it")
     ap.add_argument("--repeat", type=int, default=3, help="interleaved rounds (medians reported)")
+    ap.add_argument("--before", type=Path, default=None, metavar="SRC",
+                    help="also time the commands of this source tree (SRC/host), in the same rounds")
     args = ap.parse_args()
 
     from blurmeter.datasets import load_dataset
@@ -102,12 +113,15 @@ def main() -> int:
             print(f"simulated 110 frames in {time.perf_counter() - t0:.1f} s -> {root}")
         paths = [str(item.path) for item in load_dataset(root).items]
         n = len(paths)
-        loop, runs = [], {key: [] for key in RUNS}
+        cases = {key: (extra, None) for key, extra in RUNS.items()}
+        if args.before is not None:
+            cases.update({f"before: {key}": (extra, args.before) for key, extra in RUNS.items()})
+        loop, runs = [], {key: [] for key in cases}
         # Interleaved rounds: the machine's load drifts, and each round sees every case alike.
         for _ in range(args.repeat):
             loop.append(in_process(paths))
-            for key, extra in RUNS.items():
-                runs[key].append(command(root, Path(tmp) / "out", extra))
+            for key, (extra, source) in cases.items():
+                runs[key].append(command(root, Path(tmp) / "out", extra, source))
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     from pipeline import floor_ratio
 
@@ -122,12 +136,23 @@ def main() -> int:
           f"{'figure s':>8} {'CPU s':>6}")
     print(f"{'one core in-process (imread + measure)':<44} {loop_s:7.2f} {loop_s:10.2f} {n / loop_s:7.1f}"
           f" {'-':>10} {'-':>8} {'-':>6}")
-    for label, rs in (("batch --workers 1 --no-figure", w1), ("batch --workers 2 --no-figure", w2),
-                      ("batch --workers 2 (calibration.png)", fig)):
-        figure = med(rs, "figure_s")
-        print(f"{label:<44} {med(rs, 'wall'):7.2f} {med(rs, 'analysis_s'):10.2f} {med(rs, 'images_per_s'):7.1f}"
-              f" {med(rs, 'startup_s'):10.2f} {'-' if figure != figure else f'{figure:.2f}':>8}"
-              f" {med(rs, 'cpu'):6.2f}")
+    labels = {"w1": "batch --workers 1 --no-figure", "w2": "batch --workers 2 --no-figure",
+              "w2 figure": "batch --workers 2 (calibration.png)"}
+
+    def cell(x: float, width: int, fmt: str = ".2f") -> str:
+        return f"{'-' if x != x else format(x, fmt):>{width}}"
+
+    for key, rs in runs.items():
+        label = key.replace(key.removeprefix("before: "), labels[key.removeprefix("before: ")])
+        print(f"{label:<44} {cell(med(rs, 'wall'), 7)} {cell(med(rs, 'analysis_s'), 10)} "
+              f"{cell(med(rs, 'images_per_s'), 7, '.1f')} {cell(med(rs, 'startup_s'), 10)} "
+              f"{cell(med(rs, 'figure_s'), 8)} {cell(med(rs, 'cpu'), 6)}")
+    if args.before is not None:
+        b1, b2, bf = runs["before: w1"], runs["before: w2"], runs["before: w2 figure"]
+        print(f"before -> after, whole command: workers 1 {med(b1, 'wall') / med(w1, 'wall'):.2f}x faster, "
+              f"workers 2 {med(b2, 'wall') / med(w2, 'wall'):.2f}x, with the figure "
+              f"{med(bf, 'wall') / med(fig, 'wall'):.2f}x; CPU {med(b1, 'cpu') / med(w1, 'cpu'):.2f}x less "
+              f"(1 worker); before, 2 vs 1 worker {med(b1, 'wall') / med(b2, 'wall'):.2f}x")
     print(f"{'analyze / FFT-only floor (bench/pipeline.py)':<44} {an_ms:.2f} / {floor_ms:.2f} ms")
 
     speedup = med(w2, "images_per_s") / med(w1, "images_per_s")
