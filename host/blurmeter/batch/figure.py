@@ -1,8 +1,8 @@
 """``calibration.png`` of a batch, with matplotlib's import moved off the critical path.
 
-Importing matplotlib costs about as much CPU as drawing the figure twice (~0.4 s against
-~0.16 s). :func:`prefetch_matplotlib` starts that import in a thread while the workers
-analyse, so what is left after the analysis is the drawing alone.
+Importing matplotlib costs about as much CPU as drawing the figure twice (~0.45 s against
+~0.16 s). :func:`prefetch_matplotlib` starts that import in a thread while the worker
+processes analyse, so what is left after the analysis is the drawing alone.
 """
 
 from __future__ import annotations
@@ -20,13 +20,19 @@ _prefetch: threading.Thread | None = None
 
 
 def prefetch_matplotlib() -> None:
-    """Import matplotlib (Agg) in a thread; returns at once.
+    """Import matplotlib (Agg) in a thread while worker processes analyse; returns at once.
 
     Called once the first record is back, i.e. after the process pool has forked its
-    workers: forking while another thread holds an import lock could hang a child.
+    workers: forking while another thread holds an import lock could hang a child. Without
+    worker processes the analysis runs in this process, where the import's thread would
+    only take the interpreter lock from it: the import is then left to the figure.
     """
+    import multiprocessing
+
     global _prefetch
     if "matplotlib.backends.backend_agg" in sys.modules or (_prefetch is not None and _prefetch.is_alive()):
+        return
+    if not multiprocessing.active_children():
         return
 
     def load():
