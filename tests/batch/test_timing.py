@@ -1,11 +1,10 @@
 """The batch's time split (start-up, analysis, figure), judged on counts and order, not speed."""
 
 import math
-import time
 
 import pytest
 
-from blurmeter.batch import BatchTiming, process_start, run_batch
+from blurmeter.batch import BatchTiming, run_batch
 from blurmeter.datasets import load_dataset
 from blurmeter.pipeline import resolve_options
 
@@ -23,10 +22,6 @@ def test_the_rate_is_images_over_the_analysis_span_only():
 def test_no_analysis_gives_no_rate():
     t = BatchTiming(started=5.0)
     assert math.isnan(t.images_per_s) and math.isnan(t.startup_s)
-
-
-def test_the_process_started_before_now():
-    assert process_start() <= time.monotonic()
 
 
 @pytest.mark.parametrize("workers", [1, 2])

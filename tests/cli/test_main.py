@@ -48,3 +48,28 @@ def test_version(capsys):
 
     # Says which implementation runs the row stages (bug reports need it).
     assert f"row stages: {'compiled kernels' if backend() == 'compiled' else 'numpy'}" in out
+
+
+def test_a_command_starts_at_the_process_start_only_when_it_is_the_program(monkeypatch):
+    import time
+
+    import pytest
+
+    import blurmeter.cli as cli
+
+    started = cli._process_start()
+    assert started <= time.monotonic()
+    # Called with argv (embedded, as here): the command starts at the call, not at pytest's start.
+    before = time.monotonic()
+    try:
+        cli.main(["batch", "--help"])
+    except SystemExit:
+        pass
+    assert before <= cli.command_started() <= time.monotonic()
+    # As the program (argv from sys.argv), at the process's start: before anything it imported.
+    monkeypatch.setattr("sys.argv", ["blurmeter", "batch", "--help"])
+    try:
+        cli.main()
+    except SystemExit:
+        pass
+    assert cli.command_started() == pytest.approx(started, abs=0.05) and cli.command_started() < before

@@ -22,7 +22,7 @@ from .records import COLUMNS, RESULTS_COLUMNS, UNITS, Column, ImageRecord, read_
 from .reference import (REFERENCE_COLUMNS, REFERENCE_U_COLUMN, FitVelocities, attach_references,
                         fit_velocities, item_reference)
 from .summary import estimator_record, model_from_records, refusal_counts, summarize
-from .timing import BatchTiming, process_start
+from .timing import BatchTiming
 from .verdicts import judge_records
 from .writers import write_batch, write_batch_all
 
@@ -31,4 +31,4 @@ __all__ = ["COLUMNS", "RESULTS_COLUMNS", "UNITS", "Column", "ImageRecord", "read
            "fit_velocities", "item_reference", "analyze_file", "estimator_specs", "measure_file",
            "judge_records", "run_batch", "run_batch_multi", "estimator_record", "model_from_records",
            "refusal_counts", "summarize", "write_batch", "write_batch_all", "write_figure",
-           "BatchTiming", "process_start"]
+           "BatchTiming"]

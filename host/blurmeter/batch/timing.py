@@ -3,26 +3,10 @@
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass
 
-__all__ = ["BatchTiming", "process_start"]
-
-
-def process_start() -> float:
-    """``time.monotonic()`` at which this process started (interpreter start-up and imports
-    included), to 10 ms; now when the platform does not say (Linux does, in /proc)."""
-    now = time.monotonic()
-    try:
-        with open("/proc/self/stat") as fh:
-            # Field 22 (starttime, clock ticks after boot); the command name before it may hold spaces.
-            ticks = int(fh.read().rsplit(")", 1)[1].split()[19])
-        age = time.clock_gettime(time.CLOCK_BOOTTIME) - ticks / os.sysconf("SC_CLK_TCK")
-    except (OSError, ValueError, IndexError, AttributeError):
-        return now
-    # CLOCK_BOOTTIME and CLOCK_MONOTONIC differ by the time suspended: an age is the same on both.
-    return now - age if 0.0 <= age < 86400.0 else now
+__all__ = ["BatchTiming"]
 
 
 @dataclass

@@ -19,6 +19,37 @@ _COMMANDS = ("analyze", "batch", "calibrate", "estimate", "gui", "session", "rig
              "robustness", "sensitivity", "report")
 
 
+#: When the running command began (``time.monotonic()``), set by :func:`main`.
+_started: float | None = None
+
+
+def command_started() -> float:
+    """When the running command began: the process's start when :func:`main` runs as the
+    program (``argv`` from the command line: the interpreter and the imports are part of what
+    the user waits for), else when ``main`` was called (an embedding program, the tests)."""
+    import time
+
+    return _started if _started is not None else time.monotonic()
+
+
+def _process_start() -> float:
+    """``time.monotonic()`` at which this process started, to 10 ms; now when the platform
+    does not say (Linux does, in /proc)."""
+    import os
+    import time
+
+    now = time.monotonic()
+    try:
+        with open("/proc/self/stat") as fh:
+            # Field 22 (starttime, clock ticks after boot); the command name before it may hold spaces.
+            ticks = int(fh.read().rsplit(")", 1)[1].split()[19])
+        age = time.clock_gettime(time.CLOCK_BOOTTIME) - ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError, AttributeError):
+        return now
+    # CLOCK_BOOTTIME runs on through a suspend and CLOCK_MONOTONIC does not: an age is the same on both.
+    return now - age if 0.0 <= age < 86400.0 else now
+
+
 class CliError(Exception):
     """A user-facing error: printed as ``blurmeter: error: ...``, exit code 2."""
 
@@ -86,7 +117,10 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     import signal
+    import time
 
+    global _started
+    _started = _process_start() if argv is None else time.monotonic()
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(argv[0] if argv else None)
     args = parser.parse_args(argv)

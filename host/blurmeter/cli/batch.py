@@ -78,11 +78,11 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..batch import BatchTiming, process_start, run_batch, run_batch_multi, write_batch, write_batch_all
+    from ..batch import BatchTiming, run_batch, run_batch_multi, write_batch, write_batch_all
     from ..datasets import DatasetError, load_dataset
+    from . import command_started
 
-    # From the process's start: the interpreter and the imports are part of what a user waits for.
-    timing = BatchTiming(started=process_start())
+    timing = BatchTiming(started=command_started())
 
     options = options_from_args(args)
     specs = estimators_from_args(args, options=options)
