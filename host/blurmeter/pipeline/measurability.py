@@ -185,10 +185,11 @@ def marker_contrast(grey) -> MarkerContrast:
     """
     import cv2
 
-    g = np.asarray(grey, dtype=np.float32)
+    g = np.asarray(grey)
     if g.ndim != 2 or g.shape[0] < 6 or g.shape[1] < 6:
         return MarkerContrast(math.nan, math.nan, math.nan, math.nan)
-    sub = np.ascontiguousarray(g[::STEP, ::STEP])
+    # Subsampled before the conversion: the same float32 values, a ninth of the pixels converted.
+    sub = np.ascontiguousarray(g[::STEP, ::STEP], dtype=np.float32)
     smooth = cv2.blur(sub, (3, 3))
     flat = smooth.ravel()
     k, mid = int(0.005 * (flat.size - 1)), flat.size // 2
