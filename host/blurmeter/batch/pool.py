@@ -1,8 +1,9 @@
 """The batch's worker pool: every image read and measured in a worker, records in input order.
 
-A task is a file path and its velocity (never the image); a worker reads, analyses and
-judges-what-it-can once per image (the marker finder, contrast and clutter run inside
-``measure``) and sends back small records. The parent only collects them.
+A task is a file path and its velocity (never the image); a worker reads and measures each
+image once (the pipeline, the marker finder, the contrast and the clutter all run inside
+``measure``) and sends back small records. The parent only collects them: the verdicts that
+need the whole batch are made once every record is in (:mod:`.verdicts`).
 """
 
 from __future__ import annotations
