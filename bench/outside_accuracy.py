@@ -10,7 +10,9 @@ and profile, side by side with the project's own simulator (the paper scene
 and the varied rig, written once as files at the same seed, ``--sim-dir``). Every image is judged by
 ``blurmeter.measurement.measure``, the project's one verdict:
 
-* LOIO RMSE: leave-one-image-out, degree 2, on 0-1.0 and 0-0.7 m/s (nominal labels);
+* LOIO RMSE: leave-one-image-out, degree 2, on 0-1.0 and 0-0.7 m/s, against the
+  reference (the manifest's true speed, as the project calibrates since issue 14:
+  ``fit_inverse(..., level=nominal)``; ``--velocity nominal``: against the labels);
 * LOLO RMSE: leave-one-level-out: each level predicted by a fit on the others
   (the end levels are extrapolations);
 * blur RMS: value - true blur length (px), for estimators that measure a length;
@@ -20,12 +22,20 @@ and the varied rig, written once as files at the same seed, ``--sim-dir``). Ever
   model's 95 % prediction interval (1.96 sigma of ``CalibrationModel.estimate_many``);
 * bias per level: mean LOIO error (m/s) at each level.
 
+Besides the estimators, two **oracle floors** are calibrated the same way: the manifest's
+true blur length (``truth:blur-length``, px; how low any blur estimator can go when
+every image has its own exposure: render_lab draws 1/62-1/58 s in ``lab``, 1/66-1/55 s
+in ``harsh``) and that length over the image's exposure (``truth:blur/exposure``, px/s;
+what is left once the exposure is known). ``maq@auto`` is ``maq`` with
+``--crop-center auto`` (its default registration); any spec takes ``@auto``.
+
 Profiles: ``lab`` (the renderer's lab profile, a 62-85 mm card whose edges fall
 inside the paper's crop), ``labbig`` (lab with a 110-140 mm card), ``harsh``.
 Keep seeds >= 100 for reported figures (docs/evaluation.md §9). Minutes of
 work (110 images a profile): never a unit test.
 
     nice python bench/outside_accuracy.py --reuse lab=DIR --reuse harsh=DIR --json out.json
+    nice python bench/outside_accuracy.py --reuse lab=DIR --velocity nominal   # the labels
     nice python bench/outside_accuracy.py --out-root /tmp/outside --seed 100   # renders
 """
 
@@ -50,7 +60,7 @@ from blurmeter.estimators import estimator_from_spec, estimator_names
 from blurmeter.evaluation import SETTINGS
 from blurmeter.imageio import read_image
 from blurmeter.measurement import measure
-from blurmeter.pipeline import PipelineOptions
+from blurmeter.pipeline import PipelineOptions, resolve_options
 
 REPO = Path(__file__).resolve().parent.parent
 PROFILES = {
@@ -61,6 +71,26 @@ PROFILES = {
 SIM_SCENES = {"sim-paper": "default", "sim-varied": "varied"}
 Z95 = 1.959964
 PI_SIGMA_NOTE = "95 % = 1.96 x the model's 1-sigma prediction uncertainty"
+#: What no estimator measures: the renderer's truth, calibrated like an estimator's values.
+ORACLES = {
+    "truth:blur-length": ("px", "the manifest's true blur length"),
+    "truth:blur/exposure": ("px/s", "the true blur length over the image's own exposure"),
+}
+AUTO = "@auto"
+DEFAULT_ESTIMATORS = [*estimator_names(), "maq" + AUTO]
+
+
+def parse_spec(spec: str):
+    """``(estimator, options)`` of a bench spec: an estimator spec, ``@auto`` for --crop-center auto."""
+    base, auto = (spec[:-len(AUTO)], True) if spec.endswith(AUTO) else (spec, False)
+    options = resolve_options("reference", crop_center="auto") if auto else PipelineOptions()
+    return estimator_from_spec(base, options), options
+
+
+def _exposure_s(row: dict, default: float) -> float:
+    """The image's exposure (render_lab writes ``exposure_s=`` into ``effects``)."""
+    m = re.search(r"(?:^|;)exposure_s=([0-9.eE+-]+)", row.get("effects") or "")
+    return float(m.group(1)) if m else default
 
 
 def log(msg: str) -> None:
@@ -87,8 +117,11 @@ def render_outside(testkit: Path, out: Path, profile: str, seed: int, levels: st
 
 
 def measure_folder(folder: Path, name: str, estimators: list[str], columns=("actual_velocity", "blur_length_px"),
-                   source: str | None = None) -> dict:
-    """Measure every image of a set with a manifest (render_lab's, or blurmeter's with ``columns``)."""
+                   source: str | None = None, exposure_s: float = math.nan) -> dict:
+    """Measure every image of a set with a manifest (render_lab's, or blurmeter's with ``columns``).
+
+    ``exposure_s``: the exposure of images whose manifest does not give their own (the
+    simulator's fixed one)."""
     manifest = folder / "manifest.csv"
     try:
         rows = list(csv.DictReader(manifest.open(encoding="utf-8")))
@@ -97,16 +130,23 @@ def measure_folder(folder: Path, name: str, estimators: list[str], columns=("act
     missing = {"path", "velocity", *columns} - set(rows[0] if rows else ())
     if missing:
         raise SystemExit(f"error: {manifest} lacks the columns {', '.join(sorted(missing))}")
-    ests = {spec: estimator_from_spec(spec) for spec in estimators}
-    data = _empty(name, source or str(folder), ests)
+    ests = {spec: parse_spec(spec) for spec in estimators}
+    data = _empty(name, source or str(folder), [*ests, *ORACLES])
     t0 = time.monotonic()
     for i, row in enumerate(rows, 1):
         img = read_image(folder / row["path"])
         data["velocity"].append(float(row["velocity"]))
         data["velocity_actual"].append(float(row[columns[0]]))
         data["blur_px"].append(float(row[columns[1]]))
-        for spec, est in ests.items():
-            r = measure(img, estimator=est)      # the value and the project's one verdict (every guard)
+        exposure = _exposure_s(row, exposure_s)
+        for spec, value in (("truth:blur-length", data["blur_px"][-1]),
+                            ("truth:blur/exposure", data["blur_px"][-1] / exposure)):
+            data["values"][spec].append(value)
+            data["measurable"][spec].append(math.isfinite(value))
+            data["reasons"][spec].append("" if math.isfinite(value) else "no exposure in the manifest")
+        for spec, (est, options) in ests.items():
+            # The value and the project's one verdict (every guard), with the spec's crop.
+            r = measure(img, options, estimator=est)
             data["values"][spec].append(r.value)
             data["measurable"][spec].append(bool(r.measurable))
             data["reasons"][spec].append("" if r.measurable else (r.reason or "not measurable"))
@@ -143,16 +183,17 @@ def _empty(name: str, source: str, ests) -> dict:
 
 # -- figures ----------------------------------------------------------------------------------------
 
-def _loio(v, x, max_v):
+def _loio(v, x, max_v, nominal):
     try:
-        return fit_inverse(v, x, degree=2, max_velocity=max_v)
+        return fit_inverse(v, x, degree=2, max_velocity=max_v, level=nominal)
     except CalibrationError:
         return None
 
 
-def _lolo(v, v_act, x, max_v, pipeline):
-    """Leave-one-level-out: predictions and 95 % intervals of every held-out image."""
-    keys = np.round(v, 9)
+def _lolo(v, v_act, x, max_v, pipeline, nominal):
+    """Leave-one-level-out: predictions (scored against ``v``, the fit's own velocity) and
+    95 % intervals (against the true speed) of every held-out image."""
+    keys = np.round(nominal, 9)
     inside = keys <= (max_v + 1e-9 if max_v is not None else np.inf)
     err, covered = [], []
     for level in np.unique(keys[inside]):
@@ -161,12 +202,12 @@ def _lolo(v, v_act, x, max_v, pipeline):
         if not test.any():
             continue
         try:
-            fit = fit_inverse(v[train], x[train], degree=2)
+            fit = fit_inverse(v[train], x[train], degree=2, level=nominal[train])
         except CalibrationError:
             continue
         model = CalibrationModel.from_fit(fit, pipeline)
         est = model.estimate_many(x[test])
-        err.extend(est.velocity_mps - level)
+        err.extend(est.velocity_mps - v[test])
         half = Z95 * est.uncertainty_mps
         covered.extend(np.abs(est.velocity_mps - v_act[test]) <= half)
     err = np.asarray(err, dtype=float)
@@ -176,15 +217,26 @@ def _lolo(v, v_act, x, max_v, pipeline):
     return rmse, cov
 
 
-def figures(data: dict, spec: str) -> dict:
+def _is_length(spec: str) -> bool:
+    """Whether the values are a blur length comparable with the manifest's (px, not the MAQ)."""
+    if spec in ORACLES:
+        return False
+    est = parse_spec(spec)[0]
+    return est.unit == "px" and not est.pipeline_value
+
+
+def figures(data: dict, spec: str, velocity: str = "reference") -> dict:
+    """Every figure of one estimator (or oracle) on one set; ``velocity``: ``"reference"``
+    calibrates on and scores against each image's true speed, grouped by its nominal level
+    (the project's default since issue 14), ``"nominal"`` on the labels."""
     pipeline = PipelineOptions()
-    v = np.asarray(data["velocity"], dtype=float)
+    nominal = np.asarray(data["velocity"], dtype=float)
     v_act = np.asarray(data["velocity_actual"], dtype=float)
+    v = v_act if velocity == "reference" else nominal
     blur = np.asarray(data["blur_px"], dtype=float)
     raw = np.asarray(data["values"][spec], dtype=float)
     ok = np.asarray(data["measurable"][spec], dtype=bool)
     x = np.where(ok, raw, math.nan)
-    est = estimator_from_spec(spec)
     out = {"n_images": int(v.size), "n_refused": int((~ok).sum()), "refused": float(np.mean(~ok))}
     reasons = {}
     for r in data["reasons"][spec]:
@@ -193,23 +245,23 @@ def figures(data: dict, spec: str) -> dict:
             reasons[key] = reasons.get(key, 0) + 1
     out["refusal_reasons"] = dict(sorted(reasons.items(), key=lambda kv: -kv[1])[:3])
     for tag, max_v in (("full", None), ("07", 0.7)):
-        fit = _loio(v, x, max_v)
+        fit = _loio(v, x, max_v, nominal)
         out[f"loio_rmse_{tag}_mps"] = fit.cv_rmse if fit else math.nan
         if tag == "full":
             out["r2_full"] = fit.r2 if fit else math.nan
             bias = {}
             if fit is not None:
-                keys = np.round(fit.cv_true, 9)
+                keys = np.round(nominal[np.isfinite(v) & np.isfinite(x)], 9)   # fit_inverse's CV order
                 for level in np.unique(keys):
                     e = (fit.cv_predicted - fit.cv_true)[keys == level]
                     e = e[np.isfinite(e)]
                     bias[f"{level:.1f}"] = float(e.mean()) if e.size else math.nan
             out["bias_per_level_mps"] = bias
-        rmse, cov = _lolo(v, v_act, x, max_v, pipeline)
+        rmse, cov = _lolo(v, v_act, x, max_v, pipeline, nominal)
         out[f"lolo_rmse_{tag}_mps"] = rmse
         if tag == "full":
             out["pi95_coverage"] = cov
-    if est.unit == "px" and est.name != "maq":
+    if _is_length(spec):
         good = np.isfinite(x)
         out["blur_rms_px"] = float(np.sqrt(np.mean((x[good] - blur[good]) ** 2))) if good.any() else math.nan
         out["blur_max_px"] = float(np.max(np.abs(x[good] - blur[good]))) if good.any() else math.nan
@@ -281,12 +333,20 @@ def main(argv=None) -> int:
     ap.add_argument("--sim-dir", type=Path, default=None,
                     help="write the simulator's sets here once (as files, <scene>_s<seed>) and measure them from "
                          "there, so later runs skip the rendering (default: --out-root)")
-    ap.add_argument("--estimators", nargs="+", default=estimator_names(), metavar="NAME[:KEY=VALUE,...]")
+    ap.add_argument("--estimators", nargs="+", default=DEFAULT_ESTIMATORS, metavar="NAME[:KEY=VALUE,...][@auto]",
+                    help="estimator specs; @auto measures with --crop-center auto (default: every estimator "
+                         "and maq@auto)")
+    ap.add_argument("--velocity", choices=("reference", "nominal"), default="reference",
+                    help="calibrate on and score against each image's true speed (reference, the project's "
+                         "default) or the level labels (nominal, the tables before issue 15)")
     ap.add_argument("--json", type=Path, default=None, help="write every figure to this JSON file")
     ap.add_argument("--markdown", action="store_true", help="print the tables as Markdown")
     args = ap.parse_args(argv)
     for spec in args.estimators:
-        estimator_from_spec(spec)
+        try:
+            parse_spec(spec)
+        except ValueError as exc:
+            ap.error(f"--estimators {spec!r}: {exc}")
     reuse = {}
     for item in args.reuse:
         name, sep, folder = item.partition("=")
@@ -308,17 +368,22 @@ def main(argv=None) -> int:
     for name in args.sim:
         # Written as files once and read back like the outside sets: one reading path, one verdict.
         folder = sim_folder(args.sim_dir or args.out_root, name, args.seed, levels, args.per_level)
+        scene = SETTINGS[SIM_SCENES[name]].scene
         datasets.append(measure_folder(folder, name, args.estimators, ("velocity_actual", "blur_px"),
                                        f"blurmeter.sim {SETTINGS[SIM_SCENES[name]].name} scene, seed {args.seed} "
-                                       f"({folder})"))
+                                       f"({folder})", exposure_s=scene.exposure_s))
     log("fitting (LOIO, LOLO, intervals) ...")
-    results = {d["name"]: {e: figures(d, e) for e in args.estimators} for d in datasets}
+    rows = [*args.estimators, *ORACLES]
+    results = {d["name"]: {e: figures(d, e, args.velocity) for e in rows} for d in datasets}
     sets = [d["name"] for d in datasets]
-    print(f"outside yardstick, seed {args.seed}, {args.per_level} images/level, degree 2, nominal labels; "
+    labels = ("reference speed (the manifest's true speed, grouped by level)" if args.velocity == "reference"
+              else "nominal labels")
+    print(f"outside yardstick, seed {args.seed}, {args.per_level} images/level, degree 2, {labels}; "
           f"sets: " + "; ".join(f"{d['name']} = {d['source']}" for d in datasets))
-    print_tables(results, sets, args.estimators, args.markdown)
+    print_tables(results, sets, rows, args.markdown)
     if args.json is not None:
-        doc = {"seed": args.seed, "per_level": args.per_level, "levels_mps": levels,
+        doc = {"seed": args.seed, "per_level": args.per_level, "levels_mps": levels, "velocity": args.velocity,
+               "oracles": {k: {"unit": u, "what": w} for k, (u, w) in ORACLES.items()},
                "sources": {d["name"]: d["source"] for d in datasets}, "results": results,
                "machine": os.uname().nodename, "date": time.strftime("%Y-%m-%d %H:%M %Z")}
         args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -77,8 +77,8 @@ def test_auto_registers_the_trailing_side_not_the_centroid():
     # removes the displacement that carries the signal; the trailing-end registration moves
     # the crop towards the trailing end as the blur grows (on the simulated rig by ~0.25 of
     # the blur length; a perfect registration would be 0.5, docs/method.md §2.1).
-    auto = resolve_options("reference", crop_center="auto")
-    centroid = resolve_options("reference", crop_center="auto", crop_auto="centroid")
+    auto = resolve_options("reference", crop_center="auto", crop_auto="trailing-end")
+    centroid = resolve_options("reference", crop_center="auto")      # the default since issue 15
     offsets = []
     for v in (0.3, 0.5, 0.7):
         sim = render_frame(v, seed=11)

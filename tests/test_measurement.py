@@ -109,10 +109,8 @@ def test_the_clutter_check_is_an_option():
 
 # -- item 6: guards that know the speed --------------------------------------------------------
 
-@pytest.fixture(scope="module")
-def sweep_model():
+def _sweep_model(opts):
     """A maq model of a simulated sweep, made as batch + calibrate make it."""
-    opts = resolve_options("reference")
     records = []
     for v in np.round(np.arange(0.0, 0.71, 0.1), 1):
         m = measure(_sim(float(v), 4).image, opts)
@@ -123,8 +121,21 @@ def sweep_model():
     return model_from_records(fit, opts, records, source="test"), opts
 
 
-def test_a_resting_dot_shifted_20_px_is_refused_or_read_as_rest(sweep_model):
-    model, opts = sweep_model
+@pytest.fixture(scope="module")
+def sweep_model():
+    return _sweep_model(resolve_options("reference"))
+
+
+@pytest.fixture(scope="module")
+def trailing_sweep_model():
+    """The offset measured at the smear's trailing end (``crop_auto="trailing-end"``), which
+    moves with the blur on the fixed crop."""
+    return _sweep_model(resolve_options("reference", crop_auto="trailing-end"))
+
+
+@pytest.mark.parametrize("which", ["sweep_model", "trailing_sweep_model"])
+def test_a_resting_dot_shifted_20_px_is_refused_or_read_as_rest(which, request):
+    model, opts = request.getfixturevalue(which)
     frame = _sim(0.0, 3).image
     for dx in (20, -20):
         m = measure(np.roll(frame, dx, axis=1), opts, model=model)
@@ -136,8 +147,13 @@ def test_a_resting_dot_shifted_20_px_is_refused_or_read_as_rest(sweep_model):
     assert judged.measurable, judged.reason
 
 
-def test_the_offset_reference_follows_the_speed(sweep_model):
-    model, _ = sweep_model
+def test_the_offset_reference_follows_the_speed(sweep_model, trailing_sweep_model):
+    # The dot's centre at mid-exposure (the default anchor) stays where the trigger put it at
+    # every speed: one narrow band whatever the speed.
+    centred = sweep_model[0].offset_trend()
+    assert centred is not None and abs(centred.slope_px_per_mps) < 2
+    assert max(abs(x) for x in sweep_model[0].offset_band(0.0) + sweep_model[0].offset_band(0.7)) < 3
+    model, _ = trailing_sweep_model
     trend = model.offset_trend()
     assert trend is not None and trend.slope_px_per_mps > 5   # the trailing end moves with the blur
     lo0, hi0 = model.offset_band(0.0)

@@ -63,4 +63,5 @@ from .measurement import (  # noqa: E402
     ModelEstimate,
     estimate_with_model,
     measure,
+    measure_each,
 )

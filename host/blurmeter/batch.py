@@ -269,7 +269,7 @@ def measure_file(path: str, velocity: float, options=None, estimators=("maq",)) 
     """
     from .imageio import ImageReadError, read_image
 
-    from .measurement import measure
+    from .measurement import measure_each
 
     options = options if options is not None else _WORKER_OPTIONS
     estimators = _instances(estimators, options)
@@ -280,13 +280,8 @@ def measure_file(path: str, velocity: float, options=None, estimators=("maq",)) 
         return [ImageRecord(path=str(path), velocity=float(velocity), error=error, estimator=est.name,
                             params=None if est.pipeline_value else est.params())
                 for est in estimators]
-    records, facts = [], None
-    for est in estimators:
-        # What the crop holds is measured once per image, for every estimator.
-        m = measure(image, options, est, facts=facts)
-        facts = facts if m.facts.marker is None and facts is not None else m.facts
-        records.append(ImageRecord.of_measurement(m, path, velocity))
-    return records
+    # What the crop holds is measured once per image, for every estimator.
+    return [ImageRecord.of_measurement(m, path, velocity) for m in measure_each(image, options, estimators)]
 
 
 def judge_records(records: list[ImageRecord], options=None) -> None:

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["CropFacts", "Measurement", "ModelEstimate", "crop_facts", "estimate_with_model",
-           "estimator_class", "measure"]
+           "estimator_class", "measure", "measure_each"]
 
 
 def estimator_class(name: str):
@@ -224,6 +224,18 @@ def measure(image, options=None, estimator="maq", *, pipeline: bool = False, mea
                     needs_marker_alone=est.needs_marker_alone, no_value=own)
     m.measurable, m.reason = verdict.measurable, verdict.reason
     return m
+
+
+def measure_each(image, options, estimators, **kwargs) -> list[Measurement]:
+    """:func:`measure` of one image with every estimator of ``estimators`` (names, specs or
+    instances), in order; what the crop holds is measured once, for all of them.
+    ``kwargs`` go to every :func:`measure` call (``measurability``, ``model``, ...)."""
+    out, facts = [], None
+    for est in estimators:
+        m = measure(image, options, est, facts=facts, **kwargs)
+        facts = facts if m.facts.marker is None and facts is not None else m.facts
+        out.append(m)
+    return out
 
 
 @dataclass(frozen=True)

@@ -4,8 +4,9 @@
 same rig with a paper-sized card, measured by ``maq`` and ``blur-length`` through
 ``evaluation.sweep_values``. The asserts hold what is true of
 today's estimators (blur-length revision 3); issue 15's targets are NOT met on this rig yet
-(blur-length: LOIO 0.0118 / 0.0115 m/s against 0.008, 0.79 / 0.76 px RMS against 0.5; maq's LOIO
-RMSE is 0.37 m/s against 0.039 on the paper scene).
+(blur-length: LOIO 0.0118 / 0.0115 m/s against 0.008, 0.79 / 0.76 px RMS against 0.5; maq refuses
+the small cards' frames, whose crop holds the card's edges, and on the paper-sized card its LOIO
+RMSE is 0.12 m/s against 0.039 on the paper scene).
 Tighten the bounds when the estimators improve.
 """
 
@@ -61,11 +62,18 @@ def test_blur_length_on_a_paper_sized_card_measures_every_frame(big_card_sweep):
 
 
 def test_maq_on_the_varied_rig_today(sweep, big_card_sweep):
-    for data, bound in ((sweep, 0.6), (big_card_sweep, 0.2)):
-        v = np.array(data["velocity"])
-        x = np.array(data["values"]["maq"], dtype=float)
-        assert np.isfinite(x).all()
-        fit = fit_inverse(v, x, degree=2)
-        # 0.37 m/s (small and large cards) and 0.12 m/s (large cards) today, 0.039 on the paper scene:
-        # the card's edges and shadow in the crop move the MAQ (target for large cards: within 2x).
-        assert fit.cv_rmse <= bound and fit.r2 >= 0.8
+    # The sweep judges every frame with blurmeter.measure (the verdict of batch and estimate):
+    # where a small card's edges, the shadow or the rod are in the crop maq says no, with why.
+    reasons = sweep["reasons"]["maq"]
+    x = np.array(sweep["values"]["maq"], dtype=float)
+    refused = [r for r in reasons if r]
+    assert 3 <= len(refused) <= 9                       # 5 of 12 today (the small cards' edges)
+    assert all("holds more than the marker" in r for r in refused), refused
+    assert np.isnan(x[[bool(r) for r in reasons]]).all() and np.isfinite(x[[not r for r in reasons]]).all()
+    # On a paper-sized card the crop holds the marker alone: every frame is measured.
+    v = np.array(big_card_sweep["velocity"])
+    x = np.array(big_card_sweep["values"]["maq"], dtype=float)
+    assert not any(big_card_sweep["reasons"]["maq"]) and np.isfinite(x).all()
+    fit = fit_inverse(v, x, degree=2)
+    # 0.12 m/s today, 0.039 on the paper scene (target for large cards: within 2x, not met here).
+    assert fit.cv_rmse <= 0.2 and fit.r2 >= 0.8

@@ -116,15 +116,15 @@ def test_float_and_rgba_inputs_give_the_same_result_as_uint8():
 def test_auto_centre_on_an_off_centre_marker():
     frame = rig_frame(20, 2)
     shifted = np.roll(frame, (-150, 60), axis=(0, 1))   # marker now at (510, 570)
-    res = analyze(shifted, crop_center="auto")
+    res = analyze(shifted, crop_center="auto", crop_auto="trailing-end")
     # The trailing (right) end of the 20 px smear is registered: the crop sits ~10 px right.
     assert abs(res.crop.left + 200 - (510 + 10)) <= 3 and abs(res.crop.top + 200 - 570) <= 3
     assert res.ok
     # The fixed crop's geometry is recovered: same MAQ as the unshifted frame, and the
-    # legacy centroid option centres the smear instead.
-    assert res.maq == pytest.approx(analyze(frame, crop_center="auto").maq, abs=0.5)
-    centred = analyze(shifted, crop_center="auto", crop_auto="centroid")
-    assert abs(centred.crop.left + 200 - 510) <= 3
+    # default centroid registration centres the smear instead.
+    assert res.maq == pytest.approx(analyze(frame, crop_center="auto", crop_auto="trailing-end").maq, abs=0.5)
+    centred = analyze(shifted, crop_center="auto")
+    assert abs(centred.crop.left + 200 - 510) <= 3 and abs(centred.crop.top + 200 - 570) <= 3
 
 
 @pytest.mark.parametrize("image, kw, reason", [

@@ -86,7 +86,10 @@ def test_trailing_end_is_where_the_marker_was_when_the_shutter_opened(blur):
 
 def test_auto_crop_options_are_named_and_recorded():
     opts = resolve_options("reference", crop_center="auto")
-    assert (opts.crop_auto, opts.crop_motion) == ("trailing-end", "left")
+    # Since issue 15 the auto crop centres the dot at mid-exposure by default (the rig's trigger
+    # centres it there; docs/method.md §2.1); the trailing end is a named option.
+    assert (opts.crop_auto, opts.crop_motion) == ("centroid", "left")
+    assert resolve_options("reference", crop_auto="trailing-end").crop_auto == "trailing-end"
     with pytest.raises(ValueError, match="crop_auto"):
         resolve_options("reference", crop_auto="middle")
     # A model written before these options existed was made with the centroid.

@@ -10,7 +10,10 @@ it alone sets a floor of 0.01/√3 ≈ 0.0058 m/s.
 
 An estimator is named by its registry name or by a spec with constructor
 parameters, ``"blur-length:flicker_hz=0"`` (the pure box kernel), so one sweep
-compares variants of one estimator on the same images.
+compares variants of one estimator on the same images. Every image is judged by
+:func:`blurmeter.measurement.measure`, the verdict of every entry point (``batch``,
+``estimate``, sessions, the window): a value it refuses (no marker, a crop that holds
+more than the marker for ``maq``, ...) is left out of the fit and its reason recorded.
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ import numpy as np
 
 from ..calibration import CalibrationError, fit_inverse
 from ..estimators import estimator_from_spec  # re-exported: specs name the variants compared
+from ..measurement import measure_each
+from ..pipeline import PipelineOptions
 from ..sim import DEFAULT_SCENE, HARSH_SCENE, VARIED_SCENE, SceneConfig, VariedScene, encode_jpeg, image_seed, render_frame
 
 __all__ = ["SweepSetting", "SETTINGS", "sweep_values", "accuracy_study", "estimator_from_spec", "JITTER_FLOOR_MPS"]
@@ -81,9 +86,9 @@ def sweep_values(setting: SweepSetting, seed: int, estimators, *, levels=None, p
     dict
         ``velocity`` (nominal, m/s), ``velocity_actual`` (m/s), ``blur_px``
         (true smear, px), ``marker_xy`` (true centre at mid-exposure, px),
-        ``values[name]`` (NaN where not measurable) and ``reasons[name]``
-        (why not, else ""), one entry per image; ``params[name]`` is each
-        estimator's ``params()``.
+        ``values[name]`` (NaN where :func:`~blurmeter.measurement.measure` calls
+        the image not measurable) and ``reasons[name]`` (why not, else ""), one
+        entry per image; ``params[name]`` is each estimator's ``params()``.
     """
     levels = [round(0.1 * i, 10) for i in range(11)] if levels is None else list(levels)
     ests = {spec: estimator_from_spec(spec) for spec in estimators}
@@ -97,10 +102,9 @@ def sweep_values(setting: SweepSetting, seed: int, estimators, *, levels=None, p
             out["velocity_actual"].append(frame.velocity_mps)
             out["blur_px"].append(frame.blur_px)
             out["marker_xy"].append(frame.marker_xy)
-            for name, est in ests.items():
-                result = est.measure(img)
-                out["values"][name].append(result.value)
-                out["reasons"][name].append("" if result.measurable else (result.reason or "not measurable"))
+            for name, m in zip(ests, measure_each(img, PipelineOptions(), ests.values())):
+                out["values"][name].append(m.value if m.measurable else math.nan)
+                out["reasons"][name].append("" if m.measurable else (m.reason or "not measurable"))
             if progress is not None:
                 progress()
     return out
@@ -139,7 +143,7 @@ def accuracy_study(settings=("default", "harsh"), seeds=(1, 2, 3), estimators=("
                 except CalibrationError as exc:
                     row.update(cv_rmse_mps=math.nan, cv_mae_mps=math.nan, max_error_mps=math.nan,
                                p95_error_mps=math.nan, monotonic=False, error=str(exc))
-                if est.unit == "px" and est.name != "maq":
+                if est.unit == "px" and not est.pipeline_value:
                     ok = np.isfinite(x)
                     row["value_error_px_rms"] = float(np.sqrt(np.mean((x[ok] - blur[ok]) ** 2))) if ok.any() else math.nan
                 rows.append(row)

@@ -23,7 +23,10 @@ span so it is never extrapolated), the failure rate (share
 of not-measurable realisations), the clipped rate (share of the measured ones whose
 value left the clean span by more than 5 % of it, so their m/s drift saturated at the
 span's end) and, for ``maq``, the per-stage valid ratios
-η (spec §4.4).
+η (spec §4.4). Every realisation is judged by :func:`blurmeter.measurement.measure`, the
+verdict of every entry point, so a failure here is what ``batch`` would call
+``measurable=no`` (the estimator's own refusal, no marker in the crop, a crop that holds
+more than the marker for ``maq``, ...).
 """
 
 from __future__ import annotations
@@ -36,7 +39,8 @@ import numpy as np
 
 from ..calibration import CalibrationError, fit_inverse
 from ..estimators import get_estimator
-from ..pipeline import analyze, apply_crop, crop_box, resolve_options, to_grey
+from ..measurement import measure_each
+from ..pipeline import apply_crop, crop_box, resolve_options, to_grey
 from ..sim import encode_jpeg
 
 __all__ = ["NOISE_LEVELS", "LADDERS", "perturb", "robustness_study"]
@@ -137,6 +141,11 @@ def _calibrator(velocity, values):
     return _Calibrator(fit, float(finite.min()), float(finite.max()))
 
 
+def _measure_all(image, ests: dict, options) -> dict:
+    """Every estimator's :class:`~blurmeter.measurement.Measurement` of one image, by name."""
+    return dict(zip(ests, measure_each(image, options, ests.values())))
+
+
 def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise",), *, repeats: int = 10,
                      seed: int = 0, options=None, steps: dict | None = None,
                      progress: Callable[[], object] | None = None) -> dict:
@@ -156,7 +165,10 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
     opts = options if options is not None else resolve_options("reference")
     ests = {n: get_estimator(n, opts) for n in estimators}
     velocity = [im.velocity for im in images]
-    clean = {n: [e.measure(im.image).value for im in images] for n, e in ests.items()}
+    clean = {n: [] for n in ests}
+    for im in images:
+        for n, m in _measure_all(im.image, ests, opts).items():
+            clean[n].append(m.value if m.measurable else math.nan)
     calib = {n: _calibrator(velocity, clean[n]) for n in ests}
     out = {"clean": clean, "velocity": velocity, "images": [im.path for im in images], "ladders": {}}
     for ladder in ladders:
@@ -176,18 +188,14 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
                     img, m = perturb(im.image, ladder, step, rng, opts)
                     if m:
                         metrics.append(m)
-                    for n, est in ests.items():
-                        if n == "maq":
-                            res = analyze(img, options=opts)
-                            value, ok = res.maq, res.ok
-                            acc[n]["valid"].append([res.valid[s] for s in ("mape", "rope", "maq")])
-                        else:
-                            res = est.measure(img)
-                            value, ok = res.value, res.measurable
+                    for n, m in _measure_all(img, ests, opts).items():
                         a = acc[n]
-                        if not ok:
+                        if ests[n].pipeline_value:
+                            a["valid"].append([m.valid[s] for s in ("mape", "rope", "maq")])
+                        if not m.measurable:
                             a["fail"] += 1
                             continue
+                        value = m.value
                         a["values"].append(value)
                         c = clean[n][ii]
                         if math.isfinite(c):

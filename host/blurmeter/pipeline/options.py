@@ -67,14 +67,19 @@ class PipelineOptions:
         D4. ``"inclusive"``: the script's ``round(c - (S-1)/2) ... round(c + (S-1)/2)``
         with both ends included (S = 401 gives the script's 400 ± both ends);
         ``"half-open"``: exactly S px starting at ``round(c - S/2)``.
-    crop_auto : {"trailing-end", "centroid"}
-        How ``crop_center="auto"`` places the crop (only then used). The MAQ
-        depends on where the smear sits in the crop, so ``"trailing-end"``
-        registers the end of the smear where the marker was when the shutter
-        opened to where a resting marker centred in the crop has its edge: it
-        corrects trigger jitter and keeps the smear's extent, which carries the
-        signal. ``"centroid"`` (blurmeter <= 0.1 behaviour) centres the smear and
-        removes that displacement.
+    crop_auto : {"centroid", "trailing-end"}
+        How ``crop_center="auto"`` places the crop, and which point of the marker
+        the marker offset (measurability check 3) measures on any crop.
+        ``"centroid"`` (default since issue 15; blurmeter <= 0.1 behaviour) centres
+        the crop on the marker's centre at mid-exposure: the registration of a rig
+        whose trigger centres the dot at mid-exposure (the rig's automatic trigger
+        delay, the simulated rig, the independent renderer), and on a ±20 px jittered
+        outside sweep the one that calibrates like the unjittered fixed crop
+        (docs/evaluation.md §6a). ``"trailing-end"`` registers the end of the smear
+        where the marker was when the shutter opened to where a resting marker
+        centred in the crop has its edge: for a rig whose shutter opens with the
+        marker at a fixed place; it keeps the smear's extent, which then carries
+        the signal.
     crop_motion : {"left", "right"}
         Direction the marker moves in the image (the rig's rod turns so that it
         moves left; the simulated rig's default): the trailing end is then the
@@ -143,7 +148,7 @@ class PipelineOptions:
     crop_anchor: str = "center"
     crop_size: Any = 401
     crop_ends: str = "inclusive"
-    crop_auto: str = "trailing-end"
+    crop_auto: str = "centroid"
     crop_motion: str = "left"
     invert: bool = True
     zscore_ddof: int = 1
