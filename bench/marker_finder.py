@@ -97,15 +97,15 @@ def _auto_pair(fixed_set: Path, jittered_set: Path, workers: int) -> int:
     rows = []
     for label, folder, opts in (("fixed crop, unjittered", fixed_set, resolve_options("reference")),
                                 ("fixed crop, jittered", jittered_set, resolve_options("reference")),
-                                ("auto crop, jittered", jittered_set,
+                                ("auto crop (default), jittered", jittered_set,
                                  resolve_options("reference", crop_center="auto")),
-                                ("auto crop_auto=centroid, jit.", jittered_set,
-                                 resolve_options("reference", crop_center="auto", crop_auto="centroid"))):
+                                ("auto crop_auto=trailing-end, jit.", jittered_set,
+                                 resolve_options("reference", crop_center="auto", crop_auto="trailing-end"))):
         report, refused, n = _calibration(folder, opts, workers)
         rows.append((label, report.full.cv_rmse, report.restricted.cv_rmse, refused, n))
-    print(f"{'maq calibration':<32}{'LOIO RMSE 0-1.0':>17}{'0-0.7':>9}{'refused':>10}")
+    print(f"{'maq calibration':<36}{'LOIO RMSE 0-1.0':>17}{'0-0.7':>9}{'refused':>10}")
     for label, full, restricted, refused, n in rows:
-        print(f"{label:<32}{full:>15.4f}  {restricted:>9.4f}{refused:>6}/{n}")
+        print(f"{label:<36}{full:>15.4f}  {restricted:>9.4f}{refused:>6}/{n}")
     base = rows[0]
     for auto in rows[2:]:
         print(f"{auto[0]} / fixed (unjittered): {auto[1] / base[1]:.3f} (0-1.0), "

@@ -16,8 +16,10 @@ and the varied rig, written once as files at the same seed, ``--sim-dir``). Ever
 * LOLO RMSE: leave-one-level-out: each level predicted by a fit on the others
   (the end levels are extrapolations);
 * blur RMS: value - true blur length (px), for estimators that measure a length;
-* refused: share of images the estimator calls not measurable (their values are
-  left out of every fit);
+* refused: share of images not measurable as ``batch`` judges the folder (their values
+  are left out of every fit): each image by ``blurmeter.measurement.measure``, then, for
+  ``maq``, against the set's own MAQ validity and marker offsets at each speed
+  (``batch.judge_records``); ``refused_image``: by the image's own checks alone;
 * PI coverage: share of held-out images (LOLO) whose true speed lies inside the
   model's 95 % prediction interval (1.96 sigma of ``CalibrationModel.estimate_many``);
 * bias per level: mean LOIO error (m/s) at each level.
@@ -55,6 +57,7 @@ from pathlib import Path
 import numpy as np
 
 from blurmeter._jsonsafe import clean
+from blurmeter.batch import ImageRecord, judge_records
 from blurmeter.calibration import CalibrationError, CalibrationModel, fit_inverse
 from blurmeter.estimators import estimator_from_spec, estimator_names
 from blurmeter.evaluation import SETTINGS
@@ -132,6 +135,8 @@ def measure_folder(folder: Path, name: str, estimators: list[str], columns=("act
         raise SystemExit(f"error: {manifest} lacks the columns {', '.join(sorted(missing))}")
     ests = {spec: parse_spec(spec) for spec in estimators}
     data = _empty(name, source or str(folder), [*ests, *ORACLES])
+    data["image_measurable"] = {spec: [] for spec in ests}
+    records = {spec: [] for spec in ests}
     t0 = time.monotonic()
     for i, row in enumerate(rows, 1):
         img = read_image(folder / row["path"])
@@ -148,10 +153,17 @@ def measure_folder(folder: Path, name: str, estimators: list[str], columns=("act
             # The value and the project's one verdict (every guard), with the spec's crop.
             r = measure(img, options, estimator=est)
             data["values"][spec].append(r.value)
-            data["measurable"][spec].append(bool(r.measurable))
-            data["reasons"][spec].append("" if r.measurable else (r.reason or "not measurable"))
+            data["image_measurable"][spec].append(bool(r.measurable))
+            records[spec].append(ImageRecord.of_measurement(r, row["path"], float(row["velocity"])))
         if i % 22 == 0 or i == len(rows):
             log(f"[{name}] measured {i}/{len(rows)} images, {time.monotonic() - t0:.0f} s")
+    for spec, recs in records.items():
+        # As batch judges a folder: each image alone, then (maq) against the set's own MAQ
+        # validity and its marker offsets at each speed.
+        judge_records(recs)
+        data["measurable"][spec] = [r.usable for r in recs]
+        data["reasons"][spec] = ["" if r.usable else (r.reason or r.error or "not measurable").removeprefix("not measurable: ")
+                                  for r in recs]
     return data
 
 
@@ -238,6 +250,9 @@ def figures(data: dict, spec: str, velocity: str = "reference") -> dict:
     ok = np.asarray(data["measurable"][spec], dtype=bool)
     x = np.where(ok, raw, math.nan)
     out = {"n_images": int(v.size), "n_refused": int((~ok).sum()), "refused": float(np.mean(~ok))}
+    if spec in data.get("image_measurable", {}):
+        # Refused by the image's own checks alone (measure()), before the set-level ones of batch.
+        out["refused_image"] = float(np.mean(~np.asarray(data["image_measurable"][spec], dtype=bool)))
     reasons = {}
     for r in data["reasons"][spec]:
         if r:
@@ -271,7 +286,8 @@ def figures(data: dict, spec: str, velocity: str = "reference") -> dict:
 # -- printing ---------------------------------------------------------------------------------------
 
 METRICS = [
-    ("refused", "refused (share of images, measurable=no)", "{:7.0%}"),
+    ("refused", "refused (share of images, measurable=no, as batch judges the set)", "{:7.0%}"),
+    ("refused_image", "refused by each image's own checks alone (measure(), before the set-level ones)", "{:7.0%}"),
     ("loio_rmse_full_mps", "LOIO RMSE 0-1.0 m/s (m/s)", "{:7.4f}"),
     ("loio_rmse_07_mps", "LOIO RMSE 0-0.7 m/s (m/s)", "{:7.4f}"),
     ("lolo_rmse_full_mps", "LOLO RMSE 0-1.0 m/s (m/s)", "{:7.4f}"),

@@ -68,3 +68,24 @@ def test_sensitivity_variants_and_identity(images):
     half = next(r for r in theta if r["label"] == "theta x0.5")
     assert half["values"] == {"theta": 30.0}
     assert half["valid"]["maq"] <= base["valid"]["maq"]
+
+
+def test_noise_ladder_refusals_are_the_verdict_of_every_entry_point(images):
+    # Heavy noise buries the marker (contrast below 10x the noise): batch and estimate call
+    # such a frame not measurable, and so does the study (before issue 15 laplacian counted 0 %
+    # and maq only its frames without a valid MAQ). The drift still follows every value given.
+    from blurmeter.measurement import measure
+
+    out = robustness_study(images[1:3], ("laplacian", "maq"), ("noise",), steps={"noise": (0.0, 0.2)},
+                           repeats=1, seed=3)
+    clean, noisy = (s["estimators"] for s in out["ladders"]["noise"]["steps"])
+    assert clean["laplacian"]["failure_rate"] == 0 and clean["maq"]["failure_rate"] == 0
+    rng = np.random.default_rng(np.random.SeedSequence([3, 0, 1, 0, 0]))
+    img, _ = perturb(images[1].image, "noise", 0.2, rng, OPTS)
+    m = measure(img, OPTS, "laplacian")
+    assert not m.measurable and "contrast" in m.reason and math.isfinite(m.value)
+    for name in ("laplacian", "maq"):
+        e = noisy[name]
+        assert e["failure_rate"] == 1.0, (name, e)
+        assert e["no_value_rate"] < 1.0 and e["n_values"] == round((1 - e["no_value_rate"]) * e["n"])
+        assert math.isfinite(e["drift"]) and e["drift"] > 0

@@ -24,9 +24,10 @@ of not-measurable realisations), the clipped rate (share of the measured ones wh
 value left the clean span by more than 5 % of it, so their m/s drift saturated at the
 span's end) and, for ``maq``, the per-stage valid ratios
 η (spec §4.4). Every realisation is judged by :func:`blurmeter.measurement.measure`, the
-verdict of every entry point, so a failure here is what ``batch`` would call
-``measurable=no`` (the estimator's own refusal, no marker in the crop, a crop that holds
-more than the marker for ``maq``, ...).
+verdict of every entry point, so the failure rate is the share ``batch`` would call
+``measurable=no`` (the estimator's own refusal, a marker contrast below the threshold, no
+marker in the crop, a crop that holds more than the marker for ``maq``, ...); the drift
+follows every value the estimator gave, so the paper's figures stay as they were.
 """
 
 from __future__ import annotations
@@ -157,8 +158,14 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
         ``clean``: per estimator the clean values per image; ``ladders``: per
         ladder a list of step rows ``{"step", "metrics" (noise only, means),
         "estimators": {name: {"mean_value", "drift", "drift_mps", "failure_rate",
-        "n", "clipped_rate", "valid" (maq: mean η per stage)}}}``. ``clipped_rate``: share of
-        the measured realisations whose value left the clean images' span (by more than
+        "no_value_rate", "n", "n_values", "clipped_rate", "valid" (maq: mean η per stage)}}}``.
+        ``failure_rate``: share of the realisations :func:`~blurmeter.measurement.measure`
+        calls not measurable (what ``batch`` would mark ``measurable=no``);
+        ``no_value_rate``: share with no value at all (the estimator's own refusal, for
+        ``maq`` no valid MAQ: the failure rate before issue 15). The drift is the value's,
+        over the ``n_values`` realisations that have one, refused by a guard or not (the
+        paper's noise study follows the MAQ as the noise grows). ``clipped_rate``: share of
+        those whose value left the clean images' span (by more than
         :data:`SATURATION_MARGIN` of it), so their
         ``drift_mps`` is clipped to the span's end (saturated: a lower bound, not the drift).
     """
@@ -168,7 +175,7 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
     clean = {n: [] for n in ests}
     for im in images:
         for n, m in _measure_all(im.image, ests, opts).items():
-            clean[n].append(m.value if m.measurable else math.nan)
+            clean[n].append(m.value)
     calib = {n: _calibrator(velocity, clean[n]) for n in ests}
     out = {"clean": clean, "velocity": velocity, "images": [im.path for im in images], "ladders": {}}
     for ladder in ladders:
@@ -178,7 +185,8 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
         reps = repeats if random else 1
         rows = []
         for si, step in enumerate(ladder_steps):
-            acc = {n: {"values": [], "drift": [], "drift_mps": [], "fail": 0, "clipped": 0, "valid": []}
+            acc = {n: {"values": [], "drift": [], "drift_mps": [], "fail": 0, "no_value": 0, "clipped": 0,
+                       "valid": []}
                    for n in ests}
             metrics = []
             for ii, im in enumerate(images):
@@ -192,10 +200,11 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
                         a = acc[n]
                         if ests[n].pipeline_value:
                             a["valid"].append([m.valid[s] for s in ("mape", "rope", "maq")])
-                        if not m.measurable:
-                            a["fail"] += 1
-                            continue
+                        a["fail"] += not m.measurable
                         value = m.value
+                        if not math.isfinite(value):
+                            a["no_value"] += 1
+                            continue
                         a["values"].append(value)
                         c = clean[n][ii]
                         if math.isfinite(c):
@@ -211,6 +220,8 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
             total = len(images) * reps
             for n, a in acc.items():
                 entry = {"n": total, "failure_rate": a["fail"] / total if total else math.nan,
+                         "no_value_rate": a["no_value"] / total if total else math.nan,
+                         "n_values": len(a["values"]),
                          "mean_value": float(np.mean(a["values"])) if a["values"] else math.nan,
                          "drift": float(np.mean(a["drift"])) if a["drift"] else math.nan,
                          "drift_mps": float(np.mean(a["drift_mps"])) if a["drift_mps"] else math.nan,
