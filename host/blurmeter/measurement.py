@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = ["CropFacts", "Measurement", "ModelEstimate", "crop_facts", "estimate_with_model",
-           "estimator_class", "measure", "measure_each"]
+           "estimator_class", "measure", "measure_each", "value_name"]
 
 
 def estimator_class(name: str):
@@ -30,6 +30,12 @@ def estimator_class(name: str):
     from .estimators import ESTIMATORS, Estimator
 
     return ESTIMATORS.get(name, Estimator)
+
+
+def value_name(name: str) -> str:
+    """What an estimator's values are called in tables and reports: ``MAQ`` for the
+    pipeline's own value (the paper's name), else the estimator's name."""
+    return "MAQ" if estimator_class(name).pipeline_value else name
 
 
 @dataclass(frozen=True)

@@ -325,20 +325,25 @@ def run(args: argparse.Namespace) -> int:
 def _value_label(model) -> tuple[str, str]:
     """What the model's values are called in tables: ``("MAQ", "px")`` or the estimator's name and unit."""
     est = model.estimator
-    return ("MAQ" if est["name"] == "maq" else est["name"]), est["unit"]
+    from ..measurement import value_name
+
+    return value_name(est["name"]), est["unit"]
 
 
 def _print_report(args, records, skipped, report, model, pipeline_source) -> None:
     used = len(records) - skipped["error"] - skipped["no_velocity"]
     # "used" rows count in their level's total; only the fitted ones carry the calibration.
     fitted = used - skipped["no_maq"] - skipped["not_measurable"]
-    no_value = "a valid MAQ" if model.estimator["name"] == "maq" else f"a {model.estimator['name']} value"
+    from ..measurement import estimator_class
+
+    pipeline_value = estimator_class(model.estimator["name"]).pipeline_value
+    no_value = "a valid MAQ" if pipeline_value else f"a {model.estimator['name']} value"
     print(f"Results  {args.results}: {plural(len(records), 'row')}, {used} used, {fitted} in the fit "
           f"({skipped['error']} with errors skipped, {skipped['no_velocity']} without velocity, "
           f"{skipped['no_maq']} without {no_value}, {skipped['not_measurable']} not measurable)")
     print(f"Pipeline preset {model.pipeline['preset']!r} (from {pipeline_source})")
     name, unit = _value_label(model)
-    if model.estimator["name"] != "maq":
+    if not pipeline_value:
         print(f"Estimator {name} ({unit})")
     print()
     mean_h, sd_h = f"{name} mean [{unit}]", f"{name} sd [{unit}]"

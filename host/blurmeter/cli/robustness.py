@@ -94,7 +94,8 @@ def run(args: argparse.Namespace) -> int:
                                 "pooled": [r.to_dict() for r in stages["pooled"]]},
            "cnr": cnr_rows, **study,
            "units": {"drift": "estimator unit", "drift_mps": "m/s", "psnr_db": "dB", "snr_db": "dB",
-                     "velocity": "m/s", "failure_rate": "fraction", "valid": "fraction of rows"}}
+                     "velocity": "m/s", "failure_rate": "fraction", "no_value_rate": "fraction",
+                     "valid": "fraction of rows"}}
     path = write_study(Path(out) / "robustness.json", "robustness", doc)
     if args.json:
         print(to_json(doc, kind="robustness"))

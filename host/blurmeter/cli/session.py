@@ -368,19 +368,23 @@ def _print_session(doc: dict, summary: dict | None, elapsed: float | None) -> No
     print(f"Rig {doc['rig'] or '-'}   camera {doc['camera'] or '-'}   "
           f"{doc['captures']}/{doc['planned']} images, {doc['unusable']} unusable, "
           f"{doc['delay_trials']} delay probes, {doc['failed_attempts']} failed shots")
+    from ..measurement import estimator_class
+
     est = doc["estimator"]
+    # The MAQ pipeline runs for every estimator: its own value needs no second column.
+    own = estimator_class(est["name"]).pipeline_value
     print(f"Estimator {est['name']} ({est['unit']})"
-          + ("" if est["name"] == "maq" else ": the calibration is fitted on its values"))
+          + ("" if own else ": the calibration is fitted on its values"))
     if summary is not None and summary.get("velocity_source"):
         print(_velocity_line(summary, doc.get("reference_u_mps")))
     print()
     # The estimator's mean beside the MAQ's (the MAQ pipeline runs for every estimator).
-    extra = "" if est["name"] == "maq" else f"{est['name'] + ' [' + est['unit'] + ']':>20}"
+    extra = "" if own else f"{est['name'] + ' [' + est['unit'] + ']':>20}"
     print(f" level [m/s]  dir  images  measured [m/s]  reference [m/s]  stable sd [mm/s]  delay [ms]"
           f"  MAQ mean [px]{extra}  status")
     for lv in doc["levels"]:
         status = lv["status"] + (f": {lv['reason']}" if lv["reason"] else "")
-        value = "" if est["name"] == "maq" else _f(lv["value_mean"], ".2f", 20)
+        value = "" if own else _f(lv["value_mean"], ".2f", 20)
         sd = lv.get("stable_sd_mps")
         print(f"{_f(lv['velocity'], '.3f', 12)}  {lv['direction']:<4}{lv['captured']:>4}/{lv['planned']:<4}"
               f"{_f(lv['measured_mean_mps'], '.4f', 14)}{_f(lv.get('reference_mean_mps'), '.4f', 17)}"

@@ -36,6 +36,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..measurement import estimator_class, value_name
 from ._report_html import Raw, fmt, image, pct, plot, png, plt as _plt, round_text, table as _table
 
 __all__ = ["build_report", "ReportError", "find_inputs", "PAPER_CNR_LOSS_PCT"]
@@ -128,7 +129,9 @@ def _batch_section(folder: Path, tick) -> str:
     for name, part in per.items():
         path = folder / f"results-{name}.csv"
         if path.is_file():
-            parts.append(_one_batch(folder, path, part, tick, overlays=(name == "maq"), title=name))
+            # Overlays draw the MAQ pipeline's rows: only for the estimator whose value they are.
+            parts.append(_one_batch(folder, path, part, tick, overlays=estimator_class(name).pipeline_value,
+                                    title=name))
     return "\n".join(parts)
 
 
@@ -163,7 +166,7 @@ def _one_batch(folder: Path, results: Path, summary: dict, tick, *, overlays: bo
     x = np.array([_f(r[col]) if keep else math.nan for r, keep in zip(rows, measured)])
     est = summary.get("estimator") or {"name": "maq", "unit": "px"}
     unit = est["unit"]
-    label = est["name"] if est["name"] != "maq" else "MAQ"
+    label = value_name(est["name"])
     parts = [f"<h2>Batch{': ' + html.escape(title) if title else ''} — {html.escape(str(results))}</h2>",
              _counts_paragraph(counts, summary, est)]
     fits = {}

@@ -124,6 +124,7 @@ def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: flo
 
     from ..batch import estimator_record, fit_velocities
     from ..calibration import CalibrationError, calibrate
+    from ..measurement import estimator_class
     from .store import capture_reference
 
     if degree == 0:
@@ -137,7 +138,8 @@ def fit_model(folder: Path, captures, options, *, degree: int, max_velocity: flo
         return None, (f"the captures hold {', '.join(sorted(names))} values, not "
                       f"{estimator['name']} values")
     if not any(r.usable for r in ok):
-        return None, f"no measurable capture with a {'MAQ' if estimator['name'] == 'maq' else 'value'}"
+        what = "MAQ" if estimator_class(estimator["name"]).pipeline_value else "value"
+        return None, f"no measurable capture with a {what}"
     fv = fit_velocities(ok, velocity, what="the session")
     q = np.array([r.reading if r.usable else math.nan for r in ok], dtype=float)
     w = np.array([r.valid_maq for r in ok], dtype=float)
