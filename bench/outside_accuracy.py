@@ -256,7 +256,7 @@ def figures(data: dict, spec: str, velocity: str = "reference") -> dict:
     reasons = {}
     for r in data["reasons"][spec]:
         if r:
-            key = re.sub(r"\d+(?:[.,–-]\d+)*", "#", r.split(":")[0])[:100]
+            key = re.sub(r"-?\d+(?:[.,–-]\d+)*", "#", r.split(":")[0])[:100]
             reasons[key] = reasons.get(key, 0) + 1
     out["refusal_reasons"] = dict(sorted(reasons.items(), key=lambda kv: -kv[1])[:3])
     for tag, max_v in (("full", None), ("07", 0.7)):

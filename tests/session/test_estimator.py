@@ -113,9 +113,16 @@ def test_captures_record_the_batch_marker_offset_and_the_model_checks_it(run_ses
     caps = check_folder(view)
     offsets = _crop_offsets(caps)
     assert all(math.isfinite(o) for o in offsets)
-    # The batch convention (the pipeline's finder on the crop, resting-marker anchor) is not the
-    # auto delay's smear centre: the trailing end moves with the blur.
-    assert offsets != pytest.approx([c["marker_offset_px"] for c in caps], abs=0.5)
+    # The batch convention (the pipeline's finder on the crop, the crop_auto anchor) is since issue 15
+    # by default the dot's centre at mid-exposure, which is what the auto delay centres: one point.
+    assert offsets == pytest.approx([c["marker_offset_px"] for c in caps], abs=0.5)
+    # The trailing-end anchor (the former default) moves with the blur: there they differ.
+    from blurmeter.pipeline import analyze, resolve_options
+
+    trailing = resolve_options("reference", crop_auto="trailing-end")
+    fast = caps[3]                                    # 0.6 m/s
+    end = analyze(cv2.imread(str(run.folder / fast["file"]))[:, :, ::-1], options=trailing).marker_offset_px
+    assert abs(end - fast["marker_offset_px"]) > 3
     view.close()
     doc, rows, model = _export(run.folder, capsys)
     assert [float(r["marker_offset_px"]) for r in rows] == pytest.approx(offsets)
