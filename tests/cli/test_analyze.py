@@ -47,9 +47,13 @@ def test_options_and_crop_flags_reach_the_pipeline(frames, capsys):
                  "--crop-center", "auto", "--option", "theta=30", "--preset", "reference"]) == 0
     entry = json.loads(capsys.readouterr().out)["images"][0]
     assert entry["crop"]["width"] == 201 and entry["options"]["theta"] == 30.0
-    assert abs(entry["crop"]["left"] + 100 - (450 + 15)) <= 3  # the 30 px smear's trailing end registered
+    assert abs(entry["crop"]["left"] + 100 - 450) <= 3  # the 30 px smear centred (the default registration)
     q = [v for v in entry["rows"]["q"] if v is not None]
     assert q and max(abs(v) for v in q) <= 30
+    assert main(["analyze", str(frames[1]), "--json", "--crop-size", "201", "--crop-center", "auto",
+                 "--option", "crop_auto=trailing-end"]) == 0
+    entry = json.loads(capsys.readouterr().out)["images"][0]
+    assert abs(entry["crop"]["left"] + 100 - (450 + 15)) <= 3  # the smear's trailing end registered
 
 
 def test_unknown_option_is_a_user_error(frames, capsys):
