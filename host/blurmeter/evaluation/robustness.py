@@ -23,7 +23,11 @@ span so it is never extrapolated), the failure rate (share
 of not-measurable realisations), the clipped rate (share of the measured ones whose
 value left the clean span by more than 5 % of it, so their m/s drift saturated at the
 span's end) and, for ``maq``, the per-stage valid ratios
-η (spec §4.4).
+η (spec §4.4). Every realisation is judged by :func:`blurmeter.measurement.measure`, the
+verdict of every entry point, so the failure rate is the share ``batch`` would call
+``measurable=no`` (the estimator's own refusal, a marker contrast below the threshold, no
+marker in the crop, a crop that holds more than the marker for ``maq``, ...); the drift
+follows every value the estimator gave, so the paper's figures stay as they were.
 """
 
 from __future__ import annotations
@@ -36,7 +40,8 @@ import numpy as np
 
 from ..calibration import CalibrationError, fit_inverse
 from ..estimators import get_estimator
-from ..pipeline import analyze, apply_crop, crop_box, resolve_options, to_grey
+from ..measurement import measure_each
+from ..pipeline import apply_crop, crop_box, resolve_options, to_grey
 from ..sim import encode_jpeg
 
 __all__ = ["NOISE_LEVELS", "LADDERS", "perturb", "robustness_study"]
@@ -137,6 +142,11 @@ def _calibrator(velocity, values):
     return _Calibrator(fit, float(finite.min()), float(finite.max()))
 
 
+def _measure_all(image, ests: dict, options) -> dict:
+    """Every estimator's :class:`~blurmeter.measurement.Measurement` of one image, by name."""
+    return dict(zip(ests, measure_each(image, options, ests.values())))
+
+
 def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise",), *, repeats: int = 10,
                      seed: int = 0, options=None, steps: dict | None = None,
                      progress: Callable[[], object] | None = None) -> dict:
@@ -148,15 +158,24 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
         ``clean``: per estimator the clean values per image; ``ladders``: per
         ladder a list of step rows ``{"step", "metrics" (noise only, means),
         "estimators": {name: {"mean_value", "drift", "drift_mps", "failure_rate",
-        "n", "clipped_rate", "valid" (maq: mean η per stage)}}}``. ``clipped_rate``: share of
-        the measured realisations whose value left the clean images' span (by more than
+        "no_value_rate", "n", "n_values", "clipped_rate", "valid" (maq: mean η per stage)}}}``.
+        ``failure_rate``: share of the realisations :func:`~blurmeter.measurement.measure`
+        calls not measurable (what ``batch`` would mark ``measurable=no``);
+        ``no_value_rate``: share with no value at all (the estimator's own refusal, for
+        ``maq`` no valid MAQ: the failure rate before issue 15). The drift is the value's,
+        over the ``n_values`` realisations that have one, refused by a guard or not (the
+        paper's noise study follows the MAQ as the noise grows). ``clipped_rate``: share of
+        those whose value left the clean images' span (by more than
         :data:`SATURATION_MARGIN` of it), so their
         ``drift_mps`` is clipped to the span's end (saturated: a lower bound, not the drift).
     """
     opts = options if options is not None else resolve_options("reference")
     ests = {n: get_estimator(n, opts) for n in estimators}
     velocity = [im.velocity for im in images]
-    clean = {n: [e.measure(im.image).value for im in images] for n, e in ests.items()}
+    clean = {n: [] for n in ests}
+    for im in images:
+        for n, m in _measure_all(im.image, ests, opts).items():
+            clean[n].append(m.value)
     calib = {n: _calibrator(velocity, clean[n]) for n in ests}
     out = {"clean": clean, "velocity": velocity, "images": [im.path for im in images], "ladders": {}}
     for ladder in ladders:
@@ -166,7 +185,8 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
         reps = repeats if random else 1
         rows = []
         for si, step in enumerate(ladder_steps):
-            acc = {n: {"values": [], "drift": [], "drift_mps": [], "fail": 0, "clipped": 0, "valid": []}
+            acc = {n: {"values": [], "drift": [], "drift_mps": [], "fail": 0, "no_value": 0, "clipped": 0,
+                       "valid": []}
                    for n in ests}
             metrics = []
             for ii, im in enumerate(images):
@@ -176,17 +196,14 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
                     img, m = perturb(im.image, ladder, step, rng, opts)
                     if m:
                         metrics.append(m)
-                    for n, est in ests.items():
-                        if n == "maq":
-                            res = analyze(img, options=opts)
-                            value, ok = res.maq, res.ok
-                            acc[n]["valid"].append([res.valid[s] for s in ("mape", "rope", "maq")])
-                        else:
-                            res = est.measure(img)
-                            value, ok = res.value, res.measurable
+                    for n, m in _measure_all(img, ests, opts).items():
                         a = acc[n]
-                        if not ok:
-                            a["fail"] += 1
+                        if ests[n].pipeline_value:
+                            a["valid"].append([m.valid[s] for s in ("mape", "rope", "maq")])
+                        a["fail"] += not m.measurable
+                        value = m.value
+                        if not math.isfinite(value):
+                            a["no_value"] += 1
                             continue
                         a["values"].append(value)
                         c = clean[n][ii]
@@ -203,6 +220,8 @@ def robustness_study(images, estimators=("maq", "blur-length"), ladders=("noise"
             total = len(images) * reps
             for n, a in acc.items():
                 entry = {"n": total, "failure_rate": a["fail"] / total if total else math.nan,
+                         "no_value_rate": a["no_value"] / total if total else math.nan,
+                         "n_values": len(a["values"]),
                          "mean_value": float(np.mean(a["values"])) if a["values"] else math.nan,
                          "drift": float(np.mean(a["drift"])) if a["drift"] else math.nan,
                          "drift_mps": float(np.mean(a["drift_mps"])) if a["drift_mps"] else math.nan,
