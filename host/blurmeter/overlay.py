@@ -50,7 +50,7 @@ def _legend(width: int, result, scale: float) -> np.ndarray:
     return band
 
 
-def render_overlay(result, scale: int = 2) -> np.ndarray:
+def render_overlay(result, scale: int = 2, legend: bool = True) -> np.ndarray:
     """Draw the per-row MAPE/ROPE/MAQ outputs of an analysis on its crop.
 
     Parameters
@@ -59,10 +59,14 @@ def render_overlay(result, scale: int = 2) -> np.ndarray:
         From :func:`blurmeter.pipeline.analyze`.
     scale : int
         Enlargement factor of the crop (nearest neighbour), >= 1.
+    legend : bool
+        Draw the legend band below the crop (a saved picture). The window draws its own
+        legend in its font instead: a band drawn into the image shrinks with the view and
+        was unreadable at display size.
 
     Returns
     -------
-    ndarray, shape (scale*H + legend, scale*W, 3), uint8
+    ndarray, shape (scale*H [+ legend], scale*W, 3), uint8
         RGB image. A result without a crop (e.g. the image was too small)
         gives a legend band carrying the reason only.
     """
@@ -97,6 +101,8 @@ def render_overlay(result, scale: int = 2) -> np.ndarray:
         a, b = px(min(max(c, 1.0), w), i), px(j, i)
         cv2.line(canvas, a, b, OVERLAY_COLOURS["maq"], max(1, scale // 2))
         cv2.circle(canvas, b, radius + 1, OVERLAY_COLOURS["j_hat"], -1)
+    if not legend:
+        return canvas
     return np.vstack([canvas, _legend(canvas.shape[1], result, max(1.0, scale / 2))])
 
 

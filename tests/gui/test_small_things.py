@@ -71,8 +71,8 @@ def test_too_few_levels_below_the_bound_still_shows_the_full_range_fit(make_wind
     want = calibrate(v, q, degree=2, max_velocity=0.7, partial=True)
     rows = {cal.table.item(r, 0).text(): r for r in range(cal.table.rowCount())}
     full = rows["deg 2, full"]
-    cv_col = [cal.table.horizontalHeaderItem(c).text() for c in range(cal.table.columnCount())].index(
-        "CV MAE m/s")
+    cv_col = [cal.table.horizontalHeaderItem(c).text().replace("\n", " ")
+              for c in range(cal.table.columnCount())].index("CV MAE m/s")
     assert cal.table.item(full, cv_col).text() == f"{want.full.cv_mae:.4f}"
     restricted = rows["deg 2, v ≤ 0.70"]
     assert cal.table.item(restricted, cv_col).text() == "—"

@@ -8,7 +8,7 @@ import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
 __all__ = ["Indicator", "ElidedLabel", "guard_wheel", "rig_indicators", "EstimatorChooser", "image_view", "fmt", "fmt_eta", "plain_units", "read_only_table",
-           "append_row"]
+           "append_row", "distinct_names"]
 
 _COLOURS = {"ok": "#1b8a3a", "warn": "#c27c00", "bad": "#c00000", "off": "#808080", "info": "#1f5fbf"}
 
@@ -39,8 +39,9 @@ class ElidedLabel(QtWidgets.QLabel):
     drawn cut with "…" (``text()`` stays whole; the tooltip shows it). A plain QLabel's size hint
     is its whole text, so one long file name widened the window by 500 px."""
 
-    def __init__(self, text: str = "", parent=None):
+    def __init__(self, text: str = "", parent=None, mode=QtCore.Qt.ElideMiddle):
         super().__init__(text, parent)
+        self.mode = mode  # ElideMiddle keeps a path's both ends; ElideRight a reading's start
         self.setSizePolicy(QtWidgets.QSizePolicy.Ignored, QtWidgets.QSizePolicy.Preferred)
         self.setToolTip(text)
 
@@ -59,9 +60,25 @@ class ElidedLabel(QtWidgets.QLabel):
 
         painter = QtGui.QPainter(self)
         rect = self.contentsRect()
-        shown = self.fontMetrics().elidedText(self.text(), QtCore.Qt.ElideMiddle, rect.width())
+        shown = self.fontMetrics().elidedText(self.text(), self.mode, rect.width())
         painter.setPen(self.palette().color(self.foregroundRole()))
         painter.drawText(rect, int(self.alignment() | QtCore.Qt.AlignVCenter), shown)
+
+
+def distinct_names(paths) -> list[str]:
+    """Short names that tell ``paths`` apart: the file name, with as many parent folders as it
+    takes to differ from every other path's (``0.2/1.jpg`` and ``0.4/1.jpg``, not two ``1.jpg``)."""
+    from pathlib import PurePath
+
+    parts = [PurePath(p).parts for p in paths]
+    names = []
+    for i, mine in enumerate(parts):
+        depth = 1
+        while depth < len(mine) and any(
+                j != i and other[-depth:] == mine[-depth:] and other != mine for j, other in enumerate(parts)):
+            depth += 1
+        names.append("/".join(mine[-depth:]))
+    return names
 
 
 def rig_indicators(s) -> dict:

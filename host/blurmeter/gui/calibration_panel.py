@@ -25,7 +25,7 @@ from PySide6 import QtCore, QtWidgets
 from ..calibration import CalibrationError, CalibrationModel, calibrate
 from ..imageio import read_image
 from . import dialogs
-from ._widgets import append_row, fmt, plain_units, read_only_table
+from ._widgets import ElidedLabel, append_row, distinct_names, fmt, plain_units, read_only_table
 from .presenters.analysis import measure_image
 from .workers import JobThread
 
@@ -39,8 +39,14 @@ _STYLE = {  # (degree, subset) -> pen
 }
 #: Redraws per second of the plot and table while fits keep arriving.
 REDRAW_HZ = 2
-_METRICS = ("fit", "levels", "images", "R²", "RMSE m/s", "CV MAE m/s", "CV RMSE m/s", "max |e| m/s",
-            "monotonic")
+# Two-line headers (name over unit): the nine columns fit beside the plot on a 1280 px screen.
+_METRICS = ("fit", "levels", "images", "R²", "RMSE\nm/s", "CV MAE\nm/s", "CV RMSE\nm/s", "max |e|\nm/s",
+            "mono-\ntonic")
+_METRIC_TIPS = ("degree and velocity range of the fit", "velocity levels fitted", "images fitted",
+                "R² of the level means", "RMSE of the level means, m/s",
+                "leave-one-level-out cross-validated mean absolute error, m/s",
+                "leave-one-level-out cross-validated RMSE, m/s", "largest |error| of an image, m/s",
+                "velocity rises with the value over the fitted span (else the curve cannot be inverted)")
 
 
 @dataclass
@@ -111,9 +117,9 @@ def _estimate_files(paths, options, model, estimator="maq"):
             # Only estimates: the model's estimator with the model's parameters.
             _result, reading, est, note = measure_image(read_image(path), options, estimator, model)
         except Exception as exc:  # one bad file must not lose the others' estimates
-            rows.append((path.name, math.nan, None, f"cannot read: {exc}"))
+            rows.append((str(path), math.nan, None, f"cannot read: {exc}"))
             continue
-        rows.append((path.name, reading.value, est, note or ""))
+        rows.append((str(path), reading.value, est, note or ""))
     return rows
 
 
@@ -169,7 +175,10 @@ class CalibrationPanel(QtWidgets.QWidget):
         self.plot.addItem(self.estimates_marks)
 
         self.table = read_only_table(_METRICS)
+        for c, tip in enumerate(_METRIC_TIPS):
+            self.table.horizontalHeaderItem(c).setToolTip(tip)
         self.table.horizontalHeader().setStretchLastSection(False)
+        self.table.setVerticalScrollBarPolicy(QtCore.Qt.ScrollBarAlwaysOff)
         self.table.itemSelectionChanged.connect(self._selected)
 
         self.max_velocity = QtWidgets.QDoubleSpinBox()
@@ -186,36 +195,62 @@ class CalibrationPanel(QtWidgets.QWidget):
         self.load_button.clicked.connect(self.load_model_dialog)
         self.estimate_button = QtWidgets.QPushButton("Estimate images…")
         self.estimate_button.clicked.connect(self._estimate_dialog)
-        self.model_label = QtWidgets.QLabel("No model loaded.")
-        self.model_label.setWordWrap(True)
-        self.message = QtWidgets.QLabel()
-        self.message.setWordWrap(True)
+        self.model_label = ElidedLabel("No model loaded.", mode=QtCore.Qt.ElideRight)  # whole: tooltip
+        # One line (whole text in the tooltip; each failed fit's reason is in its row's tooltip too).
+        self.message = ElidedLabel("", mode=QtCore.Qt.ElideRight)
+        self.message.setVisible(False)
 
         self.estimates = read_only_table(["image", "MAQ px", "v m/s", "± m/s", "note"],
                                          rows_selectable=False)
+        self._estimate_paths: list[str] = []  # full path of each estimates row
         self._label_axis(self.estimator)
 
         controls = QtWidgets.QHBoxLayout()
         controls.addWidget(QtWidgets.QLabel("restricted to"))
         controls.addWidget(self.max_velocity)
-        controls.addStretch(1)
-        for b in (self.save_button, self.load_button, self.estimate_button):
+        controls.addWidget(self.model_label, 1)
+        for b, tip in ((self.save_button, "Save the fit selected in the table as a model file (JSON) and "
+                                          "estimate with it"),
+                       (self.load_button, "Read a model file: every image opened or dropped gets its velocity"),
+                       (self.estimate_button, "Estimate the velocity of image files with the loaded model")):
+            b.setToolTip(tip)
             controls.addWidget(b)
+        # The four fits always in full; the estimates of opened images on a tab of their own
+        # (shown when they arrive), so neither squeezes the other to one row in a short dock.
+        self._fit_table_height()
+        self.tabs = QtWidgets.QTabWidget()
+        self.tabs.setDocumentMode(True)
+        self.tabs.addTab(self.table, "Fits")
+        self.tabs.addTab(self.estimates, "Estimates")
+        self.tabs.setTabToolTip(1, "Velocity of images opened or dropped on the window, with the loaded model")
         right = QtWidgets.QWidget()
         rl = QtWidgets.QVBoxLayout(right)
         rl.setContentsMargins(0, 0, 0, 0)
-        rl.addWidget(self.table, 2)
-        rl.addLayout(controls)
-        rl.addWidget(self.model_label)
         rl.addWidget(self.message)
-        rl.addWidget(self.estimates, 1)
+        rl.addWidget(self.tabs, 1)
         split = QtWidgets.QSplitter()
         split.addWidget(self.plot)
         split.addWidget(right)
-        split.setSizes([520, 480])
+        split.setSizes([480, 560])
+        split.setStretchFactor(0, 1)
+        # The controls and the model in one row across the panel: a short dock keeps its height
+        # for the fits.
         lay = QtWidgets.QVBoxLayout(self)
+        lay.setContentsMargins(4, 4, 4, 4)
+        lay.setSpacing(4)
+        lay.addLayout(controls)
         lay.addWidget(split)
         analysis.model_changed.connect(self._model_changed)
+
+    def _fit_table_height(self) -> None:
+        """Room for the header and the four fits, no less: the table never hides a fit."""
+        t = self.table
+        t.verticalHeader().setSectionResizeMode(QtWidgets.QHeaderView.Fixed)
+        t.verticalHeader().setDefaultSectionSize(t.fontMetrics().height() + 6)
+        t.resizeColumnsToContents()
+        header = t.horizontalHeader().sizeHint().height()
+        t.setMinimumHeight(header + len(_STYLE) * t.verticalHeader().defaultSectionSize()
+                           + 2 * t.frameWidth())
 
     # -- data in --------------------------------------------------------------------------
     def set_data(self, velocity, maq, valid=None, *, pipeline=None, source=None, estimator=None) -> None:
@@ -300,7 +335,9 @@ class CalibrationPanel(QtWidgets.QWidget):
         sub = "v ≤ " + fmt(self.fits.max_velocity, ".2f") if key[1] == "restricted" else "full"
         cells = [f"deg {key[0]}, {sub}"]
         if fit is None:
-            cells += ["—"] * (len(_METRICS) - 2) + [reason]
+            # The reason in full below the table and in the row's tooltip: as cell text it made
+            # the last column as wide as a sentence and pushed it out of sight.
+            cells += ["—"] * (len(_METRICS) - 2) + ["no fit"]
         else:
             # As many coefficients as levels: the curve passes through every level mean, so R²
             # and RMSE on the means say nothing. Only the cross-validated columns mean something.
@@ -310,6 +347,9 @@ class CalibrationPanel(QtWidgets.QWidget):
                       fmt(fit.cv_mae, ".4f"), fmt(fit.cv_rmse, ".4f"), fmt(fit.max_error, ".4f"),
                       "yes" if fit.monotonic else "NO"]
         r = append_row(self.table, cells)
+        if fit is None:
+            for c in range(len(cells)):
+                self.table.item(r, c).setToolTip(f"not fitted: {reason}")
         if fit is not None and fit.n_levels <= fit.degree + 1:
             for c in (3, 4):
                 self.table.item(r, c).setToolTip(
@@ -444,24 +484,34 @@ class CalibrationPanel(QtWidgets.QWidget):
 
     def _show_estimates(self, rows) -> None:
         xs, ys = [], []
-        for name, maq, est, note in rows:
+        for path, maq, est, note in rows:
             v = est.velocity_mps if est is not None else math.nan
             u = est.uncertainty_mps if est is not None else math.nan
             exact = est is not None and math.isfinite(v) and not math.isfinite(u)
-            cells = [name, fmt(maq, ".2f"), fmt(v, ".3f"), "no ± (exactly determined)" if exact else fmt(u, ".3f"),
+            cells = [path, fmt(maq, ".2f"), fmt(v, ".3f"), "no ± (exactly determined)" if exact else fmt(u, ".3f"),
                      note or ("in range" if est is not None else "")]
             append_row(self.estimates, cells)
+            self._estimate_paths.append(path)
             if est is not None and math.isfinite(v):
                 xs.append(v)
                 ys.append(maq)
+        # Names that tell the files apart (three "1.jpg" from three folders), the whole path
+        # in the tooltip; earlier rows are renamed too when a new file shares their name.
+        for r, (name, path) in enumerate(zip(distinct_names(self._estimate_paths), self._estimate_paths)):
+            item = self.estimates.item(r, 0)
+            item.setText(name)
+            item.setToolTip(path)
         if xs and getattr(self, "_mark_estimates", True):
             old = self.estimates_marks.getData()
             self.estimates_marks.setData(list(old[0]) + xs, list(old[1]) + ys)
+        self.estimates.resizeColumnsToContents()
         self.estimates.scrollToBottom()
+        self.tabs.setCurrentWidget(self.estimates)
 
     def _message(self, text: str, bad: bool) -> None:
         self.message.setText(text)
         self.message.setStyleSheet("color: #c00000" if bad else "")
+        self.message.setVisible(bool(text))  # no empty line taken from the table
 
     def shutdown(self) -> None:
         self.worker.shutdown()

@@ -18,11 +18,22 @@ from PySide6 import QtCore, QtWidgets
 from . import dialogs
 from ._widgets import ElidedLabel, Indicator, fmt, image_view
 
-__all__ = ["CameraPanel", "CAMERA_SOURCES"]
+__all__ = ["CameraPanel", "CAMERA_SOURCES", "overlay_legend_html"]
 
 #: Sources offered in the chooser (the spec is editable: ``folder:PATH``, ``opencv:1`` ...).
 CAMERA_SOURCES = ("sim", "folder:", "opencv:0")
 _DISPLAY_PX = 800
+
+
+def overlay_legend_html() -> str:
+    """The overlay's marks in words, each in its colour (:data:`blurmeter.overlay.OVERLAY_COLOURS`)."""
+    from ..overlay import OVERLAY_COLOURS
+
+    items = (("p", "●", "MAPE p"), ("p_bar", "●", "MAPE p̄"), ("j_hat", "●", "ROPE ĵ"),
+             ("maq", "━", "kept MAQ pair"))
+    # The yellow of ĵ is unreadable on white: the mark is coloured, its words are not.
+    return " &nbsp; ".join(f"<span style='color: #{bytes(OVERLAY_COLOURS[k]).hex()}'>{mark}</span> {name}"
+                           for k, mark, name in items)
 
 
 class CameraPanel(QtWidgets.QWidget):
@@ -49,10 +60,13 @@ class CameraPanel(QtWidgets.QWidget):
         self.browse_button.setToolTip("Watch a folder for the camera's new images (tethered capture)")
         self.browse_button.clicked.connect(self._browse_folder)
         self.open_button = QtWidgets.QPushButton("Open camera")
+        self.open_button.setToolTip("Open the source above (the simulated camera opens by itself when "
+                                    "a simulated rig connects)")
         self.capture_button = QtWidgets.QPushButton("Capture")
         self.capture_button.setToolTip("Take one shot and analyse the frame: timed from the beam break with the trigger "
                                        "delay while the rod spins (ARM,1), a manual FIRE at rest")
         self.image_button = QtWidgets.QPushButton("Open image…")
+        self.image_button.setToolTip("Analyse an image file (with a model loaded: estimate its velocity)")
         self.camera_state = Indicator("NO CAMERA", "off")
         top = QtWidgets.QGridLayout()
         top.addWidget(QtWidgets.QLabel("Source"), 0, 0)
@@ -70,19 +84,31 @@ class CameraPanel(QtWidgets.QWidget):
         self.crop_rect.setVisible(False)
         self.frame_box.addItem(self.crop_rect)
         self.overlay_widget, self.overlay_box, self.overlay_item = image_view()
+        # The overlay's legend in the window's font, under the crop: drawn into the image it
+        # shrank with the view and could not be read at display size.
+        self.legend = QtWidgets.QLabel(overlay_legend_html())
+        self.legend.setObjectName("overlay-legend")
+        self.legend.setWordWrap(True)
+        self.legend.setToolTip("Marks on the enlarged crop, one row of the crop per image row")
+        overlay_box = QtWidgets.QWidget()
+        ol = QtWidgets.QVBoxLayout(overlay_box)
+        ol.setContentsMargins(0, 0, 0, 0)
+        ol.addWidget(self.overlay_widget, 1)
+        ol.addWidget(self.legend)
         views = QtWidgets.QSplitter()
         views.addWidget(self.frame_widget)
-        views.addWidget(self.overlay_widget)
+        views.addWidget(overlay_box)
         views.setSizes([500, 400])
 
         # Elided one-liners: a long file name or reason must not widen the window.
         self.label = ElidedLabel("No frame yet: connect a rig and capture, or open an image.")
-        self.maq = ElidedLabel("MAQ —")
-        self.valid = ElidedLabel("valid —")
-        self.value = ElidedLabel("")
+        right = QtCore.Qt.ElideRight  # a reading is read from its start: "velocity 0.4…"
+        self.maq = ElidedLabel("MAQ —", mode=right)
+        self.valid = ElidedLabel("valid —", mode=right)
+        self.value = ElidedLabel("", mode=right)
         self.value.setToolTip("The chosen estimator's reading (pipeline panel)")
         self.value.setVisible(False)
-        self.velocity = ElidedLabel("velocity —")
+        self.velocity = ElidedLabel("velocity —", mode=right)
         self.range_flag = Indicator("NO MODEL", "off")
         self.note = QtWidgets.QLabel()
         self.note.setWordWrap(True)
@@ -124,14 +150,29 @@ class CameraPanel(QtWidgets.QWidget):
         """The camera is waiting for its image (``text``), or no longer (``""``)."""
         if text:
             self.camera_state.set("WAITING", "info")
-            self.label.setText(text)
+            self.clear_frame(text)
         elif self.camera is not None and self.camera.camera is not None:
             self.camera_state.set("CAMERA", "ok")
+
+    def clear_frame(self, text: str) -> None:
+        """Take the last frame and its numbers off the screen: they belong to an earlier shot."""
+        self.shown = None
+        self.frame_item.clear()
+        self.overlay_item.clear()
+        self.crop_rect.setVisible(False)
+        self.label.setText(text)
+        self.maq.setText("MAQ —")
+        self.valid.setText("valid —")
+        self.value.setVisible(False)
+        self.velocity.setText("velocity —")
+        self.note.setText("")
 
     def show_problem(self, text: str) -> None:
         """An error of the camera or the analysis, shown here as well as in the log."""
         self.note.setText(text)
         self.note.setStyleSheet("color: #c00000")
+        if self.shown is None and self._pending is None:
+            self.label.setText("No frame: see the reason below.")  # not "waiting…" any more
 
     def _arrived(self, fr) -> None:
         self._pending = fr

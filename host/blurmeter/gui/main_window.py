@@ -17,6 +17,7 @@ from ..imageio import is_image_path
 from ._widgets import Indicator, fmt, guard_wheel, rig_indicators
 from .calibration_panel import CalibrationPanel
 from .camera_panel import CameraPanel
+from .help import build_help_menu
 from .log_panel import LogPanel
 from .pipeline_panel import PipelinePanel
 from .presenters.analysis import AnalysisPresenter
@@ -100,8 +101,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.docks["rig"].raise_()
         self.docks["calibration"].raise_()
         # Default split: the live views get most of the height, the calibration a strip below.
-        self.resizeDocks([self.docks["calibration"]], [290], QtCore.Qt.Vertical)
-        self.resizeDocks([self.docks["rig"], self.docks["pipeline"]], [560, 330], QtCore.Qt.Horizontal)
+        self.resizeDocks([self.docks["calibration"]], [270], QtCore.Qt.Vertical)
+        # At 1280 px wide the camera keeps ~520 px between the Rig and Pipeline columns.
+        self.resizeDocks([self.docks["rig"], self.docks["pipeline"]], [450, 300], QtCore.Qt.Horizontal)
 
         for panel in (self.camera_panel, self.rig_panel, self.pipeline_panel, self.session_panel,
                       self.calibration_panel):
@@ -136,13 +138,15 @@ class MainWindow(QtWidgets.QMainWindow):
         self.save_model_action.triggered.connect(self.calibration_panel.save_model_dialog)
         self.screenshot_action = A("Save window &picture…", self)
         self.screenshot_action.triggered.connect(self._screenshot_dialog)
-        self.quit_action = A("&Quit", self, shortcut=QtGui.QKeySequence.Quit)
+        # Ctrl+Q everywhere: the platform's standard Quit key is empty on some (X11 without a desktop).
+        self.quit_action = A("&Quit", self, shortcut=QtGui.QKeySequence("Ctrl+Q"))
         self.quit_action.triggered.connect(self.close)
         self.connect_action = A("&Connect", self, shortcut=QtGui.QKeySequence("Ctrl+K"))
         self.connect_action.triggered.connect(self.rig_panel.connect_to_port)
         self.disconnect_action = A("&Disconnect", self)
         self.disconnect_action.triggered.connect(self.rig.disconnect_rig)
         self.capture_action = A("Ca&pture", self, shortcut=QtGui.QKeySequence("Ctrl+Space"))
+        self.capture_action.setToolTip("Take one shot and analyse it (the camera panel's Capture)")
         self.capture_action.triggered.connect(self.camera.capture)
         self.reset_layout_action = A("&Reset layout", self)
         self.reset_layout_action.triggered.connect(self.reset_layout)
@@ -171,8 +175,7 @@ class MainWindow(QtWidgets.QMainWindow):
             view.addAction(dock.toggleViewAction())
         view.addSeparator()
         view.addAction(self.reset_layout_action)
-        help_ = bar.addMenu("&Help")
-        help_.addAction("&About blurmeter", self._about)
+        build_help_menu(self, bar.addMenu("&Help"))
 
         tools = QtWidgets.QToolBar("STOP", self)
         tools.setObjectName("toolbar-stop")

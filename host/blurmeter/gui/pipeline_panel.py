@@ -22,7 +22,7 @@ from PySide6 import QtWidgets
 from ..pipeline import OPTION_CHOICES, PRESETS, PipelineOptions, resolve_options
 from ._widgets import EstimatorChooser
 
-__all__ = ["PipelinePanel", "option_help"]
+__all__ = ["PipelinePanel", "option_help", "plain_help"]
 
 _INT_LIMITS = {"zscore_ddof": (0, 1), "prominence_ddof": (0, 1), "compare_decimals": (1, 15),
                "tie_seed": (0, 2**31 - 1)}
@@ -44,6 +44,42 @@ def option_help() -> dict[str, str]:
             for n in names:
                 helps[n] = (helps[n] + " " + line.strip()).strip()
     return helps
+
+
+_REF = r"(?:D\d+|§\d+(?:\.\d+)*)"
+_LEAD_REFS = re.compile(rf"^((?:{_REF})(?:,\s*{_REF})*)\.\s+")
+_PAREN_REFS = re.compile(rf"\s*\((?:spec\s+)?((?:spec\s+)?{_REF}(?:,\s*(?:spec\s+)?{_REF})*)\)")
+_CODE_SEE = re.compile(r"\s*\(see ``_[^`]*``\)")
+
+
+def plain_help(text: str) -> str:
+    """A docstring description as an operator reads it in a tooltip: no reST markup (````"rig"````
+    -> "rig"), no private code names, and the method's cross-references ("D5", "spec §1.2") said
+    once at the end as where to read more (docs/method.md lists the deviations D1-D16)."""
+    refs: list[str] = []
+
+    def keep(found: str) -> None:
+        for ref in re.split(r",\s*", found):
+            ref = ref.replace("spec", "").strip()
+            if ref and ref not in refs:
+                refs.append(ref)
+
+    text = _CODE_SEE.sub("", text)
+    m = _LEAD_REFS.match(text)
+    if m:
+        keep(m.group(1))
+        text = text[m.end():]
+    text = _PAREN_REFS.sub(lambda m: keep(m.group(1)) or "", text)
+    text = re.sub(r":\w+:`~?([^`]+)`", r"\1", text)  # :func:`x` -> x
+    text = text.replace("``", "")
+    text = re.sub(r"\s+([.,;])", r"\1", re.sub(r"\s{2,}", " ", text)).strip()
+    if refs:
+        devs = [r for r in refs if r.startswith("D")]
+        secs = [r for r in refs if r.startswith("§")]
+        where = ", ".join(([f"deviation {', '.join(devs)}"] if devs else [])
+                          + ([f"method section {', '.join(s[1:] for s in secs)}"] if secs else []))
+        text += f"{'' if text.endswith('.') else '.'} See docs/method.md ({where})."
+    return text
 
 
 def _text(value) -> str:
@@ -76,7 +112,7 @@ class PipelinePanel(QtWidgets.QWidget):
             if f.name == "preset":
                 continue
             value = getattr(analysis.options, f.name)
-            spec = {"name": f.name, "title": f.name, "tip": helps.get(f.name, "")}
+            spec = {"name": f.name, "title": f.name, "tip": plain_help(helps.get(f.name, ""))}
             if f.name in OPTION_CHOICES:
                 spec.update(type="list", limits=list(OPTION_CHOICES[f.name]), value=value)
             elif isinstance(value, bool):
@@ -92,6 +128,11 @@ class PipelinePanel(QtWidgets.QWidget):
         self.tree = pt.ParameterTree(showHeader=False)
         self.tree.setParameters(self.params, showTop=False)
         self.tree.header().setSectionResizeMode(0, QtWidgets.QHeaderView.ResizeToContents)
+        # The description over the option's name and its value, not only over an open editor.
+        for p in self.params.children():
+            for item in p.items:
+                for column in (0, 1):
+                    item.setToolTip(column, p.opts.get("tip", ""))
         self.setMinimumWidth(300)
         self.params.sigTreeStateChanged.connect(self._changed)
 

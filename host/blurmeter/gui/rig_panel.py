@@ -12,7 +12,7 @@ import time
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
-from ._widgets import Indicator, fmt, plain_units, rig_indicators
+from ._widgets import ElidedLabel, Indicator, fmt, plain_units, rig_indicators
 
 __all__ = ["RigPanel", "SIMULATED_PORTS"]
 
@@ -61,6 +61,8 @@ class RigPanel(QtWidgets.QWidget):
         self.speed.setSuffix(" m/s")
         self.direction = QtWidgets.QComboBox()
         self.direction.addItems(["CW", "CCW"])
+        self.direction.setToolTip("Direction the rod turns, sent with Set speed (the protocol's DIR; "
+                                  "a change while moving ramps to 0 first)")
         self.speed_button = QtWidgets.QPushButton("Set speed")
         self.delay = QtWidgets.QDoubleSpinBox()
         self.delay.setRange(0.0, 60000.0)
@@ -70,6 +72,7 @@ class RigPanel(QtWidgets.QWidget):
         self.shots = QtWidgets.QSpinBox()
         self.shots.setRange(1, 1000)
         self.shots.setPrefix("× ")
+        self.shots.setToolTip("Shots Arm takes: one per beam break")
         self.arm_button = QtWidgets.QPushButton("Arm")
         self.fire_button = QtWidgets.QPushButton("Fire")
         self.stop_button = QtWidgets.QPushButton("Ramp down")
@@ -88,7 +91,7 @@ class RigPanel(QtWidgets.QWidget):
         self.stable = Indicator("UNSTABLE", "off")
         self.trigger = Indicator("IDLE", "off")
         self.fault = Indicator("—", "off")
-        self.readout = QtWidgets.QLabel("—")
+        self.readout = ElidedLabel("—", mode=QtCore.Qt.ElideRight)
         self.problem = QtWidgets.QLabel("")
         self.problem.setWordWrap(True)
         self.problem.setStyleSheet("color: #c00000")
@@ -127,20 +130,26 @@ class RigPanel(QtWidgets.QWidget):
         states = QtWidgets.QHBoxLayout()
         for w in (self.stable, self.trigger, self.fault):
             states.addWidget(w)
-        states.addStretch(1)
+        states.addWidget(self.readout, 1)  # one line with the indicators: room for the plot
 
         self.plots = pg.GraphicsLayoutWidget()
         self.plots.setBackground("w")
-        self.plots.setMinimumHeight(240)
+        self.plots.setMinimumHeight(120)
         self.speed_plot = self.plots.addPlot(row=0, col=0)
         self.speed_plot.setLabel("left", "speed", units="m/s")
         self.speed_plot.showGrid(x=True, y=True, alpha=0.25)
-        self.speed_plot.addLegend(offset=(8, 8))
+        # The key above the plot, not a legend box inside it: the trace runs along the top
+        # once the rod is up to speed, where the box covered it.
+        self.speed_plot.setTitle(
+            "<span style='color:#1f5fbf'>━ measured</span> &nbsp; "
+            "<span style='color:#1b8a3a'>╌ target</span> &nbsp; "
+            "<span style='color:#1b8a3a; background:#c8e6cf'>&nbsp;&nbsp;&nbsp;</span> ± tolerance "
+            "(stable band)", size="9pt", color="#333333")
         self.duty_plot = self.plots.addPlot(row=1, col=0)
         self.duty_plot.setLabel("left", "PWM duty")
         self.duty_plot.setLabel("bottom", "rig time", units="s")
         self.duty_plot.setXLink(self.speed_plot)
-        self.duty_plot.setMaximumHeight(130)
+        self.duty_plot.setMaximumHeight(90)
         self.duty_plot.setYRange(0, 255)
         plain_units(self.speed_plot)
         plain_units(self.duty_plot)
@@ -148,15 +157,17 @@ class RigPanel(QtWidgets.QWidget):
         self.band_hi = pg.PlotCurveItem(pen=pg.mkPen(None))
         self.band = pg.FillBetweenItem(self.band_lo, self.band_hi, brush=pg.mkBrush(27, 138, 58, 50))
         self.speed_plot.addItem(self.band)
-        self.target_curve = self.speed_plot.plot(pen=pg.mkPen("#1b8a3a", width=2, style=QtCore.Qt.DashLine),
-                                                 name="target")
-        self.measured_curve = self.speed_plot.plot(pen=pg.mkPen("#1f5fbf", width=2), name="measured")
+        self.target_curve = self.speed_plot.plot(pen=pg.mkPen("#1b8a3a", width=2, style=QtCore.Qt.DashLine))
+        self.measured_curve = self.speed_plot.plot(pen=pg.mkPen("#1f5fbf", width=2))
         self.duty_curve = self.duty_plot.plot(pen=pg.mkPen("#888888", width=1.5), stepMode=None)
 
+        # Tight spacing: at 1280x720 the Rig dock is ~320 px high and the plot needs its share.
+        grid.setVerticalSpacing(3)
         lay = QtWidgets.QVBoxLayout(self)
+        lay.setContentsMargins(4, 4, 4, 4)
+        lay.setSpacing(4)
         lay.addLayout(grid)
         lay.addLayout(states)
-        lay.addWidget(self.readout)
         lay.addWidget(self.problem)
         lay.addWidget(self.plots, 1)
 

@@ -146,7 +146,9 @@ def analyse_frame(image, label, options, model, t_frame, meta, estimator="maq", 
     if image is None:
         image = read_image(path)
     result, reading, estimate, note = measure_image(image, options, estimator, model, params)
-    overlay = render_overlay(result, scale=1 if max(result.crop_grey.shape, default=0) > 300 else 2)
+    # No legend band in the image: the camera panel draws the legend in its own font.
+    overlay = render_overlay(result, scale=1 if max(result.crop_grey.shape, default=0) > 300 else 2,
+                             legend=False)
     return FrameResult(image, label, result, overlay, estimate, note, t_frame, dict(meta or {}), reading)
 
 
