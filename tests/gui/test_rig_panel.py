@@ -51,7 +51,10 @@ def test_connect_set_speed_plot_and_stable_follow(make_window, qtbot):
 
 
 def test_capture_shows_overlay_and_maq(make_window, qtbot):
+    from .test_session_panel import fits_1280x720
+
     win = make_window()
+    win.resize(1280, 720)
     _connect(qtbot, win)
     win.camera_panel.source.setEditText("sim")
     qtbot.waitUntil(lambda: win.camera.camera is not None, timeout=WAIT_MS)  # opened on connect
@@ -70,6 +73,7 @@ def test_capture_shows_overlay_and_maq(make_window, qtbot):
     qtbot.waitUntil(lambda: win.log_panel.count(contains="shot 1:") == 1, timeout=WAIT_MS)
     assert win.log_panel.count(contains="MANUAL") == 0
     assert fr.meta["marker_in_frame"] is True
+    fits_1280x720(qtbot, win)  # the capture's labels and overlay did not widen the window
 
 
 def test_capture_at_rest_is_a_manual_shot(make_window, qtbot):

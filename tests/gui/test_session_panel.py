@@ -45,7 +45,7 @@ def _ready(qtbot, win, tmp_path, url="sim://?speedup=max&seed=1", plan_text=PLAN
     qtbot.waitUntil(lambda: win.camera.camera is not None, timeout=WAIT_MS)
 
 
-def _fits_1280x720(qtbot, win):
+def fits_1280x720(qtbot, win):
     """The window stays at the laptop size it was given: nothing widened or heightened it."""
     for _ in range(3):
         win.refresh()
@@ -55,7 +55,7 @@ def _fits_1280x720(qtbot, win):
     assert hint.width() <= 1280 and hint.height() <= 720, hint
 
 
-def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot, tmp_path):
+def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot, tmp_path, monkeypatch):
     win = make_window()
     win.resize(1280, 720)
     _ready(qtbot, win, tmp_path)
@@ -65,6 +65,9 @@ def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot
     qtbot.waitUntil(lambda: win.session.current_state in ("finished", "failed"), timeout=SESSION_WAIT_MS)
     assert win.session.current_state == "finished", _last_log(win)
     assert states[0] == "running" and states[-1] == "finished"
+    # "Running gui-test: …" does not outlive the run, nor does its ETA.
+    assert win.session_panel.message.text() == "Finished: 8 images."
+    assert win.session_panel.eta.text() == "ETA —"
     assert win.log_panel.count(contains="reopened with the plan's settings exposure_s=0.0166667") == 1
     folder = win.session.folder
     view = open_session(folder)
@@ -91,6 +94,14 @@ def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot
     assert cal.table.item(2, 3).text() not in ("—", "")
     # A model saved from the panel records what `blurmeter estimate` checks, as the session's own.
     cal.table.selectRow(2)
+    # Save model… proposes the session's folder, not the working folder.
+    from blurmeter.gui import dialogs
+
+    proposed = []
+    monkeypatch.setattr(dialogs, "save_file", lambda parent, caption, path="", filters="":
+                        proposed.append(path) or "")
+    cal.save_model_dialog()
+    assert proposed == [str(win.session.folder / "calibration.json")]
     saved = CalibrationModel.load(cal.save_model(tmp_path / "gui-model.json", use=False))
     # The panel's fits are the ones `session export` / `calibrate` make of the same captures.
     from blurmeter.session.results import fit_model, reference_context
@@ -109,7 +120,7 @@ def test_session_to_completion_fills_calibration_then_reopens(make_window, qtbot
     win.camera_panel.label.setText("capture " + "very-long-folder-name/" * 20 + "1.jpg")
     assert win.analysis.load_model(tmp_path / "gui-model.json") is not None
     qtbot.waitUntil(lambda: "gui-model.json" in win.calibration_panel.model_label.text(), timeout=WAIT_MS)
-    _fits_1280x720(qtbot, win)
+    fits_1280x720(qtbot, win)
     offsets = [c.crop_marker_offset_px for c in caps]
     assert saved.offset_span() == pytest.approx((min(offsets), max(offsets)))
     assert saved.valid_span() is not None and saved.training["image_format"] == "JPEG"
