@@ -45,15 +45,16 @@ def test_missing_plan_is_a_clear_error(tmp_path):
     assert "Traceback" not in r.stderr and not (tmp_path / "x.png").exists()
 
 
-def test_panel_screenshot(tmp_path):
-    out = tmp_path / "pipeline.png"
-    r = _gui(["--panel", "pipeline", "--screenshot", str(out), "--after", "0.5",
+def test_panel_screenshot_keeps_the_saved_layout(qapp, tmp_path):
+    out = tmp_path / "calibration.png"
+    r = _gui(["--panel", "calibration", "--screenshot", str(out), "--after", "0.5",
               "--settings", str(tmp_path / "g.ini")], tmp_path, timeout=120)
     assert r.returncode == 0, r.stderr
     image = cv2.imread(str(out))
     h, w = image.shape[:2]
-    assert (w, h) == (420, 760)  # the floated panel alone, not the window
-    # ... and the saved layout is the one from before the picture: no dock left floating.
+    assert (w, h) == (1280, 520)  # the floated panel alone, not the window
+    # ... and the saved layout is the one from before the picture: Calibration docked, tabbed
+    # with the Log as before, not floating the next time the window opens.
     from PySide6 import QtCore
 
     st = QtCore.QSettings(str(tmp_path / "g.ini"), QtCore.QSettings.IniFormat)
@@ -61,6 +62,7 @@ def test_panel_screenshot(tmp_path):
 
     win = MainWindow(settings=st)
     try:
-        assert not win.docks["pipeline"].isFloating()
+        assert not any(d.isFloating() for d in win.docks.values())
+        assert win.docks["log"] in win.tabifiedDockWidgets(win.docks["calibration"])
     finally:
         win.close_without_asking()

@@ -5,7 +5,7 @@ then Esc in the dialog, and (again spinning, the dialog open) a mouse click on t
 button. The judge is the simulator's true motor state, not what the window displays.
 
 Skipped only when Xvfb or xdotool is missing outside CI; ``BM_REQUIRE_X=1`` (scripts/test.sh)
-or ``CI`` set makes a missing X server a failure.
+or ``CI`` set makes a missing X server a failure (tests/gui/_xserver.py).
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from __future__ import annotations
 import json
 import os
 import queue
-import shutil
 import subprocess
 import sys
 import threading
@@ -22,40 +21,18 @@ from pathlib import Path
 
 import pytest
 
+from ._xserver import require, xvfb
+
 HERE = Path(__file__).resolve().parent
 #: Generous: the machine is shared; the test judges states, never how fast they came.
 WAIT_S = 120.0
 
 
-def _tools_missing():
-    missing = [t for t in ("Xvfb", "xdotool") if shutil.which(t) is None]
-    return f"{' and '.join(missing)} not installed (bash scripts/bootstrap.sh as root)" if missing else None
-
-
 @pytest.fixture
 def display():
-    missing = _tools_missing()
-    if missing:
-        if os.environ.get("BM_REQUIRE_X") == "1" or os.environ.get("CI"):
-            pytest.fail(f"BM_REQUIRE_X=1 (or CI) but {missing}")
-        pytest.skip(missing)
-    r, w = os.pipe()
-    xvfb = subprocess.Popen(["Xvfb", "-displayfd", str(w), "-screen", "0", "1280x800x24", "-nolisten", "tcp"],
-                            pass_fds=(w,), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    os.close(w)
-    number = b""
-    with os.fdopen(r, "rb") as f:  # Xvfb writes its display number when it accepts clients
-        while not number.endswith(b"\n"):
-            chunk = f.read(1)
-            if not chunk:
-                break
-            number += chunk
-    if not number.strip():
-        xvfb.kill()
-        pytest.fail("Xvfb did not start")
-    yield f":{number.decode().strip()}"
-    xvfb.terminate()
-    xvfb.wait(10)
+    require()
+    with xvfb("1280x800x24") as name:
+        yield name
 
 
 class App:

@@ -16,9 +16,10 @@ __all__ = ["run", "PANELS", "make_app"]
 
 #: Names accepted by ``--panel``: the dock to bring to the front (and to picture alone).
 PANELS = ("camera", "rig", "session", "pipeline", "calibration", "log")
-# Picture sizes of single panels (--panel with --screenshot), px.
-_PANEL_SIZE = {"rig": (900, 620), "session": (720, 820), "pipeline": (420, 760),
-               "calibration": (1300, 620), "log": (1000, 420)}
+# Picture sizes of single panels (--panel with --screenshot), px: none larger than the 1280x720
+# window the whole-window picture shows.
+_PANEL_SIZE = {"rig": (640, 560), "session": (640, 700), "pipeline": (420, 700),
+               "calibration": (1280, 520), "log": (1000, 420)}
 
 
 def make_app(offscreen: bool = False):
