@@ -1,15 +1,27 @@
 #!/usr/bin/env bash
 # Remake the screenshots of docs/user-guide.md with the app itself (`blurmeter gui --screenshot`),
-# offscreen, against the simulated rig. Run from the repository root:
+# against the simulated rig: the window at 1280x720 on a 1280x720 X screen (Xvfb, Qt's xcb
+# platform, as a laptop shows it), or offscreen when Xvfb is not installed. Run from the
+# repository root:
 #   bash docs/images/gui-screenshots.sh
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 BM="$ROOT/.venv/bin/blurmeter"
 OUT="$ROOT/docs/images"
 WORK="$(mktemp -d)"
-trap 'rm -rf "$WORK"' EXIT
+XVFB_PID=""
+trap 'rm -rf "$WORK"; [[ -n $XVFB_PID ]] && kill "$XVFB_PID"' EXIT
 cd "$WORK"
-export QT_QPA_PLATFORM=offscreen
+if command -v Xvfb >/dev/null; then
+  exec 3<> "$WORK/display"
+  Xvfb -displayfd 3 -screen 0 1280x720x24 -nolisten tcp >/dev/null 2>&1 &
+  XVFB_PID=$!
+  until [[ -s "$WORK/display" ]]; do sleep 0.1; done
+  export DISPLAY=":$(head -n1 "$WORK/display")" QT_QPA_PLATFORM=xcb
+  unset WAYLAND_DISPLAY
+else
+  export QT_QPA_PLATFORM=offscreen
+fi
 cat > plan.toml <<'PLAN'
 name = "sweep"
 levels = "0.1:1.0:0.1"
