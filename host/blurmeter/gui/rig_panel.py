@@ -20,6 +20,8 @@ __all__ = ["RigPanel", "SIMULATED_PORTS"]
 SIMULATED_PORTS = ("sim://?speedup=20", "simavr://")
 #: Redraw rate of the speed plot (the window's display timer runs at 30 Hz).
 PLOT_HZ = 10
+#: Below this height of the plot area (px) only the speed plot is drawn, not the duty strip.
+DUTY_MIN_PLOTS_PX = 220
 
 
 def serial_ports() -> list[tuple[str, str]]:
@@ -145,11 +147,14 @@ class RigPanel(QtWidgets.QWidget):
             "<span style='color:#1b8a3a'>╌ target</span> &nbsp; "
             "<span style='color:#1b8a3a; background:#c8e6cf'>&nbsp;&nbsp;&nbsp;</span> ± tolerance "
             "(stable band)", size="9pt", color="#333333")
-        self.duty_plot = self.plots.addPlot(row=1, col=0)
-        self.duty_plot.setLabel("left", "PWM duty")
+        self.duty_plot = pg.PlotItem()  # placed by _show_duty
+        self.duty_plot.setLabel("left", "duty")
         self.duty_plot.setLabel("bottom", "rig time", units="s")
         self.duty_plot.setXLink(self.speed_plot)
-        self.duty_plot.setMaximumHeight(90)
+        self.duty_plot.getAxis("left").setTicks([[(0, "0"), (255, "255")]])
+        self._duty_shown = None
+        self._show_duty(True)
+        self.plots.installEventFilter(self)
         self.duty_plot.setYRange(0, 255)
         plain_units(self.speed_plot)
         plain_units(self.duty_plot)
@@ -185,6 +190,26 @@ class RigPanel(QtWidgets.QWidget):
         rig.disconnected.connect(lambda why: self.show_state())
         self.fill_ports()
         self.show_state()
+
+    def _show_duty(self, on: bool) -> None:
+        """The duty strip under the speed plot, or (a short dock) the speed plot alone with the
+        time axis: two plots in ~100 px left neither readable."""
+        if on == self._duty_shown:
+            return
+        if on:
+            self.plots.addItem(self.duty_plot, row=1, col=0)
+            self.plots.ci.layout.setRowMaximumHeight(1, 80)
+        elif self._duty_shown is not None:
+            self.plots.removeItem(self.duty_plot)
+        self._duty_shown = on
+        axis = self.speed_plot.getAxis("bottom")
+        axis.setStyle(showValues=not on)  # one time axis: under the duty strip when it is shown
+        self.speed_plot.setLabel("bottom", "" if on else "rig time", units=None if on else "s")
+
+    def eventFilter(self, obj, event) -> bool:  # noqa: N802 - Qt's name
+        if obj is self.plots and event.type() == QtCore.QEvent.Resize:
+            self._show_duty(event.size().height() >= DUTY_MIN_PLOTS_PX)
+        return False
 
     def fill_ports(self) -> None:
         current = self.port.currentText()
