@@ -59,6 +59,19 @@ def test_the_speed_plot_key_sits_above_the_trace_not_on_it(make_window, qtbot):
     assert all(word in key.text for word in ("measured", "target", "tolerance"))
     view = plot.getViewBox().sceneBoundingRect()
     assert key.isVisible() and not key.sceneBoundingRect().intersects(view)
+    # At 1280x720 the plot area is short: the speed plot alone, with the time axis.
+    panel = win.rig_panel
+    assert panel.plots.height() < 220 and not panel._duty_shown
+    assert plot.getAxis("bottom").style["showValues"]
+    # With room (the dock floated taller) the duty strip is back under it, carrying the time axis
+    # in seconds (not a stray "ms" prefix).
+    dock = win.docks["rig"]
+    dock.setFloating(True)
+    dock.resize(640, 700)
+    qtbot.waitUntil(lambda: panel._duty_shown, timeout=WAIT_MS)
+    time_axis = panel.duty_plot.getAxis("bottom")
+    assert not plot.getAxis("bottom").style["showValues"] and time_axis.style["showValues"]
+    assert (time_axis.labelUnits, time_axis.labelUnitPrefix, time_axis.autoSIPrefixScale) == ("s", "", 1.0)
 
 
 def test_the_overlay_legend_is_text_in_the_window_font_not_pixels_in_the_image(make_window, qtbot, frames):

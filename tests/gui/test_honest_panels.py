@@ -3,6 +3,7 @@ the ETA comes from measured level times, a run that cannot start or has ended sa
 
 from __future__ import annotations
 
+import os
 import shutil
 from types import SimpleNamespace
 
@@ -30,7 +31,10 @@ def test_a_folder_camera_waiting_for_its_image_says_so_and_clears_the_old_frame(
     # The frame of the earlier shot and its numbers are gone, not shown as if they were this one's.
     assert panel.frame_item.image is None and panel.overlay_item.image is None
     assert panel.shown is None and panel.maq.text() == "MAQ —" and panel.velocity.text() == "velocity —"
-    shutil.copy(frames[0.8][0], hot / "IMG_0001.png")  # the tethering software delivers it
+    # The tethering software delivers it, whole at once (settle_s=0: a file still being copied
+    # could be read half-written).
+    shutil.copy(frames[0.8][0], hot / ".IMG_0001.png.part")
+    os.replace(hot / ".IMG_0001.png.part", hot / "IMG_0001.png")
     qtbot.waitUntil(lambda: panel.shown is not None, timeout=WAIT_MS)
     assert panel.camera_state.text() == "CAMERA" and panel.shown.meta["path"] == str(hot / "IMG_0001.png")
     assert panel.label.text().startswith("shot 1 ")

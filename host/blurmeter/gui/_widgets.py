@@ -173,7 +173,13 @@ def fmt_eta(seconds) -> str:
 def plain_units(plot) -> None:
     """Keep axis units as written (m/s, px): no automatic mm/s or mpx rescaling."""
     for name in ("left", "bottom"):
-        plot.getAxis(name).enableAutoSIPrefix(False)
+        axis = plot.getAxis(name)
+        axis.enableAutoSIPrefix(False)
+        # pyqtgraph 0.14's enableAutoSIPrefix(False) still applies the prefix of the range at that
+        # moment (a duty strip added later showed "rig time (ms)" with 130000 for 130 s): undo it.
+        if axis.autoSIPrefixScale != 1.0 or axis.labelUnitPrefix:
+            axis.autoSIPrefixScale, axis.labelUnitPrefix = 1.0, ""
+            axis._updateLabel()
 
 
 def read_only_table(columns, *, rows_selectable: bool = True) -> QtWidgets.QTableWidget:
