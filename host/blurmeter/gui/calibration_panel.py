@@ -154,7 +154,8 @@ class CalibrationPanel(QtWidgets.QWidget):
         self.plot.setLabel("bottom", "velocity", units="m/s")
         self.plot.showGrid(x=True, y=True, alpha=0.25)
         plain_units(self.plot.getPlotItem())
-        self.plot.addLegend(offset=(10, 10))
+        # Bottom right, two columns: the value rises with velocity, so that corner is empty.
+        self.plot.addLegend(offset=(-10, -10), colCount=2)
         self.images = pg.ScatterPlotItem(size=5, pen=None, brush=pg.mkBrush(120, 120, 120, 110),
                                          name="images")
         self.means = pg.ScatterPlotItem(size=9, pen=pg.mkPen("k"), brush=pg.mkBrush("k"),
