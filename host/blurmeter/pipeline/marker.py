@@ -40,9 +40,11 @@ outside the marker's neighbourhood whose grey level is far from the crop's backg
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+
+from ._smear_centre import smear_centre_x, srgb_to_linear
 
 __all__ = ["MarkerFind", "locate_marker", "crop_clutter", "ROUND_END_MAX", "CLUTTER_LEVEL"]
 
@@ -161,10 +163,12 @@ def locate_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: 
     import cv2
 
     h, w = image.shape[:2]
+    white = 255.0                      # the grey level of code value 1 (to_grey's 0..255 scale)
     if image.dtype == np.uint16:
         bits = max(8, int(image.max()).bit_length())
         depth = (2 ** bits - 1) / 65535.0
         min_contrast, max_chroma = min_contrast * depth, max_chroma * depth
+        white *= depth
     if step is None:
         step = max(1, min(4, min(h, w) // 200))
     grey, coloured = _neutral_grey(image, step, max_chroma)
@@ -212,7 +216,8 @@ def locate_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: 
     if best is None:
         return None
     x0, y0, bw, bh, _ = best
-    return _refine(image, (x0 * step, y0 * step, bw * step, bh * step), step)
+    found = _refine(image, (x0 * step, y0 * step, bw * step, bh * step), step)
+    return _flicker_centre(image, found, white) if found is not None else None
 
 
 def _crossings(profile: np.ndarray, level: float):
@@ -261,6 +266,30 @@ def _refine(image, box, step: int) -> MarkerFind | None:
             max(1, int(math.ceil(xs[1] - xs[0]))), max(1, int(math.ceil(ys[1] - ys[0]))))
     return MarkerFind(x=xa + cx + 1.0, y=ya + cy + 1.0, box=half,
                       surround=surround, dark=dark, step=step)
+
+
+def _flicker_centre(image, found: MarkerFind, white: float) -> MarkerFind:
+    """``found`` with its centre along the motion from a fit of the smear's ramps, where the light
+    was uneven over the exposure (``_smear_centre``); unchanged in steady light or at rest."""
+    from .grey import to_grey
+
+    left, top, width, height = found.box
+    H, W = image.shape[:2]
+    cy = int(round(found.y - 1.0))
+    band = max(2, int(round(height / 10)))
+    # Beyond the half-contrast box by its size: the smear's feet lie up to 2/3 of a smear
+    # length outside it (the half level of a tone-mapped ramp is two-thirds up in coverage).
+    reach = max(width, height)
+    xa, xb = max(0, left - reach), min(W, left + width + reach)
+    ya, yb = max(0, cy - band), min(H, cy + band + 1)
+    if yb - ya < 3 or xb - xa < 16:
+        return found
+    grey = np.asarray(to_grey(np.ascontiguousarray(image[ya:yb, xa:xb])), dtype=np.float64)
+    profile = srgb_to_linear(grey / white).mean(axis=0)
+    fit = smear_centre_x(profile, found.x - 1.0 - xa)
+    if fit is None:
+        return found
+    return replace(found, x=xa + fit[0] + 1.0)
 
 
 def crop_clutter(grey, find: MarkerFind | None, *, level: float = CLUTTER_LEVEL) -> float:

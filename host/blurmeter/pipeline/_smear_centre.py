@@ -1,0 +1,222 @@
+"""The marker's centre along the motion in flickering light: a fit of the smear's two ramps.
+
+The half-contrast crossings of a smeared dot's middle rows sit at the same quantile of the
+light the exposure collected, not at its start and end: under a lamp that flickers at
+100 or 120 Hz by 50-90 % the light's median time moves away from mid-exposure, and the
+crossings' midpoint with it (by up to 9 px at 80 px of smear on the outside renderer's
+``harsh`` frames). The geometric centre at mid-exposure is the middle of the smear's
+*support*: where its ramps start and end, which only a model of the ramps can place
+under the lens blur and the noise.
+
+In linear light, along a band of the dot's middle rows (where the dot's chord is its
+diameter 2R), the ink coverage is
+
+    c(x) = [P(x + R − x0) − P(x − R − x0)] ⊗ G_σ,        x0 = pc − L/2,
+
+with P the cumulative light along the smear: P rises from 0 at 0 to 1 at L with slope
+w(ξ)/L, and w is the light's weighting over the exposure, a sinusoid of ``n`` periods
+(mains flicker; n = flicker frequency × exposure, about 1.5-2.2 for 50 or 60 Hz mains
+and a 1/60 s exposure, fitted):
+
+    w(ξ) = 1 + a·(cos θ − sinc n) + b·sin θ,        θ = 2πn(ξ/L − ½),
+
+the same kernel as ``blur-length``'s (``estimators/_smear_fit.py``), here in space along one
+band rather than in Fourier space over the whole dot, so that the finder needs no
+estimator. The profile is ``B0 + B1·x − A·c(x)`` (paper level with a slope, ink contrast):
+linear in (B0, B1, A, A·a, A·b), solved in closed form for each (pc, L, R, σ, n), which a
+damped Gauss–Newton fits.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["smear_centre_x", "srgb_to_linear"]
+
+#: Bounds of the nonlinear parameters (pc and R are bounded by the band's extent).
+_N_RANGE = (0.8, 3.0)
+_N_STARTS = (1.8,)
+#: Shortest smear (px) whose centre is fitted: shorter ones move the midpoint by < 0.5 px.
+_MIN_LENGTH_PX = 8.0
+#: Spread of the ramps' 25/50/75 % midpoints (px) above which the light is taken as uneven.
+_ASYMMETRY_PX = 0.4
+#: Paper kept beyond each foot of the smear (the level's slope is fitted there).
+_PAPER_PX = 8
+
+
+def srgb_to_linear(v: np.ndarray) -> np.ndarray:
+    """The sRGB transfer curve inverted (v on 0..1)."""
+    v = np.clip(v, 0.0, 1.0)
+    return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
+
+
+def _cumulative(xi: np.ndarray, L: float, n: float):
+    """P's three parts (1, a, b) at positions ``xi`` from the smear's start (clipped to [0, L])."""
+    t = np.clip(xi, 0.0, L) / L
+    theta = 2.0 * math.pi * n * (t - 0.5)
+    two_pi_n = 2.0 * math.pi * n
+    sinc_n = math.sin(math.pi * n) / (math.pi * n)
+    pa = (np.sin(theta) + math.sin(math.pi * n)) / two_pi_n - sinc_n * t
+    pb = (math.cos(math.pi * n) - np.cos(theta)) / two_pi_n
+    return t, pa, pb
+
+
+class _Ramps:
+    """The band's model on its pixels: columns (1, x, −c₁, −c_a, −c_b) for the nonlinear q."""
+
+    def __init__(self, x: np.ndarray, profile: np.ndarray):
+        self.x, self.y = x, profile
+        self.xn = (x - x.mean()) / max(1.0, float(np.ptp(x)))
+        self.ones = np.ones_like(x)
+
+    def basis(self, q) -> np.ndarray:
+        pc, L, R, n = q
+        x0 = pc - 0.5 * L
+        lo = _cumulative(self.x + R - x0, L, n)
+        hi = _cumulative(self.x - R - x0, L, n)
+        return np.stack([self.ones, self.xn, hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]], axis=1)
+
+    def solve(self, q):
+        X = self.basis(q)
+        coef = np.linalg.solve(X.T @ X + 1e-12 * np.eye(5), X.T @ self.y)
+        r = self.y - X @ coef
+        return r, coef
+
+
+def _clip(q, lo, hi):
+    return np.minimum(np.maximum(q, lo), hi)
+
+
+def _window(y: np.ndarray, cx: float):
+    """The smear and a little paper on each side: (start, stop) in ``y``, paper and ink levels.
+
+    From the midpoint outwards, each side's paper is the brightest level within reach (the
+    card's paper; a card edge or the wall beyond it lies farther out and is not taken in), and
+    the smear's foot the first point from the dot outwards within 3 % of the contrast of it.
+    """
+    s = np.convolve(np.pad(y, 2, mode="edge"), np.full(5, 0.2), mode="valid")
+    c = int(round(min(max(cx, 0), y.size - 1)))
+    ink = float(s[max(0, c - 3):c + 4].min())
+    ends = []
+    for side in (s[c::-1], s[c:]):
+        top = int(np.argmax(side))
+        paper = float(side[top])
+        if not paper > ink or top < 3:
+            return None
+        near = np.flatnonzero(side[:top + 1] >= paper - 0.03 * (paper - ink))
+        ends.append((int(near[0]), paper))
+    (left, pl), (right, pr) = ends
+    start, stop = c - left - _PAPER_PX, c + right + _PAPER_PX + 1
+    if start < 0 or stop > y.size:
+        return None
+    return start, stop, 0.5 * (pl + pr), ink
+
+
+def _extent(cov: np.ndarray, level: float):
+    above = np.flatnonzero(cov > level)
+    if above.size == 0:
+        return None
+    return float(above[0]), float(above[-1])
+
+
+def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12):
+    """The smear's centre along the band ``profile`` (linear light), or None to keep ``cx``.
+
+    Parameters
+    ----------
+    profile : numpy.ndarray
+        Mean linear-light level of the dot's middle rows along the motion (1-D), with paper
+        beyond both ends of the smear.
+    cx : float
+        The half-contrast midpoint (index into ``profile``).
+
+    Returns
+    -------
+    (pc, details) or None
+        ``pc`` (index into ``profile``) and the fit's (length, radius, cycles, depth) when the
+        light was uneven enough over the exposure to move the half-contrast midpoint, the smear
+        is long enough to show it and the fit converged to a physical light (depth < 1.2);
+        None otherwise (steady or nearly steady light, a short smear: the midpoint stands).
+    """
+    full = np.asarray(profile, dtype=float)
+    win = _window(full, cx)
+    if win is None:
+        return None
+    start, stop, paper, ink = win
+    y = full[start:stop]
+    cov = (paper - y) / (paper - ink)
+    feet, tops = _extent(cov, 0.1), _extent(cov, 0.9)
+    if feet is None or tops is None:
+        return None
+    # Between 10 % and 90 %: 2R + 0.8 L and 2R − 0.8 L for a smear shorter than the dot.
+    L0 = ((feet[1] - feet[0]) - (tops[1] - tops[0])) / 1.6
+    R0 = ((feet[1] - feet[0]) + (tops[1] - tops[0])) / 4.0
+    if L0 < _MIN_LENGTH_PX or L0 >= 1.6 * R0:
+        return None
+    # Midpoints of the two ramps' crossings at several coverages: equal for any light symmetric
+    # about mid-exposure (steady, or a flicker peak in the middle), whose midpoint is right.
+    mids = []
+    for q in (0.25, 0.5, 0.75):
+        e = _crossing_pair(cov, q)
+        if e is None:
+            return None
+        mids.append(0.5 * (e[0] + e[1]))
+    if max(mids) - min(mids) < _ASYMMETRY_PX:
+        return None
+    x = np.arange(y.size, dtype=float)
+    model = _Ramps(x, y)
+    lo = np.array([feet[0], 0.5 * L0, 0.7 * R0, _N_RANGE[0]])
+    hi = np.array([feet[1], min(2.0 * L0, 1.8 * R0), 1.3 * R0, _N_RANGE[1]])
+    best = None
+    # Two starts in n: 100 Hz and 120 Hz light at a 1/60 s exposure (either mains; the
+    # objective has a minimum per flicker pattern).
+    for n0 in _N_STARTS:
+        q = _clip(np.array([0.5 * (feet[0] + feet[1]), L0, R0, n0]), lo, hi)
+        r, coef = model.solve(q)
+        sse, lam = float(r @ r), 1e-2
+        for _ in range(iterations):
+            h = np.array([0.05, 0.05, 0.05, 0.005])
+            J = np.empty((y.size, 4))
+            for i in range(4):
+                qp = q.copy()
+                qp[i] += h[i]
+                J[:, i] = (model.solve(qp)[0] - r) / h[i]
+            A, g = J.T @ J, J.T @ r
+            improved = done = False
+            for _ in range(5):
+                step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-12), -g)
+                q_new = _clip(q + step, lo, hi)
+                r_new, coef_new = model.solve(q_new)
+                sse_new = float(r_new @ r_new)
+                if sse_new < sse:
+                    done = sse - sse_new <= 1e-6 * sse
+                    q, r, coef, sse, lam, improved = q_new, r_new, coef_new, sse_new, max(lam / 3, 1e-6), True
+                    break
+                lam *= 10
+            if not improved or done:
+                break
+        if best is None or sse < best[0]:
+            best = (sse, q, coef)
+    sse, q, coef = best
+    pc, L, R, n = (float(v) for v in q)
+    contrast = float(coef[2])
+    if not contrast > 0:
+        return None
+    depth = math.hypot(coef[3], coef[4]) / contrast
+    if depth >= 1.2:
+        return None
+    return start + pc, {"length": L, "radius": R, "cycles": n, "depth": depth,
+                "rms": math.sqrt(sse / y.size) / contrast}
+
+
+def _crossing_pair(cov: np.ndarray, q: float):
+    """Sub-pixel first rise above and last fall below coverage ``q``."""
+    above = np.flatnonzero(cov > q)
+    if above.size == 0 or above[0] == 0 or above[-1] == cov.size - 1:
+        return None
+    i, j = int(above[0]), int(above[-1])
+    first = i - (cov[i] - q) / (cov[i] - cov[i - 1])
+    last = j + (cov[j] - q) / (cov[j] - cov[j + 1])
+    return float(first), float(last)
