@@ -111,7 +111,9 @@ def _window(y: np.ndarray, cx: float):
     start, stop = c - left - _PAPER_PX, c + right + _PAPER_PX + 1
     if start < 0 or stop > y.size:
         return None
-    return start, stop, 0.5 * (pl + pr), ink
+    # The paper's level, a straight line between the two feet (vignetting, a light gradient).
+    paper = np.interp(np.arange(start, stop), [c - left, c + right], [pl, pr])
+    return start, stop, paper, ink
 
 
 def _extent(cov: np.ndarray, level: float):
