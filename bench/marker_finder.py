@@ -4,7 +4,8 @@
 
 Each set is a render_lab.py folder (manifest.csv with marker_x, marker_y, 0-based). Prints per
 set: frames, frames found, the found centre's error against the truth (median, p95, max, px),
-frames off by more than 3 px, and the clutter (fraction of the fixed crop that is not the
+frames off by more than 3 px, the finder's time per frame and the part of it spent fitting
+the smear's ramps in flickering light (with how many frames it moved), and the clutter (fraction of the fixed crop that is not the
 marker's background: item 4's "marker alone") with how many frames it refuses.
 
     nice .venv/bin/python bench/marker_finder.py --auto-pair FIXED_SET JITTERED_SET
@@ -29,7 +30,22 @@ import numpy as np
 def main(argv=None) -> int:
     from blurmeter.imageio import read_image
     from blurmeter.pipeline import apply_crop, crop_box, resolve_options, to_grey
+    from blurmeter.pipeline import marker
     from blurmeter.pipeline.marker import crop_clutter, locate_marker
+
+    # The share of the finder's time spent placing the centre along the motion in flickering
+    # light (the ramp fit), timed in the same run as the whole finder.
+    fit_time = [0.0, 0]
+    flicker_centre = marker._flicker_centre
+
+    def timed_flicker_centre(*a):
+        t0 = time.perf_counter()
+        out = flicker_centre(*a)
+        fit_time[0] += time.perf_counter() - t0
+        fit_time[1] += out is not a[1]
+        return out
+
+    marker._flicker_centre = timed_flicker_centre
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("sets", nargs="*", type=Path)
@@ -42,18 +58,21 @@ def main(argv=None) -> int:
     if args.auto_pair:
         return _auto_pair(*args.auto_pair, workers=args.workers)
     print(f"{'set':<28}{'frames':>7}{'found':>7}{'err med':>9}{'p95':>7}{'max':>7}{'>3px':>6}"
-          f"{'clutter med':>12}{'refused':>9}{'ms/frame':>10}")
+          f"{'clutter med':>12}{'refused':>9}{'ms/frame':>10}{'ramp fit ms':>12}{'fitted':>7}")
     for folder in args.sets:
         rows = list(csv.DictReader(open(folder / "manifest.csv")))
         if args.limit:
             rows = rows[:: max(1, len(rows) // args.limit)]
         errs, clutter, missing, t = [], [], 0, 0.0
+        fit_ms = fitted = 0.0
         bad = []
         for r in rows:
             img = read_image(folder / r["path"])
+            fit_time[:] = [0.0, 0]
             t0 = time.perf_counter()
             f = locate_marker(img)
             t += time.perf_counter() - t0
+            fit_ms, fitted = fit_ms + 1000 * fit_time[0], fitted + fit_time[1]
             if f is None:
                 missing += 1
                 bad.append((r["path"], "none"))
@@ -71,7 +90,7 @@ def main(argv=None) -> int:
         refused = int(np.sum(~(c <= args.max_clutter)))
         print(f"{folder.name:<28}{len(rows):>7}{len(errs):>7}{np.median(e):>9.2f}{np.percentile(e, 95):>7.2f}"
               f"{e.max():>7.2f}{int(np.sum(e > 3)):>6}{np.nanmedian(c):>12.3f}{refused:>9}"
-              f"{1000 * t / max(1, len(rows)):>10.1f}")
+              f"{1000 * t / max(1, len(rows)):>10.1f}{fit_ms / max(1, len(rows)):>12.1f}{int(fitted):>7}")
         for p, why in bad[:8]:
             print(f"    off: {p} {why}", file=sys.stderr)
     return 0
