@@ -53,6 +53,7 @@ import math
 import cv2
 import numpy as np
 
+from ..pipeline._smear_centre import smear_centre_x
 from ._marker_ink import dot_coverage, find_dot
 from ._smear_fit import StretchedMarginal, fit_smear
 from .base import Estimator
@@ -67,6 +68,11 @@ _SELECT_MIN_PX = 10.0
 #: differ by less than the fit's residue from the rest of the frame, and picking by the objective
 #: flips between them (0.5 px at 70 px on a frame with 2 % flicker and the card's edges added).
 _SELECT_MIN_DEPTH = 0.05
+#: Fitted flicker depth from which the periods per exposure are read off the smear's ramps
+#: rather than taken from ``flicker_hz × exposure_s``: the ramps of the dot's middle rows show
+#: the light's pattern plainly there (the period within 0.06-0.08 RMS on the outside renderer's
+#: 50-90 % frames, 0.24 below 20 %, where the candidates' product is the better guess).
+_READ_CYCLES_DEPTH = 0.25
 
 
 def linear_table(tone_curve: str = "srgb", gamma: float = 2.2) -> np.ndarray:
@@ -262,6 +268,15 @@ class BlurLength(Estimator):
                                 stretch_ridge=stretch_ridge)
                 if alt[4] < fit[4]:
                     fit, hz = alt, f
+        read_cycles = None
+        if cycles > 0 and fit[0] >= _SELECT_MIN_PX ** 2 and math.hypot(*fit[2]) >= _READ_CYCLES_DEPTH:
+            # Strong flicker: the camera's exposure (phones pick their own, 1/66-1/55 s for a
+            # "1/60") and the mains frequency are read off the pattern itself.
+            read_cycles = _ramp_cycles(c, y_mid, core_rows=(core[0] - y0, core[1] - y0))
+            if read_cycles is not None:
+                fit = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=read_cycles, ridge=ridge, stretch=fit[5],
+                                stretch_ridge=stretch_ridge)
+                hz = read_cycles / self.exposure_s
         u, d, (fa, fb), resid, _, stretch = fit
         signed = math.copysign(math.sqrt(abs(u)), u)
         details = {"signed_length_px": signed, "shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
@@ -269,7 +284,9 @@ class BlurLength(Estimator):
                    "window_px": [int(x0), int(y0), int(x1 - x0), int(y1 - y0)], "contrast": contrast}
         if cycles > 0:
             details.update(flicker_hz=hz, flicker_weights=[float(fa), float(fb)],
-                           flicker_depth=float(math.hypot(fa, fb)))
+                           flicker_depth=float(math.hypot(fa, fb)),
+                           flicker_cycles=float(read_cycles if read_cycles is not None else hz * self.exposure_s),
+                           flicker_cycles_read=read_cycles is not None)
         if not math.isfinite(resid) or resid > self.max_residual:
             return self.fail(f"the smear is not a round marker moving along the rows "
                              f"(fit residual {resid:.0%} > {self.max_residual:.0%})", **details)
@@ -281,6 +298,23 @@ class BlurLength(Estimator):
         # A length is >= 0: the best length under that constraint is 0 where the fit's L² is below 0
         # (noise at rest), which halves the scatter of a resting marker's value (docs/estimators.md).
         return self.result(max(signed, 0.0), **details)
+
+
+def _ramp_cycles(c: np.ndarray, y_mid: float, core_rows) -> float | None:
+    """The light's periods per exposure read off the ramps of the dot's middle rows
+    (``pipeline._smear_centre``), or None where they cannot be read (steady or symmetric light)."""
+    height = core_rows[1] - core_rows[0] + 1
+    band = max(2, int(round(height / 10)))
+    r = int(round(y_mid))
+    rows = c[max(0, r - band):r + band + 1]
+    if rows.shape[0] < 3:
+        return None
+    profile = 1.0 - rows.mean(axis=0)
+    inside = np.flatnonzero(profile < 0.5)
+    if inside.size == 0:
+        return None
+    fit = smear_centre_x(profile, 0.5 * (inside[0] + inside[-1]))
+    return None if fit is None else float(fit[1]["cycles"])
 
 
 def _moments(profile: np.ndarray) -> tuple[float, float]:
