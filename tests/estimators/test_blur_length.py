@@ -287,3 +287,41 @@ def test_on_the_varied_rig_the_dots_own_size_ellipticity_and_tilt_do_not_move_th
     # Revision 2's round-dot fit follows the print: more than a pixel either way.
     assert min(err_round["1 % along"], err_round["8° about x"]) > 0.8, err_round
     assert max(err_round["1 % across"], err_round["8° about y"]) < -0.8, err_round
+
+
+def _phone_isp(image, sharpen=0.9, quality=80):
+    """A phone's ISP after the tone curve: an unsharp mask, then JPEG."""
+    f = image.astype(np.float32)
+    f = f + sharpen * (f - cv2.GaussianBlur(f, (0, 0), 1.2))
+    return _jpeg(np.clip(np.round(f), 0, 255).astype(np.uint8), quality)
+
+
+def test_strong_flicker_under_a_camera_that_exposes_for_its_own_time_is_read_within_half_a_pixel():
+    # 85 % flicker, 20 ms of rolling shutter over 1600 rows, sharpening and JPEG 80; the camera
+    # exposed for 1/55 or 1/66 s where the estimator assumes 1/60 s (a phone picks its own), in
+    # 100 or 120 Hz light. The flicker's periods per exposure (1.5-2.2) are read off the smear's
+    # ramps; revision 3 fitted the assumed 5/3 or 2 periods and erred by up to 5.4 px here
+    # (RMS 2.9 px).
+    errors = []
+    for exposure_s, hz in ((1 / 55, 100.0), (1 / 66, 100.0), (1 / 55, 120.0)):
+        scene = DEFAULT_SCENE.replace(flicker_depth=0.85, flicker_hz=hz, exposure_s=exposure_s,
+                                      rolling_shutter_line_s=20e-3 / 1600)
+        for i, v in enumerate((0.6, 0.8, 1.0)):
+            f = render_frame(v, seed=70 + i, scene=scene)
+            r = EST.measure(_phone_isp(f.image))
+            assert r.measurable, r.reason
+            errors.append(r.value - f.blur_px)
+            if r.details.get("flicker_cycles_read"):
+                assert r.details["flicker_cycles"] == pytest.approx(hz * exposure_s, abs=0.12)
+    assert np.sqrt(np.mean(np.square(errors))) <= 0.5, errors
+    assert np.abs(errors).max() <= 1.0, errors
+
+
+def test_strong_flicker_at_the_assumed_exposure_keeps_the_candidates_product():
+    # The ramps' reading agrees with 100 Hz x 1/60 s: the exact product is fitted, not the reading.
+    scene = DEFAULT_SCENE.replace(flicker_depth=0.85, rolling_shutter_line_s=20e-3 / 1600)
+    f = render_frame(0.9, seed=3, scene=scene)
+    r = EST.measure(_phone_isp(f.image))
+    assert r.details["flicker_cycles_read"] is False
+    assert r.details["flicker_cycles"] == pytest.approx(100.0 / 60.0)
+    assert abs(r.value - f.blur_px) <= 0.5

@@ -73,6 +73,9 @@ _SELECT_MIN_DEPTH = 0.05
 #: the light's pattern plainly there (the period within 0.06-0.08 RMS on the outside renderer's
 #: 50-90 % frames, 0.24 below 20 %, where the candidates' product is the better guess).
 _READ_CYCLES_DEPTH = 0.25
+#: Largest difference (periods per exposure) between the ramps' reading and a candidate's
+#: ``flicker_hz × exposure_s`` at which the candidate is taken as right: 1.5x the reading's scatter.
+_READ_CYCLES_AGREE = 0.1
 
 
 def linear_table(tone_curve: str = "srgb", gamma: float = 2.2) -> np.ndarray:
@@ -142,8 +145,10 @@ class BlurLength(Estimator):
     unit = "px"
     increases_with_blur = True
     summary = "physical smear length along the motion from the marker's row/column marginals (px)"
-    revision = 3
-    revision_note = ("revision 3 finds the dot alone (the card's edges and shadow divide out) and fits the "
+    revision = 4
+    revision_note = ("revision 4 reads strong flicker's periods per exposure off the smear's ramps (the "
+                     "camera's own exposure, either mains); revision 3 found the dot alone (the card's edges "
+                     "and shadow divide out) and fitted the "
                      "dot's stretch (an elliptic print, a tilted card)")
 
     def __init__(self, options=None, *, tone_curve: str = "srgb", gamma: float = 2.2, margin_px: int = 16,
@@ -270,13 +275,21 @@ class BlurLength(Estimator):
                     fit, hz = alt, f
         read_cycles = None
         if cycles > 0 and fit[0] >= _SELECT_MIN_PX ** 2 and math.hypot(*fit[2]) >= _READ_CYCLES_DEPTH:
-            # Strong flicker: the camera's exposure (phones pick their own, 1/66-1/55 s for a
-            # "1/60") and the mains frequency are read off the pattern itself.
-            read_cycles = _ramp_cycles(c, y_mid, core_rows=(core[0] - y0, core[1] - y0))
-            if read_cycles is not None:
-                fit = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=read_cycles, ridge=ridge, stretch=fit[5],
-                                stretch_ridge=stretch_ridge)
-                hz = read_cycles / self.exposure_s
+            # Strong flicker: the light's periods per exposure are read off the pattern itself.
+            # The nearest candidate's product is kept where the reading agrees with it (the
+            # reading scatters by 0.06-0.08, ~2 px of length at 80 px: a known exposure is
+            # better); where it does not, the camera did not expose for `exposure_s` (phones
+            # pick 1/66-1/55 s for a "1/60") and the reading is used.
+            reading = _ramp_cycles(c, y_mid, (core[0] - y0, core[1] - y0), self.flicker_cycles)
+            if reading is not None:
+                f_near = min(self.flicker_hz, key=lambda f: abs(f * self.exposure_s - reading))
+                n_near = f_near * self.exposure_s
+                n_use = n_near if abs(reading - n_near) <= _READ_CYCLES_AGREE else reading
+                read_cycles = n_use if n_use != n_near else None
+                if n_use != cycles or f_near != hz:
+                    fit = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=n_use, ridge=ridge, stretch=fit[5],
+                                    stretch_ridge=stretch_ridge)
+                hz = n_use / self.exposure_s
         u, d, (fa, fb), resid, _, stretch = fit
         signed = math.copysign(math.sqrt(abs(u)), u)
         details = {"signed_length_px": signed, "shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
@@ -300,7 +313,7 @@ class BlurLength(Estimator):
         return self.result(max(signed, 0.0), **details)
 
 
-def _ramp_cycles(c: np.ndarray, y_mid: float, core_rows) -> float | None:
+def _ramp_cycles(c: np.ndarray, y_mid: float, core_rows, starts) -> float | None:
     """The light's periods per exposure read off the ramps of the dot's middle rows
     (``pipeline._smear_centre``), or None where they cannot be read (steady or symmetric light)."""
     height = core_rows[1] - core_rows[0] + 1
@@ -313,7 +326,7 @@ def _ramp_cycles(c: np.ndarray, y_mid: float, core_rows) -> float | None:
     inside = np.flatnonzero(profile < 0.5)
     if inside.size == 0:
         return None
-    fit = smear_centre_x(profile, 0.5 * (inside[0] + inside[-1]))
+    fit = smear_centre_x(profile, 0.5 * (inside[0] + inside[-1]), blur=True, starts=starts)
     return None if fit is None else float(fit[1]["cycles"])
 
 

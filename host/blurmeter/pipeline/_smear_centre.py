@@ -64,19 +64,30 @@ def _cumulative(xi: np.ndarray, L: float, n: float):
 
 
 class _Ramps:
-    """The band's model on its pixels: columns (1, x, −c₁, −c_a, −c_b) for the nonlinear q."""
+    """The band's model on its pixels: columns (1, x, −c₁, −c_a, −c_b) for the nonlinear q =
+    (pc, L, R, n) or, with the lens blur, (pc, L, R, n, σ)."""
 
-    def __init__(self, x: np.ndarray, profile: np.ndarray):
-        self.x, self.y = x, profile
+    def __init__(self, x: np.ndarray, profile: np.ndarray, blur: bool = False):
+        self.x, self.y, self.blur = x, profile, blur
         self.xn = (x - x.mean()) / max(1.0, float(np.ptp(x)))
         self.ones = np.ones_like(x)
+        # With the blur: the model on a half-pixel grid, blurred, then binned to the pixels.
+        self.fine = (x[:, None] + np.array([-0.25, 0.25])[None, :]).ravel() if blur else x
 
     def basis(self, q) -> np.ndarray:
-        pc, L, R, n = q
+        pc, L, R, n = q[:4]
         x0 = pc - 0.5 * L
-        lo = _cumulative(self.x + R - x0, L, n)
-        hi = _cumulative(self.x - R - x0, L, n)
-        return np.stack([self.ones, self.xn, hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]], axis=1)
+        lo = _cumulative(self.fine + R - x0, L, n)
+        hi = _cumulative(self.fine - R - x0, L, n)
+        parts = [hi[i] - lo[i] for i in range(3)]
+        if self.blur:
+            sigma = float(q[4])
+            half = int(math.ceil(6.0 * sigma))
+            g = np.exp(-0.5 * (np.arange(-half, half + 1) * 0.5 / sigma) ** 2)
+            g /= g.sum()
+            parts = [np.convolve(np.pad(c, half, mode="edge"), g, mode="valid").reshape(-1, 2).mean(axis=1)
+                     for c in parts]
+        return np.stack([self.ones, self.xn] + parts, axis=1)
 
     def solve(self, q):
         X = self.basis(q)
@@ -123,7 +134,8 @@ def _extent(cov: np.ndarray, level: float):
     return float(above[0]), float(above[-1])
 
 
-def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12):
+def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12, blur: bool = False,
+                   starts=_N_STARTS):
     """The smear's centre along the band ``profile`` (linear light), or None to keep ``cx``.
 
     Parameters
@@ -133,6 +145,14 @@ def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12):
         beyond both ends of the smear.
     cx : float
         The half-contrast midpoint (index into ``profile``).
+    blur : bool
+        Fit the lens blur of the ramps too (a Gaussian): the centre does not need it (both ends
+        are blurred alike), the light's period does (a soft lens biases it by a few hundredths
+        without it); it costs about three times as much.
+    starts : sequence of float
+        Periods per exposure the fit starts from (the best fit is kept): the default, one start
+        between 100 and 120 Hz light at 1/60 s, places the centre; the period itself is read
+        best from each candidate's own start.
 
     Returns
     -------
@@ -168,20 +188,21 @@ def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12):
     if max(mids) - min(mids) < _ASYMMETRY_PX:
         return None
     x = np.arange(y.size, dtype=float)
-    model = _Ramps(x, y)
-    lo = np.array([feet[0], 0.5 * L0, 0.7 * R0, _N_RANGE[0]])
-    hi = np.array([feet[1], min(2.0 * L0, 1.8 * R0), 1.3 * R0, _N_RANGE[1]])
+    model = _Ramps(x, y, blur)
+    lo = np.array([feet[0], 0.5 * L0, 0.7 * R0, _N_RANGE[0]] + ([0.3] if blur else []))
+    hi = np.array([feet[1], min(2.0 * L0, 1.8 * R0), 1.3 * R0, _N_RANGE[1]] + ([6.0] if blur else []))
+    npar = lo.size
     best = None
     # Two starts in n: 100 Hz and 120 Hz light at a 1/60 s exposure (either mains; the
     # objective has a minimum per flicker pattern).
-    for n0 in _N_STARTS:
-        q = _clip(np.array([0.5 * (feet[0] + feet[1]), L0, R0, n0]), lo, hi)
+    for n0 in starts:
+        q = _clip(np.array([0.5 * (feet[0] + feet[1]), L0, R0, n0] + ([1.5] if blur else [])), lo, hi)
         r, coef = model.solve(q)
         sse, lam = float(r @ r), 1e-2
         for _ in range(iterations):
-            h = np.array([0.05, 0.05, 0.05, 0.005])
-            J = np.empty((y.size, 4))
-            for i in range(4):
+            h = np.array([0.05, 0.05, 0.05, 0.005, 0.02])[:npar]
+            J = np.empty((y.size, npar))
+            for i in range(npar):
                 qp = q.copy()
                 qp[i] += h[i]
                 J[:, i] = (model.solve(qp)[0] - r) / h[i]
@@ -202,7 +223,7 @@ def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12):
         if best is None or sse < best[0]:
             best = (sse, q, coef)
     sse, q, coef = best
-    pc, L, R, n = (float(v) for v in q)
+    pc, L, R, n = (float(v) for v in q[:4])
     contrast = float(coef[2])
     if not contrast > 0:
         return None
