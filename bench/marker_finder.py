@@ -33,6 +33,16 @@ def main(argv=None) -> int:
     from blurmeter.pipeline import marker
     from blurmeter.pipeline.marker import crop_clutter, locate_marker
 
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("sets", nargs="*", type=Path)
+    ap.add_argument("--auto-pair", nargs=2, type=Path, metavar=("FIXED_SET", "JITTERED_SET"))
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--limit", type=int, default=0, help="at most this many frames per set")
+    ap.add_argument("--max-clutter", type=float, default=0.02)
+    ap.add_argument("--no-ramp-fit", action="store_true",
+                    help="the finder without its flicker-aware centre (the half-contrast midpoint alone): "
+                         "the figures and the cost of the finder before it")
+    args = ap.parse_args(argv)
     # The share of the finder's time spent placing the centre along the motion in flickering
     # light (the ramp fit), timed in the same run as the whole finder.
     fit_time = [0.0, 0]
@@ -46,14 +56,8 @@ def main(argv=None) -> int:
         return out
 
     marker._flicker_centre = timed_flicker_centre
-
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("sets", nargs="*", type=Path)
-    ap.add_argument("--auto-pair", nargs=2, type=Path, metavar=("FIXED_SET", "JITTERED_SET"))
-    ap.add_argument("--workers", type=int, default=1)
-    ap.add_argument("--limit", type=int, default=0, help="at most this many frames per set")
-    ap.add_argument("--max-clutter", type=float, default=0.02)
-    args = ap.parse_args(argv)
+    if args.no_ramp_fit:
+        marker._flicker_centre = lambda image, found, white: found
     opts = resolve_options("reference")
     if args.auto_pair:
         return _auto_pair(*args.auto_pair, workers=args.workers)
