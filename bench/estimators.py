@@ -29,7 +29,7 @@ cv2.setNumThreads(1)
 
 from blurmeter.estimators import estimator_names, get_estimator  # noqa: E402
 from blurmeter.pipeline import backend  # noqa: E402
-from blurmeter.sim import render_frame  # noqa: E402
+from blurmeter.sim import DEFAULT_SCENE, render_frame  # noqa: E402
 
 TARGET_RATIO = 2.0
 
@@ -39,10 +39,15 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--repeat", type=int, default=5, help="passes over the images per round")
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--strong-flicker", action="store_true",
+                    help="frames under 85 %% flicker exposed for 1/55 s with a 20 ms rolling shutter, where "
+                         "blur-length reads the flicker's periods off the smear (its costliest case)")
     args = ap.parse_args(argv)
     if args.quick:
         args.rounds, args.repeat = 3, 2
-    frames = [render_frame(v, seed=i).image for i, v in enumerate((0.0, 0.2, 0.4, 0.6, 0.8, 1.0))]
+    scene = (DEFAULT_SCENE.replace(flicker_depth=0.85, exposure_s=1 / 55, rolling_shutter_line_s=20e-3 / 1600)
+             if args.strong_flicker else DEFAULT_SCENE)
+    frames = [render_frame(v, seed=i, scene=scene).image for i, v in enumerate((0.0, 0.2, 0.4, 0.6, 0.8, 1.0))]
     ests = {n: get_estimator(n) for n in estimator_names()}
     for e in ests.values():                 # warm-up: imports, caches, compiled kernels
         for f in frames:

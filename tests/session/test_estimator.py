@@ -294,11 +294,11 @@ def test_a_session_records_its_estimator_revision_and_an_older_one_is_not_contin
     run = run_session(EXPOSURE_PLAN).start()
     assert run.error is None
     plan_toml = (run.folder / "plan.toml").read_text()
-    assert "estimator_revision = 3" in plan_toml
+    assert "estimator_revision = 4" in plan_toml
     with run.view() as view:
         assert view.to_dict()["estimator"]["revision"] == 4 and view.model().estimator["revision"] == 4
     # A folder from before revisions were recorded: its blur-length values are revision 1's.
-    (run.folder / "plan.toml").write_text(plan_toml.replace("estimator_revision = 3\n", ""))
+    (run.folder / "plan.toml").write_text(plan_toml.replace("estimator_revision = 4\n", ""))
     with run.view() as view:
         assert view.to_dict()["estimator"]["revision"] == 1
         image = run.folder / view.store.captures()[0]["file"]
