@@ -326,7 +326,7 @@ def _ramp_cycles(c: np.ndarray, y_mid: float, core_rows, starts) -> float | None
     inside = np.flatnonzero(profile < 0.5)
     if inside.size == 0:
         return None
-    fit = smear_centre_x(profile, 0.5 * (inside[0] + inside[-1]), blur=True, starts=starts)
+    fit = smear_centre_x(profile, 0.5 * (inside[0] + inside[-1]), blur=True, starts=starts, only_uneven=False)
     return None if fit is None else float(fit[1]["cycles"])
 
 

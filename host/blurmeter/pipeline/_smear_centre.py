@@ -135,7 +135,7 @@ def _extent(cov: np.ndarray, level: float):
 
 
 def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12, blur: bool = False,
-                   starts=_N_STARTS):
+                   starts=_N_STARTS, only_uneven: bool = True):
     """The smear's centre along the band ``profile`` (linear light), or None to keep ``cx``.
 
     Parameters
@@ -153,6 +153,10 @@ def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12, blur: b
         Periods per exposure the fit starts from (the best fit is kept): the default, one start
         between 100 and 120 Hz light at 1/60 s, places the centre; the period itself is read
         best from each candidate's own start.
+    only_uneven : bool
+        Fit only where the light was uneven about mid-exposure (the crossings' midpoints
+        disagree): there is no centre to correct otherwise. False fits any smear long enough
+        (to read the light's period, which light symmetric about mid-exposure shows too).
 
     Returns
     -------
@@ -185,7 +189,7 @@ def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12, blur: b
         if e is None:
             return None
         mids.append(0.5 * (e[0] + e[1]))
-    if max(mids) - min(mids) < _ASYMMETRY_PX:
+    if only_uneven and max(mids) - min(mids) < _ASYMMETRY_PX:
         return None
     x = np.arange(y.size, dtype=float)
     model = _Ramps(x, y, blur)
