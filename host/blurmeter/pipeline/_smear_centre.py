@@ -42,6 +42,9 @@ _N_STARTS = (1.8,)
 _MIN_LENGTH_PX = 8.0
 #: Spread of the ramps' 25/50/75 % midpoints (px) above which the light is taken as uneven.
 _ASYMMETRY_PX = 0.4
+#: Relative decrease of the residual below which the fit has converged (1e-6 cost 20 % more
+#: time and changed no length of the strong-flicker test frames by 0.01 px).
+_TOLERANCE = 1e-4
 #: Paper kept beyond each foot of the smear (the level's slope is fitted there).
 _PAPER_PX = 8
 
@@ -79,15 +82,17 @@ class _Ramps:
         x0 = pc - 0.5 * L
         lo = _cumulative(self.fine + R - x0, L, n)
         hi = _cumulative(self.fine - R - x0, L, n)
-        parts = [hi[i] - lo[i] for i in range(3)]
+        parts = np.stack([hi[i] - lo[i] for i in range(3)])
         if self.blur:
+            import cv2
+
             sigma = float(q[4])
             half = int(math.ceil(6.0 * sigma))
             g = np.exp(-0.5 * (np.arange(-half, half + 1) * 0.5 / sigma) ** 2)
-            g /= g.sum()
-            parts = [np.convolve(np.pad(c, half, mode="edge"), g, mode="valid").reshape(-1, 2).mean(axis=1)
-                     for c in parts]
-        return np.stack([self.ones, self.xn] + parts, axis=1)
+            # The three parts in one filtering call (edge values repeated beyond the band).
+            parts = cv2.filter2D(parts, -1, (g / g.sum())[None, :], borderType=cv2.BORDER_REPLICATE)
+            parts = parts.reshape(3, -1, 2).mean(axis=2)
+        return np.column_stack([self.ones, self.xn, parts.T])
 
     def solve(self, q):
         X = self.basis(q)
@@ -218,7 +223,7 @@ def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12, blur: b
                 r_new, coef_new = model.solve(q_new)
                 sse_new = float(r_new @ r_new)
                 if sse_new < sse:
-                    done = sse - sse_new <= 1e-6 * sse
+                    done = sse - sse_new <= _TOLERANCE * sse
                     q, r, coef, sse, lam, improved = q_new, r_new, coef_new, sse_new, max(lam / 3, 1e-6), True
                     break
                 lam *= 10
