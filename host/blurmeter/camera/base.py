@@ -64,6 +64,10 @@ class Frame:
     suffix: str = ".jpg"
 
 
+def _call(fn, *args):
+    return fn(*args)
+
+
 class Camera:
     """Base class of camera plugins.
 
@@ -77,6 +81,11 @@ class Camera:
 
     def __init__(self):
         self.on_log: Callable[[str, str], None] = lambda level, text: None
+        #: How CPU-heavy pure work (``offload(fn, *args)``: a module-level function, picklable
+        #: arguments) is run; here in the calling thread. The window runs it in its worker
+        #: process, so that a frame rendered or decoded for a session does not hold the GUI
+        #: process's interpreter lock (:mod:`blurmeter.gui._analysis_process`).
+        self.offload: Callable = _call
 
     def expect(self) -> None:
         """A shot is about to be armed: anything the camera delivers before this is not its frame."""

@@ -102,8 +102,6 @@ class SimCamera(Camera):
         return float(shot_event.measured_mps), direction, None, "shot event", 0
 
     def capture(self, shot_event, timeout_s: float) -> Frame:
-        from ..sim import encode_jpeg, render_frame
-
         self._shots += 1
         if self.drop_every and self._shots % self.drop_every == 0:
             # What a real camera does when the shutter line fired but no file ever arrives.
@@ -133,16 +131,26 @@ class SimCamera(Camera):
         from ..rig.settings import default
 
         tol = float((getattr(self.rig, "settings", None) or {}).get("tol", default("tol")))
-        sim_frame = render_frame(speed, seed=seed, scene=scene,
-                                 lcd_set_mps=float(getattr(shot_event, "target_mps", speed)),
-                                 lcd_tol_mps=tol)
-        data = encode_jpeg(sim_frame.image, self.quality)
-        # Decode the stored bytes: the session analyses exactly what `blurmeter batch` will read.
-        image = cv2.cvtColor(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR),
-                             cv2.COLOR_BGR2RGB)
-        meta.update({"blur_px": sim_frame.blur_px, "marker_xy_px": list(sim_frame.marker_xy),
+        image, data, blur_px, marker_xy = self.offload(
+            _render_shot, speed, seed, scene, float(getattr(shot_event, "target_mps", speed)), tol,
+            self.quality)
+        meta.update({"blur_px": blur_px, "marker_xy_px": list(marker_xy),
                      "exposure_s": scene.exposure_s, "seed": seed, "px_per_m": scene.px_per_m})
         return Frame(image=image, path=None, t_s=self._clock(), meta=meta, data=data, suffix=".jpg")
+
+
+def _render_shot(speed, seed, scene, lcd_set_mps, lcd_tol_mps, quality):
+    """Render, JPEG-encode and decode one shot: ``(image, jpeg bytes, blur_px, marker_xy)``.
+    Pure (a function of its arguments), so :attr:`Camera.offload` may run it in another process."""
+    from ..sim import encode_jpeg, render_frame
+
+    sim_frame = render_frame(speed, seed=seed, scene=scene, lcd_set_mps=lcd_set_mps,
+                             lcd_tol_mps=lcd_tol_mps)
+    data = encode_jpeg(sim_frame.image, quality)
+    # Decode the stored bytes: the session analyses exactly what `blurmeter batch` will read.
+    image = cv2.cvtColor(cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR),
+                         cv2.COLOR_BGR2RGB)
+    return image, data, sim_frame.blur_px, tuple(sim_frame.marker_xy)
 
 
 def _place_marker(scene, arc_mm: float):

@@ -1,16 +1,23 @@
-"""The window's analysis can run in a worker *process*, not only a worker thread (opt-in).
+"""The window's heavy work runs in worker *processes*, not in the GUI process's threads.
 
-A frame's analysis (MAPE-ROPE-MAQ, the estimator, the overlay) is numpy and Python work that
-holds the interpreter lock for tens of milliseconds at a time; in a thread it shares that lock
-with the event loop, so on a busy 2-core machine the session timer came up to 100+ ms late
-(bench/gui_latency.py). In a process of its own it holds another interpreter's lock: the GUI
-thread only waits on a pipe. One process serves every window of the application (started once,
-warmed up at the first window, ended at exit); where processes cannot be made, the work runs
-in the calling thread as before.
+A frame's analysis (MAPE-ROPE-MAQ, the estimator, the overlay) and the simulated camera's
+render are numpy and Python work that holds the interpreter lock for tens of milliseconds at a
+time; in a thread of the GUI process they share that lock with the event loop, and on a
+loaded 2-core machine a worker thread preempted while it holds the lock stalls the event loop
+until it runs again (the session timer came 100+ ms late, bench/gui_latency.py). In a process
+of its own the work holds another interpreter's lock: the calling worker thread only waits on
+a pipe. What crosses the pipe is small: a file path rather than the decoded frame, and back
+only the display copy of the frame (:func:`blurmeter.gui.presenters.analysis.analyse_frame`).
 
-:func:`run` is the one call the presenters make; what it runs is the module-level function
-named there (today :func:`blurmeter.gui.presenters.analysis.analyse_frame`), so changing the
-measurement means changing that function, not this plumbing.
+Default since the GUI thread's own cost was cut (bench/gui_latency.py --profile; figures in
+docs/performance.md); ``BM_GUI_ANALYSIS=thread`` runs the same calls in the calling thread, as
+does any platform where processes cannot be made. The processes serve every window of the
+application (started once, warmed up at the first window, ended at exit).
+
+:func:`run` is the one call the presenters (and the cameras' :attr:`~blurmeter.camera.base.Camera.offload`)
+make; ``fn`` must be a module-level function (today
+:func:`blurmeter.gui.presenters.analysis.analyse_frame` and the sim camera's render), so
+changing the measurement means changing that function, not this plumbing.
 """
 
 from __future__ import annotations
@@ -22,20 +29,26 @@ import threading
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-__all__ = ["run", "warm_up", "in_process"]
+__all__ = ["run", "warm_up", "in_process", "worker_pid", "MODES", "MODE_WARNING"]
 
 _lock = threading.Lock()
 _pool: ProcessPoolExecutor | None = None
-# Opt-in for now (BM_GUI_ANALYSIS=process): at load 7-10 on 2 cores with a CPU hog it did not
-# beat the thread (bench/gui_latency.py --hog: p99 165 vs 122 ms, capture -> overlay median 591
-# vs 534 ms; neither meets the targets), so the default stays the measured thread path.
-_disabled = os.environ.get("BM_GUI_ANALYSIS", "thread") != "process"
+#: ``BM_GUI_ANALYSIS``: ``process`` (default) or ``thread``.
+MODES = ("process", "thread")
+_mode = os.environ.get("BM_GUI_ANALYSIS", "process").strip().lower() or "process"
+#: Why the environment's choice was not taken (the window logs it), or None.
+MODE_WARNING = (None if _mode in MODES else
+                f"BM_GUI_ANALYSIS={_mode!r} is neither 'process' nor 'thread': analysing in worker processes")
+_disabled = _mode == "thread"
+#: Two: a frame's analysis need not wait behind the next shot's render.
+WORKERS = 2
 
 
 def _init_child() -> None:
     # Not niced: on a shared machine a niced process waits behind every other load (the
     # capture -> overlay median went from ~0.2 s to 0.56 s at load 7 on 2 cores).
-    from .presenters import analysis  # noqa: F401 - imports paid once, at warm-up
+    from ..camera import sim  # noqa: F401 - imports paid once, at warm-up
+    from .presenters import analysis  # noqa: F401
 
 
 def _get_pool() -> ProcessPoolExecutor | None:
@@ -46,7 +59,7 @@ def _get_pool() -> ProcessPoolExecutor | None:
                 # forkserver/spawn: never fork a process that runs Qt and driver threads.
                 ctx = multiprocessing.get_context("forkserver" if "forkserver" in
                                                   multiprocessing.get_all_start_methods() else "spawn")
-                _pool = ProcessPoolExecutor(max_workers=1, mp_context=ctx, initializer=_init_child)
+                _pool = ProcessPoolExecutor(max_workers=WORKERS, mp_context=ctx, initializer=_init_child)
                 atexit.register(_shutdown)
             except (OSError, ValueError, ImportError):
                 _disabled = True
@@ -67,14 +80,20 @@ def in_process() -> bool:
 
 
 def warm_up() -> None:
-    """Start the process now (imports paid before the first frame), without waiting for it."""
+    """Start the processes now (imports paid before the first frame), without waiting for them."""
     pool = _get_pool()
     if pool is not None:
-        pool.submit(_noop)
+        for _ in range(WORKERS):
+            pool.submit(_noop)
 
 
 def _noop() -> None:
     return None
+
+
+def worker_pid() -> int:
+    """The process id the next call would run in (this process's without a worker)."""
+    return run(os.getpid)
 
 
 def run(fn, *args):

@@ -21,6 +21,20 @@ _PANEL_SIZE = {"rig": (900, 620), "session": (720, 820), "pipeline": (420, 760),
                "calibration": (1300, 620), "log": (1000, 420)}
 
 
+#: ``BLURMETER_GUI_TRACE=1``: print start-up stages to stderr as
+#: ``startup-trace STAGE EPOCH_S CPU_S`` (wall clock, this process's CPU time so far);
+#: bench/gui_startup.py reads them: imports vs construction vs the window's first paint.
+_TRACE = bool(os.environ.get("BLURMETER_GUI_TRACE"))
+
+
+def _trace(stage: str) -> None:
+    if _TRACE:
+        import time
+
+        print(f"startup-trace {stage} {time.time():.6f} {time.process_time():.6f}", file=sys.stderr,
+              flush=True)
+
+
 def make_app(offscreen: bool = False):
     """The QApplication (created once), with pyqtgraph configured for row-major images."""
     if offscreen and not os.environ.get("QT_QPA_PLATFORM"):
@@ -56,16 +70,23 @@ def run(*, rig: str | None = None, camera: str | None = None, session: str | Non
         screenshot: str | None = None, after: float = 5.0, panel: str | None = None,
         model: str | None = None, open_path: str | None = None, settings: str | None = None) -> int:
     """Run the window until it is closed (or until the screenshot is taken); returns the exit code."""
+    _trace("run")
     headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     app = make_app(offscreen=bool(screenshot) and headless)
+    _trace("qt")
     from PySide6 import QtCore
 
     from .main_window import MainWindow
 
+    _trace("imports")
     qsettings = QtCore.QSettings(settings, QtCore.QSettings.IniFormat) if settings else None
     win = MainWindow(settings=qsettings)
+    _trace("constructed")
     if screenshot:
         win.resize(1280, 720)  # pictures at a laptop size, whatever screen (offscreen: 800x600) is there
+    else:
+        win.preload_soon()
+    win.first_painted.connect(lambda: _trace("painted"))  # on X: after the server mapped it
     win.show()
     _report_internal_errors(win)
     if camera:

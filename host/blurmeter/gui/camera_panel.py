@@ -22,7 +22,6 @@ __all__ = ["CameraPanel", "CAMERA_SOURCES"]
 
 #: Sources offered in the chooser (the spec is editable: ``folder:PATH``, ``opencv:1`` ...).
 CAMERA_SOURCES = ("sim", "folder:", "opencv:0")
-_DISPLAY_PX = 800
 
 
 class CameraPanel(QtWidgets.QWidget):
@@ -142,17 +141,17 @@ class CameraPanel(QtWidgets.QWidget):
         if fr is None:
             return
         r = fr.result
-        # The frame is drawn at most ~800 px on its long side (the view is smaller anyway);
-        # item coordinates stay full-resolution pixels, so the crop rectangle lands exactly.
-        h, w = fr.image.shape[:2]
-        step = max(1, -(-max(h, w) // _DISPLAY_PX))
-        self.frame_item.setImage(fr.image[::step, ::step], autoLevels=False, levels=(0, 255))
+        # The worker made the display copy (thinned, contiguous uint8): no level mapping or
+        # copy here. Item coordinates stay full-resolution pixels, so the crop rectangle lands
+        # exactly.
+        h, w = fr.frame_shape
+        self.frame_item.setImage(fr.display, autoLevels=False)
         self.frame_item.setRect(QtCore.QRectF(0, 0, w, h))
         box = r.crop
         self.crop_rect.setRect(QtCore.QRectF(box.left, box.top, box.width, box.height))
         self.crop_rect.setVisible(box.width > 0 and box.height > 0)
-        self.overlay_item.setImage(fr.overlay, autoLevels=False, levels=(0, 255))
-        if self.shown is None or self.shown.image.shape != fr.image.shape:
+        self.overlay_item.setImage(fr.overlay, autoLevels=False)
+        if self.shown is None or self.shown.frame_shape != fr.frame_shape:
             self.frame_box.autoRange(padding=0.01)
         if self.shown is None or self.shown.overlay.shape != fr.overlay.shape:
             self.overlay_box.autoRange(padding=0.01)

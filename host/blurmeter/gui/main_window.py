@@ -9,6 +9,7 @@ halts the motor at once; every stop of the window goes through :class:`~.stop.St
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 from PySide6 import QtCore, QtGui, QtWidgets
@@ -41,6 +42,11 @@ _LAYOUT_VERSION = 1
 class MainWindow(QtWidgets.QMainWindow):
     """The operator's window.
 
+    Signals
+    -------
+    first_painted()
+        The window was painted for the first time (on X: after the server mapped it).
+
     Parameters
     ----------
     settings : QSettings, optional
@@ -49,9 +55,12 @@ class MainWindow(QtWidgets.QMainWindow):
         Replaces :func:`blurmeter.rig.open_rig` (tests).
     """
 
+    first_painted = QtCore.Signal()
+
     def __init__(self, settings: QtCore.QSettings | None = None, rig_opener=None, parent=None):
         super().__init__(parent)
-        _preload_worker_modules()
+        self._preload: threading.Thread | None = None
+        self._painted = False
         self.setWindowTitle("blurmeter")
         self.setAcceptDrops(True)
         self.settings = settings or QtCore.QSettings("blurmeter", "blurmeter-gui")
@@ -111,6 +120,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self._build_status()
         self._wire()
         self._restore()
+        from ._analysis_process import MODE_WARNING
+
+        if MODE_WARNING:
+            self.log_panel.add("gui", "warning", MODE_WARNING)
 
         self.display_timer = QtCore.QTimer(self)
         self.display_timer.setInterval(int(1000 / DISPLAY_HZ))
@@ -407,6 +420,25 @@ class MainWindow(QtWidgets.QMainWindow):
         dialogs.inform(self, "About blurmeter", f"blurmeter {__version__}<br>"
                        "Motion blur against known velocity (MAPE–ROPE–MAQ).")
 
+    def preload_soon(self) -> None:
+        """Import, in a thread, what the workers would first import in the middle of a session
+        (:func:`_preload_worker_modules`); started once the window is on screen, so the ~1 s of
+        scipy and matplotlib no longer delays the window (``blurmeter gui`` calls it; pictures
+        and tests need not)."""
+        if self._preload is None:
+            self._preload = threading.Thread(target=_preload_worker_modules, name="gui-preload",
+                                             daemon=True)
+            if self._painted:
+                self._preload.start()
+            else:  # not before the window is on screen: the import would hold the lock meanwhile
+                self.first_painted.connect(self._preload.start)
+
+    def paintEvent(self, event) -> None:
+        super().paintEvent(event)
+        if not self._painted:
+            self._painted = True
+            self.first_painted.emit()
+
     def close_without_asking(self) -> bool:
         """Close now, stopping what runs (``--screenshot`` runs, signals): no question asked."""
         self._ask_on_close = False
@@ -438,6 +470,8 @@ class MainWindow(QtWidgets.QMainWindow):
             self.rig.shutdown()          # HALT again + close the driver
             self.analysis.shutdown()
             self.calibration_panel.shutdown()
+            if self._preload is not None and self._preload.is_alive():
+                self._preload.join(30.0)  # never end the interpreter in the middle of an import
         super().closeEvent(event)
 
 
@@ -447,8 +481,9 @@ def _preload_worker_modules() -> None:
     A first import in a worker thread (scipy.stats for the marker-offset references the
     calibration panel judges captures with, matplotlib for the session's calibration figure)
     holds the GIL through its extension modules' set-up: the event loop stood still for up to
-    ~200 ms at the first capture (bench/gui_latency.py). At start-up the same ~1 s is paid once,
-    before anything is live.
+    ~200 ms at the first capture (bench/gui_latency.py). Paid once instead, in a thread started
+    when the window is on screen (:meth:`MainWindow.preload_soon`): before this, the same ~1 s
+    (far more on a loaded machine) delayed the window itself (bench/gui_startup.py).
     """
     import matplotlib
 

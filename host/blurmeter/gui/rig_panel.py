@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
@@ -20,6 +21,9 @@ __all__ = ["RigPanel", "SIMULATED_PORTS"]
 SIMULATED_PORTS = ("sim://?speedup=20", "simavr://")
 #: Redraw rate of the speed plot (the window's display timer runs at 30 Hz).
 PLOT_HZ = 10
+#: Samples drawn per trace: about one per pixel of the plot's width (a redraw's cost grows
+#: with the points; 1500 cost the GUI thread ~15 ms a redraw, bench/gui_latency.py --profile).
+PLOT_POINTS = 600
 
 
 def serial_ports() -> list[tuple[str, str]]:
@@ -242,10 +246,24 @@ class RigPanel(QtWidgets.QWidget):
         if key == self._drawn or not len(self.rig.samples) or now - self._drawn_at < 1 / PLOT_HZ:
             return
         self._drawn, self._drawn_at = key, now
-        t, target, measured, duty = self.rig.samples.window(self.window_s.value())
+        t, target, measured, duty = self.rig.samples.window(self.window_s.value(), PLOT_POINTS)
         tol = s.tolerance_mps
-        self.band_lo.setData(t, target - tol)
-        self.band_hi.setData(t, target + tol)
-        self.target_curve.setData(t, target)
+        # The target is a staircase: its corners draw the same line (and band) as every sample,
+        # at a fraction of the cost of a dashed, antialiased, filled 600-point path.
+        tc, yc = staircase_corners(t, target)
+        self.band_lo.setData(tc, yc - tol)
+        self.band_hi.setData(tc, yc + tol)
+        self.target_curve.setData(tc, yc)
         self.measured_curve.setData(t, measured)
         self.duty_curve.setData(t, duty)
+
+
+def staircase_corners(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of a piecewise-constant trace where it changes (each change's last old and
+    first new sample) and its two ends: joined by straight lines they draw exactly the polyline
+    of all samples."""
+    if len(y) < 3:
+        return t, y
+    change = np.flatnonzero(y[1:] != y[:-1])
+    keep = np.unique(np.concatenate(([0, len(y) - 1], change, change + 1)))
+    return t[keep], y[keep]

@@ -41,8 +41,10 @@ class FrameResult:
 
     Attributes
     ----------
-    image : ndarray
-        The frame (grey or RGB uint8).
+    image : ndarray or None
+        The full frame when it was handed over in memory (:meth:`AnalysisPresenter.show_frame`);
+        None when it was read from ``meta["path"]`` by the analysis worker: the full frame never
+        travels back to the window, only ``display`` does.
     label : str
         Where it came from (file name, ``shot 12``, ``capture 3 @ 0.40 m/s``).
     result : AnalysisResult
@@ -59,6 +61,12 @@ class FrameResult:
         Whatever the source knows (e.g. the simulated rig's true speed).
     reading : EstimatorResult or None
         The chosen estimator's value, unit and verdict (for ``maq`` the image MAQ).
+    display : ndarray or None
+        The frame as drawn: thinned to at most :data:`DISPLAY_PX` on its long side, C-contiguous
+        uint8, made by the worker so that the GUI thread only wraps it in a QImage (no
+        decoding, scaling or level mapping there).
+    frame_shape : tuple
+        ``(height, width)`` of the full frame: the crop rectangle is drawn in its pixels.
     """
 
     image: np.ndarray
@@ -70,6 +78,25 @@ class FrameResult:
     t_frame: float
     meta: dict = field(default_factory=dict)
     reading: EstimatorResult | None = None
+    display: np.ndarray | None = None
+    frame_shape: tuple = (0, 0)
+
+
+#: Longest side (px) of the frame as drawn: the camera view is smaller than this anyway.
+DISPLAY_PX = 800
+
+
+def display_image(image: np.ndarray, max_px: int = DISPLAY_PX) -> np.ndarray:
+    """``image`` as the camera panel draws it: every n-th pixel so that the long side is at most
+    ``max_px``, C-contiguous uint8 (16-bit frames scaled by their own maximum), so that
+    pyqtgraph wraps it in a QImage without a level-mapping pass on the GUI thread."""
+    h, w = image.shape[:2]
+    step = max(1, -(-max(h, w) // max_px))
+    thin = image[::step, ::step]
+    if thin.dtype != np.uint8:
+        top = float(thin.max()) if thin.size else 0.0
+        thin = np.rint(thin.astype(np.float32) * (255.0 / top if top > 0 else 0.0)).clip(0, 255).astype(np.uint8)
+    return np.ascontiguousarray(thin)
 
 
 def maq_standard_error(result: AnalysisResult) -> float | None:
@@ -143,11 +170,15 @@ def analyse_frame(image, label, options, model, t_frame, meta, estimator="maq", 
     ``image`` None: read it from ``path`` here (a big or corrupt file must not stall the window).
     The measurement is the one call to :func:`measure_image`.
     """
+    given = image
     if image is None:
         image = read_image(path)
     result, reading, estimate, note = measure_image(image, options, estimator, model, params)
     overlay = render_overlay(result, scale=1 if max(result.crop_grey.shape, default=0) > 300 else 2)
-    return FrameResult(image, label, result, overlay, estimate, note, t_frame, dict(meta or {}), reading)
+    # A frame read here stays here: only the display copy goes back to the window (no 5 MB
+    # pickle through the pipe, no full-size image for the GUI thread to convert).
+    return FrameResult(given, label, result, np.ascontiguousarray(overlay), estimate, note, t_frame,
+                       dict(meta or {}), reading, display_image(image), tuple(image.shape[:2]))
 
 
 class AnalysisPresenter(QObject):
@@ -181,7 +212,7 @@ class AnalysisPresenter(QObject):
         self.model: CalibrationModel | None = None
         self.model_path: Path | None = None
         self.current: FrameResult | None = None
-        self._frame = None  # (image, label, t_frame, meta) of the last frame submitted
+        self._frame = None  # (image or None, path or None, label, t_frame, meta) last submitted
         self.worker = JobThread("analysis", self)
         _analysis_process.warm_up()
         self.worker.done.connect(self._done)
@@ -191,7 +222,7 @@ class AnalysisPresenter(QObject):
     def show_frame(self, image: np.ndarray, label: str, *, t_frame: float | None = None,
                    meta: dict | None = None) -> None:
         """Analyse ``image`` with the current options and show it when done."""
-        self._frame = (image, label, time.perf_counter() if t_frame is None else t_frame, meta)
+        self._frame = (image, None, label, time.perf_counter() if t_frame is None else t_frame, meta)
         self._submit()
 
     def open_image(self, path, *, label: str | None = None, t_frame: float | None = None) -> None:
@@ -199,10 +230,8 @@ class AnalysisPresenter(QObject):
         stall the window; a bad file is reported through ``error``)."""
         path = Path(path)
         t0 = time.perf_counter() if t_frame is None else t_frame
-
-        self.worker.submit("open", _analysis_process.run, analyse_frame, None, label or path.name,
-                           self.options, self.model, t0, {"path": str(path)}, self.estimator,
-                           dict(self.estimator_params), str(path), coalesce=True)
+        self._frame = (None, str(path), label or path.name, t0, {"path": str(path)})
+        self._submit()
 
     def set_options(self, options: PipelineOptions) -> None:
         if options == self.options:
@@ -266,14 +295,14 @@ class AnalysisPresenter(QObject):
 
     # -- worker plumbing ----------------------------------------------------------------
     def _submit(self) -> None:
-        image, label, t_frame, meta = self._frame
+        # One tag for files and in-memory frames: the newest frame replaces a pending one.
+        image, path, label, t_frame, meta = self._frame
         self.worker.submit("frame", _analysis_process.run, analyse_frame, image, label, self.options,
                            self.model, t_frame, meta, self.estimator, dict(self.estimator_params),
-                           coalesce=True)
+                           path, coalesce=True)
 
     def _done(self, tag: str, fr: FrameResult) -> None:
         self.current = fr
-        self._frame = (fr.image, fr.label, fr.t_frame, fr.meta)
         self.analysed.emit(fr)
 
     def _failed(self, tag: str, exc: Exception) -> None:

@@ -14,6 +14,7 @@ import time
 
 from PySide6.QtCore import QObject, Signal
 
+from .. import _analysis_process
 from ..workers import JobThread
 
 __all__ = ["CameraPresenter"]
@@ -55,6 +56,8 @@ class CameraPresenter(QObject):
             self.camera = None
         cam = open_camera(spec, rig=self.rig.driver, settings=settings or None)
         cam.on_log = lambda level, text: self.log.emit(level, text)
+        # Renders and decodes run in the analysis processes, not under this process's lock.
+        cam.offload = _analysis_process.run
         # Set here, in the worker, so a capture queued right behind this job finds it.
         self.camera, self.spec = cam, spec
         return cam, spec
