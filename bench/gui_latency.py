@@ -85,9 +85,13 @@ def _run(args) -> int:
     timer.setTimerType(QtCore.Qt.PreciseTimer)
     timer.setInterval(10)
 
+    queue_ticks: list[float] = []  # ... and its time waiting for a CPU (--profile)
+
     def tick():
         ticks.append(time.perf_counter())
         cpu_ticks.append(time.thread_time())
+        if args.profile:
+            queue_ticks.append(_run_delay())
 
     timer.timeout.connect(tick)
     stages = _instrument(win) if args.profile else None
@@ -118,6 +122,7 @@ def _run(args) -> int:
     idle = _lateness(ticks)
     ticks.clear()
     cpu_ticks.clear()
+    queue_ticks.clear()
     before = len(win.camera_panel.latencies)
     if stages is not None:
         for k in stages:
@@ -184,7 +189,7 @@ def _run(args) -> int:
         print("capture -> overlay: no frame was drawn")
     if args.profile:
         _print_profile(captures, wall, main_cpu, threads0, threads1, stages, ticks, cpu_ticks, queued,
-                       process_cpu)
+                       process_cpu, queue_ticks)
     print(f"work folder: {work}")
     return 0 if (done and p99 <= 50 and med <= 150) else 1
 
@@ -279,7 +284,7 @@ def _run_delay() -> float:
 
 
 def _print_profile(captures, wall, main_cpu, threads0, threads1, stages, ticks, cpu_ticks, queued,
-                   process_cpu) -> None:
+                   process_cpu, queue_ticks) -> None:
     n = max(captures, 1)
     print(f"profile: CPU time per thread during the session ({captures} captures, {wall:.1f} s wall; "
           "/proc, 10 ms resolution)")
@@ -298,12 +303,15 @@ def _print_profile(captures, wall, main_cpu, threads0, threads1, stages, ticks, 
     if len(ticks) > 1:
         gaps = np.diff(np.array(ticks)) * 1000.0
         busy = np.diff(np.array(cpu_ticks)) * 1000.0
+        waits = np.diff(np.array(queue_ticks)) * 1000.0
         late = gaps > 30.0
         if late.any():
-            print(f"late ticks (> 30 ms apart): {int(late.sum())}; in those gaps the GUI thread ran "
-                  f"{busy[late].sum():.0f} of {gaps[late].sum():.0f} ms "
-                  f"({100 * busy[late].sum() / gaps[late].sum():.0f} %): the rest it waited "
-                  "(for the interpreter lock or a CPU)")
+            g, b, q = gaps[late].sum(), busy[late].sum(), waits[late].sum()
+            print(f"late ticks (> 30 ms apart): {int(late.sum())}, {g:.0f} ms in all; in those gaps the "
+                  f"GUI thread ran {b:.0f} ms ({100 * b / g:.0f} %), waited for a CPU {q:.0f} ms "
+                  f"({100 * q / g:.0f} %: the machine's load), and was off the run queue "
+                  f"{g - b - q:.0f} ms ({100 * (g - b - q) / g:.0f} %: waiting for the interpreter "
+                  "lock, or idle before the timer was due)")
     print(f"GUI thread over the session: ran {main_cpu:.2f} s, waited {queued:.2f} s for a CPU "
           f"(machine load), of {wall:.1f} s wall")
 
