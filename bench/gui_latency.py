@@ -71,7 +71,9 @@ def _run(args) -> int:
     plan.write_text(f'name = "latency"\nlevels = "{args.levels}"\nper_level = {args.per_level}\n'
                     "\n[rig]\nfocus_ms = 50\nrelease_ms = 20\n", encoding="utf-8")
     win = MainWindow(settings=settings)
-    win.preload_soon()  # as `blurmeter gui` does: scipy/matplotlib imported once the window shows
+    preload = getattr(win, "preload_soon", None)  # (absent before it existed: a before/after run)
+    if preload is not None:
+        preload()  # as `blurmeter gui` does: scipy/matplotlib imported once the window shows
     win.show()
     win.session.root = str(work / "runs")
     if not win.session_panel.load_plan(plan):
@@ -109,7 +111,8 @@ def _run(args) -> int:
         check.stop()
         return cond()
 
-    spin(lambda: win._preload.ident is not None and not win._preload.is_alive(), 120)  # started and done
+    if preload is not None:  # started and done
+        spin(lambda: win._preload.ident is not None and not win._preload.is_alive(), 120)
     win.rig.connect_rig("sim://?speedup=max&seed=1")
     if not spin(lambda: win.rig.driver is not None and win.camera.camera is not None, 60):
         print("could not connect the simulated rig and camera", file=sys.stderr)

@@ -120,10 +120,13 @@ class MainWindow(QtWidgets.QMainWindow):
         self._build_status()
         self._wire()
         self._restore()
-        from ._analysis_process import MODE_WARNING
+        from . import _analysis_process
 
-        if MODE_WARNING:
-            self.log_panel.add("gui", "warning", MODE_WARNING)
+        if _analysis_process.MODE_WARNING:
+            self.log_panel.add("gui", "warning", _analysis_process.MODE_WARNING)
+        # The worker processes start once the window is on screen (starting them competes with
+        # the window for the CPU); a frame analysed before that starts them itself.
+        self.first_painted.connect(_analysis_process.warm_up)
 
         self.display_timer = QtCore.QTimer(self)
         self.display_timer.setInterval(int(1000 / DISPLAY_HZ))

@@ -214,7 +214,6 @@ class AnalysisPresenter(QObject):
         self.current: FrameResult | None = None
         self._frame = None  # (image or None, path or None, label, t_frame, meta) last submitted
         self.worker = JobThread("analysis", self)
-        _analysis_process.warm_up()
         self.worker.done.connect(self._done)
         self.worker.failed.connect(self._failed)
 
