@@ -59,13 +59,15 @@ def _capture(qtbot, win):
 def test_analysis_runs_in_another_process_by_default():
     assert os.environ.get("BM_GUI_ANALYSIS", "process") == "process"
     assert _analysis_process.in_process()
+    assert _analysis_process.wait_ready(120)
     assert _analysis_process.worker_pid() != os.getpid()
 
 
 def test_capture_and_file_are_decoded_and_analysed_outside_the_gui_process(make_window, qtbot, frames,
                                                                           monkeypatch):
-    decodes = _record_decodes(monkeypatch)
     win = make_window()
+    assert _analysis_process.wait_ready(120)  # before that, the first frames run in the threads
+    decodes = _record_decodes(monkeypatch)
     fr = _capture(qtbot, win)  # rendered, encoded and decoded by the sim camera, then analysed
     assert np.isfinite(fr.result.maq) and fr.result.maq > 1.0
     assert fr.meta["marker_in_frame"] is True  # the render's truth came back with the frame

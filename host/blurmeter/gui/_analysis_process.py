@@ -29,7 +29,7 @@ import threading
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-__all__ = ["run", "warm_up", "in_process", "worker_pid", "MODES", "MODE_WARNING"]
+__all__ = ["run", "warm_up", "in_process", "worker_pid", "wait_ready", "MODES", "MODE_WARNING"]
 
 _lock = threading.Lock()
 _pool: ProcessPoolExecutor | None = None
@@ -44,11 +44,27 @@ _disabled = _mode == "thread"
 WORKERS = 2
 
 
+#: What the workers run, imported before the first job.
+_PRELOAD = ("blurmeter.camera.sim", "blurmeter.gui.presenters.analysis")
+_ready = threading.Event()  # every worker has started and answered
+_answers: list = []
+_answers_lock = threading.Lock()  # not _lock: a callback may run inside _get_pool
+
+
 def _init_child() -> None:
     # Not niced: on a shared machine a niced process waits behind every other load (the
     # capture -> overlay median went from ~0.2 s to 0.56 s at load 7 on 2 cores).
-    from ..camera import sim  # noqa: F401 - imports paid once, at warm-up
-    from .presenters import analysis  # noqa: F401
+    import importlib
+
+    for name in _PRELOAD:
+        importlib.import_module(name)
+
+
+def _answered(future) -> None:
+    with _answers_lock:
+        _answers.append(future)
+        if len(_answers) >= WORKERS:
+            _ready.set()
 
 
 def _get_pool() -> ProcessPoolExecutor | None:
@@ -57,10 +73,17 @@ def _get_pool() -> ProcessPoolExecutor | None:
         if _pool is None and not _disabled:
             try:
                 # forkserver/spawn: never fork a process that runs Qt and driver threads.
-                ctx = multiprocessing.get_context("forkserver" if "forkserver" in
-                                                  multiprocessing.get_all_start_methods() else "spawn")
+                forkserver = "forkserver" in multiprocessing.get_all_start_methods()
+                ctx = multiprocessing.get_context("forkserver" if forkserver else "spawn")
+                if forkserver:
+                    # The server (no Qt application, no threads) imports once; the workers fork
+                    # from it with everything loaded instead of importing it each.
+                    ctx.set_forkserver_preload(list(_PRELOAD))
+                _ready.clear()
                 _pool = ProcessPoolExecutor(max_workers=WORKERS, mp_context=ctx, initializer=_init_child)
                 atexit.register(_shutdown)
+                for _ in range(WORKERS):  # start them now; ready once every one has answered
+                    _pool.submit(_noop).add_done_callback(_answered)
             except (OSError, ValueError, ImportError):
                 _disabled = True
         return _pool
@@ -81,10 +104,13 @@ def in_process() -> bool:
 
 def warm_up() -> None:
     """Start the processes now (imports paid before the first frame), without waiting for them."""
-    pool = _get_pool()
-    if pool is not None:
-        for _ in range(WORKERS):
-            pool.submit(_noop)
+    _get_pool()
+
+
+def wait_ready(timeout: float | None = None) -> bool:
+    """Wait until the worker processes have started (False: not within ``timeout`` seconds, or
+    there are none)."""
+    return _get_pool() is not None and _ready.wait(timeout)
 
 
 def _noop() -> None:
@@ -97,15 +123,18 @@ def worker_pid() -> int:
 
 
 def run(fn, *args):
-    """``fn(*args)`` in the analysis process (fn: a module-level function, args picklable);
-    in this thread when there is no process. Blocks the calling worker thread, not the GUI."""
+    """``fn(*args)`` in a worker process (fn: a module-level function, args picklable); in this
+    thread when there is none, or while they are still starting (the first frames of a window
+    opened a moment ago are not held up by it). Blocks the calling worker thread, not the GUI."""
     global _pool
     pool = _get_pool()
-    if pool is None:
+    if pool is None or not _ready.is_set():
         return fn(*args)
     try:
         return pool.submit(fn, *args).result()
     except BrokenProcessPool:  # the process died (killed, out of memory): start another next time
         with _lock:
             _pool = None
+        with _answers_lock:
+            _answers.clear()
         return fn(*args)
