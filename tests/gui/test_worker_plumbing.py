@@ -192,3 +192,29 @@ def test_window_appears_before_scipy_and_matplotlib_are_imported(tmp_path):
     r = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip().splitlines()[-1] == "[False, False] [False, False] [True, True]"
+
+
+def test_folder_camera_decodes_through_offload_and_keeps_its_errors(tmp_path, frames):
+    from types import SimpleNamespace
+
+    from blurmeter.camera import CameraError, open_camera
+
+    assert _analysis_process.wait_ready(120)
+    cam = open_camera(f"folder:{tmp_path}")
+    pids = []
+
+    def offload(fn, *args):
+        pids.append(_analysis_process.worker_pid())
+        return _analysis_process.run(fn, *args)
+
+    cam.offload = offload
+    shot = SimpleNamespace(seq=7)
+    frame = cam._read(frames[0.2][0], shot)
+    assert frame.image.shape == (1600, 900, 3) and frame.path == frames[0.2][0]
+    bad = tmp_path / "broken.jpg"
+    bad.write_bytes(b"\xff\xd8\xff\xe0 not a jpeg at all")
+    with pytest.raises(CameraError) as err:  # the reader's error crossed the process boundary
+        cam._read(bad, shot)
+    assert err.value.kind == "corrupt" and "broken.jpg for shot 7 is unusable" in str(err.value)
+    assert len(pids) == 2 and os.getpid() not in pids
+    cam.close()

@@ -131,7 +131,7 @@ class FolderCamera(Camera):
     def _read(self, path: Path, shot_event) -> Frame:
         try:
             data = path.read_bytes()
-            image = read_image(path)
+            image = self.offload(read_image, path)  # the window decodes in its worker process
         except ImageReadError as exc:
             raise CameraError(f"image {path} for shot {getattr(shot_event, 'seq', '?')} is unusable: "
                               f"{exc.reason}", "corrupt") from None
