@@ -67,9 +67,12 @@ def _answered(future) -> None:
             _ready.set()
 
 
-def _get_pool() -> ProcessPoolExecutor | None:
+def _get_pool(wait: bool = True) -> ProcessPoolExecutor | None:
+    """The pool, made on first use; ``wait=False``: None while another thread is making it."""
     global _pool, _disabled
-    with _lock:
+    if not _lock.acquire(blocking=wait):
+        return None
+    try:
         if _pool is None and not _disabled:
             try:
                 # forkserver/spawn: never fork a process that runs Qt and driver threads.
@@ -87,6 +90,8 @@ def _get_pool() -> ProcessPoolExecutor | None:
             except (OSError, ValueError, ImportError):
                 _disabled = True
         return _pool
+    finally:
+        _lock.release()
 
 
 def _shutdown() -> None:
@@ -103,8 +108,11 @@ def in_process() -> bool:
 
 
 def warm_up() -> None:
-    """Start the processes now (imports paid before the first frame), without waiting for them."""
-    _get_pool()
+    """Start the processes now (imports paid before the first frame), in a thread: starting
+    them takes seconds on a loaded machine (the server imports the workers' modules first),
+    which the caller, the GUI thread, must not wait for."""
+    if not _disabled and _pool is None:
+        threading.Thread(target=_get_pool, name="analysis-start", daemon=True).start()
 
 
 def wait_ready(timeout: float | None = None) -> bool:
@@ -127,7 +135,7 @@ def run(fn, *args):
     thread when there is none, or while they are still starting (the first frames of a window
     opened a moment ago are not held up by it). Blocks the calling worker thread, not the GUI."""
     global _pool
-    pool = _get_pool()
+    pool = _get_pool(wait=False)
     if pool is None or not _ready.is_set():
         return fn(*args)
     try:
