@@ -23,7 +23,7 @@ from .pipeline_panel import PipelinePanel
 from .presenters.analysis import AnalysisPresenter
 from .presenters.camera import CameraPresenter
 from .presenters.rig import RigPresenter
-from .presenters.session import SessionPresenter
+from .presenters.session import SessionPresenter, folder_label
 from .rig_panel import RigPanel
 from .session_panel import SessionPanel
 from .stop import StopController
@@ -243,6 +243,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.camera.closed.connect(lambda: self.camera_panel.camera_state.set("NO CAMERA", "off"))
         self.rig.connected.connect(self._rig_connected)
         self.session.calibration_data.connect(self._calibration_data)
+        self.session.capture.connect(self._show_capture)
         self.session.opened.connect(self._remember_session)
         self.camera.opened.connect(lambda spec: self._maybe_autostart())
         self.stop_control.said.connect(lambda text: self.statusBar().showMessage(text, 8000))
@@ -271,6 +272,12 @@ class MainWindow(QtWidgets.QMainWindow):
         if self._autostart and self.rig.driver is not None and self.camera.camera is not None:
             self._autostart = False
             self.session_panel.run()
+
+    def _show_capture(self, row) -> None:
+        # The newest capture of a running session goes to the analysis as it arrives, not at
+        # the next display tick (a burst is coalesced by the analysis worker).
+        if self.session.running and row.get("path"):
+            self.analysis.open_image(row["path"], t_frame=row.get("t_frame"), label=folder_label(row))
 
     def _calibration_data(self, folder, pipeline, estimator) -> None:
         self.calibration_panel.set_session(folder, pipeline=pipeline, estimator=estimator)

@@ -315,11 +315,6 @@ class SessionPanel(QtWidgets.QWidget):
         if rows:
             self.table.scrollToBottom()
             self.table.resizeColumnsToContents()
-            last = rows[-1]
-            if self.session.running and last.get("path"):
-                # The newest capture goes to the camera panel as it arrives.
-                self.analysis.open_image(last["path"], t_frame=last.get("t_frame"),
-                                         label=folder_label(last))
         if self._progress is not None:
             done, total, eta = self._progress
             self._progress = None
