@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+
 from PySide6 import QtCore, QtWidgets
 
 from blurmeter.session import open_session
@@ -81,6 +83,28 @@ def test_esc_in_an_open_file_dialog_halts_the_motor_and_leaves_the_dialog(make_w
     _with_dialog(win.open_session_action, in_dialog)
     assert seen == [["halt", "halt", "halt"]]
     assert win.centralWidget().isEnabled() and win.menuBar().isEnabled()
+
+
+def test_a_speed_queued_before_stop_never_goes_out_after_it(make_window, qtbot):
+    # STOP runs on its own thread; a Set speed still queued behind a slow command must not
+    # spin the rod up again once the HALT has gone out.
+    win = make_window()
+    drv = _connect(qtbot, win)
+    _spin(qtbot, win)
+    gate = threading.Event()
+    win.rig.worker.submit("busy", gate.wait, 30)
+    failed = []
+    win.rig.command_failed.connect(lambda tag, msg: failed.append((tag, msg)))
+    assert win.rig.set_speed(0.9, "CW")
+    assert win.stop_control.stop("test")
+    qtbot.waitUntil(lambda: _halted(drv), timeout=WAIT_MS)
+    gate.set()
+    qtbot.waitUntil(lambda: bool(failed), timeout=WAIT_MS)
+    assert failed == [("speed", "not sent: STOP was pressed after it was queued")]
+    assert _halted(drv) and drv.status().target_mps == 0.0
+    # After the STOP, a new Set speed is the operator's and goes out.
+    win.rig.set_speed(0.5, "CW")
+    qtbot.waitUntil(lambda: drv.status().target_mps == 0.5, timeout=WAIT_MS)
 
 
 def test_stop_mid_session_records_no_failure_and_progress_counts_images(make_window, qtbot, tmp_path):

@@ -17,7 +17,11 @@ from PySide6.QtCore import QObject, Signal
 from ..telemetry import TelemetryBuffer
 from ..workers import JobThread
 
-__all__ = ["RigPresenter", "RigState", "DEFAULT_SETTINGS"]
+__all__ = ["RigPresenter", "RigState", "DEFAULT_SETTINGS", "CancelledByStop"]
+
+
+class CancelledByStop(RuntimeError):
+    """A motor or trigger command that STOP overtook: never sent after the HALT."""
 
 #: Settings the window pushes on connect: telemetry every 100 ms feeds the live plot.
 DEFAULT_SETTINGS = {"tel_ms": 100}
@@ -72,6 +76,9 @@ class RigPresenter(QObject):
         self.samples = TelemetryBuffer()  # appended by the reader thread, read by the plot
         self._lock = threading.Lock()
         self._unsubscribe = None
+        # STOP runs on its own thread, so a command queued in the worker before it must not go
+        # out after it: each STOP starts a new epoch and such commands check theirs.
+        self._stop_epoch = 0
         self.worker = JobThread("rig", self)
         self.stopper = JobThread("rig-stop", self)
         for w in (self.worker, self.stopper):
@@ -122,18 +129,34 @@ class RigPresenter(QObject):
             return False
         return self.worker.submit(name, fn, *args)
 
+    def _after_stop_guard(self, fn):
+        """``fn`` as a job STOP always wins against: skipped when a STOP came after it was
+        queued, and followed by another HALT when a STOP came while it was being sent (the
+        stop thread's HALT may then have reached the board first)."""
+        epoch = self._stop_epoch
+
+        def job():
+            if self._stop_epoch != epoch:
+                raise CancelledByStop("not sent: STOP was pressed after it was queued")
+            result = fn()
+            if self._stop_epoch != epoch:
+                self.driver.halt()
+                raise CancelledByStop("STOP was pressed while it was being sent: halted again")
+            return result
+        return job
+
     def set_speed(self, v_mps: float, direction: str | None = None) -> bool:
-        return self._command("speed", lambda: self.driver.set_speed(v_mps, direction) or
-                             (v_mps, direction))
+        return self._command("speed", self._after_stop_guard(
+            lambda: self.driver.set_speed(v_mps, direction) or (v_mps, direction)))
 
     def set_delay(self, ms: float) -> bool:
         return self._command("delay", lambda: self.driver.set_delay(ms) or ms)
 
     def arm(self, n: int | None = None) -> bool:
-        return self._command("arm", lambda: self.driver.arm(n))
+        return self._command("arm", self._after_stop_guard(lambda: self.driver.arm(n)))
 
     def fire(self) -> bool:
-        return self._command("fire", lambda: self.driver.fire())
+        return self._command("fire", self._after_stop_guard(lambda: self.driver.fire()))
 
     def stop(self) -> bool:
         """Abort the trigger and ramp the motor down."""
@@ -144,6 +167,7 @@ class RigPresenter(QObject):
 
     def halt(self) -> bool:
         """Emergency stop: motor off at once, trigger aborted. Runs on its own thread."""
+        self._stop_epoch += 1
         drv = self.driver
         if drv is None:
             return False
@@ -152,7 +176,7 @@ class RigPresenter(QObject):
 
     def run_in_worker(self, tag: str, fn, *args) -> bool:
         """Run ``fn(driver, *args)`` in the rig worker (the camera presenter's shots)."""
-        return self._command(tag, lambda: fn(self.driver, *args))
+        return self._command(tag, self._after_stop_guard(lambda: fn(self.driver, *args)))
 
     # -- messages from the driver's reader thread ----------------------------------------
     def _on_message(self, msg) -> None:
@@ -236,6 +260,8 @@ class RigPresenter(QObject):
             self.state.connected = False
             self.log.emit("error", f"cannot connect: {exc}")
             self.disconnected.emit(str(exc))
+        elif isinstance(exc, CancelledByStop):
+            self.log.emit("warning", f"{tag}: {exc}")
         else:
             self.log.emit("error", f"{tag} failed: {exc}")
         self.command_failed.emit(tag, str(exc))
