@@ -114,6 +114,71 @@ def test_model_gives_velocity_estimate_in_camera_panel(make_window, qtbot, frame
     assert "theta" in win.camera_panel.note.text()
 
 
+def _cli_estimate(capsys, path, model_path):
+    import json
+
+    from blurmeter.cli import main
+
+    capsys.readouterr()
+    assert main(["estimate", str(path), "--model", str(model_path), "--json", "-q"]) == 0
+    return json.loads(capsys.readouterr().out)["estimates"][0]
+
+
+def test_options_newer_than_a_model_take_its_value_as_in_estimate(make_window, qtbot, frames,
+                                                                  tmp_path, capsys):
+    # The auto crop's registration (crop_auto) exists since a later version and its default is
+    # not its legacy value: `blurmeter estimate` measures with the model's recorded value, and the
+    # window must too, instead of refusing until the operator changes the option.
+    import json
+
+    auto = PRESETS["reference"].replace(crop_center="auto")
+    win = make_window()
+    image = frames[0.6][1]
+    cases = []
+    # A model recorded with trailing-end, the window at centroid.
+    model, _, _ = _model_from(frames, auto.replace(crop_auto="trailing-end"))
+    cases.append((model.save(tmp_path / "trailing.json"), "centroid", "trailing-end"))
+    # A model written before crop_auto existed: its legacy value (centroid), the window at today's
+    # default (trailing-end).
+    model, _, _ = _model_from(frames, auto.replace(crop_auto="centroid"))
+    legacy = model.save(tmp_path / "legacy.json")
+    doc = json.loads(legacy.read_text())
+    del doc["pipeline"]["options"]["crop_auto"]
+    doc["pipeline"].get("crop", {}).pop("crop_auto", None)
+    legacy.write_text(json.dumps(doc))
+    cases.append((legacy, "trailing-end", "centroid"))
+    for model_path, window_value, model_value in cases:
+        win.analysis.set_options(auto.replace(crop_auto=window_value))
+        with qtbot.waitSignal(win.analysis.model_changed, timeout=WAIT_MS):
+            win.analysis.load_model(model_path)
+        said = win.log_panel.count(contains=f"model's crop_auto={model_value}")
+        fr = _open(qtbot, win, image)
+        cli = _cli_estimate(capsys, image, model_path)
+        assert cli["error"] is None and math.isfinite(cli["velocity_mps"])
+        assert fr.result.options.crop_auto == model_value and fr.adopted == {"crop_auto": model_value}
+        assert fr.result.maq == pytest.approx(cli["maq_px"], rel=1e-12)
+        assert fr.estimate is not None
+        assert fr.estimate.velocity_mps == pytest.approx(cli["velocity_mps"], rel=1e-12)
+        assert fr.estimate.uncertainty_mps == pytest.approx(cli["uncertainty_mps"], rel=1e-12)
+        assert win.camera_panel.range_flag.text() in ("IN RANGE", "EXTRAPOLATED")
+        assert f"model's crop_auto={model_value}" in win.camera_panel.note.text()
+        assert win.analysis.options.crop_auto == window_value  # the operator's choice is kept
+        # Said once in the log, not once per frame.
+        fr = _open(qtbot, win, frames[0.4][0])
+        assert fr.estimate is not None
+        win.log_panel.refresh()
+        assert win.log_panel.count(contains=f"model's crop_auto={model_value}") == said + 1
+
+    # Any other difference still refuses, naming its key and not the adopted one.
+    with qtbot.waitSignal(win.analysis.analysed, timeout=WAIT_MS):
+        win.analysis.set_options(win.analysis.options.replace(theta=30.0))
+    qtbot.waitUntil(lambda: win.camera_panel.shown.result.options.theta == 30.0, timeout=WAIT_MS)
+    assert win.camera_panel.shown.estimate is None
+    assert win.camera_panel.range_flag.text() == "MISMATCH"
+    refusal = [line for line in win.camera_panel.note.text().splitlines() if "other pipeline" in line]
+    assert refusal == ["model made with other pipeline settings (options.theta): no estimate"]
+
+
 def test_a_frame_without_a_marker_gets_no_speed_in_the_window(make_window, qtbot, frames, tmp_path):
     # The window must refuse what `blurmeter estimate` refuses: pure noise has a MAQ (~20 px) that
     # the model would turn into a plausible speed.

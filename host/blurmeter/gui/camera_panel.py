@@ -17,6 +17,7 @@ from PySide6 import QtCore, QtWidgets
 
 from . import dialogs
 from ._widgets import ElidedLabel, Indicator, fmt, image_view
+from .presenters.analysis import adopted_note
 
 __all__ = ["CameraPanel", "CAMERA_SOURCES"]
 
@@ -202,6 +203,8 @@ class CameraPanel(QtWidgets.QWidget):
                                 "ok" if est.in_range else "warn")
         if fr.model_note:
             notes.append(fr.model_note)
-        self.note.setText("\n".join(notes))
+        # Not an error: the model's own value of an option newer than it (as `estimate` does).
+        said = [adopted_note(fr.adopted)] if fr.adopted else []
+        self.note.setText("\n".join(notes + said))
         self.note.setStyleSheet("color: #c00000" if notes else "")
         self.latencies.append(time.perf_counter() - fr.t_frame)

@@ -28,11 +28,12 @@ from ...estimators import EstimatorError, EstimatorResult, get_estimator
 from ...imageio import read_image
 from ...overlay import render_overlay
 from ...pipeline import PRESETS, AnalysisResult, PipelineOptions
+from ...pipeline.options import ADDED_OPTIONS
 from .. import _analysis_process
 from ..workers import JobThread
 
 __all__ = ["AnalysisPresenter", "FrameResult", "maq_standard_error", "measure_image",
-           "model_estimator_note"]
+           "model_estimator_note", "model_options", "adopted_note"]
 
 
 @dataclass
@@ -59,6 +60,9 @@ class FrameResult:
         Whatever the source knows (e.g. the simulated rig's true speed).
     reading : EstimatorResult or None
         The chosen estimator's value, unit and verdict (for ``maq`` the image MAQ).
+    adopted : dict
+        Options measured with the loaded model's value instead of the window's
+        (:func:`model_options`): ``{name: model value}``.
     """
 
     image: np.ndarray
@@ -70,6 +74,7 @@ class FrameResult:
     t_frame: float
     meta: dict = field(default_factory=dict)
     reading: EstimatorResult | None = None
+    adopted: dict = field(default_factory=dict)
 
 
 def maq_standard_error(result: AnalysisResult) -> float | None:
@@ -86,6 +91,36 @@ def model_estimator_note(model: CalibrationModel, estimator: str) -> str | None:
         return None
     return (f"the model was calibrated on {own} values, not {estimator} values: no estimate "
             f"(choose {own} in the pipeline panel, or load a {estimator} model)")
+
+
+def model_options(options: PipelineOptions, model: CalibrationModel | None):
+    """The options to measure with for ``model``: ``(options, adopted)``.
+
+    The options that exist only since later versions (``pipeline.options.ADDED_OPTIONS``)
+    take the model's recorded value (its legacy value when the model predates the option),
+    as ``blurmeter estimate`` measures with the model's own settings: a model made before a
+    default changed still gets its estimate. ``adopted`` names each option so changed,
+    ``{name: model value}``. Any other difference is left for the caller to refuse.
+    """
+    if model is None:
+        return options, {}
+    recorded = model.pipeline["options"]
+    wanted = {name: recorded.get(name, legacy) for name, legacy in ADDED_OPTIONS.items()}
+    adopted = {k: v for k, v in wanted.items() if getattr(options, k) != v}
+    if not adopted:
+        return options, {}
+    try:
+        return options.replace(**adopted), adopted
+    except (ValueError, TypeError):
+        return options, {}  # a damaged record: the differences refuse it by name
+
+
+def adopted_note(adopted: dict) -> str:
+    """What the window says when it measures with the model's own values of ``adopted``."""
+    parts = ", ".join(f"{k}={v}" for k, v in adopted.items())
+    return (f"measured with the model's {parts} (an option newer than the model, or whose "
+            "default changed; as 'blurmeter estimate' does); the pipeline panel's value is not used "
+            "for this model")
 
 
 def _estimator_for(name: str, options: PipelineOptions, model: CalibrationModel | None,
@@ -113,10 +148,14 @@ def measure_image(image, options: PipelineOptions, estimator: str, model: Calibr
     One :func:`blurmeter.measure` call (the MAQ pipeline always runs, for the overlay) and,
     with a model, :func:`blurmeter.estimate_with_model`: the window judges exactly as
     ``blurmeter estimate`` does (same checks, same ``measurability`` thresholds), so it never
-    shows a speed that ``estimate`` would refuse.
+    shows a speed that ``estimate`` would refuse. The options newer than the model take its
+    recorded values (:func:`model_options`), as in ``estimate``; the result's ``options`` say
+    what was measured.
     """
     from ...measurement import estimate_with_model, measure
 
+    if model is not None and model.estimator["name"] == estimator:
+        options = model_options(options, model)[0]
     m = measure(image, options, _estimator_for(estimator, options, model, params), pipeline=True,
                 measurability=measurability,
                 model=model if model is not None and model.estimator["name"] == estimator else None)
@@ -128,7 +167,12 @@ def measure_image(image, options: PipelineOptions, estimator: str, model: Calibr
     note = model_estimator_note(model, estimator)
     if note is not None:
         return m.analysis, reading, None, note
-    diffs = model.differences(options)
+    # An option the model predates has no record to compare: it was measured with its legacy
+    # value above (model_options), which is what the model was made with.
+    recorded = model.pipeline["options"]
+    met = {f"{part}.{name}" for name, legacy in ADDED_OPTIONS.items() for part in ("options", "crop")
+           if getattr(options, name) == recorded.get(name, legacy)}
+    diffs = [d for d in model.differences(options) if d[0] not in met]
     if diffs:
         names = ", ".join(d[0] for d in diffs[:4]) + (" ..." if len(diffs) > 4 else "")
         return m.analysis, reading, None, f"model made with other pipeline settings ({names}): no estimate"
@@ -147,7 +191,10 @@ def analyse_frame(image, label, options, model, t_frame, meta, estimator="maq", 
         image = read_image(path)
     result, reading, estimate, note = measure_image(image, options, estimator, model, params)
     overlay = render_overlay(result, scale=1 if max(result.crop_grey.shape, default=0) > 300 else 2)
-    return FrameResult(image, label, result, overlay, estimate, note, t_frame, dict(meta or {}), reading)
+    adopted = {k: getattr(result.options, k) for k in ADDED_OPTIONS
+               if getattr(result.options, k) != getattr(options, k)}
+    return FrameResult(image, label, result, overlay, estimate, note, t_frame, dict(meta or {}), reading,
+                       adopted)
 
 
 class AnalysisPresenter(QObject):
@@ -182,6 +229,7 @@ class AnalysisPresenter(QObject):
         self.model_path: Path | None = None
         self.current: FrameResult | None = None
         self._frame = None  # (image, label, t_frame, meta) of the last frame submitted
+        self._announced = None  # (model, adopted) last said through ``notice``: said once, not per frame
         self.worker = JobThread("analysis", self)
         _analysis_process.warm_up()
         self.worker.done.connect(self._done)
@@ -274,6 +322,10 @@ class AnalysisPresenter(QObject):
     def _done(self, tag: str, fr: FrameResult) -> None:
         self.current = fr
         self._frame = (fr.image, fr.label, fr.t_frame, fr.meta)
+        said = (id(self.model), tuple(sorted(fr.adopted.items())))
+        if fr.adopted and said != self._announced:
+            self.notice.emit(adopted_note(fr.adopted))
+        self._announced = said if fr.adopted else None
         self.analysed.emit(fr)
 
     def _failed(self, tag: str, exc: Exception) -> None:
