@@ -24,7 +24,7 @@ def test_screenshot_mid_session_exits_cleanly_and_leaves_it_resumable(tmp_path):
     (tmp_path / "plan.toml").write_text(PLAN, encoding="utf-8")
     out = tmp_path / "window.png"
     r = _gui(["--rig", "sim://?speedup=max&seed=1", "--camera", "sim", "--session", "plan.toml",
-              "--screenshot", str(out), "--after", "6", "--settings", str(tmp_path / "g.ini")], tmp_path)
+              "--screenshot", str(out), "--after-captures", "1", "--after", "240", "--settings", str(tmp_path / "g.ini")], tmp_path)
     assert r.returncode == 0, r.stderr
     assert "QThread: Destroyed" not in r.stderr and "Traceback" not in r.stderr
     image = cv2.imread(str(out))
@@ -45,7 +45,7 @@ def test_missing_plan_is_a_clear_error(tmp_path):
     assert "Traceback" not in r.stderr and not (tmp_path / "x.png").exists()
 
 
-def test_panel_screenshot(tmp_path):
+def test_panel_screenshot(tmp_path, qapp):  # qapp: the in-process MainWindow below needs one
     out = tmp_path / "pipeline.png"
     r = _gui(["--panel", "pipeline", "--screenshot", str(out), "--after", "0.5",
               "--settings", str(tmp_path / "g.ini")], tmp_path, timeout=120)
@@ -64,3 +64,33 @@ def test_panel_screenshot(tmp_path):
         assert not win.docks["pipeline"].isFloating()
     finally:
         win.close_without_asking()
+
+
+def test_after_captures_gives_up_clearly_when_the_session_ends_first(tmp_path):
+    # Two images in all: waiting for five must end with a reason, not hang or save a picture.
+    rig = '\n[rig]\nfocus_ms = 50\nrelease_ms = 20\n'
+    (tmp_path / "two.toml").write_text('name = "two"\nlevels = [0.4]\nper_level = 2\ndegree = 0\n' + rig,
+                                       encoding="utf-8")
+    (tmp_path / "bad.toml").write_text('name = "bad"\nlevels = [0.4]\nper_level = 2\n' + rig,
+                                       encoding="utf-8")
+    out = tmp_path / "window.png"
+
+    def shot(plan):
+        return _gui(["--rig", "sim://?speedup=max&seed=1", "--camera", "sim", "--session", plan,
+                     "--screenshot", str(out), "--after-captures", "5", "--after", "240",
+                     "--settings", str(tmp_path / "g.ini")], tmp_path)
+
+    r = shot("two.toml")
+    assert r.returncode == 2, r.stderr
+    assert "--after-captures 5: the session finished after 2 image(s); no screenshot taken" in r.stderr
+    assert "Traceback" not in r.stderr and not out.exists()
+    # A plan that cannot run is said at once (no wait for captures that cannot come).
+    r = shot("bad.toml")
+    assert r.returncode == 2, r.stderr
+    assert "--after-captures 5: the plan bad.toml cannot be run: " in r.stderr
+    assert "needs at least 3 levels" in r.stderr and "only 0 image(s)" not in r.stderr
+    assert not out.exists()
+    # Without a session to wait for, the option is refused before the window opens.
+    r = _gui(["--screenshot", str(out), "--after-captures", "1"], tmp_path, timeout=120)
+    assert r.returncode == 2
+    assert "--after-captures needs --screenshot, --session and --rig" in r.stderr

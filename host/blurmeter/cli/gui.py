@@ -22,8 +22,12 @@ def register(sub) -> None:
                    help="open a finished session folder or an image file")
     p.add_argument("--screenshot", metavar="PNG",
                    help="save a picture of the window after --after seconds, then exit 0")
-    p.add_argument("--after", metavar="SECONDS", type=float, default=5.0,
-                   help="seconds the app runs before --screenshot is taken (default 5)")
+    p.add_argument("--after", metavar="SECONDS", type=float, default=None,
+                   help="seconds the app runs before --screenshot is taken (default 5); with "
+                        "--after-captures the longest wait for them (default 120)")
+    p.add_argument("--after-captures", metavar="N", type=int, default=None,
+                   help="with --screenshot and a running --session: take the picture as soon as the "
+                        "session has stored N images (exit 2 if it ends first or --after passes)")
     p.add_argument("--panel", choices=("camera", "rig", "session", "pipeline", "calibration", "log"),
                    help="bring this panel to the front; with --screenshot, picture only it")
     p.add_argument("--settings", metavar="INI",
@@ -32,8 +36,15 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    if args.after < 0:
+    if args.after is not None and args.after < 0:
         raise CliError(f"--after must be >= 0 seconds, got {args.after}")
+    if args.after_captures is not None:
+        if args.after_captures < 1:
+            raise CliError(f"--after-captures must be >= 1 image, got {args.after_captures}")
+        if not (args.screenshot and args.session and args.rig):
+            raise CliError("--after-captures needs --screenshot, --session and --rig (it waits for the "
+                           "session's captures)")
+    after = args.after if args.after is not None else 120.0 if args.after_captures else 5.0
     for opt, value in (("--session", args.session), ("--model", args.model), ("--open", args.open_path)):
         if value and not Path(value).exists():
             raise CliError(f"{opt} {value}: no such file or folder")
@@ -47,5 +58,5 @@ def run(args) -> int:
         raise CliError(f"the GUI needs PySide6-Essentials and pyqtgraph (pip install 'blurmeter[gui]'): "
                        f"{exc}") from None
     return run_app(rig=args.rig, camera=args.camera, session=args.session, screenshot=args.screenshot,
-                   after=args.after, panel=args.panel, model=args.model, open_path=args.open_path,
+                   after=after, after_captures=args.after_captures, panel=args.panel, model=args.model, open_path=args.open_path,
                    settings=args.settings)

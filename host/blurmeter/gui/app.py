@@ -53,9 +53,15 @@ def _report_internal_errors(win) -> None:
 
 
 def run(*, rig: str | None = None, camera: str | None = None, session: str | None = None,
-        screenshot: str | None = None, after: float = 5.0, panel: str | None = None,
+        screenshot: str | None = None, after: float = 5.0, after_captures: int | None = None,
+        panel: str | None = None,
         model: str | None = None, open_path: str | None = None, settings: str | None = None) -> int:
-    """Run the window until it is closed (or until the screenshot is taken); returns the exit code."""
+    """Run the window until it is closed (or until the screenshot is taken); returns the exit code.
+
+    ``after_captures``: take the screenshot once the session has stored that many images (the
+    picture of a session at work, whatever the machine's load), ``after`` seconds being the
+    longest wait; the run exits 2 when the session ends first or the wait runs out.
+    """
     headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     app = make_app(offscreen=bool(screenshot) and headless)
     from PySide6 import QtCore
@@ -74,8 +80,10 @@ def run(*, rig: str | None = None, camera: str | None = None, session: str | Non
             win.camera.open(camera)
     if model:
         win.analysis.load_model(model)
+    plan_loaded = False
     if session:
-        if win.session_panel.load_plan(session) and rig:
+        plan_loaded = win.session_panel.load_plan(session)
+        if plan_loaded and rig:
             win.start_when_ready()
     if rig:
         win.rig_panel.set_port(rig)
@@ -88,7 +96,18 @@ def run(*, rig: str | None = None, camera: str | None = None, session: str | Non
     if screenshot:
         out = Path(screenshot)
 
+        def give_up(why: str):
+            if app.property("bm_exit") is not None:
+                return  # the picture was taken (closing it stops the session) or already given up
+            print(f"blurmeter: error: --after-captures {after_captures}: {why}; no screenshot taken",
+                  file=sys.stderr)
+            app.setProperty("bm_exit", 2)
+            win.close_without_asking()
+            app.quit()
+
         def shoot():
+            if app.property("bm_exit") is not None:
+                return  # already taken (or given up)
             try:
                 if panel:
                     # One panel: float its dock at a readable size, let it lay out, picture it.
@@ -117,7 +136,30 @@ def run(*, rig: str | None = None, camera: str | None = None, session: str | Non
             win.close_without_asking()  # a picture run stops what it started, no question
             app.quit()
 
-        QtCore.QTimer.singleShot(int(max(0.0, after) * 1000), shoot)
+        if after_captures:
+            def stored() -> int:
+                return sum(1 for r in win.session.rows if not r["error"])
+
+            def on_capture(_row):
+                if stored() >= after_captures:
+                    QtCore.QTimer.singleShot(0, shoot)  # let the panels draw the capture first
+
+            def on_state(state):
+                if state in ("finished", "failed", "stopped") and stored() < after_captures:
+                    give_up(f"the session {state} after {stored()} image(s)")
+
+            def timed_out():
+                if app.property("bm_exit") is None:
+                    give_up(f"only {stored()} image(s) stored after {after:g} s")
+
+            win.session.capture.connect(on_capture)
+            win.session.state.connect(on_state)
+            QtCore.QTimer.singleShot(int(max(0.0, after) * 1000), timed_out)
+            if not plan_loaded:
+                QtCore.QTimer.singleShot(0, lambda: give_up(
+                    f"the plan {session} cannot be run: {win.session_panel.message.text()}"))
+        else:
+            QtCore.QTimer.singleShot(int(max(0.0, after) * 1000), shoot)
     code = app.exec()
     win.close()
     exit_code = app.property("bm_exit")
