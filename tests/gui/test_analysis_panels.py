@@ -249,6 +249,56 @@ def test_log_highlights_faults(make_window, qtbot):
     assert log.table.topLevelItem(0).isHidden() and not fault.isHidden()
 
 
+def test_log_save_that_cannot_write_says_why_and_loses_nothing(make_window, qtbot, tmp_path,
+                                                               monkeypatch):
+    import errno
+    from pathlib import Path
+
+    from PySide6 import QtWidgets
+
+    from blurmeter.gui import log_panel as log_module
+
+    win = make_window()
+    log = win.log_panel
+    log.add("rig", "info", "connected")
+    log.add("rig", "fault", "rig fault STALL")
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    unwritable = blocker / "log.txt"  # its folder is a file: no one (root included) can write it
+    monkeypatch.setattr(log_module.dialogs, "save_file", lambda *a, **k: str(unwritable))
+    save = next(b for b in log.findChildren(QtWidgets.QPushButton) if b.text().startswith("Save"))
+    save.click()  # the operator's path: an error here went to the internal-error handler
+    assert not unwritable.exists()
+    assert log.message.text().startswith(f"log not saved to {unwritable}: Not a directory")
+    assert log.message.styleSheet() == "color: #c00000"
+    assert log.count("error", f"log not saved to {unwritable}") == 1
+    assert log.count(contains="internal error") == 0
+
+    # A disk that fills up mid-write: the log already there is left whole, no temporary file stays.
+    good = tmp_path / "log.txt"
+    good.write_text("yesterday's log\n")
+    real = Path.write_text
+
+    def full(self, text, *a, **k):
+        real(self, text[:10], *a, **k)
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(Path, "write_text", full)
+    assert log.save(good) is False
+    monkeypatch.setattr(Path, "write_text", real)
+    assert good.read_text() == "yesterday's log\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file", "log.txt"]
+    assert "No space left on device" in log.message.text()
+
+    # Nothing was lost: saved elsewhere, every entry is there, the failures included.
+    assert log.save(good) is True
+    lines = good.read_text().splitlines()
+    assert [line.split("\t")[1:3] for line in lines] == [["rig", "info"], ["rig", "fault"],
+                                                        ["log", "error"], ["log", "error"]]
+    assert lines[1].endswith("rig fault STALL")
+    assert log.message.text() == "saved 4 entries to log.txt" and log.message.styleSheet() == ""
+
+
 def test_layout_and_choices_persist(make_window, qtbot, settings):
     win = make_window()
     win.rig_panel.set_port("sim://?speedup=7")

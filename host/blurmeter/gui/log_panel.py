@@ -6,8 +6,10 @@ signal) and drawn on the display timer, so a chatty session cannot flood the eve
 
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
@@ -54,9 +56,12 @@ class LogPanel(QtWidgets.QWidget):
         clear.clicked.connect(self.clear)
         save = QtWidgets.QPushButton("Save…")
         save.clicked.connect(self._save)
+        # Why the last Save failed (red), or where it went; empty until then.
+        self.message = QtWidgets.QLabel("")
+        self.message.setWordWrap(True)
         row = QtWidgets.QHBoxLayout()
         row.addWidget(self.problems_only)
-        row.addStretch(1)
+        row.addWidget(self.message, 1)
         row.addWidget(clear)
         row.addWidget(save)
         lay = QtWidgets.QVBoxLayout(self)
@@ -119,8 +124,29 @@ class LogPanel(QtWidgets.QWidget):
         if path:
             self.save(path)
 
-    def save(self, path) -> None:
-        with open(path, "w", encoding="utf-8") as fh:
-            for e in self.entries:
-                stamp = time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(e.t))
-                fh.write(f"{stamp}\t{e.source}\t{e.level}\t{e.text}\n")
+    def save(self, path) -> bool:
+        """Write every entry (drawn or pending) to ``path`` as tab-separated text; False when it
+        cannot be written (read-only folder, full disk, ...): the panel and the log say why, the
+        entries stay and a file already at ``path`` is left as it was."""
+        path = Path(path)
+        lines = []
+        for e in self.entries + self._pending:
+            stamp = time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(e.t))
+            lines.append(f"{stamp}\t{e.source}\t{e.level}\t{e.text}\n")
+        # Written beside it and renamed: a disk that fills up mid-write leaves no half a log.
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        try:
+            try:
+                tmp.write_text("".join(lines), encoding="utf-8")
+                os.replace(tmp, path)
+            finally:
+                tmp.unlink(missing_ok=True)
+        except OSError as exc:
+            why = f"log not saved to {path}: {exc.strerror or exc}; the entries are kept, save elsewhere"
+            self.message.setText(why)
+            self.message.setStyleSheet("color: #c00000")
+            self.add("log", "error", why)
+            return False
+        self.message.setText(f"saved {len(lines)} entries to {path.name}")
+        self.message.setStyleSheet("")
+        return True
