@@ -90,3 +90,64 @@ def test_a_refused_connection_is_shown_in_the_rig_panel_and_a_bad_image_in_the_c
     bad.write_bytes(b"not an image")
     win.analysis.open_image(bad)
     qtbot.waitUntil(lambda: "broken.png" in win.camera_panel.note.text(), timeout=60000)
+
+
+def test_the_calibration_key_sits_above_the_data_in_a_short_dock(make_window, qtbot):
+    import numpy as np
+
+    win = make_window()
+    win.resize(1280, 720)
+    win.docks["calibration"].raise_()
+    cal = win.calibration_panel
+    rng = np.random.default_rng(3)
+    v = np.repeat(np.round(np.arange(0, 1.01, 0.1), 2), 5)
+    cal.set_data(v, 8 + 25 * v + 6 * v ** 2 + rng.normal(0, 0.4, v.size))
+    qtbot.waitUntil(lambda: cal.fits is not None, timeout=60000)
+    cal._dirty, cal._drawn_at = True, 0.0
+    cal.refresh()
+    vb = cal.plot.getPlotItem().getViewBox()
+
+    def check():
+        QtWidgets.QApplication.processEvents()
+        key = cal.legend.sceneBoundingRect()
+        # Where the plotted data are drawn: their bounds, in the view, in scene coordinates.
+        drawn = [item for item in (cal.images, cal.means, *cal.curves.values()) if len(item.getData()[0])]
+        assert len(drawn) >= 4
+        data = vb.mapViewToScene(vb.childrenBoundingRect(items=drawn)).boundingRect()
+        assert data.isValid() and data.height() > 60  # the data still have room
+        assert not key.intersects(data) and not key.intersects(vb.sceneBoundingRect())
+        # ... and the whole key is inside the widget (none of it cut off at the right).
+        shown = cal.plot.mapFromScene(key).boundingRect()
+        assert cal.plot.rect().contains(shown), (shown, cal.plot.rect())
+        return key
+
+    dock = win.docks["calibration"]
+    assert dock.height() < 330  # the short dock of a 1280x720 window
+    assert [label.text for _, label in cal.legend.items] == [
+        "images", "level mean ± sd", "deg 2, restricted", "deg 3, restricted", "deg 2, full",
+        "deg 3, full", "estimates"]
+    wide = check()
+    # A narrower plot (the splitter moved): more rows, still above the data, still inside.
+    split = cal.plot.parentWidget()
+    split.setSizes([360, 920])
+    qtbot.waitUntil(lambda: cal.plot.width() < 400, timeout=60000)
+    narrow = check()
+    assert narrow.height() > wide.height()
+
+
+def test_the_speed_plot_key_sits_above_the_trace(make_window, qtbot):
+    import numpy as np
+
+    win = make_window()
+    win.resize(1280, 720)
+    rig = win.rig_panel
+    t = np.linspace(0, 10, 200)
+    rig.target_curve.setData(t, np.full_like(t, 0.4))
+    rig.measured_curve.setData(t, 0.4 + 0.02 * np.sin(t))
+    QtWidgets.QApplication.processEvents()
+    vb = rig.speed_plot.getViewBox()
+    key = rig.speed_key.sceneBoundingRect()
+    assert [label.text for _, label in rig.speed_key.items] == ["target", "measured"]
+    assert not key.intersects(vb.sceneBoundingRect())
+    assert key.bottom() <= vb.sceneBoundingRect().top() and vb.sceneBoundingRect().height() > 40
+    assert rig.plots.rect().contains(rig.plots.mapFromScene(key).boundingRect())

@@ -159,6 +159,62 @@ def plain_units(plot) -> None:
         plot.getAxis(name).enableAutoSIPrefix(False)
 
 
+class _KeyAbove(QtCore.QObject):
+    """Keeps a legend above its plot's data as the view resizes: as many columns as fit the
+    width (never wider than the view, which would push the data out of it), its row as tall as
+    the rows it then needs."""
+
+    def __init__(self, view, plot, legend):
+        super().__init__(view)
+        self.plot, self.legend = plot, legend
+        view.installEventFilter(self)
+        self.fit(view.width())
+
+    def eventFilter(self, obj, event):
+        if event.type() == QtCore.QEvent.Resize:
+            self.fit(event.size().width())
+        return False
+
+    def fit(self, width: float) -> None:
+        legend, layout = self.legend, self.legend.layout
+        room = width - self.plot.getAxis("left").width() - 6
+        columns = max(1, len(legend.items))
+        while True:
+            legend.setColumnCount(columns)
+            layout.invalidate()
+            if columns == 1 or layout.effectiveSizeHint(QtCore.Qt.MinimumSize).width() <= room:
+                break
+            columns -= 1
+        legend.updateGeometry()
+        self.plot.layout.setRowFixedHeight(0, layout.effectiveSizeHint(QtCore.Qt.PreferredSize).height())
+
+
+_KEY_SPACING = 12  # px between a key's columns
+
+
+def key_above(view, items, plot=None):
+    """A plot's legend in a row of its own above the data (in the title's place), never over the
+    curves: a legend inside the view covers data whatever corner it sits in once the dock is short.
+
+    ``view``: the widget showing the plot, a :class:`pyqtgraph.PlotWidget` or (with ``plot``,
+    the :class:`pyqtgraph.PlotItem` in it) a ``GraphicsLayoutWidget`` as wide as the plot;
+    ``items``: the named plot items (their ``name()`` is the label), in order. Returns the
+    :class:`pyqtgraph.LegendItem`.
+    """
+    plot = plot if plot is not None else view.getPlotItem()
+    legend = pg.LegendItem(colCount=len(items), verSpacing=-6, horSpacing=_KEY_SPACING,
+                           labelTextSize="8pt")
+    legend.layout.setContentsMargins(2, 0, 2, 0)  # its row is height taken from the data
+    plot.layout.removeItem(plot.titleLabel)  # the title is unused: its row holds the key
+    plot.titleLabel.setVisible(False)
+    legend.setParentItem(plot)
+    for item in items:
+        legend.addItem(item, item.name())
+    plot.layout.addItem(legend, 0, 1)
+    legend.fitter = _KeyAbove(view, plot, legend)
+    return legend
+
+
 def read_only_table(columns, *, rows_selectable: bool = True) -> QtWidgets.QTableWidget:
     """A table the user reads (and may select whole rows of) but does not edit."""
     table = QtWidgets.QTableWidget(0, len(columns))

@@ -25,7 +25,7 @@ from PySide6 import QtCore, QtWidgets
 from ..calibration import CalibrationError, CalibrationModel, calibrate
 from ..imageio import read_image
 from . import dialogs
-from ._widgets import append_row, fmt, plain_units, read_only_table
+from ._widgets import append_row, fmt, key_above, plain_units, read_only_table
 from .presenters.analysis import measure_image
 from .workers import JobThread
 
@@ -148,7 +148,6 @@ class CalibrationPanel(QtWidgets.QWidget):
         self.plot.setLabel("bottom", "velocity", units="m/s")
         self.plot.showGrid(x=True, y=True, alpha=0.25)
         plain_units(self.plot.getPlotItem())
-        self.plot.addLegend(offset=(10, 10))
         self.images = pg.ScatterPlotItem(size=5, pen=None, brush=pg.mkBrush(120, 120, 120, 110),
                                          name="images")
         self.means = pg.ScatterPlotItem(size=9, pen=pg.mkPen("k"), brush=pg.mkBrush("k"),
@@ -159,7 +158,7 @@ class CalibrationPanel(QtWidgets.QWidget):
         self.plot.addItem(self.means)
         self.curves = {}
         for key, pen in _STYLE.items():
-            self.curves[key] = self.plot.plot([], [], pen=pen, name=f"degree {key[0]}, {key[1]}")
+            self.curves[key] = self.plot.plot([], [], pen=pen, name=f"deg {key[0]}, {key[1]}")
         self.band_lo = pg.PlotCurveItem(pen=pg.mkPen(None))
         self.band_hi = pg.PlotCurveItem(pen=pg.mkPen(None))
         self.band = pg.FillBetweenItem(self.band_lo, self.band_hi, brush=pg.mkBrush(31, 119, 180, 45))
@@ -167,6 +166,8 @@ class CalibrationPanel(QtWidgets.QWidget):
         self.estimates_marks = pg.ScatterPlotItem(size=11, symbol="star", pen=pg.mkPen("#8a2be2"),
                                                   brush=pg.mkBrush("#8a2be2"), name="estimates")
         self.plot.addItem(self.estimates_marks)
+        self.legend = key_above(self.plot,
+                                [self.images, self.means, *self.curves.values(), self.estimates_marks])
 
         self.table = read_only_table(_METRICS)
         self.table.horizontalHeader().setStretchLastSection(False)

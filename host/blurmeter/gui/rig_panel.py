@@ -12,7 +12,7 @@ import time
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
-from ._widgets import Indicator, fmt, plain_units, rig_indicators
+from ._widgets import Indicator, fmt, key_above, plain_units, rig_indicators
 
 __all__ = ["RigPanel", "SIMULATED_PORTS"]
 
@@ -135,7 +135,6 @@ class RigPanel(QtWidgets.QWidget):
         self.speed_plot = self.plots.addPlot(row=0, col=0)
         self.speed_plot.setLabel("left", "speed", units="m/s")
         self.speed_plot.showGrid(x=True, y=True, alpha=0.25)
-        self.speed_plot.addLegend(offset=(8, 8))
         self.duty_plot = self.plots.addPlot(row=1, col=0)
         self.duty_plot.setLabel("left", "PWM duty")
         self.duty_plot.setLabel("bottom", "rig time", units="s")
@@ -151,6 +150,8 @@ class RigPanel(QtWidgets.QWidget):
         self.target_curve = self.speed_plot.plot(pen=pg.mkPen("#1b8a3a", width=2, style=QtCore.Qt.DashLine),
                                                  name="target")
         self.measured_curve = self.speed_plot.plot(pen=pg.mkPen("#1f5fbf", width=2), name="measured")
+        self.speed_key = key_above(self.plots, [self.target_curve, self.measured_curve],
+                                   plot=self.speed_plot)
         self.duty_curve = self.duty_plot.plot(pen=pg.mkPen("#888888", width=1.5), stepMode=None)
 
         lay = QtWidgets.QVBoxLayout(self)
