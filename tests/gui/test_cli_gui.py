@@ -24,7 +24,8 @@ def test_screenshot_mid_session_exits_cleanly_and_leaves_it_resumable(tmp_path):
     (tmp_path / "plan.toml").write_text(PLAN, encoding="utf-8")
     out = tmp_path / "window.png"
     r = _gui(["--rig", "sim://?speedup=max&seed=1", "--camera", "sim", "--session", "plan.toml",
-              "--screenshot", str(out), "--after-captures", "1", "--after", "240", "--settings", str(tmp_path / "g.ini")], tmp_path)
+              "--screenshot", str(out), "--after-captures", "1", "--after", "240",
+              "--settings", str(tmp_path / "g.ini")], tmp_path)
     assert r.returncode == 0, r.stderr
     assert "QThread: Destroyed" not in r.stderr and "Traceback" not in r.stderr
     image = cv2.imread(str(out))

@@ -58,5 +58,5 @@ def run(args) -> int:
         raise CliError(f"the GUI needs PySide6-Essentials and pyqtgraph (pip install 'blurmeter[gui]'): "
                        f"{exc}") from None
     return run_app(rig=args.rig, camera=args.camera, session=args.session, screenshot=args.screenshot,
-                   after=after, after_captures=args.after_captures, panel=args.panel, model=args.model, open_path=args.open_path,
-                   settings=args.settings)
+                   after=after, after_captures=args.after_captures, panel=args.panel, model=args.model,
+                   open_path=args.open_path, settings=args.settings)

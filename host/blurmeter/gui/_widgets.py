@@ -7,8 +7,8 @@ import math
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
-__all__ = ["Indicator", "ElidedLabel", "guard_wheel", "rig_indicators", "EstimatorChooser", "image_view", "fmt", "fmt_eta", "plain_units", "read_only_table",
-           "append_row"]
+__all__ = ["Indicator", "ElidedLabel", "guard_wheel", "rig_indicators", "EstimatorChooser", "image_view",
+           "fmt", "fmt_eta", "plain_units", "key_above", "read_only_table", "append_row"]
 
 _COLOURS = {"ok": "#1b8a3a", "warn": "#c27c00", "bad": "#c00000", "off": "#808080", "info": "#1f5fbf"}
 
