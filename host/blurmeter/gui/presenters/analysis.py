@@ -28,11 +28,12 @@ from ...estimators import EstimatorError, EstimatorResult, get_estimator
 from ...imageio import read_image
 from ...overlay import render_overlay
 from ...pipeline import PRESETS, AnalysisResult, PipelineOptions
+from ...pipeline.options import ADDED_OPTIONS
 from .. import _analysis_process
 from ..workers import JobThread
 
 __all__ = ["AnalysisPresenter", "FrameResult", "maq_standard_error", "measure_image",
-           "model_estimator_note"]
+           "model_estimator_note", "model_options", "adopted_note"]
 
 
 @dataclass
@@ -67,6 +68,9 @@ class FrameResult:
         decoding, scaling or level mapping there).
     frame_shape : tuple
         ``(height, width)`` of the full frame: the crop rectangle is drawn in its pixels.
+    adopted : dict
+        Options measured with the loaded model's value instead of the window's
+        (:func:`model_options`): ``{name: model value}``.
     """
 
     image: np.ndarray
@@ -80,6 +84,7 @@ class FrameResult:
     reading: EstimatorResult | None = None
     display: np.ndarray | None = None
     frame_shape: tuple = (0, 0)
+    adopted: dict = field(default_factory=dict)
 
 
 #: Longest side (px) of the frame as drawn: the camera view is smaller than this anyway.
@@ -115,6 +120,36 @@ def model_estimator_note(model: CalibrationModel, estimator: str) -> str | None:
             f"(choose {own} in the pipeline panel, or load a {estimator} model)")
 
 
+def model_options(options: PipelineOptions, model: CalibrationModel | None):
+    """The options to measure with for ``model``: ``(options, adopted)``.
+
+    The options that exist only since later versions (``pipeline.options.ADDED_OPTIONS``)
+    take the model's recorded value (its legacy value when the model predates the option),
+    as ``blurmeter estimate`` measures with the model's own settings: a model made before a
+    default changed still gets its estimate. ``adopted`` names each option so changed,
+    ``{name: model value}``. Any other difference is left for the caller to refuse.
+    """
+    if model is None:
+        return options, {}
+    recorded = model.pipeline["options"]
+    wanted = {name: recorded.get(name, legacy) for name, legacy in ADDED_OPTIONS.items()}
+    adopted = {k: v for k, v in wanted.items() if getattr(options, k) != v}
+    if not adopted:
+        return options, {}
+    try:
+        return options.replace(**adopted), adopted
+    except (ValueError, TypeError):
+        return options, {}  # a damaged record: the differences refuse it by name
+
+
+def adopted_note(adopted: dict) -> str:
+    """What the window says when it measures with the model's own values of ``adopted``."""
+    parts = ", ".join(f"{k}={v}" for k, v in adopted.items())
+    return (f"measured with the model's {parts} (an option newer than the model, or whose "
+            "default changed; as 'blurmeter estimate' does); the pipeline panel's value is not used "
+            "for this model")
+
+
 def _estimator_for(name: str, options: PipelineOptions, model: CalibrationModel | None,
                    params: dict | None = None):
     """The estimator instance: with the parameters a loaded model of the same estimator records
@@ -140,10 +175,14 @@ def measure_image(image, options: PipelineOptions, estimator: str, model: Calibr
     One :func:`blurmeter.measure` call (the MAQ pipeline always runs, for the overlay) and,
     with a model, :func:`blurmeter.estimate_with_model`: the window judges exactly as
     ``blurmeter estimate`` does (same checks, same ``measurability`` thresholds), so it never
-    shows a speed that ``estimate`` would refuse.
+    shows a speed that ``estimate`` would refuse. The options newer than the model take its
+    recorded values (:func:`model_options`), as in ``estimate``; the result's ``options`` say
+    what was measured.
     """
     from ...measurement import estimate_with_model, measure
 
+    if model is not None and model.estimator["name"] == estimator:
+        options = model_options(options, model)[0]
     m = measure(image, options, _estimator_for(estimator, options, model, params), pipeline=True,
                 measurability=measurability,
                 model=model if model is not None and model.estimator["name"] == estimator else None)
@@ -155,7 +194,12 @@ def measure_image(image, options: PipelineOptions, estimator: str, model: Calibr
     note = model_estimator_note(model, estimator)
     if note is not None:
         return m.analysis, reading, None, note
-    diffs = model.differences(options)
+    # An option the model predates has no record to compare: it was measured with its legacy
+    # value above (model_options), which is what the model was made with.
+    recorded = model.pipeline["options"]
+    met = {f"{part}.{name}" for name, legacy in ADDED_OPTIONS.items() for part in ("options", "crop")
+           if getattr(options, name) == recorded.get(name, legacy)}
+    diffs = [d for d in model.differences(options) if d[0] not in met]
     if diffs:
         names = ", ".join(d[0] for d in diffs[:4]) + (" ..." if len(diffs) > 4 else "")
         return m.analysis, reading, None, f"model made with other pipeline settings ({names}): no estimate"
@@ -177,10 +221,13 @@ def analyse_frame(image, label, options, model, t_frame, meta, estimator="maq", 
     # No legend band in the image: the camera panel draws the legend in its own font.
     overlay = render_overlay(result, scale=1 if max(result.crop_grey.shape, default=0) > 300 else 2,
                              legend=False)
+    adopted = {k: getattr(result.options, k) for k in ADDED_OPTIONS
+               if getattr(result.options, k) != getattr(options, k)}
     # A frame read here stays here: only the display copy goes back to the window (no 5 MB
     # pickle through the pipe, no full-size image for the GUI thread to convert).
     return FrameResult(given, label, result, np.ascontiguousarray(overlay), estimate, note, t_frame,
-                       dict(meta or {}), reading, display_image(image), tuple(image.shape[:2]))
+                       dict(meta or {}), reading, display_image(image), tuple(image.shape[:2]),
+                       adopted)
 
 
 class AnalysisPresenter(QObject):
@@ -215,6 +262,7 @@ class AnalysisPresenter(QObject):
         self.model_path: Path | None = None
         self.current: FrameResult | None = None
         self._frame = None  # (image or None, path or None, label, t_frame, meta) last submitted
+        self._announced = None  # (model, adopted) last said through ``notice``: said once, not per frame
         self.worker = JobThread("analysis", self)
         self.worker.done.connect(self._done)
         self.worker.failed.connect(self._failed)
@@ -304,6 +352,10 @@ class AnalysisPresenter(QObject):
 
     def _done(self, tag: str, fr: FrameResult) -> None:
         self.current = fr
+        said = (id(self.model), tuple(sorted(fr.adopted.items())))
+        if fr.adopted and said != self._announced:
+            self.notice.emit(adopted_note(fr.adopted))
+        self._announced = said if fr.adopted else None
         self.analysed.emit(fr)
 
     def _failed(self, tag: str, exc: Exception) -> None:
