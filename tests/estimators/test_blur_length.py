@@ -325,3 +325,35 @@ def test_strong_flicker_at_the_assumed_exposure_keeps_the_candidates_product():
     assert r.details["flicker_cycles_read"] is False
     assert r.details["flicker_cycles"] == pytest.approx(100.0 / 60.0)
     assert abs(r.value - f.blur_px) <= 0.5
+
+
+def test_a_reading_of_the_flicker_periods_is_limited_to_plausible_exposures():
+    # Harsh frames (soft lens, noise) under 85 % flicker at 100 Hz, exposed for 1/66 s: 1.52
+    # periods. The ramps of these short smears read below 1.3 periods, an exposure over 22 % short
+    # of the assumed 1/60 s; `exposure_tolerance` = 0.2 limits the reading to 1/75-1/50 s, so it is
+    # clamped to 100 Hz x 1/75 s = 1.33 periods (the reading is kept in details): -0.34 and -0.21 px.
+    # Used unbounded the reading errs -0.94 and -0.43 px.
+    scene = HARSH_SCENE.replace(flicker_depth=0.85, flicker_hz=100.0, exposure_s=1 / 66,
+                                rolling_shutter_line_s=20e-3 / 1600)
+    unbounded = get_estimator("blur-length", exposure_tolerance=None)
+    errors, errors_unbounded = [], []
+    for v, seed in ((0.4, 30), (0.15, 50)):
+        f = render_frame(v, seed=seed, scene=scene)
+        image = _phone_isp(f.image, quality=75)
+        r, ru = EST.measure(image), unbounded.measure(image)
+        assert r.measurable and ru.measurable, (r.reason, ru.reason)
+        assert r.details["flicker_cycles_unbounded"] < 1.3
+        assert ru.details["flicker_cycles"] == pytest.approx(r.details["flicker_cycles_unbounded"])
+        assert r.details["flicker_cycles_read"] is True
+        assert r.details["flicker_cycles"] == pytest.approx(100.0 / 60.0 * 0.8)
+        errors.append(r.value - f.blur_px)
+        errors_unbounded.append(ru.value - f.blur_px)
+    assert np.abs(errors).max() <= 0.4, (errors, errors_unbounded)
+    assert np.abs(errors).max() < np.abs(errors_unbounded).max(), (errors, errors_unbounded)
+
+
+def test_exposure_tolerance_is_checked():
+    assert get_estimator("blur-length").params()["exposure_tolerance"] == 0.2
+    for bad in (-0.1, 1.0, True, "x"):
+        with pytest.raises(ValueError, match="exposure_tolerance"):
+            get_estimator("blur-length", exposure_tolerance=bad)

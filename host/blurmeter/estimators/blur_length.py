@@ -139,14 +139,21 @@ class BlurLength(Estimator):
         minus 1; 1 % ellipticity or an 8° tilt make |s - 1| <= 0.02); 0.05 holds it in frames
         too noisy to read it. 0 assumes a round dot (revision 2's fit: then 1 % ellipticity
         along the motion costs ~1.5 px).
+    exposure_tolerance : float or None
+        Where strong flicker's periods per exposure are read off the smear, the reading is
+        limited to an exposure within ``exposure_s × (1 ± exposure_tolerance)`` for one of the
+        ``flicker_hz`` candidates; default 0.2 (a phone's "1/60 s" is 1/66-1/55 s). A reading
+        beyond it (a misfit of the ramps) is clamped to the nearest end of that range. None:
+        any reading is used as it is (revision 4).
     """
 
     name = "blur-length"
     unit = "px"
     increases_with_blur = True
     summary = "physical smear length along the motion from the marker's row/column marginals (px)"
-    revision = 4
-    revision_note = ("revision 4 reads strong flicker's periods per exposure off the smear's ramps (the "
+    revision = 5
+    revision_note = ("revision 5 limits that reading to exposures within exposure_tolerance of exposure_s; "
+                     "revision 4 reads strong flicker's periods per exposure off the smear's ramps (the "
                      "camera's own exposure, either mains); revision 3 found the dot alone (the card's edges "
                      "and shadow divide out) and fitted the "
                      "dot's stretch (an elliptic print, a tilted card)")
@@ -154,7 +161,7 @@ class BlurLength(Estimator):
     def __init__(self, options=None, *, tone_curve: str = "srgb", gamma: float = 2.2, margin_px: int = 16,
                  max_frequency: float = 0.3, max_residual: float = 0.08, max_negative_px: float = 4.0,
                  flicker_hz=(100.0, 120.0), exposure_s: float = 1.0 / 60.0, flicker_prior: float = 0.1,
-                 stretch_prior: float = 0.05):
+                 stretch_prior: float = 0.05, exposure_tolerance: float | None = 0.2):
         super().__init__(options)
         candidates = tuple(flicker_hz) if isinstance(flicker_hz, (list, tuple)) else (flicker_hz,)
         for name, value in ([("flicker_hz", f) for f in candidates]
@@ -170,6 +177,10 @@ class BlurLength(Estimator):
         if candidates[0] > 0 and not (exposure_s > 0 and flicker_prior > 0):
             raise ValueError("a flicker model (flicker_hz > 0) needs exposure_s > 0 and flicker_prior > 0; "
                              "set flicker_hz=0 for steady light")
+        if exposure_tolerance is not None and (
+                isinstance(exposure_tolerance, bool) or not isinstance(exposure_tolerance, (int, float))
+                or not (0 <= exposure_tolerance < 1)):
+            raise ValueError(f"exposure_tolerance must be a number in [0, 1) or none, got {exposure_tolerance!r}")
         if tone_curve not in _TONE_CURVES:
             raise ValueError(f"tone_curve must be one of {_TONE_CURVES}, got {tone_curve!r}")
         if not (0 < max_frequency <= 0.5):
@@ -182,6 +193,7 @@ class BlurLength(Estimator):
         self.flicker_hz = tuple(float(f) for f in candidates)
         self.exposure_s, self.flicker_prior = float(exposure_s), float(flicker_prior)
         self.stretch_prior = float(stretch_prior)
+        self.exposure_tolerance = None if exposure_tolerance is None else float(exposure_tolerance)
         # float32: the whole crop is looked up, and half the memory traffic is a tenth of the cost.
         self._table = linear_table(tone_curve, self.gamma).astype(np.float32)
 
@@ -191,7 +203,17 @@ class BlurLength(Estimator):
                 "max_negative_px": self.max_negative_px,
                 "flicker_hz": self.flicker_hz[0] if len(self.flicker_hz) == 1 else list(self.flicker_hz),
                 "exposure_s": self.exposure_s, "flicker_prior": self.flicker_prior,
-                "stretch_prior": self.stretch_prior}
+                "stretch_prior": self.stretch_prior, "exposure_tolerance": self.exposure_tolerance}
+
+    def _bound_cycles(self, cycles: float) -> float:
+        """``cycles`` periods per exposure limited to the plausible exposures of any candidate
+        (``exposure_tolerance``): unchanged inside, else the nearest end of a candidate's range."""
+        if self.exposure_tolerance is None:
+            return cycles
+        lo, hi = self.exposure_s * (1 - self.exposure_tolerance), self.exposure_s * (1 + self.exposure_tolerance)
+        if any(f * lo <= cycles <= f * hi for f in self.flicker_hz):
+            return cycles
+        return min((e for f in self.flicker_hz for e in (f * lo, f * hi)), key=lambda e: abs(e - cycles))
 
     @property
     def flicker_cycles(self) -> tuple:
@@ -273,7 +295,7 @@ class BlurLength(Estimator):
                                 stretch_ridge=stretch_ridge)
                 if alt[4] < fit[4]:
                     fit, hz = alt, f
-        read_cycles = None
+        read_cycles = unbounded = None
         if cycles > 0 and fit[0] >= _SELECT_MIN_PX ** 2 and math.hypot(*fit[2]) >= _READ_CYCLES_DEPTH:
             # Strong flicker: the light's periods per exposure are read off the pattern itself.
             # The nearest candidate's product is kept where the reading agrees with it (the
@@ -281,6 +303,11 @@ class BlurLength(Estimator):
             # better); where it does not, the camera did not expose for `exposure_s` (phones
             # pick 1/66-1/55 s for a "1/60") and the reading is used.
             reading = _ramp_cycles(c, y_mid, (core[0] - y0, core[1] - y0), self.flicker_cycles)
+            if reading is not None and self._bound_cycles(reading) != reading:
+                unbounded, reading = reading, self._bound_cycles(reading)
+                # Clamped, not dropped: on the project's simulator (1/66 s, 100 Hz) readings of
+                # 1.16-1.33 for a true 1.52 erred -0.2 to -0.6 px as read, -0.1 to -0.2 clamped and
+                # +0.8 to +1.9 px with the nearest candidate (or the candidates' own fit) instead.
             if reading is not None:
                 f_near = min(self.flicker_hz, key=lambda f: abs(f * self.exposure_s - reading))
                 n_near = f_near * self.exposure_s
@@ -300,6 +327,8 @@ class BlurLength(Estimator):
                            flicker_depth=float(math.hypot(fa, fb)),
                            flicker_cycles=float(read_cycles if read_cycles is not None else hz * self.exposure_s),
                            flicker_cycles_read=read_cycles is not None)
+            if unbounded is not None:
+                details["flicker_cycles_unbounded"] = float(unbounded)
         if not math.isfinite(resid) or resid > self.max_residual:
             return self.fail(f"the smear is not a round marker moving along the rows "
                              f"(fit residual {resid:.0%} > {self.max_residual:.0%})", **details)
