@@ -302,7 +302,9 @@ class BlurLength(Estimator):
             # reading scatters by 0.06-0.08, ~2 px of length at 80 px: a known exposure is
             # better); where it does not, the camera did not expose for `exposure_s` (phones
             # pick 1/66-1/55 s for a "1/60") and the reading is used.
-            reading = _ramp_cycles(c, y_mid, (core[0] - y0, core[1] - y0), self.flicker_cycles)
+            # One start, the candidate the Fourier fit chose (not one per candidate): half the
+            # ramp fit's cost; on the design sets the same RMS (harsh seed 1 1.424 -> 1.420 px).
+            reading = _ramp_cycles(c, y_mid, (core[0] - y0, core[1] - y0), (hz * self.exposure_s,))
             if reading is not None and self._bound_cycles(reading) != reading:
                 unbounded, reading = reading, self._bound_cycles(reading)
                 # Clamped, not dropped: on the project's simulator (1/66 s, 100 Hz) readings of
