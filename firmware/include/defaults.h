@@ -27,12 +27,12 @@
 // and fault. 0 disables it.
 #define DEFAULT_WATCHDOG_MS 2000
 
-// Speed controller. Gains are in duty counts per m/s (kp, ff_gain) and per (m/s * s) (ki);
-// stored as thousandths.
-#define DEFAULT_KP_MILLI 40000          // 40 duty per m/s of error
-#define DEFAULT_KI_MILLI 60000          // 60 duty per (m/s * s)
-#define DEFAULT_FF_GAIN_MILLI 50000     // 50 duty per m/s of setpoint
-#define DEFAULT_FF_OFFSET_MILLI 8000    // 8 duty to overcome static friction
+// Speed controller: the motor model (motor_model.h; TUNE) gives the feed-forward. kp, ki, ff_gain
+// and ff_offset are firmware 0.2's PI loop and fixed feed-forward, stored for old hosts and unused.
+#define DEFAULT_KP_MILLI 0
+#define DEFAULT_KI_MILLI 0
+#define DEFAULT_FF_GAIN_MILLI 0
+#define DEFAULT_FF_OFFSET_MILLI 0
 #define DEFAULT_RAMP_MMPS_PER_S 500     // setpoint ramp 0.5 m/s per s
 #define DEFAULT_MAX_SPEED_MMPS MAX_SPEED_MMPS
 #define DEFAULT_MAX_DUTY PWM_MAX

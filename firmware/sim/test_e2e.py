@@ -271,6 +271,37 @@ def test_step_up_from_slow_settles_no_later_than_before_issue_10(rig):
     assert not rig.find_line(r"^EVT,\d+,FAULT,", since)
 
 
+# The motor family of issue 14 (docs/firmware.md, "Motor family"; motor_family.h): gain in mm/s per
+# duty count, dead band in counts, time constant in s, as bmsim's vmax / dead / tau.
+FAMILY = {
+    "strong-free-fast": (30.0, 0.0, 0.3),
+    "weak-sticky-slow": (7.5, 40.0, 2.0),
+    "middle": (15.0, 20.0, 1.0),
+}
+
+
+@pytest.mark.parametrize("motor, speed", [("strong-free-fast", 0.05), ("weak-sticky-slow", 1.0),
+                                          ("middle", 0.2)])
+def test_family_motor_without_a_record_is_safe(motor, speed):
+    # Issue 14: with no motor model the firmware must still be safe on every motor of the family:
+    # overshoot of the TRUE speed <= 25 %, no false fault, turning. Protocol 2's fixed PI loop
+    # overshot 0.05 m/s by up to 500 % on the strong motors and faulted STALL while every
+    # 40-count motor spun up.
+    gain, dead, tau = FAMILY[motor]
+    with SimRig(params={"vmax": gain * (255 - dead) / 1000, "dead": dead / 255, "tau": tau}) as r:
+        r.boot()
+        since = r.t_us
+        assert r.request(f"SPEED,{speed:.3f}") == f"OK,SPEED,{speed:.3f}"
+        peak = 0.0
+        for i in range(20 * 50):
+            if i % 25 == 0:
+                r.send("PING")
+            r.run(20)
+            peak = max(peak, r.state()["v"])
+        assert speed * 0.5 < peak <= speed * 1.25, peak
+        assert not r.find_line(r"^EVT,\d+,FAULT,", since)
+
+
 def test_direction_ccw_drives_the_second_bridge_input(rig):
     assert rig.request("DIR,CCW") == "OK,DIR,CCW"
     assert rig.request("SPEED,0.3") == "OK,SPEED,0.300"

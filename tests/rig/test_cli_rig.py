@@ -41,15 +41,18 @@ def test_set_speed_wait_stable_json(capsys):
 
 
 def test_wait_stable_timeout_fails_with_exit_1(capsys):
+    # Jammed from rest: the fault comes once the controller has raised the duty to stall_duty and
+    # held it for stall_ms (issue 14: below that duty a rod is "not moving yet"), ~11 s at 0.5 m/s
+    # without a motor record.
     code, out, err = _run(capsys, "-p", SIM + "&stall", "set-speed", "0.5", "--wait-stable",
-                          "--timeout", "10")
+                          "--timeout", "20")
     assert code == 1
     assert "STALL" in err
 
 
 def test_get_set_send_and_error_replies(capsys):
     assert _run(capsys, "-p", SIM, "set", "tol", "0.0155")[1].strip() == "0.016"
-    assert _run(capsys, "-p", SIM, "get", "kp")[1].strip() == "40.000"
+    assert _run(capsys, "-p", SIM, "get", "ramp")[1].strip() == "0.500"
     assert _run(capsys, "-p", SIM, "send", "GET,tol*0d")[1].strip() == "OK,GET,tol,0.010*26"
     code, out, _ = _run(capsys, "-p", SIM, "send", "SET,nope,1")
     assert code == 1 and out.strip() == "ERR,9,unknown key"

@@ -109,8 +109,9 @@ def test_spin_up_to_stable(backend):
         stable = [e.t_ms for e in seen if getattr(e, "name", None) == "STABLE" and e.stable]
         assert stable, "no EVT,STABLE,1"
         took = (stable[0] - before[-1]) / 1000.0  # at most 50 ms early
-        # The setpoint ramps at 0.5 m/s per s: not stable before 1 s; the plant settles in a few.
-        assert 1.0 <= took <= 15.0
+        # The setpoint ramps at 0.5 m/s per s: not stable before 1 s. simavr's board has no motor
+        # record: its controller then learns the motor on the way (issue 14), ~20 s.
+        assert 1.0 <= took <= (15.0 if backend == "sim" else 45.0)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -169,7 +170,9 @@ def test_stall_latches_and_clear(backend):
     with open_rig(backend_url(backend, stall=True), settings=FAST) as drv:
         seen = _events(drv)
         drv.set_speed(0.5)
-        assert drv.wait_until(lambda: any(isinstance(e, FaultEvent) for e in seen), 30)
+        # Jammed from rest the fault comes once the duty has reached stall_duty for stall_ms
+        # (issue 14); without a motor record (simavr's board) the duty climbs from a lower start.
+        assert drv.wait_until(lambda: any(isinstance(e, FaultEvent) for e in seen), 90)
         fault = next(e for e in seen if isinstance(e, FaultEvent))
         assert fault.fault == "STALL"
         st = drv.status()

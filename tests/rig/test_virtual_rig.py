@@ -100,7 +100,9 @@ def test_motor_turns_and_telemetry_keeps_simulated_time(port):
     # nothing reliable about a real-time throttle (lines queue in the pty and arrive in bursts).
     # bench/virtual_rig.py measures the simulated/wall ratio instead.
     measured = 0.0
-    for _ in range(24):  # at most ~6 s of polling; the motor reaches 0.2 m/s in about 1 s
+    # At most ~20 s of polling. Without a motor record (the harness board has none) the speed
+    # controller starts below the set speed and learns the rest (issue 14): 0.2 m/s in a few s.
+    for _ in range(80):
         time.sleep(0.25)
         measured = float(ask(port, "STATUS").split(",")[3])
         if measured >= 0.2:

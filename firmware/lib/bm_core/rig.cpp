@@ -52,6 +52,7 @@ void Rig::begin(uint32_t now_us) {
   last_rx_ms_ = 0;
   last_byte_ms_ = 0;
   stall_timing_ = false;
+  duty_high_ = false;
   have_pending_ = false;
   watchdog_tripped_ = false;
   fault_latched_ = false;
@@ -184,10 +185,6 @@ void Rig::refreshStatus() {
 
 void Rig::applySettings() {
   ControllerGains g;
-  g.kp_milli = settings_.get(KEY_KP);
-  g.ki_milli = settings_.get(KEY_KI);
-  g.ff_gain_milli = settings_.get(KEY_FF_GAIN);
-  g.ff_offset_milli = settings_.get(KEY_FF_OFFSET);
   g.ramp_mmps_per_s = settings_.get(KEY_RAMP);
   g.max_speed_mmps = settings_.get(KEY_MAX_SPEED);
   g.max_duty = (uint8_t)settings_.get(KEY_MAX_DUTY);
@@ -437,6 +434,7 @@ void Rig::stopMotor(StopMode mode) {
   }
   settings_.set(KEY_SPEED, 0);
   stall_timing_ = false;
+  duty_high_ = false;
   // Not stable any more, at once: nothing may be timed from a speed that is being abandoned.
   gate_.reset();
   noteStable();
@@ -521,6 +519,8 @@ void Rig::onBeamRelease(uint32_t edge_us) {
 void Rig::confirmRise(uint32_t edge_us) {
   have_pending_ = false;
   if (!tach_.onEdge(edge_us)) return;
+  // The controller compares the slot this edge ends (0: none, a restart) with its model.
+  ctrl_.onSlot(tach_.lastPeriodUs(), (int32_t)(edge_us - last_ctrl_us_));
   // Restart the stall clock at the edge: the rod moves.
   stall_since_us_ = edge_us;
   if (ctrl_.onTarget()) {
@@ -585,17 +585,15 @@ void Rig::buttonStep(uint32_t now_us) {
 
 // ---- Periodic work ----------------------------------------------------------------------------
 
-void Rig::controlStep(uint32_t now_us, uint32_t dt_us) {
-  // Starting from rest the loop runs on the feed-forward until a slot period is measured, unless
-  // no beam transition came even half a second after one slot's time at the setpoint: then the
-  // rod is stuck (static friction above ff_offset) and its speed 0 is a real reading to push on.
-  bool valid = tach_.samples() > 0;
+void Rig::controlStep() {
+  // The tachometer's timeout outlasts two slots at the setpoint: at 0.05 m/s a slot takes 3.14 s,
+  // longer than the 3 s default, which cleared every period before the next one came (no speed
+  // reading at all, and the stall rule lost the period it judges by: a jam took 8-9 s to report).
+  uint32_t to_ms = (uint32_t)settings_.get(KEY_TACH_TO);
   const int32_t sp = ctrl_.setpointMmps();
-  if (!valid && stall_timing_ && sp > 0 &&
-      (uint32_t)(now_us - stall_since_us_) > slotTimeUs(sp) + 500000UL) {
-    valid = true;
-  }
-  uint8_t duty = ctrl_.update(tach_.fastSpeedMmps(), dt_us, valid);
+  if (sp > 0 && 2u * (slotTimeUs(sp) / 1000u) > to_ms) to_ms = 2u * (slotTimeUs(sp) / 1000u);
+  tach_.setTimeoutMs(to_ms);
+  uint8_t duty = ctrl_.update(tach_.fastSpeedMmps());
   hal_.setMotor(duty, ctrl_.ccw());
 }
 
@@ -622,6 +620,7 @@ void Rig::checkSafety(uint32_t now_us) {
     }
   } else {
     stall_timing_ = false;
+    duty_high_ = false;
   }
 
   // Only while the motor drives the rod: after a fault (and CLEAR) a rod that is still coasting
@@ -634,37 +633,51 @@ void Rig::checkSafety(uint32_t now_us) {
   }
 }
 
-// Three rules; the first one to fire wins. (1) Running on target with the rod measured turning: a
-// beam transition (either edge) is overdue STALL_GAP_MARGIN_MS after the longest gap the
-// commanded speed implies. (2) Any time the motor drives: no transition for stall_ms
-// with a duty of at least stall_duty, or max_duty if that is lower (a jam the integrator pushes
-// against). stall_since_us_ is the later of the drive start and the last transition.
+// Two rules; the first one to fire wins. (1) Running on target with the rod measured turning: the
+// next beam transition is overdue STALL_GAP_MARGIN_MS after it was due at the lowest of the
+// setpoint, the last slot speed and the speed the controller expects. Beam clear: the next rise is due one slot after the last rise
+// (judging from the fall with the measured share instead tripped a rod slowing 0.2 -> 0.05 m/s,
+// whose share, measured against the faster period before it, was 36 % instead of 30 %).
+// Interrupted: the fall is due halfway between the measured share and a whole slot after the rise.
+// A jam at 0.05 m/s is seen 2.45 s after the last transition at the latest, 0.4 s at 1 m/s. (2) Any
+// time the motor drives, from rest included: the duty has been at least stall_duty (or max_duty
+// if that is lower) for stall_ms and no transition came in that time. Below that duty a rod that
+// does not turn is "not moving yet" (static friction above the model's deadband): the
+// controller's breakaway search raises the duty until it turns or reaches stall_duty, which is
+// above every family motor's deadband. (A rule "no transition for stall_ms plus two slot times
+// whatever the duty" faulted every 40-count-deadband motor during its spin-up.)
+// stall_since_us_ is the later of the drive start and the last transition.
 bool Rig::stalled(uint32_t now_us) {
   const uint32_t quiet = now_us - stall_since_us_;
   if ((int32_t)quiet <= 0) return false;
   if (ctrl_.onTarget() && tach_.lastPeriodUs() != 0) {
+    // The speed the rod should have: the lowest of the setpoint, the last slot's and what the
+    // controller expects (it may be slowing the rod itself after it learned a surplus).
     int32_t v = ctrl_.setpointMmps();
     const int32_t slot = tach_.lastSlotMmps();
     if (slot < v) v = slot;
+    if (ctrl_.expectedMmps() < v) v = ctrl_.expectedMmps();
     if (v > 0) {
-      uint32_t share = tach_.pulseSharePermille();
-      if (share == 0) share = 1000;  // only rising edges known: one whole slot
-      if (share < 500) share = 1000 - share;
-      // gap = arc / v * share / 1000, in us: arc_nm / v_mmps is us.
-      uint32_t gap = slotTimeUs(v) / 1000u * share;
-      if (quiet > gap + (uint32_t)STALL_GAP_MARGIN_MS * 1000UL) return true;
+      uint32_t due = slotTimeUs(v);  // arc_nm / v_mmps is us
+      const uint32_t rise = tach_.lastEdgeUs();
+      const uint32_t share = tach_.pulseSharePermille();
+      if (stall_since_us_ == rise && share != 0) due = due / 2000u * (share + 1000u);
+      if ((uint32_t)(now_us - rise) > due + (uint32_t)STALL_GAP_MARGIN_MS * 1000UL) return true;
     }
   }
-  const uint32_t stall_us = (uint32_t)settings_.get(KEY_STALL_MS) * 1000UL;
-  if (quiet <= stall_us) return false;
   int32_t duty_min = settings_.get(KEY_STALL_DUTY);
   const int32_t max_duty = settings_.get(KEY_MAX_DUTY);
   if (max_duty > 0 && max_duty < duty_min) duty_min = max_duty;
-  if (ctrl_.duty() >= duty_min) return true;
-  // (3) Whatever the duty (starting from rest the loop runs on the feed-forward alone at first): no
-  // transition for stall_ms plus the time two slots take at the setpoint.
-  const int32_t sp = ctrl_.setpointMmps();
-  return sp > 0 && quiet - stall_us > 2u * slotTimeUs(sp);
+  if (ctrl_.duty() < duty_min) {
+    duty_high_ = false;
+    return false;
+  }
+  if (!duty_high_) {
+    duty_high_ = true;
+    duty_high_since_us_ = now_us;
+  }
+  const uint32_t stall_us = (uint32_t)settings_.get(KEY_STALL_MS) * 1000UL;
+  return quiet > stall_us && (uint32_t)(now_us - duty_high_since_us_) > stall_us;
 }
 
 void Rig::poll(uint32_t now_us) {
@@ -698,10 +711,11 @@ void Rig::poll(uint32_t now_us) {
   const uint32_t period_us = (uint32_t)CONTROL_PERIOD_MS * 1000UL;
   uint32_t since = now_us - last_ctrl_us_;
   if ((int32_t)since >= (int32_t)period_us) {
-    // After a long gap (e.g. the glue blocked on I2C) one normal step is safer than a huge dt.
-    uint32_t dt = since > 4 * period_us ? period_us : since;
-    last_ctrl_us_ = now_us;
-    controlStep(now_us, dt);
+    // The steps stay on a 20 ms grid, the controller's model's clock (one step per pass, so a late
+    // pass is caught up by the next ones); after a long gap (the glue blocked on I2C) the grid
+    // restarts at now instead of racing through the missed steps.
+    last_ctrl_us_ = since > 4 * period_us ? now_us : last_ctrl_us_ + period_us;
+    controlStep();
   }
 
   checkSafety(now_us);

@@ -73,6 +73,9 @@ class Rig : private TriggerListener {
   void onShutterFired(uint32_t start_us);        // actual shutter edge reported by the glue
   void poll(uint32_t now_us);                    // every loop iteration
   const RigStatus& status() const { return status_; }
+  // The motor the speed controller models (TUNE's record; kDefaultMotorModel at boot).
+  void setMotorModel(const MotorModel& m) { ctrl_.setMotorModel(m); }
+  const MotorModel& motorModel() const { return ctrl_.motorModel(); }
 
  private:
   // TriggerListener
@@ -93,7 +96,7 @@ class Rig : private TriggerListener {
   ErrorCode applySpeed(int32_t mmps);
   ErrorCode doLegacy(Request& req, LineWriter& out);
   void applySettings();
-  void controlStep(uint32_t now_us, uint32_t dt_us);
+  void controlStep();
   void checkSafety(uint32_t now_us);
   void sendError(ErrorCode code, bool with_checksum);
   void sendTelemetry();
@@ -123,6 +126,7 @@ class Rig : private TriggerListener {
   uint32_t last_rx_ms_;       // uptime of the last received line
   uint32_t last_byte_ms_;     // uptime of the last received byte
   uint32_t stall_since_us_;   // the later of the drive start and the last real beam transition
+  uint32_t duty_high_since_us_;  // since when the duty has been at or above the stall duty
   uint32_t pending_rise_us_;  // rising edge waiting to prove it is not a glitch
   uint32_t glitch_rise_us_;   // rising edge of the last pulse rejected as a glitch
   uint32_t button_change_us_;
@@ -130,6 +134,7 @@ class Rig : private TriggerListener {
   uint16_t action_shots_;
   Action action_;
   bool stall_timing_;
+  bool duty_high_;
   bool have_pending_;
   bool watchdog_tripped_;
   bool button_raw_;

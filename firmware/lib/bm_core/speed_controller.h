@@ -1,24 +1,25 @@
-// Closed-loop PI speed controller with feed-forward, anti-windup, setpoint ramp, speed and duty
-// clamps, and direction changes through zero. Runs once per control period. Integer arithmetic
-// only (no float library on the AVR): duty is carried in thousandths (milli-duty) and the
-// integrator in millionths of a duty count.
+// Speed controller built on a model of the motor (motor_model.h): feed-forward through the
+// inverted model, an internal model of the rod's speed that predicts what the tachometer should
+// see over each slot, and a correction learned from what it did see (a disturbance observer);
+// setpoint ramp, speed and duty clamps, direction changes through zero, a bounded search for the
+// breakaway duty when the rod does not turn. Runs once per control period. Integer arithmetic only
+// (no float library on the AVR): duty in thousandths (milli-duty), speeds in um/s.
 #ifndef BM_SPEED_CONTROLLER_H
 #define BM_SPEED_CONTROLLER_H
 
 #include <stdint.h>
 
+#include "motor_model.h"
+
 namespace bm {
 
 // Gains are limited to 0 .. kMaxGainMilli so the 32-bit products cannot overflow.
 static const int32_t kMaxGainMilli = 1000000L;  // 1000 duty per m/s
-// The integrator sees the error clipped to this (mm/s); beyond it the loop is saturated anyway.
-static const int32_t kIntegralErrorClipMmps = 2000;
 
+// The host-settable part (GET/SET keys ramp, max_speed, max_duty). Protocol 1's kp, ki, ff_gain
+// and ff_offset (a PI loop with a fixed feed-forward) are still stored by Settings for old hosts
+// and have no effect: the motor model replaces them (docs/protocol.md §12).
 struct ControllerGains {
-  int32_t kp_milli;         // duty per m/s of error, x1000
-  int32_t ki_milli;         // duty per (m/s * s) of integrated error, x1000
-  int32_t ff_gain_milli;    // duty per m/s of setpoint, x1000
-  int32_t ff_offset_milli;  // duty added whenever the setpoint is above zero, x1000
   int32_t ramp_mmps_per_s;  // setpoint slew limit (mm/s per s); 0 = no ramp (step)
   int32_t max_speed_mmps;   // targets are clamped to this
   uint8_t max_duty;         // output clamp
@@ -29,15 +30,24 @@ class SpeedController {
   SpeedController();
   void setGains(const ControllerGains& g);
   const ControllerGains& gains() const { return gains_; }
+  // The identified motor (TUNE's record, or kDefaultMotorModel); clamped to motor_model.h's limits.
+  // Takes effect at the next update() without a jolt.
+  void setMotorModel(const MotorModel& m);
+  const MotorModel& motorModel() const { return model_; }
   // Requested final speed (mm/s, >= 0, clamped to max_speed) and direction. A direction change
   // while moving ramps the setpoint to zero first, then reverses.
   void setTarget(int32_t mmps, bool ccw);
-  // One control step: dt_us since the previous step, measured speed (mm/s). Returns the duty.
-  // measured_valid false (no slot period measured yet: starting from rest) runs on the
-  // feed-forward alone: a speed of 0 that only means "no slot has passed yet" would wind the
-  // integrator up and kick the proportional term (0 -> 0.2 m/s overshot by 197 %).
-  uint8_t update(int32_t measured_mmps, uint32_t dt_us, bool measured_valid = true);
-  // Immediate motor off: setpoint, target, integrator and duty to zero (direction kept).
+  // A beam break the tachometer accepted: period_us is the slot period it ends, 0 if it only
+  // restarts the measurement (the first edge, or one after the tachometer's timeout);
+  // after_step_us is its time minus that of the last update() (negative: before it), so the
+  // modelled travel is cut at the edge and not at a control step (20 ms is 13 % of a slot at
+  // 1 m/s).
+  void onSlot(uint32_t period_us, int32_t after_step_us);
+  // One control step, every CONTROL_PERIOD_MS exactly (the model's clock; the rig keeps the steps
+  // on that grid); measured_mmps is only used to decide when a reversing rod has (almost)
+  // stopped. Returns the duty.
+  uint8_t update(int32_t measured_mmps);
+  // Immediate motor off: setpoint, target, correction and duty to zero (direction kept).
   void stopNow();
   // Target 0, ramped down at least at SAFE_STOP_RAMP_MMPS_PER_S (the host-silence watchdog): fast,
   // but not the jolt of stopNow(). A later non-zero target ends it.
@@ -52,19 +62,36 @@ class SpeedController {
   uint8_t duty() const { return duty_; }
   // True when the setpoint has reached the target in the target's direction.
   bool onTarget() const;
-  // Integrator contribution in duty counts (for tests and diagnostics).
-  float integratorDuty() const { return (float)integ_udty_ * 1e-6f; }
+  // The rod's speed the model predicts, with the learned correction (mm/s, in the driven
+  // direction): what the stall rule expects the tachometer to show.
+  int32_t expectedMmps() const { return (learn_umps_ + corr_umps_) / 1000; }
+  // Learned correction (um/s): measured minus modelled speed (for tests and diagnostics).
+  int32_t correctionUmps() const { return corr_umps_; }
+  // True while the rod turns less than the model says and the duty is being raised to find out
+  // (the breakaway search): the rod is "not moving yet", not jammed.
+  bool searching() const { return searching_; }
 
  private:
   ControllerGains gains_;
+  MotorModel model_;
   int32_t setpoint_umps_;  // ramped setpoint, um/s
-  int32_t reference_umps_; // setpoint through kReferenceLagMs: what the PI loop compares with
-  int32_t integ_udty_;     // integrator contribution, millionths of a duty count
+  int32_t corr_umps_;      // learned correction: true minus modelled speed
+  int32_t corr_at_mmps_;   // target the correction was learned at
+  int32_t dist_nm_;        // predicted travel since the last beam break
+  int32_t exp_nm_;         // the same with the correction: the travel expected
+  uint16_t steer_tau_ms_;  // time constant the model is steered with
+  uint16_t learn_tau_ms_;  // time constant of the prediction the slots are compared with
+  uint16_t learn_k_;       // its step per control period, 1/10000
+  int32_t learn_umps_;     // that prediction: the rod's speed (driven direction; negative =
+                           // still turning back)
+  int32_t u_mdty_;         // mean duty applied since the last update(), milli-duty
   int32_t dither_mdty_;    // fractional duty carried to the next period (error diffusion)
   int32_t target_mmps_;
   bool target_ccw_;
   bool ccw_;
   bool safe_stop_;
+  bool searching_;
+  bool settled_slot_;      // the prediction stayed settled since the last beam break
   uint8_t duty_;
 };
 

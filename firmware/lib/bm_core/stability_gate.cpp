@@ -42,7 +42,14 @@ bool StabilityGate::update(int32_t target_mmps, int32_t measured_mmps, uint32_t 
     stable_ = false;
     return false;
   }
-  if (count_ == 0) since_us_ = now_us;
+  const int16_t m = (int16_t)measured_mmps;  // within tolerance (<= 1 m/s) of a target <= 5 m/s
+  if (m < lo_mmps_) lo_mmps_ = m;
+  if (m > hi_mmps_) hi_mmps_ = m;
+  if (count_ == 0 || hi_mmps_ - lo_mmps_ > tolerance_mmps_) {
+    count_ = 0;
+    lo_mmps_ = hi_mmps_ = m;
+    since_us_ = now_us;
+  }
   if (count_ < 0xFFFF) ++count_;
   return evaluate(now_us);
 }

@@ -1,6 +1,8 @@
-// Stability gate: the speed counts as stable when |measured - target| <= tolerance for
-// hold_count consecutive readings and (if hold_ms > 0) for at least hold_ms. Any excursion or a
-// change of target starts over.
+// Stability gate: the speed counts as stable when, for hold_count consecutive readings and (if
+// hold_ms > 0) for at least hold_ms, every reading is within the tolerance of the target (the rod
+// is AT the set speed) and their spread, the highest minus the lowest, is within the tolerance too
+// (it is steady there, not drifting through the band). An excursion or a change of target starts
+// over; a reading that widens the spread beyond the tolerance starts a new streak with itself.
 #ifndef BM_STABILITY_GATE_H
 #define BM_STABILITY_GATE_H
 
@@ -29,6 +31,8 @@ class StabilityGate {
   uint32_t since_us_;
   uint16_t hold_count_;
   uint16_t count_;
+  int16_t lo_mmps_;  // lowest and highest reading of the streak
+  int16_t hi_mmps_;
   bool have_target_;
   bool stable_;
 };

@@ -26,6 +26,8 @@ class Tachometer {
   // glitch_percent: an edge sooner than this share of the last accepted period is rejected.
   void configure(uint8_t window, uint32_t timeout_ms, uint8_t glitch_percent);
   void reset();
+  // Changes only the timeout (ms, at most 60 s); the rig lengthens it at low setpoints.
+  void setTimeoutMs(uint32_t timeout_ms) { timeout_us_ = (timeout_ms > 60000UL ? 60000UL : timeout_ms) * 1000UL; }
   // Feed one beam-break edge. Returns true if accepted (false = glitch).
   bool onEdge(uint32_t edge_us);
   // Applies the timeout and the decay bound; call regularly. Returns true if the speed dropped to

@@ -31,8 +31,11 @@ struct RigSim {
   std::vector<uint32_t> isr_shots;  // edges the ISR started a shot from
   std::vector<uint32_t> fired;
 
+  // The rig as TUNE leaves it: the controller knows plant.h's motor (tests of the rig without a
+  // record, and of other motors, set their own: family_steps.h).
   explicit RigSim(uint32_t start_us = 1000000u) : now_us(start_us) {
     rig.begin(now_us);
+    rig.setMotorModel(identifiedModel(kMotorFamily[kPlantHMotor]));
     hal.clear();
   }
 
@@ -56,7 +59,7 @@ struct RigSim {
     const int steps = (int)lround(seconds * 1000.0);
     int ping_steps = ping_every_s > 0 ? (int)lround(ping_every_s * 1000.0) : 0;
     for (int i = 0; i < steps; ++i) {
-      plant.step(hal.duty, 1e-3);
+      plant.step(hal.duty, 1e-3, hal.ccw);
       double before = pos_mm;
       pos_mm += plant.v_mmps * 1e-3;
       double next_slot = (floor(before / arc_mm) + 1.0) * arc_mm;

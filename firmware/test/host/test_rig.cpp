@@ -158,7 +158,11 @@ TEST(Rig, GlitchesAtAnyPhaseNeitherTimeTheShotNorChangeTheSpeed) {
       r->command("SET,wdog_ms,0");  // the twin is not fed
       r->command("ARM");
     }
-    ASSERT_TRUE(s.runUntil([&] { return s.rig.status().trigger == TRIG_WAIT_EDGE; }, 40.0));
+    // In 1 ms steps: the state comes ~7 ms after an edge (once the beam break has proved not to be
+    // a glitch), and the 10 % phase is only 16 ms after it.
+    for (int i = 0; i < 40000 && s.rig.status().trigger != TRIG_WAIT_EDGE; ++i)
+      s.run(0.001, i % 500 == 0 ? 0.001 : 0.0);
+    ASSERT_EQ(s.rig.status().trigger, TRIG_WAIT_EDGE);
     while (twin.now_us != s.now_us) twin.run(0.001);
     const uint32_t last = s.edges.back();
     const uint32_t period = last - s.edges[s.edges.size() - 2];
@@ -634,4 +638,62 @@ TEST(Rig, ClearAfterOverspeedDoesNotRelatchWhileTheRodCoastsDown) {
   EXPECT_EQ(s.hal.events("FAULT").size(), 1u);
   EXPECT_FALSE(s.rig.status().fault_latched);
   EXPECT_EQ(s.command("SPEED,0.5"), "OK,SPEED,0.500");
+}
+
+// Issue 14: a jam at 0.05 m/s whose last beam transition was a fall took 8.3-9.1 s to report (the
+// 3 s tachometer timeout cleared the slot period the stall rule judges by, 3.14 s at that speed).
+// At every phase of the slot and every speed of the table it is FAULT,STALL within 2.5 s, with
+// the motor off.
+TEST(Rig, JamAtAnyPhaseOfTheSlotStallsWithin2500Ms) {
+  for (int speed : {50, 100, 200, 1000}) {
+    for (double phase : {0.02, 0.15, 0.29, 0.31, 0.5, 0.69, 0.85, 0.98}) {
+      RigSim s;
+      char cmd[32];
+      snprintf(cmd, sizeof cmd, "SPEED,%d.%03d", speed / 1000, speed % 1000);
+      s.command("SET,wdog_ms,0");
+      s.command(cmd);
+      s.run(20.0, 0.5);
+      const size_t n = s.edges.size();
+      ASSERT_GE(n, 3u) << speed;
+      while (s.edges.size() == n) s.run(0.001, 0.0);
+      const double period_s = bm::kSlotArcNm * 1e-6 / speed;
+      s.run(phase * period_s, 0.5);
+      ASSERT_TRUE(s.hal.events("FAULT").empty()) << speed << " " << phase;
+      s.plant.blocked = true;
+      const uint32_t jammed = s.now_us;
+      for (int i = 0; i < 300 && !hasEvent(s, "FAULT", "STALL"); ++i) s.run(0.01, i % 50 == 0 ? 0.01 : 0);
+      ASSERT_TRUE(hasEvent(s, "FAULT", "STALL")) << speed << " " << phase;
+      EXPECT_LE(s.now_us - jammed, 2500000u) << speed << " mm/s, jammed at " << phase;
+      EXPECT_EQ(s.hal.duty, 0);
+    }
+  }
+}
+
+// From rest the rod may not turn yet because static friction is larger than the model says (no
+// TUNE record, a 40-count gear motor): the duty then climbs slowly and that is no fault; a jam is
+// the duty at stall_duty for stall_ms without a transition (docs/firmware.md, "Stall").
+TEST(Rig, FromRestNotMovingYetIsNoStallButAJamIs) {
+  RigSim s;
+  s.plant = Plant(kMotorFamily[7]);  // strong-sticky-slow: 40 counts, 30 mm/s per count, 2 s
+  s.rig.setMotorModel(bm::kDefaultMotorModel);
+  s.command("SPEED,0.1");
+  s.run(30.0, 0.5);
+  EXPECT_EQ(s.plant.v_mmps, 0.0) << "still below its static friction";
+  EXPECT_TRUE(s.hal.events("FAULT").empty());
+  s.run(120.0, 0.5);
+  EXPECT_GT(s.falls.size(), 3u) << "broke loose";
+  EXPECT_TRUE(s.hal.events("FAULT").empty());
+  // The same from rest against a hand: the duty climbs to stall_duty (60), then 2 s later STALL.
+  RigSim j;
+  j.plant.blocked = true;
+  j.command("SPEED,1");
+  uint32_t high_since = 0;
+  for (int i = 0; i < 6000 && !hasEvent(j, "FAULT", "STALL"); ++i) {
+    j.run(0.01, i % 50 == 0 ? 0.01 : 0);
+    if (high_since == 0 && j.hal.duty >= 60) high_since = j.now_us;
+  }
+  ASSERT_TRUE(hasEvent(j, "FAULT", "STALL"));
+  ASSERT_NE(high_since, 0u);
+  EXPECT_NEAR((j.now_us - high_since) * 1e-6, 2.0, 0.05);
+  EXPECT_EQ(j.hal.duty, 0);
 }

@@ -8,9 +8,24 @@ TEST(StabilityGate, NeedsKConsecutiveReadings) {
   StabilityGate g;
   g.configure(10, 3, 0);
   EXPECT_FALSE(g.update(1000, 1005, 0));
-  EXPECT_FALSE(g.update(1000, 995, 1000));
-  EXPECT_TRUE(g.update(1000, 1010, 2000)) << "tolerance is inclusive";
-  EXPECT_TRUE(g.update(1000, 990, 3000));
+  EXPECT_FALSE(g.update(1000, 1000, 1000));
+  EXPECT_TRUE(g.update(1000, 1010, 2000)) << "tolerance (and spread 10) inclusive";
+  EXPECT_TRUE(g.update(1000, 1003, 3000));
+}
+
+TEST(StabilityGate, ReadingsMustAlsoBeSteady) {
+  // A speed drifting through the band (each reading within 10 mm/s of the target) is not "at the
+  // set speed": the spread of the streak must stay within the tolerance too. A reading that
+  // widens it starts a new streak with itself.
+  StabilityGate g;
+  g.configure(10, 3, 0);
+  EXPECT_FALSE(g.update(1000, 991, 0));
+  EXPECT_FALSE(g.update(1000, 997, 1));
+  EXPECT_FALSE(g.update(1000, 1004, 2)) << "spread 13 > 10";
+  EXPECT_FALSE(g.update(1000, 1009, 3));
+  EXPECT_TRUE(g.update(1000, 1006, 4)) << "1004, 1009, 1006: spread 5";
+  EXPECT_FALSE(g.update(1000, 995, 5)) << "spread 14 restarts at 995";
+  EXPECT_EQ(g.inTolerance(), 1u);
 }
 
 TEST(StabilityGate, ExcursionStartsOver) {

@@ -108,6 +108,7 @@ def _bind(dll: ctypes.CDLL) -> ctypes.CDLL:
         "bm_focus": ([vp], i), "bm_laser": ([vp], i),
         "bm_shutter_pending": ([vp, ctypes.POINTER(u32), ctypes.POINTER(u32)], i),
         "bm_take_line": ([vp, ctypes.c_char_p, i], i),
+        "bm_motor": ([vp, ctypes.c_int32, i, i], i),
     }
     for name, (args, res) in sig.items():
         fn = getattr(dll, name)

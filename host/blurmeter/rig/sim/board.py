@@ -320,6 +320,13 @@ class SimulatedRig:
             self._core.bm_free(self._b)
             self._b = self._core.bm_new()
         self._core.bm_begin(self._b, 0)
+        if self.options.record:
+            # The board knows its motor, as after a TUNE: the model of the plant it drives (the
+            # dead band rounded down, as the controller wants it).
+            p = self.options.plant
+            dead = p.dead * 255.0
+            gain = p.vmax * 1e6 / max(255.0 - dead, 1.0)
+            self._core.bm_motor(self._b, round(gain), int(dead), max(1, round(p.tau * 1000)))
         self._collect()
         self._emit(f"#RESET,{cause}")
         self._emit("#LCD,OK")

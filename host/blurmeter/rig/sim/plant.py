@@ -11,9 +11,10 @@ same expectations.
 from __future__ import annotations
 
 import math
+import random
 from dataclasses import dataclass
 
-__all__ = ["Plant", "PlantParams", "slot_arc_m"]
+__all__ = ["MOTOR_FAMILY", "Plant", "PlantParams", "family_motor", "random_motor", "slot_arc_m"]
 
 
 def slot_arc_m(radius_mm: float, slots: int, gear: int = 1) -> float:
@@ -30,6 +31,43 @@ class PlantParams:
     jitter_us: float = 0.0   # gaussian sigma of the beam-break times
     pulse_frac: float = 0.3  # share of a slot period the beam stays interrupted
     glitch_us: float = 20.0  # width of a spurious pulse (``glitches=HZ``)
+
+
+# The family of DC motors the firmware's speed controller must hold its figures on (issue 14;
+# docs/firmware.md, "Motor family"; the same table as firmware/test/host/motor_family.h): gain in
+# mm/s of marker speed per duty count above the dead band, dead band in counts, time constant in s.
+MOTOR_FAMILY: dict[str, tuple[float, float, float]] = {
+    "weak-free-fast": (7.5, 0.0, 0.3), "weak-free-slow": (7.5, 0.0, 2.0),
+    "weak-sticky-fast": (7.5, 40.0, 0.3), "weak-sticky-slow": (7.5, 40.0, 2.0),
+    "strong-free-fast": (30.0, 0.0, 0.3), "strong-free-slow": (30.0, 0.0, 2.0),
+    "strong-sticky-fast": (30.0, 40.0, 0.3), "strong-sticky-slow": (30.0, 40.0, 2.0),
+    "middle": (15.0, 20.0, 1.0), "plant.h": (15.0, 12.0, 0.8),
+    "simavr": (5000.0 / (255 * 0.97), 0.03 * 255, 0.3),
+}
+
+
+def _params(gain: float, dead: float, tau: float, base: PlantParams) -> PlantParams:
+    """bmsim's parameters for a motor given as gain (mm/s per count), dead band (counts), tau (s)."""
+    return PlantParams(vmax=gain * (255.0 - dead) / 1000.0, tau=tau, dead=dead / 255.0,
+                       load=base.load, jitter_us=base.jitter_us, pulse_frac=base.pulse_frac,
+                       glitch_us=base.glitch_us)
+
+
+def family_motor(name: str, base: PlantParams | None = None) -> PlantParams:
+    """The named motor of :data:`MOTOR_FAMILY`; KeyError for an unknown name."""
+    return _params(*MOTOR_FAMILY[name], base or PlantParams())
+
+
+def random_motor(seed: int, base: PlantParams | None = None) -> PlantParams:
+    """A motor drawn from the whole family: gain log-uniform in 7.5 .. 30 mm/s per count, dead band
+    uniform in 0 .. 40 counts, tau log-uniform in 0.3 .. 2 s, redrawn until it reaches 1.5 m/s."""
+    rng = random.Random(f"motor-{seed}")
+    while True:
+        gain = 7.5 * 4.0 ** rng.random()
+        dead = 40.0 * rng.random()
+        tau = 0.3 * (2.0 / 0.3) ** rng.random()
+        if gain * (255.0 - dead) >= 1500.0:
+            return _params(gain, dead, tau, base or PlantParams())
 
 
 class Plant:

@@ -22,6 +22,20 @@ auto release(R& r, uint32_t t, int) -> decltype(r.onBeamRelease(t), int()) { r.o
 template <class R>
 int release(R&, uint32_t, long) { return 0; }
 
+// The motor model the speed controller inverts (Rig::setMotorModel, issue 14): what a TUNE record
+// gives a real board. Skipped against a bm_core without it.
+template <class R>
+auto motor(R& r, int32_t gain, int dead, int tau, int) -> decltype(r.setMotorModel(bm::MotorModel()), int()) {
+  bm::MotorModel m = bm::MotorModel();
+  m.gain_umps_per_count = gain;
+  m.deadband_counts = (uint8_t)dead;
+  m.tau_ms = (uint16_t)tau;
+  r.setMotorModel(m);
+  return 1;
+}
+template <class R>
+int motor(R&, int32_t, int, int, long) { return 0; }
+
 struct Board {
   FakeHal hal;
   bm::Rig rig{hal};
@@ -66,6 +80,9 @@ void bm_shutter_fired(void* p, uint32_t start_us) {
 }
 
 // Outputs. The pending shot is the last one scheduled, while shutter_pending is set.
+int bm_motor(void* p, int32_t gain_umps_per_count, int deadband_counts, int tau_ms) {
+  return motor(static_cast<Board*>(p)->rig, gain_umps_per_count, deadband_counts, tau_ms, 0);
+}
 int bm_duty(void* p) { return static_cast<Board*>(p)->hal.duty; }
 int bm_ccw(void* p) { return static_cast<Board*>(p)->hal.ccw ? 1 : 0; }
 int bm_focus(void* p) { return static_cast<Board*>(p)->hal.focus ? 1 : 0; }

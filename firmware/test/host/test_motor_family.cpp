@@ -1,0 +1,58 @@
+// The speed controller on every motor of the family (motor_family.h), through the whole rig and
+// judged on the plant's true speed: issue 14's table (docs/firmware.md, "Motor family").
+#include <gtest/gtest.h>
+
+#include <string>
+
+#include "family_steps.h"
+
+namespace {
+
+const int kSpeeds[] = {50, 100, 200, 500, 1000};
+
+std::string speedCmd(int mmps) {
+  char b[32];
+  snprintf(b, sizeof b, "SPEED,%d.%03d", mmps / 1000, mmps % 1000);
+  return b;
+}
+
+void report(const char* what, const MotorParams& m, int set, const StepResult& r) {
+  printf("%-18s %-22s %5d mm/s  overshoot %5.1f %%  error %5.2f mm/s  settle %5.2f s%s\n", m.name,
+         what, set, r.overshoot_pct, r.error_mmps, r.settle_s, r.fault ? "  FAULT" : "");
+}
+
+class MotorFamily : public ::testing::TestWithParam<size_t> {};
+
+// From rest to each of the table's speeds, with the motor's identified model (what TUNE stores).
+TEST_P(MotorFamily, FromRestWithTheIdentifiedModel) {
+  const MotorParams& m = kMotorFamily[GetParam()];
+  for (int set : kSpeeds) {
+    RigSim s;
+    setupFamilySim(s, m, true);
+    StepResult r = runStep(s, speedCmd(set), set);
+    report("from rest", m, set, r);
+    EXPECT_LE(r.overshoot_pct, 10.0) << m.name << " " << set;
+    EXPECT_LE(r.error_mmps, stepTolerance(set)) << m.name << " " << set;
+    EXPECT_FALSE(r.fault) << m.name << " " << set;
+  }
+}
+
+// Between levels, both ways, and a reversal, without stopping in between.
+TEST_P(MotorFamily, BetweenLevelsAndReversal) {
+  const MotorParams& m = kMotorFamily[GetParam()];
+  RigSim s;
+  setupFamilySim(s, m, true);
+  const int chain[] = {200, 50, 1000, 100, 500};
+  for (int set : chain) {
+    StepResult r = runStep(s, speedCmd(set), set);
+    report("step", m, set, r);
+    EXPECT_TRUE(stepPasses(r, set)) << m.name << " -> " << set;
+  }
+  StepResult r = runStep(s, "DIR,CCW", 500);
+  report("reversal", m, 500, r);
+  EXPECT_TRUE(stepPasses(r, 500)) << m.name << " reversal";
+}
+
+INSTANTIATE_TEST_CASE_P(Family, MotorFamily, ::testing::Range<size_t>(0, kMotorFamilySize));
+
+}  // namespace
