@@ -10,6 +10,7 @@
 //               the compare ISR -> loop -> Rig::onShutterFired(the match tick's time)
 //   button      INT0 ISR queues (time, level) -> loop -> Rig::onButton (Rig debounces)
 #include <Arduino.h>
+#include <avr/eeprom.h>
 #include <avr/interrupt.h>
 #include <avr/io.h>
 #include <avr/wdt.h>
@@ -234,6 +235,11 @@ class BoardHal : public bm::Hal {
     Serial.write(line);
     Serial.write("\r\n", 2);
   }
+
+  // The tune record (bm::saveMotorRecord): eeprom_update_byte skips unchanged bytes (wear) and
+  // busy-waits ~3.4 ms per changed one, once after a TUNE, with the motor off.
+  uint8_t storeRead(uint16_t addr) { return eeprom_read_byte((const uint8_t*)addr); }
+  void storeWrite(uint16_t addr, uint8_t value) { eeprom_update_byte((uint8_t*)addr, value); }
 
   bool led_on = false;  // the status LED mirrors shutter::busy(): shot scheduled or pulse on
 };

@@ -5,9 +5,12 @@
 
 #include <stdint.h>
 
+#include "motor_record.h"
+
 namespace bm {
 
-class Hal {
+// The ByteStore part is the board's EEPROM, where TUNE keeps the motor model (motor_record.h).
+class Hal : public ByteStore {
  public:
   // 8-bit PWM duty (0 = off, up to PWM_MAX) and direction (false = CW, true = CCW). The glue must
   // apply the direction before the duty; Rig only reverses at duty 0.

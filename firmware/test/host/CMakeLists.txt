@@ -23,6 +23,8 @@ set(BM_CORE_DIR "${BM_ROOT}/firmware/lib/bm_core")
 set(BM_VECTORS "${BM_ROOT}/tests/vectors/protocol.txt")
 
 set(BM_CORE_SOURCES
+  ${BM_CORE_DIR}/motor_record.cpp
+  ${BM_CORE_DIR}/motor_tune.cpp
   ${BM_CORE_DIR}/protocol.cpp
   ${BM_CORE_DIR}/rig.cpp
   ${BM_CORE_DIR}/settings.cpp

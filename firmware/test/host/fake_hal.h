@@ -97,6 +97,14 @@ struct FakeHal : bm::Hal {
     edge_armed = true;
     return true;
   }
+  // The EEPROM (1 KiB, erased): kept across Rig::begin() like the board's.
+  std::vector<uint8_t> eeprom = std::vector<uint8_t>(1024, 0xFF);
+  int eeprom_writes = 0;
+  uint8_t storeRead(uint16_t addr) override { return addr < eeprom.size() ? eeprom[addr] : 0xFF; }
+  void storeWrite(uint16_t addr, uint8_t value) override {
+    if (addr < eeprom.size()) eeprom[addr] = value;
+    ++eeprom_writes;
+  }
   int reply_count = 0;  // replies sent since construction (not reset by clear())
   void sendLine(const char* line) override {
     lines.push_back(line);

@@ -1,0 +1,83 @@
+#include "motor_record.h"
+
+#include "pgm.h"
+
+namespace bm {
+
+namespace {
+
+const char kStatusNames[] BM_PROGMEM = {"NONE" BM_NEXT "OK" BM_NEXT "BAD"};
+const uint8_t kMagic[3] = {'B', 'M', 'T'};
+
+void put32(uint8_t* p, uint32_t v) {
+  for (uint8_t i = 0; i < 4; ++i, v >>= 8) p[i] = (uint8_t)v;
+}
+
+uint32_t get32(const uint8_t* p) {
+  uint32_t v = 0;
+  for (uint8_t i = 4; i > 0; --i) v = (v << 8) | p[i - 1];
+  return v;
+}
+
+}  // namespace
+
+const char* recordStatusName(RecordStatus s) {
+  if ((unsigned)s > (unsigned)RECORD_BAD) s = RECORD_BAD;
+  return pgmNth(kStatusNames, (uint8_t)s);
+}
+
+bool tunedMotorValid(const TunedMotor& m) {
+  return m.gain_milli >= kTunedGainMinMilli && m.gain_milli <= kTunedGainMaxMilli &&
+         m.deadband <= kTunedDeadbandMax && m.tau_ms >= kTunedTauMinMs && m.tau_ms <= kTunedTauMaxMs;
+}
+
+uint8_t crc8(const uint8_t* data, uint8_t len) {
+  uint8_t crc = 0xFF;
+  while (len--) {
+    crc ^= *data++;
+    for (uint8_t b = 0; b < 8; ++b) crc = (crc & 0x80) ? (uint8_t)((crc << 1) ^ 0x31) : (uint8_t)(crc << 1);
+  }
+  return crc;
+}
+
+void encodeMotorRecord(const TunedMotor& m, uint8_t out[kMotorRecordSize]) {
+  out[0] = kMagic[0];
+  out[1] = kMagic[1];
+  out[2] = kMagic[2];
+  out[3] = kMotorRecordVersion;
+  put32(out + 4, (uint32_t)m.gain_milli);
+  out[8] = m.deadband;
+  out[9] = (uint8_t)m.tau_ms;
+  out[10] = (uint8_t)(m.tau_ms >> 8);
+  out[11] = crc8(out, kMotorRecordSize - 1);
+}
+
+RecordStatus decodeMotorRecord(const uint8_t in[kMotorRecordSize], TunedMotor* m) {
+  if (in[0] != kMagic[0] || in[1] != kMagic[1] || in[2] != kMagic[2]) return RECORD_NONE;
+  // A later firmware's layout is not guessed at: the defaults are safe, a misread model is not.
+  if (in[3] != kMotorRecordVersion) return RECORD_BAD;
+  if (crc8(in, kMotorRecordSize - 1) != in[kMotorRecordSize - 1]) return RECORD_BAD;
+  TunedMotor t;
+  t.gain_milli = (int32_t)get32(in + 4);
+  t.deadband = in[8];
+  t.tau_ms = (uint16_t)(in[9] | (uint16_t)in[10] << 8);
+  if (!tunedMotorValid(t)) return RECORD_BAD;
+  *m = t;
+  return RECORD_OK;
+}
+
+RecordStatus loadMotorRecord(ByteStore& store, TunedMotor* m) {
+  uint8_t buf[kMotorRecordSize];
+  for (uint8_t i = 0; i < kMotorRecordSize; ++i) buf[i] = store.storeRead((uint16_t)(kMotorRecordAddr + i));
+  return decodeMotorRecord(buf, m);
+}
+
+void saveMotorRecord(ByteStore& store, const TunedMotor& m) {
+  uint8_t buf[kMotorRecordSize];
+  encodeMotorRecord(m, buf);
+  // The magic goes last: a write cut short by a reset leaves no magic (NONE) or a bad checksum
+  // (BAD), never a plausible record with half-new values.
+  for (uint8_t i = kMotorRecordSize; i > 0; --i) store.storeWrite((uint16_t)(kMotorRecordAddr + i - 1), buf[i - 1]);
+}
+
+}  // namespace bm

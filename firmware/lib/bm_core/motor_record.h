@@ -1,0 +1,65 @@
+// The motor model learned by TUNE, kept in non-volatile memory (the ATmega328P's EEPROM on the
+// board): encode, decode and verify a small versioned record with a checksum against an abstract
+// byte store. Hardware-free: the glue implements ByteStore with avr/eeprom.h, the tests with RAM.
+//
+// Layout at kMotorRecordAddr (little-endian, kMotorRecordSize bytes):
+//   0  'B' 'M' 'T'   magic (an erased EEPROM reads 0xFF: no record)
+//   3  version       kMotorRecordVersion
+//   4  gain          uint32, mm/s per duty count x 1000
+//   8  deadband      uint8, duty counts
+//   9  tau           uint16, ms
+//  11  crc8          CRC-8 (polynomial 0x31, init 0xFF) of bytes 0..10
+#ifndef BM_MOTOR_RECORD_H
+#define BM_MOTOR_RECORD_H
+
+#include <stdint.h>
+
+namespace bm {
+
+// Non-volatile bytes. Writes may be slow (3.4 ms per byte on the AVR); a write of an unchanged
+// byte should be skipped by the implementation (EEPROM wear).
+class ByteStore {
+ public:
+  virtual uint8_t storeRead(uint16_t addr) = 0;
+  virtual void storeWrite(uint16_t addr, uint8_t value) = 0;
+
+ protected:
+  ~ByteStore() {}
+};
+
+static const uint16_t kMotorRecordAddr = 0;
+static const uint8_t kMotorRecordSize = 12;
+static const uint8_t kMotorRecordVersion = 1;
+
+// What TUNE identifies (the plant: steady speed = gain * (duty - deadband), time constant tau).
+struct TunedMotor {
+  int32_t gain_milli;  // mm/s per duty count x 1000
+  uint8_t deadband;    // duty counts
+  uint16_t tau_ms;     // ms
+};
+
+// Valid ranges (the same as the GET/SET keys motor_gain, motor_deadband, motor_tau_ms).
+static const int32_t kTunedGainMinMilli = 100;      // 0.1 mm/s per count
+static const int32_t kTunedGainMaxMilli = 200000;   // 200 mm/s per count
+static const uint8_t kTunedDeadbandMax = 254;
+static const uint16_t kTunedTauMinMs = 10;
+static const uint16_t kTunedTauMaxMs = 10000;
+bool tunedMotorValid(const TunedMotor& m);
+
+enum RecordStatus {
+  RECORD_NONE = 0,  // no magic: never tuned (or erased)
+  RECORD_OK,        // magic, known version, checksum and values right
+  RECORD_BAD        // magic, but an unknown version, a wrong checksum or values out of range
+};
+const char* recordStatusName(RecordStatus s);  // "NONE", "OK", "BAD"; flash string on AVR
+
+uint8_t crc8(const uint8_t* data, uint8_t len);
+void encodeMotorRecord(const TunedMotor& m, uint8_t out[kMotorRecordSize]);
+// RECORD_OK fills *m; otherwise *m is left alone.
+RecordStatus decodeMotorRecord(const uint8_t in[kMotorRecordSize], TunedMotor* m);
+RecordStatus loadMotorRecord(ByteStore& store, TunedMotor* m);
+void saveMotorRecord(ByteStore& store, const TunedMotor& m);
+
+}  // namespace bm
+
+#endif  // BM_MOTOR_RECORD_H

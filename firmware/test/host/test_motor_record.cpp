@@ -1,0 +1,157 @@
+// The TUNE record in EEPROM: round trip, erased store, every single-byte corruption, an unknown
+// version, out-of-range values and a write cut short.
+#include "motor_record.h"
+
+#include <gtest/gtest.h>
+
+#include <string.h>
+
+#include <vector>
+
+using namespace bm;
+
+namespace {
+
+struct RamStore : ByteStore {
+  std::vector<uint8_t> bytes = std::vector<uint8_t>(1024, 0xFF);
+  int writes = 0;
+  int fail_after = -1;  // writes that land before a simulated reset (-1: all)
+  uint8_t storeRead(uint16_t a) override { return bytes.at(a); }
+  void storeWrite(uint16_t a, uint8_t v) override {
+    if (fail_after >= 0 && writes >= fail_after) return;
+    bytes.at(a) = v;
+    ++writes;
+  }
+};
+
+TunedMotor sample() {
+  TunedMotor m;
+  m.gain_milli = 15234;
+  m.deadband = 12;
+  m.tau_ms = 812;
+  return m;
+}
+
+}  // namespace
+
+TEST(MotorRecord, Crc8IsTheMaximPolynomialWithInitFF) {
+  // CRC-8/NRSC-5 (poly 0x31, init 0xFF, no reflection): check value of "123456789" is 0xF7.
+  const char* s = "123456789";
+  EXPECT_EQ(crc8((const uint8_t*)s, 9), 0xF7);
+}
+
+TEST(MotorRecord, RoundTripsThroughAStore) {
+  RamStore st;
+  saveMotorRecord(st, sample());
+  EXPECT_EQ(st.writes, kMotorRecordSize);
+  TunedMotor m = {0, 0, 0};
+  ASSERT_EQ(loadMotorRecord(st, &m), RECORD_OK);
+  EXPECT_EQ(m.gain_milli, 15234);
+  EXPECT_EQ(m.deadband, 12);
+  EXPECT_EQ(m.tau_ms, 812);
+  // Nothing outside the record is touched.
+  for (size_t i = kMotorRecordSize; i < st.bytes.size(); ++i) ASSERT_EQ(st.bytes[i], 0xFF) << i;
+}
+
+TEST(MotorRecord, LayoutIsTheDocumentedOne) {
+  uint8_t b[kMotorRecordSize];
+  encodeMotorRecord(sample(), b);
+  EXPECT_EQ(memcmp(b, "BMT", 3), 0);
+  EXPECT_EQ(b[3], kMotorRecordVersion);
+  EXPECT_EQ(b[4] | b[5] << 8 | b[6] << 16 | b[7] << 24, 15234);
+  EXPECT_EQ(b[8], 12);
+  EXPECT_EQ(b[9] | b[10] << 8, 812);
+  EXPECT_EQ(b[11], crc8(b, 11));
+}
+
+TEST(MotorRecord, AnErasedStoreHasNoRecordAndLeavesTheModelAlone) {
+  RamStore st;
+  TunedMotor m = sample();
+  EXPECT_EQ(loadMotorRecord(st, &m), RECORD_NONE);
+  EXPECT_EQ(m.gain_milli, 15234);
+  st.bytes.assign(st.bytes.size(), 0x00);  // zeroed, not erased: still no magic
+  EXPECT_EQ(loadMotorRecord(st, &m), RECORD_NONE);
+}
+
+TEST(MotorRecord, EverySingleBitFlipAfterTheMagicIsBad) {
+  uint8_t good[kMotorRecordSize];
+  encodeMotorRecord(sample(), good);
+  for (uint8_t i = 3; i < kMotorRecordSize; ++i) {
+    for (uint8_t bit = 0; bit < 8; ++bit) {
+      uint8_t b[kMotorRecordSize];
+      memcpy(b, good, sizeof(b));
+      b[i] ^= (uint8_t)(1u << bit);
+      TunedMotor m = {1, 2, 3};
+      EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_BAD) << "byte " << (int)i << " bit " << (int)bit;
+      EXPECT_EQ(m.gain_milli, 1) << "a bad record must not change the model";
+    }
+  }
+}
+
+TEST(MotorRecord, ADamagedMagicIsNoRecord) {
+  uint8_t b[kMotorRecordSize];
+  encodeMotorRecord(sample(), b);
+  b[1] = 'X';
+  TunedMotor m;
+  EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_NONE);
+}
+
+TEST(MotorRecord, AnotherVersionIsBadEvenWithARightChecksum) {
+  uint8_t b[kMotorRecordSize];
+  encodeMotorRecord(sample(), b);
+  b[3] = kMotorRecordVersion + 1;
+  b[11] = crc8(b, 11);
+  TunedMotor m;
+  EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_BAD);
+}
+
+TEST(MotorRecord, OutOfRangeValuesWithARightChecksumAreBad) {
+  TunedMotor cases[] = {{kTunedGainMinMilli - 1, 10, 500}, {kTunedGainMaxMilli + 1, 10, 500},
+                        {15000, 255, 500}, {15000, 10, kTunedTauMinMs - 1},
+                        {15000, 10, kTunedTauMaxMs + 1}, {-5, 10, 500}};
+  for (const TunedMotor& c : cases) {
+    uint8_t b[kMotorRecordSize];
+    encodeMotorRecord(c, b);
+    TunedMotor m;
+    EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_BAD) << c.gain_milli << " " << (int)c.deadband << " " << c.tau_ms;
+  }
+  TunedMotor edge = {kTunedGainMaxMilli, kTunedDeadbandMax, kTunedTauMaxMs};
+  uint8_t b[kMotorRecordSize];
+  encodeMotorRecord(edge, b);
+  TunedMotor m;
+  EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_OK);
+}
+
+TEST(MotorRecord, AWriteCutShortNeverReadsAsAPlausibleRecord) {
+  TunedMotor old_m = {9000, 30, 1500};
+  // Cut before the first write the old record stands, as it should; after any later one, neither.
+  for (int cut = 1; cut < kMotorRecordSize; ++cut) {
+    RamStore st;
+    saveMotorRecord(st, old_m);
+    st.writes = 0;
+    st.fail_after = cut;
+    saveMotorRecord(st, sample());
+    TunedMotor m = {0, 0, 0};
+    RecordStatus s = loadMotorRecord(st, &m);
+    // Written from the end: the magic and version (the same in both) go last, so a cut record
+    // is either bad or, once everything that differs is written, the whole new one.
+    if (s == RECORD_OK) {
+      EXPECT_GE(cut, 8) << "cut after " << cut << " writes";
+      EXPECT_EQ(m.gain_milli, sample().gain_milli);
+      EXPECT_EQ(m.tau_ms, sample().tau_ms);
+    } else {
+      EXPECT_EQ(s, RECORD_BAD) << "cut after " << cut << " writes";
+    }
+  }
+  RamStore fresh;
+  fresh.fail_after = kMotorRecordSize - 1;  // everything but the magic's first byte
+  saveMotorRecord(fresh, sample());
+  TunedMotor m;
+  EXPECT_EQ(loadMotorRecord(fresh, &m), RECORD_NONE);
+}
+
+TEST(MotorRecord, StatusNames) {
+  EXPECT_STREQ(recordStatusName(RECORD_NONE), "NONE");
+  EXPECT_STREQ(recordStatusName(RECORD_OK), "OK");
+  EXPECT_STREQ(recordStatusName(RECORD_BAD), "BAD");
+}
