@@ -4,10 +4,12 @@
 #ifndef BM_CONFIG_H
 #define BM_CONFIG_H
 
-#define BM_FW_VERSION "0.2.0"
+#define BM_FW_VERSION "0.3.0"
 // Bumped whenever a command, reply, telemetry or event format changes. 2: the SHOT event ends with
-// the speed of the last slot interval before the shot; fault GLITCH_SHOT (docs/protocol.md).
-#define BM_PROTO_VERSION 2
+// the speed of the last slot interval before the shot; fault GLITCH_SHOT. 3: TUNE, its events
+// TUNED/TUNE_FAIL, the #TUNE boot line and the keys motor_gain/motor_deadband/motor_tau_ms
+// (docs/protocol.md).
+#define BM_PROTO_VERSION 3
 
 // ---- Geometry --------------------------------------------------------------------------------
 // Slots (holes) in the tachometer disk that interrupt the laser/LDR beam.

@@ -37,6 +37,12 @@
 #define DEFAULT_MAX_SPEED_MMPS MAX_SPEED_MMPS
 #define DEFAULT_MAX_DUTY PWM_MAX
 
+// Motor model without a TUNE record (firmware/lib/bm_core/motor_model.h, kDefaultMotorModel: the
+// tests check that the two agree): gain um/s per duty count, dead band counts, time constant ms.
+#define DEFAULT_MOTOR_GAIN_UMPS 30000
+#define DEFAULT_MOTOR_DEADBAND 0
+#define DEFAULT_MOTOR_TAU_MS 300
+
 // Tachometer.
 #define DEFAULT_TACH_WINDOW TACH_MAX_WINDOW   // slots averaged (one revolution)
 #define DEFAULT_TACH_TIMEOUT_MS 3000          // no edge this long -> speed 0 (0.05 m/s floor)

@@ -26,9 +26,11 @@ const char* recordStatusName(RecordStatus s) {
   return pgmNth(kStatusNames, (uint8_t)s);
 }
 
-bool tunedMotorValid(const TunedMotor& m) {
-  return m.gain_milli >= kTunedGainMinMilli && m.gain_milli <= kTunedGainMaxMilli &&
-         m.deadband <= kTunedDeadbandMax && m.tau_ms >= kTunedTauMinMs && m.tau_ms <= kTunedTauMaxMs;
+bool motorModelValid(const MotorModel& m) {
+  return m.gain_umps_per_count >= kMotorGainMinUmpsPerCount &&
+         m.gain_umps_per_count <= kMotorGainMaxUmpsPerCount &&
+         m.deadband_counts <= kMotorDeadbandMaxCounts && m.tau_ms >= kMotorTauMinMs &&
+         m.tau_ms <= kMotorTauMaxMs;
 }
 
 uint8_t crc8(const uint8_t* data, uint8_t len) {
@@ -40,39 +42,39 @@ uint8_t crc8(const uint8_t* data, uint8_t len) {
   return crc;
 }
 
-void encodeMotorRecord(const TunedMotor& m, uint8_t out[kMotorRecordSize]) {
+void encodeMotorRecord(const MotorModel& m, uint8_t out[kMotorRecordSize]) {
   out[0] = kMagic[0];
   out[1] = kMagic[1];
   out[2] = kMagic[2];
   out[3] = kMotorRecordVersion;
-  put32(out + 4, (uint32_t)m.gain_milli);
-  out[8] = m.deadband;
+  put32(out + 4, (uint32_t)m.gain_umps_per_count);
+  out[8] = m.deadband_counts;
   out[9] = (uint8_t)m.tau_ms;
   out[10] = (uint8_t)(m.tau_ms >> 8);
   out[11] = crc8(out, kMotorRecordSize - 1);
 }
 
-RecordStatus decodeMotorRecord(const uint8_t in[kMotorRecordSize], TunedMotor* m) {
+RecordStatus decodeMotorRecord(const uint8_t in[kMotorRecordSize], MotorModel* m) {
   if (in[0] != kMagic[0] || in[1] != kMagic[1] || in[2] != kMagic[2]) return RECORD_NONE;
   // A later firmware's layout is not guessed at: the defaults are safe, a misread model is not.
   if (in[3] != kMotorRecordVersion) return RECORD_BAD;
   if (crc8(in, kMotorRecordSize - 1) != in[kMotorRecordSize - 1]) return RECORD_BAD;
-  TunedMotor t;
-  t.gain_milli = (int32_t)get32(in + 4);
-  t.deadband = in[8];
+  MotorModel t;
+  t.gain_umps_per_count = (int32_t)get32(in + 4);
+  t.deadband_counts = in[8];
   t.tau_ms = (uint16_t)(in[9] | (uint16_t)in[10] << 8);
-  if (!tunedMotorValid(t)) return RECORD_BAD;
+  if (!motorModelValid(t)) return RECORD_BAD;
   *m = t;
   return RECORD_OK;
 }
 
-RecordStatus loadMotorRecord(ByteStore& store, TunedMotor* m) {
+RecordStatus loadMotorRecord(ByteStore& store, MotorModel* m) {
   uint8_t buf[kMotorRecordSize];
   for (uint8_t i = 0; i < kMotorRecordSize; ++i) buf[i] = store.storeRead((uint16_t)(kMotorRecordAddr + i));
   return decodeMotorRecord(buf, m);
 }
 
-void saveMotorRecord(ByteStore& store, const TunedMotor& m) {
+void saveMotorRecord(ByteStore& store, const MotorModel& m) {
   uint8_t buf[kMotorRecordSize];
   encodeMotorRecord(m, buf);
   // The magic goes last: a write cut short by a reset leaves no magic (NONE) or a bad checksum

@@ -5,7 +5,7 @@
 // Layout at kMotorRecordAddr (little-endian, kMotorRecordSize bytes):
 //   0  'B' 'M' 'T'   magic (an erased EEPROM reads 0xFF: no record)
 //   3  version       kMotorRecordVersion
-//   4  gain          uint32, mm/s per duty count x 1000
+//   4  gain          uint32, um/s per duty count (MotorModel::gain_umps_per_count)
 //   8  deadband      uint8, duty counts
 //   9  tau           uint16, ms
 //  11  crc8          CRC-8 (polynomial 0x31, init 0xFF) of bytes 0..10
@@ -13,6 +13,8 @@
 #define BM_MOTOR_RECORD_H
 
 #include <stdint.h>
+
+#include "motor_model.h"
 
 namespace bm {
 
@@ -31,20 +33,8 @@ static const uint16_t kMotorRecordAddr = 0;
 static const uint8_t kMotorRecordSize = 12;
 static const uint8_t kMotorRecordVersion = 1;
 
-// What TUNE identifies (the plant: steady speed = gain * (duty - deadband), time constant tau).
-struct TunedMotor {
-  int32_t gain_milli;  // mm/s per duty count x 1000
-  uint8_t deadband;    // duty counts
-  uint16_t tau_ms;     // ms
-};
-
-// Valid ranges (the same as the GET/SET keys motor_gain, motor_deadband, motor_tau_ms).
-static const int32_t kTunedGainMinMilli = 100;      // 0.1 mm/s per count
-static const int32_t kTunedGainMaxMilli = 200000;   // 200 mm/s per count
-static const uint8_t kTunedDeadbandMax = 254;
-static const uint16_t kTunedTauMinMs = 10;
-static const uint16_t kTunedTauMaxMs = 10000;
-bool tunedMotorValid(const TunedMotor& m);
+// A record's values must lie within motor_model.h's limits (the GET/SET keys' ranges too).
+bool motorModelValid(const MotorModel& m);
 
 enum RecordStatus {
   RECORD_NONE = 0,  // no magic: never tuned (or erased)
@@ -54,11 +44,11 @@ enum RecordStatus {
 const char* recordStatusName(RecordStatus s);  // "NONE", "OK", "BAD"; flash string on AVR
 
 uint8_t crc8(const uint8_t* data, uint8_t len);
-void encodeMotorRecord(const TunedMotor& m, uint8_t out[kMotorRecordSize]);
+void encodeMotorRecord(const MotorModel& m, uint8_t out[kMotorRecordSize]);
 // RECORD_OK fills *m; otherwise *m is left alone.
-RecordStatus decodeMotorRecord(const uint8_t in[kMotorRecordSize], TunedMotor* m);
-RecordStatus loadMotorRecord(ByteStore& store, TunedMotor* m);
-void saveMotorRecord(ByteStore& store, const TunedMotor& m);
+RecordStatus decodeMotorRecord(const uint8_t in[kMotorRecordSize], MotorModel* m);
+RecordStatus loadMotorRecord(ByteStore& store, MotorModel* m);
+void saveMotorRecord(ByteStore& store, const MotorModel& m);
 
 }  // namespace bm
 

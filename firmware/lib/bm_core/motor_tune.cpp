@@ -160,34 +160,34 @@ void MotorTune::stepUp(uint16_t now_ms) {
   startWindows();
 }
 
-MotorTune::Outcome MotorTune::finish(TunedMotor* result) {
+MotorTune::Outcome MotorTune::finish(MotorModel* result) {
   const int32_t v1 = v1_mmps_, v2 = prev_mmps_;
   const int32_t dv = v2 - v1;
   const int32_t dd = (int32_t)d2_ - d1_;
   phase_ = PHASE_IDLE;
   duty_ = 0;
   if ((dd > 0 ? dv : -dv) < kMinSpeedStepMmps) return fail(FAIL_BAD_FIT);
-  TunedMotor m;
-  m.gain_milli = (dv * 1000 + dd / 2) / dd;
-  if (m.gain_milli <= 0) return fail(FAIL_BAD_FIT);
+  MotorModel m;
+  m.gain_umps_per_count = (dv * 1000 + dd / 2) / dd;
+  if (m.gain_umps_per_count <= 0) return fail(FAIL_BAD_FIT);
   const int32_t db_milli = (int32_t)d1_ * 1000 - v1 * dd * 1000 / dv;
   // A first-order plant has an intercept at or above zero; a little below is measurement noise.
   if (db_milli < -5000) return fail(FAIL_BAD_FIT);
-  m.deadband = db_milli <= 0 ? 0 : (uint8_t)((db_milli + 500) / 1000);
+  m.deadband_counts = db_milli <= 0 ? 0 : (uint8_t)((db_milli + 500) / 1000);
   // The area between the step response and its final value (um; mm/s x ms) over dv is tau (ms).
   const int32_t area = v1 * (int32_t)(uint16_t)(step_ms_ - edge_e_ms_) +
                        v2 * (int32_t)(uint16_t)(last_edge_ms_ - step_ms_) -
                        (int32_t)edges_ * (int32_t)kSlotArcUm;
   const int32_t tau = (area + dv / 2) / dv;
-  if (tau < kTunedTauMinMs || tau > kTunedTauMaxMs) return fail(FAIL_BAD_FIT);
+  if (tau < kMotorTauMinMs || tau > kMotorTauMaxMs) return fail(FAIL_BAD_FIT);
   m.tau_ms = (uint16_t)tau;
-  if (!tunedMotorValid(m)) return fail(FAIL_BAD_FIT);
+  if (!motorModelValid(m)) return fail(FAIL_BAD_FIT);
   *result = m;
   failure_ = FAIL_NONE;
   return TUNE_DONE;
 }
 
-MotorTune::Outcome MotorTune::update(uint32_t now_us, uint8_t* duty, TunedMotor* result) {
+MotorTune::Outcome MotorTune::update(uint32_t now_us, uint8_t* duty, MotorModel* result) {
   *duty = 0;
   if (phase_ == PHASE_IDLE) return failure_ == FAIL_NONE ? TUNE_DONE : TUNE_FAILED;
   if (failure_ != FAIL_NONE) return fail((Failure)failure_);

@@ -46,9 +46,10 @@ class MotorTune {
   void onEdge(uint32_t edge_us);
   // Once per control period. Writes the duty to apply; TUNE_DONE fills *result (then idle, duty 0),
   // TUNE_FAILED sets failure() (then idle, duty 0).
-  Outcome update(uint32_t now_us, uint8_t* duty, TunedMotor* result);
+  Outcome update(uint32_t now_us, uint8_t* duty, MotorModel* result);
   void abort();
   bool running() const { return phase_ != PHASE_IDLE; }
+  uint8_t duty() const { return running() ? duty_ : 0; }
   Phase phase() const { return (Phase)phase_; }
   Failure failure() const { return (Failure)failure_; }
 
@@ -57,7 +58,7 @@ class MotorTune {
   void startWindows();
   void stepUp(uint16_t now_ms);
   Outcome fail(Failure f);
-  Outcome finish(TunedMotor* result);
+  Outcome finish(MotorModel* result);
 
   uint32_t start_us_;
   uint16_t last_edge_ms_;   // latest beam break

@@ -18,7 +18,7 @@ const char kErrorTexts[] BM_PROGMEM = {
 
 const char kCommandNames[] BM_PROGMEM = {
     "" BM_NEXT "PING" BM_NEXT "VER" BM_NEXT "SPEED" BM_NEXT "DIR" BM_NEXT "DELAY" BM_NEXT "FOCUS" BM_NEXT "PULSE" BM_NEXT "ARM" BM_NEXT
-    "FIRE" BM_NEXT "ABORT" BM_NEXT "STOP" BM_NEXT "HALT" BM_NEXT "CLEAR" BM_NEXT "STATUS" BM_NEXT "GET" BM_NEXT "SET" BM_NEXT "CSV"};
+    "FIRE" BM_NEXT "ABORT" BM_NEXT "STOP" BM_NEXT "HALT" BM_NEXT "CLEAR" BM_NEXT "STATUS" BM_NEXT "GET" BM_NEXT "SET" BM_NEXT "TUNE" BM_NEXT "CSV"};
 const uint8_t kCommandNameMax = 6;
 
 char upper(char c) { return (c >= 'a' && c <= 'z') ? (char)(c - 'a' + 'A') : c; }

@@ -49,6 +49,7 @@ enum Command {
   CMD_STATUS,
   CMD_GET,
   CMD_SET,
+  CMD_TUNE,    // protocol 3: identify the motor (motor_tune.h)
   CMD_LEGACY,  // the paper's 4-field CSV line delay_ms,vref,pulse_rate,target_speed
   CMD_COUNT
 };

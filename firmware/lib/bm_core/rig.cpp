@@ -39,6 +39,11 @@ Rig::Rig(Hal& hal) : hal_(hal), trig_(hal) {
 
 void Rig::begin(uint32_t now_us) {
   settings_.loadDefaults();
+  tune_.abort();
+  // The motor model TUNE left in EEPROM, or the safe defaults (kDefaultMotorModel, defaults.h).
+  MotorModel model = kDefaultMotorModel;
+  const RecordStatus record = loadMotorRecord(hal_, &model);
+  applyMotorModel(model);
   tach_.reset();
   ctrl_.stopNow();
   gate_.reset();
@@ -62,6 +67,11 @@ void Rig::begin(uint32_t now_us) {
   hal_.setFocus(false);
   hal_.setMotor(0, false);
   sendBanner();
+  {
+    LineWriter w;
+    w.putP(BM_PSTR("#TUNE")).fieldP(recordStatusName(record));
+    hal_.sendLine(w.finish(false));
+  }
   refreshStatus();
 }
 
@@ -100,7 +110,7 @@ void Rig::sendTelemetry() {
   LineWriter w;
   w.putP(BM_PSTR("TEL")).fieldUint(status_.uptime_ms);
   w.fieldFixed(ctrl_.targetMmps(), 3).fieldFixed(ctrl_.setpointMmps(), 3);
-  w.fieldFixed(tach_.speedMmps(), 3).fieldUint(ctrl_.duty());
+  w.fieldFixed(tach_.speedMmps(), 3).fieldUint(motorDuty());
   w.fieldP(dirName(ctrl_.ccw())).fieldUint(gate_.stable() ? 1 : 0);
   w.fieldP(triggerStateName(trig_.state()));
   hal_.sendLine(w.finish(false));
@@ -171,7 +181,7 @@ void Rig::refreshStatus() {
   status_.tol_mmps = settings_.get(KEY_TOL);
   status_.shot_count = trig_.shotCount();
   status_.shots_remaining = trig_.shotsRemaining();
-  status_.duty = ctrl_.duty();
+  status_.duty = motorDuty();
   status_.trigger = trig_.state();
   status_.ccw = ctrl_.ccw();
   status_.target_ccw = ctrl_.targetCcw();
@@ -189,6 +199,11 @@ void Rig::applySettings() {
   g.max_speed_mmps = settings_.get(KEY_MAX_SPEED);
   g.max_duty = (uint8_t)settings_.get(KEY_MAX_DUTY);
   ctrl_.setGains(g);
+  MotorModel m;
+  m.gain_umps_per_count = settings_.get(KEY_MOTOR_GAIN);
+  m.deadband_counts = (uint8_t)settings_.get(KEY_MOTOR_DEADBAND);
+  m.tau_ms = (uint16_t)settings_.get(KEY_MOTOR_TAU);
+  ctrl_.setMotorModel(m);
   // Lowering max_speed may have clamped the target; keep GET,speed truthful.
   settings_.set(KEY_SPEED, ctrl_.targetMmps());
 
@@ -209,9 +224,21 @@ void Rig::applySettings() {
   hal_.setLaser(settings_.get(KEY_LASER) != 0);
 }
 
+void Rig::applyMotorModel(const MotorModel& m) {
+  settings_.set(KEY_MOTOR_GAIN, m.gain_umps_per_count);
+  settings_.set(KEY_MOTOR_DEADBAND, m.deadband_counts);
+  settings_.set(KEY_MOTOR_TAU, m.tau_ms);
+  applySettings();
+}
+
 ErrorCode Rig::applySpeed(int32_t mmps) {
   if (mmps > settings_.get(KEY_MAX_SPEED)) return ERR_OUT_OF_RANGE;
   if (mmps > 0 && fault_latched_) return ERR_FAULT;
+  if (tune_.running()) {
+    // A host that asks for speed 0 wants the motor off: that ends the test, like STOP.
+    if (mmps > 0) return ERR_BUSY;
+    action_ = ACT_STOP;
+  }
   settings_.set(KEY_SPEED, mmps);
   ctrl_.setTarget(mmps, ctrl_.targetCcw());
   // A shot waiting for a speed that is no longer coming would keep the focus line on until its
@@ -253,6 +280,7 @@ ErrorCode Rig::doLegacy(Request& req, LineWriter& out) {
   }
   if (speed > settings_.get(KEY_MAX_SPEED)) return ERR_OUT_OF_RANGE;
   if (speed > 0 && fault_latched_) return ERR_FAULT;
+  if (speed > 0 && tune_.running()) return ERR_BUSY;
   settings_.set(KEY_DELAY, delay);
   settings_.set(KEY_VREF, vref);
   settings_.set(KEY_PULSE_RATE, rate);
@@ -320,6 +348,7 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
         return ERR_BAD_ARGUMENT;
       }
       if (fault_latched_) return ERR_FAULT;
+      if (tune_.running()) return ERR_BUSY;
       // Reversing passes through zero: an armed shot could only wait for its timeout.
       if (ccw != ctrl_.targetCcw() && !trig_.idle()) action_ = ACT_ABORT;
       ctrl_.setTarget(ctrl_.targetMmps(), ccw);
@@ -334,7 +363,7 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
         if (e != ERR_NONE) return e;
       }
       if (fault_latched_) return ERR_FAULT;
-      if (!trig_.idle()) return ERR_BUSY;
+      if (!trig_.idle() || tune_.running()) return ERR_BUSY;
       if (ctrl_.targetMmps() <= 0) return ERR_BAD_STATE;
       action_ = ACT_ARM;
       action_shots_ = (uint16_t)shots;
@@ -344,7 +373,7 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
     case CMD_FIRE: {
       if (nargs != 0) return ERR_ARG_COUNT;
       TriggerState s = trig_.state();
-      if (s == TRIG_DELAY || s == TRIG_SHUTTER || s == TRIG_RELEASE) return ERR_BUSY;
+      if (s == TRIG_DELAY || s == TRIG_SHUTTER || s == TRIG_RELEASE || tune_.running()) return ERR_BUSY;
       action_ = ACT_FIRE;
       return ERR_NONE;
     }
@@ -368,7 +397,7 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
     case CMD_STATUS:
       if (nargs != 0) return ERR_ARG_COUNT;
       out.fieldFixed(ctrl_.targetMmps(), 3).fieldFixed(tach_.speedMmps(), 3);
-      out.fieldUint(ctrl_.duty()).fieldP(dirName(ctrl_.targetCcw()));
+      out.fieldUint(motorDuty()).fieldP(dirName(ctrl_.targetCcw()));
       out.fieldUint(gate_.stable() ? 1 : 0).fieldP(triggerStateName(trig_.state()));
       out.fieldUint(trig_.shotCount()).fieldUint(trig_.shotsRemaining());
       out.fieldP(faultName(status_.last_fault));
@@ -391,6 +420,17 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
       out.field(info.name);
       return doSetKey(k, req.field[2], out);
     }
+    case CMD_TUNE:
+      // From rest only, with the trigger idle; 0.3 m/s of max_speed leaves the test its two levels.
+      if (nargs != 0) return ERR_ARG_COUNT;
+      if (fault_latched_) return ERR_FAULT;
+      if (!trig_.idle() || tune_.running()) return ERR_BUSY;
+      if (ctrl_.targetMmps() > 0 || ctrl_.duty() > 0 || tach_.speedMmps() > 0 ||
+          settings_.get(KEY_MAX_SPEED) < 300 || settings_.get(KEY_MAX_DUTY) == 0) {
+        return ERR_BAD_STATE;
+      }
+      action_ = ACT_TUNE;
+      return ERR_NONE;
     case CMD_LEGACY:
       return doLegacy(req, out);
     default:
@@ -417,6 +457,9 @@ void Rig::runAction() {
     case ACT_HALT:
       stopMotor(STOP_NOW);
       break;
+    case ACT_TUNE:
+      tune_.start(last_now_us_, (uint8_t)settings_.get(KEY_MAX_DUTY), settings_.get(KEY_MAX_SPEED));
+      break;
     default:
       break;
   }
@@ -424,6 +467,11 @@ void Rig::runAction() {
 
 void Rig::stopMotor(StopMode mode) {
   trig_.abort();
+  if (tune_.running()) {
+    tune_.abort();
+    hal_.setMotor(0, ctrl_.ccw());
+    endTune(MotorTune::failureName(MotorTune::FAIL_ABORTED));
+  }
   if (mode == STOP_NOW) {
     ctrl_.stopNow();
     hal_.setMotor(0, ctrl_.ccw());
@@ -529,6 +577,7 @@ void Rig::confirmRise(uint32_t edge_us) {
     gate_.reset();
   }
   noteStable();
+  tune_.onEdge(edge_us);
   if (settings_.get(KEY_BEAM_EVT)) {
     LineWriter w;
     beginEvent(w, BM_PSTR("BEAM"));
@@ -585,7 +634,32 @@ void Rig::buttonStep(uint32_t now_us) {
 
 // ---- Periodic work ----------------------------------------------------------------------------
 
+// TUNE drives the motor itself (open loop) while it runs; the controller stays at rest meanwhile.
+void Rig::tuneStep(uint32_t now_us) {
+  uint8_t duty = 0;
+  MotorModel m;
+  const MotorTune::Outcome o = tune_.update(now_us, &duty, &m);
+  hal_.setMotor(duty, ctrl_.targetCcw());
+  if (o == MotorTune::TUNE_FAILED) {
+    endTune(MotorTune::failureName(tune_.failure()));
+  } else if (o == MotorTune::TUNE_DONE) {
+    applyMotorModel(m);
+    LineWriter w;
+    beginEvent(w, BM_PSTR("TUNED"));
+    w.fieldFixed(m.gain_umps_per_count, 3).fieldUint(m.deadband_counts).fieldUint(m.tau_ms);
+    hal_.sendLine(w.finish(false));
+    // After the event: on the AVR this waits ~3.4 ms per changed byte, with the motor off.
+    saveMotorRecord(hal_, m);
+  }
+}
+
+void Rig::endTune(const char* flash_reason) { sendEvent(BM_PSTR("TUNE_FAIL"), flash_reason); }
+
 void Rig::controlStep() {
+  if (tune_.running()) {
+    tuneStep(last_now_us_);
+    return;
+  }
   // The tachometer's timeout outlasts two slots at the setpoint: at 0.05 m/s a slot takes 3.14 s,
   // longer than the 3 s default, which cleared every period before the next one came (no speed
   // reading at all, and the stall rule lost the period it judges by: a jam took 8-9 s to report).
@@ -598,7 +672,8 @@ void Rig::controlStep() {
 }
 
 void Rig::checkSafety(uint32_t now_us) {
-  const bool running = ctrl_.targetMmps() > 0 || ctrl_.setpointMmps() > 0 || ctrl_.duty() > 0;
+  const bool running = ctrl_.targetMmps() > 0 || ctrl_.setpointMmps() > 0 || ctrl_.duty() > 0 ||
+                       tune_.running();
 
   const uint32_t wdog = (uint32_t)settings_.get(KEY_WDOG);
   if (wdog != 0 && running && !watchdog_tripped_ &&
@@ -626,7 +701,7 @@ void Rig::checkSafety(uint32_t now_us) {
   // Only while the motor drives the rod: after a fault (and CLEAR) a rod that is still coasting
   // down from an overspeed is not a new one.
   const int32_t over = settings_.get(KEY_OVERSPEED);
-  if (over > 0 && driving && tach_.speedMmps() > over && !fault_latched_) {
+  if (over > 0 && (driving || tune_.running()) && tach_.speedMmps() > over && !fault_latched_) {
     fault_latched_ = true;
     raiseFault(FAULT_OVERSPEED);
     stopMotor(STOP_NOW);

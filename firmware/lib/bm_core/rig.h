@@ -10,6 +10,7 @@
 
 #include "config.h"
 #include "hal.h"
+#include "motor_tune.h"
 #include "protocol.h"
 #include "settings.h"
 #include "speed_controller.h"
@@ -84,7 +85,7 @@ class Rig : private TriggerListener {
   void onShot(const ShotRecord& shot);
 
   // Work that emits events runs after the reply to the command that asked for it.
-  enum Action { ACT_NONE, ACT_ARM, ACT_FIRE, ACT_ABORT, ACT_STOP, ACT_HALT };
+  enum Action { ACT_NONE, ACT_ARM, ACT_FIRE, ACT_ABORT, ACT_STOP, ACT_HALT, ACT_TUNE };
   enum StopMode { STOP_RAMP, STOP_SAFE, STOP_NOW };
 
   void advanceClock(uint32_t now_us);
@@ -97,6 +98,10 @@ class Rig : private TriggerListener {
   ErrorCode doLegacy(Request& req, LineWriter& out);
   void applySettings();
   void controlStep();
+  void tuneStep(uint32_t now_us);
+  void endTune(const char* flash_reason);
+  void applyMotorModel(const MotorModel& m);
+  uint8_t motorDuty() const { return tune_.running() ? tune_.duty() : ctrl_.duty(); }
   void checkSafety(uint32_t now_us);
   void sendError(ErrorCode code, bool with_checksum);
   void sendTelemetry();
@@ -116,6 +121,7 @@ class Rig : private TriggerListener {
   SpeedController ctrl_;
   StabilityGate gate_;
   Trigger trig_;
+  MotorTune tune_;
   Settings settings_;
   LineAssembler rx_;
   RigStatus status_;

@@ -4,6 +4,7 @@
 
 #include "defaults.h"
 #include "pgm.h"
+#include "motor_model.h"
 #include "speed_controller.h"
 #include "tachometer.h"
 
@@ -19,7 +20,8 @@ const char kNames[] BM_PROGMEM = {
     "stable_to_ms" BM_NEXT "edge_to_ms" BM_NEXT "tol" BM_NEXT "hold_n" BM_NEXT "hold_ms" BM_NEXT "tel_ms" BM_NEXT
     "wdog_ms" BM_NEXT "kp" BM_NEXT "ki" BM_NEXT "ff_gain" BM_NEXT "ff_offset" BM_NEXT "ramp" BM_NEXT
     "max_speed" BM_NEXT "max_duty" BM_NEXT "tach_n" BM_NEXT "tach_to_ms" BM_NEXT "glitch_pct" BM_NEXT "stall_duty" BM_NEXT
-    "stall_ms" BM_NEXT "overspeed" BM_NEXT "laser" BM_NEXT "beam_evt" BM_NEXT "vref" BM_NEXT "pulse_rate"};
+    "stall_ms" BM_NEXT "overspeed" BM_NEXT "laser" BM_NEXT "beam_evt" BM_NEXT "vref" BM_NEXT "pulse_rate" BM_NEXT
+    "motor_gain" BM_NEXT "motor_deadband" BM_NEXT "motor_tau_ms"};
 
 // Without the name (kNames): decimals, min, nz_min, max, default.
 struct Limits {
@@ -61,6 +63,9 @@ const Limits kTable[KEY_COUNT] BM_PROGMEM = {
     {0, 0, 0, 1, DEFAULT_BEAM_EVENTS},  // beam_evt
     {3, 0, 0, 50000L, DEFAULT_VREF_MV},  // vref
     {3, 0, 0, 1000000L, DEFAULT_PULSE_RATE_MILLI},  // pulse_rate
+    {3, kMotorGainMinUmpsPerCount, 0, kMotorGainMaxUmpsPerCount, DEFAULT_MOTOR_GAIN_UMPS},  // motor_gain
+    {0, 0, 0, kMotorDeadbandMaxCounts, DEFAULT_MOTOR_DEADBAND},  // motor_deadband
+    {0, kMotorTauMinMs, 0, kMotorTauMaxMs, DEFAULT_MOTOR_TAU_MS},  // motor_tau_ms
 };
 
 }  // namespace

@@ -41,11 +41,14 @@ enum SettingKey {
   KEY_BEAM_EVT,       // beam_evt    0/1      EVT line per beam break
   KEY_VREF,           // vref        V        legacy CSV field, stored only
   KEY_PULSE_RATE,     // pulse_rate  pulses/s legacy CSV field (speed alternative)
+  KEY_MOTOR_GAIN,     // motor_gain  mm/s per duty count (stored in um/s per count)  TUNE's model
+  KEY_MOTOR_DEADBAND, // motor_deadband duty counts
+  KEY_MOTOR_TAU,      // motor_tau_ms ms
   KEY_COUNT
 };
 
 struct SettingInfo {
-  char name[13];
+  char name[15];
   uint8_t decimals;
   int32_t min;     // smallest value ...
   uint8_t nz_min;  // ... except that 0 is allowed while other values must be >= nz_min

@@ -24,10 +24,10 @@ struct RamStore : ByteStore {
   }
 };
 
-TunedMotor sample() {
-  TunedMotor m;
-  m.gain_milli = 15234;
-  m.deadband = 12;
+MotorModel sample() {
+  MotorModel m;
+  m.gain_umps_per_count = 15234;
+  m.deadband_counts = 12;
   m.tau_ms = 812;
   return m;
 }
@@ -44,10 +44,10 @@ TEST(MotorRecord, RoundTripsThroughAStore) {
   RamStore st;
   saveMotorRecord(st, sample());
   EXPECT_EQ(st.writes, kMotorRecordSize);
-  TunedMotor m = {0, 0, 0};
+  MotorModel m = {0, 0, 0};
   ASSERT_EQ(loadMotorRecord(st, &m), RECORD_OK);
-  EXPECT_EQ(m.gain_milli, 15234);
-  EXPECT_EQ(m.deadband, 12);
+  EXPECT_EQ(m.gain_umps_per_count, 15234);
+  EXPECT_EQ(m.deadband_counts, 12);
   EXPECT_EQ(m.tau_ms, 812);
   // Nothing outside the record is touched.
   for (size_t i = kMotorRecordSize; i < st.bytes.size(); ++i) ASSERT_EQ(st.bytes[i], 0xFF) << i;
@@ -66,9 +66,9 @@ TEST(MotorRecord, LayoutIsTheDocumentedOne) {
 
 TEST(MotorRecord, AnErasedStoreHasNoRecordAndLeavesTheModelAlone) {
   RamStore st;
-  TunedMotor m = sample();
+  MotorModel m = sample();
   EXPECT_EQ(loadMotorRecord(st, &m), RECORD_NONE);
-  EXPECT_EQ(m.gain_milli, 15234);
+  EXPECT_EQ(m.gain_umps_per_count, 15234);
   st.bytes.assign(st.bytes.size(), 0x00);  // zeroed, not erased: still no magic
   EXPECT_EQ(loadMotorRecord(st, &m), RECORD_NONE);
 }
@@ -81,9 +81,9 @@ TEST(MotorRecord, EverySingleBitFlipAfterTheMagicIsBad) {
       uint8_t b[kMotorRecordSize];
       memcpy(b, good, sizeof(b));
       b[i] ^= (uint8_t)(1u << bit);
-      TunedMotor m = {1, 2, 3};
+      MotorModel m = {1, 2, 3};
       EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_BAD) << "byte " << (int)i << " bit " << (int)bit;
-      EXPECT_EQ(m.gain_milli, 1) << "a bad record must not change the model";
+      EXPECT_EQ(m.gain_umps_per_count, 1) << "a bad record must not change the model";
     }
   }
 }
@@ -92,7 +92,7 @@ TEST(MotorRecord, ADamagedMagicIsNoRecord) {
   uint8_t b[kMotorRecordSize];
   encodeMotorRecord(sample(), b);
   b[1] = 'X';
-  TunedMotor m;
+  MotorModel m;
   EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_NONE);
 }
 
@@ -101,29 +101,30 @@ TEST(MotorRecord, AnotherVersionIsBadEvenWithARightChecksum) {
   encodeMotorRecord(sample(), b);
   b[3] = kMotorRecordVersion + 1;
   b[11] = crc8(b, 11);
-  TunedMotor m;
+  MotorModel m;
   EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_BAD);
 }
 
 TEST(MotorRecord, OutOfRangeValuesWithARightChecksumAreBad) {
-  TunedMotor cases[] = {{kTunedGainMinMilli - 1, 10, 500}, {kTunedGainMaxMilli + 1, 10, 500},
-                        {15000, 255, 500}, {15000, 10, kTunedTauMinMs - 1},
-                        {15000, 10, kTunedTauMaxMs + 1}, {-5, 10, 500}};
-  for (const TunedMotor& c : cases) {
+  MotorModel cases[] = {{kMotorGainMinUmpsPerCount - 1, 10, 500},
+                        {kMotorGainMaxUmpsPerCount + 1, 10, 500},
+                        {15000, kMotorDeadbandMaxCounts + 1, 500}, {15000, 10, kMotorTauMinMs - 1},
+                        {15000, 10, kMotorTauMaxMs + 1}, {-5, 10, 500}};
+  for (const MotorModel& c : cases) {
     uint8_t b[kMotorRecordSize];
     encodeMotorRecord(c, b);
-    TunedMotor m;
-    EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_BAD) << c.gain_milli << " " << (int)c.deadband << " " << c.tau_ms;
+    MotorModel m;
+    EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_BAD) << c.gain_umps_per_count << " " << (int)c.deadband_counts << " " << c.tau_ms;
   }
-  TunedMotor edge = {kTunedGainMaxMilli, kTunedDeadbandMax, kTunedTauMaxMs};
+  MotorModel edge = {kMotorGainMaxUmpsPerCount, kMotorDeadbandMaxCounts, kMotorTauMaxMs};
   uint8_t b[kMotorRecordSize];
   encodeMotorRecord(edge, b);
-  TunedMotor m;
+  MotorModel m;
   EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_OK);
 }
 
 TEST(MotorRecord, AWriteCutShortNeverReadsAsAPlausibleRecord) {
-  TunedMotor old_m = {9000, 30, 1500};
+  MotorModel old_m = {9000, 30, 1500};
   // Cut before the first write the old record stands, as it should; after any later one, neither.
   for (int cut = 1; cut < kMotorRecordSize; ++cut) {
     RamStore st;
@@ -131,13 +132,13 @@ TEST(MotorRecord, AWriteCutShortNeverReadsAsAPlausibleRecord) {
     st.writes = 0;
     st.fail_after = cut;
     saveMotorRecord(st, sample());
-    TunedMotor m = {0, 0, 0};
+    MotorModel m = {0, 0, 0};
     RecordStatus s = loadMotorRecord(st, &m);
     // Written from the end: the magic and version (the same in both) go last, so a cut record
     // is either bad or, once everything that differs is written, the whole new one.
     if (s == RECORD_OK) {
       EXPECT_GE(cut, 8) << "cut after " << cut << " writes";
-      EXPECT_EQ(m.gain_milli, sample().gain_milli);
+      EXPECT_EQ(m.gain_umps_per_count, sample().gain_umps_per_count);
       EXPECT_EQ(m.tau_ms, sample().tau_ms);
     } else {
       EXPECT_EQ(s, RECORD_BAD) << "cut after " << cut << " writes";
@@ -146,7 +147,7 @@ TEST(MotorRecord, AWriteCutShortNeverReadsAsAPlausibleRecord) {
   RamStore fresh;
   fresh.fail_after = kMotorRecordSize - 1;  // everything but the magic's first byte
   saveMotorRecord(fresh, sample());
-  TunedMotor m;
+  MotorModel m;
   EXPECT_EQ(loadMotorRecord(fresh, &m), RECORD_NONE);
 }
 

@@ -15,7 +15,7 @@ namespace {
 
 struct TuneRun {
   MotorTune::Outcome outcome = MotorTune::TUNE_RUNNING;
-  TunedMotor model = {0, 0, 0};
+  MotorModel model = {0, 0, 0};
   double seconds = 0;
   uint8_t max_duty_seen = 0;
   double max_speed_seen = 0;
@@ -83,11 +83,11 @@ TEST(MotorTune, IdentifiesEveryMotorOfTheFamily) {
         EXPECT_EQ(r.outcome, MotorTune::TUNE_DONE)
             << "g=" << g << " db=" << d << " tau=" << tau << " failure " << MotorTune::failureName(r.failure);
         if (r.outcome != MotorTune::TUNE_DONE) continue;
-        const double eg = fabs(r.model.gain_milli / 1000.0 / g - 1.0);
-        const double ed = fabs(r.model.deadband - d);
+        const double eg = fabs(r.model.gain_umps_per_count / 1000.0 / g - 1.0);
+        const double ed = fabs(r.model.deadband_counts - d);
         const double et = fabs(r.model.tau_ms / 1000.0 / tau - 1.0);
-        EXPECT_LE(eg, 0.05) << "g=" << g << " db=" << d << " tau=" << tau << " got " << r.model.gain_milli;
-        EXPECT_LE(ed, 2.0) << "g=" << g << " db=" << d << " tau=" << tau << " got " << (int)r.model.deadband;
+        EXPECT_LE(eg, 0.05) << "g=" << g << " db=" << d << " tau=" << tau << " got " << r.model.gain_umps_per_count;
+        EXPECT_LE(ed, 2.0) << "g=" << g << " db=" << d << " tau=" << tau << " got " << (int)r.model.deadband_counts;
         EXPECT_LE(et, 0.20) << "g=" << g << " db=" << d << " tau=" << tau << " got " << r.model.tau_ms;
         EXPECT_LE(r.seconds, 30.0);
         EXPECT_LE(r.max_speed_seen, 1500.0 * 1.02) << "g=" << g << " db=" << d << " tau=" << tau;
@@ -100,17 +100,30 @@ TEST(MotorTune, IdentifiesEveryMotorOfTheFamily) {
          worst_g * 100, worst_d, worst_t * 100, longest);
 }
 
+// The named members of the family (its corners, the middle, plant.h's and the simavr motor).
+TEST(MotorTune, IdentifiesTheNamedMotorsOfTheFamily) {
+  for (size_t i = 0; i < kMotorFamilySize; ++i) {
+    const MotorParams& mp = kMotorFamily[i];
+    TuneRun r = runTune(Plant(mp));
+    ASSERT_EQ(r.outcome, MotorTune::TUNE_DONE) << mp.name << " " << MotorTune::failureName(r.failure);
+    EXPECT_NEAR(r.model.gain_umps_per_count / 1000.0, mp.gain_mmps_per_duty, 0.05 * mp.gain_mmps_per_duty) << mp.name;
+    EXPECT_NEAR(r.model.deadband_counts, mp.deadband_duty, 2.0) << mp.name;
+    EXPECT_NEAR(r.model.tau_ms / 1000.0, mp.tau_s, 0.2 * mp.tau_s) << mp.name;
+    EXPECT_LE(r.seconds, 30.0) << mp.name;
+  }
+}
+
 TEST(MotorTune, StaysWithinMaxDutyAndMaxSpeed) {
   // A strong motor under a low speed ceiling, and a duty ceiling on a weak one.
   TuneRun fast = runTune(plant(30, 0, 0.8), 255, 600);
   ASSERT_EQ(fast.outcome, MotorTune::TUNE_DONE) << MotorTune::failureName(fast.failure);
   EXPECT_LE(fast.max_speed_seen, 600 * 1.05);
-  EXPECT_NEAR(fast.model.gain_milli, 30000, 1500);
+  EXPECT_NEAR(fast.model.gain_umps_per_count, 30000, 1500);
   TuneRun capped = runTune(plant(7.5, 40, 0.8), 120);
   ASSERT_EQ(capped.outcome, MotorTune::TUNE_DONE) << MotorTune::failureName(capped.failure);
   EXPECT_LE(capped.max_duty_seen, 120);
-  EXPECT_NEAR(capped.model.gain_milli, 7500, 375);
-  EXPECT_NEAR(capped.model.deadband, 40, 2);
+  EXPECT_NEAR(capped.model.gain_umps_per_count, 7500, 375);
+  EXPECT_NEAR(capped.model.deadband_counts, 40, 2);
 }
 
 TEST(MotorTune, AJammedRodIsNoMotionOnceMaxDutyHasBeenTriedFor3s) {
@@ -138,8 +151,8 @@ TEST(MotorTune, AJamDuringTheTestIsAStallWithin3s) {
 TEST(MotorTune, RunsAcrossTheMicrosWrap) {
   TuneRun r = runTune(plant(15, 12, 0.8), 255, 5000, 0xFFFFFFFFu - 7000000u);
   ASSERT_EQ(r.outcome, MotorTune::TUNE_DONE) << MotorTune::failureName(r.failure);
-  EXPECT_NEAR(r.model.gain_milli, 15000, 750);
-  EXPECT_NEAR(r.model.deadband, 12, 2);
+  EXPECT_NEAR(r.model.gain_umps_per_count, 15000, 750);
+  EXPECT_NEAR(r.model.deadband_counts, 12, 2);
   EXPECT_NEAR(r.model.tau_ms, 800, 160);
 }
 
@@ -147,7 +160,7 @@ TEST(MotorTune, AbortEndsItAtOnceWithDutyZero) {
   MotorTune t;
   t.start(0, 255, 5000);
   uint8_t duty = 0;
-  TunedMotor m;
+  MotorModel m;
   for (uint32_t us = 20000; us <= 3000000; us += 20000) t.update(us, &duty, &m);
   EXPECT_EQ(duty, 30);  // 3 s of the 10 counts/s ramp
   EXPECT_TRUE(t.running());
@@ -165,7 +178,7 @@ TEST(MotorTune, GivesUpAfter30s) {
   MotorTune t;
   t.start(0, 20, 5000);  // ... because max_duty holds it there
   uint8_t duty = 0;
-  TunedMotor m;
+  MotorModel m;
   MotorTune::Outcome o = MotorTune::TUNE_RUNNING;
   uint32_t us = 0;
   for (; us <= 40000000u && o == MotorTune::TUNE_RUNNING; us += 20000) {

@@ -41,8 +41,9 @@ TEST(Rig, BannerAtBoot) {
   FakeHal hal;
   Rig rig(hal);
   rig.begin(123);
-  ASSERT_EQ(hal.lines.size(), 1u);
-  EXPECT_EQ(hal.lines[0], "#BLURMETER," BM_FW_VERSION ",PROTO,2,SLOTS,20,RADIUS_MM,500");
+  ASSERT_EQ(hal.lines.size(), 2u);
+  EXPECT_EQ(hal.lines[0], "#BLURMETER," BM_FW_VERSION ",PROTO,3,SLOTS,20,RADIUS_MM,500");
+  EXPECT_EQ(hal.lines[1], "#TUNE,NONE") << "an erased EEPROM: no record, the defaults";
   EXPECT_TRUE(hal.laser) << "the tachometer needs the laser";
   EXPECT_EQ(hal.duty, 0);
   EXPECT_FALSE(hal.focus);
