@@ -1,5 +1,7 @@
 #include "motor_record.h"
 
+#include <string.h>
+
 #include "pgm.h"
 
 namespace bm {
@@ -7,17 +9,6 @@ namespace bm {
 namespace {
 
 const char kStatusNames[] BM_PROGMEM = {"NONE" BM_NEXT "OK" BM_NEXT "BAD"};
-const uint8_t kMagic[3] = {'B', 'M', 'T'};
-
-void put32(uint8_t* p, uint32_t v) {
-  for (uint8_t i = 0; i < 4; ++i, v >>= 8) p[i] = (uint8_t)v;
-}
-
-uint32_t get32(const uint8_t* p) {
-  uint32_t v = 0;
-  for (uint8_t i = 4; i > 0; --i) v = (v << 8) | p[i - 1];
-  return v;
-}
 
 }  // namespace
 
@@ -37,17 +28,19 @@ uint8_t crc8(const uint8_t* data, uint8_t len) {
   uint8_t crc = 0xFF;
   while (len--) {
     crc ^= *data++;
-    for (uint8_t b = 0; b < 8; ++b) crc = (crc & 0x80) ? (uint8_t)((crc << 1) ^ 0x31) : (uint8_t)(crc << 1);
+    for (uint8_t b = 0; b < 8; ++b) crc = (uint8_t)((crc << 1) ^ ((crc & 0x80) ? 0x31 : 0));
   }
   return crc;
 }
 
+// Bytes 4..10 are gain (4), deadband (1), tau (2), little-endian: one 56-bit number.
 void encodeMotorRecord(const MotorModel& m, uint8_t out[kMotorRecordSize]) {
-  out[0] = kMagic[0];
-  out[1] = kMagic[1];
-  out[2] = kMagic[2];
+  out[0] = 'B';
+  out[1] = 'M';
+  out[2] = 'T';
   out[3] = kMotorRecordVersion;
-  put32(out + 4, (uint32_t)m.gain_umps_per_count);
+  uint32_t v = (uint32_t)m.gain_umps_per_count;
+  for (uint8_t i = 4; i < 8; ++i, v >>= 8) out[i] = (uint8_t)v;
   out[8] = m.deadband_counts;
   out[9] = (uint8_t)m.tau_ms;
   out[10] = (uint8_t)(m.tau_ms >> 8);
@@ -55,12 +48,14 @@ void encodeMotorRecord(const MotorModel& m, uint8_t out[kMotorRecordSize]) {
 }
 
 RecordStatus decodeMotorRecord(const uint8_t in[kMotorRecordSize], MotorModel* m) {
-  if (in[0] != kMagic[0] || in[1] != kMagic[1] || in[2] != kMagic[2]) return RECORD_NONE;
+  if (in[0] != 'B' || in[1] != 'M' || in[2] != 'T') return RECORD_NONE;
   // A later firmware's layout is not guessed at: the defaults are safe, a misread model is not.
-  if (in[3] != kMotorRecordVersion) return RECORD_BAD;
-  if (crc8(in, kMotorRecordSize - 1) != in[kMotorRecordSize - 1]) return RECORD_BAD;
+  if (in[3] != kMotorRecordVersion || crc8(in, kMotorRecordSize - 1) != in[kMotorRecordSize - 1])
+    return RECORD_BAD;
   MotorModel t;
-  t.gain_umps_per_count = (int32_t)get32(in + 4);
+  uint32_t v = 0;
+  for (uint8_t i = 8; i > 4; --i) v = (v << 8) | in[i - 1];
+  t.gain_umps_per_count = (int32_t)v;
   t.deadband_counts = in[8];
   t.tau_ms = (uint16_t)(in[9] | (uint16_t)in[10] << 8);
   if (!motorModelValid(t)) return RECORD_BAD;
@@ -77,8 +72,8 @@ RecordStatus loadMotorRecord(ByteStore& store, MotorModel* m) {
 void saveMotorRecord(ByteStore& store, const MotorModel& m) {
   uint8_t buf[kMotorRecordSize];
   encodeMotorRecord(m, buf);
-  // The magic goes last: a write cut short by a reset leaves no magic (NONE) or a bad checksum
-  // (BAD), never a plausible record with half-new values.
+  // The magic goes last: a write cut short by a reset leaves a bad checksum (BAD), never a
+  // plausible record with half-new values.
   for (uint8_t i = kMotorRecordSize; i > 0; --i) store.storeWrite((uint16_t)(kMotorRecordAddr + i - 1), buf[i - 1]);
 }
 

@@ -1,5 +1,7 @@
 #include "motor_tune.h"
 
+#include <string.h>
+
 #include "pgm.h"
 #include "tachometer.h"
 
@@ -8,7 +10,8 @@ namespace bm {
 namespace {
 
 const char kFailureNames[] BM_PROGMEM = {
-    "NONE" BM_NEXT "ABORTED" BM_NEXT "NO_MOTION" BM_NEXT "STALL" BM_NEXT "TIMEOUT" BM_NEXT "BAD_FIT"};
+    "NONE" BM_NEXT "ABORTED" BM_NEXT "NO_MOTION" BM_NEXT "STALL" BM_NEXT "TOO_FAST" BM_NEXT "TIMEOUT" BM_NEXT
+    "BAD_FIT"};
 
 // Duty counts per s, from 0 until the rod reaches the low level. Slow, because the rod lags the
 // duty by tau and its speed overshoots what the duty at the first beam break gives by
@@ -34,78 +37,57 @@ const char* MotorTune::failureName(Failure f) {
 
 uint16_t MotorTune::msSince(uint32_t t_us) const {
   const int32_t d = (int32_t)(t_us - start_us_);
-  if (d <= 0) return 0;
-  const uint32_t ms = (uint32_t)d / 1000u;
-  return ms > 0xFFFFu ? 0xFFFFu : (uint16_t)ms;
+  // 65.5 s saturate: far beyond kTuneMaxMs.
+  return d <= 0 ? 0 : (d >= 65535000L ? 0xFFFFu : (uint16_t)((uint32_t)d / 1000u));
 }
 
 void MotorTune::start(uint32_t now_us, uint8_t max_duty, int32_t max_speed_mmps) {
+  // Every field starts at 0 (one memset: flash is tight on the AVR), then the few that do not.
+  memset(this, 0, sizeof(*this));
   start_us_ = now_us;
   max_duty_ = max_duty;
   vmax_mmps_ = (uint16_t)(max_speed_mmps < kHighCapMmps ? max_speed_mmps : kHighCapMmps);
   vlow_mmps_ = (uint16_t)(max_speed_mmps / 3 < kLowMmps ? max_speed_mmps / 3 : kLowMmps);
   phase_ = PHASE_RAMP;
-  failure_ = FAIL_NONE;
-  moved_ = false;
-  duty_ = 0;
-  d2_ = 0;
-  last_edge_ms_ = 0;
-  edges_ = 0;
-  startWindows();
-}
-
-void MotorTune::startWindows() {
-  win_ms_ = 0xFFFFu;  // the next beam break opens the first window
-  win_n_ = 0;
-  prev_mmps_ = 0;
-  settled_ = false;
 }
 
 void MotorTune::abort() {
   if (phase_ == PHASE_IDLE) return;
   phase_ = PHASE_IDLE;
   failure_ = FAIL_ABORTED;
-  duty_ = 0;
+}
+
+void MotorTune::enter(uint8_t phase, uint16_t t, uint16_t first_window_ms) {
+  phase_ = phase;
+  phase_ms_ = t;
+  win_ms_ = first_window_ms;
+  win_n_ = 0;
+  prev_mmps_ = 0;
+  settled_ = false;
 }
 
 void MotorTune::onEdge(uint32_t edge_us) {
   if (phase_ == PHASE_IDLE || failure_ != FAIL_NONE) return;
   const uint16_t t = msSince(edge_us);
   const uint16_t period = (uint16_t)(t - last_edge_ms_);
-  const bool had_edge = moved_;
   last_edge_ms_ = t;
-  moved_ = true;
-  if (!had_edge) {
+  if (!moved_) {
+    moved_ = true;
     base_duty_ = duty_;
-    phase_ms_ = t;
     return;
   }
   // um per ms is mm/s.
-  const uint32_t slot = period ? kSlotArcUm / period : 0xFFFFu;
+  const uint16_t slot = period ? (uint16_t)(kSlotArcUm / period) : 0xFFFFu;
+  // Faster than the rig may go (max_speed, or 1.5 m/s): the test ends there.
+  if (slot > vmax_mmps_) failure_ = FAIL_TOO_FAST;
   if (phase_ == PHASE_RAMP) {
     if (slot >= vlow_mmps_) {
-      phase_ = PHASE_LOW;
-      phase_ms_ = t;
       d1_ = duty_;
-      startWindows();
-      win_ms_ = t;
+      enter(PHASE_LOW, t, t);
     }
     return;
   }
-  if (slot > vmax_mmps_) {
-    // Too fast for the rig: a smaller step (or a lower first level), measured again.
-    if (phase_ == PHASE_HIGH) {
-      d2_ = (uint8_t)((d1_ + d2_) / 2);
-      if (d2_ < d1_ + 4) failure_ = FAIL_BAD_FIT;
-    } else {
-      d1_ = (uint8_t)(d1_ - d1_ / 4);
-    }
-    phase_ = PHASE_LOW;
-    phase_ms_ = t;
-    startWindows();
-    return;
-  }
-  if (phase_ == PHASE_HIGH && edges_ < 0xFF) ++edges_;
+  ++edges_;
   if (win_ms_ == 0xFFFFu) {
     win_ms_ = t;
     return;
@@ -114,9 +96,8 @@ void MotorTune::onEdge(uint32_t edge_us) {
   const uint16_t span = (uint16_t)(t - win_ms_);
   if ((span >= kWindowMs && win_n_ >= 2) || win_n_ >= kWindowMaxSlots) {
     const uint16_t v = (uint16_t)(kSlotArcUm * win_n_ / span);
-    const uint16_t tol = v / 256 > 1 ? v / 256 : 1;
-    const uint16_t diff = v > prev_mmps_ ? v - prev_mmps_ : prev_mmps_ - v;
-    if (prev_mmps_ != 0 && diff <= tol) settled_ = true;
+    const int16_t diff = (int16_t)(v - prev_mmps_);
+    if (prev_mmps_ != 0 && (diff < 0 ? -diff : diff) <= (int16_t)(v / 256 + 1)) settled_ = true;
     prev_mmps_ = v;
     win_ms_ = t;
     win_n_ = 0;
@@ -126,65 +107,42 @@ void MotorTune::onEdge(uint32_t edge_us) {
 MotorTune::Outcome MotorTune::fail(Failure f) {
   failure_ = f;
   phase_ = PHASE_IDLE;
-  duty_ = 0;
   return TUNE_FAILED;
 }
 
 // The second level. The duty at the first beam break (base) is above the dead band, so
 // v(d) / v1 = (d - db) / (d1 - db) is bounded by (d - base) / (d1 - base): a step up to
 // d1 + (d1 - base) (k - 1) stays below k v1, a step down to base + (d1 - base) k stays above k v1.
-// A slow first level steps up (to at most 0.9 of the test's ceiling), a fast one steps down to
-// at least half its speed.
-void MotorTune::stepUp(uint16_t now_ms) {
-  v1_mmps_ = prev_mmps_;
-  edge_e_ms_ = last_edge_ms_;
-  const int32_t span = (int32_t)d1_ - base_duty_;
-  int32_t up = d1_ + (d1_ / 2 > kMinStep ? d1_ / 2 : kMinStep);
+// A slow first level steps up (to at most 0.9 of the test's ceiling), a fast one steps down, to
+// at least half its speed when that bound is known, else by a quarter.
+uint8_t MotorTune::secondLevel() const {
+  const int16_t span = (int16_t)(d1_ - base_duty_);
+  int16_t up = (int16_t)(d1_ + (d1_ / 2 > kMinStep ? d1_ / 2 : kMinStep));
   if (span >= 4) {
-    const int32_t room = span * ((int32_t)vmax_mmps_ * 9 / 10 - v1_mmps_) / v1_mmps_;
-    if (up > d1_ + room) up = d1_ + room;
+    const int16_t room =
+        (int16_t)((int32_t)span * ((int32_t)vmax_mmps_ * 9 / 10 - v1_mmps_) / v1_mmps_);
+    if (up > d1_ + room) up = (int16_t)(d1_ + room);
   }
-  if (d2_ > d1_ && d2_ < up) up = d2_;  // a step already halved for speed stays halved
   if (up > max_duty_) up = max_duty_;
-  int32_t d2 = up;
-  if (up < d1_ + 4) {
-    // No room above: down, with the guarantee if the first level is well above the first beam
-    // break, else by a quarter (a rod that stops there ends the test as a STALL).
-    d2 = span >= 8 ? base_duty_ + span / 2 : d1_ - (d1_ / 4 > 4 ? d1_ / 4 : 4);
-  }
-  d2_ = (uint8_t)d2;
-  phase_ = PHASE_HIGH;
-  phase_ms_ = now_ms;
-  step_ms_ = now_ms;
-  edges_ = 0;
-  startWindows();
+  if (up >= d1_ + 4) return (uint8_t)up;
+  return (uint8_t)(span >= 8 ? base_duty_ + span / 2 : d1_ - (d1_ / 4 > 4 ? d1_ / 4 : 4));
 }
 
-MotorTune::Outcome MotorTune::finish(MotorModel* result) {
-  const int32_t v1 = v1_mmps_, v2 = prev_mmps_;
-  const int32_t dv = v2 - v1;
+// gain = dv / dd, deadband = d1 - v1 / gain, tau = area / dv (see motor_tune.h).
+bool MotorTune::fit(MotorModel* m) const {
+  const int32_t v1 = v1_mmps_, dv = (int32_t)prev_mmps_ - v1;
   const int32_t dd = (int32_t)d2_ - d1_;
-  phase_ = PHASE_IDLE;
-  duty_ = 0;
-  if ((dd > 0 ? dv : -dv) < kMinSpeedStepMmps) return fail(FAIL_BAD_FIT);
-  MotorModel m;
-  m.gain_umps_per_count = (dv * 1000 + dd / 2) / dd;
-  if (m.gain_umps_per_count <= 0) return fail(FAIL_BAD_FIT);
+  if ((dd > 0 ? dv : -dv) < kMinSpeedStepMmps) return false;
+  m->gain_umps_per_count = (dv * 1000 + dd / 2) / dd;
   const int32_t db_milli = (int32_t)d1_ * 1000 - v1 * dd * 1000 / dv;
-  // A first-order plant has an intercept at or above zero; a little below is measurement noise.
-  if (db_milli < -5000) return fail(FAIL_BAD_FIT);
-  m.deadband_counts = db_milli <= 0 ? 0 : (uint8_t)((db_milli + 500) / 1000);
-  // The area between the step response and its final value (um; mm/s x ms) over dv is tau (ms).
-  const int32_t area = v1 * (int32_t)(uint16_t)(step_ms_ - edge_e_ms_) +
-                       v2 * (int32_t)(uint16_t)(last_edge_ms_ - step_ms_) -
+  m->deadband_counts = db_milli <= 0 ? 0 : (uint8_t)((db_milli + 500) / 1000);
+  // um (mm/s x ms) over mm/s is ms.
+  const int32_t area = v1 * (uint16_t)(step_ms_ - edge_e_ms_) +
+                       (int32_t)prev_mmps_ * (uint16_t)(last_edge_ms_ - step_ms_) -
                        (int32_t)edges_ * (int32_t)kSlotArcUm;
   const int32_t tau = (area + dv / 2) / dv;
-  if (tau < kMotorTauMinMs || tau > kMotorTauMaxMs) return fail(FAIL_BAD_FIT);
-  m.tau_ms = (uint16_t)tau;
-  if (!motorModelValid(m)) return fail(FAIL_BAD_FIT);
-  *result = m;
-  failure_ = FAIL_NONE;
-  return TUNE_DONE;
+  m->tau_ms = tau < 0 || tau > 0xFFFF ? 0 : (uint16_t)tau;
+  return motorModelValid(*m);
 }
 
 MotorTune::Outcome MotorTune::update(uint32_t now_us, uint8_t* duty, MotorModel* result) {
@@ -194,38 +152,32 @@ MotorTune::Outcome MotorTune::update(uint32_t now_us, uint8_t* duty, MotorModel*
   const uint16_t t = msSince(now_us);
   if (t >= kTuneMaxMs) return fail(FAIL_TIMEOUT);
   if (moved_ && (uint16_t)(t - last_edge_ms_) > kStallMs) return fail(FAIL_STALL);
-  Outcome out = TUNE_RUNNING;
-  switch (phase_) {
-    case PHASE_RAMP: {
-      uint32_t d = (uint32_t)t * kRampPerS / 1000u;
-      if (d >= max_duty_) {
-        d = max_duty_;
-        if (!moved_ && (uint16_t)(t - cap_ms_) >= kNoMotionMs) return fail(FAIL_NO_MOTION);
-      } else {
-        cap_ms_ = t;
-      }
-      duty_ = (uint8_t)d;
-      break;
+  if (phase_ == PHASE_RAMP) {
+    uint32_t d = (uint32_t)t * kRampPerS / 1000u;
+    if (d < max_duty_) {
+      cap_ms_ = t;
+    } else {
+      d = max_duty_;
+      if (!moved_ && (uint16_t)(t - cap_ms_) >= kNoMotionMs) return fail(FAIL_NO_MOTION);
     }
-    case PHASE_LOW:
-      duty_ = d1_;
-      if (settled_ || ((uint16_t)(t - phase_ms_) > kPhaseMaxMs && prev_mmps_ != 0)) {
-        stepUp(t);
-        if (d2_ < d1_ + 4 && d2_ + 4 > d1_) return fail(FAIL_BAD_FIT);
-        duty_ = d2_;
-      }
-      break;
-    case PHASE_HIGH:
-      duty_ = d2_;
-      if (settled_ || ((uint16_t)(t - phase_ms_) > kPhaseMaxMs && prev_mmps_ != 0)) {
-        out = finish(result);
-      }
-      break;
-    default:
-      break;
+    duty_ = (uint8_t)d;
+  } else if (settled_ || ((uint16_t)(t - phase_ms_) > kPhaseMaxMs && prev_mmps_ != 0)) {
+    if (phase_ == PHASE_HIGH) {
+      phase_ = PHASE_IDLE;
+      if (!fit(result)) return fail(FAIL_BAD_FIT);
+      return TUNE_DONE;
+    }
+    v1_mmps_ = prev_mmps_;
+    edge_e_ms_ = last_edge_ms_;
+    step_ms_ = t;
+    edges_ = 0;
+    d2_ = secondLevel();
+    if (d2_ < d1_ + 4 && d2_ + 4 > d1_) return fail(FAIL_BAD_FIT);
+    enter(PHASE_HIGH, t, 0xFFFFu);
+    duty_ = d2_;
   }
   *duty = duty_;
-  return out;
+  return TUNE_RUNNING;
 }
 
 }  // namespace bm

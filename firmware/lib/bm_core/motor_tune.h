@@ -9,7 +9,7 @@
 // response and its final value, which the slot count measures exactly:
 //   distance(t_e..t_b) = v1 (t0 - t_e) + v2 (t_b - t0) - (v2 - v1) tau
 // (t_e: the beam break that ended LOW, t0: the step, t_b: the one that ended HIGH).
-// A speed above min(max_speed, 1.5 m/s) halves the step (or lowers d1) and measures again.
+// A speed above min(max_speed, 1.5 m/s) ends the test (TOO_FAST).
 // Bounded: the whole test ends within kTuneMaxMs; failures are named (Failure).
 // Hardware-free: fed explicit micros() timestamps and beam edges, returns duty commands; times are
 // kept in ms since the start (uint16: RAM is 2 KB on the AVR).
@@ -33,13 +33,14 @@ class MotorTune {
     FAIL_ABORTED,    // STOP, HALT, the host-silence watchdog or a fault ended it
     FAIL_NO_MOTION,  // no beam break at the highest duty allowed: jammed, or too weak for max_duty
     FAIL_STALL,      // the rod stopped turning during the test
+    FAIL_TOO_FAST,   // faster than min(max_speed, 1.5 m/s): the motor is too strong for the test
     FAIL_TIMEOUT,    // not settled within kTuneMaxMs
     FAIL_BAD_FIT,    // the speeds do not fit the model (or the duty range is too narrow)
     FAIL_COUNT
   };
   static const char* failureName(Failure f);  // "ABORTED", ...; flash string on AVR
 
-  MotorTune() : phase_(PHASE_IDLE) {}
+  MotorTune() : phase_(PHASE_IDLE), failure_(FAIL_NONE) {}
   // Starts from rest. max_duty caps every duty; max_speed_mmps lowers the test's speeds.
   void start(uint32_t now_us, uint8_t max_duty, int32_t max_speed_mmps);
   // A confirmed beam break (rising edge: one slot of marker travel).
@@ -49,16 +50,16 @@ class MotorTune {
   Outcome update(uint32_t now_us, uint8_t* duty, MotorModel* result);
   void abort();
   bool running() const { return phase_ != PHASE_IDLE; }
-  uint8_t duty() const { return running() ? duty_ : 0; }
+  uint8_t duty() const { return running() ? duty_ : 0; }  // what update() last returned
   Phase phase() const { return (Phase)phase_; }
   Failure failure() const { return (Failure)failure_; }
 
  private:
   uint16_t msSince(uint32_t t_us) const;
-  void startWindows();
-  void stepUp(uint16_t now_ms);
+  void enter(uint8_t phase, uint16_t t, uint16_t first_window_ms);
+  uint8_t secondLevel() const;
+  bool fit(MotorModel* m) const;
   Outcome fail(Failure f);
-  Outcome finish(MotorModel* result);
 
   uint32_t start_us_;
   uint16_t last_edge_ms_;   // latest beam break

@@ -40,10 +40,11 @@ Rig::Rig(Hal& hal) : hal_(hal), trig_(hal) {
 void Rig::begin(uint32_t now_us) {
   settings_.loadDefaults();
   tune_.abort();
-  // The motor model TUNE left in EEPROM, or the safe defaults (kDefaultMotorModel, defaults.h).
-  MotorModel model = kDefaultMotorModel;
+  // The motor model TUNE left in EEPROM, or the safe defaults (kDefaultMotorModel, defaults.h)
+  // that loadDefaults() has set; applySettings() below hands it to the controller.
+  MotorModel model;
   const RecordStatus record = loadMotorRecord(hal_, &model);
-  applyMotorModel(model);
+  if (record == RECORD_OK) applyMotorModel(model);
   tach_.reset();
   ctrl_.stopNow();
   gate_.reset();
@@ -228,7 +229,6 @@ void Rig::applyMotorModel(const MotorModel& m) {
   settings_.set(KEY_MOTOR_GAIN, m.gain_umps_per_count);
   settings_.set(KEY_MOTOR_DEADBAND, m.deadband_counts);
   settings_.set(KEY_MOTOR_TAU, m.tau_ms);
-  applySettings();
 }
 
 ErrorCode Rig::applySpeed(int32_t mmps) {
@@ -469,8 +469,7 @@ void Rig::stopMotor(StopMode mode) {
   trig_.abort();
   if (tune_.running()) {
     tune_.abort();
-    hal_.setMotor(0, ctrl_.ccw());
-    endTune(MotorTune::failureName(MotorTune::FAIL_ABORTED));
+    tuneStep(last_now_us_);  // duty 0, EVT TUNE_FAIL,ABORTED
   }
   if (mode == STOP_NOW) {
     ctrl_.stopNow();
@@ -635,25 +634,27 @@ void Rig::buttonStep(uint32_t now_us) {
 // ---- Periodic work ----------------------------------------------------------------------------
 
 // TUNE drives the motor itself (open loop) while it runs; the controller stays at rest meanwhile.
+// Its end (done, failed or aborted) is one event.
 void Rig::tuneStep(uint32_t now_us) {
-  uint8_t duty = 0;
+  uint8_t duty;
   MotorModel m;
   const MotorTune::Outcome o = tune_.update(now_us, &duty, &m);
   hal_.setMotor(duty, ctrl_.targetCcw());
-  if (o == MotorTune::TUNE_FAILED) {
-    endTune(MotorTune::failureName(tune_.failure()));
-  } else if (o == MotorTune::TUNE_DONE) {
+  if (o == MotorTune::TUNE_RUNNING) return;
+  LineWriter w;
+  if (o == MotorTune::TUNE_DONE) {
     applyMotorModel(m);
-    LineWriter w;
+    applySettings();
     beginEvent(w, BM_PSTR("TUNED"));
     w.fieldFixed(m.gain_umps_per_count, 3).fieldUint(m.deadband_counts).fieldUint(m.tau_ms);
-    hal_.sendLine(w.finish(false));
-    // After the event: on the AVR this waits ~3.4 ms per changed byte, with the motor off.
-    saveMotorRecord(hal_, m);
+  } else {
+    beginEvent(w, BM_PSTR("TUNE_FAIL"));
+    w.fieldP(MotorTune::failureName(tune_.failure()));
   }
+  hal_.sendLine(w.finish(false));
+  // After the event: on the AVR this waits ~3.4 ms per changed byte, with the motor off.
+  if (o == MotorTune::TUNE_DONE) saveMotorRecord(hal_, m);
 }
-
-void Rig::endTune(const char* flash_reason) { sendEvent(BM_PSTR("TUNE_FAIL"), flash_reason); }
 
 void Rig::controlStep() {
   if (tune_.running()) {

@@ -99,7 +99,6 @@ class Rig : private TriggerListener {
   void applySettings();
   void controlStep();
   void tuneStep(uint32_t now_us);
-  void endTune(const char* flash_reason);
   void applyMotorModel(const MotorModel& m);
   uint8_t motorDuty() const { return tune_.running() ? tune_.duty() : ctrl_.duty(); }
   void checkSafety(uint32_t now_us);
