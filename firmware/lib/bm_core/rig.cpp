@@ -68,11 +68,9 @@ void Rig::begin(uint32_t now_us) {
   hal_.setFocus(false);
   hal_.setMotor(0, false);
   sendBanner();
-  {
-    LineWriter w;
-    w.putP(BM_PSTR("#TUNE")).fieldP(recordStatusName(record));
-    hal_.sendLine(w.finish(false));
-  }
+  // #TUNE goes out with the first poll(), after the glue's own boot lines (#RESET, #LCD), which
+  // hosts expect right after the banner.
+  record_info_ = (uint8_t)(record + 1);
   refreshStatus();
 }
 
@@ -759,6 +757,12 @@ bool Rig::stalled(uint32_t now_us) {
 void Rig::poll(uint32_t now_us) {
   if (!started_) return;
   advanceClock(now_us);
+  if (record_info_) {
+    LineWriter w;
+    w.putP(BM_PSTR("#TUNE")).fieldP(recordStatusName((RecordStatus)(record_info_ - 1)));
+    hal_.sendLine(w.finish(false));
+    record_info_ = 0;
+  }
   // A torn line whose end was dropped too would join the host's next request: a host's bytes of
   // one line come back to back, so one silent for INPUT_LOST_IDLE_MS is given up now.
   if (rx_.tornPending() && status_.uptime_ms - last_byte_ms_ >= INPUT_LOST_IDLE_MS) {

@@ -146,6 +146,7 @@ class Rig : private TriggerListener {
   bool button_state_;
   bool button_long_done_;
   bool fault_latched_;
+  uint8_t record_info_;       // 1 + the boot's RecordStatus until #TUNE has been sent, then 0
   bool started_;
 };
 

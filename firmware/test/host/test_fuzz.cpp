@@ -135,6 +135,7 @@ TEST(Fuzz, RigAnswersEveryLineExactlyOnce) {
   Rig rig(hal);
   uint32_t now = 0xFFFFFFFFu - 3000000u;  // the run crosses the micros() wrap
   rig.begin(now);
+  rig.poll(now);  // the boot's #TUNE line
   hal.clear();
   const size_t seeds = sizeof(kSeeds) / sizeof(kSeeds[0]);
   int lines = 0;

@@ -41,6 +41,7 @@ TEST(Rig, BannerAtBoot) {
   FakeHal hal;
   Rig rig(hal);
   rig.begin(123);
+  rig.poll(200);
   ASSERT_EQ(hal.lines.size(), 2u);
   EXPECT_EQ(hal.lines[0], "#BLURMETER," BM_FW_VERSION ",PROTO,3,SLOTS,20,RADIUS_MM,500");
   EXPECT_EQ(hal.lines[1], "#TUNE,NONE") << "an erased EEPROM: no record, the defaults";

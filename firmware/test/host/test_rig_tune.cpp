@@ -70,6 +70,7 @@ TEST(RigTune, LearnsEachMotorKeepsItInEepromAndBootsWithIt) {
     EXPECT_EQ(m.tau_ms, (uint16_t)atoi(f[5].c_str()));
     s.hal.clear();
     s.rig.begin(s.now_us);
+    s.rig.poll(s.now_us);
     EXPECT_EQ(bootLine(s, "#TUNE"), "#TUNE,OK");
     EXPECT_EQ(s.command("GET,motor_gain"), "OK,GET,motor_gain," + f[3]);
     EXPECT_EQ(s.command("GET,motor_tau_ms"), "OK,GET,motor_tau_ms," + f[5]);
@@ -83,6 +84,7 @@ TEST(RigTune, ABadRecordBootsOnTheDefaultsAndSaysSo) {
   s.hal.eeprom[6] ^= 0x10;  // one bit of the gain
   s.hal.clear();
   s.rig.begin(s.now_us);
+  s.rig.poll(s.now_us);
   EXPECT_EQ(bootLine(s, "#TUNE"), "#TUNE,BAD");
   EXPECT_EQ(s.command("GET,motor_gain"), "OK,GET,motor_gain,30.000");
   EXPECT_EQ(s.command("GET,motor_deadband"), "OK,GET,motor_deadband,0");
@@ -91,10 +93,13 @@ TEST(RigTune, ABadRecordBootsOnTheDefaultsAndSaysSo) {
   const int writes = s.hal.eeprom_writes;
   s.hal.clear();
   s.rig.begin(s.now_us);
+  EXPECT_EQ(s.hal.lines.size(), 1u) << "the banner alone: the glue's #RESET and #LCD come next";
+  s.rig.poll(s.now_us);
+  s.rig.poll(s.now_us + 1000);
   EXPECT_EQ(s.hal.eeprom_writes, writes);
-  EXPECT_EQ(bootLine(s, "#TUNE"), "#TUNE,BAD");
-  EXPECT_EQ(bootLine(s, "#BLURMETER").find("#BLURMETER,"), 0u);
-  EXPECT_EQ(s.hal.lines.at(1), "#TUNE,BAD") << "right after the banner";
+  ASSERT_EQ(s.hal.lines.size(), 2u) << "#TUNE once";
+  EXPECT_EQ(s.hal.lines[0].find("#BLURMETER,"), 0u);
+  EXPECT_EQ(s.hal.lines[1], "#TUNE,BAD");
 }
 
 TEST(RigTune, StopHaltAndSpeedZeroEndItWithDutyZeroAndKeepTheOldModel) {

@@ -1,0 +1,70 @@
+"""TUNE on the real firmware in simavr: the identified model against the harness's plant, the
+record in the modelled EEPROM across a reset (simavr keeps EEPROM contents through avr_reset), and
+STOP during the test. Run alone: ``BM_REQUIRE_SIM=1 .venv/bin/python -m pytest firmware/sim/test_e2e_tune.py``."""
+
+from __future__ import annotations
+
+import pytest
+
+import simrig
+from simrig import SimRig
+
+pytestmark = pytest.mark.skipif(not simrig.require_built(), reason=simrig.available() or "")
+
+# The harness's default plant (bmsim.c): vmax 5 m/s at full duty, dead band 3 % of full duty,
+# tau 0.3 s (plus its 20 ms mean of the PWM duty).
+TRUE_GAIN = 5000.0 / (255 * 0.97)  # mm/s per duty count
+TRUE_DEADBAND = 0.03 * 255
+TRUE_TAU_MS = 300.0
+
+
+def _tune(r: SimRig, timeout_s: float = 35.0) -> tuple[str, float]:
+    since = r.t_us
+    assert r.request("TUNE") == "OK,TUNE"
+    hit = r.wait_line(r"^EVT,\d+,(TUNED|TUNE_FAIL),", timeout_s * 1000, step_ms=250, since_us=since,
+                      feed=True)
+    return hit.text, (hit.t_us - since) / 1e6
+
+
+def test_tune_identifies_the_plant_and_the_record_survives_a_reset():
+    with SimRig() as r:
+        r.boot()
+        r.wait_line(r"^#TUNE,NONE$", 50, since_us=-1)
+        line, seconds = _tune(r)
+        f = line.split(",")
+        assert f[2] == "TUNED", line
+        gain, dead, tau = float(f[3]), int(f[4]), int(f[5])
+        assert seconds <= 30.5
+        assert abs(gain / TRUE_GAIN - 1) <= 0.05, line
+        assert abs(dead - TRUE_DEADBAND) <= 2, line
+        assert abs(tau / TRUE_TAU_MS - 1) <= 0.25, line
+        assert r.status()["duty"] == 0
+        assert r.request("GET,motor_gain") == f"OK,GET,motor_gain,{f[3]}"
+        mark = r.t_us
+        lines = r.reset()
+        assert lines[0].startswith("#BLURMETER,") and lines[1].startswith("#RESET,"), lines
+        r.wait_line(r"^#TUNE,OK$", 50, since_us=mark)
+        assert r.request("GET,motor_gain") == f"OK,GET,motor_gain,{f[3]}"
+        assert r.request("GET,motor_deadband") == f"OK,GET,motor_deadband,{f[4]}"
+        assert r.request("GET,motor_tau_ms") == f"OK,GET,motor_tau_ms,{f[5]}"
+        # The reset did not start the motor.
+        r.run(500)
+        assert r.state()["duty"] == 0
+
+
+def test_stop_during_tune_switches_the_motor_off_at_once():
+    with SimRig() as r:
+        r.boot()
+        assert r.request("TUNE") == "OK,TUNE"
+        r.hold(4000)
+        assert r.state()["duty"] > 0.1  # 10 counts/s: ~40 of 255 after 4 s
+        since = r.t_us
+        assert r.request("STOP") == "OK,STOP"
+        r.wait_line(r"^EVT,\d+,TUNE_FAIL,ABORTED$", 50, since_us=since)
+        off = r.pin_edges("IN1", 0, since)
+        assert off and off[0] - since < 5000, "the bridge is released within 5 ms"
+        r.hold(1000)
+        assert r.state()["duty"] == 0
+        assert r.request("GET,motor_gain") == "OK,GET,motor_gain,30.000"
+        r.reset()
+        r.wait_line(r"^#TUNE,NONE$", 50, since_us=since)
