@@ -207,8 +207,8 @@ def _driver_on(port, **kw):
 
 
 def test_unsupported_protocol_version_is_refused():
-    port = _ScriptedPort(_default_answer, banner="#BLURMETER,9.0.0,PROTO,3,SLOTS,20,RADIUS_MM,500")
-    with pytest.raises(RigProtocolError, match="protocol 3.*1 and 2.*update the host"):
+    port = _ScriptedPort(_default_answer, banner="#BLURMETER,9.0.0,PROTO,4,SLOTS,20,RADIUS_MM,500")
+    with pytest.raises(RigProtocolError, match="protocol 4.*1 and 2 and 3.*update the host"):
         _driver_on(port)
 
 

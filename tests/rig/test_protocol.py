@@ -17,6 +17,8 @@ from blurmeter.rig import (
     COMMANDS,
     ERROR_TEXTS,
     FAULTS,
+    TUNE_FAILURES,
+    TUNE_RECORD_STATES,
     LINE_MAX,
     PROTOCOL_VERSION,
     TRIGGER_STATES,
@@ -109,6 +111,12 @@ def test_name_tables_match_firmware():
     commands = (BM_CORE / "protocol.cpp").read_text()
     names = re.search(r"kCommandNames[^=]*=\s*\{(.*?)\};", commands, re.S).group(1)
     assert tuple(n for n in re.findall(r'"([A-Z]*)"', names) if n) == COMMANDS
+    tune = (BM_CORE / "motor_tune.cpp").read_text()
+    reasons = re.search(r"kFailureNames[^=]*=\s*\{(.*?)\};", tune, re.S).group(1)
+    assert tuple(re.findall(r'"([A-Z_]+)"', reasons)) == ("NONE",) + TUNE_FAILURES
+    record = (BM_CORE / "motor_record.cpp").read_text()
+    states = re.search(r"kStatusNames[^=]*=\s*\{(.*?)\};", record, re.S).group(1)
+    assert tuple(re.findall(r'"([A-Z_]+)"', states)) == TUNE_RECORD_STATES
 
 
 def test_settings_table_in_docs_matches_firmware_defaults():

@@ -10,6 +10,7 @@ from .errors import (RigDisconnected, RigError, RigErrorReply, RigFault, RigProt
                      RigReset, RigTimeout, error_kind)
 from .link import LINK_KINDS, LinkEvent
 from .ports import PortInfo, is_simulated, list_ports, open_port, register_url_handlers
+from .tune import RigTuneAborted, RigTuneFailed, TuneResult
 from .protocol import (
     COMMANDS,
     ERROR_TEXTS,
@@ -32,6 +33,10 @@ from .protocol import (
     Status,
     Telemetry,
     TriggerEvent,
+    TunedEvent,
+    TuneFailEvent,
+    TUNE_FAILURES,
+    TUNE_RECORD_STATES,
     checksum,
     format_command,
     format_legacy,
@@ -70,11 +75,18 @@ __all__ = [
     "RigProtocolError",
     "RigReset",
     "RigTimeout",
+    "RigTuneAborted",
+    "RigTuneFailed",
     "ShotEvent",
     "StableEvent",
     "Status",
     "Telemetry",
     "TriggerEvent",
+    "TUNE_FAILURES",
+    "TUNE_RECORD_STATES",
+    "TuneFailEvent",
+    "TunedEvent",
+    "TuneResult",
     "checksum",
     "error_kind",
     "format_command",

@@ -41,11 +41,14 @@ from .protocol import (
     StableEvent,
     Status,
     Telemetry,
+    TunedEvent,
+    TuneFailEvent,
     format_command,
     parse_line,
     parse_status,
 )
 from .settings import MOTION_KEYS, SETTINGS, parse_value
+from .tune import TUNE_MAX_S, TUNE_MIN_PROTOCOL, RigTuneAborted, RigTuneFailed, TuneResult
 
 __all__ = ["RigDriver", "open_rig"]
 
@@ -93,6 +96,9 @@ class RigDriver:
         self.connected = False
         self.garbage_lines = 0
         self.last_status: Status | None = None
+        #: The board's TUNE record as its last boot reported it (``#TUNE,OK|NONE|BAD``); None until
+        #: a protocol-3 board has booted while connected (older boards have no record).
+        self.tune_record: str | None = None
         self._ser: serial.SerialBase | None = None
         self._clock = WallClock()
         self._subs: list[Callable[[Any], None]] = []
@@ -297,6 +303,9 @@ class RigDriver:
                 self._boot_banner_seen = False  # the #RESET that follows every banner
             elif self._ready:
                 self._on_reboot(f"#RESET,{','.join(msg.args)} without a banner")
+        elif isinstance(msg, Info) and msg.kind == "TUNE" and msg.args:
+            self.tune_record = msg.args[0]
+            self._notify()
         elif isinstance(msg, StableEvent):
             self._stable = msg.stable
             self._notify()
@@ -312,6 +321,7 @@ class RigDriver:
 
     def _on_banner(self, banner: Banner) -> None:
         self._boot_banner_seen = True
+        self.tune_record = None  # until this boot's #TUNE line
         had = self.banner is not None
         self.banner = banner
         if had and self._ready:
@@ -364,6 +374,9 @@ class RigDriver:
         if not got:
             self._probe_version()
         self._check_version()
+        if got and self.banner.protocol_version >= TUNE_MIN_PROTOCOL:
+            # #TUNE follows the banner within the board's first loop pass (after #RESET, #LCD).
+            self.wait_until(lambda: self.tune_record is not None, 0.5)
         self._push_settings(initial)
         self._reboot = None
         self.connected = True
@@ -455,6 +468,7 @@ class RigDriver:
                 return
             self._lost = None
             self.banner = None
+            self.tune_record = None
             self._boot_banner_seen = False
             self._port_up = True
             self._notify()
@@ -648,6 +662,55 @@ class RigDriver:
                 self.wait_until(lambda: self._stable is True or bool(faults), min(left, 1.0))
         finally:
             unsubscribe()
+
+    def tune(self, timeout_s: float = TUNE_MAX_S + 5.0,
+             progress: Callable[[float], None] | None = None) -> TuneResult:
+        """Identify the motor (``TUNE``, docs/firmware.md "Tuning"): the board drives a bounded
+        open-loop test of at most 30 s from rest and keeps the model in its EEPROM.
+
+        Blocks on the calling thread; :meth:`stop` or :meth:`halt` from another thread end the
+        test (:class:`RigTuneAborted`), the heartbeat keeps the board's watchdog fed meanwhile.
+        ``progress(elapsed_s)`` is called about twice a second. Raises :class:`RigTuneFailed`
+        (``reason``) when the board gives up, :class:`RigTimeout` (after sending STOP) if neither
+        event comes within ``timeout_s`` of rig time, :class:`RigErrorReply` if the board refuses
+        (a latched fault, a busy trigger, a turning rod), :class:`RigError` before protocol 3."""
+        b = self.banner
+        if b is not None and b.protocol_version < TUNE_MIN_PROTOCOL:
+            raise RigError(f"{self.url}: the firmware ({b.firmware_version}) speaks protocol "
+                           f"{b.protocol_version}; TUNE needs protocol {TUNE_MIN_PROTOCOL}: "
+                           "update the firmware")
+        ends: list[Any] = []
+
+        def on_msg(msg):
+            if isinstance(msg, (TunedEvent, TuneFailEvent, Banner)):
+                ends.append(msg)
+                self._notify()
+
+        unsubscribe = self.subscribe(on_msg)
+        try:
+            start = self.clock()
+            self.request("TUNE")
+            while not ends:
+                elapsed = self.clock() - start
+                if progress is not None:
+                    progress(elapsed)
+                if elapsed >= timeout_s:
+                    try:
+                        self.request("STOP")
+                    except RigError:
+                        pass
+                    raise RigTimeout(f"TUNE: no result within {timeout_s:g} s; STOP sent")
+                self.wait_until(lambda: bool(ends), min(0.5, timeout_s - elapsed))
+            end = ends[0]
+        finally:
+            unsubscribe()
+        if isinstance(end, Banner):
+            raise RigTuneFailed("REBOOT")
+        if isinstance(end, TuneFailEvent):
+            raise (RigTuneAborted if end.reason == "ABORTED" else RigTuneFailed)(end.reason)
+        self.tune_record = "OK"
+        return TuneResult(end.gain_mmps_per_count, end.deadband_counts, end.tau_ms,
+                          self.clock() - start)
 
     def stop(self) -> None:
         self.request("STOP")

@@ -1,4 +1,4 @@
-"""Host side of the rig's serial protocol (``docs/protocol.md``, protocol version 1).
+"""Host side of the rig's serial protocol (``docs/protocol.md``, protocol version 3).
 
 Pure functions only: nothing here opens a port. :func:`format_command` builds request lines,
 :func:`parse_line` turns any line the firmware sends into a typed record, and :func:`checksum`
@@ -32,6 +32,8 @@ __all__ = [
     "COMMANDS",
     "TRIGGER_STATES",
     "FAULTS",
+    "TUNE_FAILURES",
+    "TUNE_RECORD_STATES",
     "ProtocolError",
     "Banner",
     "Info",
@@ -45,6 +47,8 @@ __all__ = [
     "FaultEvent",
     "ButtonEvent",
     "BeamEvent",
+    "TunedEvent",
+    "TuneFailEvent",
     "checksum",
     "format_command",
     "format_legacy",
@@ -54,11 +58,14 @@ __all__ = [
 ]
 
 #: Protocol version this module speaks (``PROTO`` field of the banner). Version 2 added the slot
-#: speed at the end of ``SHOT`` and the ``GLITCH_SHOT`` fault; lines of a version-1 board parse too.
-PROTOCOL_VERSION = 2
+#: speed at the end of ``SHOT`` and the ``GLITCH_SHOT`` fault, version 3 ``TUNE`` (its events
+#: ``TUNED``/``TUNE_FAIL``, the ``#TUNE`` boot line, the ``motor_*`` keys); lines of a version-1
+#: or 2 board parse too (they just never send those).
+PROTOCOL_VERSION = 3
 #: Oldest protocol version whose lines this module parses.
 MIN_PROTOCOL_VERSION = 1
-#: Banner ``PROTO`` values this host speaks (v2 appends the last slot speed to ``SHOT``).
+#: Banner ``PROTO`` values this host speaks (v2 appends the last slot speed to ``SHOT``, v3 adds
+#: ``TUNE``).
 SUPPORTED_PROTOCOLS = tuple(range(MIN_PROTOCOL_VERSION, PROTOCOL_VERSION + 1))
 #: Longest request line the firmware accepts, excluding the terminator.
 LINE_MAX = 64
@@ -102,8 +109,12 @@ ERROR_TEXTS: dict[ErrorCode, str] = {
 #: Canonical command names as echoed in ``OK`` replies (``CSV`` answers the legacy line).
 COMMANDS = (
     "PING", "VER", "SPEED", "DIR", "DELAY", "FOCUS", "PULSE", "ARM", "FIRE", "ABORT", "STOP",
-    "HALT", "CLEAR", "STATUS", "GET", "SET", "CSV",
+    "HALT", "CLEAR", "STATUS", "GET", "SET", "TUNE", "CSV",
 )
+#: Reasons in ``EVT,...,TUNE_FAIL,<reason>`` (protocol 3), in the firmware's order.
+TUNE_FAILURES = ("ABORTED", "NO_MOTION", "STALL", "TOO_FAST", "TIMEOUT", "BAD_FIT")
+#: States of the EEPROM record in the ``#TUNE,<state>`` boot line (protocol 3).
+TUNE_RECORD_STATES = ("NONE", "OK", "BAD")
 #: Trigger state names, in the firmware's order.
 TRIGGER_STATES = (
     "IDLE", "ARMED", "FOCUS", "WAIT_STABLE", "WAIT_EDGE", "DELAY", "SHUTTER", "RELEASE",
@@ -236,6 +247,23 @@ class ButtonEvent(Event):
 @dataclass(frozen=True)
 class BeamEvent(Event):
     edge_us: int  # micros() timestamp of the accepted edge
+
+
+@dataclass(frozen=True)
+class TunedEvent(Event):
+    """``EVT,<t>,TUNED,<gain>,<deadband>,<tau_ms>`` (protocol 3): the motor model TUNE learned."""
+
+    gain_mmps_per_count: float  # steady marker speed per PWM duty count above the dead band
+    deadband_counts: int  # duty counts static friction eats
+    tau_ms: int  # time constant of the rod's speed
+
+
+@dataclass(frozen=True)
+class TuneFailEvent(Event):
+    """``EVT,<t>,TUNE_FAIL,<reason>`` (protocol 3): TUNE ended without a model (one of
+    :data:`TUNE_FAILURES`); the board kept the model it had."""
+
+    reason: str
 
 
 Line = Union[Banner, Info, Reply, Telemetry, Event]
@@ -450,6 +478,13 @@ def _parse_event(fields: list[str], line: str) -> Event:
     if name == "BEAM":
         _want(fields, 4, line)
         return BeamEvent(t_ms, name, args, _int(args[0], "edge time"))
+    if name == "TUNED":
+        _want(fields, 6, line)
+        return TunedEvent(t_ms, name, args, _num(args[0], "motor gain"),
+                          _int(args[1], "motor dead band"), _int(args[2], "motor time constant"))
+    if name == "TUNE_FAIL":
+        _want(fields, 4, line)
+        return TuneFailEvent(t_ms, name, args, _choice(args[0], TUNE_FAILURES, "tune failure"))
     if not _WORD.fullmatch(name):
         raise ProtocolError(f"bad event name {name!r}")
     # A newer firmware may add events: keep them, untyped, rather than fail.
