@@ -30,7 +30,8 @@ UNITS = {"target_mps": "m/s", "measured_mps": "m/s", "setpoint_mps": "m/s", "dut
          "host_s": "s since the port opened (the host's rig clock: simulated for sim://)",
          "t_s": "same as host_s (older name)", "delay_ms": "ms", "actual_delay_ms": "ms",
          "elapsed_s": "s on the host's rig clock", "edge_us": "us since the board booted",
-         "slot_mps": "m/s"}
+         "slot_mps": "m/s", "gain_mmps_per_count": "mm/s of marker speed per PWM duty count",
+         "deadband_counts": "PWM duty counts", "tau_ms": "ms", "duration_s": "s on the rig's clock"}
 
 
 class _StepFailed(Exception):
@@ -314,6 +315,27 @@ def _do_delay(c: _Ctx, v: dict):
     return {"delay_ms": v["MS"]}, f"delay {v['MS']:.3f} ms"
 
 
+def _do_tune(c: _Ctx, v: dict):
+    """TUNE with the elapsed time on one live stderr line (a terminal only)."""
+    live = sys.stderr.isatty()
+
+    def progress(elapsed_s: float) -> None:
+        if live:
+            sys.stderr.write(f"\rtuning the motor: {elapsed_s:4.1f} s (at most 30 s; Ctrl-C stops it)  ")
+            sys.stderr.flush()
+
+    budget = v.get("TIMEOUT_S") or v.get("timeout") or 35.0
+    try:
+        r = c.drv.tune(timeout_s=budget, progress=progress)
+    finally:
+        if live:
+            sys.stderr.write("\n")
+    result = dict(r.as_dict(), record=c.drv.tune_record)
+    return result, (f"motor gain {r.gain_mmps_per_count:.3f} mm/s per count, dead band "
+                    f"{r.deadband_counts} counts, time constant {r.tau_ms} ms "
+                    f"(identified in {r.duration_s:.1f} s; kept in the board's EEPROM)")
+
+
 def _do_send(c: _Ctx, v: dict):
     reply = c.drv.send_raw(v["LINE"])
     result = {"request": v["LINE"], "reply": reply}
@@ -366,6 +388,12 @@ COMMANDS: tuple[Command, ...] = (
             "and fails when none came", _do_fire, args=(_T,)),
     Command("delay", "beam break -> shutter delay in ms (0..60000)", _do_delay,
             args=(Arg("MS", _checked(delay_ms), "milliseconds, 0..60000"),)),
+    Command("tune", "identify the motor: a bounded test of at most 30 s from rest (docs/firmware.md, "
+            "Tuning); the board keeps the model in EEPROM", _do_tune,
+            args=(Arg("TIMEOUT_S", _checked(timeout_s), "seconds of rig time to wait for the result "
+                      "before sending STOP (default 35)", optional=True),),
+            options=(Opt("--timeout", "timeout", "seconds of rig time to wait for the result before "
+                         "sending STOP (default 35)", _checked(timeout_s), None, "S"),)),
     Command("get", "read a firmware setting (its value as a number, in its unit)", _do_get,
             args=(Arg("KEY", _checked(setting_key), _KEYS_HELP),)),
     Command("set", "change a firmware setting; prints the value as stored", _do_set,
@@ -786,8 +814,11 @@ def _error_doc(c: _Ctx, command: str, exc: BaseException, extra: dict | None = N
     from ..rig import error_kind
 
     kind = "refused" if isinstance(exc, _StepFailed) else error_kind(exc)
-    return {"port": c.port, "command": command, "error": str(exc), "error_kind": kind,
-            "code": getattr(exc, "code", None), **(extra or {})}
+    doc = {"port": c.port, "command": command, "error": str(exc), "error_kind": kind,
+           "code": getattr(exc, "code", None), **(extra or {})}
+    if hasattr(exc, "reason"):  # TUNE_FAIL (RigTuneFailed): the board's reason
+        doc["reason"] = exc.reason
+    return doc
 
 
 def _script(c: _Ctx, path: str, steps) -> int:
