@@ -23,6 +23,7 @@ class PlanError(ValueError):
 
 _DIRECTIONS = ("CW", "CCW", "alternate")
 _ON_UNSTABLE = ("skip", "stop")
+_RIG_TUNE = ("auto", "never")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
 
@@ -80,6 +81,9 @@ class Plan:
     velocity: str = "reference"
     auto_delay: AutoDelay = AutoDelay()
     rig: dict = field(default_factory=dict)
+    #: ``[rig] tune``: "auto" runs the board's TUNE before the first level when it has no valid
+    #: record (``#TUNE,NONE|BAD``), "never" leaves the motor model as the board has it.
+    rig_tune: str = "never"
     camera: dict = field(default_factory=dict)
     pipeline: dict = field(default_factory=dict)
     estimator: str = "maq"            # blur estimator the calibration is fitted on (docs/estimators.md)
@@ -371,6 +375,11 @@ def _from_dict(doc: dict) -> Plan:
         extra = sorted(set(kw["pipeline"]) - {"preset", "options"})
         if extra:
             raise PlanError(f"[pipeline] takes preset and [pipeline.options], not {', '.join(extra)}")
+    if "tune" in kw.get("rig", {}):
+        tune = kw["rig"].pop("tune")
+        if tune not in _RIG_TUNE:
+            raise PlanError(f"[rig] tune must be \"auto\" or \"never\", got {tune!r}")
+        kw["rig_tune"] = tune
     for key, value in kw.get("rig", {}).items():
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise PlanError(f"[rig] {key} must be a number (a firmware setting), got {value!r}")

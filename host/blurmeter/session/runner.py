@@ -288,6 +288,7 @@ class Session:
             problem = _rig.limits_problem(self.plan, self.rig)
             if problem is not None:  # checked at creation; a resume may meet another board
                 raise SessionError(f"plan {self.plan.name}: {problem}", "plan")
+            self._motor_model()
             self._tuner = self._make_tuner()
             self._progress()
             for level in self.store.levels():
@@ -720,6 +721,29 @@ class Session:
             _rig.push_plan_settings(self.plan, self.rig)
         except _RigRefused as exc:
             raise SessionError(str(exc), "plan") from None
+
+    def _motor_model(self) -> None:
+        """TUNE if the plan says ``[rig] tune = "auto"`` and the board has no valid record, then
+        the motor model in use into the session's log (docs/sessions.md)."""
+        from ..rig import RigError
+
+        banner = getattr(self.rig, "banner", None)
+        if banner is None or banner.protocol_version < 3:
+            return  # no TUNE before protocol 3: the firmware's built-in controller
+        record = getattr(self.rig, "tune_record", None)
+        source = {"OK": "the board's TUNE record", "BAD": "the board's defaults (its TUNE record "
+                  "is damaged)", "NONE": "the board's defaults (never tuned)"}.get(record, "the board")
+        try:
+            if self.plan.rig_tune == "auto" and record in ("NONE", "BAD"):
+                self._log("info", f"rig: no valid TUNE record ({record}): tuning the motor "
+                                  "(at most 30 s)")
+                r = self.rig.tune()
+                source = f"TUNE run now, in {r.duration_s:.1f} s"
+            model = [self.rig.get(k) for k in ("motor_gain", "motor_deadband", "motor_tau_ms")]
+        except RigError as exc:
+            raise SessionError(f"rig: {exc}", "rig") from None
+        self._log("info", f"rig: motor model from {source}: gain {model[0]} mm/s per count, "
+                          f"dead band {model[1]} counts, tau {model[2]} ms")
 
     def _wait(self, seconds: float) -> None:
         try:
