@@ -125,3 +125,25 @@ def test_unknown_port_is_reported_not_raised(make_window, qtbot):
     assert "does-not-exist-bm" in blocker.args[0]
     assert win.rig.driver is None and win.rig_panel.connect_button.isEnabled()
     assert win.log_panel.count(level="error", contains="cannot connect") == 1
+
+
+def test_tune_button_runs_tune_in_the_worker_and_stop_ends_it(make_window, qtbot):
+    win = make_window()
+    _connect(qtbot, win, "sim://?speedup=50&seed=4")
+    panel = win.rig_panel
+    assert panel.tune_button.isEnabled()
+    panel.tune_button.click()
+    assert win.rig.state.tuning and not panel.tune_button.isEnabled()
+    assert not panel.speed_button.isEnabled() and panel.stop_button.isEnabled()
+    qtbot.waitUntil(lambda: not win.rig.state.tuning, timeout=WAIT_MS)
+    assert win.log_panel.count(contains="motor tuned in") == 1
+    assert panel.motor_model.text().startswith("gain 20.")  # sim://: 20.2 mm/s per count
+    assert panel.tune_button.isEnabled() and panel.tune_button.text() == "Tune motor"
+    # Again, stopped from the panel while it runs: the stop thread, not behind the worker.
+    qtbot.waitUntil(lambda: win.rig.driver.status().measured_mps == 0.0, timeout=WAIT_MS)  # at rest
+    panel.tune_button.click()
+    qtbot.waitUntil(lambda: win.rig.driver.status().duty > 0, timeout=WAIT_MS)
+    panel.stop_button.click()
+    qtbot.waitUntil(lambda: not win.rig.state.tuning, timeout=WAIT_MS)
+    assert win.log_panel.count(level="error", contains="ABORTED") == 1
+    assert win.rig.driver.status().duty == 0

@@ -76,6 +76,10 @@ class RigPanel(QtWidgets.QWidget):
         self.stop_button.setToolTip("The protocol's STOP: cancel the trigger and ramp the motor down "
                                     "to 0 (the red STOP switches it off at once)")
         self.clear_button = QtWidgets.QPushButton("Clear fault")
+        self.tune_button = QtWidgets.QPushButton("Tune motor")
+        self.tune_button.setToolTip("Identify the motor from rest (TUNE: at most 30 s, the board "
+                                    "keeps the model); Ramp down or STOP ends it")
+        self.motor_model = QtWidgets.QLabel("")
         for button, tip in ((self.speed_button, "Spin the rod at the target speed and direction (SPEED)"),
                             (self.delay_button, "Beam break -> shutter delay of the next shots (DELAY)"),
                             (self.arm_button, "Fire the shutter on the next beam breaks, this many shots (ARM)"),
@@ -122,6 +126,8 @@ class RigPanel(QtWidgets.QWidget):
         grid.addWidget(self.stop_button, 5, 1)
         grid.addWidget(self.clear_button, 5, 2)
         grid.addWidget(self.window_s, 5, 3)
+        grid.addWidget(self.tune_button, 6, 1)
+        grid.addWidget(self.motor_model, 6, 2, 1, 2)
         grid.setColumnStretch(1, 1)
         grid.setColumnStretch(2, 1)
         states = QtWidgets.QHBoxLayout()
@@ -169,6 +175,7 @@ class RigPanel(QtWidgets.QWidget):
         self.arm_button.clicked.connect(lambda: rig.arm(self.shots.value()))
         self.fire_button.clicked.connect(rig.fire)
         self.clear_button.clicked.connect(rig.clear)
+        self.tune_button.clicked.connect(rig.tune)
         rig.changed.connect(self.show_state)
         rig.connected.connect(lambda url: self.show_state())
         rig.disconnected.connect(lambda why: self.show_state())
@@ -220,6 +227,11 @@ class RigPanel(QtWidgets.QWidget):
                   self.stop_button, self.clear_button, self.disconnect_button):
             w.setEnabled(on)
         self.connect_button.setEnabled(not on)
+        # While TUNE runs every motor command but Stop waits for it (the board says busy).
+        for w in (self.speed_button, self.arm_button, self.fire_button, self.tune_button):
+            w.setEnabled(on and not s.tuning)
+        self.tune_button.setText("Tuning…" if s.tuning else "Tune motor")
+        self.motor_model.setText(s.motor_model)
         ind = rig_indicators(s)
         self.stable.set(*ind["stable"])
         self.trigger.set(*ind["trigger"])

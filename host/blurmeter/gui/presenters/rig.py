@@ -38,6 +38,8 @@ class RigState:
     fault: str = "NONE"
     link: str = "disconnected"
     tolerance_mps: float = 0.01
+    tuning: bool = False  # TUNE runs (the worker waits for its result)
+    motor_model: str = ""  # the last TUNE result, for the panel
 
 
 class RigPresenter(QObject):
@@ -136,8 +138,21 @@ class RigPresenter(QObject):
         return self._command("fire", lambda: self.driver.fire())
 
     def stop(self) -> bool:
-        """Abort the trigger and ramp the motor down."""
+        """Abort the trigger and ramp the motor down (also ends a TUNE: then on the stop thread,
+        since the worker is waiting for the TUNE's result)."""
+        if self.state.tuning and self.driver is not None:
+            return self.stopper.submit("stop", self.driver.stop)
         return self._command("stop", lambda: self.driver.stop())
+
+    def tune(self) -> bool:
+        """Identify the motor (TUNE, at most 30 s, from rest) in the worker; ``changed`` follows."""
+        if self.driver is None:
+            self.command_failed.emit("tune", "not connected to a rig")
+            return False
+        self.state.tuning = True
+        self.log.emit("info", "tuning the motor (at most 30 s; Ramp down or STOP ends it)")
+        self.changed.emit()
+        return self.worker.submit("tune", self.driver.tune)
 
     def clear(self) -> bool:
         return self._command("clear", lambda: self.driver.clear())
@@ -196,6 +211,9 @@ class RigPresenter(QObject):
                 self.log.emit("warning", f"link {msg.kind}: {msg.detail}")
             self.link.emit(msg.kind, str(msg.detail))
             self.changed.emit()
+        elif kind == "Info" and msg.kind == "TUNE" and msg.args and msg.args[0] != "OK":
+            self.log.emit("warning", f"the rig's motor is not tuned (#TUNE,{msg.args[0]}): its "
+                                     "speed control is slower until you press Tune motor")
         elif kind == "Info":
             self.log.emit("info", f"rig {msg.kind} {','.join(msg.args)}")
 
@@ -229,9 +247,16 @@ class RigPresenter(QObject):
             self.log.emit("info", f"target speed {v:.3f} m/s" + (f" {d}" if d else ""))
         elif tag == "arm":
             self.log.emit("info", f"armed for {value} shot(s)")
+        elif tag == "tune":
+            s.tuning = False
+            s.motor_model = (f"gain {value.gain_mmps_per_count:.3f} mm/s/count · dead band "
+                             f"{value.deadband_counts} · τ {value.tau_ms} ms")
+            self.log.emit("info", f"motor tuned in {value.duration_s:.1f} s: {s.motor_model}")
         self.changed.emit()
 
     def _failed(self, tag, exc) -> None:
+        if tag == "tune":
+            self.state.tuning = False
         if tag == "connect":
             self.state.connected = False
             self.log.emit("error", f"cannot connect: {exc}")
