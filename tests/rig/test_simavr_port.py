@@ -44,6 +44,7 @@ def test_open_boots_the_firmware_and_close_stops_the_process():
         assert port.readline().startswith(b"#BLURMETER,")
         assert port.readline().startswith(b"#RESET,")
         assert port.readline() == b"#LCD,ABSENT\r\n"  # lcd=0 reached the harness
+        assert port.readline() == b"#TUNE,NONE\r\n"  # the harness's EEPROM starts erased
         port.write(b"PING\n")
         assert port.readline() == b"OK,PING\r\n"
     finally:

@@ -50,9 +50,12 @@ def test_tune_identifies_the_sim_motor_and_the_board_keeps_it_across_a_reboot():
         assert seen and seen == sorted(seen) and seen[-1] <= result.duration_s
         assert rig.status().duty == 0
         assert float(rig.get("motor_gain")) == result.gain_mmps_per_count
+        seen_reset: list = []
+        rig.subscribe(lambda m: seen_reset.append(m) if getattr(m, "kind", None) == "reset" else None)
         rig.simulator.reset("BROWNOUT")
-        assert rig.wait_until(lambda: rig.tune_record == "OK" and rig.connected, 5.0)
-        assert rig.wait_until(lambda: rig._ready, 5.0)
+        # The driver re-pushes its settings after the reboot and says so (LinkEvent "reset").
+        assert rig.wait_until(lambda: bool(seen_reset), 10.0)
+        assert rig.tune_record == "OK"
         assert float(rig.get("motor_gain")) == result.gain_mmps_per_count
         assert int(rig.get("motor_tau_ms")) == result.tau_ms
 

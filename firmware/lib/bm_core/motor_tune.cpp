@@ -47,7 +47,6 @@ void MotorTune::start(uint32_t now_us, uint8_t max_duty, int32_t max_speed_mmps)
   start_us_ = now_us;
   max_duty_ = max_duty;
   vmax_mmps_ = (uint16_t)(max_speed_mmps < kHighCapMmps ? max_speed_mmps : kHighCapMmps);
-  vlow_mmps_ = (uint16_t)(max_speed_mmps / 3 < kLowMmps ? max_speed_mmps / 3 : kLowMmps);
   phase_ = PHASE_RAMP;
 }
 
@@ -81,7 +80,8 @@ void MotorTune::onEdge(uint32_t edge_us) {
   // Faster than the rig may go (max_speed, or 1.5 m/s): the test ends there.
   if (slot > vmax_mmps_) failure_ = FAIL_TOO_FAST;
   if (phase_ == PHASE_RAMP) {
-    if (slot >= vlow_mmps_) {
+    // The low level: 0.2 m/s, or a third of max_speed below 0.6 m/s (vmax is max_speed there).
+    if (slot >= (vmax_mmps_ / 3 < kLowMmps ? vmax_mmps_ / 3 : kLowMmps)) {
       d1_ = duty_;
       enter(PHASE_LOW, t, t);
     }
@@ -154,11 +154,11 @@ MotorTune::Outcome MotorTune::update(uint32_t now_us, uint8_t* duty, MotorModel*
   if (moved_ && (uint16_t)(t - last_edge_ms_) > kStallMs) return fail(FAIL_STALL);
   if (phase_ == PHASE_RAMP) {
     uint32_t d = (uint32_t)t * kRampPerS / 1000u;
-    if (d < max_duty_) {
-      cap_ms_ = t;
-    } else {
+    if (d >= max_duty_) {
       d = max_duty_;
-      if (!moved_ && (uint16_t)(t - cap_ms_) >= kNoMotionMs) return fail(FAIL_NO_MOTION);
+      // The ramp reached max_duty at max_duty * 1000 / kRampPerS ms.
+      if (!moved_ && t >= (uint32_t)max_duty_ * (1000u / kRampPerS) + kNoMotionMs)
+        return fail(FAIL_NO_MOTION);
     }
     duty_ = (uint8_t)d;
   } else if (settled_ || ((uint16_t)(t - phase_ms_) > kPhaseMaxMs && prev_mmps_ != 0)) {

@@ -66,12 +66,10 @@ class MotorTune {
   uint16_t phase_ms_;       // RAMP: the first beam break; LOW/HIGH: phase start
   uint16_t edge_e_ms_;      // the beam break that ended LOW
   uint16_t step_ms_;        // the step to d2
-  uint16_t cap_ms_;         // RAMP: when the duty reached max_duty
   uint16_t win_ms_;         // start of the current averaging window
   uint16_t prev_mmps_;      // the previous window's speed (0: none yet)
   uint16_t v1_mmps_;
   uint16_t vmax_mmps_;      // the test stays below this
-  uint16_t vlow_mmps_;      // RAMP ends here
   uint8_t edges_;           // beam breaks since the one that ended LOW
   uint8_t win_n_;           // slots in the current window
   uint8_t max_duty_;
