@@ -40,6 +40,11 @@ def test_tune_identifies_the_plant_and_the_record_survives_a_reset():
         assert abs(tau / TRUE_TAU_MS - 1) <= 0.25, line
         assert r.status()["duty"] == 0
         assert r.request("GET,motor_gain") == f"OK,GET,motor_gain,{f[3]}"
+        # The test's deepest path (its event from the control step) left the stack room; the
+        # PlatformIO build has 192 bytes less static RAM to spare than this one.
+        free = r.stack_free()
+        print(f"stack never touched after TUNE: {free} bytes")
+        assert free >= 128 + 192
         mark = r.t_us
         lines = r.reset()
         assert lines[0].startswith("#BLURMETER,") and lines[1].startswith("#RESET,"), lines

@@ -95,6 +95,15 @@ void Rig::sendBanner() {
   hal_.sendLine(w.finish(false));
 }
 
+// Not in poll() itself: a line buffer in poll()'s frame would sit under every path from it (the
+// PlatformIO build's stack head-room fell from ~180 to 53 bytes).
+void Rig::sendRecordInfo() {
+  LineWriter w;
+  w.putP(BM_PSTR("#TUNE")).fieldP(recordStatusName((RecordStatus)(record_info_ - 1)));
+  hal_.sendLine(w.finish(false));
+  record_info_ = 0;
+}
+
 void Rig::sendError(ErrorCode code, bool with_checksum) {
   LineWriter w;
   w.putP(BM_PSTR("ERR")).fieldUint((uint32_t)code).fieldP(errorText(code));
@@ -757,12 +766,7 @@ bool Rig::stalled(uint32_t now_us) {
 void Rig::poll(uint32_t now_us) {
   if (!started_) return;
   advanceClock(now_us);
-  if (record_info_) {
-    LineWriter w;
-    w.putP(BM_PSTR("#TUNE")).fieldP(recordStatusName((RecordStatus)(record_info_ - 1)));
-    hal_.sendLine(w.finish(false));
-    record_info_ = 0;
-  }
+  if (record_info_) sendRecordInfo();
   // A torn line whose end was dropped too would join the host's next request: a host's bytes of
   // one line come back to back, so one silent for INPUT_LOST_IDLE_MS is given up now.
   if (rx_.tornPending() && status_.uptime_ms - last_byte_ms_ >= INPUT_LOST_IDLE_MS) {

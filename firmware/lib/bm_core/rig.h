@@ -105,6 +105,7 @@ class Rig : private TriggerListener {
   void sendError(ErrorCode code, bool with_checksum);
   void sendTelemetry();
   void sendBanner();
+  void sendRecordInfo();
   void beginEvent(LineWriter& w, const char* flash_name);
   void sendEvent(const char* flash_name, const char* flash_arg);
   void raiseFault(Fault f);
