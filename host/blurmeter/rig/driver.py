@@ -374,9 +374,8 @@ class RigDriver:
         if not got:
             self._probe_version()
         self._check_version()
-        if got and self.banner.protocol_version >= TUNE_MIN_PROTOCOL:
-            # #TUNE follows the banner within the board's first loop pass (after #RESET, #LCD).
-            self.wait_until(lambda: self.tune_record is not None, 0.5)
+        if got:
+            self._await_tune_record()
         self._push_settings(initial)
         self._reboot = None
         self.connected = True
@@ -445,8 +444,14 @@ class RigDriver:
             if not self._port_up:
                 self._reconnect()
 
+    def _await_tune_record(self) -> None:
+        # #TUNE follows the banner within the board's first loop pass (after #RESET, #LCD).
+        if self.banner.protocol_version >= TUNE_MIN_PROTOCOL:
+            self.wait_until(lambda: self.tune_record is not None, 0.5)
+
     def _repush(self) -> None:
         self._check_version()
+        self._await_tune_record()
         self._need_sync = True
         self._push_settings(initial=False)
         self._reboot = self._lost = None
