@@ -29,6 +29,9 @@
  *                          (0..1, averaged over ~20 ms), bridge direction (-1/0/+1), counters
  *   lcd                    print "LCD T |row0|row1|row2|row3|" (16x4 DDRAM offsets)
  *   reset                  reset the AVR (and stop the plant), like pressing the reset button
+ *   eeprom HEX             write raw bytes (hex pairs) into the EEPROM from address 0 (e.g. a
+ *                          TUNE record, motor_record.h), as a board that was tuned before; kept
+ *                          across resets, as simavr keeps the EEPROM (also --eeprom HEX)
  *   hang                   send the CPU into an endless loop (a firmware bug; the watchdog test)
  *   stackfree ADDR         print "K T free=N": SRAM bytes above ADDR (the end of the static data,
  *                          symbol _end) the stack has never touched since boot
@@ -75,6 +78,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "avr_eeprom.h"
 #include "avr_ioport.h"
 #include "avr_timer.h"
 #include "avr_twi.h"
@@ -822,6 +826,29 @@ static int hexval(int c) {
   return -1;
 }
 
+/* Writes hex pairs into the EEPROM from address 0; -1 on a bad pair. */
+static int write_eeprom(const char *hex) {
+  uint8_t bytes[64];
+  uint32_t n = 0;
+  for (; hex[0] && hex[1] && n < sizeof(bytes); hex += 2) {
+    int hi = hexval(hex[0]), lo = hexval(hex[1]);
+    if (hi < 0 || lo < 0) return -1;
+    bytes[n++] = (uint8_t)(hi * 16 + lo);
+  }
+  if (hex[0]) return -1;
+  /* This simavr's AVR_IOCTL_EEPROM_SET is answered by no module: the bytes go into the EEPROM
+   * module's memory directly. */
+  for (avr_io_t *io = avr->io_port; io; io = io->next) {
+    if (io->kind && !strcmp(io->kind, "eeprom")) {
+      avr_eeprom_t *ee = (avr_eeprom_t *)io;
+      if (n > ee->size) return -1;
+      memcpy(ee->eeprom, bytes, n);
+      return 0;
+    }
+  }
+  return -1;
+}
+
 static int run_for_us(double us) {
   avr_cycle_count_t target = avr->cycle + (avr_cycle_count_t)(us * (F_CPU_HZ / 1e6));
   while (avr->cycle < target) {
@@ -885,6 +912,8 @@ static void lockstep(void) {
       out("T1 %.3f wrap_in=%lld\n", t_us(), timer1_wrap_in());
     } else if (!strcmp(cmd, "hang")) {
       hang();
+    } else if (!strncmp(cmd, "eeprom ", 7)) {
+      if (write_eeprom(cmd + 7) < 0) out("E bad eeprom %s\n", cmd + 7);
     } else if (!strcmp(cmd, "reset")) {
       do_reset();
       out(". %.3f\n", t_us());
@@ -960,13 +989,14 @@ static void wait_for_client(double max_s) {
 static void usage(void) {
   fprintf(stderr,
           "usage: bmsim [--elf FILE] [--pty [--link PATH] [--no-wait] [--no-reset-on-open]] [--realtime]\n"
-          "             [--set KEY=VAL]...\n"
+          "             [--set KEY=VAL]... [--eeprom HEX]\n"
           "  default: lockstep mode, commands on stdin (see the comment at the top of bmsim.c)\n");
 }
 
 int main(int argc, char **argv) {
   const char *elf = "build/firmware/blurmeter.elf";
   const char *link_path = NULL;
+  const char *eeprom_hex = NULL;
   for (int i = 1; i < argc; ++i) {
     if (!strcmp(argv[i], "--elf") && i + 1 < argc) elf = argv[++i];
     else if (!strcmp(argv[i], "--pty")) pty_mode = 1;
@@ -974,6 +1004,7 @@ int main(int argc, char **argv) {
     else if (!strcmp(argv[i], "--no-wait")) wait_client = 0;
     else if (!strcmp(argv[i], "--no-reset-on-open")) reset_on_open = 0;
     else if (!strcmp(argv[i], "--link") && i + 1 < argc) link_path = argv[++i];
+    else if (!strcmp(argv[i], "--eeprom") && i + 1 < argc) eeprom_hex = argv[++i];
     else if (!strcmp(argv[i], "--set") && i + 1 < argc) {
       if (set_param(argv[++i]) < 0) {
         fprintf(stderr, "bmsim: bad parameter %s\n", argv[i]);
@@ -1001,6 +1032,10 @@ int main(int argc, char **argv) {
   avr->frequency = (uint32_t)F_CPU_HZ;
   avr->log = 0;
   avr_load_firmware(avr, &fw);
+  if (eeprom_hex && write_eeprom(eeprom_hex) < 0) {
+    fprintf(stderr, "bmsim: bad --eeprom %s (hex pairs, at most 64 bytes)\n", eeprom_hex);
+    return 2;
+  }
   paint_sram();
   inq = malloc(inq_cap);
 

@@ -57,18 +57,44 @@ class ShutterDrive:
         return self.cause == "match" and self.tcnt == (self.ocr + 1) & 0xFFFF
 
 
+def _crc8(data: bytes) -> int:
+    crc = 0xFF
+    for b in data:
+        crc ^= b
+        for _ in range(8):
+            crc = ((crc << 1) ^ (0x31 if crc & 0x80 else 0)) & 0xFF
+    return crc
+
+
+def motor_record(gain_umps: int, deadband: int, tau_ms: int) -> bytes:
+    """The EEPROM bytes TUNE leaves behind (firmware/lib/bm_core/motor_record.h, version 1)."""
+    body = b"BMT\x01" + gain_umps.to_bytes(4, "little") + bytes([deadband]) + tau_ms.to_bytes(2, "little")
+    return body + bytes([_crc8(body)])
+
+
+#: What the firmware's TUNE identified on the harness's default plant (EVT TUNED,19.909,8,306 after
+#: 9.8 s; the plant: 20.21 mm/s per count, dead band 7.65 counts, tau 0.3 s); test_e2e_tune.py
+#: checks a TUNE on that plant against the truth. A board given this record boots as one tuned
+#: before (#TUNE,OK).
+HARNESS_TUNE = (19909, 8, 306)
+
+
 @dataclass
 class SimRig:
-    """A running harness process with the firmware booted in it."""
+    """A running harness process with the firmware booted in it. ``record``: (gain um/s per
+    count, dead band counts, tau ms) in the EEPROM before boot, as a board tuned before."""
 
     params: dict = field(default_factory=dict)
     elf: Path = ELF
     bmsim: Path = BMSIM
+    record: tuple | None = None
 
     def __post_init__(self) -> None:
         args = [str(self.bmsim), "--elf", str(self.elf)]
         for key, value in self.params.items():
             args += ["--set", f"{key}={value}"]
+        if self.record is not None:
+            args += ["--eeprom", motor_record(*self.record).hex()]
         self.proc = subprocess.Popen(
             args,
             stdin=subprocess.PIPE,

@@ -6,7 +6,9 @@ state of the modelled motor, disk and LCD. Run by ``make test-firmware`` (simavr
 always 0, so these checks are the verdict).
 
 All tests run the firmware with its default settings (defaults.h) against the default plant
-(bmsim.c: 5 m/s at full duty, 0.3 s time constant, 3 % static-friction dead band).
+(bmsim.c: 5 m/s at full duty, 0.3 s time constant, 3 % static-friction dead band). The ``rig``
+fixture's board has been tuned (the TUNE record of that plant in its EEPROM, simrig.HARNESS_TUNE),
+as issue 14 has a lab do once per motor; tests without a record say so.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 import pytest
 
 import simrig
-from simrig import ROOT, SimRig
+from simrig import HARNESS_TUNE, ROOT, SimRig
 
 from blurmeter.rig.vectors import load_vectors
 
@@ -46,7 +48,7 @@ MIN_STACK_FREE = 128
 
 @pytest.fixture
 def rig():
-    r = SimRig()
+    r = SimRig(record=HARNESS_TUNE)
     r.boot()
     yield r
     r.close()
@@ -87,7 +89,7 @@ def test_banner_reset_cause_and_lcd_detected():
 
 
 def test_missing_lcd_is_detected_and_firmware_runs_on():
-    with SimRig(params={"lcd": 0}) as r:
+    with SimRig(params={"lcd": 0}, record=HARNESS_TUNE) as r:
         lines = r.boot()
         assert "#LCD,ABSENT" in lines
         for _ in range(20):

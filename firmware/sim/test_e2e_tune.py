@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 import simrig
-from simrig import SimRig
+from simrig import HARNESS_TUNE, SimRig
 
 pytestmark = pytest.mark.skipif(not simrig.require_built(), reason=simrig.available() or "")
 
@@ -73,3 +73,23 @@ def test_stop_during_tune_switches_the_motor_off_at_once():
         assert r.request("GET,motor_gain") == "OK,GET,motor_gain,30.000"
         r.reset()
         r.wait_line(r"^#TUNE,NONE$", 50, since_us=since)
+
+
+def test_a_record_in_the_eeprom_is_loaded_at_boot_and_a_damaged_one_is_refused():
+    # The e2e suite's tuned board (simrig.HARNESS_TUNE) as TUNE would have left it, then the same
+    # bytes with one bit flipped: the checksum refuses it and the defaults stay.
+    with SimRig(record=HARNESS_TUNE) as r:
+        r.boot()
+        r.wait_line(r"^#TUNE,OK$", 50, since_us=-1)
+        assert r.request("GET,motor_gain") == "OK,GET,motor_gain,19.909"
+        assert r.request("GET,motor_deadband") == "OK,GET,motor_deadband,8"
+        assert r.request("GET,motor_tau_ms") == "OK,GET,motor_tau_ms,306"
+    bad = bytearray(simrig.motor_record(*HARNESS_TUNE))
+    bad[5] ^= 0x04
+    r = SimRig()
+    r._write(f"eeprom {bad.hex()}")  # before the first run: the board has not booted yet
+    with r:
+        r.boot()
+        r.wait_line(r"^#TUNE,BAD$", 50, since_us=-1)
+        assert r.request("GET,motor_gain") == "OK,GET,motor_gain,30.000"
+        assert r.request("GET,motor_tau_ms") == "OK,GET,motor_tau_ms,0"

@@ -39,7 +39,7 @@ def test_tune_lines_parse_to_typed_events():
 
 
 def test_tune_identifies_the_sim_motor_and_the_board_keeps_it_across_a_reboot():
-    with open_rig("sim://?speedup=max&seed=11") as rig:
+    with open_rig("sim://?speedup=max&seed=11&record=none") as rig:
         assert rig.tune_record == "NONE"
         seen: list[float] = []
         result = rig.tune(progress=seen.append)
@@ -61,7 +61,7 @@ def test_tune_identifies_the_sim_motor_and_the_board_keeps_it_across_a_reboot():
 
 
 def test_stop_from_another_thread_aborts_tune_with_the_motor_off():
-    with open_rig("sim://?speedup=max&seed=12") as rig:
+    with open_rig("sim://?speedup=max&seed=12&record=none") as rig:
         errors: list[BaseException] = []
 
         def run():
@@ -83,7 +83,7 @@ def test_stop_from_another_thread_aborts_tune_with_the_motor_off():
 
 
 def test_a_jammed_rod_is_no_motion_and_a_turning_one_is_refused():
-    with open_rig("sim://?speedup=max&seed=13", settings={"max_duty": 60}) as rig:
+    with open_rig("sim://?speedup=max&seed=13&record=none", settings={"max_duty": 60}) as rig:
         rig.simulator.jam(True)
         with pytest.raises(RigTuneFailed, match="NO_MOTION.*never turned") as info:
             rig.tune()

@@ -75,7 +75,11 @@ class Rig : private TriggerListener {
   void poll(uint32_t now_us);                    // every loop iteration
   const RigStatus& status() const { return status_; }
   // The motor the speed controller models (TUNE's record; kDefaultMotorModel at boot).
-  void setMotorModel(const MotorModel& m) { ctrl_.setMotorModel(m); }
+  // As TUNE leaves it (the keys too, so a later SET keeps it); the record is not written.
+  void setMotorModel(const MotorModel& m) {
+    applyMotorModel(m);
+    ctrl_.setMotorModel(m);
+  }
   const MotorModel& motorModel() const { return ctrl_.motorModel(); }
 
  private:

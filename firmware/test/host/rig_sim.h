@@ -36,6 +36,7 @@ struct RigSim {
   explicit RigSim(uint32_t start_us = 1000000u) : now_us(start_us) {
     rig.begin(now_us);
     rig.setMotorModel(identifiedModel(kMotorFamily[kPlantHMotor]));
+    rig.poll(now_us);  // the boot's #TUNE line goes out with the first pass
     hal.clear();
   }
 

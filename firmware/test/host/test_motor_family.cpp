@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <string>
+#include <vector>
 
 #include "family_steps.h"
 
@@ -51,6 +52,60 @@ TEST_P(MotorFamily, BetweenLevelsAndReversal) {
   StepResult r = runStep(s, "DIR,CCW", 500);
   report("reversal", m, 500, r);
   EXPECT_TRUE(stepPasses(r, 500)) << m.name << " reversal";
+}
+
+// The same table after one TUNE of each motor (the board boots with the record TUNE wrote):
+// issue 14's "after one TUNE", with the identification's own errors in the model.
+TEST_P(MotorFamily, AfterOneTune) {
+  const MotorParams& m = kMotorFamily[GetParam()];
+  std::vector<uint8_t> eeprom;
+  const std::string tuned = tuneOnce(m, &eeprom);
+  ASSERT_FALSE(tuned.empty()) << m.name;
+  printf("%-18s %s\n", m.name, tuned.c_str());
+  for (int set : kSpeeds) {
+    RigSim s;
+    setupTunedSim(s, m, eeprom);
+    ASSERT_NE(s.rig.motorModel().tau_ms, 0) << m.name << ": the record was not loaded";
+    StepResult r = runStep(s, speedCmd(set), set);
+    report("tuned, from rest", m, set, r);
+    EXPECT_TRUE(stepPasses(r, set)) << m.name << " " << set;
+  }
+  RigSim s;
+  setupTunedSim(s, m, eeprom);
+  const int chain[] = {200, 50, 1000, 100, 500};
+  for (int set : chain) {
+    StepResult r = runStep(s, speedCmd(set), set);
+    report("tuned, step", m, set, r);
+    EXPECT_TRUE(stepPasses(r, set)) << m.name << " -> " << set;
+  }
+  StepResult r = runStep(s, "DIR,CCW", 500);
+  report("tuned, reversal", m, 500, r);
+  EXPECT_TRUE(stepPasses(r, 500)) << m.name << " reversal";
+}
+
+// Without a record (kDefaultMotorModel: gain 30, no dead band, tau unknown) the firmware must be
+// safe on every motor: overshoot <= 25 %, no false fault, and it reaches the same steady error,
+// only slower: within max(2 mm/s, 0.5 %) over the last 8 s of 300 s (the slowest, a 40-count
+// motor at 0.05 m/s, settles after ~260 s: docs/firmware.md). Under ASan (5x slower) 40 s, the
+// overshoot and faults only.
+TEST_P(MotorFamily, FromRestWithoutARecord) {
+  const MotorParams& m = kMotorFamily[GetParam()];
+#ifdef __SANITIZE_ADDRESS__
+  const int seconds = 40;
+#else
+  const int seconds = 300;
+#endif
+  for (int set : kSpeeds) {
+    RigSim s;
+    setupFamilySim(s, m, false);
+    StepResult r = runStep(s, speedCmd(set), set, seconds);
+    report("no record", m, set, r);
+    EXPECT_LE(r.overshoot_pct, 25.0) << m.name << " " << set;
+    EXPECT_FALSE(r.fault) << m.name << " " << set;
+    if (seconds >= 300) {
+      EXPECT_LE(r.error_mmps, stepTolerance(set)) << m.name << " " << set;
+    }
+  }
 }
 
 INSTANTIATE_TEST_CASE_P(Family, MotorFamily, ::testing::Range<size_t>(0, kMotorFamilySize));

@@ -116,7 +116,9 @@ TEST(RigTune, StopHaltAndSpeedZeroEndItWithDutyZeroAndKeepTheOldModel) {
     EXPECT_EQ(fields(s.hal.events("TUNE_FAIL")[0])[3], "ABORTED");
     s.run(1.0, 0.2);
     EXPECT_EQ(s.hal.duty, 0) << stop;
-    EXPECT_EQ(s.command("GET,motor_gain"), "OK,GET,motor_gain,30.000") << stop;
+    // The model in use before (RigSim's: plant.h's motor, 15 mm/s per count) stays.
+    EXPECT_EQ(s.command("GET,motor_gain"), "OK,GET,motor_gain,15.000") << stop;
+    EXPECT_EQ(s.rig.motorModel().tau_ms, 800) << stop;
     MotorModel m;
     EXPECT_EQ(loadMotorRecord(s.hal, &m), RECORD_NONE) << stop << ": nothing written";
   }

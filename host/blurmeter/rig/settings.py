@@ -61,10 +61,10 @@ SETTINGS: tuple[Setting, ...] = (
     _S("hold_ms", "ms", 0, 0, 600000, 0, "minimum in-tolerance time; 0 = count only"),
     _S("tel_ms", "ms", 0, 20, 60000, 0, "telemetry period; 0 = off", zero_ok=True),
     _S("wdog_ms", "ms", 0, 100, 600000, 2000, "host-silence watchdog; 0 = off", zero_ok=True),
-    _S("kp", "duty/(m/s)", 3, 0, 1000.0, 40.0, "proportional gain"),
-    _S("ki", "duty/(m/s*s)", 3, 0, 1000.0, 60.0, "integral gain"),
-    _S("ff_gain", "duty/(m/s)", 3, 0, 1000.0, 50.0, "feed-forward slope"),
-    _S("ff_offset", "duty", 3, 0, 255.0, 8.0, "feed-forward offset (static friction)"),
+    _S("kp", "duty/(m/s)", 3, 0, 1000.0, 0.0, "firmware 0.2's proportional gain; stored, unused"),
+    _S("ki", "duty/(m/s*s)", 3, 0, 1000.0, 0.0, "firmware 0.2's integral gain; stored, unused"),
+    _S("ff_gain", "duty/(m/s)", 3, 0, 1000.0, 0.0, "firmware 0.2's feed-forward slope; stored, unused"),
+    _S("ff_offset", "duty", 3, 0, 255.0, 0.0, "firmware 0.2's feed-forward offset; stored, unused"),
     _S("ramp", "m/s per s", 3, 0, 100.0, 0.5, "setpoint slew limit; 0 = steps"),
     _S("max_speed", "m/s", 3, 0, 5.0, 5.0, "run-time speed ceiling"),
     _S("max_duty", "duty", 0, 0, 255, 255, "PWM ceiling"),
@@ -79,6 +79,11 @@ SETTINGS: tuple[Setting, ...] = (
     _S("beam_evt", "0/1", 0, 0, 1, 0, "EVT,...,BEAM per accepted beam break"),
     _S("vref", "V", 3, 0, 50.0, 5.0, "legacy CSV field, stored and reported only"),
     _S("pulse_rate", "pulses/s", 3, 0, 1000.0, 0.0, "legacy CSV field (speed alternative)"),
+    _S("motor_gain", "mm/s per duty", 3, 1.0, 200.0, 30.0,
+       "motor model: marker speed per duty count above the dead band (TUNE sets it)"),
+    _S("motor_deadband", "duty", 0, 0, 200, 0, "motor model: duty static friction eats (TUNE)"),
+    _S("motor_tau_ms", "ms", 0, 20, 10000, 0, "motor model: time constant; 0 = not known (TUNE)",
+       zero_ok=True),
 )
 _BY_KEY = {s.key: s for s in SETTINGS}
 

@@ -81,9 +81,10 @@ class Plan:
     velocity: str = "reference"
     auto_delay: AutoDelay = AutoDelay()
     rig: dict = field(default_factory=dict)
-    #: ``[rig] tune``: "auto" runs the board's TUNE before the first level when it has no valid
-    #: record (``#TUNE,NONE|BAD``), "never" leaves the motor model as the board has it.
-    rig_tune: str = "never"
+    #: ``[rig] tune``: "auto" (the default) runs the board's TUNE before the first level when it
+    #: has no valid record (``#TUNE,NONE|BAD``), so the speed reference holds to its tuned figures
+    #: (docs/firmware.md); "never" leaves the motor model as the board has it.
+    rig_tune: str = "auto"
     camera: dict = field(default_factory=dict)
     pipeline: dict = field(default_factory=dict)
     estimator: str = "maq"            # blur estimator the calibration is fitted on (docs/estimators.md)

@@ -742,8 +742,9 @@ class Session:
             model = [self.rig.get(k) for k in ("motor_gain", "motor_deadband", "motor_tau_ms")]
         except RigError as exc:
             raise SessionError(f"rig: {exc}", "rig") from None
+        tau = "not known" if model[2] == "0" else f"{model[2]} ms"
         self._log("info", f"rig: motor model from {source}: gain {model[0]} mm/s per count, "
-                          f"dead band {model[1]} counts, tau {model[2]} ms")
+                          f"dead band {model[1]} counts, tau {tau}")
 
     def _wait(self, seconds: float) -> None:
         try:

@@ -109,6 +109,8 @@ def _bind(dll: ctypes.CDLL) -> ctypes.CDLL:
         "bm_shutter_pending": ([vp, ctypes.POINTER(u32), ctypes.POINTER(u32)], i),
         "bm_take_line": ([vp, ctypes.c_char_p, i], i),
         "bm_motor": ([vp, ctypes.c_int32, i, i], i),
+        "bm_eeprom": ([vp, ctypes.c_char_p, i, i], i),
+        "bm_record": ([vp, ctypes.c_int32, i, i], i),
     }
     for name, (args, res) in sig.items():
         fn = getattr(dll, name)

@@ -31,6 +31,8 @@ log = logging.getLogger(__name__)
 
 _STEP_US = 1000
 _CHUNK_US = 5000
+#: The board's EEPROM (an ATmega328P's 1 KiB) carried across a reboot.
+_EEPROM_BYTES = 1024
 _M32 = 0xFFFFFFFF
 # Geometry of firmware/include/config.h (the banner repeats it; checked at boot).
 _SLOTS = 20
@@ -316,17 +318,22 @@ class SimulatedRig:
         self._boot_us = self.clock.t_us
         if self.boots > 1:
             # A reboot clears the whole board, its peripherals too (the shutter timer, the edge
-            # capture): a fresh one, not only Rig::begin on the old state.
+            # capture): a fresh one, not only Rig::begin on the old state. Its EEPROM (TUNE's
+            # record) survives, as a real board's does.
+            eeprom = ctypes.create_string_buffer(_EEPROM_BYTES)
+            n = self._core.bm_eeprom(self._b, eeprom, _EEPROM_BYTES, 0)
             self._core.bm_free(self._b)
             self._b = self._core.bm_new()
-        self._core.bm_begin(self._b, 0)
-        if self.options.record:
-            # The board knows its motor, as after a TUNE: the model of the plant it drives (the
-            # dead band rounded down, as the controller wants it).
+            self._core.bm_eeprom(self._b, eeprom, n, 1)
+        elif self.options.record:
+            # The board was tuned before (#TUNE,OK at boot): the record holds its plant's model
+            # (the dead band rounded down, as the controller wants it), what a perfect TUNE
+            # stores. record=none: an untuned board, which TUNE (or a plan's tune = "auto") tunes.
             p = self.options.plant
             dead = p.dead * 255.0
             gain = p.vmax * 1e6 / max(255.0 - dead, 1.0)
-            self._core.bm_motor(self._b, round(gain), int(dead), max(1, round(p.tau * 1000)))
+            self._core.bm_record(self._b, round(gain), int(dead), max(20, round(p.tau * 1000)))
+        self._core.bm_begin(self._b, 0)
         self._collect()
         self._emit(f"#RESET,{cause}")
         self._emit("#LCD,OK")

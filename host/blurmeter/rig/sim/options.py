@@ -22,7 +22,7 @@ class SimOptions:
     garbage: float = 0.0            # probability per line sent of an extra line of noise
     camera_mm: float = 15.0         # camera axis, arc distance downstream of the beam (mm)
     motor: str = "simavr"           # a MOTOR_FAMILY name, or "random" (drawn from `seed`)
-    record: bool = True             # the board knows its motor's model (as after a TUNE)
+    record: bool = True             # the board was tuned before: its EEPROM holds its plant's model
     plant: PlantParams = field(default_factory=PlantParams)
 
 

@@ -8,6 +8,10 @@
 
 #include "fake_hal.h"
 #include "rig.h"
+#if __has_include("motor_record.h")
+#include "motor_record.h"
+#define BM_HAS_RECORD 1
+#endif
 
 namespace {
 // The firmware team's next bm_core also wants the end of each beam break (Rig::onBeamRelease,
@@ -35,6 +39,18 @@ auto motor(R& r, int32_t gain, int dead, int tau, int) -> decltype(r.setMotorMod
 }
 template <class R>
 int motor(R&, int32_t, int, int, long) { return 0; }
+
+// The EEPROM (FakeHal's, with TUNE's record in it): a reboot makes a fresh Board, and the bytes
+// go across as a real board's EEPROM survives a reset. Skipped against a FakeHal without one.
+template <class H>
+auto eeprom(H& h, uint8_t* buf, int cap, int write, int) -> decltype(h.eeprom.size(), int()) {
+  const int n = (int)h.eeprom.size() < cap ? (int)h.eeprom.size() : cap;
+  if (write) memcpy(h.eeprom.data(), buf, (size_t)n);
+  else memcpy(buf, h.eeprom.data(), (size_t)n);
+  return n;
+}
+template <class H>
+int eeprom(H&, uint8_t*, int, int, long) { return 0; }
 
 struct Board {
   FakeHal hal;
@@ -82,6 +98,25 @@ void bm_shutter_fired(void* p, uint32_t start_us) {
 // Outputs. The pending shot is the last one scheduled, while shutter_pending is set.
 int bm_motor(void* p, int32_t gain_umps_per_count, int deadband_counts, int tau_ms) {
   return motor(static_cast<Board*>(p)->rig, gain_umps_per_count, deadband_counts, tau_ms, 0);
+}
+// Writes a TUNE record of this model into the EEPROM with the firmware's own encoder (a board tuned
+// before; Rig::begin loads it). Returns 0 against a bm_core without records.
+int bm_record(void* p, int32_t gain_umps_per_count, int deadband_counts, int tau_ms) {
+#ifdef BM_HAS_RECORD
+  bm::MotorModel m = bm::MotorModel();
+  m.gain_umps_per_count = gain_umps_per_count;
+  m.deadband_counts = (uint8_t)deadband_counts;
+  m.tau_ms = (uint16_t)tau_ms;
+  bm::saveMotorRecord(static_cast<Board*>(p)->hal, m);
+  return 1;
+#else
+  (void)p, (void)gain_umps_per_count, (void)deadband_counts, (void)tau_ms;
+  return 0;
+#endif
+}
+// Copies the board's EEPROM out (write 0) or in (write 1); returns the bytes copied (0: none).
+int bm_eeprom(void* p, uint8_t* buf, int cap, int write) {
+  return eeprom(static_cast<Board*>(p)->hal, buf, cap, write, 0);
 }
 int bm_duty(void* p) { return static_cast<Board*>(p)->hal.duty; }
 int bm_ccw(void* p) { return static_cast<Board*>(p)->hal.ccw ? 1 : 0; }
