@@ -72,11 +72,11 @@ def motor_record(gain_umps: int, deadband: int, tau_ms: int) -> bytes:
     return body + bytes([_crc8(body)])
 
 
-#: What the firmware's TUNE identified on the harness's default plant (EVT TUNED,19.909,7,306 after
+#: What the firmware's TUNE identified on the harness's default plant (EVT TUNED,20.091,8,320 after
 #: 9.8 s; the plant: 20.21 mm/s per count, dead band 7.65 counts, tau 0.3 s); test_e2e_tune.py
 #: checks a TUNE on that plant against the truth. A board given this record boots as one tuned
 #: before (#TUNE,OK).
-HARNESS_TUNE = (19909, 7, 306)
+HARNESS_TUNE = (20091, 8, 320)
 
 
 @dataclass

@@ -81,9 +81,9 @@ def test_a_record_in_the_eeprom_is_loaded_at_boot_and_a_damaged_one_is_refused()
     with SimRig(record=HARNESS_TUNE) as r:
         r.boot()
         r.wait_line(r"^#TUNE,OK$", 50, since_us=-1)
-        assert r.request("GET,motor_gain") == "OK,GET,motor_gain,19.909"
-        assert r.request("GET,motor_deadband") == "OK,GET,motor_deadband,7"
-        assert r.request("GET,motor_tau_ms") == "OK,GET,motor_tau_ms,306"
+        assert r.request("GET,motor_gain") == "OK,GET,motor_gain,20.091"
+        assert r.request("GET,motor_deadband") == "OK,GET,motor_deadband,8"
+        assert r.request("GET,motor_tau_ms") == "OK,GET,motor_tau_ms,320"
     bad = bytearray(simrig.motor_record(*HARNESS_TUNE))
     bad[5] ^= 0x04
     r = SimRig()

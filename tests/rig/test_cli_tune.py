@@ -47,4 +47,4 @@ def test_tune_as_a_script_step(tmp_path, capsys):
     lines = out.splitlines()
     assert ":1: tune: motor gain" in lines[0]
     tau = lines[0].split("time constant ")[1].split(" ms")[0]
-    assert lines[1].endswith(f"get motor_tau_ms: motor_tau_ms = {tau}")
+    assert lines[1].endswith(f"get motor_tau_ms: motor_tau_ms = {tau} ms")

@@ -66,7 +66,7 @@ def test_options_parse():
 def test_read_timeouts_are_rig_time_and_time_stands_still_otherwise():
     port = serial.serial_for_url("sim://?speedup=max", timeout=2.0)
     try:
-        assert _lines(port, 4)[3] == "#TUNE,NONE"  # the boot lines, the last with the first poll
+        assert _lines(port, 4)[3] == "#TUNE,OK"  # the boot lines, the last with the first poll (tuned)
         clock = port.rig_clock
         t0 = clock.now()
         assert port.read(10) == b""        # nothing to read: 2 s of rig time pass

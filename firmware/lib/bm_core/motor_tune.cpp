@@ -62,6 +62,7 @@ void MotorTune::enter(uint8_t phase, uint16_t t, uint16_t first_window_ms) {
   win_ms_ = first_window_ms;
   win_n_ = 0;
   prev_mmps_ = 0;
+  diff_mmps_ = 0;
   settled_ = false;
 }
 
@@ -98,6 +99,8 @@ void MotorTune::onEdge(uint32_t edge_us) {
     const uint16_t v = (uint16_t)(kSlotArcUm * win_n_ / span);
     const int16_t diff = (int16_t)(v - prev_mmps_);
     if (prev_mmps_ != 0 && (diff < 0 ? -diff : diff) <= (int16_t)(v / 256 + 1)) settled_ = true;
+    diff_mmps_ = prev_mmps_ != 0 ? diff : 0;
+    span_ms_ = span;
     prev_mmps_ = v;
     win_ms_ = t;
     win_n_ = 0;
@@ -128,19 +131,40 @@ uint8_t MotorTune::secondLevel() const {
   return (uint8_t)(span >= 8 ? base_duty_ + span / 2 : d1_ - (d1_ / 4 > 4 ? d1_ / 4 : 4));
 }
 
-// gain = dv / dd, deadband = d1 - v1 / gain, tau = area / dv (see motor_tune.h).
+namespace {
+
+// What a level declared settled still has to go: a first-order rod's window means approach the
+// final speed by e^(-W/tau) per window of W ms, so after a last step of diff the rest is
+// diff / (e^(W/tau) - 1) ~ diff (tau/W - 1/2 + W/(12 tau)) (W <= 2 tau; beyond, the rest is small).
+// Without it tau came out 9-14 % short on tau = 2 s motors and a 30 mm/s-per-count motor's dead
+// band a count high.
+int32_t tailMmps(int16_t diff, uint16_t w_ms, int32_t tau_ms) {
+  if (diff == 0 || tau_ms <= 0 || w_ms == 0 || (int32_t)w_ms > 2 * tau_ms) return 0;
+  return (int32_t)diff * tau_ms / w_ms - diff / 2 + (int32_t)diff * w_ms / (12 * tau_ms);
+}
+
+}  // namespace
+
+// gain = dv / dd, deadband = d1 - v1 / gain, tau = area / dv (see motor_tune.h), twice: the second
+// time with each level's final speed extrapolated with the first tau (tailMmps).
 bool MotorTune::fit(MotorModel* m) const {
-  const int32_t v1 = v1_mmps_, dv = (int32_t)prev_mmps_ - v1;
   const int32_t dd = (int32_t)d2_ - d1_;
-  if ((dd > 0 ? dv : -dv) < kMinSpeedStepMmps) return false;
-  m->gain_umps_per_count = (dv * 1000 + dd / 2) / dd;
-  const int32_t db_milli = (int32_t)d1_ * 1000 - v1 * dd * 1000 / dv;
-  m->deadband_counts = db_milli <= 0 ? 0 : (uint8_t)(db_milli / 1000);
-  // um (mm/s x ms) over mm/s is ms.
-  const int32_t area = v1 * (uint16_t)(step_ms_ - edge_e_ms_) +
-                       (int32_t)prev_mmps_ * (uint16_t)(last_edge_ms_ - step_ms_) -
-                       (int32_t)edges_ * (int32_t)kSlotArcUm;
-  const int32_t tau = (area + dv / 2) / dv;
+  int32_t v1 = v1_mmps_, v2 = prev_mmps_, tau = 0;
+  for (uint8_t pass = 0; pass < 2; ++pass) {
+    if (pass) {
+      v1 += tailMmps(diff1_mmps_, span1_ms_, tau);
+      v2 += tailMmps(diff_mmps_, span_ms_, tau);
+    }
+    const int32_t dv = v2 - v1;
+    if ((dd > 0 ? dv : -dv) < kMinSpeedStepMmps) return false;
+    m->gain_umps_per_count = (dv * 1000 + dd / 2) / dd;
+    const int32_t db_milli = (int32_t)d1_ * 1000 - v1 * dd * 1000 / dv;
+    m->deadband_counts = db_milli <= 0 ? 0 : (uint8_t)((db_milli + 500) / 1000);
+    // um (mm/s x ms) over mm/s is ms.
+    const int32_t area = v1 * (uint16_t)(step_ms_ - edge_e_ms_) + v2 * (uint16_t)(last_edge_ms_ - step_ms_) -
+                         (int32_t)edges_ * (int32_t)kSlotArcUm;
+    tau = (area + dv / 2) / dv;
+  }
   m->tau_ms = tau < 0 || tau > 0xFFFF ? 0 : (uint16_t)tau;
   return motorModelValid(*m);
 }
@@ -168,6 +192,8 @@ MotorTune::Outcome MotorTune::update(uint32_t now_us, uint8_t* duty, MotorModel*
       return TUNE_DONE;
     }
     v1_mmps_ = prev_mmps_;
+    diff1_mmps_ = diff_mmps_;
+    span1_ms_ = span_ms_;
     edge_e_ms_ = last_edge_ms_;
     step_ms_ = t;
     edges_ = 0;

@@ -70,6 +70,10 @@ class MotorTune {
   uint16_t prev_mmps_;      // the previous window's speed (0: none yet)
   uint16_t v1_mmps_;
   uint16_t vmax_mmps_;      // the test stays below this
+  int16_t diff_mmps_;       // the last window's speed minus the one before (0: no pair yet)
+  int16_t diff1_mmps_;      // ... as it was when LOW ended
+  uint16_t span_ms_;        // the last window's length
+  uint16_t span1_ms_;       // ... as it was when LOW ended
   uint8_t edges_;           // beam breaks since the one that ended LOW
   uint8_t win_n_;           // slots in the current window
   uint8_t max_duty_;

@@ -55,13 +55,11 @@ TEST_P(MotorFamily, BetweenLevelsAndReversal) {
 }
 
 // Motors on which the table does NOT hold after a real TUNE (issue 14, not met; docs/firmware.md,
-// "After one TUNE"): TUNE identifies tau = 2 s as 1.72-1.82 s (its area method misses the tail the
-// settle rule leaves) and a 30 mm/s-per-count motor's dead band 1 count high, and the controller
-// is that sensitive: a step down to 0.05 m/s on the weak slow motors undershoots into a false
-// STALL; the strong slow ones overshoot 0.05 m/s by 51 %. The simavr motor overshoots 1 -> 0.1 m/s
-// by 10.2 %. The test checks that these still fail, so fixing one shows up here.
-const char* const kTunedShortfall[] = {"weak-free-slow", "weak-sticky-slow", "strong-free-slow",
-                                       "strong-sticky-slow", "simavr"};
+// "After one TUNE"): on the two strong tau = 2 s motors TUNE's tau is 3.5 % short and its gain
+// 0.8 % low, and 1 -> 0.1 m/s is still 2.95 mm/s off 8-16 s after the step (settled after 13 s);
+// the simavr motor's dead band 7.65 is stored as 8 (rounded) and 0.05 m/s from rest overshoots
+// by 15.5 %. The test checks that these still fail, so fixing one shows up here.
+const char* const kTunedShortfall[] = {"strong-free-slow", "strong-sticky-slow", "simavr"};
 
 bool inTunedShortfall(const MotorParams& m) {
   for (const char* name : kTunedShortfall)
