@@ -16,6 +16,19 @@
 #include "rig.h"
 #include "tachometer.h"
 
+// The comma-separated fields of a protocol line.
+inline std::vector<std::string> split(const std::string& s) {
+  std::vector<std::string> out;
+  size_t start = 0;
+  for (;;) {
+    size_t c = s.find(',', start);
+    out.push_back(s.substr(start, c == std::string::npos ? std::string::npos : c - start));
+    if (c == std::string::npos) break;
+    start = c + 1;
+  }
+  return out;
+}
+
 struct RigSim {
   FakeHal hal;
   bm::Rig rig{hal};

@@ -15,18 +15,6 @@ using namespace bm;
 
 namespace {
 
-std::vector<std::string> split(const std::string& s) {
-  std::vector<std::string> out;
-  size_t start = 0;
-  for (;;) {
-    size_t c = s.find(',', start);
-    out.push_back(s.substr(start, c == std::string::npos ? std::string::npos : c - start));
-    if (c == std::string::npos) break;
-    start = c + 1;
-  }
-  return out;
-}
-
 double field(const std::string& line, size_t i) { return atof(split(line)[i].c_str()); }
 
 bool hasEvent(const RigSim& s, const std::string& name, const std::string& arg = "") {

@@ -15,17 +15,6 @@ using namespace bm;
 
 namespace {
 
-std::vector<std::string> fields(const std::string& line) {
-  std::vector<std::string> out;
-  size_t start = 0;
-  for (;;) {
-    size_t c = line.find(',', start);
-    out.push_back(line.substr(start, c == std::string::npos ? std::string::npos : c - start));
-    if (c == std::string::npos) return out;
-    start = c + 1;
-  }
-}
-
 // Runs until TUNED or TUNE_FAIL, pinging (the host-silence watchdog); returns the event.
 std::string runTune(RigSim& s, double timeout_s = 35) {
   for (int i = 0; i < (int)(timeout_s * 10); ++i) {
@@ -52,7 +41,7 @@ TEST(RigTune, LearnsEachMotorKeepsItInEepromAndBootsWithIt) {
     EXPECT_EQ(s.command("TUNE"), "OK,TUNE") << mp.name;
     const uint32_t t0 = s.now_us;
     const std::string ev = runTune(s);
-    std::vector<std::string> f = fields(ev);
+    std::vector<std::string> f = split(ev);
     ASSERT_EQ(f.size(), 6u) << mp.name << ": " << ev;
     ASSERT_EQ(f[2], "TUNED") << mp.name << ": " << ev;
     EXPECT_LE((uint32_t)(s.now_us - t0), 30100000u) << mp.name;
@@ -113,7 +102,7 @@ TEST(RigTune, StopHaltAndSpeedZeroEndItWithDutyZeroAndKeepTheOldModel) {
     s.command(stop);
     EXPECT_EQ(s.hal.duty, 0) << stop << ": at once";
     ASSERT_EQ(s.hal.events("TUNE_FAIL").size(), 1u) << stop;
-    EXPECT_EQ(fields(s.hal.events("TUNE_FAIL")[0])[3], "ABORTED");
+    EXPECT_EQ(split(s.hal.events("TUNE_FAIL")[0])[3], "ABORTED");
     s.run(1.0, 0.2);
     EXPECT_EQ(s.hal.duty, 0) << stop;
     // The model in use before (RigSim's: plant.h's motor, 15 mm/s per count) stays.
@@ -129,13 +118,13 @@ TEST(RigTune, TheHostSilenceWatchdogEndsIt) {
   ASSERT_EQ(s.command("TUNE"), "OK,TUNE");
   s.run(4.0);  // no line from the host
   ASSERT_EQ(s.hal.events("FAULT").size(), 1u);
-  EXPECT_EQ(fields(s.hal.events("FAULT")[0])[3], "WATCHDOG");
+  EXPECT_EQ(split(s.hal.events("FAULT")[0])[3], "WATCHDOG");
   ASSERT_EQ(s.hal.events("TUNE_FAIL").size(), 1u);
-  EXPECT_EQ(fields(s.hal.events("TUNE_FAIL")[0])[3], "ABORTED");
+  EXPECT_EQ(split(s.hal.events("TUNE_FAIL")[0])[3], "ABORTED");
   EXPECT_EQ(s.hal.duty, 0);
   // Within wdog_ms (2 s) + one control period of the last line.
   const std::string ev = s.hal.events("FAULT")[0];
-  EXPECT_LE(atoi(fields(ev)[1].c_str()), 1000 + 2000 + 25);
+  EXPECT_LE(atoi(split(ev)[1].c_str()), 1000 + 2000 + 25);
 }
 
 TEST(RigTune, AJammedRodFailsAsNoMotionAndIsNotWritten) {
@@ -144,8 +133,8 @@ TEST(RigTune, AJammedRodFailsAsNoMotionAndIsNotWritten) {
   ASSERT_EQ(s.command("SET,max_duty,80"), "OK,SET,max_duty,80");
   ASSERT_EQ(s.command("TUNE"), "OK,TUNE");
   const std::string ev = runTune(s);
-  EXPECT_EQ(fields(ev).at(2), "TUNE_FAIL");
-  EXPECT_EQ(fields(ev).at(3), "NO_MOTION");
+  EXPECT_EQ(split(ev).at(2), "TUNE_FAIL");
+  EXPECT_EQ(split(ev).at(3), "NO_MOTION");
   EXPECT_EQ(s.hal.duty, 0);
   MotorModel m;
   EXPECT_EQ(loadMotorRecord(s.hal, &m), RECORD_NONE);
@@ -174,7 +163,7 @@ TEST(RigTune, StatusAndTelemetryShowTheTestsDuty) {
   RigSim s;
   ASSERT_EQ(s.command("TUNE"), "OK,TUNE");
   s.run(3.0, 0.2);
-  std::vector<std::string> st = fields(s.command("STATUS"));
+  std::vector<std::string> st = split(s.command("STATUS"));
   EXPECT_EQ(atoi(st.at(4).c_str()), s.hal.duty);
   EXPECT_NEAR(s.hal.duty, 30, 1);
 }
