@@ -80,8 +80,11 @@ def _replay_block(url: str, block) -> None:
 def test_shared_vectors(backend):
     blocks = load_vectors(VECTORS)
     assert len(blocks) > 10
+    # The vectors are a fresh board's: untuned (#TUNE,NONE, the default motor model), as a
+    # simavr:// board is; a sim:// board comes tuned unless record=none.
+    url = backend_url(backend, record="none") if backend == "sim" else backend_url(backend)
     for block in blocks:
-        _replay_block(backend_url(backend), block)
+        _replay_block(url, block)
 
 
 def states_now(seen) -> list[str]:
