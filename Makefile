@@ -67,10 +67,12 @@ INCLUDES := -I$(CORE_DIR) -I$(VARIANT_DIR) -Ifirmware/include -Ifirmware/lib/bm_
 # library.json says the same for PlatformIO) is also built without inlining of small functions.
 # Together ~2.2 KB. Also -mstrict-X (the X register only for what it can address) and no GCSE,
 # value-range propagation or partial redundancy elimination: with gcc-avr 5.4 at -Os these passes
-# grow this firmware (measured: 284 bytes without them; none is needed for correctness).
+# grow this firmware (measured: 284 bytes without them; none is needed for correctness). No
+# interprocedural constant propagation either: its per-call-site clones (".constprop") of the
+# rig's and the controller's functions duplicated code (-170 bytes without it).
 # platformio.ini passes the same flags.
 SIZE_FLAGS := -mcall-prologues -fno-inline-functions-called-once -fno-move-loop-invariants \
-              -fshort-enums -mstrict-X -fno-gcse -fno-tree-vrp -fno-tree-pre
+              -fshort-enums -mstrict-X -fno-gcse -fno-tree-vrp -fno-tree-pre -fno-ipa-cp
 CORE_FLAGS := -fno-inline-small-functions
 COMMON   := -g -Os $(SIZE_FLAGS) -Wall -ffunction-sections -fdata-sections -flto -MMD -MP $(DEFS) $(INCLUDES)
 CFLAGS_AVR   := $(COMMON) -std=gnu11 -fno-fat-lto-objects

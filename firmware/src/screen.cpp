@@ -23,77 +23,80 @@ uint8_t appendFixed(char* out, uint8_t at, int32_t value, uint8_t decimals, uint
   uint8_t n = (uint8_t)(w.length() - 1);
   for (uint8_t pad = n; pad < width; ++pad) out[at++] = ' ';
   memcpy(out + at, digits, n);
-  at = (uint8_t)(at + n);
-  out[at] = '\0';
-  return at;
+  return (uint8_t)(at + n);
 }
 
-// Appends a flash string.
-uint8_t appendP(char* out, uint8_t at, const char* flash) {
-  char c;
-  while ((c = pgmChar(flash++)) != '\0') out[at++] = c;
-  out[at] = '\0';
-  return at;
+// A screen's layout is a flash string (one interpreter instead of a call per piece: flash): its
+// characters, '\n' between rows, and for each byte >= 0x80 the next value: kText the next flash
+// string of `texts`, else the next number of `nums`.
+// NUM_d_w: d decimals, right-aligned in w columns (0: as wide as it is), as 0x80 | (d << 4) | w.
+#define NUM_0_0 "\x80"
+#define NUM_0_3 "\x83"
+#define NUM_0_4 "\x84"
+#define NUM_1_0 "\x90"
+#define NUM_2_0 "\xA0"
+#define NUM_3_0 "\xB0"
+#define NUM_3_5 "\xB5"
+#define NUM_3_8 "\xB8"
+const uint8_t kText = 0xFF;
+#define TEXT "\xFF"
+
+void render(Display& d, uint8_t row, const char* layout, const int32_t* nums, const char* const* texts) {
+  char line[24];
+  uint8_t n = 0;
+  for (;;) {
+    const uint8_t c = (uint8_t)pgmChar(layout++);
+    if (c == '\n' || c == '\0') {
+      line[n] = '\0';
+      d.print(row++, line);
+      if (c == '\0') return;
+      n = 0;
+    } else if (c == kText) {
+      const char* t = *texts++;
+      char tc;
+      while ((tc = pgmChar(t++)) != '\0') line[n++] = tc;
+    } else if (c >= 0x80) {
+      n = appendFixed(line, n, *nums++, (uint8_t)((c >> 4) & 7), (uint8_t)(c & 15));
+    } else {
+      line[n++] = (char)c;
+    }
+  }
 }
 
 }  // namespace
 
 void renderStartup(Display& d, const RigStatus& s) {
-  char row[24];
-  uint8_t n = appendP(row, 0, BM_PSTR("blurmeter "));
-  n = appendP(row, n, BM_PSTR(BM_FW_VERSION));
-  d.print(0, row);
-
-  n = appendP(row, 0, BM_PSTR("r "));
-  n = appendFixed(row, n, (MARKER_RADIUS_MM + 5) / 10, 2, 0);
-  n = appendP(row, n, BM_PSTR("m cam "));
-  n = appendFixed(row, n, (BM_CAMERA_DISTANCE_MM + 50) / 100, 1, 0);
-  appendP(row, n, BM_PSTR("m"));
-  d.print(1, row);
-
-  n = appendP(row, 0, BM_PSTR("tol "));
-  n = appendFixed(row, n, s.tol_mmps, 3, 0);  // the setting, not the compile-time default
-  appendP(row, n, BM_PSTR(" m/s"));
-  d.print(2, row);
-
-  n = appendP(row, 0, BM_PSTR("delay "));
-  n = appendFixed(row, n, (int32_t)s.delay_us, 3, 8);
-  appendP(row, n, BM_PSTR("ms"));
-  d.print(3, row);
+  const int32_t nums[] = {(MARKER_RADIUS_MM + 5) / 10, (BM_CAMERA_DISTANCE_MM + 50) / 100,
+                          s.tol_mmps,  // the setting, not the compile-time default
+                          (int32_t)s.delay_us};
+  render(d, 0,
+         BM_PSTR("blurmeter " BM_FW_VERSION "\n"
+                 "r " NUM_2_0 "m cam " NUM_1_0 "m\n"
+                 "tol " NUM_3_0 " m/s\n"
+                 "delay " NUM_3_8 "ms"),
+         nums, 0);
 }
 
 void renderRunning(Display& d, const RigStatus& s) {
-  char row[24];
-  uint8_t n = appendP(row, 0, BM_PSTR("set "));
-  n = appendFixed(row, n, s.target_mmps, 3, 5);
-  n = appendP(row, n, BM_PSTR("m/s "));
-  appendP(row, n, s.target_ccw ? BM_PSTR("CCW") : BM_PSTR("CW"));
-  d.print(0, row);
-
-  n = appendP(row, 0, BM_PSTR("got "));
-  n = appendFixed(row, n, s.measured_mmps, 3, 5);
-  n = appendP(row, n, BM_PSTR("m/s "));
-  appendP(row, n, s.stable ? BM_PSTR("ok") : BM_PSTR("--"));
-  d.print(1, row);
-
-  n = appendP(row, 0, BM_PSTR("pwm "));
-  n = appendFixed(row, n, s.duty, 0, 3);
-  n = appendP(row, n, BM_PSTR(" shot"));
-  appendFixed(row, n, (int32_t)(s.shot_count % 10000), 0, 4);
-  d.print(2, row);
-
+  const int32_t nums[] = {s.target_mmps, s.measured_mmps, s.duty, (int32_t)(s.shot_count % 10000),
+                          s.shots_remaining};
+  const char* texts[] = {s.target_ccw ? BM_PSTR("CCW") : BM_PSTR("CW"), s.stable ? BM_PSTR("ok") : BM_PSTR("--"),
+                         0};
+  render(d, 0,
+         BM_PSTR("set " NUM_3_5 "m/s " TEXT "\n"
+                 "got " NUM_3_5 "m/s " TEXT "\n"
+                 "pwm " NUM_0_3 " shot" NUM_0_4),
+         nums, texts);
+  const char* row3;
   if (s.fault_latched || (s.last_fault != FAULT_NONE && s.trigger == TRIG_IDLE && s.duty == 0)) {
     // "! " + the name: "FAULT " + STABLE_TIMEOUT did not fit the 16 columns.
-    n = appendP(row, 0, BM_PSTR("! "));
-    appendP(row, n, faultName(s.last_fault));
+    texts[2] = faultName(s.last_fault);
+    row3 = BM_PSTR("! " TEXT);
   } else {
-    n = appendP(row, 0, triggerStateName(s.trigger));
-    if (s.shots_remaining > 0 && s.trigger != TRIG_IDLE) {
-      n = appendP(row, n, BM_PSTR(" "));
-      appendFixed(row, n, s.shots_remaining, 0, 0);
-    }
+    texts[2] = triggerStateName(s.trigger);
+    row3 = s.shots_remaining > 0 && s.trigger != TRIG_IDLE ? BM_PSTR(TEXT " " NUM_0_0) : BM_PSTR(TEXT);
   }
-  d.print(3, row);
+  render(d, 3, row3, nums + 4, texts + 2);
 }
 
 }  // namespace screen

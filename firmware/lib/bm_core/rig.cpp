@@ -269,8 +269,8 @@ ErrorCode Rig::doSetKey(SettingKey k, const char* text, LineWriter& out) {
   return ERR_NONE;
 }
 
+// req has its 4 fields (dispatch checked the count).
 ErrorCode Rig::doLegacy(Request& req, LineWriter& out) {
-  if (req.count != 4) return ERR_ARG_COUNT;
   int32_t delay = 0, vref = 0, rate = 0, speed = 0;
   ErrorCode e;
   // Validate every field before changing anything: a bad line must not half-apply.
@@ -322,30 +322,61 @@ void Rig::handleLine(char* line) {
   refreshStatus();
 }
 
+namespace {
+
+// The arguments each command takes after its name, in Command order: the fewest in the low
+// nibble, the most in the high one. Checked before anything else (ERR_ARG_COUNT), one table
+// instead of a comparison in every case (flash).
+#define BM_ARGS(lo, hi) (uint8_t)((hi) << 4 | (lo))
+const uint8_t kArgCounts[CMD_COUNT] BM_PROGMEM = {
+    0,             // NONE (never dispatched)
+    BM_ARGS(0, 0), // PING
+    BM_ARGS(0, 0), // VER
+    BM_ARGS(1, 1), // SPEED
+    BM_ARGS(1, 1), // DIR
+    BM_ARGS(1, 1), // DELAY
+    BM_ARGS(1, 1), // FOCUS
+    BM_ARGS(1, 1), // PULSE
+    BM_ARGS(0, 1), // ARM
+    BM_ARGS(0, 0), // FIRE
+    BM_ARGS(0, 0), // ABORT
+    BM_ARGS(0, 0), // STOP
+    BM_ARGS(0, 0), // HALT
+    BM_ARGS(0, 0), // CLEAR
+    BM_ARGS(0, 0), // STATUS
+    BM_ARGS(1, 1), // GET
+    BM_ARGS(2, 2), // SET
+    BM_ARGS(0, 0), // TUNE
+    BM_ARGS(3, 3), // LEGACY: delay_ms,vref,pulse_rate,target_speed (the first is the "name")
+};
+#undef BM_ARGS
+
+}  // namespace
+
 ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
   const uint8_t nargs = (uint8_t)(req.count - 1);
   const char* arg1 = req.count > 1 ? req.field[1] : "";
   Command cmd = looksNumeric(req.field[0]) ? CMD_LEGACY : lookupCommand(req.field[0]);
   if (cmd == CMD_NONE) return ERR_UNKNOWN_COMMAND;
+  const uint8_t args = pgmByte(&kArgCounts[cmd]);
+  if (nargs < (args & 15) || nargs > (args >> 4)) return ERR_ARG_COUNT;
   out.putP(BM_PSTR("OK")).fieldP(commandName(cmd));
 
   switch (cmd) {
     case CMD_PING:
-      return nargs == 0 ? ERR_NONE : ERR_ARG_COUNT;
+      return ERR_NONE;
     case CMD_VER:
-      if (nargs != 0) return ERR_ARG_COUNT;
       out.fieldP(BM_PSTR(BM_FW_VERSION)).fieldUint(BM_PROTO_VERSION);
       return ERR_NONE;
     case CMD_SPEED:
-      return nargs == 1 ? doSetKey(KEY_SPEED, arg1, out) : ERR_ARG_COUNT;
+      return doSetKey(KEY_SPEED, arg1, out);
     case CMD_DELAY:
-      return nargs == 1 ? doSetKey(KEY_DELAY, arg1, out) : ERR_ARG_COUNT;
+      return doSetKey(KEY_DELAY, arg1, out);
     case CMD_FOCUS:
-      return nargs == 1 ? doSetKey(KEY_FOCUS, arg1, out) : ERR_ARG_COUNT;
+      return doSetKey(KEY_FOCUS, arg1, out);
     case CMD_PULSE:
-      return nargs == 1 ? doSetKey(KEY_PULSE, arg1, out) : ERR_ARG_COUNT;
+      return doSetKey(KEY_PULSE, arg1, out);
     case CMD_DIR: {
-      if (nargs != 1) return ERR_ARG_COUNT;
       bool ccw;
       if (equalsIgnoreCase(arg1, "CW")) {
         ccw = false;
@@ -363,7 +394,6 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
       return ERR_NONE;
     }
     case CMD_ARM: {
-      if (nargs > 1) return ERR_ARG_COUNT;
       int32_t shots = settings_.get(KEY_SHOTS);
       if (nargs == 1) {
         ErrorCode e = Settings::parse(KEY_SHOTS, arg1, &shots);
@@ -378,31 +408,25 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
       return ERR_NONE;
     }
     case CMD_FIRE: {
-      if (nargs != 0) return ERR_ARG_COUNT;
       TriggerState s = trig_.state();
       if (s == TRIG_DELAY || s == TRIG_SHUTTER || s == TRIG_RELEASE || tune_.running()) return ERR_BUSY;
       action_ = ACT_FIRE;
       return ERR_NONE;
     }
     case CMD_ABORT:
-      if (nargs != 0) return ERR_ARG_COUNT;
       action_ = ACT_ABORT;
       return ERR_NONE;
     case CMD_STOP:
-      if (nargs != 0) return ERR_ARG_COUNT;
       action_ = ACT_STOP;
       return ERR_NONE;
     case CMD_HALT:
-      if (nargs != 0) return ERR_ARG_COUNT;
       action_ = ACT_HALT;
       return ERR_NONE;
     case CMD_CLEAR:
-      if (nargs != 0) return ERR_ARG_COUNT;
       fault_latched_ = false;
       status_.last_fault = FAULT_NONE;
       return ERR_NONE;
     case CMD_STATUS:
-      if (nargs != 0) return ERR_ARG_COUNT;
       out.fieldFixed(ctrl_.targetMmps(), 3).fieldFixed(tach_.speedMmps(), 3);
       out.fieldUint(motorDuty()).fieldP(dirName(ctrl_.targetCcw()));
       out.fieldUint(gate_.stable() ? 1 : 0).fieldP(triggerStateName(trig_.state()));
@@ -410,7 +434,6 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
       out.fieldP(faultName(status_.last_fault));
       return ERR_NONE;
     case CMD_GET: {
-      if (nargs != 1) return ERR_ARG_COUNT;
       SettingKey k = Settings::lookup(arg1);
       if (k == KEY_COUNT) return ERR_UNKNOWN_KEY;
       SettingInfo info;
@@ -419,7 +442,6 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
       return ERR_NONE;
     }
     case CMD_SET: {
-      if (nargs != 2) return ERR_ARG_COUNT;
       SettingKey k = Settings::lookup(arg1);
       if (k == KEY_COUNT) return ERR_UNKNOWN_KEY;
       SettingInfo info;
@@ -429,7 +451,6 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
     }
     case CMD_TUNE:
       // From rest only, with the trigger idle; 0.3 m/s of max_speed leaves the test its two levels.
-      if (nargs != 0) return ERR_ARG_COUNT;
       if (fault_latched_) return ERR_FAULT;
       if (!trig_.idle() || tune_.running()) return ERR_BUSY;
       if (ctrl_.targetMmps() > 0 || ctrl_.duty() > 0 || tach_.speedMmps() > 0 ||
