@@ -10,6 +10,8 @@
 // TUNED/TUNE_FAIL, the #TUNE boot line and the keys motor_gain/motor_deadband/motor_tau_ms
 // (docs/protocol.md).
 #define BM_PROTO_VERSION 3
+// BM_PROTO_VERSION, SLOTS_PER_REV and MARKER_RADIUS_MM stay plain integer literals: the boot
+// banner is built from them as text at compile time (Rig::sendBanner).
 
 // ---- Geometry --------------------------------------------------------------------------------
 // Slots (holes) in the tachometer disk that interrupt the laser/LDR beam.

@@ -15,10 +15,19 @@ const uint32_t kReprobeUs = 2000000UL;
 }  // namespace
 
 Display::Display(uint8_t i2c_address)
-    : panel_(i2c_address), last_op_us_(0), wait_us_(0), init_step_(0), hw_addr_(0xFF), scan_(0),
-      failures_(0), present_(false) {
+    : panel_(i2c_address), last_op_us_(0), scan_(0), present_(false) {
   memset(want_, ' ', sizeof(want_));
-  memset(shown_, ' ', sizeof(shown_));
+  // shown_ is only read once the init sequence is done, which blanks it.
+  restart();
+}
+
+// From the first step of the init sequence, the cursor's position unknown (begin(), and a panel
+// that answers again).
+void Display::restart() {
+  init_step_ = 0;
+  failures_ = 0;
+  wait_us_ = 0;
+  hw_addr_ = 0xFF;
 }
 
 uint8_t Display::ddramAddress(uint8_t row, uint8_t col) {
@@ -27,10 +36,8 @@ uint8_t Display::ddramAddress(uint8_t row, uint8_t col) {
 
 bool Display::begin(uint32_t now_us) {
   present_ = panel_.probe();
-  init_step_ = 0;
-  failures_ = 0;
   last_op_us_ = now_us;
-  wait_us_ = 0;
+  restart();
   return present_;
 }
 
@@ -77,10 +84,7 @@ bool Display::service(uint32_t now_us) {
     if (panel_.probe()) {
       // Back: initialise it from scratch (it may have lost power) and redraw everything.
       present_ = true;
-      init_step_ = 0;
-      failures_ = 0;
-      wait_us_ = 0;
-      hw_addr_ = 0xFF;
+      restart();
     }
     return true;
   }

@@ -47,6 +47,7 @@ class Display {
 
  private:
   LcdPcf8574 panel_;
+  void restart();
   void noteResult(bool ok);
   bool findDirty(uint8_t* row, uint8_t* col) const;
 

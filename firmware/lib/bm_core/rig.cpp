@@ -86,14 +86,17 @@ void Rig::advanceClock(uint32_t now_us) {
 
 // ---- Outputs ----------------------------------------------------------------------------------
 
+// The banner is one compile-time string (flash): config.h's numbers are plain integer literals.
+#define BM_STR_(x) #x
+#define BM_STR(x) BM_STR_(x)
 void Rig::sendBanner() {
   LineWriter w;
-  w.putP(BM_PSTR("#BLURMETER,")).putP(BM_PSTR(BM_FW_VERSION));
-  w.fieldP(BM_PSTR("PROTO")).fieldUint(BM_PROTO_VERSION);
-  w.fieldP(BM_PSTR("SLOTS")).fieldUint(SLOTS_PER_REV);
-  w.fieldP(BM_PSTR("RADIUS_MM")).fieldUint(MARKER_RADIUS_MM);
+  w.putP(BM_PSTR("#BLURMETER," BM_FW_VERSION ",PROTO," BM_STR(BM_PROTO_VERSION) ",SLOTS," BM_STR(SLOTS_PER_REV)
+                 ",RADIUS_MM," BM_STR(MARKER_RADIUS_MM)));
   hal_.sendLine(w.finish(false));
 }
+#undef BM_STR
+#undef BM_STR_
 
 // Not in poll() itself: a line buffer in poll()'s frame would sit under every path from it (the
 // PlatformIO build's stack head-room fell from ~180 to 53 bytes).
