@@ -4,7 +4,7 @@
  *
  *   plant   DC motor with inertia driven by the PWM pin (D5) through an H-bridge (IN1 D4, IN2 D12):
  *           v' = (vmax * u - v) / tau, u = signed PWM duty above a static-friction dead band,
- *           integrated every 100 us from the measured high time of the pin; the marker position
+ *           integrated every 100 us from the duty Timer0 gives the pin (OC0B); the marker position
  *           advances with v, and every slot of the 20-slot disk produces a beam-break pulse on D3
  *           at the exact cycle the position crosses it (optional jitter and glitch pulses).
  *   lcd     PCF8574 I2C backpack at 0x3F driving a modelled HD44780 (4-bit protocol, DDRAM), so
@@ -280,28 +280,24 @@ static void oc1a_attach(void) {
                           NULL);
 }
 
-/* PWM: accumulate the high time of D5 so each plant step knows its exact duty. */
-static int pwm_level;
-static avr_cycle_count_t pwm_since, pwm_high_acc;
+/* ---------------------------------------------------------------- D5 = OC0B ----------------- */
+/* The motor PWM as the ATmega328P datasheet defines it, not simavr's pin: in fast PWM (the
+ * firmware's Timer0 mode) with COM0B1 set (TCCR0A bit 5) D5 is high for OCR0B + 1 of every 256
+ * counts, otherwise it shows PORTD5 (DDRD5 = 1). OCR0B is double-buffered in the PWM modes (a
+ * write takes effect at BOTTOM); simavr 1.6 applies it at once, so a write of a value the count
+ * has already passed (a duty of 2 -> 1 just after BOTTOM) skipped that period's compare match and
+ * left D5 high for the whole period: 1 ms of full drive, which the chip never gives (on the
+ * strongest family motor at 0.05 m/s, +42 % overshoot, depending only on when in the PWM period
+ * the firmware's write landed). The mean over a plant step is what the 20 ms average below needs;
+ * the buffer's delay (at most one 1.024 ms period) is left out. */
+#define REG_DDRD 0x2A
+#define REG_PORTD 0x2B
+#define REG_TCCR0A 0x44
+#define REG_OCR0B 0x48
 
-static void pwm_changed(struct avr_irq_t *irq, uint32_t value, void *param) {
-  int level = value ? 1 : 0;
-  if (level == pwm_level) return;
-  if (pwm_level) pwm_high_acc += avr->cycle - pwm_since;
-  pwm_since = avr->cycle;
-  pwm_level = level;
-}
-
-static double pwm_take_duty(avr_cycle_count_t step_start) {
-  avr_cycle_count_t now = avr->cycle;
-  avr_cycle_count_t high = pwm_high_acc;
-  if (pwm_level) high += now - pwm_since;
-  pwm_high_acc = 0;
-  pwm_since = now;
-  avr_cycle_count_t span = now - step_start;
-  if (span == 0) return pwm_level ? 1.0 : 0.0;
-  double d = (double)high / (double)span;
-  return d > 1.0 ? 1.0 : d;
+static double oc0b_duty(void) {
+  if (avr->data[REG_TCCR0A] & 0x20) return (avr->data[REG_OCR0B] + 1) / 256.0;
+  return (avr->data[REG_DDRD] & 0x20) && (avr->data[REG_PORTD] & 0x20) ? 1.0 : 0.0;
 }
 
 /* ---------------------------------------------------------------- plant --------------------- */
@@ -315,7 +311,6 @@ static struct {
   int dir;           /* -1, 0, +1 from IN1/IN2 */
   uint64_t edges;    /* beam-break edges generated */
   uint64_t glitches;
-  avr_cycle_count_t step_start;
 } plant;
 
 static int ldr_level;
@@ -371,7 +366,6 @@ static int motor_dir(void) {
 
 static void plant_reset(void) {
   memset(&plant, 0, sizeof(plant));
-  plant.step_start = avr->cycle;
 }
 
 /* One model step of STEP_US: the duty measured over the step just ended drives the speed for the
@@ -381,8 +375,7 @@ static avr_cycle_count_t last_step_cycle;
 static avr_cycle_count_t plant_step(struct avr_t *a, avr_cycle_count_t when, void *param) {
   const double dt = STEP_US * 1e-6;
   last_step_cycle = avr->cycle;
-  double duty = pwm_take_duty(plant.step_start);
-  plant.step_start = avr->cycle;
+  double duty = oc0b_duty();
   plant.duty += (duty - plant.duty) * (dt / 0.02);
   plant.dir = motor_dir();
 
@@ -725,7 +718,6 @@ static void drive_inputs(int button_pressed) {
 }
 
 static void start_timers(void) {
-  plant.step_start = avr->cycle;
   last_step_cycle = avr->cycle;
   avr_cycle_timer_register_usec(avr, STEP_US, plant_step, NULL);
   avr_cycle_timer_register_usec(avr, 100, uart_timer, NULL);
@@ -765,9 +757,6 @@ static void do_reset(void) {
   ldr_level = 0;
   lcd_reset();
   plant_reset();
-  pwm_level = 0;
-  pwm_high_acc = 0;
-  pwm_since = avr->cycle;
   for (unsigned i = 0; i < N_WATCHED; ++i) watched[i].level = 0;
   line_len = 0;
   inq_head = inq_tail = 0;
@@ -1058,8 +1047,6 @@ int main(int argc, char **argv) {
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(watched[i].port),
                                           watched[i].bit),
                             pin_changed, &watched[i]);
-  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), PIN_MOTOR_PWM),
-                          pwm_changed, NULL);
 
   oc1a_attach();
 
