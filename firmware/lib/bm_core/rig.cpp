@@ -152,14 +152,12 @@ void Rig::onTriggerState(TriggerState s) {
 }
 
 void Rig::onTriggerFault(TriggerFault f) {
-  Fault mapped = FAULT_NONE;
-  switch (f) {
-    case TRIG_FAULT_STABLE_TIMEOUT: mapped = FAULT_STABLE_TIMEOUT; break;
-    case TRIG_FAULT_EDGE_TIMEOUT: mapped = FAULT_EDGE_TIMEOUT; break;
-    case TRIG_FAULT_NO_SHUTTER: mapped = FAULT_NO_SHUTTER; break;
-    default: return;
-  }
-  raiseFault(mapped);
+  static_assert(FAULT_EDGE_TIMEOUT == FAULT_STABLE_TIMEOUT + 1 && FAULT_NO_SHUTTER == FAULT_STABLE_TIMEOUT + 2 &&
+                    TRIG_FAULT_EDGE_TIMEOUT == TRIG_FAULT_STABLE_TIMEOUT + 1 &&
+                    TRIG_FAULT_NO_SHUTTER == TRIG_FAULT_STABLE_TIMEOUT + 2,
+                "the trigger's faults map onto the rig's in order");
+  if (f < TRIG_FAULT_STABLE_TIMEOUT || f > TRIG_FAULT_NO_SHUTTER) return;
+  raiseFault((Fault)(FAULT_STABLE_TIMEOUT + (f - TRIG_FAULT_STABLE_TIMEOUT)));
 }
 
 void Rig::onShot(const ShotRecord& shot) {
@@ -241,14 +239,27 @@ void Rig::applyMotorModel(const MotorModel& m) {
   settings_.set(KEY_MOTOR_TAU, m.tau_ms);
 }
 
-ErrorCode Rig::applySpeed(int32_t mmps) {
+// Whether a command that moves the rod or starts a sequence may run now: not with a latched fault,
+// not during TUNE, and (`idle_trigger`) not while a shot sequence runs.
+ErrorCode Rig::mayStart(bool idle_trigger) const {
+  if (fault_latched_) return ERR_FAULT;
+  if ((idle_trigger && !trig_.idle()) || tune_.running()) return ERR_BUSY;
+  return ERR_NONE;
+}
+
+// Whether the rig may go to `mmps` now (SPEED, SET speed and the legacy line alike).
+ErrorCode Rig::checkSpeed(int32_t mmps) const {
   if (mmps > settings_.get(KEY_MAX_SPEED)) return ERR_OUT_OF_RANGE;
   if (mmps > 0 && fault_latched_) return ERR_FAULT;
-  if (tune_.running()) {
-    // A host that asks for speed 0 wants the motor off: that ends the test, like STOP.
-    if (mmps > 0) return ERR_BUSY;
-    action_ = ACT_STOP;
-  }
+  if (mmps > 0 && tune_.running()) return ERR_BUSY;
+  return ERR_NONE;
+}
+
+ErrorCode Rig::applySpeed(int32_t mmps) {
+  const ErrorCode e = checkSpeed(mmps);
+  if (e != ERR_NONE) return e;
+  // A host that asks for speed 0 during TUNE wants the motor off: that ends the test, like STOP.
+  if (tune_.running()) action_ = ACT_STOP;
   settings_.set(KEY_SPEED, mmps);
   ctrl_.setTarget(mmps, ctrl_.targetCcw());
   // A shot waiting for a speed that is no longer coming would keep the focus line on until its
@@ -288,9 +299,7 @@ ErrorCode Rig::doLegacy(Request& req, LineWriter& out) {
     const uint32_t umps = (r / 1000u) * kSlotArcUm + (r % 1000u) * kSlotArcUm / 1000u;
     speed = (int32_t)((umps + 500u) / 1000u);
   }
-  if (speed > settings_.get(KEY_MAX_SPEED)) return ERR_OUT_OF_RANGE;
-  if (speed > 0 && fault_latched_) return ERR_FAULT;
-  if (speed > 0 && tune_.running()) return ERR_BUSY;
+  if ((e = checkSpeed(speed)) != ERR_NONE) return e;
   settings_.set(KEY_DELAY, delay);
   settings_.set(KEY_VREF, vref);
   settings_.set(KEY_PULSE_RATE, rate);
@@ -365,6 +374,7 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
   if (nargs < (args & 15) || nargs > (args >> 4)) return ERR_ARG_COUNT;
   out.putP(BM_PSTR("OK")).fieldP(commandName(cmd));
 
+  ErrorCode e;
   switch (cmd) {
     case CMD_PING:
       return ERR_NONE;
@@ -388,8 +398,7 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
       } else {
         return ERR_BAD_ARGUMENT;
       }
-      if (fault_latched_) return ERR_FAULT;
-      if (tune_.running()) return ERR_BUSY;
+      if ((e = mayStart(false)) != ERR_NONE) return e;
       // Reversing passes through zero: an armed shot could only wait for its timeout.
       if (ccw != ctrl_.targetCcw() && !trig_.idle()) action_ = ACT_ABORT;
       ctrl_.setTarget(ctrl_.targetMmps(), ccw);
@@ -399,11 +408,9 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
     case CMD_ARM: {
       int32_t shots = settings_.get(KEY_SHOTS);
       if (nargs == 1) {
-        ErrorCode e = Settings::parse(KEY_SHOTS, arg1, &shots);
-        if (e != ERR_NONE) return e;
+        if ((e = Settings::parse(KEY_SHOTS, arg1, &shots)) != ERR_NONE) return e;
       }
-      if (fault_latched_) return ERR_FAULT;
-      if (!trig_.idle() || tune_.running()) return ERR_BUSY;
+      if ((e = mayStart(true)) != ERR_NONE) return e;
       if (ctrl_.targetMmps() <= 0) return ERR_BAD_STATE;
       action_ = ACT_ARM;
       action_shots_ = (uint16_t)shots;
@@ -454,8 +461,7 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
     }
     case CMD_TUNE:
       // From rest only, with the trigger idle; 0.3 m/s of max_speed leaves the test its two levels.
-      if (fault_latched_) return ERR_FAULT;
-      if (!trig_.idle() || tune_.running()) return ERR_BUSY;
+      if ((e = mayStart(true)) != ERR_NONE) return e;
       if (ctrl_.targetMmps() > 0 || ctrl_.duty() > 0 || tach_.speedMmps() > 0 ||
           settings_.get(KEY_MAX_SPEED) < 300 || settings_.get(KEY_MAX_DUTY) == 0) {
         return ERR_BAD_STATE;

@@ -98,6 +98,8 @@ class Rig : private TriggerListener {
   void handleLine(char* line);
   ErrorCode dispatch(Request& req, LineWriter& out);
   ErrorCode doSetKey(SettingKey k, const char* text, LineWriter& out);
+  ErrorCode mayStart(bool idle_trigger) const;
+  ErrorCode checkSpeed(int32_t mmps) const;
   ErrorCode applySpeed(int32_t mmps);
   ErrorCode doLegacy(Request& req, LineWriter& out);
   void applySettings();
