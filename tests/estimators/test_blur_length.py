@@ -287,3 +287,73 @@ def test_on_the_varied_rig_the_dots_own_size_ellipticity_and_tilt_do_not_move_th
     # Revision 2's round-dot fit follows the print: more than a pixel either way.
     assert min(err_round["1 % along"], err_round["8° about x"]) > 0.8, err_round
     assert max(err_round["1 % across"], err_round["8° about y"]) < -0.8, err_round
+
+
+def _phone_isp(image, sharpen=0.9, quality=80):
+    """A phone's ISP after the tone curve: an unsharp mask, then JPEG."""
+    f = image.astype(np.float32)
+    f = f + sharpen * (f - cv2.GaussianBlur(f, (0, 0), 1.2))
+    return _jpeg(np.clip(np.round(f), 0, 255).astype(np.uint8), quality)
+
+
+def test_strong_flicker_under_a_camera_that_exposes_for_its_own_time_is_read_within_half_a_pixel():
+    # 85 % flicker, 20 ms of rolling shutter over 1600 rows, sharpening and JPEG 80; the camera
+    # exposed for 1/55 or 1/66 s where the estimator assumes 1/60 s (a phone picks its own), in
+    # 100 or 120 Hz light. The flicker's periods per exposure (1.5-2.2) are read off the smear's
+    # ramps; revision 3 fitted the assumed 5/3 or 2 periods and erred by up to 5.4 px here
+    # (RMS 2.9 px).
+    errors = []
+    for exposure_s, hz in ((1 / 55, 100.0), (1 / 66, 100.0), (1 / 55, 120.0)):
+        scene = DEFAULT_SCENE.replace(flicker_depth=0.85, flicker_hz=hz, exposure_s=exposure_s,
+                                      rolling_shutter_line_s=20e-3 / 1600)
+        for i, v in enumerate((0.6, 0.8, 1.0)):
+            f = render_frame(v, seed=70 + i, scene=scene)
+            r = EST.measure(_phone_isp(f.image))
+            assert r.measurable, r.reason
+            errors.append(r.value - f.blur_px)
+            if r.details.get("flicker_cycles_read"):
+                assert r.details["flicker_cycles"] == pytest.approx(hz * exposure_s, abs=0.12)
+    assert np.sqrt(np.mean(np.square(errors))) <= 0.5, errors
+    assert np.abs(errors).max() <= 1.0, errors
+
+
+def test_strong_flicker_at_the_assumed_exposure_keeps_the_candidates_product():
+    # The ramps' reading agrees with 100 Hz x 1/60 s: the exact product is fitted, not the reading.
+    scene = DEFAULT_SCENE.replace(flicker_depth=0.85, rolling_shutter_line_s=20e-3 / 1600)
+    f = render_frame(0.9, seed=3, scene=scene)
+    r = EST.measure(_phone_isp(f.image))
+    assert r.details["flicker_cycles_read"] is False
+    assert r.details["flicker_cycles"] == pytest.approx(100.0 / 60.0)
+    assert abs(r.value - f.blur_px) <= 0.5
+
+
+def test_a_reading_of_the_flicker_periods_is_limited_to_plausible_exposures():
+    # Harsh frames (soft lens, noise) under 85 % flicker at 100 Hz, exposed for 1/66 s: 1.52
+    # periods. The ramps of these short smears read below 1.3 periods, an exposure over 22 % short
+    # of the assumed 1/60 s; `exposure_tolerance` = 0.2 limits the reading to 1/75-1/50 s, so it is
+    # clamped to 100 Hz x 1/75 s = 1.33 periods (the reading is kept in details): -0.34 and -0.21 px.
+    # Used unbounded the reading errs -0.94 and -0.43 px.
+    scene = HARSH_SCENE.replace(flicker_depth=0.85, flicker_hz=100.0, exposure_s=1 / 66,
+                                rolling_shutter_line_s=20e-3 / 1600)
+    unbounded = get_estimator("blur-length", exposure_tolerance=None)
+    errors, errors_unbounded = [], []
+    for v, seed in ((0.4, 30), (0.15, 50)):
+        f = render_frame(v, seed=seed, scene=scene)
+        image = _phone_isp(f.image, quality=75)
+        r, ru = EST.measure(image), unbounded.measure(image)
+        assert r.measurable and ru.measurable, (r.reason, ru.reason)
+        assert r.details["flicker_cycles_unbounded"] < 1.3
+        assert ru.details["flicker_cycles"] == pytest.approx(r.details["flicker_cycles_unbounded"])
+        assert r.details["flicker_cycles_read"] is True
+        assert r.details["flicker_cycles"] == pytest.approx(100.0 / 60.0 * 0.8)
+        errors.append(r.value - f.blur_px)
+        errors_unbounded.append(ru.value - f.blur_px)
+    assert np.abs(errors).max() <= 0.4, (errors, errors_unbounded)
+    assert np.abs(errors).max() < np.abs(errors_unbounded).max(), (errors, errors_unbounded)
+
+
+def test_exposure_tolerance_is_checked():
+    assert get_estimator("blur-length").params()["exposure_tolerance"] == 0.2
+    for bad in (-0.1, 1.0, True, "x"):
+        with pytest.raises(ValueError, match="exposure_tolerance"):
+            get_estimator("blur-length", exposure_tolerance=bad)

@@ -7,8 +7,9 @@ import math
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
-__all__ = ["Indicator", "ElidedLabel", "guard_wheel", "rig_indicators", "EstimatorChooser", "image_view", "fmt", "fmt_eta", "plain_units", "read_only_table",
-           "append_row"]
+__all__ = ["Indicator", "ElidedLabel", "guard_wheel", "rig_indicators", "EstimatorChooser", "image_view",
+           "fmt", "fmt_eta", "plain_units", "key_above", "read_only_table", "append_row",
+           "distinct_names"]
 
 _COLOURS = {"ok": "#1b8a3a", "warn": "#c27c00", "bad": "#c00000", "off": "#808080", "info": "#1f5fbf"}
 
@@ -39,8 +40,9 @@ class ElidedLabel(QtWidgets.QLabel):
     drawn cut with "…" (``text()`` stays whole; the tooltip shows it). A plain QLabel's size hint
     is its whole text, so one long file name widened the window by 500 px."""
 
-    def __init__(self, text: str = "", parent=None):
+    def __init__(self, text: str = "", parent=None, mode=QtCore.Qt.ElideMiddle):
         super().__init__(text, parent)
+        self.mode = mode  # ElideMiddle keeps a path's both ends; ElideRight a reading's start
         self.setSizePolicy(QtWidgets.QSizePolicy.Ignored, QtWidgets.QSizePolicy.Preferred)
         self.setToolTip(text)
 
@@ -59,9 +61,25 @@ class ElidedLabel(QtWidgets.QLabel):
 
         painter = QtGui.QPainter(self)
         rect = self.contentsRect()
-        shown = self.fontMetrics().elidedText(self.text(), QtCore.Qt.ElideMiddle, rect.width())
+        shown = self.fontMetrics().elidedText(self.text(), self.mode, rect.width())
         painter.setPen(self.palette().color(self.foregroundRole()))
         painter.drawText(rect, int(self.alignment() | QtCore.Qt.AlignVCenter), shown)
+
+
+def distinct_names(paths) -> list[str]:
+    """Short names that tell ``paths`` apart: the file name, with as many parent folders as it
+    takes to differ from every other path's (``0.2/1.jpg`` and ``0.4/1.jpg``, not two ``1.jpg``)."""
+    from pathlib import PurePath
+
+    parts = [PurePath(p).parts for p in paths]
+    names = []
+    for i, mine in enumerate(parts):
+        depth = 1
+        while depth < len(mine) and any(
+                j != i and other[-depth:] == mine[-depth:] and other != mine for j, other in enumerate(parts)):
+            depth += 1
+        names.append("/".join(mine[-depth:]))
+    return names
 
 
 def rig_indicators(s) -> dict:
@@ -156,7 +174,69 @@ def fmt_eta(seconds) -> str:
 def plain_units(plot) -> None:
     """Keep axis units as written (m/s, px): no automatic mm/s or mpx rescaling."""
     for name in ("left", "bottom"):
-        plot.getAxis(name).enableAutoSIPrefix(False)
+        axis = plot.getAxis(name)
+        axis.enableAutoSIPrefix(False)
+        # pyqtgraph 0.14's enableAutoSIPrefix(False) still applies the prefix of the range at that
+        # moment (a duty strip added later showed "rig time (ms)" with 130000 for 130 s): undo it.
+        if axis.autoSIPrefixScale != 1.0 or axis.labelUnitPrefix:
+            axis.autoSIPrefixScale, axis.labelUnitPrefix = 1.0, ""
+            axis._updateLabel()
+
+
+class _KeyAbove(QtCore.QObject):
+    """Keeps a legend above its plot's data as the view resizes: as many columns as fit the
+    width (never wider than the view, which would push the data out of it), its row as tall as
+    the rows it then needs."""
+
+    def __init__(self, view, plot, legend):
+        super().__init__(view)
+        self.plot, self.legend = plot, legend
+        view.installEventFilter(self)
+        self.fit(view.width())
+
+    def eventFilter(self, obj, event):
+        if event.type() == QtCore.QEvent.Resize:
+            self.fit(event.size().width())
+        return False
+
+    def fit(self, width: float) -> None:
+        legend, layout = self.legend, self.legend.layout
+        room = width - self.plot.getAxis("left").width() - 6
+        columns = max(1, len(legend.items))
+        while True:
+            legend.setColumnCount(columns)
+            layout.invalidate()
+            if columns == 1 or layout.effectiveSizeHint(QtCore.Qt.MinimumSize).width() <= room:
+                break
+            columns -= 1
+        legend.updateGeometry()
+        self.plot.layout.setRowFixedHeight(0, layout.effectiveSizeHint(QtCore.Qt.PreferredSize).height())
+
+
+_KEY_SPACING = 12  # px between a key's columns
+
+
+def key_above(view, items, plot=None):
+    """A plot's legend in a row of its own above the data (in the title's place), never over the
+    curves: a legend inside the view covers data whatever corner it sits in once the dock is short.
+
+    ``view``: the widget showing the plot, a :class:`pyqtgraph.PlotWidget` or (with ``plot``,
+    the :class:`pyqtgraph.PlotItem` in it) a ``GraphicsLayoutWidget`` as wide as the plot;
+    ``items``: the named plot items (their ``name()`` is the label), in order. Returns the
+    :class:`pyqtgraph.LegendItem`.
+    """
+    plot = plot if plot is not None else view.getPlotItem()
+    legend = pg.LegendItem(colCount=len(items), verSpacing=-6, horSpacing=_KEY_SPACING,
+                           labelTextSize="8pt")
+    legend.layout.setContentsMargins(2, 0, 2, 0)  # its row is height taken from the data
+    plot.layout.removeItem(plot.titleLabel)  # the title is unused: its row holds the key
+    plot.titleLabel.setVisible(False)
+    legend.setParentItem(plot)
+    for item in items:
+        legend.addItem(item, item.name())
+    plot.layout.addItem(legend, 0, 1)
+    legend.fitter = _KeyAbove(view, plot, legend)
+    return legend
 
 
 def read_only_table(columns, *, rows_selectable: bool = True) -> QtWidgets.QTableWidget:

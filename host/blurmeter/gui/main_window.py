@@ -9,6 +9,7 @@ halts the motor at once; every stop of the window goes through :class:`~.stop.St
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 from PySide6 import QtCore, QtGui, QtWidgets
@@ -17,12 +18,13 @@ from ..imageio import is_image_path
 from ._widgets import Indicator, fmt, guard_wheel, rig_indicators
 from .calibration_panel import CalibrationPanel
 from .camera_panel import CameraPanel
+from .help import build_help_menu
 from .log_panel import LogPanel
 from .pipeline_panel import PipelinePanel
 from .presenters.analysis import AnalysisPresenter
 from .presenters.camera import CameraPresenter
 from .presenters.rig import RigPresenter
-from .presenters.session import SessionPresenter
+from .presenters.session import SessionPresenter, folder_label
 from .rig_panel import RigPanel
 from .session_panel import SessionPanel
 from .stop import StopController
@@ -41,6 +43,11 @@ _LAYOUT_VERSION = 1
 class MainWindow(QtWidgets.QMainWindow):
     """The operator's window.
 
+    Signals
+    -------
+    first_painted()
+        The window was painted for the first time (on X: after the server mapped it).
+
     Parameters
     ----------
     settings : QSettings, optional
@@ -49,9 +56,12 @@ class MainWindow(QtWidgets.QMainWindow):
         Replaces :func:`blurmeter.rig.open_rig` (tests).
     """
 
+    first_painted = QtCore.Signal()
+
     def __init__(self, settings: QtCore.QSettings | None = None, rig_opener=None, parent=None):
         super().__init__(parent)
-        _preload_worker_modules()
+        self._preload: threading.Thread | None = None
+        self._painted = False
         self.setWindowTitle("blurmeter")
         self.setAcceptDrops(True)
         self.settings = settings or QtCore.QSettings("blurmeter", "blurmeter-gui")
@@ -100,8 +110,9 @@ class MainWindow(QtWidgets.QMainWindow):
         self.docks["rig"].raise_()
         self.docks["calibration"].raise_()
         # Default split: the live views get most of the height, the calibration a strip below.
-        self.resizeDocks([self.docks["calibration"]], [290], QtCore.Qt.Vertical)
-        self.resizeDocks([self.docks["rig"], self.docks["pipeline"]], [560, 330], QtCore.Qt.Horizontal)
+        self.resizeDocks([self.docks["calibration"]], [270], QtCore.Qt.Vertical)
+        # At 1280 px wide the camera keeps ~520 px between the Rig and Pipeline columns.
+        self.resizeDocks([self.docks["rig"], self.docks["pipeline"]], [450, 300], QtCore.Qt.Horizontal)
 
         for panel in (self.camera_panel, self.rig_panel, self.pipeline_panel, self.session_panel,
                       self.calibration_panel):
@@ -111,6 +122,13 @@ class MainWindow(QtWidgets.QMainWindow):
         self._build_status()
         self._wire()
         self._restore()
+        from . import _analysis_process
+
+        if _analysis_process.MODE_WARNING:
+            self.log_panel.add("gui", "warning", _analysis_process.MODE_WARNING)
+        # The worker processes start once the window is on screen (starting them competes with
+        # the window for the CPU); a frame analysed before that starts them itself.
+        self.first_painted.connect(_analysis_process.warm_up)
 
         self.display_timer = QtCore.QTimer(self)
         self.display_timer.setInterval(int(1000 / DISPLAY_HZ))
@@ -136,13 +154,15 @@ class MainWindow(QtWidgets.QMainWindow):
         self.save_model_action.triggered.connect(self.calibration_panel.save_model_dialog)
         self.screenshot_action = A("Save window &picture…", self)
         self.screenshot_action.triggered.connect(self._screenshot_dialog)
-        self.quit_action = A("&Quit", self, shortcut=QtGui.QKeySequence.Quit)
+        # Ctrl+Q everywhere: the platform's standard Quit key is empty on some (X11 without a desktop).
+        self.quit_action = A("&Quit", self, shortcut=QtGui.QKeySequence("Ctrl+Q"))
         self.quit_action.triggered.connect(self.close)
         self.connect_action = A("&Connect", self, shortcut=QtGui.QKeySequence("Ctrl+K"))
         self.connect_action.triggered.connect(self.rig_panel.connect_to_port)
         self.disconnect_action = A("&Disconnect", self)
         self.disconnect_action.triggered.connect(self.rig.disconnect_rig)
         self.capture_action = A("Ca&pture", self, shortcut=QtGui.QKeySequence("Ctrl+Space"))
+        self.capture_action.setToolTip("Take one shot and analyse it (the camera panel's Capture)")
         self.capture_action.triggered.connect(self.camera.capture)
         self.reset_layout_action = A("&Reset layout", self)
         self.reset_layout_action.triggered.connect(self.reset_layout)
@@ -171,8 +191,7 @@ class MainWindow(QtWidgets.QMainWindow):
             view.addAction(dock.toggleViewAction())
         view.addSeparator()
         view.addAction(self.reset_layout_action)
-        help_ = bar.addMenu("&Help")
-        help_.addAction("&About blurmeter", self._about)
+        build_help_menu(self, bar.addMenu("&Help"))
 
         tools = QtWidgets.QToolBar("STOP", self)
         tools.setObjectName("toolbar-stop")
@@ -227,6 +246,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.camera.closed.connect(lambda: self.camera_panel.camera_state.set("NO CAMERA", "off"))
         self.rig.connected.connect(self._rig_connected)
         self.session.calibration_data.connect(self._calibration_data)
+        self.session.capture.connect(self._show_capture)
         self.session.opened.connect(self._remember_session)
         self.camera.opened.connect(lambda spec: self._maybe_autostart())
         self.stop_control.said.connect(lambda text: self.statusBar().showMessage(text, 8000))
@@ -255,6 +275,12 @@ class MainWindow(QtWidgets.QMainWindow):
         if self._autostart and self.rig.driver is not None and self.camera.camera is not None:
             self._autostart = False
             self.session_panel.run()
+
+    def _show_capture(self, row) -> None:
+        # The newest capture of a running session goes to the analysis as it arrives, not at
+        # the next display tick (a burst is coalesced by the analysis worker).
+        if self.session.running and row.get("path"):
+            self.analysis.open_image(row["path"], t_frame=row.get("t_frame"), label=folder_label(row))
 
     def _calibration_data(self, folder, pipeline, estimator) -> None:
         self.calibration_panel.set_session(folder, pipeline=pipeline, estimator=estimator)
@@ -407,6 +433,25 @@ class MainWindow(QtWidgets.QMainWindow):
         dialogs.inform(self, "About blurmeter", f"blurmeter {__version__}<br>"
                        "Motion blur against known velocity (MAPE–ROPE–MAQ).")
 
+    def preload_soon(self) -> None:
+        """Import, in a thread, what the workers would first import in the middle of a session
+        (:func:`_preload_worker_modules`); started once the window is on screen, so the ~1 s of
+        scipy and matplotlib no longer delays the window (``blurmeter gui`` calls it; pictures
+        and tests need not)."""
+        if self._preload is None:
+            self._preload = threading.Thread(target=_preload_worker_modules, name="gui-preload",
+                                             daemon=True)
+            if self._painted:
+                self._preload.start()
+            else:  # not before the window is on screen: the import would hold the lock meanwhile
+                self.first_painted.connect(self._preload.start)
+
+    def paintEvent(self, event) -> None:
+        super().paintEvent(event)
+        if not self._painted:
+            self._painted = True
+            self.first_painted.emit()
+
     def close_without_asking(self) -> bool:
         """Close now, stopping what runs (``--screenshot`` runs, signals): no question asked."""
         self._ask_on_close = False
@@ -438,6 +483,8 @@ class MainWindow(QtWidgets.QMainWindow):
             self.rig.shutdown()          # HALT again + close the driver
             self.analysis.shutdown()
             self.calibration_panel.shutdown()
+            if self._preload is not None and self._preload.is_alive():
+                self._preload.join(30.0)  # never end the interpreter in the middle of an import
         super().closeEvent(event)
 
 
@@ -447,8 +494,9 @@ def _preload_worker_modules() -> None:
     A first import in a worker thread (scipy.stats for the marker-offset references the
     calibration panel judges captures with, matplotlib for the session's calibration figure)
     holds the GIL through its extension modules' set-up: the event loop stood still for up to
-    ~200 ms at the first capture (bench/gui_latency.py). At start-up the same ~1 s is paid once,
-    before anything is live.
+    ~200 ms at the first capture (bench/gui_latency.py). Paid once instead, in a thread started
+    when the window is on screen (:meth:`MainWindow.preload_soon`): before this, the same ~1 s
+    (far more on a loaded machine) delayed the window itself (bench/gui_startup.py).
     """
     import matplotlib
 

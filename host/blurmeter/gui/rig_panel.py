@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
-from ._widgets import Indicator, fmt, plain_units, rig_indicators
+from ._widgets import ElidedLabel, Indicator, fmt, plain_units, rig_indicators
 
 __all__ = ["RigPanel", "SIMULATED_PORTS"]
 
@@ -20,6 +21,11 @@ __all__ = ["RigPanel", "SIMULATED_PORTS"]
 SIMULATED_PORTS = ("sim://?speedup=20", "simavr://")
 #: Redraw rate of the speed plot (the window's display timer runs at 30 Hz).
 PLOT_HZ = 10
+#: Below this height of the plot area (px) only the speed plot is drawn, not the duty strip.
+DUTY_MIN_PLOTS_PX = 220
+#: Samples drawn per trace: about one per pixel of the plot's width (a redraw's cost grows
+#: with the points; 1500 cost the GUI thread ~15 ms a redraw, bench/gui_latency.py --profile).
+PLOT_POINTS = 600
 
 
 def serial_ports() -> list[tuple[str, str]]:
@@ -61,6 +67,8 @@ class RigPanel(QtWidgets.QWidget):
         self.speed.setSuffix(" m/s")
         self.direction = QtWidgets.QComboBox()
         self.direction.addItems(["CW", "CCW"])
+        self.direction.setToolTip("Direction the rod turns, sent with Set speed (the protocol's DIR; "
+                                  "a change while moving ramps to 0 first)")
         self.speed_button = QtWidgets.QPushButton("Set speed")
         self.delay = QtWidgets.QDoubleSpinBox()
         self.delay.setRange(0.0, 60000.0)
@@ -70,6 +78,7 @@ class RigPanel(QtWidgets.QWidget):
         self.shots = QtWidgets.QSpinBox()
         self.shots.setRange(1, 1000)
         self.shots.setPrefix("× ")
+        self.shots.setToolTip("Shots Arm takes: one per beam break")
         self.arm_button = QtWidgets.QPushButton("Arm")
         self.fire_button = QtWidgets.QPushButton("Fire")
         self.stop_button = QtWidgets.QPushButton("Ramp down")
@@ -92,7 +101,7 @@ class RigPanel(QtWidgets.QWidget):
         self.stable = Indicator("UNSTABLE", "off")
         self.trigger = Indicator("IDLE", "off")
         self.fault = Indicator("—", "off")
-        self.readout = QtWidgets.QLabel("—")
+        self.readout = ElidedLabel("—", mode=QtCore.Qt.ElideRight)
         self.problem = QtWidgets.QLabel("")
         self.problem.setWordWrap(True)
         self.problem.setStyleSheet("color: #c00000")
@@ -133,20 +142,29 @@ class RigPanel(QtWidgets.QWidget):
         states = QtWidgets.QHBoxLayout()
         for w in (self.stable, self.trigger, self.fault):
             states.addWidget(w)
-        states.addStretch(1)
+        states.addWidget(self.readout, 1)  # one line with the indicators: room for the plot
 
         self.plots = pg.GraphicsLayoutWidget()
         self.plots.setBackground("w")
-        self.plots.setMinimumHeight(240)
+        self.plots.setMinimumHeight(120)
         self.speed_plot = self.plots.addPlot(row=0, col=0)
         self.speed_plot.setLabel("left", "speed", units="m/s")
         self.speed_plot.showGrid(x=True, y=True, alpha=0.25)
-        self.speed_plot.addLegend(offset=(8, 8))
-        self.duty_plot = self.plots.addPlot(row=1, col=0)
-        self.duty_plot.setLabel("left", "PWM duty")
+        # The key above the plot, not a legend box inside it: the trace runs along the top
+        # once the rod is up to speed, where the box covered it.
+        self.speed_plot.setTitle(
+            "<span style='color:#1f5fbf'>━ measured</span> &nbsp; "
+            "<span style='color:#1b8a3a'>╌ target</span> &nbsp; "
+            "<span style='color:#1b8a3a; background:#c8e6cf'>&nbsp;&nbsp;&nbsp;</span> ± tolerance "
+            "(stable band)", size="9pt", color="#333333")
+        self.duty_plot = pg.PlotItem()  # placed by _show_duty
+        self.duty_plot.setLabel("left", "duty")
         self.duty_plot.setLabel("bottom", "rig time", units="s")
         self.duty_plot.setXLink(self.speed_plot)
-        self.duty_plot.setMaximumHeight(130)
+        self.duty_plot.getAxis("left").setTicks([[(0, "0"), (255, "255")]])
+        self._duty_shown = None
+        self._show_duty(True)
+        self.plots.installEventFilter(self)
         self.duty_plot.setYRange(0, 255)
         plain_units(self.speed_plot)
         plain_units(self.duty_plot)
@@ -154,15 +172,17 @@ class RigPanel(QtWidgets.QWidget):
         self.band_hi = pg.PlotCurveItem(pen=pg.mkPen(None))
         self.band = pg.FillBetweenItem(self.band_lo, self.band_hi, brush=pg.mkBrush(27, 138, 58, 50))
         self.speed_plot.addItem(self.band)
-        self.target_curve = self.speed_plot.plot(pen=pg.mkPen("#1b8a3a", width=2, style=QtCore.Qt.DashLine),
-                                                 name="target")
-        self.measured_curve = self.speed_plot.plot(pen=pg.mkPen("#1f5fbf", width=2), name="measured")
+        self.target_curve = self.speed_plot.plot(pen=pg.mkPen("#1b8a3a", width=2, style=QtCore.Qt.DashLine))
+        self.measured_curve = self.speed_plot.plot(pen=pg.mkPen("#1f5fbf", width=2))
         self.duty_curve = self.duty_plot.plot(pen=pg.mkPen("#888888", width=1.5), stepMode=None)
 
+        # Tight spacing: at 1280x720 the Rig dock is ~320 px high and the plot needs its share.
+        grid.setVerticalSpacing(3)
         lay = QtWidgets.QVBoxLayout(self)
+        lay.setContentsMargins(4, 4, 4, 4)
+        lay.setSpacing(4)
         lay.addLayout(grid)
         lay.addLayout(states)
-        lay.addWidget(self.readout)
         lay.addWidget(self.problem)
         lay.addWidget(self.plots, 1)
 
@@ -181,6 +201,26 @@ class RigPanel(QtWidgets.QWidget):
         rig.disconnected.connect(lambda why: self.show_state())
         self.fill_ports()
         self.show_state()
+
+    def _show_duty(self, on: bool) -> None:
+        """The duty strip under the speed plot, or (a short dock) the speed plot alone with the
+        time axis: two plots in ~100 px left neither readable."""
+        if on == self._duty_shown:
+            return
+        if on:
+            self.plots.addItem(self.duty_plot, row=1, col=0)
+            self.plots.ci.layout.setRowMaximumHeight(1, 80)
+        elif self._duty_shown is not None:
+            self.plots.removeItem(self.duty_plot)
+        self._duty_shown = on
+        axis = self.speed_plot.getAxis("bottom")
+        axis.setStyle(showValues=not on)  # one time axis: under the duty strip when it is shown
+        self.speed_plot.setLabel("bottom", "" if on else "rig time", units=None if on else "s")
+
+    def eventFilter(self, obj, event) -> bool:  # noqa: N802 - Qt's name
+        if obj is self.plots and event.type() == QtCore.QEvent.Resize:
+            self._show_duty(event.size().height() >= DUTY_MIN_PLOTS_PX)
+        return False
 
     def fill_ports(self) -> None:
         current = self.port.currentText()
@@ -254,10 +294,24 @@ class RigPanel(QtWidgets.QWidget):
         if key == self._drawn or not len(self.rig.samples) or now - self._drawn_at < 1 / PLOT_HZ:
             return
         self._drawn, self._drawn_at = key, now
-        t, target, measured, duty = self.rig.samples.window(self.window_s.value())
+        t, target, measured, duty = self.rig.samples.window(self.window_s.value(), PLOT_POINTS)
         tol = s.tolerance_mps
-        self.band_lo.setData(t, target - tol)
-        self.band_hi.setData(t, target + tol)
-        self.target_curve.setData(t, target)
+        # The target is a staircase: its corners draw the same line (and band) as every sample,
+        # at a fraction of the cost of a dashed, antialiased, filled 600-point path.
+        tc, yc = staircase_corners(t, target)
+        self.band_lo.setData(tc, yc - tol)
+        self.band_hi.setData(tc, yc + tol)
+        self.target_curve.setData(tc, yc)
         self.measured_curve.setData(t, measured)
         self.duty_curve.setData(t, duty)
+
+
+def staircase_corners(t: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The samples of a piecewise-constant trace where it changes (each change's last old and
+    first new sample) and its two ends: joined by straight lines they draw exactly the polyline
+    of all samples."""
+    if len(y) < 3:
+        return t, y
+    change = np.flatnonzero(y[1:] != y[:-1])
+    keep = np.unique(np.concatenate(([0, len(y) - 1], change, change + 1)))
+    return t[keep], y[keep]

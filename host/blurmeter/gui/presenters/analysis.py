@@ -28,11 +28,12 @@ from ...estimators import EstimatorError, EstimatorResult, get_estimator
 from ...imageio import read_image
 from ...overlay import render_overlay
 from ...pipeline import PRESETS, AnalysisResult, PipelineOptions
+from ...pipeline.options import ADDED_OPTIONS
 from .. import _analysis_process
 from ..workers import JobThread
 
 __all__ = ["AnalysisPresenter", "FrameResult", "maq_standard_error", "measure_image",
-           "model_estimator_note"]
+           "model_estimator_note", "model_options", "adopted_note"]
 
 
 @dataclass
@@ -41,8 +42,10 @@ class FrameResult:
 
     Attributes
     ----------
-    image : ndarray
-        The frame (grey or RGB uint8).
+    image : ndarray or None
+        The full frame when it was handed over in memory (:meth:`AnalysisPresenter.show_frame`);
+        None when it was read from ``meta["path"]`` by the analysis worker: the full frame never
+        travels back to the window, only ``display`` does.
     label : str
         Where it came from (file name, ``shot 12``, ``capture 3 @ 0.40 m/s``).
     result : AnalysisResult
@@ -59,6 +62,15 @@ class FrameResult:
         Whatever the source knows (e.g. the simulated rig's true speed).
     reading : EstimatorResult or None
         The chosen estimator's value, unit and verdict (for ``maq`` the image MAQ).
+    display : ndarray or None
+        The frame as drawn: thinned to at most :data:`DISPLAY_PX` on its long side, C-contiguous
+        uint8, made by the worker so that the GUI thread only wraps it in a QImage (no
+        decoding, scaling or level mapping there).
+    frame_shape : tuple
+        ``(height, width)`` of the full frame: the crop rectangle is drawn in its pixels.
+    adopted : dict
+        Options measured with the loaded model's value instead of the window's
+        (:func:`model_options`): ``{name: model value}``.
     """
 
     image: np.ndarray
@@ -70,6 +82,26 @@ class FrameResult:
     t_frame: float
     meta: dict = field(default_factory=dict)
     reading: EstimatorResult | None = None
+    display: np.ndarray | None = None
+    frame_shape: tuple = (0, 0)
+    adopted: dict = field(default_factory=dict)
+
+
+#: Longest side (px) of the frame as drawn: the camera view is smaller than this anyway.
+DISPLAY_PX = 800
+
+
+def display_image(image: np.ndarray, max_px: int = DISPLAY_PX) -> np.ndarray:
+    """``image`` as the camera panel draws it: every n-th pixel so that the long side is at most
+    ``max_px``, C-contiguous uint8 (16-bit frames scaled by their own maximum), so that
+    pyqtgraph wraps it in a QImage without a level-mapping pass on the GUI thread."""
+    h, w = image.shape[:2]
+    step = max(1, -(-max(h, w) // max_px))
+    thin = image[::step, ::step]
+    if thin.dtype != np.uint8:
+        top = float(thin.max()) if thin.size else 0.0
+        thin = np.rint(thin.astype(np.float32) * (255.0 / top if top > 0 else 0.0)).clip(0, 255).astype(np.uint8)
+    return np.ascontiguousarray(thin)
 
 
 def maq_standard_error(result: AnalysisResult) -> float | None:
@@ -86,6 +118,36 @@ def model_estimator_note(model: CalibrationModel, estimator: str) -> str | None:
         return None
     return (f"the model was calibrated on {own} values, not {estimator} values: no estimate "
             f"(choose {own} in the pipeline panel, or load a {estimator} model)")
+
+
+def model_options(options: PipelineOptions, model: CalibrationModel | None):
+    """The options to measure with for ``model``: ``(options, adopted)``.
+
+    The options that exist only since later versions (``pipeline.options.ADDED_OPTIONS``)
+    take the model's recorded value (its legacy value when the model predates the option),
+    as ``blurmeter estimate`` measures with the model's own settings: a model made before a
+    default changed still gets its estimate. ``adopted`` names each option so changed,
+    ``{name: model value}``. Any other difference is left for the caller to refuse.
+    """
+    if model is None:
+        return options, {}
+    recorded = model.pipeline["options"]
+    wanted = {name: recorded.get(name, legacy) for name, legacy in ADDED_OPTIONS.items()}
+    adopted = {k: v for k, v in wanted.items() if getattr(options, k) != v}
+    if not adopted:
+        return options, {}
+    try:
+        return options.replace(**adopted), adopted
+    except (ValueError, TypeError):
+        return options, {}  # a damaged record: the differences refuse it by name
+
+
+def adopted_note(adopted: dict) -> str:
+    """What the window says when it measures with the model's own values of ``adopted``."""
+    parts = ", ".join(f"{k}={v}" for k, v in adopted.items())
+    return (f"measured with the model's {parts} (an option newer than the model, or whose "
+            "default changed; as 'blurmeter estimate' does); the pipeline panel's value is not used "
+            "for this model")
 
 
 def _estimator_for(name: str, options: PipelineOptions, model: CalibrationModel | None,
@@ -113,10 +175,14 @@ def measure_image(image, options: PipelineOptions, estimator: str, model: Calibr
     One :func:`blurmeter.measure` call (the MAQ pipeline always runs, for the overlay) and,
     with a model, :func:`blurmeter.estimate_with_model`: the window judges exactly as
     ``blurmeter estimate`` does (same checks, same ``measurability`` thresholds), so it never
-    shows a speed that ``estimate`` would refuse.
+    shows a speed that ``estimate`` would refuse. The options newer than the model take its
+    recorded values (:func:`model_options`), as in ``estimate``; the result's ``options`` say
+    what was measured.
     """
     from ...measurement import estimate_with_model, measure
 
+    if model is not None and model.estimator["name"] == estimator:
+        options = model_options(options, model)[0]
     m = measure(image, options, _estimator_for(estimator, options, model, params), pipeline=True,
                 measurability=measurability,
                 model=model if model is not None and model.estimator["name"] == estimator else None)
@@ -128,7 +194,12 @@ def measure_image(image, options: PipelineOptions, estimator: str, model: Calibr
     note = model_estimator_note(model, estimator)
     if note is not None:
         return m.analysis, reading, None, note
-    diffs = model.differences(options)
+    # An option the model predates has no record to compare: it was measured with its legacy
+    # value above (model_options), which is what the model was made with.
+    recorded = model.pipeline["options"]
+    met = {f"{part}.{name}" for name, legacy in ADDED_OPTIONS.items() for part in ("options", "crop")
+           if getattr(options, name) == recorded.get(name, legacy)}
+    diffs = [d for d in model.differences(options) if d[0] not in met]
     if diffs:
         names = ", ".join(d[0] for d in diffs[:4]) + (" ..." if len(diffs) > 4 else "")
         return m.analysis, reading, None, f"model made with other pipeline settings ({names}): no estimate"
@@ -143,11 +214,20 @@ def analyse_frame(image, label, options, model, t_frame, meta, estimator="maq", 
     ``image`` None: read it from ``path`` here (a big or corrupt file must not stall the window).
     The measurement is the one call to :func:`measure_image`.
     """
+    given = image
     if image is None:
         image = read_image(path)
     result, reading, estimate, note = measure_image(image, options, estimator, model, params)
-    overlay = render_overlay(result, scale=1 if max(result.crop_grey.shape, default=0) > 300 else 2)
-    return FrameResult(image, label, result, overlay, estimate, note, t_frame, dict(meta or {}), reading)
+    # No legend band in the image: the camera panel draws the legend in its own font.
+    overlay = render_overlay(result, scale=1 if max(result.crop_grey.shape, default=0) > 300 else 2,
+                             legend=False)
+    adopted = {k: getattr(result.options, k) for k in ADDED_OPTIONS
+               if getattr(result.options, k) != getattr(options, k)}
+    # A frame read here stays here: only the display copy goes back to the window (no 5 MB
+    # pickle through the pipe, no full-size image for the GUI thread to convert).
+    return FrameResult(given, label, result, np.ascontiguousarray(overlay), estimate, note, t_frame,
+                       dict(meta or {}), reading, display_image(image), tuple(image.shape[:2]),
+                       adopted)
 
 
 class AnalysisPresenter(QObject):
@@ -181,9 +261,9 @@ class AnalysisPresenter(QObject):
         self.model: CalibrationModel | None = None
         self.model_path: Path | None = None
         self.current: FrameResult | None = None
-        self._frame = None  # (image, label, t_frame, meta) of the last frame submitted
+        self._frame = None  # (image or None, path or None, label, t_frame, meta) last submitted
+        self._announced = None  # (model, adopted) last said through ``notice``: said once, not per frame
         self.worker = JobThread("analysis", self)
-        _analysis_process.warm_up()
         self.worker.done.connect(self._done)
         self.worker.failed.connect(self._failed)
 
@@ -191,7 +271,7 @@ class AnalysisPresenter(QObject):
     def show_frame(self, image: np.ndarray, label: str, *, t_frame: float | None = None,
                    meta: dict | None = None) -> None:
         """Analyse ``image`` with the current options and show it when done."""
-        self._frame = (image, label, time.perf_counter() if t_frame is None else t_frame, meta)
+        self._frame = (image, None, label, time.perf_counter() if t_frame is None else t_frame, meta)
         self._submit()
 
     def open_image(self, path, *, label: str | None = None, t_frame: float | None = None) -> None:
@@ -199,10 +279,8 @@ class AnalysisPresenter(QObject):
         stall the window; a bad file is reported through ``error``)."""
         path = Path(path)
         t0 = time.perf_counter() if t_frame is None else t_frame
-
-        self.worker.submit("open", _analysis_process.run, analyse_frame, None, label or path.name,
-                           self.options, self.model, t0, {"path": str(path)}, self.estimator,
-                           dict(self.estimator_params), str(path), coalesce=True)
+        self._frame = (None, str(path), label or path.name, t0, {"path": str(path)})
+        self._submit()
 
     def set_options(self, options: PipelineOptions) -> None:
         if options == self.options:
@@ -266,14 +344,18 @@ class AnalysisPresenter(QObject):
 
     # -- worker plumbing ----------------------------------------------------------------
     def _submit(self) -> None:
-        image, label, t_frame, meta = self._frame
+        # One tag for files and in-memory frames: the newest frame replaces a pending one.
+        image, path, label, t_frame, meta = self._frame
         self.worker.submit("frame", _analysis_process.run, analyse_frame, image, label, self.options,
                            self.model, t_frame, meta, self.estimator, dict(self.estimator_params),
-                           coalesce=True)
+                           path, coalesce=True)
 
     def _done(self, tag: str, fr: FrameResult) -> None:
         self.current = fr
-        self._frame = (fr.image, fr.label, fr.t_frame, fr.meta)
+        said = (id(self.model), tuple(sorted(fr.adopted.items())))
+        if fr.adopted and said != self._announced:
+            self.notice.emit(adopted_note(fr.adopted))
+        self._announced = said if fr.adopted else None
         self.analysed.emit(fr)
 
     def _failed(self, tag: str, exc: Exception) -> None:
