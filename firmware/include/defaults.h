@@ -27,15 +27,22 @@
 // and fault. 0 disables it.
 #define DEFAULT_WATCHDOG_MS 2000
 
-// Speed controller. Gains are in duty counts per m/s (kp, ff_gain) and per (m/s * s) (ki);
-// stored as thousandths.
-#define DEFAULT_KP_MILLI 40000          // 40 duty per m/s of error
-#define DEFAULT_KI_MILLI 60000          // 60 duty per (m/s * s)
-#define DEFAULT_FF_GAIN_MILLI 50000     // 50 duty per m/s of setpoint
-#define DEFAULT_FF_OFFSET_MILLI 8000    // 8 duty to overcome static friction
+// Speed controller: the motor model (motor_model.h; TUNE) gives the feed-forward. kp, ki, ff_gain
+// and ff_offset are firmware 0.2's PI loop and fixed feed-forward, stored for old hosts and unused.
+#define DEFAULT_KP_MILLI 0
+#define DEFAULT_KI_MILLI 0
+#define DEFAULT_FF_GAIN_MILLI 0
+#define DEFAULT_FF_OFFSET_MILLI 0
 #define DEFAULT_RAMP_MMPS_PER_S 500     // setpoint ramp 0.5 m/s per s
 #define DEFAULT_MAX_SPEED_MMPS MAX_SPEED_MMPS
 #define DEFAULT_MAX_DUTY PWM_MAX
+
+// Motor model without a TUNE record (firmware/lib/bm_core/motor_model.h, kDefaultMotorModel: the
+// tests check that the two agree): gain um/s per duty count, dead band counts, time constant ms
+// (0 = not known: the controller assumes the family's range, docs/firmware.md).
+#define DEFAULT_MOTOR_GAIN_UMPS 30000
+#define DEFAULT_MOTOR_DEADBAND 0
+#define DEFAULT_MOTOR_TAU_MS 0
 
 // Tachometer.
 #define DEFAULT_TACH_WINDOW TACH_MAX_WINDOW   // slots averaged (one revolution)

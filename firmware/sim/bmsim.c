@@ -4,7 +4,7 @@
  *
  *   plant   DC motor with inertia driven by the PWM pin (D5) through an H-bridge (IN1 D4, IN2 D12):
  *           v' = (vmax * u - v) / tau, u = signed PWM duty above a static-friction dead band,
- *           integrated every 100 us from the measured high time of the pin; the marker position
+ *           integrated every 100 us from the duty Timer0 gives the pin (OC0B); the marker position
  *           advances with v, and every slot of the 20-slot disk produces a beam-break pulse on D3
  *           at the exact cycle the position crosses it (optional jitter and glitch pulses).
  *   lcd     PCF8574 I2C backpack at 0x3F driving a modelled HD44780 (4-bit protocol, DDRAM), so
@@ -29,6 +29,9 @@
  *                          (0..1, averaged over ~20 ms), bridge direction (-1/0/+1), counters
  *   lcd                    print "LCD T |row0|row1|row2|row3|" (16x4 DDRAM offsets)
  *   reset                  reset the AVR (and stop the plant), like pressing the reset button
+ *   eeprom HEX             write raw bytes (hex pairs) into the EEPROM from address 0 (e.g. a
+ *                          TUNE record, motor_record.h), as a board that was tuned before; kept
+ *                          across resets, as simavr keeps the EEPROM (also --eeprom HEX)
  *   hang                   send the CPU into an endless loop (a firmware bug; the watchdog test)
  *   stackfree ADDR         print "K T free=N": SRAM bytes above ADDR (the end of the static data,
  *                          symbol _end) the stack has never touched since boot
@@ -75,6 +78,7 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "avr_eeprom.h"
 #include "avr_ioport.h"
 #include "avr_timer.h"
 #include "avr_twi.h"
@@ -276,28 +280,24 @@ static void oc1a_attach(void) {
                           NULL);
 }
 
-/* PWM: accumulate the high time of D5 so each plant step knows its exact duty. */
-static int pwm_level;
-static avr_cycle_count_t pwm_since, pwm_high_acc;
+/* ---------------------------------------------------------------- D5 = OC0B ----------------- */
+/* The motor PWM as the ATmega328P datasheet defines it, not simavr's pin: in fast PWM (the
+ * firmware's Timer0 mode) with COM0B1 set (TCCR0A bit 5) D5 is high for OCR0B + 1 of every 256
+ * counts, otherwise it shows PORTD5 (DDRD5 = 1). OCR0B is double-buffered in the PWM modes (a
+ * write takes effect at BOTTOM); simavr 1.6 applies it at once, so a write of a value the count
+ * has already passed (a duty of 2 -> 1 just after BOTTOM) skipped that period's compare match and
+ * left D5 high for the whole period: 1 ms of full drive, which the chip never gives (on the
+ * strongest family motor at 0.05 m/s, +42 % overshoot, depending only on when in the PWM period
+ * the firmware's write landed). The mean over a plant step is what the 20 ms average below needs;
+ * the buffer's delay (at most one 1.024 ms period) is left out. */
+#define REG_DDRD 0x2A
+#define REG_PORTD 0x2B
+#define REG_TCCR0A 0x44
+#define REG_OCR0B 0x48
 
-static void pwm_changed(struct avr_irq_t *irq, uint32_t value, void *param) {
-  int level = value ? 1 : 0;
-  if (level == pwm_level) return;
-  if (pwm_level) pwm_high_acc += avr->cycle - pwm_since;
-  pwm_since = avr->cycle;
-  pwm_level = level;
-}
-
-static double pwm_take_duty(avr_cycle_count_t step_start) {
-  avr_cycle_count_t now = avr->cycle;
-  avr_cycle_count_t high = pwm_high_acc;
-  if (pwm_level) high += now - pwm_since;
-  pwm_high_acc = 0;
-  pwm_since = now;
-  avr_cycle_count_t span = now - step_start;
-  if (span == 0) return pwm_level ? 1.0 : 0.0;
-  double d = (double)high / (double)span;
-  return d > 1.0 ? 1.0 : d;
+static double oc0b_duty(void) {
+  if (avr->data[REG_TCCR0A] & 0x20) return (avr->data[REG_OCR0B] + 1) / 256.0;
+  return (avr->data[REG_DDRD] & 0x20) && (avr->data[REG_PORTD] & 0x20) ? 1.0 : 0.0;
 }
 
 /* ---------------------------------------------------------------- plant --------------------- */
@@ -311,7 +311,6 @@ static struct {
   int dir;           /* -1, 0, +1 from IN1/IN2 */
   uint64_t edges;    /* beam-break edges generated */
   uint64_t glitches;
-  avr_cycle_count_t step_start;
 } plant;
 
 static int ldr_level;
@@ -367,7 +366,6 @@ static int motor_dir(void) {
 
 static void plant_reset(void) {
   memset(&plant, 0, sizeof(plant));
-  plant.step_start = avr->cycle;
 }
 
 /* One model step of STEP_US: the duty measured over the step just ended drives the speed for the
@@ -377,8 +375,7 @@ static avr_cycle_count_t last_step_cycle;
 static avr_cycle_count_t plant_step(struct avr_t *a, avr_cycle_count_t when, void *param) {
   const double dt = STEP_US * 1e-6;
   last_step_cycle = avr->cycle;
-  double duty = pwm_take_duty(plant.step_start);
-  plant.step_start = avr->cycle;
+  double duty = oc0b_duty();
   plant.duty += (duty - plant.duty) * (dt / 0.02);
   plant.dir = motor_dir();
 
@@ -721,7 +718,6 @@ static void drive_inputs(int button_pressed) {
 }
 
 static void start_timers(void) {
-  plant.step_start = avr->cycle;
   last_step_cycle = avr->cycle;
   avr_cycle_timer_register_usec(avr, STEP_US, plant_step, NULL);
   avr_cycle_timer_register_usec(avr, 100, uart_timer, NULL);
@@ -761,9 +757,6 @@ static void do_reset(void) {
   ldr_level = 0;
   lcd_reset();
   plant_reset();
-  pwm_level = 0;
-  pwm_high_acc = 0;
-  pwm_since = avr->cycle;
   for (unsigned i = 0; i < N_WATCHED; ++i) watched[i].level = 0;
   line_len = 0;
   inq_head = inq_tail = 0;
@@ -819,6 +812,29 @@ static int hexval(int c) {
   if (c >= '0' && c <= '9') return c - '0';
   if (c >= 'a' && c <= 'f') return c - 'a' + 10;
   if (c >= 'A' && c <= 'F') return c - 'A' + 10;
+  return -1;
+}
+
+/* Writes hex pairs into the EEPROM from address 0; -1 on a bad pair. */
+static int write_eeprom(const char *hex) {
+  uint8_t bytes[64];
+  uint32_t n = 0;
+  for (; hex[0] && hex[1] && n < sizeof(bytes); hex += 2) {
+    int hi = hexval(hex[0]), lo = hexval(hex[1]);
+    if (hi < 0 || lo < 0) return -1;
+    bytes[n++] = (uint8_t)(hi * 16 + lo);
+  }
+  if (hex[0]) return -1;
+  /* This simavr's AVR_IOCTL_EEPROM_SET is answered by no module: the bytes go into the EEPROM
+   * module's memory directly. */
+  for (avr_io_t *io = avr->io_port; io; io = io->next) {
+    if (io->kind && !strcmp(io->kind, "eeprom")) {
+      avr_eeprom_t *ee = (avr_eeprom_t *)io;
+      if (n > ee->size) return -1;
+      memcpy(ee->eeprom, bytes, n);
+      return 0;
+    }
+  }
   return -1;
 }
 
@@ -885,6 +901,8 @@ static void lockstep(void) {
       out("T1 %.3f wrap_in=%lld\n", t_us(), timer1_wrap_in());
     } else if (!strcmp(cmd, "hang")) {
       hang();
+    } else if (!strncmp(cmd, "eeprom ", 7)) {
+      if (write_eeprom(cmd + 7) < 0) out("E bad eeprom %s\n", cmd + 7);
     } else if (!strcmp(cmd, "reset")) {
       do_reset();
       out(". %.3f\n", t_us());
@@ -960,13 +978,14 @@ static void wait_for_client(double max_s) {
 static void usage(void) {
   fprintf(stderr,
           "usage: bmsim [--elf FILE] [--pty [--link PATH] [--no-wait] [--no-reset-on-open]] [--realtime]\n"
-          "             [--set KEY=VAL]...\n"
+          "             [--set KEY=VAL]... [--eeprom HEX]\n"
           "  default: lockstep mode, commands on stdin (see the comment at the top of bmsim.c)\n");
 }
 
 int main(int argc, char **argv) {
   const char *elf = "build/firmware/blurmeter.elf";
   const char *link_path = NULL;
+  const char *eeprom_hex = NULL;
   for (int i = 1; i < argc; ++i) {
     if (!strcmp(argv[i], "--elf") && i + 1 < argc) elf = argv[++i];
     else if (!strcmp(argv[i], "--pty")) pty_mode = 1;
@@ -974,6 +993,7 @@ int main(int argc, char **argv) {
     else if (!strcmp(argv[i], "--no-wait")) wait_client = 0;
     else if (!strcmp(argv[i], "--no-reset-on-open")) reset_on_open = 0;
     else if (!strcmp(argv[i], "--link") && i + 1 < argc) link_path = argv[++i];
+    else if (!strcmp(argv[i], "--eeprom") && i + 1 < argc) eeprom_hex = argv[++i];
     else if (!strcmp(argv[i], "--set") && i + 1 < argc) {
       if (set_param(argv[++i]) < 0) {
         fprintf(stderr, "bmsim: bad parameter %s\n", argv[i]);
@@ -1001,6 +1021,10 @@ int main(int argc, char **argv) {
   avr->frequency = (uint32_t)F_CPU_HZ;
   avr->log = 0;
   avr_load_firmware(avr, &fw);
+  if (eeprom_hex && write_eeprom(eeprom_hex) < 0) {
+    fprintf(stderr, "bmsim: bad --eeprom %s (hex pairs, at most 64 bytes)\n", eeprom_hex);
+    return 2;
+  }
   paint_sram();
   inq = malloc(inq_cap);
 
@@ -1023,8 +1047,6 @@ int main(int argc, char **argv) {
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ(watched[i].port),
                                           watched[i].bit),
                             pin_changed, &watched[i]);
-  avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_IOPORT_GETIRQ('D'), PIN_MOTOR_PWM),
-                          pwm_changed, NULL);
 
   oc1a_attach();
 

@@ -6,7 +6,9 @@ state of the modelled motor, disk and LCD. Run by ``make test-firmware`` (simavr
 always 0, so these checks are the verdict).
 
 All tests run the firmware with its default settings (defaults.h) against the default plant
-(bmsim.c: 5 m/s at full duty, 0.3 s time constant, 3 % static-friction dead band).
+(bmsim.c: 5 m/s at full duty, 0.3 s time constant, 3 % static-friction dead band). The ``rig``
+fixture's board has been tuned (the TUNE record of that plant in its EEPROM, simrig.HARNESS_TUNE),
+as issue 14 has a lab do once per motor; tests without a record say so.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from pathlib import Path
 import pytest
 
 import simrig
-from simrig import ROOT, SimRig
+from simrig import HARNESS_TUNE, ROOT, SimRig
 
 from blurmeter.rig.vectors import load_vectors
 
@@ -46,7 +48,7 @@ MIN_STACK_FREE = 128
 
 @pytest.fixture
 def rig():
-    r = SimRig()
+    r = SimRig(record=HARNESS_TUNE)
     r.boot()
     yield r
     r.close()
@@ -87,7 +89,7 @@ def test_banner_reset_cause_and_lcd_detected():
 
 
 def test_missing_lcd_is_detected_and_firmware_runs_on():
-    with SimRig(params={"lcd": 0}) as r:
+    with SimRig(params={"lcd": 0}, record=HARNESS_TUNE) as r:
         lines = r.boot()
         assert "#LCD,ABSENT" in lines
         for _ in range(20):
@@ -269,6 +271,37 @@ def test_step_up_from_slow_settles_no_later_than_before_issue_10(rig):
     assert top <= 0.5 * 1.10
     assert stable_s is not None and stable_s <= 13.2, stable_s
     assert not rig.find_line(r"^EVT,\d+,FAULT,", since)
+
+
+# The motor family of issue 14 (docs/firmware.md, "Motor family"; motor_family.h): gain in mm/s per
+# duty count, dead band in counts, time constant in s, as bmsim's vmax / dead / tau.
+FAMILY = {
+    "strong-free-fast": (30.0, 0.0, 0.3),
+    "weak-sticky-slow": (7.5, 40.0, 2.0),
+    "middle": (15.0, 20.0, 1.0),
+}
+
+
+@pytest.mark.parametrize("motor, speed", [("strong-free-fast", 0.05), ("weak-sticky-slow", 1.0),
+                                          ("middle", 0.2)])
+def test_family_motor_without_a_record_is_safe(motor, speed):
+    # Issue 14: with no motor model the firmware must still be safe on every motor of the family:
+    # overshoot of the TRUE speed <= 25 %, no false fault, turning. Protocol 2's fixed PI loop
+    # overshot 0.05 m/s by up to 500 % on the strong motors and faulted STALL while every
+    # 40-count motor spun up.
+    gain, dead, tau = FAMILY[motor]
+    with SimRig(params={"vmax": gain * (255 - dead) / 1000, "dead": dead / 255, "tau": tau}) as r:
+        r.boot()
+        since = r.t_us
+        assert r.request(f"SPEED,{speed:.3f}") == f"OK,SPEED,{speed:.3f}"
+        peak = 0.0
+        for i in range(20 * 50):
+            if i % 25 == 0:
+                r.send("PING")
+            r.run(20)
+            peak = max(peak, r.state()["v"])
+        assert speed * 0.5 < peak <= speed * 1.25, peak
+        assert not r.find_line(r"^EVT,\d+,FAULT,", since)
 
 
 def test_direction_ccw_drives_the_second_bridge_input(rig):

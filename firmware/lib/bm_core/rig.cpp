@@ -39,6 +39,12 @@ Rig::Rig(Hal& hal) : hal_(hal), trig_(hal) {
 
 void Rig::begin(uint32_t now_us) {
   settings_.loadDefaults();
+  tune_.abort();
+  // The motor model TUNE left in EEPROM, or the safe defaults (kDefaultMotorModel, defaults.h)
+  // that loadDefaults() has set; applySettings() below hands it to the controller.
+  MotorModel model;
+  const RecordStatus record = loadMotorRecord(hal_, &model);
+  if (record == RECORD_OK) applyMotorModel(model);
   tach_.reset();
   ctrl_.stopNow();
   gate_.reset();
@@ -52,6 +58,7 @@ void Rig::begin(uint32_t now_us) {
   last_rx_ms_ = 0;
   last_byte_ms_ = 0;
   stall_timing_ = false;
+  duty_high_ = false;
   have_pending_ = false;
   watchdog_tripped_ = false;
   fault_latched_ = false;
@@ -61,6 +68,9 @@ void Rig::begin(uint32_t now_us) {
   hal_.setFocus(false);
   hal_.setMotor(0, false);
   sendBanner();
+  // #TUNE goes out with the first poll(), after the glue's own boot lines (#RESET, #LCD), which
+  // hosts expect right after the banner.
+  record_info_ = (uint8_t)(record + 1);
   refreshStatus();
 }
 
@@ -76,13 +86,25 @@ void Rig::advanceClock(uint32_t now_us) {
 
 // ---- Outputs ----------------------------------------------------------------------------------
 
+// The banner is one compile-time string (flash): config.h's numbers are plain integer literals.
+#define BM_STR_(x) #x
+#define BM_STR(x) BM_STR_(x)
 void Rig::sendBanner() {
   LineWriter w;
-  w.putP(BM_PSTR("#BLURMETER,")).putP(BM_PSTR(BM_FW_VERSION));
-  w.fieldP(BM_PSTR("PROTO")).fieldUint(BM_PROTO_VERSION);
-  w.fieldP(BM_PSTR("SLOTS")).fieldUint(SLOTS_PER_REV);
-  w.fieldP(BM_PSTR("RADIUS_MM")).fieldUint(MARKER_RADIUS_MM);
+  w.putP(BM_PSTR("#BLURMETER," BM_FW_VERSION ",PROTO," BM_STR(BM_PROTO_VERSION) ",SLOTS," BM_STR(SLOTS_PER_REV)
+                 ",RADIUS_MM," BM_STR(MARKER_RADIUS_MM)));
   hal_.sendLine(w.finish(false));
+}
+#undef BM_STR
+#undef BM_STR_
+
+// Not in poll() itself: a line buffer in poll()'s frame would sit under every path from it (the
+// PlatformIO build's stack head-room fell from ~180 to 53 bytes).
+void Rig::sendRecordInfo() {
+  LineWriter w;
+  w.putP(BM_PSTR("#TUNE")).fieldP(recordStatusName((RecordStatus)(record_info_ - 1)));
+  hal_.sendLine(w.finish(false));
+  record_info_ = 0;
 }
 
 void Rig::sendError(ErrorCode code, bool with_checksum) {
@@ -99,7 +121,7 @@ void Rig::sendTelemetry() {
   LineWriter w;
   w.putP(BM_PSTR("TEL")).fieldUint(status_.uptime_ms);
   w.fieldFixed(ctrl_.targetMmps(), 3).fieldFixed(ctrl_.setpointMmps(), 3);
-  w.fieldFixed(tach_.speedMmps(), 3).fieldUint(ctrl_.duty());
+  w.fieldFixed(tach_.speedMmps(), 3).fieldUint(motorDuty());
   w.fieldP(dirName(ctrl_.ccw())).fieldUint(gate_.stable() ? 1 : 0);
   w.fieldP(triggerStateName(trig_.state()));
   hal_.sendLine(w.finish(false));
@@ -130,14 +152,12 @@ void Rig::onTriggerState(TriggerState s) {
 }
 
 void Rig::onTriggerFault(TriggerFault f) {
-  Fault mapped = FAULT_NONE;
-  switch (f) {
-    case TRIG_FAULT_STABLE_TIMEOUT: mapped = FAULT_STABLE_TIMEOUT; break;
-    case TRIG_FAULT_EDGE_TIMEOUT: mapped = FAULT_EDGE_TIMEOUT; break;
-    case TRIG_FAULT_NO_SHUTTER: mapped = FAULT_NO_SHUTTER; break;
-    default: return;
-  }
-  raiseFault(mapped);
+  static_assert(FAULT_EDGE_TIMEOUT == FAULT_STABLE_TIMEOUT + 1 && FAULT_NO_SHUTTER == FAULT_STABLE_TIMEOUT + 2 &&
+                    TRIG_FAULT_EDGE_TIMEOUT == TRIG_FAULT_STABLE_TIMEOUT + 1 &&
+                    TRIG_FAULT_NO_SHUTTER == TRIG_FAULT_STABLE_TIMEOUT + 2,
+                "the trigger's faults map onto the rig's in order");
+  if (f < TRIG_FAULT_STABLE_TIMEOUT || f > TRIG_FAULT_NO_SHUTTER) return;
+  raiseFault((Fault)(FAULT_STABLE_TIMEOUT + (f - TRIG_FAULT_STABLE_TIMEOUT)));
 }
 
 void Rig::onShot(const ShotRecord& shot) {
@@ -170,7 +190,7 @@ void Rig::refreshStatus() {
   status_.tol_mmps = settings_.get(KEY_TOL);
   status_.shot_count = trig_.shotCount();
   status_.shots_remaining = trig_.shotsRemaining();
-  status_.duty = ctrl_.duty();
+  status_.duty = motorDuty();
   status_.trigger = trig_.state();
   status_.ccw = ctrl_.ccw();
   status_.target_ccw = ctrl_.targetCcw();
@@ -184,14 +204,15 @@ void Rig::refreshStatus() {
 
 void Rig::applySettings() {
   ControllerGains g;
-  g.kp_milli = settings_.get(KEY_KP);
-  g.ki_milli = settings_.get(KEY_KI);
-  g.ff_gain_milli = settings_.get(KEY_FF_GAIN);
-  g.ff_offset_milli = settings_.get(KEY_FF_OFFSET);
   g.ramp_mmps_per_s = settings_.get(KEY_RAMP);
   g.max_speed_mmps = settings_.get(KEY_MAX_SPEED);
   g.max_duty = (uint8_t)settings_.get(KEY_MAX_DUTY);
   ctrl_.setGains(g);
+  MotorModel m;
+  m.gain_umps_per_count = settings_.get(KEY_MOTOR_GAIN);
+  m.deadband_counts = (uint8_t)settings_.get(KEY_MOTOR_DEADBAND);
+  m.tau_ms = (uint16_t)settings_.get(KEY_MOTOR_TAU);
+  ctrl_.setMotorModel(m);
   // Lowering max_speed may have clamped the target; keep GET,speed truthful.
   settings_.set(KEY_SPEED, ctrl_.targetMmps());
 
@@ -212,9 +233,33 @@ void Rig::applySettings() {
   hal_.setLaser(settings_.get(KEY_LASER) != 0);
 }
 
-ErrorCode Rig::applySpeed(int32_t mmps) {
+void Rig::applyMotorModel(const MotorModel& m) {
+  settings_.set(KEY_MOTOR_GAIN, m.gain_umps_per_count);
+  settings_.set(KEY_MOTOR_DEADBAND, m.deadband_counts);
+  settings_.set(KEY_MOTOR_TAU, m.tau_ms);
+}
+
+// Whether a command that moves the rod or starts a sequence may run now: not with a latched fault,
+// not during TUNE, and (`idle_trigger`) not while a shot sequence runs.
+ErrorCode Rig::mayStart(bool idle_trigger) const {
+  if (fault_latched_) return ERR_FAULT;
+  if ((idle_trigger && !trig_.idle()) || tune_.running()) return ERR_BUSY;
+  return ERR_NONE;
+}
+
+// Whether the rig may go to `mmps` now (SPEED, SET speed and the legacy line alike).
+ErrorCode Rig::checkSpeed(int32_t mmps) const {
   if (mmps > settings_.get(KEY_MAX_SPEED)) return ERR_OUT_OF_RANGE;
   if (mmps > 0 && fault_latched_) return ERR_FAULT;
+  if (mmps > 0 && tune_.running()) return ERR_BUSY;
+  return ERR_NONE;
+}
+
+ErrorCode Rig::applySpeed(int32_t mmps) {
+  const ErrorCode e = checkSpeed(mmps);
+  if (e != ERR_NONE) return e;
+  // A host that asks for speed 0 during TUNE wants the motor off: that ends the test, like STOP.
+  if (tune_.running()) action_ = ACT_STOP;
   settings_.set(KEY_SPEED, mmps);
   ctrl_.setTarget(mmps, ctrl_.targetCcw());
   // A shot waiting for a speed that is no longer coming would keep the focus line on until its
@@ -238,8 +283,8 @@ ErrorCode Rig::doSetKey(SettingKey k, const char* text, LineWriter& out) {
   return ERR_NONE;
 }
 
+// req has its 4 fields (dispatch checked the count).
 ErrorCode Rig::doLegacy(Request& req, LineWriter& out) {
-  if (req.count != 4) return ERR_ARG_COUNT;
   int32_t delay = 0, vref = 0, rate = 0, speed = 0;
   ErrorCode e;
   // Validate every field before changing anything: a bad line must not half-apply.
@@ -254,8 +299,7 @@ ErrorCode Rig::doLegacy(Request& req, LineWriter& out) {
     const uint32_t umps = (r / 1000u) * kSlotArcUm + (r % 1000u) * kSlotArcUm / 1000u;
     speed = (int32_t)((umps + 500u) / 1000u);
   }
-  if (speed > settings_.get(KEY_MAX_SPEED)) return ERR_OUT_OF_RANGE;
-  if (speed > 0 && fault_latched_) return ERR_FAULT;
+  if ((e = checkSpeed(speed)) != ERR_NONE) return e;
   settings_.set(KEY_DELAY, delay);
   settings_.set(KEY_VREF, vref);
   settings_.set(KEY_PULSE_RATE, rate);
@@ -290,30 +334,62 @@ void Rig::handleLine(char* line) {
   refreshStatus();
 }
 
+namespace {
+
+// The arguments each command takes after its name, in Command order: the fewest in the low
+// nibble, the most in the high one. Checked before anything else (ERR_ARG_COUNT), one table
+// instead of a comparison in every case (flash).
+#define BM_ARGS(lo, hi) (uint8_t)((hi) << 4 | (lo))
+const uint8_t kArgCounts[CMD_COUNT] BM_PROGMEM = {
+    0,             // NONE (never dispatched)
+    BM_ARGS(0, 0), // PING
+    BM_ARGS(0, 0), // VER
+    BM_ARGS(1, 1), // SPEED
+    BM_ARGS(1, 1), // DIR
+    BM_ARGS(1, 1), // DELAY
+    BM_ARGS(1, 1), // FOCUS
+    BM_ARGS(1, 1), // PULSE
+    BM_ARGS(0, 1), // ARM
+    BM_ARGS(0, 0), // FIRE
+    BM_ARGS(0, 0), // ABORT
+    BM_ARGS(0, 0), // STOP
+    BM_ARGS(0, 0), // HALT
+    BM_ARGS(0, 0), // CLEAR
+    BM_ARGS(0, 0), // STATUS
+    BM_ARGS(1, 1), // GET
+    BM_ARGS(2, 2), // SET
+    BM_ARGS(0, 0), // TUNE
+    BM_ARGS(3, 3), // LEGACY: delay_ms,vref,pulse_rate,target_speed (the first is the "name")
+};
+#undef BM_ARGS
+
+}  // namespace
+
 ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
   const uint8_t nargs = (uint8_t)(req.count - 1);
   const char* arg1 = req.count > 1 ? req.field[1] : "";
   Command cmd = looksNumeric(req.field[0]) ? CMD_LEGACY : lookupCommand(req.field[0]);
   if (cmd == CMD_NONE) return ERR_UNKNOWN_COMMAND;
+  const uint8_t args = pgmByte(&kArgCounts[cmd]);
+  if (nargs < (args & 15) || nargs > (args >> 4)) return ERR_ARG_COUNT;
   out.putP(BM_PSTR("OK")).fieldP(commandName(cmd));
 
+  ErrorCode e;
   switch (cmd) {
     case CMD_PING:
-      return nargs == 0 ? ERR_NONE : ERR_ARG_COUNT;
+      return ERR_NONE;
     case CMD_VER:
-      if (nargs != 0) return ERR_ARG_COUNT;
       out.fieldP(BM_PSTR(BM_FW_VERSION)).fieldUint(BM_PROTO_VERSION);
       return ERR_NONE;
     case CMD_SPEED:
-      return nargs == 1 ? doSetKey(KEY_SPEED, arg1, out) : ERR_ARG_COUNT;
+      return doSetKey(KEY_SPEED, arg1, out);
     case CMD_DELAY:
-      return nargs == 1 ? doSetKey(KEY_DELAY, arg1, out) : ERR_ARG_COUNT;
+      return doSetKey(KEY_DELAY, arg1, out);
     case CMD_FOCUS:
-      return nargs == 1 ? doSetKey(KEY_FOCUS, arg1, out) : ERR_ARG_COUNT;
+      return doSetKey(KEY_FOCUS, arg1, out);
     case CMD_PULSE:
-      return nargs == 1 ? doSetKey(KEY_PULSE, arg1, out) : ERR_ARG_COUNT;
+      return doSetKey(KEY_PULSE, arg1, out);
     case CMD_DIR: {
-      if (nargs != 1) return ERR_ARG_COUNT;
       bool ccw;
       if (equalsIgnoreCase(arg1, "CW")) {
         ccw = false;
@@ -322,7 +398,7 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
       } else {
         return ERR_BAD_ARGUMENT;
       }
-      if (fault_latched_) return ERR_FAULT;
+      if ((e = mayStart(false)) != ERR_NONE) return e;
       // Reversing passes through zero: an armed shot could only wait for its timeout.
       if (ccw != ctrl_.targetCcw() && !trig_.idle()) action_ = ACT_ABORT;
       ctrl_.setTarget(ctrl_.targetMmps(), ccw);
@@ -330,14 +406,11 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
       return ERR_NONE;
     }
     case CMD_ARM: {
-      if (nargs > 1) return ERR_ARG_COUNT;
       int32_t shots = settings_.get(KEY_SHOTS);
       if (nargs == 1) {
-        ErrorCode e = Settings::parse(KEY_SHOTS, arg1, &shots);
-        if (e != ERR_NONE) return e;
+        if ((e = Settings::parse(KEY_SHOTS, arg1, &shots)) != ERR_NONE) return e;
       }
-      if (fault_latched_) return ERR_FAULT;
-      if (!trig_.idle()) return ERR_BUSY;
+      if ((e = mayStart(true)) != ERR_NONE) return e;
       if (ctrl_.targetMmps() <= 0) return ERR_BAD_STATE;
       action_ = ACT_ARM;
       action_shots_ = (uint16_t)shots;
@@ -345,39 +418,32 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
       return ERR_NONE;
     }
     case CMD_FIRE: {
-      if (nargs != 0) return ERR_ARG_COUNT;
       TriggerState s = trig_.state();
-      if (s == TRIG_DELAY || s == TRIG_SHUTTER || s == TRIG_RELEASE) return ERR_BUSY;
+      if (s == TRIG_DELAY || s == TRIG_SHUTTER || s == TRIG_RELEASE || tune_.running()) return ERR_BUSY;
       action_ = ACT_FIRE;
       return ERR_NONE;
     }
     case CMD_ABORT:
-      if (nargs != 0) return ERR_ARG_COUNT;
       action_ = ACT_ABORT;
       return ERR_NONE;
     case CMD_STOP:
-      if (nargs != 0) return ERR_ARG_COUNT;
       action_ = ACT_STOP;
       return ERR_NONE;
     case CMD_HALT:
-      if (nargs != 0) return ERR_ARG_COUNT;
       action_ = ACT_HALT;
       return ERR_NONE;
     case CMD_CLEAR:
-      if (nargs != 0) return ERR_ARG_COUNT;
       fault_latched_ = false;
       status_.last_fault = FAULT_NONE;
       return ERR_NONE;
     case CMD_STATUS:
-      if (nargs != 0) return ERR_ARG_COUNT;
       out.fieldFixed(ctrl_.targetMmps(), 3).fieldFixed(tach_.speedMmps(), 3);
-      out.fieldUint(ctrl_.duty()).fieldP(dirName(ctrl_.targetCcw()));
+      out.fieldUint(motorDuty()).fieldP(dirName(ctrl_.targetCcw()));
       out.fieldUint(gate_.stable() ? 1 : 0).fieldP(triggerStateName(trig_.state()));
       out.fieldUint(trig_.shotCount()).fieldUint(trig_.shotsRemaining());
       out.fieldP(faultName(status_.last_fault));
       return ERR_NONE;
     case CMD_GET: {
-      if (nargs != 1) return ERR_ARG_COUNT;
       SettingKey k = Settings::lookup(arg1);
       if (k == KEY_COUNT) return ERR_UNKNOWN_KEY;
       SettingInfo info;
@@ -386,7 +452,6 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
       return ERR_NONE;
     }
     case CMD_SET: {
-      if (nargs != 2) return ERR_ARG_COUNT;
       SettingKey k = Settings::lookup(arg1);
       if (k == KEY_COUNT) return ERR_UNKNOWN_KEY;
       SettingInfo info;
@@ -394,6 +459,15 @@ ErrorCode Rig::dispatch(Request& req, LineWriter& out) {
       out.field(info.name);
       return doSetKey(k, req.field[2], out);
     }
+    case CMD_TUNE:
+      // From rest only, with the trigger idle; 0.3 m/s of max_speed leaves the test its two levels.
+      if ((e = mayStart(true)) != ERR_NONE) return e;
+      if (ctrl_.targetMmps() > 0 || ctrl_.duty() > 0 || tach_.speedMmps() > 0 ||
+          settings_.get(KEY_MAX_SPEED) < 300 || settings_.get(KEY_MAX_DUTY) == 0) {
+        return ERR_BAD_STATE;
+      }
+      action_ = ACT_TUNE;
+      return ERR_NONE;
     case CMD_LEGACY:
       return doLegacy(req, out);
     default:
@@ -420,6 +494,9 @@ void Rig::runAction() {
     case ACT_HALT:
       stopMotor(STOP_NOW);
       break;
+    case ACT_TUNE:
+      tune_.start(last_now_us_, (uint8_t)settings_.get(KEY_MAX_DUTY), settings_.get(KEY_MAX_SPEED));
+      break;
     default:
       break;
   }
@@ -427,6 +504,10 @@ void Rig::runAction() {
 
 void Rig::stopMotor(StopMode mode) {
   trig_.abort();
+  if (tune_.running()) {
+    tune_.abort();
+    tuneStep(last_now_us_);  // duty 0, EVT TUNE_FAIL,ABORTED
+  }
   if (mode == STOP_NOW) {
     ctrl_.stopNow();
     hal_.setMotor(0, ctrl_.ccw());
@@ -437,6 +518,7 @@ void Rig::stopMotor(StopMode mode) {
   }
   settings_.set(KEY_SPEED, 0);
   stall_timing_ = false;
+  duty_high_ = false;
   // Not stable any more, at once: nothing may be timed from a speed that is being abandoned.
   gate_.reset();
   noteStable();
@@ -521,6 +603,8 @@ void Rig::onBeamRelease(uint32_t edge_us) {
 void Rig::confirmRise(uint32_t edge_us) {
   have_pending_ = false;
   if (!tach_.onEdge(edge_us)) return;
+  // The controller compares the slot this edge ends (0: none, a restart) with its model.
+  ctrl_.onSlot(tach_.lastPeriodUs(), (int32_t)(edge_us - last_ctrl_us_));
   // Restart the stall clock at the edge: the rod moves.
   stall_since_us_ = edge_us;
   if (ctrl_.onTarget()) {
@@ -529,6 +613,7 @@ void Rig::confirmRise(uint32_t edge_us) {
     gate_.reset();
   }
   noteStable();
+  tune_.onEdge(edge_us);
   if (settings_.get(KEY_BEAM_EVT)) {
     LineWriter w;
     beginEvent(w, BM_PSTR("BEAM"));
@@ -585,22 +670,48 @@ void Rig::buttonStep(uint32_t now_us) {
 
 // ---- Periodic work ----------------------------------------------------------------------------
 
-void Rig::controlStep(uint32_t now_us, uint32_t dt_us) {
-  // Starting from rest the loop runs on the feed-forward until a slot period is measured, unless
-  // no beam transition came even half a second after one slot's time at the setpoint: then the
-  // rod is stuck (static friction above ff_offset) and its speed 0 is a real reading to push on.
-  bool valid = tach_.samples() > 0;
-  const int32_t sp = ctrl_.setpointMmps();
-  if (!valid && stall_timing_ && sp > 0 &&
-      (uint32_t)(now_us - stall_since_us_) > slotTimeUs(sp) + 500000UL) {
-    valid = true;
+// TUNE drives the motor itself (open loop) while it runs; the controller stays at rest meanwhile.
+// Its end (done, failed or aborted) is one event.
+void Rig::tuneStep(uint32_t now_us) {
+  uint8_t duty;
+  MotorModel m;
+  const MotorTune::Outcome o = tune_.update(now_us, &duty, &m);
+  hal_.setMotor(duty, ctrl_.targetCcw());
+  if (o == MotorTune::TUNE_RUNNING) return;
+  LineWriter w;
+  if (o == MotorTune::TUNE_DONE) {
+    applyMotorModel(m);
+    applySettings();
+    beginEvent(w, BM_PSTR("TUNED"));
+    w.fieldFixed(m.gain_umps_per_count, 3).fieldUint(m.deadband_counts).fieldUint(m.tau_ms);
+  } else {
+    beginEvent(w, BM_PSTR("TUNE_FAIL"));
+    w.fieldP(MotorTune::failureName(tune_.failure()));
   }
-  uint8_t duty = ctrl_.update(tach_.fastSpeedMmps(), dt_us, valid);
+  hal_.sendLine(w.finish(false));
+  // After the event: on the AVR this waits ~3.4 ms per changed byte, with the motor off.
+  if (o == MotorTune::TUNE_DONE) saveMotorRecord(hal_, m);
+}
+
+void Rig::controlStep() {
+  if (tune_.running()) {
+    tuneStep(last_now_us_);
+    return;
+  }
+  // The tachometer's timeout outlasts two slots at the setpoint: at 0.05 m/s a slot takes 3.14 s,
+  // longer than the 3 s default, which cleared every period before the next one came (no speed
+  // reading at all, and the stall rule lost the period it judges by: a jam took 8-9 s to report).
+  uint32_t to_ms = (uint32_t)settings_.get(KEY_TACH_TO);
+  const int32_t sp = ctrl_.setpointMmps();
+  if (sp > 0 && 2u * (slotTimeUs(sp) / 1000u) > to_ms) to_ms = 2u * (slotTimeUs(sp) / 1000u);
+  tach_.setTimeoutMs(to_ms);
+  uint8_t duty = ctrl_.update(tach_.fastSpeedMmps());
   hal_.setMotor(duty, ctrl_.ccw());
 }
 
 void Rig::checkSafety(uint32_t now_us) {
-  const bool running = ctrl_.targetMmps() > 0 || ctrl_.setpointMmps() > 0 || ctrl_.duty() > 0;
+  const bool running = ctrl_.targetMmps() > 0 || ctrl_.setpointMmps() > 0 || ctrl_.duty() > 0 ||
+                       tune_.running();
 
   const uint32_t wdog = (uint32_t)settings_.get(KEY_WDOG);
   if (wdog != 0 && running && !watchdog_tripped_ &&
@@ -622,54 +733,70 @@ void Rig::checkSafety(uint32_t now_us) {
     }
   } else {
     stall_timing_ = false;
+    duty_high_ = false;
   }
 
   // Only while the motor drives the rod: after a fault (and CLEAR) a rod that is still coasting
   // down from an overspeed is not a new one.
   const int32_t over = settings_.get(KEY_OVERSPEED);
-  if (over > 0 && driving && tach_.speedMmps() > over && !fault_latched_) {
+  if (over > 0 && (driving || tune_.running()) && tach_.speedMmps() > over && !fault_latched_) {
     fault_latched_ = true;
     raiseFault(FAULT_OVERSPEED);
     stopMotor(STOP_NOW);
   }
 }
 
-// Three rules; the first one to fire wins. (1) Running on target with the rod measured turning: a
-// beam transition (either edge) is overdue STALL_GAP_MARGIN_MS after the longest gap the
-// commanded speed implies. (2) Any time the motor drives: no transition for stall_ms
-// with a duty of at least stall_duty, or max_duty if that is lower (a jam the integrator pushes
-// against). stall_since_us_ is the later of the drive start and the last transition.
+// Two rules; the first one to fire wins. (1) Running on target with the rod measured turning: the
+// next beam transition is overdue STALL_GAP_MARGIN_MS after it was due at the lowest of the
+// setpoint, the last slot speed and the speed the controller expects. Beam clear: the next rise is due one slot after the last rise
+// (judging from the fall with the measured share instead tripped a rod slowing 0.2 -> 0.05 m/s,
+// whose share, measured against the faster period before it, was 36 % instead of 30 %).
+// Interrupted: the fall is due halfway between the measured share and a whole slot after the rise.
+// A jam at 0.05 m/s is seen 2.45 s after the last transition at the latest, 0.4 s at 1 m/s. (2) Any
+// time the motor drives, from rest included: the duty has been at least stall_duty (or max_duty
+// if that is lower) for stall_ms and no transition came in that time. Below that duty a rod that
+// does not turn is "not moving yet" (static friction above the model's deadband): the
+// controller's breakaway search raises the duty until it turns or reaches stall_duty, which is
+// above every family motor's deadband. (A rule "no transition for stall_ms plus two slot times
+// whatever the duty" faulted every 40-count-deadband motor during its spin-up.)
+// stall_since_us_ is the later of the drive start and the last transition.
 bool Rig::stalled(uint32_t now_us) {
   const uint32_t quiet = now_us - stall_since_us_;
   if ((int32_t)quiet <= 0) return false;
   if (ctrl_.onTarget() && tach_.lastPeriodUs() != 0) {
+    // The speed the rod should have: the lowest of the setpoint, the last slot's and what the
+    // controller expects (it may be slowing the rod itself after it learned a surplus).
     int32_t v = ctrl_.setpointMmps();
     const int32_t slot = tach_.lastSlotMmps();
     if (slot < v) v = slot;
+    if (ctrl_.expectedMmps() < v) v = ctrl_.expectedMmps();
     if (v > 0) {
-      uint32_t share = tach_.pulseSharePermille();
-      if (share == 0) share = 1000;  // only rising edges known: one whole slot
-      if (share < 500) share = 1000 - share;
-      // gap = arc / v * share / 1000, in us: arc_nm / v_mmps is us.
-      uint32_t gap = slotTimeUs(v) / 1000u * share;
-      if (quiet > gap + (uint32_t)STALL_GAP_MARGIN_MS * 1000UL) return true;
+      uint32_t due = slotTimeUs(v);  // arc_nm / v_mmps is us
+      const uint32_t rise = tach_.lastEdgeUs();
+      const uint32_t share = tach_.pulseSharePermille();
+      if (stall_since_us_ == rise && share != 0) due = due / 2000u * (share + 1000u);
+      if ((uint32_t)(now_us - rise) > due + (uint32_t)STALL_GAP_MARGIN_MS * 1000UL) return true;
     }
   }
-  const uint32_t stall_us = (uint32_t)settings_.get(KEY_STALL_MS) * 1000UL;
-  if (quiet <= stall_us) return false;
   int32_t duty_min = settings_.get(KEY_STALL_DUTY);
   const int32_t max_duty = settings_.get(KEY_MAX_DUTY);
   if (max_duty > 0 && max_duty < duty_min) duty_min = max_duty;
-  if (ctrl_.duty() >= duty_min) return true;
-  // (3) Whatever the duty (starting from rest the loop runs on the feed-forward alone at first): no
-  // transition for stall_ms plus the time two slots take at the setpoint.
-  const int32_t sp = ctrl_.setpointMmps();
-  return sp > 0 && quiet - stall_us > 2u * slotTimeUs(sp);
+  if (ctrl_.duty() < duty_min) {
+    duty_high_ = false;
+    return false;
+  }
+  if (!duty_high_) {
+    duty_high_ = true;
+    duty_high_since_us_ = now_us;
+  }
+  const uint32_t stall_us = (uint32_t)settings_.get(KEY_STALL_MS) * 1000UL;
+  return quiet > stall_us && (uint32_t)(now_us - duty_high_since_us_) > stall_us;
 }
 
 void Rig::poll(uint32_t now_us) {
   if (!started_) return;
   advanceClock(now_us);
+  if (record_info_) sendRecordInfo();
   // A torn line whose end was dropped too would join the host's next request: a host's bytes of
   // one line come back to back, so one silent for INPUT_LOST_IDLE_MS is given up now.
   if (rx_.tornPending() && status_.uptime_ms - last_byte_ms_ >= INPUT_LOST_IDLE_MS) {
@@ -698,10 +825,11 @@ void Rig::poll(uint32_t now_us) {
   const uint32_t period_us = (uint32_t)CONTROL_PERIOD_MS * 1000UL;
   uint32_t since = now_us - last_ctrl_us_;
   if ((int32_t)since >= (int32_t)period_us) {
-    // After a long gap (e.g. the glue blocked on I2C) one normal step is safer than a huge dt.
-    uint32_t dt = since > 4 * period_us ? period_us : since;
-    last_ctrl_us_ = now_us;
-    controlStep(now_us, dt);
+    // The steps stay on a 20 ms grid, the controller's model's clock (one step per pass, so a late
+    // pass is caught up by the next ones); after a long gap (the glue blocked on I2C) the grid
+    // restarts at now instead of racing through the missed steps.
+    last_ctrl_us_ = since > 4 * period_us ? now_us : last_ctrl_us_ + period_us;
+    controlStep();
   }
 
   checkSafety(now_us);

@@ -10,6 +10,7 @@
 
 #include "config.h"
 #include "hal.h"
+#include "motor_tune.h"
 #include "protocol.h"
 #include "settings.h"
 #include "speed_controller.h"
@@ -73,6 +74,13 @@ class Rig : private TriggerListener {
   void onShutterFired(uint32_t start_us);        // actual shutter edge reported by the glue
   void poll(uint32_t now_us);                    // every loop iteration
   const RigStatus& status() const { return status_; }
+  // The motor the speed controller models (TUNE's record; kDefaultMotorModel at boot).
+  // As TUNE leaves it (the keys too, so a later SET keeps it); the record is not written.
+  void setMotorModel(const MotorModel& m) {
+    applyMotorModel(m);
+    ctrl_.setMotorModel(m);
+  }
+  const MotorModel& motorModel() const { return ctrl_.motorModel(); }
 
  private:
   // TriggerListener
@@ -81,7 +89,7 @@ class Rig : private TriggerListener {
   void onShot(const ShotRecord& shot);
 
   // Work that emits events runs after the reply to the command that asked for it.
-  enum Action { ACT_NONE, ACT_ARM, ACT_FIRE, ACT_ABORT, ACT_STOP, ACT_HALT };
+  enum Action { ACT_NONE, ACT_ARM, ACT_FIRE, ACT_ABORT, ACT_STOP, ACT_HALT, ACT_TUNE };
   enum StopMode { STOP_RAMP, STOP_SAFE, STOP_NOW };
 
   void advanceClock(uint32_t now_us);
@@ -90,14 +98,20 @@ class Rig : private TriggerListener {
   void handleLine(char* line);
   ErrorCode dispatch(Request& req, LineWriter& out);
   ErrorCode doSetKey(SettingKey k, const char* text, LineWriter& out);
+  ErrorCode mayStart(bool idle_trigger) const;
+  ErrorCode checkSpeed(int32_t mmps) const;
   ErrorCode applySpeed(int32_t mmps);
   ErrorCode doLegacy(Request& req, LineWriter& out);
   void applySettings();
-  void controlStep(uint32_t now_us, uint32_t dt_us);
+  void controlStep();
+  void tuneStep(uint32_t now_us);
+  void applyMotorModel(const MotorModel& m);
+  uint8_t motorDuty() const { return tune_.running() ? tune_.duty() : ctrl_.duty(); }
   void checkSafety(uint32_t now_us);
   void sendError(ErrorCode code, bool with_checksum);
   void sendTelemetry();
   void sendBanner();
+  void sendRecordInfo();
   void beginEvent(LineWriter& w, const char* flash_name);
   void sendEvent(const char* flash_name, const char* flash_arg);
   void raiseFault(Fault f);
@@ -113,6 +127,7 @@ class Rig : private TriggerListener {
   SpeedController ctrl_;
   StabilityGate gate_;
   Trigger trig_;
+  MotorTune tune_;
   Settings settings_;
   LineAssembler rx_;
   RigStatus status_;
@@ -123,6 +138,7 @@ class Rig : private TriggerListener {
   uint32_t last_rx_ms_;       // uptime of the last received line
   uint32_t last_byte_ms_;     // uptime of the last received byte
   uint32_t stall_since_us_;   // the later of the drive start and the last real beam transition
+  uint32_t duty_high_since_us_;  // since when the duty has been at or above the stall duty
   uint32_t pending_rise_us_;  // rising edge waiting to prove it is not a glitch
   uint32_t glitch_rise_us_;   // rising edge of the last pulse rejected as a glitch
   uint32_t button_change_us_;
@@ -130,12 +146,14 @@ class Rig : private TriggerListener {
   uint16_t action_shots_;
   Action action_;
   bool stall_timing_;
+  bool duty_high_;
   bool have_pending_;
   bool watchdog_tripped_;
   bool button_raw_;
   bool button_state_;
   bool button_long_done_;
   bool fault_latched_;
+  uint8_t record_info_;       // 1 + the boot's RecordStatus until #TUNE has been sent, then 0
   bool started_;
 };
 

@@ -16,6 +16,19 @@
 #include "rig.h"
 #include "tachometer.h"
 
+// The comma-separated fields of a protocol line.
+inline std::vector<std::string> split(const std::string& s) {
+  std::vector<std::string> out;
+  size_t start = 0;
+  for (;;) {
+    size_t c = s.find(',', start);
+    out.push_back(s.substr(start, c == std::string::npos ? std::string::npos : c - start));
+    if (c == std::string::npos) break;
+    start = c + 1;
+  }
+  return out;
+}
+
 struct RigSim {
   FakeHal hal;
   bm::Rig rig{hal};
@@ -31,8 +44,12 @@ struct RigSim {
   std::vector<uint32_t> isr_shots;  // edges the ISR started a shot from
   std::vector<uint32_t> fired;
 
+  // The rig as TUNE leaves it: the controller knows plant.h's motor (tests of the rig without a
+  // record, and of other motors, set their own: family_steps.h).
   explicit RigSim(uint32_t start_us = 1000000u) : now_us(start_us) {
     rig.begin(now_us);
+    rig.setMotorModel(identifiedModel(kMotorFamily[kPlantHMotor]));
+    rig.poll(now_us);  // the boot's #TUNE line goes out with the first pass
     hal.clear();
   }
 
@@ -56,7 +73,7 @@ struct RigSim {
     const int steps = (int)lround(seconds * 1000.0);
     int ping_steps = ping_every_s > 0 ? (int)lround(ping_every_s * 1000.0) : 0;
     for (int i = 0; i < steps; ++i) {
-      plant.step(hal.duty, 1e-3);
+      plant.step(hal.duty, 1e-3, hal.ccw);
       double before = pos_mm;
       pos_mm += plant.v_mmps * 1e-3;
       double next_slot = (floor(before / arc_mm) + 1.0) * arc_mm;
