@@ -145,12 +145,17 @@ def test_fire_waits_for_the_shot_or_says_it_did_not_happen(tmp_path, capsys):
 
 
 def test_baud_settings_dump_and_help(capsys):
-    code, out, _ = _run(capsys, "-p", SIM, "--baud", "57600", "--set", "tol=0.02", "settings",
-                        "--json")
+    # An untuned board (sim:// boards come with a TUNE record of their motor otherwise, which sets
+    # the motor_* keys): every key but the one set is the firmware's default.
+    code, out, _ = _run(capsys, "-p", SIM + "&record=none", "--baud", "57600", "--set", "tol=0.02",
+                        "settings", "--json")
     values = json.loads(out)["result"]["settings"]
     assert code == 0 and values["tol"] == 0.02
     assert {k: v for k, v in values.items() if k != "tol"} == \
         {s.key: (int(s.default) if s.decimals == 0 else s.default) for s in SETTINGS if s.key != "tol"}
+    # A tuned board reports its record's motor model there instead.
+    tuned = json.loads(_run(capsys, "-p", SIM, "settings", "--json")[1])["result"]["settings"]
+    assert tuned["motor_tau_ms"] > 0 and tuned["motor_gain"] != values["motor_gain"]
     with open_rig(SIM, baudrate=57600) as drv:
         assert drv._ser.baudrate == 57600
     _run(capsys, "--help")
