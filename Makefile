@@ -19,6 +19,12 @@
 # Flash budget: 32256 bytes = 32 KiB minus the 512-byte Optiboot bootloader of the Uno (and of a Nano
 # with the "new bootloader"); a Nano with the old 2 KiB bootloader has 30720. RAM: 2048 bytes.
 
+# No built-in rules: the dependency files name the Arduino core's headers, and with `make -B`
+# make's implicit "new: new.cpp" rule compiled the core's new.cpp over its header `new` (in
+# /usr/share/arduino, as root on a CI machine). Every rule this build needs is written below.
+MAKEFLAGS += --no-builtin-rules
+.SUFFIXES:
+
 AVR_CORE   ?= /usr/share/arduino/hardware/arduino/avr
 MCU        ?= atmega328p
 F_CPU      ?= 16000000L
