@@ -38,8 +38,8 @@
 #define DEFAULT_MAX_DUTY PWM_MAX
 
 // Motor model without a TUNE record (firmware/lib/bm_core/motor_model.h, kDefaultMotorModel: the
-// tests check that the two agree): gain um/s per duty count, dead band counts, time constant ms
-// (0 = not known: the controller assumes the family's range, docs/firmware.md).
+// tests check that the two agree): gain um/s per duty count, dead band thousandths of a count,
+// time constant ms (0 = not known: the controller assumes the family's range, docs/firmware.md).
 #define DEFAULT_MOTOR_GAIN_UMPS 30000
 #define DEFAULT_MOTOR_DEADBAND 0
 #define DEFAULT_MOTOR_TAU_MS 0

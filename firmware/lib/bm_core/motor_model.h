@@ -14,8 +14,10 @@ namespace bm {
 struct MotorModel {
   // Marker speed per duty count above the deadband, um/s (motor_gain in mm/s per count x 1000).
   int32_t gain_umps_per_count;
-  // Duty counts (of 255) that static friction eats before the rod turns at all.
-  uint8_t deadband_counts;
+  // Duty (of 255) that static friction eats before the rod turns at all, in thousandths of a count
+  // (motor_deadband in counts x 1000): whole counts were too coarse, a 7.65-count dead band stored
+  // as 8 made 0.05 m/s from rest overshoot by 15 % on a 20 mm/s-per-count motor.
+  int32_t deadband_mcounts;
   // Mechanical time constant of the rod's speed after a duty change, ms; 0 = not known (no TUNE
   // record): the controller then assumes the family's range, 0.3 .. 2 s.
   uint16_t tau_ms;
@@ -24,7 +26,7 @@ struct MotorModel {
 // Limits a model is clamped to by setMotorModel() (a typo must not make the loop divide by 0).
 static const int32_t kMotorGainMinUmpsPerCount = 1000;     // 1 mm/s per count: 0.25 m/s at 255
 static const int32_t kMotorGainMaxUmpsPerCount = 200000;   // 200 mm/s per count
-static const uint8_t kMotorDeadbandMaxCounts = 200;
+static const int32_t kMotorDeadbandMaxMcounts = 200000L;  // 200 counts
 static const uint16_t kMotorTauMinMs = 20;
 static const uint16_t kMotorTauMaxMs = 10000;
 

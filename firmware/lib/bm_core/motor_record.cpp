@@ -20,7 +20,7 @@ const char* recordStatusName(RecordStatus s) {
 bool motorModelValid(const MotorModel& m) {
   return m.gain_umps_per_count >= kMotorGainMinUmpsPerCount &&
          m.gain_umps_per_count <= kMotorGainMaxUmpsPerCount &&
-         m.deadband_counts <= kMotorDeadbandMaxCounts && m.tau_ms >= kMotorTauMinMs &&
+         m.deadband_mcounts >= 0 && m.deadband_mcounts <= kMotorDeadbandMaxMcounts && m.tau_ms >= kMotorTauMinMs &&
          m.tau_ms <= kMotorTauMaxMs;
 }
 
@@ -33,31 +33,42 @@ uint8_t crc8(const uint8_t* data, uint8_t len) {
   return crc;
 }
 
-// Bytes 4..10 are gain (4), deadband (1), tau (2), little-endian: one 56-bit number.
+namespace {
+
+// n bytes little-endian at p, as uint32.
+uint32_t getLe(const uint8_t* p, uint8_t n) {
+  uint32_t v = 0;
+  while (n--) v = (v << 8) | p[n];
+  return v;
+}
+
+void putLe(uint8_t* p, uint32_t v, uint8_t n) {
+  for (; n--; v >>= 8) *p++ = (uint8_t)v;
+}
+
+}  // namespace
+
 void encodeMotorRecord(const MotorModel& m, uint8_t out[kMotorRecordSize]) {
   out[0] = 'B';
   out[1] = 'M';
   out[2] = 'T';
   out[3] = kMotorRecordVersion;
-  uint32_t v = (uint32_t)m.gain_umps_per_count;
-  for (uint8_t i = 4; i < 8; ++i, v >>= 8) out[i] = (uint8_t)v;
-  out[8] = m.deadband_counts;
-  out[9] = (uint8_t)m.tau_ms;
-  out[10] = (uint8_t)(m.tau_ms >> 8);
-  out[11] = crc8(out, kMotorRecordSize - 1);
+  putLe(out + 4, (uint32_t)m.gain_umps_per_count, 4);
+  putLe(out + 8, (uint32_t)m.deadband_mcounts, 4);
+  putLe(out + 12, m.tau_ms, 2);
+  out[14] = crc8(out, kMotorRecordSize - 1);
 }
 
 RecordStatus decodeMotorRecord(const uint8_t in[kMotorRecordSize], MotorModel* m) {
   if (in[0] != 'B' || in[1] != 'M' || in[2] != 'T') return RECORD_NONE;
   // A later firmware's layout is not guessed at: the defaults are safe, a misread model is not.
-  if (in[3] != kMotorRecordVersion || crc8(in, kMotorRecordSize - 1) != in[kMotorRecordSize - 1])
-    return RECORD_BAD;
+  const bool v1 = in[3] == 1;
+  const uint8_t size = v1 ? kMotorRecordV1Size : kMotorRecordSize;
+  if ((!v1 && in[3] != kMotorRecordVersion) || crc8(in, size - 1) != in[size - 1]) return RECORD_BAD;
   MotorModel t;
-  uint32_t v = 0;
-  for (uint8_t i = 8; i > 4; --i) v = (v << 8) | in[i - 1];
-  t.gain_umps_per_count = (int32_t)v;
-  t.deadband_counts = in[8];
-  t.tau_ms = (uint16_t)(in[9] | (uint16_t)in[10] << 8);
+  t.gain_umps_per_count = (int32_t)getLe(in + 4, 4);
+  t.deadband_mcounts = v1 ? in[8] * 1000L : (int32_t)getLe(in + 8, 4);
+  t.tau_ms = (uint16_t)getLe(in + size - 3, 2);
   if (!motorModelValid(t)) return RECORD_BAD;
   *m = t;
   return RECORD_OK;

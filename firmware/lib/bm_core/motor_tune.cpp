@@ -159,7 +159,7 @@ bool MotorTune::fit(MotorModel* m) const {
     if ((dd > 0 ? dv : -dv) < kMinSpeedStepMmps) return false;
     m->gain_umps_per_count = (dv * 1000 + dd / 2) / dd;
     const int32_t db_milli = (int32_t)d1_ * 1000 - v1 * dd * 1000 / dv;
-    m->deadband_counts = db_milli <= 0 ? 0 : (uint8_t)((db_milli + 500) / 1000);
+    m->deadband_mcounts = db_milli <= 0 ? 0 : db_milli;
     // um (mm/s x ms) over mm/s is ms.
     const int32_t area = v1 * (uint16_t)(step_ms_ - edge_e_ms_) + v2 * (uint16_t)(last_edge_ms_ - step_ms_) -
                          (int32_t)edges_ * (int32_t)kSlotArcUm;

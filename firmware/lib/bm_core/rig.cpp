@@ -210,7 +210,7 @@ void Rig::applySettings() {
   ctrl_.setGains(g);
   MotorModel m;
   m.gain_umps_per_count = settings_.get(KEY_MOTOR_GAIN);
-  m.deadband_counts = (uint8_t)settings_.get(KEY_MOTOR_DEADBAND);
+  m.deadband_mcounts = settings_.get(KEY_MOTOR_DEADBAND);
   m.tau_ms = (uint16_t)settings_.get(KEY_MOTOR_TAU);
   ctrl_.setMotorModel(m);
   // Lowering max_speed may have clamped the target; keep GET,speed truthful.
@@ -235,7 +235,7 @@ void Rig::applySettings() {
 
 void Rig::applyMotorModel(const MotorModel& m) {
   settings_.set(KEY_MOTOR_GAIN, m.gain_umps_per_count);
-  settings_.set(KEY_MOTOR_DEADBAND, m.deadband_counts);
+  settings_.set(KEY_MOTOR_DEADBAND, m.deadband_mcounts);
   settings_.set(KEY_MOTOR_TAU, m.tau_ms);
 }
 
@@ -683,7 +683,7 @@ void Rig::tuneStep(uint32_t now_us) {
     applyMotorModel(m);
     applySettings();
     beginEvent(w, BM_PSTR("TUNED"));
-    w.fieldFixed(m.gain_umps_per_count, 3).fieldUint(m.deadband_counts).fieldUint(m.tau_ms);
+    w.fieldFixed(m.gain_umps_per_count, 3).fieldFixed(m.deadband_mcounts, 3).fieldUint(m.tau_ms);
   } else {
     beginEvent(w, BM_PSTR("TUNE_FAIL"));
     w.fieldP(MotorTune::failureName(tune_.failure()));

@@ -64,7 +64,7 @@ const Limits kTable[KEY_COUNT] BM_PROGMEM = {
     {3, 0, 0, 50000L, DEFAULT_VREF_MV},  // vref
     {3, 0, 0, 1000000L, DEFAULT_PULSE_RATE_MILLI},  // pulse_rate
     {3, kMotorGainMinUmpsPerCount, 0, kMotorGainMaxUmpsPerCount, DEFAULT_MOTOR_GAIN_UMPS},  // motor_gain
-    {0, 0, 0, kMotorDeadbandMaxCounts, DEFAULT_MOTOR_DEADBAND},  // motor_deadband
+    {3, 0, 0, kMotorDeadbandMaxMcounts, DEFAULT_MOTOR_DEADBAND},  // motor_deadband
     {0, 0, kMotorTauMinMs, kMotorTauMaxMs, DEFAULT_MOTOR_TAU_MS},  // motor_tau_ms
 };
 

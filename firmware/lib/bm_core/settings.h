@@ -42,7 +42,7 @@ enum SettingKey {
   KEY_VREF,           // vref        V        legacy CSV field, stored only
   KEY_PULSE_RATE,     // pulse_rate  pulses/s legacy CSV field (speed alternative)
   KEY_MOTOR_GAIN,     // motor_gain  mm/s per duty count (stored in um/s per count)  TUNE's model
-  KEY_MOTOR_DEADBAND, // motor_deadband duty counts
+  KEY_MOTOR_DEADBAND, // motor_deadband duty counts (stored in thousandths)
   KEY_MOTOR_TAU,      // motor_tau_ms ms
   KEY_COUNT
 };

@@ -73,7 +73,7 @@ void SpeedController::setMotorModel(const MotorModel& m) {
   model_ = m;
   model_.gain_umps_per_count =
       clampI(m.gain_umps_per_count, kMotorGainMinUmpsPerCount, kMotorGainMaxUmpsPerCount);
-  if (model_.deadband_counts > kMotorDeadbandMaxCounts) model_.deadband_counts = kMotorDeadbandMaxCounts;
+  model_.deadband_mcounts = clampI(m.deadband_mcounts, 0, kMotorDeadbandMaxMcounts);
   if (m.tau_ms != 0) model_.tau_ms = (uint16_t)clampI(m.tau_ms, kMotorTauMinMs, kMotorTauMaxMs);
   // Time constant unknown (no TUNE record): the model is steered with the family's shortest, so
   // it never asks for more push than any motor takes, but what the tachometer should see is
@@ -162,7 +162,7 @@ void SpeedController::onSlot(uint32_t period_us, int32_t after_step_us) {
 
 uint8_t SpeedController::update(int32_t measured_mmps) {
   const int32_t gain = model_.gain_umps_per_count;
-  const int32_t dead = (int32_t)model_.deadband_counts * 1000L;
+  const int32_t dead = model_.deadband_mcounts;
 
   // 1. The model over the period that just ended, driven by the duty that was applied in it (with
   // the new duty instead it led the rod by a period, and the slot of a 0.2 -> 0.05 m/s step

@@ -30,12 +30,11 @@ static const size_t kMotorFamilySize = sizeof(kMotorFamily) / sizeof(kMotorFamil
 // plant.h's own motor in the table.
 static const size_t kPlantHMotor = 9;
 
-// The model a TUNE of this motor would store: gain and tau as measured, the deadband rounded down
-// to whole counts (the key is in counts).
+// The motor's true model (what a perfect TUNE would store; the dead band in thousandths of a count).
 inline bm::MotorModel identifiedModel(const MotorParams& m) {
   bm::MotorModel model;
   model.gain_umps_per_count = (int32_t)(m.gain_mmps_per_duty * 1000.0 + 0.5);
-  model.deadband_counts = (uint8_t)m.deadband_duty;
+  model.deadband_mcounts = (int32_t)(m.deadband_duty * 1000.0 + 0.5);
   model.tau_ms = (uint16_t)(m.tau_s * 1000.0 + 0.5);
   return model;
 }

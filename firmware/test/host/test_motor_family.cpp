@@ -59,7 +59,7 @@ TEST_P(MotorFamily, BetweenLevelsAndReversal) {
 // 0.8 % low, and 1 -> 0.1 m/s is still 2.95 mm/s off 8-16 s after the step (settled after 13 s);
 // the simavr motor's dead band 7.65 is stored as 8 (rounded) and 0.05 m/s from rest overshoots
 // by 15.5 %. The test checks that these still fail, so fixing one shows up here.
-const char* const kTunedShortfall[] = {"strong-free-slow", "strong-sticky-slow", "simavr"};
+const char* const kTunedShortfall[] = {"strong-free-slow", "strong-sticky-slow"};
 
 bool inTunedShortfall(const MotorParams& m) {
   for (const char* name : kTunedShortfall)

@@ -27,7 +27,7 @@ struct RamStore : ByteStore {
 MotorModel sample() {
   MotorModel m;
   m.gain_umps_per_count = 15234;
-  m.deadband_counts = 12;
+  m.deadband_mcounts = 12345;
   m.tau_ms = 812;
   return m;
 }
@@ -47,7 +47,7 @@ TEST(MotorRecord, RoundTripsThroughAStore) {
   MotorModel m = {0, 0, 0};
   ASSERT_EQ(loadMotorRecord(st, &m), RECORD_OK);
   EXPECT_EQ(m.gain_umps_per_count, 15234);
-  EXPECT_EQ(m.deadband_counts, 12);
+  EXPECT_EQ(m.deadband_mcounts, 12345);
   EXPECT_EQ(m.tau_ms, 812);
   // Nothing outside the record is touched.
   for (size_t i = kMotorRecordSize; i < st.bytes.size(); ++i) ASSERT_EQ(st.bytes[i], 0xFF) << i;
@@ -59,9 +59,24 @@ TEST(MotorRecord, LayoutIsTheDocumentedOne) {
   EXPECT_EQ(memcmp(b, "BMT", 3), 0);
   EXPECT_EQ(b[3], kMotorRecordVersion);
   EXPECT_EQ(b[4] | b[5] << 8 | b[6] << 16 | b[7] << 24, 15234);
-  EXPECT_EQ(b[8], 12);
-  EXPECT_EQ(b[9] | b[10] << 8, 812);
-  EXPECT_EQ(b[11], crc8(b, 11));
+  EXPECT_EQ(b[8] | b[9] << 8 | b[10] << 16 | b[11] << 24, 12345);
+  EXPECT_EQ(b[12] | b[13] << 8, 812);
+  EXPECT_EQ(b[14], crc8(b, 14));
+}
+
+// A version-1 record (whole-count dead band, 12 bytes) written by the firmware before the
+// fractional dead band still loads; its bytes beyond the record do not matter.
+TEST(MotorRecord, AVersion1RecordStillReads) {
+  uint8_t b[kMotorRecordSize] = {'B', 'M', 'T', 1, 0x82, 0x3B, 0, 0, 12, 0x2C, 0x03, 0, 0xAA, 0x55, 0x11};
+  b[11] = crc8(b, 11);
+  MotorModel m = {0, 0, 0};
+  ASSERT_EQ(decodeMotorRecord(b, &m), RECORD_OK);
+  EXPECT_EQ(m.gain_umps_per_count, 15234);
+  EXPECT_EQ(m.deadband_mcounts, 12000);
+  EXPECT_EQ(m.tau_ms, 812);
+  b[9] ^= 1;  // its own checksum still guards it
+  EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_BAD);
+  EXPECT_EQ(m.tau_ms, 812);
 }
 
 TEST(MotorRecord, AnErasedStoreHasNoRecordAndLeavesTheModelAlone) {
@@ -99,8 +114,14 @@ TEST(MotorRecord, ADamagedMagicIsNoRecord) {
 TEST(MotorRecord, AnotherVersionIsBadEvenWithARightChecksum) {
   uint8_t b[kMotorRecordSize];
   encodeMotorRecord(sample(), b);
+  for (uint8_t version : {0, 3, 255}) {
+    b[3] = version;
+    b[14] = crc8(b, 14);
+    MotorModel m;
+    EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_BAD) << (int)version;
+  }
   b[3] = kMotorRecordVersion + 1;
-  b[11] = crc8(b, 11);
+  b[14] = crc8(b, 14);
   MotorModel m;
   EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_BAD);
 }
@@ -108,15 +129,15 @@ TEST(MotorRecord, AnotherVersionIsBadEvenWithARightChecksum) {
 TEST(MotorRecord, OutOfRangeValuesWithARightChecksumAreBad) {
   MotorModel cases[] = {{kMotorGainMinUmpsPerCount - 1, 10, 500},
                         {kMotorGainMaxUmpsPerCount + 1, 10, 500},
-                        {15000, kMotorDeadbandMaxCounts + 1, 500}, {15000, 10, kMotorTauMinMs - 1},
+                        {15000, kMotorDeadbandMaxMcounts + 1, 500}, {15000, -1, 500}, {15000, 10, kMotorTauMinMs - 1},
                         {15000, 10, kMotorTauMaxMs + 1}, {-5, 10, 500}};
   for (const MotorModel& c : cases) {
     uint8_t b[kMotorRecordSize];
     encodeMotorRecord(c, b);
     MotorModel m;
-    EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_BAD) << c.gain_umps_per_count << " " << (int)c.deadband_counts << " " << c.tau_ms;
+    EXPECT_EQ(decodeMotorRecord(b, &m), RECORD_BAD) << c.gain_umps_per_count << " " << c.deadband_mcounts << " " << c.tau_ms;
   }
-  MotorModel edge = {kMotorGainMaxUmpsPerCount, kMotorDeadbandMaxCounts, kMotorTauMaxMs};
+  MotorModel edge = {kMotorGainMaxUmpsPerCount, kMotorDeadbandMaxMcounts, kMotorTauMaxMs};
   uint8_t b[kMotorRecordSize];
   encodeMotorRecord(edge, b);
   MotorModel m;
@@ -124,7 +145,7 @@ TEST(MotorRecord, OutOfRangeValuesWithARightChecksumAreBad) {
 }
 
 TEST(MotorRecord, AWriteCutShortNeverReadsAsAPlausibleRecord) {
-  MotorModel old_m = {9000, 30, 1500};
+  MotorModel old_m = {9000, 30000, 1500};
   // Cut before the first write the old record stands, as it should; after any later one, neither.
   for (int cut = 1; cut < kMotorRecordSize; ++cut) {
     RamStore st;
@@ -137,7 +158,7 @@ TEST(MotorRecord, AWriteCutShortNeverReadsAsAPlausibleRecord) {
     // Written from the end: the magic and version (the same in both) go last, so a cut record
     // is either bad or, once everything that differs is written, the whole new one.
     if (s == RECORD_OK) {
-      EXPECT_GE(cut, 8) << "cut after " << cut << " writes";
+      EXPECT_GE(cut, 10) << "cut after " << cut << " writes";
       EXPECT_EQ(m.gain_umps_per_count, sample().gain_umps_per_count);
       EXPECT_EQ(m.tau_ms, sample().tau_ms);
     } else {

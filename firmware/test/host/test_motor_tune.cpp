@@ -84,10 +84,10 @@ TEST(MotorTune, IdentifiesEveryMotorOfTheFamily) {
             << "g=" << g << " db=" << d << " tau=" << tau << " failure " << MotorTune::failureName(r.failure);
         if (r.outcome != MotorTune::TUNE_DONE) continue;
         const double eg = fabs(r.model.gain_umps_per_count / 1000.0 / g - 1.0);
-        const double ed = fabs(r.model.deadband_counts - d);
+        const double ed = fabs(r.model.deadband_mcounts / 1000.0 - d);
         const double et = fabs(r.model.tau_ms / 1000.0 / tau - 1.0);
         EXPECT_LE(eg, 0.05) << "g=" << g << " db=" << d << " tau=" << tau << " got " << r.model.gain_umps_per_count;
-        EXPECT_LE(ed, 2.0) << "g=" << g << " db=" << d << " tau=" << tau << " got " << (int)r.model.deadband_counts;
+        EXPECT_LE(ed, 2.0) << "g=" << g << " db=" << d << " tau=" << tau << " got " << r.model.deadband_mcounts;
         EXPECT_LE(et, 0.20) << "g=" << g << " db=" << d << " tau=" << tau << " got " << r.model.tau_ms;
         EXPECT_LE(r.seconds, 30.0);
         EXPECT_LE(r.max_speed_seen, 1500.0 * 1.02) << "g=" << g << " db=" << d << " tau=" << tau;
@@ -107,7 +107,7 @@ TEST(MotorTune, IdentifiesTheNamedMotorsOfTheFamily) {
     TuneRun r = runTune(Plant(mp));
     ASSERT_EQ(r.outcome, MotorTune::TUNE_DONE) << mp.name << " " << MotorTune::failureName(r.failure);
     EXPECT_NEAR(r.model.gain_umps_per_count / 1000.0, mp.gain_mmps_per_duty, 0.05 * mp.gain_mmps_per_duty) << mp.name;
-    EXPECT_NEAR(r.model.deadband_counts, mp.deadband_duty, 2.0) << mp.name;
+    EXPECT_NEAR(r.model.deadband_mcounts / 1000.0, mp.deadband_duty, 2.0) << mp.name;
     EXPECT_NEAR(r.model.tau_ms / 1000.0, mp.tau_s, 0.2 * mp.tau_s) << mp.name;
     EXPECT_LE(r.seconds, 30.0) << mp.name;
   }
@@ -123,7 +123,7 @@ TEST(MotorTune, StaysWithinMaxDutyAndMaxSpeed) {
   ASSERT_EQ(capped.outcome, MotorTune::TUNE_DONE) << MotorTune::failureName(capped.failure);
   EXPECT_LE(capped.max_duty_seen, 120);
   EXPECT_NEAR(capped.model.gain_umps_per_count, 7500, 375);
-  EXPECT_NEAR(capped.model.deadband_counts, 40, 2);
+  EXPECT_NEAR(capped.model.deadband_mcounts, 40000, 2000);
 }
 
 TEST(MotorTune, AJammedRodIsNoMotionOnceMaxDutyHasBeenTriedFor3s) {
@@ -152,7 +152,7 @@ TEST(MotorTune, RunsAcrossTheMicrosWrap) {
   TuneRun r = runTune(plant(15, 12, 0.8), 255, 5000, 0xFFFFFFFFu - 7000000u);
   ASSERT_EQ(r.outcome, MotorTune::TUNE_DONE) << MotorTune::failureName(r.failure);
   EXPECT_NEAR(r.model.gain_umps_per_count, 15000, 750);
-  EXPECT_NEAR(r.model.deadband_counts, 12, 2);
+  EXPECT_NEAR(r.model.deadband_mcounts, 12000, 2000);
   EXPECT_NEAR(r.model.tau_ms, 800, 160);
 }
 

@@ -68,7 +68,7 @@ TEST(RigTune, LearnsEachMotorKeepsItInEepromAndBootsWithIt) {
 
 TEST(RigTune, ABadRecordBootsOnTheDefaultsAndSaysSo) {
   RigSim s;
-  MotorModel m = {12345, 17, 900};
+  MotorModel m = {12345, 17000, 900};
   saveMotorRecord(s.hal, m);
   s.hal.eeprom[6] ^= 0x10;  // one bit of the gain
   s.hal.clear();
@@ -76,7 +76,7 @@ TEST(RigTune, ABadRecordBootsOnTheDefaultsAndSaysSo) {
   s.rig.poll(s.now_us);
   EXPECT_EQ(bootLine(s, "#TUNE"), "#TUNE,BAD");
   EXPECT_EQ(s.command("GET,motor_gain"), "OK,GET,motor_gain,30.000");
-  EXPECT_EQ(s.command("GET,motor_deadband"), "OK,GET,motor_deadband,0");
+  EXPECT_EQ(s.command("GET,motor_deadband"), "OK,GET,motor_deadband,0.000");
   // SET changes the model in use, not the record: the next boot is BAD again.
   EXPECT_EQ(s.command("SET,motor_gain,12.345"), "OK,SET,motor_gain,12.345");
   const int writes = s.hal.eeprom_writes;
@@ -171,6 +171,6 @@ TEST(RigTune, StatusAndTelemetryShowTheTestsDuty) {
 TEST(RigTune, TheKeysDefaultsAreTheControllersDefaultModel) {
   Settings s;
   EXPECT_EQ(s.get(KEY_MOTOR_GAIN), kDefaultMotorModel.gain_umps_per_count);
-  EXPECT_EQ(s.get(KEY_MOTOR_DEADBAND), kDefaultMotorModel.deadband_counts);
+  EXPECT_EQ(s.get(KEY_MOTOR_DEADBAND), kDefaultMotorModel.deadband_mcounts);
   EXPECT_EQ(s.get(KEY_MOTOR_TAU), kDefaultMotorModel.tau_ms);
 }

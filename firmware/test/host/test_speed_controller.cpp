@@ -68,7 +68,7 @@ struct Loop {
 MotorModel modelOf(const Plant& p) {
   MotorModel m = MotorModel();
   m.gain_umps_per_count = (int32_t)lround(p.gain_mmps_per_duty * 1000);
-  m.deadband_counts = (uint8_t)p.deadband_duty;
+  m.deadband_mcounts = (int32_t)(p.deadband_duty * 1000);
   m.tau_ms = (uint16_t)lround(p.tau_s * 1000);
   return m;
 }
