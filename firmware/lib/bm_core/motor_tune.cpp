@@ -27,6 +27,8 @@ const uint16_t kLowMmps = 200;
 const uint16_t kHighCapMmps = 1500;
 const uint8_t kMinStep = 20;         // duty counts between the two levels, at least
 const int32_t kMinSpeedStepMmps = 20;
+// Window speeds (v1, v2, their differences) are kept in 1/kSpeedScale mm/s.
+const uint16_t kSpeedScale = 16;
 
 }  // namespace
 
@@ -56,13 +58,14 @@ void MotorTune::abort() {
   failure_ = FAIL_ABORTED;
 }
 
-void MotorTune::enter(uint8_t phase, uint16_t t, uint16_t first_window_ms) {
+void MotorTune::enter(uint8_t phase, uint16_t t, uint32_t edge_us, bool window_now) {
   phase_ = phase;
   phase_ms_ = t;
-  win_ms_ = first_window_ms;
+  win_us_ = edge_us;
+  win_open_ = window_now;
   win_n_ = 0;
-  prev_mmps_ = 0;
-  diff_mmps_ = 0;
+  prev_v16_ = 0;
+  diff_v16_ = 0;
   settled_ = false;
 }
 
@@ -84,25 +87,32 @@ void MotorTune::onEdge(uint32_t edge_us) {
     // The low level: 0.2 m/s, or a third of max_speed below 0.6 m/s (vmax is max_speed there).
     if (slot >= (vmax_mmps_ / 3 < kLowMmps ? vmax_mmps_ / 3 : kLowMmps)) {
       d1_ = duty_;
-      enter(PHASE_LOW, t, t);
+      enter(PHASE_LOW, t, edge_us, true);
     }
     return;
   }
   ++edges_;
-  if (win_ms_ == 0xFFFFu) {
-    win_ms_ = t;
+  if (!win_open_) {
+    win_open_ = true;
+    win_us_ = edge_us;
     return;
   }
   ++win_n_;
-  const uint16_t span = (uint16_t)(t - win_ms_);
+  const uint32_t span_us = edge_us - win_us_;
+  const uint16_t span = (uint16_t)(span_us / 1000u);
   if ((span >= kWindowMs && win_n_ >= 2) || win_n_ >= kWindowMaxSlots) {
-    const uint16_t v = (uint16_t)(kSlotArcUm * win_n_ / span);
-    const int16_t diff = (int16_t)(v - prev_mmps_);
-    if (prev_mmps_ != 0 && (diff < 0 ? -diff : diff) <= (int16_t)(v / 256 + 1)) settled_ = true;
-    diff_mmps_ = prev_mmps_ != 0 ? diff : 0;
+    // In 1/16 mm/s (1.5 m/s is 24000) over the window's span in 16 us steps (16 slots of arc in
+    // um, x 1000, fit in 32 bits): each level's final speed is extrapolated from the last two
+    // windows (tailMmps), and the tau a level gives is the area over the speed step, so whole
+    // mm/s over whole ms (up to 1 mm/s off per window at 0.9 m/s) made tau 3.5 % short on the
+    // strong tau = 2 s motors.
+    const uint16_t v = (uint16_t)(kSlotArcUm * win_n_ * 1000u / (span_us >> 4));
+    const int16_t diff = (int16_t)(v - prev_v16_);
+    if (prev_v16_ != 0 && (diff < 0 ? -diff : diff) <= (int16_t)(v / 256 + kSpeedScale)) settled_ = true;
+    diff_v16_ = prev_v16_ != 0 ? diff : 0;
     span_ms_ = span;
-    prev_mmps_ = v;
-    win_ms_ = t;
+    prev_v16_ = v;
+    win_us_ = edge_us;
     win_n_ = 0;
   }
 }
@@ -123,7 +133,7 @@ uint8_t MotorTune::secondLevel() const {
   int16_t up = (int16_t)(d1_ + (d1_ / 2 > kMinStep ? d1_ / 2 : kMinStep));
   if (span >= 4) {
     const int16_t room =
-        (int16_t)((int32_t)span * ((int32_t)vmax_mmps_ * 9 / 10 - v1_mmps_) / v1_mmps_);
+        (int16_t)((int32_t)span * ((int32_t)vmax_mmps_ * (kSpeedScale * 9 / 10) - v1_v16_) / v1_v16_);
     if (up > d1_ + room) up = (int16_t)(d1_ + room);
   }
   if (up > max_duty_) up = max_duty_;
@@ -145,26 +155,26 @@ int32_t tailMmps(int16_t diff, uint16_t w_ms, int32_t tau_ms) {
 
 }  // namespace
 
-// gain = dv / dd, deadband = d1 - v1 / gain, tau = area / dv (see motor_tune.h), twice: the second
-// time with each level's final speed extrapolated with the first tau (tailMmps).
+// gain = dv / dd, deadband = d1 - v1 / gain, tau = area / dv (see motor_tune.h), three times: then
+// with each level's final speed extrapolated with the tau before (tailMmps).
 bool MotorTune::fit(MotorModel* m) const {
   const int32_t dd = (int32_t)d2_ - d1_;
-  int32_t v1 = v1_mmps_, v2 = prev_mmps_, tau = 0;
-  for (uint8_t pass = 0; pass < 2; ++pass) {
-    if (pass) {
-      v1 += tailMmps(diff1_mmps_, span1_ms_, tau);
-      v2 += tailMmps(diff_mmps_, span_ms_, tau);
-    }
-    const int32_t dv = v2 - v1;
-    if ((dd > 0 ? dv : -dv) < kMinSpeedStepMmps) return false;
-    m->gain_umps_per_count = (dv * 1000 + dd / 2) / dd;
-    const int32_t db_milli = (int32_t)d1_ * 1000 - v1 * dd * 1000 / dv;
-    m->deadband_mcounts = db_milli <= 0 ? 0 : db_milli;
-    // um (mm/s x ms) over mm/s is ms.
+  int32_t v1 = 0, dv = 0, tau = 0;
+  for (uint8_t pass = 0; pass < 3; ++pass) {
+    v1 = v1_v16_ + tailMmps(diff1_v16_, span1_ms_, tau);
+    const int32_t v2 = prev_v16_ + tailMmps(diff_v16_, span_ms_, tau);
+    dv = v2 - v1;
+    // um (mm/s x ms) over mm/s is ms (both speeds in 1/16 mm/s).
     const int32_t area = v1 * (uint16_t)(step_ms_ - edge_e_ms_) + v2 * (uint16_t)(last_edge_ms_ - step_ms_) -
-                         (int32_t)edges_ * (int32_t)kSlotArcUm;
-    tau = (area + dv / 2) / dv;
+                         (int32_t)edges_ * (int32_t)(kSlotArcUm * kSpeedScale);
+    tau = dv == 0 ? 0 : (area + dv / 2) / dv;
   }
+  if ((dd > 0 ? dv : -dv) < kMinSpeedStepMmps * kSpeedScale) return false;
+  m->gain_umps_per_count = (dv * 1000 / kSpeedScale + dd / 2) / dd;
+  // d1 - v1 / gain in thousandths of a count; v1 dd < 2^23, its remainder by dv times 1000 too.
+  const int32_t q = v1 * dd;
+  const int32_t db_milli = (int32_t)d1_ * 1000 - (q / dv * 1000 + q % dv * 1000 / dv);
+  m->deadband_mcounts = db_milli <= 0 ? 0 : db_milli;
   m->tau_ms = tau < 0 || tau > 0xFFFF ? 0 : (uint16_t)tau;
   return motorModelValid(*m);
 }
@@ -185,21 +195,21 @@ MotorTune::Outcome MotorTune::update(uint32_t now_us, uint8_t* duty, MotorModel*
         return fail(FAIL_NO_MOTION);
     }
     duty_ = (uint8_t)d;
-  } else if (settled_ || ((uint16_t)(t - phase_ms_) > kPhaseMaxMs && prev_mmps_ != 0)) {
+  } else if (settled_ || ((uint16_t)(t - phase_ms_) > kPhaseMaxMs && prev_v16_ != 0)) {
     if (phase_ == PHASE_HIGH) {
       phase_ = PHASE_IDLE;
       if (!fit(result)) return fail(FAIL_BAD_FIT);
       return TUNE_DONE;
     }
-    v1_mmps_ = prev_mmps_;
-    diff1_mmps_ = diff_mmps_;
+    v1_v16_ = prev_v16_;
+    diff1_v16_ = diff_v16_;
     span1_ms_ = span_ms_;
     edge_e_ms_ = last_edge_ms_;
     step_ms_ = t;
     edges_ = 0;
     d2_ = secondLevel();
     if (d2_ < d1_ + 4 && d2_ + 4 > d1_) return fail(FAIL_BAD_FIT);
-    enter(PHASE_HIGH, t, 0xFFFFu);
+    enter(PHASE_HIGH, t, 0, false);
     duty_ = d2_;
   }
   *duty = duty_;

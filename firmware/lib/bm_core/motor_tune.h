@@ -56,22 +56,22 @@ class MotorTune {
 
  private:
   uint16_t msSince(uint32_t t_us) const;
-  void enter(uint8_t phase, uint16_t t, uint16_t first_window_ms);
+  void enter(uint8_t phase, uint16_t t, uint32_t edge_us, bool window_now);
   uint8_t secondLevel() const;
   bool fit(MotorModel* m) const;
   Outcome fail(Failure f);
 
   uint32_t start_us_;
+  uint32_t win_us_;         // the beam break that started the current averaging window
   uint16_t last_edge_ms_;   // latest beam break
   uint16_t phase_ms_;       // RAMP: the first beam break; LOW/HIGH: phase start
   uint16_t edge_e_ms_;      // the beam break that ended LOW
   uint16_t step_ms_;        // the step to d2
-  uint16_t win_ms_;         // start of the current averaging window
-  uint16_t prev_mmps_;      // the previous window's speed (0: none yet)
-  uint16_t v1_mmps_;
+  uint16_t prev_v16_;       // the previous window's speed, 1/16 mm/s (0: none yet)
+  uint16_t v1_v16_;         // LOW's speed, 1/16 mm/s
   uint16_t vmax_mmps_;      // the test stays below this
-  int16_t diff_mmps_;       // the last window's speed minus the one before (0: no pair yet)
-  int16_t diff1_mmps_;      // ... as it was when LOW ended
+  int16_t diff_v16_;        // the last window's speed minus the one before (0: no pair yet)
+  int16_t diff1_v16_;       // ... as it was when LOW ended
   uint16_t span_ms_;        // the last window's length
   uint16_t span1_ms_;       // ... as it was when LOW ended
   uint8_t edges_;           // beam breaks since the one that ended LOW
@@ -82,6 +82,7 @@ class MotorTune {
   uint8_t phase_;
   uint8_t failure_;
   bool moved_;
+  bool win_open_;           // win_us_ is set (HIGH's window starts at its first beam break)
   bool settled_;            // the current phase's speed has settled (at the last edge)
 };
 

@@ -54,19 +54,6 @@ TEST_P(MotorFamily, BetweenLevelsAndReversal) {
   EXPECT_TRUE(stepPasses(r, 500)) << m.name << " reversal";
 }
 
-// Motors on which the table does NOT hold after a real TUNE (issue 14, not met; docs/firmware.md,
-// "After one TUNE"): on the two strong tau = 2 s motors TUNE's tau is 3.5 % short and its gain
-// 0.8 % low, and 1 -> 0.1 m/s is still 2.95 mm/s off 8-16 s after the step (settled after 13 s);
-// the simavr motor's dead band 7.65 is stored as 8 (rounded) and 0.05 m/s from rest overshoots
-// by 15.5 %. The test checks that these still fail, so fixing one shows up here.
-const char* const kTunedShortfall[] = {"strong-free-slow", "strong-sticky-slow"};
-
-bool inTunedShortfall(const MotorParams& m) {
-  for (const char* name : kTunedShortfall)
-    if (std::string(name) == m.name) return true;
-  return false;
-}
-
 // The same table after one TUNE of each motor (the board boots with the record TUNE wrote):
 // issue 14's "after one TUNE", with the identification's own errors in the model.
 TEST_P(MotorFamily, AfterOneTune) {
@@ -91,11 +78,7 @@ TEST_P(MotorFamily, AfterOneTune) {
   const int chain[] = {200, 50, 1000, 100, 500};
   for (int set : chain) judge("tuned, step", set, runStep(s, speedCmd(set), set));
   judge("tuned, reversal", 500, runStep(s, "DIR,CCW", 500));
-  if (inTunedShortfall(m)) {
-    EXPECT_FALSE(failed.empty()) << m.name << " now passes after TUNE: remove it from kTunedShortfall";
-  } else {
-    EXPECT_TRUE(failed.empty()) << m.name << ": " << (failed.empty() ? "" : failed[0]);
-  }
+  EXPECT_TRUE(failed.empty()) << m.name << ": " << (failed.empty() ? "" : failed[0]);
 }
 
 // Without a record (kDefaultMotorModel: gain 30, no dead band, tau unknown) the firmware must be

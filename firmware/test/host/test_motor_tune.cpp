@@ -69,8 +69,10 @@ Plant plant(double gain, double dead, double tau) {
 
 }  // namespace
 
-// The documented tolerances (docs/firmware.md): gain within 5 %, dead band within 2 counts,
-// tau within 20 %, in at most 30 s.
+// The documented tolerances (docs/firmware.md, "Tuning"): gain within 1 %, dead band within 0.25
+// counts, tau within 3 %, in at most 30 s (the controller needs about that: a dead band 0.3 counts
+// high overshoots 0.05 m/s by 19 % on a 30 mm/s-per-count motor, a tau 5 % off leaves a tau = 2 s
+// motor 4 mm/s off 1 -> 0.1 m/s; bench: worst over this grid 0.4 %, 0.1 counts, 2.0 %).
 TEST(MotorTune, IdentifiesEveryMotorOfTheFamily) {
   const double gains[] = {7.5, 10.6, 15, 21.2, 30};
   const double deads[] = {0, 5, 12, 25, 40};
@@ -86,9 +88,9 @@ TEST(MotorTune, IdentifiesEveryMotorOfTheFamily) {
         const double eg = fabs(r.model.gain_umps_per_count / 1000.0 / g - 1.0);
         const double ed = fabs(r.model.deadband_mcounts / 1000.0 - d);
         const double et = fabs(r.model.tau_ms / 1000.0 / tau - 1.0);
-        EXPECT_LE(eg, 0.05) << "g=" << g << " db=" << d << " tau=" << tau << " got " << r.model.gain_umps_per_count;
-        EXPECT_LE(ed, 2.0) << "g=" << g << " db=" << d << " tau=" << tau << " got " << r.model.deadband_mcounts;
-        EXPECT_LE(et, 0.20) << "g=" << g << " db=" << d << " tau=" << tau << " got " << r.model.tau_ms;
+        EXPECT_LE(eg, 0.01) << "g=" << g << " db=" << d << " tau=" << tau << " got " << r.model.gain_umps_per_count;
+        EXPECT_LE(ed, 0.25) << "g=" << g << " db=" << d << " tau=" << tau << " got " << r.model.deadband_mcounts;
+        EXPECT_LE(et, 0.03) << "g=" << g << " db=" << d << " tau=" << tau << " got " << r.model.tau_ms;
         EXPECT_LE(r.seconds, 30.0);
         EXPECT_LE(r.max_speed_seen, 1500.0 * 1.02) << "g=" << g << " db=" << d << " tau=" << tau;
         worst_g = fmax(worst_g, eg);
@@ -106,9 +108,9 @@ TEST(MotorTune, IdentifiesTheNamedMotorsOfTheFamily) {
     const MotorParams& mp = kMotorFamily[i];
     TuneRun r = runTune(Plant(mp));
     ASSERT_EQ(r.outcome, MotorTune::TUNE_DONE) << mp.name << " " << MotorTune::failureName(r.failure);
-    EXPECT_NEAR(r.model.gain_umps_per_count / 1000.0, mp.gain_mmps_per_duty, 0.05 * mp.gain_mmps_per_duty) << mp.name;
-    EXPECT_NEAR(r.model.deadband_mcounts / 1000.0, mp.deadband_duty, 2.0) << mp.name;
-    EXPECT_NEAR(r.model.tau_ms / 1000.0, mp.tau_s, 0.2 * mp.tau_s) << mp.name;
+    EXPECT_NEAR(r.model.gain_umps_per_count / 1000.0, mp.gain_mmps_per_duty, 0.01 * mp.gain_mmps_per_duty) << mp.name;
+    EXPECT_NEAR(r.model.deadband_mcounts / 1000.0, mp.deadband_duty, 0.25) << mp.name;
+    EXPECT_NEAR(r.model.tau_ms / 1000.0, mp.tau_s, 0.03 * mp.tau_s) << mp.name;
     EXPECT_LE(r.seconds, 30.0) << mp.name;
   }
 }
