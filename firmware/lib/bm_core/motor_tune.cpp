@@ -170,10 +170,10 @@ bool MotorTune::fit(MotorModel* m) const {
     tau = dv == 0 ? 0 : (area + dv / 2) / dv;
   }
   if ((dd > 0 ? dv : -dv) < kMinSpeedStepMmps * kSpeedScale) return false;
-  m->gain_umps_per_count = (dv * 1000 / kSpeedScale + dd / 2) / dd;
-  // d1 - v1 / gain in thousandths of a count; v1 dd < 2^23, its remainder by dv times 1000 too.
-  const int32_t q = v1 * dd;
-  const int32_t db_milli = (int32_t)d1_ * 1000 - (q / dv * 1000 + q % dv * 1000 / dv);
+  // dv / 16 * 1000 / dd, rounded.
+  m->gain_umps_per_count = (dv * (2000 / kSpeedScale) + dd) / (2 * dd);
+  // d1 - v1 / gain in thousandths of a count: v1 in um/s (x 1000 / 16) times 1000 is < 2^31.
+  const int32_t db_milli = (int32_t)d1_ * 1000 - v1 * (1000000L / kSpeedScale) / m->gain_umps_per_count;
   m->deadband_mcounts = db_milli <= 0 ? 0 : db_milli;
   m->tau_ms = tau < 0 || tau > 0xFFFF ? 0 : (uint16_t)tau;
   return motorModelValid(*m);

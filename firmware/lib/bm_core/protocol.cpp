@@ -189,55 +189,42 @@ ErrorCode parseRequest(char* line, Request* out) {
 // ---- Numbers --------------------------------------------------------------------------------
 
 ErrorCode parseFixed(const char* s, uint8_t decimals, int32_t* out) {
-  bool neg = false;
-  if (*s == '+' || *s == '-') {
-    neg = (*s == '-');
-    ++s;
-  }
-  // Accumulate magnitude in uint32 with an explicit overflow limit (no 64-bit math on AVR).
-  const uint32_t kLimit = 2147483647UL;
-  // mag * 10 + d <= kLimit, without a division per digit (AVR has no hardware divider).
-  #define BM_FITS(m, d) ((m) < 214748364UL || ((m) == 214748364UL && (d) <= 7u))
+  const bool neg = *s == '-';
+  if (neg || *s == '+') ++s;
+  // The magnitude in uint32 with an explicit overflow limit (no 64-bit math on AVR), without a
+  // division per digit (AVR has no hardware divider); one loop for the digits on both sides of
+  // the point and the zeros that pad the fraction to `decimals` (two copies cost 90 bytes).
   uint32_t mag = 0;
-  bool any_digit = false;
-  bool overflow = false;
-  while (*s >= '0' && *s <= '9') {
-    uint32_t d = (uint32_t)(*s - '0');
-    if (!BM_FITS(mag, d)) overflow = true;
-    if (!overflow) mag = mag * 10 + d;
-    any_digit = true;
-    ++s;
-  }
+  bool any_digit = false, overflow = false, point = false, round_up = false;
   uint8_t frac = 0;
-  bool round_up = false;
-  if (*s == '.') {
-    ++s;
-    bool first_extra = true;
-    while (*s >= '0' && *s <= '9') {
-      uint32_t d = (uint32_t)(*s - '0');
-      any_digit = true;
-      if (frac < decimals) {
-        if (!BM_FITS(mag, d)) overflow = true;
-        if (!overflow) mag = mag * 10 + d;
-        ++frac;
-      } else if (first_extra) {
-        round_up = d >= 5;
-        first_extra = false;
-      }
-      ++s;
+  for (;; ++s) {
+    uint8_t d = (uint8_t)(*s - '0');
+    if (*s == '.' && !point) {
+      point = true;
+      continue;
     }
-  }
-  if (!any_digit || *s != '\0') return ERR_BAD_NUMBER;
-  while (frac < decimals) {
-    if (!BM_FITS(mag, 0u)) overflow = true;
-    if (!overflow) mag *= 10;
-    ++frac;
+    if (d > 9) {
+      if (!any_digit || *s != '\0') return ERR_BAD_NUMBER;
+      if (frac >= decimals) break;
+      point = true;
+      d = 0;  // a zero pads the fraction; s stays on the terminator
+      --s;
+    } else {
+      any_digit = true;
+    }
+    if (point && frac >= decimals) {
+      // The first digit beyond the key's decimals rounds, the rest are dropped.
+      if (frac++ == decimals) round_up = d >= 5;
+      continue;
+    }
+    if (point) ++frac;
+    if (mag > 214748364UL || (mag == 214748364UL && d > 7u)) overflow = true;
+    mag = mag * 10u + d;
   }
   if (round_up) {
-    if (mag >= kLimit) overflow = true;
-    if (!overflow) ++mag;
+    if (mag >= 2147483647UL) overflow = true;
+    ++mag;
   }
-  #undef BM_FITS
   if (overflow) return ERR_OUT_OF_RANGE;
   *out = neg ? -(int32_t)mag : (int32_t)mag;
   return ERR_NONE;

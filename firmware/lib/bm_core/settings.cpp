@@ -26,7 +26,7 @@ const char kNames[] BM_PROGMEM = {
 // Without the name (kNames): decimals, min, nz_min, max, default.
 struct Limits {
   uint8_t decimals;
-  int32_t min;
+  int16_t min;  // every minimum fits (33 keys: 66 bytes of flash)
   uint8_t nz_min;
   int32_t max;
   int32_t def;
