@@ -66,23 +66,30 @@ def _crc8(data: bytes) -> int:
     return crc
 
 
-def motor_record(gain_umps: int, deadband: int, tau_ms: int) -> bytes:
-    """The EEPROM bytes TUNE leaves behind (firmware/lib/bm_core/motor_record.h, version 1)."""
-    body = b"BMT\x01" + gain_umps.to_bytes(4, "little") + bytes([deadband]) + tau_ms.to_bytes(2, "little")
+def motor_record(gain_umps: int, deadband_mcounts: int, tau_ms: int, version: int = 2) -> bytes:
+    """The EEPROM bytes TUNE leaves behind (firmware/lib/bm_core/motor_record.h): version 2 (the
+    dead band in thousandths of a count), or the version 1 an older firmware wrote (whole counts)."""
+    if version == 1:
+        body = (b"BMT\x01" + gain_umps.to_bytes(4, "little") + bytes([deadband_mcounts // 1000])
+                + tau_ms.to_bytes(2, "little"))
+    else:
+        body = (b"BMT\x02" + gain_umps.to_bytes(4, "little") + deadband_mcounts.to_bytes(4, "little")
+                + tau_ms.to_bytes(2, "little"))
     return body + bytes([_crc8(body)])
 
 
-#: What the firmware's TUNE identified on the harness's default plant (EVT TUNED,20.091,8,320 after
-#: 9.8 s; the plant: 20.21 mm/s per count, dead band 7.65 counts, tau 0.3 s); test_e2e_tune.py
-#: checks a TUNE on that plant against the truth. A board given this record boots as one tuned
-#: before (#TUNE,OK).
-HARNESS_TUNE = (20091, 8, 320)
+#: What the firmware's TUNE identified on the harness's default plant (EVT TUNED,20.136,7.682,318
+#: after 10.3 s; the plant: 20.21 mm/s per count, dead band 7.65 counts, tau 0.3 s behind the
+#: harness's 20 ms mean of the PWM duty); test_e2e_tune.py checks a TUNE on that plant against the
+#: truth. A board given this record boots as one tuned before (#TUNE,OK).
+HARNESS_TUNE = (20136, 7682, 318)
 
 
 @dataclass
 class SimRig:
     """A running harness process with the firmware booted in it. ``record``: (gain um/s per
-    count, dead band counts, tau ms) in the EEPROM before boot, as a board tuned before."""
+    count, dead band thousandths of a count, tau ms[, record version]) in the EEPROM before boot,
+    as a board tuned before."""
 
     params: dict = field(default_factory=dict)
     elf: Path = ELF

@@ -33,11 +33,13 @@ def test_tune_identifies_the_plant_and_the_record_survives_a_reset():
         line, seconds = _tune(r)
         f = line.split(",")
         assert f[2] == "TUNED", line
-        gain, dead, tau = float(f[3]), int(f[4]), int(f[5])
+        gain, dead, tau = float(f[3]), float(f[4]), int(f[5])
         assert seconds <= 30.5
-        assert abs(gain / TRUE_GAIN - 1) <= 0.05, line
-        assert abs(dead - TRUE_DEADBAND) <= 2, line
-        assert abs(tau / TRUE_TAU_MS - 1) <= 0.25, line
+        # docs/firmware.md's tolerances for gain and dead band; tau is that of the plant plus the
+        # harness's 20 ms mean of the duty (a lag the first-order model folds into tau).
+        assert abs(gain / TRUE_GAIN - 1) <= 0.01, line
+        assert abs(dead - TRUE_DEADBAND) <= 0.25, line
+        assert abs(tau / TRUE_TAU_MS - 1) <= 0.1, line
         assert r.status()["duty"] == 0
         assert r.request("GET,motor_gain") == f"OK,GET,motor_gain,{f[3]}"
         # The test's deepest path (its event from the control step) left the stack room; the
@@ -81,9 +83,9 @@ def test_a_record_in_the_eeprom_is_loaded_at_boot_and_a_damaged_one_is_refused()
     with SimRig(record=HARNESS_TUNE) as r:
         r.boot()
         r.wait_line(r"^#TUNE,OK$", 50, since_us=-1)
-        assert r.request("GET,motor_gain") == "OK,GET,motor_gain,20.091"
-        assert r.request("GET,motor_deadband") == "OK,GET,motor_deadband,8"
-        assert r.request("GET,motor_tau_ms") == "OK,GET,motor_tau_ms,320"
+        assert r.request("GET,motor_gain") == "OK,GET,motor_gain,20.136"
+        assert r.request("GET,motor_deadband") == "OK,GET,motor_deadband,7.682"
+        assert r.request("GET,motor_tau_ms") == "OK,GET,motor_tau_ms,318"
     bad = bytearray(simrig.motor_record(*HARNESS_TUNE))
     bad[5] ^= 0x04
     r = SimRig()
@@ -93,3 +95,13 @@ def test_a_record_in_the_eeprom_is_loaded_at_boot_and_a_damaged_one_is_refused()
         r.wait_line(r"^#TUNE,BAD$", 50, since_us=-1)
         assert r.request("GET,motor_gain") == "OK,GET,motor_gain,30.000"
         assert r.request("GET,motor_tau_ms") == "OK,GET,motor_tau_ms,0"
+
+
+def test_a_version_1_record_from_the_older_firmware_still_loads():
+    # Written before the fractional dead band (whole counts, 12 bytes): still the board's model.
+    with SimRig(record=(20091, 8000, 320, 1)) as r:
+        r.boot()
+        r.wait_line(r"^#TUNE,OK$", 50, since_us=-1)
+        assert r.request("GET,motor_gain") == "OK,GET,motor_gain,20.091"
+        assert r.request("GET,motor_deadband") == "OK,GET,motor_deadband,8.000"
+        assert r.request("GET,motor_tau_ms") == "OK,GET,motor_tau_ms,320"

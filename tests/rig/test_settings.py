@@ -33,7 +33,7 @@ _MACROS = {
     "overspeed": ("DEFAULT_OVERSPEED_MMPS", 1e-3), "laser": ("DEFAULT_LASER_ON", 1),
     "beam_evt": ("DEFAULT_BEAM_EVENTS", 1), "vref": ("DEFAULT_VREF_MV", 1e-3),
     "pulse_rate": ("DEFAULT_PULSE_RATE_MILLI", 1e-3),
-    "motor_gain": ("DEFAULT_MOTOR_GAIN_UMPS", 1e-3), "motor_deadband": ("DEFAULT_MOTOR_DEADBAND", 1),
+    "motor_gain": ("DEFAULT_MOTOR_GAIN_UMPS", 1e-3), "motor_deadband": ("DEFAULT_MOTOR_DEADBAND", 1e-3),
     "motor_tau_ms": ("DEFAULT_MOTOR_TAU_MS", 1),
 }
 

@@ -25,13 +25,15 @@ TRUE_TAU_MS = 300.0
 
 
 def test_tune_lines_parse_to_typed_events():
-    ev = parse_line("EVT,31000,TUNED,20.182,8,287")
+    ev = parse_line("EVT,31000,TUNED,20.182,7.652,287")
     assert isinstance(ev, TunedEvent)
-    assert (ev.t_ms, ev.gain_mmps_per_count, ev.deadband_counts, ev.tau_ms) == (31000, 20.182, 8, 287)
+    assert (ev.t_ms, ev.gain_mmps_per_count, ev.deadband_counts, ev.tau_ms) == (31000, 20.182, 7.652, 287)
+    # A firmware before the fractional dead band sent whole counts.
+    assert parse_line("EVT,31000,TUNED,20.182,8,287").deadband_counts == 8.0
     fail = parse_line("EVT,5,TUNE_FAIL,NO_MOTION")
     assert isinstance(fail, TuneFailEvent) and fail.reason == "NO_MOTION"
     assert parse_line("#TUNE,BAD") == Info("TUNE", ("BAD",))
-    for bad in ("EVT,5,TUNED,20.1,8", "EVT,5,TUNED,x,8,287", "EVT,5,TUNED,20.1,8.5,287",
+    for bad in ("EVT,5,TUNED,20.1,8", "EVT,5,TUNED,x,8,287", "EVT,5,TUNED,20.1,8.5x,287", "EVT,5,TUNED,20.1,8,28.7",
                 "EVT,5,TUNE_FAIL,SLEEPY", "EVT,5,TUNE_FAIL"):
         with pytest.raises(ProtocolError):
             parse_line(bad)

@@ -332,7 +332,7 @@ def _do_tune(c: _Ctx, v: dict):
             sys.stderr.write("\n")
     result = dict(r.as_dict(), record=c.drv.tune_record)
     return result, (f"motor gain {r.gain_mmps_per_count:.3f} mm/s per count, dead band "
-                    f"{r.deadband_counts} counts, time constant {r.tau_ms} ms "
+                    f"{r.deadband_counts:.3f} counts, time constant {r.tau_ms} ms "
                     f"(identified in {r.duration_s:.1f} s; kept in the board's EEPROM)")
 
 

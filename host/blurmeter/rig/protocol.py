@@ -254,7 +254,8 @@ class TunedEvent(Event):
     """``EVT,<t>,TUNED,<gain>,<deadband>,<tau_ms>`` (protocol 3): the motor model TUNE learned."""
 
     gain_mmps_per_count: float  # steady marker speed per PWM duty count above the dead band
-    deadband_counts: int  # duty counts static friction eats
+    deadband_counts: float  # duty counts static friction eats (3 decimals; a firmware before the
+    # fractional dead band sends whole counts, which parse too)
     tau_ms: int  # time constant of the rod's speed
 
 
@@ -481,7 +482,7 @@ def _parse_event(fields: list[str], line: str) -> Event:
     if name == "TUNED":
         _want(fields, 6, line)
         return TunedEvent(t_ms, name, args, _num(args[0], "motor gain"),
-                          _int(args[1], "motor dead band"), _int(args[2], "motor time constant"))
+                          _num(args[1], "motor dead band"), _int(args[2], "motor time constant"))
     if name == "TUNE_FAIL":
         _want(fields, 4, line)
         return TuneFailEvent(t_ms, name, args, _choice(args[0], TUNE_FAILURES, "tune failure"))

@@ -81,7 +81,7 @@ SETTINGS: tuple[Setting, ...] = (
     _S("pulse_rate", "pulses/s", 3, 0, 1000.0, 0.0, "legacy CSV field (speed alternative)"),
     _S("motor_gain", "mm/s per duty", 3, 1.0, 200.0, 30.0,
        "motor model: marker speed per duty count above the dead band (TUNE sets it)"),
-    _S("motor_deadband", "duty", 0, 0, 200, 0, "motor model: duty static friction eats (TUNE)"),
+    _S("motor_deadband", "duty", 3, 0, 200.0, 0.0, "motor model: duty static friction eats (TUNE)"),
     _S("motor_tau_ms", "ms", 0, 20, 10000, 0, "motor model: time constant; 0 = not known (TUNE)",
        zero_ok=True),
 )

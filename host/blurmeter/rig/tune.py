@@ -41,7 +41,7 @@ class TuneResult:
     """The motor model the board identified and now uses (and keeps in EEPROM)."""
 
     gain_mmps_per_count: float  # marker speed per PWM duty count above the dead band, mm/s
-    deadband_counts: int  # PWM duty counts static friction eats
+    deadband_counts: float  # PWM duty counts static friction eats (thousandths)
     tau_ms: int  # time constant of the rod's speed, ms
     duration_s: float  # how long the test took, s of rig time
 

@@ -274,7 +274,7 @@ class RigPresenter(QObject):
         elif tag == "tune":
             s.tuning = False
             s.motor_model = (f"gain {value.gain_mmps_per_count:.3f} mm/s/count · dead band "
-                             f"{value.deadband_counts} · τ {value.tau_ms} ms")
+                             f"{value.deadband_counts:.3f} · τ {value.tau_ms} ms")
             self.log.emit("info", f"motor tuned in {value.duration_s:.1f} s: {s.motor_model}")
         self.changed.emit()
 

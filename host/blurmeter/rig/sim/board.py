@@ -327,12 +327,11 @@ class SimulatedRig:
             self._core.bm_eeprom(self._b, eeprom, n, 1)
         elif self.options.record:
             # The board was tuned before (#TUNE,OK at boot): the record holds its plant's model
-            # (the dead band rounded down, as the controller wants it), what a perfect TUNE
-            # stores. record=none: an untuned board, which TUNE (or a plan's tune = "auto") tunes.
+            # (the dead band in thousandths of a count), what a perfect TUNE stores. record=none: an untuned board, which TUNE (or a plan's tune = "auto") tunes.
             p = self.options.plant
             dead = p.dead * 255.0
             gain = p.vmax * 1e6 / max(255.0 - dead, 1.0)
-            self._core.bm_record(self._b, round(gain), int(dead), max(20, round(p.tau * 1000)))
+            self._core.bm_record(self._b, round(gain), round(dead * 1000), max(20, round(p.tau * 1000)))
         self._core.bm_begin(self._b, 0)
         self._collect()
         self._emit(f"#RESET,{cause}")

@@ -26,13 +26,24 @@ auto release(R& r, uint32_t t, int) -> decltype(r.onBeamRelease(t), int()) { r.o
 template <class R>
 int release(R&, uint32_t, long) { return 0; }
 
+// The dead band in thousandths of a count; a bm_core from before the fractional dead band keeps
+// whole counts.
+template <class M>
+auto setDeadband(M& m, int32_t mcounts, int) -> decltype(m.deadband_mcounts = 0, void()) {
+  m.deadband_mcounts = mcounts;
+}
+template <class M>
+void setDeadband(M& m, int32_t mcounts, long) {
+  m.deadband_counts = (uint8_t)(mcounts / 1000);
+}
+
 // The motor model the speed controller inverts (Rig::setMotorModel, issue 14): what a TUNE record
 // gives a real board. Skipped against a bm_core without it.
 template <class R>
 auto motor(R& r, int32_t gain, int dead, int tau, int) -> decltype(r.setMotorModel(bm::MotorModel()), int()) {
   bm::MotorModel m = bm::MotorModel();
   m.gain_umps_per_count = gain;
-  m.deadband_counts = (uint8_t)dead;
+  setDeadband(m, dead, 0);
   m.tau_ms = (uint16_t)tau;
   r.setMotorModel(m);
   return 1;
@@ -96,21 +107,21 @@ void bm_shutter_fired(void* p, uint32_t start_us) {
 }
 
 // Outputs. The pending shot is the last one scheduled, while shutter_pending is set.
-int bm_motor(void* p, int32_t gain_umps_per_count, int deadband_counts, int tau_ms) {
-  return motor(static_cast<Board*>(p)->rig, gain_umps_per_count, deadband_counts, tau_ms, 0);
+int bm_motor(void* p, int32_t gain_umps_per_count, int deadband_mcounts, int tau_ms) {
+  return motor(static_cast<Board*>(p)->rig, gain_umps_per_count, deadband_mcounts, tau_ms, 0);
 }
 // Writes a TUNE record of this model into the EEPROM with the firmware's own encoder (a board tuned
 // before; Rig::begin loads it). Returns 0 against a bm_core without records.
-int bm_record(void* p, int32_t gain_umps_per_count, int deadband_counts, int tau_ms) {
+int bm_record(void* p, int32_t gain_umps_per_count, int deadband_mcounts, int tau_ms) {
 #ifdef BM_HAS_RECORD
   bm::MotorModel m = bm::MotorModel();
   m.gain_umps_per_count = gain_umps_per_count;
-  m.deadband_counts = (uint8_t)deadband_counts;
+  setDeadband(m, deadband_mcounts, 0);
   m.tau_ms = (uint16_t)tau_ms;
   bm::saveMotorRecord(static_cast<Board*>(p)->hal, m);
   return 1;
 #else
-  (void)p, (void)gain_umps_per_count, (void)deadband_counts, (void)tau_ms;
+  (void)p, (void)gain_umps_per_count, (void)deadband_mcounts, (void)tau_ms;
   return 0;
 #endif
 }
