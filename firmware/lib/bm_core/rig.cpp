@@ -678,6 +678,7 @@ void Rig::tuneStep(uint32_t now_us) {
   const MotorTune::Outcome o = tune_.update(now_us, &duty, &m);
   hal_.setMotor(duty, ctrl_.targetCcw());
   if (o == MotorTune::TUNE_RUNNING) return;
+  ctrl_.setRodSpeed(tach_.lastSlotMmps(), now_us - tach_.lastEdgeUs());
   LineWriter w;
   if (o == MotorTune::TUNE_DONE) {
     applyMotorModel(m);

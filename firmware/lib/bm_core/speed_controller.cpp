@@ -121,6 +121,13 @@ void SpeedController::stopNow() {
   settled_slot_ = false;
 }
 
+void SpeedController::setRodSpeed(int32_t mmps, uint32_t since_edge_us) {
+  learn_umps_ = mmps * 1000L;
+  // The travel since that beam break, as if modelled (mm/s * us is nm; 1.5 m/s * 1 s < 2^31).
+  dist_nm_ = clampI(mmps * (int32_t)(since_edge_us < 1000000UL ? since_edge_us : 1000000UL), 0, kTravelCapNm);
+  exp_nm_ = dist_nm_;
+}
+
 bool SpeedController::onTarget() const {
   return ccw_ == target_ccw_ && setpoint_umps_ == target_mmps_ * 1000L;
 }

@@ -81,6 +81,28 @@ TEST_P(MotorFamily, AfterOneTune) {
   EXPECT_TRUE(failed.empty()) << m.name << ": " << (failed.empty() ? "" : failed[0]);
 }
 
+// A SPEED straight after TUNED (a session's tune = "auto" does that): the rod still coasts from
+// TUNE's high level (up to 0.9 m/s), so this is a step down, not one from rest. The controller, idle
+// during TUNE, thought the rod was at rest: it pushed at the breakaway duty, then learned the
+// coasting rod as a surplus and braked it below the dead band; in simavr the strong, sticky, slow
+// motor stopped and faulted STALL 6.3 s after SPEED,0.1.
+TEST_P(MotorFamily, ASpeedStraightAfterTune) {
+  const MotorParams& m = kMotorFamily[GetParam()];
+  for (int set : {100, 1000}) {
+    RigSim s;
+    s.plant = Plant(m);
+    s.rig.setMotorModel(bm::kDefaultMotorModel);
+    ASSERT_EQ(s.command("TUNE"), "OK,TUNE");
+    for (int i = 0; i < 350 && s.hal.events("TUNED").empty(); ++i) s.run(0.1, 0.05);
+    ASSERT_FALSE(s.hal.events("TUNED").empty()) << m.name;
+    const double coasting = s.plant.v_mmps;
+    StepResult r = runStep(s, speedCmd(set), set);
+    printf("%-18s after TUNED (rod at %4.0f mm/s) -> %4d mm/s  overshoot %5.1f %%  error %5.2f mm/s%s\n",
+           m.name, coasting, set, r.overshoot_pct, r.error_mmps, r.fault ? "  FAULT" : "");
+    EXPECT_TRUE(stepPasses(r, set)) << m.name << " -> " << set;
+  }
+}
+
 // Without a record (kDefaultMotorModel: gain 30, no dead band, tau unknown) the firmware must be
 // safe on every motor: overshoot <= 25 %, no false fault, and it reaches the same steady error,
 // only slower: within max(2 mm/s, 0.5 %) over the last 8 s of 300 s (the slowest, a 40-count
