@@ -678,7 +678,8 @@ void Rig::tuneStep(uint32_t now_us) {
   const MotorTune::Outcome o = tune_.update(now_us, &duty, &m);
   hal_.setMotor(duty, ctrl_.targetCcw());
   if (o == MotorTune::TUNE_RUNNING) return;
-  ctrl_.setRodSpeed(tach_.lastSlotMmps(), now_us - tach_.lastEdgeUs());
+  ctrl_.setRodSpeed(tach_.lastSlotMmps());
+  ctrl_.onSlot(0, (int32_t)(tach_.lastEdgeUs() - now_us));
   LineWriter w;
   if (o == MotorTune::TUNE_DONE) {
     applyMotorModel(m);

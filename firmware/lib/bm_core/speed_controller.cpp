@@ -121,20 +121,14 @@ void SpeedController::stopNow() {
   settled_slot_ = false;
 }
 
-void SpeedController::setRodSpeed(int32_t mmps, uint32_t since_edge_us) {
-  learn_umps_ = mmps * 1000L;
-  // The travel since that beam break, as if modelled (mm/s * us is nm; 1.5 m/s * 1 s < 2^31).
-  dist_nm_ = clampI(mmps * (int32_t)(since_edge_us < 1000000UL ? since_edge_us : 1000000UL), 0, kTravelCapNm);
-  exp_nm_ = dist_nm_;
-}
-
 bool SpeedController::onTarget() const {
   return ccw_ == target_ccw_ && setpoint_umps_ == target_mmps_ * 1000L;
 }
 
 void SpeedController::onSlot(uint32_t period_us, int32_t after_step_us) {
-  // The predicted travel is cut at the edge, not at the last control step.
-  after_step_us = clampI(after_step_us, -80000L, 80000L);
+  // The predicted travel is cut at the edge, not at the last control step (or, after TUNE, at
+  // TUNE's last beam break, up to a slot at 0.16 m/s before; 1 s at 1.5 m/s is < 2^31 nm).
+  after_step_us = clampI(after_step_us, -1000000L, 80000L);
   const int32_t part = absI(learn_umps_) / 1000 * after_step_us;
   const bool lost = dist_nm_ >= kTravelCapNm;
   dist_nm_ += part;

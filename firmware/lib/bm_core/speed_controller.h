@@ -48,11 +48,11 @@ class SpeedController {
   // stopped. Returns the duty.
   uint8_t update(int32_t measured_mmps);
   // The rod turns at mmps (in the driven direction) though this controller did not drive it: TUNE
-  // ran the motor open loop and left the rod coasting; since_edge_us ago was its last beam break.
-  // The model starts from there, so a SPEED straight after TUNE steers the coasting rod instead of
-  // pushing it as if from rest (it then learned the coasting rod as a surplus, braked it below
-  // the dead band and faulted STALL).
-  void setRodSpeed(int32_t mmps, uint32_t since_edge_us);
+  // ran the motor open loop and left the rod coasting. The model starts from there, so a SPEED
+  // straight after TUNE steers the coasting rod instead of pushing it as if from rest (it then
+  // learned the coasting rod as a surplus, braked it below the dead band and faulted STALL);
+  // onSlot(0, last beam break - now) then counts the travel since the last beam break.
+  void setRodSpeed(int32_t mmps) { learn_umps_ = mmps * 1000L; }
   // Immediate motor off: setpoint, target, correction and duty to zero (direction kept).
   void stopNow();
   // Target 0, ramped down at least at SAFE_STOP_RAMP_MMPS_PER_S (the host-silence watchdog): fast,
