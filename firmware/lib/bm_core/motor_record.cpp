@@ -33,29 +33,20 @@ uint8_t crc8(const uint8_t* data, uint8_t len) {
   return crc;
 }
 
-namespace {
-
-// n bytes little-endian at p, as uint32.
-uint32_t getLe(const uint8_t* p, uint8_t n) {
-  uint32_t v = 0;
-  while (n--) v = (v << 8) | p[n];
-  return v;
-}
-
-void putLe(uint8_t* p, uint32_t v, uint8_t n) {
-  for (; n--; v >>= 8) *p++ = (uint8_t)v;
-}
-
-}  // namespace
+// The record is little-endian, as both the AVR and the hosts that run bm_core are: the fields are
+// copied as they lie in memory (byte loops cost 60 bytes of flash more).
+#if __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
+#error "motor_record.cpp copies little-endian fields"
+#endif
 
 void encodeMotorRecord(const MotorModel& m, uint8_t out[kMotorRecordSize]) {
   out[0] = 'B';
   out[1] = 'M';
   out[2] = 'T';
   out[3] = kMotorRecordVersion;
-  putLe(out + 4, (uint32_t)m.gain_umps_per_count, 4);
-  putLe(out + 8, (uint32_t)m.deadband_mcounts, 4);
-  putLe(out + 12, m.tau_ms, 2);
+  memcpy(out + 4, &m.gain_umps_per_count, 4);
+  memcpy(out + 8, &m.deadband_mcounts, 4);
+  memcpy(out + 12, &m.tau_ms, 2);
   out[14] = crc8(out, kMotorRecordSize - 1);
 }
 
@@ -66,9 +57,10 @@ RecordStatus decodeMotorRecord(const uint8_t in[kMotorRecordSize], MotorModel* m
   const uint8_t size = v1 ? kMotorRecordV1Size : kMotorRecordSize;
   if ((!v1 && in[3] != kMotorRecordVersion) || crc8(in, size - 1) != in[size - 1]) return RECORD_BAD;
   MotorModel t;
-  t.gain_umps_per_count = (int32_t)getLe(in + 4, 4);
-  t.deadband_mcounts = v1 ? in[8] * 1000L : (int32_t)getLe(in + 8, 4);
-  t.tau_ms = (uint16_t)getLe(in + size - 3, 2);
+  memcpy(&t.gain_umps_per_count, in + 4, 4);
+  memcpy(&t.deadband_mcounts, in + 8, 4);
+  if (v1) t.deadband_mcounts = in[8] * 1000L;
+  memcpy(&t.tau_ms, in + size - 3, 2);
   if (!motorModelValid(t)) return RECORD_BAD;
   *m = t;
   return RECORD_OK;

@@ -58,11 +58,10 @@ void MotorTune::abort() {
   failure_ = FAIL_ABORTED;
 }
 
-void MotorTune::enter(uint8_t phase, uint16_t t, uint32_t edge_us, bool window_now) {
+void MotorTune::enter(uint8_t phase, uint16_t t) {
   phase_ = phase;
   phase_ms_ = t;
-  win_us_ = edge_us;
-  win_open_ = window_now;
+  win_open_ = false;
   win_n_ = 0;
   prev_v16_ = 0;
   diff_v16_ = 0;
@@ -87,7 +86,10 @@ void MotorTune::onEdge(uint32_t edge_us) {
     // The low level: 0.2 m/s, or a third of max_speed below 0.6 m/s (vmax is max_speed there).
     if (slot >= (vmax_mmps_ / 3 < kLowMmps ? vmax_mmps_ / 3 : kLowMmps)) {
       d1_ = duty_;
-      enter(PHASE_LOW, t, edge_us, true);
+      enter(PHASE_LOW, t);
+      // LOW's first window starts at this beam break (HIGH's at its first one).
+      win_open_ = true;
+      win_us_ = edge_us;
     }
     return;
   }
@@ -209,7 +211,7 @@ MotorTune::Outcome MotorTune::update(uint32_t now_us, uint8_t* duty, MotorModel*
     edges_ = 0;
     d2_ = secondLevel();
     if (d2_ < d1_ + 4 && d2_ + 4 > d1_) return fail(FAIL_BAD_FIT);
-    enter(PHASE_HIGH, t, 0, false);
+    enter(PHASE_HIGH, t);
     duty_ = d2_;
   }
   *duty = duty_;

@@ -56,7 +56,7 @@ class MotorTune {
 
  private:
   uint16_t msSince(uint32_t t_us) const;
-  void enter(uint8_t phase, uint16_t t, uint32_t edge_us, bool window_now);
+  void enter(uint8_t phase, uint16_t t);
   uint8_t secondLevel() const;
   bool fit(MotorModel* m) const;
   Outcome fail(Failure f);
