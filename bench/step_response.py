@@ -15,13 +15,15 @@ of the target and the time from the command to the firmware's
 ``firmware/test/host/motor_family.h``: gain 7.5 .. 30 mm/s per count, dead band 0 .. 40 counts,
 tau 0.3 .. 2 s) from rest to 0.05, 0.1, 0.2, 0.5 and 1.0 m/s, each on a fresh boot: the overshoot
 of the true speed, its mean from 8 s to 16 s after the command against the set speed, the time
-after which its 1 s mean stays within max(2 mm/s, 0.5 %), and any fault. ``--model identified``
-first gives the firmware the motor's model with ``SET,motor_gain|motor_deadband|motor_tau_ms``
-(what TUNE stores; a firmware without those keys is reported and skipped), ``--model none`` (the
-default) runs it without a record. ``--watch S`` watches longer than 16 s (without a record the
-sticky motors need minutes at 0.05 m/s).
+after which its 1 s mean stays within max(2 mm/s, 0.5 %), and any fault. Two tables by default
+(``--model both``): ``tuned``, after one TUNE of each motor: the firmware runs ``TUNE`` on the
+motor, and every step then boots with the EEPROM record that TUNE wrote (the model TUNE learned,
+with its own errors, as a lab has it); and ``none``, without a record. ``--model true`` gives the
+firmware the motor's true model with ``SET,motor_gain|motor_deadband|motor_tau_ms`` instead (a
+firmware without those keys is reported and skipped). ``--watch S`` watches longer than 16 s
+(without a record the sticky motors need minutes at 0.05 m/s).
 
-    python bench/step_response.py --family [--model identified] [--motor NAME ...]
+    python bench/step_response.py --family [--model tuned|none|both|true] [--motor NAME ...]
 
 Build first with ``make firmware sim``.
 """
@@ -105,14 +107,45 @@ def print_table(elf: Path, rows: list[dict]) -> None:
               f"{row['overshoot_pct']:>11.1f} {stable:>11}  {','.join(row['faults']) or '-'}{ok}")
 
 
-def family_step(elf: Path, motor: str, speed: float, identified: bool, watch_s: float) -> dict:
-    """One motor, from rest to one speed, judged on the plant's true speed."""
+def _motor_params(motor: str) -> dict:
     gain, dead, tau = MOTOR_FAMILY[motor]
-    params = {"vmax": gain * (255 - dead) / 1000, "tau": tau, "dead": dead / 255}
-    with SimRig(elf=elf, params=params) as r:
+    return {"vmax": gain * (255 - dead) / 1000, "tau": tau, "dead": dead / 255}
+
+
+def tune_once(elf: Path, motor: str) -> tuple[str, tuple]:
+    """TUNE on a fresh board with this motor: the TUNED line and the EEPROM record it wrote, as
+    simrig.SimRig's ``record`` (a firmware that prints the dead band in whole counts wrote a
+    version-1 record)."""
+    with SimRig(elf=elf, params=_motor_params(motor)) as r:
         r.boot()
-        if identified:
-            for key, value in (("motor_gain", f"{gain:.3f}"), ("motor_deadband", f"{dead:.0f}"),
+        since = r.t_us
+        reply = r.request("TUNE")
+        if reply != "OK,TUNE":
+            raise SystemExit(f"{elf}: the firmware refuses TUNE ({reply}); run with --model none")
+        hit = r.wait_line(r"^EVT,\d+,(TUNED|TUNE_FAIL),", 35_000, step_ms=250, since_us=since,
+                          feed=True)
+    f = hit.text.split(",")
+    if f[2] != "TUNED":
+        return hit.text, ()
+    version = 2 if "." in f[4] else 1
+    return hit.text, (round(float(f[3]) * 1000), round(float(f[4]) * 1000), int(f[5]), version)
+
+
+def family_step(elf: Path, motor: str, speed: float, model: str, watch_s: float,
+                record: tuple = ()) -> dict:
+    """One motor, from rest to one speed, judged on the plant's true speed. ``model``: "tuned"
+    (boots with ``record``), "none" or "true" (SETs the motor's true model)."""
+    gain, dead, tau = MOTOR_FAMILY[motor]
+    with SimRig(elf=elf, params=_motor_params(motor), record=record or None) as r:
+        r.boot()
+        if model == "tuned":
+            try:
+                r.wait_line(r"^#TUNE,OK$", 50, since_us=-1)
+            except AssertionError:
+                raise SystemExit(f"{elf}: the board did not load the record TUNE wrote "
+                                 f"({record})") from None
+        if model == "true":
+            for key, value in (("motor_gain", f"{gain:.3f}"), ("motor_deadband", f"{dead:.3f}"),
                                ("motor_tau_ms", f"{tau * 1000:.0f}")):
                 reply = r.request(f"SET,{key},{value}")
                 if not reply.startswith("OK,"):
@@ -143,15 +176,26 @@ def family_step(elf: Path, motor: str, speed: float, identified: bool, watch_s: 
             "faults": faults, "ok": peak <= speed * 1.10 and error <= tol and not faults}
 
 
-def print_family(elf: Path, motors: list[str], identified: bool, watch_s: float) -> bool:
-    print(f"\n{elf}: motor family, {'identified model' if identified else 'no record'}, "
+_MODEL_TITLES = {"tuned": "after one TUNE (the record TUNE wrote)", "none": "no record",
+                 "true": "the true model SET"}
+
+
+def print_family(elf: Path, motors: list[str], model: str, watch_s: float) -> bool:
+    print(f"\n{elf}: motor family, {_MODEL_TITLES[model]}, "
           f"mean from {watch_s - 8:.0f} to {watch_s:.0f} s")
     print(f"{'motor':<19} {'set m/s':>7} {'overshoot %':>11} {'|mean-set| mm/s':>15} "
           f"{'settled s':>9}  faults")
     all_ok = True
     for motor in motors:
+        record: tuple = ()
+        if model == "tuned":
+            line, record = tune_once(elf, motor)
+            print(f"{motor:<19} {line}", flush=True)
+            if not record:
+                all_ok = False
+                continue
         for speed in FAMILY_SPEEDS:
-            row = family_step(elf, motor, speed, identified, watch_s)
+            row = family_step(elf, motor, speed, model, watch_s, record)
             all_ok &= row["ok"]
             settled = "never" if row["settle_s"] is None else f"{row['settle_s']:.1f}"
             print(f"{motor:<19} {speed:>7.2f} {row['overshoot_pct']:>11.1f} "
@@ -165,8 +209,9 @@ def main() -> None:
     parser.add_argument("--elf", type=Path, action="append",
                         help="firmware ELF (repeat for a before/after comparison)")
     parser.add_argument("--family", action="store_true", help="issue 14's motor-family table")
-    parser.add_argument("--model", choices=("none", "identified"), default="none",
-                        help="with --family: run without a record, or SET the motor's model first")
+    parser.add_argument("--model", choices=("both", "tuned", "none", "true"), default="both",
+                        help="with --family: after one TUNE, without a record (both: the two "
+                             "tables), or with the true model SET")
     parser.add_argument("--motor", action="append", choices=sorted(MOTOR_FAMILY),
                         help="with --family: only these motors (repeat)")
     parser.add_argument("--watch", type=float, default=16.0,
@@ -176,7 +221,8 @@ def main() -> None:
         parser.error("--watch must be at least 9 s (the mean is taken over its last 8 s)")
     for elf in args.elf or [ELF]:
         if args.family:
-            print_family(elf, args.motor or list(MOTOR_FAMILY), args.model == "identified", args.watch)
+            for model in ("tuned", "none") if args.model == "both" else (args.model,):
+                print_family(elf, args.motor or list(MOTOR_FAMILY), model, args.watch)
         else:
             print_table(elf, run_steps(elf))
 
