@@ -49,7 +49,7 @@ def test_never_leaves_the_board_untuned_and_logs_its_defaults(run_session):
     log = _log(run)
     assert not any("tuning the motor" in t for t in log)
     assert ("rig: motor model from the board's defaults (never tuned): gain 30.000 mm/s per count, "
-            "dead band 0 counts, tau not known") in log
+            "dead band 0.000 counts, tau not known") in log
 
 
 def test_a_tuned_board_is_not_tuned_again_and_its_record_is_logged(run_session):
