@@ -21,6 +21,35 @@ from blurmeter.sim import render_frame  # noqa: E402
 WAIT_MS = 60000
 
 
+@pytest.fixture(autouse=True)
+def _qt_fatal_messages_reach_the_terminal(request):
+    """Qt's critical and fatal messages are written straight to the terminal as they come.
+
+    pytest-qt keeps Qt's messages for the report of a failing test, but a fatal one aborts the
+    process before there is a report: all CI would show is Python's stack at the abort, not
+    what Qt said. The file descriptor is the one pytest's faulthandler writes to (the real
+    stderr, not the captured one)."""
+    from _pytest.faulthandler import fault_handler_stderr_fd_key
+
+    fd = request.config.stash.get(fault_handler_stderr_fd_key, None)
+    if fd is None:
+        yield
+        return
+    previous = QtCore.qInstallMessageHandler(None)
+    loud = (QtCore.QtMsgType.QtCriticalMsg, QtCore.QtMsgType.QtFatalMsg)
+
+    def handler(kind, context, message):
+        if kind in loud:
+            where = f" ({context.file}:{context.line})" if context.file else ""
+            os.write(fd, f"\n[{request.node.nodeid}] Qt {kind.name}: {message}{where}\n".encode())
+        if previous is not None:
+            previous(kind, context, message)
+
+    QtCore.qInstallMessageHandler(handler)
+    yield
+    QtCore.qInstallMessageHandler(previous)
+
+
 @pytest.fixture
 def settings(tmp_path):
     return QtCore.QSettings(str(tmp_path / "gui.ini"), QtCore.QSettings.IniFormat)
