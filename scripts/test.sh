@@ -12,4 +12,9 @@ export BLURMETER_REQUIRE_KERNELS=1
 export BM_REQUIRE_SIM=1
 # ... and Xvfb + xdotool, so the real-window test (tests/gui/test_xcb.py) must not skip.
 export BM_REQUIRE_X=1
-exec "$ROOT/.venv/bin/python" -m pytest -q "$@"
+# A crash in C (a Qt fatal message, glibc's heap checks, libstdc++'s terminate) aborts the whole
+# run; its message must reach this log, not pytest's per-test capture file, which dies with the
+# process: capture at the sys level (Python's own output is still captured per test), and glibc
+# writes its message to stderr rather than to a terminal CI does not have.
+export LIBC_FATAL_STDERR_=1
+exec "$ROOT/.venv/bin/python" -m pytest -q --capture=sys "$@"

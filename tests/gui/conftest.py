@@ -57,7 +57,10 @@ def settings(tmp_path):
 
 @pytest.fixture
 def make_window(qtbot, settings):
-    """Factory: ``make_window()`` -> a shown MainWindow, closed (threads joined) at teardown."""
+    """Factory: ``make_window()`` -> a shown MainWindow; at teardown closed, its threads joined,
+    and deleted before the next test starts."""
+    import shiboken6
+
     from blurmeter.gui.main_window import MainWindow
 
     made = []
@@ -68,7 +71,6 @@ def make_window(qtbot, settings):
         # Quitting while the rod turns asks; the tests answer yes and keep the questions.
         win.questions = []
         win.stop_control.asker = lambda title, text: win.questions.append(text) or True
-        qtbot.addWidget(win)
         win.show()
         made.append(win)
         return win
@@ -76,8 +78,16 @@ def make_window(qtbot, settings):
     yield make
     for win in made:
         win.close()
-        for t in _threads(win):
-            assert not t.isRunning(), f"thread {t.objectName()} still running after close"
+        running = [t.objectName() for t in _threads(win) if not t.wait(WAIT_MS)]
+        assert not running, f"threads {running} still running after close"
+        win.deleteLater()
+    # Deleted here, not in whichever event loop the next test happens to run first (as
+    # qtbot.addWidget's deleteLater would be): whatever goes wrong while a window is torn down
+    # is reported against the test that made it.
+    QtCore.QCoreApplication.sendPostedEvents(None, QtCore.QEvent.DeferredDelete)
+    alive = [type(w).__name__ for w in made if shiboken6.isValid(w)]
+    made.clear()
+    assert not alive, f"{alive} not deleted at teardown"
 
 
 def _threads(win):
