@@ -21,6 +21,35 @@ from blurmeter.sim import render_frame  # noqa: E402
 WAIT_MS = 60000
 
 
+@pytest.fixture(autouse=True)
+def _qt_fatal_messages_reach_the_terminal(request):
+    """Qt's critical and fatal messages are written straight to the terminal as they come.
+
+    pytest-qt keeps Qt's messages for the report of a failing test, but a fatal one aborts the
+    process before there is a report: all CI would show is Python's stack at the abort, not
+    what Qt said. The file descriptor is the one pytest's faulthandler writes to (the real
+    stderr, not the captured one)."""
+    from _pytest.faulthandler import fault_handler_stderr_fd_key
+
+    fd = request.config.stash.get(fault_handler_stderr_fd_key, None)
+    if fd is None:
+        yield
+        return
+    previous = QtCore.qInstallMessageHandler(None)
+    loud = (QtCore.QtMsgType.QtCriticalMsg, QtCore.QtMsgType.QtFatalMsg)
+
+    def handler(kind, context, message):
+        if kind in loud:
+            where = f" ({context.file}:{context.line})" if context.file else ""
+            os.write(fd, f"\n[{request.node.nodeid}] Qt {kind.name}: {message}{where}\n".encode())
+        if previous is not None:
+            previous(kind, context, message)
+
+    QtCore.qInstallMessageHandler(handler)
+    yield
+    QtCore.qInstallMessageHandler(previous)
+
+
 @pytest.fixture
 def settings(tmp_path):
     return QtCore.QSettings(str(tmp_path / "gui.ini"), QtCore.QSettings.IniFormat)
@@ -28,7 +57,10 @@ def settings(tmp_path):
 
 @pytest.fixture
 def make_window(qtbot, settings):
-    """Factory: ``make_window()`` -> a shown MainWindow, closed (threads joined) at teardown."""
+    """Factory: ``make_window()`` -> a shown MainWindow; at teardown closed, its threads joined,
+    and deleted before the next test starts."""
+    import shiboken6
+
     from blurmeter.gui.main_window import MainWindow
 
     made = []
@@ -39,7 +71,6 @@ def make_window(qtbot, settings):
         # Quitting while the rod turns asks; the tests answer yes and keep the questions.
         win.questions = []
         win.stop_control.asker = lambda title, text: win.questions.append(text) or True
-        qtbot.addWidget(win)
         win.show()
         made.append(win)
         return win
@@ -47,8 +78,16 @@ def make_window(qtbot, settings):
     yield make
     for win in made:
         win.close()
-        for t in _threads(win):
-            assert not t.isRunning(), f"thread {t.objectName()} still running after close"
+        running = [t.objectName() for t in _threads(win) if not t.wait(WAIT_MS)]
+        assert not running, f"threads {running} still running after close"
+        win.deleteLater()
+    # Deleted here, not in whichever event loop the next test happens to run first (as
+    # qtbot.addWidget's deleteLater would be): whatever goes wrong while a window is torn down
+    # is reported against the test that made it.
+    QtCore.QCoreApplication.sendPostedEvents(None, QtCore.QEvent.DeferredDelete)
+    alive = [type(w).__name__ for w in made if shiboken6.isValid(w)]
+    made.clear()
+    assert not alive, f"{alive} not deleted at teardown"
 
 
 def _threads(win):
