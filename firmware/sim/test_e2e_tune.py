@@ -26,23 +26,24 @@ def _tune(r: SimRig, timeout_s: float = 35.0) -> tuple[str, float]:
     return hit.text, (hit.t_us - since) / 1e6
 
 
-def _step_from_rest(r: SimRig, speed: float) -> tuple[float, float]:
-    """SPEED from rest judged on the plant's TRUE speed as the GoogleTest family table does
-    (family_steps.h): (overshoot in % of the set speed, |mean from 8 s to 16 s - set| in mm/s);
-    fails on any fault."""
+def _step(r: SimRig, speed: float) -> tuple[float, float]:
+    """SPEED judged on the plant's TRUE speed as the GoogleTest family table does
+    (family_steps.h): (overshoot beyond the set speed in the step's direction, in % of it;
+    |mean from 8 s to 16 s - set| in mm/s); fails on any fault."""
     since = r.t_us
+    up = speed >= abs(r.state()["v"])
     assert r.request(f"SPEED,{speed:.3f}") == f"OK,SPEED,{speed:.3f}"
-    peak, tail = 0.0, []
+    beyond, tail = 0.0, []
     for i in range(16 * 50):
         if i % 25 == 0:
             r.send("PING")
         r.run(20)
-        v = r.state()["v"]
-        peak = max(peak, v)
+        v = abs(r.state()["v"])
+        beyond = max(beyond, v - speed if up else speed - v)
         if i >= 8 * 50:
             tail.append(v)
     assert not r.find_line(r"^EVT,\d+,FAULT,", since)
-    return 100.0 * (peak - speed) / speed, abs(sum(tail) / len(tail) - speed) * 1000.0
+    return 100.0 * beyond / speed, abs(sum(tail) / len(tail) - speed) * 1000.0
 
 
 def test_tune_identifies_the_plant_and_the_record_survives_a_reset():
@@ -78,15 +79,16 @@ def test_tune_identifies_the_plant_and_the_record_survives_a_reset():
         assert r.state()["duty"] == 0
         # Issue 14's figures with the model this TUNE learned, at the speed where a dead band
         # error shows most (stored as whole counts, 7.65 -> 8 overshot by 15.5 %).
-        overshoot, error = _step_from_rest(r, 0.05)
+        overshoot, error = _step(r, 0.05)
         print(f"after one TUNE, 0.05 m/s from rest: overshoot {overshoot:.1f} %, error {error:.2f} mm/s")
         assert overshoot <= 10.0 and error <= 2.0
 
 
 # The slowest, strongest corner of the motor family (motor_family.h): gain 30 mm/s per count, a
 # 40-count dead band, tau 2 s, as bmsim's vmax / dead / tau. Before TUNE measured in 1/16 mm/s,
-# its tau came out 3.5 % short and 1 -> 0.1 m/s stayed 2.95 mm/s off.
-def test_the_strong_sticky_slow_motor_after_one_tune():
+# its tau came out 3.5 % short and 1 -> 0.1 m/s stayed 2.95 mm/s off; and a SPEED straight after
+# TUNED (the rod still coasting at 0.8 m/s) braked it below the dead band: FAULT,STALL after 6.3 s.
+def test_the_strong_sticky_slow_motor_straight_after_one_tune():
     gain, dead, tau = 30.0, 40.0, 2.0
     with SimRig(params={"vmax": gain * (255 - dead) / 1000, "dead": dead / 255, "tau": tau}) as r:
         r.boot()
@@ -95,8 +97,11 @@ def test_the_strong_sticky_slow_motor_after_one_tune():
         assert f[2] == "TUNED" and seconds <= 30.5, line
         assert abs(float(f[3]) / gain - 1) <= 0.01 and abs(float(f[4]) - dead) <= 0.25, line
         assert abs(int(f[5]) / (tau * 1000) - 1) <= 0.05, line
-        overshoot, error = _step_from_rest(r, 0.1)
-        print(f"{line}: 0.1 m/s from rest: overshoot {overshoot:.1f} %, error {error:.2f} mm/s")
+        coasting = r.state()["v"]
+        assert coasting > 0.5
+        overshoot, error = _step(r, 0.1)
+        print(f"{line}: from {coasting:.3f} (coasting) to 0.1 m/s: overshoot {overshoot:.1f} %, "
+              f"error {error:.2f} mm/s")
         assert overshoot <= 10.0 and error <= 2.0
 
 
