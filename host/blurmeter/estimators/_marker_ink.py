@@ -146,15 +146,18 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
         return None, None, "the crop has black rows"
     nb = region.shape[0]
     above, below = slice(0, _BAND_ROWS), slice(nb - _BAND_ROWS, nb)
-    # Linear in y between the bands' centres: light that falls off along a slant and the card's
-    # slightly slanted edges are followed, not only what is the same in every row.
+    # Linear in y between the bands' centres: light that falls off along a slant is followed, not
+    # only what is the same in every row.
     t = ((np.arange(nb) - (_BAND_ROWS - 1) / 2.0) / (nb - _BAND_ROWS))[:, None]
+    shift = None
     for _ in range(2):
         # Means (not medians: half the noise) of 9 columns: the profile's own noise is common
         # to every row of the window and would pass into the row marginal whole.
         prof = [_running_mean_2d((region[rows] / g[rows, None]).mean(axis=0), _PROFILE_COLS)
                 for rows in (above, below)]
-        level0 = prof[0][None, :] * (1.0 - t) + prof[1][None, :] * t
+        if shift is None:
+            shift = _profile_shift(prof[0], prof[1])
+        level0 = _slanted_level(prof, t[:, 0], shift)
         if not np.all(level0 > 0):
             return None, None, "the crop has black columns above or below the marker"
         b = level0.mean(axis=0)
@@ -193,6 +196,53 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
     if not np.all(paper[x0:x1] > 0):
         return None, None, "not enough paper around the marker to flat-field by"
     return _level_residual(c_rows[:, x0:x1]), (y0, y1, x0, x1), None
+
+
+#: Largest slant of the card's edges read between the two bands (px of shift over the rows between
+#: them): a 2.5° card over 250 rows is 11 px, a 30 ms rolling shutter at 1 m/s 25 px more.
+_MAX_SHIFT_PX = 40.0
+
+
+def _profile_shift(above: np.ndarray, below: np.ndarray) -> float:
+    """How far (px, sub-pixel) the column profile below the dot lies right of the one above it.
+
+    The card's edges, its shadow and the paper's smeared texture slant across the rows: the card
+    is turned on the rod by up to a few degrees, and a rolling shutter shears everything that
+    moves (later rows further along the motion). The shift is the peak of the cross-correlation
+    of the two profiles' gradients (their edges), refined by a parabola through it.
+    """
+    da, db = np.diff(above), np.diff(below)
+    da, db = da - da.mean(), db - db.mean()
+    n = 1 << int(np.ceil(np.log2(2 * da.size)))
+    xc = np.fft.irfft(np.fft.rfft(db, n) * np.conj(np.fft.rfft(da, n)), n)
+    lag = np.r_[0:n // 2, -(n - n // 2):0]
+    ok = np.abs(lag) <= _MAX_SHIFT_PX
+    i = int(np.flatnonzero(ok)[np.argmax(xc[ok])])
+    if not xc[i] > 0:
+        return 0.0
+    y_m, y_0, y_p = xc[(i - 1) % n], xc[i], xc[(i + 1) % n]
+    den = y_m - 2 * y_0 + y_p
+    frac = 0.5 * (y_m - y_p) / den if den < 0 else 0.0
+    return float(lag[i] + np.clip(frac, -0.5, 0.5))
+
+
+def _slanted_level(prof, t: np.ndarray, shift: float) -> np.ndarray:
+    """The column profile of every row: each band's profile moved along its slant to the row
+    (``t`` = 0 at the upper band's centre, 1 at the lower one's), blended linearly in ``t``.
+
+    Blending the two bands in place instead gives the rows between them a ramp made of two
+    half-ramps wherever an edge slants: 2-5 % of the paper's level at a card edge's corner
+    beside the smear of a fast dot under a rolling shutter, which the fit reads as a longer smear.
+    """
+    above, below = prof
+    x = np.arange(above.size, dtype=float)
+    out = np.empty((t.size, x.size))
+    for j, tj in enumerate(t):
+        # The row sees the upper profile shifted by shift·t, the lower one by −shift·(1 − t).
+        a_row = np.interp(x - shift * tj, x, above)
+        b_row = np.interp(x + shift * (1.0 - tj), x, below)
+        out[j] = a_row * (1.0 - tj) + b_row * tj
+    return out
 
 
 def _level_residual(c: np.ndarray) -> np.ndarray:

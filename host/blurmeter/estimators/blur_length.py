@@ -61,6 +61,7 @@ from .base import Estimator
 __all__ = ["BlurLength", "linear_table"]
 
 _TONE_CURVES = ("srgb", "gamma", "linear")
+_TIME_SCALES = ("exposure", "flicker")
 #: Shortest smear (px) on which the flicker candidates are told apart: its pattern period is then
 #: at most 6 px, well inside the fitted band; shorter smears take the first candidate.
 _SELECT_MIN_PX = 10.0
@@ -145,6 +146,18 @@ class BlurLength(Estimator):
         ``flicker_hz`` candidates; default 0.2 (a phone's "1/60 s" is 1/66-1/55 s). A reading
         beyond it (a misfit of the ramps) is clamped to the nearest end of that range. None:
         any reading is used as it is (revision 4).
+    time_scale : {"exposure", "flicker"}
+        What times the smear. "exposure" (default): the camera's own exposure; the value is the
+        smear's length, and a camera whose exposure varies from frame to frame (a phone's "1/60 s"
+        is 1/66-1/55 s) spreads it by as much at one speed. "flicker": where the light flickers
+        strongly enough for its periods to be read off the smear's ramps, the lamp is the clock:
+        the value is the length the smear would have over exactly ``exposure_s``,
+        ``length × flicker_hz × exposure_s / periods read`` (its period in px times
+        ``flicker_hz × exposure_s``), whatever the camera exposed for; ``blur_length_px`` in the
+        details keeps the length itself. Elsewhere (steady or weak flicker, short smears, a
+        reading outside ``exposure_tolerance``) it is the length. Needs the lab's one flicker
+        frequency (``flicker_hz=100`` on 50 Hz mains, 120 on 60 Hz): between 100 and 120 Hz the
+        period cannot tell the mains from the exposure.
     """
 
     name = "blur-length"
@@ -161,7 +174,8 @@ class BlurLength(Estimator):
     def __init__(self, options=None, *, tone_curve: str = "srgb", gamma: float = 2.2, margin_px: int = 16,
                  max_frequency: float = 0.3, max_residual: float = 0.08, max_negative_px: float = 4.0,
                  flicker_hz=(100.0, 120.0), exposure_s: float = 1.0 / 60.0, flicker_prior: float = 0.1,
-                 stretch_prior: float = 0.05, exposure_tolerance: float | None = 0.2):
+                 stretch_prior: float = 0.05, exposure_tolerance: float | None = 0.2,
+                 time_scale: str = "exposure"):
         super().__init__(options)
         candidates = tuple(flicker_hz) if isinstance(flicker_hz, (list, tuple)) else (flicker_hz,)
         for name, value in ([("flicker_hz", f) for f in candidates]
@@ -181,6 +195,12 @@ class BlurLength(Estimator):
                 isinstance(exposure_tolerance, bool) or not isinstance(exposure_tolerance, (int, float))
                 or not (0 <= exposure_tolerance < 1)):
             raise ValueError(f"exposure_tolerance must be a number in [0, 1) or none, got {exposure_tolerance!r}")
+        if time_scale not in _TIME_SCALES:
+            raise ValueError(f"time_scale must be one of {_TIME_SCALES}, got {time_scale!r}")
+        if time_scale == "flicker" and (len(candidates) != 1 or not candidates[0] > 0):
+            raise ValueError("time_scale='flicker' needs the lab's one flicker frequency (flicker_hz=100 on 50 Hz "
+                             "mains, 120 on 60 Hz): the smear's period cannot tell 100 Hz light at a long exposure "
+                             f"from 120 Hz at a short one (got flicker_hz={flicker_hz!r})")
         if tone_curve not in _TONE_CURVES:
             raise ValueError(f"tone_curve must be one of {_TONE_CURVES}, got {tone_curve!r}")
         if not (0 < max_frequency <= 0.5):
@@ -194,6 +214,7 @@ class BlurLength(Estimator):
         self.exposure_s, self.flicker_prior = float(exposure_s), float(flicker_prior)
         self.stretch_prior = float(stretch_prior)
         self.exposure_tolerance = None if exposure_tolerance is None else float(exposure_tolerance)
+        self.time_scale = time_scale
         # float32: the whole crop is looked up, and half the memory traffic is a tenth of the cost.
         self._table = linear_table(tone_curve, self.gamma).astype(np.float32)
 
@@ -203,7 +224,8 @@ class BlurLength(Estimator):
                 "max_negative_px": self.max_negative_px,
                 "flicker_hz": self.flicker_hz[0] if len(self.flicker_hz) == 1 else list(self.flicker_hz),
                 "exposure_s": self.exposure_s, "flicker_prior": self.flicker_prior,
-                "stretch_prior": self.stretch_prior, "exposure_tolerance": self.exposure_tolerance}
+                "stretch_prior": self.stretch_prior, "exposure_tolerance": self.exposure_tolerance,
+                "time_scale": self.time_scale}
 
     def _bound_cycles(self, cycles: float) -> float:
         """``cycles`` periods per exposure limited to the plausible exposures of any candidate
@@ -238,6 +260,10 @@ class BlurLength(Estimator):
         c, win, reason = dot_coverage(lin, core, self.margin_px)
         if reason is not None:
             return self.fail(reason)
+        return self._from_coverage(c, win, core)
+
+    def _from_coverage(self, c: np.ndarray, win, core):
+        """The length from the dot's ink coverage ``c`` over ``win`` (``dot_coverage``)."""
         y0, y1, x0, x1 = win
         contrast = float(np.percentile(c, 99.5))
         if contrast < 0.2:
@@ -295,7 +321,7 @@ class BlurLength(Estimator):
                                 stretch_ridge=stretch_ridge)
                 if alt[4] < fit[4]:
                     fit, hz = alt, f
-        read_cycles = unbounded = None
+        read_cycles = unbounded = ramp_reading = None
         if cycles > 0 and fit[0] >= _SELECT_MIN_PX ** 2 and math.hypot(*fit[2]) >= _READ_CYCLES_DEPTH:
             # Strong flicker: the light's periods per exposure are read off the pattern itself.
             # The nearest candidate's product is kept where the reading agrees with it (the
@@ -305,6 +331,7 @@ class BlurLength(Estimator):
             # One start, the candidate the Fourier fit chose (not one per candidate): half the
             # ramp fit's cost; on the design sets the same RMS (harsh seed 1 1.424 -> 1.420 px).
             reading = _ramp_cycles(c, y_mid, (core[0] - y0, core[1] - y0), (hz * self.exposure_s,))
+            ramp_reading = reading
             if reading is not None and self._bound_cycles(reading) != reading:
                 unbounded, reading = reading, self._bound_cycles(reading)
                 # Clamped, not dropped: on the project's simulator (1/66 s, 100 Hz) readings of
@@ -331,6 +358,8 @@ class BlurLength(Estimator):
                            flicker_cycles_read=read_cycles is not None)
             if unbounded is not None:
                 details["flicker_cycles_unbounded"] = float(unbounded)
+            if ramp_reading is not None:
+                details["flicker_cycles_ramp"] = float(ramp_reading)
         if not math.isfinite(resid) or resid > self.max_residual:
             return self.fail(f"the smear is not a round marker moving along the rows "
                              f"(fit residual {resid:.0%} > {self.max_residual:.0%})", **details)
@@ -341,7 +370,18 @@ class BlurLength(Estimator):
             return self.fail(f"fitted smear {signed:.1f} px is longer than its window ({nc} px)", **details)
         # A length is >= 0: the best length under that constraint is 0 where the fit's L² is below 0
         # (noise at rest), which halves the scatter of a resting marker's value (docs/estimators.md).
-        return self.result(max(signed, 0.0), **details)
+        length = max(signed, 0.0)
+        if self.time_scale == "flicker":
+            details.update(blur_length_px=length, time_scale_used="exposure")
+            if ramp_reading is not None and self._bound_cycles(ramp_reading) == ramp_reading:
+                # The period (length / periods read) is v / flicker_hz: the camera's exposure drops out.
+                # The ramps' own reading, not the fitted product: the Fourier fit's length follows the
+                # product it is given, and the reading scatters less than a phone's exposure (3.5 % vs
+                # 5 % on the outside renderer's harsh design frames).
+                n_nominal = self.flicker_hz[0] * self.exposure_s
+                length *= n_nominal / ramp_reading
+                details.update(time_scale_used="flicker", exposure_s_read=ramp_reading / self.flicker_hz[0])
+        return self.result(length, **details)
 
 
 def _ramp_cycles(c: np.ndarray, y_mid: float, core_rows, starts) -> float | None:
