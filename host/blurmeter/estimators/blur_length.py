@@ -77,6 +77,19 @@ _READ_CYCLES_DEPTH = 0.25
 #: Largest difference (periods per exposure) between the ramps' reading and a candidate's
 #: ``flicker_hz × exposure_s`` at which the candidate is taken as right: 1.5x the reading's scatter.
 _READ_CYCLES_AGREE = 0.1
+#: Half-heights of the band of the dot's middle rows whose ramps are fitted, as fractions of the
+#: dot's height, tried in turn until one fits (0.1 alone before revision 6; 0.15 with the rows
+#: unsheared: length RMS 0.89 -> 0.84 px on the outside renderer's harsh design frames; 0.25 is
+#: worse, 1.26, as the chords shorten). The thinner band takes the frames whose wide band does
+#: not fit (a 1/66 s harsh frame of the project's simulator at 0.4 m/s: +1.75 px without it).
+_RAMP_BANDS = (0.15, 0.1)
+#: Weight of the ramps' length against the Fourier fit's (at the periods the ramps read) where the
+#: ramps are read. Design frames, RMS over the frames read: outside renderer harsh seed 1 0.84 /
+#: 0.86 / 1.27 px (ramps alone / this / Fourier alone), seed 7 0.70 / 0.67 / 0.92; the project's
+#: varied simulator seed 7 0.73 / 0.70 / 0.65. Their errors correlate (r = 0.65), so the mean of
+#: the two gains little; the ramps' length is the better one where the paper's texture, a soft
+#: lens and noise blur the Fourier fit's low frequencies.
+_RAMP_WEIGHT = 0.75
 
 
 def linear_table(tone_curve: str = "srgb", gamma: float = 2.2) -> np.ndarray:
@@ -164,8 +177,9 @@ class BlurLength(Estimator):
     unit = "px"
     increases_with_blur = True
     summary = "physical smear length along the motion from the marker's row/column marginals (px)"
-    revision = 5
-    revision_note = ("revision 5 limits that reading to exposures within exposure_tolerance of exposure_s; "
+    revision = 6
+    revision_note = ("revision 6 takes strong flicker's length from the ramps of the dot's middle rows (unsheared), "
+                     "and the flat field follows the card's slanted edges; revision 5 limits that reading to exposures within exposure_tolerance of exposure_s; "
                      "revision 4 reads strong flicker's periods per exposure off the smear's ramps (the "
                      "camera's own exposure, either mains); revision 3 found the dot alone (the card's edges "
                      "and shadow divide out) and fitted the "
@@ -321,23 +335,34 @@ class BlurLength(Estimator):
                                 stretch_ridge=stretch_ridge)
                 if alt[4] < fit[4]:
                     fit, hz = alt, f
-        read_cycles = unbounded = ramp_reading = None
+        read_cycles = unbounded = ramp_reading = ramp_length = None
         if cycles > 0 and fit[0] >= _SELECT_MIN_PX ** 2 and math.hypot(*fit[2]) >= _READ_CYCLES_DEPTH:
-            # Strong flicker: the light's periods per exposure are read off the pattern itself.
-            # The nearest candidate's product is kept where the reading agrees with it (the
-            # reading scatters by 0.06-0.08, ~2 px of length at 80 px: a known exposure is
-            # better); where it does not, the camera did not expose for `exposure_s` (phones
-            # pick 1/66-1/55 s for a "1/60") and the reading is used.
+            # Strong flicker: the smear's ramps in the dot's middle rows show the light's pattern
+            # and the smear's ends plainly, and their fit gives both the periods per exposure and
+            # the length. The length is taken from there (revision 6): the Fourier fit's length
+            # follows the periods it is given (a product 5 % off moves it by ~3 px at 70 px), the
+            # ramps' reading of them scatters by 3.5-4 % (the exposure's own scatter on a phone),
+            # and the ramps' length by 0.84 px RMS where the Fourier fit's erred 1.27 px (outside
+            # renderer, harsh design frames). Where the reading lies beyond exposure_tolerance (a
+            # misfit of the ramps), the Fourier fit with the clamped product stands, as before.
             # One start, the candidate the Fourier fit chose (not one per candidate): half the
             # ramp fit's cost; on the design sets the same RMS (harsh seed 1 1.424 -> 1.420 px).
-            reading = _ramp_cycles(c, y_mid, (core[0] - y0, core[1] - y0), (hz * self.exposure_s,))
+            ramp = _ramp_fit(c, y_mid, (core[0] - y0, core[1] - y0), (hz * self.exposure_s,), shear=shear)
+            reading, ramp_length = (None, None) if ramp is None else ramp
             ramp_reading = reading
-            if reading is not None and self._bound_cycles(reading) != reading:
+            if reading is not None and self._bound_cycles(reading) == reading:
+                # flicker_hz: the candidate (the mains) whose product the reading is nearest.
+                hz = min(self.flicker_hz, key=lambda f: abs(f * self.exposure_s - reading))
+                read_cycles, reading = reading, None
+                fit = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=read_cycles, ridge=ridge, stretch=fit[5],
+                                stretch_ridge=stretch_ridge)
+            if reading is not None:
                 unbounded, reading = reading, self._bound_cycles(reading)
                 # Clamped, not dropped: on the project's simulator (1/66 s, 100 Hz) readings of
                 # 1.16-1.33 for a true 1.52 erred -0.2 to -0.6 px as read, -0.1 to -0.2 clamped and
                 # +0.8 to +1.9 px with the nearest candidate (or the candidates' own fit) instead.
             if reading is not None:
+                ramp_length = None
                 f_near = min(self.flicker_hz, key=lambda f: abs(f * self.exposure_s - reading))
                 n_near = f_near * self.exposure_s
                 n_use = n_near if abs(reading - n_near) <= _READ_CYCLES_AGREE else reading
@@ -351,6 +376,8 @@ class BlurLength(Estimator):
         details = {"signed_length_px": signed, "shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
                    "marker_stretch": stretch,
                    "window_px": [int(x0), int(y0), int(x1 - x0), int(y1 - y0)], "contrast": contrast}
+        if ramp_length is not None:
+            details.update(length_from="ramps", ramp_length_px=float(ramp_length), fourier_length_px=signed)
         if cycles > 0:
             details.update(flicker_hz=hz, flicker_weights=[float(fa), float(fb)],
                            flicker_depth=float(math.hypot(fa, fb)),
@@ -370,35 +397,55 @@ class BlurLength(Estimator):
             return self.fail(f"fitted smear {signed:.1f} px is longer than its window ({nc} px)", **details)
         # A length is >= 0: the best length under that constraint is 0 where the fit's L² is below 0
         # (noise at rest), which halves the scatter of a resting marker's value (docs/estimators.md).
-        length = max(signed, 0.0)
+        if ramp_length is not None:
+            ramp_length = _RAMP_WEIGHT * ramp_length + (1.0 - _RAMP_WEIGHT) * signed
+        length = max(signed if ramp_length is None else ramp_length, 0.0)
         if self.time_scale == "flicker":
             details.update(blur_length_px=length, time_scale_used="exposure")
-            if ramp_reading is not None and self._bound_cycles(ramp_reading) == ramp_reading:
-                # The period (length / periods read) is v / flicker_hz: the camera's exposure drops out.
-                # The ramps' own reading, not the fitted product: the Fourier fit's length follows the
-                # product it is given, and the reading scatters less than a phone's exposure (3.5 % vs
-                # 5 % on the outside renderer's harsh design frames).
-                n_nominal = self.flicker_hz[0] * self.exposure_s
-                length *= n_nominal / ramp_reading
-                details.update(time_scale_used="flicker", exposure_s_read=ramp_reading / self.flicker_hz[0])
+            if ramp_length is not None:
+                # The ramps' period (length / periods read) is v / flicker_hz: the camera's exposure
+                # drops out.
+                length *= self.flicker_hz[0] * self.exposure_s / read_cycles
+                details.update(time_scale_used="flicker", exposure_s_read=read_cycles / self.flicker_hz[0])
         return self.result(length, **details)
 
 
-def _ramp_cycles(c: np.ndarray, y_mid: float, core_rows, starts) -> float | None:
-    """The light's periods per exposure read off the ramps of the dot's middle rows
-    (``pipeline._smear_centre``), or None where they cannot be read (steady or symmetric light)."""
+def _ramp_fit(c: np.ndarray, y_mid: float, core_rows, starts, shear: float = 0.0):
+    """``(periods per exposure, length px)`` read off the ramps of the dot's middle rows
+    (``pipeline._smear_centre``), or None where they cannot be read (steady or symmetric light).
+
+    The rows are unsheared first (``shear`` px per row, the rolling shutter's), so that their
+    mean has the ramps of one row: a band of 15 % of the dot's height each side of its middle (10 %
+    where that does not fit), as wide as the chord's curvature allows (it shortens by 1.1 % of the
+    radius at the 15 % band's edge).
+    """
+    for band_frac in _RAMP_BANDS:
+        fit = _band_fit(c, y_mid, core_rows, starts, shear, band_frac)
+        if fit is not None:
+            return fit
+    return None
+
+
+def _band_fit(c, y_mid, core_rows, starts, shear, band_frac):
     height = core_rows[1] - core_rows[0] + 1
-    band = max(2, int(round(height / 10)))
+    band = max(2, int(round(height * band_frac)))
     r = int(round(y_mid))
-    rows = c[max(0, r - band):r + band + 1]
+    lo = max(0, r - band)
+    rows = c[lo:r + band + 1]
     if rows.shape[0] < 3:
         return None
+    offsets = np.arange(lo, lo + rows.shape[0]) - y_mid
+    if shear != 0.0:
+        n = 1 << int(math.ceil(math.log2(2 * c.shape[1])))
+        spec = np.fft.rfft(rows, n=n, axis=1)
+        k = np.arange(spec.shape[1]) / n
+        rows = np.fft.irfft(spec * np.exp((2j * math.pi * shear) * np.outer(offsets, k)), n=n, axis=1)[:, :c.shape[1]]
     profile = 1.0 - rows.mean(axis=0)
     inside = np.flatnonzero(profile < 0.5)
     if inside.size == 0:
         return None
     fit = smear_centre_x(profile, 0.5 * (inside[0] + inside[-1]), blur=True, starts=starts, only_uneven=False)
-    return None if fit is None else float(fit[1]["cycles"])
+    return None if fit is None else (float(fit[1]["cycles"]), float(fit[1]["length"]))
 
 
 def _moments(profile: np.ndarray) -> tuple[float, float]:
