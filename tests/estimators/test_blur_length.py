@@ -229,11 +229,17 @@ def test_the_length_does_not_follow_the_dots_size_stretch_or_tilt(v):
     assert abs(round_dot.measure(_warp(frame, 1.01, 1.0)).value / 1.01 - r0) > 0.5
 
 
-def _with_card_edges(image, blur_px, centre_x=449.0, dot_radius_px=63.0, gap_px=40.0, background=0.35):
+def _with_card_edges(image, blur_px, centre_x=449.0, dot_radius_px=63.0, gap_px=40.0, background=0.35,
+                     slant_px_per_row=0.0, centre_y=720.0):
     """The frame on a small card: its left and right edges ``gap_px`` beyond the dot's smear,
-    smeared by the same motion (ramps of ``blur_px``), a dark background and a shadow beyond."""
+    smeared by the same motion (ramps of ``blur_px``), a dark background and a shadow beyond;
+    ``slant_px_per_row`` slants them (a card turned on the rod, a rolling shutter's shear)."""
     lin = linear_table("srgb")[image]
-    x = np.arange(image.shape[1], dtype=float)
+    if slant_px_per_row:
+        rows = np.arange(image.shape[0], dtype=float)[:, None]
+        x = np.arange(image.shape[1], dtype=float)[None, :] - slant_px_per_row * (rows - centre_y)
+    else:
+        x = np.arange(image.shape[1], dtype=float)
     reach = dot_radius_px + blur_px / 2 + gap_px
     card = np.ones_like(x)
     for edge, sign in ((centre_x - reach, 1.0), (centre_x + reach, -1.0)):
@@ -241,7 +247,7 @@ def _with_card_edges(image, blur_px, centre_x=449.0, dot_radius_px=63.0, gap_px=
         card = np.minimum(card, ramp)
     shadow = 1.0 - 0.3 * np.exp(-0.5 * ((np.abs(x - centre_x) - reach - blur_px / 2 - 12.0) / 6.0) ** 2)
     level = card + (1.0 - card) * background * shadow
-    out = lin * level[None, :, None]
+    out = lin * (level[..., None] if level.ndim == 2 else level[None, :, None])
     return np.clip(np.round(255.0 * np.where(out <= 0.0031308, 12.92 * out,
                                              1.055 * out ** (1 / 2.4) - 0.055)), 0, 255).astype(np.uint8)
 
@@ -255,6 +261,23 @@ def test_the_cards_edges_and_shadow_in_the_crop_change_neither_the_length_nor_th
     # At rest the value is the square root of a noisy L² near 0 (0 to ~1 px): looser there.
     assert abs(carded.value - plain.value) <= (0.6 if v == 0 else 0.3), (plain.value, carded.value)
     assert carded.value == pytest.approx(f.blur_px, abs=1.0 if v == 0 else 0.5)
+
+
+@pytest.mark.parametrize("slant", [0.06, -0.06])
+def test_slanted_card_edges_beside_a_fast_smear_do_not_lengthen_it(slant):
+    # A small card's edges just beyond a 1 m/s smear (their ramps start 10 px past its end), slanted
+    # by 0.06 px per row (a 20 ms rolling shutter at 1 m/s, or a card turned 3.4° on the rod): 15 px
+    # of slant over the rows between the paper bands above and below the dot. Blending the bands'
+    # column profiles in place (revision 5) gave the middle rows a ramp of two half-ramps at the
+    # edge's corner: +1.4 px here (+3.6 to +3.9 px at 0.12 px per row). Each band's profile is now
+    # moved along the slant to the row: within 0.4 px of the frame without the card (0.25 px for
+    # edges that do not slant).
+    f = render_frame(1.0, seed=5, scene=DEFAULT_SCENE.replace(trigger_jitter_px=0.0))
+    plain = EST.measure(f.image)
+    carded = EST.measure(_with_card_edges(f.image, f.blur_px, centre_x=f.marker_xy[0], gap_px=45.0,
+                                          slant_px_per_row=slant, centre_y=f.marker_xy[1]))
+    assert plain.measurable and carded.measurable, carded.reason
+    assert abs(carded.value - plain.value) <= 0.5, (plain.value, carded.value)
 
 
 def test_on_the_varied_rig_the_dots_own_size_ellipticity_and_tilt_do_not_move_the_length():
@@ -366,3 +389,39 @@ def test_exposure_tolerance_is_checked():
     for bad in (-0.1, 1.0, True, "x"):
         with pytest.raises(ValueError, match="exposure_tolerance"):
             get_estimator("blur-length", exposure_tolerance=bad)
+
+
+def test_time_scale_flicker_gives_the_length_at_the_nominal_exposure_whatever_the_camera_exposed():
+    # A phone exposing for 1/55 or 1/66 s when asked for 1/60 s: at one speed its smears differ by
+    # 20 %, and a calibration on the length inherits that scatter. Under 85 % flicker at a known
+    # 100 Hz the lamp is the clock: the ramps' period is v / 100 Hz whatever the exposure, and
+    # time_scale="flicker" reports the length over exactly 1/60 s (within 0.8 % here).
+    est = get_estimator("blur-length", flicker_hz=100, time_scale="flicker")
+    assert est.params()["time_scale"] == "flicker" and EST.params()["time_scale"] == "exposure"
+    for exposure_s in (1 / 55, 1 / 66):
+        scene = DEFAULT_SCENE.replace(flicker_depth=0.85, flicker_hz=100.0, exposure_s=exposure_s,
+                                      rolling_shutter_line_s=20e-3 / 1600)
+        for i, v in enumerate((0.5, 0.8, 1.0)):
+            f = render_frame(v, seed=80 + i, scene=scene)
+            image = _phone_isp(f.image)
+            r = est.measure(image)
+            assert r.measurable and r.details["time_scale_used"] == "flicker", r.reason
+            assert r.value == pytest.approx(f.blur_px * (1 / 60) / exposure_s, rel=0.015)
+            assert r.details["exposure_s_read"] == pytest.approx(exposure_s, rel=0.015)
+            # The length itself is kept, and the default time scale reports it.
+            assert r.details["blur_length_px"] == pytest.approx(f.blur_px, rel=0.015)
+            assert EST.measure(image).value == pytest.approx(r.details["blur_length_px"])
+
+
+def test_time_scale_flicker_falls_back_to_the_length_in_steady_light_and_needs_one_mains():
+    est = get_estimator("blur-length", flicker_hz=100, time_scale="flicker")
+    f = render_frame(0.8, seed=4, scene=DEFAULT_SCENE.replace(flicker_depth=0.0))
+    r = est.measure(f.image)
+    assert r.details["time_scale_used"] == "exposure" and "exposure_s_read" not in r.details
+    assert r.value == pytest.approx(f.blur_px, abs=0.5)
+    with pytest.raises(ValueError, match="one flicker frequency"):
+        get_estimator("blur-length", time_scale="flicker")          # 100 and 120 Hz: ambiguous
+    with pytest.raises(ValueError, match="one flicker frequency"):
+        get_estimator("blur-length", flicker_hz=0, time_scale="flicker")
+    with pytest.raises(ValueError, match="time_scale"):
+        get_estimator("blur-length", time_scale="lamp")
