@@ -235,14 +235,18 @@ def _slanted_level(prof, t: np.ndarray, shift: float) -> np.ndarray:
     beside the smear of a fast dot under a rolling shutter, which the fit reads as a longer smear.
     """
     above, below = prof
-    x = np.arange(above.size, dtype=float)
-    out = np.empty((t.size, x.size))
-    for j, tj in enumerate(t):
-        # The row sees the upper profile shifted by shift·t, the lower one by −shift·(1 − t).
-        a_row = np.interp(x - shift * tj, x, above)
-        b_row = np.interp(x + shift * (1.0 - tj), x, below)
-        out[j] = a_row * (1.0 - tj) + b_row * tj
-    return out
+    # The upper profile moved by shift·t, the lower one by −shift·(1 − t).
+    return (_shifted(above, shift * t) * (1.0 - t)[:, None] + _shifted(below, -shift * (1.0 - t)) * t[:, None])
+
+
+def _shifted(profile: np.ndarray, shifts: np.ndarray) -> np.ndarray:
+    """``profile(x − s)`` for each shift ``s`` (one row each): linear interpolation, the end values
+    held beyond the ends (a whole-pixel part and one fraction per row, so one gather each)."""
+    n = profile.size
+    whole = np.floor(shifts)
+    frac = (shifts - whole)[:, None]
+    x = np.arange(n)[None, :] - whole.astype(int)[:, None]
+    return frac * profile[np.clip(x - 1, 0, n - 1)] + (1.0 - frac) * profile[np.clip(x, 0, n - 1)]
 
 
 def _level_residual(c: np.ndarray) -> np.ndarray:
