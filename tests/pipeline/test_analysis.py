@@ -201,3 +201,55 @@ def test_a_path_is_refused_with_the_reader_to_use(tmp_path):
         with pytest.raises(TypeError, match=r"blurmeter\.read_image\(path\)") as info:
             analyze(given)
         assert "'frame.jpg'" in str(info.value)
+
+
+def test_marker_facts_are_computed_once_when_read(monkeypatch):
+    # The finder is the costliest part of the facts: analyze() alone must not run it, the
+    # first reader runs it once, every later reader gets the same values.
+    from blurmeter.pipeline import marker as marker_module
+    from blurmeter.pipeline.marker import crop_clutter
+    from blurmeter.pipeline.measurability import locate_marker_in_crop, marker_contrast, marker_offset
+
+    calls = []
+    real = marker_module.locate_marker
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(marker_module, "locate_marker", counting)
+    frame = rig_frame(30, seed=3)
+    result = analyze(frame)
+    assert calls == [] and result.ok
+    offset = result.marker_offset_px
+    assert len(calls) == 1
+    d = result.to_dict()
+    assert (result.marker, result.marker_clutter, result.marker_offset_px) == (
+        result.marker, result.marker_clutter, offset)
+    assert len(calls) == 1
+    grey = to_grey(frame[result.crop.top:result.crop.bottom, result.crop.left:result.crop.right])
+    found = real(grey, step=4)
+    assert found is not None and math.isfinite(offset)
+    assert offset == marker_offset(grey, result.options, locate_marker_in_crop(grey))
+    assert result.marker == marker_contrast(grey)
+    assert d["marker"] == marker_contrast(grey).to_dict()
+    assert result.marker_clutter == crop_clutter(grey, locate_marker_in_crop(grey))
+
+
+def test_marker_facts_are_those_of_the_image_as_analysed():
+    # A grey frame's crop is a view of it: a caller reusing its buffer after analyze() must
+    # not change facts read later.
+    frame = to_grey(rig_frame(20, seed=4))
+    expected = analyze(frame.copy())
+    result = analyze(frame)
+    frame[:] = 230                      # the buffer now holds a blank card
+    assert result.marker == expected.marker and result.marker.ratio > 10
+    assert result.marker_offset_px == expected.marker_offset_px
+    assert math.isfinite(result.marker_offset_px)
+    assert result.marker_clutter == expected.marker_clutter
+
+
+def test_a_result_without_a_crop_has_no_marker_facts():
+    result = analyze(np.full((100, 100), 200, dtype=np.uint8))
+    assert result.reason and result.marker is None
+    assert math.isnan(result.marker_offset_px) and math.isnan(result.marker_clutter)

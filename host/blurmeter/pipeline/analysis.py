@@ -10,8 +10,6 @@ from . import _compiled
 from ._image import as_image
 from .crop import CropBox, apply_crop, crop_box, find_marker
 from .grey import to_grey
-from .marker import crop_clutter
-from .measurability import locate_marker_in_crop, marker_contrast, marker_offset
 from .maq import adaptive_filter, quantify, slope_sigma
 from .mape import apply_tie_rule, autocorrelation_half, complement, prominence_threshold, second_peak
 from .normalize import center_rows, flat_rows, invert
@@ -161,7 +159,8 @@ def analyze(image, preset: str = "reference", *, options: PipelineOptions | None
     AnalysisResult
         ``maq`` is NaN with a ``reason`` for degenerate input (crop outside
         the image, no marker, flat rows, every row rejected); this function
-        does not raise for those.
+        does not raise for those. Its marker facts (``marker``, ``marker_offset_px``,
+        ``marker_clutter``) are computed when first read.
 
     Raises
     ------
@@ -198,10 +197,11 @@ def analyze(image, preset: str = "reference", *, options: PipelineOptions | None
         rows = analyze_rows(grey, opts)
     maq, maq_std = image_maq(rows.q, opts.image_maq)
     crop_grey = grey if grey.dtype == np.uint8 else np.clip(np.floor(grey + 0.5), 0, 255).astype(np.uint8)
-    found = locate_marker_in_crop(grey)
+    # The marker's facts (contrast, finder, clutter) are the result's to compute when read,
+    # from a crop the caller cannot change in the meantime (a grey frame's crop is a view).
+    facts_grey = grey.copy() if np.may_share_memory(grey, image) else grey
     return AnalysisResult(maq=maq, maq_std=maq_std, valid=valid_ratios(rows.p, rows.j_hat, rows.q),
                           rows=rows, stats=stage_stats(rows.p, rows.j_hat, rows.q), crop=box,
                           crop_grey=crop_grey, options=opts,
                           reason=None if math.isfinite(maq) else explain_nan(rows, opts),
-                          marker=marker_contrast(grey), marker_offset_px=marker_offset(grey, opts, found),
-                          marker_clutter=crop_clutter(grey, found))
+                          facts_grey=facts_grey)

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -114,6 +114,13 @@ class AnalysisResult:
     marker_clutter : float
         Fraction of the crop outside the marker that is neither the card nor the dot
         (:func:`.marker.crop_clutter`); NaN when no marker was found.
+
+    Notes
+    -----
+    ``marker``, ``marker_offset_px`` and ``marker_clutter`` (the measurability facts, not
+    part of MAQ) are computed from the crop on first access and kept: the marker finder
+    costs more than the row stages, and only a verdict (``measurement.measure``) or a
+    report reads them. Every reader gets the same values whenever it asks.
     """
 
     maq: float
@@ -125,9 +132,37 @@ class AnalysisResult:
     crop_grey: np.ndarray
     options: PipelineOptions
     reason: str | None = None
-    marker: MarkerContrast | None = None
-    marker_offset_px: float = math.nan
-    marker_clutter: float = math.nan
+    #: The crop as the pipeline analysed it (float when the image was), for the facts; None:
+    #: no crop, no facts. Dropped once the facts are computed.
+    facts_grey: np.ndarray | None = field(default=None, repr=False, compare=False)
+    _facts: tuple | None = field(default=None, init=False, repr=False, compare=False)
+
+    def _marker_facts(self) -> tuple:
+        if self._facts is None:
+            grey = self.facts_grey
+            if grey is None:
+                self._facts = (None, math.nan, math.nan)
+            else:
+                from .marker import crop_clutter
+                from .measurability import locate_marker_in_crop, marker_contrast, marker_offset
+
+                found = locate_marker_in_crop(grey)
+                self._facts = (marker_contrast(grey), marker_offset(grey, self.options, found),
+                               crop_clutter(grey, found))
+                self.facts_grey = None
+        return self._facts
+
+    @property
+    def marker(self) -> MarkerContrast | None:
+        return self._marker_facts()[0]
+
+    @property
+    def marker_offset_px(self) -> float:
+        return self._marker_facts()[1]
+
+    @property
+    def marker_clutter(self) -> float:
+        return self._marker_facts()[2]
 
     def __repr__(self) -> str:
         # The dataclass repr would print every row array (~54 000 characters for 401 rows).
