@@ -148,12 +148,26 @@ def fft_floor(roi: np.ndarray) -> None:
 def floor_ratio(repeat: int = 30) -> tuple[float, float]:
     """``(analyze ms, floor ms)``: medians over the spec §7 ROIs, each ROI timed ``repeat``
     times, analyze and the floor alternately (so that a load change hits both alike)."""
+    an_ms, floor_ms, _ = floor_ratios(repeat)
+    return an_ms, floor_ms
+
+
+def _with_facts(r, opts) -> None:
+    """What ``measurement.measure`` pays for the MAQ: the analysis and its marker facts."""
+    res = analyze(r, options=opts)
+    res.marker_offset_px  # noqa: B018 - reading it computes the finder, contrast and clutter
+
+
+def floor_ratios(repeat: int = 30) -> tuple[float, float, float]:
+    """``(analyze ms, floor ms, analyze + marker facts ms)``, all three timed alternately on
+    the spec §7 ROIs (medians of ``repeat`` rounds of every ROI)."""
     rois = [disc_roi(blur, seed) for blur, seed in ((20, 0), (40, 1), (5, 2))]
     opts = resolve_options(crop_center=(201, 201))
-    a, f = [], []
+    a, f, m = [], [], []
     for r in rois:
         analyze(r, options=opts)
         fft_floor(r)
+        _with_facts(r, opts)
     for _ in range(repeat):
         for r in rois:
             t0 = time.perf_counter()
@@ -161,9 +175,12 @@ def floor_ratio(repeat: int = 30) -> tuple[float, float]:
             t1 = time.perf_counter()
             fft_floor(r)
             t2 = time.perf_counter()
+            _with_facts(r, opts)
+            t3 = time.perf_counter()
             a.append(t1 - t0)
             f.append(t2 - t1)
-    return statistics.median(a) * 1e3, statistics.median(f) * 1e3
+            m.append(t3 - t2)
+    return statistics.median(a) * 1e3, statistics.median(f) * 1e3, statistics.median(m) * 1e3
 
 
 def main() -> int:
@@ -232,9 +249,11 @@ def main() -> int:
     rows0_ms = median_ms(lambda: analyze_rows(rois[0], opts), repeat)
     print(f"    analyze() outside the row stages       {whole_ms - rows0_ms:8.2f} ms  "
           f"(crop, checks, summary, result)")
-    an_ms, floor_ms = floor_ratio(max(10, repeat // 2))
+    an_ms, floor_ms, facts_ms = floor_ratios(max(10, repeat // 2))
     print(f"  analyze / FFT-only floor         {an_ms:8.2f} / {floor_ms:.2f} ms = {an_ms / floor_ms:.2f}×  "
           "(scipy rfft + irfft of the ROI rows, timed alternately)")
+    print(f"  analyze + marker facts / floor   {facts_ms:8.2f} / {floor_ms:.2f} ms = "
+          f"{facts_ms / floor_ms:.2f}×  (what measure() pays: the finder, contrast, clutter read)")
     print(f"  direct oracle, {len(oracle_s)} image(s)          median {statistics.median(oracle_s) * 1e3:8.1f} ms")
     print(f"  fast row stages, same images     median {statistics.median(rows_ms):8.2f} ms")
     print(f"  speed-up over the oracle         {ratio:8.1f}×")
