@@ -114,6 +114,39 @@ def _neutral_grey(image, step: int, max_chroma: float):
     return grey, coloured
 
 
+def _percentile(values: np.ndarray, q: float) -> float:
+    """``np.percentile(values, q)`` (linear; ``q`` a Python number), the same float, without
+    its general machinery (a third of the finder's time went into it on small arrays): the
+    two order statistics around numpy's virtual index ``(n - 1) q / 100``, interpolated as
+    numpy does, in the array's own precision."""
+    a = values.ravel()
+    n = a.size
+    virtual = (n - 1) * (q / 100)
+    if virtual >= n - 1:
+        return float(a.max())
+    lo = math.floor(virtual)
+    part = np.partition(a, (lo, lo + 1))
+    return float(_lerp(part[lo], part[lo + 1], virtual - lo))
+
+
+def _median(values: np.ndarray) -> float:
+    """``np.median(values)``, the same float (the middle value or the mean of the two middle
+    ones, in the array's precision)."""
+    a = values.ravel()
+    k = a.size // 2
+    if a.size % 2:
+        return float(np.partition(a, k)[k])
+    part = np.partition(a, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2)
+
+
+def _lerp(x, y, gamma: float):
+    """numpy's interpolation between two order statistics (``numpy.lib._function_base_impl._lerp``):
+    from the nearer end, so that its floats are numpy's."""
+    diff = y - x
+    return y - diff * (1 - gamma) if gamma >= 0.5 else x + diff * gamma
+
+
 def _round_ends(mask: np.ndarray) -> bool:
     """True when ``mask`` (a blob's bounding box) narrows towards both pairs of ends."""
     h, w = mask.shape
@@ -136,7 +169,7 @@ def _ring_level(smooth: np.ndarray, x0: int, y0: int, w: int, h: int) -> float:
     inner[y0 - ya:y0 - ya + h, x0 - xa:x0 - xa + w] = True
     # Every other pixel: the smoothed ring's median is the same, at a quarter of the cost.
     ring = region[::2, ::2][~inner[::2, ::2]]
-    return float(np.median(ring)) if ring.size else math.nan
+    return _median(ring) if ring.size else math.nan
 
 
 def locate_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: float = 40.0,
@@ -176,7 +209,7 @@ def locate_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: 
         return None
     smooth = cv2.GaussianBlur(grey, (5, 5), 0)
     darkest = float(smooth.min())
-    bright = float(np.percentile(smooth, 99))
+    bright = _percentile(smooth, 99)
     if bright - darkest < min_contrast:
         return None
     H, W = smooth.shape
@@ -207,7 +240,7 @@ def locate_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: 
                 continue
             surround = _ring_level(smooth, x0, y0, bw, bh)
             inside = smooth[y0:y0 + bh, x0:x0 + bw][mask]
-            contrast = surround - float(np.percentile(inside, 5))
+            contrast = surround - _percentile(inside, 5)
             if not contrast >= min_contrast:
                 continue
             score = contrast * area
@@ -231,6 +264,34 @@ def _crossings(profile: np.ndarray, level: float):
     return float(first), float(last)
 
 
+def _rank_value(cum: np.ndarray, k: int) -> float:
+    """The ``k``-th smallest (0-based) of the grey levels whose cumulative counts are ``cum``."""
+    return float(np.searchsorted(cum, k, side="right"))
+
+
+def _levels_median(counts: np.ndarray) -> float:
+    """``np.median`` of the grey levels counted in ``counts`` (a histogram of 0..255), the same
+    float: the middle value, or the mean of the two middle ones."""
+    cum = np.cumsum(counts)
+    n = int(cum[-1])
+    if n % 2:
+        return _rank_value(cum, n // 2)
+    return (_rank_value(cum, n // 2 - 1) + _rank_value(cum, n // 2)) / 2.0
+
+
+def _levels_percentile(counts: np.ndarray, q: float) -> float:
+    """``np.percentile(values, q)`` (linear) of the grey levels counted in ``counts``, the same
+    float: numpy's virtual index ``(n - 1) q / 100`` and its interpolation between the two
+    order statistics around it."""
+    cum = np.cumsum(counts)
+    n = int(cum[-1])
+    virtual = (n - 1) * (q / 100)
+    lo = math.floor(virtual)
+    if virtual >= n - 1:
+        return _rank_value(cum, n - 1)
+    return _lerp(_rank_value(cum, lo), _rank_value(cum, lo + 1), virtual - lo)
+
+
 def _refine(image, box, step: int) -> MarkerFind | None:
     """Centre of the blob in ``box`` (full resolution, 0-based) from its half-contrast crossings."""
     from .grey import to_grey
@@ -239,15 +300,26 @@ def _refine(image, box, step: int) -> MarkerFind | None:
     H, W = image.shape[:2]
     pad = max(4, int(round(0.3 * max(width, height)))) + 2 * step
     xa, xb, ya, yb = max(0, left - pad), min(W, left + width + pad), max(0, top - pad), min(H, top + height + pad)
-    patch = np.asarray(to_grey(np.ascontiguousarray(image[ya:yb, xa:xb])), dtype=np.float64)
-    inner = np.zeros(patch.shape, dtype=bool)
-    inner[top - ya:top - ya + height, left - xa:left - xa + width] = True
-    ring = patch[~inner]
-    if ring.size == 0:
-        return None
-    surround = float(np.median(ring))
-    core = patch[inner]
-    dark = float(np.percentile(core, 1))
+    grey = to_grey(np.ascontiguousarray(image[ya:yb, xa:xb]))
+    patch = np.asarray(grey, dtype=np.float64)
+    inside = (slice(top - ya, top - ya + height), slice(left - xa, left - xa + width))
+    if grey.dtype == np.uint8:
+        # 8-bit grey: the ring's median and the core's 1st percentile from histograms (the
+        # core is a rectangle, the ring the rest), the same floats as numpy's order statistics.
+        every = np.bincount(grey.ravel(), minlength=256)
+        in_core = np.bincount(np.ascontiguousarray(grey[inside]).ravel(), minlength=256)
+        in_ring = every - in_core
+        if not in_ring.any():
+            return None
+        surround, dark = _levels_median(in_ring), _levels_percentile(in_core, 1)
+    else:
+        inner = np.zeros(patch.shape, dtype=bool)
+        inner[inside] = True
+        ring = patch[~inner]
+        if ring.size == 0:
+            return None
+        surround = float(np.median(ring))
+        dark = float(np.percentile(patch[inner], 1))
     level = (surround + dark) / 2.0
     cx, cy = left - xa + width / 2.0, top - ya + height / 2.0
     # Two passes: the bands are centred on the estimate of the previous pass.
