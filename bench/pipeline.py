@@ -9,6 +9,8 @@ Targets (checked here, never in unit tests):
   (float64, at the pipeline's circular length ``mape.acf_length``) and the ``irfft`` of
   their power spectra, the least any FFT autocorrelation of those rows costs, timed
   alternately with ``analyze`` on the same ROIs (``floor_ratio``; bench/batch.py prints it too).
+  ``analyze`` computes its marker facts when they are read; the same loop also times
+  ``analyze`` with them read (what ``measurement.measure`` pays), printed beside it.
 
 Run ``python bench/pipeline.py`` (``--quick`` for fewer repeats;
 ``BLURMETER_BACKEND=numpy`` to time the numpy path and its stages). Numeric
