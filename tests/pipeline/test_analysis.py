@@ -253,3 +253,17 @@ def test_a_result_without_a_crop_has_no_marker_facts():
     result = analyze(np.full((100, 100), 200, dtype=np.uint8))
     assert result.reason and result.marker is None
     assert math.isnan(result.marker_offset_px) and math.isnan(result.marker_clutter)
+
+
+def test_a_result_sent_to_another_process_reads_the_same_facts():
+    # The window's analysis process pickles results: unread facts travel with their crop.
+    import pickle
+
+    frame = rig_frame(40, seed=5)
+    expected = analyze(frame)
+    offset = expected.marker_offset_px
+    sent = pickle.loads(pickle.dumps(analyze(frame)))
+    assert math.isfinite(offset) and sent.marker_offset_px == offset
+    assert sent.marker == expected.marker and sent.marker_clutter == expected.marker_clutter
+    read = pickle.loads(pickle.dumps(expected))       # facts read before: no crop copy needed
+    assert read.facts_grey is None and read.marker_offset_px == offset
