@@ -57,7 +57,7 @@ def srgb_to_linear(v: np.ndarray) -> np.ndarray:
 
 def _cumulative(xi: np.ndarray, L: float, n: float):
     """P's three parts (1, a, b) at positions ``xi`` from the smear's start (clipped to [0, L])."""
-    t = np.clip(xi, 0.0, L) / L
+    t = np.minimum(np.maximum(xi, 0.0), L) / L    # np.clip's floats, without its dispatch
     theta = 2.0 * math.pi * n * (t - 0.5)
     two_pi_n = 2.0 * math.pi * n
     sinc_n = math.sin(math.pi * n) / (math.pi * n)
@@ -80,9 +80,11 @@ class _Ramps:
     def basis(self, q) -> np.ndarray:
         pc, L, R, n = q[:4]
         x0 = pc - 0.5 * L
-        lo = _cumulative(self.fine + R - x0, L, n)
-        hi = _cumulative(self.fine - R - x0, L, n)
-        parts = np.stack([hi[i] - lo[i] for i in range(3)])
+        m = self.fine.size
+        # Both ramps in one evaluation (elementwise, the floats of two; half the calls, which
+        # on a band of a few hundred pixels are what the fit's time goes into).
+        both = _cumulative(np.concatenate([self.fine + R - x0, self.fine - R - x0]), L, n)
+        parts = np.stack([part[m:] - part[:m] for part in both])
         if self.blur:
             import cv2
 
@@ -96,9 +98,13 @@ class _Ramps:
 
     def solve(self, q):
         X = self.basis(q)
-        coef = np.linalg.solve(X.T @ X + 1e-12 * np.eye(5), X.T @ self.y)
+        coef = np.linalg.solve(X.T @ X + _RIDGE, X.T @ self.y)
         r = self.y - X @ coef
         return r, coef
+
+
+#: The normal equations' ridge (keeps a degenerate basis solvable).
+_RIDGE = 1e-12 * np.eye(5)
 
 
 def _clip(q, lo, hi):
