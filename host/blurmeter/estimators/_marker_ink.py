@@ -235,18 +235,26 @@ def _slanted_level(prof, t: np.ndarray, shift: float) -> np.ndarray:
     beside the smear of a fast dot under a rolling shutter, which the fit reads as a longer smear.
     """
     above, below = prof
+    if abs(shift) < 0.05:
+        # No slant to follow (a resting card, a global shutter): the blend in place.
+        return above[None, :] * (1.0 - t)[:, None] + below[None, :] * t[:, None]
     # The upper profile moved by shift·t, the lower one by −shift·(1 − t).
     return (_shifted(above, shift * t) * (1.0 - t)[:, None] + _shifted(below, -shift * (1.0 - t)) * t[:, None])
 
 
 def _shifted(profile: np.ndarray, shifts: np.ndarray) -> np.ndarray:
-    """``profile(x − s)`` for each shift ``s`` (one row each): linear interpolation, the end values
-    held beyond the ends (a whole-pixel part and one fraction per row, so one gather each)."""
-    n = profile.size
-    whole = np.floor(shifts)
-    frac = (shifts - whole)[:, None]
-    x = np.arange(n)[None, :] - whole.astype(int)[:, None]
-    return frac * profile[np.clip(x - 1, 0, n - 1)] + (1.0 - frac) * profile[np.clip(x, 0, n - 1)]
+    """``profile(x − s)`` for each of the shifts ``s`` (one row each, linear in the row): linear
+    interpolation, the end values held beyond the ends. One affine warp of the profile repeated
+    down the rows (float32; OpenCV's 1/32 px interpolation steps move a card edge's ramp by
+    < 2e-4 of the paper's level): a tenth of a gather's time on a 250 × 400 region."""
+    rows = shifts.size
+    step = float(shifts[-1] - shifts[0]) / (rows - 1) if rows > 1 else 0.0
+    tiled = np.ascontiguousarray(np.broadcast_to(profile.astype(np.float32), (rows, profile.size)))
+    # dst(x, y) = src(x − shifts[0] − step·y, y)
+    warp = np.array([[1.0, -step, -float(shifts[0])], [0.0, 1.0, 0.0]])
+    out = cv2.warpAffine(tiled, warp, (profile.size, rows), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                         borderMode=cv2.BORDER_REPLICATE)
+    return out.astype(np.float64)
 
 
 def _level_residual(c: np.ndarray) -> np.ndarray:
