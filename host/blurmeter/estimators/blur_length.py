@@ -61,6 +61,7 @@ from .base import Estimator
 __all__ = ["BlurLength", "linear_table"]
 
 _TONE_CURVES = ("srgb", "gamma", "linear")
+_TIME_SCALES = ("exposure", "flicker")
 #: Shortest smear (px) on which the flicker candidates are told apart: its pattern period is then
 #: at most 6 px, well inside the fitted band; shorter smears take the first candidate.
 _SELECT_MIN_PX = 10.0
@@ -76,6 +77,19 @@ _READ_CYCLES_DEPTH = 0.25
 #: Largest difference (periods per exposure) between the ramps' reading and a candidate's
 #: ``flicker_hz × exposure_s`` at which the candidate is taken as right: 1.5x the reading's scatter.
 _READ_CYCLES_AGREE = 0.1
+#: Half-heights of the band of the dot's middle rows whose ramps are fitted, as fractions of the
+#: dot's height, tried in turn until one fits (0.1 alone before revision 6; 0.15 with the rows
+#: unsheared: length RMS 0.89 -> 0.84 px on the outside renderer's harsh design frames; 0.25 is
+#: worse, 1.26, as the chords shorten). The thinner band takes the frames whose wide band does
+#: not fit (a 1/66 s harsh frame of the project's simulator at 0.4 m/s: +1.75 px without it).
+_RAMP_BANDS = (0.15, 0.1)
+#: Weight of the ramps' length against the Fourier fit's (at the periods the ramps read) where the
+#: ramps are read. Design frames, RMS over the frames read: outside renderer harsh seed 1 0.84 /
+#: 0.86 / 1.27 px (ramps alone / this / Fourier alone), seed 7 0.70 / 0.67 / 0.92; the project's
+#: varied simulator seed 7 0.73 / 0.70 / 0.65. Their errors correlate (r = 0.65), so the mean of
+#: the two gains little; the ramps' length is the better one where the paper's texture, a soft
+#: lens and noise blur the Fourier fit's low frequencies.
+_RAMP_WEIGHT = 0.75
 
 
 def linear_table(tone_curve: str = "srgb", gamma: float = 2.2) -> np.ndarray:
@@ -145,14 +159,27 @@ class BlurLength(Estimator):
         ``flicker_hz`` candidates; default 0.2 (a phone's "1/60 s" is 1/66-1/55 s). A reading
         beyond it (a misfit of the ramps) is clamped to the nearest end of that range. None:
         any reading is used as it is (revision 4).
+    time_scale : {"exposure", "flicker"}
+        What times the smear. "exposure" (default): the camera's own exposure; the value is the
+        smear's length, and a camera whose exposure varies from frame to frame (a phone's "1/60 s"
+        is 1/66-1/55 s) spreads it by as much at one speed. "flicker": where the light flickers
+        strongly enough for its periods to be read off the smear's ramps, the lamp is the clock:
+        the value is the length the smear would have over exactly ``exposure_s``,
+        ``length × flicker_hz × exposure_s / periods read`` (its period in px times
+        ``flicker_hz × exposure_s``), whatever the camera exposed for; ``blur_length_px`` in the
+        details keeps the length itself. Elsewhere (steady or weak flicker, short smears, a
+        reading outside ``exposure_tolerance``) it is the length. Needs the lab's one flicker
+        frequency (``flicker_hz=100`` on 50 Hz mains, 120 on 60 Hz): between 100 and 120 Hz the
+        period cannot tell the mains from the exposure.
     """
 
     name = "blur-length"
     unit = "px"
     increases_with_blur = True
     summary = "physical smear length along the motion from the marker's row/column marginals (px)"
-    revision = 5
-    revision_note = ("revision 5 limits that reading to exposures within exposure_tolerance of exposure_s; "
+    revision = 6
+    revision_note = ("revision 6 takes strong flicker's length from the ramps of the dot's middle rows (unsheared), "
+                     "and the flat field follows the card's slanted edges; revision 5 limits that reading to exposures within exposure_tolerance of exposure_s; "
                      "revision 4 reads strong flicker's periods per exposure off the smear's ramps (the "
                      "camera's own exposure, either mains); revision 3 found the dot alone (the card's edges "
                      "and shadow divide out) and fitted the "
@@ -161,7 +188,8 @@ class BlurLength(Estimator):
     def __init__(self, options=None, *, tone_curve: str = "srgb", gamma: float = 2.2, margin_px: int = 16,
                  max_frequency: float = 0.3, max_residual: float = 0.08, max_negative_px: float = 4.0,
                  flicker_hz=(100.0, 120.0), exposure_s: float = 1.0 / 60.0, flicker_prior: float = 0.1,
-                 stretch_prior: float = 0.05, exposure_tolerance: float | None = 0.2):
+                 stretch_prior: float = 0.05, exposure_tolerance: float | None = 0.2,
+                 time_scale: str = "exposure"):
         super().__init__(options)
         candidates = tuple(flicker_hz) if isinstance(flicker_hz, (list, tuple)) else (flicker_hz,)
         for name, value in ([("flicker_hz", f) for f in candidates]
@@ -181,6 +209,12 @@ class BlurLength(Estimator):
                 isinstance(exposure_tolerance, bool) or not isinstance(exposure_tolerance, (int, float))
                 or not (0 <= exposure_tolerance < 1)):
             raise ValueError(f"exposure_tolerance must be a number in [0, 1) or none, got {exposure_tolerance!r}")
+        if time_scale not in _TIME_SCALES:
+            raise ValueError(f"time_scale must be one of {_TIME_SCALES}, got {time_scale!r}")
+        if time_scale == "flicker" and (len(candidates) != 1 or not candidates[0] > 0):
+            raise ValueError("time_scale='flicker' needs the lab's one flicker frequency (flicker_hz=100 on 50 Hz "
+                             "mains, 120 on 60 Hz): the smear's period cannot tell 100 Hz light at a long exposure "
+                             f"from 120 Hz at a short one (got flicker_hz={flicker_hz!r})")
         if tone_curve not in _TONE_CURVES:
             raise ValueError(f"tone_curve must be one of {_TONE_CURVES}, got {tone_curve!r}")
         if not (0 < max_frequency <= 0.5):
@@ -194,6 +228,7 @@ class BlurLength(Estimator):
         self.exposure_s, self.flicker_prior = float(exposure_s), float(flicker_prior)
         self.stretch_prior = float(stretch_prior)
         self.exposure_tolerance = None if exposure_tolerance is None else float(exposure_tolerance)
+        self.time_scale = time_scale
         # float32: the whole crop is looked up, and half the memory traffic is a tenth of the cost.
         self._table = linear_table(tone_curve, self.gamma).astype(np.float32)
 
@@ -203,7 +238,8 @@ class BlurLength(Estimator):
                 "max_negative_px": self.max_negative_px,
                 "flicker_hz": self.flicker_hz[0] if len(self.flicker_hz) == 1 else list(self.flicker_hz),
                 "exposure_s": self.exposure_s, "flicker_prior": self.flicker_prior,
-                "stretch_prior": self.stretch_prior, "exposure_tolerance": self.exposure_tolerance}
+                "stretch_prior": self.stretch_prior, "exposure_tolerance": self.exposure_tolerance,
+                "time_scale": self.time_scale}
 
     def _bound_cycles(self, cycles: float) -> float:
         """``cycles`` periods per exposure limited to the plausible exposures of any candidate
@@ -238,6 +274,10 @@ class BlurLength(Estimator):
         c, win, reason = dot_coverage(lin, core, self.margin_px)
         if reason is not None:
             return self.fail(reason)
+        return self._from_coverage(c, win, core)
+
+    def _from_coverage(self, c: np.ndarray, win, core):
+        """The length from the dot's ink coverage ``c`` over ``win`` (``dot_coverage``)."""
         y0, y1, x0, x1 = win
         contrast = float(np.percentile(c, 99.5))
         if contrast < 0.2:
@@ -295,22 +335,34 @@ class BlurLength(Estimator):
                                 stretch_ridge=stretch_ridge)
                 if alt[4] < fit[4]:
                     fit, hz = alt, f
-        read_cycles = unbounded = None
+        read_cycles = unbounded = ramp_reading = ramp_length = None
         if cycles > 0 and fit[0] >= _SELECT_MIN_PX ** 2 and math.hypot(*fit[2]) >= _READ_CYCLES_DEPTH:
-            # Strong flicker: the light's periods per exposure are read off the pattern itself.
-            # The nearest candidate's product is kept where the reading agrees with it (the
-            # reading scatters by 0.06-0.08, ~2 px of length at 80 px: a known exposure is
-            # better); where it does not, the camera did not expose for `exposure_s` (phones
-            # pick 1/66-1/55 s for a "1/60") and the reading is used.
+            # Strong flicker: the smear's ramps in the dot's middle rows show the light's pattern
+            # and the smear's ends plainly, and their fit gives both the periods per exposure and
+            # the length. The length is taken from there (revision 6): the Fourier fit's length
+            # follows the periods it is given (a product 5 % off moves it by ~3 px at 70 px), the
+            # ramps' reading of them scatters by 3.5-4 % (the exposure's own scatter on a phone),
+            # and the ramps' length by 0.84 px RMS where the Fourier fit's erred 1.27 px (outside
+            # renderer, harsh design frames). Where the reading lies beyond exposure_tolerance (a
+            # misfit of the ramps), the Fourier fit with the clamped product stands, as before.
             # One start, the candidate the Fourier fit chose (not one per candidate): half the
             # ramp fit's cost; on the design sets the same RMS (harsh seed 1 1.424 -> 1.420 px).
-            reading = _ramp_cycles(c, y_mid, (core[0] - y0, core[1] - y0), (hz * self.exposure_s,))
-            if reading is not None and self._bound_cycles(reading) != reading:
+            ramp = _ramp_fit(c, y_mid, (core[0] - y0, core[1] - y0), (hz * self.exposure_s,), shear=shear)
+            reading, ramp_length = (None, None) if ramp is None else ramp
+            ramp_reading = reading
+            if reading is not None and self._bound_cycles(reading) == reading:
+                # flicker_hz: the candidate (the mains) whose product the reading is nearest.
+                hz = min(self.flicker_hz, key=lambda f: abs(f * self.exposure_s - reading))
+                read_cycles, reading = reading, None
+                fit = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=read_cycles, ridge=ridge, stretch=fit[5],
+                                stretch_ridge=stretch_ridge)
+            if reading is not None:
                 unbounded, reading = reading, self._bound_cycles(reading)
                 # Clamped, not dropped: on the project's simulator (1/66 s, 100 Hz) readings of
                 # 1.16-1.33 for a true 1.52 erred -0.2 to -0.6 px as read, -0.1 to -0.2 clamped and
                 # +0.8 to +1.9 px with the nearest candidate (or the candidates' own fit) instead.
             if reading is not None:
+                ramp_length = None
                 f_near = min(self.flicker_hz, key=lambda f: abs(f * self.exposure_s - reading))
                 n_near = f_near * self.exposure_s
                 n_use = n_near if abs(reading - n_near) <= _READ_CYCLES_AGREE else reading
@@ -324,6 +376,8 @@ class BlurLength(Estimator):
         details = {"signed_length_px": signed, "shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
                    "marker_stretch": stretch,
                    "window_px": [int(x0), int(y0), int(x1 - x0), int(y1 - y0)], "contrast": contrast}
+        if ramp_length is not None:
+            details.update(length_from="ramps", ramp_length_px=float(ramp_length), fourier_length_px=signed)
         if cycles > 0:
             details.update(flicker_hz=hz, flicker_weights=[float(fa), float(fb)],
                            flicker_depth=float(math.hypot(fa, fb)),
@@ -331,6 +385,8 @@ class BlurLength(Estimator):
                            flicker_cycles_read=read_cycles is not None)
             if unbounded is not None:
                 details["flicker_cycles_unbounded"] = float(unbounded)
+            if ramp_reading is not None:
+                details["flicker_cycles_ramp"] = float(ramp_reading)
         if not math.isfinite(resid) or resid > self.max_residual:
             return self.fail(f"the smear is not a round marker moving along the rows "
                              f"(fit residual {resid:.0%} > {self.max_residual:.0%})", **details)
@@ -341,24 +397,55 @@ class BlurLength(Estimator):
             return self.fail(f"fitted smear {signed:.1f} px is longer than its window ({nc} px)", **details)
         # A length is >= 0: the best length under that constraint is 0 where the fit's L² is below 0
         # (noise at rest), which halves the scatter of a resting marker's value (docs/estimators.md).
-        return self.result(max(signed, 0.0), **details)
+        if ramp_length is not None:
+            ramp_length = _RAMP_WEIGHT * ramp_length + (1.0 - _RAMP_WEIGHT) * signed
+        length = max(signed if ramp_length is None else ramp_length, 0.0)
+        if self.time_scale == "flicker":
+            details.update(blur_length_px=length, time_scale_used="exposure")
+            if ramp_length is not None:
+                # The ramps' period (length / periods read) is v / flicker_hz: the camera's exposure
+                # drops out.
+                length *= self.flicker_hz[0] * self.exposure_s / read_cycles
+                details.update(time_scale_used="flicker", exposure_s_read=read_cycles / self.flicker_hz[0])
+        return self.result(length, **details)
 
 
-def _ramp_cycles(c: np.ndarray, y_mid: float, core_rows, starts) -> float | None:
-    """The light's periods per exposure read off the ramps of the dot's middle rows
-    (``pipeline._smear_centre``), or None where they cannot be read (steady or symmetric light)."""
+def _ramp_fit(c: np.ndarray, y_mid: float, core_rows, starts, shear: float = 0.0):
+    """``(periods per exposure, length px)`` read off the ramps of the dot's middle rows
+    (``pipeline._smear_centre``), or None where they cannot be read (steady or symmetric light).
+
+    The rows are unsheared first (``shear`` px per row, the rolling shutter's), so that their
+    mean has the ramps of one row: a band of 15 % of the dot's height each side of its middle (10 %
+    where that does not fit), as wide as the chord's curvature allows (it shortens by 1.1 % of the
+    radius at the 15 % band's edge).
+    """
+    for band_frac in _RAMP_BANDS:
+        fit = _band_fit(c, y_mid, core_rows, starts, shear, band_frac)
+        if fit is not None:
+            return fit
+    return None
+
+
+def _band_fit(c, y_mid, core_rows, starts, shear, band_frac):
     height = core_rows[1] - core_rows[0] + 1
-    band = max(2, int(round(height / 10)))
+    band = max(2, int(round(height * band_frac)))
     r = int(round(y_mid))
-    rows = c[max(0, r - band):r + band + 1]
+    lo = max(0, r - band)
+    rows = c[lo:r + band + 1]
     if rows.shape[0] < 3:
         return None
+    offsets = np.arange(lo, lo + rows.shape[0]) - y_mid
+    if shear != 0.0:
+        n = 1 << int(math.ceil(math.log2(2 * c.shape[1])))
+        spec = np.fft.rfft(rows, n=n, axis=1)
+        k = np.arange(spec.shape[1]) / n
+        rows = np.fft.irfft(spec * np.exp((2j * math.pi * shear) * np.outer(offsets, k)), n=n, axis=1)[:, :c.shape[1]]
     profile = 1.0 - rows.mean(axis=0)
     inside = np.flatnonzero(profile < 0.5)
     if inside.size == 0:
         return None
     fit = smear_centre_x(profile, 0.5 * (inside[0] + inside[-1]), blur=True, starts=starts, only_uneven=False)
-    return None if fit is None else float(fit[1]["cycles"])
+    return None if fit is None else (float(fit[1]["cycles"]), float(fit[1]["length"]))
 
 
 def _moments(profile: np.ndarray) -> tuple[float, float]:
