@@ -50,6 +50,17 @@ def _qt_fatal_messages_reach_the_terminal(request):
     QtCore.qInstallMessageHandler(previous)
 
 
+@pytest.fixture(autouse=True)
+def _collect_between_events(qapp):
+    """As in the application (blurmeter.gui._gc): Python's cycle collector runs from a timer of
+    the GUI thread, not in a worker thread or inside a Qt call; once more after the test's
+    windows are gone (this fixture is torn down after make_window)."""
+    from blurmeter.gui._gc import collect_between_events
+
+    with collect_between_events():
+        yield
+
+
 @pytest.fixture
 def settings(tmp_path):
     return QtCore.QSettings(str(tmp_path / "gui.ini"), QtCore.QSettings.IniFormat)

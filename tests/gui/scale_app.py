@@ -18,6 +18,7 @@ import numpy as np
 from PySide6 import QtCore, QtTest
 
 from blurmeter.calibration import CalibrationModel, calibrate
+from blurmeter.gui._gc import collect_between_events
 from blurmeter.gui.app import make_app
 from blurmeter.gui.main_window import MainWindow
 from blurmeter.pipeline import PRESETS
@@ -26,8 +27,13 @@ WAIT_MS = 240000
 
 
 def main() -> int:
-    work = Path(sys.argv[1])
     app = make_app()
+    with collect_between_events():  # as blurmeter.gui.app.run does
+        return _show(app)
+
+
+def _show(app) -> int:
+    work = Path(sys.argv[1])
     win = MainWindow(settings=QtCore.QSettings(str(work / "gui.ini"), QtCore.QSettings.IniFormat))
     win.stop_control.asker = lambda title, text: True
     win.show()

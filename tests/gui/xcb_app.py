@@ -16,12 +16,18 @@ import sys
 
 from PySide6 import QtCore, QtWidgets
 
+from blurmeter.gui._gc import collect_between_events
 from blurmeter.gui.app import make_app
 from blurmeter.gui.main_window import MainWindow
 
 
 def main() -> int:
     app = make_app()
+    with collect_between_events():  # as blurmeter.gui.app.run does
+        return _show(app)
+
+
+def _show(app) -> int:
     settings = QtCore.QSettings(sys.argv[1], QtCore.QSettings.IniFormat)
     win = MainWindow(settings=settings)
     win.resize(1200, 700)

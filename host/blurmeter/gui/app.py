@@ -12,6 +12,8 @@ import os
 import sys
 from pathlib import Path
 
+from ._gc import collect_between_events
+
 __all__ = ["run", "PANELS", "make_app"]
 
 #: Names accepted by ``--panel``: the dock to bring to the front (and to picture alone).
@@ -81,6 +83,15 @@ def run(*, rig: str | None = None, camera: str | None = None, session: str | Non
     headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     app = make_app(offscreen=bool(screenshot) and headless)
     _trace("qt")
+    with collect_between_events():  # from before the window's first worker thread starts
+        return _show(app, rig=rig, camera=camera, session=session, screenshot=screenshot, after=after,
+                     after_captures=after_captures, panel=panel, model=model, open_path=open_path,
+                     settings=settings)
+
+
+def _show(app, *, rig, camera, session, screenshot, after, after_captures, panel, model, open_path,
+          settings) -> int:
+    """:func:`run` once the application exists: the window, the command line, the event loop."""
     from PySide6 import QtCore
 
     from .main_window import MainWindow
