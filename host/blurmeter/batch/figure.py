@@ -2,7 +2,8 @@
 
 Importing matplotlib costs about as much CPU as drawing the figure twice (~0.45 s against
 ~0.16 s). :func:`prefetch_matplotlib` starts that import in a thread while the worker
-processes analyse, so what is left after the analysis is the drawing alone.
+processes analyse, and a tiny warm-up drawing in the same thread loads the fonts and text
+caches a first drawing pays for, so what is left after the analysis is this figure's drawing.
 """
 
 from __future__ import annotations
@@ -40,8 +41,18 @@ def prefetch_matplotlib() -> None:
             import matplotlib
 
             matplotlib.use("Agg", force=False)
-            import matplotlib.backends.backend_agg  # noqa: F401
-            import matplotlib.figure  # noqa: F401
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+            from matplotlib.figure import Figure
+
+            # A process's first drawing loads the fonts and fills the text-layout caches, half
+            # of the figure's time after the analysis (0.31 s cold, 0.16-0.2 s warm on the
+            # bench's machine): paid here, while the workers analyse.
+            fig = Figure(figsize=(2, 2), dpi=30)
+            ax = fig.subplots()
+            ax.errorbar([0, 1], [0, 1], yerr=[0.1, 0.1], fmt="o", label="fit \u00b1 1")
+            ax.set_title("warm-up")
+            ax.legend()
+            FigureCanvasAgg(fig).draw()
         except Exception:  # the figure step reports its own errors
             pass
 

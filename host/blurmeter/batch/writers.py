@@ -115,6 +115,7 @@ def _finish(collected, out_dir: Path, results_name: str, figure_name: str, *, fi
         est = summary["estimator"]["name"]
         label = (f"{kw['options'].preset} preset" if estimator_class(est).pipeline_value
                  else f"estimator {est}")
+        wait_for_prefetch()  # matplotlib is not thread-safe: its warm-up drawing ends first
         t0 = time.monotonic()
         try:
             write_figure(report, collected, out_dir / figure_name, title=f"{len(collected)} images, {label}",
