@@ -10,6 +10,12 @@ estimator back to back (a burst of load hits all alike), and the ratio is
 judged on the quietest round, the one with the least total time (every round's
 figures are printed).
 Numeric libraries and OpenCV are limited to one thread. Exit code 0 either way.
+
+Two ratios are judged. The estimators' own ``measure`` is what each adds; but since `maq`'s
+marker facts are computed only when read (docs/performance.md), ``maq``'s own call no longer
+includes them, while every entry point (batch, the window, ``estimate``, sessions) measures
+through :func:`blurmeter.measurement.measure`, which reads them for every estimator: the
+``measure()`` rows are that call, what a user's image costs with each estimator.
 """
 
 from __future__ import annotations
@@ -28,6 +34,7 @@ import cv2  # noqa: E402
 cv2.setNumThreads(1)
 
 from blurmeter.estimators import estimator_names, get_estimator  # noqa: E402
+from blurmeter.measurement import measure  # noqa: E402
 from blurmeter.pipeline import backend  # noqa: E402
 from blurmeter.sim import DEFAULT_SCENE, render_frame  # noqa: E402
 
@@ -49,36 +56,45 @@ def main(argv=None) -> int:
              if args.strong_flicker else DEFAULT_SCENE)
     frames = [render_frame(v, seed=i, scene=scene).image for i, v in enumerate((0.0, 0.2, 0.4, 0.6, 0.8, 1.0))]
     ests = {n: get_estimator(n) for n in estimator_names()}
-    for e in ests.values():                 # warm-up: imports, caches, compiled kernels
-        for f in frames:
-            e.measure(f)
-    rounds = {n: [] for n in ests}
+    # The one call every entry point makes (value, verdict and the marker facts), for the pair
+    # the target is about.
+    calls = {n: e.measure for n, e in ests.items()}
+    for n in ("maq", "blur-length"):
+        calls[f"{n} (measure())"] = (lambda f, _e=ests[n]: measure(f, estimator=_e))
+    for f in frames:
+        for c in calls.values():
+            c(f)
+    rounds = {n: [] for n in calls}
     for r in range(args.rounds):
-        spent = {n: 0.0 for n in ests}
+        spent = {n: 0.0 for n in calls}
         # Every frame goes through every estimator back to back, so a burst of load from the
         # other tenants hits all of them alike and the ratios stay fair.
         for _ in range(args.repeat):
             for f in frames:
-                for n, e in ests.items():
+                for n, c in calls.items():
                     t0 = time.perf_counter()
-                    e.measure(f)
+                    c(f)
                     spent[n] += time.perf_counter() - t0
-        for n in ests:
+        for n in calls:
             rounds[n].append(spent[n] / (args.repeat * len(frames)) * 1e3)
         time.sleep(0.2)
     print(f"pipeline backend: {backend()}; {len(frames)} frames x {args.repeat} per round, {args.rounds} rounds")
-    print(f"{'estimator':12s} {'median ms':>10s} {'best ms':>8s} {'x maq (quietest)':>17s}   rounds (ms)")
+    print(f"{'estimator':24s} {'median ms':>10s} {'best ms':>8s} {'x maq (quietest)':>17s}   rounds (ms)")
     quiet = min(range(args.rounds), key=lambda i: sum(rounds[n][i] for n in rounds))
     for n, times in rounds.items():
         ratio = times[quiet] / rounds["maq"][quiet]
-        print(f"{n:12s} {statistics.median(times):10.2f} {min(times):8.2f} {ratio:17.2f}   "
+        print(f"{n:24s} {statistics.median(times):10.2f} {min(times):8.2f} {ratio:17.2f}   "
               + " ".join(f"{t:.2f}" for t in times))
     # The ratio within each round cancels most of the machine's drift; judge on the quietest one.
-    ratios = [rounds["blur-length"][i] / rounds["maq"][i] for i in range(args.rounds)]
-    best = ratios[quiet]
-    verdict = "PASS" if best <= TARGET_RATIO else "FAIL"
-    print(f"\nblur-length / maq per image: {best:.2f} in the quietest round (median over rounds "
-          f"{statistics.median(ratios):.2f}); target <= {TARGET_RATIO}: {verdict}")
+    print()
+    for what, bl, mq in (("the estimators' own measure", "blur-length", "maq"),
+                         ("through measure() (what an image costs)", "blur-length (measure())",
+                          "maq (measure())")):
+        ratios = [rounds[bl][i] / rounds[mq][i] for i in range(args.rounds)]
+        best = ratios[quiet]
+        verdict = "PASS" if best <= TARGET_RATIO else "FAIL"
+        print(f"blur-length / maq per image, {what}: {best:.2f} in the quietest round (median over "
+              f"rounds {statistics.median(ratios):.2f}); target <= {TARGET_RATIO}: {verdict}")
     return 0
 
 
