@@ -74,16 +74,12 @@ class CropFacts:
 def crop_facts(image, options) -> CropFacts:
     """:class:`CropFacts` of ``image`` cropped as the pipeline crops it (no MAQ computed)."""
     from .estimators import grey_crop
-    from .pipeline import marker_contrast, marker_offset
-    from .pipeline.marker import crop_clutter
-    from .pipeline.measurability import locate_marker_in_crop
+    from .pipeline.measurability import crop_marker_facts
 
     grey, _box, reason = grey_crop(image, options)
     if grey is None:
         return CropFacts(reason=reason or "no crop")
-    found = locate_marker_in_crop(grey)
-    return CropFacts(marker_contrast(grey), marker_offset(grey, options, found),
-                     crop_clutter(grey, found))
+    return CropFacts(*crop_marker_facts(grey, options))
 
 
 @dataclass

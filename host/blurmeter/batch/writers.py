@@ -109,13 +109,13 @@ def _finish(collected, out_dir: Path, results_name: str, figure_name: str, *, fi
     judge_records(collected, kw["measurability"])
     write_results(out_dir / results_name, collected)
     summary, report = _summarize(collected, **kw)
+    wait_for_prefetch()  # matplotlib is not thread-safe: its warm-up drawing ends first
     if report is not None and figure:
         from ..measurement import estimator_class
 
         est = summary["estimator"]["name"]
         label = (f"{kw['options'].preset} preset" if estimator_class(est).pipeline_value
                  else f"estimator {est}")
-        wait_for_prefetch()  # matplotlib is not thread-safe: its warm-up drawing ends first
         t0 = time.monotonic()
         try:
             write_figure(report, collected, out_dir / figure_name, title=f"{len(collected)} images, {label}",
@@ -126,5 +126,4 @@ def _finish(collected, out_dir: Path, results_name: str, figure_name: str, *, fi
         if timing is not None:
             drawn = time.monotonic() - t0
             timing.figure_s = drawn if timing.figure_s != timing.figure_s else timing.figure_s + drawn
-    wait_for_prefetch()
     return summary

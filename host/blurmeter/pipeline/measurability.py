@@ -82,8 +82,8 @@ STEP = 3
 #: offset within 0.2 px on the simulated sweep.
 OFFSET_STEP = 4
 
-__all__ = ["MarkerContrast", "MeasurabilityOptions", "OffsetTrend", "Verdict", "judge", "locate_marker_in_crop",
-           "marker_contrast", "marker_offset", "reference_span"]
+__all__ = ["MarkerContrast", "MeasurabilityOptions", "OffsetTrend", "Verdict", "crop_marker_facts", "judge",
+           "locate_marker_in_crop", "marker_contrast", "marker_offset", "reference_span"]
 
 
 @dataclass(frozen=True)
@@ -244,6 +244,15 @@ def locate_marker_in_crop(grey):
     if g.ndim != 2 or min(g.shape) < 6:
         return None
     return locate_marker(g, step=max(1, min(OFFSET_STEP, min(g.shape) // 100)))
+
+
+def crop_marker_facts(grey, options=None) -> tuple[MarkerContrast, float, float]:
+    """The crop's measurability facts, with the marker found once: its contrast statistics,
+    the marker's offset from the crop centre and the crop's clutter (NaN: no marker found)."""
+    from .marker import crop_clutter
+
+    found = locate_marker_in_crop(grey)
+    return marker_contrast(grey), marker_offset(grey, options, found), crop_clutter(grey, found)
 
 
 def reference_span(values) -> tuple[float, float]:

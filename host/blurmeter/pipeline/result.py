@@ -143,12 +143,9 @@ class AnalysisResult:
             if grey is None:
                 self._facts = (None, math.nan, math.nan)
             else:
-                from .marker import crop_clutter
-                from .measurability import locate_marker_in_crop, marker_contrast, marker_offset
+                from .measurability import crop_marker_facts
 
-                found = locate_marker_in_crop(grey)
-                self._facts = (marker_contrast(grey), marker_offset(grey, self.options, found),
-                               crop_clutter(grey, found))
+                self._facts = crop_marker_facts(grey, self.options)
                 self.facts_grey = None
         return self._facts
 
