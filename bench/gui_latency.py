@@ -49,7 +49,14 @@ def main(argv=None) -> int:
 
         hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
-        return _run(args)
+        import contextlib
+
+        from blurmeter.gui import app as gui_app
+
+        gui_app.make_app(offscreen=True)  # the collector's timer needs the application
+        # As `blurmeter gui` runs its window (a --before tree may predate it: then without)
+        with getattr(gui_app, "windows_running", contextlib.nullcontext)():
+            return _run(args)
     finally:
         if hog is not None:
             hog.kill()

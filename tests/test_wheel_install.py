@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import site
 import subprocess
 import sys
@@ -25,8 +26,22 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _run(cmd, **kw):
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, **kw)
+def _run(cmd, timeout=300, **kw):
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                          **kw) as proc:
+        try:
+            out, err = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            # Python's faulthandler (PYTHONFAULTHANDLER, set below) prints every thread's
+            # stack on SIGABRT: a hang says where it hung.
+            proc.send_signal(signal.SIGABRT)
+            try:
+                out, err = proc.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                out, err = proc.communicate()
+            pytest.fail(f"{cmd}: no end after {timeout} s\n{out[-2000:]}\n{err[-6000:]}")
+    done = subprocess.CompletedProcess(cmd, proc.returncode, out, err)
     assert done.returncode == 0, f"{cmd}: rc {done.returncode}\n{done.stdout[-2000:]}\n{done.stderr[-3000:]}"
     return done
 
@@ -48,7 +63,8 @@ def test_a_wheel_install_runs_sim_sessions_and_the_window(tmp_path):
     work.mkdir()
     env = {k: v for k, v in os.environ.items()
            if k not in ("BLURMETER_FIRMWARE", "BLURMETER_SIMRIG_CACHE", "PYTHONPATH")}
-    env.update(XDG_CACHE_HOME=str(tmp_path / "cache"), QT_QPA_PLATFORM="offscreen")
+    env.update(XDG_CACHE_HOME=str(tmp_path / "cache"), QT_QPA_PLATFORM="offscreen",
+               PYTHONFAULTHANDLER="1")
     where = _run([str(py), "-c", "import blurmeter; print(blurmeter.__file__)"], cwd=work, env=env)
     assert Path(where.stdout.strip()).is_relative_to(venv)
 

@@ -50,6 +50,16 @@ def _qt_fatal_messages_reach_the_terminal(request):
     QtCore.qInstallMessageHandler(previous)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _analysis_processes_end_before_exit():
+    """As ``blurmeter gui`` does once its window has closed: the worker processes end while the
+    interpreter still runs normally, not in its exit (blurmeter.gui._analysis_process.shutdown)."""
+    yield
+    from blurmeter.gui import _analysis_process
+
+    assert _analysis_process.shutdown(), "an analysis worker process had to be terminated"
+
+
 @pytest.fixture(autouse=True)
 def _collect_between_events(qapp):
     """As in the application (blurmeter.gui._gc): Python's cycle collector runs from a timer of

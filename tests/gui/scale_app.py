@@ -18,8 +18,7 @@ import numpy as np
 from PySide6 import QtCore, QtTest
 
 from blurmeter.calibration import CalibrationModel, calibrate
-from blurmeter.gui._gc import collect_between_events
-from blurmeter.gui.app import make_app
+from blurmeter.gui.app import make_app, windows_running
 from blurmeter.gui.main_window import MainWindow
 from blurmeter.pipeline import PRESETS
 
@@ -28,7 +27,7 @@ WAIT_MS = 240000
 
 def main() -> int:
     app = make_app()
-    with collect_between_events():  # as blurmeter.gui.app.run does
+    with windows_running():  # as blurmeter.gui.app.run does
         return _show(app)
 
 

@@ -7,6 +7,7 @@ Judged by who did the work (process ids, thread names, call counts), never by ho
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -218,3 +219,37 @@ def test_folder_camera_decodes_through_offload_and_keeps_its_errors(tmp_path, fr
     assert err.value.kind == "corrupt" and "broken.jpg for shot 7 is unusable" in str(err.value)
     assert len(pids) == 2 and os.getpid() not in pids
     cam.close()
+
+
+def test_a_window_closed_while_its_processes_start_ends_cleanly(tmp_path):
+    # Every --screenshot run closes its window a moment after it opened, while warm_up()'s
+    # thread is still starting the pool. Here the fork server's imports take 3 s more (a
+    # module of the preload that sleeps), so the window has certainly closed first. Before
+    # shutdown() the interpreter's exit raced that thread: "cannot schedule new futures after
+    # interpreter shutdown" printed from it, and a CI run hung at exit for 300 s.
+    (tmp_path / "slow_preload.py").write_text("import time\ntime.sleep(3)\n")
+    code = textwrap.dedent(f"""
+        import json, multiprocessing, sys
+        if __name__ == "__main__":
+            from blurmeter.gui import _analysis_process as a
+            a._PRELOAD = a._PRELOAD + ("slow_preload",)
+            from blurmeter.gui.app import run
+            rc = run(screenshot={str(tmp_path / "shot.png")!r}, after=0,
+                     settings={str(tmp_path / "g.ini")!r})
+            print(json.dumps(dict(rc=rc, started=a._starter is not None,
+                                  starter_alive=a._starter is not None and a._starter.is_alive(),
+                                  pool=a._pool is not None,
+                                  children=len(multiprocessing.active_children()))))
+    """)
+    script = tmp_path / "shoot.py"
+    script.write_text(code)
+    env = dict(os.environ, QT_QPA_PLATFORM="offscreen",
+               PYTHONPATH=os.pathsep.join([str(tmp_path), os.environ.get("PYTHONPATH", "")]))
+    env.pop("BM_GUI_ANALYSIS", None)
+    r = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True,
+                       timeout=240, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "Traceback" not in r.stderr and "cannot schedule" not in r.stderr, r.stderr
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    # the pool was being started when the window closed, and run() ended it before returning
+    assert out == dict(rc=0, started=True, starter_alive=False, pool=False, children=0), out

@@ -16,14 +16,13 @@ import sys
 
 from PySide6 import QtCore, QtWidgets
 
-from blurmeter.gui._gc import collect_between_events
-from blurmeter.gui.app import make_app
+from blurmeter.gui.app import make_app, windows_running
 from blurmeter.gui.main_window import MainWindow
 
 
 def main() -> int:
     app = make_app()
-    with collect_between_events():  # as blurmeter.gui.app.run does
+    with windows_running():  # as blurmeter.gui.app.run does
         return _show(app)
 
 

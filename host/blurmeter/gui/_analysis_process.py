@@ -26,10 +26,12 @@ import atexit
 import multiprocessing
 import os
 import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 
-__all__ = ["run", "warm_up", "in_process", "worker_pid", "wait_ready", "MODES", "MODE_WARNING"]
+__all__ = ["run", "warm_up", "shutdown", "in_process", "worker_pid", "wait_ready", "MODES",
+           "MODE_WARNING"]
 
 _lock = threading.Lock()
 _pool: ProcessPoolExecutor | None = None
@@ -40,6 +42,11 @@ _mode = os.environ.get("BM_GUI_ANALYSIS", "process").strip().lower() or "process
 MODE_WARNING = (None if _mode in MODES else
                 f"BM_GUI_ANALYSIS={_mode!r} is neither 'process' nor 'thread': analysing in worker processes")
 _disabled = _mode == "thread"
+#: Set by :func:`shutdown`: no pool is made after it (the application is ending).
+_closed = False
+#: The thread :func:`warm_up` started (joined by :func:`shutdown`).
+_starter: threading.Thread | None = None
+_starter_lock = threading.Lock()
 #: Two: a frame's analysis need not wait behind the next shot's render.
 WORKERS = 2
 
@@ -73,7 +80,7 @@ def _get_pool(wait: bool = True) -> ProcessPoolExecutor | None:
     if not _lock.acquire(blocking=wait):
         return None
     try:
-        if _pool is None and not _disabled:
+        if _pool is None and not _disabled and not _closed:
             try:
                 # forkserver/spawn: never fork a process that runs Qt and driver threads.
                 forkserver = "forkserver" in multiprocessing.get_all_start_methods()
@@ -87,7 +94,9 @@ def _get_pool(wait: bool = True) -> ProcessPoolExecutor | None:
                 atexit.register(_shutdown)
                 for _ in range(WORKERS):  # start them now; ready once every one has answered
                     _pool.submit(_noop).add_done_callback(_answered)
-            except (OSError, ValueError, ImportError):
+            except (OSError, EOFError, ValueError, ImportError, RuntimeError):
+                # RuntimeError: the interpreter began to end meanwhile (a window closed within
+                # a second of opening, before :func:`shutdown` existed to wait for this).
                 _disabled = True
         return _pool
     finally:
@@ -95,11 +104,52 @@ def _get_pool(wait: bool = True) -> ProcessPoolExecutor | None:
 
 
 def _shutdown() -> None:
+    """The last resort, at exit, for a process that never called :func:`shutdown`."""
     global _pool
     with _lock:
         pool, _pool = _pool, None
     if pool is not None:
         pool.shutdown(wait=False, cancel_futures=True)
+
+
+def shutdown(timeout_s: float = 30.0) -> bool:
+    """End the worker processes now, while the interpreter still runs normally; call it once
+    the last window has closed. Returns False when they could not all be ended in time.
+
+    Left to the interpreter's exit, the pool could be still starting (:func:`warm_up`'s
+    thread waits seconds for the fork server when the window closes a moment after opening,
+    as every ``--screenshot`` run does) while ``concurrent.futures`` joins its threads and
+    ``multiprocessing`` joins its children: it raised "cannot schedule new futures after
+    interpreter shutdown" from the starting thread, and a CI run hung there for 300 s. So:
+    no new pool from here on, the starting thread is waited for, pending jobs are
+    cancelled, every worker is joined, and one that does not end in time is terminated.
+    """
+    global _pool, _closed
+    _closed = True
+    deadline = time.monotonic() + timeout_s
+    starter = _starter
+    if starter is not None and starter.is_alive():
+        starter.join(max(0.0, deadline - time.monotonic()))
+    if not _lock.acquire(timeout=max(0.1, deadline - time.monotonic())):
+        return False  # the starting thread is stuck inside the pool's start: nothing to end yet
+    try:
+        pool, _pool = _pool, None
+    finally:
+        _lock.release()
+    if pool is None:
+        return True
+    # The executor's own list (private, but the only record of its processes): after
+    # shutdown(wait=False) nothing else names them.
+    workers = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in workers:
+        proc.join(max(0.0, deadline - time.monotonic()))
+    stuck = [proc for proc in workers if proc.is_alive()]
+    for proc in stuck:
+        proc.terminate()
+        proc.join(5.0)
+    pool.shutdown(wait=True)  # the manager thread ends once its processes have
+    return not stuck
 
 
 def in_process() -> bool:
@@ -111,8 +161,12 @@ def warm_up() -> None:
     """Start the processes now (imports paid before the first frame), in a thread: starting
     them takes seconds on a loaded machine (the server imports the workers' modules first),
     which the caller, the GUI thread, must not wait for."""
-    if not _disabled and _pool is None:
-        threading.Thread(target=_get_pool, name="analysis-start", daemon=True).start()
+    global _starter
+    with _starter_lock:  # two windows painting at once start one thread
+        if _disabled or _closed or _pool is not None or (_starter is not None and _starter.is_alive()):
+            return
+        _starter = threading.Thread(target=_get_pool, name="analysis-start", daemon=True)
+        _starter.start()
 
 
 def wait_ready(timeout: float | None = None) -> bool:

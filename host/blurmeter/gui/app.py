@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import os
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 from ._gc import collect_between_events
 
-__all__ = ["run", "PANELS", "make_app"]
+__all__ = ["run", "PANELS", "make_app", "windows_running"]
 
 #: Names accepted by ``--panel``: the dock to bring to the front (and to picture alone).
 PANELS = ("camera", "rig", "session", "pipeline", "calibration", "log")
@@ -83,10 +84,27 @@ def run(*, rig: str | None = None, camera: str | None = None, session: str | Non
     headless = not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
     app = make_app(offscreen=bool(screenshot) and headless)
     _trace("qt")
-    with collect_between_events():  # from before the window's first worker thread starts
+    with windows_running():  # from before the window's first worker thread starts
         return _show(app, rig=rig, camera=camera, session=session, screenshot=screenshot, after=after,
                      after_captures=after_captures, panel=panel, model=model, open_path=open_path,
                      settings=settings)
+
+
+@contextmanager
+def windows_running():
+    """What a process shows its windows within (``blurmeter gui``, the tests' and benches'
+    window apps): Python's cycle collector runs from a GUI-thread timer
+    (:func:`~blurmeter.gui._gc.collect_between_events`), and on the way out the analysis
+    processes end while the interpreter still runs normally, not in its exit, where a pool
+    still starting (a window closed a moment after it opened) could hang it
+    (:func:`blurmeter.gui._analysis_process.shutdown`)."""
+    from . import _analysis_process
+
+    try:
+        with collect_between_events():
+            yield
+    finally:
+        _analysis_process.shutdown()
 
 
 def _show(app, *, rig, camera, session, screenshot, after, after_captures, panel, model, open_path,
