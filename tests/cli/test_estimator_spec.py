@@ -52,7 +52,7 @@ def _rows(path):
 def test_batch_workers_measure_with_the_spec_and_summary_records_it(batch):
     summary = json.loads((batch / "summary.json").read_text())
     est = summary["estimator"]
-    assert est["name"] == "blur-length" and est["revision"] == 6
+    assert est["name"] == "blur-length" and est["revision"] == 7
     assert est["params"]["exposure_s"] == 0.02 and est["params"]["flicker_hz"] == [100.0, 120.0]
     with_spec, default = estimator_from_spec(SPEC), estimator_from_spec("blur-length")
     for row in _rows(batch / "results.csv"):
@@ -67,7 +67,7 @@ def test_batch_workers_measure_with_the_spec_and_summary_records_it(batch):
 
 def test_calibrate_records_the_measured_params_and_refuses_other_ones(batch, model, tmp_path, capsys):
     doc = json.loads(model.read_text())
-    assert doc["estimator"]["revision"] == 6 and doc["estimator"]["params"]["exposure_s"] == 0.02
+    assert doc["estimator"]["revision"] == 7 and doc["estimator"]["params"]["exposure_s"] == 0.02
     # Restating the recorded parameters is fine; the model is the same.
     again = tmp_path / "again.json"
     assert main(["calibrate", str(batch / "results.csv"), "--out", str(again), "--degree", "1",
@@ -110,7 +110,7 @@ def test_calibrate_refuses_values_of_an_older_revision(batch, tmp_path, capsys):
     (old / "summary.json").write_text(json.dumps(summary))
     assert main(["calibrate", str(old / "results.csv"), "--out", str(tmp_path / "m.json"), "--full-range"]) == 2
     err = capsys.readouterr().err
-    assert "measured with blur-length revision 1" in err and "is revision 6" in err
+    assert "measured with blur-length revision 1" in err and "is revision 7" in err
 
 
 def test_estimate_measures_with_the_model_params_and_refuses_a_differing_spec(dataset, model, capsys):
@@ -139,7 +139,7 @@ def test_a_model_of_blur_length_revision_1_is_refused(dataset, model, tmp_path, 
     old.write_text(json.dumps(doc))
     assert main(["estimate", str(dataset / "0.3" / "1.jpg"), "--model", str(old), "-q"]) == 2
     err = capsys.readouterr().err
-    assert "the model was made with blur-length revision 1; this blurmeter's blur-length is revision 6" in err
+    assert "the model was made with blur-length revision 1; this blurmeter's blur-length is revision 7" in err
     assert "re-run 'blurmeter batch' and 'blurmeter calibrate'" in err and "Traceback" not in err
     with pytest.raises(EstimatorRevisionError):
         CalibrationModel.load(old)

@@ -358,10 +358,11 @@ def test_strong_flicker_at_the_assumed_exposure_is_read_off_the_ramps_too():
 
 def test_a_reading_of_the_flicker_periods_is_limited_to_plausible_exposures():
     # Harsh frames (soft lens, noise) under 85 % flicker at 100 Hz, exposed for 1/66 s: 1.52
-    # periods. The ramps of the 0.4 m/s frame read 1.28 periods, an exposure over 22 % short of the
-    # assumed 1/60 s; `exposure_tolerance` = 0.2 limits the reading to 1/75-1/50 s, so it is
-    # clamped to 100 Hz x 1/75 s = 1.33 periods (the reading is kept in details), and the Fourier
-    # fit at that product gives the length (the ramps' own length is not trusted after a misfit).
+    # periods. The ramps of the 0.4 m/s frame read 1.18 periods, an exposure over 22 % short of the
+    # assumed 1/60 s: a misfit. `exposure_tolerance` = 0.2 limits the periods to those of 1/75-1/50 s
+    # (the reading is kept in details), and within them the Fourier fit finds its own (1.49), which
+    # gives the length (the ramps' own length is not trusted after a misfit). Revisions 5-6 clamped
+    # them to 100 Hz x 1/75 s = 1.33, whose length errs -0.56 px on this frame without its noise.
     # The 0.15 m/s frame reads 1.41 periods, within the tolerance: its length is the ramps'.
     scene = HARSH_SCENE.replace(flicker_depth=0.85, flicker_hz=100.0, exposure_s=1 / 66,
                                 rolling_shutter_line_s=20e-3 / 1600)
@@ -374,7 +375,8 @@ def test_a_reading_of_the_flicker_periods_is_limited_to_plausible_exposures():
     assert "length_from" not in r.details
     assert ru.details["flicker_cycles"] == pytest.approx(r.details["flicker_cycles_unbounded"])
     assert r.details["flicker_cycles_read"] is True
-    assert r.details["flicker_cycles"] == pytest.approx(100.0 / 60.0 * 0.8)
+    assert 100.0 / 75.0 <= r.details["flicker_cycles"] <= 100.0 / 50.0
+    assert r.details["flicker_cycles"] == pytest.approx(100.0 / 66.0, abs=0.05)
     assert abs(r.value - f.blur_px) <= 0.4
     assert abs(r.value - f.blur_px) < abs(ru.value - f.blur_px)
     f = render_frame(0.15, seed=50, scene=scene)
@@ -425,3 +427,28 @@ def test_time_scale_flicker_falls_back_to_the_length_in_steady_light_and_needs_o
         get_estimator("blur-length", flicker_hz=0, time_scale="flicker")
     with pytest.raises(ValueError, match="time_scale"):
         get_estimator("blur-length", time_scale="lamp")
+
+
+def test_the_flat_field_follows_a_slant_only_where_the_paper_bands_hold_an_edge(monkeypatch):
+    # The slant between the paper bands above and below the dot is read from their profiles'
+    # edges (a card's, a shadow's). On paper alone there is none: the cross-correlation then
+    # peaked at random on the texture (-19 to +34 px on these frames), and each pass moved both
+    # bands' profiles by it (two affine warps, a quarter of the estimator's time on such frames).
+    from blurmeter.estimators import _marker_ink
+
+    calls = []
+    real = _marker_ink._shifted
+    monkeypatch.setattr(_marker_ink, "_shifted", lambda p, s: calls.append(s) or real(p, s))
+    for i, v in enumerate((0.0, 0.4, 1.0)):
+        f = render_frame(v, seed=i, scene=DEFAULT_SCENE.replace(trigger_jitter_px=0.0))
+        r = EST.measure(f.image)
+        assert r.measurable and r.value == pytest.approx(f.blur_px, abs=1.0 if v == 0 else 0.5)
+    assert calls == []
+    # A slanted card edge beside the smear is still followed, by its slant (0.06 px per row).
+    f = render_frame(1.0, seed=5, scene=DEFAULT_SCENE.replace(trigger_jitter_px=0.0))
+    EST.measure(_with_card_edges(f.image, f.blur_px, centre_x=f.marker_xy[0], gap_px=45.0,
+                                 slant_px_per_row=0.06, centre_y=f.marker_xy[1]))
+    assert len(calls) == 4
+    rows = calls[0].size
+    slant = (calls[0][-1] - calls[0][0]) / (rows - 1)
+    assert slant == pytest.approx(0.06, abs=0.01)

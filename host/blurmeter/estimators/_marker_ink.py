@@ -15,8 +15,11 @@ the dot alone:
   card's smeared edges, the shadow and background beyond them, all of which
   run across the motion's rows), ``g`` the row gain read from the columns
   beside the dot (uneven light, vignetting, exposure level, rolling-shutter
-  flicker bands). The coverage is then ``c = (g·b − I) / (g·p)`` with ``p``
-  the card paper's own level: the dot's ink, whatever else is in the rows.
+  flicker bands); where the bands hold no edge (paper alone), ``b`` is their
+  quadratic course across the columns (their fine structure is their own
+  texture, not the dot's). The coverage is then ``c = (g·b − I) / (g·p)``
+  with ``p`` the card paper's own level: the dot's ink, whatever else is in
+  the rows.
 """
 
 from __future__ import annotations
@@ -156,7 +159,13 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
         prof = [_running_mean_2d((region[rows] / g[rows, None]).mean(axis=0), _PROFILE_COLS)
                 for rows in (above, below)]
         if shift is None:
-            shift = _profile_shift(prof[0], prof[1])
+            edged = _has_edge(prof)
+            shift = _profile_shift(prof[0], prof[1]) if edged else 0.0
+        if not edged:
+            # Paper alone: the profiles' fine structure is the bands' own texture, not the texture
+            # under the dot; only the light's smooth course across the columns is common to them.
+            xs_ = np.linspace(-1.0, 1.0, prof[0].size)
+            prof = [np.polyval(np.polyfit(xs_, q, 2), xs_) for q in prof]
         level0 = _slanted_level(prof, t[:, 0], shift)
         if not np.all(level0 > 0):
             return None, None, "the crop has black columns above or below the marker"
@@ -201,6 +210,22 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
 #: Largest slant of the card's edges read between the two bands (px of shift over the rows between
 #: them): a 2.5° card over 250 rows is 11 px, a 30 ms rolling shutter at 1 m/s 25 px more.
 _MAX_SHIFT_PX = 40.0
+
+
+#: Steepest step of a band's column profile (fraction of its median level per px, after the
+#: 9-column mean) from which the bands hold an edge whose slant is followed: a card's edge or
+#: shadow steps by several % of the paper per px, the paper's own texture by ~0.1-0.2 %.
+_MIN_EDGE_STEP = 0.005
+
+
+def _has_edge(prof) -> bool:
+    """Whether either band's column profile holds an edge (a card's, a shadow's) to follow.
+
+    Without one the cross-correlation of the profiles' gradients peaks at random on the paper's
+    texture (-19 to +34 px on the project's simulator's paper-only frames): there is no slant to
+    read, and following it costs two affine warps per pass for nothing.
+    """
+    return any(float(np.abs(np.diff(p)).max()) >= _MIN_EDGE_STEP * float(np.median(p)) for p in prof)
 
 
 def _profile_shift(above: np.ndarray, below: np.ndarray) -> float:

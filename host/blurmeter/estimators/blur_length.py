@@ -74,9 +74,6 @@ _SELECT_MIN_DEPTH = 0.05
 #: the light's pattern plainly there (the period within 0.06-0.08 RMS on the outside renderer's
 #: 50-90 % frames, 0.24 below 20 %, where the candidates' product is the better guess).
 _READ_CYCLES_DEPTH = 0.25
-#: Largest difference (periods per exposure) between the ramps' reading and a candidate's
-#: ``flicker_hz × exposure_s`` at which the candidate is taken as right: 1.5x the reading's scatter.
-_READ_CYCLES_AGREE = 0.1
 #: Half-heights of the band of the dot's middle rows whose ramps are fitted, as fractions of the
 #: dot's height, tried in turn until one fits (0.1 alone before revision 6; 0.15 with the rows
 #: unsheared: length RMS 0.89 -> 0.84 px on the outside renderer's harsh design frames; 0.25 is
@@ -90,6 +87,12 @@ _RAMP_BANDS = (0.15, 0.1)
 #: the two gains little; the ramps' length is the better one where the paper's texture, a soft
 #: lens and noise blur the Fourier fit's low frequencies.
 _RAMP_WEIGHT = 0.75
+#: Largest grid step (periods per exposure) of the flicker's periods fitted within the plausible
+#: exposures where the ramps' reading lies beyond them (1.33-2.4 for 100 and 120 Hz at 1/60 s and
+#: exposure_tolerance 0.2: 12 fits). The fit's objective is smooth and single-troughed at that
+#: scale (its length moves by ~0.6 px per 0.1 period at 25 px); a parabola through the best three
+#: points refines it.
+_CYCLES_STEP = 0.1
 
 
 def linear_table(tone_curve: str = "srgb", gamma: float = 2.2) -> np.ndarray:
@@ -156,9 +159,10 @@ class BlurLength(Estimator):
     exposure_tolerance : float or None
         Where strong flicker's periods per exposure are read off the smear, the reading is
         limited to an exposure within ``exposure_s × (1 ± exposure_tolerance)`` for one of the
-        ``flicker_hz`` candidates; default 0.2 (a phone's "1/60 s" is 1/66-1/55 s). A reading
-        beyond it (a misfit of the ramps) is clamped to the nearest end of that range. None:
-        any reading is used as it is (revision 4).
+        ``flicker_hz`` candidates; default 0.2 (a phone's "1/60 s" is 1/66-1/55 s). Beyond it
+        (a misfit of the ramps) the periods are the Fourier fit's own within that range
+        (revisions 5-6 clamped the reading to its nearest end). None: any reading is used as it
+        is (revision 4).
     time_scale : {"exposure", "flicker"}
         What times the smear. "exposure" (default): the camera's own exposure; the value is the
         smear's length, and a camera whose exposure varies from frame to frame (a phone's "1/60 s"
@@ -177,8 +181,10 @@ class BlurLength(Estimator):
     unit = "px"
     increases_with_blur = True
     summary = "physical smear length along the motion from the marker's row/column marginals (px)"
-    revision = 6
-    revision_note = ("revision 6 takes strong flicker's length from the ramps of the dot's middle rows (unsheared), "
+    revision = 7
+    revision_note = ("revision 7 reads no slant between the paper bands without an edge in them and takes only "
+                     "the light's smooth course from bands of paper alone, and where the ramps misread the flicker's "
+                     "periods fits them within the plausible exposures instead of clamping them; revision 6 takes strong flicker's length from the ramps of the dot's middle rows (unsheared), "
                      "and the flat field follows the card's slanted edges; revision 5 limits that reading to exposures within exposure_tolerance of exposure_s; "
                      "revision 4 reads strong flicker's periods per exposure off the smear's ramps (the "
                      "camera's own exposure, either mains); revision 3 found the dot alone (the card's edges "
@@ -241,15 +247,49 @@ class BlurLength(Estimator):
                 "stretch_prior": self.stretch_prior, "exposure_tolerance": self.exposure_tolerance,
                 "time_scale": self.time_scale}
 
-    def _bound_cycles(self, cycles: float) -> float:
-        """``cycles`` periods per exposure limited to the plausible exposures of any candidate
-        (``exposure_tolerance``): unchanged inside, else the nearest end of a candidate's range."""
+    def _plausible_spans(self) -> list:
+        """The periods per exposure of the plausible exposures (``exposure_tolerance``) of every
+        candidate, overlapping ranges merged: ``[[lo, hi], ...]`` in order (None: no limit)."""
         if self.exposure_tolerance is None:
-            return cycles
+            return [[-math.inf, math.inf]]
         lo, hi = self.exposure_s * (1 - self.exposure_tolerance), self.exposure_s * (1 + self.exposure_tolerance)
-        if any(f * lo <= cycles <= f * hi for f in self.flicker_hz):
-            return cycles
-        return min((e for f in self.flicker_hz for e in (f * lo, f * hi)), key=lambda e: abs(e - cycles))
+        spans = []
+        for a, b in sorted((f * lo, f * hi) for f in self.flicker_hz):
+            if spans and a <= spans[-1][1]:
+                spans[-1][1] = max(spans[-1][1], b)
+            else:
+                spans.append([a, b])
+        return spans
+
+    def _fit_plausible_cycles(self, ku, Hu, Vu, fit, ridge: float, stretch_ridge: float):
+        """``(fit, periods)``: the Fourier fit whose flicker periods per exposure minimise its objective
+        over the plausible exposures of every candidate (``exposure_tolerance``).
+
+        A grid of steps of at most ``_CYCLES_STEP`` periods, then the vertex of the parabola through
+        the best point and its neighbours (the objective is smooth in the periods at that scale).
+        """
+        grid = np.concatenate([np.linspace(lo, hi, max(2, int(math.ceil((hi - lo) / _CYCLES_STEP)) + 1))
+                               for lo, hi in self._plausible_spans()])
+
+        def at(n):
+            return fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=float(n), ridge=ridge, stretch=fit[5],
+                             stretch_ridge=stretch_ridge)
+
+        fits = [at(n) for n in grid]
+        obj = np.array([f[4] for f in fits])
+        i = int(np.argmin(obj))
+        best, n_best = fits[i], float(grid[i])
+        if 0 < i < grid.size - 1:
+            (x0, x1, x2), (y0, y1, y2) = grid[i - 1:i + 2], obj[i - 1:i + 2]
+            den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+            a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
+            b = (x2 * x2 * (y0 - y1) + x1 * x1 * (y2 - y0) + x0 * x0 * (y1 - y2)) / den
+            if a > 0:
+                n_vertex = float(np.clip(-b / (2 * a), x0, x2))
+                vertex = at(n_vertex)
+                if vertex[4] < best[4]:
+                    best, n_best = vertex, n_vertex
+        return best, n_best
 
     @property
     def flicker_cycles(self) -> tuple:
@@ -344,33 +384,30 @@ class BlurLength(Estimator):
             # ramps' reading of them scatters by 3.5-4 % (the exposure's own scatter on a phone),
             # and the ramps' length by 0.84 px RMS where the Fourier fit's erred 1.27 px (outside
             # renderer, harsh design frames). Where the reading lies beyond exposure_tolerance (a
-            # misfit of the ramps), the Fourier fit with the clamped product stands, as before.
+            # misfit of the ramps), the Fourier fit stands, at periods of its own within it.
             # One start, the candidate the Fourier fit chose (not one per candidate): half the
             # ramp fit's cost; on the design sets the same RMS (harsh seed 1 1.424 -> 1.420 px).
             ramp = _ramp_fit(c, y_mid, (core[0] - y0, core[1] - y0), (hz * self.exposure_s,), shear=shear)
             reading, ramp_length = (None, None) if ramp is None else ramp
             ramp_reading = reading
-            if reading is not None and self._bound_cycles(reading) == reading:
+            if reading is not None and any(lo <= reading <= hi for lo, hi in self._plausible_spans()):
                 # flicker_hz: the candidate (the mains) whose product the reading is nearest.
                 hz = min(self.flicker_hz, key=lambda f: abs(f * self.exposure_s - reading))
                 read_cycles, reading = reading, None
                 fit = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=read_cycles, ridge=ridge, stretch=fit[5],
                                 stretch_ridge=stretch_ridge)
             if reading is not None:
-                unbounded, reading = reading, self._bound_cycles(reading)
-                # Clamped, not dropped: on the project's simulator (1/66 s, 100 Hz) readings of
-                # 1.16-1.33 for a true 1.52 erred -0.2 to -0.6 px as read, -0.1 to -0.2 clamped and
-                # +0.8 to +1.9 px with the nearest candidate (or the candidates' own fit) instead.
-            if reading is not None:
-                ramp_length = None
-                f_near = min(self.flicker_hz, key=lambda f: abs(f * self.exposure_s - reading))
-                n_near = f_near * self.exposure_s
-                n_use = n_near if abs(reading - n_near) <= _READ_CYCLES_AGREE else reading
-                read_cycles = n_use if n_use != n_near else None
-                if n_use != cycles or f_near != hz:
-                    fit = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=n_use, ridge=ridge, stretch=fit[5],
-                                    stretch_ridge=stretch_ridge)
-                hz = n_use / self.exposure_s
+                # A reading beyond every plausible exposure is a misfit of the ramps (noise on a short
+                # smear): the periods are then the Fourier fit's own, within the plausible exposures
+                # (revision 7). Revisions 5-6 clamped them to the range's nearest end and fitted the
+                # length there; but the kernel's length follows the periods it is given: on the
+                # project's harsh simulator frames at 1/66 s, 100 Hz (1.52 periods; 48 frames at
+                # 0.3-0.6 m/s with the reading forced to a misfit, 1.18) the clamp's 1.33 erred
+                # 1.79 px RMS, the periods fitted within 1/75-1/50 s 0.84 px (fitted 1.33-1.60). The
+                # candidates' own products erred +0.8 to +1.9 px (revision 5's frames).
+                unbounded, ramp_length = reading, None
+                fit, read_cycles = self._fit_plausible_cycles(ku, Hu, Vu, fit, ridge, stretch_ridge)
+                hz = read_cycles / self.exposure_s
         u, d, (fa, fb), resid, _, stretch = fit
         signed = math.copysign(math.sqrt(abs(u)), u)
         details = {"signed_length_px": signed, "shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
