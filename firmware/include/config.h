@@ -4,7 +4,8 @@
 #ifndef BM_CONFIG_H
 #define BM_CONFIG_H
 
-#define BM_FW_VERSION "0.3.0"
+// 0.3.1: the fractional dead band (EEPROM record v2); 0.3.0 boards send whole counts.
+#define BM_FW_VERSION "0.3.1"
 // Bumped whenever a command, reply, telemetry or event format changes. 2: the SHOT event ends with
 // the speed of the last slot interval before the shot; fault GLITCH_SHOT. 3: TUNE, its events
 // TUNED/TUNE_FAIL, the #TUNE boot line and the keys motor_gain/motor_deadband/motor_tau_ms

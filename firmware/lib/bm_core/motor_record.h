@@ -9,7 +9,7 @@
 //   8  deadband      uint32, thousandths of a duty count (MotorModel::deadband_mcounts)
 //  12  tau           uint16, ms
 //  14  crc8          CRC-8 (polynomial 0x31, init 0xFF) of bytes 0..13
-// Version 1 (firmware 0.3.0 before the fractional dead band) is still read: the same up to byte 7,
+// Version 1 (firmware 0.3.0, before the fractional dead band of 0.3.1) is still read: the same up to byte 7,
 // then deadband uint8 in whole counts (8), tau (9), crc8 of bytes 0..10 (11).
 #ifndef BM_MOTOR_RECORD_H
 #define BM_MOTOR_RECORD_H
