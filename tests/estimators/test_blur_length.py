@@ -452,3 +452,28 @@ def test_the_flat_field_follows_a_slant_only_where_the_paper_bands_hold_an_edge(
     rows = calls[0].size
     slant = (calls[0][-1] - calls[0][0]) / (rows - 1)
     assert slant == pytest.approx(0.06, abs=0.01)
+
+
+def test_where_the_ramps_misread_the_periods_the_fourier_fit_finds_them_within_the_plausible_exposures(monkeypatch):
+    # The ramps' reading of the periods forced to a misfit (1.18, beyond 1/75 s at 100 Hz) on
+    # harsh frames under 85 % flicker exposed for 1/66 s (1.52 periods). Revisions 5-6 clamped the
+    # periods to 1.33 and took the Fourier fit's length there, which follows the periods it is given
+    # (1.97 px RMS on these eight frames, up to 2.9 px); revision 7 fits them within 1/75-1/50 s
+    # (0.66 px RMS, periods 1.43-1.56).
+    from blurmeter.estimators import blur_length
+
+    monkeypatch.setattr(blur_length, "_ramp_fit", lambda *args, **kwargs: (1.18, 25.0))
+    scene = HARSH_SCENE.replace(flicker_depth=0.85, flicker_hz=100.0, exposure_s=1 / 66,
+                                rolling_shutter_line_s=20e-3 / 1600)
+    errors, periods = [], []
+    for seed in range(1, 5):
+        for v in (0.3, 0.6):
+            f = render_frame(v, seed=seed, scene=scene)
+            r = EST.measure(_phone_isp(f.image, quality=75))
+            assert r.measurable and r.details["flicker_cycles_unbounded"] == 1.18
+            assert "length_from" not in r.details and r.details["flicker_cycles_read"] is True
+            errors.append(r.value - f.blur_px)
+            periods.append(r.details["flicker_cycles"])
+    assert all(100.0 / 75.0 <= n <= 100.0 / 50.0 for n in periods)
+    assert float(np.median(periods)) == pytest.approx(100.0 / 66.0, abs=0.08)
+    assert float(np.sqrt(np.mean(np.square(errors)))) <= 0.8, errors

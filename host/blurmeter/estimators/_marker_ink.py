@@ -213,8 +213,10 @@ _MAX_SHIFT_PX = 40.0
 
 
 #: Steepest step of a band's column profile (fraction of its median level per px, after the
-#: 9-column mean) from which the bands hold an edge whose slant is followed: a card's edge or
-#: shadow steps by several % of the paper per px, the paper's own texture by ~0.1-0.2 %.
+#: 9-column mean) from which the bands hold an edge whose slant is followed: a small card's edges
+#: step by 0.77-11 % per px (every lab, harsh and clean design frame of the outside renderer), bands
+#: of paper alone (texture and noise) by 0.17-0.34 % (its large card) and 0.12-0.24 % (the project's
+#: simulator, default and harsh scenes).
 _MIN_EDGE_STEP = 0.005
 
 
