@@ -91,7 +91,7 @@ def test_calibrate_and_estimate_with_a_blur_length_model(dataset, batch_all, tmp
     assert doc["model"]["estimator"]["name"] == "blur-length"
     # The revision and params recorded for results-blur-length.csv under summary.json's estimators.
     recorded = json.loads((batch_all / "summary.json").read_text())["estimators"]["blur-length"]["estimator"]
-    assert doc["model"]["estimator"] == recorded and recorded["revision"] == 7
+    assert doc["model"]["estimator"] == recorded and recorded["revision"] == 8
     assert main(["calibrate", str(results), "--out", str(tmp_path / "x.json"), "--estimator", "maq"]) == 2
     assert "holds blur-length values, not maq values" in capsys.readouterr().err
 

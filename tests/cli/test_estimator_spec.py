@@ -52,7 +52,7 @@ def _rows(path):
 def test_batch_workers_measure_with_the_spec_and_summary_records_it(batch):
     summary = json.loads((batch / "summary.json").read_text())
     est = summary["estimator"]
-    assert est["name"] == "blur-length" and est["revision"] == 7
+    assert est["name"] == "blur-length" and est["revision"] == 8
     assert est["params"]["exposure_s"] == 0.02 and est["params"]["flicker_hz"] == [100.0, 120.0]
     with_spec, default = estimator_from_spec(SPEC), estimator_from_spec("blur-length")
     for row in _rows(batch / "results.csv"):
@@ -67,7 +67,7 @@ def test_batch_workers_measure_with_the_spec_and_summary_records_it(batch):
 
 def test_calibrate_records_the_measured_params_and_refuses_other_ones(batch, model, tmp_path, capsys):
     doc = json.loads(model.read_text())
-    assert doc["estimator"]["revision"] == 7 and doc["estimator"]["params"]["exposure_s"] == 0.02
+    assert doc["estimator"]["revision"] == 8 and doc["estimator"]["params"]["exposure_s"] == 0.02
     # Restating the recorded parameters is fine; the model is the same.
     again = tmp_path / "again.json"
     assert main(["calibrate", str(batch / "results.csv"), "--out", str(again), "--degree", "1",

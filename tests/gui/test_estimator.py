@@ -178,6 +178,6 @@ def test_a_model_of_an_older_estimator_revision_is_refused_with_the_message(make
     win = make_window()
     with qtbot.waitSignal(win.analysis.error, timeout=WAIT_MS) as blocker:
         assert win.analysis.load_model(path) is None
-    assert "made with blur-length revision 1; this blurmeter's blur-length is revision 7" in blocker.args[0]
+    assert "made with blur-length revision 1; this blurmeter's blur-length is revision 8" in blocker.args[0]
     assert win.analysis.model is None
     assert "revision 1" in win.statusBar().currentMessage()

@@ -275,7 +275,7 @@ def test_a_session_measures_with_the_cameras_exposure_unless_the_plan_sets_it(ru
     view = run.view()
     assert view.plan.estimator_params == {"exposure_s": 0.01}          # the plan as run
     assert view.to_dict()["estimator"]["params"]["exposure_s"] == 0.01
-    assert view.model().estimator["params"]["exposure_s"] == 0.01 and view.model().estimator["revision"] == 7
+    assert view.model().estimator["params"]["exposure_s"] == 0.01 and view.model().estimator["revision"] == 8
     assert any("exposure_s = 0.01 s from the camera" in row["text"] for row in view.log())
     caps = view.store.captures()
     # The stored values were measured with it (1.0/1.2 flicker periods, not the default 1.67/2.0).
@@ -301,11 +301,11 @@ def test_a_session_records_its_estimator_revision_and_an_older_one_is_not_contin
     run = run_session(EXPOSURE_PLAN).start()
     assert run.error is None
     plan_toml = (run.folder / "plan.toml").read_text()
-    assert "estimator_revision = 7" in plan_toml
+    assert "estimator_revision = 8" in plan_toml
     with run.view() as view:
-        assert view.to_dict()["estimator"]["revision"] == 7 and view.model().estimator["revision"] == 7
+        assert view.to_dict()["estimator"]["revision"] == 7 and view.model().estimator["revision"] == 8
     # A folder from before revisions were recorded: its blur-length values are revision 1's.
-    (run.folder / "plan.toml").write_text(plan_toml.replace("estimator_revision = 7\n", ""))
+    (run.folder / "plan.toml").write_text(plan_toml.replace("estimator_revision = 8\n", ""))
     with run.view() as view:
         assert view.to_dict()["estimator"]["revision"] == 1
         image = run.folder / view.store.captures()[0]["file"]
@@ -321,7 +321,7 @@ def test_a_session_records_its_estimator_revision_and_an_older_one_is_not_contin
     drv, cam = open_rig("sim://?speedup=max&seed=1"), open_camera("sim")
     try:
         with pytest.raises(SessionError, match="measured with blur-length revision 1; this blurmeter's "
-                                               "blur-length is revision 7"):
+                                               "blur-length is revision 8"):
             Session.resume(run.folder, drv, cam)
     finally:
         cam.close()

@@ -27,7 +27,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["find_dot", "dot_coverage"]
+__all__ = ["find_dot", "dot_coverage", "coverage_noise"]
 
 #: Half the paper's level: ink (4 % reflectance on 85 % paper) is far below, a shadow or a
 #: grey background usually above; the dot's half-level region is its own outline.
@@ -110,7 +110,7 @@ def _running_mean_2d(x: np.ndarray, k: int) -> np.ndarray:
     return cv2.blur(x.astype(np.float64)[None, :], (k, 1), borderType=cv2.BORDER_REFLECT)[0]
 
 
-def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15):
+def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15, info: dict | None = None):
     """The dot's ink coverage over a window around its smear.
 
     Parameters
@@ -123,6 +123,11 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
         Paper kept around the smear in the window.
     gain_rows : int
         Rows over which the row gains are smoothed (flicker bands are hundreds of rows apart).
+    info : dict, optional
+        Filled with what :func:`coverage_noise` needs to carry the flat field's own noise into a
+        fit's uncertainty: the columns the row gains were read from, the bands' blend weights of
+        the window's rows, whether the bands held an edge, the window's first column, the crop's
+        width.
 
     Returns
     -------
@@ -204,6 +209,10 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
                             f"columns {m0 + left}–{m0 + right}): its length cannot be measured")
     if not np.all(paper[x0:x1] > 0):
         return None, None, "not enough paper around the marker to flat-field by"
+    if info is not None:
+        info.update(gain_cols=int(bright.size), gain_rows=int(gain_rows), blend=t[win_rows, 0].copy(),
+                    edged=bool(edged), x0=int(x0), width=int(w),
+                    noise=_block_noise([cov[:_BAND_ROWS, x0:x1], cov[-_BAND_ROWS:, x0:x1]]))
     return _level_residual(c_rows[:, x0:x1]), (y0, y1, x0, x1), None
 
 
@@ -284,22 +293,99 @@ def _shifted(profile: np.ndarray, shifts: np.ndarray) -> np.ndarray:
     return out.astype(np.float64)
 
 
+#: Side of the blocks whose means measure the noise at the scale the fit sees it: JPEG's own block.
+_NOISE_BLOCK = 8
+
+
+def _block_noise(bands) -> float:
+    """The paper's noise per pixel at the scale of blocks (``_NOISE_BLOCK`` px square), in coverage
+    units: ``side × (robust spread of the block means)``, so that ``noise² × area`` is the variance
+    of a mean over an area of many blocks whatever the noise's correlation within a block (JPEG,
+    demosaicing, the paper's texture, sharpening). It is the per-pixel spread for white noise."""
+    b = _NOISE_BLOCK
+    means = []
+    for band in bands:
+        rows, cols = (band.shape[0] // b) * b, (band.shape[1] // b) * b
+        if rows and cols:
+            m = band[:rows, :cols].reshape(rows // b, b, cols // b, b).mean(axis=(1, 3))
+            means.append((m - np.median(m)).ravel())
+    if not means:
+        return float("nan")
+    m = np.concatenate(means)
+    return float(b * 1.4826 * np.median(np.abs(m - np.median(m))))
+
+
+def _pedestal_basis(c: np.ndarray):
+    """The ring of paper around the smear (what lies 4 px beyond any coverage above 3 %) and the
+    quadratic basis over the window, ``(ring mask, basis (6, rows, cols))``; None where the ring
+    has under 200 pixels."""
+    ink = cv2.dilate((cv2.blur(c.astype(np.float32), (5, 5)) > 0.03).astype(np.uint8), np.ones((9, 9), np.uint8))
+    ring = ~ink.astype(bool)
+    if int(ring.sum()) < 200:
+        return None
+    nr, nc = c.shape
+    ya = np.broadcast_to((np.arange(nr) * (2.0 / nr) - 1.0)[:, None], c.shape)
+    xb = np.broadcast_to((np.arange(nc) * (2.0 / nc) - 1.0)[None, :], c.shape)
+    return ring, np.stack([np.ones(c.shape), ya, xb, ya * ya, ya * xb, xb * xb])
+
+
 def _level_residual(c: np.ndarray) -> np.ndarray:
     """``c`` less a quadratic fitted to its paper (the ring around the smear).
 
     The product level leaves a smooth residue where the light is not a product of a row and
     a column function (a slanted gradient, a hot spot): ~0.5 % of the paper's level on the
     outside renderer's frames, a pedestal under both marginals that the fit reads as a longer
-    smear (about 1 px at 80 px). The ring is what lies 4 px beyond any coverage above 3 %.
+    smear (about 1 px at 80 px).
     """
-    ink = cv2.dilate((cv2.blur(c.astype(np.float32), (5, 5)) > 0.03).astype(np.uint8), np.ones((9, 9), np.uint8))
-    ys, xs = np.nonzero(~ink.astype(bool))
-    if ys.size < 200:
+    basis = _pedestal_basis(c)
+    if basis is None:
         return c
-    nr, nc = c.shape
-    a, b = ys * (2.0 / nr) - 1.0, xs * (2.0 / nc) - 1.0
-    X = np.stack([np.ones_like(a), a, b, a * a, a * b, b * b])
-    coef = np.linalg.solve(X @ X.T + 1e-9 * np.eye(6), X @ c[ys, xs])
-    ya = (np.arange(nr) * (2.0 / nr) - 1.0)[:, None]
-    xb = (np.arange(nc) * (2.0 / nc) - 1.0)[None, :]
-    return c - (coef[0] + coef[1] * ya + coef[2] * xb + coef[3] * ya * ya + coef[4] * ya * xb + coef[5] * xb * xb)
+    ring, X = basis
+    Xr = X[:, ring]
+    coef = np.linalg.solve(Xr @ Xr.T + 1e-9 * np.eye(6), Xr @ c[ring])
+    return c - np.tensordot(coef, X, axes=1)
+
+
+def coverage_noise(influence: np.ndarray, c: np.ndarray, sigma: float, info: dict) -> float:
+    """Standard deviation of ``Σ influence · c`` (a fitted quantity's linear response to the
+    coverage, ``influence`` = ∂q/∂c over the window) under the frame's noise, ``sigma`` per pixel
+    (coverage units, the paper's own).
+
+    The noise reaches ``c`` three ways, each carried through the flat field as it was made
+    (:func:`dot_coverage`): the window's own pixels; the row gains (medians over
+    ``info["gain_cols"]`` columns beside the dot, a running mean over ``gain_rows`` rows), whose
+    error multiplies a whole row's paper, ``(1 − c)``; and the column profiles of the bands above
+    and below (means over ``_BAND_ROWS`` rows and ``_PROFILE_COLS`` columns, or their quadratic
+    course where they hold no edge), blended down the rows. The ring's quadratic (the pedestal
+    :func:`_level_residual` takes off) removes part of each: ``influence`` is first carried back
+    through it. Pixels are taken as independent; where the noise is correlated (JPEG, the
+    paper's texture) ``sigma`` should be the block-scale one.
+    """
+    q = np.asarray(influence, dtype=float)
+    basis = _pedestal_basis(c)
+    if basis is not None:
+        ring, X = basis
+        Xr = X[:, ring]
+        m = np.tensordot(X, q, axes=([1, 2], [0, 1]))
+        beta = np.linalg.solve(Xr @ Xr.T + 1e-9 * np.eye(6), m)
+        q = q.copy()
+        q[ring] -= np.tensordot(beta, Xr, axes=1)
+    var = float((q * q).sum())
+    paper = q * np.clip(1.0 - c, 0.0, 1.0)
+    rows = paper.sum(axis=1)
+    k = max(1, int(info["gain_rows"]))
+    smoothed_rows = np.convolve(rows, np.full(k, 1.0 / k), mode="full")
+    var += 0.5 * np.pi / max(int(info["gain_cols"]), 1) * float((smoothed_rows ** 2).sum())
+    t = np.asarray(info["blend"], dtype=float)[:, None]
+    for weights in (1.0 - t, t):
+        f = np.zeros(int(info["width"]))
+        f[info["x0"]:info["x0"] + c.shape[1]] = (paper * weights).sum(axis=0)
+        if info["edged"]:
+            g = np.convolve(f, np.full(_PROFILE_COLS, 1.0 / _PROFILE_COLS), mode="full")
+            var += float((g ** 2).sum()) / _BAND_ROWS
+        else:
+            xs = np.linspace(-1.0, 1.0, f.size)
+            Xq = np.stack([np.ones_like(xs), xs, xs * xs])
+            proj = Xq @ f
+            var += float(proj @ np.linalg.solve(Xq @ Xq.T, proj)) / _BAND_ROWS
+    return float(sigma * np.sqrt(var))

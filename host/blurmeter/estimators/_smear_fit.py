@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-__all__ = ["shape_factor", "fit_smear", "StretchedMarginal"]
+__all__ = ["shape_factor", "fit_smear", "StretchedMarginal", "u_influence"]
 
 
 def _sinc(x: np.ndarray) -> np.ndarray:
@@ -268,3 +268,33 @@ def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, stretch
     scale = float(np.vdot(H, H).real) / 2.0
     return (float(p[0]), float(p[1]), (float(p[3]), float(p[4])),
             (math.sqrt(fit_sse / scale) if scale > 0 else math.inf), sse, float(p[2]))
+
+
+def u_influence(k, H, V, fit, shape, *, cycles: float = 0.0, ridge: float = 0.0,
+                stretch_ridge: float = 0.0) -> np.ndarray:
+    """∂u/∂c: the fitted u = L²'s linear response to each pixel of the coverage ``c`` (``shape``)
+    whose marginals gave ``H`` and ``V`` (:func:`fit_smear`'s return value ``fit`` on them).
+
+    A pixel (x, y) adds ``e^{−2πikx}`` to H(k) and ``e^{−2πisk(y − centre)}`` to V(s·k), so the
+    Gauss-Newton step ``−(JᵀJ)⁻¹Jᵀ Δr`` it causes is ``A(x) + B(y)``: two sums over the bins.
+    The noise of u is then the noise of ``Σ ∂u/∂c · c`` (``_marker_ink.coverage_noise``), which
+    counts what a per-bin error misses: the bins are zero-padded (neighbours share their noise),
+    and the flat field's own noise reaches whole rows and columns. Not counted: the rolling
+    shutter's unshearing (a phase per row; small at rest, where this matters) and V's centroid.
+    """
+    model = _Model(k, H, V, cycles, ridge, stretch_ridge)
+    u, d, (a, b), _, _, s = fit
+    p = np.array([u, d, s if model.stretch else 1.0, a, b])
+    J = model.jacobian(p)
+    nk = k.size
+    row = (np.linalg.pinv(J.T @ J) @ J.T)[0]
+    q = row[:nk] - 1j * row[nk:2 * nk]
+    _, _, w, s0, ca, cb = model.parts(u, d, s if model.stretch else 1.0)
+    h = s0 + a * ca - 1j * b * cb
+    nr, nc = shape
+    centre = V.centre if model.stretch else 0.0
+    scale = s if model.stretch else 1.0
+    ax = -(np.exp(-2j * math.pi * np.outer(np.arange(nc), k)) @ (q / w)).real
+    by = (np.exp(-2j * math.pi * scale * np.outer(np.arange(nr) - centre, k))
+          @ (q * np.exp(-2j * math.pi * k * d) * h / w)).real
+    return ax[None, :] + by[:, None]

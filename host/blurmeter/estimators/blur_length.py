@@ -54,8 +54,8 @@ import cv2
 import numpy as np
 
 from ..pipeline._smear_centre import smear_centre_x
-from ._marker_ink import dot_coverage, find_dot
-from ._smear_fit import StretchedMarginal, fit_smear
+from ._marker_ink import coverage_noise, dot_coverage, find_dot
+from ._smear_fit import StretchedMarginal, fit_smear, u_influence
 from .base import Estimator
 
 __all__ = ["BlurLength", "linear_table"]
@@ -93,6 +93,9 @@ _RAMP_WEIGHT = 0.75
 #: scale (its length moves by ~0.6 px per 0.1 period at 25 px); a parabola through the best three
 #: points refines it.
 _CYCLES_STEP = 0.1
+#: Standard deviations of the fitted L² (the frame's own, measured) within which it is not told
+#: from 0: the usual two (a resting dot read as moving in ~2 % of frames, if its noise is Gaussian).
+_DETECTION_Z = 2.0
 
 
 def linear_table(tone_curve: str = "srgb", gamma: float = 2.2) -> np.ndarray:
@@ -181,8 +184,10 @@ class BlurLength(Estimator):
     unit = "px"
     increases_with_blur = True
     summary = "physical smear length along the motion from the marker's row/column marginals (px)"
-    revision = 7
-    revision_note = ("revision 7 reads no slant between the paper bands without an edge in them and takes only "
+    revision = 8
+    revision_note = ("revision 8 reads 0 where the fitted L² lies within 2 standard deviations of 0 (the frame's own "
+                     "noise carried through the flat field and the fit; details give the detection limit); "
+                     "revision 7 reads no slant between the paper bands without an edge in them and takes only "
                      "the light's smooth course from bands of paper alone, and where the ramps misread the flicker's "
                      "periods fits them within the plausible exposures instead of clamping them; revision 6 takes strong flicker's length from the ramps of the dot's middle rows (unsheared), "
                      "and the flat field follows the card's slanted edges; revision 5 limits that reading to exposures within exposure_tolerance of exposure_s; "
@@ -311,12 +316,13 @@ class BlurLength(Estimator):
         core, reason = find_dot(lin, self.margin_px)
         if reason is not None:
             return self.fail(reason)
-        c, win, reason = dot_coverage(lin, core, self.margin_px)
+        info = {}
+        c, win, reason = dot_coverage(lin, core, self.margin_px, info=info)
         if reason is not None:
             return self.fail(reason)
-        return self._from_coverage(c, win, core)
+        return self._from_coverage(c, win, core, info)
 
-    def _from_coverage(self, c: np.ndarray, win, core):
+    def _from_coverage(self, c: np.ndarray, win, core, info=None):
         """The length from the dot's ink coverage ``c`` over ``win`` (``dot_coverage``)."""
         y0, y1, x0, x1 = win
         contrast = float(np.percentile(c, 99.5))
@@ -368,13 +374,13 @@ class BlurLength(Estimator):
         ridge = noise_var / self.flicker_prior ** 2 if cycles > 0 else 0.0
         stretch_ridge = noise_var / self.stretch_prior ** 2 if self.stretch_prior > 0 else 0.0
         fit = fit_smear(ku, Hu, Vu, u, d, cycles=cycles, ridge=ridge, stretch_ridge=stretch_ridge)
-        hz = self.flicker_hz[0]
+        hz, fit_cycles = self.flicker_hz[0], cycles
         if others and fit[0] >= _SELECT_MIN_PX ** 2 and math.hypot(*fit[2]) >= _SELECT_MIN_DEPTH:
             for f, n_alt in zip(self.flicker_hz[1:], others):
                 alt = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=n_alt, ridge=ridge, stretch=fit[5],
                                 stretch_ridge=stretch_ridge)
                 if alt[4] < fit[4]:
-                    fit, hz = alt, f
+                    fit, hz, fit_cycles = alt, f, n_alt
         read_cycles = unbounded = ramp_reading = ramp_length = None
         if cycles > 0 and fit[0] >= _SELECT_MIN_PX ** 2 and math.hypot(*fit[2]) >= _READ_CYCLES_DEPTH:
             # Strong flicker: the smear's ramps in the dot's middle rows show the light's pattern
@@ -396,6 +402,7 @@ class BlurLength(Estimator):
                 read_cycles, reading = reading, None
                 fit = fit_smear(ku, Hu, Vu, fit[0], fit[1], cycles=read_cycles, ridge=ridge, stretch=fit[5],
                                 stretch_ridge=stretch_ridge)
+                fit_cycles = read_cycles
             if reading is not None:
                 # A reading beyond every plausible exposure is a misfit of the ramps (noise on a short
                 # smear): the periods are then the Fourier fit's own, within the plausible exposures
@@ -407,11 +414,16 @@ class BlurLength(Estimator):
                 # candidates' own products erred +0.8 to +1.9 px (revision 5's frames).
                 unbounded, ramp_length = reading, None
                 fit, read_cycles = self._fit_plausible_cycles(ku, Hu, Vu, fit, ridge, stretch_ridge)
-                hz = read_cycles / self.exposure_s
+                hz, fit_cycles = read_cycles / self.exposure_s, read_cycles
+        sigma_u = math.nan
+        if info:
+            influence = u_influence(ku, Hu, Vu, fit, c.shape, cycles=fit_cycles, ridge=ridge,
+                                    stretch_ridge=stretch_ridge)
+            sigma_u = coverage_noise(influence, c, info["noise"], info)
         u, d, (fa, fb), resid, _, stretch = fit
         signed = math.copysign(math.sqrt(abs(u)), u)
         details = {"signed_length_px": signed, "shear_px_per_row": shear, "offset_px": d, "fit_residual": resid,
-                   "marker_stretch": stretch,
+                   "marker_stretch": stretch, "l2_px2": u, "l2_sigma_px2": sigma_u,
                    "window_px": [int(x0), int(y0), int(x1 - x0), int(y1 - y0)], "contrast": contrast}
         if ramp_length is not None:
             details.update(length_from="ramps", ramp_length_px=float(ramp_length), fourier_length_px=signed)
@@ -432,11 +444,22 @@ class BlurLength(Estimator):
                              f"moving along the rows, or it is not round", **details)
         if signed > nc:
             return self.fail(f"fitted smear {signed:.1f} px is longer than its window ({nc} px)", **details)
-        # A length is >= 0: the best length under that constraint is 0 where the fit's L² is below 0
-        # (noise at rest), which halves the scatter of a resting marker's value (docs/estimators.md).
         if ramp_length is not None:
             ramp_length = _RAMP_WEIGHT * ramp_length + (1.0 - _RAMP_WEIGHT) * signed
         length = max(signed if ramp_length is None else ramp_length, 0.0)
+        if math.isfinite(sigma_u) and sigma_u > 0:
+            # The detection limit (revision 8): where the fitted L² lies within _DETECTION_Z of its own
+            # standard deviation of 0, the frame cannot tell the smear from a resting dot, and the
+            # value is 0, not the square root of that noise (revision 7's sqrt(max(L², 0)) gave 1-3 px
+            # at rest on the outside renderer). The deviation is the frame's own noise carried through
+            # the flat field and the fit (_marker_ink.coverage_noise).
+            limit = math.sqrt(_DETECTION_Z * sigma_u)
+            below = u < _DETECTION_Z * sigma_u
+            details.update(detection_limit_px=limit, below_detection_limit=bool(below))
+            if below:
+                length = 0.0
+            elif length > 0:
+                details["length_sigma_px"] = sigma_u / (2.0 * length)
         if self.time_scale == "flicker":
             details.update(blur_length_px=length, time_scale_used="exposure")
             if ramp_length is not None:
