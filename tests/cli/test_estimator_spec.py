@@ -110,7 +110,7 @@ def test_calibrate_refuses_values_of_an_older_revision(batch, tmp_path, capsys):
     (old / "summary.json").write_text(json.dumps(summary))
     assert main(["calibrate", str(old / "results.csv"), "--out", str(tmp_path / "m.json"), "--full-range"]) == 2
     err = capsys.readouterr().err
-    assert "measured with blur-length revision 1" in err and "is revision 7" in err
+    assert "measured with blur-length revision 1" in err and "is revision 8" in err
 
 
 def test_estimate_measures_with_the_model_params_and_refuses_a_differing_spec(dataset, model, capsys):
@@ -139,7 +139,7 @@ def test_a_model_of_blur_length_revision_1_is_refused(dataset, model, tmp_path, 
     old.write_text(json.dumps(doc))
     assert main(["estimate", str(dataset / "0.3" / "1.jpg"), "--model", str(old), "-q"]) == 2
     err = capsys.readouterr().err
-    assert "the model was made with blur-length revision 1; this blurmeter's blur-length is revision 7" in err
+    assert "the model was made with blur-length revision 1; this blurmeter's blur-length is revision 8" in err
     assert "re-run 'blurmeter batch' and 'blurmeter calibrate'" in err and "Traceback" not in err
     with pytest.raises(EstimatorRevisionError):
         CalibrationModel.load(old)

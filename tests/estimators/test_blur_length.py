@@ -170,17 +170,53 @@ def test_in_steady_light_the_flicker_kernel_costs_under_a_tenth_of_a_pixel():
             assert r.details["flicker_depth"] < 0.03
 
 
-def test_at_rest_the_value_is_the_length_under_L_at_least_0():
-    values, signed = [], []
-    for seed in range(50, 58):
-        r = EST.measure(render_frame(0.0, seed=seed).image)
-        assert r.measurable
-        values.append(r.value)
-        signed.append(r.details["signed_length_px"])
-    values, signed = np.array(values), np.array(signed)
-    assert (signed < 0).any() and (signed > 0).any()         # noise at rest scatters L² both ways
-    assert np.array_equal(values, np.maximum(signed, 0.0))
-    assert np.sqrt(np.mean(values ** 2)) < 0.8 * np.sqrt(np.mean(signed ** 2))
+def test_at_rest_the_value_is_0_below_the_frames_own_detection_limit():
+    # Revision 7 reported sqrt(max(L², 0)): on these harsh resting frames 0.3-1.8 px, as confident
+    # as a real smear. Revision 8 reads 0 wherever L² lies within 2 standard deviations of 0, the
+    # deviation the frame's own noise carried through the flat field and the fit.
+    scene = HARSH_SCENE.replace(electrons_at_full_scale=600.0)
+    for seed in range(50, 56):
+        r = EST.measure(_jpeg(render_frame(0.0, seed=seed, scene=scene).image, 80))
+        assert r.measurable, r.reason
+        assert r.value == 0.0, (seed, r.value, r.details["l2_px2"], r.details["l2_sigma_px2"])
+        assert r.details["below_detection_limit"] is True
+        assert 1.0 <= r.details["detection_limit_px"] <= 4.0
+        assert "length_sigma_px" not in r.details
+
+
+@pytest.mark.parametrize("v", [0.05, 0.1])
+def test_a_small_true_smear_is_still_measured_with_its_uncertainty(v):
+    # 0.05 m/s is 3.6 px on this rig, above the harsh frames' limit (~1.7-2.5 px): measured as before.
+    for seed in (60, 61, 62):
+        f = render_frame(v, seed=seed, scene=HARSH_SCENE)
+        r = EST.measure(_jpeg(f.image, 80))
+        assert r.measurable and r.details["below_detection_limit"] is False
+        assert r.value == pytest.approx(max(r.details["signed_length_px"], 0.0))
+        assert r.value == pytest.approx(f.blur_px, abs=1.0)
+        # The length's own standard deviation, sigma(L²)/2L: a few tenths of a pixel here.
+        assert 0.02 <= r.details["length_sigma_px"] <= 0.6
+
+
+def test_the_uncertainty_of_l2_is_the_spread_that_the_frames_noise_gives_it():
+    # One resting frame, noise-free, with 12 fresh draws of its sensor noise: the fitted L² spreads
+    # by what each draw's own l2_sigma_px2 says (revision 7's fit, whose bins were taken as
+    # independent, said 2-2.5x too little; the flat field's noise was not counted at all).
+    from blurmeter.sim._raster import noise_sigma
+
+    table = linear_table()
+    scene = DEFAULT_SCENE
+    lin = table[render_frame(0.0, seed=1, scene=scene.replace(sensor_noise=False)).image].astype(np.float32)
+    sigma = noise_sigma(lin, scene)
+    rng = np.random.default_rng(3)
+    l2, said = [], []
+    for _ in range(12):
+        noisy = np.clip(lin + sigma * rng.standard_normal(lin.shape).astype(np.float32), 0.0, 1.0)
+        code = np.where(noisy <= 0.0031308, 12.92 * noisy, 1.055 * noisy ** (1 / 2.4) - 0.055)
+        r = EST.measure(np.clip(np.round(code * 255), 0, 255).astype(np.uint8))
+        l2.append(r.details["l2_px2"])
+        said.append(r.details["l2_sigma_px2"])
+    ratio = np.std(l2, ddof=1) / np.median(said)
+    assert 0.6 <= ratio <= 1.5, (np.std(l2, ddof=1), np.median(said))
 
 
 def test_flicker_options_are_checked_and_recorded():

@@ -74,8 +74,8 @@ def test_parameter_names_and_stated_params_compare_as_records_do():
 
 
 def test_records_carry_the_revision_and_the_params_as_measured():
-    assert MaqEstimator.revision == 1 and BlurLength.revision == 7
+    assert MaqEstimator.revision == 1 and BlurLength.revision == 8
     rec = estimator_from_spec("blur-length:exposure_s=0.02").record()
-    assert rec["name"] == "blur-length" and rec["unit"] == "px" and rec["revision"] == 7
+    assert rec["name"] == "blur-length" and rec["unit"] == "px" and rec["revision"] == 8
     assert rec["params"]["exposure_s"] == 0.02 and rec["params"]["flicker_hz"] == [100.0, 120.0]
     assert get_estimator("cepstrum").record()["revision"] == 1

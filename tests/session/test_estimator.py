@@ -303,7 +303,7 @@ def test_a_session_records_its_estimator_revision_and_an_older_one_is_not_contin
     plan_toml = (run.folder / "plan.toml").read_text()
     assert "estimator_revision = 8" in plan_toml
     with run.view() as view:
-        assert view.to_dict()["estimator"]["revision"] == 7 and view.model().estimator["revision"] == 8
+        assert view.to_dict()["estimator"]["revision"] == 8 and view.model().estimator["revision"] == 8
     # A folder from before revisions were recorded: its blur-length values are revision 1's.
     (run.folder / "plan.toml").write_text(plan_toml.replace("estimator_revision = 8\n", ""))
     with run.view() as view:
