@@ -213,7 +213,7 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15,
         info.update(gain_cols=int(bright.size), gain_rows=int(gain_rows), blend=t[win_rows, 0].copy(),
                     edged=bool(edged), x0=int(x0), width=int(w),
                     noise=_block_noise([cov[:_BAND_ROWS, x0:x1], cov[-_BAND_ROWS:, x0:x1]]))
-    return _level_residual(c_rows[:, x0:x1]), (y0, y1, x0, x1), None
+    return _level_residual(c_rows[:, x0:x1], info), (y0, y1, x0, x1), None
 
 
 #: Largest slant of the card's edges read between the two bands (px of shift over the rows between
@@ -329,15 +329,17 @@ def _pedestal_basis(c: np.ndarray):
     return ring, np.stack([np.ones(c.shape), ya, xb, ya * ya, ya * xb, xb * xb])
 
 
-def _level_residual(c: np.ndarray) -> np.ndarray:
+def _level_residual(c: np.ndarray, info: dict | None = None) -> np.ndarray:
     """``c`` less a quadratic fitted to its paper (the ring around the smear).
 
     The product level leaves a smooth residue where the light is not a product of a row and
     a column function (a slanted gradient, a hot spot): ~0.5 % of the paper's level on the
     outside renderer's frames, a pedestal under both marginals that the fit reads as a longer
-    smear (about 1 px at 80 px).
+    smear (about 1 px at 80 px). ``info`` (optional) keeps the ring and the basis.
     """
     basis = _pedestal_basis(c)
+    if info is not None:
+        info["pedestal"] = basis
     if basis is None:
         return c
     ring, X = basis
@@ -362,7 +364,7 @@ def coverage_noise(influence: np.ndarray, c: np.ndarray, sigma: float, info: dic
     paper's texture) ``sigma`` should be the block-scale one.
     """
     q = np.asarray(influence, dtype=float)
-    basis = _pedestal_basis(c)
+    basis = info["pedestal"] if "pedestal" in info else _pedestal_basis(c)
     if basis is not None:
         ring, X = basis
         Xr = X[:, ring]

@@ -294,7 +294,12 @@ def u_influence(k, H, V, fit, shape, *, cycles: float = 0.0, ridge: float = 0.0,
     nr, nc = shape
     centre = V.centre if model.stretch else 0.0
     scale = s if model.stretch else 1.0
-    ax = -(np.exp(-2j * math.pi * np.outer(np.arange(nc), k)) @ (q / w)).real
-    by = (np.exp(-2j * math.pi * scale * np.outer(np.arange(nr) - centre, k))
-          @ (q * np.exp(-2j * math.pi * k * d) * h / w)).real
+
+    def series(t, coef):
+        """Re Σ_k coef_k e^{−2πikt} at each t."""
+        phase = (2.0 * math.pi) * np.outer(t, k)
+        return np.cos(phase) @ coef.real + np.sin(phase) @ coef.imag
+
+    ax = -series(np.arange(nc, dtype=float), q / w)
+    by = series(scale * (np.arange(nr) - centre), q * np.exp(-2j * math.pi * k * d) * h / w)
     return ax[None, :] + by[:, None]
