@@ -338,13 +338,16 @@ def _level_residual(c: np.ndarray, info: dict | None = None) -> np.ndarray:
     smear (about 1 px at 80 px). ``info`` (optional) keeps the ring and the basis.
     """
     basis = _pedestal_basis(c)
-    if info is not None:
-        info["pedestal"] = basis
     if basis is None:
+        if info is not None:
+            info["pedestal"] = None
         return c
     ring, X = basis
     Xr = X[:, ring]
-    coef = np.linalg.solve(Xr @ Xr.T + 1e-9 * np.eye(6), Xr @ c[ring])
+    gram = Xr @ Xr.T + 1e-9 * np.eye(6)
+    if info is not None:
+        info["pedestal"] = (ring, X, Xr, gram)
+    coef = np.linalg.solve(gram, Xr @ c[ring])
     return c - np.tensordot(coef, X, axes=1)
 
 
@@ -364,12 +367,17 @@ def coverage_noise(influence: np.ndarray, c: np.ndarray, sigma: float, info: dic
     paper's texture) ``sigma`` should be the block-scale one.
     """
     q = np.asarray(influence, dtype=float)
-    basis = info["pedestal"] if "pedestal" in info else _pedestal_basis(c)
+    if "pedestal" in info:
+        basis = info["pedestal"]
+    else:
+        basis = _pedestal_basis(c)
+        if basis is not None:
+            basis = basis + (basis[1][:, basis[0]],)
+            basis = basis + (basis[2] @ basis[2].T + 1e-9 * np.eye(6),)
     if basis is not None:
-        ring, X = basis
-        Xr = X[:, ring]
+        ring, X, Xr, gram = basis
         m = np.tensordot(X, q, axes=([1, 2], [0, 1]))
-        beta = np.linalg.solve(Xr @ Xr.T + 1e-9 * np.eye(6), m)
+        beta = np.linalg.solve(gram, m)
         q = q.copy()
         q[ring] -= np.tensordot(beta, Xr, axes=1)
     var = float((q * q).sum())

@@ -271,7 +271,7 @@ def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, stretch
 
 
 def u_influence(k, H, V, fit, shape, *, cycles: float = 0.0, ridge: float = 0.0,
-                stretch_ridge: float = 0.0) -> np.ndarray:
+                stretch_ridge: float = 0.0, n_fft: int = 0) -> np.ndarray:
     """∂u/∂c: the fitted u = L²'s linear response to each pixel of the coverage ``c`` (``shape``)
     whose marginals gave ``H`` and ``V`` (:func:`fit_smear`'s return value ``fit`` on them).
 
@@ -281,6 +281,7 @@ def u_influence(k, H, V, fit, shape, *, cycles: float = 0.0, ridge: float = 0.0,
     counts what a per-bin error misses: the bins are zero-padded (neighbours share their noise),
     and the flat field's own noise reaches whole rows and columns. Not counted: the rolling
     shutter's unshearing (a phase per row; small at rest, where this matters) and V's centroid.
+    ``n_fft``: the FFT length whose bins ``k`` are (then A(x) is one FFT).
     """
     model = _Model(k, H, V, cycles, ridge, stretch_ridge)
     u, d, (a, b), _, _, s = fit
@@ -300,6 +301,13 @@ def u_influence(k, H, V, fit, shape, *, cycles: float = 0.0, ridge: float = 0.0,
         phase = (2.0 * math.pi) * np.outer(t, k)
         return np.cos(phase) @ coef.real + np.sin(phase) @ coef.imag
 
-    ax = -series(np.arange(nc, dtype=float), q / w)
+    j = np.rint(k * n_fft).astype(int) if n_fft else None
+    if j is not None and np.allclose(j, k * n_fft) and j.max() < n_fft and nc <= n_fft:
+        # The bins are the FFT's own (k = j / n_fft): the columns' sum is one FFT.
+        spectrum = np.zeros(n_fft, dtype=complex)
+        spectrum[j] = q / w
+        ax = -np.fft.fft(spectrum)[:nc].real
+    else:
+        ax = -series(np.arange(nc, dtype=float), q / w)
     by = series(scale * (np.arange(nr) - centre), q * np.exp(-2j * math.pi * k * d) * h / w)
     return ax[None, :] + by[:, None]

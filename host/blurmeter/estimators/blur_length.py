@@ -418,7 +418,7 @@ class BlurLength(Estimator):
         sigma_u = math.nan
         if info:
             influence = u_influence(ku, Hu, Vu, fit, c.shape, cycles=fit_cycles, ridge=ridge,
-                                    stretch_ridge=stretch_ridge)
+                                    stretch_ridge=stretch_ridge, n_fft=n)
             sigma_u = coverage_noise(influence, c, info["noise"], info)
         u, d, (fa, fb), resid, _, stretch = fit
         signed = math.copysign(math.sqrt(abs(u)), u)
