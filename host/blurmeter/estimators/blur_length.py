@@ -40,10 +40,13 @@ Camera effects it undoes:
 The fit is made in ``u = L²``, allowed to go slightly negative (``sinc``
 continued as ``sinh``) so that it is smooth through rest. The value reported
 is the length under the constraint L >= 0: ``√u``, and 0 where the fitted u
-is negative (noise at rest; ``details["signed_length_px"]`` keeps the signed
-``sign(u)·√|u|``). At rest the values are therefore 0 or a little above
-(0.2-0.7 px on average on the simulator, which a calibration's rest level
-absorbs), with about half the scatter of the signed value. See docs/estimators.md.
+is negative (``details["signed_length_px"]`` keeps the signed ``sign(u)·√|u|``).
+Where u lies within two of its own standard deviations of 0 the frame cannot
+tell the smear from rest, and the value is 0, below the detection limit
+(revision 8; ``details["detection_limit_px"]``): the deviation is the frame's
+noise, measured at JPEG's block scale in the paper around the dot, carried
+through the flat field and the fit (``_smear_fit.u_influence``,
+``_marker_ink.coverage_noise``). See docs/estimators.md.
 """
 
 from __future__ import annotations
