@@ -223,9 +223,13 @@ def test_set_speed_is_not_pushed_again_when_the_board_comes_back(capsys):
                           "--set", "speed=0.5", "--set", "tol=0.02", "monitor", "--duration", "8",
                           "--json")
     docs = [json.loads(line) for line in out.splitlines()]
+    # The rebooted board reports while the host re-pushes its settings, so its first telemetry
+    # may come before "restored": everything after "lost" is the new board's.
+    lost = next(i for i, d in enumerate(docs) if d["kind"] == "rig-link" and d["link"] == "lost")
     back = next(i for i, d in enumerate(docs) if d["kind"] == "rig-link" and d["link"] == "restored")
-    before = [d for d in docs[:back] if d["kind"] == "rig-telemetry"]
-    after = [d for d in docs[back:] if d["kind"] == "rig-telemetry"]
-    assert code == 0 and "port lost at host" in err and "port back at host" in err
+    before = [d for d in docs[:lost] if d["kind"] == "rig-telemetry"]
+    after = [d for d in docs[lost:] if d["kind"] == "rig-telemetry"]
+    assert code == 0 and "port lost at host" in err and "port back at host" in err and lost < back
     assert before and all(d["target_mps"] == 0.5 for d in before)
     assert len(after) >= 10 and all(d["target_mps"] == 0.0 and d["duty"] == 0 for d in after)
+    assert sum(1 for d in docs[back:] if d["kind"] == "rig-telemetry") >= 10
