@@ -449,6 +449,7 @@ class BlurLength(Estimator):
             return self.fail(f"fitted smear {signed:.1f} px is longer than its window ({nc} px)", **details)
         if ramp_length is not None:
             ramp_length = _RAMP_WEIGHT * ramp_length + (1.0 - _RAMP_WEIGHT) * signed
+        # A length is >= 0: the best length under that constraint is 0 where the fit's L² is below 0.
         length = max(signed if ramp_length is None else ramp_length, 0.0)
         if math.isfinite(sigma_u) and sigma_u > 0:
             # The detection limit (revision 8): where the fitted L² lies within _DETECTION_Z of its own
