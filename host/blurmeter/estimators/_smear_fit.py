@@ -270,6 +270,10 @@ def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, stretch
             (math.sqrt(fit_sse / scale) if scale > 0 else math.inf), sse, float(p[2]))
 
 
+#: Oversampling of the grid on which :func:`u_influence` reads the rows' part.
+_FINE = 8
+
+
 def u_influence(k, H, V, fit, shape, *, cycles: float = 0.0, ridge: float = 0.0,
                 stretch_ridge: float = 0.0, n_fft: int = 0) -> np.ndarray:
     """∂u/∂c: the fitted u = L²'s linear response to each pixel of the coverage ``c`` (``shape``)
@@ -307,7 +311,16 @@ def u_influence(k, H, V, fit, shape, *, cycles: float = 0.0, ridge: float = 0.0,
         spectrum = np.zeros(n_fft, dtype=complex)
         spectrum[j] = q / w
         ax = -np.fft.fft(spectrum)[:nc].real
+        # The rows' part at the stretched positions s·(y − centre): the same series on a grid 8×
+        # finer (one FFT), read between its points (it holds at most max_frequency cycles/px,
+        # 0.04 cycles a grid step: linear reading errs < 1 %).
+        fine = _FINE * n_fft
+        spectrum = np.zeros(fine, dtype=complex)
+        spectrum[j] = q * np.exp(-2j * math.pi * k * d) * h / w
+        grid = np.fft.fft(spectrum).real
+        t = np.mod(scale * (np.arange(nr) - centre) * _FINE, fine)
+        by = np.interp(t, np.arange(fine + 1), np.append(grid, grid[0]))
     else:
         ax = -series(np.arange(nc, dtype=float), q / w)
-    by = series(scale * (np.arange(nr) - centre), q * np.exp(-2j * math.pi * k * d) * h / w)
+        by = series(scale * (np.arange(nr) - centre), q * np.exp(-2j * math.pi * k * d) * h / w)
     return ax[None, :] + by[:, None]
