@@ -40,10 +40,12 @@ def _sinc(x: np.ndarray) -> np.ndarray:
     return out
 
 
-def _dsinc(x: np.ndarray) -> np.ndarray:
-    """d sinc(x)/dx = (cos(πx) − sinc(x))/x, 0 at 0."""
+def _dsinc(x: np.ndarray, sinc_x: np.ndarray | None = None) -> np.ndarray:
+    """d sinc(x)/dx = (cos(πx) − sinc(x))/x, 0 at 0 (``sinc_x``: sinc(x) where already known)."""
+    if sinc_x is None:
+        sinc_x = _sinc(x)
     with np.errstate(invalid="ignore", divide="ignore"):
-        out = (np.cos(np.pi * x) - _sinc(x)) / x
+        out = (np.cos(np.pi * x) - sinc_x) / x
     out[x == 0] = 0.0
     return out
 
@@ -59,10 +61,11 @@ def shape_factor(k: np.ndarray, u: float) -> np.ndarray:
 
 
 def _flicker_basis(k: np.ndarray, u: float, cycles: float, s0: np.ndarray):
-    """Transforms of box·(cos − sinc n) and, times −i, of box·sin, for a box of length √u."""
+    """Transforms of box·(cos − sinc n) and, times −i, of box·sin, for a box of length √u; and
+    the two shifted sincs they are made of (the Jacobian's derivatives reuse them)."""
     kl = k * math.sqrt(u)
     lo, hi = _sinc(kl - cycles), _sinc(kl + cycles)
-    return 0.5 * (lo + hi) - math.sin(math.pi * cycles) / (math.pi * cycles) * s0, 0.5 * (lo - hi)
+    return 0.5 * (lo + hi) - math.sin(math.pi * cycles) / (math.pi * cycles) * s0, 0.5 * (lo - hi), (lo, hi)
 
 
 #: Below this u (px²) the u-derivative is taken by differences: the analytic one has a 1/√u.
@@ -133,6 +136,10 @@ class _Model:
         self.root_stretch = math.sqrt(max(stretch_ridge, 0.0))
         self.flicker = self.cycles > 0
         self.free = [0, 1] + ([2] if self.stretch else []) + ([3, 4] if self.flicker else [])
+        # The last point evaluated and its parts: Gauss-Newton takes the Jacobian where it has
+        # just evaluated (and accepted) the residual, so the exponentials, sincs and the
+        # stretched marginal's FFTs at that point are computed once, not twice.
+        self._at = (None, None)
 
     def marginal(self, s: float):
         if self.stretch:
@@ -140,7 +147,16 @@ class _Model:
         return self.V, None
 
     def parts(self, u: float, d: float, s: float = 1.0):
-        """V(s·k)·e^{-2πikd}, its s-derivative, the TLS weight and the kernel's pieces at (u, d, s)."""
+        """V(s·k)·e^{-2πikd}, its s-derivative, the TLS weight, the kernel's pieces at (u, d, s)
+        and the shifted sincs of the flicker's pieces (None without flicker)."""
+        key = (u, d, s)
+        if self._at[0] == key:
+            return self._at[1]
+        out = self._parts(u, d, s)
+        self._at = (key, out)
+        return out
+
+    def _parts(self, u: float, d: float, s: float):
         shift = np.exp(-2j * math.pi * self.k * d)
         vs, dvs = self.marginal(s)
         g = vs * shift
@@ -150,9 +166,9 @@ class _Model:
         if not self.flicker or u <= 0:
             # No smear, no pattern to weight: a and b drop out (the prior alone holds them at 0).
             zero = np.zeros_like(s0)
-            return g, dg, w, s0, zero, zero
-        ca, cb = _flicker_basis(self.k, u, self.cycles, s0)
-        return g, dg, w, s0, ca, cb
+            return g, dg, w, s0, zero, zero, None
+        ca, cb, shifted = _flicker_basis(self.k, u, self.cycles, s0)
+        return g, dg, w, s0, ca, cb, shifted
 
     def _priors(self, p) -> list:
         out = []
@@ -164,24 +180,36 @@ class _Model:
 
     def residual(self, p) -> np.ndarray:
         u, d, s, a, b = p
-        g, _, w, s0, ca, cb = self.parts(u, d, s)
+        g, _, w, s0, ca, cb, _ = self.parts(u, d, s)
         r = (self.H - g * (s0 + a * ca - 1j * b * cb)) / w
         return np.concatenate([r.real, r.imag] + self._priors(p))
+
+    def flicker_columns(self, p) -> np.ndarray:
+        """The Jacobian's columns of (a, b) alone (the closed-form start of the weights)."""
+        g, _, w, s0, ca, cb, _ = self.parts(*p[:3])
+        n_prior = (1 if self.stretch else 0) + 2
+        J = np.zeros((2 * self.k.size + n_prior, 2))
+        for j, c in enumerate((-g * ca / w, 1j * g * cb / w)):
+            J[:, j] = np.concatenate([c.real, c.imag, np.zeros(n_prior)])
+            J[2 * self.k.size + n_prior - 2 + j, j] = self.root_ridge
+        return J
 
     def jacobian(self, p) -> np.ndarray:
         """∂r/∂p for the free parameters, analytically (u by central differences near rest,
         where ∂/∂u of sinc(k√u) is singular)."""
         u, d, s, a, b = p
-        g, dg, w, s0, ca, cb = self.parts(u, d, s)
+        g, dg, w, s0, ca, cb, shifted = self.parts(u, d, s)
         h = s0 + a * ca - 1j * b * cb
         n_prior = (1 if self.stretch else 0) + (2 if self.flicker else 0)
         if u > _ANALYTIC_MIN_U:
             L = math.sqrt(u)
             kl, dl = self.k * L, self.k / (2.0 * L)                    # d(kL)/du
-            ds0 = _dsinc(kl) * dl
+            # s0 = sinc(kL) here (u > 0), and the flicker's pieces hold sinc(kL ∓ n).
+            ds0 = _dsinc(kl, s0) * dl
             dh = ds0
             if self.flicker:
-                dlo, dhi = _dsinc(kl - self.cycles) * dl, _dsinc(kl + self.cycles) * dl
+                dlo = _dsinc(kl - self.cycles, shifted[0]) * dl
+                dhi = _dsinc(kl + self.cycles, shifted[1]) * dl
                 sinc_n = math.sin(math.pi * self.cycles) / (math.pi * self.cycles)
                 dh = ds0 + a * (0.5 * (dlo + dhi) - sinc_n * ds0) - 1j * b * 0.5 * (dlo - dhi)
             # r = (H − g·h)/w with w = √(1 + s0²): the weight moves with u too.
@@ -237,7 +265,7 @@ def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, stretch
     p = np.array([u, d, stretch if model.stretch else 1.0, 0.0, 0.0])
     free = np.array(model.free)
     if model.flicker and u > 0:
-        J = model.jacobian(p)[:, -2:]
+        J = model.flicker_columns(p)
         r = model.residual(p)
         p[3:] = np.linalg.solve(J.T @ J + 1e-12 * np.eye(2), -J.T @ r)
     npar = free.size

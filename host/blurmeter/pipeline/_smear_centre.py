@@ -55,14 +55,18 @@ def srgb_to_linear(v: np.ndarray) -> np.ndarray:
     return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
 
 
-def _cumulative(xi: np.ndarray, L: float, n: float):
-    """P's three parts (1, a, b) at positions ``xi`` from the smear's start (clipped to [0, L])."""
+def _cumulative(xi: np.ndarray, L, n):
+    """P's three parts (1, a, b) at positions ``xi`` from the smear's start (clipped to [0, L]).
+
+    ``L`` and ``n`` are scalars or columns (one smear per row of ``xi``: the fit's trial
+    parameters evaluated in one pass)."""
     t = np.minimum(np.maximum(xi, 0.0), L) / L    # np.clip's floats, without its dispatch
     theta = 2.0 * math.pi * n * (t - 0.5)
     two_pi_n = 2.0 * math.pi * n
-    sinc_n = math.sin(math.pi * n) / (math.pi * n)
-    pa = (np.sin(theta) + math.sin(math.pi * n)) / two_pi_n - sinc_n * t
-    pb = (math.cos(math.pi * n) - np.cos(theta)) / two_pi_n
+    sin_n, cos_n = np.sin(math.pi * n), np.cos(math.pi * n)
+    sinc_n = sin_n / (math.pi * n)
+    pa = (np.sin(theta) + sin_n) / two_pi_n - sinc_n * t
+    pb = (cos_n - np.cos(theta)) / two_pi_n
     return t, pa, pb
 
 
@@ -78,28 +82,51 @@ class _Ramps:
         self.fine = (x[:, None] + np.array([-0.25, 0.25])[None, :]).ravel() if blur else x
 
     def basis(self, q) -> np.ndarray:
-        pc, L, R, n = q[:4]
+        return self.bases(np.asarray(q, dtype=float)[None, :])[0]
+
+    def bases(self, Q: np.ndarray) -> np.ndarray:
+        """The basis (pixels × 5) for each row of parameters ``Q`` (one stacked array).
+
+        The fit's finite-difference Jacobian needs one basis per parameter: evaluated together
+        they cost one pass of numpy calls instead of five (on a band of a few hundred pixels the
+        calls' overhead, not their arithmetic, is the time)."""
+        pc, L, R, n = (Q[:, i:i + 1] for i in range(4))
         x0 = pc - 0.5 * L
+        fine = self.fine[None, :]
         m = self.fine.size
-        # Both ramps in one evaluation (elementwise, the floats of two; half the calls, which
-        # on a band of a few hundred pixels are what the fit's time goes into).
-        both = _cumulative(np.concatenate([self.fine + R - x0, self.fine - R - x0]), L, n)
-        parts = np.stack([part[m:] - part[:m] for part in both])
+        # Both ramps in one evaluation (elementwise, the floats of two).
+        both = _cumulative(np.concatenate([fine + R - x0, fine - R - x0], axis=1), L, n)
+        parts = np.stack([part[:, m:] - part[:, :m] for part in both], axis=1)    # (trials, 3, fine)
         if self.blur:
             import cv2
 
-            sigma = float(q[4])
-            half = int(math.ceil(6.0 * sigma))
-            g = np.exp(-0.5 * (np.arange(-half, half + 1) * 0.5 / sigma) ** 2)
-            # The three parts in one filtering call (edge values repeated beyond the band).
-            parts = cv2.filter2D(parts, -1, (g / g.sum())[None, :], borderType=cv2.BORDER_REPLICATE)
-            parts = parts.reshape(3, -1, 2).mean(axis=2)
-        return np.column_stack([self.ones, self.xn, parts.T])
+            out = np.empty((Q.shape[0], 3, self.x.size))
+            # One filtering call per distinct blur (the three parts of every trial that shares it;
+            # edge values repeated beyond the band).
+            for sigma in np.unique(Q[:, 4]):
+                rows = np.flatnonzero(Q[:, 4] == sigma)
+                half = int(math.ceil(6.0 * sigma))
+                g = np.exp(-0.5 * (np.arange(-half, half + 1) * 0.5 / sigma) ** 2)
+                blurred = cv2.filter2D(parts[rows].reshape(-1, m), -1, (g / g.sum())[None, :],
+                                       borderType=cv2.BORDER_REPLICATE)
+                out[rows] = blurred.reshape(rows.size, 3, -1, 2).mean(axis=3)
+            parts = out
+        X = np.empty((Q.shape[0], self.x.size, 5))
+        X[:, :, 0] = 1.0
+        X[:, :, 1] = self.xn
+        X[:, :, 2:] = parts.transpose(0, 2, 1)
+        return X
 
     def solve(self, q):
-        X = self.basis(q)
-        coef = np.linalg.solve(X.T @ X + _RIDGE, X.T @ self.y)
-        r = self.y - X @ coef
+        r, coef = self.solve_many(np.asarray(q, dtype=float)[None, :])
+        return r[0], coef[0]
+
+    def solve_many(self, Q: np.ndarray):
+        """Residuals (trials × pixels) and linear coefficients for each row of ``Q``."""
+        X = self.bases(Q)
+        Xt = X.transpose(0, 2, 1)
+        coef = np.linalg.solve(Xt @ X + _RIDGE, (Xt @ self.y)[:, :, None])[:, :, 0]
+        r = self.y - (X @ coef[:, :, None])[:, :, 0]
         return r, coef
 
 
@@ -216,11 +243,8 @@ def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12, blur: b
         sse, lam = float(r @ r), 1e-2
         for _ in range(iterations):
             h = np.array([0.05, 0.05, 0.05, 0.005, 0.02])[:npar]
-            J = np.empty((y.size, npar))
-            for i in range(npar):
-                qp = q.copy()
-                qp[i] += h[i]
-                J[:, i] = (model.solve(qp)[0] - r) / h[i]
+            # Forward differences, every parameter's trial in one stacked evaluation.
+            J = ((model.solve_many(q[None, :] + np.diag(h))[0] - r) / h[:, None]).T
             A, g = J.T @ J, J.T @ r
             improved = done = False
             for _ in range(5):
