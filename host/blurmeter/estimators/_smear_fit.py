@@ -32,22 +32,20 @@ __all__ = ["shape_factor", "fit_smear", "StretchedMarginal"]
 
 
 def _sinc(x: np.ndarray) -> np.ndarray:
-    """sin(πx)/(πx), 1 at 0 (numpy's sinc, without its overhead on these short arrays)."""
+    """sin(πx)/(πx), 1 at 0 (numpy's sinc, without its overhead on these short arrays).
+
+    The division skips the zeros (``where``) instead of silencing their warning: entering
+    ``np.errstate`` costs more than the arithmetic on ~150 frequencies, and the fits call this
+    a few hundred times per frame."""
     y = np.pi * x
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.sin(y) / y
-    out[y == 0] = 1.0
-    return out
+    return np.divide(np.sin(y), y, out=np.ones_like(y), where=y != 0)
 
 
 def _dsinc(x: np.ndarray, sinc_x: np.ndarray | None = None) -> np.ndarray:
     """d sinc(x)/dx = (cos(πx) − sinc(x))/x, 0 at 0 (``sinc_x``: sinc(x) where already known)."""
     if sinc_x is None:
         sinc_x = _sinc(x)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = (np.cos(np.pi * x) - sinc_x) / x
-    out[x == 0] = 0.0
-    return out
+    return np.divide(np.cos(np.pi * x) - sinc_x, x, out=np.zeros_like(x), where=x != 0)
 
 
 def shape_factor(k: np.ndarray, u: float) -> np.ndarray:
