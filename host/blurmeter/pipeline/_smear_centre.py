@@ -61,12 +61,19 @@ def _cumulative(xi: np.ndarray, L, n):
     ``L`` and ``n`` are scalars or columns (one smear per row of ``xi``: the fit's trial
     parameters evaluated in one pass)."""
     t = np.minimum(np.maximum(xi, 0.0), L) / L    # np.clip's floats, without its dispatch
-    theta = 2.0 * math.pi * n * (t - 0.5)
-    two_pi_n = 2.0 * math.pi * n
-    sin_n, cos_n = np.sin(math.pi * n), np.cos(math.pi * n)
-    sinc_n = sin_n / (math.pi * n)
-    pa = (np.sin(theta) + sin_n) / two_pi_n - sinc_n * t
-    pb = (cos_n - np.cos(theta)) / two_pi_n
+    # The flicker's parts of P vanish before the ramp (t = 0) and after it (t = 1: the weight's
+    # mean-free parts integrate to 0 over the whole smear), so the sines are taken on the ramp
+    # alone, about a third of the band's pixels (the fit evaluates this a few hundred times).
+    ramp = (t > 0.0) & (t < 1.0)
+    n_r = np.broadcast_to(n, t.shape)[ramp]
+    t_r = t[ramp]
+    theta = 2.0 * math.pi * n_r * (t_r - 0.5)
+    two_pi_n = 2.0 * math.pi * n_r
+    sin_n = np.sin(math.pi * n_r)
+    pa = np.zeros_like(t)
+    pb = np.zeros_like(t)
+    pa[ramp] = (np.sin(theta) + sin_n) / two_pi_n - sin_n / (math.pi * n_r) * t_r
+    pb[ramp] = (np.cos(math.pi * n_r) - np.cos(theta)) / two_pi_n
     return t, pa, pb
 
 
@@ -103,13 +110,15 @@ class _Ramps:
             out = np.empty((Q.shape[0], 3, self.x.size))
             # One filtering call per distinct blur (the three parts of every trial that shares it;
             # edge values repeated beyond the band).
-            for sigma in np.unique(Q[:, 4]):
-                rows = np.flatnonzero(Q[:, 4] == sigma)
+            sigmas = Q[:, 4]
+            for sigma in (sigmas[:1] if (sigmas == sigmas[0]).all() else np.unique(sigmas)):
+                rows = np.flatnonzero(sigmas == sigma)
                 half = int(math.ceil(6.0 * sigma))
                 g = np.exp(-0.5 * (np.arange(-half, half + 1) * 0.5 / sigma) ** 2)
                 blurred = cv2.filter2D(parts[rows].reshape(-1, m), -1, (g / g.sum())[None, :],
                                        borderType=cv2.BORDER_REPLICATE)
-                out[rows] = blurred.reshape(rows.size, 3, -1, 2).mean(axis=3)
+                pairs = blurred.reshape(rows.size, 3, -1, 2)
+                out[rows] = (pairs[..., 0] + pairs[..., 1]) * 0.5    # the half-pixels' mean
             parts = out
         X = np.empty((Q.shape[0], self.x.size, 5))
         X[:, :, 0] = 1.0
