@@ -213,7 +213,7 @@ class _Model:
             # r = (H − g·h)/w with w = √(1 + s0²): the weight moves with u too.
             r = (self.H - g * h) / w
             du_c = (-g * dh - r * (s0 * ds0 / w)) / w
-            dr_du = np.concatenate([du_c.real, du_c.imag, np.zeros(n_prior)])
+            dr_du = None
         else:
             du = max(0.5, 1e-3 * abs(u))
             up, dn = np.array(p, dtype=float), np.array(p, dtype=float)
@@ -225,17 +225,24 @@ class _Model:
             cols.append(-dg * h / w)
         if self.flicker:
             cols += [-g * ca / w, 1j * g * cb / w]
-        J = [dr_du]
-        for c in cols:
-            J.append(np.concatenate([c.real, c.imag, np.zeros(n_prior)]))
-        row = 2 * self.k.size
+        # Filled in place (the real parts, the imaginary parts, the priors' rows), not stacked
+        # from concatenated columns: the fit takes this a few dozen times per frame.
+        nk = self.k.size
+        J = np.zeros((2 * nk + n_prior, 1 + len(cols)))
+        if dr_du is None:
+            J[:nk, 0], J[nk:2 * nk, 0] = du_c.real, du_c.imag
+        else:
+            J[:, 0] = dr_du
+        for i, c in enumerate(cols, start=1):
+            J[:nk, i], J[nk:2 * nk, i] = c.real, c.imag
+        row = 2 * nk
         if self.stretch:
-            J[2][row] = self.root_stretch
+            J[row, 2] = self.root_stretch
             row += 1
         if self.flicker:
-            J[-2][row] = self.root_ridge
-            J[-1][row + 1] = self.root_ridge
-        return np.stack(J, axis=1)
+            J[row, -2] = self.root_ridge
+            J[row + 1, -1] = self.root_ridge
+        return J
 
 
 def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, stretch: float = 1.0,
@@ -270,13 +277,14 @@ def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, stretch
     r = model.residual(p)
     sse = float(r @ r)
     lam = 1e-3
+    tiny = 1e-12 * np.eye(npar)
     for _ in range(iterations):
         J = model.jacobian(p)
         A = J.T @ J
         g = J.T @ r
         improved = done = False
         for _ in range(8):
-            step = np.linalg.solve(A + lam * np.diag(np.diag(A)) + 1e-12 * np.eye(npar), -g)
+            step = np.linalg.solve(A + lam * np.diag(np.diag(A)) + tiny, -g)
             p_new = p.copy()
             p_new[free] += step
             r_new = model.residual(p_new)
