@@ -293,13 +293,20 @@ def _level_residual(c: np.ndarray) -> np.ndarray:
     smear (about 1 px at 80 px). The ring is what lies 4 px beyond any coverage above 3 %.
     """
     ink = cv2.dilate((cv2.blur(c.astype(np.float32), (5, 5)) > 0.03).astype(np.uint8), np.ones((9, 9), np.uint8))
-    ys, xs = np.nonzero(~ink.astype(bool))
-    if ys.size < 200:
+    ring = 1.0 - ink.astype(np.float64)
+    if ring.sum() < 200:
         return c
     nr, nc = c.shape
-    a, b = ys * (2.0 / nr) - 1.0, xs * (2.0 / nc) - 1.0
-    X = np.stack([np.ones_like(a), a, b, a * a, a * b, b * b])
-    coef = np.linalg.solve(X @ X.T + 1e-9 * np.eye(6), X @ c[ys, xs])
-    ya = (np.arange(nr) * (2.0 / nr) - 1.0)[:, None]
-    xb = (np.arange(nc) * (2.0 / nc) - 1.0)[None, :]
+    # The least squares over the ring's pixels, its sums taken as moments of the ring's mask:
+    # the basis is a product of powers of a (the row) and b (the column), so every sum of
+    # a^p·b^q over the ring is one small matrix product, with no gather of its pixels.
+    ya = np.arange(nr) * (2.0 / nr) - 1.0
+    xb = np.arange(nc) * (2.0 / nc) - 1.0
+    pa, pb = np.vander(ya, 5, increasing=True).T, np.vander(xb, 5, increasing=True)   # a^0..a^4
+    mom = pa @ ring @ pb                    # mom[p, q] = Σ a^p b^q over the ring
+    rhs = pa[:3] @ (ring * c) @ pb[:, :3]   # Σ a^p b^q c
+    powers = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
+    normal = np.array([[mom[p1 + p2, q1 + q2] for p2, q2 in powers] for p1, q1 in powers])
+    coef = np.linalg.solve(normal + 1e-9 * np.eye(6), np.array([rhs[p_, q_] for p_, q_ in powers]))
+    ya, xb = ya[:, None], xb[None, :]
     return c - (coef[0] + coef[1] * ya + coef[2] * xb + coef[3] * ya * ya + coef[4] * ya * xb + coef[5] * xb * xb)
