@@ -24,6 +24,8 @@ the dot alone:
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 
@@ -100,6 +102,21 @@ def find_dot(lin: np.ndarray, margin_px: int):
     return (r0, r1, c0, c1), None
 
 
+@functools.lru_cache(maxsize=8)
+def _quadratic_projector(n: int) -> np.ndarray:
+    """The n × n least-squares projection onto quadratics in the column (the hat matrix of
+    ``np.polyfit(x, ·, 2)`` on n equally spaced points): one product per call instead of a
+    polyfit's SVD, for every crop of one width."""
+    x = np.linspace(-1.0, 1.0, n)
+    basis = np.stack([x * x, x, np.ones(n)], axis=1)
+    return basis @ np.linalg.pinv(basis)
+
+
+def _quadratic_course(profiles: np.ndarray) -> np.ndarray:
+    """Each row of ``profiles`` replaced by its least-squares quadratic across the columns."""
+    return profiles @ _quadratic_projector(profiles.shape[1]).T
+
+
 def _running_mean(x: np.ndarray, k: int) -> np.ndarray:
     k = max(1, min(k, x.size))
     pad = np.pad(x, (k // 2, k - 1 - k // 2), mode="edge")
@@ -144,7 +161,8 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
     # g(y)·b(x): alternate the row gains (from the columns beside the dot) and the column
     # profile (from the rows above and below it); medians, so grain, texture and the card's
     # slightly slanted edges do not pull them.
-    g = np.median(region[:, side[::2]], axis=1)
+    # overwrite_input: the gathered columns are a temporary, so the median need not copy them.
+    g = np.median(region[:, side[::2]], axis=1, overwrite_input=True)
     if not np.all(g > 0):
         return None, None, "the crop has black rows"
     nb = region.shape[0]
@@ -164,8 +182,7 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
         if not edged:
             # Paper alone: the profiles' fine structure is the bands' own texture, not the texture
             # under the dot; only the light's smooth course across the columns is common to them.
-            xs_ = np.linspace(-1.0, 1.0, prof[0].size)
-            prof = [np.polyval(np.polyfit(xs_, q, 2), xs_) for q in prof]
+            prof = list(_quadratic_course(np.stack(prof)))
         level0 = _slanted_level(prof, t[:, 0], shift)
         if not np.all(level0 > 0):
             return None, None, "the crop has black columns above or below the marker"
@@ -174,8 +191,12 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
         bright = side[::2][b[side[::2]] >= 0.6 * b[side].max()]
         if bright.size < 10:
             bright = side
-        g = _running_mean(np.median(region[:, bright] / level0[:, bright], axis=1), gain_rows)
-    level = g[:, None] * level0
+        g = _running_mean(np.median(region[:, bright] / level0[:, bright], axis=1, overwrite_input=True),
+                          gain_rows)
+    # Only the window's rows (between the bands) are measured: the level and coverage there alone.
+    win_rows = slice(_BAND_ROWS, region.shape[0] - _BAND_ROWS)
+    g_win = g[win_rows]
+    level = g_win[:, None] * level0[win_rows]
     # The dot's ink takes (paper − ink) off the card paper's level, wherever the card's own edge
     # is: divide by the paper's level, a straight line through the bright columns near the dot.
     near = np.arange(m0, m1)
@@ -185,9 +206,7 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
         paper = icpt + slope * np.arange(w)
     else:
         paper = np.full(w, float(b[near].max()))
-    cov = (level - region) / (g[:, None] * paper[None, :])
-    win_rows = slice(_BAND_ROWS, region.shape[0] - _BAND_ROWS)
-    c_rows = cov[win_rows]
+    c_rows = (level - region[win_rows]) / (g_win[:, None] * paper[None, :])
     # The smear's ends along the rows: from the core outwards to where the row marginal falls
     # to 1 % of its peak (the lens' and the smear's tails end there), then the margin.
     hm = c_rows[:, m0:m1].sum(axis=0)
