@@ -64,7 +64,7 @@ def find_dot(lin: np.ndarray, margin_px: int):
     h, w = lin.shape
     # At half resolution (2x2 means, then 3x3: a 6x6 mean): the dot is 120 px across, and the
     # connected regions cost a quarter.
-    half = cv2.resize(lin.astype(np.float32), (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    half = cv2.resize(np.asarray(lin, dtype=np.float32), (w // 2, h // 2), interpolation=cv2.INTER_AREA)
     smooth = cv2.blur(half, (3, 3))
     paper = float(np.percentile(smooth[::2, ::2], 90))
     if not paper > 0:

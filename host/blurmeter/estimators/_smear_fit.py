@@ -101,6 +101,9 @@ class StretchedMarginal:
         m = np.arange(-(n_in - 1), n_out, dtype=float)
         self._m, self._mi = m * m, np.mod(m.astype(int), self._nfft)
         self._j = np.arange(n_out, dtype=float)
+        # The chirps' s-free factors (the fit asks for a new s at every step).
+        self._y_rel, self._y_sq = y - self.centre, y * y
+        self._j_out = 2.0 * self._j * self.centre - self._j * self._j
         self._cache = (None, None)
 
     def at(self, s: float):
@@ -108,12 +111,12 @@ class StretchedMarginal:
         if self._cache[0] == s:
             return self._cache[1]
         beta = s * self._dk
-        y, j = self._y, self._j
-        a = self._x * np.exp(-2j * math.pi * s * self.k[0] * (y - self.centre) - 1j * math.pi * beta * y * y)
+        j = self._j
+        a = self._x * np.exp(-2j * math.pi * s * self.k[0] * self._y_rel - 1j * math.pi * beta * self._y_sq)
         c = np.zeros(self._nfft, dtype=complex)
         c[self._mi] = np.exp(1j * math.pi * beta * self._m)
         conv = np.fft.ifft(np.fft.fft(a, self._nfft, axis=1) * np.fft.fft(c), axis=1)[:, :j.size]
-        out = conv * np.exp(2j * math.pi * beta * j * self.centre - 1j * math.pi * beta * j * j)
+        out = conv * np.exp(1j * math.pi * beta * self._j_out)
         value, dvalue = out[0], -2j * math.pi * self.k * out[1]
         self._cache = (s, (value, dvalue))
         return value, dvalue
