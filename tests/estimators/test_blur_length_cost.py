@@ -90,3 +90,12 @@ def test_the_coverages_residue_from_the_rings_moments_is_the_pixelwise_least_squ
     expected = c - (coef[0] + coef[1] * A + coef[2] * B + coef[3] * A * A + coef[4] * A * B + coef[5] * B * B)
     np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
     assert abs(float(np.median(got[:30]))) < 5e-4               # the paper's pedestal is gone
+
+
+def test_the_flat_fields_row_median_is_numpys():
+    from blurmeter.estimators._marker_ink import _row_median
+
+    rng = np.random.default_rng(3)
+    for cols in (1, 2, 99, 100):
+        x = rng.random((40, cols))
+        np.testing.assert_array_equal(_row_median(x.copy()), np.median(x, axis=1))

@@ -117,6 +117,20 @@ def _quadratic_course(profiles: np.ndarray) -> np.ndarray:
     return profiles @ _quadratic_projector(profiles.shape[1]).T
 
 
+def _row_median(x: np.ndarray) -> np.ndarray:
+    """Each row's median (``x`` is a temporary, reordered in place; finite values).
+
+    ``np.median``'s own values, at under half its time on the flat field's ~250 × 100 gathers:
+    it also partitions for the last element (to find NaNs, which a crop in linear light over a
+    positive level has none of) and takes the mean of the middle two through ``np.mean``."""
+    h = x.shape[1] // 2
+    if x.shape[1] % 2:
+        x.partition(h, axis=1)
+        return x[:, h].copy()
+    x.partition((h - 1, h), axis=1)
+    return (x[:, h - 1] + x[:, h]) / 2
+
+
 def _running_mean(x: np.ndarray, k: int) -> np.ndarray:
     k = max(1, min(k, x.size))
     pad = np.pad(x, (k // 2, k - 1 - k // 2), mode="edge")
@@ -161,8 +175,7 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
     # g(y)·b(x): alternate the row gains (from the columns beside the dot) and the column
     # profile (from the rows above and below it); medians, so grain, texture and the card's
     # slightly slanted edges do not pull them.
-    # overwrite_input: the gathered columns are a temporary, so the median need not copy them.
-    g = np.median(region[:, side[::2]], axis=1, overwrite_input=True)
+    g = _row_median(region[:, side[::2]])
     if not np.all(g > 0):
         return None, None, "the crop has black rows"
     nb = region.shape[0]
@@ -191,8 +204,7 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15)
         bright = side[::2][b[side[::2]] >= 0.6 * b[side].max()]
         if bright.size < 10:
             bright = side
-        g = _running_mean(np.median(region[:, bright] / level0[:, bright], axis=1, overwrite_input=True),
-                          gain_rows)
+        g = _running_mean(_row_median(region[:, bright] / level0[:, bright]), gain_rows)
     # Only the window's rows (between the bands) are measured: the level and coverage there alone.
     win_rows = slice(_BAND_ROWS, region.shape[0] - _BAND_ROWS)
     g_win = g[win_rows]

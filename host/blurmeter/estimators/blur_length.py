@@ -344,7 +344,12 @@ class BlurLength(Estimator):
         # Shift row y by -shear*(y - y_mid): a phase ramp per row, exact for band-limited rows.
         Hu = spec[:, use]
         if shear != 0.0:
-            Hu = Hu * np.exp((2j * math.pi * shear) * np.outer(yy - y_mid, ku))
+            # The ramp's cosines and sines of a real phase: numpy's complex exp has no vector path,
+            # and this is ~25 000 of them per frame.
+            phase = np.outer((2.0 * math.pi * shear) * (yy - y_mid), ku)
+            ramp = np.empty(phase.shape, dtype=complex)
+            ramp.real, ramp.imag = np.cos(phase), np.sin(phase)
+            Hu = Hu * ramp
         Hu = Hu.sum(axis=0)
         v_real = c.sum(axis=1)
         # Start: offset from the centroids, L² from the second moments (var H - var V = L²/12,
