@@ -19,10 +19,11 @@ def test_the_smear_fit_computes_each_points_parts_once(monkeypatch):
     # sincs and the stretched marginal's FFTs at that point are computed once (revision 7's first
     # code computed them again for every Jacobian: 1080 evaluations for 595 points on the bench's
     # strong-flicker frames).
-    points, evaluations = set(), []
+    points, evaluations, models = set(), [], []
     real = smear_fit._Model._parts
 
     def counted(self, u, d, s):
+        models.append(self)            # alive, so that no later fit's model takes its id
         points.add((id(self), u, d, s))
         evaluations.append((id(self), u, d, s))
         return real(self, u, d, s)
