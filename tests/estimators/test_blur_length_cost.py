@@ -100,3 +100,12 @@ def test_the_flat_fields_row_median_is_numpys():
     for cols in (1, 2, 99, 100):
         x = rng.random((40, cols))
         np.testing.assert_array_equal(_row_median(x.copy()), np.median(x, axis=1))
+
+
+def test_the_shears_phase_ramp_is_the_direct_exponential():
+    from blurmeter.estimators.blur_length import _phase_ramp
+
+    a = 2 * np.pi * 0.013 * (np.arange(156.0) - 77.3)
+    for count in (1, 16, 17, 153):
+        k = np.arange(1, count + 1) / 512
+        np.testing.assert_allclose(_phase_ramp(a, k), np.exp(1j * np.outer(a, k)), rtol=0, atol=1e-14)

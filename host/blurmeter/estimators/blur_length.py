@@ -344,12 +344,7 @@ class BlurLength(Estimator):
         # Shift row y by -shear*(y - y_mid): a phase ramp per row, exact for band-limited rows.
         Hu = spec[:, use]
         if shear != 0.0:
-            # The ramp's cosines and sines of a real phase: numpy's complex exp has no vector path,
-            # and this is ~25 000 of them per frame.
-            phase = np.outer((2.0 * math.pi * shear) * (yy - y_mid), ku)
-            ramp = np.empty(phase.shape, dtype=complex)
-            ramp.real, ramp.imag = np.cos(phase), np.sin(phase)
-            Hu = Hu * ramp
+            Hu = Hu * _phase_ramp((2.0 * math.pi * shear) * (yy - y_mid), ku)
         Hu = Hu.sum(axis=0)
         v_real = c.sum(axis=1)
         # Start: offset from the centroids, L² from the second moments (var H - var V = L²/12,
@@ -490,6 +485,27 @@ def _band_fit(c, y_mid, core_rows, starts, shear, band_frac):
         return None
     fit = smear_centre_x(profile, 0.5 * (inside[0] + inside[-1]), blur=True, starts=starts, only_uneven=False)
     return None if fit is None else (float(fit[1]["cycles"]), float(fit[1]["length"]))
+
+
+#: Frequencies per fine block of :func:`_phase_ramp`.
+_RAMP_BLOCK = 16
+
+
+def _phase_ramp(a: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """``exp(i·a_y·k_j)`` for every row ``y`` and equally spaced frequencies ``k`` (the window's
+    rows × the fitted bins, ~25 000 of them).
+
+    As the product of a coarse ramp (steps of ``_RAMP_BLOCK`` bins) and a fine one (within a
+    block): a sixth of the exponentials, the same values to a few units in the last place (with
+    the grid's 1/2^m steps the frequencies themselves are exact)."""
+    m = k.size
+    if m == 0:
+        return np.ones((a.size, 0), dtype=complex)
+    dk = float(k[1] - k[0]) if m > 1 else 0.0
+    blocks = -(-m // _RAMP_BLOCK)
+    fine = np.exp(1j * np.outer(a, k[0] + dk * np.arange(_RAMP_BLOCK)))
+    coarse = np.exp(1j * np.outer(a, (dk * _RAMP_BLOCK) * np.arange(blocks)))
+    return (coarse[:, :, None] * fine[:, None, :]).reshape(a.size, -1)[:, :m]
 
 
 def _moments(profile: np.ndarray) -> tuple[float, float]:
