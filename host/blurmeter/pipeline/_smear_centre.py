@@ -29,6 +29,7 @@ damped Gauss–Newton fits.
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -77,6 +78,15 @@ def _cumulative(xi: np.ndarray, L, n):
     return t, pa, pb
 
 
+@functools.lru_cache(maxsize=64)
+def _half_pixel_gaussian(sigma: float) -> np.ndarray:
+    """The lens blur's kernel (σ px) on the half-pixel grid, normalised, as a 1 × n row (the
+    fit asks for a few σ per band, many times each)."""
+    half = int(math.ceil(6.0 * sigma))
+    g = np.exp(-0.5 * (np.arange(-half, half + 1) * 0.5 / sigma) ** 2)
+    return (g / g.sum())[None, :]
+
+
 class _Ramps:
     """The band's model on its pixels: columns (1, x, −c₁, −c_a, −c_b) for the nonlinear q =
     (pc, L, R, n) or, with the lens blur, (pc, L, R, n, σ)."""
@@ -87,6 +97,9 @@ class _Ramps:
         self.ones = np.ones_like(x)
         # With the blur: the model on a half-pixel grid, blurred, then binned to the pixels.
         self.fine = (x[:, None] + np.array([-0.25, 0.25])[None, :]).ravel() if blur else x
+        # Both ramps' positions at once: fine + R and fine − R, as fine ± 1·R.
+        self._fine2 = np.concatenate([self.fine, self.fine])[None, :]
+        self._sign = np.repeat([1.0, -1.0], self.fine.size)[None, :]
 
     def basis(self, q) -> np.ndarray:
         return self.bases(np.asarray(q, dtype=float)[None, :])[0]
@@ -99,25 +112,25 @@ class _Ramps:
         calls' overhead, not their arithmetic, is the time)."""
         pc, L, R, n = (Q[:, i:i + 1] for i in range(4))
         x0 = pc - 0.5 * L
-        fine = self.fine[None, :]
         m = self.fine.size
-        # Both ramps in one evaluation (elementwise, the floats of two).
-        both = _cumulative(np.concatenate([fine + R - x0, fine - R - x0], axis=1), L, n)
-        parts = np.stack([part[:, m:] - part[:, :m] for part in both], axis=1)    # (trials, 3, fine)
+        # Both ramps in one evaluation (fine + R − x0, then fine − R − x0: the floats of two).
+        both = np.stack(_cumulative(self._fine2 + self._sign * R - x0, L, n), axis=1)
+        parts = both[:, :, m:] - both[:, :, :m]                                  # (trials, 3, fine)
         if self.blur:
             import cv2
 
-            out = np.empty((Q.shape[0], 3, self.x.size))
-            # One filtering call per distinct blur (the three parts of every trial that shares it;
-            # edge values repeated beyond the band).
             sigmas = Q[:, 4]
-            for sigma in (sigmas[:1] if (sigmas == sigmas[0]).all() else np.unique(sigmas)):
-                rows = np.flatnonzero(sigmas == sigma)
-                half = int(math.ceil(6.0 * sigma))
-                g = np.exp(-0.5 * (np.arange(-half, half + 1) * 0.5 / sigma) ** 2)
-                blurred = cv2.filter2D(parts[rows].reshape(-1, m), -1, (g / g.sum())[None, :],
-                                       borderType=cv2.BORDER_REPLICATE)
-                pairs = blurred.reshape(rows.size, 3, -1, 2)
+            if (sigmas == sigmas[0]).all():
+                groups = [(slice(None), float(sigmas[0]))]
+            else:
+                # One filtering call per distinct blur (every trial's three parts that share it).
+                groups = [(np.flatnonzero(sigmas == sg), float(sg)) for sg in np.unique(sigmas)]
+            out = np.empty((Q.shape[0], 3, self.x.size))
+            for rows, sigma in groups:
+                chunk = parts[rows]
+                blurred = cv2.filter2D(chunk.reshape(-1, m), -1, _half_pixel_gaussian(sigma),
+                                       borderType=cv2.BORDER_REPLICATE)    # edge values repeated
+                pairs = blurred.reshape(chunk.shape[0], 3, -1, 2)
                 out[rows] = (pairs[..., 0] + pairs[..., 1]) * 0.5    # the half-pixels' mean
             parts = out
         X = np.empty((Q.shape[0], self.x.size, 5))
