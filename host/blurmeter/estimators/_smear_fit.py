@@ -58,12 +58,16 @@ def shape_factor(k: np.ndarray, u: float) -> np.ndarray:
     return np.where(a > 0, out, 1.0)
 
 
-def _flicker_basis(k: np.ndarray, u: float, cycles: float, s0: np.ndarray):
-    """Transforms of box·(cos − sinc n) and, times −i, of box·sin, for a box of length √u; and
-    the two shifted sincs they are made of (the Jacobian's derivatives reuse them)."""
+def _flicker_basis(k: np.ndarray, u: float, cycles: float):
+    """sinc(kL) and the transforms of box·(cos − sinc n) and, times −i, of box·sin, for a box of
+    length L = √u; and the sincs' arguments and values, stacked (kL, kL − n, kL + n: one call
+    for the three, whose derivatives the Jacobian takes in one call too)."""
     kl = k * math.sqrt(u)
-    lo, hi = _sinc(kl - cycles), _sinc(kl + cycles)
-    return 0.5 * (lo + hi) - math.sin(math.pi * cycles) / (math.pi * cycles) * s0, 0.5 * (lo - hi), (lo, hi)
+    x = np.concatenate([kl, kl - cycles, kl + cycles])
+    sincs = _sinc(x)
+    s0, lo, hi = sincs.reshape(3, -1)
+    ca = 0.5 * (lo + hi) - math.sin(math.pi * cycles) / (math.pi * cycles) * s0
+    return s0, ca, 0.5 * (lo - hi), (x, sincs)
 
 
 #: Below this u (px²) the u-derivative is taken by differences: the analytic one has a 1/√u.
@@ -149,7 +153,7 @@ class _Model:
 
     def parts(self, u: float, d: float, s: float = 1.0):
         """V(s·k)·e^{-2πikd}, its s-derivative, the TLS weight, the kernel's pieces at (u, d, s)
-        and the shifted sincs of the flicker's pieces (None without flicker)."""
+        and the flicker's sincs, arguments and values stacked (None without flicker)."""
         key = (u, d, s)
         if self._at[0] == key:
             return self._at[1]
@@ -162,14 +166,14 @@ class _Model:
         vs, dvs = self.marginal(s)
         g = vs * shift
         dg = dvs * shift if dvs is not None else None
-        s0 = shape_factor(self.k, u)
-        w = np.sqrt(1.0 + s0 * s0)
         if not self.flicker or u <= 0:
             # No smear, no pattern to weight: a and b drop out (the prior alone holds them at 0).
+            s0 = shape_factor(self.k, u)
             zero = np.zeros_like(s0)
-            return g, dg, w, s0, zero, zero, None
-        ca, cb, shifted = _flicker_basis(self.k, u, self.cycles, s0)
-        return g, dg, w, s0, ca, cb, shifted
+            return g, dg, np.sqrt(1.0 + s0 * s0), s0, zero, zero, None
+        # sinc(kL) as shape_factor gives it for u > 0, with the flicker's two shifted sincs.
+        s0, ca, cb, stacked = _flicker_basis(self.k, u, self.cycles)
+        return g, dg, np.sqrt(1.0 + s0 * s0), s0, ca, cb, stacked
 
     def _priors(self, p) -> list:
         out = []
@@ -205,14 +209,15 @@ class _Model:
         if u > _ANALYTIC_MIN_U:
             L = math.sqrt(u)
             kl, dl = self.k * L, self.k / (2.0 * L)                    # d(kL)/du
-            # s0 = sinc(kL) here (u > 0), and the flicker's pieces hold sinc(kL ∓ n).
-            ds0 = _dsinc(kl, s0) * dl
-            dh = ds0
             if self.flicker:
-                dlo = _dsinc(kl - self.cycles, shifted[0]) * dl
-                dhi = _dsinc(kl + self.cycles, shifted[1]) * dl
+                # The three sincs' derivatives in one call: their arguments (kL, kL ∓ n) and
+                # values come stacked from parts.
+                ds0, dlo, dhi = _dsinc(*shifted).reshape(3, -1) * dl
                 sinc_n = math.sin(math.pi * self.cycles) / (math.pi * self.cycles)
                 dh = ds0 + a * (0.5 * (dlo + dhi) - sinc_n * ds0) - 1j * b * 0.5 * (dlo - dhi)
+            else:
+                ds0 = _dsinc(kl, s0) * dl                    # s0 = sinc(kL) here (u > 0)
+                dh = ds0
             # r = (H − g·h)/w with w = √(1 + s0²): the weight moves with u too.
             r = (self.H - g * h) / w
             du_c = (-g * dh - r * (s0 * ds0 / w)) / w
