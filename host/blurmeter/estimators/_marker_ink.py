@@ -24,8 +24,12 @@ the dot alone:
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
+
+from ..pipeline.marker import _median, _percentile
 
 __all__ = ["find_dot", "dot_coverage", "coverage_noise"]
 
@@ -62,16 +66,17 @@ def find_dot(lin: np.ndarray, margin_px: int):
     h, w = lin.shape
     # At half resolution (2x2 means, then 3x3: a 6x6 mean): the dot is 120 px across, and the
     # connected regions cost a quarter.
-    half = cv2.resize(lin.astype(np.float32), (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+    half = cv2.resize(np.asarray(lin, dtype=np.float32), (w // 2, h // 2), interpolation=cv2.INTER_AREA)
     smooth = cv2.blur(half, (3, 3))
-    paper = float(np.percentile(smooth[::2, ::2], 90))
+    # The finder's order statistics (numpy's floats, without np.percentile's general machinery).
+    paper = _percentile(smooth[::2, ::2], 90)
     if not paper > 0:
         return None, "the crop is black: no paper to measure the marker against"
     # Noise from differences 3 px apart down the columns (independent after the 3x3 mean): the
     # smear's ramps and the card's edges run along the rows, so they barely move the median,
     # unlike the spread of the pixel values themselves.
     diff = smooth[3::2, ::2] - smooth[:-3:2, ::2]
-    noise = 1.4826 * float(np.median(np.abs(diff))) / np.sqrt(2.0) / paper
+    noise = 1.4826 * _median(np.abs(diff)) / np.sqrt(2.0) / paper
     if noise > _MAX_NOISE:
         return None, (f"the crop is too noisy to find the marker (noise {noise:.0%} of the paper's "
                       f"level after smoothing)")
@@ -98,6 +103,35 @@ def find_dot(lin: np.ndarray, margin_px: int):
         return None, (f"the marker's smear reaches the edge of the {w}×{h} crop (rows {r0}–{r1}, "
                       f"columns {c0}–{c1}): its length cannot be measured")
     return (r0, r1, c0, c1), None
+
+
+@functools.lru_cache(maxsize=8)
+def _quadratic_projector(n: int) -> np.ndarray:
+    """The n × n least-squares projection onto quadratics in the column (the hat matrix of
+    ``np.polyfit(x, ·, 2)`` on n equally spaced points): one product per call instead of a
+    polyfit's SVD, for every crop of one width."""
+    x = np.linspace(-1.0, 1.0, n)
+    basis = np.stack([x * x, x, np.ones(n)], axis=1)
+    return basis @ np.linalg.pinv(basis)
+
+
+def _quadratic_course(profiles: np.ndarray) -> np.ndarray:
+    """Each row of ``profiles`` replaced by its least-squares quadratic across the columns."""
+    return profiles @ _quadratic_projector(profiles.shape[1]).T
+
+
+def _row_median(x: np.ndarray) -> np.ndarray:
+    """Each row's median (``x`` is a temporary, reordered in place; finite values).
+
+    ``np.median``'s own values, at under half its time on the flat field's ~250 × 100 gathers:
+    it also partitions for the last element (to find NaNs, which a crop in linear light over a
+    positive level has none of) and takes the mean of the middle two through ``np.mean``."""
+    h = x.shape[1] // 2
+    if x.shape[1] % 2:
+        x.partition(h, axis=1)
+        return x[:, h].copy()
+    x.partition((h - 1, h), axis=1)
+    return (x[:, h - 1] + x[:, h]) / 2
 
 
 def _running_mean(x: np.ndarray, k: int) -> np.ndarray:
@@ -149,7 +183,7 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15,
     # g(y)·b(x): alternate the row gains (from the columns beside the dot) and the column
     # profile (from the rows above and below it); medians, so grain, texture and the card's
     # slightly slanted edges do not pull them.
-    g = np.median(region[:, side[::2]], axis=1)
+    g = _row_median(region[:, side[::2]])
     if not np.all(g > 0):
         return None, None, "the crop has black rows"
     nb = region.shape[0]
@@ -169,8 +203,7 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15,
         if not edged:
             # Paper alone: the profiles' fine structure is the bands' own texture, not the texture
             # under the dot; only the light's smooth course across the columns is common to them.
-            xs_ = np.linspace(-1.0, 1.0, prof[0].size)
-            prof = [np.polyval(np.polyfit(xs_, q, 2), xs_) for q in prof]
+            prof = list(_quadratic_course(np.stack(prof)))
         level0 = _slanted_level(prof, t[:, 0], shift)
         if not np.all(level0 > 0):
             return None, None, "the crop has black columns above or below the marker"
@@ -179,8 +212,11 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15,
         bright = side[::2][b[side[::2]] >= 0.6 * b[side].max()]
         if bright.size < 10:
             bright = side
-        g = _running_mean(np.median(region[:, bright] / level0[:, bright], axis=1), gain_rows)
-    level = g[:, None] * level0
+        g = _running_mean(_row_median(region[:, bright] / level0[:, bright]), gain_rows)
+    # Only the window's rows (between the bands) are measured: the level and coverage there alone.
+    win_rows = slice(_BAND_ROWS, region.shape[0] - _BAND_ROWS)
+    g_win = g[win_rows]
+    level = g_win[:, None] * level0[win_rows]
     # The dot's ink takes (paper − ink) off the card paper's level, wherever the card's own edge
     # is: divide by the paper's level, a straight line through the bright columns near the dot.
     near = np.arange(m0, m1)
@@ -190,9 +226,7 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15,
         paper = icpt + slope * np.arange(w)
     else:
         paper = np.full(w, float(b[near].max()))
-    cov = (level - region) / (g[:, None] * paper[None, :])
-    win_rows = slice(_BAND_ROWS, region.shape[0] - _BAND_ROWS)
-    c_rows = cov[win_rows]
+    c_rows = (level - region[win_rows]) / (g_win[:, None] * paper[None, :])
     # The smear's ends along the rows: from the core outwards to where the row marginal falls
     # to 1 % of its peak (the lens' and the smear's tails end there), then the margin.
     hm = c_rows[:, m0:m1].sum(axis=0)
@@ -210,9 +244,11 @@ def dot_coverage(lin: np.ndarray, core_box, margin_px: int, gain_rows: int = 15,
     if not np.all(paper[x0:x1] > 0):
         return None, None, "not enough paper around the marker to flat-field by"
     if info is not None:
+        # The bands' own coverage over the window's columns (paper alone: its noise).
+        bands = [(g[rows, None] * level0[rows, x0:x1] - region[rows, x0:x1]) / (g[rows, None] * paper[None, x0:x1])
+                 for rows in (above, below)]
         info.update(gain_cols=int(bright.size), gain_rows=int(gain_rows), blend=t[win_rows, 0].copy(),
-                    edged=bool(edged), x0=int(x0), width=int(w),
-                    noise=_block_noise([cov[:_BAND_ROWS, x0:x1], cov[-_BAND_ROWS:, x0:x1]]))
+                    edged=bool(edged), x0=int(x0), width=int(w), noise=_block_noise(bands))
     return _level_residual(c_rows[:, x0:x1], info), (y0, y1, x0, x1), None
 
 
@@ -236,7 +272,7 @@ def _has_edge(prof) -> bool:
     texture (-19 to +34 px on the project's simulator's paper-only frames): there is no slant to
     read, and following it costs two affine warps per pass for nothing.
     """
-    return any(float(np.abs(np.diff(p)).max()) >= _MIN_EDGE_STEP * float(np.median(p)) for p in prof)
+    return any(float(np.abs(np.diff(p)).max()) >= _MIN_EDGE_STEP * _median(p) for p in prof)
 
 
 def _profile_shift(above: np.ndarray, below: np.ndarray) -> float:
@@ -315,20 +351,6 @@ def _block_noise(bands) -> float:
     return float(b * 1.4826 * np.median(np.abs(m - np.median(m))))
 
 
-def _pedestal_basis(c: np.ndarray):
-    """The ring of paper around the smear (what lies 4 px beyond any coverage above 3 %) and the
-    quadratic basis over the window, ``(ring mask, basis (6, rows, cols))``; None where the ring
-    has under 200 pixels."""
-    ink = cv2.dilate((cv2.blur(c.astype(np.float32), (5, 5)) > 0.03).astype(np.uint8), np.ones((9, 9), np.uint8))
-    ring = ~ink.astype(bool)
-    if int(ring.sum()) < 200:
-        return None
-    nr, nc = c.shape
-    ya = np.broadcast_to((np.arange(nr) * (2.0 / nr) - 1.0)[:, None], c.shape)
-    xb = np.broadcast_to((np.arange(nc) * (2.0 / nc) - 1.0)[None, :], c.shape)
-    return ring, np.stack([np.ones(c.shape), ya, xb, ya * ya, ya * xb, xb * xb])
-
-
 def _level_residual(c: np.ndarray, info: dict | None = None) -> np.ndarray:
     """``c`` less a quadratic fitted to its paper (the ring around the smear).
 
@@ -337,18 +359,46 @@ def _level_residual(c: np.ndarray, info: dict | None = None) -> np.ndarray:
     outside renderer's frames, a pedestal under both marginals that the fit reads as a longer
     smear (about 1 px at 80 px). ``info`` (optional) keeps the ring and the basis.
     """
-    basis = _pedestal_basis(c)
-    if basis is None:
-        if info is not None:
-            info["pedestal"] = None
-        return c
-    ring, X = basis
-    Xr = X[:, ring]
-    gram = Xr @ Xr.T + 1e-9 * np.eye(6)
+    basis = _pedestal_normal(c)
     if info is not None:
-        info["pedestal"] = (ring, X, Xr, gram)
-    coef = np.linalg.solve(gram, Xr @ c[ring])
-    return c - np.tensordot(coef, X, axes=1)
+        info["pedestal"] = basis
+    if basis is None:
+        return c
+    ring, pa, pb, normal = basis
+    rhs = pa[:3] @ (ring * c) @ pb[:, :3]   # Σ a^p b^q c
+    coef = np.linalg.solve(normal, np.array([rhs[p_, q_] for p_, q_ in _POWERS]))
+    return c - _quadratic(coef, pa, pb)
+
+
+def _pedestal_normal(c: np.ndarray):
+    """The ring around the smear (what lies 4 px beyond any coverage above 3 %, as a 0/1 float
+    mask), the powers a^0..a^4 of the rows and b^0..b^4 of the columns (a, b in [-1, 1)) and the
+    quadratic's normal matrix over the ring; None where the ring has under 200 pixels.
+
+    The least squares over the ring's pixels, its sums taken as moments of the ring's mask:
+    the basis is a product of powers of a (the row) and b (the column), so every sum of
+    a^p·b^q over the ring is one small matrix product, with no gather of its pixels.
+    """
+    ink = cv2.dilate((cv2.blur(c.astype(np.float32), (5, 5)) > 0.03).astype(np.uint8), np.ones((9, 9), np.uint8))
+    ring = 1.0 - ink.astype(np.float64)
+    if ring.sum() < 200:
+        return None
+    nr, nc = c.shape
+    ya = np.arange(nr) * (2.0 / nr) - 1.0
+    xb = np.arange(nc) * (2.0 / nc) - 1.0
+    pa, pb = np.vander(ya, 5, increasing=True).T, np.vander(xb, 5, increasing=True)   # a^0..a^4
+    mom = pa @ ring @ pb                    # mom[p, q] = Σ a^p b^q over the ring
+    normal = np.array([[mom[p1 + p2, q1 + q2] for p2, q2 in _POWERS] for p1, q1 in _POWERS])
+    return ring, pa, pb, normal + 1e-9 * np.eye(6)
+
+
+#: The quadratic's terms a^p·b^q: 1, a, b, a², ab, b².
+_POWERS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
+
+
+def _quadratic(coef, pa, pb) -> np.ndarray:
+    """Σ coef_i a^p_i b^q_i over the window (rows a, columns b)."""
+    return sum(w * np.outer(pa[p_], pb[:, q_]) for w, (p_, q_) in zip(coef, _POWERS))
 
 
 def coverage_noise(influence: np.ndarray, c: np.ndarray, sigma: float, info: dict) -> float:
@@ -367,19 +417,14 @@ def coverage_noise(influence: np.ndarray, c: np.ndarray, sigma: float, info: dic
     paper's texture) ``sigma`` should be the block-scale one.
     """
     q = np.asarray(influence, dtype=float)
-    if "pedestal" in info:
-        basis = info["pedestal"]
-    else:
-        basis = _pedestal_basis(c)
-        if basis is not None:
-            basis = basis + (basis[1][:, basis[0]],)
-            basis = basis + (basis[2] @ basis[2].T + 1e-9 * np.eye(6),)
+    basis = info["pedestal"] if "pedestal" in info else _pedestal_normal(c)
     if basis is not None:
-        ring, X, Xr, gram = basis
-        m = np.tensordot(X, q, axes=([1, 2], [0, 1]))
-        beta = np.linalg.solve(gram, m)
-        q = q.copy()
-        q[ring] -= np.tensordot(beta, Xr, axes=1)
+        # The pedestal is linear in c: c − ring-fitted quadratic. Its transpose takes from q, on
+        # the ring, the quadratic whose coefficients solve the normal equations for Σ basis·q.
+        ring, pa, pb, normal = basis
+        moments = pa[:3] @ q @ pb[:, :3]
+        beta = np.linalg.solve(normal, np.array([moments[p_, q_] for p_, q_ in _POWERS]))
+        q = q - ring * _quadratic(beta, pa, pb)
     var = float((q * q).sum())
     paper = q * np.clip(1.0 - c, 0.0, 1.0)
     rows = paper.sum(axis=1)

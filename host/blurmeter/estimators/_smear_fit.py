@@ -32,20 +32,20 @@ __all__ = ["shape_factor", "fit_smear", "StretchedMarginal", "u_influence"]
 
 
 def _sinc(x: np.ndarray) -> np.ndarray:
-    """sin(πx)/(πx), 1 at 0 (numpy's sinc, without its overhead on these short arrays)."""
+    """sin(πx)/(πx), 1 at 0 (numpy's sinc, without its overhead on these short arrays).
+
+    The division skips the zeros (``where``) instead of silencing their warning: entering
+    ``np.errstate`` costs more than the arithmetic on ~150 frequencies, and the fits call this
+    a few hundred times per frame."""
     y = np.pi * x
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = np.sin(y) / y
-    out[y == 0] = 1.0
-    return out
+    return np.divide(np.sin(y), y, out=np.ones_like(y), where=y != 0)
 
 
-def _dsinc(x: np.ndarray) -> np.ndarray:
-    """d sinc(x)/dx = (cos(πx) − sinc(x))/x, 0 at 0."""
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = (np.cos(np.pi * x) - _sinc(x)) / x
-    out[x == 0] = 0.0
-    return out
+def _dsinc(x: np.ndarray, sinc_x: np.ndarray | None = None) -> np.ndarray:
+    """d sinc(x)/dx = (cos(πx) − sinc(x))/x, 0 at 0 (``sinc_x``: sinc(x) where already known)."""
+    if sinc_x is None:
+        sinc_x = _sinc(x)
+    return np.divide(np.cos(np.pi * x) - sinc_x, x, out=np.zeros_like(x), where=x != 0)
 
 
 def shape_factor(k: np.ndarray, u: float) -> np.ndarray:
@@ -58,11 +58,16 @@ def shape_factor(k: np.ndarray, u: float) -> np.ndarray:
     return np.where(a > 0, out, 1.0)
 
 
-def _flicker_basis(k: np.ndarray, u: float, cycles: float, s0: np.ndarray):
-    """Transforms of box·(cos − sinc n) and, times −i, of box·sin, for a box of length √u."""
+def _flicker_basis(k: np.ndarray, u: float, cycles: float):
+    """sinc(kL) and the transforms of box·(cos − sinc n) and, times −i, of box·sin, for a box of
+    length L = √u; and the sincs' arguments and values, stacked (kL, kL − n, kL + n: one call
+    for the three, whose derivatives the Jacobian takes in one call too)."""
     kl = k * math.sqrt(u)
-    lo, hi = _sinc(kl - cycles), _sinc(kl + cycles)
-    return 0.5 * (lo + hi) - math.sin(math.pi * cycles) / (math.pi * cycles) * s0, 0.5 * (lo - hi)
+    x = np.concatenate([kl, kl - cycles, kl + cycles])
+    sincs = _sinc(x)
+    s0, lo, hi = sincs.reshape(3, -1)
+    ca = 0.5 * (lo + hi) - math.sin(math.pi * cycles) / (math.pi * cycles) * s0
+    return s0, ca, 0.5 * (lo - hi), (x, sincs)
 
 
 #: Below this u (px²) the u-derivative is taken by differences: the analytic one has a 1/√u.
@@ -100,6 +105,9 @@ class StretchedMarginal:
         m = np.arange(-(n_in - 1), n_out, dtype=float)
         self._m, self._mi = m * m, np.mod(m.astype(int), self._nfft)
         self._j = np.arange(n_out, dtype=float)
+        # The chirps' s-free factors (the fit asks for a new s at every step).
+        self._y_rel, self._y_sq = y - self.centre, y * y
+        self._j_out = 2.0 * self._j * self.centre - self._j * self._j
         self._cache = (None, None)
 
     def at(self, s: float):
@@ -107,12 +115,12 @@ class StretchedMarginal:
         if self._cache[0] == s:
             return self._cache[1]
         beta = s * self._dk
-        y, j = self._y, self._j
-        a = self._x * np.exp(-2j * math.pi * s * self.k[0] * (y - self.centre) - 1j * math.pi * beta * y * y)
+        j = self._j
+        a = self._x * np.exp(-2j * math.pi * s * self.k[0] * self._y_rel - 1j * math.pi * beta * self._y_sq)
         c = np.zeros(self._nfft, dtype=complex)
         c[self._mi] = np.exp(1j * math.pi * beta * self._m)
         conv = np.fft.ifft(np.fft.fft(a, self._nfft, axis=1) * np.fft.fft(c), axis=1)[:, :j.size]
-        out = conv * np.exp(2j * math.pi * beta * j * self.centre - 1j * math.pi * beta * j * j)
+        out = conv * np.exp(1j * math.pi * beta * self._j_out)
         value, dvalue = out[0], -2j * math.pi * self.k * out[1]
         self._cache = (s, (value, dvalue))
         return value, dvalue
@@ -133,6 +141,10 @@ class _Model:
         self.root_stretch = math.sqrt(max(stretch_ridge, 0.0))
         self.flicker = self.cycles > 0
         self.free = [0, 1] + ([2] if self.stretch else []) + ([3, 4] if self.flicker else [])
+        # The last point evaluated and its parts: Gauss-Newton takes the Jacobian where it has
+        # just evaluated (and accepted) the residual, so the exponentials, sincs and the
+        # stretched marginal's FFTs at that point are computed once, not twice.
+        self._at = (None, None)
 
     def marginal(self, s: float):
         if self.stretch:
@@ -140,19 +152,28 @@ class _Model:
         return self.V, None
 
     def parts(self, u: float, d: float, s: float = 1.0):
-        """V(s·k)·e^{-2πikd}, its s-derivative, the TLS weight and the kernel's pieces at (u, d, s)."""
+        """V(s·k)·e^{-2πikd}, its s-derivative, the TLS weight, the kernel's pieces at (u, d, s)
+        and the flicker's sincs, arguments and values stacked (None without flicker)."""
+        key = (u, d, s)
+        if self._at[0] == key:
+            return self._at[1]
+        out = self._parts(u, d, s)
+        self._at = (key, out)
+        return out
+
+    def _parts(self, u: float, d: float, s: float):
         shift = np.exp(-2j * math.pi * self.k * d)
         vs, dvs = self.marginal(s)
         g = vs * shift
         dg = dvs * shift if dvs is not None else None
-        s0 = shape_factor(self.k, u)
-        w = np.sqrt(1.0 + s0 * s0)
         if not self.flicker or u <= 0:
             # No smear, no pattern to weight: a and b drop out (the prior alone holds them at 0).
+            s0 = shape_factor(self.k, u)
             zero = np.zeros_like(s0)
-            return g, dg, w, s0, zero, zero
-        ca, cb = _flicker_basis(self.k, u, self.cycles, s0)
-        return g, dg, w, s0, ca, cb
+            return g, dg, np.sqrt(1.0 + s0 * s0), s0, zero, zero, None
+        # sinc(kL) as shape_factor gives it for u > 0, with the flicker's two shifted sincs.
+        s0, ca, cb, stacked = _flicker_basis(self.k, u, self.cycles)
+        return g, dg, np.sqrt(1.0 + s0 * s0), s0, ca, cb, stacked
 
     def _priors(self, p) -> list:
         out = []
@@ -164,30 +185,43 @@ class _Model:
 
     def residual(self, p) -> np.ndarray:
         u, d, s, a, b = p
-        g, _, w, s0, ca, cb = self.parts(u, d, s)
+        g, _, w, s0, ca, cb, _ = self.parts(u, d, s)
         r = (self.H - g * (s0 + a * ca - 1j * b * cb)) / w
         return np.concatenate([r.real, r.imag] + self._priors(p))
+
+    def flicker_columns(self, p) -> np.ndarray:
+        """The Jacobian's columns of (a, b) alone (the closed-form start of the weights)."""
+        g, _, w, s0, ca, cb, _ = self.parts(*p[:3])
+        n_prior = (1 if self.stretch else 0) + 2
+        J = np.zeros((2 * self.k.size + n_prior, 2))
+        for j, c in enumerate((-g * ca / w, 1j * g * cb / w)):
+            J[:, j] = np.concatenate([c.real, c.imag, np.zeros(n_prior)])
+            J[2 * self.k.size + n_prior - 2 + j, j] = self.root_ridge
+        return J
 
     def jacobian(self, p) -> np.ndarray:
         """∂r/∂p for the free parameters, analytically (u by central differences near rest,
         where ∂/∂u of sinc(k√u) is singular)."""
         u, d, s, a, b = p
-        g, dg, w, s0, ca, cb = self.parts(u, d, s)
+        g, dg, w, s0, ca, cb, shifted = self.parts(u, d, s)
         h = s0 + a * ca - 1j * b * cb
         n_prior = (1 if self.stretch else 0) + (2 if self.flicker else 0)
         if u > _ANALYTIC_MIN_U:
             L = math.sqrt(u)
             kl, dl = self.k * L, self.k / (2.0 * L)                    # d(kL)/du
-            ds0 = _dsinc(kl) * dl
-            dh = ds0
             if self.flicker:
-                dlo, dhi = _dsinc(kl - self.cycles) * dl, _dsinc(kl + self.cycles) * dl
+                # The three sincs' derivatives in one call: their arguments (kL, kL ∓ n) and
+                # values come stacked from parts.
+                ds0, dlo, dhi = _dsinc(*shifted).reshape(3, -1) * dl
                 sinc_n = math.sin(math.pi * self.cycles) / (math.pi * self.cycles)
                 dh = ds0 + a * (0.5 * (dlo + dhi) - sinc_n * ds0) - 1j * b * 0.5 * (dlo - dhi)
+            else:
+                ds0 = _dsinc(kl, s0) * dl                    # s0 = sinc(kL) here (u > 0)
+                dh = ds0
             # r = (H − g·h)/w with w = √(1 + s0²): the weight moves with u too.
             r = (self.H - g * h) / w
             du_c = (-g * dh - r * (s0 * ds0 / w)) / w
-            dr_du = np.concatenate([du_c.real, du_c.imag, np.zeros(n_prior)])
+            dr_du = None
         else:
             du = max(0.5, 1e-3 * abs(u))
             up, dn = np.array(p, dtype=float), np.array(p, dtype=float)
@@ -199,17 +233,24 @@ class _Model:
             cols.append(-dg * h / w)
         if self.flicker:
             cols += [-g * ca / w, 1j * g * cb / w]
-        J = [dr_du]
-        for c in cols:
-            J.append(np.concatenate([c.real, c.imag, np.zeros(n_prior)]))
-        row = 2 * self.k.size
+        # Filled in place (the real parts, the imaginary parts, the priors' rows), not stacked
+        # from concatenated columns: the fit takes this a few dozen times per frame.
+        nk = self.k.size
+        J = np.zeros((2 * nk + n_prior, 1 + len(cols)))
+        if dr_du is None:
+            J[:nk, 0], J[nk:2 * nk, 0] = du_c.real, du_c.imag
+        else:
+            J[:, 0] = dr_du
+        for i, c in enumerate(cols, start=1):
+            J[:nk, i], J[nk:2 * nk, i] = c.real, c.imag
+        row = 2 * nk
         if self.stretch:
-            J[2][row] = self.root_stretch
+            J[row, 2] = self.root_stretch
             row += 1
         if self.flicker:
-            J[-2][row] = self.root_ridge
-            J[-1][row + 1] = self.root_ridge
-        return np.stack(J, axis=1)
+            J[row, -2] = self.root_ridge
+            J[row + 1, -1] = self.root_ridge
+        return J
 
 
 def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, stretch: float = 1.0,
@@ -237,20 +278,21 @@ def fit_smear(k, H, V, u, d, *, cycles: float = 0.0, ridge: float = 0.0, stretch
     p = np.array([u, d, stretch if model.stretch else 1.0, 0.0, 0.0])
     free = np.array(model.free)
     if model.flicker and u > 0:
-        J = model.jacobian(p)[:, -2:]
+        J = model.flicker_columns(p)
         r = model.residual(p)
         p[3:] = np.linalg.solve(J.T @ J + 1e-12 * np.eye(2), -J.T @ r)
     npar = free.size
     r = model.residual(p)
     sse = float(r @ r)
     lam = 1e-3
+    tiny = 1e-12 * np.eye(npar)
     for _ in range(iterations):
         J = model.jacobian(p)
         A = J.T @ J
         g = J.T @ r
         improved = done = False
         for _ in range(8):
-            step = np.linalg.solve(A + lam * np.diag(np.diag(A)) + 1e-12 * np.eye(npar), -g)
+            step = np.linalg.solve(A + lam * np.diag(np.diag(A)) + tiny, -g)
             p_new = p.copy()
             p_new[free] += step
             r_new = model.residual(p_new)
@@ -294,7 +336,7 @@ def u_influence(k, H, V, fit, shape, *, cycles: float = 0.0, ridge: float = 0.0,
     nk = k.size
     row = (np.linalg.pinv(J.T @ J) @ J.T)[0]
     q = row[:nk] - 1j * row[nk:2 * nk]
-    _, _, w, s0, ca, cb = model.parts(u, d, s if model.stretch else 1.0)
+    _, _, w, s0, ca, cb, _ = model.parts(u, d, s if model.stretch else 1.0)
     h = s0 + a * ca - 1j * b * cb
     nr, nc = shape
     centre = V.centre if model.stretch else 0.0

@@ -57,6 +57,7 @@ import cv2
 import numpy as np
 
 from ..pipeline._smear_centre import smear_centre_x
+from ..pipeline.marker import _percentile
 from ._marker_ink import coverage_noise, dot_coverage, find_dot
 from ._smear_fit import StretchedMarginal, fit_smear, u_influence
 from .base import Estimator
@@ -308,7 +309,9 @@ class BlurLength(Estimator):
     # -- stages ---------------------------------------------------------------------------------------
     def _linear(self, grey: np.ndarray) -> np.ndarray:
         if grey.dtype == np.uint8:
-            return self._table[grey]
+            # OpenCV's table lookup (the table's float32 out): the same values as indexing the
+            # table, at a tenth of the time on a 400 × 400 crop.
+            return cv2.LUT(np.ascontiguousarray(grey), self._table)
         v = np.clip(grey, 0, 255) / 255.0
         if self.tone_curve == "srgb":
             return np.where(v <= 0.04045, v / 12.92, ((v + 0.055) / 1.055) ** 2.4)
@@ -328,7 +331,7 @@ class BlurLength(Estimator):
     def _from_coverage(self, c: np.ndarray, win, core, info=None):
         """The length from the dot's ink coverage ``c`` over ``win`` (``dot_coverage``)."""
         y0, y1, x0, x1 = win
-        contrast = float(np.percentile(c, 99.5))
+        contrast = _percentile(c, 99.5)
         if contrast < 0.2:
             return self.fail(f"the marker's contrast is too low ({contrast:.0%} of the paper's level)")
         nr, nc = c.shape
@@ -351,7 +354,7 @@ class BlurLength(Estimator):
         # Shift row y by -shear*(y - y_mid): a phase ramp per row, exact for band-limited rows.
         Hu = spec[:, use]
         if shear != 0.0:
-            Hu = Hu * np.exp((2j * math.pi * shear) * np.outer(yy - y_mid, ku))
+            Hu = Hu * _phase_ramp((2.0 * math.pi * shear) * (yy - y_mid), ku)
         Hu = Hu.sum(axis=0)
         v_real = c.sum(axis=1)
         # Start: offset from the centroids, L² from the second moments (var H - var V = L²/12,
@@ -510,6 +513,27 @@ def _band_fit(c, y_mid, core_rows, starts, shear, band_frac):
         return None
     fit = smear_centre_x(profile, 0.5 * (inside[0] + inside[-1]), blur=True, starts=starts, only_uneven=False)
     return None if fit is None else (float(fit[1]["cycles"]), float(fit[1]["length"]))
+
+
+#: Frequencies per fine block of :func:`_phase_ramp`.
+_RAMP_BLOCK = 16
+
+
+def _phase_ramp(a: np.ndarray, k: np.ndarray) -> np.ndarray:
+    """``exp(i·a_y·k_j)`` for every row ``y`` and equally spaced frequencies ``k`` (the window's
+    rows × the fitted bins, ~25 000 of them).
+
+    As the product of a coarse ramp (steps of ``_RAMP_BLOCK`` bins) and a fine one (within a
+    block): a sixth of the exponentials, the same values to a few units in the last place (with
+    the grid's 1/2^m steps the frequencies themselves are exact)."""
+    m = k.size
+    if m == 0:
+        return np.ones((a.size, 0), dtype=complex)
+    dk = float(k[1] - k[0]) if m > 1 else 0.0
+    blocks = -(-m // _RAMP_BLOCK)
+    fine = np.exp(1j * np.outer(a, k[0] + dk * np.arange(_RAMP_BLOCK)))
+    coarse = np.exp(1j * np.outer(a, (dk * _RAMP_BLOCK) * np.arange(blocks)))
+    return (coarse[:, :, None] * fine[:, None, :]).reshape(a.size, -1)[:, :m]
 
 
 def _moments(profile: np.ndarray) -> tuple[float, float]:
