@@ -1,7 +1,7 @@
 """The marker finder's order statistics are numpy's, to the last bit.
 
 The finder reads percentiles and medians of small arrays many times per image; its own
-versions (``marker._percentile``, ``_median`` and the histogram ones of 8-bit patches) skip
+versions (``_numeric.percentile``, ``median`` and the histogram ones of 8-bit patches) skip
 numpy's general machinery, and must give the same floats, so that every centre, box and
 verdict is what it was with ``np.percentile`` / ``np.median``.
 """
@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from blurmeter.pipeline import locate_marker
-from blurmeter.pipeline.marker import _levels_median, _levels_percentile, _median, _percentile
+from blurmeter.pipeline._numeric import median as _median, percentile as _percentile
+from blurmeter.pipeline.marker import _levels_median, _levels_percentile
 from blurmeter.sim import render_frame
 
 SIZES = (1, 2, 3, 4, 5, 10, 99, 100, 101, 4096, 10001)
@@ -62,8 +63,8 @@ def test_the_finder_with_numpys_order_statistics_finds_the_same(monkeypatch, spe
     def expand(counts):
         return np.repeat(np.arange(256, dtype=np.float64), counts)
 
-    monkeypatch.setattr(marker, "_median", lambda v: float(np.median(v)))
-    monkeypatch.setattr(marker, "_percentile", lambda v, q: float(np.percentile(v, q)))
+    monkeypatch.setattr(marker, "median", lambda v: float(np.median(v)))
+    monkeypatch.setattr(marker, "percentile", lambda v, q: float(np.percentile(v, q)))
     monkeypatch.setattr(marker, "_levels_median", lambda c: float(np.median(expand(c))))
     monkeypatch.setattr(marker, "_levels_percentile", lambda c, q: float(np.percentile(expand(c), q)))
     slow = locate_marker(frame)

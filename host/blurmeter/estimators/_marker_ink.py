@@ -29,7 +29,7 @@ import functools
 import cv2
 import numpy as np
 
-from ..pipeline.marker import _median, _percentile
+from ..pipeline._numeric import median, percentile
 
 __all__ = ["find_dot", "dot_coverage", "coverage_noise"]
 
@@ -69,14 +69,14 @@ def find_dot(lin: np.ndarray, margin_px: int):
     half = cv2.resize(np.asarray(lin, dtype=np.float32), (w // 2, h // 2), interpolation=cv2.INTER_AREA)
     smooth = cv2.blur(half, (3, 3))
     # The finder's order statistics (numpy's floats, without np.percentile's general machinery).
-    paper = _percentile(smooth[::2, ::2], 90)
+    paper = percentile(smooth[::2, ::2], 90)
     if not paper > 0:
         return None, "the crop is black: no paper to measure the marker against"
     # Noise from differences 3 px apart down the columns (independent after the 3x3 mean): the
     # smear's ramps and the card's edges run along the rows, so they barely move the median,
     # unlike the spread of the pixel values themselves.
     diff = smooth[3::2, ::2] - smooth[:-3:2, ::2]
-    noise = 1.4826 * _median(np.abs(diff)) / np.sqrt(2.0) / paper
+    noise = 1.4826 * median(np.abs(diff)) / np.sqrt(2.0) / paper
     if noise > _MAX_NOISE:
         return None, (f"the crop is too noisy to find the marker (noise {noise:.0%} of the paper's "
                       f"level after smoothing)")
@@ -272,7 +272,7 @@ def _has_edge(prof) -> bool:
     texture (-19 to +34 px on the project's simulator's paper-only frames): there is no slant to
     read, and following it costs two affine warps per pass for nothing.
     """
-    return any(float(np.abs(np.diff(p)).max()) >= _MIN_EDGE_STEP * _median(p) for p in prof)
+    return any(float(np.abs(np.diff(p)).max()) >= _MIN_EDGE_STEP * median(p) for p in prof)
 
 
 def _profile_shift(above: np.ndarray, below: np.ndarray) -> float:

@@ -57,7 +57,7 @@ import cv2
 import numpy as np
 
 from ..pipeline._smear_centre import smear_centre_x
-from ..pipeline.marker import _percentile
+from ..pipeline._numeric import percentile
 from ._marker_ink import coverage_noise, dot_coverage, find_dot
 from ._smear_fit import StretchedMarginal, fit_smear, u_influence
 from .base import Estimator
@@ -331,7 +331,7 @@ class BlurLength(Estimator):
     def _from_coverage(self, c: np.ndarray, win, core, info=None):
         """The length from the dot's ink coverage ``c`` over ``win`` (``dot_coverage``)."""
         y0, y1, x0, x1 = win
-        contrast = _percentile(c, 99.5)
+        contrast = percentile(c, 99.5)
         if contrast < 0.2:
             return self.fail(f"the marker's contrast is too low ({contrast:.0%} of the paper's level)")
         nr, nc = c.shape

@@ -1,6 +1,8 @@
-"""Numeric helpers shared by the fast pipeline and the direct oracle."""
+"""Numeric helpers shared by the fast pipeline, the direct oracle and the estimators."""
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -85,3 +87,36 @@ def quantize_scaled(x: np.ndarray, scale, decimals: int, out: np.ndarray | None 
     np.rint(out, out=out)
     np.divide(out, factor, out=out)
     return out
+
+
+def percentile(values: np.ndarray, q: float) -> float:
+    """``np.percentile(values, q)`` (linear; ``q`` a Python number), the same float, without
+    its general machinery (a third of the finder's time went into it on small arrays): the
+    two order statistics around numpy's virtual index ``(n - 1) q / 100``, interpolated as
+    numpy does, in the array's own precision."""
+    a = values.ravel()
+    n = a.size
+    virtual = (n - 1) * (q / 100)
+    if virtual >= n - 1:
+        return float(a.max())
+    lo = math.floor(virtual)
+    part = np.partition(a, (lo, lo + 1))
+    return float(numpy_lerp(part[lo], part[lo + 1], virtual - lo))
+
+
+def median(values: np.ndarray) -> float:
+    """``np.median(values)``, the same float (the middle value or the mean of the two middle
+    ones, in the array's precision)."""
+    a = values.ravel()
+    k = a.size // 2
+    if a.size % 2:
+        return float(np.partition(a, k)[k])
+    part = np.partition(a, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2)
+
+
+def numpy_lerp(x, y, gamma: float):
+    """numpy's interpolation between two order statistics (``numpy.lib._function_base_impl._lerp``):
+    from the nearer end, so that its floats are numpy's."""
+    diff = y - x
+    return y - diff * (1 - gamma) if gamma >= 0.5 else x + diff * gamma

@@ -44,6 +44,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ._numeric import median, numpy_lerp, percentile
 from ._smear_centre import smear_centre_x, srgb_to_linear
 
 __all__ = ["MarkerFind", "locate_marker", "crop_clutter", "ROUND_END_MAX", "CLUTTER_LEVEL"]
@@ -114,39 +115,6 @@ def _neutral_grey(image, step: int, max_chroma: float):
     return grey, coloured
 
 
-def _percentile(values: np.ndarray, q: float) -> float:
-    """``np.percentile(values, q)`` (linear; ``q`` a Python number), the same float, without
-    its general machinery (a third of the finder's time went into it on small arrays): the
-    two order statistics around numpy's virtual index ``(n - 1) q / 100``, interpolated as
-    numpy does, in the array's own precision."""
-    a = values.ravel()
-    n = a.size
-    virtual = (n - 1) * (q / 100)
-    if virtual >= n - 1:
-        return float(a.max())
-    lo = math.floor(virtual)
-    part = np.partition(a, (lo, lo + 1))
-    return float(_lerp(part[lo], part[lo + 1], virtual - lo))
-
-
-def _median(values: np.ndarray) -> float:
-    """``np.median(values)``, the same float (the middle value or the mean of the two middle
-    ones, in the array's precision)."""
-    a = values.ravel()
-    k = a.size // 2
-    if a.size % 2:
-        return float(np.partition(a, k)[k])
-    part = np.partition(a, (k - 1, k))
-    return float((part[k - 1] + part[k]) / 2)
-
-
-def _lerp(x, y, gamma: float):
-    """numpy's interpolation between two order statistics (``numpy.lib._function_base_impl._lerp``):
-    from the nearer end, so that its floats are numpy's."""
-    diff = y - x
-    return y - diff * (1 - gamma) if gamma >= 0.5 else x + diff * gamma
-
-
 def _round_ends(mask: np.ndarray) -> bool:
     """True when ``mask`` (a blob's bounding box) narrows towards both pairs of ends."""
     h, w = mask.shape
@@ -169,7 +137,7 @@ def _ring_level(smooth: np.ndarray, x0: int, y0: int, w: int, h: int) -> float:
     inner[y0 - ya:y0 - ya + h, x0 - xa:x0 - xa + w] = True
     # Every other pixel: the smoothed ring's median is the same, at a quarter of the cost.
     ring = region[::2, ::2][~inner[::2, ::2]]
-    return _median(ring) if ring.size else math.nan
+    return median(ring) if ring.size else math.nan
 
 
 def locate_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: float = 40.0,
@@ -209,7 +177,7 @@ def locate_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: 
         return None
     smooth = cv2.GaussianBlur(grey, (5, 5), 0)
     darkest = float(smooth.min())
-    bright = _percentile(smooth, 99)
+    bright = percentile(smooth, 99)
     if bright - darkest < min_contrast:
         return None
     H, W = smooth.shape
@@ -240,7 +208,7 @@ def locate_marker(image: np.ndarray, *, min_contrast: float = 30.0, max_chroma: 
                 continue
             surround = _ring_level(smooth, x0, y0, bw, bh)
             inside = smooth[y0:y0 + bh, x0:x0 + bw][mask]
-            contrast = surround - _percentile(inside, 5)
+            contrast = surround - percentile(inside, 5)
             if not contrast >= min_contrast:
                 continue
             score = contrast * area
@@ -289,7 +257,7 @@ def _levels_percentile(counts: np.ndarray, q: float) -> float:
     lo = math.floor(virtual)
     if virtual >= n - 1:
         return _rank_value(cum, n - 1)
-    return _lerp(_rank_value(cum, lo), _rank_value(cum, lo + 1), virtual - lo)
+    return numpy_lerp(_rank_value(cum, lo), _rank_value(cum, lo + 1), virtual - lo)
 
 
 def _refine(image, box, step: int) -> MarkerFind | None:
