@@ -34,27 +34,21 @@ def test_the_smear_fit_computes_each_points_parts_once(monkeypatch):
     assert len(evaluations) == len(points) > 10
 
 
-def test_blur_lengths_ramp_fit_takes_the_exact_jacobian_and_the_stacked_trials_are_the_single_ones(monkeypatch):
-    rows, jacobians = [], []
-    real, real_jac = smear_centre._Ramps.bases, smear_centre._Ramps.jacobian
+def test_the_ramp_fits_jacobian_trials_are_one_stacked_evaluation_with_the_single_ones_values(monkeypatch):
+    rows = []
+    real = smear_centre._Ramps.bases
 
     def counted(self, Q):
         rows.append(Q.shape[0])
         return real(self, Q)
 
-    def counted_jac(self, q, r, coef):
-        jacobians.append(len(q))
-        return real_jac(self, q, r, coef)
-
     monkeypatch.setattr(smear_centre._Ramps, "bases", counted)
-    monkeypatch.setattr(smear_centre._Ramps, "jacobian", counted_jac)
     result = EST.measure(render_frame(0.8, seed=5, scene=STRONG).image)
     assert result.details.get("length_from") == "ramps"
-    # blur-length's fit (five parameters, with the lens blur) takes the residual's exact Jacobian
-    # once per Gauss-Newton iteration: no forward-difference trials at all (the previous code
-    # evaluated five stacked trials per iteration), the steps one by one.
-    assert jacobians and set(jacobians) == {5}
-    assert set(rows) == {1} and len(rows) < 3 * len(jacobians) + 3
+    # One evaluation of all five parameters' trials per Gauss-Newton iteration, the steps one by
+    # one: far fewer calls than one per trial (revision 7's first code: 5 per iteration).
+    stacked = [n for n in rows if n > 1]
+    assert stacked and set(stacked) == {5} and len(rows) < 3 * len(stacked) + 3
 
     # The stacked evaluation is the single evaluations' (to rounding).
     x = np.arange(120, dtype=float)
@@ -67,27 +61,6 @@ def test_blur_lengths_ramp_fit_takes_the_exact_jacobian_and_the_stacked_trials_a
         r_one, coef_one = model.solve(Q[i])
         np.testing.assert_allclose(r_many[i], r_one, rtol=0, atol=1e-12)
         np.testing.assert_allclose(coef_many[i], coef_one, rtol=1e-10, atol=1e-12)
-
-
-def test_the_ramp_fits_exact_jacobian_is_the_central_differences():
-    # Variable projection's Jacobian of the residual (the linear coefficients re-solved at every
-    # point), with and without the lens blur, away from the minimum, on ramps partly flickered.
-    rng = np.random.default_rng(7)
-    x = np.arange(120, dtype=float)
-    for blur in (False, True):
-        for _ in range(4):
-            q = np.array([60.0 + rng.uniform(-3, 3), rng.uniform(15, 30), rng.uniform(30, 40),
-                          rng.uniform(0.9, 2.8)] + ([rng.uniform(0.5, 3.0)] if blur else []))
-            clean = smear_centre._Ramps(x, np.zeros_like(x), blur).basis(q) @ np.array([0.9, 0.02, 0.7, 0.1, -0.2])
-            model = smear_centre._Ramps(x, clean + rng.normal(0.0, 0.01, x.size), blur)
-            at = q + rng.normal(0.0, 0.3, q.size) * np.array([1.0, 1.0, 1.0, 0.1] + ([0.3] if blur else []))
-            r, coef = model.solve(at)
-            J = model.jacobian(at, r, coef)
-            h = 1e-5
-            numeric = np.stack([(model.solve(at + h * e)[0] - model.solve(at - h * e)[0]) / (2 * h)
-                                for e in np.eye(q.size)], axis=1)
-            assert np.abs(numeric).max() > 0.01
-            np.testing.assert_allclose(J, numeric, rtol=0, atol=1e-6)
 
 
 def test_the_bands_quadratic_course_is_polyfits():

@@ -511,8 +511,7 @@ def _band_fit(c, y_mid, core_rows, starts, shear, band_frac):
     inside = np.flatnonzero(profile < 0.5)
     if inside.size == 0:
         return None
-    fit = smear_centre_x(profile, 0.5 * (inside[0] + inside[-1]), blur=True, starts=starts, only_uneven=False,
-                         exact_jacobian=True)
+    fit = smear_centre_x(profile, 0.5 * (inside[0] + inside[-1]), blur=True, starts=starts, only_uneven=False)
     return None if fit is None else (float(fit[1]["cycles"]), float(fit[1]["length"]))
 
 

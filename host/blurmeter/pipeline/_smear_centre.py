@@ -78,48 +78,6 @@ def _cumulative(xi: np.ndarray, L, n):
     return t, pa, pb
 
 
-def _cumulative_slopes(xi: np.ndarray, L: float, n: float):
-    """P's three parts at ``xi`` (as :func:`_cumulative`, one smear) and their derivatives: by
-    the position ``xi``, by ``L`` at a fixed position, and by ``n`` (each 3 × len(xi)).
-
-    Zero off the ramp, where P is constant (0 before it, (1, 0, 0) after it)."""
-    t = np.minimum(np.maximum(xi, 0.0), L) / L
-    ramp = (t > 0.0) & (t < 1.0)
-    t_r = t[ramp]
-    theta = 2.0 * math.pi * n * (t_r - 0.5)
-    sin_t, cos_t = np.sin(theta), np.cos(theta)
-    sin_n, cos_n = math.sin(math.pi * n), math.cos(math.pi * n)
-    two_pi_n = 2.0 * math.pi * n
-    parts = np.zeros((3, t.size))
-    parts[0] = t
-    pa = (sin_t + sin_n) / two_pi_n - sin_n / (math.pi * n) * t_r
-    pb = (cos_n - cos_t) / two_pi_n
-    parts[1, ramp], parts[2, ramp] = pa, pb
-    # By t on the ramp (t = xi / L): 1, cos θ − sin(πn)/(πn), sin θ.
-    by_t = np.stack([np.ones_like(t_r), cos_t - sin_n / (math.pi * n), sin_t])
-    d_x = np.zeros((3, t.size))
-    d_L = np.zeros((3, t.size))
-    d_n = np.zeros((3, t.size))
-    d_x[:, ramp] = by_t / L
-    d_L[:, ramp] = by_t * (-t_r / L)
-    c = t_r - 0.5
-    d_n[1, ramp] = ((cos_t * c + 0.5 * cos_n) / n - (sin_t + sin_n) / (two_pi_n * n)
-                    - cos_n * t_r / n + sin_n * t_r / (math.pi * n * n))
-    d_n[2, ramp] = (sin_t * c - 0.5 * sin_n) / n - pb / n
-    return parts, d_x, d_L, d_n
-
-
-@functools.lru_cache(maxsize=64)
-def _half_pixel_gaussian_slope(sigma: float) -> np.ndarray:
-    """d/dσ of :func:`_half_pixel_gaussian` (the normalised kernel), same shape."""
-    half = int(math.ceil(6.0 * sigma))
-    k2 = (np.arange(-half, half + 1) * 0.5) ** 2
-    g = np.exp(-0.5 * k2 / sigma ** 2)
-    dg = g * k2 / sigma ** 3
-    S = g.sum()
-    return ((dg - g / S * dg.sum()) / S)[None, :]
-
-
 @functools.lru_cache(maxsize=64)
 def _half_pixel_gaussian(sigma: float) -> np.ndarray:
     """The lens blur's kernel (σ px) on the half-pixel grid, normalised, as a 1 × n row (the
@@ -185,44 +143,6 @@ class _Ramps:
         r, coef = self.solve_many(np.asarray(q, dtype=float)[None, :])
         return r[0], coef[0]
 
-    def jacobian(self, q, r, coef) -> np.ndarray:
-        """The residual's exact Jacobian (pixels × parameters) at ``q``, whose residual and
-        linear coefficients are ``r`` and ``coef`` (:meth:`solve`).
-
-        Variable projection (Golub & Pereyra): with D = ∂X/∂q_k and M = XᵀX (+ the ridge),
-        ∂r/∂q_k = −(D c − X M⁻¹ (Xᵀ D c − Dᵀ r)). One evaluation of the ramps and their slopes
-        instead of one basis per parameter for forward differences."""
-        q = np.asarray(q, dtype=float)
-        pc, L, R, n = (float(v) for v in q[:4])
-        m = self.fine.size
-        xi = self._fine2[0] + self._sign[0] * R - (pc - 0.5 * L)
-        P, d_x, d_L, d_n = _cumulative_slopes(xi, L, n)
-        sign = self._sign[0]
-        # The position moves by −1 with pc, by ±1 with R (each ramp's sign) and by ½ with L.
-        rows = [P, -d_x, 0.5 * d_x + d_L, sign * d_x, d_n]      # parts, then by pc, L, R, n
-        both = np.stack(rows)                                    # (5, 3, 2 fine)
-        parts = both[:, :, m:] - both[:, :, :m]                  # (5, 3, fine)
-        if self.blur:
-            import cv2
-
-            sigma = float(q[4])
-            flat = parts.reshape(-1, m)
-            blurred = cv2.filter2D(flat, -1, _half_pixel_gaussian(sigma), borderType=cv2.BORDER_REPLICATE)
-            by_s = cv2.filter2D(np.ascontiguousarray(parts[0]), -1, _half_pixel_gaussian_slope(sigma),
-                                borderType=cv2.BORDER_REPLICATE)
-            binned = np.concatenate([blurred, by_s]).reshape(6, 3, -1, 2)
-            parts = (binned[..., 0] + binned[..., 1]) * 0.5
-        X = np.empty((self.x.size, 5))
-        X[:, 0], X[:, 1] = 1.0, self.xn
-        X[:, 2:] = parts[0].T
-        # −c₁, −c_a, −c_b are the basis's columns 2-4: D c = Σ parts · coef[2:].
-        D = parts[1:]                                            # (params, 3, pixels)
-        Dc = np.einsum("kjp,j->pk", D, coef[2:])                  # (pixels, params)
-        Dtr = np.zeros((5, D.shape[0]))
-        Dtr[2:] = np.einsum("kjp,p->jk", D, r)
-        M = X.T @ X + _RIDGE
-        return -(Dc - X @ np.linalg.solve(M, X.T @ Dc - Dtr))
-
     def solve_many(self, Q: np.ndarray):
         """Residuals (trials × pixels) and linear coefficients for each row of ``Q``."""
         X = self.bases(Q)
@@ -275,7 +195,7 @@ def _extent(cov: np.ndarray, level: float):
 
 
 def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12, blur: bool = False,
-                   starts=_N_STARTS, only_uneven: bool = True, exact_jacobian: bool = False):
+                   starts=_N_STARTS, only_uneven: bool = True):
     """The smear's centre along the band ``profile`` (linear light), or None to keep ``cx``.
 
     Parameters
@@ -297,11 +217,6 @@ def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12, blur: b
         Fit only where the light was uneven about mid-exposure (the crossings' midpoints
         disagree): there is no centre to correct otherwise. False fits any smear long enough
         (to read the light's period, which light symmetric about mid-exposure shows too).
-    exact_jacobian : bool
-        Gauss–Newton on the residual's exact Jacobian (:meth:`_Ramps.jacobian`) instead of
-        forward differences: cheaper (with ``blur``, about a third of the fit's time), and the
-        fit lands within its tolerance of the same minimum. False keeps the marker finder's
-        values exactly as they were.
 
     Returns
     -------
@@ -349,12 +264,9 @@ def smear_centre_x(profile: np.ndarray, cx: float, iterations: int = 12, blur: b
         r, coef = model.solve(q)
         sse, lam = float(r @ r), 1e-2
         for _ in range(iterations):
-            if exact_jacobian:
-                J = model.jacobian(q, r, coef)
-            else:
-                h = np.array([0.05, 0.05, 0.05, 0.005, 0.02])[:npar]
-                # Forward differences, every parameter's trial in one stacked evaluation.
-                J = ((model.solve_many(q[None, :] + np.diag(h))[0] - r) / h[:, None]).T
+            h = np.array([0.05, 0.05, 0.05, 0.005, 0.02])[:npar]
+            # Forward differences, every parameter's trial in one stacked evaluation.
+            J = ((model.solve_many(q[None, :] + np.diag(h))[0] - r) / h[:, None]).T
             A, g = J.T @ J, J.T @ r
             improved = done = False
             for _ in range(5):
