@@ -331,16 +331,16 @@ def u_influence(k, H, V, fit, shape, *, cycles: float = 0.0, ridge: float = 0.0,
     """
     model = _Model(k, H, V, cycles, ridge, stretch_ridge)
     u, d, (a, b), _, _, s = fit
-    p = np.array([u, d, s if model.stretch else 1.0, a, b])
+    s = s if model.stretch else 1.0  # without the stretch prior the fit keeps s = 1
+    p = np.array([u, d, s, a, b])
     J = model.jacobian(p)
     nk = k.size
     row = (np.linalg.pinv(J.T @ J) @ J.T)[0]
     q = row[:nk] - 1j * row[nk:2 * nk]
-    _, _, w, s0, ca, cb, _ = model.parts(u, d, s if model.stretch else 1.0)
+    _, _, w, s0, ca, cb, _ = model.parts(u, d, s)
     h = s0 + a * ca - 1j * b * cb
     nr, nc = shape
     centre = V.centre if model.stretch else 0.0
-    scale = s if model.stretch else 1.0
 
     def series(t, coef):
         """Re Σ_k coef_k e^{−2πikt} at each t."""
@@ -360,9 +360,9 @@ def u_influence(k, H, V, fit, shape, *, cycles: float = 0.0, ridge: float = 0.0,
         spectrum = np.zeros(fine, dtype=complex)
         spectrum[j] = q * np.exp(-2j * math.pi * k * d) * h / w
         grid = np.fft.fft(spectrum).real
-        t = np.mod(scale * (np.arange(nr) - centre) * _FINE, fine)
+        t = np.mod(s * (np.arange(nr) - centre) * _FINE, fine)
         by = np.interp(t, np.arange(fine + 1), np.append(grid, grid[0]))
     else:
         ax = -series(np.arange(nc, dtype=float), q / w)
-        by = series(scale * (np.arange(nr) - centre), q * np.exp(-2j * math.pi * k * d) * h / w)
+        by = series(s * (np.arange(nr) - centre), q * np.exp(-2j * math.pi * k * d) * h / w)
     return ax[None, :] + by[:, None]
